@@ -1,0 +1,37 @@
+# Laptop side: PbBO hyperparameters, the safe region, the session protocol.
+# Every key is checked by the one config loader: an unknown key, a wrong type or a
+# value out of range is an error naming the key path.
+optimizer:
+  theta: 8.0              # kernel inverse squared length scale, in kernel_space units
+  kernel_space: unit      # unit: each safe range mapped to [0, 1]; raw: % and Nm (paper's theta 0.1)
+  sigma_n: 0.1            # probit noise of the latent utility (paper)
+  kernel: anchored        # paper eq. 4, anchored at initial_profile; or rbf
+  beta0: 2.5              # beta_{0,0} for x_{t,0} (paper)
+  beta1: 0.25             # beta_{0,1} for x_{t,1}, smaller (paper: "relatively smaller")
+  gamma: 0.99             # beta_t = gamma^t beta_0 (paper)
+  n_candidates: 2000
+  f_s: 0.9                # share of candidates from the adaptive Gaussian omega_t (paper)
+  adaptive_sampling: true # false = the paper's No-W / GP-UCB ablation
+  candidate_mix: share    # share: f_s of n_candidates from omega_t (paper); augment: n uniform + f_s*n
+  softmax_temperature: 0.5
+  softmax_normalize: true # paper: false (softmax of raw mu, collapses to one point)
+  min_sampling_std: 0.05  # floor on omega_t's std, share of each range (paper: 0)
+  out_of_bounds: resample # paper: clip
+  include_observed: true
+  recommend: candidates   # observed | candidates | lcb | last
+
+safe_bounds:              # a in % of the gait cycle, b in Nm of interaction torque
+  a1: [3, 25]
+  b1: [0, 10]
+  a2: [26, 48]
+  b2: [-3, 5]
+  a3: [50, 85]
+  b3: [-15, -4]
+
+initial_profile: [15, 5, 37, 1, 65, -9]   # the first proposal and the kernel's anchor
+
+protocol:
+  votes: 20
+  validation_pairs: 5
+  speeds_mps: [0.6, 1.0, 1.4]
+  strides_per_trial: 10

@@ -1,0 +1,113 @@
+"""The one torque-profile function (paper eq. m.3), pure maths.
+
+A parameter vector ``x = [a1, b1, a2, b2, a3, b3]`` places three knots, ``a`` in % of the
+gait cycle and ``b`` in Nm of desired *interaction* torque, on the curve through
+``(0, 0), (a1, b1), (a2, b2), (a3, b3), (100, 0)``. Each segment between neighbouring
+knots ``(x0, y0) -> (x1, y1)`` is two parabolas with their vertices at the knots, joined
+at ``xs = x0 + eta (x1 - x0)`` (``eta = 0.5`` in the paper), so the curve is continuous,
+has zero slope at every knot, and its extrema are exactly the knots.
+
+Sign convention: positive torque flexes the hip (pulls the thigh forward), negative
+torque extends it, as in the paper's Fig. 2 (maximum ``(a1, b1)`` early in the cycle,
+minimum ``(a3, b3)`` late).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+PARAM_NAMES: tuple[str, ...] = ("a1", "b1", "a2", "b2", "a3", "b3")
+PARAM_UNITS: tuple[str, ...] = ("%", "Nm", "%", "Nm", "%", "Nm")
+N_PARAMS = 6
+
+
+def knots(x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The five knots ``(0,0), (a1,b1), (a2,b2), (a3,b3), (100,0)`` as (phases %, torques Nm).
+
+    Raises ``ValueError`` unless ``x`` is 6 finite numbers with ``0 < a1 < a2 < a3 < 100``.
+    """
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (N_PARAMS,):
+        raise ValueError(f"profile parameters must be 6 numbers [a1, b1, a2, b2, a3, b3], got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"profile parameters must be finite, got {arr.tolist()}")
+    a = np.array([0.0, arr[0], arr[2], arr[4], 100.0])
+    b = np.array([0.0, arr[1], arr[3], arr[5], 0.0])
+    if not np.all(np.diff(a) > 0):
+        raise ValueError(f"knot times must be strictly increasing 0 < a1 < a2 < a3 < 100 (%), got a1={arr[0]}, a2={arr[2]}, a3={arr[4]}")
+    return a, b
+
+
+def torque_at_phase(x: ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray[np.float64]:
+    """Desired interaction torque (Nm) at ``phase`` (% of the gait cycle, any shape).
+
+    Phases are wrapped into [0, 100), so the curve is periodic. ``eta`` in (0, 1) is the
+    share of each segment covered by its first parabola.
+    """
+    if not 0.0 < eta < 1.0:
+        raise ValueError(f"eta must be in (0, 1), got {eta}")
+    a, b = knots(x)
+    ph = np.mod(np.asarray(phase, dtype=float), 100.0)
+    seg = np.clip(np.searchsorted(a, ph, side="right") - 1, 0, 3)
+    x0, x1 = a[seg], a[seg + 1]
+    y0, y1 = b[seg], b[seg + 1]
+    xs = x0 + eta * (x1 - x0)
+    ys = y0 + eta * (y1 - y0)
+    first = ph <= xs
+    k0 = (ys - y0) / (xs - x0) ** 2
+    k1 = (ys - y1) / (xs - x1) ** 2
+    return np.where(first, k0 * (ph - x0) ** 2 + y0, k1 * (ph - x1) ** 2 + y1)
+
+
+def torque_curves(xs: ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray[np.float64]:
+    """Curves of many parameter sets at once: ``xs`` (n, 6), ``phase`` (p,) -> (n, p) Nm.
+
+    Vectorized over parameter sets; used where thousands of profiles are compared.
+    """
+    arr = np.atleast_2d(np.asarray(xs, dtype=float))
+    if arr.ndim != 2 or arr.shape[1] != N_PARAMS:
+        raise ValueError(f"expected parameter sets of shape (n, 6), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("profile parameters must be finite")
+    n = arr.shape[0]
+    a = np.column_stack([np.zeros(n), arr[:, 0], arr[:, 2], arr[:, 4], np.full(n, 100.0)])
+    b = np.column_stack([np.zeros(n), arr[:, 1], arr[:, 3], arr[:, 5], np.zeros(n)])
+    if not np.all(np.diff(a, axis=1) > 0):
+        bad = int(np.argmax(~np.all(np.diff(a, axis=1) > 0, axis=1)))
+        raise ValueError(f"knot times must be strictly increasing in every parameter set (row {bad}: {arr[bad].tolist()})")
+    ph = np.mod(np.asarray(phase, dtype=float), 100.0)[None, :]
+    seg = np.zeros((n, ph.shape[1]), dtype=int)
+    for j in (1, 2, 3):
+        seg += ph >= a[:, j : j + 1]
+    rows = np.arange(n)[:, None]
+    x0, x1 = a[rows, seg], a[rows, seg + 1]
+    y0, y1 = b[rows, seg], b[rows, seg + 1]
+    xm = x0 + eta * (x1 - x0)
+    ym = y0 + eta * (y1 - y0)
+    return np.where(ph <= xm, (ym - y0) / (xm - x0) ** 2 * (ph - x0) ** 2 + y0, (ym - y1) / (xm - x1) ** 2 * (ph - x1) ** 2 + y1)
+
+
+def leg_phase_offset(x: ArrayLike, fixed_offset_pct: float | None = None) -> float:
+    """Phase lag (%) of the right leg's cycle behind the left's.
+
+    The paper states one parameter set drives both legs with a phase difference of
+    ``(a3 - a1)`` %; ``fixed_offset_pct`` (e.g. 50) overrides that where a user wants
+    the right leg to follow a fixed half-cycle lag instead.
+    """
+    if fixed_offset_pct is not None:
+        return float(fixed_offset_pct) % 100.0
+    arr = np.asarray(x, dtype=float)
+    return float(arr[4] - arr[0]) % 100.0
+
+
+def resample(x: ArrayLike, cycle_time_s: float, sample_time_s: float, eta: float = 0.5) -> NDArray[np.float64]:
+    """The curve sampled at ``n = round(T_cycle / t_sample)`` points over one cycle (Nm).
+
+    This is how the daemon stretches the curve with the wearer's cadence: point ``i``
+    is the torque at phase ``100 i / n`` %.
+    """
+    if not (cycle_time_s > 0 and sample_time_s > 0):
+        raise ValueError(f"cycle and sample times must be positive, got {cycle_time_s} s and {sample_time_s} s")
+    n = max(2, int(round(cycle_time_s / sample_time_s)))
+    return torque_at_phase(x, 100.0 * np.arange(n) / n, eta)

@@ -1,0 +1,48 @@
+"""``exo``: the product's one command. Subcommands import their parts lazily."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = argparse.ArgumentParser(prog="exo", description="exo-pbbo: personalized hip-exoskeleton assistance from A/B votes")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    bench = sub.add_parser("bench", help="benchmarks that print their figures")
+    bench.add_argument("which", choices=["pbbo", "control"])
+    sub.add_parser("check-config", help="load and validate config/*.yaml, print what is wrong")
+    sub.add_parser("daemon", help="the exo daemon (simulated exo by default); see `exo daemon --help`", add_help=False)
+    args, rest = ap.parse_known_args(argv)
+    if args.cmd == "bench":
+        if args.which == "pbbo":
+            from pbbo.benchmark import main as bench_main
+        else:
+            from daemon.benchmark import main as bench_main
+        return bench_main(rest)
+    if args.cmd == "daemon":
+        from daemon.cli import main as daemon_main
+
+        return daemon_main(rest)
+    if args.cmd == "check-config":
+        from daemon.config_loader import ConfigError
+
+        try:
+            from pbbo.settings import load_pbbo_config
+
+            load_pbbo_config()
+            from daemon.settings import load_exo_config, load_profile_table
+
+            load_exo_config()
+            load_profile_table()
+        except ConfigError as err:
+            print(f"config error: {err}", file=sys.stderr)
+            return 2
+        print("config OK")
+        return 0
+    return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,68 @@
+"""Typed settings of the laptop side (``config/pbbo.yaml``), built by the one loader."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from daemon.config_loader import DEFAULT_CONFIG_DIR, ConfigError, load_yaml, setting
+from daemon.safe_bounds import SafeBounds
+
+
+@dataclass(frozen=True)
+class OptimizerSettings:
+    """Hyperparameters of :class:`pbbo.PbBO`; every key is a constructor keyword.
+
+    ``theta`` applies in ``kernel_space`` coordinates: ``unit`` maps each safe range to
+    [0, 1]; ``raw`` uses % and Nm as they are (the paper's statement of theta = 0.1).
+    """
+
+    theta: float = setting(8.0, gt=0, doc="kernel inverse squared length scale, in kernel_space")
+    sigma_n: float = setting(0.1, gt=0, doc="probit noise of the latent utility")
+    kernel: str = setting("anchored", choices=("anchored", "rbf"))
+    kernel_space: str = setting("unit", choices=("unit", "raw"))
+    beta0: float = setting(2.5, ge=0, doc="beta_{0,0}, exploration of x_{t,0}")
+    beta1: float = setting(0.25, ge=0, doc="beta_{0,1}, smaller: exploitation of x_{t,1}")
+    gamma: float = setting(0.99, gt=0, le=1)
+    n_candidates: int = setting(2000, ge=2, le=1_000_000)
+    f_s: float = setting(0.9, ge=0, le=1, doc="share of candidates drawn from omega_t")
+    adaptive_sampling: bool = setting(True, doc="false: the paper's No-W / GP-UCB ablation")
+    softmax_temperature: float = setting(0.5, gt=0)
+    softmax_normalize: bool = setting(True, doc="divide mu by its std before the softmax")
+    min_sampling_std: float = setting(0.05, ge=0, le=1, doc="floor on omega_t's std, share of range")
+    out_of_bounds: str = setting("resample", choices=("resample", "clip"), doc="omega_t draws outside the box")
+    candidate_mix: str = setting(
+        "augment",
+        choices=("augment", "share"),
+        doc="share: f_s of n_candidates from omega_t, rest uniform; augment: n uniform plus f_s*n from omega_t",
+    )
+    include_observed: bool = setting(True, doc="observed points are candidates too")
+    recommend: str = setting("candidates", choices=("observed", "candidates", "lcb", "last"))
+
+
+@dataclass(frozen=True)
+class ProtocolSettings:
+    """The paper's session protocol."""
+
+    votes: int = setting(20, ge=1, le=1000)
+    validation_pairs: int = setting(5, ge=0, le=100)
+    speeds_mps: list[float] = setting([0.6, 1.0, 1.4], gt=0, le=3.0)
+    strides_per_trial: int = setting(10, ge=1, le=200)
+
+
+@dataclass(frozen=True)
+class PbBOConfig:
+    optimizer: OptimizerSettings = setting(OptimizerSettings())
+    safe_bounds: SafeBounds = setting(SafeBounds())
+    initial_profile: list[float] = setting([15.0, 5.0, 37.0, 1.0, 65.0, -9.0], length=6)
+    protocol: ProtocolSettings = setting(ProtocolSettings())
+
+    def validate(self) -> None:
+        why = self.safe_bounds.violations(self.initial_profile)
+        if why:
+            raise ConfigError("initial_profile", "must lie inside safe_bounds: " + "; ".join(why))
+
+
+def load_pbbo_config(path: str | Path | None = None) -> PbBOConfig:
+    """Load ``config/pbbo.yaml`` (or ``path``)."""
+    return load_yaml(PbBOConfig, path or DEFAULT_CONFIG_DIR / "pbbo.yaml")
