@@ -6,8 +6,8 @@ optimizer:
   kernel_space: unit      # unit: each safe range mapped to [0, 1]; raw: % and Nm (paper's theta 0.1)
   sigma_n: 0.1            # probit noise of the latent utility (paper)
   kernel: anchored        # paper eq. 4, anchored at initial_profile; or rbf
-  beta0: 2.5              # beta_{0,0} for x_{t,0} (paper)
-  beta1: 0.25             # beta_{0,1} for x_{t,1}, smaller (paper: "relatively smaller")
+  beta0: 8.0              # beta_{0,0} for x_{t,0} (paper 2.5; tuned on simulated wearers, see README)
+  beta1: 0.0              # beta_{0,1} for x_{t,1}: "relatively smaller"; 0 = the pure-exploitation incumbent
   gamma: 0.99             # beta_t = gamma^t beta_0 (paper)
   n_candidates: 2000
   f_s: 0.9                # share of candidates from the adaptive Gaussian omega_t (paper)
