@@ -1,0 +1,69 @@
+# The exo: hardware, gains, limits, gait/speed model, simulation. Checked by the one loader.
+device_id: exo1
+
+can:
+  interface: virtual      # virtual = simulated exo in this process; socketcan on the SBC
+  channel: exo-sim        # can0 on the SBC
+  bitrate: 1000000
+  master_id: 0
+  left_motor_id: 1
+  right_motor_id: 2
+  p_max: 12.5             # rad   firmware-dependent ranges of the MIT protocol
+  v_max: 50.0             # rad/s
+  t_max: 18.0             # Nm
+  kp_max: 500.0
+  kd_max: 5.0
+
+dynamics:                 # paper Table 2
+  inertia: 0.0156         # M, kg m^2
+  damping: 0.0            # C
+  gravity: 0.879          # G(q) = 0.879 sin q, Nm
+
+control:
+  rate_hz: 1000
+  kp: 1.0                 # paper 0.5 (see README: measured choice)
+  kd: 0.0                 # paper 0.005 s
+  ndob_x: 0.3             # paper 0.3
+  acceleration_feedforward: false
+  angle_cutoff_hz: 40
+  velocity_cutoff_hz: 40
+  acceleration_cutoff_hz: 15
+  error_rate_cutoff_hz: 30
+  filter_order: 2
+
+actuator:
+  gear_ratio: 9
+  torque_constant: 0.89   # Nm/A, i = u / (Kt N)
+  continuous_torque: 9.0  # Nm
+  peak_torque: 15.0       # Nm (motor peak 22; software cap)
+  peak_duration_s: 2.0
+  rate_limit_nm_s: 600
+  release_rate_nm_s: 2000
+  max_temperature_c: 80
+
+safety:
+  reply_timeout_s: 0.005
+  command_link_timeout_s: 0.5
+  shutdown_ramp_s: 0.2
+  max_joint_angle_rad: 1.6
+
+gait:
+  speed_a: 7.2            # v = A exp(K T_cycle) + B (paper)
+  speed_b: 0.2
+  speed_k: -2.0
+  hysteresis_rad: 0.04
+  reference_time_constant_s: 2.0
+  event_phase_pct: 25.0
+  min_cycle_s: 0.6
+  max_cycle_s: 2.5
+  average_cycles: 2
+  right_phase_offset_pct: null   # null = (a3 - a1) %, as the paper; e.g. 50 for a fixed half cycle
+
+simulation:
+  strap_stiffness: 200.0
+  strap_damping: 1.0
+  stride_cv: 0.01
+  velocity_noise: 0.02
+  current_lag_s: 0.0005
+  seed: 0
+  route_m: 800

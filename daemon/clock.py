@@ -1,0 +1,41 @@
+"""Clocks the control loop is given: real time on hardware, simulated time in tests and demos."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+
+class RealClock:
+    """Monotonic wall time; :meth:`sleep_until` sleeps, then spins the last 0.2 ms."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep_until(self, t: float) -> None:
+        remaining = t - time.monotonic()
+        if remaining > 0.0004:
+            time.sleep(remaining - 0.0002)
+        while time.monotonic() < t:
+            pass
+
+
+class SimClock:
+    """Simulated time: :meth:`sleep_until` advances the simulation instead of waiting.
+
+    ``on_advance(dt)`` is called with the time to simulate (the simulated exo's physics),
+    so a loop on this clock runs as fast as the computer allows.
+    """
+
+    def __init__(self, on_advance: Callable[[float], None] | None = None, start: float = 0.0) -> None:
+        self.t = start
+        self.on_advance = on_advance
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        if t > self.t:
+            if self.on_advance is not None:
+                self.on_advance(t - self.t)
+            self.t = t

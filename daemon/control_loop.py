@@ -1,0 +1,203 @@
+"""The deadline-based control loop: one tick = read replies -> gait/speed -> desired torque
+-> NDOB -> PD -> limiter -> send.
+
+Deadlines are ``start + k * period`` on the clock the loop is given; a tick that ends
+after its deadline counts as a miss and the schedule skips ahead rather than bursting.
+Samples go to observers through ``offer()``, which must never block (see
+:mod:`daemon.observers`); an observer that raises is dropped, never the tick.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from daemon.active_profile import ActiveProfile
+from daemon.can_ak80 import AK80Driver
+from daemon.gait import GaitDetector
+from daemon.interaction_control import LegController
+from daemon.observers import LegSample, TickSample
+from daemon.safety import SafetyContext, State, Supervisor
+
+log = logging.getLogger("exo.loop")
+LEGS = ("left", "right")
+
+
+@dataclass
+class LoopStats:
+    ticks: int = 0
+    deadline_misses: int = 0
+    compute_s: list[float] = field(default_factory=list)  # per tick, bounded by the caller's needs
+    keep_compute: bool = True
+
+
+class ControlLoop:
+    def __init__(
+        self,
+        cfg,
+        driver: AK80Driver,
+        clock,
+        profile: ActiveProfile,
+        supervisor: Supervisor | None = None,
+        observers: list | None = None,
+        truth: Callable[[], dict] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.driver = driver
+        self.clock = clock
+        self.profile = profile
+        self.dt = 1.0 / cfg.control.rate_hz
+        self.supervisor = supervisor or Supervisor.from_config(cfg)
+        self.observers = list(observers or [])
+        self.truth = truth
+        self.legs = {leg: LegController(cfg, self.dt) for leg in LEGS}
+        self.gait = {leg: GaitDetector(cfg.gait, self.dt) for leg in LEGS}
+        self.stats = LoopStats()
+        self.started_at: float | None = None
+        self._stop = False
+        self._shutdown_started: float | None = None
+        self.last_sample: TickSample | None = None
+        self.health_tick = 0  # bumps every tick: the systemd watchdog reads it
+        self.on_tick: list[Callable[[TickSample], None]] = []
+
+    # --- requests from other threads / signal handlers ---------------------------------
+    def request_stop(self) -> None:
+        """Begin the shutdown sequence: ramp to zero, send zero, exit motor mode."""
+        self._stop = True
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop
+
+    # --- the tick -------------------------------------------------------------------
+    def speed_estimate(self) -> tuple[float | None, float | None]:
+        """(speed m/s, cycle time s) from both legs' detectors."""
+        cts = [g.cycle_time for g in self.gait.values() if g.cycle_time is not None]
+        if not cts:
+            return None, None
+        ct = sum(cts) / len(cts)
+        g = self.cfg.gait
+        return g.speed_a * math.exp(g.speed_k * ct) + g.speed_b, ct
+
+    def tick(self, now: float, scale: float = 1.0) -> TickSample:
+        t0 = time.perf_counter()
+        drv = self.driver
+        drv.poll(now)
+        st = {leg: drv.status[leg].last for leg in LEGS}
+        q = {leg: (st[leg].position if st[leg] else 0.0) for leg in LEGS}
+        qd = {leg: (st[leg].velocity if st[leg] else 0.0) for leg in LEGS}
+        for leg in LEGS:
+            if st[leg] is not None:
+                self.gait[leg].update(now, q[leg])
+        speed, cycle = self.speed_estimate()
+        phase = self.gait["left"].phase(now)
+        ctx = SafetyContext(
+            now=now,
+            started_at=self.started_at if self.started_at is not None else now,
+            reply_age={leg: drv.reply_age(leg, now) for leg in LEGS},
+            motor_error={leg: (st[leg].error if st[leg] else 0) for leg in LEGS},
+            temperature={leg: (st[leg].temperature if st[leg] else float("nan")) for leg in LEGS},
+            angle=q,
+            consecutive_send_errors=drv.health.consecutive_send_errors,
+        )
+        state = self.supervisor.evaluate(ctx)
+        curve = self.profile.curve_for(speed)
+        assist = state == State.ASSIST and curve is not None and phase is not None
+        tau_d = {"left": 0.0, "right": 0.0}
+        if assist:
+            off = self.cfg.gait.right_phase_offset_pct
+            offset = (curve.params[4] - curve.params[0]) if off is None else off
+            tau_d["left"] = curve(phase)
+            tau_d["right"] = curve(phase - offset)
+        legs = {}
+        for leg in LEGS:
+            ctl = self.legs[leg]
+            u = ctl.step(q[leg], qd[leg], tau_d[leg], assist, scale)
+            drv.send_torque(leg, u)
+            legs[leg] = (ctl, u)
+        compute = time.perf_counter() - t0
+        truth = self.truth() if self.truth is not None else {}
+        tt = truth.get("tau_int", {})
+        sample = TickSample(
+            t=now,
+            state=state.value,
+            phase=phase,
+            cycle_time=cycle,
+            speed=speed,
+            legs={
+                leg: LegSample(
+                    q=q[leg],
+                    qd=qd[leg],
+                    tau_d=tau_d[leg],
+                    tau_hat=ctl.tau_hat,
+                    u=u,
+                    current=ctl.current,
+                    temperature=ctx.temperature[leg],
+                    tau_true=tt.get(leg),
+                )
+                for leg, (ctl, u) in legs.items()
+            },
+            faults=tuple(self.supervisor.faults),
+            profile_mode=self.profile.mode,
+            compute_s=compute,
+            speed_true=truth.get("speed"),
+        )
+        self.last_sample = sample
+        for obs in list(self.observers):
+            try:
+                obs.offer(sample)
+            except Exception:  # an observer must never take the loop down
+                log.exception("observer %r failed and was removed", obs)
+                self.observers.remove(obs)
+        self.stats.ticks += 1
+        if self.stats.keep_compute:
+            self.stats.compute_s.append(compute)
+        self.health_tick += 1
+        return sample
+
+    # --- running ----------------------------------------------------------------------
+    def start(self) -> None:
+        self.started_at = self.clock.now()
+        self.driver.enter_motor_mode()
+
+    def run(self, duration_s: float | None = None) -> LoopStats:
+        """Run until ``duration_s`` has passed or :meth:`request_stop`; then shut down safely."""
+        if self.started_at is None:
+            self.start()
+        period = self.dt
+        next_t = self.clock.now()
+        end = None if duration_s is None else next_t + duration_s
+        ramp = self.cfg.safety.shutdown_ramp_s
+        while True:
+            now = self.clock.now()
+            if end is not None and now >= end and not self._stop:
+                self._stop = True
+            scale = 1.0
+            if self._stop:
+                if self._shutdown_started is None:
+                    self._shutdown_started = now
+                    log.info("shutdown: ramping torque to zero over %.2f s", ramp)
+                scale = max(0.0, 1.0 - (now - self._shutdown_started) / ramp)
+            self.tick(now, scale)
+            if self._stop and scale <= 0.0:
+                break
+            next_t += period
+            after = self.clock.now()
+            if after > next_t:
+                self.stats.deadline_misses += 1
+                missed = math.floor((after - next_t) / period)
+                next_t += missed * period
+            self.clock.sleep_until(next_t)
+        self.finish()
+        return self.stats
+
+    def finish(self) -> None:
+        """Zero torque to every motor, then exit motor mode."""
+        for leg in LEGS:
+            self.legs[leg].u = 0.0
+            self.driver.send_torque(leg, 0.0)
+        self.driver.exit_motor_mode()
+        log.info("shutdown complete: zero torque sent, motors out of motor mode")

@@ -1,0 +1,176 @@
+"""Typed settings of the exo (``config/exo.yaml``) and the per-speed profile table
+(``config/profiles.yaml``), built by the one config loader."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from daemon.can_ak80 import MotorLimits
+from daemon.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, load_yaml, setting
+from daemon.safe_bounds import SafeBounds
+
+
+@dataclass(frozen=True)
+class CanSettings:
+    interface: str = setting("virtual", choices=("virtual", "socketcan"), doc="virtual = simulated exo in-process")
+    channel: str = setting("exo-sim", doc="can0 on the SBC")
+    bitrate: int = setting(1_000_000, ge=10_000, le=1_000_000)
+    master_id: int = setting(0, ge=0, le=0x7FF)
+    left_motor_id: int = setting(1, ge=1, le=0x7FF)
+    right_motor_id: int = setting(2, ge=1, le=0x7FF)
+    p_max: float = setting(12.5, gt=0, doc="rad, firmware position range")
+    v_max: float = setting(50.0, gt=0, doc="rad/s, firmware velocity range")
+    t_max: float = setting(18.0, gt=0, doc="Nm, firmware torque range")
+    kp_max: float = setting(500.0, gt=0)
+    kd_max: float = setting(5.0, gt=0)
+
+    def validate(self) -> None:
+        if self.left_motor_id == self.right_motor_id:
+            raise ConfigError("right_motor_id", "must differ from left_motor_id")
+        if self.master_id in (self.left_motor_id, self.right_motor_id):
+            raise ConfigError("master_id", "must differ from the motor ids")
+
+    def limits(self) -> MotorLimits:
+        return MotorLimits(self.p_max, self.v_max, self.t_max, self.kp_max, self.kd_max)
+
+
+@dataclass(frozen=True)
+class DynamicsSettings:
+    """Hip link model ``M qddot + C qdot + G(q) + tau_int = u`` (paper Table 2)."""
+
+    inertia: float = setting(1.56e-2, gt=0, doc="M, kg m^2")
+    damping: float = setting(0.0, ge=0, doc="C, Nm s/rad")
+    gravity: float = setting(0.879, ge=0, doc="G(q) = gravity * sin(q), Nm")
+
+
+@dataclass(frozen=True)
+class ControlSettings:
+    """Low-level controller. ``paper_form: true`` is the law of eq. 29 taken literally."""
+
+    rate_hz: float = setting(1000.0, ge=100.0, le=2000.0)
+    kp: float = setting(1.0, ge=0, doc="on the torque error (paper 0.5)")
+    kd: float = setting(0.0, ge=0, doc="s, on the torque-error rate (paper 0.005)")
+    ndob_x: float = setting(0.3, gt=0, doc="X of the NDOB (paper 0.3)")
+    acceleration_feedforward: bool = setting(False, doc="add M qddot from the filtered acceleration")
+    angle_cutoff_hz: float = setting(40.0, gt=0)
+    velocity_cutoff_hz: float = setting(40.0, gt=0)
+    acceleration_cutoff_hz: float = setting(15.0, gt=0)
+    error_rate_cutoff_hz: float = setting(30.0, gt=0)
+    filter_order: int = setting(2, ge=1, le=4)
+
+    def validate(self) -> None:
+        nyq = self.rate_hz / 2
+        for key in ("angle_cutoff_hz", "velocity_cutoff_hz", "acceleration_cutoff_hz", "error_rate_cutoff_hz"):
+            if getattr(self, key) >= nyq:
+                raise ConfigError(key, f"expected a cutoff below the Nyquist frequency {nyq:g} Hz")
+
+
+@dataclass(frozen=True)
+class ActuatorSettings:
+    """AK80-9 and the one torque limiter every command passes."""
+
+    gear_ratio: float = setting(9.0, gt=0)
+    torque_constant: float = setting(0.89, gt=0, doc="Kt, Nm/A: current i = u / (Kt N)")
+    continuous_torque: float = setting(9.0, gt=0, doc="Nm")
+    peak_torque: float = setting(15.0, gt=0, doc="Nm, software cap (motor peak 22 Nm)")
+    peak_duration_s: float = setting(2.0, gt=0, doc="I^2t budget: seconds at peak from cold")
+    rate_limit_nm_s: float = setting(600.0, gt=0, doc="max rise of |u| per second")
+    release_rate_nm_s: float = setting(2000.0, gt=0, doc="max fall of |u| per second (faults use it)")
+    max_temperature_c: float = setting(80.0, gt=0, le=150)
+
+    def validate(self) -> None:
+        if self.peak_torque < self.continuous_torque:
+            raise ConfigError("peak_torque", f"expected >= continuous_torque ({self.continuous_torque})")
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    reply_timeout_s: float = setting(0.005, gt=0, le=1.0, doc="a motor silent this long is a fault")
+    command_link_timeout_s: float = setting(0.5, gt=0, doc="trial torque with no laptop for this long -> fallback")
+    shutdown_ramp_s: float = setting(0.2, gt=0, le=5.0, doc="SIGTERM: ramp to zero over this time")
+    max_joint_angle_rad: float = setting(1.6, gt=0)
+
+
+@dataclass(frozen=True)
+class GaitSettings:
+    """Cycle detection and the speed model ``v = A exp(K T) + B`` (paper eq. 24)."""
+
+    speed_a: float = setting(7.2)
+    speed_b: float = setting(0.2)
+    speed_k: float = setting(-2.0, lt=0)
+    hysteresis_rad: float = setting(0.04, ge=0)
+    reference_time_constant_s: float = setting(2.0, gt=0, doc="reference angle = running mean of q")
+    event_phase_pct: float = setting(25.0, ge=0, lt=100, doc="gait phase at the downward crossing")
+    min_cycle_s: float = setting(0.6, gt=0)
+    max_cycle_s: float = setting(2.5, gt=0)
+    average_cycles: int = setting(2, ge=1, le=20, doc="cycle times averaged for the speed")
+    right_phase_offset_pct: float | None = setting(None, ge=0, lt=100, doc="null: (a3 - a1) % as the paper")
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """The simulated exo (the default of every command)."""
+
+    strap_stiffness: float = setting(200.0, gt=0, doc="Nm/rad")
+    strap_damping: float = setting(1.0, ge=0, doc="Nm s/rad")
+    stride_cv: float = setting(0.01, ge=0, le=0.2, doc="stride-time coefficient of variation")
+    velocity_noise: float = setting(0.02, ge=0, doc="rad/s, motor velocity estimate noise")
+    current_lag_s: float = setting(0.0005, ge=0, doc="current-loop time constant")
+    ambient_c: float = setting(25.0)
+    thermal_resistance: float = setting(2.0, gt=0, doc="K/W")
+    thermal_capacity: float = setting(150.0, gt=0, doc="J/K")
+    winding_resistance: float = setting(0.17, gt=0, doc="ohm")
+    physics_substeps: int = setting(4, ge=1, le=50)
+    seed: int = setting(0)
+    route_m: float = setting(800.0, gt=0)
+
+
+@dataclass(frozen=True)
+class ExoConfig:
+    device_id: str = setting("exo1")
+    can: CanSettings = setting(CanSettings())
+    dynamics: DynamicsSettings = setting(DynamicsSettings())
+    control: ControlSettings = setting(ControlSettings())
+    actuator: ActuatorSettings = setting(ActuatorSettings())
+    safety: SafetySettings = setting(SafetySettings())
+    gait: GaitSettings = setting(GaitSettings())
+    simulation: SimulationSettings = setting(SimulationSettings())
+    safe_bounds: SafeBounds = setting(SafeBounds())
+
+    def validate(self) -> None:
+        if self.actuator.peak_torque > self.can.t_max:
+            raise ConfigError("actuator.peak_torque", f"expected <= can.t_max ({self.can.t_max} Nm)")
+        if not self.device_id or not all(c.isalnum() or c in "-_" for c in self.device_id):
+            raise ConfigError("device_id", "expected letters, digits, '-' or '_'")
+
+
+@dataclass(frozen=True)
+class ProfileEntry:
+    speed_mps: float = setting(gt=0, le=3.0)
+    params: list[float] = setting(length=6, doc="[a1, b1, a2, b2, a3, b3]")
+
+
+@dataclass(frozen=True)
+class ProfileTableFile:
+    profiles: list[ProfileEntry] = setting([])
+
+
+def load_exo_config(path: str | Path | None = None) -> ExoConfig:
+    return load_yaml(ExoConfig, path or DEFAULT_CONFIG_DIR / "exo.yaml")
+
+
+def load_profile_table(path: str | Path | None = None, bounds: SafeBounds | None = None):
+    """Load ``profiles.yaml`` into a :class:`daemon.profile_table.ProfileTable`."""
+    from daemon.profile_table import ProfileTable
+
+    path = Path(path or DEFAULT_CONFIG_DIR / "profiles.yaml")
+    raw = load_yaml(ProfileTableFile, path)
+    try:
+        return ProfileTable([(e.speed_mps, e.params) for e in raw.profiles], bounds or SafeBounds())
+    except ValueError as err:
+        raise ConfigError(f"{path.name}: profiles", str(err)) from None
+
+
+def build_exo_config(data: dict) -> ExoConfig:
+    return build(ExoConfig, data)
