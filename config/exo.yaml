@@ -23,10 +23,10 @@ control:
   rate_hz: 1000
   kp: 1.0                 # paper 0.5 (see README: measured choice)
   kd: 0.0                 # paper 0.005 s
-  ndob_x: 0.3             # paper 0.3
-  acceleration_feedforward: false
+  ndob_x: 0.1             # paper 0.3 (faster observer: less lag, measured better)
+  acceleration_feedforward: false   # paper: true (M qddot from the filtered encoder)
   angle_cutoff_hz: 40
-  velocity_cutoff_hz: 40
+  velocity_cutoff_hz: 150   # the NDOB low-passes anyway; a slower filter delays its M qddot term
   acceleration_cutoff_hz: 15
   error_rate_cutoff_hz: 30
   filter_order: 2
@@ -56,7 +56,8 @@ gait:
   event_phase_pct: 25.0
   min_cycle_s: 0.6
   max_cycle_s: 2.5
-  average_cycles: 2
+  average_cycles: 4
+  change_threshold_pct: 6.0   # a cycle this far (%) from the average restarts it (change of pace)
   right_phase_offset_pct: null   # null = (a3 - a1) %, as the paper; e.g. 50 for a fixed half cycle
 
 simulation:

@@ -110,12 +110,12 @@ class ControlLoop:
         if assist:
             off = self.cfg.gait.right_phase_offset_pct
             offset = (curve.params[4] - curve.params[0]) if off is None else off
-            tau_d["left"] = curve(phase)
-            tau_d["right"] = curve(phase - offset)
+            tau_d["left"] = scale * curve(phase)
+            tau_d["right"] = scale * curve(phase - offset)
         legs = {}
         for leg in LEGS:
             ctl = self.legs[leg]
-            u = ctl.step(q[leg], qd[leg], tau_d[leg], assist, scale)
+            u = ctl.step(q[leg], qd[leg], tau_d[leg], assist)
             drv.send_torque(leg, u)
             legs[leg] = (ctl, u)
         compute = time.perf_counter() - t0

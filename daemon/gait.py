@@ -7,7 +7,10 @@ the angle has been ``hysteresis_rad`` above the reference. The reference is a ru
 mean of the angle (time constant ``reference_time_constant_s``), so the detector needs no
 calibration of the wearer's posture. The cycle time ``T_cycle`` is the time between two
 events; implausible cycles (outside [min, max]) are dropped. Speed is
-``v = A exp(K T) + B`` on the mean of the last ``average_cycles`` cycle times.
+``v = A exp(K T) + B`` on the mean of the last ``average_cycles`` cycle times; a cycle
+that differs from that mean by more than ``change_threshold_pct`` restarts the average,
+so a change of pace is followed at the first stride of the new pace while steady
+walking is averaged over several strides.
 """
 
 from __future__ import annotations
@@ -75,6 +78,9 @@ class GaitDetector:
             if self.last_event is not None:
                 period = t - self.last_event
                 if self.s.min_cycle_s <= period <= self.s.max_cycle_s:
+                    mean = self.cycle_time
+                    if mean is not None and abs(period - mean) > self.s.change_threshold_pct / 100.0 * mean:
+                        self.cycles.clear()  # a change of pace: follow it at once, do not average it away
                     self.cycles.append(period)
                     self.n_cycles += 1
                     done = True

@@ -2,11 +2,13 @@
 
 The law (paper eq. 29) is ``u = Kp e + Kd edot + M qddot + C qdot + G(q) + tau_d`` with
 ``e = tau_d - tau_hat`` from the NDOB. Our default, measured on the simulated exo (see
-README and ``exo bench control``): the derivative term off (``kd: 0``) and no
-acceleration feed-forward, because both differentiate a quantized encoder signal; and a
-higher ``kp`` (1 instead of 0.5; 2 already oscillates with the strap resonance), which the paper's stability argument allows (any
-positive diagonal gains). The paper's literal form is ``kp: 0.5, kd: 0.005,
-acceleration_feedforward: true``.
+README and ``exo bench control``): no derivative term (``kd: 0``) and no acceleration
+feed-forward, since both differentiate a quantized signal and the filtered acceleration
+arrives ~15 ms late (fed forward, it adds nothing at Kp 0.5 and oscillates at Kp 1);
+``kp: 1`` instead of 0.5 (2 already oscillates with the strap's resonance; the paper's
+stability argument allows any positive gain); and a faster observer, ``ndob_x: 0.1``
+instead of 0.3 (its 4.7 ms lag alone is 0.1-0.2 Nm RMS at 1.0-1.4 m/s). The paper's
+literal form is ``kp: 0.5, kd: 0.005, ndob_x: 0.3, acceleration_feedforward: true``.
 
 Sign convention: positive torque and angle are hip flexion; ``tau_int`` is the torque the
 exo applies to the thigh.
@@ -27,7 +29,6 @@ class LegController:
         rate = 1.0 / dt
         self.dt = dt
         self.kp, self.kd = c.kp, c.kd
-        self.ff_acc = c.acceleration_feedforward
         self.m, self.c_visc, self.g = d.inertia, d.damping, d.gravity
         self.f_q = LowPass(c.angle_cutoff_hz, rate, c.filter_order)
         self.f_qd = LowPass(c.velocity_cutoff_hz, rate, c.filter_order)
@@ -36,6 +37,7 @@ class LegController:
         self.ndob = NDOB(d.inertia, c.ndob_x, dt)
         self.limiter = TorqueLimiter.from_settings(cfg.actuator, dt)
         self.kt_n = cfg.actuator.torque_constant * cfg.actuator.gear_ratio
+        self.ff_acc = c.acceleration_feedforward
         self._qd_prev: float | None = None
         self._e_prev = 0.0
         self._q_term_prev = 0.0
@@ -48,11 +50,11 @@ class LegController:
         """Motor current (A) of the last command, ``i = u / (Kt N)``."""
         return self.u / self.kt_n
 
-    def step(self, q_raw: float, qd_raw: float, tau_d: float, enabled: bool, scale: float = 1.0) -> float:
+    def step(self, q_raw: float, qd_raw: float, tau_d: float, enabled: bool) -> float:
         """One control step; returns the limited torque command (Nm).
 
-        ``enabled=False`` commands zero (through the limiter's fast release). ``scale`` in
-        [0, 1] multiplies the command before the limiter (the shutdown ramp).
+        ``enabled=False`` commands zero (through the limiter's fast release). On shutdown
+        the caller ramps ``tau_d`` down.
         """
         q = self.f_q(q_raw)
         qd = self.f_qd(qd_raw)
@@ -70,7 +72,6 @@ class LegController:
             u = tau_d + self.kp * e + self.kd * edot + q_term
             if self.ff_acc:
                 u += self.m * self.qdd
-            u *= scale
         else:
             u = 0.0
         self.u = self.limiter(u)

@@ -51,10 +51,10 @@ class ControlSettings:
     rate_hz: float = setting(1000.0, ge=100.0, le=2000.0)
     kp: float = setting(1.0, ge=0, doc="on the torque error (paper 0.5)")
     kd: float = setting(0.0, ge=0, doc="s, on the torque-error rate (paper 0.005)")
-    ndob_x: float = setting(0.3, gt=0, doc="X of the NDOB (paper 0.3)")
-    acceleration_feedforward: bool = setting(False, doc="add M qddot from the filtered acceleration")
+    ndob_x: float = setting(0.1, gt=0, doc="X of the NDOB (paper 0.3)")
+    acceleration_feedforward: bool = setting(False, doc="add M qddot from the filtered encoder acceleration (paper)")
     angle_cutoff_hz: float = setting(40.0, gt=0)
-    velocity_cutoff_hz: float = setting(40.0, gt=0)
+    velocity_cutoff_hz: float = setting(150.0, gt=0)
     acceleration_cutoff_hz: float = setting(15.0, gt=0)
     error_rate_cutoff_hz: float = setting(30.0, gt=0)
     filter_order: int = setting(2, ge=1, le=4)
@@ -104,7 +104,8 @@ class GaitSettings:
     event_phase_pct: float = setting(25.0, ge=0, lt=100, doc="gait phase at the downward crossing")
     min_cycle_s: float = setting(0.6, gt=0)
     max_cycle_s: float = setting(2.5, gt=0)
-    average_cycles: int = setting(2, ge=1, le=20, doc="cycle times averaged for the speed")
+    average_cycles: int = setting(4, ge=1, le=20, doc="cycle times averaged for the speed")
+    change_threshold_pct: float = setting(6.0, gt=0, doc="a cycle this far from the mean restarts the average")
     right_phase_offset_pct: float | None = setting(None, ge=0, lt=100, doc="null: (a3 - a1) % as the paper")
 
 
