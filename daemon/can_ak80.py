@@ -4,8 +4,9 @@ Frames (1 Mbit/s, standard 11-bit ids):
 
 * command, to id = motor id, 8 bytes:
   ``[p15-8][p7-0][v11-4][v3-0|kp11-8][kp7-0][kd11-4][kd3-0|t11-8][t7-0]``, position 16 bit,
-  velocity, Kp, Kd and torque 12 bit, each ``u = round((x - min) (2^bits - 1) / (max - min))``
-  after clamping ``x`` to [min, max] (Ben Katz's motorcontrol firmware convention);
+  velocity, Kp, Kd and torque 12 bit, each ``u = floor((x - min) (2^bits - 1) / (max - min))``
+  after clamping ``x`` to [min, max] (Ben Katz's motorcontrol firmware truncates the same
+  way, so a zero command is ``7F FF 7F F0 00 00 07 FF``);
 * reply, to the master id, 6 or 8 bytes:
   ``[motor id][p15-8][p7-0][v11-4][v3-0|t11-8][t7-0][temperature][error]``;
 * special frames ``FF x7`` then ``FC`` enter motor mode, ``FD`` exit, ``FE`` set zero.
@@ -61,9 +62,11 @@ class MotorLimits:
 
 
 def float_to_uint(x: float, lo: float, hi: float, bits: int) -> int:
-    """Clamp ``x`` to [lo, hi] and map it to an unsigned ``bits``-bit integer."""
+    """Clamp ``x`` to [lo, hi] and map it to an unsigned ``bits``-bit integer (truncating)."""
+    if x != x:  # NaN never reaches the wire as a number: it is refused
+        raise ValueError("cannot encode NaN")
     x = min(max(float(x), lo), hi)
-    return int(round((x - lo) * ((1 << bits) - 1) / (hi - lo)))
+    return int((x - lo) * ((1 << bits) - 1) / (hi - lo))
 
 
 def uint_to_float(u: int, lo: float, hi: float, bits: int) -> float:

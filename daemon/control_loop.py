@@ -110,12 +110,12 @@ class ControlLoop:
         if assist:
             off = self.cfg.gait.right_phase_offset_pct
             offset = (curve.params[4] - curve.params[0]) if off is None else off
-            tau_d["left"] = scale * curve(phase)
-            tau_d["right"] = scale * curve(phase - offset)
+            tau_d["left"] = curve(phase)
+            tau_d["right"] = curve(phase - offset)
         legs = {}
         for leg in LEGS:
             ctl = self.legs[leg]
-            u = ctl.step(q[leg], qd[leg], tau_d[leg], assist)
+            u = ctl.step(q[leg], qd[leg], tau_d[leg], assist, scale)
             drv.send_torque(leg, u)
             legs[leg] = (ctl, u)
         compute = time.perf_counter() - t0
@@ -131,7 +131,7 @@ class ControlLoop:
                 leg: LegSample(
                     q=q[leg],
                     qd=qd[leg],
-                    tau_d=tau_d[leg],
+                    tau_d=scale * tau_d[leg],
                     tau_hat=ctl.tau_hat,
                     u=u,
                     current=ctl.current,
@@ -144,6 +144,7 @@ class ControlLoop:
             profile_mode=self.profile.mode,
             compute_s=compute,
             speed_true=truth.get("speed"),
+            stopping=self._stop,
         )
         self.last_sample = sample
         for obs in list(self.observers):

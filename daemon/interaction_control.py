@@ -50,11 +50,11 @@ class LegController:
         """Motor current (A) of the last command, ``i = u / (Kt N)``."""
         return self.u / self.kt_n
 
-    def step(self, q_raw: float, qd_raw: float, tau_d: float, enabled: bool) -> float:
+    def step(self, q_raw: float, qd_raw: float, tau_d: float, enabled: bool, scale: float = 1.0) -> float:
         """One control step; returns the limited torque command (Nm).
 
-        ``enabled=False`` commands zero (through the limiter's fast release). On shutdown
-        the caller ramps ``tau_d`` down.
+        ``enabled=False`` commands zero (through the limiter's fast release). ``scale`` in
+        [0, 1] multiplies the whole command (the shutdown ramp).
         """
         q = self.f_q(q_raw)
         qd = self.f_qd(qd_raw)
@@ -72,6 +72,7 @@ class LegController:
             u = tau_d + self.kp * e + self.kd * edot + q_term
             if self.ff_acc:
                 u += self.m * self.qdd
+            u *= scale
         else:
             u = 0.0
         self.u = self.limiter(u)

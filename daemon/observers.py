@@ -31,6 +31,7 @@ class TickSample:
     profile_mode: str = "off"
     compute_s: float = 0.0  # s, this tick's compute time
     speed_true: float | None = None  # m/s, simulation truth
+    stopping: bool = False  # the shutdown ramp is under way
     extra: dict = field(default_factory=dict)
 
 

@@ -21,7 +21,7 @@ class ProfileTable:
     """
 
     def __init__(self, rows: Iterable[tuple[float, Sequence[float]]], bounds: SafeBounds) -> None:
-        items = sorted((float(v), np.asarray(p, dtype=float)) for v, p in rows)
+        items = sorted(((float(v), np.asarray(p, dtype=float)) for v, p in rows), key=lambda item: item[0])
         if not items:
             raise ValueError("the profile table needs at least one speed")
         speeds = [v for v, _ in items]

@@ -110,9 +110,13 @@ class Supervisor:
         )
 
     # Requests may come from other threads (network, signal handlers).
-    def request_assist(self) -> None:
+    def request_assist(self) -> bool:
+        """Ask for assistance; refused (False) while in fault: a fault needs :meth:`reset` first."""
         with self._lock:
+            if self.state == State.FAULT:
+                return False
             self._want_assist = True
+            return True
 
     def request_off(self) -> None:
         with self._lock:
@@ -138,6 +142,8 @@ class Supervisor:
             self._reset_requested = False
             want = self._want_assist
         if reasons:
+            with self._lock:
+                self._want_assist = False
             if self.state != State.FAULT:
                 self.fault_time = ctx.now
             self.state = State.FAULT

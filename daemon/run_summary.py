@@ -1,0 +1,74 @@
+"""Streaming figures of a run: tracking and speed RMSE, tick compute time, states, faults."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from daemon.observers import TickSample
+
+
+@dataclass
+class RunSummary:
+    """An observer that accumulates figures without keeping samples.
+
+    Tracking errors count only ticks in ``assist`` with full assistance (not the
+    shutdown ramp) and after ``settle_s`` of assistance, so start-up is excluded.
+    """
+
+    settle_s: float = 3.0
+    ticks: int = 0
+    compute_s: list[float] = field(default_factory=list)
+    _sq: dict[str, float] = field(default_factory=lambda: {"est": 0.0, "true": 0.0, "speed": 0.0})
+    _n: dict[str, int] = field(default_factory=lambda: {"track": 0, "speed": 0})
+    states: dict[str, int] = field(default_factory=dict)
+    faults: list[str] = field(default_factory=list)
+    assist_since: float | None = None
+    peak_command: float = 0.0
+    last: TickSample | None = None
+
+    def offer(self, s: TickSample) -> None:
+        self.ticks += 1
+        self.last = s
+        self.compute_s.append(s.compute_s)
+        self.states[s.state] = self.states.get(s.state, 0) + 1
+        for f in s.faults:
+            if f not in self.faults:
+                self.faults.append(f)
+        for leg in s.legs.values():
+            self.peak_command = max(self.peak_command, abs(leg.u))
+        if s.state != "assist" or s.phase is None or s.stopping:
+            self.assist_since = None if s.state != "assist" else self.assist_since
+            return
+        if self.assist_since is None:
+            self.assist_since = s.t
+        if s.t - self.assist_since < self.settle_s:
+            return
+        for leg in s.legs.values():
+            self._sq["est"] += (leg.tau_hat - leg.tau_d) ** 2
+            if leg.tau_true is not None:
+                self._sq["true"] += (leg.tau_true - leg.tau_d) ** 2
+            self._n["track"] += 1
+        if s.speed is not None and s.speed_true is not None:
+            self._sq["speed"] += (s.speed - s.speed_true) ** 2
+            self._n["speed"] += 1
+
+    def rmse(self, key: str) -> float:
+        n = self._n["speed" if key == "speed" else "track"]
+        return math.sqrt(self._sq[key] / n) if n else float("nan")
+
+    def figures(self) -> dict:
+        c = np.array(self.compute_s) * 1e6 if self.compute_s else np.zeros(1)
+        return {
+            "ticks": self.ticks,
+            "rmse_estimate_vs_desired_nm": self.rmse("est"),
+            "rmse_true_vs_desired_nm": self.rmse("true"),
+            "rmse_speed_mps": self.rmse("speed"),
+            "tick_compute_us_median": float(np.median(c)),
+            "tick_compute_us_p99": float(np.percentile(c, 99)),
+            "peak_command_nm": self.peak_command,
+            "states": dict(self.states),
+            "faults": list(self.faults),
+        }
