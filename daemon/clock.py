@@ -7,15 +7,22 @@ from collections.abc import Callable
 
 
 class RealClock:
-    """Monotonic wall time; :meth:`sleep_until` sleeps, then spins the last 0.2 ms."""
+    """Monotonic wall time; :meth:`sleep_until` sleeps, then spins the last ``spin_s``.
+
+    The kernel wakes a sleeping thread 50-100 us late on a stock kernel, so the final
+    stretch is spun (costs CPU, buys punctual ticks).
+    """
+
+    def __init__(self, spin_s: float = 0.0003) -> None:
+        self.spin_s = spin_s
 
     def now(self) -> float:
         return time.monotonic()
 
     def sleep_until(self, t: float) -> None:
         remaining = t - time.monotonic()
-        if remaining > 0.0004:
-            time.sleep(remaining - 0.0002)
+        if remaining > self.spin_s:
+            time.sleep(remaining - self.spin_s)
         while time.monotonic() < t:
             pass
 

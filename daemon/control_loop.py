@@ -9,8 +9,10 @@ Samples go to observers through ``offer()``, which must never block (see
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -168,6 +170,13 @@ class ControlLoop:
         """Run until ``duration_s`` has passed or :meth:`request_stop`; then shut down safely."""
         if self.started_at is None:
             self.start()
+        # Objects alive now (config, numpy, modules) never need collecting: freezing them
+        # keeps the cyclic GC's full collections short inside the loop.
+        gc.collect()
+        gc.freeze()
+        # Another Python thread (network, panel, the simulated motors) holds the GIL for up
+        # to the switch interval (5 ms by default) before the loop gets it back: shorten it.
+        sys.setswitchinterval(min(sys.getswitchinterval(), self.dt / 5))
         period = self.dt
         next_t = self.clock.now()
         end = None if duration_s is None else next_t + duration_s

@@ -8,8 +8,10 @@ and only in motor mode. The plant is the hip link ``M qddot = u - G(q) - C qdot 
 with the strap ``tau_int = k (q - q_h) + c (qdot - qdot_h)`` to the walker's thigh, so the
 true interaction torque is known and tracking can be measured against it.
 
-Faults on demand: ``drop_replies`` (stop answering), ``error_code`` (reply with a motor
-error), ``heat`` (temperature offset).
+Faults on demand: per motor ``drop_replies`` (stop answering), ``error_code`` (reply
+with a motor error), ``heat`` (temperature offset); for the whole bus ``bus_stuck``
+(frames are swallowed: no motor hears a command or answers). Like the firmware, a
+motor that hears no command for ``motor_command_timeout_s`` drops its torque to zero.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ class EmulatedMotor:
     heat: float = 0.0
     tau_int: float = 0.0  # Nm, true interaction torque (simulation truth)
     commands: int = 0
+    last_command_time: float = 0.0
     last_command: tuple[float, float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0))
 
 
@@ -61,6 +64,7 @@ class MotorEmulator:
         self.by_leg = {m.leg: m for m in self.motors.values()}
         self.rng = np.random.default_rng([exo_cfg.simulation.seed, 77])
         self.time = 0.0
+        self.bus_stuck = False
         for m in self.motors.values():  # start strapped to the thigh, at rest relative to it
             m.q, m.qd = walker.thigh(m.leg)
 
@@ -77,7 +81,7 @@ class MotorEmulator:
 
     def handle(self, msg: can.Message) -> None:
         m = self.motors.get(msg.arbitration_id)
-        if m is None or msg.is_error_frame or msg.is_remote_frame:
+        if m is None or msg.is_error_frame or msg.is_remote_frame or self.bus_stuck:
             return
         data = bytes(msg.data)
         if data == ENTER_MOTOR_MODE:
@@ -94,6 +98,7 @@ class MotorEmulator:
             except ValueError:
                 return
             m.commands += 1
+            m.last_command_time = self.time
             p, v, kp, kd, t = m.last_command
             pos = m.q - m.zero_offset
             m.target = kp * (p - pos) + kd * (v - m.qd) + t if m.enabled else 0.0
@@ -114,6 +119,8 @@ class MotorEmulator:
         for _ in range(n):
             self.walker.advance(h)
             for m in self.motors.values():
+                if self.time - m.last_command_time > sim.motor_command_timeout_s:
+                    m.target = 0.0  # the firmware's own CAN timeout
                 target = m.target if m.enabled else 0.0
                 target = max(-self.limits.t_max, min(self.limits.t_max, target))
                 m.torque += (target - m.torque) * (1.0 - math.exp(-h / lag)) if lag > 0 else target - m.torque

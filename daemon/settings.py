@@ -123,6 +123,7 @@ class SimulationSettings:
     thermal_capacity: float = setting(150.0, gt=0, doc="J/K")
     winding_resistance: float = setting(0.17, gt=0, doc="ohm")
     physics_substeps: int = setting(4, ge=1, le=50)
+    motor_command_timeout_s: float = setting(0.1, gt=0, doc="the motor firmware's own CAN timeout")
     seed: int = setting(0)
     route_m: float = setting(800.0, gt=0)
 

@@ -74,6 +74,14 @@ def test_missing_replies_bring_torque_to_zero_within_bound():
     assert any("motor reply missing: right" in f for f in samples[-1].faults)
 
 
+def test_stuck_bus_is_a_fault():
+    samples, motors = run_with_fault(lambda dm: setattr(dm.sim.emulator, "bus_stuck", True))
+    assert_torque_zero_within_bound(samples, 5.0)
+    # The motors heard nothing, so only their own command timeout (0.1 s) stopped them.
+    assert abs(motors["left"].torque) < 0.01 and abs(motors["right"].torque) < 0.01
+    assert any("motor reply missing: left" in f and "right" in f for f in samples[-1].faults)
+
+
 def test_motor_error_is_a_fault_with_its_reason():
     def err(dm):
         dm.sim.motor("left").error_code = 2
