@@ -73,7 +73,7 @@ def route_run(cfg, table, route_m: float, tol: float) -> dict:
     est = np.array([s.speed if s.speed is not None else np.nan for s in rec.samples])
     follows = []
     for i in range(1, len(starts)):
-        (t_prev, v_prev), (t_chg, v_new) = starts[i - 1], starts[i]
+        v_prev, v_new = starts[i - 1][1], starts[i][1]
         if v_new == v_prev:
             continue
         # strides after the change until the estimate is within tol of the new speed
@@ -107,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
         f" p99 {rt['tick_compute_us_p99']:.0f} us; deadline misses {rt['deadline_misses']} of {rt['ticks']}"
         f" ({rt['deadline_miss_pct']:.3f} %); CAN {rt['can_frames_per_s']:.0f} frames/s, bus load {rt['bus_load_pct']:.1f} %"
     )
-    print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'speed RMSE':>11}   (Nm, Nm, m/s; paper: 0.03 Nm est-des, 0.01 m/s)")
+    print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'speed RMSE':>11}")
+    print("           (Nm, Nm, m/s; the paper: 0.03 Nm estimate vs desired, 0.01 m/s speed)")
     report["treadmill"] = []
     for v in (0.6, 1.0, 1.4):
         f = treadmill_run(cfg, table, v, args.treadmill_s)
