@@ -68,3 +68,17 @@ simulation:
   current_lag_s: 0.0005
   seed: 0
   route_m: 800
+
+network:                  # Zenoh
+  enabled: true
+  mode: peer              # embedded default: peer on loopback, no router needed
+  listen: ["tcp/127.0.0.1:7447"]   # field: e.g. ["tcp/0.0.0.0:7447"] or connect to a router
+  connect: []
+  multicast_scouting: false
+  lease_ms: 3000          # a dead Wi-Fi link is noticed within this (zenoh default 10 s)
+  zenoh_config: null      # a zenoh JSON5 file merged first (TLS, user/password)
+  telemetry_rate_hz: 20   # batches per second
+  telemetry_every: 5      # one sample per 5 ticks: 200 samples/s at 1 kHz
+  telemetry_queue: 4000
+  status_rate_hz: 5
+  on_laptop_lost: table   # table | off: what a trial falls back to when the laptop vanishes

@@ -56,6 +56,11 @@ class ActiveProfile:
     def table(self) -> ProfileTable:
         return self._table
 
+    @property
+    def trial_params(self) -> list[float] | None:
+        trial = self._trial
+        return None if trial is None else [float(v) for v in trial.params]
+
     def set_off(self) -> None:
         with self._lock:
             self._mode, self._trial = "off", None
@@ -66,6 +71,12 @@ class ActiveProfile:
             if table is not None:
                 self._table, self._cache = table, None
             self._mode, self._trial = "table", None
+            self.version += 1
+
+    def replace_table(self, table: ProfileTable) -> None:
+        """New table rows; the mode stays as it is."""
+        with self._lock:
+            self._table, self._cache = table, None
             self.version += 1
 
     def set_trial(self, params: Sequence[float]) -> None:

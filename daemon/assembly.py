@@ -43,11 +43,13 @@ def build_daemon(
     realtime: bool = False,
     observers: list | None = None,
     mode: str = "table",
+    pace: float | None = None,
 ) -> Daemon:
     """A daemon on the simulated exo (``cfg.can.interface == 'virtual'``) or on socketcan.
 
     ``schedule`` is the simulated wearer's speed (treadmill or route); ``realtime`` runs
-    the loop on the wall clock instead of simulated time.
+    the loop on the wall clock instead of simulated time; ``pace`` caps simulated time at
+    that many simulated seconds per wall second (None: as fast as possible).
     """
     profile = ActiveProfile(table, cfg.safe_bounds, mode=mode)
     ids = {"left": cfg.can.left_motor_id, "right": cfg.can.right_motor_id}
@@ -60,7 +62,7 @@ def build_daemon(
             sim.start_realtime()
             clock = RealClock()
         else:
-            clock = SimClock(on_advance=sim.advance)
+            clock = SimClock(on_advance=sim.advance, pace=pace)
         driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id)
         loop = ControlLoop(cfg, driver, clock, profile, observers=observers, truth=sim.truth)
         return Daemon(loop, profile, driver, bus, sim)

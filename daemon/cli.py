@@ -11,11 +11,13 @@ import time
 from pathlib import Path
 
 from daemon.assembly import build_daemon
-from daemon.config_loader import ConfigError
+from daemon.config_loader import DEFAULT_CONFIG_DIR, ConfigError
 from daemon.gait import fit_speed_model
+from daemon.network_node import DaemonNode
 from daemon.run_summary import RunSummary
 from daemon.settings import load_exo_config, load_profile_table
 from daemon.sim_walker import OutdoorRoute, Treadmill
+from daemon.systemd_notify import HealthWatchdog, sd_notify
 
 
 def _install_signal_handlers(loop) -> None:
@@ -29,20 +31,43 @@ def _install_signal_handlers(loop) -> None:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     cfg = load_exo_config(args.config)
-    table = load_profile_table(args.profiles, cfg.safe_bounds)
-    schedule = OutdoorRoute(cfg.simulation.route_m) if args.route else Treadmill(args.speed)
+    table_path = args.profiles or DEFAULT_CONFIG_DIR / "profiles.yaml"
+    table = load_profile_table(table_path, cfg.safe_bounds)
+    if cfg.can.interface != "virtual" and args.cmd == "sim":
+        raise ValueError("`exo daemon sim` needs can.interface: virtual; use `exo daemon run` on hardware")
+    schedule = None
+    if cfg.can.interface == "virtual":
+        schedule = OutdoorRoute(cfg.simulation.route_m) if args.route else Treadmill(args.speed)
     summary = RunSummary()
-    with build_daemon(cfg, table, schedule, realtime=args.realtime, observers=[summary], mode=args.mode) as dm:
+    duration = None if args.duration <= 0 else args.duration
+    with build_daemon(cfg, table, schedule, realtime=args.realtime, observers=[summary], mode=args.mode, pace=args.pace) as dm:
         if args.trial:
             dm.profile.set_trial([float(v) for v in args.trial.split(",")])
         _install_signal_handlers(dm.loop)
-        dm.loop.supervisor.request_assist()
-        where = f"outdoor route ({cfg.simulation.route_m:g} m)" if args.route else f"treadmill at {args.speed} m/s"
-        print(f"exo daemon: simulated exo, {where}, {args.duration:g} s {'real time' if args.realtime else 'simulated time'}", flush=True)
-        t0 = time.perf_counter()
-        stats = dm.loop.run(args.duration)
-        wall = time.perf_counter() - t0
-        fig = summary.figures() | {"deadline_misses": stats.deadline_misses, "wall_s": wall, "walked_m": dm.sim.walker.distance}
+        node = DaemonNode(cfg, dm.loop, dm.profile, table_path).start() if args.network else None
+        watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
+        try:
+            dm.loop.supervisor.request_assist()
+            if schedule is None:
+                where = f"{cfg.can.interface} {cfg.can.channel}"
+            else:
+                walk = f"outdoor route ({cfg.simulation.route_m:g} m)" if args.route else f"treadmill at {args.speed} m/s"
+                where = "simulated exo, " + walk
+            clock = "real time" if args.realtime or schedule is None else "simulated time" + (f" x{args.pace:g}" if args.pace else "")
+            net = f", Zenoh device '{cfg.device_id}' on {', '.join(cfg.network.listen + cfg.network.connect)}" if node else ""
+            span = "until stopped" if duration is None else f"{duration:g} s"
+            print(f"exo daemon: {where}, {span} {clock}{net}", flush=True)
+            sd_notify("READY=1")
+            t0 = time.perf_counter()
+            stats = dm.loop.run(duration)
+            wall = time.perf_counter() - t0
+        finally:
+            sd_notify("STOPPING=1")
+            watchdog.stop()
+            if node is not None:
+                node.close()
+        walked = dm.sim.walker.distance if dm.sim is not None else float("nan")
+        fig = summary.figures() | {"deadline_misses": stats.deadline_misses, "wall_s": wall, "walked_m": walked}
     if args.json:
         print(json.dumps(fig, indent=1))
     else:
@@ -91,17 +116,21 @@ def main(argv: list[str] | None = None) -> int:
     where = sim.add_mutually_exclusive_group()
     where.add_argument("--speed", type=float, default=1.0, help="treadmill speed, m/s")
     where.add_argument("--route", action="store_true", help="the outdoor route (slow / normal / fast)")
-    sim.add_argument("--duration", type=float, default=30.0, help="seconds (simulated or real)")
+    sim.add_argument("--duration", type=float, default=30.0, help="seconds (simulated or real); 0 = until stopped")
     sim.add_argument("--realtime", action="store_true", help="run on the wall clock instead of simulated time")
+    sim.add_argument("--pace", type=float, default=None, help="simulated seconds per wall second (default: as fast as possible)")
+    sim.add_argument("--network", action="store_true", help="serve Zenoh (telemetry, commands) as on the exo")
     sim.add_argument("--mode", choices=["table", "off"], default="table", help="speed-adaptive table or no assistance")
     sim.add_argument("--trial", default=None, help="fixed parameters a1,b1,a2,b2,a3,b3 instead of the table")
     sim.add_argument("--json", action="store_true")
+    run = sub.add_parser("run", help="run the daemon as configured (socketcan on the SBC), with Zenoh; until stopped")
+    run.set_defaults(speed=1.0, route=False, duration=0.0, realtime=True, pace=None, network=True, mode="table", trial=None, json=False)
     cal = sub.add_parser("calibrate", help="fit the speed model from (cycle time, speed) pairs")
     cal.add_argument("pairs", type=Path, help="CSV: cycle_time_s,speed_mps")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s %(name)s %(message)s")
     try:
-        if args.cmd == "sim":
+        if args.cmd in ("sim", "run"):
             return cmd_sim(args)
         return cmd_calibrate(args)
     except ConfigError as err:

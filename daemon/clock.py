@@ -34,9 +34,13 @@ class SimClock:
     so a loop on this clock runs as fast as the computer allows.
     """
 
-    def __init__(self, on_advance: Callable[[float], None] | None = None, start: float = 0.0) -> None:
+    def __init__(self, on_advance: Callable[[float], None] | None = None, start: float = 0.0, pace: float | None = None) -> None:
+        """``pace``: simulated seconds per wall second (e.g. 5); None runs as fast as possible."""
         self.t = start
         self.on_advance = on_advance
+        self.pace = pace
+        self._wall0 = time.monotonic()
+        self._t0 = start
 
     def now(self) -> float:
         return self.t
@@ -46,3 +50,7 @@ class SimClock:
             if self.on_advance is not None:
                 self.on_advance(t - self.t)
             self.t = t
+            if self.pace:
+                ahead = self._wall0 + (t - self._t0) / self.pace - time.monotonic()
+                if ahead > 0.001:
+                    time.sleep(ahead)

@@ -129,6 +129,28 @@ class SimulationSettings:
 
 
 @dataclass(frozen=True)
+class NetworkSettings:
+    """Zenoh. Embedded default: peer on loopback, no multicast scouting, no router needed.
+
+    In the field, ``connect`` names the laptop's or a router's endpoint and ``lease_ms``
+    is short enough that a dead Wi-Fi link is noticed quickly (zenoh's default is 10 s).
+    """
+
+    enabled: bool = setting(True)
+    mode: str = setting("peer", choices=("peer", "client"))
+    listen: list[str] = setting(["tcp/127.0.0.1:7447"])
+    connect: list[str] = setting([])
+    multicast_scouting: bool = setting(False)
+    lease_ms: int = setting(3000, ge=500, le=60_000, doc="transport/link/tx/lease")
+    zenoh_config: str | None = setting(None, doc="a zenoh JSON5 file merged first (TLS, auth)")
+    telemetry_rate_hz: float = setting(20.0, gt=0, le=200, doc="batches per second")
+    telemetry_every: int = setting(5, ge=1, le=1000, doc="one sample in telemetry per this many ticks")
+    telemetry_queue: int = setting(4000, ge=10, le=1_000_000, doc="samples buffered; more are dropped")
+    status_rate_hz: float = setting(5.0, gt=0, le=100)
+    on_laptop_lost: str = setting("table", choices=("table", "off"), doc="when the laptop vanishes during a trial")
+
+
+@dataclass(frozen=True)
 class ExoConfig:
     device_id: str = setting("exo1")
     can: CanSettings = setting(CanSettings())
@@ -139,6 +161,7 @@ class ExoConfig:
     gait: GaitSettings = setting(GaitSettings())
     simulation: SimulationSettings = setting(SimulationSettings())
     safe_bounds: SafeBounds = setting(SafeBounds())
+    network: NetworkSettings = setting(NetworkSettings())
 
     def validate(self) -> None:
         if self.actuator.peak_torque > self.can.t_max:

@@ -1,0 +1,185 @@
+"""SQLite store of wearers, sessions and votes. Every vote is committed on its own.
+
+A vote row is written (and committed, WAL journal, ``synchronous=FULL``) before the
+model sees it, so a crash at any moment loses no vote; ``vote_id`` is the primary key,
+so a vote sent twice is stored once.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS wearers (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS sessions (
+    id INTEGER PRIMARY KEY,
+    wearer_id INTEGER NOT NULL REFERENCES wearers(id),
+    speed_mps REAL NOT NULL,
+    seed INTEGER NOT NULL,
+    settings TEXT NOT NULL,
+    status TEXT NOT NULL DEFAULT 'running',
+    created REAL NOT NULL,
+    finished REAL,
+    va REAL,
+    best TEXT
+);
+CREATE TABLE IF NOT EXISTS votes (
+    vote_id TEXT PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions(id),
+    idx INTEGER NOT NULL,
+    kind TEXT NOT NULL CHECK (kind IN ('opt', 'val')),
+    x_a TEXT NOT NULL,
+    x_b TEXT NOT NULL,
+    pref INTEGER NOT NULL CHECK (pref IN (-1, 0, 1)),
+    optimized_is_a INTEGER,
+    created REAL NOT NULL,
+    UNIQUE (session_id, idx)
+);
+"""
+
+
+@dataclass(frozen=True)
+class VoteRow:
+    vote_id: str
+    session_id: int
+    idx: int
+    kind: str
+    x_a: list[float]
+    x_b: list[float]
+    pref: int
+    optimized_is_a: bool | None
+    created: float
+
+
+class SessionStore:
+    """Thread-safe (one connection, one lock); usable as a context manager."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.execute("PRAGMA foreign_keys=ON")
+        self._db.executescript(SCHEMA)
+        self._lock = threading.Lock()
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> SessionStore:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _one(self, sql: str, args: tuple = ()) -> Any:
+        with self._lock:
+            return self._db.execute(sql, args).fetchone()
+
+    def _all(self, sql: str, args: tuple = ()) -> list:
+        with self._lock:
+            return self._db.execute(sql, args).fetchall()
+
+    # --- wearers and sessions -----------------------------------------------------------
+    def wearer_id(self, name: str) -> int:
+        """Id of the wearer ``name``, created if new."""
+        if not name or len(name) > 100:
+            raise ValueError("a wearer needs a name of 1 to 100 characters")
+        with self._lock:
+            self._db.execute("INSERT OR IGNORE INTO wearers(name, created) VALUES (?, ?)", (name, time.time()))
+            return self._db.execute("SELECT id FROM wearers WHERE name = ?", (name,)).fetchone()[0]
+
+    def create_session(self, wearer: str, speed_mps: float, seed: int, settings: dict) -> int:
+        wid = self.wearer_id(wearer)
+        with self._lock:
+            cur = self._db.execute(
+                "INSERT INTO sessions(wearer_id, speed_mps, seed, settings, created) VALUES (?, ?, ?, ?, ?)",
+                (wid, float(speed_mps), int(seed), json.dumps(settings), time.time()),
+            )
+            return int(cur.lastrowid)
+
+    def session(self, session_id: int) -> dict:
+        row = self._one(
+            "SELECT s.id, w.name, s.speed_mps, s.seed, s.settings, s.status, s.created, s.finished, s.va, s.best "
+            "FROM sessions s JOIN wearers w ON w.id = s.wearer_id WHERE s.id = ?",
+            (session_id,),
+        )
+        if row is None:
+            raise KeyError(f"no session {session_id}")
+        keys = ("id", "wearer", "speed_mps", "seed", "settings", "status", "created", "finished", "va", "best")
+        out = dict(zip(keys, row))
+        out["settings"] = json.loads(out["settings"])
+        out["best"] = json.loads(out["best"]) if out["best"] else None
+        return out
+
+    def sessions(self, wearer: str | None = None) -> list[dict]:
+        sql = "SELECT s.id FROM sessions s JOIN wearers w ON w.id = s.wearer_id"
+        rows = self._all(sql + (" WHERE w.name = ?" if wearer else "") + " ORDER BY s.id", (wearer,) if wearer else ())
+        return [self.session(r[0]) | {"votes": self.count_votes(r[0])} for r in rows]
+
+    def latest_running(self, wearer: str, speed_mps: float) -> int | None:
+        row = self._one(
+            "SELECT s.id FROM sessions s JOIN wearers w ON w.id = s.wearer_id "
+            "WHERE w.name = ? AND s.speed_mps = ? AND s.status = 'running' ORDER BY s.id DESC LIMIT 1",
+            (wearer, float(speed_mps)),
+        )
+        return None if row is None else int(row[0])
+
+    def finish(self, session_id: int, va: float, best: list[float]) -> None:
+        with self._lock:
+            self._db.execute(
+                "UPDATE sessions SET status = 'done', finished = ?, va = ?, best = ? WHERE id = ?",
+                (time.time(), float(va), json.dumps([float(v) for v in best]), session_id),
+            )
+
+    # --- votes ---------------------------------------------------------------------------
+    def add_vote(self, row: VoteRow) -> bool:
+        """Store one vote; False (nothing written) if its ``vote_id`` is already stored."""
+        with self._lock:
+            try:
+                self._db.execute(
+                    "INSERT INTO votes(vote_id, session_id, idx, kind, x_a, x_b, pref, optimized_is_a, created) VALUES (?,?,?,?,?,?,?,?,?)",
+                    (
+                        row.vote_id,
+                        row.session_id,
+                        row.idx,
+                        row.kind,
+                        json.dumps(row.x_a),
+                        json.dumps(row.x_b),
+                        row.pref,
+                        None if row.optimized_is_a is None else int(row.optimized_is_a),
+                        row.created,
+                    ),
+                )
+            except sqlite3.IntegrityError as err:
+                if "votes.vote_id" in str(err):
+                    return False
+                raise ValueError(f"vote refused: comparison {row.idx} of session {row.session_id} already has a vote") from None
+        return True
+
+    def has_vote(self, vote_id: str) -> bool:
+        return self._one("SELECT 1 FROM votes WHERE vote_id = ?", (vote_id,)) is not None
+
+    def votes(self, session_id: int) -> list[VoteRow]:
+        rows = self._all(
+            "SELECT vote_id, session_id, idx, kind, x_a, x_b, pref, optimized_is_a, created FROM votes WHERE session_id = ? ORDER BY idx",
+            (session_id,),
+        )
+        return [
+            VoteRow(r[0], r[1], r[2], r[3], json.loads(r[4]), json.loads(r[5]), r[6], None if r[7] is None else bool(r[7]), r[8])
+            for r in rows
+        ]
+
+    def count_votes(self, session_id: int) -> int:
+        return int(self._one("SELECT COUNT(*) FROM votes WHERE session_id = ?", (session_id,))[0])
