@@ -30,6 +30,7 @@ control:
   acceleration_cutoff_hz: 15
   error_rate_cutoff_hz: 30
   filter_order: 2
+  profile_transition_s: 0.3   # a newly applied profile fades in over this time (no torque jumps)
 
 actuator:
   gear_ratio: 9

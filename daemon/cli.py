@@ -11,11 +11,11 @@ import time
 from pathlib import Path
 
 from daemon.assembly import build_daemon
-from daemon.config_loader import DEFAULT_CONFIG_DIR, ConfigError
+from daemon.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, to_dict
 from daemon.gait import fit_speed_model
 from daemon.network_node import DaemonNode
 from daemon.run_summary import RunSummary
-from daemon.settings import load_exo_config, load_profile_table
+from daemon.settings import ExoConfig, load_exo_config, load_profile_table
 from daemon.sim_walker import OutdoorRoute, Treadmill
 from daemon.systemd_notify import HealthWatchdog, sd_notify
 
@@ -29,8 +29,22 @@ def _install_signal_handlers(loop) -> None:
     signal.signal(signal.SIGINT, stop)
 
 
+def _with_overrides(cfg, args: argparse.Namespace):
+    """Command-line overrides of the network endpoints and device id (validated like YAML)."""
+    if not (args.listen or args.connect or args.device_id):
+        return cfg
+    d = to_dict(cfg)
+    if args.listen:
+        d["network"]["listen"] = args.listen
+    if args.connect:
+        d["network"]["connect"] = args.connect
+    if args.device_id:
+        d["device_id"] = args.device_id
+    return build(ExoConfig, d)
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
-    cfg = load_exo_config(args.config)
+    cfg = _with_overrides(load_exo_config(args.config), args)
     table_path = args.profiles or DEFAULT_CONFIG_DIR / "profiles.yaml"
     table = load_profile_table(table_path, cfg.safe_bounds)
     if cfg.can.interface != "virtual" and args.cmd == "sim":
@@ -111,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", type=Path, default=None, help="exo.yaml (default: config/exo.yaml)")
     ap.add_argument("--profiles", type=Path, default=None, help="profiles.yaml (default: config/profiles.yaml)")
     ap.add_argument("-v", "--verbose", action="store_true")
+    ap.add_argument("--listen", action="append", default=None, help="Zenoh endpoint to listen on (repeatable; overrides exo.yaml)")
+    ap.add_argument("--connect", action="append", default=None, help="Zenoh endpoint to connect to (repeatable)")
+    ap.add_argument("--device-id", default=None, help="overrides device_id")
     sub = ap.add_subparsers(dest="cmd", required=True)
     sim = sub.add_parser("sim", help="run the daemon on the simulated exo and print a summary")
     where = sim.add_mutually_exclusive_group()

@@ -63,7 +63,9 @@ class ControlLoop:
         self._shutdown_started: float | None = None
         self.last_sample: TickSample | None = None
         self.health_tick = 0  # bumps every tick: the systemd watchdog reads it
-        self.on_tick: list[Callable[[TickSample], None]] = []
+        self._curve = None  # the curve applied at the last tick
+        self._blend_from = None  # the curve being faded out after a change
+        self._blend_start = 0.0
 
     # --- requests from other threads / signal handlers ---------------------------------
     def request_stop(self) -> None:
@@ -109,11 +111,22 @@ class ControlLoop:
         curve = self.profile.curve_for(speed)
         assist = state == State.ASSIST and curve is not None and phase is not None
         tau_d = {"left": 0.0, "right": 0.0}
+        if curve is not self._curve:  # a new profile: cross-fade instead of jumping mid-stride
+            self._blend_from, self._blend_start, self._curve = self._curve, now, curve
         if assist:
             off = self.cfg.gait.right_phase_offset_pct
             offset = (curve.params[4] - curve.params[0]) if off is None else off
             tau_d["left"] = curve(phase)
             tau_d["right"] = curve(phase - offset)
+            old = self._blend_from
+            w = (now - self._blend_start) / self.cfg.control.profile_transition_s
+            if w < 1.0:  # from the previous curve, or from zero torque when there was none
+                old_l = old_r = 0.0
+                if old is not None:
+                    old_off = (old.params[4] - old.params[0]) if off is None else off
+                    old_l, old_r = old(phase), old(phase - old_off)
+                tau_d["left"] = w * tau_d["left"] + (1.0 - w) * old_l
+                tau_d["right"] = w * tau_d["right"] + (1.0 - w) * old_r
         legs = {}
         for leg in LEGS:
             ctl = self.legs[leg]

@@ -57,7 +57,7 @@ def sample_row(s: TickSample) -> list:
 def write_table_atomically(table: ProfileTable, path: Path) -> None:
     """Write ``profiles.yaml`` so that a crash leaves either the old or the new file."""
     text = "# Written by the exo daemon; per-speed profiles [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm].\n"
-    text += yaml.safe_dump({"profiles": table.rows()}, sort_keys=False)
+    text += yaml.safe_dump({"profiles": table.rows()}, sort_keys=False, default_flow_style=None)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".profiles-", suffix=".yaml")
     try:

@@ -58,6 +58,7 @@ class ControlSettings:
     acceleration_cutoff_hz: float = setting(15.0, gt=0)
     error_rate_cutoff_hz: float = setting(30.0, gt=0)
     filter_order: int = setting(2, ge=1, le=4)
+    profile_transition_s: float = setting(0.3, gt=0, le=5, doc="cross-fade between profiles when one is applied")
 
     def validate(self) -> None:
         nyq = self.rate_hz / 2

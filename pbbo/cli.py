@@ -14,6 +14,7 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("which", choices=["pbbo", "control"])
     sub.add_parser("check-config", help="load and validate config/*.yaml, print what is wrong")
     sub.add_parser("daemon", help="the exo daemon (simulated exo by default); see `exo daemon --help`", add_help=False)
+    sub.add_parser("session", help="preference sessions: run, list, show, export, report; see `exo session --help`", add_help=False)
     args, rest = ap.parse_known_args(argv)
     if args.cmd == "bench":
         if args.which == "pbbo":
@@ -21,6 +22,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             from daemon.benchmark import main as bench_main
         return bench_main(rest)
+    if args.cmd == "session":
+        from pbbo.session_cli import main as session_main
+
+        return session_main(rest)
     if args.cmd == "daemon":
         from daemon.cli import main as daemon_main
 
