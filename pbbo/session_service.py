@@ -41,7 +41,9 @@ class DaemonUnavailable(RuntimeError):
 class ServiceSettings:
     device_id: str = "exo1"
     connect: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
-    listen: list[str] = field(default_factory=list)
+    # Listening too (an ephemeral port) lets other peers, e.g. a panel in another process
+    # that connects to the daemon, reach this service directly through zenoh's gossip.
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
     mode: str = "peer"
     lease_ms: int = 3000
     zenoh_config: str | None = None
