@@ -21,6 +21,7 @@ dynamics:                 # paper Table 2
 
 control:
   rate_hz: 1000
+  realtime_priority: 0    # SCHED_FIFO priority of the control thread on the SBC (e.g. 50); 0 = normal
   kp: 1.0                 # paper 0.5 (see README: measured choice)
   kd: 0.0                 # paper 0.005 s
   ndob_x: 0.1             # paper 0.3 (faster observer: less lag, measured better)

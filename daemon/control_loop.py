@@ -12,6 +12,7 @@ from __future__ import annotations
 import gc
 import logging
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -190,6 +191,12 @@ class ControlLoop:
         # Another Python thread (network, panel, the simulated motors) holds the GIL for up
         # to the switch interval (5 ms by default) before the loop gets it back: shorten it.
         sys.setswitchinterval(min(sys.getswitchinterval(), self.dt / 5))
+        prio = self.cfg.control.realtime_priority
+        if prio > 0:  # this thread only: Zenoh and the panel keep normal priority
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            except (PermissionError, OSError) as err:
+                log.warning("cannot raise the control thread to SCHED_FIFO %d: %s", prio, err)
         period = self.dt
         next_t = self.clock.now()
         end = None if duration_s is None else next_t + duration_s

@@ -49,6 +49,7 @@ class ControlSettings:
     """Low-level controller. ``paper_form: true`` is the law of eq. 29 taken literally."""
 
     rate_hz: float = setting(1000.0, ge=100.0, le=2000.0)
+    realtime_priority: int = setting(0, ge=0, le=99, doc="SCHED_FIFO priority of the control thread (0: normal)")
     kp: float = setting(1.0, ge=0, doc="on the torque error (paper 0.5)")
     kd: float = setting(0.0, ge=0, doc="s, on the torque-error rate (paper 0.005)")
     ndob_x: float = setting(0.1, gt=0, doc="X of the NDOB (paper 0.3)")

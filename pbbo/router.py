@@ -1,0 +1,48 @@
+"""``exo router``: a Zenoh router (a Python session in router mode is a real router).
+
+``--config`` takes a zenoh JSON5 file such as ``config/zenoh-router.json5`` (TLS,
+user/password, ACL); ``--listen`` overrides its endpoints. Runs until SIGTERM/SIGINT and
+closes its session on the way out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+
+import zenoh
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo router", description=__doc__)
+    ap.add_argument("--config", default=None, help="zenoh JSON5 config (default: plain router on tcp/127.0.0.1:7447)")
+    ap.add_argument("--listen", action="append", default=None)
+    args = ap.parse_args(argv)
+    try:
+        conf = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
+        conf.insert_json5("mode", '"router"')
+        if args.listen or not args.config:
+            conf.insert_json5("listen/endpoints", json.dumps(args.listen or ["tcp/127.0.0.1:7447"]))
+        if not args.config:
+            conf.insert_json5("scouting/multicast/enabled", "false")
+        session = zenoh.open(conf)
+    except Exception as err:  # zenoh reports bad configs as ZError
+        print(f"router: cannot start: {err}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        print(f"zenoh router {session.zid()} running", flush=True)
+        stop.wait()
+    finally:
+        session.close()
+    print("router stopped", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
