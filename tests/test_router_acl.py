@@ -23,7 +23,8 @@ def make_certs(d: Path) -> None:
     def run(*args):
         subprocess.run(["openssl", *args], cwd=d, check=True, capture_output=True)
 
-    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2", "-subj", "/CN=exo-test-ca")
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2",
+        "-subj", "/CN=exo-test-ca")  # fmt: skip
     for n in ("router", "exo1", "laptop", "observer"):
         run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{n}-key.pem", "-out", f"{n}.csr", "-subj", f"/CN={n}")
         (d / f"{n}.ext").write_text(
@@ -101,7 +102,8 @@ def test_wrong_password_is_refused(router):
 
 def test_router_command_starts_and_stops():
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "pbbo.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE, text=True)
+    cmd = [sys.executable, "-m", "pbbo.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     try:
         assert "router" in proc.stdout.readline()
         proc.send_signal(signal.SIGTERM)

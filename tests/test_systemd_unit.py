@@ -15,7 +15,8 @@ UNIT = Path(__file__).resolve().parents[1] / "systemd" / "exo-daemon.service"
 
 def test_unit_has_the_safety_relevant_settings():
     text = UNIT.read_text()
-    for line in ("Type=notify", "WatchdogSec=", "Restart=on-failure", "AF_CAN", "ExecStartPre=+/sbin/ip link set can0 up", "KillSignal=SIGTERM"):
+    must = ("Type=notify", "WatchdogSec=", "Restart=on-failure", "AF_CAN", "ExecStartPre=+/sbin/ip link set can0 up", "KillSignal=SIGTERM")
+    for line in must:
         assert line in text
 
 
