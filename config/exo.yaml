@@ -44,7 +44,7 @@ actuator:
   max_temperature_c: 80
 
 safety:
-  reply_timeout_s: 0.005
+  reply_timeout_s: 0.010   # a motor silent this long is a fault (torque zero within 20 ms)
   command_link_timeout_s: 0.5
   shutdown_ramp_s: 0.2
   max_joint_angle_rad: 1.6

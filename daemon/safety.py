@@ -5,8 +5,9 @@ Every tick the supervisor runs each check on a :class:`SafetyContext`; a check r
 every reason recorded; in ``fault`` and ``off`` the controller commands zero torque,
 which the limiter's release rate brings from peak to zero within
 ``peak / release_rate`` (7.5 ms at 15 Nm, 2000 Nm/s). A motor reply missing for
-``reply_timeout_s`` (5 ms) is detected on the first tick after it, so torque is zero
-within ``reply_timeout_s + 1 tick + 7.5 ms`` = 13.5 ms at 1 kHz: the bound we state is 20 ms.
+``reply_timeout_s`` (10 ms) is detected on the first tick after it, so torque is zero
+within ``reply_timeout_s + 1 tick + 7.5 ms`` = 18.5 ms at 1 kHz: the bound we state is 20 ms.
+The first ``grace_s`` (0.5 s) after start are exempt, while the motors answer their first frames.
 A fault is left only by an explicit :meth:`Supervisor.reset` once every check passes.
 """
 
@@ -44,7 +45,7 @@ def _ms(age_s: float) -> str:
     return "never" if age_s == float("inf") else f"{age_s * 1e3:.0f} ms"
 
 
-def reply_timeout(timeout_s: float, grace_s: float = 0.05) -> Check:
+def reply_timeout(timeout_s: float, grace_s: float = 0.5) -> Check:
     def check(ctx: SafetyContext) -> str | None:
         if ctx.now - ctx.started_at < grace_s:
             return None

@@ -88,7 +88,7 @@ class ActuatorSettings:
 
 @dataclass(frozen=True)
 class SafetySettings:
-    reply_timeout_s: float = setting(0.005, gt=0, le=1.0, doc="a motor silent this long is a fault")
+    reply_timeout_s: float = setting(0.010, gt=0, le=1.0, doc="a motor silent this long is a fault")
     command_link_timeout_s: float = setting(0.5, gt=0, doc="trial torque with no laptop for this long -> fallback")
     shutdown_ramp_s: float = setting(0.2, gt=0, le=5.0, doc="SIGTERM: ramp to zero over this time")
     max_joint_angle_rad: float = setting(1.6, gt=0)

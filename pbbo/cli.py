@@ -11,7 +11,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo", description="exo-pbbo: personalized hip-exoskeleton assistance from A/B votes")
     sub = ap.add_subparsers(dest="cmd", required=True)
     bench = sub.add_parser("bench", help="benchmarks that print their figures")
-    bench.add_argument("which", choices=["pbbo", "control"])
+    bench.add_argument("which", choices=["pbbo", "control", "net"])
     sub.add_parser("check-config", help="load and validate config/*.yaml, print what is wrong")
     sub.add_parser("daemon", help="the exo daemon (simulated exo by default); see `exo daemon --help`", add_help=False)
     sub.add_parser("router", help="a Zenoh router (TLS, user/password, ACL from a config file)", add_help=False)
@@ -20,6 +20,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "bench":
         if args.which == "pbbo":
             from pbbo.benchmark import main as bench_main
+        elif args.which == "net":
+            from pbbo.bench_net import main as bench_main
         else:
             from daemon.benchmark import main as bench_main
         return bench_main(rest)

@@ -72,6 +72,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             except KeyboardInterrupt:
                 print(f"\nstopped: {runner.votes_stored} votes stored; run the same command again to resume", file=sys.stderr)
                 return 130
+            finally:
+                if args.timings_file:
+                    args.timings_file.write_text(json.dumps(svc.timings))
     va = result["va"]
     print(f"session {result['session_id']} done: VA {va:.2f}" if va is not None else "done")
     print("optimized profile [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]: " + ", ".join(f"{v:.1f}" for v in result["best"]))
@@ -149,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--zenoh-config", default=None)
     run.add_argument("--pbbo-config", type=Path, default=None)
     run.add_argument("--quiet", action="store_true")
+    run.add_argument("--timings-file", type=Path, default=None, help=argparse.SUPPRESS)
     lst = sub.add_parser("list", help="list sessions")
     lst.add_argument("--wearer", default=None)
     show = sub.add_parser("show", help="one session with its votes, as JSON")

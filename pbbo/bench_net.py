@@ -1,0 +1,108 @@
+"""Network benchmark: ``exo bench net`` prints its figures.
+
+In one run, on the simulated exo in real time (1 kHz):
+1. the daemon alone (no Zenoh) for ``--seconds``: deadline misses;
+2. the daemon with its Zenoh node, a PbBO session with a simulated wearer (in another
+   process, as the laptop is another machine), and a telemetry subscriber, for ``--seconds``: deadline misses (and their ratio to 1.),
+   telemetry samples delivered per second, and vote -> next trial applied on the daemon
+   (median, p95) end to end over Zenoh on loopback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from daemon import wire
+from daemon.assembly import build_daemon
+from daemon.config_loader import build, to_dict
+from daemon.network_node import DaemonNode
+from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.sim_walker import Treadmill
+from daemon.zenoh_session import make_config
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def alone(cfg, seconds: float) -> dict:
+    with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
+        dm.loop.supervisor.request_assist()
+        st = dm.loop.run(seconds)
+    return {"ticks": st.ticks, "misses": st.deadline_misses}
+
+
+def with_session(cfg, seconds: float, tmp: Path) -> dict:
+    """The daemon in this process; the session service in another (as on the laptop)."""
+    endpoint = cfg.network.listen[0]
+    timings = tmp / "timings.json"
+    with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
+        node = DaemonNode(cfg, dm.loop, dm.profile, tmp / "profiles.yaml").start()
+        dm.loop.supervisor.request_assist()
+        rows = [0]
+        watcher = zenoh.open(make_config(listen=[], connect=[endpoint]))
+        sub = watcher.declare_subscriber(
+            wire.keys(cfg.device_id)["telemetry"], lambda s: rows.__setitem__(0, rows[0] + len(wire.decode(s.payload.to_bytes()).rows))
+        )
+        cmd = [sys.executable, "-m", "pbbo.cli", "session", "--store", str(tmp / "bench.db"), "run", "--wearer", "bench",
+               "--simulated-wearer", "3", "--votes", "200", "--validation", "0", "--strides", "1", "--connect", endpoint,
+               "--quiet", "--timings-file", str(timings)]  # fmt: skip
+        laptop = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            t0, r0 = time.monotonic(), rows[0]
+            st = dm.loop.run(seconds)
+            delivered = (rows[0] - r0) / (time.monotonic() - t0)
+        finally:
+            laptop.send_signal(signal.SIGINT)
+            try:
+                laptop.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                laptop.kill()
+            sub.undeclare()
+            watcher.close()
+            node.close()
+    latency = json.loads(timings.read_text()) if timings.exists() else []
+    return {"ticks": st.ticks, "misses": st.deadline_misses, "telemetry_per_s": delivered, "latency_s": latency}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo bench net", description=__doc__)
+    ap.add_argument("--seconds", type=float, default=40.0)
+    args = ap.parse_args(argv)
+    d = to_dict(load_exo_config())
+    d["network"]["listen"] = [f"tcp/127.0.0.1:{_port()}"]
+    cfg = build(ExoConfig, d)
+    print(f"daemon alone, real time, {args.seconds:g} s ...", file=sys.stderr, flush=True)
+    a = alone(cfg, args.seconds)
+    print(f"daemon + Zenoh + session + subscriber, {args.seconds:g} s ...", file=sys.stderr, flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        b = with_session(cfg, args.seconds, Path(tmp))
+    pa = 100 * a["misses"] / max(a["ticks"], 1)
+    pb = 100 * b["misses"] / max(b["ticks"], 1)
+    lat = np.array(b["latency_s"]) * 1e3
+    print(f"\ndeadline misses at {cfg.control.rate_hz:g} Hz: daemon alone {a['misses']}/{a['ticks']} ({pa:.3f} %),"
+          f" with Zenoh + session {b['misses']}/{b['ticks']} ({pb:.3f} %); ratio {pb / pa if pa else float('inf'):.2f}")  # fmt: skip
+    print(f"telemetry samples delivered: {b['telemetry_per_s']:.0f} /s (one per {cfg.network.telemetry_every} ticks)")
+    if len(lat):
+        print(f"vote -> next trial applied on the daemon (Zenoh, loopback): median {np.median(lat):.1f} ms,"
+              f" p95 {np.percentile(lat, 95):.1f} ms over {len(lat)} votes")  # fmt: skip
+    else:
+        print("no vote completed in the time given: raise --seconds")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
