@@ -14,6 +14,7 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("which", choices=["pbbo", "control", "net"])
     sub.add_parser("check-config", help="load and validate config/*.yaml, print what is wrong")
     sub.add_parser("daemon", help="the exo daemon (simulated exo by default); see `exo daemon --help`", add_help=False)
+    sub.add_parser("panel", help="the web panel (live plots, votes, e-stop; read-only observer view)", add_help=False)
     sub.add_parser("router", help="a Zenoh router (TLS, user/password, ACL from a config file)", add_help=False)
     sub.add_parser("session", help="preference sessions: run, list, show, export, report; see `exo session --help`", add_help=False)
     args, rest = ap.parse_known_args(argv)
@@ -25,6 +26,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             from daemon.benchmark import main as bench_main
         return bench_main(rest)
+    if args.cmd == "panel":
+        from ui.cli import main as panel_main
+
+        return panel_main(rest)
     if args.cmd == "router":
         from pbbo.router import main as router_main
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from daemon.config_loader import ConfigError, build, to_dict
 from pbbo.session_runner import Comparison, SessionRunner
-from pbbo.session_service import DaemonUnavailable, ServiceSettings, SessionService
+from pbbo.session_service import DaemonUnavailable, ServiceSettings, SessionService, SessionStopped
 from pbbo.session_store import SessionStore
 from pbbo.settings import PbBOConfig, load_pbbo_config
 from pbbo.wearers import KINDS, SimulatedWearer
@@ -69,7 +69,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             except DaemonUnavailable as err:
                 print(f"error: {err}", file=sys.stderr)
                 return 3
-            except KeyboardInterrupt:
+            except (KeyboardInterrupt, SessionStopped):
                 print(f"\nstopped: {runner.votes_stored} votes stored; run the same command again to resume", file=sys.stderr)
                 return 130
             finally:

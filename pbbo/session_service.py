@@ -34,7 +34,11 @@ log = logging.getLogger("exo.session")
 
 
 class DaemonUnavailable(RuntimeError):
-    pass
+    """The daemon is not there, does not answer, or went away mid-session."""
+
+
+class SessionStopped(Exception):
+    """The service was closed while the session ran; every stored vote stays stored."""
 
 
 @dataclass
@@ -245,7 +249,7 @@ class SessionService:
                 except queue.Empty:
                     pass
             if self._stop.is_set():
-                raise KeyboardInterrupt
+                raise SessionStopped()
             if self._strides() >= start + n:
                 return "done"
             if time.monotonic() > deadline:
@@ -338,7 +342,7 @@ class SessionService:
                 pass
             if self.runner.votes_stored > cur.idx:  # stored by the queryable already
                 return
-        raise KeyboardInterrupt
+        raise SessionStopped()
 
     def run(self) -> dict:
         """Run (or resume) the session to its end; returns VA and the recommendation."""

@@ -184,7 +184,7 @@ def test_panel_style_votes_with_ids_and_duplicates(daemon, endpoint, tmp_path):
         runner = SessionRunner.create(store, "web", 1.0, small_config(2, 1), seed=2)
         st = ServiceSettings(connect=[endpoint], strides_per_trial=1)
         with SessionService(runner, st) as svc:
-            th = threading.Thread(target=svc.run, daemon=True)
+            th = threading.Thread(target=svc.run, daemon=True)  # completes: all 3 votes arrive
             th.start()
             k = wire.keys("exo1")
             with client(endpoint) as z:

@@ -1,0 +1,47 @@
+"""``exo panel``: the web panel (experimenter port and a read-only observer port)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from ui.panel import Panel, PanelSettings, PortBusy
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo panel", description=__doc__)
+    ap.add_argument("--device-id", default="exo1")
+    ap.add_argument("--connect", action="append", default=None, help="daemon or router endpoint (default tcp/127.0.0.1:7447)")
+    ap.add_argument("--host", default="127.0.0.1", help="address the web servers bind (0.0.0.0 to serve other machines)")
+    ap.add_argument("--port", type=int, default=8080, help="experimenter / wearer panel (votes, e-stop)")
+    ap.add_argument("--observer-port", type=int, default=8081, help="read-only observer view; -1 for none")
+    ap.add_argument("--update-hz", type=float, default=20.0)
+    ap.add_argument("--zenoh-config", default=None)
+    args = ap.parse_args(argv)
+    settings = PanelSettings(
+        device_id=args.device_id,
+        connect=tuple(args.connect or ["tcp/127.0.0.1:7447"]),
+        host=args.host,
+        port=args.port,
+        observer_port=None if args.observer_port < 0 else args.observer_port,
+        update_hz=args.update_hz,
+        zenoh_config=args.zenoh_config,
+    )
+    try:
+        panel = Panel(settings).start()
+    except PortBusy as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, lambda *_: panel.stop())
+    signal.signal(signal.SIGINT, lambda *_: panel.stop())
+    try:
+        print(f"panel: {panel.urls[0]}" + (f"  observer (read-only): {panel.urls[1]}" if len(panel.urls) > 1 else ""), flush=True)
+        panel.serve_forever()
+    finally:
+        panel.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
