@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from daemon.assembly import build_daemon
+from daemon.config_loader import build, to_dict
 from daemon.observers import Recorder
 from daemon.run_summary import RunSummary
-from daemon.settings import load_exo_config, load_profile_table
+from daemon.settings import ExoConfig, load_exo_config, load_profile_table
 from daemon.sim_walker import OutdoorRoute, Treadmill
 
 # Bits of an 8-byte standard data frame: 111 + worst-case stuffing share (~15 %) + 3 interframe.
@@ -95,8 +96,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--route-m", type=float, default=800.0)
     ap.add_argument("--follow-tol", type=float, default=0.05, help="m/s")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
     args = ap.parse_args(argv)
-    cfg = load_exo_config()
+    d = to_dict(load_exo_config())
+    d["control"]["realtime_priority"] = args.rt_priority
+    cfg = build(ExoConfig, d)
     table = load_profile_table()
     report: dict = {}
     print(f"real time, {cfg.control.rate_hz:g} Hz, {args.realtime_s:g} s ...", file=sys.stderr, flush=True)

@@ -82,6 +82,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
                 node.close()
         walked = dm.sim.walker.distance if dm.sim is not None else float("nan")
         fig = summary.figures() | {"deadline_misses": stats.deadline_misses, "wall_s": wall, "walked_m": walked}
+    if args.summary_file:
+        Path(args.summary_file).write_text(json.dumps(fig, indent=1))
     if args.json:
         print(json.dumps(fig, indent=1))
     else:
@@ -140,8 +142,20 @@ def main(argv: list[str] | None = None) -> int:
     sim.add_argument("--mode", choices=["table", "off"], default="table", help="speed-adaptive table or no assistance")
     sim.add_argument("--trial", default=None, help="fixed parameters a1,b1,a2,b2,a3,b3 instead of the table")
     sim.add_argument("--json", action="store_true")
+    sim.add_argument("--summary-file", default=None, help="also write the figures as JSON to this file")
     run = sub.add_parser("run", help="run the daemon as configured (socketcan on the SBC), with Zenoh; until stopped")
-    run.set_defaults(speed=1.0, route=False, duration=0.0, realtime=True, pace=None, network=True, mode="table", trial=None, json=False)
+    run.set_defaults(
+        speed=1.0,
+        route=False,
+        duration=0.0,
+        realtime=True,
+        pace=None,
+        network=True,
+        mode="table",
+        trial=None,
+        json=False,
+        summary_file=None,
+    )
     cal = sub.add_parser("calibrate", help="fit the speed model from (cycle time, speed) pairs")
     cal.add_argument("pairs", type=Path, help="CSV: cycle_time_s,speed_mps")
     args = ap.parse_args(argv)

@@ -81,8 +81,10 @@ def with_session(cfg, seconds: float, tmp: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo bench net", description=__doc__)
     ap.add_argument("--seconds", type=float, default=40.0)
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
     args = ap.parse_args(argv)
     d = to_dict(load_exo_config())
+    d["control"]["realtime_priority"] = args.rt_priority
     d["network"]["listen"] = [f"tcp/127.0.0.1:{_port()}"]
     cfg = build(ExoConfig, d)
     print(f"daemon alone, real time, {args.seconds:g} s ...", file=sys.stderr, flush=True)

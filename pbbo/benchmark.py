@@ -210,14 +210,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _plot(report: dict[str, Any], path: Path) -> None:
-    try:
-        import matplotlib
+    import matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        print("(matplotlib not installed: no PNG; pip install -e '.[report]')", file=sys.stderr)
-        return
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for name, m in report["methods"].items():
         axes[0].plot(np.arange(1, len(m["va_curve"]) + 1), m["va_curve"], label=name)

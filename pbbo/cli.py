@@ -11,9 +11,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo", description="exo-pbbo: personalized hip-exoskeleton assistance from A/B votes")
     sub = ap.add_subparsers(dest="cmd", required=True)
     bench = sub.add_parser("bench", help="benchmarks that print their figures")
-    bench.add_argument("which", choices=["pbbo", "control", "net"])
+    bench.add_argument("which", choices=["pbbo", "control", "net", "panel"])
     sub.add_parser("check-config", help="load and validate config/*.yaml, print what is wrong")
     sub.add_parser("daemon", help="the exo daemon (simulated exo by default); see `exo daemon --help`", add_help=False)
+    sub.add_parser("demo", help="the whole product on the simulated exo: sessions at 3 speeds, then the outdoor route", add_help=False)
     sub.add_parser("panel", help="the web panel (live plots, votes, e-stop; read-only observer view)", add_help=False)
     sub.add_parser("router", help="a Zenoh router (TLS, user/password, ACL from a config file)", add_help=False)
     sub.add_parser("session", help="preference sessions: run, list, show, export, report; see `exo session --help`", add_help=False)
@@ -21,11 +22,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "bench":
         if args.which == "pbbo":
             from pbbo.benchmark import main as bench_main
+        elif args.which == "panel":
+            from ui.bench_panel import main as bench_main
         elif args.which == "net":
             from pbbo.bench_net import main as bench_main
         else:
             from daemon.benchmark import main as bench_main
         return bench_main(rest)
+    if args.cmd == "demo":
+        from pbbo.demo import main as demo_main
+
+        return demo_main(rest)
     if args.cmd == "panel":
         from ui.cli import main as panel_main
 

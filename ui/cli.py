@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
+import time
+from pathlib import Path
 
 from ui.panel import Panel, PanelSettings, PortBusy
 
@@ -16,8 +19,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--host", default="127.0.0.1", help="address the web servers bind (0.0.0.0 to serve other machines)")
     ap.add_argument("--port", type=int, default=8080, help="experimenter / wearer panel (votes, e-stop)")
     ap.add_argument("--observer-port", type=int, default=8081, help="read-only observer view; -1 for none")
-    ap.add_argument("--update-hz", type=float, default=20.0)
+    ap.add_argument("--update-hz", type=float, default=25.0)
     ap.add_argument("--zenoh-config", default=None)
+    ap.add_argument("--stats-file", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     settings = PanelSettings(
         device_id=args.device_id,
@@ -37,8 +41,13 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, lambda *_: panel.stop())
     try:
         print(f"panel: {panel.urls[0]}" + (f"  observer (read-only): {panel.urls[1]}" if len(panel.urls) > 1 else ""), flush=True)
+        t0 = time.monotonic()
         panel.serve_forever()
     finally:
+        if args.stats_file:
+            cpu = sorted(panel.refresh_s)
+            stats = {"updates": panel.updates, "seconds": time.monotonic() - t0, "cpu_ms_median": 1e3 * cpu[len(cpu) // 2] if cpu else None}
+            Path(args.stats_file).write_text(json.dumps(stats))
         panel.close()
     return 0
 
