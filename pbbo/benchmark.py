@@ -147,16 +147,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--latency-repeats", type=int, default=10)
     ap.add_argument("--toy-iterations", type=int, default=40)
     ap.add_argument("--no-botorch", action="store_true", help="skip the BoTorch row even if botorch is installed")
+    ap.add_argument("--botorch-sessions", type=int, default=8, help="BoTorch is slow (~1 s per vote): run it on the first N sessions")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
     args = ap.parse_args(argv)
     bounds = SafeBounds().array()
     methods = method_factories(not args.no_botorch)
     runs = [(w, s) for w in range(args.wearers) for s in range(args.seeds)]
-    total = len(runs) * len(methods)
+    subset = {name: (runs[: args.botorch_sessions] if name.startswith("BoTorch") else runs) for name in methods}
+    total = sum(len(r) for r in subset.values())
     results: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
     done = 0
     for name, make in methods.items():
-        for w, s in runs:
+        for w, s in subset[name]:
             wearer = SimulatedWearer.random(w, kind=KINDS[w % len(KINDS)])
             results[name].append(run_session(make(bounds, s), wearer, bounds, args.votes, args.validation, 1000 * w + s))
             done += 1
@@ -169,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
 
     report: dict[str, Any] = {"config": vars(args) | {"out": str(args.out)}, "methods": {}}
     print(f"\n{len(runs)} sessions per method ({args.wearers} wearers x {args.seeds} seeds), {args.votes} votes each")
+    if any(k.startswith("BoTorch") for k in methods):
+        print(f"(BoTorch on the first {args.botorch_sessions} sessions; PbBO on the same ones is the '(same sessions)' row)")
     head = f"{'method':<26} {'true VA mean':>12} {'median':>7} {'worst':>6} {'paper VA':>9} {'regret':>7} {'vote->next ms (med)':>20}"
     print(head)
     print("-" * len(head))
@@ -180,6 +184,13 @@ def main(argv: list[str] | None = None) -> int:
         curve = np.mean([r["va_curve"] for r in rs], axis=0).tolist()
         report["methods"][name] = {"true_va": tv, "paper_va_mean": pv, "regret_mean": rg, "latency_ms_median_last": lat, "va_curve": curve}
         print(f"{name:<26} {tv['mean']:>12.3f} {tv['median']:>7.3f} {tv['worst']:>6.3f} {pv:>9.3f} {rg:>7.3f} {lat:>20.1f}")
+        if name.startswith("BoTorch"):
+            same = results["PbBO"][: len(rs)]
+            sv = summarize([r["true_va"] for r in same])
+            slat = 1e3 * float(np.median([r["latency_s"][-1] for r in same]))
+            blank = ""
+            print(f"{'PbBO (same sessions)':<26} {sv['mean']:>12.3f} {sv['median']:>7.3f} {sv['worst']:>6.3f} {blank:>17} {slat:>20.1f}")
+            report["methods"][name]["pbbo_same_sessions"] = sv
     report["latency_ms"] = {
         "t": args.votes,
         "2000_candidates": {"median": 1e3 * float(np.median(lat2k)), "p95": 1e3 * float(np.percentile(lat2k, 95))},
