@@ -29,6 +29,17 @@ def _install_signal_handlers(loop) -> None:
     signal.signal(signal.SIGINT, stop)
 
 
+class _StopAfterDistance:
+    """Stops the loop once the simulated wearer has walked ``metres``."""
+
+    def __init__(self, dm, metres: float) -> None:
+        self.dm, self.metres = dm, metres
+
+    def offer(self, _sample) -> None:
+        if self.dm.sim.walker.distance >= self.metres and not self.dm.loop.stopping:
+            self.dm.loop.request_stop()
+
+
 def _with_overrides(cfg, args: argparse.Namespace):
     """Command-line overrides of the network endpoints and device id (validated like YAML)."""
     if not (args.listen or args.connect or args.device_id):
@@ -58,6 +69,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if args.trial:
             dm.profile.set_trial([float(v) for v in args.trial.split(",")])
         _install_signal_handlers(dm.loop)
+        if args.until_m is not None and dm.sim is not None:
+            dm.loop.observers.append(_StopAfterDistance(dm, args.until_m))
         node = DaemonNode(cfg, dm.loop, dm.profile, table_path).start() if args.network else None
         watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
         try:
@@ -141,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     sim.add_argument("--network", action="store_true", help="serve Zenoh (telemetry, commands) as on the exo")
     sim.add_argument("--mode", choices=["table", "off"], default="table", help="speed-adaptive table or no assistance")
     sim.add_argument("--trial", default=None, help="fixed parameters a1,b1,a2,b2,a3,b3 instead of the table")
+    sim.add_argument("--until-m", type=float, default=None, help="stop once the simulated wearer has walked this far (m)")
     sim.add_argument("--json", action="store_true")
     sim.add_argument("--summary-file", default=None, help="also write the figures as JSON to this file")
     run = sub.add_parser("run", help="run the daemon as configured (socketcan on the SBC), with Zenoh; until stopped")

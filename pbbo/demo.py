@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
                 ),  # fmt: skip
                 out / "route.log",
             )
-            _wait_with_progress(route, route_json, args.route_m / 0.93)
+            _wait_with_progress(route, route_json)
             rt = json.loads(route_json.read_text())
             summary["route"] = rt
             from pbbo.session_report import write_report
@@ -195,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _wait_with_progress(proc: subprocess.Popen, done_file: Path, sim_seconds: float) -> None:
+def _wait_with_progress(proc: subprocess.Popen, done_file: Path) -> None:
     t0 = time.monotonic()
     while proc.poll() is None:
         time.sleep(1.0)
@@ -210,7 +210,7 @@ def _write_summary(s: dict, out: Path) -> None:
     lines = ["# exo-pbbo demo", "", f"Run folder `{out}`, {s['wall_s']:.0f} s wall.", "", "## Preference sessions (simulated wearer)", "",
              "| speed m/s | VA | optimized [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm] |", "|---|---|---|"]  # fmt: skip
     for v, r in s["speeds"].items():
-        lines.append(f"| {v} | {r['va']:.2f} | " + ", ".join(f"{x:.1f}" for x in r["best"]) + " |")
+        lines.append(f"| {float(v):.1f} | {r['va']:.2f} | " + ", ".join(f"{x:.1f}" for x in r["best"]) + " |")
     lines += ["", "## Outdoor route with speed-adaptive assistance", "",
               f"- walked {rt['walked_m']:.0f} m in {rt['ticks'] / 1000:.0f} s (simulated)",
               f"- torque tracking RMSE: estimate vs desired {rt['rmse_estimate_vs_desired_nm']:.3f} Nm,"
