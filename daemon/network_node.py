@@ -29,7 +29,7 @@ from daemon.active_profile import ActiveProfile
 from daemon.config_loader import DEFAULT_CONFIG_DIR
 from daemon.observers import QueueObserver, TickSample
 from daemon.profile_table import ProfileTable
-from daemon.zenoh_session import open_session
+from daemon.zenoh_session import close_session, open_session
 
 log = logging.getLogger("exo.net")
 
@@ -130,14 +130,8 @@ class DaemonNode:
             self._thread.join(timeout=2.0)
         if self in self.loop.observers:
             self.loop.observers.remove(self)
-        if self.session is not None:
-            for d in self._decl:
-                try:
-                    d.undeclare()
-                except Exception:  # already gone with its session
-                    pass
-            self.session.close()
-            self.session = None
+        close_session(self.session, self._decl)
+        self.session = None
 
     def __enter__(self) -> DaemonNode:
         return self.start()

@@ -14,6 +14,7 @@ daemon's process). Two ways to run:
 from __future__ import annotations
 
 import itertools
+import os
 import threading
 import time
 
@@ -63,6 +64,12 @@ class SimulatedExo:
         self._thread.start()
 
     def _realtime(self) -> None:
+        prio = self.cfg.control.realtime_priority
+        if prio > 1:  # the motors are hardware: they must not wait behind the panel or a browser
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio - 1))
+            except OSError:
+                pass
         last = time.monotonic()
         while self._running:
             msg = self._emu_bus.recv(timeout=0.002)

@@ -46,3 +46,20 @@ def open_session(net, **overrides) -> zenoh.Session:
     )
     args.update(overrides)
     return zenoh.open(make_config(**args))
+
+
+def close_session(session: zenoh.Session | None, declarations: list) -> None:
+    """Undeclare ``declarations`` (subscribers, queryables, tokens), then close ``session``.
+
+    Closing matters: callback threads are not daemon threads, so a session left open hangs
+    the process at exit.
+    """
+    if session is None:
+        return
+    for d in declarations:
+        try:
+            d.undeclare()
+        except Exception:  # already gone with its session
+            pass
+    declarations.clear()
+    session.close()

@@ -26,7 +26,7 @@ import numpy as np
 import zenoh
 
 from daemon import wire
-from daemon.zenoh_session import make_config
+from daemon.zenoh_session import close_session, make_config
 from pbbo.session_runner import Comparison, SessionRunner
 from pbbo.wearers import PHASE_GRID, SimulatedWearer
 
@@ -147,14 +147,8 @@ class SessionService:
 
     def close(self) -> None:
         self._stop.set()
-        if self.session is not None:
-            for d in self._decl:
-                try:
-                    d.undeclare()
-                except Exception:
-                    pass
-            self.session.close()
-            self.session = None
+        close_session(self.session, self._decl)
+        self.session = None
 
     def __enter__(self) -> SessionService:
         return self.open()

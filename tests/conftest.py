@@ -54,3 +54,13 @@ def daemon(endpoint, tmp_path):
     table = tmp_path / "profiles.yaml"
     with RunningDaemon(endpoint, table) as d:
         yield d
+
+
+def wait_for(cond, timeout: float = 20.0, what: str = "condition") -> None:
+    """Poll ``cond`` until true; fail the test saying what did not happen."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")

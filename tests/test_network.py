@@ -18,6 +18,7 @@ from daemon.zenoh_session import make_config
 from pbbo.session_runner import SessionRunner
 from pbbo.session_service import ServiceSettings, SessionService
 from pbbo.session_store import SessionStore
+from tests.conftest import wait_for
 from tests.test_session_runner import small_config
 
 
@@ -29,15 +30,6 @@ def ask(session, key, payload, timeout=5.0):
     for r in session.get(key, payload=payload, timeout=timeout):
         return wire.decode(r.ok.payload.to_bytes())
     raise AssertionError(f"no reply on {key}")
-
-
-def wait_for(cond, timeout=10.0, what="condition"):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_apply_trial_refusals_and_table(daemon, endpoint):

@@ -2,7 +2,6 @@
 
 import shutil
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -10,7 +9,7 @@ import pytest
 from pbbo.session_runner import SessionRunner
 from pbbo.session_service import ServiceSettings, SessionService, SessionStopped
 from pbbo.session_store import SessionStore
-from tests.conftest import free_port
+from tests.conftest import free_port, wait_for
 from tests.test_session_runner import small_config
 from ui.panel import Panel, PanelSettings, PortBusy
 
@@ -42,15 +41,6 @@ def _run(svc):
         svc.run()
     except SessionStopped:
         pass
-
-
-def wait_for(cond, timeout=20.0, what="condition"):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def test_panel_live_vote_and_read_only_observer(daemon, endpoint, panel, browser, tmp_path):

@@ -29,7 +29,7 @@ import zenoh
 
 from daemon import wire
 from daemon.profile_curve import torque_curves
-from daemon.zenoh_session import make_config
+from daemon.zenoh_session import close_session, make_config
 
 log = logging.getLogger("exo.panel")
 PHASE = np.linspace(0.0, 100.0, 201).astype(np.float32)
@@ -301,14 +301,8 @@ class Panel:
             self._thread.join(timeout=2)
         for srv in self.servers:
             srv.stop()
-        if self.session is not None:
-            for d in self._decl:
-                try:
-                    d.undeclare()
-                except Exception:
-                    pass
-            self.session.close()
-            self.session = None
+        close_session(self.session, self._decl)
+        self.session = None
 
     def __enter__(self) -> Panel:
         return self.start()
