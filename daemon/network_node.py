@@ -108,6 +108,14 @@ class DaemonNode:
     # --- lifetime -----------------------------------------------------------------------
     def start(self) -> DaemonNode:
         self.session = open_session(self.net, **self._session_overrides)
+        try:
+            self._declare()
+        except BaseException:
+            self.close()  # an open Zenoh session would hang the process at exit
+            raise
+        return self
+
+    def _declare(self) -> None:
         s = self.session
         self._decl = [
             s.liveliness().declare_token(self.keys["alive"]),
@@ -122,7 +130,6 @@ class DaemonNode:
         self.loop.observers.append(self)
         self._thread = threading.Thread(target=self._publish_forever, name="exo-telemetry", daemon=True)
         self._thread.start()
-        return self
 
     def close(self) -> None:
         self._stop.set()

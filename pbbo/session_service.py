@@ -133,6 +133,14 @@ class SessionService:
     def open(self) -> SessionService:
         conf = make_config(self.s.mode, self.s.listen, self.s.connect, False, self.s.lease_ms, self.s.zenoh_config)
         self.session = zenoh.open(conf)
+        try:
+            self._declare()
+        except BaseException:
+            self.close()  # an open Zenoh session would hang the process at exit
+            raise
+        return self
+
+    def _declare(self) -> None:
         z = self.session
         self._decl = [
             z.liveliness().declare_token(self.keys["laptop_alive"]),
@@ -143,7 +151,6 @@ class SessionService:
             z.liveliness().declare_subscriber(self.keys["alive"], self._on_daemon_alive, history=True),
         ]
         self._pub_state = z.declare_publisher(self.keys["session_state"])
-        return self
 
     def close(self) -> None:
         self._stop.set()

@@ -274,11 +274,15 @@ class Panel:
             z.declare_subscriber(self.keys["session_state"], self._on_session),
             z.liveliness().declare_subscriber(self.keys["alive"], self._on_alive, history=True),
         ]
-        self.servers.append(self._server(self.s.port))
-        self.views.append(_View(self, self.servers[0], controls=True))
-        if self.s.observer_port is not None:
-            self.servers.append(self._server(self.s.observer_port))
-            self.views.append(_View(self, self.servers[1], controls=False))
+        try:
+            self.servers.append(self._server(self.s.port))
+            self.views.append(_View(self, self.servers[0], controls=True))
+            if self.s.observer_port is not None:
+                self.servers.append(self._server(self.s.observer_port))
+                self.views.append(_View(self, self.servers[1], controls=False))
+        except BaseException:
+            self.close()  # an open Zenoh session would hang the process at exit
+            raise
         self._thread = threading.Thread(target=self._refresh_forever, name="panel-refresh", daemon=True)
         self._thread.start()
         return self
