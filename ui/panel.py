@@ -270,8 +270,8 @@ class Panel:
         z = self.session
         self._decl = [
             z.declare_subscriber(self.keys["telemetry"], self._on_telemetry),
-            z.declare_subscriber(self.keys["status"], self._on_status),
-            z.declare_subscriber(self.keys["session_state"], self._on_session),
+            z.declare_subscriber(self.keys["status"], self._on_latest("status", wire.Status)),
+            z.declare_subscriber(self.keys["session_state"], self._on_latest("session", wire.SessionState)),
             z.liveliness().declare_subscriber(self.keys["alive"], self._on_alive, history=True),
         ]
         try:
@@ -331,23 +331,19 @@ class Panel:
             self.data.samples_received += len(msg.rows)  # type: ignore[attr-defined]
             self.data.version += 1
 
-    def _on_status(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = wire.decode(sample.payload.to_bytes(), wire.Status)
-        except wire.ProtocolError:
-            return
-        with self.data.lock:
-            self.data.status = msg  # type: ignore[assignment]
-            self.data.version += 1
+    def _on_latest(self, field: str, cls: type[wire.Message]):
+        """A subscriber callback keeping the latest valid ``cls`` message in ``self.data.<field>``."""
 
-    def _on_session(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = wire.decode(sample.payload.to_bytes(), wire.SessionState)
-        except wire.ProtocolError:
-            return
-        with self.data.lock:
-            self.data.session = msg  # type: ignore[assignment]
-            self.data.version += 1
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                msg = wire.decode(sample.payload.to_bytes(), cls)
+            except wire.ProtocolError:
+                return
+            with self.data.lock:
+                setattr(self.data, field, msg)
+                self.data.version += 1
+
+        return on_sample
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         with self.data.lock:
