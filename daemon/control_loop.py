@@ -80,10 +80,14 @@ class ControlLoop:
     # --- the tick -------------------------------------------------------------------
     def speed_estimate(self) -> tuple[float | None, float | None]:
         """(speed m/s, cycle time s) from both legs' detectors."""
-        cts = [g.cycle_time for g in self.gait.values() if g.cycle_time is not None]
-        if not cts:
+        legs = [g for g in self.gait.values() if g.cycle_time is not None]
+        if not legs:
             return None, None
+        cts = [g.cycle_time for g in legs]
         ct = sum(cts) / len(cts)
+        if len(cts) == 2 and abs(cts[0] - cts[1]) > self.cfg.gait.change_threshold_pct / 100.0 * ct:
+            # The legs disagree: a change of pace is under way; trust the leg that saw it last.
+            ct = max(legs, key=lambda g: g.last_event or 0.0).cycle_time
         g = self.cfg.gait
         return g.speed_a * math.exp(g.speed_k * ct) + g.speed_b, ct
 
