@@ -20,7 +20,6 @@ import numpy as np
 
 from daemon.assembly import build_daemon
 from daemon.config_loader import build, to_dict
-from daemon.observers import Recorder
 from daemon.run_summary import RunSummary
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
 from daemon.sim_walker import OutdoorRoute, Treadmill
@@ -62,16 +61,28 @@ def treadmill_run(cfg, table, speed: float, seconds: float) -> dict:
     return summary.figures() | {"speed_mps": speed}
 
 
+class _SpeedTrace:
+    """Keeps only (time, speed estimate) per tick: a route run is a million ticks."""
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.speed: list[float] = []
+
+    def offer(self, s) -> None:
+        self.t.append(s.t)
+        self.speed.append(np.nan if s.speed is None else s.speed)
+
+
 def route_run(cfg, table, route_m: float, tol: float) -> dict:
-    rec = Recorder()
+    rec = _SpeedTrace()
     with build_daemon(cfg, table, OutdoorRoute(route_m), observers=[rec]) as dm:
         dm.loop.supervisor.request_assist()
         # Walk the whole route: at the slowest speed of the route this bounds the time.
         dm.loop.run(route_m / 0.6 * 0.85)
         starts = list(dm.sim.walker.stride_starts)
         walked = dm.sim.walker.distance
-    t = np.array([s.t for s in rec.samples])
-    est = np.array([s.speed if s.speed is not None else np.nan for s in rec.samples])
+    t = np.array(rec.t)
+    est = np.array(rec.speed)
     follows = []
     for i in range(1, len(starts)):
         v_prev, v_new = starts[i - 1][1], starts[i][1]

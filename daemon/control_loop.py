@@ -16,7 +16,7 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from daemon.active_profile import ActiveProfile
 from daemon.can_ak80 import AK80Driver
@@ -33,8 +33,6 @@ LEGS = ("left", "right")
 class LoopStats:
     ticks: int = 0
     deadline_misses: int = 0
-    compute_s: list[float] = field(default_factory=list)  # per tick, bounded by the caller's needs
-    keep_compute: bool = True
 
 
 class ControlLoop:
@@ -174,8 +172,6 @@ class ControlLoop:
                 log.exception("observer %r failed and was removed", obs)
                 self.observers.remove(obs)
         self.stats.ticks += 1
-        if self.stats.keep_compute:
-            self.stats.compute_s.append(compute)
         self.health_tick += 1
         return sample
 

@@ -3,16 +3,22 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from daemon.observers import TickSample
 
+COMPUTE_WINDOW = 600_000  # ticks: 10 minutes at 1 kHz
+
 
 @dataclass
 class RunSummary:
     """An observer that accumulates figures without keeping samples.
+
+    Compute-time percentiles cover the last ``COMPUTE_WINDOW`` ticks; RMSEs and counts
+    cover the whole run.
 
     Tracking errors count only ticks in ``assist`` with full assistance (not the
     shutdown ramp) and after ``settle_s`` of assistance, so start-up is excluded.
@@ -20,7 +26,8 @@ class RunSummary:
 
     settle_s: float = 3.0
     ticks: int = 0
-    compute_s: list[float] = field(default_factory=list)
+    # The last COMPUTE_WINDOW ticks' compute times (a daemon runs for hours: never unbounded).
+    compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=COMPUTE_WINDOW))
     _sq: dict[str, float] = field(default_factory=lambda: {"est": 0.0, "true": 0.0, "speed": 0.0})
     _n: dict[str, int] = field(default_factory=lambda: {"track": 0, "speed": 0})
     states: dict[str, int] = field(default_factory=dict)
