@@ -25,7 +25,16 @@ control:
   kp: 1.0                 # paper 0.5 (see README: measured choice)
   kd: 0.0                 # paper 0.005 s
   ndob_x: 0.1             # paper 0.3 (faster observer: less lag, measured better)
-  acceleration_feedforward: false   # paper: true (M qddot from the filtered encoder)
+  ndob_velocity: stride   # stride: NDOB velocity = stride model + 8 Hz low-pass of the rest | measured (paper)
+  ndob_residual_cutoff_hz: 8
+  learning_gain: 0.5      # stride-to-stride learning of the repeating torque error; 0 = off (paper)
+  learning_harmonics: 8
+  learning_delay_s: 0.003
+  learning_limit_nm: 1.5
+  acceleration_feedforward: stride  # stride | encoder (paper: M qddot from the filtered encoder) | none
+  stride_harmonics: 6     # the stride model of the hip angle: Fourier harmonics
+  stride_lead_s: 0.002    # evaluated this far ahead (reply one tick old, command acts over the next)
+  stride_blend: 1.0       # weight of the newest stride
   angle_cutoff_hz: 40
   velocity_cutoff_hz: 150   # the NDOB low-passes anyway; a slower filter delays its M qddot term
   acceleration_cutoff_hz: 15

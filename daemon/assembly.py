@@ -10,6 +10,7 @@ from daemon.active_profile import ActiveProfile
 from daemon.can_ak80 import AK80Driver
 from daemon.clock import RealClock, SimClock
 from daemon.control_loop import ControlLoop
+from daemon.motors_process import SimulatedExoProcess
 from daemon.profile_table import ProfileTable
 from daemon.sim_walker import SpeedSchedule
 from daemon.simulated_exo import SimulatedExo
@@ -21,7 +22,7 @@ class Daemon:
     profile: ActiveProfile
     driver: AK80Driver
     bus: can.BusABC
-    sim: SimulatedExo | None = None
+    sim: SimulatedExo | SimulatedExoProcess | None = None
 
     def close(self) -> None:
         if self.sim is not None:
@@ -48,7 +49,8 @@ def build_daemon(
     """A daemon on the simulated exo (``cfg.can.interface == 'virtual'``) or on socketcan.
 
     ``schedule`` is the simulated wearer's speed (treadmill or route); ``realtime`` runs
-    the loop on the wall clock instead of simulated time; ``pace`` caps simulated time at
+    the loop on the wall clock instead of simulated time, with the motors in a child process
+    (``simulation.realtime_motors: process``, see :mod:`daemon.motors_process`) or a thread; ``pace`` caps simulated time at
     that many simulated seconds per wall second (None: as fast as possible).
     """
     profile = ActiveProfile(table, cfg.safe_bounds, mode=mode)
@@ -56,13 +58,17 @@ def build_daemon(
     if cfg.can.interface == "virtual":
         if schedule is None:
             raise ValueError("the simulated exo needs a speed schedule (treadmill or route)")
-        sim = SimulatedExo(cfg, schedule)
-        bus = sim.open_bus()
-        if realtime:
-            sim.start_realtime()
+        if realtime and cfg.simulation.realtime_motors == "process":
+            sim = SimulatedExoProcess(cfg, schedule)
             clock = RealClock()
         else:
-            clock = SimClock(on_advance=sim.advance, pace=pace)
+            sim = SimulatedExo(cfg, schedule)
+            if realtime:
+                sim.start_realtime()
+                clock = RealClock()
+            else:
+                clock = SimClock(on_advance=sim.advance, pace=pace)
+        bus = sim.open_bus()
         driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id)
         loop = ControlLoop(cfg, driver, clock, profile, observers=observers, truth=sim.truth)
         return Daemon(loop, profile, driver, bus, sim)

@@ -1,7 +1,10 @@
 """Control benchmark on the simulated exo: ``exo bench control`` prints its figures.
 
 1. Real time at the configured rate (1 kHz) for ``--realtime-s`` seconds: tick compute
-   time median and p99, deadline misses, CAN frames/s and bus load.
+   time median and p99, deadline misses, CAN frames/s and bus load; the simulated motors
+   run in their own process (``simulation.realtime_motors``). Beside it, the machine's
+   own floor: an empty loop with the same period and busy time for ``--floor-s`` seconds
+   (:mod:`daemon.deadline_floor`).
 2. Simulated treadmill at 0.6, 1.0 and 1.4 m/s: RMSE of the NDOB estimate and of the
    true interaction torque against the desired torque, speed-estimate RMSE.
 3. The outdoor route (slow / normal / fast): strides until the speed estimate follows
@@ -20,6 +23,8 @@ import numpy as np
 
 from daemon.assembly import build_daemon
 from daemon.config_loader import build, to_dict
+from daemon.deadline_floor import measure_floor
+from daemon.observers import StopAfterDistance
 from daemon.run_summary import RunSummary
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
 from daemon.sim_walker import OutdoorRoute, Treadmill
@@ -77,8 +82,8 @@ def route_run(cfg, table, route_m: float, tol: float) -> dict:
     rec = _SpeedTrace()
     with build_daemon(cfg, table, OutdoorRoute(route_m), observers=[rec]) as dm:
         dm.loop.supervisor.request_assist()
-        # Walk the whole route: at the slowest speed of the route this bounds the time.
-        dm.loop.run(route_m / 0.6 * 0.85)
+        dm.loop.observers.append(StopAfterDistance(dm, route_m))
+        dm.loop.run(route_m / 0.6 * 2)  # a bound: the observer stops it at the end of the route
         starts = list(dm.sim.walker.stride_starts)
         walked = dm.sim.walker.distance
     t = np.array(rec.t)
@@ -103,6 +108,7 @@ def route_run(cfg, table, route_m: float, tol: float) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo bench control", description=__doc__)
     ap.add_argument("--realtime-s", type=float, default=60.0)
+    ap.add_argument("--floor-s", type=float, default=30.0, help="seconds of the machine-floor loop")
     ap.add_argument("--treadmill-s", type=float, default=40.0)
     ap.add_argument("--route-m", type=float, default=800.0)
     ap.add_argument("--follow-tol", type=float, default=0.05, help="m/s")
@@ -117,10 +123,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"real time, {cfg.control.rate_hz:g} Hz, {args.realtime_s:g} s ...", file=sys.stderr, flush=True)
     rt = realtime_run(cfg, table, args.realtime_s)
     report["realtime"] = rt
+    print(f"machine floor, {args.floor_s:g} s ...", file=sys.stderr, flush=True)
+    floor = measure_floor(1.0 / cfg.control.rate_hz, rt["tick_compute_us_median"] * 1e-6, args.floor_s, args.rt_priority)
+    report["floor"] = floor
     print(
         f"\nReal time {cfg.control.rate_hz:g} Hz for {rt['seconds']:.0f} s: tick compute median {rt['tick_compute_us_median']:.0f} us,"
         f" p99 {rt['tick_compute_us_p99']:.0f} us; deadline misses {rt['deadline_misses']} of {rt['ticks']}"
         f" ({rt['deadline_miss_pct']:.3f} %); CAN {rt['can_frames_per_s']:.0f} frames/s, bus load {rt['bus_load_pct']:.1f} %"
+    )
+    ratio = rt["deadline_miss_pct"] / floor["deadline_miss_pct"] if floor["deadline_misses"] else float("inf")
+    print(
+        f"Machine floor (empty loop, same period, {rt['tick_compute_us_median']:.0f} us busy): deadline misses"
+        f" {floor['deadline_misses']} of {floor['ticks']} ({floor['deadline_miss_pct']:.3f} %); daemon / floor {ratio:.2f}"
     )
     print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'speed RMSE':>11}")
     print("           (Nm, Nm, m/s; the paper: 0.03 Nm estimate vs desired, 0.01 m/s speed)")

@@ -167,6 +167,7 @@ class BusHealth:
     error_frames: int = 0
     foreign_frames: int = 0
     bad_frames: int = 0
+    recv_errors: int = 0
     last_error: str = ""
     frames_sent: int = 0
     frames_received: int = 0
@@ -190,7 +191,7 @@ class AK80Driver:
     def _send(self, arbitration_id: int, data: bytes) -> bool:
         try:
             self.bus.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False), timeout=0.001)
-        except can.CanError as err:  # bus-off, full tx queue, interface down
+        except (can.CanError, OSError) as err:  # bus-off, full tx queue, interface or link down
             self.health.send_errors += 1
             self.health.consecutive_send_errors += 1
             self.health.last_error = f"{type(err).__name__}: {err}"
@@ -220,7 +221,12 @@ class AK80Driver:
         """Read every pending frame without blocking; return how many replies were decoded."""
         n = 0
         for _ in range(max_frames):
-            msg = self.bus.recv(timeout=0.0)
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError) as err:  # interface down: the replies go stale, the supervisor acts
+                self.health.recv_errors += 1
+                self.health.last_error = f"{type(err).__name__}: {err}"
+                break
             if msg is None:
                 break
             self.health.frames_received += 1

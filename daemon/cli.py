@@ -14,6 +14,7 @@ from daemon.assembly import build_daemon
 from daemon.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, to_dict
 from daemon.gait import fit_speed_model
 from daemon.network_node import DaemonNode
+from daemon.observers import StopAfterDistance
 from daemon.run_summary import RunSummary
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
 from daemon.sim_walker import OutdoorRoute, Treadmill
@@ -27,17 +28,6 @@ def _install_signal_handlers(loop) -> None:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-
-
-class _StopAfterDistance:
-    """Stops the loop once the simulated wearer has walked ``metres``."""
-
-    def __init__(self, dm, metres: float) -> None:
-        self.dm, self.metres = dm, metres
-
-    def offer(self, _sample) -> None:
-        if self.dm.sim.walker.distance >= self.metres and not self.dm.loop.stopping:
-            self.dm.loop.request_stop()
 
 
 def _with_overrides(cfg, args: argparse.Namespace):
@@ -70,7 +60,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             dm.profile.set_trial([float(v) for v in args.trial.split(",")])
         _install_signal_handlers(dm.loop)
         if args.until_m is not None and dm.sim is not None:
-            dm.loop.observers.append(_StopAfterDistance(dm, args.until_m))
+            dm.loop.observers.append(StopAfterDistance(dm, args.until_m))
         node = DaemonNode(cfg, dm.loop, dm.profile, table_path).start() if args.network else None
         watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
         try:
@@ -93,7 +83,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             watchdog.stop()
             if node is not None:
                 node.close()
-        walked = dm.sim.walker.distance if dm.sim is not None else float("nan")
+        walked = dm.sim.distance if dm.sim is not None else float("nan")
         fig = summary.figures() | {"deadline_misses": stats.deadline_misses, "wall_s": wall, "walked_m": walked}
     if args.summary_file:
         Path(args.summary_file).write_text(json.dumps(fig, indent=1))

@@ -24,6 +24,8 @@ from daemon.gait import GaitDetector
 from daemon.interaction_control import LegController
 from daemon.observers import LegSample, TickSample
 from daemon.safety import SafetyContext, State, Supervisor
+from daemon.stride_acceleration import StrideAccelerationModel
+from daemon.stride_learning import StrideErrorLearning
 
 log = logging.getLogger("exo.loop")
 LEGS = ("left", "right")
@@ -56,6 +58,17 @@ class ControlLoop:
         self.truth = truth
         self.legs = {leg: LegController(cfg, self.dt) for leg in LEGS}
         self.gait = {leg: GaitDetector(cfg.gait, self.dt) for leg in LEGS}
+        c = cfg.control
+        self.stride_model = {
+            leg: StrideAccelerationModel(self.dt, cfg.gait.max_cycle_s, c.stride_harmonics, c.stride_lead_s, c.stride_blend) for leg in LEGS
+        }
+        self.learning = {
+            leg: StrideErrorLearning(
+                self.dt, cfg.gait.max_cycle_s, c.learning_harmonics, c.learning_gain, c.learning_delay_s, c.learning_limit_nm
+            )
+            for leg in LEGS
+        }
+        self._profile_version = -1
         self.stats = LoopStats()
         self.started_at: float | None = None
         self._stop = False
@@ -98,7 +111,13 @@ class ControlLoop:
         qd = {leg: (st[leg].velocity if st[leg] else 0.0) for leg in LEGS}
         for leg in LEGS:
             if st[leg] is not None:
-                self.gait[leg].update(now, q[leg])
+                g, model = self.gait[leg], self.stride_model[leg]
+                before = g.last_event
+                complete = g.update(now, q[leg])
+                if g.last_event != before:
+                    model.stride_event(now, complete)
+                    self.learning[leg].stride_event(now, complete)
+                model.add(q[leg])
         speed, cycle = self.speed_estimate()
         phase = self.gait["left"].phase(now)
         ctx = SafetyContext(
@@ -130,10 +149,19 @@ class ControlLoop:
                     old_l, old_r = old(phase), old(phase - old_off)
                 tau_d["left"] = w * tau_d["left"] + (1.0 - w) * old_l
                 tau_d["right"] = w * tau_d["right"] + (1.0 - w) * old_r
+        learn = assist and not self._stop and self.profile.version == self._profile_version
+        self._profile_version = self.profile.version  # an applied profile or table: learn it afresh
         legs = {}
         for leg in LEGS:
             ctl = self.legs[leg]
-            u = ctl.step(q[leg], qd[leg], tau_d[leg], assist, scale)
+            sm, lr = self.stride_model[leg], self.learning[leg]
+            qd_model = sm.velocity(now) if sm.ready else None
+            learned = lr.value(now) if learn else 0.0
+            u = ctl.step(q[leg], qd[leg], tau_d[leg], assist, scale, sm.acceleration(now), qd_model, sm.take_velocity_jump(), learned)
+            if learn:
+                lr.add(tau_d[leg] - ctl.tau_hat)
+            elif lr.strides_learned or lr.enabled:
+                lr.reset()
             drv.send_torque(leg, u)
             legs[leg] = (ctl, u)
         compute = time.perf_counter() - t0

@@ -26,6 +26,11 @@ class LowPass:
         self.z = [value * v for v in self._zi_unit]
         self._primed = True
 
+    def shift(self, offset: float) -> None:
+        """Add ``offset`` to the filter's past as if it had always been there (a linear filter: exact)."""
+        if self._primed:
+            self.z = [z + offset * v for z, v in zip(self.z, self._zi_unit)]
+
     def __call__(self, x: float) -> float:
         if not self._primed:
             self.reset(x)

@@ -10,7 +10,9 @@ events; implausible cycles (outside [min, max]) are dropped. Speed is
 ``v = A exp(K T) + B`` on the mean of the last ``average_cycles`` cycle times; a cycle
 that differs from that mean by more than ``change_threshold_pct`` restarts the average,
 so a change of pace is followed at the first stride of the new pace while steady
-walking is averaged over several strides.
+walking is averaged over several strides. While the average is refilling after a restart,
+a cycle more than half that threshold from the previous one restarts it again: the first
+cycle after a change straddles both paces and must not be averaged with the new one.
 """
 
 from __future__ import annotations
@@ -79,8 +81,16 @@ class GaitDetector:
                 period = t - self.last_event
                 if self.s.min_cycle_s <= period <= self.s.max_cycle_s:
                     mean = self.cycle_time
-                    if mean is not None and abs(period - mean) > self.s.change_threshold_pct / 100.0 * mean:
+                    thr = self.s.change_threshold_pct / 100.0
+                    if mean is not None and abs(period - mean) > thr * mean:
                         self.cycles.clear()  # a change of pace: follow it at once, do not average it away
+                    elif (
+                        self.cycles
+                        and len(self.cycles) < (self.cycles.maxlen or 0)
+                        and abs(period - self.cycles[-1]) > thr / 2 * self.cycles[-1]
+                    ):
+                        # Still settling after a change: the first cycle after it straddles both paces.
+                        self.cycles.clear()
                     self.cycles.append(period)
                     self.n_cycles += 1
                     done = True

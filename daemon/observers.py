@@ -66,3 +66,14 @@ class QueueObserver:
             except queue.Empty:
                 break
         return out
+
+
+class StopAfterDistance:
+    """Stops a simulated run once the simulated wearer has walked ``metres`` (an observer)."""
+
+    def __init__(self, dm, metres: float) -> None:
+        self.dm, self.metres = dm, metres
+
+    def offer(self, _sample) -> None:
+        if self.dm.sim.distance >= self.metres and not self.dm.loop.stopping:
+            self.dm.loop.request_stop()

@@ -53,7 +53,24 @@ class ControlSettings:
     kp: float = setting(1.0, ge=0, doc="on the torque error (paper 0.5)")
     kd: float = setting(0.0, ge=0, doc="s, on the torque-error rate (paper 0.005)")
     ndob_x: float = setting(0.1, gt=0, doc="X of the NDOB (paper 0.3)")
-    acceleration_feedforward: bool = setting(False, doc="add M qddot from the filtered encoder acceleration (paper)")
+    acceleration_feedforward: str = setting(
+        "stride",
+        choices=("none", "encoder", "stride"),
+        doc="M qddot from: the previous stride's Fourier series (stride), the filtered encoder (encoder, paper), or none",
+    )
+    ndob_velocity: str = setting(
+        "stride", choices=("measured", "stride"), doc="velocity the NDOB sees: filtered motor velocity, or stride model + slow remainder"
+    )
+    ndob_residual_cutoff_hz: float = setting(
+        8.0, gt=0, doc="cutoff of the remainder (motor velocity - stride model) for ndob_velocity: stride"
+    )
+    learning_gain: float = setting(0.5, ge=0, le=1, doc="stride-to-stride learning of the repeating torque error (0 = off)")
+    learning_harmonics: int = setting(8, ge=1, le=30, doc="harmonics the learning may use (keep far below the strap resonance)")
+    learning_delay_s: float = setting(0.003, ge=0, le=0.05, doc="s, how much later a command shows in the estimate")
+    learning_limit_nm: float = setting(1.5, ge=0, le=5, doc="Nm, bound of the learned correction")
+    stride_harmonics: int = setting(6, ge=1, le=20, doc="harmonics of the stride model of the hip angle")
+    stride_lead_s: float = setting(0.002, ge=0, le=0.05, doc="s, the stride model is evaluated this far ahead")
+    stride_blend: float = setting(1.0, gt=0, le=1, doc="weight of the newest stride in the stride model")
     angle_cutoff_hz: float = setting(40.0, gt=0)
     velocity_cutoff_hz: float = setting(150.0, gt=0)
     acceleration_cutoff_hz: float = setting(15.0, gt=0)
@@ -63,7 +80,7 @@ class ControlSettings:
 
     def validate(self) -> None:
         nyq = self.rate_hz / 2
-        for key in ("angle_cutoff_hz", "velocity_cutoff_hz", "acceleration_cutoff_hz", "error_rate_cutoff_hz"):
+        for key in ("angle_cutoff_hz", "velocity_cutoff_hz", "acceleration_cutoff_hz", "error_rate_cutoff_hz", "ndob_residual_cutoff_hz"):
             if getattr(self, key) >= nyq:
                 raise ConfigError(key, f"expected a cutoff below the Nyquist frequency {nyq:g} Hz")
 
@@ -128,6 +145,9 @@ class SimulationSettings:
     motor_command_timeout_s: float = setting(0.1, gt=0, doc="the motor firmware's own CAN timeout")
     seed: int = setting(0)
     route_m: float = setting(800.0, gt=0)
+    realtime_motors: str = setting(
+        "process", choices=("process", "thread"), doc="real time: motors in a child process over socketcand, or a thread on the virtual bus"
+    )
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,11 @@ class SimulatedExo:
     def truth(self) -> dict:
         return {"tau_int": {m.leg: m.tau_int for m in self.emulator.motors.values()}, "speed": self.walker.speed}
 
+    @property
+    def distance(self) -> float:
+        """Metres walked by the simulated wearer."""
+        return self.walker.distance
+
     def motor(self, leg: str):
         return self.emulator.by_leg[leg]
 

@@ -1,0 +1,54 @@
+"""The machine's own deadline-miss floor: a loop with the daemon's period and busy time but no work.
+
+On a shared or virtual machine the scheduler (or the hypervisor) sometimes takes the CPU
+away for milliseconds; no code can meet a deadline then. Benchmarks print this floor next
+to the daemon's deadline misses, so "the daemon adds misses" and "the machine drops
+ticks" can be told apart. Same clock, same spin, same miss rule as
+:meth:`daemon.control_loop.ControlLoop.run`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+
+from daemon.clock import RealClock
+
+
+def _busy(seconds: float) -> None:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+def measure_floor(period_s: float, busy_s: float, seconds: float, rt_priority: int = 0) -> dict:
+    """Run the empty loop for ``seconds`` in a thread (SCHED_FIFO ``rt_priority`` if > 0)."""
+    result: dict = {}
+
+    def run() -> None:
+        if rt_priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+            except OSError:
+                pass
+        clock = RealClock()
+        ticks = misses = 0
+        next_t = clock.now()
+        end = next_t + seconds
+        while next_t < end:
+            _busy(busy_s)
+            ticks += 1
+            next_t += period_s
+            after = clock.now()
+            if after > next_t:
+                misses += 1
+                next_t += math.floor((after - next_t) / period_s) * period_s
+            clock.sleep_until(next_t)
+        result.update(ticks=ticks, deadline_misses=misses, deadline_miss_pct=100.0 * misses / max(ticks, 1))
+
+    th = threading.Thread(target=run, name="deadline-floor")
+    th.start()
+    th.join()
+    return result
