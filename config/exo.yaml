@@ -88,7 +88,7 @@ network:                  # Zenoh
   multicast_scouting: false
   lease_ms: 3000          # a dead Wi-Fi link is noticed within this (zenoh default 10 s)
   zenoh_config: null      # a zenoh JSON5 file merged first (TLS, user/password)
-  telemetry_rate_hz: 20   # batches per second
+  telemetry_rate_hz: 30   # batches per second (the panel redraws on each: >= 20 Hz with margin)
   telemetry_every: 5      # one sample per 5 ticks: 200 samples/s at 1 kHz
   telemetry_queue: 4000
   status_rate_hz: 5

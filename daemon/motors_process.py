@@ -24,6 +24,7 @@ exo (:class:`daemon.simulated_exo.SimulatedExo`), not here.
 
 from __future__ import annotations
 
+import logging
 import mmap
 import os
 import pickle
@@ -173,8 +174,15 @@ class SimulatedExoProcess:
         self.port = int(line)
         self._bus: can.BusABC | None = None
 
+    @property
+    def pid(self) -> int:
+        """The motors' process id (benchmarks pin it to a core)."""
+        return self._proc.pid
+
     def open_bus(self) -> can.BusABC:
         """python-can's socketcand bus to the simulated motors (one per process)."""
+        # The client warns on every TCP read that splits a frame, which it then reassembles.
+        logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
         if self._bus is None:
             self._bus = can.Bus(interface="socketcand", host="127.0.0.1", port=self.port, channel=self.cfg.can.channel, tcp_tune=True)
         return self._bus

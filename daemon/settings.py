@@ -165,7 +165,7 @@ class NetworkSettings:
     multicast_scouting: bool = setting(False)
     lease_ms: int = setting(3000, ge=500, le=60_000, doc="transport/link/tx/lease")
     zenoh_config: str | None = setting(None, doc="a zenoh JSON5 file merged first (TLS, auth)")
-    telemetry_rate_hz: float = setting(20.0, gt=0, le=200, doc="batches per second")
+    telemetry_rate_hz: float = setting(30.0, gt=0, le=200, doc="batches per second")
     telemetry_every: int = setting(5, ge=1, le=1000, doc="one sample in telemetry per this many ticks")
     telemetry_queue: int = setting(4000, ge=10, le=1_000_000, doc="samples buffered; more are dropped")
     status_rate_hz: float = setting(5.0, gt=0, le=100)

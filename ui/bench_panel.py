@@ -5,7 +5,11 @@ One run, the daemon in real time at 1 kHz on the simulated exo with its Zenoh no
 the laptop) and two headless Chromium pages on it. Prints the panel's server CPU time
 per update, the update rate each browser received, and the daemon's deadline misses
 with the panel open vs closed (ratio). Here the panel and both browsers share the daemon's
-machine (on the exo they run on the laptop); ``--nice 10`` lowers their priority.
+machine (on the exo they run on the laptop). With ``--cpu-split`` (the default on a machine
+of 2 or more cores) the control thread keeps CPU 0 to itself and the panel, the browsers
+and the simulated motors run on the other cores, the nearest this machine comes to the
+laptop being another computer; ``--no-cpu-split`` shares every core; ``--nice 10`` lowers
+the panel's and the browsers' priority.
 """
 
 from __future__ import annotations
@@ -43,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--nice", type=int, default=0, help="run the panel and the browsers at this niceness (they share our 2 cores)")
+    ap.add_argument(
+        "--cpu-split", action=argparse.BooleanOptionalAction, default=(os.cpu_count() or 1) >= 2, help="control thread alone on CPU 0"
+    )
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
     args = ap.parse_args(argv)
     from playwright.sync_api import sync_playwright
@@ -56,7 +63,18 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp, build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
         node = DaemonNode(cfg, dm.loop, dm.profile, Path(tmp) / "profiles.yaml").start()
         dm.loop.supervisor.request_assist()
-        loop_thread = threading.Thread(target=dm.loop.run, args=(2 * args.seconds + 10,), daemon=True)
+        others = set(range(1, os.cpu_count() or 1))
+        if args.cpu_split:
+            motors_pid = getattr(dm.sim, "pid", None)
+            if motors_pid is not None:
+                os.sched_setaffinity(motors_pid, others)
+
+        def run_loop() -> None:
+            if args.cpu_split:
+                os.sched_setaffinity(0, {0})  # this thread only
+            dm.loop.run(2 * args.seconds + 10)
+
+        loop_thread = threading.Thread(target=run_loop, daemon=True)
         loop_thread.start()
         print(f"daemon alone {args.seconds:g} s ...", file=sys.stderr, flush=True)
         time.sleep(1.0)
@@ -64,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(args.seconds)
         m1, t1 = dm.loop.stats.deadline_misses, dm.loop.stats.ticks
         stats_file = Path(tmp) / "panel.json"
+        if args.cpu_split:  # this (main) thread starts the panel and the browsers: they inherit it
+            os.sched_setaffinity(0, others)
         cmd = [sys.executable, "-m", "ui.cli", "--connect", endpoint, "--port", str(port), "--observer-port", str(oport),
                "--stats-file", str(stats_file)]  # fmt: skip
         nice = (lambda: os.nice(args.nice)) if args.nice else None
@@ -104,7 +124,9 @@ def main(argv: list[str] | None = None) -> int:
         pstats = json.loads(stats_file.read_text()) if stats_file.exists() else {}
     closed = 100.0 * (m1 - m0) / max(t1 - t0, 1)
     opened = 100.0 * (m3 - m2) / max(t3 - t2, 1)
-    print(f"\npanel server CPU per update (both views): median {pstats.get('cpu_ms_median', float('nan')):.2f} ms;"
+    arrangement = "control thread alone on CPU 0, the rest on the other cores" if args.cpu_split else "all on every core"
+    print(f"\n{arrangement}; control thread SCHED_FIFO {args.rt_priority}" if args.rt_priority else f"\n{arrangement}")
+    print(f"panel server CPU per update (both views): median {pstats.get('cpu_ms_median', float('nan')):.2f} ms;"
           f" updates pushed {pstats.get('updates', 0) / max(pstats.get('seconds', 1), 1e-9):.1f} /s")  # fmt: skip
     print(f"websocket messages received per second: browser 1 (panel) {rates[0]:.1f}, browser 2 (observer) {rates[1]:.1f}")
     print(f"daemon deadline misses at 1 kHz: panel closed {m1 - m0}/{t1 - t0} ({closed:.3f} %), open {m3 - m2}/{t3 - t2}"

@@ -50,7 +50,7 @@ class PanelSettings:
     host: str = "127.0.0.1"
     port: int = 8080
     observer_port: int | None = 8081
-    update_hz: float = 25.0  # pushes only when data changed: telemetry arrives at 20 batches/s
+    update_hz: float = 40.0  # pushes only when data changed: telemetry arrives at 30 batches/s
     window_s: float = 4.0  # live plots show the last few gait cycles
     zenoh_config: str | None = None
 

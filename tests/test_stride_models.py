@@ -1,0 +1,148 @@
+"""The stride model (M qddot, NDOB velocity), stride-to-stride learning, gait re-settling, and the
+control law they give on the simulated exo against the paper's literal form."""
+
+import math
+
+import numpy as np
+import pytest
+
+from daemon.assembly import build_daemon
+from daemon.config_loader import build, to_dict
+from daemon.filters import LowPass
+from daemon.gait import GaitDetector
+from daemon.run_summary import RunSummary
+from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.sim_walker import Treadmill
+from daemon.stride_acceleration import StrideAccelerationModel
+from daemon.stride_learning import StrideErrorLearning
+
+DT = 0.001
+CFG = load_exo_config()
+
+
+def hip(t, T):
+    """A two-harmonic hip angle (rad) and its exact velocity and acceleration."""
+    w = 2 * math.pi / T
+    th = w * t
+    q = 0.05 + 0.35 * math.cos(th) + 0.05 * math.sin(2 * th)
+    qd = w * (-0.35 * math.sin(th) + 0.10 * math.cos(2 * th))
+    qdd = w * w * (-0.35 * math.cos(th) - 0.20 * math.sin(2 * th))
+    return q, qd, qdd
+
+
+def test_stride_model_predicts_velocity_and_acceleration_of_a_repeating_angle():
+    T = 1.1
+    m = StrideAccelerationModel(DT, 2.5, harmonics=6, lead_s=0.0)
+    assert not m.ready and m.acceleration(0.0) == 0.0 and m.velocity(0.0) == 0.0
+    n = round(T / DT)
+    for k in range(3 * n):
+        t = k * DT
+        if k % n == 0:
+            m.stride_event(t, complete=k > 0)
+        m.add(hip(t, T)[0])
+    assert m.ready and m.period == pytest.approx(T)
+    t = 3 * n * DT + 0.123
+    _, qd, qdd = hip(t, T)
+    assert m.velocity(t) == pytest.approx(qd, abs=1e-3)
+    assert m.acceleration(t) == pytest.approx(qdd, abs=1e-2)
+    # a lead evaluates the acceleration that far ahead
+    lead = StrideAccelerationModel(DT, 2.5, harmonics=6, lead_s=0.01)
+    lead.coef, lead.period, lead.t_event, lead._coef_list = m.coef, m.period, m.t_event, m.coef.tolist()
+    assert lead.acceleration(t) == pytest.approx(hip(t + 0.01, T)[2], abs=1e-2)
+
+
+def test_stride_model_forgets_an_implausible_stride_and_reports_the_velocity_jump():
+    T = 1.0
+    m = StrideAccelerationModel(DT, 2.5)
+    n = round(T / DT)
+    for k in range(2 * n):
+        if k % n == 0:
+            m.stride_event(k * DT, complete=k > 0)
+        m.add(hip(k * DT, T)[0])
+    m.take_velocity_jump()
+    m.stride_event(2 * n * DT, complete=True)
+    assert abs(m.take_velocity_jump()) < 1e-3  # the same stride again: no jump
+    t_bad = 2 * n * DT + 0.3
+    v_before = m.velocity(t_bad)
+    assert abs(v_before) > 0.1
+    m.stride_event(t_bad, complete=False)
+    assert not m.ready and m.acceleration(2.5) == 0.0 and m.velocity(2.5) == 0.0
+    assert m.take_velocity_jump() == pytest.approx(-v_before)  # the model's velocity fell to 0 here
+    with pytest.raises(ValueError):
+        StrideAccelerationModel(DT, 2.5, harmonics=0)
+
+
+def test_stride_learning_removes_a_repeating_error_and_stays_bounded():
+    T, n = 1.0, 1000
+    lr = StrideErrorLearning(DT, 2.5, harmonics=8, gain=0.5, delay_s=0.0, limit_nm=1.5)
+    target = [0.2 * math.sin(2 * math.pi * k / n) + 0.1 * math.cos(4 * math.pi * k / n) + 0.05 for k in range(n)]
+    rms = []
+    for stride in range(12):
+        lr.stride_event(stride * T, complete=stride > 0)
+        errs = []
+        for k in range(n):
+            e = target[k] - lr.value(stride * T + k * DT)  # the correction cancels the error one for one
+            lr.add(e)
+            errs.append(e)
+        rms.append(float(np.sqrt(np.mean(np.square(errs)))))
+    assert rms[0] > 0.15 and rms[-1] < 0.01 * rms[0]
+    # bounded: an error far beyond the limit is learned only up to it
+    big = StrideErrorLearning(DT, 2.5, gain=1.0, limit_nm=0.5)
+    for stride in range(3):
+        big.stride_event(stride * T, complete=stride > 0)
+        for k in range(n):
+            big.add(10.0 * math.sin(2 * math.pi * k / n))
+    assert max(abs(big.value(2 * T + k * DT)) for k in range(0, n, 10)) <= 0.5 + 1e-9
+    big.stride_event(3 * T, complete=False)
+    assert big.value(3 * T + 0.1) == 0.0
+    off = StrideErrorLearning(DT, 2.5, gain=0.0)
+    for stride in range(3):
+        off.stride_event(stride * T, complete=stride > 0)
+        for _ in range(n):
+            off.add(1.0)
+    assert off.value(2.5) == 0.0
+
+
+def test_lowpass_shift_moves_output_by_the_offset():
+    f = LowPass(8.0, 1000.0, 2)
+    for _ in range(2000):
+        y = f(1.0)
+    f.shift(0.5)
+    assert f(1.5) == pytest.approx(y + 0.5, abs=1e-9)
+
+
+def test_gait_resettles_after_the_cycle_that_straddles_a_change_of_pace():
+    g = GaitDetector(CFG.gait, DT)
+    g.cycles.extend([0.9, 0.9, 0.9, 0.9])
+    g.last_event = 0.0
+    g.armed = True
+    g.reference = 0.0
+    # events: a straddling cycle (within the change threshold), then the new pace
+    t = 0.0
+    for period in (0.947, 1.1):
+        t += period
+        g.armed, g.reference = True, 0.0
+        assert g.update(t, -0.1)
+    assert g.cycle_time == pytest.approx(1.1)
+
+
+def _treadmill_figures(overrides: dict, speed: float = 1.4, seconds: float = 14.0) -> dict:
+    d = to_dict(CFG)
+    d["control"].update(overrides)
+    cfg = build(ExoConfig, d)
+    summary = RunSummary(settle_s=5.0)
+    with build_daemon(cfg, load_profile_table(), Treadmill(speed), observers=[summary]) as dm:
+        dm.loop.supervisor.request_assist()
+        dm.loop.run(seconds)
+    return summary.figures()
+
+
+def test_default_law_tracks_within_the_papers_figure_and_beats_the_literal_form():
+    ours = _treadmill_figures({})
+    paper = _treadmill_figures(
+        {"kp": 0.5, "kd": 0.005, "ndob_x": 0.3, "acceleration_feedforward": "encoder", "ndob_velocity": "measured", "learning_gain": 0}
+    )
+    assert ours["rmse_estimate_vs_desired_nm"] <= 0.03
+    assert ours["rmse_true_vs_desired_nm"] <= 0.10
+    assert paper["rmse_estimate_vs_desired_nm"] > 2 * ours["rmse_estimate_vs_desired_nm"]
+    assert not ours["faults"] and ours["peak_command_nm"] <= CFG.actuator.peak_torque
