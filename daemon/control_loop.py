@@ -160,7 +160,7 @@ class ControlLoop:
             u = ctl.step(q[leg], qd[leg], tau_d[leg], assist, scale, sm.acceleration(now), qd_model, sm.take_velocity_jump(), learned)
             if learn:
                 lr.add(tau_d[leg] - ctl.tau_hat)
-            elif lr.strides_learned or lr.enabled:
+            else:
                 lr.reset()
             drv.send_torque(leg, u)
             legs[leg] = (ctl, u)

@@ -14,14 +14,14 @@ the analytic second derivative of that series at the present phase:
 ``lead_s`` evaluates the series slightly ahead: the reply that carries the angle is one
 tick old and the command acts over the next tick. Successive strides are blended with
 weight ``blend`` on the newest. No model (0 rad/s^2) until a first stride is complete or
-after an implausible one. Pure maths apart from a preallocated sample buffer.
+after an implausible one. The FFT and the series are :mod:`daemon.stride_series`.
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
+from daemon.stride_series import StrideSamples, series
 
 
 class StrideAccelerationModel:
@@ -32,42 +32,32 @@ class StrideAccelerationModel:
         self.h = harmonics
         self.lead = lead_s
         self.blend = blend
-        self._buf = np.zeros(int(math.ceil(max_cycle_s / dt)) + 4)
-        self._n = 0
-        self._overflow = False
-        self.coef: np.ndarray | None = None  # complex: a_h - i b_h for h = 1..H
+        self._samples = StrideSamples(dt, max_cycle_s)
+        self.coef: list[complex] | None = None  # c_0 .. c_H of the angle (daemon.stride_series)
         self.period: float | None = None  # s, of the stride the series came from
         self.t_event: float | None = None  # s, start of the current stride
-        self._coef_list: list[complex] = []
         self.velocity_jump = 0.0
 
     def add(self, q: float) -> None:
         """One angle sample (rad) of the current stride."""
-        if self._n < self._buf.size:
-            self._buf[self._n] = q
-            self._n += 1
-        else:
-            self._overflow = True
+        self._samples.add(q)
 
     def stride_event(self, t: float, complete: bool) -> None:
         """A gait event at ``t``; ``complete``: the stride that just ended was a plausible cycle."""
-        n = self._n
         before = self.velocity(t)
-        if complete and not self._overflow and n >= 4 * self.h and self.t_event is not None:
-            spec = np.fft.rfft(self._buf[:n])[1 : self.h + 1] * (2.0 / n)
+        spec = self._samples.coefficients(self.h) if complete else None
+        if spec is not None:
             new_period = t - self.t_event
             if self.coef is None or self.blend >= 1.0:
                 self.coef, self.period = spec, new_period
             else:
                 w = self.blend
-                self.coef = w * spec + (1.0 - w) * self.coef
+                self.coef = [w * c + (1.0 - w) * old for c, old in zip(spec, self.coef)]
                 self.period = w * new_period + (1.0 - w) * self.period
-            self._coef_list = self.coef.tolist()
         elif not complete:
             self.coef, self.period = None, None
         self.t_event = t
-        self._n = 0
-        self._overflow = False
+        self._samples.restart()
         self.velocity_jump += self.velocity(t) - before
 
     def take_velocity_jump(self) -> float:
@@ -79,16 +69,8 @@ class StrideAccelerationModel:
     def ready(self) -> bool:
         return self.coef is not None and self.t_event is not None
 
-    def _series(self, t: float, power: int) -> float:
-        """``sum_h h^power c_h z^h`` at ``t`` (complex)."""
-        th = 2.0 * math.pi * (t - self.t_event) / self.period
-        z1 = complex(math.cos(th), math.sin(th))
-        z = z1
-        acc = 0j
-        for h, c in enumerate(self._coef_list, start=1):
-            acc += h**power * c * z
-            z *= z1
-        return acc
+    def _theta(self, t: float) -> float:
+        return 2.0 * math.pi * (t - self.t_event) / self.period
 
     def acceleration(self, t: float) -> float:
         """Predicted hip acceleration (rad/s^2) at ``t + lead_s``, 0 without a model."""
@@ -96,11 +78,11 @@ class StrideAccelerationModel:
             return 0.0
         w = 2.0 * math.pi / self.period
         # Re(c z^h) = a_h cos h th + b_h sin h th with c = a_h - i b_h; d^2/dth^2 brings -h^2
-        return -w * w * self._series(t + self.lead, 2).real
+        return -w * w * series(self.coef, self._theta(t + self.lead), 2).real
 
     def velocity(self, t: float) -> float:
         """The stride model's hip velocity (rad/s) at ``t`` (no lead), 0 without a model."""
         if not self.ready:
             return 0.0
         # d/dth of Re(c z^h) = Re(i h c z^h) = -h Im(c z^h)
-        return -(2.0 * math.pi / self.period) * self._series(t, 1).imag
+        return -(2.0 * math.pi / self.period) * series(self.coef, self._theta(t), 1).imag

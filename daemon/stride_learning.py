@@ -22,7 +22,7 @@ from __future__ import annotations
 import cmath
 import math
 
-import numpy as np
+from daemon.stride_series import StrideSamples, series
 
 
 class StrideErrorLearning:
@@ -35,10 +35,8 @@ class StrideErrorLearning:
         self.gain = gain
         self.delay = delay_s
         self.limit = limit_nm
-        self._buf = np.zeros(int(math.ceil(max_cycle_s / dt)) + 4)
-        self._n = 0
-        self._valid = False  # the current stride's samples are all usable
-        self.coef = [0j] * (harmonics + 1)  # c_0 (real mean) .. c_H
+        self._samples = StrideSamples(dt, max_cycle_s)
+        self.coef = [0j] * (harmonics + 1)  # c_0 (real mean) .. c_H (daemon.stride_series)
         self.period: float | None = None
         self.t_event: float | None = None
         self.strides_learned = 0
@@ -48,31 +46,30 @@ class StrideErrorLearning:
         return self.gain > 0
 
     def reset(self) -> None:
-        """Forget the correction (assistance stopped, a new profile, an implausible stride)."""
+        """Forget the correction (assistance stopped, a new profile, an implausible stride).
+
+        Cheap when there is nothing to forget: the loop calls it on every tick it does not learn.
+        """
+        if not (self.strides_learned or self._samples.usable):
+            return
         self.coef = [0j] * (self.h + 1)
-        self._valid = False
+        self._samples.invalidate()
         self.strides_learned = 0
 
     def add(self, error_nm: float) -> None:
         """The torque error (Nm) of one tick of the current stride."""
-        if self._n < self._buf.size:
-            self._buf[self._n] = error_nm
-            self._n += 1
-        else:
-            self._valid = False
+        self._samples.add(error_nm)
 
     def stride_event(self, t: float, complete: bool) -> None:
         """A gait event at ``t``; ``complete``: the stride that ended was a plausible cycle."""
-        n = self._n
         if not complete:
             self.reset()
-        elif self.enabled and self._valid and self.t_event is not None and n >= 4 * self.h:
+        elif self.enabled and (spec := self._samples.coefficients(self.h)) is not None:
             period = t - self.t_event
-            spec = np.fft.rfft(self._buf[:n])[: self.h + 1].tolist()
             adv = 2.0 * math.pi * self.delay / period
-            new = [self.coef[0] + self.gain * spec[0].real / n]
+            new = [self.coef[0] + self.gain * spec[0].real]
             for h in range(1, self.h + 1):
-                new.append(self.coef[h] + self.gain * (2.0 / n) * spec[h] * cmath.exp(1j * h * adv))
+                new.append(self.coef[h] + self.gain * spec[h] * cmath.exp(1j * h * adv))
             # Bound the correction's peak (sum of magnitudes bounds the series everywhere).
             peak = abs(new[0]) + sum(abs(c) for c in new[1:])
             if peak > self.limit > 0:
@@ -81,18 +78,10 @@ class StrideErrorLearning:
             self.period = period
             self.strides_learned += 1
         self.t_event = t
-        self._n = 0
-        self._valid = True
+        self._samples.restart()
 
     def value(self, t: float) -> float:
         """The learned feed-forward (Nm) at ``t``; 0 before the first learned stride."""
         if not self.strides_learned or self.period is None or self.t_event is None:
             return 0.0
-        th = 2.0 * math.pi * (t - self.t_event) / self.period
-        z1 = complex(math.cos(th), math.sin(th))
-        z = z1
-        acc = self.coef[0].real
-        for c in self.coef[1:]:
-            acc += (c * z).real
-            z *= z1
-        return acc
+        return series(self.coef, 2.0 * math.pi * (t - self.t_event) / self.period).real

@@ -33,21 +33,21 @@ def hip(t, T):
 def test_stride_model_predicts_velocity_and_acceleration_of_a_repeating_angle():
     T = 1.1
     m = StrideAccelerationModel(DT, 2.5, harmonics=6, lead_s=0.0)
+    lead = StrideAccelerationModel(DT, 2.5, harmonics=6, lead_s=0.01)  # fed the same strides
     assert not m.ready and m.acceleration(0.0) == 0.0 and m.velocity(0.0) == 0.0
     n = round(T / DT)
     for k in range(3 * n):
         t = k * DT
-        if k % n == 0:
-            m.stride_event(t, complete=k > 0)
-        m.add(hip(t, T)[0])
+        for model in (m, lead):
+            if k % n == 0:
+                model.stride_event(t, complete=k > 0)
+            model.add(hip(t, T)[0])
     assert m.ready and m.period == pytest.approx(T)
     t = 3 * n * DT + 0.123
     _, qd, qdd = hip(t, T)
     assert m.velocity(t) == pytest.approx(qd, abs=1e-3)
     assert m.acceleration(t) == pytest.approx(qdd, abs=1e-2)
     # a lead evaluates the acceleration that far ahead
-    lead = StrideAccelerationModel(DT, 2.5, harmonics=6, lead_s=0.01)
-    lead.coef, lead.period, lead.t_event, lead._coef_list = m.coef, m.period, m.t_event, m.coef.tolist()
     assert lead.acceleration(t) == pytest.approx(hip(t + 0.01, T)[2], abs=1e-2)
 
 
