@@ -2,8 +2,26 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
+
+
+class DeadlineSchedule:
+    """Deadlines ``start + k * period``: a tick that ends after its deadline is a miss, and
+    the schedule then skips the deadlines already past rather than bursting to catch up."""
+
+    def __init__(self, period_s: float, start: float) -> None:
+        self.period = period_s
+        self.next_t = start
+
+    def tick_done(self, now: float) -> bool:
+        """Advance to the next deadline after a tick that ended at ``now``; True if it missed."""
+        self.next_t += self.period
+        if now <= self.next_t:
+            return False
+        self.next_t += math.floor((now - self.next_t) / self.period) * self.period
+        return True
 
 
 class RealClock:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 from daemon.active_profile import ActiveProfile
 from daemon.can_ak80 import AK80Driver
+from daemon.clock import DeadlineSchedule
 from daemon.gait import GaitDetector
 from daemon.interaction_control import LegController
 from daemon.observers import LegSample, TickSample
@@ -225,9 +226,8 @@ class ControlLoop:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
             except (PermissionError, OSError) as err:
                 log.warning("cannot raise the control thread to SCHED_FIFO %d: %s", prio, err)
-        period = self.dt
-        next_t = self.clock.now()
-        end = None if duration_s is None else next_t + duration_s
+        schedule = DeadlineSchedule(self.dt, self.clock.now())
+        end = None if duration_s is None else schedule.next_t + duration_s
         ramp = self.cfg.safety.shutdown_ramp_s
         while True:
             now = self.clock.now()
@@ -242,13 +242,9 @@ class ControlLoop:
             self.tick(now, scale)
             if self._stop and scale <= 0.0:
                 break
-            next_t += period
-            after = self.clock.now()
-            if after > next_t:
+            if schedule.tick_done(self.clock.now()):
                 self.stats.deadline_misses += 1
-                missed = math.floor((after - next_t) / period)
-                next_t += missed * period
-            self.clock.sleep_until(next_t)
+            self.clock.sleep_until(schedule.next_t)
         self.finish()
         return self.stats
 

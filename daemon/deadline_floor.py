@@ -3,18 +3,17 @@
 On a shared or virtual machine the scheduler (or the hypervisor) sometimes takes the CPU
 away for milliseconds; no code can meet a deadline then. Benchmarks print this floor next
 to the daemon's deadline misses, so "the daemon adds misses" and "the machine drops
-ticks" can be told apart. Same clock, same spin, same miss rule as
-:meth:`daemon.control_loop.ControlLoop.run`.
+ticks" can be told apart. Same clock, same spin and the same
+:class:`daemon.clock.DeadlineSchedule` as :meth:`daemon.control_loop.ControlLoop.run`.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import threading
 import time
 
-from daemon.clock import RealClock
+from daemon.clock import DeadlineSchedule, RealClock
 
 
 def _busy(seconds: float) -> None:
@@ -35,17 +34,13 @@ def measure_floor(period_s: float, busy_s: float, seconds: float, rt_priority: i
                 pass
         clock = RealClock()
         ticks = misses = 0
-        next_t = clock.now()
-        end = next_t + seconds
-        while next_t < end:
+        schedule = DeadlineSchedule(period_s, clock.now())
+        end = schedule.next_t + seconds
+        while schedule.next_t < end:
             _busy(busy_s)
             ticks += 1
-            next_t += period_s
-            after = clock.now()
-            if after > next_t:
-                misses += 1
-                next_t += math.floor((after - next_t) / period_s) * period_s
-            clock.sleep_until(next_t)
+            misses += schedule.tick_done(clock.now())
+            clock.sleep_until(schedule.next_t)
         result.update(ticks=ticks, deadline_misses=misses, deadline_miss_pct=100.0 * misses / max(ticks, 1))
 
     th = threading.Thread(target=run, name="deadline-floor")
