@@ -2,9 +2,12 @@
 
 1. Real time at the configured rate (1 kHz) for ``--realtime-s`` seconds: tick compute
    time median and p99, deadline misses, CAN frames/s and bus load; the simulated motors
-   run in their own process (``simulation.realtime_motors``). Beside it, the machine's
-   own floor: an empty loop with the same period and busy time for ``--floor-s`` seconds
-   (:mod:`daemon.deadline_floor`).
+   run in their own process (``simulation.realtime_motors``, ``realtime_transport``).
+   Beside it, the machine's own floor: an empty loop with the same period, busy time and
+   real-time settings for ``--floor-s`` seconds (:mod:`daemon.deadline_floor`), run in
+   the gaps of ``--windows`` alternating windows so that both meet the same host noise.
+   ``--cpu-split`` (default on >= 2 cores) puts the control thread on CPU 0 and the motors'
+   process on the others, as an isolated core would on the SBC.
 2. Simulated treadmill at 0.6, 1.0 and 1.4 m/s: RMSE of the NDOB estimate and of the
    true interaction torque against the desired torque, speed-estimate RMSE.
 3. The outdoor route (slow / normal / fast): strides until the speed estimate follows
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -33,29 +37,61 @@ from daemon.sim_walker import OutdoorRoute, Treadmill
 BITS_PER_FRAME = 130
 
 
-def realtime_run(cfg, table, seconds: float) -> dict:
-    summary = RunSummary()
+def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None) -> tuple[RunSummary, dict]:
+    """One real-time run of ``seconds`` on a fresh daemon: its summary and its counts."""
+    summary = RunSummary(settle_s=1.0)
     with build_daemon(cfg, table, Treadmill(1.0), realtime=True, observers=[summary]) as dm:
+        if motors_cpus and getattr(dm.sim, "pid", None) is not None:
+            os.sched_setaffinity(dm.sim.pid, motors_cpus)
         dm.loop.supervisor.request_assist()
         t0 = time.perf_counter()
         stats = dm.loop.run(seconds)
         wall = time.perf_counter() - t0
         h = dm.driver.health
-        frames = h.frames_sent + h.frames_received
-    fig = summary.figures()
+        counts = {"seconds": wall, "ticks": stats.ticks, "misses": stats.deadline_misses, "frames": h.frames_sent + h.frames_received}
+    return summary, counts
+
+
+def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motors_cpus: set[int] | None) -> tuple[dict, dict]:
+    """``windows`` alternating windows: the daemon for ``seconds / windows``, then the empty
+    floor loop (same period, busy time and real-time settings) for ``floor_s / windows``, so
+    both see the same stretch of the host's noise. Returns (daemon figures, floor figures)."""
+    total = RunSummary()
+    ticks = misses = frames = 0
+    wall = 0.0
+    floor = {"ticks": 0, "deadline_misses": 0, "windows": []}
+    c = cfg.control
+    for w in range(windows):
+        summary, n = realtime_window(cfg, table, seconds / windows, motors_cpus)
+        total.absorb(summary)
+        ticks, misses, frames, wall = ticks + n["ticks"], misses + n["misses"], frames + n["frames"], wall + n["seconds"]
+        busy = summary.figures()["tick_compute_us_median"] * 1e-6
+        f = measure_floor(1.0 / c.rate_hz, busy, floor_s / windows, c.realtime_priority, c.cpu_affinity, c.cpu_latency_us)
+        floor["ticks"] += f["ticks"]
+        floor["deadline_misses"] += f["deadline_misses"]
+        win = {"daemon": [n["misses"], n["ticks"]], "floor": [f["deadline_misses"], f["ticks"]]}
+        floor["windows"].append(win)
+        print(f"  window {w + 1}/{windows}: misses daemon {win['daemon']}, floor {win['floor']}", file=sys.stderr, flush=True)
+    floor["deadline_miss_pct"] = 100.0 * floor["deadline_misses"] / max(floor["ticks"], 1)
+    fig = total.figures()
     fps = frames / wall
-    return {
+    rt = {
         "seconds": wall,
-        "ticks": stats.ticks,
-        "deadline_misses": stats.deadline_misses,
-        "deadline_miss_pct": 100.0 * stats.deadline_misses / max(stats.ticks, 1),
+        "windows": windows,
+        "ticks": ticks,
+        "deadline_misses": misses,
+        "deadline_miss_pct": 100.0 * misses / max(ticks, 1),
         "tick_compute_us_median": fig["tick_compute_us_median"],
         "tick_compute_us_p99": fig["tick_compute_us_p99"],
         "can_frames_per_s": fps,
         "bus_load_pct": 100.0 * fps * BITS_PER_FRAME / cfg.can.bitrate,
         "rmse_true_vs_desired_nm": fig["rmse_true_vs_desired_nm"],
         "faults": fig["faults"],
+        "transport": cfg.simulation.realtime_transport,
+        "cpu_affinity": list(c.cpu_affinity),
+        "cpu_latency_us": c.cpu_latency_us,
     }
+    return rt, floor
 
 
 def treadmill_run(cfg, table, speed: float, seconds: float) -> dict:
@@ -113,27 +149,53 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--route-m", type=float, default=800.0)
     ap.add_argument("--follow-tol", type=float, default=0.05, help="m/s")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
+    ap.add_argument("--windows", type=int, default=6, help="alternating daemon / floor windows the real-time run is cut into")
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
+    ap.add_argument(
+        "--cpu-split",
+        action=argparse.BooleanOptionalAction,
+        default=(os.cpu_count() or 1) >= 2,
+        help="control thread on CPU 0, the simulated motors on the other cores (default with >= 2 cores)",
+    )
+    ap.add_argument("--transport", choices=("datagram", "socketcand"), default=None, help="simulation.realtime_transport")
+    ap.add_argument("--cpu-latency-us", type=int, default=None, help="control.cpu_latency_us; -1 makes no request")
     args = ap.parse_args(argv)
     d = to_dict(load_exo_config())
     d["control"]["realtime_priority"] = args.rt_priority
+    motors_cpus = None
+    if args.cpu_split:
+        d["control"]["cpu_affinity"] = [0]
+        motors_cpus = set(range(1, os.cpu_count() or 1))
+    if args.transport:
+        d["simulation"]["realtime_transport"] = args.transport
+    if args.cpu_latency_us is not None:
+        d["control"]["cpu_latency_us"] = None if args.cpu_latency_us < 0 else args.cpu_latency_us
     cfg = build(ExoConfig, d)
     table = load_profile_table()
     report: dict = {}
-    print(f"real time, {cfg.control.rate_hz:g} Hz, {args.realtime_s:g} s ...", file=sys.stderr, flush=True)
-    rt = realtime_run(cfg, table, args.realtime_s)
-    report["realtime"] = rt
-    print(f"machine floor, {args.floor_s:g} s ...", file=sys.stderr, flush=True)
-    floor = measure_floor(1.0 / cfg.control.rate_hz, rt["tick_compute_us_median"] * 1e-6, args.floor_s, args.rt_priority)
-    report["floor"] = floor
     print(
-        f"\nReal time {cfg.control.rate_hz:g} Hz for {rt['seconds']:.0f} s: tick compute median {rt['tick_compute_us_median']:.0f} us,"
+        f"real time, {cfg.control.rate_hz:g} Hz, {args.realtime_s:g} s daemon + {args.floor_s:g} s floor in {args.windows} windows ...",
+        file=sys.stderr,
+        flush=True,
+    )
+    rt, floor = realtime_run(cfg, table, args.realtime_s, args.floor_s, max(args.windows, 1), motors_cpus)
+    report["realtime"], report["floor"] = rt, floor
+    c = cfg.control
+    setting = (
+        f"SCHED_FIFO {c.realtime_priority}" if c.realtime_priority else "normal priority",
+        f"control thread on CPU {c.cpu_affinity}, motors on {sorted(motors_cpus)}" if motors_cpus else "no CPU pinning",
+        f"cpu_dma_latency {c.cpu_latency_us} us" if c.cpu_latency_us is not None else "no CPU latency request",
+        f"motors over {cfg.simulation.realtime_transport}",
+    )
+    print(f"\nReal time {c.rate_hz:g} Hz ({'; '.join(setting)}):")
+    print(
+        f"  daemon {rt['seconds']:.0f} s: tick compute median {rt['tick_compute_us_median']:.0f} us,"
         f" p99 {rt['tick_compute_us_p99']:.0f} us; deadline misses {rt['deadline_misses']} of {rt['ticks']}"
         f" ({rt['deadline_miss_pct']:.3f} %); CAN {rt['can_frames_per_s']:.0f} frames/s, bus load {rt['bus_load_pct']:.1f} %"
     )
     ratio = rt["deadline_miss_pct"] / floor["deadline_miss_pct"] if floor["deadline_misses"] else float("inf")
     print(
-        f"Machine floor (empty loop, same period, {rt['tick_compute_us_median']:.0f} us busy): deadline misses"
+        f"  machine floor (empty loop, same period, busy time and settings, in the windows between): deadline misses"
         f" {floor['deadline_misses']} of {floor['ticks']} ({floor['deadline_miss_pct']:.3f} %); daemon / floor {ratio:.2f}"
     )
     print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'speed RMSE':>11}")

@@ -31,6 +31,8 @@ class RealClock:
     stretch is spun (costs CPU, buys punctual ticks).
     """
 
+    realtime = True  # the loop applies its real-time thread settings on this clock
+
     def __init__(self, spin_s: float = 0.0003) -> None:
         self.spin_s = spin_s
 
@@ -51,6 +53,8 @@ class SimClock:
     ``on_advance(dt)`` is called with the time to simulate (the simulated exo's physics),
     so a loop on this clock runs as fast as the computer allows.
     """
+
+    realtime = False
 
     def __init__(self, on_advance: Callable[[float], None] | None = None, start: float = 0.0, pace: float | None = None) -> None:
         """``pace``: simulated seconds per wall second (e.g. 5); None runs as fast as possible."""

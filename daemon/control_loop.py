@@ -12,7 +12,6 @@ from __future__ import annotations
 import gc
 import logging
 import math
-import os
 import sys
 import time
 from collections.abc import Callable
@@ -24,6 +23,7 @@ from daemon.clock import DeadlineSchedule
 from daemon.gait import GaitDetector
 from daemon.interaction_control import LegController
 from daemon.observers import LegSample, TickSample
+from daemon.realtime_thread import RealtimeThread
 from daemon.safety import SafetyContext, State, Supervisor
 from daemon.stride_acceleration import StrideAccelerationModel
 from daemon.stride_learning import StrideErrorLearning
@@ -220,12 +220,19 @@ class ControlLoop:
         # Another Python thread (network, panel, the simulated motors) holds the GIL for up
         # to the switch interval (5 ms by default) before the loop gets it back: shorten it.
         sys.setswitchinterval(min(sys.getswitchinterval(), self.dt / 5))
-        prio = self.cfg.control.realtime_priority
-        if prio > 0:  # this thread only: Zenoh and the panel keep normal priority
+        c = self.cfg.control
+        rt = RealtimeThread(c.realtime_priority, c.cpu_affinity, c.cpu_latency_us) if getattr(self.clock, "realtime", False) else None
+        try:
+            self._run(duration_s)
+        finally:
             try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-            except (PermissionError, OSError) as err:
-                log.warning("cannot raise the control thread to SCHED_FIFO %d: %s", prio, err)
+                self.finish()  # zero torque and out of motor mode, even after a tick that raised
+            finally:
+                if rt is not None:  # this thread only: Zenoh and the panel never had the settings
+                    rt.close()
+        return self.stats
+
+    def _run(self, duration_s: float | None) -> None:
         schedule = DeadlineSchedule(self.dt, self.clock.now())
         end = None if duration_s is None else schedule.next_t + duration_s
         ramp = self.cfg.safety.shutdown_ramp_s
@@ -245,8 +252,6 @@ class ControlLoop:
             if schedule.tick_done(self.clock.now()):
                 self.stats.deadline_misses += 1
             self.clock.sleep_until(schedule.next_t)
-        self.finish()
-        return self.stats
 
     def finish(self) -> None:
         """Zero torque to every motor, then exit motor mode."""

@@ -3,17 +3,18 @@
 On a shared or virtual machine the scheduler (or the hypervisor) sometimes takes the CPU
 away for milliseconds; no code can meet a deadline then. Benchmarks print this floor next
 to the daemon's deadline misses, so "the daemon adds misses" and "the machine drops
-ticks" can be told apart. Same clock, same spin and the same
+ticks" can be told apart. Same clock, same spin, the same real-time settings and the same
 :class:`daemon.clock.DeadlineSchedule` as :meth:`daemon.control_loop.ControlLoop.run`.
 """
 
 from __future__ import annotations
 
-import os
 import threading
 import time
+from collections.abc import Sequence
 
 from daemon.clock import DeadlineSchedule, RealClock
+from daemon.realtime_thread import RealtimeThread
 
 
 def _busy(seconds: float) -> None:
@@ -22,16 +23,24 @@ def _busy(seconds: float) -> None:
         pass
 
 
-def measure_floor(period_s: float, busy_s: float, seconds: float, rt_priority: int = 0) -> dict:
-    """Run the empty loop for ``seconds`` in a thread (SCHED_FIFO ``rt_priority`` if > 0)."""
+def measure_floor(
+    period_s: float,
+    busy_s: float,
+    seconds: float,
+    rt_priority: int = 0,
+    cpus: Sequence[int] | None = None,
+    cpu_latency_us: int | None = None,
+) -> dict:
+    """Run the empty loop for ``seconds`` in a thread with the control thread's real-time
+    settings (:class:`daemon.realtime_thread.RealtimeThread`: SCHED_FIFO ``rt_priority`` if
+    > 0, ``cpus``, ``cpu_latency_us``)."""
     result: dict = {}
 
     def run() -> None:
-        if rt_priority > 0:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-            except OSError:
-                pass
+        with RealtimeThread(rt_priority, cpus, cpu_latency_us):
+            _loop()
+
+    def _loop() -> None:
         clock = RealClock()
         ticks = misses = 0
         schedule = DeadlineSchedule(period_s, clock.now())

@@ -1,12 +1,15 @@
-"""The simulated exo's motors in a process of their own, reached over the socketcand protocol.
+"""The simulated exo's motors in a process of their own, reached through a python-can bus.
 
 In real time the emulated motors must not share the daemon's interpreter: a thread of the
 daemon's process competes with the control loop for the GIL, which real AK80-9s never do.
-So for real-time runs the motor emulator, hip plant and walker live in a child process
-that serves them as a socketcand server on loopback, and the daemon reaches them through
-python-can's own ``socketcand`` interface, the one that would also reach a remote CAN
-adapter. Every command and reply is still a python-can ``Message`` carrying the AK80-9
-bytes; only the transport differs from the in-process ``virtual`` bus.
+So for real-time runs the motor emulator, hip plant and walker live in a child process,
+and every command and reply crosses to it as a python-can ``Message`` carrying the AK80-9
+bytes, over one of two transports (``simulation.realtime_transport``):
+
+- ``datagram`` (default): Linux ``can_frame`` datagrams over a Unix socket pair
+  (:mod:`daemon.can_datagram`), one system call per frame as on the exo's SocketCAN;
+- ``socketcand``: python-can's own ``socketcand`` interface (text over TCP on loopback),
+  the one that would also reach a remote CAN adapter; several times the cost per frame.
 
 The socketcand raw mode spoken here (the part python-can's client uses): the server greets
 ``< hi >``; the client sends ``< open CHANNEL >`` then ``< rawmode >``, each answered
@@ -15,11 +18,11 @@ The socketcand raw mode spoken here (the part python-can's client uses): the ser
 
 The child is a plain ``python -m daemon.motors_process`` (no multiprocessing: a spawn
 would re-run the caller's main script). It gets the pickled config and speed schedule on
-stdin, prints its port, and quits when the daemon's connection closes or stdin does.
-Simulation truth (interaction torque per leg, true speed, distance walked) is shared
-through a small memory-mapped file, read without a lock (a torn read only affects a
-benchmark figure of one tick). Fault injection is available on the in-process simulated
-exo (:class:`daemon.simulated_exo.SimulatedExo`), not here.
+stdin, prints ``ready`` (datagram) or its port (socketcand), and quits when the daemon's
+end of the bus closes or stdin does. Simulation truth (interaction torque per leg, true
+speed, distance walked) is shared through a small memory-mapped file, read without a lock
+(a torn read only affects a benchmark figure of one tick). Fault injection is available
+on the in-process simulated exo (:class:`daemon.simulated_exo.SimulatedExo`), not here.
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ import tempfile
 import time
 
 import can
+
+from daemon.can_datagram import DatagramCanBus
 
 # Shared-memory layout of the truth block.
 _TAU_LEFT, _TAU_RIGHT, _SPEED, _DISTANCE = range(4)
@@ -98,7 +103,47 @@ class SocketcandServerSide:
         return out
 
 
-def _serve(cfg, schedule, truth, stop) -> None:
+class DatagramServerSide:
+    """The motors' end of a :class:`~daemon.can_datagram.DatagramCanBus` pair, read in batches."""
+
+    def __init__(self, bus: DatagramCanBus) -> None:
+        self.bus = bus
+        self.conn = bus.socket
+        self.send = bus.send
+
+    def read_frames(self) -> list[can.Message] | None:
+        """Every frame waiting (non-blocking); None once the daemon's end has closed."""
+        out = []
+        while True:
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except can.CanOperationError:
+                return None
+            if msg is None:
+                return out
+            out.append(msg)
+
+
+def _accept_socketcand(timeout_s: float = 30.0) -> SocketcandServerSide | None:
+    srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    print(srv.getsockname()[1], flush=True)
+    srv.settimeout(timeout_s)
+    try:
+        conn, _ = srv.accept()
+    except TimeoutError:
+        return None
+    finally:
+        srv.close()
+    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    side = SocketcandServerSide(conn)
+    side.handshake()
+    conn.setblocking(False)
+    return side
+
+
+def _serve(cfg, schedule, truth, stop, side: SocketcandServerSide | DatagramServerSide | None) -> None:
     from daemon.motor_emulator import MotorEmulator
     from daemon.sim_walker import Walker
 
@@ -108,21 +153,11 @@ def _serve(cfg, schedule, truth, stop) -> None:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio - 1))
         except OSError:
             pass
-    srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    srv.bind(("127.0.0.1", 0))
-    srv.listen(1)
-    print(srv.getsockname()[1], flush=True)
-    srv.settimeout(30.0)
-    try:
-        conn, _ = srv.accept()
-    except TimeoutError:
-        return
-    finally:
-        srv.close()
-    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    side = SocketcandServerSide(conn)
-    side.handshake()
-    conn.setblocking(False)
+    if side is None:
+        side = _accept_socketcand()
+        if side is None:
+            return
+    conn = side.conn
     walker = Walker(schedule, cfg.gait, cfg.simulation.stride_cv, cfg.simulation.seed)
     ids = {"left": cfg.can.left_motor_id, "right": cfg.can.right_motor_id}
     emu = MotorEmulator(side, ids, cfg.can.limits(), walker, cfg, cfg.can.master_id)
@@ -130,7 +165,7 @@ def _serve(cfg, schedule, truth, stop) -> None:
     last = time.monotonic()
     try:
         while True:
-            ready, _, _ = select.select([conn, stop], [], [], 0.002)
+            ready, _, _ = select.select([conn, stop], [], [], float(os.environ.get("MSEL", "0.002")))
             if stop in ready:  # the parent closed our stdin
                 break
             now = time.monotonic()
@@ -145,33 +180,51 @@ def _serve(cfg, schedule, truth, stop) -> None:
                     break
                 for msg in frames:
                     emu.handle(msg)
-    except (ConnectionError, OSError):
+    except (ConnectionError, OSError, can.CanError):
         pass
     finally:
         conn.close()
 
 
 class SimulatedExoProcess:
-    """Real-time simulated exo in a child process; :meth:`open_bus` gives the daemon's bus."""
+    """Real-time simulated exo in a child process; :meth:`open_bus` gives the daemon's bus.
 
-    def __init__(self, cfg, schedule) -> None:
+    ``transport`` is ``datagram`` or ``socketcand`` (default: ``simulation.realtime_transport``).
+    """
+
+    def __init__(self, cfg, schedule, transport: str | None = None) -> None:
         self.cfg = cfg
+        self.transport = transport or cfg.simulation.realtime_transport
+        if self.transport not in ("datagram", "socketcand"):
+            raise ValueError(f"simulation.realtime_transport: 'datagram' or 'socketcand', got {self.transport!r}")
         self._truth_file = tempfile.TemporaryFile()
         self._truth_file.write(bytes(8 * _N_TRUTH))
         self._truth_file.flush()
         self._map = mmap.mmap(self._truth_file.fileno(), 8 * _N_TRUTH)
         self._truth = memoryview(self._map).cast("d")
         fd = self._truth_file.fileno()
-        self._proc = subprocess.Popen(
-            [sys.executable, "-m", "daemon.motors_process", str(fd)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=(fd,)
-        )
+        args, fds, ours = [str(fd), self.transport], [fd], None
+        if self.transport == "datagram":
+            ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            args.append(str(theirs.fileno()))
+            fds.append(theirs.fileno())
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "daemon.motors_process", *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=fds
+            )
+        finally:
+            if ours is not None:
+                theirs.close()  # the child has its own copy
         self._proc.stdin.write(pickle.dumps((cfg, schedule)))
         self._proc.stdin.flush()
-        line = self._proc.stdout.readline()
-        if not line.strip().isdigit():
+        line = self._proc.stdout.readline().strip()
+        if not (line.isdigit() or line == b"ready"):
             self._proc.kill()
+            if ours is not None:
+                ours.close()
             raise RuntimeError("the simulated motors' process did not start (see its error output)")
-        self.port = int(line)
+        self.port = int(line) if line.isdigit() else None
+        self._ours = ours
         self._bus: can.BusABC | None = None
 
     @property
@@ -180,11 +233,15 @@ class SimulatedExoProcess:
         return self._proc.pid
 
     def open_bus(self) -> can.BusABC:
-        """python-can's socketcand bus to the simulated motors (one per process)."""
-        # The client warns on every TCP read that splits a frame, which it then reassembles.
-        logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
+        """The daemon's python-can bus to the simulated motors (one per process)."""
         if self._bus is None:
-            self._bus = can.Bus(interface="socketcand", host="127.0.0.1", port=self.port, channel=self.cfg.can.channel, tcp_tune=True)
+            if self._ours is not None:
+                self._bus = DatagramCanBus(self._ours, channel=self.cfg.can.channel)
+                self._ours = None
+            else:
+                # The client warns on every TCP read that splits a frame, which it then reassembles.
+                logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
+                self._bus = can.Bus(interface="socketcand", host="127.0.0.1", port=self.port, channel=self.cfg.can.channel, tcp_tune=True)
         return self._bus
 
     def truth(self) -> dict:
@@ -200,6 +257,9 @@ class SimulatedExoProcess:
         if self._bus is not None:
             self._bus.shutdown()
             self._bus = None
+        if self._ours is not None:
+            self._ours.close()
+            self._ours = None
         if self._proc.stdin and not self._proc.stdin.closed:
             self._proc.stdin.close()
         try:
@@ -220,15 +280,25 @@ class SimulatedExoProcess:
 
 
 def main() -> None:
-    """Child entry point: ``python -m daemon.motors_process TRUTH_FD``, pickled (cfg, schedule) on stdin."""
-    fd = int(sys.argv[1])
+    """Child entry point: ``python -m daemon.motors_process TRUTH_FD TRANSPORT [CAN_FD]``.
+
+    The pickled (cfg, schedule) come on stdin; ``CAN_FD`` is the motors' end of the datagram
+    socket pair when ``TRANSPORT`` is ``datagram``.
+    """
+    fd, transport = int(sys.argv[1]), sys.argv[2]
     cfg, schedule = pickle.load(sys.stdin.buffer)
+    side = None
+    if transport == "datagram":
+        side = DatagramServerSide(DatagramCanBus(socket.socket(fileno=int(sys.argv[3])), channel=cfg.can.channel))
+        print("ready", flush=True)
     with mmap.mmap(fd, 8 * _N_TRUTH) as m:
         truth = memoryview(m).cast("d")
         try:
-            _serve(cfg, schedule, truth, sys.stdin.buffer)
+            _serve(cfg, schedule, truth, sys.stdin.buffer, side)
         finally:
             truth.release()
+            if side is not None:
+                side.bus.shutdown()
 
 
 if __name__ == "__main__":

@@ -62,6 +62,19 @@ class RunSummary:
             self._sq["speed"] += (s.speed - s.speed_true) ** 2
             self._n["speed"] += 1
 
+    def absorb(self, other: RunSummary) -> None:
+        """Add another run's figures to these (a benchmark of several windows reports them as one)."""
+        self.ticks += other.ticks
+        self.compute_s.extend(other.compute_s)
+        for k in self._sq:
+            self._sq[k] += other._sq[k]
+        for k in self._n:
+            self._n[k] += other._n[k]
+        for state, n in other.states.items():
+            self.states[state] = self.states.get(state, 0) + n
+        self.faults.extend(f for f in other.faults if f not in self.faults)
+        self.peak_command = max(self.peak_command, other.peak_command)
+
     def rmse(self, key: str) -> float:
         n = self._n["speed" if key == "speed" else "track"]
         return math.sqrt(self._sq[key] / n) if n else float("nan")

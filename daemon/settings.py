@@ -50,6 +50,10 @@ class ControlSettings:
 
     rate_hz: float = setting(1000.0, ge=100.0, le=2000.0)
     realtime_priority: int = setting(0, ge=0, le=99, doc="SCHED_FIFO priority of the control thread (0: normal)")
+    cpu_affinity: list[int] = setting([], doc="CPUs the control thread runs on in real time (empty: any); see daemon.realtime_thread")
+    cpu_latency_us: int | None = setting(
+        0, ge=0, doc="us, CPU wake-up latency held through /dev/cpu_dma_latency in real time (null: no request)"
+    )
     kp: float = setting(1.0, ge=0, doc="on the torque error (paper 0.5)")
     kd: float = setting(0.0, ge=0, doc="s, on the torque-error rate (paper 0.005)")
     ndob_x: float = setting(0.1, gt=0, doc="X of the NDOB (paper 0.3)")
@@ -146,7 +150,12 @@ class SimulationSettings:
     seed: int = setting(0)
     route_m: float = setting(800.0, gt=0)
     realtime_motors: str = setting(
-        "process", choices=("process", "thread"), doc="real time: motors in a child process over socketcand, or a thread on the virtual bus"
+        "process", choices=("process", "thread"), doc="real time: motors in a child process, or a thread on the virtual bus"
+    )
+    realtime_transport: str = setting(
+        "datagram",
+        choices=("datagram", "socketcand"),
+        doc="motors in a process: can_frame datagrams on a Unix socket pair (as SocketCAN costs), or python-can's socketcand over TCP",
     )
 
 

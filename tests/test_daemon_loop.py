@@ -158,6 +158,30 @@ def test_shutdown_sequence_as_frames_on_the_bus():
     assert max(tail[:20]) > 1.0 and max(tail[-15:]) < 0.08 * max(tail[:20]) + 0.1
 
 
+def test_a_tick_that_raises_still_ends_with_zero_torque_and_motor_mode_exited():
+    with build_daemon(CFG, TABLE, Treadmill(1.0)) as dm:
+        sniffer = can.Bus(interface="virtual", channel=dm.sim.channel, receive_own_messages=False)
+        try:
+            dm.loop.supervisor.request_assist()
+
+            def broken_profile(speed):
+                raise RuntimeError("a bug in the profile look-up")
+
+            dm.loop.observers.append(At(3.0, lambda: setattr(dm.profile, "curve_for", broken_profile)))
+            with pytest.raises(RuntimeError, match="profile look-up"):
+                dm.loop.run(10.0)
+            frames = []
+            while (m := sniffer.recv(timeout=0)) is not None:
+                if m.arbitration_id in (1, 2):
+                    frames.append((m.arbitration_id, bytes(m.data)))
+        finally:
+            sniffer.shutdown()
+    assert [d for _, d in frames[-2:]] == [EXIT_MOTOR_MODE, EXIT_MOTOR_MODE]
+    last = {mid: unpack_mit_command(d, CFG.can.limits())[4] for mid, d in frames[-4:-2]}
+    assert set(last) == {1, 2} and all(abs(t) < 36 / 4095 for t in last.values())
+    assert max(abs(unpack_mit_command(d, CFG.can.limits())[4]) for _, d in frames[-200:-4]) > 1.0  # it was assisting
+
+
 def test_sigterm_stops_the_daemon_process_cleanly():
     proc = subprocess.Popen(
         [sys.executable, "-m", "daemon.cli", "sim", "--duration", "600", "--realtime"],

@@ -1,11 +1,15 @@
-"""The real-time simulated motors in their own process, reached through python-can's socketcand interface."""
+"""The real-time simulated motors in their own process, reached over can_frame datagrams or socketcand."""
 
+import socket
+import struct
 import time
 
 import can
+import pytest
 
 from daemon.assembly import build_daemon
 from daemon.can_ak80 import AK80Driver
+from daemon.can_datagram import CAN_ERR_FLAG, DatagramCanBus, bus_pair
 from daemon.deadline_floor import measure_floor
 from daemon.motors_process import SimulatedExoProcess
 from daemon.run_summary import RunSummary
@@ -15,10 +19,11 @@ from daemon.sim_walker import Treadmill
 CFG = load_exo_config()
 
 
-def test_motor_process_answers_both_motors_over_socketcand():
-    with SimulatedExoProcess(CFG, Treadmill(1.0)) as sim:
+@pytest.mark.parametrize(("transport", "bus_class"), [("datagram", "DatagramCanBus"), ("socketcand", "SocketCanDaemonBus")])
+def test_motor_process_answers_both_motors(transport, bus_class):
+    with SimulatedExoProcess(CFG, Treadmill(1.0), transport=transport) as sim:
         bus = sim.open_bus()
-        assert type(bus).__name__ == "SocketCanDaemonBus"
+        assert type(bus).__name__ == bus_class
         ids = {"left": CFG.can.left_motor_id, "right": CFG.can.right_motor_id}
         drv = AK80Driver(bus, ids, CFG.can.limits(), CFG.can.master_id)
         drv.enter_motor_mode()
@@ -49,8 +54,9 @@ def test_realtime_daemon_assists_with_motors_in_a_process():
     assert fig["rmse_true_vs_desired_nm"] < 0.5  # real time on a shared machine: loose, the simulated-time tests are strict
 
 
-def test_send_to_a_dead_motor_process_is_counted_not_raised():
-    sim = SimulatedExoProcess(CFG, Treadmill(1.0))
+@pytest.mark.parametrize("transport", ["datagram", "socketcand"])
+def test_send_to_a_dead_motor_process_is_counted_not_raised(transport):
+    sim = SimulatedExoProcess(CFG, Treadmill(1.0), transport=transport)
     bus = sim.open_bus()
     drv = AK80Driver(bus, {"left": 1, "right": 2}, CFG.can.limits(), 0)
     sim._proc.kill()
@@ -66,3 +72,63 @@ def test_send_to_a_dead_motor_process_is_counted_not_raised():
 def test_machine_floor_counts_ticks():
     f = measure_floor(0.001, 0.0001, 0.3)
     assert 250 <= f["ticks"] <= 310 and 0.0 <= f["deadline_miss_pct"] <= 100.0
+
+
+def test_unknown_transport_names_the_key():
+    with pytest.raises(ValueError, match="realtime_transport"):
+        SimulatedExoProcess(CFG, Treadmill(1.0), transport="carrier-pigeon")
+
+
+def test_datagram_bus_carries_linux_can_frames_both_ways():
+    a, b = bus_pair()
+    with a, b:
+        a.send(can.Message(arbitration_id=0x001, data=bytes([0x7F, 0xFF, 0x7F, 0xF0, 0, 0, 0x08, 0x00]), is_extended_id=False))
+        got = b.recv(timeout=1.0)
+        assert (got.arbitration_id, got.is_extended_id, got.dlc) == (0x001, False, 8)
+        assert bytes(got.data) == bytes([0x7F, 0xFF, 0x7F, 0xF0, 0, 0, 0x08, 0x00])
+        b.send(can.Message(arbitration_id=0x1ABCDE0, data=b"\x01\x02", is_extended_id=True))
+        got = a.recv(timeout=1.0)
+        assert (got.arbitration_id, got.is_extended_id, bytes(got.data)) == (0x1ABCDE0, True, b"\x01\x02")
+        assert a.recv(timeout=0.0) is None  # nothing more: no blocking, no phantom frame
+        # The bytes on the socket are exactly Linux's struct can_frame: id, len, pad, res0, len8_dlc, 8 data.
+        a.send(can.Message(arbitration_id=0x123, data=b"\xaa", is_extended_id=False))
+        raw = b.socket.recv(64)
+        assert raw == struct.pack("=IB2xB8s", 0x123, 1, 1, b"\xaa")
+
+
+def test_datagram_bus_flags_error_frames_and_refuses_malformed_ones():
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    with DatagramCanBus(ours) as bus:
+        theirs.send(struct.pack("=IB3x8s", CAN_ERR_FLAG | 0x40, 8, bytes(8)))  # a bus-off error frame
+        msg = bus.recv(timeout=1.0)
+        assert msg.is_error_frame
+        theirs.send(b"\x01\x02\x03")  # not a can_frame
+        with pytest.raises(can.CanOperationError, match="16 bytes"):
+            bus.recv(timeout=1.0)
+        theirs.send(struct.pack("=IB3x8s", 0x001, 12, bytes(8)))  # classic CAN has at most 8 bytes
+        with pytest.raises(can.CanOperationError, match="at most 8"):
+            bus.recv(timeout=1.0)
+        theirs.close()
+        with pytest.raises(can.CanOperationError, match="closed"):
+            bus.recv(timeout=1.0)
+        with pytest.raises(can.CanOperationError, match="send failed"):
+            bus.send(can.Message(arbitration_id=1, data=b"", is_extended_id=False))
+
+
+def test_datagram_bus_full_buffer_is_a_can_error_not_a_hang():
+    a, b = bus_pair()
+    with a, b:
+        msg = can.Message(arbitration_id=1, data=bytes(8), is_extended_id=False)
+        t0 = time.monotonic()
+        with pytest.raises(can.CanOperationError):
+            for _ in range(1_000_000):  # nobody reads b: the socket buffer fills
+                a.send(msg)
+        assert time.monotonic() - t0 < 10.0
+
+
+def test_datagram_bus_refuses_a_stream_socket():
+    s1, s2 = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+    with pytest.raises(ValueError, match="SOCK_SEQPACKET"):
+        DatagramCanBus(s1)
+    s1.close()
+    s2.close()
