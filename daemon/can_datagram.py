@@ -17,6 +17,7 @@ a bare ``OSError``, so a caller handles this bus exactly as it handles SocketCAN
 
 from __future__ import annotations
 
+import math
 import select
 import socket
 import struct
@@ -59,6 +60,8 @@ class DatagramCanBus(can.BusABC):
             raise ValueError("DatagramCanBus needs a connected AF_UNIX SOCK_SEQPACKET socket")
         sock.setblocking(False)
         self.socket = sock
+        self._poller = select.poll()
+        self._poller.register(sock, select.POLLIN)
         self.channel_info = f"can_frame datagrams on fd {sock.fileno()}"
         super().__init__(channel=channel, **kwargs)
 
@@ -66,18 +69,15 @@ class DatagramCanBus(can.BusABC):
         return self.socket.fileno()
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        # poll() first: an empty non-blocking recv() would raise, and raising costs more
+        # than the system call (the control loop's poll ends on an empty read every tick).
+        wait_ms = None if timeout is None else (0 if timeout <= 0 else math.ceil(timeout * 1e3))
         try:
+            if not self._poller.poll(wait_ms):
+                return None, False
             frame = self.socket.recv(FRAME_BYTES)
         except BlockingIOError:
-            if timeout == 0.0:
-                return None, False
-            ready, _, _ = select.select([self.socket], [], [], timeout)
-            if not ready:
-                return None, False
-            try:
-                frame = self.socket.recv(FRAME_BYTES)
-            except BlockingIOError:
-                return None, False
+            return None, False
         except OSError as err:
             raise can.CanOperationError(f"receive failed: {err}") from err
         if not frame:

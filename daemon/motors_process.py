@@ -165,7 +165,7 @@ def _serve(cfg, schedule, truth, stop, side: SocketcandServerSide | DatagramServ
     last = time.monotonic()
     try:
         while True:
-            ready, _, _ = select.select([conn, stop], [], [], float(os.environ.get("MSEL", "0.002")))
+            ready, _, _ = select.select([conn, stop], [], [], 0.002)
             if stop in ready:  # the parent closed our stdin
                 break
             now = time.monotonic()
