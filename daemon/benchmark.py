@@ -60,6 +60,7 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
     ticks = misses = frames = 0
     wall = 0.0
     floor = {"ticks": 0, "deadline_misses": 0, "windows": []}
+    work: list[float] = []
     c = cfg.control
     for w in range(windows):
         summary, n = realtime_window(cfg, table, seconds / windows, motors_cpus)
@@ -69,10 +70,13 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
         f = measure_floor(1.0 / c.rate_hz, busy, floor_s / windows, c.realtime_priority, c.cpu_affinity, c.cpu_latency_us)
         floor["ticks"] += f["ticks"]
         floor["deadline_misses"] += f["deadline_misses"]
+        work.extend(f.pop("work_s"))
         win = {"daemon": [n["misses"], n["ticks"]], "floor": [f["deadline_misses"], f["ticks"]]}
         floor["windows"].append(win)
         print(f"  window {w + 1}/{windows}: misses daemon {win['daemon']}, floor {win['floor']}", file=sys.stderr, flush=True)
     floor["deadline_miss_pct"] = 100.0 * floor["deadline_misses"] / max(floor["ticks"], 1)
+    w = np.array(work) * 1e6 if work else np.full(1, np.nan)
+    floor["work_us_median"], floor["work_us_p99"] = float(np.median(w)), float(np.percentile(w, 99))
     fig = total.figures()
     fps = frames / wall
     rt = {
@@ -196,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     ratio = rt["deadline_miss_pct"] / floor["deadline_miss_pct"] if floor["deadline_misses"] else float("inf")
     print(
         f"  machine floor (empty loop, same period, busy time and settings, in the windows between): deadline misses"
-        f" {floor['deadline_misses']} of {floor['ticks']} ({floor['deadline_miss_pct']:.3f} %); daemon / floor {ratio:.2f}"
+        f" {floor['deadline_misses']} of {floor['ticks']} ({floor['deadline_miss_pct']:.3f} %); daemon / floor {ratio:.2f};"
+        f" a fixed work of the daemon's median took median {floor['work_us_median']:.0f} us, p99 {floor['work_us_p99']:.0f} us"
     )
     print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'speed RMSE':>11}")
     print("           (Nm, Nm, m/s; the paper: 0.03 Nm estimate vs desired, 0.01 m/s speed)")

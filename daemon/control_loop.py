@@ -70,6 +70,10 @@ class ControlLoop:
             for leg in LEGS
         }
         self._profile_version = -1
+        self._speed_cycle: tuple[float | None, float | None] | None = None
+        self._q = {leg: 0.0 for leg in LEGS}  # rad, this tick's angles
+        self._qd = {leg: 0.0 for leg in LEGS}  # rad/s
+        self._ctx = SafetyContext(0.0, 0.0, {}, {}, {}, self._q)
         self.stats = LoopStats()
         self.started_at: float | None = None
         self._stop = False
@@ -107,29 +111,34 @@ class ControlLoop:
         t0 = time.perf_counter()
         drv = self.driver
         drv.poll(now)
-        st = {leg: drv.status[leg].last for leg in LEGS}
-        q = {leg: (st[leg].position if st[leg] else 0.0) for leg in LEGS}
-        qd = {leg: (st[leg].velocity if st[leg] else 0.0) for leg in LEGS}
+        # One context, refilled in place every tick: the supervisor reads it and keeps nothing.
+        ctx, q, qd = self._ctx, self._q, self._qd
+        ctx.now = now
+        ctx.started_at = self.started_at if self.started_at is not None else now
+        ctx.consecutive_send_errors = drv.health.consecutive_send_errors
+        event = False
         for leg in LEGS:
-            if st[leg] is not None:
-                g, model = self.gait[leg], self.stride_model[leg]
-                before = g.last_event
-                complete = g.update(now, q[leg])
-                if g.last_event != before:
-                    model.stride_event(now, complete)
-                    self.learning[leg].stride_event(now, complete)
-                model.add(q[leg])
-        speed, cycle = self.speed_estimate()
+            status = drv.status[leg]
+            st = status.last
+            ctx.reply_age[leg] = now - status.last_time
+            if st is None:
+                q[leg] = qd[leg] = 0.0
+                ctx.motor_error[leg], ctx.temperature[leg] = 0, math.nan
+                continue
+            q[leg], qd[leg] = st.position, st.velocity
+            ctx.motor_error[leg], ctx.temperature[leg] = st.error, st.temperature
+            g, model = self.gait[leg], self.stride_model[leg]
+            before = g.last_event
+            complete = g.update(now, st.position)
+            if g.last_event != before:
+                event = True
+                model.stride_event(now, complete)
+                self.learning[leg].stride_event(now, complete)
+            model.add(st.position)
+        if event or self._speed_cycle is None:  # cycle times change only at gait events
+            self._speed_cycle = self.speed_estimate()
+        speed, cycle = self._speed_cycle
         phase = self.gait["left"].phase(now)
-        ctx = SafetyContext(
-            now=now,
-            started_at=self.started_at if self.started_at is not None else now,
-            reply_age={leg: drv.reply_age(leg, now) for leg in LEGS},
-            motor_error={leg: (st[leg].error if st[leg] else 0) for leg in LEGS},
-            temperature={leg: (st[leg].temperature if st[leg] else float("nan")) for leg in LEGS},
-            angle=q,
-            consecutive_send_errors=drv.health.consecutive_send_errors,
-        )
         state = self.supervisor.evaluate(ctx)
         curve = self.profile.curve_for(speed)
         assist = state == State.ASSIST and curve is not None and phase is not None

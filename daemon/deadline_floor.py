@@ -1,4 +1,4 @@
-"""The machine's own deadline-miss floor: a loop with the daemon's period and busy time but no work.
+"""The machine's own deadline-miss floor: a loop with the daemon's period and busy time but none of its work.
 
 On a shared or virtual machine the scheduler (or the hypervisor) sometimes takes the CPU
 away for milliseconds; no code can meet a deadline then. Benchmarks print this floor next
@@ -9,6 +9,7 @@ ticks" can be told apart. Same clock, same spin, the same real-time settings and
 
 from __future__ import annotations
 
+import statistics
 import threading
 import time
 from collections.abc import Sequence
@@ -17,10 +18,24 @@ from daemon.clock import DeadlineSchedule, RealClock
 from daemon.realtime_thread import RealtimeThread
 
 
-def _busy(seconds: float) -> None:
-    end = time.perf_counter() + seconds
-    while time.perf_counter() < end:
-        pass
+def _work(n: int) -> float:
+    """A fixed amount of pure-Python arithmetic (``n`` steps): the floor's stand-in for a tick."""
+    acc = 0.0
+    for i in range(n):
+        acc += i * 0.5
+    return acc
+
+
+def calibrate_work(busy_s: float, trials: int = 200) -> int:
+    """Steps of :func:`_work` that take about ``busy_s`` now (median of ``trials``)."""
+    n = 1000
+    times = []
+    for _ in range(trials):
+        t0 = time.perf_counter()
+        _work(n)
+        times.append(time.perf_counter() - t0)
+    per_step = statistics.median(times) / n
+    return max(1, round(busy_s / per_step))
 
 
 def measure_floor(
@@ -33,7 +48,12 @@ def measure_floor(
 ) -> dict:
     """Run the empty loop for ``seconds`` in a thread with the control thread's real-time
     settings (:class:`daemon.realtime_thread.RealtimeThread`: SCHED_FIFO ``rt_priority`` if
-    > 0, ``cpus``, ``cpu_latency_us``)."""
+    > 0, ``cpus``, ``cpu_latency_us``).
+
+    Each tick does a fixed amount of work calibrated to take ``busy_s`` at the start, and
+    its time is kept: ``work_us_median`` and ``work_us_p99`` are how much the machine alone
+    stretches a tick's compute (on a quiet core the two are close).
+    """
     result: dict = {}
 
     def run() -> None:
@@ -41,16 +61,28 @@ def measure_floor(
             _loop()
 
     def _loop() -> None:
+        n = calibrate_work(busy_s)
         clock = RealClock()
         ticks = misses = 0
+        work: list[float] = []
         schedule = DeadlineSchedule(period_s, clock.now())
         end = schedule.next_t + seconds
         while schedule.next_t < end:
-            _busy(busy_s)
+            t0 = time.perf_counter()
+            _work(n)
+            work.append(time.perf_counter() - t0)
             ticks += 1
             misses += schedule.tick_done(clock.now())
             clock.sleep_until(schedule.next_t)
-        result.update(ticks=ticks, deadline_misses=misses, deadline_miss_pct=100.0 * misses / max(ticks, 1))
+        work.sort()
+        result.update(
+            ticks=ticks,
+            deadline_misses=misses,
+            deadline_miss_pct=100.0 * misses / max(ticks, 1),
+            work_s=work,
+            work_us_median=1e6 * work[len(work) // 2] if work else float("nan"),
+            work_us_p99=1e6 * work[min(len(work) - 1, int(0.99 * len(work)))] if work else float("nan"),
+        )
 
     th = threading.Thread(target=run, name="deadline-floor")
     th.start()
