@@ -11,13 +11,12 @@ from pbbo.session_service import ServiceSettings, SessionService, SessionStopped
 from pbbo.session_store import SessionStore
 from tests.conftest import free_port, wait_for
 from tests.test_session_runner import small_config
+from ui.bench_browsers import CHROMIUM_FLAGS as FLAGS
 from ui.panel import Panel, PanelSettings, PortBusy
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 playwright = pytest.importorskip("playwright.sync_api")
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian chromium is not installed")
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage", "--enable-unsafe-swiftshader"]  # fmt: skip
 ARTIFACTS = Path(__file__).resolve().parents[1] / "runs" / "test-artifacts"
 
 

@@ -1,9 +1,10 @@
 """Panel benchmark: ``exo bench panel`` prints its figures.
 
-One run, the daemon in real time at 1 kHz on the simulated exo with its Zenoh node:
-``--seconds`` with no panel, then ``--seconds`` with the panel (in its own process, as on
-the laptop) and two headless Chromium pages on it. Prints the panel's server CPU time
-per update, the update rate each browser received, and the daemon's deadline misses
+One run, the daemon in real time at 1 kHz on the simulated exo with its Zenoh node,
+in ``--rounds`` alternating windows: no panel, then the panel (in its own process, as on
+the laptop) with two headless Chromium pages on it, ``--seconds`` of each in all, so that
+both meet the same stretches of a shared machine's noise. Prints the panel's server CPU
+time per update, the update rate each browser received, and the daemon's deadline misses
 with the panel open vs closed (ratio). Here the panel and both browsers share the daemon's
 machine (on the exo they run on the laptop). With ``--cpu-split`` (the default on a machine
 of 2 or more cores) the control thread keeps CPU 0 to itself and the panel, the browsers
@@ -32,9 +33,6 @@ from daemon.network_node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
 from daemon.sim_walker import Treadmill
 
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage", "--enable-unsafe-swiftshader"]  # fmt: skip
-
 
 def _port() -> int:
     with socket.socket() as s:
@@ -42,95 +40,141 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
+class _PanelWithBrowsers:
+    """The panel in its own process and, in another, headless Chromium with a page on each view."""
+
+    def __init__(self, endpoint: str, chromium: str, nice: int, cpus: set[int] | None, tmp: Path, round_no: int) -> None:
+        self.port, self.oport = _port(), _port()
+        self.stats_file = tmp / f"panel-{round_no}.json"
+        cmd = [sys.executable, "-m", "ui.cli", "--connect", endpoint, "--port", str(self.port), "--observer-port", str(self.oport),
+               "--stats-file", str(self.stats_file)]  # fmt: skip
+
+        def place() -> None:  # in the child: the laptop's share of this machine
+            if cpus:
+                os.sched_setaffinity(0, cpus)
+            if nice:
+                os.nice(nice)
+
+        self.place = place
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=place)
+        self.proc.stdout.readline()  # the panel prints its address once it serves
+        self.chromium = chromium
+        self.browsers: subprocess.Popen | None = None
+
+    def start_browsers(self, seconds: float) -> None:
+        """Open the pages; returns once they have settled and counting begins."""
+        cmd = [sys.executable, "-m", "ui.bench_browsers", "--ports", str(self.port), str(self.oport), "--seconds", str(seconds),
+               "--chromium", self.chromium]  # fmt: skip
+        self.browsers = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, preexec_fn=self.place)
+        line = self.browsers.stdout.readline().strip()
+        if line != "measuring":
+            raise RuntimeError(f"the browsers did not start (they said {line!r})")
+
+    def rates(self) -> list[float]:
+        """Blocks until the browsers have counted: websocket messages/s per page."""
+        line = self.browsers.stdout.readline()
+        self.browsers.wait(timeout=30)
+        return json.loads(line)["rates"]
+
+    def close(self) -> dict:
+        try:
+            if self.browsers is not None and self.browsers.poll() is None:
+                self.browsers.kill()
+                self.browsers.wait()
+        finally:
+            self.proc.send_signal(signal.SIGTERM)
+            self.proc.wait(timeout=10)
+        return json.loads(self.stats_file.read_text()) if self.stats_file.exists() else {}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo bench panel", description=__doc__)
-    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--seconds", type=float, default=30.0, help="seconds measured with the panel closed, and as many open")
+    ap.add_argument("--rounds", type=int, default=3, help="closed / open windows alternate this many times")
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--nice", type=int, default=0, help="run the panel and the browsers at this niceness (they share our 2 cores)")
     ap.add_argument(
-        "--cpu-split", action=argparse.BooleanOptionalAction, default=(os.cpu_count() or 1) >= 2, help="control thread alone on CPU 0"
+        "--cpu-split",
+        action=argparse.BooleanOptionalAction,
+        default=(os.cpu_count() or 1) >= 2,
+        help="the daemon's process on CPU 0, the rest (the laptop's part) on the others",
     )
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
     args = ap.parse_args(argv)
-    from playwright.sync_api import sync_playwright
-
     d = to_dict(load_exo_config())
     d["control"]["realtime_priority"] = args.rt_priority
+    others = set(range(1, os.cpu_count() or 1))
+    if args.cpu_split:
+        d["control"]["cpu_affinity"] = [0]
     endpoint = f"tcp/127.0.0.1:{_port()}"
     d["network"]["listen"] = [endpoint]
     cfg = build(ExoConfig, d)
-    port, oport = _port(), _port()
+    chromium = args.chromium
+    window = args.seconds / max(args.rounds, 1)
+    counts = {"closed": [0, 0], "open": [0, 0]}  # [misses, ticks]
+    rates: list[list[float]] = []
+    cpu_ms: list[float] = []
+    pushed: list[float] = []
+    if args.cpu_split:  # the whole daemon process on CPU 0, as on its own computer: its threads inherit this
+        os.sched_setaffinity(0, {0})
     with tempfile.TemporaryDirectory() as tmp, build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
         node = DaemonNode(cfg, dm.loop, dm.profile, Path(tmp) / "profiles.yaml").start()
         dm.loop.supervisor.request_assist()
-        others = set(range(1, os.cpu_count() or 1))
         if args.cpu_split:
-            motors_pid = getattr(dm.sim, "pid", None)
-            if motors_pid is not None:
-                os.sched_setaffinity(motors_pid, others)
-
-        def run_loop() -> None:
-            if args.cpu_split:
-                os.sched_setaffinity(0, {0})  # this thread only
-            dm.loop.run(2 * args.seconds + 10)
-
-        loop_thread = threading.Thread(target=run_loop, daemon=True)
-        loop_thread.start()
-        print(f"daemon alone {args.seconds:g} s ...", file=sys.stderr, flush=True)
-        time.sleep(1.0)
-        m0, t0 = dm.loop.stats.deadline_misses, dm.loop.stats.ticks
-        time.sleep(args.seconds)
-        m1, t1 = dm.loop.stats.deadline_misses, dm.loop.stats.ticks
-        stats_file = Path(tmp) / "panel.json"
-        if args.cpu_split:  # this (main) thread starts the panel and the browsers: they inherit it
-            os.sched_setaffinity(0, others)
-        cmd = [sys.executable, "-m", "ui.cli", "--connect", endpoint, "--port", str(port), "--observer-port", str(oport),
-               "--stats-file", str(stats_file)]  # fmt: skip
-        nice = (lambda: os.nice(args.nice)) if args.nice else None
-        panel = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=nice)
-        chromium = args.chromium
+            if getattr(dm.sim, "pid", None) is not None:
+                os.sched_setaffinity(dm.sim.pid, others)
         if args.nice:  # the browsers too, through a wrapper
             wrapper = Path(tmp) / "chromium-nice"
             wrapper.write_text(f'#!/bin/sh\nexec nice -n {args.nice} {args.chromium} "$@"\n')
             wrapper.chmod(0o755)
             chromium = str(wrapper)
-        frames = [0, 0]
+        loop_thread = threading.Thread(target=dm.loop.run, args=(None,), daemon=True)
+        loop_thread.start()
+        time.sleep(1.0)
+
+        def measured(kind: str, wait) -> None:
+            m0, t0 = dm.loop.stats.deadline_misses, dm.loop.stats.ticks
+            wait()
+            counts[kind][0] += dm.loop.stats.deadline_misses - m0
+            counts[kind][1] += dm.loop.stats.ticks - t0
+
         try:
-            panel.stdout.readline()
-            with sync_playwright() as pw:
-                browser = pw.chromium.launch(executable_path=chromium, args=FLAGS)
-                pages = []
-                for i, p in enumerate((port, oport)):
-                    page = browser.new_page()
-                    page.on("websocket", lambda ws, i=i: ws.on("framereceived", lambda _f, i=i: frames.__setitem__(i, frames[i] + 1)))
-                    page.goto(f"http://127.0.0.1:{p}")
-                    pages.append(page)
-                print(f"panel + two browsers {args.seconds:g} s ...", file=sys.stderr, flush=True)
-                time.sleep(2.0)
-                f0 = list(frames)
-                m2, t2 = dm.loop.stats.deadline_misses, dm.loop.stats.ticks
-                start = time.monotonic()
-                while time.monotonic() - start < args.seconds:
-                    pages[0].wait_for_timeout(200)  # keeps playwright's event loop delivering frame events
-                m3, t3 = dm.loop.stats.deadline_misses, dm.loop.stats.ticks
-                rates = [(frames[i] - f0[i]) / (time.monotonic() - start) for i in range(2)]
-                browser.close()
+            for r in range(max(args.rounds, 1)):
+                print(f"round {r + 1}: panel closed {window:g} s ...", file=sys.stderr, flush=True)
+                measured("closed", lambda: time.sleep(window))
+                print(f"round {r + 1}: panel + two browsers {window:g} s ...", file=sys.stderr, flush=True)
+                panel = _PanelWithBrowsers(endpoint, chromium, args.nice, others if args.cpu_split else None, Path(tmp), r)
+                try:
+                    panel.start_browsers(window)
+                    measured("open", lambda p=panel: rates.append(p.rates()))
+                    print(f"  browsers received {rates[-1][0]:.1f} and {rates[-1][1]:.1f} messages/s", file=sys.stderr, flush=True)
+                finally:
+                    pstats = panel.close()
+                if pstats:
+                    cpu_ms.append(pstats.get("cpu_ms_median", float("nan")))
+                    pushed.append(pstats.get("updates", 0) / max(pstats.get("seconds", 1), 1e-9))
         finally:
-            panel.send_signal(signal.SIGTERM)
-            panel.wait(timeout=10)
-        dm.loop.request_stop()
-        loop_thread.join(timeout=10)
-        node.close()
-        pstats = json.loads(stats_file.read_text()) if stats_file.exists() else {}
-    closed = 100.0 * (m1 - m0) / max(t1 - t0, 1)
-    opened = 100.0 * (m3 - m2) / max(t3 - t2, 1)
-    arrangement = "control thread alone on CPU 0, the rest on the other cores" if args.cpu_split else "all on every core"
-    print(f"\n{arrangement}; control thread SCHED_FIFO {args.rt_priority}" if args.rt_priority else f"\n{arrangement}")
-    print(f"panel server CPU per update (both views): median {pstats.get('cpu_ms_median', float('nan')):.2f} ms;"
-          f" updates pushed {pstats.get('updates', 0) / max(pstats.get('seconds', 1), 1e-9):.1f} /s")  # fmt: skip
-    print(f"websocket messages received per second: browser 1 (panel) {rates[0]:.1f}, browser 2 (observer) {rates[1]:.1f}")
-    print(f"daemon deadline misses at 1 kHz: panel closed {m1 - m0}/{t1 - t0} ({closed:.3f} %), open {m3 - m2}/{t3 - t2}"
-          f" ({opened:.3f} %); ratio {opened / closed if closed else float('inf'):.2f}")  # fmt: skip
+            dm.loop.request_stop()
+            loop_thread.join(timeout=10)
+            node.close()
+    pct = {k: 100.0 * m / max(t, 1) for k, (m, t) in counts.items()}
+    arrangement = (
+        "the daemon's process on CPU 0 (its control thread SCHED_FIFO), motors, panel and browsers on the others"
+        if args.cpu_split
+        else "all on every core"
+    )
+    c = cfg.control
+    extra = f"; control thread SCHED_FIFO {c.realtime_priority}" if c.realtime_priority else ""
+    extra += f"; cpu_dma_latency {c.cpu_latency_us} us" if c.cpu_latency_us is not None else ""
+    print(f"\n{arrangement}{extra}; {args.rounds} alternating rounds of {window:g} s closed / {window:g} s open")
+    med = sorted(cpu_ms)[len(cpu_ms) // 2] if cpu_ms else float("nan")
+    print(f"panel server CPU per update (both views): median {med:.2f} ms; updates pushed {min(pushed, default=0):.1f} /s (slowest round)")
+    slow = [min(r[i] for r in rates) for i in range(2)] if rates else [0.0, 0.0]
+    print(f"websocket messages received per second (slowest round): browser 1 (panel) {slow[0]:.1f}, browser 2 (observer) {slow[1]:.1f}")
+    (mc, tc), (mo, to) = counts["closed"], counts["open"]
+    ratio = pct["open"] / pct["closed"] if pct["closed"] else float("inf")
+    print(f"daemon deadline misses at 1 kHz: panel closed {mc}/{tc} ({pct['closed']:.3f} %), open {mo}/{to} ({pct['open']:.3f} %);"
+          f" ratio {ratio:.2f}")  # fmt: skip
     return 0
 
 
