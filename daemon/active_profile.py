@@ -3,7 +3,10 @@
 Set from other threads (the network side), read by the control loop every tick. A fixed
 trial is checked against the safe bounds before it is accepted; a refused request
 changes nothing. The curve of the active parameters is tabulated once per change, so a
-tick's look-up is two array reads and a linear interpolation.
+tick's look-up is two array reads and a linear interpolation. In table mode a new speed's
+curve is tabulated a slice per tick from the tick after the change (:class:`CurveTabulation`,
+``LUT_SLICES`` ticks, 5 ms at 1 kHz) while the previous speed's curve stays in use: tabulating all of it at once cost
+one control tick 80-320 us at every gait event where the speed estimate moved.
 """
 
 from __future__ import annotations
@@ -18,14 +21,20 @@ from daemon.profile_table import ProfileTable
 from daemon.safe_bounds import SafeBounds
 
 LUT_POINTS = 1001  # 0.1 % resolution
+LUT_SLICES = 4  # ticks over which a new speed's curve is tabulated
 
 
 class CurveLUT:
     """A profile curve tabulated at 0.1 % steps for O(1) evaluation."""
 
-    def __init__(self, params: Sequence[float]) -> None:
+    def __init__(self, params: Sequence[float], values: list[float] | None = None) -> None:
+        """``values``: the curve already tabulated at ``LUT_POINTS`` phases (by :class:`CurveTabulation`)."""
         self.params = np.asarray(params, dtype=float)
-        self.values = torque_at_phase(self.params, np.linspace(0.0, 100.0, LUT_POINTS)).tolist()
+        if values is None:
+            values = torque_at_phase(self.params, np.linspace(0.0, 100.0, LUT_POINTS)).tolist()
+        elif len(values) != LUT_POINTS:
+            raise ValueError(f"a tabulated curve has {LUT_POINTS} points, got {len(values)}")
+        self.values = values
 
     def __call__(self, phase_pct: float) -> float:
         x = (phase_pct % 100.0) * (LUT_POINTS - 1) / 100.0
@@ -34,6 +43,22 @@ class CurveLUT:
             return self.values[-1]
         f = x - i
         return self.values[i] * (1.0 - f) + self.values[i + 1] * f
+
+
+class CurveTabulation:
+    """A :class:`CurveLUT` built over ``slices`` calls of :meth:`step`, so no one tick pays for it all."""
+
+    def __init__(self, params: Sequence[float], slices: int = LUT_SLICES) -> None:
+        self.params = np.asarray(params, dtype=float)
+        self._phases = np.linspace(0.0, 100.0, LUT_POINTS)
+        self._per_step = -(-LUT_POINTS // max(1, slices))
+        self._values: list[float] = []
+
+    def step(self) -> CurveLUT | None:
+        """Tabulate the next slice; the finished curve once the last slice is done, else None."""
+        i = len(self._values)
+        self._values.extend(torque_at_phase(self.params, self._phases[i : i + self._per_step]).tolist())
+        return CurveLUT(self.params, self._values) if len(self._values) == LUT_POINTS else None
 
 
 class ActiveProfile:
@@ -46,6 +71,7 @@ class ActiveProfile:
         self._mode = mode
         self._trial: CurveLUT | None = None
         self._cache: tuple[float, CurveLUT] | None = None
+        self._pending: tuple[float, CurveTabulation, ProfileTable] | None = None  # the control thread's own
         self.version = 0  # bumps on every change, for telemetry
 
     @property
@@ -102,9 +128,22 @@ class ActiveProfile:
         if speed_mps is None:
             return None
         key = round(speed_mps, 2)  # re-tabulate only when the speed moves by 0.01 m/s
-        if cache is None or cache[0] != key:
+        if cache is None:  # no curve to keep meanwhile (start, or a new table): tabulate it now
             cache = (key, CurveLUT(table.lookup(key)))
-            with self._lock:
-                if self._table is table:
-                    self._cache = cache
+        elif cache[0] != key:  # keep the present curve until the new speed's is tabulated
+            pending = self._pending
+            if pending is None or pending[0] != key or pending[2] is not table:
+                # Begin on the next call: the speed moves at a gait event, whose tick is busy enough.
+                self._pending = (key, CurveTabulation(table.lookup(key)), table)
+                return cache[1]
+            lut = pending[1].step()
+            self._pending = None if lut is not None else pending
+            if lut is None:
+                return cache[1]
+            cache = (key, lut)
+        else:
+            return cache[1]
+        with self._lock:
+            if self._table is table:
+                self._cache = cache
         return cache[1]

@@ -69,6 +69,7 @@ class ControlLoop:
             )
             for leg in LEGS
         }
+        self._stride_fits = [self.stride_model["left"], self.stride_model["right"], self.learning["left"], self.learning["right"]]
         self._profile_version = -1
         self._speed_cycle: tuple[float | None, float | None] | None = None
         self._q = {leg: 0.0 for leg in LEGS}  # rad, this tick's angles
@@ -174,6 +175,13 @@ class ControlLoop:
                 lr.reset()
             drv.send_torque(leg, u)
             legs[leg] = (ctl, u)
+        # The commands are out: fit a stride that ended, one model per tick at most and not
+        # on the event's own tick, so an event never piles its work into one tick.
+        if not event:
+            for part in self._stride_fits:
+                if part.pending:
+                    part.update(now)
+                    break
         compute = time.perf_counter() - t0
         truth = self.truth() if self.truth is not None else {}
         tt = truth.get("tau_int", {})

@@ -163,11 +163,17 @@ def _serve(cfg, schedule, truth, stop, side: SocketcandServerSide | DatagramServ
     emu = MotorEmulator(side, ids, cfg.can.limits(), walker, cfg, cfg.can.master_id)
     left, right = emu.by_leg["left"], emu.by_leg["right"]
     last = time.monotonic()
+    poll_s = cfg.simulation.motors_poll_s
     try:
         while True:
-            ready, _, _ = select.select([conn, stop], [], [], 0.002)
+            # Polled on a timer like a CAN controller's firmware loop, the daemon's sends never
+            # have to wake this process (a cross-CPU interrupt, slow and erratic on a VM);
+            # motors_poll_s: 0 blocks on the socket instead.
+            ready, _, _ = select.select([conn, stop], [], [], 0.0 if poll_s > 0 else 0.002)
             if stop in ready:  # the parent closed our stdin
                 break
+            if poll_s > 0 and conn not in ready:
+                time.sleep(poll_s)
             now = time.monotonic()
             if now > last:
                 emu.advance(now - last)

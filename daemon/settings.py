@@ -152,6 +152,9 @@ class SimulationSettings:
     realtime_motors: str = setting(
         "process", choices=("process", "thread"), doc="real time: motors in a child process, or a thread on the virtual bus"
     )
+    motors_poll_s: float = setting(
+        0.00025, ge=0, le=0.002, doc="s, the motors' process reads the bus this often (0: it blocks and every frame wakes it)"
+    )
     realtime_transport: str = setting(
         "datagram",
         choices=("datagram", "socketcand"),

@@ -14,7 +14,9 @@ the analytic second derivative of that series at the present phase:
 ``lead_s`` evaluates the series slightly ahead: the reply that carries the angle is one
 tick old and the command acts over the next tick. Successive strides are blended with
 weight ``blend`` on the newest. No model (0 rad/s^2) until a first stride is complete or
-after an implausible one. The FFT and the series are :mod:`daemon.stride_series`.
+after an implausible one. The fit (:meth:`StrideAccelerationModel.update`) runs after the
+tick's commands are sent, a tick or so after the event, until then the previous stride's
+series goes on (it is periodic). The DFT and the series are :mod:`daemon.stride_series`.
 """
 
 from __future__ import annotations
@@ -37,17 +39,37 @@ class StrideAccelerationModel:
         self.period: float | None = None  # s, of the stride the series came from
         self.t_event: float | None = None  # s, start of the current stride
         self.velocity_jump = 0.0
+        self._pending: tuple[float | None, float, bool] | None = None  # (stride start, end, complete) awaiting update()
+        self._last_event: float | None = None
 
     def add(self, q: float) -> None:
         """One angle sample (rad) of the current stride."""
         self._samples.add(q)
 
     def stride_event(self, t: float, complete: bool) -> None:
-        """A gait event at ``t``; ``complete``: the stride that just ended was a plausible cycle."""
-        before = self.velocity(t)
-        spec = self._samples.coefficients(self.h) if complete else None
-        if spec is not None:
-            new_period = t - self.t_event
+        """A gait event at ``t``; ``complete``: the stride that just ended was a plausible cycle.
+
+        Only sets the stride aside; :meth:`update` (after the tick's commands) fits it.
+        """
+        self._samples.restart()
+        start, self._last_event = self._last_event, t
+        self._pending = (start, t, complete)
+
+    @property
+    def pending(self) -> bool:
+        """A stride waits for :meth:`update`."""
+        return self._pending is not None
+
+    def update(self, now: float) -> None:
+        """Fit the stride set aside at the last event and take it as the model (from ``now``)."""
+        if self._pending is None:
+            return
+        start, t, complete = self._pending
+        self._pending = None
+        before = self.velocity(now)
+        spec = self._samples.ended_coefficients(self.h) if complete else None
+        if spec is not None and start is not None:
+            new_period = t - start
             if self.coef is None or self.blend >= 1.0:
                 self.coef, self.period = spec, new_period
             else:
@@ -57,8 +79,7 @@ class StrideAccelerationModel:
         elif not complete:
             self.coef, self.period = None, None
         self.t_event = t
-        self._samples.restart()
-        self.velocity_jump += self.velocity(t) - before
+        self.velocity_jump += self.velocity(now) - before
 
     def take_velocity_jump(self) -> float:
         """How much :meth:`velocity` jumped at stride events since the last call (rad/s)."""

@@ -40,6 +40,8 @@ class StrideErrorLearning:
         self.period: float | None = None
         self.t_event: float | None = None
         self.strides_learned = 0
+        self._pending: tuple[float, float] | None = None  # (start, end) of a stride awaiting update()
+        self._last_event: float | None = None
 
     @property
     def enabled(self) -> bool:
@@ -50,22 +52,46 @@ class StrideErrorLearning:
 
         Cheap when there is nothing to forget: the loop calls it on every tick it does not learn.
         """
-        if not (self.strides_learned or self._samples.usable):
+        if not (self.strides_learned or self._samples.usable or self._pending is not None):
             return
         self.coef = [0j] * (self.h + 1)
         self._samples.invalidate()
         self.strides_learned = 0
+        self._pending = None
 
     def add(self, error_nm: float) -> None:
         """The torque error (Nm) of one tick of the current stride."""
         self._samples.add(error_nm)
 
     def stride_event(self, t: float, complete: bool) -> None:
-        """A gait event at ``t``; ``complete``: the stride that ended was a plausible cycle."""
+        """A gait event at ``t``; ``complete``: the stride that ended was a plausible cycle.
+
+        Only sets the stride aside; :meth:`update` (after the tick's commands) learns from it.
+        """
+        start, self._last_event = self._last_event, t
         if not complete:
             self.reset()
-        elif self.enabled and (spec := self._samples.coefficients(self.h)) is not None:
-            period = t - self.t_event
+            self.t_event = t
+            self._samples.restart()
+            return
+        self._samples.restart()
+        self._pending = (start, t) if self.enabled and start is not None else None
+        if self._pending is None:
+            self.t_event = t
+
+    @property
+    def pending(self) -> bool:
+        """A stride waits for :meth:`update`."""
+        return self._pending is not None
+
+    def update(self, now: float) -> None:
+        """Learn from the stride set aside at the last event (nothing if none or reset since)."""
+        if self._pending is None:
+            return
+        (start, t), self._pending = self._pending, None
+        spec = self._samples.ended_coefficients(self.h)
+        if spec is not None:
+            period = t - start
             adv = 2.0 * math.pi * self.delay / period
             new = [self.coef[0] + self.gain * spec[0].real]
             for h in range(1, self.h + 1):
@@ -78,7 +104,6 @@ class StrideErrorLearning:
             self.period = period
             self.strides_learned += 1
         self.t_event = t
-        self._samples.restart()
 
     def value(self, t: float) -> float:
         """The learned feed-forward (Nm) at ``t``; 0 before the first learned stride."""

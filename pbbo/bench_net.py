@@ -2,16 +2,21 @@
 
 In one run, on the simulated exo in real time (1 kHz):
 1. the daemon alone (no Zenoh) for ``--seconds``: deadline misses;
-2. the daemon with its Zenoh node, a PbBO session with a simulated wearer (in another
-   process, as the laptop is another machine), and a telemetry subscriber, for ``--seconds``: deadline misses (and their ratio to 1.),
+2. the daemon with its Zenoh node, a PbBO session with a simulated wearer and a telemetry
+   subscriber (each in a process of its own, as the laptop is another machine), for
+   ``--seconds``: deadline misses (and their ratio to 1.),
    telemetry samples delivered per second, and vote -> next trial applied on the daemon
    (median, p95) end to end over Zenoh on loopback.
+
+``--cpu-split`` (default on >= 2 cores) keeps the daemon's process on CPU 0 and gives the
+other cores to the laptop's processes and the simulated motors.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -38,41 +43,75 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
+def _motors_to_laptop_side(dm) -> None:
+    if LAPTOP_CPUS and getattr(dm.sim, "pid", None) is not None:
+        os.sched_setaffinity(dm.sim.pid, LAPTOP_CPUS)
+
+
 def alone(cfg, seconds: float) -> dict:
     with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
+        _motors_to_laptop_side(dm)
         dm.loop.supervisor.request_assist()
         st = dm.loop.run(seconds)
     return {"ticks": st.ticks, "misses": st.deadline_misses}
 
 
+def watch(endpoint: str, device_id: str, seconds: float) -> None:
+    """Child mode: count telemetry rows for ``seconds``, print ``{"rows_per_s": ...}``."""
+    rows = [0]
+    with zenoh.open(make_config(listen=[], connect=[endpoint])) as z:
+
+        def count(sample: zenoh.Sample) -> None:
+            rows[0] += len(wire.decode(sample.payload.to_bytes()).rows)
+
+        sub = z.declare_subscriber(wire.keys(device_id)["telemetry"], count)  # held: dropping it would undeclare it
+        print("watching", flush=True)
+        time.sleep(1.0)
+        t0, r0 = time.monotonic(), rows[0]
+        time.sleep(max(seconds - 2.0, 1.0))
+        print(json.dumps({"rows_per_s": (rows[0] - r0) / (time.monotonic() - t0)}), flush=True)
+        sub.undeclare()
+
+
+LAPTOP_CPUS: set[int] | None = None  # with --cpu-split: the cores the laptop's processes get
+
+
+def laptop_side() -> None:
+    """In a child: the laptop's share of this machine."""
+    if LAPTOP_CPUS:
+        os.sched_setaffinity(0, LAPTOP_CPUS)
+
+
 def with_session(cfg, seconds: float, tmp: Path) -> dict:
-    """The daemon in this process; the session service in another (as on the laptop)."""
+    """The daemon in this process; the session service and a telemetry watcher in others (as on the laptop)."""
     endpoint = cfg.network.listen[0]
     timings = tmp / "timings.json"
     with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
+        _motors_to_laptop_side(dm)
         node = DaemonNode(cfg, dm.loop, dm.profile, tmp / "profiles.yaml").start()
         dm.loop.supervisor.request_assist()
-        rows = [0]
-        watcher = zenoh.open(make_config(listen=[], connect=[endpoint]))
-        sub = watcher.declare_subscriber(
-            wire.keys(cfg.device_id)["telemetry"], lambda s: rows.__setitem__(0, rows[0] + len(wire.decode(s.payload.to_bytes()).rows))
-        )
+        # The telemetry watcher decodes every batch: in its own process, as a remote viewer
+        # would be (in the daemon's it would hold the GIL the control thread needs).
+        watch = [sys.executable, "-m", "pbbo.bench_net", "--watch", endpoint, "--device-id", cfg.device_id, "--seconds", str(seconds)]
+        watcher = subprocess.Popen(watch, stdout=subprocess.PIPE, text=True, preexec_fn=laptop_side)
+        if watcher.stdout.readline().strip() != "watching":
+            raise RuntimeError("the telemetry watcher did not start")
         cmd = [sys.executable, "-m", "pbbo.cli", "session", "--store", str(tmp / "bench.db"), "run", "--wearer", "bench",
                "--simulated-wearer", "3", "--votes", "200", "--validation", "0", "--strides", "1", "--connect", endpoint,
                "--quiet", "--timings-file", str(timings)]  # fmt: skip
-        laptop = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        laptop = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=laptop_side)
         try:
-            t0, r0 = time.monotonic(), rows[0]
             st = dm.loop.run(seconds)
-            delivered = (rows[0] - r0) / (time.monotonic() - t0)
+            delivered = json.loads(watcher.stdout.readline())["rows_per_s"]
         finally:
             laptop.send_signal(signal.SIGINT)
             try:
                 laptop.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 laptop.kill()
-            sub.undeclare()
-            watcher.close()
+            if watcher.poll() is None:
+                watcher.kill()
+            watcher.wait()
             node.close()
     latency = json.loads(timings.read_text()) if timings.exists() else []
     return {"ticks": st.ticks, "misses": st.deadline_misses, "telemetry_per_s": delivered, "latency_s": latency}
@@ -82,9 +121,25 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo bench net", description=__doc__)
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
+    ap.add_argument(
+        "--cpu-split",
+        action=argparse.BooleanOptionalAction,
+        default=(os.cpu_count() or 1) >= 2,
+        help="the daemon's process on CPU 0, the laptop's processes and the simulated motors on the others",
+    )
+    ap.add_argument("--watch", default=None, help=argparse.SUPPRESS)  # child mode: the telemetry watcher
+    ap.add_argument("--device-id", default="exo1", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.watch:
+        watch(args.watch, args.device_id, args.seconds)
+        return 0
+    global LAPTOP_CPUS
     d = to_dict(load_exo_config())
     d["control"]["realtime_priority"] = args.rt_priority
+    if args.cpu_split:
+        LAPTOP_CPUS = set(range(1, os.cpu_count() or 1))
+        d["control"]["cpu_affinity"] = [0]
+        os.sched_setaffinity(0, {0})  # the daemon's process: its threads inherit this
     d["network"]["listen"] = [f"tcp/127.0.0.1:{_port()}"]
     cfg = build(ExoConfig, d)
     print(f"daemon alone, real time, {args.seconds:g} s ...", file=sys.stderr, flush=True)

@@ -141,3 +141,25 @@ def test_limiter_thermal_budget_falls_back_to_continuous():
     for _ in range(5000):
         lim(0.0)
     assert lim.bound == 15.0
+
+
+def test_a_new_speeds_curve_is_tabulated_over_a_few_ticks_while_the_old_one_stays():
+    from daemon.active_profile import LUT_SLICES, ActiveProfile, CurveLUT, CurveTabulation
+
+    table = load_profile_table()
+    prof = ActiveProfile(table, SafeBounds())
+    first = prof.curve_for(0.6)  # nothing to keep yet: tabulated at once
+    assert first.values == CurveLUT(table.lookup(0.6)).values
+    seen = [prof.curve_for(1.4) for _ in range(LUT_SLICES + 1)]  # begun on the next call, one slice per call
+    assert all(c is first for c in seen[:-1])  # the old speed's curve until the new one is complete
+    assert seen[-1] is not first and seen[-1].values == CurveLUT(table.lookup(1.4)).values
+    assert prof.curve_for(1.4) is seen[-1]  # then cached
+    # A change of mind mid-way restarts the tabulation for the newest speed only.
+    prof.curve_for(1.0)
+    for _ in range(LUT_SLICES + 1):
+        latest = prof.curve_for(0.8)
+    assert latest.values == CurveLUT(table.lookup(0.8)).values
+    with pytest.raises(ValueError, match="1001 points"):
+        CurveLUT(table.lookup(1.0), [0.0] * 10)
+    tab = CurveTabulation(table.lookup(1.2), slices=3)
+    assert tab.step() is None and tab.step() is None and tab.step() is not None

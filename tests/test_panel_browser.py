@@ -101,3 +101,18 @@ def test_busy_port_is_an_error(endpoint):
         port = s.getsockname()[1]
         with pytest.raises(PortBusy, match=f"port {port} is busy"):
             Panel(PanelSettings(connect=(endpoint,), port=port, observer_port=None)).start()
+
+
+def test_bench_browsers_helper_counts_messages_on_both_views(panel):
+    """The panel bench's browser side, as the bench runs it: a process of its own."""
+    import json
+    import subprocess
+    import sys
+
+    ports = [str(u.rsplit(":", 1)[1].strip("/")) for u in panel.urls]
+    cmd = [sys.executable, "-m", "ui.bench_browsers", "--ports", *ports, "--seconds", "2", "--settle-s", "3", "--chromium", CHROMIUM]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    lines = out.stdout.strip().splitlines()
+    assert out.returncode == 0 and lines[0] == "measuring", out.stderr
+    rates = json.loads(lines[1])["rates"]
+    assert len(rates) == 2 and all(r > 2.0 for r in rates)  # both views receive live updates (20 Hz configured)

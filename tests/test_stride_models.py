@@ -30,6 +30,37 @@ def hip(t, T):
     return q, qd, qdd
 
 
+def event(part, t, complete):
+    """A gait event and its fit at once (the loop fits a tick or so later, after the commands)."""
+    part.stride_event(t, complete)
+    part.update(t)
+
+
+def test_stride_fit_waits_for_update_and_measures_the_stride_set_aside():
+    T = 1.0
+    m = StrideAccelerationModel(DT, 2.5, harmonics=6, lead_s=0.0)
+    n = round(T / DT)
+    for k in range(2 * n):
+        if k % n == 0:
+            event(m, k * DT, complete=k > 0)
+        m.add(hip(k * DT, T)[0])
+    coef = m.coef
+    m.stride_event(2 * n * DT, complete=True)  # set aside, not fitted yet: the old series goes on
+    assert m.pending and m.coef is coef
+    for k in range(3):
+        m.add(hip(2 * n * DT + k * DT, T)[0])
+    m.update(2 * n * DT + 3 * DT)
+    assert not m.pending and m.coef is not coef and m.period == pytest.approx(T)
+    lr = StrideErrorLearning(DT, 2.5, harmonics=4, gain=0.5, delay_s=0.0)
+    for stride in range(2):
+        lr.stride_event(stride * T, complete=stride > 0)
+        for _ in range(n):
+            lr.add(0.2)
+    lr.reset()  # reset between the event and the fit: nothing is learned from that stride
+    lr.update(2 * T)
+    assert not lr.pending and lr.value(2 * T + 0.1) == 0.0
+
+
 def test_stride_model_predicts_velocity_and_acceleration_of_a_repeating_angle():
     T = 1.1
     m = StrideAccelerationModel(DT, 2.5, harmonics=6, lead_s=0.0)
@@ -40,7 +71,7 @@ def test_stride_model_predicts_velocity_and_acceleration_of_a_repeating_angle():
         t = k * DT
         for model in (m, lead):
             if k % n == 0:
-                model.stride_event(t, complete=k > 0)
+                event(model, t, complete=k > 0)
             model.add(hip(t, T)[0])
     assert m.ready and m.period == pytest.approx(T)
     t = 3 * n * DT + 0.123
@@ -51,21 +82,45 @@ def test_stride_model_predicts_velocity_and_acceleration_of_a_repeating_angle():
     assert lead.acceleration(t) == pytest.approx(hip(t + 0.01, T)[2], abs=1e-2)
 
 
+@pytest.mark.parametrize("n", [1024, 1103, 1187])  # a power of two and two primes (an FFT's slow case)
+def test_stride_coefficients_match_the_fft_bins_at_any_length(n):
+    from daemon.stride_series import StrideSamples
+
+    def fitted(x):
+        s = StrideSamples(0.001, 1.5)
+        s.restart()
+        for v in x:
+            s.add(float(v))
+        s.restart()
+        got = s.ended_coefficients(8)
+        assert s.ended_coefficients(8) is None  # once
+        return np.array(got)
+
+    k = np.arange(n)
+    smooth = 0.3 + 0.2 * np.cos(2 * np.pi * 2 * k / n + 0.4) - 0.05 * np.sin(2 * np.pi * 5 * k / n)
+    ref = np.fft.rfft(smooth)[:9]
+    ref = np.r_[ref[0].real / n, 2.0 / n * ref[1:]]
+    assert np.abs(fitted(smooth) - ref).max() < 1e-4  # resampling a smooth stride: exact to 1e-4
+    noisy = smooth + 0.01 * np.random.default_rng(n).standard_normal(n)
+    got = fitted(noisy)
+    assert abs(got[2] - 0.2 * np.exp(0.4j)) < 3e-3 and abs(got[5] - 0.05j) < 3e-3  # the harmonics put in, through noise
+
+
 def test_stride_model_forgets_an_implausible_stride_and_reports_the_velocity_jump():
     T = 1.0
     m = StrideAccelerationModel(DT, 2.5)
     n = round(T / DT)
     for k in range(2 * n):
         if k % n == 0:
-            m.stride_event(k * DT, complete=k > 0)
+            event(m, k * DT, complete=k > 0)
         m.add(hip(k * DT, T)[0])
     m.take_velocity_jump()
-    m.stride_event(2 * n * DT, complete=True)
+    event(m, 2 * n * DT, complete=True)
     assert abs(m.take_velocity_jump()) < 1e-3  # the same stride again: no jump
     t_bad = 2 * n * DT + 0.3
     v_before = m.velocity(t_bad)
     assert abs(v_before) > 0.1
-    m.stride_event(t_bad, complete=False)
+    event(m, t_bad, complete=False)
     assert not m.ready and m.acceleration(2.5) == 0.0 and m.velocity(2.5) == 0.0
     assert m.take_velocity_jump() == pytest.approx(-v_before)  # the model's velocity fell to 0 here
     with pytest.raises(ValueError):
@@ -78,7 +133,7 @@ def test_stride_learning_removes_a_repeating_error_and_stays_bounded():
     target = [0.2 * math.sin(2 * math.pi * k / n) + 0.1 * math.cos(4 * math.pi * k / n) + 0.05 for k in range(n)]
     rms = []
     for stride in range(12):
-        lr.stride_event(stride * T, complete=stride > 0)
+        event(lr, stride * T, complete=stride > 0)
         errs = []
         for k in range(n):
             e = target[k] - lr.value(stride * T + k * DT)  # the correction cancels the error one for one
@@ -89,15 +144,15 @@ def test_stride_learning_removes_a_repeating_error_and_stays_bounded():
     # bounded: an error far beyond the limit is learned only up to it
     big = StrideErrorLearning(DT, 2.5, gain=1.0, limit_nm=0.5)
     for stride in range(3):
-        big.stride_event(stride * T, complete=stride > 0)
+        event(big, stride * T, complete=stride > 0)
         for k in range(n):
             big.add(10.0 * math.sin(2 * math.pi * k / n))
     assert max(abs(big.value(2 * T + k * DT)) for k in range(0, n, 10)) <= 0.5 + 1e-9
-    big.stride_event(3 * T, complete=False)
+    event(big, 3 * T, complete=False)
     assert big.value(3 * T + 0.1) == 0.0
     off = StrideErrorLearning(DT, 2.5, gain=0.0)
     for stride in range(3):
-        off.stride_event(stride * T, complete=stride > 0)
+        event(off, stride * T, complete=stride > 0)
         for _ in range(n):
             off.add(1.0)
     assert off.value(2.5) == 0.0
