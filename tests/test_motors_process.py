@@ -19,9 +19,21 @@ from daemon.sim_walker import Treadmill
 CFG = load_exo_config()
 
 
-@pytest.mark.parametrize(("transport", "bus_class"), [("datagram", "DatagramCanBus"), ("socketcand", "SocketCanDaemonBus")])
-def test_motor_process_answers_both_motors(transport, bus_class):
-    with SimulatedExoProcess(CFG, Treadmill(1.0), transport=transport) as sim:
+def _cfg_with(**simulation):
+    from daemon.config_loader import build, to_dict
+    from daemon.settings import ExoConfig
+
+    d = to_dict(CFG)
+    d["simulation"].update(simulation)
+    return build(ExoConfig, d)
+
+
+@pytest.mark.parametrize(
+    ("transport", "bus_class", "poll_s"),
+    [("datagram", "DatagramCanBus", 0.00025), ("datagram", "DatagramCanBus", 0.0), ("socketcand", "SocketCanDaemonBus", 0.00025)],
+)
+def test_motor_process_answers_both_motors(transport, bus_class, poll_s):
+    with SimulatedExoProcess(_cfg_with(motors_poll_s=poll_s), Treadmill(1.0), transport=transport) as sim:
         bus = sim.open_bus()
         assert type(bus).__name__ == bus_class
         ids = {"left": CFG.can.left_motor_id, "right": CFG.can.right_motor_id}
