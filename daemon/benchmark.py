@@ -87,6 +87,10 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
         "deadline_miss_pct": 100.0 * misses / max(ticks, 1),
         "tick_compute_us_median": fig["tick_compute_us_median"],
         "tick_compute_us_p99": fig["tick_compute_us_p99"],
+        "tick_compute_us_max": fig["tick_compute_us_max"],
+        "event_ticks": fig["event_ticks"],
+        "event_tick_compute_us_median": fig["event_tick_compute_us_median"],
+        "event_tick_compute_us_max": fig["event_tick_compute_us_max"],
         "can_frames_per_s": fps,
         "bus_load_pct": 100.0 * fps * BITS_PER_FRAME / cfg.can.bitrate,
         "rmse_true_vs_desired_nm": fig["rmse_true_vs_desired_nm"],
@@ -196,6 +200,10 @@ def main(argv: list[str] | None = None) -> int:
         f"  daemon {rt['seconds']:.0f} s: tick compute median {rt['tick_compute_us_median']:.0f} us,"
         f" p99 {rt['tick_compute_us_p99']:.0f} us; deadline misses {rt['deadline_misses']} of {rt['ticks']}"
         f" ({rt['deadline_miss_pct']:.3f} %); CAN {rt['can_frames_per_s']:.0f} frames/s, bus load {rt['bus_load_pct']:.1f} %"
+    )
+    print(
+        f"  ticks with a gait event ({rt['event_ticks']}): compute median {rt['event_tick_compute_us_median']:.0f} us,"
+        f" max {rt['event_tick_compute_us_max']:.0f} us; the slowest tick of all {rt['tick_compute_us_max']:.0f} us"
     )
     ratio = rt["deadline_miss_pct"] / floor["deadline_miss_pct"] if floor["deadline_misses"] else float("inf")
     print(

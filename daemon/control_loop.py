@@ -209,6 +209,7 @@ class ControlLoop:
             compute_s=compute,
             speed_true=truth.get("speed"),
             stopping=self._stop,
+            gait_event=event,
         )
         self.last_sample = sample
         for obs in list(self.observers):

@@ -166,9 +166,9 @@ def _serve(cfg, schedule, truth, stop, side: SocketcandServerSide | DatagramServ
     poll_s = cfg.simulation.motors_poll_s
     try:
         while True:
-            # Polled on a timer like a CAN controller's firmware loop, the daemon's sends never
-            # have to wake this process (a cross-CPU interrupt, slow and erratic on a VM);
-            # motors_poll_s: 0 blocks on the socket instead.
+            # motors_poll_s > 0: polled on a timer like a CAN controller's firmware loop, so the
+            # daemon's sends never have to wake this process (a cross-CPU interrupt); it costs
+            # this process about twice the CPU. 0 (default): block on the socket.
             ready, _, _ = select.select([conn, stop], [], [], 0.0 if poll_s > 0 else 0.002)
             if stop in ready:  # the parent closed our stdin
                 break

@@ -32,6 +32,7 @@ class TickSample:
     compute_s: float = 0.0  # s, this tick's compute time
     speed_true: float | None = None  # m/s, simulation truth
     stopping: bool = False  # the shutdown ramp is under way
+    gait_event: bool = False  # a leg's gait event fell on this tick
     extra: dict = field(default_factory=dict)
 
 

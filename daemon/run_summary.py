@@ -28,6 +28,7 @@ class RunSummary:
     ticks: int = 0
     # The last COMPUTE_WINDOW ticks' compute times (a daemon runs for hours: never unbounded).
     compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=COMPUTE_WINDOW))
+    event_compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=COMPUTE_WINDOW // 100))  # gait-event ticks
     _sq: dict[str, float] = field(default_factory=lambda: {"est": 0.0, "true": 0.0, "speed": 0.0})
     _n: dict[str, int] = field(default_factory=lambda: {"track": 0, "speed": 0})
     states: dict[str, int] = field(default_factory=dict)
@@ -40,6 +41,8 @@ class RunSummary:
         self.ticks += 1
         self.last = s
         self.compute_s.append(s.compute_s)
+        if s.gait_event:
+            self.event_compute_s.append(s.compute_s)
         self.states[s.state] = self.states.get(s.state, 0) + 1
         for f in s.faults:
             if f not in self.faults:
@@ -66,6 +69,7 @@ class RunSummary:
         """Add another run's figures to these (a benchmark of several windows reports them as one)."""
         self.ticks += other.ticks
         self.compute_s.extend(other.compute_s)
+        self.event_compute_s.extend(other.event_compute_s)
         for k in self._sq:
             self._sq[k] += other._sq[k]
         for k in self._n:
@@ -81,6 +85,7 @@ class RunSummary:
 
     def figures(self) -> dict:
         c = np.array(self.compute_s) * 1e6 if self.compute_s else np.zeros(1)
+        ev = np.array(self.event_compute_s) * 1e6 if self.event_compute_s else np.full(1, np.nan)
         return {
             "ticks": self.ticks,
             "rmse_estimate_vs_desired_nm": self.rmse("est"),
@@ -88,6 +93,10 @@ class RunSummary:
             "rmse_speed_mps": self.rmse("speed"),
             "tick_compute_us_median": float(np.median(c)),
             "tick_compute_us_p99": float(np.percentile(c, 99)),
+            "tick_compute_us_max": float(c.max()),
+            "event_ticks": len(self.event_compute_s),
+            "event_tick_compute_us_median": float(np.median(ev)),
+            "event_tick_compute_us_max": float(ev.max()),
             "peak_command_nm": self.peak_command,
             "states": dict(self.states),
             "faults": list(self.faults),

@@ -153,7 +153,10 @@ class SimulationSettings:
         "process", choices=("process", "thread"), doc="real time: motors in a child process, or a thread on the virtual bus"
     )
     motors_poll_s: float = setting(
-        0.00025, ge=0, le=0.002, doc="s, the motors' process reads the bus this often (0: it blocks and every frame wakes it)"
+        0.0,
+        ge=0,
+        le=0.0005,
+        doc="s, the motors' process polls the bus this often; 0 (default): it blocks (13 % of a core vs 23 % polling at 250 us)",
     )
     realtime_transport: str = setting(
         "datagram",

@@ -63,6 +63,8 @@ def test_assists_on_treadmill_with_good_tracking():
     assert fig["rmse_speed_mps"] < 0.03
     assert fig["peak_command_nm"] <= CFG.actuator.peak_torque
     assert stats.ticks > 12_000
+    # Both legs' gait events are flagged: one per leg per stride (cycle ~1.1 s at 1.0 m/s)
+    assert 2 * 12.0 / 1.3 < fig["event_ticks"] < 2 * 12.0 / 0.9 + 2
 
 
 def test_missing_replies_bring_torque_to_zero_within_bound():
