@@ -35,7 +35,7 @@ class StrideSamples:
         self._grid = np.arange(FIT_POINTS, dtype=float)
 
     def add(self, x: float) -> None:
-        if self._n < self._buf.size:
+        if self._n < self._buf.size - 1:
             self._buf[self._n] = x
             self._n += 1
         else:
@@ -69,16 +69,21 @@ class StrideSamples:
         # length. An FFT of the raw samples cost 90 us to over 1 ms inside one control tick
         # for the many lengths that are prime or new to its plan cache. Interpolating 1 ms
         # samples of a gait signal changes the first harmonics by far less than its noise.
-        y = np.interp(self._grid * (n / FIT_POINTS), self._index[:n], buf[:n], period=n)
-        spec = (_basis(harmonics) @ y).tolist()
-        return [complex(spec[0].real / FIT_POINTS)] + [(2.0 / FIT_POINTS) * c for c in spec[1:]]
+        buf[n] = buf[0]  # one period: the stride's end joins its start (add() keeps this slot free)
+        y = np.interp(self._grid * (n / FIT_POINTS), self._index[: n + 1], buf[: n + 1])
+        # Elementwise product and sum, not a matrix product: BLAS may hand even this small a
+        # product to its worker threads on another core, and waking them costs more than it.
+        cs = (_basis(harmonics) * y).sum(axis=1).tolist()  # sum y cos(h th), then sum y sin(h th)
+        k = 2.0 / FIT_POINTS
+        return [complex(cs[0] / FIT_POINTS)] + [complex(k * cs[h], -k * cs[harmonics + h]) for h in range(1, harmonics + 1)]
 
 
 @functools.cache
 def _basis(harmonics: int) -> np.ndarray:
-    """``exp(-2 pi i h j / FIT_POINTS)`` for h = 0..harmonics (rows) and j (columns)."""
-    j = np.arange(FIT_POINTS)
-    return np.exp(-2j * np.pi * np.outer(np.arange(harmonics + 1), j) / FIT_POINTS)
+    """Rows ``cos(h th_j)`` for h = 0..H, then ``sin(h th_j)`` for h = 1..H; ``th_j = 2 pi j / FIT_POINTS``."""
+    th = 2.0 * np.pi * np.arange(FIT_POINTS) / FIT_POINTS
+    h = np.arange(harmonics + 1)[:, None]
+    return np.vstack([np.cos(h * th), np.sin(h[1:] * th)])
 
 
 def series(coef: list[complex], th: float, power: int = 0) -> complex:
