@@ -7,10 +7,12 @@ both meet the same stretches of a shared machine's noise. Prints the panel's ser
 time per update, the update rate each browser received, and the daemon's deadline misses
 with the panel open vs closed (ratio). Here the panel and both browsers share the daemon's
 machine (on the exo they run on the laptop). With ``--cpu-split`` (the default on a machine
-of 2 or more cores) the control thread keeps CPU 0 to itself and the panel, the browsers
-and the simulated motors run on the other cores, the nearest this machine comes to the
-laptop being another computer; ``--no-cpu-split`` shares every core; ``--nice 10`` lowers
-the panel's and the browsers' priority.
+of 2 or more cores) the exo's part, the daemon's process and the simulated motors (which
+stand for hardware), runs on CPU 0 and the laptop's part, the panel and the browsers and
+their driver, on the other cores: the nearest this machine comes to the laptop being
+another computer (with the motors on CPU 1 the two software-rendered browsers fell to
+15-18 messages/s). ``--no-cpu-split`` shares every core; ``--nice 10`` lowers the panel's
+and the browsers' priority.
 """
 
 from __future__ import annotations
@@ -97,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         "--cpu-split",
         action=argparse.BooleanOptionalAction,
         default=(os.cpu_count() or 1) >= 2,
-        help="the daemon's process on CPU 0, the rest (the laptop's part) on the others",
+        help="the exo's part (daemon, simulated motors) on CPU 0, the laptop's (panel, browsers) on the others",
     )
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
     args = ap.parse_args(argv)
@@ -122,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         dm.loop.supervisor.request_assist()
         if args.cpu_split:
             if getattr(dm.sim, "pid", None) is not None:
-                os.sched_setaffinity(dm.sim.pid, others)
+                os.sched_setaffinity(dm.sim.pid, {0})  # the motors are the exo's: the laptop's cores stay the laptop's
         if args.nice:  # the browsers too, through a wrapper
             wrapper = Path(tmp) / "chromium-nice"
             wrapper.write_text(f'#!/bin/sh\nexec nice -n {args.nice} {args.chromium} "$@"\n')
@@ -159,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
             node.close()
     pct = {k: 100.0 * m / max(t, 1) for k, (m, t) in counts.items()}
     arrangement = (
-        "the daemon's process on CPU 0 (its control thread SCHED_FIFO), motors, panel and browsers on the others"
+        "the exo on CPU 0 (the daemon's process and the simulated motors), the panel and the browsers on the others"
         if args.cpu_split
         else "all on every core"
     )
