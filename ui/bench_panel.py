@@ -10,8 +10,8 @@ machine (on the exo they run on the laptop). With ``--cpu-split`` (the default o
 of 2 or more cores) the exo's part, the daemon's process and the simulated motors (which
 stand for hardware), runs on CPU 0 and the laptop's part, the panel and the browsers and
 their driver, on the other cores: the nearest this machine comes to the laptop being
-another computer (with the motors on CPU 1 the two software-rendered browsers fell to
-15-18 messages/s). ``--no-cpu-split`` shares every core; ``--nice 10`` lowers the panel's
+another computer (with the motors on CPU 1 the second software-rendered browser received
+15-18 messages/s in the slowest round of two runs). ``--no-cpu-split`` shares every core; ``--nice 10`` lowers the panel's
 and the browsers' priority.
 """
 
