@@ -165,7 +165,9 @@ def main(argv: list[str] | None = None) -> int:
                     "sim",
                     "--route",
                     "--duration",
-                    str(args.route_m / 0.93),
+                    str(args.route_m / 0.6),  # a bound: --until-m ends the walk at the end of the route
+                    "--until-m",
+                    str(args.route_m),
                     "--summary-file",
                     str(route_json),
                     *(["--network"] if not args.no_panel else []),

@@ -19,7 +19,7 @@ def test_demo_quick_runs_everything_and_summarizes(tmp_path):
     for r in s["speeds"].values():
         assert 0.0 <= r["va"] <= 1.0 and len(r["best"]) == 6
     rt = s["route"]
-    assert rt["walked_m"] >= 40 and rt["rmse_true_vs_desired_nm"] < 0.3 and rt["rmse_speed_mps"] < 0.05 and not rt["faults"]
+    assert 40 <= rt["walked_m"] < 41 and rt["rmse_true_vs_desired_nm"] < 0.3 and rt["rmse_speed_mps"] < 0.05 and not rt["faults"]
     # The optimized profiles reached the daemon's table, which the outdoor walk used.
     table = (out / "profiles.yaml").read_text()
     assert "speed_mps: 0.6" in table and "speed_mps: 1.4" in table
