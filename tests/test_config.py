@@ -49,3 +49,33 @@ def test_safe_bounds_from_array_refuses_crossing():
     arr[2] = [20, 48]
     with pytest.raises(ValueError, match="knots could cross"):
         SafeBounds.from_array(arr)
+
+
+@pytest.mark.parametrize(
+    "section, data, path",
+    [
+        ("control", {"cpu_latency_us": -3}, "control.cpu_latency_us"),
+        ("control", {"cpu_affinity": "0"}, "control.cpu_affinity"),
+        ("control", {"cpu_affinity": [0.5]}, "control.cpu_affinity"),
+        ("simulation", {"realtime_transport": "udp"}, "simulation.realtime_transport"),
+        ("simulation", {"motors_poll_s": 0.01}, "simulation.motors_poll_s"),
+    ],
+)
+def test_bad_real_time_settings_name_the_key(section, data, path):
+    from daemon.config_loader import to_dict
+    from daemon.settings import ExoConfig, load_exo_config
+
+    d = to_dict(load_exo_config())
+    d[section].update(data)
+    with pytest.raises(ConfigError) as err:
+        build(ExoConfig, d)
+    assert err.value.path.startswith(path)
+
+
+def test_null_cpu_latency_makes_no_request():
+    from daemon.config_loader import to_dict
+    from daemon.settings import ExoConfig, load_exo_config
+
+    d = to_dict(load_exo_config())
+    d["control"]["cpu_latency_us"] = None
+    assert build(ExoConfig, d).control.cpu_latency_us is None
