@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from daemon.assembly import build_daemon
+from daemon.bench_setup import add_realtime_arguments, other_cpus
 from daemon.config_loader import build, to_dict
 from daemon.deadline_floor import measure_floor
 from daemon.observers import StopAfterDistance
@@ -158,13 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--follow-tol", type=float, default=0.05, help="m/s")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
     ap.add_argument("--windows", type=int, default=6, help="alternating daemon / floor windows the real-time run is cut into")
-    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
-    ap.add_argument(
-        "--cpu-split",
-        action=argparse.BooleanOptionalAction,
-        default=(os.cpu_count() or 1) >= 2,
-        help="control thread on CPU 0, the simulated motors on the other cores (default with >= 2 cores)",
-    )
+    add_realtime_arguments(ap, "control thread on CPU 0, the simulated motors on the other cores (default with >= 2 cores)")
     ap.add_argument("--transport", choices=("datagram", "socketcand"), default=None, help="simulation.realtime_transport")
     ap.add_argument("--cpu-latency-us", type=int, default=None, help="control.cpu_latency_us; -1 makes no request")
     args = ap.parse_args(argv)
@@ -173,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     motors_cpus = None
     if args.cpu_split:
         d["control"]["cpu_affinity"] = [0]
-        motors_cpus = set(range(1, os.cpu_count() or 1))
+        motors_cpus = other_cpus()
     if args.transport:
         d["simulation"]["realtime_transport"] = args.transport
     if args.cpu_latency_us is not None:

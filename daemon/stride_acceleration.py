@@ -23,10 +23,10 @@ from __future__ import annotations
 
 import math
 
-from daemon.stride_series import StrideSamples, series
+from daemon.stride_series import DeferredFit, StrideSamples, series
 
 
-class StrideAccelerationModel:
+class StrideAccelerationModel(DeferredFit):
     def __init__(self, dt: float, max_cycle_s: float, harmonics: int = 6, lead_s: float = 0.002, blend: float = 1.0) -> None:
         if not (dt > 0 and max_cycle_s > 0 and harmonics >= 1 and 0 < blend <= 1):
             raise ValueError(f"need dt, max_cycle_s > 0, harmonics >= 1, 0 < blend <= 1; got {dt}, {max_cycle_s}, {harmonics}, {blend}")
@@ -54,11 +54,6 @@ class StrideAccelerationModel:
         self._samples.restart()
         start, self._last_event = self._last_event, t
         self._pending = (start, t, complete)
-
-    @property
-    def pending(self) -> bool:
-        """A stride waits for :meth:`update`."""
-        return self._pending is not None
 
     def update(self, now: float) -> None:
         """Fit the stride set aside at the last event and take it as the model (from ``now``)."""

@@ -22,10 +22,10 @@ from __future__ import annotations
 import cmath
 import math
 
-from daemon.stride_series import StrideSamples, series
+from daemon.stride_series import DeferredFit, StrideSamples, series
 
 
-class StrideErrorLearning:
+class StrideErrorLearning(DeferredFit):
     def __init__(
         self, dt: float, max_cycle_s: float, harmonics: int = 8, gain: float = 0.5, delay_s: float = 0.003, limit_nm: float = 1.5
     ) -> None:
@@ -78,11 +78,6 @@ class StrideErrorLearning:
         self._pending = (start, t) if self.enabled and start is not None else None
         if self._pending is None:
             self.t_event = t
-
-    @property
-    def pending(self) -> bool:
-        """A stride waits for :meth:`update`."""
-        return self._pending is not None
 
     def update(self, now: float) -> None:
         """Learn from the stride set aside at the last event (nothing if none or reset since)."""

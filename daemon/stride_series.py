@@ -16,6 +16,18 @@ import numpy as np
 FIT_POINTS = 256  # phases a stride is resampled to before its harmonics are taken (>> 2 x harmonics)
 
 
+class DeferredFit:
+    """A per-stride fit that a gait event only schedules; ``update(now)``, called by the loop
+    after the tick's commands are sent, does the work. Subclasses set ``_pending``."""
+
+    _pending: object = None
+
+    @property
+    def pending(self) -> bool:
+        """A stride waits for ``update``."""
+        return self._pending is not None
+
+
 class StrideSamples:
     """The samples of one quantity over the current stride, in buffers sized for the longest one.
 

@@ -30,6 +30,7 @@ import zenoh
 
 from daemon import wire
 from daemon.assembly import build_daemon
+from daemon.bench_setup import add_realtime_arguments, other_cpus
 from daemon.config_loader import build, to_dict
 from daemon.network_node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
@@ -120,13 +121,7 @@ def with_session(cfg, seconds: float, tmp: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo bench net", description=__doc__)
     ap.add_argument("--seconds", type=float, default=40.0)
-    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
-    ap.add_argument(
-        "--cpu-split",
-        action=argparse.BooleanOptionalAction,
-        default=(os.cpu_count() or 1) >= 2,
-        help="the daemon's process on CPU 0, the laptop's processes and the simulated motors on the others",
-    )
+    add_realtime_arguments(ap, "the daemon's process on CPU 0, the laptop's processes and the simulated motors on the others")
     ap.add_argument("--watch", default=None, help=argparse.SUPPRESS)  # child mode: the telemetry watcher
     ap.add_argument("--device-id", default="exo1", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -137,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     d = to_dict(load_exo_config())
     d["control"]["realtime_priority"] = args.rt_priority
     if args.cpu_split:
-        LAPTOP_CPUS = set(range(1, os.cpu_count() or 1))
+        LAPTOP_CPUS = other_cpus()
         d["control"]["cpu_affinity"] = [0]
         os.sched_setaffinity(0, {0})  # the daemon's process: its threads inherit this
     d["network"]["listen"] = [f"tcp/127.0.0.1:{_port()}"]

@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from daemon.assembly import build_daemon
+from daemon.bench_setup import add_realtime_arguments, other_cpus
 from daemon.config_loader import build, to_dict
 from daemon.network_node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
@@ -95,17 +96,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="closed / open windows alternate this many times")
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--nice", type=int, default=0, help="run the panel and the browsers at this niceness (they share our 2 cores)")
-    ap.add_argument(
-        "--cpu-split",
-        action=argparse.BooleanOptionalAction,
-        default=(os.cpu_count() or 1) >= 2,
-        help="the exo's part (daemon, simulated motors) on CPU 0, the laptop's (panel, browsers) on the others",
-    )
-    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control thread (as on the SBC)")
+    add_realtime_arguments(ap, "the exo's part (daemon, simulated motors) on CPU 0, the laptop's (panel, browsers) on the others")
     args = ap.parse_args(argv)
     d = to_dict(load_exo_config())
     d["control"]["realtime_priority"] = args.rt_priority
-    others = set(range(1, os.cpu_count() or 1))
+    others = other_cpus()
     if args.cpu_split:
         d["control"]["cpu_affinity"] = [0]
     endpoint = f"tcp/127.0.0.1:{_port()}"
