@@ -37,7 +37,10 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
         print(f"zenoh router {session.zid()} running", flush=True)
-        stop.wait()
+        # Wake now and then: a SIGTERM the kernel hands to one of zenoh's threads runs its
+        # Python handler only once the main thread executes bytecode again (seen as a hang in CI).
+        while not stop.wait(0.2):
+            pass
     finally:
         session.close()
     print("router stopped", flush=True)

@@ -112,3 +112,20 @@ def test_router_command_starts_and_stops():
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0 and "router stopped" in out
+
+
+def test_router_stops_when_sigterm_lands_on_another_thread():
+    """The kernel may hand a process's SIGTERM to any thread (zenoh has many): the main thread
+    must still notice. Here a helper thread takes the signal itself, deterministically."""
+    port = free_port()
+    code = (
+        "import signal, threading, time\n"
+        "from pbbo import router\n"
+        "def hit():\n"
+        "    time.sleep(1.5)\n"
+        "    signal.pthread_kill(threading.get_ident(), signal.SIGTERM)\n"
+        "threading.Thread(target=hit, daemon=True).start()\n"
+        f"raise SystemExit(router.main(['--listen', 'tcp/127.0.0.1:{port}']))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=20)
+    assert proc.returncode == 0 and "router stopped" in proc.stdout, proc.stderr

@@ -315,7 +315,10 @@ class Panel:
         self.close()
 
     def serve_forever(self) -> None:
-        self._stop.wait()
+        # Wake now and then: a SIGTERM the kernel hands to one of viser's or zenoh's threads
+        # runs its Python handler only once the main thread executes bytecode again.
+        while not self._stop.wait(0.2):
+            pass
 
     def stop(self) -> None:
         self._stop.set()
