@@ -29,7 +29,7 @@ from daemon.active_profile import ActiveProfile
 from daemon.config_loader import DEFAULT_CONFIG_DIR
 from daemon.observers import QueueObserver, TickSample
 from daemon.profile_table import ProfileTable
-from daemon.zenoh_session import close_session, open_session
+from daemon.zenoh_session import close_session, open_session, set_up_or_close
 
 log = logging.getLogger("exo.net")
 
@@ -108,11 +108,7 @@ class DaemonNode:
     # --- lifetime -----------------------------------------------------------------------
     def start(self) -> DaemonNode:
         self.session = open_session(self.net, **self._session_overrides)
-        try:
-            self._declare()
-        except BaseException:
-            self.close()  # an open Zenoh session would hang the process at exit
-            raise
+        set_up_or_close(self._declare, self.close)
         return self
 
     def _declare(self) -> None:

@@ -9,6 +9,7 @@ so an unclosed session hangs the process at exit).
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import zenoh
@@ -46,6 +47,17 @@ def open_session(net, **overrides) -> zenoh.Session:
     )
     args.update(overrides)
     return zenoh.open(make_config(**args))
+
+
+def set_up_or_close(set_up: Callable[[], None], close: Callable[[], None]) -> None:
+    """Run ``set_up`` (declarations, servers) right after a session is opened; if it raises,
+    ``close`` everything first (an open Zenoh session would hang the process at exit), then
+    re-raise."""
+    try:
+        set_up()
+    except BaseException:
+        close()
+        raise
 
 
 def close_session(session: zenoh.Session | None, declarations: list) -> None:

@@ -26,7 +26,7 @@ import numpy as np
 import zenoh
 
 from daemon import wire
-from daemon.zenoh_session import close_session, make_config
+from daemon.zenoh_session import close_session, make_config, set_up_or_close
 from pbbo.session_runner import Comparison, SessionRunner
 from pbbo.wearers import PHASE_GRID, SimulatedWearer
 
@@ -133,11 +133,7 @@ class SessionService:
     def open(self) -> SessionService:
         conf = make_config(self.s.mode, self.s.listen, self.s.connect, False, self.s.lease_ms, self.s.zenoh_config)
         self.session = zenoh.open(conf)
-        try:
-            self._declare()
-        except BaseException:
-            self.close()  # an open Zenoh session would hang the process at exit
-            raise
+        set_up_or_close(self._declare, self.close)
         return self
 
     def _declare(self) -> None:

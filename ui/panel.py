@@ -29,7 +29,7 @@ import zenoh
 
 from daemon import wire
 from daemon.profile_curve import torque_curves
-from daemon.zenoh_session import close_session, make_config
+from daemon.zenoh_session import close_session, make_config, set_up_or_close
 
 log = logging.getLogger("exo.panel")
 PHASE = np.linspace(0.0, 100.0, 201).astype(np.float32)
@@ -267,6 +267,13 @@ class Panel:
     def start(self) -> Panel:
         conf = make_config("peer", list(self.s.listen), list(self.s.connect), False, 3000, self.s.zenoh_config)
         self.session = zenoh.open(conf)
+        set_up_or_close(self._set_up, self.close)
+        self._thread = threading.Thread(target=self._refresh_forever, name="panel-refresh", daemon=True)
+        self._thread.start()
+        return self
+
+    def _set_up(self) -> None:
+        """Subscriptions, then the viser servers (and their views)."""
         z = self.session
         self._decl = [
             z.declare_subscriber(self.keys["telemetry"], self._on_telemetry),
@@ -274,18 +281,11 @@ class Panel:
             z.declare_subscriber(self.keys["session_state"], self._on_latest("session", wire.SessionState)),
             z.liveliness().declare_subscriber(self.keys["alive"], self._on_alive, history=True),
         ]
-        try:
-            self.servers.append(self._server(self.s.port))
-            self.views.append(_View(self, self.servers[0], controls=True))
-            if self.s.observer_port is not None:
-                self.servers.append(self._server(self.s.observer_port))
-                self.views.append(_View(self, self.servers[1], controls=False))
-        except BaseException:
-            self.close()  # an open Zenoh session would hang the process at exit
-            raise
-        self._thread = threading.Thread(target=self._refresh_forever, name="panel-refresh", daemon=True)
-        self._thread.start()
-        return self
+        self.servers.append(self._server(self.s.port))
+        self.views.append(_View(self, self.servers[0], controls=True))
+        if self.s.observer_port is not None:
+            self.servers.append(self._server(self.s.observer_port))
+            self.views.append(_View(self, self.servers[1], controls=False))
 
     def _server(self, port: int) -> viser.ViserServer:
         server = viser.ViserServer(host=self.s.host, port=port, verbose=False)
