@@ -128,22 +128,27 @@ class ActiveProfile:
         if speed_mps is None:
             return None
         key = round(speed_mps, 2)  # re-tabulate only when the speed moves by 0.01 m/s
+        if cache is not None and cache[0] == key:
+            return cache[1]
         if cache is None:  # no curve to keep meanwhile (start, or a new table): tabulate it now
-            cache = (key, CurveLUT(table.lookup(key)))
-        elif cache[0] != key:  # keep the present curve until the new speed's is tabulated
-            pending = self._pending
-            if pending is None or pending[0] != key or pending[2] is not table:
-                # Begin on the next call: the speed moves at a gait event, whose tick is busy enough.
-                self._pending = (key, CurveTabulation(table.lookup(key)), table)
-                return cache[1]
-            lut = pending[1].step()
-            self._pending = None if lut is not None else pending
+            lut = CurveLUT(table.lookup(key))
+        else:  # keep the present curve until the new speed's is tabulated
+            lut = self._tabulate_slice(key, table)
             if lut is None:
                 return cache[1]
-            cache = (key, lut)
-        else:
-            return cache[1]
         with self._lock:
             if self._table is table:
-                self._cache = cache
-        return cache[1]
+                self._cache = (key, lut)
+        return lut
+
+    def _tabulate_slice(self, key: float, table: ProfileTable) -> CurveLUT | None:
+        """One slice of the curve at speed ``key``; the curve once its last slice is done."""
+        pending = self._pending
+        if pending is None or pending[0] != key or pending[2] is not table:
+            # Begin on the next call: the speed moves at a gait event, whose tick is busy enough.
+            self._pending = (key, CurveTabulation(table.lookup(key)), table)
+            return None
+        lut = pending[1].step()
+        if lut is not None:
+            self._pending = None
+        return lut

@@ -121,7 +121,7 @@ class ControlLoop:
         for leg in LEGS:
             status = drv.status[leg]
             st = status.last
-            ctx.reply_age[leg] = now - status.last_time
+            ctx.reply_age[leg] = drv.reply_age(leg, now)
             if st is None:
                 q[leg] = qd[leg] = 0.0
                 ctx.motor_error[leg], ctx.temperature[leg] = 0, math.nan
