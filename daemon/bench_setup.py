@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from collections.abc import Callable
 
 
 def add_realtime_arguments(ap: argparse.ArgumentParser, split_help: str) -> None:
@@ -29,3 +30,16 @@ def add_realtime_arguments(ap: argparse.ArgumentParser, split_help: str) -> None
 def other_cpus() -> set[int]:
     """The CPUs this process may use, but CPU 0 (CPU 0 itself on a one-core machine)."""
     return (os.sched_getaffinity(0) - {0}) or {0}
+
+
+def laptop_side(cpus: set[int] | None, nice: int = 0) -> Callable[[], None]:
+    """A ``preexec_fn`` that puts a child on the laptop's share of this machine: ``cpus``
+    (None: any) at niceness ``nice``."""
+
+    def place() -> None:
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+        if nice:
+            os.nice(nice)
+
+    return place

@@ -30,7 +30,7 @@ import zenoh
 
 from daemon import wire
 from daemon.assembly import build_daemon
-from daemon.bench_setup import add_realtime_arguments, other_cpus
+from daemon.bench_setup import add_realtime_arguments, laptop_side, other_cpus
 from daemon.config_loader import build, to_dict
 from daemon.network_node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
@@ -44,14 +44,14 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-def _motors_to_laptop_side(dm) -> None:
-    if LAPTOP_CPUS and getattr(dm.sim, "pid", None) is not None:
-        os.sched_setaffinity(dm.sim.pid, LAPTOP_CPUS)
+def _motors_to(dm, cpus: set[int] | None) -> None:
+    if cpus and getattr(dm.sim, "pid", None) is not None:
+        os.sched_setaffinity(dm.sim.pid, cpus)
 
 
-def alone(cfg, seconds: float) -> dict:
+def alone(cfg, seconds: float, laptop_cpus: set[int] | None = None) -> dict:
     with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
-        _motors_to_laptop_side(dm)
+        _motors_to(dm, laptop_cpus)
         dm.loop.supervisor.request_assist()
         st = dm.loop.run(seconds)
     return {"ticks": st.ticks, "misses": st.deadline_misses}
@@ -74,33 +74,26 @@ def watch(endpoint: str, device_id: str, seconds: float) -> None:
         sub.undeclare()
 
 
-LAPTOP_CPUS: set[int] | None = None  # with --cpu-split: the cores the laptop's processes get
-
-
-def laptop_side() -> None:
-    """In a child: the laptop's share of this machine."""
-    if LAPTOP_CPUS:
-        os.sched_setaffinity(0, LAPTOP_CPUS)
-
-
-def with_session(cfg, seconds: float, tmp: Path) -> dict:
+def with_session(cfg, seconds: float, tmp: Path, laptop_cpus: set[int] | None = None) -> dict:
     """The daemon in this process; the session service and a telemetry watcher in others (as on the laptop)."""
     endpoint = cfg.network.listen[0]
     timings = tmp / "timings.json"
     with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
-        _motors_to_laptop_side(dm)
+        _motors_to(dm, laptop_cpus)
+        place = laptop_side(laptop_cpus)
+
         node = DaemonNode(cfg, dm.loop, dm.profile, tmp / "profiles.yaml").start()
         dm.loop.supervisor.request_assist()
         # The telemetry watcher decodes every batch: in its own process, as a remote viewer
         # would be (in the daemon's it would hold the GIL the control thread needs).
         watch = [sys.executable, "-m", "pbbo.bench_net", "--watch", endpoint, "--device-id", cfg.device_id, "--seconds", str(seconds)]
-        watcher = subprocess.Popen(watch, stdout=subprocess.PIPE, text=True, preexec_fn=laptop_side)
+        watcher = subprocess.Popen(watch, stdout=subprocess.PIPE, text=True, preexec_fn=place)
         if watcher.stdout.readline().strip() != "watching":
             raise RuntimeError("the telemetry watcher did not start")
         cmd = [sys.executable, "-m", "pbbo.cli", "session", "--store", str(tmp / "bench.db"), "run", "--wearer", "bench",
                "--simulated-wearer", "3", "--votes", "200", "--validation", "0", "--strides", "1", "--connect", endpoint,
                "--quiet", "--timings-file", str(timings)]  # fmt: skip
-        laptop = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=laptop_side)
+        laptop = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=place)
         try:
             st = dm.loop.run(seconds)
             delivered = json.loads(watcher.stdout.readline())["rows_per_s"]
@@ -128,20 +121,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.watch:
         watch(args.watch, args.device_id, args.seconds)
         return 0
-    global LAPTOP_CPUS
     d = to_dict(load_exo_config())
     d["control"]["realtime_priority"] = args.rt_priority
+    laptop_cpus = None  # with --cpu-split: the cores the laptop's processes (and the motors) get
     if args.cpu_split:
-        LAPTOP_CPUS = other_cpus()
+        laptop_cpus = other_cpus()
         d["control"]["cpu_affinity"] = [0]
         os.sched_setaffinity(0, {0})  # the daemon's process: its threads inherit this
     d["network"]["listen"] = [f"tcp/127.0.0.1:{_port()}"]
     cfg = build(ExoConfig, d)
     print(f"daemon alone, real time, {args.seconds:g} s ...", file=sys.stderr, flush=True)
-    a = alone(cfg, args.seconds)
+    a = alone(cfg, args.seconds, laptop_cpus)
     print(f"daemon + Zenoh + session + subscriber, {args.seconds:g} s ...", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        b = with_session(cfg, args.seconds, Path(tmp))
+        b = with_session(cfg, args.seconds, Path(tmp), laptop_cpus)
     pa = 100 * a["misses"] / max(a["ticks"], 1)
     pb = 100 * b["misses"] / max(b["ticks"], 1)
     lat = np.array(b["latency_s"]) * 1e3

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from daemon.assembly import build_daemon
-from daemon.bench_setup import add_realtime_arguments, other_cpus
+from daemon.bench_setup import add_realtime_arguments, laptop_side, other_cpus
 from daemon.config_loader import build, to_dict
 from daemon.network_node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
@@ -52,14 +52,8 @@ class _PanelWithBrowsers:
         cmd = [sys.executable, "-m", "ui.cli", "--connect", endpoint, "--port", str(self.port), "--observer-port", str(self.oport),
                "--stats-file", str(self.stats_file)]  # fmt: skip
 
-        def place() -> None:  # in the child: the laptop's share of this machine
-            if cpus:
-                os.sched_setaffinity(0, cpus)
-            if nice:
-                os.nice(nice)
-
-        self.place = place
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=place)
+        self.place = laptop_side(cpus, nice)
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=self.place)
         self.proc.stdout.readline()  # the panel prints its address once it serves
         self.chromium = chromium
         self.browsers: subprocess.Popen | None = None
