@@ -12,7 +12,7 @@ from __future__ import annotations
 import statistics
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from daemon.clock import DeadlineSchedule, RealClock
 from daemon.realtime_thread import RealtimeThread
@@ -26,15 +26,18 @@ def _work(n: int) -> float:
     return acc
 
 
-def calibrate_work(busy_s: float, trials: int = 200) -> int:
-    """Steps of :func:`_work` that take about ``busy_s`` now (median of ``trials``)."""
+def _time_work(n: int) -> float:
+    """Seconds one call of ``_work(n)`` takes now (perf_counter)."""
+    t0 = time.perf_counter()
+    _work(n)
+    return time.perf_counter() - t0
+
+
+def calibrate_work(busy_s: float, trials: int = 200, time_work: Callable[[int], float] = _time_work) -> int:
+    """Steps of :func:`_work` that take about ``busy_s`` (s), from the median of ``trials``
+    timings of 1000 steps; ``time_work(n)`` returns one timing in s (the real one by default)."""
     n = 1000
-    times = []
-    for _ in range(trials):
-        t0 = time.perf_counter()
-        _work(n)
-        times.append(time.perf_counter() - t0)
-    per_step = statistics.median(times) / n
+    per_step = statistics.median(time_work(n) for _ in range(trials)) / n
     return max(1, round(busy_s / per_step))
 
 

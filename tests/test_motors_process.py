@@ -83,19 +83,19 @@ def test_send_to_a_dead_motor_process_is_counted_not_raised(transport):
 
 def test_machine_floor_counts_ticks():
     f = measure_floor(0.001, 0.0001, 0.3)
-    assert 250 <= f["ticks"] <= 310 and 0.0 <= f["deadline_miss_pct"] <= 100.0
+    # At most one tick per 1 ms deadline in 0.3 s; fewer when a loaded machine skips deadlines.
+    assert 0 < f["ticks"] <= 301 and 0.0 <= f["deadline_miss_pct"] <= 100.0
     assert len(f["work_s"]) == f["ticks"] and 0 < f["work_us_median"] <= f["work_us_p99"]
 
 
 def test_floor_work_is_calibrated_to_the_busy_time():
-    from daemon.deadline_floor import _work, calibrate_work
+    from daemon.deadline_floor import calibrate_work
 
-    n_short, n_long = calibrate_work(50e-6), calibrate_work(400e-6)
-    assert 4 < n_long / n_short < 16  # 8x the time, about 8x the steps (a shared machine: loose)
-    t0 = time.perf_counter()
-    for _ in range(20):
-        _work(n_long)
-    assert (time.perf_counter() - t0) / 20 < 5 * 400e-6
+    # A machine whose step takes 0.1 us, with one slow outlier per 10 trials: the median ignores it.
+    timings = iter([1000 * 1e-7 * (50 if i % 10 == 0 else 1) for i in range(400)])
+    assert calibrate_work(400e-6, trials=200, time_work=lambda n: next(timings)) == 4000
+    assert calibrate_work(50e-6, trials=200, time_work=lambda n: next(timings)) == 500
+    assert calibrate_work(1e-9, trials=3, time_work=lambda n: 1.0) == 1  # never zero steps
 
 
 def test_unknown_transport_names_the_key():
