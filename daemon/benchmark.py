@@ -38,6 +38,15 @@ from daemon.sim_walker import OutdoorRoute, Treadmill
 BITS_PER_FRAME = 130
 
 
+def _causes(fig: dict) -> str:
+    """ "N started late, M overran; latest start X us" (see daemon.clock.DeadlineSchedule)."""
+    over = fig["deadline_misses"] - fig["late_starts"]
+    return (
+        f"{fig['late_starts']} started more than half a period late (the thread was not running),"
+        f" {over} started on time and overran; the latest start {fig['max_late_us']:.0f} us after its deadline"
+    )
+
+
 def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None) -> tuple[RunSummary, dict]:
     """One real-time run of ``seconds`` on a fresh daemon: its summary and its counts."""
     summary = RunSummary(settle_s=1.0)
@@ -49,7 +58,14 @@ def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None) ->
         stats = dm.loop.run(seconds)
         wall = time.perf_counter() - t0
         h = dm.driver.health
-        counts = {"seconds": wall, "ticks": stats.ticks, "misses": stats.deadline_misses, "frames": h.frames_sent + h.frames_received}
+        counts = {
+            "seconds": wall,
+            "ticks": stats.ticks,
+            "misses": stats.deadline_misses,
+            "late_starts": stats.late_starts,
+            "max_late_s": stats.max_late_s,
+            "frames": h.frames_sent + h.frames_received,
+        }
     return summary, counts
 
 
@@ -58,19 +74,22 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
     floor loop (same period, busy time and real-time settings) for ``floor_s / windows``, so
     both see the same stretch of the host's noise. Returns (daemon figures, floor figures)."""
     total = RunSummary()
-    ticks = misses = frames = 0
-    wall = 0.0
-    floor = {"ticks": 0, "deadline_misses": 0, "windows": []}
+    ticks = misses = late = frames = 0
+    wall = max_late = 0.0
+    floor = {"ticks": 0, "deadline_misses": 0, "late_starts": 0, "max_late_us": 0.0, "windows": []}
     work: list[float] = []
     c = cfg.control
     for w in range(windows):
         summary, n = realtime_window(cfg, table, seconds / windows, motors_cpus)
         total.absorb(summary)
         ticks, misses, frames, wall = ticks + n["ticks"], misses + n["misses"], frames + n["frames"], wall + n["seconds"]
+        late, max_late = late + n["late_starts"], max(max_late, n["max_late_s"])
         busy = summary.figures()["tick_compute_us_median"] * 1e-6
         f = measure_floor(1.0 / c.rate_hz, busy, floor_s / windows, c.realtime_priority, c.cpu_affinity, c.cpu_latency_us)
         floor["ticks"] += f["ticks"]
         floor["deadline_misses"] += f["deadline_misses"]
+        floor["late_starts"] += f["late_starts"]
+        floor["max_late_us"] = max(floor["max_late_us"], f["max_late_us"])
         work.extend(f.pop("work_s"))
         win = {"daemon": [n["misses"], n["ticks"]], "floor": [f["deadline_misses"], f["ticks"]]}
         floor["windows"].append(win)
@@ -86,6 +105,8 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
         "ticks": ticks,
         "deadline_misses": misses,
         "deadline_miss_pct": 100.0 * misses / max(ticks, 1),
+        "late_starts": late,
+        "max_late_us": 1e6 * max_late,
         "tick_compute_us_median": fig["tick_compute_us_median"],
         "tick_compute_us_p99": fig["tick_compute_us_p99"],
         "tick_compute_us_max": fig["tick_compute_us_max"],
@@ -196,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         f" p99 {rt['tick_compute_us_p99']:.0f} us; deadline misses {rt['deadline_misses']} of {rt['ticks']}"
         f" ({rt['deadline_miss_pct']:.3f} %); CAN {rt['can_frames_per_s']:.0f} frames/s, bus load {rt['bus_load_pct']:.1f} %"
     )
+    print(f"  misses by cause: {_causes(rt)}")
     print(
         f"  ticks with a gait event ({rt['event_ticks']}): compute median {rt['event_tick_compute_us_median']:.0f} us,"
         f" max {rt['event_tick_compute_us_max']:.0f} us; the slowest tick of all {rt['tick_compute_us_max']:.0f} us"
@@ -206,6 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         f" {floor['deadline_misses']} of {floor['ticks']} ({floor['deadline_miss_pct']:.3f} %); daemon / floor {ratio:.2f};"
         f" a fixed work of the daemon's median took median {floor['work_us_median']:.0f} us, p99 {floor['work_us_p99']:.0f} us"
     )
+    print(f"  floor misses by cause: {_causes(floor)}")
     print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'speed RMSE':>11}")
     print("           (Nm, Nm, m/s; the paper: 0.03 Nm estimate vs desired, 0.01 m/s speed)")
     report["treadmill"] = []

@@ -34,8 +34,18 @@ LEGS = ("left", "right")
 
 @dataclass
 class LoopStats:
+    """Counts of a run. ``late_starts`` are the misses whose tick began more than half a
+    period late (the thread was not running); the others overran (see
+    :class:`daemon.clock.DeadlineSchedule`). ``max_late_s``: the latest tick start (s)."""
+
     ticks: int = 0
     deadline_misses: int = 0
+    late_starts: int = 0
+    max_late_s: float = 0.0
+
+    @property
+    def overruns(self) -> int:
+        return self.deadline_misses - self.late_starts
 
 
 class ControlLoop:
@@ -254,6 +264,8 @@ class ControlLoop:
         schedule = DeadlineSchedule(self.dt, self.clock.now())
         end = None if duration_s is None else schedule.next_t + duration_s
         ramp = self.cfg.safety.shutdown_ramp_s
+        st = self.stats  # a second run() adds to the first's counts
+        misses0, late0 = st.deadline_misses, st.late_starts
         while True:
             now = self.clock.now()
             if end is not None and now >= end and not self._stop:
@@ -267,8 +279,10 @@ class ControlLoop:
             self.tick(now, scale)
             if self._stop and scale <= 0.0:
                 break
-            if schedule.tick_done(self.clock.now()):
-                self.stats.deadline_misses += 1
+            if schedule.tick_done(self.clock.now(), now):
+                st.deadline_misses, st.late_starts = misses0 + schedule.misses, late0 + schedule.late_starts
+            if schedule.max_late_s > st.max_late_s:
+                st.max_late_s = schedule.max_late_s
             self.clock.sleep_until(schedule.next_t)
 
     def finish(self) -> None:

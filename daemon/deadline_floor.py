@@ -66,22 +66,25 @@ def measure_floor(
     def _loop() -> None:
         n = calibrate_work(busy_s)
         clock = RealClock()
-        ticks = misses = 0
+        ticks = 0
         work: list[float] = []
         schedule = DeadlineSchedule(period_s, clock.now())
         end = schedule.next_t + seconds
         while schedule.next_t < end:
+            t_start = clock.now()
             t0 = time.perf_counter()
             _work(n)
             work.append(time.perf_counter() - t0)
             ticks += 1
-            misses += schedule.tick_done(clock.now())
+            schedule.tick_done(clock.now(), t_start)
             clock.sleep_until(schedule.next_t)
         work.sort()
         result.update(
             ticks=ticks,
-            deadline_misses=misses,
-            deadline_miss_pct=100.0 * misses / max(ticks, 1),
+            deadline_misses=schedule.misses,
+            late_starts=schedule.late_starts,
+            max_late_us=1e6 * schedule.max_late_s,
+            deadline_miss_pct=100.0 * schedule.misses / max(ticks, 1),
             work_s=work,
             work_us_median=1e6 * work[len(work) // 2] if work else float("nan"),
             work_us_p99=1e6 * work[min(len(work) - 1, int(0.99 * len(work)))] if work else float("nan"),

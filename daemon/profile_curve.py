@@ -14,6 +14,9 @@ minimum ``(a3, b3)`` late).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -58,6 +61,52 @@ def torque_at_phase(x: ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray
     k0 = (ys - y0) / (xs - x0) ** 2
     k1 = (ys - y1) / (xs - x1) ** 2
     return np.where(first, k0 * (ph - x0) ** 2 + y0, k1 * (ph - x1) ** 2 + y1)
+
+
+class PhaseCurve:
+    """One parameter set's curve, evaluated one phase at a time in plain Python floats.
+
+    The control loop's form of :func:`torque_at_phase`: the knots and the parabolas'
+    coefficients are worked out once (a few microseconds, no numpy), then a call is three
+    comparisons and one parabola, with no table to build when the speed (and so the
+    parameters) change. Equal to :func:`torque_at_phase` to rounding.
+    """
+
+    __slots__ = ("params", "_a1", "_a2", "_a3", "_segments")
+
+    def __init__(self, params: Sequence[float], eta: float = 0.5) -> None:
+        """``params`` = [a1, b1, a2, b2, a3, b3] (%, Nm); ``ValueError`` as :func:`knots`."""
+        p = tuple(float(v) for v in params)
+        if len(p) != N_PARAMS:
+            raise ValueError(f"profile parameters must be 6 numbers [a1, b1, a2, b2, a3, b3], got {len(p)}")
+        if not all(math.isfinite(v) for v in p):
+            raise ValueError(f"profile parameters must be finite, got {list(p)}")
+        if not 0.0 < eta < 1.0:
+            raise ValueError(f"eta must be in (0, 1), got {eta}")
+        a = (0.0, p[0], p[2], p[4], 100.0)
+        b = (0.0, p[1], p[3], p[5], 0.0)
+        if not all(a[i] < a[i + 1] for i in range(4)):
+            raise ValueError(f"knot times must be strictly increasing 0 < a1 < a2 < a3 < 100 (%), got a1={p[0]}, a2={p[2]}, a3={p[4]}")
+        self.params = p
+        self._a1, self._a2, self._a3 = a[1], a[2], a[3]
+        segs = []
+        for i in range(4):
+            x0, x1, y0, y1 = a[i], a[i + 1], b[i], b[i + 1]
+            xs, ys = x0 + eta * (x1 - x0), y0 + eta * (y1 - y0)
+            segs.append((x0, x1, y0, y1, xs, (ys - y0) / (xs - x0) ** 2, (ys - y1) / (xs - x1) ** 2))
+        self._segments = tuple(segs)
+
+    def __call__(self, phase_pct: float) -> float:
+        """Desired interaction torque (Nm) at ``phase_pct`` (% of the cycle, wrapped into [0, 100))."""
+        ph = phase_pct % 100.0
+        if ph < self._a2:
+            seg = self._segments[0] if ph < self._a1 else self._segments[1]
+        else:
+            seg = self._segments[2] if ph < self._a3 else self._segments[3]
+        x0, x1, y0, y1, xs, k0, k1 = seg
+        if ph <= xs:
+            return k0 * (ph - x0) * (ph - x0) + y0
+        return k1 * (ph - x1) * (ph - x1) + y1
 
 
 def torque_curves(xs: ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray[np.float64]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import bisect
+import math
 from collections.abc import Iterable, Sequence
 
 import numpy as np
@@ -35,12 +37,25 @@ class ProfileTable:
         self.speeds = np.array(speeds)
         self.params = np.array([p for _, p in items])
         self.bounds = bounds
+        self._speeds = tuple(speeds)  # plain floats for params_at, the control loop's look-up
+        self._rows = tuple(tuple(float(x) for x in p) for _, p in items)
 
     def lookup(self, speed_mps: float) -> NDArray[np.float64]:
         """Parameters at ``speed_mps``; a non-finite speed gives the slowest row (the gentlest default)."""
-        if len(self.speeds) == 1 or not np.isfinite(speed_mps):
-            return self.params[0].copy()
-        return np.array([np.interp(speed_mps, self.speeds, self.params[:, j]) for j in range(6)])
+        return np.array(self.params_at(speed_mps))
+
+    def params_at(self, speed_mps: float) -> tuple[float, ...]:
+        """:meth:`lookup` in plain floats, without numpy (a few microseconds: the control
+        loop calls it when the speed estimate moves)."""
+        speeds, rows = self._speeds, self._rows
+        if len(speeds) == 1 or not math.isfinite(speed_mps) or speed_mps <= speeds[0]:
+            return rows[0]
+        if speed_mps >= speeds[-1]:
+            return rows[-1]
+        i = bisect.bisect_right(speeds, speed_mps)
+        v0, v1 = speeds[i - 1], speeds[i]
+        w = (speed_mps - v0) / (v1 - v0)
+        return tuple(p0 + w * (p1 - p0) for p0, p1 in zip(rows[i - 1], rows[i]))
 
     def with_entry(self, speed_mps: float, params: Sequence[float]) -> ProfileTable:
         """A new table with the row at ``speed_mps`` added or replaced."""

@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from daemon.filters import LowPass
 from daemon.gait import GaitDetector, cycle_from_speed, fit_speed_model, speed_from_cycle
 from daemon.ndob import NDOB
+from daemon.profile_curve import PhaseCurve, knots, torque_at_phase
 from daemon.profile_table import ProfileTable
 from daemon.safe_bounds import SafeBounds
 from daemon.settings import GaitSettings, load_profile_table
@@ -143,23 +144,60 @@ def test_limiter_thermal_budget_falls_back_to_continuous():
     assert lim.bound == 15.0
 
 
-def test_a_new_speeds_curve_is_tabulated_over_a_few_ticks_while_the_old_one_stays():
-    from daemon.active_profile import LUT_SLICES, ActiveProfile, CurveLUT, CurveTabulation
+def test_the_active_curve_follows_the_speed_in_steps_of_a_hundredth():
+    from daemon.active_profile import ActiveProfile
 
     table = load_profile_table()
     prof = ActiveProfile(table, SafeBounds())
-    first = prof.curve_for(0.6)  # nothing to keep yet: tabulated at once
-    assert first.values == CurveLUT(table.lookup(0.6)).values
-    seen = [prof.curve_for(1.4) for _ in range(LUT_SLICES + 1)]  # begun on the next call, one slice per call
-    assert all(c is first for c in seen[:-1])  # the old speed's curve until the new one is complete
-    assert seen[-1] is not first and seen[-1].values == CurveLUT(table.lookup(1.4)).values
-    assert prof.curve_for(1.4) is seen[-1]  # then cached
-    # A change of mind mid-way restarts the tabulation for the newest speed only.
-    prof.curve_for(1.0)
-    for _ in range(LUT_SLICES + 1):
-        latest = prof.curve_for(0.8)
-    assert latest.values == CurveLUT(table.lookup(0.8)).values
-    with pytest.raises(ValueError, match="1001 points"):
-        CurveLUT(table.lookup(1.0), [0.0] * 10)
-    tab = CurveTabulation(table.lookup(1.2), slices=3)
-    assert tab.step() is None and tab.step() is None and tab.step() is not None
+    phases = np.linspace(-50.0, 150.0, 401)
+    for v in (0.6, 0.83, 1.4, 2.0):
+        curve = prof.curve_for(v)
+        np.testing.assert_allclose([curve(p) for p in phases], torque_at_phase(table.lookup(v), phases), atol=1e-12)
+    assert prof.curve_for(1.404) is prof.curve_for(1.396)  # both round to 1.40: the same curve, not rebuilt
+    assert prof.curve_for(1.39) is not prof.curve_for(1.40)
+    prof.replace_table(table.with_entry(1.4, [12, 4, 35, 1, 60, -8]))
+    assert prof.curve_for(1.40).params == (12.0, 4.0, 35.0, 1.0, 60.0, -8.0)  # a new table is never served from the old cache
+    prof.set_off()
+    assert prof.curve_for(1.0) is None
+
+
+def test_phase_curve_equals_the_vectorized_profile_and_refuses_what_knots_refuses():
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        a, b = np.sort(rng.uniform(1.0, 99.0, 3)), rng.uniform(-12.0, 12.0, 3)
+        x = [a[0], b[0], a[1], b[1], a[2], b[2]]
+        ph = np.concatenate([rng.uniform(-200.0, 300.0, 300), a, [0.0, 100.0, 99.999]])
+        curve = PhaseCurve(x)
+        np.testing.assert_allclose([curve(p) for p in ph], torque_at_phase(x, ph), atol=1e-12)
+    refused = [([30, 1, 20, 1, 60, -1], "strictly increasing"), ([20, 1, 30, 1, 60], "6 numbers"), ([20, np.nan, 30, 1, 60, -1], "finite")]
+    for bad, why in refused:
+        with pytest.raises(ValueError, match=why):
+            PhaseCurve(bad)
+        with pytest.raises(ValueError, match=why):
+            knots(bad)
+
+
+def test_table_params_at_is_lookup_in_plain_floats():
+    table = load_profile_table()
+    for v in (-1.0, 0.6, 0.7, 0.99, 1.0, 1.23, 1.4, 5.0, float("nan"), float("inf")):
+        got = table.params_at(v)
+        assert isinstance(got, tuple) and all(type(p) is float for p in got)
+        want = table.params[0] if not np.isfinite(v) else [np.interp(v, table.speeds, table.params[:, j]) for j in range(6)]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_deadline_schedule_tells_a_late_start_from_an_overrun():
+    from daemon.clock import DeadlineSchedule
+
+    s = DeadlineSchedule(0.001, 0.0)
+    assert not s.tick_done(0.0004, started=0.0)  # on time
+    assert s.tick_done(0.0028, started=0.001)  # began when due, ended 0.8 ms after its deadline: overran
+    assert s.next_t == pytest.approx(0.002)  # the next tick is due at once (passed deadlines are skipped)
+    # It begins right after the overrun (0.8 ms after its deadline, but not late: it could not
+    # have begun earlier) and overruns too.
+    assert s.tick_done(0.0031, started=0.0028)
+    assert s.tick_done(0.0049, started=0.0037)  # began 0.6 ms after the last tick ended: a late start
+    assert (s.misses, s.late_starts, s.overruns) == (3, 1, 2)
+    assert s.max_late_s == pytest.approx(0.0006)
+    assert not s.tick_done(0.00495, started=0.0049)  # began at once, done within its period
+    assert s.tick_done(0.02) and s.late_starts == 1  # no start given: a miss, not classified
