@@ -24,6 +24,7 @@ control:
   realtime_priority: 0    # SCHED_FIFO priority of the control thread on the SBC (e.g. 50); 0 = normal
   cpu_affinity: []        # CPUs of the control thread in real time, e.g. [3] with isolcpus=3 on the SBC; [] = any
   cpu_latency_us: 0       # /dev/cpu_dma_latency request while running in real time (0: idle CPUs poll); null = none
+  fit_thread: true        # real time: stride fits' numpy part in a helper thread, applied by a later tick; false = in the tick
   kp: 1.0                 # paper 0.5 (see README: measured choice)
   kd: 0.0                 # paper 0.005 s
   ndob_x: 0.1             # paper 0.3 (faster observer: less lag, measured better)

@@ -183,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     add_realtime_arguments(ap, "control thread on CPU 0, the simulated motors on the other cores (default with >= 2 cores)")
     ap.add_argument("--transport", choices=("datagram", "socketcand"), default=None, help="simulation.realtime_transport")
     ap.add_argument("--cpu-latency-us", type=int, default=None, help="control.cpu_latency_us; -1 makes no request")
+    ap.add_argument("--fit-thread", action=argparse.BooleanOptionalAction, default=None, help="control.fit_thread (default: the config's)")
     args = ap.parse_args(argv)
     d = to_dict(load_exo_config())
     d["control"]["realtime_priority"] = args.rt_priority
@@ -194,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
         d["simulation"]["realtime_transport"] = args.transport
     if args.cpu_latency_us is not None:
         d["control"]["cpu_latency_us"] = None if args.cpu_latency_us < 0 else args.cpu_latency_us
+    if args.fit_thread is not None:
+        d["control"]["fit_thread"] = args.fit_thread
     cfg = build(ExoConfig, d)
     table = load_profile_table()
     report: dict = {}
@@ -210,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         f"control thread on CPU {c.cpu_affinity}, motors on {sorted(motors_cpus)}" if motors_cpus else "no CPU pinning",
         f"cpu_dma_latency {c.cpu_latency_us} us" if c.cpu_latency_us is not None else "no CPU latency request",
         f"motors over {cfg.simulation.realtime_transport}",
+        "stride fits' numpy part in a helper thread" if c.fit_thread else "stride fits in the tick",
     )
     print(f"\nReal time {c.rate_hz:g} Hz ({'; '.join(setting)}):")
     print(

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from daemon.active_profile import ActiveProfile
 from daemon.can_ak80 import AK80Driver
 from daemon.clock import DeadlineSchedule
+from daemon.fit_worker import FitWorker
 from daemon.gait import GaitDetector
 from daemon.interaction_control import LegController
 from daemon.observers import LegSample, TickSample
@@ -27,6 +28,7 @@ from daemon.realtime_thread import RealtimeThread
 from daemon.safety import SafetyContext, State, Supervisor
 from daemon.stride_acceleration import StrideAccelerationModel
 from daemon.stride_learning import StrideErrorLearning
+from daemon.stride_series import DeferredFit
 
 log = logging.getLogger("exo.loop")
 LEGS = ("left", "right")
@@ -79,7 +81,9 @@ class ControlLoop:
             )
             for leg in LEGS
         }
-        self._stride_fits = [self.stride_model["left"], self.stride_model["right"], self.learning["left"], self.learning["right"]]
+        self._stride_fits: list[DeferredFit] = [*self.stride_model.values(), *self.learning.values()]
+        self._fitter: FitWorker | None = None  # real time only (control.fit_thread)
+        self._fit_wait: tuple[DeferredFit, object, int] | None = None  # (part, its pending stride, tick handed over)
         self._profile_version = -1
         self._speed_cycle: tuple[float | None, float | None] | None = None
         self._q = {leg: 0.0 for leg in LEGS}  # rad, this tick's angles
@@ -190,7 +194,7 @@ class ControlLoop:
         if not event:
             for part in self._stride_fits:
                 if part.pending:
-                    part.update(now)
+                    self._fit(part, now)
                     break
         compute = time.perf_counter() - t0
         truth = self.truth() if self.truth is not None else {}
@@ -232,6 +236,23 @@ class ControlLoop:
         self.health_tick += 1
         return sample
 
+    def _fit(self, part: DeferredFit, now: float) -> None:
+        """Apply ``part``'s pending fit, its spectrum from the helper thread if there is one:
+        hand it over on the first tick, apply it on a later one once computed, or fit here
+        if the helper has not delivered within its patience."""
+        fitter = self._fitter
+        if fitter is None or part.spectrum_ready:
+            part.update(now)
+            self._fit_wait = None
+            return
+        wait = self._fit_wait
+        if wait is None or wait[0] is not part or wait[1] is not part._pending:
+            self._fit_wait = (part, part._pending, self.stats.ticks)
+            fitter.submit(part.precompute)
+        elif self.stats.ticks - wait[2] > fitter.patience_ticks:
+            part.update(now)
+            self._fit_wait = None
+
     # --- running ----------------------------------------------------------------------
     def start(self) -> None:
         self.started_at = self.clock.now()
@@ -249,7 +270,10 @@ class ControlLoop:
         # to the switch interval (5 ms by default) before the loop gets it back: shorten it.
         sys.setswitchinterval(min(sys.getswitchinterval(), self.dt / 5))
         c = self.cfg.control
-        rt = RealtimeThread(c.realtime_priority, c.cpu_affinity, c.cpu_latency_us) if getattr(self.clock, "realtime", False) else None
+        realtime = getattr(self.clock, "realtime", False)
+        # The helper is made before this thread takes its real-time settings, so it does not inherit them.
+        self._fitter = FitWorker() if realtime and c.fit_thread else None
+        rt = RealtimeThread(c.realtime_priority, c.cpu_affinity, c.cpu_latency_us) if realtime else None
         try:
             self._run(duration_s)
         finally:
@@ -258,6 +282,9 @@ class ControlLoop:
             finally:
                 if rt is not None:  # this thread only: Zenoh and the panel never had the settings
                     rt.close()
+                if self._fitter is not None:
+                    self._fitter.close()
+                    self._fitter, self._fit_wait = None, None
         return self.stats
 
     def _run(self, duration_s: float | None) -> None:

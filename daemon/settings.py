@@ -54,6 +54,9 @@ class ControlSettings:
     cpu_latency_us: int | None = setting(
         0, ge=0, doc="us, CPU wake-up latency held through /dev/cpu_dma_latency in real time (null: no request)"
     )
+    fit_thread: bool = setting(
+        True, doc="in real time, the stride fits' numpy part runs in a helper thread while the control thread sleeps (daemon.fit_worker)"
+    )
     kp: float = setting(1.0, ge=0, doc="on the torque error (paper 0.5)")
     kd: float = setting(0.0, ge=0, doc="s, on the torque-error rate (paper 0.005)")
     ndob_x: float = setting(0.1, gt=0, doc="X of the NDOB (paper 0.3)")

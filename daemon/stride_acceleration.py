@@ -55,6 +55,11 @@ class StrideAccelerationModel(DeferredFit):
         start, self._last_event = self._last_event, t
         self._pending = (start, t, complete)
 
+    @property
+    def spectrum_ready(self) -> bool:
+        p = self._pending
+        return p is None or not p[2] or super().spectrum_ready  # an implausible stride is dropped, not fitted
+
     def update(self, now: float) -> None:
         """Fit the stride set aside at the last event and take it as the model (from ``now``)."""
         if self._pending is None:

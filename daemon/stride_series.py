@@ -18,14 +18,32 @@ FIT_POINTS = 256  # phases a stride is resampled to before its harmonics are tak
 
 class DeferredFit:
     """A per-stride fit that a gait event only schedules; ``update(now)``, called by the loop
-    after the tick's commands are sent, does the work. Subclasses set ``_pending``."""
+    after the tick's commands are sent, does the work. Subclasses set ``_pending``,
+    ``_samples`` (the :class:`StrideSamples` fitted) and ``h`` (harmonics).
+
+    The numpy part of the fit (the stride's spectrum) may be done beforehand in another
+    thread: :meth:`precompute` there, then ``update`` in the control thread takes it, and
+    is a few microseconds of plain Python (see :class:`daemon.fit_worker.FitWorker`).
+    """
 
     _pending: object = None
+    _samples: StrideSamples
+    h: int
 
     @property
     def pending(self) -> bool:
         """A stride waits for ``update``."""
         return self._pending is not None
+
+    @property
+    def spectrum_ready(self) -> bool:
+        """``update`` would not have to compute a spectrum (none is set aside, or it is precomputed)."""
+        return self._samples.spectrum_ready(self.h)
+
+    def precompute(self) -> None:
+        """The spectrum of the stride set aside, computed now for ``update``; safe to call
+        from another thread while the control thread adds samples of the next stride."""
+        self._samples.precompute(self.h)
 
 
 class StrideSamples:
@@ -43,6 +61,7 @@ class StrideSamples:
         self._n = 0
         self._usable = False  # no stride start seen yet, an overflow, or invalidated
         self._ended: tuple[np.ndarray, int] | None = None  # the stride set aside by restart()
+        self._spec: tuple[tuple[np.ndarray, int], int, list[complex] | None] | None = None  # (of which stride, harmonics, spectrum)
         self._index = np.arange(size, dtype=float)
         self._grid = np.arange(FIT_POINTS, dtype=float)
 
@@ -71,11 +90,31 @@ class StrideSamples:
 
     def ended_coefficients(self, harmonics: int) -> list[complex] | None:
         """``c_0 .. c_H`` of the stride set aside by the last :meth:`restart` (once; None if
-        it was unusable or too short)."""
+        it was unusable or too short); taken from :meth:`precompute` if that ran for it."""
         ended, self._ended = self._ended, None
-        if ended is None or ended[1] < 4 * harmonics:
+        pre, self._spec = self._spec, None
+        if ended is None:
             return None
+        if pre is not None and pre[0] is ended and pre[1] == harmonics:
+            return pre[2]
+        return self._coefficients(ended, harmonics)
+
+    def precompute(self, harmonics: int) -> None:
+        """Compute the spectrum of the stride set aside now (any thread), for
+        :meth:`ended_coefficients`. A stride set aside meanwhile makes the result unused."""
+        ended = self._ended
+        if ended is not None:
+            self._spec = (ended, harmonics, self._coefficients(ended, harmonics))
+
+    def spectrum_ready(self, harmonics: int) -> bool:
+        """Nothing is set aside, or its spectrum has been precomputed."""
+        ended, pre = self._ended, self._spec
+        return ended is None or (pre is not None and pre[0] is ended and pre[1] == harmonics)
+
+    def _coefficients(self, ended: tuple[np.ndarray, int], harmonics: int) -> list[complex] | None:
         buf, n = ended
+        if n < 4 * harmonics:
+            return None
         # Resampled to FIT_POINTS phases (linear interpolation, periodic), then the first bins
         # of their DFT in one product with a fixed basis: four numpy calls for any stride
         # length. An FFT of the raw samples cost 90 us to over 1 ms inside one control tick

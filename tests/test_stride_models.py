@@ -201,3 +201,124 @@ def test_default_law_tracks_within_the_papers_figure_and_beats_the_literal_form(
     assert ours["rmse_true_vs_desired_nm"] <= 0.10
     assert paper["rmse_estimate_vs_desired_nm"] > 2 * ours["rmse_estimate_vs_desired_nm"]
     assert not ours["faults"] and ours["peak_command_nm"] <= CFG.actuator.peak_torque
+
+
+def test_a_precomputed_spectrum_is_the_one_update_uses_and_a_stale_one_is_not():
+    from daemon.stride_series import StrideSamples
+
+    s = StrideSamples(DT, 2.5)
+    s.restart()
+    for k in range(1000):
+        s.add(hip(k * DT, 1.0)[0])
+    s.restart()
+    assert not s.spectrum_ready(6)
+    s.precompute(6)
+    assert s.spectrum_ready(6) and not s.spectrum_ready(5)  # for these harmonics only
+    pre = s._spec[2]
+    got = s.ended_coefficients(6)
+    assert got is pre  # taken, not computed again
+    # The same stride computed in the control thread gives the same numbers.
+    s2 = StrideSamples(DT, 2.5)
+    s2.restart()
+    for k in range(1000):
+        s2.add(hip(k * DT, 1.0)[0])
+    s2.restart()
+    assert s2.ended_coefficients(6) == pre
+    # A stride set aside after the precompute is computed afresh, never served the old result.
+    for k in range(900):
+        s2.add(0.3 * math.sin(2 * math.pi * k / 900))
+    s2.restart()
+    s2.precompute(6)
+    old = s2._spec[2]
+    for _ in range(900):
+        s2.add(0.0)
+    s2.restart()  # the stride precomputed above is dropped unused
+    assert not s2.spectrum_ready(6)
+    fresh = s2.ended_coefficients(6)
+    assert fresh is not old and abs(fresh[1]) < 1e-12 < abs(old[1])
+
+
+def test_fit_worker_runs_jobs_in_order_and_survives_one_that_raises():
+    from daemon.fit_worker import FitWorker
+
+    seen = []
+    with FitWorker() as w:
+        w.submit(lambda: seen.append(1))
+        w.submit(lambda: 1 / 0)
+        w.submit(lambda: seen.append(2))
+    assert seen == [1, 2] and w.done == 2 and w.failed == 1 and not w.alive
+
+
+def loop_with_fitter(fitter):
+    """A simulated-time daemon whose loop has a helper for its fits (as in real time), ticked by hand."""
+    from daemon.clock import SimClock
+
+    dm = build_daemon(CFG, load_profile_table(), Treadmill(1.0))
+    dm.loop.supervisor.request_assist()
+    dm.loop._fitter = fitter
+    clock: SimClock = dm.loop.clock
+    dm.loop.start()
+    return dm, clock
+
+
+def tick_for(dm, clock, seconds):
+    for _ in range(round(seconds / dm.loop.dt)):
+        dm.loop.tick(clock.now())
+        clock.sleep_until(clock.now() + dm.loop.dt)
+
+
+class AtOnceHelper:
+    """A helper that runs each job as it is handed over: the loop must still apply it on a later tick."""
+
+    patience_ticks = 50
+
+    def __init__(self):
+        self.jobs = 0
+
+    def submit(self, job):
+        job()
+        self.jobs += 1
+
+
+def test_the_loop_hands_fits_to_the_helper_and_applies_them_on_a_later_tick():
+    helper = AtOnceHelper()
+    dm, clock = loop_with_fitter(helper)
+    with dm:
+        model = dm.loop.stride_model["left"]
+        seen_pending = 0
+        for _ in range(6000):
+            was_pending = model.pending
+            dm.loop.tick(clock.now())
+            clock.sleep_until(clock.now() + dm.loop.dt)
+            if was_pending and model.pending:  # the tick that handed it over left it pending
+                seen_pending += 1
+        assert helper.jobs >= 8 and seen_pending >= 1 and model.ready
+        assert min(lr.strides_learned for lr in dm.loop.learning.values()) >= 2
+
+
+def test_the_real_helper_thread_does_the_fits_in_real_time():
+    class Peek:
+        done = 0
+
+        def offer(self, s):
+            if dm.loop._fitter is not None:
+                self.done = dm.loop._fitter.done
+
+    peek = Peek()
+    with build_daemon(CFG, load_profile_table(), Treadmill(1.0), realtime=True, observers=[peek]) as dm:
+        dm.loop.supervisor.request_assist()
+        dm.loop.run(3.5)
+        assert dm.loop._fitter is None  # closed with the run
+    assert peek.done >= 4  # two legs' models at least twice
+
+
+def test_a_helper_that_never_delivers_only_delays_the_fit():
+    from daemon.fit_worker import FitWorker
+
+    dead = FitWorker()
+    dead.close()  # its thread has ended: what is submitted is never run
+    dm, clock = loop_with_fitter(dead)
+    with dm:
+        tick_for(dm, clock, 6.0)
+        assert all(m.ready for m in dm.loop.stride_model.values())  # fitted in the loop's own ticks, after the patience
+        assert min(lr.strides_learned for lr in dm.loop.learning.values()) >= 2
