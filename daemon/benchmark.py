@@ -91,9 +91,13 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
         floor["late_starts"] += f["late_starts"]
         floor["max_late_us"] = max(floor["max_late_us"], f["max_late_us"])
         work.extend(f.pop("work_s"))
-        win = {"daemon": [n["misses"], n["ticks"]], "floor": [f["deadline_misses"], f["ticks"]]}
+        win = {"daemon": [n["misses"], n["ticks"], n["late_starts"]], "floor": [f["deadline_misses"], f["ticks"], f["late_starts"]]}
         floor["windows"].append(win)
-        print(f"  window {w + 1}/{windows}: misses daemon {win['daemon']}, floor {win['floor']}", file=sys.stderr, flush=True)
+        print(
+            f"  window {w + 1}/{windows}: misses (of ticks, of which late starts) daemon {win['daemon']}, floor {win['floor']}",
+            file=sys.stderr,
+            flush=True,
+        )
     floor["deadline_miss_pct"] = 100.0 * floor["deadline_misses"] / max(floor["ticks"], 1)
     w = np.array(work) * 1e6 if work else np.full(1, np.nan)
     floor["work_us_median"], floor["work_us_p99"] = float(np.median(w)), float(np.percentile(w, 99))
