@@ -169,8 +169,10 @@ class DaemonNode:
         status_every = max(1, int(round(self.net.telemetry_rate_hz / self.net.status_rate_hz)))
         n = 0
         last_dropped = 0
+        # A fixed-rate schedule: waiting "period minus this batch's work" would add every
+        # wake-up's lateness (this thread shares the GIL with the control thread) to the period.
+        due = time.monotonic()
         while not self._stop.is_set():
-            t0 = time.monotonic()
             batch = self.queue.drain()
             if batch:
                 dropped = self.queue.dropped - last_dropped
@@ -188,7 +190,9 @@ class DaemonNode:
                     self._pub_status.put(wire.encode(self.status_message()))
                 except Exception:
                     log.exception("status publish failed")
-            self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+            now = time.monotonic()
+            due = due + period if now < due + period else now  # behind by a whole period: start afresh, no burst
+            self._stop.wait(max(0.0, due - now))
 
     # --- commands -----------------------------------------------------------------------
     def _guard(self, handler):

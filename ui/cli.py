@@ -20,9 +20,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=8080, help="experimenter / wearer panel (votes, e-stop)")
     ap.add_argument("--observer-port", type=int, default=8081, help="read-only observer view; -1 for none")
     ap.add_argument("--update-hz", type=float, default=25.0)
+    ap.add_argument("--plot-points", type=int, default=400, help="at most this many samples per live-plot series (>= 2)")
     ap.add_argument("--zenoh-config", default=None)
     ap.add_argument("--stats-file", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.plot_points < 2:
+        ap.error(f"--plot-points must be >= 2, got {args.plot_points}")
     settings = PanelSettings(
         device_id=args.device_id,
         connect=tuple(args.connect or ["tcp/127.0.0.1:7447"]),
@@ -30,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
         port=args.port,
         observer_port=None if args.observer_port < 0 else args.observer_port,
         update_hz=args.update_hz,
+        plot_points=args.plot_points,
         zenoh_config=args.zenoh_config,
     )
     try:

@@ -17,6 +17,7 @@ The GUI of a server is shared by every browser on it (one wearer, many screens).
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 import uuid
@@ -52,7 +53,21 @@ class PanelSettings:
     observer_port: int | None = 8081
     update_hz: float = 40.0  # pushes only when data changed: telemetry arrives at 30 batches/s
     window_s: float = 4.0  # live plots show the last few gait cycles
+    plot_points: int = 400  # at most this many samples per live-plot series (every k-th, the newest always)
     zenoh_config: str | None = None
+
+
+def thin_rows(rows: np.ndarray, max_rows: int) -> np.ndarray:
+    """Every k-th row, ending on the newest, so at most ``max_rows`` remain (k the smallest that
+    does it). The browsers draw each series on a few hundred pixels: 4 s of 200 samples/s
+    telemetry is twice that, and every point costs each browser decoding and drawing."""
+    n = len(rows)
+    if max_rows < 1:
+        raise ValueError(f"max_rows must be >= 1, got {max_rows}")
+    if n <= max_rows:
+        return rows
+    k = -(-n // max_rows)
+    return rows[(n - 1) % k :: k]
 
 
 class PanelData:
@@ -66,6 +81,12 @@ class PanelData:
         self.exo_online = False
         self.samples_received = 0
         self.version = 0  # bumps on every change
+        self.changed = threading.Event()  # set on every change: the refresh pushes as data arrives
+
+    def bump(self) -> None:
+        """Something changed (call with ``lock`` held)."""
+        self.version += 1
+        self.changed.set()
 
 
 class _View:
@@ -332,7 +353,7 @@ class Panel:
         with self.data.lock:
             self.data.rows.extend(msg.rows)  # type: ignore[attr-defined]
             self.data.samples_received += len(msg.rows)  # type: ignore[attr-defined]
-            self.data.version += 1
+            self.data.bump()
 
     def _on_latest(self, field: str, cls: type[wire.Message]):
         """A subscriber callback keeping the latest valid ``cls`` message in ``self.data.<field>``."""
@@ -344,41 +365,49 @@ class Panel:
                 return
             with self.data.lock:
                 setattr(self.data, field, msg)
-                self.data.version += 1
+                self.data.bump()
 
         return on_sample
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         with self.data.lock:
             self.data.exo_online = sample.kind == zenoh.SampleKind.PUT
-            self.data.version += 1
+            self.data.bump()
 
     # --- refresh ------------------------------------------------------------------------
     def _refresh_forever(self) -> None:
+        """Push to the browsers when data arrives, at most ``update_hz`` times a second
+        (woken by the Zenoh callbacks rather than polling, so a batch is not held back up to
+        a polling period)."""
         period = 1.0 / self.s.update_hz
         seen = -1
+        last_push = -math.inf
         while not self._stop.is_set():
-            t0 = time.monotonic()
+            if not self.data.changed.wait(0.2):  # wake now and then to notice stop()
+                continue
+            early = last_push + period - time.monotonic()
+            if early > 0 and self._stop.wait(early):
+                break
+            self.data.changed.clear()  # what arrives from here on is pushed next time
             with self.data.lock:
                 version = self.data.version
                 rows = list(self.data.rows)
                 status, session, online = self.data.status, self.data.session, self.data.exo_online
-            if version != seen:
-                seen = version
-                arr = (
-                    np.array([[np.nan if v is None else v for v in r] for r in rows], dtype=np.float64) if rows else np.zeros((0, len(COL)))
-                )
-                if len(arr):
-                    arr = arr[arr[:, COL["t"]] >= arr[-1, COL["t"]] - self.s.window_s]
-                c0 = time.process_time()
-                for v in self.views:
-                    try:
-                        v.refresh(arr, status, session, online)
-                    except Exception:
-                        log.exception("panel refresh failed")
-                self.refresh_s.append(time.process_time() - c0)
-                self.updates += 1
-            self._stop.wait(max(0.0, period - (time.monotonic() - t0)))
+            if version == seen:
+                continue
+            seen = version
+            last_push = time.monotonic()
+            arr = np.array([[np.nan if v is None else v for v in r] for r in rows], dtype=np.float64) if rows else np.zeros((0, len(COL)))
+            if len(arr):
+                arr = thin_rows(arr[arr[:, COL["t"]] >= arr[-1, COL["t"]] - self.s.window_s], self.s.plot_points)
+            c0 = time.process_time()
+            for v in self.views:
+                try:
+                    v.refresh(arr, status, session, online)
+                except Exception:
+                    log.exception("panel refresh failed")
+            self.refresh_s.append(time.process_time() - c0)
+            self.updates += 1
 
     # --- actions (experimenter server only) ---------------------------------------------
     def _query(self, key: str, msg: wire.Message) -> wire.Message:
