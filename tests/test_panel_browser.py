@@ -103,7 +103,7 @@ def test_busy_port_is_an_error(endpoint):
             Panel(PanelSettings(connect=(endpoint,), port=port, observer_port=None)).start()
 
 
-def test_bench_browsers_helper_counts_messages_on_both_views(panel):
+def test_bench_browsers_helper_counts_updates_on_both_views(panel):
     """The panel bench's browser side, as the bench runs it: a process of its own."""
     import json
     import subprocess
@@ -114,8 +114,12 @@ def test_bench_browsers_helper_counts_messages_on_both_views(panel):
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     lines = out.stdout.strip().splitlines()
     assert out.returncode == 0 and lines[0] == "measuring", out.stderr
-    rates = json.loads(lines[1])["rates"]
-    assert len(rates) == 2 and all(r > 2.0 for r in rates)  # both views receive live updates (20 Hz configured)
+    got = json.loads(lines[1])
+    rates = got["rates"]
+    # Both views receive live updates, and never more than the panel's 20 Hz cap: what is
+    # counted is updates, not websocket messages.
+    assert len(rates) == 2 and all(2.0 < r <= 22.0 for r in rates), rates
+    assert got["browser_cpu_s"] > 0.0  # the browsers' processes were found and measured
 
 
 def test_thin_rows_keeps_the_newest_and_at_most_the_limit():

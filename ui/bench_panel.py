@@ -46,11 +46,11 @@ def _port() -> int:
 class _PanelWithBrowsers:
     """The panel in its own process and, in another, headless Chromium with a page on each view."""
 
-    def __init__(self, endpoint: str, chromium: str, nice: int, cpus: set[int] | None, tmp: Path, round_no: int) -> None:
+    def __init__(self, endpoint: str, chromium: str, nice: int, cpus: set[int] | None, tmp: Path, round_no: int, plot_points: int) -> None:
         self.port, self.oport = _port(), _port()
         self.stats_file = tmp / f"panel-{round_no}.json"
         cmd = [sys.executable, "-m", "ui.cli", "--connect", endpoint, "--port", str(self.port), "--observer-port", str(self.oport),
-               "--stats-file", str(self.stats_file)]  # fmt: skip
+               "--stats-file", str(self.stats_file), "--plot-points", str(plot_points)]  # fmt: skip
 
         self.place = laptop_side(cpus, nice)
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=self.place)
@@ -63,15 +63,19 @@ class _PanelWithBrowsers:
         cmd = [sys.executable, "-m", "ui.bench_browsers", "--ports", str(self.port), str(self.oport), "--seconds", str(seconds),
                "--chromium", self.chromium]  # fmt: skip
         self.browsers = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, preexec_fn=self.place)
+        self.seconds = seconds
         line = self.browsers.stdout.readline().strip()
         if line != "measuring":
             raise RuntimeError(f"the browsers did not start (they said {line!r})")
 
-    def rates(self) -> list[float]:
-        """Blocks until the browsers have counted: websocket messages/s per page."""
+    def rates(self) -> tuple[list[float], float]:
+        """Blocks until the browsers have counted: panel updates/s received per page, and the
+        browsers' CPU seconds per update received (both pages together)."""
         line = self.browsers.stdout.readline()
         self.browsers.wait(timeout=30)
-        return json.loads(line)["rates"]
+        got = json.loads(line)
+        self.cpu_per_update_s = got["browser_cpu_s"] / max(self.seconds * sum(got["rates"]), 1.0)
+        return got["rates"]
 
     def close(self) -> dict:
         try:
@@ -89,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=30.0, help="seconds measured with the panel closed, and as many open")
     ap.add_argument("--rounds", type=int, default=3, help="closed / open windows alternate this many times")
     ap.add_argument("--chromium", default="/usr/bin/chromium")
+    ap.add_argument("--plot-points", type=int, default=400, help="the panel's --plot-points (samples per live-plot series)")
     ap.add_argument("--nice", type=int, default=0, help="run the panel and the browsers at this niceness (they share our 2 cores)")
     add_realtime_arguments(ap, "the exo's part (daemon, simulated motors) on CPU 0, the laptop's (panel, browsers) on the others")
     args = ap.parse_args(argv)
@@ -105,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     counts = {"closed": [0, 0], "open": [0, 0]}  # [misses, ticks]
     rates: list[list[float]] = []
     cpu_ms: list[float] = []
+    browser_ms: list[float] = []
     pushed: list[float] = []
     if args.cpu_split:  # the whole daemon process on CPU 0, as on its own computer: its threads inherit this
         os.sched_setaffinity(0, {0})
@@ -134,11 +140,19 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"round {r + 1}: panel closed {window:g} s ...", file=sys.stderr, flush=True)
                 measured("closed", lambda: time.sleep(window))
                 print(f"round {r + 1}: panel + two browsers {window:g} s ...", file=sys.stderr, flush=True)
-                panel = _PanelWithBrowsers(endpoint, chromium, args.nice, others if args.cpu_split else None, Path(tmp), r)
+                panel = _PanelWithBrowsers(
+                    endpoint, chromium, args.nice, others if args.cpu_split else None, Path(tmp), r, args.plot_points
+                )
                 try:
                     panel.start_browsers(window)
                     measured("open", lambda p=panel: rates.append(p.rates()))
-                    print(f"  browsers received {rates[-1][0]:.1f} and {rates[-1][1]:.1f} messages/s", file=sys.stderr, flush=True)
+                    browser_ms.append(1e3 * panel.cpu_per_update_s)
+                    print(
+                        f"  browsers received {rates[-1][0]:.1f} and {rates[-1][1]:.1f} updates/s,"
+                        f" {browser_ms[-1]:.1f} ms of their CPU per update",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 finally:
                     pstats = panel.close()
                 if pstats:
@@ -160,8 +174,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{arrangement}{extra}; {args.rounds} alternating rounds of {window:g} s closed / {window:g} s open")
     med = sorted(cpu_ms)[len(cpu_ms) // 2] if cpu_ms else float("nan")
     print(f"panel server CPU per update (both views): median {med:.2f} ms; updates pushed {min(pushed, default=0):.1f} /s (slowest round)")
+    bmed = sorted(browser_ms)[len(browser_ms) // 2] if browser_ms else float("nan")
+    print(f"browsers' CPU per update received (driver and Chromium, {args.plot_points} points per series): median {bmed:.1f} ms")
     slow = [min(r[i] for r in rates) for i in range(2)] if rates else [0.0, 0.0]
-    print(f"websocket messages received per second (slowest round): browser 1 (panel) {slow[0]:.1f}, browser 2 (observer) {slow[1]:.1f}")
+    print(f"panel updates received per second (slowest round): browser 1 (panel) {slow[0]:.1f}, browser 2 (observer) {slow[1]:.1f}")
     (mc, tc), (mo, to) = counts["closed"], counts["open"]
     ratio = pct["open"] / pct["closed"] if pct["closed"] else float("inf")
     print(f"daemon deadline misses at 1 kHz: panel closed {mc}/{tc} ({pct['closed']:.3f} %), open {mo}/{to} ({pct['open']:.3f} %);"

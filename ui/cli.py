@@ -50,7 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if args.stats_file:
             cpu = sorted(panel.refresh_s)
-            stats = {"updates": panel.updates, "seconds": time.monotonic() - t0, "cpu_ms_median": 1e3 * cpu[len(cpu) // 2] if cpu else None}
+            since = panel.first_update_at or t0  # pushes per second of pushing, not of starting up
+            med = 1e3 * cpu[len(cpu) // 2] if cpu else None
+            stats = {"updates": panel.updates, "seconds": time.monotonic() - since, "cpu_ms_median": med}
             Path(args.stats_file).write_text(json.dumps(stats))
         panel.close()
     return 0

@@ -282,6 +282,7 @@ class Panel:
         self._thread: threading.Thread | None = None
         self._click_lock = threading.Lock()
         self.updates = 0  # refreshes pushed to the browsers (for the benchmark)
+        self.first_update_at: float | None = None  # time.monotonic() of the first
         self.refresh_s: deque[float] = deque(maxlen=2000)
 
     # --- lifetime -----------------------------------------------------------------------
@@ -408,6 +409,8 @@ class Panel:
                     log.exception("panel refresh failed")
             self.refresh_s.append(time.process_time() - c0)
             self.updates += 1
+            if self.first_update_at is None:
+                self.first_update_at = last_push
 
     # --- actions (experimenter server only) ---------------------------------------------
     def _query(self, key: str, msg: wire.Message) -> wire.Message:
