@@ -4,14 +4,14 @@ One run, the daemon in real time at 1 kHz on the simulated exo with its Zenoh no
 in ``--rounds`` alternating windows: no panel, then the panel (in its own process, as on
 the laptop) with two headless Chromium pages on it, ``--seconds`` of each in all, so that
 both meet the same stretches of a shared machine's noise. Prints the panel's server CPU
-time per update, the update rate each browser received, and the daemon's deadline misses
-with the panel open vs closed (ratio). Here the panel and both browsers share the daemon's
-machine (on the exo they run on the laptop). With ``--cpu-split`` (the default on a machine
-of 2 or more cores) the exo's part, the daemon's process and the simulated motors (which
-stand for hardware), runs on CPU 0 and the laptop's part, the panel and the browsers and
-their driver, on the other cores: the nearest this machine comes to the laptop being
-another computer (with the motors on CPU 1 the second software-rendered browser received
-15-18 messages/s in the slowest round of two runs). ``--no-cpu-split`` shares every core; ``--nice 10`` lowers the panel's
+time per update, the panel updates each browser received per second (counted in the page,
+see :mod:`ui.bench_browsers`), the browsers' CPU per update, and the daemon's deadline
+misses with the panel open vs closed (ratio). Here the panel and both browsers share the
+daemon's machine (on the exo they run on the laptop). With ``--cpu-split`` (the default on a
+machine of 2 or more cores) the exo's part, the daemon's process and the simulated motors
+(which stand for hardware), runs on CPU 0 and the laptop's part, the panel and the browsers
+and their driver, on the other cores: the nearest this machine comes to the laptop being
+another computer. ``--no-cpu-split`` shares every core; ``--nice 10`` lowers the panel's
 and the browsers' priority.
 """
 
