@@ -37,8 +37,9 @@ LEGS = ("left", "right")
 @dataclass
 class LoopStats:
     """Counts of a run. ``late_starts`` are the misses whose tick began more than half a
-    period late (the thread was not running); the others overran (see
-    :class:`daemon.clock.DeadlineSchedule`). ``max_late_s``: the latest tick start (s)."""
+    period after it could have (the thread was not running); the others overran (see
+    :class:`daemon.clock.DeadlineSchedule`). ``max_late_s``: the latest tick start (s after
+    it could have begun)."""
 
     ticks: int = 0
     deadline_misses: int = 0
