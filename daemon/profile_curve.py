@@ -33,13 +33,19 @@ def knots(x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     arr = np.asarray(x, dtype=float)
     if arr.shape != (N_PARAMS,):
         raise ValueError(f"profile parameters must be 6 numbers [a1, b1, a2, b2, a3, b3], got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"profile parameters must be finite, got {arr.tolist()}")
-    a = np.array([0.0, arr[0], arr[2], arr[4], 100.0])
-    b = np.array([0.0, arr[1], arr[3], arr[5], 0.0])
-    if not np.all(np.diff(a) > 0):
-        raise ValueError(f"knot times must be strictly increasing 0 < a1 < a2 < a3 < 100 (%), got a1={arr[0]}, a2={arr[2]}, a3={arr[4]}")
-    return a, b
+    a, b = _knot_tuples(tuple(arr.tolist()))
+    return np.array(a), np.array(b)
+
+
+def _knot_tuples(p: tuple[float, ...]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """:func:`knots` of 6 plain floats, as tuples, without numpy (the checks of both
+    :func:`knots` and :class:`PhaseCurve`)."""
+    if not all(math.isfinite(v) for v in p):
+        raise ValueError(f"profile parameters must be finite, got {list(p)}")
+    a = (0.0, p[0], p[2], p[4], 100.0)
+    if not all(a[i] < a[i + 1] for i in range(4)):
+        raise ValueError(f"knot times must be strictly increasing 0 < a1 < a2 < a3 < 100 (%), got a1={p[0]}, a2={p[2]}, a3={p[4]}")
+    return a, (0.0, p[1], p[3], p[5], 0.0)
 
 
 def torque_at_phase(x: ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray[np.float64]:
@@ -79,14 +85,9 @@ class PhaseCurve:
         p = tuple(float(v) for v in params)
         if len(p) != N_PARAMS:
             raise ValueError(f"profile parameters must be 6 numbers [a1, b1, a2, b2, a3, b3], got {len(p)}")
-        if not all(math.isfinite(v) for v in p):
-            raise ValueError(f"profile parameters must be finite, got {list(p)}")
         if not 0.0 < eta < 1.0:
             raise ValueError(f"eta must be in (0, 1), got {eta}")
-        a = (0.0, p[0], p[2], p[4], 100.0)
-        b = (0.0, p[1], p[3], p[5], 0.0)
-        if not all(a[i] < a[i + 1] for i in range(4)):
-            raise ValueError(f"knot times must be strictly increasing 0 < a1 < a2 < a3 < 100 (%), got a1={p[0]}, a2={p[2]}, a3={p[4]}")
+        a, b = _knot_tuples(p)
         self.params = p
         self._a1, self._a2, self._a3 = a[1], a[2], a[3]
         segs = []
