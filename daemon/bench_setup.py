@@ -32,6 +32,13 @@ def other_cpus() -> set[int]:
     return (os.sched_getaffinity(0) - {0}) or {0}
 
 
+def place_motors(dm, cpus: set[int] | None) -> None:
+    """Pin the simulated motors' process of daemon ``dm`` to ``cpus`` (None or empty: leave
+    it; motors in a thread have no process to pin)."""
+    if cpus and getattr(dm.sim, "pid", None) is not None:
+        os.sched_setaffinity(dm.sim.pid, cpus)
+
+
 def laptop_side(cpus: set[int] | None, nice: int = 0) -> Callable[[], None]:
     """A ``preexec_fn`` that puts a child on the laptop's share of this machine: ``cpus``
     (None: any) at niceness ``nice``."""

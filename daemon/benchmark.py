@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from daemon.assembly import build_daemon
-from daemon.bench_setup import add_realtime_arguments, other_cpus
+from daemon.bench_setup import add_realtime_arguments, other_cpus, place_motors
 from daemon.config_loader import build, to_dict
 from daemon.deadline_floor import measure_floor
 from daemon.observers import StopAfterDistance
@@ -51,8 +50,7 @@ def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None) ->
     """One real-time run of ``seconds`` on a fresh daemon: its summary and its counts."""
     summary = RunSummary(settle_s=1.0)
     with build_daemon(cfg, table, Treadmill(1.0), realtime=True, observers=[summary]) as dm:
-        if motors_cpus and getattr(dm.sim, "pid", None) is not None:
-            os.sched_setaffinity(dm.sim.pid, motors_cpus)
+        place_motors(dm, motors_cpus)
         dm.loop.supervisor.request_assist()
         t0 = time.perf_counter()
         stats = dm.loop.run(seconds)

@@ -30,7 +30,7 @@ import zenoh
 
 from daemon import wire
 from daemon.assembly import build_daemon
-from daemon.bench_setup import add_realtime_arguments, laptop_side, other_cpus
+from daemon.bench_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
 from daemon.config_loader import build, to_dict
 from daemon.network_node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
@@ -44,14 +44,9 @@ def _port() -> int:
         return s.getsockname()[1]
 
 
-def _motors_to(dm, cpus: set[int] | None) -> None:
-    if cpus and getattr(dm.sim, "pid", None) is not None:
-        os.sched_setaffinity(dm.sim.pid, cpus)
-
-
 def alone(cfg, seconds: float, laptop_cpus: set[int] | None = None) -> dict:
     with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
-        _motors_to(dm, laptop_cpus)
+        place_motors(dm, laptop_cpus)
         dm.loop.supervisor.request_assist()
         st = dm.loop.run(seconds)
     return {"ticks": st.ticks, "misses": st.deadline_misses}
@@ -79,7 +74,7 @@ def with_session(cfg, seconds: float, tmp: Path, laptop_cpus: set[int] | None = 
     endpoint = cfg.network.listen[0]
     timings = tmp / "timings.json"
     with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
-        _motors_to(dm, laptop_cpus)
+        place_motors(dm, laptop_cpus)
         place = laptop_side(laptop_cpus)
 
         node = DaemonNode(cfg, dm.loop, dm.profile, tmp / "profiles.yaml").start()

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from daemon.assembly import build_daemon
-from daemon.bench_setup import add_realtime_arguments, laptop_side, other_cpus
+from daemon.bench_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
 from daemon.config_loader import build, to_dict
 from daemon.network_node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
@@ -118,8 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         node = DaemonNode(cfg, dm.loop, dm.profile, Path(tmp) / "profiles.yaml").start()
         dm.loop.supervisor.request_assist()
         if args.cpu_split:
-            if getattr(dm.sim, "pid", None) is not None:
-                os.sched_setaffinity(dm.sim.pid, {0})  # the motors are the exo's: the laptop's cores stay the laptop's
+            place_motors(dm, {0})  # the motors are the exo's: the laptop's cores stay the laptop's
         if args.nice:  # the browsers too, through a wrapper
             wrapper = Path(tmp) / "chromium-nice"
             wrapper.write_text(f'#!/bin/sh\nexec nice -n {args.nice} {args.chromium} "$@"\n')
