@@ -120,6 +120,7 @@ def test_bench_browsers_helper_counts_updates_on_both_views(panel):
     # counted is updates, not websocket messages.
     assert len(rates) == 2 and all(2.0 < r <= 22.0 for r in rates), rates
     assert got["browser_cpu_s"] > 0.0  # the browsers' processes were found and measured
+    assert 0.0 < got["cpu_per_update_s"] < got["browser_cpu_s"]
 
 
 def test_thin_rows_keeps_the_newest_and_at_most_the_limit():

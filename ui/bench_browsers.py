@@ -6,9 +6,10 @@ thread needs, which is no part of the exo (the browsers are on the laptop). So t
 runs this module as a child: ``python -m ui.bench_browsers --ports P1 P2 --seconds S``
 opens one headless Chromium page on each port, lets them settle, prints ``measuring``,
 counts the panel updates each page receives for ``S`` seconds, and prints one JSON line
-``{"rates": [updates/s, updates/s], "browser_cpu_s": s}``: the CPU time (user + system) of
-every process under this one (Playwright's driver, Chromium's browser, GPU and renderer
-processes) over the counted seconds, read from ``/proc``.
+``{"rates": [updates/s, updates/s], "browser_cpu_s": s, "cpu_per_update_s": s}``: the CPU
+time (user + system) of every process under this one (Playwright's driver, Chromium's
+browser, GPU and renderer processes) over the counted seconds, read from ``/proc``, in all
+and per update received (both pages together).
 """
 
 from __future__ import annotations
@@ -107,7 +108,9 @@ def main(argv: list[str] | None = None) -> int:
             f1 = [p.evaluate(UPDATES_JS) for p in pages]
             elapsed = time.monotonic() - start
             cpu = tree_cpu_s(os.getpid()) - c0
-            print(json.dumps({"rates": [(b - a) / elapsed for a, b in zip(f0, f1)], "browser_cpu_s": cpu}), flush=True)
+            updates = sum(b - a for a, b in zip(f0, f1))
+            rates = [(b - a) / elapsed for a, b in zip(f0, f1)]
+            print(json.dumps({"rates": rates, "browser_cpu_s": cpu, "cpu_per_update_s": cpu / max(updates, 1.0)}), flush=True)
         finally:
             browser.close()
     return 0

@@ -63,7 +63,6 @@ class _PanelWithBrowsers:
         cmd = [sys.executable, "-m", "ui.bench_browsers", "--ports", str(self.port), str(self.oport), "--seconds", str(seconds),
                "--chromium", self.chromium]  # fmt: skip
         self.browsers = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, preexec_fn=self.place)
-        self.seconds = seconds
         line = self.browsers.stdout.readline().strip()
         if line != "measuring":
             raise RuntimeError(f"the browsers did not start (they said {line!r})")
@@ -74,8 +73,7 @@ class _PanelWithBrowsers:
         line = self.browsers.stdout.readline()
         self.browsers.wait(timeout=30)
         got = json.loads(line)
-        self.cpu_per_update_s = got["browser_cpu_s"] / max(self.seconds * sum(got["rates"]), 1.0)
-        return got["rates"]
+        return got["rates"], got["cpu_per_update_s"]
 
     def close(self) -> dict:
         try:
@@ -128,11 +126,13 @@ def main(argv: list[str] | None = None) -> int:
         loop_thread.start()
         time.sleep(1.0)
 
-        def measured(kind: str, wait) -> None:
+        def measured(kind: str, wait):
+            """``wait()``, counting the daemon's misses and ticks meanwhile as ``kind``; its result."""
             m0, t0 = dm.loop.stats.deadline_misses, dm.loop.stats.ticks
-            wait()
+            result = wait()
             counts[kind][0] += dm.loop.stats.deadline_misses - m0
             counts[kind][1] += dm.loop.stats.ticks - t0
+            return result
 
         try:
             for r in range(max(args.rounds, 1)):
@@ -144,8 +144,9 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 try:
                     panel.start_browsers(window)
-                    measured("open", lambda p=panel: rates.append(p.rates()))
-                    browser_ms.append(1e3 * panel.cpu_per_update_s)
+                    page_rates, per_update_s = measured("open", panel.rates)
+                    rates.append(page_rates)
+                    browser_ms.append(1e3 * per_update_s)
                     print(
                         f"  browsers received {rates[-1][0]:.1f} and {rates[-1][1]:.1f} updates/s,"
                         f" {browser_ms[-1]:.1f} ms of their CPU per update",
