@@ -38,7 +38,8 @@ BITS_PER_FRAME = 130
 
 
 def _causes(fig: dict) -> str:
-    """ "N started late, M overran; latest start X us" (see daemon.clock.DeadlineSchedule)."""
+    """How many of ``fig``'s misses started late and how many overran, and the latest start
+    (see daemon.clock.DeadlineSchedule)."""
     over = fig["deadline_misses"] - fig["late_starts"]
     return (
         f"{fig['late_starts']} started more than half a period late (the thread was not running),"

@@ -46,10 +46,6 @@ class LoopStats:
     late_starts: int = 0
     max_late_s: float = 0.0
 
-    @property
-    def overruns(self) -> int:
-        return self.deadline_misses - self.late_starts
-
 
 class ControlLoop:
     def __init__(
@@ -247,8 +243,8 @@ class ControlLoop:
             self._fit_wait = None
             return
         wait = self._fit_wait
-        if wait is None or wait[0] is not part or wait[1] is not part._pending:
-            self._fit_wait = (part, part._pending, self.stats.ticks)
+        if wait is None or wait[0] is not part or wait[1] is not part.pending_stride:
+            self._fit_wait = (part, part.pending_stride, self.stats.ticks)
             fitter.submit(part.precompute)
         elif self.stats.ticks - wait[2] > fitter.patience_ticks:
             part.update(now)

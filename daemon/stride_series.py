@@ -36,6 +36,11 @@ class DeferredFit:
         return self._pending is not None
 
     @property
+    def pending_stride(self) -> object:
+        """What identifies the stride waiting for ``update`` (a new object at every event), or None."""
+        return self._pending
+
+    @property
     def spectrum_ready(self) -> bool:
         """``update`` would not have to compute a spectrum (none is set aside, or it is precomputed)."""
         return self._samples.spectrum_ready(self.h)
