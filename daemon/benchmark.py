@@ -28,6 +28,7 @@ from daemon.assembly import build_daemon
 from daemon.bench_setup import add_realtime_arguments, other_cpus, place_motors
 from daemon.config_loader import build, to_dict
 from daemon.deadline_floor import measure_floor
+from daemon.host_steal import StealMeter
 from daemon.observers import StopAfterDistance
 from daemon.run_summary import RunSummary
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
@@ -47,15 +48,31 @@ def _causes(fig: dict) -> str:
     )
 
 
-def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None) -> tuple[RunSummary, dict]:
-    """One real-time run of ``seconds`` on a fresh daemon: its summary and its counts."""
+def _steal_line(rt: dict, floor: dict) -> str:
+    """The host's steal on the control CPUs during the daemon's and the floor's windows."""
+    cpus = rt["steal_cpus"]
+    where = "every CPU" if cpus == "all" else f"CPU {cpus}"
+    if rt["steal_s"] != rt["steal_s"]:  # NaN: no /proc/stat
+        return f"hypervisor steal on {where}: not readable here"
+    return (
+        f"hypervisor steal on {where} (the host ran something else; 10 ms resolution): daemon"
+        f" {1e3 * rt['steal_s']:.0f} ms in {rt['seconds']:.0f} s ({100 * rt['steal_s'] / rt['seconds']:.2f} %),"
+        f" floor {1e3 * floor['steal_s']:.0f} ms in {floor['seconds']:.0f} s ({100 * floor['steal_s'] / max(floor['seconds'], 1e-9):.2f} %)"
+    )
+
+
+def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None, steal: StealMeter) -> tuple[RunSummary, dict]:
+    """One real-time run of ``seconds`` on a fresh daemon: its summary and its counts
+    (``steal_s``: the host's steal on ``steal``'s CPUs during the run)."""
     summary = RunSummary(settle_s=1.0)
     with build_daemon(cfg, table, Treadmill(1.0), realtime=True, observers=[summary]) as dm:
         place_motors(dm, motors_cpus)
         dm.loop.supervisor.request_assist()
+        steal.lap()
         t0 = time.perf_counter()
         stats = dm.loop.run(seconds)
         wall = time.perf_counter() - t0
+        stolen = steal.lap()
         h = dm.driver.health
         counts = {
             "seconds": wall,
@@ -64,6 +81,7 @@ def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None) ->
             "late_starts": stats.late_starts,
             "max_late_s": stats.max_late_s,
             "frames": h.frames_sent + h.frames_received,
+            "steal_s": stolen,
         }
     return summary, counts
 
@@ -71,29 +89,42 @@ def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None) ->
 def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motors_cpus: set[int] | None) -> tuple[dict, dict]:
     """``windows`` alternating windows: the daemon for ``seconds / windows``, then the empty
     floor loop (same period, busy time and real-time settings) for ``floor_s / windows``, so
-    both see the same stretch of the host's noise. Returns (daemon figures, floor figures)."""
+    both see the same stretch of the host's noise. Returns (daemon figures, floor figures),
+    each with the hypervisor's steal on the control thread's CPUs (:mod:`daemon.host_steal`)."""
     total = RunSummary()
     ticks = misses = late = frames = 0
-    wall = max_late = 0.0
-    floor = {"ticks": 0, "deadline_misses": 0, "late_starts": 0, "max_late_us": 0.0, "windows": []}
+    wall = max_late = steal_s = 0.0
+    floor = {"ticks": 0, "deadline_misses": 0, "late_starts": 0, "max_late_us": 0.0, "seconds": 0.0, "steal_s": 0.0, "windows": []}
     work: list[float] = []
     c = cfg.control
+    steal = StealMeter(c.cpu_affinity)
     for w in range(windows):
-        summary, n = realtime_window(cfg, table, seconds / windows, motors_cpus)
+        summary, n = realtime_window(cfg, table, seconds / windows, motors_cpus, steal)
+        steal_s += n["steal_s"]
         total.absorb(summary)
         ticks, misses, frames, wall = ticks + n["ticks"], misses + n["misses"], frames + n["frames"], wall + n["seconds"]
         late, max_late = late + n["late_starts"], max(max_late, n["max_late_s"])
         busy = summary.figures()["tick_compute_us_median"] * 1e-6
+        steal.lap()
+        t0 = time.perf_counter()
         f = measure_floor(1.0 / c.rate_hz, busy, floor_s / windows, c.realtime_priority, c.cpu_affinity, c.cpu_latency_us)
+        floor["seconds"] += time.perf_counter() - t0
+        f_steal = steal.lap()
+        floor["steal_s"] += f_steal
         floor["ticks"] += f["ticks"]
         floor["deadline_misses"] += f["deadline_misses"]
         floor["late_starts"] += f["late_starts"]
         floor["max_late_us"] = max(floor["max_late_us"], f["max_late_us"])
         work.extend(f.pop("work_s"))
-        win = {"daemon": [n["misses"], n["ticks"], n["late_starts"]], "floor": [f["deadline_misses"], f["ticks"], f["late_starts"]]}
+        win = {
+            "daemon": [n["misses"], n["ticks"], n["late_starts"]],
+            "floor": [f["deadline_misses"], f["ticks"], f["late_starts"]],
+            "steal_ms": [round(1e3 * n["steal_s"]), round(1e3 * f_steal)],
+        }
         floor["windows"].append(win)
         print(
-            f"  window {w + 1}/{windows}: misses (of ticks, of which late starts) daemon {win['daemon']}, floor {win['floor']}",
+            f"  window {w + 1}/{windows}: misses (of ticks, of which late starts) daemon {win['daemon']}, floor {win['floor']};"
+            f" host steal (ms) daemon {win['steal_ms'][0]}, floor {win['steal_ms'][1]}",
             file=sys.stderr,
             flush=True,
         )
@@ -110,6 +141,8 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
         "deadline_miss_pct": 100.0 * misses / max(ticks, 1),
         "late_starts": late,
         "max_late_us": 1e6 * max_late,
+        "steal_s": steal_s,
+        "steal_cpus": list(c.cpu_affinity) or "all",
         "tick_compute_us_median": fig["tick_compute_us_median"],
         "tick_compute_us_p99": fig["tick_compute_us_p99"],
         "tick_compute_us_max": fig["tick_compute_us_max"],
@@ -236,6 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         f" a fixed work of the daemon's median took median {floor['work_us_median']:.0f} us, p99 {floor['work_us_p99']:.0f} us"
     )
     print(f"  floor misses by cause: {_causes(floor)}")
+    print(f"  {_steal_line(rt, floor)}")
     print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'speed RMSE':>11}")
     print("           (Nm, Nm, m/s; the paper: 0.03 Nm estimate vs desired, 0.01 m/s speed)")
     report["treadmill"] = []
