@@ -163,6 +163,14 @@ class Telemetry(Message):
     rows: list[list[float | None]]
     dropped: int = 0  # samples the daemon dropped since the previous batch (slow network)
 
+    def check(self) -> None:
+        if len(set(self.columns)) != len(self.columns):
+            raise ProtocolError("telemetry.columns names a column twice")
+        n = len(self.columns)
+        for i, r in enumerate(self.rows):
+            if len(r) != n:
+                raise ProtocolError(f"telemetry.rows[{i}] has {len(r)} entries, but columns name {n}")
+
 
 TELEMETRY_COLUMNS = [
     "t",  # s, daemon clock

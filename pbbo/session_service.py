@@ -65,6 +65,7 @@ class FeltTorque:
         self._lock = threading.Lock()
         self._rows: list[tuple[float, float]] = []
         self.recording = False
+        self._warned = False
 
     def start(self) -> None:
         with self._lock:
@@ -90,7 +91,13 @@ class FeltTorque:
         if not self.recording:
             return
         cols = {c: i for i, c in enumerate(msg.columns)}
-        ip, itrue, ihat = cols["phase"], cols["tau_true_l"], cols["tau_hat_l"]
+        try:
+            ip, itrue, ihat = cols["phase"], cols["tau_true_l"], cols["tau_hat_l"]
+        except KeyError as err:  # a daemon that sends other columns: nothing to record from it
+            if not self._warned:
+                log.warning("telemetry without column %s: the felt torque is not recorded", err)
+                self._warned = True
+            return
         with self._lock:
             for r in msg.rows:
                 tau = r[itrue] if r[itrue] is not None else r[ihat]  # truth in simulation, else the NDOB estimate

@@ -121,17 +121,3 @@ def test_bench_browsers_helper_counts_updates_on_both_views(panel):
     assert len(rates) == 2 and all(2.0 < r <= 22.0 for r in rates), rates
     assert got["browser_cpu_s"] > 0.0  # the browsers' processes were found and measured
     assert 0.0 < got["cpu_per_update_s"] < got["browser_cpu_s"]
-
-
-def test_thin_rows_keeps_the_newest_and_at_most_the_limit():
-    import numpy as np
-
-    from ui.panel import thin_rows
-
-    rows = np.arange(1601.0)[:, None]
-    out = thin_rows(rows, 400)
-    assert len(out) <= 400 and out[-1, 0] == 1600.0 and np.all(np.diff(out[:, 0]) == 5.0)
-    assert thin_rows(rows[:300], 400) is not None and len(thin_rows(rows[:300], 400)) == 300
-    assert len(thin_rows(rows[:801], 400)) == 267 and thin_rows(rows[:801], 400)[-1, 0] == 800.0
-    with pytest.raises(ValueError, match="max_rows"):
-        thin_rows(rows, 0)

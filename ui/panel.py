@@ -72,12 +72,37 @@ def thin_rows(rows: np.ndarray, max_rows: int) -> np.ndarray:
     return rows[(n - 1) % k :: k]
 
 
+def batch_array(columns: list[str], rows: list[list[float | None]]) -> np.ndarray:
+    """A telemetry batch as floats in this panel's column order (:data:`COL`), None as NaN.
+
+    Columns are taken by name, so a daemon that sends them in another order or adds some
+    is drawn right; a column of ours it does not send is NaN (not drawn). ValueError if it
+    sends no time column ``t``, which every plot needs. The rows must each have one entry
+    per column (``wire.Telemetry.check`` refuses a batch where they do not).
+    """
+    if "t" not in columns:
+        raise ValueError("telemetry without a 't' column cannot be plotted")
+    src = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))  # None -> nan
+    out = np.full((len(rows), len(COL)), np.nan)
+    for name, j in COL.items():
+        if name in columns:
+            out[:, j] = src[:, columns.index(name)]
+    return out
+
+
 class PanelData:
-    """What the panel knows, filled from Zenoh callbacks (thread-safe)."""
+    """What the panel knows, filled from Zenoh callbacks (thread-safe).
+
+    Telemetry is kept as the arrays of its batches (each converted once, on arrival), the
+    oldest dropped while the rest still hold ``window_rows``: a push joins them instead of
+    converting every buffered row again.
+    """
 
     def __init__(self, window_rows: int) -> None:
         self.lock = threading.Lock()
-        self.rows: deque[list] = deque(maxlen=window_rows)
+        self.window_rows = window_rows
+        self.batches: deque[np.ndarray] = deque()
+        self.n_rows = 0
         self.status: wire.Status | None = None
         self.session: wire.SessionState | None = None
         self.exo_online = False
@@ -89,6 +114,24 @@ class PanelData:
         """Something changed (call with ``lock`` held)."""
         self.version += 1
         self.changed.set()
+
+    def add_rows(self, batch: np.ndarray) -> None:
+        """Keep ``batch`` (rows in :data:`COL` order), dropping batches no longer needed for
+        the newest ``window_rows`` rows (call with ``lock`` held)."""
+        if not len(batch):
+            return
+        self.batches.append(batch)
+        self.n_rows += len(batch)
+        while self.n_rows - len(self.batches[0]) >= self.window_rows:
+            self.n_rows -= len(self.batches.popleft())
+        self.samples_received += len(batch)
+        self.bump()
+
+    def rows(self) -> np.ndarray:
+        """The newest ``window_rows`` rows, oldest first (call with ``lock`` held)."""
+        if not self.batches:
+            return np.zeros((0, len(COL)))
+        return np.concatenate(self.batches)[-self.window_rows :]
 
 
 class _View:
@@ -283,6 +326,7 @@ class Panel:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._click_lock = threading.Lock()
+        self._warned_columns = False  # logged once that telemetry lacks a needed column
         self.updates = 0  # refreshes pushed to the browsers (for the benchmark)
         self.first_update_at: float | None = None  # time.monotonic() of the first
         self.refresh_s: deque[float] = deque(maxlen=2000)
@@ -353,10 +397,15 @@ class Panel:
             msg = wire.decode(sample.payload.to_bytes(), wire.Telemetry)
         except wire.ProtocolError:
             return
+        try:
+            batch = batch_array(msg.columns, msg.rows)  # type: ignore[attr-defined]
+        except ValueError as err:
+            if not self._warned_columns:
+                log.warning("telemetry not shown: %s", err)
+                self._warned_columns = True
+            return
         with self.data.lock:
-            self.data.rows.extend(msg.rows)  # type: ignore[attr-defined]
-            self.data.samples_received += len(msg.rows)  # type: ignore[attr-defined]
-            self.data.bump()
+            self.data.add_rows(batch)
 
     def _on_latest(self, field: str, cls: type[wire.Message]):
         """A subscriber callback keeping the latest valid ``cls`` message in ``self.data.<field>``."""
@@ -394,13 +443,12 @@ class Panel:
             self.data.changed.clear()  # what arrives from here on is pushed next time
             with self.data.lock:
                 version = self.data.version
-                rows = list(self.data.rows)
+                arr = self.data.rows()
                 status, session, online = self.data.status, self.data.session, self.data.exo_online
             if version == seen:
                 continue
             seen = version
             last_push = time.monotonic()
-            arr = np.array([[np.nan if v is None else v for v in r] for r in rows], dtype=np.float64) if rows else np.zeros((0, len(COL)))
             if len(arr):
                 arr = thin_rows(arr[arr[:, COL["t"]] >= arr[-1, COL["t"]] - self.s.window_s], self.s.plot_points)
             c0 = time.process_time()
