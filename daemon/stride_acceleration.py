@@ -40,7 +40,6 @@ class StrideAccelerationModel(DeferredFit):
         self.t_event: float | None = None  # s, start of the current stride
         self.velocity_jump = 0.0
         self._pending: tuple[float | None, float, bool] | None = None  # (stride start, end, complete) awaiting update()
-        self._last_event: float | None = None
 
     def add(self, q: float) -> None:
         """One angle sample (rad) of the current stride."""
@@ -51,8 +50,7 @@ class StrideAccelerationModel(DeferredFit):
 
         Only sets the stride aside; :meth:`update` (after the tick's commands) fits it.
         """
-        self._samples.restart()
-        start, self._last_event = self._last_event, t
+        start = self._samples.restart(t)
         self._pending = (start, t, complete)
 
     @property

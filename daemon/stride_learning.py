@@ -41,7 +41,6 @@ class StrideErrorLearning(DeferredFit):
         self.t_event: float | None = None
         self.strides_learned = 0
         self._pending: tuple[float, float] | None = None  # (start, end) of a stride awaiting update()
-        self._last_event: float | None = None
 
     @property
     def enabled(self) -> bool:
@@ -68,13 +67,12 @@ class StrideErrorLearning(DeferredFit):
 
         Only sets the stride aside; :meth:`update` (after the tick's commands) learns from it.
         """
-        start, self._last_event = self._last_event, t
         if not complete:
             self.reset()
             self.t_event = t
-            self._samples.restart()
+            self._samples.restart(t)
             return
-        self._samples.restart()
+        start = self._samples.restart(t)
         self._pending = (start, t) if self.enabled and start is not None else None
         if self._pending is None:
             self.t_event = t

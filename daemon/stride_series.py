@@ -65,6 +65,7 @@ class StrideSamples:
         self._buf = self._bufs[0]
         self._n = 0
         self._usable = False  # no stride start seen yet, an overflow, or invalidated
+        self._started: float | None = None  # s, the gait event that began the current stride
         self._ended: tuple[np.ndarray, int] | None = None  # the stride set aside by restart()
         self._spec: tuple[tuple[np.ndarray, int], int, list[complex] | None] | None = None  # (of which stride, harmonics, spectrum)
         self._index = np.arange(size, dtype=float)
@@ -86,12 +87,16 @@ class StrideSamples:
     def usable(self) -> bool:
         return self._usable
 
-    def restart(self) -> None:
-        """A gait event: the stride just ended is set aside, the next samples are a new stride."""
+    def restart(self, t: float | None = None) -> float | None:
+        """A gait event at ``t`` (s): the stride just ended is set aside, the next samples are
+        a new stride. Returns when the stride just ended began (the previous event's ``t``;
+        None at the first)."""
         self._ended = (self._buf, self._n) if self._usable else None
         self._buf = self._bufs[1] if self._buf is self._bufs[0] else self._bufs[0]
         self._n = 0
         self._usable = True
+        start, self._started = self._started, t
+        return start
 
     def ended_coefficients(self, harmonics: int) -> list[complex] | None:
         """``c_0 .. c_H`` of the stride set aside by the last :meth:`restart` (once; None if

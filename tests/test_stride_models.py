@@ -82,6 +82,16 @@ def test_stride_model_predicts_velocity_and_acceleration_of_a_repeating_angle():
     assert lead.acceleration(t) == pytest.approx(hip(t + 0.01, T)[2], abs=1e-2)
 
 
+def test_a_restart_tells_when_the_stride_just_ended_began():
+    from daemon.stride_series import StrideSamples
+
+    s = StrideSamples(0.001, 1.5)
+    assert s.restart(1.0) is None  # the first event: no stride has ended yet
+    assert s.restart(2.1) == 1.0
+    s.invalidate()  # a gap in the samples does not forget when the stride began
+    assert s.restart(3.2) == 2.1
+
+
 @pytest.mark.parametrize("n", [1024, 1103, 1187])  # a power of two and two primes (an FFT's slow case)
 def test_stride_coefficients_match_the_fft_bins_at_any_length(n):
     from daemon.stride_series import StrideSamples
