@@ -20,6 +20,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,24 @@ def _causes(fig: dict) -> str:
     return (
         f"{fig['late_starts']} started more than half a period late (the thread was not running),"
         f" {over} started on time and overran; the latest start {fig['max_late_us']:.0f} us after its deadline"
+    )
+
+
+OVERRUN_PARTS = ("late", "read", "control", "send", "fit", "publish", "after")
+
+
+def _overrun_line(ticks: list[dict]) -> str:
+    """Which part of each overrun tick took longest (daemon.control_loop.OverrunTick), and how long."""
+    if not ticks:
+        return "overruns: none"
+    longest = [max(OVERRUN_PARTS, key=lambda k: o[k]) for o in ticks]
+    counts = ", ".join(f"{k} {longest.count(k)}" for k in OVERRUN_PARTS if longest.count(k))
+    worst = sorted(o[k] for o, k in zip(ticks, longest))
+    return (
+        f"overruns by their longest part ({len(ticks)}; late: start under half a period late, read: replies,"
+        f" control: the law in Python, send: commands, fit: a stride fit, publish: sample and observers,"
+        f" after: past the tick's work): {counts};"
+        f" that part took median {1e6 * worst[len(worst) // 2]:.0f} us, max {1e6 * worst[-1]:.0f} us"
     )
 
 
@@ -82,6 +101,7 @@ def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None, st
             "max_late_s": stats.max_late_s,
             "frames": h.frames_sent + h.frames_received,
             "steal_s": stolen,
+            "overrun_ticks": [asdict(o) for o in stats.overrun_ticks],
         }
     return summary, counts
 
@@ -96,11 +116,13 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
     wall = max_late = steal_s = 0.0
     floor = {"ticks": 0, "deadline_misses": 0, "late_starts": 0, "max_late_us": 0.0, "seconds": 0.0, "steal_s": 0.0, "windows": []}
     work: list[float] = []
+    overruns: list[dict] = []
     c = cfg.control
     steal = StealMeter(c.cpu_affinity)
     for w in range(windows):
         summary, n = realtime_window(cfg, table, seconds / windows, motors_cpus, steal)
         steal_s += n["steal_s"]
+        overruns.extend(n["overrun_ticks"])
         total.absorb(summary)
         ticks, misses, frames, wall = ticks + n["ticks"], misses + n["misses"], frames + n["frames"], wall + n["seconds"]
         late, max_late = late + n["late_starts"], max(max_late, n["max_late_s"])
@@ -142,6 +164,7 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
         "late_starts": late,
         "max_late_us": 1e6 * max_late,
         "steal_s": steal_s,
+        "overrun_ticks": overruns,
         "steal_cpus": list(c.cpu_affinity) or "all",
         "tick_compute_us_median": fig["tick_compute_us_median"],
         "tick_compute_us_p99": fig["tick_compute_us_p99"],
@@ -258,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         f" ({rt['deadline_miss_pct']:.3f} %); CAN {rt['can_frames_per_s']:.0f} frames/s, bus load {rt['bus_load_pct']:.1f} %"
     )
     print(f"  misses by cause: {_causes(rt)}")
+    print(f"  {_overrun_line(rt['overrun_ticks'])}")
     print(
         f"  ticks with a gait event ({rt['event_ticks']}): compute median {rt['event_tick_compute_us_median']:.0f} us,"
         f" max {rt['event_tick_compute_us_max']:.0f} us; the slowest tick of all {rt['tick_compute_us_max']:.0f} us"

@@ -9,39 +9,38 @@ from collections.abc import Callable
 
 class DeadlineSchedule:
     """Deadlines ``start + k * period``: a tick that ends after its deadline is a miss, and
-    the schedule then skips the deadlines already past rather than bursting to catch up.
+    the schedule then skips every deadline already past: the next tick waits for the first
+    one still ahead and so has a whole period, rather than bursting to catch up or starting
+    at once in a slot that is partly gone (which made one stall cost two misses).
 
     Each miss is also told apart by its cause: a **late start** when the tick began more
-    than half a period after it could have (its deadline, or the end of the tick before if
-    that was later): the thread was not running, because the scheduler or, on a virtual
-    machine, the hypervisor had the CPU; an **overrun** otherwise: the tick's own work, or
-    a stall inside it, outlasted the period.
+    than half a period after it was due: the thread was not running, because the scheduler
+    or, on a virtual machine, the hypervisor had the CPU; an **overrun** otherwise: the
+    tick's own work, or a stall inside it, outlasted the period.
     """
 
     def __init__(self, period_s: float, start: float) -> None:
         self.period = period_s
-        self.next_t = start
+        self.next_t = start  # s, when the next tick is due
         self.misses = 0
         self.late_starts = 0
-        self.max_late_s = 0.0  # the latest start seen (s after it could have begun)
-        self._last_end = -math.inf
+        self.max_late_s = 0.0  # the latest start seen (s after it was due)
 
     def tick_done(self, now: float, started: float | None = None) -> bool:
         """Advance to the next deadline after a tick that ended at ``now``; True if it missed.
 
         ``started``: when the tick began (s), to classify a miss; None counts no late start.
         """
-        late = 0.0 if started is None else started - max(self.next_t, self._last_end)
+        late = 0.0 if started is None else started - self.next_t
         if late > self.max_late_s:
             self.max_late_s = late
-        self._last_end = now
         self.next_t += self.period
         if now <= self.next_t:
             return False
         self.misses += 1
         if late > 0.5 * self.period:
             self.late_starts += 1
-        self.next_t += math.floor((now - self.next_t) / self.period) * self.period
+        self.next_t += (math.floor((now - self.next_t) / self.period) + 1) * self.period
         return True
 
     @property

@@ -2,7 +2,8 @@
 -> NDOB -> PD -> limiter -> send.
 
 Deadlines are ``start + k * period`` on the clock the loop is given; a tick that ends
-after its deadline counts as a miss and the schedule skips ahead rather than bursting.
+after its deadline counts as a miss and the next tick waits for the first deadline still
+ahead (no burst to catch up).
 Samples go to observers through ``offer()``, which must never block (see
 :mod:`daemon.observers`); an observer that raises is dropped, never the tick.
 """
@@ -15,7 +16,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from daemon.active_profile import ActiveProfile
 from daemon.can_ak80 import AK80Driver
@@ -34,17 +35,43 @@ log = logging.getLogger("exo.loop")
 LEGS = ("left", "right")
 
 
+MAX_OVERRUNS_KEPT = 200
+
+
+@dataclass(frozen=True)
+class OverrunTick:
+    """Where the time of a tick that began on time and still missed its deadline went (s).
+
+    ``late``: how long after it was due the tick began (under half a period, or it
+    would be a late start); ``read`` the replies (``driver.poll``: system calls);
+    ``control`` gait, supervisor, profile, NDOB, PD and limiter (Python only); ``send`` the
+    two commands (system calls); ``fit`` a stride fit after the sends (0 on most ticks);
+    ``publish`` the sample and its observers; ``after`` from the end of the tick's work to
+    the check of its deadline (the thread was not running).
+    """
+
+    t: float
+    late: float
+    read: float
+    control: float
+    send: float
+    fit: float
+    publish: float
+    after: float
+
+
 @dataclass
 class LoopStats:
     """Counts of a run. ``late_starts`` are the misses whose tick began more than half a
-    period after it could have (the thread was not running); the others overran (see
+    period after it was due (the thread was not running); the others overran (see
     :class:`daemon.clock.DeadlineSchedule`). ``max_late_s``: the latest tick start (s after
-    it could have begun)."""
+    it was due)."""
 
     ticks: int = 0
     deadline_misses: int = 0
     late_starts: int = 0
     max_late_s: float = 0.0
+    overrun_ticks: list[OverrunTick] = field(default_factory=list)  # the first MAX_OVERRUNS_KEPT of them
 
 
 class ControlLoop:
@@ -95,6 +122,7 @@ class ControlLoop:
         self._curve = None  # the curve applied at the last tick
         self._blend_from = None  # the curve being faded out after a change
         self._blend_start = 0.0
+        self._sections = (0.0, 0.0, 0.0, 0.0, 0.0)  # s: read, control, send, fit, publish of the last tick
 
     # --- requests from other threads / signal handlers ---------------------------------
     def request_stop(self) -> None:
@@ -123,6 +151,7 @@ class ControlLoop:
         t0 = time.perf_counter()
         drv = self.driver
         drv.poll(now)
+        t_read = time.perf_counter()
         # One context, refilled in place every tick: the supervisor reads it and keeps nothing.
         ctx, q, qd = self._ctx, self._q, self._qd
         ctx.now = now
@@ -184,8 +213,11 @@ class ControlLoop:
                 lr.add(tau_d[leg] - ctl.tau_hat)
             else:
                 lr.reset()
-            drv.send_torque(leg, u)
             legs[leg] = (ctl, u)
+        t_computed = time.perf_counter()
+        for leg in LEGS:  # back to back: both commands leave within a few us of each other
+            drv.send_torque(leg, legs[leg][1])
+        t_sent = time.perf_counter()
         # The commands are out: fit a stride that ended, one model per tick at most and not
         # on the event's own tick, so an event never piles its work into one tick.
         if not event:
@@ -193,7 +225,8 @@ class ControlLoop:
                 if part.pending:
                     self._fit(part, now)
                     break
-        compute = time.perf_counter() - t0
+        t_fit = time.perf_counter()
+        compute = t_fit - t0
         truth = self.truth() if self.truth is not None else {}
         tt = truth.get("tau_int", {})
         sample = TickSample(
@@ -229,6 +262,7 @@ class ControlLoop:
             except Exception:  # an observer must never take the loop down
                 log.exception("observer %r failed and was removed", obs)
                 self.observers.remove(obs)
+        self._sections = (t_read - t0, t_computed - t_read, t_sent - t_computed, t_fit - t_sent, time.perf_counter() - t_fit)
         self.stats.ticks += 1
         self.health_tick += 1
         return sample
@@ -300,11 +334,17 @@ class ControlLoop:
                     self._shutdown_started = now
                     log.info("shutdown: ramping torque to zero over %.2f s", ramp)
                 scale = max(0.0, 1.0 - (now - self._shutdown_started) / ramp)
+            due = schedule.next_t
             self.tick(now, scale)
             if self._stop and scale <= 0.0:
                 break
-            if schedule.tick_done(self.clock.now(), now):
+            end_t = self.clock.now()
+            late_before = schedule.late_starts
+            if schedule.tick_done(end_t, now):
                 st.deadline_misses, st.late_starts = misses0 + schedule.misses, late0 + schedule.late_starts
+                if schedule.late_starts == late_before and len(st.overrun_ticks) < MAX_OVERRUNS_KEPT:
+                    sec = self._sections
+                    st.overrun_ticks.append(OverrunTick(now, now - due, *sec, (end_t - now) - sum(sec)))
             if schedule.max_late_s > st.max_late_s:
                 st.max_late_s = schedule.max_late_s
             self.clock.sleep_until(schedule.next_t)

@@ -192,12 +192,14 @@ def test_deadline_schedule_tells_a_late_start_from_an_overrun():
     s = DeadlineSchedule(0.001, 0.0)
     assert not s.tick_done(0.0004, started=0.0)  # on time
     assert s.tick_done(0.0028, started=0.001)  # began when due, ended 0.8 ms after its deadline: overran
-    assert s.next_t == pytest.approx(0.002)  # the next tick is due at once (passed deadlines are skipped)
-    # It begins right after the overrun (0.8 ms after its deadline, but not late: it could not
-    # have begun earlier) and overruns too.
-    assert s.tick_done(0.0031, started=0.0028)
-    assert s.tick_done(0.0049, started=0.0037)  # began 0.6 ms after the last tick ended: a late start
-    assert (s.misses, s.late_starts, s.overruns) == (3, 1, 2)
+    # The deadline at 2 ms is past: the next tick waits for 3 ms and has a whole period, so
+    # one stall is one miss (it is not started at once in a slot that is mostly gone).
+    assert s.next_t == pytest.approx(0.003)
+    assert not s.tick_done(0.0033, started=0.003)
+    assert s.tick_done(0.0052, started=0.0046)  # began 0.6 ms after it was due: a late start
+    assert s.next_t == pytest.approx(0.006)
+    assert (s.misses, s.late_starts, s.overruns) == (2, 1, 1)
     assert s.max_late_s == pytest.approx(0.0006)
-    assert not s.tick_done(0.00495, started=0.0049)  # began at once, done within its period
+    assert not s.tick_done(0.00605, started=0.006)  # due at 6 ms, done within its period
     assert s.tick_done(0.02) and s.late_starts == 1  # no start given: a miss, not classified
+    assert s.next_t == pytest.approx(0.021)  # the first deadline after the end, never one already past

@@ -156,3 +156,28 @@ def test_datagram_bus_refuses_a_stream_socket():
         DatagramCanBus(s1)
     s1.close()
     s2.close()
+
+
+class _StallOnce:
+    """An observer that holds one tick up for ``stall_s`` (s), like a stall inside the tick."""
+
+    def __init__(self, at_tick: int, stall_s: float) -> None:
+        self.n, self.at, self.stall_s = 0, at_tick, stall_s
+
+    def offer(self, sample) -> None:
+        self.n += 1
+        if self.n == self.at:
+            time.sleep(self.stall_s)
+
+
+def test_an_overrun_is_recorded_with_where_its_time_went_and_costs_one_miss():
+    stall = _StallOnce(at_tick=500, stall_s=0.0025)
+    with build_daemon(CFG, load_profile_table(), Treadmill(1.0), realtime=True, observers=[stall]) as dm:
+        dm.loop.supervisor.request_assist()
+        stats = dm.loop.run(1.0)
+    stalled = [o for o in stats.overrun_ticks if o.publish >= 0.0024]
+    assert len(stalled) == 1, stats.overrun_ticks  # the observer's 2.5 ms, in its part of the tick
+    o = stalled[0]
+    assert max(o.late, o.read, o.control, o.send, o.fit, o.after) < o.publish
+    # The next tick waits for the first deadline still ahead: no second miss right behind it.
+    assert not [x for x in stats.overrun_ticks if o.t < x.t <= o.t + 0.0045]
