@@ -51,6 +51,11 @@ class DeferredFit:
         self._samples.precompute(self.h)
 
 
+def _precomputed_for(pre: tuple | None, ended: tuple[np.ndarray, int], harmonics: int) -> bool:
+    """``pre`` (a :meth:`StrideSamples.precompute` result) is the spectrum of ``ended`` at ``harmonics``."""
+    return pre is not None and pre[0] is ended and pre[1] == harmonics
+
+
 class StrideSamples:
     """The samples of one quantity over the current stride, in buffers sized for the longest one.
 
@@ -105,7 +110,7 @@ class StrideSamples:
         pre, self._spec = self._spec, None
         if ended is None:
             return None
-        if pre is not None and pre[0] is ended and pre[1] == harmonics:
+        if _precomputed_for(pre, ended, harmonics):
             return pre[2]
         return self._coefficients(ended, harmonics)
 
@@ -118,8 +123,8 @@ class StrideSamples:
 
     def spectrum_ready(self, harmonics: int) -> bool:
         """Nothing is set aside, or its spectrum has been precomputed."""
-        ended, pre = self._ended, self._spec
-        return ended is None or (pre is not None and pre[0] is ended and pre[1] == harmonics)
+        ended = self._ended
+        return ended is None or _precomputed_for(self._spec, ended, harmonics)
 
     def _coefficients(self, ended: tuple[np.ndarray, int], harmonics: int) -> list[complex] | None:
         buf, n = ended
