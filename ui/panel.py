@@ -90,6 +90,13 @@ def batch_array(columns: list[str], rows: list[list[float | None]]) -> np.ndarra
     return out
 
 
+def join_batches(batches: list[np.ndarray], window_rows: int) -> np.ndarray:
+    """The newest ``window_rows`` rows of ``batches`` (oldest first) as one array."""
+    if not batches:
+        return np.zeros((0, len(COL)))
+    return np.concatenate(batches)[-window_rows:]
+
+
 class PanelData:
     """What the panel knows, filled from Zenoh callbacks (thread-safe).
 
@@ -129,9 +136,7 @@ class PanelData:
 
     def rows(self) -> np.ndarray:
         """The newest ``window_rows`` rows, oldest first (call with ``lock`` held)."""
-        if not self.batches:
-            return np.zeros((0, len(COL)))
-        return np.concatenate(self.batches)[-self.window_rows :]
+        return join_batches(list(self.batches), self.window_rows)
 
 
 class _View:
@@ -443,12 +448,13 @@ class Panel:
             self.data.changed.clear()  # what arrives from here on is pushed next time
             with self.data.lock:
                 version = self.data.version
-                arr = self.data.rows()
+                batches = list(self.data.batches)  # joined below, outside the lock the callbacks need
                 status, session, online = self.data.status, self.data.session, self.data.exo_online
             if version == seen:
                 continue
             seen = version
             last_push = time.monotonic()
+            arr = join_batches(batches, self.data.window_rows)
             if len(arr):
                 arr = thin_rows(arr[arr[:, COL["t"]] >= arr[-1, COL["t"]] - self.s.window_s], self.s.plot_points)
             c0 = time.process_time()
