@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from dataclasses import asdict
@@ -71,7 +72,7 @@ def _steal_line(rt: dict, floor: dict) -> str:
     """The host's steal on the control CPUs during the daemon's and the floor's windows."""
     cpus = rt["steal_cpus"]
     where = "every CPU" if cpus == "all" else f"CPU {cpus}"
-    if rt["steal_s"] != rt["steal_s"]:  # NaN: no /proc/stat
+    if math.isnan(rt["steal_s"]):  # no /proc/stat
         return f"hypervisor steal on {where}: not readable here"
     return (
         f"hypervisor steal on {where} (the host ran something else; 10 ms resolution): daemon"
