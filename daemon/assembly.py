@@ -6,14 +6,14 @@ from dataclasses import dataclass
 
 import can
 
-from daemon.active_profile import ActiveProfile
-from daemon.can_ak80 import AK80Driver
-from daemon.clock import RealClock, SimClock
-from daemon.control_loop import ControlLoop
-from daemon.motors_process import SimulatedExoProcess
-from daemon.profile_table import ProfileTable
-from daemon.sim_walker import SpeedSchedule
-from daemon.simulated_exo import SimulatedExo
+from daemon.control.active_profile import ActiveProfile
+from daemon.control.clock import RealClock, SimClock
+from daemon.control.loop import ControlLoop
+from daemon.control.profile_table import ProfileTable
+from daemon.motors.can_ak80 import AK80Driver
+from daemon.simulation.motors_process import SimulatedExoProcess
+from daemon.simulation.simulated_exo import SimulatedExo
+from daemon.simulation.walker import SpeedSchedule
 
 
 @dataclass
@@ -50,7 +50,7 @@ def build_daemon(
 
     ``schedule`` is the simulated wearer's speed (treadmill or route); ``realtime`` runs
     the loop on the wall clock instead of simulated time, with the motors in a child process
-    (``simulation.realtime_motors: process``, see :mod:`daemon.motors_process`) or a thread; ``pace`` caps simulated time at
+    (``simulation.realtime_motors: process``, see :mod:`daemon.simulation.motors_process`) or a thread; ``pace`` caps simulated time at
     that many simulated seconds per wall second (None: as fast as possible).
     """
     profile = ActiveProfile(table, cfg.safe_bounds, mode=mode)

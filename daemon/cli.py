@@ -11,14 +11,14 @@ import time
 from pathlib import Path
 
 from daemon.assembly import build_daemon
-from daemon.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, to_dict
-from daemon.gait import fit_speed_model
-from daemon.network_node import DaemonNode
-from daemon.observers import StopAfterDistance
-from daemon.run_summary import RunSummary
+from daemon.control.observers import StopAfterDistance
+from daemon.control.run_summary import RunSummary
+from daemon.gait.cycle_detector import fit_speed_model
+from daemon.network.node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
-from daemon.sim_walker import OutdoorRoute, Treadmill
+from daemon.simulation.walker import OutdoorRoute, Treadmill
 from daemon.systemd_notify import HealthWatchdog, sd_notify
+from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, to_dict
 
 
 def _install_signal_handlers(loop) -> None:

@@ -6,9 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from daemon.can_ak80 import MotorLimits
-from daemon.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, load_yaml, setting
-from daemon.safe_bounds import SafeBounds
+from daemon.motors.can_ak80 import MotorLimits
+from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, load_yaml, setting
+from shared.safe_bounds import SafeBounds
 
 
 @dataclass(frozen=True)
@@ -50,12 +50,15 @@ class ControlSettings:
 
     rate_hz: float = setting(1000.0, ge=100.0, le=2000.0)
     realtime_priority: int = setting(0, ge=0, le=99, doc="SCHED_FIFO priority of the control thread (0: normal)")
-    cpu_affinity: list[int] = setting([], doc="CPUs the control thread runs on in real time (empty: any); see daemon.realtime_thread")
+    cpu_affinity: list[int] = setting(
+        [], doc="CPUs the control thread runs on in real time (empty: any); see daemon.control.realtime_thread"
+    )
     cpu_latency_us: int | None = setting(
         0, ge=0, doc="us, CPU wake-up latency held through /dev/cpu_dma_latency in real time (null: no request)"
     )
     fit_thread: bool = setting(
-        True, doc="in real time, the stride fits' numpy part runs in a helper thread while the control thread sleeps (daemon.fit_worker)"
+        True,
+        doc="in real time, the stride fits' numpy part runs in a helper thread while the control thread sleeps (daemon.gait.fit_worker)",
     )
     kp: float = setting(1.0, ge=0, doc="on the torque error (paper 0.5)")
     kd: float = setting(0.0, ge=0, doc="s, on the torque-error rate (paper 0.005)")
@@ -226,8 +229,8 @@ def load_exo_config(path: str | Path | None = None) -> ExoConfig:
 
 
 def load_profile_table(path: str | Path | None = None, bounds: SafeBounds | None = None):
-    """Load ``profiles.yaml`` into a :class:`daemon.profile_table.ProfileTable`."""
-    from daemon.profile_table import ProfileTable
+    """Load ``profiles.yaml`` into a :class:`daemon.control.profile_table.ProfileTable`."""
+    from daemon.control.profile_table import ProfileTable
 
     path = Path(path or DEFAULT_CONFIG_DIR / "profiles.yaml")
     raw = load_yaml(ProfileTableFile, path)

@@ -127,7 +127,7 @@ class PbBO:
     @classmethod
     def from_config(cls, config: Any, seed: int = 0, **overrides: Any) -> PbBO:
         """Build from a :class:`pbbo.settings.PbBOConfig` (``config/pbbo.yaml``)."""
-        from daemon.config_loader import to_dict
+        from shared.config_loader import to_dict
 
         return cls(config.safe_bounds.array(), seed=seed, x_init=config.initial_profile, **(to_dict(config.optimizer) | overrides))
 

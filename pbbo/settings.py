@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from daemon.config_loader import DEFAULT_CONFIG_DIR, ConfigError, load_yaml, setting
-from daemon.safe_bounds import SafeBounds
+from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError, load_yaml, setting
+from shared.safe_bounds import SafeBounds
 
 
 @dataclass(frozen=True)

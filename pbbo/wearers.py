@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from daemon.profile_curve import torque_curves
+from shared.profile_curve import torque_curves
 
 Array = NDArray[np.float64]
 PHASE_GRID = np.linspace(0.0, 100.0, 101)

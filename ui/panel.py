@@ -28,9 +28,9 @@ import numpy as np
 import viser
 import zenoh
 
-from daemon import wire
-from daemon.profile_curve import torque_curves
-from daemon.zenoh_session import close_session, make_config, set_up_or_close
+from shared import wire
+from shared.profile_curve import torque_curves
+from shared.zenoh_session import close_session, make_config, set_up_or_close
 
 log = logging.getLogger("exo.panel")
 PHASE = np.linspace(0.0, 100.0, 201).astype(np.float32)

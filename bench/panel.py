@@ -1,0 +1,189 @@
+"""Panel benchmark: ``exo bench panel`` prints its figures.
+
+One run, the daemon in real time at 1 kHz on the simulated exo with its Zenoh node,
+in ``--rounds`` alternating windows: no panel, then the panel (in its own process, as on
+the laptop) with two headless Chromium pages on it, ``--seconds`` of each in all, so that
+both meet the same stretches of a shared machine's noise. Prints the panel's server CPU
+time per update, the panel updates each browser received per second (counted in the page,
+see :mod:`bench.panel_browsers`), the browsers' CPU per update, and the daemon's deadline
+misses with the panel open vs closed (ratio). Here the panel and both browsers share the
+daemon's machine (on the exo they run on the laptop). With ``--cpu-split`` (the default on a
+machine of 2 or more cores) the exo's part, the daemon's process and the simulated motors
+(which stand for hardware), runs on CPU 0 and the laptop's part, the panel and the browsers
+and their driver, on the other cores: the nearest this machine comes to the laptop being
+another computer. ``--no-cpu-split`` shares every core; ``--nice 10`` lowers the panel's
+and the browsers' priority.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from bench.realtime_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
+from daemon.assembly import build_daemon
+from daemon.network.node import DaemonNode
+from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.simulation.walker import Treadmill
+from shared.config_loader import build, to_dict
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class _PanelWithBrowsers:
+    """The panel in its own process and, in another, headless Chromium with a page on each view."""
+
+    def __init__(self, endpoint: str, chromium: str, nice: int, cpus: set[int] | None, tmp: Path, round_no: int, plot_points: int) -> None:
+        self.port, self.oport = _port(), _port()
+        self.stats_file = tmp / f"panel-{round_no}.json"
+        cmd = [sys.executable, "-m", "ui.cli", "--connect", endpoint, "--port", str(self.port), "--observer-port", str(self.oport),
+               "--stats-file", str(self.stats_file), "--plot-points", str(plot_points)]  # fmt: skip
+
+        self.place = laptop_side(cpus, nice)
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=self.place)
+        self.proc.stdout.readline()  # the panel prints its address once it serves
+        self.chromium = chromium
+        self.browsers: subprocess.Popen | None = None
+
+    def start_browsers(self, seconds: float) -> None:
+        """Open the pages; returns once they have settled and counting begins."""
+        cmd = [sys.executable, "-m", "bench.panel_browsers", "--ports", str(self.port), str(self.oport), "--seconds", str(seconds),
+               "--chromium", self.chromium]  # fmt: skip
+        self.browsers = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, preexec_fn=self.place)
+        line = self.browsers.stdout.readline().strip()
+        if line != "measuring":
+            raise RuntimeError(f"the browsers did not start (they said {line!r})")
+
+    def rates(self) -> tuple[list[float], float]:
+        """Blocks until the browsers have counted: panel updates/s received per page, and the
+        browsers' CPU seconds per update received (both pages together)."""
+        line = self.browsers.stdout.readline()
+        self.browsers.wait(timeout=30)
+        got = json.loads(line)
+        return got["rates"], got["cpu_per_update_s"]
+
+    def close(self) -> dict:
+        try:
+            if self.browsers is not None and self.browsers.poll() is None:
+                self.browsers.kill()
+                self.browsers.wait()
+        finally:
+            self.proc.send_signal(signal.SIGTERM)
+            self.proc.wait(timeout=10)
+        return json.loads(self.stats_file.read_text()) if self.stats_file.exists() else {}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo bench panel", description=__doc__)
+    ap.add_argument("--seconds", type=float, default=30.0, help="seconds measured with the panel closed, and as many open")
+    ap.add_argument("--rounds", type=int, default=3, help="closed / open windows alternate this many times")
+    ap.add_argument("--chromium", default="/usr/bin/chromium")
+    ap.add_argument("--plot-points", type=int, default=400, help="the panel's --plot-points (samples per live-plot series)")
+    ap.add_argument("--nice", type=int, default=0, help="run the panel and the browsers at this niceness (they share our 2 cores)")
+    add_realtime_arguments(ap, "the exo's part (daemon, simulated motors) on CPU 0, the laptop's (panel, browsers) on the others")
+    args = ap.parse_args(argv)
+    d = to_dict(load_exo_config())
+    d["control"]["realtime_priority"] = args.rt_priority
+    others = other_cpus()
+    if args.cpu_split:
+        d["control"]["cpu_affinity"] = [0]
+    endpoint = f"tcp/127.0.0.1:{_port()}"
+    d["network"]["listen"] = [endpoint]
+    cfg = build(ExoConfig, d)
+    chromium = args.chromium
+    window = args.seconds / max(args.rounds, 1)
+    counts = {"closed": [0, 0], "open": [0, 0]}  # [misses, ticks]
+    rates: list[list[float]] = []
+    cpu_ms: list[float] = []
+    browser_ms: list[float] = []
+    pushed: list[float] = []
+    if args.cpu_split:  # the whole daemon process on CPU 0, as on its own computer: its threads inherit this
+        os.sched_setaffinity(0, {0})
+    with tempfile.TemporaryDirectory() as tmp, build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
+        node = DaemonNode(cfg, dm.loop, dm.profile, Path(tmp) / "profiles.yaml").start()
+        dm.loop.supervisor.request_assist()
+        if args.cpu_split:
+            place_motors(dm, {0})  # the motors are the exo's: the laptop's cores stay the laptop's
+        if args.nice:  # the browsers too, through a wrapper
+            wrapper = Path(tmp) / "chromium-nice"
+            wrapper.write_text(f'#!/bin/sh\nexec nice -n {args.nice} {args.chromium} "$@"\n')
+            wrapper.chmod(0o755)
+            chromium = str(wrapper)
+        loop_thread = threading.Thread(target=dm.loop.run, args=(None,), daemon=True)
+        loop_thread.start()
+        time.sleep(1.0)
+
+        def measured(kind: str, wait):
+            """``wait()``, counting the daemon's misses and ticks meanwhile as ``kind``; its result."""
+            m0, t0 = dm.loop.stats.deadline_misses, dm.loop.stats.ticks
+            result = wait()
+            counts[kind][0] += dm.loop.stats.deadline_misses - m0
+            counts[kind][1] += dm.loop.stats.ticks - t0
+            return result
+
+        try:
+            for r in range(max(args.rounds, 1)):
+                print(f"round {r + 1}: panel closed {window:g} s ...", file=sys.stderr, flush=True)
+                measured("closed", lambda: time.sleep(window))
+                print(f"round {r + 1}: panel + two browsers {window:g} s ...", file=sys.stderr, flush=True)
+                panel = _PanelWithBrowsers(
+                    endpoint, chromium, args.nice, others if args.cpu_split else None, Path(tmp), r, args.plot_points
+                )
+                try:
+                    panel.start_browsers(window)
+                    page_rates, per_update_s = measured("open", panel.rates)
+                    rates.append(page_rates)
+                    browser_ms.append(1e3 * per_update_s)
+                    print(
+                        f"  browsers received {rates[-1][0]:.1f} and {rates[-1][1]:.1f} updates/s,"
+                        f" {browser_ms[-1]:.1f} ms of their CPU per update",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                finally:
+                    pstats = panel.close()
+                if pstats:
+                    cpu_ms.append(pstats.get("cpu_ms_median", float("nan")))
+                    pushed.append(pstats.get("updates", 0) / max(pstats.get("seconds", 1), 1e-9))
+        finally:
+            dm.loop.request_stop()
+            loop_thread.join(timeout=10)
+            node.close()
+    pct = {k: 100.0 * m / max(t, 1) for k, (m, t) in counts.items()}
+    arrangement = (
+        "the exo on CPU 0 (the daemon's process and the simulated motors), the panel and the browsers on the others"
+        if args.cpu_split
+        else "all on every core"
+    )
+    c = cfg.control
+    extra = f"; control thread SCHED_FIFO {c.realtime_priority}" if c.realtime_priority else ""
+    extra += f"; cpu_dma_latency {c.cpu_latency_us} us" if c.cpu_latency_us is not None else ""
+    print(f"\n{arrangement}{extra}; {args.rounds} alternating rounds of {window:g} s closed / {window:g} s open")
+    med = sorted(cpu_ms)[len(cpu_ms) // 2] if cpu_ms else float("nan")
+    print(f"panel server CPU per update (both views): median {med:.2f} ms; updates pushed {min(pushed, default=0):.1f} /s (slowest round)")
+    bmed = sorted(browser_ms)[len(browser_ms) // 2] if browser_ms else float("nan")
+    print(f"browsers' CPU per update received (driver and Chromium, {args.plot_points} points per series): median {bmed:.1f} ms")
+    slow = [min(r[i] for r in rates) for i in range(2)] if rates else [0.0, 0.0]
+    print(f"panel updates received per second (slowest round): browser 1 (panel) {slow[0]:.1f}, browser 2 (observer) {slow[1]:.1f}")
+    (mc, tc), (mo, to) = counts["closed"], counts["open"]
+    ratio = pct["open"] / pct["closed"] if pct["closed"] else float("inf")
+    print(f"daemon deadline misses at 1 kHz: panel closed {mc}/{tc} ({pct['closed']:.3f} %), open {mo}/{to} ({pct['open']:.3f} %);"
+          f" ratio {ratio:.2f}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,120 @@
+"""The browser side of ``exo bench panel``, in a process of its own.
+
+Playwright's Python client runs an event loop and parses every websocket frame the
+browsers receive; inside the daemon's process that work would hold the GIL the control
+thread needs, which is no part of the exo (the browsers are on the laptop). So the bench
+runs this module as a child: ``python -m bench.panel_browsers --ports P1 P2 --seconds S``
+opens one headless Chromium page on each port, lets them settle, prints ``measuring``,
+counts the panel updates each page receives for ``S`` seconds, and prints one JSON line
+``{"rates": [updates/s, updates/s], "browser_cpu_s": s, "cpu_per_update_s": s}``: the CPU
+time (user + system) of every process under this one (Playwright's driver, Chromium's
+browser, GPU and renderer processes) over the counted seconds, read from ``/proc``, in all
+and per update received (both pages together).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+# Debian's Chromium, headless, with nothing that reaches for the internet.
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage", "--enable-unsafe-swiftshader"]  # fmt: skip
+
+
+# Counted in the page, from the batches viser's websocket worker hands to it: a panel
+# update refreshes both legs' torque plots (the only plots with four series), so updates
+# received = their data updates / 2. (Playwright's own websocket-frame events would copy every
+# message through the DevTools protocol to its driver and on to this process, CPU the
+# measured browsers then lack and a wearer's browser never spends; and a websocket message
+# is not an update: viser packs and splits them as it flushes.)
+COUNT_UPDATES_JS = """
+(() => {
+  const Native = window.Worker;
+  window.__exoTorqueUpdates = 0;
+  window.Worker = class extends Native {
+    constructor(...args) {
+      super(...args);
+      this.addEventListener("message", (e) => {
+        if (!e.data || e.data.type !== "message_batch") return;
+        for (const m of e.data.messages) {
+          if (m.type === "GuiUpdateMessage" && m.updates && Array.isArray(m.updates.data) && m.updates.data.length === 4) {
+            window.__exoTorqueUpdates += 1;
+          }
+        }
+      });
+    }
+  };
+})();
+"""
+UPDATES_JS = "window.__exoTorqueUpdates / 2"
+
+
+def tree_cpu_s(root: int) -> float:
+    """CPU seconds (user + system) so far of the processes descended from ``root`` (not root)."""
+    parent: dict[int, int] = {}
+    cpu: dict[int, float] = {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        pid = int(name)
+        parent[pid] = int(fields[1])  # after "pid (comm)": state, ppid, ...; utime, stime are fields 14 and 15
+        cpu[pid] = (int(fields[11]) + int(fields[12])) / tick
+    total = 0.0
+    for pid, t in cpu.items():
+        p, hops = parent.get(pid), 0
+        while p is not None and p > 1 and p != root and hops < 64:
+            p, hops = parent.get(p), hops + 1
+        if p == root:
+            total += t
+    return total
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.panel_browsers", description=__doc__)
+    ap.add_argument("--ports", type=int, nargs="+", required=True, help="one page per port on 127.0.0.1")
+    ap.add_argument("--seconds", type=float, required=True)
+    ap.add_argument("--settle-s", type=float, default=2.0, help="seconds between loading the pages and counting")
+    ap.add_argument("--chromium", default="/usr/bin/chromium")
+    args = ap.parse_args(argv)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=args.chromium, args=CHROMIUM_FLAGS)
+        try:
+            pages = []
+            for port in args.ports:
+                page = browser.new_page()
+                page.add_init_script(COUNT_UPDATES_JS)
+                page.goto(f"http://127.0.0.1:{port}")
+                pages.append(page)
+            # A page that connects is first sent the state so far (viser replays it): wait until
+            # each has live updates, then settle, so no replay is counted as updates.
+            for p in pages:
+                p.wait_for_function("window.__exoTorqueUpdates > 0", timeout=60_000)
+            pages[0].wait_for_timeout(1000 * args.settle_s)
+            print("measuring", flush=True)
+            f0 = [p.evaluate(UPDATES_JS) for p in pages]
+            start, c0 = time.monotonic(), tree_cpu_s(os.getpid())
+            time.sleep(args.seconds)
+            f1 = [p.evaluate(UPDATES_JS) for p in pages]
+            elapsed = time.monotonic() - start
+            cpu = tree_cpu_s(os.getpid()) - c0
+            updates = sum(b - a for a, b in zip(f0, f1))
+            rates = [(b - a) / elapsed for a, b in zip(f0, f1)]
+            print(json.dumps({"rates": rates, "browser_cpu_s": cpu, "cpu_per_update_s": cpu / max(updates, 1.0)}), flush=True)
+        finally:
+            browser.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

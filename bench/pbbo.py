@@ -1,0 +1,244 @@
+"""Sample-efficiency benchmark: PbBO vs its ablations and baselines on simulated wearers.
+
+Run ``exo bench pbbo`` (or ``python -m bench.pbbo``). Prints a table, writes
+``bench_pbbo.json`` and ``bench_pbbo.png`` into ``--out``. Every figure is measured in
+the run that prints it; latencies are wall-clock on the machine that runs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pbbo.optimizer import PbBO, RandomSearch
+from pbbo.sampling import uniform
+from pbbo.validation import true_validation_accuracy, validation_accuracy, validation_pairs
+from pbbo.wearers import KINDS, SimulatedWearer
+from shared.safe_bounds import SafeBounds
+
+Factory = Callable[[np.ndarray, int], Any]
+
+
+def method_factories(include_botorch: bool) -> dict[str, Factory]:
+    methods: dict[str, Factory] = {
+        "PbBO": lambda b, s: PbBO(b, seed=s),
+        "PbBO (paper exact)": lambda b, s: PbBO.paper(b, seed=s),
+        "No-W (GP-UCB)": lambda b, s: PbBO(b, seed=s, adaptive_sampling=False),
+        "Random search": lambda b, s: RandomSearch(b, seed=s),
+    }
+    if include_botorch:
+        try:
+            from bench.botorch_baseline import BoTorchEUBO
+        except ImportError as err:  # the optional `bench` extra is not installed
+            print(f"(BoTorch row skipped: {err})", file=sys.stderr)
+        else:
+            methods["BoTorch PairwiseGP+EUBO"] = lambda b, s: BoTorchEUBO(b, seed=s)
+    return methods
+
+
+def _progress(done: int, total: int, label: str) -> None:
+    width = 30
+    filled = int(width * done / max(total, 1))
+    print(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} {label:<28}", end="", file=sys.stderr, flush=True)
+    if done == total:
+        print(file=sys.stderr)
+
+
+def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: int, n_val: int, seed: int) -> dict[str, Any]:
+    """One simulated session: ``votes`` A/B votes, then ``n_val`` blind validation votes."""
+    va_curve, lat = [], []
+    a, b = opt.propose()
+    for _ in range(votes):
+        pref = wearer.vote(a, b)
+        t0 = time.perf_counter()
+        opt.observe(a, b, pref)
+        a, b = opt.propose()
+        lat.append(time.perf_counter() - t0)
+        va_curve.append(true_validation_accuracy(wearer.utility, opt.best(), bounds))
+    best = opt.best()
+    pairs = validation_pairs(best, bounds, n_val, np.random.default_rng([seed, 99]))
+    va_paper = validation_accuracy(pairs, [wearer.vote(p.a, p.b) for p in pairs]) if n_val else float("nan")
+    u_best = float(wearer.utility(best[None])[0])
+    u_rand = float(wearer.utility(uniform(bounds, 2000, np.random.default_rng(12345))).mean())
+    u_star = wearer.best_utility
+    regret = (u_star - u_best) / max(u_star - u_rand, 1e-9)
+    return {"true_va": va_curve[-1], "va_curve": va_curve, "paper_va": va_paper, "regret": regret, "latency_s": lat}
+
+
+def latency_at(n_candidates: int, t: int, repeats: int, bounds: np.ndarray) -> list[float]:
+    """Vote -> next proposal time (s) of the ``t``-th vote of PbBO with ``n_candidates``."""
+    out = []
+    for r in range(repeats):
+        wearer = SimulatedWearer.random(1000 + r)
+        opt = PbBO(bounds, seed=r, n_candidates=n_candidates)
+        a, b = opt.propose()
+        for _ in range(t - 1):
+            opt.observe(a, b, wearer.vote(a, b))
+            a, b = opt.propose()
+        pref = wearer.vote(a, b)
+        t0 = time.perf_counter()
+        opt.observe(a, b, pref)
+        opt.propose()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def memory_of_session(votes: int, bounds: np.ndarray) -> float:
+    """Peak Python heap (MB) of a ``votes``-vote PbBO session (tracemalloc)."""
+    wearer = SimulatedWearer.random(4242)
+    tracemalloc.start()
+    opt = PbBO(bounds, seed=0)
+    a, b = opt.propose()
+    for _ in range(votes):
+        opt.observe(a, b, wearer.vote(a, b))
+        a, b = opt.propose()
+    opt.best()
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return peak / 1e6
+
+
+def toy_f(x: np.ndarray) -> np.ndarray:
+    """The paper's Appendix C objective on [-10, 10]^4, maximum 0 at (-2, 2, 0, 1)."""
+    x = np.atleast_2d(x)
+    return -((x[:, 0] + 2) ** 2) - (x[:, 1] - 2) ** 2 - x[:, 2] ** 2 - (x[:, 3] - 1) ** 2
+
+
+TOY_SETTINGS = dict(kernel_space="raw", theta=0.1, sigma_n=0.1, beta0=0.25, beta1=0.025, gamma=0.99)
+
+
+def toy_run(adaptive: bool, seed: int, iterations: int) -> tuple[float, list[float]]:
+    """Toy example: (corr(learned mean, f) at the visited points, score-vs-iteration curve).
+
+    The score is the paper's Fig. C.1a normalization: ``100 (f(best) + 5) / 5`` clipped to [0, 100].
+    """
+    bounds = np.array([[-10.0, 10.0]] * 4)
+    opt = PbBO(bounds, seed=seed, adaptive_sampling=adaptive, **TOY_SETTINGS)
+    scores = []
+    for _ in range(iterations):
+        a, b = opt.propose()
+        fa, fb = toy_f(a)[0], toy_f(b)[0]
+        opt.observe(a, b, 1 if fa > fb else (-1 if fb > fa else 0))
+        scores.append(float(np.clip(100 * (toy_f(opt.best())[0] + 5) / 5, 0, 100)))
+    pts = opt.gp.points
+    corr = float(np.corrcoef(opt.gp.fit().mu, toy_f(pts))[0, 1])
+    return corr, scores
+
+
+def summarize(values: list[float]) -> dict[str, float]:
+    v = np.asarray(values, dtype=float)
+    return {"mean": float(np.mean(v)), "median": float(np.median(v)), "worst": float(np.min(v))}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo bench pbbo", description=__doc__)
+    ap.add_argument("--wearers", type=int, default=16, help=f"simulated wearers (kinds cycle through {KINDS})")
+    ap.add_argument("--seeds", type=int, default=2, help="optimizer seeds per wearer")
+    ap.add_argument("--votes", type=int, default=20)
+    ap.add_argument("--validation", type=int, default=5)
+    ap.add_argument("--latency-repeats", type=int, default=10)
+    ap.add_argument("--toy-iterations", type=int, default=40)
+    ap.add_argument("--no-botorch", action="store_true", help="skip the BoTorch row even if botorch is installed")
+    ap.add_argument("--botorch-sessions", type=int, default=8, help="BoTorch is slow (~1 s per vote): run it on the first N sessions")
+    ap.add_argument("--out", type=Path, default=Path("runs/bench"))
+    args = ap.parse_args(argv)
+    bounds = SafeBounds().array()
+    methods = method_factories(not args.no_botorch)
+    runs = [(w, s) for w in range(args.wearers) for s in range(args.seeds)]
+    subset = {name: (runs[: args.botorch_sessions] if name.startswith("BoTorch") else runs) for name in methods}
+    total = sum(len(r) for r in subset.values())
+    results: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
+    done = 0
+    for name, make in methods.items():
+        for w, s in subset[name]:
+            wearer = SimulatedWearer.random(w, kind=KINDS[w % len(KINDS)])
+            results[name].append(run_session(make(bounds, s), wearer, bounds, args.votes, args.validation, 1000 * w + s))
+            done += 1
+            _progress(done, total, name)
+
+    lat2k = latency_at(2000, args.votes, args.latency_repeats, bounds)
+    lat20k = latency_at(20000, args.votes, args.latency_repeats, bounds)
+    mem100 = memory_of_session(100, bounds)
+    toy = {k: [toy_run(k == "PbBO", s, args.toy_iterations) for s in range(5)] for k in ("PbBO", "No-W (GP-UCB)")}
+
+    report: dict[str, Any] = {"config": vars(args) | {"out": str(args.out)}, "methods": {}}
+    print(f"\n{len(runs)} sessions per method ({args.wearers} wearers x {args.seeds} seeds), {args.votes} votes each")
+    if any(k.startswith("BoTorch") for k in methods):
+        print(f"(BoTorch on the first {args.botorch_sessions} sessions; PbBO on the same ones is the '(same sessions)' row)")
+    head = f"{'method':<26} {'true VA mean':>12} {'median':>7} {'worst':>6} {'paper VA':>9} {'regret':>7} {'vote->next ms (med)':>20}"
+    print(head)
+    print("-" * len(head))
+    for name, rs in results.items():
+        tv = summarize([r["true_va"] for r in rs])
+        pv = float(np.mean([r["paper_va"] for r in rs]))
+        rg = float(np.mean([r["regret"] for r in rs]))
+        lat = 1e3 * float(np.median([r["latency_s"][-1] for r in rs]))
+        curve = np.mean([r["va_curve"] for r in rs], axis=0).tolist()
+        report["methods"][name] = {"true_va": tv, "paper_va_mean": pv, "regret_mean": rg, "latency_ms_median_last": lat, "va_curve": curve}
+        print(f"{name:<26} {tv['mean']:>12.3f} {tv['median']:>7.3f} {tv['worst']:>6.3f} {pv:>9.3f} {rg:>7.3f} {lat:>20.1f}")
+        if name.startswith("BoTorch"):
+            same = results["PbBO"][: len(rs)]
+            sv = summarize([r["true_va"] for r in same])
+            slat = 1e3 * float(np.median([r["latency_s"][-1] for r in same]))
+            blank = ""
+            print(f"{'PbBO (same sessions)':<26} {sv['mean']:>12.3f} {sv['median']:>7.3f} {sv['worst']:>6.3f} {blank:>17} {slat:>20.1f}")
+            report["methods"][name]["pbbo_same_sessions"] = sv
+    report["latency_ms"] = {
+        "t": args.votes,
+        "2000_candidates": {"median": 1e3 * float(np.median(lat2k)), "p95": 1e3 * float(np.percentile(lat2k, 95))},
+        "20000_candidates": {"median": 1e3 * float(np.median(lat20k)), "p95": 1e3 * float(np.percentile(lat20k, 95))},
+    }
+    report["memory_mb_100_votes"] = mem100
+    lm = report["latency_ms"]
+    print(
+        f"\nPbBO vote -> next proposal at t={args.votes}: 2,000 candidates median {lm['2000_candidates']['median']:.1f} ms"
+        f" p95 {lm['2000_candidates']['p95']:.1f} ms; 20,000 candidates median {lm['20000_candidates']['median']:.1f} ms"
+        f" p95 {lm['20000_candidates']['p95']:.1f} ms"
+    )
+    print(f"100-vote session peak Python heap (tracemalloc): {mem100:.1f} MB")
+    report["toy"] = {}
+    for k, rs in toy.items():
+        corr = float(np.mean([c for c, _ in rs]))
+        final = float(np.mean([sc[-1] for _, sc in rs]))
+        report["toy"][k] = {"corr_mean_vs_f": corr, "final_score": final, "score_curve": np.mean([sc for _, sc in rs], axis=0).tolist()}
+        print(
+            f"toy (App. C, {args.toy_iterations} votes, 5 seeds) {k:<15} corr(learned mean, f) at visited points {corr:.3f}"
+            f" (paper 0.98); final score {final:.1f}/100"
+        )
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "bench_pbbo.json").write_text(json.dumps(report, indent=1))
+    _plot(report, args.out / "bench_pbbo.png")
+    print(f"wrote {args.out / 'bench_pbbo.json'} and {args.out / 'bench_pbbo.png'}")
+    return 0
+
+
+def _plot(report: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for name, m in report["methods"].items():
+        axes[0].plot(np.arange(1, len(m["va_curve"]) + 1), m["va_curve"], label=name)
+    axes[0].set(xlabel="votes", ylabel="true validation accuracy", title="Simulated wearers (cf. paper Fig. A.2a)", ylim=(0.4, 1.0))
+    axes[0].legend(fontsize=8)
+    for name, m in report["toy"].items():
+        axes[1].plot(np.arange(1, len(m["score_curve"]) + 1), m["score_curve"], label=name)
+    axes[1].set(xlabel="iterations", ylabel="true score (0-100)", title="Toy example (paper App. C)")
+    axes[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,358 @@
+"""The deadline-based control loop: one tick = read replies -> gait/speed -> desired torque
+-> NDOB -> PD -> limiter -> send.
+
+Deadlines are ``start + k * period`` on the clock the loop is given; a tick that ends
+after its deadline counts as a miss and the next tick waits for the first deadline still
+ahead (no burst to catch up).
+Samples go to observers through ``offer()``, which must never block (see
+:mod:`daemon.control.observers`); an observer that raises is dropped, never the tick.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from daemon.control.active_profile import ActiveProfile
+from daemon.control.clock import DeadlineSchedule
+from daemon.control.interaction_control import LegController
+from daemon.control.observers import LegSample, TickSample
+from daemon.control.realtime_thread import RealtimeThread
+from daemon.control.safety import SafetyContext, State, Supervisor
+from daemon.gait.cycle_detector import GaitDetector
+from daemon.gait.fit_worker import FitWorker
+from daemon.gait.stride_acceleration import StrideAccelerationModel
+from daemon.gait.stride_learning import StrideErrorLearning
+from daemon.gait.stride_series import DeferredFit
+from daemon.motors.can_ak80 import AK80Driver
+
+log = logging.getLogger("exo.loop")
+LEGS = ("left", "right")
+
+
+MAX_OVERRUNS_KEPT = 200
+
+
+@dataclass(frozen=True)
+class OverrunTick:
+    """Where the time of a tick that began on time and still missed its deadline went (s).
+
+    ``late``: how long after it was due the tick began (under half a period, or it
+    would be a late start); ``read`` the replies (``driver.poll``: system calls);
+    ``control`` gait, supervisor, profile, NDOB, PD and limiter (Python only); ``send`` the
+    two commands (system calls); ``fit`` a stride fit after the sends (0 on most ticks);
+    ``publish`` the sample and its observers; ``after`` from the end of the tick's work to
+    the check of its deadline (the thread was not running).
+    """
+
+    t: float
+    late: float
+    read: float
+    control: float
+    send: float
+    fit: float
+    publish: float
+    after: float
+
+
+@dataclass
+class LoopStats:
+    """Counts of a run. ``late_starts`` are the misses whose tick began more than half a
+    period after it was due (the thread was not running); the others overran (see
+    :class:`daemon.control.clock.DeadlineSchedule`). ``max_late_s``: the latest tick start (s after
+    it was due)."""
+
+    ticks: int = 0
+    deadline_misses: int = 0
+    late_starts: int = 0
+    max_late_s: float = 0.0
+    overrun_ticks: list[OverrunTick] = field(default_factory=list)  # the first MAX_OVERRUNS_KEPT of them
+
+
+class ControlLoop:
+    def __init__(
+        self,
+        cfg,
+        driver: AK80Driver,
+        clock,
+        profile: ActiveProfile,
+        supervisor: Supervisor | None = None,
+        observers: list | None = None,
+        truth: Callable[[], dict] | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.driver = driver
+        self.clock = clock
+        self.profile = profile
+        self.dt = 1.0 / cfg.control.rate_hz
+        self.supervisor = supervisor or Supervisor.from_config(cfg)
+        self.observers = list(observers or [])
+        self.truth = truth
+        self.legs = {leg: LegController(cfg, self.dt) for leg in LEGS}
+        self.gait = {leg: GaitDetector(cfg.gait, self.dt) for leg in LEGS}
+        c = cfg.control
+        self.stride_model = {
+            leg: StrideAccelerationModel(self.dt, cfg.gait.max_cycle_s, c.stride_harmonics, c.stride_lead_s, c.stride_blend) for leg in LEGS
+        }
+        self.learning = {
+            leg: StrideErrorLearning(
+                self.dt, cfg.gait.max_cycle_s, c.learning_harmonics, c.learning_gain, c.learning_delay_s, c.learning_limit_nm
+            )
+            for leg in LEGS
+        }
+        self._stride_fits: list[DeferredFit] = [*self.stride_model.values(), *self.learning.values()]
+        self._fitter: FitWorker | None = None  # real time only (control.fit_thread)
+        self._fit_wait: tuple[DeferredFit, object, int] | None = None  # (part, its pending stride, tick handed over)
+        self._profile_version = -1
+        self._speed_cycle: tuple[float | None, float | None] | None = None
+        self._q = {leg: 0.0 for leg in LEGS}  # rad, this tick's angles
+        self._qd = {leg: 0.0 for leg in LEGS}  # rad/s
+        self._ctx = SafetyContext(0.0, 0.0, {}, {}, {}, self._q)
+        self.stats = LoopStats()
+        self.started_at: float | None = None
+        self._stop = False
+        self._shutdown_started: float | None = None
+        self.last_sample: TickSample | None = None
+        self.health_tick = 0  # bumps every tick: the systemd watchdog reads it
+        self._curve = None  # the curve applied at the last tick
+        self._blend_from = None  # the curve being faded out after a change
+        self._blend_start = 0.0
+        self._sections = (0.0, 0.0, 0.0, 0.0, 0.0)  # s: read, control, send, fit, publish of the last tick
+
+    # --- requests from other threads / signal handlers ---------------------------------
+    def request_stop(self) -> None:
+        """Begin the shutdown sequence: ramp to zero, send zero, exit motor mode."""
+        self._stop = True
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop
+
+    # --- the tick -------------------------------------------------------------------
+    def speed_estimate(self) -> tuple[float | None, float | None]:
+        """(speed m/s, cycle time s) from both legs' detectors."""
+        legs = [g for g in self.gait.values() if g.cycle_time is not None]
+        if not legs:
+            return None, None
+        cts = [g.cycle_time for g in legs]
+        ct = sum(cts) / len(cts)
+        if len(cts) == 2 and abs(cts[0] - cts[1]) > self.cfg.gait.change_threshold_pct / 100.0 * ct:
+            # The legs disagree: a change of pace is under way; trust the leg that saw it last.
+            ct = max(legs, key=lambda g: g.last_event or 0.0).cycle_time
+        g = self.cfg.gait
+        return g.speed_a * math.exp(g.speed_k * ct) + g.speed_b, ct
+
+    def tick(self, now: float, scale: float = 1.0) -> TickSample:
+        t0 = time.perf_counter()
+        drv = self.driver
+        drv.poll(now)
+        t_read = time.perf_counter()
+        # One context, refilled in place every tick: the supervisor reads it and keeps nothing.
+        ctx, q, qd = self._ctx, self._q, self._qd
+        ctx.now = now
+        ctx.started_at = self.started_at if self.started_at is not None else now
+        ctx.consecutive_send_errors = drv.health.consecutive_send_errors
+        event = False
+        for leg in LEGS:
+            status = drv.status[leg]
+            st = status.last
+            ctx.reply_age[leg] = drv.reply_age(leg, now)
+            if st is None:
+                q[leg] = qd[leg] = 0.0
+                ctx.motor_error[leg], ctx.temperature[leg] = 0, math.nan
+                continue
+            q[leg], qd[leg] = st.position, st.velocity
+            ctx.motor_error[leg], ctx.temperature[leg] = st.error, st.temperature
+            g, model = self.gait[leg], self.stride_model[leg]
+            before = g.last_event
+            complete = g.update(now, st.position)
+            if g.last_event != before:
+                event = True
+                model.stride_event(now, complete)
+                self.learning[leg].stride_event(now, complete)
+            model.add(st.position)
+        if event or self._speed_cycle is None:  # cycle times change only at gait events
+            self._speed_cycle = self.speed_estimate()
+        speed, cycle = self._speed_cycle
+        phase = self.gait["left"].phase(now)
+        state = self.supervisor.evaluate(ctx)
+        curve = self.profile.curve_for(speed)
+        assist = state == State.ASSIST and curve is not None and phase is not None
+        tau_d = {"left": 0.0, "right": 0.0}
+        if curve is not self._curve:  # a new profile: cross-fade instead of jumping mid-stride
+            self._blend_from, self._blend_start, self._curve = self._curve, now, curve
+        if assist:
+            off = self.cfg.gait.right_phase_offset_pct
+            offset = (curve.params[4] - curve.params[0]) if off is None else off
+            tau_d["left"] = curve(phase)
+            tau_d["right"] = curve(phase - offset)
+            old = self._blend_from
+            w = (now - self._blend_start) / self.cfg.control.profile_transition_s
+            if w < 1.0:  # from the previous curve, or from zero torque when there was none
+                old_l = old_r = 0.0
+                if old is not None:
+                    old_off = (old.params[4] - old.params[0]) if off is None else off
+                    old_l, old_r = old(phase), old(phase - old_off)
+                tau_d["left"] = w * tau_d["left"] + (1.0 - w) * old_l
+                tau_d["right"] = w * tau_d["right"] + (1.0 - w) * old_r
+        learn = assist and not self._stop and self.profile.version == self._profile_version
+        self._profile_version = self.profile.version  # an applied profile or table: learn it afresh
+        legs = {}
+        for leg in LEGS:
+            ctl = self.legs[leg]
+            sm, lr = self.stride_model[leg], self.learning[leg]
+            qd_model = sm.velocity(now) if sm.ready else None
+            learned = lr.value(now) if learn else 0.0
+            u = ctl.step(q[leg], qd[leg], tau_d[leg], assist, scale, sm.acceleration(now), qd_model, sm.take_velocity_jump(), learned)
+            if learn:
+                lr.add(tau_d[leg] - ctl.tau_hat)
+            else:
+                lr.reset()
+            legs[leg] = (ctl, u)
+        t_computed = time.perf_counter()
+        for leg in LEGS:  # back to back: both commands leave within a few us of each other
+            drv.send_torque(leg, legs[leg][1])
+        t_sent = time.perf_counter()
+        # The commands are out: fit a stride that ended, one model per tick at most and not
+        # on the event's own tick, so an event never piles its work into one tick.
+        if not event:
+            for part in self._stride_fits:
+                if part.pending:
+                    self._fit(part, now)
+                    break
+        t_fit = time.perf_counter()
+        compute = t_fit - t0
+        truth = self.truth() if self.truth is not None else {}
+        tt = truth.get("tau_int", {})
+        sample = TickSample(
+            t=now,
+            state=state.value,
+            phase=phase,
+            cycle_time=cycle,
+            speed=speed,
+            legs={
+                leg: LegSample(
+                    q=q[leg],
+                    qd=qd[leg],
+                    tau_d=scale * tau_d[leg],
+                    tau_hat=ctl.tau_hat,
+                    u=u,
+                    current=ctl.current,
+                    temperature=ctx.temperature[leg],
+                    tau_true=tt.get(leg),
+                )
+                for leg, (ctl, u) in legs.items()
+            },
+            faults=tuple(self.supervisor.faults),
+            profile_mode=self.profile.mode,
+            compute_s=compute,
+            speed_true=truth.get("speed"),
+            stopping=self._stop,
+            gait_event=event,
+        )
+        self.last_sample = sample
+        for obs in list(self.observers):
+            try:
+                obs.offer(sample)
+            except Exception:  # an observer must never take the loop down
+                log.exception("observer %r failed and was removed", obs)
+                self.observers.remove(obs)
+        self._sections = (t_read - t0, t_computed - t_read, t_sent - t_computed, t_fit - t_sent, time.perf_counter() - t_fit)
+        self.stats.ticks += 1
+        self.health_tick += 1
+        return sample
+
+    def _fit(self, part: DeferredFit, now: float) -> None:
+        """Apply ``part``'s pending fit, its spectrum from the helper thread if there is one:
+        hand it over on the first tick, apply it on a later one once computed, or fit here
+        if the helper has not delivered within its patience."""
+        fitter = self._fitter
+        if fitter is None or part.spectrum_ready:
+            part.update(now)
+            self._fit_wait = None
+            return
+        wait = self._fit_wait
+        if wait is None or wait[0] is not part or wait[1] is not part.pending_stride:
+            self._fit_wait = (part, part.pending_stride, self.stats.ticks)
+            fitter.submit(part.precompute)
+        elif self.stats.ticks - wait[2] > fitter.patience_ticks:
+            part.update(now)
+            self._fit_wait = None
+
+    # --- running ----------------------------------------------------------------------
+    def start(self) -> None:
+        self.started_at = self.clock.now()
+        self.driver.enter_motor_mode()
+
+    def run(self, duration_s: float | None = None) -> LoopStats:
+        """Run until ``duration_s`` has passed or :meth:`request_stop`; then shut down safely."""
+        if self.started_at is None:
+            self.start()
+        # Objects alive now (config, numpy, modules) never need collecting: freezing them
+        # keeps the cyclic GC's full collections short inside the loop.
+        gc.collect()
+        gc.freeze()
+        # Another Python thread (network, panel, the simulated motors) holds the GIL for up
+        # to the switch interval (5 ms by default) before the loop gets it back: shorten it.
+        sys.setswitchinterval(min(sys.getswitchinterval(), self.dt / 5))
+        c = self.cfg.control
+        realtime = getattr(self.clock, "realtime", False)
+        # The helper is made before this thread takes its real-time settings, so it does not inherit them.
+        self._fitter = FitWorker() if realtime and c.fit_thread else None
+        rt = RealtimeThread(c.realtime_priority, c.cpu_affinity, c.cpu_latency_us) if realtime else None
+        try:
+            self._run(duration_s)
+        finally:
+            try:
+                self.finish()  # zero torque and out of motor mode, even after a tick that raised
+            finally:
+                if rt is not None:  # this thread only: Zenoh and the panel never had the settings
+                    rt.close()
+                if self._fitter is not None:
+                    self._fitter.close()
+                    self._fitter, self._fit_wait = None, None
+        return self.stats
+
+    def _run(self, duration_s: float | None) -> None:
+        schedule = DeadlineSchedule(self.dt, self.clock.now())
+        end = None if duration_s is None else schedule.next_t + duration_s
+        ramp = self.cfg.safety.shutdown_ramp_s
+        st = self.stats  # a second run() adds to the first's counts
+        misses0, late0 = st.deadline_misses, st.late_starts
+        while True:
+            now = self.clock.now()
+            if end is not None and now >= end and not self._stop:
+                self._stop = True
+            scale = 1.0
+            if self._stop:
+                if self._shutdown_started is None:
+                    self._shutdown_started = now
+                    log.info("shutdown: ramping torque to zero over %.2f s", ramp)
+                scale = max(0.0, 1.0 - (now - self._shutdown_started) / ramp)
+            due = schedule.next_t
+            self.tick(now, scale)
+            if self._stop and scale <= 0.0:
+                break
+            end_t = self.clock.now()
+            late_before = schedule.late_starts
+            if schedule.tick_done(end_t, now):
+                st.deadline_misses, st.late_starts = misses0 + schedule.misses, late0 + schedule.late_starts
+                if schedule.late_starts == late_before and len(st.overrun_ticks) < MAX_OVERRUNS_KEPT:
+                    sec = self._sections
+                    st.overrun_ticks.append(OverrunTick(now, now - due, *sec, (end_t - now) - sum(sec)))
+            if schedule.max_late_s > st.max_late_s:
+                st.max_late_s = schedule.max_late_s
+            self.clock.sleep_until(schedule.next_t)
+
+    def finish(self) -> None:
+        """Zero torque to every motor, then exit motor mode."""
+        for leg in LEGS:
+            self.legs[leg].u = 0.0
+            self.driver.send_torque(leg, 0.0)
+        self.driver.exit_motor_mode()
+        log.info("shutdown complete: zero torque sent, motors out of motor mode")

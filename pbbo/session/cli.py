@@ -1,0 +1,176 @@
+"""``exo session``: run, resume, list, show, export and report preference sessions."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+from pbbo.session.runner import Comparison, SessionRunner
+from pbbo.session.service import DaemonUnavailable, ServiceSettings, SessionService, SessionStopped
+from pbbo.session.store import SessionStore
+from pbbo.settings import PbBOConfig, load_pbbo_config
+from pbbo.wearers import KINDS, SimulatedWearer
+from shared.config_loader import ConfigError, build, to_dict
+
+DEFAULT_STORE = Path("runs/sessions.db")
+
+
+def _config(args: argparse.Namespace) -> PbBOConfig:
+    d = to_dict(load_pbbo_config(args.pbbo_config))
+    if args.votes is not None:
+        d["protocol"]["votes"] = args.votes
+    if args.validation is not None:
+        d["protocol"]["validation_pairs"] = args.validation
+    if args.strides is not None:
+        d["protocol"]["strides_per_trial"] = args.strides
+    return build(PbBOConfig, d)
+
+
+def _prompt(cur: Comparison) -> str:
+    kind = "validation" if cur.kind == "val" else "optimization"
+    while True:
+        ans = input(f"comparison {cur.idx + 1} ({kind}): which felt better? [a/b/n = no preference, ta/tb = try again] ").strip().lower()
+        choice = {"a": "A", "b": "B", "n": "none", "ta": "tryA", "tb": "tryB"}.get(ans)
+        if choice:
+            return choice
+        print("please answer a, b, n, ta or tb")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    cfg = _config(args)
+    with SessionStore(args.store) as store:
+        sid = args.resume if args.resume is not None else (store.latest_running(args.wearer, args.speed) if not args.new else None)
+        if sid is not None:
+            runner = SessionRunner(store, sid)
+            print(f"resuming session {sid} ({runner.info['wearer']}, {runner.info['speed_mps']} m/s): {runner.votes_stored} votes stored")
+        else:
+            runner = SessionRunner.create(store, args.wearer, args.speed, cfg, seed=args.seed)
+            print(f"new session {runner.session_id}: {args.wearer} at {args.speed} m/s, {runner.n_opt} votes + {runner.n_val} validation")
+        wearer = None
+        if args.simulated_wearer is not None:
+            wearer = SimulatedWearer.random(args.simulated_wearer, kind=args.wearer_kind)
+        settings = ServiceSettings(
+            device_id=args.device_id,
+            connect=args.connect or ["tcp/127.0.0.1:7447"],
+            strides_per_trial=runner.config.protocol.strides_per_trial,
+            zenoh_config=args.zenoh_config,
+        )
+
+        def progress(st) -> None:
+            if not args.quiet and st.phase in ("vote", "done"):
+                print(f"  [{st.votes_stored:>2}/{st.total}] {st.phase}{' (validation)' if st.validation else ''}", flush=True)
+
+        with SessionService(runner, settings, wearer=wearer, prompt=_prompt if args.prompt else None, on_progress=progress) as svc:
+            try:
+                result = svc.run()
+            except DaemonUnavailable as err:
+                print(f"error: {err}", file=sys.stderr)
+                return 3
+            except (KeyboardInterrupt, SessionStopped):
+                print(f"\nstopped: {runner.votes_stored} votes stored; run the same command again to resume", file=sys.stderr)
+                return 130
+            finally:
+                if args.timings_file:
+                    args.timings_file.write_text(json.dumps(svc.timings))
+    va = result["va"]
+    print(f"session {result['session_id']} done: VA {va:.2f}" if va is not None else "done")
+    print("optimized profile [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]: " + ", ".join(f"{v:.1f}" for v in result["best"]))
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    with SessionStore(args.store) as store:
+        rows = store.sessions(args.wearer)
+    print(f"{'id':>4} {'wearer':<16} {'speed':>6} {'status':<8} {'votes':>5} {'VA':>5}")
+    for s in rows:
+        va = "" if s["va"] is None else f"{s['va']:.2f}"
+        print(f"{s['id']:>4} {s['wearer']:<16} {s['speed_mps']:>6.2f} {s['status']:<8} {s['votes']:>5} {va:>5}")
+    return 0
+
+
+def _session_dump(store: SessionStore, sid: int) -> dict:
+    info = store.session(sid)
+    votes = [v.__dict__ for v in store.votes(sid)]
+    return info | {"votes": votes}
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    with SessionStore(args.store) as store:
+        print(json.dumps(_session_dump(store, args.id), indent=1))
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    with SessionStore(args.store) as store:
+        data = _session_dump(store, args.id)
+    out = args.out or Path(f"session-{args.id}.{args.format}")
+    if args.format == "json":
+        out.write_text(json.dumps(data, indent=1))
+    else:
+        with out.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["session", "wearer", "speed_mps", "idx", "kind", *[f"a_{n}" for n in "a1 b1 a2 b2 a3 b3".split()],
+                        *[f"b_{n}" for n in "a1 b1 a2 b2 a3 b3".split()], "pref", "optimized_is_a", "created"])  # fmt: skip
+            for v in data["votes"]:
+                w.writerow([data["id"], data["wearer"], data["speed_mps"], v["idx"], v["kind"], *v["x_a"], *v["x_b"], v["pref"],
+                            "" if v["optimized_is_a"] is None else int(v["optimized_is_a"]), v["created"]])  # fmt: skip
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from pbbo.session.report import write_report
+
+    with SessionStore(args.store) as store:
+        paths = write_report(store, args.out, args.id)
+    for p in paths:
+        print(f"wrote {p}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo session", description=__doc__)
+    ap.add_argument("--store", type=Path, default=DEFAULT_STORE, help=f"SQLite file (default {DEFAULT_STORE})")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    run = sub.add_parser("run", help="run a session (or resume the wearer's unfinished one at that speed)")
+    run.add_argument("--wearer", required=True)
+    run.add_argument("--speed", type=float, default=1.0, help="treadmill speed of the session, m/s")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--new", action="store_true", help="start a new session even if one is unfinished")
+    run.add_argument("--resume", type=int, default=None, help="resume this session id")
+    run.add_argument("--simulated-wearer", type=int, default=None, metavar="SEED", help="a simulated wearer votes")
+    run.add_argument("--wearer-kind", choices=KINDS, default="rmse")
+    run.add_argument("--prompt", action="store_true", help="type the votes at a prompt (else: the panel)")
+    run.add_argument("--votes", type=int, default=None)
+    run.add_argument("--validation", type=int, default=None)
+    run.add_argument("--strides", type=int, default=None, help="strides per trial")
+    run.add_argument("--device-id", default="exo1")
+    run.add_argument("--connect", action="append", default=None, help="daemon/router endpoint (default tcp/127.0.0.1:7447)")
+    run.add_argument("--zenoh-config", default=None)
+    run.add_argument("--pbbo-config", type=Path, default=None)
+    run.add_argument("--quiet", action="store_true")
+    run.add_argument("--timings-file", type=Path, default=None, help=argparse.SUPPRESS)
+    lst = sub.add_parser("list", help="list sessions")
+    lst.add_argument("--wearer", default=None)
+    show = sub.add_parser("show", help="one session with its votes, as JSON")
+    show.add_argument("id", type=int)
+    exp = sub.add_parser("export", help="export a session's votes")
+    exp.add_argument("id", type=int)
+    exp.add_argument("--format", choices=["json", "csv"], default="json")
+    exp.add_argument("--out", type=Path, default=None)
+    rep = sub.add_parser("report", help="PNG figures like the paper's (profiles over iterations, validation, per-speed)")
+    rep.add_argument("--id", type=int, default=None, help="one session (default: all)")
+    rep.add_argument("--out", type=Path, default=Path("runs/report"))
+    args = ap.parse_args(argv)
+    try:
+        return {"run": cmd_run, "list": cmd_list, "show": cmd_show, "export": cmd_export, "report": cmd_report}[args.cmd](args)
+    except (ConfigError, KeyError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

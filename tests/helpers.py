@@ -1,0 +1,63 @@
+"""Helpers the tests share: free ports, waiting with a reason, a daemon on a thread, small configs."""
+
+import socket
+import threading
+import time
+
+from daemon.assembly import build_daemon
+from daemon.network.node import DaemonNode
+from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.simulation.walker import Treadmill
+from pbbo.settings import PbBOConfig, load_pbbo_config
+from shared.config_loader import build, to_dict
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class RunningDaemon:
+    """A daemon with its Zenoh node, its loop on a thread in simulated time (paced)."""
+
+    def __init__(self, endpoint: str, table_path, pace: float = 8.0, **net) -> None:
+        d = to_dict(load_exo_config())
+        d["network"] |= {"listen": [endpoint]} | net
+        self.cfg = build(ExoConfig, d)
+        self.dm = build_daemon(self.cfg, load_profile_table(), Treadmill(1.0), pace=pace)
+        self.node = DaemonNode(self.cfg, self.dm.loop, self.dm.profile, table_path)
+        self.thread = threading.Thread(target=self.dm.loop.run, args=(None,), daemon=True)
+
+    def __enter__(self):
+        self.node.start()
+        self.dm.loop.supervisor.request_assist()
+        self.thread.start()
+        end = time.monotonic() + 10
+        while self.dm.loop.supervisor.state.value != "assist" and time.monotonic() < end:
+            time.sleep(0.01)
+        return self
+
+    def __exit__(self, *exc):
+        self.dm.loop.request_stop()
+        self.thread.join(timeout=10)
+        self.node.close()
+        self.dm.close()
+
+
+def wait_for(cond, timeout: float = 20.0, what: str = "condition") -> None:
+    """Poll ``cond`` until true; fail the test saying what did not happen."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def small_config(votes: int = 6, val: int = 3) -> PbBOConfig:
+    """The protocol shortened to ``votes`` + ``val`` comparisons, 300 candidates (fast tests)."""
+    d = to_dict(load_pbbo_config())
+    d["protocol"] |= {"votes": votes, "validation_pairs": val}
+    d["optimizer"]["n_candidates"] = 300
+    return build(PbBOConfig, d)

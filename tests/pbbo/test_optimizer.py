@@ -1,0 +1,146 @@
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bench.pbbo import toy_run
+from pbbo import PbBO, RandomSearch
+from pbbo.settings import load_pbbo_config
+from pbbo.validation import ValidationPair, true_validation_accuracy, validation_accuracy, validation_pairs
+from pbbo.wearers import KINDS, SimulatedWearer
+from shared.safe_bounds import SafeBounds
+
+B = SafeBounds().array()
+
+
+def run(opt, wearer, n):
+    for _ in range(n):
+        a, b = opt.propose()
+        opt.observe(a, b, wearer.vote(a, b))
+    return opt
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), votes=st.lists(st.sampled_from([-1, 0, 1]), min_size=1, max_size=6), adaptive=st.booleans())
+def test_proposals_never_leave_bounds_and_differ(seed, votes, adaptive):
+    opt = PbBO(B, seed=seed, n_candidates=200, adaptive_sampling=adaptive)
+    for v in votes:
+        a, b = opt.propose()
+        for x in (a, b):
+            assert np.all(x >= B[:, 0]) and np.all(x <= B[:, 1])
+        assert not np.array_equal(a, b)
+        opt.observe(a, b, v)
+    assert np.all(opt.best() >= B[:, 0]) and np.all(opt.best() <= B[:, 1])
+
+
+def test_first_pair_starts_from_initial_profile():
+    cfg = load_pbbo_config()
+    opt = PbBO.from_config(cfg, seed=3)
+    a, b = opt.propose()
+    np.testing.assert_array_equal(a, cfg.initial_profile)
+    assert not np.array_equal(a, b)
+
+
+def test_same_seed_same_proposals_and_propose_is_idempotent():
+    w = SimulatedWearer.random(5)
+    o1 = run(PbBO(B, seed=11), SimulatedWearer.random(5), 6)
+    o2 = run(PbBO(B, seed=11), SimulatedWearer.random(5), 6)
+    p1, p2 = o1.propose(), o2.propose()
+    np.testing.assert_array_equal(p1[0], p2[0])
+    np.testing.assert_array_equal(p1[1], p1[1])
+    again = o1.propose()  # calling propose twice gives the same pair
+    np.testing.assert_array_equal(p1[0], again[0])
+    other = run(PbBO(B, seed=12), w, 6).propose()
+    assert not np.array_equal(p1[0], other[0])
+
+
+def test_replaying_votes_rebuilds_same_model():
+    opt = run(PbBO(B, seed=2), SimulatedWearer.random(8), 8)
+    replay = PbBO(B, seed=2)
+    for a, b, p in opt.history:
+        replay.observe(a, b, p)
+    np.testing.assert_allclose(replay.gp.fit().mu, opt.gp.fit().mu)
+    np.testing.assert_array_equal(replay.propose()[0], opt.propose()[0])
+    np.testing.assert_array_equal(replay.best(), opt.best())
+
+
+def test_no_preference_is_two_opposite_votes():
+    opt = PbBO(B, seed=0)
+    a, b = opt.propose()
+    opt.observe(a, b, 0)
+    assert opt.gp.n_votes == 2 and opt.t == 1
+    mean, _ = opt.predict(np.vstack([a, b]))
+    assert mean[0] == pytest.approx(mean[1], abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        ((None, None, 2), "pref must be"),
+        ((None, None, 0.5), "pref must be"),
+        ((None, None, True), "pref must be"),
+        (("short", None, 1), "shape"),
+        (("nan", None, 1), "finite"),
+        (("out", None, 1), "outside the bounds"),
+        (("same", None, 1), "same point"),
+    ],
+)
+def test_bad_observe_raises_and_changes_nothing(args, words):
+    opt = PbBO(B, seed=0)
+    a, b = opt.propose()
+    x0 = {"short": a[:3], "nan": np.full(6, np.nan), "out": a + 100, "same": b, None: a}[args[0]]
+    with pytest.raises(ValueError, match=words):
+        opt.observe(x0, b, args[2])
+    assert opt.t == 0 and opt.gp.n_votes == 0
+
+
+@pytest.mark.parametrize("bounds", [np.zeros((0, 2)), np.array([[1.0, 0.0]]), np.array([1.0, 2.0]), np.array([[0, np.inf]])])
+def test_bad_bounds(bounds):
+    with pytest.raises(ValueError, match="bounds"):
+        PbBO(bounds)
+
+
+def test_unknown_hyperparameter():
+    with pytest.raises(ValueError, match="unknown hyperparameter 'thetta'"):
+        PbBO(B, thetta=1)
+
+
+def test_pbbo_learns_a_wearer_much_better_than_random():
+    vas = {"pbbo": [], "random": []}
+    for i in range(4):
+        for name, opt in (("pbbo", PbBO(B, seed=i)), ("random", RandomSearch(B, seed=i))):
+            w = SimulatedWearer.random(i, kind=KINDS[i % 4])
+            run(opt, w, 20)
+            vas[name].append(true_validation_accuracy(w.utility, opt.best(), B))
+    assert np.mean(vas["pbbo"]) > 0.8
+    assert np.mean(vas["pbbo"]) > np.mean(vas["random"]) + 0.1
+
+
+def test_toy_example_mean_correlates_with_f():
+    corr, scores = toy_run(adaptive=True, seed=0, iterations=30)
+    assert corr >= 0.7
+    assert len(scores) == 30
+
+
+def test_validation_protocol():
+    rng = np.random.default_rng(0)
+    best = np.array([15, 5, 37, 1, 65, -9.0])
+    pairs = validation_pairs(best, B, 40, rng)
+    assert {p.optimized_is_a for p in pairs} == {True, False}  # order is shuffled
+    for p in pairs:
+        np.testing.assert_array_equal(p.a if p.optimized_is_a else p.b, best)
+    votes = [1 if p.optimized_is_a else -1 for p in pairs]
+    assert validation_accuracy(pairs, votes) == 1.0
+    assert validation_accuracy(pairs, [0] * 40) == 0.0
+    assert validation_accuracy([ValidationPair(best, best, False)], [-1]) == 1.0
+    with pytest.raises(ValueError):
+        validation_accuracy(pairs, votes[:3])
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_wearers_prefer_their_ideal_and_answer_no_preference_below_jnd(kind):
+    w = SimulatedWearer.random(3, kind=kind, noise_nm=0.0)
+    far = np.array([4, 9, 47, 4.5, 84, -4.5])
+    assert w.vote(w.ideal, far) == 1 and w.vote(far, w.ideal) == -1
+    assert w.vote(w.ideal, w.ideal) == 0
+    assert true_validation_accuracy(w.utility, w.ideal, B) > 0.99

@@ -1,0 +1,131 @@
+"""The sample router config: mutual TLS, user/password and an ACL that lets only the laptop command the exo."""
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from shared import wire
+from tests.helpers import free_port
+
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make test certificates")
+
+
+def make_certs(d: Path) -> None:
+    def run(*args):
+        subprocess.run(["openssl", *args], cwd=d, check=True, capture_output=True)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2",
+        "-subj", "/CN=exo-test-ca")  # fmt: skip
+    for n in ("router", "exo1", "laptop", "observer"):
+        run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{n}-key.pem", "-out", f"{n}.csr", "-subj", f"/CN={n}")
+        (d / f"{n}.ext").write_text(
+            "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
+            "keyUsage=digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth,clientAuth\n"
+        )
+        run("x509", "-req", "-in", f"{n}.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial", "-out", f"{n}.pem", "-days", "2",
+            "-extfile", f"{n}.ext")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def router(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tls")
+    make_certs(d)
+    (d / "cred.txt").write_text("exo1:pw-exo\nlaptop:pw-laptop\nobserver:pw-obs\n")
+    port = free_port()
+    conf = zenoh.Config.from_file(str(ROOT / "config" / "zenoh-router.json5"))
+    conf.insert_json5("listen/endpoints", json.dumps([f"tls/localhost:{port}"]))
+    for key, name in (("root_ca_certificate", "ca.pem"), ("listen_certificate", "router.pem"), ("listen_private_key", "router-key.pem")):
+        conf.insert_json5(f"transport/link/tls/{key}", json.dumps(str(d / name)))
+    conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(d / "cred.txt")))
+    session = zenoh.open(conf)
+    yield d, port
+    session.close()
+
+
+def client(d: Path, port: int, user: str, password: str) -> zenoh.Session:
+    c = zenoh.Config()
+    for key, value in {
+        "mode": "client",
+        "connect/endpoints": [f"tls/localhost:{port}"],
+        "scouting/multicast/enabled": False,
+        "transport/link/tls/root_ca_certificate": str(d / "ca.pem"),
+        "transport/link/tls/enable_mtls": True,
+        "transport/link/tls/connect_certificate": str(d / f"{user}.pem"),
+        "transport/link/tls/connect_private_key": str(d / f"{user}-key.pem"),
+        "transport/auth/usrpwd/user": user,
+        "transport/auth/usrpwd/password": password,
+    }.items():
+        c.insert_json5(key, json.dumps(value))
+    return zenoh.open(c)
+
+
+def test_only_the_laptop_commands_everyone_observes(router):
+    d, port = router
+    k = wire.keys("exo1")
+    exo = client(d, port, "exo1", "pw-exo")
+    laptop = client(d, port, "laptop", "pw-laptop")
+    observer = client(d, port, "observer", "pw-obs")
+    try:
+        q = exo.declare_queryable(k["estop"], lambda q: q.reply(q.key_expr, wire.ok_reply()))
+        pub = exo.declare_publisher(k["telemetry"])
+        seen = []
+        sub = observer.declare_subscriber(k["telemetry"], lambda s: seen.append(s))
+        time.sleep(1.0)
+        pub.put(b"sample")
+        deadline = time.monotonic() + 5
+        while not seen and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert seen, "an observer receives telemetry"
+        assert [r.ok is not None for r in laptop.get(k["estop"], timeout=3)] == [True], "the laptop may e-stop"
+        assert not [r for r in observer.get(k["estop"], timeout=2) if r.ok is not None], "an observer may not"
+        sub.undeclare()
+        q.undeclare()
+    finally:
+        for s in (observer, laptop, exo):
+            s.close()
+
+
+def test_wrong_password_is_refused(router):
+    d, port = router
+    with pytest.raises(zenoh.ZError):
+        client(d, port, "laptop", "wrong").close()
+
+
+def test_router_command_starts_and_stops():
+    port = free_port()
+    cmd = [sys.executable, "-m", "exo.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    try:
+        assert "router" in proc.stdout.readline()
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0 and "router stopped" in out
+
+
+def test_router_stops_when_sigterm_lands_on_another_thread():
+    """The kernel may hand a process's SIGTERM to any thread (zenoh has many): the main thread
+    must still notice. Here a helper thread takes the signal itself, deterministically."""
+    port = free_port()
+    code = (
+        "import signal, threading, time\n"
+        "from shared import zenoh_router as router\n"
+        "def hit():\n"
+        "    time.sleep(1.5)\n"
+        "    signal.pthread_kill(threading.get_ident(), signal.SIGTERM)\n"
+        "threading.Thread(target=hit, daemon=True).start()\n"
+        f"raise SystemExit(router.main(['--listen', 'tcp/127.0.0.1:{port}']))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=20)
+    assert proc.returncode == 0 and "router stopped" in proc.stdout, proc.stderr
