@@ -60,7 +60,7 @@ def watch(endpoint: str, device_id: str, seconds: float) -> None:
         def count(sample: zenoh.Sample) -> None:
             rows[0] += len(wire.decode(sample.payload.to_bytes()).rows)
 
-        sub = z.declare_subscriber(wire.keys(device_id)["telemetry"], count)  # held: dropping it would undeclare it
+        sub = z.declare_subscriber(wire.keys(device_id).telemetry, count)  # held: dropping it would undeclare it
         print("watching", flush=True)
         time.sleep(1.0)
         t0, r0 = time.monotonic(), rows[0]

@@ -13,7 +13,6 @@ therefore proposes exactly what it would have proposed before a crash.
 
 from __future__ import annotations
 
-from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -24,6 +23,7 @@ from pbbo.kernels import RBF, AnchoredRBF, KernelSpace
 from pbbo.likelihood import ProbitPreferenceLikelihood
 from pbbo.preference_gp import PreferenceGP
 from pbbo.settings import OptimizerSettings
+from shared.config_loader import build, to_dict
 
 Array = NDArray[np.float64]
 _DEFAULTS = OptimizerSettings()
@@ -95,40 +95,23 @@ class PbBO:
     """
 
     def __init__(self, bounds: ArrayLike, seed: int = 0, x_init: ArrayLike | None = None, **hyperparameters: Any) -> None:
-        known = {f.name for f in fields(OptimizerSettings)}
-        unknown = sorted(set(hyperparameters) - known)
-        if unknown:
-            raise ValueError(f"unknown hyperparameter {unknown[0]!r} (known: {', '.join(sorted(known))})")
         self.bounds = check_bounds(bounds)
         self.seed = int(seed)
-        self.settings = {f.name: getattr(_DEFAULTS, f.name) for f in fields(OptimizerSettings)} | hyperparameters
+        # One engine checks every hyperparameter (unknown key, type, range), as for pbbo.yaml.
+        plain = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in hyperparameters.items()}
+        self.config: OptimizerSettings = build(OptimizerSettings, to_dict(_DEFAULTS) | plain, "PbBO")
+        self.settings: dict[str, Any] = to_dict(self.config)
         s = self.settings
-        for key in ("theta", "sigma_n", "softmax_temperature"):
-            if not float(s[key]) > 0:
-                raise ValueError(f"{key} must be > 0, got {s[key]!r}")
-        if not 0 < float(s["gamma"]) <= 1:
-            raise ValueError(f"gamma must be in (0, 1], got {s['gamma']!r}")
-        if not 0 <= float(s["f_s"]) <= 1:
-            raise ValueError(f"f_s must be in [0, 1], got {s['f_s']!r}")
-        if int(s["n_candidates"]) < 2:
-            raise ValueError(f"n_candidates must be >= 2, got {s['n_candidates']!r}")
         centre = self.bounds.mean(axis=1)
         self.x_init = centre if x_init is None else check_point(x_init, self.bounds, "x_init")
         space = KernelSpace.for_bounds(self.bounds, s["kernel_space"])
-        if s["kernel"] == "anchored":
-            kernel: RBF = AnchoredRBF(s["theta"], space, self.x_init)
-        elif s["kernel"] == "rbf":
-            kernel = RBF(s["theta"], space)
-        else:
-            raise ValueError(f"kernel must be 'anchored' or 'rbf', got {s['kernel']!r}")
+        kernel: RBF = AnchoredRBF(s["theta"], space, self.x_init) if s["kernel"] == "anchored" else RBF(s["theta"], space)
         self.gp = PreferenceGP(kernel, ProbitPreferenceLikelihood(s["sigma_n"]))
         self.history: list[tuple[Array, Array, int]] = []
 
     @classmethod
     def from_config(cls, config: Any, seed: int = 0, **overrides: Any) -> PbBO:
         """Build from a :class:`pbbo.settings.PbBOConfig` (``config/pbbo.yaml``)."""
-        from shared.config_loader import to_dict
-
         return cls(config.safe_bounds.array(), seed=seed, x_init=config.initial_profile, **(to_dict(config.optimizer) | overrides))
 
     @classmethod

@@ -29,34 +29,64 @@ key                                who       kind                messages
 from __future__ import annotations
 
 import json
-import math
-from dataclasses import MISSING, asdict, dataclass, field, fields
-from typing import Any, ClassVar, get_type_hints
+from dataclasses import MISSING, asdict, dataclass
+from typing import Any, ClassVar
+
+from shared import schema
+from shared.schema import field
 
 PROTOCOL_VERSION = 1
 MAX_MESSAGE_BYTES = 256 * 1024
 
+# Bounds every decoder applies (and every encoder respects), so that no field can make a
+# message grow without limit.
+MAX_TEXT = 300  # characters of a reason, label, source, message or event
+MAX_ID = 64  # characters of an id (vote id, device id)
+MAX_TABLE_ROWS = 32  # speeds in a profile table
+MAX_EVENTS = 20  # events a status carries
+MAX_TELEMETRY_ROWS = 4000  # samples in one telemetry batch
+MAX_COLUMNS = 64
+MAX_PAST = 2000  # past proposals in a session state (2 per optimization vote)
+MAX_COUNT = 10**9  # any count or index
 
-class ProtocolError(ValueError):
-    """A message that cannot be accepted; ``str()`` says why."""
+
+class ProtocolError(schema.SchemaError):
+    """A message that cannot be accepted; ``str()`` says why (``path: message``)."""
 
 
-def keys(device_id: str) -> dict[str, str]:
+@dataclass(frozen=True)
+class KeyExprs:
+    """Every key expression of one device (``exo/<device_id>/...``)."""
+
+    alive: str
+    telemetry: str
+    status: str
+    apply: str
+    table: str
+    state: str
+    estop: str
+    laptop_alive: str
+    session_state: str
+    vote: str
+    session_control: str
+
+
+def keys(device_id: str) -> KeyExprs:
     """All key expressions of one device."""
-    base = f"exo/{device_id}"
-    return {
-        "alive": f"{base}/alive",
-        "telemetry": f"{base}/telemetry",
-        "status": f"{base}/status",
-        "apply": f"{base}/cmd/apply",
-        "table": f"{base}/cmd/table",
-        "state": f"{base}/cmd/state",
-        "estop": f"{base}/cmd/estop",
-        "laptop_alive": f"{base}/laptop/alive",
-        "session_state": f"{base}/session/state",
-        "vote": f"{base}/session/vote",
-        "session_control": f"{base}/session/control",
-    }
+    b = f"exo/{device_id}"
+    return KeyExprs(
+        alive=f"{b}/alive",
+        telemetry=f"{b}/telemetry",
+        status=f"{b}/status",
+        apply=f"{b}/cmd/apply",
+        table=f"{b}/cmd/table",
+        state=f"{b}/cmd/state",
+        estop=f"{b}/cmd/estop",
+        laptop_alive=f"{b}/laptop/alive",
+        session_state=f"{b}/session/state",
+        vote=f"{b}/session/vote",
+        session_control=f"{b}/session/control",
+    )
 
 
 # --- messages ------------------------------------------------------------------------------
@@ -65,6 +95,8 @@ _REGISTRY: dict[str, type[Message]] = {}
 
 @dataclass(frozen=True)
 class Message:
+    """Base of every message: ``TYPE`` names it on the wire; ``validate()`` checks across fields."""
+
     TYPE: ClassVar[str] = ""
 
     def __init_subclass__(cls, **kw: Any) -> None:
@@ -72,8 +104,20 @@ class Message:
         if cls.TYPE:
             _REGISTRY[cls.TYPE] = cls
 
-    def check(self) -> None:
-        """Cross-field validation (raise :class:`ProtocolError`)."""
+    def validate(self) -> None:
+        """Cross-field rules (raise :class:`ProtocolError`)."""
+
+
+def _params(default: Any = None) -> Any:
+    return field(default, length=6, doc="[a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]")
+
+
+@dataclass(frozen=True)
+class TableRow:
+    """One row of a profile table: the profile assisted with at one walking speed."""
+
+    speed_mps: float = field(doc="m/s")
+    params: list[float] = _params(MISSING)
 
 
 @dataclass(frozen=True)
@@ -81,17 +125,15 @@ class Apply(Message):
     """Which profile the daemon assists with: ``trial`` (fixed params), ``table`` or ``off``."""
 
     TYPE: ClassVar[str] = "apply"
-    mode: str
-    params: list[float] | None = None  # [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm], mode trial only
-    label: str = ""  # e.g. "session 3 iteration 4 option A" (shown in telemetry)
+    mode: str = field(choices=("trial", "table", "off"))
+    params: list[float] | None = _params()  # mode trial only
+    label: str = field("", max_len=MAX_TEXT, doc='e.g. "session 3 comparison 4/25 option A" (shown in status)')
 
-    def check(self) -> None:
-        if self.mode not in ("trial", "table", "off"):
-            raise ProtocolError(f"apply.mode must be 'trial', 'table' or 'off', got {self.mode!r}")
-        if self.mode == "trial" and (self.params is None or len(self.params) != 6):
-            raise ProtocolError("apply.params must be 6 numbers [a1, b1, a2, b2, a3, b3] for a trial")
+    def validate(self) -> None:
+        if self.mode == "trial" and self.params is None:
+            raise ProtocolError("params", "a trial needs 6 numbers [a1, b1, a2, b2, a3, b3]")
         if self.mode != "trial" and self.params is not None:
-            raise ProtocolError("apply.params is only for mode 'trial'")
+            raise ProtocolError("params", "only for mode 'trial'")
 
 
 @dataclass(frozen=True)
@@ -104,72 +146,47 @@ class TableSet(Message):
     """Set one speed's row (``speed_mps`` + ``params``) or replace every row (``rows``)."""
 
     TYPE: ClassVar[str] = "table_set"
-    speed_mps: float | None = None
-    params: list[float] | None = None
-    rows: list[dict] | None = None
+    speed_mps: float | None = field(None, doc="m/s")
+    params: list[float] | None = _params()
+    rows: list[TableRow] | None = field(None, max_len=MAX_TABLE_ROWS)
 
-    def check(self) -> None:
+    def validate(self) -> None:
         one = self.speed_mps is not None or self.params is not None
         if one == (self.rows is not None):
-            raise ProtocolError("table_set needs either speed_mps and params, or rows")
-        if one and (self.speed_mps is None or self.params is None or len(self.params) != 6):
-            raise ProtocolError("table_set needs speed_mps and 6 params")
-        for r in self.rows or []:
-            if set(r) != {"speed_mps", "params"}:
-                raise ProtocolError("each row needs exactly speed_mps and params")
+            raise ProtocolError("", "table_set needs either speed_mps and params, or rows")
+        if one and (self.speed_mps is None or self.params is None):
+            raise ProtocolError("", "table_set needs both speed_mps and params")
 
 
 @dataclass(frozen=True)
 class Table(Message):
     TYPE: ClassVar[str] = "table"
-    rows: list[dict]
+    rows: list[TableRow] = field(max_len=MAX_TABLE_ROWS)
     ok: bool = True
-    error: str = ""
+    error: str = field("", max_len=4 * MAX_TEXT)
 
 
 @dataclass(frozen=True)
 class StateRequest(Message):
     TYPE: ClassVar[str] = "state_request"
-    op: str  # assist | off | reset
-
-    def check(self) -> None:
-        if self.op not in ("assist", "off", "reset"):
-            raise ProtocolError(f"state_request.op must be 'assist', 'off' or 'reset', got {self.op!r}")
+    op: str = field(choices=("assist", "off", "reset"))
 
 
 @dataclass(frozen=True)
 class EStop(Message):
     TYPE: ClassVar[str] = "estop"
-    reason: str = "e-stop"
-    source: str = ""
+    reason: str = field("e-stop", max_len=MAX_TEXT)
+    source: str = field("", max_len=MAX_ID)
 
 
 @dataclass(frozen=True)
 class Reply(Message):
-    """Answer of every command queryable."""
+    """Answer of every command queryable: ``ok``, or the reason it was refused in ``error``."""
 
     TYPE: ClassVar[str] = "reply"
-    ok: bool
-    error: str = ""
-    detail: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Telemetry(Message):
-    """A batch of samples; ``columns`` names the entries of each row (see ``TELEMETRY_COLUMNS``)."""
-
-    TYPE: ClassVar[str] = "telemetry"
-    columns: list[str]
-    rows: list[list[float | None]]
-    dropped: int = 0  # samples the daemon dropped since the previous batch (slow network)
-
-    def check(self) -> None:
-        if len(set(self.columns)) != len(self.columns):
-            raise ProtocolError("telemetry.columns names a column twice")
-        n = len(self.columns)
-        for i, r in enumerate(self.rows):
-            if len(r) != n:
-                raise ProtocolError(f"telemetry.rows[{i}] has {len(r)} entries, but columns name {n}")
+    ok: bool = field()
+    error: str = field("", max_len=4 * MAX_TEXT)
+    detail: dict[str, Any] = field({}, max_len=32)
 
 
 TELEMETRY_COLUMNS = [
@@ -189,20 +206,44 @@ TELEMETRY_COLUMNS = [
 
 
 @dataclass(frozen=True)
+class Telemetry(Message):
+    """A batch of samples; ``columns`` names the entries of each row (see ``TELEMETRY_COLUMNS``)."""
+
+    TYPE: ClassVar[str] = "telemetry"
+    columns: list[str] = field(max_len=MAX_COLUMNS)
+    rows: list[list[float | None]] = field(max_len=MAX_TELEMETRY_ROWS)
+    dropped: int = field(0, ge=0, le=MAX_COUNT, doc="samples the daemon dropped since the previous batch (slow network)")
+
+    def validate(self) -> None:
+        if len(set(self.columns)) != len(self.columns):
+            raise ProtocolError("columns", "names a column twice")
+        n = len(self.columns)
+        for i, r in enumerate(self.rows):
+            if len(r) != n:
+                raise ProtocolError(f"rows[{i}]", f"has {len(r)} entries, but columns name {n}")
+
+
+@dataclass(frozen=True)
 class Status(Message):
     TYPE: ClassVar[str] = "status"
-    device_id: str
-    state: str  # off / assist / fault
-    faults: list[str]
-    mode: str  # off / table / trial
-    params: list[float] | None  # active profile (trial params or the table at the present speed)
-    label: str
-    strides: int  # gait cycles completed (left leg), for trials measured in strides
-    speed: float | None
-    t: float
-    laptop_present: bool
-    events: list[str] = field(default_factory=list)  # the last few notable events, newest last
-    table: list[dict] = field(default_factory=list)
+    device_id: str = field(max_len=MAX_ID)
+    state: str = field(choices=("off", "assist", "fault"))
+    faults: list[str] = field(max_len=MAX_EVENTS)
+    mode: str = field(choices=("off", "table", "trial"))
+    params: list[float] | None = _params(MISSING)  # the active profile (trial, or the table at the present speed)
+    label: str = field(max_len=MAX_TEXT)
+    strides: int = field(ge=0, le=MAX_COUNT, doc="gait cycles completed (left leg), for trials measured in strides")
+    speed: float | None = field(doc="m/s, estimate")
+    t: float = field(doc="s, daemon clock")
+    laptop_present: bool = field()
+    events: list[str] = field([], max_len=MAX_EVENTS, doc="the last few notable events, newest last")
+    table: list[TableRow] = field([], max_len=MAX_TABLE_ROWS)
+
+    def validate(self) -> None:
+        for name, items in (("faults", self.faults), ("events", self.events)):
+            for i, text in enumerate(items):
+                if len(text) > MAX_TEXT:
+                    raise ProtocolError(f"{name}[{i}]", f"expected at most {MAX_TEXT} characters, got {len(text)}")
 
 
 @dataclass(frozen=True)
@@ -210,25 +251,23 @@ class Vote(Message):
     """A wearer's vote on the current pair. ``vote_id`` makes a repeated vote harmless."""
 
     TYPE: ClassVar[str] = "vote"
-    vote_id: str
-    session_id: int
-    iteration: int  # 0-based index of the comparison voted on
-    choice: str  # A | B | none
+    vote_id: str = field(max_len=MAX_ID)
+    session_id: int = field(ge=0, le=MAX_COUNT)
+    iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based index of the comparison voted on")
+    choice: str = field(choices=("A", "B", "none"))
 
-    def check(self) -> None:
-        if self.choice not in ("A", "B", "none"):
-            raise ProtocolError(f"vote.choice must be 'A', 'B' or 'none', got {self.choice!r}")
-        if not 1 <= len(self.vote_id) <= 64:
-            raise ProtocolError("vote.vote_id must be 1 to 64 characters")
+    def validate(self) -> None:
+        if not self.vote_id:
+            raise ProtocolError("vote_id", f"expected 1 to {MAX_ID} characters")
 
 
 @dataclass(frozen=True)
 class VoteAck(Message):
     TYPE: ClassVar[str] = "vote_ack"
-    ok: bool
+    ok: bool = field()
     stored: bool = False
     duplicate: bool = False
-    error: str = ""
+    error: str = field("", max_len=4 * MAX_TEXT)
 
 
 @dataclass(frozen=True)
@@ -236,74 +275,57 @@ class SessionControl(Message):
     """``try`` A or B again (option ``A``/``B``), or ``next`` (skip the rest of a trial)."""
 
     TYPE: ClassVar[str] = "session_control"
-    op: str
-    option: str = ""
+    op: str = field(choices=("try", "next"))
+    option: str = field("", choices=("", "A", "B"))
 
-    def check(self) -> None:
-        if self.op not in ("try", "next"):
-            raise ProtocolError(f"session_control.op must be 'try' or 'next', got {self.op!r}")
+    def validate(self) -> None:
         if self.op == "try" and self.option not in ("A", "B"):
-            raise ProtocolError("session_control try needs option 'A' or 'B'")
+            raise ProtocolError("option", "'try' needs option 'A' or 'B'")
 
 
 @dataclass(frozen=True)
 class SessionState(Message):
     TYPE: ClassVar[str] = "session_state"
-    session_id: int
-    wearer: str
-    speed_mps: float
-    phase: str  # starting / trial_A / trial_B / vote / validation / done
-    iteration: int  # 0-based comparison index (optimization then validation)
-    total: int  # optimization votes + validation pairs
-    votes_stored: int
-    option_a: list[float] | None
-    option_b: list[float] | None
-    past: list[list[float]] = field(default_factory=list)  # every proposal so far (Fig. 5a)
+    session_id: int = field(ge=0, le=MAX_COUNT)
+    wearer: str = field(max_len=100)
+    speed_mps: float = field(doc="m/s")
+    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / validation / done")
+    iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index (optimization then validation)")
+    total: int = field(ge=0, le=MAX_COUNT, doc="optimization votes + validation pairs")
+    votes_stored: int = field(ge=0, le=MAX_COUNT)
+    option_a: list[float] | None = _params()
+    option_b: list[float] | None = _params()
+    past: list[list[float]] = field([], max_len=MAX_PAST, doc="every proposal so far (Fig. 5a)")
     validation: bool = False  # blind: nothing tells which option is the optimized one
     va: float | None = None
-    best: list[float] | None = None
-    message: str = ""
+    best: list[float] | None = _params()
+    message: str = field("", max_len=MAX_TEXT)
+
+    def validate(self) -> None:
+        for i, p in enumerate(self.past):
+            if len(p) != 6:
+                raise ProtocolError(f"past[{i}]", f"expected a list of 6 items, got {len(p)}")
 
 
 # --- encoding ------------------------------------------------------------------------------
-def encode(msg: Message) -> bytes:
+def encode(msg: Message, validate: bool = True) -> bytes:
+    """The JSON bytes of ``msg``; :class:`ProtocolError` if it breaks its own rules or the size limit.
+
+    A message is checked by the same rules as on decode, so a side never publishes what the
+    other would refuse. ``validate=False`` skips that walk for a message built field by
+    field from values of known type (the daemon's telemetry batches, 30 a second); the size
+    limit is checked always.
+    """
     data = {"v": PROTOCOL_VERSION, "type": msg.TYPE} | asdict(msg)
-    return json.dumps(data, separators=(",", ":"), allow_nan=False).encode()
-
-
-def _check_value(name: str, tp: Any, value: Any) -> Any:
-    origin = getattr(tp, "__origin__", None)
-    args = getattr(tp, "__args__", ())
-    if type(None) in args:  # Optional
-        if value is None:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _check_value(name, inner[0], value)
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ProtocolError(f"{name} must be a finite number, got {value!r}")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ProtocolError(f"{name} must be an integer, got {value!r}")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ProtocolError(f"{name} must be true or false, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ProtocolError(f"{name} must be a string, got {value!r}")
-        return value
-    if origin is list:
-        if not isinstance(value, list):
-            raise ProtocolError(f"{name} must be a list, got {type(value).__name__}")
-        return [_check_value(f"{name}[{i}]", args[0], v) for i, v in enumerate(value)] if args else value
-    if tp is dict or origin is dict:
-        if not isinstance(value, dict):
-            raise ProtocolError(f"{name} must be an object, got {type(value).__name__}")
-        return value
-    return value
+    if validate:
+        schema.build(type(msg), {k: v for k, v in data.items() if k not in ("v", "type")}, msg.TYPE, ProtocolError)
+    try:
+        raw = json.dumps(data, separators=(",", ":"), allow_nan=False).encode()
+    except ValueError as err:  # NaN or infinity
+        raise ProtocolError(msg.TYPE, f"cannot encode: {err}") from None
+    if len(raw) > MAX_MESSAGE_BYTES:
+        raise ProtocolError(msg.TYPE, f"message too large: {len(raw)} bytes > {MAX_MESSAGE_BYTES}")
+    return raw
 
 
 def _refuse_constant(name: str) -> None:
@@ -311,46 +333,44 @@ def _refuse_constant(name: str) -> None:
 
 
 def decode(payload: bytes | bytearray | memoryview | None, expect: type[Message] | tuple[type[Message], ...] | None = None) -> Message:
-    """Parse and validate one message; raise :class:`ProtocolError` saying why not."""
+    """Parse and validate one message; raise :class:`ProtocolError` saying why not.
+
+    Any input gives either a message or a ProtocolError: invalid UTF-8 or JSON, JSON nested
+    too deeply, integers too large, wrong version (exactly the integer 1), unknown type,
+    unknown, missing or mistyped fields, non-finite numbers, oversized fields or payloads.
+    """
     if payload is None:
-        raise ProtocolError("empty payload: expected a JSON message")
+        raise ProtocolError("", "empty payload: expected a JSON message")
     raw = bytes(payload)
     if len(raw) > MAX_MESSAGE_BYTES:
-        raise ProtocolError(f"message too large: {len(raw)} bytes > {MAX_MESSAGE_BYTES}")
+        raise ProtocolError("", f"message too large: {len(raw)} bytes > {MAX_MESSAGE_BYTES}")
     try:
         data = json.loads(raw.decode("utf-8"), parse_constant=_refuse_constant)
-    except (UnicodeDecodeError, ValueError) as err:
-        raise ProtocolError(f"not a JSON message: {err}") from None
+    except (UnicodeDecodeError, ValueError) as err:  # includes an integer of more than 4300 digits
+        raise ProtocolError("", f"not a JSON message: {str(err)[:200]}") from None
+    except RecursionError:
+        raise ProtocolError("", "not a JSON message: nested too deeply") from None
     if not isinstance(data, dict):
-        raise ProtocolError("a message must be a JSON object")
+        raise ProtocolError("", "a message must be a JSON object")
     version = data.pop("v", None)
-    if version != PROTOCOL_VERSION:
-        raise ProtocolError(f"protocol version {version!r} not supported (this side speaks {PROTOCOL_VERSION})")
+    if type(version) is not int or version != PROTOCOL_VERSION:
+        raise ProtocolError("v", f"protocol version {schema._short(version)} not supported (this side speaks {PROTOCOL_VERSION})")
     mtype = data.pop("type", None)
     cls = _REGISTRY.get(mtype) if isinstance(mtype, str) else None
     if cls is None:
-        raise ProtocolError(f"unknown message type {mtype!r}")
+        raise ProtocolError("type", f"unknown message type {schema._short(mtype)}")
     if expect is not None and not issubclass(cls, expect):
         want = expect if isinstance(expect, tuple) else (expect,)
-        raise ProtocolError(f"expected a {' or '.join(c.TYPE for c in want)} message here, got {mtype!r}")
-    hints = get_type_hints(cls)
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known))
-    if unknown:
-        raise ProtocolError(f"unknown field {unknown[0]!r} in {mtype} (known: {', '.join(sorted(known))})")
-    kwargs = {}
-    for name, f in known.items():
-        if name in data:
-            kwargs[name] = _check_value(f"{mtype}.{name}", hints[name], data[name])
-        elif f.default is MISSING and f.default_factory is MISSING:
-            raise ProtocolError(f"{mtype}.{name} is required")
-    msg = cls(**kwargs)
-    msg.check()
-    return msg
+        raise ProtocolError("type", f"expected a {' or '.join(c.TYPE for c in want)} message here, got {mtype!r}")
+    return schema.build(cls, data, mtype, ProtocolError)
 
 
 def error_reply(err: Exception) -> bytes:
-    return encode(Reply(ok=False, error=str(err)))
+    """A refusal saying why (cut to the reply's limit)."""
+    text = str(err)
+    if len(text) > 4 * MAX_TEXT:
+        text = text[: 4 * MAX_TEXT - 3] + "..."
+    return encode(Reply(ok=False, error=text))
 
 
 def ok_reply(**detail: Any) -> bytes:

@@ -311,9 +311,9 @@ def _session_markdown(s: wire.SessionState) -> str:
     )
 
 
-def _table_markdown(rows: list[dict]) -> str:
+def _table_markdown(rows: list[wire.TableRow]) -> str:
     head = "| speed m/s | a1 % | b1 Nm | a2 % | b2 Nm | a3 % | b3 Nm |\n|---|---|---|---|---|---|---|\n"
-    return head + "\n".join(f"| {r['speed_mps']:.2f} | " + " | ".join(f"{v:.1f}" for v in r["params"]) + " |" for r in rows)
+    return head + "\n".join(f"| {r.speed_mps:.2f} | " + " | ".join(f"{v:.1f}" for v in r.params) + " |" for r in rows)
 
 
 class Panel:
@@ -349,10 +349,10 @@ class Panel:
         """Subscriptions, then the viser servers (and their views)."""
         z = self.session
         self._decl = [
-            z.declare_subscriber(self.keys["telemetry"], self._on_telemetry),
-            z.declare_subscriber(self.keys["status"], self._on_latest("status", wire.Status)),
-            z.declare_subscriber(self.keys["session_state"], self._on_latest("session", wire.SessionState)),
-            z.liveliness().declare_subscriber(self.keys["alive"], self._on_alive, history=True),
+            z.declare_subscriber(self.keys.telemetry, self._on_telemetry),
+            z.declare_subscriber(self.keys.status, self._on_latest("status", wire.Status)),
+            z.declare_subscriber(self.keys.session_state, self._on_latest("session", wire.SessionState)),
+            z.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True),
         ]
         self.servers.append(self._server(self.s.port))
         self.views.append(_View(self, self.servers[0], controls=True))
@@ -471,11 +471,11 @@ class Panel:
     # --- actions (experimenter server only) ---------------------------------------------
     def _query(self, key: str, msg: wire.Message) -> wire.Message:
         assert self.session is not None
-        for r in self.session.get(self.keys[key], payload=wire.encode(msg), timeout=5.0):
+        for r in self.session.get(getattr(self.keys, key), payload=wire.encode(msg), timeout=5.0):
             if r.ok is None:
                 raise RuntimeError(r.err.payload.to_bytes().decode(errors="replace"))
             return wire.decode(r.ok.payload.to_bytes())
-        raise RuntimeError(f"no answer on {self.keys[key]}: is the PbBO service / daemon running?")
+        raise RuntimeError(f"no answer on {getattr(self.keys, key)}: is the PbBO service / daemon running?")
 
     def _make_click(self, what: str):
         def on_click(event: viser.GuiEvent) -> None:

@@ -114,15 +114,15 @@ class DaemonNode:
     def _declare(self) -> None:
         s = self.session
         self._decl = [
-            s.liveliness().declare_token(self.keys["alive"]),
-            s.declare_queryable(self.keys["apply"], self._guard(self._on_apply)),
-            s.declare_queryable(self.keys["table"], self._guard(self._on_table)),
-            s.declare_queryable(self.keys["state"], self._guard(self._on_state)),
-            s.declare_queryable(self.keys["estop"], self._guard(self._on_estop)),
-            s.liveliness().declare_subscriber(self.keys["laptop_alive"], self._on_laptop, history=True),
+            s.liveliness().declare_token(self.keys.alive),
+            s.declare_queryable(self.keys.apply, self._guard(self._on_apply)),
+            s.declare_queryable(self.keys.table, self._guard(self._on_table)),
+            s.declare_queryable(self.keys.state, self._guard(self._on_state)),
+            s.declare_queryable(self.keys.estop, self._guard(self._on_estop)),
+            s.liveliness().declare_subscriber(self.keys.laptop_alive, self._on_laptop, history=True),
         ]
-        self._pub_tel = s.declare_publisher(self.keys["telemetry"], congestion_control=zenoh.CongestionControl.DROP)
-        self._pub_status = s.declare_publisher(self.keys["status"], congestion_control=zenoh.CongestionControl.DROP)
+        self._pub_tel = s.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)
+        self._pub_status = s.declare_publisher(self.keys.status, congestion_control=zenoh.CongestionControl.DROP)
         self.loop.observers.append(self)
         self._thread = threading.Thread(target=self._publish_forever, name="exo-telemetry", daemon=True)
         self._thread.start()
@@ -161,7 +161,7 @@ class DaemonNode:
             t=s.t if s else 0.0,
             laptop_present=self.laptop_present,
             events=list(self.events),
-            table=self.profile.table.rows(),
+            table=[wire.TableRow(**r) for r in self.profile.table.rows()],
         )
 
     def _publish_forever(self) -> None:
@@ -179,7 +179,7 @@ class DaemonNode:
                 last_dropped = self.queue.dropped
                 msg = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=[sample_row(x) for x in batch], dropped=dropped)
                 try:
-                    self._pub_tel.put(wire.encode(msg))
+                    self._pub_tel.put(wire.encode(msg, validate=False))
                     self.published += len(batch)
                 except Exception:  # a closing session: keep the loop alive
                     log.exception("telemetry publish failed")
@@ -241,7 +241,7 @@ class DaemonNode:
         if isinstance(msg, wire.TableSet):
             table = self.profile.table
             if msg.rows is not None:
-                new = ProfileTable([(r["speed_mps"], r["params"]) for r in msg.rows], self.cfg.safe_bounds)
+                new = ProfileTable([(r.speed_mps, r.params) for r in msg.rows], self.cfg.safe_bounds)
             else:
                 new = table.with_entry(float(msg.speed_mps), list(msg.params or []))
             for row in new.rows():
@@ -249,7 +249,7 @@ class DaemonNode:
             write_table_atomically(new, self.table_path)
             self.profile.replace_table(new)
             self.event(f"profile table updated ({len(new.rows())} speeds) and saved to {self.table_path.name}")
-        return wire.encode(wire.Table(rows=self.profile.table.rows()))
+        return wire.encode(wire.Table(rows=[wire.TableRow(**r) for r in self.profile.table.rows()]))
 
     def _on_state(self, payload: bytes | None) -> bytes:
         msg = wire.decode(payload, wire.StateRequest)

@@ -146,14 +146,14 @@ class SessionService:
     def _declare(self) -> None:
         z = self.session
         self._decl = [
-            z.liveliness().declare_token(self.keys["laptop_alive"]),
-            z.declare_subscriber(self.keys["status"], self._on_status),
-            z.declare_subscriber(self.keys["telemetry"], self._on_telemetry),
-            z.declare_queryable(self.keys["vote"], self._on_vote),
-            z.declare_queryable(self.keys["session_control"], self._on_control),
-            z.liveliness().declare_subscriber(self.keys["alive"], self._on_daemon_alive, history=True),
+            z.liveliness().declare_token(self.keys.laptop_alive),
+            z.declare_subscriber(self.keys.status, self._on_status),
+            z.declare_subscriber(self.keys.telemetry, self._on_telemetry),
+            z.declare_queryable(self.keys.vote, self._on_vote),
+            z.declare_queryable(self.keys.session_control, self._on_control),
+            z.liveliness().declare_subscriber(self.keys.alive, self._on_daemon_alive, history=True),
         ]
-        self._pub_state = z.declare_publisher(self.keys["session_state"])
+        self._pub_state = z.declare_publisher(self.keys.session_state)
 
     def close(self) -> None:
         self._stop.set()
@@ -218,14 +218,14 @@ class SessionService:
     # --- talking to the daemon ----------------------------------------------------------
     def command(self, key: str, msg: wire.Message) -> wire.Message:
         assert self.session is not None
-        for r in self.session.get(self.keys[key], payload=wire.encode(msg), timeout=self.s.command_timeout_s):
+        for r in self.session.get(getattr(self.keys, key), payload=wire.encode(msg), timeout=self.s.command_timeout_s):
             if r.ok is None:
                 raise DaemonUnavailable(f"{key}: {r.err.payload.to_bytes().decode(errors='replace')}")
             reply = wire.decode(r.ok.payload.to_bytes())
             if isinstance(reply, wire.Reply) and not reply.ok:
                 raise ValueError(f"daemon refused {key}: {reply.error}")
             return reply
-        raise DaemonUnavailable(f"no answer from the daemon on {self.keys[key]} within {self.s.command_timeout_s:g} s")
+        raise DaemonUnavailable(f"no answer from the daemon on {getattr(self.keys, key)} within {self.s.command_timeout_s:g} s")
 
     def wait_for_daemon(self) -> None:
         if not self._daemon_alive.wait(self.s.daemon_wait_s):

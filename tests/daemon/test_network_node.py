@@ -34,20 +34,20 @@ def ask(session, key, payload, timeout=5.0):
 def test_apply_trial_refusals_and_table(daemon, endpoint):
     k = wire.keys(daemon.cfg.device_id)
     with client(endpoint) as z:
-        r = ask(z, k["apply"], wire.encode(wire.Apply(mode="trial", params=[15, 5, 37, 1, 90, -9])))
+        r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=[15, 5, 37, 1, 90, -9])))
         assert not r.ok and "a3=90 % outside [50, 85]" in r.error
-        r = ask(z, k["apply"], wire.encode(wire.Apply(mode="trial", params=[30, 5, 20, 1, 65, -9])))
+        r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=[30, 5, 20, 1, 65, -9])))
         assert not r.ok and "outside" in r.error
         assert daemon.dm.profile.mode == "table"  # refused requests changed nothing
-        r = ask(z, k["apply"], wire.encode(wire.Apply(mode="trial", params=[15, 5, 37, 1, 65, -9], label="A")))
+        r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=[15, 5, 37, 1, 65, -9], label="A")))
         assert r.ok and daemon.dm.profile.mode == "trial"
-        t = ask(z, k["table"], wire.encode(wire.TableGet()))
-        assert [row["speed_mps"] for row in t.rows] == [0.6, 1.0, 1.4]
-        t = ask(z, k["table"], wire.encode(wire.TableSet(speed_mps=1.2, params=[12, 4, 35, 1, 60, -8])))
-        assert [row["speed_mps"] for row in t.rows] == [0.6, 1.0, 1.2, 1.4]
+        t = ask(z, k.table, wire.encode(wire.TableGet()))
+        assert [row.speed_mps for row in t.rows] == [0.6, 1.0, 1.4]
+        t = ask(z, k.table, wire.encode(wire.TableSet(speed_mps=1.2, params=[12, 4, 35, 1, 60, -8])))
+        assert [row.speed_mps for row in t.rows] == [0.6, 1.0, 1.2, 1.4]
         assert daemon.dm.profile.mode == "trial"  # setting the table does not change the mode
         assert "speed_mps: 1.2" in daemon.node.table_path.read_text()
-        r = ask(z, k["table"], wire.encode(wire.TableSet(speed_mps=1.2, params=[12, 40, 35, 1, 60, -8])))
+        r = ask(z, k.table, wire.encode(wire.TableSet(speed_mps=1.2, params=[12, 40, 35, 1, 60, -8])))
         assert isinstance(r, wire.Reply) and not r.ok and "b1=40" in r.error
 
 
@@ -56,8 +56,8 @@ def test_status_and_telemetry_flow(daemon, endpoint):
     tel, st = [], []
     with client(endpoint) as z:
         subs = [
-            z.declare_subscriber(k["telemetry"], lambda s: tel.append(wire.decode(s.payload.to_bytes()))),
-            z.declare_subscriber(k["status"], lambda s: st.append(wire.decode(s.payload.to_bytes()))),
+            z.declare_subscriber(k.telemetry, lambda s: tel.append(wire.decode(s.payload.to_bytes()))),
+            z.declare_subscriber(k.status, lambda s: st.append(wire.decode(s.payload.to_bytes()))),
         ]
         wait_for(lambda: len(tel) > 5 and len(st) > 2, what="telemetry and status")
         for s in subs:
@@ -69,13 +69,13 @@ def test_status_and_telemetry_flow(daemon, endpoint):
 def test_estop_and_reset_over_the_wire(daemon, endpoint):
     k = wire.keys(daemon.cfg.device_id)
     with client(endpoint) as z:
-        assert ask(z, k["estop"], wire.encode(wire.EStop(reason="test", source="panel"))).ok
+        assert ask(z, k.estop, wire.encode(wire.EStop(reason="test", source="panel"))).ok
         wait_for(lambda: daemon.dm.loop.supervisor.state.value == "fault", what="fault")
-        r = ask(z, k["apply"], wire.encode(wire.Apply(mode="table")))
+        r = ask(z, k.apply, wire.encode(wire.Apply(mode="table")))
         assert not r.ok and "reset first" in r.error
-        assert ask(z, k["state"], wire.encode(wire.StateRequest(op="reset"))).ok
+        assert ask(z, k.state, wire.encode(wire.StateRequest(op="reset"))).ok
         wait_for(lambda: daemon.dm.loop.supervisor.state.value == "off", what="off after reset")
-        assert ask(z, k["state"], wire.encode(wire.StateRequest(op="assist"))).ok
+        assert ask(z, k.state, wire.encode(wire.StateRequest(op="assist"))).ok
 
 
 HOSTILE = [
@@ -103,7 +103,7 @@ def test_hostile_payloads_get_an_error_and_change_nothing(daemon, endpoint, payl
     before = (prof.mode, prof.trial_params, prof.table.rows(), daemon.dm.loop.supervisor.state)
     with client(endpoint) as z:
         for key in ("apply", "table", "state"):
-            r = ask(z, k[key], payload)
+            r = ask(z, getattr(k, key), payload)
             assert isinstance(r, wire.Reply) and not r.ok and r.error
     assert (prof.mode, prof.trial_params, prof.table.rows(), daemon.dm.loop.supervisor.state) == before
 
@@ -115,9 +115,9 @@ LAPTOP = textwrap.dedent(
     from shared.zenoh_session import make_config
     z = zenoh.open(make_config(listen=[], connect=[sys.argv[1]], lease_ms=1000))
     k = wire.keys("exo1")
-    token = z.liveliness().declare_token(k["laptop_alive"])
+    token = z.liveliness().declare_token(k.laptop_alive)
     time.sleep(0.5)
-    for r in z.get(k["apply"], payload=wire.encode(wire.Apply(mode="trial", params=[15, 5, 37, 1, 65, -9])), timeout=5):
+    for r in z.get(k.apply, payload=wire.encode(wire.Apply(mode="trial", params=[15, 5, 37, 1, 65, -9])), timeout=5):
         print(wire.decode(r.ok.payload.to_bytes()).ok, flush=True)
     time.sleep(60)
     """
@@ -182,11 +182,11 @@ def test_panel_style_votes_with_ids_and_duplicates(daemon, endpoint, tmp_path):
                 for idx in range(3):
                     wait_for(lambda i=idx: svc.phase == "vote" and runner.votes_stored == i, timeout=30, what=f"vote phase {idx}")
                     vote = wire.Vote(vote_id=f"web-{idx}", session_id=runner.session_id, iteration=idx, choice="A")
-                    ack = ask(z, k["vote"], wire.encode(vote))
+                    ack = ask(z, k.vote, wire.encode(vote))
                     assert ack.ok and ack.stored and not ack.duplicate
-                    again = ask(z, k["vote"], wire.encode(vote))
+                    again = ask(z, k.vote, wire.encode(vote))
                     assert again.ok and again.duplicate and not again.stored
-                    bad = ask(z, k["vote"], wire.encode(wire.Vote(vote_id="x", session_id=999, iteration=idx, choice="A")))
+                    bad = ask(z, k.vote, wire.encode(wire.Vote(vote_id="x", session_id=999, iteration=idx, choice="A")))
                     assert not bad.ok and "session" in bad.error
             th.join(timeout=30)
         assert store.count_votes(runner.session_id) == 3
@@ -238,7 +238,7 @@ def test_daemon_process_exits_cleanly_on_sigterm(endpoint):
     try:
         assert "Zenoh device" in proc.stdout.readline()
         with client(endpoint) as z:  # a peer is connected when the signal arrives
-            wait_for(lambda: any(True for _ in z.liveliness().get(wire.keys("exo1")["alive"], timeout=1)), what="daemon alive")
+            wait_for(lambda: any(True for _ in z.liveliness().get(wire.keys("exo1").alive, timeout=1)), what="daemon alive")
             proc.send_signal(signal.SIGTERM)
             out, err = proc.communicate(timeout=15)
     finally:

@@ -101,8 +101,30 @@ def test_bad_bounds(bounds):
 
 
 def test_unknown_hyperparameter():
-    with pytest.raises(ValueError, match="unknown hyperparameter 'thetta'"):
+    with pytest.raises(ValueError, match=r"PbBO\.thetta: unknown key \(known keys: .*theta"):
         PbBO(B, thetta=1)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "why"),
+    [
+        ({"theta": 0}, r"PbBO\.theta: expected a value > 0"),
+        ({"gamma": 1.5}, r"PbBO\.gamma: expected a value <= 1"),
+        ({"f_s": -0.1}, r"PbBO\.f_s: expected a value >= 0"),
+        ({"n_candidates": 1}, r"PbBO\.n_candidates: expected a value >= 2"),
+        ({"n_candidates": 20.5}, r"PbBO\.n_candidates: expected an integer"),
+        ({"kernel": "matern"}, r"PbBO\.kernel: expected one of 'anchored', 'rbf'"),
+        ({"sigma_n": float("nan")}, r"PbBO\.sigma_n: expected a finite number"),
+        ({"adaptive_sampling": 1}, r"PbBO\.adaptive_sampling: expected true or false"),
+    ],
+)
+def test_hyperparameters_are_checked_by_the_settings_rules(kwargs, why):
+    with pytest.raises(ValueError, match=why):
+        PbBO(B, **kwargs)
+
+
+def test_numpy_scalars_are_accepted_as_hyperparameters():
+    assert PbBO(B, theta=np.float64(2.0), n_candidates=np.int64(50)).settings["n_candidates"] == 50
 
 
 def test_pbbo_learns_a_wearer_much_better_than_random():

@@ -75,18 +75,18 @@ def test_only_the_laptop_commands_everyone_observes(router):
     laptop = client(d, port, "laptop", "pw-laptop")
     observer = client(d, port, "observer", "pw-obs")
     try:
-        q = exo.declare_queryable(k["estop"], lambda q: q.reply(q.key_expr, wire.ok_reply()))
-        pub = exo.declare_publisher(k["telemetry"])
+        q = exo.declare_queryable(k.estop, lambda q: q.reply(q.key_expr, wire.ok_reply()))
+        pub = exo.declare_publisher(k.telemetry)
         seen = []
-        sub = observer.declare_subscriber(k["telemetry"], lambda s: seen.append(s))
+        sub = observer.declare_subscriber(k.telemetry, lambda s: seen.append(s))
         time.sleep(1.0)
         pub.put(b"sample")
         deadline = time.monotonic() + 5
         while not seen and time.monotonic() < deadline:
             time.sleep(0.05)
         assert seen, "an observer receives telemetry"
-        assert [r.ok is not None for r in laptop.get(k["estop"], timeout=3)] == [True], "the laptop may e-stop"
-        assert not [r for r in observer.get(k["estop"], timeout=2) if r.ok is not None], "an observer may not"
+        assert [r.ok is not None for r in laptop.get(k.estop, timeout=3)] == [True], "the laptop may e-stop"
+        assert not [r for r in observer.get(k.estop, timeout=2) if r.ok is not None], "an observer may not"
         sub.undeclare()
         q.undeclare()
     finally:

@@ -9,11 +9,11 @@ from ui.panel import COL, PanelData, batch_array, thin_rows
 
 
 def _telemetry(columns, rows) -> bytes:
-    return wire.encode(wire.Telemetry(columns=columns, rows=rows))
+    return wire.encode(wire.Telemetry(columns=columns, rows=rows), validate=False)
 
 
 def test_a_ragged_or_doubled_telemetry_batch_is_refused_with_why():
-    with pytest.raises(wire.ProtocolError, match=r"rows\[1\] has 1 entries, but columns name 2"):
+    with pytest.raises(wire.ProtocolError, match=r"rows\[1\]: has 1 entries, but columns name 2"):
         wire.decode(_telemetry(["t", "phase"], [[0.0, 1.0], [0.1]]), wire.Telemetry)
     with pytest.raises(wire.ProtocolError, match="twice"):
         wire.decode(_telemetry(["t", "t"], [[0.0, 1.0]]), wire.Telemetry)

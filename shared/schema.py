@@ -1,0 +1,337 @@
+"""The one validation engine: plain data (YAML, JSON) -> typed, frozen dataclasses.
+
+Every config class and every wire message is a ``@dataclass(frozen=True)`` whose fields
+carry their rules in ``metadata`` (see :func:`field`). :func:`build` walks a mapping into
+such a class and refuses, with a :class:`SchemaError` (or the subclass the caller names)
+whose ``path`` says where (``optimizer.theta``, ``apply.params[2]``):
+
+* an unknown key (typos never pass silently) or a missing required one,
+* a value of the wrong type: types are exact (``true`` is not a number, ``1.0`` is not
+  an integer, ``"1"`` is not a number),
+* a non-finite number, or an integer too large to be a float where a float is wanted,
+* a value out of range, not among the allowed choices, or a string or list longer than
+  its ``max_len`` (so that no message can carry an unbounded field),
+* whatever a class's own ``validate()`` finds (cross-field rules).
+
+Missing keys take the field's default. Field lookups are cached per class, so decoding
+a message costs little more than walking its values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class SchemaError(ValueError):
+    """A value is wrong. ``str(err)`` starts with the key path, e.g. ``optimizer.theta: ...``."""
+
+    def __init__(self, path: str, message: str) -> None:
+        self.path = path
+        self.message = message
+        super().__init__(f"{path}: {message}" if path else message)
+
+
+def field(
+    default: Any = dataclasses.MISSING,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+    length: int | None = None,
+    max_len: int | None = None,
+    doc: str = "",
+) -> Any:
+    """A dataclass field with its rules.
+
+    ``ge``/``gt``/``le``/``lt`` bound a number (each item's, for a list of numbers);
+    ``choices`` lists the allowed values; ``length`` fixes a list's length; ``max_len``
+    caps a string's characters or a list's items. ``doc`` states the unit and meaning.
+    List and dict defaults are copied per instance.
+    """
+    meta = {"ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices, "length": length, "max_len": max_len, "doc": doc}
+    if isinstance(default, (list, dict)):
+        return dataclasses.field(default_factory=lambda d=default: _deepcopy(d), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _deepcopy(value: Any) -> Any:
+    if isinstance(value, list):
+        return [_deepcopy(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _deepcopy(v) for k, v in value.items()}
+    return value
+
+
+def describe(tp: Any) -> str:
+    """A type in words, for error messages."""
+    origin = typing.get_origin(tp)
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is bool:
+        return "true or false"
+    if tp is str:
+        return "a string"
+    if origin in (list, tuple):
+        args = typing.get_args(tp)
+        return f"a list of {describe(args[0])}" if args else "a list"
+    if origin is dict or tp is dict or dataclasses.is_dataclass(tp):
+        return "a mapping"
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join("null" if a is type(None) else describe(a) for a in typing.get_args(tp))
+    return str(tp)
+
+
+def _short(value: Any) -> str:
+    """``repr(value)`` cut to a readable length (an error must never echo a huge input)."""
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - repr of a huge int raises ValueError
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+_RANGE_WORDS = {"ge": ">=", "gt": ">", "le": "<=", "lt": "<"}
+
+#: A compiled check: ``(path, value, error) -> typed value``.
+Checker = typing.Callable[[str, Any, type[SchemaError]], Any]
+
+
+def _range_checker(meta: dict[str, Any]) -> typing.Callable[[str, Any, type[SchemaError]], None] | None:
+    """A check of ``meta``'s number bounds, or None when it has none."""
+    ge, gt, le, lt = (meta.get(k) for k in ("ge", "gt", "le", "lt"))
+    if ge is None and gt is None and le is None and lt is None:
+        return None
+
+    def check_range(path: str, v: Any, error: type[SchemaError]) -> None:
+        for key, bound, bad in (("ge", ge, ge is not None and not v >= ge), ("gt", gt, gt is not None and not v > gt),
+                                ("le", le, le is not None and not v <= le), ("lt", lt, lt is not None and not v < lt)):  # fmt: skip
+            if bad:
+                raise error(path, f"expected a value {_RANGE_WORDS[key]} {bound:g}, got {_short(v)}")
+
+    return check_range
+
+
+def _compile(tp: Any, meta: dict[str, Any]) -> Checker:
+    """The check of one declared type with its rules, built once per field."""
+    rng = _range_checker(meta)
+    choices = meta.get("choices")
+    base = _compile_type(tp, meta, rng)
+    if choices is None:
+        return base
+
+    def check_choice(path: str, value: Any, error: type[SchemaError]) -> Any:
+        out = base(path, value, error)
+        if out not in choices:
+            raise error(path, f"expected one of {', '.join(map(repr, choices))}, got {_short(value)}")
+        return out
+
+    return check_choice
+
+
+def _compile_type(tp: Any, meta: dict[str, Any], rng: Any) -> Checker:
+    if tp is float:
+
+        def check_float(path: str, value: Any, error: type[SchemaError]) -> Any:
+            t = type(value)
+            if t is float:
+                out = value
+            elif t is int:
+                try:
+                    out = float(value)
+                except OverflowError:
+                    raise error(path, "expected a finite number, got an integer too large for a float") from None
+            else:
+                raise error(path, f"expected a number, got {_short(value)}")
+            if out - out != 0.0:  # NaN or infinity
+                raise error(path, f"expected a finite number, got {_short(value)}")
+            if rng is not None:
+                rng(path, out, error)
+            return out
+
+        return check_float
+    if tp is int:
+
+        def check_int(path: str, value: Any, error: type[SchemaError]) -> Any:
+            if type(value) is not int:
+                raise error(path, f"expected an integer, got {_short(value)}")
+            if rng is not None:
+                rng(path, value, error)
+            return value
+
+        return check_int
+    if tp is bool:
+
+        def check_bool(path: str, value: Any, error: type[SchemaError]) -> Any:
+            if type(value) is not bool:
+                raise error(path, f"expected true or false, got {_short(value)}")
+            return value
+
+        return check_bool
+    if tp is str:
+        cap = meta.get("max_len")
+
+        def check_str(path: str, value: Any, error: type[SchemaError]) -> Any:
+            if type(value) is not str:
+                raise error(path, f"expected a string, got {_short(value)}")
+            if cap is not None and len(value) > cap:
+                raise error(path, f"expected at most {cap} characters, got {len(value)}")
+            return value
+
+        return check_str
+    if tp is Any:
+        return lambda path, value, error: value
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        return _compile_optional(tp, meta)
+    if dataclasses.is_dataclass(tp):
+        return lambda path, value, error: build(tp, value, path, error)  # type: ignore[arg-type]
+    if origin in (list, tuple):
+        return _compile_list(tp, origin, meta)
+    if origin is dict or tp is dict:
+        return _compile_dict(tp, meta)
+    raise TypeError(f"unsupported schema type {tp!r}")  # a programming error in a declaration
+
+
+def _compile_optional(tp: Any, meta: dict[str, Any]) -> Checker:
+    args = typing.get_args(tp)
+    nullable = type(None) in args
+    inner_types = [a for a in args if a is not type(None)]
+    if len(inner_types) != 1:
+        raise TypeError(f"unsupported union {tp!r}: only X | None")
+    inner = _compile(inner_types[0], meta)
+    words = describe(tp)
+
+    def check_optional(path: str, value: Any, error: type[SchemaError]) -> Any:
+        if value is None:
+            if nullable:
+                return None
+            raise error(path, f"expected {words}, got null")
+        return inner(path, value, error)
+
+    return check_optional
+
+
+def _compile_list(tp: Any, origin: Any, meta: dict[str, Any]) -> Checker:
+    n, cap = meta.get("length"), meta.get("max_len")
+    args = typing.get_args(tp)
+    words = describe(tp)
+    inner_meta = {k: v for k, v in meta.items() if k not in ("length", "max_len", "choices")}
+    item = None if not args or args[0] is Any else _compile(args[0], inner_meta)
+
+    def check_list(path: str, value: Any, error: type[SchemaError]) -> Any:
+        if not isinstance(value, (list, tuple)):
+            raise error(path, f"expected {words}, got {_short(value)}")
+        if n is not None and len(value) != n:
+            raise error(path, f"expected a list of {n} items, got {len(value)}")
+        if cap is not None and len(value) > cap:
+            raise error(path, f"expected at most {cap} items, got {len(value)}")
+        if item is None:
+            return list(value)
+        items = [item(f"{path}[{i}]", v, error) for i, v in enumerate(value)]
+        return tuple(items) if origin is tuple else items
+
+    return check_list
+
+
+def _compile_dict(tp: Any, meta: dict[str, Any]) -> Checker:
+    cap = meta.get("max_len")
+    ktype, vtype = typing.get_args(tp) or (str, Any)
+    key_check = _compile(ktype, {})
+    value_check = None if vtype is Any else _compile(vtype, {k: v for k, v in meta.items() if k != "max_len"})
+
+    def check_dict(path: str, value: Any, error: type[SchemaError]) -> Any:
+        if not isinstance(value, dict):
+            raise error(path, f"expected a mapping, got {_short(value)}")
+        if cap is not None and len(value) > cap:
+            raise error(path, f"expected at most {cap} entries, got {len(value)}")
+        out = {}
+        for k, v in value.items():
+            key = key_check(f"{path}.{k}", k, error)
+            out[key] = v if value_check is None else value_check(f"{path}.{k}", v, error)
+        return out
+
+    return check_dict
+
+
+@dataclasses.dataclass(frozen=True)
+class _Field:
+    name: str
+    check: Checker
+    required: bool
+
+
+_FIELDS: dict[type, tuple[dict[str, _Field], str]] = {}
+
+
+def _fields_of(cls: type) -> tuple[dict[str, _Field], str]:
+    """The class's fields with their compiled checks (cached), and their names in words."""
+    got = _FIELDS.get(cls)
+    if got is None:
+        hints = typing.get_type_hints(cls)
+        out = {}
+        for f in dataclasses.fields(cls):
+            if not f.init:
+                continue
+            required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+            out[f.name] = _Field(f.name, _compile(hints[f.name], dict(f.metadata)), required)
+        got = (out, ", ".join(sorted(out)))
+        _FIELDS[cls] = got
+    return got
+
+
+def convert(path: str, tp: Any, value: Any, meta: dict[str, Any], error: type[SchemaError] = SchemaError) -> Any:
+    """Check one ``value`` against the type ``tp`` and the rules ``meta``; return it typed."""
+    return _compile(tp, meta)(path, value, error)
+
+
+def build(cls: type[T], data: Any, path: str = "", error: type[SchemaError] = SchemaError) -> T:
+    """Build the dataclass ``cls`` from a mapping; raise ``error`` (a :class:`SchemaError`) on any problem."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise error(path, f"expected a mapping, got {_short(data)}")
+    fields, known = _fields_of(cls)
+    for key in data:
+        if key not in fields:
+            where = f"{path}.{key}" if path else str(key)
+            raise error(where, f"unknown key (known keys: {known})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name in data:
+            kwargs[name] = f.check(f"{path}.{name}" if path else name, data[name], error)
+        elif f.required:
+            raise error(f"{path}.{name}" if path else name, "required key is missing")
+    obj = cls(**kwargs)
+    validate = getattr(obj, "validate", None)
+    if validate is not None:
+        try:
+            validate()
+        except SchemaError as err:
+            where = f"{path}.{err.path}" if path and err.path else (err.path or path)
+            raise error(where, err.message) from None
+    return obj
+
+
+def check(obj: T, error: type[SchemaError] = SchemaError) -> T:
+    """Validate an object made in code (not decoded from data) by the same rules; returns a checked copy."""
+    return build(type(obj), to_dict(obj), "", error)
+
+
+def to_dict(obj: Any) -> Any:
+    """The plain-data form of a schema object (the inverse of :func:`build`)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj
