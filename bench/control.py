@@ -23,6 +23,7 @@ import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +34,7 @@ from daemon.assembly import build_daemon
 from daemon.control.observers import StopAfterDistance
 from daemon.control.run_summary import RunSummary
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.simulation.simulated_exo import SimulatedExo
 from daemon.simulation.walker import OutdoorRoute, Treadmill
 from shared.config_loader import build, to_dict
 
@@ -115,7 +117,15 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
     total = RunSummary()
     ticks = misses = late = frames = 0
     wall = max_late = steal_s = 0.0
-    floor = {"ticks": 0, "deadline_misses": 0, "late_starts": 0, "max_late_us": 0.0, "seconds": 0.0, "steal_s": 0.0, "windows": []}
+    floor: dict[str, Any] = {
+        "ticks": 0,
+        "deadline_misses": 0,
+        "late_starts": 0,
+        "max_late_us": 0.0,
+        "seconds": 0.0,
+        "steal_s": 0.0,
+        "windows": [],
+    }
     work: list[float] = []
     overruns: list[dict] = []
     c = cfg.control
@@ -152,8 +162,8 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
             flush=True,
         )
     floor["deadline_miss_pct"] = 100.0 * floor["deadline_misses"] / max(floor["ticks"], 1)
-    w = np.array(work) * 1e6 if work else np.full(1, np.nan)
-    floor["work_us_median"], floor["work_us_p99"] = float(np.median(w)), float(np.percentile(w, 99))
+    work_us = np.array(work) * 1e6 if work else np.full(1, np.nan)
+    floor["work_us_median"], floor["work_us_p99"] = float(np.median(work_us)), float(np.percentile(work_us, 99))
     fig = total.figures()
     fps = frames / wall
     rt = {
@@ -208,10 +218,12 @@ def route_run(cfg, table, route_m: float, tol: float) -> dict:
     rec = _SpeedTrace()
     with build_daemon(cfg, table, OutdoorRoute(route_m), observers=[rec]) as dm:
         dm.loop.supervisor.request_assist()
-        dm.loop.observers.append(StopAfterDistance(dm, route_m))
+        sim = dm.sim
+        assert isinstance(sim, SimulatedExo)  # simulated time: the motors run in this process
+        dm.loop.observers.append(StopAfterDistance(lambda: sim.distance, dm.loop.request_stop, route_m))
         dm.loop.run(route_m / 0.6 * 2)  # a bound: the observer stops it at the end of the route
-        starts = list(dm.sim.walker.stride_starts)
-        walked = dm.sim.walker.distance
+        starts = list(sim.walker.stride_starts)
+        walked = sim.walker.distance
     t = np.array(rec.t)
     est = np.array(rec.speed)
     follows = []
@@ -223,7 +235,7 @@ def route_run(cfg, table, route_m: float, tol: float) -> dict:
         later = [ts for ts, _ in starts[i + 1 :]][:10]
         n = None
         for k, ts in enumerate(later, start=1):
-            j = min(np.searchsorted(t, ts), len(t) - 1)
+            j = min(int(np.searchsorted(t, float(ts))), len(t) - 1)
             if abs(est[j] - v_new) <= tol:
                 n = k
                 break

@@ -58,7 +58,9 @@ def watch(endpoint: str, device_id: str, seconds: float) -> None:
     with zenoh.open(make_config(listen=[], connect=[endpoint])) as z:
 
         def count(sample: zenoh.Sample) -> None:
-            rows[0] += len(wire.decode(sample.payload.to_bytes()).rows)
+            msg = wire.decode(sample.payload.to_bytes(), wire.Telemetry)
+            assert isinstance(msg, wire.Telemetry)
+            rows[0] += len(msg.rows)
 
         sub = z.declare_subscriber(wire.keys(device_id).telemetry, count)  # held: dropping it would undeclare it
         print("watching", flush=True)
@@ -83,6 +85,7 @@ def with_session(cfg, seconds: float, tmp: Path, laptop_cpus: set[int] | None = 
         # would be (in the daemon's it would hold the GIL the control thread needs).
         watch = [sys.executable, "-m", "bench.network", "--watch", endpoint, "--device-id", cfg.device_id, "--seconds", str(seconds)]
         watcher = subprocess.Popen(watch, stdout=subprocess.PIPE, text=True, preexec_fn=place)
+        assert watcher.stdout is not None
         if watcher.stdout.readline().strip() != "watching":
             raise RuntimeError("the telemetry watcher did not start")
         cmd = [sys.executable, "-m", "exo.cli", "session", "--store", str(tmp / "bench.db"), "run", "--wearer", "bench",

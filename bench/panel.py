@@ -54,6 +54,7 @@ class _PanelWithBrowsers:
 
         self.place = laptop_side(cpus, nice)
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=self.place)
+        assert self.proc.stdout is not None
         self.proc.stdout.readline()  # the panel prints its address once it serves
         self.chromium = chromium
         self.browsers: subprocess.Popen | None = None
@@ -63,6 +64,7 @@ class _PanelWithBrowsers:
         cmd = [sys.executable, "-m", "bench.panel_browsers", "--ports", str(self.port), str(self.oport), "--seconds", str(seconds),
                "--chromium", self.chromium]  # fmt: skip
         self.browsers = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, preexec_fn=self.place)
+        assert self.browsers.stdout is not None
         line = self.browsers.stdout.readline().strip()
         if line != "measuring":
             raise RuntimeError(f"the browsers did not start (they said {line!r})")
@@ -70,6 +72,7 @@ class _PanelWithBrowsers:
     def rates(self) -> tuple[list[float], float]:
         """Blocks until the browsers have counted: panel updates/s received per page, and the
         browsers' CPU seconds per update received (both pages together)."""
+        assert self.browsers is not None and self.browsers.stdout is not None, "start_browsers() first"
         line = self.browsers.stdout.readline()
         self.browsers.wait(timeout=30)
         got = json.loads(line)

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
 
 from daemon.control.active_profile import ActiveProfile
-from daemon.control.clock import RealClock, SimClock
+from daemon.control.clock import Clock, RealClock, SimClock
 from daemon.control.loop import ControlLoop
+from daemon.control.observers import Observer
 from daemon.control.profile_table import ProfileTable
 from daemon.motors.can_ak80 import AK80Driver
+from daemon.settings import ExoConfig
 from daemon.simulation.motors_process import SimulatedExoProcess
 from daemon.simulation.simulated_exo import SimulatedExo
 from daemon.simulation.walker import SpeedSchedule
@@ -38,11 +41,11 @@ class Daemon:
 
 
 def build_daemon(
-    cfg,
+    cfg: ExoConfig,
     table: ProfileTable,
     schedule: SpeedSchedule | None = None,
     realtime: bool = False,
-    observers: list | None = None,
+    observers: list[Observer] | None = None,
     mode: str = "table",
     pace: float | None = None,
 ) -> Daemon:
@@ -58,21 +61,46 @@ def build_daemon(
     if cfg.can.interface == "virtual":
         if schedule is None:
             raise ValueError("the simulated exo needs a speed schedule (treadmill or route)")
+        clock: Clock
+        sim: SimulatedExo | SimulatedExoProcess
         if realtime and cfg.simulation.realtime_motors == "process":
             sim = SimulatedExoProcess(cfg, schedule)
             clock = RealClock()
         else:
-            sim = SimulatedExo(cfg, schedule)
+            sim = in_process = SimulatedExo(cfg, schedule)
             if realtime:
-                sim.start_realtime()
+                in_process.start_realtime()
                 clock = RealClock()
             else:
-                clock = SimClock(on_advance=sim.advance, pace=pace)
+                clock = SimClock(on_advance=in_process.advance, pace=pace)
         bus = sim.open_bus()
         driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id)
-        loop = ControlLoop(cfg, driver, clock, profile, observers=observers, truth=sim.truth)
+        loop = _loop(cfg, driver, clock, profile, observers, sim.truth)
         return Daemon(loop, profile, driver, bus, sim)
     bus = can.Bus(interface=cfg.can.interface, channel=cfg.can.channel, bitrate=cfg.can.bitrate)
     driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id)
-    loop = ControlLoop(cfg, driver, RealClock(), profile, observers=observers)
+    loop = _loop(cfg, driver, RealClock(), profile, observers, None)
     return Daemon(loop, profile, driver, bus, None)
+
+
+def _loop(
+    cfg: ExoConfig,
+    driver: AK80Driver,
+    clock: Clock,
+    profile: ActiveProfile,
+    observers: list[Observer] | None,
+    truth: Callable[[], dict] | None,
+) -> ControlLoop:
+    """The control loop, each part given its own config section."""
+    return ControlLoop(
+        control=cfg.control,
+        gait=cfg.gait,
+        safety=cfg.safety,
+        actuator=cfg.actuator,
+        dynamics=cfg.dynamics,
+        driver=driver,
+        clock=clock,
+        profile=profile,
+        observers=observers,
+        truth=truth,
+    )

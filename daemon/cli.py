@@ -1,36 +1,162 @@
-"""``exo daemon``: run the exo daemon (simulated exo by default), calibrate the speed model."""
+"""``exo daemon``: the exo daemon as deployed (``run``), on the simulated exo (``sim``), and
+the speed model's calibration (``calibrate``).
+
+``run`` is what systemd starts: it takes its whole behaviour from the config folder
+(``$EXO_CONFIG_DIR`` or ``--config``: ``exo.yaml`` and ``profiles.yaml``) and starts in
+``--mode off`` (no torque until assistance is asked for over Zenoh) unless told
+``--mode table``. ``sim`` runs the daemon on the simulated exo for a given time, on a
+treadmill or the outdoor route, faster than real time by default, and prints a summary.
+
+Both share one start-up (:func:`serve`): signal handlers first, so SIGTERM or SIGINT at
+any moment of start-up is a clean stop; then the config, the bus and the loop, the Zenoh
+node, the systemd watchdog and ``READY=1``; on the way out torque ramps to zero, zero is
+sent and the motors leave motor mode.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType
 
 from daemon.assembly import build_daemon
-from daemon.control.observers import StopAfterDistance
+from daemon.control.loop import ControlLoop, LoopStats
+from daemon.control.observers import Observer, StopAfterDistance
+from daemon.control.profile_table import ProfileTable
 from daemon.control.run_summary import RunSummary
 from daemon.gait.cycle_detector import fit_speed_model
 from daemon.network.node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
-from daemon.simulation.walker import OutdoorRoute, Treadmill
+from daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from daemon.systemd_notify import HealthWatchdog, sd_notify
 from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, to_dict
 
-
-def _install_signal_handlers(loop) -> None:
-    def stop(signum, _frame):
-        logging.getLogger("exo").info("signal %s: stopping", signal.Signals(signum).name)
-        loop.request_stop()
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
+log = logging.getLogger("exo")
 
 
-def _with_overrides(cfg, args: argparse.Namespace):
+class StopSignals:
+    """SIGTERM and SIGINT handlers, installed before anything else starts.
+
+    A signal before the loop exists is remembered and stops the loop as soon as it is
+    attached (so start-up ends cleanly instead of being killed); once attached, a signal
+    begins the loop's shutdown sequence.
+    """
+
+    def __init__(self) -> None:
+        self.requested: str | None = None
+        self._loop: ControlLoop | None = None
+
+    def install(self) -> StopSignals:
+        signal.signal(signal.SIGTERM, self._handle)
+        signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum: int, _frame: FrameType | None) -> None:
+        self.requested = signal.Signals(signum).name
+        log.info("%s: stopping", self.requested)
+        if self._loop is not None:
+            self._loop.request_stop()
+
+    def attach(self, loop: ControlLoop) -> None:
+        self._loop = loop
+        if self.requested:
+            loop.request_stop()
+
+
+@dataclass
+class RunPlan:
+    """What one daemon run does (the part that differs between ``run`` and ``sim``)."""
+
+    cfg: ExoConfig
+    table: ProfileTable
+    table_path: Path
+    schedule: SpeedSchedule | None  # the simulated wearer's speed; None on real CAN
+    realtime: bool
+    pace: float | None  # simulated seconds per wall second (None: as fast as possible)
+    mode: str  # the profile mode it starts in: off / table
+    assist: bool  # ask for assistance at start (sim) or wait to be asked (run)
+    network: bool
+    duration_s: float | None  # None: until stopped
+    trial: list[float] | None = None
+    until_m: float | None = None
+    observers: list[Observer] = field(default_factory=list)
+
+
+def describe(plan: RunPlan, node: DaemonNode | None) -> str:
+    """The one line the daemon prints when it is ready."""
+    cfg = plan.cfg
+    if plan.schedule is None:
+        where = f"{cfg.can.interface} {cfg.can.channel}"
+    elif isinstance(plan.schedule, OutdoorRoute):
+        where = f"simulated exo, outdoor route ({plan.schedule.length_m:g} m)"
+    else:
+        where = f"simulated exo, treadmill at {plan.schedule.speed_at(0.0):g} m/s"
+    clock = "real time" if plan.realtime else "simulated time" + (f" x{plan.pace:g}" if plan.pace else "")
+    net = f", Zenoh device '{cfg.device_id}' on {', '.join(cfg.network.listen + cfg.network.connect)}" if node else ""
+    span = "until stopped" if plan.duration_s is None else f"{plan.duration_s:g} s"
+    return f"exo daemon: {where}, {span} {clock}, starting {plan.mode}{net}"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    stats: LoopStats
+    wall_s: float  # s, the loop's wall time
+    walked_m: float  # m the simulated wearer walked (NaN on hardware)
+
+
+def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
+    """Build the daemon, serve until the plan's end or a signal, shut down safely."""
+    with build_daemon(
+        plan.cfg, plan.table, plan.schedule, realtime=plan.realtime, observers=plan.observers, mode=plan.mode, pace=plan.pace
+    ) as dm:
+        if plan.trial is not None:
+            dm.profile.set_trial(plan.trial)
+        if plan.until_m is not None and dm.sim is not None:
+            sim = dm.sim
+            dm.loop.observers.append(StopAfterDistance(lambda: sim.distance, dm.loop.request_stop, plan.until_m))
+        stop.attach(dm.loop)
+        node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path).start() if plan.network else None
+        watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
+        try:
+            if plan.assist:
+                dm.loop.supervisor.request_assist()
+            print(describe(plan, node), flush=True)
+            sd_notify("READY=1")
+            t0 = time.perf_counter()
+            stats = dm.loop.run(plan.duration_s)
+            wall = time.perf_counter() - t0
+        finally:
+            sd_notify("STOPPING=1")
+            watchdog.stop()
+            if node is not None:
+                node.close()
+        walked = dm.sim.distance if dm.sim is not None else math.nan
+    return RunResult(stats, wall, walked)
+
+
+# --- configuration ---------------------------------------------------------------------------
+def config_paths(config: Path | None) -> tuple[Path, Path]:
+    """``(exo.yaml, profiles.yaml)`` from ``--config`` (a folder, or an exo.yaml beside its
+    profiles.yaml), else from ``$EXO_CONFIG_DIR`` / the repository's ``config/``."""
+    folder = DEFAULT_CONFIG_DIR if config is None else config
+    if config is not None and not config.is_dir():
+        if not config.exists():
+            raise ConfigError(str(config), "no such file or folder")
+        return config, config.parent / "profiles.yaml"
+    exo = folder / "exo.yaml"
+    if not exo.exists():
+        raise ConfigError(str(folder), "holds no exo.yaml: name the config folder (as /etc/exo-pbbo) or an exo.yaml file")
+    return exo, folder / "profiles.yaml"
+
+
+def with_overrides(cfg: ExoConfig, args: argparse.Namespace) -> ExoConfig:
     """Command-line overrides of the network endpoints and device id (validated like YAML)."""
     if not (args.listen or args.connect or args.device_id):
         return cfg
@@ -44,65 +170,89 @@ def _with_overrides(cfg, args: argparse.Namespace):
     return build(ExoConfig, d)
 
 
-def cmd_sim(args: argparse.Namespace) -> int:
-    cfg = _with_overrides(load_exo_config(args.config), args)
-    table_path = args.profiles or DEFAULT_CONFIG_DIR / "profiles.yaml"
-    table = load_profile_table(table_path, cfg.safe_bounds)
-    if cfg.can.interface != "virtual" and args.cmd == "sim":
-        raise ValueError("`exo daemon sim` needs can.interface: virtual; use `exo daemon run` on hardware")
-    schedule = None
-    if cfg.can.interface == "virtual":
-        schedule = OutdoorRoute(cfg.simulation.route_m) if args.route else Treadmill(args.speed)
-    summary = RunSummary()
-    duration = None if args.duration <= 0 else args.duration
-    with build_daemon(cfg, table, schedule, realtime=args.realtime, observers=[summary], mode=args.mode, pace=args.pace) as dm:
-        if args.trial:
-            dm.profile.set_trial([float(v) for v in args.trial.split(",")])
-        _install_signal_handlers(dm.loop)
-        if args.until_m is not None and dm.sim is not None:
-            dm.loop.observers.append(StopAfterDistance(dm, args.until_m))
-        node = DaemonNode(cfg, dm.loop, dm.profile, table_path).start() if args.network else None
-        watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
-        try:
-            dm.loop.supervisor.request_assist()
-            if schedule is None:
-                where = f"{cfg.can.interface} {cfg.can.channel}"
-            else:
-                walk = f"outdoor route ({cfg.simulation.route_m:g} m)" if args.route else f"treadmill at {args.speed} m/s"
-                where = "simulated exo, " + walk
-            clock = "real time" if args.realtime or schedule is None else "simulated time" + (f" x{args.pace:g}" if args.pace else "")
-            net = f", Zenoh device '{cfg.device_id}' on {', '.join(cfg.network.listen + cfg.network.connect)}" if node else ""
-            span = "until stopped" if duration is None else f"{duration:g} s"
-            print(f"exo daemon: {where}, {span} {clock}{net}", flush=True)
-            sd_notify("READY=1")
-            t0 = time.perf_counter()
-            stats = dm.loop.run(duration)
-            wall = time.perf_counter() - t0
-        finally:
-            sd_notify("STOPPING=1")
-            watchdog.stop()
-            if node is not None:
-                node.close()
-        walked = dm.sim.distance if dm.sim is not None else float("nan")
-        fig = summary.figures() | {"deadline_misses": stats.deadline_misses, "wall_s": wall, "walked_m": walked}
-    if args.summary_file:
-        Path(args.summary_file).write_text(json.dumps(fig, indent=1))
-    if args.json:
-        print(json.dumps(fig, indent=1))
-    else:
-        print(
-            f"ticks {fig['ticks']}  deadline misses {fig['deadline_misses']}  wall {wall:.1f} s"
-            f"  walked {fig['walked_m']:.0f} m\n"
-            f"tracking RMSE: estimate vs desired {fig['rmse_estimate_vs_desired_nm']:.3f} Nm,"
-            f" true vs desired {fig['rmse_true_vs_desired_nm']:.3f} Nm; speed RMSE {fig['rmse_speed_mps']:.4f} m/s\n"
-            f"tick compute median {fig['tick_compute_us_median']:.0f} us, p99 {fig['tick_compute_us_p99']:.0f} us;"
-            f" peak command {fig['peak_command_nm']:.2f} Nm; faults: {fig['faults'] or 'none'}"
-        )
+# --- the commands ----------------------------------------------------------------------------
+def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
+    """What the systemd unit starts: the daemon as configured, until SIGTERM."""
+    exo_yaml, profiles = config_paths(args.config)
+    cfg = with_overrides(load_exo_config(exo_yaml), args)
+    table = load_profile_table(profiles, cfg.safe_bounds)
+    sim = cfg.simulation
+    schedule: SpeedSchedule | None = None
+    if cfg.can.interface == "virtual":  # no hardware: the simulated exo, in real time
+        schedule = OutdoorRoute(sim.route_m) if sim.walk == "route" else Treadmill(sim.speed_mps)
+    plan = RunPlan(
+        cfg, table, profiles, schedule, realtime=True, pace=None, mode=args.mode, assist=False, network=cfg.network.enabled, duration_s=None
+    )
+    if stop.requested:
+        return 0
+    serve(plan, stop)
     print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
     return 0
 
 
-def cmd_calibrate(args: argparse.Namespace) -> int:
+def _positive_finite(name: str, value: float | None, allow_zero: bool = False) -> None:
+    if value is None:
+        return
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise ValueError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value}")
+
+
+def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
+    """The daemon on the simulated exo for ``--duration`` seconds, then a summary."""
+    _positive_finite("--duration", args.duration, allow_zero=True)
+    _positive_finite("--pace", args.pace)
+    _positive_finite("--speed", args.speed)
+    _positive_finite("--until-m", args.until_m)
+    exo_yaml, profiles = config_paths(args.config)
+    cfg = with_overrides(load_exo_config(exo_yaml), args)
+    if cfg.can.interface != "virtual":
+        raise ValueError("`exo daemon sim` needs can.interface: virtual; `exo daemon run` drives real CAN")
+    if args.profiles is None and not profiles.exists():  # an exo.yaml of its own: the repository's profiles
+        profiles = DEFAULT_CONFIG_DIR / "profiles.yaml"
+    table_path = args.profiles or profiles
+    table = load_profile_table(table_path, cfg.safe_bounds)
+    schedule: SpeedSchedule = OutdoorRoute(cfg.simulation.route_m) if args.route else Treadmill(args.speed)
+    trial = [float(v) for v in args.trial.split(",")] if args.trial else None
+    summary = RunSummary()
+    plan = RunPlan(
+        cfg,
+        table,
+        table_path,
+        schedule,
+        realtime=args.realtime,
+        pace=args.pace,
+        mode=args.mode,
+        assist=True,
+        network=args.network,
+        duration_s=None if args.duration == 0 else args.duration,
+        trial=trial,
+        until_m=args.until_m,
+        observers=[summary],
+    )
+    if stop.requested:
+        return 0
+    res = serve(plan, stop)
+    fig = summary.figures() | {"deadline_misses": res.stats.deadline_misses, "wall_s": res.wall_s, "walked_m": res.walked_m}
+    if args.summary_file:
+        Path(args.summary_file).write_text(json.dumps(fig, indent=1))
+    print(json.dumps(fig, indent=1) if args.json else summary_text(fig))
+    print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
+    return 0
+
+
+def summary_text(fig: dict) -> str:
+    """The figures of a simulated run, in words."""
+    return (
+        f"ticks {fig['ticks']}  deadline misses {fig['deadline_misses']}  wall {fig['wall_s']:.1f} s"
+        f"  walked {fig['walked_m']:.0f} m\n"
+        f"tracking RMSE: estimate vs desired {fig['rmse_estimate_vs_desired_nm']:.3f} Nm,"
+        f" true vs desired {fig['rmse_true_vs_desired_nm']:.3f} Nm; speed RMSE {fig['rmse_speed_mps']:.4f} m/s\n"
+        f"tick compute median {fig['tick_compute_us_median']:.0f} us, p99 {fig['tick_compute_us_p99']:.0f} us;"
+        f" peak command {fig['peak_command_nm']:.2f} Nm; faults: {fig['faults'] or 'none'}"
+    )
+
+
+def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
     """Fit A, B, K of ``v = A exp(K T) + B`` from a CSV of ``cycle_time_s,speed_mps`` rows."""
     rows = []
     for i, line in enumerate(Path(args.pairs).read_text().splitlines(), 1):
@@ -125,16 +275,28 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="exo daemon", description=__doc__)
-    ap.add_argument("--config", type=Path, default=None, help="exo.yaml (default: config/exo.yaml)")
-    ap.add_argument("--profiles", type=Path, default=None, help="profiles.yaml (default: config/profiles.yaml)")
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="exo daemon", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-v", "--verbose", action="store_true")
-    ap.add_argument("--listen", action="append", default=None, help="Zenoh endpoint to listen on (repeatable; overrides exo.yaml)")
-    ap.add_argument("--connect", action="append", default=None, help="Zenoh endpoint to connect to (repeatable)")
-    ap.add_argument("--device-id", default=None, help="overrides device_id")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    sim = sub.add_parser("sim", help="run the daemon on the simulated exo and print a summary")
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--config", type=Path, default=None, help="config folder (exo.yaml, profiles.yaml) or an exo.yaml; default $EXO_CONFIG_DIR"
+        )
+        p.add_argument("--listen", action="append", default=None, help="Zenoh endpoint to listen on (repeatable; overrides exo.yaml)")
+        p.add_argument("--connect", action="append", default=None, help="Zenoh endpoint to connect to (repeatable)")
+        p.add_argument("--device-id", default=None, help="overrides device_id")
+
+    run = sub.add_parser("run", help="the daemon as configured, with Zenoh, until SIGTERM: what systemd starts")
+    common(run)
+    run.add_argument(
+        "--mode", choices=["off", "table"], default="off", help="start with no torque (off, default) or the speed-adaptive table"
+    )
+    run.set_defaults(func=cmd_run)
+    sim = sub.add_parser("sim", help="the daemon on the simulated exo for a while, then a summary")
+    common(sim)
+    sim.add_argument("--profiles", type=Path, default=None, help="profiles.yaml (default: beside exo.yaml)")
     where = sim.add_mutually_exclusive_group()
     where.add_argument("--speed", type=float, default=1.0, help="treadmill speed, m/s")
     where.add_argument("--route", action="store_true", help="the outdoor route (slow / normal / fast)")
@@ -147,27 +309,19 @@ def main(argv: list[str] | None = None) -> int:
     sim.add_argument("--until-m", type=float, default=None, help="stop once the simulated wearer has walked this far (m)")
     sim.add_argument("--json", action="store_true")
     sim.add_argument("--summary-file", default=None, help="also write the figures as JSON to this file")
-    run = sub.add_parser("run", help="run the daemon as configured (socketcan on the SBC), with Zenoh; until stopped")
-    run.set_defaults(
-        speed=1.0,
-        route=False,
-        duration=0.0,
-        realtime=True,
-        pace=None,
-        network=True,
-        mode="table",
-        trial=None,
-        json=False,
-        summary_file=None,
-    )
+    sim.set_defaults(func=cmd_sim)
     cal = sub.add_parser("calibrate", help="fit the speed model from (cycle time, speed) pairs")
     cal.add_argument("pairs", type=Path, help="CSV: cycle_time_s,speed_mps")
-    args = ap.parse_args(argv)
+    cal.set_defaults(func=cmd_calibrate)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    stop = StopSignals().install()  # first: a signal during start-up is a clean stop
+    args = parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s %(name)s %(message)s")
     try:
-        if args.cmd in ("sim", "run"):
-            return cmd_sim(args)
-        return cmd_calibrate(args)
+        return int(args.func(args, stop))
     except ConfigError as err:
         print(f"config error: {err}", file=sys.stderr)
         return 2

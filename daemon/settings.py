@@ -154,7 +154,9 @@ class SimulationSettings:
     physics_substeps: int = setting(4, ge=1, le=50)
     motor_command_timeout_s: float = setting(0.1, gt=0, doc="the motor firmware's own CAN timeout")
     seed: int = setting(0)
-    route_m: float = setting(800.0, gt=0)
+    route_m: float = setting(800.0, gt=0, doc="m, length of the outdoor route")
+    walk: str = setting("treadmill", choices=("treadmill", "route"), doc="`exo daemon run` on the simulated exo: what the wearer walks")
+    speed_mps: float = setting(1.0, gt=0, le=3.0, doc="m/s, the treadmill's speed for `exo daemon run` on the simulated exo")
     realtime_motors: str = setting(
         "process", choices=("process", "thread"), doc="real time: motors in a child process, or a thread on the virtual bus"
     )

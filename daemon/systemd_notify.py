@@ -51,6 +51,7 @@ class HealthWatchdog:
         return self
 
     def _run(self) -> None:
+        assert self.interval is not None  # started only with an interval
         last = self.health()
         while not self._stop.wait(self.interval / 2):
             now = self.health()

@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"run folder: {out}", flush=True)
         with SessionStore(out / "sessions.db") as store:
             for i, speed in enumerate(speeds):
-                daemon_args = ["daemon", "--listen", endpoint, "--profiles", str(profiles), "sim", "--network", "--speed", str(speed),
+                daemon_args = ["daemon", "sim", "--listen", endpoint, "--profiles", str(profiles), "--network", "--speed", str(speed),
                                "--duration", "0", "--summary-file", str(out / f"daemon-{speed:g}.json")]  # fmt: skip
                 if args.vote:
                     daemon_args += ["--pace", "1"]
@@ -158,11 +158,11 @@ def main(argv: list[str] | None = None) -> int:
             route = procs.start(
                 _exo(
                     "daemon",
+                    "sim",
                     "--profiles",
                     str(profiles),
                     "--listen",
                     endpoint,
-                    "sim",
                     "--route",
                     "--duration",
                     str(args.route_m / 0.6),  # a bound: --until-m ends the walk at the end of the route

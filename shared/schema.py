@@ -57,7 +57,8 @@ def field(
     """
     meta = {"ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices, "length": length, "max_len": max_len, "doc": doc}
     if isinstance(default, (list, dict)):
-        return dataclasses.field(default_factory=lambda d=default: _deepcopy(d), metadata=meta)
+        template = default
+        return dataclasses.field(default_factory=lambda: _deepcopy(template), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 

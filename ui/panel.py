@@ -23,6 +23,7 @@ import time
 import uuid
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import viser
@@ -37,6 +38,12 @@ PHASE = np.linspace(0.0, 100.0, 201).astype(np.float32)
 MAX_PAST = 60  # past proposals drawn (the latest)
 OFFSCREEN = -1000.0  # Nm, far below the profile plot's fixed range
 COL = {c: i for i, c in enumerate(wire.TELEMETRY_COLUMNS)}
+
+
+def _f32(*arrays: Any) -> tuple[Any, ...]:
+    """Plot data as float32: half the bytes of float64 to every browser (viser's stub names
+    float64, but sends whatever dtype it is given)."""
+    return tuple(np.asarray(a, dtype=np.float32) for a in arrays)
 
 
 class PortBusy(RuntimeError):
@@ -249,7 +256,7 @@ class _View:
                     if ph == ph:
                         i = int(round(float(ph) / 100.0 * (len(PHASE) - 1)))
                         marker[i] = curve[i]
-                    self.profile_plot.data = (PHASE, curve, marker)
+                    self.profile_plot.data = _f32(PHASE, curve, marker)
                 key = repr(status.table)
                 if key != self._table_key:
                     self._table_key = key
@@ -266,7 +273,7 @@ class _View:
         self.session_md.content = _session_markdown(s)
         if s.option_a is not None and s.option_b is not None:
             a, b = torque_curves([s.option_a, s.option_b], PHASE).astype(np.float32)
-            self.pair_plot.data = (PHASE, a, b)
+            self.pair_plot.data = _f32(PHASE, a, b)
         voting = s.phase in ("vote", "trial_A", "trial_B") and s.option_a is not None
         for btn in self.buttons.values():
             btn.disabled = not voting
@@ -276,8 +283,9 @@ class _View:
             curves = torque_curves(past, PHASE).astype(np.float32)
             n = len(curves)
             shades = [f"rgba(31, 119, 180, {0.15 + 0.85 * (i + 1) / n:.2f})" for i in range(n)]  # later = darker
-            self.past_plot.series = ({"label": "phase %"}, *[{"label": "", "stroke": c, "width": 1} for c in shades])
-            self.past_plot.data = (PHASE, *curves)
+            series: list[Any] = [{"label": "phase %"}, *[{"label": "", "stroke": c, "width": 1} for c in shades]]
+            self.past_plot.series = tuple(series)
+            self.past_plot.data = _f32(PHASE, *curves)
 
 
 def _status_markdown(s: wire.Status, rows: np.ndarray) -> str:
@@ -348,6 +356,7 @@ class Panel:
     def _set_up(self) -> None:
         """Subscriptions, then the viser servers (and their views)."""
         z = self.session
+        assert z is not None  # opened by start()
         self._decl = [
             z.declare_subscriber(self.keys.telemetry, self._on_telemetry),
             z.declare_subscriber(self.keys.status, self._on_latest("status", wire.Status)),
@@ -473,7 +482,7 @@ class Panel:
         assert self.session is not None
         for r in self.session.get(getattr(self.keys, key), payload=wire.encode(msg), timeout=5.0):
             if r.ok is None:
-                raise RuntimeError(r.err.payload.to_bytes().decode(errors="replace"))
+                raise RuntimeError(r.err.payload.to_bytes().decode(errors="replace") if r.err is not None else "no reply")
             return wire.decode(r.ok.payload.to_bytes())
         raise RuntimeError(f"no answer on {getattr(self.keys, key)}: is the PbBO service / daemon running?")
 

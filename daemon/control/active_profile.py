@@ -70,7 +70,7 @@ class ActiveProfile:
         why = self.bounds.violations(arr)
         if why:
             raise ValueError("trial profile refused: " + "; ".join(why))
-        curve = PhaseCurve(arr)  # raises on crossing knots
+        curve = PhaseCurve([float(v) for v in arr])  # raises on crossing knots
         with self._lock:
             self._mode, self._trial = "trial", curve
             self.version += 1

@@ -5,6 +5,21 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Protocol
+
+
+class Clock(Protocol):
+    """What the control loop needs of a clock: the time, and a wait until a deadline (s).
+
+    ``realtime`` says whether it is the wall clock: the loop then takes its real-time
+    thread settings (priority, CPU, wake-up latency) and runs the stride fits' helper.
+    """
+
+    realtime: bool
+
+    def now(self) -> float: ...
+
+    def sleep_until(self, t: float) -> None: ...
 
 
 class DeadlineSchedule:
@@ -56,7 +71,7 @@ class RealClock:
     stretch is spun (costs CPU, buys punctual ticks).
     """
 
-    realtime = True  # the loop applies its real-time thread settings on this clock
+    realtime: bool = True  # the loop applies its real-time thread settings on this clock
 
     def __init__(self, spin_s: float = 0.0003) -> None:
         self.spin_s = spin_s
@@ -79,7 +94,7 @@ class SimClock:
     so a loop on this clock runs as fast as the computer allows.
     """
 
-    realtime = False
+    realtime: bool = False
 
     def __init__(self, on_advance: Callable[[float], None] | None = None, start: float = 0.0, pace: float | None = None) -> None:
         """``pace``: simulated seconds per wall second (e.g. 5); None runs as fast as possible."""

@@ -31,11 +31,14 @@ import math
 from daemon.control.filters import LowPass
 from daemon.control.ndob import NDOB
 from daemon.control.torque_limiter import TorqueLimiter
+from daemon.settings import ActuatorSettings, ControlSettings, DynamicsSettings
 
 
 class LegController:
-    def __init__(self, cfg, dt: float) -> None:
-        c, d = cfg.control, cfg.dynamics
+    """One hip joint's controller; ``dt`` is the control period (s)."""
+
+    def __init__(self, control: ControlSettings, dynamics: DynamicsSettings, actuator: ActuatorSettings, dt: float) -> None:
+        c, d = control, dynamics
         rate = 1.0 / dt
         self.dt = dt
         self.kp, self.kd = c.kp, c.kd
@@ -45,8 +48,8 @@ class LegController:
         self.f_qdd = LowPass(c.acceleration_cutoff_hz, rate, c.filter_order)
         self.f_edot = LowPass(c.error_rate_cutoff_hz, rate, c.filter_order)
         self.ndob = NDOB(d.inertia, c.ndob_x, dt)
-        self.limiter = TorqueLimiter.from_settings(cfg.actuator, dt)
-        self.kt_n = cfg.actuator.torque_constant * cfg.actuator.gear_ratio
+        self.limiter = TorqueLimiter.from_settings(actuator, dt)
+        self.kt_n = actuator.torque_constant * actuator.gear_ratio
         self.ff_acc = c.acceleration_feedforward
         self.ndob_velocity = c.ndob_velocity
         self.f_resid = LowPass(c.ndob_residual_cutoff_hz, rate, c.filter_order)

@@ -19,9 +19,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from daemon.control.active_profile import ActiveProfile
-from daemon.control.clock import DeadlineSchedule
+from daemon.control.clock import Clock, DeadlineSchedule
 from daemon.control.interaction_control import LegController
-from daemon.control.observers import LegSample, TickSample
+from daemon.control.observers import LegSample, Observer, TickSample
 from daemon.control.realtime_thread import RealtimeThread
 from daemon.control.safety import SafetyContext, State, Supervisor
 from daemon.gait.cycle_detector import GaitDetector
@@ -30,12 +30,21 @@ from daemon.gait.stride_acceleration import StrideAccelerationModel
 from daemon.gait.stride_learning import StrideErrorLearning
 from daemon.gait.stride_series import DeferredFit
 from daemon.motors.can_ak80 import AK80Driver
+from daemon.settings import ActuatorSettings, ControlSettings, DynamicsSettings, GaitSettings, SafetySettings
+from shared.profile_curve import PhaseCurve
 
 log = logging.getLogger("exo.loop")
 LEGS = ("left", "right")
 
 
 MAX_OVERRUNS_KEPT = 200
+
+
+def _both_legs(curve: PhaseCurve, phase: float, fixed_offset_pct: float | None) -> tuple[float, float]:
+    """Left and right desired torque (Nm) at the left leg's ``phase`` (%): the right leg runs
+    ``(a3 - a1) %`` behind as the paper states, or ``fixed_offset_pct`` when configured."""
+    offset = (curve.params[4] - curve.params[0]) if fixed_offset_pct is None else fixed_offset_pct
+    return curve(phase), curve(phase - offset)
 
 
 @dataclass(frozen=True)
@@ -75,33 +84,45 @@ class LoopStats:
 
 
 class ControlLoop:
+    """The daemon's 1 kHz loop over one driver, on the clock it is given.
+
+    Each part gets its own config section: ``control`` (rate, gains, filters, stride
+    models), ``gait`` (detector, speed model), ``safety`` (timeouts, ramp, joint range),
+    ``actuator`` (the limiter) and ``dynamics`` (the link model).
+    """
+
     def __init__(
         self,
-        cfg,
+        *,
+        control: ControlSettings,
+        gait: GaitSettings,
+        safety: SafetySettings,
+        actuator: ActuatorSettings,
+        dynamics: DynamicsSettings,
         driver: AK80Driver,
-        clock,
+        clock: Clock,
         profile: ActiveProfile,
         supervisor: Supervisor | None = None,
-        observers: list | None = None,
+        observers: list[Observer] | None = None,
         truth: Callable[[], dict] | None = None,
     ) -> None:
-        self.cfg = cfg
+        self.control, self.gait_settings, self.safety = control, gait, safety
         self.driver = driver
         self.clock = clock
         self.profile = profile
-        self.dt = 1.0 / cfg.control.rate_hz
-        self.supervisor = supervisor or Supervisor.from_config(cfg)
-        self.observers = list(observers or [])
+        self.dt = 1.0 / control.rate_hz
+        self.supervisor = supervisor or Supervisor.from_settings(safety, actuator)
+        self.observers: list[Observer] = list(observers or [])
         self.truth = truth
-        self.legs = {leg: LegController(cfg, self.dt) for leg in LEGS}
-        self.gait = {leg: GaitDetector(cfg.gait, self.dt) for leg in LEGS}
-        c = cfg.control
+        self.legs = {leg: LegController(control, dynamics, actuator, self.dt) for leg in LEGS}
+        self.gait = {leg: GaitDetector(gait, self.dt) for leg in LEGS}
+        c = control
         self.stride_model = {
-            leg: StrideAccelerationModel(self.dt, cfg.gait.max_cycle_s, c.stride_harmonics, c.stride_lead_s, c.stride_blend) for leg in LEGS
+            leg: StrideAccelerationModel(self.dt, gait.max_cycle_s, c.stride_harmonics, c.stride_lead_s, c.stride_blend) for leg in LEGS
         }
         self.learning = {
             leg: StrideErrorLearning(
-                self.dt, cfg.gait.max_cycle_s, c.learning_harmonics, c.learning_gain, c.learning_delay_s, c.learning_limit_nm
+                self.dt, gait.max_cycle_s, c.learning_harmonics, c.learning_gain, c.learning_delay_s, c.learning_limit_nm
             )
             for leg in LEGS
         }
@@ -119,8 +140,8 @@ class ControlLoop:
         self._shutdown_started: float | None = None
         self.last_sample: TickSample | None = None
         self.health_tick = 0  # bumps every tick: the systemd watchdog reads it
-        self._curve = None  # the curve applied at the last tick
-        self._blend_from = None  # the curve being faded out after a change
+        self._curve: PhaseCurve | None = None  # the curve applied at the last tick
+        self._blend_from: PhaseCurve | None = None  # the curve being faded out after a change
         self._blend_start = 0.0
         self._sections = (0.0, 0.0, 0.0, 0.0, 0.0)  # s: read, control, send, fit, publish of the last tick
 
@@ -139,19 +160,44 @@ class ControlLoop:
         legs = [g for g in self.gait.values() if g.cycle_time is not None]
         if not legs:
             return None, None
-        cts = [g.cycle_time for g in legs]
+        cts = [g.cycle_time for g in legs if g.cycle_time is not None]
         ct = sum(cts) / len(cts)
-        if len(cts) == 2 and abs(cts[0] - cts[1]) > self.cfg.gait.change_threshold_pct / 100.0 * ct:
+        g = self.gait_settings
+        if len(cts) == 2 and abs(cts[0] - cts[1]) > g.change_threshold_pct / 100.0 * ct:
             # The legs disagree: a change of pace is under way; trust the leg that saw it last.
-            ct = max(legs, key=lambda g: g.last_event or 0.0).cycle_time
-        g = self.cfg.gait
+            ct = max(legs, key=lambda d: d.last_event or 0.0).cycle_time or ct
         return g.speed_a * math.exp(g.speed_k * ct) + g.speed_b, ct
 
     def tick(self, now: float, scale: float = 1.0) -> TickSample:
+        """One tick at loop time ``now`` (s); ``scale`` in [0, 1] multiplies every command (the shutdown ramp)."""
         t0 = time.perf_counter()
+        event = self._read_joints(now)
+        t_read = time.perf_counter()
+        if event or self._speed_cycle is None:  # cycle times change only at gait events
+            self._speed_cycle = self.speed_estimate()
+        speed, cycle = self._speed_cycle
+        phase = self.gait["left"].phase(now)
+        state = self.supervisor.evaluate(self._ctx)
+        assist, tau_d = self._desired_torque(now, state, speed, phase)
+        commands = self._law(now, tau_d, assist, scale)
+        t_computed = time.perf_counter()
+        self._send(commands)
+        t_sent = time.perf_counter()
+        if not event:  # an event's own tick already did the event's work
+            self._fit_one(now)
+        t_fit = time.perf_counter()
+        sample = self._sample(now, state, phase, cycle, speed, tau_d, commands, scale, event, t_fit - t0)
+        self._publish(sample)
+        self._sections = (t_read - t0, t_computed - t_read, t_sent - t_computed, t_fit - t_sent, time.perf_counter() - t_fit)
+        self.stats.ticks += 1
+        self.health_tick += 1
+        return sample
+
+    def _read_joints(self, now: float) -> bool:
+        """Read the motors' replies into the safety context, the gait detectors and the
+        stride models; True if a gait event fell on this tick."""
         drv = self.driver
         drv.poll(now)
-        t_read = time.perf_counter()
         # One context, refilled in place every tick: the supervisor reads it and keeps nothing.
         ctx, q, qd = self._ctx, self._q, self._qd
         ctx.now = now
@@ -159,8 +205,7 @@ class ControlLoop:
         ctx.consecutive_send_errors = drv.health.consecutive_send_errors
         event = False
         for leg in LEGS:
-            status = drv.status[leg]
-            st = status.last
+            st = drv.status[leg].last
             ctx.reply_age[leg] = drv.reply_age(leg, now)
             if st is None:
                 q[leg] = qd[leg] = 0.0
@@ -176,85 +221,113 @@ class ControlLoop:
                 model.stride_event(now, complete)
                 self.learning[leg].stride_event(now, complete)
             model.add(st.position)
-        if event or self._speed_cycle is None:  # cycle times change only at gait events
-            self._speed_cycle = self.speed_estimate()
-        speed, cycle = self._speed_cycle
-        phase = self.gait["left"].phase(now)
-        state = self.supervisor.evaluate(ctx)
+        return event
+
+    def _desired_torque(self, now: float, state: State, speed: float | None, phase: float | None) -> tuple[bool, dict[str, float]]:
+        """Whether to assist, and each leg's desired interaction torque (Nm), with the
+        cross-fade from the previous profile after a change (no jump mid-stride)."""
         curve = self.profile.curve_for(speed)
         assist = state == State.ASSIST and curve is not None and phase is not None
         tau_d = {"left": 0.0, "right": 0.0}
-        if curve is not self._curve:  # a new profile: cross-fade instead of jumping mid-stride
+        if curve is not self._curve:  # a new profile: fade over from the old one
             self._blend_from, self._blend_start, self._curve = self._curve, now, curve
-        if assist:
-            off = self.cfg.gait.right_phase_offset_pct
-            offset = (curve.params[4] - curve.params[0]) if off is None else off
-            tau_d["left"] = curve(phase)
-            tau_d["right"] = curve(phase - offset)
+        if not assist or curve is None or phase is None:
+            return False, tau_d
+        fixed = self.gait_settings.right_phase_offset_pct
+        tau_d["left"], tau_d["right"] = _both_legs(curve, phase, fixed)
+        w = (now - self._blend_start) / self.control.profile_transition_s
+        if w < 1.0:  # from the previous curve, or from zero torque when there was none
             old = self._blend_from
-            w = (now - self._blend_start) / self.cfg.control.profile_transition_s
-            if w < 1.0:  # from the previous curve, or from zero torque when there was none
-                old_l = old_r = 0.0
-                if old is not None:
-                    old_off = (old.params[4] - old.params[0]) if off is None else off
-                    old_l, old_r = old(phase), old(phase - old_off)
-                tau_d["left"] = w * tau_d["left"] + (1.0 - w) * old_l
-                tau_d["right"] = w * tau_d["right"] + (1.0 - w) * old_r
+            old_l, old_r = (0.0, 0.0) if old is None else _both_legs(old, phase, fixed)
+            tau_d["left"] = w * tau_d["left"] + (1.0 - w) * old_l
+            tau_d["right"] = w * tau_d["right"] + (1.0 - w) * old_r
+        return True, tau_d
+
+    def _law(self, now: float, tau_d: dict[str, float], assist: bool, scale: float) -> dict[str, float]:
+        """NDOB, PD and limiter per leg; the limited commands (Nm). Learns the repeating
+        error while one profile is applied at full assistance."""
         learn = assist and not self._stop and self.profile.version == self._profile_version
         self._profile_version = self.profile.version  # an applied profile or table: learn it afresh
-        legs = {}
+        q, qd = self._q, self._qd
+        commands = {}
         for leg in LEGS:
-            ctl = self.legs[leg]
-            sm, lr = self.stride_model[leg], self.learning[leg]
-            qd_model = sm.velocity(now) if sm.ready else None
-            learned = lr.value(now) if learn else 0.0
-            u = ctl.step(q[leg], qd[leg], tau_d[leg], assist, scale, sm.acceleration(now), qd_model, sm.take_velocity_jump(), learned)
+            ctl, sm, lr = self.legs[leg], self.stride_model[leg], self.learning[leg]
+            commands[leg] = ctl.step(
+                q[leg],
+                qd[leg],
+                tau_d[leg],
+                enabled=assist,
+                scale=scale,
+                qdd_pred=sm.acceleration(now),
+                qd_model=sm.velocity(now) if sm.ready else None,
+                qd_model_jump=sm.take_velocity_jump(),
+                learned_nm=lr.value(now) if learn else 0.0,
+            )
             if learn:
                 lr.add(tau_d[leg] - ctl.tau_hat)
             else:
                 lr.reset()
-            legs[leg] = (ctl, u)
-        t_computed = time.perf_counter()
-        for leg in LEGS:  # back to back: both commands leave within a few us of each other
-            drv.send_torque(leg, legs[leg][1])
-        t_sent = time.perf_counter()
-        # The commands are out: fit a stride that ended, one model per tick at most and not
-        # on the event's own tick, so an event never piles its work into one tick.
-        if not event:
-            for part in self._stride_fits:
-                if part.pending:
-                    self._fit(part, now)
-                    break
-        t_fit = time.perf_counter()
-        compute = t_fit - t0
+        return commands
+
+    def _send(self, commands: dict[str, float]) -> None:
+        """Both commands back to back: they leave within a few us of each other."""
+        for leg in LEGS:
+            self.driver.send_torque(leg, commands[leg])
+
+    def _fit_one(self, now: float) -> None:
+        """The commands are out: apply one stride model's pending fit at most, so that an
+        event never piles its work into one tick."""
+        for part in self._stride_fits:
+            if part.pending:
+                self._fit(part, now)
+                return
+
+    def _sample(
+        self,
+        now: float,
+        state: State,
+        phase: float | None,
+        cycle: float | None,
+        speed: float | None,
+        tau_d: dict[str, float],
+        commands: dict[str, float],
+        scale: float,
+        event: bool,
+        compute_s: float,
+    ) -> TickSample:
         truth = self.truth() if self.truth is not None else {}
         tt = truth.get("tau_int", {})
-        sample = TickSample(
+        ctx = self._ctx
+        legs = {
+            leg: LegSample(
+                q=self._q[leg],
+                qd=self._qd[leg],
+                tau_d=scale * tau_d[leg],
+                tau_hat=self.legs[leg].tau_hat,
+                u=commands[leg],
+                current=self.legs[leg].current,
+                temperature=ctx.temperature[leg],
+                tau_true=tt.get(leg),
+            )
+            for leg in LEGS
+        }
+        return TickSample(
             t=now,
             state=state.value,
             phase=phase,
             cycle_time=cycle,
             speed=speed,
-            legs={
-                leg: LegSample(
-                    q=q[leg],
-                    qd=qd[leg],
-                    tau_d=scale * tau_d[leg],
-                    tau_hat=ctl.tau_hat,
-                    u=u,
-                    current=ctl.current,
-                    temperature=ctx.temperature[leg],
-                    tau_true=tt.get(leg),
-                )
-                for leg, (ctl, u) in legs.items()
-            },
+            legs=legs,
             faults=tuple(self.supervisor.faults),
             profile_mode=self.profile.mode,
-            compute_s=compute,
+            compute_s=compute_s,
             speed_true=truth.get("speed"),
             stopping=self._stop,
             gait_event=event,
         )
+
+    def _publish(self, sample: TickSample) -> None:
+        """Offer ``sample`` to every observer; one that raises is dropped, never the tick."""
         self.last_sample = sample
         for obs in list(self.observers):
             try:
@@ -262,10 +335,6 @@ class ControlLoop:
             except Exception:  # an observer must never take the loop down
                 log.exception("observer %r failed and was removed", obs)
                 self.observers.remove(obs)
-        self._sections = (t_read - t0, t_computed - t_read, t_sent - t_computed, t_fit - t_sent, time.perf_counter() - t_fit)
-        self.stats.ticks += 1
-        self.health_tick += 1
-        return sample
 
     def _fit(self, part: DeferredFit, now: float) -> None:
         """Apply ``part``'s pending fit, its spectrum from the helper thread if there is one:
@@ -300,8 +369,8 @@ class ControlLoop:
         # Another Python thread (network, panel, the simulated motors) holds the GIL for up
         # to the switch interval (5 ms by default) before the loop gets it back: shorten it.
         sys.setswitchinterval(min(sys.getswitchinterval(), self.dt / 5))
-        c = self.cfg.control
-        realtime = getattr(self.clock, "realtime", False)
+        c = self.control
+        realtime = self.clock.realtime
         # The helper is made before this thread takes its real-time settings, so it does not inherit them.
         self._fitter = FitWorker() if realtime and c.fit_thread else None
         rt = RealtimeThread(c.realtime_priority, c.cpu_affinity, c.cpu_latency_us) if realtime else None
@@ -321,7 +390,7 @@ class ControlLoop:
     def _run(self, duration_s: float | None) -> None:
         schedule = DeadlineSchedule(self.dt, self.clock.now())
         end = None if duration_s is None else schedule.next_t + duration_s
-        ramp = self.cfg.safety.shutdown_ramp_s
+        ramp = self.safety.shutdown_ramp_s
         st = self.stats  # a second run() adds to the first's counts
         misses0, late0 = st.deadline_misses, st.late_starts
         while True:

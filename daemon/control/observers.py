@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import queue
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,13 @@ class TickSample:
     stopping: bool = False  # the shutdown ramp is under way
     gait_event: bool = False  # a leg's gait event fell on this tick
     extra: dict = field(default_factory=dict)
+
+
+class Observer(Protocol):
+    """Receives every tick's sample. ``offer`` runs inside the control tick: it must return
+    at once (hand the sample to a bounded queue, keep a counter) and never block."""
+
+    def offer(self, sample: TickSample) -> None: ...
 
 
 class Recorder:
@@ -70,11 +79,13 @@ class QueueObserver:
 
 
 class StopAfterDistance:
-    """Stops a simulated run once the simulated wearer has walked ``metres`` (an observer)."""
+    """Stops a run once ``distance()`` (m, the simulated wearer's) reaches ``metres`` (an observer)."""
 
-    def __init__(self, dm, metres: float) -> None:
-        self.dm, self.metres = dm, metres
+    def __init__(self, distance: Callable[[], float], request_stop: Callable[[], None], metres: float) -> None:
+        self.distance, self.request_stop, self.metres = distance, request_stop, metres
+        self._requested = False
 
-    def offer(self, _sample) -> None:
-        if self.dm.sim.distance >= self.metres and not self.dm.loop.stopping:
-            self.dm.loop.request_stop()
+    def offer(self, _sample: TickSample) -> None:
+        if not self._requested and self.distance() >= self.metres:
+            self._requested = True
+            self.request_stop()

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from daemon.motors.can_ak80 import ERROR_CODES
+from daemon.settings import ActuatorSettings, SafetySettings
 
 
 class State(StrEnum):
@@ -99,13 +100,14 @@ class Supervisor:
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     @classmethod
-    def from_config(cls, cfg) -> Supervisor:
+    def from_settings(cls, safety: SafetySettings, actuator: ActuatorSettings) -> Supervisor:
+        """The daemon's checks: reply timeout, motor error, temperature, joint range, bus errors."""
         return cls(
             [
-                reply_timeout(cfg.safety.reply_timeout_s),
+                reply_timeout(safety.reply_timeout_s),
                 motor_error(),
-                over_temperature(cfg.actuator.max_temperature_c),
-                joint_range(cfg.safety.max_joint_angle_rad),
+                over_temperature(actuator.max_temperature_c),
+                joint_range(safety.max_joint_angle_rad),
                 bus_errors(),
             ]
         )

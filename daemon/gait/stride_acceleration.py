@@ -73,7 +73,7 @@ class StrideAccelerationModel(DeferredFit):
             else:
                 w = self.blend
                 self.coef = [w * c + (1.0 - w) * old for c, old in zip(spec, self.coef)]
-                self.period = w * new_period + (1.0 - w) * self.period
+                self.period = w * new_period + (1.0 - w) * (self.period or new_period)
         elif not complete:
             self.coef, self.period = None, None
         self.t_event = t
@@ -86,22 +86,30 @@ class StrideAccelerationModel(DeferredFit):
 
     @property
     def ready(self) -> bool:
-        return self.coef is not None and self.t_event is not None
+        return self.coef is not None and self.t_event is not None and self.period is not None
 
-    def _theta(self, t: float) -> float:
-        return 2.0 * math.pi * (t - self.t_event) / self.period
+    def _model(self) -> tuple[list[complex], float, float] | None:
+        """``(coefficients, period s, event time s)`` of the model, or None without one."""
+        if self.coef is None or self.t_event is None or self.period is None:
+            return None
+        return self.coef, self.period, self.t_event
 
     def acceleration(self, t: float) -> float:
         """Predicted hip acceleration (rad/s^2) at ``t + lead_s``, 0 without a model."""
-        if not self.ready:
+        model = self._model()
+        if model is None:
             return 0.0
-        w = 2.0 * math.pi / self.period
+        coef, period, t_event = model
+        w = 2.0 * math.pi / period
         # Re(c z^h) = a_h cos h th + b_h sin h th with c = a_h - i b_h; d^2/dth^2 brings -h^2
-        return -w * w * series(self.coef, self._theta(t + self.lead), 2).real
+        return -w * w * series(coef, w * (t + self.lead - t_event), 2).real
 
     def velocity(self, t: float) -> float:
         """The stride model's hip velocity (rad/s) at ``t`` (no lead), 0 without a model."""
-        if not self.ready:
+        model = self._model()
+        if model is None:
             return 0.0
+        coef, period, t_event = model
+        w = 2.0 * math.pi / period
         # d/dth of Re(c z^h) = Re(i h c z^h) = -h Im(c z^h)
-        return -(2.0 * math.pi / self.period) * series(self.coef, self._theta(t), 1).imag
+        return -w * series(coef, w * (t - t_event), 1).imag

@@ -50,6 +50,10 @@ class DeferredFit:
         from another thread while the control thread adds samples of the next stride."""
         self._samples.precompute(self.h)
 
+    def update(self, now: float) -> None:
+        """Take the stride set aside at the last event as the model, from ``now`` (s)."""
+        raise NotImplementedError
+
 
 def _precomputed_for(pre: tuple | None, ended: tuple[np.ndarray, int], harmonics: int) -> bool:
     """``pre`` (a :meth:`StrideSamples.precompute` result) is the spectrum of ``ended`` at ``harmonics``."""
@@ -110,7 +114,7 @@ class StrideSamples:
         pre, self._spec = self._spec, None
         if ended is None:
             return None
-        if _precomputed_for(pre, ended, harmonics):
+        if pre is not None and _precomputed_for(pre, ended, harmonics):
             return pre[2]
         return self._coefficients(ended, harmonics)
 

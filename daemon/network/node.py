@@ -113,6 +113,7 @@ class DaemonNode:
 
     def _declare(self) -> None:
         s = self.session
+        assert s is not None  # opened by start()
         self._decl = [
             s.liveliness().declare_token(self.keys.alive),
             s.declare_queryable(self.keys.apply, self._guard(self._on_apply)),
@@ -243,7 +244,8 @@ class DaemonNode:
             if msg.rows is not None:
                 new = ProfileTable([(r.speed_mps, r.params) for r in msg.rows], self.cfg.safe_bounds)
             else:
-                new = table.with_entry(float(msg.speed_mps), list(msg.params or []))
+                assert msg.speed_mps is not None and msg.params is not None  # TableSet.validate
+                new = table.with_entry(msg.speed_mps, msg.params)
             for row in new.rows():
                 self._check_limits(row["params"])
             write_table_atomically(new, self.table_path)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
 
 import can
 import numpy as np
@@ -30,6 +31,10 @@ from daemon.motors.can_ak80 import (
     pack_mit_reply,
     unpack_mit_command,
 )
+
+if TYPE_CHECKING:
+    from daemon.settings import ExoConfig
+    from daemon.simulation.walker import Walker
 
 
 @dataclass
@@ -53,8 +58,26 @@ class EmulatedMotor:
     last_command: tuple[float, float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0))
 
 
+class FrameSender(Protocol):
+    """Where the emulator's replies go when it is not on a python-can bus of its own (the
+    motors' process end of a socketcand or datagram connection)."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None: ...
+
+
 class MotorEmulator:
-    def __init__(self, bus: can.BusABC, motor_ids: dict[str, int], limits: MotorLimits, walker, exo_cfg, master_id: int = 0) -> None:
+    """The two motors on ``bus``: frames in (:meth:`handle`, or :meth:`service` on a python-can
+    bus), replies out, the hip plant integrated by :meth:`advance`."""
+
+    def __init__(
+        self,
+        bus: can.BusABC | FrameSender,
+        motor_ids: dict[str, int],
+        limits: MotorLimits,
+        walker: Walker,
+        exo_cfg: ExoConfig,
+        master_id: int = 0,
+    ) -> None:
         self.bus = bus
         self.limits = limits
         self.master_id = master_id
@@ -72,8 +95,10 @@ class MotorEmulator:
     def service(self) -> int:
         """Answer every pending frame; return how many were handled."""
         n = 0
+        bus = self.bus
+        assert isinstance(bus, can.BusABC), "service() reads a python-can bus; the motors' process reads its own end"
         while True:
-            msg = self.bus.recv(timeout=0.0)
+            msg = bus.recv(timeout=0.0)
             if msg is None:
                 return n
             self.handle(msg)

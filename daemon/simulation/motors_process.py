@@ -113,7 +113,7 @@ class DatagramServerSide:
 
     def read_frames(self) -> list[can.Message] | None:
         """Every frame waiting (non-blocking); None once the daemon's end has closed."""
-        out = []
+        out: list[can.Message] = []
         while True:
             try:
                 msg = self.bus.recv(timeout=0.0)
@@ -224,6 +224,7 @@ class SimulatedExoProcess:
         finally:
             if ours is not None:
                 theirs.close()  # the child has its own copy
+        assert self._proc.stdin is not None and self._proc.stdout is not None  # both are pipes
         self._proc.stdin.write(pickle.dumps((cfg, schedule)))
         self._proc.stdin.flush()
         line = self._proc.stdout.readline().strip()
@@ -276,7 +277,8 @@ class SimulatedExoProcess:
         except subprocess.TimeoutExpired:
             self._proc.kill()
             self._proc.wait(timeout=5.0)
-        self._proc.stdout.close()
+        if self._proc.stdout is not None:
+            self._proc.stdout.close()
         self._truth.release()
         self._map.close()
         self._truth_file.close()

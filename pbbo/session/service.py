@@ -101,8 +101,9 @@ class FeltTorque:
         with self._lock:
             for r in msg.rows:
                 tau = r[itrue] if r[itrue] is not None else r[ihat]  # truth in simulation, else the NDOB estimate
-                if r[ip] is not None and tau is not None:
-                    self._rows.append((r[ip], tau))
+                ph = r[ip]
+                if ph is not None and tau is not None:
+                    self._rows.append((ph, tau))
 
 
 class SessionService:
@@ -145,6 +146,7 @@ class SessionService:
 
     def _declare(self) -> None:
         z = self.session
+        assert z is not None  # opened by open()
         self._decl = [
             z.liveliness().declare_token(self.keys.laptop_alive),
             z.declare_subscriber(self.keys.status, self._on_status),
@@ -220,7 +222,8 @@ class SessionService:
         assert self.session is not None
         for r in self.session.get(getattr(self.keys, key), payload=wire.encode(msg), timeout=self.s.command_timeout_s):
             if r.ok is None:
-                raise DaemonUnavailable(f"{key}: {r.err.payload.to_bytes().decode(errors='replace')}")
+                why = r.err.payload.to_bytes().decode(errors="replace") if r.err is not None else "no reply"
+                raise DaemonUnavailable(f"{key}: {why}")
             reply = wire.decode(r.ok.payload.to_bytes())
             if isinstance(reply, wire.Reply) and not reply.ok:
                 raise ValueError(f"daemon refused {key}: {reply.error}")

@@ -107,6 +107,7 @@ class SessionStore:
                 "INSERT INTO sessions(wearer_id, speed_mps, seed, settings, created) VALUES (?, ?, ?, ?, ?)",
                 (wid, float(speed_mps), int(seed), json.dumps(settings), time.time()),
             )
+            assert cur.lastrowid is not None
             return int(cur.lastrowid)
 
     def session(self, session_id: int) -> dict:
@@ -136,11 +137,12 @@ class SessionStore:
         )
         return None if row is None else int(row[0])
 
-    def finish(self, session_id: int, va: float, best: list[float]) -> None:
+    def finish(self, session_id: int, va: float | None, best: list[float]) -> None:
+        """Mark a session done with its VA (None without validation pairs) and recommendation."""
         with self._lock:
             self._db.execute(
                 "UPDATE sessions SET status = 'done', finished = ?, va = ?, best = ? WHERE id = ?",
-                (time.time(), float(va), json.dumps([float(v) for v in best]), session_id),
+                (time.time(), None if va is None else float(va), json.dumps([float(v) for v in best]), session_id),
             )
 
     # --- votes ---------------------------------------------------------------------------

@@ -207,7 +207,7 @@ def test_sigterm_stops_the_daemon_process_cleanly():
 def test_bad_config_names_the_key(tmp_path):
     p = tmp_path / "exo.yaml"
     p.write_text("control:\n  kp: fast\n")
-    res = subprocess.run([sys.executable, "-m", "daemon.cli", "--config", str(p), "sim", "--duration", "1"], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "daemon.cli", "sim", "--config", str(p), "--duration", "1"], capture_output=True, text=True)
     assert res.returncode == 2
     assert "control.kp: expected a number" in res.stderr
 

@@ -229,7 +229,7 @@ def test_kill_and_resume_loses_and_doubles_nothing(daemon, endpoint, tmp_path):
 
 def test_daemon_process_exits_cleanly_on_sigterm(endpoint):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "daemon.cli", "--listen", endpoint, "sim", "--network", "--duration", "0", "--pace", "1"],
+        [sys.executable, "-m", "daemon.cli", "sim", "--listen", endpoint, "--network", "--duration", "0", "--pace", "1"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
