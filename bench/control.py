@@ -32,6 +32,7 @@ from bench.host_steal import StealMeter
 from bench.realtime_setup import add_realtime_arguments, other_cpus, place_motors
 from daemon.assembly import build_daemon
 from daemon.control.observers import StopAfterDistance
+from daemon.control.profile_table import ProfileTable
 from daemon.control.run_summary import RunSummary
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
 from daemon.simulation.simulated_exo import SimulatedExo
@@ -243,7 +244,10 @@ def route_run(cfg, table, route_m: float, tol: float) -> dict:
     return {"route_m": route_m, "walked_m": walked, "changes": follows}
 
 
-def main(argv: list[str] | None = None) -> int:
+PARTS = ("realtime", "treadmill", "route")
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="exo bench control", description=__doc__)
     ap.add_argument("--realtime-s", type=float, default=60.0)
     ap.add_argument("--floor-s", type=float, default=30.0, help="seconds of the machine-floor loop")
@@ -252,11 +256,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--follow-tol", type=float, default=0.05, help="m/s")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
     ap.add_argument("--windows", type=int, default=6, help="alternating daemon / floor windows the real-time run is cut into")
+    ap.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated parts to run, of {', '.join(PARTS)} (default all)")
     add_realtime_arguments(ap, "control thread on CPU 0, the simulated motors on the other cores (default with >= 2 cores)")
     ap.add_argument("--transport", choices=("datagram", "socketcand"), default=None, help="simulation.realtime_transport")
     ap.add_argument("--cpu-latency-us", type=int, default=None, help="control.cpu_latency_us; -1 makes no request")
     ap.add_argument("--fit-thread", action=argparse.BooleanOptionalAction, default=None, help="control.fit_thread (default: the config's)")
     args = ap.parse_args(argv)
+    args.parts = [p.strip() for p in args.parts.split(",") if p.strip()]
+    unknown = sorted(set(args.parts) - set(PARTS))
+    if unknown:
+        ap.error(f"--parts: unknown part {unknown[0]!r} (known: {', '.join(PARTS)})")
+    return args
+
+
+def bench_config(args: argparse.Namespace) -> tuple[ExoConfig, set[int] | None]:
+    """The config the benchmark runs (exo.yaml with the command line's real-time settings)
+    and the CPUs of the simulated motors (None: not pinned)."""
     d = to_dict(load_exo_config())
     d["control"]["realtime_priority"] = args.rt_priority
     motors_cpus = None
@@ -269,16 +284,17 @@ def main(argv: list[str] | None = None) -> int:
         d["control"]["cpu_latency_us"] = None if args.cpu_latency_us < 0 else args.cpu_latency_us
     if args.fit_thread is not None:
         d["control"]["fit_thread"] = args.fit_thread
-    cfg = build(ExoConfig, d)
-    table = load_profile_table()
-    report: dict = {}
+    return build(ExoConfig, d), motors_cpus
+
+
+def report_realtime(cfg: ExoConfig, table: ProfileTable, args: argparse.Namespace, motors_cpus: set[int] | None) -> dict:
+    """Part 1: the real-time run beside the machine's floor; prints its figures."""
     print(
         f"real time, {cfg.control.rate_hz:g} Hz, {args.realtime_s:g} s daemon + {args.floor_s:g} s floor in {args.windows} windows ...",
         file=sys.stderr,
         flush=True,
     )
     rt, floor = realtime_run(cfg, table, args.realtime_s, args.floor_s, max(args.windows, 1), motors_cpus)
-    report["realtime"], report["floor"] = rt, floor
     c = cfg.control
     setting = (
         f"SCHED_FIFO {c.realtime_priority}" if c.realtime_priority else "normal priority",
@@ -307,18 +323,41 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"  floor misses by cause: {_causes(floor)}")
     print(f"  {_steal_line(rt, floor)}")
+    return {"realtime": rt, "floor": floor}
+
+
+def report_treadmill(cfg: ExoConfig, table: ProfileTable, seconds: float) -> list[dict]:
+    """Part 2: tracking and speed RMSE on the simulated treadmill at the paper's three speeds."""
     print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'speed RMSE':>11}")
     print("           (Nm, Nm, m/s; the paper: 0.03 Nm estimate vs desired, 0.01 m/s speed)")
-    report["treadmill"] = []
+    out = []
     for v in (0.6, 1.0, 1.4):
-        f = treadmill_run(cfg, table, v, args.treadmill_s)
-        report["treadmill"].append(f)
+        f = treadmill_run(cfg, table, v, seconds)
+        out.append(f)
         print(f"{v:>8.1f} m/s {f['rmse_estimate_vs_desired_nm']:>11.3f} {f['rmse_true_vs_desired_nm']:>14.3f} {f['rmse_speed_mps']:>11.4f}")
-    print(f"\noutdoor route {args.route_m:g} m (simulated time) ...", file=sys.stderr, flush=True)
-    r = route_run(cfg, table, args.route_m, args.follow_tol)
-    report["route"] = r
+    return out
+
+
+def report_route(cfg: ExoConfig, table: ProfileTable, route_m: float, tol: float) -> dict:
+    """Part 3: strides until the speed estimate follows each change of pace on the outdoor route."""
+    print(f"\noutdoor route {route_m:g} m (simulated time) ...", file=sys.stderr, flush=True)
+    r = route_run(cfg, table, route_m, tol)
     desc = ", ".join(f"{c['from']}->{c['to']} m/s: {c['strides'] if c['strides'] is not None else '>10'}" for c in r["changes"])
-    print(f"Outdoor route ({r['walked_m']:.0f} m walked): strides until the estimate is within {args.follow_tol} m/s of a new pace: {desc}")
+    print(f"Outdoor route ({r['walked_m']:.0f} m walked): strides until the estimate is within {tol} m/s of a new pace: {desc}")
+    return r
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    cfg, motors_cpus = bench_config(args)
+    table = load_profile_table()
+    report: dict = {}
+    if "realtime" in args.parts:
+        report |= report_realtime(cfg, table, args, motors_cpus)
+    if "treadmill" in args.parts:
+        report["treadmill"] = report_treadmill(cfg, table, args.treadmill_s)
+    if "route" in args.parts:
+        report["route"] = report_route(cfg, table, args.route_m, args.follow_tol)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_control.json").write_text(json.dumps(report, indent=1))
     print(f"wrote {args.out / 'bench_control.json'}")

@@ -18,3 +18,16 @@ def test_bench_control_runs_and_reports_misses_by_cause(tmp_path, capsys):
     assert 0 <= floor["late_starts"] <= floor["deadline_misses"] <= floor["ticks"]
     assert rt["can_frames_per_s"] > 3.0 * rt["ticks"] / rt["seconds"]  # two commands and two replies a tick
     assert len(report["treadmill"]) == 3 and all(f["rmse_estimate_vs_desired_nm"] < 0.1 for f in report["treadmill"])
+
+
+def test_bench_control_runs_only_the_parts_asked_for_as_a_process(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "exo.cli", "bench", "control", "--parts", "route", "--route-m", "10", "--out", str(tmp_path)]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "Outdoor route" in res.stdout and "Real time" not in res.stdout
+    assert set(json.loads((tmp_path / "bench_control.json").read_text())) == {"route"}
+    bad = subprocess.run([*cmd[:5], "--parts", "realtime,flight"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "unknown part 'flight'" in bad.stderr
