@@ -1,8 +1,13 @@
 """Helpers the tests share: free ports, waiting with a reason, a daemon on a thread, small configs."""
 
+import os
+import shutil
 import socket
 import threading
 import time
+from dataclasses import dataclass
+
+import pytest
 
 from daemon.assembly import build_daemon
 from daemon.network.node import DaemonNode
@@ -61,3 +66,35 @@ def small_config(votes: int = 6, val: int = 3) -> PbBOConfig:
     d["protocol"] |= {"votes": votes, "validation_pairs": val}
     d["optimizer"]["n_candidates"] = 300
     return build(PbBOConfig, d)
+
+
+@dataclass(frozen=True)
+class Tool:
+    """A program a test area needs from the machine, and how to install it."""
+
+    area: str  # what goes untested without it
+    program: str
+    install: str
+
+    def missing(self) -> bool:
+        return shutil.which(self.program) is None
+
+
+TOOLS = {
+    "chromium": Tool("the panel in a real browser", "chromium", "apt-get install -y chromium"),
+    "systemd-analyze": Tool("the systemd unit", "systemd-analyze", "apt-get install -y systemd"),
+    "openssl": Tool("the TLS router and its ACL", "openssl", "apt-get install -y openssl"),
+}
+#: Areas a run may skip when their tool is missing, e.g. ``EXO_TESTS_MAY_SKIP=chromium,openssl``.
+MAY_SKIP = {t.strip() for t in os.environ.get("EXO_TESTS_MAY_SKIP", "").split(",") if t.strip()}
+
+
+def needs(tool: str) -> pytest.MarkDecorator:
+    """Mark a test (or a module, as ``pytestmark``) as needing ``tool`` (a key of :data:`TOOLS`).
+
+    A missing tool fails the test with how to install it, unless ``EXO_TESTS_MAY_SKIP``
+    names it: then it is skipped and the run ends with a banner naming the untested area.
+    """
+    if tool not in TOOLS:
+        raise KeyError(f"unknown tool {tool!r} (known: {', '.join(TOOLS)})")
+    return pytest.mark.needs(tool)

@@ -1,14 +1,12 @@
 """The daemon's systemd unit: verified offline by systemd-analyze (any warning fails)."""
 
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from daemon.systemd_notify import HealthWatchdog, sd_notify
+from tests.helpers import needs
 
 UNIT = Path(__file__).resolve().parents[2] / "systemd" / "exo-daemon.service"
 
@@ -20,7 +18,7 @@ def test_unit_has_the_safety_relevant_settings():
         assert line in text
 
 
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
+@needs("systemd-analyze")
 def test_systemd_analyze_verify_is_clean(tmp_path):
     exo = Path(sys.executable).with_name("exo")
     unit = tmp_path / UNIT.name

@@ -1,7 +1,6 @@
 """The sample router config: mutual TLS, user/password and an ACL that lets only the laptop command the exo."""
 
 import json
-import shutil
 import signal
 import subprocess
 import sys
@@ -12,11 +11,11 @@ import pytest
 import zenoh
 
 from shared import wire
-from tests.helpers import free_port
+from tests.helpers import free_port, needs
 
 ROOT = Path(__file__).resolve().parents[2]
 
-pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is needed to make test certificates")
+pytestmark = needs("openssl")
 
 
 def make_certs(d: Path) -> None:

@@ -5,17 +5,17 @@ import threading
 from pathlib import Path
 
 import pytest
+from playwright import sync_api as playwright
 
 from bench.panel_browsers import CHROMIUM_FLAGS as FLAGS
 from pbbo.session.runner import SessionRunner
 from pbbo.session.service import ServiceSettings, SessionService, SessionStopped
 from pbbo.session.store import SessionStore
-from tests.helpers import free_port, small_config, wait_for
+from tests.helpers import free_port, needs, small_config, wait_for
 from ui.panel import Panel, PanelSettings, PortBusy
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-playwright = pytest.importorskip("playwright.sync_api")
-pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian chromium is not installed")
+pytestmark = needs("chromium")
 ARTIFACTS = Path(__file__).resolve().parents[2] / "runs" / "test-artifacts"
 
 
