@@ -46,7 +46,9 @@ class DynamicsSettings:
 
 @dataclass(frozen=True)
 class ControlSettings:
-    """Low-level controller. ``paper_form: true`` is the law of eq. 29 taken literally."""
+    """Low-level controller (paper eq. 29 with measured changes; the paper's literal law is
+    ``kp: 0.5, kd: 0.005, ndob_x: 0.3, acceleration_feedforward: encoder,
+    ndob_velocity: measured, learning_gain: 0``, see daemon.control.interaction_control)."""
 
     rate_hz: float = setting(1000.0, ge=100.0, le=2000.0)
     realtime_priority: int = setting(0, ge=0, le=99, doc="SCHED_FIFO priority of the control thread (0: normal)")

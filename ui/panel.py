@@ -67,9 +67,8 @@ class PanelSettings:
 def thin_rows(rows: np.ndarray, max_rows: int) -> np.ndarray:
     """Every k-th row, ending on the newest, so at most ``max_rows`` remain (k the smallest that
     does it). A plot is a few hundred pixels wide: 4 s of 200 samples/s telemetry is twice
-    that, and halving it halves what each update carries to a remote observer over Wi-Fi.
-    (It did not measurably change the browsers' CPU here: `exo bench panel --plot-points`
-    measured 16-18 ms per message at 200, 400 or all 800 points: the cost is per update.)"""
+    that, and halving it halves what each update carries to a remote observer over Wi-Fi
+    (``exo bench panel --plot-points`` measures what it does to the browsers)."""
     n = len(rows)
     if max_rows < 1:
         raise ValueError(f"max_rows must be >= 1, got {max_rows}")

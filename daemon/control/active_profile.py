@@ -4,9 +4,8 @@ Set from other threads (the network side), read by the control loop every tick. 
 trial is checked against the safe bounds before it is accepted; a refused request
 changes nothing. The curve is a :class:`shared.profile_curve.PhaseCurve`: in table mode a
 new speed's parameters are interpolated and the curve's coefficients worked out in plain
-Python floats (about 10 us), so the tick where the speed estimate moves pays little and no
-table is built. (Tabulating the curve at 1001 phases with numpy, as before, cost 80-320
-us at once, and spread over four ticks 70 us a slice on this VM.)
+Python floats, so the tick where the speed estimate moves pays a few microseconds and no
+table of the curve is ever built.
 """
 
 from __future__ import annotations

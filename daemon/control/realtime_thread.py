@@ -8,10 +8,10 @@ Three settings make a 1 kHz Python loop punctual on Linux, each optional:
   kept free of other work with ``isolcpus=``); the motors' process in simulation goes elsewhere.
 - **CPU wake-up latency** ``cpu_latency_us`` through ``/dev/cpu_dma_latency`` (the kernel's
   PM QoS request, held as long as the file is open, as ``cyclictest`` does): at 0 the idle CPU
-  polls instead of entering a sleep state. Measured on this 2-core VM (haltpoll idle driver),
-  a sleeping vCPU is handed back to the host between ticks and the next tick runs on cold
-  caches: tick compute median 189 -> 113 us with it (8 s runs, ``exo bench control``). The
-  price is an idle core that stays powered, negligible beside two hip motors.
+  polls instead of entering a sleep state, so the next tick does not start on a core that
+  slept (on a virtual machine, one handed back to the host) with cold caches. The price is
+  an idle core that stays powered, negligible beside two hip motors. ``exo bench control
+  --cpu-latency-us -1`` measures the daemon without it (docs/decisions.md).
 
 A setting that cannot be applied (no permission, no such device) is logged and skipped;
 :attr:`RealtimeThread.applied` says what took effect. Closing restores the thread's previous

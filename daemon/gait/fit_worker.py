@@ -1,8 +1,8 @@
 """A helper thread for the control loop's stride fits: their numpy part, off the control tick.
 
-A stride fit (:class:`daemon.gait.stride_series.DeferredFit`) is a few numpy calls: 15 us on a
-warm core, but 100-200 us inside a real-time tick on this VM, where a core that slept
-most of the last millisecond comes back to cold caches. The loop hands the spectrum to
+A stride fit (:class:`daemon.gait.stride_series.DeferredFit`) is a few numpy calls: cheap on a
+warm core, several times dearer inside a real-time tick, where a core that slept most of
+the last millisecond comes back to cold caches. The loop hands the spectrum to
 this thread right after a tick's commands are sent; it runs while the control thread
 sleeps, and a later tick applies the result in a few microseconds of plain Python. If no
 result comes within ``FitWorker.patience_ticks``, the loop fits in its own tick as without

@@ -136,9 +136,9 @@ class StrideSamples:
             return None
         # Resampled to FIT_POINTS phases (linear interpolation, periodic), then the first bins
         # of their DFT in one product with a fixed basis: four numpy calls for any stride
-        # length. An FFT of the raw samples cost 90 us to over 1 ms inside one control tick
-        # for the many lengths that are prime or new to its plan cache. Interpolating 1 ms
-        # samples of a gait signal changes the first harmonics by far less than its noise.
+        # length. An FFT of the raw samples is slow for the many lengths that are prime or new
+        # to its plan cache. Interpolating 1 ms samples of a gait signal changes the first
+        # harmonics by far less than its noise.
         buf[n] = buf[0]  # one period: the stride's end joins its start (add() keeps this slot free)
         y = np.interp(self._grid * (n / FIT_POINTS), self._index[: n + 1], buf[: n + 1])
         # Elementwise product and sum, not a matrix product: BLAS may hand even this small a
