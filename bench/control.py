@@ -34,7 +34,8 @@ from daemon.assembly import build_daemon
 from daemon.control.observers import StopAfterDistance
 from daemon.control.profile_table import ProfileTable
 from daemon.control.run_summary import RunSummary
-from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.control.table_file import load_profile_table
+from daemon.settings import ExoConfig, load_exo_config
 from daemon.simulation.simulated_exo import SimulatedExo
 from daemon.simulation.walker import OutdoorRoute, Treadmill
 from shared.config_loader import build, to_dict
@@ -257,6 +258,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
     ap.add_argument("--windows", type=int, default=6, help="alternating daemon / floor windows the real-time run is cut into")
     ap.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated parts to run, of {', '.join(PARTS)} (default all)")
+    ap.add_argument("--rate-hz", type=float, default=None, help="control.rate_hz (default: the config's); e.g. 500 for a slower board")
     add_realtime_arguments(ap, "control thread on CPU 0, the simulated motors on the other cores (default with >= 2 cores)")
     ap.add_argument("--transport", choices=("datagram", "socketcand"), default=None, help="simulation.realtime_transport")
     ap.add_argument("--cpu-latency-us", type=int, default=None, help="control.cpu_latency_us; -1 makes no request")
@@ -284,6 +286,8 @@ def bench_config(args: argparse.Namespace) -> tuple[ExoConfig, set[int] | None]:
         d["control"]["cpu_latency_us"] = None if args.cpu_latency_us < 0 else args.cpu_latency_us
     if args.fit_thread is not None:
         d["control"]["fit_thread"] = args.fit_thread
+    if args.rate_hz is not None:
+        d["control"]["rate_hz"] = args.rate_hz
     return build(ExoConfig, d), motors_cpus
 
 
@@ -304,10 +308,15 @@ def report_realtime(cfg: ExoConfig, table: ProfileTable, args: argparse.Namespac
         "stride fits' numpy part in a helper thread" if c.fit_thread else "stride fits in the tick",
     )
     print(f"\nReal time {c.rate_hz:g} Hz ({'; '.join(setting)}):")
+    period_us = 1e6 / c.rate_hz
     print(
         f"  daemon {rt['seconds']:.0f} s: tick compute median {rt['tick_compute_us_median']:.0f} us,"
         f" p99 {rt['tick_compute_us_p99']:.0f} us; deadline misses {rt['deadline_misses']} of {rt['ticks']}"
         f" ({rt['deadline_miss_pct']:.3f} %); CAN {rt['can_frames_per_s']:.0f} frames/s, bus load {rt['bus_load_pct']:.1f} %"
+    )
+    print(
+        f"  headroom per tick: period {period_us:.0f} us - p99 compute = {period_us - rt['tick_compute_us_p99']:.0f} us"
+        f" ({100 * (1 - rt['tick_compute_us_p99'] / period_us):.0f} % of the period)"
     )
     print(f"  misses by cause: {_causes(rt)}")
     print(f"  {_overrun_line(rt['overrun_ticks'])}")

@@ -30,8 +30,9 @@ import zenoh
 
 from bench.realtime_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
 from daemon.assembly import build_daemon
+from daemon.control.table_file import load_profile_table
 from daemon.network.node import DaemonNode
-from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.settings import ExoConfig, load_exo_config
 from daemon.simulation.walker import Treadmill
 from shared import wire
 from shared.config_loader import build, to_dict

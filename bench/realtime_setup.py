@@ -16,8 +16,7 @@ from collections.abc import Callable
 def add_realtime_arguments(ap: argparse.ArgumentParser, split_help: str) -> None:
     """``--rt-priority`` (SCHED_FIFO of the control thread, default 50 as on the SBC) and
     ``--cpu-split`` (default with >= 2 cores). Without the priority the control thread shares
-    CPU 0 with the daemon's other threads on equal terms: 8 s runs of ``exo bench net`` and
-    ``exo bench panel`` at priority 0 measured ratios of 7.4 and 6.5."""
+    CPU 0 with the daemon's other threads on equal terms (docs/measurements/)."""
     ap.add_argument(
         "--rt-priority",
         type=int,

@@ -12,6 +12,7 @@ from daemon.control.clock import Clock, RealClock, SimClock
 from daemon.control.loop import ControlLoop
 from daemon.control.observers import Observer
 from daemon.control.profile_table import ProfileTable
+from daemon.motors.bus import open_bus
 from daemon.motors.can_ak80 import AK80Driver
 from daemon.settings import ExoConfig
 from daemon.simulation.motors_process import SimulatedExoProcess
@@ -77,7 +78,7 @@ def build_daemon(
         driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id)
         loop = _loop(cfg, driver, clock, profile, observers, sim.truth)
         return Daemon(loop, profile, driver, bus, sim)
-    bus = can.Bus(interface=cfg.can.interface, channel=cfg.can.channel, bitrate=cfg.can.bitrate)
+    bus = open_bus(cfg.can)
     driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id)
     loop = _loop(cfg, driver, RealClock(), profile, observers, None)
     return Daemon(loop, profile, driver, bus, None)

@@ -24,50 +24,24 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 
 from daemon.assembly import build_daemon
-from daemon.control.loop import ControlLoop, LoopStats
+from daemon.control.loop import LoopStats
 from daemon.control.observers import Observer, StopAfterDistance
 from daemon.control.profile_table import ProfileTable
 from daemon.control.run_summary import RunSummary
-from daemon.gait.cycle_detector import fit_speed_model
+from daemon.control.table_file import load_profile_table, load_table
+from daemon.motors.bus import BusUnavailable
 from daemon.network.node import DaemonNode
-from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.settings import ExoConfig, load_exo_config
 from daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
+from daemon.stop_signals import StopSignals
 from daemon.systemd_notify import HealthWatchdog, sd_notify
 from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, to_dict
+from shared.zenoh_session import ZenohUnavailable
 
 log = logging.getLogger("exo")
-
-
-class StopSignals:
-    """SIGTERM and SIGINT handlers, installed before anything else starts.
-
-    A signal before the loop exists is remembered and stops the loop as soon as it is
-    attached (so start-up ends cleanly instead of being killed); once attached, a signal
-    begins the loop's shutdown sequence.
-    """
-
-    def __init__(self) -> None:
-        self.requested: str | None = None
-        self._loop: ControlLoop | None = None
-
-    def install(self) -> StopSignals:
-        signal.signal(signal.SIGTERM, self._handle)
-        signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def _handle(self, signum: int, _frame: FrameType | None) -> None:
-        self.requested = signal.Signals(signum).name
-        log.info("%s: stopping", self.requested)
-        if self._loop is not None:
-            self._loop.request_stop()
-
-    def attach(self, loop: ControlLoop) -> None:
-        self._loop = loop
-        if self.requested:
-            loop.request_stop()
+STALL_TEST_S = 5.0  # s the loop stops for on SIGUSR1 (safety.stall_test_signal): beyond the unit's WatchdogSec
 
 
 @dataclass
@@ -87,6 +61,7 @@ class RunPlan:
     trial: list[float] | None = None
     until_m: float | None = None
     observers: list[Observer] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # problems found at start, published in the status
 
 
 def describe(plan: RunPlan, node: DaemonNode | None) -> str:
@@ -122,7 +97,10 @@ def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
             sim = dm.sim
             dm.loop.observers.append(StopAfterDistance(lambda: sim.distance, dm.loop.request_stop, plan.until_m))
         stop.attach(dm.loop)
-        node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path).start() if plan.network else None
+        if plan.cfg.safety.stall_test_signal:
+            loop = dm.loop
+            signal.signal(signal.SIGUSR1, lambda *_: loop.request_stall(STALL_TEST_S))
+        node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path, plan.warnings).start() if plan.network else None
         watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
         try:
             if plan.assist:
@@ -175,14 +153,28 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
     """What the systemd unit starts: the daemon as configured, until SIGTERM."""
     exo_yaml, profiles = config_paths(args.config)
     cfg = with_overrides(load_exo_config(exo_yaml), args)
-    table = load_profile_table(profiles, cfg.safe_bounds)
+    loaded = load_table(profiles, cfg.safe_bounds, cfg.actuator.peak_torque)  # never stops the start: falls back
+    mode, warnings = args.mode, []
+    if loaded.problem is not None:
+        print(f"warning: {loaded.problem}; starting with assistance off", file=sys.stderr, flush=True)
+        mode, warnings = "off", [loaded.problem]
     sim = cfg.simulation
     schedule: SpeedSchedule | None = None
     if cfg.can.interface == "virtual":  # no hardware: the simulated exo, in real time
         schedule = OutdoorRoute(sim.route_m) if sim.walk == "route" else Treadmill(sim.speed_mps)
     plan = RunPlan(
-        cfg, table, profiles, schedule, realtime=True, pace=None, mode=args.mode, assist=False, network=cfg.network.enabled, duration_s=None
+        cfg,
+        loaded.table,
+        profiles,
+        schedule,
+        realtime=True,
+        pace=None,
+        mode=mode,
+        assist=False,
+        network=cfg.network.enabled,
+        duration_s=None,
     )
+    plan.warnings = warnings
     if stop.requested:
         return 0
     serve(plan, stop)
@@ -210,7 +202,7 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
     if args.profiles is None and not profiles.exists():  # an exo.yaml of its own: the repository's profiles
         profiles = DEFAULT_CONFIG_DIR / "profiles.yaml"
     table_path = args.profiles or profiles
-    table = load_profile_table(table_path, cfg.safe_bounds)
+    table = load_profile_table(table_path, cfg.safe_bounds, cfg.actuator.peak_torque)
     schedule: SpeedSchedule = OutdoorRoute(cfg.simulation.route_m) if args.route else Treadmill(args.speed)
     trial = [float(v) for v in args.trial.split(",")] if args.trial else None
     summary = RunSummary()
@@ -253,25 +245,82 @@ def summary_text(fig: dict) -> str:
 
 
 def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
-    """Fit A, B, K of ``v = A exp(K T) + B`` from a CSV of ``cycle_time_s,speed_mps`` rows."""
-    rows = []
-    for i, line in enumerate(Path(args.pairs).read_text().splitlines(), 1):
-        line = line.strip()
-        if not line or line.startswith("#") or line[0].isalpha():
-            continue
-        try:
-            t, v = (float(x) for x in line.split(",")[:2])
-        except ValueError:
-            print(f"{args.pairs}:{i}: expected 'cycle_time_s,speed_mps', got {line!r}", file=sys.stderr)
-            return 2
-        rows.append((t, v))
+    """Fit the speed model from ``cycle_time_s,speed_mps`` pairs, or record pairs from a running daemon."""
+    from daemon.gait.speed_calibration import CalibrationRefused, fit, read_pairs, report, write_speed_model
+    from shared.config_loader import read_config_text
+
+    if args.record:
+        return record_cycle_times(args)
+    if args.pairs is None:
+        raise ValueError("name the pairs file: `exo daemon calibrate pairs.csv` (or record some with --record --speed V)")
     try:
-        a, b, k = fit_speed_model([r[0] for r in rows], [r[1] for r in rows])
-    except (ValueError, RuntimeError) as err:
+        text = read_config_text(args.pairs)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    try:
+        f = fit(read_pairs(text, str(args.pairs)))
+    except CalibrationRefused as err:
         print(f"cannot fit the speed model: {err}", file=sys.stderr)
         return 2
-    print(f"# fitted from {len(rows)} pairs; paste under 'gait:' in config/exo.yaml")
-    print(f"speed_a: {a:.4f}\nspeed_b: {b:.4f}\nspeed_k: {k:.4f}")
+    print(report(f))
+    if args.write:
+        exo_yaml, _ = config_paths(args.config)
+        write_speed_model(exo_yaml, f.a, f.b, f.k)
+        print(f"wrote gait.speed_a, speed_b, speed_k into {exo_yaml} (its comments kept); restart the daemon to use them")
+    else:
+        print(f"# for exo.yaml under 'gait:' (or run again with --write)\nspeed_a: {f.a:.4f}\nspeed_b: {f.b:.4f}\nspeed_k: {f.k:.4f}")
+    return 0
+
+
+def record_cycle_times(args: argparse.Namespace) -> int:
+    """Append ``--strides`` cycle times (s) of a running daemon, at treadmill speed ``--speed``, to the pairs file."""
+    import zenoh
+
+    from shared import wire
+    from shared.zenoh_session import is_alive, open_zenoh
+
+    if args.speed is None or not math.isfinite(args.speed) or args.speed <= 0:
+        raise ValueError("--record needs the treadmill's speed: --speed V (m/s, > 0)")
+    if args.pairs is None:
+        raise ValueError("--record needs the pairs file to append to")
+    seen: list[float] = []
+    last: list[float | None] = [None]
+
+    def on_telemetry(sample: zenoh.Sample) -> None:
+        try:
+            msg = wire.decode_as(sample.payload.to_bytes(), wire.Telemetry)
+        except wire.ProtocolError:
+            return
+        if "cycle_time" not in msg.columns:
+            return
+        j = msg.columns.index("cycle_time")
+        for row in msg.rows:
+            ct = row[j]
+            if ct is not None and ct != last[0]:  # the estimate moves at each gait event
+                last[0] = ct
+                seen.append(ct)
+
+    keys = wire.keys(args.device_id or "exo1")
+    with open_zenoh("client", [], args.connect or ["tcp/127.0.0.1:7447"], False, 3000, None) as z:
+        if not is_alive(z, keys.alive, 3.0):
+            raise ValueError(f"no daemon '{args.device_id or 'exo1'}' answers: is `exo daemon run` up, is --connect right?")
+        sub = z.declare_subscriber(keys.telemetry, on_telemetry)
+        deadline = time.monotonic() + args.timeout
+        print(f"recording {args.strides} strides at {args.speed:g} m/s (the first {args.settle} skipped) ...", flush=True)
+        while len(seen) < args.strides + args.settle and time.monotonic() < deadline:
+            time.sleep(0.1)
+        sub.undeclare()
+    got = seen[args.settle : args.settle + args.strides]
+    if len(got) < args.strides:
+        print(f"error: only {len(got)} strides in {args.timeout:g} s: is the wearer walking and the daemon assisting?", file=sys.stderr)
+        return 3
+    new = not args.pairs.exists()
+    with args.pairs.open("a") as f:
+        if new:
+            f.write("cycle_time_s,speed_mps\n")
+        f.writelines(f"{ct:.4f},{args.speed:g}\n" for ct in got)
+    print(f"appended {len(got)} pairs at {args.speed:g} m/s to {args.pairs} (mean cycle {sum(got) / len(got):.3f} s)")
     return 0
 
 
@@ -310,14 +359,24 @@ def parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", action="store_true")
     sim.add_argument("--summary-file", default=None, help="also write the figures as JSON to this file")
     sim.set_defaults(func=cmd_sim)
-    cal = sub.add_parser("calibrate", help="fit the speed model from (cycle time, speed) pairs")
-    cal.add_argument("pairs", type=Path, help="CSV: cycle_time_s,speed_mps")
+    cal = sub.add_parser("calibrate", help="fit the speed model from (cycle time, speed) pairs, or record them from a running daemon")
+    cal.add_argument("pairs", type=Path, nargs="?", default=None, help="CSV: cycle_time_s,speed_mps (appended to with --record)")
+    cal.add_argument("--write", action="store_true", help="put the fitted A, B, K into exo.yaml (comments kept)")
+    cal.add_argument("--config", type=Path, default=None, help="config folder or exo.yaml for --write (default $EXO_CONFIG_DIR)")
+    cal.add_argument("--record", action="store_true", help="record cycle times of a running daemon at --speed into the pairs file")
+    cal.add_argument("--speed", type=float, default=None, help="with --record: the treadmill's speed, m/s")
+    cal.add_argument("--strides", type=int, default=20, help="with --record: strides to record")
+    cal.add_argument("--settle", type=int, default=3, help="with --record: strides skipped first (the estimate settling)")
+    cal.add_argument("--timeout", type=float, default=120.0, help="with --record: s to wait for the strides")
+    cal.add_argument("--connect", action="append", default=None, help="with --record: the daemon's endpoint (default tcp/127.0.0.1:7447)")
+    cal.add_argument("--device-id", default=None)
     cal.set_defaults(func=cmd_calibrate)
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    stop = StopSignals().install()  # first: a signal during start-up is a clean stop
+def main(argv: list[str] | None = None, stop: StopSignals | None = None) -> int:
+    """``exo daemon``; ``stop``: handlers the caller installed already (else installed here, first)."""
+    stop = stop or StopSignals().install()
     args = parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s %(name)s %(message)s")
     try:
@@ -328,6 +387,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except BusUnavailable as err:  # systemd restarts the unit: the bus may come up
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    except ZenohUnavailable as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -8,13 +8,20 @@ from pathlib import Path
 
 from daemon.motors.can_ak80 import MotorLimits
 from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, load_yaml, setting
+from shared.endpoints import endpoint_problem
 from shared.safe_bounds import SafeBounds
 
 
 @dataclass(frozen=True)
 class CanSettings:
-    interface: str = setting("virtual", choices=("virtual", "socketcan"), doc="virtual = simulated exo in-process")
-    channel: str = setting("exo-sim", doc="can0 on the SBC")
+    interface: str = setting(
+        "virtual",
+        choices=("virtual", "socketcan", "socketcand"),
+        doc="virtual: the simulated exo; socketcan: the SBC's CAN (can0); socketcand: CAN over TCP (`exo motors simulate`)",
+    )
+    channel: str = setting("exo-sim", max_len=64, doc="can0 on the SBC")
+    host: str = setting("127.0.0.1", max_len=255, doc="socketcand only: the server's address")
+    port: int = setting(29536, ge=1, le=65535, doc="socketcand only: the server's TCP port")
     bitrate: int = setting(1_000_000, ge=10_000, le=1_000_000)
     master_id: int = setting(0, ge=0, le=0x7FF)
     left_motor_id: int = setting(1, ge=1, le=0x7FF)
@@ -106,8 +113,8 @@ class ActuatorSettings:
     continuous_torque: float = setting(9.0, gt=0, doc="Nm")
     peak_torque: float = setting(15.0, gt=0, doc="Nm, software cap (motor peak 22 Nm)")
     peak_duration_s: float = setting(2.0, gt=0, doc="I^2t budget: seconds at peak from cold")
-    rate_limit_nm_s: float = setting(600.0, gt=0, doc="max rise of |u| per second")
-    release_rate_nm_s: float = setting(2000.0, gt=0, doc="max fall of |u| per second (faults use it)")
+    rate_limit_nm_s: float = setting(600.0, gt=0, le=10_000, doc="Nm/s, max rise of |u| per second")
+    release_rate_nm_s: float = setting(2000.0, gt=0, le=100_000, doc="Nm/s, max fall of |u| per second (faults use it)")
     max_temperature_c: float = setting(80.0, gt=0, le=150)
 
     def validate(self) -> None:
@@ -117,10 +124,17 @@ class ActuatorSettings:
 
 @dataclass(frozen=True)
 class SafetySettings:
-    reply_timeout_s: float = setting(0.010, gt=0, le=1.0, doc="a motor silent this long is a fault")
-    command_link_timeout_s: float = setting(0.5, gt=0, doc="trial torque with no laptop for this long -> fallback")
-    shutdown_ramp_s: float = setting(0.2, gt=0, le=5.0, doc="SIGTERM: ramp to zero over this time")
-    max_joint_angle_rad: float = setting(1.6, gt=0)
+    """The supervisor's limits. :meth:`ExoConfig.validate` refuses combinations that would break
+    the stated bound: zero torque within ``ZERO_TORQUE_BOUND_S`` of a fault."""
+
+    reply_timeout_s: float = setting(0.010, gt=0, le=0.015, doc="s, a motor silent this long is a fault")
+    command_link_timeout_s: float = setting(0.5, gt=0, le=10.0, doc="s, trial torque with no laptop for this long -> fallback")
+    shutdown_ramp_s: float = setting(0.2, gt=0, le=2.0, doc="s, SIGTERM: ramp to zero over this time")
+    max_joint_angle_rad: float = setting(1.6, gt=0, le=2.0, doc="rad, |hip angle| beyond this is a fault (2.0 rad = 115 deg)")
+    max_tick_gap_s: float = setting(0.1, gt=0, le=1.0, doc="s, two ticks further apart than this (the loop stalled) are a fault")
+    stall_test_signal: bool = setting(
+        False, doc="commissioning: SIGUSR1 sends zero torque, then stalls the control loop 5 s, so that the watchdog restart can be seen"
+    )
 
 
 @dataclass(frozen=True)
@@ -196,6 +210,23 @@ class NetworkSettings:
     status_rate_hz: float = setting(5.0, gt=0, le=100)
     on_laptop_lost: str = setting("table", choices=("table", "off"), doc="when the laptop vanishes during a trial")
 
+    def validate(self) -> None:
+        for key in ("listen", "connect"):
+            for i, e in enumerate(getattr(self, key)):
+                why = endpoint_problem(e)
+                if why:
+                    raise ConfigError(f"{key}[{i}]", why)
+
+
+#: s, the stated bound: torque is zero this soon after any fault (README, "Safety").
+ZERO_TORQUE_BOUND_S = 0.020
+
+
+def zero_torque_time_s(cfg: ExoConfig) -> float:
+    """The worst time (s) from a motor falling silent to zero torque: the reply timeout, one
+    tick to see it, then the limiter's release from peak torque."""
+    return cfg.safety.reply_timeout_s + 1.0 / cfg.control.rate_hz + cfg.actuator.peak_torque / cfg.actuator.release_rate_nm_s
+
 
 @dataclass(frozen=True)
 class ExoConfig:
@@ -213,14 +244,26 @@ class ExoConfig:
     def validate(self) -> None:
         if self.actuator.peak_torque > self.can.t_max:
             raise ConfigError("actuator.peak_torque", f"expected <= can.t_max ({self.can.t_max} Nm)")
+        worst = zero_torque_time_s(self)
+        if worst > ZERO_TORQUE_BOUND_S:
+            raise ConfigError(
+                "actuator.release_rate_nm_s",
+                f"torque would reach zero {1e3 * worst:.1f} ms after a fault (reply timeout {1e3 * self.safety.reply_timeout_s:g} ms"
+                f" + one tick + peak {self.actuator.peak_torque:g} Nm / release rate {self.actuator.release_rate_nm_s:g} Nm/s),"
+                f" beyond the stated {1e3 * ZERO_TORQUE_BOUND_S:g} ms: raise the release rate or lower the timeout or peak",
+            )
         if not self.device_id or not all(c.isalnum() or c in "-_" for c in self.device_id):
             raise ConfigError("device_id", "expected letters, digits, '-' or '_'")
 
 
+#: m/s, the walking speeds a profile table may hold a row for.
+MIN_TABLE_SPEED_MPS, MAX_TABLE_SPEED_MPS = 0.1, 2.5
+
+
 @dataclass(frozen=True)
 class ProfileEntry:
-    speed_mps: float = setting(gt=0, le=3.0)
-    params: list[float] = setting(length=6, doc="[a1, b1, a2, b2, a3, b3]")
+    speed_mps: float = setting(ge=MIN_TABLE_SPEED_MPS, le=MAX_TABLE_SPEED_MPS, doc="m/s, the walking speed this row assists")
+    params: list[float] = setting(length=6, doc="[a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]")
 
 
 @dataclass(frozen=True)
@@ -230,18 +273,6 @@ class ProfileTableFile:
 
 def load_exo_config(path: str | Path | None = None) -> ExoConfig:
     return load_yaml(ExoConfig, path or DEFAULT_CONFIG_DIR / "exo.yaml")
-
-
-def load_profile_table(path: str | Path | None = None, bounds: SafeBounds | None = None):
-    """Load ``profiles.yaml`` into a :class:`daemon.control.profile_table.ProfileTable`."""
-    from daemon.control.profile_table import ProfileTable
-
-    path = Path(path or DEFAULT_CONFIG_DIR / "profiles.yaml")
-    raw = load_yaml(ProfileTableFile, path)
-    try:
-        return ProfileTable([(e.speed_mps, e.params) for e in raw.profiles], bounds or SafeBounds())
-    except ValueError as err:
-        raise ConfigError(f"{path.name}: profiles", str(err)) from None
 
 
 def build_exo_config(data: dict) -> ExoConfig:

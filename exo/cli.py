@@ -1,71 +1,49 @@
-"""``exo``: the product's one command. Subcommands import their parts lazily."""
+"""``exo``: the product's one command. Each subcommand is a module's ``main``, imported only
+when it runs (the daemon's start never pays for the panel's imports)."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
+
+#: subcommand -> (module whose ``main(argv)`` runs it, help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("exo.demo", "the whole product on the simulated exo: sessions at 3 speeds, then the outdoor route"),
+    "daemon": ("daemon.cli", "the exo daemon: run (as systemd does), sim (simulated exo), calibrate"),
+    "motors": ("daemon.motors_cli", "bring-up: check the motors, zero the encoders; simulated motors to run a daemon against"),
+    "assist": ("exo.assist", "turn assistance on or off, or reset a fault, from the laptop"),
+    "session": ("pbbo.session.cli", "preference sessions: run, list, show, export, report"),
+    "panel": ("ui.cli", "the web panel (live plots, votes, e-stop; read-only observer view)"),
+    "router": ("shared.zenoh_router", "a Zenoh router (TLS, user/password, ACL from a config file)"),
+    "check-config": ("exo.check_config", "load and validate config/*.yaml and say what is wrong"),
+    "install": ("exo.install", "install the daemon on the exo's computer (user, config, systemd unit)"),
+}
+#: ``exo bench NAME`` -> the benchmark's module
+BENCHMARKS: dict[str, str] = {
+    "pbbo": "bench.pbbo",
+    "control": "bench.control",
+    "net": "bench.network",
+    "panel": "bench.panel",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(prog="exo", description="exo-pbbo: personalized hip-exoskeleton assistance from A/B votes")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    bench = sub.add_parser("bench", help="benchmarks that print their figures")
-    bench.add_argument("which", choices=["pbbo", "control", "net", "panel"])
-    sub.add_parser("check-config", help="load and validate config/*.yaml, print what is wrong")
-    sub.add_parser("daemon", help="the exo daemon (simulated exo by default); see `exo daemon --help`", add_help=False)
-    sub.add_parser("demo", help="the whole product on the simulated exo: sessions at 3 speeds, then the outdoor route", add_help=False)
-    sub.add_parser("panel", help="the web panel (live plots, votes, e-stop; read-only observer view)", add_help=False)
-    sub.add_parser("router", help="a Zenoh router (TLS, user/password, ACL from a config file)", add_help=False)
-    sub.add_parser("session", help="preference sessions: run, list, show, export, report; see `exo session --help`", add_help=False)
+    bench = sub.add_parser("bench", help="benchmarks that print their figures; see `exo bench NAME --help`")
+    bench.add_argument("which", choices=list(BENCHMARKS))
+    for name, (_, text) in COMMANDS.items():
+        sub.add_parser(name, help=f"{text}; see `exo {name} --help`", add_help=False)
     args, rest = ap.parse_known_args(argv)
-    if args.cmd == "bench":
-        if args.which == "pbbo":
-            from bench.pbbo import main as bench_main
-        elif args.which == "panel":
-            from bench.panel import main as bench_main
-        elif args.which == "net":
-            from bench.network import main as bench_main
-        else:
-            from bench.control import main as bench_main
-        return bench_main(rest)
-    if args.cmd == "demo":
-        from exo.demo import main as demo_main
+    if args.cmd == "daemon":  # the signal handlers before the daemon's heavy imports
+        from daemon.stop_signals import StopSignals
 
-        return demo_main(rest)
-    if args.cmd == "panel":
-        from ui.cli import main as panel_main
-
-        return panel_main(rest)
-    if args.cmd == "router":
-        from shared.zenoh_router import main as router_main
-
-        return router_main(rest)
-    if args.cmd == "session":
-        from pbbo.session.cli import main as session_main
-
-        return session_main(rest)
-    if args.cmd == "daemon":
-        from daemon.cli import main as daemon_main
-
-        return daemon_main(rest)
-    if args.cmd == "check-config":
-        from shared.config_loader import ConfigError
-
-        try:
-            from pbbo.settings import load_pbbo_config
-
-            load_pbbo_config()
-            from daemon.settings import load_exo_config, load_profile_table
-
-            load_exo_config()
-            load_profile_table()
-        except ConfigError as err:
-            print(f"config error: {err}", file=sys.stderr)
-            return 2
-        print("config OK")
-        return 0
-    return 1
+        stop = StopSignals().install()
+        return int(importlib.import_module("daemon.cli").main(rest, stop))
+    module = BENCHMARKS[args.which] if args.cmd == "bench" else COMMANDS[args.cmd][0]
+    return int(importlib.import_module(module).main(rest))
 
 
 if __name__ == "__main__":

@@ -69,11 +69,11 @@ def read_config_text(path: str | Path) -> str:
     except FileNotFoundError:
         raise ConfigError(str(path), "file not found") from None
     except IsADirectoryError:
-        raise ConfigError(str(path), "is a directory, not a YAML file") from None
+        raise ConfigError(str(path), "is a directory, not a file") from None
     except OSError as err:
         raise ConfigError(str(path), f"cannot be read: {err.strerror or err}") from None
     if b"\0" in raw:
-        raise ConfigError(str(path), "is a binary file, not YAML text")
+        raise ConfigError(str(path), "is a binary file, not text")
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as err:

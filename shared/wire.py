@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import MISSING, asdict, dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 from shared import schema
 from shared.schema import field
@@ -238,9 +238,10 @@ class Status(Message):
     laptop_present: bool = field()
     events: list[str] = field([], max_len=MAX_EVENTS, doc="the last few notable events, newest last")
     table: list[TableRow] = field([], max_len=MAX_TABLE_ROWS)
+    warnings: list[str] = field([], max_len=MAX_EVENTS, doc="problems that last (a config file that did not load), until fixed")
 
     def validate(self) -> None:
-        for name, items in (("faults", self.faults), ("events", self.events)):
+        for name, items in (("faults", self.faults), ("events", self.events), ("warnings", self.warnings)):
             for i, text in enumerate(items):
                 if len(text) > MAX_TEXT:
                     raise ProtocolError(f"{name}[{i}]", f"expected at most {MAX_TEXT} characters, got {len(text)}")
@@ -363,6 +364,17 @@ def decode(payload: bytes | bytearray | memoryview | None, expect: type[Message]
         want = expect if isinstance(expect, tuple) else (expect,)
         raise ProtocolError("type", f"expected a {' or '.join(c.TYPE for c in want)} message here, got {mtype!r}")
     return schema.build(cls, data, mtype, ProtocolError)
+
+
+M = TypeVar("M", bound=Message)
+
+
+def decode_as(payload: bytes | bytearray | memoryview | None, cls: type[M]) -> M:
+    """:func:`decode` expecting exactly one message class, typed as it (``ProtocolError`` if not)."""
+    msg = decode(payload, cls)
+    if not isinstance(msg, cls):  # decode already refuses other types: a guard for the type checker
+        raise ProtocolError("type", f"expected a {cls.TYPE} message")
+    return msg
 
 
 def error_reply(err: Exception) -> bytes:

@@ -10,8 +10,9 @@ from dataclasses import dataclass
 import pytest
 
 from daemon.assembly import build_daemon
+from daemon.control.table_file import load_profile_table
 from daemon.network.node import DaemonNode
-from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.settings import ExoConfig, load_exo_config
 from daemon.simulation.walker import Treadmill
 from pbbo.settings import PbBOConfig, load_pbbo_config
 from shared.config_loader import build, to_dict

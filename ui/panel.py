@@ -31,7 +31,7 @@ import zenoh
 
 from shared import wire
 from shared.profile_curve import torque_curves
-from shared.zenoh_session import close_session, make_config, set_up_or_close
+from shared.zenoh_session import close_session, open_zenoh, set_up_or_close
 
 log = logging.getLogger("exo.panel")
 PHASE = np.linspace(0.0, 100.0, 201).astype(np.float32)
@@ -345,8 +345,7 @@ class Panel:
 
     # --- lifetime -----------------------------------------------------------------------
     def start(self) -> Panel:
-        conf = make_config("peer", list(self.s.listen), list(self.s.connect), False, 3000, self.s.zenoh_config)
-        self.session = zenoh.open(conf)
+        self.session = open_zenoh("peer", list(self.s.listen), list(self.s.connect), False, 3000, self.s.zenoh_config)
         set_up_or_close(self._set_up, self.close)
         self._thread = threading.Thread(target=self._refresh_forever, name="panel-refresh", daemon=True)
         self._thread.start()

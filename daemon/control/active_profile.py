@@ -82,7 +82,7 @@ class ActiveProfile:
             return None
         if mode == "trial":
             return trial
-        if speed_mps is None:
+        if speed_mps is None or not len(table):
             return None
         key = round(speed_mps, 2)  # a new curve only when the speed moves by 0.01 m/s
         if cache is not None and cache[0] == key:

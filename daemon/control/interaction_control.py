@@ -60,6 +60,11 @@ class LegController:
         self.tau_hat = 0.0  # Nm
         self.qdd = 0.0
 
+    def hold_zero(self) -> None:
+        """Zero torque was sent outside :meth:`step` (a stall): the limiter starts from it."""
+        self.u = 0.0
+        self.limiter.state.last = 0.0
+
     @property
     def current(self) -> float:
         """Motor current (A) of the last command, ``i = u / (Kt N)``."""

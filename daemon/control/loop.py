@@ -144,8 +144,16 @@ class ControlLoop:
         self._blend_from: PhaseCurve | None = None  # the curve being faded out after a change
         self._blend_start = 0.0
         self._sections = (0.0, 0.0, 0.0, 0.0, 0.0)  # s: read, control, send, fit, publish of the last tick
+        self._stall_s = 0.0  # s, a stall asked for by request_stall
+        self._last_tick_t: float | None = None  # s, when the previous tick began (this run)
 
     # --- requests from other threads / signal handlers ---------------------------------
+    def request_stall(self, seconds: float) -> None:
+        """Commissioning only (``safety.stall_test_signal``): the loop sends zero torque, then
+        stops ticking for ``seconds``, so that the systemd watchdog's restart can be seen. The
+        replies are stale when it resumes, so it resumes in fault."""
+        self._stall_s = seconds
+
     def request_stop(self) -> None:
         """Begin the shutdown sequence: ramp to zero, send zero, exit motor mode."""
         self._stop = True
@@ -203,6 +211,8 @@ class ControlLoop:
         ctx.now = now
         ctx.started_at = self.started_at if self.started_at is not None else now
         ctx.consecutive_send_errors = drv.health.consecutive_send_errors
+        ctx.tick_gap_s = 0.0 if self._last_tick_t is None else now - self._last_tick_t
+        self._last_tick_t = now
         event = False
         for leg in LEGS:
             st = drv.status[leg].last
@@ -388,12 +398,20 @@ class ControlLoop:
         return self.stats
 
     def _run(self, duration_s: float | None) -> None:
+        self._last_tick_t = None  # a gap before this run is not a stall
         schedule = DeadlineSchedule(self.dt, self.clock.now())
         end = None if duration_s is None else schedule.next_t + duration_s
         ramp = self.safety.shutdown_ramp_s
         st = self.stats  # a second run() adds to the first's counts
         misses0, late0 = st.deadline_misses, st.late_starts
         while True:
+            if self._stall_s:
+                stall, self._stall_s = self._stall_s, 0.0
+                log.warning("stall test: zero torque sent, the loop stops ticking for %.1f s", stall)
+                self._send({leg: 0.0 for leg in LEGS})
+                for leg in LEGS:
+                    self.legs[leg].hold_zero()
+                time.sleep(stall)
             now = self.clock.now()
             if end is not None and now >= end and not self._stop:
                 self._stop = True

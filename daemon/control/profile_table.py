@@ -23,22 +23,32 @@ class ProfileTable:
     """
 
     def __init__(self, rows: Iterable[tuple[float, Sequence[float]]], bounds: SafeBounds) -> None:
+        """Rows of ``(speed m/s, [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm])``; ``ValueError``
+        (saying which row) for a non-finite or repeated speed, crossing knots or parameters
+        outside ``bounds``. An empty table is allowed: it assists at no speed."""
         items = sorted(((float(v), np.asarray(p, dtype=float)) for v, p in rows), key=lambda item: item[0])
-        if not items:
-            raise ValueError("the profile table needs at least one speed")
         speeds = [v for v, _ in items]
+        bad = [v for v in speeds if not math.isfinite(v) or v <= 0]
+        if bad:
+            raise ValueError(f"speeds must be finite and > 0 m/s, got {bad[0]}")
         if len(set(speeds)) != len(speeds):
             raise ValueError(f"speeds must be distinct, got {speeds}")
         for v, p in items:
-            knots(p)  # raises on crossing knots
+            try:
+                knots(p)  # raises on crossing knots
+            except ValueError as err:
+                raise ValueError(f"profile at {v:g} m/s: {err}") from None
             why = bounds.violations(p)
             if why:
                 raise ValueError(f"profile at {v:g} m/s is outside the safe bounds: {'; '.join(why)}")
-        self.speeds = np.array(speeds)
-        self.params = np.array([p for _, p in items])
+        self.speeds = np.array(speeds, dtype=float)
+        self.params = np.array([p for _, p in items], dtype=float).reshape(len(items), 6)
         self.bounds = bounds
         self._speeds = tuple(speeds)  # plain floats for params_at, the control loop's look-up
         self._rows = tuple(tuple(float(x) for x in p) for _, p in items)
+
+    def __len__(self) -> int:
+        return len(self._speeds)
 
     def lookup(self, speed_mps: float) -> NDArray[np.float64]:
         """Parameters at ``speed_mps``; a non-finite speed gives the slowest row (the gentlest default)."""
@@ -46,8 +56,10 @@ class ProfileTable:
 
     def params_at(self, speed_mps: float) -> tuple[float, ...]:
         """:meth:`lookup` in plain floats, without numpy (a few microseconds: the control
-        loop calls it when the speed estimate moves)."""
+        loop calls it when the speed estimate moves). ``LookupError`` on an empty table."""
         speeds, rows = self._speeds, self._rows
+        if not speeds:
+            raise LookupError("the profile table is empty")
         if len(speeds) == 1 or not math.isfinite(speed_mps) or speed_mps <= speeds[0]:
             return rows[0]
         if speed_mps >= speeds[-1]:
@@ -56,12 +68,6 @@ class ProfileTable:
         v0, v1 = speeds[i - 1], speeds[i]
         w = (speed_mps - v0) / (v1 - v0)
         return tuple(p0 + w * (p1 - p0) for p0, p1 in zip(rows[i - 1], rows[i]))
-
-    def with_entry(self, speed_mps: float, params: Sequence[float]) -> ProfileTable:
-        """A new table with the row at ``speed_mps`` added or replaced."""
-        rows = {float(v): p for v, p in zip(self.speeds, self.params)}
-        rows[float(speed_mps)] = np.asarray(params, dtype=float)
-        return ProfileTable(rows.items(), self.bounds)
 
     def rows(self) -> list[dict]:
         return [{"speed_mps": float(v), "params": [float(x) for x in p]} for v, p in zip(self.speeds, self.params)]

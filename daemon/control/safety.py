@@ -37,6 +37,7 @@ class SafetyContext:
     temperature: dict[str, float]  # degC
     angle: dict[str, float]  # rad
     consecutive_send_errors: int = 0
+    tick_gap_s: float = 0.0  # s since the previous tick began (0 on the first)
 
 
 Check = Callable[[SafetyContext], "str | None"]
@@ -80,6 +81,16 @@ def joint_range(max_rad: float) -> Check:
     return check
 
 
+def loop_stall(max_gap_s: float) -> Check:
+    """A gap between two ticks longer than ``max_gap_s``: everything the loop knew is stale
+    (replies, phase, the limiter's last command), so it must not carry on assisting."""
+
+    def check(ctx: SafetyContext) -> str | None:
+        return f"control loop stalled for {1e3 * ctx.tick_gap_s:.0f} ms" if ctx.tick_gap_s > max_gap_s else None
+
+    return check
+
+
 def bus_errors(max_consecutive: int = 3) -> Check:
     def check(ctx: SafetyContext) -> str | None:
         n = ctx.consecutive_send_errors
@@ -108,6 +119,7 @@ class Supervisor:
                 motor_error(),
                 over_temperature(actuator.max_temperature_c),
                 joint_range(safety.max_joint_angle_rad),
+                loop_stall(safety.max_tick_gap_s),
                 bus_errors(),
             ]
         )

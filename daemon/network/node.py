@@ -14,19 +14,18 @@ its status events. Outdoor assistance with the table needs no laptop at all.
 from __future__ import annotations
 
 import logging
-import os
-import tempfile
 import threading
 import time
 from collections import deque
 from pathlib import Path
 
-import yaml
 import zenoh
 
 from daemon.control.active_profile import ActiveProfile
+from daemon.control.loop import ControlLoop
 from daemon.control.observers import QueueObserver, TickSample
-from daemon.control.profile_table import ProfileTable
+from daemon.control.table_file import save_table, table_from_rows, with_row
+from daemon.settings import ExoConfig
 from shared import wire
 from shared.config_loader import DEFAULT_CONFIG_DIR
 from shared.zenoh_session import close_session, open_session, set_up_or_close
@@ -54,25 +53,23 @@ def sample_row(s: TickSample) -> list:
     ]  # fmt: skip
 
 
-def write_table_atomically(table: ProfileTable, path: Path) -> None:
-    """Write ``profiles.yaml`` so that a crash leaves either the old or the new file."""
-    text = "# Written by the exo daemon; per-speed profiles [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm].\n"
-    text += yaml.safe_dump({"profiles": table.rows()}, sort_keys=False, default_flow_style=None)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".profiles-", suffix=".yaml")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def _clip(text: str, limit: int = wire.MAX_TEXT) -> str:
+    """``text`` cut to what a status field may carry (a reason from the network can be long)."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class DaemonNode:
-    def __init__(self, cfg, loop, profile: ActiveProfile, table_path: Path | None = None, **session_overrides) -> None:
+    def __init__(
+        self,
+        cfg: ExoConfig,
+        loop: ControlLoop,
+        profile: ActiveProfile,
+        table_path: Path | None = None,
+        warnings: list[str] | None = None,
+        **session_overrides: object,
+    ) -> None:
+        """The Zenoh side of one daemon; ``table_path`` is where table changes are saved,
+        ``warnings`` the problems found at start (published in every status)."""
         self.cfg = cfg
         self.net = cfg.network
         self.loop = loop
@@ -82,7 +79,8 @@ class DaemonNode:
         self.queue = QueueObserver(self.net.telemetry_queue)
         self._every = self.net.telemetry_every
         self._tick = 0
-        self.events: deque[str] = deque(maxlen=20)
+        self.events: deque[str] = deque(maxlen=wire.MAX_EVENTS)
+        self.warnings = [_clip(w) for w in (warnings or [])][: wire.MAX_EVENTS]
         self.label = ""
         self.laptop_present = False
         self._stop = threading.Event()
@@ -101,7 +99,7 @@ class DaemonNode:
 
     def event(self, text: str) -> None:
         stamp = self.loop.last_sample.t if self.loop.last_sample else 0.0
-        self.events.append(f"t={stamp:.2f}s {text}")
+        self.events.append(_clip(f"t={stamp:.2f}s {text}"))
         log.warning(text)
         self._status_dirty.set()
 
@@ -148,7 +146,7 @@ class DaemonNode:
         s = self.loop.last_sample
         speed = s.speed if s else None
         params = self.profile.trial_params
-        if params is None and self.profile.mode == "table" and speed is not None:
+        if params is None and self.profile.mode == "table" and speed is not None and len(self.profile.table):
             params = [float(v) for v in self.profile.table.lookup(speed)]
         return wire.Status(
             device_id=self.cfg.device_id,
@@ -162,6 +160,7 @@ class DaemonNode:
             t=s.t if s else 0.0,
             laptop_present=self.laptop_present,
             events=list(self.events),
+            warnings=list(self.warnings),
             table=[wire.TableRow(**r) for r in self.profile.table.rows()],
         )
 
@@ -240,15 +239,13 @@ class DaemonNode:
     def _on_table(self, payload: bytes | None) -> bytes:
         msg = wire.decode(payload, (wire.TableGet, wire.TableSet))
         if isinstance(msg, wire.TableSet):
-            table = self.profile.table
+            peak = self.cfg.actuator.peak_torque
             if msg.rows is not None:
-                new = ProfileTable([(r.speed_mps, r.params) for r in msg.rows], self.cfg.safe_bounds)
+                new = table_from_rows(({"speed_mps": r.speed_mps, "params": r.params} for r in msg.rows), self.cfg.safe_bounds, peak)
             else:
                 assert msg.speed_mps is not None and msg.params is not None  # TableSet.validate
-                new = table.with_entry(msg.speed_mps, msg.params)
-            for row in new.rows():
-                self._check_limits(row["params"])
-            write_table_atomically(new, self.table_path)
+                new = with_row(self.profile.table, msg.speed_mps, msg.params, peak)
+            save_table(new, self.table_path)  # checked above: nothing is written or applied if refused
             self.profile.replace_table(new)
             self.event(f"profile table updated ({len(new.rows())} speeds) and saved to {self.table_path.name}")
         return wire.encode(wire.Table(rows=[wire.TableRow(**r) for r in self.profile.table.rows()]))

@@ -80,7 +80,10 @@ class SocketcandServerSide:
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         ts = time.time()
         line = f"< frame {msg.arbitration_id:03X} {ts:.6f} {bytes(msg.data).hex().upper()} >"
-        self.conn.sendall(line.encode("ascii"))
+        try:
+            self.conn.sendall(line.encode("ascii"))
+        except BlockingIOError:  # the client reads nothing: its replies are lost, as on a bus nobody listens to
+            pass
 
     def read_frames(self) -> list[can.Message] | None:
         """Frames the client has sent (non-blocking after select); None once it has closed."""

@@ -103,7 +103,12 @@ def serve(cfg: ExoConfig, schedule: SpeedSchedule, host: str, port: int, stop: C
 
 
 def _serve_connection(
-    emu: MotorEmulator, side: SocketcandServerSide, counts: ConnectionCounts, last: float, stop: Callable[[], bool], say: Callable[[str], None]
+    emu: MotorEmulator,
+    side: SocketcandServerSide,
+    counts: ConnectionCounts,
+    last: float,
+    stop: Callable[[], bool],
+    say: Callable[[str], None],
 ) -> float:
     """Answer one daemon until it closes the connection; returns the time physics ran up to."""
     conn = side.conn

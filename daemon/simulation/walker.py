@@ -27,6 +27,14 @@ class SpeedSchedule:
         raise NotImplementedError
 
 
+class Standing(SpeedSchedule):
+    """The wearer stands still with both legs straight (hip angle 0), as when the encoders
+    are zeroed (``exo motors zero``)."""
+
+    def speed_at(self, distance_m: float) -> float:
+        return 0.0
+
+
 @dataclass
 class Treadmill(SpeedSchedule):
     speed_mps: float
@@ -62,8 +70,9 @@ class Walker:
         self.rng = np.random.default_rng([seed, 31])
         self.phase = 0.0  # %, left leg, 0 at heel strike
         self.distance = 0.0  # m
+        self.standing = isinstance(schedule, Standing)
         self.speed = schedule.speed_at(0.0)
-        self.cycle_time = self._draw_cycle()
+        self.cycle_time = math.inf if self.standing else self._draw_cycle()
         self.strides = 0
         self.stride_starts: list[tuple[float, float]] = []  # (time, true speed) at each heel strike
         self.t = 0.0
@@ -74,6 +83,8 @@ class Walker:
 
     def advance(self, dt: float) -> None:
         self.t += dt
+        if self.standing:
+            return
         self.distance += self.speed * dt
         self.phase += 100.0 * dt / self.cycle_time
         if self.phase >= 100.0:
@@ -85,6 +96,8 @@ class Walker:
 
     def thigh(self, leg: str) -> tuple[float, float]:
         """(angle rad, velocity rad/s) of ``leg``'s thigh now."""
+        if self.standing:
+            return 0.0, 0.0
         phi = self.phase if leg == "left" else (self.phase - 50.0) % 100.0
         th = 2.0 * math.pi * phi / 100.0
         amp = 0.2 + 0.15 * self.speed

@@ -28,7 +28,7 @@ import zenoh
 from pbbo.session.runner import Comparison, SessionRunner
 from pbbo.wearers import PHASE_GRID, SimulatedWearer
 from shared import wire
-from shared.zenoh_session import close_session, make_config, set_up_or_close
+from shared.zenoh_session import close_session, open_zenoh, set_up_or_close
 
 log = logging.getLogger("exo.session")
 
@@ -139,8 +139,7 @@ class SessionService:
 
     # --- lifetime -----------------------------------------------------------------------
     def open(self) -> SessionService:
-        conf = make_config(self.s.mode, self.s.listen, self.s.connect, False, self.s.lease_ms, self.s.zenoh_config)
-        self.session = zenoh.open(conf)
+        self.session = open_zenoh(self.s.mode, self.s.listen, self.s.connect, False, self.s.lease_ms, self.s.zenoh_config)
         set_up_or_close(self._declare, self.close)
         return self
 

@@ -12,8 +12,9 @@ import pytest
 from daemon.assembly import build_daemon
 from daemon.control.observers import Recorder
 from daemon.control.run_summary import RunSummary
+from daemon.control.table_file import load_profile_table
 from daemon.motors.can_ak80 import ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, unpack_mit_command
-from daemon.settings import load_exo_config, load_profile_table
+from daemon.settings import load_exo_config
 from daemon.simulation.walker import OutdoorRoute, Treadmill
 
 CFG = load_exo_config()

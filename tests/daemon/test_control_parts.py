@@ -8,9 +8,10 @@ from hypothesis import strategies as st
 from daemon.control.filters import LowPass
 from daemon.control.ndob import NDOB
 from daemon.control.profile_table import ProfileTable
+from daemon.control.table_file import load_profile_table, with_row
 from daemon.control.torque_limiter import TorqueLimiter
 from daemon.gait.cycle_detector import GaitDetector, cycle_from_speed, fit_speed_model, speed_from_cycle
-from daemon.settings import GaitSettings, load_profile_table
+from daemon.settings import GaitSettings
 from shared.profile_curve import PhaseCurve, knots, torque_at_phase
 from shared.safe_bounds import SafeBounds
 
@@ -97,7 +98,7 @@ def test_profile_table_interpolates_and_clamps():
     np.testing.assert_allclose(table.lookup(0.8), (table.lookup(0.6) + table.lookup(1.0)) / 2)
     np.testing.assert_allclose(table.lookup(0.1), table.lookup(0.6))
     np.testing.assert_allclose(table.lookup(3.0), table.lookup(1.4))
-    t2 = table.with_entry(1.0, [12, 4, 35, 1, 60, -8])
+    t2 = with_row(table, 1.0, [12, 4, 35, 1, 60, -8])
     np.testing.assert_allclose(t2.lookup(1.0), [12, 4, 35, 1, 60, -8])
     np.testing.assert_allclose(table.lookup(1.0), [15.0, 5.0, 37.0, 1.5, 65.0, -9.5])  # original unchanged
     with pytest.raises(ValueError, match="outside the safe bounds"):
@@ -155,7 +156,7 @@ def test_the_active_curve_follows_the_speed_in_steps_of_a_hundredth():
         np.testing.assert_allclose([curve(p) for p in phases], torque_at_phase(table.lookup(v), phases), atol=1e-12)
     assert prof.curve_for(1.404) is prof.curve_for(1.396)  # both round to 1.40: the same curve, not rebuilt
     assert prof.curve_for(1.39) is not prof.curve_for(1.40)
-    prof.replace_table(table.with_entry(1.4, [12, 4, 35, 1, 60, -8]))
+    prof.replace_table(with_row(table, 1.4, [12, 4, 35, 1, 60, -8]))
     assert prof.curve_for(1.40).params == (12.0, 4.0, 35.0, 1.0, 60.0, -8.0)  # a new table is never served from the old cache
     prof.set_off()
     assert prof.curve_for(1.0) is None

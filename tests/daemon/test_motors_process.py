@@ -10,8 +10,9 @@ import pytest
 from bench.deadline_floor import measure_floor
 from daemon.assembly import build_daemon
 from daemon.control.run_summary import RunSummary
+from daemon.control.table_file import load_profile_table
 from daemon.motors.can_ak80 import AK80Driver
-from daemon.settings import load_exo_config, load_profile_table
+from daemon.settings import load_exo_config
 from daemon.simulation.can_datagram import CAN_ERR_FLAG, DatagramCanBus, bus_pair
 from daemon.simulation.motors_process import SimulatedExoProcess
 from daemon.simulation.walker import Treadmill

@@ -8,7 +8,8 @@ import pytest
 
 from daemon.assembly import build_daemon
 from daemon.control.realtime_thread import RealtimeThread
-from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.control.table_file import load_profile_table
+from daemon.settings import ExoConfig, load_exo_config
 from daemon.simulation.walker import Treadmill
 from shared.config_loader import build, to_dict
 

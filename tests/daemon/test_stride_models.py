@@ -9,10 +9,11 @@ import pytest
 from daemon.assembly import build_daemon
 from daemon.control.filters import LowPass
 from daemon.control.run_summary import RunSummary
+from daemon.control.table_file import load_profile_table
 from daemon.gait.cycle_detector import GaitDetector
 from daemon.gait.stride_acceleration import StrideAccelerationModel
 from daemon.gait.stride_learning import StrideErrorLearning
-from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.settings import ExoConfig, load_exo_config
 from daemon.simulation.walker import Treadmill
 from shared.config_loader import build, to_dict
 

@@ -110,13 +110,17 @@ def test_bench_browsers_helper_counts_updates_on_both_views(panel):
 
     ports = [str(u.rsplit(":", 1)[1].strip("/")) for u in panel.urls]
     cmd = [sys.executable, "-m", "bench.panel_browsers", "--ports", *ports, "--seconds", "2", "--settle-s", "3", "--chromium", CHROMIUM]
+    pushed_before = panel.updates
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    pushed = panel.updates - pushed_before
     lines = out.stdout.strip().splitlines()
     assert out.returncode == 0 and lines[0] == "measuring", out.stderr
     got = json.loads(lines[1])
     rates = got["rates"]
-    # Both views receive live updates, and never more than the panel's 20 Hz cap: what is
-    # counted is updates, not websocket messages.
-    assert len(rates) == 2 and all(2.0 < r <= 22.0 for r in rates), rates
+    # Both views receive live updates; what is counted is updates, not websocket messages,
+    # so a page never counts more than the panel pushed while it was open (a loaded page may
+    # count a backlog late, so the rate over 2 s alone can exceed the 20 Hz cap).
+    assert len(rates) == 2 and all(r > 2.0 for r in rates), rates
+    assert all(r * 2.0 <= pushed * 1.05 for r in rates), (rates, pushed)
     assert got["browser_cpu_s"] > 0.0  # the browsers' processes were found and measured
     assert 0.0 < got["cpu_per_update_s"] < got["browser_cpu_s"]

@@ -1,0 +1,184 @@
+"""Bringing up a new exo: motors check and zero, speed-model calibration, assistance on and off,
+config values that would break the safety promises. Each command is run as a process."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from daemon.settings import ZERO_TORQUE_BOUND_S, load_exo_config, zero_torque_time_s
+from shared.config_loader import ConfigError
+from tests.daemon.test_deployed_daemon import Motors, config_folder
+from tests.helpers import free_port
+
+ROOT = Path(__file__).resolve().parents[2]
+EXO = str(Path(sys.executable).with_name("exo"))
+
+
+def exo(*args: str, stdin: str | None = None, timeout: float = 60, **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run([EXO, *args], capture_output=True, text=True, input=stdin, timeout=timeout, env=os.environ | env)
+
+
+def test_motors_check_on_the_simulated_exo_prints_each_motor():
+    res = exo("motors", "check")
+    assert res.returncode == 0, res.stderr
+    assert "1 (left)" in res.stdout and "2 (right)" in res.stdout and "all motors answered, no errors" in res.stdout
+
+
+def test_motors_check_over_socketcand_names_a_silent_motor(tmp_path):
+    port = free_port()
+    folder = config_folder(tmp_path, port, free_port())
+    motors = Motors(folder, port)
+    try:
+        assert exo("motors", "check", "--config", str(folder)).returncode == 0
+        d = yaml.safe_load((folder / "exo.yaml").read_text())
+        d["can"]["right_motor_id"] = 5
+        (folder / "exo.yaml").write_text(yaml.safe_dump(d))
+        res = exo("motors", "check", "--config", str(folder))
+        assert res.returncode == 1
+        assert "motor 5 (right): no reply" in res.stdout and "can.right_motor_id" in res.stdout
+        assert "1 of 2 motors need attention" in res.stdout
+    finally:
+        motors.close()
+    assert any("motor 1 exit" in ln for ln in motors.lines), "check must leave the motors out of motor mode"
+
+
+def test_motors_zero_asks_first_and_verifies_the_new_zero():
+    refused = exo("motors", "zero", stdin="no\n")
+    assert refused.returncode == 1 and "not zeroed: nothing was sent" in refused.stdout
+    eof = exo("motors", "zero", stdin="")
+    assert eof.returncode == 1 and "Traceback" not in eof.stderr
+    res = exo("motors", "zero", stdin="zero\n")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "motor 1 (left): zeroed, reads" in res.stdout and "motor 2 (right): zeroed, reads" in res.stdout
+
+
+def test_motors_commands_say_what_is_wrong_without_a_traceback(tmp_path):
+    folder = config_folder(tmp_path, free_port(), free_port())  # nothing listens on the CAN port
+    res = exo("motors", "check", "--config", str(folder))
+    assert res.returncode == 1 and "cannot open the socketcand bus" in res.stderr and "Traceback" not in res.stderr
+    (tmp_path / "bad.yaml").write_text("can:\n  left_motor_id: one\n")
+    res = exo("motors", "check", "--config", str(tmp_path / "bad.yaml"))
+    assert res.returncode == 2 and "can.left_motor_id: expected an integer" in res.stderr
+
+
+@pytest.mark.parametrize(
+    ("section", "key", "value", "why"),
+    [
+        ("actuator", "release_rate_nm_s", 0.001, "actuator.release_rate_nm_s: torque would reach zero"),
+        ("safety", "max_joint_angle_rad", 100, "safety.max_joint_angle_rad: expected a value <= 2"),
+        ("safety", "reply_timeout_s", 0.5, "safety.reply_timeout_s: expected a value <= 0.015"),
+        ("actuator", "peak_torque", 40.0, "actuator.peak_torque: expected <= can.t_max"),
+    ],
+)
+def test_config_that_would_break_a_safety_promise_is_refused_at_load(tmp_path, section, key, value, why):
+    p = tmp_path / "exo.yaml"
+    p.write_text(yaml.safe_dump({section: {key: value}}))
+    with pytest.raises(ConfigError, match=why):
+        load_exo_config(p)
+    res = exo("daemon", "sim", "--config", str(p), "--duration", "1")
+    assert res.returncode == 2 and why in res.stderr
+
+
+def test_every_config_the_loader_accepts_keeps_the_zero_torque_bound():
+    cfg = load_exo_config()
+    assert zero_torque_time_s(cfg) <= ZERO_TORQUE_BOUND_S
+
+
+def test_check_config_checks_the_laptop_bounds_against_the_daemon_torque_limit(tmp_path):
+    folder = tmp_path / "config"
+    shutil.copytree(ROOT / "config", folder)
+    assert exo("check-config", "--config", str(folder)).returncode == 0
+    d = yaml.safe_load((folder / "pbbo.yaml").read_text())
+    d["safe_bounds"]["b3"] = [-20, -4]
+    (folder / "pbbo.yaml").write_text(yaml.safe_dump(d))
+    res = exo("check-config", "--config", str(folder))
+    assert res.returncode == 2 and "safe_bounds.b3: [-20, -4] Nm reaches beyond exo.yaml's actuator.peak_torque 15 Nm" in res.stderr
+    res = exo("check-config", "--config", str(folder / "nothing"))
+    assert res.returncode == 2 and "not a folder" in res.stderr
+
+
+# --- speed-model calibration -------------------------------------------------------------------
+def test_calibrate_refuses_what_cannot_make_a_fit(tmp_path):
+    cases = {
+        "one speed": ("1.1,1.0\n1.1,1.0\n1.1,1.0\n", "need pairs at three or more speeds"),
+        "nan": ("1.3,0.6\nnan,1.0\n0.95,1.4\n", ":2: a cycle time and a speed must be finite"),
+        "two speeds": ("1.3,0.6\n1.1,1.0\n1.3,0.6\n", "got 2 (0.6, 1 m/s)"),
+        "garbage": ("1.3,0.6\nfast,slow\n", ":2: expected 'cycle_time_s,speed_mps'"),
+    }
+    for name, (text, why) in cases.items():
+        p = tmp_path / f"{name}.csv"
+        p.write_text(text)
+        res = exo("daemon", "calibrate", str(p))
+        assert res.returncode == 2 and why in res.stderr, (name, res.stderr)
+        assert "speed_a:" not in res.stdout
+    for path, why in ((tmp_path / "missing.csv", "file not found"), (tmp_path, "is a directory")):
+        res = exo("daemon", "calibrate", str(path))
+        assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
+
+
+def test_calibrate_records_a_running_daemon_fits_and_writes_keeping_comments(tmp_path):
+    pairs = tmp_path / "pairs.csv"
+    for speed in (0.6, 1.0, 1.4):
+        port = free_port()
+        daemon = subprocess.Popen(
+            [
+                EXO,
+                "daemon",
+                "sim",
+                "--listen",
+                f"tcp/127.0.0.1:{port}",
+                "--network",
+                "--speed",
+                str(speed),
+                "--duration",
+                "0",
+                "--pace",
+                "6",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert "simulated exo" in daemon.stdout.readline()
+            time.sleep(0.5)
+            res = exo(
+                "daemon", "calibrate", str(pairs), "--record", "--speed", str(speed), "--strides", "6", "--connect", f"tcp/127.0.0.1:{port}"
+            )
+            assert res.returncode == 0, res.stderr
+            assert f"appended 6 pairs at {speed:g} m/s" in res.stdout
+        finally:
+            daemon.terminate()
+            daemon.communicate(timeout=20)
+    folder = tmp_path / "config"
+    shutil.copytree(ROOT / "config", folder)
+    before = (folder / "exo.yaml").read_text()
+    res = exo("daemon", "calibrate", str(pairs), "--write", "--config", str(folder))
+    assert res.returncode == 0, res.stderr
+    assert "RMSE" in res.stdout and "R^2" in res.stdout and "mean residual" in res.stdout
+    after = (folder / "exo.yaml").read_text()
+    cfg = load_exo_config(folder / "exo.yaml")
+    # the simulated wearer walks by the configured model, so the fit finds it again
+    for v in (0.6, 1.0, 1.4):
+        from daemon.gait.cycle_detector import cycle_from_speed, speed_from_cycle
+
+        t = cycle_from_speed(v, 7.2, 0.2, -2.0)
+        assert abs(speed_from_cycle(t, cfg.gait.speed_a, cfg.gait.speed_b, cfg.gait.speed_k) - v) < 0.03
+    changed = [(a, b) for a, b in zip(before.splitlines(), after.splitlines()) if a != b]
+    assert len(changed) == 3 and all("speed_" in a for a, _ in changed), changed
+    assert all(("#" in a) == ("#" in b) for a, b in changed)  # comments kept
+
+
+def test_calibrate_record_without_a_daemon_fails_fast(tmp_path):
+    t0 = time.monotonic()
+    res = exo("daemon", "calibrate", str(tmp_path / "p.csv"), "--record", "--speed", "1.0", "--connect", f"tcp/127.0.0.1:{free_port()}")
+    assert res.returncode != 0 and "Traceback" not in res.stderr
+    assert time.monotonic() - t0 < 15

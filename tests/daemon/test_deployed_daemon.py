@@ -1,0 +1,241 @@
+"""`exo daemon run` exactly as the systemd unit starts it, against motors in a process of their own.
+
+The unit's ExecStart line is read from systemd/exo-daemon.service and run with the unit's
+environment (EXO_CONFIG_DIR, a NOTIFY_SOCKET this test listens on, WATCHDOG_USEC from
+WatchdogSec). The motors are `exo motors simulate`, reached through python-can's real
+socketcand interface (CAN over TCP), so nothing of the daemon is special-cased.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+import zenoh
+
+from shared import wire
+from shared.zenoh_session import make_config
+from tests.helpers import free_port, wait_for
+
+ROOT = Path(__file__).resolve().parents[2]
+UNIT = ROOT / "systemd" / "exo-daemon.service"
+EXO = Path(sys.executable).with_name("exo")
+
+
+def unit_setting(name: str) -> str:
+    m = re.search(rf"^{name}=(.*)$", UNIT.read_text(), re.M)
+    assert m, f"the unit has no {name}="
+    return m.group(1).strip()
+
+
+def exec_start() -> list[str]:
+    """The unit's ExecStart, with this checkout's `exo` in place of the installed path."""
+    argv = shlex.split(unit_setting("ExecStart"))
+    assert Path(argv[0]).name == "exo" and argv[1:] == ["daemon", "run"], argv
+    return [str(EXO), *argv[1:]]
+
+
+def watchdog_usec() -> str:
+    value = unit_setting("WatchdogSec")
+    assert value.endswith("s"), value
+    return str(int(float(value[:-1]) * 1_000_000))
+
+
+class NotifySocket:
+    """The end of NOTIFY_SOCKET that systemd holds: collects (time, message) as they arrive."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self.sock.bind(str(path))
+        self.sock.settimeout(0.2)
+        self.messages: list[tuple[float, str]] = []
+        self._stop = False
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        while not self._stop:
+            try:
+                data = self.sock.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            for line in data.decode().splitlines():
+                self.messages.append((time.monotonic(), line))
+
+    def times(self, message: str) -> list[float]:
+        return [t for t, m in list(self.messages) if m == message]
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(timeout=2)
+        self.sock.close()
+
+
+def config_folder(tmp: Path, can_port: int, zenoh_port: int, **safety) -> Path:
+    """A copy of config/ set up as on an exo whose CAN is the simulated motors' socketcand."""
+    folder = tmp / "etc-exo-pbbo"
+    shutil.copytree(ROOT / "config", folder)
+    exo = yaml.safe_load((folder / "exo.yaml").read_text())
+    exo["can"] |= {"interface": "socketcand", "channel": "can0", "host": "127.0.0.1", "port": can_port}
+    exo["network"] |= {"listen": [f"tcp/127.0.0.1:{zenoh_port}"], "lease_ms": 1000}
+    exo["safety"] = exo.get("safety", {}) | safety
+    (folder / "exo.yaml").write_text(yaml.safe_dump(exo, sort_keys=False))
+    return folder
+
+
+class Motors:
+    """`exo motors simulate` on a free port; ``lines`` is what it printed."""
+
+    def __init__(self, folder: Path, port: int) -> None:
+        cmd = [str(EXO), "motors", "simulate", "--config", str(folder), "--port", str(port)]
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"}
+        )
+        self.lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+        wait_for(lambda: any(ln.startswith("listening") for ln in self.lines), 30, "the simulated motors to listen")
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+
+    def disconnects(self) -> list[dict]:
+        return [json.loads(ln.split(" ", 1)[1]) for ln in self.lines if ln.startswith("disconnected ")]
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            self.proc.wait(timeout=10)
+
+
+@pytest.fixture
+def deployment(tmp_path):
+    can_port, zenoh_port = free_port(), free_port()
+    folder = config_folder(tmp_path, can_port, zenoh_port, stall_test_signal=True)
+    motors = Motors(folder, can_port)
+    notify = NotifySocket(tmp_path / "notify.sock")
+    yield folder, motors, notify, f"tcp/127.0.0.1:{zenoh_port}"
+    notify.close()
+    motors.close()
+
+
+def start_daemon(folder: Path, notify: NotifySocket, **env: str) -> subprocess.Popen:
+    unit_env = {"EXO_CONFIG_DIR": str(folder), "NOTIFY_SOCKET": str(notify.path), "WATCHDOG_USEC": watchdog_usec(), "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(exec_start(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ | unit_env | env)
+
+
+class Watch:
+    """A laptop-side Zenoh client: the latest status and the largest command in telemetry."""
+
+    def __init__(self, endpoint: str) -> None:
+        self.z = zenoh.open(make_config("client", [], [endpoint], False, 1000))
+        self.keys = wire.keys("exo1")
+        self.status: wire.Status | None = None
+        self.max_u = 0.0
+        self._subs = [
+            self.z.declare_subscriber(self.keys.status, self._on_status),
+            self.z.declare_subscriber(self.keys.telemetry, self._on_telemetry),
+        ]
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        self.status = wire.decode_as(sample.payload.to_bytes(), wire.Status)
+
+    def _on_telemetry(self, sample: zenoh.Sample) -> None:
+        msg = wire.decode_as(sample.payload.to_bytes(), wire.Telemetry)
+        i = msg.columns.index("u_l")
+        self.max_u = max([self.max_u, *(abs(r[i]) for r in msg.rows if r[i] is not None)])
+
+    def ask(self, key: str, msg: wire.Message) -> wire.Message:
+        for r in self.z.get(getattr(self.keys, key), payload=wire.encode(msg), timeout=5):
+            assert r.ok is not None, r.err
+            return wire.decode(r.ok.payload.to_bytes())
+        raise AssertionError(f"no reply on {key}")
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self.z.close()
+
+
+def test_exec_start_runs_as_the_unit_does(deployment):
+    folder, motors, notify, endpoint = deployment
+    daemon = start_daemon(folder, notify)
+    watch = None
+    try:
+        wait_for(lambda: notify.times("READY=1"), 30, "READY=1 on NOTIFY_SOCKET")
+        watch = Watch(endpoint)
+        wait_for(lambda: len(notify.times("WATCHDOG=1")) >= 3, 10, "WATCHDOG=1 to keep arriving")
+        wait_for(lambda: watch.status is not None, 10, "a status over Zenoh")
+        assert watch.status.state == "off" and watch.status.mode == "off"  # `run` starts with no torque
+        time.sleep(1.0)
+        assert watch.max_u == 0.0, "torque before it was asked for"
+        # assistance on, as a person would from the laptop
+        res = subprocess.run([str(EXO), "assist", "on", "--connect", endpoint], capture_output=True, text=True, timeout=30)
+        assert res.returncode == 0, res.stderr
+        wait_for(lambda: watch.status.state == "assist" and watch.status.mode == "table", 10, "assistance on")
+        wait_for(lambda: watch.max_u > 1.0, 20, "torque flowing to the motors")
+        # a trial applied over Zenoh, as a session does
+        reply = watch.ask("apply", wire.Apply(mode="trial", params=[15, 5, 37, 1, 65, -9], label="trial A"))
+        assert reply.ok, reply
+        wait_for(lambda: watch.status.mode == "trial" and watch.status.label == "trial A", 10, "the trial applied")
+        # the loop stalls (commissioning signal): the watchdog pings stop while it does
+        before = len(notify.times("WATCHDOG=1"))
+        t_stall = time.monotonic()
+        daemon.send_signal(signal.SIGUSR1)
+        time.sleep(4.0)
+        during = [t for t in notify.times("WATCHDOG=1") if t_stall + 0.8 < t < t_stall + 4.0]
+        assert not during, f"{len(during)} watchdog pings while the loop was stalled"
+        wait_for(lambda: len(notify.times("WATCHDOG=1")) > before, 10, "the pings to resume after the stall")
+        wait_for(lambda: watch.status.state == "fault", 10, "a fault: the replies went stale during the stall")
+        # SIGTERM: ramp to zero, zero sent, out of motor mode, exit 0
+        daemon.send_signal(signal.SIGTERM)
+        out, err = daemon.communicate(timeout=20)
+        assert daemon.returncode == 0, err
+        assert "shutdown complete" in out
+        assert notify.times("STOPPING=1")
+        wait_for(lambda: motors.disconnects(), 10, "the motors to see the daemon go")
+        last = motors.disconnects()[-1]
+        assert last["mode"] == {"1": "exit", "2": "exit"}, last
+        assert all(abs(t) < 0.01 for t in last["last_torque_nm"].values()), last
+        assert max(last["max_torque_nm"].values()) > 1.0, last
+    finally:
+        if watch is not None:
+            watch.close()
+        if daemon.poll() is None:
+            daemon.kill()
+
+
+@pytest.mark.parametrize("delay_s", [0.2, 0.6, 1.2, 2.5, 4.0])
+def test_sigterm_at_any_moment_of_start_up_is_a_clean_exit(deployment, delay_s):
+    folder, motors, notify, _ = deployment
+    daemon = start_daemon(folder, notify)
+    time.sleep(delay_s)
+    daemon.send_signal(signal.SIGTERM)
+    out, err = daemon.communicate(timeout=30)
+    assert daemon.returncode == 0, f"exit {daemon.returncode} after SIGTERM at {delay_s} s: {err[-2000:]}"
+    assert "Traceback" not in err
+
+
+def test_a_missing_bus_is_one_line_and_exit_1_for_systemd_to_retry(tmp_path):
+    folder = config_folder(tmp_path, free_port(), free_port())
+    res = subprocess.run(exec_start(), capture_output=True, text=True, timeout=60, env=os.environ | {"EXO_CONFIG_DIR": str(folder)})
+    assert res.returncode == 1
+    assert "cannot open the socketcand bus" in res.stderr and "exo motors simulate" in res.stderr
+    assert "Traceback" not in res.stderr

@@ -1,0 +1,204 @@
+"""The profile table can never make the daemon unable to start: one set of rules for every
+change, refusals change nothing in memory or on disk, a bad file at start is survived."""
+
+from __future__ import annotations
+
+import json
+import random
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+import zenoh
+
+from daemon.control.table_file import TableRefused, last_good_path, load_table, save_table, table_from_rows
+from daemon.settings import load_exo_config
+from shared import wire
+from shared.zenoh_session import make_config
+from tests.daemon.test_deployed_daemon import Motors, NotifySocket, config_folder, start_daemon
+from tests.helpers import free_port, wait_for
+
+CFG = load_exo_config()
+GOOD = [15.0, 5.0, 37.0, 1.0, 65.0, -9.0]
+
+BAD_ROWS = [
+    ({"speed_mps": 5.0, "params": GOOD}, "speed_mps: expected a value <= 2.5"),
+    ({"speed_mps": -1.0, "params": GOOD}, "speed_mps: expected a value >= 0.1"),
+    ({"speed_mps": 0.0, "params": GOOD}, "speed_mps: expected a value >= 0.1"),
+    ({"speed_mps": float("nan"), "params": GOOD}, "speed_mps: expected a finite number"),
+    ({"speed_mps": "nan", "params": GOOD}, "speed_mps: expected a number"),
+    ({"speed_mps": 1.0, "params": GOOD[:5]}, "params: expected a list of 6 items"),
+    ({"speed_mps": 1.0, "params": [15, 5, 30, 1, 20, -9]}, "profile at 1 m/s: knot times must be strictly increasing"),
+    ({"speed_mps": 1.0, "params": [15, 12, 37, 1, 65, -9]}, "profile at 1 m/s is outside the safe bounds: b1=12 Nm outside"),
+    ({"speed_mps": 1.0, "params": [15, 5, 37, 1, 65, float("inf")]}, "expected a finite number"),
+    ({"speed_mps": 1.0}, "params: required key is missing"),
+    ({"speed_mps": 1.0, "params": GOOD, "extra": 1}, "extra: unknown key"),
+]
+
+
+@pytest.mark.parametrize(("row", "why"), BAD_ROWS)
+def test_every_kind_of_bad_row_is_refused_saying_why(row, why):
+    with pytest.raises(TableRefused, match=why.replace("[", r"\[")):
+        table_from_rows([{"speed_mps": 0.6, "params": GOOD}, row], CFG.safe_bounds, CFG.actuator.peak_torque)
+
+
+def test_repeated_speeds_and_torque_beyond_the_limiter_are_refused():
+    with pytest.raises(TableRefused, match="distinct"):
+        table_from_rows([{"speed_mps": 1.0, "params": GOOD}] * 2, CFG.safe_bounds)
+    with pytest.raises(TableRefused, match="b3=-15 Nm beyond the daemon's torque limit 12 Nm"):
+        table_from_rows([{"speed_mps": 1.0, "params": [15, 5, 37, 1, 65, -15]}], CFG.safe_bounds, 12.0)
+
+
+def test_a_bad_file_at_start_falls_back_on_the_last_good_copy_then_on_no_table(tmp_path):
+    path = tmp_path / "profiles.yaml"
+    good = table_from_rows([{"speed_mps": 1.0, "params": GOOD}], CFG.safe_bounds)
+    save_table(good, path)
+    assert last_good_path(path).read_text() == path.read_text()
+    path.write_text("profiles:\n  - {speed_mps: .nan, params: [15, 5, 37, 1, 65, -9]}\n")
+    loaded = load_table(path, CFG.safe_bounds)
+    assert loaded.source == last_good_path(path) and loaded.table.rows() == good.rows()
+    assert "profiles.yaml did not load" in loaded.problem and "expected a finite number" in loaded.problem
+    last_good_path(path).write_bytes(b"\x00\x01binary")
+    loaded = load_table(path, CFG.safe_bounds)
+    assert loaded.source is None and len(loaded.table) == 0 and "no last good table" in loaded.problem
+
+
+def _client(endpoint: str) -> zenoh.Session:
+    return zenoh.open(make_config("client", [], [endpoint], False, 1000))
+
+
+def _ask(z: zenoh.Session, key: str, payload: bytes) -> wire.Message:
+    for r in z.get(key, payload=payload, timeout=5):
+        assert r.ok is not None
+        return wire.decode(r.ok.payload.to_bytes())
+    raise AssertionError(f"no reply on {key}")
+
+
+def test_a_refused_table_set_changes_nothing_in_memory_or_on_disk(daemon, endpoint, tmp_path):
+    keys = wire.keys(daemon.cfg.device_id)
+    table_path = daemon.node.table_path
+    with _client(endpoint) as z:
+        ok = _ask(z, keys.table, wire.encode(wire.TableSet(speed_mps=1.2, params=GOOD)))
+        assert isinstance(ok, wire.Table) and [r.speed_mps for r in ok.rows] == [0.6, 1.0, 1.2, 1.4]
+        before = (daemon.dm.profile.table.rows(), table_path.read_bytes(), last_good_path(table_path).read_bytes())
+        for row, _ in BAD_ROWS:
+            for payload in (
+                {"v": 1, "type": "table_set", **row},
+                {"v": 1, "type": "table_set", "rows": [{"speed_mps": 0.6, "params": GOOD}, row]},
+            ):
+                raw = json.dumps(payload).replace("NaN", '"nan"').replace("Infinity", "1e999").encode()
+                r = _ask(z, keys.table, raw)
+                assert isinstance(r, wire.Reply) and not r.ok and r.error, (row, r)
+        after = (daemon.dm.profile.table.rows(), table_path.read_bytes(), last_good_path(table_path).read_bytes())
+        assert after == before
+
+
+def _random_message(rng: random.Random) -> tuple[str, bytes]:
+    bounds = ((3, 25), (0, 10), (26, 48), (-3, 5), (50, 85), (-15, -4))
+    good_row = {"speed_mps": round(rng.uniform(0.2, 2.4), 2), "params": [rng.uniform(lo, hi) for lo, hi in bounds]}
+    bad_row = rng.choice(BAD_ROWS)[0]
+    choices = [
+        ("table", {"type": "table_set", **good_row}),
+        ("table", {"type": "table_set", **bad_row}),
+        ("table", {"type": "table_set", "rows": [good_row, bad_row]}),
+        ("table", {"type": "table_set", "rows": [good_row] * rng.randint(0, 40)}),
+        ("table", {"type": "table_get"}),
+        (
+            "apply",
+            {
+                "type": "apply",
+                "mode": rng.choice(["trial", "table", "off", "fly"]),
+                "params": good_row["params"] if rng.random() < 0.7 else [1, 2],
+            },
+        ),
+        ("apply", {"type": "apply", "mode": "table", "label": "x" * rng.choice([3, 400])}),
+        ("state", {"type": "state_request", "op": rng.choice(["assist", "off", "reset", "boom"])}),
+        ("estop", {"type": "estop", "reason": "r" * rng.choice([5, 2000]), "source": "fuzz"}),
+        ("state", {"type": "state_request", "op": "reset"}),
+    ]
+    key, body = rng.choice(choices)
+    if body.get("mode") in ("table", "off"):
+        body.pop("params", None)
+    text = json.dumps({"v": 1, **body}).replace("NaN", '"nan"').replace("Infinity", "1e999")
+    if rng.random() < 0.05:
+        text = text[: rng.randint(0, len(text))]  # cut short
+    return key, text.encode()
+
+
+def test_the_deployed_daemon_restarts_from_its_own_files_after_any_sequence_of_messages(tmp_path):
+    can_port, zenoh_port = free_port(), free_port()
+    folder = config_folder(tmp_path, can_port, zenoh_port)
+    endpoint = f"tcp/127.0.0.1:{zenoh_port}"
+    motors = Motors(folder, can_port)
+    notify = NotifySocket(tmp_path / "notify.sock")
+    rng = random.Random(7)
+    try:
+        for round_no in range(2):
+            daemon = start_daemon(folder, notify)
+            try:
+                wait_for(lambda n=round_no: len(notify.times("READY=1")) > n, 30, f"READY=1 (start {round_no + 1})")
+                keys = wire.keys("exo1")
+                with _client(endpoint) as z:
+                    status: list[wire.Status] = []
+
+                    def on_status(sample: zenoh.Sample, into: list[wire.Status] = status) -> None:
+                        into.append(wire.decode_as(sample.payload.to_bytes(), wire.Status))
+
+                    sub = z.declare_subscriber(keys.status, on_status)
+                    for _ in range(300):
+                        key, payload = _random_message(rng)
+                        for r in z.get(getattr(keys, key), payload=payload, timeout=5):
+                            assert r.ok is not None
+                            reply = wire.decode(r.ok.payload.to_bytes())
+                            assert isinstance(reply, (wire.Reply, wire.Table)), reply
+                    time.sleep(0.5)
+                    assert status, "no status"
+                    assert not status[-1].warnings, status[-1].warnings  # every start loaded its own profiles.yaml
+                    sub.undeclare()
+                daemon.terminate()
+                out, err = daemon.communicate(timeout=20)
+                assert daemon.returncode == 0, err
+                assert "Traceback" not in err
+            finally:
+                if daemon.poll() is None:
+                    daemon.kill()
+        table = yaml.safe_load((folder / "profiles.yaml").read_text())
+        assert table_from_rows(table["profiles"], load_exo_config(folder / "exo.yaml").safe_bounds) is not None
+    finally:
+        notify.close()
+        motors.close()
+
+
+def test_a_bad_profiles_file_at_start_starts_off_and_says_why(tmp_path):
+    can_port, zenoh_port = free_port(), free_port()
+    folder = config_folder(tmp_path, can_port, zenoh_port)
+    save_table(table_from_rows([{"speed_mps": 1.0, "params": GOOD}], CFG.safe_bounds), folder / "profiles.yaml")
+    (folder / "profiles.yaml").write_text("profiles: [{speed_mps: 1.0, params: [1, 2]}]\n")
+    motors = Motors(folder, can_port)
+    notify = NotifySocket(tmp_path / "notify.sock")
+    daemon = start_daemon(folder, notify)
+    try:
+        wait_for(lambda: notify.times("READY=1"), 30, "READY=1 despite the bad profiles.yaml")
+        with _client(f"tcp/127.0.0.1:{zenoh_port}") as z:
+            status: list[wire.Status] = []
+            sub = z.declare_subscriber(wire.keys("exo1").status, lambda s: status.append(wire.decode_as(s.payload.to_bytes(), wire.Status)))
+            wait_for(lambda: status, 10, "a status")
+            st = status[-1]
+            assert st.mode == "off" and any("profiles.yaml did not load" in w and "last good" in w for w in st.warnings), st
+            assert [r.speed_mps for r in st.table] == [1.0]
+            sub.undeclare()
+        res = subprocess.run(
+            [str(Path(sys.executable).with_name("exo")), "check-config", "--config", str(folder)], capture_output=True, text=True
+        )
+        assert res.returncode == 2 and "profiles.yaml did not load" in res.stderr and "profiles.last-good.yaml" in res.stderr
+        daemon.terminate()
+        _, err = daemon.communicate(timeout=20)
+        assert daemon.returncode == 0 and "profiles.yaml did not load" in err
+    finally:
+        if daemon.poll() is None:
+            daemon.kill()
+        notify.close()
+        motors.close()
