@@ -15,10 +15,12 @@ key                                who       kind                messages
 ``exo/<id>/alive``                 D         liveliness token    (presence of the daemon)
 ``exo/<id>/telemetry``             D         publisher (drop)    ``telemetry``: batches of samples
 ``exo/<id>/status``                D         publisher           ``status``: state, faults, profile
-``exo/<id>/cmd/apply``             D         queryable           ``apply`` -> ``reply``
+``exo/<id>/table``                 D         publisher           ``table``: the profile table, on change
+``exo/<id>/cmd/apply``             D         queryable           ``apply`` -> ``reply`` (a trial's id)
 ``exo/<id>/cmd/table``             D         queryable           ``table_get`` / ``table_set`` -> ``table``
 ``exo/<id>/cmd/state``             D         queryable           ``state_request`` -> ``reply``
 ``exo/<id>/cmd/estop``             D         queryable           ``estop`` -> ``reply``
+``exo/<id>/cmd/trial``             D         queryable           ``trial_query`` -> ``trial_progress``
 ``exo/<id>/laptop/alive``          S         liveliness token    (presence of the laptop)
 ``exo/<id>/session/state``         S         publisher           ``session_state``
 ``exo/<id>/session/vote``          S         queryable           ``vote`` -> ``vote_ack``
@@ -61,10 +63,12 @@ class KeyExprs:
     alive: str
     telemetry: str
     status: str
+    table_state: str
     apply: str
     table: str
     state: str
     estop: str
+    trial: str
     laptop_alive: str
     session_state: str
     vote: str
@@ -78,10 +82,12 @@ def keys(device_id: str) -> KeyExprs:
         alive=f"{b}/alive",
         telemetry=f"{b}/telemetry",
         status=f"{b}/status",
+        table_state=f"{b}/table",
         apply=f"{b}/cmd/apply",
         table=f"{b}/cmd/table",
         state=f"{b}/cmd/state",
         estop=f"{b}/cmd/estop",
+        trial=f"{b}/cmd/trial",
         laptop_alive=f"{b}/laptop/alive",
         session_state=f"{b}/session/state",
         vote=f"{b}/session/vote",
@@ -237,7 +243,8 @@ class Status(Message):
     t: float = field(doc="s, daemon clock")
     laptop_present: bool = field()
     events: list[str] = field([], max_len=MAX_EVENTS, doc="the last few notable events, newest last")
-    table: list[TableRow] = field([], max_len=MAX_TABLE_ROWS)
+    trial_id: str = field("", max_len=MAX_ID, doc="the applied trial's id ('' unless mode is trial)")
+    trial_strides: int = field(0, ge=0, le=MAX_COUNT, doc="strides walked with assistance on the applied trial")
     warnings: list[str] = field([], max_len=MAX_EVENTS, doc="problems that last (a config file that did not load), until fixed")
 
     def validate(self) -> None:
@@ -245,6 +252,27 @@ class Status(Message):
             for i, text in enumerate(items):
                 if len(text) > MAX_TEXT:
                     raise ProtocolError(f"{name}[{i}]", f"expected at most {MAX_TEXT} characters, got {len(text)}")
+
+
+@dataclass(frozen=True)
+class TrialQuery(Message):
+    """Ask the daemon how far the wearer has walked on trial ``trial_id`` (from an ``apply`` reply)."""
+
+    TYPE: ClassVar[str] = "trial_query"
+    trial_id: str = field(max_len=MAX_ID)
+
+
+@dataclass(frozen=True)
+class TrialProgress(Message):
+    """The daemon's word on a trial: still applied or not, and the strides walked on it with
+    assistance on (a stride counts when the left leg's gait cycle completes in ``assist``)."""
+
+    TYPE: ClassVar[str] = "trial_progress"
+    trial_id: str = field(max_len=MAX_ID)
+    applied: bool = field()
+    strides: int = field(ge=0, le=MAX_COUNT)
+    elapsed_s: float = field(ge=0, doc="s since the trial was applied (daemon clock)")
+    why: str = field("", max_len=MAX_TEXT, doc="why it is no longer applied (laptop lost, replaced, fault)")
 
 
 @dataclass(frozen=True)
@@ -301,6 +329,9 @@ class SessionState(Message):
     va: float | None = None
     best: list[float] | None = _params()
     message: str = field("", max_len=MAX_TEXT)
+    walked: list[str] = field([], max_len=2, doc="options of this comparison the daemon confirmed walked: a vote needs both")
+    strides_walked: int = field(0, ge=0, le=MAX_COUNT, doc="strides the daemon confirmed on the option applied now")
+    strides_needed: int = field(0, ge=0, le=MAX_COUNT, doc="strides the option applied now needs (settle + trial)")
 
     def validate(self) -> None:
         for i, p in enumerate(self.past):

@@ -22,6 +22,7 @@ import threading
 import time
 import uuid
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,6 +32,7 @@ import zenoh
 
 from shared import wire
 from shared.profile_curve import torque_curves
+from shared.zenoh_guard import subscriber
 from shared.zenoh_session import close_session, open_zenoh, set_up_or_close
 
 log = logging.getLogger("exo.panel")
@@ -117,6 +119,7 @@ class PanelData:
         self.batches: deque[np.ndarray] = deque()
         self.n_rows = 0
         self.status: wire.Status | None = None
+        self.table: wire.Table | None = None
         self.session: wire.SessionState | None = None
         self.exo_online = False
         self.samples_received = 0
@@ -233,7 +236,9 @@ class _View:
         self._table_key: str | None = None
 
     # --- refresh ------------------------------------------------------------------------
-    def refresh(self, rows: np.ndarray, status: wire.Status | None, session: wire.SessionState | None, online: bool) -> None:
+    def refresh(
+        self, rows: np.ndarray, status: wire.Status | None, table: wire.Table | None, session: wire.SessionState | None, online: bool
+    ) -> None:
         with self.server.atomic():
             self.banner.content = "" if online else "**Exo offline**: the daemon's liveliness is gone; reconnecting by itself ..."
             if len(rows):
@@ -256,10 +261,11 @@ class _View:
                         i = int(round(float(ph) / 100.0 * (len(PHASE) - 1)))
                         marker[i] = curve[i]
                     self.profile_plot.data = _f32(PHASE, curve, marker)
-                key = repr(status.table)
+            if table is not None:
+                key = repr(table.rows)
                 if key != self._table_key:
                     self._table_key = key
-                    self.table_md.content = _table_markdown(status.table)
+                    self.table_md.content = _table_markdown(table.rows)
             self._refresh_session(session)
 
     def _refresh_session(self, s: wire.SessionState | None) -> None:
@@ -338,7 +344,6 @@ class Panel:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._click_lock = threading.Lock()
-        self._warned_columns = False  # logged once that telemetry lacks a needed column
         self.updates = 0  # refreshes pushed to the browsers (for the benchmark)
         self.first_update_at: float | None = None  # time.monotonic() of the first
         self.refresh_s: deque[float] = deque(maxlen=2000)
@@ -356,9 +361,10 @@ class Panel:
         z = self.session
         assert z is not None  # opened by start()
         self._decl = [
-            z.declare_subscriber(self.keys.telemetry, self._on_telemetry),
-            z.declare_subscriber(self.keys.status, self._on_latest("status", wire.Status)),
-            z.declare_subscriber(self.keys.session_state, self._on_latest("session", wire.SessionState)),
+            z.declare_subscriber(self.keys.telemetry, subscriber(self._on_telemetry, log, "telemetry")),
+            z.declare_subscriber(self.keys.status, subscriber(self._on_latest("status", wire.Status), log, "status")),
+            z.declare_subscriber(self.keys.table_state, subscriber(self._on_latest("table", wire.Table), log, "table")),
+            z.declare_subscriber(self.keys.session_state, subscriber(self._on_latest("session", wire.SessionState), log, "session/state")),
             z.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True),
         ]
         self.servers.append(self._server(self.s.port))
@@ -404,34 +410,22 @@ class Panel:
         self._stop.set()
 
     # --- Zenoh inputs -------------------------------------------------------------------
-    def _on_telemetry(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = wire.decode(sample.payload.to_bytes(), wire.Telemetry)
-        except wire.ProtocolError:
-            return
-        try:
-            batch = batch_array(msg.columns, msg.rows)  # type: ignore[attr-defined]
-        except ValueError as err:
-            if not self._warned_columns:
-                log.warning("telemetry not shown: %s", err)
-                self._warned_columns = True
-            return
+    def _on_telemetry(self, payload: bytes | None) -> None:
+        msg = wire.decode_as(payload, wire.Telemetry)  # a refusal is logged by the guard
+        batch = batch_array(msg.columns, msg.rows)
         with self.data.lock:
             self.data.add_rows(batch)
 
-    def _on_latest(self, field: str, cls: type[wire.Message]):
-        """A subscriber callback keeping the latest valid ``cls`` message in ``self.data.<field>``."""
+    def _on_latest(self, field: str, cls: type[wire.Message]) -> Callable[[bytes | None], None]:
+        """A subscriber handler keeping the latest valid ``cls`` message in ``self.data.<field>``."""
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                msg = wire.decode(sample.payload.to_bytes(), cls)
-            except wire.ProtocolError:
-                return
+        def on_payload(payload: bytes | None) -> None:
+            msg = wire.decode_as(payload, cls)
             with self.data.lock:
                 setattr(self.data, field, msg)
                 self.data.bump()
 
-        return on_sample
+        return on_payload
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         with self.data.lock:
@@ -456,7 +450,7 @@ class Panel:
             with self.data.lock:
                 version = self.data.version
                 batches = list(self.data.batches)  # joined below, outside the lock the callbacks need
-                status, session, online = self.data.status, self.data.session, self.data.exo_online
+                status, table, session, online = self.data.status, self.data.table, self.data.session, self.data.exo_online
             if version == seen:
                 continue
             seen = version
@@ -467,7 +461,7 @@ class Panel:
             c0 = time.process_time()
             for v in self.views:
                 try:
-                    v.refresh(arr, status, session, online)
+                    v.refresh(arr, status, table, session, online)
                 except Exception:
                     log.exception("panel refresh failed")
             self.refresh_s.append(time.process_time() - c0)

@@ -39,15 +39,30 @@ class TableRefused(ValueError):
     """A table change that breaks a rule; ``str()`` says which row and why."""
 
 
+def _over_torque(params: list[float], peak_torque_nm: float) -> str:
+    over = [f"{n}={v:g} Nm" for n, v in zip(("b1", "b2", "b3"), (params[1], params[3], params[5])) if abs(v) > peak_torque_nm]
+    return f"{', '.join(over)} beyond the daemon's torque limit {peak_torque_nm:g} Nm" if over else ""
+
+
 def check_torque(table: ProfileTable, peak_torque_nm: float | None) -> None:
     """``TableRefused`` if a row asks more torque than the daemon's limiter allows (Nm)."""
     if peak_torque_nm is None:
         return
     for row in table.rows():
-        p = row["params"]
-        over = [f"{n}={v:g} Nm" for n, v in zip(("b1", "b2", "b3"), (p[1], p[3], p[5])) if abs(v) > peak_torque_nm]
-        if over:
-            raise TableRefused(f"row {row['speed_mps']:g} m/s: {', '.join(over)} beyond the daemon's torque limit {peak_torque_nm:g} Nm")
+        why = _over_torque(row["params"], peak_torque_nm)
+        if why:
+            raise TableRefused(f"row {row['speed_mps']:g} m/s: {why}")
+
+
+def check_profile(params: list[float], bounds: SafeBounds, peak_torque_nm: float) -> None:
+    """``TableRefused`` unless ``params`` is a profile the daemon may apply as a trial: inside
+    the safe bounds (so six finite numbers whose knots never cross) and within the torque limit."""
+    why = bounds.violations(params)
+    if why:
+        raise TableRefused("trial profile refused: " + "; ".join(why))
+    over = _over_torque([float(v) for v in params], peak_torque_nm)
+    if over:
+        raise TableRefused(f"trial profile refused: {over}")
 
 
 def table_from_rows(rows: Iterable[Mapping[str, Any]], bounds: SafeBounds, peak_torque_nm: float | None = None) -> ProfileTable:

@@ -1,10 +1,13 @@
-"""The daemon's network side: liveliness, telemetry and status publishers, command queryables.
+"""The daemon's network side: liveliness, telemetry, status and table publishers, command queryables.
 
 Nothing here is in the control tick's path: the loop offers samples to a bounded queue
 (:class:`daemon.control.observers.QueueObserver`, dropping when full) and a publisher thread
 sends them in batches, best effort with congestion control DROP. Commands arrive on
-Zenoh's callback threads; each is decoded strictly (:mod:`shared.wire`), checked, and
-either applied or refused with a reply that says why; a refused command changes nothing.
+Zenoh's callback threads (:mod:`daemon.network.commands`); each is decoded strictly,
+checked, and either applied or refused with a reply that says why; a refused command
+changes nothing, and no input reaches a traceback (:mod:`shared.zenoh_guard`). Every
+published message is kept under the wire's limits by construction: events and warnings
+are cut to their length, the table has its own key instead of riding on each status.
 
 If the laptop's liveliness token disappears while a trial profile is applied, the
 daemon falls back to the table (or to off, ``network.on_laptop_lost``) and says so in
@@ -13,10 +16,12 @@ its status events. Outdoor assistance with the table needs no laptop at all.
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 
 import zenoh
@@ -24,10 +29,12 @@ import zenoh
 from daemon.control.active_profile import ActiveProfile
 from daemon.control.loop import ControlLoop
 from daemon.control.observers import QueueObserver, TickSample
-from daemon.control.table_file import save_table, table_from_rows, with_row
+from daemon.network.commands import Commands, table_rows
+from daemon.network.trials import TrialTracker
 from daemon.settings import ExoConfig
 from shared import wire
 from shared.config_loader import DEFAULT_CONFIG_DIR
+from shared.zenoh_guard import queryable
 from shared.zenoh_session import close_session, open_session, set_up_or_close
 
 log = logging.getLogger("exo.net")
@@ -81,18 +88,24 @@ class DaemonNode:
         self._tick = 0
         self.events: deque[str] = deque(maxlen=wire.MAX_EVENTS)
         self.warnings = [_clip(w) for w in (warnings or [])][: wire.MAX_EVENTS]
-        self.label = ""
         self.laptop_present = False
+        self.trials = TrialTracker()
         self._stop = threading.Event()
         self._status_dirty = threading.Event()
+        self._table_dirty = threading.Event()
+        self._table_dirty.set()  # published once at start
+        self.commands = Commands(
+            cfg, loop, profile, self.trials, self.table_path, self.event, self._status_dirty.set, self._table_dirty.set
+        )
         self._session_overrides = session_overrides
         self.session: zenoh.Session | None = None
         self._decl: list = []
         self._thread: threading.Thread | None = None
         self.published = 0
 
-    # The loop calls this every tick: decimate, then hand over without blocking.
+    # The loop calls this every tick: count trial strides, decimate, hand over without blocking.
     def offer(self, sample: TickSample) -> None:
+        self.trials.on_tick(sample, self.loop.gait["left"].n_cycles)
         self._tick += 1
         if self._tick % self._every == 0:
             self.queue.offer(sample)
@@ -100,8 +113,12 @@ class DaemonNode:
     def event(self, text: str) -> None:
         stamp = self.loop.last_sample.t if self.loop.last_sample else 0.0
         self.events.append(_clip(f"t={stamp:.2f}s {text}"))
-        log.warning(text)
+        log.warning(_clip(text))
         self._status_dirty.set()
+
+    @property
+    def label(self) -> str:
+        return self.commands.label
 
     # --- lifetime -----------------------------------------------------------------------
     def start(self) -> DaemonNode:
@@ -112,16 +129,19 @@ class DaemonNode:
     def _declare(self) -> None:
         s = self.session
         assert s is not None  # opened by start()
+        c = self.commands
         self._decl = [
             s.liveliness().declare_token(self.keys.alive),
-            s.declare_queryable(self.keys.apply, self._guard(self._on_apply)),
-            s.declare_queryable(self.keys.table, self._guard(self._on_table)),
-            s.declare_queryable(self.keys.state, self._guard(self._on_state)),
-            s.declare_queryable(self.keys.estop, self._guard(self._on_estop)),
+            s.declare_queryable(self.keys.apply, queryable(c.apply, log, "cmd/apply")),
+            s.declare_queryable(self.keys.table, queryable(c.table, log, "cmd/table")),
+            s.declare_queryable(self.keys.state, queryable(c.state, log, "cmd/state")),
+            s.declare_queryable(self.keys.estop, queryable(c.estop, log, "cmd/estop")),
+            s.declare_queryable(self.keys.trial, queryable(c.trial, log, "cmd/trial")),
             s.liveliness().declare_subscriber(self.keys.laptop_alive, self._on_laptop, history=True),
         ]
         self._pub_tel = s.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)
         self._pub_status = s.declare_publisher(self.keys.status, congestion_control=zenoh.CongestionControl.DROP)
+        self._pub_table = s.declare_publisher(self.keys.table_state)
         self.loop.observers.append(self)
         self._thread = threading.Thread(target=self._publish_forever, name="exo-telemetry", daemon=True)
         self._thread.start()
@@ -138,7 +158,7 @@ class DaemonNode:
     def __enter__(self) -> DaemonNode:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # --- publishing ---------------------------------------------------------------------
@@ -148,25 +168,28 @@ class DaemonNode:
         params = self.profile.trial_params
         if params is None and self.profile.mode == "table" and speed is not None and len(self.profile.table):
             params = [float(v) for v in self.profile.table.lookup(speed)]
+        trial_id, trial_strides = self.trials.current
         return wire.Status(
             device_id=self.cfg.device_id,
             state=s.state if s else "off",
-            faults=list(s.faults) if s else [],
+            faults=[_clip(f) for f in s.faults][: wire.MAX_EVENTS] if s else [],
             mode=self.profile.mode,
             params=params,
-            label=self.label,
+            label=self.commands.label,
             strides=self.loop.gait["left"].n_cycles,
             speed=speed,
             t=s.t if s else 0.0,
             laptop_present=self.laptop_present,
             events=list(self.events),
+            trial_id=trial_id,
+            trial_strides=trial_strides,
             warnings=list(self.warnings),
-            table=[wire.TableRow(**r) for r in self.profile.table.rows()],
         )
 
     def _publish_forever(self) -> None:
         period = 1.0 / self.net.telemetry_rate_hz
         status_every = max(1, int(round(self.net.telemetry_rate_hz / self.net.status_rate_hz)))
+        table_every = status_every * 25  # the table again every few seconds, for late subscribers
         n = 0
         last_dropped = 0
         # A fixed-rate schedule: waiting "period minus this batch's work" would add every
@@ -178,100 +201,26 @@ class DaemonNode:
                 dropped = self.queue.dropped - last_dropped
                 last_dropped = self.queue.dropped
                 msg = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=[sample_row(x) for x in batch], dropped=dropped)
-                try:
-                    self._pub_tel.put(wire.encode(msg, validate=False))
-                    self.published += len(batch)
-                except Exception:  # a closing session: keep the loop alive
-                    log.exception("telemetry publish failed")
+                self._put(self._pub_tel, functools.partial(wire.encode, msg, validate=False), "telemetry")
+                self.published += len(batch)
             n += 1
             if n % status_every == 0 or self._status_dirty.is_set():
                 self._status_dirty.clear()
-                try:
-                    self._pub_status.put(wire.encode(self.status_message()))
-                except Exception:
-                    log.exception("status publish failed")
+                self._put(self._pub_status, lambda: wire.encode(self.status_message()), "status")
+            if n % table_every == 0 or self._table_dirty.is_set():
+                self._table_dirty.clear()
+                self._put(self._pub_table, lambda: wire.encode(wire.Table(rows=table_rows(self.profile))), "table")
             now = time.monotonic()
             due = due + period if now < due + period else now  # behind by a whole period: start afresh, no burst
             self._stop.wait(max(0.0, due - now))
 
-    # --- commands -----------------------------------------------------------------------
-    def _guard(self, handler):
-        def on_query(query: zenoh.Query) -> None:
-            try:
-                payload = query.payload.to_bytes() if query.payload is not None else None
-                reply = handler(payload)
-            except wire.ProtocolError as err:
-                reply = wire.error_reply(err)
-            except ValueError as err:  # refused on its merits (bounds, limits, state)
-                reply = wire.error_reply(err)
-            except Exception as err:  # never let a query kill a zenoh thread silently
-                log.exception("command failed")
-                reply = wire.error_reply(RuntimeError(f"internal error: {err}"))
-            query.reply(query.key_expr, reply)
+    def _put(self, publisher: zenoh.Publisher, make: Callable[[], bytes], what: str) -> None:
+        try:
+            publisher.put(make())
+        except Exception as err:  # noqa: BLE001 - a closing session, or a message over the limits: keep publishing
+            log.error("%s not published: %s: %s", what, type(err).__name__, str(err)[:300])
 
-        return on_query
-
-    def _check_limits(self, params: list[float]) -> None:
-        peak = self.cfg.actuator.peak_torque
-        over = [f"{n}={v:g} Nm" for n, v in zip(("b1", "b2", "b3"), (params[1], params[3], params[5])) if abs(v) > peak]
-        if over:
-            raise ValueError(f"trial profile refused: {', '.join(over)} beyond the daemon's torque limit {peak:g} Nm")
-
-    def _on_apply(self, payload: bytes | None) -> bytes:
-        msg = wire.decode(payload, wire.Apply)
-        assert isinstance(msg, wire.Apply)
-        if self.loop.supervisor.state.value == "fault" and msg.mode != "off":
-            raise ValueError(f"in fault ({'; '.join(self.loop.supervisor.faults)}): reset first")
-        if msg.mode == "trial":
-            params = list(msg.params or [])
-            self._check_limits(params)
-            self.profile.set_trial(params)  # raises (changing nothing) if outside the safe bounds
-        elif msg.mode == "table":
-            self.profile.set_table()
-        else:
-            self.profile.set_off()
-        if msg.mode != "off":
-            self.loop.supervisor.request_assist()
-        self.label = msg.label
-        self._status_dirty.set()
-        return wire.ok_reply(mode=msg.mode, strides=self.loop.gait["left"].n_cycles)
-
-    def _on_table(self, payload: bytes | None) -> bytes:
-        msg = wire.decode(payload, (wire.TableGet, wire.TableSet))
-        if isinstance(msg, wire.TableSet):
-            peak = self.cfg.actuator.peak_torque
-            if msg.rows is not None:
-                new = table_from_rows(({"speed_mps": r.speed_mps, "params": r.params} for r in msg.rows), self.cfg.safe_bounds, peak)
-            else:
-                assert msg.speed_mps is not None and msg.params is not None  # TableSet.validate
-                new = with_row(self.profile.table, msg.speed_mps, msg.params, peak)
-            save_table(new, self.table_path)  # checked above: nothing is written or applied if refused
-            self.profile.replace_table(new)
-            self.event(f"profile table updated ({len(new.rows())} speeds) and saved to {self.table_path.name}")
-        return wire.encode(wire.Table(rows=[wire.TableRow(**r) for r in self.profile.table.rows()]))
-
-    def _on_state(self, payload: bytes | None) -> bytes:
-        msg = wire.decode(payload, wire.StateRequest)
-        assert isinstance(msg, wire.StateRequest)
-        sup = self.loop.supervisor
-        if msg.op == "assist":
-            if not sup.request_assist():
-                raise ValueError(f"in fault ({'; '.join(sup.faults)}): reset first")
-        elif msg.op == "off":
-            sup.request_off()
-        else:
-            sup.reset()
-        self._status_dirty.set()
-        return wire.ok_reply(op=msg.op)
-
-    def _on_estop(self, payload: bytes | None) -> bytes:
-        msg = wire.decode(payload, wire.EStop)
-        assert isinstance(msg, wire.EStop)
-        reason = f"e-stop: {msg.reason}" + (f" (from {msg.source})" if msg.source else "")
-        self.loop.supervisor.estop(reason)
-        self.event(reason)
-        return wire.ok_reply(state="fault")
-
+    # --- the laptop's presence ----------------------------------------------------------
     def _on_laptop(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
             if not self.laptop_present:
@@ -279,12 +228,4 @@ class DaemonNode:
             self.laptop_present = True
             return
         self.laptop_present = False
-        if self.profile.mode == "trial":
-            if self.net.on_laptop_lost == "off":
-                self.profile.set_off()
-            else:
-                self.profile.set_table()
-            self.label = ""
-            self.event(f"laptop lost during a trial: fell back to {self.net.on_laptop_lost}")
-        else:
-            self.event("laptop disconnected")
+        self.commands.laptop_lost(self.net.on_laptop_lost)

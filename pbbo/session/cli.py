@@ -5,15 +5,20 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shutil
+import signal
 import sys
+import time
 from pathlib import Path
 
 from pbbo.session.runner import Comparison, SessionRunner
 from pbbo.session.service import DaemonUnavailable, ServiceSettings, SessionService, SessionStopped
-from pbbo.session.store import SessionStore
+from pbbo.session.store import SessionStore, StoreCorrupt, backups, check_store
 from pbbo.settings import PbBOConfig, load_pbbo_config
 from pbbo.wearers import KINDS, SimulatedWearer
+from shared import wire
 from shared.config_loader import ConfigError, build, to_dict
+from shared.zenoh_session import ZenohUnavailable
 
 DEFAULT_STORE = Path("runs/sessions.db")
 
@@ -32,7 +37,11 @@ def _config(args: argparse.Namespace) -> PbBOConfig:
 def _prompt(cur: Comparison) -> str:
     kind = "validation" if cur.kind == "val" else "optimization"
     while True:
-        ans = input(f"comparison {cur.idx + 1} ({kind}): which felt better? [a/b/n = no preference, ta/tb = try again] ").strip().lower()
+        try:
+            ans = input(f"comparison {cur.idx + 1} ({kind}): which felt better? [a/b/n = no preference, ta/tb = try again] ")
+        except EOFError:  # Ctrl-D: stop here, as Ctrl-C does
+            raise SessionStopped() from None
+        ans = ans.strip().lower()
         choice = {"a": "A", "b": "B", "n": "none", "ta": "tryA", "tb": "tryB"}.get(ans)
         if choice:
             return choice
@@ -41,40 +50,55 @@ def _prompt(cur: Comparison) -> str:
 
 def cmd_run(args: argparse.Namespace) -> int:
     cfg = _config(args)
-    with SessionStore(args.store) as store:
-        sid = args.resume if args.resume is not None else (store.latest_running(args.wearer, args.speed) if not args.new else None)
-        if sid is not None:
-            runner = SessionRunner(store, sid)
-            print(f"resuming session {sid} ({runner.info['wearer']}, {runner.info['speed_mps']} m/s): {runner.votes_stored} votes stored")
-        else:
-            runner = SessionRunner.create(store, args.wearer, args.speed, cfg, seed=args.seed)
-            print(f"new session {runner.session_id}: {args.wearer} at {args.speed} m/s, {runner.n_opt} votes + {runner.n_val} validation")
-        wearer = None
-        if args.simulated_wearer is not None:
-            wearer = SimulatedWearer.random(args.simulated_wearer, kind=args.wearer_kind)
-        settings = ServiceSettings(
-            device_id=args.device_id,
-            connect=args.connect or ["tcp/127.0.0.1:7447"],
-            strides_per_trial=runner.config.protocol.strides_per_trial,
-            zenoh_config=args.zenoh_config,
-        )
+    wearer = None
+    if args.simulated_wearer is not None:
+        wearer = SimulatedWearer.random(args.simulated_wearer, kind=args.wearer_kind)
+    settings = ServiceSettings(
+        device_id=args.device_id,
+        connect=args.connect or ["tcp/127.0.0.1:7447"],
+        strides_per_trial=cfg.protocol.strides_per_trial,
+        zenoh_config=args.zenoh_config,
+    )
 
-        def progress(st) -> None:
-            if not args.quiet and st.phase in ("vote", "done"):
-                print(f"  [{st.votes_stored:>2}/{st.total}] {st.phase}{' (validation)' if st.validation else ''}", flush=True)
+    def progress(st: wire.SessionState) -> None:
+        if not args.quiet and st.phase in ("vote", "done"):
+            print(f"  [{st.votes_stored:>2}/{st.total}] {st.phase}{' (validation)' if st.validation else ''}", flush=True)
 
-        with SessionService(runner, settings, wearer=wearer, prompt=_prompt if args.prompt else None, on_progress=progress) as svc:
-            try:
-                result = svc.run()
-            except DaemonUnavailable as err:
-                print(f"error: {err}", file=sys.stderr)
-                return 3
-            except (KeyboardInterrupt, SessionStopped):
-                print(f"\nstopped: {runner.votes_stored} votes stored; run the same command again to resume", file=sys.stderr)
-                return 130
-            finally:
-                if args.timings_file:
-                    args.timings_file.write_text(json.dumps(svc.timings))
+    runner: SessionRunner | None = None
+    with SessionStore(args.store) as store, SessionService(None, settings, wearer, _prompt if args.prompt else None, progress) as svc:
+        terminated: list[bool] = []
+
+        def on_sigterm(*_: object) -> None:  # as Ctrl-C: stop at the next wait, votes kept
+            terminated.append(True)
+            svc.stop()
+
+        signal.signal(signal.SIGTERM, on_sigterm)
+        try:
+            svc.wait_for_daemon()  # before any session row is written: no empty session for an exo that is not there
+            sid = args.resume if args.resume is not None else (store.latest_running(args.wearer, args.speed) if not args.new else None)
+            if sid is not None:
+                runner = SessionRunner(store, sid)
+                print(
+                    f"resuming session {sid} ({runner.info['wearer']}, {runner.info['speed_mps']} m/s): {runner.votes_stored} votes stored"
+                )
+            else:
+                runner = SessionRunner.create(store, args.wearer, args.speed, cfg, seed=args.seed)
+                print(
+                    f"new session {runner.session_id}: {args.wearer} at {args.speed} m/s, {runner.n_opt} votes + {runner.n_val} validation"
+                )
+            svc.s.strides_per_trial = runner.config.protocol.strides_per_trial
+            svc.attach(runner)
+            result = svc.run()
+        except DaemonUnavailable as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 3
+        except (KeyboardInterrupt, SessionStopped):
+            stored = runner.votes_stored if runner is not None else 0
+            print(f"\nstopped: {stored} votes stored; run the same command again to resume", file=sys.stderr)
+            return 143 if terminated else 130
+        finally:
+            if args.timings_file:
+                args.timings_file.write_text(json.dumps(svc.timings))
     va = result["va"]
     print(f"session {result['session_id']} done: VA {va:.2f}" if va is not None else "done")
     print("optimized profile [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]: " + ", ".join(f"{v:.1f}" for v in result["best"]))
@@ -121,6 +145,41 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_check(args: argparse.Namespace) -> int:
+    """Check the store as it would be checked on open; name its backups."""
+    why = check_store(args.store)
+    found = backups(args.store)
+    if why is not None:
+        print(f"session store {args.store} cannot be trusted: {why}", file=sys.stderr)
+        print(f"backups: {', '.join(map(str, found)) if found else 'none'}", file=sys.stderr)
+        return 2
+    if not args.store.exists():
+        print(f"{args.store}: no store yet (a session makes it)")
+        return 0
+    with SessionStore(args.store) as store:
+        rows = store.sessions()
+    print(f"{args.store}: OK, {len(rows)} sessions, {sum(r['votes'] for r in rows)} votes; backups: {len(found)}")
+    return 0
+
+
+def cmd_restore(args: argparse.Namespace) -> int:
+    """Put a backup back in place of the store; the store it replaces is kept beside it."""
+    why = check_store(args.backup)
+    if why is not None or not args.backup.is_file():
+        print(f"error: backup {args.backup} cannot be used: {why or 'no such file'}", file=sys.stderr)
+        return 2
+    store = args.store
+    if store.exists():
+        aside = store.with_name(f"{store.name}.damaged-{time.strftime('%Y%m%d-%H%M%S')}")
+        store.rename(aside)
+        for extra in ("-wal", "-shm"):
+            Path(f"{store}{extra}").unlink(missing_ok=True)
+        print(f"kept the store it replaces as {aside}")
+    shutil.copyfile(args.backup, store)
+    print(f"restored {store} from {args.backup}")
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from pbbo.session.report import write_report
 
@@ -161,15 +220,25 @@ def main(argv: list[str] | None = None) -> int:
     exp.add_argument("id", type=int)
     exp.add_argument("--format", choices=["json", "csv"], default="json")
     exp.add_argument("--out", type=Path, default=None)
+    sub.add_parser("check", help="check the store (as on every open) and list its backups")
+    res = sub.add_parser("restore", help="put a backup back in place of the store (the replaced store is kept)")
+    res.add_argument("backup", type=Path)
     rep = sub.add_parser("report", help="PNG figures like the paper's (profiles over iterations, validation, per-speed)")
     rep.add_argument("--id", type=int, default=None, help="one session (default: all)")
     rep.add_argument("--out", type=Path, default=Path("runs/report"))
     args = ap.parse_args(argv)
     try:
-        return {"run": cmd_run, "list": cmd_list, "show": cmd_show, "export": cmd_export, "report": cmd_report}[args.cmd](args)
+        commands = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "export": cmd_export, "report": cmd_report}
+        return (commands | {"check": cmd_check, "restore": cmd_restore})[args.cmd](args)
+    except StoreCorrupt as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     except (ConfigError, KeyError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except ZenohUnavailable as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -8,8 +8,12 @@ strides). The vote is committed to SQLite before the next pair is proposed. Afte
 optimization votes come the blind validation pairs; then the recommendation is written
 into the daemon's profile table at the session's speed and the daemon switches to it.
 
-The laptop's liveliness token tells the daemon it is here; if the laptop vanishes
-mid-trial the daemon falls back on its own (``network.on_laptop_lost``).
+Strides count only as the daemon confirms them for the trial it applied
+(:mod:`pbbo.session.daemon_link`); a trial the daemon no longer applies (the laptop was
+frozen past its lease, the daemon restarted) is applied again and walked from its start;
+a vote is accepted only once the daemon confirmed both options walked. The laptop's
+liveliness token tells the daemon it is here; if the laptop vanishes mid-trial the daemon
+falls back on its own (``network.on_laptop_lost``).
 """
 
 from __future__ import annotations
@@ -25,16 +29,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
+from pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, TrialLost
 from pbbo.session.runner import Comparison, SessionRunner
 from pbbo.wearers import PHASE_GRID, SimulatedWearer
 from shared import wire
+from shared.zenoh_guard import queryable, subscriber
 from shared.zenoh_session import close_session, open_zenoh, set_up_or_close
 
 log = logging.getLogger("exo.session")
-
-
-class DaemonUnavailable(RuntimeError):
-    """The daemon is not there, does not answer, or went away mid-session."""
 
 
 class SessionStopped(Exception):
@@ -54,8 +56,9 @@ class ServiceSettings:
     strides_per_trial: int = 10
     settle_strides: int = 1  # strides after a switch that the wearer does not judge
     command_timeout_s: float = 5.0
-    daemon_wait_s: float = 20.0
+    daemon_wait_s: float = 5.0  # s: no daemon by then is an error at once
     stride_timeout_s: float = 120.0  # a trial longer than this (wall) is an error: is the wearer walking?
+    trial_retries: int = 3  # a trial lost this many times in a row ends the session with an error
 
 
 class FeltTorque:
@@ -111,29 +114,31 @@ class SessionService:
 
     def __init__(
         self,
-        runner: SessionRunner,
+        runner: SessionRunner | None,
         settings: ServiceSettings,
         wearer: SimulatedWearer | None = None,
         prompt: Callable[[Comparison], str] | None = None,
         on_progress: Callable[[wire.SessionState], None] | None = None,
     ) -> None:
-        self.runner = runner
+        self._runner = runner  # None until :meth:`attach` (connect first, then create the session)
         self.s = settings
         self.sim_wearer = wearer
         self.prompt = prompt
         self.on_progress = on_progress
         self.keys = wire.keys(settings.device_id)
-        self.status: wire.Status | None = None
-        self._status_cv = threading.Condition()
         self._votes: queue.Queue[tuple[str, int, str]] = queue.Queue()
         self._controls: queue.Queue[wire.SessionControl] = queue.Queue()
         self.felt = FeltTorque()
         self.phase = "starting"
         self.message = ""
         self.session: zenoh.Session | None = None
+        self.link: DaemonLink | None = None
         self._decl: list = []
         self._stop = threading.Event()
         self._daemon_alive = threading.Event()
+        self._walked: dict[int, set[str]] = {}  # comparison index -> options the daemon confirmed walked
+        self._walking: tuple[str, int] = ("", 0)  # (option, strides confirmed) of the trial under way
+        self._cur: Comparison | None = None  # the comparison under way
         self.timings: list[float] = []  # vote stored -> next trial applied (s), for the benchmark
         self._vote_time: float | None = None
 
@@ -146,12 +151,13 @@ class SessionService:
     def _declare(self) -> None:
         z = self.session
         assert z is not None  # opened by open()
+        self.link = DaemonLink(z, self.keys, self.s.command_timeout_s)
+        refuse_vote = lambda why: wire.encode(wire.VoteAck(ok=False, error=why))  # noqa: E731
         self._decl = [
             z.liveliness().declare_token(self.keys.laptop_alive),
-            z.declare_subscriber(self.keys.status, self._on_status),
-            z.declare_subscriber(self.keys.telemetry, self._on_telemetry),
-            z.declare_queryable(self.keys.vote, self._on_vote),
-            z.declare_queryable(self.keys.session_control, self._on_control),
+            z.declare_subscriber(self.keys.telemetry, subscriber(self._on_telemetry, log, "telemetry")),
+            z.declare_queryable(self.keys.vote, queryable(self._on_vote, log, "session/vote", refuse_vote)),
+            z.declare_queryable(self.keys.session_control, queryable(self._on_control, log, "session/control")),
             z.liveliness().declare_subscriber(self.keys.alive, self._on_daemon_alive, history=True),
         ]
         self._pub_state = z.declare_publisher(self.keys.session_state)
@@ -161,29 +167,33 @@ class SessionService:
         close_session(self.session, self._decl)
         self.session = None
 
+    def stop(self) -> None:
+        """End the session at the next wait (from a signal handler or another thread)."""
+        self._stop.set()
+
     def __enter__(self) -> SessionService:
         return self.open()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # --- inputs from Zenoh --------------------------------------------------------------
-    def _on_status(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = wire.decode(sample.payload.to_bytes(), wire.Status)
-        except wire.ProtocolError as err:
-            log.warning("bad status from daemon: %s", err)
-            return
-        with self._status_cv:
-            self.status = msg  # type: ignore[assignment]
-            self._status_cv.notify_all()
+    def walked(self, idx: int) -> set[str]:
+        """Options of comparison ``idx`` the daemon confirmed walked."""
+        return set(self._walked.get(idx, set()))
 
-    def _on_telemetry(self, sample: zenoh.Sample) -> None:
-        try:
-            msg = wire.decode(sample.payload.to_bytes(), wire.Telemetry)
-        except wire.ProtocolError:
-            return
-        self.felt.on_telemetry(msg)  # type: ignore[arg-type]
+    @property
+    def runner(self) -> SessionRunner:
+        if self._runner is None:
+            raise ValueError("no session yet: the service is still connecting to the daemon")
+        return self._runner
+
+    def attach(self, runner: SessionRunner) -> None:
+        """The session this service runs (made once the daemon is known to be there)."""
+        self._runner = runner
+
+    # --- inputs from Zenoh --------------------------------------------------------------
+    def _on_telemetry(self, payload: bytes | None) -> None:
+        self.felt.on_telemetry(wire.decode_as(payload, wire.Telemetry))
 
     def _on_daemon_alive(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
@@ -192,61 +202,48 @@ class SessionService:
             self._daemon_alive.clear()
             log.warning("the daemon's liveliness is gone")
 
-    def _on_vote(self, query: zenoh.Query) -> None:
-        try:
-            msg = wire.decode(query.payload.to_bytes() if query.payload is not None else None, wire.Vote)
-            assert isinstance(msg, wire.Vote)
-            if msg.session_id != self.runner.session_id:
-                raise ValueError(f"vote refused: this is session {self.runner.session_id}, not {msg.session_id}")
-            stored, dup = self.runner.record(msg.vote_id, msg.iteration, msg.choice)
-            if stored:
-                self._vote_time = time.monotonic()
-                self._votes.put((msg.vote_id, msg.iteration, msg.choice))
-            reply = wire.VoteAck(ok=True, stored=stored, duplicate=dup)
-        except (wire.ProtocolError, ValueError) as err:
-            reply = wire.VoteAck(ok=False, error=str(err))
-        query.reply(query.key_expr, wire.encode(reply))
+    def _on_vote(self, payload: bytes | None) -> bytes:
+        msg = wire.decode_as(payload, wire.Vote)
+        if msg.session_id != self.runner.session_id:
+            raise ValueError(f"vote refused: this is session {self.runner.session_id}, not {msg.session_id}")
+        if not self.runner.store.has_vote(msg.vote_id):  # a repeated vote is acknowledged below, whatever was walked
+            walked = self._walked.get(msg.iteration, set())
+            if walked != {"A", "B"}:
+                missing = " and ".join(o for o in ("A", "B") if o not in walked)
+                raise ValueError(f"vote refused: walk option {missing} first (the daemon has not confirmed it walked)")
+        stored, dup = self.runner.record(msg.vote_id, msg.iteration, msg.choice)
+        if stored:
+            self._vote_time = time.monotonic()
+            self._votes.put((msg.vote_id, msg.iteration, msg.choice))
+        return wire.encode(wire.VoteAck(ok=True, stored=stored, duplicate=dup))
 
-    def _on_control(self, query: zenoh.Query) -> None:
-        try:
-            msg = wire.decode(query.payload.to_bytes() if query.payload is not None else None, wire.SessionControl)
-            self._controls.put(msg)  # type: ignore[arg-type]
-            reply = wire.ok_reply()
-        except wire.ProtocolError as err:
-            reply = wire.error_reply(err)
-        query.reply(query.key_expr, reply)
+    def _on_control(self, payload: bytes | None) -> bytes:
+        self._controls.put(wire.decode_as(payload, wire.SessionControl))
+        return wire.ok_reply()
 
     # --- talking to the daemon ----------------------------------------------------------
+    def _link(self) -> DaemonLink:
+        if self.link is None:
+            raise DaemonUnavailable("the service is not open")
+        return self.link
+
     def command(self, key: str, msg: wire.Message) -> wire.Message:
-        assert self.session is not None
-        for r in self.session.get(getattr(self.keys, key), payload=wire.encode(msg), timeout=self.s.command_timeout_s):
-            if r.ok is None:
-                why = r.err.payload.to_bytes().decode(errors="replace") if r.err is not None else "no reply"
-                raise DaemonUnavailable(f"{key}: {why}")
-            reply = wire.decode(r.ok.payload.to_bytes())
-            if isinstance(reply, wire.Reply) and not reply.ok:
-                raise ValueError(f"daemon refused {key}: {reply.error}")
-            return reply
-        raise DaemonUnavailable(f"no answer from the daemon on {getattr(self.keys, key)} within {self.s.command_timeout_s:g} s")
+        return self._link().command(key, msg)
 
     def wait_for_daemon(self) -> None:
+        """The daemon's token within ``daemon_wait_s``, then bind to the one daemon that answers."""
         if not self._daemon_alive.wait(self.s.daemon_wait_s):
             raise DaemonUnavailable(
-                f"no daemon '{self.s.device_id}' within {self.s.daemon_wait_s:g} s: is it running, is the endpoint right?"
+                f"no daemon '{self.s.device_id}' at {', '.join(self.s.connect)} within {self.s.daemon_wait_s:g} s:"
+                " is it running, is the endpoint right?"
             )
-        deadline = time.monotonic() + self.s.daemon_wait_s
-        with self._status_cv:
-            while self.status is None:
-                if not self._status_cv.wait(max(0.0, deadline - time.monotonic())):
-                    raise DaemonUnavailable("the daemon publishes no status")
+        self._link().identify()
 
-    def _strides(self) -> int:
-        return self.status.strides if self.status else 0
-
-    def wait_strides(self, n: int, interruptible: bool = True) -> str:
-        """Wait until ``n`` more strides are done; returns 'done', 'next' or 'try:A'/'try:B'."""
-        start = self._strides()
+    def wait_strides(self, trial_id: str, n: int, interruptible: bool = True) -> str:
+        """Wait until the daemon confirms ``n`` strides on ``trial_id``; returns 'done', 'next'
+        or 'try:A'/'try:B'. :class:`TrialLost` if the daemon no longer applies it."""
         deadline = time.monotonic() + self.s.stride_timeout_s
+        link = self._link()
         while True:
             if interruptible:
                 try:
@@ -256,17 +253,18 @@ class SessionService:
                     pass
             if self._stop.is_set():
                 raise SessionStopped()
-            if self._strides() >= start + n:
+            walked = link.walked(trial_id)
+            if walked.strides != self._walking[1]:
+                self._walking = (self._walking[0], walked.strides)
+                if self._cur is not None and self.phase.startswith("trial_"):
+                    self.publish_state(self._cur)
+            if walked.strides >= n:
                 return "done"
             if time.monotonic() > deadline:
                 raise DaemonUnavailable(f"no strides for {self.s.stride_timeout_s:g} s: is the wearer walking, the daemon assisting?")
             if not self._daemon_alive.is_set():
-                raise DaemonUnavailable("the daemon went away during a trial")
-            with self._status_cv:
-                self._status_cv.wait(0.05)
-
-    def apply(self, params: list[float], label: str) -> None:
-        self.command("apply", wire.Apply(mode="trial", params=params, label=label))
+                raise TrialLost("the daemon's presence went away")
+            self._stop.wait(0.1)
 
     # --- the protocol -------------------------------------------------------------------
     def publish_state(self, cur: Comparison | None) -> wire.SessionState:
@@ -274,7 +272,7 @@ class SessionService:
         blind = cur is not None and cur.kind == "val"
         state = wire.SessionState(
             session_id=r.session_id,
-            wearer=r.info["wearer"],
+            wearer=r.info["wearer"][:100],
             speed_mps=r.info["speed_mps"],
             phase=self.phase,
             iteration=cur.idx if cur else r.total,
@@ -282,33 +280,66 @@ class SessionService:
             votes_stored=r.votes_stored,
             option_a=cur.a if cur else None,
             option_b=cur.b if cur else None,
-            past=r.past_proposals(),
+            past=r.past_proposals()[-wire.MAX_PAST :],
             validation=blind,
             va=r.va() if r.done else None,
             best=r.best() if r.votes_stored >= r.n_opt else None,
-            message=self.message,
+            message=self.message[: wire.MAX_TEXT],
+            walked=sorted(self._walked.get(cur.idx, set())) if cur else [],
+            strides_walked=self._walking[1],
+            strides_needed=self.s.settle_strides + self.s.strides_per_trial,
         )
         if self.session is not None:
-            self._pub_state.put(wire.encode(state))
+            try:
+                self._pub_state.put(wire.encode(state))
+            except Exception as err:  # noqa: BLE001 - a closing session: the session itself goes on
+                log.error("session state not published: %s", err)
         if self.on_progress:
             self.on_progress(state)
         return state
 
     def _trial(self, cur: Comparison, option: str) -> np.ndarray:
+        """Walk ``option`` of ``cur`` until the daemon confirms its strides; the felt curve.
+        A trial the daemon drops is applied again and walked from its start."""
         params = cur.a if option == "A" else cur.b
-        self.apply(params, f"session {self.runner.session_id} comparison {cur.idx + 1}/{self.runner.total} option {option}")
-        if self._vote_time is not None:
-            self.timings.append(time.monotonic() - self._vote_time)
-            self._vote_time = None
-        self.phase = f"trial_{option}"
-        self.publish_state(cur)
-        self.wait_strides(self.s.settle_strides, interruptible=False)
-        self.felt.start()
-        outcome = self.wait_strides(self.s.strides_per_trial)
-        curve = self.felt.stop()
-        if outcome.startswith("try:"):
-            self._controls.put(wire.SessionControl(op="try", option=outcome[-1]))
-        return curve
+        self._cur = cur
+        label = f"session {self.runner.session_id} comparison {cur.idx + 1}/{self.runner.total} option {option}"
+        for attempt in range(self.s.trial_retries):
+            trial_id = self._link().apply_trial(params, label)
+            if self._vote_time is not None:
+                self.timings.append(time.monotonic() - self._vote_time)
+                self._vote_time = None
+            self.phase = f"trial_{option}"
+            self._walking = (option, 0)
+            self.message = "" if attempt == 0 else f"option {option} applied again: {self.message}"
+            self.publish_state(cur)
+            try:
+                self.wait_strides(trial_id, self.s.settle_strides, interruptible=False)
+                self.felt.start()
+                outcome = self.wait_strides(trial_id, self.s.settle_strides + self.s.strides_per_trial)
+            except TrialLost as err:
+                self.felt.stop()
+                self.message = f"the daemon dropped option {option} ({err}): walking it again from the start"
+                log.warning(self.message)
+                self._wait_for_daemon_back()
+                continue
+            curve = self.felt.stop()
+            if self._walking[1] >= self.s.settle_strides + self.s.strides_per_trial:  # "next" or "try" may cut it short
+                self._walked.setdefault(cur.idx, set()).add(option)
+            if outcome.startswith("try:"):
+                self._controls.put(wire.SessionControl(op="try", option=outcome[-1]))
+            return curve
+        raise DaemonUnavailable(f"the daemon dropped option {option} {self.s.trial_retries} times: see its status events")
+
+    def _wait_for_daemon_back(self) -> None:
+        deadline = time.monotonic() + max(self.s.daemon_wait_s, 10.0)
+        while not self._daemon_alive.is_set():
+            if self._stop.is_set():
+                raise SessionStopped()
+            if time.monotonic() > deadline:
+                raise DaemonUnavailable("the daemon went away during a trial and did not come back")
+            self._stop.wait(0.1)
+        self._link().identify()  # a restarted daemon is another Zenoh session
 
     def _collect_vote(self, cur: Comparison, felt: dict[str, np.ndarray]) -> None:
         """Wait for this comparison's vote, serving 'try A/B again' meanwhile."""
@@ -352,7 +383,8 @@ class SessionService:
 
     def run(self) -> dict:
         """Run (or resume) the session to its end; returns VA and the recommendation."""
-        self.wait_for_daemon()
+        if self._link().daemon_zid is None:
+            self.wait_for_daemon()
         self.command("state", wire.StateRequest(op="assist"))
         while (cur := self.runner.current()) is not None:
             felt = {"A": self._trial(cur, "A"), "B": self._trial(cur, "B")}

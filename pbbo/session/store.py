@@ -3,6 +3,12 @@
 A vote row is written (and committed, WAL journal, ``synchronous=FULL``) before the
 model sees it, so a crash at any moment loses no vote; ``vote_id`` is the primary key,
 so a vote sent twice is stored once.
+
+A store is checked before anything is written to it (:func:`check_store`: a file, an
+SQLite database, ``PRAGMA quick_check`` clean, the tables this code expects); one that
+fails is refused with :class:`StoreCorrupt`, which names the problem and the way out,
+and is never written to. Each finished session leaves a backup copy beside the store
+(``<store>.backup-<time>``, the newest few kept), which ``exo session restore`` puts back.
 """
 
 from __future__ import annotations
@@ -61,11 +67,80 @@ class VoteRow:
     created: float
 
 
+SQLITE_HEADER = b"SQLite format 3\x00"
+EXPECTED = {
+    "wearers": {"id", "name", "created"},
+    "sessions": {"id", "wearer_id", "speed_mps", "seed", "settings", "status", "created", "finished", "va", "best"},
+    "votes": {"vote_id", "session_id", "idx", "kind", "x_a", "x_b", "pref", "optimized_is_a", "created"},
+}
+BACKUPS_KEPT = 5
+
+
+class StoreCorrupt(RuntimeError):
+    """The store cannot be trusted; ``str()`` says why and how to get back to work."""
+
+
+def backups(path: Path) -> list[Path]:
+    """The store's backup copies, newest first."""
+    return sorted(path.parent.glob(f"{path.name}.backup-*"), reverse=True)
+
+
+def check_store(path: Path) -> str | None:
+    """Why the store at ``path`` cannot be trusted, or None (a missing or empty file is a new store)."""
+    if path.is_dir():
+        return "it is a folder, not a file"
+    if not path.exists() or path.stat().st_size == 0:
+        return None
+    try:
+        with path.open("rb") as f:
+            head = f.read(len(SQLITE_HEADER))
+    except OSError as err:
+        return f"it cannot be read ({err.strerror or err})"
+    if head != SQLITE_HEADER:
+        return "it is not an SQLite database (its header is wrong)"
+    try:
+        db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+        try:
+            result = db.execute("PRAGMA quick_check").fetchall()
+            if result != [("ok",)]:
+                return f"SQLite's integrity check failed: {'; '.join(str(r[0]) for r in result[:3])}"
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+            for table, columns in EXPECTED.items():
+                if table not in tables:
+                    if tables:
+                        return f"it has no {table} table: another program's database?"
+                    continue
+                have = {r[1] for r in db.execute(f"PRAGMA table_info({table})")}
+                if not columns <= have:
+                    return f"its {table} table lacks {', '.join(sorted(columns - have))}"
+        finally:
+            db.close()
+    except sqlite3.DatabaseError as err:
+        return f"SQLite cannot read it: {err}"
+    return None
+
+
+def _refusal(path: Path, why: str) -> StoreCorrupt:
+    found = backups(path)
+    way_out = (
+        f"restore the newest backup with `exo session restore {found[0]}` (it keeps the damaged store beside it)"
+        if found
+        else f"there is no backup beside it: move it aside (e.g. `mv {path} {path}.damaged`) to start a new store"
+    )
+    return StoreCorrupt(f"session store {path} cannot be trusted: {why}. Nothing was written to it; {way_out}")
+
+
 class SessionStore:
-    """Thread-safe (one connection, one lock); usable as a context manager."""
+    """Thread-safe (one connection, one lock); usable as a context manager.
+
+    :class:`StoreCorrupt` if the file at ``path`` fails :func:`check_store`.
+    """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        why = check_store(self.path)
+        if why is not None:
+            raise _refusal(self.path, why)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
@@ -138,12 +213,27 @@ class SessionStore:
         return None if row is None else int(row[0])
 
     def finish(self, session_id: int, va: float | None, best: list[float]) -> None:
-        """Mark a session done with its VA (None without validation pairs) and recommendation."""
+        """Mark a session done with its VA (None without validation pairs) and recommendation,
+        then leave a backup copy of the store beside it."""
         with self._lock:
             self._db.execute(
                 "UPDATE sessions SET status = 'done', finished = ?, va = ?, best = ? WHERE id = ?",
                 (time.time(), None if va is None else float(va), json.dumps([float(v) for v in best]), session_id),
             )
+        self.backup()
+
+    def backup(self) -> Path:
+        """A consistent copy of the store beside it (SQLite's online backup); the newest few are kept."""
+        dest = self.path.with_name(f"{self.path.name}.backup-{time.strftime('%Y%m%d-%H%M%S')}-{time.time_ns() % 1_000_000:06d}")
+        with self._lock:
+            target = sqlite3.connect(dest)
+            try:
+                self._db.backup(target)
+            finally:
+                target.close()
+        for old in backups(self.path)[BACKUPS_KEPT:]:
+            old.unlink(missing_ok=True)
+        return dest
 
     # --- votes ---------------------------------------------------------------------------
     def add_vote(self, row: VoteRow) -> bool:

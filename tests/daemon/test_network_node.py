@@ -180,7 +180,7 @@ def test_panel_style_votes_with_ids_and_duplicates(daemon, endpoint, tmp_path):
             k = wire.keys("exo1")
             with client(endpoint) as z:
                 for idx in range(3):
-                    wait_for(lambda i=idx: svc.phase == "vote" and runner.votes_stored == i, timeout=30, what=f"vote phase {idx}")
+                    wait_for(lambda i=idx: svc.phase == "vote" and svc.walked(i) == {"A", "B"}, timeout=30, what=f"vote phase {idx}")
                     vote = wire.Vote(vote_id=f"web-{idx}", session_id=runner.session_id, iteration=idx, choice="A")
                     ack = ask(z, k.vote, wire.encode(vote))
                     assert ack.ok and ack.stored and not ack.duplicate

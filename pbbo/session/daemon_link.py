@@ -1,0 +1,132 @@
+"""The session service's link to one daemon: who it is, its commands, the progress of its trials.
+
+Status and telemetry are publications any peer on the network can imitate, so nothing a
+session decides rests on them. The link names the daemon it talks to, by the Zenoh id of
+the session that answers its queries (``Reply.replier_id``, set by Zenoh, not by the
+answering program): at :meth:`DaemonLink.identify` exactly one daemon must answer as the
+device; a second is an error, never a coin toss. Every command is sent to all queryables
+on the key, and only that daemon's answer is taken (others are logged and ignored).
+
+Trial progress comes from the daemon's own answer about the trial it applied
+(``cmd/trial`` with the id from the ``apply`` reply), checked for plausibility: more strides
+than the time since the trial was applied allows (at ``min_cycle_s`` a stride) is refused
+and logged, and a trial the daemon no longer applies (replaced, the laptop lost, a restart)
+is reported so the service walks it again from its start.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+from shared import wire
+
+log = logging.getLogger("exo.session")
+
+
+class DaemonUnavailable(RuntimeError):
+    """The daemon is not there, does not answer, or went away mid-session."""
+
+
+class TrialLost(RuntimeError):
+    """The daemon no longer applies the trial the session applied; ``str()`` says why."""
+
+
+@dataclass(frozen=True)
+class Walked:
+    """The daemon's confirmed progress on one trial."""
+
+    trial_id: str
+    strides: int
+    elapsed_s: float
+
+
+def _zid(reply: zenoh.Reply) -> str | None:
+    rid = reply.replier_id
+    return None if rid is None else str(rid.zid)
+
+
+class DaemonLink:
+    """Commands to, and trial progress from, the one daemon this session is bound to."""
+
+    def __init__(self, session: zenoh.Session, keys: wire.KeyExprs, timeout_s: float, min_cycle_s: float = 0.6) -> None:
+        self.z, self.keys, self.timeout_s, self.min_cycle_s = session, keys, timeout_s, min_cycle_s
+        self.daemon_zid: str | None = None
+        self._best: dict[str, int] = {}  # trial id -> the most strides accepted so far
+
+    def identify(self) -> str:
+        """Bind to the daemon that answers on ``cmd/table``; :class:`DaemonUnavailable` if
+        none does, or if more than one answers as this device."""
+        zids = set()
+        for r in self.z.get(self.keys.table, payload=wire.encode(wire.TableGet()), target=zenoh.QueryTarget.ALL, timeout=self.timeout_s):
+            if r.ok is not None and (zid := _zid(r)) is not None:
+                zids.add(zid)
+        if not zids:
+            raise DaemonUnavailable(f"no daemon answers on {self.keys.table}")
+        if len(zids) > 1:
+            raise DaemonUnavailable(
+                f"{len(zids)} Zenoh sessions answer as this exo ({', '.join(sorted(zids))}): refusing to guess which is the daemon;"
+                " stop the other one, or give each exo its own device_id"
+            )
+        self.daemon_zid = zids.pop()
+        log.info("bound to the daemon's Zenoh session %s", self.daemon_zid)
+        return self.daemon_zid
+
+    def command(self, key: str, msg: wire.Message) -> wire.Message:
+        """The bound daemon's reply to ``msg`` on ``key``; ``ValueError`` if it refused it."""
+        if self.daemon_zid is None:
+            self.identify()
+        answer: wire.Message | None = None
+        for r in self.z.get(getattr(self.keys, key), payload=wire.encode(msg), target=zenoh.QueryTarget.ALL, timeout=self.timeout_s):
+            zid = _zid(r)
+            if zid != self.daemon_zid:
+                log.warning("an answer on %s from Zenoh session %s, not the daemon %s: ignored", key, zid, self.daemon_zid)
+                continue
+            if r.ok is None:
+                why = r.err.payload.to_bytes().decode(errors="replace") if r.err is not None else "an error without a reason"
+                raise DaemonUnavailable(f"{key}: {why[:300]}")
+            try:
+                answer = wire.decode(r.ok.payload.to_bytes())
+            except wire.ProtocolError as err:
+                raise DaemonUnavailable(f"{key}: the daemon's answer cannot be read: {err}") from None
+        if answer is None:
+            raise DaemonUnavailable(f"no answer from the daemon on {getattr(self.keys, key)} within {self.timeout_s:g} s")
+        if isinstance(answer, wire.Reply) and not answer.ok:
+            raise ValueError(f"daemon refused {key}: {answer.error}")
+        return answer
+
+    def apply_trial(self, params: list[float], label: str) -> str:
+        """Apply ``params`` as a trial; returns the daemon's id for it."""
+        reply = self.command("apply", wire.Apply(mode="trial", params=params, label=label))
+        trial_id = reply.detail.get("trial_id") if isinstance(reply, wire.Reply) else None
+        if not isinstance(trial_id, str) or not trial_id:
+            raise DaemonUnavailable("the daemon applied the trial but gave no trial id: is it an older daemon?")
+        self._best[trial_id] = 0
+        return trial_id
+
+    def walked(self, trial_id: str) -> Walked:
+        """The daemon's word on ``trial_id``: :class:`TrialLost` if no longer applied."""
+        p = self.command("trial", wire.TrialQuery(trial_id=trial_id))
+        if not isinstance(p, wire.TrialProgress) or p.trial_id != trial_id:
+            raise DaemonUnavailable(f"cmd/trial answered about another trial: {p}")
+        if not p.applied:
+            raise TrialLost(p.why or "the daemon no longer applies it")
+        best = self._best.get(trial_id, 0)
+        possible = int(p.elapsed_s / self.min_cycle_s) + 1
+        if p.strides > possible or p.strides < best:
+            log.warning(
+                "trial %s: %d strides in %.1f s is not plausible (at most %d; %d confirmed before): not counted",
+                trial_id, p.strides, p.elapsed_s, possible, best,
+            )  # fmt: skip
+            return Walked(trial_id, best, p.elapsed_s)
+        self._best[trial_id] = p.strides
+        return Walked(trial_id, p.strides, p.elapsed_s)
+
+    def is_alive(self, timeout_s: float) -> bool:
+        return any(r.ok is not None for r in self.z.liveliness().get(self.keys.alive, timeout=timeout_s))
+
+    def wait_until(self, deadline: float) -> None:
+        time.sleep(max(0.0, min(0.1, deadline - time.monotonic())))
