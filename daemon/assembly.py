@@ -75,11 +75,11 @@ def build_daemon(
             else:
                 clock = SimClock(on_advance=in_process.advance, pace=pace)
         bus = sim.open_bus()
-        driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id)
+        driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id, cfg.safety.max_joint_speed_rad_s)
         loop = _loop(cfg, driver, clock, profile, observers, sim.truth)
         return Daemon(loop, profile, driver, bus, sim)
     bus = open_bus(cfg.can)
-    driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id)
+    driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id, cfg.safety.max_joint_speed_rad_s)
     loop = _loop(cfg, driver, RealClock(), profile, observers, None)
     return Daemon(loop, profile, driver, bus, None)
 

@@ -131,6 +131,15 @@ class SafetySettings:
     command_link_timeout_s: float = setting(0.5, gt=0, le=10.0, doc="s, trial torque with no laptop for this long -> fallback")
     shutdown_ramp_s: float = setting(0.2, gt=0, le=2.0, doc="s, SIGTERM: ramp to zero over this time")
     max_joint_angle_rad: float = setting(1.6, gt=0, le=2.0, doc="rad, |hip angle| beyond this is a fault (2.0 rad = 115 deg)")
+    max_joint_speed_rad_s: float = setting(
+        20.0, gt=0, le=100.0, doc="rad/s, a reply implying a faster hip is implausible (a forged or broken reply): a fault"
+    )
+    frozen_joint_s: float = setting(
+        2.0,
+        gt=0,
+        le=30.0,
+        doc="s, one hip angle still while the other walks this long, while assisting: a fault (a silent motor's forged replies)",
+    )
     max_tick_gap_s: float = setting(0.1, gt=0, le=1.0, doc="s, two ticks further apart than this (the loop stalled) are a fault")
     stall_test_signal: bool = setting(
         False, doc="commissioning: SIGUSR1 sends zero torque, then stalls the control loop 5 s, so that the watchdog restart can be seen"

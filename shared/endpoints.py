@@ -21,7 +21,7 @@ def endpoint_problem(endpoint: object) -> str | None:
         address = rest.split("#", 1)[0].split("?", 1)[0]
         m = re.fullmatch(r"(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9._-]+):(\d{1,5})", address)
         if not m or int(m.group(2)) > 65535:
-            return f"{endpoint!r}: expected {proto}/HOST:PORT with a port from 0 to 65535"
+            return f"{endpoint!r} is not an endpoint: expected {proto}/HOST:PORT with a port from 0 to 65535"
     return None
 
 

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+from shared.zenoh_session import ZenohUnavailable
 from ui.panel import Panel, PanelSettings, PortBusy
 
 
@@ -41,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     except PortBusy as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except ZenohUnavailable as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
     signal.signal(signal.SIGTERM, lambda *_: panel.stop())
     signal.signal(signal.SIGINT, lambda *_: panel.stop())
     try:

@@ -213,6 +213,7 @@ class ControlLoop:
         ctx.consecutive_send_errors = drv.health.consecutive_send_errors
         ctx.tick_gap_s = 0.0 if self._last_tick_t is None else now - self._last_tick_t
         self._last_tick_t = now
+        ctx.assisting = self.supervisor.state == State.ASSIST
         event = False
         for leg in LEGS:
             st = drv.status[leg].last
@@ -231,6 +232,7 @@ class ControlLoop:
                 model.stride_event(now, complete)
                 self.learning[leg].stride_event(now, complete)
             model.add(st.position)
+        ctx.reply_anomaly = drv.anomalies()
         return event
 
     def _desired_torque(self, now: float, state: State, speed: float | None, phase: float | None) -> tuple[bool, dict[str, float]]:

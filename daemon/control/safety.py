@@ -14,6 +14,7 @@ A fault is left only by an explicit :meth:`Supervisor.reset` once every check pa
 from __future__ import annotations
 
 import threading
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -38,6 +39,8 @@ class SafetyContext:
     angle: dict[str, float]  # rad
     consecutive_send_errors: int = 0
     tick_gap_s: float = 0.0  # s since the previous tick began (0 on the first)
+    reply_anomaly: dict[str, str] = field(default_factory=dict)  # leg -> why its replies are implausible
+    assisting: bool = False  # the previous tick commanded assistance
 
 
 Check = Callable[[SafetyContext], "str | None"]
@@ -91,6 +94,43 @@ def loop_stall(max_gap_s: float) -> Check:
     return check
 
 
+def reply_plausibility() -> Check:
+    """Replies that do not follow from the commands (:mod:`daemon.motors.reply_plausibility`)."""
+
+    def check(ctx: SafetyContext) -> str | None:
+        bad = [f"{leg}: {why}" for leg, why in ctx.reply_anomaly.items()]
+        return f"implausible motor replies ({'; '.join(bad)})" if bad else None
+
+    return check
+
+
+def frozen_joint(hold_s: float, still_rad: float = 0.003, walking_rad: float = 0.15, every_s: float = 0.02) -> Check:
+    """While assisting, one hip angle that stays within ``still_rad`` for ``hold_s`` while the
+    other swings over ``walking_rad``: a motor whose replies are replayed or stuck."""
+    samples: deque[tuple[float, float, float]] = deque()
+    last = [-float("inf")]
+
+    def check(ctx: SafetyContext) -> str | None:
+        if not ctx.assisting:
+            samples.clear()
+            return None
+        if ctx.now - last[0] < every_s:
+            return None
+        last[0] = ctx.now
+        samples.append((ctx.now, ctx.angle.get("left", 0.0), ctx.angle.get("right", 0.0)))
+        while samples and ctx.now - samples[0][0] > hold_s:
+            samples.popleft()
+        if len(samples) < 3 or samples[-1][0] - samples[0][0] < 0.95 * hold_s:
+            return None
+        span = {leg: max(s[i] for s in samples) - min(s[i] for s in samples) for i, leg in ((1, "left"), (2, "right"))}
+        for leg, other in (("left", "right"), ("right", "left")):
+            if span[leg] < still_rad and span[other] > walking_rad:
+                return f"{leg} hip angle frozen for {hold_s:g} s while the {other} walks (a silent motor, or its replies replayed)"
+        return None
+
+    return check
+
+
 def bus_errors(max_consecutive: int = 3) -> Check:
     def check(ctx: SafetyContext) -> str | None:
         n = ctx.consecutive_send_errors
@@ -120,6 +160,8 @@ class Supervisor:
                 over_temperature(actuator.max_temperature_c),
                 joint_range(safety.max_joint_angle_rad),
                 loop_stall(safety.max_tick_gap_s),
+                reply_plausibility(),
+                frozen_joint(safety.frozen_joint_s),
                 bus_errors(),
             ]
         )

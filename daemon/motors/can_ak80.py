@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 
 import can
 
+from daemon.motors.reply_plausibility import ReplyCheck
+
 ENTER_MOTOR_MODE = bytes([0xFF] * 7 + [0xFC])
 EXIT_MOTOR_MODE = bytes([0xFF] * 7 + [0xFD])
 SET_ZERO = bytes([0xFF] * 7 + [0xFE])
@@ -158,6 +160,7 @@ class MotorStatus:
     last: MotorReply | None = None
     last_time: float = float("-inf")  # clock time of the last reply, s
     replies: int = 0
+    check: ReplyCheck | None = None  # plausibility of the replies (None: not checked)
 
 
 @dataclass
@@ -177,7 +180,10 @@ class BusHealth:
 class AK80Driver:
     """Two (or more) AK80-9 motors on one python-can bus, addressed by leg name."""
 
-    def __init__(self, bus: can.BusABC, motor_ids: dict[str, int], limits: MotorLimits, master_id: int = 0) -> None:
+    def __init__(
+        self, bus: can.BusABC, motor_ids: dict[str, int], limits: MotorLimits, master_id: int = 0, max_speed_rad_s: float | None = None
+    ) -> None:
+        """``max_speed_rad_s``: the joint's top speed, for the replies' plausibility (None: unchecked)."""
         if len(set(motor_ids.values())) != len(motor_ids):
             raise ValueError(f"motor ids must be distinct, got {motor_ids}")
         self.bus = bus
@@ -185,10 +191,15 @@ class AK80Driver:
         self.master_id = master_id
         self.motor_ids = dict(motor_ids)
         self._leg_of = {mid: leg for leg, mid in motor_ids.items()}
-        self.status = {leg: MotorStatus(mid) for leg, mid in motor_ids.items()}
+        self.status = {
+            leg: MotorStatus(mid, check=None if max_speed_rad_s is None else ReplyCheck(max_speed_rad_s)) for leg, mid in motor_ids.items()
+        }
         self.health = BusHealth()
 
     def _send(self, arbitration_id: int, data: bytes) -> bool:
+        leg = self._leg_of.get(arbitration_id)
+        if leg is not None and (check := self.status[leg].check) is not None:
+            check.command_sent()  # each frame to a motor earns one reply
         try:
             self.bus.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False), timeout=0.001)
         except (can.CanError, OSError) as err:  # bus-off, full tx queue, interface or link down
@@ -216,6 +227,14 @@ class AK80Driver:
     def send_torque(self, leg: str, torque_nm: float) -> bool:
         """Command output torque (Nm) with the motor's Kp = Kd = 0. False if the send failed."""
         return self._send(self.motor_ids[leg], pack_mit_command(0.0, 0.0, 0.0, 0.0, torque_nm, self.limits))
+
+    def anomalies(self) -> dict[str, str]:
+        """Each leg's first implausible reply, if any (see :mod:`daemon.motors.reply_plausibility`)."""
+        out = {}
+        for leg, st in self.status.items():
+            if st.check is not None and st.check.anomaly:
+                out[leg] = st.check.anomaly
+        return out
 
     def poll(self, now: float, max_frames: int = 64) -> int:
         """Read every pending frame without blocking; return how many replies were decoded."""
@@ -247,6 +266,8 @@ class AK80Driver:
                 continue
             st = self.status[leg]
             st.last, st.last_time, st.replies = reply, now, st.replies + 1
+            if st.check is not None:
+                st.check.reply(now, reply.position, reply.velocity)
             n += 1
         return n
 

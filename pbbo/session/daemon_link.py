@@ -44,6 +44,11 @@ class Walked:
     elapsed_s: float
 
 
+# Every queryable on the key is asked and every answer kept: the default consolidation keeps
+# one answer per key expression, so a forger's could hide the daemon's.
+_EVERY_ANSWER = {"target": zenoh.QueryTarget.ALL, "consolidation": zenoh.ConsolidationMode.NONE}
+
+
 def _zid(reply: zenoh.Reply) -> str | None:
     rid = reply.replier_id
     return None if rid is None else str(rid.zid)
@@ -61,7 +66,7 @@ class DaemonLink:
         """Bind to the daemon that answers on ``cmd/table``; :class:`DaemonUnavailable` if
         none does, or if more than one answers as this device."""
         zids = set()
-        for r in self.z.get(self.keys.table, payload=wire.encode(wire.TableGet()), target=zenoh.QueryTarget.ALL, timeout=self.timeout_s):
+        for r in self.z.get(self.keys.table, payload=wire.encode(wire.TableGet()), **_EVERY_ANSWER, timeout=self.timeout_s):
             if r.ok is not None and (zid := _zid(r)) is not None:
                 zids.add(zid)
         if not zids:
@@ -80,7 +85,7 @@ class DaemonLink:
         if self.daemon_zid is None:
             self.identify()
         answer: wire.Message | None = None
-        for r in self.z.get(getattr(self.keys, key), payload=wire.encode(msg), target=zenoh.QueryTarget.ALL, timeout=self.timeout_s):
+        for r in self.z.get(getattr(self.keys, key), payload=wire.encode(msg), **_EVERY_ANSWER, timeout=self.timeout_s):
             zid = _zid(r)
             if zid != self.daemon_zid:
                 log.warning("an answer on %s from Zenoh session %s, not the daemon %s: ignored", key, zid, self.daemon_zid)

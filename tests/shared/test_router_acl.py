@@ -50,7 +50,9 @@ def router(tmp_path_factory):
     session.close()
 
 
-def client(d: Path, port: int, user: str, password: str) -> zenoh.Session:
+def client(d: Path, port: int, user: str, password: str, cert: str | None = None) -> zenoh.Session:
+    """A client with ``cert``'s certificate (default: ``user``'s) and ``user``'s credentials."""
+    cert = cert or user
     c = zenoh.Config()
     for key, value in {
         "mode": "client",
@@ -58,8 +60,8 @@ def client(d: Path, port: int, user: str, password: str) -> zenoh.Session:
         "scouting/multicast/enabled": False,
         "transport/link/tls/root_ca_certificate": str(d / "ca.pem"),
         "transport/link/tls/enable_mtls": True,
-        "transport/link/tls/connect_certificate": str(d / f"{user}.pem"),
-        "transport/link/tls/connect_private_key": str(d / f"{user}-key.pem"),
+        "transport/link/tls/connect_certificate": str(d / f"{cert}.pem"),
+        "transport/link/tls/connect_private_key": str(d / f"{cert}-key.pem"),
         "transport/auth/usrpwd/user": user,
         "transport/auth/usrpwd/password": password,
     }.items():
@@ -91,6 +93,57 @@ def test_only_the_laptop_commands_everyone_observes(router):
     finally:
         for s in (observer, laptop, exo):
             s.close()
+
+
+PASSWORDS = {"exo1": "pw-exo", "laptop": "pw-laptop", "observer": "pw-obs"}
+
+
+def _commands_through(session: zenoh.Session, k: wire.KeyExprs) -> list[str]:
+    """Which of the laptop's command kinds reach a queryable from ``session``."""
+    kinds = {
+        "estop": k.estop, "apply": k.apply, "table": k.table, "state": k.state, "trial": k.trial, "vote": k.vote,
+        "session_control": k.session_control,
+    }  # fmt: skip
+    return [name for name, key in kinds.items() if any(r.ok is not None for r in session.get(key, timeout=1.5))]
+
+
+def test_every_certificate_and_username_that_do_not_belong_together_get_nothing_through(router):
+    d, port = router
+    k = wire.keys("exo1")
+    exo = client(d, port, "exo1", "pw-exo")
+    laptop = client(d, port, "laptop", "pw-laptop")
+    reply = lambda q: q.reply(q.key_expr, wire.ok_reply())  # noqa: E731
+    served = [exo.declare_queryable(key, reply) for key in (k.estop, k.apply, k.table, k.state, k.trial)]
+    served += [laptop.declare_queryable(key, reply) for key in (k.vote, k.session_control)]
+    try:
+        time.sleep(1.0)
+        own = client(d, port, "laptop", "pw-laptop")
+        try:
+            assert set(_commands_through(own, k)) == {"estop", "apply", "table", "state", "trial", "vote", "session_control"}
+        finally:
+            own.close()
+        for cert in PASSWORDS:
+            for user, password in PASSWORDS.items():
+                if cert == user:
+                    continue
+                try:
+                    s = client(d, port, user, password, cert=cert)
+                except zenoh.ZError:
+                    continue  # refused at the door is fine too
+                try:
+                    assert _commands_through(s, k) == [], f"certificate {cert} with the password of {user}"
+                finally:
+                    s.close()
+        exo_side = client(d, port, "exo1", "pw-exo")  # the exo itself may neither vote nor command
+        try:
+            assert _commands_through(exo_side, k) == []
+        finally:
+            exo_side.close()
+    finally:
+        for q in served:
+            q.undeclare()
+        laptop.close()
+        exo.close()
 
 
 def test_wrong_password_is_refused(router):

@@ -1,0 +1,81 @@
+"""A node on the CAN bus sending as a dead motor: what the driver and the supervisor catch, and how fast.
+
+The right motor stops replying (its emulator drops them); a forger on the same bus sends
+replies with its id. Real frames through python-can's virtual bus, simulated time.
+"""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+from daemon.assembly import build_daemon
+from daemon.control.observers import Recorder
+from daemon.control.table_file import load_profile_table
+from daemon.motors.can_ak80 import pack_mit_reply
+from daemon.settings import load_exo_config
+from daemon.simulation.walker import Treadmill
+
+CFG = load_exo_config()
+T_FORGE = 4.0  # s: the motor dies and the forger starts
+
+
+class Forger:
+    """An observer that, after ``T_FORGE``, silences the right motor and sends forged replies."""
+
+    def __init__(self, dm, kind: str) -> None:
+        self.dm, self.kind = dm, kind
+        self.bus = can.Bus(interface="virtual", channel=dm.sim.channel, receive_own_messages=False)
+        self.last: tuple[float, float] | None = None
+        self.n = 0
+
+    def offer(self, sample) -> None:
+        right = self.dm.sim.emulator.by_leg["right"]
+        if sample.t < T_FORGE:
+            self.last = (sample.legs["right"].q, sample.legs["right"].qd)
+            return
+        right.drop_replies = True
+        q, qd = self.last
+        self.n += 1
+        if self.kind == "replay":  # one plausible reply per command, the angle held
+            frames = [(q, 0.0)]
+        elif self.kind == "random":
+            frames = [(q + (0.3 if self.n % 2 else -0.3), 0.0)]
+        elif self.kind == "chatter":  # several replies per command
+            frames = [(q, 0.0)] * 3
+        else:  # "velocity": an angle that stands still but a velocity that says it moves
+            frames = [(q, 4.0)]
+        for angle, vel in frames:
+            data = pack_mit_reply(right.motor_id, angle, vel, 0.0, 25.0, 0, CFG.can.limits())
+            self.bus.send(can.Message(arbitration_id=CFG.can.master_id, data=data, is_extended_id=False))
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+@pytest.mark.parametrize(
+    ("kind", "why", "within_s"),
+    [
+        ("random", "angle jumped", 0.05),
+        ("chatter", "replies to one command", 0.05),
+        ("velocity", "reported while the angle moves", 0.1),
+        ("replay", "right hip angle frozen", CFG.safety.frozen_joint_s + 0.5),
+    ],
+)
+def test_forged_replies_of_a_dead_motor_fault_the_daemon(kind, why, within_s):
+    rec = Recorder()
+    with build_daemon(CFG, load_profile_table(), Treadmill(1.0), observers=[rec]) as dm:
+        forger = Forger(dm, kind)
+        dm.loop.observers.insert(0, forger)
+        dm.loop.supervisor.request_assist()
+        try:
+            dm.loop.run(T_FORGE + within_s + 1.0)
+        finally:
+            forger.close()
+    before = [s for s in rec.samples if s.t < T_FORGE]
+    assert all(s.state == "assist" for s in before if s.t > 1.0), "no fault before the forger starts"
+    faulted = [s for s in rec.samples if s.t >= T_FORGE and s.state == "fault"]
+    assert faulted, f"{kind}: never caught"
+    assert faulted[0].t - T_FORGE <= within_s, f"{kind}: caught after {faulted[0].t - T_FORGE:.3f} s"
+    assert any(why in f for f in faulted[0].faults), faulted[0].faults
+    assert max(abs(s.legs["right"].u) for s in rec.samples if s.t > faulted[0].t + 0.02) < 1e-9  # zero torque after

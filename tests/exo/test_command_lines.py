@@ -1,0 +1,107 @@
+"""Every command line a person can get wrong: one line saying what is wrong, no traceback, nothing run."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.helpers import free_port
+
+EXO = str(Path(sys.executable).with_name("exo"))
+
+
+def run(*args: str, stdin: str | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [EXO, *args], capture_output=True, text=True, input=stdin, timeout=timeout, env=os.environ | {"PYTHONUNBUFFERED": "1"}
+    )
+
+
+def one_line_refusal(res: subprocess.CompletedProcess, code: int, words: str) -> None:
+    assert res.returncode == code, (res.returncode, res.stdout[-500:], res.stderr[-1500:])
+    assert "Traceback" not in res.stderr and "Traceback" not in res.stdout, res.stderr
+    assert words in res.stderr, res.stderr
+
+
+def test_config_files_that_are_not_config(tmp_path):
+    (tmp_path / "binary.yaml").write_bytes(b"\x00\x01\x02 not yaml")
+    one_line_refusal(run("daemon", "sim", "--config", str(tmp_path / "binary.yaml"), "--duration", "1"), 2, "is a binary file")
+    (tmp_path / "dir.yaml").mkdir()
+    one_line_refusal(run("daemon", "sim", "--config", str(tmp_path / "dir.yaml" / "exo.yaml"), "--duration", "1"), 2, "no such file")
+    empty = tmp_path / "empty-folder"
+    empty.mkdir()
+    one_line_refusal(run("daemon", "run", "--config", str(empty)), 2, "holds no exo.yaml")
+    one_line_refusal(run("check-config", "--config", str(tmp_path / "nope")), 2, "not a folder")
+    (tmp_path / "dup.yaml").write_text("control:\n  kp: 1.0\n  kp: 2.0\n")
+    one_line_refusal(run("daemon", "sim", "--config", str(tmp_path / "dup.yaml"), "--duration", "1"), 2, "key 'kp' appears twice")
+    (tmp_path / "bogus.yaml").write_text('network:\n  listen: ["bogus://x"]\n')
+    one_line_refusal(
+        run("daemon", "sim", "--config", str(tmp_path / "bogus.yaml"), "--duration", "1"),
+        2,
+        "network.listen[0]: 'bogus://x' is not an endpoint",
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--duration", "nan"], "--duration must be a finite number"),
+        (["--duration", "-1"], "--duration must be a finite number >= 0"),
+        (["--pace", "0"], "--pace must be a finite number > 0"),
+        (["--pace", "-2"], "--pace must be a finite number > 0"),
+        (["--speed", "nan"], "--speed must be a finite number > 0"),
+        (["--until-m", "inf"], "--until-m must be a finite number"),
+    ],
+)
+def test_numbers_that_would_run_forever_or_nowhere_are_refused_at_the_start(args, words):
+    one_line_refusal(run("daemon", "sim", *args), 2, words)
+
+
+@pytest.mark.parametrize(
+    "cmd",
+    [
+        ["daemon", "sim", "--network", "--duration", "1", "--listen", "bogus://x"],
+        ["daemon", "sim", "--network", "--duration", "1", "--connect", "tcp/1.2.3.4:99999"],
+        ["session", "run", "--wearer", "w", "--connect", "bogus://x"],
+        ["panel", "--connect", "tcp/nohost"],
+        ["assist", "on", "--connect", "bogus://x"],
+    ],
+    ids=["daemon-listen", "daemon-connect", "session", "panel", "assist"],
+)
+def test_a_bad_endpoint_is_one_line(cmd, tmp_path):
+    if cmd[0] == "session":
+        cmd = ["session", "--store", str(tmp_path / "s.db"), *cmd[1:]]
+    res = run(*cmd)
+    assert res.returncode in (2, 3), res.stderr
+    assert "Traceback" not in res.stderr and "endpoint" in res.stderr, res.stderr
+
+
+def test_two_daemons_on_one_port(tmp_path):
+    port = free_port()
+    first = subprocess.Popen([EXO, "daemon", "sim", "--network", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "0", "--pace", "1"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert "simulated exo" in first.stdout.readline()
+        res = run("daemon", "sim", "--network", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "1")
+        one_line_refusal(res, 3, "cannot listen on")
+    finally:
+        first.terminate()
+        first.communicate(timeout=20)
+
+
+def test_ctrl_d_at_the_vote_prompt_stops_with_the_resume_hint(tmp_path):
+    port = free_port()
+    daemon = subprocess.Popen([EXO, "daemon", "sim", "--network", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "0", "--pace", "4"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert "simulated exo" in daemon.stdout.readline()
+        res = run("session", "--store", str(tmp_path / "s.db"), "run", "--wearer", "w", "--prompt", "--votes", "2", "--validation", "0",
+                  "--strides", "1", "--connect", f"tcp/127.0.0.1:{port}", stdin="", timeout=120)  # fmt: skip
+        assert res.returncode == 130, res.stderr
+        assert "run the same command again to resume" in res.stderr and "Traceback" not in res.stderr
+    finally:
+        daemon.terminate()
+        daemon.communicate(timeout=20)
