@@ -138,6 +138,28 @@ class GaitSettings:
     average_cycles: int = setting(4, ge=1, le=20, doc="cycle times averaged for the speed")
     change_threshold_pct: float = setting(6.0, gt=0, doc="a cycle this far from the mean restarts the average")
     right_phase_offset_pct: float | None = setting(None, ge=0, lt=100, doc="null: (a3 - a1) % as the paper")
+    walking_gate: bool = setting(
+        True, doc="assist only while walking is recognized (daemon.gait.walking); false: whenever a phase is known, as the paper"
+    )
+    resume_strides: int = setting(3, ge=1, le=20, doc="recognized strides (both legs counted) before assistance resumes")
+    resume_ramp_cycles: float = setting(1.0, gt=0, le=10, doc="cycle times over which assistance ramps in after a start")
+    min_stride_range_rad: float = setting(0.2, ge=0, le=1.5, doc="rad, hip range (max - min) a recognized stride needs")
+    stop_after_cycles: float = setting(
+        0.9, gt=0.5, le=3, doc="cycle times without a gait event of either leg that are a stop (legs alternate: 0.5 is one step)"
+    )
+    still_velocity_rad_s: float = setting(0.25, ge=0, le=2, doc="rad/s, a hip slower than this is still")
+    still_s: float = setting(0.3, gt=0, le=2, doc="s, both hips still this long is a stop (before the gait-event bound)")
+    stop_fade_s: float = setting(0.15, gt=0, le=0.5, doc="s, assistance fades to zero over this after a stop is seen")
+    stop_bound_s: float = setting(1.0, gt=0.2, le=3, doc="s, command zero at most this long after the last gait event")
+    irregular_stride_pct: float = setting(
+        25.0, gt=0, le=100, doc="a cycle this far (%) from the leg's previous one is irregular: kept out of the stride models and learning"
+    )
+    phase_correction_cycles: float = setting(
+        0.25, ge=0, le=1, doc="share of a cycle over which the phase's jump at a gait event is taken out (0: it jumps, as the paper)"
+    )
+    speed_estimator: str = setting(
+        "cadence", choices=("cadence", "stride"), doc="cadence: eq. 24 on the averaged cycle time (paper); stride: see daemon.gait.speed"
+    )
 
 
 @dataclass(frozen=True)

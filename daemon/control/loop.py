@@ -29,6 +29,7 @@ from daemon.gait.fit_worker import FitWorker
 from daemon.gait.stride_acceleration import StrideAccelerationModel
 from daemon.gait.stride_learning import StrideErrorLearning
 from daemon.gait.stride_series import DeferredFit
+from daemon.gait.walking import PhaseSmoother, WalkingGate
 from daemon.motors.can_ak80 import AK80Driver
 from daemon.settings import ActuatorSettings, ControlSettings, DynamicsSettings, GaitSettings, SafetySettings
 from shared.profile_curve import PhaseCurve
@@ -116,6 +117,9 @@ class ControlLoop:
         self.truth = truth
         self.legs = {leg: LegController(control, dynamics, actuator, self.dt) for leg in LEGS}
         self.gait = {leg: GaitDetector(gait, self.dt) for leg in LEGS}
+        self.walking = WalkingGate(gait, self.dt)
+        self.phase_smoother = PhaseSmoother(gait.phase_correction_cycles, self.dt)
+        self._left_event = False  # the left leg's gait event fell on this tick (the phase's leg)
         c = control
         self.stride_model = {
             leg: StrideAccelerationModel(self.dt, gait.max_cycle_s, c.stride_harmonics, c.stride_lead_s, c.stride_blend) for leg in LEGS
@@ -175,18 +179,25 @@ class ControlLoop:
         t_read = time.perf_counter()
         if event or self._speed_cycle is None:  # cycle times change only at gait events
             self._speed_cycle = self.speed_estimate()
+        share = self.walking.update(now)
+        if self.walking.just_stopped:  # standing now: the next walk's speed starts afresh
+            for g in self.gait.values():
+                g.forget()
+            self._speed_cycle = self.speed_estimate()
         speed, cycle = self._speed_cycle
-        phase = self.gait["left"].phase(now)
+        left = self.gait["left"]
+        phase = self.phase_smoother.phase(now, left.phase(now), self._left_event, left.last_cycle_time)
         state = self.supervisor.evaluate(self._ctx)
         assist, tau_d = self._desired_torque(now, state, speed, phase)
-        commands = self._law(now, tau_d, assist, scale)
+        assist = assist and share > 0.0
+        commands = self._law(now, tau_d, assist, scale * share, learn_ok=share >= 1.0)
         t_computed = time.perf_counter()
         self._send(commands)
         t_sent = time.perf_counter()
         if not event:  # an event's own tick already did the event's work
             self._fit_one(now)
         t_fit = time.perf_counter()
-        sample = self._sample(now, state, phase, cycle, speed, tau_d, commands, scale, event, t_fit - t0)
+        sample = self._sample(now, state, phase, cycle, speed, tau_d, commands, scale * share, event, t_fit - t0)
         self._publish(sample)
         self._sections = (t_read - t0, t_computed - t_read, t_sent - t_computed, t_fit - t_sent, time.perf_counter() - t_fit)
         self.stats.ticks += 1
@@ -203,7 +214,8 @@ class ControlLoop:
         ctx.now = now
         ctx.started_at = self.started_at if self.started_at is not None else now
         ctx.consecutive_send_errors = drv.health.consecutive_send_errors
-        event = False
+        event = self._left_event = False
+        gate = self.walking
         for leg in LEGS:
             st = drv.status[leg].last
             ctx.reply_age[leg] = drv.reply_age(leg, now)
@@ -216,10 +228,14 @@ class ControlLoop:
             g, model = self.gait[leg], self.stride_model[leg]
             before = g.last_event
             complete = g.update(now, st.position)
+            gate.angle(leg, st.position, st.velocity)
             if g.last_event != before:
                 event = True
-                model.stride_event(now, complete)
-                self.learning[leg].stride_event(now, complete)
+                self._left_event |= leg == "left"
+                gate.event(leg, now)
+                usable = not gate.irregular(leg)  # a curb or a stumble must not be replayed next stride
+                model.stride_event(now, complete, usable)
+                self.learning[leg].stride_event(now, complete, usable)
             model.add(st.position)
         return event
 
@@ -243,10 +259,11 @@ class ControlLoop:
             tau_d["right"] = w * tau_d["right"] + (1.0 - w) * old_r
         return True, tau_d
 
-    def _law(self, now: float, tau_d: dict[str, float], assist: bool, scale: float) -> dict[str, float]:
-        """NDOB, PD and limiter per leg; the limited commands (Nm). Learns the repeating
-        error while one profile is applied at full assistance."""
-        learn = assist and not self._stop and self.profile.version == self._profile_version
+    def _law(self, now: float, tau_d: dict[str, float], assist: bool, scale: float, learn_ok: bool = True) -> dict[str, float]:
+        """NDOB, PD and limiter per leg; the limited commands (Nm), ``scale`` (0-1) times
+        the law's. Learns the repeating error while one profile is applied at full assistance
+        (``learn_ok``: the walking gate's share is whole)."""
+        learn = assist and learn_ok and not self._stop and self.profile.version == self._profile_version
         self._profile_version = self.profile.version  # an applied profile or table: learn it afresh
         q, qd = self._q, self._qd
         commands = {}
@@ -324,6 +341,8 @@ class ControlLoop:
             speed_true=truth.get("speed"),
             stopping=self._stop,
             gait_event=event,
+            walking=self.walking.state,
+            assist_share=self.walking.scale,
         )
 
     def _publish(self, sample: TickSample) -> None:

@@ -35,6 +35,8 @@ class TickSample:
     speed_true: float | None = None  # m/s, simulation truth
     stopping: bool = False  # the shutdown ramp is under way
     gait_event: bool = False  # a leg's gait event fell on this tick
+    walking: str = ""  # the walking gate: standing / starting / walking / stopping (daemon.gait.walking)
+    assist_share: float = 1.0  # 0-1, the gate's share of assistance in this tick's commands
     extra: dict = field(default_factory=dict)
 
 

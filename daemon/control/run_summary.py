@@ -21,7 +21,8 @@ class RunSummary:
     cover the whole run.
 
     Tracking errors count only ticks in ``assist`` with full assistance (not the
-    shutdown ramp) and after ``settle_s`` of assistance, so start-up is excluded.
+    shutdown ramp, nor while the walking gate fades assistance in or out, nor standing) and
+    after ``settle_s`` of assistance, so start-up is excluded.
     """
 
     settle_s: float = 3.0
@@ -49,7 +50,7 @@ class RunSummary:
                 self.faults.append(f)
         for leg in s.legs.values():
             self.peak_command = max(self.peak_command, abs(leg.u))
-        if s.state != "assist" or s.phase is None or s.stopping:
+        if s.state != "assist" or s.phase is None or s.stopping or s.assist_share < 1.0:
             self.assist_since = None if s.state != "assist" else self.assist_since
             return
         if self.assist_since is None:

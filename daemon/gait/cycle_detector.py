@@ -98,6 +98,10 @@ class GaitDetector:
             return done
         return False
 
+    def forget(self) -> None:
+        """Drop the cycle times (the wearer stopped): the next walk's speed starts afresh."""
+        self.cycles.clear()
+
     @property
     def cycle_time(self) -> float | None:
         """Mean of the last ``average_cycles`` cycle times (s), None before the first."""

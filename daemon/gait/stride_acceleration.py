@@ -14,7 +14,8 @@ the analytic second derivative of that series at the present phase:
 ``lead_s`` evaluates the series slightly ahead: the reply that carries the angle is one
 tick old and the command acts over the next tick. Successive strides are blended with
 weight ``blend`` on the newest. No model (0 rad/s^2) until a first stride is complete or
-after an implausible one. The fit (:meth:`StrideAccelerationModel.update`) runs after the
+after an implausible one; an irregular stride (a curb, a stumble: ``usable=False``) is not
+fitted, the previous series goes on from its event. The fit (:meth:`StrideAccelerationModel.update`) runs after the
 tick's commands are sent, a tick or so after the event, until then the previous stride's
 series goes on (it is periodic). The DFT and the series are :mod:`daemon.gait.stride_series`.
 """
@@ -39,33 +40,36 @@ class StrideAccelerationModel(DeferredFit):
         self.period: float | None = None  # s, of the stride the series came from
         self.t_event: float | None = None  # s, start of the current stride
         self.velocity_jump = 0.0
-        self._pending: tuple[float | None, float, bool] | None = None  # (stride start, end, complete) awaiting update()
+        self._pending: tuple[float | None, float, bool, bool] | None = None  # (stride start, end, complete, usable) awaiting update()
 
     def add(self, q: float) -> None:
         """One angle sample (rad) of the current stride."""
         self._samples.add(q)
 
-    def stride_event(self, t: float, complete: bool) -> None:
-        """A gait event at ``t``; ``complete``: the stride that just ended was a plausible cycle.
+    def stride_event(self, t: float, complete: bool, usable: bool = True) -> None:
+        """A gait event at ``t``; ``complete``: the stride that just ended was a plausible cycle;
+        ``usable``: it was regular enough to be the model of the next (else the model is kept).
 
         Only sets the stride aside; :meth:`update` (after the tick's commands) fits it.
         """
         start = self._samples.restart(t)
-        self._pending = (start, t, complete)
+        if complete and not usable:
+            self._samples.drop_ended()
+        self._pending = (start, t, complete, usable)
 
     @property
     def spectrum_ready(self) -> bool:
         p = self._pending
-        return p is None or not p[2] or super().spectrum_ready  # an implausible stride is dropped, not fitted
+        return p is None or not p[2] or not p[3] or super().spectrum_ready  # an implausible or irregular stride is not fitted
 
     def update(self, now: float) -> None:
         """Fit the stride set aside at the last event and take it as the model (from ``now``)."""
         if self._pending is None:
             return
-        start, t, complete = self._pending
+        start, t, complete, usable = self._pending
         self._pending = None
         before = self.velocity(now)
-        spec = self._samples.ended_coefficients(self.h) if complete else None
+        spec = self._samples.ended_coefficients(self.h) if complete and usable else None
         if spec is not None and start is not None:
             new_period = t - start
             if self.coef is None or self.blend >= 1.0:
@@ -75,7 +79,7 @@ class StrideAccelerationModel(DeferredFit):
                 self.coef = [w * c + (1.0 - w) * old for c, old in zip(spec, self.coef)]
                 self.period = w * new_period + (1.0 - w) * (self.period or new_period)
         elif not complete:
-            self.coef, self.period = None, None
+            self.coef, self.period = None, None  # an irregular stride keeps the model it had
         self.t_event = t
         self.velocity_jump += self.velocity(now) - before
 

@@ -14,7 +14,8 @@ The phase advance ``delay_s`` is how much later a command shows in the estimate 
 tick plus the observer); a low ``harmonics`` keeps the learning far below the strap's
 resonance, where the loop's phase is known. The correction is bounded by ``limit_nm``
 (it still passes the torque limiter) and is forgotten whenever assistance stops, the
-profile changes or a stride is implausible. ``gain: 0`` switches it off.
+profile changes or a stride is implausible; an irregular stride (a curb, a stumble) is not
+learned from, the correction is kept. ``gain: 0`` switches it off.
 """
 
 from __future__ import annotations
@@ -62,8 +63,9 @@ class StrideErrorLearning(DeferredFit):
         """The torque error (Nm) of one tick of the current stride."""
         self._samples.add(error_nm)
 
-    def stride_event(self, t: float, complete: bool) -> None:
-        """A gait event at ``t``; ``complete``: the stride that ended was a plausible cycle.
+    def stride_event(self, t: float, complete: bool, usable: bool = True) -> None:
+        """A gait event at ``t``; ``complete``: the stride that ended was a plausible cycle;
+        ``usable``: it was regular enough to learn from (else it is skipped, the correction kept).
 
         Only sets the stride aside; :meth:`update` (after the tick's commands) learns from it.
         """
@@ -71,6 +73,12 @@ class StrideErrorLearning(DeferredFit):
             self.reset()
             self.t_event = t
             self._samples.restart(t)
+            return
+        if not usable:
+            self._samples.restart(t)
+            self._samples.drop_ended()
+            self._pending = None
+            self.t_event = t
             return
         start = self._samples.restart(t)
         self._pending = (start, t) if self.enabled and start is not None else None

@@ -92,6 +92,10 @@ class StrideSamples:
         self._usable = False
         self._ended = None
 
+    def drop_ended(self) -> None:
+        """Forget the stride set aside by the last :meth:`restart` (it is not to be fitted)."""
+        self._ended = None
+
     @property
     def usable(self) -> bool:
         return self._usable

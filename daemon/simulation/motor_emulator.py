@@ -34,6 +34,7 @@ from daemon.motors.can_ak80 import (
 
 if TYPE_CHECKING:
     from daemon.settings import ExoConfig
+    from daemon.simulation.outdoor_walk import RouteWalker
     from daemon.simulation.walker import Walker
 
 
@@ -74,7 +75,7 @@ class MotorEmulator:
         bus: can.BusABC | FrameSender,
         motor_ids: dict[str, int],
         limits: MotorLimits,
-        walker: Walker,
+        walker: Walker | RouteWalker,
         exo_cfg: ExoConfig,
         master_id: int = 0,
     ) -> None:

@@ -145,7 +145,7 @@ def _accept_socketcand(timeout_s: float = 30.0) -> SocketcandServerSide | None:
 
 def _serve(cfg, schedule, truth, stop, side: SocketcandServerSide | DatagramServerSide | None) -> None:
     from daemon.simulation.motor_emulator import MotorEmulator
-    from daemon.simulation.walker import Walker
+    from daemon.simulation.outdoor_walk import walker_for
 
     prio = cfg.control.realtime_priority
     if prio > 1:  # the motors are hardware: they must not wait behind the panel or a browser
@@ -158,7 +158,7 @@ def _serve(cfg, schedule, truth, stop, side: SocketcandServerSide | DatagramServ
         if side is None:
             return
     conn = side.conn
-    walker = Walker(schedule, cfg.gait, cfg.simulation.stride_cv, cfg.simulation.seed)
+    walker = walker_for(schedule, cfg.gait, cfg.simulation.stride_cv, cfg.simulation.seed)
     ids = {"left": cfg.can.left_motor_id, "right": cfg.can.right_motor_id}
     emu = MotorEmulator(side, ids, cfg.can.limits(), walker, cfg, cfg.can.master_id)
     left, right = emu.by_leg["left"], emu.by_leg["right"]

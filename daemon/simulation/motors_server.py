@@ -28,7 +28,8 @@ from daemon.motors.can_ak80 import SPECIAL_FRAMES, unpack_mit_command
 from daemon.settings import ExoConfig
 from daemon.simulation.motor_emulator import MotorEmulator
 from daemon.simulation.motors_process import SocketcandServerSide
-from daemon.simulation.walker import SpeedSchedule, Walker
+from daemon.simulation.outdoor_walk import walker_for
+from daemon.simulation.walker import SpeedSchedule
 
 
 @dataclass
@@ -62,7 +63,7 @@ class ConnectionCounts:
 def serve(cfg: ExoConfig, schedule: SpeedSchedule, host: str, port: int, stop: Callable[[], bool], say: Callable[[str], None]) -> None:
     """Serve socketcand connections on ``host:port`` until ``stop()``; the motors' physics runs
     in real time throughout."""
-    walker = Walker(schedule, cfg.gait, cfg.simulation.stride_cv, cfg.simulation.seed)
+    walker = walker_for(schedule, cfg.gait, cfg.simulation.stride_cv, cfg.simulation.seed)
     ids = {"left": cfg.can.left_motor_id, "right": cfg.can.right_motor_id}
     srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

@@ -21,7 +21,8 @@ import time
 import can
 
 from daemon.simulation.motor_emulator import MotorEmulator
-from daemon.simulation.walker import SpeedSchedule, Walker
+from daemon.simulation.outdoor_walk import walker_for
+from daemon.simulation.walker import SpeedSchedule
 
 _channel_ids = itertools.count()
 
@@ -31,7 +32,7 @@ class SimulatedExo:
         self.cfg = cfg
         # A private channel per instance: virtual channels are global to the process.
         self.channel = f"{cfg.can.channel}-{next(_channel_ids)}"
-        self.walker = Walker(schedule, cfg.gait, cfg.simulation.stride_cv, cfg.simulation.seed)
+        self.walker = walker_for(schedule, cfg.gait, cfg.simulation.stride_cv, cfg.simulation.seed)
         self._emu_bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
         ids = {"left": cfg.can.left_motor_id, "right": cfg.can.right_motor_id}
         self.emulator = MotorEmulator(self._emu_bus, ids, cfg.can.limits(), self.walker, cfg, cfg.can.master_id)
