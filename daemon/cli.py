@@ -34,6 +34,7 @@ from daemon.control.run_summary import RunSummary
 from daemon.gait.cycle_detector import fit_speed_model
 from daemon.network.node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config, load_profile_table
+from daemon.simulation.outdoor_walk import ROUTES, Route, named_route
 from daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from daemon.systemd_notify import HealthWatchdog, sd_notify
 from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, to_dict
@@ -96,6 +97,8 @@ def describe(plan: RunPlan, node: DaemonNode | None) -> str:
         where = f"{cfg.can.interface} {cfg.can.channel}"
     elif isinstance(plan.schedule, OutdoorRoute):
         where = f"simulated exo, outdoor route ({plan.schedule.length_m:g} m)"
+    elif isinstance(plan.schedule, Route):
+        where = f"simulated exo, route {plan.schedule.describe()}"
     else:
         where = f"simulated exo, treadmill at {plan.schedule.speed_at(0.0):g} m/s"
     clock = "real time" if plan.realtime else "simulated time" + (f" x{plan.pace:g}" if plan.pace else "")
@@ -211,8 +214,17 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
         profiles = DEFAULT_CONFIG_DIR / "profiles.yaml"
     table_path = args.profiles or profiles
     table = load_profile_table(table_path, cfg.safe_bounds)
-    schedule: SpeedSchedule = OutdoorRoute(cfg.simulation.route_m) if args.route else Treadmill(args.speed)
+    if args.seed is not None:
+        cfg = build(ExoConfig, to_dict(cfg) | {"simulation": to_dict(cfg.simulation) | {"seed": args.seed}})
+    schedule: SpeedSchedule = Treadmill(args.speed)
+    if args.route == "800m":
+        schedule = OutdoorRoute(cfg.simulation.route_m)
+    elif args.route is not None:
+        schedule = named_route(args.route, cfg.simulation.seed)
     trial = [float(v) for v in args.trial.split(",")] if args.trial else None
+    until_m = args.until_m
+    if isinstance(schedule, Route) and until_m is None:
+        until_m = schedule.length_m  # a named route ends at its end (or at --duration)
     summary = RunSummary()
     plan = RunPlan(
         cfg,
@@ -226,7 +238,7 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
         network=args.network,
         duration_s=None if args.duration == 0 else args.duration,
         trial=trial,
-        until_m=args.until_m,
+        until_m=until_m,
         observers=[summary],
     )
     if stop.requested:
@@ -299,7 +311,16 @@ def parser() -> argparse.ArgumentParser:
     sim.add_argument("--profiles", type=Path, default=None, help="profiles.yaml (default: beside exo.yaml)")
     where = sim.add_mutually_exclusive_group()
     where.add_argument("--speed", type=float, default=1.0, help="treadmill speed, m/s")
-    where.add_argument("--route", action="store_true", help="the outdoor route (slow / normal / fast)")
+    where.add_argument(
+        "--route",
+        nargs="?",
+        const="800m",
+        default=None,
+        choices=["800m", *ROUTES],
+        metavar="NAME",
+        help=f"walk a route: {', '.join(ROUTES)} (daemon.simulation.outdoor_walk), or bare: the 800 m slow / normal / fast route",
+    )
+    sim.add_argument("--seed", type=int, default=None, help="simulation.seed: the route's layout and the wearer's variability")
     sim.add_argument("--duration", type=float, default=30.0, help="seconds (simulated or real); 0 = until stopped")
     sim.add_argument("--realtime", action="store_true", help="run on the wall clock instead of simulated time")
     sim.add_argument("--pace", type=float, default=None, help="simulated seconds per wall second (default: as fast as possible)")

@@ -152,7 +152,10 @@ class GaitSettings:
     stop_fade_s: float = setting(0.15, gt=0, le=0.5, doc="s, assistance fades to zero over this after a stop is seen")
     stop_bound_s: float = setting(1.0, gt=0.2, le=3, doc="s, command zero at most this long after the last gait event")
     irregular_stride_pct: float = setting(
-        25.0, gt=0, le=100, doc="a cycle this far (%) from the leg's previous one is irregular: kept out of the stride models and learning"
+        15.0,
+        gt=0,
+        le=100,
+        doc="a cycle this far (%) from the median of recent ones is irregular: kept out of the stride models, learning and stride speed",
     )
     phase_correction_cycles: float = setting(
         0.25, ge=0, le=1, doc="share of a cycle over which the phase's jump at a gait event is taken out (0: it jumps, as the paper)"

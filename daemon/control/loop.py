@@ -26,6 +26,7 @@ from daemon.control.realtime_thread import RealtimeThread
 from daemon.control.safety import SafetyContext, State, Supervisor
 from daemon.gait.cycle_detector import GaitDetector
 from daemon.gait.fit_worker import FitWorker
+from daemon.gait.speed import StrideSpeed
 from daemon.gait.stride_acceleration import StrideAccelerationModel
 from daemon.gait.stride_learning import StrideErrorLearning
 from daemon.gait.stride_series import DeferredFit
@@ -118,6 +119,7 @@ class ControlLoop:
         self.legs = {leg: LegController(control, dynamics, actuator, self.dt) for leg in LEGS}
         self.gait = {leg: GaitDetector(gait, self.dt) for leg in LEGS}
         self.walking = WalkingGate(gait, self.dt)
+        self.stride_speed = StrideSpeed(gait)
         self.phase_smoother = PhaseSmoother(gait.phase_correction_cycles, self.dt)
         self._left_event = False  # the left leg's gait event fell on this tick (the phase's leg)
         c = control
@@ -160,7 +162,10 @@ class ControlLoop:
 
     # --- the tick -------------------------------------------------------------------
     def speed_estimate(self) -> tuple[float | None, float | None]:
-        """(speed m/s, cycle time s) from both legs' detectors."""
+        """(speed m/s, cycle time s): from the recognized strides (``gait.speed_estimator:
+        stride``, :mod:`daemon.gait.speed`) or both legs' detectors (``cadence``, the paper)."""
+        if self.gait_settings.speed_estimator == "stride":
+            return self.stride_speed.speed()
         legs = [g for g in self.gait.values() if g.cycle_time is not None]
         if not legs:
             return None, None
@@ -183,6 +188,7 @@ class ControlLoop:
         if self.walking.just_stopped:  # standing now: the next walk's speed starts afresh
             for g in self.gait.values():
                 g.forget()
+            self.stride_speed.forget()
             self._speed_cycle = self.speed_estimate()
         speed, cycle = self._speed_cycle
         left = self.gait["left"]
@@ -232,7 +238,8 @@ class ControlLoop:
             if g.last_event != before:
                 event = True
                 self._left_event |= leg == "left"
-                gate.event(leg, now)
+                if gate.event(leg, now) and gate.cycle_time is not None:
+                    self.stride_speed.cycle(gate.cycle_time)
                 usable = not gate.irregular(leg)  # a curb or a stumble must not be replayed next stride
                 model.stride_event(now, complete, usable)
                 self.learning[leg].stride_event(now, complete, usable)

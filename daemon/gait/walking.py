@@ -23,8 +23,9 @@ whole command by it):
   stop) brings the share back up at the ramp-in rate.
 
 A stride is **irregular** (:meth:`WalkingGate.irregular`) when its period differs from the
-same leg's previous one by more than ``irregular_stride_pct``: curbs, stumbles, the strides
-of a start or a stop. The loop keeps such a stride out of the stride models and the
+median of the same leg's last ``REFERENCE_CYCLES`` plausible periods by more than
+``irregular_stride_pct``: curbs, stumbles, the strides of a start or a stop (a median, as
+both legs' cycles and two cycles of a leg overlap one irregular stride). The loop keeps such a stride out of the stride models and the
 learning, which would otherwise replay it as if the next stride were the same.
 
 :class:`PhaseSmoother` removes the jump of the gait phase at an event: the phase is
@@ -38,12 +39,15 @@ times in s, phase in % of the gait cycle.
 from __future__ import annotations
 
 import math
+import statistics
+from collections import deque
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from daemon.settings import GaitSettings
 
 LEGS = ("left", "right")
+REFERENCE_CYCLES = 5  # a leg's recent plausible periods whose median an irregular stride is judged against
 
 
 class WalkingGate:
@@ -56,7 +60,7 @@ class WalkingGate:
         self.scale = 0.0
         self.recognized = 0  # recognized strides in a row since standing
         self._last_event: dict[str, float | None] = {leg: None for leg in LEGS}
-        self._period: dict[str, float | None] = {leg: None for leg in LEGS}  # s, the leg's last plausible period
+        self._periods: dict[str, deque[float]] = {leg: deque(maxlen=REFERENCE_CYCLES) for leg in LEGS}  # s, plausible ones
         self._irregular: dict[str, bool] = {leg: False for leg in LEGS}
         self._other_seen = {leg: False for leg in LEGS}  # the other leg had an event since this one's last
         self._lo = {leg: math.inf for leg in LEGS}
@@ -88,11 +92,16 @@ class WalkingGate:
         rng = self._hi[leg] - self._lo[leg]
         plausible = period is not None and s.min_cycle_s <= period <= s.max_cycle_s
         ok = plausible and rng >= s.min_stride_range_rad and self._other_seen[leg]
-        last = self._period[leg]
+        recent = self._periods[leg]
+        ref = statistics.median(recent) if recent else None
         self._irregular[leg] = bool(
-            period is None or not plausible or last is None or abs(period - last) > s.irregular_stride_pct / 100.0 * last
+            period is None or not plausible or ref is None or abs(period - ref) > s.irregular_stride_pct / 100.0 * ref
         )
-        self._period[leg] = period if plausible else None
+        if plausible:
+            assert period is not None
+            recent.append(period)
+        else:
+            recent.clear()
         other = "right" if leg == "left" else "left"
         self._other_seen[other] = True
         self._other_seen[leg] = False

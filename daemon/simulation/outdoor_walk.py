@@ -269,7 +269,10 @@ class RouteWalker:
         self.cycle_time = 1.0  # s, this stride's
         self.strides = 0
         self.stride_starts: list[tuple[float, float]] = []
+        self.stride_kinds: list[str] = []  # of each stride in stride_starts
+        self.stride_slopes: list[float] = []
         self.log: list[tuple[float, str]] = []
+        self.finished_at: float | None = None  # s, when the wearer stood at the route's end
         self.activity = "stand"
         self.stride_kind = "none"
         self.slope = 0.0
@@ -330,6 +333,8 @@ class RouteWalker:
             self.log.append((self.t, "stop"))
         self.log.append((self.t, self.activity))
         self._seg_start_t = self.t
+        if not math.isfinite(seconds):
+            self.finished_at = self.t
         total = seconds + (2 * SIT_MOVE_S if sit else 0.0)
         self._seg_end_t = self.t + total
         for leg in ("left", "right"):
@@ -349,7 +354,6 @@ class RouteWalker:
     def _plan_stride(self, first: bool = False) -> None:
         """The stride that begins now (a left heel strike): speed, cycle time, hip targets."""
         seg = self._walk
-        u = self.rng.uniform
         kind = "first" if first else "normal"
         if self._stopping:
             kind = self._stopping.pop(0)
@@ -401,6 +405,8 @@ class RouteWalker:
         self.cycle_time = ct
         self.strides += 1
         self.stride_starts.append((self.t, v))
+        self.stride_kinds.append(kind)
+        self.stride_slopes.append(slope)
 
     def _recent_start(self) -> bool:
         """Within the first strides after a start (the wearer gets up to pace quicker)."""
