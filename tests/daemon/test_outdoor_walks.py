@@ -1,0 +1,131 @@
+"""Outdoor walks on the short ``test`` route: stops, starts, a stumble, a curb, standing and sitting."""
+
+import math
+
+import numpy as np
+import pytest
+
+from bench.outdoor import ACTIVITY, figures, walk_route
+from daemon.cli import parser
+from daemon.gait.speed import StrideSpeed
+from daemon.gait.walking import PhaseSmoother, WalkingGate
+from daemon.settings import load_exo_config
+from daemon.simulation.outdoor_walk import ROUTES, RouteWalker, named_route
+
+CFG = load_exo_config()
+G = CFG.gait
+
+
+@pytest.fixture(scope="module")
+def walk():
+    cols, walker, dt = walk_route(CFG, "test", 7)
+    return cols, walker, dt, figures(cols, walker, dt, 4, CFG.actuator.rate_limit_nm_s)
+
+
+def test_routes_are_repeatable_by_seed():
+    for name in ROUTES:
+        assert named_route(name, 5) == named_route(name, 5)
+        assert named_route(name, 5) != named_route(name, 6)
+
+    def angles(seed):
+        w = RouteWalker(named_route("test", seed), G, 0.01, seed)
+        out = []
+        for _ in range(40_000):  # 10 s at 0.25 ms
+            w.advance(0.00025)
+            out.append(w.thigh("left")[0])
+        return np.array(out)
+
+    a, b = angles(3), angles(3)
+    assert np.array_equal(a, b) and not np.array_equal(a, angles(4))
+
+
+def test_the_walk_has_every_kind_of_moment(walk):
+    _, walker, _, f = walk
+    kinds = {k for _, k in walker.log}
+    assert {"walk", "stop", "stand", "sit", "curb", "stumble"} <= kinds
+    assert f["irregular_strides"] >= 2 and len(f["stops"]) >= 2 and len(f["resumes"]) >= 3
+
+
+def test_stop_brings_torque_to_zero_within_the_bound(walk):
+    _, _, _, f = walk
+    for stop in f["stops"]:
+        assert stop["to_zero_s"] <= min(stop["last_stride_s"], G.stop_bound_s), stop
+
+
+def test_standing_and_sitting_never_assist(walk):
+    cols, walker, _, f = walk
+    assert f["not_walking_peak_nm"] == 0.0  # after the stop's bound, before the next start
+    sitting = cols["activity"] == ACTIVITY["sit"]
+    assert sitting.any() and np.all(cols["u_l"][sitting] == 0.0) and np.all(cols["u_r"][sitting] == 0.0)
+    first_walk = next(t for t, k in walker.log if k == "walk")
+    before = cols["t"] < first_walk + 1.0  # standing, then the first start's first second
+    assert np.all(cols["share"][before] == 0.0)
+
+
+def test_start_resumes_after_recognized_strides_ramping_in(walk):
+    cols, _, dt, f = walk
+    for r in f["resumes"]:
+        assert r["strides_to_any"] >= 2  # the first strides from standing are not assisted
+        assert r["strides_to_full"] <= r["strides_to_any"] + 2
+    share = cols["share"]
+    rise = np.diff(share)
+    # Ramped in over about one cycle time (>= 0.6 s): never more than dt / 0.6 s per tick.
+    assert rise.max() <= dt / (G.resume_ramp_cycles * G.min_cycle_s) + 1e-9
+
+
+def test_stumble_and_curb_make_no_spike_or_step(walk):
+    _, _, _, f = walk
+    rise = CFG.actuator.rate_limit_nm_s * 1e-3
+    assert f["irregular_rate_limited_ticks"] == 0  # the limiter never had to cut a step
+    assert f["irregular_max_step_nm"] <= rise
+    assert f["irregular_max_desired_step_nm"] <= max(0.2, 1.5 * f["steady_max_desired_step_nm"])
+    assert f["irregular_peak_nm"] <= CFG.actuator.peak_torque
+
+
+def test_fidgets_and_weight_shifting_are_not_strides():
+    gate = WalkingGate(G, 0.001)
+    t = 0.0
+    for _ in range(16):  # 20 s of small antiphase hip movements at 0.8 Hz, 0.1 rad range
+        for _tick in range(1250):
+            t += 0.001
+            q = 0.05 * math.sin(2 * math.pi * 0.8 * t)
+            gate.angle("left", q, 0.25)
+            gate.angle("right", -q, 0.25)
+            gate.update(t)
+        gate.event("left", t)
+        gate.event("right", t + 0.6)
+    assert gate.recognized == 0 and gate.scale == 0.0 and gate.state == "standing"
+
+
+def test_phase_smoother_takes_the_jump_out():
+    ps = PhaseSmoother(0.25, 0.001)
+    out = [ps.phase(0.0, 10.0, False, 1.0)]
+    out.append(ps.phase(0.001, 25.0, True, 1.0))  # the event came 15 % early
+    assert abs(out[-1] - 10.1) < 1e-9  # carried on, no jump
+    for k in range(2, 400):
+        out.append(ps.phase(k * 0.001, 25.0 + 0.1 * (k - 1), False, 1.0))
+    steps = np.diff(out)
+    assert steps.min() > 0 and steps.max() < 0.2  # forward, faster than 0.1 %/tick while catching up
+    assert abs(out[-1] - (25.0 + 0.1 * 398)) < 1e-9  # caught up after a quarter cycle
+
+
+def test_stride_speed_holds_a_stumble_and_follows_a_change():
+    sp = StrideSpeed(G)
+    for _ in range(6):
+        sp.cycle(1.1)
+    v0 = sp.speed()[0]
+    sp.cycle(1.45)  # a stumble: both legs' cycles overlap it
+    sp.cycle(1.42)
+    assert sp.speed()[0] == v0
+    sp.cycle(1.1)  # back: the held ones are dropped
+    assert sp.speed()[0] == v0
+    for _ in range(3):  # a real change: confirmed by three cycles
+        sp.cycle(0.9)
+    assert sp.speed()[0] > v0 + 0.2
+
+
+def test_route_argument():
+    p = parser()
+    assert p.parse_args(["sim", "--route"]).route == "800m"  # bare: the 800 m route as before
+    assert p.parse_args(["sim", "--route", "park", "--seed", "3"]).route == "park"
+    assert p.parse_args(["sim"]).route is None
