@@ -169,7 +169,8 @@ def test_a_tick_that_raises_still_ends_with_zero_torque_and_motor_mode_exited():
             def broken_profile(speed):
                 raise RuntimeError("a bug in the profile look-up")
 
-            dm.loop.observers.append(At(3.0, lambda: setattr(dm.profile, "curve_for", broken_profile)))
+            # at 6 s: assistance begins after 3 recognized strides and a one-cycle ramp (daemon.gait.walking)
+            dm.loop.observers.append(At(6.0, lambda: setattr(dm.profile, "curve_for", broken_profile)))
             with pytest.raises(RuntimeError, match="profile look-up"):
                 dm.loop.run(10.0)
             frames = []

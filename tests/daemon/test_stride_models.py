@@ -296,7 +296,7 @@ def test_the_loop_hands_fits_to_the_helper_and_applies_them_on_a_later_tick():
     with dm:
         model = dm.loop.stride_model["left"]
         seen_pending = 0
-        for _ in range(6000):
+        for _ in range(9000):  # learning begins once the walking gate's share is whole (~4 s)
             was_pending = model.pending
             dm.loop.tick(clock.now())
             clock.sleep_until(clock.now() + dm.loop.dt)
@@ -329,6 +329,6 @@ def test_a_helper_that_never_delivers_only_delays_the_fit():
     dead.close()  # its thread has ended: what is submitted is never run
     dm, clock = loop_with_fitter(dead)
     with dm:
-        tick_for(dm, clock, 6.0)
+        tick_for(dm, clock, 9.0)  # learning begins once the walking gate's share is whole (~4 s)
         assert all(m.ready for m in dm.loop.stride_model.values())  # fitted in the loop's own ticks, after the patience
         assert min(lr.strides_learned for lr in dm.loop.learning.values()) >= 2
