@@ -6,7 +6,7 @@ from bench.control import main
 
 
 def test_bench_control_runs_and_reports_misses_by_cause(tmp_path, capsys):
-    argv = ["--realtime-s", "1", "--floor-s", "0.5", "--windows", "1", "--treadmill-s", "10", "--route-m", "15", "--rt-priority", "0"]
+    argv = ["--realtime-s", "1", "--floor-s", "0.5", "--windows", "1", "--treadmill-s", "14", "--route-m", "15", "--rt-priority", "0"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "misses by cause" in out and "floor misses by cause" in out and "stride fits' numpy part in a helper thread" in out
@@ -17,6 +17,7 @@ def test_bench_control_runs_and_reports_misses_by_cause(tmp_path, capsys):
     assert 0 <= rt["late_starts"] <= rt["deadline_misses"] <= rt["ticks"]
     assert 0 <= floor["late_starts"] <= floor["deadline_misses"] <= floor["ticks"]
     assert rt["can_frames_per_s"] > 3.0 * rt["ticks"] / rt["seconds"]  # two commands and two replies a tick
+    # 14 s: assistance is whole after ~4 s (three recognized strides and a ramp), then 5 s to settle
     assert len(report["treadmill"]) == 3 and all(f["rmse_estimate_vs_desired_nm"] < 0.1 for f in report["treadmill"])
 
 
