@@ -25,6 +25,7 @@ BENCHMARKS: dict[str, str] = {
     "control": "bench.control",
     "net": "bench.network",
     "panel": "bench.panel",
+    "outdoor": "bench.outdoor",
 }
 
 

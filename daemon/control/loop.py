@@ -26,9 +26,11 @@ from daemon.control.realtime_thread import RealtimeThread
 from daemon.control.safety import SafetyContext, State, Supervisor
 from daemon.gait.cycle_detector import GaitDetector
 from daemon.gait.fit_worker import FitWorker
+from daemon.gait.speed import StrideSpeed
 from daemon.gait.stride_acceleration import StrideAccelerationModel
 from daemon.gait.stride_learning import StrideErrorLearning
 from daemon.gait.stride_series import DeferredFit
+from daemon.gait.walking import PhaseSmoother, WalkingGate
 from daemon.motors.can_ak80 import AK80Driver
 from daemon.settings import ActuatorSettings, ControlSettings, DynamicsSettings, GaitSettings, SafetySettings
 from shared.profile_curve import PhaseCurve
@@ -116,6 +118,10 @@ class ControlLoop:
         self.truth = truth
         self.legs = {leg: LegController(control, dynamics, actuator, self.dt) for leg in LEGS}
         self.gait = {leg: GaitDetector(gait, self.dt) for leg in LEGS}
+        self.walking = WalkingGate(gait, self.dt)
+        self.stride_speed = StrideSpeed(gait)
+        self.phase_smoother = PhaseSmoother(gait.phase_correction_cycles, self.dt)
+        self._left_event = False  # the left leg's gait event fell on this tick (the phase's leg)
         c = control
         self.stride_model = {
             leg: StrideAccelerationModel(self.dt, gait.max_cycle_s, c.stride_harmonics, c.stride_lead_s, c.stride_blend) for leg in LEGS
@@ -164,7 +170,10 @@ class ControlLoop:
 
     # --- the tick -------------------------------------------------------------------
     def speed_estimate(self) -> tuple[float | None, float | None]:
-        """(speed m/s, cycle time s) from both legs' detectors."""
+        """(speed m/s, cycle time s): from the recognized strides (``gait.speed_estimator:
+        stride``, :mod:`daemon.gait.speed`) or both legs' detectors (``cadence``, the paper)."""
+        if self.gait_settings.speed_estimator == "stride":
+            return self.stride_speed.speed()
         legs = [g for g in self.gait.values() if g.cycle_time is not None]
         if not legs:
             return None, None
@@ -183,18 +192,26 @@ class ControlLoop:
         t_read = time.perf_counter()
         if event or self._speed_cycle is None:  # cycle times change only at gait events
             self._speed_cycle = self.speed_estimate()
+        share = self.walking.update(now)
+        if self.walking.just_stopped:  # standing now: the next walk's speed starts afresh
+            for g in self.gait.values():
+                g.forget()
+            self.stride_speed.forget()
+            self._speed_cycle = self.speed_estimate()
         speed, cycle = self._speed_cycle
-        phase = self.gait["left"].phase(now)
+        left = self.gait["left"]
+        phase = self.phase_smoother.phase(now, left.phase(now), self._left_event, left.last_cycle_time)
         state = self.supervisor.evaluate(self._ctx)
         assist, tau_d = self._desired_torque(now, state, speed, phase)
-        commands = self._law(now, tau_d, assist, scale)
+        assist = assist and share > 0.0
+        commands = self._law(now, tau_d, assist, scale * share, learn_ok=share >= 1.0)
         t_computed = time.perf_counter()
         self._send(commands)
         t_sent = time.perf_counter()
         if not event:  # an event's own tick already did the event's work
             self._fit_one(now)
         t_fit = time.perf_counter()
-        sample = self._sample(now, state, phase, cycle, speed, tau_d, commands, scale, event, t_fit - t0)
+        sample = self._sample(now, state, phase, cycle, speed, tau_d, commands, scale * share, event, t_fit - t0)
         self._publish(sample)
         self._sections = (t_read - t0, t_computed - t_read, t_sent - t_computed, t_fit - t_sent, time.perf_counter() - t_fit)
         self.stats.ticks += 1
@@ -214,7 +231,8 @@ class ControlLoop:
         ctx.tick_gap_s = 0.0 if self._last_tick_t is None else now - self._last_tick_t
         self._last_tick_t = now
         ctx.assisting = self.supervisor.state == State.ASSIST
-        event = False
+        event = self._left_event = False
+        gate = self.walking
         for leg in LEGS:
             st = drv.status[leg].last
             ctx.reply_age[leg] = drv.reply_age(leg, now)
@@ -227,10 +245,15 @@ class ControlLoop:
             g, model = self.gait[leg], self.stride_model[leg]
             before = g.last_event
             complete = g.update(now, st.position)
+            gate.angle(leg, st.position, st.velocity)
             if g.last_event != before:
                 event = True
-                model.stride_event(now, complete)
-                self.learning[leg].stride_event(now, complete)
+                self._left_event |= leg == "left"
+                if gate.event(leg, now) and gate.cycle_time is not None:
+                    self.stride_speed.cycle(gate.cycle_time)
+                usable = not gate.irregular(leg)  # a curb or a stumble must not be replayed next stride
+                model.stride_event(now, complete, usable)
+                self.learning[leg].stride_event(now, complete, usable)
             model.add(st.position)
         ctx.reply_anomaly = drv.anomalies()
         return event
@@ -255,10 +278,11 @@ class ControlLoop:
             tau_d["right"] = w * tau_d["right"] + (1.0 - w) * old_r
         return True, tau_d
 
-    def _law(self, now: float, tau_d: dict[str, float], assist: bool, scale: float) -> dict[str, float]:
-        """NDOB, PD and limiter per leg; the limited commands (Nm). Learns the repeating
-        error while one profile is applied at full assistance."""
-        learn = assist and not self._stop and self.profile.version == self._profile_version
+    def _law(self, now: float, tau_d: dict[str, float], assist: bool, scale: float, learn_ok: bool = True) -> dict[str, float]:
+        """NDOB, PD and limiter per leg; the limited commands (Nm), ``scale`` (0-1) times
+        the law's. Learns the repeating error while one profile is applied at full assistance
+        (``learn_ok``: the walking gate's share is whole)."""
+        learn = assist and learn_ok and not self._stop and self.profile.version == self._profile_version
         self._profile_version = self.profile.version  # an applied profile or table: learn it afresh
         q, qd = self._q, self._qd
         commands = {}
@@ -336,6 +360,8 @@ class ControlLoop:
             speed_true=truth.get("speed"),
             stopping=self._stop,
             gait_event=event,
+            walking=self.walking.state,
+            assist_share=self.walking.scale,
         )
 
     def _publish(self, sample: TickSample) -> None:

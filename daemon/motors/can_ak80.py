@@ -181,9 +181,16 @@ class AK80Driver:
     """Two (or more) AK80-9 motors on one python-can bus, addressed by leg name."""
 
     def __init__(
-        self, bus: can.BusABC, motor_ids: dict[str, int], limits: MotorLimits, master_id: int = 0, max_speed_rad_s: float | None = None
+        self,
+        bus: can.BusABC,
+        motor_ids: dict[str, int],
+        limits: MotorLimits,
+        master_id: int = 0,
+        max_speed_rad_s: float | None = None,
+        frame_times: bool = False,
     ) -> None:
-        """``max_speed_rad_s``: the joint's top speed, for the replies' plausibility (None: unchecked)."""
+        """``max_speed_rad_s``: the joint's top speed, for the replies' plausibility (None: unchecked);
+        ``frame_times``: judge the replies by the bus's receive times (wall clock, real time only)."""
         if len(set(motor_ids.values())) != len(motor_ids):
             raise ValueError(f"motor ids must be distinct, got {motor_ids}")
         self.bus = bus
@@ -195,6 +202,7 @@ class AK80Driver:
             leg: MotorStatus(mid, check=None if max_speed_rad_s is None else ReplyCheck(max_speed_rad_s)) for leg, mid in motor_ids.items()
         }
         self.health = BusHealth()
+        self.frame_times = frame_times
 
     def _send(self, arbitration_id: int, data: bytes) -> bool:
         leg = self._leg_of.get(arbitration_id)
@@ -267,7 +275,7 @@ class AK80Driver:
             st = self.status[leg]
             st.last, st.last_time, st.replies = reply, now, st.replies + 1
             if st.check is not None:
-                st.check.reply(now, reply.position, reply.velocity)
+                st.check.reply(msg.timestamp if self.frame_times and msg.timestamp else now, reply.position, reply.velocity)
             n += 1
         return n
 

@@ -34,6 +34,7 @@ from daemon.motors.can_ak80 import (
 
 if TYPE_CHECKING:
     from daemon.settings import ExoConfig
+    from daemon.simulation.outdoor_walk import RouteWalker
     from daemon.simulation.walker import Walker
 
 
@@ -58,6 +59,9 @@ class EmulatedMotor:
     last_command: tuple[float, float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0))
 
 
+MAX_PHYSICS_STEP_S = 0.0005  # s: semi-implicit Euler is stable on the strapped link far below 2/113 s
+
+
 class FrameSender(Protocol):
     """Where the emulator's replies go when it is not on a python-can bus of its own (the
     motors' process end of a socketcand or datagram connection)."""
@@ -74,7 +78,7 @@ class MotorEmulator:
         bus: can.BusABC | FrameSender,
         motor_ids: dict[str, int],
         limits: MotorLimits,
-        walker: Walker,
+        walker: Walker | RouteWalker,
         exo_cfg: ExoConfig,
         master_id: int = 0,
     ) -> None:
@@ -135,9 +139,14 @@ class MotorEmulator:
 
     # --- physics ------------------------------------------------------------------
     def advance(self, dt: float) -> None:
-        """Integrate walker, motors and hip links over ``dt`` (semi-implicit Euler, substeps)."""
+        """Integrate walker, motors and hip links over ``dt`` (semi-implicit Euler, substeps).
+
+        The strap makes the link stiff (200 Nm/rad on 0.0156 kg m^2: ~113 rad/s), so a step
+        is never longer than ``MAX_PHYSICS_STEP_S``: a motors' process that was not scheduled
+        for 100 ms integrates those 100 ms in many small steps instead of blowing up.
+        """
         sim, dyn = self.cfg.simulation, self.cfg.dynamics
-        n = sim.physics_substeps
+        n = max(sim.physics_substeps, math.ceil(dt / MAX_PHYSICS_STEP_S))
         h = dt / n
         lag = sim.current_lag_s
         kt_n = self.cfg.actuator.torque_constant * self.cfg.actuator.gear_ratio

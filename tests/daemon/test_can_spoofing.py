@@ -57,7 +57,7 @@ class Forger:
     ("kind", "why", "within_s"),
     [
         ("random", "angle jumped", 0.05),
-        ("chatter", "replies to one command", 0.05),
+        ("chatter", "more replies than commands", 0.05),
         ("velocity", "reported while the angle moves", 0.1),
         ("replay", "right hip angle frozen", CFG.safety.frozen_joint_s + 0.5),
     ],

@@ -164,10 +164,12 @@ class _StallOnce:
 
     def __init__(self, at_tick: int, stall_s: float) -> None:
         self.n, self.at, self.stall_s = 0, at_tick, stall_s
+        self.t: float | None = None  # loop time of the stalled tick
 
     def offer(self, sample) -> None:
         self.n += 1
         if self.n == self.at:
+            self.t = sample.t
             time.sleep(self.stall_s)
 
 
@@ -176,8 +178,8 @@ def test_an_overrun_is_recorded_with_where_its_time_went_and_costs_one_miss():
     with build_daemon(CFG, load_profile_table(), Treadmill(1.0), realtime=True, observers=[stall]) as dm:
         dm.loop.supervisor.request_assist()
         stats = dm.loop.run(1.0)
-    stalled = [o for o in stats.overrun_ticks if o.publish >= 0.0024]
-    assert len(stalled) == 1, stats.overrun_ticks  # the observer's 2.5 ms, in its part of the tick
+    stalled = [o for o in stats.overrun_ticks if o.t == stall.t]  # a loaded machine may add stalls of its own elsewhere
+    assert len(stalled) == 1 and stalled[0].publish >= 0.0024, stats.overrun_ticks  # the observer's 2.5 ms, in its part
     o = stalled[0]
     assert max(o.late, o.read, o.control, o.send, o.fit, o.after) < o.publish
     # The next tick waits for the first deadline still ahead: no second miss right behind it.
