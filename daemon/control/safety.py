@@ -139,6 +139,14 @@ def bus_errors(max_consecutive: int = 3) -> Check:
     return check
 
 
+MAX_FAULTS = 20  # reasons kept per fault (one per kind)
+
+
+def _kind(reason: str) -> str:
+    """What a reason is about, without its numbers: the text before its first ':'."""
+    return reason.split(":", 1)[0]
+
+
 @dataclass
 class Supervisor:
     checks: list[Check]
@@ -204,9 +212,11 @@ class Supervisor:
             if self.state != State.FAULT:
                 self.fault_time = ctx.now
             self.state = State.FAULT
-            for r in reasons:
-                if r not in self.faults:
+            kinds = {_kind(f) for f in self.faults}
+            for r in reasons:  # the first reason of each kind: the list stays short however long the fault lasts
+                if _kind(r) not in kinds and len(self.faults) < MAX_FAULTS:
                     self.faults.append(r)
+                    kinds.add(_kind(r))
         elif self.state == State.FAULT:
             if reset:
                 self.state, self.faults, self.fault_time = State.OFF, [], None

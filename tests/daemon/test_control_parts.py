@@ -204,3 +204,13 @@ def test_deadline_schedule_tells_a_late_start_from_an_overrun():
     assert not s.tick_done(0.00605, started=0.006)  # due at 6 ms, done within its period
     assert s.tick_done(0.02) and s.late_starts == 1  # no start given: a miss, not classified
     assert s.next_t == pytest.approx(0.021)  # the first deadline after the end, never one already past
+
+
+def test_a_long_fault_keeps_one_reason_per_kind():
+    from daemon.control.safety import MAX_FAULTS, SafetyContext, Supervisor, joint_range
+
+    sup = Supervisor([joint_range(1.6), lambda ctx: f"check {int(ctx.now) % 50}: failing"])
+    for i in range(2000):
+        sup.evaluate(SafetyContext(float(i), 0.0, {}, {}, {}, {"left": 2.0 + i / 1000, "right": 0.0}))
+    assert len(sup.faults) <= MAX_FAULTS
+    assert sum(f.startswith("joint angle beyond") for f in sup.faults) == 1
