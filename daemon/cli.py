@@ -87,6 +87,7 @@ class RunPlan:
     trial: list[float] | None = None
     until_m: float | None = None
     observers: list[Observer] = field(default_factory=list)
+    record: Path | None = None  # an MCAP file the node's streams are recorded to, on this machine
 
 
 def describe(plan: RunPlan, node: DaemonNode | None) -> str:
@@ -123,6 +124,7 @@ def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
             dm.loop.observers.append(StopAfterDistance(lambda: sim.distance, dm.loop.request_stop, plan.until_m))
         stop.attach(dm.loop)
         node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path).start() if plan.network else None
+        recorder = _start_recorder(plan, node)
         watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
         try:
             if plan.assist:
@@ -137,8 +139,21 @@ def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
             watchdog.stop()
             if node is not None:
                 node.close()
+            if recorder is not None:
+                recorder.close()
         walked = dm.sim.distance if dm.sim is not None else math.nan
     return RunResult(stats, wall, walked)
+
+
+def _start_recorder(plan: RunPlan, node: DaemonNode | None):  # -> shared.recording.recorder.Recorder | None
+    """The optional on-exo recording: everything the node publishes, to ``plan.record``."""
+    if plan.record is None or node is None:
+        return None
+    from shared.recording.recorder import Recorder
+
+    rec = Recorder(plan.record, compression="lz4", metadata={"device_id": plan.cfg.device_id, "recorded_on": "exo"}).start()
+    node.recorder = rec
+    return rec
 
 
 # --- configuration ---------------------------------------------------------------------------
@@ -181,8 +196,11 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
     if cfg.can.interface == "virtual":  # no hardware: the simulated exo, in real time
         schedule = OutdoorRoute(sim.route_m) if sim.walk == "route" else Treadmill(sim.speed_mps)
     plan = RunPlan(
-        cfg, table, profiles, schedule, realtime=True, pace=None, mode=args.mode, assist=False, network=cfg.network.enabled, duration_s=None
-    )
+        cfg, table, profiles, schedule, realtime=True, pace=None, mode=args.mode, assist=False, network=cfg.network.enabled, duration_s=None,
+        record=args.record,
+    )  # fmt: skip
+    if args.record is not None and not cfg.network.enabled:
+        raise ValueError("--record records what the Zenoh node publishes: it needs network.enabled: true")
     if stop.requested:
         return 0
     serve(plan, stop)
@@ -228,7 +246,10 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
         trial=trial,
         until_m=args.until_m,
         observers=[summary],
+        record=args.record,
     )
+    if args.record is not None and not args.network:
+        raise ValueError("--record records what the Zenoh node publishes: add --network")
     if stop.requested:
         return 0
     res = serve(plan, stop)
@@ -290,6 +311,7 @@ def parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="the daemon as configured, with Zenoh, until SIGTERM: what systemd starts")
     common(run)
+    run.add_argument("--record", type=Path, default=None, help="also record every stream to this MCAP file on the exo's own disk")
     run.add_argument(
         "--mode", choices=["off", "table"], default="off", help="start with no torque (off, default) or the speed-adaptive table"
     )
@@ -307,6 +329,7 @@ def parser() -> argparse.ArgumentParser:
     sim.add_argument("--mode", choices=["table", "off"], default="table", help="speed-adaptive table or no assistance")
     sim.add_argument("--trial", default=None, help="fixed parameters a1,b1,a2,b2,a3,b3 instead of the table")
     sim.add_argument("--until-m", type=float, default=None, help="stop once the simulated wearer has walked this far (m)")
+    sim.add_argument("--record", type=Path, default=None, help="record every stream to this MCAP file (needs --network)")
     sim.add_argument("--json", action="store_true")
     sim.add_argument("--summary-file", default=None, help="also write the figures as JSON to this file")
     sim.set_defaults(func=cmd_sim)

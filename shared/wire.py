@@ -23,7 +23,15 @@ key                                who       kind                messages
 ``exo/<id>/session/state``         S         publisher           ``session_state``
 ``exo/<id>/session/vote``          S         queryable           ``vote`` -> ``vote_ack``
 ``exo/<id>/session/control``       S         queryable           ``session_control`` -> ``reply``
+``exo/<id>/gait``                  D         publisher           ``gait_events``: each leg's gait events
+``exo/<id>/session/event``         S         publisher           ``session_event``: applied / vote / done
+``exo/<id>/study/condition``       C         publisher           ``condition_mark``: a condition's start / end
+``exo/<id>/hr``                    H         publisher           ``heart_rate``: one strap notification
 =================================  ========  ==================  ================================
+
+(C = the clinic's condition protocol, or anyone who marks conditions; H = the heart-rate
+bridge, ``exo recording hr`` or ``exo recording run --hr``.) A recorder (``exo recording
+run``) subscribes to every publisher above and writes one MCAP channel per stream.
 """
 
 from __future__ import annotations
@@ -69,6 +77,10 @@ class KeyExprs:
     session_state: str
     vote: str
     session_control: str
+    gait: str
+    session_event: str
+    condition: str
+    heart_rate: str
 
 
 def keys(device_id: str) -> KeyExprs:
@@ -86,6 +98,10 @@ def keys(device_id: str) -> KeyExprs:
         session_state=f"{b}/session/state",
         vote=f"{b}/session/vote",
         session_control=f"{b}/session/control",
+        gait=f"{b}/gait",
+        session_event=f"{b}/session/event",
+        condition=f"{b}/study/condition",
+        heart_rate=f"{b}/hr",
     )
 
 
@@ -202,6 +218,7 @@ TELEMETRY_COLUMNS = [
     "temp_l", "temp_r",  # degC
     "tau_true_l", "tau_true_r",  # Nm, simulation truth (None on hardware)
     "speed_true",  # m/s, simulation truth (None on hardware)
+    "qd_l", "qd_r",  # rad/s, joint velocity
 ]  # fmt: skip
 
 
@@ -213,6 +230,8 @@ class Telemetry(Message):
     columns: list[str] = field(max_len=MAX_COLUMNS)
     rows: list[list[float | None]] = field(max_len=MAX_TELEMETRY_ROWS)
     dropped: int = field(0, ge=0, le=MAX_COUNT, doc="samples the daemon dropped since the previous batch (slow network)")
+    clock_t: float | None = field(None, doc="s, the daemon clock when the batch was sent (pairs with clock_wall)")
+    clock_wall: float | None = field(None, doc="s since the Unix epoch, the daemon's wall clock read beside clock_t")
 
     def validate(self) -> None:
         if len(set(self.columns)) != len(self.columns):
@@ -305,6 +324,85 @@ class SessionState(Message):
         for i, p in enumerate(self.past):
             if len(p) != 6:
                 raise ProtocolError(f"past[{i}]", f"expected a list of 6 items, got {len(p)}")
+
+
+@dataclass(frozen=True)
+class GaitEvent:
+    """One leg's gait event: its hip angle crossed the reference downwards (``phase_pct`` of the cycle)."""
+
+    leg: str = field(choices=("left", "right"))
+    t: float = field(doc="s, daemon clock of the tick the event fell on")
+    cycle_time: float | None = field(doc="s, the cycle this event completed (None for a leg's first event)")
+    phase_pct: float = field(ge=0, lt=100, doc="%, the gait phase an event marks (gait.event_phase_pct; 0 = heel strike)")
+    n: int = field(ge=0, le=MAX_COUNT, doc="cycles the leg has completed")
+
+
+@dataclass(frozen=True)
+class GaitEvents(Message):
+    """The gait events since the previous message (the daemon sees every tick, telemetry only every few)."""
+
+    TYPE: ClassVar[str] = "gait_events"
+    events: list[GaitEvent] = field(max_len=MAX_EVENTS)
+    clock_t: float | None = field(None, doc="s, the daemon clock when sent (pairs with clock_wall)")
+    clock_wall: float | None = field(None, doc="s since the Unix epoch, read beside clock_t")
+
+
+@dataclass(frozen=True)
+class SessionEvent(Message):
+    """What a preference session did: a trial ``applied``, a ``vote`` stored, the session ``done``.
+
+    Blind validation stays blind: ``validation`` says a comparison is a validation pair, never
+    which option is the optimized one (the session store keeps that).
+    """
+
+    TYPE: ClassVar[str] = "session_event"
+    kind: str = field(choices=("applied", "vote", "done"))
+    session_id: int = field(ge=0, le=MAX_COUNT)
+    wearer: str = field(max_len=100)
+    speed_mps: float = field(doc="m/s, the session's speed")
+    iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index")
+    validation: bool = False
+    option: str = field("", choices=("", "A", "B"), doc="applied: which option")
+    params: list[float] | None = _params()  # applied: the option's parameters; done: the recommendation
+    choice: str = field("", choices=("", "A", "B", "none"), doc="vote: the wearer's choice")
+    va: float | None = field(None, ge=0, le=1, doc="done: validation accuracy")
+    t_wall: float = field(0.0, doc="s since the Unix epoch, when it happened")
+
+
+#: The paper's three conditions; a protocol may mark others (any name up to MAX_ID characters).
+CONDITIONS = ("No Exo", "Assist Off", "Assist On")
+
+
+@dataclass(frozen=True)
+class ConditionMark(Message):
+    """The start or end of a timed condition of a study protocol (the clinic's ``exo protocol run``)."""
+
+    TYPE: ClassVar[str] = "condition_mark"
+    condition: str = field(max_len=MAX_ID, doc='e.g. "No Exo", "Assist Off", "Assist On"')
+    edge: str = field(choices=("start", "end"))
+    t_wall: float = field(doc="s since the Unix epoch, when the condition started or ended")
+    wearer: str = field("", max_len=100)
+    speed_mps: float | None = field(None, ge=0, le=5, doc="m/s, the treadmill speed (None: overground)")
+    label: str = field("", max_len=MAX_TEXT, doc='free text, e.g. "trial 2 of 3"')
+    planned_s: float | None = field(None, gt=0, le=86400, doc="s, the planned duration (start marks)")
+
+    def validate(self) -> None:
+        if not self.condition.strip():
+            raise ProtocolError("condition", "a condition needs a name")
+
+
+@dataclass(frozen=True)
+class HeartRate(Message):
+    """One notification of a Bluetooth heart-rate strap (Heart Rate Measurement, 0x2A37), decoded."""
+
+    TYPE: ClassVar[str] = "heart_rate"
+    bpm: int = field(ge=0, le=65535, doc="beats per minute")
+    t_wall: float = field(doc="s since the Unix epoch, when the notification arrived")
+    contact: bool | None = field(None, doc="skin contact; None when the strap does not report it")
+    energy_kj: int | None = field(None, ge=0, le=65535, doc="kJ expended since the strap's reset, when sent")
+    rr_s: list[float] = field([], max_len=32, ge=0, le=64, doc="s, RR intervals in this notification")
+    sensor: str = field("", max_len=MAX_ID, doc="the strap's address or name")
+    raw: str = field("", max_len=512, doc="the characteristic's bytes as sent, in hex (to re-check the decoding)")
 
 
 # --- encoding ------------------------------------------------------------------------------

@@ -51,6 +51,7 @@ def sample_row(s: TickSample) -> list:
         None if L.tau_true is None else round(L.tau_true, 3),
         None if R.tau_true is None else round(R.tau_true, 3),
         s.speed_true,
+        round(L.qd, 4), round(R.qd, 4),
     ]  # fmt: skip
 
 
@@ -92,12 +93,20 @@ class DaemonNode:
         self._decl: list = []
         self._thread: threading.Thread | None = None
         self.published = 0
+        # Gait events seen on any tick (telemetry keeps only every few): (leg, t, cycle s, cycles).
+        self._gait: deque[tuple[str, float, float | None, int]] = deque(maxlen=200)
+        # An optional on-exo recorder (shared.recording): gets every message this node publishes.
+        self.recorder = None
 
     # The loop calls this every tick: decimate, then hand over without blocking.
     def offer(self, sample: TickSample) -> None:
         self._tick += 1
         if self._tick % self._every == 0:
             self.queue.offer(sample)
+        if sample.gait_event:
+            for leg, g in self.loop.gait.items():
+                if g.last_event == sample.t:
+                    self._gait.append((leg, sample.t, g.last_cycle_time, g.n_cycles))
 
     def event(self, text: str) -> None:
         stamp = self.loop.last_sample.t if self.loop.last_sample else 0.0
@@ -124,6 +133,7 @@ class DaemonNode:
         ]
         self._pub_tel = s.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)
         self._pub_status = s.declare_publisher(self.keys.status, congestion_control=zenoh.CongestionControl.DROP)
+        self._pub_gait = s.declare_publisher(self.keys.gait)
         self.loop.observers.append(self)
         self._thread = threading.Thread(target=self._publish_forever, name="exo-telemetry", daemon=True)
         self._thread.start()
@@ -178,22 +188,46 @@ class DaemonNode:
             if batch:
                 dropped = self.queue.dropped - last_dropped
                 last_dropped = self.queue.dropped
-                msg = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=[sample_row(x) for x in batch], dropped=dropped)
+                clock_t, clock_wall = self.loop.clock.now(), time.time()
+                msg = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=[sample_row(x) for x in batch], dropped=dropped,
+                                     clock_t=clock_t, clock_wall=clock_wall)  # fmt: skip
                 try:
                     self._pub_tel.put(wire.encode(msg, validate=False))
                     self.published += len(batch)
                 except Exception:  # a closing session: keep the loop alive
                     log.exception("telemetry publish failed")
+                self._record(msg)
+            if self._gait:
+                self._publish_gait()
             n += 1
             if n % status_every == 0 or self._status_dirty.is_set():
                 self._status_dirty.clear()
                 try:
-                    self._pub_status.put(wire.encode(self.status_message()))
+                    status = self.status_message()
+                    self._pub_status.put(wire.encode(status))
+                    self._record(status)
                 except Exception:
                     log.exception("status publish failed")
             now = time.monotonic()
             due = due + period if now < due + period else now  # behind by a whole period: start afresh, no burst
             self._stop.wait(max(0.0, due - now))
+
+    def _publish_gait(self) -> None:
+        events = []
+        while self._gait and len(events) < wire.MAX_EVENTS:
+            leg, t, ct, n = self._gait.popleft()
+            events.append(wire.GaitEvent(leg=leg, t=t, cycle_time=ct, phase_pct=self.cfg.gait.event_phase_pct, n=n))
+        msg = wire.GaitEvents(events=events, clock_t=self.loop.clock.now(), clock_wall=time.time())
+        try:
+            self._pub_gait.put(wire.encode(msg))
+        except Exception:
+            log.exception("gait events publish failed")
+        self._record(msg)
+
+    def _record(self, msg: wire.Message) -> None:
+        """Hand ``msg`` to the on-exo recorder, if any (it queues and returns at once)."""
+        if self.recorder is not None:
+            self.recorder.record(msg)
 
     # --- commands -----------------------------------------------------------------------
     def _guard(self, handler):

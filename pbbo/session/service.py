@@ -156,6 +156,7 @@ class SessionService:
             z.liveliness().declare_subscriber(self.keys.alive, self._on_daemon_alive, history=True),
         ]
         self._pub_state = z.declare_publisher(self.keys.session_state)
+        self._pub_event = z.declare_publisher(self.keys.session_event)
 
     def close(self) -> None:
         self._stop.set()
@@ -203,6 +204,7 @@ class SessionService:
             if stored:
                 self._vote_time = time.monotonic()
                 self._votes.put((msg.vote_id, msg.iteration, msg.choice))
+                self.publish_event("vote", msg.iteration, choice=msg.choice)
             reply = wire.VoteAck(ok=True, stored=stored, duplicate=dup)
         except (wire.ProtocolError, ValueError) as err:
             reply = wire.VoteAck(ok=False, error=str(err))
@@ -269,6 +271,18 @@ class SessionService:
     def apply(self, params: list[float], label: str) -> None:
         self.command("apply", wire.Apply(mode="trial", params=params, label=label))
 
+    def publish_event(self, kind: str, iteration: int, **fields) -> None:
+        """Publish a :class:`shared.wire.SessionEvent` (recorders write it); never fails the session."""
+        r = self.runner
+        try:
+            msg = wire.SessionEvent(kind=kind, session_id=r.session_id, wearer=r.info["wearer"], speed_mps=float(r.info["speed_mps"]),
+                                    iteration=iteration, validation=kind != "done" and iteration >= r.n_opt,
+                                    t_wall=time.time(), **fields)  # fmt: skip
+            if self.session is not None:
+                self._pub_event.put(wire.encode(msg))
+        except Exception:  # noqa: BLE001 - an event that cannot be sent is only logged
+            log.exception("session event %s not published", kind)
+
     # --- the protocol -------------------------------------------------------------------
     def publish_state(self, cur: Comparison | None) -> wire.SessionState:
         r = self.runner
@@ -298,6 +312,7 @@ class SessionService:
     def _trial(self, cur: Comparison, option: str) -> np.ndarray:
         params = cur.a if option == "A" else cur.b
         self.apply(params, f"session {self.runner.session_id} comparison {cur.idx + 1}/{self.runner.total} option {option}")
+        self.publish_event("applied", cur.idx, option=option, params=[float(v) for v in params])
         if self._vote_time is not None:
             self.timings.append(time.monotonic() - self._vote_time)
             self._vote_time = None
@@ -319,6 +334,7 @@ class SessionService:
             pref = self.sim_wearer.vote_curves(felt["A"], felt["B"])
             choice = {1: "A", -1: "B", 0: "none"}[pref]
             self.runner.record(uuid.uuid4().hex, cur.idx, choice)
+            self.publish_event("vote", cur.idx, choice=choice)
             self._vote_time = time.monotonic()
             return
         if self.prompt is not None:
@@ -326,6 +342,7 @@ class SessionService:
                 choice = self.prompt(cur)
                 if choice in ("A", "B", "none"):
                     self.runner.record(uuid.uuid4().hex, cur.idx, choice)
+                    self.publish_event("vote", cur.idx, choice=choice)
                     self._vote_time = time.monotonic()
                     return
                 if choice in ("tryA", "tryB"):
@@ -369,4 +386,5 @@ class SessionService:
         self.phase = "done"
         self.message = f"optimized profile written to the table at {speed:g} m/s"
         self.publish_state(None)
+        self.publish_event("done", self.runner.total, params=[float(v) for v in best], va=self.runner.va())
         return {"session_id": self.runner.session_id, "va": self.runner.va(), "best": best, "speed_mps": speed}
