@@ -15,6 +15,8 @@ def main(argv: list[str] | None = None) -> int:
     sub.add_parser("check-config", help="load and validate config/*.yaml, print what is wrong")
     sub.add_parser("daemon", help="the exo daemon (simulated exo by default); see `exo daemon --help`", add_help=False)
     sub.add_parser("demo", help="the whole product on the simulated exo: sessions at 3 speeds, then the outdoor route", add_help=False)
+    sub.add_parser("recording", help="MCAP recordings: run (over Zenoh), info, export csv/parquet, hr (a Bluetooth strap)", add_help=False)
+    sub.add_parser("study", help="a study's outcomes: synth, add (recording, metabolic, EMG), report WEARER", add_help=False)
     sub.add_parser("panel", help="the web panel (live plots, votes, e-stop; read-only observer view)", add_help=False)
     sub.add_parser("router", help="a Zenoh router (TLS, user/password, ACL from a config file)", add_help=False)
     sub.add_parser("session", help="preference sessions: run, list, show, export, report; see `exo session --help`", add_help=False)
@@ -41,6 +43,14 @@ def main(argv: list[str] | None = None) -> int:
         from shared.zenoh_router import main as router_main
 
         return router_main(rest)
+    if args.cmd == "recording":
+        from study.cli import recording_main
+
+        return recording_main(rest)
+    if args.cmd == "study":
+        from study.cli import study_main
+
+        return study_main(rest)
     if args.cmd == "session":
         from pbbo.session.cli import main as session_main
 
