@@ -11,7 +11,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo", description="exo-pbbo: personalized hip-exoskeleton assistance from A/B votes")
     sub = ap.add_subparsers(dest="cmd", required=True)
     bench = sub.add_parser("bench", help="benchmarks that print their figures")
-    bench.add_argument("which", choices=["pbbo", "control", "net", "panel"])
+    bench.add_argument("which", choices=["pbbo", "control", "net", "panel", "recording"])
     sub.add_parser("check-config", help="load and validate config/*.yaml, print what is wrong")
     sub.add_parser("daemon", help="the exo daemon (simulated exo by default); see `exo daemon --help`", add_help=False)
     sub.add_parser("demo", help="the whole product on the simulated exo: sessions at 3 speeds, then the outdoor route", add_help=False)
@@ -28,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
             from bench.panel import main as bench_main
         elif args.which == "net":
             from bench.network import main as bench_main
+        elif args.which == "recording":
+            from bench.recording import main as bench_main
         else:
             from bench.control import main as bench_main
         return bench_main(rest)

@@ -11,6 +11,10 @@
 4. A summary (VA per speed, tracking RMSE, speed RMSE, deadline misses) is printed and
    written with PNG figures into ``runs/demo-<time>/``.
 
+Every walk is recorded (laptop-side, over Zenoh) into ``recording.mcap`` in the run folder,
+each session and the route marked as a condition; the summary links it (``exo recording
+info`` / ``export`` read it).
+
 Simulated time runs faster than real time. ``--vote`` lets a person vote in the panel
 instead of the simulated wearer (the treadmill then runs in real time). Ctrl-C stops
 every process cleanly; the votes stored so far stay in the run's SQLite store.
@@ -117,6 +121,11 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_sigint)
     t_start = time.monotonic()
+    from shared.recording.recorder import Recorder
+    from shared.recording.zenoh_recorder import ZenohRecorder
+
+    recorder = Recorder(out / "recording.mcap", metadata={"device_id": "exo1", "recorded_on": "laptop", "demo": "true"}).start()
+    zrec = ZenohRecorder(recorder, "exo1", connect=[endpoint]).open()
     try:
         if not args.no_panel:
             pport = _free_port(args.port or None)
@@ -145,8 +154,10 @@ def main(argv: list[str] | None = None) -> int:
                         print(f"\r{label} [{bar}] {st.votes_stored}/{st.total} {what:<11}", end="", flush=True)
 
                 svc_settings = ServiceSettings(connect=[endpoint], strides_per_trial=cfg.protocol.strides_per_trial, daemon_wait_s=30)
+                recorder.mark_condition("PbBO session", "start", wearer="demo-wearer", speed_mps=speed)
                 with SessionService(runner, svc_settings, wearer=wearer, on_progress=progress) as svc:
                     result = svc.run()
+                recorder.mark_condition("PbBO session", "end", wearer="demo-wearer", speed_mps=speed)
                 print()
                 procs.stop(daemon)
                 fig = json.loads((out / f"daemon-{speed:g}.json").read_text())
@@ -174,7 +185,9 @@ def main(argv: list[str] | None = None) -> int:
                 ),  # fmt: skip
                 out / "route.log",
             )
+            recorder.mark_condition("Outdoor route", "start", wearer="demo-wearer", label=f"{args.route_m:g} m, table assistance")
             _wait_with_progress(route, route_json)
+            recorder.mark_condition("Outdoor route", "end", wearer="demo-wearer")
             rt = json.loads(route_json.read_text())
             summary["route"] = rt
             from pbbo.session.report import write_report
@@ -189,6 +202,9 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     finally:
         procs.stop_all()
+        zrec.close()
+        recorder.close()
+    summary["recording"] = {"file": "recording.mcap", "messages": recorder.messages, "dropped": recorder.dropped}
     if stopped:
         print(f"stopped; votes so far are in {out / 'sessions.db'}", file=sys.stderr)
         return 130
@@ -219,7 +235,14 @@ def _write_summary(s: dict, out: Path) -> None:
               f" true vs desired {rt['rmse_true_vs_desired_nm']:.3f} Nm",
               f"- speed-estimate RMSE {rt['rmse_speed_mps']:.4f} m/s",
               f"- deadline misses {rt['deadline_misses']} (simulated time: the loop's own overruns)",
-              f"- faults: {', '.join(rt['faults']) or 'none'}", "", "## Figures", ""]  # fmt: skip
+              f"- faults: {', '.join(rt['faults']) or 'none'}", ""]  # fmt: skip
+    rec = s.get("recording")
+    if rec:
+        lines += ["## Recording", "",
+                  f"Every walk above is in [`{rec['file']}`]({rec['file']}) (MCAP, {rec['messages']} messages, {rec['dropped']} dropped):"
+                  f" `exo recording info {out / rec['file']}`, `exo recording export {out / rec['file']} --format csv`;"
+                  " it opens in Foxglove.", ""]  # fmt: skip
+    lines += ["## Figures", ""]
     lines += [f"![{Path(p).name}]({Path(p).name})" for p in s.get("figures", [])]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     (out / "summary.json").write_text(json.dumps(s, indent=1))
@@ -227,6 +250,7 @@ def _write_summary(s: dict, out: Path) -> None:
                      f"  outdoor route {rt['walked_m']:.0f} m: tracking RMSE {rt['rmse_true_vs_desired_nm']:.3f} Nm (true vs desired),"
                      f" {rt['rmse_estimate_vs_desired_nm']:.3f} Nm (estimate vs desired); speed RMSE {rt['rmse_speed_mps']:.4f} m/s;"
                      f" deadline misses {rt['deadline_misses']}",
+                     f"  recording: {out / 'recording.mcap'}",
                      f"  report: {out / 'summary.md'}"]))  # fmt: skip
 
 

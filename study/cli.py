@@ -45,7 +45,8 @@ class _Stop:
 
 
 # --- exo recording ---------------------------------------------------------------------------
-def _hr_thread(address: str | None, replay_file: Path | None, pace: float, bridge: Any, stop: threading.Event) -> threading.Thread:
+def _hr_thread(address: str | None, replay_file: Path | None, pace: float, bridge: Any, stop: threading.Event,
+               retries: int | None = None) -> threading.Thread:  # fmt: skip
     """The heart-rate source (the strap over BLE, or a replay of recorded payloads) on its own asyncio thread."""
     from study.heart_rate import read_payloads, replay, stream_strap
 
@@ -67,7 +68,7 @@ def _hr_thread(address: str | None, replay_file: Path | None, pace: float, bridg
                     await replay(payloads, bridge.on_payload, ev, pace)
                 else:
                     assert address is not None
-                    await stream_strap(address, bridge.on_payload, ev)
+                    await stream_strap(address, bridge.on_payload, ev, max_failures=retries)
             finally:
                 watcher.cancel()
 
@@ -93,7 +94,7 @@ def cmd_record(args: argparse.Namespace, stop: _Stop) -> int:
     if args.out.exists() and not args.overwrite:
         raise ValueError(f"{args.out} exists: choose another --out, or --overwrite")
     connect = args.connect or ["tcp/127.0.0.1:7447"]
-    conf = make_config("peer", args.listen or [], connect, False, 3000, args.zenoh_config)
+    conf = make_config("peer", args.listen or ["tcp/127.0.0.1:0"], connect, False, 3000, args.zenoh_config)
     rec = Recorder(args.out, fsync=not args.no_fsync, metadata={"device_id": args.device_id, "recorded_on": "laptop",
                                                                  "connect": ",".join(connect)})  # fmt: skip
     session = zenoh.open(conf)
@@ -106,7 +107,7 @@ def cmd_record(args: argparse.Namespace, stop: _Stop) -> int:
                 from study.heart_rate import HeartRateBridge
 
                 hr_bridge = HeartRateBridge(session, args.device_id, sensor=args.hr or f"replay {args.hr_replay.name}")
-                hr_th = _hr_thread(args.hr, args.hr_replay, args.hr_pace, hr_bridge, stop.event)
+                hr_th = _hr_thread(args.hr, args.hr_replay, args.hr_pace, hr_bridge, stop.event, args.hr_retries)
             print(f"recording device '{args.device_id}' ({', '.join(connect)}) to {args.out}; Ctrl-C stops", flush=True)
             t_end = None if args.duration is None else time.monotonic() + args.duration
             while not stop.event.is_set() and (t_end is None or time.monotonic() < t_end):
@@ -169,12 +170,12 @@ def cmd_hr(args: argparse.Namespace, stop: _Stop) -> int:
     from study.heart_rate import HeartRateBridge
 
     connect = args.connect or ["tcp/127.0.0.1:7447"]
-    session = zenoh.open(make_config("peer", args.listen or [], connect, False, 3000, args.zenoh_config))
+    session = zenoh.open(make_config("peer", args.listen or ["tcp/127.0.0.1:0"], connect, False, 3000, args.zenoh_config))
     try:
         bridge = HeartRateBridge(session, args.device_id, sensor=args.address or f"replay {args.replay.name}",
                                  on_message=(lambda m: print(f"{m.bpm} bpm" + (f"  RR {', '.join(f'{r:.3f}' for r in m.rr_s)} s" if m.rr_s else ""),
                                                              flush=True)) if args.verbose else None)  # fmt: skip
-        th = _hr_thread(args.address, args.replay, args.pace, bridge, stop.event)
+        th = _hr_thread(args.address, args.replay, args.pace, bridge, stop.event, args.retries)
         print(f"heart rate from {args.address or args.replay} on {bridge.key}; Ctrl-C stops", flush=True)
         t_end = None if args.duration is None else time.monotonic() + args.duration
         while th.is_alive() and not stop.event.is_set() and (t_end is None or time.monotonic() < t_end):
@@ -197,7 +198,8 @@ def recording_parser() -> argparse.ArgumentParser:
 
     def net(p: argparse.ArgumentParser) -> None:
         p.add_argument("--connect", action="append", default=None, help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447)")
-        p.add_argument("--listen", action="append", default=None, help="Zenoh endpoint to listen on too")
+        p.add_argument("--listen", action="append", default=None,
+                       help="Zenoh endpoint to listen on too (default an ephemeral loopback port: other laptop programs reach it)")
         p.add_argument("--device-id", default="exo1")
         p.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file (TLS, user/password)")
 
@@ -208,6 +210,7 @@ def recording_parser() -> argparse.ArgumentParser:
     run.add_argument("--hr", default=None, metavar="ADDRESS", help="also read this Bluetooth heart-rate strap (published and recorded)")
     run.add_argument("--hr-replay", type=Path, default=None, help="replay recorded heart-rate payloads instead of a strap")
     run.add_argument("--hr-pace", type=float, default=1.0, help=argparse.SUPPRESS)
+    run.add_argument("--hr-retries", type=int, default=None, help="give up on the strap after this many failed connections in a row")
     run.add_argument("--no-fsync", action="store_true", help="do not fsync each chunk (faster, loses more at a power cut)")
     run.add_argument("--overwrite", action="store_true")
     run.set_defaults(func=cmd_record)
@@ -226,6 +229,7 @@ def recording_parser() -> argparse.ArgumentParser:
     hr.add_argument("--replay", type=Path, default=None, help="publish recorded payloads ('<s> <hex>' lines) instead")
     hr.add_argument("--pace", type=float, default=1.0, help="replay this many times faster")
     hr.add_argument("--duration", type=float, default=None)
+    hr.add_argument("--retries", type=int, default=None, help="give up after this many failed connections in a row (default: never)")
     hr.add_argument("-v", "--verbose", action="store_true", help="print each reading")
     net(hr)
     hr.set_defaults(func=cmd_hr)

@@ -42,9 +42,10 @@ def read_csv_columns(path: Path, wanted: dict[str, str], what: str, hint: str) -
             header_at = i
             break
     if header_at is None:
-        first = next((r for r in rows if any(c.strip() for c in r)), [])
-        cols = ", ".join(c.strip() for c in first[:20]) or "none"
-        missing = [f"{role} ({name!r})" for role, name in wanted.items() if name not in [c.strip() for c in first]]
+        head = _likely_header(rows[:60], wanted)
+        cols = ", ".join(c.strip() for c in head[:20]) or "none"
+        have = [c.strip() for c in head]
+        missing = [f"{role} ({name!r})" for role, name in wanted.items() if name not in have]
         raise InputError(f"{what} file {path}: no column for {', '.join(missing) or 'every role'} (columns: {cols}); {hint}")
     names = [c.strip() for c in rows[header_at]]
     idx = {role: names.index(name) for role, name in wanted.items()}
@@ -55,6 +56,26 @@ def read_csv_columns(path: Path, wanted: dict[str, str], what: str, hint: str) -
         for role, i in idx.items():
             out[role].append(row[i].strip() if i < len(row) else "")
     return out, names
+
+
+def _numeric(cell: str) -> bool:
+    try:
+        float(cell.replace(":", "").strip())
+        return True
+    except ValueError:
+        return False
+
+
+def _likely_header(rows: list[list[str]], wanted: dict[str, str]) -> list[str]:
+    """The row that names the most wanted columns, else the row above the first row of numbers."""
+    best = max(rows, key=lambda r: sum(c.strip() in wanted.values() for c in r), default=[])
+    if best and any(c.strip() in wanted.values() for c in best):
+        return best
+    for i in range(len(rows) - 1):
+        nxt = [c for c in rows[i + 1] if c.strip()]
+        if nxt and sum(_numeric(c) for c in nxt) >= max(1, len(nxt) // 2) and sum(not _numeric(c) for c in rows[i] if c.strip()) >= 2:
+            return rows[i]
+    return next((r for r in rows if any(c.strip() for c in r)), [])
 
 
 def numbers(values: list[str], path: Path, column: str, what: str) -> np.ndarray:

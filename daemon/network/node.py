@@ -191,12 +191,13 @@ class DaemonNode:
                 clock_t, clock_wall = self.loop.clock.now(), time.time()
                 msg = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=[sample_row(x) for x in batch], dropped=dropped,
                                      clock_t=clock_t, clock_wall=clock_wall)  # fmt: skip
+                payload = wire.encode(msg, validate=False)
                 try:
-                    self._pub_tel.put(wire.encode(msg, validate=False))
+                    self._pub_tel.put(payload)
                     self.published += len(batch)
                 except Exception:  # a closing session: keep the loop alive
                     log.exception("telemetry publish failed")
-                self._record(msg)
+                self._record(msg, payload)
             if self._gait:
                 self._publish_gait()
             n += 1
@@ -204,8 +205,9 @@ class DaemonNode:
                 self._status_dirty.clear()
                 try:
                     status = self.status_message()
-                    self._pub_status.put(wire.encode(status))
-                    self._record(status)
+                    payload = wire.encode(status)
+                    self._pub_status.put(payload)
+                    self._record(status, payload)
                 except Exception:
                     log.exception("status publish failed")
             now = time.monotonic()
@@ -218,16 +220,17 @@ class DaemonNode:
             leg, t, ct, n = self._gait.popleft()
             events.append(wire.GaitEvent(leg=leg, t=t, cycle_time=ct, phase_pct=self.cfg.gait.event_phase_pct, n=n))
         msg = wire.GaitEvents(events=events, clock_t=self.loop.clock.now(), clock_wall=time.time())
+        payload = wire.encode(msg)
         try:
-            self._pub_gait.put(wire.encode(msg))
+            self._pub_gait.put(payload)
         except Exception:
             log.exception("gait events publish failed")
-        self._record(msg)
+        self._record(msg, payload)
 
-    def _record(self, msg: wire.Message) -> None:
-        """Hand ``msg`` to the on-exo recorder, if any (it queues and returns at once)."""
+    def _record(self, msg: wire.Message, payload: bytes) -> None:
+        """Hand the published bytes to the on-exo recorder, if any (it queues them and returns)."""
         if self.recorder is not None:
-            self.recorder.record(msg)
+            self.recorder.record_raw(msg.TYPE, payload)
 
     # --- commands -----------------------------------------------------------------------
     def _guard(self, handler):

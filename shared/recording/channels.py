@@ -231,6 +231,12 @@ RECORDER = Channel(
     | _STAMPS,
 )
 
+#: The on-exo recorder writes each wire message as published, on ``/wire/<type>``; readers
+#: expand those into the channels above (:class:`Converter`), with the MCAP log time as
+#: ``recv_wall`` and the publish time as ``recv_mono``.
+WIRE_PREFIX = "/wire/"
+WIRE_TYPES = ("telemetry", "gait_events", "status", "session_state", "session_event", "condition_mark", "heart_rate")
+
 ALL: tuple[Channel, ...] = (
     TELEMETRY_LEFT, TELEMETRY_RIGHT, GAIT_STATE, TELEMETRY_BATCH, GAIT_EVENTS, STATUS, FAULTS,
     SESSION_STATE, SESSION_EVENTS, CONDITIONS, HEART_RATE, RECORDER,

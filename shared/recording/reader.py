@@ -19,6 +19,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
+from shared import wire
 from shared.recording import channels as ch
 
 
@@ -74,6 +75,7 @@ def iter_records(path: str | Path, topics: set[str] | None = None, state: ReadSt
     f = _open(path)
     schemas: dict[int, Schema] = {}
     chans: dict[int, Channel] = {}
+    converter = ch.Converter()  # expands the on-exo recorder's /wire/ channels
     try:
         reader = StreamReader(f, emit_chunks=True, record_size_limit=1 << 30)
         records = reader.records
@@ -114,6 +116,17 @@ def iter_records(path: str | Path, topics: set[str] | None = None, state: ReadSt
                     st.counts[c.topic] = st.counts.get(c.topic, 0) + 1
                     st.first_ns = r.log_time if st.first_ns is None else min(st.first_ns, r.log_time)
                     st.last_ns = r.log_time if st.last_ns is None else max(st.last_ns, r.log_time)
+                    if c.topic.startswith(ch.WIRE_PREFIX):
+                        if topics is not None and not topics:
+                            continue
+                        try:
+                            msg = wire.decode(r.data)
+                        except wire.ProtocolError as err:
+                            raise RecordingError(f"{path}: a message on {c.topic} is not a wire message ({err})") from None
+                        for topic, rec in converter.convert(msg, r.log_time / 1e9, r.publish_time / 1e9):
+                            if topics is None or topic in topics:
+                                yield topic, r.log_time, rec
+                        continue
                     if topics is not None and c.topic not in topics:
                         continue
                     try:
@@ -178,9 +191,14 @@ def describe(st: ReadState) -> str:
 
         start = _dt.datetime.fromtimestamp(float(rec["wall_s"]), _dt.timezone.utc).isoformat(timespec="seconds")
         lines.append(f"  started {start} on {rec.get('host', '?')}" + (f", device {rec['device_id']}" if "device_id" in rec else ""))
-    for topic in sorted(set(st.channels) | set(st.counts)):
+    for topic in sorted(t for t in set(st.channels) | set(st.counts) if st.counts.get(t)):
         schema = st.channels.get(topic, "")
         lines.append(f"  {topic:<24} {st.counts.get(topic, 0):>9}  {schema}")
+    empty = sorted(t for t in st.channels if not st.counts.get(t))
+    if empty:
+        lines.append(f"  no messages on: {', '.join(empty)}")
+    if any(t.startswith(ch.WIRE_PREFIX) and st.counts.get(t) for t in st.counts):
+        lines.append("  (/wire/ channels: messages as the daemon published them; export expands them into the per-sample tables)")
     return "\n".join(lines)
 
 

@@ -94,6 +94,11 @@ class Recorder:
             if c.schema not in schema_ids:
                 schema_ids[c.schema] = w.register_schema(c.schema, SchemaEncoding.JSONSchema, c.json_schema())
             self._ids[c.topic] = w.register_channel(c.topic, MessageEncoding.JSON, schema_ids[c.schema])
+        wire_schema = json.dumps({"title": "A shared.wire message as published", "type": "object",
+                                  "properties": {"v": {"type": "integer"}, "type": {"type": "string"}}}).encode()  # fmt: skip
+        wid = w.register_schema("exo.wire", SchemaEncoding.JSONSchema, wire_schema)
+        for t in ch.WIRE_TYPES:
+            self._ids[ch.WIRE_PREFIX + t] = w.register_channel(ch.WIRE_PREFIX + t, MessageEncoding.JSON, wid)
         start = {"wall_s": f"{time.time():.6f}", "monotonic_s": f"{time.monotonic():.6f}", "host": socket.gethostname()}
         w.add_metadata("recording", start | self.metadata)
         self._writer = w
@@ -131,6 +136,13 @@ class Recorder:
         """Queue one wire message (stamped now unless given); False if the queue was full."""
         item = ("msg", msg, time.time() if recv_wall is None else recv_wall, time.monotonic() if recv_mono is None else recv_mono)
         return self._put(item)
+
+    def record_raw(self, msg_type: str, payload: bytes) -> bool:
+        """Queue a wire message's encoded bytes as published (the on-exo recorder: no decoding,
+        no conversion here; readers expand them). False if the queue was full."""
+        if msg_type not in ch.WIRE_TYPES:
+            return False
+        return self._put(("raw", msg_type, payload, time.time_ns(), time.monotonic_ns()))
 
     def write(self, topic: str, record: dict[str, Any]) -> bool:
         """Queue one ready record of ``topic`` (see :mod:`shared.recording.channels`); its
@@ -205,7 +217,13 @@ class Recorder:
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         try:
-            if item[0] == "msg":
+            if item[0] == "raw":
+                _, mtype, payload, wall_ns, mono_ns = item
+                assert self._writer is not None
+                self._writer.add_message(self._ids[ch.WIRE_PREFIX + mtype], log_time=wall_ns, data=payload, publish_time=mono_ns,
+                                         sequence=self.messages)  # fmt: skip
+                self.messages += 1
+            elif item[0] == "msg":
                 _, msg, recv_wall, recv_mono = item
                 for topic, rec in self._converter.convert(msg, recv_wall, recv_mono):
                     self._add(topic, rec)
