@@ -58,7 +58,9 @@ def one_run(cfg: ExoConfig, arm: str, seconds: float, tmp: Path, laptop_cpus: se
                 rec = node.recorder = Recorder(out, compression="lz4").start()
             elif arm == "laptop":
                 cmd = [sys.executable, "-m", "exo.cli", "recording", "run", "--out", str(out), "--connect", endpoint]
-                proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=laptop_side(laptop_cpus))
+                proc = subprocess.Popen(
+                    cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=laptop_side(laptop_cpus)
+                )
                 assert proc.stdout is not None
                 if not proc.stdout.readline().startswith("recording"):
                     raise RuntimeError("exo recording run did not start")
@@ -78,7 +80,13 @@ def one_run(cfg: ExoConfig, arm: str, seconds: float, tmp: Path, laptop_cpus: se
 
         messages = info(out).messages
         out.unlink()
-    return {"arm": arm, "ticks": st.ticks, "misses": st.deadline_misses, "late_starts": getattr(st, "late_starts", None), "messages": messages}
+    return {
+        "arm": arm,
+        "ticks": st.ticks,
+        "misses": st.deadline_misses,
+        "late_starts": getattr(st, "late_starts", None),
+        "messages": messages,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -116,7 +124,9 @@ def main(argv: list[str] | None = None) -> int:
             base = share
         ratio = "" if arm == "none" else f"; ratio to none {share / base:.2f}" if base else "; none had no miss"
         per = " / ".join(str(x["misses"]) for x in rs)
-        label = {"none": "no recording", "laptop": "laptop-side recorder (own process, Zenoh)", "exo": "on-exo recorder (in the daemon)"}[arm]
+        label = {"none": "no recording", "laptop": "laptop-side recorder (own process, Zenoh)", "exo": "on-exo recorder (in the daemon)"}[
+            arm
+        ]
         print(f"  {label:<44} {misses:>5}/{ticks} ({share:.3f} %) per run {per}{ratio}")
     if args.json:
         args.json.write_text(json.dumps(runs, indent=1))

@@ -196,8 +196,8 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
     if cfg.can.interface == "virtual":  # no hardware: the simulated exo, in real time
         schedule = OutdoorRoute(sim.route_m) if sim.walk == "route" else Treadmill(sim.speed_mps)
     plan = RunPlan(
-        cfg, table, profiles, schedule, realtime=True, pace=None, mode=args.mode, assist=False, network=cfg.network.enabled, duration_s=None,
-        record=args.record,
+        cfg, table, profiles, schedule, realtime=True, pace=None, mode=args.mode, assist=False, network=cfg.network.enabled,
+        duration_s=None, record=args.record,
     )  # fmt: skip
     if args.record is not None and not cfg.network.enabled:
         raise ValueError("--record records what the Zenoh node publishes: it needs network.enabled: true")

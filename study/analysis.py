@@ -218,4 +218,4 @@ def reductions(results: list[ConditionResult]) -> list[Reduction]:
 
 def recording_date(s: SessionAnalysis) -> str:
     """The day of a session's first condition (UTC)."""
-    return dt.datetime.fromtimestamp(s.conditions[0].start, dt.timezone.utc).date().isoformat() if s.conditions else ""
+    return dt.datetime.fromtimestamp(s.conditions[0].start, dt.UTC).date().isoformat() if s.conditions else ""

@@ -143,7 +143,9 @@ def cmd_export(args: argparse.Namespace, _stop: _Stop) -> int:
 
     out = args.out or args.file.with_name(args.file.stem + f"-{args.format}")
     files, st = export(args.file, out, args.format)
-    note = "" if st.complete else f" (the recording was {'cut off: ' + st.problem if st.truncated else 'not closed'}; exported what it holds)"
+    note = (
+        "" if st.complete else f" (the recording was {'cut off: ' + st.problem if st.truncated else 'not closed'}; exported what it holds)"
+    )
     print(f"wrote {len(files)} tables to {out}: {', '.join(f.name for f in files)}{note}")
     return 0
 
@@ -172,9 +174,12 @@ def cmd_hr(args: argparse.Namespace, stop: _Stop) -> int:
     connect = args.connect or ["tcp/127.0.0.1:7447"]
     session = zenoh.open(make_config("peer", args.listen or ["tcp/127.0.0.1:0"], connect, False, 3000, args.zenoh_config))
     try:
-        bridge = HeartRateBridge(session, args.device_id, sensor=args.address or f"replay {args.replay.name}",
-                                 on_message=(lambda m: print(f"{m.bpm} bpm" + (f"  RR {', '.join(f'{r:.3f}' for r in m.rr_s)} s" if m.rr_s else ""),
-                                                             flush=True)) if args.verbose else None)  # fmt: skip
+        def show(m: Any) -> None:
+            rr = f"  RR {', '.join(f'{r:.3f}' for r in m.rr_s)} s" if m.rr_s else ""
+            print(f"{m.bpm} bpm{rr}", flush=True)
+
+        sensor = args.address or f"replay {args.replay.name}"
+        bridge = HeartRateBridge(session, args.device_id, sensor=sensor, on_message=show if args.verbose else None)
         th = _hr_thread(args.address, args.replay, args.pace, bridge, stop.event, args.retries)
         print(f"heart rate from {args.address or args.replay} on {bridge.key}; Ctrl-C stops", flush=True)
         t_end = None if args.duration is None else time.monotonic() + args.duration
@@ -198,8 +203,12 @@ def recording_parser() -> argparse.ArgumentParser:
 
     def net(p: argparse.ArgumentParser) -> None:
         p.add_argument("--connect", action="append", default=None, help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447)")
-        p.add_argument("--listen", action="append", default=None,
-                       help="Zenoh endpoint to listen on too (default an ephemeral loopback port: other laptop programs reach it)")
+        p.add_argument(
+            "--listen",
+            action="append",
+            default=None,
+            help="Zenoh endpoint to listen on too (default an ephemeral loopback port: other laptop programs reach it)",
+        )
         p.add_argument("--device-id", default="exo1")
         p.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file (TLS, user/password)")
 
@@ -292,7 +301,9 @@ def cmd_add(args: argparse.Namespace, _stop: _Stop) -> int:
         cols = _kv(args.metabolic_columns, "--metabolic-columns")
         b = load_breaths(args.metabolic, cols, parse_wall(args.metabolic_start, "--metabolic-start") if args.metabolic_start else None,
                          args.metabolic_units)  # fmt: skip
-        met = MetabolicSource(file=relative(args.study, args.metabolic), start=args.metabolic_start, columns=cols, units=args.metabolic_units)
+        met = MetabolicSource(
+            file=relative(args.study, args.metabolic), start=args.metabolic_start, columns=cols, units=args.metabolic_units
+        )
         print(f"metabolic: {len(b.vo2)} breaths")
     if args.emg is not None:
         cols = _kv(args.emg_columns, "--emg-columns")
@@ -301,7 +312,9 @@ def cmd_add(args: argparse.Namespace, _stop: _Stop) -> int:
         emg = EmgSource(file=relative(args.study, args.emg), start=args.emg_start, columns=cols or {k: k for k in e.channels},
                         footswitch=args.emg_footswitch, fs_hz=args.emg_fs, time_column=args.emg_time_column, scale_to_uv=args.emg_scale,
                         offset_s=args.emg_offset)  # fmt: skip
-        print(f"EMG: {', '.join(e.channels)} at {e.fs:g} Hz, {e.n / e.fs:.0f} s" + (" with a foot switch" if e.footswitch is not None else ""))
+        print(
+            f"EMG: {', '.join(e.channels)} at {e.fs:g} Hz, {e.n / e.fs:.0f} s" + (" with a foot switch" if e.footswitch is not None else "")
+        )
     sess = StudySession(recording=relative(args.study, args.recording), metabolic=met, emg=emg, label=args.label)
     save_manifest(args.study, with_session(m, args.wearer, sess, args.mass))
     print(f"{args.wearer}: added {args.recording.name} ({len(conds)} conditions: {', '.join(c.key for c in conds)})")

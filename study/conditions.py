@@ -46,9 +46,8 @@ def conditions_from_marks(marks: list[dict[str, Any]], recording_end: float | No
                 del open_[k]
             open_[key] = m
         else:
-            st = open_.pop(key, None)
-            if st is not None:
-                out.append(_cond(st, m["t_wall"], closed=True))
+            if key in open_:
+                out.append(_cond(open_.pop(key), m["t_wall"], closed=True))
     for st in open_.values():
         if recording_end is not None and recording_end > st["t_wall"]:
             out.append(_cond(st, recording_end, closed=False))
@@ -59,4 +58,6 @@ def conditions_from_marks(marks: list[dict[str, Any]], recording_end: float | No
 
 
 def _cond(start: dict[str, Any], end: float, closed: bool) -> Condition:
-    return Condition(start["condition"], start.get("speed_mps"), start["t_wall"], end, start.get("wearer", ""), start.get("label", ""), closed)
+    return Condition(
+        start["condition"], start.get("speed_mps"), start["t_wall"], end, start.get("wearer", ""), start.get("label", ""), closed
+    )

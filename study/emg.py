@@ -87,7 +87,9 @@ def _load_edf(path: Path, columns: dict[str, str] | None, footswitch: str | None
     if footswitch is not None and footswitch not in labels:
         missing.append(f"footswitch ({footswitch!r})")
     if missing:
-        raise InputError(f"EMG file {path}: no signal for {', '.join(missing)} (signals: {', '.join(labels)}); map them with --emg-columns MUSCLE=LABEL")
+        raise InputError(
+            f"EMG file {path}: no signal for {', '.join(missing)} (signals: {', '.join(labels)}); map them with --emg-columns MUSCLE=LABEL"
+        )
     sig = {m: f.signal(lab) for m, lab in wanted.items()}
     rates = {s.fs for s in sig.values()}
     if len(rates) != 1:
@@ -236,7 +238,9 @@ def condition_stat(t: np.ndarray, a: np.ndarray, window: tuple[float, float], ev
     if len(env) >= 2:
         m, s = env.mean(axis=0), env.std(axis=0, ddof=1)
         per_cycle = env.mean(axis=1)
-        return EnvelopeStat(mean_at, float(np.std(per_cycle, ddof=1)), len(env), m, s, float(m.max()), float(np.trapezoid(m, PHASES)), source)
+        return EnvelopeStat(
+            mean_at, float(np.std(per_cycle, ddof=1)), len(env), m, s, float(m.max()), float(np.trapezoid(m, PHASES)), source
+        )
     fs = 1.0 / float(np.median(np.diff(t[:100]))) if len(t) > 2 else 1.0
     n = max(1, int(fs))
     seconds = a[sel][: (np.count_nonzero(sel) // n) * n].reshape(-1, n).mean(axis=1) if np.count_nonzero(sel) >= 2 * n else a[sel]
@@ -297,11 +301,12 @@ def burst_period(t: np.ndarray, a: np.ndarray, window: tuple[float, float]) -> f
     if hi <= lo + 2:
         return None
     k = lo + int(np.argmax(ac[lo:hi]))
+    peak = float(k)
     if 0 < k < n - 1:  # parabolic refinement of the peak
         y0, y1, y2 = ac[k - 1], ac[k], ac[k + 1]
         den = y0 - 2 * y1 + y2
-        k = k + (0.5 * (y0 - y2) / den if den != 0 else 0.0)
-    return float(k / rate)
+        peak += float(0.5 * (y0 - y2) / den) if den != 0 else 0.0
+    return peak / rate
 
 
 def check_alignment(emg: Emg, a_sum: np.ndarray, events_t: np.ndarray, phase_pct: float,
@@ -336,7 +341,9 @@ def check_alignment(emg: Emg, a_sum: np.ndarray, events_t: np.ndarray, phase_pct
                 if given_offset_s is None:
                     al.offset_s, al.method = med, "foot switch"
                 if iqr > 4 * tolerance_s:
-                    al.warnings.append(f"foot switch and exo heel strikes scatter by {1e3 * iqr:.0f} ms (IQR): check the foot switch channel")
+                    al.warnings.append(
+                        f"foot switch and exo heel strikes scatter by {1e3 * iqr:.0f} ms (IQR): check the foot switch channel"
+                    )
             else:
                 al.warnings.append("foot switch heel strikes do not match the exo's gait events: alignment unchecked")
     elif emg.footswitch is None:
@@ -359,7 +366,9 @@ def check_alignment(emg: Emg, a_sum: np.ndarray, events_t: np.ndarray, phase_pct
             continue
         al.period_checks.append((name, emg_p, gait_p))
         if abs(emg_p / gait_p - 1) > 0.03:
-            al.warnings.append(f"{name}: the EMG's burst period {emg_p:.2f} s is not the gait cycle {gait_p:.2f} s: another walk, or a clock off by much?")
+            al.warnings.append(
+                f"{name}: the EMG's burst period {emg_p:.2f} s is not the gait cycle {gait_p:.2f} s: another walk, or a clock off by much?"
+            )
     return al
 
 

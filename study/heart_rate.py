@@ -165,7 +165,7 @@ async def stream_strap(
                 while not stop.is_set() and getattr(client, "is_connected", True):
                     try:
                         await asyncio.wait_for(stop.wait(), timeout=0.5)
-                    except asyncio.TimeoutError:
+                    except TimeoutError:
                         pass
                 if getattr(client, "is_connected", False):
                     await client.stop_notify(HEART_RATE_MEASUREMENT)
@@ -178,7 +178,7 @@ async def stream_strap(
             log.warning("heart rate: %s: %s; retrying in %g s", address, err, retry_s)
             try:
                 await asyncio.wait_for(stop.wait(), timeout=retry_s)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
 
 
@@ -220,7 +220,7 @@ async def replay(payloads: list[tuple[float, bytes]], on_payload: Callable[[byte
         if delay > 0:
             try:
                 await asyncio.wait_for(stop.wait(), timeout=delay)
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 pass
         if stop.is_set():
             return

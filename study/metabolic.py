@@ -62,7 +62,9 @@ def load_breaths(path: str | Path, columns: dict[str, str] | None = None, start_
         raise InputError(f"metabolic file {path}: only {len(t)} breaths")
     med = float(np.median(vo2))
     if med < 50:
-        raise InputError(f"metabolic file {path}: median VO2 {med:.3g} is far below any walking in mL/min: is it L/min? (--metabolic-units L/min)")
+        raise InputError(
+            f"metabolic file {path}: median VO2 {med:.3g} is far below any walking in mL/min: is it L/min? (--metabolic-units L/min)"
+        )
     if np.any(vo2 < 0) or np.any(vco2 < 0):
         raise InputError(f"metabolic file {path}: negative VO2 or VCO2")
     return Breaths(t, vo2, vco2, str(path))

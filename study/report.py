@@ -89,7 +89,9 @@ def _reductions_csv(wa: WearerAnalysis, path: Path) -> Path:
         w = csv.writer(f)
         w.writerow(["speed_mps", "measure", "condition", "baseline", "value", "baseline_value", "reduction_pct"])
         for red in reductions(wa.results):
-            w.writerow([red.speed_mps, red.measure, red.condition, red.baseline, f"{red.value:.4f}", f"{red.baseline_value:.4f}", f"{red.pct:.2f}"])
+            w.writerow(
+                [red.speed_mps, red.measure, red.condition, red.baseline, f"{red.value:.4f}", f"{red.baseline_value:.4f}", f"{red.pct:.2f}"]
+            )
     return path
 
 
@@ -179,11 +181,12 @@ def _emg_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
         for j, v in enumerate(speeds):
             ax = axes[i][j]
             for k, name in enumerate(names):
-                es = [r.emg[m] for r in g.get((v, name), []) if m in r.emg and r.emg[m].mean_curve is not None]
-                if not es:
+                es = [r.emg[m] for r in g.get((v, name), []) if m in r.emg]
+                curves = [(e.mean_curve, e.sd_curve) for e in es if e.mean_curve is not None and e.sd_curve is not None]
+                if not curves:
                     continue
-                mean = np.mean([e.mean_curve for e in es], axis=0)
-                sd = np.mean([e.sd_curve for e in es], axis=0)
+                mean = np.mean([c[0] for c in curves], axis=0)
+                sd = np.mean([c[1] for c in curves], axis=0)
                 n = sum(e.cycles for e in es)
                 ax.plot(PHASES, mean, color=_colour(name, k), label=f"{name} ({n} cycles)")
                 ax.fill_between(PHASES, mean - sd, mean + sd, color=_colour(name, k), alpha=0.2, linewidth=0)
@@ -232,8 +235,10 @@ def _timeline(wa: WearerAnalysis, path: Path) -> Path | None:
 
 
 def _summary(wa: WearerAnalysis, path: Path, figs: list[Path]) -> Path:
-    lines = [f"# Outcomes of {wa.wearer}", "", f"Body mass {wa.body_mass_kg:g} kg; steady state = the last {wa.steady_s:.0f} s of each condition;"
-             " metabolic rate P = (0.278 VO2 + 0.075 VCO2) / m (W/kg); muscle activation A_t = windowed RMS of the band-passed EMG.", ""]  # fmt: skip
+    lines = [f"# Outcomes of {wa.wearer}", "",
+             f"Body mass {wa.body_mass_kg:g} kg; steady state = the last {wa.steady_s:.0f} s of each condition;"
+             " metabolic rate P = (0.278 VO2 + 0.075 VCO2) / m (W/kg);"
+             " muscle activation A_t = windowed RMS of the band-passed EMG.", ""]  # fmt: skip
     for s in wa.sessions:
         st = s.read
         how = "complete" if st.complete else ("cut off: read to its last complete chunk" if st.truncated else "not closed")

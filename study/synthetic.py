@@ -41,7 +41,7 @@ from shared.recording.recorder import Recorder
 from study.edf import EdfSignal, write_edf
 from study.heart_rate import encode_hrm, parse_hrm, write_payloads
 
-T0 = dt.datetime(2026, 12, 16, 9, 0, 0, tzinfo=dt.timezone.utc)
+T0 = dt.datetime(2026, 12, 16, 9, 0, 0, tzinfo=dt.UTC)
 MUSCLES = ("RF", "BF")  # rectus femoris (hip flexor), biceps femoris (hip extensor)
 
 

@@ -125,7 +125,9 @@ def times(values: list[str], path: Path, column: str, what: str, start_wall: flo
             s = s * 60.0 + p
         rel[i] = s
     if start_wall is None:
-        raise InputError(f"{what} file {path}: its times are relative to its start; give the wall-clock start (--{what.lower()}-start ISO-TIME)")
+        raise InputError(
+            f"{what} file {path}: its times are relative to its start; give the wall-clock start (--{what.lower()}-start ISO-TIME)"
+        )
     if np.any(np.diff(rel) < 0):
         i = int(np.argmax(np.diff(rel) < 0))
         raise InputError(f"{what} file {path}: column {column!r} goes back in time at data row {i + 2}")

@@ -20,6 +20,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 import zenoh
@@ -30,6 +31,9 @@ from daemon.control.profile_table import ProfileTable
 from shared import wire
 from shared.config_loader import DEFAULT_CONFIG_DIR
 from shared.zenoh_session import close_session, open_session, set_up_or_close
+
+if TYPE_CHECKING:
+    from shared.recording.recorder import Recorder
 
 log = logging.getLogger("exo.net")
 
@@ -96,7 +100,7 @@ class DaemonNode:
         # Gait events seen on any tick (telemetry keeps only every few): (leg, t, cycle s, cycles).
         self._gait: deque[tuple[str, float, float | None, int]] = deque(maxlen=200)
         # An optional on-exo recorder (shared.recording): gets every message this node publishes.
-        self.recorder = None
+        self.recorder: Recorder | None = None
 
     # The loop calls this every tick: decimate, then hand over without blocking.
     def offer(self, sample: TickSample) -> None:
@@ -215,7 +219,7 @@ class DaemonNode:
             self._stop.wait(max(0.0, due - now))
 
     def _publish_gait(self) -> None:
-        events = []
+        events: list[wire.GaitEvent] = []
         while self._gait and len(events) < wire.MAX_EVENTS:
             leg, t, ct, n = self._gait.popleft()
             events.append(wire.GaitEvent(leg=leg, t=t, cycle_time=ct, phase_pct=self.cfg.gait.event_phase_pct, n=n))

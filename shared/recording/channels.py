@@ -305,17 +305,21 @@ class Converter:
                 continue
             st = _stamps(t + offset, recv_wall, recv_mono)
             for side, ch in (("l", TELEMETRY_LEFT), ("r", TELEMETRY_RIGHT)):
-                yield ch.topic, {
-                    "t": t,
-                    "q": get(r, f"q_{side}"),
-                    "qd": get(r, f"qd_{side}"),
-                    "tau_d": get(r, f"tau_d_{side}"),
-                    "tau_hat": get(r, f"tau_hat_{side}"),
-                    "u": get(r, f"u_{side}"),
-                    "current": get(r, f"i_{side}"),
-                    "temperature": get(r, f"temp_{side}"),
-                    "tau_true": get(r, f"tau_true_{side}"),
-                } | st
+                yield (
+                    ch.topic,
+                    {
+                        "t": t,
+                        "q": get(r, f"q_{side}"),
+                        "qd": get(r, f"qd_{side}"),
+                        "tau_d": get(r, f"tau_d_{side}"),
+                        "tau_hat": get(r, f"tau_hat_{side}"),
+                        "u": get(r, f"u_{side}"),
+                        "current": get(r, f"i_{side}"),
+                        "temperature": get(r, f"temp_{side}"),
+                        "tau_true": get(r, f"tau_true_{side}"),
+                    }
+                    | st,
+                )
             yield GAIT_STATE.topic, {"t": t, "phase": get(r, "phase"), "cycle_time": get(r, "cycle_time"),
                                      "speed": get(r, "speed"), "speed_true": get(r, "speed_true")} | st  # fmt: skip
 

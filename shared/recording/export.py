@@ -63,7 +63,7 @@ def tables(path: str | Path, state: ReadState) -> Iterator[tuple[str, dict[str, 
             if name is not None:
                 yield name, {k: _cell(v) for k, v in rec.items()}
             continue
-        t = rec.get("t")
+        t = float(rec["t"])
         row = pending.setdefault(t, {"t": t})
         for k, v in rec.items():
             if k == "t":
@@ -76,7 +76,7 @@ def tables(path: str | Path, state: ReadState) -> Iterator[tuple[str, dict[str, 
         if parts[t] == 3:
             yield "telemetry", pending.pop(t)
             del parts[t]
-    for t in sorted(pending, key=lambda x: (x is None, x)):  # samples of which a part was cut off
+    for t in sorted(pending):  # samples of which a part was cut off
         yield "telemetry", pending[t]
 
 

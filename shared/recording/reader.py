@@ -61,7 +61,9 @@ def _open(path: Path) -> Any:
     return f
 
 
-def iter_records(path: str | Path, topics: set[str] | None = None, state: ReadState | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
+def iter_records(
+    path: str | Path, topics: set[str] | None = None, state: ReadState | None = None
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
     """``(topic, log_time_ns, record)`` for every message (of ``topics`` only, if given).
 
     Fills ``state`` (if given) as it goes: after the loop it says whether the file was
@@ -123,9 +125,9 @@ def iter_records(path: str | Path, topics: set[str] | None = None, state: ReadSt
                             msg = wire.decode(r.data)
                         except wire.ProtocolError as err:
                             raise RecordingError(f"{path}: a message on {c.topic} is not a wire message ({err})") from None
-                        for topic, rec in converter.convert(msg, r.log_time / 1e9, r.publish_time / 1e9):
+                        for topic, derived in converter.convert(msg, r.log_time / 1e9, r.publish_time / 1e9):
                             if topics is None or topic in topics:
-                                yield topic, r.log_time, rec
+                                yield topic, r.log_time, derived
                         continue
                     if topics is not None and c.topic not in topics:
                         continue
@@ -189,7 +191,7 @@ def describe(st: ReadState) -> str:
     if "wall_s" in rec:
         import datetime as _dt
 
-        start = _dt.datetime.fromtimestamp(float(rec["wall_s"]), _dt.timezone.utc).isoformat(timespec="seconds")
+        start = _dt.datetime.fromtimestamp(float(rec["wall_s"]), _dt.UTC).isoformat(timespec="seconds")
         lines.append(f"  started {start} on {rec.get('host', '?')}" + (f", device {rec['device_id']}" if "device_id" in rec else ""))
     for topic in sorted(t for t in set(st.channels) | set(st.counts) if st.counts.get(t)):
         schema = st.channels.get(topic, "")

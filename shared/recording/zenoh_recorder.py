@@ -51,7 +51,13 @@ class ZenohRecorder:
         self.keys = wire.keys(device_id)
         # Listening too (an ephemeral loopback port) lets other laptop-side peers (the condition
         # protocol, the heart-rate bridge) reach this recorder directly through zenoh's gossip.
-        self._conf = (mode, ["tcp/127.0.0.1:0"] if listen is None else listen, ["tcp/127.0.0.1:7447"] if connect is None else connect, lease_ms, zenoh_config)
+        self._conf = (
+            mode,
+            ["tcp/127.0.0.1:0"] if listen is None else listen,
+            ["tcp/127.0.0.1:7447"] if connect is None else connect,
+            lease_ms,
+            zenoh_config,
+        )
         self.session: zenoh.Session | None = session
         self._own_session = session is None
         self._decl: list[Any] = []

@@ -13,7 +13,6 @@ import pytest
 
 from shared import wire
 from shared.recording import channels as ch
-from shared.recording.export import export
 from shared.recording.marks import ConditionMarker
 from shared.recording.reader import RecordingError, info, iter_records, read_topics
 from shared.recording.recorder import Recorder
@@ -212,7 +211,8 @@ def test_export_writes_a_table_per_stream_as_a_process(tmp_path, fmt):
 def test_exo_recording_run_records_a_daemon_and_stops_cleanly_on_sigint(daemon, endpoint, tmp_path):
     p = tmp_path / "run.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "exo.cli", "recording", "run", "--out", str(p), "--connect", endpoint],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
     try:
         assert proc.stdout.readline().startswith("recording device 'exo1'")
         time.sleep(3.0)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from study.edf import EdfError, EdfSignal, read_edf, write_edf
-from study.emg import activation, band_pass, check_alignment, cycle_envelopes, heel_strikes, load_emg, windowed_rms, Emg
+from study.emg import Emg, activation, band_pass, check_alignment, cycle_envelopes, heel_strikes, load_emg, windowed_rms
 from study.metabolic import load_breaths, metabolic_power, steady_state
 from study.tables import InputError
 
@@ -120,4 +120,4 @@ def test_a_column_map_reads_another_export_and_wrong_columns_are_named(tmp_path)
     assert load_breaths(lpm, start_wall=0.0, units="L/min").vo2[0] == 1200.0
     iso = tmp_path / "iso.csv"
     iso.write_text("t,VO2,VCO2\n" + "".join(f"2026-12-16T09:00:{i:02d}+00:00,1200,1000\n" for i in range(30)))
-    assert load_breaths(iso).t_wall[0] == dt.datetime(2026, 12, 16, 9, tzinfo=dt.timezone.utc).timestamp()
+    assert load_breaths(iso).t_wall[0] == dt.datetime(2026, 12, 16, 9, tzinfo=dt.UTC).timestamp()

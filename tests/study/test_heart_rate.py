@@ -137,7 +137,9 @@ def test_exo_recording_hr_without_a_reachable_strap_fails_in_one_line(tmp_path):
     assert res.stderr.startswith("error: heart rate strap AA:BB:CC:DD:EE:FF") and len(res.stderr.strip().splitlines()) == 1, res.stderr
     bad = tmp_path / "bad.txt"
     bad.write_text("0.0 zz\n")
-    res = subprocess.run([sys.executable, "-m", "exo.cli", "recording", "hr", "--replay", str(bad)], capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [sys.executable, "-m", "exo.cli", "recording", "hr", "--replay", str(bad)], capture_output=True, text=True, timeout=60
+    )
     assert res.returncode == 2 and "bad.txt:1" in res.stderr
 
 
@@ -145,7 +147,8 @@ def test_sigint_stops_a_replay_cleanly(tmp_path):
     f = tmp_path / "long.txt"
     write_payloads(f, [(1.0 * i, encode_hrm(70, True)) for i in range(100)])
     proc = subprocess.Popen([sys.executable, "-m", "exo.cli", "recording", "hr", "--replay", str(f), "--connect", "tcp/127.0.0.1:9"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
     try:
         assert proc.stdout.readline().startswith("heart rate from")
         proc.send_signal(signal.SIGINT)

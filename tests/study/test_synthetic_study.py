@@ -10,7 +10,6 @@ ms after its nominal 25 % phase).
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from study.analysis import analyse_wearer, reductions
@@ -25,7 +24,8 @@ TOL = {"met": 2.5, "hr": 1.0, "RF": 3.0, "BF": 3.0}
 def study(tmp_path_factory):
     folder = tmp_path_factory.mktemp("study")
     s = generate(folder / "SYN01", SyntheticWearer("SYN01", 72.0, seed=3), speeds=(1.0,), condition_s=300.0, break_s=60.0)
-    sess = StudySession(recording=relative(folder, s.recording), metabolic=MetabolicSource(file=relative(folder, s.metabolic), start=s.metabolic_start),
+    met = MetabolicSource(file=relative(folder, s.metabolic), start=s.metabolic_start)
+    sess = StudySession(recording=relative(folder, s.recording), metabolic=met,
                         emg=EmgSource(file=relative(folder, s.emg), columns={"RF": "RF", "BF": "BF"}, footswitch="FS"))  # fmt: skip
     save_manifest(folder, with_session(StudyManifest(), "SYN01", sess, 72.0))
     return folder, s, analyse_wearer(folder, "SYN01")
@@ -119,11 +119,13 @@ def test_synth_add_report_as_processes_and_bad_input_in_one_line(tmp_path):
     assert "Assist On vs Assist Off" in rep.stdout and (study_dir / "reports" / "AB02" / "summary.md").exists()
     rec = study_dir / "AB02" / "recording.mcap"
     # the same files added by hand, with a column map
-    exo("study", "add", "AB03", "--study", str(study_dir), "--recording", str(rec), "--mass", "60", "--emg", str(study_dir / "AB02" / "emg.csv"),
+    exo("study", "add", "AB03", "--study", str(study_dir), "--recording", str(rec), "--mass", "60",
+        "--emg", str(study_dir / "AB02" / "emg.csv"),
         "--emg-columns", "RF=RF", "--emg-fs", "1000", "--emg-start", "2026-12-16T08:59:30+00:00")  # fmt: skip
     exo("study", "report", "AB03", "--study", str(study_dir))
     # bad input: each named in one line
-    r = exo("study", "add", "AB04", "--study", str(study_dir), "--recording", str(rec), "--metabolic", str(study_dir / "AB02" / "metabolic.csv"),
+    r = exo("study", "add", "AB04", "--study", str(study_dir), "--recording", str(rec),
+            "--metabolic", str(study_dir / "AB02" / "metabolic.csv"),
             "--metabolic-columns", "vo2=VO2_STPD", "--metabolic-start", "2026-12-16T08:59:15+00:00", ok=False)  # fmt: skip
     assert "VO2_STPD" in r.stderr and "--metabolic-columns" in r.stderr
     exo("study", "add", "AB05", "--study", str(study_dir), "--recording", str(rec))
