@@ -24,3 +24,11 @@ def test_demo_quick_runs_everything_and_summarizes(tmp_path):
     table = (out / "profiles.yaml").read_text()
     assert "speed_mps: 0.6" in table and "speed_mps: 1.4" in table
     assert (out / "summary.md").exists() and list(out.glob("session-*.png"))
+    # The walks were recorded and the summary links the recording.
+    from shared.recording.reader import read_topics
+
+    marks, st = read_topics(out / "recording.mcap", {"/study/conditions", "/session/events", "/exo/gait_events"})
+    assert st.complete and st.counts["/exo/telemetry/left"] > 100
+    assert [m["condition"] for m in marks["/study/conditions"]].count("PbBO session") == 4  # start and end at 2 speeds
+    assert {e["kind"] for e in marks["/session/events"]} >= {"applied", "vote", "done"} and marks["/exo/gait_events"]
+    assert "(recording.mcap)" in (out / "summary.md").read_text() and s["recording"]["messages"] > 0

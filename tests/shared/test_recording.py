@@ -38,7 +38,7 @@ def test_every_stream_gets_a_channel_with_a_json_schema_and_both_clocks(tmp_path
         rec.record(wire.HeartRate(bpm=91, t_wall=1003.0, contact=True, rr_s=[0.66], raw="1600"))
     st = info(p)
     assert st.complete and not st.truncated
-    assert set(st.channels) == {c.topic for c in ch.ALL}
+    assert set(st.channels) == {c.topic for c in ch.ALL} | {ch.WIRE_PREFIX + t for t in ch.WIRE_TYPES}
     data, _ = read_topics(p, {c.topic for c in ch.ALL})
     left = data[ch.TELEMETRY_LEFT.topic]
     assert len(left) == 10 and left[0]["qd"] == 0.3 and data[ch.TELEMETRY_RIGHT.topic][0]["qd"] == -0.3
@@ -228,3 +228,19 @@ def test_exo_recording_run_records_a_daemon_and_stops_cleanly_on_sigint(daemon, 
     again = subprocess.run([sys.executable, "-m", "exo.cli", "recording", "run", "--out", str(p), "--connect", endpoint, "--duration", "1"],
                            capture_output=True, text=True, timeout=60)  # fmt: skip
     assert again.returncode == 2 and "exists" in again.stderr
+
+
+def test_the_daemon_records_on_its_own_disk_and_readers_expand_what_it_published(tmp_path, endpoint):
+    p = tmp_path / "exo.mcap"
+    res = subprocess.run([sys.executable, "-m", "exo.cli", "daemon", "sim", "--network", "--listen", endpoint, "--duration", "6",
+                          "--record", str(p)], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    st = info(p)
+    assert st.complete and st.counts["/wire/telemetry"] > 10 and st.counts["/wire/gait_events"] > 2
+    data, _ = read_topics(p, {ch.TELEMETRY_RIGHT.topic, ch.GAIT_EVENTS.topic, ch.STATUS.topic})
+    right = data[ch.TELEMETRY_RIGHT.topic]
+    assert len(right) > 500 and all(r["qd"] is not None for r in right)
+    assert {e["leg"] for e in data[ch.GAIT_EVENTS.topic]} == {"left", "right"} and data[ch.STATUS.topic]
+    no_net = subprocess.run([sys.executable, "-m", "exo.cli", "daemon", "sim", "--duration", "1", "--record", str(tmp_path / "x.mcap")],
+                            capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert no_net.returncode == 2 and "--network" in no_net.stderr
