@@ -141,8 +141,8 @@ def _emg(folder: Path, session: StudySession, m: StudyManifest, out: SessionAnal
         ev = events[(events >= c.start) & (events <= c.end)]
         if exo_worn(c.name) and len(ev) > 4:
             src, use, ph = "exo gait events", ev, phase_pct
-        elif fs_events is not None and len(fs_events) > 4:
-            src, use, ph = "foot switch", fs_events, 0.0
+        elif fs_events is not None and np.count_nonzero((fs_events >= c.start) & (fs_events <= c.end)) > 4:
+            src, use, ph = "foot switch", fs_events[(fs_events >= c.start - 5) & (fs_events <= c.end + 5)], 0.0
         else:
             src, use, ph = "", None, 0.0
         for mu, a in acts.items():

@@ -176,15 +176,24 @@ def cycle_times(events_t: np.ndarray, phase_pct: float, min_s: float = 0.4, max_
                 tolerance: float = 0.3) -> list[tuple[np.ndarray, np.ndarray]]:  # fmt: skip
     """Runs of plausible cycles: ``(event times, unwrapped phase %)`` per run.
 
-    An interval outside ``[min_s, max_s]`` or more than ``tolerance`` from the median
-    (a stop, a missed or doubled event) ends a run.
+    An interval outside ``[min_s, max_s]`` or more than ``tolerance`` from the median of
+    its 11 neighbours (a stop, a missed or doubled event; local, so that a change of speed
+    is no outlier) ends a run.
     """
     e = np.sort(np.asarray(events_t, dtype=float))
     if len(e) < 2:
         return []
     d = np.diff(e)
-    med = float(np.median(d))
-    good = (d >= min_s) & (d <= max_s) & (np.abs(d - med) <= tolerance * med)
+    plausible = np.where((d >= min_s) & (d <= max_s), d, np.nan)
+    pad = np.pad(plausible, 5, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(pad, 11)
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            med = np.nanmedian(windows, axis=1)
+    good = (d >= min_s) & (d <= max_s) & np.isfinite(med) & (np.abs(d - med) <= tolerance * med)
     runs: list[tuple[np.ndarray, np.ndarray]] = []
     start = None
     for i, g in enumerate(np.append(good, False)):
