@@ -209,8 +209,13 @@ def test_export_writes_a_table_per_stream_as_a_process(tmp_path, fmt):
 
 
 def test_exo_recording_run_records_a_daemon_and_stops_cleanly_on_sigint(daemon, endpoint, tmp_path):
+    from study.heart_rate import encode_hrm, write_payloads
+
     p = tmp_path / "run.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "exo.cli", "recording", "run", "--out", str(p), "--connect", endpoint],
+    hr = tmp_path / "hr.txt"
+    write_payloads(hr, [(0.1 * i, encode_hrm(80 + i % 5, True, None, [0.75])) for i in range(20)])
+    proc = subprocess.Popen([sys.executable, "-m", "exo.cli", "recording", "run", "--out", str(p), "--connect", endpoint,
+                             "--hr-replay", str(hr)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
     try:
@@ -225,6 +230,7 @@ def test_exo_recording_run_records_a_daemon_and_stops_cleanly_on_sigint(daemon, 
     assert "telemetry" in out and "Traceback" not in err
     st = info(p)
     assert st.complete and st.counts[ch.TELEMETRY_LEFT.topic] > 100 and st.counts[ch.STATUS.topic] > 3
+    assert st.counts[ch.HEART_RATE.topic] == 20  # the strap's readings, published and recorded by the same process
     again = subprocess.run([sys.executable, "-m", "exo.cli", "recording", "run", "--out", str(p), "--connect", endpoint, "--duration", "1"],
                            capture_output=True, text=True, timeout=60)  # fmt: skip
     assert again.returncode == 2 and "exists" in again.stderr
