@@ -124,7 +124,12 @@ def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
             dm.loop.observers.append(StopAfterDistance(lambda: sim.distance, dm.loop.request_stop, plan.until_m))
         stop.attach(dm.loop)
         node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path).start() if plan.network else None
-        recorder = _start_recorder(plan, node)
+        try:
+            recorder = _start_recorder(plan, node)
+        except BaseException:
+            if node is not None:  # an open Zenoh session would hang the process at exit
+                node.close()
+            raise
         watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
         try:
             if plan.assist:
@@ -151,7 +156,10 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None):  # -> shared.record
         return None
     from shared.recording.recorder import Recorder
 
-    rec = Recorder(plan.record, compression="lz4", metadata={"device_id": plan.cfg.device_id, "recorded_on": "exo"}).start()
+    try:
+        rec = Recorder(plan.record, compression="lz4", metadata={"device_id": plan.cfg.device_id, "recorded_on": "exo"}).start()
+    except OSError as err:
+        raise ValueError(f"--record {plan.record}: {err.strerror or err}") from None
     node.recorder = rec
     return rec
 
