@@ -355,8 +355,8 @@ def check_alignment(emg: Emg, a_sum: np.ndarray, events_t: np.ndarray, phase_pct
                     )
             else:
                 al.warnings.append("foot switch heel strikes do not match the exo's gait events: alignment unchecked")
-    elif emg.footswitch is None:
-        al.warnings.append("no foot switch channel: the EMG is placed by the clocks alone (offset unchecked)") if len(events_t) else None
+    elif emg.footswitch is None and len(events_t):
+        al.warnings.append("no foot switch channel: the EMG is placed by the clocks alone (offset unchecked)")
     tt = t + al.offset_s
     for name, s, e, worn in windows:
         share = float(np.clip((min(e, tt[-1]) - max(s, tt[0])) / (e - s), 0.0, 1.0)) if e > s else 0.0
