@@ -7,13 +7,15 @@ import argparse
 import importlib
 import sys
 
-#: subcommand -> (module whose ``main(argv)`` runs it, help)
+#: subcommand -> ("module" whose ``main(argv)`` runs it, or "module:function"; help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("exo.demo", "the whole product on the simulated exo: sessions at 3 speeds, then the outdoor route"),
     "daemon": ("daemon.cli", "the exo daemon: run (as systemd does), sim (simulated exo), calibrate"),
     "motors": ("daemon.motors_cli", "bring-up: check the motors, zero the encoders; simulated motors to run a daemon against"),
     "assist": ("exo.assist", "turn assistance on or off, or reset a fault, from the laptop"),
     "session": ("pbbo.session.cli", "preference sessions: run, list, show, export, report"),
+    "recording": ("study.cli:recording_main", "MCAP recordings: run (over Zenoh), info, export csv/parquet, hr (a Bluetooth strap)"),
+    "study": ("study.cli:study_main", "a study's outcomes: synth, add (recording, metabolic, EMG), report WEARER"),
     "panel": ("ui.cli", "the web panel (live plots, votes, e-stop; read-only observer view)"),
     "router": ("shared.zenoh_router", "a Zenoh router (TLS, user/password, ACL from a config file)"),
     "check-config": ("exo.check_config", "load and validate config/*.yaml and say what is wrong"),
@@ -26,6 +28,7 @@ BENCHMARKS: dict[str, str] = {
     "net": "bench.network",
     "panel": "bench.panel",
     "outdoor": "bench.outdoor",
+    "recording": "bench.recording",
 }
 
 
@@ -43,8 +46,9 @@ def main(argv: list[str] | None = None) -> int:
 
         stop = StopSignals().install()
         return int(importlib.import_module("daemon.cli").main(rest, stop))
-    module = BENCHMARKS[args.which] if args.cmd == "bench" else COMMANDS[args.cmd][0]
-    return int(importlib.import_module(module).main(rest))
+    target = BENCHMARKS[args.which] if args.cmd == "bench" else COMMANDS[args.cmd][0]
+    module, _, function = target.partition(":")
+    return int(getattr(importlib.import_module(module), function or "main")(rest))
 
 
 if __name__ == "__main__":

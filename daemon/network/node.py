@@ -23,6 +23,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import zenoh
 
@@ -36,6 +37,9 @@ from shared import wire
 from shared.config_loader import DEFAULT_CONFIG_DIR
 from shared.zenoh_guard import queryable
 from shared.zenoh_session import close_session, open_session, set_up_or_close
+
+if TYPE_CHECKING:
+    from shared.recording.recorder import Recorder
 
 log = logging.getLogger("exo.net")
 
@@ -57,6 +61,7 @@ def sample_row(s: TickSample) -> list:
         None if L.tau_true is None else round(L.tau_true, 3),
         None if R.tau_true is None else round(R.tau_true, 3),
         s.speed_true,
+        round(L.qd, 4), round(R.qd, 4),
     ]  # fmt: skip
 
 
@@ -102,6 +107,10 @@ class DaemonNode:
         self._decl: list = []
         self._thread: threading.Thread | None = None
         self.published = 0
+        # Gait events seen on any tick (telemetry keeps only every few): (leg, t, cycle s, cycles).
+        self._gait: deque[tuple[str, float, float | None, int]] = deque(maxlen=200)
+        # An optional on-exo recorder (shared.recording): gets every message this node publishes.
+        self.recorder: Recorder | None = None
 
     # The loop calls this every tick: count trial strides, decimate, hand over without blocking.
     def offer(self, sample: TickSample) -> None:
@@ -109,6 +118,10 @@ class DaemonNode:
         self._tick += 1
         if self._tick % self._every == 0:
             self.queue.offer(sample)
+        if sample.gait_event:
+            for leg, g in self.loop.gait.items():
+                if g.last_event == sample.t:
+                    self._gait.append((leg, sample.t, g.last_cycle_time, g.n_cycles))
 
     def event(self, text: str) -> None:
         stamp = self.loop.last_sample.t if self.loop.last_sample else 0.0
@@ -142,6 +155,7 @@ class DaemonNode:
         self._pub_tel = s.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)
         self._pub_status = s.declare_publisher(self.keys.status, congestion_control=zenoh.CongestionControl.DROP)
         self._pub_table = s.declare_publisher(self.keys.table_state)
+        self._pub_gait = s.declare_publisher(self.keys.gait)
         self.loop.observers.append(self)
         self._thread = threading.Thread(target=self._publish_forever, name="exo-telemetry", daemon=True)
         self._thread.start()
@@ -200,25 +214,42 @@ class DaemonNode:
             if batch:
                 dropped = self.queue.dropped - last_dropped
                 last_dropped = self.queue.dropped
-                msg = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=[sample_row(x) for x in batch], dropped=dropped)
-                self._put(self._pub_tel, functools.partial(wire.encode, msg, validate=False), "telemetry")
+                clock_t, clock_wall = self.loop.clock.now(), time.time()
+                rows = [sample_row(x) for x in batch]
+                tel = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=rows, dropped=dropped, clock_t=clock_t, clock_wall=clock_wall)
+                self._put(self._pub_tel, tel, functools.partial(wire.encode, tel, validate=False))
                 self.published += len(batch)
+            if self._gait:
+                self._publish_gait()
             n += 1
             if n % status_every == 0 or self._status_dirty.is_set():
                 self._status_dirty.clear()
-                self._put(self._pub_status, lambda: wire.encode(self.status_message()), "status")
+                self._put(self._pub_status, self.status_message())
             if n % table_every == 0 or self._table_dirty.is_set():
                 self._table_dirty.clear()
-                self._put(self._pub_table, lambda: wire.encode(wire.Table(rows=table_rows(self.profile))), "table")
+                self._put(self._pub_table, wire.Table(rows=table_rows(self.profile)))
             now = time.monotonic()
             due = due + period if now < due + period else now  # behind by a whole period: start afresh, no burst
             self._stop.wait(max(0.0, due - now))
 
-    def _put(self, publisher: zenoh.Publisher, make: Callable[[], bytes], what: str) -> None:
+    def _put(self, publisher: zenoh.Publisher, msg: wire.Message, encode: Callable[[], bytes] | None = None) -> None:
+        """Publish ``msg`` (and hand its bytes to the on-exo recorder, if any); a message that
+        breaks the wire's rules or a closing session is logged, never raised."""
         try:
-            publisher.put(make())
-        except Exception as err:  # noqa: BLE001 - a closing session, or a message over the limits: keep publishing
-            log.error("%s not published: %s: %s", what, type(err).__name__, str(err)[:300])
+            payload = encode() if encode is not None else wire.encode(msg)
+            publisher.put(payload)
+        except Exception as err:  # noqa: BLE001 - keep publishing whatever one message did
+            log.error("%s not published: %s: %s", msg.TYPE, type(err).__name__, str(err)[:300])
+            return
+        if self.recorder is not None:
+            self.recorder.record_raw(msg.TYPE, payload)
+
+    def _publish_gait(self) -> None:
+        events: list[wire.GaitEvent] = []
+        while self._gait and len(events) < wire.MAX_EVENTS:
+            leg, t, ct, n = self._gait.popleft()
+            events.append(wire.GaitEvent(leg=leg, t=t, cycle_time=ct, phase_pct=self.cfg.gait.event_phase_pct, n=n))
+        self._put(self._pub_gait, wire.GaitEvents(events=events, clock_t=self.loop.clock.now(), clock_wall=time.time()))
 
     # --- the laptop's presence ----------------------------------------------------------
     def _on_laptop(self, sample: zenoh.Sample) -> None:

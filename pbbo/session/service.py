@@ -161,6 +161,7 @@ class SessionService:
             z.liveliness().declare_subscriber(self.keys.alive, self._on_daemon_alive, history=True),
         ]
         self._pub_state = z.declare_publisher(self.keys.session_state)
+        self._pub_event = z.declare_publisher(self.keys.session_event)
 
     def close(self) -> None:
         self._stop.set()
@@ -215,6 +216,7 @@ class SessionService:
         if stored:
             self._vote_time = time.monotonic()
             self._votes.put((msg.vote_id, msg.iteration, msg.choice))
+            self.publish_event("vote", msg.iteration, choice=msg.choice)
         return wire.encode(wire.VoteAck(ok=True, stored=stored, duplicate=dup))
 
     def _on_control(self, payload: bytes | None) -> bytes:
@@ -266,6 +268,27 @@ class SessionService:
                 raise TrialLost("the daemon's presence went away")
             self._stop.wait(0.1)
 
+    def publish_event(self, kind: str, iteration: int, **fields: object) -> None:
+        """Publish a :class:`shared.wire.SessionEvent` (recorders write it); never fails the session.
+
+        A validation pair's event says it is one, never which option is the optimized one."""
+        r = self.runner
+        try:
+            msg = wire.SessionEvent(
+                kind=kind,
+                session_id=r.session_id,
+                wearer=r.info["wearer"][:100],
+                speed_mps=float(r.info["speed_mps"]),
+                iteration=iteration,
+                validation=kind != "done" and iteration >= r.n_opt,
+                t_wall=time.time(),
+                **fields,  # type: ignore[arg-type]
+            )
+            if self.session is not None:
+                self._pub_event.put(wire.encode(msg))
+        except Exception as err:  # noqa: BLE001 - an event that cannot be sent is only logged
+            log.error("session event %s not published: %s", kind, err)
+
     # --- the protocol -------------------------------------------------------------------
     def publish_state(self, cur: Comparison | None) -> wire.SessionState:
         r = self.runner
@@ -306,6 +329,7 @@ class SessionService:
         label = f"session {self.runner.session_id} comparison {cur.idx + 1}/{self.runner.total} option {option}"
         for attempt in range(self.s.trial_retries):
             trial_id = self._link().apply_trial(params, label)
+            self.publish_event("applied", cur.idx, option=option, params=[float(v) for v in params])
             if self._vote_time is not None:
                 self.timings.append(time.monotonic() - self._vote_time)
                 self._vote_time = None
@@ -349,6 +373,7 @@ class SessionService:
             pref = self.sim_wearer.vote_curves(felt["A"], felt["B"])
             choice = {1: "A", -1: "B", 0: "none"}[pref]
             self.runner.record(uuid.uuid4().hex, cur.idx, choice)
+            self.publish_event("vote", cur.idx, choice=choice)
             self._vote_time = time.monotonic()
             return
         if self.prompt is not None:
@@ -356,6 +381,7 @@ class SessionService:
                 choice = self.prompt(cur)
                 if choice in ("A", "B", "none"):
                     self.runner.record(uuid.uuid4().hex, cur.idx, choice)
+                    self.publish_event("vote", cur.idx, choice=choice)
                     self._vote_time = time.monotonic()
                     return
                 if choice in ("tryA", "tryB"):
@@ -399,5 +425,6 @@ class SessionService:
         self.command("apply", wire.Apply(mode="table", label="profile table"))
         self.phase = "done"
         self.message = f"optimized profile written to the table at {speed:g} m/s"
+        self.publish_event("done", self.runner.total, params=[float(v) for v in best], va=self.runner.va())
         self.publish_state(None)
         return {"session_id": self.runner.session_id, "va": self.runner.va(), "best": best, "speed_mps": speed}

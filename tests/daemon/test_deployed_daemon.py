@@ -197,7 +197,7 @@ def test_exec_start_runs_as_the_unit_does(deployment):
             time.sleep(0.5)
         assert res.returncode == 0, res.stderr
         wait_for(lambda: watch.status.state == "assist" and watch.status.mode == "table", 10, "assistance on")
-        wait_for(lambda: watch.max_u > 1.0, 20, "torque flowing to the motors")
+        wait_for(lambda: watch.max_u > 1.0, 40, "torque flowing to the motors (after the walking gate recognizes strides)")
         # a trial applied over Zenoh, as a session does
         reply = watch.ask("apply", wire.Apply(mode="trial", params=[15, 5, 37, 1, 65, -9], label="trial A"))
         assert reply.ok, reply

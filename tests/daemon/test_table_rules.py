@@ -184,12 +184,17 @@ def test_a_bad_profiles_file_at_start_starts_off_and_says_why(tmp_path):
         wait_for(lambda: notify.times("READY=1"), 30, "READY=1 despite the bad profiles.yaml")
         with _client(f"tcp/127.0.0.1:{zenoh_port}") as z:
             status: list[wire.Status] = []
+            tables: list[wire.Table] = []
             sub = z.declare_subscriber(wire.keys("exo1").status, lambda s: status.append(wire.decode_as(s.payload.to_bytes(), wire.Status)))
-            wait_for(lambda: status, 10, "a status")
+            sub2 = z.declare_subscriber(
+                wire.keys("exo1").table_state, lambda s: tables.append(wire.decode_as(s.payload.to_bytes(), wire.Table))
+            )
+            wait_for(lambda: status and tables, 10, "a status and the table")
             st = status[-1]
             assert st.mode == "off" and any("profiles.yaml did not load" in w and "last good" in w for w in st.warnings), st
-            assert [r.speed_mps for r in st.table] == [1.0]
+            assert [r.speed_mps for r in tables[-1].rows] == [1.0]
             sub.undeclare()
+            sub2.undeclare()
         res = subprocess.run(
             [str(Path(sys.executable).with_name("exo")), "check-config", "--config", str(folder)], capture_output=True, text=True
         )
