@@ -77,6 +77,8 @@ class KeyExprs:
     state: str
     estop: str
     trial: str
+    lease: str
+    wearer: str
     laptop_alive: str
     session_state: str
     vote: str
@@ -84,6 +86,7 @@ class KeyExprs:
     gait: str
     session_event: str
     condition: str
+    protocol_state: str
     heart_rate: str
 
 
@@ -100,6 +103,8 @@ def keys(device_id: str) -> KeyExprs:
         state=f"{b}/cmd/state",
         estop=f"{b}/cmd/estop",
         trial=f"{b}/cmd/trial",
+        lease=f"{b}/cmd/lease",
+        wearer=f"{b}/cmd/wearer",
         laptop_alive=f"{b}/laptop/alive",
         session_state=f"{b}/session/state",
         vote=f"{b}/session/vote",
@@ -107,6 +112,7 @@ def keys(device_id: str) -> KeyExprs:
         gait=f"{b}/gait",
         session_event=f"{b}/session/event",
         condition=f"{b}/study/condition",
+        protocol_state=f"{b}/study/protocol",
         heart_rate=f"{b}/hr",
     )
 
@@ -130,6 +136,18 @@ class Message:
         """Cross-field rules (raise :class:`ProtocolError`)."""
 
 
+def wearer_problem(name: object) -> str | None:
+    """Why ``name`` cannot name a wearer (1 to 64 printable characters, no '/'), or None; '' is
+    the default table's name (no wearer)."""
+    if not isinstance(name, str):
+        return f"expected a name, got {name!r}"
+    if len(name) > MAX_ID:
+        return f"a wearer's name has at most {MAX_ID} characters, got {len(name)}"
+    if "/" in name or not name.isprintable() or name != name.strip():
+        return f"a wearer's name cannot hold '/', control characters or outer spaces, got {name!r}"
+    return None
+
+
 def _params(default: Any = None) -> Any:
     return field(default, length=6, doc="[a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]")
 
@@ -144,12 +162,16 @@ class TableRow:
 
 @dataclass(frozen=True)
 class Apply(Message):
-    """Which profile the daemon assists with: ``trial`` (fixed params), ``table`` or ``off``."""
+    """Which profile the daemon assists with: ``trial`` (fixed params), ``table`` (the selected
+    wearer's, at the walking speed), ``transparent`` (zero interaction torque: the controller
+    carries the exo's own inertia and friction, as in the paper's Assist Off) or ``off``
+    (no motor torque). While a session holds the exo, ``lease`` must be its token."""
 
     TYPE: ClassVar[str] = "apply"
-    mode: str = field(choices=("trial", "table", "off"))
+    mode: str = field(choices=("trial", "table", "transparent", "off"))
     params: list[float] | None = _params()  # mode trial only
     label: str = field("", max_len=MAX_TEXT, doc='e.g. "session 3 comparison 4/25 option A" (shown in status)')
+    lease: str = field("", max_len=MAX_ID, doc="the session lease's token ('' when no lease is held)")
 
     def validate(self) -> None:
         if self.mode == "trial" and self.params is None:
@@ -160,7 +182,10 @@ class Apply(Message):
 
 @dataclass(frozen=True)
 class TableGet(Message):
+    """A wearer's table (``wearer``; None: the selected wearer's, '' the default table)."""
+
     TYPE: ClassVar[str] = "table_get"
+    wearer: str | None = field(None, max_len=MAX_ID)
 
 
 @dataclass(frozen=True)
@@ -171,8 +196,18 @@ class TableSet(Message):
     speed_mps: float | None = field(None, doc="m/s")
     params: list[float] | None = _params()
     rows: list[TableRow] | None = field(None, max_len=MAX_TABLE_ROWS)
+    wearer: str = field("", max_len=MAX_ID, doc="whose table ('' the default table)")
+    delete_speed_mps: float | None = field(None, doc="m/s: remove this speed's row instead")
+    lease: str = field("", max_len=MAX_ID)
 
     def validate(self) -> None:
+        why = wearer_problem(self.wearer)
+        if why:
+            raise ProtocolError("wearer", why)
+        if self.delete_speed_mps is not None:
+            if self.speed_mps is not None or self.params is not None or self.rows is not None:
+                raise ProtocolError("", "table_set deletes a row or sets rows, not both")
+            return
         one = self.speed_mps is not None or self.params is not None
         if one == (self.rows is not None):
             raise ProtocolError("", "table_set needs either speed_mps and params, or rows")
@@ -184,8 +219,42 @@ class TableSet(Message):
 class Table(Message):
     TYPE: ClassVar[str] = "table"
     rows: list[TableRow] = field(max_len=MAX_TABLE_ROWS)
+    wearer: str = field("", max_len=MAX_ID, doc="whose table ('' the default)")
+    wearers: list[str] = field([], max_len=256, doc="every wearer with a table on this exo")
     ok: bool = True
     error: str = field("", max_len=4 * MAX_TEXT)
+
+
+@dataclass(frozen=True)
+class WearerSelect(Message):
+    """Make ``wearer``'s table the one assistance uses ('' the default table)."""
+
+    TYPE: ClassVar[str] = "wearer_select"
+    wearer: str = field(max_len=MAX_ID)
+    lease: str = field("", max_len=MAX_ID)
+
+    def validate(self) -> None:
+        why = wearer_problem(self.wearer)
+        if why:
+            raise ProtocolError("wearer", why)
+
+
+@dataclass(frozen=True)
+class LeaseRequest(Message):
+    """A session's hold on the exo: ``acquire`` (refused while another holds it, unless
+    ``take_over``), ``renew`` or ``release`` (both with the ``token`` acquire gave)."""
+
+    TYPE: ClassVar[str] = "lease_request"
+    op: str = field(choices=("acquire", "renew", "release"))
+    holder: str = field(max_len=MAX_TEXT, doc='who holds it, e.g. "laptop-3 (pid 1234)"')
+    wearer: str = field("", max_len=MAX_ID)
+    session_id: int = field(0, ge=0, le=MAX_COUNT)
+    token: str = field("", max_len=MAX_ID)
+    take_over: bool = False
+
+    def validate(self) -> None:
+        if self.op != "acquire" and not self.token:
+            raise ProtocolError("token", f"'{self.op}' needs the token the lease was acquired with")
 
 
 @dataclass(frozen=True)
@@ -254,7 +323,7 @@ class Status(Message):
     device_id: str = field(max_len=MAX_ID)
     state: str = field(choices=("off", "assist", "fault"))
     faults: list[str] = field(max_len=MAX_EVENTS)
-    mode: str = field(choices=("off", "table", "trial"))
+    mode: str = field(choices=("off", "table", "trial", "transparent"))
     params: list[float] | None = _params(MISSING)  # the active profile (trial, or the table at the present speed)
     label: str = field(max_len=MAX_TEXT)
     strides: int = field(ge=0, le=MAX_COUNT, doc="gait cycles completed (left leg), for trials measured in strides")
@@ -265,6 +334,10 @@ class Status(Message):
     trial_id: str = field("", max_len=MAX_ID, doc="the applied trial's id ('' unless mode is trial)")
     trial_strides: int = field(0, ge=0, le=MAX_COUNT, doc="strides walked with assistance on the applied trial")
     warnings: list[str] = field([], max_len=MAX_EVENTS, doc="problems that last (a config file that did not load), until fixed")
+    wearer: str = field("", max_len=MAX_ID, doc="the selected wearer, whose table assists ('' the default table)")
+    lease_holder: str = field("", max_len=MAX_TEXT, doc="who holds the exo for a session ('' nobody)")
+    lease_session: int = field(0, ge=0, le=MAX_COUNT)
+    lease_wearer: str = field("", max_len=MAX_ID)
 
     def validate(self) -> None:
         for name, items in (("faults", self.faults), ("events", self.events), ("warnings", self.warnings)):
@@ -292,6 +365,7 @@ class TrialProgress(Message):
     strides: int = field(ge=0, le=MAX_COUNT)
     elapsed_s: float = field(ge=0, doc="s since the trial was applied (daemon clock)")
     why: str = field("", max_len=MAX_TEXT, doc="why it is no longer applied (laptop lost, replaced, fault)")
+    speed_mps: float | None = field(None, doc="m/s, the daemon's walking-speed estimate now")
 
 
 @dataclass(frozen=True)
@@ -320,15 +394,19 @@ class VoteAck(Message):
 
 @dataclass(frozen=True)
 class SessionControl(Message):
-    """``try`` A or B again (option ``A``/``B``), or ``next`` (skip the rest of a trial)."""
+    """``try`` A or B again (option ``A``/``B``), ``next`` (skip the rest of a trial), ``pause``
+    (option ``table`` or ``off``: what assists meanwhile) or ``resume`` (the same pair, the
+    option walked again from its start)."""
 
     TYPE: ClassVar[str] = "session_control"
-    op: str = field(choices=("try", "next"))
-    option: str = field("", choices=("", "A", "B"))
+    op: str = field(choices=("try", "next", "pause", "resume"))
+    option: str = field("", choices=("", "A", "B", "table", "off"))
 
     def validate(self) -> None:
         if self.op == "try" and self.option not in ("A", "B"):
             raise ProtocolError("option", "'try' needs option 'A' or 'B'")
+        if self.op == "pause" and self.option not in ("", "table", "off"):
+            raise ProtocolError("option", "'pause' takes option 'table' or 'off'")
 
 
 @dataclass(frozen=True)
@@ -337,7 +415,7 @@ class SessionState(Message):
     session_id: int = field(ge=0, le=MAX_COUNT)
     wearer: str = field(max_len=100)
     speed_mps: float = field(doc="m/s")
-    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / validation / done")
+    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / paused / break / done")
     iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index (optimization then validation)")
     total: int = field(ge=0, le=MAX_COUNT, doc="optimization votes + validation pairs")
     votes_stored: int = field(ge=0, le=MAX_COUNT)
@@ -351,6 +429,9 @@ class SessionState(Message):
     walked: list[str] = field([], max_len=2, doc="options of this comparison the daemon confirmed walked: a vote needs both")
     strides_walked: int = field(0, ge=0, le=MAX_COUNT, doc="strides the daemon confirmed on the option applied now")
     strides_needed: int = field(0, ge=0, le=MAX_COUNT, doc="strides the option applied now needs (settle + trial)")
+    walking_s: float = field(0.0, ge=0, doc="s walked since the last break")
+    walking_budget_s: float = field(0.0, ge=0, doc="s of walking before a break is due (0: no breaks)")
+    break_remaining_s: float | None = field(None, ge=0, doc="s left of the break now under way")
 
     def validate(self) -> None:
         for i, p in enumerate(self.past):
@@ -421,6 +502,23 @@ class ConditionMark(Message):
     def validate(self) -> None:
         if not self.condition.strip():
             raise ProtocolError("condition", "a condition needs a name")
+
+
+@dataclass(frozen=True)
+class ProtocolState(Message):
+    """Where a study protocol of timed conditions is (``exo protocol run``), for the panel."""
+
+    TYPE: ClassVar[str] = "protocol_state"
+    wearer: str = field(max_len=MAX_ID)
+    index: int = field(ge=0, le=MAX_COUNT, doc="0-based condition now")
+    total: int = field(ge=0, le=MAX_COUNT)
+    condition: str = field(max_len=MAX_ID)
+    mode: str = field(choices=("none", "transparent", "table", "off"))
+    duration_s: float = field(ge=0)
+    remaining_s: float = field(ge=0)
+    phase: str = field(choices=("waiting", "running", "done", "stopped"))
+    speed_mps: float | None = field(None, ge=0, le=5)
+    message: str = field("", max_len=MAX_TEXT)
 
 
 @dataclass(frozen=True)
