@@ -30,7 +30,7 @@ from daemon.control.loop import LoopStats
 from daemon.control.observers import Observer, StopAfterDistance
 from daemon.control.profile_table import ProfileTable
 from daemon.control.run_summary import RunSummary
-from daemon.control.table_file import load_profile_table, load_table
+from daemon.control.table_file import ProfileTables, load_tables, read_tables
 from daemon.motors.bus import BusUnavailable
 from daemon.network.node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config
@@ -63,6 +63,7 @@ class RunPlan:
     until_m: float | None = None
     observers: list[Observer] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # problems found at start, published in the status
+    tables: ProfileTables | None = None  # every wearer's table (``table`` is the one that assists)
     record: Path | None = None  # an MCAP file the node's streams are recorded to, on this machine
 
 
@@ -104,7 +105,7 @@ def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
         if plan.cfg.safety.stall_test_signal:
             loop = dm.loop
             signal.signal(signal.SIGUSR1, lambda *_: loop.request_stall(STALL_TEST_S))
-        node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path, plan.warnings).start() if plan.network else None
+        node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path, plan.warnings, plan.tables).start() if plan.network else None
         try:
             recorder = _start_recorder(plan, node)
         except BaseException:
@@ -179,7 +180,7 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
     """What the systemd unit starts: the daemon as configured, until SIGTERM."""
     exo_yaml, profiles = config_paths(args.config)
     cfg = with_overrides(load_exo_config(exo_yaml), args)
-    loaded = load_table(profiles, cfg.safe_bounds, cfg.actuator.peak_torque)  # never stops the start: falls back
+    loaded = load_tables(profiles, cfg.safe_bounds, cfg.actuator.peak_torque)  # never stops the start: falls back
     mode, warnings = args.mode, []
     if loaded.problem is not None:
         print(f"warning: {loaded.problem}; starting with assistance off", file=sys.stderr, flush=True)
@@ -190,7 +191,7 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
         schedule = OutdoorRoute(sim.route_m) if sim.walk == "route" else Treadmill(sim.speed_mps)
     plan = RunPlan(
         cfg,
-        loaded.table,
+        loaded.tables.active(),
         profiles,
         schedule,
         realtime=True,
@@ -201,7 +202,7 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
         duration_s=None,
         record=args.record,
     )
-    plan.warnings = warnings
+    plan.warnings, plan.tables = warnings, loaded.tables
     if args.record is not None and not cfg.network.enabled:
         raise ValueError("--record records what the Zenoh node publishes: it needs network.enabled: true")
     if stop.requested:
@@ -231,7 +232,8 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
     if args.profiles is None and not profiles.exists():  # an exo.yaml of its own: the repository's profiles
         profiles = DEFAULT_CONFIG_DIR / "profiles.yaml"
     table_path = args.profiles or profiles
-    table = load_profile_table(table_path, cfg.safe_bounds, cfg.actuator.peak_torque)
+    tables = read_tables(table_path, cfg.safe_bounds, cfg.actuator.peak_torque)
+    table = tables.active()
     if args.seed is not None:
         cfg = build(ExoConfig, to_dict(cfg) | {"simulation": to_dict(cfg.simulation) | {"seed": args.seed}})
     schedule: SpeedSchedule = Treadmill(args.speed)
@@ -259,6 +261,7 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
         until_m=until_m,
         observers=[summary],
         record=args.record,
+        tables=tables,
     )
     if args.record is not None and not args.network:
         raise ValueError("--record records what the Zenoh node publishes: add --network")

@@ -243,6 +243,7 @@ class NetworkSettings:
     telemetry_queue: int = setting(4000, ge=10, le=1_000_000, doc="samples buffered; more are dropped")
     status_rate_hz: float = setting(5.0, gt=0, le=100)
     on_laptop_lost: str = setting("table", choices=("table", "off"), doc="when the laptop vanishes during a trial")
+    session_lease_s: float = setting(10.0, ge=1.0, le=300.0, doc="s a session's lease lasts unless its holder renews it")
 
     def validate(self) -> None:
         for key in ("listen", "connect"):
@@ -302,7 +303,23 @@ class ProfileEntry:
 
 @dataclass(frozen=True)
 class ProfileTableFile:
-    profiles: list[ProfileEntry] = setting([])
+    """``profiles.yaml``: the default table, one table per wearer, and whose table assists."""
+
+    profiles: list[ProfileEntry] = setting([], max_len=32, doc="the default table: no wearer selected, or one without a table")
+    wearers: dict[str, list[ProfileEntry]] = setting({}, max_len=256, doc="wearer -> that wearer's table")
+    selected: str = setting("", max_len=64, doc="the wearer whose table assists ('' the default table)")
+
+    def validate(self) -> None:
+        from shared.wire import wearer_problem
+
+        for name in self.wearers:
+            why = wearer_problem(name) or ("'' is the default table's name" if not name else None)
+            if why:
+                raise ConfigError(f"wearers.{name}", why)
+            if len(self.wearers[name]) > 32:
+                raise ConfigError(f"wearers.{name}", "expected at most 32 rows")
+        if self.selected and self.selected not in self.wearers:
+            raise ConfigError("selected", f"no table for wearer {self.selected!r} in this file")
 
 
 def load_exo_config(path: str | Path | None = None) -> ExoConfig:

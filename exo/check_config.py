@@ -19,7 +19,7 @@ from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError
 
 def problems(folder: Path) -> list[str]:
     """Every problem with the config in ``folder``, each a line naming the file and the key."""
-    from daemon.control.table_file import last_good_path, load_table
+    from daemon.control.table_file import last_good_path, load_tables
     from daemon.settings import load_exo_config
     from pbbo.settings import load_pbbo_config
 
@@ -35,7 +35,7 @@ def problems(folder: Path) -> list[str]:
         out.append(f"config error: {err}")
     if exo is not None:
         profiles = folder / "profiles.yaml"
-        loaded = load_table(profiles, exo.safe_bounds, exo.actuator.peak_torque)
+        loaded = load_tables(profiles, exo.safe_bounds, exo.actuator.peak_torque)
         if loaded.problem is not None:
             backup = last_good_path(profiles)
             would = f"the daemon would start with assistance off, {'on ' + backup.name if loaded.source else 'with no table'}"

@@ -19,9 +19,16 @@ from daemon.control.profile_table import ProfileTable
 from shared.profile_curve import PhaseCurve
 from shared.safe_bounds import SafeBounds
 
+#: Zero interaction torque at every phase: the controller still runs (NDOB + PD tracking 0 Nm),
+#: so the exo carries its own inertia and friction: the paper's "Assist Off" (transparent) condition.
+ZERO_CURVE = PhaseCurve([15.0, 0.0, 37.0, 0.0, 65.0, 0.0])
+
 
 class ActiveProfile:
-    MODES = ("off", "table", "trial")
+    """``off`` (no motor torque), ``table`` (the table at the walking speed), ``trial`` (fixed
+    parameters) or ``transparent`` (zero interaction torque, :data:`ZERO_CURVE`)."""
+
+    MODES = ("off", "table", "trial", "transparent")
 
     def __init__(self, table: ProfileTable, bounds: SafeBounds, mode: str = "table") -> None:
         self._lock = threading.Lock()
@@ -48,6 +55,12 @@ class ActiveProfile:
     def set_off(self) -> None:
         with self._lock:
             self._mode, self._trial = "off", None
+            self.version += 1
+
+    def set_transparent(self) -> None:
+        """Zero interaction torque: the controller runs, the wearer feels the exo as little as it can."""
+        with self._lock:
+            self._mode, self._trial = "transparent", None
             self.version += 1
 
     def set_table(self, table: ProfileTable | None = None) -> None:
@@ -82,6 +95,8 @@ class ActiveProfile:
             return None
         if mode == "trial":
             return trial
+        if mode == "transparent":
+            return ZERO_CURVE
         if speed_mps is None or not len(table):
             return None
         key = round(speed_mps, 2)  # a new curve only when the speed moves by 0.01 m/s

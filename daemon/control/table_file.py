@@ -7,11 +7,12 @@ table's own (distinct speeds, knots that never cross, every row inside the safe 
 and the daemon's torque limit. A change that fails any of them is refused before anything
 is applied or written.
 
-:func:`save_table` writes ``profiles.yaml`` atomically (a crash leaves the old file or the
-new one) and then the same text to ``profiles.last-good.yaml`` beside it. At start
-:func:`load_table` falls back on that copy when ``profiles.yaml`` does not load, and on an
-empty table (no assistance at any speed) when neither does, so a bad file can never stop
-the daemon from starting: it starts with the reason in :attr:`LoadedTable.problem`.
+``profiles.yaml`` holds the default table, each wearer's table and the wearer selected
+(:class:`ProfileTables`). :func:`save_tables` writes it atomically (a crash leaves the old
+file or the new one) and then the same text to ``profiles.last-good.yaml`` beside it. At
+start :func:`load_tables` falls back on that copy when ``profiles.yaml`` does not load, and
+on no table at all (no assistance at any speed) when neither does, so a bad file can never
+stop the daemon from starting: it starts with the reason in :attr:`LoadedTables.problem`.
 """
 
 from __future__ import annotations
@@ -102,52 +103,111 @@ def _write_atomically(text: str, path: Path) -> None:
         raise
 
 
-def table_text(table: ProfileTable) -> str:
-    return HEADER + yaml.safe_dump({"profiles": table.rows()}, sort_keys=False, default_flow_style=None)
-
-
 def save_table(table: ProfileTable, path: Path) -> None:
-    """Write ``path`` atomically, then its last-good copy (the table was checked when made)."""
-    text = table_text(table)
-    _write_atomically(text, path)
-    _write_atomically(text, last_good_path(path))
+    """Write ``path`` with ``table`` as its default table and no wearer's (tests, the demo's seed file)."""
+    save_tables(ProfileTables(table, {}), path)
 
 
 def read_table(path: str | Path, bounds: SafeBounds, peak_torque_nm: float | None = None) -> ProfileTable:
-    """Load one table file; ``ConfigError`` naming the file and what is wrong."""
-    path = Path(path)
-    raw = load_yaml(ProfileTableFile, path)
-    try:
-        return table_from_rows(({"speed_mps": e.speed_mps, "params": e.params} for e in raw.profiles), bounds, peak_torque_nm)
-    except TableRefused as err:
-        raise ConfigError(f"{path.name}: profiles", str(err)) from None
-
-
-@dataclass(frozen=True)
-class LoadedTable:
-    table: ProfileTable
-    source: Path | None  # the file it came from (None: the empty table)
-    problem: str | None  # why profiles.yaml itself was not used, or None
-
-
-def load_table(path: Path, bounds: SafeBounds, peak_torque_nm: float | None = None) -> LoadedTable:
-    """``path``'s table, else its last good copy, else an empty table; never raises for a bad file."""
-    try:
-        return LoadedTable(read_table(path, bounds, peak_torque_nm), path, None)
-    except ConfigError as err:
-        problem = f"{path.name} did not load ({err})"
-    backup = last_good_path(path)
-    try:
-        table = read_table(backup, bounds, peak_torque_nm)
-    except ConfigError as err:
-        log.error("%s; neither did %s (%s): no assistance until a table is set", problem, backup.name, err.message)
-        return LoadedTable(ProfileTable([], bounds), None, f"{problem}; no last good table either: no assistance until one is set")
-    log.error("%s; using the last good table %s", problem, backup.name)
-    return LoadedTable(table, backup, f"{problem}; using the last good table {backup.name}")
+    """The table ``path`` assists with (the selected wearer's, else the default); ``ConfigError`` naming the file."""
+    return read_tables(path, bounds, peak_torque_nm).active()
 
 
 def load_profile_table(
     path: str | Path | None = None, bounds: SafeBounds | None = None, peak_torque_nm: float | None = None
 ) -> ProfileTable:
-    """Strictly load ``profiles.yaml`` (default: the config folder's); ``ConfigError`` if it does not load."""
+    """Strictly load the table ``profiles.yaml`` assists with (default: the config folder's); ``ConfigError`` if it does not load."""
     return read_table(Path(path or DEFAULT_CONFIG_DIR / "profiles.yaml"), bounds or SafeBounds(), peak_torque_nm)
+
+
+# --- one table per wearer ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class ProfileTables:
+    """The default table, each wearer's table, and the wearer selected to be assisted.
+
+    Assistance uses :meth:`active`: the selected wearer's table, or the default one when no
+    wearer is selected or the selected wearer has no rows yet (the default rows are the
+    shipped, gentle profiles). Every table in it was checked by :func:`table_from_rows`.
+    """
+
+    default: ProfileTable
+    wearers: dict[str, ProfileTable]
+    selected: str = ""
+
+    def table_for(self, wearer: str) -> ProfileTable:
+        """``wearer``'s own table ('' the default table); an empty table for a wearer without one."""
+        if not wearer:
+            return self.default
+        return self.wearers.get(wearer, ProfileTable([], self.default.bounds))
+
+    def active(self) -> ProfileTable:
+        """The table assistance uses now."""
+        own = self.wearers.get(self.selected)
+        return own if own is not None and len(own) else self.default
+
+    def with_table(self, wearer: str, table: ProfileTable) -> ProfileTables:
+        if not wearer:
+            return ProfileTables(table, self.wearers, self.selected)
+        return ProfileTables(self.default, self.wearers | {wearer: table}, self.selected)
+
+    def with_selected(self, wearer: str) -> ProfileTables:
+        """The same tables with ``wearer`` selected (a wearer without a table gets an empty one)."""
+        wearers = self.wearers if not wearer or wearer in self.wearers else self.wearers | {wearer: ProfileTable([], self.default.bounds)}
+        return ProfileTables(self.default, wearers, wearer)
+
+    def text(self) -> str:
+        data: dict[str, Any] = {"selected": self.selected, "profiles": self.default.rows()}
+        data["wearers"] = {name: t.rows() for name, t in sorted(self.wearers.items())}
+        return HEADER + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, allow_unicode=True)
+
+
+def save_tables(tables: ProfileTables, path: Path) -> None:
+    """Write ``path`` atomically, then its last-good copy (every table was checked when made)."""
+    text = tables.text()
+    _write_atomically(text, path)
+    _write_atomically(text, last_good_path(path))
+
+
+def read_tables(path: str | Path, bounds: SafeBounds, peak_torque_nm: float | None = None) -> ProfileTables:
+    """Load ``profiles.yaml`` with every wearer's table; ``ConfigError`` naming the file and what is wrong."""
+    path = Path(path)
+    raw = load_yaml(ProfileTableFile, path)
+
+    def rows(entries: list[Any]) -> list[dict[str, Any]]:
+        return [{"speed_mps": e.speed_mps, "params": e.params} for e in entries]
+
+    try:
+        default = table_from_rows(rows(raw.profiles), bounds, peak_torque_nm)
+    except TableRefused as err:
+        raise ConfigError(f"{path.name}: profiles", str(err)) from None
+    wearers = {}
+    for name, entries in raw.wearers.items():
+        try:
+            wearers[name] = table_from_rows(rows(entries), bounds, peak_torque_nm)
+        except TableRefused as err:
+            raise ConfigError(f"{path.name}: wearers.{name}", str(err)) from None
+    return ProfileTables(default, wearers, raw.selected)
+
+
+@dataclass(frozen=True)
+class LoadedTables:
+    tables: ProfileTables
+    source: Path | None  # the file they came from (None: no table at all)
+    problem: str | None  # why profiles.yaml itself was not used, or None
+
+
+def load_tables(path: Path, bounds: SafeBounds, peak_torque_nm: float | None = None) -> LoadedTables:
+    """``path``'s tables, else their last good copy, else none; never raises for a bad file."""
+    try:
+        return LoadedTables(read_tables(path, bounds, peak_torque_nm), path, None)
+    except ConfigError as err:
+        problem = f"{path.name} did not load ({err})"
+    backup = last_good_path(path)
+    try:
+        tables = read_tables(backup, bounds, peak_torque_nm)
+    except ConfigError as err:
+        log.error("%s; neither did %s (%s): no assistance until a table is set", problem, backup.name, err.message)
+        empty = ProfileTable([], bounds)
+        return LoadedTables(ProfileTables(empty, {}), None, f"{problem}; no last good table either: no assistance until one is set")
+    log.error("%s; using the last good tables %s", problem, backup.name)
+    return LoadedTables(tables, backup, f"{problem}; using the last good table {backup.name}")

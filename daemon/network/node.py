@@ -30,7 +30,8 @@ import zenoh
 from daemon.control.active_profile import ActiveProfile
 from daemon.control.loop import ControlLoop
 from daemon.control.observers import QueueObserver, TickSample
-from daemon.network.commands import Commands, table_rows
+from daemon.control.table_file import ProfileTables
+from daemon.network.commands import Commands
 from daemon.network.trials import TrialTracker
 from daemon.settings import ExoConfig
 from shared import wire
@@ -78,10 +79,12 @@ class DaemonNode:
         profile: ActiveProfile,
         table_path: Path | None = None,
         warnings: list[str] | None = None,
+        tables: ProfileTables | None = None,
         **session_overrides: object,
     ) -> None:
         """The Zenoh side of one daemon; ``table_path`` is where table changes are saved,
-        ``warnings`` the problems found at start (published in every status)."""
+        ``warnings`` the problems found at start (published in every status), ``tables`` every
+        wearer's table (default: the active profile's table as the default table)."""
         self.cfg = cfg
         self.net = cfg.network
         self.loop = loop
@@ -99,8 +102,9 @@ class DaemonNode:
         self._status_dirty = threading.Event()
         self._table_dirty = threading.Event()
         self._table_dirty.set()  # published once at start
+        tables = tables or ProfileTables(profile.table, {})
         self.commands = Commands(
-            cfg, loop, profile, self.trials, self.table_path, self.event, self._status_dirty.set, self._table_dirty.set
+            cfg, loop, profile, self.trials, tables, self.table_path, self.event, self._status_dirty.set, self._table_dirty.set
         )
         self._session_overrides = session_overrides
         self.session: zenoh.Session | None = None
@@ -150,6 +154,8 @@ class DaemonNode:
             s.declare_queryable(self.keys.state, queryable(c.state, log, "cmd/state")),
             s.declare_queryable(self.keys.estop, queryable(c.estop, log, "cmd/estop")),
             s.declare_queryable(self.keys.trial, queryable(c.trial, log, "cmd/trial")),
+            s.declare_queryable(self.keys.wearer, queryable(c.wearer, log, "cmd/wearer")),
+            s.declare_queryable(self.keys.lease, queryable(c.lease_request, log, "cmd/lease")),
             s.liveliness().declare_subscriber(self.keys.laptop_alive, self._on_laptop, history=True),
         ]
         self._pub_tel = s.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)
@@ -183,6 +189,7 @@ class DaemonNode:
         if params is None and self.profile.mode == "table" and speed is not None and len(self.profile.table):
             params = [float(v) for v in self.profile.table.lookup(speed)]
         trial_id, trial_strides = self.trials.current
+        lease = self.commands.lease.current()
         return wire.Status(
             device_id=self.cfg.device_id,
             state=s.state if s else "off",
@@ -198,6 +205,10 @@ class DaemonNode:
             trial_id=trial_id,
             trial_strides=trial_strides,
             warnings=list(self.warnings),
+            wearer=self.commands.tables.selected,
+            lease_holder=_clip(lease.holder) if lease else "",
+            lease_session=lease.session_id if lease else 0,
+            lease_wearer=lease.wearer if lease else "",
         )
 
     def _publish_forever(self) -> None:
@@ -227,7 +238,7 @@ class DaemonNode:
                 self._put(self._pub_status, self.status_message())
             if n % table_every == 0 or self._table_dirty.is_set():
                 self._table_dirty.clear()
-                self._put(self._pub_table, wire.Table(rows=table_rows(self.profile)))
+                self._put(self._pub_table, self.commands.table_message())
             now = time.monotonic()
             due = due + period if now < due + period else now  # behind by a whole period: start afresh, no burst
             self._stop.wait(max(0.0, due - now))

@@ -8,6 +8,7 @@ dropped when the laptop was lost, is never mistaken for the one being walked.
 
 from __future__ import annotations
 
+import math
 import secrets
 import threading
 from dataclasses import dataclass
@@ -69,12 +70,17 @@ class TrialTracker:
         if t is not None and before is not None and left_cycles > before and sample.state == "assist" and sample.profile_mode == "trial":
             t.strides += left_cycles - before
 
-    def progress(self, trial_id: str) -> wire.TrialProgress:
-        """The daemon's answer about ``trial_id``; ``ValueError`` if it never applied it."""
+    def progress(self, trial_id: str, speed_mps: float | None = None) -> wire.TrialProgress:
+        """The daemon's answer about ``trial_id`` (with its speed estimate now, m/s); ``ValueError`` if it never applied it."""
         with self._lock:
             t = self._current if self._current is not None and self._current.trial_id == trial_id else self._recent.get(trial_id)
             if t is None:
                 raise ValueError(f"no trial {trial_id!r} was applied here (or it ended long ago)")
             return wire.TrialProgress(
-                trial_id=t.trial_id, applied=not t.ended, strides=t.strides, elapsed_s=max(0.0, self._now - t.started_t), why=t.ended
+                trial_id=t.trial_id,
+                applied=not t.ended,
+                strides=t.strides,
+                elapsed_s=max(0.0, self._now - t.started_t),
+                why=t.ended,
+                speed_mps=speed_mps if speed_mps is not None and math.isfinite(speed_mps) else None,
             )

@@ -14,7 +14,7 @@ import pytest
 import yaml
 import zenoh
 
-from daemon.control.table_file import TableRefused, last_good_path, load_table, save_table, table_from_rows
+from daemon.control.table_file import TableRefused, last_good_path, load_tables, save_table, table_from_rows
 from daemon.settings import load_exo_config
 from shared import wire
 from shared.zenoh_session import make_config
@@ -58,12 +58,12 @@ def test_a_bad_file_at_start_falls_back_on_the_last_good_copy_then_on_no_table(t
     save_table(good, path)
     assert last_good_path(path).read_text() == path.read_text()
     path.write_text("profiles:\n  - {speed_mps: .nan, params: [15, 5, 37, 1, 65, -9]}\n")
-    loaded = load_table(path, CFG.safe_bounds)
-    assert loaded.source == last_good_path(path) and loaded.table.rows() == good.rows()
+    loaded = load_tables(path, CFG.safe_bounds)
+    assert loaded.source == last_good_path(path) and loaded.tables.active().rows() == good.rows()
     assert "profiles.yaml did not load" in loaded.problem and "expected a finite number" in loaded.problem
     last_good_path(path).write_bytes(b"\x00\x01binary")
-    loaded = load_table(path, CFG.safe_bounds)
-    assert loaded.source is None and len(loaded.table) == 0 and "no last good table" in loaded.problem
+    loaded = load_tables(path, CFG.safe_bounds)
+    assert loaded.source is None and len(loaded.tables.active()) == 0 and "no last good table" in loaded.problem
 
 
 def _client(endpoint: str) -> zenoh.Session:
