@@ -89,7 +89,7 @@ def with_session(cfg, seconds: float, tmp: Path, laptop_cpus: set[int] | None = 
         assert watcher.stdout is not None
         if watcher.stdout.readline().strip() != "watching":
             raise RuntimeError("the telemetry watcher did not start")
-        cmd = [sys.executable, "-m", "exo.cli", "session", "--store", str(tmp / "bench.db"), "run", "--wearer", "bench",
+        cmd = [sys.executable, "-m", "exo.cli", "session", "--store", str(tmp / "bench.db"), "run", "--add-wearer", "--wearer", "bench",
                "--simulated-wearer", "3", "--votes", "200", "--validation", "0", "--strides", "1", "--connect", endpoint,
                "--quiet", "--timings-file", str(timings)]  # fmt: skip
         laptop = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=place)

@@ -33,6 +33,14 @@ def problems(folder: Path) -> list[str]:
         pbbo = load_pbbo_config(folder / "pbbo.yaml")
     except ConfigError as err:
         out.append(f"config error: {err}")
+    if (folder / "protocol.yaml").exists():
+        from pbbo.session.protocol_cli import ProtocolFile
+        from shared.config_loader import load_yaml
+
+        try:
+            load_yaml(ProtocolFile, folder / "protocol.yaml")
+        except ConfigError as err:
+            out.append(f"config error: {err}")
     if exo is not None:
         profiles = folder / "profiles.yaml"
         loaded = load_tables(profiles, exo.safe_bounds, exo.actuator.peak_torque)

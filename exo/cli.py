@@ -14,6 +14,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "motors": ("daemon.motors_cli", "bring-up: check the motors, zero the encoders; simulated motors to run a daemon against"),
     "assist": ("exo.assist", "turn assistance on or off, or reset a fault, from the laptop"),
     "session": ("pbbo.session.cli", "preference sessions: run, list, show, export, report"),
+    "wearer": ("pbbo.session.wearer_cli", "wearers: list, add, edit, show, select (whose table assists), accept a session's profile"),
+    "protocol": ("pbbo.session.protocol_cli", "a study protocol of timed conditions (No Exo, Assist Off, Assist On)"),
     "recording": ("study.cli:recording_main", "MCAP recordings: run (over Zenoh), info, export csv/parquet, hr (a Bluetooth strap)"),
     "study": ("study.cli:study_main", "a study's outcomes: synth, add (recording, metabolic, EMG), report WEARER"),
     "panel": ("ui.cli", "the web panel (live plots, votes, e-stop; read-only observer view)"),

@@ -48,6 +48,21 @@ class ProtocolSettings:
     validation_pairs: int = setting(5, ge=0, le=100)
     speeds_mps: list[float] = setting([0.6, 1.0, 1.4], gt=0, le=3.0)
     strides_per_trial: int = setting(10, ge=1, le=200)
+    min_speed_mps: float = setting(0.3, gt=0, le=3.0, doc="m/s, the slowest speed a session may be run at")
+    max_speed_mps: float = setting(2.0, gt=0, le=3.0, doc="m/s, the fastest")
+    speed_margin_mps: float = setting(0.15, gt=0, le=1.0, doc="m/s: the daemon's speed this far from the session's pauses it")
+    speed_strides: int = setting(3, ge=1, le=50, doc="strides in a row at the wrong speed before the pause")
+    walking_budget_s: float = setting(900.0, ge=0, le=7200, doc="s of walking before a break (the paper: 15 min; 0: none)")
+    break_s: float = setting(300.0, ge=0, le=3600, doc="s of rest (the paper: 5 min)")
+    break_assist: str = setting("table", choices=("table", "off"), doc="assistance during a break or a pause")
+    break_resume: str = setting("manual", choices=("manual", "auto"), doc="after a break: wait for resume, or go on")
+
+    def validate(self) -> None:
+        if self.min_speed_mps >= self.max_speed_mps:
+            raise ConfigError("max_speed_mps", f"expected more than min_speed_mps ({self.min_speed_mps})")
+        for i, v in enumerate(self.speeds_mps):
+            if not self.min_speed_mps <= v <= self.max_speed_mps:
+                raise ConfigError(f"speeds_mps[{i}]", f"{v} m/s is outside [min_speed_mps, max_speed_mps]")
 
 
 @dataclass(frozen=True)

@@ -76,8 +76,9 @@ class LeaseManager:
                 return {"token": new.token, "lease_s": self.lease_s}
             if lease is None or msg.token != lease.token:
                 raise ValueError(f"{msg.op} refused: this lease is not held (expired, released or taken over)")
-            if msg.op == "renew":
+            if msg.op == "renew":  # the holder may name its session now (it is made once the lease is held)
                 lease.expires = now + self.lease_s
+                lease.session_id = msg.session_id or lease.session_id
                 return {"token": lease.token, "lease_s": self.lease_s}
             self._lease = None
             self.event(f"session lease of {lease.holder} (session {lease.session_id}) released")

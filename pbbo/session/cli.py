@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import argparse
 import csv
+import difflib
 import json
+import math
 import shutil
 import signal
 import sys
 import time
 from pathlib import Path
 
+from pbbo.session.daemon_link import LeaseLost
 from pbbo.session.runner import Comparison, SessionRunner
 from pbbo.session.service import DaemonUnavailable, ServiceSettings, SessionService, SessionStopped
 from pbbo.session.store import SessionStore, StoreCorrupt, backups, check_store
@@ -48,16 +51,51 @@ def _prompt(cur: Comparison) -> str:
         print("please answer a, b, n, ta or tb")
 
 
+def _check_speed(cfg: PbBOConfig, speed: float) -> None:
+    p = cfg.protocol
+    if not (math.isfinite(speed) and p.min_speed_mps <= speed <= p.max_speed_mps):
+        raise ValueError(
+            f"--speed {speed} m/s is outside the protocol's range [{p.min_speed_mps:g}, {p.max_speed_mps:g}] m/s"
+            " (protocol.min_speed_mps / max_speed_mps in pbbo.yaml)"
+        )
+
+
+def _known_wearer(store: SessionStore, name: str, add: bool) -> None:
+    """``ValueError`` unless ``name`` is a wearer in the store (a typo must not make a new one)."""
+    why = wire.wearer_problem(name)
+    if why or not name:
+        raise ValueError(f"--wearer: {why or 'a wearer needs a name'}")
+    try:
+        store.wearer(name)
+    except KeyError:
+        if add:
+            store.add_wearer(name)
+            print(f"new wearer {name} (add body mass and more with `exo wearer edit {name}`)")
+            return
+        close = difflib.get_close_matches(name, [w.name for w in store.wearers()], n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValueError(f"no wearer {name!r}{hint}: `exo wearer add {name}` first, or pass --add-wearer") from None
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     cfg = _config(args)
+    _check_speed(cfg, args.speed)
+    p = cfg.protocol
     wearer = None
     if args.simulated_wearer is not None:
         wearer = SimulatedWearer.random(args.simulated_wearer, kind=args.wearer_kind)
     settings = ServiceSettings(
         device_id=args.device_id,
         connect=args.connect or ["tcp/127.0.0.1:7447"],
-        strides_per_trial=cfg.protocol.strides_per_trial,
+        strides_per_trial=p.strides_per_trial,
         zenoh_config=args.zenoh_config,
+        take_over=args.take_over,
+        speed_margin_mps=p.speed_margin_mps,
+        speed_strides=p.speed_strides,
+        walking_budget_s=p.walking_budget_s,
+        break_s=p.break_s,
+        break_assist=p.break_assist,
+        break_resume=p.break_resume,
     )
 
     def progress(st: wire.SessionState) -> None:
@@ -74,7 +112,15 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         signal.signal(signal.SIGTERM, on_sigterm)
         try:
+            if args.resume is None:
+                _known_wearer(store, args.wearer, args.add_wearer)
             svc.wait_for_daemon()  # before any session row is written: no empty session for an exo that is not there
+            wearer = store.session(args.resume)["wearer"] if args.resume is not None else args.wearer
+            try:
+                svc.hold_exo(wearer)  # one session per exo: refused, naming the holder, while another runs
+            except ValueError as err:
+                print(f"error: {err}", file=sys.stderr)
+                return 4
             sid = args.resume if args.resume is not None else (store.latest_running(args.wearer, args.speed) if not args.new else None)
             if sid is not None:
                 runner = SessionRunner(store, sid)
@@ -92,16 +138,24 @@ def cmd_run(args: argparse.Namespace) -> int:
         except DaemonUnavailable as err:
             print(f"error: {err}", file=sys.stderr)
             return 3
+        except LeaseLost as err:
+            stored = runner.votes_stored if runner is not None else 0
+            print(
+                f"error: the session no longer holds the exo ({err}); {stored} votes stored, resume with the same command", file=sys.stderr
+            )
+            return 4
         except (KeyboardInterrupt, SessionStopped):
             stored = runner.votes_stored if runner is not None else 0
             print(f"\nstopped: {stored} votes stored; run the same command again to resume", file=sys.stderr)
             return 143 if terminated else 130
         finally:
+            svc.let_go()
             if args.timings_file:
                 args.timings_file.write_text(json.dumps(svc.timings))
     va = result["va"]
     print(f"session {result['session_id']} done: VA {va:.2f}" if va is not None else "done")
     print("optimized profile [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]: " + ", ".join(f"{v:.1f}" for v in result["best"]))
+    print(result["message"])
     return 0
 
 
@@ -199,6 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--speed", type=float, default=1.0, help="treadmill speed of the session, m/s")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--new", action="store_true", help="start a new session even if one is unfinished")
+    run.add_argument("--add-wearer", action="store_true", help="add the wearer if the store has no such wearer yet")
+    run.add_argument("--take-over", action="store_true", help="take the exo from a session whose laptop is known to be gone")
     run.add_argument("--resume", type=int, default=None, help="resume this session id")
     run.add_argument("--simulated-wearer", type=int, default=None, metavar="SEED", help="a simulated wearer votes")
     run.add_argument("--wearer-kind", choices=KINDS, default="rmse")

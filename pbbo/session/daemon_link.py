@@ -16,7 +16,9 @@ is reported so the service walks it again from its start.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import threading
 import time
 from dataclasses import dataclass
 
@@ -42,6 +44,7 @@ class Walked:
     trial_id: str
     strides: int
     elapsed_s: float
+    speed_mps: float | None  # m/s, the daemon's estimate now
 
 
 # Every queryable on the key is asked and every answer kept: the default consolidation keeps
@@ -54,13 +57,76 @@ def _zid(reply: zenoh.Reply) -> str | None:
     return None if rid is None else str(rid.zid)
 
 
+class LeaseLost(RuntimeError):
+    """The session's lease on the exo is gone (expired while frozen, or taken over); ``str()`` says why."""
+
+
 class DaemonLink:
-    """Commands to, and trial progress from, the one daemon this session is bound to."""
+    """Commands to, and trial progress from, the one daemon this session is bound to.
+
+    While the link holds the exo's lease (:meth:`acquire`), every command that needs it
+    carries its token, and a thread renews it at a third of its length.
+    """
 
     def __init__(self, session: zenoh.Session, keys: wire.KeyExprs, timeout_s: float, min_cycle_s: float = 0.6) -> None:
         self.z, self.keys, self.timeout_s, self.min_cycle_s = session, keys, timeout_s, min_cycle_s
         self.daemon_zid: str | None = None
         self._best: dict[str, int] = {}  # trial id -> the most strides accepted so far
+        self.token = ""
+        self.lease_lost = ""  # why the lease was lost ('' while held, or never held)
+        self._renewer: threading.Thread | None = None
+        self._stop_renewing = threading.Event()
+        self._holder: tuple[str, str, int] = ("", "", 0)
+
+    # --- the lease ---------------------------------------------------------------------
+    def acquire(self, holder: str, wearer: str, session_id: int, take_over: bool = False) -> None:
+        """Hold the exo for this session; ``ValueError`` naming the holder if another session has it."""
+        reply = self.command(
+            "lease", wire.LeaseRequest(op="acquire", holder=holder, wearer=wearer, session_id=session_id, take_over=take_over)
+        )
+        assert isinstance(reply, wire.Reply)
+        self.token, self.lease_lost = str(reply.detail.get("token", "")), ""
+        self._holder = (holder, wearer, session_id)
+        lease_s = float(reply.detail.get("lease_s", 10.0))
+        self._stop_renewing.clear()
+        self._renewer = threading.Thread(target=self._renew_forever, args=(lease_s / 3.0,), name="lease-renew", daemon=True)
+        self._renewer.start()
+
+    def name_session(self, session_id: int) -> None:
+        """The session this lease is for, once it exists (sent at the next renewal, and now)."""
+        holder, wearer, _ = self._holder
+        self._holder = (holder, wearer, session_id)
+        self.command("lease", wire.LeaseRequest(op="renew", holder=holder, wearer=wearer, session_id=session_id, token=self.token))
+
+    def _renew_forever(self, every_s: float) -> None:
+        while not self._stop_renewing.wait(every_s):
+            holder, wearer, sid = self._holder
+            try:
+                self.command("lease", wire.LeaseRequest(op="renew", holder=holder, wearer=wearer, session_id=sid, token=self.token))
+            except ValueError as err:  # refused: expired (this laptop was frozen) or taken over
+                self.lease_lost = str(err)
+                log.error("the session's lease on the exo is lost: %s", err)
+                return
+            except DaemonUnavailable as err:
+                log.warning("lease not renewed this time: %s", err)
+
+    def release(self) -> None:
+        """Let the exo go (a lost lease is not released: it is not ours any more)."""
+        self._stop_renewing.set()
+        if self._renewer is not None:
+            self._renewer.join(timeout=self.timeout_s + 1.0)
+        if self.token and not self.lease_lost:
+            holder, wearer, sid = self._holder
+            try:
+                self.command("lease", wire.LeaseRequest(op="release", holder=holder, wearer=wearer, session_id=sid, token=self.token))
+            except (ValueError, DaemonUnavailable) as err:
+                log.warning("lease not released (it expires by itself): %s", err)
+        self.token = ""
+
+    def check_lease(self) -> None:
+        """:class:`LeaseLost` if the lease this link held is gone."""
+        if self.lease_lost:
+            raise LeaseLost(self.lease_lost)
 
     def identify(self) -> str:
         """Bind to the daemon that answers on ``cmd/table``; :class:`DaemonUnavailable` if
@@ -86,6 +152,8 @@ class DaemonLink:
         """The bound daemon's reply to ``msg`` on ``key``; ``ValueError`` if it refused it."""
         if self.daemon_zid is None:
             self.identify()
+        if self.token and isinstance(msg, (wire.Apply, wire.TableSet, wire.WearerSelect)):
+            msg = dataclasses.replace(msg, lease=self.token)
         answer: wire.Message | None = None
         for r in self.z.get(
             getattr(self.keys, key), payload=wire.encode(msg), target=ALL, consolidation=NO_CONSOLIDATION, timeout=self.timeout_s
@@ -104,6 +172,9 @@ class DaemonLink:
         if answer is None:
             raise DaemonUnavailable(f"no answer from the daemon on {getattr(self.keys, key)} within {self.timeout_s:g} s")
         if isinstance(answer, wire.Reply) and not answer.ok:
+            if self.token and "refused: the exo is in session" in answer.error:  # our lease was taken over
+                self.lease_lost = answer.error
+                raise LeaseLost(answer.error)
             raise ValueError(f"daemon refused {key}: {answer.error}")
         return answer
 
@@ -130,9 +201,9 @@ class DaemonLink:
                 "trial %s: %d strides in %.1f s is not plausible (at most %d; %d confirmed before): not counted",
                 trial_id, p.strides, p.elapsed_s, possible, best,
             )  # fmt: skip
-            return Walked(trial_id, best, p.elapsed_s)
+            return Walked(trial_id, best, p.elapsed_s, p.speed_mps)
         self._best[trial_id] = p.strides
-        return Walked(trial_id, p.strides, p.elapsed_s)
+        return Walked(trial_id, p.strides, p.elapsed_s, p.speed_mps)
 
     def is_alive(self, timeout_s: float) -> bool:
         return any(r.ok is not None for r in self.z.liveliness().get(self.keys.alive, timeout=timeout_s))

@@ -19,7 +19,9 @@ falls back on its own (``network.on_laptop_lost``).
 from __future__ import annotations
 
 import logging
+import os
 import queue
+import socket
 import threading
 import time
 import uuid
@@ -59,6 +61,22 @@ class ServiceSettings:
     daemon_wait_s: float = 5.0  # s: no daemon by then is an error at once
     stride_timeout_s: float = 120.0  # a trial longer than this (wall) is an error: is the wearer walking?
     trial_retries: int = 3  # a trial lost this many times in a row ends the session with an error
+    holder: str = ""  # who holds the exo's lease (default: this host and process)
+    take_over: bool = False  # take the lease from a session whose laptop is known to be gone
+    speed_margin_mps: float = 0.15  # m/s: the daemon's speed this far from the session's pauses it ...
+    speed_strides: int = 3  # ... after this many strides in a row
+    walking_budget_s: float = 900.0  # s of walking before a break (0: no breaks)
+    break_s: float = 300.0  # s of rest
+    break_assist: str = "table"  # what assists during a break or a pause: table or off
+    break_resume: str = "manual"  # after a break: wait for "resume" (manual) or go on (auto)
+
+
+class Paused(Exception):
+    """A trial interrupted to pause the session; ``str()`` says why."""
+
+    def __init__(self, why: str, assist: str, until: str) -> None:
+        super().__init__(why)
+        self.assist, self.until = assist, until  # until: "resume" (a control) or "speed" (back in range)
 
 
 class FeltTorque:
@@ -139,6 +157,10 @@ class SessionService:
         self._walked: dict[int, set[str]] = {}  # comparison index -> options the daemon confirmed walked
         self._walking: tuple[str, int] = ("", 0)  # (option, strides confirmed) of the trial under way
         self._cur: Comparison | None = None  # the comparison under way
+        self.walking_s = 0.0  # s walked since the last break
+        self.break_remaining_s: float | None = None
+        self._off_speed = 0  # strides in a row at a speed too far from the session's
+        self._last_poll: float | None = None
         self.timings: list[float] = []  # vote stored -> next trial applied (s), for the benchmark
         self._vote_time: float | None = None
 
@@ -189,8 +211,10 @@ class SessionService:
         return self._runner
 
     def attach(self, runner: SessionRunner) -> None:
-        """The session this service runs (made once the daemon is known to be there)."""
+        """The session this service runs (made once the daemon is there and the exo is held)."""
         self._runner = runner
+        if self.link is not None and self.link.token:
+            self.link.name_session(runner.session_id)
 
     # --- inputs from Zenoh --------------------------------------------------------------
     def _on_telemetry(self, payload: bytes | None) -> None:
@@ -247,16 +271,19 @@ class SessionService:
         deadline = time.monotonic() + self.s.stride_timeout_s
         link = self._link()
         while True:
-            if interruptible:
-                try:
-                    c = self._controls.get_nowait()
-                    return "next" if c.op == "next" else f"try:{c.option}"
-                except queue.Empty:
-                    pass
+            c = self._next_control(interruptible)
+            if c is not None:
+                return "next" if c.op == "next" else f"try:{c.option}"
             if self._stop.is_set():
                 raise SessionStopped()
+            link.check_lease()
             walked = link.walked(trial_id)
+            now = time.monotonic()
+            if self._last_poll is not None:
+                self.walking_s += min(now - self._last_poll, 1.0)
+            self._last_poll = now
             if walked.strides != self._walking[1]:
+                self._check_speed(walked.speed_mps)
                 self._walking = (self._walking[0], walked.strides)
                 if self._cur is not None and self.phase.startswith("trial_"):
                     self.publish_state(self._cur)
@@ -267,6 +294,103 @@ class SessionService:
             if not self._daemon_alive.is_set():
                 raise TrialLost("the daemon's presence went away")
             self._stop.wait(0.1)
+
+    def _next_control(self, interruptible: bool) -> wire.SessionControl | None:
+        """A try/next control if one waits (and ``interruptible``); a pause raises :class:`Paused`."""
+        try:
+            c = self._controls.get_nowait()
+        except queue.Empty:
+            return None
+        if c.op == "pause":
+            raise Paused("paused by the clinician", c.option or self.s.break_assist, "resume")
+        if c.op == "resume":
+            return None  # nothing is paused
+        if not interruptible:
+            self._controls.put(c)  # for the trial's counted strides
+            return None
+        return c
+
+    def _check_speed(self, speed_mps: float | None) -> None:
+        """:class:`Paused` once the daemon's speed has been too far from the session's for
+        ``speed_strides`` strides in a row (the treadmill is not at the session's speed)."""
+        target = float(self.runner.info["speed_mps"])
+        if speed_mps is None or abs(speed_mps - target) <= self.s.speed_margin_mps:
+            self._off_speed = 0
+            return
+        self._off_speed += 1
+        if self._off_speed >= self.s.speed_strides:
+            self._off_speed = 0
+            raise Paused(
+                f"the daemon measures {speed_mps:.2f} m/s but this session is at {target:.2f} m/s (more than"
+                f" {self.s.speed_margin_mps:g} m/s off for {self.s.speed_strides} strides): set the treadmill to {target:.2f} m/s;"
+                " the session goes on by itself once the speed is right",
+                self.s.break_assist,
+                "speed",
+            )
+
+    def _hold(self, why: str, assist: str, until: str, trial_id: str | None = None) -> None:
+        """Pause: assistance ``table`` or ``off`` meanwhile, until a ``resume`` control or, for
+        ``until == "speed"``, until the daemon's speed is back within the margin for 2 strides."""
+        self.phase, self.message = "paused", why
+        log.warning("session paused: %s", why)
+        if until != "speed":  # the wearer keeps walking the trial while the treadmill is set right
+            self.command("apply", wire.Apply(mode="table" if assist == "table" else "off", label="session paused"))
+        self.publish_state(self._cur)
+        good, last_strides = 0, -1
+        target = float(self.runner.info["speed_mps"])
+        while not self._stop.is_set():
+            try:
+                c = self._controls.get(timeout=0.1)
+                if c.op == "resume":
+                    break
+                if c.op == "try":  # asked while paused: done once resumed
+                    self._controls.put(c)
+            except queue.Empty:
+                pass
+            self._link().check_lease()
+            if until == "speed" and trial_id is not None:
+                try:
+                    w = self._link().walked(trial_id)
+                except TrialLost:
+                    break
+                if w.strides != last_strides:
+                    last_strides = w.strides
+                    ok = w.speed_mps is not None and abs(w.speed_mps - target) <= self.s.speed_margin_mps
+                    good = good + 1 if ok else 0
+                    if good >= 2:
+                        break
+        else:
+            raise SessionStopped()
+        self.message = "resumed: the option is walked again from its start"
+        self._last_poll = None
+
+    def _break_if_due(self) -> None:
+        """A rest once ``walking_budget_s`` of walking is done: assistance as ``break_assist``,
+        a countdown of ``break_s``, then on at once (``auto``) or at ``resume`` (``manual``)."""
+        if not self.s.walking_budget_s or self.walking_s < self.s.walking_budget_s:
+            return
+        self.command("apply", wire.Apply(mode="table" if self.s.break_assist == "table" else "off", label="break"))
+        self.phase = "break"
+        self.message = f"break: {self.walking_s / 60:.0f} min walked; rest {self.s.break_s / 60:.0f} min"
+        log.warning(self.message)
+        end = time.monotonic() + self.s.break_s
+        while (left := end - time.monotonic()) > 0:
+            if self._stop.is_set():
+                raise SessionStopped()
+            self.break_remaining_s = left
+            self.publish_state(self._cur)
+            self._link().check_lease()
+            try:
+                c = self._controls.get(timeout=min(1.0, left))
+                if c.op == "resume":
+                    break
+            except queue.Empty:
+                pass
+        self.break_remaining_s = None
+        self.walking_s = 0.0
+        if self.s.break_resume == "manual":
+            self._hold("break over: resume when the wearer is ready", self.s.break_assist, "resume")
+        self._last_poll = None
 
     def publish_event(self, kind: str, iteration: int, **fields: object) -> None:
         """Publish a :class:`shared.wire.SessionEvent` (recorders write it); never fails the session.
@@ -311,6 +435,9 @@ class SessionService:
             walked=sorted(self._walked.get(cur.idx, set())) if cur else [],
             strides_walked=self._walking[1],
             strides_needed=self.s.settle_strides + self.s.strides_per_trial,
+            walking_s=self.walking_s,
+            walking_budget_s=self.s.walking_budget_s,
+            break_remaining_s=self.break_remaining_s,
         )
         if self.session is not None:
             try:
@@ -327,7 +454,9 @@ class SessionService:
         params = cur.a if option == "A" else cur.b
         self._cur = cur
         label = f"session {self.runner.session_id} comparison {cur.idx + 1}/{self.runner.total} option {option}"
-        for attempt in range(self.s.trial_retries):
+        attempt = 0
+        while attempt < self.s.trial_retries:
+            self._break_if_due()
             trial_id = self._link().apply_trial(params, label)
             self.publish_event("applied", cur.idx, option=option, params=[float(v) for v in params])
             if self._vote_time is not None:
@@ -346,7 +475,12 @@ class SessionService:
                 self.message = f"the daemon dropped option {option} ({err}): walking it again from the start"
                 log.warning(self.message)
                 self._wait_for_daemon_back()
+                attempt += 1
                 continue
+            except Paused as p:
+                self.felt.stop()
+                self._hold(str(p), p.assist, p.until, trial_id)
+                continue  # the same option, walked again from its start
             curve = self.felt.stop()
             if self._walking[1] >= self.s.settle_strides + self.s.strides_per_trial:  # "next" or "try" may cut it short
                 self._walked.setdefault(cur.idx, set()).add(option)
@@ -354,6 +488,21 @@ class SessionService:
                 self._controls.put(wire.SessionControl(op="try", option=outcome[-1]))
             return curve
         raise DaemonUnavailable(f"the daemon dropped option {option} {self.s.trial_retries} times: see its status events")
+
+    def hold_exo(self, wearer: str | None = None) -> None:
+        """Take the exo's lease for this session (``wearer``'s; default the attached session's)
+        and select its wearer, before any trial; ``ValueError`` naming the holder if another
+        session has it. Called before the session is made, :meth:`attach` names it."""
+        name = wearer if wearer is not None else self.runner.info["wearer"]
+        sid = self._runner.session_id if self._runner is not None else 0
+        holder = self.s.holder or f"{socket.gethostname()} (pid {os.getpid()})"
+        self._link().acquire(holder, name, sid, self.s.take_over)
+        self.command("wearer", wire.WearerSelect(wearer=name))
+
+    def let_go(self) -> None:
+        """Release the exo's lease (at the end, or when stopped)."""
+        if self.link is not None:
+            self.link.release()
 
     def _wait_for_daemon_back(self) -> None:
         deadline = time.monotonic() + max(self.s.daemon_wait_s, 10.0)
@@ -411,6 +560,8 @@ class SessionService:
         """Run (or resume) the session to its end; returns VA and the recommendation."""
         if self._link().daemon_zid is None:
             self.wait_for_daemon()
+        if not self._link().token:
+            self.hold_exo()
         self.command("state", wire.StateRequest(op="assist"))
         while (cur := self.runner.current()) is not None:
             felt = {"A": self._trial(cur, "A"), "B": self._trial(cur, "B")}
@@ -421,10 +572,15 @@ class SessionService:
             self._collect_vote(cur, felt)
         best = self.runner.best()
         speed = float(self.runner.info["speed_mps"])
-        self.command("table", wire.TableSet(speed_mps=speed, params=best))
+        wearer = self.runner.info["wearer"]
+        before = self.runner.store.accepted(wearer, speed)
+        self.command("table", wire.TableSet(wearer=wearer, speed_mps=speed, params=best))
+        self.runner.store.accept(self.runner.session_id)
         self.command("apply", wire.Apply(mode="table", label="profile table"))
         self.phase = "done"
-        self.message = f"optimized profile written to the table at {speed:g} m/s"
+        self.message = f"optimized profile written to {wearer}'s table at {speed:g} m/s"
+        if before is not None and before != self.runner.session_id:
+            self.message += f" (replacing session {before}'s, still stored: `exo wearer accept {before}` puts it back)"
         self.publish_event("done", self.runner.total, params=[float(v) for v in best], va=self.runner.va())
         self.publish_state(None)
-        return {"session_id": self.runner.session_id, "va": self.runner.va(), "best": best, "speed_mps": speed}
+        return {"session_id": self.runner.session_id, "va": self.runner.va(), "best": best, "speed_mps": speed, "message": self.message}

@@ -51,7 +51,43 @@ CREATE TABLE IF NOT EXISTS votes (
     created REAL NOT NULL,
     UNIQUE (session_id, idx)
 );
+CREATE TABLE IF NOT EXISTS conditions (
+    id INTEGER PRIMARY KEY,
+    wearer_id INTEGER NOT NULL REFERENCES wearers(id),
+    name TEXT NOT NULL,
+    mode TEXT NOT NULL,
+    speed_mps REAL,
+    planned_s REAL NOT NULL,
+    started REAL NOT NULL,
+    ended REAL,
+    outcome TEXT NOT NULL DEFAULT 'running'
+);
 """
+
+#: Columns added to a store made by an earlier version of this schema: (table, column, declaration).
+MIGRATIONS = (
+    ("wearers", "mass_kg", "REAL"),
+    ("wearers", "height_m", "REAL"),
+    ("wearers", "age_years", "INTEGER"),
+    ("wearers", "sex", "TEXT"),
+    ("wearers", "notes", "TEXT NOT NULL DEFAULT ''"),
+    ("sessions", "accepted", "INTEGER NOT NULL DEFAULT 0"),
+)
+WEARER_FIELDS = ("mass_kg", "height_m", "age_years", "sex", "notes")
+
+
+@dataclass(frozen=True)
+class Wearer:
+    """A wearer's record: who is assisted (the daemon keeps one profile table per wearer, by name)."""
+
+    id: int
+    name: str
+    mass_kg: float | None  # kg, for the metabolic analysis
+    height_m: float | None  # m
+    age_years: int | None
+    sex: str | None
+    notes: str
+    created: float
 
 
 @dataclass(frozen=True)
@@ -147,6 +183,10 @@ class SessionStore:
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.execute("PRAGMA foreign_keys=ON")
         self._db.executescript(SCHEMA)
+        for table, column, decl in MIGRATIONS:
+            have = {r[1] for r in self._db.execute(f"PRAGMA table_info({table})")}
+            if column not in have:
+                self._db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {decl}")
         self._lock = threading.Lock()
 
     def close(self) -> None:
@@ -175,6 +215,93 @@ class SessionStore:
             self._db.execute("INSERT OR IGNORE INTO wearers(name, created) VALUES (?, ?)", (name, time.time()))
             return self._db.execute("SELECT id FROM wearers WHERE name = ?", (name,)).fetchone()[0]
 
+    def add_wearer(self, name: str, **fields: object) -> Wearer:
+        """A new wearer's record; ``ValueError`` if the name is taken or a field is not one of :data:`WEARER_FIELDS`."""
+        unknown = sorted(set(fields) - set(WEARER_FIELDS))
+        if unknown:
+            raise ValueError(f"unknown wearer field {unknown[0]!r} (known: {', '.join(WEARER_FIELDS)})")
+        if not name or len(name) > 64:
+            raise ValueError("a wearer needs a name of 1 to 64 characters")
+        with self._lock:
+            if self._db.execute("SELECT 1 FROM wearers WHERE name = ?", (name,)).fetchone():
+                raise ValueError(f"a wearer named {name!r} exists already (`exo wearer show {name}`)")
+            cols = ["name", "created", *fields]
+            self._db.execute(
+                f"INSERT INTO wearers({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})", (name, time.time(), *fields.values())
+            )
+        return self.wearer(name)
+
+    def update_wearer(self, name: str, **fields: object) -> Wearer:
+        unknown = sorted(set(fields) - set(WEARER_FIELDS))
+        if unknown:
+            raise ValueError(f"unknown wearer field {unknown[0]!r} (known: {', '.join(WEARER_FIELDS)})")
+        wid = self.wearer(name).id
+        if fields:
+            with self._lock:
+                self._db.execute(f"UPDATE wearers SET {', '.join(f'{k} = ?' for k in fields)} WHERE id = ?", (*fields.values(), wid))
+        return self.wearer(name)
+
+    def wearer(self, name: str) -> Wearer:
+        """The wearer's record; ``KeyError`` if there is none."""
+        row = self._one(f"SELECT id, name, {', '.join(WEARER_FIELDS)}, created FROM wearers WHERE name = ?", (name,))
+        if row is None:
+            raise KeyError(f"no wearer {name!r} (`exo wearer add {name}` makes one; `exo wearer list` shows them)")
+        return Wearer(*row)
+
+    def wearers(self) -> list[Wearer]:
+        return [Wearer(*r) for r in self._all(f"SELECT id, name, {', '.join(WEARER_FIELDS)}, created FROM wearers ORDER BY name")]
+
+    # --- results per wearer and speed ------------------------------------------------------
+    def accept(self, session_id: int) -> dict:
+        """Make a finished session the wearer's accepted result at its speed (the one before is
+        kept, no longer accepted); returns the session."""
+        info = self.session(session_id)
+        if info["status"] != "done" or info["best"] is None:
+            raise ValueError(f"session {session_id} is not finished: only a finished session's profile can be accepted")
+        with self._lock:
+            wid = self._db.execute("SELECT wearer_id FROM sessions WHERE id = ?", (session_id,)).fetchone()[0]
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                self._db.execute("UPDATE sessions SET accepted = 0 WHERE wearer_id = ? AND speed_mps = ?", (wid, info["speed_mps"]))
+                self._db.execute("UPDATE sessions SET accepted = 1 WHERE id = ?", (session_id,))
+                self._db.execute("COMMIT")
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+        return self.session(session_id)
+
+    def accepted(self, wearer: str, speed_mps: float) -> int | None:
+        """The session accepted for ``wearer`` at ``speed_mps``, or None."""
+        row = self._one(
+            "SELECT s.id FROM sessions s JOIN wearers w ON w.id = s.wearer_id WHERE w.name = ? AND s.speed_mps = ? AND s.accepted = 1",
+            (wearer, float(speed_mps)),
+        )
+        return None if row is None else int(row[0])
+
+    # --- conditions of a study protocol ---------------------------------------------------
+    def start_condition(self, wearer: str, name: str, mode: str, speed_mps: float | None, planned_s: float) -> int:
+        wid = self.wearer_id(wearer)
+        with self._lock:
+            cur = self._db.execute(
+                "INSERT INTO conditions(wearer_id, name, mode, speed_mps, planned_s, started) VALUES (?, ?, ?, ?, ?, ?)",
+                (wid, name, mode, speed_mps, planned_s, time.time()),
+            )
+            assert cur.lastrowid is not None
+            return int(cur.lastrowid)
+
+    def end_condition(self, condition_id: int, outcome: str = "done") -> None:
+        with self._lock:
+            self._db.execute("UPDATE conditions SET ended = ?, outcome = ? WHERE id = ?", (time.time(), outcome, condition_id))
+
+    def conditions(self, wearer: str) -> list[dict]:
+        rows = self._all(
+            "SELECT c.id, c.name, c.mode, c.speed_mps, c.planned_s, c.started, c.ended, c.outcome FROM conditions c "
+            "JOIN wearers w ON w.id = c.wearer_id WHERE w.name = ? ORDER BY c.id",
+            (wearer,),
+        )
+        keys = ("id", "name", "mode", "speed_mps", "planned_s", "started", "ended", "outcome")
+        return [dict(zip(keys, r)) for r in rows]
+
     def create_session(self, wearer: str, speed_mps: float, seed: int, settings: dict) -> int:
         wid = self.wearer_id(wearer)
         with self._lock:
@@ -187,16 +314,17 @@ class SessionStore:
 
     def session(self, session_id: int) -> dict:
         row = self._one(
-            "SELECT s.id, w.name, s.speed_mps, s.seed, s.settings, s.status, s.created, s.finished, s.va, s.best "
+            "SELECT s.id, w.name, s.speed_mps, s.seed, s.settings, s.status, s.created, s.finished, s.va, s.best, s.accepted "
             "FROM sessions s JOIN wearers w ON w.id = s.wearer_id WHERE s.id = ?",
             (session_id,),
         )
         if row is None:
             raise KeyError(f"no session {session_id}")
-        keys = ("id", "wearer", "speed_mps", "seed", "settings", "status", "created", "finished", "va", "best")
+        keys = ("id", "wearer", "speed_mps", "seed", "settings", "status", "created", "finished", "va", "best", "accepted")
         out = dict(zip(keys, row))
         out["settings"] = json.loads(out["settings"])
         out["best"] = json.loads(out["best"]) if out["best"] else None
+        out["accepted"] = bool(out["accepted"])
         return out
 
     def sessions(self, wearer: str | None = None) -> list[dict]:

@@ -194,7 +194,7 @@ def test_panel_style_votes_with_ids_and_duplicates(daemon, endpoint, tmp_path):
 
 def test_kill_and_resume_loses_and_doubles_nothing(daemon, endpoint, tmp_path):
     db = tmp_path / "s.db"
-    cmd = [sys.executable, "-m", "exo.cli", "session", "--store", str(db), "run", "--wearer", "kim", "--speed", "1.0",
+    cmd = [sys.executable, "-m", "exo.cli", "session", "--store", str(db), "run", "--add-wearer", "--wearer", "kim", "--speed", "1.0",
            "--simulated-wearer", "7", "--votes", "5", "--validation", "2", "--strides", "1", "--connect", endpoint, "--quiet"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

@@ -65,7 +65,7 @@ def test_numbers_that_would_run_forever_or_nowhere_are_refused_at_the_start(args
     [
         ["daemon", "sim", "--network", "--duration", "1", "--listen", "bogus://x"],
         ["daemon", "sim", "--network", "--duration", "1", "--connect", "tcp/1.2.3.4:99999"],
-        ["session", "run", "--wearer", "w", "--connect", "bogus://x"],
+        ["session", "run", "--add-wearer", "--wearer", "w", "--connect", "bogus://x"],
         ["panel", "--connect", "tcp/nohost"],
         ["assist", "on", "--connect", "bogus://x"],
     ],
@@ -98,7 +98,8 @@ def test_ctrl_d_at_the_vote_prompt_stops_with_the_resume_hint(tmp_path):
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
         assert "simulated exo" in daemon.stdout.readline()
-        res = run("session", "--store", str(tmp_path / "s.db"), "run", "--wearer", "w", "--prompt", "--votes", "2", "--validation", "0",
+        res = run("session", "--store", str(tmp_path / "s.db"), "run",
+            "--add-wearer", "--wearer", "w", "--prompt", "--votes", "2", "--validation", "0",
                   "--strides", "1", "--connect", f"tcp/127.0.0.1:{port}", stdin="", timeout=120)  # fmt: skip
         assert res.returncode == 130, res.stderr
         assert "run the same command again to resume" in res.stderr and "Traceback" not in res.stderr

@@ -108,7 +108,8 @@ def trio(tmp_path):
                   "--duration", "0", "--pace", "1")  # fmt: skip
     wait_for(lambda: any("simulated exo" in ln for ln in daemon.lines), 30, "the daemon")
     db = tmp_path / "s.db"
-    session = Proc("session", "--store", str(db), "run", "--wearer", "kim", "--votes", "3", "--validation", "1", "--strides", "2",
+    session = Proc("session", "--store", str(db), "run",
+        "--add-wearer", "--wearer", "kim", "--votes", "3", "--validation", "1", "--strides", "2",
                    "--connect", endpoint)  # fmt: skip
     wait_for(lambda: any("new session" in ln for ln in session.lines), 30, "the session")
     web = free_port()
@@ -192,7 +193,8 @@ def test_two_daemons_answering_as_one_exo_is_refused_at_start(tmp_path):
             k = wire.keys("exo1")
             fake = z.declare_queryable(k.table, lambda q: q.reply(q.key_expr, wire.encode(wire.Table(rows=[]))))
             time.sleep(0.5)
-            res = subprocess.run([EXO, "session", "--store", str(tmp_path / "s.db"), "run", "--wearer", "x", "--simulated-wearer", "1",
+            res = subprocess.run([EXO, "session", "--store", str(tmp_path / "s.db"), "run",
+                "--add-wearer", "--wearer", "x", "--simulated-wearer", "1",
                                   "--connect", endpoint], capture_output=True, text=True, timeout=60)  # fmt: skip
             fake.undeclare()
         assert res.returncode == 3 and "answer as this exo" in res.stderr, res.stderr
@@ -206,7 +208,8 @@ def test_two_daemons_answering_as_one_exo_is_refused_at_start(tmp_path):
 
 def test_a_session_without_a_daemon_fails_fast_and_leaves_no_session(tmp_path):
     t0 = time.monotonic()
-    res = subprocess.run([EXO, "session", "--store", str(tmp_path / "s.db"), "run", "--wearer", "x", "--simulated-wearer", "1",
+    res = subprocess.run([EXO, "session", "--store", str(tmp_path / "s.db"), "run",
+        "--add-wearer", "--wearer", "x", "--simulated-wearer", "1",
                           "--connect", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=60)  # fmt: skip
     assert res.returncode == 3 and "no daemon 'exo1' at" in res.stderr and "Traceback" not in res.stderr
     assert time.monotonic() - t0 < 15
@@ -221,7 +224,8 @@ def test_a_frozen_laptop_walks_its_trial_again_after_the_lease(tmp_path):
     daemon = Proc("daemon", "sim", "--listen", endpoint, "--network", "--profiles", profiles(tmp_path), "--duration", "0", "--pace", "1")
     try:
         wait_for(lambda: any("simulated exo" in ln for ln in daemon.lines), 30, "the daemon")
-        session = Proc("session", "--store", str(tmp_path / "s.db"), "run", "--wearer", "x", "--simulated-wearer", "2", "--votes", "2",
+        session = Proc("session", "--store", str(tmp_path / "s.db"), "run",
+            "--add-wearer", "--wearer", "x", "--simulated-wearer", "2", "--votes", "2",
                        "--validation", "1", "--strides", "3", "--connect", endpoint)  # fmt: skip
         try:
             wait_for(lambda: any("new session" in ln for ln in session.lines), 30, "the session")
@@ -245,7 +249,7 @@ def test_sigterm_stops_a_session_with_the_resume_hint(tmp_path):
     daemon = Proc("daemon", "sim", "--listen", endpoint, "--network", "--profiles", profiles(tmp_path), "--duration", "0", "--pace", "1")
     try:
         wait_for(lambda: any("simulated exo" in ln for ln in daemon.lines), 30, "the daemon")
-        session = Proc("session", "--store", str(tmp_path / "s.db"), "run", "--wearer", "x", "--connect", endpoint)
+        session = Proc("session", "--store", str(tmp_path / "s.db"), "run", "--add-wearer", "--wearer", "x", "--connect", endpoint)
         wait_for(lambda: any("new session" in ln for ln in session.lines), 30, "the session")
         assert session.stop(signal.SIGTERM) == 143
         assert "run the same command again to resume" in session.text() and "Traceback" not in session.text()

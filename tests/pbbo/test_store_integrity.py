@@ -68,7 +68,7 @@ def test_every_kind_of_damage_is_refused_with_the_way_out_and_nothing_written(tm
         ["show", "1"],
         ["export", "1"],
         ["report"],
-        ["run", "--wearer", "kim", "--connect", "tcp/127.0.0.1:9"],
+        ["run", "--add-wearer", "--wearer", "kim", "--connect", "tcp/127.0.0.1:9"],
         ["check"],
     ):
         res = session_cmd(db, *args)
