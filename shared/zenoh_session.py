@@ -1,6 +1,6 @@
 """Opening Zenoh sessions the same way everywhere (daemon, PbBO service, panel, router).
 
-Traps handled here (docs/decisions.md, "Zenoh"): multicast scouting is off unless asked
+Traps handled here (docs/decisions/core.md, "Zenoh"): multicast scouting is off unless asked
 for; the lease is set explicitly (a dead Wi-Fi link is otherwise noticed after 10 s);
 callers close sessions in ``with``/``finally`` (callback threads are not daemon threads,
 so an unclosed session hangs the process at exit).

@@ -11,7 +11,7 @@ Three settings make a 1 kHz Python loop punctual on Linux, each optional:
   polls instead of entering a sleep state, so the next tick does not start on a core that
   slept (on a virtual machine, one handed back to the host) with cold caches. The price is
   an idle core that stays powered, negligible beside two hip motors. ``exo bench control
-  --cpu-latency-us -1`` measures the daemon without it (docs/decisions.md).
+  --cpu-latency-us -1`` measures the daemon without it (docs/decisions/core.md).
 
 A setting that cannot be applied (no permission, no such device) is logged and skipped;
 :attr:`RealtimeThread.applied` says what took effect. Closing restores the thread's previous
