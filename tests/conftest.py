@@ -1,6 +1,25 @@
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
 import pytest
 
-from tests.helpers import MAY_SKIP, TOOLS, RunningDaemon, free_port
+# Commands the tests start read and write a copy of the shipped config, never the repository's
+# own: a daemon that saves its table must not leave the checkout modified.
+REPO_CONFIG = Path(__file__).resolve().parents[1] / "config"
+_config_copy = Path(tempfile.mkdtemp(prefix="exo-tests-config-"))
+shutil.copytree(REPO_CONFIG, _config_copy, dirs_exist_ok=True)
+os.environ.setdefault("EXO_CONFIG_DIR", str(_config_copy))
+
+
+def _fingerprint(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+_repo_config_before = _fingerprint(REPO_CONFIG)
+
+from tests.helpers import MAY_SKIP, TOOLS, RunningDaemon, free_port  # noqa: E402
 
 _skipped_areas: dict[str, int] = {}
 
@@ -24,7 +43,30 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
         )
 
 
+_changed_key = pytest.StashKey[list[str]]()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Fail the run if a test changed the repository's ``config/`` (and put it back)."""
+    shutil.rmtree(_config_copy, ignore_errors=True)
+    after = _fingerprint(REPO_CONFIG)
+    changed = sorted(set(after) ^ set(_repo_config_before) | {n for n in after if after[n] != _repo_config_before.get(n)})
+    if not changed:
+        return
+    for name in changed:
+        if name in _repo_config_before:
+            (REPO_CONFIG / name).write_bytes(_repo_config_before[name])
+        else:
+            (REPO_CONFIG / name).unlink()
+    session.config.stash[_changed_key] = changed
+    session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:  # noqa: ANN001
+    changed = config.stash.get(_changed_key, [])
+    if changed:
+        terminalreporter.write_sep("!", "A TEST CHANGED THE REPOSITORY'S config/ (restored)", red=True, bold=True)
+        terminalreporter.write_line(f"  {', '.join(changed)}: a command ran without a --profiles/--config of its own", red=True)
     if not _skipped_areas:
         return
     tr = terminalreporter

@@ -108,6 +108,8 @@ class DaemonLink:
                 log.error("the session's lease on the exo is lost: %s", err)
                 return
             except DaemonUnavailable as err:
+                if self._stop_renewing.is_set():
+                    return
                 log.warning("lease not renewed this time: %s", err)
 
     def release(self) -> None:
@@ -155,9 +157,12 @@ class DaemonLink:
         if self.token and isinstance(msg, (wire.Apply, wire.TableSet, wire.WearerSelect)):
             msg = dataclasses.replace(msg, lease=self.token)
         answer: wire.Message | None = None
-        for r in self.z.get(
-            getattr(self.keys, key), payload=wire.encode(msg), target=ALL, consolidation=NO_CONSOLIDATION, timeout=self.timeout_s
-        ):
+        try:
+            key_expr, payload = getattr(self.keys, key), wire.encode(msg)
+            replies = list(self.z.get(key_expr, payload=payload, target=ALL, consolidation=NO_CONSOLIDATION, timeout=self.timeout_s))
+        except zenoh.ZError as err:  # this laptop's Zenoh session is closed (shutting down)
+            raise DaemonUnavailable(f"{key}: this laptop's Zenoh session cannot send: {err}") from None
+        for r in replies:
             zid = _zid(r)
             if zid != self.daemon_zid:
                 log.warning("an answer on %s from Zenoh session %s, not the daemon %s: ignored", key, zid, self.daemon_zid)

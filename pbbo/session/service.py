@@ -186,7 +186,10 @@ class SessionService:
         self._pub_event = z.declare_publisher(self.keys.session_event)
 
     def close(self) -> None:
+        """Let the exo's lease go, then close the Zenoh session (idempotent)."""
         self._stop.set()
+        if self.session is not None:
+            self.let_go()
         close_session(self.session, self._decl)
         self.session = None
 
