@@ -18,7 +18,7 @@ optimizer:
   min_sampling_std: 0.05  # floor on omega_t's std, share of each range (paper: 0)
   out_of_bounds: resample # paper: clip
   include_observed: true
-  recommend: candidates   # observed | candidates | lcb | last
+  recommend: mean
 
 safe_bounds:              # a in % of the gait cycle, b in Nm of interaction torque
   a1: [3, 25]

@@ -56,8 +56,21 @@ class RBF:
     def __call__(self, xa: Array, xb: Array) -> Array:
         return np.exp(-self.theta * _sqdist(self.space(xa), self.space(xb)))
 
+    def distances(self, x: Array) -> tuple[Array, ...]:
+        """What :meth:`gram` needs of the points ``x`` and not of theta (squared distances)."""
+        z = self.space(x)
+        return (_sqdist(z, z),)
+
+    def gram(self, parts: tuple[Array, ...]) -> Array:
+        """``k(x, x)`` from :meth:`distances`: one pass per theta on a grid of them."""
+        return np.exp(-self.theta * parts[0])
+
     def diag(self, x: Array) -> Array:
         return np.ones(np.atleast_2d(x).shape[0])
+
+    def with_theta(self, theta: float) -> RBF:
+        """The same kernel with another ``theta`` (inverse squared length scale, kernel space)."""
+        return RBF(theta, self.space)
 
 
 class AnchoredRBF(RBF):
@@ -80,5 +93,15 @@ class AnchoredRBF(RBF):
         da, db = self._to_anchor(xa), self._to_anchor(xb)
         return super().__call__(xa, xb) - np.exp(-self.theta * (da[:, None] + db[None, :]))
 
+    def distances(self, x: Array) -> tuple[Array, ...]:
+        d0 = self._to_anchor(x)
+        return super().distances(x) + (d0[:, None] + d0[None, :],)
+
+    def gram(self, parts: tuple[Array, ...]) -> Array:
+        return np.exp(-self.theta * parts[0]) - np.exp(-self.theta * parts[1])
+
     def diag(self, x: Array) -> Array:
         return 1.0 - np.exp(-2.0 * self.theta * self._to_anchor(x))
+
+    def with_theta(self, theta: float) -> AnchoredRBF:
+        return AnchoredRBF(theta, self.space, self.anchor[0])

@@ -30,6 +30,10 @@ class ProbitPreferenceLikelihood:
             raise ValueError(f"sigma_n must be > 0, got {sigma_n}")
         self.sigma_n = float(sigma_n)
 
+    def with_sigma(self, sigma_n: float) -> ProbitPreferenceLikelihood:
+        """The same likelihood with another noise ``sigma_n`` (latent-utility units)."""
+        return ProbitPreferenceLikelihood(sigma_n)
+
     def design(self, i0: NDArray[np.int64], i1: NDArray[np.int64], prefs: Array, n_points: int) -> Array:
         """The (m, n_points) matrix ``A`` with ``z = A f``."""
         m = len(prefs)

@@ -19,16 +19,19 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from pbbo import acquisition, sampling
+from pbbo.hyperparameters import EvidenceGrid, Selection
 from pbbo.kernels import RBF, AnchoredRBF, KernelSpace
 from pbbo.likelihood import ProbitPreferenceLikelihood
 from pbbo.preference_gp import PreferenceGP
 from pbbo.settings import OptimizerSettings
+from pbbo.speed_prior import VotePrior
 from shared.config_loader import build, to_dict
 
 Array = NDArray[np.float64]
 _DEFAULTS = OptimizerSettings()
 
-#: The paper's exact configuration (Table 2, eq. 4, theta in raw units, one-hot-prone softmax).
+#: The paper's exact configuration (Table 2, eq. 4, theta in raw units, one-hot-prone softmax,
+#: fixed hyperparameters, Algorithm 2's recommendation: the last proposed x).
 PAPER_SETTINGS: dict[str, Any] = dict(
     theta=0.1,
     sigma_n=0.1,
@@ -44,7 +47,9 @@ PAPER_SETTINGS: dict[str, Any] = dict(
     include_observed=False,
     out_of_bounds="clip",
     candidate_mix="share",
-    recommend="observed",
+    hyperparameters="fixed",
+    min_pair_distance=0.0,
+    recommend="last",
 )
 
 
@@ -90,11 +95,17 @@ class PbBO:
         bounds: (d, 2) safe box; every proposal lies inside it.
         seed: makes proposals reproducible.
         x_init: the initial profile, the kernel's anchor and the first proposal's
-            ``x_{1,0}``; defaults to the centre of the bounds.
+            ``x_{1,0}``; defaults to the centre of the bounds (or to the prior's start).
+        prior: votes carried over from elsewhere (:class:`pbbo.speed_prior.VotePrior`, e.g.
+            the wearer's earlier walking speeds), added before the session's own votes
+            with their noise multiplied by ``prior.noise_scale``; its ``x_start`` is the
+            default ``x_init``.
         **hyperparameters: any key of :class:`pbbo.settings.OptimizerSettings`.
     """
 
-    def __init__(self, bounds: ArrayLike, seed: int = 0, x_init: ArrayLike | None = None, **hyperparameters: Any) -> None:
+    def __init__(
+        self, bounds: ArrayLike, seed: int = 0, x_init: ArrayLike | None = None, prior: VotePrior | None = None, **hyperparameters: Any
+    ) -> None:
         self.bounds = check_bounds(bounds)
         self.seed = int(seed)
         # One engine checks every hyperparameter (unknown key, type, range), as for pbbo.yaml.
@@ -102,17 +113,35 @@ class PbBO:
         self.config: OptimizerSettings = build(OptimizerSettings, to_dict(_DEFAULTS) | plain, "PbBO")
         self.settings: dict[str, Any] = to_dict(self.config)
         s = self.settings
-        centre = self.bounds.mean(axis=1)
-        self.x_init = centre if x_init is None else check_point(x_init, self.bounds, "x_init")
+        self.prior = prior
+        if x_init is None and prior is not None and prior.x_start is not None:
+            x_init = prior.x_start
+        self.x_init = self.bounds.mean(axis=1) if x_init is None else check_point(x_init, self.bounds, "x_init")
         space = KernelSpace.for_bounds(self.bounds, s["kernel_space"])
         kernel: RBF = AnchoredRBF(s["theta"], space, self.x_init) if s["kernel"] == "anchored" else RBF(s["theta"], space)
-        self.gp = PreferenceGP(kernel, ProbitPreferenceLikelihood(s["sigma_n"]))
+        #: Holds the votes (the prior's, then the session's) at the configured theta and sigma_n.
+        self.data = PreferenceGP(kernel, ProbitPreferenceLikelihood(s["sigma_n"]))
+        if prior is not None:
+            for a, b, p in prior.votes:
+                xa, xb = check_point(a, self.bounds, "prior vote x0"), check_point(b, self.bounds, "prior vote x1")
+                self.data.add_vote(xa, xb, p, prior.noise_scale)
+        self._grid = None
+        if s["hyperparameters"] == "evidence":
+            self._grid = EvidenceGrid(s["theta"], s["sigma_n"], tuple(s["theta_factors"]), tuple(s["sigma_factors"]), s["hyper_prior_sd"])
+        self._selection: Selection | None = None
+        self._selected_at = -1
         self.history: list[tuple[Array, Array, int]] = []
 
     @classmethod
-    def from_config(cls, config: Any, seed: int = 0, **overrides: Any) -> PbBO:
-        """Build from a :class:`pbbo.settings.PbBOConfig` (``config/pbbo.yaml``)."""
-        return cls(config.safe_bounds.array(), seed=seed, x_init=config.initial_profile, **(to_dict(config.optimizer) | overrides))
+    def from_config(cls, config: Any, seed: int = 0, prior: VotePrior | None = None, **overrides: Any) -> PbBO:
+        """Build from a :class:`pbbo.settings.PbBOConfig` (``config/pbbo.yaml``).
+
+        With a ``prior`` that has a start, the session starts there instead of at the
+        configured ``initial_profile``.
+        """
+        x_init = prior.x_start if prior is not None and prior.x_start is not None else config.initial_profile
+        opts = to_dict(config.optimizer) | overrides
+        return cls(config.safe_bounds.array(), seed=seed, x_init=x_init, prior=prior, **opts)
 
     @classmethod
     def paper(cls, bounds: ArrayLike, seed: int = 0, **overrides: Any) -> PbBO:
@@ -121,8 +150,25 @@ class PbBO:
 
     @property
     def t(self) -> int:
-        """Number of pairs observed so far (the ``t`` of ``beta_t``)."""
+        """Number of pairs observed so far in this session (the ``t`` of ``beta_t``)."""
         return len(self.history)
+
+    @property
+    def gp(self) -> PreferenceGP:
+        """The fitted model: the votes at the configured or the learned hyperparameters."""
+        if self._grid is None or self.data.n_votes < self.settings["hyper_min_votes"]:
+            return self.data.fit()
+        if self._selected_at != self.data.n_votes:
+            self._selection = self._grid.select(self.data)
+            self._selected_at = self.data.n_votes
+        assert self._selection is not None
+        return self._selection.model
+
+    @property
+    def hyperparameters(self) -> dict[str, float]:
+        """The ``theta`` and ``sigma_n`` the model uses now (learned or configured)."""
+        gp = self.gp
+        return {"theta": gp.kernel.theta, "sigma_n": gp.likelihood.sigma_n}
 
     def _rng(self, purpose: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, self.t, purpose])
@@ -132,10 +178,11 @@ class PbBO:
         s = self.settings
         rng = self._rng(0)
         n = int(s["n_candidates"])
-        pts = self.gp.points
+        gp = self.gp
+        pts = gp.points
         if s["adaptive_sampling"] and len(pts) >= 2:
             n_adapt = int(round(s["f_s"] * n))
-            w = sampling.softmax_weights(self.gp.fit().mu, s["softmax_temperature"], s["softmax_normalize"])
+            w = sampling.softmax_weights(gp.fit().mu, s["softmax_temperature"], s["softmax_normalize"])
             mean, cov = sampling.fit_sampling_gaussian(pts, w, self.bounds, s["min_sampling_std"])
             n_uniform = n if s["candidate_mix"] == "augment" else n - n_adapt
             local = sampling.gaussian(mean, cov, self.bounds, n_adapt, rng, s["out_of_bounds"])
@@ -150,20 +197,32 @@ class PbBO:
         """The next pair ``(x_{t,0}, x_{t,1})``, both inside the bounds and never equal."""
         s = self.settings
         cand = self.candidates()
+        mean, var = self.gp.predict(cand)
         if self.t == 0:
             # The first pair starts from the initial profile; its partner by UCB (eq. 13).
-            mean, var = self.gp.predict(cand)
-            same = np.all(cand == self.x_init, axis=1)
             score = acquisition.ucb(mean, var, s["beta1"])
-            score[same] = -np.inf
+            score[self._too_close(cand, self.x_init)] = -np.inf
             return self.x_init.copy(), cand[int(np.argmax(score))].copy()
-        mean, var = self.gp.predict(cand)
         b0 = acquisition.decayed_beta(s["beta0"], s["gamma"], self.t)
         b1 = acquisition.decayed_beta(s["beta1"], s["gamma"], self.t)
         i0 = int(np.argmax(acquisition.ucb(mean, var, b0)))
-        same = np.all(cand == cand[i0], axis=1)
-        _, i1 = acquisition.select_pair(mean, var, b0, b1, exclude_same_as=same)
+        _, i1 = acquisition.select_pair(mean, var, b0, b1, exclude_same_as=self._too_close(cand, cand[i0]))
         return cand[i0].copy(), cand[i1].copy()
+
+    def _too_close(self, cand: Array, x: Array) -> Array:
+        """Mask of candidates nearer to ``x`` than ``min_pair_distance`` (and those equal to it).
+
+        The distance is the RMS over coordinates of the difference as a share of each safe
+        range. If every candidate is too close, only the ones equal to ``x`` are masked.
+        """
+        same = np.all(cand == x, axis=1)
+        delta = self.settings["min_pair_distance"]
+        if delta <= 0:
+            return same
+        span = self.bounds[:, 1] - self.bounds[:, 0]
+        dist = np.sqrt(np.mean(((cand - x) / span) ** 2, axis=1))
+        close = dist < delta
+        return same if close.all() else close | same
 
     def observe(self, x0: ArrayLike, x1: ArrayLike, pref: int) -> None:
         """Record a vote on any pair: +1 x0 preferred, -1 x1 preferred, 0 no preference.
@@ -176,25 +235,36 @@ class PbBO:
         if np.array_equal(a, b):
             raise ValueError("x0 and x1 are the same point; a vote needs two different profiles")
         if p == 0:  # the paper's rule: no preference = two opposite votes
-            self.gp.add_vote(a, b, 1)
-            self.gp.add_vote(a, b, -1)
+            self.data.add_vote(a, b, 1)
+            self.data.add_vote(a, b, -1)
         else:
-            self.gp.add_vote(a, b, p)
+            self.data.add_vote(a, b, p)
         self.history.append((a, b, p))
 
+    def recommendation_pool(self) -> Array:
+        """The points :meth:`best` chooses among (``recommend_pool``)."""
+        pts = self.gp.points
+        if self.settings["recommend_pool"] == "candidates":
+            pts = np.vstack([pts, self.candidates()])
+        return pts
+
     def best(self) -> Array:
-        """The recommendation now: the point of highest posterior mean (see ``recommend``)."""
+        """The recommendation now (``recommend``).
+
+        ``mean``: the pool's point of highest posterior mean; ``lcb``: of highest
+        ``mean - recommend_kappa * std`` (a point that won a single lucky vote keeps a wide
+        posterior and does not win); ``last``: the paper's Algorithm 2, the last observed
+        ``x_{t,0}``. Before any vote: the initial profile.
+        """
         if not self.history:
             return self.x_init.copy()
         rule = self.settings["recommend"]
         if rule == "last":
             return self.history[-1][0].copy()
-        pts = self.gp.points
-        if rule == "candidates":
-            pts = np.vstack([pts, self.candidates()])
+        pts = self.recommendation_pool()
         mean, var = self.gp.predict(pts)
         if rule == "lcb":
-            mean = mean - np.sqrt(var)
+            mean = mean - self.settings["recommend_kappa"] * np.sqrt(var)
         return pts[int(np.argmax(mean))].copy()
 
     def predict(self, x: ArrayLike) -> tuple[Array, Array]:

@@ -14,6 +14,15 @@ evaluated through ``B``. Mean: the Laplace predictive mean ``m = k^T Sigma^-1 mu
 (= ``k^T A^T beta``), which reproduces the posterior mean at the observed points. The paper
 prints ``k^T (Sigma + sigma_n^2 I)^-1 mu``, a shrunk variant that disagrees with its own
 mu at the data; we use the standard form and note the choice here.
+
+Evidence. After a fit, :attr:`PreferenceGP.log_evidence` is the Laplace approximation of
+the log marginal likelihood of the votes, ``-psi(f_hat) - 1/2 log|B|`` (``psi`` the
+objective of eq. 8 at the MAP), which :mod:`pbbo.hyperparameters` compares across
+lengthscales and noise levels.
+
+Vote weights. A vote may carry a noise multiplier ``scale`` (its probit noise is
+``scale * sigma_n``): votes transported from another walking speed
+(:mod:`pbbo.speed_prior`) count as softer evidence than the wearer's own votes today.
 """
 
 from __future__ import annotations
@@ -45,6 +54,8 @@ class PreferenceGP:
         self._i0: list[int] = []
         self._i1: list[int] = []
         self._prefs: list[float] = []
+        self._scales: list[float] = []
+        self._distances: tuple[Array, ...] | None = None
         self._beta = np.zeros(0)
         self._fitted = False
         self.newton_iterations = 0
@@ -59,14 +70,35 @@ class PreferenceGP:
             self._index[key] = idx
         return idx
 
-    def add_vote(self, x0: ArrayLike, x1: ArrayLike, pref: int) -> None:
-        """One vote: ``pref=+1`` means x0 was preferred, ``-1`` means x1 was."""
+    def add_vote(self, x0: ArrayLike, x1: ArrayLike, pref: int, scale: float = 1.0) -> None:
+        """One vote: ``pref=+1`` means x0 was preferred, ``-1`` means x1 was.
+
+        ``scale`` (> 0, dimensionless) multiplies this vote's probit noise ``sigma_n``.
+        """
         if pref not in (1, -1):
             raise ValueError(f"a GP vote must be +1 or -1, got {pref!r}")
+        if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
+            raise ValueError(f"a vote's noise scale must be a finite number > 0, got {scale!r}")
         self._i0.append(self._point_index(np.asarray(x0, dtype=float)))
         self._i1.append(self._point_index(np.asarray(x1, dtype=float)))
         self._prefs.append(float(pref))
+        self._scales.append(float(scale))
         self._fitted = False
+
+    def with_hyperparameters(self, kernel: RBF, likelihood: ProbitPreferenceLikelihood) -> PreferenceGP:
+        """A GP over the same points and votes with another kernel and likelihood (not yet fitted)."""
+        gp = PreferenceGP(kernel, likelihood, self.max_newton)
+        gp._points = list(self._points)
+        gp._index = dict(self._index)
+        gp._i0, gp._i1 = list(self._i0), list(self._i1)
+        gp._prefs, gp._scales = list(self._prefs), list(self._scales)
+        gp._distances = self._kernel_distances()  # shared: the points are the same
+        return gp
+
+    def _kernel_distances(self) -> tuple[Array, ...]:
+        if self._distances is None or self._distances[0].shape[0] != len(self._points):
+            self._distances = self.kernel.distances(self.points)
+        return self._distances
 
     @property
     def points(self) -> Array:
@@ -81,16 +113,19 @@ class PreferenceGP:
     def _design_cross(self, k_cols: Array) -> Array:
         """``A k`` for kernel columns ``k_cols`` of shape (N, n) -> (m, n)."""
         i0, i1 = np.array(self._i0), np.array(self._i1)
-        c = np.array(self._prefs) / (np.sqrt(2.0) * self.likelihood.sigma_n)
+        c = np.array(self._prefs) / (np.sqrt(2.0) * self.likelihood.sigma_n * np.array(self._scales))
         return c[:, None] * (k_cols[i0] - k_cols[i1])
 
-    def fit(self) -> PreferenceGP:
-        """MAP by damped Newton (Appendix A); cached until a vote is added."""
+    def fit(self, start: Array | None = None) -> PreferenceGP:
+        """MAP by damped Newton (Appendix A); cached until a vote is added.
+
+        ``start``: initial ``beta`` (one value per vote), e.g. the solution of a neighbouring
+        hyperparameter; the default starts from zero, so the fit is a function of the votes.
+        """
         if self._fitted:
             return self
         m = self.n_votes
-        pts = self.points
-        self._K = self.kernel(pts, pts) if m else np.zeros((0, 0))
+        self._K = self.kernel.gram(self._kernel_distances()) if m else np.zeros((0, 0))
         if m == 0:
             self._beta = np.zeros(0)
             self._Kz = np.zeros((0, 0))
@@ -101,9 +136,9 @@ class PreferenceGP:
         Kz = self._design_cross(AK.T)  # (m, m) = A Sigma A^T
         Kz = 0.5 * (Kz + Kz.T)
         self._AK, self._Kz = AK, Kz
-        # Always from zero (no warm start): the fit is then a function of the votes alone,
-        # so a session replayed from its store reproduces it bit for bit.
-        beta = np.zeros(m)
+        # From zero unless the caller gives a start computed from the same votes: the fit is
+        # then a function of the votes alone, and a replayed session reproduces it bit for bit.
+        beta = np.zeros(m) if start is None or len(start) != m else np.array(start, dtype=float)
         lik = self.likelihood
 
         def objective(b: Array) -> float:
@@ -119,9 +154,9 @@ class PreferenceGP:
             s = lik.neg_d2log_dz2(z)
             sq = np.sqrt(s)
             B = np.eye(m) + sq[:, None] * Kz * sq[None, :]
-            L = cholesky(B, lower=True)
+            L = cholesky(B, lower=True, check_finite=False)
             c = s * z + r
-            target = c - sq * cho_solve((L, True), sq * (Kz @ c))
+            target = c - sq * cho_solve((L, True), sq * (Kz @ c), check_finite=False)
             step = target - beta
             t = 1.0
             new_psi = objective(beta + step)
@@ -144,13 +179,22 @@ class PreferenceGP:
             self._L = np.zeros((0, 0))
             self._sq = np.zeros(0)
             self.mu = np.zeros(len(self._points))
+            self.neg_log_posterior = 0.0
+            self.log_evidence = 0.0
             return
         z = self._Kz @ beta
         self._sq = np.sqrt(self.likelihood.neg_d2log_dz2(z))
         B = np.eye(m) + self._sq[:, None] * self._Kz * self._sq[None, :]
-        self._L = cholesky(B, lower=True)
+        self._L = cholesky(B, lower=True, check_finite=False)
         self.mu = self._AK.T @ beta  # posterior mean mu_pos at the observed points
         self.neg_log_posterior = -self.likelihood.log_lik(z) + 0.5 * float(beta @ z)
+        self.log_evidence = -self.neg_log_posterior - float(np.sum(np.log(np.diag(self._L))))
+
+    @property
+    def beta(self) -> Array:
+        """The fitted ``beta`` (``f = Sigma A^T beta``), one value per vote."""
+        self.fit()
+        return self._beta.copy()
 
     # --- prediction ---------------------------------------------------------------
     def predict(self, x: ArrayLike, return_var: bool = True) -> tuple[Array, Array | None]:
@@ -165,14 +209,15 @@ class PreferenceGP:
         mean = akx.T @ self._beta
         if not return_var:
             return mean, None
-        v = solve_triangular(self._L, self._sq[:, None] * akx, lower=True)
+        v = solve_triangular(self._L, self._sq[:, None] * akx, lower=True, check_finite=False)
         var = np.maximum(prior - np.einsum("ij,ij->j", v, v), 0.0)
         return mean, var
 
     # --- derivatives (for tests and diagnostics) -------------------------------------
     def objective_f(self, f: Array) -> tuple[float, Array, Array]:
         """Eq. 8 in f-space with its gradient and Hessian (Appendix A); needs Sigma invertible."""
-        A = self.likelihood.design(np.array(self._i0), np.array(self._i1), np.array(self._prefs), len(self._points))
+        prefs = np.array(self._prefs) / np.array(self._scales)
+        A = self.likelihood.design(np.array(self._i0), np.array(self._i1), prefs, len(self._points))
         K = self.kernel(self.points, self.points)
         Kinv = np.linalg.inv(K)
         z = A @ f

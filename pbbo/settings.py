@@ -21,7 +21,7 @@ class OptimizerSettings:
     sigma_n: float = setting(0.1, gt=0, doc="probit noise of the latent utility")
     kernel: str = setting("anchored", choices=("anchored", "rbf"))
     kernel_space: str = setting("unit", choices=("unit", "raw"))
-    beta0: float = setting(8.0, ge=0, doc="beta_{0,0}, exploration of x_{t,0} (paper 2.5)")
+    beta0: float = setting(4.0, ge=0, doc="beta_{0,0}, exploration of x_{t,0} (paper 2.5)")
     beta1: float = setting(0.0, ge=0, doc="beta_{0,1}, smaller: exploitation of x_{t,1} (0: pure exploitation)")
     gamma: float = setting(0.99, gt=0, le=1)
     n_candidates: int = setting(2000, ge=2, le=1_000_000)
@@ -37,7 +37,30 @@ class OptimizerSettings:
         doc="share: f_s of n_candidates from omega_t, rest uniform; augment: n uniform plus f_s*n from omega_t",
     )
     include_observed: bool = setting(True, doc="observed points are candidates too")
-    recommend: str = setting("candidates", choices=("observed", "candidates", "lcb", "last"))
+    min_pair_distance: float = setting(
+        0.2, ge=0, le=1, doc="x_{t,1} at least this far from x_{t,0}: RMS of the difference as a share of each safe range (paper 0)"
+    )
+    hyperparameters: str = setting(
+        "evidence",
+        choices=("fixed", "evidence"),
+        doc="fixed: theta and sigma_n as given (paper); evidence: chosen per vote on a grid around them by Laplace evidence + prior",
+    )
+    theta_factors: list[float] = setting([0.25, 0.5, 1.0, 2.0], gt=0, max_len=9, doc="theta grid, multiples of theta")
+    sigma_factors: list[float] = setting([1.0, 2.0, 4.0], gt=0, max_len=9, doc="sigma_n grid, multiples of sigma_n")
+    hyper_prior_sd: float = setting(1.0, gt=0, le=10, doc="width (natural-log units) of the log-normal prior on theta and sigma_n")
+    hyper_min_votes: int = setting(4, ge=1, le=1000, doc="GP votes (a 'no preference' counts 2) before the grid is used")
+    recommend: str = setting(
+        "lcb", choices=("mean", "lcb", "last"), doc="mean: max posterior mean; lcb: max mean - kappa*std; last: Algorithm 2's last x_{t,0}"
+    )
+    recommend_pool: str = setting(
+        "candidates", choices=("observed", "candidates"), doc="where best() looks: observed points, or also this iteration's candidates"
+    )
+    recommend_kappa: float = setting(1.0, ge=0, le=10, doc="std multiplier of the lcb recommendation (latent units)")
+
+    def validate(self) -> None:
+        for name in ("theta_factors", "sigma_factors"):
+            if not getattr(self, name):
+                raise ConfigError(name, "expected at least one factor (use [1.0] for the configured value alone)")
 
 
 @dataclass(frozen=True)

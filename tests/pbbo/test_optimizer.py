@@ -161,7 +161,7 @@ def test_validation_protocol():
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_wearers_prefer_their_ideal_and_answer_no_preference_below_jnd(kind):
-    w = SimulatedWearer.random(3, kind=kind, noise_nm=0.0)
+    w = SimulatedWearer.random(3, kind=kind, noise_nm=0.0, lapse=0.0)
     far = np.array([4, 9, 47, 4.5, 84, -4.5])
     assert w.vote(w.ideal, far) == 1 and w.vote(far, w.ideal) == -1
     assert w.vote(w.ideal, w.ideal) == 0
