@@ -1,8 +1,16 @@
 """Sample-efficiency benchmark: PbBO vs its ablations and baselines on simulated wearers.
 
-Run ``exo bench pbbo`` (or ``python -m bench.pbbo``). Prints a table, writes
-``bench_pbbo.json`` and ``bench_pbbo.png`` into ``--out``. Every figure is measured in
-the run that prints it; latencies are wall-clock on the machine that runs it.
+Run ``exo bench pbbo`` (or ``python -m bench.pbbo``). Two sets of simulated wearers, split
+by kind (:data:`pbbo.wearers.TUNING_KINDS` / :data:`pbbo.wearers.HELD_OUT_KINDS`): the
+defaults were tuned on the first only, so the held-out table is the result. For each set
+and method: true VA at ``--votes`` votes (mean, median, worst decile = mean of the worst
+10 % of sessions, worst session), the paper-style VA from noisy validation votes, regret,
+and the vote -> next proposal time of the last vote. Then the recommendation rules on the
+same PbBO sessions (Algorithm 2's last x vs posterior mean vs lcb), the latency at
+t = ``--votes`` with 2,000 and 20,000 candidates, and (``--part speed``) the speed-aware
+sessions of :mod:`bench.pbbo_speed`. Writes ``bench_pbbo.json`` and ``bench_pbbo.png``
+into ``--out``. Every figure is measured in the run that prints it; latencies are
+wall-clock on the machine that runs it.
 """
 
 from __future__ import annotations
@@ -21,13 +29,14 @@ import numpy as np
 from pbbo.optimizer import PbBO, RandomSearch
 from pbbo.sampling import uniform
 from pbbo.validation import true_validation_accuracy, validation_accuracy, validation_pairs
-from pbbo.wearers import KINDS, SimulatedWearer
+from pbbo.wearers import WEARER_SETS, SimulatedWearer, wearer_set
 from shared.safe_bounds import SafeBounds
 
 Factory = Callable[[np.ndarray, int], Any]
 
 
-def method_factories(include_botorch: bool) -> dict[str, Factory]:
+def method_factories(include_botorch: bool, quiet: bool = False) -> dict[str, Factory]:
+    """The benchmark's methods by name; BoTorch's only if asked for and installed."""
     methods: dict[str, Factory] = {
         "PbBO": lambda b, s: PbBO(b, seed=s),
         "PbBO (paper exact)": lambda b, s: PbBO.paper(b, seed=s),
@@ -38,7 +47,8 @@ def method_factories(include_botorch: bool) -> dict[str, Factory]:
         try:
             from bench.botorch_baseline import BoTorchEUBO
         except ImportError as err:  # the optional `bench` extra is not installed
-            print(f"(BoTorch row skipped: {err})", file=sys.stderr)
+            if not quiet:
+                print(f"(BoTorch row skipped: {err})", file=sys.stderr)
         else:
             methods["BoTorch PairwiseGP+EUBO"] = lambda b, s: BoTorchEUBO(b, seed=s)
     return methods
@@ -52,8 +62,15 @@ def _progress(done: int, total: int, label: str) -> None:
         print(file=sys.stderr)
 
 
+RULES = {"lcb": {"recommend": "lcb"}, "mean": {"recommend": "mean"}, "last (Algorithm 2)": {"recommend": "last"}}
+
+
 def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: int, n_val: int, seed: int) -> dict[str, Any]:
-    """One simulated session: ``votes`` A/B votes, then ``n_val`` blind validation votes."""
+    """One simulated session: ``votes`` A/B votes, then ``n_val`` blind validation votes.
+
+    For a PbBO, also the true VA that each recommendation rule of :data:`RULES` would give
+    after the same votes.
+    """
     va_curve, lat = [], []
     a, b = opt.propose()
     for _ in range(votes):
@@ -70,7 +87,15 @@ def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: in
     u_rand = float(wearer.utility(uniform(bounds, 2000, np.random.default_rng(12345))).mean())
     u_star = wearer.best_utility
     regret = (u_star - u_best) / max(u_star - u_rand, 1e-9)
-    return {"true_va": va_curve[-1], "va_curve": va_curve, "paper_va": va_paper, "regret": regret, "latency_s": lat}
+    rules = {}
+    if isinstance(opt, PbBO):
+        kept = dict(opt.settings)
+        for name, change in RULES.items():
+            opt.settings.update(change)
+            rules[name] = true_validation_accuracy(wearer.utility, opt.best(), bounds)
+        opt.settings = kept
+    out = {"kind": wearer.kind, "true_va": va_curve[-1], "va_curve": va_curve, "paper_va": va_paper, "regret": regret, "latency_s": lat}
+    return out | {"rules": rules, "hyperparameters": opt.hyperparameters if isinstance(opt, PbBO) else None}
 
 
 def latency_at(n_candidates: int, t: int, repeats: int, bounds: np.ndarray) -> list[float]:
@@ -136,89 +161,157 @@ def toy_run(adaptive: bool, seed: int, iterations: int) -> tuple[float, list[flo
 
 
 def summarize(values: list[float]) -> dict[str, float]:
-    v = np.asarray(values, dtype=float)
-    return {"mean": float(np.mean(v)), "median": float(np.median(v)), "worst": float(np.min(v))}
+    """Mean, median, worst decile (mean of the lowest 10 %, at least one) and worst of ``values``."""
+    v = np.sort(np.asarray(values, dtype=float))
+    k = max(1, len(v) // 10)
+    return {"mean": float(np.mean(v)), "median": float(np.median(v)), "worst_decile": float(v[:k].mean()), "worst": float(v[0])}
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="exo bench pbbo", description=__doc__)
-    ap.add_argument("--wearers", type=int, default=16, help=f"simulated wearers (kinds cycle through {KINDS})")
-    ap.add_argument("--seeds", type=int, default=2, help="optimizer seeds per wearer")
-    ap.add_argument("--votes", type=int, default=20)
-    ap.add_argument("--validation", type=int, default=5)
-    ap.add_argument("--latency-repeats", type=int, default=10)
-    ap.add_argument("--toy-iterations", type=int, default=40)
-    ap.add_argument("--no-botorch", action="store_true", help="skip the BoTorch row even if botorch is installed")
-    ap.add_argument("--botorch-sessions", type=int, default=8, help="BoTorch is slow (~1 s per vote): run it on the first N sessions")
-    ap.add_argument("--out", type=Path, default=Path("runs/bench"))
-    args = ap.parse_args(argv)
+def _session_job(job: tuple[str, str, int, int, int, int, int]) -> tuple[str, dict[str, Any]]:
+    name, set_name, w, s, n_wearers, votes, n_val = job
     bounds = SafeBounds().array()
-    methods = method_factories(not args.no_botorch)
+    methods = method_factories(name.startswith("BoTorch"), quiet=True)
+    wearer = wearer_set(set_name, n_wearers)[w]
+    return name, run_session(methods[name](bounds, s), wearer, bounds, votes, n_val, 1000 * w + s)
+
+
+def run_set(set_name: str, methods: list[str], args: argparse.Namespace) -> dict[str, list[dict[str, Any]]]:
+    """Every method on every (wearer, seed) of ``set_name``; BoTorch on the first ``--botorch-sessions``."""
     runs = [(w, s) for w in range(args.wearers) for s in range(args.seeds)]
-    subset = {name: (runs[: args.botorch_sessions] if name.startswith("BoTorch") else runs) for name in methods}
-    total = sum(len(r) for r in subset.values())
+    jobs = [
+        (m, set_name, w, s, args.wearers, args.votes, args.validation)
+        for m in methods
+        for w, s in (runs[: args.botorch_sessions] if m.startswith("BoTorch") else runs)
+    ]
     results: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
-    done = 0
-    for name, make in methods.items():
-        for w, s in subset[name]:
-            wearer = SimulatedWearer.random(w, kind=KINDS[w % len(KINDS)])
-            results[name].append(run_session(make(bounds, s), wearer, bounds, args.votes, args.validation, 1000 * w + s))
-            done += 1
-            _progress(done, total, name)
+    if args.jobs > 1:
+        import multiprocessing
 
-    lat2k = latency_at(2000, args.votes, args.latency_repeats, bounds)
-    lat20k = latency_at(20000, args.votes, args.latency_repeats, bounds)
-    mem100 = memory_of_session(100, bounds)
-    toy = {k: [toy_run(k == "PbBO", s, args.toy_iterations) for s in range(5)] for k in ("PbBO", "No-W (GP-UCB)")}
+        with multiprocessing.get_context("fork").Pool(args.jobs) as pool:
+            for i, (name, r) in enumerate(pool.imap(_session_job, jobs, chunksize=1)):
+                results[name].append(r)
+                _progress(i + 1, len(jobs), f"{set_name}: {name}")
+    else:
+        for i, job in enumerate(jobs):
+            name, r = _session_job(job)
+            results[name].append(r)
+            _progress(i + 1, len(jobs), f"{set_name}: {name}")
+    return results
 
-    report: dict[str, Any] = {"config": vars(args) | {"out": str(args.out)}, "methods": {}}
-    print(f"\n{len(runs)} sessions per method ({args.wearers} wearers x {args.seeds} seeds), {args.votes} votes each")
-    if any(k.startswith("BoTorch") for k in methods):
-        print(f"(BoTorch on the first {args.botorch_sessions} sessions; PbBO on the same ones is the '(same sessions)' row)")
-    head = f"{'method':<26} {'true VA mean':>12} {'median':>7} {'worst':>6} {'paper VA':>9} {'regret':>7} {'vote->next ms (med)':>20}"
+
+def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: argparse.Namespace) -> dict[str, Any]:
+    kinds = WEARER_SETS[set_name]
+    n = len(results["PbBO"])
+    print(f"\n{set_name} wearers ({', '.join(kinds)}): {args.wearers} wearers x {args.seeds} seeds = {n} sessions, {args.votes} votes each")
+    head = (
+        f"{'method':<26} {'true VA mean':>12} {'median':>7} {'worst 10%':>9} {'worst':>6} {'paper VA':>9} {'regret':>7}"
+        f" {'vote->next ms (med)':>20}"
+    )
     print(head)
     print("-" * len(head))
+    out: dict[str, Any] = {}
     for name, rs in results.items():
         tv = summarize([r["true_va"] for r in rs])
         pv = float(np.mean([r["paper_va"] for r in rs]))
         rg = float(np.mean([r["regret"] for r in rs]))
         lat = 1e3 * float(np.median([r["latency_s"][-1] for r in rs]))
         curve = np.mean([r["va_curve"] for r in rs], axis=0).tolist()
-        report["methods"][name] = {"true_va": tv, "paper_va_mean": pv, "regret_mean": rg, "latency_ms_median_last": lat, "va_curve": curve}
-        print(f"{name:<26} {tv['mean']:>12.3f} {tv['median']:>7.3f} {tv['worst']:>6.3f} {pv:>9.3f} {rg:>7.3f} {lat:>20.1f}")
+        by_kind = {k: float(np.mean([r["true_va"] for r in rs if r["kind"] == k])) for k in kinds if any(r["kind"] == k for r in rs)}
+        out[name] = {"sessions": len(rs), "true_va": tv, "paper_va_mean": pv, "regret_mean": rg, "latency_ms_median_last": lat,
+                     "va_curve": curve, "by_kind": by_kind}  # fmt: skip
+        label = f"{name} ({len(rs)} sessions)" if len(rs) != n else name
+        print(
+            f"{label:<26} {tv['mean']:>12.3f} {tv['median']:>7.3f} {tv['worst_decile']:>9.3f} {tv['worst']:>6.3f} {pv:>9.3f} {rg:>7.3f}"
+            f" {lat:>20.1f}"
+        )
         if name.startswith("BoTorch"):
             same = results["PbBO"][: len(rs)]
             sv = summarize([r["true_va"] for r in same])
             slat = 1e3 * float(np.median([r["latency_s"][-1] for r in same]))
-            blank = ""
-            print(f"{'PbBO (same sessions)':<26} {sv['mean']:>12.3f} {sv['median']:>7.3f} {sv['worst']:>6.3f} {blank:>17} {slat:>20.1f}")
-            report["methods"][name]["pbbo_same_sessions"] = sv
-    report["latency_ms"] = {
-        "t": args.votes,
-        "2000_candidates": {"median": 1e3 * float(np.median(lat2k)), "p95": 1e3 * float(np.percentile(lat2k, 95))},
-        "20000_candidates": {"median": 1e3 * float(np.median(lat20k)), "p95": 1e3 * float(np.percentile(lat20k, 95))},
-    }
-    report["memory_mb_100_votes"] = mem100
-    lm = report["latency_ms"]
+            print(f"{'PbBO on those sessions':<26} {sv['mean']:>12.3f} {sv['median']:>7.3f} {sv['worst_decile']:>9.3f} {sv['worst']:>6.3f}"
+                  f" {'':>17} {slat:>20.1f}")  # fmt: skip
+            out[name]["pbbo_same_sessions"] = sv
     print(
-        f"\nPbBO vote -> next proposal at t={args.votes}: 2,000 candidates median {lm['2000_candidates']['median']:.1f} ms"
-        f" p95 {lm['2000_candidates']['p95']:.1f} ms; 20,000 candidates median {lm['20000_candidates']['median']:.1f} ms"
-        f" p95 {lm['20000_candidates']['p95']:.1f} ms"
+        "true VA by kind: "
+        + "; ".join(f"{m}: " + ", ".join(f"{k} {v:.3f}" for k, v in out[m]["by_kind"].items()) for m in ("PbBO", "No-W (GP-UCB)"))
     )
-    print(f"100-vote session peak Python heap (tracemalloc): {mem100:.1f} MB")
-    report["toy"] = {}
-    for k, rs in toy.items():
-        corr = float(np.mean([c for c, _ in rs]))
-        final = float(np.mean([sc[-1] for _, sc in rs]))
-        report["toy"][k] = {"corr_mean_vs_f": corr, "final_score": final, "score_curve": np.mean([sc for _, sc in rs], axis=0).tolist()}
+    rules = {rule: summarize([r["rules"][rule] for r in results["PbBO"]]) for rule in RULES}
+    out["PbBO"]["rules"] = rules
+    print(
+        "PbBO recommendation rule, same sessions and votes: "
+        + "; ".join(f"{rule} {v['mean']:.3f} (worst 10% {v['worst_decile']:.3f}, worst {v['worst']:.3f})" for rule, v in rules.items())
+    )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo bench pbbo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument(
+        "--part", choices=("all", "wearers", "speed"), default="all", help="wearers: the two tables; speed: speed-aware sessions"
+    )
+    ap.add_argument("--sets", nargs="+", choices=tuple(WEARER_SETS), default=list(WEARER_SETS), help="wearer sets to run")
+    ap.add_argument("--wearers", type=int, default=24, help="simulated wearers per set (kinds cycle)")
+    ap.add_argument("--seeds", type=int, default=2, help="optimizer seeds per wearer")
+    ap.add_argument("--votes", type=int, default=20)
+    ap.add_argument("--validation", type=int, default=5)
+    ap.add_argument("--latency-repeats", type=int, default=10)
+    ap.add_argument("--toy-iterations", type=int, default=40)
+    ap.add_argument("--no-botorch", action="store_true", help="skip the BoTorch row even if botorch is installed")
+    ap.add_argument(
+        "--botorch-sessions", type=int, default=8, help="BoTorch is slow (~1 s per vote): run it on the first N sessions of each set"
+    )
+    ap.add_argument("--speed-wearers", type=int, default=24, help="wearers per set in the speed-aware part")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes for the sessions (latency columns are then under load)")
+    ap.add_argument("--out", type=Path, default=Path("runs/bench"))
+    args = ap.parse_args(argv)
+    if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats) < 1 or args.validation < 0:
+        ap.error("--wearers, --seeds, --votes, --speed-wearers, --jobs and --latency-repeats must be >= 1, --validation >= 0")
+    bounds = SafeBounds().array()
+    report: dict[str, Any] = {"config": vars(args) | {"out": str(args.out)}, "sets": {}}
+    if args.part in ("all", "wearers"):
+        methods = list(method_factories(not args.no_botorch))
+        for set_name in args.sets:
+            results = run_set(set_name, methods, args)
+            report["sets"][set_name] = print_set(set_name, results, args)
+        lat2k = latency_at(2000, args.votes, args.latency_repeats, bounds)
+        lat20k = latency_at(20000, args.votes, args.latency_repeats, bounds)
+        report["latency_ms"] = {
+            "t": args.votes,
+            "2000_candidates": {"median": 1e3 * float(np.median(lat2k)), "p95": 1e3 * float(np.percentile(lat2k, 95))},
+            "20000_candidates": {"median": 1e3 * float(np.median(lat20k)), "p95": 1e3 * float(np.percentile(lat20k, 95))},
+        }
+        report["memory_mb_100_votes"] = mem100 = memory_of_session(100, bounds)
+        lm = report["latency_ms"]
         print(
-            f"toy (App. C, {args.toy_iterations} votes, 5 seeds) {k:<15} corr(learned mean, f) at visited points {corr:.3f}"
-            f" (paper 0.98); final score {final:.1f}/100"
+            f"\nPbBO vote -> next proposal at t={args.votes}: 2,000 candidates median {lm['2000_candidates']['median']:.1f} ms"
+            f" p95 {lm['2000_candidates']['p95']:.1f} ms; 20,000 candidates median {lm['20000_candidates']['median']:.1f} ms"
+            f" p95 {lm['20000_candidates']['p95']:.1f} ms"
         )
+        print(f"100-vote session peak Python heap (tracemalloc): {mem100:.1f} MB")
+        toy = {k: [toy_run(k == "PbBO", s, args.toy_iterations) for s in range(5)] for k in ("PbBO", "No-W (GP-UCB)")}
+        report["toy"] = {}
+        for k, rs in toy.items():
+            corr = float(np.mean([c for c, _ in rs]))
+            final = float(np.mean([sc[-1] for _, sc in rs]))
+            report["toy"][k] = {"corr_mean_vs_f": corr, "final_score": final, "score_curve": np.mean([sc for _, sc in rs], axis=0).tolist()}
+            print(
+                f"toy (App. C, {args.toy_iterations} votes, 5 seeds) {k:<15} corr(learned mean, f) at visited points {corr:.3f}"
+                f" (paper 0.98); final score {final:.1f}/100"
+            )
+    if args.part in ("all", "speed"):
+        from bench.pbbo_speed import print_speed, run_speed_set
+
+        report["speed"] = {}
+        for set_name in args.sets:
+            results = run_speed_set(set_name, args.speed_wearers, args.votes, args.jobs, bounds)
+            report["speed"][set_name] = print_speed(set_name, results, args.votes)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_pbbo.json").write_text(json.dumps(report, indent=1))
-    _plot(report, args.out / "bench_pbbo.png")
-    print(f"wrote {args.out / 'bench_pbbo.json'} and {args.out / 'bench_pbbo.png'}")
+    if report["sets"]:
+        _plot(report, args.out / "bench_pbbo.png")
+        print(f"wrote {args.out / 'bench_pbbo.json'} and {args.out / 'bench_pbbo.png'}")
+    else:
+        print(f"wrote {args.out / 'bench_pbbo.json'}")
     return 0
 
 
@@ -228,15 +321,17 @@ def _plot(report: dict[str, Any], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    for name, m in report["methods"].items():
-        axes[0].plot(np.arange(1, len(m["va_curve"]) + 1), m["va_curve"], label=name)
-    axes[0].set(xlabel="votes", ylabel="true validation accuracy", title="Simulated wearers (cf. paper Fig. A.2a)", ylim=(0.4, 1.0))
-    axes[0].legend(fontsize=8)
+    sets = list(report["sets"])
+    fig, axes = plt.subplots(1, len(sets) + 1, figsize=(5.5 * (len(sets) + 1), 4))
+    for ax, set_name in zip(axes, sets):
+        for name, m in report["sets"][set_name].items():
+            ax.plot(np.arange(1, len(m["va_curve"]) + 1), m["va_curve"], label=name)
+        ax.set(xlabel="votes", ylabel="true validation accuracy", title=f"{set_name} wearers (cf. paper Fig. A.2a)", ylim=(0.4, 1.0))
+        ax.legend(fontsize=8)
     for name, m in report["toy"].items():
-        axes[1].plot(np.arange(1, len(m["score_curve"]) + 1), m["score_curve"], label=name)
-    axes[1].set(xlabel="iterations", ylabel="true score (0-100)", title="Toy example (paper App. C)")
-    axes[1].legend(fontsize=8)
+        axes[-1].plot(np.arange(1, len(m["score_curve"]) + 1), m["score_curve"], label=name)
+    axes[-1].set(xlabel="iterations", ylabel="true score (0-100)", title="Toy example (paper App. C)")
+    axes[-1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

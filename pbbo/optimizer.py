@@ -97,9 +97,8 @@ class PbBO:
         x_init: the initial profile, the kernel's anchor and the first proposal's
             ``x_{1,0}``; defaults to the centre of the bounds (or to the prior's start).
         prior: votes carried over from elsewhere (:class:`pbbo.speed_prior.VotePrior`, e.g.
-            the wearer's earlier walking speeds), added before the session's own votes
-            with their noise multiplied by ``prior.noise_scale``; its ``x_start`` is the
-            default ``x_init``.
+            the wearer's earlier walking speeds), added before the session's own votes,
+            each with its own noise multiplier; its ``x_start`` is the default ``x_init``.
         **hyperparameters: any key of :class:`pbbo.settings.OptimizerSettings`.
     """
 
@@ -122,9 +121,9 @@ class PbBO:
         #: Holds the votes (the prior's, then the session's) at the configured theta and sigma_n.
         self.data = PreferenceGP(kernel, ProbitPreferenceLikelihood(s["sigma_n"]))
         if prior is not None:
-            for a, b, p in prior.votes:
+            for a, b, p, scale in prior.votes:
                 xa, xb = check_point(a, self.bounds, "prior vote x0"), check_point(b, self.bounds, "prior vote x1")
-                self.data.add_vote(xa, xb, p, prior.noise_scale)
+                self.data.add_vote(xa, xb, p, scale)
         self._grid = None
         if s["hyperparameters"] == "evidence":
             self._grid = EvidenceGrid(s["theta"], s["sigma_n"], tuple(s["theta_factors"]), tuple(s["sigma_factors"]), s["hyper_prior_sd"])

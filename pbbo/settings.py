@@ -64,13 +64,35 @@ class OptimizerSettings:
 
 
 @dataclass(frozen=True)
+class SpeedPriorSettings:
+    """How a speed-aware session carries the wearer's earlier speeds over (:mod:`pbbo.speed_prior`)."""
+
+    noise_scale: float = setting(2.0, gt=0, le=100, doc="probit noise of a transported vote, in multiples of sigma_n")
+    speed_scale_mps: float = setting(0.4, gt=0, le=10, doc="m/s: a vote from |dv| away has its noise times (1 + |dv| / this)")
+    trend_shrink: float = setting(0.5, ge=0, le=1, doc="share of the least-squares optimum-vs-speed slope used to extrapolate")
+
+
+@dataclass(frozen=True)
+class EarlyStopSettings:
+    """When a session stops before ``votes`` (:mod:`pbbo.early_stop`)."""
+
+    when: str = setting("speed_aware", choices=("never", "speed_aware", "always"), doc="speed_aware: in speed-aware sessions only")
+    min_votes: int = setting(6, ge=1, le=1000, doc="never before this many votes")
+    expected_va: float = setting(0.97, gt=0, le=1, doc="stop once the model's expected validation accuracy is at least this")
+    patience: int = setting(2, ge=1, le=100, doc="... on this many votes in a row")
+
+
+@dataclass(frozen=True)
 class ProtocolSettings:
-    """The paper's session protocol."""
+    """The paper's session protocol, and the speed-aware variant."""
 
     votes: int = setting(20, ge=1, le=1000)
     validation_pairs: int = setting(5, ge=0, le=100)
     speeds_mps: list[float] = setting([0.6, 1.0, 1.4], gt=0, le=3.0)
     strides_per_trial: int = setting(10, ge=1, le=200)
+    speed_aware: bool = setting(False, doc="start from a prior built from the wearer's earlier finished sessions (other speeds)")
+    speed_prior: SpeedPriorSettings = setting(SpeedPriorSettings())
+    early_stop: EarlyStopSettings = setting(EarlyStopSettings())
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,12 @@ Everything is a function of the stored votes: the model is rebuilt by replaying 
 PbBO's proposals depend only on (seed, votes), and the validation pairs on (seed,
 recommendation). So after a crash the runner resumes at the same comparison with the
 same pair, and a vote is never counted twice.
+
+Speed-aware sessions (``protocol.speed_aware``) start from a prior built from the wearer's
+sessions that had finished before this one was created (:mod:`pbbo.speed_prior`), and
+may stop the optimization votes early once the model is confident
+(``protocol.early_stop``, :mod:`pbbo.early_stop`); both are functions of the store, so a
+replay stops at the same vote.
 """
 
 from __future__ import annotations
@@ -18,9 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pbbo.early_stop import ConfidenceStop
 from pbbo.optimizer import PbBO
 from pbbo.session.store import SessionStore, VoteRow
 from pbbo.settings import PbBOConfig
+from pbbo.speed_prior import earlier_sessions, speed_prior
 from pbbo.validation import ValidationPair, validation_accuracy, validation_pairs
 from shared.config_loader import build, to_dict
 
@@ -43,9 +51,9 @@ class SessionRunner:
         info = store.session(session_id)
         self.info = info
         self.config: PbBOConfig = build(PbBOConfig, info["settings"])
-        self.n_opt = self.config.protocol.votes
+        self.n_opt = self.config.protocol.votes  # lowered by the early-stop rule, if it fires
         self.n_val = self.config.protocol.validation_pairs
-        self.opt = PbBO.from_config(self.config, seed=info["seed"])
+        self.opt, self.stop_rule = self._build_optimizer()
         self._lock = threading.RLock()
         self._val_pairs: list[ValidationPair] | None = None
         self._votes: list[VoteRow] = []
@@ -56,9 +64,24 @@ class SessionRunner:
     def create(cls, store: SessionStore, wearer: str, speed_mps: float, config: PbBOConfig, seed: int = 0) -> SessionRunner:
         return cls(store, store.create_session(wearer, speed_mps, seed, to_dict(config)))
 
+    def _build_optimizer(self) -> tuple[PbBO, ConfidenceStop | None]:
+        """PbBO for this session: from scratch, or from the wearer's earlier speeds; and its stop rule."""
+        proto, seed = self.config.protocol, int(self.info["seed"])
+        prior = None
+        if proto.speed_aware:
+            sessions = earlier_sessions(self.store, self.session_id)
+            prior = speed_prior(sessions, float(self.info["speed_mps"]), self.config.safe_bounds.array(), proto.speed_prior)
+        rule = None
+        es = proto.early_stop
+        if es.when == "always" or (es.when == "speed_aware" and proto.speed_aware):
+            rule = ConfidenceStop(self.config.safe_bounds.array(), es.min_votes, es.expected_va, es.patience, seed=seed)
+        return PbBO.from_config(self.config, seed=seed, prior=prior), rule
+
     def _apply(self, v: VoteRow) -> None:
         if v.kind == "opt":
             self.opt.observe(np.array(v.x_a), np.array(v.x_b), v.pref)
+            if self.stop_rule is not None and self.opt.t < self.n_opt and self.stop_rule.update(self.opt):
+                self.n_opt = self.opt.t
         self._votes.append(v)
 
     @property
