@@ -2,23 +2,31 @@
 # Every key is checked by the one config loader: an unknown key, a wrong type or a
 # value out of range is an error naming the key path.
 optimizer:
-  theta: 8.0              # kernel inverse squared length scale, in kernel_space units
+  theta: 8.0              # kernel inverse squared length scale, in kernel_space units (centre of the learned grid)
   kernel_space: unit      # unit: each safe range mapped to [0, 1]; raw: % and Nm (paper's theta 0.1)
-  sigma_n: 0.1            # probit noise of the latent utility (paper)
+  sigma_n: 0.1            # probit noise of the latent utility (paper; centre of the learned grid)
   kernel: anchored        # paper eq. 4, anchored at initial_profile; or rbf
-  beta0: 8.0              # beta_{0,0} for x_{t,0} (paper 2.5; tuned on simulated wearers, see README)
+  hyperparameters: evidence  # fixed: theta and sigma_n as above (paper); evidence: learned per vote on the grid below
+  theta_factors: [0.25, 0.5, 1.0, 2.0]  # theta grid, multiples of theta
+  sigma_factors: [1.0, 2.0, 4.0]        # sigma_n grid, multiples of sigma_n
+  hyper_prior_sd: 1.0     # log-normal prior on both, natural-log units
+  hyper_min_votes: 4      # configured values until this many GP votes
+  beta0: 4.0              # beta_{0,0} for x_{t,0} (paper 2.5; tuned on the tuning wearers, see docs/decisions)
   beta1: 0.0              # beta_{0,1} for x_{t,1}: "relatively smaller"; 0 = the pure-exploitation incumbent
   gamma: 0.99             # beta_t = gamma^t beta_0 (paper)
   n_candidates: 2000
   f_s: 0.9                # share of candidates from the adaptive Gaussian omega_t (paper)
   adaptive_sampling: true # false = the paper's No-W / GP-UCB ablation
-  candidate_mix: share    # share: f_s of n_candidates from omega_t (paper); augment: n uniform + f_s*n
+  candidate_mix: augment  # share: f_s of n_candidates from omega_t (paper); augment: n uniform + f_s*n
   softmax_temperature: 0.5
   softmax_normalize: true # paper: false (softmax of raw mu, collapses to one point)
   min_sampling_std: 0.05  # floor on omega_t's std, share of each range (paper: 0)
   out_of_bounds: resample # paper: clip
   include_observed: true
-  recommend: mean
+  min_pair_distance: 0.2  # x_{t,1} at least this RMS share of the ranges away from x_{t,0} (paper: 0)
+  recommend: lcb          # lcb: max mean - kappa std | mean: max posterior mean | last: Algorithm 2's last x (paper)
+  recommend_pool: candidates  # observed points | also this iteration's candidates
+  recommend_kappa: 1.0
 
 safe_bounds:              # a in % of the gait cycle, b in Nm of interaction torque
   a1: [3, 25]
@@ -35,3 +43,13 @@ protocol:
   validation_pairs: 5
   speeds_mps: [0.6, 1.0, 1.4]
   strides_per_trial: 10
+  speed_aware: false      # true: start each speed from the wearer's earlier finished sessions (pbbo/speed_prior.py)
+  speed_prior:
+    noise_scale: 2.0      # a transported vote's probit noise, multiples of sigma_n
+    speed_scale_mps: 0.4  # ... times (1 + |dv| / this)
+    trend_shrink: 0.5     # share of the optimum-vs-speed slope used to extrapolate
+  early_stop:
+    when: speed_aware     # never | speed_aware | always
+    min_votes: 6
+    expected_va: 0.85     # stop once the model's expected validation accuracy is >= this ...
+    patience: 2           # ... on this many votes in a row

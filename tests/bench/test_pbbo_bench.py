@@ -1,0 +1,28 @@
+"""The PbBO benchmark end to end at a size that runs in seconds: it must keep printing what it claims."""
+
+import json
+
+from bench.pbbo import main, summarize
+from bench.pbbo_speed import votes_to
+
+
+def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, capsys):
+    argv = ["--wearers", "2", "--seeds", "1", "--votes", "3", "--validation", "1", "--latency-repeats", "1", "--toy-iterations", "2"]
+    assert main([*argv, "--no-botorch", "--speed-wearers", "1", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    for words in ("tuning wearers (rmse, phase_weighted", "held-out wearers (l1_early", "worst 10%", "No-W (GP-UCB)", "PbBO (paper exact)",
+                  "last (Algorithm 2)", "vote -> next proposal at t=3: 2,000 candidates", "votes until true VA >= 0.95 at 1.4 m/s",
+                  "early stop (expected VA >= 0.85"):  # fmt: skip
+        assert words in out, words
+    report = json.loads((tmp_path / "bench_pbbo.json").read_text())
+    assert set(report["sets"]) == {"tuning", "held-out"} and set(report["speed"]) == {"tuning", "held-out"}
+    held = report["sets"]["held-out"]["PbBO"]
+    assert held["sessions"] == 2 and 0.0 <= held["true_va"]["worst"] <= held["true_va"]["worst_decile"] <= held["true_va"]["mean"] <= 1.0
+    assert set(held["rules"]) == {"lcb", "mean", "last (Algorithm 2)"}
+    assert (tmp_path / "bench_pbbo.png").exists()
+
+
+def test_summaries():
+    s = summarize([1.0, 0.5, 0.9, 0.8, 0.7, 0.95, 0.99, 0.97, 0.96, 0.98, 0.2])
+    assert s["worst"] == 0.2 and s["worst_decile"] == 0.2 and s["median"] == 0.95
+    assert votes_to([0.5, 0.96, 0.9], 0.95) == 1 and votes_to([0.5, 0.6], 0.95) == 2
