@@ -62,7 +62,12 @@ def _progress(done: int, total: int, label: str) -> None:
         print(file=sys.stderr)
 
 
-RULES = {"lcb": {"recommend": "lcb"}, "mean": {"recommend": "mean"}, "last (Algorithm 2)": {"recommend": "last"}}
+RULES = {
+    "robust": {"recommend": "robust"},
+    "mean": {"recommend": "mean"},
+    "lcb": {"recommend": "lcb"},
+    "last (Algorithm 2)": {"recommend": "last"},
+}
 
 
 def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: int, n_val: int, seed: int) -> dict[str, Any]:

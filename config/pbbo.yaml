@@ -24,9 +24,10 @@ optimizer:
   out_of_bounds: resample # paper: clip
   include_observed: true
   min_pair_distance: 0.2  # x_{t,1} at least this RMS share of the ranges away from x_{t,0} (paper: 0)
-  recommend: lcb          # lcb: max mean - kappa std | mean: max posterior mean | last: Algorithm 2's last x (paper)
+  recommend: robust       # robust: max posterior mean once two votes support it | mean | lcb: max mean - kappa std | last: Algorithm 2 (paper)
   recommend_pool: candidates  # observed points | also this iteration's candidates
-  recommend_kappa: 1.0
+  recommend_kappa: 1.0     # lcb only
+  support_radius: 0.05    # robust: a vote supports a point within this RMS share of the ranges
 
 safe_bounds:              # a in % of the gait cycle, b in Nm of interaction torque
   a1: [3, 25]

@@ -253,18 +253,53 @@ class PbBO:
         ``mean``: the pool's point of highest posterior mean; ``lcb``: of highest
         ``mean - recommend_kappa * std`` (a point that won a single lucky vote keeps a wide
         posterior and does not win); ``last``: the paper's Algorithm 2, the last observed
-        ``x_{t,0}``. Before any vote: the initial profile.
+        ``x_{t,0}``. Before any vote: the initial profile, unless prior votes already shape
+        the model (then the rule applies to them; ``last`` keeps the initial profile).
         """
-        if not self.history:
-            return self.x_init.copy()
         rule = self.settings["recommend"]
+        if not self.history and (self.data.n_votes == 0 or rule == "last"):
+            return self.x_init.copy()
         if rule == "last":
             return self.history[-1][0].copy()
         pts = self.recommendation_pool()
         mean, var = self.gp.predict(pts)
         if rule == "lcb":
             mean = mean - self.settings["recommend_kappa"] * np.sqrt(var)
-        return pts[int(np.argmax(mean))].copy()
+        x = pts[int(np.argmax(mean))]
+        if rule == "robust":
+            x = self._confirmed(x, pts)
+        return x.copy()
+
+    def _confirmed(self, x: Array, pts: Array) -> Array:
+        """``x`` if at least two of the session's votes support it, else the best without its one vote.
+
+        A vote supports ``x`` if one of its profiles lies within ``support_radius`` of it (RMS
+        share of the ranges). A point that a single vote put on top (often a lucky one: a
+        mediocre profile that beat the incumbent once) is recommended only once a second
+        vote confirms it; until then the recommendation is the model's best without that
+        vote. The incumbent ``x_{t,1}`` is the model's best, so the next pair asks for that
+        confirmation. Cost: at most one more fit.
+        """
+        span = self.bounds[:, 1] - self.bounds[:, 0]
+        radius = self.settings["support_radius"]
+        first_own = self.data.n_votes - sum(2 if p == 0 else 1 for _, _, p in self.history)
+        support: dict[int, list[int]] = {}  # session vote -> its GP votes
+        session_vote = 0
+        k = first_own
+        for _, _, p in self.history:
+            ks = [k, k + 1] if p == 0 else [k]
+            a, b = self.data.vote_points(k)
+            if min(np.sqrt(np.mean(((a - x) / span) ** 2)), np.sqrt(np.mean(((b - x) / span) ** 2))) < radius:
+                support[session_vote] = ks
+            session_vote += 1
+            k += len(ks)
+        if len(support) != 1:
+            return x
+        (drop,) = support.values()
+        sel = self.gp
+        reduced = self.data.without_votes(set(drop)).with_hyperparameters(sel.kernel, sel.likelihood).fit()
+        mean, _ = reduced.predict(pts, return_var=False)
+        return pts[int(np.argmax(mean))]
 
     def predict(self, x: ArrayLike) -> tuple[Array, Array]:
         """Posterior mean and standard deviation of the latent utility at ``x`` (n, d)."""

@@ -95,6 +95,20 @@ class PreferenceGP:
         gp._distances = self._kernel_distances()  # shared: the points are the same
         return gp
 
+    def without_votes(self, drop: set[int]) -> PreferenceGP:
+        """A GP over the same points without the votes numbered in ``drop`` (not yet fitted)."""
+        gp = PreferenceGP(self.kernel, self.likelihood, self.max_newton)
+        gp._points, gp._index = list(self._points), dict(self._index)
+        keep = [k for k in range(self.n_votes) if k not in drop]
+        gp._i0, gp._i1 = [self._i0[k] for k in keep], [self._i1[k] for k in keep]
+        gp._prefs, gp._scales = [self._prefs[k] for k in keep], [self._scales[k] for k in keep]
+        gp._distances = self._kernel_distances()
+        return gp
+
+    def vote_points(self, k: int) -> tuple[Array, Array]:
+        """The two points of vote ``k``."""
+        return self._points[self._i0[k]], self._points[self._i1[k]]
+
     def _kernel_distances(self) -> tuple[Array, ...]:
         if self._distances is None or self._distances[0].shape[0] != len(self._points):
             self._distances = self.kernel.distances(self.points)

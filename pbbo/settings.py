@@ -50,12 +50,16 @@ class OptimizerSettings:
     hyper_prior_sd: float = setting(1.0, gt=0, le=10, doc="width (natural-log units) of the log-normal prior on theta and sigma_n")
     hyper_min_votes: int = setting(4, ge=1, le=1000, doc="GP votes (a 'no preference' counts 2) before the grid is used")
     recommend: str = setting(
-        "lcb", choices=("mean", "lcb", "last"), doc="mean: max posterior mean; lcb: max mean - kappa*std; last: Algorithm 2's last x_{t,0}"
+        "robust",
+        choices=("robust", "mean", "lcb", "last"),
+        doc="robust: max posterior mean once two votes support it; mean: max posterior mean; lcb: max mean - kappa*std;"
+        " last: Algorithm 2's last x_{t,0} (paper)",
     )
     recommend_pool: str = setting(
         "candidates", choices=("observed", "candidates"), doc="where best() looks: observed points, or also this iteration's candidates"
     )
     recommend_kappa: float = setting(1.0, ge=0, le=10, doc="std multiplier of the lcb recommendation (latent units)")
+    support_radius: float = setting(0.05, gt=0, le=1, doc="robust: a vote supports a point within this RMS share of the ranges")
 
     def validate(self) -> None:
         for name in ("theta_factors", "sigma_factors"):

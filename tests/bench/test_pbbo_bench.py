@@ -18,7 +18,7 @@ def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, caps
     assert set(report["sets"]) == {"tuning", "held-out"} and set(report["speed"]) == {"tuning", "held-out"}
     held = report["sets"]["held-out"]["PbBO"]
     assert held["sessions"] == 2 and 0.0 <= held["true_va"]["worst"] <= held["true_va"]["worst_decile"] <= held["true_va"]["mean"] <= 1.0
-    assert set(held["rules"]) == {"lcb", "mean", "last (Algorithm 2)"}
+    assert set(held["rules"]) == {"robust", "lcb", "mean", "last (Algorithm 2)"}
     assert (tmp_path / "bench_pbbo.png").exists()
 
 

@@ -166,3 +166,28 @@ def test_wearers_prefer_their_ideal_and_answer_no_preference_below_jnd(kind):
     assert w.vote(w.ideal, far) == 1 and w.vote(far, w.ideal) == -1
     assert w.vote(w.ideal, w.ideal) == 0
     assert true_validation_accuracy(w.utility, w.ideal, B) > 0.99
+
+
+def test_one_lucky_vote_does_not_move_the_robust_recommendation():
+    """A mediocre profile that beats the incumbent once tops the posterior mean; 'robust' waits for a second vote."""
+    picked = {"robust": 0, "mean": 0}
+    for i in range(4):
+        w = SimulatedWearer.random(300 + i, noise_nm=0.05)
+        for rule in picked:
+            opt = run(PbBO(B, seed=i, n_candidates=500, recommend=rule), SimulatedWearer.random(300 + i, noise_nm=0.05), 12)
+            cand = np.random.default_rng(i).uniform(B[:, 0], B[:, 1], (200, 6))
+            lucky = cand[np.argsort(w.utility(cand))[50]]  # a quarter of random profiles are worse
+            opt.observe(lucky, opt.best(), 1)
+            picked[rule] += int(np.array_equal(opt.best(), lucky))
+    assert picked["robust"] == 0 and picked["mean"] >= 3
+
+
+def test_recommendation_rules():
+    opt = run(PbBO(B, seed=1, n_candidates=300), SimulatedWearer.random(1), 5)
+    for rule in ("robust", "mean", "lcb", "last"):
+        opt.settings["recommend"] = rule
+        x = opt.best()
+        assert x.shape == (6,) and np.all(x >= B[:, 0]) and np.all(x <= B[:, 1])
+    opt.settings["recommend"] = "last"
+    np.testing.assert_array_equal(opt.best(), opt.history[-1][0])  # Algorithm 2: the last x_{t,0}
+    assert PbBO.paper(B).settings["recommend"] == "last" and PbBO.paper(B).settings["hyperparameters"] == "fixed"

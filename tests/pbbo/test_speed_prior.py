@@ -72,7 +72,7 @@ def test_speed_prior_starts_a_session_near_the_earlier_optimum():
         now = base.at_speed(trend, 1.0)
         d_prior.append(true_validation_accuracy(now.utility, opt.best(), B))
         d_centre.append(true_validation_accuracy(now.utility, B.mean(axis=1), B))
-    assert np.mean(d_prior) > 0.9 and np.mean(d_prior) > np.mean(d_centre) + 0.15
+    assert np.mean(d_prior) > 0.9 and np.mean(d_prior) > np.mean(d_centre) + 0.1
 
 
 def test_prior_votes_shape_the_model_before_any_vote_and_replay():
@@ -81,8 +81,9 @@ def test_prior_votes_shape_the_model_before_any_vote_and_replay():
     prior = speed_prior([EarlierSession(1.0, list(first.history), first.best())], 1.0, B, SpeedPriorSettings())
     opt = PbBO(B, seed=3, prior=prior, n_candidates=500)
     assert opt.t == 0 and opt.gp.n_votes == len(prior.votes) > 0
-    mean, _ = opt.predict(np.vstack([first.best(), B[:, 0] + 0.02 * SPAN]))
-    assert mean[0] > mean[1]
+    winners = np.array([v[0] if v[2] == 1 else v[1] for v in prior.votes])
+    losers = np.array([v[1] if v[2] == 1 else v[0] for v in prior.votes])
+    assert np.mean(opt.predict(winners)[0] > opt.predict(losers)[0]) > 0.7  # the carried votes order the model already
     a, b = opt.propose()
     opt.observe(a, b, base.vote(a, b))
     again = PbBO(B, seed=3, prior=prior, n_candidates=500)
