@@ -252,7 +252,10 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo bench pbbo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
-        "--part", choices=("all", "wearers", "speed"), default="all", help="wearers: the two tables; speed: speed-aware sessions"
+        "--part",
+        choices=("all", "wearers", "speed", "latency"),
+        default="all",
+        help="wearers: the two tables, latency, memory, toy; speed: speed-aware sessions; latency: the latency line alone",
     )
     ap.add_argument("--sets", nargs="+", choices=tuple(WEARER_SETS), default=list(WEARER_SETS), help="wearer sets to run")
     ap.add_argument("--wearers", type=int, default=24, help="simulated wearers per set (kinds cycle)")
@@ -278,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         for set_name in args.sets:
             results = run_set(set_name, methods, args)
             report["sets"][set_name] = print_set(set_name, results, args)
+    if args.part in ("all", "wearers", "latency"):
         lat2k = latency_at(2000, args.votes, args.latency_repeats, bounds)
         lat20k = latency_at(20000, args.votes, args.latency_repeats, bounds)
         report["latency_ms"] = {
@@ -293,6 +297,7 @@ def main(argv: list[str] | None = None) -> int:
             f" p95 {lm['20000_candidates']['p95']:.1f} ms"
         )
         print(f"100-vote session peak Python heap (tracemalloc): {mem100:.1f} MB")
+    if args.part in ("all", "wearers"):
         toy = {k: [toy_run(k == "PbBO", s, args.toy_iterations) for s in range(5)] for k in ("PbBO", "No-W (GP-UCB)")}
         report["toy"] = {}
         for k, rs in toy.items():

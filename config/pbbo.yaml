@@ -52,5 +52,5 @@ protocol:
   early_stop:
     when: speed_aware     # never | speed_aware | always
     min_votes: 6
-    expected_va: 0.85     # stop once the model's expected validation accuracy is >= this ...
+    expected_va: 0.9      # stop once the model's expected validation accuracy is >= this ...
     patience: 2           # ... on this many votes in a row

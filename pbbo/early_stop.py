@@ -42,7 +42,7 @@ class ConfidenceStop:
 
     bounds: ArrayLike
     min_votes: int = 6
-    expected_va: float = 0.85
+    expected_va: float = 0.9
     patience: int = 2
     n_probes: int = 500
     seed: int = 0

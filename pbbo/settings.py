@@ -82,7 +82,7 @@ class EarlyStopSettings:
 
     when: str = setting("speed_aware", choices=("never", "speed_aware", "always"), doc="speed_aware: in speed-aware sessions only")
     min_votes: int = setting(6, ge=1, le=1000, doc="never before this many votes")
-    expected_va: float = setting(0.85, gt=0, le=1, doc="stop once the model's expected validation accuracy is at least this")
+    expected_va: float = setting(0.9, gt=0, le=1, doc="stop once the model's expected validation accuracy is at least this")
     patience: int = setting(2, ge=1, le=100, doc="... on this many votes in a row")
 
 

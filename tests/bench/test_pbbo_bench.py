@@ -12,7 +12,7 @@ def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, caps
     out = capsys.readouterr().out
     for words in ("tuning wearers (rmse, phase_weighted", "held-out wearers (l1_early", "worst 10%", "No-W (GP-UCB)", "PbBO (paper exact)",
                   "last (Algorithm 2)", "vote -> next proposal at t=3: 2,000 candidates", "votes until true VA >= 0.95 at 1.4 m/s",
-                  "early stop (expected VA >= 0.85"):  # fmt: skip
+                  "early stop (expected VA >= 0.9"):  # fmt: skip
         assert words in out, words
     report = json.loads((tmp_path / "bench_pbbo.json").read_text())
     assert set(report["sets"]) == {"tuning", "held-out"} and set(report["speed"]) == {"tuning", "held-out"}
