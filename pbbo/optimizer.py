@@ -2,8 +2,10 @@
 
 :class:`PbBO` is the paper's method (Algorithm 1) built from swappable parts: a kernel
 (:mod:`pbbo.kernels`), a likelihood (:mod:`pbbo.likelihood`), the Laplace GP
-(:mod:`pbbo.preference_gp`), candidate sampling (:mod:`pbbo.sampling`) and the two-beta
-UCB (:mod:`pbbo.acquisition`). :class:`RandomSearch` is the baseline.
+(:mod:`pbbo.preference_gp`), the choice of its length scale and noise from the votes
+(:mod:`pbbo.hyperparameters`), candidate sampling (:mod:`pbbo.sampling`) and the two-beta
+UCB (:mod:`pbbo.acquisition`). A prior (:mod:`pbbo.speed_prior`) can carry votes over from
+the wearer's earlier speeds. :class:`RandomSearch` is the baseline.
 
 Determinism: the candidates of a proposal are drawn from a generator seeded with
 ``(seed, number of votes observed)``, so the next pair depends only on the seed and the
@@ -250,10 +252,10 @@ class PbBO:
     def best(self) -> Array:
         """The recommendation now (``recommend``).
 
-        ``mean``: the pool's point of highest posterior mean; ``lcb``: of highest
-        ``mean - recommend_kappa * std`` (a point that won a single lucky vote keeps a wide
-        posterior and does not win); ``last``: the paper's Algorithm 2, the last observed
-        ``x_{t,0}``. Before any vote: the initial profile, unless prior votes already shape
+        ``robust``: the pool's point of highest posterior mean once two of the session's
+        votes support it (:meth:`_confirmed`); ``mean``: that point, supported or not;
+        ``lcb``: the point of highest ``mean - recommend_kappa * std``; ``last``: the paper's
+        Algorithm 2, the last observed ``x_{t,0}``. Before any vote: the initial profile, unless prior votes already shape
         the model (then the rule applies to them; ``last`` keeps the initial profile).
         """
         rule = self.settings["recommend"]
