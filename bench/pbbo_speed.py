@@ -113,6 +113,16 @@ def summarize(results: list[dict[str, Any]], target: float, votes: int) -> dict[
             "from_scratch_mean": float(np.mean([s["curve"][0] for s in scratch])),
         },
     }
+    kinds = sorted({r["kind"] for r in results})
+    out["by_kind"] = {
+        k: {
+            "votes_speed_aware": float(np.mean([n for n, r in zip(n_aware, results) if r["kind"] == k])),
+            "votes_from_scratch": float(np.mean([n for n, r in zip(n_scratch, results) if r["kind"] == k])),
+            "final_speed_aware": float(np.mean([r["aware"][-1]["curve"][-1] for r in results if r["kind"] == k])),
+            "final_from_scratch": float(np.mean([r["scratch"]["curve"][-1] for r in results if r["kind"] == k])),
+        }
+        for k in kinds
+    }
     stops = []
     for r in results:
         for k, a in enumerate(r["aware"]):
@@ -164,6 +174,13 @@ def print_speed(set_name: str, results: list[dict[str, Any]], votes: int, target
         f"true VA at {SPEEDS[-1]:g} m/s before any vote: speed-aware {st['speed_aware_mean']:.3f},"
         f" from scratch {st['from_scratch_mean']:.3f}; after {votes}: {f['speed_aware_mean']:.3f}"
         f" (worst {f['speed_aware_worst']:.3f}) vs {f['from_scratch_mean']:.3f} (worst {f['from_scratch_worst']:.3f})"
+    )
+    print(
+        "by kind (votes to target speed-aware / from scratch; final VA speed-aware / from scratch): "
+        + "; ".join(
+            f"{k} {x['votes_speed_aware']:.1f}/{x['votes_from_scratch']:.1f}, {x['final_speed_aware']:.3f}/{x['final_from_scratch']:.3f}"
+            for k, x in s["by_kind"].items()
+        )
     )
     es = EarlyStopSettings()
     rows = "; ".join(
