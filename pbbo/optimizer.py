@@ -15,7 +15,10 @@ therefore proposes exactly what it would have proposed before a crash.
 
 from __future__ import annotations
 
-from typing import Any
+import contextlib
+import functools
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,6 +34,32 @@ from shared.config_loader import build, to_dict
 
 Array = NDArray[np.float64]
 _DEFAULTS = OptimizerSettings()
+F = TypeVar("F", bound=Callable[..., Any])
+_BLAS: list[Any] = []
+
+
+def _one_blas_thread(fn: F) -> F:
+    """Run ``fn`` with the BLAS on one thread (through threadpoolctl, when it is installed).
+
+    The optimizer's matrices are small (tens of votes by a few thousand candidates): a
+    multi-threaded BLAS spends more time handing them between threads than computing, and
+    on a busy two-core laptop that tripled the vote -> next proposal time.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if not _BLAS:
+            try:
+                from threadpoolctl import ThreadpoolController
+
+                _BLAS.append(ThreadpoolController())
+            except ImportError:
+                _BLAS.append(None)
+        limit = contextlib.nullcontext() if _BLAS[0] is None else _BLAS[0].limit(limits=1, user_api="blas")
+        with limit:
+            return fn(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
 
 #: The paper's exact configuration (Table 2, eq. 4, theta in raw units, one-hot-prone softmax,
 #: fixed hyperparameters, Algorithm 2's recommendation: the last proposed x).
@@ -194,6 +223,7 @@ class PbBO:
             cand = np.vstack([cand, pts])
         return cand
 
+    @_one_blas_thread
     def propose(self) -> tuple[Array, Array]:
         """The next pair ``(x_{t,0}, x_{t,1})``, both inside the bounds and never equal."""
         s = self.settings
@@ -249,6 +279,7 @@ class PbBO:
             pts = np.vstack([pts, self.candidates()])
         return pts
 
+    @_one_blas_thread
     def best(self) -> Array:
         """The recommendation now (``recommend``).
 
@@ -303,6 +334,7 @@ class PbBO:
         mean, _ = reduced.predict(pts, return_var=False)
         return pts[int(np.argmax(mean))]
 
+    @_one_blas_thread
     def predict(self, x: ArrayLike) -> tuple[Array, Array]:
         """Posterior mean and standard deviation of the latent utility at ``x`` (n, d)."""
         mean, var = self.gp.predict(x)
