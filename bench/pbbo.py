@@ -142,7 +142,7 @@ def toy_f(x: np.ndarray) -> np.ndarray:
     return -((x[:, 0] + 2) ** 2) - (x[:, 1] - 2) ** 2 - x[:, 2] ** 2 - (x[:, 3] - 1) ** 2
 
 
-TOY_SETTINGS = dict(
+TOY_SETTINGS: dict[str, Any] = dict(
     kernel_space="raw", theta=0.1, sigma_n=0.1, beta0=0.25, beta1=0.025, gamma=0.99, hyperparameters="fixed", min_pair_distance=0.0
 )
 
@@ -313,8 +313,8 @@ def main(argv: list[str] | None = None) -> int:
 
         report["speed"] = {}
         for set_name in args.sets:
-            results = run_speed_set(set_name, args.speed_wearers, args.votes, args.jobs, bounds)
-            report["speed"][set_name] = print_speed(set_name, results, args.votes)
+            speed_results = run_speed_set(set_name, args.speed_wearers, args.votes, args.jobs, bounds)
+            report["speed"][set_name] = print_speed(set_name, speed_results, args.votes)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_pbbo.json").write_text(json.dumps(report, indent=1))
     if report["sets"]:

@@ -61,6 +61,7 @@ def _one_blas_thread(fn: F) -> F:
 
     return wrapper  # type: ignore[return-value]
 
+
 #: The paper's exact configuration (Table 2, eq. 4, theta in raw units, one-hot-prone softmax,
 #: fixed hyperparameters, Algorithm 2's recommendation: the last proposed x).
 PAPER_SETTINGS: dict[str, Any] = dict(

@@ -27,6 +27,8 @@ Vote weights. A vote may carry a noise multiplier ``scale`` (its probit noise is
 
 from __future__ import annotations
 
+from typing import Literal, overload
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import cho_solve, cholesky, solve_triangular
@@ -211,6 +213,10 @@ class PreferenceGP:
         return self._beta.copy()
 
     # --- prediction ---------------------------------------------------------------
+    @overload
+    def predict(self, x: ArrayLike, return_var: Literal[True] = True) -> tuple[Array, Array]: ...
+    @overload
+    def predict(self, x: ArrayLike, return_var: Literal[False]) -> tuple[Array, None]: ...
     def predict(self, x: ArrayLike, return_var: bool = True) -> tuple[Array, Array | None]:
         """Predictive mean and variance of the latent utility at ``x`` (n, d) (eq. 11)."""
         self.fit()

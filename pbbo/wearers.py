@@ -186,6 +186,7 @@ class SimulatedWearer:
         if self.spec.drift_share > 0:
             box = SafeBounds().array()
             frac = min(self.votes_cast / self.spec.drift_votes, 1.0)
+            assert self.drift_direction is not None  # checked in __post_init__
             ideals = ideals + frac * self.spec.drift_share * (box[:, 1] - box[:, 0]) * self.drift_direction
             ideals = np.clip(ideals, box[:, 0], box[:, 1])
         return ideals
@@ -251,6 +252,7 @@ class SimulatedWearer:
         self.votes_cast += 1
         if self.spec.drift_share > 0:
             self._set_ideal_curves()
+        assert self.lapse is not None and self.noise_nm is not None  # resolved in __post_init__
         if lapse_draw < self.lapse:
             return 1 if noise_draw > 0 else -1
         diff = ua - ub + self.noise_nm * noise_draw
