@@ -32,7 +32,10 @@ VELOCITY_WINDOW_S = 0.02  # s of replies the velocity is compared over
 VELOCITY_TOLERANCE_RAD_S = 1.5  # rad/s, plus VELOCITY_TOLERANCE_SHARE of the velocity
 VELOCITY_TOLERANCE_SHARE = 0.3
 VELOCITY_STRIKES = 3  # consecutive windows that disagree before it is an anomaly
-MAX_REPLY_CREDIT = 8  # replies owed for frames sent; a motor that drops replies earns no more than this
+# Replies owed for frames sent, at most: replies up to 32 ms late at 1 kHz (a starved bus
+# process) are still one per command. While the real motor answers, the credit stays near 0,
+# so a forger's extra replies show within two frames whatever the cap.
+MAX_REPLY_CREDIT = 32
 
 
 @dataclass

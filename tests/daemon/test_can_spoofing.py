@@ -13,6 +13,7 @@ from daemon.assembly import build_daemon
 from daemon.control.observers import Recorder
 from daemon.control.table_file import load_profile_table
 from daemon.motors.can_ak80 import pack_mit_reply
+from daemon.motors.reply_plausibility import ReplyCheck
 from daemon.settings import load_exo_config
 from daemon.simulation.walker import Treadmill
 
@@ -79,3 +80,19 @@ def test_forged_replies_of_a_dead_motor_fault_the_daemon(kind, why, within_s):
     assert faulted[0].t - T_FORGE <= within_s, f"{kind}: caught after {faulted[0].t - T_FORGE:.3f} s"
     assert any(why in f for f in faulted[0].faults), faulted[0].faults
     assert max(abs(s.legs["right"].u) for s in rec.samples if s.t > faulted[0].t + 0.02) < 1e-9  # zero torque after
+
+
+def test_replies_that_arrive_late_together_are_one_per_command_but_extra_ones_are_not() -> None:
+    late = ReplyCheck(max_speed_rad_s=10.0)
+    for _ in range(30):
+        late.command_sent()
+    for i in range(30):
+        late.reply(1.0 + i * 1e-3, 0.0, 0.0)
+    assert late.anomaly == ""
+
+    forged = ReplyCheck(max_speed_rad_s=10.0)
+    for _ in range(30):
+        forged.command_sent()
+    for i in range(33):
+        forged.reply(1.0 + i * 1e-3, 0.0, 0.0)
+    assert "more replies than commands" in forged.anomaly
