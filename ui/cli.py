@@ -22,11 +22,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--observer-port", type=int, default=8081, help="read-only observer view; -1 for none")
     ap.add_argument("--update-hz", type=float, default=25.0)
     ap.add_argument("--plot-points", type=int, default=400, help="at most this many samples per live-plot series (>= 2)")
+    ap.add_argument("--panel-width", type=int, default=720, help="px of the main (right) panel: state and actions")
+    ap.add_argument("--plots-width", type=int, default=600, help="px of the live plots (left); the 3D scene takes the rest")
     ap.add_argument("--zenoh-config", default=None)
     ap.add_argument("--stats-file", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.plot_points < 2:
         ap.error(f"--plot-points must be >= 2, got {args.plot_points}")
+    for name in ("panel_width", "plots_width"):
+        if not 200 <= getattr(args, name) <= 4000:
+            ap.error(f"--{name.replace('_', '-')} must be 200 to 4000 px, got {getattr(args, name)}")
     settings = PanelSettings(
         device_id=args.device_id,
         connect=tuple(args.connect or ["tcp/127.0.0.1:7447"]),
@@ -36,6 +41,8 @@ def main(argv: list[str] | None = None) -> int:
         update_hz=args.update_hz,
         plot_points=args.plot_points,
         zenoh_config=args.zenoh_config,
+        panel_width_px=args.panel_width,
+        plots_width_px=args.plots_width,
     )
     try:
         panel = Panel(settings).start()

@@ -1,17 +1,24 @@
-"""The viser web panel: live torque curves, the A/B vote, remote monitoring.
+"""The viser web panel: the exo in 3D, live plots, state you cannot miss, the day's actions.
 
 Two web servers in one process, fed by the same Zenoh subscriptions:
 
-* the **experimenter / wearer panel** (``--port``, default 8080): live plots, the current
-  pair, Try A / Try B, Prefer A / Prefer B / No preference, e-stop and reset;
-* the **observer view** (``--observer-port``, default 8081): the same live plots, session
-  progress and table, but no button that votes, applies a profile or stops the exo: those
+* the **experimenter / wearer panel** (``--port``, default 8080): everything below plus every
+  action: e-stop, assistance on/off and reset, the profile mode, the wearer, each speed's
+  row (edit or delete), try again / vote / pause / resume of the session;
+* the **observer view** (``--observer-port``, default 8081): the same 3D scene, plots,
+  banners and numbers, but no button that votes, applies a profile or stops the exo: those
   controls do not exist on that server at all, so exposing its port cannot command the exo.
 
-Votes travel over Zenoh to the PbBO service (``session/vote``); the clicking browser is
-notified when the vote is stored (or why it was refused). During blind validation the two
-options are drawn and labelled alike: nothing tells which one is the optimized profile.
-The GUI of a server is shared by every browser on it (one wearer, many screens).
+What it listens to (``shared.wire``): telemetry, status, the table, the session's state, a
+study protocol's state, the heart rate, and the liveliness of the daemon (``alive``) and of
+the session service (``laptop/alive``). What it is judged to mean, and which action can act
+now, is :mod:`ui.situation`; the HTML is :mod:`ui.render`; the GUI of one server is
+:mod:`ui.view`; the legs and exo in 3D are :mod:`ui.scene`.
+
+Every command goes to its authority (the daemon or the session service) and its answer is
+shown: a refusal with the authority's own reason, in the clicking browser's notification and
+in the panel under the buttons. The GUI of a server is shared by every browser on it (one
+wearer, many screens).
 """
 
 from __future__ import annotations
@@ -24,28 +31,24 @@ import uuid
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import viser
 import zenoh
 
 from shared import wire
-from shared.profile_curve import torque_curves
 from shared.zenoh_guard import subscriber
-from shared.zenoh_session import close_session, open_zenoh, set_up_or_close
+from shared.zenoh_session import NoAnswer, ask, close_session, open_zenoh, set_up_or_close
+from ui.data import COL, PanelData, Presence, Snapshot, batch_array, join_batches, thin_rows
+from ui.situation import Situation, judge
+from ui.view import View
+
+__all__ = ["COL", "Panel", "PanelData", "PanelSettings", "PortBusy", "Snapshot", "batch_array", "join_batches", "thin_rows"]
 
 log = logging.getLogger("exo.panel")
-PHASE = np.linspace(0.0, 100.0, 201).astype(np.float32)
-MAX_PAST = 60  # past proposals drawn (the latest)
-OFFSCREEN = -1000.0  # Nm, far below the profile plot's fixed range
-COL = {c: i for i, c in enumerate(wire.TELEMETRY_COLUMNS)}
-
-
-def _f32(*arrays: Any) -> tuple[Any, ...]:
-    """Plot data as float32: half the bytes of float64 to every browser (viser's stub names
-    float64, but sends whatever dtype it is given)."""
-    return tuple(np.asarray(a, dtype=np.float32) for a in arrays)
+TICK_S = 0.5  # s: ages, countdowns and staleness are redrawn this often even when nothing arrives
+DAEMON_TIMEOUT_S = 3.0  # s for a command's answer from the daemon
+SERVICE_TIMEOUT_S = 2.0  # s for the session service's (it answers from memory)
 
 
 class PortBusy(RuntimeError):
@@ -64,269 +67,8 @@ class PanelSettings:
     window_s: float = 4.0  # live plots show the last few gait cycles
     plot_points: int = 400  # at most this many samples per live-plot series (every k-th, the newest always)
     zenoh_config: str | None = None
-
-
-def thin_rows(rows: np.ndarray, max_rows: int) -> np.ndarray:
-    """Every k-th row, ending on the newest, so at most ``max_rows`` remain (k the smallest that
-    does it). A plot is a few hundred pixels wide: 4 s of 200 samples/s telemetry is twice
-    that, and halving it halves what each update carries to a remote observer over Wi-Fi
-    (``exo bench panel --plot-points`` measures what it does to the browsers)."""
-    n = len(rows)
-    if max_rows < 1:
-        raise ValueError(f"max_rows must be >= 1, got {max_rows}")
-    if n <= max_rows:
-        return rows
-    k = -(-n // max_rows)
-    return rows[(n - 1) % k :: k]
-
-
-def batch_array(columns: list[str], rows: list[list[float | None]]) -> np.ndarray:
-    """A telemetry batch as floats in this panel's column order (:data:`COL`), None as NaN.
-
-    Columns are taken by name, so a daemon that sends them in another order or adds some
-    is drawn right; a column of ours it does not send is NaN (not drawn). ValueError if it
-    sends no time column ``t``, which every plot needs. The rows must each have one entry
-    per column (``wire.Telemetry.check`` refuses a batch where they do not).
-    """
-    if "t" not in columns:
-        raise ValueError("telemetry without a 't' column cannot be plotted")
-    src = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))  # None -> nan
-    out = np.full((len(rows), len(COL)), np.nan)
-    for name, j in COL.items():
-        if name in columns:
-            out[:, j] = src[:, columns.index(name)]
-    return out
-
-
-def join_batches(batches: list[np.ndarray], window_rows: int) -> np.ndarray:
-    """The newest ``window_rows`` rows of ``batches`` (oldest first) as one array."""
-    if not batches:
-        return np.zeros((0, len(COL)))
-    return np.concatenate(batches)[-window_rows:]
-
-
-class PanelData:
-    """What the panel knows, filled from Zenoh callbacks (thread-safe).
-
-    Telemetry is kept as the arrays of its batches (each converted once, on arrival), the
-    oldest dropped while the rest still hold ``window_rows``: a push joins them instead of
-    converting every buffered row again.
-    """
-
-    def __init__(self, window_rows: int) -> None:
-        self.lock = threading.Lock()
-        self.window_rows = window_rows
-        self.batches: deque[np.ndarray] = deque()
-        self.n_rows = 0
-        self.status: wire.Status | None = None
-        self.table: wire.Table | None = None
-        self.session: wire.SessionState | None = None
-        self.exo_online = False
-        self.samples_received = 0
-        self.version = 0  # bumps on every change
-        self.changed = threading.Event()  # set on every change: the refresh pushes as data arrives
-
-    def bump(self) -> None:
-        """Something changed (call with ``lock`` held)."""
-        self.version += 1
-        self.changed.set()
-
-    def add_rows(self, batch: np.ndarray) -> None:
-        """Keep ``batch`` (rows in :data:`COL` order), dropping batches no longer needed for
-        the newest ``window_rows`` rows (call with ``lock`` held)."""
-        if not len(batch):
-            return
-        self.batches.append(batch)
-        self.n_rows += len(batch)
-        while self.n_rows - len(self.batches[0]) >= self.window_rows:
-            self.n_rows -= len(self.batches.popleft())
-        self.samples_received += len(batch)
-        self.bump()
-
-    def rows(self) -> np.ndarray:
-        """The newest ``window_rows`` rows, oldest first (call with ``lock`` held)."""
-        return join_batches(list(self.batches), self.window_rows)
-
-
-class _View:
-    """The GUI of one server (experimenter or observer)."""
-
-    def __init__(self, panel: Panel, server: viser.ViserServer, controls: bool) -> None:
-        self.panel = panel
-        self.server = server
-        self.controls = controls
-        gui = server.gui
-        gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
-        title = "exo-pbbo panel" if controls else "exo-pbbo observer (read-only)"
-        self.header = gui.add_markdown(f"## {title}")
-        self.banner = gui.add_markdown("**Exo offline**: waiting for the daemon ...")
-        tabs = gui.add_tab_group()
-        live = tabs.add_tab("Live")
-        with live:
-            self.status_md = gui.add_markdown("")
-            n = 1
-            empty = np.zeros(n, dtype=np.float32)
-            self.torque = {}
-            for leg, label in (("l", "left"), ("r", "right")):
-                self.torque[leg] = gui.add_uplot(
-                    data=(empty, empty, empty, empty),
-                    series=(
-                        {"label": "t (s)"},
-                        {"label": "desired Nm", "stroke": "black", "width": 2},
-                        {"label": "estimated Nm", "stroke": "#1f77b4", "width": 1.5},
-                        {"label": "motor Nm", "stroke": "#ff7f0e", "width": 1},
-                    ),
-                    title=f"{label} hip: interaction torque",
-                    scales={"x": {"time": False}},
-                    aspect=2.2,
-                )
-            # uPlot's scales break on NaN, so the "now" marker is a points-only series whose
-            # other points lie far outside the fixed y range.
-            self.profile_plot = gui.add_uplot(
-                data=(PHASE, np.zeros_like(PHASE), np.full_like(PHASE, OFFSCREEN)),
-                series=(
-                    {"label": "phase %"},
-                    {"label": "active profile Nm", "stroke": "#2ca02c", "width": 2},
-                    {"label": "now", "stroke": "red", "width": 0, "points": {"show": True, "size": 12, "fill": "red"}},
-                ),
-                title="active profile against gait phase",
-                scales={"x": {"time": False}, "y": {"auto": False, "range": [-16.0, 11.0]}},
-                aspect=2.2,
-            )
-        with tabs.add_tab("Session"):
-            self.session_md = gui.add_markdown("No session running.")
-            self.pair_plot = gui.add_uplot(
-                data=(PHASE, np.zeros_like(PHASE), np.zeros_like(PHASE)),
-                series=(
-                    {"label": "phase %"},
-                    {"label": "A", "stroke": "#1f77b4", "width": 2},
-                    {"label": "B", "stroke": "#9467bd", "width": 2},
-                ),
-                title="current pair",
-                scales={"x": {"time": False}},
-                aspect=2.2,
-            )
-            self.buttons: dict[str, viser.GuiButtonHandle] = {}
-            if controls:
-                self.buttons["tryA"] = gui.add_button("Try A again")
-                self.buttons["tryB"] = gui.add_button("Try B again")
-                self.buttons["A"] = gui.add_button("Prefer A", color="blue")
-                self.buttons["B"] = gui.add_button("Prefer B", color="violet")
-                self.buttons["none"] = gui.add_button("No preference", color="gray")
-                for key, b in self.buttons.items():
-                    b.on_click(self.panel._make_click(key))
-            self.past_plot = gui.add_uplot(
-                data=(PHASE, np.zeros_like(PHASE)),
-                series=({"label": "phase %"}, {"label": "none yet", "stroke": "#dddddd", "width": 1}),
-                title="all proposals so far",
-                scales={"x": {"time": False}},
-                legend={"show": False},
-                aspect=2.2,
-            )
-        with tabs.add_tab("Profiles"):
-            self.table_md = gui.add_markdown("")
-        if controls:
-            gui.add_divider()
-            self.estop = gui.add_button("E-STOP", color="red")
-            self.estop.on_click(self.panel._on_estop)
-            self.reset = gui.add_button("Reset fault")
-            self.reset.on_click(self.panel._on_reset)
-        self._session_key: tuple | None = None
-        self._past_n = -1
-        self._table_key: str | None = None
-
-    # --- refresh ------------------------------------------------------------------------
-    def refresh(
-        self, rows: np.ndarray, status: wire.Status | None, table: wire.Table | None, session: wire.SessionState | None, online: bool
-    ) -> None:
-        with self.server.atomic():
-            self.banner.content = "" if online else "**Exo offline**: the daemon's liveliness is gone; reconnecting by itself ..."
-            if len(rows):
-                t = rows[:, COL["t"]]
-                x = (t - t[-1]).astype(np.float32)
-                for leg in ("l", "r"):
-                    self.torque[leg].data = (
-                        x,
-                        rows[:, COL[f"tau_d_{leg}"]].astype(np.float32),
-                        rows[:, COL[f"tau_hat_{leg}"]].astype(np.float32),
-                        rows[:, COL[f"u_{leg}"]].astype(np.float32),
-                    )
-            if status is not None:
-                self.status_md.content = _status_markdown(status, rows)
-                if status.params is not None:
-                    curve = torque_curves([status.params], PHASE)[0].astype(np.float32)
-                    marker = np.full_like(PHASE, OFFSCREEN)
-                    ph = rows[-1, COL["phase"]] if len(rows) else np.nan
-                    if ph == ph:
-                        i = int(round(float(ph) / 100.0 * (len(PHASE) - 1)))
-                        marker[i] = curve[i]
-                    self.profile_plot.data = _f32(PHASE, curve, marker)
-            if table is not None:
-                key = repr(table.rows)
-                if key != self._table_key:
-                    self._table_key = key
-                    self.table_md.content = _table_markdown(table.rows)
-            self._refresh_session(session)
-
-    def _refresh_session(self, s: wire.SessionState | None) -> None:
-        if s is None:
-            return
-        key = (s.session_id, s.iteration, s.phase, s.votes_stored)
-        if key == self._session_key:
-            return
-        self._session_key = key
-        self.session_md.content = _session_markdown(s)
-        if s.option_a is not None and s.option_b is not None:
-            a, b = torque_curves([s.option_a, s.option_b], PHASE).astype(np.float32)
-            self.pair_plot.data = _f32(PHASE, a, b)
-        voting = s.phase in ("vote", "trial_A", "trial_B") and s.option_a is not None
-        for btn in self.buttons.values():
-            btn.disabled = not voting
-        if len(s.past) != self._past_n and s.past:
-            self._past_n = len(s.past)
-            past = s.past[-MAX_PAST:]
-            curves = torque_curves(past, PHASE).astype(np.float32)
-            n = len(curves)
-            shades = [f"rgba(31, 119, 180, {0.15 + 0.85 * (i + 1) / n:.2f})" for i in range(n)]  # later = darker
-            series: list[Any] = [{"label": "phase %"}, *[{"label": "", "stroke": c, "width": 1} for c in shades]]
-            self.past_plot.series = tuple(series)
-            self.past_plot.data = _f32(PHASE, *curves)
-
-
-def _status_markdown(s: wire.Status, rows: np.ndarray) -> str:
-    faults = "; ".join(s.faults) if s.faults else "none"
-    temps = ""
-    if len(rows):
-        tl, tr = rows[-1, COL["temp_l"]], rows[-1, COL["temp_r"]]
-        temps = f" | motors {tl:.0f} / {tr:.0f} degC" if tl == tl and tr == tr else ""
-    speed = "-" if s.speed is None else f"{s.speed:.2f} m/s"
-    cycle = "-"
-    if len(rows) and rows[-1, COL["cycle_time"]] == rows[-1, COL["cycle_time"]]:
-        cycle = f"{rows[-1, COL['cycle_time']]:.2f} s"
-    lines = [
-        f"**state** {s.state} | **profile** {s.mode}{' (' + s.label + ')' if s.label else ''}",
-        f"**speed** {speed} | **cycle** {cycle} | **strides** {s.strides}{temps}",
-        f"**faults** {faults}",
-    ]
-    if s.events:
-        lines.append(f"_last event: {s.events[-1]}_")
-    return "  \n".join(lines)
-
-
-def _session_markdown(s: wire.SessionState) -> str:
-    if s.phase == "done":
-        va = "" if s.va is None else f" Validation accuracy {s.va:.2f}."
-        return f"**Session {s.session_id} done** ({s.wearer}, {s.speed_mps:g} m/s).{va} {s.message}"
-    what = {"trial_A": "walking with **A**", "trial_B": "walking with **B**", "vote": "**which felt better?**"}.get(s.phase, s.phase)
-    return (
-        f"**Session {s.session_id}** ({s.wearer}, {s.speed_mps:g} m/s): comparison {min(s.iteration + 1, s.total)} of {s.total}, "
-        f"{s.votes_stored} votes stored. Now: {what}"
-    )
-
-
-def _table_markdown(rows: list[wire.TableRow]) -> str:
-    head = "| speed m/s | a1 % | b1 Nm | a2 % | b2 Nm | a3 % | b3 Nm |\n|---|---|---|---|---|---|---|\n"
-    return head + "\n".join(f"| {r.speed_mps:.2f} | " + " | ".join(f"{v:.1f}" for v in r.params) + " |" for r in rows)
+    panel_width_px: int = 720  # the main (right) panel: state and actions
+    plots_width_px: int = 600  # the live plots (left); the 3D scene takes what is between
 
 
 class Panel:
@@ -340,13 +82,14 @@ class Panel:
         self.session: zenoh.Session | None = None
         self._decl: list = []
         self.servers: list[viser.ViserServer] = []
-        self.views: list[_View] = []
+        self.views: list[View] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._click_lock = threading.Lock()
-        self.updates = 0  # refreshes pushed to the browsers (for the benchmark)
+        self.updates = 0  # refreshes that pushed new telemetry to the browsers (for the benchmark)
         self.first_update_at: float | None = None  # time.monotonic() of the first
         self.refresh_s: deque[float] = deque(maxlen=2000)
+        self.situation: Situation | None = None  # the latest verdict (tests and the benchmark read it)
 
     # --- lifetime -----------------------------------------------------------------------
     def start(self) -> Panel:
@@ -360,18 +103,22 @@ class Panel:
         """Subscriptions, then the viser servers (and their views)."""
         z = self.session
         assert z is not None  # opened by start()
+        k = self.keys
         self._decl = [
-            z.declare_subscriber(self.keys.telemetry, subscriber(self._on_telemetry, log, "telemetry")),
-            z.declare_subscriber(self.keys.status, subscriber(self._on_latest("status", wire.Status), log, "status")),
-            z.declare_subscriber(self.keys.table_state, subscriber(self._on_latest("table", wire.Table), log, "table")),
-            z.declare_subscriber(self.keys.session_state, subscriber(self._on_latest("session", wire.SessionState), log, "session/state")),
-            z.liveliness().declare_subscriber(self.keys.alive, self._on_alive, history=True),
+            z.declare_subscriber(k.telemetry, subscriber(self._on_telemetry, log, "telemetry")),
+            z.declare_subscriber(k.status, subscriber(self._on_latest("status", wire.Status), log, "status")),
+            z.declare_subscriber(k.table_state, subscriber(self._on_latest("table", wire.Table), log, "table")),
+            z.declare_subscriber(k.session_state, subscriber(self._on_latest("session", wire.SessionState), log, "session/state")),
+            z.declare_subscriber(k.protocol_state, subscriber(self._on_latest("protocol", wire.ProtocolState), log, "study/protocol")),
+            z.declare_subscriber(k.heart_rate, subscriber(self._on_latest("heart", wire.HeartRate), log, "hr")),
+            z.liveliness().declare_subscriber(k.alive, self._on_presence("exo"), history=True),
+            z.liveliness().declare_subscriber(k.laptop_alive, self._on_presence("service"), history=True),
         ]
         self.servers.append(self._server(self.s.port))
-        self.views.append(_View(self, self.servers[0], controls=True))
+        self.views.append(View(self, self.servers[0], controls=True))
         if self.s.observer_port is not None:
             self.servers.append(self._server(self.s.observer_port))
-            self.views.append(_View(self, self.servers[1], controls=False))
+            self.views.append(View(self, self.servers[1], controls=False))
 
     def _server(self, port: int) -> viser.ViserServer:
         server = viser.ViserServer(host=self.s.host, port=port, verbose=False)
@@ -397,7 +144,7 @@ class Panel:
     def __enter__(self) -> Panel:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def serve_forever(self) -> None:
@@ -413,115 +160,210 @@ class Panel:
     def _on_telemetry(self, payload: bytes | None) -> None:
         msg = wire.decode_as(payload, wire.Telemetry)  # a refusal is logged by the guard
         batch = batch_array(msg.columns, msg.rows)
+        now = time.monotonic()
         with self.data.lock:
-            self.data.add_rows(batch)
+            self.data.add_rows(batch, now)
 
-    def _on_latest(self, field: str, cls: type[wire.Message]) -> Callable[[bytes | None], None]:
-        """A subscriber handler keeping the latest valid ``cls`` message in ``self.data.<field>``."""
+    def _on_latest(self, name: str, cls: type[wire.Message]) -> Callable[[bytes | None], None]:
+        """A subscriber handler keeping the latest valid ``cls`` message as ``name``."""
 
         def on_payload(payload: bytes | None) -> None:
             msg = wire.decode_as(payload, cls)
+            now = time.monotonic()
             with self.data.lock:
-                setattr(self.data, field, msg)
-                self.data.bump()
+                self.data.keep(name, msg, now)
 
         return on_payload
 
-    def _on_alive(self, sample: zenoh.Sample) -> None:
+    def _on_presence(self, name: str) -> Callable[[zenoh.Sample], None]:
+        """A liveliness handler: ``exo`` (the daemon) or ``service`` (the session service)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            present = sample.kind == zenoh.SampleKind.PUT
+            with self.data.lock:
+                if getattr(self.data, name).present != present or getattr(self.data, name).since is None:
+                    setattr(self.data, name, Presence(present, time.monotonic()))
+                self.data.bump()
+
+        return on_sample
+
+    def latest_table(self) -> wire.Table | None:
         with self.data.lock:
-            self.data.exo_online = sample.kind == zenoh.SampleKind.PUT
-            self.data.bump()
+            return self.data.table
 
     # --- refresh ------------------------------------------------------------------------
     def _refresh_forever(self) -> None:
-        """Push to the browsers when data arrives, at most ``update_hz`` times a second
-        (woken by the Zenoh callbacks rather than polling, so a batch is not held back up to
-        a polling period)."""
+        """Push to the browsers when data arrives, at most ``update_hz`` times a second, and
+        every ``TICK_S`` regardless (ages, countdowns and staleness move on their own). Woken
+        by the Zenoh callbacks rather than polling, so a batch is not held back up to a
+        polling period."""
         period = 1.0 / self.s.update_hz
-        seen = -1
-        last_push = -math.inf
+        seen, seen_tel = -1, -1
+        last_push = last_tick = -math.inf
+        arr = np.zeros((0, len(COL)))
         while not self._stop.is_set():
-            if not self.data.changed.wait(0.2):  # wake now and then to notice stop()
-                continue
+            self.data.changed.wait(TICK_S)  # wake now and then to notice stop() and to tick
+            if self._stop.is_set():
+                break
             early = last_push + period - time.monotonic()
             if early > 0 and self._stop.wait(early):
                 break
             self.data.changed.clear()  # what arrives from here on is pushed next time
             with self.data.lock:
                 version = self.data.version
-                batches = list(self.data.batches)  # joined below, outside the lock the callbacks need
-                status, table, session, online = self.data.status, self.data.table, self.data.session, self.data.exo_online
-            if version == seen:
+                snap = self.data.snapshot(time.monotonic())
+            if version == seen and snap.now - last_tick < TICK_S:
                 continue
-            seen = version
-            last_push = time.monotonic()
-            arr = join_batches(batches, self.data.window_rows)
-            if len(arr):
-                arr = thin_rows(arr[arr[:, COL["t"]] >= arr[-1, COL["t"]] - self.s.window_s], self.s.plot_points)
+            seen, last_tick = version, snap.now
+            new_rows = snap.telemetry_version != seen_tel
+            if new_rows:
+                seen_tel = snap.telemetry_version
+                last_push = snap.now
+                arr = join_batches(list(snap.batches), self.data.window_rows)  # joined outside the lock
+                if len(arr):
+                    arr = thin_rows(arr[arr[:, COL["t"]] >= arr[-1, COL["t"]] - self.s.window_s], self.s.plot_points)
+            sit = judge(snap, self.s.device_id)
+            self.situation = sit
             c0 = time.process_time()
             for v in self.views:
                 try:
-                    v.refresh(arr, status, table, session, online)
+                    v.refresh(snap, sit, arr, new_rows)
                 except Exception:
                     log.exception("panel refresh failed")
-            self.refresh_s.append(time.process_time() - c0)
-            self.updates += 1
-            if self.first_update_at is None:
-                self.first_update_at = last_push
+            if new_rows:
+                self.refresh_s.append(time.process_time() - c0)
+                self.updates += 1
+                if self.first_update_at is None:
+                    self.first_update_at = last_push
 
     # --- actions (experimenter server only) ---------------------------------------------
-    def _query(self, key: str, msg: wire.Message) -> wire.Message:
-        assert self.session is not None
-        for r in self.session.get(getattr(self.keys, key), payload=wire.encode(msg), timeout=5.0):
-            if r.ok is None:
-                raise RuntimeError(r.err.payload.to_bytes().decode(errors="replace") if r.err is not None else "no reply")
-            return wire.decode(r.ok.payload.to_bytes())
-        raise RuntimeError(f"no answer on {getattr(self.keys, key)}: is the PbBO service / daemon running?")
+    def _ask(self, key: str, msg: wire.Message, timeout_s: float) -> wire.Message:
+        """``msg`` to the queryable ``key`` (a name in ``wire.keys``); its decoded answer."""
+        if self.session is None:
+            raise RuntimeError("the panel is closing")
+        try:
+            raw = ask(self.session, getattr(self.keys, key), wire.encode(msg), timeout_s)
+        except NoAnswer as err:
+            who = "the session service" if key in ("vote", "session_control") else "the daemon"
+            raise RuntimeError(f"{err}: is {who} running and reachable?") from None
+        return wire.decode(raw)
 
-    def _make_click(self, what: str):
-        def on_click(event: viser.GuiEvent) -> None:
-            # Callbacks run on a thread pool and can overlap: one click at a time.
-            with self._click_lock:
-                notify = event.client.add_notification if event.client is not None else None
+    @staticmethod
+    def _answer(reply: wire.Message) -> tuple[bool, str]:
+        """(ok, the authority's reason when not) of any reply type."""
+        ok = bool(getattr(reply, "ok", True))
+        return ok, "" if ok else (getattr(reply, "error", "") or "refused without a reason")
+
+    def _do(self, area: str, op: str, arg: str, view: View) -> tuple[str, bool, str]:
+        """Carry out one action; (title, ok, what to tell the clinician)."""
+        if area == "session":
+            with self.data.lock:
+                s = self.data.session
+            if s is None:
+                return "Session", False, "no session running"
+            if op == "vote":
+                vote = wire.Vote(vote_id=uuid.uuid4().hex, session_id=s.session_id, iteration=s.iteration, choice=arg)
+                ack = self._ask("vote", vote, SERVICE_TIMEOUT_S)
+                ok, why = self._answer(ack)
+                if not ok:
+                    return "Vote refused", False, why
+                stored = bool(getattr(ack, "stored", False))
+                choice = "no preference" if arg == "none" else f"prefer {arg}"
+                return "Vote", True, f"Vote stored ({choice})" if stored else "Already stored"
+            ctl = wire.SessionControl(op=op, option=arg)
+            ok, why = self._answer(self._ask("session_control", ctl, SERVICE_TIMEOUT_S))
+            done = {
+                "try": f"Option {arg} is walked again next",
+                "pause": "Paused: " + ("assisting with the table" if arg == "table" else "no torque"),
+                "resume": "Resumed at the same pair",
+            }[op]
+            return ("Session" if ok else f"{op.capitalize()} refused"), ok, done if ok else why
+        if area == "exo":
+            if op == "state":
+                ok, why = self._answer(self._ask("state", wire.StateRequest(op=arg), DAEMON_TIMEOUT_S))
+                done = {
+                    "assist": "Assistance on",
+                    "off": "Assistance off: no motor torque",
+                    "reset": "Fault reset: the exo is off until assistance is asked for",
+                }[arg]
+                return ("Assistance" if ok else "Refused by the daemon"), ok, done if ok else why
+            if op == "apply":
+                ok, why = self._answer(self._ask("apply", wire.Apply(mode=arg, label=f"panel: {arg}"), DAEMON_TIMEOUT_S))
+                return ("Profile" if ok else "Refused by the daemon"), ok, f"Profile now: {arg}" if ok else why
+            if op == "wearer":
+                who = view.picked_wearer()
+                ok, why = self._answer(self._ask("wearer", wire.WearerSelect(wearer=who), DAEMON_TIMEOUT_S))
+                if not ok:
+                    return "Refused by the daemon", False, why
+                self._fetch_table(None)
+                return "Wearer", True, f"Selected: {who or 'the default table'}"
+        if area == "table":
+            t = self.latest_table()
+            if t is None:
+                return "Table", False, "no table from the daemon yet"
+            if op == "delete":
+                speed = view.picked_row_speed()
+                if speed is None:
+                    return "Table", False, "choose the row to delete"
+                row = next((r.speed_mps for r in t.rows if f"{r.speed_mps:.2f}" == f"{speed:.2f}"), speed)
+                msg = wire.TableSet(wearer=t.wearer, delete_speed_mps=row)
+                done = f"Deleted the {speed:.2f} m/s row"
+            else:
+                speed, params = view.form_row()
+                msg = wire.TableSet(wearer=t.wearer, speed_mps=speed, params=params)
+                done = f"Saved the {speed:.2f} m/s row"
+            reply = self._ask("table", msg, DAEMON_TIMEOUT_S)
+            ok, why = self._answer(reply)
+            if not ok:
+                return "Refused by the daemon", False, why
+            if isinstance(reply, wire.Table):
                 with self.data.lock:
-                    s = self.data.session
+                    self.data.keep("table", reply, time.monotonic())
+            return "Table", True, f"{done} of {t.wearer or 'the default table'}"
+        raise ValueError(f"unknown action {area}/{op}")
+
+    def _fetch_table(self, wearer: str | None) -> None:
+        """Ask the daemon for a table now (after a wearer is selected) rather than wait for its next publication."""
+        try:
+            reply = self._ask("table", wire.TableGet(wearer=wearer), DAEMON_TIMEOUT_S)
+        except (RuntimeError, wire.ProtocolError) as err:
+            log.info("table not fetched: %s", err)
+            return
+        if isinstance(reply, wire.Table) and reply.ok:
+            with self.data.lock:
+                self.data.keep("table", reply, time.monotonic())
+
+    def _view_of(self, event: viser.GuiEvent) -> View:
+        for v in self.views:
+            if v.controls:
+                return v
+        raise RuntimeError("no experimenter view")
+
+    def click(self, area: str, op: str, arg: str) -> Callable[[viser.GuiEvent], None]:
+        """A button's callback: carry out ``area``/``op`` (``arg``), show the outcome to the
+        clicking browser and under the buttons."""
+
+        def on_click(event: viser.GuiEvent) -> None:
+            view = self._view_of(event)
+            with self._click_lock:  # callbacks run on a thread pool and can overlap: one action at a time
                 try:
-                    if s is None or s.option_a is None:
-                        raise RuntimeError("no comparison is waiting")
-                    if what.startswith("try"):
-                        ack = self._query("session_control", wire.SessionControl(op="try", option=what[-1]))
-                        ok, text = ack.ok, f"Option {what[-1]} again next"  # type: ignore[attr-defined]
-                    else:
-                        vote = wire.Vote(vote_id=uuid.uuid4().hex, session_id=s.session_id, iteration=s.iteration, choice=what)
-                        ack = self._query("vote", vote)
-                        ok = ack.ok  # type: ignore[attr-defined]
-                        text = "Vote stored" if ok and ack.stored else ("Already stored" if ok else ack.error)  # type: ignore[attr-defined]
-                except Exception as err:
-                    ok, text = False, str(err)
-                if notify is not None:
-                    notify(
-                        title="Vote" if not what.startswith("try") else "Try again",
-                        body=text,
-                        auto_close_seconds=3.0,
-                        color=None if ok else "red",
-                    )
+                    title, ok, text = self._do(area, op, arg, view)
+                except Exception as err:  # noqa: BLE001 - an answer for the clinician, whatever went wrong
+                    title, ok, text = "Not done", False, str(err)
+            view.show_result(area, ok, title, text)
+            if event.client is not None:
+                event.client.add_notification(title=title, body=text, auto_close_seconds=4.0 if ok else 8.0, color=None if ok else "red")
 
         return on_click
 
-    def _on_estop(self, event: viser.GuiEvent) -> None:
+    def on_estop(self, event: viser.GuiEvent) -> None:
+        """The e-stop: never disabled, never queued behind another action."""
         try:
-            reply = self._query("estop", wire.EStop(reason="panel e-stop button", source="panel"))
-            text = "E-stop sent: torque to zero" if reply.ok else reply.error  # type: ignore[attr-defined]
-        except Exception as err:
-            text = f"E-STOP NOT CONFIRMED: {err}"
+            reply = self._ask("estop", wire.EStop(reason="panel e-stop button", source="panel"), DAEMON_TIMEOUT_S)
+            ok, why = self._answer(reply)
+            text = "E-stop sent: torque to zero" if ok else why
+        except Exception as err:  # noqa: BLE001
+            ok, text = False, f"E-STOP NOT CONFIRMED: {err}"
+        self._view_of(event).show_result("estop", ok, "E-stop", text)
         if event.client is not None:
-            event.client.add_notification(title="E-stop", body=text, auto_close_seconds=5.0, color="red")
-
-    def _on_reset(self, event: viser.GuiEvent) -> None:
-        try:
-            reply = self._query("state", wire.StateRequest(op="reset"))
-            text = "Fault reset: the exo is off until assistance is requested" if reply.ok else reply.error  # type: ignore[attr-defined]
-        except Exception as err:
-            text = str(err)
-        if event.client is not None:
-            event.client.add_notification(title="Reset", body=text, auto_close_seconds=4.0)
+            event.client.add_notification(title="E-stop", body=text, auto_close_seconds=6.0, color="red")

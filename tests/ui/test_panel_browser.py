@@ -1,22 +1,17 @@
 """The viser panel driven in a real headless Chromium (Debian chromium + playwright)."""
 
-import shutil
 import threading
-from pathlib import Path
 
 import pytest
-from playwright import sync_api as playwright
 
-from bench.panel_browsers import CHROMIUM_FLAGS as FLAGS
 from pbbo.session.runner import SessionRunner
 from pbbo.session.service import ServiceSettings, SessionService, SessionStopped
 from pbbo.session.store import SessionStore
-from tests.helpers import free_port, needs, small_config, wait_for
+from tests.helpers import RunningDaemon, free_port, needs, small_config, wait_for
+from tests.ui.conftest import ARTIFACTS, CHROMIUM, banner_kinds, banner_text, open_page, shot, wait_banner
 from ui.panel import Panel, PanelSettings, PortBusy
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 pytestmark = needs("chromium")
-ARTIFACTS = Path(__file__).resolve().parents[2] / "runs" / "test-artifacts"
 
 
 @pytest.fixture
@@ -24,14 +19,6 @@ def panel(daemon, endpoint):
     s = PanelSettings(connect=(endpoint,), port=free_port(), observer_port=free_port(), update_hz=20)
     with Panel(s) as p:
         yield p
-
-
-@pytest.fixture
-def browser():
-    with playwright.sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield b
-        b.close()
 
 
 def _run(svc):
@@ -44,51 +31,101 @@ def _run(svc):
 def test_panel_live_vote_and_read_only_observer(daemon, endpoint, panel, browser, tmp_path):
     db = tmp_path / "s.db"
     with SessionStore(db) as store:
-        runner = SessionRunner.create(store, "wearer", 1.0, small_config(2, 0), seed=3)
+        runner = SessionRunner.create(store, "Ana Müller", 1.0, small_config(2, 0), seed=3)
         with SessionService(runner, ServiceSettings(connect=[endpoint], strides_per_trial=1)) as svc:
             th = threading.Thread(target=_run, args=(svc,), daemon=True)
             th.start()
-            page = browser.new_page(viewport={"width": 1300, "height": 1100})
-            page.goto(panel.urls[0])
+            page = open_page(browser, panel.urls[0])
             page.get_by_text("exo-pbbo panel").wait_for(timeout=20_000)
-            # The live plot receives data: telemetry flows and the status text shows the daemon state.
-            page.get_by_text("state").first.wait_for(timeout=20_000)
+            # Telemetry flows: the big numbers and the plots are live, the scene moves.
+            wait_banner(page, "assist")
             wait_for(lambda: panel.data.samples_received > 100, what="telemetry in the panel")
             n0 = panel.updates
             wait_for(lambda: panel.updates > n0 + 5, what="plot updates pushed")
-            assert page.locator("canvas").count() >= 3  # the uPlot charts are drawn
-            page.get_by_role("tab", name="Session").click()
+            speed = page.locator('[data-tile="speed"] .v')
+            wait_for(lambda: speed.inner_text() not in ("", "–"), what="the walking speed")
+            assert 0.5 < float(speed.inner_text()) < 1.5
+            assert page.locator("canvas").count() >= 4  # the 3D scene and the uPlot charts
             wait_for(lambda: svc.phase == "vote", timeout=60, what="the first vote")
-            button = page.get_by_role("button", name="Prefer A")
-            wait_for(lambda: button.is_enabled(), what="Prefer A enabled")
-            ARTIFACTS.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(ARTIFACTS / "panel-session.png"), full_page=True)
+            button = page.get_by_role("button", name="Prefer A", exact=True)
+            wait_for(lambda: button.is_enabled(), what="Prefer A enabled once both options were walked")
+            page.get_by_text("Which felt better?", exact=True).wait_for(timeout=10_000)
+            shot(page, "session-vote")
             button.click()
             wait_for(lambda: store.count_votes(runner.session_id) == 1, what="the vote in the session store")
-            page.get_by_text("Vote stored").wait_for(timeout=10_000)
+            page.get_by_text("Vote stored").first.wait_for(timeout=10_000)
             assert store.votes(runner.session_id)[0].pref == 1  # "Prefer A"
-            page.get_by_role("tab", name="Live").click()
-            page.screenshot(path=str(ARTIFACTS / "panel-live.png"), full_page=True)
 
-            observer = browser.new_page(viewport={"width": 1300, "height": 1100})
-            observer.goto(panel.urls[1])
+            observer = open_page(browser, panel.urls[1])
             observer.get_by_text("read-only").wait_for(timeout=20_000)
-            observer.get_by_role("tab", name="Session").click()
-            observer.get_by_text("Session").first.wait_for()
-            for name in ("Prefer A", "Prefer B", "No preference", "Try A again", "E-STOP", "Reset fault"):
-                assert observer.get_by_role("button", name=name).count() == 0
-            observer.screenshot(path=str(ARTIFACTS / "observer.png"), full_page=True)
+            wait_banner(observer, "assist")
+            observer.get_by_text("Session 1").first.wait_for(timeout=10_000)
+            for name in ("Prefer A", "Prefer B", "No preference", "Try A again", "E-STOP", "Reset fault", "Assist on", "Save row"):
+                assert observer.get_by_role("button", name=name).count() == 0, name
+            shot(observer, "observer")
             svc.close()
-    assert (ARTIFACTS / "panel-session.png").stat().st_size > 10_000
+    assert (ARTIFACTS / "panel-session-vote.png").stat().st_size > 10_000
 
 
-def test_estop_button_stops_the_exo(daemon, panel, browser):
-    page = browser.new_page()
-    page.goto(panel.urls[0])
+def test_estop_button_stops_the_exo_and_the_banner_says_so(daemon, panel, browser):
+    page = open_page(browser, panel.urls[0])
+    wait_banner(page, "assist")
     page.get_by_role("button", name="E-STOP").click()
     wait_for(lambda: daemon.dm.loop.supervisor.state.value == "fault", what="fault after the e-stop button")
     assert any("panel e-stop button" in f for f in daemon.dm.loop.supervisor.faults)
-    page.get_by_text("E-stop sent").wait_for(timeout=10_000)
+    page.get_by_text("E-stop sent").first.wait_for(timeout=10_000)
+    wait_banner(page, "estop")
+    assert "e-stop: panel e-stop button (from panel)" in banner_text(page, "estop")
+    page.get_by_role("tab", name="Exo").click()
+    page.get_by_role("button", name="Reset fault", exact=True).click()
+    wait_for(lambda: daemon.dm.loop.supervisor.state.value == "off", what="the fault reset")
+    wait_banner(page, "off")
+    page.get_by_role("button", name="Assist on", exact=True).click()
+    wait_for(lambda: daemon.dm.loop.supervisor.state.value == "assist", what="assistance on again")
+    wait_banner(page, "assist")
+
+
+def test_a_table_row_is_checked_by_the_daemons_own_rules(daemon, panel, browser):
+    page = open_page(browser, panel.urls[0])
+    page.get_by_role("tab", name="Profiles").click()
+    view = panel.views[0]
+    wait_for(lambda: panel.data.table is not None, what="the daemon's table")
+    n_rows = len(panel.data.table.rows)
+    page.locator(f'[id="{view.row_speed._impl.uuid}"]').fill("5")
+    wait_for(lambda: view.row_speed.value == 5.0, what="the typed speed at the panel")
+    page.get_by_role("button", name="Save row", exact=True).click()
+    refused = page.locator('.exo-result[data-ok="false"]')
+    refused.wait_for(timeout=10_000)
+    assert "Refused by the daemon" in refused.inner_text() and "2.5" in refused.inner_text(), refused.inner_text()  # its words
+    assert len(daemon.dm.profile.table) == n_rows  # nothing changed
+    shot(page, "profile-refused-by-daemon")
+    page.locator(f'[id="{view.row_speed._impl.uuid}"]').fill("1.2")
+    wait_for(lambda: view.row_speed.value == 1.2, what="the typed speed at the panel")
+    page.get_by_role("button", name="Save row", exact=True).click()
+    page.locator('.exo-result[data-ok="true"]', has_text="Saved the 1.20 m/s row").wait_for(timeout=10_000)
+    assert any(abs(r["speed_mps"] - 1.2) < 1e-9 for r in daemon.dm.profile.table.rows())
+    page.get_by_text(f"{n_rows + 1} speeds").wait_for(timeout=10_000)
+
+
+def test_the_panel_says_offline_when_the_daemon_stops_and_recovers_when_it_is_back(endpoint, browser, tmp_path):
+    s = PanelSettings(connect=(endpoint,), port=free_port(), observer_port=None, update_hz=10)
+    daemon = RunningDaemon(endpoint, tmp_path / "profiles.yaml").__enter__()
+    try:
+        with Panel(s) as p:
+            page = open_page(browser, p.urls[0])
+            wait_banner(page, "assist")
+            daemon.__exit__(None, None, None)
+            daemon = None
+            wait_banner(page, "offline")
+            assert "The daemon's presence went away" in banner_text(page, "offline")
+            wait_for(lambda: "exo-stale" in (page.locator('[data-tile="speed"]').get_attribute("class") or ""), what="the speed grey")
+            shot(page, "offline-real-daemon")
+            daemon = RunningDaemon(endpoint, tmp_path / "profiles.yaml").__enter__()
+            wait_banner(page, "assist", timeout=60)  # zenoh reconnects by itself
+            assert "offline" not in banner_kinds(page)
+    finally:
+        if daemon is not None:
+            daemon.__exit__(None, None, None)
 
 
 def test_busy_port_is_an_error(endpoint):
