@@ -5,7 +5,8 @@ in ``--rounds`` alternating windows: no panel, then the panel (in its own proces
 the laptop) with two headless Chromium pages on it, ``--seconds`` of each in all, so that
 both meet the same stretches of a shared machine's noise. Prints the panel's server CPU
 time per update, the panel updates each browser received per second (counted in the page,
-see :mod:`bench.panel_browsers`), the browsers' CPU per update, and the daemon's deadline
+see :mod:`bench.panel_browsers`) and the 3D scene's (the legs move on every update with new
+telemetry, as in use), the browsers' CPU per update, and the daemon's deadline
 misses with the panel open vs closed (ratio). Here the panel and both browsers share the
 daemon's machine (on the exo they run on the laptop). With ``--cpu-split`` (the default on a
 machine of 2 or more cores) the exo's part, the daemon's process and the simulated motors
@@ -70,14 +71,15 @@ class _PanelWithBrowsers:
         if line != "measuring":
             raise RuntimeError(f"the browsers did not start (they said {line!r})")
 
-    def rates(self) -> tuple[list[float], float]:
-        """Blocks until the browsers have counted: panel updates/s received per page, and the
-        browsers' CPU seconds per update received (both pages together)."""
+    def rates(self) -> tuple[list[float], list[float], float]:
+        """Blocks until the browsers have counted: panel updates/s received per page, the 3D
+        scene's updates/s per page, and the browsers' CPU seconds per update received (both
+        pages together)."""
         assert self.browsers is not None and self.browsers.stdout is not None, "start_browsers() first"
         line = self.browsers.stdout.readline()
         self.browsers.wait(timeout=30)
         got = json.loads(line)
-        return got["rates"], got["cpu_per_update_s"]
+        return got["rates"], got["scene_rates"], got["cpu_per_update_s"]
 
     def close(self) -> dict:
         try:
@@ -111,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     window = args.seconds / max(args.rounds, 1)
     counts = {"closed": [0, 0], "open": [0, 0]}  # [misses, ticks]
     rates: list[list[float]] = []
+    scene_rates: list[list[float]] = []
     cpu_ms: list[float] = []
     browser_ms: list[float] = []
     pushed: list[float] = []
@@ -148,11 +151,13 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 try:
                     panel.start_browsers(window)
-                    page_rates, per_update_s = measured("open", panel.rates)
+                    page_rates, page_scene, per_update_s = measured("open", panel.rates)
                     rates.append(page_rates)
+                    scene_rates.append(page_scene)
                     browser_ms.append(1e3 * per_update_s)
                     print(
-                        f"  browsers received {rates[-1][0]:.1f} and {rates[-1][1]:.1f} updates/s,"
+                        f"  browsers received {rates[-1][0]:.1f} and {rates[-1][1]:.1f} updates/s"
+                        f" (3D scene {scene_rates[-1][0]:.1f} and {scene_rates[-1][1]:.1f}),"
                         f" {browser_ms[-1]:.1f} ms of their CPU per update",
                         file=sys.stderr,
                         flush=True,
@@ -182,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"browsers' CPU per update received (driver and Chromium, {args.plot_points} points per series): median {bmed:.1f} ms")
     slow = [min(r[i] for r in rates) for i in range(2)] if rates else [0.0, 0.0]
     print(f"panel updates received per second (slowest round): browser 1 (panel) {slow[0]:.1f}, browser 2 (observer) {slow[1]:.1f}")
+    slow3d = [min(r[i] for r in scene_rates) for i in range(2)] if scene_rates else [0.0, 0.0]
+    print(f"3D scene updates received per second (slowest round): browser 1 {slow3d[0]:.1f}, browser 2 {slow3d[1]:.1f}")
     (mc, tc), (mo, to) = counts["closed"], counts["open"]
     ratio = pct["open"] / pct["closed"] if pct["closed"] else float("inf")
     print(f"daemon deadline misses at 1 kHz: panel closed {mc}/{tc} ({pct['closed']:.3f} %), open {mo}/{to} ({pct['open']:.3f} %);"

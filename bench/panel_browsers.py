@@ -6,7 +6,8 @@ thread needs, which is no part of the exo (the browsers are on the laptop). So t
 runs this module as a child: ``python -m bench.panel_browsers --ports P1 P2 --seconds S``
 opens one headless Chromium page on each port, lets them settle, prints ``measuring``,
 counts the panel updates each page receives for ``S`` seconds, and prints one JSON line
-``{"rates": [updates/s, updates/s], "browser_cpu_s": s, "cpu_per_update_s": s}``: the CPU
+``{"rates": [updates/s, ...], "scene_rates": [3D updates/s, ...], "browser_cpu_s": s,
+"cpu_per_update_s": s}``: the CPU
 time (user + system) of every process under this one (Playwright's driver, Chromium's
 browser, GPU and renderer processes) over the counted seconds, read from ``/proc``, in all
 and per update received (both pages together).
@@ -19,29 +20,40 @@ import json
 import os
 import time
 
-# Debian's Chromium, headless, with nothing that reaches for the internet.
+# Debian's Chromium, headless, with nothing that reaches for the internet; every page is drawn
+# as a page in front (two pages stand for two screens: Chromium would otherwise throttle the
+# one behind, its timers and frames, and count it slow).
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage", "--enable-unsafe-swiftshader"]  # fmt: skip
+                  "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage", "--enable-unsafe-swiftshader",
+                  "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
+                  "--disable-backgrounding-occluded-windows"]  # fmt: skip
 
 
-# Counted in the page, from the batches viser's websocket worker hands to it: a panel
-# update refreshes both legs' torque plots (the only plots with four series), so updates
-# received = their data updates / 2. (Playwright's own websocket-frame events would copy every
-# message through the DevTools protocol to its driver and on to this process, CPU the
-# measured browsers then lack and a wearer's browser never spends; and a websocket message
-# is not an update: viser packs and splits them as it flushes.)
+# Counted in the page, from the batches viser's websocket worker hands to it: a panel update
+# sends new data to both hips' torque plots (known by the uuids their creation messages carry
+# with the titles "Left hip ..." / "Right hip ..."), so updates received = their data updates
+# / 2; the 3D scene's updates are the new rotations of the left hip's frame. (Playwright's own
+# websocket-frame events would copy every message through the DevTools protocol to its driver
+# and on to this process, CPU the measured browsers then lack and a wearer's browser never
+# spends; and a websocket message is not an update: viser packs and splits them as it flushes.)
 COUNT_UPDATES_JS = """
 (() => {
   const Native = window.Worker;
   window.__exoTorqueUpdates = 0;
+  window.__exoSceneUpdates = 0;
+  const torque = new Set();
   window.Worker = class extends Native {
     constructor(...args) {
       super(...args);
       this.addEventListener("message", (e) => {
         if (!e.data || e.data.type !== "message_batch") return;
         for (const m of e.data.messages) {
-          if (m.type === "GuiUpdateMessage" && m.updates && Array.isArray(m.updates.data) && m.updates.data.length === 4) {
+          if (m.type === "GuiUplotMessage" && m.props && /^(Left|Right) hip/.test(m.props.title || "")) {
+            torque.add(m.uuid);
+          } else if (m.type === "GuiUpdateMessage" && torque.has(m.uuid) && m.updates && m.updates.data) {
             window.__exoTorqueUpdates += 1;
+          } else if (m.type === "SetOrientationMessage" && m.name === "/exo/left/hip") {
+            window.__exoSceneUpdates += 1;
           }
         }
       });
@@ -50,6 +62,7 @@ COUNT_UPDATES_JS = """
 })();
 """
 UPDATES_JS = "window.__exoTorqueUpdates / 2"
+SCENE_JS = "window.__exoSceneUpdates"
 
 
 def tree_cpu_s(root: int) -> float:
@@ -103,14 +116,18 @@ def main(argv: list[str] | None = None) -> int:
             pages[0].wait_for_timeout(1000 * args.settle_s)
             print("measuring", flush=True)
             f0 = [p.evaluate(UPDATES_JS) for p in pages]
+            s0 = [p.evaluate(SCENE_JS) for p in pages]
             start, c0 = time.monotonic(), tree_cpu_s(os.getpid())
             time.sleep(args.seconds)
             f1 = [p.evaluate(UPDATES_JS) for p in pages]
+            s1 = [p.evaluate(SCENE_JS) for p in pages]
             elapsed = time.monotonic() - start
             cpu = tree_cpu_s(os.getpid()) - c0
             updates = sum(b - a for a, b in zip(f0, f1))
             rates = [(b - a) / elapsed for a, b in zip(f0, f1)]
-            print(json.dumps({"rates": rates, "browser_cpu_s": cpu, "cpu_per_update_s": cpu / max(updates, 1.0)}), flush=True)
+            scene = [(b - a) / elapsed for a, b in zip(s0, s1)]
+            got = {"rates": rates, "scene_rates": scene, "browser_cpu_s": cpu, "cpu_per_update_s": cpu / max(updates, 1.0)}
+            print(json.dumps(got), flush=True)
         finally:
             browser.close()
     return 0

@@ -158,6 +158,7 @@ def test_bench_browsers_helper_counts_updates_on_both_views(panel):
     # so a page never counts more than the panel pushed while it was open (a loaded page may
     # count a backlog late, so the rate over 2 s alone can exceed the 20 Hz cap).
     assert len(rates) == 2 and all(r > 2.0 for r in rates), rates
+    assert len(got["scene_rates"]) == 2 and all(r > 2.0 for r in got["scene_rates"]), got  # the 3D scene moves too
     assert all(r * 2.0 <= pushed * 1.05 for r in rates), (rates, pushed)
     assert got["browser_cpu_s"] > 0.0  # the browsers' processes were found and measured
     assert 0.0 < got["cpu_per_update_s"] < got["browser_cpu_s"]
