@@ -195,7 +195,7 @@ def judge(snap: Snapshot, device_id: str = "exo1") -> Situation:
         banners.append(
             Banner(
                 "lease",
-                f"Session {st.lease_session} holds the exo",
+                f"Session {st.lease_session} holds the exo" if st.lease_session else f"{lease_holder} holds the exo",
                 (f"{lease_holder}, for {wearer_name(st.lease_wearer)}: the daemon refuses profile, wearer and table changes from others.",),
             )
         )
@@ -215,11 +215,10 @@ def judge(snap: Snapshot, device_id: str = "exo1") -> Situation:
     why: dict[str, str | None] = dict.fromkeys(ACTIONS)
     offline_why = "the exo is offline" + (f" (no status for {fmt_age(st_age)})" if st_age is not None else "")
     fault = online and st is not None and st.state == "fault"
-    held = (
-        f"session {st.lease_session} ({lease_holder}) holds the exo: the daemon takes changes only from it"
-        if lease_holder and st is not None
-        else None
-    )
+    held = None
+    if lease_holder and st is not None:
+        who = f"session {st.lease_session} ({lease_holder})" if st.lease_session else lease_holder
+        held = f"{who} holds the exo: the daemon takes changes only from it"
     for a in ("assist", "off", "reset", "profile", "profile_off", "wearer", "table"):
         why[a] = offline_why if not online else None
     if online and st is not None:
@@ -227,7 +226,7 @@ def judge(snap: Snapshot, device_id: str = "exo1") -> Situation:
         why["off"] = None if st.state == "assist" else "no torque already"
         why["reset"] = None if fault else "no fault to reset"
         why["profile"] = held or ("in fault: reset it first" if fault else None)
-        why["profile_off"] = held
+        why["profile_off"] = None  # no torque: the daemon never refuses it, whoever holds the exo
         why["wearer"] = held
         why["table"] = held or (None if snap.table is not None else "waiting for the daemon's table")
     if ss is None or not active:
@@ -252,17 +251,21 @@ def judge(snap: Snapshot, device_id: str = "exo1") -> Situation:
         elif missing:
             seen = " and ".join(sorted(walked)) if walked else "neither"
             why["vote"] = f"walk option {' and '.join(missing)} first (the daemon has confirmed {seen})"
-        why["pause"] = (
-            None if ss.phase in ("starting", "trial_A", "trial_B", "vote") else ("already paused" if ss.phase == "paused" else "on a break")
-        )
+        # The service pauses a trial under way (at the vote it waits for the vote or a try again).
+        why["pause"] = {
+            "paused": "already paused",
+            "break": "on a break",
+            "vote": "at the vote: vote or try an option again",
+            "starting": "the session is starting",
+        }.get(ss.phase)
         why["resume"] = (None if online else offline_why) if ss.phase in ("paused", "break") else "the session is not paused"
 
     protocol_left = None
     protocol_stale = False
     p_age = snap.age(snap.protocol_at)
     if snap.protocol is not None and p_age is not None:
-        protocol_stale = p_age > PROTOCOL_STALE_S
-        run = snap.protocol.phase == "running"
+        run = snap.protocol.phase == "running"  # it publishes each second only while it counts down
+        protocol_stale = run and p_age > PROTOCOL_STALE_S
         protocol_left = max(0.0, snap.protocol.remaining_s - (p_age if run and not protocol_stale else 0.0))
     h_age = snap.age(snap.heart_at)
     tel_age = snap.age(snap.telemetry_at)

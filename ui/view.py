@@ -419,7 +419,7 @@ class View:
             selected = st is not None and st.wearer == t.wearer
             head = (
                 f"<div class='exo-h' style='font-size:20px'>Profiles of {render.esc(wearer_name(t.wearer))}"
-                f"{' (the selected wearer)' if selected else ''}: {len(t.rows)} speeds</div>"
+                f"{' (the selected wearer)' if selected else ''}: {len(t.rows)} speed{'' if len(t.rows) == 1 else 's'}</div>"
             )
         self._html(self.table_head, "table_head", head)
         self._html(self.table_html, "table", render.table(t, speed))

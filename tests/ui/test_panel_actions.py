@@ -126,6 +126,9 @@ def test_session_try_vote_pause_resume_reach_the_service_and_refusals_are_shown(
     _click(page, "No preference")
     assert scripted.wait_for("vote", 2).choice == "none"
     _result(page, "vote refused: walk option B first (the daemon has not confirmed it walked)")
+    assert page.get_by_role("button", name="Pause: no torque", exact=True).is_disabled()  # at the vote the service does not pause
+    page.get_by_text("Pause: at the vote: vote or try an option again").wait_for(timeout=5_000)
+    scripted.put("session_state", base_session(phase="trial_A", walked=[]))
     _click(page, "Pause: no torque")
     msg = scripted.wait_for("session_control", 2)
     assert (msg.op, msg.option) == ("pause", "off")

@@ -7,6 +7,8 @@ import pytest
 from pbbo.session.runner import SessionRunner
 from pbbo.session.service import ServiceSettings, SessionService, SessionStopped
 from pbbo.session.store import SessionStore
+from shared import wire
+from shared.zenoh_session import ask
 from tests.helpers import RunningDaemon, free_port, needs, small_config, wait_for
 from tests.ui.conftest import ARTIFACTS, CHROMIUM, banner_kinds, banner_text, open_page, shot, wait_banner
 from ui.panel import Panel, PanelSettings, PortBusy
@@ -63,7 +65,8 @@ def test_panel_live_vote_and_read_only_observer(daemon, endpoint, panel, browser
             for name in ("Prefer A", "Prefer B", "No preference", "Try A again", "E-STOP", "Reset fault", "Assist on", "Save row"):
                 assert observer.get_by_role("button", name=name).count() == 0, name
             shot(observer, "observer")
-            svc.close()
+            svc.stop()  # the session ends at its next wait and lets the exo go
+            th.join(timeout=20)
     assert (ARTIFACTS / "panel-session-vote.png").stat().st_size > 10_000
 
 
@@ -105,6 +108,71 @@ def test_a_table_row_is_checked_by_the_daemons_own_rules(daemon, panel, browser)
     page.locator('.exo-result[data-ok="true"]', has_text="Saved the 1.20 m/s row").wait_for(timeout=10_000)
     assert any(abs(r["speed_mps"] - 1.2) < 1e-9 for r in daemon.dm.profile.table.rows())
     page.get_by_text(f"{n_rows + 1} speeds").wait_for(timeout=10_000)
+
+
+def _ask(panel, key: str, msg: wire.Message) -> wire.Message:
+    """A command from another laptop (the panel's own Zenoh session stands in for it)."""
+    return wire.decode(ask(panel.session, getattr(panel.keys, key), wire.encode(msg), 5.0))
+
+
+def test_select_a_wearer_and_delete_a_row_on_the_daemon(daemon, panel, browser):
+    params = [15.0, 6.0, 35.0, 1.0, 65.0, -9.0]
+    for speed in (0.8, 1.2):
+        assert _ask(panel, "table", wire.TableSet(wearer="Ольга", speed_mps=speed, params=params)).ok
+    page = open_page(browser, panel.urls[0])
+    page.get_by_role("tab", name="Exo").click()
+    view = panel.views[0]
+    wait_for(lambda: "Ольга" in view.wearer_pick.options, what="the daemon's wearers in the dropdown")
+    page.locator(f'[id="{view.wearer_pick._impl.uuid}"]').click()
+    page.get_by_role("option", name="Ольга", exact=True).click()
+    page.get_by_role("button", name="Select this wearer", exact=True).click()
+    wait_for(lambda: daemon.node.commands.tables.selected == "Ольга", what="the daemon's selected wearer")
+    page.locator(".exo-result", has_text="Selected: Ольга").wait_for(timeout=10_000)
+    wait_banner(page, "assist")
+    assert "with Ольга's table" in banner_text(page, "assist")
+    page.get_by_role("tab", name="Profiles").click()
+    page.get_by_text("Profiles of Ольга (the selected wearer): 2 speeds").wait_for(timeout=10_000)
+    page.locator(f'[id="{view.row_pick._impl.uuid}"]').click()
+    page.get_by_role("option", name="1.20 m/s", exact=True).click()
+    page.get_by_role("button", name="Delete row", exact=True).click()
+    page.get_by_text("Profiles of Ольга (the selected wearer): 1 speed").wait_for(timeout=10_000)
+    assert [r["speed_mps"] for r in daemon.node.commands.tables.table_for("Ольга").rows()] == [0.8]
+    # Gone meanwhile (deleted elsewhere): the form lets go of it, nothing to delete.
+    assert _ask(panel, "table", wire.TableSet(wearer="Ольга", delete_speed_mps=0.8)).ok
+    page.get_by_text("Profiles of Ольга (the selected wearer): 0 speeds").wait_for(timeout=10_000)
+    assert page.get_by_role("button", name="Delete row", exact=True).is_disabled()
+
+
+def test_another_holders_lease_on_the_daemon_turns_changes_off_with_its_name_but_never_no_torque(daemon, panel, browser):
+    got = _ask(panel, "lease", wire.LeaseRequest(op="acquire", holder="laptop-9 (pid 31)", wearer="Ana", session_id=4))
+    assert got.ok, got
+    token, stop = got.detail["token"], threading.Event()
+
+    def renew() -> None:  # as the holder does while its session runs
+        while not stop.wait(1.0):
+            _ask(panel, "lease", wire.LeaseRequest(op="renew", holder="laptop-9 (pid 31)", token=token))
+
+    renewer = threading.Thread(target=renew, daemon=True)
+    renewer.start()
+    try:
+        _lease_held(daemon, panel, browser)
+    finally:
+        stop.set()
+        renewer.join(timeout=10)
+
+
+def _lease_held(daemon, panel, browser) -> None:
+    page = open_page(browser, panel.urls[0])
+    wait_banner(page, "lease")
+    assert "Session 4 holds the exo" in banner_text(page, "lease") and "laptop-9 (pid 31), for Ana" in banner_text(page, "lease")
+    page.get_by_role("tab", name="Exo").click()
+    for name in ("Wearer's table", "Transparent (zero interaction torque)", "Select this wearer"):
+        assert page.get_by_role("button", name=name, exact=True).is_disabled(), name
+    page.get_by_text("Profile: session 4 (laptop-9 (pid 31)) holds the exo: the daemon takes changes only from it").wait_for(timeout=5_000)
+    shot(page, "lease-real-daemon")
+    page.get_by_role("button", name="Profile off", exact=True).click()  # no torque: never refused
+    wait_for(lambda: daemon.dm.profile.mode == "off", what="the profile off despite the lease")
+    page.locator('.exo-result[data-ok="true"]', has_text="Profile now: off").wait_for(timeout=10_000)
 
 
 def test_the_panel_says_offline_when_the_daemon_stops_and_recovers_when_it_is_back(endpoint, browser, tmp_path):

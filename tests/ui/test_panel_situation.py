@@ -64,7 +64,7 @@ def test_a_fault_lists_every_reason_and_an_estop_has_its_own_banner():
     assert sit.kinds == ("fault",)
     assert list(sit.banners[0].lines[:3]) == faults
     assert sit.why_not["reset"] is None and sit.why_not["assist"] == "in fault: reset it first"
-    assert sit.why_not["profile"] == "in fault: reset it first" and sit.why_not["profile_off"] is None
+    assert sit.why_not["profile"] == "in fault: reset it first" and sit.why_not["profile_off"] is None  # no torque: always
     es = judge(snap(base_status(state="fault", faults=["motor left silent", "e-stop: panel e-stop button (from panel)"])))
     assert es.kinds == ("estop",)
     assert es.banners[0].lines[:2] == ("e-stop: panel e-stop button (from panel)", "motor left silent")
@@ -91,7 +91,8 @@ def test_votes_need_both_options_walked_and_the_phase_decides_the_rest():
     assert walk_b.why_not["resume"] == "the session is not paused"
     none = judge(snap(session=base_session(phase="trial_A", walked=[])))
     assert none.why_not["vote"] == "walk option A and B first (the daemon has confirmed neither)"
-    assert judge(snap(session=base_session(phase="vote", walked=["A", "B"]))).why_not["vote"] is None
+    at_vote = judge(snap(session=base_session(phase="vote", walked=["A", "B"])))
+    assert at_vote.why_not["vote"] is None and at_vote.why_not["pause"] == "at the vote: vote or try an option again"
     paused = judge(snap(session=base_session(phase="paused", message="speed 0.62 m/s, not 1.00: paused")))
     assert "paused" in paused.kinds and paused.banners[paused.kinds.index("paused")].lines == ("speed 0.62 m/s, not 1.00: paused",)
     assert paused.why_not["resume"] is None and paused.why_not["pause"] == "already paused"
@@ -108,6 +109,10 @@ def test_another_holders_lease_disables_exo_changes_with_its_name():
     assert "lease" in sit.kinds
     why = "session 12 (laptop-3 (pid 41)) holds the exo: the daemon takes changes only from it"
     assert sit.why_not["profile"] == sit.why_not["wearer"] == sit.why_not["table"] == why
+    assert sit.why_not["profile_off"] is None and sit.why_not["off"] is None  # torque off is never refused
+    protocol = judge(snap(base_status(lease_holder="protocol on lab-2 (pid 77)", lease_wearer="Ana")))
+    assert protocol.banners[protocol.kinds.index("lease")].title == "protocol on lab-2 (pid 77) holds the exo"
+    assert protocol.why_not["table"] == "protocol on lab-2 (pid 77) holds the exo: the daemon takes changes only from it"
     own = judge(snap(st, session=base_session(session_id=12)))
     assert "lease" not in own.kinds  # the session this panel shows: no banner, still no changes from here
     assert own.why_not["table"] == why

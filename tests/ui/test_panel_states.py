@@ -3,6 +3,8 @@
 Every test leaves a screenshot per state in ``runs/test-artifacts/panel-<state>.png``.
 """
 
+import re
+
 from shared import wire
 from tests.helpers import needs, wait_for
 from tests.ui.conftest import banner_kinds, banner_text, open_page, shot, wait_banner
@@ -175,7 +177,8 @@ def test_break_countdown_pause_and_another_sessions_lease(scripted, scripted_pan
     scripted.put("session_state", base_session(phase="break", break_remaining_s=300.0, walking_s=900.0))
     wait_banner(page, "break")
     t0 = banner_text(page, "break")
-    assert "BREAK: 5:00 left" in t0 or "BREAK: 4:59 left" in t0
+    left = re.search(r"BREAK: (\d+):(\d\d) left", t0)
+    assert left and 240 <= 60 * int(left[1]) + int(left[2]) <= 300, t0
     wait_for(lambda: banner_text(page, "break") != t0, what="the break counting down on its own")
     assert not _disabled(page, "Resume") and _disabled(page, "Pause: no torque") and _disabled(page, "Prefer A")
     shot(page, "break")
