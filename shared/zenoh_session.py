@@ -51,6 +51,9 @@ def make_config(
             conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
         if connect is not None:
             conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+            # a link dropped by the other side's lease (a laptop frozen or asleep) is tried again
+            # within 1 s, not zenoh's default back-off of up to 4 s
+            conf.insert_json5("connect/retry", "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2}")
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
         conf.insert_json5("transport/link/tx/keep_alive", "4")

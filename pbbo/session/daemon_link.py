@@ -50,6 +50,7 @@ class Walked:
 # Every queryable on the key is asked and every answer kept: the default consolidation keeps
 # one answer per key expression, so a forger's could hide the daemon's.
 ALL, NO_CONSOLIDATION = zenoh.QueryTarget.ALL, zenoh.ConsolidationMode.NONE
+RETRY_S = 0.5  # s between renewals after one went unanswered
 
 
 def _zid(reply: zenoh.Reply) -> str | None:
@@ -99,18 +100,31 @@ class DaemonLink:
         self.command("lease", wire.LeaseRequest(op="renew", holder=holder, wearer=wearer, session_id=session_id, token=self.token))
 
     def _renew_forever(self, every_s: float) -> None:
-        while not self._stop_renewing.wait(every_s):
+        wait_s = every_s
+        while not self._stop_renewing.wait(wait_s):
             holder, wearer, sid = self._holder
             try:
                 self.command("lease", wire.LeaseRequest(op="renew", holder=holder, wearer=wearer, session_id=sid, token=self.token))
-            except ValueError as err:  # refused: expired (this laptop was frozen) or taken over
-                self.lease_lost = str(err)
-                log.error("the session's lease on the exo is lost: %s", err)
-                return
+                wait_s = every_s
+            except (ValueError, LeaseLost) as err:  # expired (this laptop was frozen or cut off) or taken over
+                try:  # the exo is this session's again if no other session took it meanwhile
+                    reply = self.command("lease", wire.LeaseRequest(op="acquire", holder=holder, wearer=wearer, session_id=sid))
+                except (ValueError, LeaseLost) as refused:
+                    self.lease_lost = str(refused)
+                    log.error("the session's lease on the exo is lost: %s (%s)", err, refused)
+                    return
+                except DaemonUnavailable:
+                    wait_s = min(every_s, RETRY_S)
+                    continue
+                assert isinstance(reply, wire.Reply)
+                self.token = str(reply.detail.get("token", ""))
+                log.warning("the session's lease on the exo had lapsed (%s): no other session had taken it, so it is held again", err)
+                wait_s = every_s
             except DaemonUnavailable as err:
                 if self._stop_renewing.is_set():
                     return
                 log.warning("lease not renewed this time: %s", err)
+                wait_s = min(every_s, RETRY_S)  # soon again: the lease may be running out
 
     def release(self) -> None:
         """Let the exo go (a lost lease is not released: it is not ours any more)."""

@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import os
 import queue
+import re
 import socket
 import threading
 import time
@@ -125,6 +126,28 @@ class FeltTorque:
                 ph = r[ip]
                 if ph is not None and tau is not None:
                     self._rows.append((ph, tau))
+
+
+_HOLDER_HERE = re.compile(r"held by (?:protocol on )?(?P<host>\S+) \(pid (?P<pid>\d+)\)")
+
+
+def dead_local_holder(refusal: str) -> int | None:
+    """The pid of a lease's holder named in ``refusal`` if it ran on this computer and is not
+    running any more (a crashed or killed session here), else None: only then is taking over
+    its lease known to be safe without asking the clinician."""
+    m = _HOLDER_HERE.search(refusal)
+    if m is None or m["host"] != socket.gethostname():
+        return None
+    pid = int(m["pid"])
+    if pid == os.getpid():
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return pid
+    except PermissionError:  # running, as another user
+        return None
+    return None
 
 
 class SessionService:
@@ -280,7 +303,10 @@ class SessionService:
             if self._stop.is_set():
                 raise SessionStopped()
             link.check_lease()
-            walked = link.walked(trial_id)
+            try:
+                walked = link.walked(trial_id)
+            except DaemonUnavailable as err:  # unconfirmed strides are not counted: walk it again
+                raise TrialLost(f"its progress could not be read: {err}") from None
             now = time.monotonic()
             if self._last_poll is not None:
                 self.walking_s += min(now - self._last_poll, 1.0)
@@ -460,7 +486,14 @@ class SessionService:
         attempt = 0
         while attempt < self.s.trial_retries:
             self._break_if_due()
-            trial_id = self._link().apply_trial(params, label)
+            try:
+                trial_id = self._link().apply_trial(params, label)
+            except DaemonUnavailable as err:
+                self.message = f"option {option} could not be applied ({err}): trying again"
+                log.warning(self.message)
+                self._wait_for_daemon_back()
+                attempt += 1
+                continue
             self.publish_event("applied", cur.idx, option=option, params=[float(v) for v in params])
             if self._vote_time is not None:
                 self.timings.append(time.monotonic() - self._vote_time)
@@ -499,7 +532,14 @@ class SessionService:
         name = wearer if wearer is not None else self.runner.info["wearer"]
         sid = self._runner.session_id if self._runner is not None else 0
         holder = self.s.holder or f"{socket.gethostname()} (pid {os.getpid()})"
-        self._link().acquire(holder, name, sid, self.s.take_over)
+        try:
+            self._link().acquire(holder, name, sid, self.s.take_over)
+        except ValueError as refused:
+            gone = dead_local_holder(str(refused))
+            if gone is None:
+                raise
+            log.warning("the lease's holder, pid %d on this computer, is gone: taking its lease over", gone)
+            self._link().acquire(holder, name, sid, take_over=True)
         self.command("wearer", wire.WearerSelect(wearer=name))
 
     def let_go(self) -> None:
@@ -515,7 +555,15 @@ class SessionService:
             if time.monotonic() > deadline:
                 raise DaemonUnavailable("the daemon went away during a trial and did not come back")
             self._stop.wait(0.1)
-        self._link().identify()  # a restarted daemon is another Zenoh session
+        while True:  # a restarted daemon is another Zenoh session; a thawed laptop reconnects first
+            try:
+                self._link().identify()
+                return
+            except DaemonUnavailable:
+                if time.monotonic() > deadline:
+                    raise
+                if self._stop.wait(0.5):
+                    raise SessionStopped() from None
 
     def _collect_vote(self, cur: Comparison, felt: dict[str, np.ndarray]) -> None:
         """Wait for this comparison's vote, serving 'try A/B again' meanwhile."""

@@ -207,7 +207,9 @@ def test_exec_start_runs_as_the_unit_does(deployment):
         t_stall = time.monotonic()
         daemon.send_signal(signal.SIGUSR1)
         time.sleep(4.0)
-        during = [t for t in notify.times("WATCHDOG=1") if t_stall + 0.8 < t < t_stall + 4.0]
+        # a check half an interval after the last ping may still see ticks from before the stall
+        quiet_from = t_stall + int(watchdog_usec()) / 1e6 / 2 + 0.3
+        during = [t for t in notify.times("WATCHDOG=1") if quiet_from < t < t_stall + 4.0]
         assert not during, f"{len(during)} watchdog pings while the loop was stalled"
         wait_for(lambda: len(notify.times("WATCHDOG=1")) > before, 10, "the pings to resume after the stall")
         wait_for(lambda: watch.status.state == "fault", 10, "a fault: the replies went stale during the stall")
