@@ -38,8 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(prog="exo", description="exo-pbbo: personalized hip-exoskeleton assistance from A/B votes")
     sub = ap.add_subparsers(dest="cmd", required=True)
-    bench = sub.add_parser("bench", help="benchmarks that print their figures; see `exo bench NAME --help`")
-    bench.add_argument("which", choices=list(BENCHMARKS))
+    bench = sub.add_parser("bench", help="benchmarks that print their figures; see `exo bench NAME --help`", add_help=False)
+    bench.add_argument("which", nargs="?", choices=list(BENCHMARKS))  # its own --help is the benchmark's
     for name, (_, text) in COMMANDS.items():
         sub.add_parser(name, help=f"{text}; see `exo {name} --help`", add_help=False)
     args, rest = ap.parse_known_args(argv)
@@ -48,6 +48,10 @@ def main(argv: list[str] | None = None) -> int:
 
         stop = StopSignals().install()
         return int(importlib.import_module("daemon.cli").main(rest, stop))
+    if args.cmd == "bench" and args.which is None:
+        bench.print_usage(sys.stderr if not {"-h", "--help"} & set(rest) else sys.stdout)
+        print(f"benchmarks: {', '.join(BENCHMARKS)}; see `exo bench NAME --help`")
+        return 0 if {"-h", "--help"} & set(rest) else 2
     target = BENCHMARKS[args.which] if args.cmd == "bench" else COMMANDS[args.cmd][0]
     module, _, function = target.partition(":")
     return int(getattr(importlib.import_module(module), function or "main")(rest))

@@ -106,3 +106,13 @@ def test_ctrl_d_at_the_vote_prompt_stops_with_the_resume_hint(tmp_path):
     finally:
         daemon.terminate()
         daemon.communicate(timeout=20)
+
+
+def test_each_benchmark_has_its_own_help_and_a_missing_name_lists_them():
+    res = run("bench", "pbbo", "--help")
+    assert res.returncode == 0 and "--botorch-sessions" in res.stdout, res.stdout
+    res = run("bench", "control", "--help")
+    assert res.returncode == 0 and "--rate-hz" in res.stdout, res.stdout
+    res = run("bench")
+    assert res.returncode == 2 and "pbbo, control" in res.stdout and "Traceback" not in res.stderr
+    one_line_refusal(run("bench", "nope"), 2, "invalid choice: 'nope'")
