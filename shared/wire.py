@@ -39,6 +39,7 @@ run``) subscribes to every publisher above and writes one MCAP channel per strea
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import MISSING, asdict, dataclass
 from typing import Any, ClassVar, TypeVar
 
@@ -58,6 +59,7 @@ MAX_TELEMETRY_ROWS = 4000  # samples in one telemetry batch
 MAX_COLUMNS = 64
 MAX_PAST = 2000  # past proposals in a session state (2 per optimization vote)
 MAX_COUNT = 10**9  # any count or index
+MAX_DEPTH = 16  # nesting of JSON arrays and objects (the deepest message needs 4)
 
 
 class ProtocolError(schema.SchemaError):
@@ -560,6 +562,23 @@ def _refuse_constant(name: str) -> None:
     raise ValueError(f"{name} is not a number this protocol accepts")
 
 
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_BRACKET = re.compile(rb"[\[\]{}]")
+
+
+def _nested_deeper_than(raw: bytes, limit: int) -> bool:
+    """Whether the JSON text nests arrays/objects deeper than ``limit``, found before parsing
+    (the parser would otherwise recurse until Python's recursion limit)."""
+    if raw.count(b"[") + raw.count(b"{") <= limit:
+        return False
+    depth = 0
+    for m in _BRACKET.finditer(_JSON_STRING.sub(b'""', raw)):
+        depth += 1 if m[0] in b"[{" else -1
+        if depth > limit:
+            return True
+    return False
+
+
 def decode(payload: bytes | bytearray | memoryview | None, expect: type[Message] | tuple[type[Message], ...] | None = None) -> Message:
     """Parse and validate one message; raise :class:`ProtocolError` saying why not.
 
@@ -572,6 +591,8 @@ def decode(payload: bytes | bytearray | memoryview | None, expect: type[Message]
     raw = bytes(payload)
     if len(raw) > MAX_MESSAGE_BYTES:
         raise ProtocolError("", f"message too large: {len(raw)} bytes > {MAX_MESSAGE_BYTES}")
+    if _nested_deeper_than(raw, MAX_DEPTH):
+        raise ProtocolError("", f"not a JSON message: nested too deeply (more than {MAX_DEPTH} levels)")
     try:
         data = json.loads(raw.decode("utf-8"), parse_constant=_refuse_constant)
     except (UnicodeDecodeError, ValueError) as err:  # includes an integer of more than 4300 digits
