@@ -7,7 +7,8 @@ What the driver can still check, per motor, from the replies alone:
   commands sent (counted with a credit of up to ``MAX_REPLY_CREDIT`` frames, so replies
   that arrive a few ticks late are fine) means someone else is talking as that motor;
 * **no jump**: between two replies the angle cannot move further than the joint's top
-  speed allows in the time between them (plus a few encoder steps);
+  speed allows in the time between them (plus ``REPLY_JITTER_S`` of arrival jitter and a
+  few encoder steps);
 * **velocity consistent with angle**: over a short window the reported velocity must
   agree with the change of the reported angle, in ``VELOCITY_STRIKES`` windows in a row
   (one window can be skewed by replies that arrive late and together).
@@ -28,6 +29,9 @@ from collections import deque
 from dataclasses import dataclass, field
 
 ENCODER_STEP_MARGIN_RAD = 0.02  # rad: quantization and noise allowed beyond the speed bound
+# s added to the time between two replies' arrivals: replies that queued behind a late frame
+# (a busy bus process, a TCP socketcand link) arrive closer together than they were measured
+REPLY_JITTER_S = 0.005
 VELOCITY_WINDOW_S = 0.02  # s of replies the velocity is compared over
 VELOCITY_TOLERANCE_RAD_S = 1.5  # rad/s, plus VELOCITY_TOLERANCE_SHARE of the velocity
 VELOCITY_TOLERANCE_SHARE = 0.3
@@ -60,7 +64,7 @@ class ReplyCheck:
             self.anomaly = "more replies than commands sent: another node is sending as this motor"
         if self._last is not None and not self.anomaly:
             t0, a0 = self._last
-            allowed = self.max_speed_rad_s * max(t - t0, 0.0) + ENCODER_STEP_MARGIN_RAD
+            allowed = self.max_speed_rad_s * (max(t - t0, 0.0) + REPLY_JITTER_S) + ENCODER_STEP_MARGIN_RAD
             if abs(angle - a0) > allowed:
                 self.anomaly = f"angle jumped {angle - a0:+.3f} rad in {1e3 * max(t - t0, 0.0):.1f} ms (at most {allowed:.3f} possible)"
         self._last = (t, angle)

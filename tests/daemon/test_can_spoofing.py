@@ -96,3 +96,16 @@ def test_replies_that_arrive_late_together_are_one_per_command_but_extra_ones_ar
     for i in range(33):
         forged.reply(1.0 + i * 1e-3, 0.0, 0.0)
     assert "more replies than commands" in forged.anomaly
+
+
+def test_replies_that_queued_behind_a_late_one_are_not_a_jump_but_a_forged_angle_is() -> None:
+    queued = ReplyCheck(max_speed_rad_s=20.0)
+    for t, angle in ((1.0, 0.40), (1.0004, 0.451)):  # measured 2.5 ms apart, arrived 0.4 ms apart
+        queued.command_sent()
+        queued.reply(t, angle, 0.0)
+    assert queued.anomaly == ""
+    forged = ReplyCheck(max_speed_rad_s=20.0)
+    for t, angle in ((1.0, 0.40), (1.001, 0.70)):
+        forged.command_sent()
+        forged.reply(t, angle, 0.0)
+    assert "angle jumped" in forged.anomaly

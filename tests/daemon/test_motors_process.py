@@ -41,7 +41,12 @@ def test_motor_process_answers_both_motors(transport, bus_class, poll_s):
         drv = AK80Driver(bus, ids, CFG.can.limits(), CFG.can.master_id)
         drv.enter_motor_mode()
         deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and not all(drv.status[leg].replies >= 20 for leg in ids):
+
+        def followed() -> bool:  # 20 replies each, the last ones after the current loop settled
+            st = drv.status
+            return all(st[leg].replies >= 20 for leg in ids) and st["left"].last.torque > 0.5 and st["right"].last.torque < -0.5
+
+        while time.monotonic() < deadline and not followed():
             drv.send_torque("left", 1.0)
             drv.send_torque("right", -1.0)
             time.sleep(0.002)
