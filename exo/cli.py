@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 #: subcommand -> ("module" whose ``main(argv)`` runs it, or "module:function"; help)
@@ -57,5 +58,20 @@ def main(argv: list[str] | None = None) -> int:
     return int(getattr(importlib.import_module(module), function or "main")(rest))
 
 
+def entry() -> int:
+    """The ``exo`` command: :func:`main`, quiet when its reader goes away (``exo ... | head``)."""
+    try:
+        try:
+            code = main()
+        finally:  # also when main exits through SystemExit (argparse's --help)
+            sys.stdout.flush()
+    except BrokenPipeError:
+        # the reader closed the pipe: nothing more can be shown, and Python's own flush at
+        # exit would print a traceback, so stdout goes to /dev/null first
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, as a shell reports it
+    return code
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(entry())

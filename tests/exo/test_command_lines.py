@@ -116,3 +116,11 @@ def test_each_benchmark_has_its_own_help_and_a_missing_name_lists_them():
     res = run("bench")
     assert res.returncode == 2 and "pbbo, control" in res.stdout and "Traceback" not in res.stderr
     one_line_refusal(run("bench", "nope"), 2, "invalid choice: 'nope'")
+
+
+def test_output_piped_into_a_reader_that_stops_early_is_no_traceback(tmp_path):
+    store = str(tmp_path / "s.db")
+    assert run("wearer", "--store", store, "add", "kim").returncode == 0
+    for args in (["bench", "pbbo", "--help"], ["wearer", "--store", store, "show", "kim"], ["check-config"]):
+        res = subprocess.run(f"{EXO} {' '.join(args)} | true", shell=True, capture_output=True, text=True, timeout=60)
+        assert "Traceback" not in res.stderr and "BrokenPipe" not in res.stderr, (args, res.stderr)
