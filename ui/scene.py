@@ -30,6 +30,7 @@ CUFF_R = 0.078  # m, the cuff's radius (the arrow starts at its surface)
 ACTUATOR_Y = 0.085  # m, the motor outside the hip joint
 ARROW_M_PER_NM = 0.02  # 10 Nm draws a 20 cm arrow
 MIN_ARROW_NM = 0.3  # below this no arrow is drawn (zero length has no direction)
+SKY_LIGHT = 1.6  # the sky/ground light's intensity: every face of the body lit, none black
 
 SKIN = (233, 196, 166)
 CLOTH = {"left": (76, 110, 245), "right": (92, 124, 250)}
@@ -79,7 +80,14 @@ class ExoScene:
         # From the wearer's right and ahead: both legs apart, the walking direction left to right.
         server.initial_camera.position = (1.1, -1.65, 1.2)
         server.initial_camera.look_at = (0.0, 0.0, 0.78)
-        sc.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25, position=(0.0, 0.0, 0.0))
+        # Lit by viser's two directional lights and a sky/ground light, with neither an
+        # environment map nor shadows: a browser without a GPU (software WebGL) spends seconds
+        # filtering an environment map whenever the page opens and renders the scene three more
+        # times per frame for cascaded shadows; none of it tells anyone more about the gait.
+        sc.configure_environment_map(None)
+        sc.configure_default_lights(enabled=True, cast_shadow=False)
+        sc.add_light_hemisphere("/light/sky", sky_color=(255, 255, 255), ground_color=(170, 160, 150), intensity=SKY_LIGHT)
+        sc.add_grid("/floor", width=3.0, height=3.0, cell_size=0.25, position=(0.0, 0.0, 0.0), shadow_opacity=0.0)
         # The body: pelvis, torso and head, still; the exo's belt and backpack on it.
         sc.add_box("/body/pelvis", color=CLOTH["left"], dimensions=(0.2, 0.30, 0.16), position=(0.0, 0.0, HIP_Z + 0.03))
         sc.add_box("/body/torso", color=SKIN, dimensions=(0.2, 0.34, 0.48), position=(0.0, 0.0, HIP_Z + 0.36), opacity=0.85)
