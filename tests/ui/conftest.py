@@ -1,7 +1,6 @@
 """Browser fixtures for the panel: Debian's Chromium through playwright, screenshots as artifacts."""
 
 import shutil
-import time
 from pathlib import Path
 
 import pytest
@@ -27,12 +26,22 @@ TABLE = wire.Table(
 )
 
 
-@pytest.fixture
-def browser():
+@pytest.fixture(scope="session")
+def chromium():
+    """One Chromium for every test of the run (each test's pages are its own, closed after it)."""
     with playwright.sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
         yield b
         b.close()
+
+
+@pytest.fixture
+def browser(chromium):
+    """The run's Chromium; the pages a test opens are closed when it ends (a page left open
+    would go on drawing, and reconnecting to a panel that is gone)."""
+    yield chromium
+    for context in chromium.contexts:
+        context.close()
 
 
 @pytest.fixture
@@ -55,26 +64,25 @@ def scripted_panel(scripted, endpoint):
         yield p
 
 
+# Headless Chromium renders WebGL in software and viser says so in a notice over the 3D scene;
+# a clinic's browser has a GPU. Closed by script whenever it appears (playwright's click waits
+# for its animation to settle, seconds on a loaded machine).
 CLOSE_NOTICE_JS = """
-() => document.querySelectorAll(".mantine-Notification-root").forEach(n => {
+setInterval(() => document.querySelectorAll(".mantine-Notification-root").forEach(n => {
   if (n.textContent.includes("Software WebGL")) n.querySelector("button")?.click();
-})
+}), 100);
 """
+# Resolves once the browser has drawn two frames since the call: what the page holds now
+# (the latest push, the 3D scene's pose) is on the screen.
+DRAWN_JS = "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
 
 
 def open_page(browser, url: str):
-    """A page on ``url`` once the panel has drawn, without Chromium's software-rendering notice."""
+    """A page on ``url`` once the panel has drawn."""
     page = browser.new_page(viewport=VIEWPORT)
+    page.add_init_script(CLOSE_NOTICE_JS)
     page.goto(url)
     page.locator(".exo-banner").first.wait_for(timeout=20_000)
-    # Headless Chromium renders WebGL in software and viser says so in a notice over the 3D
-    # scene; a clinic's browser has a GPU. Closed by script: playwright's click waits for its
-    # animation to settle, seconds on a loaded machine.
-    try:
-        page.locator(".mantine-Notification-root", has_text="Software WebGL").wait_for(timeout=3_000)
-    except playwright.TimeoutError:
-        return page
-    page.evaluate(CLOSE_NOTICE_JS)
     return page
 
 
@@ -82,8 +90,8 @@ def shot(page, name: str) -> Path:
     """A screenshot of what a clinician sees now, as ``runs/test-artifacts/panel-<name>.png``."""
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     path = ARTIFACTS / f"panel-{name}.png"
-    page.evaluate(CLOSE_NOTICE_JS)  # viser may show it late on a loaded machine
-    page.wait_for_timeout(700)  # the browser draws the latest push (and the 3D scene its frame)
+    page.locator(".mantine-Notification-root", has_text="Software WebGL").wait_for(state="detached", timeout=5_000)
+    page.evaluate(DRAWN_JS)
     page.screenshot(path=str(path))
     return path
 
@@ -92,13 +100,15 @@ def banner_kinds(page) -> list[str]:
     return page.locator(".exo-banner").evaluate_all("els => els.map(e => e.dataset.kind)")
 
 
+HAS_BANNER_JS = "kind => Array.from(document.querySelectorAll('.exo-banner')).some(e => e.dataset.kind === kind)"
+
+
 def wait_banner(page, kind: str, timeout: float = 15.0) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if kind in banner_kinds(page):
-            return
-        page.wait_for_timeout(100)
-    raise AssertionError(f"no {kind} banner: the panel shows {banner_kinds(page)}")
+    """Until the panel shows a ``kind`` banner (checked in the page at each frame)."""
+    try:
+        page.wait_for_function(HAS_BANNER_JS, arg=kind, timeout=timeout * 1000)
+    except playwright.TimeoutError:
+        raise AssertionError(f"no {kind} banner: the panel shows {banner_kinds(page)}") from None
 
 
 def banner_text(page, kind: str) -> str:
