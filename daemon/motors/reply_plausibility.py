@@ -5,7 +5,7 @@ What the driver can still check, per motor, from the replies alone:
 
 * **one reply per command**: the AK80-9 answers each command once; more replies than
   commands sent (counted with a credit of up to ``MAX_REPLY_CREDIT`` frames, so replies
-  that arrive a few ticks late are fine) means someone else is talking as that motor;
+  that arrive late are fine) means someone else is talking as that motor;
 * **no jump**: between two replies the angle cannot move further than the joint's top
   speed allows in the time between them (plus ``REPLY_JITTER_S`` of arrival jitter and a
   few encoder steps);
@@ -36,10 +36,11 @@ VELOCITY_WINDOW_S = 0.02  # s of replies the velocity is compared over
 VELOCITY_TOLERANCE_RAD_S = 1.5  # rad/s, plus VELOCITY_TOLERANCE_SHARE of the velocity
 VELOCITY_TOLERANCE_SHARE = 0.3
 VELOCITY_STRIKES = 3  # consecutive windows that disagree before it is an anomaly
-# Replies owed for frames sent, at most: replies up to 32 ms late at 1 kHz (a starved bus
-# process) are still one per command. While the real motor answers, the credit stays near 0,
-# so a forger's extra replies show within two frames whatever the cap.
-MAX_REPLY_CREDIT = 32
+# Replies owed for frames sent, at most: a bus process starved for up to a second answers
+# its backlog late and together, one reply per command still. A silent motor is a fault
+# after ``safety.reply_timeout_s`` anyway, and while the real motor answers the credit stays
+# near 0, so a forger's extra replies show within two frames whatever the cap.
+MAX_REPLY_CREDIT = 1000
 
 
 @dataclass

@@ -84,10 +84,10 @@ def test_forged_replies_of_a_dead_motor_fault_the_daemon(kind, why, within_s):
 
 def test_replies_that_arrive_late_together_are_one_per_command_but_extra_ones_are_not() -> None:
     late = ReplyCheck(max_speed_rad_s=10.0)
-    for _ in range(30):
+    for _ in range(300):  # a bus process starved for 300 ms
         late.command_sent()
-    for i in range(30):
-        late.reply(1.0 + i * 1e-3, 0.0, 0.0)
+    for i in range(300):
+        late.reply(1.0 + i * 1e-5, 0.0, 0.0)
     assert late.anomaly == ""
 
     forged = ReplyCheck(max_speed_rad_s=10.0)
