@@ -21,12 +21,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, default=8080, help="experimenter / wearer panel (votes, e-stop)")
     ap.add_argument("--observer-port", type=int, default=8081, help="read-only observer view; -1 for none")
     ap.add_argument("--update-hz", type=float, default=25.0)
+    ap.add_argument("--scene-hz", type=float, default=None, help="updates per second of the 3D pose (default: at every update)")
     ap.add_argument("--plot-points", type=int, default=400, help="at most this many samples per live-plot series (>= 2)")
     ap.add_argument("--panel-width", type=int, default=720, help="px of the main (right) panel: state and actions")
     ap.add_argument("--plots-width", type=int, default=600, help="px of the live plots (left); the 3D scene takes the rest")
     ap.add_argument("--zenoh-config", default=None)
     ap.add_argument("--stats-file", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.scene_hz is not None and args.scene_hz <= 0:
+        ap.error(f"--scene-hz must be > 0, got {args.scene_hz}")
     if args.plot_points < 2:
         ap.error(f"--plot-points must be >= 2, got {args.plot_points}")
     for name in ("panel_width", "plots_width"):
@@ -39,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         port=args.port,
         observer_port=None if args.observer_port < 0 else args.observer_port,
         update_hz=args.update_hz,
+        scene_hz=args.scene_hz,
         plot_points=args.plot_points,
         zenoh_config=args.zenoh_config,
         panel_width_px=args.panel_width,

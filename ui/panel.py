@@ -64,6 +64,9 @@ class PanelSettings:
     port: int = 8080
     observer_port: int | None = 8081
     update_hz: float = 40.0  # pushes only when data changed: telemetry arrives at 30 batches/s
+    # The 3D pose's updates per second (None: at every push). Each one has every browser draw
+    # the scene again for a moment: a browser without a GPU spends a core on it at every push.
+    scene_hz: float | None = None
     window_s: float = 4.0  # live plots show the last few gait cycles
     plot_points: int = 400  # at most this many samples per live-plot series (every k-th, the newest always)
     zenoh_config: str | None = None

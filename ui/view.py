@@ -212,6 +212,7 @@ class View:
         self._past_key: tuple | None = None
         self._table_key: tuple | None = None
         self._stale: bool | None = None
+        self._pose_at = -np.inf  # when the 3D pose was last sent (time.monotonic())
 
     # --- controls (the experimenter's server only) -------------------------------------------
     def _button(self, gui: viser.GuiApi, key: str, label: str, color: Any, icon: Any, on_click: Callable[[viser.GuiEvent], None]) -> None:
@@ -374,6 +375,8 @@ class View:
         last = rows[-1] if len(rows) else None
         q = {"left": float(last[COL["q_l"]]), "right": float(last[COL["q_r"]])} if last is not None else {}
         tau = {"left": float(last[COL["tau_hat_l"]]), "right": float(last[COL["tau_hat_r"]])} if last is not None else {}
+        if q and not self._pose_due(snap.now):
+            q, tau = {}, {}  # the pose waits for its turn; grey, red and the note never do
         self.scene.update(q, tau, stale, fault, note)
         if st is not None and st.params is not None and new_rows:
             curve = torque_curves([st.params], PHASE)[0]
@@ -383,6 +386,14 @@ class View:
                 i = int(round(float(ph) / 100.0 * (len(PHASE) - 1)))
                 marker[i] = curve[i]
             self.profile_plot.data = _f32(PHASE, curve, marker)
+
+    def _pose_due(self, now: float) -> bool:
+        """Whether the 3D pose is sent at this refresh (``PanelSettings.scene_hz``)."""
+        hz = self.panel.s.scene_hz
+        if hz is not None and now - self._pose_at < 1.0 / hz:
+            return False
+        self._pose_at = now
+        return True
 
     def _refresh_session_plots(self, s: wire.SessionState | None) -> None:
         """The pair and every proposal; a new session starts from empty plots."""
