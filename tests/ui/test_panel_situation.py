@@ -1,6 +1,7 @@
 """What the panel says at a glance, judged without a browser: banners, staleness, why a button is off."""
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -10,6 +11,7 @@ from ui import render
 from ui.data import COL, PanelData, Presence, Snapshot
 from ui.scene import arrow_points, hip_wxyz
 from ui.situation import STATUS_STALE_S, fmt_age, fmt_clock, judge
+from ui.view import View
 
 NOW = 1000.0
 
@@ -166,6 +168,16 @@ def test_the_scene_turns_each_thigh_by_its_hip_angle_and_sizes_the_arrow_by_torq
     assert a.shape == (1, 2, 3) and np.isclose(a[0, 1, 0] - a[0, 0, 0], 0.2)  # 2 cm per Nm, forward
     b = arrow_points(-5.0)
     assert np.isclose(b[0, 1, 0] - b[0, 0, 0], -0.1) and b[0, 0, 0] < 0  # from the back of the cuff
+
+
+def test_the_3d_pose_is_sent_at_most_scene_hz_times_a_second_or_at_every_push():
+    def due(scene_hz, times):
+        view = SimpleNamespace(panel=SimpleNamespace(s=SimpleNamespace(scene_hz=scene_hz)), _pose_at=-np.inf)
+        return [View._pose_due(view, t) for t in times]  # type: ignore[arg-type]
+
+    times = [0.0, 0.1, 0.5, 0.99, 1.0, 1.05, 2.2]
+    assert due(1.0, times) == [True, False, False, False, True, False, True]
+    assert due(None, times) == [True] * len(times)
 
 
 def test_panel_data_keeps_arrival_times_and_presence():
