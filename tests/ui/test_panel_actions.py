@@ -101,7 +101,12 @@ def test_profile_rows_edit_and_delete_through_the_daemon(scripted, scripted_pane
     assert page.get_by_role("button", name="Delete row", exact=True).is_disabled()  # a new row: nothing to delete
     _pick(page, view.row_pick, "1.40 m/s")
     _click(page, "Delete row")
-    msg = next(m for m in scripted.received["table"] if isinstance(m, wire.TableSet) and m.delete_speed_mps is not None)
+
+    def deletion():
+        return next((m for m in scripted.received["table"] if isinstance(m, wire.TableSet) and m.delete_speed_mps is not None), None)
+
+    wait_for(lambda: deletion() is not None, what="the row's deletion at the daemon")  # the click returns before the panel asks
+    msg = deletion()
     assert msg.delete_speed_mps == 1.4 and msg.wearer == "山田 花子"
     _result(page, "Deleted the 1.40 m/s row")
     page.get_by_text("Profiles of 山田 花子 (the selected wearer): 2 speeds").wait_for(timeout=10_000)
