@@ -57,8 +57,8 @@ def scripted(endpoint):
 @pytest.fixture
 def scripted_panel(scripted, endpoint):
     # The 3D pose once a second: the scene is still drawn from telemetry, and the browser (with
-    # no GPU here) keeps a core for the pages the test drives; the tests on the real daemon and
-    # the panel bench's animate it at every update.
+    # no GPU here) keeps a core for the pages the test drives; a session on the real daemon and
+    # the panel bench's browsers see it posed at every update.
     s = PanelSettings(connect=(endpoint,), port=free_port(), observer_port=free_port(), update_hz=10, scene_hz=1.0)
     with Panel(s) as p:
         wait_for(lambda: p.data.status is not None, what="the scripted daemon's status in the panel")

@@ -16,10 +16,21 @@ from ui.panel import Panel, PanelSettings, PortBusy
 pytestmark = needs("chromium")
 
 
+def _panel(endpoint, **kw):
+    return Panel(PanelSettings(connect=(endpoint,), port=free_port(), observer_port=free_port(), **kw))
+
+
+@pytest.fixture
+def animated_panel(daemon, endpoint):
+    """The 3D scene posed at every update, 20 a second."""
+    with _panel(endpoint, update_hz=20) as p:
+        yield p
+
+
 @pytest.fixture
 def panel(daemon, endpoint):
-    s = PanelSettings(connect=(endpoint,), port=free_port(), observer_port=free_port(), update_hz=20)
-    with Panel(s) as p:
+    """The 3D pose once a second (see tests/ui/conftest.py), updates 10 a second."""
+    with _panel(endpoint, update_hz=10, scene_hz=1.0) as p:
         yield p
 
 
@@ -30,7 +41,8 @@ def _run(svc):
         pass
 
 
-def test_panel_live_vote_and_read_only_observer(daemon, endpoint, panel, browser, tmp_path):
+def test_panel_live_vote_and_read_only_observer(daemon, endpoint, animated_panel, browser, tmp_path):
+    panel = animated_panel
     db = tmp_path / "s.db"
     with SessionStore(db) as store:
         runner = SessionRunner.create(store, "Ana Müller", 1.0, small_config(2, 0), seed=3)
@@ -176,7 +188,7 @@ def _lease_held(daemon, panel, browser) -> None:
 
 
 def test_the_panel_says_offline_when_the_daemon_stops_and_recovers_when_it_is_back(endpoint, browser, tmp_path):
-    s = PanelSettings(connect=(endpoint,), port=free_port(), observer_port=None, update_hz=10)
+    s = PanelSettings(connect=(endpoint,), port=free_port(), observer_port=None, update_hz=10, scene_hz=1.0)
     daemon = RunningDaemon(endpoint, tmp_path / "profiles.yaml").__enter__()
     try:
         with Panel(s) as p:
@@ -207,8 +219,9 @@ def test_busy_port_is_an_error(endpoint):
             Panel(PanelSettings(connect=(endpoint,), port=port, observer_port=None)).start()
 
 
-def test_bench_browsers_helper_counts_updates_on_both_views(panel):
+def test_bench_browsers_helper_counts_updates_on_both_views(animated_panel):
     """The panel bench's browser side, as the bench runs it: a process of its own."""
+    panel = animated_panel
     import json
     import subprocess
     import sys
