@@ -65,7 +65,7 @@ def test_realtime_daemon_assists_with_motors_in_a_process():
     summary = RunSummary(settle_s=1.0)
     with build_daemon(CFG, load_profile_table(), Treadmill(1.0), realtime=True, observers=[summary]) as dm:
         dm.loop.supervisor.request_assist()
-        dm.loop.run(6.0)
+        dm.loop.run(9.0)  # the walking gate's 3 strides and ramp, then 1 s settled, then the figures
         assert dm.driver.health.send_errors == 0
     fig = summary.figures()
     assert fig["states"].get("assist", 0) > 1000
