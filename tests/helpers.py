@@ -2,10 +2,14 @@
 
 import os
 import shutil
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
@@ -16,6 +20,41 @@ from daemon.settings import ExoConfig, load_exo_config
 from daemon.simulation.walker import Treadmill
 from pbbo.settings import PbBOConfig, load_pbbo_config
 from shared.config_loader import build, to_dict
+
+EXO = str(Path(sys.executable).with_name("exo"))
+
+
+class ExoProc:
+    """An ``exo`` command run as a process, its output lines kept (stdout and stderr together)."""
+
+    def __init__(self, *args: str) -> None:
+        self.p = subprocess.Popen(
+            [EXO, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"}
+        )
+        self.lines: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.p.stdout is not None
+        for line in self.p.stdout:
+            self.lines.append(line.rstrip())
+
+    def text(self) -> str:
+        return "\n".join(self.lines)
+
+    def wait(self, timeout: float = 180) -> int:
+        return self.p.wait(timeout=timeout)
+
+    def stop(self, sig: int = signal.SIGTERM, timeout: float = 20) -> int:
+        """Signal it (SIGTERM) and wait; killed if it has not exited within ``timeout`` s."""
+        if self.p.poll() is None:
+            self.p.send_signal(sig)
+            try:
+                self.p.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait()
+        return self.p.returncode
 
 
 def free_port() -> int:

@@ -4,13 +4,10 @@ at one speed, a protocol of conditions; and each ordinary slip refused or handle
 
 from __future__ import annotations
 
-import os
 import shutil
-import signal
 import sqlite3
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
@@ -19,41 +16,12 @@ import zenoh
 
 from shared import wire
 from shared.zenoh_session import make_config
+from tests.helpers import ExoProc as Proc
 from tests.helpers import free_port, wait_for
 
 EXO = str(Path(sys.executable).with_name("exo"))
 ROOT = Path(__file__).resolve().parents[2]
 QUICK = ["--votes", "2", "--validation", "1", "--strides", "1"]
-
-
-class Proc:
-    def __init__(self, *args: str) -> None:
-        self.p = subprocess.Popen(
-            [EXO, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"}
-        )
-        self.lines: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            self.lines.append(line.rstrip())
-
-    def text(self) -> str:
-        return "\n".join(self.lines)
-
-    def wait(self, timeout: float = 180) -> int:
-        return self.p.wait(timeout=timeout)
-
-    def stop(self) -> int:
-        if self.p.poll() is None:
-            self.p.send_signal(signal.SIGTERM)
-            try:
-                self.p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait()
-        return self.p.returncode
 
 
 def exo(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:

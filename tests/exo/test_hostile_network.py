@@ -6,14 +6,12 @@ forged daemon do not move a session; a frozen laptop walks its trial again."""
 from __future__ import annotations
 
 import json
-import os
 import random
 import shutil
 import signal
 import sqlite3
 import subprocess
 import sys
-import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -23,40 +21,12 @@ import zenoh
 
 from shared import wire
 from shared.zenoh_session import make_config
+from tests.helpers import ExoProc as Proc
 from tests.helpers import free_port, wait_for
 
 EXO = str(Path(sys.executable).with_name("exo"))
 ROOT = Path(__file__).resolve().parents[2]
 GOOD = [15.0, 5.0, 37.0, 1.0, 65.0, -9.0]
-
-
-class Proc:
-    """A process whose output lines are kept (stdout and stderr together)."""
-
-    def __init__(self, *args: str) -> None:
-        self.p = subprocess.Popen(
-            [EXO, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"}
-        )
-        self.lines: list[str] = []
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.p.stdout is not None
-        for line in self.p.stdout:
-            self.lines.append(line.rstrip())
-
-    def text(self) -> str:
-        return "\n".join(self.lines)
-
-    def stop(self, sig: int = signal.SIGTERM, timeout: float = 20) -> int:
-        if self.p.poll() is None:
-            self.p.send_signal(sig)
-            try:
-                self.p.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait()
-        return self.p.returncode
 
 
 def hostile_payloads(rng: random.Random, n: int) -> list[bytes]:
