@@ -14,6 +14,12 @@ machine of 2 or more cores) the exo's part, the daemon's process and the simulat
 and their driver, on the other cores: the nearest this machine comes to the laptop being
 another computer. ``--no-cpu-split`` shares every core; ``--nice 10`` lowers the panel's
 and the browsers' priority.
+
+Each round has a third window, the control (``--no-control`` leaves it out): no panel, and
+the laptop's cores kept as busy by a plain spin (:mod:`bench.cpu_load`) as the panel and its
+browsers kept them in that round's open window. Misses that rise as much in the control as
+with the panel open are this machine's (a busy sibling core delays the control thread's
+wake-ups on a virtual machine), not the panel's: the bench prints both ratios.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import threading
 import time
 from pathlib import Path
 
+from bench.panel_browsers import process_cpu_s
 from bench.realtime_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
 from daemon.assembly import build_daemon
 from daemon.control.table_file import load_profile_table
@@ -48,38 +55,44 @@ def _port() -> int:
 class _PanelWithBrowsers:
     """The panel in its own process and, in another, headless Chromium with a page on each view."""
 
-    def __init__(self, endpoint: str, chromium: str, nice: int, cpus: set[int] | None, tmp: Path, round_no: int, plot_points: int) -> None:
+    def __init__(
+        self, endpoint: str, chromium: str, nice: int, cpus: set[int] | None, tmp: Path, round_no: int, panel_args: list[str], viewport: str
+    ) -> None:
         self.port, self.oport = _port(), _port()
         self.stats_file = tmp / f"panel-{round_no}.json"
         cmd = [sys.executable, "-m", "ui.cli", "--connect", endpoint, "--port", str(self.port), "--observer-port", str(self.oport),
-               "--stats-file", str(self.stats_file), "--plot-points", str(plot_points)]  # fmt: skip
+               "--stats-file", str(self.stats_file), *panel_args]  # fmt: skip
 
         self.place = laptop_side(cpus, nice)
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=self.place)
         assert self.proc.stdout is not None
         self.proc.stdout.readline()  # the panel prints its address once it serves
         self.chromium = chromium
+        self.viewport = viewport
         self.browsers: subprocess.Popen | None = None
 
     def start_browsers(self, seconds: float) -> None:
         """Open the pages; returns once they have settled and counting begins."""
         cmd = [sys.executable, "-m", "bench.panel_browsers", "--ports", str(self.port), str(self.oport), "--seconds", str(seconds),
-               "--chromium", self.chromium]  # fmt: skip
+               "--chromium", self.chromium, "--viewport", self.viewport]  # fmt: skip
         self.browsers = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, preexec_fn=self.place)
         assert self.browsers.stdout is not None
         line = self.browsers.stdout.readline().strip()
         if line != "measuring":
             raise RuntimeError(f"the browsers did not start (they said {line!r})")
 
-    def rates(self) -> tuple[list[float], list[float], float]:
+    def rates(self) -> tuple[list[float], list[float], float, float]:
         """Blocks until the browsers have counted: panel updates/s received per page, the 3D
-        scene's updates/s per page, and the browsers' CPU seconds per update received (both
-        pages together)."""
+        scene's updates/s per page, the browsers' CPU seconds per update received (both
+        pages together), and the CPU the panel and the browsers used per second counted."""
         assert self.browsers is not None and self.browsers.stdout is not None, "start_browsers() first"
+        panel0 = process_cpu_s(self.proc.pid)
         line = self.browsers.stdout.readline()
+        panel_s = process_cpu_s(self.proc.pid) - panel0
         self.browsers.wait(timeout=30)
         got = json.loads(line)
-        return got["rates"], got["scene_rates"], got["cpu_per_update_s"]
+        busy = (got["browser_cpu_s"] + panel_s) / max(got["seconds"], 1e-9)
+        return got["rates"], got["scene_rates"], got["cpu_per_update_s"], busy
 
     def close(self) -> dict:
         try:
@@ -98,9 +111,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="closed / open windows alternate this many times")
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--plot-points", type=int, default=400, help="the panel's --plot-points (samples per live-plot series)")
+    ap.add_argument("--update-hz", type=float, default=None, help="the panel's --update-hz (default: the panel's own)")
+    ap.add_argument("--scene-hz", type=float, default=None, help="the panel's --scene-hz (default: the panel's own)")
+    ap.add_argument("--viewport", default="1920x1080", help="each browser page's size in px, WIDTHxHEIGHT")
+    ap.add_argument("--control", action=argparse.BooleanOptionalAction, default=True,
+                    help="a third window per round: no panel, the laptop's cores as busy as the panel kept them")  # fmt: skip
     ap.add_argument("--nice", type=int, default=0, help="run the panel and the browsers at this niceness (they share our 2 cores)")
     add_realtime_arguments(ap, "the exo's part (daemon, simulated motors) on CPU 0, the laptop's (panel, browsers) on the others")
     args = ap.parse_args(argv)
+    for name in ("update_hz", "scene_hz"):
+        if getattr(args, name) is not None and getattr(args, name) <= 0:
+            ap.error(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
+    if args.seconds <= 0 or args.rounds < 1:
+        ap.error(f"--seconds must be > 0 and --rounds >= 1, got {args.seconds:g} and {args.rounds}")
+    panel_args = ["--plot-points", str(args.plot_points)]
+    for flag, value in (("--update-hz", args.update_hz), ("--scene-hz", args.scene_hz)):
+        if value is not None:
+            panel_args += [flag, f"{value:g}"]
     d = to_dict(load_exo_config())
     d["control"]["realtime_priority"] = args.rt_priority
     others = other_cpus()
@@ -111,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = build(ExoConfig, d)
     chromium = args.chromium
     window = args.seconds / max(args.rounds, 1)
-    counts = {"closed": [0, 0], "open": [0, 0]}  # [misses, ticks]
+    counts = {"closed": [0, 0], "open": [0, 0], "control": [0, 0]}  # [misses, ticks]
+    busy: list[float] = []  # the laptop side's CPU share in each open window (cores)
     rates: list[list[float]] = []
     scene_rates: list[list[float]] = []
     cpu_ms: list[float] = []
@@ -146,12 +174,12 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"round {r + 1}: panel closed {window:g} s ...", file=sys.stderr, flush=True)
                 measured("closed", lambda: time.sleep(window))
                 print(f"round {r + 1}: panel + two browsers {window:g} s ...", file=sys.stderr, flush=True)
-                panel = _PanelWithBrowsers(
-                    endpoint, chromium, args.nice, others if args.cpu_split else None, Path(tmp), r, args.plot_points
-                )
+                laptop = others if args.cpu_split else None
+                panel = _PanelWithBrowsers(endpoint, chromium, args.nice, laptop, Path(tmp), r, panel_args, args.viewport)
                 try:
                     panel.start_browsers(window)
-                    page_rates, page_scene, per_update_s = measured("open", panel.rates)
+                    page_rates, page_scene, per_update_s, laptop_busy = measured("open", panel.rates)
+                    busy.append(laptop_busy)
                     rates.append(page_rates)
                     scene_rates.append(page_scene)
                     browser_ms.append(1e3 * per_update_s)
@@ -167,6 +195,11 @@ def main(argv: list[str] | None = None) -> int:
                 if pstats:
                     cpu_ms.append(pstats.get("cpu_ms_median", float("nan")))
                     pushed.append(pstats.get("updates", 0) / max(pstats.get("seconds", 1), 1e-9))
+                if args.control:
+                    cores = sorted(others) if args.cpu_split else sorted(os.sched_getaffinity(0))
+                    share = min(1.0, busy[-1] / len(cores))
+                    print(f"round {r + 1}: control, no panel, CPU {cores} {share:.0%} busy {window:g} s ...", file=sys.stderr, flush=True)
+                    measured("control", lambda c=cores, f=share: _spin_on(c, f, window, args.nice))
         finally:
             dm.loop.request_stop()
             loop_thread.join(timeout=10)
@@ -193,7 +226,27 @@ def main(argv: list[str] | None = None) -> int:
     ratio = pct["open"] / pct["closed"] if pct["closed"] else float("inf")
     print(f"daemon deadline misses at 1 kHz: panel closed {mc}/{tc} ({pct['closed']:.3f} %), open {mo}/{to} ({pct['open']:.3f} %);"
           f" ratio {ratio:.2f}")  # fmt: skip
+    if args.control:
+        mb, tb = counts["control"]
+        vs = pct["open"] / pct["control"] if pct["control"] else float("inf")
+        cores = ", ".join(f"{b:.2f}" for b in busy)
+        print(f"control, no panel, the laptop's cores as busy ({cores} cores): {mb}/{tb} ({pct['control']:.3f} %);"
+              f" open vs control ratio {vs:.2f}")  # fmt: skip
     return 0
+
+
+def _spin_on(cores: list[int], share: float, seconds: float, nice: int) -> None:
+    """A :mod:`bench.cpu_load` spin on each of ``cores`` at ``share`` for ``seconds``; returns when they end."""
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "bench.cpu_load", "--share", f"{share:.3f}", "--seconds", f"{seconds:g}"],
+            preexec_fn=laptop_side({c}, nice),
+        )  # fmt: skip
+        for c in cores
+    ]
+    for p in procs:
+        if p.wait(timeout=seconds + 30) != 0:
+            raise RuntimeError(f"the control load exited {p.returncode}")
 
 
 if __name__ == "__main__":

@@ -4,10 +4,11 @@ Playwright's Python client runs an event loop and parses every websocket frame t
 browsers receive; inside the daemon's process that work would hold the GIL the control
 thread needs, which is no part of the exo (the browsers are on the laptop). So the bench
 runs this module as a child: ``python -m bench.panel_browsers --ports P1 P2 --seconds S``
-opens one headless Chromium page on each port, lets them settle, prints ``measuring``,
+opens one headless Chromium page on each port (``--viewport``, 1920x1080 by default: the
+panel's 3D scene gets the width a clinic's monitor gives it), lets them settle, prints ``measuring``,
 counts the panel updates each page receives for ``S`` seconds, and prints one JSON line
 ``{"rates": [updates/s, ...], "scene_rates": [3D updates/s, ...], "browser_cpu_s": s,
-"cpu_per_update_s": s}``: the CPU
+"cpu_per_update_s": s, "seconds": s}``: the CPU
 time (user + system) of every process under this one (Playwright's driver, Chromium's
 browser, GPU and renderer processes) over the counted seconds, read from ``/proc``, in all
 and per update received (both pages together).
@@ -65,6 +66,16 @@ UPDATES_JS = "window.__exoTorqueUpdates / 2"
 SCENE_JS = "window.__exoSceneUpdates"
 
 
+def process_cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) so far of process ``pid`` (every thread of it); 0.0 once gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def tree_cpu_s(root: int) -> float:
     """CPU seconds (user + system) so far of the processes descended from ``root`` (not root)."""
     parent: dict[int, int] = {}
@@ -97,7 +108,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, required=True)
     ap.add_argument("--settle-s", type=float, default=2.0, help="seconds between loading the pages and counting")
     ap.add_argument("--chromium", default="/usr/bin/chromium")
+    ap.add_argument("--viewport", default="1920x1080", help="each page's size in px, WIDTHxHEIGHT (a clinic's monitor)")
     args = ap.parse_args(argv)
+    try:
+        width, height = (int(v) for v in args.viewport.lower().split("x"))
+    except ValueError:
+        ap.error(f"--viewport must be WIDTHxHEIGHT in px, got {args.viewport!r}")
+    if not (320 <= width <= 7680 and 240 <= height <= 4320):
+        ap.error(f"--viewport must be 320x240 to 7680x4320 px, got {args.viewport!r}")
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
@@ -105,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             pages = []
             for port in args.ports:
-                page = browser.new_page()
+                page = browser.new_page(viewport={"width": width, "height": height})
                 page.add_init_script(COUNT_UPDATES_JS)
                 page.goto(f"http://127.0.0.1:{port}")
                 pages.append(page)
@@ -126,7 +144,13 @@ def main(argv: list[str] | None = None) -> int:
             updates = sum(b - a for a, b in zip(f0, f1))
             rates = [(b - a) / elapsed for a, b in zip(f0, f1)]
             scene = [(b - a) / elapsed for a, b in zip(s0, s1)]
-            got = {"rates": rates, "scene_rates": scene, "browser_cpu_s": cpu, "cpu_per_update_s": cpu / max(updates, 1.0)}
+            got = {
+                "rates": rates,
+                "scene_rates": scene,
+                "browser_cpu_s": cpu,
+                "cpu_per_update_s": cpu / max(updates, 1.0),
+                "seconds": elapsed,
+            }
             print(json.dumps(got), flush=True)
         finally:
             browser.close()

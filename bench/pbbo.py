@@ -172,12 +172,17 @@ def summarize(values: list[float]) -> dict[str, float]:
     return {"mean": float(np.mean(v)), "median": float(np.median(v)), "worst_decile": float(v[:k].mean()), "worst": float(v[0])}
 
 
+def worst_sessions(results: list[dict[str, Any]], n: int = 3) -> list[dict[str, Any]]:
+    """The ``n`` sessions of lowest true VA, lowest first (ties keep the run's order)."""
+    return sorted(results, key=lambda r: r["true_va"])[:n]
+
+
 def _session_job(job: tuple[str, str, int, int, int, int, int]) -> tuple[str, dict[str, Any]]:
     name, set_name, w, s, n_wearers, votes, n_val = job
     bounds = SafeBounds().array()
     methods = method_factories(name.startswith("BoTorch"), quiet=True)
     wearer = wearer_set(set_name, n_wearers)[w]
-    return name, run_session(methods[name](bounds, s), wearer, bounds, votes, n_val, 1000 * w + s)
+    return name, run_session(methods[name](bounds, s), wearer, bounds, votes, n_val, 1000 * w + s) | {"wearer": w, "seed": s}
 
 
 def run_set(set_name: str, methods: list[str], args: argparse.Namespace) -> dict[str, list[dict[str, Any]]]:
@@ -222,8 +227,9 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
         lat = 1e3 * float(np.median([r["latency_s"][-1] for r in rs]))
         curve = np.mean([r["va_curve"] for r in rs], axis=0).tolist()
         by_kind = {k: float(np.mean([r["true_va"] for r in rs if r["kind"] == k])) for k in kinds if any(r["kind"] == k for r in rs)}
+        worst = [{"kind": r["kind"], "wearer": r.get("wearer"), "seed": r.get("seed"), "true_va": r["true_va"]} for r in worst_sessions(rs)]
         out[name] = {"sessions": len(rs), "true_va": tv, "paper_va_mean": pv, "regret_mean": rg, "latency_ms_median_last": lat,
-                     "va_curve": curve, "by_kind": by_kind}  # fmt: skip
+                     "va_curve": curve, "by_kind": by_kind, "worst_sessions": worst}  # fmt: skip
         label = f"{name} ({len(rs)} sessions)" if len(rs) != n else name
         print(
             f"{label:<26} {tv['mean']:>12.3f} {tv['median']:>7.3f} {tv['worst_decile']:>9.3f} {tv['worst']:>6.3f} {pv:>9.3f} {rg:>7.3f}"
@@ -239,6 +245,10 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
     print(
         "true VA by kind: "
         + "; ".join(f"{m}: " + ", ".join(f"{k} {v:.3f}" for k, v in out[m]["by_kind"].items()) for m in ("PbBO", "No-W (GP-UCB)"))
+    )
+    print(
+        "PbBO's worst sessions: "
+        + "; ".join(f"{w['kind']} (wearer {w['wearer']}, seed {w['seed']}) {w['true_va']:.3f}" for w in out["PbBO"]["worst_sessions"])
     )
     rules = {rule: summarize([r["rules"][rule] for r in results["PbBO"]]) for rule in RULES}
     out["PbBO"]["rules"] = rules

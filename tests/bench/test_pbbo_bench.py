@@ -2,7 +2,7 @@
 
 import json
 
-from bench.pbbo import main, summarize
+from bench.pbbo import main, summarize, worst_sessions
 from bench.pbbo_speed import votes_to
 
 
@@ -12,17 +12,22 @@ def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, caps
     out = capsys.readouterr().out
     for words in ("tuning wearers (rmse, phase_weighted", "held-out wearers (l1_early", "worst 10%", "No-W (GP-UCB)", "PbBO (paper exact)",
                   "last (Algorithm 2)", "vote -> next proposal at t=3: 2,000 candidates", "votes until true VA >= 0.95 at 1.4 m/s",
-                  "early stop (expected VA >= 0.9"):  # fmt: skip
+                  "early stop (expected VA >= 0.9", "PbBO's worst sessions: "):  # fmt: skip
         assert words in out, words
     report = json.loads((tmp_path / "bench_pbbo.json").read_text())
     assert set(report["sets"]) == {"tuning", "held-out"} and set(report["speed"]) == {"tuning", "held-out"}
     held = report["sets"]["held-out"]["PbBO"]
     assert held["sessions"] == 2 and 0.0 <= held["true_va"]["worst"] <= held["true_va"]["worst_decile"] <= held["true_va"]["mean"] <= 1.0
     assert set(held["rules"]) == {"robust", "lcb", "mean", "last (Algorithm 2)"}
+    worst = held["worst_sessions"]
+    assert worst[0]["true_va"] == held["true_va"]["worst"] and worst[0]["kind"] in ("l1_early", "worst_phase")
+    assert {(w["wearer"], w["seed"]) for w in worst} == {(0, 0), (1, 0)}
     assert (tmp_path / "bench_pbbo.png").exists()
 
 
 def test_summaries():
     s = summarize([1.0, 0.5, 0.9, 0.8, 0.7, 0.95, 0.99, 0.97, 0.96, 0.98, 0.2])
     assert s["worst"] == 0.2 and s["worst_decile"] == 0.2 and s["median"] == 0.95
+    rs = [{"true_va": v} for v in (0.9, 0.5, 0.7, 0.5)]
+    assert [r["true_va"] for r in worst_sessions(rs)] == [0.5, 0.5, 0.7] and worst_sessions(rs)[0] is rs[1]
     assert votes_to([0.5, 0.96, 0.9], 0.95) == 1 and votes_to([0.5, 0.6], 0.95) == 2

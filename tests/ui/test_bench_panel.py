@@ -1,0 +1,41 @@
+"""``exo bench panel`` as a person runs it: a process, its figures printed, its slips refused."""
+
+import re
+import subprocess
+import sys
+
+from bench.cpu_load import spin
+from tests.ui.conftest import CHROMIUM
+
+
+def _bench(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "exo.cli", "bench", "panel", "--chromium", CHROMIUM, "--rt-priority", "0", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
+def test_bench_panel_prints_rates_misses_and_the_control_window():
+    res = _bench("--seconds", "3", "--rounds", "1", "--scene-hz", "10")
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = res.stdout
+    rates = re.search(
+        r"panel updates received per second \(slowest round\): browser 1 \(panel\) ([\d.]+), browser 2 \(observer\) ([\d.]+)", out
+    )
+    assert rates and all(float(r) > 2.0 for r in rates.groups()), out
+    scene = re.search(r"3D scene updates received per second \(slowest round\): browser 1 ([\d.]+), browser 2 ([\d.]+)", out)
+    assert scene and all(0.5 < float(r) <= 13.0 for r in scene.groups()), out  # --scene-hz 10 reached the panel
+    misses = re.search(r"panel closed (\d+)/(\d+) .*open (\d+)/(\d+)", out)
+    assert misses and int(misses[2]) > 1000 and int(misses[4]) > 1000, out
+    control = re.search(r"control, no panel, the laptop's cores as busy \(([\d.]+) cores\): (\d+)/(\d+)", out)
+    assert control and 0.05 < float(control[1]) and int(control[3]) > 1000, out
+
+
+def test_bench_panel_refuses_bad_rates_in_one_line():
+    for args, words in ((["--scene-hz", "0"], "--scene-hz must be > 0"), (["--rounds", "0"], "--rounds >= 1")):
+        res = _bench(*args, timeout=60)
+        assert res.returncode == 2 and words in res.stderr and "Traceback" not in res.stderr, res.stderr
+
+
+def test_cpu_load_spins_its_share_and_refuses_others():
+    assert 40 <= spin(0.5, 0.5) <= 51  # 10 ms periods
+    res = subprocess.run([sys.executable, "-m", "bench.cpu_load", "--share", "1.5", "--seconds", "1"], capture_output=True, text=True)
+    assert res.returncode == 2 and "--share must be 0 to 1" in res.stderr
