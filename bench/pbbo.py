@@ -35,10 +35,12 @@ from shared.safe_bounds import SafeBounds
 Factory = Callable[[np.ndarray, int], Any]
 
 
-def method_factories(include_botorch: bool, quiet: bool = False) -> dict[str, Factory]:
-    """The benchmark's methods by name; BoTorch's only if asked for and installed."""
+def method_factories(include_botorch: bool, quiet: bool = False, pbbo: dict[str, Any] | None = None) -> dict[str, Factory]:
+    """The benchmark's methods by name; BoTorch's only if asked for and installed. ``pbbo``:
+    settings of the "PbBO" row that differ from the defaults (``--pbbo KEY=VALUE``)."""
+    over = dict(pbbo or {})
     methods: dict[str, Factory] = {
-        "PbBO": lambda b, s: PbBO(b, seed=s),
+        "PbBO": lambda b, s: PbBO(b, seed=s, **over),
         "PbBO (paper exact)": lambda b, s: PbBO.paper(b, seed=s),
         "No-W (GP-UCB)": lambda b, s: PbBO(b, seed=s, adaptive_sampling=False),
         "Random search": lambda b, s: RandomSearch(b, seed=s),
@@ -52,6 +54,26 @@ def method_factories(include_botorch: bool, quiet: bool = False) -> dict[str, Fa
         else:
             methods["BoTorch PairwiseGP+EUBO"] = lambda b, s: BoTorchEUBO(b, seed=s)
     return methods
+
+
+def parse_overrides(items: list[str], error: Callable[[str], Any]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings (VALUE in JSON, else a string) as PbBO settings, each checked by
+    PbBO's own rules; ``error(message)`` for the first that is not one."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            error(f"--pbbo wants KEY=VALUE, got {item!r}")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        out[key.strip()] = value
+    try:
+        PbBO(SafeBounds().array(), **out)
+    except (ValueError, TypeError) as err:
+        error(f"--pbbo: {err}")
+    return out
 
 
 def _progress(done: int, total: int, label: str) -> None:
@@ -177,10 +199,10 @@ def worst_sessions(results: list[dict[str, Any]], n: int = 3) -> list[dict[str, 
     return sorted(results, key=lambda r: r["true_va"])[:n]
 
 
-def _session_job(job: tuple[str, str, int, int, int, int, int]) -> tuple[str, dict[str, Any]]:
-    name, set_name, w, s, n_wearers, votes, n_val = job
+def _session_job(job: tuple[str, str, int, int, int, int, int, dict[str, Any]]) -> tuple[str, dict[str, Any]]:
+    name, set_name, w, s, n_wearers, votes, n_val, pbbo = job
     bounds = SafeBounds().array()
-    methods = method_factories(name.startswith("BoTorch"), quiet=True)
+    methods = method_factories(name.startswith("BoTorch"), quiet=True, pbbo=pbbo)
     wearer = wearer_set(set_name, n_wearers)[w]
     return name, run_session(methods[name](bounds, s), wearer, bounds, votes, n_val, 1000 * w + s) | {"wearer": w, "seed": s}
 
@@ -189,7 +211,7 @@ def run_set(set_name: str, methods: list[str], args: argparse.Namespace) -> dict
     """Every method on every (wearer, seed) of ``set_name``; BoTorch on the first ``--botorch-sessions``."""
     runs = [(w, s) for w in range(args.wearers) for s in range(args.seeds)]
     jobs = [
-        (m, set_name, w, s, args.wearers, args.votes, args.validation)
+        (m, set_name, w, s, args.wearers, args.votes, args.validation, args.pbbo)
         for m in methods
         for w, s in (runs[: args.botorch_sessions] if m.startswith("BoTorch") else runs)
     ]
@@ -213,6 +235,8 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
     kinds = WEARER_SETS[set_name]
     n = len(results["PbBO"])
     print(f"\n{set_name} wearers ({', '.join(kinds)}): {args.wearers} wearers x {args.seeds} seeds = {n} sessions, {args.votes} votes each")
+    if args.pbbo:
+        print("the PbBO row with " + ", ".join(f"{k}={json.dumps(v)}" for k, v in args.pbbo.items()) + " (other settings: defaults)")
     head = (
         f"{'method':<26} {'true VA mean':>12} {'median':>7} {'worst 10%':>9} {'worst':>6} {'paper VA':>9} {'regret':>7}"
         f" {'vote->next ms (med)':>20}"
@@ -281,7 +305,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed-wearers", type=int, default=24, help="wearers per set in the speed-aware part")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes for the sessions (latency columns are then under load)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
+    ap.add_argument(
+        "--pbbo",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a setting of the PbBO row other than its default (VALUE in JSON: beta0=6, theta_factors=[0.5,1]); tune on --sets tuning",
+    )
     args = ap.parse_args(argv)
+    args.pbbo = parse_overrides(args.pbbo, ap.error)
     if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats) < 1 or args.validation < 0:
         ap.error("--wearers, --seeds, --votes, --speed-wearers, --jobs and --latency-repeats must be >= 1, --validation >= 0")
     bounds = SafeBounds().array()

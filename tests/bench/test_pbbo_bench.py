@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from bench.pbbo import main, summarize, worst_sessions
 from bench.pbbo_speed import votes_to
 
@@ -31,3 +33,15 @@ def test_summaries():
     rs = [{"true_va": v} for v in (0.9, 0.5, 0.7, 0.5)]
     assert [r["true_va"] for r in worst_sessions(rs)] == [0.5, 0.5, 0.7] and worst_sessions(rs)[0] is rs[1]
     assert votes_to([0.5, 0.96, 0.9], 0.95) == 1 and votes_to([0.5, 0.6], 0.95) == 2
+
+
+def test_bench_pbbo_runs_the_pbbo_row_with_other_settings_and_refuses_bad_ones(tmp_path, capsys):
+    argv = ["--part", "wearers", "--sets", "tuning", "--wearers", "1", "--seeds", "1", "--votes", "2", "--validation", "0",
+            "--latency-repeats", "1", "--toy-iterations", "2", "--no-botorch", "--out", str(tmp_path)]  # fmt: skip
+    assert main([*argv, "--pbbo", "beta0=6", "--pbbo", "theta_factors=[0.5, 1.0]"]) == 0
+    assert "the PbBO row with beta0=6, theta_factors=[0.5, 1.0]" in capsys.readouterr().out
+    assert json.loads((tmp_path / "bench_pbbo.json").read_text())["config"]["pbbo"] == {"beta0": 6, "theta_factors": [0.5, 1.0]}
+    for bad, words in (("beta0=-1", "PbBO.beta0: expected a value >= 0"), ("nope=1", "PbBO.nope: unknown key"), ("beta0", "KEY=VALUE")):
+        with pytest.raises(SystemExit) as err:
+            main([*argv, "--pbbo", bad])
+        assert err.value.code == 2 and words in capsys.readouterr().err
