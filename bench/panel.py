@@ -229,8 +229,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.control:
         mb, tb = counts["control"]
         vs = pct["open"] / pct["control"] if pct["control"] else float("inf")
-        cores = ", ".join(f"{b:.2f}" for b in busy)
-        print(f"control, no panel, the laptop's cores as busy ({cores} cores): {mb}/{tb} ({pct['control']:.3f} %);"
+        shares = ", ".join(f"{b:.2f}" for b in busy)
+        print(f"control, no panel, the laptop's cores as busy ({shares} cores): {mb}/{tb} ({pct['control']:.3f} %);"
               f" open vs control ratio {vs:.2f}")  # fmt: skip
     return 0
 
