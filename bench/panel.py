@@ -36,7 +36,7 @@ import threading
 import time
 from pathlib import Path
 
-from bench.panel_browsers import process_cpu_s
+from bench.panel_browsers import check_viewport, process_cpu_s
 from bench.realtime_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
 from daemon.assembly import build_daemon
 from daemon.control.table_file import load_profile_table
@@ -64,9 +64,13 @@ class _PanelWithBrowsers:
                "--stats-file", str(self.stats_file), *panel_args]  # fmt: skip
 
         self.place = laptop_side(cpus, nice)
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=self.place)
+        log = tmp / f"panel-{round_no}.log"
+        with log.open("w") as err:
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, preexec_fn=self.place)
         assert self.proc.stdout is not None
-        self.proc.stdout.readline()  # the panel prints its address once it serves
+        if not self.proc.stdout.readline():  # the panel prints its address once it serves
+            self.proc.wait(timeout=10)
+            raise RuntimeError(f"the panel did not start (exit {self.proc.returncode}): {log.read_text().strip()[-500:]}")
         self.chromium = chromium
         self.viewport = viewport
         self.browsers: subprocess.Popen | None = None
@@ -87,18 +91,22 @@ class _PanelWithBrowsers:
         pages together), and the CPU the panel and the browsers used per second counted."""
         assert self.browsers is not None and self.browsers.stdout is not None, "start_browsers() first"
         panel0 = process_cpu_s(self.proc.pid)
-        line = self.browsers.stdout.readline()
+        line = self.browsers.stdout.readline()  # the browsers' shutdown comes after: close() waits for it
         panel_s = process_cpu_s(self.proc.pid) - panel0
-        self.browsers.wait(timeout=30)
+        if not line:
+            raise RuntimeError(f"the browsers stopped without their figures (exit {self.browsers.wait(timeout=30)})")
         got = json.loads(line)
         busy = (got["browser_cpu_s"] + panel_s) / max(got["seconds"], 1e-9)
         return got["rates"], got["scene_rates"], got["cpu_per_update_s"], busy
 
     def close(self) -> dict:
         try:
-            if self.browsers is not None and self.browsers.poll() is None:
-                self.browsers.kill()
-                self.browsers.wait()
+            if self.browsers is not None:
+                try:
+                    self.browsers.wait(timeout=30)
+                except subprocess.TimeoutExpired:
+                    self.browsers.kill()
+                    self.browsers.wait()
         finally:
             self.proc.send_signal(signal.SIGTERM)
             self.proc.wait(timeout=10)
@@ -107,7 +115,8 @@ class _PanelWithBrowsers:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo bench panel", description=__doc__)
-    ap.add_argument("--seconds", type=float, default=30.0, help="seconds measured with the panel closed, and as many open")
+    ap.add_argument("--seconds", type=float, default=30.0,
+                    help="seconds measured with the panel closed, as many open, and as many in the control windows")  # fmt: skip
     ap.add_argument("--rounds", type=int, default=3, help="closed / open windows alternate this many times")
     ap.add_argument("--chromium", default="/usr/bin/chromium")
     ap.add_argument("--plot-points", type=int, default=400, help="the panel's --plot-points (samples per live-plot series)")
@@ -124,6 +133,15 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
     if args.seconds <= 0 or args.rounds < 1:
         ap.error(f"--seconds must be > 0 and --rounds >= 1, got {args.seconds:g} and {args.rounds}")
+    if args.plot_points < 2:
+        ap.error(f"--plot-points must be >= 2, got {args.plot_points}")
+    try:
+        check_viewport(args.viewport)
+    except ValueError as err:
+        ap.error(f"--viewport {err}")
+    if args.control and not args.cpu_split:
+        print("(no control window without --cpu-split: the laptop's cores are then the exo's too)", file=sys.stderr)
+        args.control = False
     panel_args = ["--plot-points", str(args.plot_points)]
     for flag, value in (("--update-hz", args.update_hz), ("--scene-hz", args.scene_hz)):
         if value is not None:
@@ -138,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = build(ExoConfig, d)
     chromium = args.chromium
     window = args.seconds / max(args.rounds, 1)
-    counts = {"closed": [0, 0], "open": [0, 0], "control": [0, 0]}  # [misses, ticks]
+    counts = {"closed": [0, 0, 0], "open": [0, 0, 0], "control": [0, 0, 0]}  # [misses, ticks, of the misses late starts]
     busy: list[float] = []  # the laptop side's CPU share in each open window (cores)
     rates: list[list[float]] = []
     scene_rates: list[list[float]] = []
@@ -163,10 +181,12 @@ def main(argv: list[str] | None = None) -> int:
 
         def measured(kind: str, wait):
             """``wait()``, counting the daemon's misses and ticks meanwhile as ``kind``; its result."""
-            m0, t0 = dm.loop.stats.deadline_misses, dm.loop.stats.ticks
+            st = dm.loop.stats
+            m0, t0, l0 = st.deadline_misses, st.ticks, st.late_starts
             result = wait()
-            counts[kind][0] += dm.loop.stats.deadline_misses - m0
-            counts[kind][1] += dm.loop.stats.ticks - t0
+            counts[kind][0] += st.deadline_misses - m0
+            counts[kind][1] += st.ticks - t0
+            counts[kind][2] += st.late_starts - l0
             return result
 
         try:
@@ -196,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
                     cpu_ms.append(pstats.get("cpu_ms_median", float("nan")))
                     pushed.append(pstats.get("updates", 0) / max(pstats.get("seconds", 1), 1e-9))
                 if args.control:
-                    cores = sorted(others) if args.cpu_split else sorted(os.sched_getaffinity(0))
+                    cores = sorted(others)
                     share = min(1.0, busy[-1] / len(cores))
                     print(f"round {r + 1}: control, no panel, CPU {cores} {share:.0%} busy {window:g} s ...", file=sys.stderr, flush=True)
                     measured("control", lambda c=cores, f=share: _spin_on(c, f, window, args.nice))
@@ -204,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
             dm.loop.request_stop()
             loop_thread.join(timeout=10)
             node.close()
-    pct = {k: 100.0 * m / max(t, 1) for k, (m, t) in counts.items()}
+    pct = {k: 100.0 * m / max(t, 1) for k, (m, t, _) in counts.items()}
     arrangement = (
         "the exo on CPU 0 (the daemon's process and the simulated motors), the panel and the browsers on the others"
         if args.cpu_split
@@ -213,7 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     c = cfg.control
     extra = f"; control thread SCHED_FIFO {c.realtime_priority}" if c.realtime_priority else ""
     extra += f"; cpu_dma_latency {c.cpu_latency_us} us" if c.cpu_latency_us is not None else ""
-    print(f"\n{arrangement}{extra}; {args.rounds} alternating rounds of {window:g} s closed / {window:g} s open")
+    control = f" / {window:g} s control" if args.control else ""
+    print(f"\n{arrangement}{extra}; {args.rounds} alternating rounds of {window:g} s closed / {window:g} s open{control}")
     med = sorted(cpu_ms)[len(cpu_ms) // 2] if cpu_ms else float("nan")
     print(f"panel server CPU per update (both views): median {med:.2f} ms; updates pushed {min(pushed, default=0):.1f} /s (slowest round)")
     bmed = sorted(browser_ms)[len(browser_ms) // 2] if browser_ms else float("nan")
@@ -222,31 +243,39 @@ def main(argv: list[str] | None = None) -> int:
     print(f"panel updates received per second (slowest round): browser 1 (panel) {slow[0]:.1f}, browser 2 (observer) {slow[1]:.1f}")
     slow3d = [min(r[i] for r in scene_rates) for i in range(2)] if scene_rates else [0.0, 0.0]
     print(f"3D scene updates received per second (slowest round): browser 1 {slow3d[0]:.1f}, browser 2 {slow3d[1]:.1f}")
-    (mc, tc), (mo, to) = counts["closed"], counts["open"]
-    ratio = pct["open"] / pct["closed"] if pct["closed"] else float("inf")
+    (mc, tc, lc), (mo, to, lo) = counts["closed"], counts["open"]
     print(f"daemon deadline misses at 1 kHz: panel closed {mc}/{tc} ({pct['closed']:.3f} %), open {mo}/{to} ({pct['open']:.3f} %);"
-          f" ratio {ratio:.2f}")  # fmt: skip
+          f" ratio {_ratio(pct['open'], pct['closed'])}; late starts among them {lc} closed, {lo} open")  # fmt: skip
     if args.control:
-        mb, tb = counts["control"]
-        vs = pct["open"] / pct["control"] if pct["control"] else float("inf")
+        mb, tb, lb = counts["control"]
         shares = ", ".join(f"{b:.2f}" for b in busy)
-        print(f"control, no panel, the laptop's cores as busy ({shares} cores): {mb}/{tb} ({pct['control']:.3f} %);"
-              f" open vs control ratio {vs:.2f}")  # fmt: skip
+        print(f"control, no panel, the laptop's cores as busy ({shares} cores): {mb}/{tb} ({pct['control']:.3f} %), {lb} late starts;"
+              f" open vs control ratio {_ratio(pct['open'], pct['control'])}")  # fmt: skip
     return 0
+
+
+def _ratio(a: float, b: float) -> str:
+    """``a / b`` to two places; 'n/a' when both are 0, 'inf' when only ``b`` is."""
+    if b:
+        return f"{a / b:.2f}"
+    return "n/a" if not a else "inf"
 
 
 def _spin_on(cores: list[int], share: float, seconds: float, nice: int) -> None:
     """A :mod:`bench.cpu_load` spin on each of ``cores`` at ``share`` for ``seconds``; returns when they end."""
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-m", "bench.cpu_load", "--share", f"{share:.3f}", "--seconds", f"{seconds:g}"],
-            preexec_fn=laptop_side({c}, nice),
-        )  # fmt: skip
-        for c in cores
-    ]
-    for p in procs:
-        if p.wait(timeout=seconds + 30) != 0:
-            raise RuntimeError(f"the control load exited {p.returncode}")
+    procs: list[subprocess.Popen] = []
+    try:
+        for c in cores:
+            cmd = [sys.executable, "-m", "bench.cpu_load", "--share", f"{share:.3f}", "--seconds", f"{seconds:g}"]
+            procs.append(subprocess.Popen(cmd, preexec_fn=laptop_side({c}, nice)))
+        for p in procs:
+            if p.wait(timeout=seconds + 30) != 0:
+                raise RuntimeError(f"the control load exited {p.returncode}")
+    finally:
+        for p in procs:  # none keeps spinning after a failure
+            if p.poll() is None:
+                p.kill()
+                p.wait()
 
 
 if __name__ == "__main__":

@@ -66,6 +66,17 @@ UPDATES_JS = "window.__exoTorqueUpdates / 2"
 SCENE_JS = "window.__exoSceneUpdates"
 
 
+def check_viewport(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` in px as two ints, 320x240 to 7680x4320; ValueError saying what is wrong."""
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+        raise ValueError(f"must be WIDTHxHEIGHT in px, got {text!r}")
+    width, height = (int(p) for p in parts)
+    if not (320 <= width <= 7680 and 240 <= height <= 4320):
+        raise ValueError(f"must be 320x240 to 7680x4320 px, got {text!r}")
+    return width, height
+
+
 def process_cpu_s(pid: int) -> float:
     """CPU seconds (user + system) so far of process ``pid`` (every thread of it); 0.0 once gone."""
     try:
@@ -111,11 +122,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--viewport", default="1920x1080", help="each page's size in px, WIDTHxHEIGHT (a clinic's monitor)")
     args = ap.parse_args(argv)
     try:
-        width, height = (int(v) for v in args.viewport.lower().split("x"))
-    except ValueError:
-        ap.error(f"--viewport must be WIDTHxHEIGHT in px, got {args.viewport!r}")
-    if not (320 <= width <= 7680 and 240 <= height <= 4320):
-        ap.error(f"--viewport must be 320x240 to 7680x4320 px, got {args.viewport!r}")
+        width, height = check_viewport(args.viewport)
+    except ValueError as err:
+        ap.error(f"--viewport {err}")
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:

@@ -21,6 +21,7 @@ import sys
 import time
 import tracemalloc
 from collections.abc import Callable
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ import numpy as np
 
 from pbbo.optimizer import PbBO, RandomSearch
 from pbbo.sampling import uniform
+from pbbo.settings import OptimizerSettings
 from pbbo.validation import true_validation_accuracy, validation_accuracy, validation_pairs
 from pbbo.wearers import WEARER_SETS, SimulatedWearer, wearer_set
 from shared.safe_bounds import SafeBounds
@@ -69,6 +71,10 @@ def parse_overrides(items: list[str], error: Callable[[str], Any]) -> dict[str, 
         except json.JSONDecodeError:
             value = text
         out[key.strip()] = value
+    known = {f.name for f in fields(OptimizerSettings)}
+    for key in out:
+        if key not in known:
+            error(f"--pbbo: {key!r} is not a PbBO setting (known: {', '.join(sorted(known))})")
     try:
         PbBO(SafeBounds().array(), **out)
     except (ValueError, TypeError) as err:
@@ -310,10 +316,12 @@ def main(argv: list[str] | None = None) -> int:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="a setting of the PbBO row other than its default (VALUE in JSON: beta0=6, theta_factors=[0.5,1]); tune on --sets tuning",
+        help="(with --part wearers) a PbBO row setting other than its default, VALUE in JSON (beta0=6, theta_factors=[0.5,1])",
     )
     args = ap.parse_args(argv)
     args.pbbo = parse_overrides(args.pbbo, ap.error)
+    if args.pbbo and args.part != "wearers":
+        ap.error("--pbbo sets the PbBO row of the wearers' tables only: use it with --part wearers")
     if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats) < 1 or args.validation < 0:
         ap.error("--wearers, --seeds, --votes, --speed-wearers, --jobs and --latency-repeats must be >= 1, --validation >= 0")
     bounds = SafeBounds().array()

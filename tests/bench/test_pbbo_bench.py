@@ -41,7 +41,12 @@ def test_bench_pbbo_runs_the_pbbo_row_with_other_settings_and_refuses_bad_ones(t
     assert main([*argv, "--pbbo", "beta0=6", "--pbbo", "theta_factors=[0.5, 1.0]"]) == 0
     assert "the PbBO row with beta0=6, theta_factors=[0.5, 1.0]" in capsys.readouterr().out
     assert json.loads((tmp_path / "bench_pbbo.json").read_text())["config"]["pbbo"] == {"beta0": 6, "theta_factors": [0.5, 1.0]}
-    for bad, words in (("beta0=-1", "PbBO.beta0: expected a value >= 0"), ("nope=1", "PbBO.nope: unknown key"), ("beta0", "KEY=VALUE")):
+    refused = (("beta0=-1", "PbBO.beta0: expected a value >= 0"), ("nope=1", "'nope' is not a PbBO setting"), ("beta0", "KEY=VALUE"),
+               ("seed=3", "'seed' is not a PbBO setting"), ("recommend=7", "PbBO.recommend"))  # fmt: skip
+    for bad, words in refused:
         with pytest.raises(SystemExit) as err:
             main([*argv, "--pbbo", bad])
         assert err.value.code == 2 and words in capsys.readouterr().err
+    with pytest.raises(SystemExit) as err:  # the speed part and the latency line have no PbBO row to change
+        main(["--part", "speed", "--pbbo", "beta0=6", "--out", str(tmp_path)])
+    assert err.value.code == 2 and "use it with --part wearers" in capsys.readouterr().err

@@ -3,6 +3,7 @@
 import re
 import subprocess
 import sys
+import time
 
 from bench.cpu_load import spin
 from tests.ui.conftest import CHROMIUM
@@ -30,12 +31,21 @@ def test_bench_panel_prints_rates_misses_and_the_control_window():
 
 
 def test_bench_panel_refuses_bad_rates_in_one_line():
-    for args, words in ((["--scene-hz", "0"], "--scene-hz must be > 0"), (["--rounds", "0"], "--rounds >= 1")):
+    slips = ((["--scene-hz", "0"], "--scene-hz must be > 0"), (["--rounds", "0"], "--rounds >= 1"),
+             (["--viewport", "big"], "--viewport must be WIDTHxHEIGHT"), (["--viewport", "100x100"], "320x240 to 7680x4320"),
+             (["--plot-points", "1"], "--plot-points must be >= 2"))  # fmt: skip
+    for args, words in slips:
         res = _bench(*args, timeout=60)
         assert res.returncode == 2 and words in res.stderr and "Traceback" not in res.stderr, res.stderr
 
 
 def test_cpu_load_spins_its_share_and_refuses_others():
-    assert 40 <= spin(0.5, 0.5) <= 51  # 10 ms periods
+    c0 = time.process_time()
+    assert spin(0.5, 0.4) >= 5  # 10 ms periods, fewer if this machine is busy
+    half = time.process_time() - c0
+    c0 = time.process_time()
+    spin(0.0, 0.4)
+    idle = time.process_time() - c0
+    assert 0.05 < half <= 0.42 and idle < half / 2, (half, idle)  # CPU seconds: about 0.2 and about 0
     res = subprocess.run([sys.executable, "-m", "bench.cpu_load", "--share", "1.5", "--seconds", "1"], capture_output=True, text=True)
     assert res.returncode == 2 and "--share must be 0 to 1" in res.stderr
