@@ -4,6 +4,7 @@ when it runs (the daemon's start never pays for the panel's imports)."""
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import importlib
 import os
 import sys
@@ -60,6 +61,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def entry() -> int:
     """The ``exo`` command: :func:`main`, quiet when its reader goes away (``exo ... | head``)."""
+    # A crash, or SIGABRT sent to a hung command, prints every thread's Python stack to
+    # stderr (under systemd: the journal), so that a hang can be told apart from a wait.
+    faulthandler.enable()
     try:
         try:
             code = main()

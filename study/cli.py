@@ -115,6 +115,9 @@ def cmd_record(args: argparse.Namespace, stop: _Stop) -> int:
             stop.event.set()
             if hr_th is not None:
                 hr_th.join(timeout=5)
+            if hr_bridge is not None:  # no more heart-rate puts into this session's own subscribers
+                hr_bridge.close()
+                hr_bridge = None
             counts = dict(zr.received)
     finally:
         stop.event.set()

@@ -138,3 +138,18 @@ def needs(tool: str) -> pytest.MarkDecorator:
     if tool not in TOOLS:
         raise KeyError(f"unknown tool {tool!r} (known: {', '.join(TOOLS)})")
     return pytest.mark.needs(tool)
+
+
+def communicate_or_stacks(proc: subprocess.Popen, timeout: float) -> tuple[str, str]:
+    """``proc.communicate(timeout)``; if it does not end in time, SIGABRT (the ``exo`` command
+    prints every thread's stack then) and fail the test with those stacks."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        try:
+            _, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        pytest.fail(f"{proc.args!r} did not end within {timeout:g} s; its stacks:\n{(err or '')[-6000:]}")

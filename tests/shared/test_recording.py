@@ -18,7 +18,7 @@ from shared.recording.reader import RecordingError, info, iter_records, read_top
 from shared.recording.recorder import Recorder
 from shared.recording.zenoh_recorder import ZenohRecorder
 from shared.zenoh_session import make_config
-from tests.helpers import wait_for
+from tests.helpers import communicate_or_stacks, wait_for
 
 
 def _rows(n, t0=0.0):
@@ -222,7 +222,7 @@ def test_exo_recording_run_records_a_daemon_and_stops_cleanly_on_sigint(daemon, 
         assert proc.stdout.readline().startswith("recording device 'exo1'")
         time.sleep(3.0)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        out, err = communicate_or_stacks(proc, 30)
     finally:
         if proc.poll() is None:
             proc.kill()
