@@ -82,33 +82,42 @@ class DaemonLink:
     # --- the lease ---------------------------------------------------------------------
     def acquire(self, holder: str, wearer: str, session_id: int, take_over: bool = False) -> None:
         """Hold the exo for this session; ``ValueError`` naming the holder if another session has it."""
-        reply = self.command(
-            "lease", wire.LeaseRequest(op="acquire", holder=holder, wearer=wearer, session_id=session_id, take_over=take_over)
-        )
-        assert isinstance(reply, wire.Reply)
-        self.token, self.lease_lost = str(reply.detail.get("token", "")), ""
+        reply = self._take(holder, wearer, session_id, take_over)
+        self.lease_lost = ""
         self._holder = (holder, wearer, session_id)
         lease_s = float(reply.detail.get("lease_s", 10.0))
         self._stop_renewing.clear()
         self._renewer = threading.Thread(target=self._renew_forever, args=(lease_s / 3.0,), name="lease-renew", daemon=True)
         self._renewer.start()
 
+    def _take(self, holder: str, wearer: str, session_id: int, take_over: bool = False) -> wire.Reply:
+        """Ask the daemon for the lease; its token is this link's from now on (``ValueError`` if refused)."""
+        reply = self.command(
+            "lease", wire.LeaseRequest(op="acquire", holder=holder, wearer=wearer, session_id=session_id, take_over=take_over)
+        )
+        assert isinstance(reply, wire.Reply)
+        self.token = str(reply.detail.get("token", ""))
+        return reply
+
+    def _renew(self) -> None:
+        holder, wearer, session_id = self._holder
+        self.command("lease", wire.LeaseRequest(op="renew", holder=holder, wearer=wearer, session_id=session_id, token=self.token))
+
     def name_session(self, session_id: int) -> None:
         """The session this lease is for, once it exists (sent at the next renewal, and now)."""
         holder, wearer, _ = self._holder
         self._holder = (holder, wearer, session_id)
-        self.command("lease", wire.LeaseRequest(op="renew", holder=holder, wearer=wearer, session_id=session_id, token=self.token))
+        self._renew()
 
     def _renew_forever(self, every_s: float) -> None:
         wait_s = every_s
         while not self._stop_renewing.wait(wait_s):
-            holder, wearer, sid = self._holder
             try:
-                self.command("lease", wire.LeaseRequest(op="renew", holder=holder, wearer=wearer, session_id=sid, token=self.token))
+                self._renew()
                 wait_s = every_s
             except (ValueError, LeaseLost) as err:  # expired (this laptop was frozen or cut off) or taken over
                 try:  # the exo is this session's again if no other session took it meanwhile
-                    reply = self.command("lease", wire.LeaseRequest(op="acquire", holder=holder, wearer=wearer, session_id=sid))
+                    self._take(*self._holder)
                 except (ValueError, LeaseLost) as refused:
                     self.lease_lost = str(refused)
                     log.error("the session's lease on the exo is lost: %s (%s)", err, refused)
@@ -116,8 +125,6 @@ class DaemonLink:
                 except DaemonUnavailable:
                     wait_s = min(every_s, RETRY_S)
                     continue
-                assert isinstance(reply, wire.Reply)
-                self.token = str(reply.detail.get("token", ""))
                 log.warning("the session's lease on the exo had lapsed (%s): no other session had taken it, so it is held again", err)
                 wait_s = every_s
             except DaemonUnavailable as err:
