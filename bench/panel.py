@@ -44,6 +44,7 @@ from daemon.network.node import DaemonNode
 from daemon.settings import ExoConfig, load_exo_config
 from daemon.simulation.walker import Treadmill
 from shared.config_loader import build, to_dict
+from ui.cli import refresh_option_error
 
 
 def _port() -> int:
@@ -128,13 +129,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nice", type=int, default=0, help="run the panel and the browsers at this niceness (they share our 2 cores)")
     add_realtime_arguments(ap, "the exo's part (daemon, simulated motors) on CPU 0, the laptop's (panel, browsers) on the others")
     args = ap.parse_args(argv)
-    for name in ("update_hz", "scene_hz"):
-        if getattr(args, name) is not None and getattr(args, name) <= 0:
-            ap.error(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
+    why = refresh_option_error(args.update_hz, args.scene_hz, args.plot_points)  # the panel's own rules, before any window
+    if why:
+        ap.error(why)
     if args.seconds <= 0 or args.rounds < 1:
         ap.error(f"--seconds must be > 0 and --rounds >= 1, got {args.seconds:g} and {args.rounds}")
-    if args.plot_points < 2:
-        ap.error(f"--plot-points must be >= 2, got {args.plot_points}")
     try:
         check_viewport(args.viewport)
     except ValueError as err:

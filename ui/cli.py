@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import time
@@ -11,6 +12,16 @@ from pathlib import Path
 
 from shared.zenoh_session import ZenohUnavailable
 from ui.panel import Panel, PanelSettings, PortBusy
+
+
+def refresh_option_error(update_hz: float | None, scene_hz: float | None, plot_points: int) -> str | None:
+    """What is wrong with ``--update-hz``, ``--scene-hz`` (None: not given) and ``--plot-points``, or None."""
+    for flag, hz in (("--update-hz", update_hz), ("--scene-hz", scene_hz)):
+        if hz is not None and not (math.isfinite(hz) and hz > 0):
+            return f"{flag} must be a finite number > 0, got {hz}"
+    if plot_points < 2:
+        return f"--plot-points must be >= 2, got {plot_points}"
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,10 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--zenoh-config", default=None)
     ap.add_argument("--stats-file", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    if args.scene_hz is not None and args.scene_hz <= 0:
-        ap.error(f"--scene-hz must be > 0, got {args.scene_hz}")
-    if args.plot_points < 2:
-        ap.error(f"--plot-points must be >= 2, got {args.plot_points}")
+    why = refresh_option_error(args.update_hz, args.scene_hz, args.plot_points)
+    if why:
+        ap.error(why)
     for name in ("panel_width", "plots_width"):
         if not 200 <= getattr(args, name) <= 4000:
             ap.error(f"--{name.replace('_', '-')} must be 200 to 4000 px, got {getattr(args, name)}")

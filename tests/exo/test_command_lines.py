@@ -124,3 +124,12 @@ def test_output_piped_into_a_reader_that_stops_early_is_no_traceback(tmp_path):
     for args in (["bench", "pbbo", "--help"], ["wearer", "--store", store, "show", "kim"], ["check-config"]):
         res = subprocess.run(f"{EXO} {' '.join(args)} | true", shell=True, capture_output=True, text=True, timeout=60)
         assert "Traceback" not in res.stderr and "BrokenPipe" not in res.stderr, (args, res.stderr)
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [(["--update-hz", "0"], "--update-hz must be a finite number > 0"), (["--scene-hz", "-1"], "--scene-hz must be a finite number > 0"),
+     (["--update-hz", "nan"], "--update-hz must be a finite number > 0"), (["--plot-points", "1"], "--plot-points must be >= 2")],
+)  # fmt: skip
+def test_panel_refresh_options_that_cannot_work_are_refused_at_the_start(args, words):
+    one_line_refusal(run("panel", "--connect", "tcp/127.0.0.1:1", "--observer-port", "-1", *args), 2, words)

@@ -31,7 +31,7 @@ def test_bench_panel_prints_rates_misses_and_the_control_window():
 
 
 def test_bench_panel_refuses_bad_rates_in_one_line():
-    slips = ((["--scene-hz", "0"], "--scene-hz must be > 0"), (["--rounds", "0"], "--rounds >= 1"),
+    slips = ((["--scene-hz", "0"], "--scene-hz must be a finite number > 0"), (["--rounds", "0"], "--rounds >= 1"),
              (["--viewport", "big"], "--viewport must be WIDTHxHEIGHT"), (["--viewport", "100x100"], "320x240 to 7680x4320"),
              (["--plot-points", "1"], "--plot-points must be >= 2"))  # fmt: skip
     for args, words in slips:
