@@ -77,32 +77,31 @@ def check_viewport(text: str) -> tuple[int, int]:
     return width, height
 
 
-def process_cpu_s(pid: int) -> float:
-    """CPU seconds (user + system) so far of process ``pid`` (every thread of it); 0.0 once gone."""
+def _parent_and_cpu_s(pid: int | str) -> tuple[int, float] | None:
+    """``(parent pid, CPU seconds user + system so far)`` of process ``pid``, every thread of it; None once gone."""
     try:
         with open(f"/proc/{pid}/stat") as f:
             fields = f.read().rsplit(")", 1)[1].split()
     except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        return None
+    # after "pid (comm)": state, ppid, ...; utime and stime are the stat file's fields 14 and 15
+    return int(fields[1]), (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def process_cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) so far of process ``pid`` (every thread of it); 0.0 once gone."""
+    got = _parent_and_cpu_s(pid)
+    return 0.0 if got is None else got[1]
 
 
 def tree_cpu_s(root: int) -> float:
     """CPU seconds (user + system) so far of the processes descended from ``root`` (not root)."""
     parent: dict[int, int] = {}
     cpu: dict[int, float] = {}
-    tick = os.sysconf("SC_CLK_TCK")
     for name in os.listdir("/proc"):
-        if not name.isdigit():
-            continue
-        try:
-            with open(f"/proc/{name}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-        except OSError:  # gone meanwhile
-            continue
-        pid = int(name)
-        parent[pid] = int(fields[1])  # after "pid (comm)": state, ppid, ...; utime, stime are fields 14 and 15
-        cpu[pid] = (int(fields[11]) + int(fields[12])) / tick
+        got = _parent_and_cpu_s(name) if name.isdigit() else None
+        if got is not None:  # None: not a process, or gone meanwhile
+            parent[int(name)], cpu[int(name)] = got
     total = 0.0
     for pid, t in cpu.items():
         p, hops = parent.get(pid), 0

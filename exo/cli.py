@@ -51,9 +51,10 @@ def main(argv: list[str] | None = None) -> int:
         stop = StopSignals().install()
         return int(importlib.import_module("daemon.cli").main(rest, stop))
     if args.cmd == "bench" and args.which is None:
-        bench.print_usage(sys.stderr if not {"-h", "--help"} & set(rest) else sys.stdout)
+        asked = bool({"-h", "--help"} & set(rest))
+        bench.print_usage(sys.stdout if asked else sys.stderr)
         print(f"benchmarks: {', '.join(BENCHMARKS)}; see `exo bench NAME --help`")
-        return 0 if {"-h", "--help"} & set(rest) else 2
+        return 0 if asked else 2
     target = BENCHMARKS[args.which] if args.cmd == "bench" else COMMANDS[args.cmd][0]
     module, _, function = target.partition(":")
     return int(getattr(importlib.import_module(module), function or "main")(rest))
