@@ -133,3 +133,8 @@ def test_output_piped_into_a_reader_that_stops_early_is_no_traceback(tmp_path):
 )  # fmt: skip
 def test_panel_refresh_options_that_cannot_work_are_refused_at_the_start(args, words):
     one_line_refusal(run("panel", "--connect", "tcp/127.0.0.1:1", "--observer-port", "-1", *args), 2, words)
+
+
+def test_bench_pbbo_settings_slips_are_one_line():
+    one_line_refusal(run("bench", "pbbo", "--pbbo", "nope=1"), 2, "'nope' is not a PbBO setting")
+    one_line_refusal(run("bench", "pbbo", "--part", "speed", "--pbbo", "beta0=6"), 2, "use it with --part wearers")
