@@ -5,12 +5,14 @@ Each wearer walks the protocol's speeds in order (0.6, 1.0, 1.4 m/s), ``votes`` 
 (:mod:`pbbo.speed_prior`). *From scratch*: the last speed run alone, as the paper does. The
 figures: votes until the true VA of the recommendation first reaches ``target_va`` at
 the last speed (a session that never reaches it counts ``votes + 1``), the true VA at
-``votes`` votes, and the early-stop rule (:mod:`pbbo.early_stop`): where it stops and
-the VA there against the VA at ``votes``.
+``votes`` votes, the early-stop rule (:mod:`pbbo.early_stop`): where it stops and the VA
+there against the VA at ``votes``, the vote -> next proposal time at the last speed, and the
+noise factor the speed-aware model chose for the carried votes (:mod:`pbbo.prior_weight`).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -36,18 +38,24 @@ def speed_wearer(index: int, set_name: str) -> tuple[SimulatedWearer, SpeedTrend
 
 def run_speed(
     opt: PbBO, wearer: SimulatedWearer, bounds: np.ndarray, votes: int, stop: EarlyStopSettings | None
-) -> tuple[list[float], int | None]:
-    """True VA after 0..votes votes (index t), and the vote count where the stop rule fires."""
+) -> tuple[list[float], int | None, list[float]]:
+    """True VA after 0..votes votes (index t), the vote count where the stop rule fires, and
+    each vote's vote -> next proposal time (s)."""
     rule = None if stop is None else ConfidenceStop(bounds, stop.min_votes, stop.expected_va, stop.patience, seed=opt.seed)
     curve = [true_validation_accuracy(wearer.utility, opt.best(), bounds)]
     stopped = None
+    latency = []
+    a, b = opt.propose()
     for _ in range(votes):
+        pref = wearer.vote(a, b)
+        t0 = time.perf_counter()
+        opt.observe(a, b, pref)
         a, b = opt.propose()
-        opt.observe(a, b, wearer.vote(a, b))
+        latency.append(time.perf_counter() - t0)
         curve.append(true_validation_accuracy(wearer.utility, opt.best(), bounds))
         if rule is not None and stopped is None and rule.update(opt):
             stopped = opt.t
-    return curve, stopped
+    return curve, stopped, latency
 
 
 def votes_to(curve: list[float], target: float) -> int:
@@ -77,13 +85,14 @@ def one_wearer(
         wearer = base.at_speed(trend, v, seed=base.seed * 10 + k)
         prior = speed_prior(sessions, v, bounds, prior_settings)
         opt = PbBO(bounds, seed=seed * 10 + k, prior=prior, **pbbo)
-        curve, stopped = run_speed(opt, wearer, bounds, votes, stop)
-        aware.append({"speed": v, "curve": curve, "stopped": stopped})
+        curve, stopped, latency = run_speed(opt, wearer, bounds, votes, stop)
+        aware.append({"speed": v, "curve": curve, "stopped": stopped, "latency_s": latency, "prior_factor": opt.prior_factor})
         sessions.append(EarlierSession(v, list(opt.history), opt.best()))
     last = SPEEDS[-1]
     wearer = base.at_speed(trend, last, seed=base.seed * 10 + len(SPEEDS) - 1)
-    scratch_curve, scratch_stop = run_speed(PbBO(bounds, seed=seed * 10 + len(SPEEDS) - 1, **pbbo), wearer, bounds, votes, stop)
-    return {"kind": base.kind, "aware": aware, "scratch": {"curve": scratch_curve, "stopped": scratch_stop}}
+    scratch = PbBO(bounds, seed=seed * 10 + len(SPEEDS) - 1, **pbbo)
+    scratch_curve, scratch_stop, scratch_latency = run_speed(scratch, wearer, bounds, votes, stop)
+    return {"kind": base.kind, "aware": aware, "scratch": {"curve": scratch_curve, "stopped": scratch_stop, "latency_s": scratch_latency}}
 
 
 def summarize(results: list[dict[str, Any]], target: float, votes: int) -> dict[str, Any]:
@@ -107,6 +116,14 @@ def summarize(results: list[dict[str, Any]], target: float, votes: int) -> dict[
             "from_scratch_mean": float(np.mean([s["curve"][-1] for s in scratch])),
             "speed_aware_worst": float(np.min([a["curve"][-1] for a in aware3])),
             "from_scratch_worst": float(np.min([s["curve"][-1] for s in scratch])),
+        },
+        "latency_ms_median_last_vote": {
+            "speed_aware": 1000 * float(np.median([a["latency_s"][-1] for a in aware3])),
+            "from_scratch": 1000 * float(np.median([s["latency_s"][-1] for s in scratch])),
+        },
+        "prior_factor_at_end": {
+            ("no carried votes" if f is None else f"{f:g}"): sum(1 for a in aware3 if a["prior_factor"] == f)
+            for f in sorted({a["prior_factor"] for a in aware3}, key=lambda f: -1.0 if f is None else f)
         },
         "start_va": {
             "speed_aware_mean": float(np.mean([a["curve"][0] for a in aware3])),
@@ -181,6 +198,12 @@ def print_speed(set_name: str, results: list[dict[str, Any]], votes: int, target
             f"{k} {x['votes_speed_aware']:.1f}/{x['votes_from_scratch']:.1f}, {x['final_speed_aware']:.3f}/{x['final_from_scratch']:.3f}"
             for k, x in s["by_kind"].items()
         )
+    )
+    lat = s["latency_ms_median_last_vote"]
+    factors = ", ".join(f"{f}: {n}" for f, n in s["prior_factor_at_end"].items())
+    print(
+        f"vote -> next proposal at vote {votes}, {SPEEDS[-1]:g} m/s (median): speed-aware {lat['speed_aware']:.1f} ms,"
+        f" from scratch {lat['from_scratch']:.1f} ms; carried votes' noise factor at the end (0: left out): {factors}"
     )
     es = EarlyStopSettings()
     rows = "; ".join(

@@ -5,7 +5,8 @@
 (:mod:`pbbo.preference_gp`), the choice of its length scale and noise from the votes
 (:mod:`pbbo.hyperparameters`), candidate sampling (:mod:`pbbo.sampling`) and the two-beta
 UCB (:mod:`pbbo.acquisition`). A prior (:mod:`pbbo.speed_prior`) can carry votes over from
-the wearer's earlier speeds. :class:`RandomSearch` is the baseline.
+the wearer's earlier speeds, weighted by how well they predict the session's own votes
+(:mod:`pbbo.prior_weight`). :class:`RandomSearch` is the baseline.
 
 Determinism: the candidates of a proposal are drawn from a generator seeded with
 ``(seed, number of votes observed)``, so the next pair depends only on the seed and the
@@ -28,6 +29,7 @@ from pbbo.hyperparameters import EvidenceGrid, Selection
 from pbbo.kernels import RBF, AnchoredRBF, KernelSpace
 from pbbo.likelihood import ProbitPreferenceLikelihood
 from pbbo.preference_gp import PreferenceGP
+from pbbo.prior_weight import PriorWeighting
 from pbbo.settings import OptimizerSettings
 from pbbo.speed_prior import VotePrior
 from shared.config_loader import build, to_dict
@@ -156,6 +158,10 @@ class PbBO:
             for a, b, p, scale in prior.votes:
                 xa, xb = check_point(a, self.bounds, "prior vote x0"), check_point(b, self.bounds, "prior vote x1")
                 self.data.add_vote(xa, xb, p, scale)
+        self._weighting: PriorWeighting | None = None
+        if self.data.n_votes and s["prior_weighting"] == "evidence":
+            self._weighting = PriorWeighting(self.data.n_votes, tuple(s["prior_noise_factors"]), s["prior_min_votes"])
+        self._weighted: tuple[int, float | None, PreferenceGP] | None = None
         self._grid = None
         if s["hyperparameters"] == "evidence":
             self._grid = EvidenceGrid(s["theta"], s["sigma_n"], tuple(s["theta_factors"]), tuple(s["sigma_factors"]), s["hyper_prior_sd"])
@@ -184,13 +190,30 @@ class PbBO:
         """Number of pairs observed so far in this session (the ``t`` of ``beta_t``)."""
         return len(self.history)
 
+    def _votes(self) -> tuple[float | None, PreferenceGP]:
+        """The votes the model is fitted to, at the configured hyperparameters (fitted), and the
+        noise factor of the carried votes among them (None without a prior or with ``fixed``)."""
+        if self._weighted is None or self._weighted[0] != self.data.n_votes:
+            if self._weighting is None:
+                self._weighted = (self.data.n_votes, None, self.data.fit())
+            else:
+                factor, votes, _ = self._weighting.choose(self.data)
+                self._weighted = (self.data.n_votes, factor, votes)
+        return self._weighted[1], self._weighted[2]
+
+    @property
+    def prior_factor(self) -> float | None:
+        """The factor on the carried votes' noise used now (0: left out; None: no weighting)."""
+        return self._votes()[0]
+
     @property
     def gp(self) -> PreferenceGP:
-        """The fitted model: the votes at the configured or the learned hyperparameters."""
-        if self._grid is None or self.data.n_votes < self.settings["hyper_min_votes"]:
-            return self.data.fit()
+        """The fitted model: the (weighted) votes at the configured or the learned hyperparameters."""
+        _, votes = self._votes()
+        if self._grid is None or votes.n_votes < self.settings["hyper_min_votes"]:
+            return votes
         if self._selected_at != self.data.n_votes:
-            self._selection = self._grid.select(self.data)
+            self._selection = self._grid.select(votes)
             self._selected_at = self.data.n_votes
         assert self._selection is not None
         return self._selection.model
@@ -316,13 +339,14 @@ class PbBO:
         """
         span = self.bounds[:, 1] - self.bounds[:, 0]
         radius = self.settings["support_radius"]
-        first_own = self.data.n_votes - sum(2 if p == 0 else 1 for _, _, p in self.history)
+        _, votes = self._votes()
+        first_own = votes.n_votes - sum(2 if p == 0 else 1 for _, _, p in self.history)
         support: dict[int, list[int]] = {}  # session vote -> its GP votes
         session_vote = 0
         k = first_own
         for _, _, p in self.history:
             ks = [k, k + 1] if p == 0 else [k]
-            a, b = self.data.vote_points(k)
+            a, b = votes.vote_points(k)
             if min(np.sqrt(np.mean(((a - x) / span) ** 2)), np.sqrt(np.mean(((b - x) / span) ** 2))) < radius:
                 support[session_vote] = ks
             session_vote += 1
@@ -331,7 +355,7 @@ class PbBO:
             return x
         (drop,) = support.values()
         sel = self.gp
-        reduced = self.data.without_votes(set(drop)).with_hyperparameters(sel.kernel, sel.likelihood).fit()
+        reduced = votes.without_votes(set(drop)).with_hyperparameters(sel.kernel, sel.likelihood).fit()
         mean, _ = reduced.predict(pts, return_var=False)
         return pts[int(np.argmax(mean))]
 

@@ -107,6 +107,14 @@ class PreferenceGP:
         gp._distances = self._kernel_distances()
         return gp
 
+    def with_scaled_votes(self, first_n: int, factor: float) -> PreferenceGP:
+        """A GP over the same points and votes with the noise of votes ``0 .. first_n-1`` times ``factor`` (> 0)."""
+        if not (np.isfinite(factor) and factor > 0):
+            raise ValueError(f"a noise factor must be a finite number > 0, got {factor!r}")
+        gp = self.with_hyperparameters(self.kernel, self.likelihood)
+        gp._scales = [s * factor if k < first_n else s for k, s in enumerate(self._scales)]
+        return gp
+
     def vote_points(self, k: int) -> tuple[Array, Array]:
         """The two points of vote ``k``."""
         return self._points[self._i0[k]], self._points[self._i1[k]]

@@ -49,6 +49,18 @@ class OptimizerSettings:
     sigma_factors: list[float] = setting([1.0, 2.0, 4.0], gt=0, max_len=9, doc="sigma_n grid, multiples of sigma_n")
     hyper_prior_sd: float = setting(1.0, gt=0, le=10, doc="width (natural-log units) of the log-normal prior on theta and sigma_n")
     hyper_min_votes: int = setting(4, ge=1, le=1000, doc="GP votes (a 'no preference' counts 2) before the grid is used")
+    prior_weighting: str = setting(
+        "evidence",
+        choices=("evidence", "fixed"),
+        doc="votes carried from other speeds: fixed: at their own noise; evidence: their noise factor chosen per vote"
+        " by how well they predict the session's votes",
+    )
+    prior_noise_factors: list[float] = setting(
+        [1.0, 3.0, 10.0, 0.0], ge=0, max_len=9, doc="evidence: candidate factors on the carried votes' noise (0: without them)"
+    )
+    prior_min_votes: int = setting(
+        2, ge=1, le=1000, doc="evidence: the session's own GP votes before the factor is chosen (until then the first factor)"
+    )
     recommend: str = setting(
         "robust",
         choices=("robust", "mean", "lcb", "last"),
@@ -62,7 +74,7 @@ class OptimizerSettings:
     support_radius: float = setting(0.05, gt=0, le=1, doc="robust: a vote supports a point within this RMS share of the ranges")
 
     def validate(self) -> None:
-        for name in ("theta_factors", "sigma_factors"):
+        for name in ("theta_factors", "sigma_factors", "prior_noise_factors"):
             if not getattr(self, name):
                 raise ConfigError(name, "expected at least one factor (use [1.0] for the configured value alone)")
 

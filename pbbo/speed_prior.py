@@ -14,7 +14,9 @@ The paper's optimized profiles change smoothly with walking speed. A session at 
    the shift of the fitted optimum, i.e. the wearer is assumed to like at ``v`` what it
    liked at ``v_k`` moved along with its optimum. Pairs that leave the safe box are
    dropped. A transported vote is softer evidence than today's: its probit noise is
-   ``noise_scale * (1 + |v - v_k| / speed_scale_mps)`` times ``sigma_n``.
+   ``noise_scale * (1 + |v - v_k| / speed_scale_mps)`` times ``sigma_n``; how much they
+   count beyond that is chosen during the session by how well they predict its own votes
+   (:mod:`pbbo.prior_weight`).
 
 The GP of the new session then starts from those votes and the new votes refine it, so
 the second and third speeds need fewer comparisons. :func:`profile_at_speed` answers the

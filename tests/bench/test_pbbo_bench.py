@@ -14,10 +14,14 @@ def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, caps
     out = capsys.readouterr().out
     for words in ("tuning wearers (rmse, phase_weighted", "held-out wearers (l1_early", "worst 10%", "No-W (GP-UCB)", "PbBO (paper exact)",
                   "last (Algorithm 2)", "vote -> next proposal at t=3: 2,000 candidates", "votes until true VA >= 0.95 at 1.4 m/s",
-                  "early stop (expected VA >= 0.9", "PbBO's worst sessions: "):  # fmt: skip
+                  "early stop (expected VA >= 0.9", "PbBO's worst sessions: ",
+                  "vote -> next proposal at vote 3, 1.4 m/s (median): speed-aware",
+                  "carried votes' noise factor at the end (0: left out): "):  # fmt: skip
         assert words in out, words
     report = json.loads((tmp_path / "bench_pbbo.json").read_text())
     assert set(report["sets"]) == {"tuning", "held-out"} and set(report["speed"]) == {"tuning", "held-out"}
+    speed = report["speed"]["held-out"]
+    assert sum(speed["prior_factor_at_end"].values()) == 1 and speed["latency_ms_median_last_vote"]["speed_aware"] > 0
     held = report["sets"]["held-out"]["PbBO"]
     assert held["sessions"] == 2 and 0.0 <= held["true_va"]["worst"] <= held["true_va"]["worst_decile"] <= held["true_va"]["mean"] <= 1.0
     assert set(held["rules"]) == {"robust", "lcb", "mean", "last (Algorithm 2)"}

@@ -1,0 +1,86 @@
+"""How much the votes carried over from other speeds count, chosen by today's votes.
+
+A speed-aware session (:mod:`pbbo.speed_prior`) starts with votes transported from the
+wearer's earlier speeds. They help while the session has few votes of its own, and they
+mislead when the wearer's liking did not move as the prior assumed (it drifted, or its
+optimum moved differently than the fitted trend). So the weight of the transported votes
+is a hyperparameter, chosen after every vote by how well the prior *predicts today's
+votes*:
+
+``score(c) = log p(all votes | c) - log p(transported votes | c)`` (Laplace evidence),
+
+the conditional evidence of the session's own votes given the transported ones, whose
+probit noise is multiplied by ``c`` (a factor of 0 leaves them out; the score is then the
+evidence of the session's votes alone). The factor of highest score is used. Until the
+session has ``min_votes`` votes of its own the first factor is used, since with no votes
+every factor scores the same.
+
+Both terms are fitted at the configured ``theta`` and ``sigma_n``; the evidence grid
+(:mod:`pbbo.hyperparameters`) then runs on the weighted votes. The transported votes'
+evidence does not change during a session and is computed once per factor. Cost: one fit
+of all the votes per factor and vote.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from pbbo.preference_gp import PreferenceGP
+
+
+@dataclass
+class PriorWeighting:
+    """Chooses the noise factor of the first ``n_prior`` votes of a :class:`PreferenceGP`.
+
+    ``factors``: the candidates (dimensionless, >= 0; 0 = without the transported votes).
+    ``min_votes``: GP votes of the session's own (a "no preference" counts 2) before the
+    choice is made.
+    """
+
+    n_prior: int
+    factors: tuple[float, ...]
+    min_votes: int = 2
+    _prior_evidence: dict[float, float] = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.n_prior < 0:
+            raise ValueError(f"n_prior must be >= 0, got {self.n_prior}")
+        if not self.factors or any(not (f >= 0) for f in self.factors):
+            raise ValueError(f"factors must be a non-empty list of numbers >= 0, got {list(self.factors)}")
+        if self.min_votes < 1:
+            raise ValueError(f"min_votes must be >= 1, got {self.min_votes}")
+
+    def weighted(self, data: PreferenceGP, factor: float) -> PreferenceGP:
+        """``data`` with its transported votes' noise times ``factor`` (0: without them), not yet fitted."""
+        if factor == 0:
+            return data.without_votes(set(range(self.n_prior)))
+        return data.with_scaled_votes(self.n_prior, factor)
+
+    def _prior_log_evidence(self, weighted: PreferenceGP, factor: float) -> float:
+        if factor == 0:
+            return 0.0
+        if factor not in self._prior_evidence:
+            prior_only = weighted.without_votes(set(range(self.n_prior, weighted.n_votes))).fit()
+            self._prior_evidence[factor] = prior_only.log_evidence
+        return self._prior_evidence[factor]
+
+    def choose(self, data: PreferenceGP) -> tuple[float, PreferenceGP, dict[float, float]]:
+        """``(factor, votes at that factor (fitted), score of every factor)`` for ``data``.
+
+        ``data`` holds the ``n_prior`` transported votes first, then the session's own.
+        """
+        own = data.n_votes - self.n_prior
+        if own < 0:
+            raise ValueError(f"data has {data.n_votes} votes, fewer than the {self.n_prior} transported ones")
+        if self.n_prior == 0 or own < self.min_votes:
+            return self.factors[0], self.weighted(data, self.factors[0]).fit(), {}
+        scores: dict[float, float] = {}
+        best: tuple[float, float, PreferenceGP] | None = None
+        for factor in self.factors:
+            gp = self.weighted(data, factor).fit()
+            score = gp.log_evidence - self._prior_log_evidence(gp, factor)
+            scores[factor] = score
+            if best is None or score > best[0]:
+                best = (score, factor, gp)
+        assert best is not None
+        return best[1], best[2], scores

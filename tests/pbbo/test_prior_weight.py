@@ -1,0 +1,104 @@
+"""The weight of votes carried from other speeds, chosen by how well they predict the session's votes."""
+
+import numpy as np
+import pytest
+
+from pbbo import PbBO
+from pbbo.kernels import RBF, KernelSpace
+from pbbo.likelihood import ProbitPreferenceLikelihood
+from pbbo.preference_gp import PreferenceGP
+from pbbo.prior_weight import PriorWeighting
+from pbbo.speed_prior import VotePrior
+from shared.safe_bounds import SafeBounds
+
+B = SafeBounds().array()
+SPAN = B[:, 1] - B[:, 0]
+IDEAL = B[:, 0] + 0.3 * SPAN
+
+
+def utility(x):
+    return -np.sum(((np.atleast_2d(x) - IDEAL) / SPAN) ** 2, axis=1)
+
+
+def pairs(n, seed):
+    rng = np.random.default_rng(seed)
+    return [(B[:, 0] + SPAN * rng.random(6), B[:, 0] + SPAN * rng.random(6)) for _ in range(n)]
+
+
+def truthful(a, b):
+    return 1 if utility(a)[0] > utility(b)[0] else -1
+
+
+def votes_gp(prior_pairs, own_pairs, own_sign):
+    """Carried votes (truthful, noise x2) first, then the session's (truthful x own_sign)."""
+    gp = PreferenceGP(RBF(8.0, KernelSpace.for_bounds(B, "unit")), ProbitPreferenceLikelihood(0.1))
+    for a, b in prior_pairs:
+        gp.add_vote(a, b, truthful(a, b), 2.0)
+    for a, b in own_pairs:
+        gp.add_vote(a, b, own_sign * truthful(a, b))
+    return gp
+
+
+@pytest.mark.parametrize("own_sign", [1, -1])
+def test_carried_votes_are_kept_when_they_predict_todays_and_left_out_when_they_contradict(own_sign):
+    shared = pairs(12, 0)
+    gp = votes_gp(shared, shared[:8] + pairs(4, 1), own_sign)
+    weighting = PriorWeighting(12, (1.0, 3.0, 10.0, 0.0))
+    factor, model, scores = weighting.choose(gp)
+    assert set(scores) == {1.0, 3.0, 10.0, 0.0} and factor == max(scores, key=scores.get)
+    if own_sign == 1:
+        assert factor in (1.0, 3.0) and scores[factor] > scores[0.0] + 1.0 and model.n_votes == 24
+    else:
+        assert factor == 0.0 and model.n_votes == 12
+    # The model follows today's votes either way.
+    winners = [a if own_sign * truthful(a, b) == 1 else b for a, b in shared[:8]]
+    losers = [b if own_sign * truthful(a, b) == 1 else a for a, b in shared[:8]]
+    assert np.mean(model.predict(np.array(winners))[0] > model.predict(np.array(losers))[0]) >= 0.75
+
+
+def test_before_enough_votes_of_its_own_the_first_factor_is_used():
+    shared = pairs(12, 0)
+    weighting = PriorWeighting(12, (3.0, 0.0), min_votes=3)
+    factor, model, scores = weighting.choose(votes_gp(shared, shared[:2], -1))
+    assert (factor, scores, model.n_votes) == (3.0, {}, 14)
+    with pytest.raises(ValueError, match="fewer than the 12 transported"):
+        weighting.choose(votes_gp(shared[:5], [], 1))
+    for bad, words in (({"factors": ()}, "non-empty"), ({"factors": (1.0, -1.0)}, ">= 0"), ({"min_votes": 0}, "min_votes")):
+        with pytest.raises(ValueError, match=words):
+            PriorWeighting(**({"n_prior": 2, "factors": (1.0,)} | bad))
+
+
+def test_pbbo_weighs_a_contradicting_prior_down_and_replays_the_choice():
+    carried = [(a, b, -truthful(a, b), 2.0) for a, b in pairs(20, 2)]  # a prior that says the opposite of the wearer
+    prior = VotePrior(carried, IDEAL + 0.2 * SPAN)
+    opt = PbBO(B, seed=1, prior=prior, n_candidates=300)
+    assert opt.prior_factor == 1.0  # no vote of its own yet: the prior as given
+    for _ in range(10):
+        a, b = opt.propose()
+        opt.observe(a, b, truthful(a, b))
+    assert opt.prior_factor in (10.0, 0.0)
+    fixed = PbBO(B, seed=1, prior=prior, n_candidates=300, prior_weighting="fixed")
+    for a, b, p in opt.history:
+        fixed.observe(a, b, p)
+    assert fixed.prior_factor is None
+    assert utility(opt.best())[0] > utility(fixed.best())[0]  # same votes; the weighted model recommends better
+    again = PbBO(B, seed=1, prior=prior, n_candidates=300)
+    for a, b, p in opt.history:
+        again.observe(a, b, p)
+    assert again.prior_factor == opt.prior_factor
+    np.testing.assert_array_equal(again.propose()[0], opt.propose()[0])
+    assert PbBO(B, seed=1).prior_factor is None  # no prior, nothing to weigh
+
+
+@pytest.mark.parametrize(
+    ("kw", "words"),
+    [
+        ({"prior_noise_factors": []}, r"PbBO\.prior_noise_factors: expected at least one factor"),
+        ({"prior_noise_factors": [1.0, -3.0]}, r"PbBO\.prior_noise_factors\[1\]: expected a value >= 0"),
+        ({"prior_weighting": "average"}, r"PbBO\.prior_weighting: expected one of 'evidence', 'fixed'"),
+        ({"prior_min_votes": 0}, r"PbBO\.prior_min_votes: expected a value >= 1"),
+    ],
+)
+def test_bad_prior_weighting_settings_name_the_key(kw, words):
+    with pytest.raises(ValueError, match=words):
+        PbBO(B, **kw)
