@@ -12,7 +12,11 @@ daemon's machine (on the exo they run on the laptop). With ``--cpu-split`` (the 
 machine of 2 or more cores) the exo's part, the daemon's process and the simulated motors
 (which stand for hardware), runs on CPU 0 and the laptop's part, the panel and the browsers
 and their driver, on the other cores: the nearest this machine comes to the laptop being
-another computer. ``--no-cpu-split`` shares every core; ``--nice 10`` lowers the panel's
+another computer. The laptop's part is held there by a cpuset cgroup where one can be made
+(:mod:`bench.cpu_confine`: Chromium's software renderer pins its worker threads to every
+core, and plain affinity does not stop it); the figures say which. After the misses, the
+bench prints what else ran on CPU 0 in each window (kernel time, interrupts, softirqs:
+:mod:`bench.cpu_interrupts`). ``--no-cpu-split`` shares every core; ``--nice 10`` lowers the panel's
 and the browsers' priority.
 
 Each round has a third window, the control (``--no-control`` leaves it out): no panel, and
@@ -25,6 +29,7 @@ wake-ups on a virtual machine), not the panel's: the bench prints both ratios.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -34,8 +39,11 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+from bench import cpu_interrupts
+from bench.cpu_confine import CpuConfinement
 from bench.panel_browsers import check_viewport, process_cpu_s
 from bench.realtime_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
 from daemon.assembly import build_daemon
@@ -57,14 +65,14 @@ class _PanelWithBrowsers:
     """The panel in its own process and, in another, headless Chromium with a page on each view."""
 
     def __init__(
-        self, endpoint: str, chromium: str, nice: int, cpus: set[int] | None, tmp: Path, round_no: int, panel_args: list[str], viewport: str
+        self, endpoint: str, chromium: str, place: Callable[[], None], tmp: Path, round_no: int, panel_args: list[str], viewport: str
     ) -> None:
         self.port, self.oport = _port(), _port()
         self.stats_file = tmp / f"panel-{round_no}.json"
         cmd = [sys.executable, "-m", "ui.cli", "--connect", endpoint, "--port", str(self.port), "--observer-port", str(self.oport),
                "--stats-file", str(self.stats_file), *panel_args]  # fmt: skip
 
-        self.place = laptop_side(cpus, nice)
+        self.place = place
         log = tmp / f"panel-{round_no}.log"
         with log.open("w") as err:
             self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, preexec_fn=self.place)
@@ -156,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     chromium = args.chromium
     window = args.seconds / max(args.rounds, 1)
     counts = {"closed": [0, 0, 0], "open": [0, 0, 0], "control": [0, 0, 0]}  # [misses, ticks, of the misses late starts]
+    on_exo_cpu: dict[str, dict[str, int]] = {}  # what ran on CPU 0 besides the exo's threads, per window kind
+    window_s: dict[str, float] = {}
     busy: list[float] = []  # the laptop side's CPU share in each open window (cores)
     rates: list[list[float]] = []
     scene_rates: list[list[float]] = []
@@ -164,7 +174,21 @@ def main(argv: list[str] | None = None) -> int:
     pushed: list[float] = []
     if args.cpu_split:  # the whole daemon process on CPU 0, as on its own computer: its threads inherit this
         os.sched_setaffinity(0, {0})
-    with tempfile.TemporaryDirectory() as tmp, build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
+    # The browsers stand in for browsers on another computer: a cpuset holds them to the laptop's
+    # cores, since Chromium's software renderer pins its own threads to every core.
+    confine = CpuConfinement(others) if args.cpu_split else contextlib.nullcontext()
+
+    def place() -> None:
+        if isinstance(confine, CpuConfinement):
+            confine.join()
+        if args.nice:
+            os.nice(args.nice)
+
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        confine,
+        build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm,
+    ):
         node = DaemonNode(cfg, dm.loop, dm.profile, Path(tmp) / "profiles.yaml").start()
         dm.loop.supervisor.request_assist()
         if args.cpu_split:
@@ -182,7 +206,11 @@ def main(argv: list[str] | None = None) -> int:
             """``wait()``, counting the daemon's misses and ticks meanwhile as ``kind``; its result."""
             st = dm.loop.stats
             m0, t0, l0 = st.deadline_misses, st.ticks, st.late_starts
+            before, w0 = cpu_interrupts.snapshot(0), time.monotonic()
             result = wait()
+            seen = cpu_interrupts.difference(cpu_interrupts.snapshot(0), before)
+            window_s[kind] = window_s.get(kind, 0.0) + time.monotonic() - w0
+            on_exo_cpu[kind] = {k: on_exo_cpu.get(kind, {}).get(k, 0) + v for k, v in seen.items()}
             counts[kind][0] += st.deadline_misses - m0
             counts[kind][1] += st.ticks - t0
             counts[kind][2] += st.late_starts - l0
@@ -193,8 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"round {r + 1}: panel closed {window:g} s ...", file=sys.stderr, flush=True)
                 measured("closed", lambda: time.sleep(window))
                 print(f"round {r + 1}: panel + two browsers {window:g} s ...", file=sys.stderr, flush=True)
-                laptop = others if args.cpu_split else None
-                panel = _PanelWithBrowsers(endpoint, chromium, args.nice, laptop, Path(tmp), r, panel_args, args.viewport)
+                panel = _PanelWithBrowsers(endpoint, chromium, place, Path(tmp), r, panel_args, args.viewport)
                 try:
                     panel.start_browsers(window)
                     page_rates, page_scene, per_update_s, laptop_busy = measured("open", panel.rates)
@@ -225,8 +252,8 @@ def main(argv: list[str] | None = None) -> int:
             node.close()
     pct = {k: 100.0 * m / max(t, 1) for k, (m, t, _) in counts.items()}
     arrangement = (
-        "the exo on CPU 0 (the daemon's process and the simulated motors), the panel and the browsers on the others"
-        if args.cpu_split
+        f"the exo on CPU 0 (the daemon's process and the simulated motors), the panel and the browsers on the others, held by {confine.how}"
+        if isinstance(confine, CpuConfinement)
         else "all on every core"
     )
     c = cfg.control
@@ -250,7 +277,23 @@ def main(argv: list[str] | None = None) -> int:
         shares = ", ".join(f"{b:.2f}" for b in busy)
         print(f"control, no panel, the laptop's cores as busy ({shares} cores): {mb}/{tb} ({pct['control']:.3f} %), {lb} late starts;"
               f" open vs control ratio {_ratio(pct['open'], pct['control'])}")  # fmt: skip
+    if args.cpu_split and on_exo_cpu:
+        _print_exo_cpu(on_exo_cpu, window_s)
     return 0
+
+
+def _print_exo_cpu(per_window: dict[str, dict[str, int]], seconds: dict[str, float]) -> None:
+    """What ran on the exo's CPU 0 besides its threads, per window: kernel time and the most changed counters."""
+    kinds = list(per_window)
+    times = {w: cpu_interrupts.stat_ms_per_s(per_window[w], seconds[w]) for w in kinds}
+    if any(times.values()):
+        cols = " / ".join(kinds)
+        row = "; ".join(f"{f} " + " / ".join(f"{times[w].get(f, 0.0):.1f}" for w in kinds) for f in ("irq", "softirq", "steal", "system"))
+        print(f"on the exo's CPU 0, ms per s ({cols}): {row}")
+    changed = cpu_interrupts.most_changed(per_window, seconds)
+    if changed:
+        row = "; ".join(f"{k} " + " / ".join(f"{r[w]:.0f}" for w in kinds) for k, r in changed)
+        print(f"on the exo's CPU 0, most changed per s ({' / '.join(kinds)}): {row}")
 
 
 def _ratio(a: float, b: float) -> str:
