@@ -15,7 +15,11 @@ figures say what they were measured with.
 
 from __future__ import annotations
 
+import errno
 import os
+import signal
+import sys
+import time
 from pathlib import Path
 from types import TracebackType
 
@@ -40,6 +44,8 @@ class CpuConfinement:
         self.name = name or f"exo-bench-laptop-{os.getpid()}"
         self.v1_root, self.v2_root = v1_root, v2_root
         self.path: Path | None = None
+        self._procs = b""  # the cgroup.procs path, encoded before any fork (join runs in a preexec_fn)
+        self._enabled_v2: Path | None = None  # a subtree_control this confinement switched cpuset on in
         self.how = f"affinity only (CPU {_cpu_list(self.cpus)}; a thread that sets its own affinity can leave)"
 
     def __enter__(self) -> CpuConfinement:
@@ -48,9 +54,10 @@ class CpuConfinement:
             try:
                 self.path = make()
             except OSError as err:
-                why.append(f"{err.strerror or err} ({err.filename or ''})".strip())
+                why.append(f"{err.strerror or err}" + (f" ({err.filename})" if err.filename else ""))
                 continue
-            self.how = f"a cpuset cgroup on CPU {_cpu_list(self.cpus)} ({self.path})"
+            self._procs = os.fsencode(self.path)
+            self.how = f"a cpuset cgroup on CPU {_cpu_list(self.cpus)} ({self.path.parent})"
             return self
         self.how += "; no cpuset cgroup: " + "; ".join(why)
         return self
@@ -72,8 +79,10 @@ class CpuConfinement:
         controllers = self.v2_root / "cgroup.controllers"
         if not controllers.exists() or "cpuset" not in controllers.read_text().split():
             raise FileNotFoundError(2, "no cgroup v2 with the cpuset controller", str(self.v2_root))
-        if "cpuset" not in (self.v2_root / "cgroup.subtree_control").read_text().split():
-            (self.v2_root / "cgroup.subtree_control").write_text("+cpuset")
+        control = self.v2_root / "cgroup.subtree_control"
+        if "cpuset" not in control.read_text().split():
+            control.write_text("+cpuset")
+            self._enabled_v2 = control  # switched off again on exit
         path = self.v2_root / self.name
         path.mkdir(exist_ok=True)
         try:
@@ -89,20 +98,54 @@ class CpuConfinement:
         return self.path is not None
 
     def join(self) -> None:
-        """Put the calling process (and so its later children and threads) on the CPUs: for a ``preexec_fn``."""
-        if self.path is not None:
-            self.path.write_text(str(os.getpid()))
+        """Put the calling process (and so its later children and threads) on the CPUs: for a ``preexec_fn``.
+
+        Between fork and exec of a threaded parent only plain system calls are safe, so this
+        writes with ``os.open``/``os.write`` to a path encoded beforehand.
+        """
+        if self._procs:
+            fd = os.open(self._procs, os.O_WRONLY)
+            try:
+                os.write(fd, str(os.getpid()).encode())
+            finally:
+                os.close(fd)
         os.sched_setaffinity(0, self.cpus)
 
+    def members(self) -> list[int]:
+        """The processes in the cgroup now (none without one)."""
+        if self.path is None:
+            return []
+        try:
+            return [int(p) for p in self.path.read_text().split()]
+        except OSError:
+            return []
+
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        """Remove the cgroup. Members still in it are the bench's own leftovers (a browser whose
+        driver was killed): they are killed, since outside it they would run on every core."""
         if self.path is None:
             return
         group = self.path.parent
-        parent_procs = group.parent / "cgroup.procs"
-        try:
-            for pid in group.joinpath("cgroup.procs").read_text().split():  # a straggler goes back to the parent
-                parent_procs.write_text(pid)
-            group.rmdir()
-        except OSError:
-            pass
+        deadline = time.monotonic() + 5.0
+        while True:
+            for pid in self.members():
+                if pid == os.getpid():
+                    continue
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:  # gone already, or not ours to kill
+                    pass
+            try:
+                group.rmdir()
+                break
+            except OSError as err:
+                if err.errno != errno.EBUSY or time.monotonic() > deadline:  # EBUSY: members still exiting
+                    print(f"(the cpuset cgroup {group} could not be removed: {err.strerror}; remove it by hand)", file=sys.stderr)
+                    break
+                time.sleep(0.05)
+        if self._enabled_v2 is not None:
+            try:
+                self._enabled_v2.write_text("-cpuset")
+            except OSError:  # another cgroup uses it now: leave it on
+                pass
         self.path = None

@@ -8,9 +8,10 @@ Where a file is missing (not Linux) the snapshot has no entries from it.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-#: ``/proc/stat`` fields after the CPU name, in order (units of USER_HZ ticks, 10 ms).
+#: ``/proc/stat`` fields after the CPU name, in order (units of USER_HZ ticks).
 _STAT_FIELDS = ("user", "nice", "system", "idle", "iowait", "irq", "softirq", "steal")
 
 
@@ -29,7 +30,7 @@ def _column(path: Path, cpu: int, prefix: str) -> dict[str, int]:
     for line in lines[1:]:
         label, _, rest = line.partition(":")
         fields = rest.split()
-        if len(fields) > col and fields[col].isdigit():
+        if len(fields) >= len(header) and fields[col].isdigit():  # not the machine-wide ERR / MIS rows
             desc = " ".join(fields[len(header) :])
             out[f"{prefix}{label.strip()} {desc}".strip()] = int(fields[col])
     return out
@@ -43,7 +44,7 @@ def _stat(cpu: int) -> dict[str, int]:
     for line in lines:
         fields = line.split()
         if fields and fields[0] == f"cpu{cpu}":
-            return {f"stat {k} (10 ms ticks)": int(v) for k, v in zip(_STAT_FIELDS, fields[1:])}
+            return {f"stat {k} (ticks)": int(v) for k, v in zip(_STAT_FIELDS, fields[1:])}
     return {}
 
 
@@ -59,7 +60,15 @@ def difference(after: dict[str, int], before: dict[str, int]) -> dict[str, int]:
 
 def stat_ms_per_s(counters: dict[str, int], seconds: float) -> dict[str, float]:
     """The ``/proc/stat`` times in ``counters`` as ms per s of the window (``irq``, ``softirq``, ``steal``, ...)."""
-    return {k.split()[1]: 10.0 * v / max(seconds, 1e-9) for k, v in counters.items() if k.startswith("stat ")}
+    ms_per_tick = 1000.0 / _ticks_per_s()
+    return {k.split()[1]: ms_per_tick * v / max(seconds, 1e-9) for k, v in counters.items() if k.startswith("stat ")}
+
+
+def _ticks_per_s() -> int:
+    try:
+        return int(os.sysconf("SC_CLK_TCK"))
+    except (ValueError, OSError, AttributeError):
+        return 100
 
 
 def most_changed(per_window: dict[str, dict[str, int]], seconds: dict[str, float], n: int = 5) -> list[tuple[str, dict[str, float]]]:

@@ -30,7 +30,7 @@ optimizer:
   support_radius: 0.05    # robust: a vote supports a point within this RMS share of the ranges
   prior_weighting: evidence  # speed-aware sessions: fixed: carried votes at their own noise; evidence: their weight chosen per vote
   prior_noise_factors: [1.0, 3.0, 10.0, 0.0]  # evidence: factors on the carried votes' noise (0: left out)
-  prior_min_votes: 2      # evidence: the session's own votes before the factor is chosen
+  prior_min_votes: 2      # evidence: the session's own GP votes (a no-preference counts 2) before the factor is chosen
 
 safe_bounds:              # a in % of the gait cycle, b in Nm of interaction torque
   a1: [3, 25]

@@ -160,7 +160,7 @@ class PbBO:
                 self.data.add_vote(xa, xb, p, scale)
         self._weighting: PriorWeighting | None = None
         if self.data.n_votes and s["prior_weighting"] == "evidence":
-            self._weighting = PriorWeighting(self.data.n_votes, tuple(s["prior_noise_factors"]), s["prior_min_votes"])
+            self._weighting = PriorWeighting.for_prior(self.data, tuple(s["prior_noise_factors"]), s["prior_min_votes"])
         self._weighted: tuple[int, float | None, PreferenceGP] | None = None
         self._grid = None
         if s["hyperparameters"] == "evidence":
@@ -314,7 +314,7 @@ class PbBO:
         the model (then the rule applies to them; ``last`` keeps the initial profile).
         """
         rule = self.settings["recommend"]
-        if not self.history and (self.data.n_votes == 0 or rule == "last"):
+        if not self.history and (self._votes()[1].n_votes == 0 or rule == "last"):
             return self.x_init.copy()
         if rule == "last":
             return self.history[-1][0].copy()

@@ -12,13 +12,18 @@ votes*:
 the conditional evidence of the session's own votes given the transported ones, whose
 probit noise is multiplied by ``c`` (a factor of 0 leaves them out; the score is then the
 evidence of the session's votes alone). The factor of highest score is used. Until the
-session has ``min_votes`` votes of its own the first factor is used, since with no votes
-every factor scores the same.
+session has ``min_votes`` GP votes of its own (a "no preference" counts 2) the first factor
+is used: with none every factor scores the same, and one or two say little.
 
 Both terms are fitted at the configured ``theta`` and ``sigma_n``; the evidence grid
 (:mod:`pbbo.hyperparameters`) then runs on the weighted votes. The transported votes'
-evidence does not change during a session and is computed once per factor. Cost: one fit
-of all the votes per factor and vote.
+evidence depends on the prior alone: it is computed once per factor, before the session's
+first vote (:meth:`PriorWeighting.for_prior`), so a replayed session scores every factor
+bit for bit as the live one did. Cost: one fit of all the votes per factor and vote.
+
+A factor of 0 takes the carried votes out of the model; their profiles stay among the
+points the model was fitted on (so among the candidates and the recommendation's pool),
+with no vote on them.
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ class PriorWeighting:
     n_prior: int
     factors: tuple[float, ...]
     min_votes: int = 2
-    _prior_evidence: dict[float, float] = field(default_factory=dict, init=False, repr=False)
+    prior_evidence: dict[float, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.n_prior < 0:
@@ -49,6 +54,16 @@ class PriorWeighting:
             raise ValueError(f"factors must be a non-empty list of numbers >= 0, got {list(self.factors)}")
         if self.min_votes < 1:
             raise ValueError(f"min_votes must be >= 1, got {self.min_votes}")
+
+    @classmethod
+    def for_prior(cls, prior: PreferenceGP, factors: tuple[float, ...], min_votes: int = 2) -> PriorWeighting:
+        """The weighting of a session whose model holds only the carried votes so far (``prior``),
+        with the carried votes' evidence at every factor worked out from them alone."""
+        w = cls(prior.n_votes, factors, min_votes)
+        for factor in w.factors:
+            if factor != 0 and factor not in w.prior_evidence:
+                w.prior_evidence[factor] = w.weighted(prior, factor).fit().log_evidence
+        return w
 
     def weighted(self, data: PreferenceGP, factor: float) -> PreferenceGP:
         """``data`` with its transported votes' noise times ``factor`` (0: without them), not yet fitted."""
@@ -59,10 +74,10 @@ class PriorWeighting:
     def _prior_log_evidence(self, weighted: PreferenceGP, factor: float) -> float:
         if factor == 0:
             return 0.0
-        if factor not in self._prior_evidence:
+        if factor not in self.prior_evidence:  # not made by for_prior: from the carried votes of ``weighted``
             prior_only = weighted.without_votes(set(range(self.n_prior, weighted.n_votes))).fit()
-            self._prior_evidence[factor] = prior_only.log_evidence
-        return self._prior_evidence[factor]
+            self.prior_evidence[factor] = prior_only.log_evidence
+        return self.prior_evidence[factor]
 
     def choose(self, data: PreferenceGP) -> tuple[float, PreferenceGP, dict[float, float]]:
         """``(factor, votes at that factor (fitted), score of every factor)`` for ``data``.

@@ -1,5 +1,6 @@
 """The laptop's share of the machine: a cpuset holds a child's threads even where they set their own affinity."""
 
+import ast
 import os
 import subprocess
 import sys
@@ -12,18 +13,25 @@ from bench.cpu_confine import CpuConfinement
 WIDEN = "import os; os.sched_setaffinity(0, range(os.cpu_count())); print(sorted(os.sched_getaffinity(0)))"
 
 
-@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs a second core to confine to")
+ALLOWED = sorted(os.sched_getaffinity(0))
+
+
+@pytest.mark.skipif(len(ALLOWED) < 2, reason="needs a second core to confine to")
 def test_a_confined_child_cannot_widen_its_own_affinity():
-    with CpuConfinement({1}) as confine:
+    target = ALLOWED[-1]
+    with CpuConfinement({target}) as confine:
         res = subprocess.run([sys.executable, "-c", WIDEN], capture_output=True, text=True, preexec_fn=confine.join, timeout=30)
         assert res.returncode == 0, res.stderr
         if not confine.confined:
             assert "affinity only" in confine.how and "no cpuset cgroup" in confine.how
-            assert res.stdout.strip() == str(list(range(os.cpu_count())))  # plain affinity: the child left, as Chromium's threads do
+            assert len(ast.literal_eval(res.stdout.strip())) > 1  # plain affinity: the child left, as Chromium's threads do
             pytest.skip(f"no cpuset cgroup on this machine: {confine.how}")
-        assert res.stdout.strip() == "[1]", confine.how  # asked for every core, held to CPU 1
+        assert res.stdout.strip() == f"[{target}]", confine.how  # asked for every core, held to one
         group = confine.path.parent
-    assert not group.exists()  # the cgroup is removed with the confinement
+        stray = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"], preexec_fn=confine.join)
+        assert stray.pid in confine.members()
+    assert not group.exists()  # removed with the confinement,
+    assert stray.wait(timeout=10) == -9  # and a member left behind is killed rather than let loose on every core
 
 
 def test_without_a_cgroup_file_system_it_says_so(tmp_path):
@@ -56,7 +64,16 @@ def test_cpu_counters_of_one_core():
     after = cpu_interrupts.snapshot(0)
     diff = cpu_interrupts.difference(after, before)
     assert all(v >= 0 for v in diff.values())
-    ms = cpu_interrupts.stat_ms_per_s({"stat irq (10 ms ticks)": 5, "irq LOC Local timer interrupts": 100}, 2.0)
-    assert ms == {"irq": 25.0}
+    ms = cpu_interrupts.stat_ms_per_s({"stat irq (ticks)": 5, "irq LOC Local timer interrupts": 100}, 2.0)
+    assert ms == {"irq": pytest.approx(2.5 * 1000.0 / os.sysconf("SC_CLK_TCK"))}
     changed = cpu_interrupts.most_changed({"a": {"irq X": 10, "irq Y": 300}, "b": {"irq X": 10, "irq Y": 30}}, {"a": 1.0, "b": 1.0})
     assert changed[0] == ("irq Y", {"a": 300.0, "b": 30.0}) and changed[1][0] == "irq X"
+
+
+def test_a_v2_cpuset_switches_the_controller_on_and_off_again(tmp_path):
+    (tmp_path / "cgroup.controllers").write_text("cpu cpuset memory\n")
+    (tmp_path / "cgroup.subtree_control").write_text("memory\n")
+    with CpuConfinement({1}, name="t", v1_root=tmp_path / "no-v1", v2_root=tmp_path) as confine:
+        assert confine.confined and (tmp_path / "t" / "cpuset.cpus").read_text() == "1"
+        assert (tmp_path / "cgroup.subtree_control").read_text() == "+cpuset"
+    assert (tmp_path / "cgroup.subtree_control").read_text() == "-cpuset"

@@ -102,3 +102,20 @@ def test_pbbo_weighs_a_contradicting_prior_down_and_replays_the_choice():
 def test_bad_prior_weighting_settings_name_the_key(kw, words):
     with pytest.raises(ValueError, match=words):
         PbBO(B, **kw)
+
+
+def test_the_carried_votes_evidence_depends_on_the_prior_alone():
+    shared = pairs(12, 0)
+    prior_only = votes_gp(shared, [], 1)
+    made = PriorWeighting.for_prior(prior_only, (1.0, 3.0, 0.0))
+    assert set(made.prior_evidence) == {1.0, 3.0}  # nothing to score without them
+    later = votes_gp(shared, shared[:6] + pairs(3, 5), 1)
+    lazily = PriorWeighting(12, (1.0, 3.0, 0.0))
+    assert made.choose(later)[2] == pytest.approx(lazily.choose(later)[2], abs=1e-9)
+
+
+def test_a_first_factor_of_zero_recommends_the_start_before_any_vote():
+    prior = VotePrior([(a, b, truthful(a, b), 2.0) for a, b in pairs(10, 3)], IDEAL)
+    opt = PbBO(B, seed=0, prior=prior, n_candidates=200, prior_noise_factors=[0.0, 1.0])
+    assert opt.prior_factor == 0.0 and opt.gp.n_votes == 0
+    np.testing.assert_array_equal(opt.best(), IDEAL)

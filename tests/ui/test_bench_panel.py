@@ -6,6 +6,7 @@ import sys
 import time
 
 from bench.cpu_load import spin
+from bench.realtime_setup import other_cpus
 from tests.ui.conftest import CHROMIUM
 
 
@@ -28,7 +29,9 @@ def test_bench_panel_prints_rates_misses_and_the_control_window():
     assert misses and int(misses[2]) > 1000 and int(misses[4]) > 1000, out
     control = re.search(r"control, no panel, the laptop's cores as busy \(([\d.]+) cores\): (\d+)/(\d+)", out)
     assert control and 0.05 < float(control[1]) and int(control[3]) > 1000, out
-    assert re.search(r"the panel and the browsers on the others, held by (a cpuset cgroup on CPU 1 |affinity only \(CPU 1;)", out), out
+    laptop = ",".join(str(c) for c in sorted(other_cpus()))
+    held = rf"the panel and the browsers on the others, held by (a cpuset cgroup on CPU {laptop} |affinity only \(CPU {laptop};)"
+    assert re.search(held, out), out
     assert "on the exo's CPU 0, most changed per s (closed / open / control): " in out, out
 
 
