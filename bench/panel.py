@@ -108,17 +108,22 @@ class _PanelWithBrowsers:
         busy = (got["browser_cpu_s"] + panel_s) / max(got["seconds"], 1e-9)
         return got["rates"], got["scene_rates"], got["cpu_per_update_s"], busy
 
-    def close(self) -> dict:
+    def close(self, hurry: bool = False) -> dict:
+        """Let the browsers finish (``hurry``: stop them now), then stop the panel; its figures."""
         try:
             if self.browsers is not None:
                 try:
-                    self.browsers.wait(timeout=30)
+                    self.browsers.wait(timeout=1 if hurry else 30)
                 except subprocess.TimeoutExpired:
                     self.browsers.kill()
                     self.browsers.wait()
         finally:
             self.proc.send_signal(signal.SIGTERM)
-            self.proc.wait(timeout=10)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
         return json.loads(self.stats_file.read_text()) if self.stats_file.exists() else {}
 
 
@@ -174,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     pushed: list[float] = []
     if args.cpu_split:  # the whole daemon process on CPU 0, as on its own computer: its threads inherit this
         os.sched_setaffinity(0, {0})
+    signal.signal(signal.SIGTERM, _interrupted)  # a stop runs every clean-up below, as Ctrl-C does
     # The browsers stand in for browsers on another computer: a cpuset holds them to the laptop's
     # cores, since Chromium's software renderer pins its own threads to every core.
     confine = CpuConfinement(others) if args.cpu_split else contextlib.nullcontext()
@@ -184,72 +190,79 @@ def main(argv: list[str] | None = None) -> int:
         if args.nice:
             os.nice(args.nice)
 
-    with (
-        tempfile.TemporaryDirectory() as tmp,
-        confine,
-        build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm,
-    ):
-        node = DaemonNode(cfg, dm.loop, dm.profile, Path(tmp) / "profiles.yaml").start()
-        dm.loop.supervisor.request_assist()
-        if args.cpu_split:
-            place_motors(dm, {0})  # the motors are the exo's: the laptop's cores stay the laptop's
-        if args.nice:  # the browsers too, through a wrapper
-            wrapper = Path(tmp) / "chromium-nice"
-            wrapper.write_text(f'#!/bin/sh\nexec nice -n {args.nice} {args.chromium} "$@"\n')
-            wrapper.chmod(0o755)
-            chromium = str(wrapper)
-        loop_thread = threading.Thread(target=dm.loop.run, args=(None,), daemon=True)
-        loop_thread.start()
-        time.sleep(1.0)
+    try:
+        with (
+            tempfile.TemporaryDirectory() as tmp,
+            confine,
+            build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm,
+        ):
+            node = DaemonNode(cfg, dm.loop, dm.profile, Path(tmp) / "profiles.yaml").start()
+            dm.loop.supervisor.request_assist()
+            if args.cpu_split:
+                place_motors(dm, {0})  # the motors are the exo's: the laptop's cores stay the laptop's
+            if args.nice:  # the browsers too, through a wrapper
+                wrapper = Path(tmp) / "chromium-nice"
+                wrapper.write_text(f'#!/bin/sh\nexec nice -n {args.nice} {args.chromium} "$@"\n')
+                wrapper.chmod(0o755)
+                chromium = str(wrapper)
+            loop_thread = threading.Thread(target=dm.loop.run, args=(None,), daemon=True)
+            loop_thread.start()
+            time.sleep(1.0)
 
-        def measured(kind: str, wait):
-            """``wait()``, counting the daemon's misses and ticks meanwhile as ``kind``; its result."""
-            st = dm.loop.stats
-            m0, t0, l0 = st.deadline_misses, st.ticks, st.late_starts
-            before, w0 = cpu_interrupts.snapshot(0), time.monotonic()
-            result = wait()
-            seen = cpu_interrupts.difference(cpu_interrupts.snapshot(0), before)
-            window_s[kind] = window_s.get(kind, 0.0) + time.monotonic() - w0
-            on_exo_cpu[kind] = {k: on_exo_cpu.get(kind, {}).get(k, 0) + v for k, v in seen.items()}
-            counts[kind][0] += st.deadline_misses - m0
-            counts[kind][1] += st.ticks - t0
-            counts[kind][2] += st.late_starts - l0
-            return result
+            def measured(kind: str, wait):
+                """``wait()``, counting the daemon's misses and ticks meanwhile as ``kind``; its result."""
+                st = dm.loop.stats
+                m0, t0, l0 = st.deadline_misses, st.ticks, st.late_starts
+                before, w0 = cpu_interrupts.snapshot(0), time.monotonic()
+                result = wait()
+                seen = cpu_interrupts.difference(cpu_interrupts.snapshot(0), before)
+                window_s[kind] = window_s.get(kind, 0.0) + time.monotonic() - w0
+                on_exo_cpu[kind] = {k: on_exo_cpu.get(kind, {}).get(k, 0) + v for k, v in seen.items()}
+                counts[kind][0] += st.deadline_misses - m0
+                counts[kind][1] += st.ticks - t0
+                counts[kind][2] += st.late_starts - l0
+                return result
 
-        try:
-            for r in range(max(args.rounds, 1)):
-                print(f"round {r + 1}: panel closed {window:g} s ...", file=sys.stderr, flush=True)
-                measured("closed", lambda: time.sleep(window))
-                print(f"round {r + 1}: panel + two browsers {window:g} s ...", file=sys.stderr, flush=True)
-                panel = _PanelWithBrowsers(endpoint, chromium, place, Path(tmp), r, panel_args, args.viewport)
-                try:
-                    panel.start_browsers(window)
-                    page_rates, page_scene, per_update_s, laptop_busy = measured("open", panel.rates)
-                    busy.append(laptop_busy)
-                    rates.append(page_rates)
-                    scene_rates.append(page_scene)
-                    browser_ms.append(1e3 * per_update_s)
-                    print(
-                        f"  browsers received {rates[-1][0]:.1f} and {rates[-1][1]:.1f} updates/s"
-                        f" (3D scene {scene_rates[-1][0]:.1f} and {scene_rates[-1][1]:.1f}),"
-                        f" {browser_ms[-1]:.1f} ms of their CPU per update",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-                finally:
-                    pstats = panel.close()
-                if pstats:
-                    cpu_ms.append(pstats.get("cpu_ms_median", float("nan")))
-                    pushed.append(pstats.get("updates", 0) / max(pstats.get("seconds", 1), 1e-9))
-                if args.control:
-                    cores = sorted(others)
-                    share = min(1.0, busy[-1] / len(cores))
-                    print(f"round {r + 1}: control, no panel, CPU {cores} {share:.0%} busy {window:g} s ...", file=sys.stderr, flush=True)
-                    measured("control", lambda c=cores, f=share: _spin_on(c, f, window, args.nice))
-        finally:
-            dm.loop.request_stop()
-            loop_thread.join(timeout=10)
-            node.close()
+            try:
+                for r in range(max(args.rounds, 1)):
+                    print(f"round {r + 1}: panel closed {window:g} s ...", file=sys.stderr, flush=True)
+                    measured("closed", lambda: time.sleep(window))
+                    print(f"round {r + 1}: panel + two browsers {window:g} s ...", file=sys.stderr, flush=True)
+                    panel = _PanelWithBrowsers(endpoint, chromium, place, Path(tmp), r, panel_args, args.viewport)
+                    hurry = True  # until the window is counted: an interruption stops the browsers at once
+                    try:
+                        panel.start_browsers(window)
+                        page_rates, page_scene, per_update_s, laptop_busy = measured("open", panel.rates)
+                        busy.append(laptop_busy)
+                        rates.append(page_rates)
+                        scene_rates.append(page_scene)
+                        browser_ms.append(1e3 * per_update_s)
+                        print(
+                            f"  browsers received {rates[-1][0]:.1f} and {rates[-1][1]:.1f} updates/s"
+                            f" (3D scene {scene_rates[-1][0]:.1f} and {scene_rates[-1][1]:.1f}),"
+                            f" {browser_ms[-1]:.1f} ms of their CPU per update",
+                            file=sys.stderr,
+                            flush=True,
+                        )
+                        hurry = False
+                    finally:
+                        pstats = panel.close(hurry)
+                    if pstats:
+                        cpu_ms.append(pstats.get("cpu_ms_median", float("nan")))
+                        pushed.append(pstats.get("updates", 0) / max(pstats.get("seconds", 1), 1e-9))
+                    if args.control:
+                        cores = sorted(others)
+                        share = min(1.0, busy[-1] / len(cores))
+                        what = f"round {r + 1}: control, no panel, CPU {cores} {share:.0%} busy {window:g} s ..."
+                        print(what, file=sys.stderr, flush=True)
+                        measured("control", lambda c=cores, f=share: _spin_on(c, f, window, args.nice))
+            finally:
+                dm.loop.request_stop()
+                loop_thread.join(timeout=10)
+                node.close()
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: everything above is cleaned up; no figures from a part-run
+        print("exo bench panel: interrupted; no figures", file=sys.stderr)
+        return 130
     pct = {k: 100.0 * m / max(t, 1) for k, (m, t, _) in counts.items()}
     arrangement = (
         f"the exo on CPU 0 (the daemon's process and the simulated motors), the panel and the browsers on the others, held by {confine.how}"
@@ -294,6 +307,10 @@ def _print_exo_cpu(per_window: dict[str, dict[str, int]], seconds: dict[str, flo
     if changed:
         row = "; ".join(f"{k} " + " / ".join(f"{r[w]:.0f}" for w in kinds) for k, r in changed)
         print(f"on the exo's CPU 0, most changed per s ({' / '.join(kinds)}): {row}")
+
+
+def _interrupted(signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _ratio(a: float, b: float) -> str:

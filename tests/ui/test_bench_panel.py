@@ -1,12 +1,15 @@
 """``exo bench panel`` as a person runs it: a process, its figures printed, its slips refused."""
 
+import os
 import re
+import signal
 import subprocess
 import sys
 import time
 
 from bench.cpu_load import spin
 from bench.realtime_setup import other_cpus
+from tests.helpers import communicate_or_stacks
 from tests.ui.conftest import CHROMIUM
 
 
@@ -54,3 +57,49 @@ def test_cpu_load_spins_its_share_and_refuses_others():
     assert 0.05 < half <= 0.42 and idle < half / 2, (half, idle)  # CPU seconds: about 0.2 and about 0
     res = subprocess.run([sys.executable, "-m", "bench.cpu_load", "--share", "1.5", "--seconds", "1"], capture_output=True, text=True)
     assert res.returncode == 2 and "--share must be 0 to 1" in res.stderr
+
+
+def _descendants(root: int) -> set[int]:
+    """Every process whose parent chain reaches ``root``, from /proc."""
+    parent = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = open(f"/proc/{entry}/stat").read()
+            except OSError:
+                continue
+            parent[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found, frontier = set(), {root}
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_bench_panel_stopped_by_sigterm_with_the_pages_open_leaves_nothing_running():
+    cmd = [sys.executable, "-m", "exo.cli", "bench", "panel", "--chromium", CHROMIUM, "--rt-priority", "0", "--seconds", "12",
+           "--rounds", "1"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    seen = []
+    for line in proc.stderr:  # the bench says when the open window begins
+        seen.append(line)
+        if "panel + two browsers" in line:
+            break
+    time.sleep(6.0)  # the panel serves, the browsers open their pages
+    children = _descendants(proc.pid)
+    assert len(children) >= 3, (children, seen)  # the panel, the browsers' driver, Chromium
+    proc.send_signal(signal.SIGTERM)
+    out, err = communicate_or_stacks(proc, 60)
+    assert proc.returncode == 130 and "exo bench panel: interrupted; no figures" in err and "Traceback" not in err, err[-3000:]
+    assert "deadline misses" not in out
+    time.sleep(1.0)
+    assert not [p for p in children if _alive(p)], "left running after the bench stopped"
+    assert not os.path.exists(f"/sys/fs/cgroup/cpuset/exo-bench-laptop-{proc.pid}")  # the cpuset, if one was made, is gone
