@@ -94,22 +94,27 @@ def process_cpu_s(pid: int) -> float:
     return 0.0 if got is None else got[1]
 
 
-def tree_cpu_s(root: int) -> float:
-    """CPU seconds (user + system) so far of the processes descended from ``root`` (not root)."""
+def descendants(root: int) -> dict[int, float]:
+    """The processes descended from ``root`` (not root), each with its CPU seconds (user + system) so far."""
     parent: dict[int, int] = {}
     cpu: dict[int, float] = {}
     for name in os.listdir("/proc"):
         got = _parent_and_cpu_s(name) if name.isdigit() else None
         if got is not None:  # None: not a process, or gone meanwhile
             parent[int(name)], cpu[int(name)] = got
-    total = 0.0
+    found = {}
     for pid, t in cpu.items():
         p, hops = parent.get(pid), 0
         while p is not None and p > 1 and p != root and hops < 64:
             p, hops = parent.get(p), hops + 1
         if p == root:
-            total += t
-    return total
+            found[pid] = t
+    return found
+
+
+def tree_cpu_s(root: int) -> float:
+    """CPU seconds (user + system) so far of the processes descended from ``root`` (not root)."""
+    return sum(descendants(root).values())
 
 
 def main(argv: list[str] | None = None) -> int:

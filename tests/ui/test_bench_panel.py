@@ -8,6 +8,7 @@ import sys
 import time
 
 from bench.cpu_load import spin
+from bench.panel_browsers import descendants
 from bench.realtime_setup import other_cpus
 from tests.helpers import communicate_or_stacks
 from tests.ui.conftest import CHROMIUM
@@ -59,23 +60,6 @@ def test_cpu_load_spins_its_share_and_refuses_others():
     assert res.returncode == 2 and "--share must be 0 to 1" in res.stderr
 
 
-def _descendants(root: int) -> set[int]:
-    """Every process whose parent chain reaches ``root``, from /proc."""
-    parent = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = open(f"/proc/{entry}/stat").read()
-            except OSError:
-                continue
-            parent[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])
-    found, frontier = set(), {root}
-    while frontier:
-        frontier = {p for p, pp in parent.items() if pp in frontier} - found
-        found |= frontier
-    return found
-
-
 def _alive(pid: int) -> bool:
     try:
         return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
@@ -94,7 +78,7 @@ def test_bench_panel_stopped_by_sigterm_with_the_pages_open_leaves_nothing_runni
         if "panel + two browsers" in line:
             break
     time.sleep(6.0)  # the panel serves, the browsers open their pages
-    children = _descendants(proc.pid)
+    children = set(descendants(proc.pid))
     assert len(children) >= 3, (children, seen)  # the panel, the browsers' driver, Chromium
     proc.send_signal(signal.SIGTERM)
     out, err = communicate_or_stacks(proc, 60)
