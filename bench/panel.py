@@ -184,11 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     # cores, since Chromium's software renderer pins its own threads to every core.
     confine = CpuConfinement(others) if args.cpu_split else contextlib.nullcontext()
 
-    def place() -> None:
-        if isinstance(confine, CpuConfinement):
-            confine.join()
-        if args.nice:
-            os.nice(args.nice)
+    place = laptop_side(confine if isinstance(confine, CpuConfinement) else None, args.nice)
 
     try:
         with (

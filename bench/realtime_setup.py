@@ -12,6 +12,8 @@ import argparse
 import os
 from collections.abc import Callable
 
+from bench.cpu_confine import CpuConfinement
+
 
 def add_realtime_arguments(ap: argparse.ArgumentParser, split_help: str) -> None:
     """``--rt-priority`` (SCHED_FIFO of the control thread, default 50 as on the SBC) and
@@ -38,12 +40,17 @@ def place_motors(dm, cpus: set[int] | None) -> None:
         os.sched_setaffinity(dm.sim.pid, cpus)
 
 
-def laptop_side(cpus: set[int] | None, nice: int = 0) -> Callable[[], None]:
-    """A ``preexec_fn`` that puts a child on the laptop's share of this machine: ``cpus``
-    (None: any) at niceness ``nice``."""
+def laptop_side(cpus: set[int] | CpuConfinement | None, nice: int = 0) -> Callable[[], None]:
+    """A ``preexec_fn`` that puts a child on the laptop's share of this machine at niceness ``nice``.
+
+    ``cpus``: a set of CPUs (plain affinity: a thread that later sets its own can leave it),
+    a :class:`CpuConfinement` (its cpuset holds every thread of the child), or None (any CPU).
+    """
 
     def place() -> None:
-        if cpus:
+        if isinstance(cpus, CpuConfinement):
+            cpus.join()
+        elif cpus:
             os.sched_setaffinity(0, cpus)
         if nice:
             os.nice(nice)

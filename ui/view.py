@@ -98,6 +98,31 @@ def torque_series(stale: bool) -> tuple[uplot.Series, ...]:
     return series_of("time", TORQUE_LINES, stale)
 
 
+def _torque_plot(
+    gui: viser.GuiApi,
+    series: tuple[Any, ...],
+    title: str,
+    aspect: float,
+    x: np.ndarray = PHASE,
+    x_range: tuple[float, float] = (0.0, 100.0),
+    x_label: str = "gait phase (%)",
+) -> viser.GuiUplotHandle:
+    """A uPlot of torque (Nm, the panel's fixed range) against ``x``, every line off-screen until data come.
+
+    No legend: the HTML legend above each plot says which line is which.
+    """
+    lines = [np.full_like(np.asarray(x, dtype=float), OFFSCREEN)] * (len(series) - 1)
+    return gui.add_uplot(
+        data=_f32(x, *lines),
+        series=series,
+        title=title,
+        scales={"x": {"time": False, "range": list(x_range)}, "y": {"auto": False, "range": TORQUE_RANGE}},
+        axes=_axes(x_label),
+        legend={"show": False},
+        aspect=aspect,
+    )
+
+
 class View:
     """Every GUI element of one server and how it is refreshed."""
 
@@ -125,24 +150,18 @@ class View:
             gui.add_html(render.legend(list(TORQUE_LINES)))
             self.torque = {}
             for leg, name in (("l", "Left"), ("r", "Right")):
-                self.torque[leg] = gui.add_uplot(
-                    data=_f32([0.0], [OFFSCREEN], [OFFSCREEN], [OFFSCREEN]),
-                    series=torque_series(False),
-                    title=self._torque_title(name, None),
-                    scales={"x": {"time": False, "range": [-s.window_s, 0.0]}, "y": {"auto": False, "range": TORQUE_RANGE}},
-                    axes=_axes("seconds before now"),
-                    legend={"show": False},
-                    aspect=1.75,
+                self.torque[leg] = _torque_plot(
+                    gui,
+                    torque_series(False),
+                    self._torque_title(name, None),
+                    1.75,
+                    x=np.array([0.0]),
+                    x_range=(-s.window_s, 0.0),
+                    x_label="seconds before now",
                 )
             gui.add_html(render.legend(list(PROFILE_LINES)))
-            self.profile_plot = gui.add_uplot(
-                data=_f32(PHASE, np.full_like(PHASE, OFFSCREEN), np.full_like(PHASE, OFFSCREEN)),
-                series=series_of("gait phase", PROFILE_LINES),
-                title="Active profile (desired torque) against gait phase",
-                scales={"x": {"time": False, "range": [0.0, 100.0]}, "y": {"auto": False, "range": TORQUE_RANGE}},
-                axes=_axes("gait phase (%)"),
-                legend={"show": False},
-                aspect=1.75,
+            self.profile_plot = _torque_plot(
+                gui, series_of("gait phase", PROFILE_LINES), "Active profile (desired torque) against gait phase", 1.75
             )
         live.dock_left()
         live.set_width(s.plots_width_px)
@@ -169,23 +188,12 @@ class View:
             if controls:
                 self._session_controls(gui)
             gui.add_html(render.legend(list(PAIR_LINES)))
-            self.pair_plot = gui.add_uplot(
-                data=_f32(PHASE, np.full_like(PHASE, OFFSCREEN), np.full_like(PHASE, OFFSCREEN)),
-                series=series_of("phase", PAIR_LINES),
-                title="The pair now: desired torque against gait phase",
-                scales={"x": {"time": False, "range": [0.0, 100.0]}, "y": {"auto": False, "range": TORQUE_RANGE}},
-                axes=_axes("gait phase (%)"),
-                legend={"show": False},
-                aspect=1.9,
-            )
-            self.past_plot = gui.add_uplot(
-                data=_f32(PHASE, np.full_like(PHASE, OFFSCREEN)),
-                series=({"label": "phase"}, {"label": "none yet", "stroke": "#dddddd", "width": 1}),
-                title="Every proposal of this session (later: darker)",
-                scales={"x": {"time": False, "range": [0.0, 100.0]}, "y": {"auto": False, "range": TORQUE_RANGE}},
-                axes=_axes("gait phase (%)"),
-                legend={"show": False},
-                aspect=1.9,
+            self.pair_plot = _torque_plot(gui, series_of("phase", PAIR_LINES), "The pair now: desired torque against gait phase", 1.9)
+            self.past_plot = _torque_plot(
+                gui,
+                ({"label": "phase"}, {"label": "none yet", "stroke": "#dddddd", "width": 1}),
+                "Every proposal of this session (later: darker)",
+                1.9,
             )
         with tabs.add_tab("Exo", viser.Icon.BOLT):
             self.exo_html = gui.add_html("")
@@ -194,14 +202,11 @@ class View:
         with tabs.add_tab("Profiles", viser.Icon.ADJUSTMENTS_HEART):
             self.table_head = gui.add_html("")
             self.table_legend = gui.add_html("")
-            self.table_plot = gui.add_uplot(
-                data=_f32(PHASE, np.full_like(PHASE, OFFSCREEN)),
-                series=({"label": "phase"}, {"label": "no rows", "stroke": "#dddddd", "width": 1}),
-                title="Each speed's profile: desired torque against gait phase",
-                scales={"x": {"time": False, "range": [0.0, 100.0]}, "y": {"auto": False, "range": TORQUE_RANGE}},
-                axes=_axes("gait phase (%)"),
-                legend={"show": False},
-                aspect=1.9,
+            self.table_plot = _torque_plot(
+                gui,
+                ({"label": "phase"}, {"label": "no rows", "stroke": "#dddddd", "width": 1}),
+                "Each speed's profile: desired torque against gait phase",
+                1.9,
             )
             self.table_html = gui.add_html("")
             if controls:
