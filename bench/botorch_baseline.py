@@ -87,5 +87,6 @@ class BoTorchEUBO:
         model = self._fit()
         with torch.no_grad():
             X = torch.tensor(np.array([self._unit(p) for p in self.points]), dtype=torch.float64)
-            mean = model.posterior(X).mean.squeeze(-1).numpy()
+            posterior: Any = model.posterior(X)  # a GPyTorchPosterior, typed as the abstract Posterior (no .mean)
+            mean = posterior.mean.squeeze(-1).numpy()
         return self.points[int(np.argmax(mean))].copy()

@@ -205,11 +205,11 @@ def worst_sessions(results: list[dict[str, Any]], n: int = 3) -> list[dict[str, 
     return sorted(results, key=lambda r: r["true_va"])[:n]
 
 
-def _session_job(job: tuple[str, str, int, int, int, int, int, dict[str, Any]]) -> tuple[str, dict[str, Any]]:
-    name, set_name, w, s, n_wearers, votes, n_val, pbbo = job
+def _session_job(job: tuple[str, str, int, int, int, int, int, dict[str, Any], int]) -> tuple[str, dict[str, Any]]:
+    name, set_name, w, s, n_wearers, votes, n_val, pbbo, first = job
     bounds = SafeBounds().array()
     methods = method_factories(name.startswith("BoTorch"), quiet=True, pbbo=pbbo)
-    wearer = wearer_set(set_name, n_wearers)[w]
+    wearer = wearer_set(set_name, n_wearers, first)[w]
     return name, run_session(methods[name](bounds, s), wearer, bounds, votes, n_val, 1000 * w + s) | {"wearer": w, "seed": s}
 
 
@@ -217,7 +217,7 @@ def run_set(set_name: str, methods: list[str], args: argparse.Namespace) -> dict
     """Every method on every (wearer, seed) of ``set_name``; BoTorch on the first ``--botorch-sessions``."""
     runs = [(w, s) for w in range(args.wearers) for s in range(args.seeds)]
     jobs = [
-        (m, set_name, w, s, args.wearers, args.votes, args.validation, args.pbbo)
+        (m, set_name, w, s, args.wearers, args.votes, args.validation, args.pbbo, args.first_wearer)
         for m in methods
         for w, s in (runs[: args.botorch_sessions] if m.startswith("BoTorch") else runs)
     ]
@@ -240,7 +240,9 @@ def run_set(set_name: str, methods: list[str], args: argparse.Namespace) -> dict
 def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: argparse.Namespace) -> dict[str, Any]:
     kinds = WEARER_SETS[set_name]
     n = len(results["PbBO"])
-    print(f"\n{set_name} wearers ({', '.join(kinds)}): {args.wearers} wearers x {args.seeds} seeds = {n} sessions, {args.votes} votes each")
+    drawn = f", first wearer {args.first_wearer}" if args.first_wearer else ""
+    sessions = f"{args.wearers} wearers x {args.seeds} seeds = {n} sessions, {args.votes} votes each"
+    print(f"\n{set_name} wearers ({', '.join(kinds)}{drawn}): {sessions}")
     if args.pbbo:
         print("the PbBO row with " + ", ".join(f"{k}={json.dumps(v)}" for k, v in args.pbbo.items()) + " (other settings: defaults)")
     head = (
@@ -300,6 +302,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sets", nargs="+", choices=tuple(WEARER_SETS), default=list(WEARER_SETS), help="wearer sets to run")
     ap.add_argument("--wearers", type=int, default=24, help="simulated wearers per set (kinds cycle)")
     ap.add_argument("--seeds", type=int, default=2, help="optimizer seeds per wearer")
+    ap.add_argument(
+        "--first-wearer",
+        type=int,
+        default=0,
+        help="(with --part wearers) seed of each set's first wearer: another value draws other wearers of the same kinds",
+    )
     ap.add_argument("--votes", type=int, default=20)
     ap.add_argument("--validation", type=int, default=5)
     ap.add_argument("--latency-repeats", type=int, default=10)
@@ -322,6 +330,10 @@ def main(argv: list[str] | None = None) -> int:
     args.pbbo = parse_overrides(args.pbbo, ap.error)
     if args.pbbo and args.part != "wearers":
         ap.error("--pbbo sets the PbBO row of the wearers' tables only: use it with --part wearers")
+    if args.first_wearer < 0:
+        ap.error(f"--first-wearer must be >= 0, got {args.first_wearer}")
+    if args.first_wearer and args.part != "wearers":
+        ap.error("--first-wearer draws the wearers of the wearers' tables only: use it with --part wearers")
     if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats) < 1 or args.validation < 0:
         ap.error("--wearers, --seeds, --votes, --speed-wearers, --jobs and --latency-repeats must be >= 1, --validation >= 0")
     bounds = SafeBounds().array()

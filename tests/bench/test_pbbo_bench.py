@@ -54,3 +54,23 @@ def test_bench_pbbo_runs_the_pbbo_row_with_other_settings_and_refuses_bad_ones(t
     with pytest.raises(SystemExit) as err:  # the speed part and the latency line have no PbBO row to change
         main(["--part", "speed", "--pbbo", "beta0=6", "--out", str(tmp_path)])
     assert err.value.code == 2 and "use it with --part wearers" in capsys.readouterr().err
+
+
+def test_bench_pbbo_draws_other_wearers_of_the_same_kinds_on_request(tmp_path, capsys):
+    argv = ["--part", "wearers", "--sets", "tuning", "--wearers", "2", "--seeds", "1", "--votes", "2", "--validation", "0",
+            "--latency-repeats", "1", "--toy-iterations", "2", "--no-botorch", "--out", str(tmp_path)]  # fmt: skip
+    va = []
+    for first in ("0", "500"):
+        assert main([*argv, "--first-wearer", first]) == 0
+        out = capsys.readouterr().out
+        assert ("first wearer 500" in out) == (first == "500") and "tuning wearers (rmse, phase_weighted" in out
+        report = json.loads((tmp_path / "bench_pbbo.json").read_text())
+        va.append(report["sets"]["tuning"]["PbBO"]["true_va"]["mean"])
+    assert va[0] != va[1]  # other wearers, other sessions
+    for bad, words in (
+        (["--first-wearer", "-1"], "must be >= 0"),
+        (["--part", "speed", "--first-wearer", "3"], "use it with --part wearers"),
+    ):
+        with pytest.raises(SystemExit) as err:
+            main([*bad, "--out", str(tmp_path)])
+        assert err.value.code == 2 and words in capsys.readouterr().err
