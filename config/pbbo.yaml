@@ -28,7 +28,6 @@ optimizer:
   recommend_pool: candidates  # observed points | also this iteration's candidates
   recommend_kappa: 1.0     # lcb only
   support_radius: 0.05    # robust: a vote supports a point within this RMS share of the ranges
-  recommend_radius: 0.2   # robust/mean/lcb: average the best's neighbours within this RMS share, weighted by exp(dm / sigma_n) (paper: 0)
   prior_weighting: evidence  # speed-aware sessions: fixed: carried votes at their own noise; evidence: their weight chosen per vote
   prior_noise_factors: [1.0, 3.0, 10.0, 0.0]  # evidence: factors on the carried votes' noise (0: left out)
   prior_min_votes: 2      # evidence: the session's own GP votes (a no-preference counts 2) before the factor is chosen

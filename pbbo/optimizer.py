@@ -84,7 +84,6 @@ PAPER_SETTINGS: dict[str, Any] = dict(
     hyperparameters="fixed",
     min_pair_distance=0.0,
     recommend="last",
-    recommend_radius=0.0,
 )
 
 
@@ -311,10 +310,8 @@ class PbBO:
         ``robust``: the pool's point of highest posterior mean once two of the session's
         votes support it (:meth:`_confirmed`); ``mean``: that point, supported or not;
         ``lcb``: the point of highest ``mean - recommend_kappa * std``; ``last``: the paper's
-        Algorithm 2, the last observed ``x_{t,0}``. The first three then average the point's
-        near-best neighbourhood (:meth:`_smoothed`, ``recommend_radius``). Before any vote:
-        the initial profile, unless prior votes already shape the model (then the rule
-        applies to them; ``last`` keeps the initial profile).
+        Algorithm 2, the last observed ``x_{t,0}``. Before any vote: the initial profile, unless prior votes already shape
+        the model (then the rule applies to them; ``last`` keeps the initial profile).
         """
         rule = self.settings["recommend"]
         if not self.history and (self._votes()[1].n_votes == 0 or rule == "last"):
@@ -325,42 +322,21 @@ class PbBO:
         mean, var = self.gp.predict(pts)
         if rule == "lcb":
             mean = mean - self.settings["recommend_kappa"] * np.sqrt(var)
-        i = int(np.argmax(mean))
+        x = pts[int(np.argmax(mean))]
         if rule == "robust":
-            i, mean = self._confirmed(i, pts, mean)
-        return self._smoothed(i, pts, mean)
+            x = self._confirmed(x, pts)
+        return x.copy()
 
-    def _smoothed(self, i: int, pts: Array, score: Array) -> Array:
-        """The score-weighted average of the pool's points within ``recommend_radius`` of ``pts[i]``.
-
-        Late in a session the pairs are close and their votes nearly coin flips, so which
-        of the many near-best points tops the posterior mean changes from vote to vote, and
-        one of them may sit on a slope the model has not seen. Their average is steadier.
-        Each point weighs ``exp((score - score_i) / sigma_n)`` (at most 1): a point that a
-        vote could hardly tell from the best (latent utility within ``sigma_n``) counts
-        nearly as much. An average of points in the box is in the box. Radius 0: ``pts[i]``.
-        """
-        radius = self.settings["recommend_radius"]
-        if radius <= 0:
-            return pts[i].copy()
-        span = self.bounds[:, 1] - self.bounds[:, 0]
-        near = np.sqrt(np.mean(((pts - pts[i]) / span) ** 2, axis=1)) <= radius
-        w = np.exp(np.minimum((score[near] - score[i]) / self.gp.likelihood.sigma_n, 0.0))
-        x = (w / w.sum()) @ pts[near]
-        return np.clip(x, self.bounds[:, 0], self.bounds[:, 1])  # only rounding can leave the box
-
-    def _confirmed(self, i: int, pts: Array, mean: Array) -> tuple[int, Array]:
-        """``i`` if at least two of the session's votes support ``pts[i]``, else the best without its one vote.
+    def _confirmed(self, x: Array, pts: Array) -> Array:
+        """``x`` if at least two of the session's votes support it, else the best without its one vote.
 
         A vote supports ``x`` if one of its profiles lies within ``support_radius`` of it (RMS
         share of the ranges). A point that a single vote put on top (often a lucky one: a
         mediocre profile that beat the incumbent once) is recommended only once a second
         vote confirms it; until then the recommendation is the model's best without that
         vote. The incumbent ``x_{t,1}`` is the model's best, so the next pair asks for that
-        confirmation. Cost: at most one more fit. Returns the index and the posterior mean
-        over ``pts`` of the model it was chosen by.
+        confirmation. Cost: at most one more fit.
         """
-        x = pts[i]
         span = self.bounds[:, 1] - self.bounds[:, 0]
         radius = self.settings["support_radius"]
         _, votes = self._votes()
@@ -376,12 +352,12 @@ class PbBO:
             session_vote += 1
             k += len(ks)
         if len(support) != 1:
-            return i, mean
+            return x
         (drop,) = support.values()
         sel = self.gp
         reduced = votes.without_votes(set(drop)).with_hyperparameters(sel.kernel, sel.likelihood).fit()
-        reduced_mean, _ = reduced.predict(pts, return_var=False)
-        return int(np.argmax(reduced_mean)), reduced_mean
+        mean, _ = reduced.predict(pts, return_var=False)
+        return pts[int(np.argmax(mean))]
 
     @_one_blas_thread
     def predict(self, x: ArrayLike) -> tuple[Array, Array]:

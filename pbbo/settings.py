@@ -72,13 +72,6 @@ class OptimizerSettings:
     )
     recommend_kappa: float = setting(1.0, ge=0, le=10, doc="std multiplier of the lcb recommendation (latent units)")
     support_radius: float = setting(0.05, gt=0, le=1, doc="robust: a vote supports a point within this RMS share of the ranges")
-    recommend_radius: float = setting(
-        0.2,
-        ge=0,
-        le=1,
-        doc="robust/mean/lcb: the recommendation is the average of the pool's points within this RMS share of the ranges of"
-        " the best one, weighted by exp((m - m_best) / sigma_n); 0: the best point alone (paper)",
-    )
 
     def validate(self) -> None:
         for name in ("theta_factors", "sigma_factors", "prior_noise_factors"):

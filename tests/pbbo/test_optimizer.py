@@ -11,7 +11,6 @@ from pbbo.wearers import KINDS, SimulatedWearer
 from shared.safe_bounds import SafeBounds
 
 B = SafeBounds().array()
-SPAN = B[:, 1] - B[:, 0]
 
 
 def run(opt, wearer, n):
@@ -179,9 +178,7 @@ def test_one_lucky_vote_does_not_move_the_robust_recommendation():
             cand = np.random.default_rng(i).uniform(B[:, 0], B[:, 1], (200, 6))
             lucky = cand[np.argsort(w.utility(cand))[50]]  # a quarter of random profiles are worse
             opt.observe(lucky, opt.best(), 1)
-            picked[rule] += int(
-                np.sqrt(np.mean(((opt.best() - lucky) / SPAN) ** 2)) < 0.1
-            )  # moved to it (the smoothing averages its neighbours)
+            picked[rule] += int(np.array_equal(opt.best(), lucky))
     assert picked["robust"] == 0 and picked["mean"] >= 3
 
 
@@ -194,36 +191,3 @@ def test_recommendation_rules():
     opt.settings["recommend"] = "last"
     np.testing.assert_array_equal(opt.best(), opt.history[-1][0])  # Algorithm 2: the last x_{t,0}
     assert PbBO.paper(B).settings["recommend"] == "last" and PbBO.paper(B).settings["hyperparameters"] == "fixed"
-
-
-def test_the_recommendation_averages_the_best_points_neighbours_by_how_close_they_score():
-    opt = run(PbBO(B, seed=2, n_candidates=300), SimulatedWearer.random(2), 6)
-    sigma = opt.gp.likelihood.sigma_n
-    best = B.mean(axis=1)
-    near_a = best + 0.05 * SPAN  # 0.05 away: inside the 0.2 radius
-    near_b = best - 0.1 * SPAN
-    far = best + 0.3 * SPAN  # outside: left out however well it scores
-    pts = np.array([best, near_a, near_b, far])
-    score = np.array([1.0, 1.0 - sigma, 1.0 - 5 * sigma, 1.0])
-    w = np.array([1.0, np.exp(-1.0), np.exp(-5.0)])
-    expected = (w / w.sum()) @ pts[:3]
-    np.testing.assert_allclose(opt._smoothed(0, pts, score), expected)
-    opt.settings["recommend_radius"] = 0.0  # the best point alone
-    np.testing.assert_array_equal(opt._smoothed(0, pts, score), best)
-
-
-def test_the_smoothed_recommendation_is_inside_the_box_and_replays_bit_for_bit():
-    a = run(PbBO(B, seed=4, n_candidates=400), SimulatedWearer.random(4), 10)
-    b = PbBO(B, seed=4, n_candidates=400)
-    for x0, x1, p in a.history:
-        b.propose()
-        b.observe(x0, x1, p)
-    x = a.best()
-    assert np.all(x >= B[:, 0]) and np.all(x <= B[:, 1])
-    np.testing.assert_array_equal(b.best(), x)
-    unsmoothed = PbBO(B, seed=4, n_candidates=400, recommend_radius=0.0)
-    for x0, x1, p in a.history:
-        unsmoothed.observe(x0, x1, p)
-    pool = unsmoothed.recommendation_pool()
-    assert any(np.array_equal(unsmoothed.best(), q) for q in pool)  # radius 0: a point of the pool
-    assert not any(np.array_equal(x, q) for q in pool)  # smoothed: an average of several
