@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.pbbo_speed import SEED_BLOCK, print_speed, run_speed_set
 from pbbo.optimizer import PbBO, RandomSearch
 from pbbo.sampling import uniform
 from pbbo.settings import OptimizerSettings
@@ -240,9 +241,9 @@ def run_set(set_name: str, methods: list[str], args: argparse.Namespace) -> dict
 def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: argparse.Namespace) -> dict[str, Any]:
     kinds = WEARER_SETS[set_name]
     n = len(results["PbBO"])
-    drawn = f", first wearer {args.first_wearer}" if args.first_wearer else ""
+    drawn = f", wearers from {args.first_wearer}" if args.first_wearer else ""
     sessions = f"{args.wearers} wearers x {args.seeds} seeds = {n} sessions, {args.votes} votes each"
-    print(f"\n{set_name} wearers ({', '.join(kinds)}{drawn}): {sessions}")
+    print(f"\n{set_name} wearers ({', '.join(kinds)}){drawn}: {sessions}")
     if args.pbbo:
         print("the PbBO row with " + ", ".join(f"{k}={json.dumps(v)}" for k, v in args.pbbo.items()) + " (other settings: defaults)")
     head = (
@@ -306,7 +307,8 @@ def main(argv: list[str] | None = None) -> int:
         "--first-wearer",
         type=int,
         default=0,
-        help="(with --part wearers) seed of each set's first wearer: another value draws other wearers of the same kinds",
+        help="draw the wearers from number N on instead of 0: other wearers of the same kinds, none shared with the default draw"
+        " (N from the wearer count to 50000 minus it)",
     )
     ap.add_argument("--votes", type=int, default=20)
     ap.add_argument("--validation", type=int, default=5)
@@ -330,12 +332,14 @@ def main(argv: list[str] | None = None) -> int:
     args.pbbo = parse_overrides(args.pbbo, ap.error)
     if args.pbbo and args.part != "wearers":
         ap.error("--pbbo sets the PbBO row of the wearers' tables only: use it with --part wearers")
-    if args.first_wearer < 0:
-        ap.error(f"--first-wearer must be >= 0, got {args.first_wearer}")
-    if args.first_wearer and args.part != "wearers":
-        ap.error("--first-wearer draws the wearers of the wearers' tables only: use it with --part wearers")
     if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats) < 1 or args.validation < 0:
         ap.error("--wearers, --seeds, --votes, --speed-wearers, --jobs and --latency-repeats must be >= 1, --validation >= 0")
+    n_max = max(args.wearers, args.speed_wearers)
+    if args.first_wearer and not n_max <= args.first_wearer <= SEED_BLOCK - n_max:
+        ap.error(
+            f"--first-wearer must be 0 or from {n_max} to {SEED_BLOCK - n_max}: its wearers must be none of the default"
+            f" draw's (0 to {n_max - 1}) and none of the other part's; got {args.first_wearer}"
+        )
     bounds = SafeBounds().array()
     report: dict[str, Any] = {"config": vars(args) | {"out": str(args.out)}, "sets": {}}
     if args.part in ("all", "wearers"):
@@ -371,12 +375,10 @@ def main(argv: list[str] | None = None) -> int:
                 f" (paper 0.98); final score {final:.1f}/100"
             )
     if args.part in ("all", "speed"):
-        from bench.pbbo_speed import print_speed, run_speed_set
-
         report["speed"] = {}
         for set_name in args.sets:
-            speed_results = run_speed_set(set_name, args.speed_wearers, args.votes, args.jobs, bounds)
-            report["speed"][set_name] = print_speed(set_name, speed_results, args.votes)
+            speed_results = run_speed_set(set_name, args.speed_wearers, args.votes, args.jobs, bounds, args.first_wearer)
+            report["speed"][set_name] = print_speed(set_name, speed_results, args.votes, first=args.first_wearer)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_pbbo.json").write_text(json.dumps(report, indent=1))
     if report["sets"]:

@@ -25,12 +25,14 @@ from pbbo.validation import true_validation_accuracy
 from pbbo.wearers import WEARER_SETS, SimulatedWearer, SpeedTrend
 
 SPEEDS = (0.6, 1.0, 1.4)
+#: The speed-aware part's wearer seeds start this far above the wearers' tables' (held-out: 100,000 above tuning).
+SEED_BLOCK = 50_000
 
 
 def speed_wearer(index: int, set_name: str) -> tuple[SimulatedWearer, SpeedTrend]:
     """Wearer ``index`` of the set (kinds cycle) and its speed trend, seeded apart from the other benchmark's."""
     kinds = WEARER_SETS[set_name]
-    seed = (0 if set_name == "tuning" else 100_000) + 50_000 + index
+    seed = (0 if set_name == "tuning" else 100_000) + SEED_BLOCK + index
     base = SimulatedWearer.random(seed, kind=kinds[index % len(kinds)])
     trend = SpeedTrend.random(np.random.default_rng([seed, 11]))
     return base, trend
@@ -164,9 +166,10 @@ def _job(job: tuple[int, str, int, int]) -> dict[str, Any]:
     return one_wearer(index, set_name, index, SafeBounds().array(), votes, SpeedPriorSettings(), EarlyStopSettings())
 
 
-def run_speed_set(set_name: str, n_wearers: int, votes: int, jobs: int, bounds: np.ndarray) -> list[dict[str, Any]]:
-    """:func:`one_wearer` for ``n_wearers`` wearers of ``set_name`` with the default settings (``jobs`` processes)."""
-    work = [(i, set_name, votes, 0) for i in range(n_wearers)]
+def run_speed_set(set_name: str, n_wearers: int, votes: int, jobs: int, bounds: np.ndarray, first: int = 0) -> list[dict[str, Any]]:
+    """:func:`one_wearer` for wearers ``first .. first + n_wearers - 1`` of ``set_name`` with the default
+    settings (``jobs`` processes)."""
+    work = [(first + i, set_name, votes, 0) for i in range(n_wearers)]
     if jobs > 1:
         import multiprocessing
 
@@ -175,12 +178,13 @@ def run_speed_set(set_name: str, n_wearers: int, votes: int, jobs: int, bounds: 
     return [_job(w) for w in work]
 
 
-def print_speed(set_name: str, results: list[dict[str, Any]], votes: int, target: float = 0.95) -> dict[str, Any]:
+def print_speed(set_name: str, results: list[dict[str, Any]], votes: int, target: float = 0.95, first: int = 0) -> dict[str, Any]:
     """Print and return :func:`summarize` of ``results``."""
     s = summarize(results, target, votes)
     v, f, st = s["votes_to_target"], s["final_va"], s["start_va"]
     speeds = " -> ".join(f"{x:g}" for x in SPEEDS)
-    print(f"\nspeed-aware sessions, {set_name} wearers ({s['sessions']} wearers, speeds {speeds} m/s, {votes} votes each)")
+    drawn = f" from {first}" if first else ""
+    print(f"\nspeed-aware sessions, {set_name} wearers ({s['sessions']} wearers{drawn}, speeds {speeds} m/s, {votes} votes each)")
     print(
         f"votes until true VA >= {target:g} at {SPEEDS[-1]:g} m/s: speed-aware mean {v['speed_aware_mean']:.2f} (median"
         f" {v['speed_aware_median']:.0f}), from scratch {v['from_scratch_mean']:.2f} (median {v['from_scratch_median']:.0f}):"

@@ -44,7 +44,8 @@ def laptop_side(cpus: set[int] | CpuConfinement | None, nice: int = 0) -> Callab
     """A ``preexec_fn`` that puts a child on the laptop's share of this machine at niceness ``nice``.
 
     ``cpus``: a set of CPUs (plain affinity: a thread that later sets its own can leave it),
-    a :class:`CpuConfinement` (its cpuset holds every thread of the child), or None (any CPU).
+    a :class:`CpuConfinement` (its cpuset, where one could be made, holds every thread of the
+    child; else its CPUs as plain affinity), or None (any CPU).
     """
 
     def place() -> None:

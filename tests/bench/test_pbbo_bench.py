@@ -57,20 +57,25 @@ def test_bench_pbbo_runs_the_pbbo_row_with_other_settings_and_refuses_bad_ones(t
 
 
 def test_bench_pbbo_draws_other_wearers_of_the_same_kinds_on_request(tmp_path, capsys):
-    argv = ["--part", "wearers", "--sets", "tuning", "--wearers", "2", "--seeds", "1", "--votes", "2", "--validation", "0",
+    argv = ["--sets", "tuning", "--wearers", "2", "--seeds", "1", "--votes", "2", "--validation", "0", "--speed-wearers", "1",
             "--latency-repeats", "1", "--toy-iterations", "2", "--no-botorch", "--out", str(tmp_path)]  # fmt: skip
     va = []
     for first in ("0", "500"):
-        assert main([*argv, "--first-wearer", first]) == 0
+        assert main([*argv, "--part", "wearers", "--first-wearer", first]) == 0
         out = capsys.readouterr().out
-        assert ("first wearer 500" in out) == (first == "500") and "tuning wearers (rmse, phase_weighted" in out
+        assert ("wearers from 500" in out) == (first == "500") and "tuning wearers (rmse, phase_weighted" in out
         report = json.loads((tmp_path / "bench_pbbo.json").read_text())
+        assert report["config"]["first_wearer"] == int(first)
         va.append(report["sets"]["tuning"]["PbBO"]["true_va"]["mean"])
     assert va[0] != va[1]  # other wearers, other sessions
-    for bad, words in (
-        (["--first-wearer", "-1"], "must be >= 0"),
-        (["--part", "speed", "--first-wearer", "3"], "use it with --part wearers"),
-    ):
+    assert main([*argv, "--part", "speed", "--first-wearer", "500"]) == 0
+    assert "speed-aware sessions, tuning wearers (1 wearers from 500," in capsys.readouterr().out
+    # none may share a wearer with the default draw (0 and 1 here) or reach the next block of seeds
+    for bad in ("-1", "1", "49999"):
         with pytest.raises(SystemExit) as err:
-            main([*bad, "--out", str(tmp_path)])
-        assert err.value.code == 2 and words in capsys.readouterr().err
+            main([*argv, "--first-wearer", bad])
+        assert (
+            err.value.code == 2
+            and "--first-wearer must be 0 or from 2 to 49998: its wearers must be none of the default draw's (0 to 1)"
+            in capsys.readouterr().err
+        )
