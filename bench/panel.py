@@ -182,14 +182,14 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _interrupted)  # a stop runs every clean-up below, as Ctrl-C does
     # The browsers stand in for browsers on another computer: a cpuset holds them to the laptop's
     # cores, since Chromium's software renderer pins its own threads to every core.
-    confine = CpuConfinement(others) if args.cpu_split else contextlib.nullcontext()
+    confinement = CpuConfinement(others) if args.cpu_split else None
 
-    place = laptop_side(confine if isinstance(confine, CpuConfinement) else None, args.nice)
+    place = laptop_side(confinement, args.nice)
 
     try:
         with (
             tempfile.TemporaryDirectory() as tmp,
-            confine,
+            confinement if confinement is not None else contextlib.nullcontext(),
             build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm,
         ):
             node = DaemonNode(cfg, dm.loop, dm.profile, Path(tmp) / "profiles.yaml").start()
@@ -261,8 +261,9 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     pct = {k: 100.0 * m / max(t, 1) for k, (m, t, _) in counts.items()}
     arrangement = (
-        f"the exo on CPU 0 (the daemon's process and the simulated motors), the panel and the browsers on the others, held by {confine.how}"
-        if isinstance(confine, CpuConfinement)
+        "the exo on CPU 0 (the daemon's process and the simulated motors), the panel and the browsers on the others,"
+        f" held by {confinement.how}"
+        if confinement is not None
         else "all on every core"
     )
     c = cfg.control

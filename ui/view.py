@@ -98,6 +98,11 @@ def torque_series(stale: bool) -> tuple[uplot.Series, ...]:
     return series_of("time", TORQUE_LINES, stale)
 
 
+def _offscreen(n_lines: int, x: np.ndarray = PHASE) -> tuple[np.ndarray, ...]:
+    """uPlot data: ``x`` and ``n_lines`` lines drawn off-screen (no data yet, or none any more)."""
+    return _f32(x, *([np.full(len(x), OFFSCREEN)] * n_lines))
+
+
 def _torque_plot(
     gui: viser.GuiApi,
     series: tuple[Any, ...],
@@ -111,9 +116,8 @@ def _torque_plot(
 
     No legend: the HTML legend above each plot says which line is which.
     """
-    lines = [np.full_like(np.asarray(x, dtype=float), OFFSCREEN)] * (len(series) - 1)
     return gui.add_uplot(
-        data=_f32(x, *lines),
+        data=_offscreen(len(series) - 1, x),
         series=series,
         title=title,
         scales={"x": {"time": False, "range": list(x_range)}, "y": {"auto": False, "range": TORQUE_RANGE}},
@@ -410,7 +414,7 @@ class View:
                 a, b = torque_curves([s.option_a, s.option_b], PHASE)
                 self.pair_plot.data = _f32(PHASE, a, b)
             else:
-                self.pair_plot.data = _f32(PHASE, np.full_like(PHASE, OFFSCREEN), np.full_like(PHASE, OFFSCREEN))
+                self.pair_plot.data = _offscreen(2)
         past_key = (sid, len(s.past) if s is not None else 0)
         if past_key != self._past_key:
             self._past_key = past_key
@@ -423,7 +427,7 @@ class View:
                 self.past_plot.data = _f32(PHASE, *curves)
             else:
                 self.past_plot.series = ({"label": "phase"}, {"label": "none yet", "stroke": "#dddddd", "width": 1})
-                self.past_plot.data = _f32(PHASE, np.full_like(PHASE, OFFSCREEN))
+                self.past_plot.data = _offscreen(1)
 
     def _refresh_table(self, snap: Snapshot, sit: Situation) -> None:
         t = snap.table
@@ -456,7 +460,7 @@ class View:
         else:
             self._html(self.table_legend, "table_legend", "")
             self.table_plot.series = ({"label": "phase"}, {"label": "no rows", "stroke": "#dddddd", "width": 1})
-            self.table_plot.data = _f32(PHASE, np.full_like(PHASE, OFFSCREEN))
+            self.table_plot.data = _offscreen(1)
         if self.controls:
             options = (NEW_ROW, *[f"{r.speed_mps:.2f} m/s" for r in rows])
             keep = self.row_pick.value if self.row_pick.value in options else NEW_ROW
