@@ -141,7 +141,8 @@ def test_select_a_wearer_and_delete_a_row_on_the_daemon(daemon, panel, browser):
     wait_for(lambda: daemon.node.commands.tables.selected == "Ольга", what="the daemon's selected wearer")
     page.locator(".exo-result", has_text="Selected: Ольга").wait_for(timeout=10_000)
     wait_banner(page, "assist")
-    assert "with Ольга's table" in banner_text(page, "assist")
+    # The banner follows the daemon's telemetry, which names the new table a moment after the reply.
+    page.locator('.exo-banner[data-kind="assist"]', has_text="with Ольга's table").wait_for(timeout=10_000)
     page.get_by_role("tab", name="Profiles").click()
     page.get_by_text("Profiles of Ольга (the selected wearer): 2 speeds").wait_for(timeout=10_000)
     page.locator(f'[id="{view.row_pick._impl.uuid}"]').click()
