@@ -22,17 +22,17 @@ from pbbo.optimizer import PbBO
 from pbbo.settings import EarlyStopSettings, SpeedPriorSettings
 from pbbo.speed_prior import EarlierSession, speed_prior
 from pbbo.validation import true_validation_accuracy
-from pbbo.wearers import WEARER_SETS, SimulatedWearer, SpeedTrend
+from pbbo.wearers import SET_SEED_OFFSET, WEARER_SETS, SimulatedWearer, SpeedTrend
 
 SPEEDS = (0.6, 1.0, 1.4)
-#: The speed-aware part's wearer seeds start this far above the wearers' tables' (held-out: 100,000 above tuning).
+#: The speed-aware part's wearer seeds start this far above the wearers' tables' (each set from its ``SET_SEED_OFFSET``).
 SEED_BLOCK = 50_000
 
 
 def speed_wearer(index: int, set_name: str) -> tuple[SimulatedWearer, SpeedTrend]:
     """Wearer ``index`` of the set (kinds cycle) and its speed trend, seeded apart from the other benchmark's."""
     kinds = WEARER_SETS[set_name]
-    seed = (0 if set_name == "tuning" else 100_000) + SEED_BLOCK + index
+    seed = SET_SEED_OFFSET[set_name] + SEED_BLOCK + index
     base = SimulatedWearer.random(seed, kind=kinds[index % len(kinds)])
     trend = SpeedTrend.random(np.random.default_rng([seed, 11]))
     return base, trend

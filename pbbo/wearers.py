@@ -97,6 +97,8 @@ TUNING_KINDS: tuple[str, ...] = ("rmse", "phase_weighted", "peak_averse", "bimod
 HELD_OUT_KINDS: tuple[str, ...] = ("l1_early", "worst_phase", "rate_averse", "asymmetric", "drifting", "indifferent")
 KINDS: tuple[str, ...] = TUNING_KINDS + HELD_OUT_KINDS
 WEARER_SETS: dict[str, tuple[str, ...]] = {"tuning": TUNING_KINDS, "held-out": HELD_OUT_KINDS}
+#: Each set's wearer seeds start here: different seeds too, not only different kinds.
+SET_SEED_OFFSET: dict[str, int] = {"tuning": 0, "held-out": 100_000}
 
 
 def draw_ideal(rng: np.random.Generator, ranges: Array | None = None, margin: float = IDEAL_MARGIN) -> Array:
@@ -279,5 +281,5 @@ def wearer_set(name: str, n_wearers: int, first_seed: int = 0) -> list[Simulated
     if n_wearers < 1:
         raise ValueError(f"n_wearers must be >= 1, got {n_wearers}")
     kinds = WEARER_SETS[name]
-    offset = 0 if name == "tuning" else 100_000  # different seeds too, not only different kinds
+    offset = SET_SEED_OFFSET[name]
     return [SimulatedWearer.random(offset + first_seed + i, kind=kinds[i % len(kinds)]) for i in range(n_wearers)]

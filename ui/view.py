@@ -103,6 +103,11 @@ def _offscreen(n_lines: int, x: np.ndarray = PHASE) -> tuple[np.ndarray, ...]:
     return _f32(x, *([np.full(len(x), OFFSCREEN)] * n_lines))
 
 
+def _placeholder_series(label: str) -> tuple[uplot.Series, ...]:
+    """Series of a plot with nothing to draw yet: one pale line named ``label`` ('none yet', 'no rows')."""
+    return ({"label": "phase"}, {"label": label, "stroke": "#dddddd", "width": 1})
+
+
 def _torque_plot(
     gui: viser.GuiApi,
     series: tuple[Any, ...],
@@ -195,7 +200,7 @@ class View:
             self.pair_plot = _torque_plot(gui, series_of("phase", PAIR_LINES), "The pair now: desired torque against gait phase", 1.9)
             self.past_plot = _torque_plot(
                 gui,
-                ({"label": "phase"}, {"label": "none yet", "stroke": "#dddddd", "width": 1}),
+                _placeholder_series("none yet"),
                 "Every proposal of this session (later: darker)",
                 1.9,
             )
@@ -208,7 +213,7 @@ class View:
             self.table_legend = gui.add_html("")
             self.table_plot = _torque_plot(
                 gui,
-                ({"label": "phase"}, {"label": "no rows", "stroke": "#dddddd", "width": 1}),
+                _placeholder_series("no rows"),
                 "Each speed's profile: desired torque against gait phase",
                 1.9,
             )
@@ -426,7 +431,7 @@ class View:
                 self.past_plot.series = (uplot.Series(label="phase"), *[uplot.Series(label="", stroke=c, width=1.5) for c in shades])
                 self.past_plot.data = _f32(PHASE, *curves)
             else:
-                self.past_plot.series = ({"label": "phase"}, {"label": "none yet", "stroke": "#dddddd", "width": 1})
+                self.past_plot.series = _placeholder_series("none yet")
                 self.past_plot.data = _offscreen(1)
 
     def _refresh_table(self, snap: Snapshot, sit: Situation) -> None:
@@ -459,7 +464,7 @@ class View:
             self._html(self.table_legend, "table_legend", render.legend(list(lines)))
         else:
             self._html(self.table_legend, "table_legend", "")
-            self.table_plot.series = ({"label": "phase"}, {"label": "no rows", "stroke": "#dddddd", "width": 1})
+            self.table_plot.series = _placeholder_series("no rows")
             self.table_plot.data = _offscreen(1)
         if self.controls:
             options = (NEW_ROW, *[f"{r.speed_mps:.2f} m/s" for r in rows])
