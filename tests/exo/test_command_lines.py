@@ -138,3 +138,4 @@ def test_panel_refresh_options_that_cannot_work_are_refused_at_the_start(args, w
 def test_bench_pbbo_settings_slips_are_one_line():
     one_line_refusal(run("bench", "pbbo", "--pbbo", "nope=1"), 2, "'nope' is not a PbBO setting")
     one_line_refusal(run("bench", "pbbo", "--part", "speed", "--pbbo", "beta0=6"), 2, "use it with --part wearers")
+    one_line_refusal(run("bench", "pbbo", "--first-wearer", "3"), 2, "--first-wearer must be 0 or from 24 to 49976")
