@@ -6,10 +6,19 @@ Optional: needs the ``bench`` extra (``pip install torch==2.13.0`` first, then
 Choices: parameters are scaled to the unit cube; the first pair is the initial profile
 against a random point; "no preference" adds both orderings (as PbBO does); the
 recommendation is the observed point of highest posterior mean.
+
+Reproducible: a session's proposals depend only on its seed and its votes. Each fit and
+each proposal seeds torch and numpy's global generator from ``(seed, votes so far)``
+(PairwiseGP restarts a Laplace solve that does not converge from a start jittered by
+numpy's global generator), and torch runs on one thread: the benchmark runs sessions in
+parallel worker processes, and two-thread torch in each of two workers on two cores was
+several times slower than one thread each.
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -20,6 +29,16 @@ from botorch.models.pairwise_gp import PairwiseGP, PairwiseLaplaceMarginalLogLik
 from botorch.optim import optimize_acqf
 
 from pbbo.optimizer import check_bounds, check_point, check_pref
+
+
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 class BoTorchEUBO:
@@ -47,8 +66,14 @@ class BoTorchEUBO:
         self.points.append(x)
         return len(self.points) - 1
 
+    def _seed(self) -> None:
+        n = self.seed * 1000 + len(self.history)
+        torch.manual_seed(n)
+        np.random.seed(n)
+
     def _fit(self) -> PairwiseGP:
         if self._model is None:
+            self._seed()
             X = torch.tensor(np.array([self._unit(p) for p in self.points]), dtype=torch.float64)
             C = torch.tensor(self.comparisons, dtype=torch.long)
             model = PairwiseGP(X, C)
@@ -57,11 +82,15 @@ class BoTorchEUBO:
         return self._model
 
     def propose(self) -> tuple[np.ndarray, np.ndarray]:
-        torch.manual_seed(self.seed * 1000 + len(self.history))
+        with _one_torch_thread():
+            return self._propose()
+
+    def _propose(self) -> tuple[np.ndarray, np.ndarray]:
         rng = np.random.default_rng([self.seed, len(self.history)])
         if not self.comparisons:
             return self.x_init.copy(), self._raw(rng.random(self.d))
         model = self._fit()
+        self._seed()
         acq = AnalyticExpectedUtilityOfBestOption(pref_model=model)
         unit = torch.stack([torch.zeros(self.d), torch.ones(self.d)]).to(torch.float64)
         cand, _ = optimize_acqf(acq, bounds=unit, q=2, num_restarts=self.num_restarts, raw_samples=self.raw_samples)
@@ -84,9 +113,10 @@ class BoTorchEUBO:
     def best(self) -> np.ndarray:
         if not self.comparisons:
             return self.x_init.copy()
-        model = self._fit()
-        with torch.no_grad():
-            X = torch.tensor(np.array([self._unit(p) for p in self.points]), dtype=torch.float64)
-            posterior: Any = model.posterior(X)  # a GPyTorchPosterior, typed as the abstract Posterior (no .mean)
-            mean = posterior.mean.squeeze(-1).numpy()
+        with _one_torch_thread():
+            model = self._fit()
+            with torch.no_grad():
+                X = torch.tensor(np.array([self._unit(p) for p in self.points]), dtype=torch.float64)
+                posterior: Any = model.posterior(X)  # a GPyTorchPosterior, typed as the abstract Posterior (no .mean)
+                mean = posterior.mean.squeeze(-1).numpy()
         return self.points[int(np.argmax(mean))].copy()

@@ -1,0 +1,28 @@
+"""The BoTorch baseline (optional: runs only where the bench extra is installed)."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("botorch")
+
+from bench.botorch_baseline import BoTorchEUBO  # noqa: E402
+from pbbo.wearers import wearer_set  # noqa: E402
+from shared.safe_bounds import SafeBounds  # noqa: E402
+
+
+def _session(seed: int, votes: int) -> list[np.ndarray]:
+    bounds = SafeBounds().array()
+    wearer = wearer_set("held-out", 1)[0]
+    opt = BoTorchEUBO(bounds, seed=seed)
+    out = []
+    for _ in range(votes):
+        a, b = opt.propose()
+        opt.observe(a, b, wearer.vote(a, b))
+        out += [a, b, opt.best()]
+    return out
+
+
+def test_a_botorch_session_is_a_function_of_its_seed_and_votes():
+    first, again, other = _session(0, 6), _session(0, 6), _session(1, 6)
+    assert all(np.array_equal(x, y) for x, y in zip(first, again, strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(first, other, strict=True))
