@@ -18,6 +18,7 @@ several times slower than one thread each.
 from __future__ import annotations
 
 import contextlib
+import warnings
 from collections.abc import Iterator
 from typing import Any
 
@@ -27,16 +28,21 @@ from botorch.acquisition.preference import AnalyticExpectedUtilityOfBestOption
 from botorch.fit import fit_gpytorch_mll
 from botorch.models.pairwise_gp import PairwiseGP, PairwiseLaplaceMarginalLogLikelihood
 from botorch.optim import optimize_acqf
+from linear_operator.utils.warnings import NumericalWarning
 
 from pbbo.optimizer import check_bounds, check_point, check_pref
 
 
 @contextlib.contextmanager
 def _one_torch_thread() -> Iterator[None]:
+    """Torch on one thread, without linear_operator's notices of the jitter it adds to a
+    nearly singular covariance: duplicate points make it expected, many times a session."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        yield
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NumericalWarning)
+            yield
     finally:
         torch.set_num_threads(threads)
 

@@ -316,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--toy-iterations", type=int, default=40)
     ap.add_argument("--no-botorch", action="store_true", help="skip the BoTorch row even if botorch is installed")
     ap.add_argument(
-        "--botorch-sessions", type=int, default=8, help="BoTorch is slow (~1 s per vote): run it on the first N sessions of each set"
+        "--botorch-sessions", type=int, default=8, help="BoTorch is slow (~0.25 s per vote): run it on the first N sessions of each set"
     )
     ap.add_argument("--speed-wearers", type=int, default=24, help="wearers per set in the speed-aware part")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes for the sessions (latency columns are then under load)")
