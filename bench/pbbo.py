@@ -176,22 +176,28 @@ TOY_SETTINGS: dict[str, Any] = dict(
 )
 
 
-def toy_run(adaptive: bool, seed: int, iterations: int) -> tuple[float, list[float]]:
-    """Toy example: (corr(learned mean, f) at the visited points, score-vs-iteration curve).
+def toy_score(f: float) -> float:
+    """The paper's Fig. C.1a score of ``f(best)``: ``100 (f + 5) / 5`` clipped to [0, 100] (0 for any f <= -5)."""
+    return float(np.clip(100 * (f + 5) / 5, 0, 100))
 
-    The score is the paper's Fig. C.1a normalization: ``100 (f(best) + 5) / 5`` clipped to [0, 100].
+
+def toy_run(adaptive: bool, seed: int, iterations: int) -> tuple[float, list[float]]:
+    """Toy example: (corr(learned mean, f) at the visited points, ``f(best)`` after each vote).
+
+    ``f`` is 0 at the optimum and about -530 at the farthest corner; :func:`toy_score` maps it
+    to the paper's 0-100 scale.
     """
     bounds = np.array([[-10.0, 10.0]] * 4)
     opt = PbBO(bounds, seed=seed, adaptive_sampling=adaptive, **TOY_SETTINGS)
-    scores = []
+    f_best = []
     for _ in range(iterations):
         a, b = opt.propose()
         fa, fb = toy_f(a)[0], toy_f(b)[0]
         opt.observe(a, b, 1 if fa > fb else (-1 if fb > fa else 0))
-        scores.append(float(np.clip(100 * (toy_f(opt.best())[0] + 5) / 5, 0, 100)))
+        f_best.append(float(toy_f(opt.best())[0]))
     pts = opt.gp.points
     corr = float(np.corrcoef(opt.gp.fit().mu, toy_f(pts))[0, 1])
-    return corr, scores
+    return corr, f_best
 
 
 def summarize(values: list[float]) -> dict[str, float]:
@@ -368,11 +374,19 @@ def main(argv: list[str] | None = None) -> int:
         report["toy"] = {}
         for k, rs in toy.items():
             corr = float(np.mean([c for c, _ in rs]))
-            final = float(np.mean([sc[-1] for _, sc in rs]))
-            report["toy"][k] = {"corr_mean_vs_f": corr, "final_score": final, "score_curve": np.mean([sc for _, sc in rs], axis=0).tolist()}
+            f_curve = np.mean([f for _, f in rs], axis=0)
+            score_curve = [float(np.mean([toy_score(f[i]) for _, f in rs])) for i in range(len(f_curve))]
+            report["toy"][k] = {
+                "corr_mean_vs_f": corr,
+                "final_f_best": float(f_curve[-1]),
+                "final_score": score_curve[-1],
+                "f_best_curve": f_curve.tolist(),
+                "score_curve": score_curve,
+            }
             print(
                 f"toy (App. C, {args.toy_iterations} votes, 5 seeds) {k:<15} corr(learned mean, f) at visited points {corr:.3f}"
-                f" (paper 0.98); final score {final:.1f}/100"
+                f" (paper 0.98); final f(best) {f_curve[-1]:.1f} (0 at the optimum), score {score_curve[-1]:.1f}/100"
+                " (the paper's scale: 0 for f <= -5)"
             )
     if args.part in ("all", "speed"):
         report["speed"] = {}
@@ -403,8 +417,8 @@ def _plot(report: dict[str, Any], path: Path) -> None:
         ax.set(xlabel="votes", ylabel="true validation accuracy", title=f"{set_name} wearers (cf. paper Fig. A.2a)", ylim=(0.4, 1.0))
         ax.legend(fontsize=8)
     for name, m in report["toy"].items():
-        axes[-1].plot(np.arange(1, len(m["score_curve"]) + 1), m["score_curve"], label=name)
-    axes[-1].set(xlabel="iterations", ylabel="true score (0-100)", title="Toy example (paper App. C)")
+        axes[-1].plot(np.arange(1, len(m["f_best_curve"]) + 1), m["f_best_curve"], label=name)
+    axes[-1].set(xlabel="iterations", ylabel="f(best) (0 at the optimum)", title="Toy example (paper App. C)", yscale="symlog")
     axes[-1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -16,7 +16,8 @@ def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, caps
                   "last (Algorithm 2)", "vote -> next proposal at t=3: 2,000 candidates", "votes until true VA >= 0.95 at 1.4 m/s",
                   "early stop (expected VA >= 0.9", "PbBO's worst sessions: ",
                   "vote -> next proposal at vote 3, 1.4 m/s (median): speed-aware",
-                  "carried votes' noise factor at the end (0: left out): "):  # fmt: skip
+                  "carried votes' noise factor at the end (0: left out): ",
+                  "final f(best) "):  # fmt: skip
         assert words in out, words
     report = json.loads((tmp_path / "bench_pbbo.json").read_text())
     assert set(report["sets"]) == {"tuning", "held-out"} and set(report["speed"]) == {"tuning", "held-out"}

@@ -139,9 +139,9 @@ def test_pbbo_learns_a_wearer_much_better_than_random():
 
 
 def test_toy_example_mean_correlates_with_f():
-    corr, scores = toy_run(adaptive=True, seed=0, iterations=30)
+    corr, f_best = toy_run(adaptive=True, seed=0, iterations=30)
     assert corr >= 0.7
-    assert len(scores) == 30
+    assert len(f_best) == 30 and max(f_best) <= 0  # f is 0 at the optimum
 
 
 def test_validation_protocol():
