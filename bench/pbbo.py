@@ -171,8 +171,17 @@ def toy_f(x: np.ndarray) -> np.ndarray:
     return -((x[:, 0] + 2) ** 2) - (x[:, 1] - 2) ** 2 - x[:, 2] ** 2 - (x[:, 3] - 1) ** 2
 
 
+#: App. C's configuration: the paper's model (anchored kernel, fixed theta and sigma_n) on raw x.
 TOY_SETTINGS: dict[str, Any] = dict(
-    kernel_space="raw", theta=0.1, sigma_n=0.1, beta0=0.25, beta1=0.025, gamma=0.99, hyperparameters="fixed", min_pair_distance=0.0
+    kernel="anchored",
+    kernel_space="raw",
+    theta=0.1,
+    sigma_n=0.1,
+    beta0=0.25,
+    beta1=0.025,
+    gamma=0.99,
+    hyperparameters="fixed",
+    min_pair_distance=0.0,
 )
 
 

@@ -5,13 +5,13 @@ optimizer:
   theta: 8.0              # kernel inverse squared length scale, in kernel_space units (centre of the learned grid)
   kernel_space: unit      # unit: each safe range mapped to [0, 1]; raw: % and Nm (paper's theta 0.1)
   sigma_n: 0.1            # probit noise of the latent utility (paper; centre of the learned grid)
-  kernel: anchored        # paper eq. 4, anchored at initial_profile; or rbf
+  kernel: rbf             # plain squared exponential; anchored: paper eq. 4, f = 0 at initial_profile (see docs/decisions)
   hyperparameters: evidence  # fixed: theta and sigma_n as above (paper); evidence: learned per vote on the grid below
   theta_factors: [0.25, 0.5, 1.0, 2.0]  # theta grid, multiples of theta
   sigma_factors: [1.0, 2.0, 4.0]        # sigma_n grid, multiples of sigma_n
   hyper_prior_sd: 1.0     # log-normal prior on both, natural-log units
   hyper_min_votes: 4      # configured values until this many GP votes
-  beta0: 4.0              # beta_{0,0} for x_{t,0} (paper 2.5; tuned on the tuning wearers, see docs/decisions)
+  beta0: 6.0              # beta_{0,0} for x_{t,0} (paper 2.5; tuned on the tuning wearers, see docs/decisions)
   beta1: 0.0              # beta_{0,1} for x_{t,1}: "relatively smaller"; 0 = the pure-exploitation incumbent
   gamma: 0.99             # beta_t = gamma^t beta_0 (paper)
   n_candidates: 2000

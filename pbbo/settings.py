@@ -19,9 +19,11 @@ class OptimizerSettings:
 
     theta: float = setting(8.0, gt=0, doc="kernel inverse squared length scale, in kernel_space")
     sigma_n: float = setting(0.1, gt=0, doc="probit noise of the latent utility")
-    kernel: str = setting("anchored", choices=("anchored", "rbf"))
+    kernel: str = setting(
+        "rbf", choices=("anchored", "rbf"), doc="rbf: plain squared exponential; anchored: the paper's eq. 4, f(x_init) = 0"
+    )
     kernel_space: str = setting("unit", choices=("unit", "raw"))
-    beta0: float = setting(4.0, ge=0, doc="beta_{0,0}, exploration of x_{t,0} (paper 2.5)")
+    beta0: float = setting(6.0, ge=0, doc="beta_{0,0}, exploration of x_{t,0} (paper 2.5)")
     beta1: float = setting(0.0, ge=0, doc="beta_{0,1}, smaller: exploitation of x_{t,1} (0: pure exploitation)")
     gamma: float = setting(0.99, gt=0, le=1)
     n_candidates: int = setting(2000, ge=2, le=1_000_000)

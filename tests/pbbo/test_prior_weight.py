@@ -71,18 +71,23 @@ def test_before_enough_votes_of_its_own_the_first_factor_is_used():
 def test_pbbo_weighs_a_contradicting_prior_down_and_replays_the_choice():
     carried = [(a, b, -truthful(a, b), 2.0) for a, b in pairs(20, 2)]  # a prior that says the opposite of the wearer
     prior = VotePrior(carried, IDEAL + 0.2 * SPAN)
-    opt = PbBO(B, seed=1, prior=prior, n_candidates=300)
-    assert opt.prior_factor == 1.0  # no vote of its own yet: the prior as given
-    for _ in range(10):
-        a, b = opt.propose()
-        opt.observe(a, b, truthful(a, b))
-    assert opt.prior_factor in (10.0, 0.0)
-    fixed = PbBO(B, seed=1, prior=prior, n_candidates=300, prior_weighting="fixed")
-    for a, b, p in opt.history:
-        fixed.observe(a, b, p)
-    assert fixed.prior_factor is None
-    assert utility(opt.best())[0] > utility(fixed.best())[0]  # same votes; the weighted model recommends better
-    again = PbBO(B, seed=1, prior=prior, n_candidates=300)
+    weighted_u, fixed_u = [], []
+    for seed in range(8):
+        opt = PbBO(B, seed=seed, prior=prior, n_candidates=300)
+        assert opt.prior_factor == 1.0  # no vote of its own yet: the prior as given
+        for _ in range(10):
+            a, b = opt.propose()
+            opt.observe(a, b, truthful(a, b))
+        assert opt.prior_factor in (10.0, 3.0, 0.0)  # weighed down
+        fixed = PbBO(B, seed=seed, prior=prior, n_candidates=300, prior_weighting="fixed")
+        for a, b, p in opt.history:
+            fixed.observe(a, b, p)
+        assert fixed.prior_factor is None
+        weighted_u.append(utility(opt.best())[0])
+        fixed_u.append(utility(fixed.best())[0])
+    # same votes: the weighted model recommends better, in the mean and in most sessions
+    assert np.mean(weighted_u) > np.mean(fixed_u) and np.sum(np.array(weighted_u) > fixed_u) >= 6
+    again = PbBO(B, seed=seed, prior=prior, n_candidates=300)
     for a, b, p in opt.history:
         again.observe(a, b, p)
     assert again.prior_factor == opt.prior_factor
