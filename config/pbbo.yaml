@@ -31,6 +31,7 @@ optimizer:
   prior_weighting: evidence  # speed-aware sessions: fixed: carried votes at their own noise; evidence: their weight chosen per vote
   prior_noise_factors: [1.0, 3.0, 10.0, 0.0]  # evidence: factors on the carried votes' noise (0: left out)
   prior_min_votes: 2      # evidence: the session's own GP votes (a no-preference counts 2) before the factor is chosen
+  prior_drop_after: 14    # evidence: the carried votes are left out from this many own GP votes on (0: never)
 
 safe_bounds:              # a in % of the gait cycle, b in Nm of interaction torque
   a1: [3, 25]

@@ -160,7 +160,9 @@ class PbBO:
                 self.data.add_vote(xa, xb, p, scale)
         self._weighting: PriorWeighting | None = None
         if self.data.n_votes and s["prior_weighting"] == "evidence":
-            self._weighting = PriorWeighting.for_prior(self.data, tuple(s["prior_noise_factors"]), s["prior_min_votes"])
+            self._weighting = PriorWeighting.for_prior(
+                self.data, tuple(s["prior_noise_factors"]), s["prior_min_votes"], s["prior_drop_after"]
+            )
         self._weighted: tuple[int, float | None, PreferenceGP] | None = None
         self._grid = None
         if s["hyperparameters"] == "evidence":

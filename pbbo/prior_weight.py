@@ -13,7 +13,12 @@ the conditional evidence of the session's own votes given the transported ones, 
 probit noise is multiplied by ``c`` (a factor of 0 leaves them out; the score is then the
 evidence of the session's votes alone). The factor of highest score is used. Until the
 session has ``min_votes`` GP votes of its own (a "no preference" counts 2) the first factor
-is used: with none every factor scores the same, and one or two say little.
+is used: with none every factor scores the same, and one or two say little. From
+``drop_after`` GP votes of its own on (0: never), the carried votes are left out whatever
+the scores: by then the session's votes alone locate the optimum, and the carried ones can
+only pull it towards where the earlier speeds put it. On two draws of simulated tuning
+wearers, leaving them out from 14 own votes on raised both the final VA and the votes
+saved (``docs/decisions/pbbo-generalization.md``).
 
 Both terms are fitted at the configured ``theta`` and ``sigma_n``; the evidence grid
 (:mod:`pbbo.hyperparameters`) then runs on the weighted votes. The transported votes'
@@ -39,12 +44,14 @@ class PriorWeighting:
 
     ``factors``: the candidates (dimensionless, >= 0; 0 = without the transported votes).
     ``min_votes``: GP votes of the session's own (a "no preference" counts 2) before the
-    choice is made.
+    choice is made. ``drop_after``: GP votes of its own from which the carried votes are
+    left out (factor 0), whatever the scores; 0 never.
     """
 
     n_prior: int
     factors: tuple[float, ...]
     min_votes: int = 2
+    drop_after: int = 0
     prior_evidence: dict[float, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -54,12 +61,14 @@ class PriorWeighting:
             raise ValueError(f"factors must be a non-empty list of numbers >= 0, got {list(self.factors)}")
         if self.min_votes < 1:
             raise ValueError(f"min_votes must be >= 1, got {self.min_votes}")
+        if self.drop_after < 0:
+            raise ValueError(f"drop_after must be >= 0 (0: never), got {self.drop_after}")
 
     @classmethod
-    def for_prior(cls, prior: PreferenceGP, factors: tuple[float, ...], min_votes: int = 2) -> PriorWeighting:
+    def for_prior(cls, prior: PreferenceGP, factors: tuple[float, ...], min_votes: int = 2, drop_after: int = 0) -> PriorWeighting:
         """The weighting of a session whose model holds only the carried votes so far (``prior``),
         with the carried votes' evidence at every factor worked out from them alone."""
-        w = cls(prior.n_votes, factors, min_votes)
+        w = cls(prior.n_votes, factors, min_votes, drop_after)
         for factor in w.factors:
             if factor != 0 and factor not in w.prior_evidence:
                 w.prior_evidence[factor] = w.weighted(prior, factor).fit().log_evidence
@@ -89,6 +98,8 @@ class PriorWeighting:
             raise ValueError(f"data has {data.n_votes} votes, fewer than the {self.n_prior} transported ones")
         if self.n_prior == 0 or own < self.min_votes:
             return self.factors[0], self.weighted(data, self.factors[0]).fit(), {}
+        if self.drop_after and own >= self.drop_after:
+            return 0.0, self.weighted(data, 0.0).fit(), {}
         scores: dict[float, float] = {}
         best: tuple[float, float, PreferenceGP] | None = None
         for factor in self.factors:

@@ -63,6 +63,9 @@ class OptimizerSettings:
     prior_min_votes: int = setting(
         2, ge=1, le=1000, doc="evidence: the session's own GP votes before the factor is chosen (until then the first factor)"
     )
+    prior_drop_after: int = setting(
+        14, ge=0, le=1000, doc="evidence: the carried votes are left out once the session has this many GP votes of its own (0: never)"
+    )
     recommend: str = setting(
         "robust",
         choices=("robust", "mean", "lcb", "last"),

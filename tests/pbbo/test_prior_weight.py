@@ -102,11 +102,33 @@ def test_pbbo_weighs_a_contradicting_prior_down_and_replays_the_choice():
         ({"prior_noise_factors": [1.0, -3.0]}, r"PbBO\.prior_noise_factors\[1\]: expected a value >= 0"),
         ({"prior_weighting": "average"}, r"PbBO\.prior_weighting: expected one of 'evidence', 'fixed'"),
         ({"prior_min_votes": 0}, r"PbBO\.prior_min_votes: expected a value >= 1"),
+        ({"prior_drop_after": -1}, r"PbBO\.prior_drop_after: expected a value >= 0"),
     ],
 )
 def test_bad_prior_weighting_settings_name_the_key(kw, words):
     with pytest.raises(ValueError, match=words):
         PbBO(B, **kw)
+
+
+def test_carried_votes_that_predict_todays_are_left_out_from_drop_after_own_votes_on():
+    shared = pairs(12, 0)
+    weighting = PriorWeighting(12, (1.0, 3.0, 10.0, 0.0), drop_after=6)
+    factor, model, scores = weighting.choose(votes_gp(shared, shared[:5], 1))  # 5 own votes: scored
+    assert factor in (1.0, 3.0) and set(scores) == {1.0, 3.0, 10.0, 0.0} and model.n_votes == 17
+    factor, model, scores = weighting.choose(votes_gp(shared, shared[:6], 1))  # 6: left out, unscored
+    assert (factor, scores, model.n_votes) == (0.0, {}, 6)
+    never = PriorWeighting(12, (1.0, 3.0, 10.0, 0.0)).choose(votes_gp(shared, shared[:6] + pairs(10, 1), 1))
+    assert never[0] in (1.0, 3.0)  # drop_after 0: kept as long as they predict today's votes
+    with pytest.raises(ValueError, match="drop_after must be >= 0"):
+        PriorWeighting(12, (1.0,), drop_after=-1)
+    prior = VotePrior([(a, b, truthful(a, b), 2.0) for a, b in shared], IDEAL)
+    opt = PbBO(B, seed=0, prior=prior, n_candidates=200, prior_drop_after=3)
+    factors = []
+    for _ in range(4):
+        a, b = opt.propose()
+        opt.observe(a, b, truthful(a, b))
+        factors.append(opt.prior_factor)
+    assert factors[2:] == [0.0, 0.0] and opt.gp.n_votes == 4
 
 
 def test_the_carried_votes_evidence_depends_on_the_prior_alone():
