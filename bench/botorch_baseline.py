@@ -36,15 +36,18 @@ from pbbo.optimizer import check_bounds, check_point, check_pref
 @contextlib.contextmanager
 def _one_torch_thread() -> Iterator[None]:
     """Torch on one thread, without linear_operator's notices of the jitter it adds to a
-    nearly singular covariance: duplicate points make it expected, many times a session."""
+    nearly singular covariance (duplicate points make it expected, many times a session);
+    torch's and numpy's global generators, which the session seeds, are restored after."""
     threads = torch.get_num_threads()
+    numpy_state = np.random.get_state()
     torch.set_num_threads(1)
     try:
-        with warnings.catch_warnings():
+        with torch.random.fork_rng(devices=[]), warnings.catch_warnings():
             warnings.simplefilter("ignore", NumericalWarning)
             yield
     finally:
         torch.set_num_threads(threads)
+        np.random.set_state(numpy_state)
 
 
 class BoTorchEUBO:

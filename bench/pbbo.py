@@ -190,14 +190,14 @@ def toy_score(f: float) -> float:
     return float(np.clip(100 * (f + 5) / 5, 0, 100))
 
 
-def toy_run(adaptive: bool, seed: int, iterations: int) -> tuple[float, list[float]]:
+def toy_run(adaptive: bool, seed: int, iterations: int, **overrides: Any) -> tuple[float, list[float]]:
     """Toy example: (corr(learned mean, f) at the visited points, ``f(best)`` after each vote).
 
     ``f`` is 0 at the optimum and about -530 at the farthest corner; :func:`toy_score` maps it
-    to the paper's 0-100 scale.
+    to the paper's 0-100 scale. ``overrides``: PbBO settings other than :data:`TOY_SETTINGS`.
     """
     bounds = np.array([[-10.0, 10.0]] * 4)
-    opt = PbBO(bounds, seed=seed, adaptive_sampling=adaptive, **TOY_SETTINGS)
+    opt = PbBO(bounds, seed=seed, adaptive_sampling=adaptive, **(TOY_SETTINGS | overrides))
     f_best = []
     for _ in range(iterations):
         a, b = opt.propose()

@@ -41,7 +41,7 @@ safe_bounds:              # a in % of the gait cycle, b in Nm of interaction tor
   a3: [50, 85]
   b3: [-15, -4]
 
-initial_profile: [15, 5, 37, 1, 65, -9]   # the first proposal and the kernel's anchor
+initial_profile: [15, 5, 37, 1, 65, -9]   # the first proposal (and the kernel's anchor with kernel: anchored)
 
 protocol:
   votes: 20

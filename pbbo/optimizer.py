@@ -128,7 +128,7 @@ class PbBO:
     Args:
         bounds: (d, 2) safe box; every proposal lies inside it.
         seed: makes proposals reproducible.
-        x_init: the initial profile, the kernel's anchor and the first proposal's
+        x_init: the initial profile (the anchor of ``kernel: anchored``), the first proposal's
             ``x_{1,0}``; defaults to the centre of the bounds (or to the prior's start).
         prior: votes carried over from elsewhere (:class:`pbbo.speed_prior.VotePrior`, e.g.
             the wearer's earlier walking speeds), added before the session's own votes,

@@ -96,10 +96,10 @@ class PriorWeighting:
         own = data.n_votes - self.n_prior
         if own < 0:
             raise ValueError(f"data has {data.n_votes} votes, fewer than the {self.n_prior} transported ones")
+        if self.n_prior and self.drop_after and own >= self.drop_after:
+            return 0.0, self.weighted(data, 0.0).fit(), {}
         if self.n_prior == 0 or own < self.min_votes:
             return self.factors[0], self.weighted(data, self.factors[0]).fit(), {}
-        if self.drop_after and own >= self.drop_after:
-            return 0.0, self.weighted(data, 0.0).fit(), {}
         scores: dict[float, float] = {}
         best: tuple[float, float, PreferenceGP] | None = None
         for factor in self.factors:

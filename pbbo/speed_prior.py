@@ -8,7 +8,7 @@ The paper's optimized profiles change smoothly with walking speed. A session at 
    least-squares line through them (per parameter) is evaluated at ``v``, its slope shrunk
    by ``trend_shrink`` (an extrapolated slope from two noisy optima is itself noisy); with
    one speed the start is that speed's optimum. The start, clipped into the safe box, is
-   the session's first proposal and its kernel's anchor.
+   the session's first proposal (and its kernel's anchor with ``kernel: anchored``).
 2. **What shape to expect.** Every vote of session ``k`` is *transported* to speed ``v``:
    the pair ``(a, b)`` becomes ``(a + d_k, b + d_k)`` with ``d_k = x_hat(v) - x_hat(v_k)``,
    the shift of the fitted optimum, i.e. the wearer is assumed to like at ``v`` what it
@@ -42,7 +42,7 @@ class VotePrior:
     """Votes carried into a new session: ``(x0, x1, pref, noise_scale)``, ``pref`` in {+1, -1}.
 
     ``noise_scale`` (> 0) multiplies a vote's probit noise ``sigma_n``; ``x_start`` is where
-    the session starts (the first proposal and the kernel's anchor), or None for the
+    the session starts (the first proposal; the anchor of an anchored kernel), or None for the
     configured start.
     """
 

@@ -18,9 +18,11 @@ replay stops at the same vote.
 
 from __future__ import annotations
 
+import copy
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +35,20 @@ from pbbo.validation import ValidationPair, validation_accuracy, validation_pair
 from shared.config_loader import build, to_dict
 
 CHOICES = {"A": 1, "B": -1, "none": 0}
+
+#: Settings a stored session may lack, with the value that reproduces it. A key missing from
+#: the stored settings would otherwise take today's default, and the replayed model would
+#: not be the one the wearer voted with.
+STORED_WITHOUT: dict[tuple[str, str], Any] = {("optimizer", "prior_drop_after"): 0}
+
+
+def stored_settings(settings: dict[str, Any]) -> dict[str, Any]:
+    """``settings`` as stored with a session, completed by :data:`STORED_WITHOUT` where a key is missing."""
+    out = copy.deepcopy(settings)
+    for (section, key), value in STORED_WITHOUT.items():
+        if isinstance(out.get(section), dict):
+            out[section].setdefault(key, value)
+    return out
 
 
 @dataclass(frozen=True)
@@ -50,7 +66,7 @@ class SessionRunner:
         self.session_id = session_id
         info = store.session(session_id)
         self.info = info
-        self.config: PbBOConfig = build(PbBOConfig, info["settings"])
+        self.config: PbBOConfig = build(PbBOConfig, stored_settings(info["settings"]))
         self.n_opt = self.config.protocol.votes  # lowered by the early-stop rule, if it fires
         self.n_val = self.config.protocol.validation_pairs
         self.opt, self.stop_rule = self._build_optimizer()

@@ -23,6 +23,11 @@ def _session(seed: int, votes: int) -> list[np.ndarray]:
 
 
 def test_a_botorch_session_is_a_function_of_its_seed_and_votes():
+    import torch
+
+    threads, numpy_draw = torch.get_num_threads(), np.random.get_state()[1][:4].copy()
     first, again, other = _session(0, 6), _session(0, 6), _session(1, 6)
+    # the thread count and the global generators are the caller's again
+    assert torch.get_num_threads() == threads and np.array_equal(np.random.get_state()[1][:4], numpy_draw)
     assert all(np.array_equal(x, y) for x, y in zip(first, again, strict=True))
     assert not all(np.array_equal(x, y) for x, y in zip(first, other, strict=True))

@@ -140,8 +140,15 @@ def test_pbbo_learns_a_wearer_much_better_than_random():
 
 def test_toy_example_mean_correlates_with_f():
     corr, f_best = toy_run(adaptive=True, seed=0, iterations=30)
-    assert corr >= 0.7
-    assert len(f_best) == 30 and max(f_best) <= 0  # f is 0 at the optimum
+    assert corr >= 0.7 and len(f_best) == 30
+
+
+def test_toy_example_the_plain_kernel_finds_the_optimum_the_anchored_one_misses():
+    # f is 0 at the optimum, -9 at the start (the centre); the paper's score counts f > -5
+    for seed in range(3):
+        assert toy_run(True, seed, 40, kernel="rbf")[1][-1] > -1.0
+    anchored = [toy_run(True, seed, 40)[1][-1] for seed in range(3)]
+    assert max(anchored) < -5.0
 
 
 def test_validation_protocol():

@@ -72,6 +72,7 @@ def test_pbbo_weighs_a_contradicting_prior_down_and_replays_the_choice():
     carried = [(a, b, -truthful(a, b), 2.0) for a, b in pairs(20, 2)]  # a prior that says the opposite of the wearer
     prior = VotePrior(carried, IDEAL + 0.2 * SPAN)
     weighted_u, fixed_u = [], []
+    opt = None
     for seed in range(8):
         opt = PbBO(B, seed=seed, prior=prior, n_candidates=300)
         assert opt.prior_factor == 1.0  # no vote of its own yet: the prior as given
@@ -87,7 +88,8 @@ def test_pbbo_weighs_a_contradicting_prior_down_and_replays_the_choice():
         fixed_u.append(utility(fixed.best())[0])
     # same votes: the weighted model recommends better, in the mean and in most sessions
     assert np.mean(weighted_u) > np.mean(fixed_u) and np.sum(np.array(weighted_u) > fixed_u) >= 6
-    again = PbBO(B, seed=seed, prior=prior, n_candidates=300)
+    again = PbBO(B, seed=7, prior=prior, n_candidates=300)  # the last session of the loop, replayed
+    assert opt is not None
     for a, b, p in opt.history:
         again.observe(a, b, p)
     assert again.prior_factor == opt.prior_factor
@@ -121,6 +123,9 @@ def test_carried_votes_that_predict_todays_are_left_out_from_drop_after_own_vote
     assert never[0] in (1.0, 3.0)  # drop_after 0: kept as long as they predict today's votes
     with pytest.raises(ValueError, match="drop_after must be >= 0"):
         PriorWeighting(12, (1.0,), drop_after=-1)
+    early = PriorWeighting(12, (1.0, 0.0), min_votes=5, drop_after=2)  # dropping comes before min_votes
+    assert early.choose(votes_gp(shared, shared[:1], 1))[0] == 1.0
+    assert early.choose(votes_gp(shared, shared[:2], 1))[:1] == (0.0,)
     prior = VotePrior([(a, b, truthful(a, b), 2.0) for a, b in shared], IDEAL)
     opt = PbBO(B, seed=0, prior=prior, n_candidates=200, prior_drop_after=3)
     factors = []

@@ -56,3 +56,14 @@ def test_many_wearers_and_sessions(tmp_path):
         assert [s["wearer"] for s in store.sessions()] == ["alice", "bob", "alice"]
         assert len(store.sessions("alice")) == 2
         assert store.latest_running("alice", 0.6) == a.session_id
+
+
+def test_a_session_stored_without_a_later_setting_replays_with_the_value_it_ran_with(tmp_path):
+    with SessionStore(tmp_path / "s.db") as store:
+        new = SessionRunner.create(store, "alice", 1.0, small_config(), seed=1)
+        assert new.opt.settings["prior_drop_after"] == 14  # today's default
+        settings = store.session(new.session_id)["settings"]
+        del settings["optimizer"]["prior_drop_after"]
+        old_id = store.create_session("bob", 1.0, 1, settings)
+        assert "prior_drop_after" not in store.session(old_id)["settings"]["optimizer"]
+        assert SessionRunner(store, old_id).opt.settings["prior_drop_after"] == 0  # never, as before the key
