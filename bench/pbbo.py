@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from bench.pbbo_speed import SEED_BLOCK, print_speed, run_speed_set
-from pbbo.optimizer import PbBO, RandomSearch
+from pbbo.optimizer import PAPER_SETTINGS, PbBO, RandomSearch
 from pbbo.sampling import uniform
 from pbbo.settings import OptimizerSettings
 from pbbo.validation import true_validation_accuracy, validation_accuracy, validation_pairs
@@ -171,18 +171,11 @@ def toy_f(x: np.ndarray) -> np.ndarray:
     return -((x[:, 0] + 2) ** 2) - (x[:, 1] - 2) ** 2 - x[:, 2] ** 2 - (x[:, 3] - 1) ** 2
 
 
-#: App. C's configuration: the paper's model (anchored kernel, fixed theta and sigma_n) on raw x.
-TOY_SETTINGS: dict[str, Any] = dict(
-    kernel="anchored",
-    kernel_space="raw",
-    theta=0.1,
-    sigma_n=0.1,
-    beta0=0.25,
-    beta1=0.025,
-    gamma=0.99,
-    hyperparameters="fixed",
-    min_pair_distance=0.0,
-)
+#: App. C's configuration: the paper's model (anchored kernel, fixed theta and sigma_n, raw x,
+#: no pair distance) with App. C's beta0 of 0.25 and a beta1 a tenth of it, as in Table 2.
+TOY_SETTINGS: dict[str, Any] = {
+    k: PAPER_SETTINGS[k] for k in ("kernel", "kernel_space", "theta", "sigma_n", "gamma", "hyperparameters", "min_pair_distance")
+} | dict(beta0=0.25, beta1=0.025)
 
 
 def toy_score(f: float) -> float:

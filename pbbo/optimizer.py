@@ -312,8 +312,9 @@ class PbBO:
         ``robust``: the pool's point of highest posterior mean once two of the session's
         votes support it (:meth:`_confirmed`); ``mean``: that point, supported or not;
         ``lcb``: the point of highest ``mean - recommend_kappa * std``; ``last``: the paper's
-        Algorithm 2, the last observed ``x_{t,0}``. Before any vote: the initial profile, unless prior votes already shape
-        the model (then the rule applies to them; ``last`` keeps the initial profile).
+        Algorithm 2, the last observed ``x_{t,0}``. Before any vote: the initial profile, unless
+        prior votes already shape the model (then the rule applies to them; ``last`` keeps the
+        initial profile).
         """
         rule = self.settings["recommend"]
         if not self.history and (self._votes()[1].n_votes == 0 or rule == "last"):
