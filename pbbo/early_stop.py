@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
-from pbbo.sampling import uniform
+from pbbo.sampling import check_seed, uniform
 
 Array = NDArray[np.float64]
 
@@ -54,6 +54,7 @@ class ConfidenceStop:
             raise ValueError(f"min_votes, patience and n_probes must be >= 1, got {self.min_votes}, {self.patience}, {self.n_probes}")
         if not 0.0 < self.expected_va <= 1.0:
             raise ValueError(f"expected_va must be in (0, 1], got {self.expected_va}")
+        self.seed = check_seed(self.seed)
         self.probes = uniform(np.asarray(self.bounds, dtype=float), self.n_probes, np.random.default_rng([self.seed, 2718]))
 
     def update(self, opt) -> bool:

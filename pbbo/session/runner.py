@@ -28,6 +28,7 @@ import numpy as np
 
 from pbbo.early_stop import ConfidenceStop
 from pbbo.optimizer import PbBO
+from pbbo.sampling import check_seed
 from pbbo.session.store import SessionStore, VoteRow
 from pbbo.settings import PbBOConfig
 from pbbo.speed_prior import earlier_sessions, speed_prior
@@ -78,6 +79,7 @@ class SessionRunner:
 
     @classmethod
     def create(cls, store: SessionStore, wearer: str, speed_mps: float, config: PbBOConfig, seed: int = 0) -> SessionRunner:
+        seed = check_seed(seed)  # before anything is stored
         return cls(store, store.create_session(wearer, speed_mps, seed, to_dict(config)))
 
     def _build_optimizer(self) -> tuple[PbBO, ConfidenceStop | None]:

@@ -79,6 +79,15 @@ def test_a_bad_endpoint_is_one_line(cmd, tmp_path):
     assert "Traceback" not in res.stderr and "endpoint" in res.stderr, res.stderr
 
 
+def test_a_negative_seed_is_refused_before_anything_is_stored(tmp_path):
+    store = tmp_path / "s.db"
+    for flag in ("--seed", "--simulated-wearer"):
+        res = run("session", "--store", str(store), "run", "--add-wearer", "--wearer", "w", flag, "-1")
+        one_line_refusal(res, 2, f"argument {flag}: expected a non-negative integer, got -1")
+    assert not store.exists()
+    one_line_refusal(run("daemon", "sim", "--seed", "-1", "--duration", "1"), 2, "simulation.seed: expected a value >= 0, got -1")
+
+
 def test_two_daemons_on_one_port(tmp_path):
     port = free_port()
     first = subprocess.Popen([EXO, "daemon", "sim", "--network", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "0", "--pace", "1"],

@@ -94,6 +94,16 @@ def test_bad_observe_raises_and_changes_nothing(args, words):
     assert opt.t == 0 and opt.gp.n_votes == 0
 
 
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "3", None])
+def test_a_seed_that_is_not_a_non_negative_integer_is_refused_at_construction(seed):
+    from pbbo.early_stop import ConfidenceStop
+
+    for make in (lambda: PbBO(B, seed=seed), lambda: RandomSearch(B, seed=seed), lambda: ConfidenceStop(B, seed=seed)):
+        with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+            make()
+    assert PbBO(B, seed=np.int64(3)).seed == 3
+
+
 @pytest.mark.parametrize("bounds", [np.zeros((0, 2)), np.array([[1.0, 0.0]]), np.array([1.0, 2.0]), np.array([[0, np.inf]])])
 def test_bad_bounds(bounds):
     with pytest.raises(ValueError, match="bounds"):

@@ -67,3 +67,11 @@ def test_a_session_stored_without_a_later_setting_replays_with_the_value_it_ran_
         old_id = store.create_session("bob", 1.0, 1, settings)
         assert "prior_drop_after" not in store.session(old_id)["settings"]["optimizer"]
         assert SessionRunner(store, old_id).opt.settings["prior_drop_after"] == 0  # never, as before the key
+
+
+def test_a_negative_seed_stores_no_session(tmp_path):
+    with SessionStore(tmp_path / "s.db") as store:
+        before = store.sessions()
+        with pytest.raises(ValueError, match="seed must be a non-negative integer, got -1"):
+            SessionRunner.create(store, "alice", 1.0, small_config(), seed=-1)
+        assert store.sessions() == before
