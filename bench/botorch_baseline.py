@@ -31,6 +31,7 @@ from botorch.optim import optimize_acqf
 from linear_operator.utils.warnings import NumericalWarning
 
 from pbbo.optimizer import check_bounds, check_point, check_pref
+from pbbo.sampling import check_seed
 
 
 @contextlib.contextmanager
@@ -53,7 +54,7 @@ def _one_torch_thread() -> Iterator[None]:
 class BoTorchEUBO:
     def __init__(self, bounds, seed: int = 0, x_init=None, num_restarts: int = 4, raw_samples: int = 128, **_: Any) -> None:
         self.bounds = check_bounds(bounds)
-        self.seed = int(seed)
+        self.seed = check_seed(seed)
         self.d = len(self.bounds)
         self.x_init = self.bounds.mean(axis=1) if x_init is None else check_point(x_init, self.bounds, "x_init")
         self.num_restarts, self.raw_samples = num_restarts, raw_samples
@@ -76,7 +77,7 @@ class BoTorchEUBO:
         return len(self.points) - 1
 
     def _seed(self) -> None:
-        n = self.seed * 1000 + len(self.history)
+        n = int(np.random.SeedSequence([self.seed, len(self.history)]).generate_state(1)[0])  # distinct per (seed, votes)
         torch.manual_seed(n)
         np.random.seed(n)
 

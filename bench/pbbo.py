@@ -5,7 +5,8 @@ by kind (:data:`pbbo.wearers.TUNING_KINDS` / :data:`pbbo.wearers.HELD_OUT_KINDS`
 defaults were tuned on the first only, so the held-out table is the result. For each set
 and method: true VA at ``--votes`` votes (mean, median, worst decile = mean of the worst
 10 % of sessions, worst session), the paper-style VA from noisy validation votes, regret,
-and the vote -> next proposal time of the last vote. Then the recommendation rules on the
+and the vote -> next proposal time of the last vote; PbBO's paired difference from each
+other method on the same sessions, with its standard error. Then the recommendation rules on the
 same PbBO sessions (Algorithm 2's last x vs posterior mean vs lcb), the latency at
 t = ``--votes`` with 2,000 and 20,000 candidates, and (``--part speed``) the speed-aware
 sessions of :mod:`bench.pbbo_speed`. Writes ``bench_pbbo.json`` and ``bench_pbbo.png``
@@ -214,6 +215,23 @@ def worst_sessions(results: list[dict[str, Any]], n: int = 3) -> list[dict[str, 
     return sorted(results, key=lambda r: r["true_va"])[:n]
 
 
+def paired_difference(results: dict[str, list[dict[str, Any]]], a: str, b: str) -> dict[str, float]:
+    """True VA of method ``a`` minus method ``b`` on the sessions both ran (same wearer, same seed).
+
+    ``mean`` and its standard error ``se`` (0 for a single session), and in how many sessions
+    ``a`` was ahead, behind or level (within 1e-9). Pairing removes the spread between wearers,
+    which is most of the spread between sessions.
+    """
+    ours = {(r["wearer"], r["seed"]): r["true_va"] for r in results[a]}
+    d = np.array([ours[k] - r["true_va"] for r in results[b] if (k := (r["wearer"], r["seed"])) in ours])
+    if not len(d):
+        raise ValueError(f"{a!r} and {b!r} share no session")
+    se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    tie = np.abs(d) <= 1e-9
+    return {"sessions": len(d), "mean": float(d.mean()), "se": se, "ahead": int(np.sum((d > 0) & ~tie)),
+            "behind": int(np.sum((d < 0) & ~tie)), "level": int(np.sum(tie))}  # fmt: skip
+
+
 def _session_job(job: tuple[str, str, int, int, int, int, int, dict[str, Any], int]) -> tuple[str, dict[str, Any]]:
     name, set_name, w, s, n_wearers, votes, n_val, pbbo, first = job
     bounds = SafeBounds().array()
@@ -222,13 +240,20 @@ def _session_job(job: tuple[str, str, int, int, int, int, int, dict[str, Any], i
     return name, run_session(methods[name](bounds, s), wearer, bounds, votes, n_val, 1000 * w + s) | {"wearer": w, "seed": s}
 
 
+def few_sessions(wearers: int, seeds: int, n: int) -> list[tuple[int, int]]:
+    """``n`` of the (wearer, seed) sessions for a slow method: seed 0 of every wearer first, then
+    seed 1, so that a few sessions still cover many wearers and kinds."""
+    return [(w, s) for s in range(seeds) for w in range(wearers)][:n]
+
+
 def run_set(set_name: str, methods: list[str], args: argparse.Namespace) -> dict[str, list[dict[str, Any]]]:
-    """Every method on every (wearer, seed) of ``set_name``; BoTorch on the first ``--botorch-sessions``."""
+    """Every method on every (wearer, seed) of ``set_name``; BoTorch on :func:`few_sessions`."""
     runs = [(w, s) for w in range(args.wearers) for s in range(args.seeds)]
+    few = few_sessions(args.wearers, args.seeds, args.botorch_sessions)
     jobs = [
         (m, set_name, w, s, args.wearers, args.votes, args.validation, args.pbbo, args.first_wearer)
         for m in methods
-        for w, s in (runs[: args.botorch_sessions] if m.startswith("BoTorch") else runs)
+        for w, s in (few if m.startswith("BoTorch") else runs)
     ]
     results: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
     if args.jobs > 1:
@@ -277,12 +302,20 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
             f" {lat:>20.1f}"
         )
         if name.startswith("BoTorch"):
-            same = results["PbBO"][: len(rs)]
+            ran = {(r["wearer"], r["seed"]) for r in rs}
+            same = [r for r in results["PbBO"] if (r["wearer"], r["seed"]) in ran]
             sv = summarize([r["true_va"] for r in same])
             slat = 1e3 * float(np.median([r["latency_s"][-1] for r in same]))
             print(f"{'PbBO on those sessions':<26} {sv['mean']:>12.3f} {sv['median']:>7.3f} {sv['worst_decile']:>9.3f} {sv['worst']:>6.3f}"
                   f" {'':>17} {slat:>20.1f}")  # fmt: skip
             out[name]["pbbo_same_sessions"] = sv
+    out["PbBO"]["paired"] = pairs = {m: paired_difference(results, "PbBO", m) for m in results if m != "PbBO"}
+    print(
+        "PbBO minus each method, same sessions (paired mean +/- standard error; PbBO ahead/behind/level): "
+        + "; ".join(
+            f"{m} {p['mean']:+.4f} +/- {p['se']:.4f} ({p['ahead']}/{p['behind']}/{p['level']} of {p['sessions']})" for m, p in pairs.items()
+        )
+    )
     print(
         "true VA by kind: "
         + "; ".join(f"{m}: " + ", ".join(f"{k} {v:.3f}" for k, v in out[m]["by_kind"].items()) for m in ("PbBO", "No-W (GP-UCB)"))
@@ -310,7 +343,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--sets", nargs="+", choices=tuple(WEARER_SETS), default=list(WEARER_SETS), help="wearer sets to run")
     ap.add_argument("--wearers", type=int, default=24, help="simulated wearers per set (kinds cycle)")
-    ap.add_argument("--seeds", type=int, default=2, help="optimizer seeds per wearer")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        default=8,
+        help="optimizer seeds per wearer (8: 192 sessions a set, paired differences to about +/-0.002; 2 runs four times faster)",
+    )
     ap.add_argument(
         "--first-wearer",
         type=int,
@@ -324,7 +362,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--toy-iterations", type=int, default=40)
     ap.add_argument("--no-botorch", action="store_true", help="skip the BoTorch row even if botorch is installed")
     ap.add_argument(
-        "--botorch-sessions", type=int, default=8, help="BoTorch is slow (~0.25 s per vote): run it on the first N sessions of each set"
+        "--botorch-sessions",
+        type=int,
+        default=8,
+        help="BoTorch is slow (~0.3 s per vote): run it on N sessions of each set (seed 0 of the first N wearers, then seed 1, ...)",
     )
     ap.add_argument("--speed-wearers", type=int, default=24, help="wearers per set in the speed-aware part")
     ap.add_argument("--jobs", type=int, default=1, help="worker processes for the sessions (latency columns are then under load)")

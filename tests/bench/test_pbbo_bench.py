@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from bench.pbbo import main, summarize, worst_sessions
+from bench.pbbo import few_sessions, main, paired_difference, summarize, worst_sessions
 from bench.pbbo_speed import votes_to
 
 
@@ -17,7 +17,7 @@ def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, caps
                   "early stop (expected VA >= 0.9", "PbBO's worst sessions: ",
                   "vote -> next proposal at vote 3, 1.4 m/s (median): speed-aware",
                   "carried votes' noise factor at the end (0: left out): ",
-                  "final f(best) "):  # fmt: skip
+                  "final f(best) ", "PbBO minus each method, same sessions", "No-W (GP-UCB) "):  # fmt: skip
         assert words in out, words
     report = json.loads((tmp_path / "bench_pbbo.json").read_text())
     assert set(report["sets"]) == {"tuning", "held-out"} and set(report["speed"]) == {"tuning", "held-out"}
@@ -30,6 +30,9 @@ def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, caps
     assert worst[0]["true_va"] == held["true_va"]["worst"] and worst[0]["kind"] in ("l1_early", "worst_phase")
     assert {(w["wearer"], w["seed"]) for w in worst} == {(0, 0), (1, 0)}
     assert (tmp_path / "bench_pbbo.png").exists()
+    paired = report["sets"]["held-out"]["PbBO"]["paired"]
+    assert set(paired) == {"No-W (GP-UCB)", "PbBO (paper exact)", "Random search"}
+    assert all(p["sessions"] == 2 and p["ahead"] + p["behind"] + p["level"] == 2 for p in paired.values())
 
 
 def test_summaries():
@@ -38,6 +41,26 @@ def test_summaries():
     rs = [{"true_va": v} for v in (0.9, 0.5, 0.7, 0.5)]
     assert [r["true_va"] for r in worst_sessions(rs)] == [0.5, 0.5, 0.7] and worst_sessions(rs)[0] is rs[1]
     assert votes_to([0.5, 0.96, 0.9], 0.95) == 1 and votes_to([0.5, 0.6], 0.95) == 2
+
+
+def test_paired_difference_matches_sessions_by_wearer_and_seed_not_by_order():
+    def rs(*rows):
+        return [{"wearer": w, "seed": s, "true_va": v} for w, s, v in rows]
+
+    results = {"A": rs((0, 0, 0.9), (0, 1, 0.8), (1, 0, 1.0)), "B": rs((1, 0, 0.7), (0, 0, 0.9), (0, 1, 0.9))}
+    p = paired_difference(results, "A", "B")
+    assert p["sessions"] == 3 and (p["ahead"], p["behind"], p["level"]) == (1, 1, 1)
+    assert p["mean"] == pytest.approx((0.3 - 0.1) / 3) and p["se"] == pytest.approx(0.1202, abs=1e-4)  # sd 0.2082 / sqrt(3)
+    few = paired_difference(results | {"C": rs((1, 0, 0.5))}, "A", "C")  # a slow method on one session
+    assert (few["sessions"], few["mean"], few["se"]) == (1, pytest.approx(0.5), 0.0)
+    with pytest.raises(ValueError, match="share no session"):
+        paired_difference(results | {"D": rs((5, 5, 0.5))}, "A", "D")
+
+
+def test_a_slow_method_runs_one_seed_of_many_wearers_before_a_second_seed():
+    assert few_sessions(24, 8, 8) == [(w, 0) for w in range(8)]
+    assert few_sessions(3, 2, 5) == [(0, 0), (1, 0), (2, 0), (0, 1), (1, 1)]
+    assert few_sessions(2, 1, 8) == [(0, 0), (1, 0)]
 
 
 def test_bench_pbbo_runs_the_pbbo_row_with_other_settings_and_refuses_bad_ones(tmp_path, capsys):
