@@ -31,7 +31,7 @@ from botorch.optim import optimize_acqf
 from linear_operator.utils.warnings import NumericalWarning
 
 from pbbo.optimizer import check_bounds, check_point, check_pref
-from pbbo.sampling import check_seed
+from shared.seeds import check_seed
 
 
 @contextlib.contextmanager

@@ -42,6 +42,7 @@ from daemon.settings import ExoConfig, load_exo_config
 from daemon.simulation.outdoor_walk import RouteWalker, named_route
 from daemon.simulation.simulated_exo import SimulatedExo
 from shared.config_loader import build, to_dict
+from shared.seeds import seed_arg
 
 ACTIVITY = {"stand": 0, "sit": 1, "walk": 2}
 STRIDES = ("none", "normal", "first", "slowing", "last", "curb", "stumble", "turn")
@@ -255,10 +256,18 @@ def _apply_sets(cfg: ExoConfig, sets: list[str]) -> ExoConfig:
     return build(ExoConfig, d)
 
 
+def _seeds(text: str) -> list[int]:
+    """argparse type: comma-separated seeds, at least one."""
+    seeds = [seed_arg(s.strip()) for s in text.split(",") if s.strip()]
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}")
+    return seeds
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="exo bench outdoor", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--routes", default="park,town,hill", help="comma-separated route names")
-    ap.add_argument("--seeds", default="101,102", help="comma-separated seeds (each route is walked once per seed)")
+    ap.add_argument("--seeds", type=_seeds, default=[101, 102], help="comma-separated seeds (each route is walked once per seed)")
     ap.add_argument("--after-strides", type=int, default=4, help="strides after a transition counted as its aftermath")
     ap.add_argument("--set", action="append", default=[], help="override a setting, e.g. gait.speed_estimator=cadence")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
@@ -273,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     cfg = _apply_sets(load_exo_config(), args.set)
     routes = [r.strip() for r in args.routes.split(",") if r.strip()]
-    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    seeds = args.seeds
     g = cfg.gait
     print(
         f"settings: speed_estimator {g.speed_estimator}, walking_gate {g.walking_gate}, resume_strides {g.resume_strides},"

@@ -39,6 +39,7 @@ from pbbo.session.store import SessionStore
 from pbbo.settings import PbBOConfig, load_pbbo_config
 from pbbo.wearers import SimulatedWearer
 from shared.config_loader import DEFAULT_CONFIG_DIR, build, to_dict
+from shared.seeds import seed_arg
 
 
 def _free_port(preferred: int | None = None) -> int:
@@ -93,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--validation", type=int, default=None, help="validation pairs (default 5)")
     ap.add_argument("--strides", type=int, default=3, help="strides per trial (default 3 in the demo)")
     ap.add_argument("--route-m", type=float, default=800.0)
-    ap.add_argument("--wearer-seed", type=int, default=11)
+    ap.add_argument("--wearer-seed", type=seed_arg, default=11, help="the simulated wearers' seed (the i-th speed uses this + i)")
     ap.add_argument("--vote", action="store_true", help="a person votes in the panel (real time) instead of the simulated wearer")
     ap.add_argument("--port", type=int, default=8080, help="panel port (another free one if busy)")
     ap.add_argument("--no-panel", action="store_true")

@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
-from pbbo.sampling import check_seed, uniform
+from pbbo.sampling import uniform
+from shared.seeds import check_seed
 
 Array = NDArray[np.float64]
 

@@ -33,6 +33,7 @@ from pbbo.prior_weight import PriorWeighting
 from pbbo.settings import OptimizerSettings
 from pbbo.speed_prior import VotePrior
 from shared.config_loader import build, to_dict
+from shared.seeds import check_seed
 
 Array = NDArray[np.float64]
 _DEFAULTS = OptimizerSettings()
@@ -140,7 +141,7 @@ class PbBO:
         self, bounds: ArrayLike, seed: int = 0, x_init: ArrayLike | None = None, prior: VotePrior | None = None, **hyperparameters: Any
     ) -> None:
         self.bounds = check_bounds(bounds)
-        self.seed = sampling.check_seed(seed)
+        self.seed = check_seed(seed)
         # One engine checks every hyperparameter (unknown key, type, range), as for pbbo.yaml.
         plain = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in hyperparameters.items()}
         self.config: OptimizerSettings = build(OptimizerSettings, to_dict(_DEFAULTS) | plain, "PbBO")
@@ -375,7 +376,7 @@ class RandomSearch:
 
     def __init__(self, bounds: ArrayLike, seed: int = 0, x_init: ArrayLike | None = None, **_: Any) -> None:
         self.bounds = check_bounds(bounds)
-        self.seed = sampling.check_seed(seed)
+        self.seed = check_seed(seed)
         self.x_init = self.bounds.mean(axis=1) if x_init is None else check_point(x_init, self.bounds, "x_init")
         self.history: list[tuple[Array, Array, int]] = []
         self._wins: dict[bytes, list[Any]] = {}

@@ -5,20 +5,10 @@ observed points. Pure functions of their inputs and a numpy ``Generator``.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
-
-
-def check_seed(seed: Any) -> int:
-    """``seed`` as an int, refused unless it is a non-negative integer (numpy seeds its
-    generators from ``[seed, ...]`` and rejects a negative one only when a proposal is drawn)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or int(seed) < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    return int(seed)
 
 
 def uniform(bounds: Array, n: int, rng: np.random.Generator) -> Array:

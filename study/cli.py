@@ -16,6 +16,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from shared.seeds import seed_arg
+
 DEFAULT_STUDY = Path("runs/study")
 
 
@@ -356,7 +358,7 @@ def study_parser() -> argparse.ArgumentParser:
     syn.add_argument("--break-s", type=float, default=120.0, help="s standing between conditions")
     syn.add_argument("--steady-s", type=float, default=None, help="s averaged at the end of each condition (study-wide; paper 180)")
     syn.add_argument("--mass", type=float, default=72.0, help="kg")
-    syn.add_argument("--seed", type=int, default=1)
+    syn.add_argument("--seed", type=seed_arg, default=1, help="the synthetic recordings' generator")
     syn.add_argument("--emg-format", choices=["edf", "csv"], default="edf")
     syn.set_defaults(func=cmd_synth)
     add = sub.add_parser("add", help="add a session (recording, metabolic CSV, EMG) or the body mass of a wearer; files are checked first")

@@ -21,6 +21,7 @@ from pbbo.settings import PbBOConfig, load_pbbo_config
 from pbbo.wearers import KINDS, SimulatedWearer
 from shared import wire
 from shared.config_loader import ConfigError, build, to_dict
+from shared.seeds import seed_arg
 from shared.zenoh_session import ZenohUnavailable
 
 DEFAULT_STORE = Path("runs/sessions.db")
@@ -244,17 +245,6 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _seed(text: str) -> int:
-    """argparse type: a seed is a non-negative integer."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo session", description=__doc__)
     ap.add_argument("--store", type=Path, default=DEFAULT_STORE, help=f"SQLite file (default {DEFAULT_STORE})")
@@ -262,12 +252,12 @@ def main(argv: list[str] | None = None) -> int:
     run = sub.add_parser("run", help="run a session (or resume the wearer's unfinished one at that speed)")
     run.add_argument("--wearer", required=True)
     run.add_argument("--speed", type=float, default=1.0, help="treadmill speed of the session, m/s")
-    run.add_argument("--seed", type=_seed, default=0, help="the optimizer's seed (proposals depend only on it and the votes)")
+    run.add_argument("--seed", type=seed_arg, default=0, help="the optimizer's seed (proposals depend only on it and the votes)")
     run.add_argument("--new", action="store_true", help="start a new session even if one is unfinished")
     run.add_argument("--add-wearer", action="store_true", help="add the wearer if the store has no such wearer yet")
     run.add_argument("--take-over", action="store_true", help="take the exo from a session whose laptop is known to be gone")
     run.add_argument("--resume", type=int, default=None, help="resume this session id")
-    run.add_argument("--simulated-wearer", type=_seed, default=None, metavar="SEED", help="a simulated wearer votes")
+    run.add_argument("--simulated-wearer", type=seed_arg, default=None, metavar="SEED", help="a simulated wearer votes")
     run.add_argument("--wearer-kind", choices=KINDS, default="rmse")
     run.add_argument("--prompt", action="store_true", help="type the votes at a prompt (else: the panel)")
     run.add_argument("--votes", type=int, default=None)

@@ -28,12 +28,12 @@ import numpy as np
 
 from pbbo.early_stop import ConfidenceStop
 from pbbo.optimizer import PbBO
-from pbbo.sampling import check_seed
 from pbbo.session.store import SessionStore, VoteRow
 from pbbo.settings import PbBOConfig
 from pbbo.speed_prior import earlier_sessions, speed_prior
 from pbbo.validation import ValidationPair, validation_accuracy, validation_pairs
 from shared.config_loader import build, to_dict
+from shared.seeds import check_seed
 
 CHOICES = {"A": 1, "B": -1, "none": 0}
 

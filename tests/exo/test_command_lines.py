@@ -79,13 +79,20 @@ def test_a_bad_endpoint_is_one_line(cmd, tmp_path):
     assert "Traceback" not in res.stderr and "endpoint" in res.stderr, res.stderr
 
 
-def test_a_negative_seed_is_refused_before_anything_is_stored(tmp_path):
+@pytest.mark.parametrize("seed", ["-1", "9223372036854775808", "1.5"])
+def test_a_seed_numpy_or_sqlite_would_refuse_later_is_refused_before_anything_is_stored(tmp_path, seed):
     store = tmp_path / "s.db"
+    why = f"expected a non-negative integer of at most 2**63 - 1, got '{seed}'"
     for flag in ("--seed", "--simulated-wearer"):
-        res = run("session", "--store", str(store), "run", "--add-wearer", "--wearer", "w", flag, "-1")
-        one_line_refusal(res, 2, f"argument {flag}: expected a non-negative integer, got -1")
+        res = run("session", "--store", str(store), "run", "--add-wearer", "--wearer", "w", flag, seed)
+        one_line_refusal(res, 2, f"argument {flag}: {why}")
     assert not store.exists()
-    one_line_refusal(run("daemon", "sim", "--seed", "-1", "--duration", "1"), 2, "simulation.seed: expected a value >= 0, got -1")
+    one_line_refusal(run("demo", "--out", str(tmp_path / "demo"), "--wearer-seed", seed), 2, f"argument --wearer-seed: {why}")
+    one_line_refusal(run("study", "synth", "--study", str(tmp_path / "study"), "--seed", seed), 2, f"argument --seed: {why}")
+    one_line_refusal(run("bench", "outdoor", "--seeds", f"101,{seed}", "--out", str(tmp_path / "b")), 2, f"argument --seeds: {why}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    if seed == "-1":
+        one_line_refusal(run("daemon", "sim", "--seed", seed, "--duration", "1"), 2, "simulation.seed: expected a value >= 0, got -1")
 
 
 def test_two_daemons_on_one_port(tmp_path):

@@ -94,7 +94,7 @@ def test_bad_observe_raises_and_changes_nothing(args, words):
     assert opt.t == 0 and opt.gp.n_votes == 0
 
 
-@pytest.mark.parametrize("seed", [-1, 1.5, True, "3", None])
+@pytest.mark.parametrize("seed", [-1, 2**63, 1.5, True, "3", None])
 def test_a_seed_that_is_not_a_non_negative_integer_is_refused_at_construction(seed):
     from pbbo.early_stop import ConfidenceStop
 

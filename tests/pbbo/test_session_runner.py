@@ -72,6 +72,6 @@ def test_a_session_stored_without_a_later_setting_replays_with_the_value_it_ran_
 def test_a_negative_seed_stores_no_session(tmp_path):
     with SessionStore(tmp_path / "s.db") as store:
         before = store.sessions()
-        with pytest.raises(ValueError, match="seed must be a non-negative integer, got -1"):
+        with pytest.raises(ValueError, match=r"seed must be a non-negative integer of at most 2\*\*63 - 1, got -1"):
             SessionRunner.create(store, "alice", 1.0, small_config(), seed=-1)
         assert store.sessions() == before
