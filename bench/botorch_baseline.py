@@ -77,7 +77,8 @@ class BoTorchEUBO:
         return len(self.points) - 1
 
     def _seed(self) -> None:
-        n = int(np.random.SeedSequence([self.seed, len(self.history)]).generate_state(1)[0])  # distinct per (seed, votes)
+        # a 32-bit hash of (seed, votes): any seed and any number of votes, collisions improbable
+        n = int(np.random.SeedSequence([self.seed, len(self.history)]).generate_state(1)[0])
         torch.manual_seed(n)
         np.random.seed(n)
 

@@ -215,10 +215,10 @@ def worst_sessions(results: list[dict[str, Any]], n: int = 3) -> list[dict[str, 
     return sorted(results, key=lambda r: r["true_va"])[:n]
 
 
-def paired_difference(results: dict[str, list[dict[str, Any]]], a: str, b: str) -> dict[str, float]:
+def paired_difference(results: dict[str, list[dict[str, Any]]], a: str, b: str) -> dict[str, Any]:
     """True VA of method ``a`` minus method ``b`` on the sessions both ran (same wearer, same seed).
 
-    ``mean`` and its standard error ``se`` (0 for a single session), and in how many sessions
+    ``mean`` and its standard error ``se`` (None for a single session), and in how many sessions
     ``a`` was ahead, behind or level (within 1e-9). Pairing removes the spread between wearers,
     which is most of the spread between sessions.
     """
@@ -226,7 +226,7 @@ def paired_difference(results: dict[str, list[dict[str, Any]]], a: str, b: str) 
     d = np.array([ours[k] - r["true_va"] for r in results[b] if (k := (r["wearer"], r["seed"])) in ours])
     if not len(d):
         raise ValueError(f"{a!r} and {b!r} share no session")
-    se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else None
     tie = np.abs(d) <= 1e-9
     return {"sessions": len(d), "mean": float(d.mean()), "se": se, "ahead": int(np.sum((d > 0) & ~tie)),
             "behind": int(np.sum((d < 0) & ~tie)), "level": int(np.sum(tie))}  # fmt: skip
@@ -238,6 +238,11 @@ def _session_job(job: tuple[str, str, int, int, int, int, int, dict[str, Any], i
     methods = method_factories(name.startswith("BoTorch"), quiet=True, pbbo=pbbo)
     wearer = wearer_set(set_name, n_wearers, first)[w]
     return name, run_session(methods[name](bounds, s), wearer, bounds, votes, n_val, 1000 * w + s) | {"wearer": w, "seed": s}
+
+
+def _paired_text(p: dict[str, Any]) -> str:
+    se = "n/a" if p["se"] is None else f"{p['se']:.4f}"
+    return f"{p['mean']:+.4f} +/- {se} ({p['ahead']}/{p['behind']}/{p['level']} of {p['sessions']})"
 
 
 def few_sessions(wearers: int, seeds: int, n: int) -> list[tuple[int, int]]:
@@ -295,7 +300,8 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
         by_kind = {k: float(np.mean([r["true_va"] for r in rs if r["kind"] == k])) for k in kinds if any(r["kind"] == k for r in rs)}
         worst = [{"kind": r["kind"], "wearer": r.get("wearer"), "seed": r.get("seed"), "true_va": r["true_va"]} for r in worst_sessions(rs)]
         out[name] = {"sessions": len(rs), "true_va": tv, "paper_va_mean": pv, "regret_mean": rg, "latency_ms_median_last": lat,
-                     "va_curve": curve, "by_kind": by_kind, "worst_sessions": worst}  # fmt: skip
+                     "va_curve": curve, "by_kind": by_kind, "worst_sessions": worst,
+                     "per_session": [{k: r[k] for k in ("wearer", "seed", "kind", "true_va")} for r in rs]}  # fmt: skip
         label = f"{name} ({len(rs)} sessions)" if len(rs) != n else name
         print(
             f"{label:<26} {tv['mean']:>12.3f} {tv['median']:>7.3f} {tv['worst_decile']:>9.3f} {tv['worst']:>6.3f} {pv:>9.3f} {rg:>7.3f}"
@@ -312,9 +318,7 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
     out["PbBO"]["paired"] = pairs = {m: paired_difference(results, "PbBO", m) for m in results if m != "PbBO"}
     print(
         "PbBO minus each method, same sessions (paired mean +/- standard error; PbBO ahead/behind/level): "
-        + "; ".join(
-            f"{m} {p['mean']:+.4f} +/- {p['se']:.4f} ({p['ahead']}/{p['behind']}/{p['level']} of {p['sessions']})" for m, p in pairs.items()
-        )
+        + "; ".join(f"{m} {_paired_text(p)}" for m, p in pairs.items())
     )
     print(
         "true VA by kind: "
@@ -381,8 +385,10 @@ def main(argv: list[str] | None = None) -> int:
     args.pbbo = parse_overrides(args.pbbo, ap.error)
     if args.pbbo and args.part != "wearers":
         ap.error("--pbbo sets the PbBO row of the wearers' tables only: use it with --part wearers")
-    if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats) < 1 or args.validation < 0:
-        ap.error("--wearers, --seeds, --votes, --speed-wearers, --jobs and --latency-repeats must be >= 1, --validation >= 0")
+    if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats, args.botorch_sessions) < 1:
+        ap.error("--wearers, --seeds, --votes, --speed-wearers, --jobs, --latency-repeats and --botorch-sessions must be >= 1")
+    if args.validation < 0:
+        ap.error("--validation must be >= 0")
     n_max = max(args.wearers, args.speed_wearers)
     if args.first_wearer and not n_max <= args.first_wearer <= SEED_BLOCK - n_max:
         ap.error(

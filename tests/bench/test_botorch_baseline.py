@@ -31,3 +31,8 @@ def test_a_botorch_session_is_a_function_of_its_seed_and_votes():
     assert torch.get_num_threads() == threads and np.array_equal(np.random.get_state()[1][:4], numpy_draw)
     assert all(np.array_equal(x, y) for x, y in zip(first, again, strict=True))
     assert not all(np.array_equal(x, y) for x, y in zip(first, other, strict=True))
+
+
+def test_a_botorch_seed_follows_the_project_rule():
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        BoTorchEUBO(SafeBounds().array(), seed=-1)

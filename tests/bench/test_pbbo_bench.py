@@ -51,8 +51,8 @@ def test_paired_difference_matches_sessions_by_wearer_and_seed_not_by_order():
     p = paired_difference(results, "A", "B")
     assert p["sessions"] == 3 and (p["ahead"], p["behind"], p["level"]) == (1, 1, 1)
     assert p["mean"] == pytest.approx((0.3 - 0.1) / 3) and p["se"] == pytest.approx(0.1202, abs=1e-4)  # sd 0.2082 / sqrt(3)
-    few = paired_difference(results | {"C": rs((1, 0, 0.5))}, "A", "C")  # a slow method on one session
-    assert (few["sessions"], few["mean"], few["se"]) == (1, pytest.approx(0.5), 0.0)
+    few = paired_difference(results | {"C": rs((1, 0, 0.5))}, "A", "C")  # a slow method on one session: no error bar
+    assert (few["sessions"], few["mean"], few["se"]) == (1, pytest.approx(0.5), None)
     with pytest.raises(ValueError, match="share no session"):
         paired_difference(results | {"D": rs((5, 5, 0.5))}, "A", "D")
 
@@ -61,6 +61,32 @@ def test_a_slow_method_runs_one_seed_of_many_wearers_before_a_second_seed():
     assert few_sessions(24, 8, 8) == [(w, 0) for w in range(8)]
     assert few_sessions(3, 2, 5) == [(0, 0), (1, 0), (2, 0), (0, 1), (1, 1)]
     assert few_sessions(2, 1, 8) == [(0, 0), (1, 0)]
+
+
+def test_a_slow_method_is_compared_with_pbbo_on_its_own_sessions(tmp_path, capsys, monkeypatch):
+    """The BoTorch row's sessions (seed 0 of each wearer first) against PbBO's on the same ones,
+    with a cheap stand-in for BoTorch so that the path runs without torch."""
+    import bench.pbbo as bp
+    from pbbo import RandomSearch
+
+    real = bp.method_factories
+
+    def with_slow(include_botorch, quiet=False, pbbo=None):
+        out = {k: v for k, v in real(False, quiet, pbbo).items() if k in ("PbBO", "No-W (GP-UCB)")}
+        return out | ({"BoTorch stand-in": lambda b, s: RandomSearch(b, seed=s)} if include_botorch else {})
+
+    monkeypatch.setattr(bp, "method_factories", with_slow)
+    argv = ["--part", "wearers", "--sets", "tuning", "--wearers", "3", "--seeds", "2", "--votes", "2", "--validation", "0",
+            "--botorch-sessions", "3", "--latency-repeats", "1", "--toy-iterations", "2", "--out", str(tmp_path)]  # fmt: skip
+    assert main(argv) == 0
+    assert "BoTorch stand-in (3 sessions)" in capsys.readouterr().out
+    tuning = json.loads((tmp_path / "bench_pbbo.json").read_text())["sets"]["tuning"]
+    ran = {(r["wearer"], r["seed"]) for r in tuning["BoTorch stand-in"]["per_session"]}
+    assert ran == {(0, 0), (1, 0), (2, 0)}
+    pbbo_seed0 = [r["true_va"] for r in tuning["PbBO"]["per_session"] if r["seed"] == 0]
+    assert tuning["BoTorch stand-in"]["pbbo_same_sessions"] == summarize(pbbo_seed0)
+    assert tuning["PbBO"]["paired"]["BoTorch stand-in"]["sessions"] == 3
+    assert tuning["PbBO"]["paired"]["No-W (GP-UCB)"]["sessions"] == 6
 
 
 def test_bench_pbbo_runs_the_pbbo_row_with_other_settings_and_refuses_bad_ones(tmp_path, capsys):
