@@ -218,17 +218,22 @@ def worst_sessions(results: list[dict[str, Any]], n: int = 3) -> list[dict[str, 
 def paired_difference(results: dict[str, list[dict[str, Any]]], a: str, b: str) -> dict[str, Any]:
     """True VA of method ``a`` minus method ``b`` on the sessions both ran (same wearer, same seed).
 
-    ``mean`` and its standard error ``se`` (None for a single session), and in how many sessions
-    ``a`` was ahead, behind or level (within 1e-9). Pairing removes the spread between wearers,
-    which is most of the spread between sessions.
+    ``mean`` (over wearers: the mean of each wearer's mean difference) and its standard error
+    ``se`` over wearers (None for a single wearer): a wearer's sessions share its votes' noise
+    stream and its liking, so the wearer, not the session, is the unit. Also in how many
+    sessions ``a`` was ahead, behind or level (within 1e-9). Pairing removes the spread
+    between wearers, which is most of the spread between sessions.
     """
     ours = {(r["wearer"], r["seed"]): r["true_va"] for r in results[a]}
-    d = np.array([ours[k] - r["true_va"] for r in results[b] if (k := (r["wearer"], r["seed"])) in ours])
-    if not len(d):
+    pairs = [(r["wearer"], ours[k] - r["true_va"]) for r in results[b] if (k := (r["wearer"], r["seed"])) in ours]
+    if not pairs:
         raise ValueError(f"{a!r} and {b!r} share no session")
-    se = float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else None
+    d = np.array([x for _, x in pairs])
+    wearers = sorted({w for w, _ in pairs})
+    per_wearer = np.array([np.mean([x for w2, x in pairs if w2 == w]) for w in wearers])
+    se = float(per_wearer.std(ddof=1) / np.sqrt(len(per_wearer))) if len(per_wearer) > 1 else None
     tie = np.abs(d) <= 1e-9
-    return {"sessions": len(d), "mean": float(d.mean()), "se": se, "ahead": int(np.sum((d > 0) & ~tie)),
+    return {"sessions": len(d), "wearers": len(wearers), "mean": float(per_wearer.mean()), "se": se, "ahead": int(np.sum((d > 0) & ~tie)),
             "behind": int(np.sum((d < 0) & ~tie)), "level": int(np.sum(tie))}  # fmt: skip
 
 
@@ -317,7 +322,7 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
             out[name]["pbbo_same_sessions"] = sv
     out["PbBO"]["paired"] = pairs = {m: paired_difference(results, "PbBO", m) for m in results if m != "PbBO"}
     print(
-        "PbBO minus each method, same sessions (paired mean +/- standard error; PbBO ahead/behind/level): "
+        "PbBO minus each method, same sessions (paired mean +/- standard error over wearers; PbBO ahead/behind/level): "
         + "; ".join(f"{m} {_paired_text(p)}" for m, p in pairs.items())
     )
     print(

@@ -49,9 +49,10 @@ def test_paired_difference_matches_sessions_by_wearer_and_seed_not_by_order():
 
     results = {"A": rs((0, 0, 0.9), (0, 1, 0.8), (1, 0, 1.0)), "B": rs((1, 0, 0.7), (0, 0, 0.9), (0, 1, 0.9))}
     p = paired_difference(results, "A", "B")
-    assert p["sessions"] == 3 and (p["ahead"], p["behind"], p["level"]) == (1, 1, 1)
-    assert p["mean"] == pytest.approx((0.3 - 0.1) / 3) and p["se"] == pytest.approx(0.1202, abs=1e-4)  # sd 0.2082 / sqrt(3)
-    few = paired_difference(results | {"C": rs((1, 0, 0.5))}, "A", "C")  # a slow method on one session: no error bar
+    assert (p["sessions"], p["wearers"]) == (3, 2) and (p["ahead"], p["behind"], p["level"]) == (1, 1, 1)
+    # wearer 0: (0.0 - 0.1) / 2 = -0.05, wearer 1: +0.3; over wearers: mean 0.125, sd 0.2475, se 0.175
+    assert p["mean"] == pytest.approx(0.125) and p["se"] == pytest.approx(0.175)
+    few = paired_difference(results | {"C": rs((1, 0, 0.5))}, "A", "C")  # a slow method on one wearer: no error bar
     assert (few["sessions"], few["mean"], few["se"]) == (1, pytest.approx(0.5), None)
     with pytest.raises(ValueError, match="share no session"):
         paired_difference(results | {"D": rs((5, 5, 0.5))}, "A", "D")
