@@ -356,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
         "--seeds",
         type=int,
         default=8,
-        help="optimizer seeds per wearer (8: 192 sessions a set, paired differences to about +/-0.002; 2 runs four times faster)",
+        help="optimizer seeds per wearer (8: 192 sessions a set, paired differences to about +/-0.002; 2: about half the time)",
     )
     ap.add_argument(
         "--first-wearer",
