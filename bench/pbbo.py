@@ -6,7 +6,7 @@ defaults were tuned on the first only, so the held-out table is the result. For 
 and method: true VA at ``--votes`` votes (mean, median, worst decile = mean of the worst
 10 % of sessions, worst session), the paper-style VA from noisy validation votes, regret,
 and the vote -> next proposal time of the last vote; PbBO's paired difference from each
-other method on the same sessions, with its standard error. Then the recommendation rules on the
+other method on the same sessions, with its standard error clustered by wearer. Then the recommendation rules on the
 same PbBO sessions (Algorithm 2's last x vs posterior mean vs lcb), the latency at
 t = ``--votes`` with 2,000 and 20,000 candidates, and (``--part speed``) the speed-aware
 sessions of :mod:`bench.pbbo_speed`. Writes ``bench_pbbo.json`` and ``bench_pbbo.png``
@@ -218,22 +218,26 @@ def worst_sessions(results: list[dict[str, Any]], n: int = 3) -> list[dict[str, 
 def paired_difference(results: dict[str, list[dict[str, Any]]], a: str, b: str) -> dict[str, Any]:
     """True VA of method ``a`` minus method ``b`` on the sessions both ran (same wearer, same seed).
 
-    ``mean`` (over wearers: the mean of each wearer's mean difference) and its standard error
-    ``se`` over wearers (None for a single wearer): a wearer's sessions share its votes' noise
-    stream and its liking, so the wearer, not the session, is the unit. Also in how many
-    sessions ``a`` was ahead, behind or level (within 1e-9). Pairing removes the spread
-    between wearers, which is most of the spread between sessions.
+    ``mean`` over the sessions (so it equals the difference of the two rows' means on the same
+    sessions) and its standard error ``se`` clustered by wearer (None for a single wearer): a
+    wearer's sessions share its liking and its votes' noise stream, so the wearers, not the
+    sessions, are the independent units. ``se`` is ``sqrt(G / (G - 1) * sum_w r_w^2) / n``
+    with ``r_w`` the sum of wearer ``w``'s residuals, ``G`` wearers and ``n`` sessions; with
+    as many sessions per wearer it is the standard error of the wearers' mean differences.
+    Also in how many sessions ``a`` was ahead, behind or level (within 1e-9).
     """
     ours = {(r["wearer"], r["seed"]): r["true_va"] for r in results[a]}
     pairs = [(r["wearer"], ours[k] - r["true_va"]) for r in results[b] if (k := (r["wearer"], r["seed"])) in ours]
     if not pairs:
         raise ValueError(f"{a!r} and {b!r} share no session")
     d = np.array([x for _, x in pairs])
-    wearers = sorted({w for w, _ in pairs})
-    per_wearer = np.array([np.mean([x for w2, x in pairs if w2 == w]) for w in wearers])
-    se = float(per_wearer.std(ddof=1) / np.sqrt(len(per_wearer))) if len(per_wearer) > 1 else None
+    who = np.array([w for w, _ in pairs])
+    wearers = np.unique(who)
+    g, n = len(wearers), len(d)
+    sums = np.array([np.sum(d[who == w] - d.mean()) for w in wearers])
+    se = float(np.sqrt(g / (g - 1) * np.sum(sums**2)) / n) if g > 1 else None
     tie = np.abs(d) <= 1e-9
-    return {"sessions": len(d), "wearers": len(wearers), "mean": float(per_wearer.mean()), "se": se, "ahead": int(np.sum((d > 0) & ~tie)),
+    return {"sessions": n, "wearers": g, "mean": float(d.mean()), "se": se, "ahead": int(np.sum((d > 0) & ~tie)),
             "behind": int(np.sum((d < 0) & ~tie)), "level": int(np.sum(tie))}  # fmt: skip
 
 
@@ -322,7 +326,7 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
             out[name]["pbbo_same_sessions"] = sv
     out["PbBO"]["paired"] = pairs = {m: paired_difference(results, "PbBO", m) for m in results if m != "PbBO"}
     print(
-        "PbBO minus each method, same sessions (paired mean +/- standard error over wearers; PbBO ahead/behind/level): "
+        "PbBO minus each method, same sessions (paired mean +/- standard error clustered by wearer; sessions PbBO ahead/behind/level): "
         + "; ".join(f"{m} {_paired_text(p)}" for m, p in pairs.items())
     )
     print(
@@ -356,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         "--seeds",
         type=int,
         default=8,
-        help="optimizer seeds per wearer (8: 192 sessions a set, paired differences to about +/-0.002; 2: about half the time)",
+        help="optimizer seeds per wearer (8: 192 sessions a set, paired differences' standard errors 0.001-0.003; 2: half the time)",
     )
     ap.add_argument(
         "--first-wearer",

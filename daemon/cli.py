@@ -39,6 +39,7 @@ from daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from daemon.stop_signals import StopSignals
 from daemon.systemd_notify import HealthWatchdog, sd_notify
 from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, to_dict
+from shared.seeds import seed_arg
 from shared.zenoh_session import ZenohUnavailable
 
 log = logging.getLogger("exo")
@@ -402,7 +403,7 @@ def parser() -> argparse.ArgumentParser:
         metavar="NAME",
         help=f"walk a route: {', '.join(ROUTES)} (daemon.simulation.outdoor_walk), or bare: the 800 m slow / normal / fast route",
     )
-    sim.add_argument("--seed", type=int, default=None, help="simulation.seed: the route's layout and the wearer's variability")
+    sim.add_argument("--seed", type=seed_arg, default=None, help="simulation.seed: the route's layout and the wearer's variability")
     sim.add_argument("--duration", type=float, default=30.0, help="seconds (simulated or real); 0 = until stopped")
     sim.add_argument("--realtime", action="store_true", help="run on the wall clock instead of simulated time")
     sim.add_argument("--pace", type=float, default=None, help="simulated seconds per wall second (default: as fast as possible)")

@@ -10,6 +10,7 @@ from daemon.motors.can_ak80 import MotorLimits
 from shared.config_loader import DEFAULT_CONFIG_DIR, ConfigError, build, load_yaml, setting
 from shared.endpoints import endpoint_problem
 from shared.safe_bounds import SafeBounds
+from shared.seeds import MAX_SEED
 
 
 @dataclass(frozen=True)
@@ -203,7 +204,7 @@ class SimulationSettings:
     winding_resistance: float = setting(0.17, gt=0, doc="ohm")
     physics_substeps: int = setting(4, ge=1, le=50)
     motor_command_timeout_s: float = setting(0.1, gt=0, doc="the motor firmware's own CAN timeout")
-    seed: int = setting(0, ge=0, doc="the simulation's generators (route layout, wearer variability)")
+    seed: int = setting(0, ge=0, le=MAX_SEED, doc="the simulation's generators (route layout, wearer variability)")
     route_m: float = setting(800.0, gt=0, doc="m, length of the outdoor route")
     walk: str = setting("treadmill", choices=("treadmill", "route"), doc="`exo daemon run` on the simulated exo: what the wearer walks")
     speed_mps: float = setting(1.0, gt=0, le=3.0, doc="m/s, the treadmill's speed for `exo daemon run` on the simulated exo")

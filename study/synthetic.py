@@ -39,6 +39,7 @@ from daemon.simulation.walker import Treadmill, Walker
 from shared import wire
 from shared.profile_curve import torque_at_phase
 from shared.recording.recorder import Recorder
+from shared.seeds import check_seed
 from study.edf import EdfSignal, write_edf
 from study.heart_rate import encode_hrm, parse_hrm, write_payloads
 
@@ -81,6 +82,9 @@ class SyntheticWearer:
     name: str = "SYN01"
     body_mass_kg: float = 72.0
     seed: int = 1
+
+    def __post_init__(self) -> None:
+        check_seed(self.seed)  # before a folder is made for it
 
     def metabolic_noexo(self, v: float) -> float:
         """W/kg walking without the exo at ``v`` m/s (the paper's 4.9 / 6.0 / 6.8 at 0.6 / 1.0 / 1.4)."""

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from shared.seeds import check_seed
+
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS wearers (
     id INTEGER PRIMARY KEY,
@@ -303,6 +305,7 @@ class SessionStore:
         return [dict(zip(keys, r)) for r in rows]
 
     def create_session(self, wearer: str, speed_mps: float, seed: int, settings: dict) -> int:
+        seed = check_seed(seed)
         wid = self.wearer_id(wearer)
         with self._lock:
             cur = self._db.execute(

@@ -34,5 +34,6 @@ def test_a_botorch_session_is_a_function_of_its_seed_and_votes():
 
 
 def test_a_botorch_seed_follows_the_project_rule():
-    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
-        BoTorchEUBO(SafeBounds().array(), seed=-1)
+    for bad in (-1, 2**63, 1.5):
+        with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+            BoTorchEUBO(SafeBounds().array(), seed=bad)

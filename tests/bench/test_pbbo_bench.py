@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from bench.pbbo import few_sessions, main, paired_difference, summarize, worst_sessions
+from bench.pbbo import _paired_text, few_sessions, main, paired_difference, summarize, worst_sessions
 from bench.pbbo_speed import votes_to
 
 
@@ -50,10 +50,16 @@ def test_paired_difference_matches_sessions_by_wearer_and_seed_not_by_order():
     results = {"A": rs((0, 0, 0.9), (0, 1, 0.8), (1, 0, 1.0)), "B": rs((1, 0, 0.7), (0, 0, 0.9), (0, 1, 0.9))}
     p = paired_difference(results, "A", "B")
     assert (p["sessions"], p["wearers"]) == (3, 2) and (p["ahead"], p["behind"], p["level"]) == (1, 1, 1)
-    # wearer 0: (0.0 - 0.1) / 2 = -0.05, wearer 1: +0.3; over wearers: mean 0.125, sd 0.2475, se 0.175
-    assert p["mean"] == pytest.approx(0.125) and p["se"] == pytest.approx(0.175)
+    # differences 0.0, -0.1 (wearer 0) and +0.3 (wearer 1): mean 0.0667; residual sums -0.2333
+    # and +0.2333; se = sqrt(2 / 1 * 2 * 0.2333**2) / 3 = 0.1556 (0.1202 if sessions were the units)
+    assert p["mean"] == pytest.approx(0.2 / 3) and p["se"] == pytest.approx(0.15556, abs=1e-5)
+    balanced = paired_difference({"A": rs((0, 0, 1.0), (0, 1, 0.9), (1, 0, 0.5), (1, 1, 0.6)), "B": rs((0, 0, 0.8), (0, 1, 0.9),
+                                  (1, 0, 0.5), (1, 1, 0.2))}, "A", "B")  # fmt: skip
+    # per wearer 0.1 and 0.2: as many sessions each, so the se of the wearers' means, 0.05
+    assert balanced["mean"] == pytest.approx(0.15) and balanced["se"] == pytest.approx(0.05)
     few = paired_difference(results | {"C": rs((1, 0, 0.5))}, "A", "C")  # a slow method on one wearer: no error bar
     assert (few["sessions"], few["mean"], few["se"]) == (1, pytest.approx(0.5), None)
+    assert _paired_text(few) == "+0.5000 +/- n/a (1/0/0 of 1)"
     with pytest.raises(ValueError, match="share no session"):
         paired_difference(results | {"D": rs((5, 5, 0.5))}, "A", "D")
 
@@ -102,6 +108,9 @@ def test_bench_pbbo_runs_the_pbbo_row_with_other_settings_and_refuses_bad_ones(t
         with pytest.raises(SystemExit) as err:
             main([*argv, "--pbbo", bad])
         assert err.value.code == 2 and words in capsys.readouterr().err
+    with pytest.raises(SystemExit) as err:
+        main([*argv, "--botorch-sessions", "0"])
+    assert err.value.code == 2 and "--botorch-sessions must be >= 1" in capsys.readouterr().err
     with pytest.raises(SystemExit) as err:  # the speed part and the latency line have no PbBO row to change
         main(["--part", "speed", "--pbbo", "beta0=6", "--out", str(tmp_path)])
     assert err.value.code == 2 and "use it with --part wearers" in capsys.readouterr().err

@@ -90,9 +90,14 @@ def test_a_seed_numpy_or_sqlite_would_refuse_later_is_refused_before_anything_is
     one_line_refusal(run("demo", "--out", str(tmp_path / "demo"), "--wearer-seed", seed), 2, f"argument --wearer-seed: {why}")
     one_line_refusal(run("study", "synth", "--study", str(tmp_path / "study"), "--seed", seed), 2, f"argument --seed: {why}")
     one_line_refusal(run("bench", "outdoor", "--seeds", f"101,{seed}", "--out", str(tmp_path / "b")), 2, f"argument --seeds: {why}")
+    one_line_refusal(run("daemon", "sim", "--seed", seed, "--duration", "1"), 2, f"argument --seed: {why}")
     assert sorted(p.name for p in tmp_path.iterdir()) == []
-    if seed == "-1":
-        one_line_refusal(run("daemon", "sim", "--seed", seed, "--duration", "1"), 2, "simulation.seed: expected a value >= 0, got -1")
+
+
+def test_a_negative_simulation_seed_in_the_config_names_the_key(tmp_path):
+    (tmp_path / "exo.yaml").write_text("simulation:\n  seed: -1\n")
+    res = run("daemon", "sim", "--config", str(tmp_path / "exo.yaml"), "--duration", "1")
+    one_line_refusal(res, 2, "simulation.seed: expected a value >= 0")
 
 
 def test_two_daemons_on_one_port(tmp_path):

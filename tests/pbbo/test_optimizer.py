@@ -102,6 +102,7 @@ def test_a_seed_that_is_not_a_non_negative_integer_is_refused_at_construction(se
         with pytest.raises(ValueError, match="seed must be a non-negative integer"):
             make()
     assert PbBO(B, seed=np.int64(3)).seed == 3
+    assert len(PbBO(B, seed=2**63 - 1).propose()) == 2  # the largest seed still draws
 
 
 @pytest.mark.parametrize("bounds", [np.zeros((0, 2)), np.array([[1.0, 0.0]]), np.array([1.0, 2.0]), np.array([[0, np.inf]])])

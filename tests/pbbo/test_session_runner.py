@@ -69,9 +69,16 @@ def test_a_session_stored_without_a_later_setting_replays_with_the_value_it_ran_
         assert SessionRunner(store, old_id).opt.settings["prior_drop_after"] == 0  # never, as before the key
 
 
-def test_a_negative_seed_stores_no_session(tmp_path):
+def test_a_seed_out_of_range_stores_no_session_and_the_largest_is_kept(tmp_path):
     with SessionStore(tmp_path / "s.db") as store:
         before = store.sessions()
-        with pytest.raises(ValueError, match=r"seed must be a non-negative integer of at most 2\*\*63 - 1, got -1"):
-            SessionRunner.create(store, "alice", 1.0, small_config(), seed=-1)
+        for bad in (-1, 2**63):
+            with pytest.raises(ValueError, match=r"seed must be a non-negative integer of at most 2\*\*63 - 1, got "):
+                SessionRunner.create(store, "alice", 1.0, small_config(), seed=bad)
+            with pytest.raises(ValueError, match="seed must be"):  # the store refuses it on its own too
+                store.create_session("alice", 1.0, bad, {})
         assert store.sessions() == before
+        sid = SessionRunner.create(store, "alice", 1.0, small_config(), seed=2**63 - 1).session_id
+    with SessionStore(tmp_path / "s.db") as store:
+        r = SessionRunner(store, sid)
+        assert r.info["seed"] == 2**63 - 1 and r.current() is not None
