@@ -33,7 +33,6 @@ from pbbo.settings import PbBOConfig
 from pbbo.speed_prior import earlier_sessions, speed_prior
 from pbbo.validation import ValidationPair, validation_accuracy, validation_pairs
 from shared.config_loader import build, to_dict
-from shared.seeds import check_seed
 
 CHOICES = {"A": 1, "B": -1, "none": 0}
 
@@ -79,7 +78,6 @@ class SessionRunner:
 
     @classmethod
     def create(cls, store: SessionStore, wearer: str, speed_mps: float, config: PbBOConfig, seed: int = 0) -> SessionRunner:
-        seed = check_seed(seed)  # before anything is stored
         return cls(store, store.create_session(wearer, speed_mps, seed, to_dict(config)))
 
     def _build_optimizer(self) -> tuple[PbBO, ConfidenceStop | None]:
