@@ -6,10 +6,10 @@ defaults were tuned on the first only, so the held-out table is the result. For 
 and method: true VA at ``--votes`` votes (mean, median, worst decile = mean of the worst
 10 % of sessions, worst session), the paper-style VA from noisy validation votes, regret,
 and the vote -> next proposal time of the last vote; PbBO's paired difference from each
-other method on the same sessions, with its standard error clustered by wearer. Then the recommendation rules on the
-same PbBO sessions (Algorithm 2's last x vs posterior mean vs lcb), the latency at
-t = ``--votes`` with 2,000 and 20,000 candidates, and (``--part speed``) the speed-aware
-sessions of :mod:`bench.pbbo_speed`. Writes ``bench_pbbo.json`` and ``bench_pbbo.png``
+other method on the same sessions, with its standard error clustered by wearer. Then the
+recommendation rules on the same PbBO sessions (Algorithm 2's last x vs posterior mean vs
+lcb), the latency at t = ``--votes`` with 2,000 and 20,000 candidates, and (``--part
+speed``) the speed-aware sessions of :mod:`bench.pbbo_speed`. Writes ``bench_pbbo.json`` and ``bench_pbbo.png``
 into ``--out``. Every figure is measured in the run that prints it; latencies are
 wall-clock on the machine that runs it.
 """
@@ -234,7 +234,8 @@ def paired_difference(results: dict[str, list[dict[str, Any]]], a: str, b: str) 
     who = np.array([w for w, _ in pairs])
     wearers = np.unique(who)
     g, n = len(wearers), len(d)
-    sums = np.array([np.sum(d[who == w] - d.mean()) for w in wearers])
+    residual = d - d.mean()
+    sums = np.array([residual[who == w].sum() for w in wearers])
     se = float(np.sqrt(g / (g - 1) * np.sum(sums**2)) / n) if g > 1 else None
     tie = np.abs(d) <= 1e-9
     return {"sessions": n, "wearers": g, "mean": float(d.mean()), "se": se, "ahead": int(np.sum((d > 0) & ~tie)),
