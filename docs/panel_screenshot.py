@@ -22,19 +22,19 @@ from playwright.sync_api import sync_playwright
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench.panel_browsers import CHROMIUM_FLAGS  # noqa: E402
-from daemon.assembly import build_daemon  # noqa: E402
-from daemon.control.table_file import load_profile_table  # noqa: E402
-from daemon.network.node import DaemonNode  # noqa: E402
-from daemon.settings import ExoConfig, load_exo_config  # noqa: E402
-from daemon.simulation.walker import Treadmill  # noqa: E402
-from pbbo.session.runner import SessionRunner  # noqa: E402
-from pbbo.session.service import ServiceSettings, SessionService, SessionStopped  # noqa: E402
-from pbbo.session.store import SessionStore  # noqa: E402
-from pbbo.settings import load_pbbo_config  # noqa: E402
-from pbbo.wearers import SimulatedWearer  # noqa: E402
-from shared.config_loader import build, to_dict  # noqa: E402
-from ui.panel import Panel, PanelSettings  # noqa: E402
+from exo_bench.panel_browsers import CHROMIUM_FLAGS  # noqa: E402
+from exo_daemon.assembly import build_daemon  # noqa: E402
+from exo_daemon.control.table_file import load_profile_table  # noqa: E402
+from exo_daemon.network.node import DaemonNode  # noqa: E402
+from exo_daemon.settings import ExoConfig, load_exo_config  # noqa: E402
+from exo_daemon.simulation.walker import Treadmill  # noqa: E402
+from exo_panel.panel import Panel, PanelSettings  # noqa: E402
+from exo_pbbo.session.runner import SessionRunner  # noqa: E402
+from exo_pbbo.session.service import ServiceSettings, SessionService, SessionStopped  # noqa: E402
+from exo_pbbo.session.store import SessionStore  # noqa: E402
+from exo_pbbo.settings import load_pbbo_config  # noqa: E402
+from exo_pbbo.wearers import SimulatedWearer  # noqa: E402
+from exo_protocol.config_loader import build, to_dict  # noqa: E402
 
 WEARER = "山田 花子"
 IDEAL = [18.0, 7.0, 38.0, 1.5, 70.0, -10.0]  # the simulated wearer's hidden best profile

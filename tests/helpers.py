@@ -13,13 +13,13 @@ from pathlib import Path
 
 import pytest
 
-from daemon.assembly import build_daemon
-from daemon.control.table_file import load_profile_table
-from daemon.network.node import DaemonNode
-from daemon.settings import ExoConfig, load_exo_config
-from daemon.simulation.walker import Treadmill
-from pbbo.settings import PbBOConfig, load_pbbo_config
-from shared.config_loader import build, to_dict
+from exo_daemon.assembly import build_daemon
+from exo_daemon.control.table_file import load_profile_table
+from exo_daemon.network.node import DaemonNode
+from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.walker import Treadmill
+from exo_pbbo.settings import PbBOConfig, load_pbbo_config
+from exo_protocol.config_loader import build, to_dict
 
 EXO = str(Path(sys.executable).with_name("exo"))
 

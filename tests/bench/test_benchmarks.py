@@ -2,7 +2,8 @@
 
 import json
 
-from bench.control import main
+from exo_bench.control import main
+from tests.helpers import EXO
 
 
 def test_bench_control_runs_and_reports_misses_by_cause(tmp_path, capsys):
@@ -23,9 +24,8 @@ def test_bench_control_runs_and_reports_misses_by_cause(tmp_path, capsys):
 
 def test_bench_control_runs_only_the_parts_asked_for_as_a_process(tmp_path):
     import subprocess
-    import sys
 
-    cmd = [sys.executable, "-m", "exo.cli", "bench", "control", "--parts", "route", "--route-m", "10", "--out", str(tmp_path)]
+    cmd = [EXO, "bench", "control", "--parts", "route", "--route-m", "10", "--out", str(tmp_path)]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "Outdoor route" in res.stdout and "Real time" not in res.stdout

@@ -5,9 +5,9 @@ import pytest
 
 pytest.importorskip("botorch")
 
-from bench.botorch_baseline import BoTorchEUBO  # noqa: E402
-from pbbo.wearers import wearer_set  # noqa: E402
-from shared.safe_bounds import SafeBounds  # noqa: E402
+from exo_bench.botorch_baseline import BoTorchEUBO  # noqa: E402
+from exo_pbbo.wearers import wearer_set  # noqa: E402
+from exo_protocol.safe_bounds import SafeBounds  # noqa: E402
 
 
 def _session(seed: int, votes: int) -> list[np.ndarray]:

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from bench import cpu_interrupts
-from bench.cpu_confine import CpuConfinement
+from exo_bench import cpu_interrupts
+from exo_bench.cpu_confine import CpuConfinement
 
 WIDEN = "import os; os.sched_setaffinity(0, range(os.cpu_count())); print(sorted(os.sched_getaffinity(0)))"
 

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from bench.host_steal import PROC_STAT, StealMeter, parse_steal_ticks
+from exo_bench.host_steal import PROC_STAT, StealMeter, parse_steal_ticks
 
 STAT = """cpu  2034219 15950 140815 3710425 5744 0 9151 10848 0 0
 cpu0 850945 3448 52443 2027999 709 0 4328 5336 0 0

@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from bench.pbbo import _paired_text, few_sessions, main, paired_difference, summarize, worst_sessions
-from bench.pbbo_speed import votes_to
+from exo_bench.pbbo import _paired_text, few_sessions, main, paired_difference, summarize, worst_sessions
+from exo_bench.pbbo_speed import votes_to
 
 
 def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, capsys):
@@ -73,8 +73,8 @@ def test_a_slow_method_runs_one_seed_of_many_wearers_before_a_second_seed():
 def test_a_slow_method_is_compared_with_pbbo_on_its_own_sessions(tmp_path, capsys, monkeypatch):
     """The BoTorch row's sessions (seed 0 of each wearer first) against PbBO's on the same ones,
     with a cheap stand-in for BoTorch so that the path runs without torch."""
-    import bench.pbbo as bp
-    from pbbo import RandomSearch
+    import exo_bench.pbbo as bp
+    from exo_pbbo import RandomSearch
 
     real = bp.method_factories
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from daemon.settings import ZERO_TORQUE_BOUND_S, load_exo_config, zero_torque_time_s
-from shared.config_loader import ConfigError
+from exo_daemon.settings import ZERO_TORQUE_BOUND_S, load_exo_config, zero_torque_time_s
+from exo_protocol.config_loader import ConfigError
 from tests.daemon.test_deployed_daemon import Motors, config_folder
 from tests.helpers import free_port
 
@@ -168,7 +168,7 @@ def test_calibrate_records_a_running_daemon_fits_and_writes_keeping_comments(tmp
     cfg = load_exo_config(folder / "exo.yaml")
     # the simulated wearer walks by the configured model, so the fit finds it again
     for v in (0.6, 1.0, 1.4):
-        from daemon.gait.cycle_detector import cycle_from_speed, speed_from_cycle
+        from exo_daemon.gait.cycle_detector import cycle_from_speed, speed_from_cycle
 
         t = cycle_from_speed(v, 7.2, 0.2, -2.0)
         assert abs(speed_from_cycle(t, cfg.gait.speed_a, cfg.gait.speed_b, cfg.gait.speed_k) - v) < 0.03

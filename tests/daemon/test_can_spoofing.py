@@ -9,13 +9,13 @@ from __future__ import annotations
 import can
 import pytest
 
-from daemon.assembly import build_daemon
-from daemon.control.observers import Recorder
-from daemon.control.table_file import load_profile_table
-from daemon.motors.can_ak80 import pack_mit_reply
-from daemon.motors.reply_plausibility import ReplyCheck
-from daemon.settings import load_exo_config
-from daemon.simulation.walker import Treadmill
+from exo_daemon.assembly import build_daemon
+from exo_daemon.control.observers import Recorder
+from exo_daemon.control.table_file import load_profile_table
+from exo_daemon.motors.can_ak80 import pack_mit_reply
+from exo_daemon.motors.reply_plausibility import ReplyCheck
+from exo_daemon.settings import load_exo_config
+from exo_daemon.simulation.walker import Treadmill
 
 CFG = load_exo_config()
 T_FORGE = 4.0  # s: the motor dies and the forger starts

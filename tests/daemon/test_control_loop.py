@@ -3,19 +3,19 @@
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import can
 import pytest
 
-from daemon.assembly import build_daemon
-from daemon.control.observers import Recorder
-from daemon.control.run_summary import RunSummary
-from daemon.control.table_file import load_profile_table
-from daemon.motors.can_ak80 import ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, unpack_mit_command
-from daemon.settings import load_exo_config
-from daemon.simulation.walker import OutdoorRoute, Treadmill
+from exo_daemon.assembly import build_daemon
+from exo_daemon.control.observers import Recorder
+from exo_daemon.control.run_summary import RunSummary
+from exo_daemon.control.table_file import load_profile_table
+from exo_daemon.motors.can_ak80 import ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, unpack_mit_command
+from exo_daemon.settings import load_exo_config
+from exo_daemon.simulation.walker import OutdoorRoute, Treadmill
+from tests.helpers import EXO
 
 CFG = load_exo_config()
 TABLE = load_profile_table()
@@ -170,7 +170,7 @@ def test_a_tick_that_raises_still_ends_with_zero_torque_and_motor_mode_exited():
             def broken_profile(speed):
                 raise RuntimeError("a bug in the profile look-up")
 
-            # at 6 s: assistance begins after 3 recognized strides and a one-cycle ramp (daemon.gait.walking)
+            # at 6 s: assistance begins after 3 recognized strides and a one-cycle ramp (exo_daemon.gait.walking)
             dm.loop.observers.append(At(6.0, lambda: setattr(dm.profile, "curve_for", broken_profile)))
             with pytest.raises(RuntimeError, match="profile look-up"):
                 dm.loop.run(10.0)
@@ -188,7 +188,7 @@ def test_a_tick_that_raises_still_ends_with_zero_torque_and_motor_mode_exited():
 
 def test_sigterm_stops_the_daemon_process_cleanly():
     proc = subprocess.Popen(
-        [sys.executable, "-m", "daemon.cli", "sim", "--duration", "600", "--realtime"],
+        [EXO, "daemon", "sim", "--duration", "600", "--realtime"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -209,12 +209,12 @@ def test_sigterm_stops_the_daemon_process_cleanly():
 def test_bad_config_names_the_key(tmp_path):
     p = tmp_path / "exo.yaml"
     p.write_text("control:\n  kp: fast\n")
-    res = subprocess.run([sys.executable, "-m", "daemon.cli", "sim", "--config", str(p), "--duration", "1"], capture_output=True, text=True)
+    res = subprocess.run([EXO, "daemon", "sim", "--config", str(p), "--duration", "1"], capture_output=True, text=True)
     assert res.returncode == 2
     assert "control.kp: expected a number" in res.stderr
 
 
 @pytest.mark.parametrize("trial, words", [("1,2,3", "6 finite numbers"), ("15,30,37,1,65,-9", "b1=30")])
 def test_unsafe_trial_refused(trial, words):
-    res = subprocess.run([sys.executable, "-m", "daemon.cli", "sim", "--duration", "1", "--trial", trial], capture_output=True, text=True)
+    res = subprocess.run([EXO, "daemon", "sim", "--duration", "1", "--trial", trial], capture_output=True, text=True)
     assert res.returncode == 2 and words in res.stderr

@@ -5,15 +5,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daemon.control.filters import LowPass
-from daemon.control.ndob import NDOB
-from daemon.control.profile_table import ProfileTable
-from daemon.control.table_file import load_profile_table, with_row
-from daemon.control.torque_limiter import TorqueLimiter
-from daemon.gait.cycle_detector import GaitDetector, cycle_from_speed, fit_speed_model, speed_from_cycle
-from daemon.settings import GaitSettings
-from shared.profile_curve import PhaseCurve, knots, torque_at_phase
-from shared.safe_bounds import SafeBounds
+from exo_daemon.control.filters import LowPass
+from exo_daemon.control.ndob import NDOB
+from exo_daemon.control.profile_table import ProfileTable
+from exo_daemon.control.table_file import load_profile_table, with_row
+from exo_daemon.control.torque_limiter import TorqueLimiter
+from exo_daemon.gait.cycle_detector import GaitDetector, cycle_from_speed, fit_speed_model, speed_from_cycle
+from exo_daemon.settings import GaitSettings
+from exo_protocol.profile_curve import PhaseCurve, knots, torque_at_phase
+from exo_protocol.safe_bounds import SafeBounds
 
 M, G = 1.56e-2, 0.879
 
@@ -146,7 +146,7 @@ def test_limiter_thermal_budget_falls_back_to_continuous():
 
 
 def test_the_active_curve_follows_the_speed_in_steps_of_a_hundredth():
-    from daemon.control.active_profile import ActiveProfile
+    from exo_daemon.control.active_profile import ActiveProfile
 
     table = load_profile_table()
     prof = ActiveProfile(table, SafeBounds())
@@ -188,7 +188,7 @@ def test_table_params_at_is_lookup_in_plain_floats():
 
 
 def test_deadline_schedule_tells_a_late_start_from_an_overrun():
-    from daemon.control.clock import DeadlineSchedule
+    from exo_daemon.control.clock import DeadlineSchedule
 
     s = DeadlineSchedule(0.001, 0.0)
     assert not s.tick_done(0.0004, started=0.0)  # on time
@@ -207,7 +207,7 @@ def test_deadline_schedule_tells_a_late_start_from_an_overrun():
 
 
 def test_a_long_fault_keeps_one_reason_per_kind():
-    from daemon.control.safety import MAX_FAULTS, SafetyContext, Supervisor, joint_range
+    from exo_daemon.control.safety import MAX_FAULTS, SafetyContext, Supervisor, joint_range
 
     sup = Supervisor([joint_range(1.6), lambda ctx: f"check {int(ctx.now) % 50}: failing"])
     for i in range(2000):

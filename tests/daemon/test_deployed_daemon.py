@@ -25,8 +25,8 @@ import pytest
 import yaml
 import zenoh
 
-from shared import wire
-from shared.zenoh_session import make_config
+from exo_protocol import wire
+from exo_protocol.zenoh_session import make_config
 from tests.helpers import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]

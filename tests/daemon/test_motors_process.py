@@ -7,22 +7,22 @@ import time
 import can
 import pytest
 
-from bench.deadline_floor import measure_floor
-from daemon.assembly import build_daemon
-from daemon.control.run_summary import RunSummary
-from daemon.control.table_file import load_profile_table
-from daemon.motors.can_ak80 import AK80Driver
-from daemon.settings import load_exo_config
-from daemon.simulation.can_datagram import CAN_ERR_FLAG, DatagramCanBus, bus_pair
-from daemon.simulation.motors_process import SimulatedExoProcess
-from daemon.simulation.walker import Treadmill
+from exo_bench.deadline_floor import measure_floor
+from exo_daemon.assembly import build_daemon
+from exo_daemon.control.run_summary import RunSummary
+from exo_daemon.control.table_file import load_profile_table
+from exo_daemon.motors.can_ak80 import AK80Driver
+from exo_daemon.settings import load_exo_config
+from exo_daemon.simulation.can_datagram import CAN_ERR_FLAG, DatagramCanBus, bus_pair
+from exo_daemon.simulation.motors_process import SimulatedExoProcess
+from exo_daemon.simulation.walker import Treadmill
 
 CFG = load_exo_config()
 
 
 def _cfg_with(**simulation):
-    from daemon.settings import ExoConfig
-    from shared.config_loader import build, to_dict
+    from exo_daemon.settings import ExoConfig
+    from exo_protocol.config_loader import build, to_dict
 
     d = to_dict(CFG)
     d["simulation"].update(simulation)
@@ -95,7 +95,7 @@ def test_machine_floor_counts_ticks():
 
 
 def test_floor_work_is_calibrated_to_the_busy_time():
-    from bench.deadline_floor import calibrate_work
+    from exo_bench.deadline_floor import calibrate_work
 
     # A machine whose step takes 0.1 us, with one slow outlier per 10 trials: the median ignores it.
     timings = iter([1000 * 1e-7 * (50 if i % 10 == 0 else 1) for i in range(400)])

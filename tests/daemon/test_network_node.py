@@ -13,12 +13,12 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pbbo.session.runner import SessionRunner
-from pbbo.session.service import ServiceSettings, SessionService
-from pbbo.session.store import SessionStore
-from shared import wire
-from shared.zenoh_session import make_config
-from tests.helpers import small_config, wait_for
+from exo_pbbo.session.runner import SessionRunner
+from exo_pbbo.session.service import ServiceSettings, SessionService
+from exo_pbbo.session.store import SessionStore
+from exo_protocol import wire
+from exo_protocol.zenoh_session import make_config
+from tests.helpers import EXO, small_config, wait_for
 
 
 def client(endpoint):
@@ -111,8 +111,8 @@ def test_hostile_payloads_get_an_error_and_change_nothing(daemon, endpoint, payl
 LAPTOP = textwrap.dedent(
     """
     import sys, time, zenoh
-    from shared import wire
-    from shared.zenoh_session import make_config
+    from exo_protocol import wire
+    from exo_protocol.zenoh_session import make_config
     z = zenoh.open(make_config(listen=[], connect=[sys.argv[1]], lease_ms=1000))
     k = wire.keys("exo1")
     token = z.liveliness().declare_token(k.laptop_alive)
@@ -144,7 +144,7 @@ def test_laptop_vanishing_mid_trial_makes_the_daemon_fall_back(endpoint, tmp_pat
 
 
 def run_session_in_process(endpoint, db, votes=3, val=1, strides=2, wearer_seed=5):
-    from pbbo.wearers import SimulatedWearer
+    from exo_pbbo.wearers import SimulatedWearer
 
     with SessionStore(db) as store:
         runner = SessionRunner.create(store, "sim", 1.0, small_config(votes, val), seed=1)
@@ -194,7 +194,7 @@ def test_panel_style_votes_with_ids_and_duplicates(daemon, endpoint, tmp_path):
 
 def test_kill_and_resume_loses_and_doubles_nothing(daemon, endpoint, tmp_path):
     db = tmp_path / "s.db"
-    cmd = [sys.executable, "-m", "exo.cli", "session", "--store", str(db), "run", "--add-wearer", "--wearer", "kim", "--speed", "1.0",
+    cmd = [EXO, "session", "--store", str(db), "run", "--add-wearer", "--wearer", "kim", "--speed", "1.0",
            "--simulated-wearer", "7", "--votes", "5", "--validation", "2", "--strides", "1", "--connect", endpoint, "--quiet"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -229,7 +229,7 @@ def test_kill_and_resume_loses_and_doubles_nothing(daemon, endpoint, tmp_path):
 
 def test_daemon_process_exits_cleanly_on_sigterm(endpoint):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "daemon.cli", "sim", "--listen", endpoint, "--network", "--duration", "0", "--pace", "1"],
+        [EXO, "daemon", "sim", "--listen", endpoint, "--network", "--duration", "0", "--pace", "1"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from bench.outdoor import ACTIVITY, figures, walk_route
-from daemon.cli import parser
-from daemon.gait.speed import StrideSpeed
-from daemon.gait.walking import PhaseSmoother, WalkingGate
-from daemon.settings import load_exo_config
-from daemon.simulation.outdoor_walk import ROUTES, RouteWalker, named_route
+from exo_bench.outdoor import ACTIVITY, figures, walk_route
+from exo_daemon.cli import parser
+from exo_daemon.gait.speed import StrideSpeed
+from exo_daemon.gait.walking import PhaseSmoother, WalkingGate
+from exo_daemon.settings import load_exo_config
+from exo_daemon.simulation.outdoor_walk import ROUTES, RouteWalker, named_route
 
 CFG = load_exo_config()
 G = CFG.gait

@@ -6,12 +6,12 @@ import threading
 
 import pytest
 
-from daemon.assembly import build_daemon
-from daemon.control.realtime_thread import RealtimeThread
-from daemon.control.table_file import load_profile_table
-from daemon.settings import ExoConfig, load_exo_config
-from daemon.simulation.walker import Treadmill
-from shared.config_loader import build, to_dict
+from exo_daemon.assembly import build_daemon
+from exo_daemon.control.realtime_thread import RealtimeThread
+from exo_daemon.control.table_file import load_profile_table
+from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.walker import Treadmill
+from exo_protocol.config_loader import build, to_dict
 
 
 def in_thread(fn):

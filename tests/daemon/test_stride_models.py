@@ -6,16 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from daemon.assembly import build_daemon
-from daemon.control.filters import LowPass
-from daemon.control.run_summary import RunSummary
-from daemon.control.table_file import load_profile_table
-from daemon.gait.cycle_detector import GaitDetector
-from daemon.gait.stride_acceleration import StrideAccelerationModel
-from daemon.gait.stride_learning import StrideErrorLearning
-from daemon.settings import ExoConfig, load_exo_config
-from daemon.simulation.walker import Treadmill
-from shared.config_loader import build, to_dict
+from exo_daemon.assembly import build_daemon
+from exo_daemon.control.filters import LowPass
+from exo_daemon.control.run_summary import RunSummary
+from exo_daemon.control.table_file import load_profile_table
+from exo_daemon.gait.cycle_detector import GaitDetector
+from exo_daemon.gait.stride_acceleration import StrideAccelerationModel
+from exo_daemon.gait.stride_learning import StrideErrorLearning
+from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.walker import Treadmill
+from exo_protocol.config_loader import build, to_dict
 
 DT = 0.001
 CFG = load_exo_config()
@@ -84,7 +84,7 @@ def test_stride_model_predicts_velocity_and_acceleration_of_a_repeating_angle():
 
 
 def test_a_restart_tells_when_the_stride_just_ended_began():
-    from daemon.gait.stride_series import StrideSamples
+    from exo_daemon.gait.stride_series import StrideSamples
 
     s = StrideSamples(0.001, 1.5)
     assert s.restart(1.0) is None  # the first event: no stride has ended yet
@@ -95,7 +95,7 @@ def test_a_restart_tells_when_the_stride_just_ended_began():
 
 @pytest.mark.parametrize("n", [1024, 1103, 1187])  # a power of two and two primes (an FFT's slow case)
 def test_stride_coefficients_match_the_fft_bins_at_any_length(n):
-    from daemon.gait.stride_series import StrideSamples
+    from exo_daemon.gait.stride_series import StrideSamples
 
     def fitted(x):
         s = StrideSamples(0.001, 1.5)
@@ -215,7 +215,7 @@ def test_default_law_tracks_within_the_papers_figure_and_beats_the_literal_form(
 
 
 def test_a_precomputed_spectrum_is_the_one_update_uses_and_a_stale_one_is_not():
-    from daemon.gait.stride_series import StrideSamples
+    from exo_daemon.gait.stride_series import StrideSamples
 
     s = StrideSamples(DT, 2.5)
     s.restart()
@@ -250,7 +250,7 @@ def test_a_precomputed_spectrum_is_the_one_update_uses_and_a_stale_one_is_not():
 
 
 def test_fit_worker_runs_jobs_in_order_and_survives_one_that_raises():
-    from daemon.gait.fit_worker import FitWorker
+    from exo_daemon.gait.fit_worker import FitWorker
 
     seen = []
     with FitWorker() as w:
@@ -262,7 +262,7 @@ def test_fit_worker_runs_jobs_in_order_and_survives_one_that_raises():
 
 def loop_with_fitter(fitter):
     """A simulated-time daemon whose loop has a helper for its fits (as in real time), ticked by hand."""
-    from daemon.control.clock import SimClock
+    from exo_daemon.control.clock import SimClock
 
     dm = build_daemon(CFG, load_profile_table(), Treadmill(1.0))
     dm.loop.supervisor.request_assist()
@@ -324,7 +324,7 @@ def test_the_real_helper_thread_does_the_fits_in_real_time():
 
 
 def test_a_helper_that_never_delivers_only_delays_the_fit():
-    from daemon.gait.fit_worker import FitWorker
+    from exo_daemon.gait.fit_worker import FitWorker
 
     dead = FitWorker()
     dead.close()  # its thread has ended: what is submitted is never run

@@ -5,7 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from daemon.systemd_notify import HealthWatchdog, sd_notify
+from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
 from tests.helpers import needs
 
 UNIT = Path(__file__).resolve().parents[2] / "systemd" / "exo-daemon.service"

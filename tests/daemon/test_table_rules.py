@@ -14,10 +14,10 @@ import pytest
 import yaml
 import zenoh
 
-from daemon.control.table_file import TableRefused, last_good_path, load_tables, save_table, table_from_rows
-from daemon.settings import load_exo_config
-from shared import wire
-from shared.zenoh_session import make_config
+from exo_daemon.control.table_file import TableRefused, last_good_path, load_tables, save_table, table_from_rows
+from exo_daemon.settings import load_exo_config
+from exo_protocol import wire
+from exo_protocol.zenoh_session import make_config
 from tests.daemon.test_deployed_daemon import Motors, NotifySocket, config_folder, start_daemon
 from tests.helpers import free_port, wait_for
 

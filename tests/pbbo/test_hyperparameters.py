@@ -3,14 +3,14 @@
 import numpy as np
 import pytest
 
-from pbbo import PbBO
-from pbbo import preference_gp as pgp
-from pbbo.hyperparameters import EvidenceGrid
-from pbbo.kernels import RBF, KernelSpace
-from pbbo.likelihood import ProbitPreferenceLikelihood
-from pbbo.preference_gp import PreferenceGP
-from pbbo.wearers import SimulatedWearer
-from shared.safe_bounds import SafeBounds
+from exo_pbbo import PbBO
+from exo_pbbo import preference_gp as pgp
+from exo_pbbo.hyperparameters import EvidenceGrid
+from exo_pbbo.kernels import RBF, KernelSpace
+from exo_pbbo.likelihood import ProbitPreferenceLikelihood
+from exo_pbbo.preference_gp import PreferenceGP
+from exo_pbbo.wearers import SimulatedWearer
+from exo_protocol.safe_bounds import SafeBounds
 
 UNIT = np.array([[0.0, 1.0]] * 2)
 SPACE = KernelSpace.for_bounds(UNIT, "unit")

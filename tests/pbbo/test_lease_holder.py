@@ -10,9 +10,9 @@ import sys
 
 import pytest
 
-from daemon.network.lease import LeaseManager
-from pbbo.session.service import dead_local_holder
-from shared import wire
+from exo_daemon.network.lease import LeaseManager
+from exo_pbbo.session.service import dead_local_holder
+from exo_protocol import wire
 
 
 def refusal(holder: str) -> str:

@@ -3,12 +3,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bench.pbbo import toy_run
-from pbbo import PbBO, RandomSearch
-from pbbo.settings import load_pbbo_config
-from pbbo.validation import ValidationPair, true_validation_accuracy, validation_accuracy, validation_pairs
-from pbbo.wearers import KINDS, SimulatedWearer
-from shared.safe_bounds import SafeBounds
+from exo_bench.pbbo import toy_run
+from exo_pbbo import PbBO, RandomSearch
+from exo_pbbo.settings import load_pbbo_config
+from exo_pbbo.validation import ValidationPair, true_validation_accuracy, validation_accuracy, validation_pairs
+from exo_pbbo.wearers import KINDS, SimulatedWearer
+from exo_protocol.safe_bounds import SafeBounds
 
 B = SafeBounds().array()
 
@@ -96,7 +96,7 @@ def test_bad_observe_raises_and_changes_nothing(args, words):
 
 @pytest.mark.parametrize("seed", [-1, 2**63, 1.5, True, "3", None])
 def test_a_seed_that_is_not_a_non_negative_integer_is_refused_at_construction(seed):
-    from pbbo.early_stop import ConfidenceStop
+    from exo_pbbo.early_stop import ConfidenceStop
 
     for make in (lambda: PbBO(B, seed=seed), lambda: RandomSearch(B, seed=seed), lambda: ConfidenceStop(B, seed=seed)):
         with pytest.raises(ValueError, match="seed must be a non-negative integer"):

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from pbbo.kernels import RBF, AnchoredRBF, KernelSpace
-from pbbo.likelihood import ProbitPreferenceLikelihood
-from pbbo.preference_gp import PreferenceGP
+from exo_pbbo.kernels import RBF, AnchoredRBF, KernelSpace
+from exo_pbbo.likelihood import ProbitPreferenceLikelihood
+from exo_pbbo.preference_gp import PreferenceGP
 
 BOUNDS = np.array([[0.0, 1.0]] * 3)
 

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from pbbo import PbBO
-from pbbo.kernels import RBF, KernelSpace
-from pbbo.likelihood import ProbitPreferenceLikelihood
-from pbbo.preference_gp import PreferenceGP
-from pbbo.prior_weight import PriorWeighting
-from pbbo.speed_prior import VotePrior
-from shared.safe_bounds import SafeBounds
+from exo_pbbo import PbBO
+from exo_pbbo.kernels import RBF, KernelSpace
+from exo_pbbo.likelihood import ProbitPreferenceLikelihood
+from exo_pbbo.preference_gp import PreferenceGP
+from exo_pbbo.prior_weight import PriorWeighting
+from exo_pbbo.speed_prior import VotePrior
+from exo_protocol.safe_bounds import SafeBounds
 
 B = SafeBounds().array()
 SPAN = B[:, 1] - B[:, 0]

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from pbbo.session.runner import SessionRunner
-from pbbo.session.store import SessionStore
-from pbbo.wearers import SimulatedWearer
+from exo_pbbo.session.runner import SessionRunner
+from exo_pbbo.session.store import SessionStore
+from exo_pbbo.wearers import SimulatedWearer
 from tests.helpers import small_config
 
 

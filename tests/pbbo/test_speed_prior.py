@@ -3,16 +3,16 @@
 import numpy as np
 import pytest
 
-from pbbo import PbBO
-from pbbo.early_stop import ConfidenceStop, expected_validation_accuracy
-from pbbo.session.runner import SessionRunner
-from pbbo.session.store import SessionStore
-from pbbo.settings import PbBOConfig, SpeedPriorSettings
-from pbbo.speed_prior import EarlierSession, VotePrior, earlier_sessions, optimum_trend, profile_at_speed, speed_prior
-from pbbo.validation import true_validation_accuracy
-from pbbo.wearers import SimulatedWearer, SpeedTrend
-from shared.config_loader import build, to_dict
-from shared.safe_bounds import SafeBounds
+from exo_pbbo import PbBO
+from exo_pbbo.early_stop import ConfidenceStop, expected_validation_accuracy
+from exo_pbbo.session.runner import SessionRunner
+from exo_pbbo.session.store import SessionStore
+from exo_pbbo.settings import PbBOConfig, SpeedPriorSettings
+from exo_pbbo.speed_prior import EarlierSession, VotePrior, earlier_sessions, optimum_trend, profile_at_speed, speed_prior
+from exo_pbbo.validation import true_validation_accuracy
+from exo_pbbo.wearers import SimulatedWearer, SpeedTrend
+from exo_protocol.config_loader import build, to_dict
+from exo_protocol.safe_bounds import SafeBounds
 from tests.helpers import small_config
 
 B = SafeBounds().array()

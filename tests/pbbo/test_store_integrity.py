@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from pbbo.session.runner import SessionRunner
-from pbbo.session.store import SessionStore, StoreCorrupt, backups
+from exo_pbbo.session.runner import SessionRunner
+from exo_pbbo.session.store import SessionStore, StoreCorrupt, backups
 from tests.helpers import small_config
 
 EXO = str(Path(sys.executable).with_name("exo"))

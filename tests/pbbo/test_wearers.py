@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from pbbo.validation import true_validation_accuracy
-from pbbo.wearers import HELD_OUT_KINDS, KIND_SPECS, KINDS, PHASE_GRID, TUNING_KINDS, SimulatedWearer, SpeedTrend, wearer_set
-from shared.profile_curve import torque_curves
-from shared.safe_bounds import SafeBounds
+from exo_pbbo.validation import true_validation_accuracy
+from exo_pbbo.wearers import HELD_OUT_KINDS, KIND_SPECS, KINDS, PHASE_GRID, TUNING_KINDS, SimulatedWearer, SpeedTrend, wearer_set
+from exo_protocol.profile_curve import torque_curves
+from exo_protocol.safe_bounds import SafeBounds
 
 B = SafeBounds().array()
 IDEAL = np.array([15.0, 5.0, 37.0, 1.0, 65.0, -9.0])

@@ -6,10 +6,10 @@ import datetime as dt
 import numpy as np
 import pytest
 
-from study.edf import EdfError, EdfSignal, read_edf, write_edf
-from study.emg import Emg, activation, band_pass, check_alignment, cycle_envelopes, heel_strikes, load_emg, windowed_rms
-from study.metabolic import load_breaths, metabolic_power, steady_state
-from study.tables import InputError
+from exo_pbbo.study.edf import EdfError, EdfSignal, read_edf, write_edf
+from exo_pbbo.study.emg import Emg, activation, band_pass, check_alignment, cycle_envelopes, heel_strikes, load_emg, windowed_rms
+from exo_pbbo.study.metabolic import load_breaths, metabolic_power, steady_state
+from exo_pbbo.study.tables import InputError
 
 START = dt.datetime(2026, 12, 16, 9, 30, 5)
 

@@ -5,14 +5,14 @@ import asyncio
 import os
 import signal
 import subprocess
-import sys
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from shared import wire
-from study.heart_rate import FakeStrapClient, HeartRateBridge, encode_hrm, parse_hrm, read_payloads, stream_strap, write_payloads
+from exo_pbbo.study.heart_rate import FakeStrapClient, HeartRateBridge, encode_hrm, parse_hrm, read_payloads, stream_strap, write_payloads
+from exo_protocol import wire
+from tests.helpers import EXO
 
 # Payloads as straps send them (hex): flags, rate, [energy], [RR in 1/1024 s].
 RECORDED = [
@@ -89,7 +89,7 @@ def test_a_strap_that_cannot_be_reached_raises_after_the_retries_allowed():
 def test_the_bridge_publishes_decoded_readings_and_keeps_the_raw_bytes(endpoint):
     import zenoh
 
-    from shared.zenoh_session import make_config
+    from exo_protocol.zenoh_session import make_config
     from tests.helpers import wait_for
 
     got = []
@@ -112,7 +112,7 @@ def test_the_bridge_publishes_decoded_readings_and_keeps_the_raw_bytes(endpoint)
 def test_exo_recording_hr_replays_recorded_payloads_as_a_process(endpoint, tmp_path):
     import zenoh
 
-    from shared.zenoh_session import make_config
+    from exo_protocol.zenoh_session import make_config
 
     f = tmp_path / "payloads.txt"
     write_payloads(f, [(0.05 * i, encode_hrm(70 + i, True, None, [0.8])) for i in range(20)])
@@ -120,7 +120,7 @@ def test_exo_recording_hr_replays_recorded_payloads_as_a_process(endpoint, tmp_p
     got = []
     with zenoh.open(make_config("peer", [endpoint], [])) as z:
         sub = z.declare_subscriber(wire.keys("exo1").heart_rate, lambda s: got.append(wire.decode(s.payload.to_bytes()).bpm))
-        res = subprocess.run([sys.executable, "-m", "exo.cli", "recording", "hr", "--replay", str(f), "--connect", endpoint],
+        res = subprocess.run([EXO, "recording", "hr", "--replay", str(f), "--connect", endpoint],
                              capture_output=True, text=True, timeout=60)  # fmt: skip
         sub.undeclare()
     assert res.returncode == 0, res.stderr
@@ -131,14 +131,14 @@ def test_exo_recording_hr_replays_recorded_payloads_as_a_process(endpoint, tmp_p
 def test_exo_recording_hr_without_a_reachable_strap_fails_in_one_line(tmp_path):
     """The real client (bleak) runs in the command: with no Bluetooth here it must give up with one line."""
     env = os.environ | {"PYTHONUNBUFFERED": "1"}
-    res = subprocess.run([sys.executable, "-m", "exo.cli", "recording", "hr", "AA:BB:CC:DD:EE:FF", "--retries", "1", "--connect",
+    res = subprocess.run([EXO, "recording", "hr", "AA:BB:CC:DD:EE:FF", "--retries", "1", "--connect",
                           "tcp/127.0.0.1:9"], capture_output=True, text=True, timeout=120, env=env)  # fmt: skip
     assert res.returncode == 2, res.stdout + res.stderr
     assert res.stderr.startswith("error: heart rate strap AA:BB:CC:DD:EE:FF") and len(res.stderr.strip().splitlines()) == 1, res.stderr
     bad = tmp_path / "bad.txt"
     bad.write_text("0.0 zz\n")
     res = subprocess.run(
-        [sys.executable, "-m", "exo.cli", "recording", "hr", "--replay", str(bad)], capture_output=True, text=True, timeout=60
+        [EXO, "recording", "hr", "--replay", str(bad)], capture_output=True, text=True, timeout=60
     )
     assert res.returncode == 2 and "bad.txt:1" in res.stderr
 
@@ -146,7 +146,7 @@ def test_exo_recording_hr_without_a_reachable_strap_fails_in_one_line(tmp_path):
 def test_sigint_stops_a_replay_cleanly(tmp_path):
     f = tmp_path / "long.txt"
     write_payloads(f, [(1.0 * i, encode_hrm(70, True)) for i in range(100)])
-    proc = subprocess.Popen([sys.executable, "-m", "exo.cli", "recording", "hr", "--replay", str(f), "--connect", "tcp/127.0.0.1:9"],
+    proc = subprocess.Popen([EXO, "recording", "hr", "--replay", str(f), "--connect", "tcp/127.0.0.1:9"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
     try:

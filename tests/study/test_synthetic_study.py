@@ -8,14 +8,14 @@ ms after its nominal 25 % phase).
 """
 
 import subprocess
-import sys
 
 import pytest
 
-from study.analysis import analyse_wearer, reductions
-from study.manifest import EmgSource, MetabolicSource, StudyManifest, StudySession, relative, save_manifest, with_session
-from study.report import write_report
-from study.synthetic import SyntheticWearer, generate
+from exo_pbbo.study.analysis import analyse_wearer, reductions
+from exo_pbbo.study.manifest import EmgSource, MetabolicSource, StudyManifest, StudySession, relative, save_manifest, with_session
+from exo_pbbo.study.report import write_report
+from exo_pbbo.study.synthetic import SyntheticWearer, generate
+from tests.helpers import EXO
 
 TOL = {"met": 2.5, "hr": 1.0, "RF": 3.0, "BF": 3.0}
 
@@ -106,7 +106,7 @@ def test_synth_add_report_as_processes_and_bad_input_in_one_line(tmp_path):
     study_dir = tmp_path / "st"
 
     def exo(*args, ok=True):
-        res = subprocess.run([sys.executable, "-m", "exo.cli", *args], capture_output=True, text=True, timeout=300)
+        res = subprocess.run([EXO, *args], capture_output=True, text=True, timeout=300)
         if ok:
             assert res.returncode == 0, res.stdout + res.stderr
         else:

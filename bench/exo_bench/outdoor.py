@@ -1,0 +1,337 @@
+"""Outdoor-walk benchmark on the simulated exo: ``exo bench outdoor`` prints its figures per route and kind of moment.
+
+Each named route (:func:`exo_daemon.simulation.outdoor_walk.named_route`: park, town, hill) is
+walked once per seed in simulated time, start to end, with the daemon as configured
+(``config/exo.yaml``; ``--set section.key=value`` overrides a setting, as ``--set
+gait.speed_estimator=cadence``). The simulation's seed is the route's seed. Figures, from the
+walker's truth beside the daemon's samples:
+
+* **tracking while walking**: RMS of true minus desired and of estimate minus desired
+  interaction torque (Nm, both legs) over ticks with full assistance (the walking gate's
+  share 1), in steady strides (normal or turning, not within ``--after-strides`` of a start,
+  stop or curb/stumble) and in all assisted ones;
+* **speed**: RMS of estimate minus true speed (m/s) over the ticks with full assistance: all,
+  flat ground only, the ``--after-strides`` strides after each transition (a start, a change
+  of pace by more than 0.05 m/s, a slope's start or end), and on slopes;
+* **not walking**: for each stop (the end of the wearer's last stride), the time until the
+  command is zero on both legs for good, against one stride time (the last stride's) and
+  1 s; the peak command while standing or sitting once that time is over;
+* **irregular strides** (curb, stumble, turn, and the stride after each): the largest
+  command step in one tick (Nm) and rate (Nm/s), the largest step of the desired torque,
+  and the ticks where the limiter's rate bound acted; steady strides' largest step beside;
+* **resume**: strides after each start until assistance is whole (share 1), and until any.
+"""
+
+from __future__ import annotations
+
+import argparse
+import array
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from exo_daemon.assembly import build_daemon
+from exo_daemon.control.observers import TickSample
+from exo_daemon.control.table_file import load_profile_table
+from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.outdoor_walk import RouteWalker, named_route
+from exo_daemon.simulation.simulated_exo import SimulatedExo
+from exo_protocol.config_loader import build, to_dict
+from exo_protocol.seeds import seed_arg
+
+ACTIVITY = {"stand": 0, "sit": 1, "walk": 2}
+STRIDES = ("none", "normal", "first", "slowing", "last", "curb", "stumble", "turn")
+GATE = ("", "standing", "starting", "walking", "stopping")
+COLUMNS = ("t u_l u_r td_l td_r th_l th_r tt_l tt_r speed speed_true share gate activity stride slope rate_hit strides event").split()
+
+
+class OutdoorRecorder:
+    """One compact row per tick (arrays of doubles): the daemon's sample beside the walker's truth."""
+
+    def __init__(self, walker: RouteWalker, limiters: list) -> None:
+        self.walker = walker
+        self.limiters = limiters
+        self.cols: dict[str, array.array] = {c: array.array("d") for c in COLUMNS}
+        self.stop_after: float | None = None  # s: request the stop this long after the route's end
+        self.request_stop: Callable[[], None] | None = None  # the loop's: called at the route's end
+
+    def offer(self, s: TickSample) -> None:
+        c, w = self.cols, self.walker
+        lg, rg = s.legs["left"], s.legs["right"]
+        for key, v in (
+            ("t", s.t),
+            ("u_l", lg.u),
+            ("u_r", rg.u),
+            ("td_l", lg.tau_d),
+            ("td_r", rg.tau_d),
+            ("th_l", lg.tau_hat),
+            ("th_r", rg.tau_hat),
+            ("tt_l", lg.tau_true if lg.tau_true is not None else math.nan),
+            ("tt_r", rg.tau_true if rg.tau_true is not None else math.nan),
+            ("speed", s.speed if s.speed is not None else math.nan),
+            ("speed_true", w.speed),
+            ("share", s.assist_share),
+            ("gate", GATE.index(s.walking)),
+            ("activity", ACTIVITY[w.activity]),
+            ("stride", STRIDES.index(w.stride_kind)),
+            ("slope", w.slope),
+            ("rate_hit", float(any(lim.state.limited == "rate" for lim in self.limiters))),
+            ("strides", w.strides),
+            ("event", float(s.gait_event)),
+        ):
+            c[key].append(v)
+        if w.finished_at is not None and self.request_stop is not None and s.t > w.finished_at + 3.0:
+            self.request_stop()
+            self.request_stop = None
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.frombuffer(v, dtype=float) for k, v in self.cols.items()}
+
+
+def _rms(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+
+
+def walk_route(cfg: ExoConfig, name: str, seed: int) -> tuple[dict[str, np.ndarray], RouteWalker, float]:
+    """Walk route ``name`` with ``seed`` (the simulation's seed too); the recorded columns,
+    the walker, and the control period (s)."""
+    d = to_dict(cfg)
+    d["simulation"]["seed"] = seed
+    cfg = build(ExoConfig, d)
+    route = named_route(name, seed)
+    with build_daemon(cfg, load_profile_table(), route) as dm:
+        sim = dm.sim
+        assert isinstance(sim, SimulatedExo) and isinstance(sim.walker, RouteWalker)
+        rec = OutdoorRecorder(sim.walker, [dm.loop.legs[leg].limiter for leg in ("left", "right")])
+        rec.request_stop = dm.loop.request_stop
+        dm.loop.observers.append(rec)
+        dm.loop.supervisor.request_assist()
+        dm.loop.run(route.length_m / 0.3 + 600.0)  # a bound: the recorder stops it at the route's end
+        return rec.arrays(), sim.walker, 1.0 / cfg.control.rate_hz
+
+
+def _stride_windows(walker: RouteWalker, after: int) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """(transition windows, irregular windows) in s: the ``after`` strides from each start,
+    change of pace or slope's edge; each irregular stride (curb, stumble, turn) and the next."""
+    starts = walker.stride_starts
+    kinds = walker.stride_kinds
+    slopes = walker.stride_slopes
+    trans, irr = [], []
+    for i in range(len(starts)):
+        t0, v = starts[i]
+        end = starts[min(i + after, len(starts) - 1)][0] if i + after < len(starts) else t0 + 5.0
+        prev_v = starts[i - 1][1] if i else 0.0
+        edge = i == 0 or kinds[i] == "first" or abs(v - prev_v) > 0.05 or (i and abs(slopes[i] - slopes[i - 1]) > 0.005)
+        if edge:
+            trans.append((t0, end))
+        if kinds[i] in ("curb", "stumble", "turn"):
+            nxt = starts[i + 2][0] if i + 2 < len(starts) else t0 + 3.0
+            irr.append((t0, nxt))
+    return trans, irr
+
+
+def _mask(t: np.ndarray, windows: list[tuple[float, float]]) -> np.ndarray:
+    m = np.zeros(t.shape, dtype=bool)
+    for a, b in windows:
+        m[np.searchsorted(t, a) : np.searchsorted(t, b)] = True
+    return m
+
+
+def figures(cols: dict[str, np.ndarray], walker: RouteWalker, dt: float, after: int, rate_nm_s: float) -> dict[str, Any]:
+    """The figures of one walk (see the module's docstring)."""
+    t = cols["t"]
+    full = cols["share"] >= 1.0
+    walk = cols["activity"] == ACTIVITY["walk"]
+    trans, irr = _stride_windows(walker, after)
+    m_trans, m_irr = _mask(t, trans), _mask(t, irr)
+    stride = cols["stride"]
+    regular = np.isin(stride, [STRIDES.index("normal"), STRIDES.index("turn")])
+    steady = full & walk & regular & ~m_trans & ~m_irr
+    err_true = np.concatenate([cols["tt_l"] - cols["td_l"], cols["tt_r"] - cols["td_r"]])
+    err_est = np.concatenate([cols["th_l"] - cols["td_l"], cols["th_r"] - cols["td_r"]])
+    both = np.concatenate
+
+    flat = np.abs(cols["slope"]) < 0.005
+    sp_err = cols["speed"] - cols["speed_true"]
+    sp = full & walk
+    out: dict[str, Any] = {
+        "walked_m": walker.distance,
+        "seconds": float(t[-1]),
+        "track_true_steady_nm": _rms(err_true[both([steady, steady])]),
+        "track_est_steady_nm": _rms(err_est[both([steady, steady])]),
+        "track_true_assisted_nm": _rms(err_true[both([full & walk, full & walk])]),
+        "track_est_assisted_nm": _rms(err_est[both([full & walk, full & walk])]),
+        "speed_rmse_mps": _rms(sp_err[sp]),
+        "speed_rmse_flat_mps": _rms(sp_err[sp & flat]),
+        "speed_rmse_after_transitions_mps": _rms(sp_err[sp & m_trans & flat]),
+        "speed_rmse_slopes_mps": _rms(sp_err[sp & ~flat]),
+        "speed_bias_slopes_mps": float(np.nanmean(sp_err[sp & ~flat])) if np.any(sp & ~flat) else math.nan,
+        "assisted_walking_share": float(np.mean(cols["share"][walk] > 0)) if np.any(walk) else math.nan,
+    }
+    # Not walking: time to zero after each stop, peak command standing / sitting after it.
+    u = np.maximum(np.abs(cols["u_l"]), np.abs(cols["u_r"]))
+    stops = []
+    not_walking_after = np.zeros(t.shape, dtype=bool)
+    log = walker.log
+    walk_starts = [lt for lt, k in log if k == "walk"]
+    for lt, k in log:
+        if k != "stop":
+            continue
+        nxt = next((w for w in walk_starts if w > lt), t[-1])
+        i0, i1 = np.searchsorted(t, lt), np.searchsorted(t, nxt)
+        nz = np.nonzero(u[i0:i1] > 0.0)[0]
+        t_zero = float(t[i0 + nz[-1]] + dt - lt) if nz.size else 0.0
+        last_stride = [s for s in walker.stride_starts if s[0] < lt]
+        stride_s = lt - last_stride[-1][0] if last_stride else math.nan
+        stops.append({"at_s": lt, "to_zero_s": t_zero, "last_stride_s": stride_s, "peak_nm": float(u[i0:i1].max()) if i1 > i0 else 0.0})
+        not_walking_after[np.searchsorted(t, lt + t_zero) : i1] = True
+    standing = cols["activity"] != ACTIVITY["walk"]
+    first_walk = walk_starts[0] if walk_starts else t[-1]
+    out["stops"] = stops
+    out["stop_to_zero_max_s"] = max((s["to_zero_s"] for s in stops), default=math.nan)
+    out["stop_to_zero_over_stride_max"] = max((s["to_zero_s"] / s["last_stride_s"] for s in stops), default=math.nan)
+    out["stop_peak_until_zero_nm"] = max((s["peak_nm"] for s in stops), default=math.nan)
+    before_first = t < first_walk
+    out["not_walking_peak_nm"] = float(u[(standing & not_walking_after) | before_first].max(initial=0.0))
+    out["sitting_peak_nm"] = float(u[cols["activity"] == ACTIVITY["sit"]].max(initial=0.0))
+    # Irregular strides: the largest command step and the desired torque's.
+    du = np.maximum(np.abs(np.diff(cols["u_l"])), np.abs(np.diff(cols["u_r"])))
+    dtd = np.maximum(np.abs(np.diff(cols["td_l"])), np.abs(np.diff(cols["td_r"])))
+    mi, ms = m_irr[1:], steady[1:]
+    out["irregular_strides"] = len(irr)
+    out["irregular_max_step_nm"] = float(du[mi].max(initial=0.0))
+    out["irregular_max_rate_nm_s"] = float(du[mi].max(initial=0.0) / dt)
+    out["irregular_max_desired_step_nm"] = float(dtd[mi].max(initial=0.0))
+    out["irregular_rate_limited_ticks"] = int(cols["rate_hit"][m_irr].sum())
+    out["irregular_peak_nm"] = float(u[m_irr].max(initial=0.0))
+    out["steady_max_step_nm"] = float(du[ms].max(initial=0.0))
+    out["steady_max_desired_step_nm"] = float(dtd[ms].max(initial=0.0))
+    out["rate_limited_ticks"] = int(cols["rate_hit"].sum())
+    out["max_step_nm"] = float(du.max(initial=0.0))
+    out["limiter_rise_per_tick_nm"] = rate_nm_s * dt
+    # Resume: strides after each start until the share is whole / above zero.
+    resumes = []
+    strides_col = cols["strides"]
+    for ws in walk_starts:
+        i0 = np.searchsorted(t, ws)
+        nxt = next((lt for lt, k in log if k == "stop" and lt > ws), t[-1])
+        i1 = np.searchsorted(t, nxt)
+        seg = cols["share"][i0:i1]
+        n0 = strides_col[i0]
+        first_any = np.nonzero(seg > 0)[0]
+        first_full = np.nonzero(seg >= 1.0)[0]
+        resumes.append(
+            {
+                "at_s": ws,
+                "strides_to_any": float(strides_col[i0 + first_any[0]] - n0 + 1) if first_any.size else math.nan,
+                "strides_to_full": float(strides_col[i0 + first_full[0]] - n0 + 1) if first_full.size else math.nan,
+            }
+        )
+    out["resumes"] = resumes
+    out["resume_strides_max"] = max((r["strides_to_full"] for r in resumes), default=math.nan)
+    return out
+
+
+def _apply_sets(cfg: ExoConfig, sets: list[str]) -> ExoConfig:
+    if not sets:
+        return cfg
+    d = to_dict(cfg)
+    for item in sets:
+        key, _, value = item.partition("=")
+        section, _, name = key.partition(".")
+        if section not in d or name not in d[section]:
+            raise SystemExit(f"--set {item}: no setting {key}")
+        old = d[section][name]
+        d[section][name] = (
+            type(old)(float(value))
+            if isinstance(old, (int, float)) and not isinstance(old, bool)
+            else (value.lower() == "true" if isinstance(old, bool) else value)
+        )
+    return build(ExoConfig, d)
+
+
+def _seeds(text: str) -> list[int]:
+    """argparse type: comma-separated seeds, at least one."""
+    seeds = [seed_arg(s.strip()) for s in text.split(",") if s.strip()]
+    if not seeds:
+        raise argparse.ArgumentTypeError(f"expected comma-separated seeds, got {text!r}")
+    return seeds
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(prog="exo bench outdoor", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--routes", default="park,town,hill", help="comma-separated route names")
+    ap.add_argument("--seeds", type=_seeds, default=[101, 102], help="comma-separated seeds (each route is walked once per seed)")
+    ap.add_argument("--after-strides", type=int, default=4, help="strides after a transition counted as its aftermath")
+    ap.add_argument("--set", action="append", default=[], help="override a setting, e.g. gait.speed_estimator=cadence")
+    ap.add_argument("--out", type=Path, default=Path("runs/bench"))
+    return ap.parse_args(argv)
+
+
+def _fmt(x: float, nd: int = 3) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    cfg = _apply_sets(load_exo_config(), args.set)
+    routes = [r.strip() for r in args.routes.split(",") if r.strip()]
+    seeds = args.seeds
+    g = cfg.gait
+    print(
+        f"settings: speed_estimator {g.speed_estimator}, walking_gate {g.walking_gate}, resume_strides {g.resume_strides},"
+        f" stop_after_cycles {g.stop_after_cycles}, still_s {g.still_s}, stop_fade_s {g.stop_fade_s}, stop_bound_s {g.stop_bound_s},"
+        f" phase_correction_cycles {g.phase_correction_cycles}" + (f"; --set {' '.join(args.set)}" if args.set else "")
+    )
+    report: dict[str, Any] = {"settings": args.set, "routes": {}}
+    for name in routes:
+        for seed in seeds:
+            print(f"{name} seed {seed} ...", file=sys.stderr, flush=True)
+            cols, walker, dt = walk_route(cfg, name, seed)
+            f = figures(cols, walker, dt, args.after_strides, cfg.actuator.rate_limit_nm_s)
+            report["routes"][f"{name}/{seed}"] = f
+            print(f"\n{walker.route.describe()}: {f['walked_m']:.0f} m in {f['seconds']:.0f} s")
+            print(
+                f"  tracking while walking (Nm RMS): true-des steady {_fmt(f['track_true_steady_nm'])}, all assisted"
+                f" {_fmt(f['track_true_assisted_nm'])}; est-des steady {_fmt(f['track_est_steady_nm'])}, all assisted"
+                f" {_fmt(f['track_est_assisted_nm'])}"
+            )
+            print(
+                f"  speed RMSE (m/s): all {_fmt(f['speed_rmse_mps'], 4)}, flat {_fmt(f['speed_rmse_flat_mps'], 4)},"
+                f" flat after transitions {_fmt(f['speed_rmse_after_transitions_mps'], 4)}, slopes {_fmt(f['speed_rmse_slopes_mps'], 4)}"
+                f" (bias {_fmt(f['speed_bias_slopes_mps'], 4)})"
+            )
+            st = f["stops"]
+            print(
+                f"  stops ({len(st)}): command zero after {', '.join(_fmt(s['to_zero_s'], 2) for s in st)} s"
+                f" (last stride {', '.join(_fmt(s['last_stride_s'], 2) for s in st)} s); peak until zero"
+                f" {_fmt(f['stop_peak_until_zero_nm'], 2)} Nm; peak standing/sitting after that {_fmt(f['not_walking_peak_nm'], 3)} Nm"
+            )
+            rs = f["resumes"]
+            print(
+                f"  starts ({len(rs)}): strides until assistance begins {', '.join(_fmt(r['strides_to_any'], 0) for r in rs)},"
+                f" until whole {', '.join(_fmt(r['strides_to_full'], 0) for r in rs)}"
+            )
+            print(
+                f"  irregular strides ({f['irregular_strides']}): largest command step {_fmt(f['irregular_max_step_nm'])} Nm"
+                f" ({_fmt(f['irregular_max_rate_nm_s'], 0)} Nm/s; limiter rise {_fmt(f['limiter_rise_per_tick_nm'], 2)} Nm/tick),"
+                f" desired-torque step {_fmt(f['irregular_max_desired_step_nm'])} Nm, peak {_fmt(f['irregular_peak_nm'], 2)} Nm,"
+                f" rate-limited ticks {f['irregular_rate_limited_ticks']}; steady strides: step {_fmt(f['steady_max_step_nm'])} Nm,"
+                f" desired {_fmt(f['steady_max_desired_step_nm'])} Nm; whole walk: step {_fmt(f['max_step_nm'])} Nm,"
+                f" rate-limited ticks {f['rate_limited_ticks']}"
+            )
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "bench_outdoor.json"
+    path.write_text(json.dumps(report, indent=1))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,70 @@
+"""``exo assist on|off|reset``: ask the daemon for assistance, for none, or to leave a fault.
+
+``on`` assists with the speed-adaptive profile table (``apply`` mode ``table``), refused while
+the daemon is in fault (the reply says which); ``off`` commands no torque (mode ``off`` and
+state ``off``); ``reset`` leaves a fault once every check passes (the exo is then off, and
+``on`` assists again). Talks to the daemon over Zenoh like the panel's buttons. Exit status:
+0 done, 1 refused (the reason is printed), 3 no daemon answered.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from exo_protocol import wire
+from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
+
+#: what each op asks, in order: (key, message)
+OPS: dict[str, list[tuple[str, wire.Message]]] = {
+    "on": [("apply", wire.Apply(mode="table", label="assistance on"))],
+    "off": [("apply", wire.Apply(mode="off", label="assistance off")), ("state", wire.StateRequest(op="off"))],
+    "reset": [("state", wire.StateRequest(op="reset"))],
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo assist", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("op", choices=list(OPS))
+    ap.add_argument("--device-id", default="exo1")
+    ap.add_argument("--connect", action="append", default=None, help="the daemon's or a router's endpoint (default tcp/127.0.0.1:7447)")
+    ap.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 file (TLS, user/password)")
+    ap.add_argument("--wait", type=float, default=3.0, help="s to wait for the daemon to be seen")
+    args = ap.parse_args(argv)
+    keys = wire.keys(args.device_id)
+    try:
+        session = open_zenoh("client", [], args.connect or ["tcp/127.0.0.1:7447"], False, 3000, args.zenoh_config)
+    except ZenohUnavailable as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
+    try:
+        if not is_alive(session, keys.alive, args.wait):
+            where = ", ".join(args.connect or ["tcp/127.0.0.1:7447"])
+            print(f"error: no daemon '{args.device_id}' seen at {where} within {args.wait:g} s: is it running?", file=sys.stderr)
+            return 3
+        for key, msg in OPS[args.op]:
+            reply = wire.decode_as(ask(session, getattr(keys, key), wire.encode(msg)), wire.Reply)
+            if not reply.ok:
+                break
+    except NoAnswer as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
+    except wire.ProtocolError as err:
+        print(f"error: the daemon answered something this side cannot read: {err}", file=sys.stderr)
+        return 3
+    finally:
+        session.close()
+    if not reply.ok:
+        print(f"refused: {reply.error}", file=sys.stderr)
+        return 1
+    done = {
+        "on": "assistance requested",
+        "off": "assistance off",
+        "reset": "fault reset requested: the exo is off until assistance is asked for",
+    }
+    print(done[args.op])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,79 @@
+"""``exo check-config``: load the config files as the daemon and the session would, and say
+what is wrong, file and key path first.
+
+The daemon's own files are checked here: ``exo.yaml`` and ``profiles.yaml`` (a table that
+does not load is reported with what the daemon would do instead: start with assistance off,
+on its last good table if any). The laptop's distribution adds its checks through the
+entry-point group ``exo_pbbo.config_checks`` (``pbbo.yaml``, ``protocol.yaml``, and that the
+laptop's safe bounds never ask for more torque than the daemon's limiter allows); on the
+exo's computer, where it is not installed, only the daemon's files are checked.
+Exit status 0 when everything loads, 2 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from importlib.metadata import entry_points
+from pathlib import Path
+
+from exo_daemon.settings import ExoConfig
+from exo_protocol.config_loader import ConfigError, config_dir
+
+#: a check of another distribution: (the folder, the daemon's config or None if it did not load) -> problems
+Check = Callable[[Path, "ExoConfig | None"], list[str]]
+CHECKS_GROUP = "exo_pbbo.config_checks"
+
+
+def daemon_problems(folder: Path) -> tuple[list[str], ExoConfig | None]:
+    """The problems of the daemon's files in ``folder``, and its config if it loads."""
+    from exo_daemon.control.table_file import last_good_path, load_tables
+    from exo_daemon.settings import load_exo_config
+
+    out: list[str] = []
+    try:
+        exo = load_exo_config(folder / "exo.yaml")
+    except ConfigError as err:
+        return [f"config error: {err}"], None
+    profiles = folder / "profiles.yaml"
+    loaded = load_tables(profiles, exo.safe_bounds, exo.actuator.peak_torque)
+    if loaded.problem is not None:
+        backup = last_good_path(profiles)
+        would = f"the daemon would start with assistance off, {'on ' + backup.name if loaded.source else 'with no table'}"
+        out.append(f"config error: {loaded.problem.split('; ')[0]}; {would}")
+    return out, exo
+
+
+def problems(folder: Path) -> list[str]:
+    """Every problem with the config in ``folder``, each a line naming the file and the key."""
+    out, exo = daemon_problems(folder)
+    for ep in entry_points(group=CHECKS_GROUP):
+        check: Check = ep.load()
+        out += check(folder, exo)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo check-config", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", type=Path, default=None, help="the config folder (default $EXO_CONFIG_DIR or ~/.config/exo-pbbo)")
+    args = ap.parse_args(argv)
+    try:
+        folder = args.config or config_dir()
+    except ConfigError as err:
+        print(f"config error: {err}", file=sys.stderr)
+        return 2
+    if not folder.is_dir():
+        print(f"config error: {folder}: not a folder (name the folder that holds exo.yaml, pbbo.yaml, profiles.yaml)", file=sys.stderr)
+        return 2
+    found = problems(folder)
+    for line in found:
+        print(line, file=sys.stderr)
+    if found:
+        return 2
+    print(f"config OK ({folder})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,455 @@
+"""``exo daemon``: the exo daemon as deployed (``run``), on the simulated exo (``sim``), and
+the speed model's calibration (``calibrate``).
+
+``run`` is what systemd starts: it takes its whole behaviour from the config folder
+(``$EXO_CONFIG_DIR`` or ``--config``: ``exo.yaml`` and ``profiles.yaml``) and starts in
+``--mode off`` (no torque until assistance is asked for over Zenoh) unless told
+``--mode table``. ``sim`` runs the daemon on the simulated exo for a given time, on a
+treadmill or the outdoor route, faster than real time by default, and prints a summary.
+
+Both share one start-up (:func:`serve`): signal handlers first, so SIGTERM or SIGINT at
+any moment of start-up is a clean stop; then the config, the bus and the loop, the Zenoh
+node, the systemd watchdog and ``READY=1``; on the way out torque ramps to zero, zero is
+sent and the motors leave motor mode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from exo_daemon.assembly import build_daemon
+from exo_daemon.control.loop import LoopStats
+from exo_daemon.control.observers import Observer, StopAfterDistance
+from exo_daemon.control.profile_table import ProfileTable
+from exo_daemon.control.run_summary import RunSummary
+from exo_daemon.control.table_file import ProfileTables, load_tables, read_tables
+from exo_daemon.motors.bus import BusUnavailable
+from exo_daemon.network.node import DaemonNode
+from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.outdoor_walk import ROUTES, Route, named_route
+from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
+from exo_daemon.stop_signals import StopSignals
+from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
+from exo_protocol.config_loader import ConfigError, build, config_dir, to_dict
+from exo_protocol.seeds import seed_arg
+from exo_protocol.zenoh_session import ZenohUnavailable
+
+log = logging.getLogger("exo")
+STALL_TEST_S = 5.0  # s the loop stops for on SIGUSR1 (safety.stall_test_signal): beyond the unit's WatchdogSec
+
+
+@dataclass
+class RunPlan:
+    """What one daemon run does (the part that differs between ``run`` and ``sim``)."""
+
+    cfg: ExoConfig
+    table: ProfileTable
+    table_path: Path
+    schedule: SpeedSchedule | None  # the simulated wearer's speed; None on real CAN
+    realtime: bool
+    pace: float | None  # simulated seconds per wall second (None: as fast as possible)
+    mode: str  # the profile mode it starts in: off / table
+    assist: bool  # ask for assistance at start (sim) or wait to be asked (run)
+    network: bool
+    duration_s: float | None  # None: until stopped
+    trial: list[float] | None = None
+    until_m: float | None = None
+    observers: list[Observer] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # problems found at start, published in the status
+    tables: ProfileTables | None = None  # every wearer's table (``table`` is the one that assists)
+    record: Path | None = None  # an MCAP file the node's streams are recorded to, on this machine
+
+
+def describe(plan: RunPlan, node: DaemonNode | None) -> str:
+    """The one line the daemon prints when it is ready."""
+    cfg = plan.cfg
+    if plan.schedule is None:
+        where = f"{cfg.can.interface} {cfg.can.channel}"
+    elif isinstance(plan.schedule, OutdoorRoute):
+        where = f"simulated exo, outdoor route ({plan.schedule.length_m:g} m)"
+    elif isinstance(plan.schedule, Route):
+        where = f"simulated exo, route {plan.schedule.describe()}"
+    else:
+        where = f"simulated exo, treadmill at {plan.schedule.speed_at(0.0):g} m/s"
+    clock = "real time" if plan.realtime else "simulated time" + (f" x{plan.pace:g}" if plan.pace else "")
+    net = f", Zenoh device '{cfg.device_id}' on {', '.join(cfg.network.listen + cfg.network.connect)}" if node else ""
+    span = "until stopped" if plan.duration_s is None else f"{plan.duration_s:g} s"
+    return f"exo daemon: {where}, {span} {clock}, starting {plan.mode}{net}"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    stats: LoopStats
+    wall_s: float  # s, the loop's wall time
+    walked_m: float  # m the simulated wearer walked (NaN on hardware)
+
+
+def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
+    """Build the daemon, serve until the plan's end or a signal, shut down safely."""
+    with build_daemon(
+        plan.cfg, plan.table, plan.schedule, realtime=plan.realtime, observers=plan.observers, mode=plan.mode, pace=plan.pace
+    ) as dm:
+        if plan.trial is not None:
+            dm.profile.set_trial(plan.trial)
+        if plan.until_m is not None and dm.sim is not None:
+            sim = dm.sim
+            dm.loop.observers.append(StopAfterDistance(lambda: sim.distance, dm.loop.request_stop, plan.until_m))
+        stop.attach(dm.loop)
+        if plan.cfg.safety.stall_test_signal:
+            loop = dm.loop
+            signal.signal(signal.SIGUSR1, lambda *_: loop.request_stall(STALL_TEST_S))
+        node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path, plan.warnings, plan.tables).start() if plan.network else None
+        try:
+            recorder = _start_recorder(plan, node)
+        except BaseException:
+            if node is not None:  # an open Zenoh session would hang the process at exit
+                node.close()
+            raise
+        watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
+        try:
+            if plan.assist:
+                dm.loop.supervisor.request_assist()
+            print(describe(plan, node), flush=True)
+            sd_notify("READY=1")
+            t0 = time.perf_counter()
+            stats = dm.loop.run(plan.duration_s)
+            wall = time.perf_counter() - t0
+        finally:
+            sd_notify("STOPPING=1")
+            watchdog.stop()
+            if node is not None:
+                node.close()
+            if recorder is not None:
+                recorder.close()
+        walked = dm.sim.distance if dm.sim is not None else math.nan
+    return RunResult(stats, wall, walked)
+
+
+def _start_recorder(plan: RunPlan, node: DaemonNode | None):  # -> exo_protocol.recording.recorder.Recorder | None
+    """The optional on-exo recording: everything the node publishes, to ``plan.record``."""
+    if plan.record is None or node is None:
+        return None
+    from exo_protocol.recording.recorder import Recorder
+
+    try:
+        rec = Recorder(plan.record, compression="lz4", metadata={"device_id": plan.cfg.device_id, "recorded_on": "exo"}).start()
+    except OSError as err:
+        raise ValueError(f"--record {plan.record}: {err.strerror or err}") from None
+    node.recorder = rec
+    return rec
+
+
+# --- configuration ---------------------------------------------------------------------------
+def config_paths(config: Path | None) -> tuple[Path, Path]:
+    """``(exo.yaml, profiles.yaml)`` from ``--config`` (a folder, or an exo.yaml beside its
+    profiles.yaml), else from the config folder (:func:`exo_protocol.config_loader.config_dir`)."""
+    folder = config_dir() if config is None else config
+    if config is not None and not config.is_dir():
+        if not config.exists():
+            raise ConfigError(str(config), "no such file or folder")
+        return config, config.parent / "profiles.yaml"
+    exo = folder / "exo.yaml"
+    if not exo.exists():
+        raise ConfigError(str(folder), "holds no exo.yaml: name the config folder (as /etc/exo-pbbo) or an exo.yaml file")
+    return exo, folder / "profiles.yaml"
+
+
+def with_overrides(cfg: ExoConfig, args: argparse.Namespace) -> ExoConfig:
+    """Command-line overrides of the network endpoints and device id (validated like YAML)."""
+    if not (args.listen or args.connect or args.device_id):
+        return cfg
+    d = to_dict(cfg)
+    if args.listen:
+        d["network"]["listen"] = args.listen
+    if args.connect:
+        d["network"]["connect"] = args.connect
+    if args.device_id:
+        d["device_id"] = args.device_id
+    return build(ExoConfig, d)
+
+
+# --- the commands ----------------------------------------------------------------------------
+def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
+    """What the systemd unit starts: the daemon as configured, until SIGTERM."""
+    exo_yaml, profiles = config_paths(args.config)
+    cfg = with_overrides(load_exo_config(exo_yaml), args)
+    loaded = load_tables(profiles, cfg.safe_bounds, cfg.actuator.peak_torque)  # never stops the start: falls back
+    mode, warnings = args.mode, []
+    if loaded.problem is not None:
+        print(f"warning: {loaded.problem}; starting with assistance off", file=sys.stderr, flush=True)
+        mode, warnings = "off", [loaded.problem]
+    sim = cfg.simulation
+    schedule: SpeedSchedule | None = None
+    if cfg.can.interface == "virtual":  # no hardware: the simulated exo, in real time
+        schedule = OutdoorRoute(sim.route_m) if sim.walk == "route" else Treadmill(sim.speed_mps)
+    plan = RunPlan(
+        cfg,
+        loaded.tables.active(),
+        profiles,
+        schedule,
+        realtime=True,
+        pace=None,
+        mode=mode,
+        assist=False,
+        network=cfg.network.enabled,
+        duration_s=None,
+        record=args.record,
+    )
+    plan.warnings, plan.tables = warnings, loaded.tables
+    if args.record is not None and not cfg.network.enabled:
+        raise ValueError("--record records what the Zenoh node publishes: it needs network.enabled: true")
+    if stop.requested:
+        return 0
+    serve(plan, stop)
+    print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
+    return 0
+
+
+def _positive_finite(name: str, value: float | None, allow_zero: bool = False) -> None:
+    if value is None:
+        return
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise ValueError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value}")
+
+
+def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
+    """The daemon on the simulated exo for ``--duration`` seconds, then a summary."""
+    _positive_finite("--duration", args.duration, allow_zero=True)
+    _positive_finite("--pace", args.pace)
+    _positive_finite("--speed", args.speed)
+    _positive_finite("--until-m", args.until_m)
+    exo_yaml, profiles = config_paths(args.config)
+    cfg = with_overrides(load_exo_config(exo_yaml), args)
+    if cfg.can.interface != "virtual":
+        raise ValueError("`exo daemon sim` needs can.interface: virtual; `exo daemon run` drives real CAN")
+    if args.profiles is None and not profiles.exists():  # an exo.yaml of its own: the config folder.s table
+        profiles = config_dir() / "profiles.yaml"
+    table_path = args.profiles or profiles
+    tables = read_tables(table_path, cfg.safe_bounds, cfg.actuator.peak_torque)
+    table = tables.active()
+    if args.seed is not None:
+        cfg = build(ExoConfig, to_dict(cfg) | {"simulation": to_dict(cfg.simulation) | {"seed": args.seed}})
+    schedule: SpeedSchedule = Treadmill(args.speed)
+    if args.route == "800m":
+        schedule = OutdoorRoute(cfg.simulation.route_m)
+    elif args.route is not None:
+        schedule = named_route(args.route, cfg.simulation.seed)
+    trial = [float(v) for v in args.trial.split(",")] if args.trial else None
+    until_m = args.until_m
+    if isinstance(schedule, Route) and until_m is None:
+        until_m = schedule.length_m  # a named route ends at its end (or at --duration)
+    summary = RunSummary()
+    plan = RunPlan(
+        cfg,
+        table,
+        table_path,
+        schedule,
+        realtime=args.realtime,
+        pace=args.pace,
+        mode=args.mode,
+        assist=True,
+        network=args.network,
+        duration_s=None if args.duration == 0 else args.duration,
+        trial=trial,
+        until_m=until_m,
+        observers=[summary],
+        record=args.record,
+        tables=tables,
+    )
+    if args.record is not None and not args.network:
+        raise ValueError("--record records what the Zenoh node publishes: add --network")
+    if stop.requested:
+        return 0
+    res = serve(plan, stop)
+    fig = summary.figures() | {"deadline_misses": res.stats.deadline_misses, "wall_s": res.wall_s, "walked_m": res.walked_m}
+    if args.summary_file:
+        Path(args.summary_file).write_text(json.dumps(fig, indent=1))
+    print(json.dumps(fig, indent=1) if args.json else summary_text(fig))
+    print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
+    return 0
+
+
+def summary_text(fig: dict) -> str:
+    """The figures of a simulated run, in words."""
+    return (
+        f"ticks {fig['ticks']}  deadline misses {fig['deadline_misses']}  wall {fig['wall_s']:.1f} s"
+        f"  walked {fig['walked_m']:.0f} m\n"
+        f"tracking RMSE: estimate vs desired {fig['rmse_estimate_vs_desired_nm']:.3f} Nm,"
+        f" true vs desired {fig['rmse_true_vs_desired_nm']:.3f} Nm; speed RMSE {fig['rmse_speed_mps']:.4f} m/s\n"
+        f"tick compute median {fig['tick_compute_us_median']:.0f} us, p99 {fig['tick_compute_us_p99']:.0f} us;"
+        f" peak command {fig['peak_command_nm']:.2f} Nm; faults: {fig['faults'] or 'none'}"
+    )
+
+
+def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
+    """Fit the speed model from ``cycle_time_s,speed_mps`` pairs, or record pairs from a running daemon."""
+    from exo_daemon.gait.speed_calibration import CalibrationRefused, fit, read_pairs, report, write_speed_model
+    from exo_protocol.config_loader import read_config_text
+
+    if args.record:
+        return record_cycle_times(args)
+    if args.pairs is None:
+        raise ValueError("name the pairs file: `exo daemon calibrate pairs.csv` (or record some with --record --speed V)")
+    try:
+        text = read_config_text(args.pairs)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    try:
+        f = fit(read_pairs(text, str(args.pairs)))
+    except CalibrationRefused as err:
+        print(f"cannot fit the speed model: {err}", file=sys.stderr)
+        return 2
+    print(report(f))
+    if args.write:
+        exo_yaml, _ = config_paths(args.config)
+        write_speed_model(exo_yaml, f.a, f.b, f.k)
+        print(f"wrote gait.speed_a, speed_b, speed_k into {exo_yaml} (its comments kept); restart the daemon to use them")
+    else:
+        print(f"# for exo.yaml under 'gait:' (or run again with --write)\nspeed_a: {f.a:.4f}\nspeed_b: {f.b:.4f}\nspeed_k: {f.k:.4f}")
+    return 0
+
+
+def record_cycle_times(args: argparse.Namespace) -> int:
+    """Append ``--strides`` cycle times (s) of a running daemon, at treadmill speed ``--speed``, to the pairs file."""
+    import zenoh
+
+    from exo_protocol import wire
+    from exo_protocol.zenoh_session import is_alive, open_zenoh
+
+    if args.speed is None or not math.isfinite(args.speed) or args.speed <= 0:
+        raise ValueError("--record needs the treadmill's speed: --speed V (m/s, > 0)")
+    if args.pairs is None:
+        raise ValueError("--record needs the pairs file to append to")
+    seen: list[float] = []
+    last: list[float | None] = [None]
+
+    def on_telemetry(sample: zenoh.Sample) -> None:
+        try:
+            msg = wire.decode_as(sample.payload.to_bytes(), wire.Telemetry)
+        except wire.ProtocolError:
+            return
+        if "cycle_time" not in msg.columns:
+            return
+        j = msg.columns.index("cycle_time")
+        for row in msg.rows:
+            ct = row[j]
+            if ct is not None and ct != last[0]:  # the estimate moves at each gait event
+                last[0] = ct
+                seen.append(ct)
+
+    keys = wire.keys(args.device_id or "exo1")
+    with open_zenoh("client", [], args.connect or ["tcp/127.0.0.1:7447"], False, 3000, None) as z:
+        if not is_alive(z, keys.alive, 3.0):
+            raise ValueError(f"no daemon '{args.device_id or 'exo1'}' answers: is `exo daemon run` up, is --connect right?")
+        sub = z.declare_subscriber(keys.telemetry, on_telemetry)
+        deadline = time.monotonic() + args.timeout
+        print(f"recording {args.strides} strides at {args.speed:g} m/s (the first {args.settle} skipped) ...", flush=True)
+        while len(seen) < args.strides + args.settle and time.monotonic() < deadline:
+            time.sleep(0.1)
+        sub.undeclare()
+    got = seen[args.settle : args.settle + args.strides]
+    if len(got) < args.strides:
+        print(f"error: only {len(got)} strides in {args.timeout:g} s: is the wearer walking and the daemon assisting?", file=sys.stderr)
+        return 3
+    new = not args.pairs.exists()
+    with args.pairs.open("a") as f:
+        if new:
+            f.write("cycle_time_s,speed_mps\n")
+        f.writelines(f"{ct:.4f},{args.speed:g}\n" for ct in got)
+    print(f"appended {len(got)} pairs at {args.speed:g} m/s to {args.pairs} (mean cycle {sum(got) / len(got):.3f} s)")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="exo daemon", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-v", "--verbose", action="store_true")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--config", type=Path, default=None, help="config folder (exo.yaml, profiles.yaml) or an exo.yaml; default $EXO_CONFIG_DIR"
+        )
+        p.add_argument("--listen", action="append", default=None, help="Zenoh endpoint to listen on (repeatable; overrides exo.yaml)")
+        p.add_argument("--connect", action="append", default=None, help="Zenoh endpoint to connect to (repeatable)")
+        p.add_argument("--device-id", default=None, help="overrides device_id")
+
+    run = sub.add_parser("run", help="the daemon as configured, with Zenoh, until SIGTERM: what systemd starts")
+    common(run)
+    run.add_argument("--record", type=Path, default=None, help="also record every stream to this MCAP file on the exo's own disk")
+    run.add_argument(
+        "--mode", choices=["off", "table"], default="off", help="start with no torque (off, default) or the speed-adaptive table"
+    )
+    run.set_defaults(func=cmd_run)
+    sim = sub.add_parser("sim", help="the daemon on the simulated exo for a while, then a summary")
+    common(sim)
+    sim.add_argument("--profiles", type=Path, default=None, help="profiles.yaml (default: beside exo.yaml)")
+    where = sim.add_mutually_exclusive_group()
+    where.add_argument("--speed", type=float, default=1.0, help="treadmill speed, m/s")
+    where.add_argument(
+        "--route",
+        nargs="?",
+        const="800m",
+        default=None,
+        choices=["800m", *ROUTES],
+        metavar="NAME",
+        help=f"walk a route: {', '.join(ROUTES)} (exo_daemon.simulation.outdoor_walk), or bare: the 800 m slow / normal / fast route",
+    )
+    sim.add_argument("--seed", type=seed_arg, default=None, help="simulation.seed: the route's layout and the wearer's variability")
+    sim.add_argument("--duration", type=float, default=30.0, help="seconds (simulated or real); 0 = until stopped")
+    sim.add_argument("--realtime", action="store_true", help="run on the wall clock instead of simulated time")
+    sim.add_argument("--pace", type=float, default=None, help="simulated seconds per wall second (default: as fast as possible)")
+    sim.add_argument("--network", action="store_true", help="serve Zenoh (telemetry, commands) as on the exo")
+    sim.add_argument("--mode", choices=["table", "off"], default="table", help="speed-adaptive table or no assistance")
+    sim.add_argument("--trial", default=None, help="fixed parameters a1,b1,a2,b2,a3,b3 instead of the table")
+    sim.add_argument("--until-m", type=float, default=None, help="stop once the simulated wearer has walked this far (m)")
+    sim.add_argument("--record", type=Path, default=None, help="record every stream to this MCAP file (needs --network)")
+    sim.add_argument("--json", action="store_true")
+    sim.add_argument("--summary-file", default=None, help="also write the figures as JSON to this file")
+    sim.set_defaults(func=cmd_sim)
+    cal = sub.add_parser("calibrate", help="fit the speed model from (cycle time, speed) pairs, or record them from a running daemon")
+    cal.add_argument("pairs", type=Path, nargs="?", default=None, help="CSV: cycle_time_s,speed_mps (appended to with --record)")
+    cal.add_argument("--write", action="store_true", help="put the fitted A, B, K into exo.yaml (comments kept)")
+    cal.add_argument("--config", type=Path, default=None, help="config folder or exo.yaml for --write (default $EXO_CONFIG_DIR)")
+    cal.add_argument("--record", action="store_true", help="record cycle times of a running daemon at --speed into the pairs file")
+    cal.add_argument("--speed", type=float, default=None, help="with --record: the treadmill's speed, m/s")
+    cal.add_argument("--strides", type=int, default=20, help="with --record: strides to record")
+    cal.add_argument("--settle", type=int, default=3, help="with --record: strides skipped first (the estimate settling)")
+    cal.add_argument("--timeout", type=float, default=120.0, help="with --record: s to wait for the strides")
+    cal.add_argument("--connect", action="append", default=None, help="with --record: the daemon's endpoint (default tcp/127.0.0.1:7447)")
+    cal.add_argument("--device-id", default=None)
+    cal.set_defaults(func=cmd_calibrate)
+    return ap
+
+
+def main(argv: list[str] | None = None, stop: StopSignals | None = None) -> int:
+    """``exo daemon``; ``stop``: handlers the caller installed already (else installed here, first)."""
+    stop = stop or StopSignals().install()
+    args = parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s %(name)s %(message)s")
+    try:
+        return int(args.func(args, stop))
+    except ConfigError as err:
+        print(f"config error: {err}", file=sys.stderr)
+        return 2
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except BusUnavailable as err:  # systemd restarts the unit: the bus may come up
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    except ZenohUnavailable as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

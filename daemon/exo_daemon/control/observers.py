@@ -1,0 +1,93 @@
+"""Per-tick samples and the observers that receive them without blocking the tick."""
+
+from __future__ import annotations
+
+import queue
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+
+@dataclass(frozen=True)
+class LegSample:
+    q: float  # rad, joint angle (flexion +)
+    qd: float  # rad/s
+    tau_d: float  # Nm, desired interaction torque
+    tau_hat: float  # Nm, NDOB estimate
+    u: float  # Nm, motor torque command (after the limiter)
+    current: float  # A, u / (Kt N)
+    temperature: float  # degC
+    tau_true: float | None = None  # Nm, simulation truth (None on hardware)
+
+
+@dataclass(frozen=True)
+class TickSample:
+    t: float  # s, loop clock
+    state: str  # off / assist / fault
+    phase: float | None  # %, left leg
+    cycle_time: float | None  # s
+    speed: float | None  # m/s, estimate
+    legs: dict[str, LegSample]
+    faults: tuple[str, ...] = ()
+    profile_mode: str = "off"
+    compute_s: float = 0.0  # s, this tick's compute time
+    speed_true: float | None = None  # m/s, simulation truth
+    stopping: bool = False  # the shutdown ramp is under way
+    gait_event: bool = False  # a leg's gait event fell on this tick
+    walking: str = ""  # the walking gate: standing / starting / walking / stopping (exo_daemon.gait.walking)
+    assist_share: float = 1.0  # 0-1, the gate's share of assistance in this tick's commands
+    extra: dict = field(default_factory=dict)
+
+
+class Observer(Protocol):
+    """Receives every tick's sample. ``offer`` runs inside the control tick: it must return
+    at once (hand the sample to a bounded queue, keep a counter) and never block."""
+
+    def offer(self, sample: TickSample) -> None: ...
+
+
+class Recorder:
+    """Keeps the last ``maxlen`` samples (all, if None). For benchmarks and tests."""
+
+    def __init__(self, maxlen: int | None = None) -> None:
+        self.samples: deque[TickSample] = deque(maxlen=maxlen)
+
+    def offer(self, sample: TickSample) -> None:
+        self.samples.append(sample)
+
+
+class QueueObserver:
+    """A bounded queue between the loop and another thread; drops when full, counts drops."""
+
+    def __init__(self, maxsize: int = 2000) -> None:
+        self.queue: queue.Queue[TickSample] = queue.Queue(maxsize=maxsize)
+        self.dropped = 0
+
+    def offer(self, sample: TickSample) -> None:
+        try:
+            self.queue.put_nowait(sample)
+        except queue.Full:
+            self.dropped += 1
+
+    def drain(self, max_items: int = 10_000) -> list[TickSample]:
+        out = []
+        for _ in range(max_items):
+            try:
+                out.append(self.queue.get_nowait())
+            except queue.Empty:
+                break
+        return out
+
+
+class StopAfterDistance:
+    """Stops a run once ``distance()`` (m, the simulated wearer's) reaches ``metres`` (an observer)."""
+
+    def __init__(self, distance: Callable[[], float], request_stop: Callable[[], None], metres: float) -> None:
+        self.distance, self.request_stop, self.metres = distance, request_stop, metres
+        self._requested = False
+
+    def offer(self, _sample: TickSample) -> None:
+        if not self._requested and self.distance() >= self.metres:
+            self._requested = True
+            self.request_stop()

@@ -1,0 +1,104 @@
+"""Streaming figures of a run: tracking and speed RMSE, tick compute time, states, faults."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from exo_daemon.control.observers import TickSample
+
+COMPUTE_WINDOW = 600_000  # ticks: 10 minutes at 1 kHz
+
+
+@dataclass
+class RunSummary:
+    """An observer that accumulates figures without keeping samples.
+
+    Compute-time percentiles cover the last ``COMPUTE_WINDOW`` ticks; RMSEs and counts
+    cover the whole run.
+
+    Tracking errors count only ticks in ``assist`` with full assistance (not the
+    shutdown ramp, nor while the walking gate fades assistance in or out, nor standing) and
+    after ``settle_s`` of assistance, so start-up is excluded.
+    """
+
+    settle_s: float = 3.0
+    ticks: int = 0
+    # The last COMPUTE_WINDOW ticks' compute times (a daemon runs for hours: never unbounded).
+    compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=COMPUTE_WINDOW))
+    event_compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=COMPUTE_WINDOW // 100))  # gait-event ticks
+    _sq: dict[str, float] = field(default_factory=lambda: {"est": 0.0, "true": 0.0, "speed": 0.0})
+    _n: dict[str, int] = field(default_factory=lambda: {"track": 0, "speed": 0})
+    states: dict[str, int] = field(default_factory=dict)
+    faults: list[str] = field(default_factory=list)
+    assist_since: float | None = None
+    peak_command: float = 0.0
+    last: TickSample | None = None
+
+    def offer(self, s: TickSample) -> None:
+        self.ticks += 1
+        self.last = s
+        self.compute_s.append(s.compute_s)
+        if s.gait_event:
+            self.event_compute_s.append(s.compute_s)
+        self.states[s.state] = self.states.get(s.state, 0) + 1
+        for f in s.faults:
+            if f not in self.faults:
+                self.faults.append(f)
+        for leg in s.legs.values():
+            self.peak_command = max(self.peak_command, abs(leg.u))
+        if s.state != "assist" or s.phase is None or s.stopping or s.assist_share < 1.0:
+            self.assist_since = None if s.state != "assist" else self.assist_since
+            return
+        if self.assist_since is None:
+            self.assist_since = s.t
+        if s.t - self.assist_since < self.settle_s:
+            return
+        for leg in s.legs.values():
+            self._sq["est"] += (leg.tau_hat - leg.tau_d) ** 2
+            if leg.tau_true is not None:
+                self._sq["true"] += (leg.tau_true - leg.tau_d) ** 2
+            self._n["track"] += 1
+        if s.speed is not None and s.speed_true is not None:
+            self._sq["speed"] += (s.speed - s.speed_true) ** 2
+            self._n["speed"] += 1
+
+    def absorb(self, other: RunSummary) -> None:
+        """Add another run's figures to these (a benchmark of several windows reports them as one)."""
+        self.ticks += other.ticks
+        self.compute_s.extend(other.compute_s)
+        self.event_compute_s.extend(other.event_compute_s)
+        for k in self._sq:
+            self._sq[k] += other._sq[k]
+        for k in self._n:
+            self._n[k] += other._n[k]
+        for state, n in other.states.items():
+            self.states[state] = self.states.get(state, 0) + n
+        self.faults.extend(f for f in other.faults if f not in self.faults)
+        self.peak_command = max(self.peak_command, other.peak_command)
+
+    def rmse(self, key: str) -> float:
+        n = self._n["speed" if key == "speed" else "track"]
+        return math.sqrt(self._sq[key] / n) if n else float("nan")
+
+    def figures(self) -> dict:
+        c = np.array(self.compute_s) * 1e6 if self.compute_s else np.zeros(1)
+        ev = np.array(self.event_compute_s) * 1e6 if self.event_compute_s else np.full(1, np.nan)
+        return {
+            "ticks": self.ticks,
+            "rmse_estimate_vs_desired_nm": self.rmse("est"),
+            "rmse_true_vs_desired_nm": self.rmse("true"),
+            "rmse_speed_mps": self.rmse("speed"),
+            "tick_compute_us_median": float(np.median(c)),
+            "tick_compute_us_p99": float(np.percentile(c, 99)),
+            "tick_compute_us_max": float(c.max()),
+            "event_ticks": len(self.event_compute_s),
+            "event_tick_compute_us_median": float(np.median(ev)),
+            "event_tick_compute_us_max": float(ev.max()),
+            "peak_command_nm": self.peak_command,
+            "states": dict(self.states),
+            "faults": list(self.faults),
+        }

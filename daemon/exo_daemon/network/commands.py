@@ -1,0 +1,178 @@
+"""The daemon's commands over Zenoh, one handler each: payload in, reply bytes out.
+
+Each handler decodes strictly (:mod:`exo_protocol.wire`), checks the request against the daemon's
+own rules and either applies it or raises ``ValueError`` saying why, having changed nothing;
+:func:`exo_protocol.zenoh_guard.queryable` turns that into the refusal the querier reads.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+from exo_daemon.control.active_profile import ActiveProfile
+from exo_daemon.control.loop import ControlLoop
+from exo_daemon.control.profile_table import ProfileTable
+from exo_daemon.control.table_file import ProfileTables, check_profile, save_tables, table_from_rows, with_row
+from exo_daemon.network.lease import LeaseManager
+from exo_daemon.network.trials import TrialTracker
+from exo_daemon.settings import ExoConfig
+from exo_protocol import wire
+
+
+def table_rows(table: ProfileTable) -> list[wire.TableRow]:
+    return [wire.TableRow(speed_mps=r["speed_mps"], params=r["params"]) for r in table.rows()]
+
+
+class Commands:
+    """The handlers of ``cmd/apply``, ``cmd/table``, ``cmd/wearer``, ``cmd/lease``, ``cmd/state``,
+    ``cmd/estop``, ``cmd/trial``.
+
+    ``event(text)`` records a notable event (status events and the log); ``changed()`` asks
+    for a status now; ``table_changed()`` for the table to be published. ``tables`` holds the
+    default table and each wearer's; the active profile assists with :meth:`ProfileTables.active`.
+    """
+
+    def __init__(
+        self,
+        cfg: ExoConfig,
+        loop: ControlLoop,
+        profile: ActiveProfile,
+        trials: TrialTracker,
+        tables: ProfileTables,
+        table_path: Path,
+        event: Callable[[str], None],
+        changed: Callable[[], None],
+        table_changed: Callable[[], None],
+    ) -> None:
+        self.cfg, self.loop, self.profile, self.trials, self.table_path = cfg, loop, profile, trials, table_path
+        self.event, self.changed, self.table_changed = event, changed, table_changed
+        self.tables = tables
+        self.lease = LeaseManager(cfg.network.session_lease_s, event)
+        self.label = ""
+        self._tables_lock = threading.Lock()
+
+    def _refuse_in_fault(self) -> None:
+        sup = self.loop.supervisor
+        if sup.state.value == "fault":
+            raise ValueError(f"in fault ({'; '.join(sup.faults)}): reset first")
+
+    def _set_tables(self, tables: ProfileTables, why: str) -> None:
+        """Save ``tables`` (checked already), then assist with their active table."""
+        save_tables(tables, self.table_path)
+        self.tables = tables
+        self.profile.replace_table(tables.active())
+        self.event(why)
+        self.table_changed()
+
+    def apply(self, payload: bytes | None) -> bytes:
+        msg = wire.decode_as(payload, wire.Apply)
+        if msg.mode != "off":  # turning assistance off is never refused
+            self._refuse_in_fault()
+            self.lease.check(msg.lease, f"apply {msg.mode}")
+        trial_id = ""
+        if msg.mode == "trial":
+            assert msg.params is not None  # Apply.validate
+            check_profile(msg.params, self.cfg.safe_bounds, self.cfg.actuator.peak_torque)
+            self.profile.set_trial(msg.params)  # knots checked again as the curve is made
+            trial_id = self.trials.start()
+        else:
+            self.trials.end(f"mode {msg.mode} applied")
+            {"table": self.profile.set_table, "transparent": self.profile.set_transparent, "off": self.profile.set_off}[msg.mode]()
+        if msg.mode != "off":
+            self.loop.supervisor.request_assist()
+        self.label = msg.label
+        self.changed()
+        return wire.ok_reply(mode=msg.mode, trial_id=trial_id)
+
+    def table(self, payload: bytes | None) -> bytes:
+        msg = wire.decode(payload, (wire.TableGet, wire.TableSet))
+        if isinstance(msg, wire.TableGet):
+            wearer = self.tables.selected if msg.wearer is None else msg.wearer
+            return self._table_reply(wearer)
+        assert isinstance(msg, wire.TableSet)
+        self.lease.check(msg.lease, f"a change of {msg.wearer or 'the default'} table")
+        held = self.lease.current()
+        if held is not None and held.wearer and msg.wearer != held.wearer:
+            raise ValueError(f"table_set refused: the session holding the exo is {held.wearer}'s, not {msg.wearer or 'the default'}'s")
+        peak = self.cfg.actuator.peak_torque
+        with self._tables_lock:
+            table = self.tables.table_for(msg.wearer)
+            if msg.delete_speed_mps is not None:
+                rows = [r for r in table.rows() if abs(r["speed_mps"] - msg.delete_speed_mps) > 1e-9]
+                if len(rows) == len(table):
+                    raise ValueError(f"no row at {msg.delete_speed_mps:g} m/s in {msg.wearer or 'the default'} table")
+                new = table_from_rows(rows, self.cfg.safe_bounds, peak)
+                what = f"deleted the {msg.delete_speed_mps:g} m/s row"
+            elif msg.rows is not None:
+                new = table_from_rows(({"speed_mps": r.speed_mps, "params": r.params} for r in msg.rows), self.cfg.safe_bounds, peak)
+                what = f"set {len(new)} rows"
+            else:
+                assert msg.speed_mps is not None and msg.params is not None  # TableSet.validate
+                new = with_row(table, msg.speed_mps, msg.params, peak)
+                what = f"set the {msg.speed_mps:g} m/s row"
+            self._set_tables(
+                self.tables.with_table(msg.wearer, new), f"{msg.wearer or 'default'} table: {what}, saved to {self.table_path.name}"
+            )
+        return self._table_reply(msg.wearer)
+
+    def _table_reply(self, wearer: str) -> bytes:
+        return wire.encode(wire.Table(rows=table_rows(self.tables.table_for(wearer)), wearer=wearer, wearers=sorted(self.tables.wearers)))
+
+    def table_message(self) -> wire.Table:
+        """The selected wearer's table (what the panel shows)."""
+        t = self.tables
+        return wire.Table(rows=table_rows(t.table_for(t.selected)), wearer=t.selected, wearers=sorted(t.wearers))
+
+    def wearer(self, payload: bytes | None) -> bytes:
+        msg = wire.decode_as(payload, wire.WearerSelect)
+        self.lease.check(msg.lease, f"selecting {msg.wearer or 'no wearer'}")
+        with self._tables_lock:
+            if msg.wearer != self.tables.selected:
+                own = self.tables.table_for(msg.wearer)
+                note = "" if not msg.wearer or len(own) else " (no table of their own yet: the default table assists)"
+                self._set_tables(self.tables.with_selected(msg.wearer), f"wearer {msg.wearer or '(none)'} selected{note}")
+        self.changed()
+        return wire.ok_reply(wearer=msg.wearer)
+
+    def lease_request(self, payload: bytes | None) -> bytes:
+        msg = wire.decode_as(payload, wire.LeaseRequest)
+        detail = self.lease.request(msg)
+        self.changed()
+        return wire.ok_reply(**detail)
+
+    def state(self, payload: bytes | None) -> bytes:
+        msg = wire.decode_as(payload, wire.StateRequest)
+        sup = self.loop.supervisor
+        if msg.op == "assist":
+            if not sup.request_assist():
+                raise ValueError(f"in fault ({'; '.join(sup.faults)}): reset first")
+        elif msg.op == "off":
+            sup.request_off()
+        else:
+            sup.reset()
+        self.changed()
+        return wire.ok_reply(op=msg.op)
+
+    def estop(self, payload: bytes | None) -> bytes:
+        msg = wire.decode_as(payload, wire.EStop)
+        reason = f"e-stop: {msg.reason}" + (f" (from {msg.source})" if msg.source else "")
+        self.loop.supervisor.estop(reason)
+        self.event(reason)
+        return wire.ok_reply(state="fault")
+
+    def trial(self, payload: bytes | None) -> bytes:
+        msg = wire.decode_as(payload, wire.TrialQuery)
+        s = self.loop.last_sample
+        return wire.encode(self.trials.progress(msg.trial_id, s.speed if s is not None else None))
+
+    def laptop_lost(self, fallback: str) -> None:
+        """The laptop's token went away: a trial falls back to ``fallback`` (table or off)."""
+        if self.profile.mode != "trial":
+            self.event("laptop disconnected")
+            return
+        self.profile.set_off() if fallback == "off" else self.profile.set_table()
+        self.trials.end(f"the laptop was lost: fell back to {fallback}")
+        self.label = ""
+        self.event(f"laptop lost during a trial: fell back to {fallback}")

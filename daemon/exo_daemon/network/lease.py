@@ -1,0 +1,85 @@
+"""One session per exo: the lease a session service holds while it runs.
+
+A session acquires the lease (holder, wearer, session id) and gets a token; it renews the
+lease within ``lease_s`` or loses it (a dead laptop's lease expires by itself). While a
+lease is held, every command that could change what the wearer feels (a trial, the table,
+the wearer selected) must carry the token; anyone else is refused with a message naming the
+holder. Turning assistance off, the e-stop and a fault reset are never refused: safety first.
+``take_over`` replaces a lease whose holder is known to be gone (the clinician says so).
+"""
+
+from __future__ import annotations
+
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from exo_protocol import wire
+
+
+@dataclass
+class Lease:
+    holder: str
+    wearer: str
+    session_id: int
+    token: str
+    since: float  # time.time()
+    expires: float  # time.monotonic()
+
+
+class LeaseManager:
+    """The exo's one lease; ``event(text)`` records changes (status events and the log)."""
+
+    def __init__(self, lease_s: float, event: Callable[[str], None], clock: Callable[[], float] = time.monotonic) -> None:
+        self.lease_s, self.event, self.clock = lease_s, event, clock
+        self._lock = threading.Lock()
+        self._lease: Lease | None = None
+
+    def current(self) -> Lease | None:
+        """The lease in force now (an expired one is dropped, with an event)."""
+        with self._lock:
+            lease = self._lease
+            if lease is not None and self.clock() > lease.expires:
+                self._lease = None
+                self.event(f"session lease of {lease.holder} (session {lease.session_id}) expired: not renewed in {self.lease_s:g} s")
+                return None
+            return lease
+
+    def describe(self, lease: Lease) -> str:
+        left = max(0.0, lease.expires - self.clock())
+        return (
+            f"session {lease.session_id} of {lease.wearer or 'no wearer'}, held by {lease.holder}"
+            f" since {time.strftime('%H:%M:%S', time.localtime(lease.since))} (it expires {left:.0f} s after its holder"
+            " stops renewing it; `--take-over` if that laptop is gone)"
+        )
+
+    def check(self, token: str, what: str) -> None:
+        """``ValueError`` naming the holder if a lease is held and ``token`` is not its token."""
+        lease = self.current()
+        if lease is not None and token != lease.token:
+            raise ValueError(f"{what} refused: the exo is in {self.describe(lease)}")
+
+    def request(self, msg: wire.LeaseRequest) -> dict[str, object]:
+        """Acquire, renew or release; the reply's detail, or ``ValueError`` saying why not."""
+        lease = self.current()
+        now = self.clock()
+        with self._lock:
+            if msg.op == "acquire":
+                if lease is not None and not msg.take_over:
+                    raise ValueError(f"lease refused: the exo is in {self.describe(lease)}")
+                new = Lease(msg.holder, msg.wearer, msg.session_id, secrets.token_hex(8), time.time(), now + self.lease_s)
+                self._lease = new
+                taken = f", taken over from {lease.holder}" if lease is not None else ""
+                self.event(f"session lease to {msg.holder} (session {msg.session_id} of {msg.wearer or 'no wearer'}){taken}")
+                return {"token": new.token, "lease_s": self.lease_s}
+            if lease is None or msg.token != lease.token:
+                raise ValueError(f"{msg.op} refused: this lease is not held (expired, released or taken over)")
+            if msg.op == "renew":  # the holder may name its session now (it is made once the lease is held)
+                lease.expires = now + self.lease_s
+                lease.session_id = msg.session_id or lease.session_id
+                return {"token": lease.token, "lease_s": self.lease_s}
+            self._lease = None
+            self.event(f"session lease of {lease.holder} (session {lease.session_id}) released")
+            return {}

@@ -1,0 +1,101 @@
+"""The simulated exo: motor emulator + hip plant + walker on python-can's ``virtual`` bus.
+
+The daemon's driver and the emulator each open a ``virtual`` bus on the same channel,
+so every command and reply is a real CAN frame through python-can (the virtual
+interface works across threads of one process, so the simulated motors live in the
+daemon's process). Two ways to run:
+
+* simulated time: give the loop ``SimClock(on_advance=sim.advance)``; each "sleep"
+  answers the pending frames and integrates the physics, faster than real time;
+* real time: :meth:`start_realtime` runs the emulator in a thread that answers frames as
+  they arrive and integrates the physics up to the wall clock.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import threading
+import time
+
+import can
+
+from exo_daemon.simulation.motor_emulator import MotorEmulator
+from exo_daemon.simulation.outdoor_walk import walker_for
+from exo_daemon.simulation.walker import SpeedSchedule
+
+_channel_ids = itertools.count()
+
+
+class SimulatedExo:
+    def __init__(self, cfg, schedule: SpeedSchedule) -> None:
+        self.cfg = cfg
+        # A private channel per instance: virtual channels are global to the process.
+        self.channel = f"{cfg.can.channel}-{next(_channel_ids)}"
+        self.walker = walker_for(schedule, cfg.gait, cfg.simulation.stride_cv, cfg.simulation.seed)
+        self._emu_bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
+        ids = {"left": cfg.can.left_motor_id, "right": cfg.can.right_motor_id}
+        self.emulator = MotorEmulator(self._emu_bus, ids, cfg.can.limits(), self.walker, cfg, cfg.can.master_id)
+        self._buses: list[can.BusABC] = [self._emu_bus]
+        self._thread: threading.Thread | None = None
+        self._running = False
+        self._lock = threading.Lock()
+
+    def open_bus(self) -> can.BusABC:
+        """A bus for the daemon's driver on the simulated exo's channel."""
+        bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
+        self._buses.append(bus)
+        return bus
+
+    def advance(self, dt: float) -> None:
+        """Simulated-time step: answer pending frames, then integrate ``dt`` seconds."""
+        self.emulator.service()
+        self.emulator.advance(dt)
+
+    def truth(self) -> dict:
+        return {"tau_int": {m.leg: m.tau_int for m in self.emulator.motors.values()}, "speed": self.walker.speed}
+
+    @property
+    def distance(self) -> float:
+        """Metres walked by the simulated wearer."""
+        return self.walker.distance
+
+    def motor(self, leg: str):
+        return self.emulator.by_leg[leg]
+
+    # --- real time --------------------------------------------------------------------
+    def start_realtime(self) -> None:
+        self._running = True
+        self._thread = threading.Thread(target=self._realtime, name="sim-exo", daemon=True)
+        self._thread.start()
+
+    def _realtime(self) -> None:
+        prio = self.cfg.control.realtime_priority
+        if prio > 1:  # the motors are hardware: they must not wait behind the panel or a browser
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio - 1))
+            except OSError:
+                pass
+        last = time.monotonic()
+        while self._running:
+            msg = self._emu_bus.recv(timeout=0.002)
+            now = time.monotonic()
+            if now > last:
+                self.emulator.advance(now - last)
+                last = now
+            if msg is not None:
+                self.emulator.handle(msg)
+
+    def close(self) -> None:
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        for bus in self._buses:
+            bus.shutdown()
+        self._buses.clear()
+
+    def __enter__(self) -> SimulatedExo:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

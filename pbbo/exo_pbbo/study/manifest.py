@@ -1,0 +1,133 @@
+"""The study folder: ``study.yaml`` says, per wearer, the body mass and each session's files.
+
+::
+
+    steady_s: 180            # the last 3 minutes of each condition
+    wearers:
+      AB01:
+        body_mass_kg: 77.6
+        sessions:
+          - recording: AB01/treadmill.mcap
+            metabolic: {file: AB01/k5.csv, start: "2026-12-16T09:00:00+01:00",
+                        columns: {time: t, vo2: VO2, vco2: VCO2}}
+            emg: {file: AB01/emg.edf, columns: {RF: RF, BF: BF}, footswitch: FS}
+
+Paths are relative to the folder. ``exo study add`` writes entries (checking each file
+first); the file is checked by the one validation engine, so a typo names its key.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import yaml
+
+from exo_pbbo.study.tables import InputError
+from exo_protocol.config_loader import ConfigError, load_yaml, setting, to_dict
+from exo_protocol.schema import SchemaError
+
+
+@dataclass(frozen=True)
+class MetabolicSource:
+    file: str = setting(doc="breath-by-breath CSV")
+    start: str | None = setting(None, doc="ISO 8601 wall-clock time of the file's zero, if its times are relative")
+    columns: dict[str, str] = setting({}, doc="role (time, vo2, vco2) -> column name")
+    units: str = setting("mL/min", choices=("mL/min", "L/min"))
+
+
+@dataclass(frozen=True)
+class EmgSource:
+    file: str = setting(doc="EDF or CSV")
+    start: str | None = setting(None, doc="ISO 8601 wall-clock time of the first sample (EDF: overrides its header)")
+    columns: dict[str, str] = setting({}, doc="muscle -> signal label or column")
+    footswitch: str | None = setting(None, doc="heel-contact signal label or column")
+    fs_hz: float | None = setting(None, gt=0, le=100000, doc="Hz, for a CSV without a time column")
+    time_column: str | None = setting(None, doc="CSV column of seconds")
+    scale_to_uv: float = setting(1.0, gt=0, doc="factor from the file's units to uV (1000 for mV)")
+    offset_s: float | None = setting(None, ge=-3600, le=3600, doc="s added to the EMG clock; None: found by the alignment check")
+
+
+@dataclass(frozen=True)
+class StudySession:
+    recording: str = setting(doc="MCAP recording with condition marks")
+    metabolic: MetabolicSource | None = None
+    emg: EmgSource | None = None
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class WearerEntry:
+    body_mass_kg: float | None = setting(None, gt=20, lt=300, doc="kg")
+    sessions: list[StudySession] = setting([])
+
+
+@dataclass(frozen=True)
+class StudyManifest:
+    steady_s: float = setting(180.0, gt=0, le=3600, doc="s, the end of each condition averaged (paper: last 3 of 5 min)")
+    emg_window_s: float = setting(0.1, gt=0, le=2, doc="s, the RMS window of A_t")
+    emg_band_hz: list[float] = setting([20.0, 450.0], length=2, gt=0, doc="Hz, the EMG band-pass")
+    wearers: dict[str, WearerEntry] = setting({})
+
+
+MANIFEST = "study.yaml"
+
+
+def load_manifest(folder: str | Path) -> StudyManifest:
+    """The folder's ``study.yaml`` (an empty study if there is none yet)."""
+    p = Path(folder) / MANIFEST
+    if not p.exists():
+        return StudyManifest()
+    try:
+        return load_yaml(StudyManifest, p)
+    except (ConfigError, SchemaError) as err:
+        raise InputError(f"{p}: {err}") from None
+
+
+def save_manifest(folder: str | Path, m: StudyManifest) -> Path:
+    """Write ``study.yaml`` atomically."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    p = folder / MANIFEST
+    text = "# exo-pbbo study: written by `exo study add`, safe to edit (checked on load)\n"
+    text += yaml.safe_dump(_clean(to_dict(m)), sort_keys=False, allow_unicode=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".study-", suffix=".yaml")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, p)
+    return p
+
+
+def _clean(d):  # noqa: ANN001, ANN202 - drop None and empty values to keep the file short
+    if isinstance(d, dict):
+        return {k: _clean(v) for k, v in d.items() if v is not None and v != {} and v != ""}
+    if isinstance(d, list):
+        return [_clean(v) for v in d]
+    return d
+
+
+def with_session(m: StudyManifest, wearer: str, session: StudySession, body_mass_kg: float | None) -> StudyManifest:
+    """``m`` with ``session`` added to ``wearer`` (and the body mass set, if given)."""
+    if not wearer or len(wearer) > 100:
+        raise InputError("a wearer needs a name of 1 to 100 characters")
+    w = m.wearers.get(wearer, WearerEntry())
+    sessions = [s for s in w.sessions if s.recording != session.recording] + [session]
+    w = replace(w, sessions=sessions, body_mass_kg=body_mass_kg if body_mass_kg is not None else w.body_mass_kg)
+    return replace(m, wearers={**m.wearers, wearer: w})
+
+
+def resolve(folder: str | Path, path: str) -> Path:
+    """A manifest path (relative to the study folder, or absolute)."""
+    p = Path(path)
+    return p if p.is_absolute() else Path(folder) / p
+
+
+def relative(folder: str | Path, path: str | Path) -> str:
+    """``path`` as the manifest stores it: relative to the folder when inside it."""
+    p, f = Path(path).resolve(), Path(folder).resolve()
+    try:
+        return str(p.relative_to(f))
+    except ValueError:
+        return str(p)

@@ -1,0 +1,269 @@
+"""``exo study report WEARER``: tables, the paper-style figures and a summary, from the recorded data.
+
+Written into the output folder:
+
+* ``summary.md``: the wearer, sources, each condition's steady-state values, the reductions
+  against No Exo and Assist Off, the EMG alignment and every warning;
+* ``conditions.csv``, ``reductions.csv``: the same as tables;
+* ``metabolic_heart_rate.png``: bars (mean, SD whiskers) per condition and speed, as the
+  paper's metabolic / heart-rate figure;
+* ``emg_activation.png``: mean A_t per muscle, condition and speed;
+* ``emg_cycle.png``: muscle excitation over the gait cycle, mean and shaded SD per
+  condition (a row per muscle, a column per speed), as the paper's muscle figure;
+* ``timeline.png``: P per breath and heart rate over the session, conditions shaded and the
+  steady-state windows marked: what the averages are taken from.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from exo_pbbo.study.analysis import BASELINES, ConditionResult, WearerAnalysis, grouped, recording_date, reductions
+from exo_pbbo.study.emg import PHASES
+
+COLOURS = {"No Exo": "#7f7f7f", "Assist Off": "#1f77b4", "Assist On": "#d62728"}
+ORDER = {"No Exo": 0, "Assist Off": 1, "Assist On": 2}
+
+
+def _colour(name: str, i: int) -> str:
+    return COLOURS.get(name, f"C{(i + 3) % 10}")
+
+
+def _speeds(results: list[ConditionResult]) -> list[float | None]:
+    return sorted({r.condition.speed_mps for r in results}, key=lambda v: (v is None, v or 0.0))
+
+
+def _names(results: list[ConditionResult]) -> list[str]:
+    return sorted({r.condition.name for r in results}, key=lambda n: (ORDER.get(n, 9), n))
+
+
+def _speed_label(v: float | None) -> str:
+    return "overground" if v is None else f"{v:g} m/s"
+
+
+def write_report(wa: WearerAnalysis, out: str | Path) -> list[Path]:
+    """Write the wearer's report into ``out``; returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [_conditions_csv(wa, out / "conditions.csv"), _reductions_csv(wa, out / "reductions.csv")]
+    figs = [_bars_met_hr(wa, out / "metabolic_heart_rate.png"), _emg_bars(wa, out / "emg_activation.png"),
+            _emg_cycle(wa, out / "emg_cycle.png"), _timeline(wa, out / "timeline.png")]  # fmt: skip
+    files += [f for f in figs if f is not None]
+    files.append(_summary(wa, out / "summary.md", [f for f in figs if f is not None]))
+    return files
+
+
+def _fmt(v: float | None, digits: int = 2) -> str:
+    return "" if v is None else f"{v:.{digits}f}"
+
+
+def _conditions_csv(wa: WearerAnalysis, path: Path) -> Path:
+    muscles = sorted({m for r in wa.results for m in r.emg})
+    head = ["speed_mps", "condition", "start_utc_s", "duration_s", "metabolic_w_kg", "metabolic_sd", "breaths", "heart_rate_bpm",
+            "heart_rate_sd", "beats_notified"]  # fmt: skip
+    for m in muscles:
+        head += [f"{m}_mean_at_uv", f"{m}_sd_uv", f"{m}_cycles", f"{m}_peak_uv", f"{m}_integral_uv_pct", f"{m}_cycles_from"]
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(head)
+        for r in wa.results:
+            c = r.condition
+            row = [c.speed_mps, c.name, f"{c.start:.3f}", f"{c.duration_s:.1f}"]
+            row += [_fmt(r.metabolic.mean, 4), _fmt(r.metabolic.sd, 4), r.metabolic.n] if r.metabolic else ["", "", ""]
+            row += [_fmt(r.heart_rate.mean), _fmt(r.heart_rate.sd), r.heart_rate.n] if r.heart_rate else ["", "", ""]
+            for m in muscles:
+                e = r.emg.get(m)
+                row += [_fmt(e.mean_at), _fmt(e.sd_at), e.cycles, _fmt(e.peak), _fmt(e.integral, 1), e.events] if e else [""] * 6
+            w.writerow(row)
+    return path
+
+
+def _reductions_csv(wa: WearerAnalysis, path: Path) -> Path:
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["speed_mps", "measure", "condition", "baseline", "value", "baseline_value", "reduction_pct"])
+        for red in reductions(wa.results):
+            w.writerow(
+                [red.speed_mps, red.measure, red.condition, red.baseline, f"{red.value:.4f}", f"{red.baseline_value:.4f}", f"{red.pct:.2f}"]
+            )
+    return path
+
+
+def _bar_panel(ax, wa: WearerAnalysis, get, ylabel: str, title: str) -> bool:  # noqa: ANN001
+    g = grouped(wa.results)
+    speeds, names = _speeds(wa.results), _names(wa.results)
+    width = 0.8 / max(1, len(names))
+    drew = False
+    for j, name in enumerate(names):
+        xs, ms, sds = [], [], []
+        for i, v in enumerate(speeds):
+            vals = [s for s in (get(r) for r in g.get((v, name), [])) if s is not None]
+            if not vals:
+                continue
+            xs.append(i + (j - (len(names) - 1) / 2) * width)
+            ms.append(float(np.mean([s.mean for s in vals])))
+            sds.append(float(np.mean([s.sd for s in vals])))
+        if xs:
+            drew = True
+            ax.bar(xs, ms, width * 0.92, yerr=sds, capsize=3, color=_colour(name, j), label=name)
+    for red in reductions(wa.results):
+        if red.measure.startswith(ylabel.split(" (")[0]) and red.condition == "Assist On":
+            i = speeds.index(red.speed_mps)
+            j = names.index("Assist On")
+            x = i + (j - (len(names) - 1) / 2) * width
+            dy = 0.04 * ax.get_ylim()[1]
+            k = BASELINES.index(red.baseline)
+            ax.text(x, red.value + (1.6 + 1.3 * k) * dy, f"-{red.pct:.1f}% vs {red.baseline}", ha="center", fontsize=7)
+    ax.set_xticks(range(len(speeds)), [_speed_label(v) for v in speeds])
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.margins(y=0.25)
+    if drew:
+        ax.legend(fontsize=8, loc="lower right")
+    return drew
+
+
+def _bars_met_hr(wa: WearerAnalysis, path: Path) -> Path | None:
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    a = _bar_panel(axes[0], wa, lambda r: r.metabolic, "metabolic rate (W/kg)", "(a) metabolic rate, last 3 min of each condition")
+    b = _bar_panel(axes[1], wa, lambda r: r.heart_rate, "heart rate (bpm)", "(b) heart rate")
+    if not (a or b):
+        plt.close(fig)
+        return None
+    fig.suptitle(f"{wa.wearer}: mean and SD over the steady-state window")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _emg_bars(wa: WearerAnalysis, path: Path) -> Path | None:
+    import matplotlib.pyplot as plt
+
+    muscles = sorted({m for r in wa.results for m in r.emg})
+    if not muscles:
+        return None
+    fig, axes = plt.subplots(1, len(muscles), figsize=(5.5 * len(muscles), 4.2), squeeze=False)
+    for ax, m in zip(axes[0], muscles):
+        _bar_panel(ax, wa, lambda r, m=m: _emg_stat(r, m), f"{m} mean A_t (uV)", f"{m}: muscle activation A_t ({wa.steady_s:.0f} s window)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _emg_stat(r: ConditionResult, m: str):  # noqa: ANN202 - a Stat-like (mean, sd)
+    from exo_pbbo.study.metabolic import Stat
+
+    e = r.emg.get(m)
+    return None if e is None else Stat(e.mean_at, e.sd_at, max(e.cycles, 1))
+
+
+def _emg_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
+    import matplotlib.pyplot as plt
+
+    muscles = sorted({m for r in wa.results for m, e in r.emg.items() if e.mean_curve is not None})
+    if not muscles:
+        return None
+    speeds = _speeds(wa.results)
+    fig, axes = plt.subplots(len(muscles), len(speeds), figsize=(4.2 * len(speeds), 3.2 * len(muscles)), squeeze=False, sharex=True)
+    g = grouped(wa.results)
+    names = _names(wa.results)
+    for i, m in enumerate(muscles):
+        for j, v in enumerate(speeds):
+            ax = axes[i][j]
+            for k, name in enumerate(names):
+                es = [r.emg[m] for r in g.get((v, name), []) if m in r.emg]
+                curves = [(e.mean_curve, e.sd_curve) for e in es if e.mean_curve is not None and e.sd_curve is not None]
+                if not curves:
+                    continue
+                mean = np.mean([c[0] for c in curves], axis=0)
+                sd = np.mean([c[1] for c in curves], axis=0)
+                n = sum(e.cycles for e in es)
+                ax.plot(PHASES, mean, color=_colour(name, k), label=f"{name} ({n} cycles)")
+                ax.fill_between(PHASES, mean - sd, mean + sd, color=_colour(name, k), alpha=0.2, linewidth=0)
+            ax.set_title(f"{m} at {_speed_label(v)}", fontsize=10)
+            ax.set_xlim(0, 100)
+            if i == len(muscles) - 1:
+                ax.set_xlabel("gait cycle (%), 0 = heel strike")
+            if j == 0:
+                ax.set_ylabel("excitation A_t (uV)")
+            ax.legend(fontsize=7)
+    fig.suptitle(f"{wa.wearer}: muscle excitation over the gait cycle\nmean (line) and SD (shade) over cycles", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _timeline(wa: WearerAnalysis, path: Path) -> Path | None:
+    import matplotlib.pyplot as plt
+
+    sess = [s for s in wa.sessions if s.power is not None or s.heart_rate is not None]
+    if not sess:
+        return None
+    fig, axes = plt.subplots(len(sess), 1, figsize=(12, 3.4 * len(sess)), squeeze=False)
+    for ax, s in zip(axes[:, 0], sess):
+        t0 = s.conditions[0].start
+        for k, c in enumerate(s.conditions):
+            ax.axvspan((c.start - t0) / 60, (c.end - t0) / 60, color=_colour(c.name, k), alpha=0.10)
+            lo, hi = c.steady(wa.steady_s)
+            ax.axvspan((lo - t0) / 60, (hi - t0) / 60, color=_colour(c.name, k), alpha=0.18)
+            ax.text((c.start - t0) / 60, 1.0, f" {c.name}\n {_speed_label(c.speed_mps)}", transform=ax.get_xaxis_transform(),
+                    va="top", fontsize=7)  # fmt: skip
+        if s.power is not None:
+            ax.plot((s.power[0] - t0) / 60, s.power[1], ".", ms=2, color="k", label="P per breath (W/kg)")
+            ax.set_ylabel("metabolic rate (W/kg)")
+        if s.heart_rate is not None:
+            ax2 = ax.twinx()
+            ax2.plot((s.heart_rate[0] - t0) / 60, s.heart_rate[1], color="#2ca02c", lw=0.8, label="heart rate (bpm)")
+            ax2.set_ylabel("heart rate (bpm)", color="#2ca02c")
+        ax.set_xlabel("minutes from the first condition's start")
+        ax.set_title(f"{s.recording.name} ({recording_date(s)}): conditions shaded, the steady-state windows darker", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _summary(wa: WearerAnalysis, path: Path, figs: list[Path]) -> Path:
+    lines = [f"# Outcomes of {wa.wearer}", "",
+             f"Body mass {wa.body_mass_kg:g} kg; steady state = the last {wa.steady_s:.0f} s of each condition;"
+             " metabolic rate P = (0.278 VO2 + 0.075 VCO2) / m (W/kg);"
+             " muscle activation A_t = windowed RMS of the band-passed EMG.", ""]  # fmt: skip
+    for s in wa.sessions:
+        st = s.read
+        how = "complete" if st.complete else ("cut off: read to its last complete chunk" if st.truncated else "not closed")
+        lines.append(f"- recording `{s.recording}` ({recording_date(s)}, {st.messages} messages, {how}); {len(s.conditions)} conditions")
+    lines += ["", "## Steady state per condition", "", "| speed | condition | duration s | metabolic W/kg | heart rate bpm | " + " | ".join(
+        f"{m} A_t uV" for m in sorted({m for r in wa.results for m in r.emg})) + " |"]  # fmt: skip
+    muscles = sorted({m for r in wa.results for m in r.emg})
+    lines.append("|" + "---|" * (5 + len(muscles)))
+    for r in wa.results:
+        c = r.condition
+        met = f"{r.metabolic.mean:.2f} ± {r.metabolic.sd:.2f} ({r.metabolic.n} breaths)" if r.metabolic else "-"
+        hr = f"{r.heart_rate.mean:.1f} ± {r.heart_rate.sd:.1f}" if r.heart_rate else "-"
+        emg = [f"{r.emg[m].mean_at:.1f} ± {r.emg[m].sd_at:.1f}" + (f" ({r.emg[m].cycles} cycles)" if r.emg[m].cycles else "")
+               if m in r.emg else "-" for m in muscles]  # fmt: skip
+        lines.append(f"| {_speed_label(c.speed_mps)} | {c.name} | {c.duration_s:.0f} | {met} | {hr} | " + " | ".join(emg) + " |")
+    reds = reductions(wa.results)
+    lines += ["", "## Reductions", "", "Positive: lower than the baseline at the same speed.", "",
+              "| speed | measure | condition | vs | reduction % |", "|---|---|---|---|---|"]  # fmt: skip
+    lines += [f"| {_speed_label(r.speed_mps)} | {r.measure} | {r.condition} | {r.baseline} | {r.pct:+.1f} |" for r in reds]
+    for s in wa.sessions:
+        if s.alignment is not None:
+            lines += ["", f"## EMG alignment ({s.recording.name})", ""] + [f"- {x}" for x in s.alignment.lines()]
+    warns = [w for s in wa.sessions for w in s.warnings]
+    if warns:
+        lines += ["", "## Warnings", ""] + [f"- {w}" for w in warns]
+    lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
+    path.write_text("\n".join(lines) + "\n")
+    return path

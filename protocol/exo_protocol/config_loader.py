@@ -1,0 +1,138 @@
+"""The one config loader: YAML files -> typed, validated, frozen dataclasses.
+
+Config classes declare their fields with :func:`exo_protocol.schema.field` (exported here as
+:func:`setting`); :func:`load_yaml` reads a file and :func:`build` checks it with the one
+validation engine (:mod:`exo_protocol.schema`), so every problem is a :class:`ConfigError`
+that names the file and the key path and says what was expected. On top of the engine's
+rules, a file is refused when it is not readable text (binary bytes, a directory), not
+valid YAML, or names a key twice (YAML would silently keep the last).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from importlib import resources
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+from exo_protocol import schema
+
+T = TypeVar("T")
+
+#: Entry-point group of the packages that ship config files: each file of a named package's
+#: ``data/config/`` folder (its package data) is a shipped default.
+SHIPPED_GROUP = "exo_pbbo.config_files"
+
+
+def shipped_config_files() -> dict[str, Path]:
+    """The config files the installed distributions ship (their defaults), by file name.
+
+    On the exo's computer, with only ``exo-daemon`` installed, these are ``exo.yaml``,
+    ``profiles.yaml`` and the router's; the laptop adds ``pbbo.yaml`` and ``protocol.yaml``."""
+    found: dict[str, Path] = {}
+    for ep in entry_points(group=SHIPPED_GROUP):
+        folder = Path(str(resources.files(ep.value).joinpath("data", "config")))
+        for path in sorted(folder.iterdir()) if folder.is_dir() else []:
+            found.setdefault(path.name, path)
+    return found
+
+
+def user_config_dir() -> Path:
+    """The user's own config folder: ``$XDG_CONFIG_HOME/exo-pbbo`` (``~/.config/exo-pbbo``)."""
+    base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    return Path(base) / "exo-pbbo"
+
+
+def config_dir() -> Path:
+    """The folder every command reads its config from and the daemon saves its table in.
+
+    ``$EXO_CONFIG_DIR`` if set (the systemd unit sets ``/etc/exo-pbbo``, which ``exo install``
+    fills); else the user's folder (:func:`user_config_dir`), into which each shipped file it
+    lacks is copied first, so that a fresh install runs with the shipped defaults and keeps
+    its edits and its table in one place the user owns. A ``--config`` folder given to a
+    command overrides both. An explicit folder is used as it is: a file missing there is an
+    error of the command that needs it, never silently the shipped default."""
+    explicit = os.environ.get("EXO_CONFIG_DIR")
+    if explicit:
+        return Path(explicit)
+    folder = user_config_dir()
+    shipped = shipped_config_files()
+    missing = [name for name in shipped if not (folder / name).exists()]
+    if missing:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            for name in missing:
+                shutil.copyfile(shipped[name], folder / name)
+        except OSError as err:
+            raise ConfigError(str(folder), f"cannot create the user's config folder: {err.strerror or err}") from None
+    return folder
+
+setting = schema.field
+to_dict = schema.to_dict
+
+
+class ConfigError(schema.SchemaError):
+    """A config value is wrong. ``str(err)`` starts with the key path, e.g. ``optimizer.theta``."""
+
+
+def build(cls: type[T], data: Any, path: str = "") -> T:
+    """Build the config class ``cls`` from plain data; raise :class:`ConfigError` on any problem."""
+    return schema.build(cls, data, path, ConfigError)
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A safe YAML loader that refuses a mapping naming the same key twice."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            line = key_node.start_mark.line + 1
+            if key in seen:
+                why = f"key {key!r} appears twice (lines {seen[key]} and {line}); YAML would keep only the last"
+                raise yaml.constructor.ConstructorError(None, None, why, key_node.start_mark)
+            seen[key] = line
+        return super().construct_mapping(node, deep=deep)
+
+
+def parse_yaml(text: str, where: str = "<text>") -> Any:
+    """YAML text -> plain data, refusing duplicate keys; :class:`ConfigError` naming ``where``."""
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as err:
+        raise ConfigError(where, f"not valid YAML: {err}") from None
+    except RecursionError:
+        raise ConfigError(where, "not valid YAML: nested too deeply") from None
+
+
+def read_config_text(path: str | Path) -> str:
+    """A config file's text; :class:`ConfigError` if it is missing, a directory, unreadable or not UTF-8 text."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(str(path), "file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(str(path), "is a directory, not a file") from None
+    except OSError as err:
+        raise ConfigError(str(path), f"cannot be read: {err.strerror or err}") from None
+    if b"\0" in raw:
+        raise ConfigError(str(path), "is a binary file, not text")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(str(path), f"is not UTF-8 text (byte {err.start})") from None
+
+
+def load_yaml(cls: type[T], path: str | Path) -> T:
+    """Read ``path`` and build ``cls`` from it; errors are prefixed with the file name."""
+    path = Path(path)
+    data = parse_yaml(read_config_text(path), str(path)) or {}
+    try:
+        return build(cls, data)
+    except ConfigError as err:
+        raise ConfigError(f"{path.name}: {err.path}", err.message) from None

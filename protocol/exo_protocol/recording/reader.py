@@ -1,0 +1,207 @@
+"""Reading recordings, whole or cut off: a file that ends mid-chunk (a crash, a power cut) is
+read up to its last complete chunk and said to be truncated; anything else that is wrong
+raises :class:`RecordingError` with one line naming the file and the problem.
+
+The reader walks the file record by record (``mcap``'s stream reader, chunks emitted whole
+and checked against their CRC here), so it needs neither the summary nor the footer a
+clean close writes.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from exo_protocol import wire
+from exo_protocol.recording import channels as ch
+
+
+class RecordingError(ValueError):
+    """A file that is not a readable recording; ``str()`` is one line naming the file and why."""
+
+
+@dataclass
+class ReadState:
+    """What reading found besides the messages: how the file ended, what it holds."""
+
+    path: Path
+    complete: bool = False  # the footer was reached: closed cleanly
+    truncated: bool = False  # ended inside a record: cut off (crash, power cut)
+    problem: str = ""  # why reading stopped early
+    chunks: int = 0
+    messages: int = 0
+    bytes_read: int = 0
+    size: int = 0
+    profile: str = ""
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    channels: dict[str, str] = field(default_factory=dict)  # topic -> schema name
+    counts: dict[str, int] = field(default_factory=dict)  # topic -> messages
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+
+def _open(path: Path) -> Any:
+    if not path.exists():
+        raise RecordingError(f"{path}: no such file")
+    if path.is_dir():
+        raise RecordingError(f"{path}: is a folder, not a recording")
+    f = path.open("rb")
+    magic = f.read(8)
+    if magic != b"\x89MCAP0\r\n":
+        f.close()
+        raise RecordingError(f"{path}: not an MCAP recording (the file does not start with the MCAP magic bytes)")
+    f.seek(0)
+    return f
+
+
+def iter_records(
+    path: str | Path, topics: set[str] | None = None, state: ReadState | None = None
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """``(topic, log_time_ns, record)`` for every message (of ``topics`` only, if given).
+
+    Fills ``state`` (if given) as it goes: after the loop it says whether the file was
+    complete or truncated, and where it stopped. A file whose first chunk is already
+    unreadable, or whose records are not JSON, raises :class:`RecordingError`.
+    """
+    path = Path(path)
+    st = state if state is not None else ReadState(path)
+    st.path = path
+    st.size = path.stat().st_size if path.exists() else 0
+    f = _open(path)
+    schemas: dict[int, Schema] = {}
+    chans: dict[int, Channel] = {}
+    converter = ch.Converter()  # expands the on-exo recorder's /wire/ channels
+    try:
+        reader = StreamReader(f, emit_chunks=True, record_size_limit=1 << 30)
+        records = reader.records
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                break
+            except (McapError, ValueError, EOFError, OSError, MemoryError, Exception) as err:  # noqa: BLE001 - any damage ends the read
+                st.truncated = True
+                st.problem = _describe(err)
+                break
+            st.bytes_read = f.tell()
+            if isinstance(rec, Chunk):
+                try:
+                    inner = breakup_chunk(rec, validate_crc=True)
+                except Exception as err:  # noqa: BLE001 - a damaged chunk
+                    st.truncated = True
+                    st.problem = f"chunk {st.chunks + 1} is damaged ({_describe(err)})"
+                    break
+                st.chunks += 1
+                items: list[Any] = list(inner)
+            else:
+                items = [rec]
+            for r in items:
+                if isinstance(r, Schema):
+                    schemas[r.id] = r
+                elif isinstance(r, Channel):
+                    chans[r.id] = r
+                    st.channels[r.topic] = schemas[r.schema_id].name if r.schema_id in schemas else ""
+                elif isinstance(r, Metadata):
+                    st.metadata[r.name] = dict(r.metadata)
+                elif isinstance(r, Message):
+                    c = chans.get(r.channel_id)
+                    if c is None:
+                        continue
+                    st.messages += 1
+                    st.counts[c.topic] = st.counts.get(c.topic, 0) + 1
+                    st.first_ns = r.log_time if st.first_ns is None else min(st.first_ns, r.log_time)
+                    st.last_ns = r.log_time if st.last_ns is None else max(st.last_ns, r.log_time)
+                    if c.topic.startswith(ch.WIRE_PREFIX):
+                        if topics is not None and not topics:
+                            continue
+                        try:
+                            msg = wire.decode(r.data)
+                        except wire.ProtocolError as err:
+                            raise RecordingError(f"{path}: a message on {c.topic} is not a wire message ({err})") from None
+                        for topic, derived in converter.convert(msg, r.log_time / 1e9, r.publish_time / 1e9):
+                            if topics is None or topic in topics:
+                                yield topic, r.log_time, derived
+                        continue
+                    if topics is not None and c.topic not in topics:
+                        continue
+                    try:
+                        data = json.loads(r.data)
+                    except ValueError:
+                        raise RecordingError(f"{path}: a message on {c.topic} is not JSON") from None
+                    yield c.topic, r.log_time, data
+                elif isinstance(r, DataEnd):
+                    pass
+                elif isinstance(r, Footer):
+                    st.complete = True
+            if st.complete:
+                break
+            if hasattr(rec, "profile") and not st.profile:
+                st.profile = getattr(rec, "profile", "")
+    finally:
+        f.close()
+    if st.chunks == 0 and st.messages == 0 and not st.complete:
+        raise RecordingError(f"{path}: no readable data ({st.problem or 'empty recording'})")
+
+
+def _describe(err: BaseException) -> str:
+    text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+    name = type(err).__name__
+    if name == "EndOfFile" or isinstance(err, EOFError):
+        return "the file ends inside a record"
+    return f"{name}: {text}"[:200] if text else name
+
+
+def read_topics(path: str | Path, topics: set[str]) -> tuple[dict[str, list[dict[str, Any]]], ReadState]:
+    """Every record of ``topics``, by topic, in log-time order; and how the read ended."""
+    st = ReadState(Path(path))
+    out: dict[str, list[dict[str, Any]]] = {t: [] for t in topics}
+    for topic, _ns, rec in iter_records(path, topics, st):
+        out[topic].append(rec)
+    for recs in out.values():
+        recs.sort(key=lambda r: r.get("t_wall", r.get("recv_wall", 0.0)))
+    return out, st
+
+
+def info(path: str | Path) -> ReadState:
+    """Walk the whole file (decoding no message) and say what it holds."""
+    st = ReadState(Path(path))
+    for _ in iter_records(path, set(), st):
+        pass
+    return st
+
+
+def describe(st: ReadState) -> str:
+    """:func:`info`'s findings as the lines ``exo recording info`` prints."""
+    span = (st.last_ns - st.first_ns) / 1e9 if st.first_ns is not None and st.last_ns is not None else 0.0
+    if st.complete:
+        how = "complete (closed cleanly)"
+    elif st.truncated:
+        how = f"TRUNCATED: read up to its last complete chunk ({st.bytes_read} of {st.size} bytes; {st.problem})"
+    else:
+        how = "not closed (no footer): read to its end"
+    lines = [f"{st.path}: {how}", f"  {st.messages} messages in {st.chunks} chunks over {span:.1f} s"]
+    rec = st.metadata.get("recording", {})
+    if "wall_s" in rec:
+        import datetime as _dt
+
+        start = _dt.datetime.fromtimestamp(float(rec["wall_s"]), _dt.UTC).isoformat(timespec="seconds")
+        lines.append(f"  started {start} on {rec.get('host', '?')}" + (f", device {rec['device_id']}" if "device_id" in rec else ""))
+    for topic in sorted(t for t in set(st.channels) | set(st.counts) if st.counts.get(t)):
+        schema = st.channels.get(topic, "")
+        lines.append(f"  {topic:<24} {st.counts.get(topic, 0):>9}  {schema}")
+    empty = sorted(t for t in st.channels if not st.counts.get(t))
+    if empty:
+        lines.append(f"  no messages on: {', '.join(empty)}")
+    if any(t.startswith(ch.WIRE_PREFIX) and st.counts.get(t) for t in st.counts):
+        lines.append("  (/wire/ channels: messages as the daemon published them; export expands them into the per-sample tables)")
+    return "\n".join(lines)
+
+
+KNOWN_TOPICS = {c.topic for c in ch.ALL}

@@ -1,0 +1,262 @@
+"""The MCAP recorder: wire messages in, one channel per stream out, readable after a crash.
+
+:meth:`Recorder.record` only puts the message on a bounded queue (dropping, and counting
+drops, when it is full) and returns: it may be called from a Zenoh callback or from the
+daemon's publisher thread, never blocks and does no encoding. A writer thread converts
+(:class:`exo_protocol.recording.channels.Converter`), encodes to JSON and adds to the MCAP chunk.
+
+Crash safety: every ``flush_s`` (1 s by default) the writer closes the chunk in progress,
+flushes it to the file and ``fsync``s it, so a process killed (``kill -9``) or a power cut
+loses at most the last ``flush_s`` of data; :func:`exo_protocol.recording.reader.iter_records`
+reads such a file up to its last complete chunk. A clean :meth:`Recorder.close` writes the
+MCAP summary (indexes, statistics) as usual.
+
+Nothing here imports ``pbbo`` or ``ui``: the daemon can record to its own disk with it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import queue
+import socket
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
+
+from exo_protocol import wire
+from exo_protocol.recording import channels as ch
+
+log = logging.getLogger("exo.recording")
+
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
+class Recorder:
+    """Writes one MCAP file. Use :meth:`start` / :meth:`close`, or as a context manager.
+
+    ``threaded=False`` converts and writes in the caller's thread (the synthetic study
+    generator, tests); the default hands everything to a writer thread.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        flush_s: float = 1.0,
+        fsync: bool = True,
+        queue_max: int = 20_000,
+        compression: str = "zstd",
+        chunk_bytes: int = 512 * 1024,
+        metadata: dict[str, str] | None = None,
+        threaded: bool = True,
+        health_every_s: float = 5.0,
+    ) -> None:
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be one of {', '.join(_COMPRESSION)}, got {compression!r}")
+        self.path = Path(path)
+        self.flush_s = flush_s
+        self.fsync = fsync
+        self.compression = compression
+        self.chunk_bytes = chunk_bytes
+        self.metadata = dict(metadata or {})
+        self.threaded = threaded
+        self.health_every_s = health_every_s
+        self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_max)
+        self._converter = ch.Converter()
+        self._ids: dict[str, int] = {}
+        self._file: Any = None
+        self._writer: Writer | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()  # the writer: the thread, or callers when not threaded
+        self._last_flush = 0.0
+        self._last_health = 0.0
+        self.messages = 0  # MCAP messages written
+        self.dropped = 0  # wire messages dropped at a full queue
+        self.rejected = 0  # wire messages the decoder refused (counted by the Zenoh side)
+        self.last_error = ""
+
+    # --- lifetime -----------------------------------------------------------------------
+    def start(self) -> Recorder:
+        """Create the file, write the header, the channels and the start metadata."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        w = Writer(self._file, chunk_size=self.chunk_bytes, compression=_COMPRESSION[self.compression])
+        w.start(profile=ch.PROFILE, library="exo-pbbo recorder")
+        schema_ids: dict[str, int] = {}
+        for c in ch.ALL:
+            if c.schema not in schema_ids:
+                schema_ids[c.schema] = w.register_schema(c.schema, SchemaEncoding.JSONSchema, c.json_schema())
+            self._ids[c.topic] = w.register_channel(c.topic, MessageEncoding.JSON, schema_ids[c.schema])
+        wire_schema = json.dumps({"title": "A exo_protocol.wire message as published", "type": "object",
+                                  "properties": {"v": {"type": "integer"}, "type": {"type": "string"}}}).encode()  # fmt: skip
+        wid = w.register_schema("exo.wire", SchemaEncoding.JSONSchema, wire_schema)
+        for t in ch.WIRE_TYPES:
+            self._ids[ch.WIRE_PREFIX + t] = w.register_channel(ch.WIRE_PREFIX + t, MessageEncoding.JSON, wid)
+        start = {"wall_s": f"{time.time():.6f}", "monotonic_s": f"{time.monotonic():.6f}", "host": socket.gethostname()}
+        w.add_metadata("recording", start | self.metadata)
+        self._writer = w
+        self._last_flush = self._last_health = time.monotonic()
+        if self.threaded:
+            self._thread = threading.Thread(target=self._run, name="exo-recorder", daemon=True)
+            self._thread.start()
+        return self
+
+    def close(self) -> None:
+        """Write what is queued, the summary and the footer; close the file."""
+        if self._writer is None:
+            return
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=30)
+        with self._lock:
+            self._drain()
+            self._health(time.time(), time.monotonic())
+            self._writer.finish()
+            self._file.flush()
+            if self.fsync:
+                os.fsync(self._file.fileno())
+            self._file.close()
+            self._writer = None
+
+    def __enter__(self) -> Recorder:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- input --------------------------------------------------------------------------
+    def record(self, msg: wire.Message, recv_wall: float | None = None, recv_mono: float | None = None) -> bool:
+        """Queue one wire message (stamped now unless given); False if the queue was full."""
+        item = ("msg", msg, time.time() if recv_wall is None else recv_wall, time.monotonic() if recv_mono is None else recv_mono)
+        return self._put(item)
+
+    def record_raw(self, msg_type: str, payload: bytes) -> bool:
+        """Queue a wire message's encoded bytes as published (the on-exo recorder: no decoding,
+        no conversion here; readers expand them). False if the queue was full."""
+        if msg_type not in ch.WIRE_TYPES:
+            return False
+        return self._put(("raw", msg_type, payload, time.time_ns(), time.monotonic_ns()))
+
+    def write(self, topic: str, record: dict[str, Any]) -> bool:
+        """Queue one ready record of ``topic`` (see :mod:`exo_protocol.recording.channels`); its
+        ``recv_wall`` is the MCAP log time, its ``t_wall`` the publish time."""
+        if topic not in ch.BY_TOPIC:
+            raise ValueError(f"unknown recording topic {topic!r}")
+        return self._put(("rec", topic, record))
+
+    def mark_condition(
+        self,
+        condition: str,
+        edge: str,
+        *,
+        wearer: str = "",
+        speed_mps: float | None = None,
+        label: str = "",
+        planned_s: float | None = None,
+        t_wall: float | None = None,
+    ) -> wire.ConditionMark:
+        """Record the start or end (``edge``) of a study condition; returns the mark (checked
+        by the wire's rules: publish it with :class:`exo_protocol.recording.marks.ConditionMarker`)."""
+        from exo_protocol import schema
+
+        mark = wire.ConditionMark(condition=condition, edge=edge, t_wall=time.time() if t_wall is None else t_wall,
+                                  wearer=wearer, speed_mps=speed_mps, label=label, planned_s=planned_s)  # fmt: skip
+        schema.check(mark, wire.ProtocolError)
+        self.record(mark)
+        return mark
+
+    def note_rejected(self, reason: str) -> None:
+        """Count a message the wire decoder refused (written in the next health record)."""
+        self.rejected += 1
+        self.last_error = reason[:300]
+
+    def _put(self, item: tuple[Any, ...]) -> bool:
+        if self._writer is None:
+            raise RuntimeError("the recorder is not started (or already closed)")
+        if not self.threaded:
+            with self._lock:
+                self._handle(item)
+                self._maybe_flush()
+            return True
+        try:
+            self._queue.put_nowait(item)
+            return True
+        except queue.Full:
+            self.dropped += 1
+            return False
+
+    # --- the writer ---------------------------------------------------------------------
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                item = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                item = None
+            with self._lock:
+                if item is not None:
+                    self._handle(item)
+                    self._drain(max_items=2000)
+                self._maybe_flush()
+
+    def _drain(self, max_items: int | None = None) -> None:
+        n = 0
+        while max_items is None or n < max_items:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                return
+            self._handle(item)
+            n += 1
+
+    def _handle(self, item: tuple[Any, ...]) -> None:
+        try:
+            if item[0] == "raw":
+                _, mtype, payload, wall_ns, mono_ns = item
+                assert self._writer is not None
+                self._writer.add_message(self._ids[ch.WIRE_PREFIX + mtype], log_time=wall_ns, data=payload, publish_time=mono_ns,
+                                         sequence=self.messages)  # fmt: skip
+                self.messages += 1
+            elif item[0] == "msg":
+                _, msg, recv_wall, recv_mono = item
+                for topic, rec in self._converter.convert(msg, recv_wall, recv_mono):
+                    self._add(topic, rec)
+            else:
+                self._add(item[1], item[2])
+        except Exception as err:  # a record that cannot be written must not stop the recording
+            log.exception("recording: a message could not be written")
+            self.last_error = f"write failed: {err}"[:300]
+
+    def _add(self, topic: str, rec: dict[str, Any]) -> None:
+        assert self._writer is not None
+        data = json.dumps(rec, separators=(",", ":"), allow_nan=False).encode()
+        log_ns = int(rec.get("recv_wall", time.time()) * 1e9)
+        pub_ns = int(rec.get("t_wall", rec.get("recv_wall", 0.0)) * 1e9)
+        self._writer.add_message(self._ids[topic], log_time=log_ns, data=data, publish_time=pub_ns, sequence=self.messages)
+        self.messages += 1
+
+    def _health(self, wall: float, mono: float) -> None:
+        self._add(ch.RECORDER.topic, {"messages": self.messages, "dropped": self.dropped, "rejected": self.rejected,
+                                      "last_error": self.last_error, "t_wall": wall, "recv_wall": wall, "recv_mono": mono})  # fmt: skip
+
+    def _maybe_flush(self) -> None:
+        now = time.monotonic()
+        if self.threaded and now - self._last_health >= self.health_every_s:
+            self._last_health = now
+            self._health(time.time(), now)
+        if now - self._last_flush >= self.flush_s:
+            self._last_flush = now
+            self.flush()
+
+    def flush(self) -> None:
+        """Close the chunk in progress and put it on disk (``fsync`` unless disabled)."""
+        assert self._writer is not None
+        self._writer.flush()
+        if self.fsync:
+            os.fsync(self._file.fileno())

@@ -1,0 +1,637 @@
+"""The wire protocol between the exo daemon, the PbBO service and the panel: the one module.
+
+Every key lives under ``exo/<device_id>/``; every message is a JSON object
+``{"v": PROTOCOL_VERSION, "type": <type>, ...fields}``, at most ``MAX_MESSAGE_BYTES``.
+:func:`decode` is strict: wrong version, unknown type, unknown or missing field, wrong
+field type, non-finite number or an oversized payload raise :class:`ProtocolError`
+with a message that says why; a queryable answers that message in an ``error`` reply
+and changes nothing.
+
+Keys (``<id>`` = device id; D = daemon, S = PbBO service, P = panel):
+
+=================================  ========  ==================  ================================
+key                                who       kind                messages
+=================================  ========  ==================  ================================
+``exo/<id>/alive``                 D         liveliness token    (presence of the daemon)
+``exo/<id>/telemetry``             D         publisher (drop)    ``telemetry``: batches of samples
+``exo/<id>/status``                D         publisher           ``status``: state, faults, profile
+``exo/<id>/table``                 D         publisher           ``table``: the profile table, on change
+``exo/<id>/cmd/apply``             D         queryable           ``apply`` -> ``reply`` (a trial's id)
+``exo/<id>/cmd/table``             D         queryable           ``table_get`` / ``table_set`` -> ``table``
+``exo/<id>/cmd/state``             D         queryable           ``state_request`` -> ``reply``
+``exo/<id>/cmd/estop``             D         queryable           ``estop`` -> ``reply``
+``exo/<id>/cmd/trial``             D         queryable           ``trial_query`` -> ``trial_progress``
+``exo/<id>/laptop/alive``          S         liveliness token    (presence of the laptop)
+``exo/<id>/session/state``         S         publisher           ``session_state``
+``exo/<id>/session/vote``          S         queryable           ``vote`` -> ``vote_ack``
+``exo/<id>/session/control``       S         queryable           ``session_control`` -> ``reply``
+``exo/<id>/gait``                  D         publisher           ``gait_events``: each leg's gait events
+``exo/<id>/session/event``         S         publisher           ``session_event``: applied / vote / done
+``exo/<id>/study/condition``       C         publisher           ``condition_mark``: a condition's start / end
+``exo/<id>/hr``                    H         publisher           ``heart_rate``: one strap notification
+=================================  ========  ==================  ================================
+
+(C = the clinic's condition protocol, or anyone who marks conditions; H = the heart-rate
+bridge, ``exo recording hr`` or ``exo recording run --hr``.) A recorder (``exo recording
+run``) subscribes to every publisher above and writes one MCAP channel per stream.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import MISSING, asdict, dataclass
+from typing import Any, ClassVar, TypeVar
+
+from exo_protocol import schema
+from exo_protocol.schema import field
+
+PROTOCOL_VERSION = 1
+MAX_MESSAGE_BYTES = 256 * 1024
+
+# Bounds every decoder applies (and every encoder respects), so that no field can make a
+# message grow without limit.
+MAX_TEXT = 300  # characters of a reason, label, source, message or event
+MAX_ID = 64  # characters of an id (vote id, device id)
+MAX_TABLE_ROWS = 32  # speeds in a profile table
+MAX_EVENTS = 20  # events a status carries
+MAX_TELEMETRY_ROWS = 4000  # samples in one telemetry batch
+MAX_COLUMNS = 64
+MAX_PAST = 2000  # past proposals in a session state (2 per optimization vote)
+MAX_COUNT = 10**9  # any count or index
+MAX_DEPTH = 16  # nesting of JSON arrays and objects (the deepest message needs 4)
+
+
+class ProtocolError(schema.SchemaError):
+    """A message that cannot be accepted; ``str()`` says why (``path: message``)."""
+
+
+@dataclass(frozen=True)
+class KeyExprs:
+    """Every key expression of one device (``exo/<device_id>/...``)."""
+
+    alive: str
+    telemetry: str
+    status: str
+    table_state: str
+    apply: str
+    table: str
+    state: str
+    estop: str
+    trial: str
+    lease: str
+    wearer: str
+    laptop_alive: str
+    session_state: str
+    vote: str
+    session_control: str
+    gait: str
+    session_event: str
+    condition: str
+    protocol_state: str
+    heart_rate: str
+
+
+def keys(device_id: str) -> KeyExprs:
+    """All key expressions of one device."""
+    b = f"exo/{device_id}"
+    return KeyExprs(
+        alive=f"{b}/alive",
+        telemetry=f"{b}/telemetry",
+        status=f"{b}/status",
+        table_state=f"{b}/table",
+        apply=f"{b}/cmd/apply",
+        table=f"{b}/cmd/table",
+        state=f"{b}/cmd/state",
+        estop=f"{b}/cmd/estop",
+        trial=f"{b}/cmd/trial",
+        lease=f"{b}/cmd/lease",
+        wearer=f"{b}/cmd/wearer",
+        laptop_alive=f"{b}/laptop/alive",
+        session_state=f"{b}/session/state",
+        vote=f"{b}/session/vote",
+        session_control=f"{b}/session/control",
+        gait=f"{b}/gait",
+        session_event=f"{b}/session/event",
+        condition=f"{b}/study/condition",
+        protocol_state=f"{b}/study/protocol",
+        heart_rate=f"{b}/hr",
+    )
+
+
+# --- messages ------------------------------------------------------------------------------
+_REGISTRY: dict[str, type[Message]] = {}
+
+
+@dataclass(frozen=True)
+class Message:
+    """Base of every message: ``TYPE`` names it on the wire; ``validate()`` checks across fields."""
+
+    TYPE: ClassVar[str] = ""
+
+    def __init_subclass__(cls, **kw: Any) -> None:
+        super().__init_subclass__(**kw)
+        if cls.TYPE:
+            _REGISTRY[cls.TYPE] = cls
+
+    def validate(self) -> None:
+        """Cross-field rules (raise :class:`ProtocolError`)."""
+
+
+def wearer_problem(name: object) -> str | None:
+    """Why ``name`` cannot name a wearer (1 to 64 printable characters, no '/'), or None; '' is
+    the default table's name (no wearer)."""
+    if not isinstance(name, str):
+        return f"expected a name, got {name!r}"
+    if len(name) > MAX_ID:
+        return f"a wearer's name has at most {MAX_ID} characters, got {len(name)}"
+    if "/" in name or not name.isprintable() or name != name.strip():
+        return f"a wearer's name cannot hold '/', control characters or outer spaces, got {name!r}"
+    return None
+
+
+def _params(default: Any = None) -> Any:
+    return field(default, length=6, doc="[a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]")
+
+
+@dataclass(frozen=True)
+class TableRow:
+    """One row of a profile table: the profile assisted with at one walking speed."""
+
+    speed_mps: float = field(doc="m/s")
+    params: list[float] = _params(MISSING)
+
+
+@dataclass(frozen=True)
+class Apply(Message):
+    """Which profile the daemon assists with: ``trial`` (fixed params), ``table`` (the selected
+    wearer's, at the walking speed), ``transparent`` (zero interaction torque: the controller
+    carries the exo's own inertia and friction, as in the paper's Assist Off) or ``off``
+    (no motor torque). While a session holds the exo, ``lease`` must be its token."""
+
+    TYPE: ClassVar[str] = "apply"
+    mode: str = field(choices=("trial", "table", "transparent", "off"))
+    params: list[float] | None = _params()  # mode trial only
+    label: str = field("", max_len=MAX_TEXT, doc='e.g. "session 3 comparison 4/25 option A" (shown in status)')
+    lease: str = field("", max_len=MAX_ID, doc="the session lease's token ('' when no lease is held)")
+
+    def validate(self) -> None:
+        if self.mode == "trial" and self.params is None:
+            raise ProtocolError("params", "a trial needs 6 numbers [a1, b1, a2, b2, a3, b3]")
+        if self.mode != "trial" and self.params is not None:
+            raise ProtocolError("params", "only for mode 'trial'")
+
+
+@dataclass(frozen=True)
+class TableGet(Message):
+    """A wearer's table (``wearer``; None: the selected wearer's, '' the default table)."""
+
+    TYPE: ClassVar[str] = "table_get"
+    wearer: str | None = field(None, max_len=MAX_ID)
+
+
+@dataclass(frozen=True)
+class TableSet(Message):
+    """Set one speed's row (``speed_mps`` + ``params``) or replace every row (``rows``)."""
+
+    TYPE: ClassVar[str] = "table_set"
+    speed_mps: float | None = field(None, doc="m/s")
+    params: list[float] | None = _params()
+    rows: list[TableRow] | None = field(None, max_len=MAX_TABLE_ROWS)
+    wearer: str = field("", max_len=MAX_ID, doc="whose table ('' the default table)")
+    delete_speed_mps: float | None = field(None, doc="m/s: remove this speed's row instead")
+    lease: str = field("", max_len=MAX_ID)
+
+    def validate(self) -> None:
+        why = wearer_problem(self.wearer)
+        if why:
+            raise ProtocolError("wearer", why)
+        if self.delete_speed_mps is not None:
+            if self.speed_mps is not None or self.params is not None or self.rows is not None:
+                raise ProtocolError("", "table_set deletes a row or sets rows, not both")
+            return
+        one = self.speed_mps is not None or self.params is not None
+        if one == (self.rows is not None):
+            raise ProtocolError("", "table_set needs either speed_mps and params, or rows")
+        if one and (self.speed_mps is None or self.params is None):
+            raise ProtocolError("", "table_set needs both speed_mps and params")
+
+
+@dataclass(frozen=True)
+class Table(Message):
+    TYPE: ClassVar[str] = "table"
+    rows: list[TableRow] = field(max_len=MAX_TABLE_ROWS)
+    wearer: str = field("", max_len=MAX_ID, doc="whose table ('' the default)")
+    wearers: list[str] = field([], max_len=256, doc="every wearer with a table on this exo")
+    ok: bool = True
+    error: str = field("", max_len=4 * MAX_TEXT)
+
+
+@dataclass(frozen=True)
+class WearerSelect(Message):
+    """Make ``wearer``'s table the one assistance uses ('' the default table)."""
+
+    TYPE: ClassVar[str] = "wearer_select"
+    wearer: str = field(max_len=MAX_ID)
+    lease: str = field("", max_len=MAX_ID)
+
+    def validate(self) -> None:
+        why = wearer_problem(self.wearer)
+        if why:
+            raise ProtocolError("wearer", why)
+
+
+@dataclass(frozen=True)
+class LeaseRequest(Message):
+    """A session's hold on the exo: ``acquire`` (refused while another holds it, unless
+    ``take_over``), ``renew`` or ``release`` (both with the ``token`` acquire gave)."""
+
+    TYPE: ClassVar[str] = "lease_request"
+    op: str = field(choices=("acquire", "renew", "release"))
+    holder: str = field(max_len=MAX_TEXT, doc='who holds it, e.g. "laptop-3 (pid 1234)"')
+    wearer: str = field("", max_len=MAX_ID)
+    session_id: int = field(0, ge=0, le=MAX_COUNT)
+    token: str = field("", max_len=MAX_ID)
+    take_over: bool = False
+
+    def validate(self) -> None:
+        if self.op != "acquire" and not self.token:
+            raise ProtocolError("token", f"'{self.op}' needs the token the lease was acquired with")
+
+
+@dataclass(frozen=True)
+class StateRequest(Message):
+    TYPE: ClassVar[str] = "state_request"
+    op: str = field(choices=("assist", "off", "reset"))
+
+
+@dataclass(frozen=True)
+class EStop(Message):
+    TYPE: ClassVar[str] = "estop"
+    reason: str = field("e-stop", max_len=MAX_TEXT)
+    source: str = field("", max_len=MAX_ID)
+
+
+@dataclass(frozen=True)
+class Reply(Message):
+    """Answer of every command queryable: ``ok``, or the reason it was refused in ``error``."""
+
+    TYPE: ClassVar[str] = "reply"
+    ok: bool = field()
+    error: str = field("", max_len=4 * MAX_TEXT)
+    detail: dict[str, Any] = field({}, max_len=32)
+
+
+TELEMETRY_COLUMNS = [
+    "t",  # s, daemon clock
+    "phase",  # %, left leg
+    "cycle_time",  # s
+    "speed",  # m/s, estimate
+    "q_l", "q_r",  # rad
+    "tau_d_l", "tau_d_r",  # Nm, desired interaction torque
+    "tau_hat_l", "tau_hat_r",  # Nm, NDOB estimate
+    "u_l", "u_r",  # Nm, motor torque command
+    "i_l", "i_r",  # A, motor current
+    "temp_l", "temp_r",  # degC
+    "tau_true_l", "tau_true_r",  # Nm, simulation truth (None on hardware)
+    "speed_true",  # m/s, simulation truth (None on hardware)
+    "qd_l", "qd_r",  # rad/s, joint velocity
+]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Telemetry(Message):
+    """A batch of samples; ``columns`` names the entries of each row (see ``TELEMETRY_COLUMNS``)."""
+
+    TYPE: ClassVar[str] = "telemetry"
+    columns: list[str] = field(max_len=MAX_COLUMNS)
+    rows: list[list[float | None]] = field(max_len=MAX_TELEMETRY_ROWS)
+    dropped: int = field(0, ge=0, le=MAX_COUNT, doc="samples the daemon dropped since the previous batch (slow network)")
+    clock_t: float | None = field(None, doc="s, the daemon clock when the batch was sent (pairs with clock_wall)")
+    clock_wall: float | None = field(None, doc="s since the Unix epoch, the daemon's wall clock read beside clock_t")
+
+    def validate(self) -> None:
+        if len(set(self.columns)) != len(self.columns):
+            raise ProtocolError("columns", "names a column twice")
+        n = len(self.columns)
+        for i, r in enumerate(self.rows):
+            if len(r) != n:
+                raise ProtocolError(f"rows[{i}]", f"has {len(r)} entries, but columns name {n}")
+
+
+@dataclass(frozen=True)
+class Status(Message):
+    TYPE: ClassVar[str] = "status"
+    device_id: str = field(max_len=MAX_ID)
+    state: str = field(choices=("off", "assist", "fault"))
+    faults: list[str] = field(max_len=MAX_EVENTS)
+    mode: str = field(choices=("off", "table", "trial", "transparent"))
+    params: list[float] | None = _params(MISSING)  # the active profile (trial, or the table at the present speed)
+    label: str = field(max_len=MAX_TEXT)
+    strides: int = field(ge=0, le=MAX_COUNT, doc="gait cycles completed (left leg), for trials measured in strides")
+    speed: float | None = field(doc="m/s, estimate")
+    t: float = field(doc="s, daemon clock")
+    laptop_present: bool = field()
+    events: list[str] = field([], max_len=MAX_EVENTS, doc="the last few notable events, newest last")
+    trial_id: str = field("", max_len=MAX_ID, doc="the applied trial's id ('' unless mode is trial)")
+    trial_strides: int = field(0, ge=0, le=MAX_COUNT, doc="strides walked with assistance on the applied trial")
+    warnings: list[str] = field([], max_len=MAX_EVENTS, doc="problems that last (a config file that did not load), until fixed")
+    wearer: str = field("", max_len=MAX_ID, doc="the selected wearer, whose table assists ('' the default table)")
+    lease_holder: str = field("", max_len=MAX_TEXT, doc="who holds the exo for a session ('' nobody)")
+    lease_session: int = field(0, ge=0, le=MAX_COUNT)
+    lease_wearer: str = field("", max_len=MAX_ID)
+
+    def validate(self) -> None:
+        for name, items in (("faults", self.faults), ("events", self.events), ("warnings", self.warnings)):
+            for i, text in enumerate(items):
+                if len(text) > MAX_TEXT:
+                    raise ProtocolError(f"{name}[{i}]", f"expected at most {MAX_TEXT} characters, got {len(text)}")
+
+
+@dataclass(frozen=True)
+class TrialQuery(Message):
+    """Ask the daemon how far the wearer has walked on trial ``trial_id`` (from an ``apply`` reply)."""
+
+    TYPE: ClassVar[str] = "trial_query"
+    trial_id: str = field(max_len=MAX_ID)
+
+
+@dataclass(frozen=True)
+class TrialProgress(Message):
+    """The daemon's word on a trial: still applied or not, and the strides walked on it with
+    assistance on (a stride counts when the left leg's gait cycle completes in ``assist``)."""
+
+    TYPE: ClassVar[str] = "trial_progress"
+    trial_id: str = field(max_len=MAX_ID)
+    applied: bool = field()
+    strides: int = field(ge=0, le=MAX_COUNT)
+    elapsed_s: float = field(ge=0, doc="s since the trial was applied (daemon clock)")
+    why: str = field("", max_len=MAX_TEXT, doc="why it is no longer applied (laptop lost, replaced, fault)")
+    speed_mps: float | None = field(None, doc="m/s, the daemon's walking-speed estimate now")
+
+
+@dataclass(frozen=True)
+class Vote(Message):
+    """A wearer's vote on the current pair. ``vote_id`` makes a repeated vote harmless."""
+
+    TYPE: ClassVar[str] = "vote"
+    vote_id: str = field(max_len=MAX_ID)
+    session_id: int = field(ge=0, le=MAX_COUNT)
+    iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based index of the comparison voted on")
+    choice: str = field(choices=("A", "B", "none"))
+
+    def validate(self) -> None:
+        if not self.vote_id:
+            raise ProtocolError("vote_id", f"expected 1 to {MAX_ID} characters")
+
+
+@dataclass(frozen=True)
+class VoteAck(Message):
+    TYPE: ClassVar[str] = "vote_ack"
+    ok: bool = field()
+    stored: bool = False
+    duplicate: bool = False
+    error: str = field("", max_len=4 * MAX_TEXT)
+
+
+@dataclass(frozen=True)
+class SessionControl(Message):
+    """``try`` A or B again (option ``A``/``B``), ``next`` (skip the rest of a trial), ``pause``
+    (option ``table`` or ``off``: what assists meanwhile) or ``resume`` (the same pair, the
+    option walked again from its start)."""
+
+    TYPE: ClassVar[str] = "session_control"
+    op: str = field(choices=("try", "next", "pause", "resume"))
+    option: str = field("", choices=("", "A", "B", "table", "off"))
+
+    def validate(self) -> None:
+        if self.op == "try" and self.option not in ("A", "B"):
+            raise ProtocolError("option", "'try' needs option 'A' or 'B'")
+        if self.op == "pause" and self.option not in ("", "table", "off"):
+            raise ProtocolError("option", "'pause' takes option 'table' or 'off'")
+
+
+@dataclass(frozen=True)
+class SessionState(Message):
+    TYPE: ClassVar[str] = "session_state"
+    session_id: int = field(ge=0, le=MAX_COUNT)
+    wearer: str = field(max_len=100)
+    speed_mps: float = field(doc="m/s")
+    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / paused / break / done")
+    iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index (optimization then validation)")
+    total: int = field(ge=0, le=MAX_COUNT, doc="optimization votes + validation pairs")
+    votes_stored: int = field(ge=0, le=MAX_COUNT)
+    option_a: list[float] | None = _params()
+    option_b: list[float] | None = _params()
+    past: list[list[float]] = field([], max_len=MAX_PAST, doc="every proposal so far (Fig. 5a)")
+    validation: bool = False  # blind: nothing tells which option is the optimized one
+    va: float | None = None
+    best: list[float] | None = _params()
+    message: str = field("", max_len=MAX_TEXT)
+    walked: list[str] = field([], max_len=2, doc="options of this comparison the daemon confirmed walked: a vote needs both")
+    strides_walked: int = field(0, ge=0, le=MAX_COUNT, doc="strides the daemon confirmed on the option applied now")
+    strides_needed: int = field(0, ge=0, le=MAX_COUNT, doc="strides the option applied now needs (settle + trial)")
+    walking_s: float = field(0.0, ge=0, doc="s walked since the last break")
+    walking_budget_s: float = field(0.0, ge=0, doc="s of walking before a break is due (0: no breaks)")
+    break_remaining_s: float | None = field(None, ge=0, doc="s left of the break now under way")
+
+    def validate(self) -> None:
+        for i, p in enumerate(self.past):
+            if len(p) != 6:
+                raise ProtocolError(f"past[{i}]", f"expected a list of 6 items, got {len(p)}")
+
+
+@dataclass(frozen=True)
+class GaitEvent:
+    """One leg's gait event: its hip angle crossed the reference downwards (``phase_pct`` of the cycle)."""
+
+    leg: str = field(choices=("left", "right"))
+    t: float = field(doc="s, daemon clock of the tick the event fell on")
+    cycle_time: float | None = field(doc="s, the cycle this event completed (None for a leg's first event)")
+    phase_pct: float = field(ge=0, lt=100, doc="%, the gait phase an event marks (gait.event_phase_pct; 0 = heel strike)")
+    n: int = field(ge=0, le=MAX_COUNT, doc="cycles the leg has completed")
+
+
+@dataclass(frozen=True)
+class GaitEvents(Message):
+    """The gait events since the previous message (the daemon sees every tick, telemetry only every few)."""
+
+    TYPE: ClassVar[str] = "gait_events"
+    events: list[GaitEvent] = field(max_len=MAX_EVENTS)
+    clock_t: float | None = field(None, doc="s, the daemon clock when sent (pairs with clock_wall)")
+    clock_wall: float | None = field(None, doc="s since the Unix epoch, read beside clock_t")
+
+
+@dataclass(frozen=True)
+class SessionEvent(Message):
+    """What a preference session did: a trial ``applied``, a ``vote`` stored, the session ``done``.
+
+    Blind validation stays blind: ``validation`` says a comparison is a validation pair, never
+    which option is the optimized one (the session store keeps that).
+    """
+
+    TYPE: ClassVar[str] = "session_event"
+    kind: str = field(choices=("applied", "vote", "done"))
+    session_id: int = field(ge=0, le=MAX_COUNT)
+    wearer: str = field(max_len=100)
+    speed_mps: float = field(doc="m/s, the session's speed")
+    iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index")
+    validation: bool = False
+    option: str = field("", choices=("", "A", "B"), doc="applied: which option")
+    params: list[float] | None = _params()  # applied: the option's parameters; done: the recommendation
+    choice: str = field("", choices=("", "A", "B", "none"), doc="vote: the wearer's choice")
+    va: float | None = field(None, ge=0, le=1, doc="done: validation accuracy")
+    t_wall: float = field(0.0, doc="s since the Unix epoch, when it happened")
+
+
+#: The paper's three conditions; a protocol may mark others (any name up to MAX_ID characters).
+CONDITIONS = ("No Exo", "Assist Off", "Assist On")
+
+
+@dataclass(frozen=True)
+class ConditionMark(Message):
+    """The start or end of a timed condition of a study protocol (the clinic's ``exo protocol run``)."""
+
+    TYPE: ClassVar[str] = "condition_mark"
+    condition: str = field(max_len=MAX_ID, doc='e.g. "No Exo", "Assist Off", "Assist On"')
+    edge: str = field(choices=("start", "end"))
+    t_wall: float = field(doc="s since the Unix epoch, when the condition started or ended")
+    wearer: str = field("", max_len=100)
+    speed_mps: float | None = field(None, ge=0, le=5, doc="m/s, the treadmill speed (None: overground)")
+    label: str = field("", max_len=MAX_TEXT, doc='free text, e.g. "trial 2 of 3"')
+    planned_s: float | None = field(None, gt=0, le=86400, doc="s, the planned duration (start marks)")
+
+    def validate(self) -> None:
+        if not self.condition.strip():
+            raise ProtocolError("condition", "a condition needs a name")
+
+
+@dataclass(frozen=True)
+class ProtocolState(Message):
+    """Where a study protocol of timed conditions is (``exo protocol run``), for the panel."""
+
+    TYPE: ClassVar[str] = "protocol_state"
+    wearer: str = field(max_len=MAX_ID)
+    index: int = field(ge=0, le=MAX_COUNT, doc="0-based condition now")
+    total: int = field(ge=0, le=MAX_COUNT)
+    condition: str = field(max_len=MAX_ID)
+    mode: str = field(choices=("none", "transparent", "table", "off"))
+    duration_s: float = field(ge=0)
+    remaining_s: float = field(ge=0)
+    phase: str = field(choices=("waiting", "running", "done", "stopped"))
+    speed_mps: float | None = field(None, ge=0, le=5)
+    message: str = field("", max_len=MAX_TEXT)
+
+
+@dataclass(frozen=True)
+class HeartRate(Message):
+    """One notification of a Bluetooth heart-rate strap (Heart Rate Measurement, 0x2A37), decoded."""
+
+    TYPE: ClassVar[str] = "heart_rate"
+    bpm: int = field(ge=0, le=65535, doc="beats per minute")
+    t_wall: float = field(doc="s since the Unix epoch, when the notification arrived")
+    contact: bool | None = field(None, doc="skin contact; None when the strap does not report it")
+    energy_kj: int | None = field(None, ge=0, le=65535, doc="kJ expended since the strap's reset, when sent")
+    rr_s: list[float] = field([], max_len=32, ge=0, le=64, doc="s, RR intervals in this notification")
+    sensor: str = field("", max_len=MAX_ID, doc="the strap's address or name")
+    raw: str = field("", max_len=512, doc="the characteristic's bytes as sent, in hex (to re-check the decoding)")
+
+
+# --- encoding ------------------------------------------------------------------------------
+def encode(msg: Message, validate: bool = True) -> bytes:
+    """The JSON bytes of ``msg``; :class:`ProtocolError` if it breaks its own rules or the size limit.
+
+    A message is checked by the same rules as on decode, so a side never publishes what the
+    other would refuse. ``validate=False`` skips that walk for a message built field by
+    field from values of known type (the daemon's telemetry batches, 30 a second); the size
+    limit is checked always.
+    """
+    data = {"v": PROTOCOL_VERSION, "type": msg.TYPE} | asdict(msg)
+    if validate:
+        schema.build(type(msg), {k: v for k, v in data.items() if k not in ("v", "type")}, msg.TYPE, ProtocolError)
+    try:
+        raw = json.dumps(data, separators=(",", ":"), allow_nan=False).encode()
+    except ValueError as err:  # NaN or infinity
+        raise ProtocolError(msg.TYPE, f"cannot encode: {err}") from None
+    if len(raw) > MAX_MESSAGE_BYTES:
+        raise ProtocolError(msg.TYPE, f"message too large: {len(raw)} bytes > {MAX_MESSAGE_BYTES}")
+    return raw
+
+
+def _refuse_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number this protocol accepts")
+
+
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_BRACKET = re.compile(rb"[\[\]{}]")
+
+
+def _nested_deeper_than(raw: bytes, limit: int) -> bool:
+    """Whether the JSON text nests arrays/objects deeper than ``limit``, found before parsing
+    (the parser would otherwise recurse until Python's recursion limit)."""
+    if raw.count(b"[") + raw.count(b"{") <= limit:
+        return False
+    depth = 0
+    for m in _BRACKET.finditer(_JSON_STRING.sub(b'""', raw)):
+        depth += 1 if m[0] in b"[{" else -1
+        if depth > limit:
+            return True
+    return False
+
+
+def decode(payload: bytes | bytearray | memoryview | None, expect: type[Message] | tuple[type[Message], ...] | None = None) -> Message:
+    """Parse and validate one message; raise :class:`ProtocolError` saying why not.
+
+    Any input gives either a message or a ProtocolError: invalid UTF-8 or JSON, JSON nested
+    too deeply, integers too large, wrong version (exactly the integer 1), unknown type,
+    unknown, missing or mistyped fields, non-finite numbers, oversized fields or payloads.
+    """
+    if payload is None:
+        raise ProtocolError("", "empty payload: expected a JSON message")
+    raw = bytes(payload)
+    if len(raw) > MAX_MESSAGE_BYTES:
+        raise ProtocolError("", f"message too large: {len(raw)} bytes > {MAX_MESSAGE_BYTES}")
+    if _nested_deeper_than(raw, MAX_DEPTH):
+        raise ProtocolError("", f"not a JSON message: nested too deeply (more than {MAX_DEPTH} levels)")
+    try:
+        data = json.loads(raw.decode("utf-8"), parse_constant=_refuse_constant)
+    except (UnicodeDecodeError, ValueError) as err:  # includes an integer of more than 4300 digits
+        raise ProtocolError("", f"not a JSON message: {str(err)[:200]}") from None
+    except RecursionError:
+        raise ProtocolError("", "not a JSON message: nested too deeply") from None
+    if not isinstance(data, dict):
+        raise ProtocolError("", "a message must be a JSON object")
+    version = data.pop("v", None)
+    if type(version) is not int or version != PROTOCOL_VERSION:
+        raise ProtocolError("v", f"protocol version {schema._short(version)} not supported (this side speaks {PROTOCOL_VERSION})")
+    mtype = data.pop("type", None)
+    cls = _REGISTRY.get(mtype) if isinstance(mtype, str) else None
+    if cls is None:
+        raise ProtocolError("type", f"unknown message type {schema._short(mtype)}")
+    if expect is not None and not issubclass(cls, expect):
+        want = expect if isinstance(expect, tuple) else (expect,)
+        raise ProtocolError("type", f"expected a {' or '.join(c.TYPE for c in want)} message here, got {mtype!r}")
+    return schema.build(cls, data, mtype, ProtocolError)
+
+
+M = TypeVar("M", bound=Message)
+
+
+def decode_as(payload: bytes | bytearray | memoryview | None, cls: type[M]) -> M:
+    """:func:`decode` expecting exactly one message class, typed as it (``ProtocolError`` if not)."""
+    msg = decode(payload, cls)
+    if not isinstance(msg, cls):  # decode already refuses other types: a guard for the type checker
+        raise ProtocolError("type", f"expected a {cls.TYPE} message")
+    return msg
+
+
+def error_reply(err: Exception) -> bytes:
+    """A refusal saying why (cut to the reply's limit)."""
+    text = str(err)
+    if len(text) > 4 * MAX_TEXT:
+        text = text[: 4 * MAX_TEXT - 3] + "..."
+    return encode(Reply(ok=False, error=text))
+
+
+def ok_reply(**detail: Any) -> bytes:
+    return encode(Reply(ok=True, detail=detail))

@@ -1,0 +1,97 @@
+"""Zenoh callbacks that turn any input into an answer or a logged refusal, never a traceback.
+
+Every queryable and subscriber of the daemon, the session service and the panel is wrapped
+here, so the whole class of failure stays fixed rather than each handler catching what it
+thought of:
+
+* :func:`queryable`: the handler gets the payload and returns the reply's bytes; a
+  :class:`ValueError` (which :class:`exo_protocol.wire.ProtocolError` is) becomes a refusal
+  saying why, anything else a refusal saying it was an internal error (logged in one line,
+  with the error's type, no traceback). The query is always answered.
+* :func:`subscriber`: the handler gets the payload; whatever it raises is logged in one
+  line and the sample is dropped.
+
+Logging is rate-limited per callback (one line per ``LOG_EVERY_S``, with the count of the
+refusals in between), so a flood of hostile messages cannot fill a disk or a journal.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+import zenoh
+
+from exo_protocol import wire
+
+LOG_EVERY_S = 5.0
+
+
+class _RateLimitedLog:
+    def __init__(self, log: logging.Logger, what: str) -> None:
+        self.log, self.what = log, what
+        self._lock = threading.Lock()
+        self._last = -float("inf")
+        self._quiet = 0
+
+    def __call__(self, level: int, text: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if now - self._last < LOG_EVERY_S:
+                self._quiet += 1
+                return
+            quiet, self._quiet, self._last = self._quiet, 0, now
+        more = f" ({quiet} more since the last line)" if quiet else ""
+        self.log.log(level, "%s: %s%s", self.what, text[:500], more)
+
+
+def _payload(x: zenoh.Query | zenoh.Sample) -> bytes | None:
+    p = x.payload
+    return None if p is None else p.to_bytes()
+
+
+def queryable(
+    handler: Callable[[bytes | None], bytes],
+    log: logging.Logger,
+    what: str,
+    refuse: Callable[[str], bytes] = lambda why: wire.encode(wire.Reply(ok=False, error=why)),
+) -> Callable[[zenoh.Query], None]:
+    """A queryable callback: every query gets ``handler``'s reply or a refusal saying why."""
+    note = _RateLimitedLog(log, what)
+
+    def on_query(query: zenoh.Query) -> None:
+        try:
+            reply = handler(_payload(query))
+        except ValueError as err:  # refused on its merits: malformed, out of bounds, wrong state
+            note(logging.INFO, f"refused: {err}")
+            reply = refuse(_clip(str(err)))
+        except Exception as err:  # noqa: BLE001 - an answer, whatever went wrong
+            note(logging.ERROR, f"internal error: {type(err).__name__}: {err}")
+            reply = refuse(_clip(f"internal error: {type(err).__name__}: {err}"))
+        try:
+            query.reply(query.key_expr, reply)
+        except Exception as err:  # noqa: BLE001 - the querier is gone: nothing to answer
+            note(logging.INFO, f"reply not sent: {err}")
+
+    return on_query
+
+
+def subscriber(handler: Callable[[bytes | None], None], log: logging.Logger, what: str) -> Callable[[zenoh.Sample], None]:
+    """A subscriber callback: a sample ``handler`` refuses is logged (rate-limited) and dropped."""
+    note = _RateLimitedLog(log, what)
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        try:
+            handler(_payload(sample))
+        except ValueError as err:
+            note(logging.WARNING, f"dropped: {err}")
+        except Exception as err:  # noqa: BLE001 - a bad sample must not kill a zenoh thread
+            note(logging.ERROR, f"dropped after an internal error: {type(err).__name__}: {err}")
+
+    return on_sample
+
+
+def _clip(text: str, limit: int = 4 * wire.MAX_TEXT) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -1,0 +1,69 @@
+"""The panel's telemetry handling without a browser: wire checks, batches by column name, the window."""
+
+import numpy as np
+import pytest
+
+from exo_panel.panel import COL, PanelData, batch_array, thin_rows
+from exo_pbbo.session.service import FeltTorque
+from exo_protocol import wire
+
+
+def _telemetry(columns, rows) -> bytes:
+    return wire.encode(wire.Telemetry(columns=columns, rows=rows), validate=False)
+
+
+def test_a_ragged_or_doubled_telemetry_batch_is_refused_with_why():
+    with pytest.raises(wire.ProtocolError, match=r"rows\[1\]: has 1 entries, but columns name 2"):
+        wire.decode(_telemetry(["t", "phase"], [[0.0, 1.0], [0.1]]), wire.Telemetry)
+    with pytest.raises(wire.ProtocolError, match="twice"):
+        wire.decode(_telemetry(["t", "t"], [[0.0, 1.0]]), wire.Telemetry)
+    ok = wire.decode(_telemetry(["t", "phase"], [[0.0, None]]), wire.Telemetry)
+    assert ok.rows == [[0.0, None]]
+
+
+def test_batches_are_read_by_column_name_and_none_is_nan():
+    b = batch_array(["speed", "extra", "t"], [[1.2, 9.0, 5.0], [None, 9.0, 5.005]])
+    assert b.shape == (2, len(COL))
+    assert b[:, COL["t"]].tolist() == [5.0, 5.005]
+    assert b[0, COL["speed"]] == 1.2 and np.isnan(b[1, COL["speed"]])
+    assert np.isnan(b[:, COL["phase"]]).all()  # not sent: not drawn
+    with pytest.raises(ValueError, match="'t'"):
+        batch_array(["phase"], [[3.0]])
+    assert batch_array(["t"], []).shape == (0, len(COL))
+
+
+def test_the_window_keeps_the_newest_rows_and_drops_whole_old_batches():
+    d = PanelData(window_rows=50)
+    t = 0
+    for n in (30, 30, 30, 7, 0, 40):
+        batch = np.full((n, len(COL)), np.nan)
+        batch[:, COL["t"]] = np.arange(t, t + n)
+        t += n
+        with d.lock:
+            d.add_rows(batch)
+            rows = d.rows()
+        assert len(rows) == min(t, 50)
+        assert rows[-1, COL["t"]] == t - 1
+        assert np.all(np.diff(rows[:, COL["t"]]) == 1.0)
+        assert d.n_rows - len(d.batches[0]) < 50  # nothing kept that the window cannot show
+    assert d.samples_received == t
+    assert PanelData(10).rows().shape == (0, len(COL))
+
+
+def test_felt_torque_ignores_a_batch_without_its_columns():
+    f = FeltTorque()
+    f.start()
+    f.on_telemetry(wire.Telemetry(columns=["t", "phase"], rows=[[0.0, 10.0]]))
+    f.on_telemetry(wire.Telemetry(columns=["phase", "tau_true_l", "tau_hat_l"], rows=[[10.0, None, 2.0]]))
+    curve = f.stop()
+    assert np.allclose(curve, 2.0)  # only the second batch, its NDOB estimate for lack of truth
+
+
+def test_thin_rows_keeps_the_newest_and_at_most_the_limit():
+    rows = np.arange(1601.0)[:, None]
+    out = thin_rows(rows, 400)
+    assert len(out) <= 400 and out[-1, 0] == 1600.0 and np.all(np.diff(out[:, 0]) == 5.0)
+    assert len(thin_rows(rows[:300], 400)) == 300
+    assert len(thin_rows(rows[:801], 400)) == 267 and thin_rows(rows[:801], 400)[-1, 0] == 800.0
+    with pytest.raises(ValueError, match="max_rows"):
+        thin_rows(rows, 0)

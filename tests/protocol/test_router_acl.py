@@ -1,0 +1,183 @@
+"""The sample router config: mutual TLS, user/password and an ACL that lets only the laptop command the exo."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from exo_protocol import wire
+from tests.helpers import EXO, free_port, needs
+
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = needs("openssl")
+
+
+def make_certs(d: Path) -> None:
+    def run(*args):
+        subprocess.run(["openssl", *args], cwd=d, check=True, capture_output=True)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2",
+        "-subj", "/CN=exo-test-ca")  # fmt: skip
+    for n in ("router", "exo1", "laptop", "observer"):
+        run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{n}-key.pem", "-out", f"{n}.csr", "-subj", f"/CN={n}")
+        (d / f"{n}.ext").write_text(
+            "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
+            "keyUsage=digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth,clientAuth\n"
+        )
+        run("x509", "-req", "-in", f"{n}.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial", "-out", f"{n}.pem", "-days", "2",
+            "-extfile", f"{n}.ext")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def router(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tls")
+    make_certs(d)
+    (d / "cred.txt").write_text("exo1:pw-exo\nlaptop:pw-laptop\nobserver:pw-obs\n")
+    port = free_port()
+    conf = zenoh.Config.from_file(str(ROOT / "config" / "zenoh-router.json5"))
+    conf.insert_json5("listen/endpoints", json.dumps([f"tls/localhost:{port}"]))
+    for key, name in (("root_ca_certificate", "ca.pem"), ("listen_certificate", "router.pem"), ("listen_private_key", "router-key.pem")):
+        conf.insert_json5(f"transport/link/tls/{key}", json.dumps(str(d / name)))
+    conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(d / "cred.txt")))
+    session = zenoh.open(conf)
+    yield d, port
+    session.close()
+
+
+def client(d: Path, port: int, user: str, password: str, cert: str | None = None) -> zenoh.Session:
+    """A client with ``cert``'s certificate (default: ``user``'s) and ``user``'s credentials."""
+    cert = cert or user
+    c = zenoh.Config()
+    for key, value in {
+        "mode": "client",
+        "connect/endpoints": [f"tls/localhost:{port}"],
+        "scouting/multicast/enabled": False,
+        "transport/link/tls/root_ca_certificate": str(d / "ca.pem"),
+        "transport/link/tls/enable_mtls": True,
+        "transport/link/tls/connect_certificate": str(d / f"{cert}.pem"),
+        "transport/link/tls/connect_private_key": str(d / f"{cert}-key.pem"),
+        "transport/auth/usrpwd/user": user,
+        "transport/auth/usrpwd/password": password,
+    }.items():
+        c.insert_json5(key, json.dumps(value))
+    return zenoh.open(c)
+
+
+def test_only_the_laptop_commands_everyone_observes(router):
+    d, port = router
+    k = wire.keys("exo1")
+    exo = client(d, port, "exo1", "pw-exo")
+    laptop = client(d, port, "laptop", "pw-laptop")
+    observer = client(d, port, "observer", "pw-obs")
+    try:
+        q = exo.declare_queryable(k.estop, lambda q: q.reply(q.key_expr, wire.ok_reply()))
+        pub = exo.declare_publisher(k.telemetry)
+        seen = []
+        sub = observer.declare_subscriber(k.telemetry, lambda s: seen.append(s))
+        time.sleep(1.0)
+        pub.put(b"sample")
+        deadline = time.monotonic() + 5
+        while not seen and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert seen, "an observer receives telemetry"
+        assert [r.ok is not None for r in laptop.get(k.estop, timeout=3)] == [True], "the laptop may e-stop"
+        assert not [r for r in observer.get(k.estop, timeout=2) if r.ok is not None], "an observer may not"
+        sub.undeclare()
+        q.undeclare()
+    finally:
+        for s in (observer, laptop, exo):
+            s.close()
+
+
+PASSWORDS = {"exo1": "pw-exo", "laptop": "pw-laptop", "observer": "pw-obs"}
+
+
+def _commands_through(session: zenoh.Session, k: wire.KeyExprs) -> list[str]:
+    """Which of the laptop's command kinds reach a queryable from ``session``."""
+    kinds = {
+        "estop": k.estop, "apply": k.apply, "table": k.table, "state": k.state, "trial": k.trial, "vote": k.vote,
+        "session_control": k.session_control,
+    }  # fmt: skip
+    return [name for name, key in kinds.items() if any(r.ok is not None for r in session.get(key, timeout=1.5))]
+
+
+def test_every_certificate_and_username_that_do_not_belong_together_get_nothing_through(router):
+    d, port = router
+    k = wire.keys("exo1")
+    exo = client(d, port, "exo1", "pw-exo")
+    laptop = client(d, port, "laptop", "pw-laptop")
+    reply = lambda q: q.reply(q.key_expr, wire.ok_reply())  # noqa: E731
+    served = [exo.declare_queryable(key, reply) for key in (k.estop, k.apply, k.table, k.state, k.trial)]
+    served += [laptop.declare_queryable(key, reply) for key in (k.vote, k.session_control)]
+    try:
+        time.sleep(1.0)
+        own = client(d, port, "laptop", "pw-laptop")
+        try:
+            assert set(_commands_through(own, k)) == {"estop", "apply", "table", "state", "trial", "vote", "session_control"}
+        finally:
+            own.close()
+        for cert in PASSWORDS:
+            for user, password in PASSWORDS.items():
+                if cert == user:
+                    continue
+                try:
+                    s = client(d, port, user, password, cert=cert)
+                except zenoh.ZError:
+                    continue  # refused at the door is fine too
+                try:
+                    assert _commands_through(s, k) == [], f"certificate {cert} with the password of {user}"
+                finally:
+                    s.close()
+        exo_side = client(d, port, "exo1", "pw-exo")  # the exo itself may neither vote nor command
+        try:
+            assert _commands_through(exo_side, k) == []
+        finally:
+            exo_side.close()
+    finally:
+        for q in served:
+            q.undeclare()
+        laptop.close()
+        exo.close()
+
+
+def test_wrong_password_is_refused(router):
+    d, port = router
+    with pytest.raises(zenoh.ZError):
+        client(d, port, "laptop", "wrong").close()
+
+
+def test_router_command_starts_and_stops():
+    port = free_port()
+    cmd = [EXO, "router", "--listen", f"tcp/127.0.0.1:{port}"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    try:
+        assert "router" in proc.stdout.readline()
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0 and "router stopped" in out
+
+
+def test_router_stops_when_sigterm_lands_on_another_thread():
+    """The kernel may hand a process's SIGTERM to any thread (zenoh has many): the main thread
+    must still notice. Here a helper thread takes the signal itself, deterministically."""
+    port = free_port()
+    code = (
+        "import signal, threading, time\n"
+        "from exo_protocol import zenoh_router as router\n"
+        "def hit():\n"
+        "    time.sleep(1.5)\n"
+        "    signal.pthread_kill(threading.get_ident(), signal.SIGTERM)\n"
+        "threading.Thread(target=hit, daemon=True).start()\n"
+        f"raise SystemExit(router.main(['--listen', 'tcp/127.0.0.1:{port}']))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=20)
+    assert proc.returncode == 0 and "router stopped" in proc.stdout, proc.stderr

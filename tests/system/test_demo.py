@@ -1,0 +1,35 @@
+"""The README's main command, shortened: the whole product on the simulated exo."""
+
+import json
+import subprocess
+
+from tests.helpers import EXO
+
+
+def test_demo_quick_runs_everything_and_summarizes(tmp_path):
+    out = tmp_path / "demo"
+    res = subprocess.run(
+        [EXO, "demo", "--quick", "--out", str(out), "--speeds", "0.6,1.4", "--port", "0"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr + res.stdout
+    assert "panel:" in res.stdout and "SUMMARY" in res.stdout
+    assert "VA at 0.6 m/s" in res.stdout and "VA at 1.4 m/s" in res.stdout
+    s = json.loads((out / "summary.json").read_text())
+    assert set(s["speeds"]) == {"0.6", "1.4"}
+    for r in s["speeds"].values():
+        assert 0.0 <= r["va"] <= 1.0 and len(r["best"]) == 6
+    rt = s["route"]
+    assert 40 <= rt["walked_m"] < 41 and rt["rmse_true_vs_desired_nm"] < 0.3 and rt["rmse_speed_mps"] < 0.05 and not rt["faults"]
+    # The optimized profiles reached the daemon's table, which the outdoor walk used.
+    table = (out / "profiles.yaml").read_text()
+    assert "speed_mps: 0.6" in table and "speed_mps: 1.4" in table
+    assert (out / "summary.md").exists() and list(out.glob("session-*.png"))
+    # The walks were recorded and the summary links the recording.
+    from exo_protocol.recording.reader import read_topics
+
+    marks, st = read_topics(out / "recording.mcap", {"/study/conditions", "/session/events", "/exo/gait_events"})
+    assert st.complete and st.counts["/exo/telemetry/left"] > 100
+    assert [m["condition"] for m in marks["/study/conditions"]].count("PbBO session") == 4  # start and end at 2 speeds
+    assert {e["kind"] for e in marks["/session/events"]} >= {"applied", "vote", "done"} and marks["/exo/gait_events"]
+    assert "(recording.mcap)" in (out / "summary.md").read_text() and s["recording"]["messages"] > 0
