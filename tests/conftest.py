@@ -19,6 +19,7 @@ def _fingerprint(folder: Path) -> dict[str, bytes]:
 
 _repo_config_before = _fingerprint(REPO_CONFIG)
 
+from tests import shipped  # noqa: E402
 from tests.helpers import MAY_SKIP, TOOLS, RunningDaemon, free_port  # noqa: E402
 
 _skipped_areas: dict[str, int] = {}
@@ -48,6 +49,7 @@ _changed_key = pytest.StashKey[list[str]]()
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     """Fail the run if a test changed the repository's ``config/`` (and put it back)."""
+    shipped.remove()
     shutil.rmtree(_config_copy, ignore_errors=True)
     after = _fingerprint(REPO_CONFIG)
     changed = sorted(set(after) ^ set(_repo_config_before) | {n for n in after if after[n] != _repo_config_before.get(n)})

@@ -1,9 +1,12 @@
-"""`exo daemon run` exactly as the systemd unit starts it, against motors in a process of their own.
+"""`exo daemon run` exactly as the systemd unit starts it, as shipped, against motors in a
+process of their own.
 
-The unit's ExecStart line is read from systemd/exo-daemon.service and run with the unit's
-environment (EXO_CONFIG_DIR, a NOTIFY_SOCKET this test listens on, WATCHDOG_USEC from
-WatchdogSec). The motors are `exo motors simulate`, reached through python-can's real
-socketcand interface (CAN over TCP), so nothing of the daemon is special-cased.
+The daemon is the ``exo-daemon`` wheel installed alone into a clean venv outside the checkout
+(:mod:`tests.shipped`), as on the exo's computer. The unit's ExecStart line is read from the
+unit that wheel ships and run with the unit's environment (EXO_CONFIG_DIR, a NOTIFY_SOCKET
+this test listens on, WATCHDOG_USEC from WatchdogSec). The motors are that venv's
+`exo motors simulate`, reached through python-can's real socketcand interface (CAN over TCP),
+so nothing of the daemon is special-cased. The config folder is a copy of the shipped config.
 """
 
 from __future__ import annotations
@@ -15,8 +18,8 @@ import shlex
 import shutil
 import signal
 import socket
+import sqlite3
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -28,23 +31,40 @@ import zenoh
 from exo_protocol import wire
 from exo_protocol.zenoh_session import make_config
 from tests.helpers import free_port, wait_for
+from tests.shipped import shipped
 
-ROOT = Path(__file__).resolve().parents[2]
-UNIT = ROOT / "systemd" / "exo-daemon.service"
-EXO = Path(sys.executable).with_name("exo")
+pytestmark = pytest.mark.slow
+
+
+def _installed(what: str) -> Path:
+    """A path in the shipped exo venv's ``exo_daemon`` package data."""
+    venv = shipped().exo
+    code = f"import importlib.resources as r; print(r.files('exo_daemon').joinpath('data', {what!r}))"
+    out = subprocess.run([str(venv.python), "-c", code], capture_output=True, text=True, check=True, cwd=venv.path, env=venv.env())
+    return Path(out.stdout.strip())
+
+
+def exo() -> Path:
+    """The shipped exo venv's ``exo`` command."""
+    return shipped().exo.exo
+
+
+def unit() -> Path:
+    """The systemd unit the daemon's wheel ships."""
+    return _installed("systemd") / "exo-daemon.service"
 
 
 def unit_setting(name: str) -> str:
-    m = re.search(rf"^{name}=(.*)$", UNIT.read_text(), re.M)
+    m = re.search(rf"^{name}=(.*)$", unit().read_text(), re.M)
     assert m, f"the unit has no {name}="
     return m.group(1).strip()
 
 
 def exec_start() -> list[str]:
-    """The unit's ExecStart, with this checkout's `exo` in place of the installed path."""
+    """The unit's ExecStart, with the shipped venv's `exo` in place of the installed path."""
     argv = shlex.split(unit_setting("ExecStart"))
     assert Path(argv[0]).name == "exo" and argv[1:] == ["daemon", "run"], argv
-    return [str(EXO), *argv[1:]]
+    return [str(exo()), *argv[1:]]
 
 
 def watchdog_usec() -> str:
@@ -87,9 +107,9 @@ class NotifySocket:
 
 
 def config_folder(tmp: Path, can_port: int, zenoh_port: int, **safety) -> Path:
-    """A copy of config/ set up as on an exo whose CAN is the simulated motors' socketcand."""
+    """A copy of the shipped config set up as on an exo whose CAN is the simulated motors' socketcand."""
     folder = tmp / "etc-exo-pbbo"
-    shutil.copytree(ROOT / "config", folder)
+    shutil.copytree(_installed("config"), folder)
     exo = yaml.safe_load((folder / "exo.yaml").read_text())
     exo["can"] |= {"interface": "socketcand", "channel": "can0", "host": "127.0.0.1", "port": can_port}
     exo["network"] |= {"listen": [f"tcp/127.0.0.1:{zenoh_port}"], "lease_ms": 1000}
@@ -99,13 +119,15 @@ def config_folder(tmp: Path, can_port: int, zenoh_port: int, **safety) -> Path:
 
 
 class Motors:
-    """`exo motors simulate` on a free port; ``lines`` is what it printed."""
+    """`exo motors simulate` on a free port; ``lines`` is what it printed. ``realtime`` runs it
+    under SCHED_FIFO (root only), as the daemon's control thread runs on the exo."""
 
-    def __init__(self, folder: Path, port: int) -> None:
-        cmd = [str(EXO), "motors", "simulate", "--config", str(folder), "--port", str(port)]
-        self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"}
-        )
+    def __init__(self, folder: Path, port: int, realtime: bool = False) -> None:
+        venv = shipped().exo
+        cmd = [str(venv.exo), "motors", "simulate", "--config", str(folder), "--port", str(port)]
+        if realtime:
+            cmd = ["chrt", "-f", "40", *cmd]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=venv.env(), cwd=folder)
         self.lines: list[str] = []
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
@@ -136,9 +158,10 @@ def deployment(tmp_path):
     motors.close()
 
 
-def start_daemon(folder: Path, notify: NotifySocket, **env: str) -> subprocess.Popen:
-    unit_env = {"EXO_CONFIG_DIR": str(folder), "NOTIFY_SOCKET": str(notify.path), "WATCHDOG_USEC": watchdog_usec(), "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen(exec_start(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ | unit_env | env)
+def start_daemon(folder: Path, notify: NotifySocket, stderr=subprocess.PIPE, **env: str) -> subprocess.Popen:
+    unit_env = {"EXO_CONFIG_DIR": str(folder), "NOTIFY_SOCKET": str(notify.path), "WATCHDOG_USEC": watchdog_usec()}
+    venv_env = shipped().exo.env()
+    return subprocess.Popen(exec_start(), stdout=subprocess.PIPE, stderr=stderr, text=True, env=venv_env | unit_env | env, cwd=folder)
 
 
 class Watch:
@@ -189,11 +212,11 @@ def test_exec_start_runs_as_the_unit_does(deployment):
         # assistance on, as a person would from the laptop (after a reset, if the loaded test
         # machine let a reply come late at start: a fault until it is reset, as it must be)
         for _ in range(5):
-            res = subprocess.run([str(EXO), "assist", "on", "--connect", endpoint], capture_output=True, text=True, timeout=30)
+            res = subprocess.run([str(exo()), "assist", "on", "--connect", endpoint], capture_output=True, text=True, timeout=30)
             if res.returncode == 0:
                 break
             assert "reset first" in res.stderr, res.stderr
-            assert subprocess.run([str(EXO), "assist", "reset", "--connect", endpoint], capture_output=True, timeout=30).returncode == 0
+            assert subprocess.run([str(exo()), "assist", "reset", "--connect", endpoint], capture_output=True, timeout=30).returncode == 0
             time.sleep(0.5)
         assert res.returncode == 0, res.stderr
         wait_for(lambda: watch.status.state == "assist" and watch.status.mode == "table", 10, "assistance on")
@@ -244,7 +267,85 @@ def test_sigterm_at_any_moment_of_start_up_is_a_clean_exit(deployment, delay_s):
 
 def test_a_missing_bus_is_one_line_and_exit_1_for_systemd_to_retry(tmp_path):
     folder = config_folder(tmp_path, free_port(), free_port())
-    res = subprocess.run(exec_start(), capture_output=True, text=True, timeout=60, env=os.environ | {"EXO_CONFIG_DIR": str(folder)})
+    env = shipped().exo.env() | {"EXO_CONFIG_DIR": str(folder)}
+    res = subprocess.run(exec_start(), capture_output=True, text=True, timeout=60, env=env, cwd=folder)
     assert res.returncode == 1
     assert "cannot open the socketcand bus" in res.stderr and "exo motors simulate" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+#: what the exo's computer must never load: the laptop's parts and their dependencies
+LAPTOP_ONLY = ("viser", "matplotlib", "bleak", "playwright", "exo_pbbo", "exo_panel", "exo_bench")
+
+
+def imported_modules(stderr: str) -> set[str]:
+    """The modules a process imported, from what ``PYTHONPROFILEIMPORTTIME=1`` made it print."""
+    found = set()
+    for line in stderr.splitlines():
+        if line.startswith("import time:") and "|" in line:
+            found.add(line.rsplit("|", 1)[1].strip())
+    return found
+
+
+@pytest.fixture
+def realtime_deployment(tmp_path):
+    """As :func:`deployment`, with the control thread at SCHED_FIFO 50 as on the exo
+    (``control.realtime_priority``) and the simulated motors at 40, when the test runs as root:
+    a busy machine then cannot starve either into a fault."""
+    can_port, zenoh_port = free_port(), free_port()
+    folder = config_folder(tmp_path, can_port, zenoh_port)
+    realtime = os.geteuid() == 0 and shutil.which("chrt") is not None
+    if realtime:
+        exo = yaml.safe_load((folder / "exo.yaml").read_text())
+        exo["control"]["realtime_priority"] = 50
+        (folder / "exo.yaml").write_text(yaml.safe_dump(exo, sort_keys=False))
+    motors = Motors(folder, can_port, realtime=realtime)
+    notify = NotifySocket(tmp_path / "notify.sock")
+    yield folder, motors, notify, f"tcp/127.0.0.1:{zenoh_port}"
+    notify.close()
+    motors.close()
+
+
+def test_the_deployed_daemon_imports_nothing_of_the_laptop_and_a_laptop_session_runs_against_it(realtime_deployment, tmp_path):
+    folder, motors, notify, endpoint = realtime_deployment
+    profile = tmp_path / "daemon-stderr.txt"  # the import profile is long: a file, not a pipe nobody drains
+    daemon = start_daemon(folder, notify, stderr=profile.open("w"), PYTHONPROFILEIMPORTTIME="1")
+    laptop = shipped().laptop
+    try:
+        wait_for(lambda: notify.times("READY=1"), 60, "READY=1 on NOTIFY_SOCKET")
+        # the laptop: its own venv, its own folder, reaching the daemon over Zenoh only
+        env = laptop.env() | {"EXO_CONFIG_DIR": str(tmp_path / "laptop-config")}
+        shutil.copytree(_installed("config"), tmp_path / "laptop-config")
+        pbbo_cfg = subprocess.run(
+            [str(laptop.python), "-c", "import importlib.resources as r; print(r.files('exo_pbbo').joinpath('data', 'config'))"],
+            capture_output=True, text=True, check=True, env=env, cwd=tmp_path,
+        ).stdout.strip()  # fmt: skip
+        shutil.copytree(pbbo_cfg, tmp_path / "laptop-config", dirs_exist_ok=True)
+        store = tmp_path / "sessions.db"
+        cmd = [str(laptop.exo), "session", "--store", str(store), "run", "--add-wearer", "--wearer", "kim", "--speed", "1.0",
+               "--simulated-wearer", "3", "--votes", "3", "--validation", "1", "--strides", "1", "--connect", endpoint,
+               "--quiet"]  # fmt: skip
+        # As a clinician would: assistance on; if the loaded test machine let a motor reply come
+        # late (a fault, as it must be), reset, assistance on again, and run the session again:
+        # it resumes where its store says.
+        for _ in range(4):
+            for op in ("reset", "on"):
+                subprocess.run([str(laptop.exo), "assist", op, "--connect", endpoint], capture_output=True, timeout=30, env=env)
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env, cwd=tmp_path)
+            if res.returncode == 0 or "in fault" not in res.stderr:
+                break
+        assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+        assert "optimized profile written to kim's table at 1 m/s" in res.stdout, res.stdout[-2000:]
+        with sqlite3.connect(store) as db:
+            assert db.execute("SELECT COUNT(*) FROM votes").fetchone()[0] == 4  # 3 votes + 1 validation pair
+        daemon.send_signal(signal.SIGTERM)
+        daemon.communicate(timeout=30)
+    finally:
+        if daemon.poll() is None:
+            daemon.kill()
+    err = profile.read_text()
+    assert daemon.returncode == 0, err[-3000:]
+    modules = imported_modules(err)
+    assert "exo_daemon.cli" in modules and "zenoh" in modules, "no import profile from the daemon"
+    loaded = sorted(m for m in modules if m.split(".")[0] in LAPTOP_ONLY)
+    assert not loaded, f"the deployed daemon imported the laptop's {loaded}"

@@ -1,0 +1,84 @@
+"""The wheels as a user installs them: what each side's venv holds, and what its commands do
+from outside the source tree (:mod:`tests.shipped`)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from tests.shipped import shipped
+
+pytestmark = pytest.mark.slow
+
+LAPTOP_ONLY = {"viser", "matplotlib", "bleak", "playwright", "exo-pbbo", "exo-panel", "exo-bench"}
+
+
+def run(venv, *args: str, cwd: Path, **env: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(venv.exo), *args], capture_output=True, text=True, timeout=120, cwd=cwd, env=venv.env() | env)
+
+
+def test_the_exos_venv_holds_the_daemon_and_nothing_of_the_laptop():
+    dists = shipped().exo.distributions()
+    assert {"exo-daemon", "exo-protocol"} <= set(dists)
+    assert not LAPTOP_ONLY & set(dists), f"the exo's venv has {sorted(LAPTOP_ONLY & set(dists))}"
+
+
+def test_the_laptops_venv_has_every_laptop_command_and_the_benchmarks_stay_out():
+    dists = shipped().laptop.distributions()
+    assert {"exo-pbbo", "exo-panel", "exo-daemon", "exo-protocol", "viser"} <= set(dists)
+    assert "exo-bench" not in dists
+
+
+def test_the_exos_commands_are_the_daemons_and_a_laptop_command_says_where_it_lives(tmp_path):
+    exo = shipped().exo
+    helped = run(exo, "--help", cwd=tmp_path)
+    assert helped.returncode == 0
+    for name in ("daemon", "motors", "assist", "install", "check-config"):
+        assert f"    {name}" in helped.stdout, helped.stdout
+    for name in ("session", "panel", "demo", "bench"):
+        assert f"    {name} " not in helped.stdout, helped.stdout
+    res = run(exo, "session", "list", cwd=tmp_path)
+    assert res.returncode == 2 and "no command 'session' here" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_fresh_user_runs_the_simulated_daemon_from_the_wheel_with_the_shipped_config(tmp_path):
+    exo = shipped().exo
+    home = tmp_path / "home"
+    res = run(exo, "daemon", "sim", "--duration", "2", cwd=tmp_path, HOME=str(home), XDG_CONFIG_HOME="", EXO_CONFIG_DIR="")
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "shutdown complete" in res.stdout
+    folder = home / ".config" / "exo-pbbo"
+    assert {"exo.yaml", "profiles.yaml"} <= {p.name for p in folder.iterdir()}, "the shipped config was not put in the user's folder"
+    checked = run(exo, "check-config", cwd=tmp_path, HOME=str(home), XDG_CONFIG_HOME="", EXO_CONFIG_DIR="")
+    assert checked.returncode == 0 and str(folder) in checked.stdout, checked.stderr
+
+
+def test_the_laptop_checks_its_own_files_and_the_exos(tmp_path):
+    laptop = shipped().laptop
+    home = tmp_path / "home"
+    res = run(laptop, "check-config", cwd=tmp_path, HOME=str(home), XDG_CONFIG_HOME="", EXO_CONFIG_DIR="")
+    assert res.returncode == 0, res.stderr
+    folder = home / ".config" / "exo-pbbo"
+    assert {"exo.yaml", "profiles.yaml", "pbbo.yaml", "protocol.yaml"} <= {p.name for p in folder.iterdir()}
+    (folder / "pbbo.yaml").write_text("optimizer: {theta: -1}\n")
+    bad = run(laptop, "check-config", cwd=tmp_path, HOME=str(home), XDG_CONFIG_HOME="", EXO_CONFIG_DIR="")
+    assert bad.returncode == 2 and "pbbo.yaml" in bad.stderr and "Traceback" not in bad.stderr
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="installing creates a system user: root only")
+def test_install_from_the_wheel_puts_the_shipped_config_and_unit_in_place(tmp_path):
+    exo = shipped().exo
+    root = tmp_path / "root"
+    (root / "etc").mkdir(parents=True)
+    for name in ("passwd", "group", "shadow", "gshadow"):
+        (root / "etc" / name).write_text("")
+    res = run(exo, "install", "--root", str(root), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    etc = root / "etc" / "exo-pbbo"
+    assert {p.name for p in etc.iterdir()} >= {"exo.yaml", "profiles.yaml", "zenoh-router.json5"}
+    assert "pbbo.yaml" not in {p.name for p in etc.iterdir()}, "the exo got the laptop's file"
+    unit = (root / "etc" / "systemd" / "system" / "exo-daemon.service").read_text()
+    assert f"ExecStart={exo.exo} daemon run" in unit
