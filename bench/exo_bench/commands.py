@@ -16,6 +16,7 @@ BENCHMARKS: dict[str, str] = {
     "panel": "exo_bench.panel",
     "outdoor": "exo_bench.outdoor",
     "recording": "exo_bench.recording",
+    "deploy": "exo_bench.deploy",
 }
 
 
