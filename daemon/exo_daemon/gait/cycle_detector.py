@@ -19,10 +19,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
-from scipy.optimize import curve_fit
 
 
 def speed_from_cycle(cycle_time_s: float, a: float, b: float, k: float) -> float:
@@ -38,19 +37,143 @@ def cycle_from_speed(speed_mps: float, a: float, b: float, k: float) -> float:
     return math.log(r) / k
 
 
-def fit_speed_model(cycle_times: Sequence[float], speeds: Sequence[float]) -> tuple[float, float, float]:
-    """Least-squares fit of ``(A, B, K)`` to (T, v) pairs (scipy); starts at the paper's values."""
+class SpeedFitRefused(ValueError):
+    """The (T, v) pairs cannot give ``v = A exp(K T) + B``; ``str()`` says why."""
+
+
+# The search for K runs over kappa = K * (T_max - T_min), the curve's bend across the data: the
+# residual's minimum lies within a few units of 0 for walking data; |kappa| = 60 is an exponential
+# that rises by e^60 across the pairs, a step rather than a curve.
+_KAPPA_MAX = 60.0
+_KAPPA_STEP = 0.25
+_INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+class _SeparableFit:
+    """For a fixed K, ``v = A exp(K T) + B`` is linear in A and B: their least squares in closed form.
+
+    With ``tau = T - mean(T)`` and the basis ``e(K) = (exp(K tau) - 1) / K`` (``= tau`` at K = 0,
+    continuous in K), the model is ``v = B' + c e(K)``, so that
+    ``c = sum (e - mean e)(v - mean v) / sum (e - mean e)^2``, ``B' = mean v - c mean e``, and
+    ``A = (c / K) exp(-K mean(T))``, ``B = B' - c / K``. ``S(K)`` is the sum of squared residuals.
+    """
+
+    def __init__(self, t: np.ndarray, v: np.ndarray) -> None:
+        self.t_mean = float(np.mean(t))
+        self.tau = t - self.t_mean
+        self.v = v
+
+    def basis(self, k: float) -> np.ndarray:
+        return self.tau.copy() if k == 0.0 else np.expm1(k * self.tau) / k
+
+    def solve(self, k: float) -> tuple[float, float, np.ndarray]:
+        """``(c, B', residuals v - B' - c e)`` at ``k`` (1/s)."""
+        e = self.basis(k)
+        de, dv = e - e.mean(), self.v - self.v.mean()
+        c = float(np.dot(de, dv) / np.dot(de, de))
+        b_prime = float(self.v.mean() - c * e.mean())
+        return c, b_prime, self.v - b_prime - c * e
+
+    def sse(self, k: float) -> float:
+        r = self.solve(k)[2]
+        return float(np.dot(r, r))
+
+    def stationarity(self, k: float) -> float:
+        """``sum r tau exp(K tau)``: zero where dS/dK is (``dS/dK = -2 (c / K)`` times it)."""
+        r = self.solve(k)[2]
+        return float(np.dot(r, self.tau * np.exp(k * self.tau)))
+
+
+def _golden_section(f: Callable[[float], float], lo: float, hi: float, tol: float) -> tuple[float, float, float]:
+    """Narrow ``[lo, hi]`` around a minimum of a unimodal ``f`` to width ``tol``, each step keeping
+    the ``1/phi = 0.618`` of the interval that holds the smaller of the two inner values.
+    Returns ``(best x, lo, hi)``."""
+    x1, x2 = hi - _INV_PHI * (hi - lo), lo + _INV_PHI * (hi - lo)
+    f1, f2 = f(x1), f(x2)
+    while hi - lo > tol:
+        if f1 <= f2:
+            hi, x2, f2 = x2, x1, f1
+            x1 = hi - _INV_PHI * (hi - lo)
+            f1 = f(x1)
+        else:
+            lo, x1, f1 = x1, x2, f2
+            x2 = lo + _INV_PHI * (hi - lo)
+            f2 = f(x2)
+    return (x1 if f1 <= f2 else x2), lo, hi
+
+
+def _secant_root(h: Callable[[float], float], x0: float, x1: float, within: tuple[float, float], steps: int = 8) -> float:
+    """A root of ``h`` by secant steps ``x <- x1 - h(x1) (x1 - x0) / (h(x1) - h(x0))`` from ``x0, x1``,
+    stopping at rounding or before a step would leave ``within``."""
+    h0, h1 = h(x0), h(x1)
+    for _ in range(steps):
+        if h1 == h0:
+            break
+        x2 = x1 - h1 * (x1 - x0) / (h1 - h0)
+        if not within[0] <= x2 <= within[1]:
+            break
+        x0, h0, x1, h1 = x1, h1, x2, h(x2)
+        if abs(x1 - x0) <= 4 * np.finfo(float).eps * abs(x1):
+            break
+    return x1
+
+
+def fit_speed_model(cycle_times: Sequence[float] | np.ndarray, speeds: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+    """Least-squares ``(A, B, K)`` of ``v = A exp(K T) + B`` (m/s, m/s, 1/s) to (T s, v m/s) pairs.
+
+    Minimises ``sum (A exp(K T_i) + B - v_i)^2``. For each K, A and B have a closed form
+    (:class:`_SeparableFit`), which leaves a one-dimensional ``S(K)``: scanned on a grid of
+    ``K (T_max - T_min)`` in [-60, 60] (steps of 0.25) to bracket its least value, narrowed by
+    golden-section search, then the root of ``dS/dK`` polished by secant steps within the
+    bracket (kept if closer to zero than golden section's). No starting guess is needed.
+
+    Raises :class:`SpeedFitRefused` (a ``ValueError``) for fewer than three pairs, non-finite
+    values, cycle times that are not > 0 or have fewer than three distinct values, a least
+    residual at the edge of the scan (the pairs do not follow an exponential: did not converge),
+    and a fit whose three parameters the pairs do not determine: K = 0 (a straight line), or
+    the Jacobian ``[exp(K tau), 1, A' tau exp(K tau)]`` (``tau = T - mean T``,
+    ``A' = A exp(K mean T)``), columns scaled to unit length, with a singular value below
+    ``sqrt(eps)`` of the largest.
+    """
     t = np.asarray(cycle_times, dtype=float)
     v = np.asarray(speeds, dtype=float)
-    if t.shape != v.shape or t.size < 3:
-        raise ValueError("need at least 3 (cycle time, speed) pairs of equal length")
+    if t.ndim != 1 or t.shape != v.shape or t.size < 3:
+        raise SpeedFitRefused("need at least 3 (cycle time, speed) pairs of equal length")
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v)) and np.all(t > 0)):
-        raise ValueError("cycle times must be positive and all values finite")
+        raise SpeedFitRefused("cycle times must be positive and all values finite")
+    distinct = np.unique(t)
+    if distinct.size == 1:
+        raise SpeedFitRefused(f"every cycle time is {distinct[0]:g} s: the pairs cannot show how speed changes with it")
+    if distinct.size < 3:
+        raise SpeedFitRefused(f"only {distinct.size} distinct cycle times: A, B and K need three or more")
 
-    def model(tt, a, b, k):
-        return a * np.exp(k * tt) + b
+    model = _SeparableFit(t, v)
+    span = float(distinct[-1] - distinct[0])
+    grid = np.arange(-_KAPPA_MAX, _KAPPA_MAX + _KAPPA_STEP / 2, _KAPPA_STEP) / span
+    i = int(np.argmin([model.sse(float(k)) for k in grid]))
+    if i == 0 or i == grid.size - 1:
+        raise SpeedFitRefused(
+            f"the fit did not converge: the residual keeps falling as K goes to {'-' if i == 0 else '+'}infinity"
+            " (the pairs do not follow an exponential)"
+        )
+    bracket = (float(grid[i - 1]), float(grid[i + 1]))
+    k, lo, hi = _golden_section(model.sse, *bracket, tol=1e-10 / span)
+    # S is flat at its minimum: compared values resolve K only to ~sqrt(eps) of it, while
+    # dS/dK crosses zero there and its root resolves K to rounding.
+    polished = _secant_root(model.stationarity, lo, hi, bracket)
+    if abs(model.stationarity(polished)) < abs(model.stationarity(k)):
+        k = polished
 
-    (a, b, k), _ = curve_fit(model, t, v, p0=(7.2, 0.2, -2.0), maxfev=20000)
+    if k == 0.0:
+        raise SpeedFitRefused("the fit is undetermined: the pairs lie on a straight line, which A exp(K T) + B only approaches as K -> 0")
+    c, b_prime, _ = model.solve(k)
+    a, b = c / k * math.exp(-k * model.t_mean), b_prime - c / k
+    u = np.exp(k * model.tau)
+    jac = np.column_stack([u, np.ones_like(u), (c / k) * model.tau * u])
+    norms = np.linalg.norm(jac, axis=0)
+    sv = np.linalg.svd(jac / norms, compute_uv=False) if np.all(norms > 0) else np.zeros(3)
+    if not (np.all(np.isfinite(sv)) and sv[-1] > math.sqrt(np.finfo(float).eps) * sv[0]):
+        raise SpeedFitRefused(f"the fit is undetermined (A {a:.3g}, B {b:.3g}, K {k:.3g}): the pairs do not pin the curve")
     return float(a), float(b), float(k)
 
 

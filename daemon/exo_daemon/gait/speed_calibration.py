@@ -4,8 +4,10 @@ Pairs ``(cycle time s, treadmill speed m/s)`` come from a file or from recording
 daemon at known treadmill speeds (``exo daemon calibrate --record --speed V``). A fit is
 refused, with the reason, when it could not mean anything: a row that is not two finite
 positive numbers (never silently skipped), fewer than three distinct speeds (three
-parameters), or a fit that did not converge or is undetermined. A fit that passes is
-reported with its quality: RMSE and R^2 over all pairs, and the mean residual per speed.
+parameters), only three pairs (nothing left over to judge the fit by), or a fit that did not
+converge or is undetermined (:func:`~exo_daemon.gait.cycle_detector.fit_speed_model`). A fit
+that passes is reported with its quality: RMSE and R^2 over all pairs, and the mean residual
+per speed.
 
 :func:`write_speed_model` puts A, B, K into ``exo.yaml``'s ``gait:`` section in place,
 keeping every comment and every other line, and only after the new file loads.
@@ -15,14 +17,13 @@ from __future__ import annotations
 
 import math
 import re
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import OptimizeWarning, curve_fit
 
+from exo_daemon.gait.cycle_detector import SpeedFitRefused, fit_speed_model
 from exo_protocol.config_loader import ConfigError
 
 
@@ -72,7 +73,7 @@ def _number(text: str) -> bool:
 
 
 def fit(pairs: Sequence[tuple[float, float]]) -> SpeedFit:
-    """Least-squares A, B, K (scipy, from the paper's values) with the fit's quality."""
+    """Least-squares A, B, K (:func:`~exo_daemon.gait.cycle_detector.fit_speed_model`) with the fit's quality."""
     if not pairs:
         raise CalibrationRefused("no pairs to fit")
     t = np.array([p[0] for p in pairs], dtype=float)
@@ -84,19 +85,18 @@ def fit(pairs: Sequence[tuple[float, float]]) -> SpeedFit:
         raise CalibrationRefused(
             f"need pairs at three or more speeds to fit A, B and K, got {len(speeds)} ({', '.join(f'{s:g}' for s in speeds)} m/s)"
         )
-
-    def model(tt: np.ndarray, a: float, b: float, k: float) -> np.ndarray:
-        return a * np.exp(k * tt) + b
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", OptimizeWarning)
-        try:
-            (a, b, k), cov = curve_fit(model, t, v, p0=(7.2, 0.2, -2.0), maxfev=20000)
-        except (RuntimeError, OptimizeWarning) as err:
-            raise CalibrationRefused(f"the fit did not converge: {err}") from None
-    if not np.all(np.isfinite(cov)) or k >= 0:
+    if t.size <= 3:
+        raise CalibrationRefused(
+            f"{t.size} pairs for 3 parameters: the curve passes through every pair, so the fit's quality cannot be estimated"
+            " (record more strides)"
+        )
+    try:
+        a, b, k = fit_speed_model(t, v)
+    except SpeedFitRefused as err:
+        raise CalibrationRefused(str(err)) from None
+    if k >= 0:
         raise CalibrationRefused(f"the fit is undetermined (A {a:.3g}, B {b:.3g}, K {k:.3g}): the pairs do not pin the curve")
-    pred = model(t, a, b, k)
+    pred = a * np.exp(k * t) + b
     res = pred - v
     ss_tot = float(np.sum((v - v.mean()) ** 2))
     r2 = 1.0 - float(np.sum(res**2)) / ss_tot if ss_tot > 0 else float("nan")
