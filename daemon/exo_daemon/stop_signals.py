@@ -1,7 +1,7 @@
 """SIGTERM and SIGINT during the daemon's start-up and run: a clean stop at any moment.
 
 This module imports nothing heavy, so the ``exo`` command installs the handlers before it
-imports the daemon (numpy, scipy, zenoh, python-can take a second or more to load); a
+imports the daemon (numpy, zenoh, python-can take a second or more to load); a
 signal in that time is remembered and ends the start-up cleanly instead of killing the
 process.
 """

@@ -275,7 +275,7 @@ def test_a_missing_bus_is_one_line_and_exit_1_for_systemd_to_retry(tmp_path):
 
 
 #: what the exo's computer must never load: the laptop's parts and their dependencies
-LAPTOP_ONLY = ("viser", "matplotlib", "bleak", "playwright", "exo_pbbo", "exo_panel", "exo_bench")
+LAPTOP_ONLY = ("viser", "matplotlib", "bleak", "playwright", "scipy", "exo_pbbo", "exo_panel", "exo_bench")
 
 
 def imported_modules(stderr: str) -> set[str]:

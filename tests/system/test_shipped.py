@@ -13,7 +13,7 @@ from tests.shipped import shipped
 
 pytestmark = pytest.mark.slow
 
-LAPTOP_ONLY = {"viser", "matplotlib", "bleak", "playwright", "exo-pbbo", "exo-panel", "exo-bench"}
+LAPTOP_ONLY = {"viser", "matplotlib", "bleak", "playwright", "scipy", "exo-pbbo", "exo-panel", "exo-bench"}
 
 
 def run(venv, *args: str, cwd: Path, **env: str) -> subprocess.CompletedProcess[str]:

@@ -58,6 +58,6 @@ def test_package_data_links_point_at_the_cards_folders():
 
 def test_the_exo_gets_only_what_the_daemon_needs():
     deps = {name_of(r) for r in project(ROOT / "daemon")["project"]["dependencies"]}
-    assert not deps & {"viser", "matplotlib", "bleak", "playwright", "threadpoolctl", "exo-pbbo", "exo-panel"}
+    assert not deps & {"viser", "matplotlib", "bleak", "playwright", "scipy", "threadpoolctl", "exo-pbbo", "exo-panel"}
     protocol = {name_of(r) for r in project(ROOT / "protocol")["project"]["dependencies"]}
     assert not protocol & {"viser", "matplotlib", "bleak", "playwright", "python-can", "scipy"}
