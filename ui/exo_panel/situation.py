@@ -2,23 +2,19 @@
 
 :func:`judge` returns the banners to show (most severe first, one colour per kind), which
 values are stale and how old, and for every action either ``None`` (it can act) or the
-reason it cannot, which the panel shows beside the disabled button. The rules:
+reason it cannot, which the panel shows beside the disabled button.
 
-* **offline**: the daemon's liveliness token is gone, or no status for ``STATUS_STALE_S``
-  (a hung daemon or a congested link keeps its token for a while);
-* **e-stop** / **fault**: the daemon's state is ``fault``; every reason it gives is listed,
-  an e-stop (a reason starting ``e-stop``) in its own colour;
-* **session service gone**: a session is under way (its last state is not ``done``) and
-  the service's liveliness token (``laptop/alive``) is gone;
-* **laptop lost**: the daemon says it no longer sees the laptop while a session is under
-  way, or its latest event says it fell back because the laptop was lost;
-* then warnings, a break (with its countdown), a pause, another holder's lease, and the
-  plain state (assisting, or no torque).
+Each banner is one rule, a small function of the :class:`Facts` of the snapshot, and
+:data:`BANNER_RULES` lists them most severe first: e-stop, fault, exo offline, session
+service gone, laptop lost, warning, break, paused, another holder's lease, and the plain
+state (assisting, no torque with the profile off, assistance off). Each action's reason is
+one rule too, in :data:`WHY_NOT`. Every rule's docstring says what it shows and what clears it.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from exo_panel.data import Snapshot
@@ -31,8 +27,6 @@ PROTOCOL_STALE_S = 5.0  # s without a protocol state: its countdown grey
 LAPTOP_EVENT_S = 120.0  # s (daemon clock) a "laptop lost" event keeps its banner without a session
 
 ACTIVE_PHASES = ("starting", "trial_A", "trial_B", "vote", "paused", "break")
-#: Every action the panel offers, each judged by :func:`judge`.
-ACTIONS = ("assist", "off", "reset", "profile", "profile_off", "wearer", "table", "try", "vote", "pause", "resume")
 
 _EVENT_T = re.compile(r"^t=(-?\d+(?:\.\d+)?)s ")
 
@@ -96,6 +90,23 @@ def wearer_name(name: str) -> str:
     return name if name else "default table"
 
 
+RESET_LINE = "Reset fault once it is safe: the exo then stays off until assistance is asked for."
+WALKING_PHASES = ("trial_A", "trial_B", "vote")
+# Why try again and vote wait, in a phase of a session under way that walks no option.
+NOT_WALKING_WHY = {
+    "paused": "the session is paused: resume first",
+    "break": "on a break: resume first",
+    "starting": "the session is starting",
+}
+# The service pauses a trial under way (at the vote it waits for the vote or a try again).
+PAUSE_WHY = {
+    "paused": "already paused",
+    "break": "on a break",
+    "vote": "at the vote: vote or try an option again",
+    "starting": "the session is starting",
+}
+
+
 def _laptop_event(st: wire.Status) -> str | None:
     """The daemon's latest event if it says the laptop was lost (and is recent on its own clock)."""
     if not st.events or "laptop lost" not in st.events[-1]:
@@ -116,172 +127,395 @@ def _mode_line(st: wire.Status) -> str:
     }.get(st.mode, st.mode)
 
 
-def judge(snap: Snapshot, device_id: str = "exo1") -> Situation:
-    """The banners, staleness and action reasons for ``snap`` (see the module's rules)."""
-    st, ss = snap.status, snap.session
-    st_age = snap.age(snap.status_at)
-    online = snap.exo.present and st is not None and st_age is not None and st_age <= STATUS_STALE_S
-    banners: list[Banner] = []
+def _estops(faults: list[str]) -> list[str]:
+    return [f for f in faults if f.lower().startswith("e-stop")]
 
-    # --- the exo --------------------------------------------------------------------------
-    if not online:
-        if st is None:
-            lines: tuple[str, ...] = (f"No word yet from the daemon of '{device_id}': is it running, and does --connect reach it?",)
-            banners.append(Banner("offline", "EXO OFFLINE", lines))
-        else:
-            gone = snap.age(snap.exo.since) if not snap.exo.present else None
-            first = (
-                f"The daemon's presence went away {fmt_age(gone)} ago."
-                if gone is not None
-                else f"No status for {fmt_age(st_age)}: the daemon may be stalled or the link congested."
-            )
-            banners.append(
-                Banner(
-                    "offline",
-                    "EXO OFFLINE",
-                    (first, f"What is shown is {fmt_age(st_age)} old (grey); buttons that need the exo are off."),
-                )
-            )
-    elif st is not None and st.state == "fault":
-        estops = [f for f in st.faults if f.lower().startswith("e-stop")]
-        others = [f for f in st.faults if f not in estops]
-        end = "Reset fault once it is safe: the exo then stays off until assistance is asked for."
-        if estops:
-            banners.append(Banner("estop", "E-STOP: torque is zero", (*estops, *others, end)))
-        else:
-            banners.append(Banner("fault", "FAULT: torque is zero", (*(st.faults or ["(the daemon gave no reason)"]), end)))
 
-    # --- the session and the laptop -------------------------------------------------------
-    active = ss is not None and ss.phase in ACTIVE_PHASES
-    session_age = snap.age(snap.session_at)
-    service_gone = active and not snap.service.present
-    if service_gone:
-        gone_for = snap.age(snap.service.since) if snap.service.since is not None else session_age
-        banners.append(
-            Banner(
-                "service_gone",
-                "SESSION SERVICE GONE",
-                (
-                    f"No session service for {fmt_age(gone_for)}: votes, try again and pause are off.",
-                    f"The session shown is {fmt_age(session_age)} old (grey). Every stored vote is kept:"
-                    " `exo session run` resumes at the same pair.",
-                ),
-            )
-        )
-    if online and st is not None:
-        lost_event = _laptop_event(st)
-        if (active and not st.laptop_present) or (lost_event and not st.laptop_present):
-            lines = ("The exo no longer sees the session's laptop.",)
-            lines += (f"Daemon: {lost_event}",) if lost_event else ("It falls back on its own (network.on_laptop_lost).",)
-            banners.append(Banner("laptop_lost", "LAPTOP LOST", lines))
-        if st.warnings:
-            banners.append(Banner("warning", "WARNING", tuple(st.warnings)))
+@dataclass(frozen=True)
+class Facts:
+    """What the rules read from one snapshot, worked out once (ages in seconds, None when never heard)."""
 
-    break_left = None
-    if active and ss is not None and not service_gone:
-        if ss.phase == "break":
-            left = ss.break_remaining_s
-            break_left = None if left is None else max(0.0, left - (session_age or 0.0))
-            title = "BREAK" + (f": {fmt_clock(break_left)} left" if break_left is not None else "")
-            banners.append(Banner("break", title, ("Rest now; Resume ends the break early.",)))
-        elif ss.phase == "paused":
-            banners.append(
-                Banner("paused", "SESSION PAUSED", (ss.message or "Resume walks the same pair again, the option from its start.",))
-            )
+    snap: Snapshot
+    device_id: str
+    status_age: float | None
+    online: bool  # the daemon's token is there and its status at most STATUS_STALE_S old
+    session_age: float | None
+    active: bool  # a session is under way: its last state is not done
+    service_gone: bool  # ... and the session service's token is gone
 
-    lease_holder = st.lease_holder if st is not None and online else ""
-    own_lease = lease_holder and active and ss is not None and ss.session_id == (st.lease_session if st else -1)
-    if lease_holder and not own_lease and st is not None:
-        banners.append(
-            Banner(
-                "lease",
-                f"Session {st.lease_session} holds the exo" if st.lease_session else f"{lease_holder} holds the exo",
-                (f"{lease_holder}, for {wearer_name(st.lease_wearer)}: the daemon refuses profile, wearer and table changes from others.",),
-            )
+    @classmethod
+    def of(cls, snap: Snapshot, device_id: str) -> Facts:
+        st, ss = snap.status, snap.session
+        status_age = snap.age(snap.status_at)
+        active = ss is not None and ss.phase in ACTIVE_PHASES
+        return cls(
+            snap=snap,
+            device_id=device_id,
+            status_age=status_age,
+            online=snap.exo.present and st is not None and status_age is not None and status_age <= STATUS_STALE_S,
+            session_age=snap.age(snap.session_at),
+            active=active,
+            service_gone=active and not snap.service.present,
         )
 
-    if online and st is not None and st.state != "fault":
-        if st.state == "assist" and st.mode != "off":
-            banners.append(Banner("assist", "ASSISTING", (_mode_line(st),)))
-        elif st.state == "assist":
-            banners.append(Banner("off", "NO TORQUE: profile off", ("Assistance is on but no profile is applied.",)))
-        else:
-            banners.append(Banner("off", "ASSIST OFF: no motor torque", (f"Profile when on: {_mode_line(st)}",)))
+    @property
+    def live(self) -> wire.Status | None:
+        """The daemon's status while it is online; None while it is offline."""
+        return self.snap.status if self.online else None
 
-    order = ("estop", "fault", "offline", "service_gone", "laptop_lost", "warning", "break", "paused", "lease", "assist", "off")
-    banners.sort(key=lambda b: order.index(b.kind))
+    @property
+    def running(self) -> wire.SessionState | None:
+        """The session under way while its service is there; None otherwise."""
+        return self.snap.session if self.active and not self.service_gone else None
 
-    # --- what each action can do now ------------------------------------------------------
-    why: dict[str, str | None] = dict.fromkeys(ACTIONS)
-    offline_why = "the exo is offline" + (f" (no status for {fmt_age(st_age)})" if st_age is not None else "")
-    fault = online and st is not None and st.state == "fault"
-    held = None
-    if lease_holder and st is not None:
-        who = f"session {st.lease_session} ({lease_holder})" if st.lease_session else lease_holder
-        held = f"{who} holds the exo: the daemon takes changes only from it"
-    for a in ("assist", "off", "reset", "profile", "profile_off", "wearer", "table"):
-        why[a] = offline_why if not online else None
-    if online and st is not None:
-        why["assist"] = "in fault: reset it first" if fault else ("already assisting" if st.state == "assist" else None)
-        why["off"] = None if st.state == "assist" else "no torque already"
-        why["reset"] = None if fault else "no fault to reset"
-        why["profile"] = held or ("in fault: reset it first" if fault else None)
-        why["profile_off"] = None  # no torque: the daemon never refuses it, whoever holds the exo
-        why["wearer"] = held
-        why["table"] = held or (None if snap.table is not None else "waiting for the daemon's table")
-    if ss is None or not active:
-        none = "no session running" if ss is None else f"session {ss.session_id} is done"
-        for a in ("try", "vote", "pause", "resume"):
-            why[a] = none
-    elif service_gone:
-        for a in ("try", "vote", "pause", "resume"):
-            why[a] = "the session service is gone"
-    else:
-        walking = ss.phase in ("trial_A", "trial_B", "vote")
-        phase_why = {
-            "paused": "the session is paused: resume first",
-            "break": "on a break: resume first",
-            "starting": "the session is starting",
-        }.get(ss.phase)
-        why["try"] = phase_why if not walking else (None if online else offline_why)
-        walked = set(ss.walked)
-        missing = [o for o in ("A", "B") if o not in walked]
-        if not walking:
-            why["vote"] = phase_why
-        elif missing:
-            seen = " and ".join(sorted(walked)) if walked else "neither"
-            why["vote"] = f"walk option {' and '.join(missing)} first (the daemon has confirmed {seen})"
-        # The service pauses a trial under way (at the vote it waits for the vote or a try again).
-        why["pause"] = {
-            "paused": "already paused",
-            "break": "on a break",
-            "vote": "at the vote: vote or try an option again",
-            "starting": "the session is starting",
-        }.get(ss.phase)
-        why["resume"] = (None if online else offline_why) if ss.phase in ("paused", "break") else "the session is not paused"
+    @property
+    def offline_why(self) -> str:
+        """Why an action that needs the exo cannot act while it is offline."""
+        return "the exo is offline" + (f" (no status for {fmt_age(self.status_age)})" if self.status_age is not None else "")
 
-    protocol_left = None
-    protocol_stale = False
+    @property
+    def held(self) -> str | None:
+        """Why the daemon takes no profile, wearer or table change from this panel: a session or a
+        protocol holds the exo (the panel sends no lease, so this holds for the session it shows too)."""
+        st = self.live
+        if st is None or not st.lease_holder:
+            return None
+        who = f"session {st.lease_session} ({st.lease_holder})" if st.lease_session else st.lease_holder
+        return f"{who} holds the exo: the daemon takes changes only from it"
+
+
+# --- the banners, most severe first ------------------------------------------------------------
+
+
+def estop(f: Facts) -> Banner | None:
+    """E-STOP: the daemon is in fault and a reason starts with 'e-stop'; the e-stops are listed
+    first, then every other reason. Clears when the daemon leaves fault (Reset fault)."""
+    st = f.live
+    if st is None or st.state != "fault":
+        return None
+    estops = _estops(st.faults)
+    if not estops:
+        return None
+    others = [r for r in st.faults if r not in estops]
+    return Banner("estop", "E-STOP: torque is zero", (*estops, *others, RESET_LINE))
+
+
+def fault(f: Facts) -> Banner | None:
+    """FAULT: the daemon is in fault with no e-stop among its reasons; every reason is listed.
+    Clears when the daemon leaves fault (Reset fault)."""
+    st = f.live
+    if st is None or st.state != "fault" or _estops(st.faults):
+        return None
+    return Banner("fault", "FAULT: torque is zero", (*(st.faults or ["(the daemon gave no reason)"]), RESET_LINE))
+
+
+def offline(f: Facts) -> Banner | None:
+    """EXO OFFLINE: no status yet, the daemon's liveliness token is gone, or its status is older
+    than ``STATUS_STALE_S`` (a hung daemon or a congested link keeps its token for a while).
+    Clears when a fresh status arrives while the token is there."""
+    if f.online:
+        return None
+    if f.snap.status is None:
+        return Banner(
+            "offline", "EXO OFFLINE", (f"No word yet from the daemon of '{f.device_id}': is it running, and does --connect reach it?",)
+        )
+    exo = f.snap.exo
+    gone = f.snap.age(exo.since) if not exo.present else None
+    first = (
+        f"The daemon's presence went away {fmt_age(gone)} ago."
+        if gone is not None
+        else f"No status for {fmt_age(f.status_age)}: the daemon may be stalled or the link congested."
+    )
+    return Banner(
+        "offline", "EXO OFFLINE", (first, f"What is shown is {fmt_age(f.status_age)} old (grey); buttons that need the exo are off.")
+    )
+
+
+def service_gone(f: Facts) -> Banner | None:
+    """SESSION SERVICE GONE: a session is under way and the service's token (``laptop/alive``)
+    is gone; the session's values are grey. Clears when the service's token is back."""
+    if not f.service_gone:
+        return None
+    since = f.snap.service.since
+    gone_for = f.snap.age(since) if since is not None else f.session_age
+    return Banner(
+        "service_gone",
+        "SESSION SERVICE GONE",
+        (
+            f"No session service for {fmt_age(gone_for)}: votes, try again and pause are off.",
+            f"The session shown is {fmt_age(f.session_age)} old (grey). Every stored vote is kept:"
+            " `exo session run` resumes at the same pair.",
+        ),
+    )
+
+
+def laptop_lost(f: Facts) -> Banner | None:
+    """LAPTOP LOST: the online daemon no longer sees the laptop, while a session is under way or
+    while its latest event says it fell back because the laptop was lost (quoted). Clears when
+    the daemon sees the laptop again, or, with no session under way, once another event is the
+    latest or that one is ``LAPTOP_EVENT_S`` old on the daemon's clock."""
+    st = f.live
+    if st is None or st.laptop_present:
+        return None
+    event = _laptop_event(st)
+    if not (f.active or event):
+        return None
+    said = f"Daemon: {event}" if event else "It falls back on its own (network.on_laptop_lost)."
+    return Banner("laptop_lost", "LAPTOP LOST", ("The exo no longer sees the session's laptop.", said))
+
+
+def warning(f: Facts) -> Banner | None:
+    """WARNING: every lasting problem the online daemon lists. Clears when it lists none."""
+    st = f.live
+    if st is None or not st.warnings:
+        return None
+    return Banner("warning", "WARNING", tuple(st.warnings))
+
+
+def break_left(f: Facts) -> float | None:
+    """Seconds left of the break under way, counted down from the session's last state (None: no break, or no countdown)."""
+    ss = f.running
+    if ss is None or ss.phase != "break" or ss.break_remaining_s is None:
+        return None
+    return max(0.0, ss.break_remaining_s - (f.session_age or 0.0))
+
+
+def on_break(f: Facts) -> Banner | None:
+    """BREAK with its countdown: the session (its service there) is on a break. The countdown
+    stops at 0:00; the banner clears when the service moves the session on (or Resume)."""
+    ss = f.running
+    if ss is None or ss.phase != "break":
+        return None
+    left = break_left(f)
+    title = "BREAK" + (f": {fmt_clock(left)} left" if left is not None else "")
+    return Banner("break", title, ("Rest now; Resume ends the break early.",))
+
+
+def paused(f: Facts) -> Banner | None:
+    """SESSION PAUSED with the service's reason: the session (its service there) is paused.
+    Clears when the service resumes it (Resume)."""
+    ss = f.running
+    if ss is None or ss.phase != "paused":
+        return None
+    return Banner("paused", "SESSION PAUSED", (ss.message or "Resume walks the same pair again, the option from its start.",))
+
+
+def lease(f: Facts) -> Banner | None:
+    """Another holder's lease: the online daemon says a session or a protocol other than the
+    session under way here holds the exo. Clears when the daemon says nobody (or this session) holds it."""
+    st = f.live
+    if st is None or not st.lease_holder:
+        return None
+    ss = f.snap.session
+    if f.active and ss is not None and ss.session_id == st.lease_session:
+        return None
+    return Banner(
+        "lease",
+        f"Session {st.lease_session} holds the exo" if st.lease_session else f"{st.lease_holder} holds the exo",
+        (f"{st.lease_holder}, for {wearer_name(st.lease_wearer)}: the daemon refuses profile, wearer and table changes from others.",),
+    )
+
+
+def assisting(f: Facts) -> Banner | None:
+    """ASSISTING with the profile it assists with: the online daemon assists with a profile on.
+    Clears on assistance off, profile off, a fault or offline."""
+    st = f.live
+    if st is None or st.state != "assist" or st.mode == "off":
+        return None
+    return Banner("assist", "ASSISTING", (_mode_line(st),))
+
+
+def profile_off(f: Facts) -> Banner | None:
+    """NO TORQUE: the online daemon assists with the profile off. Clears when a profile is applied."""
+    st = f.live
+    if st is None or st.state != "assist" or st.mode != "off":
+        return None
+    return Banner("off", "NO TORQUE: profile off", ("Assistance is on but no profile is applied.",))
+
+
+def assist_off(f: Facts) -> Banner | None:
+    """ASSIST OFF with the profile it would assist with: the online daemon is neither assisting
+    nor in fault. Clears on Assist on (or a fault, or offline)."""
+    st = f.live
+    if st is None or st.state in ("assist", "fault"):
+        return None
+    return Banner("off", "ASSIST OFF: no motor torque", (f"Profile when on: {_mode_line(st)}",))
+
+
+#: Every banner rule, most severe first: the panel shows their banners in this order.
+BANNER_RULES: tuple[Callable[[Facts], Banner | None], ...] = (
+    estop,
+    fault,
+    offline,
+    service_gone,
+    laptop_lost,
+    warning,
+    on_break,
+    paused,
+    lease,
+    assisting,
+    profile_off,
+    assist_off,
+)
+
+
+# --- why each action cannot act (None: it can) ------------------------------------------------
+
+
+def why_assist(f: Facts) -> str | None:
+    """Assist on: not while offline, in a fault, or already assisting."""
+    st = f.live
+    if st is None:
+        return f.offline_why
+    if st.state == "fault":
+        return "in fault: reset it first"
+    return "already assisting" if st.state == "assist" else None
+
+
+def why_off(f: Facts) -> str | None:
+    """Assist off: whenever the exo assists (and is online)."""
+    st = f.live
+    if st is None:
+        return f.offline_why
+    return None if st.state == "assist" else "no torque already"
+
+
+def why_reset(f: Facts) -> str | None:
+    """Reset fault: only in a fault (and online)."""
+    st = f.live
+    if st is None:
+        return f.offline_why
+    return None if st.state == "fault" else "no fault to reset"
+
+
+def why_profile(f: Facts) -> str | None:
+    """A profile (the table, transparent): not while offline, while a lease holds the exo, or in a fault."""
+    st = f.live
+    if st is None:
+        return f.offline_why
+    return f.held or ("in fault: reset it first" if st.state == "fault" else None)
+
+
+def why_profile_off(f: Facts) -> str | None:
+    """Profile off: whenever online (no torque: the daemon never refuses it, whoever holds the exo)."""
+    return None if f.online else f.offline_why
+
+
+def why_wearer(f: Facts) -> str | None:
+    """Select a wearer: not while offline or while a lease holds the exo."""
+    return f.held if f.online else f.offline_why
+
+
+def why_table(f: Facts) -> str | None:
+    """Edit or delete a row: not while offline, while a lease holds the exo, or before the daemon's table arrived."""
+    if not f.online:
+        return f.offline_why
+    return f.held or (None if f.snap.table is not None else "waiting for the daemon's table")
+
+
+def _no_session(f: Facts) -> str:
+    """Why no session action can act when no session runs with its service."""
+    ss = f.snap.session
+    if ss is None:
+        return "no session running"
+    if not f.active:
+        return f"session {ss.session_id} is done"
+    return "the session service is gone"
+
+
+def why_try(f: Facts) -> str | None:
+    """Try again: while an option is walked or voted on, with the exo online."""
+    ss = f.running
+    if ss is None:
+        return _no_session(f)
+    if ss.phase not in WALKING_PHASES:
+        return NOT_WALKING_WHY.get(ss.phase)
+    return None if f.online else f.offline_why
+
+
+def why_vote(f: Facts) -> str | None:
+    """Vote: once the daemon has confirmed both options walked (online or not: it goes to the service)."""
+    ss = f.running
+    if ss is None:
+        return _no_session(f)
+    if ss.phase not in WALKING_PHASES:
+        return NOT_WALKING_WHY.get(ss.phase)
+    walked = set(ss.walked)
+    missing = [o for o in ("A", "B") if o not in walked]
+    if not missing:
+        return None
+    seen = " and ".join(sorted(walked)) if walked else "neither"
+    return f"walk option {' and '.join(missing)} first (the daemon has confirmed {seen})"
+
+
+def why_pause(f: Facts) -> str | None:
+    """Pause: while a trial is walked."""
+    ss = f.running
+    if ss is None:
+        return _no_session(f)
+    return PAUSE_WHY.get(ss.phase)
+
+
+def why_resume(f: Facts) -> str | None:
+    """Resume: while paused or on a break, with the exo online."""
+    ss = f.running
+    if ss is None:
+        return _no_session(f)
+    if ss.phase not in ("paused", "break"):
+        return "the session is not paused"
+    return None if f.online else f.offline_why
+
+
+#: Each action the panel offers and its rule.
+WHY_NOT: dict[str, Callable[[Facts], str | None]] = {
+    "assist": why_assist,
+    "off": why_off,
+    "reset": why_reset,
+    "profile": why_profile,
+    "profile_off": why_profile_off,
+    "wearer": why_wearer,
+    "table": why_table,
+    "try": why_try,
+    "vote": why_vote,
+    "pause": why_pause,
+    "resume": why_resume,
+}
+#: Every action the panel offers.
+ACTIONS = tuple(WHY_NOT)
+
+
+def protocol_countdown(snap: Snapshot) -> tuple[float | None, bool]:
+    """A study protocol's seconds left (None: never heard) and whether its countdown is stale.
+
+    It publishes each second only while it counts down: a running countdown moves on with the
+    message's age, and greys at its last word after ``PROTOCOL_STALE_S``; any other phase keeps its word."""
     p_age = snap.age(snap.protocol_at)
-    if snap.protocol is not None and p_age is not None:
-        run = snap.protocol.phase == "running"  # it publishes each second only while it counts down
-        protocol_stale = run and p_age > PROTOCOL_STALE_S
-        protocol_left = max(0.0, snap.protocol.remaining_s - (p_age if run and not protocol_stale else 0.0))
-    h_age = snap.age(snap.heart_at)
+    if snap.protocol is None or p_age is None:
+        return None, False
+    run = snap.protocol.phase == "running"
+    stale = run and p_age > PROTOCOL_STALE_S
+    return max(0.0, snap.protocol.remaining_s - (p_age if run and not stale else 0.0)), stale
+
+
+def judge(snap: Snapshot, device_id: str = "exo1") -> Situation:
+    """The banners (:data:`BANNER_RULES`), staleness and action reasons (:data:`WHY_NOT`) for ``snap``."""
+    f = Facts.of(snap, device_id)
+    banners = tuple(b for rule in BANNER_RULES if (b := rule(f)) is not None)
+    protocol_left, protocol_stale = protocol_countdown(snap)
     tel_age = snap.age(snap.telemetry_at)
-    title = f"{device_id} · {banners[0].title}" if banners else device_id
+    h_age = snap.age(snap.heart_at)
     return Situation(
-        banners=tuple(banners),
-        online=online,
-        status_age=st_age,
-        telemetry_stale=not online or tel_age is None or tel_age > TELEMETRY_STALE_S,
+        banners=banners,
+        online=f.online,
+        status_age=f.status_age,
+        telemetry_stale=not f.online or tel_age is None or tel_age > TELEMETRY_STALE_S,
         telemetry_age=tel_age,
-        session_active=active,
-        session_stale=service_gone,
-        session_age=session_age,
-        why_not=why,
-        title=title,
-        break_left_s=break_left,
+        session_active=f.active,
+        session_stale=f.service_gone,
+        session_age=f.session_age,
+        why_not={action: rule(f) for action, rule in WHY_NOT.items()},
+        title=f"{device_id} · {banners[0].title}" if banners else device_id,
+        break_left_s=break_left(f),
         protocol_left_s=protocol_left,
         protocol_stale=protocol_stale,
         heart_stale=h_age is None or h_age > HEART_STALE_S,
