@@ -172,7 +172,7 @@ def test_the_scene_turns_each_thigh_by_its_hip_angle_and_sizes_the_arrow_by_torq
 
 def test_the_3d_pose_is_sent_at_most_scene_hz_times_a_second_or_at_every_push():
     def due(scene_hz, times):
-        view = SimpleNamespace(panel=SimpleNamespace(s=SimpleNamespace(scene_hz=scene_hz)), _pose_at=-np.inf)
+        view = SimpleNamespace(s=SimpleNamespace(scene_hz=scene_hz), _pose_at=-np.inf)
         return [View._pose_due(view, t) for t in times]  # type: ignore[arg-type]
 
     times = [0.0, 0.1, 0.5, 0.99, 1.0, 1.05, 2.2]

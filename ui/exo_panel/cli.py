@@ -10,7 +10,8 @@ import sys
 import time
 from pathlib import Path
 
-from exo_panel.panel import Panel, PanelSettings, PortBusy
+from exo_panel.panel import Panel, PortBusy
+from exo_panel.settings import PanelSettings
 from exo_protocol.zenoh_session import ZenohUnavailable
 
 

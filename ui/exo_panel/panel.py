@@ -13,7 +13,8 @@ What it listens to (``exo_protocol.wire``): telemetry, status, the table, the se
 study protocol's state, the heart rate, and the liveliness of the daemon (``alive``) and of
 the session service (``laptop/alive``). What it is judged to mean, and which action can act
 now, is :mod:`exo_panel.situation`; the HTML is :mod:`exo_panel.render`; the GUI of one server is
-:mod:`exo_panel.view`; the legs and exo in 3D are :mod:`exo_panel.scene`.
+:mod:`exo_panel.view`, whose buttons call this panel as their :class:`exo_panel.view.Actions`;
+the legs and exo in 3D are :mod:`exo_panel.scene`; the settings are :mod:`exo_panel.settings`.
 
 Every command goes to its authority (the daemon or the session service) and its answer is
 shown: a refusal with the authority's own reason, in the clicking browser's notification and
@@ -30,13 +31,13 @@ import time
 import uuid
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import viser
 import zenoh
 
 from exo_panel.data import COL, PanelData, Presence, Snapshot, batch_array, join_batches, thin_rows
+from exo_panel.settings import PanelSettings
 from exo_panel.situation import Situation, judge
 from exo_panel.view import View
 from exo_protocol import wire
@@ -53,25 +54,6 @@ SERVICE_TIMEOUT_S = 2.0  # s for the session service's (it answers from memory)
 
 class PortBusy(RuntimeError):
     pass
-
-
-@dataclass
-class PanelSettings:
-    device_id: str = "exo1"
-    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
-    host: str = "127.0.0.1"
-    port: int = 8080
-    observer_port: int | None = 8081
-    update_hz: float = 40.0  # pushes only when data changed: telemetry arrives at 30 batches/s
-    # The 3D pose's updates per second (None: at every push). Each one has every browser draw
-    # the scene again for a moment: a browser without a GPU spends a core on it at every push.
-    scene_hz: float | None = None
-    window_s: float = 4.0  # live plots show the last few gait cycles
-    plot_points: int = 400  # at most this many samples per live-plot series (every k-th, the newest always)
-    zenoh_config: str | None = None
-    panel_width_px: int = 720  # the main (right) panel: state and actions
-    plots_width_px: int = 600  # the live plots (left); the 3D scene takes what is between
 
 
 class Panel:
@@ -118,10 +100,10 @@ class Panel:
             z.liveliness().declare_subscriber(k.laptop_alive, self._on_presence("service"), history=True),
         ]
         self.servers.append(self._server(self.s.port))
-        self.views.append(View(self, self.servers[0], controls=True))
+        self.views.append(View(self.servers[0], self.s, actions=self))
         if self.s.observer_port is not None:
             self.servers.append(self._server(self.s.observer_port))
-            self.views.append(View(self, self.servers[1], controls=False))
+            self.views.append(View(self.servers[1], self.s, actions=None))
 
     def _server(self, port: int) -> viser.ViserServer:
         server = viser.ViserServer(host=self.s.host, port=port, verbose=False)

@@ -5,7 +5,7 @@ action in the main panel docked right (``PanelSettings.panel_width_px`` wide), t
 in the canvas between them. The main panel reads top down: banners (one colour per state),
 the big numbers, the e-stop, then tabs: Session (progress, try again, vote, pause), Exo
 (assistance, profile mode, wearer), Profiles (each speed's curve and numbers, edit or
-delete a row). The observer's server builds the same view with ``controls=False``: no
+delete a row). The observer's server builds the same view without :class:`Actions`: no
 button, form or callback that could command anything exists there.
 
 :meth:`View.refresh` sends only what changed: HTML when its text differs, plots when new
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 import viser
@@ -25,12 +25,10 @@ from viser import uplot
 from exo_panel import render
 from exo_panel.data import COL, Snapshot
 from exo_panel.scene import ExoScene
+from exo_panel.settings import PanelSettings
 from exo_panel.situation import Situation, fmt_age, wearer_name
 from exo_protocol import wire
 from exo_protocol.profile_curve import torque_curves
-
-if TYPE_CHECKING:
-    from exo_panel.panel import Panel
 
 PHASE = np.linspace(0.0, 100.0, 201).astype(np.float32)
 MAX_PAST = 60  # past proposals drawn (the latest)
@@ -132,16 +130,36 @@ def _torque_plot(
     )
 
 
-class View:
-    """Every GUI element of one server and how it is refreshed."""
+class Actions(Protocol):
+    """What the experimenter's view asks of the panel (:class:`exo_panel.panel.Panel`)."""
 
-    def __init__(self, panel: Panel, server: viser.ViserServer, controls: bool) -> None:
-        self.panel = panel
+    def click(self, area: str, op: str, arg: str) -> Callable[[viser.GuiEvent], None]:
+        """A button's callback that carries out ``area``/``op`` (``arg``) and shows its outcome."""
+        ...
+
+    def on_estop(self, event: viser.GuiEvent) -> None:
+        """The e-stop button's callback."""
+        ...
+
+    def latest_table(self) -> wire.Table | None:
+        """The daemon's latest table (its rows fill the form)."""
+        ...
+
+
+class View:
+    """Every GUI element of one server and how it is refreshed.
+
+    With ``actions`` it is the experimenter's view, its buttons calling them; without, the
+    observer's, which holds nothing that could command the exo.
+    """
+
+    def __init__(self, server: viser.ViserServer, settings: PanelSettings, actions: Actions | None) -> None:
         self.server = server
-        self.controls = controls
+        self.s = settings
+        self.controls = actions is not None
         self.lock = threading.Lock()  # the refresh thread and click callbacks both write here
         self._sent: dict[str, object] = {}
-        s = panel.s
+        s = settings
         gui = server.gui
         gui.configure_theme(control_width="large", dark_mode=False, show_logo=False, show_share_button=False)
         gui.main_panel.dock_right()
@@ -177,7 +195,7 @@ class View:
 
         # --- the main panel: state first --------------------------------------------------------
         gui.add_html(render.CSS)
-        title = "exo-pbbo panel" if controls else "exo-pbbo observer (read-only)"
+        title = "exo-pbbo panel" if self.controls else "exo-pbbo observer (read-only)"
         self.head = gui.add_html(f'<div class="exo-head"><b>{title}</b> · device {render.esc(s.device_id)}</div>')
         self.banner = gui.add_html("")
         self.tiles = gui.add_html("")
@@ -186,16 +204,16 @@ class View:
         self.reset: viser.GuiButtonHandle | None = None
         self.results: dict[str, viser.GuiHtmlHandle] = {}
         self.why: dict[str, viser.GuiHtmlHandle] = {}
-        if controls:
+        if actions is not None:
             self.estop = gui.add_button("E-STOP", color="red")
-            self.estop.on_click(panel.on_estop)
+            self.estop.on_click(actions.on_estop)
             self.why["estop"] = gui.add_html("")
             self.results["estop"] = gui.add_html("")
         tabs = gui.add_tab_group()
         with tabs.add_tab("Session", viser.Icon.WALK):
             self.session_html = gui.add_html("")
-            if controls:
-                self._session_controls(gui)
+            if actions is not None:
+                self._session_controls(gui, actions)
             gui.add_html(render.legend(list(PAIR_LINES)))
             self.pair_plot = _torque_plot(gui, series_of("phase", PAIR_LINES), "The pair now: desired torque against gait phase", 1.9)
             self.past_plot = _torque_plot(
@@ -206,8 +224,8 @@ class View:
             )
         with tabs.add_tab("Exo", viser.Icon.BOLT):
             self.exo_html = gui.add_html("")
-            if controls:
-                self._exo_controls(gui)
+            if actions is not None:
+                self._exo_controls(gui, actions)
         with tabs.add_tab("Profiles", viser.Icon.ADJUSTMENTS_HEART):
             self.table_head = gui.add_html("")
             self.table_legend = gui.add_html("")
@@ -218,9 +236,9 @@ class View:
                 1.9,
             )
             self.table_html = gui.add_html("")
-            if controls:
-                self._table_controls(gui)
-        if controls:
+            if actions is not None:
+                self._table_controls(gui, actions)
+        if self.controls:
             gui.add_html(self._button_css())
         self._session_key: tuple | None = None
         self._past_key: tuple | None = None
@@ -234,8 +252,7 @@ class View:
         b.on_click(on_click)
         self.buttons[key] = b
 
-    def _session_controls(self, gui: viser.GuiApi) -> None:
-        p = self.panel
+    def _session_controls(self, gui: viser.GuiApi, p: Actions) -> None:
         gui.add_html('<div class="exo-h">Vote: which felt better?</div>')
         for o in ("A", "B"):
             self._button(gui, f"vote{o}", f"Prefer {o}", render.OPTION_BUTTON[o], viser.Icon.THUMB_UP, p.click("session", "vote", o))
@@ -253,8 +270,7 @@ class View:
         self.why["pause"] = gui.add_html("")
         self.results["session"] = gui.add_html("")
 
-    def _exo_controls(self, gui: viser.GuiApi) -> None:
-        p = self.panel
+    def _exo_controls(self, gui: viser.GuiApi, p: Actions) -> None:
         gui.add_html('<div class="exo-h">Assistance</div>')
         self._button(gui, "assist", "Assist on", "green", viser.Icon.POWER, p.click("exo", "state", "assist"))
         self._button(gui, "off", "Assist off", "gray", viser.Icon.BOLT_OFF, p.click("exo", "state", "off"))
@@ -269,11 +285,10 @@ class View:
         self.why["exo"] = gui.add_html("")
         self.results["exo"] = gui.add_html("")
 
-    def _table_controls(self, gui: viser.GuiApi) -> None:
-        p = self.panel
+    def _table_controls(self, gui: viser.GuiApi, p: Actions) -> None:
         gui.add_html('<div class="exo-h">Edit a row (the daemon checks it by its own rules)</div>')
         self.row_pick = gui.add_dropdown("Row", (NEW_ROW,), disabled=True)
-        self.row_pick.on_update(lambda _e: self._fill_row())
+        self.row_pick.on_update(lambda _e: self._fill_row(p.latest_table()))
         # Floats with two decimals (viser keeps an int-valued input an int, and rounds to the step).
         self.row_speed = gui.add_number("speed (m/s)", 1.0, step=0.01, disabled=True)
         start = (15.0, 5.0, 35.0, 1.0, 65.0, -8.0)
@@ -304,9 +319,8 @@ class View:
         rules.append(f"{sel(self.buttons['votenone'])} {{ height: 46px !important; font-size: 18px !important; }}")
         return "<style>" + "\n".join(rules) + "</style>"
 
-    def _fill_row(self) -> None:
-        """The form shows the chosen row's numbers (a new row keeps what is typed)."""
-        t = self.panel.latest_table()
+    def _fill_row(self, t: wire.Table | None) -> None:
+        """The form shows the chosen row's numbers from ``t`` (a new row keeps what is typed)."""
         if t is None or self.row_pick.value == NEW_ROW:
             return
         for r in t.rows:
@@ -403,7 +417,7 @@ class View:
 
     def _pose_due(self, now: float) -> bool:
         """Whether the 3D pose is sent at this refresh (``PanelSettings.scene_hz``)."""
-        hz = self.panel.s.scene_hz
+        hz = self.s.scene_hz
         if hz is not None and now - self._pose_at < 1.0 / hz:
             return False
         self._pose_at = now
