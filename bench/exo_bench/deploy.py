@@ -36,6 +36,8 @@ import time
 import venv
 from dataclasses import dataclass, field
 from pathlib import Path
+from statistics import median
+from typing import Any
 
 import yaml
 
@@ -67,7 +69,7 @@ class Tree:
 
     label: str
     src: Path
-    figures: dict[str, object] = field(default_factory=dict)
+    figures: dict[str, Any] = field(default_factory=dict)
 
     @property
     def per_side(self) -> bool:
@@ -266,8 +268,8 @@ def _row(name: str, unit: str, after: float, before: float | None, fmt: str = ".
 def report(after: Tree, before: Tree | None) -> None:
     a, b = after.figures, before.figures if before else None
 
-    def get(d: dict[str, object] | None, *path: str) -> float | None:
-        cur: object = d
+    def get(d: dict[str, Any] | None, *path: str) -> float | None:
+        cur: Any = d
         for k in path:
             if not isinstance(cur, dict) or k not in cur:
                 return None
@@ -294,14 +296,14 @@ def report(after: Tree, before: Tree | None) -> None:
         va = get(a, *path)
         if va is not None:
             print(_row(name, unit, va, get(b, *path), fmt))
-    print(f"  laptop packages on the exo: {after.label}: {a['laptop_packages'] or 'none'}"
-          + (f"; {before.label}: {b['laptop_packages'] or 'none'}" if b else ""))  # fmt: skip
+    theirs = f"; {before.label}: {before.figures['laptop_packages'] or 'none'}" if before else ""
+    print(f"  laptop packages on the exo: {after.label}: {a['laptop_packages'] or 'none'}{theirs}")
     if "control" in a:
         print("\n`exo bench control --parts realtime`, each round after then before (median over rounds; every round in the JSON):")
         for key, name in (("tick_p99_us", "tick compute p99 (us)"), ("tick_median_us", "tick compute median (us)"),
                           ("miss_pct", "deadline misses (%)")):  # fmt: skip
-            va = sorted(r[key] for r in a["control"])[len(a["control"]) // 2]  # type: ignore[attr-defined, index]
-            vb = sorted(r[key] for r in b["control"])[len(b["control"]) // 2] if b and "control" in b else None  # type: ignore[index]
+            va = median(r[key] for r in a["control"])
+            vb = median(r[key] for r in b["control"]) if b and "control" in b else None
             print(_row(name, "", va, vb, ".3f" if key == "miss_pct" else ".0f"))
 
 
@@ -340,13 +342,13 @@ def main(argv: list[str] | None = None) -> int:
             here = [sys.executable, "-m", "exo_protocol.cli"]
             for i in range(args.control_rounds):
                 print(f"[control] round {i + 1} of {args.control_rounds} ...", file=sys.stderr, flush=True)
-                after.figures["control"].append(control_run(here, args.control_s, tmp / f"control-after-{i}"))  # type: ignore[attr-defined]
+                after.figures["control"].append(control_run(here, args.control_s, tmp / f"control-after-{i}"))
                 if before:
                     before_full = tmp / "before-full-venv"
                     if not before_full.exists():  # the old tree's benchmarks came in its one distribution
                         venv.create(before_full, with_pip=True)
                         subprocess.run([str(before_full / "bin" / "python"), "-m", "pip", "install", "-q", str(before.src)], check=True)
-                    before.figures["control"].append(  # type: ignore[attr-defined]
+                    before.figures["control"].append(
                         control_run([str(before_full / "bin" / "exo")], args.control_s, tmp / f"control-before-{i}", before.src / "config")
                     )
         del after_bin
