@@ -15,14 +15,22 @@ whose ``path`` says where (``optimizer.theta``, ``apply.params[2]``):
 
 Missing keys take the field's default. Field lookups are cached per class, so decoding
 a message costs little more than walking its values.
+
+A :class:`Value` (a profile, a table row) is checked by the same rules whenever it is
+made, in code as from data, so that an instance is valid wherever it travels: :func:`build`
+hands its data to its constructor rather than checking it first, and takes an instance as
+it is. A value may be written as a list of its fields in order (``as_list=True``), as a
+profile is on the wire and in files. An :class:`enum.Enum` field takes one of its members'
+values and holds the member.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import enum
 import types
 import typing
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 T = TypeVar("T")
 
@@ -84,6 +92,8 @@ def describe(tp: Any) -> str:
     if origin in (list, tuple):
         args = typing.get_args(tp)
         return f"a list of {describe(args[0])}" if args else "a list"
+    if isinstance(tp, type) and issubclass(tp, Value) and tp._as_list:
+        return f"a list of {len(dataclasses.fields(tp))} items"  # type: ignore[arg-type]
     if origin is dict or tp is dict or dataclasses.is_dataclass(tp):
         return "a mapping"
     if origin in (typing.Union, types.UnionType):
@@ -190,6 +200,8 @@ def _compile_type(tp: Any, meta: dict[str, Any], rng: Any) -> Checker:
         return check_str
     if tp is Any:
         return lambda path, value, error: value
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        return _compile_enum(tp)
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         return _compile_optional(tp, meta)
@@ -200,6 +212,21 @@ def _compile_type(tp: Any, meta: dict[str, Any], rng: Any) -> Checker:
     if origin is dict or tp is dict:
         return _compile_dict(tp, meta)
     raise TypeError(f"unsupported schema type {tp!r}")  # a programming error in a declaration
+
+
+def _compile_enum(tp: type[enum.Enum]) -> Checker:
+    members = {m.value: m for m in tp}
+    words = ", ".join(map(repr, members))
+
+    def check_enum(path: str, value: Any, error: type[SchemaError]) -> Any:
+        if isinstance(value, tp):
+            return value
+        member = members.get(value) if type(value) is str else None
+        if member is None:
+            raise error(path, f"expected one of {words}, got {_short(value)}")
+        return member
+
+    return check_enum
 
 
 def _compile_optional(tp: Any, meta: dict[str, Any]) -> Checker:
@@ -294,8 +321,14 @@ def convert(path: str, tp: Any, value: Any, meta: dict[str, Any], error: type[Sc
     return _compile(tp, meta)(path, value, error)
 
 
+def _join(path: str, inner: str) -> str:
+    return f"{path}.{inner}" if path and inner else (inner or path)
+
+
 def build(cls: type[T], data: Any, path: str = "", error: type[SchemaError] = SchemaError) -> T:
     """Build the dataclass ``cls`` from a mapping; raise ``error`` (a :class:`SchemaError`) on any problem."""
+    if isinstance(cls, type) and issubclass(cls, Value):
+        return typing.cast(T, _build_value(cls, data, path, error))
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -322,6 +355,69 @@ def build(cls: type[T], data: Any, path: str = "", error: type[SchemaError] = Sc
     return obj
 
 
+def _build_value(cls: type[Value], data: Any, path: str, error: type[SchemaError]) -> Value:
+    """A :class:`Value` from its data: its constructor checks it; a problem is reported under ``path`` as ``error``."""
+    if isinstance(data, cls):
+        return data
+    fields, known = _fields_of(cls)
+    if cls._as_list:
+        names = list(fields)
+        if not isinstance(data, (list, tuple)) or len(data) != len(names):
+            want = f"expected a list of {len(names)} items [{', '.join(names)}]"
+            if not isinstance(data, (list, tuple)):
+                raise error(path, f"{want}, got {_short(data)}")
+            missing = names[len(data) :]
+            raise error(path, f"{want}, got {len(data)}" + (f": {', '.join(missing)} missing" if missing else ""))
+        kwargs = dict(zip(names, data))
+    else:
+        if not isinstance(data, dict):
+            raise error(path, f"expected a mapping, got {_short(data)}")
+        for key in data:
+            if key not in fields:
+                raise error(_join(path, str(key)), f"unknown key (known keys: {known})")
+        for name, f in fields.items():
+            if f.required and name not in data:
+                raise error(_join(path, name), "required key is missing")
+        kwargs = data
+    try:
+        return cls(**kwargs)
+    except SchemaError as err:
+        raise error(_join(path, err.path), err.message) from None
+
+
+class Value:
+    """Base of a frozen dataclass checked by its fields' rules and its ``validate()`` whenever it
+    is made (``SchemaError`` naming the field), so that no instance of it is ever invalid.
+
+    ``class Profile(Value, as_list=True)`` is written as the list of its fields in order.
+    """
+
+    __slots__ = ()
+    _as_list: ClassVar[bool] = False
+
+    def __init_subclass__(cls, as_list: bool = False, **kw: Any) -> None:
+        super().__init_subclass__(**kw)
+        cls._as_list = as_list
+
+    def __post_init__(self) -> None:
+        cls = type(self)
+        checks = _VALUE_CHECKS.get(cls)
+        if checks is None:
+            checks = _VALUE_CHECKS[cls] = tuple((name, f.check) for name, f in _fields_of(cls)[0].items())
+        values = self.__dict__
+        for name, check in checks:
+            raw = values[name]
+            out = check(name, raw, SchemaError)
+            if out is not raw:
+                values[name] = out  # the frozen instance is still being made: int -> float, list -> value
+        validate = getattr(self, "validate", None)
+        if validate is not None:
+            validate()
+
+
+_VALUE_CHECKS: dict[type, tuple[tuple[str, Checker], ...]] = {}
+
+
 def check(obj: T, error: type[SchemaError] = SchemaError) -> T:
     """Validate an object made in code (not decoded from data) by the same rules; returns a checked copy."""
     return build(type(obj), to_dict(obj), "", error)
@@ -329,8 +425,12 @@ def check(obj: T, error: type[SchemaError] = SchemaError) -> T:
 
 def to_dict(obj: Any) -> Any:
     """The plain-data form of a schema object (the inverse of :func:`build`)."""
+    if isinstance(obj, Value) and obj._as_list:
+        return [to_dict(getattr(obj, name)) for name in _fields_of(type(obj))[0]]
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
+    if isinstance(obj, enum.Enum):
+        return obj.value
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
     if isinstance(obj, dict):

@@ -1,5 +1,6 @@
 """The one validation engine (exo_protocol.schema) as config and wire use it: exact types, bounds, paths."""
 
+import enum
 from dataclasses import dataclass
 
 import pytest
@@ -115,3 +116,47 @@ def test_encode_refuses_what_decode_would_refuse():
         wire.encode(wire.EStop(reason="x" * 10_000))
     with pytest.raises(wire.ProtocolError, match="apply.params: a trial needs"):
         wire.encode(wire.Apply(mode="trial"))
+
+
+@dataclass(frozen=True)
+class Point(schema.Value, as_list=True):
+    x: float = field(ge=0, doc="m")
+    y: float = field(doc="m")
+
+    def validate(self) -> None:
+        if self.y < self.x:
+            raise SchemaError("y", "expected y >= x")
+
+
+class Colour(enum.StrEnum):
+    RED = "red"
+    BLUE = "blue"
+
+
+@dataclass(frozen=True)
+class Holder:
+    at: Point = field()
+    colour: Colour = field(Colour.RED)
+
+
+def test_a_value_is_checked_whenever_it_is_made_and_is_written_as_the_list_of_its_fields():
+    with pytest.raises(SchemaError, match="^x: expected a value >= 0"):
+        Point(-1.0, 2.0)
+    with pytest.raises(SchemaError, match="^y: expected y >= x"):
+        Point(3.0, 2.0)
+    p = Point(1, 2)
+    assert type(p.x) is float
+    h = build(Holder, {"at": [1, 2], "colour": "blue"})
+    assert h.at == p and h.colour is Colour.BLUE
+    assert schema.to_dict(h) == {"at": [1.0, 2.0], "colour": "blue"}
+    assert build(Holder, {"at": p}).at is p  # a value made already is taken as it is
+    for data, path, why in (
+        ({"at": [1]}, "at", "expected a list of 2 items [x, y], got 1: y missing"),
+        ({"at": {"x": 1, "y": 2}}, "at", "expected a list of 2 items [x, y], got {"),
+        ({"at": [3, 2]}, "at.y", "expected y >= x"),
+        ({"at": [1, True]}, "at.y", "expected a number"),
+        ({"at": [1, 2], "colour": "green"}, "colour", "expected one of 'red', 'blue'"),
+    ):
+        with pytest.raises(ConfigError) as err:
+            build(Holder, data)
+        assert err.value.path == path and why in err.value.message, str(err.value)
