@@ -5,7 +5,8 @@ Every key lives under ``exo/<device_id>/``; every message is a JSON object
 :func:`decode` is strict: wrong version, unknown type, unknown or missing field, wrong
 field type, non-finite number or an oversized payload raise :class:`ProtocolError`
 with a message that says why; a queryable answers that message in an ``error`` reply
-and changes nothing.
+and changes nothing. A refusal carries a :class:`Code` beside its sentence: programs act on
+the code, people read the sentence.
 
 Keys (``<id>`` = device id; D = daemon, S = PbBO service, P = panel):
 
@@ -38,6 +39,7 @@ run``) subscribes to every publisher above and writes one MCAP channel per strea
 
 from __future__ import annotations
 
+import enum
 import json
 import re
 from dataclasses import MISSING, asdict, dataclass
@@ -64,6 +66,49 @@ MAX_DEPTH = 16  # nesting of JSON arrays and objects (the deepest message needs 
 
 class ProtocolError(schema.SchemaError):
     """A message that cannot be accepted; ``str()`` says why (``path: message``)."""
+
+
+class Code(enum.StrEnum):
+    """Why a command was refused, for programs (``Reply.code``, ``VoteAck.code``, ``Table.code``)."""
+
+    BAD_REQUEST = "bad_request"  # does not decode, or breaks a rule of the message or of a value in it (the path says where)
+    OUT_OF_BOUNDS = "out_of_bounds"  # a profile outside this exo's safe bounds or beyond its torque limit
+    IN_FAULT = "in_fault"  # the exo is in fault: reset first
+    LEASE_HELD = "lease_held"  # another session holds the exo (detail: holder, session_id, wearer)
+    LEASE_LOST = "lease_lost"  # the lease token sent is not the lease in force (expired, released or taken over)
+    WRONG_WEARER = "wrong_wearer"  # the session holding the exo is another wearer's
+    NOT_FOUND = "not_found"  # nothing where the request points (a table row to delete)
+    NOT_READY = "not_ready"  # not yet: no session yet, an option not walked yet
+    STALE = "stale"  # about a session or comparison that is not the current one, or one voted on already
+    INTERNAL = "internal"  # the handler failed: not the request's fault
+
+
+class Refused(ValueError):
+    """A request refused on its merits: ``code`` for programs, ``str()`` for people, ``detail``
+    (plain JSON values) for programs that tell people more (who holds the lease)."""
+
+    def __init__(self, code: Code, message: str, **detail: Any) -> None:
+        super().__init__(message)
+        self.code = code
+        self.detail = detail
+
+
+def refusal(err: BaseException) -> Refused:
+    """The refusal ``err`` stands for: a :class:`Refused` as it is; any other ``ValueError``
+    (a :class:`ProtocolError` or a value's ``SchemaError`` among them) ``bad_request``; anything
+    else ``internal``."""
+    if isinstance(err, Refused):
+        return err
+    if isinstance(err, ValueError):
+        return Refused(Code.BAD_REQUEST, str(err))
+    return Refused(Code.INTERNAL, f"internal error: {type(err).__name__}: {err}")
+
+
+def _check_outcome(ok: bool, code: Code | None) -> None:
+    if ok and code is not None:
+        raise ProtocolError("code", "only a refusal carries a code")
+    if not ok and code is None:
+        raise ProtocolError("code", "a refusal needs a code")
 
 
 @dataclass(frozen=True)
@@ -225,6 +270,10 @@ class Table(Message):
     wearers: list[str] = field([], max_len=256, doc="every wearer with a table on this exo")
     ok: bool = True
     error: str = field("", max_len=4 * MAX_TEXT)
+    code: Code | None = field(None, doc="why it was refused (with ok false)")
+
+    def validate(self) -> None:
+        _check_outcome(self.ok, self.code)
 
 
 @dataclass(frozen=True)
@@ -274,12 +323,16 @@ class EStop(Message):
 
 @dataclass(frozen=True)
 class Reply(Message):
-    """Answer of every command queryable: ``ok``, or the reason it was refused in ``error``."""
+    """Answer of every command queryable: ``ok``, or the reason it was refused in ``error`` and its ``code``."""
 
     TYPE: ClassVar[str] = "reply"
     ok: bool = field()
     error: str = field("", max_len=4 * MAX_TEXT)
     detail: dict[str, Any] = field({}, max_len=32)
+    code: Code | None = field(None, doc="why it was refused (with ok false)")
+
+    def validate(self) -> None:
+        _check_outcome(self.ok, self.code)
 
 
 TELEMETRY_COLUMNS = [
@@ -392,6 +445,10 @@ class VoteAck(Message):
     stored: bool = False
     duplicate: bool = False
     error: str = field("", max_len=4 * MAX_TEXT)
+    code: Code | None = field(None, doc="why it was refused (with ok false)")
+
+    def validate(self) -> None:
+        _check_outcome(self.ok, self.code)
 
 
 @dataclass(frozen=True)
@@ -625,12 +682,16 @@ def decode_as(payload: bytes | bytearray | memoryview | None, cls: type[M]) -> M
     return msg
 
 
-def error_reply(err: Exception) -> bytes:
-    """A refusal saying why (cut to the reply's limit)."""
-    text = str(err)
+def error_reply(err: BaseException, kind: type[Reply] | type[VoteAck] = Reply) -> bytes:
+    """The refusal ``err`` stands for (:func:`refusal`) as a ``kind`` message: its code, its
+    sentence cut to the field's limit and, in a :class:`Reply`, its detail."""
+    why = refusal(err)
+    text = str(why)
     if len(text) > 4 * MAX_TEXT:
         text = text[: 4 * MAX_TEXT - 3] + "..."
-    return encode(Reply(ok=False, error=text))
+    if kind is VoteAck:
+        return encode(VoteAck(ok=False, error=text, code=why.code))
+    return encode(Reply(ok=False, error=text, code=why.code, detail=why.detail))
 
 
 def ok_reply(**detail: Any) -> bytes:

@@ -5,9 +5,11 @@ here, so the whole class of failure stays fixed rather than each handler catchin
 thought of:
 
 * :func:`queryable`: the handler gets the payload and returns the reply's bytes; a
-  :class:`ValueError` (which :class:`exo_protocol.wire.ProtocolError` is) becomes a refusal
-  saying why, anything else a refusal saying it was an internal error (logged in one line,
-  with the error's type, no traceback). The query is always answered.
+  :class:`ValueError` becomes a refusal saying why, with its code (an
+  :class:`exo_protocol.wire.Refused`'s own, ``bad_request`` for any other, a
+  :class:`exo_protocol.wire.ProtocolError` among them), anything else a refusal with code
+  ``internal`` saying it was an internal error (logged in one line, with the error's type, no
+  traceback). The query is always answered.
 * :func:`subscriber`: the handler gets the payload; whatever it raises is logged in one
   line and the sample is dropped.
 
@@ -56,9 +58,10 @@ def queryable(
     handler: Callable[[bytes | None], bytes],
     log: logging.Logger,
     what: str,
-    refuse: Callable[[str], bytes] = lambda why: wire.encode(wire.Reply(ok=False, error=why)),
+    refuse: Callable[[BaseException], bytes] = wire.error_reply,
 ) -> Callable[[zenoh.Query], None]:
-    """A queryable callback: every query gets ``handler``'s reply or a refusal saying why."""
+    """A queryable callback: every query gets ``handler``'s reply or ``refuse(err)``, the
+    refusal ``err`` stands for (:func:`exo_protocol.wire.refusal`)."""
     note = _RateLimitedLog(log, what)
 
     def on_query(query: zenoh.Query) -> None:
@@ -66,10 +69,10 @@ def queryable(
             reply = handler(_payload(query))
         except ValueError as err:  # refused on its merits: malformed, out of bounds, wrong state
             note(logging.INFO, f"refused: {err}")
-            reply = refuse(_clip(str(err)))
+            reply = refuse(err)
         except Exception as err:  # noqa: BLE001 - an answer, whatever went wrong
             note(logging.ERROR, f"internal error: {type(err).__name__}: {err}")
-            reply = refuse(_clip(f"internal error: {type(err).__name__}: {err}"))
+            reply = refuse(err)
         try:
             query.reply(query.key_expr, reply)
         except Exception as err:  # noqa: BLE001 - the querier is gone: nothing to answer
@@ -91,7 +94,3 @@ def subscriber(handler: Callable[[bytes | None], None], log: logging.Logger, wha
             note(logging.ERROR, f"dropped after an internal error: {type(err).__name__}: {err}")
 
     return on_sample
-
-
-def _clip(text: str, limit: int = 4 * wire.MAX_TEXT) -> str:
-    return text if len(text) <= limit else text[: limit - 3] + "..."

@@ -35,7 +35,7 @@ def test_apply_trial_refusals_and_table(daemon, endpoint):
     k = wire.keys(daemon.cfg.device_id)
     with client(endpoint) as z:
         r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=[15, 5, 37, 1, 90, -9])))
-        assert not r.ok and "a3=90 % outside [50, 85]" in r.error
+        assert not r.ok and r.code is wire.Code.OUT_OF_BOUNDS and "a3=90 % outside [50, 85]" in r.error
         r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=[30, 5, 20, 1, 65, -9])))
         assert not r.ok and "outside" in r.error
         assert daemon.dm.profile.mode == "table"  # refused requests changed nothing
@@ -48,7 +48,9 @@ def test_apply_trial_refusals_and_table(daemon, endpoint):
         assert daemon.dm.profile.mode == "trial"  # setting the table does not change the mode
         assert "speed_mps: 1.2" in daemon.node.table_path.read_text()
         r = ask(z, k.table, wire.encode(wire.TableSet(speed_mps=1.2, params=[12, 40, 35, 1, 60, -8])))
-        assert isinstance(r, wire.Reply) and not r.ok and "b1=40" in r.error
+        assert isinstance(r, wire.Reply) and not r.ok and r.code is wire.Code.OUT_OF_BOUNDS and "b1=40" in r.error
+        r = ask(z, k.table, wire.encode(wire.TableSet(delete_speed_mps=0.9)))
+        assert not r.ok and r.code is wire.Code.NOT_FOUND
 
 
 def test_status_and_telemetry_flow(daemon, endpoint):
@@ -72,7 +74,7 @@ def test_estop_and_reset_over_the_wire(daemon, endpoint):
         assert ask(z, k.estop, wire.encode(wire.EStop(reason="test", source="panel"))).ok
         wait_for(lambda: daemon.dm.loop.supervisor.state.value == "fault", what="fault")
         r = ask(z, k.apply, wire.encode(wire.Apply(mode="table")))
-        assert not r.ok and "reset first" in r.error
+        assert not r.ok and r.code is wire.Code.IN_FAULT and "reset first" in r.error
         assert ask(z, k.state, wire.encode(wire.StateRequest(op="reset"))).ok
         wait_for(lambda: daemon.dm.loop.supervisor.state.value == "off", what="off after reset")
         assert ask(z, k.state, wire.encode(wire.StateRequest(op="assist"))).ok
@@ -187,7 +189,7 @@ def test_panel_style_votes_with_ids_and_duplicates(daemon, endpoint, tmp_path):
                     again = ask(z, k.vote, wire.encode(vote))
                     assert again.ok and again.duplicate and not again.stored
                     bad = ask(z, k.vote, wire.encode(wire.Vote(vote_id="x", session_id=999, iteration=idx, choice="A")))
-                    assert not bad.ok and "session" in bad.error
+                    assert not bad.ok and bad.code is wire.Code.STALE and "session" in bad.error
             th.join(timeout=30)
         assert store.count_votes(runner.session_id) == 3
 

@@ -86,7 +86,7 @@ class ScriptedExo:
         self._decl: list = []
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
         self.received: dict[str, list[wire.Message]] = {k: [] for k in ANSWERS}
-        self.refuse: dict[str, str] = {}  # key -> the reason to refuse with
+        self.refuse: dict[str, str | wire.Refused] = {}  # key -> the reason to refuse with (a sentence: code bad_request)
         self.table_msg = wire.Table(rows=[], wearer="")
         self.status_msg: wire.Status | None = None
         self.walking = False
@@ -210,15 +210,15 @@ class ScriptedExo:
             msg = wire.decode(payload)
             self.received[key].append(msg)
             why = self.refuse.get(key)
+            refusal = why if isinstance(why, wire.Refused) or why is None else wire.Refused(wire.Code.BAD_REQUEST, why)
             if key == "vote":
-                return wire.encode(wire.VoteAck(ok=why is None, stored=why is None, error=why or ""))
+                return wire.encode(wire.VoteAck(ok=True, stored=True)) if refusal is None else wire.error_reply(refusal, wire.VoteAck)
             if key == "table":
-                if why:
-                    return wire.encode(wire.Table(rows=self.table_msg.rows, wearer=self.table_msg.wearer, ok=False, error=why))
+                if refusal is not None:
+                    t = self.table_msg
+                    return wire.encode(wire.Table(rows=t.rows, wearer=t.wearer, ok=False, error=str(refusal), code=refusal.code))
                 return wire.encode(self._table_command(msg))
-            if why:
-                return wire.encode(wire.Reply(ok=False, error=why))
-            return wire.ok_reply()
+            return wire.ok_reply() if refusal is None else wire.error_reply(refusal)
 
         return handler
 

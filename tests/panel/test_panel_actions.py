@@ -44,7 +44,7 @@ def test_assistance_profile_mode_and_wearer_reach_the_daemon_and_its_refusal_is_
     _result(page, "Profile now: transparent")
     # The daemon refuses (another holder's session, in its words): the reason is shown, in red.
     why = "refused: session 12 (laptop-3 (pid 4121), wearer Ana Müller) holds the exo"
-    scripted.refuse["apply"] = why
+    scripted.refuse["apply"] = wire.Refused(wire.Code.LEASE_HELD, why, holder="laptop-3 (pid 4121)")
     _click(page, "Wearer's table")
     scripted.wait_for("apply", 2)
     bad = page.locator('.exo-result[data-ok="false"]', has_text=why)

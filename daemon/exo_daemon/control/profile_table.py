@@ -9,6 +9,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from exo_protocol import wire
 from exo_protocol.profile_curve import knots
 from exo_protocol.safe_bounds import SafeBounds
 
@@ -40,7 +41,7 @@ class ProfileTable:
                 raise ValueError(f"profile at {v:g} m/s: {err}") from None
             why = bounds.violations(p)
             if why:
-                raise ValueError(f"profile at {v:g} m/s is outside the safe bounds: {'; '.join(why)}")
+                raise wire.Refused(wire.Code.OUT_OF_BOUNDS, f"profile at {v:g} m/s is outside the safe bounds: {'; '.join(why)}")
         self.speeds = np.array(speeds, dtype=float)
         self.params = np.array([p for _, p in items], dtype=float).reshape(len(items), 6)
         self.bounds = bounds

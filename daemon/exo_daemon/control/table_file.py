@@ -29,6 +29,7 @@ import yaml
 
 from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.settings import ProfileTableFile
+from exo_protocol import wire
 from exo_protocol.config_loader import ConfigError, build, config_dir, load_yaml
 from exo_protocol.safe_bounds import SafeBounds
 
@@ -36,8 +37,8 @@ log = logging.getLogger("exo.table")
 HEADER = "# Written by the exo daemon; per-speed profiles [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm].\n"
 
 
-class TableRefused(ValueError):
-    """A table change that breaks a rule; ``str()`` says which row and why."""
+class TableRefused(wire.Refused):
+    """A table change that breaks a rule (code ``bad_request`` or ``out_of_bounds``); ``str()`` says which row and why."""
 
 
 def _over_torque(params: list[float], peak_torque_nm: float) -> str:
@@ -52,7 +53,7 @@ def check_torque(table: ProfileTable, peak_torque_nm: float | None) -> None:
     for row in table.rows():
         why = _over_torque(row["params"], peak_torque_nm)
         if why:
-            raise TableRefused(f"row {row['speed_mps']:g} m/s: {why}")
+            raise TableRefused(wire.Code.OUT_OF_BOUNDS, f"row {row['speed_mps']:g} m/s: {why}")
 
 
 def check_profile(params: list[float], bounds: SafeBounds, peak_torque_nm: float) -> None:
@@ -60,10 +61,10 @@ def check_profile(params: list[float], bounds: SafeBounds, peak_torque_nm: float
     the safe bounds (so six finite numbers whose knots never cross) and within the torque limit."""
     why = bounds.violations(params)
     if why:
-        raise TableRefused("trial profile refused: " + "; ".join(why))
+        raise TableRefused(wire.Code.OUT_OF_BOUNDS, "trial profile refused: " + "; ".join(why))
     over = _over_torque([float(v) for v in params], peak_torque_nm)
     if over:
-        raise TableRefused(f"trial profile refused: {over}")
+        raise TableRefused(wire.Code.OUT_OF_BOUNDS, f"trial profile refused: {over}")
 
 
 def table_from_rows(rows: Iterable[Mapping[str, Any]], bounds: SafeBounds, peak_torque_nm: float | None = None) -> ProfileTable:
@@ -71,8 +72,10 @@ def table_from_rows(rows: Iterable[Mapping[str, Any]], bounds: SafeBounds, peak_
     try:
         raw = build(ProfileTableFile, {"profiles": [dict(r) for r in rows]})
         table = ProfileTable([(e.speed_mps, e.params) for e in raw.profiles], bounds)
+    except wire.Refused as err:  # ProfileTable: a row outside the safe bounds
+        raise TableRefused(err.code, str(err)) from None
     except ValueError as err:  # ConfigError names the row's path, ProfileTable says which row
-        raise TableRefused(str(err)) from None
+        raise TableRefused(wire.Code.BAD_REQUEST, str(err)) from None
     check_torque(table, peak_torque_nm)
     return table
 

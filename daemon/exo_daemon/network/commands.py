@@ -1,8 +1,9 @@
 """The daemon's commands over Zenoh, one handler each: payload in, reply bytes out.
 
 Each handler decodes strictly (:mod:`exo_protocol.wire`), checks the request against the daemon's
-own rules and either applies it or raises ``ValueError`` saying why, having changed nothing;
-:func:`exo_protocol.zenoh_guard.queryable` turns that into the refusal the querier reads.
+own rules and either applies it or raises :class:`exo_protocol.wire.Refused` with a code and a
+sentence saying why, having changed nothing; :func:`exo_protocol.zenoh_guard.queryable` turns
+that into the refusal the querier reads.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ class Commands:
     def _refuse_in_fault(self) -> None:
         sup = self.loop.supervisor
         if sup.state.value == "fault":
-            raise ValueError(f"in fault ({'; '.join(sup.faults)}): reset first")
+            raise wire.Refused(wire.Code.IN_FAULT, f"in fault ({'; '.join(sup.faults)}): reset first")
 
     def _set_tables(self, tables: ProfileTables, why: str) -> None:
         """Save ``tables`` (checked already), then assist with their active table."""
@@ -95,14 +96,18 @@ class Commands:
         self.lease.check(msg.lease, f"a change of {msg.wearer or 'the default'} table")
         held = self.lease.current()
         if held is not None and held.wearer and msg.wearer != held.wearer:
-            raise ValueError(f"table_set refused: the session holding the exo is {held.wearer}'s, not {msg.wearer or 'the default'}'s")
+            raise wire.Refused(
+                wire.Code.WRONG_WEARER,
+                f"table_set refused: the session holding the exo is {held.wearer}'s, not {msg.wearer or 'the default'}'s",
+            )
         peak = self.cfg.actuator.peak_torque
         with self._tables_lock:
             table = self.tables.table_for(msg.wearer)
             if msg.delete_speed_mps is not None:
                 rows = [r for r in table.rows() if abs(r["speed_mps"] - msg.delete_speed_mps) > 1e-9]
                 if len(rows) == len(table):
-                    raise ValueError(f"no row at {msg.delete_speed_mps:g} m/s in {msg.wearer or 'the default'} table")
+                    where = msg.wearer or "the default"
+                    raise wire.Refused(wire.Code.NOT_FOUND, f"no row at {msg.delete_speed_mps:g} m/s in {where} table")
                 new = table_from_rows(rows, self.cfg.safe_bounds, peak)
                 what = f"deleted the {msg.delete_speed_mps:g} m/s row"
             elif msg.rows is not None:
@@ -147,7 +152,7 @@ class Commands:
         sup = self.loop.supervisor
         if msg.op == "assist":
             if not sup.request_assist():
-                raise ValueError(f"in fault ({'; '.join(sup.faults)}): reset first")
+                raise wire.Refused(wire.Code.IN_FAULT, f"in fault ({'; '.join(sup.faults)}): reset first")
         elif msg.op == "off":
             sup.request_off()
         else:

@@ -3,9 +3,11 @@
 A session acquires the lease (holder, wearer, session id) and gets a token; it renews the
 lease within ``lease_s`` or loses it (a dead laptop's lease expires by itself). While a
 lease is held, every command that could change what the wearer feels (a trial, the table,
-the wearer selected) must carry the token; anyone else is refused with a message naming the
-holder. Turning assistance off, the e-stop and a fault reset are never refused: safety first.
-``take_over`` replaces a lease whose holder is known to be gone (the clinician says so).
+the wearer selected) must carry the token; anyone else is refused, code ``lease_held`` (no
+token) or ``lease_lost`` (a token that is not the lease's: it expired, was released or taken
+over), with a message and a detail naming the holder. Turning assistance off, the e-stop and
+a fault reset are never refused: safety first. ``take_over`` replaces a lease whose holder
+is known to be gone (the clinician says so).
 """
 
 from __future__ import annotations
@@ -55,27 +57,33 @@ class LeaseManager:
             " stops renewing it; `--take-over` if that laptop is gone)"
         )
 
+    def refused(self, code: wire.Code, what: str, lease: Lease) -> wire.Refused:
+        """The refusal of ``what`` while ``lease`` is held, naming its holder (in words and in its detail)."""
+        detail = {"holder": lease.holder, "session_id": lease.session_id, "wearer": lease.wearer}
+        return wire.Refused(code, f"{what} refused: the exo is in {self.describe(lease)}", **detail)
+
     def check(self, token: str, what: str) -> None:
-        """``ValueError`` naming the holder if a lease is held and ``token`` is not its token."""
+        """``wire.Refused`` naming the holder if a lease is held and ``token`` is not its token:
+        ``lease_lost`` for a token (it was this caller's lease), ``lease_held`` for none."""
         lease = self.current()
         if lease is not None and token != lease.token:
-            raise ValueError(f"{what} refused: the exo is in {self.describe(lease)}")
+            raise self.refused(wire.Code.LEASE_LOST if token else wire.Code.LEASE_HELD, what, lease)
 
     def request(self, msg: wire.LeaseRequest) -> dict[str, object]:
-        """Acquire, renew or release; the reply's detail, or ``ValueError`` saying why not."""
+        """Acquire, renew or release; the reply's detail, or ``wire.Refused`` saying why not."""
         lease = self.current()
         now = self.clock()
         with self._lock:
             if msg.op == "acquire":
                 if lease is not None and not msg.take_over:
-                    raise ValueError(f"lease refused: the exo is in {self.describe(lease)}")
+                    raise self.refused(wire.Code.LEASE_HELD, "lease", lease)
                 new = Lease(msg.holder, msg.wearer, msg.session_id, secrets.token_hex(8), time.time(), now + self.lease_s)
                 self._lease = new
                 taken = f", taken over from {lease.holder}" if lease is not None else ""
                 self.event(f"session lease to {msg.holder} (session {msg.session_id} of {msg.wearer or 'no wearer'}){taken}")
                 return {"token": new.token, "lease_s": self.lease_s}
             if lease is None or msg.token != lease.token:
-                raise ValueError(f"{msg.op} refused: this lease is not held (expired, released or taken over)")
+                raise wire.Refused(wire.Code.LEASE_LOST, f"{msg.op} refused: this lease is not held (expired, released or taken over)")
             if msg.op == "renew":  # the holder may name its session now (it is made once the lease is held)
                 lease.expires = now + self.lease_s
                 lease.session_id = msg.session_id or lease.session_id

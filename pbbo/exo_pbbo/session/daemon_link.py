@@ -12,6 +12,11 @@ Trial progress comes from the daemon's own answer about the trial it applied
 than the time since the trial was applied allows (at ``min_cycle_s`` a stride) is refused
 and logged, and a trial the daemon no longer applies (replaced, the laptop lost, a restart)
 is reported so the service walks it again from its start.
+
+A refusal is told by its code (:class:`exo_protocol.wire.Code`), never by its words: a command
+carrying this link's token refused ``lease_lost`` means another session holds the exo now
+(:class:`LeaseLost`); any other refusal is a :class:`exo_protocol.wire.Refused` with the
+daemon's code, sentence and detail.
 """
 
 from __future__ import annotations
@@ -81,7 +86,8 @@ class DaemonLink:
 
     # --- the lease ---------------------------------------------------------------------
     def acquire(self, holder: str, wearer: str, session_id: int, take_over: bool = False) -> None:
-        """Hold the exo for this session; ``ValueError`` naming the holder if another session has it."""
+        """Hold the exo for this session; ``wire.Refused`` (code ``lease_held``, the holder in its
+        detail) if another session has it."""
         reply = self._take(holder, wearer, session_id, take_over)
         self.lease_lost = ""
         self._holder = (holder, wearer, session_id)
@@ -91,7 +97,7 @@ class DaemonLink:
         self._renewer.start()
 
     def _take(self, holder: str, wearer: str, session_id: int, take_over: bool = False) -> wire.Reply:
-        """Ask the daemon for the lease; its token is this link's from now on (``ValueError`` if refused)."""
+        """Ask the daemon for the lease; its token is this link's from now on (``wire.Refused`` if refused)."""
         reply = self.command(
             "lease", wire.LeaseRequest(op="acquire", holder=holder, wearer=wearer, session_id=session_id, take_over=take_over)
         )
@@ -172,7 +178,8 @@ class DaemonLink:
         return self.daemon_zid
 
     def command(self, key: str, msg: wire.Message) -> wire.Message:
-        """The bound daemon's reply to ``msg`` on ``key``; ``ValueError`` if it refused it."""
+        """The bound daemon's reply to ``msg`` on ``key``; ``wire.Refused`` with the daemon's code
+        if it refused it, :class:`LeaseLost` if it refused this link's token for another session's."""
         if self.daemon_zid is None:
             self.identify()
         if self.token and isinstance(msg, (wire.Apply, wire.TableSet, wire.WearerSelect)):
@@ -197,11 +204,15 @@ class DaemonLink:
                 raise DaemonUnavailable(f"{key}: the daemon's answer cannot be read: {err}") from None
         if answer is None:
             raise DaemonUnavailable(f"no answer from the daemon on {getattr(self.keys, key)} within {self.timeout_s:g} s")
-        if isinstance(answer, wire.Reply) and not answer.ok:
-            if self.token and "refused: the exo is in session" in answer.error:  # our lease was taken over
+        if isinstance(answer, (wire.Reply, wire.VoteAck, wire.Table)) and not answer.ok:
+            code = answer.code or wire.Code.INTERNAL  # Reply.validate: a refusal has one
+            # A command refused for this link's token: another session holds the exo. A renewal
+            # refused so may be a lease that only lapsed: the renewer tries to take it again.
+            if self.token and code is wire.Code.LEASE_LOST and not isinstance(msg, wire.LeaseRequest):
                 self.lease_lost = answer.error
                 raise LeaseLost(answer.error)
-            raise ValueError(f"daemon refused {key}: {answer.error}")
+            detail = answer.detail if isinstance(answer, wire.Reply) else {}
+            raise wire.Refused(code, f"daemon refused {key}: {answer.error}", **detail)
         return answer
 
     def apply_trial(self, params: list[float], label: str) -> str:

@@ -32,6 +32,7 @@ from exo_pbbo.session.store import SessionStore, VoteRow
 from exo_pbbo.settings import PbBOConfig
 from exo_pbbo.speed_prior import earlier_sessions, speed_prior
 from exo_pbbo.validation import ValidationPair, validation_accuracy, validation_pairs
+from exo_protocol import wire
 from exo_protocol.config_loader import build, to_dict
 
 CHOICES = {"A": 1, "B": -1, "none": 0}
@@ -134,7 +135,7 @@ class SessionRunner:
         """Store a vote for comparison ``idx``; returns ``(stored, duplicate)``.
 
         A repeated ``vote_id`` is acknowledged as a duplicate and changes nothing; a vote
-        for another comparison than the current one is refused with ``ValueError``.
+        for another comparison than the current one is refused with ``wire.Refused`` (code ``stale``).
         """
         if choice not in CHOICES:
             raise ValueError(f"choice must be 'A', 'B' or 'none', got {choice!r}")
@@ -143,9 +144,9 @@ class SessionRunner:
                 return False, True
             cur = self.current()
             if cur is None:
-                raise ValueError("the session is complete: no comparison is waiting for a vote")
+                raise wire.Refused(wire.Code.STALE, "the session is complete: no comparison is waiting for a vote")
             if idx != cur.idx:
-                raise ValueError(f"vote for comparison {idx} refused: the current comparison is {cur.idx}")
+                raise wire.Refused(wire.Code.STALE, f"vote for comparison {idx} refused: the current comparison is {cur.idx}")
             row = VoteRow(vote_id, self.session_id, cur.idx, cur.kind, cur.a, cur.b, CHOICES[choice], cur.optimized_is_a, time.time())
             if not self.store.add_vote(row):  # committed before the model sees it
                 return False, True

@@ -128,14 +128,15 @@ class FeltTorque:
                     self._rows.append((ph, tau))
 
 
-_HOLDER_HERE = re.compile(r"held by (?:protocol on )?(?P<host>\S+) \(pid (?P<pid>\d+)\)")
+_HOLDER_HERE = re.compile(r"(?:protocol on )?(?P<host>\S+) \(pid (?P<pid>\d+)\)")
 
 
-def dead_local_holder(refusal: str) -> int | None:
-    """The pid of a lease's holder named in ``refusal`` if it ran on this computer and is not
-    running any more (a crashed or killed session here), else None: only then is taking over
-    its lease known to be safe without asking the clinician."""
-    m = _HOLDER_HERE.search(refusal)
+def dead_local_holder(refusal: wire.Refused) -> int | None:
+    """The pid of the lease's holder a ``lease_held`` ``refusal`` names (its detail) if it ran on
+    this computer and is not running any more (a crashed or killed session here), else None:
+    only then is taking over its lease known to be safe without asking the clinician."""
+    holder = refusal.detail.get("holder") if refusal.code is wire.Code.LEASE_HELD else None
+    m = _HOLDER_HERE.fullmatch(holder) if isinstance(holder, str) else None
     if m is None or m["host"] != socket.gethostname():
         return None
     pid = int(m["pid"])
@@ -197,7 +198,7 @@ class SessionService:
         z = self.session
         assert z is not None  # opened by open()
         self.link = DaemonLink(z, self.keys, self.s.command_timeout_s)
-        refuse_vote = lambda why: wire.encode(wire.VoteAck(ok=False, error=why))  # noqa: E731
+        refuse_vote = lambda err: wire.error_reply(err, wire.VoteAck)  # noqa: E731
         self._decl = [
             z.liveliness().declare_token(self.keys.laptop_alive),
             z.declare_subscriber(self.keys.telemetry, subscriber(self._on_telemetry, log, "telemetry")),
@@ -233,7 +234,7 @@ class SessionService:
     @property
     def runner(self) -> SessionRunner:
         if self._runner is None:
-            raise ValueError("no session yet: the service is still connecting to the daemon")
+            raise wire.Refused(wire.Code.NOT_READY, "no session yet: the service is still connecting to the daemon")
         return self._runner
 
     def attach(self, runner: SessionRunner) -> None:
@@ -256,12 +257,13 @@ class SessionService:
     def _on_vote(self, payload: bytes | None) -> bytes:
         msg = wire.decode_as(payload, wire.Vote)
         if msg.session_id != self.runner.session_id:
-            raise ValueError(f"vote refused: this is session {self.runner.session_id}, not {msg.session_id}")
+            raise wire.Refused(wire.Code.STALE, f"vote refused: this is session {self.runner.session_id}, not {msg.session_id}")
         if not self.runner.store.has_vote(msg.vote_id):  # a repeated vote is acknowledged below, whatever was walked
             walked = self._walked.get(msg.iteration, set())
             if walked != {"A", "B"}:
                 missing = " and ".join(o for o in ("A", "B") if o not in walked)
-                raise ValueError(f"vote refused: walk option {missing} first (the daemon has not confirmed it walked)")
+                why = f"vote refused: walk option {missing} first (the daemon has not confirmed it walked)"
+                raise wire.Refused(wire.Code.NOT_READY, why)
         stored, dup = self.runner.record(msg.vote_id, msg.iteration, msg.choice)
         if stored:
             self._vote_time = time.monotonic()
@@ -534,8 +536,8 @@ class SessionService:
         holder = self.s.holder or f"{socket.gethostname()} (pid {os.getpid()})"
         try:
             self._link().acquire(holder, name, sid, self.s.take_over)
-        except ValueError as refused:
-            gone = dead_local_holder(str(refused))
+        except wire.Refused as refused:
+            gone = dead_local_holder(refused)
             if gone is None:
                 raise
             log.warning("the lease's holder, pid %d on this computer, is gone: taking its lease over", gone)

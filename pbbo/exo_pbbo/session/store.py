@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from exo_protocol import wire
 from exo_protocol.seeds import check_seed
 
 SCHEMA = """
@@ -388,7 +389,8 @@ class SessionStore:
             except sqlite3.IntegrityError as err:
                 if "votes.vote_id" in str(err):
                     return False
-                raise ValueError(f"vote refused: comparison {row.idx} of session {row.session_id} already has a vote") from None
+                why = f"vote refused: comparison {row.idx} of session {row.session_id} already has a vote"
+                raise wire.Refused(wire.Code.STALE, why) from None
         return True
 
     def has_vote(self, vote_id: str) -> bool:
