@@ -57,7 +57,7 @@ def build_daemon(
     (``simulation.realtime_motors: process``, see :mod:`exo_daemon.simulation.motors_process`) or a thread; ``pace`` caps simulated time at
     that many simulated seconds per wall second (None: as fast as possible).
     """
-    profile = ActiveProfile(table, cfg.safe_bounds, mode=mode)
+    profile = ActiveProfile(table, mode=mode)
     ids = {"left": cfg.can.left_motor_id, "right": cfg.can.right_motor_id}
     if cfg.can.interface == "virtual":
         if schedule is None:

@@ -28,6 +28,7 @@ from pathlib import Path
 from exo_daemon.assembly import build_daemon
 from exo_daemon.control.loop import LoopStats
 from exo_daemon.control.observers import Observer, StopAfterDistance
+from exo_daemon.control.profile_limits import Admitted
 from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.control.run_summary import RunSummary
 from exo_daemon.control.table_file import ProfileTables, load_tables, read_tables
@@ -39,6 +40,7 @@ from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from exo_daemon.stop_signals import StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
 from exo_protocol.config_loader import ConfigError, build, config_dir, to_dict
+from exo_protocol.profile import Profile
 from exo_protocol.seeds import seed_arg
 from exo_protocol.zenoh_session import ZenohUnavailable
 
@@ -60,7 +62,7 @@ class RunPlan:
     assist: bool  # ask for assistance at start (sim) or wait to be asked (run)
     network: bool
     duration_s: float | None  # None: until stopped
-    trial: list[float] | None = None
+    trial: Admitted | None = None
     until_m: float | None = None
     observers: list[Observer] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # problems found at start, published in the status
@@ -242,7 +244,7 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
         schedule = OutdoorRoute(cfg.simulation.route_m)
     elif args.route is not None:
         schedule = named_route(args.route, cfg.simulation.seed)
-    trial = [float(v) for v in args.trial.split(",")] if args.trial else None
+    trial = table.limits.admit(Profile.of([float(v) for v in args.trial.split(",")]), "--trial") if args.trial else None
     until_m = args.until_m
     if isinstance(schedule, Route) and until_m is None:
         until_m = schedule.length_m  # a named route ends at its end (or at --duration)

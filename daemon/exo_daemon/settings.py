@@ -9,6 +9,7 @@ from pathlib import Path
 from exo_daemon.motors.can_ak80 import MotorLimits
 from exo_protocol.config_loader import ConfigError, build, config_dir, load_yaml, setting
 from exo_protocol.endpoints import endpoint_problem
+from exo_protocol.profile import TableRow
 from exo_protocol.safe_bounds import SafeBounds
 from exo_protocol.seeds import MAX_SEED
 
@@ -292,22 +293,12 @@ class ExoConfig:
             raise ConfigError("device_id", "expected letters, digits, '-' or '_'")
 
 
-#: m/s, the walking speeds a profile table may hold a row for.
-MIN_TABLE_SPEED_MPS, MAX_TABLE_SPEED_MPS = 0.1, 2.5
-
-
-@dataclass(frozen=True)
-class ProfileEntry:
-    speed_mps: float = setting(ge=MIN_TABLE_SPEED_MPS, le=MAX_TABLE_SPEED_MPS, doc="m/s, the walking speed this row assists")
-    params: list[float] = setting(length=6, doc="[a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]")
-
-
 @dataclass(frozen=True)
 class ProfileTableFile:
     """``profiles.yaml``: the default table, one table per wearer, and whose table assists."""
 
-    profiles: list[ProfileEntry] = setting([], max_len=32, doc="the default table: no wearer selected, or one without a table")
-    wearers: dict[str, list[ProfileEntry]] = setting({}, max_len=256, doc="wearer -> that wearer's table")
+    profiles: list[TableRow] = setting([], max_len=32, doc="the default table: no wearer selected, or one without a table")
+    wearers: dict[str, list[TableRow]] = setting({}, max_len=256, doc="wearer -> that wearer's table")
     selected: str = setting("", max_len=64, doc="the wearer whose table assists ('' the default table)")
 
     def validate(self) -> None:

@@ -10,45 +10,39 @@ has zero slope at every knot, and its extrema are exactly the knots.
 Sign convention: positive torque flexes the hip (pulls the thigh forward), negative
 torque extends it, as in the paper's Fig. 2 (maximum ``(a1, b1)`` early in the cycle,
 minimum ``(a3, b3)`` late).
+
+The rules of a parameter vector are :class:`exo_protocol.profile.Profile`'s: a function
+given plain numbers makes them a profile first, so a bad vector is the same clear
+``ValueError`` naming the field, never a NaN.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Sequence
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from exo_protocol.profile import Profile
 
 PARAM_NAMES: tuple[str, ...] = ("a1", "b1", "a2", "b2", "a3", "b3")
 PARAM_UNITS: tuple[str, ...] = ("%", "Nm", "%", "Nm", "%", "Nm")
 N_PARAMS = 6
 
 
-def knots(x: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _knot_tuples(p: Profile) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    return (0.0, p.a1, p.a2, p.a3, 100.0), (0.0, p.b1, p.b2, p.b3, 0.0)
+
+
+def knots(x: Profile | ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The five knots ``(0,0), (a1,b1), (a2,b2), (a3,b3), (100,0)`` as (phases %, torques Nm).
 
-    Raises ``ValueError`` unless ``x`` is 6 finite numbers with ``0 < a1 < a2 < a3 < 100``.
+    ``x`` is a :class:`Profile` or its six numbers (``ValueError`` naming the field unless
+    they make one).
     """
-    arr = np.asarray(x, dtype=float)
-    if arr.shape != (N_PARAMS,):
-        raise ValueError(f"profile parameters must be 6 numbers [a1, b1, a2, b2, a3, b3], got shape {arr.shape}")
-    a, b = _knot_tuples(tuple(arr.tolist()))
+    a, b = _knot_tuples(Profile.of(x))
     return np.array(a), np.array(b)
 
 
-def _knot_tuples(p: tuple[float, ...]) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """:func:`knots` of 6 plain floats, as tuples, without numpy (the checks of both
-    :func:`knots` and :class:`PhaseCurve`)."""
-    if not all(math.isfinite(v) for v in p):
-        raise ValueError(f"profile parameters must be finite, got {list(p)}")
-    a = (0.0, p[0], p[2], p[4], 100.0)
-    if not all(a[i] < a[i + 1] for i in range(4)):
-        raise ValueError(f"knot times must be strictly increasing 0 < a1 < a2 < a3 < 100 (%), got a1={p[0]}, a2={p[2]}, a3={p[4]}")
-    return a, (0.0, p[1], p[3], p[5], 0.0)
-
-
-def torque_at_phase(x: ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray[np.float64]:
+def torque_at_phase(x: Profile | ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray[np.float64]:
     """Desired interaction torque (Nm) at ``phase`` (% of the gait cycle, any shape).
 
     Phases are wrapped into [0, 100), so the curve is periodic. ``eta`` in (0, 1) is the
@@ -70,7 +64,7 @@ def torque_at_phase(x: ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray
 
 
 class PhaseCurve:
-    """One parameter set's curve, evaluated one phase at a time in plain Python floats.
+    """One profile's curve, evaluated one phase at a time in plain Python floats.
 
     The control loop's form of :func:`torque_at_phase`: the knots and the parabolas'
     coefficients are worked out once (a few microseconds, no numpy), then a call is three
@@ -80,15 +74,12 @@ class PhaseCurve:
 
     __slots__ = ("params", "_a1", "_a2", "_a3", "_segments")
 
-    def __init__(self, params: Sequence[float], eta: float = 0.5) -> None:
-        """``params`` = [a1, b1, a2, b2, a3, b3] (%, Nm); ``ValueError`` as :func:`knots`."""
-        p = tuple(float(v) for v in params)
-        if len(p) != N_PARAMS:
-            raise ValueError(f"profile parameters must be 6 numbers [a1, b1, a2, b2, a3, b3], got {len(p)}")
+    def __init__(self, params: Profile, eta: float = 0.5) -> None:
+        """``params``: the profile (a valid curve by construction); ``eta`` in (0, 1)."""
         if not 0.0 < eta < 1.0:
             raise ValueError(f"eta must be in (0, 1), got {eta}")
-        a, b = _knot_tuples(p)
-        self.params = p
+        a, b = _knot_tuples(params)
+        self.params = params
         self._a1, self._a2, self._a3 = a[1], a[2], a[3]
         segs = []
         for i in range(4):
@@ -111,21 +102,26 @@ class PhaseCurve:
 
 
 def torque_curves(xs: ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray[np.float64]:
-    """Curves of many parameter sets at once: ``xs`` (n, 6), ``phase`` (p,) -> (n, p) Nm.
+    """Curves of many parameter sets at once: ``xs`` (n, 6) (profiles, or rows of six numbers),
+    ``phase`` (p,) -> (n, p) Nm.
 
-    Vectorized over parameter sets; used where thousands of profiles are compared.
+    Vectorized over parameter sets; used where thousands of profiles are compared, so the
+    sets are screened in bulk and only a set that fails is made a :class:`Profile`, for its
+    error.
     """
     arr = np.atleast_2d(np.asarray(xs, dtype=float))
     if arr.ndim != 2 or arr.shape[1] != N_PARAMS:
         raise ValueError(f"expected parameter sets of shape (n, 6), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError("profile parameters must be finite")
     n = arr.shape[0]
     a = np.column_stack([np.zeros(n), arr[:, 0], arr[:, 2], arr[:, 4], np.full(n, 100.0)])
     b = np.column_stack([np.zeros(n), arr[:, 1], arr[:, 3], arr[:, 5], np.zeros(n)])
-    if not np.all(np.diff(a, axis=1) > 0):
-        bad = int(np.argmax(~np.all(np.diff(a, axis=1) > 0, axis=1)))
-        raise ValueError(f"knot times must be strictly increasing in every parameter set (row {bad}: {arr[bad].tolist()})")
+    fine = np.all(np.isfinite(arr), axis=1) & np.all(np.diff(a, axis=1) > 0, axis=1)
+    if not np.all(fine):
+        bad = int(np.argmax(~fine))
+        try:
+            Profile.of(arr[bad])
+        except ValueError as err:
+            raise ValueError(f"parameter set {bad}: {err}") from None
     ph = np.mod(np.asarray(phase, dtype=float), 100.0)[None, :]
     seg = np.zeros((n, ph.shape[1]), dtype=int)
     for j in (1, 2, 3):

@@ -6,7 +6,8 @@ Every key lives under ``exo/<device_id>/``; every message is a JSON object
 field type, non-finite number or an oversized payload raise :class:`ProtocolError`
 with a message that says why; a queryable answers that message in an ``error`` reply
 and changes nothing. A refusal carries a :class:`Code` beside its sentence: programs act on
-the code, people read the sentence.
+the code, people read the sentence. Profiles and table rows are the checked values of
+:mod:`exo_protocol.profile` (a profile is the list ``[a1, b1, a2, b2, a3, b3]`` on the wire).
 
 Keys (``<id>`` = device id; D = daemon, S = PbBO service, P = panel):
 
@@ -42,11 +43,14 @@ from __future__ import annotations
 import enum
 import json
 import re
-from dataclasses import MISSING, asdict, dataclass
+from dataclasses import MISSING, dataclass
 from typing import Any, ClassVar, TypeVar
 
 from exo_protocol import schema
+from exo_protocol.profile import Profile, TableRow
 from exo_protocol.schema import field
+
+__all__ = ["Profile", "TableRow"]  # the values messages carry, re-exported with them
 
 PROTOCOL_VERSION = 1
 MAX_MESSAGE_BYTES = 256 * 1024
@@ -196,15 +200,7 @@ def wearer_problem(name: object) -> str | None:
 
 
 def _params(default: Any = None) -> Any:
-    return field(default, length=6, doc="[a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]")
-
-
-@dataclass(frozen=True)
-class TableRow:
-    """One row of a profile table: the profile assisted with at one walking speed."""
-
-    speed_mps: float = field(doc="m/s")
-    params: list[float] = _params(MISSING)
+    return field(default, doc="[a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]")
 
 
 @dataclass(frozen=True)
@@ -216,7 +212,7 @@ class Apply(Message):
 
     TYPE: ClassVar[str] = "apply"
     mode: str = field(choices=("trial", "table", "transparent", "off"))
-    params: list[float] | None = _params()  # mode trial only
+    params: Profile | None = _params()  # mode trial only
     label: str = field("", max_len=MAX_TEXT, doc='e.g. "session 3 comparison 4/25 option A" (shown in status)')
     lease: str = field("", max_len=MAX_ID, doc="the session lease's token ('' when no lease is held)")
 
@@ -240,8 +236,8 @@ class TableSet(Message):
     """Set one speed's row (``speed_mps`` + ``params``) or replace every row (``rows``)."""
 
     TYPE: ClassVar[str] = "table_set"
-    speed_mps: float | None = field(None, doc="m/s")
-    params: list[float] | None = _params()
+    speed_mps: float | None = field(None, doc="m/s (checked as the row is made: :meth:`row`)")
+    params: Profile | None = _params()
     rows: list[TableRow] | None = field(None, max_len=MAX_TABLE_ROWS)
     wearer: str = field("", max_len=MAX_ID, doc="whose table ('' the default table)")
     delete_speed_mps: float | None = field(None, doc="m/s: remove this speed's row instead")
@@ -260,6 +256,13 @@ class TableSet(Message):
             raise ProtocolError("", "table_set needs either speed_mps and params, or rows")
         if one and (self.speed_mps is None or self.params is None):
             raise ProtocolError("", "table_set needs both speed_mps and params")
+
+    def row(self) -> TableRow | None:
+        """The one row this sets (``speed_mps`` + ``params``), or None (``rows``, or a deletion);
+        ``SchemaError`` naming the field if the speed is not a table's."""
+        if self.speed_mps is None or self.params is None:
+            return None
+        return TableRow(self.speed_mps, self.params)
 
 
 @dataclass(frozen=True)
@@ -379,7 +382,7 @@ class Status(Message):
     state: str = field(choices=("off", "assist", "fault"))
     faults: list[str] = field(max_len=MAX_EVENTS)
     mode: str = field(choices=("off", "table", "trial", "transparent"))
-    params: list[float] | None = _params(MISSING)  # the active profile (trial, or the table at the present speed)
+    params: Profile | None = _params(MISSING)  # the active profile (trial, or the table at the present speed)
     label: str = field(max_len=MAX_TEXT)
     strides: int = field(ge=0, le=MAX_COUNT, doc="gait cycles completed (left leg), for trials measured in strides")
     speed: float | None = field(doc="m/s, estimate")
@@ -478,12 +481,12 @@ class SessionState(Message):
     iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index (optimization then validation)")
     total: int = field(ge=0, le=MAX_COUNT, doc="optimization votes + validation pairs")
     votes_stored: int = field(ge=0, le=MAX_COUNT)
-    option_a: list[float] | None = _params()
-    option_b: list[float] | None = _params()
-    past: list[list[float]] = field([], max_len=MAX_PAST, doc="every proposal so far (Fig. 5a)")
+    option_a: Profile | None = _params()
+    option_b: Profile | None = _params()
+    past: list[Profile] = field([], max_len=MAX_PAST, doc="every proposal so far (Fig. 5a)")
     validation: bool = False  # blind: nothing tells which option is the optimized one
     va: float | None = None
-    best: list[float] | None = _params()
+    best: Profile | None = _params()
     message: str = field("", max_len=MAX_TEXT)
     walked: list[str] = field([], max_len=2, doc="options of this comparison the daemon confirmed walked: a vote needs both")
     strides_walked: int = field(0, ge=0, le=MAX_COUNT, doc="strides the daemon confirmed on the option applied now")
@@ -491,11 +494,6 @@ class SessionState(Message):
     walking_s: float = field(0.0, ge=0, doc="s walked since the last break")
     walking_budget_s: float = field(0.0, ge=0, doc="s of walking before a break is due (0: no breaks)")
     break_remaining_s: float | None = field(None, ge=0, doc="s left of the break now under way")
-
-    def validate(self) -> None:
-        for i, p in enumerate(self.past):
-            if len(p) != 6:
-                raise ProtocolError(f"past[{i}]", f"expected a list of 6 items, got {len(p)}")
 
 
 @dataclass(frozen=True)
@@ -535,7 +533,7 @@ class SessionEvent(Message):
     iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index")
     validation: bool = False
     option: str = field("", choices=("", "A", "B"), doc="applied: which option")
-    params: list[float] | None = _params()  # applied: the option's parameters; done: the recommendation
+    params: Profile | None = _params()  # applied: the option's parameters; done: the recommendation
     choice: str = field("", choices=("", "A", "B", "none"), doc="vote: the wearer's choice")
     va: float | None = field(None, ge=0, le=1, doc="done: validation accuracy")
     t_wall: float = field(0.0, doc="s since the Unix epoch, when it happened")
@@ -603,7 +601,7 @@ def encode(msg: Message, validate: bool = True) -> bytes:
     field from values of known type (the daemon's telemetry batches, 30 a second); the size
     limit is checked always.
     """
-    data = {"v": PROTOCOL_VERSION, "type": msg.TYPE} | asdict(msg)
+    data = {"v": PROTOCOL_VERSION, "type": msg.TYPE} | schema.to_dict(msg)
     if validate:
         schema.build(type(msg), {k: v for k, v in data.items() if k not in ("v", "type")}, msg.TYPE, ProtocolError)
     try:

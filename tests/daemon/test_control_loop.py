@@ -214,7 +214,9 @@ def test_bad_config_names_the_key(tmp_path):
     assert "control.kp: expected a number" in res.stderr
 
 
-@pytest.mark.parametrize("trial, words", [("1,2,3", "6 finite numbers"), ("15,30,37,1,65,-9", "b1=30")])
+@pytest.mark.parametrize(
+    "trial, words", [("1,2,3", "a list of 6 items"), ("15,30,37,1,65,-9", "--trial refused: b1=30"), ("30,5,20,1,65,-9", "a2: knot times")]
+)
 def test_unsafe_trial_refused(trial, words):
     res = subprocess.run([EXO, "daemon", "sim", "--duration", "1", "--trial", trial], capture_output=True, text=True)
     assert res.returncode == 2 and words in res.stderr

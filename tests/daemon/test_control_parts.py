@@ -7,11 +7,14 @@ from hypothesis import strategies as st
 
 from exo_daemon.control.filters import LowPass
 from exo_daemon.control.ndob import NDOB
+from exo_daemon.control.profile_limits import ProfileLimits
 from exo_daemon.control.profile_table import ProfileTable
-from exo_daemon.control.table_file import load_profile_table, with_row
+from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.control.torque_limiter import TorqueLimiter
 from exo_daemon.gait.cycle_detector import GaitDetector, cycle_from_speed, fit_speed_model, speed_from_cycle
 from exo_daemon.settings import GaitSettings
+from exo_protocol import wire
+from exo_protocol.profile import Profile, TableRow
 from exo_protocol.profile_curve import PhaseCurve, knots, torque_at_phase
 from exo_protocol.safe_bounds import SafeBounds
 
@@ -95,16 +98,25 @@ def test_speed_model_inverse_and_fit():
 
 def test_profile_table_interpolates_and_clamps():
     table = load_profile_table()
-    np.testing.assert_allclose(table.lookup(0.8), (table.lookup(0.6) + table.lookup(1.0)) / 2)
-    np.testing.assert_allclose(table.lookup(0.1), table.lookup(0.6))
-    np.testing.assert_allclose(table.lookup(3.0), table.lookup(1.4))
-    t2 = with_row(table, 1.0, [12, 4, 35, 1, 60, -8])
-    np.testing.assert_allclose(t2.lookup(1.0), [12, 4, 35, 1, 60, -8])
-    np.testing.assert_allclose(table.lookup(1.0), [15.0, 5.0, 37.0, 1.5, 65.0, -9.5])  # original unchanged
-    with pytest.raises(ValueError, match="outside the safe bounds"):
-        ProfileTable([(1.0, [12, 40, 35, 1, 60, -8])], SafeBounds())
-    with pytest.raises(ValueError, match="distinct"):
-        ProfileTable([(1.0, [12, 4, 35, 1, 60, -8]), (1.0, [12, 4, 35, 1, 60, -8])], SafeBounds())
+
+    def at(v: float) -> np.ndarray:
+        return np.asarray(table.params_at(v))
+
+    np.testing.assert_allclose(at(0.8), (at(0.6) + at(1.0)) / 2)
+    np.testing.assert_allclose(at(0.1), at(0.6))
+    np.testing.assert_allclose(at(3.0), at(1.4))
+    limits = ProfileLimits(SafeBounds())
+    t2 = ProfileTable([TableRow(0.6, table.params_at(0.6)), TableRow(1.0, Profile(12, 4, 35, 1, 60, -8))], limits)
+    assert t2.params_at(1.0) == Profile(12, 4, 35, 1, 60, -8) and [r.speed_mps for r in t2.rows] == [0.6, 1.0]
+    with pytest.raises(wire.Refused, match="b1=40 Nm outside") as out:
+        ProfileTable([TableRow(1.0, [12, 40, 35, 1, 60, -8])], limits)
+    assert out.value.code is wire.Code.OUT_OF_BOUNDS
+    with pytest.raises(wire.Refused, match="distinct") as dup:
+        ProfileTable([TableRow(1.0, [12, 4, 35, 1, 60, -8]), TableRow(1.0, [12, 4, 35, 1, 60, -8])], limits)
+    assert dup.value.code is wire.Code.BAD_REQUEST
+    wide = SafeBounds.from_array([[3, 25], [0, 20], [26, 48], [-3, 5], [50, 85], [-15, -4]])
+    with pytest.raises(wire.Refused, match="b1=15 Nm beyond the daemon's torque limit 12 Nm"):
+        ProfileTable([TableRow(1.0, [12, 15, 35, 1, 60, -8])], ProfileLimits(wide, 12.0))
 
 
 def test_lowpass_passes_dc_and_attenuates():
@@ -149,41 +161,42 @@ def test_the_active_curve_follows_the_speed_in_steps_of_a_hundredth():
     from exo_daemon.control.active_profile import ActiveProfile
 
     table = load_profile_table()
-    prof = ActiveProfile(table, SafeBounds())
+    prof = ActiveProfile(table)
     phases = np.linspace(-50.0, 150.0, 401)
     for v in (0.6, 0.83, 1.4, 2.0):
         curve = prof.curve_for(v)
-        np.testing.assert_allclose([curve(p) for p in phases], torque_at_phase(table.lookup(v), phases), atol=1e-12)
+        np.testing.assert_allclose([curve(p) for p in phases], torque_at_phase(table.params_at(v), phases), atol=1e-12)
     assert prof.curve_for(1.404) is prof.curve_for(1.396)  # both round to 1.40: the same curve, not rebuilt
     assert prof.curve_for(1.39) is not prof.curve_for(1.40)
-    prof.replace_table(with_row(table, 1.4, [12, 4, 35, 1, 60, -8]))
-    assert prof.curve_for(1.40).params == (12.0, 4.0, 35.0, 1.0, 60.0, -8.0)  # a new table is never served from the old cache
+    prof.replace_table(ProfileTable([*table.rows[:-1], TableRow(1.4, [12, 4, 35, 1, 60, -8])], table.limits))
+    assert prof.curve_for(1.40).params == Profile(12.0, 4.0, 35.0, 1.0, 60.0, -8.0)  # a new table is never served from the old cache
     prof.set_off()
     assert prof.curve_for(1.0) is None
 
 
-def test_phase_curve_equals_the_vectorized_profile_and_refuses_what_knots_refuses():
+def test_phase_curve_equals_the_vectorized_profile_and_knots_refuse_what_a_profile_refuses():
     rng = np.random.default_rng(3)
     for _ in range(100):
         a, b = np.sort(rng.uniform(1.0, 99.0, 3)), rng.uniform(-12.0, 12.0, 3)
         x = [a[0], b[0], a[1], b[1], a[2], b[2]]
         ph = np.concatenate([rng.uniform(-200.0, 300.0, 300), a, [0.0, 100.0, 99.999]])
-        curve = PhaseCurve(x)
+        curve = PhaseCurve(Profile.of(x))
         np.testing.assert_allclose([curve(p) for p in ph], torque_at_phase(x, ph), atol=1e-12)
-    refused = [([30, 1, 20, 1, 60, -1], "strictly increasing"), ([20, 1, 30, 1, 60], "6 numbers"), ([20, np.nan, 30, 1, 60, -1], "finite")]
+    refused = [([30, 1, 20, 1, 60, -1], "strictly increasing"), ([20, 1, 30, 1, 60], "6 items"), ([20, np.nan, 30, 1, 60, -1], "finite")]
     for bad, why in refused:
         with pytest.raises(ValueError, match=why):
-            PhaseCurve(bad)
+            Profile.of(bad)
         with pytest.raises(ValueError, match=why):
             knots(bad)
 
 
-def test_table_params_at_is_lookup_in_plain_floats():
+def test_table_params_at_interpolates_in_plain_floats():
     table = load_profile_table()
     for v in (-1.0, 0.6, 0.7, 0.99, 1.0, 1.23, 1.4, 5.0, float("nan"), float("inf")):
         got = table.params_at(v)
-        assert isinstance(got, tuple) and all(type(p) is float for p in got)
-        want = table.params[0] if not np.isfinite(v) else [np.interp(v, table.speeds, table.params[:, j]) for j in range(6)]
+        assert isinstance(got, Profile) and all(type(p) is float for p in got)
+        speeds, params = [r.speed_mps for r in table.rows], np.array([list(r.params) for r in table.rows])
+        want = params[0] if not np.isfinite(v) else [np.interp(v, speeds, params[:, j]) for j in range(6)]
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 

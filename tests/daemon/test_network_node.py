@@ -17,6 +17,7 @@ from exo_pbbo.session.runner import SessionRunner
 from exo_pbbo.session.service import ServiceSettings, SessionService
 from exo_pbbo.session.store import SessionStore
 from exo_protocol import wire
+from exo_protocol.profile import Profile
 from exo_protocol.zenoh_session import make_config
 from tests.helpers import EXO, small_config, wait_for
 
@@ -34,21 +35,24 @@ def ask(session, key, payload, timeout=5.0):
 def test_apply_trial_refusals_and_table(daemon, endpoint):
     k = wire.keys(daemon.cfg.device_id)
     with client(endpoint) as z:
-        r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=[15, 5, 37, 1, 90, -9])))
+        r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=Profile(15, 5, 37, 1, 90, -9))))
         assert not r.ok and r.code is wire.Code.OUT_OF_BOUNDS and "a3=90 % outside [50, 85]" in r.error
-        r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=[30, 5, 20, 1, 65, -9])))
-        assert not r.ok and "outside" in r.error
+        crossing = b'{"v": 1, "type": "apply", "mode": "trial", "params": [30, 5, 20, 1, 65, -9]}'  # no Profile can be made of it
+        r = ask(z, k.apply, crossing)
+        assert not r.ok and r.code is wire.Code.BAD_REQUEST and r.error.startswith("apply.params.a2: knot times must be strictly")
         assert daemon.dm.profile.mode == "table"  # refused requests changed nothing
-        r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=[15, 5, 37, 1, 65, -9], label="A")))
+        r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=Profile(15, 5, 37, 1, 65, -9), label="A")))
         assert r.ok and daemon.dm.profile.mode == "trial"
         t = ask(z, k.table, wire.encode(wire.TableGet()))
         assert [row.speed_mps for row in t.rows] == [0.6, 1.0, 1.4]
-        t = ask(z, k.table, wire.encode(wire.TableSet(speed_mps=1.2, params=[12, 4, 35, 1, 60, -8])))
+        t = ask(z, k.table, wire.encode(wire.TableSet(speed_mps=1.2, params=Profile(12, 4, 35, 1, 60, -8))))
         assert [row.speed_mps for row in t.rows] == [0.6, 1.0, 1.2, 1.4]
         assert daemon.dm.profile.mode == "trial"  # setting the table does not change the mode
         assert "speed_mps: 1.2" in daemon.node.table_path.read_text()
-        r = ask(z, k.table, wire.encode(wire.TableSet(speed_mps=1.2, params=[12, 40, 35, 1, 60, -8])))
+        r = ask(z, k.table, wire.encode(wire.TableSet(speed_mps=1.2, params=Profile(12, 40, 35, 1, 60, -8))))
         assert isinstance(r, wire.Reply) and not r.ok and r.code is wire.Code.OUT_OF_BOUNDS and "b1=40" in r.error
+        r = ask(z, k.table, wire.encode(wire.TableSet(speed_mps=3.0, params=Profile(12, 4, 35, 1, 60, -8))))
+        assert not r.ok and r.code is wire.Code.BAD_REQUEST and r.error.startswith("speed_mps: expected a value <= 2.5")
         r = ask(z, k.table, wire.encode(wire.TableSet(delete_speed_mps=0.9)))
         assert not r.ok and r.code is wire.Code.NOT_FOUND
 
@@ -102,12 +106,12 @@ HOSTILE = [
 def test_hostile_payloads_get_an_error_and_change_nothing(daemon, endpoint, payload):
     k = wire.keys(daemon.cfg.device_id)
     prof = daemon.dm.profile
-    before = (prof.mode, prof.trial_params, prof.table.rows(), daemon.dm.loop.supervisor.state)
+    before = (prof.mode, prof.trial, prof.table.rows, daemon.dm.loop.supervisor.state)
     with client(endpoint) as z:
         for key in ("apply", "table", "state"):
             r = ask(z, getattr(k, key), payload)
             assert isinstance(r, wire.Reply) and not r.ok and r.error
-    assert (prof.mode, prof.trial_params, prof.table.rows(), daemon.dm.loop.supervisor.state) == before
+    assert (prof.mode, prof.trial, prof.table.rows, daemon.dm.loop.supervisor.state) == before
 
 
 LAPTOP = textwrap.dedent(
@@ -162,8 +166,8 @@ def test_whole_simulated_session_end_to_end(daemon, endpoint, tmp_path):
         assert store.count_votes(result["session_id"]) == 4
         assert store.session(result["session_id"])["status"] == "done"
     assert daemon.dm.profile.mode == "table"
-    row = [r for r in daemon.dm.profile.table.rows() if r["speed_mps"] == 1.0][0]
-    assert row["params"] == pytest.approx(result["best"])
+    row = next(r for r in daemon.dm.profile.table.rows if r.speed_mps == 1.0)
+    assert list(row.params) == pytest.approx(result["best"])
     assert "speed_mps: 1.0" in daemon.node.table_path.read_text()
     assert svc.timings  # vote -> next trial applied was measured
 

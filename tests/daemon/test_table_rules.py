@@ -14,9 +14,10 @@ import pytest
 import yaml
 import zenoh
 
-from exo_daemon.control.table_file import TableRefused, last_good_path, load_tables, save_table, table_from_rows
+from exo_daemon.control.table_file import TableRefused, last_good_path, load_tables, read_tables, save_table, table_from_rows
 from exo_daemon.settings import load_exo_config
 from exo_protocol import wire
+from exo_protocol.profile import Profile, TableRow
 from exo_protocol.zenoh_session import make_config
 from tests.daemon.test_deployed_daemon import Motors, NotifySocket, config_folder, start_daemon
 from tests.helpers import free_port, wait_for
@@ -31,8 +32,8 @@ BAD_ROWS = [
     ({"speed_mps": float("nan"), "params": GOOD}, "speed_mps: expected a finite number"),
     ({"speed_mps": "nan", "params": GOOD}, "speed_mps: expected a number"),
     ({"speed_mps": 1.0, "params": GOOD[:5]}, "params: expected a list of 6 items"),
-    ({"speed_mps": 1.0, "params": [15, 5, 30, 1, 20, -9]}, "profile at 1 m/s: knot times must be strictly increasing"),
-    ({"speed_mps": 1.0, "params": [15, 12, 37, 1, 65, -9]}, "profile at 1 m/s is outside the safe bounds: b1=12 Nm outside"),
+    ({"speed_mps": 1.0, "params": [15, 5, 30, 1, 20, -9]}, "params.a3: knot times must be strictly increasing"),
+    ({"speed_mps": 1.0, "params": [15, 12, 37, 1, 65, -9]}, "profile at 1 m/s refused: b1=12 Nm outside"),
     ({"speed_mps": 1.0, "params": [15, 5, 37, 1, 65, float("inf")]}, "expected a finite number"),
     ({"speed_mps": 1.0}, "params: required key is missing"),
     ({"speed_mps": 1.0, "params": GOOD, "extra": 1}, "extra: unknown key"),
@@ -59,7 +60,7 @@ def test_a_bad_file_at_start_falls_back_on_the_last_good_copy_then_on_no_table(t
     assert last_good_path(path).read_text() == path.read_text()
     path.write_text("profiles:\n  - {speed_mps: .nan, params: [15, 5, 37, 1, 65, -9]}\n")
     loaded = load_tables(path, CFG.safe_bounds)
-    assert loaded.source == last_good_path(path) and loaded.tables.active().rows() == good.rows()
+    assert loaded.source == last_good_path(path) and loaded.tables.active().rows == good.rows
     assert "profiles.yaml did not load" in loaded.problem and "expected a finite number" in loaded.problem
     last_good_path(path).write_bytes(b"\x00\x01binary")
     loaded = load_tables(path, CFG.safe_bounds)
@@ -83,7 +84,7 @@ def test_a_refused_table_set_changes_nothing_in_memory_or_on_disk(daemon, endpoi
     with _client(endpoint) as z:
         ok = _ask(z, keys.table, wire.encode(wire.TableSet(speed_mps=1.2, params=GOOD)))
         assert isinstance(ok, wire.Table) and [r.speed_mps for r in ok.rows] == [0.6, 1.0, 1.2, 1.4]
-        before = (daemon.dm.profile.table.rows(), table_path.read_bytes(), last_good_path(table_path).read_bytes())
+        before = (daemon.dm.profile.table.rows, table_path.read_bytes(), last_good_path(table_path).read_bytes())
         for row, _ in BAD_ROWS:
             for payload in (
                 {"v": 1, "type": "table_set", **row},
@@ -92,8 +93,23 @@ def test_a_refused_table_set_changes_nothing_in_memory_or_on_disk(daemon, endpoi
                 raw = json.dumps(payload).replace("NaN", '"nan"').replace("Infinity", "1e999").encode()
                 r = _ask(z, keys.table, raw)
                 assert isinstance(r, wire.Reply) and not r.ok and r.error, (row, r)
-        after = (daemon.dm.profile.table.rows(), table_path.read_bytes(), last_good_path(table_path).read_bytes())
+        after = (daemon.dm.profile.table.rows, table_path.read_bytes(), last_good_path(table_path).read_bytes())
         assert after == before
+
+
+def test_a_table_row_is_one_type_from_the_wire_through_the_daemon_and_its_file_and_back(daemon, endpoint):
+    keys = wire.keys(daemon.cfg.device_id)
+    rows = [TableRow(0.7, Profile(12, 4, 33, 1, 62, -7)), TableRow(1.3, Profile(18, 7.5, 39, 2, 70, -11))]
+    with _client(endpoint) as z:
+        back = _ask(z, keys.table, wire.encode(wire.TableSet(wearer="kim", rows=rows)))
+        assert isinstance(back, wire.Table) and back.rows == rows
+        held = daemon.node.commands.tables.table_for("kim").rows  # what the loop interpolates between
+        from_file = read_tables(daemon.node.table_path, CFG.safe_bounds, CFG.actuator.peak_torque).table_for("kim").rows
+        again = _ask(z, keys.table, wire.encode(wire.TableGet(wearer="kim")))
+    assert isinstance(again, wire.Table)
+    for stage in (back.rows, held, from_file, again.rows):
+        assert list(stage) == rows and all(type(r) is TableRow and type(r.params) is Profile for r in stage), stage
+    assert "params: [12.0, 4.0, 33.0, 1.0, 62.0, -7.0]" in daemon.node.table_path.read_text()  # the file's form: a list of six
 
 
 def _random_message(rng: random.Random) -> tuple[str, bytes]:

@@ -85,7 +85,7 @@ def test_profile_rows_edit_and_delete_through_the_daemon(scripted, scripted_pane
     _click(page, "Save row")
     msg = scripted.wait_for("table", 1)
     assert isinstance(msg, wire.TableSet) and msg.wearer == "山田 花子"
-    assert msg.speed_mps == 1.0 and msg.params == [15.0, 7.5, 35.0, 1.0, 65.0, -9.0]
+    assert msg.speed_mps == 1.0 and msg.params == wire.Profile(15.0, 7.5, 35.0, 1.0, 65.0, -9.0)
     _result(page, "Saved the 1.00 m/s row of 山田 花子")
     page.locator(".exo-table td", has_text="7.5").wait_for(timeout=10_000)
     # A row the daemon's rules refuse (here its reason is scripted): shown, the table unchanged.

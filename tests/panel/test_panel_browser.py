@@ -118,7 +118,7 @@ def test_a_table_row_is_checked_by_the_daemons_own_rules(daemon, panel, browser)
     wait_for(lambda: view.row_speed.value == 1.2, what="the typed speed at the panel")
     page.get_by_role("button", name="Save row", exact=True).click()
     page.locator('.exo-result[data-ok="true"]', has_text="Saved the 1.20 m/s row").wait_for(timeout=10_000)
-    assert any(abs(r["speed_mps"] - 1.2) < 1e-9 for r in daemon.dm.profile.table.rows())
+    assert any(abs(r.speed_mps - 1.2) < 1e-9 for r in daemon.dm.profile.table.rows)
     page.get_by_text(f"{n_rows + 1} speeds").wait_for(timeout=10_000)
 
 
@@ -128,7 +128,7 @@ def _ask(panel, key: str, msg: wire.Message) -> wire.Message:
 
 
 def test_select_a_wearer_and_delete_a_row_on_the_daemon(daemon, panel, browser):
-    params = [15.0, 6.0, 35.0, 1.0, 65.0, -9.0]
+    params = wire.Profile(15.0, 6.0, 35.0, 1.0, 65.0, -9.0)
     for speed in (0.8, 1.2):
         assert _ask(panel, "table", wire.TableSet(wearer="Ольга", speed_mps=speed, params=params)).ok
     page = open_page(browser, panel.urls[0])
@@ -149,7 +149,7 @@ def test_select_a_wearer_and_delete_a_row_on_the_daemon(daemon, panel, browser):
     page.get_by_role("option", name="1.20 m/s", exact=True).click()
     page.get_by_role("button", name="Delete row", exact=True).click()
     page.get_by_text("Profiles of Ольга (the selected wearer): 1 speed").wait_for(timeout=10_000)
-    assert [r["speed_mps"] for r in daemon.node.commands.tables.table_for("Ольга").rows()] == [0.8]
+    assert [r.speed_mps for r in daemon.node.commands.tables.table_for("Ольга").rows] == [0.8]
     # Gone meanwhile (deleted elsewhere): the form lets go of it, nothing to delete.
     assert _ask(panel, "table", wire.TableSet(wearer="Ольга", delete_speed_mps=0.8)).ok
     page.get_by_text("Profiles of Ольга (the selected wearer): 0 speeds").wait_for(timeout=10_000)

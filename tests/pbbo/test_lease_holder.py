@@ -16,11 +16,12 @@ from exo_daemon.network.lease import LeaseManager
 from exo_pbbo.session.daemon_link import DaemonLink, LeaseLost
 from exo_pbbo.session.service import dead_local_holder
 from exo_protocol import wire
+from exo_protocol.profile import Profile
 from exo_protocol.zenoh_guard import queryable
 from exo_protocol.zenoh_session import close_session, open_zenoh
 from tests.helpers import free_port
 
-GOOD = [15.0, 5.0, 37.0, 1.0, 65.0, -9.0]
+GOOD = Profile(15.0, 5.0, 37.0, 1.0, 65.0, -9.0)
 log = logging.getLogger("tests.lease")
 
 
@@ -149,7 +150,7 @@ def test_a_session_whose_lease_another_takes_over_learns_it_from_the_daemon(daem
         other.acquire("laptop-2 (pid 2)", "kim", 2, take_over=True)
         with pytest.raises(LeaseLost, match="held by laptop-2"):
             link.apply_trial(GOOD, "B")
-        assert daemon.dm.profile.trial_params == GOOD  # the refused trial changed nothing
+        assert daemon.dm.profile.trial == GOOD  # the refused trial changed nothing
         other.release()
     finally:
         link.release()

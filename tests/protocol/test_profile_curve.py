@@ -34,7 +34,7 @@ def test_crossing_knots_raise(bad):
 
 
 def test_bad_shapes_and_nan():
-    with pytest.raises(ValueError, match="6 numbers"):
+    with pytest.raises(ValueError, match="a list of 6 items"):
         torque_at_phase([1, 2, 3], [0])
     with pytest.raises(ValueError, match="finite"):
         torque_at_phase([20, np.nan, 40, 0, 70, -5], [0])

@@ -27,6 +27,7 @@ from tests.helpers import free_port, wait_for
 EXO = str(Path(sys.executable).with_name("exo"))
 ROOT = Path(__file__).resolve().parents[2]
 GOOD = [15.0, 5.0, 37.0, 1.0, 65.0, -9.0]
+PROFILE = wire.Profile.of(GOOD)
 
 
 def hostile_payloads(rng: random.Random, n: int) -> list[bytes]:
@@ -131,7 +132,7 @@ def test_a_forged_status_and_a_forged_trial_answer_do_not_walk_a_session(trio):
     with client(endpoint) as z:
         state: list[wire.SessionState] = []
         sub = z.declare_subscriber(k.session_state, lambda s: state.append(wire.decode_as(s.payload.to_bytes(), wire.SessionState)))
-        forged = wire.Status(device_id="exo1", state="assist", faults=[], mode="trial", params=GOOD, label="forged", strides=10**8,
+        forged = wire.Status(device_id="exo1", state="assist", faults=[], mode="trial", params=PROFILE, label="forged", strides=10**8,
                              speed=1.0, t=1e6, laptop_present=True, trial_id="", trial_strides=10**6)  # fmt: skip
 
         def lie(q: zenoh.Query) -> None:  # a forger answering for every trial, far ahead

@@ -313,7 +313,7 @@ class Panel:
                 done = f"Deleted the {speed:.2f} m/s row"
             else:
                 speed, params = view.form_row()
-                msg = wire.TableSet(wearer=t.wearer, speed_mps=speed, params=params)
+                msg = wire.TableSet(wearer=t.wearer, speed_mps=speed, params=wire.Profile.of(params))
                 done = f"Saved the {speed:.2f} m/s row"
             reply = self._ask("table", msg, DAEMON_TIMEOUT_S)
             ok, why = self._answer(reply)

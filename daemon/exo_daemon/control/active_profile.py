@@ -1,8 +1,9 @@
 """Which assistance profile the loop applies: off, the speed-adaptive table, or a fixed trial.
 
 Set from other threads (the network side), read by the control loop every tick. A fixed
-trial is checked against the safe bounds before it is accepted; a refused request
-changes nothing. The curve is a :class:`exo_protocol.profile_curve.PhaseCurve`: in table mode a
+trial is an :data:`~exo_daemon.control.profile_limits.Admitted` profile (the daemon's limits
+were applied where it came in) and the table's rows were admitted as it was made, so nothing
+here is checked again. The curve is a :class:`exo_protocol.profile_curve.PhaseCurve`: in table mode a
 new speed's parameters are interpolated and the curve's coefficients worked out in plain
 Python floats, so the tick where the speed estimate moves pays a few microseconds and no
 table of the curve is ever built.
@@ -11,17 +12,15 @@ table of the curve is ever built.
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
 
-import numpy as np
-
+from exo_daemon.control.profile_limits import Admitted
 from exo_daemon.control.profile_table import ProfileTable
+from exo_protocol.profile import Profile
 from exo_protocol.profile_curve import PhaseCurve
-from exo_protocol.safe_bounds import SafeBounds
 
 #: Zero interaction torque at every phase: the controller still runs (NDOB + PD tracking 0 Nm),
 #: so the exo carries its own inertia and friction: the paper's "Assist Off" (transparent) condition.
-ZERO_CURVE = PhaseCurve([15.0, 0.0, 37.0, 0.0, 65.0, 0.0])
+ZERO_CURVE = PhaseCurve(Profile(15.0, 0.0, 37.0, 0.0, 65.0, 0.0))
 
 
 class ActiveProfile:
@@ -30,9 +29,8 @@ class ActiveProfile:
 
     MODES = ("off", "table", "trial", "transparent")
 
-    def __init__(self, table: ProfileTable, bounds: SafeBounds, mode: str = "table") -> None:
+    def __init__(self, table: ProfileTable, mode: str = "table") -> None:
         self._lock = threading.Lock()
-        self.bounds = bounds
         self._table = table
         self._mode = mode
         self._trial: PhaseCurve | None = None
@@ -48,9 +46,10 @@ class ActiveProfile:
         return self._table
 
     @property
-    def trial_params(self) -> list[float] | None:
-        trial = self._trial
-        return None if trial is None else [float(v) for v in trial.params]
+    def trial(self) -> Admitted | None:
+        """The trial's profile (None unless the mode is ``trial``)."""
+        curve = self._trial
+        return None if curve is None else Admitted(curve.params)
 
     def set_off(self) -> None:
         with self._lock:
@@ -76,13 +75,9 @@ class ActiveProfile:
             self._table, self._cache = table, None
             self.version += 1
 
-    def set_trial(self, params: Sequence[float]) -> None:
-        """Apply fixed parameters; raises ``ValueError`` (changing nothing) if unsafe."""
-        arr = np.asarray(params, dtype=float)
-        why = self.bounds.violations(arr)
-        if why:
-            raise ValueError("trial profile refused: " + "; ".join(why))
-        curve = PhaseCurve([float(v) for v in arr])  # raises on crossing knots
+    def set_trial(self, profile: Admitted) -> None:
+        """Assist with one fixed profile, whatever the speed."""
+        curve = PhaseCurve(profile)
         with self._lock:
             self._mode, self._trial = "trial", curve
             self.version += 1

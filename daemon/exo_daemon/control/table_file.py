@@ -1,11 +1,11 @@
 """The profile table's file: one set of rules for every change, atomic saves, a last good copy.
 
 Whatever a table comes from (``profiles.yaml``, a ``table_set`` over Zenoh, a session's
-result), :func:`table_from_rows` checks it by the same rules: the loader's field rules of
-:class:`exo_daemon.settings.ProfileEntry` (a speed in [0.1, 2.5] m/s, six finite numbers), the
-table's own (distinct speeds, knots that never cross, every row inside the safe bounds)
-and the daemon's torque limit. A change that fails any of them is refused before anything
-is applied or written.
+result), its rows are :class:`exo_protocol.profile.TableRow` values (a speed in [0.1, 2.5] m/s,
+a profile whose knots never cross, checked as each row is made) and the table is a
+:class:`ProfileTable`, which holds distinct speeds only and admits each row by the daemon's
+:class:`ProfileLimits` (its safe bounds and torque limit). A change that fails any of them
+is refused before anything is applied or written.
 
 ``profiles.yaml`` holds the default table, each wearer's table and the wearer selected
 (:class:`ProfileTables`). :func:`save_tables` writes it atomically (a crash leaves the old
@@ -27,10 +27,11 @@ from typing import Any
 
 import yaml
 
+from exo_daemon.control.profile_limits import ProfileLimits
 from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.settings import ProfileTableFile
 from exo_protocol import wire
-from exo_protocol.config_loader import ConfigError, build, config_dir, load_yaml
+from exo_protocol.config_loader import ConfigError, build, config_dir, load_yaml, to_dict
 from exo_protocol.safe_bounds import SafeBounds
 
 log = logging.getLogger("exo.table")
@@ -38,53 +39,20 @@ HEADER = "# Written by the exo daemon; per-speed profiles [a1 %, b1 Nm, a2 %, b2
 
 
 class TableRefused(wire.Refused):
-    """A table change that breaks a rule (code ``bad_request`` or ``out_of_bounds``); ``str()`` says which row and why."""
-
-
-def _over_torque(params: list[float], peak_torque_nm: float) -> str:
-    over = [f"{n}={v:g} Nm" for n, v in zip(("b1", "b2", "b3"), (params[1], params[3], params[5])) if abs(v) > peak_torque_nm]
-    return f"{', '.join(over)} beyond the daemon's torque limit {peak_torque_nm:g} Nm" if over else ""
-
-
-def check_torque(table: ProfileTable, peak_torque_nm: float | None) -> None:
-    """``TableRefused`` if a row asks more torque than the daemon's limiter allows (Nm)."""
-    if peak_torque_nm is None:
-        return
-    for row in table.rows():
-        why = _over_torque(row["params"], peak_torque_nm)
-        if why:
-            raise TableRefused(wire.Code.OUT_OF_BOUNDS, f"row {row['speed_mps']:g} m/s: {why}")
-
-
-def check_profile(params: list[float], bounds: SafeBounds, peak_torque_nm: float) -> None:
-    """``TableRefused`` unless ``params`` is a profile the daemon may apply as a trial: inside
-    the safe bounds (so six finite numbers whose knots never cross) and within the torque limit."""
-    why = bounds.violations(params)
-    if why:
-        raise TableRefused(wire.Code.OUT_OF_BOUNDS, "trial profile refused: " + "; ".join(why))
-    over = _over_torque([float(v) for v in params], peak_torque_nm)
-    if over:
-        raise TableRefused(wire.Code.OUT_OF_BOUNDS, f"trial profile refused: {over}")
+    """A table, as plain rows, that breaks a rule; ``str()`` says which row and why."""
 
 
 def table_from_rows(rows: Iterable[Mapping[str, Any]], bounds: SafeBounds, peak_torque_nm: float | None = None) -> ProfileTable:
-    """A table from plain rows ``{"speed_mps": v, "params": [...]}`` checked by every rule; ``TableRefused`` if not."""
+    """A table from plain rows ``{"speed_mps": v, "params": [...]}`` (as in ``profiles.yaml``)
+    checked by every rule, admitted by ``bounds`` and the torque limit ``peak_torque_nm`` (Nm);
+    ``TableRefused`` if not (its code ``bad_request`` or ``out_of_bounds``)."""
     try:
         raw = build(ProfileTableFile, {"profiles": [dict(r) for r in rows]})
-        table = ProfileTable([(e.speed_mps, e.params) for e in raw.profiles], bounds)
-    except wire.Refused as err:  # ProfileTable: a row outside the safe bounds
+        return ProfileTable(raw.profiles, ProfileLimits(bounds, peak_torque_nm))
+    except wire.Refused as err:
         raise TableRefused(err.code, str(err)) from None
-    except ValueError as err:  # ConfigError names the row's path, ProfileTable says which row
+    except ValueError as err:  # ConfigError naming the row's path
         raise TableRefused(wire.Code.BAD_REQUEST, str(err)) from None
-    check_torque(table, peak_torque_nm)
-    return table
-
-
-def with_row(table: ProfileTable, speed_mps: float, params: list[float], peak_torque_nm: float | None = None) -> ProfileTable:
-    """``table`` with the row at ``speed_mps`` added or replaced, by the same rules."""
-    rows = {r["speed_mps"]: r for r in table.rows()}
-    rows[float(speed_mps)] = {"speed_mps": float(speed_mps), "params": [float(v) for v in params]}
-    return table_from_rows(rows.values(), table.bounds, peak_torque_nm)
 
 
 def last_good_path(path: Path) -> Path:
@@ -141,7 +109,7 @@ class ProfileTables:
         """``wearer``'s own table ('' the default table); an empty table for a wearer without one."""
         if not wearer:
             return self.default
-        return self.wearers.get(wearer, ProfileTable([], self.default.bounds))
+        return self.wearers.get(wearer, ProfileTable([], self.default.limits))
 
     def active(self) -> ProfileTable:
         """The table assistance uses now."""
@@ -155,12 +123,12 @@ class ProfileTables:
 
     def with_selected(self, wearer: str) -> ProfileTables:
         """The same tables with ``wearer`` selected (a wearer without a table gets an empty one)."""
-        wearers = self.wearers if not wearer or wearer in self.wearers else self.wearers | {wearer: ProfileTable([], self.default.bounds)}
+        wearers = self.wearers if not wearer or wearer in self.wearers else self.wearers | {wearer: ProfileTable([], self.default.limits)}
         return ProfileTables(self.default, wearers, wearer)
 
     def text(self) -> str:
-        data: dict[str, Any] = {"selected": self.selected, "profiles": self.default.rows()}
-        data["wearers"] = {name: t.rows() for name, t in sorted(self.wearers.items())}
+        data: dict[str, Any] = {"selected": self.selected, "profiles": to_dict(self.default.rows)}
+        data["wearers"] = {name: to_dict(t.rows) for name, t in sorted(self.wearers.items())}
         return HEADER + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, allow_unicode=True)
 
 
@@ -172,22 +140,20 @@ def save_tables(tables: ProfileTables, path: Path) -> None:
 
 
 def read_tables(path: str | Path, bounds: SafeBounds, peak_torque_nm: float | None = None) -> ProfileTables:
-    """Load ``profiles.yaml`` with every wearer's table; ``ConfigError`` naming the file and what is wrong."""
+    """Load ``profiles.yaml`` with every wearer's table, admitted by ``bounds`` and the torque
+    limit ``peak_torque_nm`` (Nm); ``ConfigError`` naming the file and what is wrong."""
     path = Path(path)
     raw = load_yaml(ProfileTableFile, path)
-
-    def rows(entries: list[Any]) -> list[dict[str, Any]]:
-        return [{"speed_mps": e.speed_mps, "params": e.params} for e in entries]
-
+    limits = ProfileLimits(bounds, peak_torque_nm)
     try:
-        default = table_from_rows(rows(raw.profiles), bounds, peak_torque_nm)
-    except TableRefused as err:
+        default = ProfileTable(raw.profiles, limits)
+    except wire.Refused as err:
         raise ConfigError(f"{path.name}: profiles", str(err)) from None
     wearers = {}
-    for name, entries in raw.wearers.items():
+    for name, rows in raw.wearers.items():
         try:
-            wearers[name] = table_from_rows(rows(entries), bounds, peak_torque_nm)
-        except TableRefused as err:
+            wearers[name] = ProfileTable(rows, limits)
+        except wire.Refused as err:
             raise ConfigError(f"{path.name}: wearers.{name}", str(err)) from None
     return ProfileTables(default, wearers, raw.selected)
 
@@ -210,7 +176,7 @@ def load_tables(path: Path, bounds: SafeBounds, peak_torque_nm: float | None = N
         tables = read_tables(backup, bounds, peak_torque_nm)
     except ConfigError as err:
         log.error("%s; neither did %s (%s): no assistance until a table is set", problem, backup.name, err.message)
-        empty = ProfileTable([], bounds)
+        empty = ProfileTable([], ProfileLimits(bounds, peak_torque_nm))
         return LoadedTables(ProfileTables(empty, {}), None, f"{problem}; no last good table either: no assistance until one is set")
     log.error("%s; using the last good tables %s", problem, backup.name)
     return LoadedTables(tables, backup, f"{problem}; using the last good table {backup.name}")

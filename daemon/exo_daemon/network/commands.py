@@ -1,9 +1,11 @@
 """The daemon's commands over Zenoh, one handler each: payload in, reply bytes out.
 
-Each handler decodes strictly (:mod:`exo_protocol.wire`), checks the request against the daemon's
-own rules and either applies it or raises :class:`exo_protocol.wire.Refused` with a code and a
-sentence saying why, having changed nothing; :func:`exo_protocol.zenoh_guard.queryable` turns
-that into the refusal the querier reads.
+Each handler decodes strictly (:mod:`exo_protocol.wire`: the profiles and rows in a message
+are checked values already), applies the daemon's own rules once (:class:`ProfileLimits` for
+a profile, :class:`ProfileTable` for a table, the lease, the supervisor's state) and either
+applies it or raises :class:`exo_protocol.wire.Refused` with a code and a sentence saying why,
+having changed nothing; :func:`exo_protocol.zenoh_guard.queryable` turns that into the refusal
+the querier reads.
 """
 
 from __future__ import annotations
@@ -14,16 +16,13 @@ from pathlib import Path
 
 from exo_daemon.control.active_profile import ActiveProfile
 from exo_daemon.control.loop import ControlLoop
+from exo_daemon.control.profile_limits import ProfileLimits
 from exo_daemon.control.profile_table import ProfileTable
-from exo_daemon.control.table_file import ProfileTables, check_profile, save_tables, table_from_rows, with_row
+from exo_daemon.control.table_file import ProfileTables, save_tables
 from exo_daemon.network.lease import LeaseManager
 from exo_daemon.network.trials import TrialTracker
 from exo_daemon.settings import ExoConfig
 from exo_protocol import wire
-
-
-def table_rows(table: ProfileTable) -> list[wire.TableRow]:
-    return [wire.TableRow(speed_mps=r["speed_mps"], params=r["params"]) for r in table.rows()]
 
 
 class Commands:
@@ -50,6 +49,7 @@ class Commands:
         self.cfg, self.loop, self.profile, self.trials, self.table_path = cfg, loop, profile, trials, table_path
         self.event, self.changed, self.table_changed = event, changed, table_changed
         self.tables = tables
+        self.limits = ProfileLimits(cfg.safe_bounds, cfg.actuator.peak_torque)
         self.lease = LeaseManager(cfg.network.session_lease_s, event)
         self.label = ""
         self._tables_lock = threading.Lock()
@@ -75,8 +75,7 @@ class Commands:
         trial_id = ""
         if msg.mode == "trial":
             assert msg.params is not None  # Apply.validate
-            check_profile(msg.params, self.cfg.safe_bounds, self.cfg.actuator.peak_torque)
-            self.profile.set_trial(msg.params)  # knots checked again as the curve is made
+            self.profile.set_trial(self.limits.admit(msg.params, "trial profile"))
             trial_id = self.trials.start()
         else:
             self.trials.end(f"mode {msg.mode} applied")
@@ -100,35 +99,34 @@ class Commands:
                 wire.Code.WRONG_WEARER,
                 f"table_set refused: the session holding the exo is {held.wearer}'s, not {msg.wearer or 'the default'}'s",
             )
-        peak = self.cfg.actuator.peak_torque
+        row = msg.row()  # the single-row form's speed is checked here, as its row is made
         with self._tables_lock:
-            table = self.tables.table_for(msg.wearer)
+            rows = self.tables.table_for(msg.wearer).rows
             if msg.delete_speed_mps is not None:
-                rows = [r for r in table.rows() if abs(r["speed_mps"] - msg.delete_speed_mps) > 1e-9]
-                if len(rows) == len(table):
-                    where = msg.wearer or "the default"
-                    raise wire.Refused(wire.Code.NOT_FOUND, f"no row at {msg.delete_speed_mps:g} m/s in {where} table")
-                new = table_from_rows(rows, self.cfg.safe_bounds, peak)
-                what = f"deleted the {msg.delete_speed_mps:g} m/s row"
+                gone = msg.delete_speed_mps
+                kept = [r for r in rows if abs(r.speed_mps - gone) > 1e-9]
+                if len(kept) == len(rows):
+                    raise wire.Refused(wire.Code.NOT_FOUND, f"no row at {gone:g} m/s in {msg.wearer or 'the default'} table")
+                new, what = ProfileTable(kept, self.limits), f"deleted the {gone:g} m/s row"
             elif msg.rows is not None:
-                new = table_from_rows(({"speed_mps": r.speed_mps, "params": r.params} for r in msg.rows), self.cfg.safe_bounds, peak)
+                new = ProfileTable(msg.rows, self.limits)
                 what = f"set {len(new)} rows"
             else:
-                assert msg.speed_mps is not None and msg.params is not None  # TableSet.validate
-                new = with_row(table, msg.speed_mps, msg.params, peak)
-                what = f"set the {msg.speed_mps:g} m/s row"
+                assert row is not None  # TableSet.validate: speed_mps and params
+                new = ProfileTable([r for r in rows if r.speed_mps != row.speed_mps] + [row], self.limits)
+                what = f"set the {row.speed_mps:g} m/s row"
             self._set_tables(
                 self.tables.with_table(msg.wearer, new), f"{msg.wearer or 'default'} table: {what}, saved to {self.table_path.name}"
             )
         return self._table_reply(msg.wearer)
 
     def _table_reply(self, wearer: str) -> bytes:
-        return wire.encode(wire.Table(rows=table_rows(self.tables.table_for(wearer)), wearer=wearer, wearers=sorted(self.tables.wearers)))
+        return wire.encode(wire.Table(rows=list(self.tables.table_for(wearer).rows), wearer=wearer, wearers=sorted(self.tables.wearers)))
 
     def table_message(self) -> wire.Table:
         """The selected wearer's table (what the panel shows)."""
         t = self.tables
-        return wire.Table(rows=table_rows(t.table_for(t.selected)), wearer=t.selected, wearers=sorted(t.wearers))
+        return wire.Table(rows=list(t.table_for(t.selected).rows), wearer=t.selected, wearers=sorted(t.wearers))
 
     def wearer(self, payload: bytes | None) -> bytes:
         msg = wire.decode_as(payload, wire.WearerSelect)

@@ -185,9 +185,9 @@ class DaemonNode:
     def status_message(self) -> wire.Status:
         s = self.loop.last_sample
         speed = s.speed if s else None
-        params = self.profile.trial_params
+        params: wire.Profile | None = self.profile.trial
         if params is None and self.profile.mode == "table" and speed is not None and len(self.profile.table):
-            params = [float(v) for v in self.profile.table.lookup(speed)]
+            params = self.profile.table.params_at(speed)
         trial_id, trial_strides = self.trials.current
         lease = self.commands.lease.current()
         return wire.Status(

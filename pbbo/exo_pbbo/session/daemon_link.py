@@ -25,11 +25,13 @@ import dataclasses
 import logging
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import zenoh
 
 from exo_protocol import wire
+from exo_protocol.profile import Profile
 
 log = logging.getLogger("exo.session")
 
@@ -215,9 +217,10 @@ class DaemonLink:
             raise wire.Refused(code, f"daemon refused {key}: {answer.error}", **detail)
         return answer
 
-    def apply_trial(self, params: list[float], label: str) -> str:
-        """Apply ``params`` as a trial; returns the daemon's id for it."""
-        reply = self.command("apply", wire.Apply(mode="trial", params=params, label=label))
+    def apply_trial(self, params: Sequence[float], label: str) -> str:
+        """Apply ``params`` (a profile, or the optimizer's vector of its six numbers) as a trial;
+        returns the daemon's id for it."""
+        reply = self.command("apply", wire.Apply(mode="trial", params=Profile.of(params), label=label))
         trial_id = reply.detail.get("trial_id") if isinstance(reply, wire.Reply) else None
         if not isinstance(trial_id, str) or not trial_id:
             raise DaemonUnavailable("the daemon applied the trial but gave no trial id: is it an older daemon?")

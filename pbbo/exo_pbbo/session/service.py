@@ -36,6 +36,7 @@ from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, TrialLos
 from exo_pbbo.session.runner import Comparison, SessionRunner
 from exo_pbbo.wearers import PHASE_GRID, SimulatedWearer
 from exo_protocol import wire
+from exo_protocol.profile import Profile
 from exo_protocol.zenoh_guard import queryable, subscriber
 from exo_protocol.zenoh_session import close_session, open_zenoh, set_up_or_close
 
@@ -456,12 +457,12 @@ class SessionService:
             iteration=cur.idx if cur else r.total,
             total=r.total,
             votes_stored=r.votes_stored,
-            option_a=cur.a if cur else None,
-            option_b=cur.b if cur else None,
-            past=r.past_proposals()[-wire.MAX_PAST :],
+            option_a=Profile.of(cur.a) if cur else None,
+            option_b=Profile.of(cur.b) if cur else None,
+            past=[Profile.of(x) for x in r.past_proposals()[-wire.MAX_PAST :]],
             validation=blind,
             va=r.va() if r.done else None,
-            best=r.best() if r.votes_stored >= r.n_opt else None,
+            best=Profile.of(r.best()) if r.votes_stored >= r.n_opt else None,
             message=self.message[: wire.MAX_TEXT],
             walked=sorted(self._walked.get(cur.idx, set())) if cur else [],
             strides_walked=self._walking[1],
@@ -496,7 +497,7 @@ class SessionService:
                 self._wait_for_daemon_back()
                 attempt += 1
                 continue
-            self.publish_event("applied", cur.idx, option=option, params=[float(v) for v in params])
+            self.publish_event("applied", cur.idx, option=option, params=Profile.of(params))
             if self._vote_time is not None:
                 self.timings.append(time.monotonic() - self._vote_time)
                 self._vote_time = None
@@ -627,13 +628,13 @@ class SessionService:
         speed = float(self.runner.info["speed_mps"])
         wearer = self.runner.info["wearer"]
         before = self.runner.store.accepted(wearer, speed)
-        self.command("table", wire.TableSet(wearer=wearer, speed_mps=speed, params=best))
+        self.command("table", wire.TableSet(wearer=wearer, speed_mps=speed, params=Profile.of(best)))
         self.runner.store.accept(self.runner.session_id)
         self.command("apply", wire.Apply(mode="table", label="profile table"))
         self.phase = "done"
         self.message = f"optimized profile written to {wearer}'s table at {speed:g} m/s"
         if before is not None and before != self.runner.session_id:
             self.message += f" (replacing session {before}'s, still stored: `exo wearer accept {before}` puts it back)"
-        self.publish_event("done", self.runner.total, params=[float(v) for v in best], va=self.runner.va())
+        self.publish_event("done", self.runner.total, params=Profile.of(best), va=self.runner.va())
         self.publish_state(None)
         return {"session_id": self.runner.session_id, "va": self.runner.va(), "best": best, "speed_mps": speed, "message": self.message}

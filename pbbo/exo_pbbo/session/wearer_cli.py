@@ -141,7 +141,7 @@ def cmd_accept(store: SessionStore, args: argparse.Namespace) -> int:
     if info["status"] != "done" or info["best"] is None:
         raise ValueError(f"session {args.session} is not finished: only a finished session's profile can be accepted")
     with Daemon(args) as d:
-        reply = d.ask("table", wire.TableSet(wearer=info["wearer"], speed_mps=info["speed_mps"], params=info["best"]))
+        reply = d.ask("table", wire.TableSet(wearer=info["wearer"], speed_mps=info["speed_mps"], params=wire.Profile.of(info["best"])))
     why = _refused(reply)
     if why:
         print(f"refused: {why}", file=sys.stderr)

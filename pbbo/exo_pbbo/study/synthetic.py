@@ -203,7 +203,7 @@ def _walk(rec: Recorder, seg: Segment, cfg, table, worn: bool, assist: bool, sim
     every = max(1, int(round(sim_hz / 200.0)))  # telemetry at 200 samples/s, as the daemon sends
     batch_every = max(1, int(round(sim_hz / 30.0)))
     det = {leg: GaitDetector(cfg.gait, dt_) for leg in ("left", "right")}
-    params = [float(v) for v in table.lookup(seg.speed)] if assist else None
+    params = table.params_at(seg.speed) if assist else None
     rows: list[list[float | None]] = []
     events: list[wire.GaitEvent] = []
     heel: list[float] = []

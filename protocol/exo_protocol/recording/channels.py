@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from exo_protocol import wire
+from exo_protocol.schema import to_dict
 
 PROFILE = "exo-pbbo"  # the MCAP header's profile
 
@@ -266,16 +267,16 @@ class Converter:
         elif isinstance(msg, wire.Status):
             yield from self._status(msg, recv_wall, recv_mono)
         elif isinstance(msg, wire.SessionState):
-            d = {k: getattr(msg, k) for k in SESSION_STATE.fields if hasattr(msg, k)}
+            d = {k: to_dict(getattr(msg, k)) for k in SESSION_STATE.fields if hasattr(msg, k)}
             yield SESSION_STATE.topic, d | _stamps(recv_wall, recv_wall, recv_mono)
         elif isinstance(msg, wire.SessionEvent):
-            d = {k: getattr(msg, k) for k in SESSION_EVENTS.fields if hasattr(msg, k) and k != "t_wall"}
+            d = {k: to_dict(getattr(msg, k)) for k in SESSION_EVENTS.fields if hasattr(msg, k) and k != "t_wall"}
             yield SESSION_EVENTS.topic, d | _stamps(msg.t_wall or recv_wall, recv_wall, recv_mono)
         elif isinstance(msg, wire.ConditionMark):
-            d = {k: getattr(msg, k) for k in CONDITIONS.fields if hasattr(msg, k) and k != "t_wall"}
+            d = {k: to_dict(getattr(msg, k)) for k in CONDITIONS.fields if hasattr(msg, k) and k != "t_wall"}
             yield CONDITIONS.topic, d | _stamps(msg.t_wall, recv_wall, recv_mono)
         elif isinstance(msg, wire.HeartRate):
-            d = {k: getattr(msg, k) for k in HEART_RATE.fields if hasattr(msg, k) and k != "t_wall"}
+            d = {k: to_dict(getattr(msg, k)) for k in HEART_RATE.fields if hasattr(msg, k) and k != "t_wall"}
             yield HEART_RATE.topic, d | _stamps(msg.t_wall, recv_wall, recv_mono)
 
     def _wall_of(self, clock_t: float | None, clock_wall: float | None, t_last: float, recv_wall: float) -> float:
@@ -333,7 +334,7 @@ class Converter:
 
     def _status(self, msg: wire.Status, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
         st = _stamps(recv_wall if self._offset is None else msg.t + self._offset, recv_wall, recv_mono)
-        d = {k: getattr(msg, k) for k in STATUS.fields if hasattr(msg, k)}
+        d = {k: to_dict(getattr(msg, k)) for k in STATUS.fields if hasattr(msg, k)}
         yield STATUS.topic, d | st
         if msg.state != self._state:
             yield FAULTS.topic, {"t": msg.t, "kind": "state", "state": msg.state, "text": f"{self._state or 'start'} -> {msg.state}"} | st
