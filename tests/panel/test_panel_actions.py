@@ -44,7 +44,7 @@ def test_assistance_profile_mode_and_wearer_reach_the_daemon_and_its_refusal_is_
     _result(page, "Profile now: transparent")
     # The daemon refuses (another holder's session, in its words): the reason is shown, in red.
     why = "refused: session 12 (laptop-3 (pid 4121), wearer Ana Müller) holds the exo"
-    scripted.refuse["apply"] = why
+    scripted.refuse["apply"] = wire.Refused(wire.Code.LEASE_HELD, why, holder="laptop-3 (pid 4121)")
     _click(page, "Wearer's table")
     scripted.wait_for("apply", 2)
     bad = page.locator('.exo-result[data-ok="false"]', has_text=why)
@@ -85,7 +85,7 @@ def test_profile_rows_edit_and_delete_through_the_daemon(scripted, scripted_pane
     _click(page, "Save row")
     msg = scripted.wait_for("table", 1)
     assert isinstance(msg, wire.TableSet) and msg.wearer == "山田 花子"
-    assert msg.speed_mps == 1.0 and msg.params == [15.0, 7.5, 35.0, 1.0, 65.0, -9.0]
+    assert msg.speed_mps == 1.0 and msg.params == wire.Profile(15.0, 7.5, 35.0, 1.0, 65.0, -9.0)
     _result(page, "Saved the 1.00 m/s row of 山田 花子")
     page.locator(".exo-table td", has_text="7.5").wait_for(timeout=10_000)
     # A row the daemon's rules refuse (here its reason is scripted): shown, the table unchanged.

@@ -36,6 +36,7 @@ from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, TrialLos
 from exo_pbbo.session.runner import Comparison, SessionRunner
 from exo_pbbo.wearers import PHASE_GRID, SimulatedWearer
 from exo_protocol import wire
+from exo_protocol.profile import Profile
 from exo_protocol.zenoh_guard import queryable, subscriber
 from exo_protocol.zenoh_session import close_session, open_zenoh, set_up_or_close
 
@@ -128,14 +129,15 @@ class FeltTorque:
                     self._rows.append((ph, tau))
 
 
-_HOLDER_HERE = re.compile(r"held by (?:protocol on )?(?P<host>\S+) \(pid (?P<pid>\d+)\)")
+_HOLDER_HERE = re.compile(r"(?:protocol on )?(?P<host>\S+) \(pid (?P<pid>\d+)\)")
 
 
-def dead_local_holder(refusal: str) -> int | None:
-    """The pid of a lease's holder named in ``refusal`` if it ran on this computer and is not
-    running any more (a crashed or killed session here), else None: only then is taking over
-    its lease known to be safe without asking the clinician."""
-    m = _HOLDER_HERE.search(refusal)
+def dead_local_holder(refusal: wire.Refused) -> int | None:
+    """The pid of the lease's holder a ``lease_held`` ``refusal`` names (its detail) if it ran on
+    this computer and is not running any more (a crashed or killed session here), else None:
+    only then is taking over its lease known to be safe without asking the clinician."""
+    holder = refusal.detail.get("holder") if refusal.code is wire.Code.LEASE_HELD else None
+    m = _HOLDER_HERE.fullmatch(holder) if isinstance(holder, str) else None
     if m is None or m["host"] != socket.gethostname():
         return None
     pid = int(m["pid"])
@@ -197,7 +199,7 @@ class SessionService:
         z = self.session
         assert z is not None  # opened by open()
         self.link = DaemonLink(z, self.keys, self.s.command_timeout_s)
-        refuse_vote = lambda why: wire.encode(wire.VoteAck(ok=False, error=why))  # noqa: E731
+        refuse_vote = lambda err: wire.error_reply(err, wire.VoteAck)  # noqa: E731
         self._decl = [
             z.liveliness().declare_token(self.keys.laptop_alive),
             z.declare_subscriber(self.keys.telemetry, subscriber(self._on_telemetry, log, "telemetry")),
@@ -233,7 +235,7 @@ class SessionService:
     @property
     def runner(self) -> SessionRunner:
         if self._runner is None:
-            raise ValueError("no session yet: the service is still connecting to the daemon")
+            raise wire.Refused(wire.Code.NOT_READY, "no session yet: the service is still connecting to the daemon")
         return self._runner
 
     def attach(self, runner: SessionRunner) -> None:
@@ -256,12 +258,13 @@ class SessionService:
     def _on_vote(self, payload: bytes | None) -> bytes:
         msg = wire.decode_as(payload, wire.Vote)
         if msg.session_id != self.runner.session_id:
-            raise ValueError(f"vote refused: this is session {self.runner.session_id}, not {msg.session_id}")
+            raise wire.Refused(wire.Code.STALE, f"vote refused: this is session {self.runner.session_id}, not {msg.session_id}")
         if not self.runner.store.has_vote(msg.vote_id):  # a repeated vote is acknowledged below, whatever was walked
             walked = self._walked.get(msg.iteration, set())
             if walked != {"A", "B"}:
                 missing = " and ".join(o for o in ("A", "B") if o not in walked)
-                raise ValueError(f"vote refused: walk option {missing} first (the daemon has not confirmed it walked)")
+                why = f"vote refused: walk option {missing} first (the daemon has not confirmed it walked)"
+                raise wire.Refused(wire.Code.NOT_READY, why)
         stored, dup = self.runner.record(msg.vote_id, msg.iteration, msg.choice)
         if stored:
             self._vote_time = time.monotonic()
@@ -454,12 +457,12 @@ class SessionService:
             iteration=cur.idx if cur else r.total,
             total=r.total,
             votes_stored=r.votes_stored,
-            option_a=cur.a if cur else None,
-            option_b=cur.b if cur else None,
-            past=r.past_proposals()[-wire.MAX_PAST :],
+            option_a=Profile.of(cur.a) if cur else None,
+            option_b=Profile.of(cur.b) if cur else None,
+            past=[Profile.of(x) for x in r.past_proposals()[-wire.MAX_PAST :]],
             validation=blind,
             va=r.va() if r.done else None,
-            best=r.best() if r.votes_stored >= r.n_opt else None,
+            best=Profile.of(r.best()) if r.votes_stored >= r.n_opt else None,
             message=self.message[: wire.MAX_TEXT],
             walked=sorted(self._walked.get(cur.idx, set())) if cur else [],
             strides_walked=self._walking[1],
@@ -494,7 +497,7 @@ class SessionService:
                 self._wait_for_daemon_back()
                 attempt += 1
                 continue
-            self.publish_event("applied", cur.idx, option=option, params=[float(v) for v in params])
+            self.publish_event("applied", cur.idx, option=option, params=Profile.of(params))
             if self._vote_time is not None:
                 self.timings.append(time.monotonic() - self._vote_time)
                 self._vote_time = None
@@ -534,8 +537,8 @@ class SessionService:
         holder = self.s.holder or f"{socket.gethostname()} (pid {os.getpid()})"
         try:
             self._link().acquire(holder, name, sid, self.s.take_over)
-        except ValueError as refused:
-            gone = dead_local_holder(str(refused))
+        except wire.Refused as refused:
+            gone = dead_local_holder(refused)
             if gone is None:
                 raise
             log.warning("the lease's holder, pid %d on this computer, is gone: taking its lease over", gone)
@@ -625,13 +628,13 @@ class SessionService:
         speed = float(self.runner.info["speed_mps"])
         wearer = self.runner.info["wearer"]
         before = self.runner.store.accepted(wearer, speed)
-        self.command("table", wire.TableSet(wearer=wearer, speed_mps=speed, params=best))
+        self.command("table", wire.TableSet(wearer=wearer, speed_mps=speed, params=Profile.of(best)))
         self.runner.store.accept(self.runner.session_id)
         self.command("apply", wire.Apply(mode="table", label="profile table"))
         self.phase = "done"
         self.message = f"optimized profile written to {wearer}'s table at {speed:g} m/s"
         if before is not None and before != self.runner.session_id:
             self.message += f" (replacing session {before}'s, still stored: `exo wearer accept {before}` puts it back)"
-        self.publish_event("done", self.runner.total, params=[float(v) for v in best], va=self.runner.va())
+        self.publish_event("done", self.runner.total, params=Profile.of(best), va=self.runner.va())
         self.publish_state(None)
         return {"session_id": self.runner.session_id, "va": self.runner.va(), "best": best, "speed_mps": speed, "message": self.message}
