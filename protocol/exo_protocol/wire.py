@@ -52,7 +52,10 @@ from exo_protocol.schema import field
 
 __all__ = ["Profile", "TableRow"]  # the values messages carry, re-exported with them
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+#: versions a recording may hold: their telemetry, status and session messages decode as this
+#: version's (version 2 added ``code`` to refusals only)
+RECORDED_VERSIONS = frozenset({1, 2})
 MAX_MESSAGE_BYTES = 256 * 1024
 
 # Bounds every decoder applies (and every encoder respects), so that no field can make a
@@ -634,12 +637,18 @@ def _nested_deeper_than(raw: bytes, limit: int) -> bool:
     return False
 
 
-def decode(payload: bytes | bytearray | memoryview | None, expect: type[Message] | tuple[type[Message], ...] | None = None) -> Message:
+def decode(
+    payload: bytes | bytearray | memoryview | None,
+    expect: type[Message] | tuple[type[Message], ...] | None = None,
+    versions: frozenset[int] = frozenset({PROTOCOL_VERSION}),
+) -> Message:
     """Parse and validate one message; raise :class:`ProtocolError` saying why not.
 
     Any input gives either a message or a ProtocolError: invalid UTF-8 or JSON, JSON nested
-    too deeply, integers too large, wrong version (exactly the integer 1), unknown type,
+    too deeply, integers too large, wrong version (an integer of ``versions``), unknown type,
     unknown, missing or mistyped fields, non-finite numbers, oversized fields or payloads.
+    ``versions``: the protocol versions accepted (a live peer: this one only; a recording's
+    reader: :data:`RECORDED_VERSIONS`).
     """
     if payload is None:
         raise ProtocolError("", "empty payload: expected a JSON message")
@@ -657,7 +666,7 @@ def decode(payload: bytes | bytearray | memoryview | None, expect: type[Message]
     if not isinstance(data, dict):
         raise ProtocolError("", "a message must be a JSON object")
     version = data.pop("v", None)
-    if type(version) is not int or version != PROTOCOL_VERSION:
+    if type(version) is not int or version not in versions:
         raise ProtocolError("v", f"protocol version {schema._short(version)} not supported (this side speaks {PROTOCOL_VERSION})")
     mtype = data.pop("type", None)
     cls = _REGISTRY.get(mtype) if isinstance(mtype, str) else None

@@ -37,7 +37,7 @@ def test_apply_trial_refusals_and_table(daemon, endpoint):
     with client(endpoint) as z:
         r = ask(z, k.apply, wire.encode(wire.Apply(mode="trial", params=Profile(15, 5, 37, 1, 90, -9))))
         assert not r.ok and r.code is wire.Code.OUT_OF_BOUNDS and "a3=90 % outside [50, 85]" in r.error
-        crossing = b'{"v": 1, "type": "apply", "mode": "trial", "params": [30, 5, 20, 1, 65, -9]}'  # no Profile can be made of it
+        crossing = b'{"v": 2, "type": "apply", "mode": "trial", "params": [30, 5, 20, 1, 65, -9]}'  # no Profile can be made of it
         r = ask(z, k.apply, crossing)
         assert not r.ok and r.code is wire.Code.BAD_REQUEST and r.error.startswith("apply.params.a2: knot times must be strictly")
         assert daemon.dm.profile.mode == "table"  # refused requests changed nothing
@@ -89,15 +89,15 @@ HOSTILE = [
     b"\xff\xfe",
     b"[]",
     b'{"v": 2, "type": "apply", "mode": "off"}',
-    b'{"v": 1, "type": "nope"}',
-    b'{"v": 1, "type": "apply", "mode": "trial", "params": [1, 2, 3]}',
-    b'{"v": 1, "type": "apply", "mode": "trial", "params": [15, NaN, 37, 1, 65, -9]}',
-    b'{"v": 1, "type": "apply", "mode": "off", "extra": 1}',
-    b'{"v": 1, "type": "estop", "reason": 5}',
-    b'{"v": 1, "type": "table_set", "rows": [{"speed_mps": 1.0}]}',
-    b'{"v": 1, "type": "vote", "vote_id": "x", "session_id": 1, "iteration": 0, "choice": "A"}',
+    b'{"v": 2, "type": "nope"}',
+    b'{"v": 2, "type": "apply", "mode": "trial", "params": [1, 2, 3]}',
+    b'{"v": 2, "type": "apply", "mode": "trial", "params": [15, NaN, 37, 1, 65, -9]}',
+    b'{"v": 2, "type": "apply", "mode": "off", "extra": 1}',
+    b'{"v": 2, "type": "estop", "reason": 5}',
+    b'{"v": 2, "type": "table_set", "rows": [{"speed_mps": 1.0}]}',
+    b'{"v": 2, "type": "vote", "vote_id": "x", "session_id": 1, "iteration": 0, "choice": "A"}',
     b"{" * 100_000,
-    b'{"v": 1, "type": "apply", "mode": "off", "label": "' + b"x" * 300_000 + b'"}',
+    b'{"v": 2, "type": "apply", "mode": "off", "label": "' + b"x" * 300_000 + b'"}',
 ]
 
 

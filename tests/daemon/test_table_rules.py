@@ -87,8 +87,8 @@ def test_a_refused_table_set_changes_nothing_in_memory_or_on_disk(daemon, endpoi
         before = (daemon.dm.profile.table.rows, table_path.read_bytes(), last_good_path(table_path).read_bytes())
         for row, _ in BAD_ROWS:
             for payload in (
-                {"v": 1, "type": "table_set", **row},
-                {"v": 1, "type": "table_set", "rows": [{"speed_mps": 0.6, "params": GOOD}, row]},
+                {"v": 2, "type": "table_set", **row},
+                {"v": 2, "type": "table_set", "rows": [{"speed_mps": 0.6, "params": GOOD}, row]},
             ):
                 raw = json.dumps(payload).replace("NaN", '"nan"').replace("Infinity", "1e999").encode()
                 r = _ask(z, keys.table, raw)
@@ -138,7 +138,7 @@ def _random_message(rng: random.Random) -> tuple[str, bytes]:
     key, body = rng.choice(choices)
     if body.get("mode") in ("table", "off"):
         body.pop("params", None)
-    text = json.dumps({"v": 1, **body}).replace("NaN", '"nan"').replace("Infinity", "1e999")
+    text = json.dumps({"v": 2, **body}).replace("NaN", '"nan"').replace("Infinity", "1e999")
     if rng.random() < 0.05:
         text = text[: rng.randint(0, len(text))]  # cut short
     return key, text.encode()

@@ -46,10 +46,10 @@ HOSTILE = (
     | JSON.map(lambda v: json.dumps(v).encode())
     | st.sampled_from(
         [
-            b'{"v": 1, "type": "estop", "reason": ' + b"[" * 5000 + b"]" * 5000 + b"}",
-            b'{"v": 1, "type": "vote", "vote_id": "a", "session_id": 1' + b"0" * 400 + b', "iteration": 0, "choice": "A"}',
-            b'{"v": 1, "type": "table_set", "speed_mps": 1e999, "params": [1,2,3,4,5,6]}',
-            b'{"v": 1, "type": "apply", "mode": "trial", "params": [NaN, 1, 2, 3, 4, 5]}',
+            b'{"v": 2, "type": "estop", "reason": ' + b"[" * 5000 + b"]" * 5000 + b"}",
+            b'{"v": 2, "type": "vote", "vote_id": "a", "session_id": 1' + b"0" * 400 + b', "iteration": 0, "choice": "A"}',
+            b'{"v": 2, "type": "table_set", "speed_mps": 1e999, "params": [1,2,3,4,5,6]}',
+            b'{"v": 2, "type": "apply", "mode": "trial", "params": [NaN, 1, 2, 3, 4, 5]}',
             b"\xff\xfe\x00garbage",
             b"",
             b"null",

@@ -74,11 +74,11 @@ def test_the_wire_carries_profiles_as_the_list_of_six_and_decodes_them_into_prof
     assert json.loads(raw)["params"] == GOOD
     back = wire.decode_as(raw, wire.Apply)
     assert back == msg and isinstance(back.params, Profile)
-    bad = json.dumps({"v": 1, "type": "apply", "mode": "trial", "params": [30, 5, 20, 1, 65, -9]}).encode()
+    bad = json.dumps({"v": 2, "type": "apply", "mode": "trial", "params": [30, 5, 20, 1, 65, -9]}).encode()
     with pytest.raises(wire.ProtocolError, match=r"^apply\.params\.a2: knot times must be strictly increasing"):
         wire.decode(bad)
     table = wire.Table(rows=[TableRow(0.6, GOOD), TableRow(1.0, Profile(12, 4, 35, 1, 60, -8))], wearer="kim")
     again = wire.decode_as(wire.encode(table), wire.Table)
     assert again == table and all(isinstance(r, TableRow) and isinstance(r.params, Profile) for r in again.rows)
     with pytest.raises(wire.ProtocolError, match=r"^table_set\.rows\[0\]\.speed_mps: expected a value >= 0\.1"):
-        wire.decode(json.dumps({"v": 1, "type": "table_set", "rows": [{"speed_mps": 0.0, "params": GOOD}]}).encode())
+        wire.decode(json.dumps({"v": 2, "type": "table_set", "rows": [{"speed_mps": 0.0, "params": GOOD}]}).encode())

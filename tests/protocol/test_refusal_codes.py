@@ -22,5 +22,16 @@ def test_a_refusal_carries_one_of_the_codes_and_an_answer_without_one_is_not_a_r
         ({"ok": False, "code": "refused"}, "code: expected one of 'bad_request', "),
     ):
         with pytest.raises(wire.ProtocolError, match=why):
-            wire.decode(json.dumps({"v": 1, "type": "reply"} | body).encode())
+            wire.decode(json.dumps({"v": 2, "type": "reply"} | body).encode())
     assert schema.to_dict(wire.Reply(ok=False, code=wire.Code.IN_FAULT))["code"] == "in_fault"
+
+
+def test_a_peer_of_the_first_protocol_version_is_told_the_versions_apart():
+    old = json.dumps({"v": 1, "type": "reply", "ok": False, "error": "in fault"}).encode()
+    with pytest.raises(wire.ProtocolError, match=r"^v: protocol version 1 not supported \(this side speaks 2\)"):
+        wire.decode(old)
+
+
+def test_a_recording_of_the_first_version_still_reads():
+    recorded = json.dumps({"v": 1, "type": "estop", "reason": "test", "source": "panel"}).encode()
+    assert isinstance(wire.decode(recorded, versions=wire.RECORDED_VERSIONS), wire.EStop)

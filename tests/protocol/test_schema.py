@@ -94,21 +94,21 @@ def test_check_validates_an_object_made_in_code():
         schema.check(Outer(name="much too long"))
 
 
-@pytest.mark.parametrize("version", [True, 1.0, "1", 2, None, [1]])
-def test_the_wire_version_is_exactly_the_integer_1(version):
+@pytest.mark.parametrize("version", [True, 2.0, "2", 1, 3, None, [2]])
+def test_the_wire_version_is_exactly_the_integer_2(version):
     raw = b'{"v": %s, "type": "table_get"}' % (b"null" if version is None else repr(version).lower().replace("'", '"').encode())
     with pytest.raises(wire.ProtocolError, match="^v: protocol version"):
         wire.decode(raw)
 
 
 def test_deep_nesting_and_huge_integers_are_refusals_not_tracebacks():
-    deep = b'{"v": 1, "type": "estop", "reason": ' + b"[" * 100_000 + b"]" * 100_000 + b"}"
+    deep = b'{"v": 2, "type": "estop", "reason": ' + b"[" * 100_000 + b"]" * 100_000 + b"}"
     with pytest.raises(wire.ProtocolError, match="nested too deeply"):
         wire.decode(deep)
     with pytest.raises(wire.ProtocolError, match="table_set.speed_mps: expected a finite number"):
-        wire.decode(b'{"v": 1, "type": "table_set", "speed_mps": 1' + b"0" * 400 + b', "params": [1,2,3,4,5,6]}')
+        wire.decode(b'{"v": 2, "type": "table_set", "speed_mps": 1' + b"0" * 400 + b', "params": [1,2,3,4,5,6]}')
     with pytest.raises(wire.ProtocolError, match="not a JSON message"):
-        wire.decode(b'{"v": 1, "type": "vote", "session_id": 1' + b"0" * 5000 + b"}")
+        wire.decode(b'{"v": 2, "type": "vote", "session_id": 1' + b"0" * 5000 + b"}")
 
 
 def test_encode_refuses_what_decode_would_refuse():

@@ -33,13 +33,13 @@ PROFILE = wire.Profile.of(GOOD)
 def hostile_payloads(rng: random.Random, n: int) -> list[bytes]:
     types = list(wire._REGISTRY)
     crafted = [
-        b"", b"null", b"[]", b"\xff\xfe", b"{", b'{"v": true, "type": "apply", "mode": "off"}', b'{"v": 1.0, "type": "table_get"}',
-        b'{"v": 1, "type": "estop", "reason": ' + b"[" * 3000 + b"]" * 3000 + b"}",
-        b'{"v": 1, "type": "vote", "vote_id": "x", "session_id": 1' + b"0" * 400 + b', "iteration": 0, "choice": "A"}',
-        b'{"v": 1, "type": "apply", "mode": "trial", "params": [15, 5, 37, 1, 65, -90]}',
-        b'{"v": 1, "type": "table_set", "speed_mps": 9, "params": [15, 5, 37, 1, 65, -9]}',
-        b'{"v": 1, "type": "estop", "reason": "' + b"r" * 5000 + b'"}',
-        json.dumps({"v": 1, "type": "status", "device_id": "exo1"}).encode(),
+        b"", b"null", b"[]", b"\xff\xfe", b"{", b'{"v": true, "type": "apply", "mode": "off"}', b'{"v": 2.0, "type": "table_get"}',
+        b'{"v": 2, "type": "estop", "reason": ' + b"[" * 3000 + b"]" * 3000 + b"}",
+        b'{"v": 2, "type": "vote", "vote_id": "x", "session_id": 1' + b"0" * 400 + b', "iteration": 0, "choice": "A"}',
+        b'{"v": 2, "type": "apply", "mode": "trial", "params": [15, 5, 37, 1, 65, -90]}',
+        b'{"v": 2, "type": "table_set", "speed_mps": 9, "params": [15, 5, 37, 1, 65, -9]}',
+        b'{"v": 2, "type": "estop", "reason": "' + b"r" * 5000 + b'"}',
+        json.dumps({"v": 2, "type": "status", "device_id": "exo1"}).encode(),
     ]  # fmt: skip
     out = list(crafted)
     while len(out) < n:

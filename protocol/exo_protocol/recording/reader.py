@@ -122,7 +122,7 @@ def iter_records(
                         if topics is not None and not topics:
                             continue
                         try:
-                            msg = wire.decode(r.data)
+                            msg = wire.decode(r.data, versions=wire.RECORDED_VERSIONS)
                         except wire.ProtocolError as err:
                             raise RecordingError(f"{path}: a message on {c.topic} is not a wire message ({err})") from None
                         for topic, derived in converter.convert(msg, r.log_time / 1e9, r.publish_time / 1e9):
