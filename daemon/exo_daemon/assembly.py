@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -10,11 +9,12 @@ import can
 from exo_daemon.control.active_profile import ActiveProfile
 from exo_daemon.control.clock import Clock, RealClock, SimClock
 from exo_daemon.control.loop import ControlLoop
-from exo_daemon.control.observers import Observer
+from exo_daemon.control.observers import Observer, SampleAnnotator
 from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.motors.bus import open_bus
 from exo_daemon.motors.can_ak80 import AK80Driver
 from exo_daemon.settings import ExoConfig
+from exo_daemon.simulation.backend import SimulationTruth
 from exo_daemon.simulation.motors_process import SimulatedExoProcess
 from exo_daemon.simulation.simulated_exo import SimulatedExo
 from exo_daemon.simulation.walker import SpeedSchedule
@@ -76,11 +76,11 @@ def build_daemon(
                 clock = SimClock(on_advance=in_process.advance, pace=pace)
         bus = sim.open_bus()
         driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id, cfg.safety.max_joint_speed_rad_s, frame_times=clock.realtime)
-        loop = _loop(cfg, driver, clock, profile, observers, sim.truth)
+        loop = _loop(cfg, driver, clock, profile, observers, [SimulationTruth(sim.truth)])
         return Daemon(loop, profile, driver, bus, sim)
     bus = open_bus(cfg.can)
     driver = AK80Driver(bus, ids, cfg.can.limits(), cfg.can.master_id, cfg.safety.max_joint_speed_rad_s, frame_times=True)
-    loop = _loop(cfg, driver, RealClock(), profile, observers, None)
+    loop = _loop(cfg, driver, RealClock(), profile, observers, [])
     return Daemon(loop, profile, driver, bus, None)
 
 
@@ -90,7 +90,7 @@ def _loop(
     clock: Clock,
     profile: ActiveProfile,
     observers: list[Observer] | None,
-    truth: Callable[[], dict] | None,
+    annotators: list[SampleAnnotator],
 ) -> ControlLoop:
     """The control loop, each part given its own config section."""
     return ControlLoop(
@@ -103,5 +103,5 @@ def _loop(
         clock=clock,
         profile=profile,
         observers=observers,
-        truth=truth,
+        annotators=annotators,
     )

@@ -135,6 +135,34 @@ def test_no_command_exceeds_limits_on_route():
     assert len(speeds) >= 2  # the route changed speed
 
 
+class Broken:
+    def annotate(self, sample):
+        raise RuntimeError("a broken annotator")
+
+
+class BesidePlant:
+    """Keeps each sample beside the plant's own left-strap torque (Nm) and walker speed (m/s) then."""
+
+    def __init__(self, sim):
+        self.sim, self.seen = sim, []
+
+    def offer(self, s):
+        self.seen.append((s, self.sim.motor("left").tau_int, self.sim.walker.speed))
+
+
+def test_truth_comes_from_the_backends_annotator_and_a_broken_annotator_is_dropped_never_the_tick():
+    with build_daemon(CFG, TABLE, Treadmill(1.0)) as dm:
+        broken = Broken()
+        dm.loop.annotators.insert(0, broken)
+        plant = BesidePlant(dm.sim)
+        dm.loop.observers.append(plant)
+        dm.loop.supervisor.request_assist()
+        dm.loop.run(1.0)
+        assert broken not in dm.loop.annotators and len(dm.loop.annotators) == 1
+    assert plant.seen and all(s.legs["left"].tau_true == tau and s.speed_true == v for s, tau, v in plant.seen)
+    assert any(s.legs["left"].tau_true != 0.0 for s, _, _ in plant.seen)
+
+
 def test_shutdown_sequence_as_frames_on_the_bus():
     with build_daemon(CFG, TABLE, Treadmill(1.0)) as dm:
         sniffer = can.Bus(interface="virtual", channel=dm.sim.channel, receive_own_messages=False)

@@ -4,8 +4,9 @@
 Deadlines are ``start + k * period`` on the clock the loop is given; a tick that ends
 after its deadline counts as a miss and the next tick waits for the first deadline still
 ahead (no burst to catch up).
-Samples go to observers through ``offer()``, which must never block (see
-:mod:`exo_daemon.control.observers`); an observer that raises is dropped, never the tick.
+Each sample is first completed by the annotators the loop is given (what its motors' backend
+knows beyond the replies), then offered to the observers through ``offer()``; neither may
+block (see :mod:`exo_daemon.control.observers`), and one that raises is dropped, never the tick.
 """
 
 from __future__ import annotations
@@ -15,13 +16,12 @@ import logging
 import math
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from exo_daemon.control.active_profile import ActiveProfile
 from exo_daemon.control.clock import Clock, DeadlineSchedule
 from exo_daemon.control.interaction_control import LegController
-from exo_daemon.control.observers import LegSample, Observer, TickSample
+from exo_daemon.control.observers import LegSample, Observer, SampleAnnotator, TickSample
 from exo_daemon.control.realtime_thread import RealtimeThread
 from exo_daemon.control.safety import SafetyContext, State, Supervisor
 from exo_daemon.gait.cycle_detector import GaitDetector
@@ -90,7 +90,8 @@ class ControlLoop:
 
     Each part gets its own config section: ``control`` (rate, gains, filters, stride
     models), ``gait`` (detector, speed model), ``safety`` (timeouts, ramp, joint range),
-    ``actuator`` (the limiter) and ``dynamics`` (the link model).
+    ``actuator`` (the limiter) and ``dynamics`` (the link model). ``annotators`` complete
+    each tick's sample before the ``observers`` receive it.
     """
 
     def __init__(
@@ -106,7 +107,7 @@ class ControlLoop:
         profile: ActiveProfile,
         supervisor: Supervisor | None = None,
         observers: list[Observer] | None = None,
-        truth: Callable[[], dict] | None = None,
+        annotators: list[SampleAnnotator] | None = None,
     ) -> None:
         self.control, self.gait_settings, self.safety = control, gait, safety
         self.driver = driver
@@ -115,7 +116,7 @@ class ControlLoop:
         self.dt = 1.0 / control.rate_hz
         self.supervisor = supervisor or Supervisor.from_settings(safety, actuator)
         self.observers: list[Observer] = list(observers or [])
-        self.truth = truth
+        self.annotators: list[SampleAnnotator] = list(annotators or [])
         self.legs = {leg: LegController(control, dynamics, actuator, self.dt) for leg in LEGS}
         self.gait = {leg: GaitDetector(gait, self.dt) for leg in LEGS}
         self.walking = WalkingGate(gait, self.dt)
@@ -212,7 +213,7 @@ class ControlLoop:
             self._fit_one(now)
         t_fit = time.perf_counter()
         sample = self._sample(now, state, phase, cycle, speed, tau_d, commands, scale * share, event, t_fit - t0)
-        self._publish(sample)
+        sample = self._publish(sample)
         self._sections = (t_read - t0, t_computed - t_read, t_sent - t_computed, t_fit - t_sent, time.perf_counter() - t_fit)
         self.stats.ticks += 1
         self.health_tick += 1
@@ -331,8 +332,6 @@ class ControlLoop:
         event: bool,
         compute_s: float,
     ) -> TickSample:
-        truth = self.truth() if self.truth is not None else {}
-        tt = truth.get("tau_int", {})
         ctx = self._ctx
         legs = {
             leg: LegSample(
@@ -343,7 +342,6 @@ class ControlLoop:
                 u=commands[leg],
                 current=self.legs[leg].current,
                 temperature=ctx.temperature[leg],
-                tau_true=tt.get(leg),
             )
             for leg in LEGS
         }
@@ -357,15 +355,21 @@ class ControlLoop:
             faults=tuple(self.supervisor.faults),
             profile_mode=self.profile.mode,
             compute_s=compute_s,
-            speed_true=truth.get("speed"),
             stopping=self._stop,
             gait_event=event,
             walking=self.walking.state,
             assist_share=self.walking.scale,
         )
 
-    def _publish(self, sample: TickSample) -> None:
-        """Offer ``sample`` to every observer; one that raises is dropped, never the tick."""
+    def _publish(self, sample: TickSample) -> TickSample:
+        """Complete ``sample`` by every annotator, then offer it to every observer; one of
+        either that raises is dropped, never the tick. Returns the completed sample."""
+        for ann in list(self.annotators):
+            try:
+                sample = ann.annotate(sample)
+            except Exception:  # an annotator must never take the loop down
+                log.exception("annotator %r failed and was removed", ann)
+                self.annotators.remove(ann)
         self.last_sample = sample
         for obs in list(self.observers):
             try:
@@ -373,6 +377,7 @@ class ControlLoop:
             except Exception:  # an observer must never take the loop down
                 log.exception("observer %r failed and was removed", obs)
                 self.observers.remove(obs)
+        return sample
 
     def _fit(self, part: DeferredFit, now: float) -> None:
         """Apply ``part``'s pending fit, its spectrum from the helper thread if there is one:

@@ -1,4 +1,5 @@
-"""Per-tick samples and the observers that receive them without blocking the tick."""
+"""Per-tick samples, the annotators that complete them and the observers that receive them,
+none of which may block the tick."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ class LegSample:
     u: float  # Nm, motor torque command (after the limiter)
     current: float  # A, u / (Kt N)
     temperature: float  # degC
-    tau_true: float | None = None  # Nm, simulation truth (None on hardware)
+    tau_true: float | None = None  # Nm, true interaction torque from an annotator (the simulated plant's); None without one
 
 
 @dataclass(frozen=True)
@@ -32,12 +33,20 @@ class TickSample:
     faults: tuple[str, ...] = ()
     profile_mode: str = "off"
     compute_s: float = 0.0  # s, this tick's compute time
-    speed_true: float | None = None  # m/s, simulation truth
+    speed_true: float | None = None  # m/s, true walking speed from an annotator (the simulated wearer's); None without one
     stopping: bool = False  # the shutdown ramp is under way
     gait_event: bool = False  # a leg's gait event fell on this tick
     walking: str = ""  # the walking gate: standing / starting / walking / stopping (exo_daemon.gait.walking)
     assist_share: float = 1.0  # 0-1, the gate's share of assistance in this tick's commands
     extra: dict = field(default_factory=dict)
+
+
+class SampleAnnotator(Protocol):
+    """Completes each tick's sample with what the loop cannot measure (a reference the motors'
+    backend has: the simulated exo's true interaction torque and walking speed), before any
+    observer sees it. ``annotate`` runs inside the control tick: it must return at once."""
+
+    def annotate(self, sample: TickSample) -> TickSample: ...
 
 
 class Observer(Protocol):
