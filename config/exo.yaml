@@ -1,9 +1,12 @@
 # The exo: hardware, gains, limits, gait/speed model, simulation. Checked by the one loader.
 device_id: exo1
 
-can:
-  interface: virtual      # virtual = simulated exo in this process; socketcan on the SBC
-  channel: exo-sim        # can0 on the SBC
+motors:
+  backend: simulated      # simulated = the simulated exo in this process; can = the AK80-9s on can.* (the SBC)
+
+can:                      # the bus of motors.backend: can
+  interface: socketcan    # socketcan on the SBC; socketcand = CAN over TCP (`exo motors simulate`)
+  channel: can0
   bitrate: 1000000
   master_id: 0
   left_motor_id: 1

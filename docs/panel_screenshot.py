@@ -27,6 +27,7 @@ from exo_daemon.assembly import build_daemon  # noqa: E402
 from exo_daemon.control.table_file import load_profile_table  # noqa: E402
 from exo_daemon.network.node import DaemonNode  # noqa: E402
 from exo_daemon.settings import ExoConfig, load_exo_config  # noqa: E402
+from exo_daemon.simulation.backend import SimulatedMotors  # noqa: E402
 from exo_daemon.simulation.walker import Treadmill  # noqa: E402
 from exo_panel.panel import Panel, PanelSettings  # noqa: E402
 from exo_pbbo.session.runner import SessionRunner  # noqa: E402
@@ -65,7 +66,7 @@ def main() -> None:
     d = to_dict(load_exo_config())
     d["network"] |= {"listen": [endpoint]}
     cfg = build(ExoConfig, d)
-    dm = build_daemon(cfg, load_profile_table(), Treadmill(1.0), pace=1.0)
+    dm = build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), pace=1.0))
     node = DaemonNode(cfg, dm.loop, dm.profile, tmp / "profiles.yaml")
     node.start()
     dm.loop.supervisor.request_assist()

@@ -17,6 +17,7 @@ from exo_daemon.assembly import build_daemon
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import Treadmill
 from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_protocol.config_loader import build, to_dict
@@ -70,7 +71,7 @@ class RunningDaemon:
         d = to_dict(load_exo_config())
         d["network"] |= {"listen": [endpoint]} | net
         self.cfg = build(ExoConfig, d)
-        self.dm = build_daemon(self.cfg, load_profile_table(), Treadmill(1.0), pace=pace)
+        self.dm = build_daemon(self.cfg, load_profile_table(), SimulatedMotors(self.cfg, Treadmill(1.0), pace=pace))
         self.node = DaemonNode(self.cfg, self.dm.loop, self.dm.profile, table_path)
         self.thread = threading.Thread(target=self.dm.loop.run, args=(None,), daemon=True)
 

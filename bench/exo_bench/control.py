@@ -36,6 +36,7 @@ from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.control.run_summary import RunSummary
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.simulated_exo import SimulatedExo
 from exo_daemon.simulation.walker import OutdoorRoute, Treadmill
 from exo_protocol.config_loader import build, to_dict
@@ -89,7 +90,7 @@ def realtime_window(cfg, table, seconds: float, motors_cpus: set[int] | None, st
     """One real-time run of ``seconds`` on a fresh daemon: its summary and its counts
     (``steal_s``: the host's steal on ``steal``'s CPUs during the run)."""
     summary = RunSummary(settle_s=1.0)
-    with build_daemon(cfg, table, Treadmill(1.0), realtime=True, observers=[summary]) as dm:
+    with build_daemon(cfg, table, SimulatedMotors(cfg, Treadmill(1.0), realtime=True), observers=[summary]) as dm:
         place_motors(dm, motors_cpus)
         dm.loop.supervisor.request_assist()
         steal.lap()
@@ -198,7 +199,7 @@ def realtime_run(cfg, table, seconds: float, floor_s: float, windows: int, motor
 
 def treadmill_run(cfg, table, speed: float, seconds: float) -> dict:
     summary = RunSummary(settle_s=5.0)
-    with build_daemon(cfg, table, Treadmill(speed), observers=[summary]) as dm:
+    with build_daemon(cfg, table, SimulatedMotors(cfg, Treadmill(speed)), observers=[summary]) as dm:
         dm.loop.supervisor.request_assist()
         dm.loop.run(seconds)
     return summary.figures() | {"speed_mps": speed}
@@ -218,9 +219,9 @@ class _SpeedTrace:
 
 def route_run(cfg, table, route_m: float, tol: float) -> dict:
     rec = _SpeedTrace()
-    with build_daemon(cfg, table, OutdoorRoute(route_m), observers=[rec]) as dm:
+    with build_daemon(cfg, table, SimulatedMotors(cfg, OutdoorRoute(route_m)), observers=[rec]) as dm:
         dm.loop.supervisor.request_assist()
-        sim = dm.sim
+        sim = dm.motors.sim
         assert isinstance(sim, SimulatedExo)  # simulated time: the motors run in this process
         dm.loop.observers.append(StopAfterDistance(lambda: sim.distance, dm.loop.request_stop, route_m))
         dm.loop.run(route_m / 0.6 * 2)  # a bound: the observer stops it at the end of the route

@@ -33,6 +33,7 @@ from exo_daemon.assembly import build_daemon
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import Treadmill
 from exo_protocol import wire
 from exo_protocol.config_loader import build, to_dict
@@ -48,7 +49,7 @@ def _port() -> int:
 
 
 def alone(cfg, seconds: float, laptop_cpus: set[int] | None = None) -> dict:
-    with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True)) as dm:
         place_motors(dm, laptop_cpus)
         dm.loop.supervisor.request_assist()
         st = dm.loop.run(seconds)
@@ -78,7 +79,7 @@ def with_session(cfg, seconds: float, tmp: Path, laptop_cpus: set[int] | None = 
     """The daemon in this process; the session service and a telemetry watcher in others (as on the laptop)."""
     endpoint = cfg.network.listen[0]
     timings = tmp / "timings.json"
-    with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True)) as dm:
         place_motors(dm, laptop_cpus)
         place = laptop_side(laptop_cpus)
 

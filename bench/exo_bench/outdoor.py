@@ -39,6 +39,7 @@ from exo_daemon.assembly import build_daemon
 from exo_daemon.control.observers import TickSample
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.outdoor_walk import RouteWalker, named_route
 from exo_daemon.simulation.simulated_exo import SimulatedExo
 from exo_protocol.config_loader import build, to_dict
@@ -105,8 +106,8 @@ def walk_route(cfg: ExoConfig, name: str, seed: int) -> tuple[dict[str, np.ndarr
     d["simulation"]["seed"] = seed
     cfg = build(ExoConfig, d)
     route = named_route(name, seed)
-    with build_daemon(cfg, load_profile_table(), route) as dm:
-        sim = dm.sim
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, route)) as dm:
+        sim = dm.motors.sim
         assert isinstance(sim, SimulatedExo) and isinstance(sim.walker, RouteWalker)
         rec = OutdoorRecorder(sim.walker, [dm.loop.legs[leg].limiter for leg in ("left", "right")])
         rec.request_stop = dm.loop.request_stop

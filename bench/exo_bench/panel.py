@@ -50,6 +50,7 @@ from exo_daemon.assembly import build_daemon
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import Treadmill
 from exo_panel.cli import refresh_option_error
 from exo_protocol.config_loader import build, to_dict
@@ -190,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         with (
             tempfile.TemporaryDirectory() as tmp,
             confinement if confinement is not None else contextlib.nullcontext(),
-            build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm,
+            build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True)) as dm,
         ):
             node = DaemonNode(cfg, dm.loop, dm.profile, Path(tmp) / "profiles.yaml").start()
             dm.loop.supervisor.request_assist()

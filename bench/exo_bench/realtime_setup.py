@@ -36,8 +36,8 @@ def other_cpus() -> set[int]:
 def place_motors(dm, cpus: set[int] | None) -> None:
     """Pin the simulated motors' process of daemon ``dm`` to ``cpus`` (None or empty: leave
     it; motors in a thread have no process to pin)."""
-    if cpus and getattr(dm.sim, "pid", None) is not None:
-        os.sched_setaffinity(dm.sim.pid, cpus)
+    if cpus and getattr(dm.motors.sim, "pid", None) is not None:
+        os.sched_setaffinity(dm.motors.sim.pid, cpus)
 
 
 def laptop_side(cpus: set[int] | CpuConfinement | None, nice: int = 0) -> Callable[[], None]:

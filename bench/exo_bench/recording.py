@@ -31,6 +31,7 @@ from exo_daemon.assembly import build_daemon
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import Treadmill
 from exo_protocol.config_loader import build, to_dict
 
@@ -47,7 +48,7 @@ def one_run(cfg: ExoConfig, arm: str, seconds: float, tmp: Path, laptop_cpus: se
     """The daemon with its node for ``seconds`` in real time, recording as ``arm`` says."""
     endpoint = cfg.network.listen[0]
     out = tmp / f"{arm}-{time.monotonic_ns()}.mcap"
-    with build_daemon(cfg, load_profile_table(), Treadmill(1.0), realtime=True) as dm:
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True)) as dm:
         place_motors(dm, laptop_cpus)
         node = DaemonNode(cfg, dm.loop, dm.profile, tmp / "profiles.yaml").start()
         rec = None

@@ -1,9 +1,10 @@
 """``exo check-config``: load the config files as the daemon and the session would, and say
 what is wrong, file and key path first.
 
-The daemon's own files are checked here: ``exo.yaml`` and ``profiles.yaml`` (a table that
-does not load is reported with what the daemon would do instead: start with assistance off,
-on its last good table if any). The laptop's distribution adds its checks through the
+The daemon's own files are checked here: ``exo.yaml`` (and that the motor backend it names,
+``motors.backend``, is installed and loads) and ``profiles.yaml`` (a table that does not load
+is reported with what the daemon would do instead: start with assistance off, on its last
+good table if any). The laptop's distribution adds its checks through the
 entry-point group ``exo_pbbo.config_checks`` (``pbbo.yaml``, ``protocol.yaml``, and that the
 laptop's safe bounds never ask for more torque than the daemon's limiter allows); on the
 exo's computer, where it is not installed, only the daemon's files are checked.
@@ -29,6 +30,7 @@ CHECKS_GROUP = "exo_pbbo.config_checks"
 def daemon_problems(folder: Path) -> tuple[list[str], ExoConfig | None]:
     """The problems of the daemon's files in ``folder``, and its config if it loads."""
     from exo_daemon.control.table_file import last_good_path, load_tables
+    from exo_daemon.motors.backend import backend_class
     from exo_daemon.settings import load_exo_config
 
     out: list[str] = []
@@ -36,6 +38,10 @@ def daemon_problems(folder: Path) -> tuple[list[str], ExoConfig | None]:
         exo = load_exo_config(folder / "exo.yaml")
     except ConfigError as err:
         return [f"config error: {err}"], None
+    try:
+        backend_class(exo.motors.backend)
+    except ConfigError as err:
+        out.append(f"config error: exo.yaml: {err}")
     profiles = folder / "profiles.yaml"
     loaded = load_tables(profiles, exo.safe_bounds, exo.actuator.peak_torque)
     if loaded.problem is not None:

@@ -2,13 +2,16 @@
 the speed model's calibration (``calibrate``).
 
 ``run`` is what systemd starts: it takes its whole behaviour from the config folder
-(``$EXO_CONFIG_DIR`` or ``--config``: ``exo.yaml`` and ``profiles.yaml``) and starts in
-``--mode off`` (no torque until assistance is asked for over Zenoh) unless told
-``--mode table``. ``sim`` runs the daemon on the simulated exo for a given time, on a
-treadmill or the outdoor route, faster than real time by default, and prints a summary.
+(``$EXO_CONFIG_DIR`` or ``--config``: ``exo.yaml`` and ``profiles.yaml``), drives the motors
+``motors.backend`` names (:mod:`exo_daemon.motors.backend`) and starts in ``--mode off`` (no
+torque until assistance is asked for over Zenoh) unless told ``--mode table``. ``sim``
+(:mod:`exo_daemon.simulation.sim_command`) runs the daemon on the simulated exo for a given
+time, on a treadmill or a route, faster than real time by default, and prints a summary; its
+arguments are added to the parser only when ``sim`` is asked for, so that ``run`` on the
+``can`` backend never imports the simulation.
 
 Both share one start-up (:func:`serve`): signal handlers first, so SIGTERM or SIGINT at
-any moment of start-up is a clean stop; then the config, the bus and the loop, the Zenoh
+any moment of start-up is a clean stop; then the config, the motors and the loop, the Zenoh
 node, the systemd watchdog and ``READY=1``; on the way out torque ramps to zero, zero is
 sent and the motors leave motor mode.
 """
@@ -16,30 +19,28 @@ sent and the motors leave motor mode.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from exo_daemon.assembly import build_daemon
+from exo_daemon.control.clock import SimClock
 from exo_daemon.control.loop import LoopStats
 from exo_daemon.control.observers import Observer, StopAfterDistance
 from exo_daemon.control.profile_table import ProfileTable
-from exo_daemon.control.run_summary import RunSummary
-from exo_daemon.control.table_file import ProfileTables, load_tables, read_tables
+from exo_daemon.control.table_file import ProfileTables, load_tables
+from exo_daemon.motors.backend import MotorBackend, open_motors
 from exo_daemon.motors.bus import BusUnavailable
 from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
-from exo_daemon.simulation.outdoor_walk import ROUTES, Route, named_route
-from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from exo_daemon.stop_signals import StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
 from exo_protocol.config_loader import ConfigError, build, config_dir, to_dict
-from exo_protocol.seeds import seed_arg
 from exo_protocol.zenoh_session import ZenohUnavailable
 
 log = logging.getLogger("exo")
@@ -53,55 +54,43 @@ class RunPlan:
     cfg: ExoConfig
     table: ProfileTable
     table_path: Path
-    schedule: SpeedSchedule | None  # the simulated wearer's speed; None on real CAN
-    realtime: bool
-    pace: float | None  # simulated seconds per wall second (None: as fast as possible)
     mode: str  # the profile mode it starts in: off / table
     assist: bool  # ask for assistance at start (sim) or wait to be asked (run)
     network: bool
     duration_s: float | None  # None: until stopped
     trial: list[float] | None = None
-    until_m: float | None = None
+    walked: Callable[[], float] | None = None  # m the wearer has walked (a simulated wearer's); None: not known
+    until_m: float | None = None  # stop once walked() reaches this (m)
     observers: list[Observer] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # problems found at start, published in the status
     tables: ProfileTables | None = None  # every wearer's table (``table`` is the one that assists)
     record: Path | None = None  # an MCAP file the node's streams are recorded to, on this machine
 
 
-def describe(plan: RunPlan, node: DaemonNode | None) -> str:
+def describe(plan: RunPlan, motors: MotorBackend, node: DaemonNode | None) -> str:
     """The one line the daemon prints when it is ready."""
-    cfg = plan.cfg
-    if plan.schedule is None:
-        where = f"{cfg.can.interface} {cfg.can.channel}"
-    elif isinstance(plan.schedule, OutdoorRoute):
-        where = f"simulated exo, outdoor route ({plan.schedule.length_m:g} m)"
-    elif isinstance(plan.schedule, Route):
-        where = f"simulated exo, route {plan.schedule.describe()}"
-    else:
-        where = f"simulated exo, treadmill at {plan.schedule.speed_at(0.0):g} m/s"
-    clock = "real time" if plan.realtime else "simulated time" + (f" x{plan.pace:g}" if plan.pace else "")
+    cfg, clk = plan.cfg, motors.clock
+    clock = "real time" if clk.realtime else "simulated time" + (f" x{clk.pace:g}" if isinstance(clk, SimClock) and clk.pace else "")
     net = f", Zenoh device '{cfg.device_id}' on {', '.join(cfg.network.listen + cfg.network.connect)}" if node else ""
     span = "until stopped" if plan.duration_s is None else f"{plan.duration_s:g} s"
-    return f"exo daemon: {where}, {span} {clock}, starting {plan.mode}{net}"
+    return f"exo daemon: {motors.describe()}, {span} {clock}, starting {plan.mode}{net}"
 
 
 @dataclass(frozen=True)
 class RunResult:
     stats: LoopStats
     wall_s: float  # s, the loop's wall time
-    walked_m: float  # m the simulated wearer walked (NaN on hardware)
+    walked_m: float  # m the wearer walked (``plan.walked``; NaN if not known)
 
 
-def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
-    """Build the daemon, serve until the plan's end or a signal, shut down safely."""
-    with build_daemon(
-        plan.cfg, plan.table, plan.schedule, realtime=plan.realtime, observers=plan.observers, mode=plan.mode, pace=plan.pace
-    ) as dm:
+def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
+    """Build the daemon on ``motors`` (closed on the way out), serve until the plan's end or a
+    signal, shut down safely."""
+    with build_daemon(plan.cfg, plan.table, motors, observers=plan.observers, mode=plan.mode) as dm:
         if plan.trial is not None:
             dm.profile.set_trial(plan.trial)
-        if plan.until_m is not None and dm.sim is not None:
-            sim = dm.sim
-            dm.loop.observers.append(StopAfterDistance(lambda: sim.distance, dm.loop.request_stop, plan.until_m))
+        if plan.until_m is not None and plan.walked is not None:
+            dm.loop.observers.append(StopAfterDistance(plan.walked, dm.loop.request_stop, plan.until_m))
         stop.attach(dm.loop)
         if plan.cfg.safety.stall_test_signal:
             loop = dm.loop
@@ -117,7 +106,7 @@ def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
         try:
             if plan.assist:
                 dm.loop.supervisor.request_assist()
-            print(describe(plan, node), flush=True)
+            print(describe(plan, motors, node), flush=True)
             sd_notify("READY=1")
             t0 = time.perf_counter()
             stats = dm.loop.run(plan.duration_s)
@@ -129,7 +118,7 @@ def serve(plan: RunPlan, stop: StopSignals) -> RunResult:
                 node.close()
             if recorder is not None:
                 recorder.close()
-        walked = dm.sim.distance if dm.sim is not None else math.nan
+        walked = plan.walked() if plan.walked is not None else math.nan
     return RunResult(stats, wall, walked)
 
 
@@ -186,17 +175,10 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
     if loaded.problem is not None:
         print(f"warning: {loaded.problem}; starting with assistance off", file=sys.stderr, flush=True)
         mode, warnings = "off", [loaded.problem]
-    sim = cfg.simulation
-    schedule: SpeedSchedule | None = None
-    if cfg.can.interface == "virtual":  # no hardware: the simulated exo, in real time
-        schedule = OutdoorRoute(sim.route_m) if sim.walk == "route" else Treadmill(sim.speed_mps)
     plan = RunPlan(
         cfg,
         loaded.tables.active(),
         profiles,
-        schedule,
-        realtime=True,
-        pace=None,
         mode=mode,
         assist=False,
         network=cfg.network.enabled,
@@ -208,85 +190,17 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
         raise ValueError("--record records what the Zenoh node publishes: it needs network.enabled: true")
     if stop.requested:
         return 0
-    serve(plan, stop)
+    serve(plan, stop, open_motors(cfg))
     print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
     return 0
 
 
-def _positive_finite(name: str, value: float | None, allow_zero: bool = False) -> None:
+def positive_finite(name: str, value: float | None, allow_zero: bool = False) -> None:
+    """A ``ValueError`` naming the option unless ``value`` is None or a finite number > 0 (>= 0 with ``allow_zero``)."""
     if value is None:
         return
     if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
         raise ValueError(f"{name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {value}")
-
-
-def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
-    """The daemon on the simulated exo for ``--duration`` seconds, then a summary."""
-    _positive_finite("--duration", args.duration, allow_zero=True)
-    _positive_finite("--pace", args.pace)
-    _positive_finite("--speed", args.speed)
-    _positive_finite("--until-m", args.until_m)
-    exo_yaml, profiles = config_paths(args.config)
-    cfg = with_overrides(load_exo_config(exo_yaml), args)
-    if cfg.can.interface != "virtual":
-        raise ValueError("`exo daemon sim` needs can.interface: virtual; `exo daemon run` drives real CAN")
-    if args.profiles is None and not profiles.exists():  # an exo.yaml of its own: the config folder.s table
-        profiles = config_dir() / "profiles.yaml"
-    table_path = args.profiles or profiles
-    tables = read_tables(table_path, cfg.safe_bounds, cfg.actuator.peak_torque)
-    table = tables.active()
-    if args.seed is not None:
-        cfg = build(ExoConfig, to_dict(cfg) | {"simulation": to_dict(cfg.simulation) | {"seed": args.seed}})
-    schedule: SpeedSchedule = Treadmill(args.speed)
-    if args.route == "800m":
-        schedule = OutdoorRoute(cfg.simulation.route_m)
-    elif args.route is not None:
-        schedule = named_route(args.route, cfg.simulation.seed)
-    trial = [float(v) for v in args.trial.split(",")] if args.trial else None
-    until_m = args.until_m
-    if isinstance(schedule, Route) and until_m is None:
-        until_m = schedule.length_m  # a named route ends at its end (or at --duration)
-    summary = RunSummary()
-    plan = RunPlan(
-        cfg,
-        table,
-        table_path,
-        schedule,
-        realtime=args.realtime,
-        pace=args.pace,
-        mode=args.mode,
-        assist=True,
-        network=args.network,
-        duration_s=None if args.duration == 0 else args.duration,
-        trial=trial,
-        until_m=until_m,
-        observers=[summary],
-        record=args.record,
-        tables=tables,
-    )
-    if args.record is not None and not args.network:
-        raise ValueError("--record records what the Zenoh node publishes: add --network")
-    if stop.requested:
-        return 0
-    res = serve(plan, stop)
-    fig = summary.figures() | {"deadline_misses": res.stats.deadline_misses, "wall_s": res.wall_s, "walked_m": res.walked_m}
-    if args.summary_file:
-        Path(args.summary_file).write_text(json.dumps(fig, indent=1))
-    print(json.dumps(fig, indent=1) if args.json else summary_text(fig))
-    print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
-    return 0
-
-
-def summary_text(fig: dict) -> str:
-    """The figures of a simulated run, in words."""
-    return (
-        f"ticks {fig['ticks']}  deadline misses {fig['deadline_misses']}  wall {fig['wall_s']:.1f} s"
-        f"  walked {fig['walked_m']:.0f} m\n"
-        f"tracking RMSE: estimate vs desired {fig['rmse_estimate_vs_desired_nm']:.3f} Nm,"
-        f" true vs desired {fig['rmse_true_vs_desired_nm']:.3f} Nm; speed RMSE {fig['rmse_speed_mps']:.4f} m/s\n"
-        f"tick compute median {fig['tick_compute_us_median']:.0f} us, p99 {fig['tick_compute_us_p99']:.0f} us;"
-        f" peak command {fig['peak_command_nm']:.2f} Nm; faults: {fig['faults'] or 'none'}"
-    )
 
 
 def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
@@ -369,7 +283,8 @@ def record_cycle_times(args: argparse.Namespace) -> int:
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
+def parser(with_sim: bool = True) -> argparse.ArgumentParser:
+    """``exo daemon``'s parser; ``with_sim``: with the arguments of ``sim`` (they import the simulation)."""
     ap = argparse.ArgumentParser(prog="exo daemon", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-v", "--verbose", action="store_true")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -391,30 +306,10 @@ def parser() -> argparse.ArgumentParser:
     run.set_defaults(func=cmd_run)
     sim = sub.add_parser("sim", help="the daemon on the simulated exo for a while, then a summary")
     common(sim)
-    sim.add_argument("--profiles", type=Path, default=None, help="profiles.yaml (default: beside exo.yaml)")
-    where = sim.add_mutually_exclusive_group()
-    where.add_argument("--speed", type=float, default=1.0, help="treadmill speed, m/s")
-    where.add_argument(
-        "--route",
-        nargs="?",
-        const="800m",
-        default=None,
-        choices=["800m", *ROUTES],
-        metavar="NAME",
-        help=f"walk a route: {', '.join(ROUTES)} (exo_daemon.simulation.outdoor_walk), or bare: the 800 m slow / normal / fast route",
-    )
-    sim.add_argument("--seed", type=seed_arg, default=None, help="simulation.seed: the route's layout and the wearer's variability")
-    sim.add_argument("--duration", type=float, default=30.0, help="seconds (simulated or real); 0 = until stopped")
-    sim.add_argument("--realtime", action="store_true", help="run on the wall clock instead of simulated time")
-    sim.add_argument("--pace", type=float, default=None, help="simulated seconds per wall second (default: as fast as possible)")
-    sim.add_argument("--network", action="store_true", help="serve Zenoh (telemetry, commands) as on the exo")
-    sim.add_argument("--mode", choices=["table", "off"], default="table", help="speed-adaptive table or no assistance")
-    sim.add_argument("--trial", default=None, help="fixed parameters a1,b1,a2,b2,a3,b3 instead of the table")
-    sim.add_argument("--until-m", type=float, default=None, help="stop once the simulated wearer has walked this far (m)")
-    sim.add_argument("--record", type=Path, default=None, help="record every stream to this MCAP file (needs --network)")
-    sim.add_argument("--json", action="store_true")
-    sim.add_argument("--summary-file", default=None, help="also write the figures as JSON to this file")
-    sim.set_defaults(func=cmd_sim)
+    if with_sim:
+        from exo_daemon.simulation.sim_command import add_arguments
+
+        add_arguments(sim)
     cal = sub.add_parser("calibrate", help="fit the speed model from (cycle time, speed) pairs, or record them from a running daemon")
     cal.add_argument("pairs", type=Path, nargs="?", default=None, help="CSV: cycle_time_s,speed_mps (appended to with --record)")
     cal.add_argument("--write", action="store_true", help="put the fitted A, B, K into exo.yaml (comments kept)")
@@ -433,7 +328,9 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, stop: StopSignals | None = None) -> int:
     """``exo daemon``; ``stop``: handlers the caller installed already (else installed here, first)."""
     stop = stop or StopSignals().install()
-    args = parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    # No option of `exo daemon` takes a value: the first word that is not an option is the subcommand.
+    args = parser(with_sim=next((a for a in argv if not a.startswith("-")), None) == "sim").parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(asctime)s %(name)s %(message)s")
     try:
         return int(args.func(args, stop))

@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         subprocess.run(["systemctl", "daemon-reload"], check=False)
         say("systemctl daemon-reload: done")
     say(
-        f"next: edit {folder / 'exo.yaml'} for the hardware (can.interface: socketcan, can.channel: can0, motor ids),"
+        f"next: edit {folder / 'exo.yaml'} for the hardware (motors.backend: can, can.interface: socketcan, can.channel: can0, motor ids),"
         f" run `exo check-config --config {folder}`, then `systemctl enable --now exo-daemon`"
     )
     return 0

@@ -6,13 +6,13 @@
 * ``zero``: with the legs held straight, make the present angles the encoders' zero, after a
   confirmation; then check the new zero from a reply (the motor is silent ~1 s after a zero).
 * ``simulate``: the simulated exo's motors as a socketcand server of their own (CAN over TCP),
-  for ``exo daemon run`` with ``can.interface: socketcand`` (see
+  for ``exo daemon run`` with ``motors.backend: can`` and ``can.interface: socketcand`` (see
   :mod:`exo_daemon.simulation.motors_server`).
 
-``check`` and ``zero`` talk to the configured bus (``can.*``); on the default config
-(``can.interface: virtual``) they talk to an in-process simulated exo, so they can be tried
-anywhere. They never command torque: every command they send is zero torque with the
-motor's Kp = Kd = 0, and each ends by taking the motors out of motor mode.
+``check`` and ``zero`` talk to the bus of the motors ``motors.backend`` names
+(:mod:`exo_daemon.motors.backend`); on the default config (``simulated``) that is a simulated
+exo's, so they can be tried anywhere. They never command torque: every command they send is
+zero torque with the motor's Kp = Kd = 0, and each ends by taking the motors out of motor mode.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ from pathlib import Path
 
 import can
 
-from exo_daemon.motors.bus import BusUnavailable, open_bus
+from exo_daemon.motors.backend import open_motors
+from exo_daemon.motors.bus import BusUnavailable
 from exo_daemon.motors.can_ak80 import (
     ENTER_MOTOR_MODE,
     ERROR_CODES,
@@ -40,27 +41,17 @@ from exo_daemon.motors.can_ak80 import (
     unpack_mit_reply,
 )
 from exo_daemon.settings import CanSettings, ExoConfig, load_exo_config
-from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Standing, Treadmill
 from exo_protocol.config_loader import ConfigError, config_dir
 
 ZERO_TOLERANCE_RAD = 0.02  # a zeroed encoder reads within this of 0 with the legs still straight
 
 
 @contextmanager
-def motors_bus(cfg: ExoConfig, schedule: SpeedSchedule) -> Iterator[can.BusABC]:
-    """The configured bus, or an in-process simulated exo's (``can.interface: virtual``)."""
-    if cfg.can.interface != "virtual":
-        bus = open_bus(cfg.can)
-        try:
-            yield bus
-        finally:
-            bus.shutdown()
-        return
-    from exo_daemon.simulation.simulated_exo import SimulatedExo
-
-    with SimulatedExo(cfg, schedule) as sim:
-        sim.start_realtime()
-        yield sim.open_bus()
+def motors_bus(cfg: ExoConfig, legs_still: bool = False) -> Iterator[can.BusABC]:
+    """The bus of the configured motors (``motors.backend``), closed afterwards; ``legs_still``:
+    the wearer holds the legs straight and still (a simulated one stands)."""
+    with open_motors(cfg, legs_still=legs_still) as motors:
+        yield motors.bus
 
 
 @dataclass(frozen=True)
@@ -115,7 +106,7 @@ def _silent(leg: str, mid: int, c: CanSettings, timeout_s: float, strangers: tup
 def cmd_check(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], None]) -> int:
     c = cfg.can
     bad = 0
-    with motors_bus(cfg, Treadmill(1.0)) as bus:
+    with motors_bus(cfg) as bus:
         out(f"{'motor':<12} {'position rad':>12} {'velocity rad/s':>14} {'torque Nm':>9} {'temp degC':>9} {'error':<18} {'latency ms':>10}")
         for leg, mid in _motors(c):
             try:
@@ -149,7 +140,7 @@ def cmd_zero(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], None
             out("not zeroed: nothing was sent")
             return 1
     bad = 0
-    with motors_bus(cfg, Standing()) as bus:
+    with motors_bus(cfg, legs_still=True) as bus:
         for leg, mid in _motors(c):
             try:
                 if ask(bus, c, mid, ENTER_MOTOR_MODE, args.timeout).reply is None:
@@ -175,6 +166,7 @@ def cmd_zero(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], None
 
 def cmd_simulate(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], None]) -> int:
     from exo_daemon.simulation.motors_server import serve
+    from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Standing, Treadmill
 
     stopping: list[str] = []
 
@@ -206,7 +198,9 @@ def parser() -> argparse.ArgumentParser:
     zero.add_argument("--timeout", type=float, default=0.2, help="s to wait for each reply")
     zero.add_argument("--settle", type=float, default=1.2, help="s to wait after the zero (the motor is silent ~1 s)")
     zero.set_defaults(func=cmd_zero)
-    sim = sub.add_parser("simulate", help="simulated motors as a socketcand server, for `exo daemon run` (can.interface: socketcand)")
+    sim = sub.add_parser(
+        "simulate", help="simulated motors as a socketcand server, for `exo daemon run` (motors.backend: can, can.interface: socketcand)"
+    )
     common(sim)
     sim.add_argument("--host", default="127.0.0.1")
     sim.add_argument("--port", type=int, default=29536, help="TCP port (0: any free one; printed)")

@@ -14,13 +14,45 @@ from exo_protocol.seeds import MAX_SEED
 
 
 @dataclass(frozen=True)
-class CanSettings:
-    interface: str = setting(
-        "virtual",
-        choices=("virtual", "socketcan", "socketcand"),
-        doc="virtual: the simulated exo; socketcan: the SBC's CAN (can0); socketcand: CAN over TCP (`exo motors simulate`)",
+class MotorSettings:
+    """Which motor backend the daemon drives (:mod:`exo_daemon.motors.backend`): an entry point
+    of the group ``exo_pbbo.motor_backends``, by name.
+
+    The backend has a key of its own rather than a value of ``can.interface``: that key is
+    python-can's, and says how frames reach a bus; the backend says what answers them. The two
+    vary apart (the ``can`` backend over ``socketcand`` to ``exo motors simulate`` is real CAN
+    frames to simulated motors in another process), and a backend named by its entry point
+    needs no table from interface names to backends when another one is installed.
+
+    It has no default: whether the daemon drives real motors is never guessed. A file that
+    does not name the backend (one that sets only ``can.*``, or a partial file) loads, but
+    ``exo daemon run`` and ``exo motors check|zero`` refuse it; the shipped ``exo.yaml`` names
+    ``simulated``. ``exo daemon sim`` always simulates.
+    """
+
+    backend: str | None = setting(
+        None,
+        max_len=64,
+        doc="simulated: the simulated exo in the daemon's process (the shipped default); can: the AK80-9s on the bus can.* names",
     )
-    channel: str = setting("exo-sim", max_len=64, doc="can0 on the SBC")
+
+    def validate(self) -> None:
+        from exo_daemon.motors.backend import installed_backends, unknown_backend
+
+        if self.backend is not None and self.backend not in installed_backends():
+            raise ConfigError("backend", unknown_backend(self.backend))
+
+
+@dataclass(frozen=True)
+class CanSettings:
+    """The CAN bus of ``motors.backend: can``; the motor ids and field ranges of every backend."""
+
+    interface: str = setting(
+        "socketcan",
+        choices=("socketcan", "socketcand"),
+        doc="socketcan: the exo's CAN (can0); socketcand: CAN over TCP (a remote adapter, `exo motors simulate`)",
+    )
+    channel: str = setting("can0", max_len=64, doc="the CAN interface (socketcan) or the server's channel (socketcand)")
     host: str = setting("127.0.0.1", max_len=255, doc="socketcand only: the server's address")
     port: int = setting(29536, ge=1, le=65535, doc="socketcand only: the server's TCP port")
     bitrate: int = setting(1_000_000, ge=10_000, le=1_000_000)
@@ -191,7 +223,7 @@ class GaitSettings:
 
 @dataclass(frozen=True)
 class SimulationSettings:
-    """The simulated exo (the default of every command)."""
+    """The simulated exo (``motors.backend: simulated``, the default of every command)."""
 
     strap_stiffness: float = setting(200.0, gt=0, doc="Nm/rad")
     strap_damping: float = setting(1.0, ge=0, doc="Nm s/rad")
@@ -267,6 +299,7 @@ def zero_torque_time_s(cfg: ExoConfig) -> float:
 @dataclass(frozen=True)
 class ExoConfig:
     device_id: str = setting("exo1")
+    motors: MotorSettings = setting(MotorSettings())
     can: CanSettings = setting(CanSettings())
     dynamics: DynamicsSettings = setting(DynamicsSettings())
     control: ControlSettings = setting(ControlSettings())

@@ -15,6 +15,7 @@ from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.motors.can_ak80 import pack_mit_reply
 from exo_daemon.motors.reply_plausibility import ReplyCheck
 from exo_daemon.settings import load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import Treadmill
 
 CFG = load_exo_config()
@@ -26,12 +27,12 @@ class Forger:
 
     def __init__(self, dm, kind: str) -> None:
         self.dm, self.kind = dm, kind
-        self.bus = can.Bus(interface="virtual", channel=dm.sim.channel, receive_own_messages=False)
+        self.bus = can.Bus(interface="virtual", channel=dm.motors.sim.channel, receive_own_messages=False)
         self.last: tuple[float, float] | None = None
         self.n = 0
 
     def offer(self, sample) -> None:
-        right = self.dm.sim.emulator.by_leg["right"]
+        right = self.dm.motors.sim.emulator.by_leg["right"]
         if sample.t < T_FORGE:
             self.last = (sample.legs["right"].q, sample.legs["right"].qd)
             return
@@ -65,7 +66,7 @@ class Forger:
 )
 def test_forged_replies_of_a_dead_motor_fault_the_daemon(kind, why, within_s):
     rec = Recorder()
-    with build_daemon(CFG, load_profile_table(), Treadmill(1.0), observers=[rec]) as dm:
+    with build_daemon(CFG, load_profile_table(), SimulatedMotors(CFG, Treadmill(1.0)), observers=[rec]) as dm:
         forger = Forger(dm, kind)
         dm.loop.observers.insert(0, forger)
         dm.loop.supervisor.request_assist()

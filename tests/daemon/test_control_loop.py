@@ -14,6 +14,7 @@ from exo_daemon.control.run_summary import RunSummary
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.motors.can_ak80 import ENTER_MOTOR_MODE, EXIT_MOTOR_MODE, unpack_mit_command
 from exo_daemon.settings import load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import OutdoorRoute, Treadmill
 from tests.helpers import EXO
 
@@ -36,11 +37,11 @@ class At:
 
 def run_with_fault(inject, t_fault=5.0, duration=5.5):
     rec = Recorder()
-    with build_daemon(CFG, TABLE, Treadmill(1.0), observers=[rec]) as dm:
+    with build_daemon(CFG, TABLE, SimulatedMotors(CFG, Treadmill(1.0)), observers=[rec]) as dm:
         dm.loop.observers.append(At(t_fault, lambda: inject(dm)))
         dm.loop.supervisor.request_assist()
         dm.loop.run(duration)
-        motors = {leg: dm.sim.motor(leg) for leg in ("left", "right")}
+        motors = {leg: dm.motors.sim.motor(leg) for leg in ("left", "right")}
     return rec.samples, motors
 
 
@@ -54,7 +55,7 @@ def assert_torque_zero_within_bound(samples, t_fault):
 
 def test_assists_on_treadmill_with_good_tracking():
     summary = RunSummary()
-    with build_daemon(CFG, TABLE, Treadmill(1.0), observers=[summary]) as dm:
+    with build_daemon(CFG, TABLE, SimulatedMotors(CFG, Treadmill(1.0)), observers=[summary]) as dm:
         dm.loop.supervisor.request_assist()
         stats = dm.loop.run(12.0)
     fig = summary.figures()
@@ -70,7 +71,7 @@ def test_assists_on_treadmill_with_good_tracking():
 
 def test_missing_replies_bring_torque_to_zero_within_bound():
     def drop(dm):
-        dm.sim.motor("right").drop_replies = True
+        dm.motors.sim.motor("right").drop_replies = True
 
     samples, _ = run_with_fault(drop)
     assert_torque_zero_within_bound(samples, 5.0)
@@ -78,7 +79,7 @@ def test_missing_replies_bring_torque_to_zero_within_bound():
 
 
 def test_stuck_bus_is_a_fault():
-    samples, motors = run_with_fault(lambda dm: setattr(dm.sim.emulator, "bus_stuck", True))
+    samples, motors = run_with_fault(lambda dm: setattr(dm.motors.sim.emulator, "bus_stuck", True))
     assert_torque_zero_within_bound(samples, 5.0)
     # The motors heard nothing, so only their own command timeout (0.1 s) stopped them.
     assert abs(motors["left"].torque) < 0.01 and abs(motors["right"].torque) < 0.01
@@ -87,7 +88,7 @@ def test_stuck_bus_is_a_fault():
 
 def test_motor_error_is_a_fault_with_its_reason():
     def err(dm):
-        dm.sim.motor("left").error_code = 2
+        dm.motors.sim.motor("left").error_code = 2
 
     samples, _ = run_with_fault(err)
     assert_torque_zero_within_bound(samples, 5.0)
@@ -96,7 +97,7 @@ def test_motor_error_is_a_fault_with_its_reason():
 
 def test_over_temperature_and_estop():
     def hot(dm):
-        dm.sim.motor("left").heat = 100.0
+        dm.motors.sim.motor("left").heat = 100.0
 
     samples, _ = run_with_fault(hot)
     assert_torque_zero_within_bound(samples, 5.0)
@@ -108,7 +109,7 @@ def test_over_temperature_and_estop():
 
 
 def test_fault_needs_explicit_reset_and_clear_checks():
-    with build_daemon(CFG, TABLE, Treadmill(1.0)) as dm:
+    with build_daemon(CFG, TABLE, SimulatedMotors(CFG, Treadmill(1.0))) as dm:
         dm.loop.observers.append(At(2.0, lambda: dm.loop.supervisor.estop()))
         dm.loop.observers.append(At(2.5, lambda: dm.loop.supervisor.request_assist()))
         dm.loop.supervisor.request_assist()
@@ -126,7 +127,7 @@ def test_fault_needs_explicit_reset_and_clear_checks():
 
 def test_no_command_exceeds_limits_on_route():
     rec = Recorder()
-    with build_daemon(CFG, TABLE, OutdoorRoute(40.0), observers=[rec]) as dm:
+    with build_daemon(CFG, TABLE, SimulatedMotors(CFG, OutdoorRoute(40.0)), observers=[rec]) as dm:
         dm.loop.supervisor.request_assist()
         dm.loop.run(20.0)
     us = [abs(s.legs[leg].u) for s in rec.samples for leg in ("left", "right")]
@@ -151,10 +152,10 @@ class BesidePlant:
 
 
 def test_truth_comes_from_the_backends_annotator_and_a_broken_annotator_is_dropped_never_the_tick():
-    with build_daemon(CFG, TABLE, Treadmill(1.0)) as dm:
+    with build_daemon(CFG, TABLE, SimulatedMotors(CFG, Treadmill(1.0))) as dm:
         broken = Broken()
         dm.loop.annotators.insert(0, broken)
-        plant = BesidePlant(dm.sim)
+        plant = BesidePlant(dm.motors.sim)
         dm.loop.observers.append(plant)
         dm.loop.supervisor.request_assist()
         dm.loop.run(1.0)
@@ -164,8 +165,8 @@ def test_truth_comes_from_the_backends_annotator_and_a_broken_annotator_is_dropp
 
 
 def test_shutdown_sequence_as_frames_on_the_bus():
-    with build_daemon(CFG, TABLE, Treadmill(1.0)) as dm:
-        sniffer = can.Bus(interface="virtual", channel=dm.sim.channel, receive_own_messages=False)
+    with build_daemon(CFG, TABLE, SimulatedMotors(CFG, Treadmill(1.0))) as dm:
+        sniffer = can.Bus(interface="virtual", channel=dm.motors.sim.channel, receive_own_messages=False)
         try:
             dm.loop.supervisor.request_assist()
             dm.loop.observers.append(At(4.0, dm.loop.request_stop))  # what SIGTERM does
@@ -190,8 +191,8 @@ def test_shutdown_sequence_as_frames_on_the_bus():
 
 
 def test_a_tick_that_raises_still_ends_with_zero_torque_and_motor_mode_exited():
-    with build_daemon(CFG, TABLE, Treadmill(1.0)) as dm:
-        sniffer = can.Bus(interface="virtual", channel=dm.sim.channel, receive_own_messages=False)
+    with build_daemon(CFG, TABLE, SimulatedMotors(CFG, Treadmill(1.0))) as dm:
+        sniffer = can.Bus(interface="virtual", channel=dm.motors.sim.channel, receive_own_messages=False)
         try:
             dm.loop.supervisor.request_assist()
 

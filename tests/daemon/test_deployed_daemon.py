@@ -91,6 +91,7 @@ def config_folder(tmp: Path, can_port: int, zenoh_port: int, **safety) -> Path:
     folder = tmp / "etc-exo-pbbo"
     shutil.copytree(ROOT / "config", folder)
     exo = yaml.safe_load((folder / "exo.yaml").read_text())
+    exo["motors"] = {"backend": "can"}
     exo["can"] |= {"interface": "socketcand", "channel": "can0", "host": "127.0.0.1", "port": can_port}
     exo["network"] |= {"listen": [f"tcp/127.0.0.1:{zenoh_port}"], "lease_ms": 1000}
     exo["safety"] = exo.get("safety", {}) | safety

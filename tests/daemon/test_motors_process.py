@@ -13,6 +13,7 @@ from exo_daemon.control.run_summary import RunSummary
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.motors.can_ak80 import AK80Driver
 from exo_daemon.settings import load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.can_datagram import CAN_ERR_FLAG, DatagramCanBus, bus_pair
 from exo_daemon.simulation.motors_process import SimulatedExoProcess
 from exo_daemon.simulation.walker import Treadmill
@@ -63,7 +64,7 @@ def test_motor_process_answers_both_motors(transport, bus_class, poll_s):
 
 def test_realtime_daemon_assists_with_motors_in_a_process():
     summary = RunSummary(settle_s=1.0)
-    with build_daemon(CFG, load_profile_table(), Treadmill(1.0), realtime=True, observers=[summary]) as dm:
+    with build_daemon(CFG, load_profile_table(), SimulatedMotors(CFG, Treadmill(1.0), realtime=True), observers=[summary]) as dm:
         dm.loop.supervisor.request_assist()
         dm.loop.run(9.0)  # the walking gate's 3 strides and ramp, then 1 s settled, then the figures
         assert dm.driver.health.send_errors == 0
@@ -180,7 +181,7 @@ class _StallOnce:
 
 def test_an_overrun_is_recorded_with_where_its_time_went_and_costs_one_miss():
     stall = _StallOnce(at_tick=500, stall_s=0.0025)
-    with build_daemon(CFG, load_profile_table(), Treadmill(1.0), realtime=True, observers=[stall]) as dm:
+    with build_daemon(CFG, load_profile_table(), SimulatedMotors(CFG, Treadmill(1.0), realtime=True), observers=[stall]) as dm:
         dm.loop.supervisor.request_assist()
         stats = dm.loop.run(1.0)
     stalled = [o for o in stats.overrun_ticks if o.t == stall.t]  # a loaded machine may add stalls of its own elsewhere

@@ -10,6 +10,7 @@ from exo_daemon.assembly import build_daemon
 from exo_daemon.control.realtime_thread import RealtimeThread
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import Treadmill
 from exo_protocol.config_loader import build, to_dict
 
@@ -109,7 +110,7 @@ def test_loop_applies_the_settings_only_on_the_real_clock():
 
     def run(realtime):
         obs = _SeesThread()
-        with build_daemon(cfg, table, Treadmill(1.0), realtime=realtime, observers=[obs]) as dm:
+        with build_daemon(cfg, table, SimulatedMotors(cfg, Treadmill(1.0), realtime=realtime), observers=[obs]) as dm:
             dm.loop.supervisor.request_assist()
             dm.loop.run(0.5)
         return obs.seen, os.sched_getscheduler(0), os.sched_getaffinity(0)

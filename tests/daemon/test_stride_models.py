@@ -14,6 +14,7 @@ from exo_daemon.gait.cycle_detector import GaitDetector
 from exo_daemon.gait.stride_acceleration import StrideAccelerationModel
 from exo_daemon.gait.stride_learning import StrideErrorLearning
 from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import Treadmill
 from exo_protocol.config_loader import build, to_dict
 
@@ -197,7 +198,7 @@ def _treadmill_figures(overrides: dict, speed: float = 1.4, seconds: float = 14.
     d["control"].update(overrides)
     cfg = build(ExoConfig, d)
     summary = RunSummary(settle_s=5.0)
-    with build_daemon(cfg, load_profile_table(), Treadmill(speed), observers=[summary]) as dm:
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(speed)), observers=[summary]) as dm:
         dm.loop.supervisor.request_assist()
         dm.loop.run(seconds)
     return summary.figures()
@@ -264,7 +265,7 @@ def loop_with_fitter(fitter):
     """A simulated-time daemon whose loop has a helper for its fits (as in real time), ticked by hand."""
     from exo_daemon.control.clock import SimClock
 
-    dm = build_daemon(CFG, load_profile_table(), Treadmill(1.0))
+    dm = build_daemon(CFG, load_profile_table(), SimulatedMotors(CFG, Treadmill(1.0)))
     dm.loop.supervisor.request_assist()
     dm.loop._fitter = fitter
     clock: SimClock = dm.loop.clock
@@ -316,7 +317,7 @@ def test_the_real_helper_thread_does_the_fits_in_real_time():
                 self.done = dm.loop._fitter.done
 
     peek = Peek()
-    with build_daemon(CFG, load_profile_table(), Treadmill(1.0), realtime=True, observers=[peek]) as dm:
+    with build_daemon(CFG, load_profile_table(), SimulatedMotors(CFG, Treadmill(1.0), realtime=True), observers=[peek]) as dm:
         dm.loop.supervisor.request_assist()
         dm.loop.run(4.0)
         assert dm.loop._fitter is None  # closed with the run

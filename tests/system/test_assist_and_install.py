@@ -56,10 +56,11 @@ def test_install_into_a_temporary_root(tmp_path):
     assert (folder / "profiles.yaml").exists() and folder.stat().st_mode & 0o070 == 0o070  # the daemon's group writes here
     unit = (root / "etc" / "systemd" / "system" / "exo-daemon.service").read_text()
     assert f"ExecStart={EXO} daemon run" in unit and "Environment=EXO_CONFIG_DIR=/etc/exo-pbbo" in unit
-    (folder / "exo.yaml").write_text("device_id: mine\n")
+    edited = "device_id: mine\nmotors:\n  backend: can\n"
+    (folder / "exo.yaml").write_text(edited)
     again = subprocess.run([EXO, "install", "--root", str(root)], capture_output=True, text=True, timeout=60)
     assert again.returncode == 0 and "user exo: present" in again.stdout and "kept" in again.stdout
-    assert (folder / "exo.yaml").read_text() == "device_id: mine\n"  # an edited config survives a reinstall
+    assert (folder / "exo.yaml").read_text() == edited  # an edited config survives a reinstall
     check = subprocess.run([EXO, "check-config", "--config", str(folder)], capture_output=True, text=True, timeout=60)
     assert check.returncode == 0, check.stderr
 

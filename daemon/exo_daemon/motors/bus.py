@@ -13,7 +13,7 @@ class BusUnavailable(RuntimeError):
 
 def open_bus(c: CanSettings) -> can.BusABC:
     """The python-can bus ``c`` names: ``socketcan`` on ``c.channel`` or ``socketcand`` at
-    ``c.host:c.port``. (``virtual`` is the simulated exo, opened by its own classes.)"""
+    ``c.host:c.port`` (the bus of ``motors.backend: can``)."""
     try:
         if c.interface == "socketcan":
             return can.Bus(interface="socketcan", channel=c.channel, bitrate=c.bitrate)
@@ -27,4 +27,4 @@ def open_bus(c: CanSettings) -> can.BusABC:
             else "is the socketcand server (or `exo motors simulate`) running there?"
         )
         raise BusUnavailable(f"cannot open the {c.interface} bus {where}: {err}; {hint}") from None
-    raise BusUnavailable(f"can.interface {c.interface!r} is opened by the simulated exo, not as a bus")
+    raise BusUnavailable(f"can.interface {c.interface!r}: expected socketcan or socketcand")
