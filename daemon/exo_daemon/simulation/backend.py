@@ -30,7 +30,7 @@ class SimulationTruth:
     wearer's walking speed), as the plant stands when the tick publishes.
 
     ``truth()`` returns ``{"tau_int": {"left": Nm, "right": Nm}, "speed": m/s}``. The copy of
-    the sample costs about 15 us per tick, after the tick's commands are sent.
+    the sample costs about 15 us per tick (development machine), after the tick's commands are sent.
     """
 
     def __init__(self, truth: Callable[[], dict]) -> None:
