@@ -31,7 +31,7 @@ from exo_pbbo.likelihood import ProbitPreferenceLikelihood
 from exo_pbbo.preference_gp import PreferenceGP
 from exo_pbbo.prior_weight import PriorWeighting
 from exo_pbbo.settings import OptimizerSettings
-from exo_pbbo.speed_prior import VotePrior
+from exo_pbbo.vote_prior import VotePrior
 from exo_protocol.config_loader import build, to_dict
 from exo_protocol.seeds import check_seed
 
@@ -131,7 +131,7 @@ class PbBO:
         seed: makes proposals reproducible.
         x_init: the initial profile (the anchor of ``kernel: anchored``), the first proposal's
             ``x_{1,0}``; defaults to the centre of the bounds (or to the prior's start).
-        prior: votes carried over from elsewhere (:class:`exo_pbbo.speed_prior.VotePrior`, e.g.
+        prior: votes carried over from elsewhere (:class:`exo_pbbo.vote_prior.VotePrior`, e.g.
             the wearer's earlier walking speeds), added before the session's own votes,
             each with its own noise multiplier; its ``x_start`` is the default ``x_init``.
         **hyperparameters: any key of :class:`exo_pbbo.settings.OptimizerSettings`.

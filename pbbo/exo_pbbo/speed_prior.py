@@ -26,33 +26,17 @@ table at any speed between (or near) the measured ones from the same constructio
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from exo_pbbo.optimizer import PbBO
 from exo_pbbo.settings import SpeedPriorSettings
+from exo_pbbo.vote_prior import VotePrior
 
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class VotePrior:
-    """Votes carried into a new session: ``(x0, x1, pref, noise_scale)``, ``pref`` in {+1, -1}.
-
-    ``noise_scale`` (> 0) multiplies a vote's probit noise ``sigma_n``; ``x_start`` is where
-    the session starts (the first proposal; the anchor of an anchored kernel), or None for the
-    configured start.
-    """
-
-    votes: list[tuple[Array, Array, int, float]] = field(default_factory=list)
-    x_start: Array | None = None
-
-    def __post_init__(self) -> None:
-        for i, v in enumerate(self.votes):
-            if len(v) != 4 or v[2] not in (1, -1) or not (np.isfinite(v[3]) and v[3] > 0):
-                raise ValueError(f"prior vote {i} must be (x0, x1, pref +1/-1, noise_scale > 0), got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -131,10 +115,8 @@ def profile_at_speed(
 ) -> Array:
     """The recommended profile at any speed: a PbBO built from every session's votes transported there.
 
-    ``pbbo`` are :class:`pbbo.PbBO` hyperparameters. With no sessions: a ValueError.
+    ``pbbo`` are :class:`exo_pbbo.optimizer.PbBO` hyperparameters. With no sessions: a ValueError.
     """
-    from exo_pbbo.optimizer import PbBO  # the optimizer imports this module
-
     prior = speed_prior(sessions, speed_mps, bounds, settings)
     if prior is None:
         raise ValueError("profile_at_speed needs at least one earlier session")
@@ -144,22 +126,3 @@ def profile_at_speed(
     pool = opt.recommendation_pool()
     mean, _ = opt.predict(pool)
     return pool[int(np.argmax(mean))].copy()
-
-
-def earlier_sessions(store: Any, session_id: int) -> list[EarlierSession]:
-    """The wearer's sessions that had finished before session ``session_id`` was created.
-
-    Read from a :class:`exo_pbbo.session.store.SessionStore`: same wearer, status done, a stored
-    recommendation, finished no later than this session's creation (so the prior of a
-    session never changes after it starts, and a replay rebuilds the same one).
-    """
-    info = store.session(session_id)
-    out = []
-    for s in store.sessions(info["wearer"]):
-        if s["id"] == session_id or s["status"] != "done" or s["best"] is None or s["finished"] is None:
-            continue
-        if s["finished"] > info["created"]:
-            continue
-        votes = [(np.array(v.x_a, dtype=float), np.array(v.x_b, dtype=float), int(v.pref)) for v in store.votes(s["id"]) if v.kind == "opt"]
-        out.append(EarlierSession(float(s["speed_mps"]), votes, np.array(s["best"], dtype=float)))
-    return out

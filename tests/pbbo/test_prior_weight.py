@@ -8,7 +8,7 @@ from exo_pbbo.kernels import RBF, KernelSpace
 from exo_pbbo.likelihood import ProbitPreferenceLikelihood
 from exo_pbbo.preference_gp import PreferenceGP
 from exo_pbbo.prior_weight import PriorWeighting
-from exo_pbbo.speed_prior import VotePrior
+from exo_pbbo.vote_prior import VotePrior
 from exo_protocol.safe_bounds import SafeBounds
 
 B = SafeBounds().array()

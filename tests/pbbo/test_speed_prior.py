@@ -5,11 +5,12 @@ import pytest
 
 from exo_pbbo import PbBO
 from exo_pbbo.early_stop import ConfidenceStop, expected_validation_accuracy
-from exo_pbbo.session.runner import SessionRunner
+from exo_pbbo.session.runner import SessionRunner, earlier_sessions
 from exo_pbbo.session.store import SessionStore
 from exo_pbbo.settings import PbBOConfig, SpeedPriorSettings
-from exo_pbbo.speed_prior import EarlierSession, VotePrior, earlier_sessions, optimum_trend, profile_at_speed, speed_prior
+from exo_pbbo.speed_prior import EarlierSession, optimum_trend, profile_at_speed, speed_prior
 from exo_pbbo.validation import true_validation_accuracy
+from exo_pbbo.vote_prior import VotePrior
 from exo_pbbo.wearers import SimulatedWearer, SpeedTrend
 from exo_protocol.config_loader import build, to_dict
 from exo_protocol.safe_bounds import SafeBounds

@@ -30,7 +30,7 @@ from exo_pbbo.early_stop import ConfidenceStop
 from exo_pbbo.optimizer import PbBO
 from exo_pbbo.session.store import SessionStore, VoteRow
 from exo_pbbo.settings import PbBOConfig
-from exo_pbbo.speed_prior import earlier_sessions, speed_prior
+from exo_pbbo.speed_prior import EarlierSession, speed_prior
 from exo_pbbo.validation import ValidationPair, validation_accuracy, validation_pairs
 from exo_protocol.config_loader import build, to_dict
 
@@ -48,6 +48,25 @@ def stored_settings(settings: dict[str, Any]) -> dict[str, Any]:
     for (section, key), value in STORED_WITHOUT.items():
         if isinstance(out.get(section), dict):
             out[section].setdefault(key, value)
+    return out
+
+
+def earlier_sessions(store: SessionStore, session_id: int) -> list[EarlierSession]:
+    """The wearer's sessions in ``store`` that had finished before session ``session_id`` was created.
+
+    Same wearer, status done, a stored recommendation, finished no later than this session's
+    creation (so the prior of a session never changes after it starts, and a replay rebuilds
+    the same one).
+    """
+    info = store.session(session_id)
+    out = []
+    for s in store.sessions(info["wearer"]):
+        if s["id"] == session_id or s["status"] != "done" or s["best"] is None or s["finished"] is None:
+            continue
+        if s["finished"] > info["created"]:
+            continue
+        votes = [(np.array(v.x_a, dtype=float), np.array(v.x_b, dtype=float), int(v.pref)) for v in store.votes(s["id"]) if v.kind == "opt"]
+        out.append(EarlierSession(float(s["speed_mps"]), votes, np.array(s["best"], dtype=float)))
     return out
 
 
