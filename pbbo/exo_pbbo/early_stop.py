@@ -22,13 +22,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
+from exo_pbbo.optimizer import PbBO
 from exo_pbbo.sampling import uniform
 from exo_protocol.seeds import check_seed
 
 Array = NDArray[np.float64]
 
 
-def expected_validation_accuracy(opt, probes: ArrayLike) -> float:
+def expected_validation_accuracy(opt: PbBO, probes: ArrayLike) -> float:
     """The model's expected validation accuracy of ``opt.best()`` against ``probes`` (n, d)."""
     best = opt.best()
     m_b, s_b = opt.predict(best[None, :])
@@ -58,7 +59,7 @@ class ConfidenceStop:
         self.seed = check_seed(self.seed)
         self.probes = uniform(np.asarray(self.bounds, dtype=float), self.n_probes, np.random.default_rng([self.seed, 2718]))
 
-    def update(self, opt) -> bool:
+    def update(self, opt: PbBO) -> bool:
         """True if the session should stop after the votes ``opt`` has seen."""
         self.last_eva = expected_validation_accuracy(opt, self.probes)
         self.streak = self.streak + 1 if self.last_eva >= self.expected_va else 0

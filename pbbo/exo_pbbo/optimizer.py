@@ -4,8 +4,9 @@
 (:mod:`exo_pbbo.kernels`), a likelihood (:mod:`exo_pbbo.likelihood`), the Laplace GP
 (:mod:`exo_pbbo.preference_gp`), the choice of its length scale and noise from the votes
 (:mod:`exo_pbbo.hyperparameters`), candidate sampling (:mod:`exo_pbbo.sampling`) and the two-beta
-UCB (:mod:`exo_pbbo.acquisition`). A prior (:mod:`exo_pbbo.speed_prior`) can carry votes over from
-the wearer's earlier speeds, weighted by how well they predict the session's own votes
+UCB (:mod:`exo_pbbo.acquisition`), set by :class:`exo_pbbo.settings.OptimizerSettings`. A prior
+(:class:`exo_pbbo.vote_prior.VotePrior`; :mod:`exo_pbbo.speed_prior` builds one from the wearer's
+earlier speeds) carries votes over, weighted by how well they predict the session's own votes
 (:mod:`exo_pbbo.prior_weight`). :class:`RandomSearch` is the baseline.
 
 Determinism: the candidates of a proposal are drawn from a generator seeded with
@@ -18,7 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping, MutableMapping
 from typing import Any, TypeVar
 
 import numpy as np
@@ -30,13 +31,12 @@ from exo_pbbo.kernels import RBF, AnchoredRBF, KernelSpace
 from exo_pbbo.likelihood import ProbitPreferenceLikelihood
 from exo_pbbo.preference_gp import PreferenceGP
 from exo_pbbo.prior_weight import PriorWeighting
-from exo_pbbo.settings import OptimizerSettings
+from exo_pbbo.settings import OptimizerSettings, PbBOConfig
 from exo_pbbo.vote_prior import VotePrior
 from exo_protocol.config_loader import build, to_dict
 from exo_protocol.seeds import check_seed
 
 Array = NDArray[np.float64]
-_DEFAULTS = OptimizerSettings()
 F = TypeVar("F", bound=Callable[..., Any])
 _BLAS: list[Any] = []
 
@@ -123,65 +123,107 @@ def check_pref(pref: Any) -> int:
     return int(pref)
 
 
+#: Settings the constructor builds the model from (kernel, likelihood, hyperparameter grid,
+#: prior weighting); the others are read at every call. See :class:`SettingsByKey`.
+BUILT_WITH = frozenset(
+    {
+        "theta", "sigma_n", "kernel", "kernel_space", "hyperparameters", "theta_factors", "sigma_factors",
+        "hyper_prior_sd", "prior_weighting", "prior_noise_factors", "prior_min_votes", "prior_drop_after",
+    }
+)  # fmt: skip
+
+
+def with_changes(settings: OptimizerSettings, changes: Mapping[str, Any]) -> OptimizerSettings:
+    """``settings`` with ``changes`` (keys of :class:`OptimizerSettings`; numpy scalars taken as
+    Python numbers), checked by the rules of ``pbbo.yaml``: a :class:`ValueError` names the key."""
+    plain = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in changes.items()}
+    return build(OptimizerSettings, to_dict(settings) | plain, "PbBO")
+
+
 class PbBO:
     """Preference-based Bayesian optimization (the paper's Algorithm 1).
 
     Args:
         bounds: (d, 2) safe box; every proposal lies inside it.
         seed: makes proposals reproducible.
-        x_init: the initial profile (the anchor of ``kernel: anchored``), the first proposal's
-            ``x_{1,0}``; defaults to the centre of the bounds (or to the prior's start).
+        x_init: (d,) the initial profile (the anchor of ``kernel: anchored``), the first
+            proposal's ``x_{1,0}``; defaults to the centre of the bounds (or to the prior's start).
         prior: votes carried over from elsewhere (:class:`exo_pbbo.vote_prior.VotePrior`, e.g.
             the wearer's earlier walking speeds), added before the session's own votes,
             each with its own noise multiplier; its ``x_start`` is the default ``x_init``.
-        **hyperparameters: any key of :class:`exo_pbbo.settings.OptimizerSettings`.
+        settings: the hyperparameters (``optimizer`` of ``config/pbbo.yaml``); default
+            :class:`exo_pbbo.settings.OptimizerSettings`'s defaults.
+        **hyperparameters: fields of :class:`exo_pbbo.settings.OptimizerSettings` that replace
+            those of ``settings``, checked by the same rules (:func:`with_changes`).
+
+    Attributes:
+        config: the settings in use, typed (:class:`exo_pbbo.settings.OptimizerSettings`).
+        settings: ``config`` by key (:class:`SettingsByKey`).
     """
 
     def __init__(
-        self, bounds: ArrayLike, seed: int = 0, x_init: ArrayLike | None = None, prior: VotePrior | None = None, **hyperparameters: Any
+        self,
+        bounds: ArrayLike,
+        seed: int = 0,
+        x_init: ArrayLike | None = None,
+        prior: VotePrior | None = None,
+        settings: OptimizerSettings | None = None,
+        **hyperparameters: Any,
     ) -> None:
         self.bounds = check_bounds(bounds)
         self.seed = check_seed(seed)
-        # One engine checks every hyperparameter (unknown key, type, range), as for pbbo.yaml.
-        plain = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in hyperparameters.items()}
-        self.config: OptimizerSettings = build(OptimizerSettings, to_dict(_DEFAULTS) | plain, "PbBO")
-        self.settings: dict[str, Any] = to_dict(self.config)
-        s = self.settings
+        self.config: OptimizerSettings = with_changes(OptimizerSettings() if settings is None else settings, hyperparameters)
+        c = self.config
         self.prior = prior
         if x_init is None and prior is not None and prior.x_start is not None:
             x_init = prior.x_start
         self.x_init = self.bounds.mean(axis=1) if x_init is None else check_point(x_init, self.bounds, "x_init")
-        space = KernelSpace.for_bounds(self.bounds, s["kernel_space"])
-        kernel: RBF = AnchoredRBF(s["theta"], space, self.x_init) if s["kernel"] == "anchored" else RBF(s["theta"], space)
+        space = KernelSpace.for_bounds(self.bounds, c.kernel_space)
+        kernel: RBF = AnchoredRBF(c.theta, space, self.x_init) if c.kernel == "anchored" else RBF(c.theta, space)
         #: Holds the votes (the prior's, then the session's) at the configured theta and sigma_n.
-        self.data = PreferenceGP(kernel, ProbitPreferenceLikelihood(s["sigma_n"]))
+        self.data = PreferenceGP(kernel, ProbitPreferenceLikelihood(c.sigma_n))
         if prior is not None:
             for a, b, p, scale in prior.votes:
                 xa, xb = check_point(a, self.bounds, "prior vote x0"), check_point(b, self.bounds, "prior vote x1")
                 self.data.add_vote(xa, xb, p, scale)
         self._weighting: PriorWeighting | None = None
-        if self.data.n_votes and s["prior_weighting"] == "evidence":
-            self._weighting = PriorWeighting.for_prior(
-                self.data, tuple(s["prior_noise_factors"]), s["prior_min_votes"], s["prior_drop_after"]
-            )
+        if self.data.n_votes and c.prior_weighting == "evidence":
+            self._weighting = PriorWeighting.for_prior(self.data, tuple(c.prior_noise_factors), c.prior_min_votes, c.prior_drop_after)
         self._weighted: tuple[int, float | None, PreferenceGP] | None = None
-        self._grid = None
-        if s["hyperparameters"] == "evidence":
-            self._grid = EvidenceGrid(s["theta"], s["sigma_n"], tuple(s["theta_factors"]), tuple(s["sigma_factors"]), s["hyper_prior_sd"])
+        self._grid: EvidenceGrid | None = None
+        if c.hyperparameters == "evidence":
+            self._grid = EvidenceGrid(c.theta, c.sigma_n, tuple(c.theta_factors), tuple(c.sigma_factors), c.hyper_prior_sd)
         self._selection: Selection | None = None
         self._selected_at = -1
         self.history: list[tuple[Array, Array, int]] = []
 
     @classmethod
-    def from_config(cls, config: Any, seed: int = 0, prior: VotePrior | None = None, **overrides: Any) -> PbBO:
-        """Build from a :class:`exo_pbbo.settings.PbBOConfig` (``config/pbbo.yaml``).
+    def from_config(cls, config: PbBOConfig, seed: int = 0, prior: VotePrior | None = None, **overrides: Any) -> PbBO:
+        """Build from a :class:`exo_pbbo.settings.PbBOConfig` (``config/pbbo.yaml``): its safe
+        bounds, ``initial_profile`` and ``optimizer`` settings, with ``overrides`` replacing some.
 
         With a ``prior`` that has a start, the session starts there instead of at the
         configured ``initial_profile``.
         """
         x_init = prior.x_start if prior is not None and prior.x_start is not None else config.initial_profile
-        opts = to_dict(config.optimizer) | overrides
-        return cls(config.safe_bounds.array(), seed=seed, x_init=x_init, prior=prior, **opts)
+        return cls(config.safe_bounds.array(), seed=seed, x_init=x_init, prior=prior, settings=config.optimizer, **overrides)
+
+    @property
+    def settings(self) -> SettingsByKey:
+        """:attr:`config` by key, e.g. ``opt.settings["recommend"] = "mean"`` (see :class:`SettingsByKey`)."""
+        return SettingsByKey(self)
+
+    @settings.setter
+    def settings(self, values: Mapping[str, Any]) -> None:
+        """Change the settings named in ``values`` (the others stay), as :meth:`SettingsByKey.update`."""
+        self.config = self._changed(values)
+
+    def _changed(self, changes: Mapping[str, Any]) -> OptimizerSettings:
+        new = with_changes(self.config, changes)
+        fixed = [k for k in sorted(BUILT_WITH) if getattr(new, k) != getattr(self.config, k)]
+        if fixed:
+            raise ValueError(f"PbBO.{fixed[0]}: fixed once the model is built (make a new PbBO with it)")
+        return new
 
     @classmethod
     def paper(cls, bounds: ArrayLike, seed: int = 0, **overrides: Any) -> PbBO:
@@ -213,7 +255,7 @@ class PbBO:
     def gp(self) -> PreferenceGP:
         """The fitted model: the (weighted) votes at the configured or the learned hyperparameters."""
         _, votes = self._votes()
-        if self._grid is None or votes.n_votes < self.settings["hyper_min_votes"]:
+        if self._grid is None or votes.n_votes < self.config.hyper_min_votes:
             return votes
         if self._selected_at != self.data.n_votes:
             self._selection = self._grid.select(votes)
@@ -232,37 +274,37 @@ class PbBO:
 
     def candidates(self) -> Array:
         """This iteration's candidate set: share ``f_s`` from omega_t, the rest uniform."""
-        s = self.settings
+        c = self.config
         rng = self._rng(0)
-        n = int(s["n_candidates"])
+        n = c.n_candidates
         gp = self.gp
         pts = gp.points
-        if s["adaptive_sampling"] and len(pts) >= 2:
-            n_adapt = int(round(s["f_s"] * n))
-            w = sampling.softmax_weights(gp.fit().mu, s["softmax_temperature"], s["softmax_normalize"])
-            mean, cov = sampling.fit_sampling_gaussian(pts, w, self.bounds, s["min_sampling_std"])
-            n_uniform = n if s["candidate_mix"] == "augment" else n - n_adapt
-            local = sampling.gaussian(mean, cov, self.bounds, n_adapt, rng, s["out_of_bounds"])
+        if c.adaptive_sampling and len(pts) >= 2:
+            n_adapt = int(round(c.f_s * n))
+            w = sampling.softmax_weights(gp.fit().mu, c.softmax_temperature, c.softmax_normalize)
+            mean, cov = sampling.fit_sampling_gaussian(pts, w, self.bounds, c.min_sampling_std)
+            n_uniform = n if c.candidate_mix == "augment" else n - n_adapt
+            local = sampling.gaussian(mean, cov, self.bounds, n_adapt, rng, c.out_of_bounds)
             cand = np.vstack([local, sampling.uniform(self.bounds, n_uniform, rng)])
         else:
             cand = sampling.uniform(self.bounds, n, rng)
-        if s["include_observed"] and len(pts):
+        if c.include_observed and len(pts):
             cand = np.vstack([cand, pts])
         return cand
 
     @_one_blas_thread
     def propose(self) -> tuple[Array, Array]:
         """The next pair ``(x_{t,0}, x_{t,1})``, both inside the bounds and never equal."""
-        s = self.settings
+        c = self.config
         cand = self.candidates()
         mean, var = self.gp.predict(cand)
         if self.t == 0:
             # The first pair starts from the initial profile; its partner by UCB (eq. 13).
-            score = acquisition.ucb(mean, var, s["beta1"])
+            score = acquisition.ucb(mean, var, c.beta1)
             score[self._too_close(cand, self.x_init)] = -np.inf
             return self.x_init.copy(), cand[int(np.argmax(score))].copy()
-        b0 = acquisition.decayed_beta(s["beta0"], s["gamma"], self.t)
-        b1 = acquisition.decayed_beta(s["beta1"], s["gamma"], self.t)
+        b0 = acquisition.decayed_beta(c.beta0, c.gamma, self.t)
+        b1 = acquisition.decayed_beta(c.beta1, c.gamma, self.t)
         i0 = int(np.argmax(acquisition.ucb(mean, var, b0)))
         _, i1 = acquisition.select_pair(mean, var, b0, b1, exclude_same_as=self._too_close(cand, cand[i0]))
         return cand[i0].copy(), cand[i1].copy()
@@ -274,7 +316,7 @@ class PbBO:
         range. If every candidate is too close, only the ones equal to ``x`` are masked.
         """
         same = np.all(cand == x, axis=1)
-        delta = self.settings["min_pair_distance"]
+        delta = self.config.min_pair_distance
         if delta <= 0:
             return same
         span = self.bounds[:, 1] - self.bounds[:, 0]
@@ -302,7 +344,7 @@ class PbBO:
     def recommendation_pool(self) -> Array:
         """The points :meth:`best` chooses among (``recommend_pool``)."""
         pts = self.gp.points
-        if self.settings["recommend_pool"] == "candidates":
+        if self.config.recommend_pool == "candidates":
             pts = np.vstack([pts, self.candidates()])
         return pts
 
@@ -317,7 +359,7 @@ class PbBO:
         prior votes already shape the model (then the rule applies to them; ``last`` keeps the
         initial profile).
         """
-        rule = self.settings["recommend"]
+        rule = self.config.recommend
         if not self.history and (self._votes()[1].n_votes == 0 or rule == "last"):
             return self.x_init.copy()
         if rule == "last":
@@ -325,7 +367,7 @@ class PbBO:
         pts = self.recommendation_pool()
         mean, var = self.gp.predict(pts)
         if rule == "lcb":
-            mean = mean - self.settings["recommend_kappa"] * np.sqrt(var)
+            mean = mean - self.config.recommend_kappa * np.sqrt(var)
         x = pts[int(np.argmax(mean))]
         if rule == "robust":
             x = self._confirmed(x, pts)
@@ -342,7 +384,7 @@ class PbBO:
         confirmation. Cost: at most one more fit.
         """
         span = self.bounds[:, 1] - self.bounds[:, 0]
-        radius = self.settings["support_radius"]
+        radius = self.config.support_radius
         _, votes = self._votes()
         first_own = votes.n_votes - sum(2 if p == 0 else 1 for _, _, p in self.history)
         support: dict[int, list[int]] = {}  # session vote -> its GP votes
@@ -369,6 +411,39 @@ class PbBO:
         mean, var = self.gp.predict(x)
         assert var is not None
         return mean, np.sqrt(var)
+
+
+class SettingsByKey(MutableMapping[str, Any]):
+    """A :class:`PbBO`'s settings by key: reading gives ``opt.config``'s value (lists as copies);
+    writing replaces ``opt.config`` with a checked copy, so a wrong value is refused at once.
+
+    Keys read at every call (``recommend``, ``n_candidates``, ``beta0``, ...) take effect at
+    the next call. Keys the model was built from (:data:`BUILT_WITH`) cannot change: a
+    :class:`ValueError` says so, where a silent change would leave the model as it was.
+    """
+
+    def __init__(self, opt: PbBO) -> None:
+        self._opt = opt
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in _KEYS:
+            raise KeyError(key)
+        return to_dict(getattr(self._opt.config, key))
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        self._opt.config = self._opt._changed({key: value})
+
+    def __delitem__(self, key: str) -> None:
+        raise TypeError(f"PbBO.{key}: a setting cannot be removed, only changed")
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(_KEYS)
+
+    def __len__(self) -> int:
+        return len(_KEYS)
+
+
+_KEYS = tuple(to_dict(OptimizerSettings()))
 
 
 class RandomSearch:
