@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from exo_panel.panel import COL, PanelData, batch_array, thin_rows
-from exo_pbbo.session.service import FeltTorque
+from exo_pbbo.session.felt_torque import FeltTorque
 from exo_protocol import wire
 
 

@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from exo_daemon.network.lease import LeaseManager
-from exo_pbbo.session.service import dead_local_holder
+from exo_pbbo.session.lease import dead_local_holder
 from exo_protocol import wire
 
 

@@ -1,0 +1,102 @@
+"""The wearer's rests: a break once enough walking is done, and pauses mid-trial."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+from exo_pbbo.session.controls import Controls
+from exo_pbbo.session.daemon_link import DaemonLink, TrialLost
+from exo_pbbo.session.interrupts import SessionStopped
+from exo_pbbo.session.progress import Progress
+from exo_pbbo.session.runner import SessionRunner
+from exo_pbbo.session.service_settings import ServiceSettings
+from exo_pbbo.session.speed_check import SpeedCheck
+from exo_pbbo.session.walking_clock import WalkingClock
+from exo_protocol import wire
+
+log = logging.getLogger("exo.session")
+
+
+class Breaks:
+    """Breaks (``walking_budget_s`` of walking, then ``break_s`` of rest) and pauses (asked by
+    the clinician, or the treadmill off the session's speed). Meanwhile the daemon assists as
+    ``break_assist`` says (``table`` or ``off``); the trial interrupted is walked again from its
+    start afterwards. Every wait ends with :class:`SessionStopped` once ``stop`` is set.
+    """
+
+    def __init__(
+        self,
+        settings: ServiceSettings,
+        link: Callable[[], DaemonLink],
+        runner: Callable[[], SessionRunner],
+        progress: Progress,
+        clock: WalkingClock,
+        speed: SpeedCheck,
+        controls: Controls,
+        stop: threading.Event,
+    ) -> None:
+        self.s, self.link, self.runner, self.progress = settings, link, runner, progress
+        self.clock, self.speed, self.controls, self.stop = clock, speed, controls, stop
+
+    def take_if_due(self) -> None:
+        """A rest once ``walking_budget_s`` of walking is done: assistance as ``break_assist``,
+        a countdown of ``break_s``, then on at once (``auto``) or at ``resume`` (``manual``)."""
+        s, p = self.s, self.progress
+        if not s.walking_budget_s or self.clock.walked_s < s.walking_budget_s:
+            return
+        self.link().command("apply", wire.Apply(mode="table" if s.break_assist == "table" else "off", label="break"))
+        p.phase = "break"
+        p.message = f"break: {self.clock.walked_s / 60:.0f} min walked; rest {s.break_s / 60:.0f} min"
+        log.warning(p.message)
+        end = time.monotonic() + s.break_s
+        while (left := end - time.monotonic()) > 0:
+            if self.stop.is_set():
+                raise SessionStopped()
+            p.break_remaining_s = left
+            p.publish_state(p.current)
+            self.link().check_lease()
+            c = self.controls.take(min(1.0, left))  # other controls than resume mean nothing in a break
+            if c is not None and c.op == "resume":
+                break
+        p.break_remaining_s = None
+        self.clock.reset()
+        if s.break_resume == "manual":
+            self.pause("break over: resume when the wearer is ready", s.break_assist, "resume")
+
+    def pause(self, why: str, assist: str, until: str, trial_id: str | None = None) -> None:
+        """Pause: assistance ``table`` or ``off`` meanwhile, until a ``resume`` control or, for
+        ``until == "speed"``, until the daemon's speed on ``trial_id`` is back within the margin
+        for :attr:`SpeedCheck.RESUME_STRIDES` strides. A ``try`` asked meanwhile is done once resumed."""
+        p = self.progress
+        p.phase, p.message = "paused", why
+        log.warning("session paused: %s", why)
+        if until != "speed":  # the wearer keeps walking the trial while the treadmill is set right
+            self.link().command("apply", wire.Apply(mode="table" if assist == "table" else "off", label="session paused"))
+        p.publish_state(p.current)
+        good, last_strides = 0, -1
+        target = float(self.runner().info["speed_mps"])
+        while not self.stop.is_set():
+            c = self.controls.take(0.1)
+            if c is not None:
+                if c.op == "resume":
+                    break
+                if c.op == "try":
+                    self.controls.put(c)
+            self.link().check_lease()
+            if until == "speed" and trial_id is not None:
+                try:
+                    w = self.link().walked(trial_id)
+                except TrialLost:
+                    break
+                if w.strides != last_strides:
+                    last_strides = w.strides
+                    good = good + 1 if self.speed.in_range(w.speed_mps, target) else 0
+                    if good >= SpeedCheck.RESUME_STRIDES:
+                        break
+        else:
+            raise SessionStopped()
+        p.message = "resumed: the option is walked again from its start"
+        self.clock.restart()
