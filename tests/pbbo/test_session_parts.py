@@ -1,10 +1,15 @@
 """The session service's parts that need no daemon: the speed check, the walking clock, the
-clinician's controls, and the prompt's and the simulated wearer's votes into a real store."""
+clinician's controls, the prompt's and the simulated wearer's votes into a real store, and a
+pause (on a real Zenoh session, no daemon on it)."""
+
+import threading
 
 import numpy as np
 import pytest
 
+from exo_pbbo.session.breaks import Breaks
 from exo_pbbo.session.controls import Controls
+from exo_pbbo.session.daemon_link import DaemonLink
 from exo_pbbo.session.progress import Progress
 from exo_pbbo.session.runner import SessionRunner
 from exo_pbbo.session.service_settings import ServiceSettings
@@ -16,7 +21,8 @@ from exo_pbbo.session.walking_clock import WalkingClock
 from exo_pbbo.wearers import PHASE_GRID, SimulatedWearer
 from exo_protocol import wire
 from exo_protocol.profile_curve import torque_curves
-from tests.helpers import small_config
+from exo_protocol.zenoh_session import open_zenoh
+from tests.helpers import small_config, wait_for
 
 
 def test_three_strides_off_speed_pause_and_a_stride_in_range_or_without_an_estimate_starts_the_count_again():
@@ -81,3 +87,23 @@ def test_the_simulated_wearer_votes_for_the_torque_it_felt_closer_to_its_ideal(s
     ideal, other = torque_curves(np.vstack([wearer.ideal, far]), PHASE_GRID)
     SimulatedVoter(wearer, intake).collect(runner.current(), {"A": other, "B": ideal}, lambda option: None)
     assert runner.store.votes(runner.session_id)[0].pref == -1  # B felt as it likes
+
+
+def test_a_try_asked_while_paused_waits_and_is_served_once_resumed(session):
+    runner, progress, _ = session
+    z = open_zenoh("peer", ["tcp/127.0.0.1:0"], [], False)
+    try:
+        link = DaemonLink(z, wire.keys("exo1"), 1.0)
+        controls, stop, clock = Controls(), threading.Event(), WalkingClock()
+        breaks = Breaks(ServiceSettings(), lambda: link, lambda: runner, progress, clock, SpeedCheck(0.15, 3), controls, stop)
+        controls.put(wire.SessionControl(op="try", option="A"))
+        paused = threading.Thread(target=breaks.pause, args=("the treadmill", "table", "speed"))
+        paused.start()
+        wait_for(lambda: progress.phase == "paused", 10, "the pause")
+        controls.put(wire.SessionControl(op="resume"))
+        paused.join(10)
+        assert not paused.is_alive() and progress.message.startswith("resumed")
+        assert controls.take() == wire.SessionControl(op="try", option="A") and controls.take() is None
+    finally:
+        stop.set()
+        z.close()

@@ -78,13 +78,14 @@ class Breaks:
         p.publish_state(p.current)
         good, last_strides = 0, -1
         target = float(self.runner().info["speed_mps"])
+        held: list[wire.SessionControl] = []  # put back only once resumed: taken again at once, they would spin this loop
         while not self.stop.is_set():
             c = self.controls.take(0.1)
             if c is not None:
                 if c.op == "resume":
                     break
                 if c.op == "try":
-                    self.controls.put(c)
+                    held.append(c)
             self.link().check_lease()
             if until == "speed" and trial_id is not None:
                 try:
@@ -98,5 +99,7 @@ class Breaks:
                         break
         else:
             raise SessionStopped()
+        for c in held:
+            self.controls.put(c)
         p.message = "resumed: the option is walked again from its start"
         self.clock.restart()
