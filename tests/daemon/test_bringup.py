@@ -34,8 +34,8 @@ def test_motors_check_on_the_simulated_exo_prints_each_motor():
 
 def test_motors_check_over_socketcand_names_a_silent_motor(tmp_path):
     port = free_port()
-    folder = config_folder(tmp_path, port, free_port())
-    motors = Motors(folder, port)
+    folder = config_folder(tmp_path, port, free_port(), source=ROOT / "config")
+    motors = Motors(folder, port, exo_command=Path(EXO))
     try:
         assert exo("motors", "check", "--config", str(folder)).returncode == 0
         d = yaml.safe_load((folder / "exo.yaml").read_text())
@@ -61,7 +61,7 @@ def test_motors_zero_asks_first_and_verifies_the_new_zero():
 
 
 def test_motors_commands_say_what_is_wrong_without_a_traceback(tmp_path):
-    folder = config_folder(tmp_path, free_port(), free_port())  # nothing listens on the CAN port
+    folder = config_folder(tmp_path, free_port(), free_port(), source=ROOT / "config")  # nothing listens on the CAN port
     res = exo("motors", "check", "--config", str(folder))
     assert res.returncode == 1 and "cannot open the socketcand bus" in res.stderr and "Traceback" not in res.stderr
     (tmp_path / "bad.yaml").write_text("can:\n  left_motor_id: one\n")

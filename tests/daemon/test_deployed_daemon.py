@@ -106,10 +106,11 @@ class NotifySocket:
         self.sock.close()
 
 
-def config_folder(tmp: Path, can_port: int, zenoh_port: int, **safety) -> Path:
-    """A copy of the shipped config set up as on an exo whose CAN is the simulated motors' socketcand."""
+def config_folder(tmp: Path, can_port: int, zenoh_port: int, source: Path | None = None, **safety) -> Path:
+    """A copy of the shipped config (or of ``source``) set up as on an exo whose CAN is the
+    simulated motors' socketcand."""
     folder = tmp / "etc-exo-pbbo"
-    shutil.copytree(_installed("config"), folder)
+    shutil.copytree(source or _installed("config"), folder)
     exo = yaml.safe_load((folder / "exo.yaml").read_text())
     exo["motors"] = {"backend": "can"}
     exo["can"] |= {"interface": "socketcand", "channel": "can0", "host": "127.0.0.1", "port": can_port}
@@ -123,12 +124,16 @@ class Motors:
     """`exo motors simulate` on a free port; ``lines`` is what it printed. ``realtime`` runs it
     under SCHED_FIFO (root only), as the daemon's control thread runs on the exo."""
 
-    def __init__(self, folder: Path, port: int, realtime: bool = False) -> None:
-        venv = shipped().exo
-        cmd = [str(venv.exo), "motors", "simulate", "--config", str(folder), "--port", str(port)]
+    def __init__(self, folder: Path, port: int, realtime: bool = False, exo_command: Path | None = None) -> None:
+        """``exo_command``: the ``exo`` to run (default the shipped exo venv's)."""
+        if exo_command is None:
+            exo_command, env = shipped().exo.exo, shipped().exo.env()
+        else:
+            env = os.environ | {"PYTHONUNBUFFERED": "1"}
+        cmd = [str(exo_command), "motors", "simulate", "--config", str(folder), "--port", str(port)]
         if realtime:
             cmd = ["chrt", "-f", "40", *cmd]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=venv.env(), cwd=folder)
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=folder)
         self.lines: list[str] = []
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()

@@ -23,8 +23,10 @@ import yaml
 from exo_daemon.settings import load_exo_config
 from exo_protocol import wire
 from exo_protocol.config_loader import ConfigError
-from tests.daemon.test_deployed_daemon import EXO, ROOT, Motors, NotifySocket, Watch, config_folder, watchdog_usec
-from tests.helpers import free_port, wait_for
+from tests.daemon.test_deployed_daemon import Motors, NotifySocket, Watch, config_folder, watchdog_usec
+from tests.helpers import EXO, free_port, wait_for
+
+ROOT = Path(__file__).resolve().parents[2]
 
 HARNESS = """
 import json, sys
@@ -73,9 +75,9 @@ def stop(daemon: subprocess.Popen) -> tuple[str, str]:
 
 def test_the_daemon_on_the_can_backend_never_imports_the_simulation(tmp_path):
     can_port, zenoh_port = free_port(), free_port()
-    folder = config_folder(tmp_path, can_port, zenoh_port)
+    folder = config_folder(tmp_path, can_port, zenoh_port, source=ROOT / "config")
     endpoint = f"tcp/127.0.0.1:{zenoh_port}"
-    motors = Motors(folder, can_port)
+    motors = Motors(folder, can_port, exo_command=Path(EXO))
     notify = NotifySocket(tmp_path / "notify.sock")
     modules = tmp_path / "modules.json"
     daemon = run_daemon(folder, notify, modules)
@@ -166,7 +168,7 @@ def test_a_config_that_names_no_backend_drives_no_motors_but_sim_still_simulates
         res = _exo(*args, folder=folder)
         assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr, (args, res.stderr)
     # `exo daemon sim` is the simulated exo whatever motors.backend says (here: real CAN nobody listens on)
-    can_folder = config_folder(tmp_path / "can", free_port(), free_port())
+    can_folder = config_folder(tmp_path / "can", free_port(), free_port(), source=ROOT / "config")
     res = _exo("daemon", "sim", "--duration", "1", folder=can_folder)
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("exo daemon: simulated exo, treadmill at 1 m/s")

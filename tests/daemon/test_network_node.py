@@ -88,7 +88,7 @@ HOSTILE = [
     b"",
     b"\xff\xfe",
     b"[]",
-    b'{"v": 2, "type": "apply", "mode": "off"}',
+    b'{"v": 3, "type": "apply", "mode": "off"}',  # another protocol version
     b'{"v": 2, "type": "nope"}',
     b'{"v": 2, "type": "apply", "mode": "trial", "params": [1, 2, 3]}',
     b'{"v": 2, "type": "apply", "mode": "trial", "params": [15, NaN, 37, 1, 65, -9]}',

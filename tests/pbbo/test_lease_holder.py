@@ -14,7 +14,7 @@ import zenoh
 
 from exo_daemon.network.lease import LeaseManager
 from exo_pbbo.session.daemon_link import DaemonLink, LeaseLost
-from exo_pbbo.session.service import dead_local_holder
+from exo_pbbo.session.lease import dead_local_holder
 from exo_protocol import wire
 from exo_protocol.profile import Profile
 from exo_protocol.zenoh_guard import queryable
