@@ -59,7 +59,7 @@ def daemon_table(endpoint: str, wearer: str) -> dict[float, list[float]]:
     with zenoh.open(make_config("client", [], [endpoint], False, 1000)) as z:
         for r in z.get(wire.keys("exo1").table, payload=wire.encode(wire.TableGet(wearer=wearer)), timeout=5):
             t = wire.decode_as(r.ok.payload.to_bytes(), wire.Table)
-            return {row.speed_mps: row.params for row in t.rows}
+            return {row.speed_mps: list(row.params) for row in t.rows}
     raise AssertionError("no table")
 
 
