@@ -352,6 +352,8 @@ def test_the_deployed_daemon_imports_nothing_of_the_laptop_and_a_laptop_session_
     err = profile.read_text()
     assert daemon.returncode == 0, err[-3000:]
     modules = imported_modules(err)
-    assert "exo_daemon.cli" in modules and "zenoh" in modules, "no import profile from the daemon"
+    assert "exo_daemon.assembly" in modules and "zenoh" in modules, "no import profile from the daemon"
     loaded = sorted(m for m in modules if m.split(".")[0] in LAPTOP_ONLY)
     assert not loaded, f"the deployed daemon imported the laptop's {loaded}"
+    simulated = sorted(m for m in modules if m.startswith("exo_daemon.simulation"))
+    assert not simulated, f"the daemon on the can backend imported the simulation: {simulated}"
