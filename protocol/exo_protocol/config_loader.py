@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import shutil
+from collections.abc import Hashable
 from importlib import resources
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -87,7 +88,7 @@ def build(cls: type[T], data: Any, path: str = "") -> T:
 class _UniqueKeyLoader(yaml.SafeLoader):
     """A safe YAML loader that refuses a mapping naming the same key twice."""
 
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Hashable, Any]:
         seen: dict[Any, int] = {}
         for key_node, _ in node.value:
             key = self.construct_object(key_node, deep=deep)

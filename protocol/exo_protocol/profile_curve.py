@@ -60,7 +60,9 @@ def torque_at_phase(x: Profile | ArrayLike, phase: ArrayLike, eta: float = 0.5) 
     first = ph <= xs
     k0 = (ys - y0) / (xs - x0) ** 2
     k1 = (ys - y1) / (xs - x1) ** 2
-    return np.where(first, k0 * (ph - x0) ** 2 + y0, k1 * (ph - x1) ** 2 + y1)
+    # fancy indexing is Any in numpy's stubs; the knots are float64, so is the curve
+    curve: NDArray[np.float64] = np.where(first, k0 * (ph - x0) ** 2 + y0, k1 * (ph - x1) ** 2 + y1)
+    return curve
 
 
 class PhaseCurve:
@@ -131,7 +133,10 @@ def torque_curves(xs: ArrayLike, phase: ArrayLike, eta: float = 0.5) -> NDArray[
     y0, y1 = b[rows, seg], b[rows, seg + 1]
     xm = x0 + eta * (x1 - x0)
     ym = y0 + eta * (y1 - y0)
-    return np.where(ph <= xm, (ym - y0) / (xm - x0) ** 2 * (ph - x0) ** 2 + y0, (ym - y1) / (xm - x1) ** 2 * (ph - x1) ** 2 + y1)
+    curves: NDArray[np.float64] = np.where(
+        ph <= xm, (ym - y0) / (xm - x0) ** 2 * (ph - x0) ** 2 + y0, (ym - y1) / (xm - x1) ** 2 * (ph - x1) ** 2 + y1
+    )
+    return curves
 
 
 def leg_phase_offset(x: ArrayLike, fixed_offset_pct: float | None = None) -> float:

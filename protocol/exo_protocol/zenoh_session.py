@@ -17,6 +17,7 @@ import json
 import re
 from collections.abc import Callable
 from pathlib import Path
+from typing import Protocol, TypedDict, TypeVar, Unpack
 
 import zenoh
 
@@ -90,9 +91,37 @@ def open_zenoh(
         raise ZenohUnavailable(f"cannot open a Zenoh session: {text}") from None
 
 
-def open_session(net, **overrides) -> zenoh.Session:
+class NetworkLike(Protocol):
+    """What :func:`open_session` reads: the fields of :class:`exo_daemon.settings.NetworkSettings`."""
+
+    @property
+    def mode(self) -> str: ...
+    @property
+    def listen(self) -> list[str]: ...
+    @property
+    def connect(self) -> list[str]: ...
+    @property
+    def multicast_scouting(self) -> bool: ...
+    @property
+    def lease_ms(self) -> int: ...
+    @property
+    def zenoh_config(self) -> str | None: ...
+
+
+class SessionOptions(TypedDict, total=False):
+    """The keyword arguments of :func:`open_zenoh`, any of which may override a ``NetworkLike``."""
+
+    mode: str
+    listen: list[str] | None
+    connect: list[str] | None
+    multicast_scouting: bool
+    lease_ms: int
+    config_file: str | None
+
+
+def open_session(net: NetworkLike, **overrides: Unpack[SessionOptions]) -> zenoh.Session:
     """Open a session from a :class:`exo_daemon.settings.NetworkSettings`-like object."""
-    args = dict(
+    args = SessionOptions(
         mode=net.mode,
         listen=net.listen,
         connect=net.connect,
@@ -115,7 +144,16 @@ def set_up_or_close(set_up: Callable[[], None], close: Callable[[], None]) -> No
         raise
 
 
-def close_session(session: zenoh.Session | None, declarations: list) -> None:
+class Declaration(Protocol):
+    """A zenoh declaration that :func:`close_session` undeclares: subscriber, queryable, token, publisher."""
+
+    def undeclare(self) -> object: ...
+
+
+_D = TypeVar("_D", bound=Declaration)
+
+
+def close_session(session: zenoh.Session | None, declarations: list[_D]) -> None:
     """Undeclare ``declarations`` (subscribers, queryables, tokens), then close ``session``.
 
     Closing matters: callback threads are not daemon threads, so a session left open hangs

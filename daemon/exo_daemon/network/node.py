@@ -23,7 +23,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Unpack
 
 import zenoh
 
@@ -37,7 +37,7 @@ from exo_daemon.settings import ExoConfig
 from exo_protocol import wire
 from exo_protocol.config_loader import config_dir
 from exo_protocol.zenoh_guard import queryable
-from exo_protocol.zenoh_session import close_session, open_session, set_up_or_close
+from exo_protocol.zenoh_session import SessionOptions, close_session, open_session, set_up_or_close
 
 if TYPE_CHECKING:
     from exo_protocol.recording.recorder import Recorder
@@ -80,11 +80,12 @@ class DaemonNode:
         table_path: Path | None = None,
         warnings: list[str] | None = None,
         tables: ProfileTables | None = None,
-        **session_overrides: object,
+        **session_overrides: Unpack[SessionOptions],
     ) -> None:
         """The Zenoh side of one daemon; ``table_path`` is where table changes are saved,
         ``warnings`` the problems found at start (published in every status), ``tables`` every
-        wearer's table (default: the active profile's table as the default table)."""
+        wearer's table (default: the active profile's table as the default table);
+        ``session_overrides`` replace what ``cfg.network`` gives :func:`~exo_protocol.zenoh_session.open_zenoh`."""
         self.cfg = cfg
         self.net = cfg.network
         self.loop = loop

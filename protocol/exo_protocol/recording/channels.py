@@ -296,7 +296,7 @@ class Converter:
         yield TELEMETRY_BATCH.topic, {"rows": len(msg.rows), "dropped": msg.dropped, "clock_t": msg.clock_t,
                                       "clock_wall": msg.clock_wall} | _stamps(recv_wall, recv_wall, recv_mono)  # fmt: skip
 
-        def get(r: list, name: str) -> Any:
+        def get(r: list[float | None], name: str) -> float | None:
             i = col.get(name)
             return None if i is None else r[i]
 

@@ -18,21 +18,33 @@ The mark's ``t_wall`` is taken when the call is made. Condition names are free t
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict, Unpack
 
 from exo_protocol import schema, wire
 from exo_protocol.recording.recorder import Recorder
+
+if TYPE_CHECKING:
+    import zenoh
+
+
+class MarkFields(TypedDict, total=False):
+    """The optional keywords of :meth:`ConditionMarker.mark`."""
+
+    speed_mps: float | None
+    label: str
+    planned_s: float | None
+    t_wall: float | None
 
 
 class ConditionMarker:
     """Publishes condition marks for one device (and records them locally if given a recorder)."""
 
-    def __init__(self, session: Any | None, device_id: str, *, wearer: str = "", recorder: Recorder | None = None) -> None:
+    def __init__(self, session: zenoh.Session | None, device_id: str, *, wearer: str = "", recorder: Recorder | None = None) -> None:
         self.session = session
         self.key = wire.keys(device_id).condition
         self.wearer = wearer
         self.recorder = recorder
-        self._pub: Any = None
+        self._pub: zenoh.Publisher | None = None
         self.sent: list[wire.ConditionMark] = []
 
     def __enter__(self) -> ConditionMarker:
@@ -62,10 +74,10 @@ class ConditionMarker:
         self.sent.append(mark)
         return mark
 
-    def start(self, condition: str, **kw: Any) -> wire.ConditionMark:
+    def start(self, condition: str, **kw: Unpack[MarkFields]) -> wire.ConditionMark:
         """The condition starts now (keywords as :meth:`mark`)."""
         return self.mark(condition, "start", **kw)
 
-    def end(self, condition: str, **kw: Any) -> wire.ConditionMark:
+    def end(self, condition: str, **kw: Unpack[MarkFields]) -> wire.ConditionMark:
         """The condition ends now (keywords as :meth:`mark`)."""
         return self.mark(condition, "end", **kw)

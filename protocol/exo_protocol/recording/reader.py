@@ -13,10 +13,10 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, DataEnd, Footer, McapRecord, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from exo_protocol import wire
@@ -47,7 +47,7 @@ class ReadState:
     last_ns: int | None = None
 
 
-def _open(path: Path) -> Any:
+def _open(path: Path) -> BinaryIO:
     if not path.exists():
         raise RecordingError(f"{path}: no such file")
     if path.is_dir():
@@ -99,7 +99,7 @@ def iter_records(
                     st.problem = f"chunk {st.chunks + 1} is damaged ({_describe(err)})"
                     break
                 st.chunks += 1
-                items: list[Any] = list(inner)
+                items: list[McapRecord] = list(inner)
             else:
                 items = [rec]
             for r in items:

@@ -24,7 +24,7 @@ import socket
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
@@ -70,7 +70,7 @@ class Recorder:
         self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_max)
         self._converter = ch.Converter()
         self._ids: dict[str, int] = {}
-        self._file: Any = None
+        self._file: BinaryIO | None = None
         self._writer: Writer | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -119,6 +119,7 @@ class Recorder:
             self._drain()
             self._health(time.time(), time.monotonic())
             self._writer.finish()
+            assert self._file is not None  # opened with the writer
             self._file.flush()
             if self.fsync:
                 os.fsync(self._file.fileno())
@@ -256,7 +257,7 @@ class Recorder:
 
     def flush(self) -> None:
         """Close the chunk in progress and put it on disk (``fsync`` unless disabled)."""
-        assert self._writer is not None
+        assert self._writer is not None and self._file is not None
         self._writer.flush()
         if self.fsync:
             os.fsync(self._file.fileno())

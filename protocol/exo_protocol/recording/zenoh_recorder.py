@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any
+from collections.abc import Callable
 
 import zenoh
 
@@ -60,7 +60,7 @@ class ZenohRecorder:
         )
         self.session: zenoh.Session | None = session
         self._own_session = session is None
-        self._decl: list[Any] = []
+        self._decl: list[zenoh.Subscriber[None]] = []
         self.received: dict[str, int] = {k: 0 for k in STREAMS}
 
     def open(self) -> ZenohRecorder:
@@ -76,7 +76,7 @@ class ZenohRecorder:
         for name, cls in STREAMS.items():
             self._decl.append(z.declare_subscriber(getattr(self.keys, name), self._handler(name, cls)))
 
-    def _handler(self, name: str, cls: type[wire.Message]) -> Any:
+    def _handler(self, name: str, cls: type[wire.Message]) -> Callable[[zenoh.Sample], None]:
         def on_sample(sample: zenoh.Sample) -> None:
             recv_wall, recv_mono = time.time(), time.monotonic()
             try:
