@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from exo_daemon.assembly import build_daemon
 from exo_daemon.control.clock import SimClock
@@ -43,6 +44,9 @@ from exo_daemon.stop_signals import StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
 from exo_protocol.config_loader import ConfigError, build, config_dir, to_dict
 from exo_protocol.zenoh_session import ZenohUnavailable
+
+if TYPE_CHECKING:
+    from exo_protocol.recording.recorder import Recorder
 
 log = logging.getLogger("exo")
 STALL_TEST_S = 5.0  # s the loop stops for on SIGUSR1 (safety.stall_test_signal): beyond the unit's WatchdogSec
@@ -123,7 +127,7 @@ def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
     return RunResult(stats, wall, walked)
 
 
-def _start_recorder(plan: RunPlan, node: DaemonNode | None):  # -> exo_protocol.recording.recorder.Recorder | None
+def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
     """The optional on-exo recording: everything the node publishes, to ``plan.record``."""
     if plan.record is None or node is None:
         return None

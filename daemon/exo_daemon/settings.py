@@ -3,8 +3,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from exo_daemon.motors.can_ak80 import MotorLimits
 from exo_protocol.config_loader import ConfigError, build, config_dir, load_yaml, setting
@@ -351,5 +353,5 @@ def load_exo_config(path: str | Path | None = None) -> ExoConfig:
     return load_yaml(ExoConfig, path or config_dir() / "exo.yaml")
 
 
-def build_exo_config(data: dict) -> ExoConfig:
+def build_exo_config(data: Mapping[str, Any]) -> ExoConfig:
     return build(ExoConfig, data)

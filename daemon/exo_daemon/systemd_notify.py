@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import socket
 import threading
+from collections.abc import Callable
 
 
 def sd_notify(message: str) -> bool:
@@ -34,9 +35,10 @@ def watchdog_interval_s() -> float | None:
 
 
 class HealthWatchdog:
-    """Pings systemd while ``health()`` keeps changing; silent as soon as it stops."""
+    """Pings systemd while ``health()`` (a counter, e.g. the loop's tick count) keeps changing;
+    silent as soon as it stops."""
 
-    def __init__(self, health, interval_s: float | None = None, notify=sd_notify) -> None:
+    def __init__(self, health: Callable[[], int], interval_s: float | None = None, notify: Callable[[str], object] = sd_notify) -> None:
         self.health = health
         self.interval = interval_s if interval_s is not None else watchdog_interval_s()
         self.notify = notify

@@ -100,5 +100,5 @@ class RealtimeThread:
     def __enter__(self) -> RealtimeThread:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

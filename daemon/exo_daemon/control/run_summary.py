@@ -5,12 +5,31 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TypedDict
 
 import numpy as np
 
 from exo_daemon.control.observers import TickSample
 
 COMPUTE_WINDOW = 600_000  # ticks: 10 minutes at 1 kHz
+
+
+class RunFigures(TypedDict):
+    """What :meth:`RunSummary.figures` reports; NaN where a figure had nothing to count."""
+
+    ticks: int
+    rmse_estimate_vs_desired_nm: float  # Nm, NDOB estimate vs desired interaction torque
+    rmse_true_vs_desired_nm: float  # Nm, true (simulated) vs desired interaction torque
+    rmse_speed_mps: float  # m/s, speed estimate vs true speed
+    tick_compute_us_median: float  # us
+    tick_compute_us_p99: float  # us
+    tick_compute_us_max: float  # us
+    event_ticks: int  # gait-event ticks kept (the last COMPUTE_WINDOW // 100)
+    event_tick_compute_us_median: float  # us
+    event_tick_compute_us_max: float  # us
+    peak_command_nm: float  # Nm, largest |u| sent
+    states: dict[str, int]  # ticks per state
+    faults: list[str]  # distinct faults, first seen first
 
 
 @dataclass
@@ -84,7 +103,7 @@ class RunSummary:
         n = self._n["speed" if key == "speed" else "track"]
         return math.sqrt(self._sq[key] / n) if n else float("nan")
 
-    def figures(self) -> dict:
+    def figures(self) -> RunFigures:
         c = np.array(self.compute_s) * 1e6 if self.compute_s else np.zeros(1)
         ev = np.array(self.event_compute_s) * 1e6 if self.event_compute_s else np.full(1, np.nan)
         return {

@@ -16,6 +16,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from exo_daemon.settings import ActuatorSettings
 
 
 @dataclass
@@ -46,7 +50,7 @@ class TorqueLimiter:
         self.state = LimiterState()
 
     @classmethod
-    def from_settings(cls, actuator, dt: float) -> TorqueLimiter:
+    def from_settings(cls, actuator: ActuatorSettings, dt: float) -> TorqueLimiter:
         return cls(
             actuator.continuous_torque,
             actuator.peak_torque,

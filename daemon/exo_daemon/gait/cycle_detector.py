@@ -20,8 +20,12 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from exo_daemon.settings import GaitSettings
 
 
 def speed_from_cycle(cycle_time_s: float, a: float, b: float, k: float) -> float:
@@ -180,7 +184,7 @@ def fit_speed_model(cycle_times: Sequence[float] | np.ndarray, speeds: Sequence[
 class GaitDetector:
     """Per-leg detector; feed it ``(t, q)`` every tick."""
 
-    def __init__(self, settings, dt: float) -> None:
+    def __init__(self, settings: GaitSettings, dt: float) -> None:
         self.s = settings
         self.alpha = 1.0 - math.exp(-dt / settings.reference_time_constant_s)
         self.reference: float | None = None

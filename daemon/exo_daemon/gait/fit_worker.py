@@ -65,5 +65,5 @@ class FitWorker:
     def __enter__(self) -> FitWorker:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

@@ -15,6 +15,11 @@ import numpy as np
 
 FIT_POINTS = 256  # phases a stride is resampled to before its harmonics are taken (>> 2 x harmonics)
 
+#: A stride set aside: its sample buffer and the number of samples in it.
+Stride = tuple[np.ndarray, int]
+#: A precomputed spectrum: of which stride, at how many harmonics, ``c_0 .. c_H`` (None: too short).
+Spectrum = tuple[Stride, int, list[complex] | None]
+
 
 class DeferredFit:
     """A per-stride fit that a gait event only schedules; ``update(now)``, called by the loop
@@ -55,7 +60,7 @@ class DeferredFit:
         raise NotImplementedError
 
 
-def _precomputed_for(pre: tuple | None, ended: tuple[np.ndarray, int], harmonics: int) -> bool:
+def _precomputed_for(pre: Spectrum | None, ended: Stride, harmonics: int) -> bool:
     """``pre`` (a :meth:`StrideSamples.precompute` result) is the spectrum of ``ended`` at ``harmonics``."""
     return pre is not None and pre[0] is ended and pre[1] == harmonics
 
@@ -75,8 +80,8 @@ class StrideSamples:
         self._n = 0
         self._usable = False  # no stride start seen yet, an overflow, or invalidated
         self._started: float | None = None  # s, the gait event that began the current stride
-        self._ended: tuple[np.ndarray, int] | None = None  # the stride set aside by restart()
-        self._spec: tuple[tuple[np.ndarray, int], int, list[complex] | None] | None = None  # (of which stride, harmonics, spectrum)
+        self._ended: Stride | None = None  # the stride set aside by restart()
+        self._spec: Spectrum | None = None
         self._index = np.arange(size, dtype=float)
         self._grid = np.arange(FIT_POINTS, dtype=float)
 
@@ -134,7 +139,7 @@ class StrideSamples:
         ended = self._ended
         return ended is None or _precomputed_for(self._spec, ended, harmonics)
 
-    def _coefficients(self, ended: tuple[np.ndarray, int], harmonics: int) -> list[complex] | None:
+    def _coefficients(self, ended: Stride, harmonics: int) -> list[complex] | None:
         buf, n = ended
         if n < 4 * harmonics:
             return None
