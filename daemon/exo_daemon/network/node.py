@@ -37,7 +37,7 @@ from exo_daemon.settings import ExoConfig
 from exo_protocol import wire
 from exo_protocol.config_loader import config_dir
 from exo_protocol.zenoh_guard import queryable
-from exo_protocol.zenoh_session import SessionOptions, close_session, open_session, set_up_or_close
+from exo_protocol.zenoh_session import Declaration, SessionOptions, close_session, open_session, set_up_or_close
 
 if TYPE_CHECKING:
     from exo_protocol.recording.recorder import Recorder
@@ -45,7 +45,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("exo.net")
 
 
-def sample_row(s: TickSample) -> list:
+def sample_row(s: TickSample) -> list[float | None]:
     L, R = s.legs["left"], s.legs["right"]
     return [
         round(s.t, 4),
@@ -109,7 +109,7 @@ class DaemonNode:
         )
         self._session_overrides = session_overrides
         self.session: zenoh.Session | None = None
-        self._decl: list = []
+        self._decl: list[Declaration] = []
         self._thread: threading.Thread | None = None
         self.published = 0
         # Gait events seen on any tick (telemetry keeps only every few): (leg, t, cycle s, cycles).
