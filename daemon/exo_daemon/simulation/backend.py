@@ -20,7 +20,7 @@ from exo_daemon.motors.backend import MotorBackend, motor_driver
 from exo_daemon.settings import ExoConfig
 from exo_daemon.simulation.motors_process import SimulatedExoProcess
 from exo_daemon.simulation.outdoor_walk import Route
-from exo_daemon.simulation.simulated_exo import SimulatedExo
+from exo_daemon.simulation.simulated_exo import SimulatedExo, Truth
 from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Standing, Treadmill
 
 
@@ -29,11 +29,11 @@ class SimulationTruth:
     strap's interaction torque on the thigh, flexion +) and ``speed_true`` (m/s, the simulated
     wearer's walking speed), as the plant stands when the tick publishes.
 
-    ``truth()`` returns ``{"tau_int": {"left": Nm, "right": Nm}, "speed": m/s}``. The copy of
+    ``truth()`` returns a :class:`~exo_daemon.simulation.simulated_exo.Truth`. The copy of
     the sample costs about 15 us per tick (development machine), after the tick's commands are sent.
     """
 
-    def __init__(self, truth: Callable[[], dict]) -> None:
+    def __init__(self, truth: Callable[[], Truth]) -> None:
         self.truth = truth
 
     def annotate(self, sample: TickSample) -> TickSample:

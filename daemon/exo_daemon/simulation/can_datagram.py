@@ -22,9 +22,13 @@ import select
 import socket
 import struct
 import time
+from typing import TYPE_CHECKING
 
 import can
 from can.interfaces.socketcan.socketcan import build_can_frame
+
+if TYPE_CHECKING:
+    from can.typechecking import CanFilters
 
 FRAME_BYTES = 16  # struct can_frame: u32 can_id (with flags), u8 len, u8 pad, u8 res0, u8 len8_dlc, 8 data
 CAN_EFF_FLAG = 0x80000000
@@ -55,7 +59,7 @@ def frame_to_message(frame: bytes, timestamp: float) -> can.Message:
 class DatagramCanBus(can.BusABC):
     """python-can bus over a connected ``AF_UNIX``/``SOCK_SEQPACKET`` socket (it takes ownership)."""
 
-    def __init__(self, sock: socket.socket, channel: str = "datagram", **kwargs) -> None:
+    def __init__(self, sock: socket.socket, channel: str = "datagram", can_filters: CanFilters | None = None, **kwargs: object) -> None:
         if sock.family != socket.AF_UNIX or sock.type != socket.SOCK_SEQPACKET:
             raise ValueError("DatagramCanBus needs a connected AF_UNIX SOCK_SEQPACKET socket")
         sock.setblocking(False)
@@ -63,7 +67,7 @@ class DatagramCanBus(can.BusABC):
         self._poller = select.poll()
         self._poller.register(sock, select.POLLIN)
         self.channel_info = f"can_frame datagrams on fd {sock.fileno()}"
-        super().__init__(channel=channel, **kwargs)
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
 
     def fileno(self) -> int:
         return self.socket.fileno()

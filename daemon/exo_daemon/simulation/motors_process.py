@@ -37,10 +37,16 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import TYPE_CHECKING, BinaryIO
 
 import can
 
 from exo_daemon.simulation.can_datagram import DatagramCanBus
+
+if TYPE_CHECKING:
+    from exo_daemon.settings import ExoConfig
+    from exo_daemon.simulation.simulated_exo import Truth
+    from exo_daemon.simulation.walker import SpeedSchedule
 
 # Shared-memory layout of the truth block.
 _TAU_LEFT, _TAU_RIGHT, _SPEED, _DISTANCE = range(4)
@@ -146,7 +152,13 @@ def _accept_socketcand(timeout_s: float = 30.0) -> SocketcandServerSide | None:
     return side
 
 
-def _serve(cfg, schedule, truth, stop, side: SocketcandServerSide | DatagramServerSide | None) -> None:
+def _serve(
+    cfg: ExoConfig,
+    schedule: SpeedSchedule,
+    truth: memoryview[float],
+    stop: BinaryIO,
+    side: SocketcandServerSide | DatagramServerSide | None,
+) -> None:
     from exo_daemon.simulation.motor_emulator import MotorEmulator
     from exo_daemon.simulation.outdoor_walk import walker_for
 
@@ -167,12 +179,13 @@ def _serve(cfg, schedule, truth, stop, side: SocketcandServerSide | DatagramServ
     left, right = emu.by_leg["left"], emu.by_leg["right"]
     last = time.monotonic()
     poll_s = cfg.simulation.motors_poll_s
+    watched: list[socket.socket | BinaryIO] = [conn, stop]
     try:
         while True:
             # motors_poll_s > 0: polled on a timer like a CAN controller's firmware loop, so the
             # daemon's sends never have to wake this process (a cross-CPU interrupt); it costs
             # this process about twice the CPU. 0 (default): block on the socket.
-            ready, _, _ = select.select([conn, stop], [], [], 0.0 if poll_s > 0 else 0.002)
+            ready, _, _ = select.select(watched, [], [], 0.0 if poll_s > 0 else 0.002)
             if stop in ready:  # the parent closed our stdin
                 break
             if poll_s > 0 and conn not in ready:
@@ -201,7 +214,7 @@ class SimulatedExoProcess:
     ``transport`` is ``datagram`` or ``socketcand`` (default: ``simulation.realtime_transport``).
     """
 
-    def __init__(self, cfg, schedule, transport: str | None = None) -> None:
+    def __init__(self, cfg: ExoConfig, schedule: SpeedSchedule, transport: str | None = None) -> None:
         self.cfg = cfg
         self.transport = transport or cfg.simulation.realtime_transport
         if self.transport not in ("datagram", "socketcand"):
@@ -257,7 +270,7 @@ class SimulatedExoProcess:
                 self._bus = can.Bus(interface="socketcand", host="127.0.0.1", port=self.port, channel=self.cfg.can.channel, tcp_tune=True)
         return self._bus
 
-    def truth(self) -> dict:
+    def truth(self) -> Truth:
         t = self._truth
         return {"tau_int": {"left": t[_TAU_LEFT], "right": t[_TAU_RIGHT]}, "speed": t[_SPEED]}
 
@@ -289,7 +302,7 @@ class SimulatedExoProcess:
     def __enter__(self) -> SimulatedExoProcess:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 

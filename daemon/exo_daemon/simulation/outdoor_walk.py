@@ -45,11 +45,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from exo_daemon.gait.cycle_detector import cycle_from_speed
 from exo_daemon.simulation.walker import SpeedSchedule, Walker
+
+if TYPE_CHECKING:
+    from exo_daemon.settings import GaitSettings
 
 AMPLITUDE_CV = 0.03  # stride-to-stride variation of the hip amplitude
 SMOOTH_S = 0.08  # s, each of the two lags that smooth a parameter change
@@ -257,7 +261,7 @@ class RouteWalker:
     when the last stride has ended, ``stand``, ``sit``, ``curb``, ``stumble``) for benchmarks.
     """
 
-    def __init__(self, route: Route, gait_settings, stride_cv: float, seed: int) -> None:
+    def __init__(self, route: Route, gait_settings: GaitSettings, stride_cv: float, seed: int) -> None:
         self.route = route
         self.g = gait_settings
         self.cv = stride_cv
@@ -492,7 +496,7 @@ class RouteWalker:
         return WearerState(self.activity, self.stride_kind, self.slope)
 
 
-def walker_for(schedule: SpeedSchedule, gait_settings, stride_cv: float, seed: int) -> Walker | RouteWalker:
+def walker_for(schedule: SpeedSchedule, gait_settings: GaitSettings, stride_cv: float, seed: int) -> Walker | RouteWalker:
     """The simulated thighs for ``schedule``: a :class:`RouteWalker` on a :class:`Route`, the
     steady :class:`exo_daemon.simulation.walker.Walker` on a treadmill or the 800 m pace route."""
     if isinstance(schedule, Route):

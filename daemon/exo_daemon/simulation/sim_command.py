@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 
 from exo_daemon.cli import RunPlan, config_paths, positive_finite, serve, with_overrides
-from exo_daemon.control.run_summary import RunSummary
+from exo_daemon.control.run_summary import RunFigures, RunSummary
 from exo_daemon.control.table_file import read_tables
 from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.simulation.backend import SimulatedMotors
@@ -100,7 +100,7 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
     motors = SimulatedMotors(cfg, schedule, realtime=args.realtime, pace=args.pace)
     plan.walked = lambda: motors.distance
     res = serve(plan, stop, motors)
-    fig = summary.figures() | {"deadline_misses": res.stats.deadline_misses, "wall_s": res.wall_s, "walked_m": res.walked_m}
+    fig = SimFigures(**summary.figures(), deadline_misses=res.stats.deadline_misses, wall_s=res.wall_s, walked_m=res.walked_m)
     if args.summary_file:
         Path(args.summary_file).write_text(json.dumps(fig, indent=1))
     print(json.dumps(fig, indent=1) if args.json else summary_text(fig))
@@ -108,7 +108,15 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
     return 0
 
 
-def summary_text(fig: dict) -> str:
+class SimFigures(RunFigures):
+    """A simulated run's figures: the loop's, and the run's own."""
+
+    deadline_misses: int  # ticks that missed their deadline (late starts included)
+    wall_s: float  # s, the loop's wall time
+    walked_m: float  # m the simulated wearer walked
+
+
+def summary_text(fig: SimFigures) -> str:
     """The figures of a simulated run, in words."""
     return (
         f"ticks {fig['ticks']}  deadline misses {fig['deadline_misses']}  wall {fig['wall_s']:.1f} s"

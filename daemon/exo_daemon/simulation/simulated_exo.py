@@ -17,18 +17,30 @@ import itertools
 import os
 import threading
 import time
+from typing import TYPE_CHECKING, TypedDict
 
 import can
 
-from exo_daemon.simulation.motor_emulator import MotorEmulator
+from exo_daemon.simulation.motor_emulator import EmulatedMotor, MotorEmulator
 from exo_daemon.simulation.outdoor_walk import walker_for
 from exo_daemon.simulation.walker import SpeedSchedule
+
+if TYPE_CHECKING:
+    from exo_daemon.settings import ExoConfig
 
 _channel_ids = itertools.count()
 
 
+class Truth(TypedDict):
+    """The simulation's truth now: the strap's interaction torque on each thigh (Nm, flexion +,
+    by leg) and the simulated wearer's walking speed (m/s)."""
+
+    tau_int: dict[str, float]
+    speed: float
+
+
 class SimulatedExo:
-    def __init__(self, cfg, schedule: SpeedSchedule) -> None:
+    def __init__(self, cfg: ExoConfig, schedule: SpeedSchedule) -> None:
         self.cfg = cfg
         # A private channel per instance: virtual channels are global to the process.
         self.channel = f"{cfg.can.channel}-{next(_channel_ids)}"
@@ -52,7 +64,7 @@ class SimulatedExo:
         self.emulator.service()
         self.emulator.advance(dt)
 
-    def truth(self) -> dict:
+    def truth(self) -> Truth:
         return {"tau_int": {m.leg: m.tau_int for m in self.emulator.motors.values()}, "speed": self.walker.speed}
 
     @property
@@ -60,7 +72,7 @@ class SimulatedExo:
         """Metres walked by the simulated wearer."""
         return self.walker.distance
 
-    def motor(self, leg: str):
+    def motor(self, leg: str) -> EmulatedMotor:
         return self.emulator.by_leg[leg]
 
     # --- real time --------------------------------------------------------------------
@@ -97,5 +109,5 @@ class SimulatedExo:
     def __enter__(self) -> SimulatedExo:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()

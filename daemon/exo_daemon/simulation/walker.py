@@ -14,10 +14,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from exo_daemon.gait.cycle_detector import cycle_from_speed
+
+if TYPE_CHECKING:
+    from exo_daemon.settings import GaitSettings
 
 
 class SpeedSchedule:
@@ -63,7 +67,7 @@ class OutdoorRoute(SpeedSchedule):
 class Walker:
     """Advances gait phase with time; gives both thighs' angle and velocity."""
 
-    def __init__(self, schedule: SpeedSchedule, gait_settings, stride_cv: float, seed: int) -> None:
+    def __init__(self, schedule: SpeedSchedule, gait_settings: GaitSettings, stride_cv: float, seed: int) -> None:
         self.schedule = schedule
         self.g = gait_settings
         self.cv = stride_cv
