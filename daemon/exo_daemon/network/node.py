@@ -23,7 +23,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Unpack
 
 import zenoh
 
@@ -37,7 +37,7 @@ from exo_daemon.settings import ExoConfig
 from exo_protocol import wire
 from exo_protocol.config_loader import config_dir
 from exo_protocol.zenoh_guard import queryable
-from exo_protocol.zenoh_session import close_session, open_session, set_up_or_close
+from exo_protocol.zenoh_session import Declaration, SessionOptions, close_session, open_session, set_up_or_close
 
 if TYPE_CHECKING:
     from exo_protocol.recording.recorder import Recorder
@@ -45,7 +45,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("exo.net")
 
 
-def sample_row(s: TickSample) -> list:
+def sample_row(s: TickSample) -> list[float | None]:
     L, R = s.legs["left"], s.legs["right"]
     return [
         round(s.t, 4),
@@ -80,11 +80,12 @@ class DaemonNode:
         table_path: Path | None = None,
         warnings: list[str] | None = None,
         tables: ProfileTables | None = None,
-        **session_overrides: object,
+        **session_overrides: Unpack[SessionOptions],
     ) -> None:
         """The Zenoh side of one daemon; ``table_path`` is where table changes are saved,
         ``warnings`` the problems found at start (published in every status), ``tables`` every
-        wearer's table (default: the active profile's table as the default table)."""
+        wearer's table (default: the active profile's table as the default table);
+        ``session_overrides`` replace what ``cfg.network`` gives :func:`~exo_protocol.zenoh_session.open_zenoh`."""
         self.cfg = cfg
         self.net = cfg.network
         self.loop = loop
@@ -108,7 +109,7 @@ class DaemonNode:
         )
         self._session_overrides = session_overrides
         self.session: zenoh.Session | None = None
-        self._decl: list = []
+        self._decl: list[Declaration] = []
         self._thread: threading.Thread | None = None
         self.published = 0
         # Gait events seen on any tick (telemetry keeps only every few): (leg, t, cycle s, cycles).
