@@ -26,7 +26,7 @@ TABLE = wire.Table(
 )
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")  # closed with the panel tests: its event loop must not outlive them
 def chromium():
     """One Chromium for every test of the run (each test's pages are its own, closed after it)."""
     with playwright.sync_playwright() as pw:
