@@ -1,4 +1,5 @@
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -35,8 +36,7 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
         if not tool.missing():
             continue
         if mark.args[0] in MAY_SKIP:
-            _skipped_areas[mark.args[0]] = _skipped_areas.get(mark.args[0], 0) + 1
-            pytest.skip(f"{tool.program} is not installed: {tool.area} is NOT tested")
+            pytest.skip(f"{tool.program} is not installed: {tool.area} is NOT tested [{mark.args[0]}]")
         pytest.fail(
             f"{tool.program} is not installed, so {tool.area} cannot be tested: `{tool.install}`"
             f" (or set EXO_TESTS_MAY_SKIP={mark.args[0]} to skip this area knowingly)",
@@ -45,6 +45,16 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 
 
 _changed_key = pytest.StashKey[list[str]]()
+_NOT_TESTED = re.compile(r"is NOT tested \[([\w-]+)\]")
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """Count the tests skipped for a missing program, by area (the reports of every worker
+    reach the process that prints the summary)."""
+    if report.skipped:
+        m = _NOT_TESTED.search(str(report.longrepr))
+        if m:
+            _skipped_areas[m[1]] = _skipped_areas.get(m[1], 0) + 1
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

@@ -154,3 +154,18 @@ def communicate_or_stacks(proc: subprocess.Popen, timeout: float) -> tuple[str, 
             proc.kill()
             _, err = proc.communicate()
         pytest.fail(f"{proc.args!r} did not end within {timeout:g} s; its stacks:\n{(err or '')[-6000:]}")
+
+
+def realtime_as_deployed(cfg: ExoConfig) -> ExoConfig:
+    """``cfg`` with the control thread at SCHED_FIFO 50, as on the exo (``control.realtime_priority``;
+    the simulated motors' process takes 49), when this process may raise it (root): a busy
+    test machine then cannot starve the loop or its motors into a fault. Unchanged otherwise."""
+    try:
+        os.sched_get_priority_max(os.SCHED_FIFO)
+    except (AttributeError, OSError):
+        return cfg
+    if os.geteuid() != 0:
+        return cfg
+    d = to_dict(cfg)
+    d["control"]["realtime_priority"] = 50
+    return build(ExoConfig, d)

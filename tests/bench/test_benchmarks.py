@@ -2,10 +2,13 @@
 
 import json
 
+import pytest
+
 from exo_bench.control import main
 from tests.helpers import EXO
 
 
+@pytest.mark.slow
 def test_bench_control_runs_and_reports_misses_by_cause(tmp_path, capsys):
     argv = ["--realtime-s", "1", "--floor-s", "0.5", "--windows", "1", "--treadmill-s", "14", "--route-m", "15", "--rt-priority", "0"]
     assert main([*argv, "--out", str(tmp_path)]) == 0
@@ -22,6 +25,7 @@ def test_bench_control_runs_and_reports_misses_by_cause(tmp_path, capsys):
     assert len(report["treadmill"]) == 3 and all(f["rmse_estimate_vs_desired_nm"] < 0.1 for f in report["treadmill"])
 
 
+@pytest.mark.slow
 def test_bench_control_runs_only_the_parts_asked_for_as_a_process(tmp_path):
     import subprocess
 

@@ -8,6 +8,7 @@ from exo_bench.pbbo import _paired_text, few_sessions, main, paired_difference, 
 from exo_bench.pbbo_speed import votes_to
 
 
+@pytest.mark.slow
 def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, capsys):
     argv = ["--wearers", "2", "--seeds", "1", "--votes", "3", "--validation", "1", "--latency-repeats", "1", "--toy-iterations", "2"]
     assert main([*argv, "--no-botorch", "--speed-wearers", "1", "--out", str(tmp_path)]) == 0
@@ -70,6 +71,7 @@ def test_a_slow_method_runs_one_seed_of_many_wearers_before_a_second_seed():
     assert few_sessions(2, 1, 8) == [(0, 0), (1, 0)]
 
 
+@pytest.mark.slow
 def test_a_slow_method_is_compared_with_pbbo_on_its_own_sessions(tmp_path, capsys, monkeypatch):
     """The BoTorch row's sessions (seed 0 of each wearer first) against PbBO's on the same ones,
     with a cheap stand-in for BoTorch so that the path runs without torch."""
@@ -96,6 +98,7 @@ def test_a_slow_method_is_compared_with_pbbo_on_its_own_sessions(tmp_path, capsy
     assert tuning["PbBO"]["paired"]["No-W (GP-UCB)"]["sessions"] == 6
 
 
+@pytest.mark.slow
 def test_bench_pbbo_runs_the_pbbo_row_with_other_settings_and_refuses_bad_ones(tmp_path, capsys):
     argv = ["--part", "wearers", "--sets", "tuning", "--wearers", "1", "--seeds", "1", "--votes", "2", "--validation", "0",
             "--latency-repeats", "1", "--toy-iterations", "2", "--no-botorch", "--out", str(tmp_path)]  # fmt: skip
@@ -116,6 +119,7 @@ def test_bench_pbbo_runs_the_pbbo_row_with_other_settings_and_refuses_bad_ones(t
     assert err.value.code == 2 and "use it with --part wearers" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_bench_pbbo_draws_other_wearers_of_the_same_kinds_on_request(tmp_path, capsys):
     argv = ["--sets", "tuning", "--wearers", "2", "--seeds", "1", "--votes", "2", "--validation", "0", "--speed-wearers", "1",
             "--latency-repeats", "1", "--toy-iterations", "2", "--no-botorch", "--out", str(tmp_path)]  # fmt: skip

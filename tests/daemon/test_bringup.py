@@ -50,6 +50,7 @@ def test_motors_check_over_socketcand_names_a_silent_motor(tmp_path):
     assert any("motor 1 exit" in ln for ln in motors.lines), "check must leave the motors out of motor mode"
 
 
+@pytest.mark.slow
 def test_motors_zero_asks_first_and_verifies_the_new_zero():
     refused = exo("motors", "zero", stdin="no\n")
     assert refused.returncode == 1 and "not zeroed: nothing was sent" in refused.stdout
@@ -60,6 +61,7 @@ def test_motors_zero_asks_first_and_verifies_the_new_zero():
     assert "motor 1 (left): zeroed, reads" in res.stdout and "motor 2 (right): zeroed, reads" in res.stdout
 
 
+@pytest.mark.slow
 def test_motors_commands_say_what_is_wrong_without_a_traceback(tmp_path):
     folder = config_folder(tmp_path, free_port(), free_port(), source=ROOT / "config")  # nothing listens on the CAN port
     res = exo("motors", "check", "--config", str(folder))
@@ -124,6 +126,7 @@ def test_calibrate_refuses_what_cannot_make_a_fit(tmp_path):
         assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
 
 
+@pytest.mark.slow
 def test_calibrate_records_a_running_daemon_fits_and_writes_keeping_comments(tmp_path):
     pairs = tmp_path / "pairs.csv"
     for speed in (0.6, 1.0, 1.4):

@@ -53,6 +53,7 @@ def assert_torque_zero_within_bound(samples, t_fault):
     assert all(s.state == "fault" for s in after)
 
 
+@pytest.mark.slow
 def test_assists_on_treadmill_with_good_tracking():
     summary = RunSummary()
     with build_daemon(CFG, TABLE, SimulatedMotors(CFG, Treadmill(1.0)), observers=[summary]) as dm:
@@ -125,6 +126,7 @@ def test_fault_needs_explicit_reset_and_clear_checks():
     assert states[3.4] == "assist"
 
 
+@pytest.mark.slow
 def test_no_command_exceeds_limits_on_route():
     rec = Recorder()
     with build_daemon(CFG, TABLE, SimulatedMotors(CFG, OutdoorRoute(40.0)), observers=[rec]) as dm:

@@ -33,7 +33,7 @@ from exo_protocol.zenoh_session import make_config
 from tests.helpers import free_port, wait_for
 from tests.shipped import shipped
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("shipped")]  # one worker builds the wheels and venvs
 
 
 def _installed(what: str) -> Path:
@@ -153,11 +153,23 @@ class Motors:
             self.proc.wait(timeout=10)
 
 
+def as_on_the_exo(folder: Path) -> bool:
+    """Set the control thread to SCHED_FIFO 50 in ``folder``'s exo.yaml, as on the exo
+    (``control.realtime_priority``), when this test may (root); True if it did. A busy test
+    machine then cannot starve the loop into a fault; the simulated motors get 40 beside it."""
+    if os.geteuid() != 0 or shutil.which("chrt") is None:
+        return False
+    exo = yaml.safe_load((folder / "exo.yaml").read_text())
+    exo["control"]["realtime_priority"] = 50
+    (folder / "exo.yaml").write_text(yaml.safe_dump(exo, sort_keys=False))
+    return True
+
+
 @pytest.fixture
 def deployment(tmp_path):
     can_port, zenoh_port = free_port(), free_port()
     folder = config_folder(tmp_path, can_port, zenoh_port, stall_test_signal=True)
-    motors = Motors(folder, can_port)
+    motors = Motors(folder, can_port, realtime=as_on_the_exo(folder))
     notify = NotifySocket(tmp_path / "notify.sock")
     yield folder, motors, notify, f"tcp/127.0.0.1:{zenoh_port}"
     notify.close()
@@ -293,27 +305,8 @@ def imported_modules(stderr: str) -> set[str]:
     return found
 
 
-@pytest.fixture
-def realtime_deployment(tmp_path):
-    """As :func:`deployment`, with the control thread at SCHED_FIFO 50 as on the exo
-    (``control.realtime_priority``) and the simulated motors at 40, when the test runs as root:
-    a busy machine then cannot starve either into a fault."""
-    can_port, zenoh_port = free_port(), free_port()
-    folder = config_folder(tmp_path, can_port, zenoh_port)
-    realtime = os.geteuid() == 0 and shutil.which("chrt") is not None
-    if realtime:
-        exo = yaml.safe_load((folder / "exo.yaml").read_text())
-        exo["control"]["realtime_priority"] = 50
-        (folder / "exo.yaml").write_text(yaml.safe_dump(exo, sort_keys=False))
-    motors = Motors(folder, can_port, realtime=realtime)
-    notify = NotifySocket(tmp_path / "notify.sock")
-    yield folder, motors, notify, f"tcp/127.0.0.1:{zenoh_port}"
-    notify.close()
-    motors.close()
-
-
-def test_the_deployed_daemon_imports_nothing_of_the_laptop_and_a_laptop_session_runs_against_it(realtime_deployment, tmp_path):
-    folder, motors, notify, endpoint = realtime_deployment
+def test_the_deployed_daemon_imports_nothing_of_the_laptop_and_a_laptop_session_runs_against_it(deployment, tmp_path):
+    folder, motors, notify, endpoint = deployment
     profile = tmp_path / "daemon-stderr.txt"  # the import profile is long: a file, not a pipe nobody drains
     daemon = start_daemon(folder, notify, stderr=profile.open("w"), PYTHONPROFILEIMPORTTIME="1")
     laptop = shipped().laptop

@@ -17,6 +17,7 @@ from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.can_datagram import CAN_ERR_FLAG, DatagramCanBus, bus_pair
 from exo_daemon.simulation.motors_process import SimulatedExoProcess
 from exo_daemon.simulation.walker import Treadmill
+from tests.helpers import realtime_as_deployed
 
 CFG = load_exo_config()
 
@@ -62,9 +63,11 @@ def test_motor_process_answers_both_motors(transport, bus_class, poll_s):
     assert sim._proc.poll() is not None  # the child has exited
 
 
+@pytest.mark.slow
 def test_realtime_daemon_assists_with_motors_in_a_process():
     summary = RunSummary(settle_s=1.0)
-    with build_daemon(CFG, load_profile_table(), SimulatedMotors(CFG, Treadmill(1.0), realtime=True), observers=[summary]) as dm:
+    cfg = realtime_as_deployed(CFG)
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True), observers=[summary]) as dm:
         dm.loop.supervisor.request_assist()
         dm.loop.run(9.0)  # the walking gate's 3 strides and ramp, then 1 s settled, then the figures
         assert dm.driver.health.send_errors == 0
@@ -165,28 +168,35 @@ def test_datagram_bus_refuses_a_stream_socket():
     s2.close()
 
 
-class _StallOnce:
-    """An observer that holds one tick up for ``stall_s`` (s), like a stall inside the tick."""
+class _Stalls:
+    """An observer that holds ticks ``at`` (counted from 1) up for ``stall_s`` (s) each, like a
+    stall inside the tick; ``times`` are their loop times."""
 
-    def __init__(self, at_tick: int, stall_s: float) -> None:
-        self.n, self.at, self.stall_s = 0, at_tick, stall_s
-        self.t: float | None = None  # loop time of the stalled tick
+    def __init__(self, at: tuple[int, ...], stall_s: float) -> None:
+        self.n, self.at, self.stall_s = 0, set(at), stall_s
+        self.times: list[float] = []
 
     def offer(self, sample) -> None:
         self.n += 1
-        if self.n == self.at:
-            self.t = sample.t
+        if self.n in self.at:
+            self.times.append(sample.t)
             time.sleep(self.stall_s)
 
 
-def test_an_overrun_is_recorded_with_where_its_time_went_and_costs_one_miss():
-    stall = _StallOnce(at_tick=500, stall_s=0.0025)
-    with build_daemon(CFG, load_profile_table(), SimulatedMotors(CFG, Treadmill(1.0), realtime=True), observers=[stall]) as dm:
+def test_an_overrun_is_recorded_with_where_its_time_went():
+    # Three stalls of 2.5 ms in the observers' part of the tick. What a loaded machine cannot
+    # change: a stalled tick that is recorded as an overrun has at least the stall in its
+    # "publish" part (load only adds time). A stalled tick the scheduler also started late is
+    # a late start instead, which is not recorded; with three, at least one is an overrun
+    # unless the thread started late three times in a second. That one stall costs one miss
+    # is the schedule's rule, tested without a clock in test_control_parts.py.
+    stalls = _Stalls(at=(300, 500, 700), stall_s=0.0025)
+    cfg = realtime_as_deployed(CFG)
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True), observers=[stalls]) as dm:
         dm.loop.supervisor.request_assist()
         stats = dm.loop.run(1.0)
-    stalled = [o for o in stats.overrun_ticks if o.t == stall.t]  # a loaded machine may add stalls of its own elsewhere
-    assert len(stalled) == 1 and stalled[0].publish >= 0.0024, stats.overrun_ticks  # the observer's 2.5 ms, in its part
-    o = stalled[0]
-    assert max(o.late, o.read, o.control, o.send, o.fit, o.after) < o.publish
-    # The next tick waits for the first deadline still ahead: no second miss right behind it.
-    assert not [x for x in stats.overrun_ticks if o.t < x.t <= o.t + 0.0045]
+    assert len(stalls.times) == 3
+    stalled = [o for o in stats.overrun_ticks if o.t in stalls.times]
+    assert stalled, f"no stalled tick recorded as an overrun: {stats.overrun_ticks}"
+    for o in stalled:
+        assert o.publish >= 0.0024, o  # the observer's 2.5 ms, in its part

@@ -159,6 +159,7 @@ def run_session_in_process(endpoint, db, votes=3, val=1, strides=2, wearer_seed=
             return svc.run(), svc
 
 
+@pytest.mark.slow
 def test_whole_simulated_session_end_to_end(daemon, endpoint, tmp_path):
     result, svc = run_session_in_process(endpoint, tmp_path / "s.db")
     assert result["va"] is not None and len(result["best"]) == 6
@@ -172,6 +173,7 @@ def test_whole_simulated_session_end_to_end(daemon, endpoint, tmp_path):
     assert svc.timings  # vote -> next trial applied was measured
 
 
+@pytest.mark.slow
 def test_panel_style_votes_with_ids_and_duplicates(daemon, endpoint, tmp_path):
     """Votes arrive over Zenoh (as from the panel); a repeated vote id is acknowledged, not stored twice."""
     import threading
@@ -198,6 +200,7 @@ def test_panel_style_votes_with_ids_and_duplicates(daemon, endpoint, tmp_path):
         assert store.count_votes(runner.session_id) == 3
 
 
+@pytest.mark.slow
 def test_kill_and_resume_loses_and_doubles_nothing(daemon, endpoint, tmp_path):
     db = tmp_path / "s.db"
     cmd = [EXO, "session", "--store", str(db), "run", "--add-wearer", "--wearer", "kim", "--speed", "1.0",

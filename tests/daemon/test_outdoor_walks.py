@@ -15,6 +15,9 @@ from exo_daemon.simulation.outdoor_walk import ROUTES, RouteWalker, named_route
 CFG = load_exo_config()
 G = CFG.gait
 
+# one worker runs this module, so its module fixture is made once
+pytestmark = pytest.mark.xdist_group("outdoor_walks")
+
 
 @pytest.fixture(scope="module")
 def walk():
@@ -39,6 +42,7 @@ def test_routes_are_repeatable_by_seed():
     assert np.array_equal(a, b) and not np.array_equal(a, angles(4))
 
 
+@pytest.mark.slow
 def test_the_walk_has_every_kind_of_moment(walk):
     _, walker, _, f = walk
     kinds = {k for _, k in walker.log}
@@ -46,12 +50,14 @@ def test_the_walk_has_every_kind_of_moment(walk):
     assert f["irregular_strides"] >= 2 and len(f["stops"]) >= 2 and len(f["resumes"]) >= 3
 
 
+@pytest.mark.slow
 def test_stop_brings_torque_to_zero_within_the_bound(walk):
     _, _, _, f = walk
     for stop in f["stops"]:
         assert stop["to_zero_s"] <= min(stop["last_stride_s"], G.stop_bound_s), stop
 
 
+@pytest.mark.slow
 def test_standing_and_sitting_never_assist(walk):
     cols, walker, _, f = walk
     assert f["not_walking_peak_nm"] == 0.0  # after the stop's bound, before the next start
@@ -62,6 +68,7 @@ def test_standing_and_sitting_never_assist(walk):
     assert np.all(cols["share"][before] == 0.0)
 
 
+@pytest.mark.slow
 def test_start_resumes_after_recognized_strides_ramping_in(walk):
     cols, _, dt, f = walk
     for r in f["resumes"]:
@@ -73,6 +80,7 @@ def test_start_resumes_after_recognized_strides_ramping_in(walk):
     assert rise.max() <= dt / (G.resume_ramp_cycles * G.min_cycle_s) + 1e-9
 
 
+@pytest.mark.slow
 def test_stumble_and_curb_make_no_spike_or_step(walk):
     _, _, _, f = walk
     rise = CFG.actuator.rate_limit_nm_s * 1e-3

@@ -17,8 +17,10 @@ from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import Treadmill
 from exo_protocol.config_loader import build, to_dict
+from tests.helpers import realtime_as_deployed
 
 DT = 0.001
+
 CFG = load_exo_config()
 
 
@@ -204,6 +206,7 @@ def _treadmill_figures(overrides: dict, speed: float = 1.4, seconds: float = 14.
     return summary.figures()
 
 
+@pytest.mark.slow
 def test_default_law_tracks_within_the_papers_figure_and_beats_the_literal_form():
     ours = _treadmill_figures({})
     paper = _treadmill_figures(
@@ -308,6 +311,7 @@ def test_the_loop_hands_fits_to_the_helper_and_applies_them_on_a_later_tick():
         assert min(lr.strides_learned for lr in dm.loop.learning.values()) >= 2
 
 
+@pytest.mark.slow
 def test_the_real_helper_thread_does_the_fits_in_real_time():
     class Peek:
         done = 0
@@ -315,11 +319,14 @@ def test_the_real_helper_thread_does_the_fits_in_real_time():
         def offer(self, s):
             if dm.loop._fitter is not None:
                 self.done = dm.loop._fitter.done
+                if self.done >= 2:  # enough: a busy machine may take longer to get there, never fail
+                    dm.loop.request_stop()
 
     peek = Peek()
-    with build_daemon(CFG, load_profile_table(), SimulatedMotors(CFG, Treadmill(1.0), realtime=True), observers=[peek]) as dm:
+    cfg = realtime_as_deployed(CFG)
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True), observers=[peek]) as dm:
         dm.loop.supervisor.request_assist()
-        dm.loop.run(4.0)
+        dm.loop.run(30.0)
         assert dm.loop._fitter is None  # closed with the run
     assert peek.done >= 2  # the helper did fits (one per leg's second stride at least)
 

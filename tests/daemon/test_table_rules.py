@@ -144,6 +144,8 @@ def _random_message(rng: random.Random) -> tuple[str, bytes]:
     return key, text.encode()
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("shipped")  # the shipped exo venv
 def test_the_deployed_daemon_restarts_from_its_own_files_after_any_sequence_of_messages(tmp_path):
     can_port, zenoh_port = free_port(), free_port()
     folder = config_folder(tmp_path, can_port, zenoh_port)
@@ -188,6 +190,8 @@ def test_the_deployed_daemon_restarts_from_its_own_files_after_any_sequence_of_m
         motors.close()
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("shipped")  # the shipped exo venv
 def test_a_bad_profiles_file_at_start_starts_off_and_says_why(tmp_path):
     can_port, zenoh_port = free_port(), free_port()
     folder = config_folder(tmp_path, can_port, zenoh_port)

@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from exo_bench.cpu_load import spin
 from exo_bench.panel_browsers import descendants
 from exo_bench.realtime_setup import other_cpus
@@ -19,6 +21,7 @@ def _bench(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.slow
 def test_bench_panel_prints_rates_misses_and_the_control_window():
     res = _bench("--seconds", "3", "--rounds", "1", "--scene-hz", "10")
     assert res.returncode == 0, res.stderr[-2000:]
@@ -39,6 +42,7 @@ def test_bench_panel_prints_rates_misses_and_the_control_window():
     assert "on the exo's CPU 0, most changed per s (closed / open / control): " in out, out
 
 
+@pytest.mark.slow
 def test_bench_panel_refuses_bad_rates_in_one_line():
     slips = ((["--scene-hz", "0"], "--scene-hz must be a finite number > 0"), (["--rounds", "0"], "--rounds >= 1"),
              (["--viewport", "big"], "--viewport must be WIDTHxHEIGHT"), (["--viewport", "100x100"], "320x240 to 7680x4320"),
@@ -67,6 +71,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_bench_panel_stopped_by_sigterm_with_the_pages_open_leaves_nothing_running():
     cmd = [EXO, "bench", "panel", "--chromium", CHROMIUM, "--rt-priority", "0", "--seconds", "12",
            "--rounds", "1"]  # fmt: skip

@@ -4,6 +4,8 @@ The scripted daemon and service record each command and accept it or refuse it w
 the panel must show that reason (the daemon's and the service's own words) where the click was.
 """
 
+import pytest
+
 from exo_protocol import wire
 from tests.helpers import needs, wait_for
 from tests.panel.conftest import open_page, shot, wait_banner
@@ -28,6 +30,7 @@ def _result(page, text: str) -> None:
     page.locator(".exo-result", has_text=text).first.wait_for(timeout=10_000)
 
 
+@pytest.mark.slow
 def test_assistance_profile_mode_and_wearer_reach_the_daemon_and_its_refusal_is_shown(scripted, scripted_panel, browser):
     page = open_page(browser, scripted_panel.urls[0])
     page.get_by_role("tab", name="Exo").click()
@@ -69,6 +72,7 @@ def test_assistance_profile_mode_and_wearer_reach_the_daemon_and_its_refusal_is_
     _result(page, "Fault reset")
 
 
+@pytest.mark.slow
 def test_profile_rows_edit_and_delete_through_the_daemon(scripted, scripted_panel, browser):
     page = open_page(browser, scripted_panel.urls[0])
     page.get_by_role("tab", name="Profiles").click()
@@ -112,6 +116,7 @@ def test_profile_rows_edit_and_delete_through_the_daemon(scripted, scripted_pane
     page.get_by_text("Profiles of 山田 花子 (the selected wearer): 2 speeds").wait_for(timeout=10_000)
 
 
+@pytest.mark.slow
 def test_session_try_vote_pause_resume_reach_the_service_and_refusals_are_shown(scripted, scripted_panel, browser):
     scripted.put("session_state", base_session(phase="trial_B", walked=["A"]))
     page = open_page(browser, scripted_panel.urls[0])

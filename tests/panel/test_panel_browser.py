@@ -41,6 +41,7 @@ def _run(svc):
         pass
 
 
+@pytest.mark.slow
 def test_panel_live_vote_and_read_only_observer(daemon, endpoint, animated_panel, browser, tmp_path):
     panel = animated_panel
     db = tmp_path / "s.db"
@@ -82,6 +83,7 @@ def test_panel_live_vote_and_read_only_observer(daemon, endpoint, animated_panel
     assert (ARTIFACTS / "panel-session-vote.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_estop_button_stops_the_exo_and_the_banner_says_so(daemon, panel, browser):
     page = open_page(browser, panel.urls[0])
     wait_banner(page, "assist")
@@ -100,6 +102,7 @@ def test_estop_button_stops_the_exo_and_the_banner_says_so(daemon, panel, browse
     wait_banner(page, "assist")
 
 
+@pytest.mark.slow
 def test_a_table_row_is_checked_by_the_daemons_own_rules(daemon, panel, browser):
     page = open_page(browser, panel.urls[0])
     page.get_by_role("tab", name="Profiles").click()
@@ -127,6 +130,7 @@ def _ask(panel, key: str, msg: wire.Message) -> wire.Message:
     return wire.decode(ask(panel.session, getattr(panel.keys, key), wire.encode(msg), 5.0))
 
 
+@pytest.mark.slow
 def test_select_a_wearer_and_delete_a_row_on_the_daemon(daemon, panel, browser):
     params = wire.Profile(15.0, 6.0, 35.0, 1.0, 65.0, -9.0)
     for speed in (0.8, 1.2):
@@ -156,6 +160,7 @@ def test_select_a_wearer_and_delete_a_row_on_the_daemon(daemon, panel, browser):
     assert page.get_by_role("button", name="Delete row", exact=True).is_disabled()
 
 
+@pytest.mark.slow
 def test_another_holders_lease_on_the_daemon_turns_changes_off_with_its_name_but_never_no_torque(daemon, panel, browser):
     got = _ask(panel, "lease", wire.LeaseRequest(op="acquire", holder="laptop-9 (pid 31)", wearer="Ana", session_id=4))
     assert got.ok, got
@@ -188,6 +193,7 @@ def _lease_held(daemon, panel, browser) -> None:
     page.locator('.exo-result[data-ok="true"]', has_text="Profile now: off").wait_for(timeout=10_000)
 
 
+@pytest.mark.slow
 def test_the_panel_says_offline_when_the_daemon_stops_and_recovers_when_it_is_back(endpoint, browser, tmp_path):
     s = PanelSettings(connect=(endpoint,), port=free_port(), observer_port=None, update_hz=10, scene_hz=1.0)
     daemon = RunningDaemon(endpoint, tmp_path / "profiles.yaml").__enter__()
@@ -220,6 +226,7 @@ def test_busy_port_is_an_error(endpoint):
             Panel(PanelSettings(connect=(endpoint,), port=port, observer_port=None)).start()
 
 
+@pytest.mark.slow
 def test_bench_browsers_helper_counts_updates_on_both_views(animated_panel):
     """The panel bench's browser side, as the bench runs it: a process of its own."""
     panel = animated_panel

@@ -12,6 +12,7 @@ import pytest
 from tests.helpers import EXO, free_port, wait_for
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_panel_process_serves_and_exits_cleanly_on_a_signal(daemon, endpoint, tmp_path, sig):
     port, stats = free_port(), tmp_path / "stats.json"

@@ -5,6 +5,8 @@ Every test leaves a screenshot per state in ``runs/test-artifacts/panel-<state>.
 
 import re
 
+import pytest
+
 from exo_protocol import wire
 from tests.helpers import needs, wait_for
 from tests.panel.conftest import banner_kinds, banner_text, open_page, shot, wait_banner
@@ -33,6 +35,7 @@ def _disabled(page, name: str) -> bool:
     return page.get_by_role("button", name=name, exact=True).is_disabled()
 
 
+@pytest.mark.slow
 def test_assisting_with_a_session_big_numbers_progress_heart_rate_countdown_and_cjk(scripted, scripted_panel, browser):
     scripted.put("session_state", base_session())
     page = open_page(browser, scripted_panel.urls[0])
@@ -90,6 +93,7 @@ def test_assisting_with_a_session_big_numbers_progress_heart_rate_countdown_and_
     shot(page, "profiles")
 
 
+@pytest.mark.slow
 def test_fault_lists_every_reason_then_estop_then_reset_clears_it(scripted, scripted_panel, browser):
     page = open_page(browser, scripted_panel.urls[0])
     observer = open_page(browser, scripted_panel.urls[1])
@@ -121,6 +125,7 @@ def test_fault_lists_every_reason_then_estop_then_reset_clears_it(scripted, scri
     assert banner_kinds(page) == ["off"] and not _disabled(page, "Assist on")
 
 
+@pytest.mark.slow
 def test_offline_banner_greys_every_value_with_its_age_and_disables_what_needs_the_exo(scripted, scripted_panel, browser):
     scripted.put("session_state", base_session(phase="vote", walked=["A", "B"]))
     page = open_page(browser, scripted_panel.urls[0])
@@ -149,6 +154,7 @@ def test_offline_banner_greys_every_value_with_its_age_and_disables_what_needs_t
     wait_for(lambda: "exo-stale" not in (tile.get_attribute("class") or ""), what="the speed live again")
 
 
+@pytest.mark.slow
 def test_session_service_gone_and_laptop_lost(scripted, scripted_panel, browser):
     scripted.put("session_state", base_session())
     page = open_page(browser, scripted_panel.urls[0])
@@ -172,6 +178,7 @@ def test_session_service_gone_and_laptop_lost(scripted, scripted_panel, browser)
     wait_for(lambda: not {"laptop_lost", "service_gone"} & set(banner_kinds(page)), what="both banners gone")
 
 
+@pytest.mark.slow
 def test_break_countdown_pause_and_another_sessions_lease(scripted, scripted_panel, browser):
     page = open_page(browser, scripted_panel.urls[0])
     scripted.put("session_state", base_session(phase="break", break_remaining_s=300.0, walking_s=900.0))
@@ -203,6 +210,7 @@ UPLOTS_JS = """
 """
 
 
+@pytest.mark.slow
 def test_a_new_session_starts_from_empty_plots(scripted, scripted_panel, browser):
     page = open_page(browser, scripted_panel.urls[0])
     scripted.put("session_state", base_session())

@@ -31,12 +31,14 @@ def synthetic_votes(theta, sigma, seed, n_pts=40, n_votes=150):
     return gp
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("theta", [1.0, 16.0])
 def test_evidence_recovers_the_length_scale(theta):
     chosen = [GRID.select(synthetic_votes(theta, 0.1, seed)).theta for seed in range(4)]
     assert abs(np.mean(np.log2(chosen)) - np.log2(theta)) <= 1.0  # within a factor of 2 on (geometric) average
 
 
+@pytest.mark.slow
 def test_evidence_recovers_the_noise():
     low = [GRID.select(synthetic_votes(1.0, 0.1, seed)).sigma_n for seed in range(4)]
     high = [GRID.select(synthetic_votes(1.0, 1.0, seed)).sigma_n for seed in range(4)]

@@ -109,6 +109,7 @@ def _held_link(endpoint: str) -> tuple[zenoh.Session, DaemonLink]:
     return z, link
 
 
+@pytest.mark.slow
 def test_a_lease_taken_over_is_told_by_its_code_not_by_its_words() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with StandInDaemon(endpoint) as daemon:

@@ -154,6 +154,7 @@ def test_toy_example_mean_correlates_with_f():
     assert corr >= 0.7 and len(f_best) == 30
 
 
+@pytest.mark.slow
 def test_toy_example_the_plain_kernel_finds_the_optimum_the_anchored_one_misses():
     # f is 0 at the optimum, -9 at the start (the centre); the paper's score counts f > -5
     for seed in range(3):

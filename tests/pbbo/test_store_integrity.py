@@ -52,6 +52,7 @@ def as_folder(p: Path) -> None:
     p.mkdir()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", [truncate, garbage_header, bad_page, as_folder], ids=lambda f: f.__name__)
 def test_every_kind_of_damage_is_refused_with_the_way_out_and_nothing_written(tmp_path, damage):
     db = tmp_path / "sessions.db"
@@ -78,6 +79,7 @@ def test_every_kind_of_damage_is_refused_with_the_way_out_and_nothing_written(tm
         assert db.read_bytes() == before  # not one byte written into it
 
 
+@pytest.mark.slow
 def test_a_finished_session_leaves_a_backup_that_restores_the_store(tmp_path):
     db = tmp_path / "sessions.db"
     with SessionStore(db) as store:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import fields
 
+import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -58,6 +59,7 @@ HOSTILE = (
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(payload=HOSTILE)
 def test_wire_decode_gives_a_message_or_a_protocol_error(payload):
@@ -90,6 +92,7 @@ YAML_TEXT = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(text=YAML_TEXT, cls=st.sampled_from([ExoConfig, PbBOConfig]))
 def test_config_loading_gives_a_config_or_a_config_error(text, cls):

@@ -123,6 +123,7 @@ WRITER = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_a_recording_cut_off_by_kill_9_is_readable_up_to_its_last_chunk(tmp_path):
     p = tmp_path / "killed.mcap"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(p)], stdout=subprocess.PIPE, text=True)
@@ -208,6 +209,7 @@ def test_export_writes_a_table_per_stream_as_a_process(tmp_path, fmt):
     assert json.loads(hr[0]["rr_s"]) == [0.7, 0.8]
 
 
+@pytest.mark.slow
 def test_exo_recording_run_records_a_daemon_and_stops_cleanly_on_sigint(daemon, endpoint, tmp_path):
     from exo_pbbo.study.heart_rate import encode_hrm, write_payloads
 
@@ -236,6 +238,7 @@ def test_exo_recording_run_records_a_daemon_and_stops_cleanly_on_sigint(daemon, 
     assert again.returncode == 2 and "exists" in again.stderr
 
 
+@pytest.mark.slow
 def test_the_daemon_records_on_its_own_disk_and_readers_expand_what_it_published(tmp_path, endpoint):
     p = tmp_path / "exo.mcap"
     res = subprocess.run([EXO, "daemon", "sim", "--network", "--listen", endpoint, "--duration", "6",

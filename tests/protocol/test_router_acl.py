@@ -15,7 +15,7 @@ from tests.helpers import EXO, free_port, needs
 
 ROOT = Path(__file__).resolve().parents[2]
 
-pytestmark = needs("openssl")
+pytestmark = [needs("openssl"), pytest.mark.xdist_group("router_acl")]  # one worker makes the certificates once
 
 
 def make_certs(d: Path) -> None:
@@ -69,6 +69,7 @@ def client(d: Path, port: int, user: str, password: str, cert: str | None = None
     return zenoh.open(c)
 
 
+@pytest.mark.slow
 def test_only_the_laptop_commands_everyone_observes(router):
     d, port = router
     k = wire.keys("exo1")

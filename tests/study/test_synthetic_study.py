@@ -19,6 +19,9 @@ from tests.helpers import EXO
 
 TOL = {"met": 2.5, "hr": 1.0, "RF": 3.0, "BF": 3.0}
 
+# one worker runs this module, so its module fixture is made once
+pytestmark = pytest.mark.xdist_group("synthetic_study")
+
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
@@ -41,6 +44,7 @@ def _measure_name(measure: str) -> str | None:
     return None
 
 
+@pytest.mark.slow
 def test_the_analysis_recovers_the_reductions_put_in(study):
     _, s, wa = study
     truth = s.effects.expected_reductions()
@@ -55,6 +59,7 @@ def test_the_analysis_recovers_the_reductions_put_in(study):
     assert checked == 4 * 3  # 4 measures x (On vs No Exo, On vs Off, Off vs No Exo)
 
 
+@pytest.mark.slow
 def test_peak_and_integral_of_the_cycle_envelopes_follow_the_amplitude(study):
     _, s, wa = study
     by = {r.condition.name: r for r in wa.results}
@@ -67,6 +72,7 @@ def test_peak_and_integral_of_the_cycle_envelopes_follow_the_amplitude(study):
         assert on.cycles > 100  # 3 min at ~1.1 s per cycle
 
 
+@pytest.mark.slow
 def test_the_last_three_minutes_are_steady_and_the_first_two_are_not(study):
     _, s, wa = study
     sess = wa.sessions[0]
@@ -79,6 +85,7 @@ def test_the_last_three_minutes_are_steady_and_the_first_two_are_not(study):
     assert early < 0.93 * truth  # still rising (gas-exchange kinetics): why the paper averages the end
 
 
+@pytest.mark.slow
 def test_the_emg_alignment_is_checked_and_found(study):
     _, s, wa = study
     al = wa.sessions[0].alignment
@@ -89,6 +96,7 @@ def test_the_emg_alignment_is_checked_and_found(study):
     assert not [w for w in wa.sessions[0].warnings if "EMG" in w]
 
 
+@pytest.mark.slow
 def test_the_report_writes_every_figure_from_the_recorded_data(study, tmp_path):
     _, _, wa = study
     files = write_report(wa, tmp_path / "report")
@@ -102,6 +110,7 @@ def test_the_report_writes_every_figure_from_the_recorded_data(study, tmp_path):
             assert f.stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_synth_add_report_as_processes_and_bad_input_in_one_line(tmp_path):
     study_dir = tmp_path / "st"
 

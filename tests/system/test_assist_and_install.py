@@ -19,6 +19,7 @@ def assist(op: str, endpoint: str) -> subprocess.CompletedProcess:
     return subprocess.run([EXO, "assist", op, "--connect", endpoint], capture_output=True, text=True, timeout=30)
 
 
+@pytest.mark.slow
 def test_assistance_comes_back_after_an_estop_and_a_reset(daemon, endpoint):
     sup = daemon.dm.loop.supervisor
     sup.estop("test e-stop")

@@ -72,6 +72,7 @@ def sessions_of(store: Path, wearer: str) -> list[tuple]:
         ).fetchall()
 
 
+@pytest.mark.slow
 def test_a_second_session_on_one_exo_is_refused_and_take_over_is_explicit(clinic):
     endpoint, store, cfg, _ = clinic
     first = Proc(*session(store, cfg, endpoint, "kim", 1.0))  # waits for the panel's votes: it keeps the exo
@@ -93,6 +94,7 @@ def test_a_second_session_on_one_exo_is_refused_and_take_over_is_explicit(clinic
         first.stop()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("speed", ["5.0", "-1", "nan", "0.1"])
 def test_a_speed_outside_the_protocol_range_is_refused(clinic, speed):
     endpoint, store, cfg, _ = clinic
@@ -101,6 +103,7 @@ def test_a_speed_outside_the_protocol_range_is_refused(clinic, speed):
     assert sessions_of(store, "kim") == []
 
 
+@pytest.mark.slow
 def test_an_unknown_wearer_is_refused_with_the_closest_name(clinic):
     endpoint, store, cfg, _ = clinic
     res = exo(*session(store, cfg, endpoint, "kimm", 1.0))
@@ -115,6 +118,7 @@ def watch_session(endpoint: str, into: list[wire.SessionState]) -> tuple[zenoh.S
     return z, sub
 
 
+@pytest.mark.slow
 def test_a_session_at_another_speed_than_the_treadmill_pauses_and_says_why(clinic):
     endpoint, store, cfg, _ = clinic
     states: list[wire.SessionState] = []
@@ -130,6 +134,7 @@ def test_a_session_at_another_speed_than_the_treadmill_pauses_and_says_why(clini
         z.close()
 
 
+@pytest.mark.slow
 def test_pause_and_resume_walk_the_option_again(clinic):
     endpoint, store, cfg, _ = clinic
     states: list[wire.SessionState] = []
@@ -160,6 +165,7 @@ def start_daemon(cfg: Path, endpoint: str, speed: float) -> Proc:
     return d
 
 
+@pytest.mark.slow
 def test_a_clinic_morning(clinic, tmp_path):
     """Two wearers, three speeds each (the treadmill set for each speed: a daemon per speed, the
     tables kept in its profiles.yaml across restarts), kim twice at 1.0 m/s with a break on

@@ -26,6 +26,7 @@ def one_line_refusal(res: subprocess.CompletedProcess, code: int, words: str) ->
     assert words in res.stderr, res.stderr
 
 
+@pytest.mark.slow
 def test_config_files_that_are_not_config(tmp_path):
     (tmp_path / "binary.yaml").write_bytes(b"\x00\x01\x02 not yaml")
     one_line_refusal(run("daemon", "sim", "--config", str(tmp_path / "binary.yaml"), "--duration", "1"), 2, "is a binary file")
@@ -79,6 +80,7 @@ def test_a_bad_endpoint_is_one_line(cmd, tmp_path):
     assert "Traceback" not in res.stderr and "endpoint" in res.stderr, res.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", ["-1", "9223372036854775808", "1.5"])
 def test_a_seed_numpy_or_sqlite_would_refuse_later_is_refused_before_anything_is_stored(tmp_path, seed):
     store = tmp_path / "s.db"
@@ -113,6 +115,7 @@ def test_two_daemons_on_one_port(tmp_path):
         first.communicate(timeout=20)
 
 
+@pytest.mark.slow
 def test_ctrl_d_at_the_vote_prompt_stops_with_the_resume_hint(tmp_path):
     port = free_port()
     daemon = subprocess.Popen([EXO, "daemon", "sim", "--network", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "0", "--pace", "4"],
@@ -139,6 +142,7 @@ def test_each_benchmark_has_its_own_help_and_a_missing_name_lists_them():
     one_line_refusal(run("bench", "nope"), 2, "invalid choice: 'nope'")
 
 
+@pytest.mark.slow
 def test_output_piped_into_a_reader_that_stops_early_is_no_traceback(tmp_path):
     store = str(tmp_path / "s.db")
     assert run("wearer", "--store", store, "add", "kim").returncode == 0

@@ -3,9 +3,12 @@
 import json
 import subprocess
 
+import pytest
+
 from tests.helpers import EXO
 
 
+@pytest.mark.slow
 def test_demo_quick_runs_everything_and_summarizes(tmp_path):
     out = tmp_path / "demo"
     res = subprocess.run(

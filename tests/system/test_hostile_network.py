@@ -91,6 +91,7 @@ def trio(tmp_path):
         p.stop()
 
 
+@pytest.mark.slow
 def test_hostile_stream_to_every_queryable_and_subscriber(trio):
     endpoint, db, web, daemon, session, panel = trio
     k = wire.keys("exo1")
@@ -126,6 +127,7 @@ def test_hostile_stream_to_every_queryable_and_subscriber(trio):
     assert all("Traceback" not in p.text() for p in (daemon, session, panel)), [p.text()[-3000:] for p in (daemon, session, panel)]
 
 
+@pytest.mark.slow
 def test_a_forged_status_and_a_forged_trial_answer_do_not_walk_a_session(trio):
     endpoint, db, _, daemon, session, _ = trio
     k = wire.keys("exo1")
@@ -177,6 +179,7 @@ def test_two_daemons_answering_as_one_exo_is_refused_at_start(tmp_path):
         daemon.stop()
 
 
+@pytest.mark.slow
 def test_a_session_without_a_daemon_fails_fast_and_leaves_no_session(tmp_path):
     t0 = time.monotonic()
     res = subprocess.run([EXO, "session", "--store", str(tmp_path / "s.db"), "run",
@@ -189,6 +192,7 @@ def test_a_session_without_a_daemon_fails_fast_and_leaves_no_session(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_a_frozen_laptop_walks_its_trial_again_after_the_lease(tmp_path):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -214,6 +218,7 @@ def test_a_frozen_laptop_walks_its_trial_again_after_the_lease(tmp_path):
         daemon.stop()
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_session_with_the_resume_hint(tmp_path):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"

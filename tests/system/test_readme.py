@@ -28,4 +28,4 @@ def test_every_command_the_readme_names_is_installed():
 def test_the_test_command_follows_its_marker_and_installs_the_workspace():
     after = README[README.index("<!-- test-command -->") :].splitlines()
     command = next(line.strip() for line in after[1:] if line.strip())
-    assert "pip install -e '.[dev]'" in command and command.endswith("-m pytest -q")
+    assert "pip install -e '.[dev]'" in command and command.endswith("-m pytest -q -n 2 --dist loadgroup")

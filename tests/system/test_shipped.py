@@ -11,7 +11,7 @@ import pytest
 
 from tests.shipped import shipped
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("shipped")]  # one worker builds the wheels and venvs
 
 LAPTOP_ONLY = {"viser", "matplotlib", "bleak", "playwright", "scipy", "exo-pbbo", "exo-panel", "exo-bench"}
 
