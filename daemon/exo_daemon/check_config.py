@@ -20,29 +20,31 @@ from importlib.metadata import entry_points
 from pathlib import Path
 
 from exo_daemon.settings import ExoConfig
-from exo_protocol.config_loader import ConfigError, config_dir
+from exo_protocol.config_loader import ConfigError, config_file, shipped_config_files
 
-#: a check of another distribution: (the folder, the daemon's config or None if it did not load) -> problems
-Check = Callable[[Path, "ExoConfig | None"], list[str]]
+#: where a config file is read from: its name -> its path
+Resolve = Callable[[str], Path]
+#: a check of another distribution: (where its files are, the daemon's config or None if it did not load) -> problems
+Check = Callable[[Resolve, "ExoConfig | None"], list[str]]
 CHECKS_GROUP = "exo_pbbo.config_checks"
 
 
-def daemon_problems(folder: Path) -> tuple[list[str], ExoConfig | None]:
-    """The problems of the daemon's files in ``folder``, and its config if it loads."""
+def daemon_problems(files: Resolve) -> tuple[list[str], ExoConfig | None]:
+    """The problems of the daemon's files (``files``: a name -> where it is read), and its config if it loads."""
     from exo_daemon.control.table_file import last_good_path, load_tables
     from exo_daemon.motors.backend import backend_class
     from exo_daemon.settings import load_exo_config
 
     out: list[str] = []
     try:
-        exo = load_exo_config(folder / "exo.yaml")
+        exo = load_exo_config(files("exo.yaml"))
     except ConfigError as err:
         return [f"config error: {err}"], None
     try:
         backend_class(exo.motors.backend)
     except ConfigError as err:
         out.append(f"config error: exo.yaml: {err}")
-    profiles = folder / "profiles.yaml"
+    profiles = files("profiles.yaml")
     loaded = load_tables(profiles, exo.safe_bounds, exo.actuator.peak_torque)
     if loaded.problem is not None:
         backup = last_good_path(profiles)
@@ -51,33 +53,37 @@ def daemon_problems(folder: Path) -> tuple[list[str], ExoConfig | None]:
     return out, exo
 
 
-def problems(folder: Path) -> list[str]:
-    """Every problem with the config in ``folder``, each a line naming the file and the key."""
-    out, exo = daemon_problems(folder)
+def problems(files: Resolve) -> list[str]:
+    """Every problem with the config files ``files`` finds, each a line naming the file and the key."""
+    out, exo = daemon_problems(files)
     for ep in entry_points(group=CHECKS_GROUP):
         check: Check = ep.load()
-        out += check(folder, exo)
+        out += check(files, exo)
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo check-config", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", type=Path, default=None, help="the config folder (default $EXO_CONFIG_DIR or ~/.config/exo-pbbo)")
+    ap.add_argument("--config", type=Path, default=None, help="a config folder (default: $EXO_CONFIG_DIR, else your own files"
+                    " in ~/.config/exo-pbbo and the shipped ones for the rest)")  # fmt: skip
     args = ap.parse_args(argv)
+    files: Resolve = config_file
+    if args.config is not None:
+        folder: Path = args.config
+        if not folder.is_dir():
+            print(f"config error: {folder}: not a folder (name the folder that holds exo.yaml, pbbo.yaml, profiles.yaml)", file=sys.stderr)
+            return 2
+        files = folder.joinpath
     try:
-        folder = args.config or config_dir()
+        found = problems(files)
+        used = {name: files(name) for name in sorted(shipped_config_files()) if name.endswith(".yaml")}
     except ConfigError as err:
-        print(f"config error: {err}", file=sys.stderr)
-        return 2
-    if not folder.is_dir():
-        print(f"config error: {folder}: not a folder (name the folder that holds exo.yaml, pbbo.yaml, profiles.yaml)", file=sys.stderr)
-        return 2
-    found = problems(folder)
+        found, used = [f"config error: {err}"], {}
     for line in found:
         print(line, file=sys.stderr)
     if found:
         return 2
-    print(f"config OK ({folder})")
+    print("config OK: " + "; ".join(f"{name} {path}" for name, path in used.items()))
     return 0
 
 

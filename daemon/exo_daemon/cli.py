@@ -42,7 +42,7 @@ from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.stop_signals import StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
-from exo_protocol.config_loader import ConfigError, build, config_dir, to_dict
+from exo_protocol.config_loader import ConfigError, build, config_file, to_dict
 from exo_protocol.zenoh_session import ZenohUnavailable
 
 if TYPE_CHECKING:
@@ -144,9 +144,12 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
 # --- configuration ---------------------------------------------------------------------------
 def config_paths(config: Path | None) -> tuple[Path, Path]:
     """``(exo.yaml, profiles.yaml)`` from ``--config`` (a folder, or an exo.yaml beside its
-    profiles.yaml), else from the config folder (:func:`exo_protocol.config_loader.config_dir`)."""
-    folder = config_dir() if config is None else config
-    if config is not None and not config.is_dir():
+    profiles.yaml), else where :func:`exo_protocol.config_loader.config_file` finds them (the
+    table is also where the daemon saves it)."""
+    if config is None:
+        return config_file("exo.yaml"), config_file("profiles.yaml")
+    folder = config
+    if not config.is_dir():
         if not config.exists():
             raise ConfigError(str(config), "no such file or folder")
         return config, config.parent / "profiles.yaml"

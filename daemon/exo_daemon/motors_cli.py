@@ -41,7 +41,7 @@ from exo_daemon.motors.can_ak80 import (
     unpack_mit_reply,
 )
 from exo_daemon.settings import CanSettings, ExoConfig, load_exo_config
-from exo_protocol.config_loader import ConfigError, config_dir
+from exo_protocol.config_loader import ConfigError, config_file
 
 ZERO_TOLERANCE_RAD = 0.02  # a zeroed encoder reads within this of 0 with the legs still straight
 
@@ -215,7 +215,7 @@ def parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
-        path = args.config if args.config is not None else config_dir()
+        path = args.config if args.config is not None else config_file("exo.yaml")
         cfg = load_exo_config(path / "exo.yaml" if path.is_dir() else path)
         return int(args.func(cfg, args, lambda text: print(text, flush=True)))
     except ConfigError as err:

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from exo_daemon.motors.can_ak80 import MotorLimits
-from exo_protocol.config_loader import ConfigError, build, config_dir, load_yaml, setting
+from exo_protocol.config_loader import ConfigError, build, config_file, load_yaml, setting
 from exo_protocol.endpoints import endpoint_problem
 from exo_protocol.profile import TableRow
 from exo_protocol.safe_bounds import SafeBounds
@@ -350,7 +350,7 @@ class ProfileTableFile:
 
 
 def load_exo_config(path: str | Path | None = None) -> ExoConfig:
-    return load_yaml(ExoConfig, path or config_dir() / "exo.yaml")
+    return load_yaml(ExoConfig, path or config_file("exo.yaml"))
 
 
 def build_exo_config(data: Mapping[str, Any]) -> ExoConfig:

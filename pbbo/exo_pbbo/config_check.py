@@ -4,6 +4,7 @@ promise together."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -13,8 +14,9 @@ if TYPE_CHECKING:
     from exo_daemon.settings import ExoConfig
 
 
-def problems(folder: Path, exo: ExoConfig | None) -> list[str]:
-    """Problems of the laptop's files in ``folder``; ``exo`` is the daemon's config if it loaded.
+def problems(files: Callable[[str], Path], exo: ExoConfig | None) -> list[str]:
+    """Problems of the laptop's files (``files``: a file's name -> where it is read from);
+    ``exo`` is the daemon's config if it loaded.
 
     The laptop's safe bounds must never ask the daemon for more torque than its limiter
     allows (``actuator.peak_torque``): the daemon would refuse those proposals."""
@@ -24,12 +26,12 @@ def problems(folder: Path, exo: ExoConfig | None) -> list[str]:
     out = []
     pbbo = None
     try:
-        pbbo = load_pbbo_config(folder / "pbbo.yaml")
+        pbbo = load_pbbo_config(files("pbbo.yaml"))
     except ConfigError as err:
         out.append(f"config error: {err}")
-    if (folder / "protocol.yaml").exists():
+    if files("protocol.yaml").exists():
         try:
-            load_yaml(ProtocolFile, folder / "protocol.yaml")
+            load_yaml(ProtocolFile, files("protocol.yaml"))
         except ConfigError as err:
             out.append(f"config error: {err}")
     if exo is not None and pbbo is not None:

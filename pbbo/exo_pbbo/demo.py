@@ -38,7 +38,7 @@ from exo_pbbo.session.service import DaemonUnavailable, ServiceSettings, Session
 from exo_pbbo.session.store import SessionStore
 from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_pbbo.wearers import SimulatedWearer
-from exo_protocol.config_loader import build, config_dir, to_dict
+from exo_protocol.config_loader import build, config_file, to_dict
 from exo_protocol.seeds import seed_arg
 
 
@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = build(PbBOConfig, d)
     speeds = [float(v) for v in args.speeds.split(",")] if args.speeds else list(cfg.protocol.speeds_mps)
     profiles = out / "profiles.yaml"
-    shutil.copy(config_dir() / "profiles.yaml", profiles)
+    shutil.copy(config_file("profiles.yaml"), profiles)
     endpoint = f"tcp/127.0.0.1:{_free_port(7447)}"
     procs = Procs()
     summary: dict = {"speeds": {}, "run_folder": str(out), "endpoint": endpoint}

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from exo_protocol.config_loader import ConfigError, config_dir, load_yaml, setting
+from exo_protocol.config_loader import ConfigError, config_file, load_yaml, setting
 from exo_protocol.safe_bounds import SafeBounds
 
 
@@ -146,4 +146,4 @@ class PbBOConfig:
 
 def load_pbbo_config(path: str | Path | None = None) -> PbBOConfig:
     """Load ``config/pbbo.yaml`` (or ``path``)."""
-    return load_yaml(PbBOConfig, path or config_dir() / "pbbo.yaml")
+    return load_yaml(PbBOConfig, path or config_file("pbbo.yaml"))

@@ -48,21 +48,23 @@ def user_config_dir() -> Path:
     return Path(base) / "exo-pbbo"
 
 
+#: files a command writes (the daemon's profile table): they live in the user's folder from the start
+WRITTEN = ("profiles.yaml",)
+
+
 def config_dir() -> Path:
-    """The folder every command reads its config from and the daemon saves its table in.
+    """The folder the daemon saves its table in, and the one ``--config`` stands for.
 
     ``$EXO_CONFIG_DIR`` if set (the systemd unit sets ``/etc/exo-pbbo``, which ``exo install``
-    fills); else the user's folder (:func:`user_config_dir`), into which each shipped file it
-    lacks is copied first, so that a fresh install runs with the shipped defaults and keeps
-    its edits and its table in one place the user owns. A ``--config`` folder given to a
-    command overrides both. An explicit folder is used as it is: a file missing there is an
-    error of the command that needs it, never silently the shipped default."""
+    fills); else the user's folder (:func:`user_config_dir`), into which the shipped table is
+    copied on first use, so that the table the daemon saves lands in a folder the user owns,
+    never among the installed files."""
     explicit = os.environ.get("EXO_CONFIG_DIR")
     if explicit:
         return Path(explicit)
     folder = user_config_dir()
     shipped = shipped_config_files()
-    missing = [name for name in shipped if not (folder / name).exists()]
+    missing = [name for name in WRITTEN if name in shipped and not (folder / name).exists()]
     if missing:
         try:
             folder.mkdir(parents=True, exist_ok=True)
@@ -71,6 +73,25 @@ def config_dir() -> Path:
         except OSError as err:
             raise ConfigError(str(folder), f"cannot create the user's config folder: {err.strerror or err}") from None
     return folder
+
+
+def config_file(name: str) -> Path:
+    """Where the config file ``name`` (``exo.yaml``, ``pbbo.yaml``, ...) is read from.
+
+    ``$EXO_CONFIG_DIR/name`` if that is set: an explicit folder is used as it is, and a file
+    missing there is the reading command's error, never silently the shipped default. Else
+    the user's own copy (``~/.config/exo-pbbo/name``) if there is one, else the shipped file:
+    an upgrade brings new defaults to every file the user has not made their own."""
+    explicit = os.environ.get("EXO_CONFIG_DIR")
+    if explicit:
+        return Path(explicit) / name
+    if name in WRITTEN:
+        return config_dir() / name
+    own = user_config_dir() / name
+    if own.exists():
+        return own
+    return shipped_config_files().get(name, own)
+
 
 setting = schema.field
 to_dict = schema.to_dict

@@ -51,21 +51,26 @@ def test_a_fresh_user_runs_the_simulated_daemon_from_the_wheel_with_the_shipped_
     assert res.returncode == 0, res.stderr[-2000:]
     assert "shutdown complete" in res.stdout
     folder = home / ".config" / "exo-pbbo"
-    assert {"exo.yaml", "profiles.yaml"} <= {p.name for p in folder.iterdir()}, "the shipped config was not put in the user's folder"
+    # only the table, which the daemon writes, lives in the user's folder; the rest is read
+    # from the installed files until the user makes a file their own
+    assert {p.name for p in folder.iterdir()} == {"profiles.yaml"}
     checked = run(exo, "check-config", cwd=tmp_path, HOME=str(home), XDG_CONFIG_HOME="", EXO_CONFIG_DIR="")
-    assert checked.returncode == 0 and str(folder) in checked.stdout, checked.stderr
+    assert checked.returncode == 0, checked.stderr
+    assert f"profiles.yaml {folder / 'profiles.yaml'}" in checked.stdout
+    assert "exo.yaml " in checked.stdout and "site-packages/exo_daemon/data/config/exo.yaml" in checked.stdout
 
 
-def test_the_laptop_checks_its_own_files_and_the_exos(tmp_path):
+def test_the_laptop_checks_its_own_files_and_the_exos_and_a_file_of_the_users_own_wins(tmp_path):
     laptop = shipped().laptop
     home = tmp_path / "home"
-    res = run(laptop, "check-config", cwd=tmp_path, HOME=str(home), XDG_CONFIG_HOME="", EXO_CONFIG_DIR="")
+    env = {"HOME": str(home), "XDG_CONFIG_HOME": "", "EXO_CONFIG_DIR": ""}
+    res = run(laptop, "check-config", cwd=tmp_path, **env)
     assert res.returncode == 0, res.stderr
+    assert "pbbo.yaml " in res.stdout and "site-packages/exo_pbbo/data/config/pbbo.yaml" in res.stdout
     folder = home / ".config" / "exo-pbbo"
-    assert {"exo.yaml", "profiles.yaml", "pbbo.yaml", "protocol.yaml"} <= {p.name for p in folder.iterdir()}
     (folder / "pbbo.yaml").write_text("optimizer: {theta: -1}\n")
-    bad = run(laptop, "check-config", cwd=tmp_path, HOME=str(home), XDG_CONFIG_HOME="", EXO_CONFIG_DIR="")
-    assert bad.returncode == 2 and "pbbo.yaml" in bad.stderr and "Traceback" not in bad.stderr
+    bad = run(laptop, "check-config", cwd=tmp_path, **env)
+    assert bad.returncode == 2 and "pbbo.yaml" in bad.stderr and "theta" in bad.stderr and "Traceback" not in bad.stderr
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="installing creates a system user: root only")

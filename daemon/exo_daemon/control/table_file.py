@@ -31,7 +31,7 @@ from exo_daemon.control.profile_limits import ProfileLimits
 from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.settings import ProfileTableFile
 from exo_protocol import wire
-from exo_protocol.config_loader import ConfigError, build, config_dir, load_yaml, to_dict
+from exo_protocol.config_loader import ConfigError, build, config_file, load_yaml, to_dict
 from exo_protocol.safe_bounds import SafeBounds
 
 log = logging.getLogger("exo.table")
@@ -88,7 +88,7 @@ def load_profile_table(
     path: str | Path | None = None, bounds: SafeBounds | None = None, peak_torque_nm: float | None = None
 ) -> ProfileTable:
     """Strictly load the table ``profiles.yaml`` assists with (default: the config folder's); ``ConfigError`` if it does not load."""
-    return read_table(Path(path or config_dir() / "profiles.yaml"), bounds or SafeBounds(), peak_torque_nm)
+    return read_table(Path(path or config_file("profiles.yaml")), bounds or SafeBounds(), peak_torque_nm)
 
 
 # --- one table per wearer ----------------------------------------------------------------------

@@ -35,7 +35,7 @@ from exo_daemon.network.commands import Commands
 from exo_daemon.network.trials import TrialTracker
 from exo_daemon.settings import ExoConfig
 from exo_protocol import wire
-from exo_protocol.config_loader import config_dir
+from exo_protocol.config_loader import config_file
 from exo_protocol.zenoh_guard import queryable
 from exo_protocol.zenoh_session import Declaration, SessionOptions, close_session, open_session, set_up_or_close
 
@@ -90,7 +90,7 @@ class DaemonNode:
         self.net = cfg.network
         self.loop = loop
         self.profile = profile
-        self.table_path = Path(table_path or config_dir() / "profiles.yaml")
+        self.table_path = Path(table_path or config_file("profiles.yaml"))
         self.keys = wire.keys(cfg.device_id)
         self.queue = QueueObserver(self.net.telemetry_queue)
         self._every = self.net.telemetry_every

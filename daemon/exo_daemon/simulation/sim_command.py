@@ -21,7 +21,7 @@ from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.outdoor_walk import ROUTES, Route, named_route
 from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from exo_daemon.stop_signals import StopSignals
-from exo_protocol.config_loader import build, config_dir, to_dict
+from exo_protocol.config_loader import build, config_file, to_dict
 from exo_protocol.profile import Profile
 from exo_protocol.seeds import seed_arg
 
@@ -63,7 +63,7 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
     exo_yaml, profiles = config_paths(args.config)
     cfg = with_overrides(load_exo_config(exo_yaml), args)
     if args.profiles is None and not profiles.exists():  # an exo.yaml of its own: the config folder's table
-        profiles = config_dir() / "profiles.yaml"
+        profiles = config_file("profiles.yaml")
     table_path = args.profiles or profiles
     tables = read_tables(table_path, cfg.safe_bounds, cfg.actuator.peak_torque)
     table = tables.active()

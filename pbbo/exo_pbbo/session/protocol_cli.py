@@ -30,7 +30,7 @@ from pathlib import Path
 from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable
 from exo_pbbo.session.store import SessionStore, StoreCorrupt
 from exo_protocol import wire
-from exo_protocol.config_loader import ConfigError, config_dir, load_yaml, setting
+from exo_protocol.config_loader import ConfigError, config_file, load_yaml, setting
 from exo_protocol.recording.marks import ConditionMarker
 from exo_protocol.zenoh_session import ZenohUnavailable, open_zenoh
 
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     try:
-        protocol = load_yaml(ProtocolFile, args.protocol or config_dir() / "protocol.yaml")
+        protocol = load_yaml(ProtocolFile, args.protocol or config_file("protocol.yaml"))
         with SessionStore(args.store) as store:
             store.wearer(args.wearer)
             return run(args, protocol, store)
