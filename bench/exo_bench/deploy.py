@@ -233,11 +233,11 @@ def start_daemon(tree: Tree, bin_dir: Path, tmp: Path, seconds: float, motors_ex
             motors.wait(timeout=10)
 
 
-def control_run(exo_cmd: list[str], seconds: float, out: Path, config: Path | None = None) -> dict[str, float]:
+def control_run(exo_cmd: list[str], seconds: float, out: Path, config: Path | None = None, rt_priority: int = 0) -> dict[str, float]:
     """``exo bench control --parts realtime`` for ``seconds``: tick p99 (us) and misses (%)."""
     out.mkdir(parents=True, exist_ok=True)
     cmd = [*exo_cmd, "bench", "control", "--parts", "realtime", "--realtime-s", str(seconds), "--floor-s", str(seconds / 2),
-           "--windows", "2", "--out", str(out)]  # fmt: skip
+           "--windows", "2", "--rt-priority", str(rt_priority), "--out", str(out)]  # fmt: skip
     env = os.environ | ({"EXO_CONFIG_DIR": str(config)} if config is not None else {})
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=out, env=env)
     if res.returncode != 0:
@@ -314,6 +314,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--seconds", type=float, default=10.0, help="s the daemon runs before its memory and threads are read")
     ap.add_argument("--control-s", type=float, default=0.0, help="s of `exo bench control --parts realtime` per round (0: none)")
     ap.add_argument("--control-rounds", type=int, default=2)
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of the control runs' loop (as on the exo: 50; root)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
     args = ap.parse_args(argv)
     if not (args.repo / ".git").exists():
@@ -342,14 +343,15 @@ def main(argv: list[str] | None = None) -> int:
             here = [sys.executable, "-m", "exo_protocol.cli"]
             for i in range(args.control_rounds):
                 print(f"[control] round {i + 1} of {args.control_rounds} ...", file=sys.stderr, flush=True)
-                after.figures["control"].append(control_run(here, args.control_s, tmp / f"control-after-{i}"))
+                after.figures["control"].append(control_run(here, args.control_s, tmp / f"control-after-{i}", None, args.rt_priority))
                 if before:
                     before_full = tmp / "before-full-venv"
                     if not before_full.exists():  # the old tree's benchmarks came in its one distribution
                         venv.create(before_full, with_pip=True)
                         subprocess.run([str(before_full / "bin" / "python"), "-m", "pip", "install", "-q", str(before.src)], check=True)
                     before.figures["control"].append(
-                        control_run([str(before_full / "bin" / "exo")], args.control_s, tmp / f"control-before-{i}", before.src / "config")
+                        control_run([str(before_full / "bin" / "exo")], args.control_s, tmp / f"control-before-{i}",
+                                    before.src / "config", args.rt_priority)  # fmt: skip
                     )
         del after_bin
         if before:
