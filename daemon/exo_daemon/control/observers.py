@@ -6,7 +6,7 @@ from __future__ import annotations
 import queue
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 
@@ -38,7 +38,6 @@ class TickSample:
     gait_event: bool = False  # a leg's gait event fell on this tick
     walking: str = ""  # the walking gate: standing / starting / walking / stopping (exo_daemon.gait.walking)
     assist_share: float = 1.0  # 0-1, the gate's share of assistance in this tick's commands
-    extra: dict[str, float] = field(default_factory=dict)
 
 
 class SampleAnnotator(Protocol):

@@ -22,7 +22,7 @@ replies and bus errors to the safety supervisor rather than raising into the con
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import can
 
@@ -174,7 +174,6 @@ class BusHealth:
     last_error: str = ""
     frames_sent: int = 0
     frames_received: int = 0
-    extra: dict[str, int] = field(default_factory=dict)
 
 
 class AK80Driver:
