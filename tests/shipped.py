@@ -19,6 +19,7 @@ import sys
 import tempfile
 import threading
 import venv
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,7 +73,10 @@ def build_wheels(out: Path) -> dict[str, Path]:
         ignore = shutil.ignore_patterns("build", "*.egg-info", "__pycache__", ".mypy_cache")
         shutil.copytree(ROOT / folder, src / folder, symlinks=True, ignore=ignore)
     wheels = out / "wheels"
-    cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), *(str(src / f) for f in DISTRIBUTIONS)]
+    # built with the test venv's own setuptools (a dev dependency): an isolated build would
+    # install setuptools five times over
+    cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels)]
+    cmd += [str(src / f) for f in DISTRIBUTIONS]
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=out)
     if res.returncode != 0:
         raise RuntimeError(f"building the wheels failed:\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}")
@@ -87,10 +91,14 @@ def build_wheels(out: Path) -> dict[str, Path]:
 
 def make_venv(path: Path, wheels: Path, *distributions: str) -> Venv:
     """A new virtual environment at ``path`` with ``distributions`` installed from ``wheels``
-    (and their third-party dependencies from the index), run from outside the checkout."""
-    venv.create(path, with_pip=True, clear=True)
+    (and their third-party dependencies from the index), run from outside the checkout.
+
+    The venv gets no pip of its own: the test venv's pip installs into it (``pip --python``),
+    which is what a user's pip does, without copying pip into every venv."""
+    venv.create(path, with_pip=False, clear=True)
     env = Venv(path)
-    cmd = [str(env.python), "-m", "pip", "install", "-q", "--disable-pip-version-check", "--find-links", str(wheels), *distributions]
+    cmd = [sys.executable, "-m", "pip", "--python", str(env.python), "install", "-q", "--disable-pip-version-check"]
+    cmd += ["--find-links", str(wheels), *distributions]
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=path, env=env.env())
     if res.returncode != 0:
         raise RuntimeError(f"installing {distributions} failed:\n{res.stderr[-3000:]}")
@@ -118,9 +126,10 @@ def shipped() -> Shipped:
         if _made is None:
             folder = Path(tempfile.mkdtemp(prefix="exo-shipped-"))
             wheels = build_wheels(folder)
-            exo = make_venv(folder / "exo-venv", folder / "wheels", "exo-daemon")
-            laptop = make_venv(folder / "laptop-venv", folder / "wheels", "exo-pbbo")
-            _made = Shipped(folder, wheels, exo, laptop)
+            with ThreadPoolExecutor(max_workers=2) as pool:  # pip waits on the disk as much as on the CPU
+                exo = pool.submit(make_venv, folder / "exo-venv", folder / "wheels", "exo-daemon")
+                laptop = pool.submit(make_venv, folder / "laptop-venv", folder / "wheels", "exo-pbbo")
+                _made = Shipped(folder, wheels, exo.result(), laptop.result())
         return _made
 
 
