@@ -29,23 +29,29 @@ def exo(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture
-def clinic(tmp_path):
-    """A daemon on the simulated treadmill at 1.0 m/s (4x real time), a store, a config folder."""
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
+def clinic_files(tmp_path):
+    """A config folder (fewer candidates, no breaks unless a test asks) and a store with two wearers."""
     cfg = tmp_path / "config"
     shutil.copytree(ROOT / "config", cfg)
     pbbo = yaml.safe_load((cfg / "pbbo.yaml").read_text())
     pbbo["optimizer"]["n_candidates"] = 300
     pbbo["protocol"] |= {"walking_budget_s": 0}  # no breaks unless a test asks for one
     (cfg / "pbbo.yaml").write_text(yaml.safe_dump(pbbo))
+    store = tmp_path / "sessions.db"
+    for name, mass in (("kim", "62"), ("ana", "80")):
+        assert exo("wearer", "--store", str(store), "add", name, "--mass", mass).returncode == 0
+    return store, cfg
+
+
+@pytest.fixture
+def clinic(clinic_files):
+    """A daemon on the simulated treadmill at 1.0 m/s (4x real time), a store, a config folder."""
+    store, cfg = clinic_files
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     daemon = Proc(
         "daemon", "sim", "--network", "--listen", endpoint, "--profiles", str(cfg / "profiles.yaml"), "--duration", "0", "--pace", "4"
     )
     wait_for(lambda: any("simulated exo" in ln for ln in daemon.lines), 30, "the daemon")
-    store = tmp_path / "sessions.db"
-    for name, mass in (("kim", "62"), ("ana", "80")):
-        assert exo("wearer", "--store", str(store), "add", name, "--mass", mass).returncode == 0
     yield endpoint, store, cfg, daemon
     daemon.stop()
 
@@ -95,18 +101,14 @@ def test_a_second_session_on_one_exo_is_refused_and_take_over_is_explicit(clinic
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("speed", ["5.0", "-1", "nan", "0.1"])
-def test_a_speed_outside_the_protocol_range_is_refused(clinic, speed):
-    endpoint, store, cfg, _ = clinic
-    res = exo(*session(store, cfg, endpoint, "kim", 1.0)[:-2], "--connect", endpoint, "--speed", speed)
-    assert res.returncode == 2 and "outside the protocol's range" in res.stderr, res.stderr
+def test_a_speed_outside_the_protocol_range_or_an_unknown_wearer_is_refused_before_the_exo_is_asked(clinic_files):
+    store, cfg = clinic_files
+    nobody = f"tcp/127.0.0.1:{free_port()}"  # refused before any connection: no daemon needed
+    for speed in ("5.0", "-1", "nan", "0.1"):
+        res = exo(*session(store, cfg, nobody, "kim", 1.0)[:-2], "--connect", nobody, "--speed", speed)
+        assert res.returncode == 2 and "outside the protocol's range" in res.stderr, (speed, res.stderr)
     assert sessions_of(store, "kim") == []
-
-
-@pytest.mark.slow
-def test_an_unknown_wearer_is_refused_with_the_closest_name(clinic):
-    endpoint, store, cfg, _ = clinic
-    res = exo(*session(store, cfg, endpoint, "kimm", 1.0))
+    res = exo(*session(store, cfg, nobody, "kimm", 1.0))
     assert res.returncode == 2 and "no wearer 'kimm' (did you mean 'kim'?)" in res.stderr
 
 
@@ -166,12 +168,12 @@ def start_daemon(cfg: Path, endpoint: str, speed: float) -> Proc:
 
 
 @pytest.mark.slow
-def test_a_clinic_morning(clinic, tmp_path):
+def test_a_clinic_morning(clinic_files, tmp_path):
     """Two wearers, three speeds each (the treadmill set for each speed: a daemon per speed, the
     tables kept in its profiles.yaml across restarts), kim twice at 1.0 m/s with a break on
     the way, then a protocol of conditions for ana."""
-    endpoint, store, cfg, daemon = clinic
-    daemon.stop()
+    store, cfg = clinic_files
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     with_break = tmp_path / "pbbo-break.yaml"
     d = yaml.safe_load((cfg / "pbbo.yaml").read_text())
     d["protocol"] |= {"walking_budget_s": 1.0, "break_s": 2, "break_resume": "auto"}
