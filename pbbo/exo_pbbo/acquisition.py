@@ -6,6 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 
 
 def decayed_beta(beta0: float, gamma: float, t: int) -> float:
@@ -18,7 +19,7 @@ def ucb(mean: Array, var: Array, beta: float) -> Array:
     return mean + np.sqrt(beta) * np.sqrt(np.maximum(var, 0.0))
 
 
-def select_pair(mean: Array, var: Array, beta0: float, beta1: float, exclude_same_as: Array | None = None) -> tuple[int, int]:
+def select_pair(mean: Array, var: Array, beta0: float, beta1: float, exclude_same_as: Mask | None = None) -> tuple[int, int]:
     """Indices of ``x_{t,0}`` (UCB with ``beta0``) and ``x_{t,1}`` (UCB with ``beta1``).
 
     ``x_{t,1}`` is never the candidate chosen for ``x_{t,0}``; pass ``exclude_same_as``

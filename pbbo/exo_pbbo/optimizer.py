@@ -37,6 +37,7 @@ from exo_protocol.config_loader import build, to_dict
 from exo_protocol.seeds import check_seed
 
 Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 F = TypeVar("F", bound=Callable[..., Any])
 _BLAS: list[Any] = []
 
@@ -309,7 +310,7 @@ class PbBO:
         _, i1 = acquisition.select_pair(mean, var, b0, b1, exclude_same_as=self._too_close(cand, cand[i0]))
         return cand[i0].copy(), cand[i1].copy()
 
-    def _too_close(self, cand: Array, x: Array) -> Array:
+    def _too_close(self, cand: Array, x: Array) -> Mask:
         """Mask of candidates nearer to ``x`` than ``min_pair_distance`` (and those equal to it).
 
         The distance is the RMS over coordinates of the difference as a share of each safe

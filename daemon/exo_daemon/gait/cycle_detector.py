@@ -68,7 +68,7 @@ class _SeparableFit:
         self.v = v
 
     def basis(self, k: float) -> np.ndarray:
-        return self.tau.copy() if k == 0.0 else np.expm1(k * self.tau) / k
+        return self.tau.copy() if k == 0.0 else np.asarray(np.expm1(k * self.tau) / k)
 
     def solve(self, k: float) -> tuple[float, float, np.ndarray]:
         """``(c, B', residuals v - B' - c e)`` at ``k`` (1/s)."""
