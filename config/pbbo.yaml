@@ -48,6 +48,10 @@ protocol:
   validation_pairs: 5
   speeds_mps: [0.6, 1.0, 1.4]
   strides_per_trial: 10
+  walking_budget_s: 900   # s of walking before a break (paper: 15 min; 0: no breaks)
+  break_s: 300            # s of rest (paper: 5 min)
+  accept_min_va: 0.5      # a session validated below this (0.5: below chance) is not written into the table
+                          # unless confirmed: `exo wearer accept ID --confirm`
   speed_aware: false      # true: start each speed from the wearer's earlier finished sessions (pbbo/speed_prior.py)
   speed_prior:
     noise_scale: 2.0      # a transported vote's probit noise, multiples of sigma_n

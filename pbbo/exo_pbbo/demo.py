@@ -37,6 +37,7 @@ from exo_pbbo.session.runner import SessionRunner
 from exo_pbbo.session.service import DaemonUnavailable, ServiceSettings, SessionService, SessionStopped
 from exo_pbbo.session.store import SessionStore
 from exo_pbbo.settings import PbBOConfig, load_pbbo_config
+from exo_pbbo.validation import va_in_words
 from exo_pbbo.wearers import SimulatedWearer
 from exo_protocol.config_loader import build, config_file, to_dict
 from exo_protocol.seeds import seed_arg
@@ -114,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     shutil.copy(config_file("profiles.yaml"), profiles)
     endpoint = f"tcp/127.0.0.1:{_free_port(7447)}"
     procs = Procs()
-    summary: dict = {"speeds": {}, "run_folder": str(out), "endpoint": endpoint}
+    summary: dict = {"speeds": {}, "run_folder": str(out), "endpoint": endpoint, "validation_pairs": cfg.protocol.validation_pairs}
     stopped = False
 
     def on_sigint(*_):
@@ -164,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
                 fig = json.loads((out / f"daemon-{speed:g}.json").read_text())
                 summary["speeds"][f"{speed:g}"] = {"va": result["va"], "best": result["best"], "session_id": result["session_id"],
                                                    "deadline_misses": fig["deadline_misses"]}  # fmt: skip
-                print(f"{label} VA {result['va']:.2f}; optimized profile " + ", ".join(f"{v:.1f}" for v in result["best"]), flush=True)
+                va = va_in_words(result["va"], cfg.protocol.validation_pairs)
+                print(f"{label} VA {va}; optimized profile " + ", ".join(f"{v:.1f}" for v in result["best"]), flush=True)
             print(f"[outdoor] walking {args.route_m:g} m (slow / normal / fast) with speed-adaptive assistance ...", flush=True)
             route_json = out / "route.json"
             route = procs.start(
@@ -247,7 +249,8 @@ def _write_summary(s: dict, out: Path) -> None:
     lines += [f"![{Path(p).name}]({Path(p).name})" for p in s.get("figures", [])]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     (out / "summary.json").write_text(json.dumps(s, indent=1))
-    print("\n".join(["", "SUMMARY", *[f"  VA at {float(v):.1f} m/s: {r['va']:.2f}" for v, r in s["speeds"].items()],
+    vas = [f"  VA at {float(v):.1f} m/s: {va_in_words(r['va'], s['validation_pairs'])}" for v, r in s["speeds"].items()]
+    print("\n".join(["", "SUMMARY", *vas,
                      f"  outdoor route {rt['walked_m']:.0f} m: tracking RMSE {rt['rmse_true_vs_desired_nm']:.3f} Nm (true vs desired),"
                      f" {rt['rmse_estimate_vs_desired_nm']:.3f} Nm (estimate vs desired); speed RMSE {rt['rmse_speed_mps']:.4f} m/s;"
                      f" deadline misses {rt['deadline_misses']}",

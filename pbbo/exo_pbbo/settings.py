@@ -119,6 +119,9 @@ class ProtocolSettings:
     break_s: float = setting(300.0, ge=0, le=3600, doc="s of rest (the paper: 5 min)")
     break_assist: str = setting("table", choices=("table", "off"), doc="assistance during a break or a pause")
     break_resume: str = setting("manual", choices=("manual", "auto"), doc="after a break: wait for resume, or go on")
+    accept_min_va: float = setting(
+        0.5, ge=0, le=1, doc="a session whose validation accuracy is below this is not written into the table without confirmation"
+    )
     speed_aware: bool = setting(False, doc="start from a prior built from the wearer's earlier finished sessions (other speeds)")
     speed_prior: SpeedPriorSettings = setting(SpeedPriorSettings())
     early_stop: EarlyStopSettings = setting(EarlyStopSettings())

@@ -45,3 +45,15 @@ def true_validation_accuracy(utility, x_best: ArrayLike, bounds: ArrayLike, n: i
     rand = uniform(np.asarray(bounds, dtype=float), n, np.random.default_rng(seed))
     u_best = utility(np.atleast_2d(x_best))[0]
     return float(np.mean(utility(rand) < u_best))
+
+
+def va_in_words(va: float | None, pairs: int) -> str:
+    """``va`` for a person, with how coarse it is when it rests on fewer than the paper's 5
+    pairs: "0.00 (one validation pair: VA can only be 0 or 1)"; None is "none (no validation)"."""
+    if va is None:
+        return "none (no validation)"
+    if pairs == 1:
+        return f"{va:.2f} (one validation pair: VA can only be 0 or 1)"
+    if 1 < pairs < 5:
+        return f"{va:.2f} (from {pairs} validation pairs: VA moves in steps of {1 / pairs:.2f})"
+    return f"{va:.2f}"

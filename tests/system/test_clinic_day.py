@@ -4,6 +4,7 @@ at one speed, a protocol of conditions; and each ordinary slip refused or handle
 
 from __future__ import annotations
 
+import json
 import shutil
 import sqlite3
 import subprocess
@@ -215,8 +216,6 @@ def test_a_clinic_morning(clinic_files, tmp_path):
     kim, ana = sessions_of(store, "kim"), sessions_of(store, "ana")
     assert [round(s[1], 1) for s in kim] == [0.6, 1.0, 1.0, 1.4] and all(s[2] == "done" for s in kim + ana)
     assert [s[3] for s in kim] == [1, 0, 1, 1]  # the second trial at 1.0 m/s is the accepted one, the first kept beside it
-    import json
-
     kim_table, ana_table = daemon_table(endpoint, "kim"), daemon_table(endpoint, "ana")
     assert set(kim_table) == {0.6, 1.0, 1.4} and set(ana_table) == {0.6, 1.0, 1.4}
     assert kim_table[1.0] == pytest.approx(json.loads(kim[2][4])) and kim_table[0.6] == pytest.approx(json.loads(kim[0][4]))
@@ -251,3 +250,76 @@ def test_a_clinic_morning(clinic_files, tmp_path):
     assert rows == [("No Exo", "done"), ("Assist Off", "done"), ("Assist On", "done")]
     assert clinic_daemon.p.poll() is None and "Traceback" not in clinic_daemon.text()
     clinic_daemon.stop()
+
+
+class Typed:
+    """An ``exo`` command on a pseudo-terminal, as a clinician runs it: what it prints is kept,
+    what the test types goes to its terminal."""
+
+    def __init__(self, *args: str) -> None:
+        import os
+        import pty
+        import threading
+
+        self.master, slave = pty.openpty()
+        self.p = subprocess.Popen([EXO, *args], stdin=slave, stdout=slave, stderr=slave, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+        os.close(slave)
+        self.out = ""
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        import os
+
+        while True:
+            try:
+                chunk = os.read(self.master, 4096)
+            except OSError:
+                return
+            if not chunk:
+                return
+            self.out += chunk.decode(errors="replace")
+
+    def type(self, text: str) -> None:
+        import os
+
+        os.write(self.master, text.encode())
+
+
+@pytest.mark.slow
+def test_a_session_validated_below_chance_is_stored_not_written_and_accepting_it_needs_a_confirmation(clinic):
+    """At the prompt: keys typed while walking are not the vote; the one validation pair
+    answered "no preference" gives VA 0 (said to be 0 or 1), and the profile does not become
+    kim's row until `exo wearer accept ID --confirm`, which says what it replaces."""
+    endpoint, store, cfg, _ = clinic
+    args = session(store, cfg, endpoint, "kim", 1.0, "--prompt", *QUICK)
+    args = args[: args.index("--speed")] + args[args.index("--speed") + 2 :]  # no --speed: the default is said
+    run = Typed(*args)
+    try:
+        wait_for(lambda: "new session" in run.out, 30, "the session")
+        assert "--speed not given: the session is at 1.0 m/s" in run.out
+        run.type("b\n")  # typed while option A is walked: not a vote
+        for n, answer in enumerate(("a", "a", "n"), start=1):
+            wait_for(lambda n=n: run.out.count("which felt better?") >= n, 60, f"question {n}")
+            run.type(answer + "\n")
+        assert run.p.wait(60) == 0, run.out[-2000:]
+    finally:
+        if run.p.poll() is None:
+            run.p.kill()
+    assert "ignored" in run.out, run.out[-2000:]
+    assert "VA 0.00 (one validation pair: VA can only be 0 or 1)" in run.out, run.out[-2000:]
+    assert "validation accuracy 0.00 is below 0.5 (protocol.accept_min_va): the profile is stored, not written" in run.out
+    ((sid, _, status, accepted, best),) = sessions_of(store, "kim")
+    assert status == "done" and not accepted
+    with sqlite3.connect(store) as con:
+        prefs = [r[0] for r in con.execute("SELECT pref FROM votes WHERE session_id = ? ORDER BY idx", (sid,))]
+    assert prefs[0] == prefs[1] != prefs[2], prefs  # a, a (not the b typed early), then no preference
+    default_row = daemon_table(endpoint, "")[1.0]
+    assert daemon_table(endpoint, "kim").get(1.0, default_row) != json.loads(best)
+    refused = exo("wearer", "--store", str(store), "accept", str(sid), "--connect", endpoint)
+    assert refused.returncode == 1, refused.stderr
+    assert f"session {sid} was validated at VA 0.00, below 0.5" in refused.stderr and "it would replace no session's row" in refused.stderr
+    ok = exo("wearer", "--store", str(store), "accept", str(sid), "--confirm", "--connect", endpoint)
+    assert ok.returncode == 0 and "VA 0.00" in ok.stdout and "it replaces no session's row at 1 m/s" in ok.stdout, ok.stdout + ok.stderr
+    assert daemon_table(endpoint, "kim")[1.0] == pytest.approx(json.loads(best))
+    again = exo("wearer", "--store", str(store), "accept", str(sid), "--connect", endpoint)
+    assert again.returncode == 0 and "already: nothing changed" in again.stdout

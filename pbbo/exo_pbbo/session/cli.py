@@ -18,6 +18,7 @@ from exo_pbbo.session.runner import Comparison, SessionRunner
 from exo_pbbo.session.service import DaemonUnavailable, ServiceSettings, SessionService, SessionStopped
 from exo_pbbo.session.store import SessionStore, StoreCorrupt, backups, check_store
 from exo_pbbo.settings import PbBOConfig, load_pbbo_config
+from exo_pbbo.validation import va_in_words
 from exo_pbbo.wearers import KINDS, SimulatedWearer
 from exo_protocol import wire
 from exo_protocol.config_loader import ConfigError, build, to_dict
@@ -38,8 +39,21 @@ def _config(args: argparse.Namespace) -> PbBOConfig:
     return build(PbBOConfig, d)
 
 
+def _discard_typeahead() -> None:
+    """Keys typed while the wearer walked are not a vote: drop them before the question."""
+    if not sys.stdin.isatty():
+        return
+    import select
+    import termios
+
+    if select.select([sys.stdin], [], [], 0)[0]:
+        termios.tcflush(sys.stdin.fileno(), termios.TCIFLUSH)
+        print("(what was typed during the trial is ignored: answer now)")
+
+
 def _prompt(cur: Comparison) -> str:
     kind = "validation" if cur.kind == "val" else "optimization"
+    _discard_typeahead()
     while True:
         try:
             ans = input(f"comparison {cur.idx + 1} ({kind}): which felt better? [a/b/n = no preference, ta/tb = try again] ")
@@ -80,6 +94,9 @@ def _known_wearer(store: SessionStore, name: str, add: bool) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     cfg = _config(args)
+    if args.speed is None:
+        args.speed = 1.0
+        print("--speed not given: the session is at 1.0 m/s (set the treadmill to it, or pass --speed)", flush=True)
     _check_speed(cfg, args.speed)
     p = cfg.protocol
     wearer = None
@@ -97,6 +114,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         break_s=p.break_s,
         break_assist=p.break_assist,
         break_resume=p.break_resume,
+        accept_min_va=p.accept_min_va,
     )
 
     def progress(st: wire.SessionState) -> None:
@@ -153,8 +171,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             svc.let_go()
             if args.timings_file:
                 args.timings_file.write_text(json.dumps(svc.timings))
-    va = result["va"]
-    print(f"session {result['session_id']} done: VA {va:.2f}" if va is not None else "done")
+    va, pairs = result["va"], runner.n_val if runner is not None else 0
+    print(f"session {result['session_id']} done: VA {va_in_words(va, pairs)}")
     print("optimized profile [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]: " + ", ".join(f"{v:.1f}" for v in result["best"]))
     print(result["message"])
     return 0
@@ -251,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     run = sub.add_parser("run", help="run a session (or resume the wearer's unfinished one at that speed)")
     run.add_argument("--wearer", required=True)
-    run.add_argument("--speed", type=float, default=1.0, help="treadmill speed of the session, m/s")
+    run.add_argument("--speed", type=float, default=None, help="treadmill speed of the session, m/s (default 1.0, said when used)")
     run.add_argument("--seed", type=seed_arg, default=0, help="the optimizer's seed (proposals depend only on it and the votes)")
     run.add_argument("--new", action="store_true", help="start a new session even if one is unfinished")
     run.add_argument("--add-wearer", action="store_true", help="add the wearer if the store has no such wearer yet")

@@ -244,19 +244,29 @@ class SessionService:
         self.progress.publish_state(cur)
 
     def _finish(self) -> SessionResult:
-        """Write the recommendation into the wearer's table at the session's speed and assist with it."""
+        """Write the recommendation into the wearer's table at the session's speed and assist
+        with it; a session validated below ``accept_min_va`` is stored but not written."""
         r, p = self.runner, self.progress
         best = r.best()
         speed = float(r.info["speed_mps"])
         wearer = r.info["wearer"]
         before = r.store.accepted(wearer, speed)
-        self.command("table", wire.TableSet(wearer=wearer, speed_mps=speed, params=Profile.of(best)))
-        r.store.accept(r.session_id)
-        self.command("apply", wire.Apply(mode="table", label="profile table"))
+        va = r.va()
         p.phase = "done"
-        p.message = f"optimized profile written to {wearer}'s table at {speed:g} m/s"
-        if before is not None and before != r.session_id:
-            p.message += f" (replacing session {before}'s, still stored: `exo wearer accept {before}` puts it back)"
+        if va is not None and va < self.s.accept_min_va:
+            p.message = (
+                f"validation accuracy {va:.2f} is below {self.s.accept_min_va:g} (protocol.accept_min_va): the profile is stored, "
+                f"not written into {wearer}'s table; {r.store.row_in_words(wearer, speed)} stays. "
+                f"`exo wearer accept {r.session_id} --confirm` writes it"
+            )
+            log.warning(p.message)
+        else:
+            self.command("table", wire.TableSet(wearer=wearer, speed_mps=speed, params=Profile.of(best)))
+            r.store.accept(r.session_id)
+            p.message = f"optimized profile written to {wearer}'s table at {speed:g} m/s"
+            if before is not None and before != r.session_id:
+                p.message += f" (replacing session {before}'s, still stored: `exo wearer accept {before}` puts it back)"
+        self.command("apply", wire.Apply(mode="table", label="profile table"))
         p.publish_event("done", r.total, params=Profile.of(best), va=r.va())
         p.publish_state(None)
         return {"session_id": r.session_id, "va": r.va(), "best": best, "speed_mps": speed, "message": p.message}

@@ -35,3 +35,4 @@ class ServiceSettings:
     break_s: float = 300.0  # s of rest
     break_assist: str = "table"  # what assists during a break or a pause: table or off
     break_resume: str = "manual"  # after a break: wait for "resume" (manual) or go on (auto)
+    accept_min_va: float = 0.5  # a session validated below this is stored, not written into the table

@@ -281,6 +281,15 @@ class SessionStore:
         )
         return None if row is None else int(row[0])
 
+    def row_in_words(self, wearer: str, speed_mps: float) -> str:
+        """What ``wearer``'s table holds at ``speed_mps``, in words: "session 3's row at 1 m/s
+        (VA 1.00)", or "no session's row at 1 m/s" when no session is accepted there."""
+        before = self.accepted(wearer, speed_mps)
+        if before is None:
+            return f"no session's row at {speed_mps:g} m/s"
+        va = self.session(before)["va"]
+        return f"session {before}'s row at {speed_mps:g} m/s" + (f" (VA {va:.2f})" if va is not None else "")
+
     # --- conditions of a study protocol ---------------------------------------------------
     def start_condition(self, wearer: str, name: str, mode: str, speed_mps: float | None, planned_s: float) -> int:
         wid = self.wearer_id(wearer)

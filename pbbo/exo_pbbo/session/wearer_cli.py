@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from exo_pbbo.session.store import WEARER_FIELDS, SessionStore, StoreCorrupt
+from exo_pbbo.settings import load_pbbo_config
 from exo_protocol import wire
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
 
@@ -140,16 +141,31 @@ def cmd_accept(store: SessionStore, args: argparse.Namespace) -> int:
     info = store.session(args.session)
     if info["status"] != "done" or info["best"] is None:
         raise ValueError(f"session {args.session} is not finished: only a finished session's profile can be accepted")
+    wearer, speed, va = info["wearer"], info["speed_mps"], info["va"]
+    replaces = store.row_in_words(wearer, speed)
+    if store.accepted(wearer, speed) == args.session:
+        print(f"session {args.session}'s profile is {wearer}'s row at {speed:g} m/s already: nothing changed")
+        return 0
+    floor = load_pbbo_config(args.pbbo_config).protocol.accept_min_va
+    if va is not None and va < floor and not args.confirm:
+        print(
+            f"refused: session {args.session} was validated at VA {va:.2f}, below {floor:g} (protocol.accept_min_va); "
+            f"it would replace {replaces}. Pass --confirm to accept it anyway",
+            file=sys.stderr,
+        )
+        return 1
     with Daemon(args) as d:
-        reply = d.ask("table", wire.TableSet(wearer=info["wearer"], speed_mps=info["speed_mps"], params=wire.Profile.of(info["best"])))
+        reply = d.ask("table", wire.TableSet(wearer=wearer, speed_mps=speed, params=wire.Profile.of(info["best"])))
     why = _refused(reply)
     if why:
         print(f"refused: {why}", file=sys.stderr)
         return 1
     store.accept(args.session)
+    va_words = f", VA {va:.2f}" if va is not None else ""
     print(
-        f"{info['wearer']}'s row at {info['speed_mps']:g} m/s is session {args.session}'s profile: "
+        f"{wearer}'s row at {speed:g} m/s is session {args.session}'s profile{va_words}: "
         + ", ".join(f"{v:.1f}" for v in info["best"])
+        + f"; it replaces {replaces}"
     )
     return 0
 
@@ -183,6 +199,8 @@ def parser() -> argparse.ArgumentParser:
     who.add_argument("--none", action="store_true", help="no wearer: the default table")
     acc = sub.add_parser("accept", help="make a finished session's profile its wearer's row at its speed", parents=[daemon])
     acc.add_argument("session", type=int)
+    acc.add_argument("--confirm", action="store_true", help="accept a session validated below protocol.accept_min_va")
+    acc.add_argument("--pbbo-config", type=Path, default=None, help="the laptop's pbbo.yaml (for protocol.accept_min_va)")
     return ap
 
 
