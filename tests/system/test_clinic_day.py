@@ -138,23 +138,33 @@ def test_a_session_at_another_speed_than_the_treadmill_pauses_and_says_why(clini
 
 
 @pytest.mark.slow
-def test_pause_and_resume_walk_the_option_again(clinic):
+def test_pause_and_resume_walk_the_option_again_and_a_rest_before_b_walks_the_comparison_again(clinic):
     endpoint, store, cfg, _ = clinic
     states: list[wire.SessionState] = []
     z, sub = watch_session(endpoint, states)
     run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
+    control = wire.keys("exo1").session_control
+
+    def pause_and_resume() -> int:
+        for op in ("pause", "resume"):
+            for r in z.get(control, payload=wire.encode(wire.SessionControl(op=op, option="off" if op == "pause" else "")), timeout=5):
+                assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+            if op == "pause":
+                wait_for(lambda: states[-1].phase == "paused", 20, "paused")
+                n = len(states)
+        return n
+
     try:
         wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
-        control = wire.keys("exo1").session_control
-        for r in z.get(control, payload=wire.encode(wire.SessionControl(op="pause", option="off")), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
-        wait_for(lambda: states[-1].phase == "paused", 20, "paused")
-        n = len(states)
-        for r in z.get(control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        n = pause_and_resume()
         wait_for(
             lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again from its start"
         )
+        wait_for(lambda: states[-1].phase == "trial_B" and states[-1].walked == ["A"], 60, "option B, A confirmed walked")
+        n = pause_and_resume()  # a rest between A and B would split the comparison
+        wait_for(lambda: any(s.phase == "trial_A" for s in states[n:]), 20, "the comparison walked again from option A")
+        again = next(s for s in states[n:] if s.phase == "trial_A")
+        assert again.iteration == 0 and again.walked == [] and "walked again from option A" in again.message, again
     finally:
         run.stop()
         sub.undeclare()

@@ -41,12 +41,13 @@ class Breaks:
         self.s, self.link, self.runner, self.progress = settings, link, runner, progress
         self.clock, self.speed, self.controls, self.stop = clock, speed, controls, stop
 
-    def take_if_due(self) -> None:
+    def take_if_due(self) -> bool:
         """A rest once ``walking_budget_s`` of walking is done: assistance as ``break_assist``,
-        a countdown of ``break_s``, then on at once (``auto``) or at ``resume`` (``manual``)."""
+        a countdown of ``break_s``, then on at once (``auto``) or at ``resume`` (``manual``).
+        True if a break was taken."""
         s, p = self.s, self.progress
         if not s.walking_budget_s or self.clock.walked_s < s.walking_budget_s:
-            return
+            return False
         self.link().command("apply", wire.Apply(mode="table" if s.break_assist == "table" else "off", label="break"))
         p.phase = "break"
         p.message = f"break: {self.clock.walked_s / 60:.0f} min walked; rest {s.break_s / 60:.0f} min"
@@ -65,6 +66,7 @@ class Breaks:
         self.clock.reset()
         if s.break_resume == "manual":
             self.pause("break over: resume when the wearer is ready", s.break_assist, "resume")
+        return True
 
     def pause(self, why: str, assist: str, until: str, trial_id: str | None = None) -> None:
         """Pause: assistance ``table`` or ``off`` meanwhile, until a ``resume`` control or, for

@@ -17,3 +17,9 @@ class Paused(Exception):
     def __init__(self, why: str, assist: str, until: str) -> None:
         super().__init__(why)
         self.assist, self.until = assist, until
+
+
+class ComparisonSplit(Exception):
+    """A rest (a break or a pause) fell between or during a comparison's two options: the
+    wearer would compare one option before the rest with the other after it, so the
+    comparison is walked again from option A."""

@@ -61,6 +61,10 @@ class Progress:
     def confirm_walked(self, idx: int, option: str) -> None:
         self._walked.setdefault(idx, set()).add(option)
 
+    def forget_walked(self, idx: int) -> None:
+        """Comparison ``idx`` is walked again from its start: no option counts walked."""
+        self._walked.pop(idx, None)
+
     def vote_stored(self) -> None:
         """A vote was stored: the wearer's wait for the next trial starts."""
         self._vote_time = time.monotonic()

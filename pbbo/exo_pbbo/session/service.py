@@ -43,7 +43,7 @@ from exo_pbbo.session.controls import Controls
 from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable
 from exo_pbbo.session.daemon_presence import DaemonPresence
 from exo_pbbo.session.felt_torque import FeltTorque
-from exo_pbbo.session.interrupts import SessionStopped
+from exo_pbbo.session.interrupts import ComparisonSplit, SessionStopped
 from exo_pbbo.session.lease import ExoLease
 from exo_pbbo.session.progress import Progress
 from exo_pbbo.session.runner import Comparison, SessionRunner
@@ -228,7 +228,7 @@ class SessionService:
             self.hold_exo()
         self.command("state", wire.StateRequest(op="assist"))
         while (cur := self.runner.current()) is not None:
-            felt = {"A": self.trials.walk(cur, "A"), "B": self.trials.walk(cur, "B")}
+            felt = self._walk_both(cur)
             while (c := self.controls.take()) is not None:  # "try A/B again" asked during a trial
                 if c.op == "try":
                     felt[c.option] = self.trials.walk(cur, c.option)
@@ -236,6 +236,18 @@ class SessionService:
             self.progress.publish_state(cur)
             self.votes.collect(cur, felt, functools.partial(self._walk_again, cur, felt))
         return self._finish()
+
+    def _walk_both(self, cur: Comparison) -> dict[str, np.ndarray]:
+        """Option A then B, back to back: a rest before B is over walks the comparison again from A."""
+        note = ""
+        while True:
+            a = self.trials.walk(cur, "A", note=note)
+            try:
+                return {"A": a, "B": self.trials.walk(cur, "B", second=True)}
+            except ComparisonSplit:
+                self.progress.forget_walked(cur.idx)
+                note = "after the rest the comparison is walked again from option A"
+                log.info(note)
 
     def _walk_again(self, cur: Comparison, felt: dict[str, np.ndarray], option: str) -> None:
         """The wearer asked to feel ``option`` of ``cur`` again before voting."""

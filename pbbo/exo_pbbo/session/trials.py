@@ -14,7 +14,7 @@ from exo_pbbo.session.controls import Controls
 from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, TrialLost
 from exo_pbbo.session.daemon_presence import DaemonPresence
 from exo_pbbo.session.felt_torque import FeltTorque
-from exo_pbbo.session.interrupts import Paused, SessionStopped
+from exo_pbbo.session.interrupts import ComparisonSplit, Paused, SessionStopped
 from exo_pbbo.session.progress import Progress
 from exo_pbbo.session.runner import Comparison, SessionRunner
 from exo_pbbo.session.service_settings import ServiceSettings
@@ -56,9 +56,11 @@ class TrialWalker:
         self.clock, self.speed, self.breaks, self.presence = clock, speed, breaks, presence
         self.controls, self.stop = controls, stop
 
-    def walk(self, cur: Comparison, option: str) -> np.ndarray:
+    def walk(self, cur: Comparison, option: str, second: bool = False, note: str = "") -> np.ndarray:
         """Walk ``option`` ("A" or "B") of ``cur`` until the daemon confirms its strides; the felt
-        curve (Nm on :data:`exo_pbbo.wearers.PHASE_GRID`)."""
+        curve (Nm on :data:`exo_pbbo.wearers.PHASE_GRID`). With ``second`` (the other option was
+        walked just before), a break or pause before it ends raises :class:`ComparisonSplit`
+        once the rest is over. ``note`` is the message shown while it is walked."""
         s, p = self.s, self.progress
         params = cur.a if option == "A" else cur.b
         p.current = cur
@@ -66,7 +68,8 @@ class TrialWalker:
         label = f"session {runner.session_id} comparison {cur.idx + 1}/{runner.total} option {option}"
         attempt = 0
         while attempt < s.trial_retries:
-            self.breaks.take_if_due()
+            if self.breaks.take_if_due() and second:
+                raise ComparisonSplit()
             try:
                 trial_id = self.link().apply_trial(params, label)
             except DaemonUnavailable as err:
@@ -75,7 +78,7 @@ class TrialWalker:
                 self.presence.wait_back()
                 attempt += 1
                 continue
-            self._applied(cur, option, params, attempt)
+            self._applied(cur, option, params, attempt, note)
             try:
                 self.wait_strides(trial_id, s.settle_strides, interruptible=False)
                 self.felt.start()
@@ -90,6 +93,8 @@ class TrialWalker:
             except Paused as paused:
                 self.felt.stop()
                 self.breaks.pause(str(paused), paused.assist, paused.until, trial_id)
+                if second:
+                    raise ComparisonSplit() from None
                 continue  # the same option, walked again from its start
             curve = self.felt.stop()
             if p.trial_strides >= s.settle_strides + s.strides_per_trial:  # "next" or "try" may cut it short
@@ -99,14 +104,14 @@ class TrialWalker:
             return curve
         raise DaemonUnavailable(f"the daemon dropped option {option} {s.trial_retries} times: see its status events")
 
-    def _applied(self, cur: Comparison, option: str, params: list[float], attempt: int) -> None:
+    def _applied(self, cur: Comparison, option: str, params: list[float], attempt: int, note: str = "") -> None:
         """Tell the panel and the recorders that ``option`` of ``cur`` is applied (``attempt``: 0 the first time)."""
         p = self.progress
         p.publish_event("applied", cur.idx, option=option, params=Profile.of(params))
         p.trial_applied()
         p.phase = f"trial_{option}"
         p.trial_strides = 0
-        p.message = "" if attempt == 0 else f"option {option} applied again: {p.message}"
+        p.message = note if attempt == 0 else f"option {option} applied again: {p.message}"
         p.publish_state(cur)
 
     def wait_strides(self, trial_id: str, n: int, interruptible: bool = True) -> str:
