@@ -426,6 +426,10 @@ class TrialProgress(Message):
     strides: int = field(ge=0, le=MAX_COUNT)
     elapsed_s: float = field(ge=0, doc="s since the trial was applied (daemon clock)")
     why: str = field("", max_len=MAX_TEXT, doc="why it is no longer applied (laptop lost, replaced, fault)")
+    ended_by: str = field(
+        "", choices=("", "replaced", "mode", "off", "laptop_lost"),
+        doc="what ended it: another trial, another mode applied, assistance turned off, the laptop lost",
+    )  # fmt: skip
     speed_mps: float | None = field(None, doc="m/s, the daemon's walking-speed estimate now")
 
 

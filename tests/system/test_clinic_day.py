@@ -165,6 +165,23 @@ def test_pause_and_resume_walk_the_option_again_and_a_rest_before_b_walks_the_co
         wait_for(lambda: any(s.phase == "trial_A" for s in states[n:]), 20, "the comparison walked again from option A")
         again = next(s for s in states[n:] if s.phase == "trial_A")
         assert again.iteration == 0 and again.walked == [] and "walked again from option A" in again.message, again
+        # the clinician turns assistance off from a shell: the session pauses and leaves it off until resumed
+        statuses: list[wire.Status] = []
+        st = z.declare_subscriber(wire.keys("exo1").status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+        n = len(states)
+        off = exo("assist", "off", "--connect", endpoint)
+        assert off.returncode == 0, off.stderr
+        wait_for(lambda: any(s.phase == "paused" for s in states[n:]), 20, "the session paused by assistance off")
+        paused = next(s for s in states[n:] if s.phase == "paused")
+        assert "assistance was turned off" in paused.message, paused.message
+        m = len(statuses)
+        wait_for(lambda: len(statuses) >= m + 5, 20, "five more statuses")  # about a second of them
+        assert all(x.state == "off" for x in statuses[m:]), [(x.state, x.mode) for x in statuses[m:]]
+        st.undeclare()
+        n = len(states)
+        for r in z.get(control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "walked again once resumed")
     finally:
         run.stop()
         sub.undeclare()

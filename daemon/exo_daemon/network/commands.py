@@ -78,7 +78,7 @@ class Commands:
             self.profile.set_trial(self.limits.admit(msg.params, "trial profile"))
             trial_id = self.trials.start()
         else:
-            self.trials.end(f"mode {msg.mode} applied")
+            self.trials.end(f"mode {msg.mode} applied", "off" if msg.mode == "off" else "mode")
             {"table": self.profile.set_table, "transparent": self.profile.set_transparent, "off": self.profile.set_off}[msg.mode]()
         if msg.mode != "off":
             self.loop.supervisor.request_assist()
@@ -153,6 +153,7 @@ class Commands:
                 raise wire.Refused(wire.Code.IN_FAULT, f"in fault ({'; '.join(sup.faults)}): reset first")
         elif msg.op == "off":
             sup.request_off()
+            self.trials.end("assistance turned off", "off")  # a session pauses: its strides would not count
         else:
             sup.reset()
         self.changed()
@@ -176,6 +177,6 @@ class Commands:
             self.event("laptop disconnected")
             return
         self.profile.set_off() if fallback == "off" else self.profile.set_table()
-        self.trials.end(f"the laptop was lost: fell back to {fallback}")
+        self.trials.end(f"the laptop was lost: fell back to {fallback}", "laptop_lost")
         self.label = ""
         self.event(f"laptop lost during a trial: fell back to {fallback}")

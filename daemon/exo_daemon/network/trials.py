@@ -23,6 +23,7 @@ class _Trial:
     started_t: float  # s, loop clock
     strides: int = 0
     ended: str = ""  # why it is no longer applied ("" while applied)
+    ended_by: str = ""  # what ended it, one of wire.TrialProgress.ended_by's choices
 
 
 class TrialTracker:
@@ -40,17 +41,19 @@ class TrialTracker:
         """A new trial applied now; returns its id (ending the one before)."""
         trial = _Trial(secrets.token_hex(6), self._now)
         with self._lock:
-            self._end_locked("replaced by another trial")
+            self._end_locked("replaced by another trial", "replaced")
             self._current = trial
         return trial.trial_id
 
-    def end(self, why: str) -> None:
+    def end(self, why: str, by: str) -> None:
+        """The applied trial (if any) is no longer applied: ``why`` in words, ``by`` what ended it
+        (``mode``, ``off`` or ``laptop_lost``)."""
         with self._lock:
-            self._end_locked(why)
+            self._end_locked(why, by)
 
-    def _end_locked(self, why: str) -> None:
+    def _end_locked(self, why: str, by: str) -> None:
         if self._current is not None:
-            self._current.ended = why
+            self._current.ended, self._current.ended_by = why, by
             self._recent[self._current.trial_id] = self._current
             while len(self._recent) > 16:
                 self._recent.pop(next(iter(self._recent)))
@@ -82,5 +85,6 @@ class TrialTracker:
                 strides=t.strides,
                 elapsed_s=max(0.0, self._now - t.started_t),
                 why=t.ended,
+                ended_by=t.ended_by,
                 speed_mps=speed_mps if speed_mps is not None and math.isfinite(speed_mps) else None,
             )

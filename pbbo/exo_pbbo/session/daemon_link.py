@@ -41,7 +41,12 @@ class DaemonUnavailable(RuntimeError):
 
 
 class TrialLost(RuntimeError):
-    """The daemon no longer applies the trial the session applied; ``str()`` says why."""
+    """The daemon no longer applies the trial the session applied; ``str()`` says why,
+    ``ended_by`` what ended it (:attr:`exo_protocol.wire.TrialProgress.ended_by`; "" unknown)."""
+
+    def __init__(self, why: str, ended_by: str = "") -> None:
+        super().__init__(why)
+        self.ended_by = ended_by
 
 
 @dataclass(frozen=True)
@@ -233,7 +238,7 @@ class DaemonLink:
         if not isinstance(p, wire.TrialProgress) or p.trial_id != trial_id:
             raise DaemonUnavailable(f"cmd/trial answered about another trial: {p}")
         if not p.applied:
-            raise TrialLost(p.why or "the daemon no longer applies it")
+            raise TrialLost(p.why or "the daemon no longer applies it", p.ended_by)
         best = self._best.get(trial_id, 0)
         possible = int(p.elapsed_s / self.min_cycle_s) + 1
         if p.strides > possible or p.strides < best:

@@ -85,6 +85,11 @@ class TrialWalker:
                 outcome = self.wait_strides(trial_id, s.settle_strides + s.strides_per_trial)
             except TrialLost as err:
                 self.felt.stop()
+                if err.ended_by == "off":  # the clinician's `exo assist off` or the panel: hold until resumed
+                    self.breaks.pause("assistance was turned off: resume the session when the wearer is ready", "off", "resume")
+                    if second:
+                        raise ComparisonSplit() from None
+                    continue
                 p.message = f"the daemon dropped option {option} ({err}): walking it again from the start"
                 log.warning(p.message)
                 self.presence.wait_back()
