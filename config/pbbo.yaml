@@ -50,6 +50,8 @@ protocol:
   strides_per_trial: 10
   walking_budget_s: 900   # s of walking before a break (paper: 15 min; 0: no breaks)
   break_s: 300            # s of rest (paper: 5 min)
+  walking_budget_per: wearer_day  # wearer_day: a session goes on from the wearer's walking today since their last
+                                  # rest (a gap of break_s between sessions is a rest); session: each from 0
   accept_min_va: 0.5      # a session validated below this (0.5: below chance) is not written into the table
                           # unless confirmed: `exo wearer accept ID --confirm`
   speed_aware: false      # true: start each speed from the wearer's earlier finished sessions (pbbo/speed_prior.py)

@@ -117,6 +117,10 @@ class ProtocolSettings:
     speed_strides: int = setting(3, ge=1, le=50, doc="strides in a row at the wrong speed before the pause")
     walking_budget_s: float = setting(900.0, ge=0, le=7200, doc="s of walking before a break (the paper: 15 min; 0: none)")
     break_s: float = setting(300.0, ge=0, le=3600, doc="s of rest (the paper: 5 min)")
+    walking_budget_per: str = setting(
+        "wearer_day", choices=("wearer_day", "session"),
+        doc="wearer_day: a session goes on from the wearer's walking that day since their last rest; session: from 0",
+    )  # fmt: skip
     break_assist: str = setting("table", choices=("table", "off"), doc="assistance during a break or a pause")
     break_resume: str = setting("manual", choices=("manual", "auto"), doc="after a break: wait for resume, or go on")
     accept_min_va: float = setting(

@@ -16,6 +16,7 @@ import yaml
 import zenoh
 
 from exo_protocol import wire
+from exo_protocol.units import duration_words
 from exo_protocol.zenoh_session import make_config
 from tests.helpers import ExoProc as Proc
 from tests.helpers import free_port, wait_for
@@ -350,3 +351,31 @@ def test_a_session_validated_below_chance_is_stored_not_written_and_accepting_it
     assert daemon_table(endpoint, "kim")[1.0] == pytest.approx(json.loads(best))
     again = exo("wearer", "--store", str(store), "accept", str(sid), "--connect", endpoint)
     assert again.returncode == 0 and "already: nothing changed" in again.stdout
+
+
+@pytest.mark.slow
+def test_the_walking_budget_goes_on_from_the_wearers_earlier_session_that_day(clinic, tmp_path):
+    endpoint, store, cfg, _ = clinic
+    first = exo(*session(store, cfg, endpoint, "kim", 1.0, "--simulated-wearer", "1", *QUICK))
+    assert first.returncode == 0, first.stderr
+    with sqlite3.connect(store) as con:
+        (walked,) = con.execute("SELECT walked_s FROM wearers WHERE name = 'kim'").fetchone()
+    assert walked > 0
+    # a second session whose budget the first already used up: its break comes before any trial
+    tight = tmp_path / "pbbo-tight.yaml"
+    d = yaml.safe_load((cfg / "pbbo.yaml").read_text())
+    d["protocol"] |= {"walking_budget_s": walked / 2, "break_s": 60, "break_resume": "auto"}
+    tight.write_text(yaml.safe_dump(d))
+    states: list[wire.SessionState] = []
+    z, sub = watch_session(endpoint, states)
+    args = [str(tight) if a == str(cfg / "pbbo.yaml") else a for a in session(store, cfg, endpoint, "kim", 1.0, "--new", *QUICK)]
+    second = Proc(*args)
+    try:
+        wait_for(lambda: any(s.phase in ("break", "trial_A") for s in states), 60, "the second session's first step")
+        first_step = next(s for s in states if s.phase in ("break", "trial_A"))
+        assert first_step.phase == "break" and first_step.walking_s == pytest.approx(walked, abs=0.01), first_step
+        assert f"break: {duration_words(walked)} walked; rest 1 min" in first_step.message, first_step.message
+    finally:
+        second.stop()
+        sub.undeclare()
+        z.close()

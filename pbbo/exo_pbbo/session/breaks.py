@@ -16,6 +16,7 @@ from exo_pbbo.session.service_settings import ServiceSettings
 from exo_pbbo.session.speed_check import SpeedCheck
 from exo_pbbo.session.walking_clock import WalkingClock
 from exo_protocol import wire
+from exo_protocol.units import duration_words
 
 log = logging.getLogger("exo.session")
 
@@ -50,7 +51,7 @@ class Breaks:
             return False
         self.link().command("apply", wire.Apply(mode="table" if s.break_assist == "table" else "off", label="break"))
         p.phase = "break"
-        p.message = f"break: {self.clock.walked_s / 60:.0f} min walked; rest {s.break_s / 60:.0f} min"
+        p.message = f"break: {duration_words(self.clock.walked_s)} walked; rest {duration_words(s.break_s)}"
         log.warning(p.message)
         end = time.monotonic() + s.break_s
         while (left := end - time.monotonic()) > 0:

@@ -112,6 +112,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         speed_strides=p.speed_strides,
         walking_budget_s=p.walking_budget_s,
         break_s=p.break_s,
+        walking_budget_per=p.walking_budget_per,
         break_assist=p.break_assist,
         break_resume=p.break_resume,
         accept_min_va=p.accept_min_va,

@@ -32,6 +32,7 @@ from __future__ import annotations
 import functools
 import logging
 import threading
+import time
 from collections.abc import Callable
 from typing import TypedDict
 
@@ -52,7 +53,7 @@ from exo_pbbo.session.simulated_voter import SimulatedVoter
 from exo_pbbo.session.speed_check import SpeedCheck
 from exo_pbbo.session.trials import TrialWalker
 from exo_pbbo.session.vote_intake import PanelVotes, PromptVotes, VoteIntake, VoteSource
-from exo_pbbo.session.walking_clock import WalkingClock
+from exo_pbbo.session.walking_clock import WalkingClock, walked_before
 from exo_pbbo.wearers import SimulatedWearer
 from exo_protocol import wire
 from exo_protocol.profile import Profile
@@ -103,7 +104,7 @@ class SessionService:
 
         self.controls = Controls()
         self.felt = FeltTorque()
-        clock = WalkingClock()
+        clock = self.clock = WalkingClock()
         speed = SpeedCheck(settings.speed_margin_mps, settings.speed_strides)
         self.progress = Progress(settings, clock, attached, on_progress)
         self.presence = DaemonPresence(settings, self._link, self._stop)
@@ -226,6 +227,7 @@ class SessionService:
             self.wait_for_daemon()
         if not self._link().token:
             self.hold_exo()
+        self._carry_walking()
         self.command("state", wire.StateRequest(op="assist"))
         while (cur := self.runner.current()) is not None:
             felt = self._walk_both(cur)
@@ -236,6 +238,18 @@ class SessionService:
             self.progress.publish_state(cur)
             self.votes.collect(cur, felt, functools.partial(self._walk_again, cur, felt))
         return self._finish()
+
+    def _carry_walking(self) -> None:
+        """Start the walking clock from the wearer's walking today since their last rest
+        (``walking_budget_per: wearer_day``), and keep it in the store as it grows."""
+        r = self.runner
+        wearer = r.info["wearer"]
+        if self.s.walking_budget_per == "wearer_day":
+            walked, at = r.store.walking(wearer)
+            self.clock.walked_s = walked_before(walked, at, time.time(), self.s.break_s)
+            if self.clock.walked_s:
+                log.info("%s walked %.0f s today since their last rest: the session goes on from it", wearer, self.clock.walked_s)
+        self.clock.on_save = lambda walked_s: r.store.save_walking(wearer, walked_s, time.time())
 
     def _walk_both(self, cur: Comparison) -> dict[str, np.ndarray]:
         """Option A then B, back to back: a rest before B is over walks the comparison again from A."""

@@ -33,6 +33,7 @@ class ServiceSettings:
     speed_strides: int = 3  # ... after this many strides in a row
     walking_budget_s: float = 900.0  # s of walking before a break (0: no breaks)
     break_s: float = 300.0  # s of rest
+    walking_budget_per: str = "wearer_day"  # wearer_day: go on from the wearer's walking today since a rest; session: from 0
     break_assist: str = "table"  # what assists during a break or a pause: table or off
     break_resume: str = "manual"  # after a break: wait for "resume" (manual) or go on (auto)
     accept_min_va: float = 0.5  # a session validated below this is stored, not written into the table

@@ -75,6 +75,8 @@ MIGRATIONS = (
     ("wearers", "sex", "TEXT"),
     ("wearers", "notes", "TEXT NOT NULL DEFAULT ''"),
     ("sessions", "accepted", "INTEGER NOT NULL DEFAULT 0"),
+    ("wearers", "walked_s", "REAL NOT NULL DEFAULT 0"),
+    ("wearers", "last_walk", "REAL"),
 )
 WEARER_FIELDS = ("mass_kg", "height_m", "age_years", "sex", "notes")
 
@@ -250,6 +252,18 @@ class SessionStore:
         if row is None:
             raise KeyError(f"no wearer {name!r} (`exo wearer add {name}` makes one; `exo wearer list` shows them)")
         return Wearer(*row)
+
+    def walking(self, name: str) -> tuple[float, float | None]:
+        """(s walked since the wearer's last rest, Unix time it was saved or None)."""
+        row = self._one("SELECT walked_s, last_walk FROM wearers WHERE name = ?", (name,))
+        if row is None:
+            raise KeyError(f"no wearer {name!r}")
+        return float(row[0]), row[1]
+
+    def save_walking(self, name: str, walked_s: float, at: float) -> None:
+        """The wearer has walked ``walked_s`` s since their last rest, as of ``at`` (Unix time)."""
+        with self._lock:
+            self._db.execute("UPDATE wearers SET walked_s = ?, last_walk = ? WHERE name = ?", (float(walked_s), float(at), name))
 
     def wearers(self) -> list[Wearer]:
         return [Wearer(*r) for r in self._all(f"SELECT id, name, {', '.join(WEARER_FIELDS)}, created FROM wearers ORDER BY name")]

@@ -102,6 +102,7 @@ class TrialWalker:
                     raise ComparisonSplit() from None
                 continue  # the same option, walked again from its start
             curve = self.felt.stop()
+            self.clock.save()
             if p.trial_strides >= s.settle_strides + s.strides_per_trial:  # "next" or "try" may cut it short
                 p.confirm_walked(cur.idx, option)
             if outcome.startswith("try:"):
