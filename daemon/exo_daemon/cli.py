@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from exo_daemon import treadmill_cli
 from exo_daemon.assembly import build_daemon
 from exo_daemon.control.clock import SimClock
 from exo_daemon.control.loop import LoopStats
@@ -70,6 +71,7 @@ class RunPlan:
     warnings: list[str] = field(default_factory=list)  # problems found at start, published in the status
     tables: ProfileTables | None = None  # every wearer's table (``table`` is the one that assists)
     record: Path | None = None  # an MCAP file the node's streams are recorded to, on this machine
+    queryables: dict[str, Callable[[bytes | None], bytes]] = field(default_factory=dict)  # more commands, by key under exo/<device>/
 
 
 def describe(plan: RunPlan, motors: MotorBackend, node: DaemonNode | None) -> str:
@@ -100,7 +102,9 @@ def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
         if plan.cfg.safety.stall_test_signal:
             loop = dm.loop
             signal.signal(signal.SIGUSR1, lambda *_: loop.request_stall(STALL_TEST_S))
-        node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path, plan.warnings, plan.tables).start() if plan.network else None
+        node = None
+        if plan.network:
+            node = DaemonNode(plan.cfg, dm.loop, dm.profile, plan.table_path, plan.warnings, plan.tables, plan.queryables).start()
         try:
             recorder = _start_recorder(plan, node)
         except BaseException:
@@ -330,6 +334,7 @@ def parser(with_sim: bool = True) -> argparse.ArgumentParser:
     cal.add_argument("--connect", action="append", default=None, help="with --record: the daemon's endpoint (default tcp/127.0.0.1:7447)")
     cal.add_argument("--device-id", default=None)
     cal.set_defaults(func=cmd_calibrate)
+    treadmill_cli.add_parser(sub)
     return ap
 
 

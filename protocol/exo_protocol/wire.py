@@ -142,6 +142,7 @@ class KeyExprs:
     condition: str
     protocol_state: str
     heart_rate: str
+    treadmill: str
 
 
 def keys(device_id: str) -> KeyExprs:
@@ -168,6 +169,7 @@ def keys(device_id: str) -> KeyExprs:
         condition=f"{b}/study/condition",
         protocol_state=f"{b}/study/protocol",
         heart_rate=f"{b}/hr",
+        treadmill=f"{b}/sim/treadmill",
     )
 
 
@@ -405,6 +407,15 @@ class Status(Message):
             for i, text in enumerate(items):
                 if len(text) > MAX_TEXT:
                     raise ProtocolError(f"{name}[{i}]", f"expected at most {MAX_TEXT} characters, got {len(text)}")
+
+
+@dataclass(frozen=True)
+class TreadmillSet(Message):
+    """The simulated exo only (``exo daemon sim``): the simulated treadmill's new speed; the
+    simulated wearer follows it within a few strides. A real exo does not answer."""
+
+    TYPE: ClassVar[str] = "treadmill_set"
+    speed_mps: float = field(gt=0, le=3.0, doc="m/s")
 
 
 @dataclass(frozen=True)

@@ -379,3 +379,27 @@ def test_the_walking_budget_goes_on_from_the_wearers_earlier_session_that_day(cl
         second.stop()
         sub.undeclare()
         z.close()
+
+
+@pytest.mark.slow
+def test_the_simulated_days_treadmill_changes_speed_while_the_daemon_runs(clinic):
+    """The README's simulated day: `exo daemon sim --network --duration 0` and `exo daemon
+    treadmill V` from another shell; the daemon's speed estimate follows."""
+    endpoint, _, _, daemon = clinic
+    statuses: list[wire.Status] = []
+    with zenoh.open(make_config("client", [], [endpoint], False, 1000)) as z:
+        sub = z.declare_subscriber(wire.keys("exo1").status, lambda s: statuses.append(wire.decode_as(s.payload.to_bytes(), wire.Status)))
+        wait_for(lambda: any(s.speed is not None and abs(s.speed - 1.0) < 0.1 for s in statuses), 60, "walking at 1.0 m/s")
+        res = exo("daemon", "treadmill", "1.4", "--connect", endpoint)
+        assert res.returncode == 0 and "treadmill at 1.4 m/s (was 1)" in res.stdout, res.stdout + res.stderr
+        n = len(statuses)
+        wait_for(lambda: any(s.speed is not None and abs(s.speed - 1.4) < 0.1 for s in statuses[n:]), 60, "walking at 1.4 m/s")
+        for bad in ("5", "0", "nan"):
+            r = exo("daemon", "treadmill", bad, "--connect", endpoint)
+            assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+        raw = {"v": wire.PROTOCOL_VERSION, "type": "treadmill_set", "speed_mps": 99}  # past the command line: the daemon refuses it too
+        for r in z.get(wire.keys("exo1").treadmill, payload=json.dumps(raw).encode(), timeout=5):
+            reply = wire.decode_as(r.ok.payload.to_bytes(), wire.Reply)
+            assert not reply.ok and "speed_mps" in reply.error, reply
+        sub.undeclare()
+    assert any("treadmill: 1 -> 1.4 m/s" in ln for ln in daemon.lines)

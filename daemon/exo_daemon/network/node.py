@@ -80,11 +80,13 @@ class DaemonNode:
         table_path: Path | None = None,
         warnings: list[str] | None = None,
         tables: ProfileTables | None = None,
+        extra: dict[str, Callable[[bytes | None], bytes]] | None = None,
         **session_overrides: Unpack[SessionOptions],
     ) -> None:
         """The Zenoh side of one daemon; ``table_path`` is where table changes are saved,
         ``warnings`` the problems found at start (published in every status), ``tables`` every
         wearer's table (default: the active profile's table as the default table);
+        ``extra`` more queryables, by key under ``exo/<device>/`` (the simulated treadmill);
         ``session_overrides`` replace what ``cfg.network`` gives :func:`~exo_protocol.zenoh_session.open_zenoh`."""
         self.cfg = cfg
         self.net = cfg.network
@@ -108,6 +110,7 @@ class DaemonNode:
             cfg, loop, profile, self.trials, tables, self.table_path, self.event, self._status_dirty.set, self._table_dirty.set
         )
         self._session_overrides = session_overrides
+        self._extra = extra or {}
         self.session: zenoh.Session | None = None
         self._decl: list[Declaration] = []
         self._thread: threading.Thread | None = None
@@ -158,6 +161,7 @@ class DaemonNode:
             s.declare_queryable(self.keys.wearer, queryable(c.wearer, log, "cmd/wearer")),
             s.declare_queryable(self.keys.lease, queryable(c.lease_request, log, "cmd/lease")),
             s.liveliness().declare_subscriber(self.keys.laptop_alive, self._on_laptop, history=True),
+            *(s.declare_queryable(f"exo/{self.cfg.device_id}/{k}", queryable(h, log, k)) for k, h in self._extra.items()),
         ]
         self._pub_tel = s.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)
         self._pub_status = s.declare_publisher(self.keys.status, congestion_control=zenoh.CongestionControl.DROP)

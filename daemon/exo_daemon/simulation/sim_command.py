@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 from exo_daemon.cli import RunPlan, config_paths, positive_finite, serve, with_overrides
@@ -21,6 +22,7 @@ from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.outdoor_walk import ROUTES, Route, named_route
 from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from exo_daemon.stop_signals import StopSignals
+from exo_protocol import wire
 from exo_protocol.config_loader import build, config_file, to_dict
 from exo_protocol.profile import Profile
 from exo_protocol.seeds import seed_arg
@@ -99,6 +101,8 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
         return 0
     motors = SimulatedMotors(cfg, schedule, realtime=args.realtime, pace=args.pace)
     plan.walked = lambda: motors.distance
+    if isinstance(schedule, Treadmill) and not (args.realtime and cfg.simulation.realtime_motors == "process"):
+        plan.queryables["sim/treadmill"] = treadmill_handler(schedule)
     res = serve(plan, stop, motors)
     fig = SimFigures(**summary.figures(), deadline_misses=res.stats.deadline_misses, wall_s=res.wall_s, walked_m=res.walked_m)
     if args.summary_file:
@@ -106,6 +110,19 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
     print(json.dumps(fig, indent=1) if args.json else summary_text(fig))
     print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
     return 0
+
+
+def treadmill_handler(treadmill: Treadmill) -> Callable[[bytes | None], bytes]:
+    """The ``sim/treadmill`` command: a :class:`exo_protocol.wire.TreadmillSet` changes the
+    simulated treadmill's speed (the wearer walks it from the next step on)."""
+
+    def handle(payload: bytes | None) -> bytes:
+        msg = wire.decode_as(payload, wire.TreadmillSet)
+        before, treadmill.speed_mps = treadmill.speed_mps, msg.speed_mps
+        print(f"treadmill: {before:g} -> {msg.speed_mps:g} m/s", flush=True)
+        return wire.ok_reply(speed_mps=msg.speed_mps, before_mps=before)
+
+    return handle
 
 
 class SimFigures(RunFigures):
