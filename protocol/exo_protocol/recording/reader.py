@@ -4,12 +4,16 @@ raises :class:`RecordingError` with one line naming the file and the problem.
 
 The reader walks the file record by record (``mcap``'s stream reader, chunks emitted whole
 and checked against their CRC here), so it needs neither the summary nor the footer a
-clean close writes.
+clean close writes. A file is complete only when its footer and the closing magic bytes
+after it are whole and nothing follows them: a file that lacks only its last byte is cut.
+Every way a read stops early names the byte it stopped at (``ReadState.stop_byte``) and
+what was recovered before it.
 """
 
 from __future__ import annotations
 
 import json
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,9 +36,10 @@ class ReadState:
     """What reading found besides the messages: how the file ended, what it holds."""
 
     path: Path
-    complete: bool = False  # the footer was reached: closed cleanly
-    truncated: bool = False  # ended inside a record: cut off (crash, power cut)
+    complete: bool = False  # the footer and the closing magic were read, and the file ends there: closed cleanly
+    truncated: bool = False  # ended inside a record, or a record is damaged: cut off (crash, power cut, full disk)
     problem: str = ""  # why reading stopped early
+    stop_byte: int = 0  # the byte offset where the read stopped early (the start of the record it could not read)
     chunks: int = 0
     messages: int = 0
     bytes_read: int = 0
@@ -78,25 +83,36 @@ def iter_records(
     schemas: dict[int, Schema] = {}
     chans: dict[int, Channel] = {}
     converter = ch.Converter()  # expands the on-exo recorder's /wire/ channels
+    footer, footer_at, footer_rec = False, 0, Footer(0, 0, 0)
     try:
-        reader = StreamReader(f, emit_chunks=True, record_size_limit=1 << 30)
+        reader = StreamReader(f, emit_chunks=True, record_size_limit=1 << 30, validate_crcs=True)
         records = reader.records
         while True:
             try:
                 rec = next(records)
             except StopIteration:
+                end = f.tell()
+                if footer and end < st.size:
+                    st.truncated, st.stop_byte = True, end
+                    st.problem = f"{st.size - end} bytes follow the end of the recording at byte {end}"
+                elif footer and (bad := _summary_damage(f, footer_at, footer_rec)):
+                    st.truncated, st.stop_byte = True, footer_rec.summary_start
+                    st.problem = f"{bad} (corrupt between byte {footer_rec.summary_start} and {footer_at}; the chunks before were whole)"
+                else:
+                    st.complete = footer
                 break
             except (McapError, ValueError, EOFError, OSError, MemoryError, Exception) as err:  # noqa: BLE001 - any damage ends the read
-                st.truncated = True
-                st.problem = _describe(err)
+                st.truncated, st.stop_byte = True, st.bytes_read
+                what = "the file's closing magic bytes are cut or wrong" if footer else _describe(err)
+                st.problem = f"{what} (cut or corrupt at byte {st.bytes_read})"
                 break
-            st.bytes_read = f.tell()
+            start, st.bytes_read = st.bytes_read, f.tell()
             if isinstance(rec, Chunk):
                 try:
                     inner = breakup_chunk(rec, validate_crc=True)
                 except Exception as err:  # noqa: BLE001 - a damaged chunk
-                    st.truncated = True
-                    st.problem = f"chunk {st.chunks + 1} is damaged ({_describe(err)})"
+                    st.truncated, st.stop_byte, st.bytes_read = True, start, start
+                    st.problem = f"chunk {st.chunks + 1} is damaged ({_describe(err)}; corrupt at byte {start})"
                     break
                 st.chunks += 1
                 items: list[McapRecord] = list(inner)
@@ -124,7 +140,8 @@ def iter_records(
                         try:
                             msg = wire.decode(r.data, versions=wire.RECORDED_VERSIONS)
                         except wire.ProtocolError as err:
-                            raise RecordingError(f"{path}: a message on {c.topic} is not a wire message ({err})") from None
+                            raise RecordingError(f"{path}: a message on {c.topic} is not a wire message ({err});"
+                                                 f" corrupt in the record at byte {start}") from None
                         for topic, derived in converter.convert(msg, r.log_time / 1e9, r.publish_time / 1e9):
                             if topics is None or topic in topics:
                                 yield topic, r.log_time, derived
@@ -134,20 +151,34 @@ def iter_records(
                     try:
                         data = json.loads(r.data)
                     except ValueError:
-                        raise RecordingError(f"{path}: a message on {c.topic} is not JSON") from None
+                        raise RecordingError(f"{path}: a message on {c.topic} is not JSON: corrupt in the record at byte {start}") from None
                     yield c.topic, r.log_time, data
                 elif isinstance(r, DataEnd):
                     pass
                 elif isinstance(r, Footer):
-                    st.complete = True
-            if st.complete:
-                break
+                    footer = True  # complete once the closing magic after it is read whole
+                    footer_at, footer_rec = start, r
             if hasattr(rec, "profile") and not st.profile:
                 st.profile = getattr(rec, "profile", "")
     finally:
         f.close()
     if st.chunks == 0 and st.messages == 0 and not st.complete:
         raise RecordingError(f"{path}: no readable data ({st.problem or 'empty recording'})")
+
+
+def _summary_damage(f: BinaryIO, footer_at: int, footer: Footer) -> str:
+    """Why the summary (the indexes a clean close writes before the footer) does not match its
+    CRC, or '' if it does or has none. The CRC covers the summary and the footer's first fields."""
+    if footer.summary_crc == 0:
+        return ""
+    start = footer.summary_start or footer_at
+    if not 0 < start <= footer_at:
+        return f"the footer names a summary at byte {start}, outside the file"
+    f.seek(start)
+    covered = f.read(footer_at - start + 1 + 8 + 8 + 8)  # to the footer's summary_offset_start
+    if zlib.crc32(covered) != footer.summary_crc:
+        return "the summary's CRC does not match"
+    return ""
 
 
 def _describe(err: BaseException) -> str:
@@ -183,7 +214,8 @@ def describe(st: ReadState) -> str:
     if st.complete:
         how = "complete (closed cleanly)"
     elif st.truncated:
-        how = f"TRUNCATED: read up to its last complete chunk ({st.bytes_read} of {st.size} bytes; {st.problem})"
+        how = (f"TRUNCATED at byte {st.stop_byte} of {st.size}: {st.messages} messages in {st.chunks} chunks recovered,"
+               f" everything before that byte ({st.problem})")  # fmt: skip
     else:
         how = "not closed (no footer): read to its end"
     lines = [f"{st.path}: {how}", f"  {st.messages} messages in {st.chunks} chunks over {span:.1f} s"]

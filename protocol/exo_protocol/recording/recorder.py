@@ -87,7 +87,7 @@ class Recorder:
         """Create the file, write the header, the channels and the start metadata."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        w = Writer(self._file, chunk_size=self.chunk_bytes, compression=_COMPRESSION[self.compression])
+        w = Writer(self._file, chunk_size=self.chunk_bytes, compression=_COMPRESSION[self.compression], enable_data_crcs=True)
         w.start(profile=ch.PROFILE, library="exo-pbbo recorder")
         schema_ids: dict[str, int] = {}
         for c in ch.ALL:
