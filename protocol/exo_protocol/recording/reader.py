@@ -140,8 +140,9 @@ def iter_records(
                         try:
                             msg = wire.decode(r.data, versions=wire.RECORDED_VERSIONS)
                         except wire.ProtocolError as err:
-                            raise RecordingError(f"{path}: a message on {c.topic} is not a wire message ({err});"
-                                                 f" corrupt in the record at byte {start}") from None
+                            raise RecordingError(
+                                f"{path}: a message on {c.topic} is not a wire message ({err}); corrupt in the record at byte {start}"
+                            ) from None
                         for topic, derived in converter.convert(msg, r.log_time / 1e9, r.publish_time / 1e9):
                             if topics is None or topic in topics:
                                 yield topic, r.log_time, derived
