@@ -169,3 +169,54 @@ def realtime_as_deployed(cfg: ExoConfig) -> ExoConfig:
     d = to_dict(cfg)
     d["control"]["realtime_priority"] = 50
     return build(ExoConfig, d)
+
+
+class SmallDisk:
+    """A folder where writes fail once ``room`` bytes are used: a tmpfs of that size when this
+    process may mount one (root: ENOSPC, a full disk as it is), else the folder as it is and
+    RLIMIT_FSIZE at ``room`` in the children started with :attr:`preexec` (EFBIG once a file
+    would grow past it; SIGXFSZ ignored). ``EXO_TESTS_FULL_DISK=rlimit`` forces the second."""
+
+    def __init__(self, folder: Path, room: int) -> None:
+        self.dir, self.room = folder, room
+        self.kind = "rlimit"
+        folder.mkdir(parents=True, exist_ok=True)
+        if os.environ.get("EXO_TESTS_FULL_DISK") != "rlimit" and os.geteuid() == 0 and shutil.which("mount"):
+            res = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={room}", "tmpfs", str(folder)], capture_output=True)
+            if res.returncode == 0:
+                self.kind = "tmpfs"
+
+    def fill_up(self) -> None:
+        """No room left from now on: the tmpfs filled by a file, or the children's limit at the
+        size of the largest file there now (so any file that grows fails)."""
+        if self.kind == "tmpfs":
+            try:
+                with (self.dir / "filler").open("ab", buffering=0) as f:
+                    while True:
+                        f.write(b"\0" * 4096)
+            except OSError:
+                pass
+        else:
+            self.room = max([p.stat().st_size for p in self.dir.iterdir() if p.is_file()] + [0])
+
+    def preexec(self) -> None:
+        if self.kind == "rlimit":
+            import resource
+
+            signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+            resource.setrlimit(resource.RLIMIT_FSIZE, (self.room, self.room))
+
+    def free(self) -> None:
+        """Room again (the filler gone, no limit for children started afterwards)."""
+        (self.dir / "filler").unlink(missing_ok=True)
+        self.kind = "free" if self.kind == "rlimit" else self.kind
+
+    def close(self) -> None:
+        if self.kind == "tmpfs":
+            subprocess.run(["umount", "-l", str(self.dir)], capture_output=True)
+
+    def __enter__(self) -> "SmallDisk":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -42,6 +42,7 @@ from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.stop_signals import StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
+from exo_protocol import wire
 from exo_protocol.config_loader import ConfigError, build, config_file, to_dict
 from exo_protocol.zenoh_session import ZenohUnavailable
 
@@ -123,20 +124,31 @@ def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
                 node.close()
             if recorder is not None:
                 recorder.close()
+                if recorder.stopped:
+                    print(f"warning: {recorder.stopped}; the daemon went on assisting without it", file=sys.stderr, flush=True)
         walked = plan.walked() if plan.walked is not None else math.nan
     return RunResult(stats, wall, walked)
 
 
 def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
-    """The optional on-exo recording: everything the node publishes, to ``plan.record``."""
+    """The optional on-exo recording: everything the node publishes, to ``plan.record``.
+
+    A recording is never worth the assistance: a file that cannot be written (a full disk, a
+    folder that cannot be made) is a warning, in the status too, and the daemon runs without
+    it; one that fails later stops by itself and says so in the status events."""
     if plan.record is None or node is None:
         return None
     from exo_protocol.recording.recorder import Recorder
 
+    rec = Recorder(plan.record, compression="lz4", metadata={"device_id": plan.cfg.device_id, "recorded_on": "exo"})
     try:
-        rec = Recorder(plan.record, compression="lz4", metadata={"device_id": plan.cfg.device_id, "recorded_on": "exo"}).start()
+        rec.start()
     except OSError as err:
-        raise ValueError(f"--record {plan.record}: {err.strerror or err}") from None
+        why = f"--record: {err}; the daemon runs without recording"
+        print(f"warning: {why}", file=sys.stderr, flush=True)
+        node.warnings.append(why[: wire.MAX_TEXT])
+        return None
+    rec.on_stop = node.event
     node.recorder = rec
     return rec
 

@@ -16,7 +16,7 @@ from pathlib import Path
 from exo_pbbo.session.daemon_link import LeaseLost
 from exo_pbbo.session.runner import Comparison, SessionRunner
 from exo_pbbo.session.service import DaemonUnavailable, ServiceSettings, SessionService, SessionStopped
-from exo_pbbo.session.store import SessionStore, StoreCorrupt, backups, check_store
+from exo_pbbo.session.store import SessionStore, StoreCorrupt, StoreUnwritable, backups, check_store
 from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_pbbo.wearers import KINDS, SimulatedWearer
 from exo_protocol import wire
@@ -145,6 +145,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                 f"error: the session no longer holds the exo ({err}); {stored} votes stored, resume with the same command", file=sys.stderr
             )
             return 4
+        except StoreUnwritable as err:
+            stored = runner.votes_stored if runner is not None else 0
+            print(f"error: the vote could not be stored: {err}; {stored} votes are stored, resume with the same command", file=sys.stderr)
+            return 2
         except (KeyboardInterrupt, SessionStopped):
             stored = runner.votes_stored if runner is not None else 0
             print(f"\nstopped: {stored} votes stored; run the same command again to resume", file=sys.stderr)
@@ -287,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         commands = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "export": cmd_export, "report": cmd_report}
         return (commands | {"check": cmd_check, "restore": cmd_restore})[args.cmd](args)
-    except StoreCorrupt as err:
+    except (StoreCorrupt, StoreUnwritable) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except (ConfigError, KeyError, ValueError) as err:

@@ -7,13 +7,16 @@ so a vote sent twice is stored once.
 A store is checked before anything is written to it (:func:`check_store`: a file, an
 SQLite database, ``PRAGMA quick_check`` clean, the tables this code expects); one that
 fails is refused with :class:`StoreCorrupt`, which names the problem and the way out,
-and is never written to. Each finished session leaves a backup copy beside the store
+and is never written to. A write the disk refuses (full, an I/O error, read-only) raises
+:class:`StoreUnwritable`, naming the store and the reason: SQLite rolls that write back, so
+everything committed before stays stored and the store stays whole. Each finished session leaves a backup copy beside the store
 (``<store>.backup-<time>``, the newest few kept), which ``exo session restore`` puts back.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import sqlite3
 import threading
 import time
@@ -23,6 +26,8 @@ from typing import Any
 
 from exo_protocol import wire
 from exo_protocol.seeds import check_seed
+
+log = logging.getLogger("exo.session")
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS wearers (
@@ -119,6 +124,42 @@ class StoreCorrupt(RuntimeError):
     """The store cannot be trusted; ``str()`` says why and how to get back to work."""
 
 
+class StoreUnwritable(RuntimeError):
+    """A write to the store failed (a full disk, an I/O error, a read-only file): that write
+    is not stored, everything committed before is; ``str()`` says which store and why."""
+
+
+#: SQLite's primary result codes for a store that cannot take a write now.
+_UNWRITABLE = {8: "the store is read-only", 10: "a disk I/O error", 13: "the disk is full", 14: "its file cannot be opened"}
+
+
+class _Connection(sqlite3.Connection):
+    """An SQLite connection whose failed writes say what happened (:class:`StoreUnwritable`)."""
+
+    store_path = ""
+
+    def execute(self, sql: str, parameters: Any = (), /) -> sqlite3.Cursor:
+        try:
+            return super().execute(sql, parameters)
+        except sqlite3.OperationalError as err:
+            raise self._unwritable(err) from None
+
+    def executescript(self, sql_script: str, /) -> sqlite3.Cursor:
+        try:
+            return super().executescript(sql_script)
+        except sqlite3.OperationalError as err:
+            raise self._unwritable(err) from None
+
+    def _unwritable(self, err: sqlite3.OperationalError) -> Exception:
+        code = getattr(err, "sqlite_errorcode", 0) & 0xFF
+        if code not in _UNWRITABLE:
+            return err
+        return StoreUnwritable(
+            f"session store {self.store_path} cannot be written ({_UNWRITABLE[code]}: {err}): this change was not stored;"
+            " everything stored before is intact. Free space (or fix the disk) and run the command again"
+        )
+
+
 def backups(path: Path) -> list[Path]:
     """The store's backup copies, newest first."""
     return sorted(path.parent.glob(f"{path.name}.backup-*"), reverse=True)
@@ -181,15 +222,20 @@ class SessionStore:
         if why is not None:
             raise _refusal(self.path, why)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=FULL")
-        self._db.execute("PRAGMA foreign_keys=ON")
-        self._db.executescript(SCHEMA)
-        for table, column, decl in MIGRATIONS:
-            have = {r[1] for r in self._db.execute(f"PRAGMA table_info({table})")}
-            if column not in have:
-                self._db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {decl}")
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, factory=_Connection)
+        self._db.store_path = str(self.path)
+        try:
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=FULL")
+            self._db.execute("PRAGMA foreign_keys=ON")
+            self._db.executescript(SCHEMA)
+            for table, column, decl in MIGRATIONS:
+                have = {r[1] for r in self._db.execute(f"PRAGMA table_info({table})")}
+                if column not in have:
+                    self._db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {decl}")
+        except BaseException:
+            self._db.close()
+            raise
         self._lock = threading.Lock()
 
     def close(self) -> None:
@@ -352,17 +398,24 @@ class SessionStore:
                 "UPDATE sessions SET status = 'done', finished = ?, va = ?, best = ? WHERE id = ?",
                 (time.time(), None if va is None else float(va), json.dumps([float(v) for v in best]), session_id),
             )
-        self.backup()
+        try:
+            self.backup()
+        except StoreUnwritable as err:  # the session is stored: only its spare copy is missing
+            log.warning("%s", err)
 
     def backup(self) -> Path:
         """A consistent copy of the store beside it (SQLite's online backup); the newest few are kept."""
         dest = self.path.with_name(f"{self.path.name}.backup-{time.strftime('%Y%m%d-%H%M%S')}-{time.time_ns() % 1_000_000:06d}")
         with self._lock:
-            target = sqlite3.connect(dest)
             try:
-                self._db.backup(target)
-            finally:
-                target.close()
+                target = sqlite3.connect(dest)
+                try:
+                    self._db.backup(target)
+                finally:
+                    target.close()
+            except sqlite3.OperationalError as err:
+                dest.unlink(missing_ok=True)
+                raise StoreUnwritable(f"no backup copy of session store {self.path} was made ({err}): the store itself is intact") from None
         for old in backups(self.path)[BACKUPS_KEPT:]:
             old.unlink(missing_ok=True)
         return dest

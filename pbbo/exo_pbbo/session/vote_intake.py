@@ -15,6 +15,7 @@ from exo_pbbo.session.controls import Controls
 from exo_pbbo.session.interrupts import SessionStopped
 from exo_pbbo.session.progress import Progress
 from exo_pbbo.session.runner import Comparison, SessionRunner
+from exo_pbbo.session.store import StoreUnwritable
 from exo_protocol import wire
 
 #: Walks an option ("A" or "B") of the comparison waiting for its vote again, as the wearer asked.
@@ -69,7 +70,10 @@ class PanelVotes:
                 missing = " and ".join(o for o in ("A", "B") if o not in walked)
                 why = f"vote refused: walk option {missing} first (the daemon has not confirmed it walked)"
                 raise wire.Refused(wire.Code.NOT_READY, why)
-        stored, dup = self.intake.record(msg.vote_id, msg.iteration, msg.choice)
+        try:
+            stored, dup = self.intake.record(msg.vote_id, msg.iteration, msg.choice)
+        except StoreUnwritable as err:  # nothing stored: the same vote may be sent again once the disk has room
+            raise wire.Refused(wire.Code.INTERNAL, f"the vote could not be stored: {err}") from None
         if stored:
             self._stored.put(msg.iteration)
         return wire.encode(wire.VoteAck(ok=True, stored=stored, duplicate=dup))

@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from exo_pbbo.session.store import WEARER_FIELDS, SessionStore, StoreCorrupt
+from exo_pbbo.session.store import WEARER_FIELDS, SessionStore, StoreCorrupt, StoreUnwritable
 from exo_protocol import wire
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
 
@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with SessionStore(args.store) as store:
             return commands[args.cmd](store, args)
-    except (KeyError, ValueError, StoreCorrupt) as err:
+    except (KeyError, ValueError, StoreCorrupt, StoreUnwritable) as err:
         print(f"error: {str(err).strip(chr(39)) if isinstance(err, KeyError) else err}", file=sys.stderr)
         return 2
     except (NoAnswer, ZenohUnavailable) as err:

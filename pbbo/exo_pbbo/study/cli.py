@@ -112,7 +112,7 @@ def cmd_record(args: argparse.Namespace, stop: _Stop) -> int:
                 hr_th = _hr_thread(args.hr, args.hr_replay, args.hr_pace, hr_bridge, stop.event, args.hr_retries)
             print(f"recording device '{args.device_id}' ({', '.join(connect)}) to {args.out}; Ctrl-C stops", flush=True)
             t_end = None if args.duration is None else time.monotonic() + args.duration
-            while not stop.event.is_set() and (t_end is None or time.monotonic() < t_end):
+            while not stop.event.is_set() and not rec.stopped and (t_end is None or time.monotonic() < t_end):
                 stop.event.wait(0.2)
             stop.event.set()
             if hr_th is not None:
@@ -130,6 +130,9 @@ def cmd_record(args: argparse.Namespace, stop: _Stop) -> int:
     got = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
     print(f"recorded {rec.messages} messages to {args.out} ({got or 'nothing arrived: is the daemon running, the endpoint right?'});"
           f" dropped {rec.dropped}, refused {rec.rejected}", flush=True)  # fmt: skip
+    if rec.stopped:
+        print(f"error: {rec.stopped}", file=sys.stderr)
+        return 2
     if hr_th is not None and getattr(hr_th, "errors", None):
         print(f"error: heart rate: {hr_th.errors[0]}", file=sys.stderr)  # type: ignore[attr-defined]
         return 2

@@ -11,6 +11,12 @@ loses at most the last ``flush_s`` of data; :func:`exo_protocol.recording.reader
 reads such a file up to its last complete chunk. A clean :meth:`Recorder.close` writes the
 MCAP summary (indexes, statistics) as usual.
 
+A write that fails (a full disk, an I/O error, a file-size limit) stops the recording, never
+its caller: the error is kept in :attr:`Recorder.stopped` (one line: the file, the reason, the
+bytes on disk), ``on_stop`` is told once, what arrives afterwards is counted as dropped, and
+:meth:`Recorder.close` closes the file without writing more. The file then reads as cut at
+its last whole chunk.
+
 Nothing here imports ``pbbo`` or ``ui``: the daemon can record to its own disk with it.
 """
 
@@ -23,6 +29,7 @@ import queue
 import socket
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -33,6 +40,13 @@ from exo_protocol import wire
 from exo_protocol.recording import channels as ch
 
 log = logging.getLogger("exo.recording")
+
+
+class RecordingWriteError(OSError):
+    """The recording's file cannot be written (at start); ``str()`` is one line naming the file and why."""
+
+    def __str__(self) -> str:
+        return str(self.strerror)
 
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
@@ -81,12 +95,27 @@ class Recorder:
         self.dropped = 0  # wire messages dropped at a full queue
         self.rejected = 0  # wire messages the decoder refused (counted by the Zenoh side)
         self.last_error = ""
+        self.stopped = ""  # why the recording stopped early ('' while it runs): a write failed
+        self.on_stop: Callable[[str], None] | None = None  # told ``stopped`` once, from the writer's thread
 
     # --- lifetime -----------------------------------------------------------------------
     def start(self) -> Recorder:
         """Create the file, write the header, the channels and the start metadata."""
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+            self._begin()
+        except OSError as err:
+            if self._file is not None:
+                self._close_file()
+            raise RecordingWriteError(err.errno, f"{self.path}: the recording cannot be written: {err.strerror or err}") from None
+        if self.threaded:
+            self._thread = threading.Thread(target=self._run, name="exo-recorder", daemon=True)
+            self._thread.start()
+        return self
+
+    def _begin(self) -> None:
+        assert self._file is not None
         w = Writer(self._file, chunk_size=self.chunk_bytes, compression=_COMPRESSION[self.compression], enable_data_crcs=True)
         w.start(profile=ch.PROFILE, library="exo-pbbo recorder")
         schema_ids: dict[str, int] = {}
@@ -101,12 +130,9 @@ class Recorder:
             self._ids[ch.WIRE_PREFIX + t] = w.register_channel(ch.WIRE_PREFIX + t, MessageEncoding.JSON, wid)
         start = {"wall_s": f"{time.time():.6f}", "monotonic_s": f"{time.monotonic():.6f}", "host": socket.gethostname()}
         w.add_metadata("recording", start | self.metadata)
+        self._file.flush()  # the header on disk now: a disk already full is told at start
         self._writer = w
         self._last_flush = self._last_health = time.monotonic()
-        if self.threaded:
-            self._thread = threading.Thread(target=self._run, name="exo-recorder", daemon=True)
-            self._thread.start()
-        return self
 
     def close(self) -> None:
         """Write what is queued, the summary and the footer; close the file."""
@@ -116,15 +142,47 @@ class Recorder:
         if self._thread is not None:
             self._thread.join(timeout=30)
         with self._lock:
-            self._drain()
-            self._health(time.time(), time.monotonic())
-            self._writer.finish()
-            assert self._file is not None  # opened with the writer
-            self._file.flush()
-            if self.fsync:
-                os.fsync(self._file.fileno())
-            self._file.close()
+            if not self.stopped:
+                try:
+                    self._drain()
+                    self._health(time.time(), time.monotonic())
+                    self._writer.finish()
+                    assert self._file is not None  # opened with the writer
+                    self._file.flush()
+                    if self.fsync:
+                        os.fsync(self._file.fileno())
+                except OSError as err:
+                    self._fail(err)
+            self._close_file()
             self._writer = None
+
+    def _close_file(self) -> None:
+        assert self._file is not None
+        try:
+            self._file.close()
+        except OSError:  # the buffered tail could not be written either: the file is cut there
+            pass
+
+    def _fail(self, err: OSError) -> None:
+        """Stop the recording after a failed write (called with the lock held)."""
+        if self.stopped:
+            return
+        try:
+            size = os.fstat(self._file.fileno()).st_size if self._file is not None else 0
+        except (OSError, ValueError):
+            size = 0
+        self.stopped = (f"{self.path}: recording stopped: {err.strerror or err}; the file keeps the {size} bytes written before"
+                        " (`exo recording info` reads it up to its last whole chunk)")  # fmt: skip
+        self.last_error = self.stopped[:300]
+        with self._queue.mutex:  # what is queued cannot be written: counted as dropped
+            self.dropped += len(self._queue.queue)
+            self._queue.queue.clear()
+        log.error("%s", self.stopped)
+        if self.on_stop is not None:
+            try:
+                self.on_stop(self.stopped)
+            except Exception:  # noqa: BLE001 - whoever listens must not break the recorder
+                log.error("recording: on_stop failed")
 
     def __enter__(self) -> Recorder:
         return self.start()
@@ -181,11 +239,14 @@ class Recorder:
     def _put(self, item: tuple[Any, ...]) -> bool:
         if self._writer is None:
             raise RuntimeError("the recorder is not started (or already closed)")
+        if self.stopped:
+            self.dropped += 1
+            return False
         if not self.threaded:
             with self._lock:
                 self._handle(item)
                 self._maybe_flush()
-            return True
+            return not self.stopped
         try:
             self._queue.put_nowait(item)
             return True
@@ -195,7 +256,7 @@ class Recorder:
 
     # --- the writer ---------------------------------------------------------------------
     def _run(self) -> None:
-        while not self._stop.is_set():
+        while not self._stop.is_set() and not self.stopped:
             try:
                 item = self._queue.get(timeout=0.1)
             except queue.Empty:
@@ -208,7 +269,7 @@ class Recorder:
 
     def _drain(self, max_items: int | None = None) -> None:
         n = 0
-        while max_items is None or n < max_items:
+        while (max_items is None or n < max_items) and not self.stopped:
             try:
                 item = self._queue.get_nowait()
             except queue.Empty:
@@ -217,6 +278,9 @@ class Recorder:
             n += 1
 
     def _handle(self, item: tuple[Any, ...]) -> None:
+        if self.stopped:
+            self.dropped += 1
+            return
         try:
             if item[0] == "raw":
                 _, mtype, payload, wall_ns, mono_ns = item
@@ -230,8 +294,10 @@ class Recorder:
                     self._add(topic, rec)
             else:
                 self._add(item[1], item[2])
-        except Exception as err:  # a record that cannot be written must not stop the recording
-            log.exception("recording: a message could not be written")
+        except OSError as err:  # the file cannot be written (full disk, I/O error): the recording stops
+            self._fail(err)
+        except Exception as err:  # a record that cannot be converted must not stop the recording
+            log.error("recording: a message could not be written: %s: %s", type(err).__name__, str(err)[:300])
             self.last_error = f"write failed: {err}"[:300]
 
     def _add(self, topic: str, rec: dict[str, Any]) -> None:
@@ -247,17 +313,24 @@ class Recorder:
                                       "last_error": self.last_error, "t_wall": wall, "recv_wall": wall, "recv_mono": mono})  # fmt: skip
 
     def _maybe_flush(self) -> None:
+        if self.stopped:
+            return
         now = time.monotonic()
-        if self.threaded and now - self._last_health >= self.health_every_s:
-            self._last_health = now
-            self._health(time.time(), now)
-        if now - self._last_flush >= self.flush_s:
-            self._last_flush = now
-            self.flush()
+        try:
+            if self.threaded and now - self._last_health >= self.health_every_s:
+                self._last_health = now
+                self._health(time.time(), now)
+            if now - self._last_flush >= self.flush_s:
+                self._last_flush = now
+                self.flush()
+        except OSError as err:
+            self._fail(err)
 
     def flush(self) -> None:
-        """Close the chunk in progress and put it on disk (``fsync`` unless disabled)."""
+        """Close the chunk in progress and put it on disk (``fsync`` unless disabled); an
+        ``OSError`` if the file cannot be written."""
         assert self._writer is not None and self._file is not None
         self._writer.flush()
+        self._file.flush()
         if self.fsync:
             os.fsync(self._file.fileno())
