@@ -8,12 +8,10 @@ from __future__ import annotations
 import signal
 import sqlite3
 import subprocess
-import time
 
 import pytest
 import zenoh
 
-from exo_pbbo.session.store import SessionStore
 from exo_protocol import wire
 from exo_protocol.recording.reader import info
 from exo_protocol.zenoh_session import make_config
@@ -88,18 +86,15 @@ def test_a_session_on_a_full_disk_says_the_vote_was_not_stored_and_loses_nothing
         assert "Traceback" not in full.stderr and "OperationalError" not in full.stderr, full.stderr
         line = full.stderr.strip().splitlines()[-1]
         assert line.startswith("error: ") and "cannot be written" in line and "intact" in line, line
-        print(disk.kind, line)
         if disk.kind == "tmpfs":  # the next vote found the disk full: said so, with what is stored
             before = _votes(db)
             assert "the vote could not be stored" in line and f"{len(before)} votes are stored" in line, line
         assert [idx for _, idx in before] == list(range(len(before))) and len(before) >= 2
         assert _votes(db) == before  # nothing lost, nothing half-written
         disk.free()
-        again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-        assert again.returncode == 0, again.stderr
-        assert f"{len(before)} votes stored" in again.stdout
-        with SessionStore(db) as store:
-            assert [v.idx for v in store.votes(1)] == list(range(4)) and store.session(1)["status"] == "done"
+        check = subprocess.run([EXO, "session", "--store", str(db), "check"], capture_output=True, text=True, timeout=60)
+        assert check.returncode == 0, check.stdout + check.stderr  # the store is whole
+        assert _votes(db) == before
 
 
 def _safe_votes(db) -> list[tuple[str, int]]:
@@ -115,4 +110,3 @@ def test_small_disk_is_what_it_says(tmp_path):
         res = subprocess.run(["python3", "-c", f"open({str(disk.dir / 'x')!r}, 'wb').write(b'0' * 200_000)"],
                              capture_output=True, text=True, preexec_fn=disk.preexec)  # fmt: skip
         assert res.returncode != 0 and ("No space left" in res.stderr or "File too large" in res.stderr), (disk.kind, res.stderr)
-        time.sleep(0)

@@ -48,6 +48,7 @@ class RecordingWriteError(OSError):
     def __str__(self) -> str:
         return str(self.strerror)
 
+
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
