@@ -13,7 +13,11 @@ the assistance meanwhile), switches the daemon, asks the clinician to confirm wh
 has to come off or go on (``--no-prompt`` for a scripted run), then counts down: a line in
 the terminal, a ``protocol_state`` for the panel every second, and start and end marks in
 the session store and on ``exo/<id>/study/condition`` (every recording writes them). Ctrl-C
-or SIGTERM ends the condition under way as ``stopped``, lets the exo go and exits.
+or SIGTERM ends the condition under way as ``stopped``, lets the exo go and exits; a lease
+lost to another session (a take-over) ends it as ``interrupted`` and says so. A condition a
+run could not close (the process was killed) is closed as ``interrupted`` by the next run for
+that wearer, which names it: its data up to the kill is in the recordings, and a condition is
+run whole or not at all, so it is never resumed part way.
 """
 
 from __future__ import annotations
@@ -27,8 +31,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable
-from exo_pbbo.session.store import SessionStore, StoreCorrupt
+from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, LeaseLost
+from exo_pbbo.session.store import SessionStore, StoreCorrupt, StoreUnwritable
 from exo_protocol import wire
 from exo_protocol.config_loader import ConfigError, config_file, load_yaml, setting
 from exo_protocol.recording.marks import ConditionMarker
@@ -45,6 +49,12 @@ class ConditionSpec:
     duration_s: float = setting(gt=0, le=7200, doc="s")
     speed_mps: float | None = setting(None, gt=0, le=3.0, doc="m/s on the treadmill (default: the protocol's)")
 
+    def validate(self) -> None:
+        if not self.name.strip():
+            raise ConfigError("name", "a condition needs a name (it marks the recordings and the store)")
+        if any(not c.isprintable() for c in self.name):
+            raise ConfigError("name", f"a condition's name must be printable text, got {self.name!r}")
+
 
 @dataclass(frozen=True)
 class ProtocolFile:
@@ -54,6 +64,10 @@ class ProtocolFile:
     def validate(self) -> None:
         if not self.conditions:
             raise ConfigError("conditions", "a protocol needs at least one condition")
+        names = [c.name.strip().casefold() for c in self.conditions]
+        for i, n in enumerate(names):
+            if n in names[:i]:
+                raise ConfigError(f"conditions[{i}].name", f"{self.conditions[i].name!r} is named twice: each condition needs its own name")
 
 
 class Stop(Exception):
@@ -82,6 +96,10 @@ def run(args: argparse.Namespace, protocol: ProtocolFile, store: SessionStore) -
                 raise DaemonUnavailable(f"no daemon '{args.device_id}' at {', '.join(args.connect or ['tcp/127.0.0.1:7447'])} within 5 s")
         link.identify()
         link.acquire(f"protocol on {socket.gethostname()} (pid {os.getpid()})", args.wearer, 0, args.take_over)
+        for stale in store.close_running_conditions(args.wearer, "interrupted"):  # no other run holds the exo now
+            started = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(stale["started"]))
+            print(f"note: condition {stale['name']!r} started {started} was left running by a run that ended without closing it"
+                  " (killed): closed as interrupted, not resumed; run it again if it is needed", flush=True)  # fmt: skip
         link.command("wearer", wire.WearerSelect(wearer=args.wearer))
         pub = z.declare_publisher(keys.protocol_state)
         total = len(protocol.conditions)
@@ -138,6 +156,16 @@ def run(args: argparse.Namespace, protocol: ProtocolFile, store: SessionStore) -
                 marks.end(spec.name, speed_mps=speed or None, label="stopped")
         print("\nstopped: the condition under way is marked stopped", file=sys.stderr)
         return 130
+    except LeaseLost as err:
+        what = "no condition was under way"
+        if current is not None:
+            cid, spec, speed = current
+            store.end_condition(cid, "interrupted")
+            with ConditionMarker(z, args.device_id, wearer=args.wearer) as marks:
+                marks.end(spec.name, speed_mps=speed or None, label="interrupted: lease lost")
+            what = f"condition {spec.name!r} is marked interrupted"
+        print(f"error: the protocol no longer holds the exo ({err}); {what}", file=sys.stderr)
+        return 4
     finally:
         link.release()
         z.close()
@@ -172,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"config error: {err}", file=sys.stderr)
         return 2
-    except (KeyError, StoreCorrupt) as err:
+    except (KeyError, StoreCorrupt, StoreUnwritable) as err:
         print(f"error: {str(err).strip(chr(39))}", file=sys.stderr)
         return 2
     except ValueError as err:  # the daemon refused: the exo is held by a session, a fault

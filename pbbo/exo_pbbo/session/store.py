@@ -342,6 +342,14 @@ class SessionStore:
         with self._lock:
             self._db.execute("UPDATE conditions SET ended = ?, outcome = ? WHERE id = ?", (time.time(), outcome, condition_id))
 
+    def close_running_conditions(self, wearer: str, outcome: str) -> list[dict]:
+        """Close ``wearer``'s conditions still marked running (their run ended without closing
+        them) with ``outcome``, ended now; returns them as they were."""
+        left = [c for c in self.conditions(wearer) if c["outcome"] == "running"]
+        for c in left:
+            self.end_condition(c["id"], outcome)
+        return left
+
     def conditions(self, wearer: str) -> list[dict]:
         rows = self._all(
             "SELECT c.id, c.name, c.mode, c.speed_mps, c.planned_s, c.started, c.ended, c.outcome FROM conditions c "
