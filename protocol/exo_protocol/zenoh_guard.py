@@ -54,19 +54,29 @@ def _payload(x: zenoh.Query | zenoh.Sample) -> bytes | None:
     return None if p is None else p.to_bytes()
 
 
+def source_zid(query: zenoh.Query) -> str:
+    """The Zenoh id of the session a query says it comes from (its source info), '' if it says none.
+
+    The querier sets it: in peer mode it is a claim, not a proof (see the README's security section)."""
+    info = query.source_info
+    return "" if info is None else str(info.source_id.zid)
+
+
 def queryable(
-    handler: Callable[[bytes | None], bytes],
+    handler: Callable[..., bytes],
     log: logging.Logger,
     what: str,
     refuse: Callable[[BaseException], bytes] = wire.error_reply,
+    with_source: bool = False,
 ) -> Callable[[zenoh.Query], None]:
     """A queryable callback: every query gets ``handler``'s reply or ``refuse(err)``, the
-    refusal ``err`` stands for (:func:`exo_protocol.wire.refusal`)."""
+    refusal ``err`` stands for (:func:`exo_protocol.wire.refusal`). ``handler(payload)``, or
+    ``handler(payload, source)`` with ``with_source`` (``source``: :func:`source_zid`)."""
     note = _RateLimitedLog(log, what)
 
     def on_query(query: zenoh.Query) -> None:
         try:
-            reply = handler(_payload(query))
+            reply = handler(_payload(query), source_zid(query)) if with_source else handler(_payload(query))
         except ValueError as err:  # refused on its merits: malformed, out of bounds, wrong state
             note(logging.INFO, f"refused: {err}")
             reply = refuse(err)

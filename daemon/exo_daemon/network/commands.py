@@ -5,7 +5,9 @@ are checked values already), applies the daemon's own rules once (:class:`Profil
 a profile, :class:`ProfileTable` for a table, the lease, the supervisor's state) and either
 applies it or raises :class:`exo_protocol.wire.Refused` with a code and a sentence saying why,
 having changed nothing; :func:`exo_protocol.zenoh_guard.queryable` turns that into the refusal
-the querier reads.
+the querier reads. The handlers a lease guards also get the Zenoh id the query says it comes
+from (``source``, '' if none): a lease is bound to the session that took it
+(:mod:`exo_daemon.network.lease`).
 """
 
 from __future__ import annotations
@@ -67,11 +69,11 @@ class Commands:
         self.event(why)
         self.table_changed()
 
-    def apply(self, payload: bytes | None) -> bytes:
+    def apply(self, payload: bytes | None, source: str = "") -> bytes:
         msg = wire.decode_as(payload, wire.Apply)
         if msg.mode != "off":  # turning assistance off is never refused
             self._refuse_in_fault()
-            self.lease.check(msg.lease, f"apply {msg.mode}")
+            self.lease.check(msg.lease, f"apply {msg.mode}", source)
         trial_id = ""
         if msg.mode == "trial":
             assert msg.params is not None  # Apply.validate
@@ -86,13 +88,13 @@ class Commands:
         self.changed()
         return wire.ok_reply(mode=msg.mode, trial_id=trial_id)
 
-    def table(self, payload: bytes | None) -> bytes:
+    def table(self, payload: bytes | None, source: str = "") -> bytes:
         msg = wire.decode(payload, (wire.TableGet, wire.TableSet))
         if isinstance(msg, wire.TableGet):
             wearer = self.tables.selected if msg.wearer is None else msg.wearer
             return self._table_reply(wearer)
         assert isinstance(msg, wire.TableSet)
-        self.lease.check(msg.lease, f"a change of {msg.wearer or 'the default'} table")
+        self.lease.check(msg.lease, f"a change of {msg.wearer or 'the default'} table", source)
         held = self.lease.current()
         if held is not None and held.wearer and msg.wearer != held.wearer:
             raise wire.Refused(
@@ -128,9 +130,9 @@ class Commands:
         t = self.tables
         return wire.Table(rows=list(t.table_for(t.selected).rows), wearer=t.selected, wearers=sorted(t.wearers))
 
-    def wearer(self, payload: bytes | None) -> bytes:
+    def wearer(self, payload: bytes | None, source: str = "") -> bytes:
         msg = wire.decode_as(payload, wire.WearerSelect)
-        self.lease.check(msg.lease, f"selecting {msg.wearer or 'no wearer'}")
+        self.lease.check(msg.lease, f"selecting {msg.wearer or 'no wearer'}", source)
         with self._tables_lock:
             if msg.wearer != self.tables.selected:
                 own = self.tables.table_for(msg.wearer)
@@ -139,9 +141,9 @@ class Commands:
         self.changed()
         return wire.ok_reply(wearer=msg.wearer)
 
-    def lease_request(self, payload: bytes | None) -> bytes:
+    def lease_request(self, payload: bytes | None, source: str = "") -> bytes:
         msg = wire.decode_as(payload, wire.LeaseRequest)
-        detail = self.lease.request(msg)
+        detail = self.lease.request(msg, source)
         self.changed()
         return wire.ok_reply(**detail)
 

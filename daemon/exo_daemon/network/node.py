@@ -150,13 +150,13 @@ class DaemonNode:
         c = self.commands
         self._decl = [
             s.liveliness().declare_token(self.keys.alive),
-            s.declare_queryable(self.keys.apply, queryable(c.apply, log, "cmd/apply")),
-            s.declare_queryable(self.keys.table, queryable(c.table, log, "cmd/table")),
+            s.declare_queryable(self.keys.apply, queryable(c.apply, log, "cmd/apply", with_source=True)),
+            s.declare_queryable(self.keys.table, queryable(c.table, log, "cmd/table", with_source=True)),
             s.declare_queryable(self.keys.state, queryable(c.state, log, "cmd/state")),
             s.declare_queryable(self.keys.estop, queryable(c.estop, log, "cmd/estop")),
             s.declare_queryable(self.keys.trial, queryable(c.trial, log, "cmd/trial")),
-            s.declare_queryable(self.keys.wearer, queryable(c.wearer, log, "cmd/wearer")),
-            s.declare_queryable(self.keys.lease, queryable(c.lease_request, log, "cmd/lease")),
+            s.declare_queryable(self.keys.wearer, queryable(c.wearer, log, "cmd/wearer", with_source=True)),
+            s.declare_queryable(self.keys.lease, queryable(c.lease_request, log, "cmd/lease", with_source=True)),
             s.liveliness().declare_subscriber(self.keys.laptop_alive, self._on_laptop, history=True),
         ]
         self._pub_tel = s.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)

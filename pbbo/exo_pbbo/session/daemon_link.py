@@ -85,6 +85,11 @@ class DaemonLink:
         self._renewer: threading.Thread | None = None
         self._stop_renewing = threading.Event()
         self._holder: tuple[str, str, int] = ("", "", 0)
+        # Every query names this Zenoh session as its source: the daemon binds the lease to it,
+        # so the token is of no use from another session (exo_daemon.network.lease).
+        self._source_id = session.declare_querier(keys.lease).id
+        self._sn = 0
+        self._sn_lock = threading.Lock()
 
     # --- the lease ---------------------------------------------------------------------
     def acquire(self, holder: str, wearer: str, session_id: int, take_over: bool = False) -> None:
@@ -189,7 +194,11 @@ class DaemonLink:
         answer: wire.Message | None = None
         try:
             key_expr, payload = getattr(self.keys, key), wire.encode(msg)
-            replies = list(self.z.get(key_expr, payload=payload, target=ALL, consolidation=NO_CONSOLIDATION, timeout=self.timeout_s))
+            with self._sn_lock:
+                self._sn += 1
+                source = zenoh.SourceInfo(self._source_id, self._sn)
+            t = self.timeout_s
+            replies = list(self.z.get(key_expr, payload=payload, target=ALL, consolidation=NO_CONSOLIDATION, timeout=t, source_info=source))
         except zenoh.ZError as err:  # this laptop's Zenoh session is closed (shutting down)
             raise DaemonUnavailable(f"{key}: this laptop's Zenoh session cannot send: {err}") from None
         for r in replies:
