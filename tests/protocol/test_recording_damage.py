@@ -86,3 +86,19 @@ def test_cuts_and_flipped_bytes_give_the_data_or_a_line_naming_the_byte(whole, t
     p = tmp_path / "damaged.mcap"
     p.write_bytes(bytes(b))
     _read(p, len(b), messages)
+
+
+@pytest.mark.slow
+def test_odd_paths_get_one_line_each(tmp_path):
+    """A file that cannot be read, a folder or a full device as the output: one line, rc 2."""
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    runs = [
+        [EXO, "recording", "info", "/proc/self/mem"],
+        [EXO, "recording", "run", "--out", str(folder), "--overwrite", "--connect", "tcp/127.0.0.1:9", "--duration", "0.5"],
+        [EXO, "recording", "run", "--out", "/dev/full", "--overwrite", "--connect", "tcp/127.0.0.1:9", "--duration", "0.5"],
+    ]
+    for cmd in runs:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+        assert len(res.stderr.strip().splitlines()) == 1 and res.stderr.startswith("error: "), res.stderr

@@ -57,8 +57,15 @@ def _open(path: Path) -> BinaryIO:
         raise RecordingError(f"{path}: no such file")
     if path.is_dir():
         raise RecordingError(f"{path}: is a folder, not a recording")
-    f = path.open("rb")
-    magic = f.read(8)
+    try:
+        f = path.open("rb")
+    except OSError as err:
+        raise RecordingError(f"{path}: cannot be read ({err.strerror or err})") from None
+    try:
+        magic = f.read(8)
+    except OSError as err:
+        f.close()
+        raise RecordingError(f"{path}: cannot be read ({err.strerror or err})") from None
     if magic != b"\x89MCAP0\r\n":
         f.close()
         raise RecordingError(f"{path}: not an MCAP recording (the file does not start with the MCAP magic bytes)")

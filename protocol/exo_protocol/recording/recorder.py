@@ -22,6 +22,7 @@ Nothing here imports ``pbbo`` or ``ui``: the daemon can record to its own disk w
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import os
@@ -150,8 +151,7 @@ class Recorder:
                     self._writer.finish()
                     assert self._file is not None  # opened with the writer
                     self._file.flush()
-                    if self.fsync:
-                        os.fsync(self._file.fileno())
+                    self._sync()
                 except OSError as err:
                     self._fail(err)
             self._close_file()
@@ -333,5 +333,15 @@ class Recorder:
         assert self._writer is not None and self._file is not None
         self._writer.flush()
         self._file.flush()
-        if self.fsync:
+        self._sync()
+
+    def _sync(self) -> None:
+        if not self.fsync:
+            return
+        assert self._file is not None
+        try:
             os.fsync(self._file.fileno())
+        except OSError as err:
+            if err.errno != errno.EINVAL:  # EINVAL: a file that cannot be synced (a pipe, /dev/null): nothing to wait for
+                raise
+            self.fsync = False
