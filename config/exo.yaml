@@ -7,6 +7,7 @@ motors:
 can:                      # the bus of motors.backend: can
   interface: socketcan    # socketcan on the SBC; socketcand = CAN over TCP (`exo motors simulate`)
   channel: can0
+  connect_timeout_s: 2.0  # socketcand only: s for the server to accept and answer each step of its greeting
   bitrate: 1000000
   master_id: 0
   left_motor_id: 1
@@ -63,6 +64,7 @@ safety:
   command_link_timeout_s: 0.5
   shutdown_ramp_s: 0.2
   max_joint_angle_rad: 1.6
+  fault_reset_plausible_s: 5.0   # implausible motor replies: a reset clears them after this many s of plausible ones
 
 gait:
   speed_a: 7.2            # v = A exp(K T_cycle) + B (paper)

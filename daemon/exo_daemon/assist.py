@@ -2,9 +2,12 @@
 
 ``on`` assists with the speed-adaptive profile table (``apply`` mode ``table``), refused while
 the daemon is in fault (the reply says which); ``off`` commands no torque (mode ``off`` and
-state ``off``); ``reset`` leaves a fault once every check passes (the exo is then off, and
-``on`` assists again). Talks to the daemon over Zenoh like the panel's buttons. Exit status:
-0 done, 1 refused (the reason is printed), 3 no daemon answered.
+state ``off``); ``reset`` clears each fault whose condition no longer holds and waits for the
+daemon's answer: it prints what was cleared and, if a fault stays (its condition still holds,
+or implausible motor replies have not been plausible for ``safety.fault_reset_plausible_s``),
+which one and why, and exits 1 (the exo stays in fault). Once no fault stays the exo is off,
+and ``on`` assists again. Talks to the daemon over Zenoh like the panel's buttons. Exit
+status: 0 done, 1 refused or a fault stays (the reason is printed), 3 no daemon answered.
 """
 
 from __future__ import annotations
@@ -54,15 +57,40 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     finally:
         session.close()
+    if args.op == "reset":
+        return _reset_outcome(reply)
     if not reply.ok:
         print(f"refused: {reply.error}", file=sys.stderr)
         return 1
     done = {
         "on": "assistance requested",
         "off": "assistance off",
-        "reset": "fault reset requested: the exo is off until assistance is asked for",
     }
     print(done[args.op])
+    return 0
+
+
+def _reset_outcome(reply: wire.Reply) -> int:
+    """Print what a reset did from the daemon's reply (``state``, ``cleared``, ``stays``); 0 if
+    no fault stays, 1 if one does or the reset was refused."""
+    d = reply.detail
+    cleared, stays = d.get("cleared"), d.get("stays")
+    if not isinstance(cleared, list) or not isinstance(stays, list):  # no reset outcome: a plain refusal
+        print(f"refused: {reply.error or 'the daemon did not say what the reset did'}", file=sys.stderr)
+        return 1
+    for text in cleared:
+        print(f"cleared: {text}")
+    for item in stays:
+        fault, why = (item.get("fault"), item.get("why")) if isinstance(item, dict) else (item, "")
+        print(f"stays: {fault}: {why}", file=sys.stderr)
+    state = d.get("state", "?")
+    if stays:
+        print(f"reset incomplete: the exo stays in fault ({len(stays)} fault(s) stay)", file=sys.stderr)
+        return 1
+    if not cleared:
+        print(f"no fault to reset: the exo is {state}")
+        return 0
+    print(f"fault reset: the exo is {state} until assistance is asked for")
     return 0
 
 

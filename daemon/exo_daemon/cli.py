@@ -36,6 +36,7 @@ from exo_daemon.control.observers import Observer, StopAfterDistance
 from exo_daemon.control.profile_limits import Admitted
 from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.control.table_file import ProfileTables, load_tables
+from exo_daemon.fault_log import FaultLog
 from exo_daemon.motors.backend import MotorBackend, open_motors
 from exo_daemon.motors.bus import BusUnavailable
 from exo_daemon.network.node import DaemonNode
@@ -108,6 +109,7 @@ def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
                 node.close()
             raise
         watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
+        faults = FaultLog(dm.loop.supervisor.notes).start()
         try:
             if plan.assist:
                 dm.loop.supervisor.request_assist()
@@ -119,6 +121,7 @@ def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
         finally:
             sd_notify("STOPPING=1")
             watchdog.stop()
+            faults.stop()
             if node is not None:
                 node.close()
             if recorder is not None:
@@ -198,7 +201,13 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
         raise ValueError("--record records what the Zenoh node publishes: it needs network.enabled: true")
     if stop.requested:
         return 0
-    serve(plan, stop, open_motors(cfg))
+    try:
+        motors = open_motors(cfg)
+    except BusUnavailable:
+        if stop.requested:  # stopped while the bus was being opened: a clean stop, not a failure
+            return 0
+        raise
+    serve(plan, stop, motors)
     print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
     return 0
 

@@ -124,8 +124,20 @@ def cmd_check(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], Non
             name = f"{mid} ({leg})"
             ms = 1e3 * a.latency_s
             out(f"{name:<12} {r.position:>12.4f} {r.velocity:>14.3f} {r.torque:>9.3f} {r.temperature:>9.0f} {err:<18} {ms:>10.2f}")
+        garbled = _malformed(bus, cfg, out)
     out("all motors answered, no errors" if not bad else f"{bad} of 2 motors need attention")
-    return 0 if not bad else 1
+    return 0 if not bad and not garbled else 1
+
+
+def _malformed(bus: can.BusABC, cfg: ExoConfig, out: Callable[[str], None]) -> int:
+    """Say how many malformed frames the interface sent (a socketcand server's garbage), if any."""
+    n = int(getattr(bus, "malformed_frames", 0))
+    if n:
+        c = cfg.can
+        where = f"{c.host}:{c.port} ({c.channel})" if c.interface == "socketcand" else c.channel
+        out(f"the {c.interface} interface {where} sent {n} malformed frame(s), latest "
+            f"{getattr(bus, 'last_malformed', '')!r}: is it a socketcand server, and the link sound?")  # fmt: skip
+    return n
 
 
 def cmd_zero(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], None]) -> int:
@@ -161,7 +173,8 @@ def cmd_zero(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], None
                 bad += 1
             else:
                 out(f"motor {mid} ({leg}): zeroed, reads {a.reply.position:+.4f} rad")
-    return 0 if not bad else 1
+        garbled = _malformed(bus, cfg, out)
+    return 0 if not bad and not garbled else 1
 
 
 def cmd_simulate(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], None]) -> int:
@@ -224,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     except BusUnavailable as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
-    except OSError as err:  # the port is taken, the connection dropped
+    except (OSError, can.CanError) as err:  # the port is taken, the connection dropped
         print(f"error: {err}", file=sys.stderr)
         return 1
 

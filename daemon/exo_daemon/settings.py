@@ -58,6 +58,9 @@ class CanSettings:
     channel: str = setting("can0", max_len=64, doc="the CAN interface (socketcan) or the server's channel (socketcand)")
     host: str = setting("127.0.0.1", max_len=255, doc="socketcand only: the server's address")
     port: int = setting(29536, ge=1, le=65535, doc="socketcand only: the server's TCP port")
+    connect_timeout_s: float = setting(
+        2.0, gt=0, le=30.0, doc="socketcand only: s to wait for the server to connect and answer each step of its greeting"
+    )
     bitrate: int = setting(1_000_000, ge=10_000, le=1_000_000)
     master_id: int = setting(0, ge=0, le=0x7FF)
     left_motor_id: int = setting(1, ge=1, le=0x7FF)
@@ -175,6 +178,12 @@ class SafetySettings:
         gt=0,
         le=30.0,
         doc="s, one hip angle still while the other walks this long, while assisting: a fault (a silent motor's forged replies)",
+    )
+    fault_reset_plausible_s: float = setting(
+        5.0,
+        ge=0,
+        le=600.0,
+        doc="s, implausible motor replies stay a fault a reset cannot clear until the replies have been plausible this long",
     )
     max_tick_gap_s: float = setting(0.1, gt=0, le=1.0, doc="s, two ticks further apart than this (the loop stalled) are a fault")
     stall_test_signal: bool = setting(

@@ -219,11 +219,18 @@ def test_deadline_schedule_tells_a_late_start_from_an_overrun():
     assert s.next_t == pytest.approx(0.021)  # the first deadline after the end, never one already past
 
 
-def test_a_long_fault_keeps_one_reason_per_kind():
-    from exo_daemon.control.safety import MAX_FAULTS, SafetyContext, Supervisor, joint_range
+def test_a_long_fault_keeps_one_entry_per_kind_with_its_count_and_latest_text():
+    from exo_daemon.control.safety import MAX_FAULTS, SafetyContext, Supervisor, bus_errors, joint_range
 
-    sup = Supervisor([joint_range(1.6), lambda ctx: f"check {int(ctx.now) % 50}: failing"])
+    sup = Supervisor(
+        [("joint_range", joint_range(1.6)), ("bus_errors", bus_errors()), ("flaky", lambda ctx: f"check {int(ctx.now) % 50}: failing")]
+    )
     for i in range(2000):
-        sup.evaluate(SafetyContext(float(i), 0.0, {}, {}, {}, {"left": 2.0 + i / 1000, "right": 0.0}))
-    assert len(sup.faults) <= MAX_FAULTS
-    assert sum(f.startswith("joint angle beyond") for f in sup.faults) == 1
+        sends = i % 40  # the send errors in a row climb to 39, then the bus recovers for 3 ticks
+        sup.evaluate(SafetyContext(float(i), 0.0, {}, {}, {}, {"left": 2.0 + i / 1000, "right": 0.0}, consecutive_send_errors=sends))
+    assert len(sup.faults) == 3 <= MAX_FAULTS, sup.faults
+    angle, flaky, sends = sup.faults
+    assert angle == "joint angle beyond +-1.6 rad: left 4.00 rad", angle  # the latest value, began once
+    assert sends == "CAN send failing (39 in a row): bus-off or interface down (50 times)", sends
+    assert flaky.startswith("check 49: failing")
+    assert sup.fault_kinds == ("joint_range", "flaky", "bus_errors")

@@ -256,7 +256,11 @@ class ControlLoop:
                 model.stride_event(now, complete, usable)
                 self.learning[leg].stride_event(now, complete, usable)
             model.add(st.position)
-        ctx.reply_anomaly = drv.anomalies()
+        anomalies = drv.anomalies(now, self.safety.fault_reset_plausible_s)
+        ctx.reply_anomaly = {leg: why for leg, (why, _) in anomalies.items()}
+        ctx.reply_anomaly_age = {leg: age for leg, (_, age) in anomalies.items()}
+        garbled = drv.health.malformed_frames
+        ctx.malformed_frames, ctx.malformed_total, ctx.last_malformed = garbled - ctx.malformed_total, garbled, drv.health.last_malformed
         return event
 
     def _desired_torque(self, now: float, state: State, speed: float | None, phase: float | None) -> tuple[bool, dict[str, float]]:
@@ -352,7 +356,8 @@ class ControlLoop:
             cycle_time=cycle,
             speed=speed,
             legs=legs,
-            faults=tuple(self.supervisor.faults),
+            faults=self.supervisor.faults,
+            fault_kinds=self.supervisor.fault_kinds,
             profile_mode=self.profile.mode,
             compute_s=compute_s,
             stopping=self._stop,

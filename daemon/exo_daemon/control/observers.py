@@ -30,7 +30,8 @@ class TickSample:
     cycle_time: float | None  # s
     speed: float | None  # m/s, estimate
     legs: dict[str, LegSample]
-    faults: tuple[str, ...] = ()
+    faults: tuple[str, ...] = ()  # one text per kind of fault (the latest, with its count)
+    fault_kinds: tuple[str, ...] = ()  # the kind of each of ``faults`` (the check that found it)
     profile_mode: str = "off"
     compute_s: float = 0.0  # s, this tick's compute time
     speed_true: float | None = None  # m/s, true walking speed from an annotator (the simulated wearer's); None without one

@@ -53,6 +53,7 @@ class RunSummary:
     _n: dict[str, int] = field(default_factory=lambda: {"track": 0, "speed": 0})
     states: dict[str, int] = field(default_factory=dict)
     faults: list[str] = field(default_factory=list)
+    _fault_of: dict[str, str] = field(default_factory=dict)  # kind -> its latest text
     assist_since: float | None = None
     peak_command: float = 0.0
     last: TickSample | None = None
@@ -64,9 +65,10 @@ class RunSummary:
         if s.gait_event:
             self.event_compute_s.append(s.compute_s)
         self.states[s.state] = self.states.get(s.state, 0) + 1
-        for f in s.faults:
-            if f not in self.faults:
-                self.faults.append(f)
+        for kind, f in zip(s.fault_kinds, s.faults):  # one entry per kind, its latest text
+            self._fault_of[kind] = f
+        if s.faults:
+            self.faults = list(self._fault_of.values())
         for leg in s.legs.values():
             self.peak_command = max(self.peak_command, abs(leg.u))
         if s.state != "assist" or s.phase is None or s.stopping or s.assist_share < 1.0:
@@ -96,7 +98,8 @@ class RunSummary:
             self._n[k] += other._n[k]
         for state, n in other.states.items():
             self.states[state] = self.states.get(state, 0) + n
-        self.faults.extend(f for f in other.faults if f not in self.faults)
+        self._fault_of |= other._fault_of
+        self.faults = list(self._fault_of.values())
         self.peak_command = max(self.peak_command, other.peak_command)
 
     def rmse(self, key: str) -> float:

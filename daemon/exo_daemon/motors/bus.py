@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import can
 
+from exo_daemon.motors.socketcand import SocketcandBus, SocketcandError
 from exo_daemon.settings import CanSettings
 
 
@@ -11,14 +14,19 @@ class BusUnavailable(RuntimeError):
     """The configured CAN bus cannot be opened; ``str()`` says what to check."""
 
 
-def open_bus(c: CanSettings) -> can.BusABC:
+def open_bus(c: CanSettings, cancelled: Callable[[], bool] | None = None) -> can.BusABC:
     """The python-can bus ``c`` names: ``socketcan`` on ``c.channel`` or ``socketcand`` at
-    ``c.host:c.port`` (the bus of ``motors.backend: can``)."""
+    ``c.host:c.port`` (the bus of ``motors.backend: can``; :class:`SocketcandBus`, each step of
+    its greeting within ``can.connect_timeout_s``). ``cancelled``: asked while waiting for the
+    server, True gives up (a stop signal)."""
     try:
         if c.interface == "socketcan":
             return can.Bus(interface="socketcan", channel=c.channel, bitrate=c.bitrate)
         if c.interface == "socketcand":
-            return can.Bus(interface="socketcand", host=c.host, port=c.port, channel=c.channel)
+            return SocketcandBus(c.channel, c.host, c.port, connect_timeout_s=c.connect_timeout_s, cancelled=cancelled)
+    except SocketcandError as err:
+        hint = "is the socketcand server (or `exo motors simulate`) running there?"
+        raise BusUnavailable(f"cannot open the socketcand bus: {err}; {hint}") from None
     except (can.CanError, OSError, ValueError) as err:
         where = c.channel if c.interface == "socketcan" else f"{c.host}:{c.port} ({c.channel})"
         hint = (

@@ -161,6 +161,8 @@ class MotorStatus:
     last_time: float = float("-inf")  # clock time of the last reply, s
     replies: int = 0
     check: ReplyCheck | None = None  # plausibility of the replies (None: not checked)
+    anomaly: str = ""  # why its latest implausible reply was
+    anomaly_time: float = float("-inf")  # clock time of that reply, s
 
 
 @dataclass
@@ -171,6 +173,8 @@ class BusHealth:
     foreign_frames: int = 0
     bad_frames: int = 0
     recv_errors: int = 0
+    malformed_frames: int = 0  # what the interface received that is no CAN frame (:class:`exo_daemon.motors.socketcand.SocketcandBus`)
+    last_malformed: str = ""
     last_error: str = ""
     frames_sent: int = 0
     frames_received: int = 0
@@ -235,12 +239,14 @@ class AK80Driver:
         """Command output torque (Nm) with the motor's Kp = Kd = 0. False if the send failed."""
         return self._send(self.motor_ids[leg], pack_mit_command(0.0, 0.0, 0.0, 0.0, torque_nm, self.limits))
 
-    def anomalies(self) -> dict[str, str]:
-        """Each leg's first implausible reply, if any (see :mod:`exo_daemon.motors.reply_plausibility`)."""
+    def anomalies(self, now: float, hold_s: float = 0.0) -> dict[str, tuple[str, float]]:
+        """Each leg whose latest implausible reply came at most ``hold_s`` s before ``now``:
+        why, and how long ago (s) (see :mod:`exo_daemon.motors.reply_plausibility`)."""
         out = {}
         for leg, st in self.status.items():
-            if st.check is not None and st.check.anomaly:
-                out[leg] = st.check.anomaly
+            age = now - st.anomaly_time
+            if st.anomaly and age <= hold_s:
+                out[leg] = (st.anomaly, age)
         return out
 
     def poll(self, now: float, max_frames: int = 64) -> int:
@@ -274,8 +280,13 @@ class AK80Driver:
             st = self.status[leg]
             st.last, st.last_time, st.replies = reply, now, st.replies + 1
             if st.check is not None:
-                st.check.reply(msg.timestamp if self.frame_times and msg.timestamp else now, reply.position, reply.velocity)
+                why = st.check.reply(msg.timestamp if self.frame_times and msg.timestamp else now, reply.position, reply.velocity)
+                if why is not None:
+                    st.anomaly, st.anomaly_time = why, now
             n += 1
+        garbled = getattr(self.bus, "malformed_frames", 0)  # counted by the bus itself, never raised
+        if garbled != self.health.malformed_frames:
+            self.health.malformed_frames, self.health.last_malformed = garbled, str(getattr(self.bus, "last_malformed", ""))
         return n
 
     def reply_age(self, leg: str, now: float) -> float:

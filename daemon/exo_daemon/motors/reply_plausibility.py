@@ -16,7 +16,9 @@ What the driver can still check, per motor, from the replies alone:
 Times are the frames' own receive times on the wall clock where the bus gives them (real
 time), so replies read together at one tick keep their spacing.
 
-Each failure is a reason the safety supervisor faults on (``reply_plausibility``). What
+Each failure is a reason the safety supervisor faults on (``reply_plausibility``); the
+checks go on after one, so that the driver knows how long the replies have been plausible
+since (a reset needs ``safety.fault_reset_plausible_s`` of them). What
 it cannot see: a forger that replays plausible angles in step with the commands while the
 real motor is silent (:func:`exo_daemon.control.safety.frozen_joint` catches a leg whose angle
 stops while the other walks, after ``safety.frozen_joint_s``). The written limits are in
@@ -45,7 +47,7 @@ MAX_REPLY_CREDIT = 1000
 
 @dataclass
 class ReplyCheck:
-    """The plausibility of one motor's replies; ``anomaly`` is the first reason found ("" if none)."""
+    """The plausibility of one motor's replies; ``anomaly`` is the latest reason found ("" if none)."""
 
     max_speed_rad_s: float
     anomaly: str = ""
@@ -58,22 +60,25 @@ class ReplyCheck:
     def command_sent(self) -> None:
         self._credit = min(self._credit + 1, MAX_REPLY_CREDIT)
 
-    def reply(self, t: float, angle: float, velocity: float) -> None:
-        """One reply at time ``t`` (s) with the reported angle (rad) and velocity (rad/s)."""
+    def reply(self, t: float, angle: float, velocity: float) -> str | None:
+        """One reply at time ``t`` (s) with the reported angle (rad) and velocity (rad/s);
+        why it is implausible, or None."""
+        why: str | None = None
         self._credit -= 1
-        if self._credit < -1 and not self.anomaly:
-            self.anomaly = "more replies than commands sent: another node is sending as this motor"
-        if self._last is not None and not self.anomaly:
+        if self._credit < -1:
+            why = "more replies than commands sent: another node is sending as this motor"
+            self._credit = 0  # each further extra reply shows again, and none stays owed
+        if self._last is not None and why is None:
             t0, a0 = self._last
             allowed = self.max_speed_rad_s * (max(t - t0, 0.0) + REPLY_JITTER_S) + ENCODER_STEP_MARGIN_RAD
             if abs(angle - a0) > allowed:
-                self.anomaly = f"angle jumped {angle - a0:+.3f} rad in {1e3 * max(t - t0, 0.0):.1f} ms (at most {allowed:.3f} possible)"
+                why = f"angle jumped {angle - a0:+.3f} rad in {1e3 * max(t - t0, 0.0):.1f} ms (at most {allowed:.3f} possible)"
         self._last = (t, angle)
         w = self._window
         w.append((t, angle, velocity))
         while w and t - w[0][0] > VELOCITY_WINDOW_S:
             w.popleft()
-        if len(w) >= 5 and not self.anomaly and t - self._window_end >= VELOCITY_WINDOW_S:
+        if len(w) >= 5 and why is None and t - self._window_end >= VELOCITY_WINDOW_S:
             span = w[-1][0] - w[0][0]
             if span >= 0.5 * VELOCITY_WINDOW_S:
                 self._window_end = t  # windows do not overlap: each strike is new evidence
@@ -82,4 +87,8 @@ class ReplyCheck:
                 tol = VELOCITY_TOLERANCE_RAD_S + VELOCITY_TOLERANCE_SHARE * abs(reported)
                 self._strikes = self._strikes + 1 if abs(reported - moved) > tol else 0
                 if self._strikes >= VELOCITY_STRIKES:
-                    self.anomaly = f"velocity {reported:+.2f} rad/s reported while the angle moves at {moved:+.2f} rad/s"
+                    why = f"velocity {reported:+.2f} rad/s reported while the angle moves at {moved:+.2f} rad/s"
+                    self._strikes = 0
+        if why is not None:
+            self.anomaly = why
+        return why

@@ -154,9 +154,21 @@ class Commands:
         elif msg.op == "off":
             sup.request_off()
         else:
-            sup.reset()
+            return self._reset()
         self.changed()
         return wire.ok_reply(op=msg.op)
+
+    def _reset(self) -> bytes:
+        """A fault reset, answered with what it did: ``state`` after it, ``cleared`` (the
+        faults it cleared) and ``stays`` (each fault that stays: kind, fault, why). A reset
+        that leaves the exo in fault is refused (``in_fault``) with the same detail."""
+        out = self.loop.supervisor.reset()
+        detail = {"op": "reset", **out.detail()}
+        self.changed()
+        if out.stays:
+            why = "; ".join(f"{f.describe()}: {reason}" for f, reason in out.stays)
+            raise wire.Refused(wire.Code.IN_FAULT, f"still in fault: {why}", **detail)
+        return wire.ok_reply(**detail)
 
     def estop(self, payload: bytes | None) -> bytes:
         msg = wire.decode_as(payload, wire.EStop)

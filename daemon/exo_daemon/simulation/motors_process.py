@@ -59,6 +59,7 @@ class SocketcandServerSide:
     def __init__(self, conn: socket.socket) -> None:
         self.conn = conn
         self._buf = b""
+        self.malformed = 0  # "< send ... >" messages that were no frame, skipped
 
     def handshake(self, timeout_s: float = 10.0) -> str:
         """Greet the client, accept ``open`` and ``rawmode``; return the channel name."""
@@ -106,9 +107,12 @@ class SocketcandServerSide:
             item, self._buf = self._buf[:end].strip(), self._buf[end:]
             parts = item[1:-1].split()
             if len(parts) >= 3 and parts[0] == b"send":
-                dlc = int(parts[2], 16)
-                data = bytes(int(b, 16) for b in parts[3 : 3 + dlc])
-                out.append(can.Message(arbitration_id=int(parts[1], 16), data=data, is_extended_id=len(parts[1]) > 3))
+                try:
+                    dlc = int(parts[2], 16)
+                    data = bytes(int(b, 16) for b in parts[3 : 3 + dlc])
+                    out.append(can.Message(arbitration_id=int(parts[1], 16), data=data, is_extended_id=len(parts[1]) > 3))
+                except ValueError:  # not a frame (bad hex, a byte over 255, an id too large): what a bus would not carry
+                    self.malformed += 1
         return out
 
 

@@ -86,7 +86,7 @@ def serve(cfg: ExoConfig, schedule: SpeedSchedule, host: str, port: int, stop: C
             side = SocketcandServerSide(conn)
             try:
                 side.handshake()
-            except (ConnectionError, OSError) as err:
+            except (ConnectionError, OSError, ValueError) as err:  # a client that is no socketcand client
                 say(f"handshake failed: {err}")
                 conn.close()
                 continue
