@@ -41,7 +41,7 @@ from exo_daemon.motors.backend import MotorBackend, open_motors
 from exo_daemon.motors.bus import BusUnavailable
 from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
-from exo_daemon.stop_signals import StopSignals
+from exo_daemon.stop_signals import StopRequested, StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
 from exo_protocol.config_loader import ConfigError, build, config_file, to_dict
 from exo_protocol.zenoh_session import ZenohUnavailable
@@ -202,11 +202,11 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
     if stop.requested:
         return 0
     try:
-        motors = open_motors(cfg)
-    except BusUnavailable:
-        if stop.requested:  # stopped while the bus was being opened: a clean stop, not a failure
-            return 0
-        raise
+        with stop.interruptible():  # a motors' server that does not answer must not hold up a stop
+            motors = open_motors(cfg)
+    except StopRequested:
+        print(f"stopped ({stop.requested}) while opening the motors' bus: nothing was sent", flush=True)
+        return 0
     serve(plan, stop, motors)
     print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
     return 0

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import logging
 import signal
+from collections.abc import Iterator
+from contextlib import contextmanager
 from types import FrameType
 from typing import Protocol
 
@@ -18,6 +20,10 @@ log = logging.getLogger("exo")
 
 class Stoppable(Protocol):
     def request_stop(self) -> None: ...
+
+
+class StopRequested(BaseException):
+    """A stop signal arrived during a wait that :meth:`StopSignals.interruptible` guards."""
 
 
 class StopSignals:
@@ -31,6 +37,7 @@ class StopSignals:
     def __init__(self) -> None:
         self.requested: str | None = None
         self._loop: Stoppable | None = None
+        self._interrupt = False
 
     def install(self) -> StopSignals:
         signal.signal(signal.SIGTERM, self._handle)
@@ -42,6 +49,20 @@ class StopSignals:
         log.info("%s: stopping", self.requested)
         if self._loop is not None:
             self._loop.request_stop()
+        elif self._interrupt:
+            raise StopRequested(self.requested)
+
+    @contextmanager
+    def interruptible(self) -> Iterator[None]:
+        """Within this block a stop signal raises :class:`StopRequested` at once (a wait for a
+        server that does not answer ends); outside it, a signal is remembered."""
+        if self.requested:
+            raise StopRequested(self.requested)
+        self._interrupt = True
+        try:
+            yield
+        finally:
+            self._interrupt = False
 
     def attach(self, loop: Stoppable) -> None:
         self._loop = loop

@@ -399,8 +399,14 @@ class Status(Message):
     lease_holder: str = field("", max_len=MAX_TEXT, doc="who holds the exo for a session ('' nobody)")
     lease_session: int = field(0, ge=0, le=MAX_COUNT)
     lease_wearer: str = field("", max_len=MAX_ID)
+    fault_counts: list[int] = field([], max_len=MAX_EVENTS, doc="how many times each of faults began, in the same order ([]: not said)")
+    cycle_time: float | None = field(None, doc="s, the gait cycle (cadence: 120 / cycle_time steps/min); None: not walking")
 
     def validate(self) -> None:
+        if self.fault_counts and len(self.fault_counts) != len(self.faults):
+            raise ProtocolError("fault_counts", f"has {len(self.fault_counts)} entries, but faults has {len(self.faults)}")
+        if any(not isinstance(n, int) or n < 1 or n > MAX_COUNT for n in self.fault_counts):
+            raise ProtocolError("fault_counts", f"expected counts from 1 to {MAX_COUNT}")
         for name, items in (("faults", self.faults), ("events", self.events), ("warnings", self.warnings)):
             for i, text in enumerate(items):
                 if len(text) > MAX_TEXT:

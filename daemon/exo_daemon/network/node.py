@@ -191,10 +191,13 @@ class DaemonNode:
             params = self.profile.table.params_at(speed)
         trial_id, trial_strides = self.trials.current
         lease = self.commands.lease.current()
+        faults = self.loop.supervisor.fault_list()[: wire.MAX_EVENTS]
         return wire.Status(
             device_id=self.cfg.device_id,
             state=s.state if s else "off",
-            faults=[_clip(f) for f in s.faults][: wire.MAX_EVENTS] if s else [],
+            faults=[_clip(f.describe()) for f in faults],
+            fault_counts=[min(f.count, wire.MAX_COUNT) for f in faults],
+            cycle_time=s.cycle_time if s else None,
             mode=self.profile.mode,
             params=params,
             label=self.commands.label,
