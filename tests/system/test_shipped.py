@@ -32,11 +32,21 @@ def test_the_laptops_venv_has_every_laptop_command_and_the_benchmarks_stay_out()
     assert "exo-bench" not in dists
 
 
+def test_exo_status_is_on_both_sides_and_says_when_no_daemon_answers(tmp_path):
+    from tests.helpers import free_port
+
+    for venv in (shipped().exo, shipped().laptop):
+        helped = run(venv, "--help", cwd=tmp_path)
+        assert "    status" in helped.stdout and "    assist" in helped.stdout, helped.stdout
+        res = run(venv, "status", "--connect", f"tcp/127.0.0.1:{free_port()}", "--timeout", "1", cwd=tmp_path)
+        assert res.returncode == 3 and "Traceback" not in res.stderr and res.stderr.startswith("error: "), res.stderr
+
+
 def test_the_exos_commands_are_the_daemons_and_a_laptop_command_says_where_it_lives(tmp_path):
     exo = shipped().exo
     helped = run(exo, "--help", cwd=tmp_path)
     assert helped.returncode == 0
-    for name in ("daemon", "motors", "assist", "install", "check-config"):
+    for name in ("daemon", "motors", "assist", "install", "check-config", "status", "router"):
         assert f"    {name}" in helped.stdout, helped.stdout
     for name in ("session", "panel", "demo", "bench"):
         assert f"    {name} " not in helped.stdout, helped.stdout
