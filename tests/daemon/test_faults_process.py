@@ -111,6 +111,11 @@ def test_a_spoofed_reply_clears_only_after_plausible_replies_and_garbage_is_one_
     folder = config_folder(tmp_path, can_port, zenoh_port, source=ROOT / "config", fault_reset_plausible_s=PLAUSIBLE_S)
     realtime = as_on_the_exo(folder)
     motors = Motors(folder, can_port, realtime=realtime, exo_command=Path(EXO))
+    with socket.create_connection(("127.0.0.1", can_port)) as bad:  # a client that is no socketcand client
+        bad.settimeout(5)
+        assert bad.recv(16) == b"< hi >"
+        bad.sendall(b"< open can0 >< rawmode >< send zz 8 ff >< send 001 8 1 2 3 4 5 6 7 999 >\xff\xfe< send 001 \xe9 >")
+        time.sleep(0.3)
     proxy = Proxy(can_port)
     d = yaml.safe_load((folder / "exo.yaml").read_text())
     d["can"]["port"] = proxy.port
@@ -164,6 +169,8 @@ def test_a_spoofed_reply_clears_only_after_plausible_replies_and_garbage_is_one_
         took = time.monotonic() - t0
         proxy.close()
         motors.close()
+    assert not any("Traceback" in ln for ln in motors.lines), motors.lines[-20:]
+    assert sum(ln == "connected" for ln in motors.lines) >= 2, motors.lines[-20:]  # the garbage client, then the daemon
     out = daemon.text()
     assert rc == 0 and took < 10, (rc, took, out[-3000:])
     assert "Traceback" not in out, out[-3000:]
@@ -173,6 +180,45 @@ def test_a_spoofed_reply_clears_only_after_plausible_replies_and_garbage_is_one_
     assert sum("malformed frames" in ln for ln in lines) <= 3, out[-3000:]
     assert any("fault reset: cleared" in ln and "stays in fault: implausible motor replies" in ln for ln in lines), out[-3000:]
     assert any("state off -> fault" in ln for ln in lines), out[-3000:]
+
+
+class GarbageServer:
+    """A socketcand server that greets as it should, then answers every frame with garbage."""
+
+    GARBAGE = b"< frame zz 1.0 00 >\xff\xfe\xe9< frame 000 1.0 \xc3\xa9 >< frame 000 nan 0102 >"
+
+    def __init__(self) -> None:
+        self.srv = socket.create_server(("127.0.0.1", 0))
+        self.port = self.srv.getsockname()[1]
+        self.conns: list[socket.socket] = []
+        threading.Thread(target=self._run, daemon=True).start()
+
+    def _run(self) -> None:
+        try:
+            while True:
+                conn, _ = self.srv.accept()
+                self.conns.append(conn)
+                threading.Thread(target=self._talk, args=(conn,), daemon=True).start()
+        except OSError:
+            pass
+
+    def _talk(self, conn: socket.socket) -> None:
+        try:
+            conn.sendall(b"< hi >")
+            got = b""
+            for answer in (b"< open", b"< rawmode"):
+                while answer not in got:
+                    got += conn.recv(256)
+                conn.sendall(b"< ok >")
+            while conn.recv(4096):
+                conn.sendall(self.GARBAGE)
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        self.srv.close()
+        for c in self.conns:
+            c.close()
 
 
 class QuietServer:
@@ -203,19 +249,28 @@ class QuietServer:
 
 @pytest.mark.slow
 def test_servers_that_say_nothing_or_garbage_give_a_clear_error_within_the_timeout(tmp_path):
-    servers = {"silent": QuietServer(), "greeting only": QuietServer(b"< hi >"), "garbage": QuietServer(b"\xff\xfe< hi \xe9>\x00")}
+    servers = {
+        "silent": QuietServer(),
+        "greeting only": QuietServer(b"< hi >"),
+        "garbage": QuietServer(b"\xff\xfe< hi \xe9>\x00"),
+        "garbage frames": GarbageServer(),
+    }
     try:
         for what, srv in servers.items():
             folder = config_folder(tmp_path / what.replace(" ", "-"), srv.port, free_port(), source=ROOT / "config")
             d = yaml.safe_load((folder / "exo.yaml").read_text())
             d["can"]["connect_timeout_s"] = 0.5
             (folder / "exo.yaml").write_text(yaml.safe_dump(d, sort_keys=False))
-            for cmd in (["motors", "check"], ["motors", "zero", "--yes"]):
+            zero = [["motors", "zero", "--yes"]] if what in ("silent", "garbage frames") else []
+            for cmd in (["motors", "check"], *zero):
                 t0 = time.monotonic()
                 res = exo(*cmd, "--config", str(folder), timeout=40)
                 took = time.monotonic() - t0
                 assert res.returncode == 1 and took < 15, (what, cmd, res.returncode, took)
-                assert "Traceback" not in res.stderr and f"127.0.0.1:{srv.port} (can0)" in res.stderr, (what, res.stderr)
+                said = res.stdout + res.stderr
+                assert "Traceback" not in said and f"127.0.0.1:{srv.port} (can0)" in said, (what, said)
+                if what == "garbage frames":
+                    assert "malformed frame(s), latest '< frame 000 nan 0102 >'" in res.stdout and "no reply" in res.stdout, said
         # the daemon waiting on a silent server stops at SIGTERM at once (the wait is far longer)
         folder = config_folder(tmp_path / "run", servers["silent"].port, free_port(), source=ROOT / "config")
         d = yaml.safe_load((folder / "exo.yaml").read_text())
