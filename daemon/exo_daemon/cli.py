@@ -37,11 +37,12 @@ from exo_daemon.control.observers import Observer, StopAfterDistance
 from exo_daemon.control.profile_limits import Admitted
 from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.control.table_file import ProfileTables, load_tables
+from exo_daemon.fault_log import FaultLog
 from exo_daemon.motors.backend import MotorBackend, open_motors
 from exo_daemon.motors.bus import BusUnavailable
 from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
-from exo_daemon.stop_signals import StopSignals
+from exo_daemon.stop_signals import StopRequested, StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
 from exo_protocol import wire
 from exo_protocol.config_loader import ConfigError, build, config_file, to_dict
@@ -113,6 +114,7 @@ def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
                 node.close()
             raise
         watchdog = HealthWatchdog(lambda: dm.loop.health_tick).start()
+        faults = FaultLog(dm.loop.supervisor.notes).start()
         try:
             if plan.assist:
                 dm.loop.supervisor.request_assist()
@@ -124,6 +126,7 @@ def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
         finally:
             sd_notify("STOPPING=1")
             watchdog.stop()
+            faults.stop()
             if node is not None:
                 node.close()
             if recorder is not None:
@@ -214,7 +217,13 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
         raise ValueError("--record records what the Zenoh node publishes: it needs network.enabled: true")
     if stop.requested:
         return 0
-    serve(plan, stop, open_motors(cfg))
+    try:
+        with stop.interruptible():  # a motors' server that does not answer must not hold up a stop
+            motors = open_motors(cfg)
+    except StopRequested:
+        print(f"stopped ({stop.requested}) while opening the motors' bus: nothing was sent", flush=True)
+        return 0
+    serve(plan, stop, motors)
     print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
     return 0
 
