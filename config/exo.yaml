@@ -1,4 +1,6 @@
 # The exo: hardware, gains, limits, gait/speed model, simulation. Checked by the one loader.
+# Every key must be here: a key or section missing is an error naming it (a file cut short
+# never runs on defaults). A copy of your own must name every key too.
 device_id: exo1
 
 motors:
@@ -7,6 +9,8 @@ motors:
 can:                      # the bus of motors.backend: can
   interface: socketcan    # socketcan on the SBC; socketcand = CAN over TCP (`exo motors simulate`)
   channel: can0
+  host: 127.0.0.1         # socketcand only: the server's address
+  port: 29536             # socketcand only: the server's TCP port
   bitrate: 1000000
   master_id: 0
   left_motor_id: 1
@@ -63,6 +67,10 @@ safety:
   command_link_timeout_s: 0.5
   shutdown_ramp_s: 0.2
   max_joint_angle_rad: 1.6
+  max_joint_speed_rad_s: 20.0   # a reply implying a faster hip is implausible (forged or broken): a fault
+  frozen_joint_s: 2.0     # one hip still while the other walks this long, while assisting: a fault
+  max_tick_gap_s: 0.1     # two ticks further apart than this (the loop stalled): a fault
+  stall_test_signal: false   # commissioning only: SIGUSR1 stalls the loop 5 s (watchdog restart test)
 
 gait:
   speed_a: 7.2            # v = A exp(K T_cycle) + B (paper)
@@ -76,6 +84,18 @@ gait:
   average_cycles: 4
   change_threshold_pct: 6.0   # a cycle this far (%) from the average restarts it (change of pace)
   right_phase_offset_pct: null   # null = (a3 - a1) %, as the paper; e.g. 50 for a fixed half cycle
+  walking_gate: true      # assist only while walking is recognized; false = whenever a phase is known (paper)
+  resume_strides: 3       # recognized strides (both legs) before assistance resumes
+  resume_ramp_cycles: 1.0 # cycle times over which assistance ramps in after a start
+  min_stride_range_rad: 0.2   # hip range a recognized stride needs
+  stop_after_cycles: 0.9  # cycle times without a gait event that are a stop
+  still_velocity_rad_s: 0.25  # a hip slower than this is still
+  still_s: 0.3            # both hips still this long is a stop
+  stop_fade_s: 0.15       # assistance fades to zero over this after a stop
+  stop_bound_s: 1.0       # command zero at most this long after the last gait event
+  irregular_stride_pct: 15.0  # a cycle this far from the recent median is irregular (kept out of the models)
+  phase_correction_cycles: 0.25   # share of a cycle over which a phase jump is taken out; 0 = jumps (paper)
+  speed_estimator: cadence    # cadence = eq. 24 on the averaged cycle time (paper) | stride
 
 simulation:
   strap_stiffness: 200.0
@@ -85,6 +105,25 @@ simulation:
   current_lag_s: 0.0005
   seed: 0
   route_m: 800
+  ambient_c: 25.0
+  thermal_resistance: 2.0 # K/W
+  thermal_capacity: 150.0 # J/K
+  winding_resistance: 0.17   # ohm
+  physics_substeps: 4
+  motor_command_timeout_s: 0.1   # the motor firmware's own CAN timeout
+  walk: treadmill         # `exo daemon run` on the simulated exo: treadmill | route
+  speed_mps: 1.0          # the treadmill's speed for `exo daemon run` on the simulated exo
+  realtime_motors: process    # real time: motors in a child process | thread
+  motors_poll_s: 0.0      # 0 = the motors' process blocks on the bus (cheapest)
+  realtime_transport: datagram   # datagram (can_frame on a Unix socket pair) | socketcand (TCP)
+
+safe_bounds:              # the profiles this exo accepts at all (a in % of the gait cycle, b in Nm)
+  a1: [3.0, 25.0]
+  b1: [0.0, 10.0]
+  a2: [26.0, 48.0]
+  b2: [-3.0, 5.0]
+  a3: [50.0, 85.0]
+  b3: [-15.0, -4.0]
 
 network:                  # Zenoh
   enabled: true
@@ -99,3 +138,4 @@ network:                  # Zenoh
   telemetry_queue: 4000
   status_rate_hz: 5
   on_laptop_lost: table   # table | off: what a trial falls back to when the laptop vanishes
+  session_lease_s: 10     # a session's lease lasts this long unless its holder renews it

@@ -49,6 +49,9 @@ if TYPE_CHECKING:
     from exo_protocol.recording.recorder import Recorder
 
 log = logging.getLogger("exo")
+#: `exo daemon run`'s exit status for a config error (EX_CONFIG of sysexits.h); the systemd
+#: unit does not restart on it (RestartPreventExitStatus=)
+CONFIG_ERROR_EXIT = 78
 STALL_TEST_S = 5.0  # s the loop stops for on SIGUSR1 (safety.stall_test_signal): beyond the unit's WatchdogSec
 
 
@@ -78,7 +81,8 @@ def describe(plan: RunPlan, motors: MotorBackend, node: DaemonNode | None) -> st
     clock = "real time" if clk.realtime else "simulated time" + (f" x{clk.pace:g}" if isinstance(clk, SimClock) and clk.pace else "")
     net = f", Zenoh device '{cfg.device_id}' on {', '.join(cfg.network.listen + cfg.network.connect)}" if node else ""
     span = "until stopped" if plan.duration_s is None else f"{plan.duration_s:g} s"
-    return f"exo daemon: {motors.describe()}, {span} {clock}, starting {plan.mode}{net}"
+    start = f"starting {plan.mode}" if len(plan.table) else f"starting {plan.mode}, NO TABLE (no assistance at any speed until one is set)"
+    return f"exo daemon: {motors.describe()}, {span} {clock}, {start}{net}"
 
 
 @dataclass(frozen=True)
@@ -183,6 +187,14 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
     if loaded.problem is not None:
         print(f"warning: {loaded.problem}; starting with assistance off", file=sys.stderr, flush=True)
         mode, warnings = "off", [loaded.problem]
+    elif not len(loaded.tables.active()):
+        whose = f"wearer {loaded.tables.selected}'s nor the default table" if loaded.tables.selected else "the default table"
+        why = f"no table: {profiles.name} has no rows in {whose}, so there is no assistance at any speed until one is set (table_set)"
+        if mode == "table":
+            why += "; --mode table asked for: starting with assistance off (no torque) instead"
+            mode = "off"
+        print(f"warning: {why}", file=sys.stderr, flush=True)
+        warnings = [why]
     plan = RunPlan(
         cfg,
         loaded.tables.active(),
@@ -344,7 +356,9 @@ def main(argv: list[str] | None = None, stop: StopSignals | None = None) -> int:
         return int(args.func(args, stop))
     except ConfigError as err:
         print(f"config error: {err}", file=sys.stderr)
-        return 2
+        # `run` is what systemd starts: a config error has its own status, which the unit's
+        # RestartPreventExitStatus= names, so that a bad file does not restart in a loop
+        return CONFIG_ERROR_EXIT if args.cmd == "run" else 2
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

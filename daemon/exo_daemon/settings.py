@@ -14,6 +14,7 @@ from exo_protocol.endpoints import endpoint_problem
 from exo_protocol.profile import TableRow
 from exo_protocol.safe_bounds import SafeBounds
 from exo_protocol.seeds import MAX_SEED
+from exo_protocol.wire import MAX_WEARERS
 
 
 @dataclass(frozen=True)
@@ -333,24 +334,31 @@ class ProfileTableFile:
     """``profiles.yaml``: the default table, one table per wearer, and whose table assists."""
 
     profiles: list[TableRow] = setting([], max_len=32, doc="the default table: no wearer selected, or one without a table")
-    wearers: dict[str, list[TableRow]] = setting({}, max_len=256, doc="wearer -> that wearer's table")
+    wearers: dict[str, list[TableRow]] = setting({}, max_len=MAX_WEARERS, doc="wearer -> that wearer's table")
     selected: str = setting("", max_len=64, doc="the wearer whose table assists ('' the default table)")
 
     def validate(self) -> None:
-        from exo_protocol.wire import wearer_problem
+        from exo_protocol.wire import MAX_TABLE_ROWS, wearer_key, wearer_problem
 
+        seen: dict[str, str] = {}
         for name in self.wearers:
             why = wearer_problem(name) or ("'' is the default table's name" if not name else None)
             if why:
                 raise ConfigError(f"wearers.{name}", why)
-            if len(self.wearers[name]) > 32:
-                raise ConfigError(f"wearers.{name}", "expected at most 32 rows")
-        if self.selected and self.selected not in self.wearers:
+            if len(self.wearers[name]) > MAX_TABLE_ROWS:
+                raise ConfigError(f"wearers.{name}", f"expected at most {MAX_TABLE_ROWS} rows")
+            other = seen.setdefault(wearer_key(name), name)
+            if other != name:
+                raise ConfigError(f"wearers.{name}", f"the same wearer as {other!r} (names are compared in Unicode NFC, ignoring case)")
+        if self.selected and wearer_key(self.selected) not in seen:
             raise ConfigError("selected", f"no table for wearer {self.selected!r} in this file")
 
 
 def load_exo_config(path: str | Path | None = None) -> ExoConfig:
-    return load_yaml(ExoConfig, path or config_file("exo.yaml"))
+    """``exo.yaml`` (default: the config folder's), which must name every key of every section:
+    the defaults are in the shipped file, so a file cut short or empty is a ``ConfigError``
+    naming the key missing, never a config of silent defaults."""
+    return load_yaml(ExoConfig, path or config_file("exo.yaml"), complete=True)
 
 
 def build_exo_config(data: Mapping[str, Any]) -> ExoConfig:

@@ -10,8 +10,10 @@ valid YAML, or names a key twice (YAML would silently keep the last).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
+import typing
 from collections.abc import Hashable
 from importlib import resources
 from importlib.metadata import entry_points
@@ -150,11 +152,42 @@ def read_config_text(path: str | Path) -> str:
         raise ConfigError(str(path), f"is not UTF-8 text (byte {err.start})") from None
 
 
-def load_yaml(cls: type[T], path: str | Path) -> T:
-    """Read ``path`` and build ``cls`` from it; errors are prefixed with the file name."""
+def missing_keys(cls: type, data: Any, path: str = "") -> list[str]:
+    """The key paths of ``cls`` that ``data`` does not name, into every section (a nested
+    config class) it has; a key with a default counts too (for a file that must be complete)."""
+    if not isinstance(data, dict):
+        return []
+    hints = typing.get_type_hints(cls)
+    out: list[str] = []
+    for f in dataclasses.fields(cls):
+        key = f"{path}.{f.name}" if path else f.name
+        tp = hints[f.name]
+        if f.name not in data:
+            out.append(key)
+        elif dataclasses.is_dataclass(tp) and isinstance(tp, type) and not issubclass(tp, schema.Value):
+            out += missing_keys(tp, data[f.name], key)
+    return out
+
+
+def load_yaml(cls: type[T], path: str | Path, complete: bool = False) -> T:
+    """Read ``path`` and build ``cls`` from it; errors are prefixed with the file name.
+
+    ``complete``: the file must name every key of every section (no default is taken silently:
+    a file cut short, or empty, is an error naming the first key missing)."""
     path = Path(path)
-    data = parse_yaml(read_config_text(path), str(path)) or {}
+    data = parse_yaml(read_config_text(path), str(path))
+    if data is None and complete:
+        first = ", ".join(f.name for f in dataclasses.fields(cls))  # type: ignore[arg-type]
+        raise ConfigError(path.name, f"is empty or holds only comments: expected every section of the shipped file ({first})")
     try:
-        return build(cls, data)
+        out = build(cls, data or {})
     except ConfigError as err:
         raise ConfigError(f"{path.name}: {err.path}", err.message) from None
+    missing = missing_keys(cls, data) if complete else []
+    if missing:
+        more = f" (and {len(missing) - 1} more: {', '.join(missing[1:6])}{', ...' if len(missing) > 6 else ''})" if len(missing) > 1 else ""
+        raise ConfigError(
+            f"{path.name}: {missing[0]}",
+            f"required key is missing{more}; every key is in the shipped {path.name} (a file cut short?)",
+        )
+    return out

@@ -43,6 +43,7 @@ from __future__ import annotations
 import enum
 import json
 import re
+import unicodedata
 from dataclasses import MISSING, dataclass
 from typing import Any, ClassVar, TypeVar
 
@@ -63,6 +64,7 @@ MAX_MESSAGE_BYTES = 256 * 1024
 MAX_TEXT = 300  # characters of a reason, label, source, message or event
 MAX_ID = 64  # characters of an id (vote id, device id)
 MAX_TABLE_ROWS = 32  # speeds in a profile table
+MAX_WEARERS = 256  # wearers with a table of their own on one exo (profiles.yaml, a table message)
 MAX_EVENTS = 20  # events a status carries
 MAX_TELEMETRY_ROWS = 4000  # samples in one telemetry batch
 MAX_COLUMNS = 64
@@ -85,6 +87,7 @@ class Code(enum.StrEnum):
     LEASE_LOST = "lease_lost"  # the lease token sent is not the lease in force (expired, released or taken over)
     WRONG_WEARER = "wrong_wearer"  # the session holding the exo is another wearer's
     NOT_FOUND = "not_found"  # nothing where the request points (a table row to delete)
+    FULL = "full"  # the exo's table file could not hold the result (wearers, rows, bytes): nothing was changed
     NOT_READY = "not_ready"  # not yet: no session yet, an option not walked yet
     STALE = "stale"  # about a session or comparison that is not the current one, or one voted on already
     INTERNAL = "internal"  # the handler failed: not the request's fault
@@ -190,15 +193,29 @@ class Message:
         """Cross-field rules (raise :class:`ProtocolError`)."""
 
 
+def wearer_name(name: str) -> str:
+    """``name`` as a wearer's name is stored: Unicode NFC ("é" typed as one character or as "e"
+    and a combining accent are one name). Compare names with :func:`wearer_key`."""
+    return unicodedata.normalize("NFC", name)
+
+
+def wearer_key(name: str) -> str:
+    """What two wearers' names are compared by: NFC, then case-folded ("Kim", "kim" and "KIM"
+    are one wearer), then NFC again (case folding can undo it)."""
+    return unicodedata.normalize("NFC", unicodedata.normalize("NFC", name).casefold())
+
+
 def wearer_problem(name: object) -> str | None:
-    """Why ``name`` cannot name a wearer (1 to 64 printable characters, no '/'), or None; '' is
-    the default table's name (no wearer)."""
+    """Why ``name`` cannot name a wearer (1 to 64 printable characters, also once NFC-normalized,
+    no '/', no outer spaces), or None; '' is the default table's name (no wearer)."""
     if not isinstance(name, str):
         return f"expected a name, got {name!r}"
-    if len(name) > MAX_ID:
-        return f"a wearer's name has at most {MAX_ID} characters, got {len(name)}"
-    if "/" in name or not name.isprintable() or name != name.strip():
-        return f"a wearer's name cannot hold '/', control characters or outer spaces, got {name!r}"
+    stored = wearer_name(name)
+    if len(name) > MAX_ID or len(stored) > MAX_ID:
+        return f"a wearer's name has at most {MAX_ID} characters, got {max(len(name), len(stored))}"
+    for text in (name, stored):
+        if "/" in text or not text.isprintable() or text != text.strip():
+            return f"a wearer's name cannot hold '/', control characters or outer spaces, got {name!r}"
     return None
 
 
@@ -233,6 +250,11 @@ class TableGet(Message):
     TYPE: ClassVar[str] = "table_get"
     wearer: str | None = field(None, max_len=MAX_ID)
 
+    def validate(self) -> None:
+        why = None if self.wearer is None else wearer_problem(self.wearer)
+        if why:
+            raise ProtocolError("wearer", why)
+
 
 @dataclass(frozen=True)
 class TableSet(Message):
@@ -255,6 +277,8 @@ class TableSet(Message):
                 raise ProtocolError("", "table_set deletes a row or sets rows, not both")
             return
         one = self.speed_mps is not None or self.params is not None
+        if self.rows is not None and not self.rows:
+            raise ProtocolError("rows", "a table needs at least one row (remove a speed with delete_speed_mps)")
         if one == (self.rows is not None):
             raise ProtocolError("", "table_set needs either speed_mps and params, or rows")
         if one and (self.speed_mps is None or self.params is None):
@@ -273,7 +297,7 @@ class Table(Message):
     TYPE: ClassVar[str] = "table"
     rows: list[TableRow] = field(max_len=MAX_TABLE_ROWS)
     wearer: str = field("", max_len=MAX_ID, doc="whose table ('' the default)")
-    wearers: list[str] = field([], max_len=256, doc="every wearer with a table on this exo")
+    wearers: list[str] = field([], max_len=MAX_WEARERS, doc="every wearer with a table on this exo")
     ok: bool = True
     error: str = field("", max_len=4 * MAX_TEXT)
     code: Code | None = field(None, doc="why it was refused (with ok false)")

@@ -158,15 +158,17 @@ def test_an_unknown_backend_is_refused_naming_the_key_and_the_installed_ones(tmp
     assert str(err.value).startswith(why)
     for args in (["daemon", "run"], ["motors", "check"], ["check-config"]):
         res = _exo(*args, folder=folder)
-        assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr, (args, res.stderr)
+        rc = 78 if args == ["daemon", "run"] else 2  # `exo daemon run`: a config error, not restarted by systemd
+        assert res.returncode == rc and why in res.stderr and "Traceback" not in res.stderr, (args, res.stderr)
 
 
 def test_a_config_that_names_no_backend_drives_no_motors_but_sim_still_simulates(tmp_path):
-    folder = _folder_with(tmp_path, None)
+    folder = _folder_with(tmp_path, {"backend": None})
     why = "motors.backend: not set: name the motors the daemon drives, one of 'can', 'simulated'"
     for args in (["daemon", "run"], ["motors", "check"], ["check-config"]):
         res = _exo(*args, folder=folder)
-        assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr, (args, res.stderr)
+        rc = 78 if args == ["daemon", "run"] else 2  # `exo daemon run`: a config error, not restarted by systemd
+        assert res.returncode == rc and why in res.stderr and "Traceback" not in res.stderr, (args, res.stderr)
     # `exo daemon sim` is the simulated exo whatever motors.backend says (here: real CAN nobody listens on)
     can_folder = config_folder(tmp_path / "can", free_port(), free_port(), source=ROOT / "config")
     res = _exo("daemon", "sim", "--duration", "1", folder=can_folder)

@@ -34,7 +34,7 @@ def test_config_files_that_are_not_config(tmp_path):
     one_line_refusal(run("daemon", "sim", "--config", str(tmp_path / "dir.yaml" / "exo.yaml"), "--duration", "1"), 2, "no such file")
     empty = tmp_path / "empty-folder"
     empty.mkdir()
-    one_line_refusal(run("daemon", "run", "--config", str(empty)), 2, "holds no exo.yaml")
+    one_line_refusal(run("daemon", "run", "--config", str(empty)), 78, "holds no exo.yaml")  # a config error: no restart
     one_line_refusal(run("check-config", "--config", str(tmp_path / "nope")), 2, "not a folder")
     (tmp_path / "dup.yaml").write_text("control:\n  kp: 1.0\n  kp: 2.0\n")
     one_line_refusal(run("daemon", "sim", "--config", str(tmp_path / "dup.yaml"), "--duration", "1"), 2, "key 'kp' appears twice")

@@ -10,15 +10,25 @@ is refused before anything is applied or written.
 ``profiles.yaml`` holds the default table, each wearer's table and the wearer selected
 (:class:`ProfileTables`). :func:`save_tables` writes it atomically (a crash leaves the old
 file or the new one) and then the same text to ``profiles.last-good.yaml`` beside it. At
-start :func:`load_tables` falls back on that copy when ``profiles.yaml`` does not load, and
-on no table at all (no assistance at any speed) when neither does, so a bad file can never
-stop the daemon from starting: it starts with the reason in :attr:`LoadedTables.problem`.
+start :func:`load_tables` falls back on that copy when ``profiles.yaml`` does not load (an
+empty or comment-only file among them: it holds no table), and on no table at all (no
+assistance at any speed) when neither does, so a bad file can never stop the daemon from
+starting: it starts with the reason in :attr:`LoadedTables.problem`.
+
+A save never writes what could not be read back: :func:`save_tables` renders the file, reads
+that text back by the same rules as at start (at most :data:`exo_protocol.wire.MAX_WEARERS`
+wearers, 32 rows a table) and refuses the change with code ``full`` before anything is
+written. It keeps the file's mode and its leading comment block; comments further down are
+not kept. A wearer is one wearer whatever the Unicode form or case of their name
+(:func:`exo_protocol.wire.wearer_key`); a wearer without rows who is not selected holds
+nothing, and is not kept in the file.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import stat
 import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -31,7 +41,7 @@ from exo_daemon.control.profile_limits import ProfileLimits
 from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.settings import ProfileTableFile
 from exo_protocol import wire
-from exo_protocol.config_loader import ConfigError, build, config_file, load_yaml, to_dict
+from exo_protocol.config_loader import ConfigError, build, config_file, parse_yaml, read_config_text, to_dict
 from exo_protocol.safe_bounds import SafeBounds
 
 log = logging.getLogger("exo.table")
@@ -60,10 +70,21 @@ def last_good_path(path: Path) -> Path:
     return path.with_name(f"{path.stem}.last-good{path.suffix or '.yaml'}")
 
 
-def _write_atomically(text: str, path: Path) -> None:
+def _mode_of(path: Path) -> int | None:
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return None
+
+
+def _write_atomically(text: str, path: Path, mode: int | None = None) -> None:
+    """Replace ``path`` with ``text`` (a crash leaves the old file or the new one), keeping the
+    file's mode; a new file gets ``mode`` (default 0600: it names wearers)."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    keep = _mode_of(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".yaml")
     try:
+        os.fchmod(fd, keep if keep is not None else (mode if mode is not None else 0o600))
         with os.fdopen(fd, "w") as f:
             f.write(text)
             f.flush()
@@ -72,6 +93,23 @@ def _write_atomically(text: str, path: Path) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def leading_comments(path: Path) -> str:
+    """The comment block ``path`` starts with (a clinician's notes), kept when the daemon saves
+    it; :data:`HEADER` when the file has none or cannot be read."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return HEADER
+    lines = []
+    for line in text.splitlines():
+        if line.strip() and not line.lstrip().startswith("#"):
+            break
+        lines.append(line)
+    while lines and not lines[-1].strip():
+        lines.pop()
+    return "\n".join(lines) + "\n" if any(line.strip() for line in lines) else HEADER
 
 
 def save_table(table: ProfileTable, path: Path) -> None:
@@ -105,11 +143,28 @@ class ProfileTables:
     wearers: dict[str, ProfileTable]
     selected: str = ""
 
+    def stored_name(self, wearer: str) -> str | None:
+        """The name ``wearer``'s table is kept under (compared in NFC and case-folded:
+        :func:`exo_protocol.wire.wearer_key`), '' for the default table, None if they have none."""
+        if not wearer:
+            return ""
+        key = wire.wearer_key(wearer)
+        return next((name for name in self.wearers if wire.wearer_key(name) == key), None)
+
+    def name_of(self, wearer: str) -> str:
+        """The name ``wearer`` is known by here: the stored one, else ``wearer`` in NFC."""
+        found = self.stored_name(wearer)
+        return wire.wearer_name(wearer) if found is None else found
+
+    def is_selected(self, wearer: str) -> bool:
+        return wire.wearer_key(wearer) == wire.wearer_key(self.selected)
+
     def table_for(self, wearer: str) -> ProfileTable:
         """``wearer``'s own table ('' the default table); an empty table for a wearer without one."""
-        if not wearer:
+        name = self.stored_name(wearer)
+        if name == "":
             return self.default
-        return self.wearers.get(wearer, ProfileTable([], self.default.limits))
+        return self.wearers[name] if name is not None else ProfileTable([], self.default.limits)
 
     def active(self) -> ProfileTable:
         """The table assistance uses now."""
@@ -117,45 +172,100 @@ class ProfileTables:
         return own if own is not None and len(own) else self.default
 
     def with_table(self, wearer: str, table: ProfileTable) -> ProfileTables:
+        """The same tables with ``wearer``'s replaced ('' the default); a wearer left without
+        rows who is not selected is dropped."""
         if not wearer:
             return ProfileTables(table, self.wearers, self.selected)
-        return ProfileTables(self.default, self.wearers | {wearer: table}, self.selected)
+        name = self.name_of(wearer)
+        wearers = dict(self.wearers)
+        if len(table) or name == self.selected:
+            wearers[name] = table
+        else:
+            wearers.pop(name, None)
+        return ProfileTables(self.default, wearers, self.selected)
 
     def with_selected(self, wearer: str) -> ProfileTables:
-        """The same tables with ``wearer`` selected (a wearer without a table gets an empty one)."""
-        wearers = self.wearers if not wearer or wearer in self.wearers else self.wearers | {wearer: ProfileTable([], self.default.limits)}
-        return ProfileTables(self.default, wearers, wearer)
+        """The same tables with ``wearer`` selected (a wearer without a table gets an empty one;
+        the one selected before is dropped if it has no rows)."""
+        name = self.name_of(wearer) if wearer else ""
+        wearers = {n: t for n, t in self.wearers.items() if len(t) or n == name}
+        if name and name not in wearers:
+            wearers[name] = ProfileTable([], self.default.limits)
+        return ProfileTables(self.default, wearers, name)
 
-    def text(self) -> str:
+    def text(self, header: str = HEADER) -> str:
         data: dict[str, Any] = {"selected": self.selected, "profiles": to_dict(self.default.rows)}
         data["wearers"] = {name: to_dict(t.rows) for name, t in sorted(self.wearers.items())}
-        return HEADER + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, allow_unicode=True)
+        return header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, allow_unicode=True)
+
+
+def file_text(tables: ProfileTables, path: Path, header: str = HEADER) -> str:
+    """The text ``path`` would hold with ``tables``, once read back by the rules of a start;
+    ``wire.Refused`` (code ``full``) saying why if it could not be, as nothing is written."""
+    where = path.name
+    if len(tables.wearers) > wire.MAX_WEARERS:
+        raise wire.Refused(
+            wire.Code.FULL,
+            f"refused, nothing changed: {where} holds at most {wire.MAX_WEARERS} wearers' tables and this would make"
+            f" {len(tables.wearers)}; delete the rows of a wearer no longer assisted first (table_set delete_speed_mps)",
+        )
+    for name, table in [("", tables.default), *tables.wearers.items()]:
+        if len(table) > wire.MAX_TABLE_ROWS:
+            raise wire.Refused(
+                wire.Code.FULL,
+                f"refused, nothing changed: a table in {where} holds at most {wire.MAX_TABLE_ROWS} speeds and this would give"
+                f" {name or 'the default'} table {len(table)}; replace a row or delete one first",
+            )
+    text = tables.text(header)
+    try:
+        back = tables_from_text(text, where, tables.default.limits)
+    except ConfigError as err:
+        raise wire.Refused(wire.Code.FULL, f"refused, nothing changed: {where} could not be read back after this change ({err})") from None
+    if back.text(header) != text:
+        raise wire.Refused(wire.Code.INTERNAL, f"refused, nothing changed: {where} would not read back as written")
+    return text
 
 
 def save_tables(tables: ProfileTables, path: Path) -> None:
-    """Write ``path`` atomically, then its last-good copy (every table was checked when made)."""
-    text = tables.text()
+    """Write ``path`` atomically, then its last-good copy, keeping ``path``'s leading comments
+    and mode; ``wire.Refused`` (code ``full``), with nothing written, if the file could not be
+    read back (:func:`file_text`)."""
+    text = file_text(tables, path, leading_comments(path))
     _write_atomically(text, path)
-    _write_atomically(text, last_good_path(path))
+    _write_atomically(text, last_good_path(path), _mode_of(path))
+
+
+def tables_from_text(text: str, where: str, limits: ProfileLimits) -> ProfileTables:
+    """Tables from the text of a ``profiles.yaml`` (``where`` names it in errors); ``ConfigError``
+    if it does not load, an empty or comment-only file among them (it holds no table)."""
+    data = parse_yaml(text, where)
+    if data is None:
+        raise ConfigError(where, "is empty or holds only comments: no table in it (the shipped profiles.yaml has 'profiles:')")
+    try:
+        raw = build(ProfileTableFile, data)
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err.path}", err.message) from None
+    try:
+        default = ProfileTable(raw.profiles, limits)
+    except wire.Refused as err:
+        raise ConfigError(f"{where}: profiles", str(err)) from None
+    wearers = {}
+    for name, rows in raw.wearers.items():
+        try:
+            wearers[wire.wearer_name(name)] = ProfileTable(rows, limits)
+        except wire.Refused as err:
+            raise ConfigError(f"{where}: wearers.{name}", str(err)) from None
+    tables = ProfileTables(default, wearers)
+    selected = tables.stored_name(raw.selected)
+    assert selected is not None  # ProfileTableFile.validate: the selected wearer has a table in the file
+    return ProfileTables(default, wearers, selected)
 
 
 def read_tables(path: str | Path, bounds: SafeBounds, peak_torque_nm: float | None = None) -> ProfileTables:
     """Load ``profiles.yaml`` with every wearer's table, admitted by ``bounds`` and the torque
     limit ``peak_torque_nm`` (Nm); ``ConfigError`` naming the file and what is wrong."""
     path = Path(path)
-    raw = load_yaml(ProfileTableFile, path)
-    limits = ProfileLimits(bounds, peak_torque_nm)
-    try:
-        default = ProfileTable(raw.profiles, limits)
-    except wire.Refused as err:
-        raise ConfigError(f"{path.name}: profiles", str(err)) from None
-    wearers = {}
-    for name, rows in raw.wearers.items():
-        try:
-            wearers[name] = ProfileTable(rows, limits)
-        except wire.Refused as err:
-            raise ConfigError(f"{path.name}: wearers.{name}", str(err)) from None
-    return ProfileTables(default, wearers, raw.selected)
+    return tables_from_text(read_config_text(path), path.name, ProfileLimits(bounds, peak_torque_nm))
 
 
 @dataclass(frozen=True)

@@ -60,7 +60,9 @@ class Commands:
             raise wire.Refused(wire.Code.IN_FAULT, f"in fault ({'; '.join(sup.faults)}): reset first")
 
     def _set_tables(self, tables: ProfileTables, why: str) -> None:
-        """Save ``tables`` (checked already), then assist with their active table."""
+        """Save ``tables`` (checked already), then assist with their active table; a change the
+        file could not be read back from is refused by the save (code ``full``) before anything
+        is written or applied."""
         save_tables(tables, self.table_path)
         self.tables = tables
         self.profile.replace_table(tables.active())
@@ -92,21 +94,25 @@ class Commands:
             wearer = self.tables.selected if msg.wearer is None else msg.wearer
             return self._table_reply(wearer)
         assert isinstance(msg, wire.TableSet)
-        self.lease.check(msg.lease, f"a change of {msg.wearer or 'the default'} table")
+        whose = msg.wearer or "the default"
+        self.lease.check(msg.lease, f"a change of {whose} table")
         held = self.lease.current()
-        if held is not None and held.wearer and msg.wearer != held.wearer:
-            raise wire.Refused(
-                wire.Code.WRONG_WEARER,
-                f"table_set refused: the session holding the exo is {held.wearer}'s, not {msg.wearer or 'the default'}'s",
-            )
+        if held is not None and held.wearer and wire.wearer_key(msg.wearer) != wire.wearer_key(held.wearer):
+            raise wire.Refused(wire.Code.WRONG_WEARER, f"table_set refused: the session holding the exo is {held.wearer}'s, not {whose}'s")
         row = msg.row()  # the single-row form's speed is checked here, as its row is made
         with self._tables_lock:
-            rows = self.tables.table_for(msg.wearer).rows
+            wearer = self.tables.name_of(msg.wearer)
+            rows = self.tables.table_for(wearer).rows
             if msg.delete_speed_mps is not None:
                 gone = msg.delete_speed_mps
                 kept = [r for r in rows if abs(r.speed_mps - gone) > 1e-9]
                 if len(kept) == len(rows):
-                    raise wire.Refused(wire.Code.NOT_FOUND, f"no row at {gone:g} m/s in {msg.wearer or 'the default'} table")
+                    raise wire.Refused(wire.Code.NOT_FOUND, f"no row at {gone:g} m/s in {wearer or 'the default'} table")
+                if not kept and not wearer:
+                    raise wire.Refused(
+                        wire.Code.BAD_REQUEST,
+                        "the default table keeps at least one row (it assists whoever has no table of their own): set another row first",
+                    )
                 new, what = ProfileTable(kept, self.limits), f"deleted the {gone:g} m/s row"
             elif msg.rows is not None:
                 new = ProfileTable(msg.rows, self.limits)
@@ -115,13 +121,12 @@ class Commands:
                 assert row is not None  # TableSet.validate: speed_mps and params
                 new = ProfileTable([r for r in rows if r.speed_mps != row.speed_mps] + [row], self.limits)
                 what = f"set the {row.speed_mps:g} m/s row"
-            self._set_tables(
-                self.tables.with_table(msg.wearer, new), f"{msg.wearer or 'default'} table: {what}, saved to {self.table_path.name}"
-            )
-        return self._table_reply(msg.wearer)
+            self._set_tables(self.tables.with_table(wearer, new), f"{wearer or 'default'} table: {what}, saved to {self.table_path.name}")
+        return self._table_reply(wearer)
 
     def _table_reply(self, wearer: str) -> bytes:
-        return wire.encode(wire.Table(rows=list(self.tables.table_for(wearer).rows), wearer=wearer, wearers=sorted(self.tables.wearers)))
+        t = self.tables
+        return wire.encode(wire.Table(rows=list(t.table_for(wearer).rows), wearer=t.name_of(wearer), wearers=sorted(t.wearers)))
 
     def table_message(self) -> wire.Table:
         """The selected wearer's table (what the panel shows)."""
@@ -132,12 +137,13 @@ class Commands:
         msg = wire.decode_as(payload, wire.WearerSelect)
         self.lease.check(msg.lease, f"selecting {msg.wearer or 'no wearer'}")
         with self._tables_lock:
-            if msg.wearer != self.tables.selected:
-                own = self.tables.table_for(msg.wearer)
-                note = "" if not msg.wearer or len(own) else " (no table of their own yet: the default table assists)"
-                self._set_tables(self.tables.with_selected(msg.wearer), f"wearer {msg.wearer or '(none)'} selected{note}")
+            name = self.tables.name_of(msg.wearer)
+            if not self.tables.is_selected(name):
+                own = self.tables.table_for(name)
+                note = "" if not name or len(own) else " (no table of their own yet: the default table assists)"
+                self._set_tables(self.tables.with_selected(name), f"wearer {name or '(none)'} selected{note}")
         self.changed()
-        return wire.ok_reply(wearer=msg.wearer)
+        return wire.ok_reply(wearer=name)
 
     def lease_request(self, payload: bytes | None) -> bytes:
         msg = wire.decode_as(payload, wire.LeaseRequest)

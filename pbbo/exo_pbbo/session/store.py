@@ -210,10 +210,20 @@ class SessionStore:
             return self._db.execute(sql, args).fetchall()
 
     # --- wearers and sessions -----------------------------------------------------------
+    def known_as(self, name: str) -> str:
+        """The name the wearer ``name`` is stored under: names are one wearer whatever their
+        Unicode form or case (:func:`exo_protocol.wire.wearer_key`); ``name`` in NFC if new."""
+        key = wire.wearer_key(name)
+        for (stored,) in self._all("SELECT name FROM wearers"):
+            if wire.wearer_key(stored) == key:
+                return str(stored)
+        return wire.wearer_name(name)
+
     def wearer_id(self, name: str) -> int:
-        """Id of the wearer ``name``, created if new."""
+        """Id of the wearer ``name`` (in any Unicode form or case), created if new."""
         if not name or len(name) > 100:
             raise ValueError("a wearer needs a name of 1 to 100 characters")
+        name = self.known_as(name)
         with self._lock:
             self._db.execute("INSERT OR IGNORE INTO wearers(name, created) VALUES (?, ?)", (name, time.time()))
             return self._db.execute("SELECT id FROM wearers WHERE name = ?", (name,)).fetchone()[0]
@@ -225,9 +235,12 @@ class SessionStore:
             raise ValueError(f"unknown wearer field {unknown[0]!r} (known: {', '.join(WEARER_FIELDS)})")
         if not name or len(name) > 64:
             raise ValueError("a wearer needs a name of 1 to 64 characters")
+        existing = self.known_as(name)
+        name = wire.wearer_name(name)
         with self._lock:
-            if self._db.execute("SELECT 1 FROM wearers WHERE name = ?", (name,)).fetchone():
-                raise ValueError(f"a wearer named {name!r} exists already (`exo wearer show {name}`)")
+            if self._db.execute("SELECT 1 FROM wearers WHERE name = ?", (existing,)).fetchone():
+                same = "" if existing == name else " (names are compared ignoring case and Unicode form)"
+                raise ValueError(f"a wearer named {existing!r} exists already{same} (`exo wearer show {existing}`)")
             cols = ["name", "created", *fields]
             self._db.execute(
                 f"INSERT INTO wearers({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})", (name, time.time(), *fields.values())
@@ -238,7 +251,8 @@ class SessionStore:
         unknown = sorted(set(fields) - set(WEARER_FIELDS))
         if unknown:
             raise ValueError(f"unknown wearer field {unknown[0]!r} (known: {', '.join(WEARER_FIELDS)})")
-        wid = self.wearer(name).id
+        w = self.wearer(name)
+        wid, name = w.id, w.name
         if fields:
             with self._lock:
                 self._db.execute(f"UPDATE wearers SET {', '.join(f'{k} = ?' for k in fields)} WHERE id = ?", (*fields.values(), wid))
@@ -246,7 +260,7 @@ class SessionStore:
 
     def wearer(self, name: str) -> Wearer:
         """The wearer's record; ``KeyError`` if there is none."""
-        row = self._one(f"SELECT id, name, {', '.join(WEARER_FIELDS)}, created FROM wearers WHERE name = ?", (name,))
+        row = self._one(f"SELECT id, name, {', '.join(WEARER_FIELDS)}, created FROM wearers WHERE name = ?", (self.known_as(name),))
         if row is None:
             raise KeyError(f"no wearer {name!r} (`exo wearer add {name}` makes one; `exo wearer list` shows them)")
         return Wearer(*row)
@@ -277,7 +291,7 @@ class SessionStore:
         """The session accepted for ``wearer`` at ``speed_mps``, or None."""
         row = self._one(
             "SELECT s.id FROM sessions s JOIN wearers w ON w.id = s.wearer_id WHERE w.name = ? AND s.speed_mps = ? AND s.accepted = 1",
-            (wearer, float(speed_mps)),
+            (self.known_as(wearer), float(speed_mps)),
         )
         return None if row is None else int(row[0])
 
@@ -300,7 +314,7 @@ class SessionStore:
         rows = self._all(
             "SELECT c.id, c.name, c.mode, c.speed_mps, c.planned_s, c.started, c.ended, c.outcome FROM conditions c "
             "JOIN wearers w ON w.id = c.wearer_id WHERE w.name = ? ORDER BY c.id",
-            (wearer,),
+            (self.known_as(wearer),),
         )
         keys = ("id", "name", "mode", "speed_mps", "planned_s", "started", "ended", "outcome")
         return [dict(zip(keys, r)) for r in rows]
@@ -333,14 +347,14 @@ class SessionStore:
 
     def sessions(self, wearer: str | None = None) -> list[dict]:
         sql = "SELECT s.id FROM sessions s JOIN wearers w ON w.id = s.wearer_id"
-        rows = self._all(sql + (" WHERE w.name = ?" if wearer else "") + " ORDER BY s.id", (wearer,) if wearer else ())
+        rows = self._all(sql + (" WHERE w.name = ?" if wearer else "") + " ORDER BY s.id", (self.known_as(wearer),) if wearer else ())
         return [self.session(r[0]) | {"votes": self.count_votes(r[0])} for r in rows]
 
     def latest_running(self, wearer: str, speed_mps: float) -> int | None:
         row = self._one(
             "SELECT s.id FROM sessions s JOIN wearers w ON w.id = s.wearer_id "
             "WHERE w.name = ? AND s.speed_mps = ? AND s.status = 'running' ORDER BY s.id DESC LIMIT 1",
-            (wearer, float(speed_mps)),
+            (self.known_as(wearer), float(speed_mps)),
         )
         return None if row is None else int(row[0])
 
