@@ -8,7 +8,9 @@ good table if any). The laptop's distribution adds its checks through the
 entry-point group ``exo_pbbo.config_checks`` (``pbbo.yaml``, ``protocol.yaml``, and that the
 laptop's safe bounds never ask for more torque than the daemon's limiter allows); on the
 exo's computer, where it is not installed, only the daemon's files are checked.
-Exit status 0 when everything loads, 2 otherwise.
+Exit status 0 when everything loads (a line starting ``warning:`` may say what it means, e.g.
+a table with no rows), 2 otherwise. ``exo.yaml`` must name every key of every section (the
+defaults are in the shipped file), so a file cut short names the first key it lost.
 """
 
 from __future__ import annotations
@@ -50,6 +52,8 @@ def daemon_problems(files: Resolve) -> tuple[list[str], ExoConfig | None]:
         backup = last_good_path(profiles)
         would = f"the daemon would start with assistance off, {'on ' + backup.name if loaded.source else 'with no table'}"
         out.append(f"config error: {loaded.problem.split('; ')[0]}; {would}")
+    elif not len(loaded.tables.active()):
+        out.append(f"warning: {profiles.name} has no rows in the table that assists: no assistance at any speed until one is set")
     return out, exo
 
 
@@ -81,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         found, used = [f"config error: {err}"], {}
     for line in found:
         print(line, file=sys.stderr)
-    if found:
+    if any(not line.startswith("warning:") for line in found):
         return 2
     print("config OK: " + "; ".join(f"{name} {path}" for name, path in used.items()))
     return 0

@@ -5,22 +5,40 @@ from __future__ import annotations
 
 import json
 import random
+import shutil
 import subprocess
 import sys
 import time
+import unicodedata
 from pathlib import Path
 
 import pytest
 import yaml
 import zenoh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from exo_daemon.control.table_file import TableRefused, last_good_path, load_tables, read_tables, save_table, table_from_rows
+from exo_daemon.control.profile_limits import ProfileLimits
+from exo_daemon.control.profile_table import ProfileTable
+from exo_daemon.control.table_file import (
+    ProfileTables,
+    TableRefused,
+    file_text,
+    last_good_path,
+    load_tables,
+    read_tables,
+    save_table,
+    table_from_rows,
+    tables_from_text,
+)
 from exo_daemon.settings import load_exo_config
 from exo_protocol import wire
 from exo_protocol.profile import Profile, TableRow
 from exo_protocol.zenoh_session import make_config
 from tests.daemon.test_deployed_daemon import Motors, NotifySocket, config_folder, start_daemon
-from tests.helpers import free_port, wait_for
+from tests.helpers import ExoProc, free_port, wait_for
+
+ROOT = Path(__file__).resolve().parents[2]
 
 CFG = load_exo_config()
 GOOD = [15.0, 5.0, 37.0, 1.0, 65.0, -9.0]
@@ -227,3 +245,119 @@ def test_a_bad_profiles_file_at_start_starts_off_and_says_why(tmp_path):
             daemon.kill()
         notify.close()
         motors.close()
+
+
+NAME_CHARS = st.sampled_from("aAeEkKmMzZßſıİσςΣ \u0301\u0308\u030a\u00e9\u00c9\u212b\u00c5\ufb01Ωω\u2126ǅǄǆ:#'\"-&*!|>{}[],")
+NAME_CHARS |= st.characters()
+YAML_WORDS = st.sampled_from(
+    ["null", "Null", "~", "123", "0x1F", "1e3", ".inf", "yes", "No", "on", "true", "- a", "a: b", "#x", "&a", "*a", "!x", "'", '"']
+)
+NAMES = (st.text(NAME_CHARS, min_size=1, max_size=64) | YAML_WORDS).filter(lambda n: wire.wearer_problem(n) is None)
+
+
+@settings(max_examples=150, deadline=None)
+@given(a=NAMES, b=NAMES)
+def test_wearer_names_are_one_wearer_whatever_their_form_and_always_read_back_from_the_file(a, b):
+    limits = ProfileLimits(CFG.safe_bounds, CFG.actuator.peak_torque)
+    one = ProfileTable([TableRow(1.0, Profile(*GOOD))], limits)
+    two = ProfileTable([TableRow(0.8, Profile(*GOOD))], limits)
+    tables = ProfileTables(one, {}).with_table(a, one)
+    for variant in (unicodedata.normalize("NFD", a), a.upper(), a.lower(), a.casefold()):
+        if wire.wearer_problem(variant) is None:  # (upper-casing can lengthen a name past 64 characters)
+            assert tables.stored_name(variant) == wire.wearer_name(a)
+            assert tables.with_table(variant, two).wearers.keys() == tables.wearers.keys()
+    both = tables.with_table(b, two).with_selected(b)
+    same = wire.wearer_key(a) == wire.wearer_key(b)
+    assert len(both.wearers) == (1 if same else 2)
+    assert both.selected == (wire.wearer_name(a) if same else wire.wearer_name(b))
+    text = file_text(both, Path("profiles.yaml"))
+    back = tables_from_text(text, "profiles.yaml", limits)  # as the next start reads it
+    assert back.selected == both.selected and {n: t.rows for n, t in back.wearers.items()} == {n: t.rows for n, t in both.wearers.items()}
+    assert back.table_for(b).rows == two.rows and back.active().rows == two.rows
+
+
+def _daemon_folder(tmp_path: Path, zenoh_port: int) -> Path:
+    """A copy of the shipped config with the daemon on the simulated exo, its Zenoh on ``zenoh_port``."""
+    folder = tmp_path / "config"
+    shutil.copytree(ROOT / "config", folder)
+    exo = yaml.safe_load((folder / "exo.yaml").read_text())
+    exo["network"] |= {"listen": [f"tcp/127.0.0.1:{zenoh_port}"], "lease_ms": 1000}
+    (folder / "exo.yaml").write_text(yaml.safe_dump(exo, sort_keys=False))
+    return folder
+
+
+def _start(folder: Path, *args: str) -> ExoProc:
+    proc = ExoProc("daemon", "run", "--config", str(folder), *args)
+    wait_for(lambda: any(line.startswith("exo daemon:") for line in proc.lines) or proc.p.poll() is not None, 60, "the daemon's start")
+    assert proc.p.poll() is None, proc.text()
+    return proc
+
+
+CLINIC_NOTES = "# Clinic notes, kept by the daemon: Kim prefers a gentle push-off (2026-12-01).\n# Zoé: see her file.\n"
+
+
+@pytest.mark.slow
+def test_a_change_profiles_yaml_could_not_be_read_back_from_is_refused_and_the_next_start_keeps_every_table(tmp_path):
+    zenoh_port = free_port()
+    folder = _daemon_folder(tmp_path, zenoh_port)
+    path = folder / "profiles.yaml"
+    one = [{"speed_mps": 1.0, "params": GOOD}]
+    full_rows = [{"speed_mps": round(0.2 + 0.07 * i, 2), "params": GOOD} for i in range(wire.MAX_TABLE_ROWS)]
+    wearers = {"Kim": full_rows, "Zoé": one} | {f"w{i:03d}": one for i in range(wire.MAX_WEARERS - 2)}
+    path.write_text(CLINIC_NOTES + yaml.safe_dump({"profiles": yaml.safe_load((ROOT / "config" / "profiles.yaml").read_text())["profiles"],
+                                                   "wearers": wearers}, allow_unicode=True))  # fmt: skip
+    path.chmod(0o640)
+    daemon = _start(folder)
+    keys = wire.keys("exo1")
+    try:
+        with _client(f"tcp/127.0.0.1:{zenoh_port}") as z:
+
+            def refused(key: str, body: dict) -> wire.Message:
+                r = _ask(z, key, json.dumps({"v": 2} | body).encode())
+                assert isinstance(r, (wire.Reply, wire.Table)) and not r.ok, (body, r)
+                return r
+
+            # the file is full: a new wearer, selected or given a row, is refused, saying why
+            for i in range(270):
+                r = refused(keys.wearer, {"type": "wearer_select", "wearer": f"new-{i}"})
+                assert r.code == wire.Code.FULL and "at most 256 wearers" in r.error, r
+            r = refused(keys.table, {"type": "table_set", "wearer": "brand new", "speed_mps": 1.0, "params": GOOD})
+            assert r.code == wire.Code.FULL
+            r = refused(keys.table, {"type": "table_set", "wearer": "KIM", "speed_mps": 2.45, "params": GOOD})  # a 33rd speed
+            assert r.code == wire.Code.FULL and "at most 32 speeds" in r.error, r
+            for wearer in ("", "Kim"):
+                r = refused(keys.table, {"type": "table_set", "wearer": wearer, "rows": []})
+                assert r.code == wire.Code.BAD_REQUEST and "at least one row" in r.error
+            assert path.read_text().startswith(CLINIC_NOTES) and "new-" not in path.read_text()
+            # "kim", "KIM" and "Kim" are one wearer; "Zoé" typed with a combining accent is "Zoé"
+            back = _ask(z, keys.table, wire.encode(wire.TableSet(wearer="kim", speed_mps=0.2, params=Profile(16, 4, 37, 1, 65, -9))))
+            assert isinstance(back, wire.Table) and back.ok and back.wearer == "Kim" and len(back.rows) == 32, back
+            assert "kim" not in back.wearers and len(back.wearers) == wire.MAX_WEARERS
+            zoe = _ask(z, keys.table, wire.encode(wire.TableGet(wearer="ZOE\u0301")))
+            assert isinstance(zoe, wire.Table) and zoe.wearer == "Zoé" and [r.speed_mps for r in zoe.rows] == [1.0], zoe
+            sel = _ask(z, keys.wearer, wire.encode(wire.WearerSelect(wearer="kIM")))
+            assert isinstance(sel, wire.Reply) and sel.ok and sel.detail["wearer"] == "Kim", sel
+            # the default table keeps a row
+            for speed in (0.6, 1.0):
+                assert _ask(z, keys.table, wire.encode(wire.TableSet(delete_speed_mps=speed))).ok
+            r = refused(keys.table, {"type": "table_set", "delete_speed_mps": 1.4})
+            assert "keeps at least one row" in r.error
+        assert daemon.stop() == 0, daemon.text()
+        text = path.read_text()
+        assert text.startswith(CLINIC_NOTES) and (path.stat().st_mode & 0o777) == 0o640
+        assert last_good_path(path).read_text() == text
+        # the next start reads it all back: no warning, every wearer, the one selected
+        daemon = _start(folder)
+        with _client(f"tcp/127.0.0.1:{zenoh_port}") as z:
+            status: list[wire.Status] = []
+            sub = z.declare_subscriber(keys.status, lambda s: status.append(wire.decode_as(s.payload.to_bytes(), wire.Status)))
+            wait_for(lambda: status, 20, "a status")
+            sub.undeclare()
+            assert status[-1].warnings == [] and status[-1].wearer == "Kim", status[-1]
+            got = _ask(z, keys.table, wire.encode(wire.TableGet()))
+            assert isinstance(got, wire.Table) and got.wearer == "Kim" and got.rows[0].params == Profile(16, 4, 37, 1, 65, -9)
+            assert len(got.wearers) == wire.MAX_WEARERS
+        assert daemon.stop() == 0
+        assert "no last good" not in daemon.text() and "Traceback" not in daemon.text(), daemon.text()
+    finally:
+        daemon.stop()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import unicodedata
 from dataclasses import fields
 
 import pytest
@@ -102,3 +103,29 @@ def test_config_loading_gives_a_config_or_a_config_error(text, cls):
         assert str(err)
         return
     assert isinstance(obj, cls)
+
+
+#: names as people type them: letters with and without combining accents, other scripts, case, spaces, '/'
+NAME_CHARS = st.sampled_from("aAeEiIkKmMzZßſıİσςΣ \u0301\u0308\u030a/\u00e9\u00c9\u212b\u00c5\ufb01Ωω\u2126\u0130ǅǄǆ") | st.characters()
+NAMES = st.text(NAME_CHARS, max_size=70)
+
+
+@settings(max_examples=400, deadline=None)
+@given(name=NAMES, kind=st.sampled_from(["wearer_select", "table_get", "table_set"]))
+def test_a_wearer_name_on_the_wire_is_a_checked_name_or_a_refusal_saying_why(name, kind):
+    body = {"v": wire.PROTOCOL_VERSION, "type": kind, "wearer": name}
+    if kind == "table_set":
+        body |= {"speed_mps": 1.0, "params": [15, 5, 37, 1, 65, -9]}
+    try:
+        msg = wire.decode(json.dumps(body).encode())
+    except wire.ProtocolError as err:
+        assert str(err).startswith(f"{kind}.wearer: "), err
+        return
+    assert isinstance(msg, (wire.WearerSelect, wire.TableGet, wire.TableSet))
+    assert wire.wearer_problem(msg.wearer) is None
+    stored = wire.wearer_name(msg.wearer)
+    assert len(stored) <= wire.MAX_ID and "/" not in stored and stored.isprintable() and stored == stored.strip()
+    # one wearer whatever the form it is typed in
+    for variant in (unicodedata.normalize("NFD", name), name.upper(), name.lower(), name.casefold(), stored):
+        assert wire.wearer_key(variant) == wire.wearer_key(name)
+    assert wire.wearer_key(wire.wearer_key(name)) == wire.wearer_key(name)

@@ -45,6 +45,10 @@ from exo_protocol.config_loader import ConfigError, build, config_file, parse_ya
 from exo_protocol.safe_bounds import SafeBounds
 
 log = logging.getLogger("exo.table")
+#: libyaml's safe dumper and loader where PyYAML has them (the same YAML, several times faster:
+#: a save renders the file and reads it back)
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 HEADER = "# Written by the exo daemon; per-speed profiles [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm].\n"
 
 
@@ -196,7 +200,7 @@ class ProfileTables:
     def text(self, header: str = HEADER) -> str:
         data: dict[str, Any] = {"selected": self.selected, "profiles": to_dict(self.default.rows)}
         data["wearers"] = {name: to_dict(t.rows) for name, t in sorted(self.wearers.items())}
-        return header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, allow_unicode=True)
+        return header + yaml.dump(data, Dumper=_DUMPER, sort_keys=False, default_flow_style=None, allow_unicode=True)
 
 
 def file_text(tables: ProfileTables, path: Path, header: str = HEADER) -> str:
@@ -218,12 +222,20 @@ def file_text(tables: ProfileTables, path: Path, header: str = HEADER) -> str:
             )
     text = tables.text(header)
     try:
-        back = tables_from_text(text, where, tables.default.limits)
-    except ConfigError as err:
+        back = tables_from_data(yaml.load(text, Loader=_LOADER), where, tables.default.limits)  # noqa: S506 - a safe loader
+    except (ConfigError, yaml.YAMLError) as err:
         raise wire.Refused(wire.Code.FULL, f"refused, nothing changed: {where} could not be read back after this change ({err})") from None
-    if back.text(header) != text:
+    if not _same(back, tables):
         raise wire.Refused(wire.Code.INTERNAL, f"refused, nothing changed: {where} would not read back as written")
     return text
+
+
+def _same(a: ProfileTables, b: ProfileTables) -> bool:
+    return (a.selected, a.default.rows, {n: t.rows for n, t in a.wearers.items()}) == (
+        b.selected,
+        b.default.rows,
+        {n: t.rows for n, t in b.wearers.items()},
+    )
 
 
 def save_tables(tables: ProfileTables, path: Path) -> None:
@@ -238,7 +250,12 @@ def save_tables(tables: ProfileTables, path: Path) -> None:
 def tables_from_text(text: str, where: str, limits: ProfileLimits) -> ProfileTables:
     """Tables from the text of a ``profiles.yaml`` (``where`` names it in errors); ``ConfigError``
     if it does not load, an empty or comment-only file among them (it holds no table)."""
-    data = parse_yaml(text, where)
+    return tables_from_data(parse_yaml(text, where), where, limits)
+
+
+def tables_from_data(data: Any, where: str, limits: ProfileLimits) -> ProfileTables:
+    """Tables from a ``profiles.yaml``'s parsed data (None: an empty file); ``ConfigError`` as
+    :func:`tables_from_text`."""
     if data is None:
         raise ConfigError(where, "is empty or holds only comments: no table in it (the shipped profiles.yaml has 'profiles:')")
     try:
