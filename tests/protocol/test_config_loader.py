@@ -1,9 +1,17 @@
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
 import pytest
 import yaml
 
 from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_protocol.config_loader import ConfigError, build
 from exo_protocol.safe_bounds import SafeBounds
+from tests.helpers import EXO, ExoProc, free_port, wait_for
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_shipped_config_loads():
@@ -79,3 +87,61 @@ def test_null_cpu_latency_makes_no_request():
     d = to_dict(load_exo_config())
     d["control"]["cpu_latency_us"] = None
     assert build(ExoConfig, d).control.cpu_latency_us is None
+
+
+def _exo(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([EXO, *args], capture_output=True, text=True, timeout=120)
+
+
+def _unit_restart_prevented() -> set[int]:
+    m = re.search(r"^RestartPreventExitStatus=(.*)$", (ROOT / "systemd" / "exo-daemon.service").read_text(), re.M)
+    assert m, "the unit has no RestartPreventExitStatus="
+    return {int(x) for x in m[1].split()}
+
+
+@pytest.mark.slow
+def test_an_exo_yaml_cut_short_empty_or_without_a_section_names_what_is_missing_and_is_not_restarted(tmp_path):
+    shipped = (ROOT / "config" / "exo.yaml").read_text()
+    cut = shipped.index("learning_gain: 0.5") + len("learning_gain: 0")  # a cut that still reads as a value
+    without_safety = yaml.safe_load(shipped)
+    without_safety.pop("safety")
+    cases = {
+        "cut": (shipped[:cut], "exo.yaml: control.acceleration_feedforward: required key is missing"),
+        "empty": ("", "exo.yaml: is empty or holds only comments"),
+        "comments": ("# nothing yet\n\n", "exo.yaml: is empty or holds only comments"),
+        "no-safety": (yaml.safe_dump(without_safety), "exo.yaml: safety: required key is missing"),
+    }
+    prevented = _unit_restart_prevented()
+    for name, (text, why) in cases.items():
+        folder = tmp_path / name
+        shutil.copytree(ROOT / "config", folder)
+        (folder / "exo.yaml").write_text(text)
+        checked = _exo("check-config", "--config", str(folder))
+        assert checked.returncode == 2 and why in checked.stderr and "config OK" not in checked.stdout, (name, checked)
+        run = _exo("daemon", "run", "--config", str(folder))
+        assert run.returncode in prevented and run.returncode not in (0, 1), (name, run.returncode, run.stderr)
+        assert f"config error: {why}" in run.stderr and "Traceback" not in run.stderr, (name, run.stderr)
+        assert run.stderr.strip().count("\n") == 0, run.stderr  # one line
+
+
+@pytest.mark.slow
+def test_a_profiles_yaml_with_no_table_is_said_so_and_the_daemon_starts_with_no_torque_saying_why(tmp_path):
+    folder = tmp_path / "config"
+    shutil.copytree(ROOT / "config", folder)
+    exo = yaml.safe_load((folder / "exo.yaml").read_text())
+    exo["network"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
+    (folder / "exo.yaml").write_text(yaml.safe_dump(exo, sort_keys=False))
+    (folder / "profiles.yaml").write_text("# the clinic's table goes here\n")  # comments only, no last good copy
+    res = _exo("check-config", "--config", str(folder))
+    assert res.returncode == 2 and "profiles.yaml: is empty or holds only comments" in res.stderr and "with no table" in res.stderr, res
+    (folder / "profiles.yaml").write_text("profiles: []\n")  # an explicitly empty table
+    res = _exo("check-config", "--config", str(folder))
+    assert res.returncode == 0 and "warning: profiles.yaml has no rows" in res.stderr, res
+    daemon = ExoProc("daemon", "run", "--config", str(folder), "--mode", "table")
+    try:
+        wait_for(lambda: any(line.startswith("exo daemon:") for line in daemon.lines) or daemon.p.poll() is not None, 60, "the start")
+    finally:
+        assert daemon.stop() == 0, daemon.text()
+    text = daemon.text()
+    assert "warning: no table: profiles.yaml has no rows in the default table" in text and "starting with assistance off" in text, text
+    assert "starting off, NO TABLE" in text and "starting table" not in text, text
