@@ -57,7 +57,7 @@ def test_install_into_a_temporary_root(tmp_path):
     assert (folder / "profiles.yaml").exists() and folder.stat().st_mode & 0o070 == 0o070  # the daemon's group writes here
     unit = (root / "etc" / "systemd" / "system" / "exo-daemon.service").read_text()
     assert f"ExecStart={EXO} daemon run" in unit and "Environment=EXO_CONFIG_DIR=/etc/exo-pbbo" in unit
-    edited = "device_id: mine\nmotors:\n  backend: can\n"
+    edited = (folder / "exo.yaml").read_text().replace("device_id: exo1", "device_id: mine").replace("backend: simulated", "backend: can")
     (folder / "exo.yaml").write_text(edited)
     again = subprocess.run([EXO, "install", "--root", str(root)], capture_output=True, text=True, timeout=60)
     assert again.returncode == 0 and "user exo: present" in again.stdout and "kept" in again.stdout
