@@ -399,6 +399,8 @@ class Status(Message):
     lease_holder: str = field("", max_len=MAX_TEXT, doc="who holds the exo for a session ('' nobody)")
     lease_session: int = field(0, ge=0, le=MAX_COUNT)
     lease_wearer: str = field("", max_len=MAX_ID)
+    pid: int = field(0, ge=0, le=MAX_COUNT, doc="the daemon's process id (0: not said)")
+    started: float = field(0.0, ge=0, doc="s since the Unix epoch when this daemon process started (0: not said)")
 
     def validate(self) -> None:
         for name, items in (("faults", self.faults), ("events", self.events), ("warnings", self.warnings)):
@@ -480,7 +482,7 @@ class SessionState(Message):
     session_id: int = field(ge=0, le=MAX_COUNT)
     wearer: str = field(max_len=100)
     speed_mps: float = field(doc="m/s")
-    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / paused / break / done")
+    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / paused / break / done / stopped (the service ended it before its end)")
     iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index (optimization then validation)")
     total: int = field(ge=0, le=MAX_COUNT, doc="optimization votes + validation pairs")
     votes_stored: int = field(ge=0, le=MAX_COUNT)

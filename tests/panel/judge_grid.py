@@ -87,6 +87,7 @@ SESSIONS: dict[str, tuple[dict[str, object] | None, float | None]] = {
     "break, over": ({"phase": "break", "break_remaining_s": 2.0}, 9.0),
     "break, untimed": ({"phase": "break", "break_remaining_s": 120.0}, None),
     "done": ({"phase": "done", "va": 0.8}, 20.0),
+    "stopped": ({"phase": "stopped", "message": "stopped: 3 votes stored"}, 4.0),
     "unknown phase": ({"phase": "validating"}, 0.5),
     "session 12, trial_B": ({"session_id": 12}, 0.5),
 }
@@ -115,7 +116,9 @@ SIDES: dict[str, list[tuple[str, dict[str, object]]]] = {
         ("protocol running, stale", {"protocol": _protocol("running"), "protocol_at": NOW - 7.0}),
         ("protocol waiting, old", {"protocol": _protocol("waiting"), "protocol_at": NOW - 40.0}),
         ("protocol done", {"protocol": _protocol("done"), "protocol_at": NOW - 1.0}),
+        ("protocol done, old", {"protocol": _protocol("done"), "protocol_at": NOW - 40.0}),
     ],
+    "restart": [("no restart", {}), ("daemon restarted 1 s ago", {"restarted_at": NOW - 1.0})],
     "heart": [
         ("no heart rate", {}),
         ("heart rate", {"heart": wire.HeartRate(bpm=112, t_wall=0.0), "heart_at": NOW - 1.0}),

@@ -80,6 +80,14 @@ def test_panel_live_vote_and_read_only_observer(daemon, endpoint, animated_panel
             shot(observer, "observer")
             svc.stop()  # the session ends at its next wait and lets the exo go
             th.join(timeout=20)
+        # Closing, the service says the session ended (before its end: votes kept), and the
+        # panel lets go of its banners: neither service gone nor laptop lost.
+        wait_for(lambda: panel.data.session is not None and panel.data.session.phase == "stopped", what="the session's end on the wire")
+        assert "1 votes stored" in panel.data.session.message
+        page.get_by_text("Session stopped", exact=True).wait_for(timeout=10_000)
+        wait_for(lambda: not panel.data.service.present, what="the service's token gone")
+        wait_for(lambda: panel.situation is not None and not panel.situation.session_active, what="no session under way")
+        assert not {"service_gone", "laptop_lost"} & set(panel.situation.kinds), panel.situation.kinds
     assert (ARTIFACTS / "panel-session-vote.png").stat().st_size > 10_000
 
 
@@ -97,6 +105,7 @@ def test_estop_button_stops_the_exo_and_the_banner_says_so(daemon, panel, browse
     page.get_by_role("button", name="Reset fault", exact=True).click()
     wait_for(lambda: daemon.dm.loop.supervisor.state.value == "off", what="the fault reset")
     wait_banner(page, "off")
+    page.locator('.exo-result[data-ok="true"]', has_text="The daemon is now off").wait_for(timeout=10_000)  # its next status
     page.get_by_role("button", name="Assist on", exact=True).click()
     wait_for(lambda: daemon.dm.loop.supervisor.state.value == "assist", what="assistance on again")
     wait_banner(page, "assist")

@@ -6,6 +6,7 @@ import pytest
 from exo_panel.panel import COL, PanelData, batch_array, thin_rows
 from exo_pbbo.session.felt_torque import FeltTorque
 from exo_protocol import wire
+from tests.panel.scripted import base_status
 
 
 def _telemetry(columns, rows) -> bytes:
@@ -67,3 +68,17 @@ def test_thin_rows_keeps_the_newest_and_at_most_the_limit():
     assert len(thin_rows(rows[:801], 400)) == 267 and thin_rows(rows[:801], 400)[-1, 0] == 800.0
     with pytest.raises(ValueError, match="max_rows"):
         thin_rows(rows, 0)
+
+
+def test_panel_data_tells_a_daemon_restart_and_when_each_latest_event_was_first_heard():
+    d = PanelData(10)
+    with d.lock:
+        d.keep("status", base_status(), 1.0)  # no process named: nothing to compare
+        d.keep("status", base_status(pid=40, started=5000.0, events=["t=1.00s started"]), 2.0)
+        d.keep("status", base_status(pid=40, started=5000.0, events=["t=1.00s started"]), 3.0)
+        first = d.snapshot(3.5)
+        d.keep("status", base_status(pid=40, started=5100.0, events=["t=0.50s started", "t=2.00s laptop lost"]), 4.0)
+        d.keep("status", base_status(pid=40, started=5100.0, events=["t=0.50s started", "t=2.00s laptop lost"]), 5.0)
+        later = d.snapshot(5.5)
+    assert first.restarted_at is None and first.event_at == 2.0
+    assert later.restarted_at == 4.0 and later.event_at == 4.0  # the same pid, another start: a new process

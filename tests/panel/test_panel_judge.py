@@ -3,6 +3,8 @@ and its verdict pinned over a grid of thousands of snapshots (``judge_grid.py``)
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from exo_panel.data import Presence, Snapshot
@@ -19,6 +21,10 @@ SESSION_ACTIONS = ("try", "vote", "pause", "resume")
 EXO_THERE = Presence(True, NOW - 30)
 SERVICE_THERE = Presence(True, NOW - 8)
 HEALTHY = base_status()
+
+
+def _protocol_state(phase: str) -> wire.ProtocolState:
+    return wire.ProtocolState(wearer="x", index=1, total=3, condition="c", mode="transparent", duration_s=300, remaining_s=200, phase=phase)
 
 
 def snap(
@@ -218,8 +224,56 @@ BANNERS: dict[str, tuple[Snapshot, Banner]] = {
 def test_each_rule_shows_its_banner(name):
     s, want = BANNERS[name]
     sit = judge(s)
-    assert want in sit.banners, (name, sit.banners)
+    assert want in [replace(b, clears="") for b in sit.banners], (name, sit.banners)
     assert sit.title == f"exo1 · {sit.banners[0].title}"
+    assert all(b.clears.startswith(("Clears when", "Ends ")) for b in sit.banners), sit.banners  # each names its end
+
+
+# --- banners with an end ------------------------------------------------------------------------
+
+STOPPED = base_session(phase="stopped", message="stopped: 3 votes stored; the same `exo session run` command resumes it")
+GONE = Presence(False, NOW - 8)
+
+
+def test_a_stopped_session_ends_its_banners_and_the_laptop_loss_that_came_with_it():
+    # The service said "stopped" 5 s ago, then dropped its token; the daemon's loss event came 1 s later.
+    lost = base_status(laptop_present=False, t=100.0, events=["t=96.00s laptop lost during a trial: fell back to table"])
+    sit = judge(snap(lost, session=STOPPED, service=GONE, session_age=5.0, event_at=NOW - 4.0))
+    assert not {"service_gone", "laptop_lost"} & set(sit.kinds) and not sit.session_active, sit.kinds
+    assert sit.why_not["vote"] == "session 7 was stopped"
+    # A loss long after the session's end is news again.
+    later = base_status(laptop_present=False, t=100.0, events=["t=99.00s laptop lost during a trial: fell back to table"])
+    assert "laptop_lost" in judge(snap(later, session=STOPPED, service=GONE, session_age=60.0, event_at=NOW - 1.0)).kinds
+    # Without the end on the wire, the same loss keeps both banners (the service may come back).
+    under_way = judge(snap(lost, session=base_session(), service=GONE, session_age=5.0, event_at=NOW - 4.0))
+    assert {"service_gone", "laptop_lost"} <= set(under_way.kinds)
+
+
+@pytest.mark.parametrize(
+    ("why", "kw"),
+    [
+        ("the daemon restarted since", {"restarted_at": NOW - 1.0}),
+        ("session 12 (laptop-3 (pid 41)) holds the exo now", {"status": base_status(lease_holder="laptop-3 (pid 41)", lease_session=12)}),
+        ("protocol on lab-2 (pid 77) holds the exo now", {"status": base_status(lease_holder="protocol on lab-2 (pid 77)")}),
+        ("a study protocol ran since", {"protocol": _protocol_state("running"), "protocol_at": NOW - 1.0}),
+    ],
+)
+def test_a_session_whose_service_went_without_a_word_is_over_once_something_else_has_the_exo(why, kw):
+    sit = judge(snap(session=base_session(), service=GONE, session_age=30.0, **kw))
+    assert "service_gone" not in sit.kinds and "laptop_lost" not in sit.kinds and not sit.session_active
+    assert sit.session_over == why
+    assert sit.why_not["vote"] == f"session 7 is over: its service went away and {why}"
+    # Before any of these the service is only gone: its banner stays.
+    assert "service_gone" in judge(snap(session=base_session(), service=GONE, session_age=30.0, restarted_at=NOW - 60.0)).kinds
+
+
+def test_a_finished_protocol_tile_goes_and_a_silent_one_too():
+    def left(phase: str, age: float) -> float | None:
+        return judge(snap(protocol=_protocol_state(phase), protocol_at=NOW - age)).protocol_left_s
+
+    assert left("done", 10.0) == 200.0 and left("done", 31.0) is None and left("stopped", 31.0) is None
+    assert left("running", 30.0) == 200.0 and left("running", 61.0) is None  # grey, then gone: its process is gone
+    assert left("waiting", 600.0) == 200.0  # waiting for the clinician: published once
 
 
 NO_BANNER: dict[str, tuple[Snapshot, str]] = {

@@ -224,3 +224,52 @@ def test_a_new_session_starts_from_empty_plots(scripted, scripted_panel, browser
     )
     wait_for(lambda: series("Every proposal") == 2, what="the new session's empty proposals plot")
     page.get_by_text("Session 8").first.wait_for(timeout=5_000)
+
+
+ICON_STROKE_JS = "() => getComputedStyle(document.querySelector('svg.tabler-icon-cloud-check')).stroke"
+
+
+@pytest.mark.slow
+def test_banners_end_with_the_session_and_the_daemon_process_and_a_reset_shows_what_the_daemon_said(scripted, scripted_panel, browser):
+    scripted.status(pid=101, started=1000.0, t=100.0)
+    scripted.put("session_state", base_session())
+    page = open_page(browser, scripted_panel.urls[0])
+    page.get_by_text("Walking with B").wait_for(timeout=10_000)
+    # The session service stops the session (SIGTERM): it says so, then its token goes, and the
+    # daemon, seeing the laptop go, falls back; none of it is left as an alarm.
+    stopped = "stopped: 3 votes stored; the same `exo session run` command resumes it"
+    scripted.put("session_state", base_session(phase="stopped", message=stopped))
+    page.get_by_text("Session stopped", exact=True).wait_for(timeout=10_000)
+    scripted.presence("laptop_alive", False)
+    scripted.status(laptop_present=False, t=100.5, events=["t=100.40s laptop lost during a trial: fell back to table"])
+    heard = "() => document.body.textContent.includes('not seen by the exo')"  # the Exo tab's details
+    page.wait_for_function(heard, timeout=10_000)
+    assert banner_kinds(page) == ["assist"], banner_kinds(page)
+    assert page.get_by_text("stopped: 3 votes stored").is_visible()
+    assert _disabled(page, "Prefer A") and page.get_by_text("Vote: session 7 was stopped").is_visible()
+    assert "Ends on Assist off" in banner_text(page, "assist")  # each banner names its end
+    # The e-stop, then a reset the daemon takes while its fault stays: the panel says so, in red.
+    page.get_by_role("button", name="E-STOP").click()
+    page.get_by_text("E-stop sent").first.wait_for(timeout=10_000)
+    scripted.status(state="fault", faults=["e-stop: panel e-stop button (from panel)", "motor left silent for 12 ms"])
+    wait_banner(page, "estop")
+    assert "Clears when the daemon leaves fault" in banner_text(page, "estop")
+    page.get_by_role("tab", name="Exo").click()
+    page.get_by_role("button", name="Reset fault", exact=True).click()
+    bad = page.locator('.exo-result[data-ok="false"]', has_text="Reset: still in FAULT")
+    bad.wait_for(timeout=10_000)
+    assert "still in fault: e-stop: panel e-stop button (from panel); motor left silent for 12 ms" in bad.inner_text()
+    scripted.refuse["state"] = "the exo's own stop button is pressed: release it first"
+    page.get_by_role("button", name="Reset fault", exact=True).click()
+    page.locator(".exo-result", has_text="Reset refused: the exo's own stop button is pressed").wait_for(timeout=10_000)
+    # Offline: the title bar's icon is not the green "connected" any more.
+    scripted.stop_daemon()
+    wait_banner(page, "offline")
+    wait_for(lambda: page.evaluate(ICON_STROKE_JS) == "rgb(201, 42, 42)", what="the connection icon red while the exo is offline")
+    shot(page, "offline-icon")
+    # A new daemon process (another start time), in fault from its start: the old process's
+    # "E-stop sent" goes, its fault is the new one's.
+    scripted.start_daemon(wearer="山田 花子", pid=202, started=2000.0, state="fault", faults=["motor right silent"])
+    wait_banner(page, "fault")
+    wait_for(lambda: page.get_by_text("E-stop sent").count() == 0, what="the old process's e-stop note gone")
+    assert page.evaluate(ICON_STROKE_JS) != "rgb(201, 42, 42)"

@@ -35,8 +35,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--update-hz", type=float, default=25.0)
     ap.add_argument("--scene-hz", type=float, default=None, help="updates per second of the 3D pose (default: at every update)")
     ap.add_argument("--plot-points", type=int, default=400, help="at most this many samples per live-plot series (>= 2)")
-    ap.add_argument("--panel-width", type=int, default=720, help="px of the main (right) panel: state and actions")
-    ap.add_argument("--plots-width", type=int, default=600, help="px of the live plots (left); the 3D scene takes the rest")
+    ap.add_argument("--panel-width", type=int, default=PanelSettings.panel_width_px, help="px of the main (right) panel: state and actions")
+    ap.add_argument(
+        "--plots-width", type=int, default=PanelSettings.plots_width_px, help="px of the live plots (left); the 3D scene takes the rest"
+    )
     ap.add_argument("--zenoh-config", default=None)
     ap.add_argument("--stats-file", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)

@@ -94,6 +94,10 @@ class Snapshot:
     heart_at: float | None = None
     exo: Presence = field(default_factory=Presence)
     service: Presence = field(default_factory=Presence)
+    # When this panel first heard the daemon process it hears now, if it heard another before
+    # (a restart: another pid or start time in its status); None while it heard only one.
+    restarted_at: float | None = None
+    event_at: float | None = None  # when this panel first heard the status's latest event
 
     def age(self, at: float | None) -> float | None:
         """Seconds since ``at`` (None when never)."""
@@ -121,6 +125,10 @@ class PanelData:
         self.latest: dict[str, Heard] = {}
         self.exo = Presence()
         self.service = Presence()
+        self.daemon_run: tuple[int, float] | None = None  # (pid, start time) of the daemon heard now
+        self.restarted_at: float | None = None
+        self.event: str | None = None  # the daemon's latest event, and when this panel first heard it
+        self.event_at: float | None = None
         self.samples_received = 0
         self.version = 0  # bumps on every change
         self.changed = threading.Event()  # set on every change: the refresh pushes as data arrives
@@ -168,6 +176,15 @@ class PanelData:
         """The latest ``name`` message (one of :attr:`LATEST`), heard at ``at`` (with ``lock`` held)."""
         if name not in self.LATEST:
             raise KeyError(name)
+        if isinstance(msg, wire.Status) and msg.started > 0:
+            run = (msg.pid, msg.started)
+            if self.daemon_run is not None and run != self.daemon_run:
+                self.restarted_at = at
+            self.daemon_run = run
+        if isinstance(msg, wire.Status):
+            event = msg.events[-1] if msg.events else None
+            if event != self.event:
+                self.event, self.event_at = event, at if event is not None else None
         self.latest[name] = Heard(msg, at)
         self.bump()
 
@@ -190,5 +207,7 @@ class PanelData:
             telemetry_version=self.telemetry_version,
             exo=self.exo,
             service=self.service,
+            restarted_at=self.restarted_at,
+            event_at=self.event_at,
             **kw,  # type: ignore[arg-type]
         )

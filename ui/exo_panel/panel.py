@@ -52,8 +52,26 @@ DAEMON_TIMEOUT_S = 3.0  # s for a command's answer from the daemon
 SERVICE_TIMEOUT_S = 2.0  # s for the session service's (it answers from memory)
 
 
+RESET_STATUS_S = 1.5  # s a reset waits for the daemon's next status, to show the state it left
+
+
 class PortBusy(RuntimeError):
     pass
+
+
+def reply_text(reply: wire.Message) -> str:
+    """What a daemon's reply says beyond ok, in its words: a ``message`` in its detail, else each
+    detail item but the request's echo (``op``), lists joined ('' when it says nothing more)."""
+    detail = getattr(reply, "detail", None) or {}
+    if isinstance(detail.get("message"), str) and detail["message"]:
+        return str(detail["message"])
+    parts = []
+    for k, v in detail.items():
+        if k == "op" or v in (None, "", [], {}):
+            continue
+        text = "; ".join(str(x) for x in v) if isinstance(v, (list, tuple)) else str(v)
+        parts.append(f"{k.replace('_', ' ')}: {text}")
+    return " · ".join(parts)
 
 
 class Panel:
@@ -265,11 +283,12 @@ class Panel:
             return ("Session" if ok else f"{op.capitalize()} refused"), ok, done if ok else why
         if area == "exo":
             if op == "state":
+                if arg == "reset":
+                    return self._reset()
                 ok, why = self._answer(self._ask("state", wire.StateRequest(op=arg), DAEMON_TIMEOUT_S))
                 done = {
                     "assist": "Assistance on",
                     "off": "Assistance off: no motor torque",
-                    "reset": "Fault reset: the exo is off until assistance is asked for",
                 }[arg]
                 return ("Assistance" if ok else "Refused by the daemon"), ok, done if ok else why
             if op == "apply":
@@ -306,6 +325,32 @@ class Panel:
                     self.data.keep("table", reply, time.monotonic())
             return "Table", True, f"{done} of {t.wearer or 'the default table'}"
         raise ValueError(f"unknown action {area}/{op}")
+
+    def _reset(self) -> tuple[str, bool, str]:
+        """Reset fault: the daemon's reply in its words (what it cleared, what stays and why), then
+        the state its next status reports; never a success the daemon did not report."""
+        reply = self._ask("state", wire.StateRequest(op="reset"), DAEMON_TIMEOUT_S)
+        replied = time.monotonic()
+        ok, why = self._answer(reply)
+        if not ok:
+            return "Reset refused", False, why
+        said = reply_text(reply)
+        end = time.monotonic() + RESET_STATUS_S
+        while True:  # the daemon publishes its status 5 times a second
+            with self.data.lock:
+                heard = self.data.latest.get("status")
+            if heard is not None and heard.at > replied:
+                break
+            if time.monotonic() > end:
+                return "Reset", True, f"{said or 'the daemon accepted the reset'}; no status from it since to confirm the state"
+            time.sleep(0.05)
+        st = heard.msg
+        assert isinstance(st, wire.Status)
+        if st.state == "fault":
+            stays = "; ".join(st.faults) or "no reason given"
+            return "Reset: still in FAULT", False, (f"{said}. " if said else "") + f"The daemon is still in fault: {stays}"
+        now = "off: no torque until assistance is asked for" if st.state == "off" else st.state
+        return "Reset", True, (f"{said}. " if said else "") + f"The daemon is now {now}"
 
     def _fetch_table(self, wearer: str | None) -> None:
         """Ask the daemon for a table now (after a wearer is selected) rather than wait for its next publication."""

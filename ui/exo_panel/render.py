@@ -54,15 +54,16 @@ body, .uplot, .uplot .u-title, .uplot .u-legend {{ font-family: {FONTS} !importa
 .exo-banner {{ padding: 10px 14px; margin: 0 0 8px 0; border-radius: 6px; }}
 .exo-banner .t {{ font-size: 28px; font-weight: 800; letter-spacing: 0.5px; line-height: 1.15; }}
 .exo-banner ul {{ margin: 4px 0 0 0; padding-left: 22px; font-size: 17px; line-height: 1.35; }}
-.exo-tiles {{ display: grid; grid-template-columns: repeat(auto-fit, minmax(150px, 1fr)); gap: 8px; margin: 0 0 8px 0; }}
-.exo-tile {{ background: #f1f3f5; border-radius: 6px; padding: 6px 10px; }}
+.exo-banner .c {{ font-size: 14px; font-style: italic; opacity: 0.9; margin: 2px 0 0 2px; }}
+.exo-tiles {{ display: grid; grid-template-columns: repeat(auto-fit, minmax(105px, 1fr)); gap: 8px; margin: 0 0 8px 0; }}
+.exo-tile {{ background: #f1f3f5; border-radius: 6px; padding: 6px 10px; min-width: 0; }}
 .exo-tile .l {{ font-size: 15px; color: #495057; }}
 .exo-tile .v {{ font-size: 46px; font-weight: 800; line-height: 1.05; color: #212529; font-variant-numeric: tabular-nums; }}
-.exo-tile .u {{ font-size: 17px; color: #495057; margin-left: 4px; font-weight: 600; }}
+.exo-tile .u {{ font-size: 15px; color: #495057; font-weight: 700; white-space: nowrap; }}
 .exo-tile .a {{ font-size: 14px; color: #868e96; }}
 .exo-stale, .exo-stale .v, .exo-stale .u, .exo-stale .l {{ color: #adb5bd !important; }}
 .exo-stale .a {{ color: #c92a2a !important; font-weight: 700; }}
-.exo-session {{ font-size: 17px; line-height: 1.35; }}
+.exo-session, .exo-progress {{ font-size: 17px; line-height: 1.35; }}
 .exo-session .who {{ font-size: 18px; }}
 .exo-session .now {{ font-size: 30px; font-weight: 800; margin: 4px 0; }}
 .exo-bar-l {{ margin-top: 8px; font-size: 17px; }}
@@ -82,6 +83,25 @@ body, .uplot, .uplot .u-title, .uplot .u-legend {{ font-family: {FONTS} !importa
 .exo-kv {{ font-size: 17px; line-height: 1.45; }}
 .exo-kv b {{ display: inline-block; min-width: 8.5em; color: #495057; font-weight: 600; }}
 .exo-events {{ font-size: 14px; color: #495057; margin: 4px 0 0 0; padding-left: 18px; }}
+/* A laptop's screen (768 px or less, or 1920 x 1080 at 150 %): the same, smaller, so the
+   e-stop, the state and the vote stay in view without scrolling. */
+@media (max-height: 820px) {{
+.exo-head {{ font-size: 13px; margin: 0 0 3px 2px; }}
+.exo-banner {{ padding: 5px 10px; margin: 0 0 5px 0; }}
+.exo-banner .t {{ font-size: 21px; }}
+.exo-banner ul {{ margin: 2px 0 0 0; font-size: 15px; line-height: 1.25; }}
+.exo-banner .c {{ font-size: 13px; margin-top: 1px; }}
+.exo-tiles {{ gap: 6px; margin: 0 0 5px 0; }}
+.exo-tile {{ padding: 2px 8px; }}
+.exo-tile .l {{ font-size: 13px; }}
+.exo-tile .v {{ font-size: 30px; }}
+.exo-tile .a {{ font-size: 12px; }}
+.exo-session, .exo-progress {{ font-size: 15px; line-height: 1.25; }}
+.exo-session .who {{ font-size: 15px; }}
+.exo-session .now {{ font-size: 22px; margin: 1px 0; }}
+.exo-h {{ font-size: 15px; margin: 5px 0 2px 6px; }}
+.exo-why {{ font-size: 14px; margin: 0 0 4px 6px; }}
+}}
 </style>"""
 
 
@@ -110,9 +130,10 @@ def banners(sit: Situation) -> str:
     for b in sit.banners:
         bg, fg, border = BANNER_STYLE[b.kind]
         lines = "".join(f"<li>{esc(x)}</li>" for x in b.lines)
+        clears = f'<div class="c">{esc(b.clears)}</div>' if b.clears else ""
         out.append(
             f'<div class="exo-banner" data-kind="{b.kind}" style="background:{bg};color:{fg};border-left:{border}">'
-            f'<div class="t">{esc(b.title)}</div>' + (f"<ul>{lines}</ul>" if lines else "") + "</div>"
+            f'<div class="t">{esc(b.title)}</div>' + (f"<ul>{lines}</ul>" if lines else "") + clears + "</div>"
         )
     return "".join(out)
 
@@ -120,10 +141,8 @@ def banners(sit: Situation) -> str:
 def _tile(name: str, label: str, value: str, unit: str, stale: bool, age: str = "") -> str:
     cls = "exo-tile exo-stale" if stale else "exo-tile"
     a = f'<div class="a">{esc(age)}</div>' if age else ""
-    return (
-        f'<div class="{cls}" data-tile="{name}"><div class="l">{esc(label)}</div>'
-        f'<div><span class="v">{esc(value)}</span><span class="u">{esc(unit)}</span></div>{a}</div>'
-    )
+    u = f' <span class="u">{esc(unit)}</span>' if unit else ""
+    return f'<div class="{cls}" data-tile="{name}"><div class="l">{esc(label)}{u}</div><div class="v">{esc(value)}</div>{a}</div>'
 
 
 def last_value(rows: np.ndarray, col: str) -> float | None:
@@ -189,20 +208,30 @@ def _bar(label: str, done: float, total: float, colour: str, name: str) -> str:
 
 
 def session(snap: Snapshot, sit: Situation) -> str:
-    """The session's progress: who and at what speed, what is walked now, comparison k of n,
-    strides walked of needed for the option applied now, walking time before a break."""
+    """The session's headline: who and at what speed, and what is walked now (or how it ended).
+    Its progress is :func:`session_progress`, drawn below the vote and its buttons."""
     s = snap.session
     if s is None:
         return '<div class="exo-session" data-phase="none"><div class="now">No session running</div>' \
                "<div>Start one with <code>exo session run --wearer NAME --speed V</code>.</div></div>"  # fmt: skip
-    cls = "exo-session exo-stale" if sit.session_stale else "exo-session"
+    grey = sit.session_stale or sit.session_over is not None
+    cls = "exo-session exo-stale" if grey else "exo-session"
     who = f'<div class="who">Session {s.session_id} · <b>{esc(wearer_name(s.wearer))}</b> · {s.speed_mps:.2f} m/s</div>'
-    if sit.session_stale:
+    if grey:
         who += f'<div class="a" style="color:#c92a2a;font-weight:700">as last heard {esc(fmt_age(sit.session_age))} ago</div>'
     if s.phase == "done":
         va = "" if s.va is None else f" · validation accuracy {s.va:.2f}"
         body = f'<div class="now">Session done{va}</div><div>{esc(s.message)}</div>'
         return f'<div class="{cls}" data-phase="done">{who}{body}</div>'
+    if s.phase == "stopped":
+        body = f'<div class="now">Session stopped</div><div>{esc(s.message)}</div>'
+        return f'<div class="{cls}" data-phase="stopped">{who}{body}</div>'
+    if sit.session_over is not None:
+        body = (
+            f'<div class="now">Session over</div><div>Its service went away without ending it, and {esc(sit.session_over)}.'
+            " Every stored vote is kept: <code>exo session run</code> resumes at the same pair.</div>"
+        )
+        return f'<div class="{cls}" data-phase="over">{who}{body}</div>'
     opt = s.phase[-1] if s.phase in ("trial_A", "trial_B") else ""
     now = {
         "trial_A": "Walking with A",
@@ -212,13 +241,26 @@ def session(snap: Snapshot, sit: Situation) -> str:
         "break": "On a break" + (f": {fmt_clock(sit.break_left_s)} left" if sit.break_left_s is not None else ""),
         "starting": "Starting ...",
     }.get(s.phase, s.phase)
-    stale = sit.session_stale
-    colour = "#adb5bd" if stale else OPTION_COLOUR.get(opt, "#212529")
-    if stale:
+    colour = "#adb5bd" if grey else OPTION_COLOUR.get(opt, "#212529")
+    if grey:
         now = f"Last heard: {now[0].lower()}{now[1:]}"
+    return f'<div class="{cls}" data-phase="{esc(s.phase)}">{who}<div class="now" style="color:{colour}">{esc(now)}</div></div>'
+
+
+def session_progress(snap: Snapshot, sit: Situation) -> str:
+    """The session's progress: comparison k of n, strides walked of needed for the option applied
+    now, which options were walked, walking time before a break, the service's message ('' when
+    no session is under way)."""
+    s = snap.session
+    if s is None or s.phase in ("done", "stopped") or sit.session_over is not None:
+        return ""
+    stale = sit.session_stale
+    cls = "exo-progress exo-stale" if stale else "exo-progress"
+    opt = s.phase[-1] if s.phase in ("trial_A", "trial_B") else ""
+    colour = "#adb5bd" if stale else OPTION_COLOUR.get(opt, "#212529")
     k = min(s.iteration + 1, s.total)
     kind = "validation pair (blind: nothing tells which option is the optimized one)" if s.validation else "comparison"
-    parts = [who, f'<div class="now" style="color:{colour}">{esc(now)}</div>']
+    parts = []
     grey = "#ced4da"
     bar = f"<b>Comparison {k} of {s.total}</b> · {kind} · {s.votes_stored} votes stored"
     parts.append(_bar(bar, k - 1, s.total, grey if stale else "#495057", "comparisons"))
@@ -248,7 +290,19 @@ def session(snap: Snapshot, sit: Situation) -> str:
         )
     if s.message:
         parts.append(f'<div class="exo-bar-l"><i>{esc(s.message)}</i></div>')
-    return f'<div class="{cls}" data-phase="{esc(s.phase)}">' + "".join(parts) + "</div>"
+    return f'<div class="{cls}">' + "".join(parts) + "</div>"
+
+
+def connection_icon(sit: Situation) -> str:
+    """A style for viser's connection icon in the title bar: green says the browser reaches this
+    panel, which is not the exo; while the exo is offline it is drawn red without its check
+    mark, so nothing green says all is well."""
+    if sit.online:
+        return ""
+    return (
+        "<style>svg.tabler-icon-cloud-check { stroke: #c92a2a !important; }"
+        " svg.tabler-icon-cloud-check path:last-child { stroke-dasharray: 0 100 !important; }</style>"
+    )
 
 
 def reasons(items: list[tuple[str, str | None]]) -> str:

@@ -133,13 +133,13 @@ class ExoScene:
             head_length=0.05,
             visible=False,
         )
-        # The numbers stay put (behind the wearer for the left leg, ahead for the right) so
-        # they never overlap however the legs swing.
+        # The numbers stay put below the feet, one above the other on the wearer's axis (the
+        # middle of the view), so the legs never cover them and a narrow view never cuts them.
         label = sc.add_label(
             f"/exo/{side}_torque_label",
             "",
-            position=(-0.42 if side == "left" else 0.42, 0.0, HIP_Z - 0.25),
-            anchor="center-right" if side == "left" else "center-left",
+            position=(0.0, 0.0, -0.04 if side == "left" else -0.17),
+            anchor="top-center",
             font_screen_scale=1.4,
         )
         return _Leg(hip, thigh, cuff, motor, arrow, label, side)

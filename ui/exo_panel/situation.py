@@ -25,19 +25,25 @@ TELEMETRY_STALE_S = 1.0  # s without telemetry (30 batches a second): plots and 
 HEART_STALE_S = 5.0  # s without a heart-rate notification (about 1 a second): grey
 PROTOCOL_STALE_S = 5.0  # s without a protocol state: its countdown grey
 LAPTOP_EVENT_S = 120.0  # s (daemon clock) a "laptop lost" event keeps its banner without a session
+SESSION_END_S = 10.0  # s: a laptop lost this soon after its session said it ended is that end, not news
+PROTOCOL_DONE_S = 30.0  # s a finished or stopped protocol's tile stays after its last word
+PROTOCOL_GONE_S = 60.0  # s a running protocol's tile stays (grey) without a word: its process is gone
 
 ACTIVE_PHASES = ("starting", "trial_A", "trial_B", "vote", "paused", "break")
+ENDED_PHASES = ("done", "stopped")  # the service said the session ended (stopped: before its end, votes kept)
 
 _EVENT_T = re.compile(r"^t=(-?\d+(?:\.\d+)?)s ")
 
 
 @dataclass(frozen=True)
 class Banner:
-    """One band across the panel: ``kind`` picks its colour (``exo_panel.render.BANNER_STYLE``)."""
+    """One band across the panel: ``kind`` picks its colour (``exo_panel.render.BANNER_STYLE``);
+    ``clears`` says what makes it go."""
 
     kind: str
     title: str
     lines: tuple[str, ...] = ()
+    clears: str = ""
 
 
 @dataclass(frozen=True)
@@ -58,6 +64,7 @@ class Situation:
     protocol_left_s: float | None = None
     protocol_stale: bool = False
     heart_stale: bool = False
+    session_over: str | None = None  # why a session whose service went away without a word is over
 
     @property
     def kinds(self) -> tuple[str, ...]:
@@ -91,6 +98,7 @@ def wearer_name(name: str) -> str:
 
 
 RESET_LINE = "Reset fault once it is safe: the exo then stays off until assistance is asked for."
+CLEARS_FAULT = "Clears when the daemon leaves fault (Reset fault, Exo tab), or restarts without one."
 WALKING_PHASES = ("trial_A", "trial_B", "vote")
 # Why try again and vote wait, in a phase of a session under way that walks no option.
 NOT_WALKING_WHY = {
@@ -140,22 +148,27 @@ class Facts:
     status_age: float | None
     online: bool  # the daemon's token is there and its status at most STATUS_STALE_S old
     session_age: float | None
-    active: bool  # a session is under way: its last state is not done
+    active: bool  # a session is under way: its last state is not done, stopped, or over (below)
     service_gone: bool  # ... and the session service's token is gone
+    over: str | None = None  # why a session whose service went away without a word is over
 
     @classmethod
     def of(cls, snap: Snapshot, device_id: str) -> Facts:
         st, ss = snap.status, snap.session
         status_age = snap.age(snap.status_at)
-        active = ss is not None and ss.phase in ACTIVE_PHASES
+        online = snap.exo.present and st is not None and status_age is not None and status_age <= STATUS_STALE_S
+        under_way = ss is not None and ss.phase in ACTIVE_PHASES
+        over = _over(snap, online) if under_way and not snap.service.present else None
+        active = under_way and over is None
         return cls(
             snap=snap,
             device_id=device_id,
             status_age=status_age,
-            online=snap.exo.present and st is not None and status_age is not None and status_age <= STATUS_STALE_S,
+            online=online,
             session_age=snap.age(snap.session_at),
             active=active,
             service_gone=active and not snap.service.present,
+            over=over,
         )
 
     @property
@@ -184,6 +197,22 @@ class Facts:
         return f"{who} holds the exo: the daemon takes changes only from it"
 
 
+def _over(snap: Snapshot, online: bool) -> str | None:
+    """Why a session under way whose service is gone is over although the service never said so
+    (killed, or its laptop gone for good): the daemon restarted since its last state (the
+    new process holds no lease of it), another holder has the exo, or a protocol ran since."""
+    ss, st, at = snap.session, snap.status, snap.session_at
+    assert ss is not None
+    if at is not None and snap.restarted_at is not None and snap.restarted_at > at:
+        return "the daemon restarted since"
+    if online and st is not None and st.lease_holder and st.lease_session != ss.session_id:
+        who = f"session {st.lease_session} ({st.lease_holder})" if st.lease_session else st.lease_holder
+        return f"{who} holds the exo now"
+    if at is not None and snap.protocol_at is not None and snap.protocol_at > at:
+        return "a study protocol ran since"
+    return None
+
+
 # --- the banners, most severe first ------------------------------------------------------------
 
 
@@ -197,7 +226,7 @@ def estop(f: Facts) -> Banner | None:
     if not estops:
         return None
     others = [r for r in st.faults if r not in estops]
-    return Banner("estop", "E-STOP: torque is zero", (*estops, *others, RESET_LINE))
+    return Banner("estop", "E-STOP: torque is zero", (*estops, *others, RESET_LINE), CLEARS_FAULT)
 
 
 def fault(f: Facts) -> Banner | None:
@@ -206,7 +235,7 @@ def fault(f: Facts) -> Banner | None:
     st = f.live
     if st is None or st.state != "fault" or _estops(st.faults):
         return None
-    return Banner("fault", "FAULT: torque is zero", (*(st.faults or ["(the daemon gave no reason)"]), RESET_LINE))
+    return Banner("fault", "FAULT: torque is zero", (*(st.faults or ["(the daemon gave no reason)"]), RESET_LINE), CLEARS_FAULT)
 
 
 def offline(f: Facts) -> Banner | None:
@@ -215,9 +244,13 @@ def offline(f: Facts) -> Banner | None:
     Clears when a fresh status arrives while the token is there."""
     if f.online:
         return None
+    clears = "Clears when the daemon's status arrives again."
     if f.snap.status is None:
         return Banner(
-            "offline", "EXO OFFLINE", (f"No word yet from the daemon of '{f.device_id}': is it running, and does --connect reach it?",)
+            "offline",
+            "EXO OFFLINE",
+            (f"No word yet from the daemon of '{f.device_id}': is it running, and does --connect reach it?",),
+            clears,
         )
     exo = f.snap.exo
     gone = f.snap.age(exo.since) if not exo.present else None
@@ -227,13 +260,18 @@ def offline(f: Facts) -> Banner | None:
         else f"No status for {fmt_age(f.status_age)}: the daemon may be stalled or the link congested."
     )
     return Banner(
-        "offline", "EXO OFFLINE", (first, f"What is shown is {fmt_age(f.status_age)} old (grey); buttons that need the exo are off.")
+        "offline",
+        "EXO OFFLINE",
+        (first, f"What is shown is {fmt_age(f.status_age)} old (grey); buttons that need the exo are off."),
+        clears,
     )
 
 
 def service_gone(f: Facts) -> Banner | None:
     """SESSION SERVICE GONE: a session is under way and the service's token (``laptop/alive``)
-    is gone; the session's values are grey. Clears when the service's token is back."""
+    is gone; the session's values are grey. Clears when the service's token is back, when the
+    service says the session ended, or once the session is over without its word (:func:`_over`:
+    a daemon restart, another holder, a protocol)."""
     if not f.service_gone:
         return None
     since = f.snap.service.since
@@ -246,6 +284,7 @@ def service_gone(f: Facts) -> Banner | None:
             f"The session shown is {fmt_age(f.session_age)} old (grey). Every stored vote is kept:"
             " `exo session run` resumes at the same pair.",
         ),
+        "Clears when the service is back, or another session, a protocol or a daemon restart takes the exo.",
     )
 
 
@@ -253,15 +292,32 @@ def laptop_lost(f: Facts) -> Banner | None:
     """LAPTOP LOST: the online daemon no longer sees the laptop, while a session is under way or
     while its latest event says it fell back because the laptop was lost (quoted). Clears when
     the daemon sees the laptop again, or, with no session under way, once another event is the
-    latest or that one is ``LAPTOP_EVENT_S`` old on the daemon's clock."""
+    latest or that one is ``LAPTOP_EVENT_S`` old on the daemon's clock. A loss that came with
+    the end of the session shown (its service said done or stopped at most ``SESSION_END_S``
+    before) is that end, and shows none."""
     st = f.live
     if st is None or st.laptop_present:
         return None
     event = _laptop_event(st)
+    if event and not f.active and _ended_with_session(f, event):
+        event = None
     if not (f.active or event):
         return None
     said = f"Daemon: {event}" if event else "It falls back on its own (network.on_laptop_lost)."
-    return Banner("laptop_lost", "LAPTOP LOST", ("The exo no longer sees the session's laptop.", said))
+    clears = "Clears when the exo sees the laptop again" + (
+        "." if f.active else f", at the daemon's next event, or {fmt_age(LAPTOP_EVENT_S)} after this one."
+    )
+    return Banner("laptop_lost", "LAPTOP LOST", ("The exo no longer sees the session's laptop.", said), clears)
+
+
+def _ended_with_session(f: Facts, event: str) -> bool:
+    """Whether the daemon's ``event`` (its latest) came with the end the session's service
+    announced: this panel heard it at most ``SESSION_END_S`` after that end (or just before)."""
+    ss, at = f.snap.session, f.snap.session_at
+    if ss is None or ss.phase not in ENDED_PHASES or at is None:
+        return False
+    heard = f.snap.event_at
+    return heard is not None and at - 2.0 <= heard <= at + SESSION_END_S
 
 
 def warning(f: Facts) -> Banner | None:
@@ -269,7 +325,7 @@ def warning(f: Facts) -> Banner | None:
     st = f.live
     if st is None or not st.warnings:
         return None
-    return Banner("warning", "WARNING", tuple(st.warnings))
+    return Banner("warning", "WARNING", tuple(st.warnings), "Clears when the daemon lists none (fixed, and the daemon restarted).")
 
 
 def break_left(f: Facts) -> float | None:
@@ -288,7 +344,7 @@ def on_break(f: Facts) -> Banner | None:
         return None
     left = break_left(f)
     title = "BREAK" + (f": {fmt_clock(left)} left" if left is not None else "")
-    return Banner("break", title, ("Rest now; Resume ends the break early.",))
+    return Banner("break", title, ("Rest now; Resume ends the break early.",), "Clears when the service ends the break, or on Resume.")
 
 
 def paused(f: Facts) -> Banner | None:
@@ -297,7 +353,12 @@ def paused(f: Facts) -> Banner | None:
     ss = f.running
     if ss is None or ss.phase != "paused":
         return None
-    return Banner("paused", "SESSION PAUSED", (ss.message or "Resume walks the same pair again, the option from its start.",))
+    return Banner(
+        "paused",
+        "SESSION PAUSED",
+        (ss.message or "Resume walks the same pair again, the option from its start.",),
+        "Clears when the session resumes (Resume, or the service on its own).",
+    )
 
 
 def lease(f: Facts) -> Banner | None:
@@ -313,6 +374,7 @@ def lease(f: Facts) -> Banner | None:
         "lease",
         f"Session {st.lease_session} holds the exo" if st.lease_session else f"{st.lease_holder} holds the exo",
         (f"{st.lease_holder}, for {wearer_name(st.lease_wearer)}: the daemon refuses profile, wearer and table changes from others.",),
+        "Clears when the holder lets go, or stops renewing its lease (it then expires).",
     )
 
 
@@ -322,7 +384,7 @@ def assisting(f: Facts) -> Banner | None:
     st = f.live
     if st is None or st.state != "assist" or st.mode == "off":
         return None
-    return Banner("assist", "ASSISTING", (_mode_line(st),))
+    return Banner("assist", "ASSISTING", (_mode_line(st),), "Ends on Assist off, a fault, or the exo offline.")
 
 
 def profile_off(f: Facts) -> Banner | None:
@@ -330,7 +392,7 @@ def profile_off(f: Facts) -> Banner | None:
     st = f.live
     if st is None or st.state != "assist" or st.mode != "off":
         return None
-    return Banner("off", "NO TORQUE: profile off", ("Assistance is on but no profile is applied.",))
+    return Banner("off", "NO TORQUE: profile off", ("Assistance is on but no profile is applied.",), "Ends when a profile is applied.")
 
 
 def assist_off(f: Facts) -> Banner | None:
@@ -339,7 +401,7 @@ def assist_off(f: Facts) -> Banner | None:
     st = f.live
     if st is None or st.state in ("assist", "fault"):
         return None
-    return Banner("off", "ASSIST OFF: no motor torque", (f"Profile when on: {_mode_line(st)}",))
+    return Banner("off", "ASSIST OFF: no motor torque", (f"Profile when on: {_mode_line(st)}",), "Ends on Assist on.")
 
 
 #: Every banner rule, most severe first: the panel shows their banners in this order.
@@ -418,6 +480,10 @@ def _no_session(f: Facts) -> str:
     ss = f.snap.session
     if ss is None:
         return "no session running"
+    if f.over:
+        return f"session {ss.session_id} is over: its service went away and {f.over}"
+    if ss.phase == "stopped":
+        return f"session {ss.session_id} was stopped"
     if not f.active:
         return f"session {ss.session_id} is done"
     return "the session service is gone"
@@ -488,10 +554,14 @@ def protocol_countdown(snap: Snapshot) -> tuple[float | None, bool]:
     """A study protocol's seconds left (None: never heard) and whether its countdown is stale.
 
     It publishes each second only while it counts down: a running countdown moves on with the
-    message's age, and greys at its last word after ``PROTOCOL_STALE_S``; any other phase keeps its word."""
+    message's age, and greys at its last word after ``PROTOCOL_STALE_S``; a waiting one keeps its
+    word. None (no tile) once a done or stopped protocol's word is ``PROTOCOL_DONE_S`` old, or a
+    running one has been silent ``PROTOCOL_GONE_S`` (its process is gone)."""
     p_age = snap.age(snap.protocol_at)
     if snap.protocol is None or p_age is None:
         return None, False
+    if p_age > (PROTOCOL_GONE_S if snap.protocol.phase == "running" else PROTOCOL_DONE_S) and snap.protocol.phase != "waiting":
+        return None, False  # finished (or its process gone): the tile goes
     run = snap.protocol.phase == "running"
     stale = run and p_age > PROTOCOL_STALE_S
     return max(0.0, snap.protocol.remaining_s - (p_age if run and not stale else 0.0)), stale
@@ -519,4 +589,5 @@ def judge(snap: Snapshot, device_id: str = "exo1") -> Situation:
         protocol_left_s=protocol_left,
         protocol_stale=protocol_stale,
         heart_stale=h_age is None or h_age > HEART_STALE_S,
+        session_over=f.over,
     )

@@ -15,6 +15,7 @@ telemetry arrived (or their staleness changed), a button's state when it flips.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -35,6 +36,7 @@ MAX_PAST = 60  # past proposals drawn (the latest)
 OFFSCREEN = -1000.0  # Nm, far below the plots' fixed range (uPlot's scales break on NaN)
 TORQUE_RANGE = [-16.0, 12.0]  # Nm: every torque plot on one fixed scale (the safe bounds' span)
 GREY = "#ced4da"
+ESTOP_NOTE_S = 3.0  # s "E-stop sent" stays at least; then until the daemon is out of its fault
 NEW_ROW = "new row"
 DEFAULT_WEARER = "(default table)"
 PARAM_LABELS = ("a1 (%)", "b1 (Nm)", "a2 (%)", "b2 (Nm)", "a3 (%)", "b3 (Nm)")
@@ -195,6 +197,7 @@ class View:
 
         # --- the main panel: state first --------------------------------------------------------
         gui.add_html(render.CSS)
+        self.icon_css = gui.add_html("")  # the title bar's connection icon, coloured by the exo's link
         title = "exo-pbbo panel" if self.controls else "exo-pbbo observer (read-only)"
         self.head = gui.add_html(f'<div class="exo-head"><b>{title}</b> · device {render.esc(s.device_id)}</div>')
         self.banner = gui.add_html("")
@@ -211,9 +214,11 @@ class View:
             self.results["estop"] = gui.add_html("")
         tabs = gui.add_tab_group()
         with tabs.add_tab("Session", viser.Icon.WALK):
+            # The headline, then the vote (the day's most frequent action), then its progress.
             self.session_html = gui.add_html("")
             if actions is not None:
                 self._session_controls(gui, actions)
+            self.progress_html = gui.add_html("")
             gui.add_html(render.legend(list(PAIR_LINES)))
             self.pair_plot = _torque_plot(gui, series_of("phase", PAIR_LINES), "The pair now: desired torque against gait phase", 1.9)
             self.past_plot = _torque_plot(
@@ -245,6 +250,8 @@ class View:
         self._table_key: tuple | None = None
         self._stale: bool | None = None
         self._pose_at = -np.inf  # when the 3D pose was last sent (time.monotonic())
+        self._result_at: dict[str, float] = {}  # area -> when its result was shown (time.monotonic())
+        self._restarted_at: float | None = None  # the daemon restart last seen
 
     # --- controls (the experimenter's server only) -------------------------------------------
     def _button(self, gui: viser.GuiApi, key: str, label: str, color: Any, icon: Any, on_click: Callable[[viser.GuiEvent], None]) -> None:
@@ -306,8 +313,10 @@ class View:
             return f'[id="{b._impl.uuid}"]'
 
         rules = []
+        compact = []  # a laptop's screen (render.CSS's media query)
         if self.estop is not None:
             rules.append(f"{sel(self.estop)} {{ height: 64px !important; font-size: 26px !important; font-weight: 800 !important; }}")
+            compact.append(f"{sel(self.estop)} {{ height: 52px !important; font-size: 23px !important; }}")
         for o in ("A", "B"):
             c = render.OPTION_COLOUR[o]
             tri, vote = sel(self.buttons[f"try{o}"]), sel(self.buttons[f"vote{o}"])
@@ -316,7 +325,10 @@ class View:
                 f" border: 2px dashed {c} !important; }}"
             )
             rules.append(f"{vote} {{ height: 54px !important; font-size: 21px !important; font-weight: 800 !important; }}")
+            compact.append(f"{vote} {{ height: 44px !important; font-size: 19px !important; }}")
         rules.append(f"{sel(self.buttons['votenone'])} {{ height: 46px !important; font-size: 18px !important; }}")
+        compact.append(f"{sel(self.buttons['votenone'])} {{ height: 38px !important; font-size: 17px !important; }}")
+        rules.append("@media (max-height: 820px) {\n" + "\n".join(compact) + "\n}")
         return "<style>" + "\n".join(rules) + "</style>"
 
     def _fill_row(self, t: wire.Table | None) -> None:
@@ -345,7 +357,26 @@ class View:
     def show_result(self, area: str, ok: bool, title: str, text: str) -> None:
         with self.lock:
             if area in self.results:
+                self._result_at[area] = time.monotonic()
                 self._html(self.results[area], f"result:{area}", render.result(ok, title, text))
+
+    def _expire_results(self, snap: Snapshot, sit: Situation) -> None:
+        """Let go of outcomes that no longer hold: those of the exo's actions and the e-stop once
+        the daemon restarted (they were the old process's), and "E-stop sent" once the daemon,
+        online, is out of the fault it made (reset) a few seconds after it was sent."""
+        if snap.restarted_at != self._restarted_at:
+            self._restarted_at = snap.restarted_at
+            for area in ("estop", "exo"):
+                if area in self.results and self._result_at.get(area, np.inf) < (snap.restarted_at or -np.inf):
+                    self._clear_result(area)
+        at = self._result_at.get("estop")
+        st = snap.status
+        if at is not None and sit.online and st is not None and st.state != "fault" and snap.now - at > ESTOP_NOTE_S:
+            self._clear_result("estop")
+
+    def _clear_result(self, area: str) -> None:
+        self._result_at.pop(area, None)
+        self._html(self.results[area], f"result:{area}", "")
 
     # --- refresh ------------------------------------------------------------------------------
     def _html(self, handle: viser.GuiHtmlHandle, key: str, content: str) -> None:
@@ -370,11 +401,14 @@ class View:
             self._html(self.tiles, "tiles", render.tiles(snap, sit, rows))
             self._refresh_live(snap, sit, rows, new_rows)
             self._html(self.session_html, "session", render.session(snap, sit))
+            self._html(self.progress_html, "progress", render.session_progress(snap, sit))
+            self._html(self.icon_css, "icon", render.connection_icon(sit))
             self._refresh_session_plots(snap.session)
             self._html(self.exo_html, "exo", render.exo_details(snap, sit, rows))
             self._refresh_table(snap, sit)
             if self.controls:
                 self._refresh_controls(snap, sit)
+                self._expire_results(snap, sit)
 
     def _refresh_live(self, snap: Snapshot, sit: Situation, rows: np.ndarray, new_rows: bool) -> None:
         stale = sit.telemetry_stale

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 import threading
 import time
 from collections import deque
@@ -112,6 +113,7 @@ class DaemonNode:
         self._decl: list[Declaration] = []
         self._thread: threading.Thread | None = None
         self.published = 0
+        self.started = time.time()  # with the pid in every status: a panel tells a restart by them
         # Gait events seen on any tick (telemetry keeps only every few): (leg, t, cycle s, cycles).
         self._gait: deque[tuple[str, float, float | None, int]] = deque(maxlen=200)
         # An optional on-exo recorder (exo_protocol.recording): gets every message this node publishes.
@@ -210,6 +212,8 @@ class DaemonNode:
             lease_holder=_clip(lease.holder) if lease else "",
             lease_session=lease.session_id if lease else 0,
             lease_wearer=lease.wearer if lease else "",
+            pid=os.getpid(),
+            started=self.started,
         )
 
     def _publish_forever(self) -> None:

@@ -105,6 +105,23 @@ class Progress:
             self.on_progress(state)
         return state
 
+    def publish_end(self) -> None:
+        """Say on the wire that a session that is not done ends here (the service closes:
+        stopped, interrupted or its lease lost): phase ``stopped``, so a panel lets go of its
+        banners. Nothing when no session was attached or it is done."""
+        try:
+            r = self.runner()
+        except wire.Refused:
+            return
+        if self.phase in ("done", "stopped"):
+            return
+        self.phase = "stopped"
+        self.message = f"stopped: {r.votes_stored} votes stored; the same `exo session run` command resumes it"
+        try:
+            self.publish_state(None)
+        except Exception as err:  # noqa: BLE001 - closing goes on whatever the store says
+            log.error("session end not published: %s", err)
+
     def publish_event(
         self, kind: str, iteration: int, option: str = "", params: Profile | None = None, choice: str = "", va: float | None = None
     ) -> None:

@@ -145,6 +145,7 @@ class SessionService:
         """Let the exo's lease go, then close the Zenoh session (idempotent)."""
         self._stop.set()
         if self.session is not None:
+            self.progress.publish_end()
             self.let_go()
         close_session(self.session, self._decl)
         self.session = None
@@ -175,7 +176,7 @@ class SessionService:
 
     @property
     def phase(self) -> str:
-        """starting, trial_A, trial_B, vote, paused, break or done."""
+        """starting, trial_A, trial_B, vote, paused, break, done or stopped."""
         return self.progress.phase
 
     @property
