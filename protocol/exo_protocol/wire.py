@@ -482,7 +482,7 @@ class SessionState(Message):
     session_id: int = field(ge=0, le=MAX_COUNT)
     wearer: str = field(max_len=100)
     speed_mps: float = field(doc="m/s")
-    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / paused / break / done / stopped (the service ended it before its end)")
+    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / paused / break / done / stopped (ended before its end)")
     iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index (optimization then validation)")
     total: int = field(ge=0, le=MAX_COUNT, doc="optimization votes + validation pairs")
     votes_stored: int = field(ge=0, le=MAX_COUNT)
