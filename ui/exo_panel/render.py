@@ -83,6 +83,14 @@ body, .uplot, .uplot .u-title, .uplot .u-legend {{ font-family: {FONTS} !importa
 .exo-kv {{ font-size: 17px; line-height: 1.45; }}
 .exo-kv b {{ display: inline-block; min-width: 8.5em; color: #495057; font-weight: 600; }}
 .exo-events {{ font-size: 14px; color: #495057; margin: 4px 0 0 0; padding-left: 18px; }}
+/* A 1080 px screen: a little tighter, so the vote and the pause stay in view with a banner. */
+@media (max-height: 1100px) {{
+.exo-banner {{ padding: 7px 12px; margin: 0 0 6px 0; }}
+.exo-banner .t {{ font-size: 25px; }}
+.exo-banner ul {{ font-size: 16px; line-height: 1.3; margin-top: 2px; }}
+.exo-tile .v {{ font-size: 40px; }}
+.exo-h {{ margin: 6px 0 3px 6px; }}
+}}
 /* A laptop's screen (768 px or less, or 1920 x 1080 at 150 %): the same, smaller, so the
    e-stop, the state and the vote stay in view without scrolling. */
 @media (max-height: 820px) {{

@@ -264,10 +264,9 @@ class View:
         for o in ("A", "B"):
             self._button(gui, f"vote{o}", f"Prefer {o}", render.OPTION_BUTTON[o], viser.Icon.THUMB_UP, p.click("session", "vote", o))
         self._button(gui, "votenone", "No preference", "dark", viser.Icon.EQUAL, p.click("session", "vote", "none"))
-        gui.add_html('<div class="exo-h">Walk an option again (no vote)</div>')
-        for o in ("A", "B"):
-            self._button(gui, f"try{o}", f"Try {o} again", "gray", viser.Icon.REPEAT, p.click("session", "try", o))
         self.why["session"] = gui.add_html("")
+        self.results["session"] = gui.add_html("")
+        # Pause before try again: both in view with the vote on a 1080 px screen.
         gui.add_html('<div class="exo-h">Pause and breaks</div>')
         self._button(
             gui, "pause_table", "Pause: assist with the table", "teal", viser.Icon.PLAYER_PAUSE, p.click("session", "pause", "table")
@@ -275,7 +274,10 @@ class View:
         self._button(gui, "pause_off", "Pause: no torque", "teal", viser.Icon.PLAYER_PAUSE, p.click("session", "pause", "off"))
         self._button(gui, "resume", "Resume", "green", viser.Icon.PLAYER_PLAY, p.click("session", "resume", ""))
         self.why["pause"] = gui.add_html("")
-        self.results["session"] = gui.add_html("")
+        gui.add_html('<div class="exo-h">Walk an option again (no vote)</div>')
+        for o in ("A", "B"):
+            self._button(gui, f"try{o}", f"Try {o} again", "gray", viser.Icon.REPEAT, p.click("session", "try", o))
+        self.why["try"] = gui.add_html("")
 
     def _exo_controls(self, gui: viser.GuiApi, p: Actions) -> None:
         gui.add_html('<div class="exo-h">Assistance</div>')
@@ -313,9 +315,10 @@ class View:
             return f'[id="{b._impl.uuid}"]'
 
         rules = []
-        compact = []  # a laptop's screen (render.CSS's media query)
+        tight, compact = [], []  # a 1080 px screen, a laptop's (render.CSS's media queries)
         if self.estop is not None:
             rules.append(f"{sel(self.estop)} {{ height: 64px !important; font-size: 26px !important; font-weight: 800 !important; }}")
+            tight.append(f"{sel(self.estop)} {{ height: 58px !important; }}")
             compact.append(f"{sel(self.estop)} {{ height: 52px !important; font-size: 23px !important; }}")
         for o in ("A", "B"):
             c = render.OPTION_COLOUR[o]
@@ -325,9 +328,12 @@ class View:
                 f" border: 2px dashed {c} !important; }}"
             )
             rules.append(f"{vote} {{ height: 54px !important; font-size: 21px !important; font-weight: 800 !important; }}")
+            tight.append(f"{vote} {{ height: 48px !important; }}")
             compact.append(f"{vote} {{ height: 44px !important; font-size: 19px !important; }}")
-        rules.append(f"{sel(self.buttons['votenone'])} {{ height: 46px !important; font-size: 18px !important; }}")
         compact.append(f"{sel(self.buttons['votenone'])} {{ height: 38px !important; font-size: 17px !important; }}")
+        rules.append(f"{sel(self.buttons['votenone'])} {{ height: 46px !important; font-size: 18px !important; }}")
+        tight.append(f"{sel(self.buttons['votenone'])} {{ height: 42px !important; }}")
+        rules.append("@media (max-height: 1100px) {\n" + "\n".join(tight) + "\n}")
         rules.append("@media (max-height: 820px) {\n" + "\n".join(compact) + "\n}")
         return "<style>" + "\n".join(rules) + "</style>"
 
@@ -547,7 +553,8 @@ class View:
         self.wearer_pick.disabled = why["wearer"] is not None
         for h in (self.row_pick, self.row_speed, *self.row_params):
             h.disabled = why["table"] is not None
-        self._html(self.why["session"], "why:session", render.reasons([("Try again", why["try"]), ("Vote", why["vote"])]))
+        self._html(self.why["session"], "why:session", render.reasons([("Vote", why["vote"])]))
+        self._html(self.why["try"], "why:try", render.reasons([("Try again", why["try"])]))
         self._html(self.why["pause"], "why:pause", render.reasons([("Pause", why["pause"]), ("Resume", why["resume"])]))
         self._html(
             self.why["exo"],
