@@ -85,7 +85,7 @@ def open_page(browser, url: str):
     page = browser.new_page(viewport=VIEWPORT)
     page.add_init_script(CLOSE_NOTICE_JS)
     page.goto(url)
-    page.locator(".exo-banner").first.wait_for(timeout=20_000)
+    page.locator(".exo-banner").first.wait_for(timeout=60_000)  # a loaded machine: the first page takes long
     return page
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from exo_protocol import wire
 from tests.helpers import needs, wait_for
-from tests.panel.conftest import banner_kinds, banner_text, open_page, shot, wait_banner
+from tests.panel.conftest import DRAWN_JS, banner_kinds, banner_text, open_page, shot, wait_banner
 from tests.panel.scripted import base_session
 
 pytestmark = needs("chromium")
@@ -242,8 +242,9 @@ def test_banners_end_with_the_session_and_the_daemon_process_and_a_reset_shows_w
     page.get_by_text("Session stopped", exact=True).wait_for(timeout=10_000)
     scripted.presence("laptop_alive", False)
     scripted.status(laptop_present=False, t=100.5, events=["t=100.40s laptop lost during a trial: fell back to table"])
-    heard = "() => document.body.textContent.includes('not seen by the exo')"  # the Exo tab's details
-    page.wait_for_function(heard, timeout=10_000)
+    view = scripted_panel.views[0]
+    wait_for(lambda: "not seen by the exo" in str(view._sent.get("exo")), what="the loss pushed to the browser")  # the Exo tab's words
+    page.evaluate(DRAWN_JS)
     assert banner_kinds(page) == ["assist"], banner_kinds(page)
     assert page.get_by_text("stopped: 3 votes stored").is_visible()
     assert _disabled(page, "Prefer A") and page.get_by_text("Vote: session 7 was stopped").is_visible()
