@@ -3,7 +3,7 @@
 Layout (viser's dockable panels): the live plots in a panel docked left, the state and every
 action in the main panel docked right (``PanelSettings.panel_width_px`` wide), the exo in 3D
 in the canvas between them. The main panel reads top down: banners (one colour per state),
-the big numbers, the e-stop, then tabs: Session (progress, try again, vote, pause), Exo
+the big numbers, the e-stop, then tabs: Session (what is walked, vote, pause, try again, progress), Exo
 (assistance, profile mode, wearer), Profiles (each speed's curve and numbers, edit or
 delete a row). The observer's server builds the same view without :class:`Actions`: no
 button, form or callback that could command anything exists there.
