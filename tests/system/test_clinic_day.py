@@ -152,6 +152,10 @@ def test_pause_and_resume_walk_the_option_again(clinic):
         wait_for(
             lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again from its start"
         )
+        # SIGTERM: the session says on the wire that it ended, so a panel lets go of its banners.
+        assert run.stop() == 143
+        wait_for(lambda: states[-1].phase == "stopped", 10, "the session's end on the wire")
+        assert states[-1].message.startswith("stopped: 0 votes stored"), states[-1].message
     finally:
         run.stop()
         sub.undeclare()
