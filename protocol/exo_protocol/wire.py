@@ -427,6 +427,8 @@ class Status(Message):
     lease_wearer: str = field("", max_len=MAX_ID)
     fault_counts: list[int] = field([], max_len=MAX_EVENTS, doc="how many times each of faults began, in the same order ([]: not said)")
     cycle_time: float | None = field(None, doc="s, the gait cycle (cadence: 120 / cycle_time steps/min); None: not walking")
+    pid: int = field(0, ge=0, le=MAX_COUNT, doc="the daemon's process id (0: not said)")
+    started: float = field(0.0, ge=0, doc="s since the Unix epoch when this daemon process started (0: not said)")
 
     def validate(self) -> None:
         if self.fault_counts and len(self.fault_counts) != len(self.faults):
@@ -525,7 +527,7 @@ class SessionState(Message):
     session_id: int = field(ge=0, le=MAX_COUNT)
     wearer: str = field(max_len=100)
     speed_mps: float = field(doc="m/s")
-    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / paused / break / done")
+    phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / paused / break / done / stopped (ended before its end)")
     iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index (optimization then validation)")
     total: int = field(ge=0, le=MAX_COUNT, doc="optimization votes + validation pairs")
     votes_stored: int = field(ge=0, le=MAX_COUNT)
