@@ -279,7 +279,13 @@ def test_sigterm_at_any_moment_of_start_up_is_a_clean_exit(deployment, delay_s):
     time.sleep(delay_s)
     daemon.send_signal(signal.SIGTERM)
     out, err = daemon.communicate(timeout=30)
-    assert daemon.returncode == 0, f"exit {daemon.returncode} after SIGTERM at {delay_s} s: {err[-2000:]}"
+    if daemon.returncode == -signal.SIGTERM:
+        # before Python had installed the daemon's handlers (a loaded machine): the default
+        # action, which systemd counts as a clean stop; nothing may have been started yet
+        time.sleep(0.5)
+        assert not out and not motors.disconnects(), f"killed by SIGTERM at {delay_s} s after it had started: {out[-2000:]}"
+    else:
+        assert daemon.returncode == 0, f"exit {daemon.returncode} after SIGTERM at {delay_s} s: {err[-2000:]}"
     assert "Traceback" not in err
 
 

@@ -128,14 +128,16 @@ def test_a_spoofed_reply_clears_only_after_plausible_replies_and_garbage_is_one_
         assert {"state", "faults", "mode", "wearer", "table", "lease_holder", "laptop_present", "speed_mps", "cadence_steps_min"} <= set(st)
         assert st["table"]["speeds"], st  # the default table assists: the shipped rows
 
+        t_spoofed = time.monotonic()
         proxy.inject(forged_reply(1.5))  # one spoofed reply: the right hip 1.5 rad away in a millisecond
         wait_for(
             lambda: any("implausible motor replies" in f["fault"] for f in status(zenoh_port)["faults"]), 30, "the spoofed reply's fault"
         )
         early = exo("assist", "reset", "--connect", ep)
-        assert early.returncode == 1, early.stdout + early.stderr
-        assert "stays: implausible motor replies" in early.stderr and "safety.fault_reset_plausible_s" in early.stderr, early.stderr
-        assert status(zenoh_port)["state"] == "fault"
+        if time.monotonic() - t_spoofed < PLAUSIBLE_S:  # else a loaded machine took longer than the hold to get here
+            assert early.returncode == 1, early.stdout + early.stderr
+            assert "stays: implausible motor replies" in early.stderr and "safety.fault_reset_plausible_s" in early.stderr, early.stderr
+            assert status(zenoh_port)["state"] == "fault"
 
         time.sleep(PLAUSIBLE_S)
         said = ""

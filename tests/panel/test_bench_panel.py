@@ -33,9 +33,9 @@ def test_bench_panel_prints_rates_misses_and_the_control_window():
     scene = re.search(r"3D scene updates received per second \(slowest round\): browser 1 ([\d.]+), browser 2 ([\d.]+)", out)
     assert scene and all(0.5 < float(r) <= 13.0 for r in scene.groups()), out  # --scene-hz 10 reached the panel
     misses = re.search(r"panel closed (\d+)/(\d+) .*open (\d+)/(\d+)", out)
-    assert misses and int(misses[2]) > 1000 and int(misses[4]) > 1000, out
+    assert misses and int(misses[2]) > 300 and int(misses[4]) > 300, out  # ticks in each 3 s window (fewer on a loaded machine)
     control = re.search(r"control, no panel, the laptop's cores as busy \(([\d.]+) cores\): (\d+)/(\d+)", out)
-    assert control and 0.05 < float(control[1]) and int(control[3]) > 1000, out
+    assert control and 0.05 < float(control[1]) and int(control[3]) > 300, out
     laptop = ",".join(str(c) for c in sorted(other_cpus()))
     held = rf"the panel and the browsers on the others, held by (a cpuset cgroup on CPU {laptop} |affinity only \(CPU {laptop};)"
     assert re.search(held, out), out

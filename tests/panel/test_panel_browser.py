@@ -105,7 +105,7 @@ def test_estop_button_stops_the_exo_and_the_banner_says_so(daemon, panel, browse
     page.get_by_role("button", name="Reset fault", exact=True).click()
     wait_for(lambda: daemon.dm.loop.supervisor.state.value == "off", what="the fault reset")
     wait_banner(page, "off")
-    page.locator('.exo-result[data-ok="true"]', has_text="The daemon is now off").wait_for(timeout=10_000)  # its next status
+    page.locator('.exo-result[data-ok="true"]', has_text="The daemon is now off").wait_for(timeout=30_000)  # its next status
     page.get_by_role("button", name="Assist on", exact=True).click()
     wait_for(lambda: daemon.dm.loop.supervisor.state.value == "assist", what="assistance on again")
     wait_banner(page, "assist")

@@ -148,7 +148,9 @@ def test_a_forged_status_and_a_forged_trial_answer_do_not_walk_a_session(trio):
             time.sleep(0.01)
         sub_states = [s for s in state if s.votes_stored == 0]
         assert sub_states and max(s.strides_walked for s in sub_states) <= 3 + 2, "strides came from the forger"
-        assert state[-1].phase.startswith("trial_") and state[-1].iteration == 0
+        # believed, the forger's strides would rush the session through every comparison at
+        # once; real walking moves it on by at most one comparison in these 3 s
+        assert state[-1].iteration <= 1 and state[-1].phase != "done", state[-1]
         liar.undeclare()
         pub.undeclare()
         sub.undeclare()
