@@ -54,8 +54,9 @@ def unit() -> Path:
     return _installed("systemd") / "exo-daemon.service"
 
 
-def unit_setting(name: str) -> str:
-    m = re.search(rf"^{name}=(.*)$", unit().read_text(), re.M)
+def unit_setting(name: str, unit_file: Path | None = None) -> str:
+    """``name=`` of the shipped unit (or of ``unit_file``)."""
+    m = re.search(rf"^{name}=(.*)$", (unit_file or unit()).read_text(), re.M)
     assert m, f"the unit has no {name}="
     return m.group(1).strip()
 
@@ -67,8 +68,10 @@ def exec_start() -> list[str]:
     return [str(exo()), *argv[1:]]
 
 
-def watchdog_usec() -> str:
-    value = unit_setting("WatchdogSec")
+def watchdog_usec(unit_file: Path | None = None) -> str:
+    """The unit's WatchdogSec as systemd hands it over (WATCHDOG_USEC); the shipped unit, or
+    ``unit_file`` (a test outside the shipped group: building the wheels once more costs half a minute)."""
+    value = unit_setting("WatchdogSec", unit_file)
     assert value.endswith("s"), value
     return str(int(float(value[:-1]) * 1_000_000))
 

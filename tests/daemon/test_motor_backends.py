@@ -46,7 +46,7 @@ TRUTH = ("tau_true_l", "tau_true_r", "speed_true")
 
 def run_daemon(folder: Path, notify: NotifySocket, modules: Path) -> subprocess.Popen:
     """``exo daemon run`` with the unit's environment, its modules written to ``modules`` at exit."""
-    env = os.environ | {"EXO_CONFIG_DIR": str(folder), "NOTIFY_SOCKET": str(notify.path), "WATCHDOG_USEC": watchdog_usec()}
+    env = os.environ | {"EXO_CONFIG_DIR": str(folder), "NOTIFY_SOCKET": str(notify.path), "WATCHDOG_USEC": watchdog_usec(ROOT / "systemd" / "exo-daemon.service")}
     cmd = [sys.executable, "-c", HARNESS, str(modules), "daemon", "run"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env | {"PYTHONUNBUFFERED": "1"})
 
