@@ -42,6 +42,7 @@ from exo_daemon.network.node import DaemonNode
 from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.stop_signals import StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
+from exo_protocol.arguments import integer, number
 from exo_protocol.config_loader import ConfigError, build, config_file, to_dict
 from exo_protocol.zenoh_session import ZenohUnavailable
 
@@ -324,9 +325,9 @@ def parser(with_sim: bool = True) -> argparse.ArgumentParser:
     cal.add_argument("--config", type=Path, default=None, help="config folder or exo.yaml for --write (default $EXO_CONFIG_DIR)")
     cal.add_argument("--record", action="store_true", help="record cycle times of a running daemon at --speed into the pairs file")
     cal.add_argument("--speed", type=float, default=None, help="with --record: the treadmill's speed, m/s")
-    cal.add_argument("--strides", type=int, default=20, help="with --record: strides to record")
-    cal.add_argument("--settle", type=int, default=3, help="with --record: strides skipped first (the estimate settling)")
-    cal.add_argument("--timeout", type=float, default=120.0, help="with --record: s to wait for the strides")
+    cal.add_argument("--strides", type=integer(ge=1, le=10_000), default=20, help="with --record: strides to record")
+    cal.add_argument("--settle", type=integer(ge=0, le=999), default=3, help="with --record: strides skipped first (the estimate settles)")
+    cal.add_argument("--timeout", type=number(gt=0, le=86_400), default=120.0, help="with --record: s to wait for the strides")
     cal.add_argument("--connect", action="append", default=None, help="with --record: the daemon's endpoint (default tcp/127.0.0.1:7447)")
     cal.add_argument("--device-id", default=None)
     cal.set_defaults(func=cmd_calibrate)

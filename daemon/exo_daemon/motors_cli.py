@@ -41,6 +41,7 @@ from exo_daemon.motors.can_ak80 import (
     unpack_mit_reply,
 )
 from exo_daemon.settings import CanSettings, ExoConfig, load_exo_config
+from exo_protocol.arguments import number, port
 from exo_protocol.config_loader import ConfigError, config_file
 
 ZERO_TOLERANCE_RAD = 0.02  # a zeroed encoder reads within this of 0 with the legs still straight
@@ -190,22 +191,22 @@ def parser() -> argparse.ArgumentParser:
 
     chk = sub.add_parser("check", help="each motor: enter motor mode, one zero-torque reply, exit; print what it says")
     common(chk)
-    chk.add_argument("--timeout", type=float, default=0.2, help="s to wait for each reply")
+    chk.add_argument("--timeout", type=number(gt=0, le=60), default=0.2, help="s to wait for each reply")
     chk.set_defaults(func=cmd_check)
     zero = sub.add_parser("zero", help="make the present angles (legs straight) the encoders' zero, then verify it")
     common(zero)
     zero.add_argument("--yes", action="store_true", help="do not ask for confirmation")
-    zero.add_argument("--timeout", type=float, default=0.2, help="s to wait for each reply")
-    zero.add_argument("--settle", type=float, default=1.2, help="s to wait after the zero (the motor is silent ~1 s)")
+    zero.add_argument("--timeout", type=number(gt=0, le=60), default=0.2, help="s to wait for each reply")
+    zero.add_argument("--settle", type=number(ge=0, le=60), default=1.2, help="s to wait after the zero (the motor is silent ~1 s)")
     zero.set_defaults(func=cmd_zero)
     sim = sub.add_parser(
         "simulate", help="simulated motors as a socketcand server, for `exo daemon run` (motors.backend: can, can.interface: socketcand)"
     )
     common(sim)
     sim.add_argument("--host", default="127.0.0.1")
-    sim.add_argument("--port", type=int, default=29536, help="TCP port (0: any free one; printed)")
+    sim.add_argument("--port", type=port, default=29536, help="TCP port (0: any free one; printed)")
     where = sim.add_mutually_exclusive_group()
-    where.add_argument("--speed", type=float, default=1.0, help="the simulated wearer's treadmill speed, m/s")
+    where.add_argument("--speed", type=number(gt=0), default=1.0, help="the simulated wearer's treadmill speed, m/s")
     where.add_argument("--route", action="store_true", help="the outdoor route")
     where.add_argument("--stand", action="store_true", help="the wearer stands still, legs straight")
     sim.set_defaults(func=cmd_simulate)

@@ -38,7 +38,8 @@ from exo_pbbo.session.service import DaemonUnavailable, ServiceSettings, Session
 from exo_pbbo.session.store import SessionStore
 from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_pbbo.wearers import SimulatedWearer
-from exo_protocol.config_loader import build, config_file, to_dict
+from exo_protocol import arguments
+from exo_protocol.config_loader import ConfigError, build, config_file, to_dict
 from exo_protocol.seeds import seed_arg
 
 
@@ -88,28 +89,33 @@ def _exo(*args: str) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=None, help="run folder (default runs/demo-<time>)")
-    ap.add_argument("--speeds", default=None, help="comma-separated, default from pbbo.yaml (0.6,1.0,1.4)")
+    ap.add_argument("--out", type=arguments.output_folder, default=None, help="run folder (default runs/demo-<time>)")
+    ap.add_argument("--speeds", type=arguments.numbers(gt=0, le=5, unit="m/s"), default=None,
+                    help="comma-separated, default from pbbo.yaml (0.6,1.0,1.4)")
     ap.add_argument("--votes", type=int, default=None, help="votes per session (default 20)")
     ap.add_argument("--validation", type=int, default=None, help="validation pairs (default 5)")
     ap.add_argument("--strides", type=int, default=3, help="strides per trial (default 3 in the demo)")
-    ap.add_argument("--route-m", type=float, default=800.0)
+    ap.add_argument("--route-m", type=arguments.number(gt=0, le=100_000, unit="m"), default=800.0)
     ap.add_argument("--wearer-seed", type=seed_arg, default=11, help="the simulated wearers' seed (the i-th speed uses this + i)")
     ap.add_argument("--vote", action="store_true", help="a person votes in the panel (real time) instead of the simulated wearer")
-    ap.add_argument("--port", type=int, default=8080, help="panel port (another free one if busy)")
+    ap.add_argument("--port", type=arguments.port, default=8080, help="panel port (another free one if busy)")
     ap.add_argument("--no-panel", action="store_true")
     ap.add_argument("--quick", action="store_true", help="a short run: 3 votes, 1 validation pair, 1 stride, 40 m")
     args = ap.parse_args(argv)
     if args.quick:
         args.votes, args.validation, args.strides, args.route_m = args.votes or 3, args.validation or 1, 1, 40.0
-    out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
     d = to_dict(load_pbbo_config())
     for key, val in (("votes", args.votes), ("validation_pairs", args.validation), ("strides_per_trial", args.strides)):
         if val is not None:
             d["protocol"][key] = val
-    cfg = build(PbBOConfig, d)
-    speeds = [float(v) for v in args.speeds.split(",")] if args.speeds else list(cfg.protocol.speeds_mps)
+    try:  # checked before the run folder is made
+        cfg = build(PbBOConfig, d)
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    speeds = list(args.speeds) if args.speeds else list(cfg.protocol.speeds_mps)
+    out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
     profiles = out / "profiles.yaml"
     shutil.copy(config_file("profiles.yaml"), profiles)
     endpoint = f"tcp/127.0.0.1:{_free_port(7447)}"
@@ -130,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if not args.no_panel:
             pport = _free_port(args.port or None)
-            oport = _free_port(args.port + 1 if args.port else None)
+            oport = _free_port(args.port + 1 if 0 < args.port < 65535 else None)
             procs.start(_exo("panel", "--connect", endpoint, "--port", str(pport), "--observer-port", str(oport)), out / "panel.log")
             print(f"panel:    http://127.0.0.1:{pport}   (observer, read-only: http://127.0.0.1:{oport})", flush=True)
         print(f"run folder: {out}", flush=True)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from exo_panel.panel import Panel, PortBusy
 from exo_panel.settings import PanelSettings
+from exo_protocol.arguments import output_file, port, port_or_off
 from exo_protocol.zenoh_session import ZenohUnavailable
 
 
@@ -30,15 +31,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--device-id", default="exo1")
     ap.add_argument("--connect", action="append", default=None, help="daemon or router endpoint (default tcp/127.0.0.1:7447)")
     ap.add_argument("--host", default="127.0.0.1", help="address the web servers bind (0.0.0.0 to serve other machines)")
-    ap.add_argument("--port", type=int, default=8080, help="experimenter / wearer panel (votes, e-stop)")
-    ap.add_argument("--observer-port", type=int, default=8081, help="read-only observer view; -1 for none")
+    ap.add_argument("--port", type=port, default=8080, help="experimenter / wearer panel (votes, e-stop)")
+    ap.add_argument("--observer-port", type=port_or_off, default=8081, help="read-only observer view; -1 for none")
     ap.add_argument("--update-hz", type=float, default=25.0)
     ap.add_argument("--scene-hz", type=float, default=None, help="updates per second of the 3D pose (default: at every update)")
     ap.add_argument("--plot-points", type=int, default=400, help="at most this many samples per live-plot series (>= 2)")
     ap.add_argument("--panel-width", type=int, default=720, help="px of the main (right) panel: state and actions")
     ap.add_argument("--plots-width", type=int, default=600, help="px of the live plots (left); the 3D scene takes the rest")
     ap.add_argument("--zenoh-config", default=None)
-    ap.add_argument("--stats-file", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--stats-file", type=output_file, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     why = refresh_option_error(args.update_hz, args.scene_hz, args.plot_points)
     if why:

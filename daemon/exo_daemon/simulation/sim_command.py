@@ -21,6 +21,7 @@ from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.outdoor_walk import ROUTES, Route, named_route
 from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from exo_daemon.stop_signals import StopSignals
+from exo_protocol.arguments import output_file
 from exo_protocol.config_loader import build, config_file, to_dict
 from exo_protocol.profile import Profile
 from exo_protocol.seeds import seed_arg
@@ -50,7 +51,7 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--until-m", type=float, default=None, help="stop once the simulated wearer has walked this far (m)")
     sim.add_argument("--record", type=Path, default=None, help="record every stream to this MCAP file (needs --network)")
     sim.add_argument("--json", action="store_true")
-    sim.add_argument("--summary-file", default=None, help="also write the figures as JSON to this file")
+    sim.add_argument("--summary-file", type=output_file, default=None, help="also write the figures as JSON to this file")
     sim.set_defaults(func=cmd_sim)
 
 
@@ -102,7 +103,10 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
     res = serve(plan, stop, motors)
     fig = SimFigures(**summary.figures(), deadline_misses=res.stats.deadline_misses, wall_s=res.wall_s, walked_m=res.walked_m)
     if args.summary_file:
-        Path(args.summary_file).write_text(json.dumps(fig, indent=1))
+        try:
+            args.summary_file.write_text(json.dumps(fig, indent=1))
+        except OSError as err:  # checked writable at the start: the disk, or the folder gone since
+            raise ValueError(f"--summary-file {args.summary_file}: {err.strerror or err}") from None
     print(json.dumps(fig, indent=1) if args.json else summary_text(fig))
     print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
     return 0

@@ -20,6 +20,7 @@ from exo_pbbo.session.store import SessionStore, StoreCorrupt, backups, check_st
 from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_pbbo.wearers import KINDS, SimulatedWearer
 from exo_protocol import wire
+from exo_protocol.arguments import output_file, output_folder, row_id, store_file
 from exo_protocol.config_loader import ConfigError, build, to_dict
 from exo_protocol.seeds import seed_arg
 from exo_protocol.zenoh_session import ZenohUnavailable
@@ -247,7 +248,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo session", description=__doc__)
-    ap.add_argument("--store", type=Path, default=DEFAULT_STORE, help=f"SQLite file (default {DEFAULT_STORE})")
+    ap.add_argument("--store", type=store_file, default=DEFAULT_STORE, help=f"SQLite file (default {DEFAULT_STORE})")
     sub = ap.add_subparsers(dest="cmd", required=True)
     run = sub.add_parser("run", help="run a session (or resume the wearer's unfinished one at that speed)")
     run.add_argument("--wearer", required=True)
@@ -256,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--new", action="store_true", help="start a new session even if one is unfinished")
     run.add_argument("--add-wearer", action="store_true", help="add the wearer if the store has no such wearer yet")
     run.add_argument("--take-over", action="store_true", help="take the exo from a session whose laptop is known to be gone")
-    run.add_argument("--resume", type=int, default=None, help="resume this session id")
+    run.add_argument("--resume", type=row_id, default=None, help="resume this session id")
     run.add_argument("--simulated-wearer", type=seed_arg, default=None, metavar="SEED", help="a simulated wearer votes")
     run.add_argument("--wearer-kind", choices=KINDS, default="rmse")
     run.add_argument("--prompt", action="store_true", help="type the votes at a prompt (else: the panel)")
@@ -268,21 +269,21 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--zenoh-config", default=None)
     run.add_argument("--pbbo-config", type=Path, default=None)
     run.add_argument("--quiet", action="store_true")
-    run.add_argument("--timings-file", type=Path, default=None, help=argparse.SUPPRESS)
+    run.add_argument("--timings-file", type=output_file, default=None, help=argparse.SUPPRESS)
     lst = sub.add_parser("list", help="list sessions")
     lst.add_argument("--wearer", default=None)
     show = sub.add_parser("show", help="one session with its votes, as JSON")
-    show.add_argument("id", type=int)
+    show.add_argument("id", type=row_id)
     exp = sub.add_parser("export", help="export a session's votes")
-    exp.add_argument("id", type=int)
+    exp.add_argument("id", type=row_id)
     exp.add_argument("--format", choices=["json", "csv"], default="json")
-    exp.add_argument("--out", type=Path, default=None)
+    exp.add_argument("--out", type=output_file, default=None)
     sub.add_parser("check", help="check the store (as on every open) and list its backups")
     res = sub.add_parser("restore", help="put a backup back in place of the store (the replaced store is kept)")
     res.add_argument("backup", type=Path)
     rep = sub.add_parser("report", help="PNG figures like the paper's (profiles over iterations, validation, per-speed)")
-    rep.add_argument("--id", type=int, default=None, help="one session (default: all)")
-    rep.add_argument("--out", type=Path, default=Path("runs/report"))
+    rep.add_argument("--id", type=row_id, default=None, help="one session (default: all)")
+    rep.add_argument("--out", type=output_folder, default=Path("runs/report"))
     args = ap.parse_args(argv)
     try:
         commands = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "export": cmd_export, "report": cmd_report}
@@ -290,7 +291,13 @@ def main(argv: list[str] | None = None) -> int:
     except StoreCorrupt as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    except (ConfigError, KeyError, ValueError) as err:
+    except KeyError as err:  # no such session or wearer: its message, without the quotes of a KeyError
+        print(f"error: {err.args[0] if err.args else err}", file=sys.stderr)
+        return 2
+    except (ConfigError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # a report or export that cannot be written after all (the disk, a folder removed)
         print(f"error: {err}", file=sys.stderr)
         return 2
     except ZenohUnavailable as err:

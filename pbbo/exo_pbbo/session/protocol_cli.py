@@ -30,6 +30,7 @@ from pathlib import Path
 from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable
 from exo_pbbo.session.store import SessionStore, StoreCorrupt
 from exo_protocol import wire
+from exo_protocol.arguments import store_file
 from exo_protocol.config_loader import ConfigError, config_file, load_yaml, setting
 from exo_protocol.recording.marks import ConditionMarker
 from exo_protocol.zenoh_session import ZenohUnavailable, open_zenoh
@@ -149,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run", help="run a protocol of timed conditions for one wearer")
     r.add_argument("--wearer", required=True)
     r.add_argument("--protocol", type=Path, default=None, help="protocol YAML (default: the config folder's protocol.yaml)")
-    r.add_argument("--store", type=Path, default=DEFAULT_STORE)
+    r.add_argument("--store", type=store_file, default=DEFAULT_STORE)
     r.add_argument("--device-id", default="exo1")
     r.add_argument("--connect", action="append", default=None)
     r.add_argument("--zenoh-config", default=None)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from exo_pbbo.session.store import WEARER_FIELDS, SessionStore, StoreCorrupt
 from exo_protocol import wire
+from exo_protocol.arguments import row_id, store_file
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
 
 DEFAULT_STORE = Path("runs/sessions.db")
@@ -156,7 +157,7 @@ def cmd_accept(store: SessionStore, args: argparse.Namespace) -> int:
 
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="exo wearer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--store", type=Path, default=DEFAULT_STORE, help=f"SQLite file (default {DEFAULT_STORE})")
+    ap.add_argument("--store", type=store_file, default=DEFAULT_STORE, help=f"SQLite file (default {DEFAULT_STORE})")
     daemon = argparse.ArgumentParser(add_help=False)  # the commands that reach the daemon
     daemon.add_argument("--device-id", default="exo1")
     daemon.add_argument("--connect", action="append", default=None, help="the daemon's or a router's endpoint (default tcp/127.0.0.1:7447)")
@@ -182,7 +183,7 @@ def parser() -> argparse.ArgumentParser:
     who.add_argument("name", nargs="?")
     who.add_argument("--none", action="store_true", help="no wearer: the default table")
     acc = sub.add_parser("accept", help="make a finished session's profile its wearer's row at its speed", parents=[daemon])
-    acc.add_argument("session", type=int)
+    acc.add_argument("session", type=row_id)
     return ap
 
 

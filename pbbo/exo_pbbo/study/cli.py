@@ -16,9 +16,32 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from exo_protocol.arguments import integer, number, numbers, output_file, output_folder
 from exo_protocol.seeds import seed_arg
 
 DEFAULT_STUDY = Path("runs/study")
+
+
+def _wearer(text: str) -> str:
+    """argparse type: a wearer of a study (a folder inside it: no way out of it)."""
+    from exo_pbbo.study.manifest import wearer_name_problem
+
+    why = wearer_name_problem(text)
+    if why:
+        raise argparse.ArgumentTypeError(why)
+    return text
+
+
+def _body_mass(text: str) -> float:
+    from exo_pbbo.study.manifest import BODY_MASS_KG
+
+    return number(gt=BODY_MASS_KG[0], lt=BODY_MASS_KG[1], unit="kg, a body mass")(text)
+
+
+def _steady_s(text: str) -> float:
+    from exo_pbbo.study.manifest import MAX_STEADY_S
+
+    return number(gt=0, le=MAX_STEADY_S, unit="s")(text)
 
 
 def _kv(text: str | None, what: str) -> dict[str, str]:
@@ -219,13 +242,14 @@ def recording_parser() -> argparse.ArgumentParser:
         p.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file (TLS, user/password)")
 
     run = sub.add_parser("run", help="record every stream of a device over Zenoh into an MCAP file, until Ctrl-C")
-    run.add_argument("--out", type=Path, required=True, help="the MCAP file")
+    run.add_argument("--out", type=output_file, required=True, help="the MCAP file")
     net(run)
-    run.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    run.add_argument("--duration", type=number(gt=0), default=None, help="stop after this many seconds")
     run.add_argument("--hr", default=None, metavar="ADDRESS", help="also read this Bluetooth heart-rate strap (published and recorded)")
     run.add_argument("--hr-replay", type=Path, default=None, help="replay recorded heart-rate payloads instead of a strap")
-    run.add_argument("--hr-pace", type=float, default=1.0, help=argparse.SUPPRESS)
-    run.add_argument("--hr-retries", type=int, default=None, help="give up on the strap after this many failed connections in a row")
+    run.add_argument("--hr-pace", type=number(gt=0), default=1.0, help=argparse.SUPPRESS)
+    retries = integer(ge=0)
+    run.add_argument("--hr-retries", type=retries, default=None, help="give up on the strap after this many failed connections in a row")
     run.add_argument("--no-fsync", action="store_true", help="do not fsync each chunk (faster, loses more at a power cut)")
     run.add_argument("--overwrite", action="store_true")
     run.set_defaults(func=cmd_record)
@@ -235,16 +259,16 @@ def recording_parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("export", help="one table per stream, CSV or Parquet")
     exp.add_argument("file", type=Path)
     exp.add_argument("--format", choices=["csv", "parquet"], default="csv")
-    exp.add_argument("--out", type=Path, default=None, help="folder (default: beside the file, <name>-<format>)")
+    exp.add_argument("--out", type=output_folder, default=None, help="folder (default: beside the file, <name>-<format>)")
     exp.set_defaults(func=cmd_export)
     hr = sub.add_parser("hr", help="publish a Bluetooth heart-rate strap on exo/<id>/hr (the panel shows it, recorders write it)")
     hr.add_argument("address", nargs="?", default=None, help="the strap's Bluetooth address")
     hr.add_argument("--scan", action="store_true", help="list the straps advertising the Heart Rate service")
-    hr.add_argument("--scan-s", type=float, default=8.0, help=argparse.SUPPRESS)
+    hr.add_argument("--scan-s", type=number(gt=0, le=600), default=8.0, help=argparse.SUPPRESS)
     hr.add_argument("--replay", type=Path, default=None, help="publish recorded payloads ('<s> <hex>' lines) instead")
-    hr.add_argument("--pace", type=float, default=1.0, help="replay this many times faster")
-    hr.add_argument("--duration", type=float, default=None)
-    hr.add_argument("--retries", type=int, default=None, help="give up after this many failed connections in a row (default: never)")
+    hr.add_argument("--pace", type=number(gt=0), default=1.0, help="replay this many times faster")
+    hr.add_argument("--duration", type=number(gt=0), default=None)
+    hr.add_argument("--retries", type=retries, default=None, help="give up after this many failed connections in a row (default: never)")
     hr.add_argument("-v", "--verbose", action="store_true", help="print each reading")
     net(hr)
     hr.set_defaults(func=cmd_hr)
@@ -257,7 +281,7 @@ def cmd_synth(args: argparse.Namespace, _stop: _Stop) -> int:
     from exo_pbbo.study.manifest import EmgSource, MetabolicSource, StudySession, load_manifest, relative, save_manifest, with_session
     from exo_pbbo.study.synthetic import SyntheticWearer, generate
 
-    speeds = tuple(float(v) for v in args.speeds.split(","))
+    speeds = args.speeds
     w = SyntheticWearer(args.wearer, args.mass, args.seed)
     folder = args.study / args.wearer
     print(f"generating {args.wearer}: {len(speeds)} speeds x No Exo / Assist Off / Assist On, {args.condition_s:g} s each ...", flush=True)
@@ -357,26 +381,26 @@ def study_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="cmd", required=True)
 
     def folder(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--study", type=Path, default=DEFAULT_STUDY, help=f"the study folder (study.yaml; default {DEFAULT_STUDY})")
+        p.add_argument("--study", type=output_folder, default=DEFAULT_STUDY, help=f"the study folder (study.yaml; default {DEFAULT_STUDY})")
 
     syn = sub.add_parser("synth", help="generate a synthetic session (recording, metabolic CSV, EMG, heart rate) and add it")
-    syn.add_argument("wearer")
+    syn.add_argument("wearer", type=_wearer)
     folder(syn)
-    syn.add_argument("--speeds", default="0.6,1.0,1.4")
-    syn.add_argument("--condition-s", type=float, default=300.0, help="s per condition (paper: 5 min)")
-    syn.add_argument("--break-s", type=float, default=120.0, help="s standing between conditions")
-    syn.add_argument("--steady-s", type=float, default=None, help="s averaged at the end of each condition (study-wide; paper 180)")
-    syn.add_argument("--mass", type=float, default=72.0, help="kg")
+    syn.add_argument("--speeds", type=numbers(gt=0, le=3, unit="m/s"), default=(0.6, 1.0, 1.4), help="m/s, comma-separated")
+    syn.add_argument("--condition-s", type=number(gt=0, le=3600, unit="s"), default=300.0, help="s per condition (paper: 5 min)")
+    syn.add_argument("--break-s", type=number(ge=0, le=3600, unit="s"), default=120.0, help="s standing between conditions")
+    syn.add_argument("--steady-s", type=_steady_s, default=None, help="s averaged at the end of each condition (study-wide; paper 180)")
+    syn.add_argument("--mass", type=_body_mass, default=72.0, help="kg")
     syn.add_argument("--seed", type=seed_arg, default=1, help="the synthetic recordings' generator")
     syn.add_argument("--emg-format", choices=["edf", "csv"], default="edf")
     syn.set_defaults(func=cmd_synth)
     add = sub.add_parser("add", help="add a session (recording, metabolic CSV, EMG) or the body mass of a wearer; files are checked first")
-    add.add_argument("wearer")
+    add.add_argument("wearer", type=_wearer)
     folder(add)
-    add.add_argument("--mass", type=float, default=None, help="body mass, kg")
+    add.add_argument("--mass", type=_body_mass, default=None, help="body mass, kg")
     add.add_argument("--recording", type=Path, default=None, help="the MCAP recording with condition marks")
     add.add_argument("--label", default="")
-    add.add_argument("--steady-s", type=float, default=None, help="s averaged at the end of each condition (study-wide; paper 180)")
+    add.add_argument("--steady-s", type=_steady_s, default=None, help="s averaged at the end of each condition (study-wide; paper 180)")
     add.add_argument("--metabolic", type=Path, default=None, help="breath-by-breath CSV (time, VO2, VCO2 in mL/min)")
     add.add_argument("--metabolic-start", default=None, help="ISO 8601 wall-clock time of its zero, if its times are relative")
     add.add_argument("--metabolic-columns", default=None, help="time=NAME,vo2=NAME,vco2=NAME (default t, VO2, VCO2)")
@@ -385,15 +409,16 @@ def study_parser() -> argparse.ArgumentParser:
     add.add_argument("--emg-columns", default=None, help="MUSCLE=LABEL,... (default: every signal)")
     add.add_argument("--emg-footswitch", default=None, help="the heel-contact signal, if recorded")
     add.add_argument("--emg-start", default=None, help="ISO 8601 wall-clock time of the first sample (a CSV needs it)")
-    add.add_argument("--emg-fs", type=float, default=None, help="Hz, for a CSV without a time column")
+    add.add_argument("--emg-fs", type=number(gt=0, le=100_000, unit="Hz"), default=None, help="Hz, for a CSV without a time column")
     add.add_argument("--emg-time-column", default=None, help="CSV column of seconds")
-    add.add_argument("--emg-scale", type=float, default=1.0, help="factor to microvolts (1000 for mV)")
-    add.add_argument("--emg-offset", type=float, default=None, help="s added to the EMG clock (default: found by the alignment check)")
+    add.add_argument("--emg-scale", type=number(gt=0, le=1e9), default=1.0, help="factor to microvolts (1000 for mV)")
+    offset = number(ge=-3600, le=3600, unit="s")
+    add.add_argument("--emg-offset", type=offset, default=None, help="s added to the EMG clock (default: found by the alignment check)")
     add.set_defaults(func=cmd_add)
     rep = sub.add_parser("report", help="tables, the paper's figures and a summary for one wearer")
-    rep.add_argument("wearer")
+    rep.add_argument("wearer", type=_wearer)
     folder(rep)
-    rep.add_argument("--out", type=Path, default=None, help="folder (default <study>/reports/<wearer>)")
+    rep.add_argument("--out", type=output_folder, default=None, help="folder (default <study>/reports/<wearer>)")
     rep.set_defaults(func=cmd_report)
     return ap
 

@@ -12,10 +12,23 @@ it matters.
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import dataclass
+import math
+from collections.abc import Collection
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+#: the most signals a header may declare (its header is then 1 MB)
+MAX_SIGNALS = 4096
+#: Hz, the fastest sampling of any signal (no physiological amplifier samples faster)
+MAX_RATE_HZ = 100_000.0
+#: s, the longest file read (a day)
+MAX_DURATION_S = 86_400.0
+#: samples loaded at most, all loaded signals together (1.6 GB as float64)
+MAX_VALUES = 200_000_000
+#: EDF's physical minimum and maximum are 8 characters: no plain number beyond this fits
+MAX_PHYSICAL = 99_999_999.0
 
 
 class EdfError(ValueError):
@@ -33,8 +46,10 @@ class EdfSignal:
 @dataclass
 class EdfFile:
     start: dt.datetime  # naive: the recorder's local time, 1 s resolution
-    signals: list[EdfSignal]
+    signals: list[EdfSignal]  # those read (every one but the annotations, unless a few were asked for)
     record_s: float
+    labels: list[str] = field(default_factory=list)  # every signal's label in the header but the annotations'
+    rates: dict[str, float] = field(default_factory=dict)  # label -> Hz, every signal in the header
 
     def signal(self, label: str) -> EdfSignal:
         for s in self.signals:
@@ -52,20 +67,46 @@ def _field(raw: bytes, path: Path, what: str) -> str:
 
 def _number(text: str, path: Path, what: str) -> float:
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise EdfError(f"{path}: the header's {what} is not a number ({text!r})") from None
+    if not math.isfinite(value):
+        raise EdfError(f"{path}: the header's {what} is not a finite number ({text!r})")
+    return value
 
 
-def read_edf(path: str | Path) -> EdfFile:
-    """Read an EDF / EDF+C file; :class:`EdfError` with the file and the problem otherwise."""
-    path = Path(path)
+def _integer(text: str, path: Path, what: str, lo: int, hi: int) -> int:
+    value = _number(text, path, what)
+    if value != int(value) or not lo <= value <= hi:
+        raise EdfError(f"{path}: the header's {what} must be a whole number from {lo} to {hi}, got {text!r}")
+    return int(value)
+
+
+@dataclass
+class _Header:
+    start: dt.datetime
+    header_bytes: int
+    n_records: int  # -1: unknown (count the file's records)
+    record_s: float
+    labels: list[str]
+    units: list[str]
+    pmin: list[float]
+    pmax: list[float]
+    dmin: list[int]
+    dmax: list[int]
+    spr: list[int]
+
+
+def _read_header(path: Path) -> _Header:
     try:
-        raw = path.read_bytes()
+        with open(path, "rb") as f:
+            raw = f.read(256)
+            if len(raw) < 256 or raw[:8].strip() != b"0":
+                raise EdfError(f"{path}: not an EDF file (the header does not start with version '0')")
+            ns = _integer(_field(raw[252:256], path, "number of signals"), path, "number of signals", 1, MAX_SIGNALS)
+            h = f.read(256 * ns)
     except OSError as err:
-        raise EdfError(f"{path}: cannot read ({err.strerror})") from None
-    if len(raw) < 256 or raw[:8].strip() not in (b"0",):
-        raise EdfError(f"{path}: not an EDF file (the header does not start with version '0')")
+        raise EdfError(f"{path}: cannot read ({err.strerror or err})") from None
     date = _field(raw[168:176], path, "start date")
     time_ = _field(raw[176:184], path, "start time")
     try:
@@ -74,50 +115,83 @@ def read_edf(path: str | Path) -> EdfFile:
         start = dt.datetime(1900 + y if y >= 85 else 2000 + y, m, d, hh, mm, ss)
     except ValueError:
         raise EdfError(f"{path}: bad start date/time {date!r} {time_!r} (expected dd.mm.yy hh.mm.ss)") from None
-    header_bytes = int(_number(_field(raw[184:192], path, "header size"), path, "header size"))
+    header_bytes = _integer(_field(raw[184:192], path, "header size"), path, "number of header bytes", 512, 256 * (MAX_SIGNALS + 1))
     reserved = _field(raw[192:236], path, "reserved field")
     if reserved.startswith("EDF+D"):
         raise EdfError(f"{path}: EDF+D (discontinuous) is not supported; export it as EDF+C")
-    n_records = int(_number(_field(raw[236:244], path, "number of records"), path, "number of records"))
+    n_records = _integer(_field(raw[236:244], path, "number of records"), path, "number of records", -1, 99_999_999)
     record_s = _number(_field(raw[244:252], path, "record duration"), path, "record duration")
-    ns = int(_number(_field(raw[252:256], path, "number of signals"), path, "number of signals"))
-    if ns < 1 or header_bytes != 256 * (ns + 1) or len(raw) < header_bytes:
+    if header_bytes != 256 * (ns + 1) or len(h) < 256 * ns:
         raise EdfError(f"{path}: header says {ns} signals and {header_bytes} header bytes, which do not agree")
-    if record_s <= 0:
-        raise EdfError(f"{path}: record duration must be > 0 s, got {record_s}")
-    h = raw[256:header_bytes]
+    if not 0 < record_s <= MAX_DURATION_S:
+        raise EdfError(f"{path}: record duration must be > 0 s and at most a day, got {record_s:g}")
 
     def col(offset: int, width: int, what: str) -> list[str]:
         base = offset * ns
         return [_field(h[base + i * width : base + (i + 1) * width], path, what) for i in range(ns)]
 
     labels = col(0, 16, "label")
-    units = col(16 + 80, 8, "physical dimension")
-    pmin = [_number(x, path, "physical minimum") for x in col(16 + 80 + 8, 8, "physical minimum")]
-    pmax = [_number(x, path, "physical maximum") for x in col(16 + 80 + 16, 8, "physical maximum")]
-    dmin = [_number(x, path, "digital minimum") for x in col(16 + 80 + 24, 8, "digital minimum")]
-    dmax = [_number(x, path, "digital maximum") for x in col(16 + 80 + 32, 8, "digital maximum")]
-    spr = [int(_number(x, path, "samples per record")) for x in col(16 + 80 + 40 + 80, 8, "samples per record")]
-    per_record = sum(spr)
-    body = np.frombuffer(raw[header_bytes:], dtype="<i2", count=(len(raw) - header_bytes) // 2)
-    complete = len(body) // per_record
-    if n_records < 0:
-        n_records = complete
+    spr = [_integer(x, path, f"samples per record of {lab!r}", 1, 10**8) for x, lab in zip(col(216, 8, "samples per record"), labels)]
+    hd = _Header(start, header_bytes, n_records, record_s, labels, col(96, 8, "physical dimension"),
+                 [_number(x, path, "physical minimum") for x in col(104, 8, "physical minimum")],
+                 [_number(x, path, "physical maximum") for x in col(112, 8, "physical maximum")],
+                 [_integer(x, path, "digital minimum", -32768, 32767) for x in col(120, 8, "digital minimum")],
+                 [_integer(x, path, "digital maximum", -32768, 32767) for x in col(128, 8, "digital maximum")], spr)  # fmt: skip
+    for i, lab in enumerate(labels):
+        if lab.startswith("EDF Annotations"):
+            continue
+        rate = spr[i] / record_s
+        if rate > MAX_RATE_HZ:
+            raise EdfError(f"{path}: signal {lab!r}: {spr[i]} samples per {record_s:g} s record is {rate:.3g} Hz,"
+                           f" faster than any amplifier samples ({MAX_RATE_HZ:g} Hz at most)")  # fmt: skip
+        if hd.dmax[i] <= hd.dmin[i]:
+            raise EdfError(f"{path}: signal {lab!r} has an empty digital range ({hd.dmin[i]} to {hd.dmax[i]})")
+        if hd.pmax[i] == hd.pmin[i] or max(abs(hd.pmin[i]), abs(hd.pmax[i])) > MAX_PHYSICAL:
+            raise EdfError(f"{path}: signal {lab!r} has no usable physical range ({hd.pmin[i]:g} to {hd.pmax[i]:g})")
+    return hd
+
+
+def read_edf(path: str | Path, labels: Collection[str] | None = None, max_values: int = MAX_VALUES) -> EdfFile:
+    """Read an EDF / EDF+C file (only the signals ``labels``, if given); :class:`EdfError` with the file and the problem otherwise.
+
+    The data is mapped, not read whole: a file of any size costs the signals asked for, and
+    those at most ``max_values`` samples together.
+    """
+    path = Path(path)
+    hd = _read_header(path)
+    ns = len(hd.labels)
+    per_record = sum(hd.spr)
+    try:
+        size = path.stat().st_size
+    except OSError as err:
+        raise EdfError(f"{path}: cannot read ({err.strerror or err})") from None
+    complete = max(0, size - hd.header_bytes) // (2 * per_record)
+    n_records = complete if hd.n_records < 0 else hd.n_records
     if complete < n_records:
         raise EdfError(f"{path}: header says {n_records} records, the file holds {complete} (cut off?)")
-    block = body[: n_records * per_record].reshape(n_records, per_record)
+    if complete > n_records:
+        raise EdfError(f"{path}: the file holds {complete} records, its header says {n_records}: not one EDF file")
+    if n_records * hd.record_s > MAX_DURATION_S:
+        raise EdfError(f"{path}: {n_records} records of {hd.record_s:g} s is more than a day, more than a study reads")
+    names = [lab for lab in hd.labels if not lab.startswith("EDF Annotations")]
+    rates = {hd.labels[i]: hd.spr[i] / hd.record_s for i in range(ns) if not hd.labels[i].startswith("EDF Annotations")}
+    take = [i for i in range(ns) if hd.labels[i] in names and (labels is None or hd.labels[i] in labels)]
+    total = sum(n_records * hd.spr[i] for i in take)
+    if total > max_values:
+        raise EdfError(f"{path}: the signals read hold {total} samples, more than this reads ({max_values} at most):"
+                       " map only the muscles needed, or split the file")  # fmt: skip
     signals = []
-    at = 0
-    for i in range(ns):
-        dig = block[:, at : at + spr[i]].reshape(-1).astype(np.float64)
-        at += spr[i]
-        if labels[i].startswith("EDF Annotations"):
-            continue
-        if dmax[i] == dmin[i] or pmax[i] == pmin[i]:
-            raise EdfError(f"{path}: signal {labels[i]!r} has an empty digital or physical range")
-        phys = (dig - dmin[i]) * (pmax[i] - pmin[i]) / (dmax[i] - dmin[i]) + pmin[i]
-        signals.append(EdfSignal(labels[i], units[i], spr[i] / record_s, phys))
-    return EdfFile(start, signals, record_s)
+    if n_records:
+        body = np.memmap(path, dtype="<i2", mode="r", offset=hd.header_bytes, shape=(n_records, per_record))
+        starts = np.cumsum([0, *hd.spr])
+        for i in take:
+            dig = np.array(body[:, starts[i] : starts[i + 1]], dtype=np.float64).reshape(-1)
+            phys = (dig - hd.dmin[i]) * ((hd.pmax[i] - hd.pmin[i]) / (hd.dmax[i] - hd.dmin[i])) + hd.pmin[i]
+            signals.append(EdfSignal(hd.labels[i], hd.units[i], hd.spr[i] / hd.record_s, phys))
+        del body
+    else:
+        signals = [EdfSignal(hd.labels[i], hd.units[i], hd.spr[i] / hd.record_s, np.zeros(0)) for i in take]
+    return EdfFile(hd.start, signals, hd.record_s, names, rates)
 
 
 def _ascii(text: str, width: int) -> bytes:

@@ -17,6 +17,7 @@ checks the alignment of the two clocks (:func:`check_alignment`).
 from __future__ import annotations
 
 import datetime as dt
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,12 +25,18 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.signal import butter, sosfiltfilt
 
-from exo_pbbo.study.edf import EdfError, read_edf
-from exo_pbbo.study.tables import InputError, numbers, read_csv_columns
+from exo_pbbo.study.edf import MAX_VALUES, EdfError, read_edf
+from exo_pbbo.study.tables import MAX_SPAN_S, InputError, Plausible, numbers, read_csv_columns
 
 PHASES = np.arange(101.0)  # %, where each cycle's envelope is sampled
 BAND_HZ = (20.0, 450.0)
 WINDOW_S = 0.100
+#: Hz, the sampling rates of surface EMG: the 20-450 Hz band needs 100 Hz at least, no amplifier exceeds 100 kHz
+EMG_RATE_HZ = (100.0, 100_000.0)
+#: uV, surface EMG's amplitude: a few mV at the most; beyond 100 mV the file's units (--emg-scale) are wrong
+EMG_UV = 100_000.0
+#: rows of an EMG CSV read at most (5.5 h at 1 kHz)
+MAX_CSV_ROWS = 20_000_000
 
 
 @dataclass
@@ -71,25 +78,47 @@ def load_emg(
     path = Path(path)
     if not path.exists():
         raise InputError(f"EMG file {path}: no such file")
+    if not (math.isfinite(scale_to_uv) and scale_to_uv > 0):
+        raise InputError(f"EMG file {path}: the scale to microvolts must be a finite number > 0, got {scale_to_uv!r}")
     if path.suffix.lower() == ".edf":
-        return _load_edf(path, columns, footswitch, start_wall, scale_to_uv)
-    return _load_csv(path, columns, footswitch, start_wall, fs_hz, time_column, scale_to_uv)
+        emg = _load_edf(path, columns, footswitch, start_wall, scale_to_uv)
+    else:
+        emg = _load_csv(path, columns, footswitch, start_wall, fs_hz, time_column, scale_to_uv)
+    return _plausible(emg, path)
+
+
+def _plausible(emg: Emg, path: Path) -> Emg:
+    """``emg`` if a body could have given it (its rate, length and amplitude); :class:`InputError` naming what not."""
+    lo, hi = EMG_RATE_HZ
+    if not (math.isfinite(emg.fs) and lo <= emg.fs <= hi):
+        raise InputError(f"EMG file {path}: sampled at {emg.fs:.6g} Hz; surface EMG is sampled at {lo:g} to {hi:g} Hz")
+    if emg.n < emg.fs:
+        raise InputError(f"EMG file {path}: {emg.n} samples at {emg.fs:g} Hz is less than a second of EMG")
+    if emg.n / emg.fs > MAX_SPAN_S:
+        raise InputError(f"EMG file {path}: {emg.n / emg.fs / 3600:.1f} h of EMG, more than a day (a study reads a day at most)")
+    for muscle, x in emg.channels.items():
+        Plausible(f"EMG {muscle}", -EMG_UV, EMG_UV, "uV").check(x, f"EMG file {path}: channel {muscle!r} (--emg-scale to uV is right?)")
+    if emg.footswitch is not None and not np.all(np.isfinite(emg.footswitch)):
+        raise InputError(f"EMG file {path}: the foot switch signal holds a value that is not a finite number")
+    return emg
 
 
 def _load_edf(path: Path, columns: dict[str, str] | None, footswitch: str | None, start_wall: float | None, scale: float) -> Emg:
     try:
-        f = read_edf(path)
+        head = read_edf(path, labels=(), max_values=0)  # the header: which signals there are
+        labels = head.labels
+        wanted = dict(columns) if columns else {lab: lab for lab in labels if lab != footswitch}
+        missing = [f"{m} ({lab!r})" for m, lab in wanted.items() if lab not in labels]
+        if footswitch is not None and footswitch not in labels:
+            missing.append(f"footswitch ({footswitch!r})")
+        if missing:
+            raise InputError(
+                f"EMG file {path}: no signal for {', '.join(missing)} (signals: {', '.join(labels)});"
+                " map them with --emg-columns MUSCLE=LABEL"
+            )
+        f = read_edf(path, labels={*wanted.values(), *([footswitch] if footswitch else [])})
     except EdfError as err:
         raise InputError(f"EMG {err}") from None
-    labels = [s.label for s in f.signals]
-    wanted = dict(columns) if columns else {s.label: s.label for s in f.signals if s.label != footswitch}
-    missing = [f"{m} ({lab!r})" for m, lab in wanted.items() if lab not in labels]
-    if footswitch is not None and footswitch not in labels:
-        missing.append(f"footswitch ({footswitch!r})")
-    if missing:
-        raise InputError(
-            f"EMG file {path}: no signal for {', '.join(missing)} (signals: {', '.join(labels)}); map them with --emg-columns MUSCLE=LABEL"
-        )
     sig = {m: f.signal(lab) for m, lab in wanted.items()}
     rates = {s.fs for s in sig.values()}
     if len(rates) != 1:
@@ -107,7 +136,7 @@ def _load_csv(path: Path, columns: dict[str, str] | None, footswitch: str | None
               fs_hz: float | None, time_column: str | None, scale: float) -> Emg:  # fmt: skip
     hint = "map them with --emg-columns MUSCLE=COLUMN"
     if not columns:
-        _, names = read_csv_columns(path, {}, "EMG", hint)
+        _, names = read_csv_columns(path, {}, "EMG", hint, header_only=True)
         columns = {n: n for n in names if n and n not in (footswitch, time_column)}
         if not columns:
             raise InputError(f"EMG file {path}: no signal columns")
@@ -116,7 +145,8 @@ def _load_csv(path: Path, columns: dict[str, str] | None, footswitch: str | None
         wanted["__footswitch"] = footswitch
     if time_column:
         wanted["__time"] = time_column
-    cols, _ = read_csv_columns(path, wanted, "EMG", hint)
+    rows = min(MAX_CSV_ROWS, MAX_VALUES // max(1, len(wanted)))
+    cols, _ = read_csv_columns(path, wanted, "EMG", hint, max_rows=rows, numeric=frozenset(wanted))
     data = {m: numbers(cols[m], path, c, "EMG") * scale for m, c in columns.items()}
     if time_column:
         t = numbers(cols["__time"], path, time_column, "EMG")
@@ -127,6 +157,8 @@ def _load_csv(path: Path, columns: dict[str, str] | None, footswitch: str | None
             raise InputError(f"EMG file {path}: column {time_column!r} is not uniformly sampled")
         fs = 1.0 / float(np.median(d))
         t_first = float(t[0])
+        if abs(t_first) > MAX_SPAN_S:
+            raise InputError(f"EMG file {path}: column {time_column!r} starts at {t_first:.6g} s; seconds from the start are expected")
     elif fs_hz:
         fs, t_first = float(fs_hz), 0.0
     else:

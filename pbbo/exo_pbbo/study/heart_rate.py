@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import struct
 import time
 from collections.abc import Callable, Iterable
@@ -190,19 +191,52 @@ async def scan(timeout_s: float = 8.0) -> list[tuple[str, str]]:
     return [(d.address, d.name or "") for d in found]
 
 
+#: notifications a payload file may hold (one a second for a day), and the longest line of one
+MAX_PAYLOADS = 86_400
+MAX_PAYLOAD_LINE = 1024
+
+
 def read_payloads(path: str | Path) -> list[tuple[float, bytes]]:
-    """A file of recorded notifications: one ``<seconds from start> <hex payload>`` per line (``#`` comments)."""
-    out = []
-    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
-        line = line.strip()
-        if not line or line.startswith("#"):
-            continue
-        parts = line.split()
-        try:
-            out.append((float(parts[0]), bytes.fromhex(parts[1])))
-        except (IndexError, ValueError):
-            raise ValueError(f"{path}:{n}: expected '<seconds> <hex payload>', got {line[:60]!r}") from None
-    return out
+    """A file of recorded notifications: one ``<seconds from start> <hex payload>`` per line (``#`` comments).
+
+    Times are seconds from 0, in order, within a day; each line is read only up to
+    :data:`MAX_PAYLOAD_LINE` characters, so any file ends in one :class:`ValueError` naming its line.
+    """
+    out: list[tuple[float, bytes]] = []
+    last = 0.0
+    try:
+        f = open(path, encoding="utf-8", errors="strict")  # noqa: SIM115 - closed below
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read ({err.strerror or err})") from None
+    with f:
+        n = 0
+        while True:
+            try:
+                raw = f.readline(MAX_PAYLOAD_LINE + 1)
+            except UnicodeDecodeError:
+                raise ValueError(f"{path}:{n + 1}: not text") from None
+            except OSError as err:
+                raise ValueError(f"{path}: cannot read ({err.strerror or err})") from None
+            if not raw:
+                return out
+            n += 1
+            if len(raw) > MAX_PAYLOAD_LINE or "\0" in raw:
+                raise ValueError(f"{path}:{n}: not a line of recorded payloads (too long, or binary)")
+            line = raw.strip()
+            if not line or line.startswith("#"):
+                continue
+            parts = line.split()
+            try:
+                t, payload = float(parts[0]), bytes.fromhex(parts[1])
+            except (IndexError, ValueError):
+                raise ValueError(f"{path}:{n}: expected '<seconds> <hex payload>', got {line[:60]!r}") from None
+            if len(parts) != 2 or not payload or not math.isfinite(t) or not last <= t <= 86_400.0:
+                raise ValueError(f"{path}:{n}: expected '<seconds> <hex payload>' with seconds from 0, in order, within a day,"
+                                 f" got {line[:60]!r}")  # fmt: skip
+            if len(out) >= MAX_PAYLOADS:
+                raise ValueError(f"{path}: more than {MAX_PAYLOADS} notifications (a day of them)")
+            last = t
+            out.append((t, payload))
 
 
 def write_payloads(path: str | Path, payloads: Iterable[tuple[float, bytes]]) -> None:

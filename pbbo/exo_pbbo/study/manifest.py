@@ -26,8 +26,17 @@ from pathlib import Path
 import yaml
 
 from exo_pbbo.study.tables import InputError
-from exo_protocol.config_loader import ConfigError, load_yaml, setting, to_dict
+from exo_protocol.config_loader import ConfigError, build, parse_yaml, read_config_text, setting, to_dict
 from exo_protocol.schema import SchemaError
+
+#: kg, the body masses a study takes (open interval): no adult walker weighs outside it.
+BODY_MASS_KG = (20.0, 300.0)
+#: s, the longest steady-state window (and condition) a study averages.
+MAX_STEADY_S = 3600.0
+#: bytes, the largest study.yaml read (a study of hundreds of wearers is a few hundred kB).
+MAX_MANIFEST_BYTES = 16 << 20
+#: characters of a wearer's name; it names their folder in the study (``<study>/<wearer>``).
+MAX_WEARER_CHARS = 100
 
 
 @dataclass(frozen=True)
@@ -60,13 +69,13 @@ class StudySession:
 
 @dataclass(frozen=True)
 class WearerEntry:
-    body_mass_kg: float | None = setting(None, gt=20, lt=300, doc="kg")
+    body_mass_kg: float | None = setting(None, gt=BODY_MASS_KG[0], lt=BODY_MASS_KG[1], doc="kg")
     sessions: list[StudySession] = setting([])
 
 
 @dataclass(frozen=True)
 class StudyManifest:
-    steady_s: float = setting(180.0, gt=0, le=3600, doc="s, the end of each condition averaged (paper: last 3 of 5 min)")
+    steady_s: float = setting(180.0, gt=0, le=MAX_STEADY_S, doc="s, the end of each condition averaged (paper: last 3 of 5 min)")
     emg_window_s: float = setting(0.1, gt=0, le=2, doc="s, the RMS window of A_t")
     emg_band_hz: list[float] = setting([20.0, 450.0], length=2, gt=0, doc="Hz, the EMG band-pass")
     wearers: dict[str, WearerEntry] = setting({})
@@ -81,9 +90,45 @@ def load_manifest(folder: str | Path) -> StudyManifest:
     if not p.exists():
         return StudyManifest()
     try:
-        return load_yaml(StudyManifest, p)
+        size = p.stat().st_size
+    except OSError as err:
+        raise InputError(f"{p}: cannot read ({err.strerror or err})") from None
+    if size > MAX_MANIFEST_BYTES:
+        raise InputError(f"{p}: {size} bytes, more than a study file holds ({MAX_MANIFEST_BYTES >> 20} MiB at most)")
+    try:
+        return _from_text(read_config_text(p), p)
     except (ConfigError, SchemaError) as err:
         raise InputError(f"{p}: {err}") from None
+
+
+def _from_text(text: str, where: Path) -> StudyManifest:
+    m = build(StudyManifest, parse_yaml(text, str(where)) or {})
+    for name in m.wearers:
+        why = wearer_name_problem(name)
+        if why:
+            raise InputError(f"{where}: wearers: {why}")
+    return m
+
+
+def wearer_name_problem(name: object) -> str | None:
+    """Why ``name`` cannot be a wearer of a study (it names a folder inside the study's), or None."""
+    if not isinstance(name, str) or not name.strip():
+        return f"a wearer needs a name, got {name!r}"
+    if len(name) > MAX_WEARER_CHARS:
+        return f"a wearer's name has at most {MAX_WEARER_CHARS} characters, got {len(name)}"
+    if name != name.strip() or name in (".", "..") or name.startswith(".") or any(c in name for c in "/\\"):
+        return f"wearer {name!r}: a name is one folder inside the study (no / or \\, no leading dot, no outer spaces)"
+    if any(ord(c) < 32 or ord(c) == 127 for c in name):
+        return f"wearer {name!r}: a name holds no control characters"
+    return None
+
+
+def check_wearer_name(name: str) -> str:
+    """``name`` if it can be a wearer of a study; :class:`InputError` saying why not otherwise."""
+    why = wearer_name_problem(name)
+    if why:
+        raise InputError(why)
+    return name
 
 
 def save_manifest(folder: str | Path, m: StudyManifest) -> Path:
@@ -93,10 +138,18 @@ def save_manifest(folder: str | Path, m: StudyManifest) -> Path:
     p = folder / MANIFEST
     text = "# exo-pbbo study: written by `exo study add`, safe to edit (checked on load)\n"
     text += yaml.safe_dump(_clean(to_dict(m)), sort_keys=False, allow_unicode=True)
+    try:  # never a file that the next command could not read back
+        _from_text(text, p)
+    except (ConfigError, SchemaError) as err:
+        raise InputError(f"{p} left as it was: {err}") from None
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".study-", suffix=".yaml")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, p)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return p
 
 
@@ -110,8 +163,7 @@ def _clean(d):  # noqa: ANN001, ANN202 - drop None and empty values to keep the 
 
 def with_session(m: StudyManifest, wearer: str, session: StudySession, body_mass_kg: float | None) -> StudyManifest:
     """``m`` with ``session`` added to ``wearer`` (and the body mass set, if given)."""
-    if not wearer or len(wearer) > 100:
-        raise InputError("a wearer needs a name of 1 to 100 characters")
+    check_wearer_name(wearer)
     w = m.wearers.get(wearer, WearerEntry())
     sessions = [s for s in w.sessions if s.recording != session.recording] + [session]
     w = replace(w, sessions=sessions, body_mass_kg=body_mass_kg if body_mass_kg is not None else w.body_mass_kg)

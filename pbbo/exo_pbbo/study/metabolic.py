@@ -16,10 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from exo_pbbo.study.tables import InputError, numbers, read_csv_columns, times
+from exo_pbbo.study.tables import InputError, Plausible, numbers, read_csv_columns, times
 
 DEFAULT_COLUMNS = {"time": "t", "vo2": "VO2", "vco2": "VCO2"}
 UNITS = {"mL/min": 1.0, "L/min": 1000.0}
+#: breaths a file may hold: one a second for a day
+MAX_BREATHS = 86_400
+#: what one breath can show, mL/min: resting adults take in ~250, the fittest athletes 7000 at most
+VO2 = Plausible("VO2", 0.0, 10_000.0, "mL/min")
+VCO2 = Plausible("VCO2", 0.0, 10_000.0, "mL/min")
 
 
 @dataclass
@@ -54,19 +59,21 @@ def load_breaths(path: str | Path, columns: dict[str, str] | None = None, start_
     if units not in UNITS:
         raise InputError(f"metabolic units must be mL/min or L/min, got {units!r}")
     hint = "map the columns with --metabolic-columns time=NAME,vo2=NAME,vco2=NAME"
-    cols, _ = read_csv_columns(path, cmap, "Metabolic", hint)
-    t = times(cols["time"], path, cmap["time"], "Metabolic", start_wall)
+    cols, _ = read_csv_columns(path, cmap, "Metabolic", hint, max_rows=MAX_BREATHS, numeric=frozenset({"vo2", "vco2"}))
+    time_text = cols["time"]
+    assert isinstance(time_text, list)
+    t = times(time_text, path, cmap["time"], "Metabolic", start_wall)
     vo2 = numbers(cols["vo2"], path, cmap["vo2"], "Metabolic") * UNITS[units]
     vco2 = numbers(cols["vco2"], path, cmap["vco2"], "Metabolic") * UNITS[units]
     if len(t) < 10:
         raise InputError(f"metabolic file {path}: only {len(t)} breaths")
     med = float(np.median(vo2))
-    if med < 50:
+    if 0 <= med < 50:
         raise InputError(
             f"metabolic file {path}: median VO2 {med:.3g} is far below any walking in mL/min: is it L/min? (--metabolic-units L/min)"
         )
-    if np.any(vo2 < 0) or np.any(vco2 < 0):
-        raise InputError(f"metabolic file {path}: negative VO2 or VCO2")
+    VO2.check(vo2, f"metabolic file {path}: column {cmap['vo2']!r}")
+    VCO2.check(vco2, f"metabolic file {path}: column {cmap['vco2']!r}")
     return Breaths(t, vo2, vco2, str(path))
 
 
