@@ -95,7 +95,8 @@ def test_a_hard_link_into_the_config_folder_is_refused(tmp_path, outside):
 def test_a_missing_config_folder_to_install_from_is_an_error_before_anything_is_done(tmp_path):
     root = system_root(tmp_path / "root")
     before = snapshot(root)
-    cases = ((tmp_path / "nope", "no such folder"), (root / "etc" / "passwd", "not a folder"), (tmp_path / "empty", "the folder holds no config file"))
+    cases = ((tmp_path / "nope", "no such folder"), (root / "etc" / "passwd", "not a folder"),
+             (tmp_path / "empty", "the folder holds no config file"))
     for source, words in cases:
         if source.name == "empty":
             source.mkdir()

@@ -60,9 +60,9 @@ def met_rows(text: str, edit) -> str:
     return "\n".join(head + [",".join(r) for r in rows]) + "\n"
 
 
-def edf_field(raw: bytes, field: str, value: str, signal: int = 0) -> bytes:
+def edf_field(raw: bytes, field: str, value: str, signal: int = 0, ns: int | None = None) -> bytes:
     b = bytearray(raw)
-    ns = int(b[252:256])
+    ns = int(b[252:256]) if ns is None else ns
     at = {"records": (236, 8), "duration": (244, 8), "signals": (252, 4), "header": (184, 8)}
     if field in at:
         o, w = at[field]
@@ -93,7 +93,7 @@ METABOLIC = [
     ("a nan time", lambda m: met_rows(m, lambda r: _set(r, 3, 0, "nan")), "column 't', data row 4: 'nan' is not a time"),
     ("a negative time", lambda m: met_rows(m, lambda r: _set(r, 0, 0, "-5")), "data row 1: '-5' is before the file's start"),
     ("a repeated time", lambda m: met_rows(m, lambda r: _dup(r, 3)), "repeats the time of the row before at data row 4"),
-    ("a time a day later", lambda m: met_rows(m, lambda r: _set(r, 40, 0, "1e308")), "more than a day after the first row"),
+    ("a time a day later", lambda m: met_rows(m, lambda r: _set(r, len(r) - 1, 0, "1e308")), "more than a day after the first row"),
     ("VO2 1e308", lambda m: met_rows(m, lambda r: _set(r, 4, 3, "1e308")), "data row 5: VO2 1e+308 mL/min is outside what a body gives"),
     ("VCO2 a million", lambda m: met_rows(m, lambda r: _set(r, 4, 4, "1000000")), "(VCO2 from 0 to 10000 mL/min)"),
     ("VO2 nan", lambda m: met_rows(m, lambda r: _set(r, 4, 3, "nan")), "column 'VO2', data row 5: 'nan' is not a finite number"),
@@ -144,7 +144,8 @@ def test_a_bad_edf_header_is_refused_at_add_naming_the_field(base, tmp_path, wha
     (tmp_path / "e.edf").write_bytes(make((base / "w" / "emg.edf").read_bytes()))
     yaml_before = (base / "study.yaml").read_bytes()
     res = exo(tmp_path, "study", "add", "w", "--study", str(base), "--recording", str(base / "w" / "recording.mcap"), "--emg", "e.edf")
-    refused(res, "EMG e.edf: " + words)
+    refused(res, words)
+    assert res.stderr.startswith("error: EMG e.edf: "), res.stderr
     assert (base / "study.yaml").read_bytes() == yaml_before
 
 
@@ -227,7 +228,7 @@ def _plausible_emg(emg) -> None:
 def test_edf_headers_and_sizes_fuzzed_give_plausible_emg_or_one_error(tmp_path, edits, cut, tail):
     raw = _good_edf(tmp_path)
     for fld, text, sig in edits:
-        raw = edf_field(raw, fld, text, sig)
+        raw = edf_field(raw, fld, text, sig, ns=2)
     raw = (raw[:cut] if cut is not None else raw) + tail
     f = tmp_path / "f.edf"
     f.write_bytes(raw)

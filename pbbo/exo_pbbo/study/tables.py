@@ -15,7 +15,7 @@ import datetime as dt
 import io
 import math
 from array import array
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,7 +90,7 @@ def _lines(f: io.TextIOWrapper, path: Path, what: str) -> Iterator[str]:
         yield line
 
 
-def _rows(path: Path, what: str) -> Iterator[list[str]]:
+def _rows(path: Path, what: str) -> Generator[list[str], None, None]:
     """The CSV rows of ``path``, streamed (the dialect sniffed from its first 4 kB)."""
     f = _open_text(path, what)
     with f:
