@@ -149,6 +149,25 @@ def test_a_bad_edf_header_is_refused_at_add_naming_the_field(base, tmp_path, wha
     assert (base / "study.yaml").read_bytes() == yaml_before
 
 
+EMG_CSV = [
+    ("a value of 1e308 uV", "RF\n" + "1\n" * 1500 + "1e308\n" + "1\n" * 1500, [], "sample 1501: EMG RF 1e+308 uV is outside"),
+    ("a 10 MB line", "RF,BF\n" + "1," * 5_000_000 + "1\n", [], "line 2 is longer than 65536 characters"),
+    ("a tenth of a second", "RF\n" + "1\n" * 100, [], "100 samples at 1000 Hz is less than a second of EMG"),
+    ("a start in year 9999", "RF\n" + "1\n" * 2000, ["--emg-start", "9999-01-01T00:00:00+00:00"], "is not a date of a recording"),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("what", "text", "extra", "words"), EMG_CSV, ids=[e[0] for e in EMG_CSV])
+def test_a_bad_emg_csv_is_refused_at_add(base, tmp_path, what, text, extra, words):
+    (tmp_path / "e.csv").write_text(text)
+    yaml_before = (base / "study.yaml").read_bytes()
+    res = exo(tmp_path, "study", "add", "w", "--study", str(base), "--recording", str(base / "w" / "recording.mcap"), "--emg", "e.csv",
+              "--emg-fs", "1000", "--emg-start", START, *extra)  # fmt: skip
+    refused(res, words)
+    assert (base / "study.yaml").read_bytes() == yaml_before
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["metabolic", "emg-csv", "edf", "edf-records-unknown"])
 def test_a_2_gb_sparse_file_is_refused_quickly_in_bounded_memory(base, tmp_path, kind):

@@ -97,7 +97,7 @@ def _plausible(emg: Emg, path: Path) -> Emg:
     if emg.n / emg.fs > MAX_SPAN_S:
         raise InputError(f"EMG file {path}: {emg.n / emg.fs / 3600:.1f} h of EMG, more than a day (a study reads a day at most)")
     for muscle, x in emg.channels.items():
-        Plausible(f"EMG {muscle}", -EMG_UV, EMG_UV, "uV").check(x, f"EMG file {path}: channel {muscle!r} (--emg-scale to uV is right?)")
+        Plausible(f"EMG {muscle}", -EMG_UV, EMG_UV, "uV").check(x, f"EMG file {path}", "sample", ": is --emg-scale (to uV) right?")
     if emg.footswitch is not None and not np.all(np.isfinite(emg.footswitch)):
         raise InputError(f"EMG file {path}: the foot switch signal holds a value that is not a finite number")
     return emg

@@ -47,15 +47,15 @@ class Plausible:
     hi: float
     unit: str
 
-    def check(self, values: np.ndarray, where: str) -> None:
-        """:class:`InputError` naming the first value outside (its row, the channel, the range)."""
+    def check(self, values: np.ndarray, where: str, item: str = "data row", hint: str = "") -> None:
+        """:class:`InputError` naming the first value outside (its row or sample, the channel, the range)."""
         v = np.asarray(values, dtype=float)
         bad = ~np.isfinite(v) | (v < self.lo) | (v > self.hi)
         if np.any(bad):
             i = int(np.argmax(bad))
             raise InputError(
-                f"{where}, data row {i + 1}: {self.channel} {v[i]:.6g} {self.unit} is outside what a body gives"
-                f" ({self.channel} from {self.lo:g} to {self.hi:g} {self.unit})"
+                f"{where}, {item} {i + 1}: {self.channel} {v[i]:.6g} {self.unit} is outside what a body gives"
+                f" ({self.channel} from {self.lo:g} to {self.hi:g} {self.unit}){hint}"
             )
 
 
