@@ -541,6 +541,7 @@ class SessionState(Message):
     walked: list[str] = field([], max_len=2, doc="options of this comparison the daemon confirmed walked: a vote needs both")
     strides_walked: int = field(0, ge=0, le=MAX_COUNT, doc="strides the daemon confirmed on the option applied now")
     strides_needed: int = field(0, ge=0, le=MAX_COUNT, doc="strides the option applied now needs (settle + trial)")
+    strides_settle: int = field(0, ge=0, le=MAX_COUNT, doc="of strides_needed, the first ones after a switch, not judged")
     walking_s: float = field(0.0, ge=0, doc="s walked since the last break")
     walking_budget_s: float = field(0.0, ge=0, doc="s of walking before a break is due (0: no breaks)")
     break_remaining_s: float | None = field(None, ge=0, doc="s left of the break now under way")

@@ -69,6 +69,7 @@ def base_session(**kw: object) -> wire.SessionState:
         walked=["A"],
         strides_walked=6,
         strides_needed=11,
+        strides_settle=1,
         walking_s=420.0,
         walking_budget_s=900.0,
     )

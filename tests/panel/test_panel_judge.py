@@ -66,7 +66,7 @@ BANNERS: dict[str, tuple[Snapshot, Banner]] = {
     ),
     "assisting with the default table": (
         snap(base_status(wearer="")),
-        Banner("assist", "ASSISTING", ("with default table's table at 1.02 m/s",)),
+        Banner("assist", "ASSISTING", ("with the default table at 1.02 m/s",)),
     ),
     "assisting with a trial": (
         snap(base_status(mode="trial", label="pbbo 7: A")),

@@ -273,11 +273,13 @@ def session_progress(snap: Snapshot, sit: Situation) -> str:
     bar = f"<b>Comparison {k} of {s.total}</b> · {kind} · {s.votes_stored} votes stored"
     parts.append(_bar(bar, k - 1, s.total, grey if stale else "#495057", "comparisons"))
     if opt and s.strides_needed:
-        parts.append(
-            _bar(
-                f"<b>Strides on {opt}: {s.strides_walked} of {s.strides_needed}</b>", s.strides_walked, s.strides_needed, colour, "strides"
-            )
-        )
+        judged, of = max(0, s.strides_walked - s.strides_settle), s.strides_needed - s.strides_settle
+        settle = f" · first {s.strides_settle} to settle, not judged" if s.strides_settle else ""
+        if s.strides_walked < s.strides_settle:
+            words = f"<b>Settling on {opt}: stride {s.strides_walked + 1} of {s.strides_settle}</b> · then {of} judged"
+        else:
+            words = f"<b>Strides on {opt}: {judged} of {of}</b>{settle}"
+        parts.append(_bar(words, judged, of, colour, "strides"))
     walked = set(s.walked)
     marks = " · ".join(
         f'<span style="color:{grey if stale else OPTION_COLOUR[o]};font-weight:700">{o} {"walked" if o in walked else "not yet walked"}'

@@ -127,8 +127,9 @@ def _laptop_event(st: wire.Status) -> str | None:
 
 def _mode_line(st: wire.Status) -> str:
     who = wearer_name(st.wearer)
+    at = f" at {st.speed:.2f} m/s" if st.speed is not None else ""
     return {
-        "table": f"with {who}'s table" + (f" at {st.speed:.2f} m/s" if st.speed is not None else ""),
+        "table": (f"with {who}'s table" if st.wearer else "with the default table") + at,
         "trial": f"trial profile{': ' + st.label if st.label else ''}",
         "transparent": "transparent: zero interaction torque (the exo carries its own weight and friction)",
         "off": "profile off: no torque",

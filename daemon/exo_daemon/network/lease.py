@@ -28,6 +28,11 @@ from dataclasses import dataclass
 from exo_protocol import wire
 
 
+def _session(session_id: int) -> str:
+    """A lease's session in words: its number, or "a new session" (0: taken before the session is made)."""
+    return f"session {session_id}" if session_id else "a new session"
+
+
 @dataclass
 class Lease:
     holder: str
@@ -53,16 +58,16 @@ class LeaseManager:
             lease = self._lease
             if lease is not None and self.clock() > lease.expires:
                 self._lease = None
-                self.event(f"session lease of {lease.holder} (session {lease.session_id}) expired: not renewed in {self.lease_s:g} s")
+                self.event(f"session lease of {lease.holder} ({_session(lease.session_id)}) expired: not renewed in {self.lease_s:g} s")
                 return None
             return lease
 
     def describe(self, lease: Lease) -> str:
         left = max(0.0, lease.expires - self.clock())
         return (
-            f"session {lease.session_id} of {lease.wearer or 'no wearer'}, held by {lease.holder}"
-            f" since {time.strftime('%H:%M:%S', time.localtime(lease.since))} (it expires {left:.0f} s after its holder"
-            " stops renewing it; `--take-over` if that laptop is gone)"
+            f"{_session(lease.session_id)} of {lease.wearer or 'no wearer'}, held by {lease.holder}"
+            f" since {time.strftime('%H:%M:%S', time.localtime(lease.since))} (the lease ends unless renewed within {left:.0f} s;"
+            " `--take-over` if that laptop is gone)"
         )
 
     def refused(self, code: wire.Code, what: str, lease: Lease) -> wire.Refused:
@@ -102,7 +107,7 @@ class LeaseManager:
                 new = Lease(msg.holder, msg.wearer, msg.session_id, secrets.token_hex(8), time.time(), now + self.lease_s, source)
                 self._lease = new
                 taken = f", taken over from {lease.holder}" if lease is not None else ""
-                self.event(f"session lease to {msg.holder} (session {msg.session_id} of {msg.wearer or 'no wearer'}){taken}")
+                self.event(f"session lease to {msg.holder} ({_session(msg.session_id)} of {msg.wearer or 'no wearer'}){taken}")
                 return {"token": new.token, "lease_s": self.lease_s}
             if lease is None or msg.token != lease.token:
                 raise wire.Refused(wire.Code.LEASE_LOST, f"{msg.op} refused: this lease is not held (expired, released or taken over)")
@@ -112,5 +117,5 @@ class LeaseManager:
                 lease.session_id = msg.session_id or lease.session_id
                 return {"token": lease.token, "lease_s": self.lease_s}
             self._lease = None
-            self.event(f"session lease of {lease.holder} (session {lease.session_id}) released")
+            self.event(f"session lease of {lease.holder} ({_session(lease.session_id)}) released")
             return {}

@@ -20,7 +20,7 @@ from exo_pbbo.session.store import SessionStore, StoreCorrupt, StoreUnwritable, 
 from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_pbbo.validation import va_in_words
 from exo_pbbo.wearers import KINDS, SimulatedWearer
-from exo_protocol import wire
+from exo_protocol import columns, wire
 from exo_protocol.config_loader import ConfigError, build, to_dict
 from exo_protocol.seeds import seed_arg
 from exo_protocol.zenoh_session import ZenohUnavailable
@@ -186,10 +186,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_list(args: argparse.Namespace) -> int:
     with SessionStore(args.store) as store:
         rows = store.sessions(args.wearer)
-    print(f"{'id':>4} {'wearer':<16} {'speed':>6} {'status':<8} {'votes':>5} {'VA':>5}")
+    col = max([16, *(columns.width(s["wearer"]) for s in rows)])
+    print(f"{'id':>4} {columns.ljust('wearer', col)} {'speed':>6} {'status':<8} {'votes':>5} {'VA':>5}")
     for s in rows:
         va = "" if s["va"] is None else f"{s['va']:.2f}"
-        print(f"{s['id']:>4} {s['wearer']:<16} {s['speed_mps']:>6.2f} {s['status']:<8} {s['votes']:>5} {va:>5}")
+        print(f"{s['id']:>4} {columns.ljust(s['wearer'], col)} {s['speed_mps']:>6.2f} {s['status']:<8} {s['votes']:>5} {va:>5}")
     return 0
 
 
@@ -219,7 +220,7 @@ def cmd_export(args: argparse.Namespace) -> int:
             for v in data["votes"]:
                 w.writerow([data["id"], data["wearer"], data["speed_mps"], v["idx"], v["kind"], *v["x_a"], *v["x_b"], v["pref"],
                             "" if v["optimized_is_a"] is None else int(v["optimized_is_a"]), v["created"]])  # fmt: skip
-    print(f"wrote {out}")
+    print(f"wrote {out.resolve()}" + ("" if args.out else " (no --out: into the current folder)"))
     return 0
 
 

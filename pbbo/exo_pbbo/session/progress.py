@@ -96,6 +96,7 @@ class Progress:
             walked=sorted(self._walked.get(cur.idx, set())) if cur else [],
             strides_walked=self.trial_strides,
             strides_needed=self.s.settle_strides + self.s.strides_per_trial,
+            strides_settle=self.s.settle_strides,
             walking_s=self.clock.walked_s,
             walking_budget_s=self.s.walking_budget_s,
             break_remaining_s=self.break_remaining_s,

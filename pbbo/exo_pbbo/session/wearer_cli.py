@@ -19,7 +19,7 @@ from pathlib import Path
 
 from exo_pbbo.session.store import WEARER_FIELDS, SessionStore, StoreCorrupt, StoreUnwritable
 from exo_pbbo.settings import load_pbbo_config
-from exo_protocol import wire
+from exo_protocol import columns, wire
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
 
 DEFAULT_STORE = Path("runs/sessions.db")
@@ -69,14 +69,17 @@ def _refused(reply: wire.Message) -> str | None:
 
 
 def cmd_list(store: SessionStore, args: argparse.Namespace) -> int:
-    print(f"{'wearer':<20} {'mass kg':>7} {'height m':>8} {'age':>4} {'sex':<4} {'sessions':>8}  accepted speeds")
-    for w in store.wearers():
+    wearers = store.wearers()
+    col = max([20, *(columns.width(w.name) for w in wearers)])
+    print(f"{columns.ljust('wearer', col)} {'mass kg':>7} {'height m':>8} {'age':>4} {'sex':<4} {'sessions':>8}  accepted speeds")
+    for w in wearers:
         sessions = store.sessions(w.name)
         accepted = sorted(s["speed_mps"] for s in sessions if s["accepted"])
         mass = "" if w.mass_kg is None else f"{w.mass_kg:.1f}"
         height = "" if w.height_m is None else f"{w.height_m:.2f}"
         age = "" if w.age_years is None else str(w.age_years)
-        print(f"{w.name:<20} {mass:>7} {height:>8} {age:>4} {w.sex or '':<4} {len(sessions):>8}  {', '.join(f'{v:g}' for v in accepted)}")
+        speeds = ", ".join(f"{v:g}" for v in accepted)
+        print(f"{columns.ljust(w.name, col)} {mass:>7} {height:>8} {age:>4} {w.sex or '':<4} {len(sessions):>8}  {speeds}")
     return 0
 
 
