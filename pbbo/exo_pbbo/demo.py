@@ -40,6 +40,7 @@ from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_pbbo.validation import va_in_words
 from exo_pbbo.wearers import SimulatedWearer
 from exo_protocol.config_loader import build, config_file, to_dict
+from exo_protocol.progress_bar import ProgressBar
 from exo_protocol.seeds import seed_arg
 
 
@@ -184,12 +185,14 @@ def main(argv: list[str] | None = None) -> int:
                     str(args.route_m),
                     "--summary-file",
                     str(route_json),
+                    "--progress-file",
+                    str(out / "route.progress"),
                     *(["--network"] if not args.no_panel else []),
                 ),  # fmt: skip
                 out / "route.log",
             )
             recorder.mark_condition("Outdoor route", "start", wearer="demo-wearer", label=f"{args.route_m:g} m, table assistance")
-            _wait_with_progress(route, route_json)
+            _wait_with_progress(route, route_json, out / "route.progress", args.route_m)
             recorder.mark_condition("Outdoor route", "end", wearer="demo-wearer")
             rt = json.loads(route_json.read_text())
             summary["route"] = rt
@@ -216,12 +219,19 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _wait_with_progress(proc: subprocess.Popen, done_file: Path) -> None:
-    t0 = time.monotonic()
+def _wait_with_progress(proc: subprocess.Popen, done_file: Path, walked_file: Path, route_m: float) -> None:
+    """Wait for the outdoor walk, a bar of the metres walked on the way."""
+    bar = ProgressBar(route_m, "m", label="[outdoor]", stream=sys.stdout)
     while proc.poll() is None:
         time.sleep(1.0)
-        print(f"\r[outdoor] {time.monotonic() - t0:.0f} s wall", end="", flush=True)
-    print()
+        try:
+            walked = float(walked_file.read_text())
+        except (OSError, ValueError):
+            continue  # not written yet
+        bar.update(min(walked, route_m))
+    if done_file.exists():  # the walk's own last figure
+        bar.update(min(float(json.loads(done_file.read_text())["walked_m"]), route_m))
+    bar.close()
     if proc.returncode != 0 or not done_file.exists():
         raise DaemonUnavailable(f"the outdoor walk failed (exit {proc.returncode}); see route.log")
 

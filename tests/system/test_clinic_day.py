@@ -338,6 +338,7 @@ def test_a_session_validated_below_chance_is_stored_not_written_and_accepting_it
         if run.p.poll() is None:
             run.p.kill()
     assert "ignored" in run.out, run.out[-2000:]
+    assert "1/3 votes, " in run.out and "left" in run.out  # progress with the time left
     assert "VA 0.00 (one validation pair: VA can only be 0 or 1)" in run.out, run.out[-2000:]
     assert "validation accuracy 0.00 is below 0.5 (protocol.accept_min_va): the profile is stored, not written" in run.out
     ((sid, _, status, accepted, best),) = sessions_of(store, "kim")

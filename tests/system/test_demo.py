@@ -18,6 +18,8 @@ def test_demo_quick_runs_everything_and_summarizes(tmp_path):
     assert res.returncode == 0, res.stderr + res.stdout
     assert "panel:" in res.stdout and "SUMMARY" in res.stdout
     assert "VA at 0.6 m/s" in res.stdout and "VA at 1.4 m/s" in res.stdout
+    assert "(one validation pair: VA can only be 0 or 1)" in res.stdout
+    assert "[outdoor] [" in res.stdout and "40/40 m, done" in res.stdout, res.stdout[-3000:]  # a bar of the metres walked
     s = json.loads((out / "summary.json").read_text())
     assert set(s["speeds"]) == {"0.6", "1.4"}
     for r in s["speeds"].values():

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -53,6 +55,7 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--record", type=Path, default=None, help="record every stream to this MCAP file (needs --network)")
     sim.add_argument("--json", action="store_true")
     sim.add_argument("--summary-file", default=None, help="also write the figures as JSON to this file")
+    sim.add_argument("--progress-file", type=Path, default=None, help="write the metres walked to this file once a second")
     sim.set_defaults(func=cmd_sim)
 
 
@@ -101,6 +104,8 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
         return 0
     motors = SimulatedMotors(cfg, schedule, realtime=args.realtime, pace=args.pace)
     plan.walked = lambda: motors.distance
+    if args.progress_file is not None:
+        plan.observers.append(WalkedFile(args.progress_file, lambda: motors.distance))
     if isinstance(schedule, Treadmill) and not (args.realtime and cfg.simulation.realtime_motors == "process"):
         plan.queryables["sim/treadmill"] = treadmill_handler(schedule)
     res = serve(plan, stop, motors)
@@ -110,6 +115,24 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
     print(json.dumps(fig, indent=1) if args.json else summary_text(fig))
     print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
     return 0
+
+
+class WalkedFile:
+    """An observer that writes the metres walked to ``path`` once a second (wall clock), for
+    a caller that shows the walk's progress (``exo demo``)."""
+
+    def __init__(self, path: Path, distance: Callable[[], float]) -> None:
+        self.path, self.distance = path, distance
+        self._next = 0.0
+
+    def offer(self, _sample: object) -> None:
+        now = time.monotonic()
+        if now >= self._next:
+            self._next = now + 1.0
+            try:
+                self.path.write_text(f"{self.distance():.1f}\n")
+            except OSError:  # a progress figure is not worth stopping the walk for
+                self._next = math.inf
 
 
 def treadmill_handler(treadmill: Treadmill) -> Callable[[bytes | None], bytes]:

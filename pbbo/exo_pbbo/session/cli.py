@@ -22,6 +22,7 @@ from exo_pbbo.validation import va_in_words
 from exo_pbbo.wearers import KINDS, SimulatedWearer
 from exo_protocol import columns, wire
 from exo_protocol.config_loader import ConfigError, build, to_dict
+from exo_protocol.progress_bar import ProgressBar, bar_line
 from exo_protocol.seeds import seed_arg
 from exo_protocol.zenoh_session import ZenohUnavailable
 
@@ -118,9 +119,21 @@ def cmd_run(args: argparse.Namespace) -> int:
         accept_min_va=p.accept_min_va,
     )
 
+    bar = ProgressBar(1, "votes", stream=sys.stdout)
+    redraw = bar.tty and not args.prompt  # a redrawn line would cut through the prompt's question
+
     def progress(st: wire.SessionState) -> None:
-        if not args.quiet and st.phase in ("vote", "done"):
-            print(f"  [{st.votes_stored:>2}/{st.total}] {st.phase}{' (validation)' if st.validation else ''}", flush=True)
+        if args.quiet:
+            return
+        bar.total = st.total
+        what = st.phase.replace("trial_", "walking ") + (" (validation)" if st.validation else "")
+        if redraw:
+            strides = f" {max(0, st.strides_walked - st.strides_settle)}/{st.strides_needed - st.strides_settle} strides"
+            bar.update(st.votes_stored, what + (strides if st.phase.startswith("trial_") else ""))
+            if st.phase == "done":
+                bar.close()
+        elif st.phase in ("vote", "done"):
+            print("  " + bar_line(st.votes_stored, st.total, "votes", time.monotonic() - bar.t0, note=what), flush=True)
 
     runner: SessionRunner | None = None
     with SessionStore(args.store) as store, SessionService(None, settings, wearer, _prompt if args.prompt else None, progress) as svc:
