@@ -29,3 +29,12 @@ def test_wearer_and_session_lists_line_up_names_in_any_script(tmp_path):
     assert listing.returncode == 0 and listing.stdout.splitlines()[0].split() == ["id", "wearer", "speed", "status", "votes", "VA"]
     none = exo("session", "--store", store, "export", "1", cwd=tmp_path)
     assert none.returncode == 2 and "no session 1" in none.stderr
+
+
+def test_two_sessions_of_one_wearer_and_speed_are_told_apart_in_the_per_speed_figure():
+    from exo_pbbo.session.report import profile_label
+
+    first = {"wearer": "kim", "speed_mps": 0.6, "id": 2, "va": 0.8, "accepted": False}
+    second = first | {"id": 3, "va": 1.0, "accepted": True}
+    assert profile_label(first) == "kim 0.6 m/s (session 2, VA 0.80)"
+    assert profile_label(second) == "kim 0.6 m/s (session 3, VA 1.00, accepted)"

@@ -13,6 +13,12 @@ from exo_protocol.profile_curve import torque_curves
 PHASE = np.linspace(0, 100, 201)
 
 
+def profile_label(s: dict) -> str:
+    """A session's curve in the per-speed figure: "kim 0.6 m/s (session 3, VA 1.00, accepted)"."""
+    va = "" if s["va"] is None else f", VA {s['va']:.2f}"
+    return f"{s['wearer']} {s['speed_mps']:g} m/s (session {s['id']}{va}{', accepted' if s['accepted'] else ''})"
+
+
 def write_report(store: SessionStore, out: Path, session_id: int | None = None) -> list[Path]:
     import matplotlib
 
@@ -49,9 +55,10 @@ def write_report(store: SessionStore, out: Path, session_id: int | None = None) 
     done = [s for s in store.sessions() if s["best"]]
     if done and session_id is None:
         fig, ax = plt.subplots(1, 1, figsize=(6, 4))
-        for s in done:
-            ax.plot(PHASE, torque_curves(np.array([s["best"]]), PHASE)[0], label=f"{s['wearer']} {s['speed_mps']:g} m/s")
-        ax.set(xlabel="gait cycle (%)", ylabel="interaction torque (Nm)", title="optimized profiles per speed")
+        for s in done:  # the accepted rows solid, other sessions dashed
+            ax.plot(PHASE, torque_curves(np.array([s["best"]]), PHASE)[0], ls="-" if s["accepted"] else "--", lw=2 if s["accepted"] else 1,
+                    label=profile_label(s))  # fmt: skip
+        ax.set(xlabel="gait cycle (%)", ylabel="interaction torque (Nm)", title="optimized profiles per speed (solid: accepted)")
         ax.legend(fontsize=8)
         fig.tight_layout()
         p = out / "per-speed.png"
