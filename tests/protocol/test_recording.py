@@ -195,6 +195,7 @@ def test_export_writes_a_table_per_stream_as_a_process(tmp_path, fmt):
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert {f.stem for f in out.iterdir()} >= {"telemetry", "conditions", "heart_rate", "recorder_health", "telemetry_batches"}
+    assert "exporting [" in res.stderr and " MB read, done" in res.stderr, res.stderr  # progress on the way
     if fmt == "csv":
         import csv
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from exo_protocol.progress_bar import ProgressBar
 from exo_protocol.seeds import seed_arg
 
 DEFAULT_STUDY = Path("runs/study")
@@ -150,7 +151,10 @@ def cmd_export(args: argparse.Namespace, _stop: _Stop) -> int:
     from exo_protocol.recording.export import export
 
     out = args.out or args.file.with_name(args.file.stem + f"-{args.format}")
-    files, st = export(args.file, out, args.format)
+    bar = ProgressBar(max(1, args.file.stat().st_size) / 1e6, "MB read", label="exporting", stream=sys.stderr)
+    files, st = export(args.file, out, args.format, progress=lambda s: bar.update(round(s.bytes_read / 1e6, 1)))
+    bar.update(bar.total)
+    bar.close()
     note = (
         "" if st.complete else f" (the recording was {'cut off: ' + st.problem if st.truncated else 'not closed'}; exported what it holds)"
     )

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -80,8 +80,12 @@ def tables(path: str | Path, state: ReadState) -> Iterator[tuple[str, dict[str, 
         yield "telemetry", pending[t]
 
 
-def export(path: str | Path, out_dir: str | Path, fmt: str = "csv") -> tuple[list[Path], ReadState]:
-    """Write every table of ``path`` into ``out_dir`` as ``fmt`` (csv / parquet); returns the files."""
+def export(
+    path: str | Path, out_dir: str | Path, fmt: str = "csv", progress: Callable[[ReadState], None] | None = None
+) -> tuple[list[Path], ReadState]:
+    """Write every table of ``path`` into ``out_dir`` as ``fmt`` (csv / parquet); returns the
+    files. ``progress`` is called with the read state (``bytes_read`` of ``size``) every
+    10,000 rows."""
     if fmt not in ("csv", "parquet"):
         raise ValueError(f"--format must be csv or parquet, got {fmt!r}")
     out = Path(out_dir)
@@ -91,7 +95,9 @@ def export(path: str | Path, out_dir: str | Path, fmt: str = "csv") -> tuple[lis
         writers: dict[str, Any] = {}
         files: dict[str, Any] = {}
         try:
-            for name, row in tables(path, st):
+            for i, (name, row) in enumerate(tables(path, st)):
+                if progress is not None and i % 10_000 == 0:
+                    progress(st)
                 w = writers.get(name)
                 if w is None:
                     out.mkdir(parents=True, exist_ok=True)
@@ -103,10 +109,12 @@ def export(path: str | Path, out_dir: str | Path, fmt: str = "csv") -> tuple[lis
             for f in files.values():
                 f.close()
         return [out / f"{n}.csv" for n in sorted(files)], st
-    return _parquet(path, out, cols, st), st
+    return _parquet(path, out, cols, st, progress), st
 
 
-def _parquet(path: str | Path, out: Path, cols: dict[str, list[tuple[str, str]]], st: ReadState) -> list[Path]:
+def _parquet(
+    path: str | Path, out: Path, cols: dict[str, list[tuple[str, str]]], st: ReadState, progress: Callable[[ReadState], None] | None
+) -> list[Path]:
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -130,7 +138,9 @@ def _parquet(path: str | Path, out: Path, cols: dict[str, list[tuple[str, str]]]
         rows.clear()
 
     try:
-        for name, row in tables(path, st):
+        for i, (name, row) in enumerate(tables(path, st)):
+            if progress is not None and i % 10_000 == 0:
+                progress(st)
             buffers.setdefault(name, []).append(row)
             if len(buffers[name]) >= 50_000:
                 flush(name)
