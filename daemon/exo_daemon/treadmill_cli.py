@@ -6,11 +6,11 @@ daemon answered."""
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 from exo_daemon.stop_signals import StopSignals
 from exo_protocol import wire
+from exo_protocol.arguments import number
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -19,17 +19,15 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """``exo daemon treadmill``'s arguments."""
     p = sub.add_parser("treadmill", help="change the simulated treadmill's speed while `exo daemon sim --network` runs")
-    p.add_argument("speed", type=float, help="m/s (0 < speed <= 3)")
+    p.add_argument("speed", type=number(gt=0, le=3.0), help="m/s (0 < speed <= 3)")
     p.add_argument("--connect", action="append", default=None, help=f"the daemon's or a router's endpoint (default {DEFAULT_ENDPOINT})")
     p.add_argument("--device-id", default="exo1")
     p.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 file (TLS, user/password)")
-    p.add_argument("--wait", type=float, default=3.0, help="s to wait for the daemon to be seen")
+    p.add_argument("--wait", type=number(gt=0, le=600), default=3.0, help="s to wait for the daemon to be seen")
     p.set_defaults(func=cmd_treadmill)
 
 
 def cmd_treadmill(args: argparse.Namespace, stop: StopSignals) -> int:
-    if not (math.isfinite(args.speed) and 0 < args.speed <= 3.0):
-        raise ValueError(f"treadmill speed {args.speed} m/s: expected more than 0 and at most 3 m/s")
     keys, where = wire.keys(args.device_id), args.connect or [DEFAULT_ENDPOINT]
     session = open_zenoh("client", [], where, False, 3000, args.zenoh_config)
     try:

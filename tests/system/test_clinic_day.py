@@ -401,7 +401,7 @@ def test_the_simulated_days_treadmill_changes_speed_while_the_daemon_runs(clinic
         wait_for(lambda: any(s.speed is not None and abs(s.speed - 1.4) < 0.1 for s in statuses[n:]), 60, "walking at 1.4 m/s")
         for bad in ("5", "0", "nan"):
             r = exo("daemon", "treadmill", bad, "--connect", endpoint)
-            assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+            assert r.returncode == 2 and "argument speed: expected a finite number" in r.stderr and "Traceback" not in r.stderr, r.stderr
         raw = {"v": wire.PROTOCOL_VERSION, "type": "treadmill_set", "speed_mps": 99}  # past the command line: the daemon refuses it too
         for r in z.get(wire.keys("exo1").treadmill, payload=json.dumps(raw).encode(), timeout=5):
             reply = wire.decode_as(r.ok.payload.to_bytes(), wire.Reply)

@@ -143,3 +143,19 @@ def test_output_paths_are_checked_where_they_would_be_written(tmp_path):
         with pytest.raises(argparse.ArgumentTypeError):
             parse(str(path))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # checking wrote nothing
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["assist", "off", "--wait", "nan", "--connect", NOWHERE], "argument --wait: expected a finite number > 0"),
+        (["protocol", "run", "--wearer", "w", "--store", "s.db", "--every", "0", "--connect", NOWHERE], "argument --every"),
+        (["daemon", "treadmill", "nan", "--connect", NOWHERE], "argument speed: expected a finite number > 0"),
+        (["wearer", "--store", "s.db", "add", "kim", "--mass", "nan"], "--mass nan kg is not a body mass"),
+        (["protocol", "run", "--wearer", "w", "--store", "s.db", "--connect", NOWHERE], "the session store s.db does not exist yet"),
+    ],
+)
+def test_more_slips_are_refused_and_leave_no_store_behind(tmp_path, args, words):
+    res = run_in(tmp_path, *args, timeout=60)
+    assert res.returncode == 2 and words in res.stderr and "Traceback" not in res.stderr, res.stderr
+    assert not (tmp_path / "s.db").exists(), "a refused command made a store"

@@ -34,7 +34,7 @@ from pathlib import Path
 from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, LeaseLost
 from exo_pbbo.session.store import SessionStore, StoreCorrupt, StoreUnwritable
 from exo_protocol import wire
-from exo_protocol.arguments import store_file
+from exo_protocol.arguments import integer, store_file
 from exo_protocol.config_loader import ConfigError, config_file, load_yaml, setting
 from exo_protocol.recording.marks import ConditionMarker
 from exo_protocol.zenoh_session import ZenohUnavailable, open_zenoh
@@ -184,9 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--zenoh-config", default=None)
     r.add_argument("--take-over", action="store_true", help="take the exo from a session whose laptop is known to be gone")
     r.add_argument("--no-prompt", dest="prompt", action="store_false", help="do not wait for Enter between steps")
-    r.add_argument("--every", type=int, default=30, help="s between countdown lines")
+    r.add_argument("--every", type=integer(ge=1, le=3600), default=30, help="s between countdown lines")
     args = ap.parse_args(argv)
-    args.every = max(1, args.every)
 
     def stop(*_: object) -> None:
         raise Stop()
@@ -195,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, stop)
     try:
         protocol = load_yaml(ProtocolFile, args.protocol or config_file("protocol.yaml"))
+        if not args.store.exists():  # no store, no wearer: refused without making an empty store
+            raise KeyError(f"no wearer {args.wearer!r}: the session store {args.store} does not exist yet (`exo wearer add` makes it)")
         with SessionStore(args.store) as store:
             store.wearer(args.wearer)
             return run(args, protocol, store)
@@ -202,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"config error: {err}", file=sys.stderr)
         return 2
     except (KeyError, StoreCorrupt, StoreUnwritable) as err:
-        print(f"error: {str(err).strip(chr(39))}", file=sys.stderr)
+        print(f"error: {err.args[0] if isinstance(err, KeyError) and err.args else err}", file=sys.stderr)
         return 2
     except ValueError as err:  # the daemon refused: the exo is held by a session, a fault
         print(f"error: {err}", file=sys.stderr)

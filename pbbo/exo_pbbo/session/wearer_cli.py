@@ -212,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     commands = {"list": cmd_list, "add": cmd_add, "edit": cmd_edit, "show": cmd_show, "select": cmd_select, "accept": cmd_accept}
     try:
+        if args.cmd in ("add", "edit"):
+            _fields(args)  # a bad record is refused before the store is opened (or made)
         with SessionStore(args.store) as store:
             return commands[args.cmd](store, args)
     except (KeyError, ValueError, StoreCorrupt, StoreUnwritable) as err:
