@@ -122,8 +122,9 @@ def test_synth_add_report_as_processes_and_bad_input_in_one_line(tmp_path):
             assert res.returncode == 2 and res.stderr.startswith("error: ") and len(res.stderr.strip().splitlines()) == 1, res.stderr
         return res
 
-    exo("study", "synth", "AB02", "--study", str(study_dir), "--speeds", "0.6", "--condition-s", "60", "--break-s", "10", "--steady-s",
-        "36", "--emg-format", "csv")  # fmt: skip
+    synth = exo("study", "synth", "AB02", "--study", str(study_dir), "--speeds", "0.6", "--condition-s", "60", "--break-s", "10",
+                "--steady-s", "36", "--emg-format", "csv")  # fmt: skip
+    assert "synth [" in synth.stdout and "6/6 steps, done · EMG" in synth.stdout, synth.stdout  # progress: 3 walks, HR, cart, EMG
     rep = exo("study", "report", "AB02", "--study", str(study_dir))
     assert "Assist On vs Assist Off" in rep.stdout and (study_dir / "reports" / "AB02" / "summary.md").exists()
     rec = study_dir / "AB02" / "recording.mcap"

@@ -292,7 +292,14 @@ def cmd_synth(args: argparse.Namespace, _stop: _Stop) -> int:
     w = SyntheticWearer(args.wearer, args.mass, args.seed)
     folder = args.study / args.wearer
     print(f"generating {args.wearer}: {len(speeds)} speeds x No Exo / Assist Off / Assist On, {args.condition_s:g} s each ...", flush=True)
-    s = generate(folder, w, speeds, args.condition_s, args.break_s, emg_format=args.emg_format)
+    bar = ProgressBar(1, "steps", label="synth", stream=sys.stdout)
+
+    def shown(done: int, total: int, what: str) -> None:
+        bar.total = total
+        bar.update(done, what)
+
+    s = generate(folder, w, speeds, args.condition_s, args.break_s, emg_format=args.emg_format, progress=shown)
+    bar.close()
     m = load_manifest(args.study)
     from dataclasses import replace
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import datetime as dt
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -150,14 +151,25 @@ def generate(
     emg_clock_error_s: float = 0.120,
     sim_hz: float = 500.0,
     conditions: tuple[str, ...] = ("No Exo", "Assist Off", "Assist On"),
+    progress: Callable[[int, int, str], None] | None = None,
 ) -> SyntheticStudy:
-    """Write one wearer's synthetic session into ``folder`` (see the module's docstring)."""
+    """Write one wearer's synthetic session into ``folder`` (see the module's docstring);
+    ``progress(done, total, what)`` after each step (each condition walked, then the heart
+    rate, the metabolic cart and the EMG)."""
     w = wearer or SyntheticWearer()
     fx = effects or Effects()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng([w.seed, 17])
     segs = plan(list(speeds), condition_s, break_s, conditions)
+    walks = [seg for seg in segs if seg.kind == "walk"]
+    steps, done = len(walks) + 3, 0
+
+    def step(what: str) -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, steps, what)
     t_end = segs[-1].end
     t0 = T0.timestamp()
     cfg = load_exo_config()
@@ -178,7 +190,9 @@ def generate(
             heel += _walk(rec, seg, cfg, table, worn, seg.condition == "Assist On", sim_hz, t0, rng)
             rec.record(wire.ConditionMark(condition=seg.condition, edge="end", t_wall=t0 + seg.end, wearer=w.name,
                                           speed_mps=seg.speed), t0 + seg.end, seg.end)  # fmt: skip
+            step(f"{seg.condition} at {seg.speed:g} m/s walked")
         payloads = _heart_rate(rec, segs, w, fx, t0, t_end, rng)
+        step("heart rate")
     hr_path = folder / "hr-payloads.txt"
     write_payloads(hr_path, payloads)
 
@@ -186,11 +200,13 @@ def generate(
     met_zero = 0.0 - 45.0  # the cart was started 45 s before T0
     met_path = folder / "metabolic.csv"
     _metabolic(met_path, segs, w, fx, met_zero, t_end, rng)
+    step("metabolic cart")
     met_start = (T0 + dt.timedelta(seconds=met_zero)).isoformat()
 
     # --- EMG ---------------------------------------------------------------------------------
     emg_path = folder / ("emg.edf" if emg_format == "edf" else "emg.csv")
     _emg(emg_path, segs, w, fx, np.array(heel), t_end, emg_fs, emg_clock_error_s, rng)
+    step("EMG")
     return SyntheticStudy(folder, rec_path, met_path, emg_path, hr_path, met_start, emg_clock_error_s, segs, fx, w)
 
 
