@@ -304,8 +304,10 @@ def test_a_change_profiles_yaml_could_not_be_read_back_from_is_refused_and_the_n
     one = [{"speed_mps": 1.0, "params": GOOD}]
     full_rows = [{"speed_mps": round(0.2 + 0.07 * i, 2), "params": GOOD} for i in range(wire.MAX_TABLE_ROWS)]
     wearers = {"Kim": full_rows, "Zoé": one} | {f"w{i:03d}": one for i in range(wire.MAX_WEARERS - 2)}
-    path.write_text(CLINIC_NOTES + yaml.safe_dump({"profiles": yaml.safe_load((ROOT / "config" / "profiles.yaml").read_text())["profiles"],
-                                                   "wearers": wearers}, allow_unicode=True))  # fmt: skip
+    shipped = (ROOT / "config" / "profiles.yaml").read_text()
+    default = shipped[shipped.index("profiles:") :].replace("-11.0]", "-11.0]  # fast walkers: checked 2026-12-01")
+    people = yaml.safe_dump({"wearers": wearers}, allow_unicode=True).replace("  Zoé:", "  # Zoé: afternoon group\n  Zoé:")
+    path.write_text(CLINIC_NOTES + default + people)  # a clinician's comments, on top and further down
     path.chmod(0o640)
     daemon = _start(folder)
     keys = wire.keys("exo1")
@@ -345,6 +347,7 @@ def test_a_change_profiles_yaml_could_not_be_read_back_from_is_refused_and_the_n
         assert daemon.stop() == 0, daemon.text()
         text = path.read_text()
         assert text.startswith(CLINIC_NOTES) and (path.stat().st_mode & 0o777) == 0o640
+        assert "  # Zoé: afternoon group\n  Zoé:" in text and "-11.0]  # fast walkers: checked 2026-12-01\n" in text, text[:3000]
         assert last_good_path(path).read_text() == text
         # the next start reads it all back: no warning, every wearer, the one selected
         daemon = _start(folder)

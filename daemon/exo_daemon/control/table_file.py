@@ -18,8 +18,8 @@ starting: it starts with the reason in :attr:`LoadedTables.problem`.
 A save never writes what could not be read back: :func:`save_tables` renders the file, reads
 that text back by the same rules as at start (at most :data:`exo_protocol.wire.MAX_WEARERS`
 wearers, 32 rows a table) and refuses the change with code ``full`` before anything is
-written. It keeps the file's mode and its leading comment block; comments further down are
-not kept. A wearer is one wearer whatever the Unicode form or case of their name
+written. It keeps the file's mode, its leading comment block, and every other comment where
+it stood (:mod:`exo_daemon.control.table_comments`). A wearer is one wearer whatever the Unicode form or case of their name
 (:func:`exo_protocol.wire.wearer_key`); a wearer without rows who is not selected holds
 nothing, and is not kept in the file.
 """
@@ -39,6 +39,7 @@ import yaml
 
 from exo_daemon.control.profile_limits import ProfileLimits
 from exo_daemon.control.profile_table import ProfileTable
+from exo_daemon.control.table_comments import Comments, comments_of, with_comments
 from exo_daemon.settings import ProfileTableFile
 from exo_protocol import wire
 from exo_protocol.config_loader import ConfigError, build, config_file, parse_yaml, read_config_text, to_dict
@@ -203,9 +204,10 @@ class ProfileTables:
         return header + yaml.dump(data, Dumper=_DUMPER, sort_keys=False, default_flow_style=None, allow_unicode=True)
 
 
-def file_text(tables: ProfileTables, path: Path, header: str = HEADER) -> str:
-    """The text ``path`` would hold with ``tables``, once read back by the rules of a start;
-    ``wire.Refused`` (code ``full``) saying why if it could not be, as nothing is written."""
+def file_text(tables: ProfileTables, path: Path, header: str = HEADER, comments: Comments | None = None) -> str:
+    """The text ``path`` would hold with ``tables`` (and a person's ``comments`` where they
+    stood), once read back by the rules of a start; ``wire.Refused`` (code ``full``) saying why
+    if it could not be, as nothing is written."""
     where = path.name
     if len(tables.wearers) > wire.MAX_WEARERS:
         raise wire.Refused(
@@ -221,6 +223,8 @@ def file_text(tables: ProfileTables, path: Path, header: str = HEADER) -> str:
                 f" {name or 'the default'} table {len(table)}; replace a row or delete one first",
             )
     text = tables.text(header)
+    if comments is not None:
+        text = with_comments(text, comments)
     try:
         back = tables_from_data(yaml.load(text, Loader=_LOADER), where, tables.default.limits)  # noqa: S506 - a safe loader
     except (ConfigError, yaml.YAMLError) as err:
@@ -239,10 +243,15 @@ def _same(a: ProfileTables, b: ProfileTables) -> bool:
 
 
 def save_tables(tables: ProfileTables, path: Path) -> None:
-    """Write ``path`` atomically, then its last-good copy, keeping ``path``'s leading comments
-    and mode; ``wire.Refused`` (code ``full``), with nothing written, if the file could not be
-    read back (:func:`file_text`)."""
-    text = file_text(tables, path, leading_comments(path))
+    """Write ``path`` atomically, then its last-good copy, keeping ``path``'s comments (the
+    leading block, and each one where it stood: :mod:`exo_daemon.control.table_comments`) and
+    mode; ``wire.Refused`` (code ``full``), with nothing written, if the file could not be read
+    back (:func:`file_text`)."""
+    try:
+        comments = comments_of(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError):
+        comments = None
+    text = file_text(tables, path, leading_comments(path), comments)
     _write_atomically(text, path)
     _write_atomically(text, last_good_path(path), _mode_of(path))
 
