@@ -127,6 +127,7 @@ def test_synth_add_report_as_processes_and_bad_input_in_one_line(tmp_path):
     assert "synth [" in synth.stdout and "6/6 steps, done · EMG" in synth.stdout, synth.stdout  # progress: 3 walks, HR, cart, EMG
     rep = exo("study", "report", "AB02", "--study", str(study_dir))
     assert "Assist On vs Assist Off" in rep.stdout and (study_dir / "reports" / "AB02" / "summary.md").exists()
+    assert "report [" in rep.stdout and "8/8 steps, done · summary.md" in rep.stdout, rep.stdout
     rec = study_dir / "AB02" / "recording.mcap"
     # the same files added by hand, with a column map
     exo("study", "add", "AB03", "--study", str(study_dir), "--recording", str(rec), "--mass", "60",

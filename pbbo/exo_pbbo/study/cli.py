@@ -378,9 +378,13 @@ def cmd_report(args: argparse.Namespace, _stop: _Stop) -> int:
     from exo_pbbo.study.analysis import analyse_wearer, reductions
     from exo_pbbo.study.report import write_report
 
+    bar = ProgressBar(8, "steps", label="report", stream=sys.stdout)
+    bar.update(0, "analysing the recordings")
     wa = analyse_wearer(args.study, args.wearer)
+    bar.update(1, "analysed")
     out = args.out or args.study / "reports" / args.wearer
-    files = write_report(wa, out)
+    files = write_report(wa, out, progress=lambda done, _total, what: bar.update(1 + done, what))
+    bar.close()
     for r in reductions(wa.results):
         if r.condition == "Assist On" and ("metabolic" in r.measure or "heart" in r.measure or "mean A_t" in r.measure):
             speed = "overground" if r.speed_mps is None else f"{r.speed_mps:g} m/s"

@@ -17,6 +17,7 @@ Written into the output folder:
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -44,18 +45,27 @@ def _speed_label(v: float | None) -> str:
     return "overground" if v is None else f"{v:g} m/s"
 
 
-def write_report(wa: WearerAnalysis, out: str | Path) -> list[Path]:
-    """Write the wearer's report into ``out``; returns the files written."""
+def write_report(wa: WearerAnalysis, out: str | Path, progress: Callable[[int, int, str], None] | None = None) -> list[Path]:
+    """Write the wearer's report into ``out``; returns the files written. ``progress(done,
+    total, what)`` after each of its 7 files."""
     import matplotlib
 
     matplotlib.use("Agg")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    files = [_conditions_csv(wa, out / "conditions.csv"), _reductions_csv(wa, out / "reductions.csv")]
-    figs = [_bars_met_hr(wa, out / "metabolic_heart_rate.png"), _emg_bars(wa, out / "emg_activation.png"),
-            _emg_cycle(wa, out / "emg_cycle.png"), _timeline(wa, out / "timeline.png")]  # fmt: skip
-    files += [f for f in figs if f is not None]
-    files.append(_summary(wa, out / "summary.md", [f for f in figs if f is not None]))
+    steps: list[tuple[str, Callable[[WearerAnalysis, Path], Path | None]]] = [
+        ("conditions.csv", _conditions_csv), ("reductions.csv", _reductions_csv), ("metabolic_heart_rate.png", _bars_met_hr),
+        ("emg_activation.png", _emg_bars), ("emg_cycle.png", _emg_cycle), ("timeline.png", _timeline),
+    ]  # fmt: skip
+    made: list[Path | None] = []
+    for i, (name, write) in enumerate(steps, start=1):
+        made.append(write(wa, out / name))
+        if progress is not None:
+            progress(i, len(steps) + 1, name)
+    files = [f for f in made if f is not None]
+    files.append(_summary(wa, out / "summary.md", [f for f in files if f.suffix == ".png"]))
+    if progress is not None:
+        progress(len(steps) + 1, len(steps) + 1, "summary.md")
     return files
 
 
