@@ -356,6 +356,9 @@ def test_a_session_validated_below_chance_is_stored_not_written_and_accepting_it
     assert daemon_table(endpoint, "kim")[1.0] == pytest.approx(json.loads(best))
     again = exo("wearer", "--store", str(store), "accept", str(sid), "--connect", endpoint)
     assert again.returncode == 0 and "already: nothing changed" in again.stdout
+    report = exo("session", "--store", str(store), "report", "--out", str(store.parent / "report"))
+    assert report.returncode == 0 and "1/1 sessions, done" in report.stderr, report.stderr  # its progress on the way
+    assert (store.parent / "report" / "per-speed.png").exists()
 
 
 @pytest.mark.slow

@@ -276,8 +276,17 @@ def cmd_restore(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from exo_pbbo.session.report import write_report
 
+    bar = ProgressBar(0, "sessions", label="report", stream=sys.stderr)
+
+    def shown(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done)
+
     with SessionStore(args.store) as store:
-        paths = write_report(store, args.out, args.id)
+        paths = write_report(store, args.out, args.id, progress=shown)
+    if bar.total:  # some session was drawn
+        bar.update(bar.total)
+        bar.close()
     for p in paths:
         print(f"wrote {p}")
     return 0

@@ -3,6 +3,7 @@ iterations (Fig. 5a), validation outcomes (Fig. 5c), optimized parameters per sp
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,9 @@ def profile_label(s: dict) -> str:
     return f"{s['wearer']} {s['speed_mps']:g} m/s (session {s['id']}{va}{', accepted' if s['accepted'] else ''})"
 
 
-def write_report(store: SessionStore, out: Path, session_id: int | None = None) -> list[Path]:
+def write_report(
+    store: SessionStore, out: Path, session_id: int | None = None, progress: Callable[[int, int], None] | None = None
+) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -28,7 +31,9 @@ def write_report(store: SessionStore, out: Path, session_id: int | None = None) 
     out.mkdir(parents=True, exist_ok=True)
     sessions = [store.session(session_id)] if session_id is not None else store.sessions()
     paths = []
-    for s in sessions:
+    for i, s in enumerate(sessions):
+        if progress is not None:
+            progress(i, len(sessions))
         votes = store.votes(s["id"])
         opt = [v for v in votes if v.kind == "opt"]
         val = [v for v in votes if v.kind == "val"]
