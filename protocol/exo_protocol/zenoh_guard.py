@@ -87,6 +87,10 @@ def queryable(
             query.reply(query.key_expr, reply)
         except Exception as err:  # noqa: BLE001 - the querier is gone: nothing to answer
             note(logging.INFO, f"reply not sent: {err}")
+        finally:
+            # Finalized now, not when the object is collected: a traceback a handler keeps
+            # would otherwise hold it, and the querier would wait for its timeout.
+            query.drop()
 
     return on_query
 

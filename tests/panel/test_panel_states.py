@@ -48,7 +48,7 @@ def test_assisting_with_a_session_big_numbers_progress_heart_rate_countdown_and_
     assert page.locator('[data-tile="cadence"] .v').inner_text() == "109"  # 120 / 1.1 s cycle
     assert page.get_by_text("Comparison 4 of 25").is_visible()
     assert page.get_by_text("Strides on B: 5 of 10").is_visible()
-    assert page.locator('[data-bar="strides"] > div').get_attribute("style").startswith("width:54.5%")
+    assert page.locator('[data-bar="strides"] > div').get_attribute("style").startswith("width:50.0%")  # 5 of 10 judged strides
     # The vote needs B walked: the buttons are off and say why; try again is on.
     assert _disabled(page, "Prefer A") and _disabled(page, "Prefer B") and _disabled(page, "No preference")
     assert page.get_by_text("Vote: walk option B first (the daemon has confirmed A)").is_visible()
