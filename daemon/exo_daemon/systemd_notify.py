@@ -7,22 +7,35 @@ pings and systemd restarts the daemon, however healthy the other threads are.
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import threading
 from collections.abc import Callable
 
+log = logging.getLogger("exo.systemd")
+_FAILED: set[str] = set()  # notifications already said to have failed
+
 
 def sd_notify(message: str) -> bool:
-    """Send one notification to ``$NOTIFY_SOCKET``; False when not run by systemd."""
+    """Send one notification to ``$NOTIFY_SOCKET``; False when not run by systemd or when it
+    cannot be sent (logged once per message: a notification is never worth stopping the
+    daemon, whose shutdown must still close everything it opened)."""
     addr = os.environ.get("NOTIFY_SOCKET")
     if not addr:
         return False
     if addr.startswith("@"):  # abstract namespace
         addr = "\0" + addr[1:]
-    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as sock:
-        sock.connect(addr)
-        sock.sendall(message.encode())
+    try:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as sock:
+            sock.connect(addr)
+            sock.sendall(message.encode())
+    except OSError as err:
+        kind = message.split("=", 1)[0]
+        if kind not in _FAILED:
+            _FAILED.add(kind)
+            log.warning("systemd notification %s not sent to NOTIFY_SOCKET=%s: %s", kind, os.environ.get("NOTIFY_SOCKET"), err)
+        return False
     return True
 
 

@@ -1,12 +1,16 @@
 """The daemon's systemd unit: verified offline by systemd-analyze (any warning fails)."""
 
 import os
+import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
+import pytest
+
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
-from tests.helpers import needs
+from tests.helpers import EXO, free_port, needs, wait_for
 
 UNIT = Path(__file__).resolve().parents[2] / "systemd" / "exo-daemon.service"
 
@@ -62,3 +66,29 @@ def test_sd_notify_reaches_the_socket(tmp_path):
                 os.environ["NOTIFY_SOCKET"] = old
         assert srv.recv(100) == b"READY=1"
     assert not sd_notify("READY=1") or os.environ.get("NOTIFY_SOCKET")
+
+
+@pytest.mark.slow
+def test_a_notify_socket_that_cannot_be_reached_is_said_once_and_the_daemon_still_stops_cleanly(tmp_path):
+    """A NOTIFY_SOCKET that is gone must not make the daemon fail half-way through its
+    shutdown, leaving its Zenoh session open and the process deaf to SIGTERM."""
+    env = os.environ | {"NOTIFY_SOCKET": str(tmp_path / "gone" / "notify.sock"), "WATCHDOG_USEC": "2000000", "PYTHONUNBUFFERED": "1"}
+    cmd = [EXO, "daemon", "sim", "--network", "--listen", f"tcp/127.0.0.1:{free_port()}", "--duration", "0", "--pace", "1"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=tmp_path)
+    lines: list[str] = []
+
+    def read() -> None:
+        assert p.stdout is not None
+        lines.extend(line.rstrip() for line in p.stdout)
+
+    threading.Thread(target=read, daemon=True).start()
+    try:
+        wait_for(lambda: any(ln.startswith("exo daemon:") for ln in lines), 60, "the daemon to start")
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=30) == 0, "\n".join(lines)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    text = "\n".join(lines)
+    assert "shutdown complete" in text and "Traceback" not in text, text
+    assert text.count("not sent to NOTIFY_SOCKET") == 2, text  # READY and STOPPING, each said once
