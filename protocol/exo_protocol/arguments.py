@@ -163,34 +163,29 @@ def writable_folder_problem(path: Path) -> str | None:
     return _writable_folder(path, path if path.exists() else _nearest_existing(path))
 
 
-def output_file(text: str) -> Path:
-    """A file a command will write (its folder exists and may be written in)."""
+def _checked_path(text: str, what: str, problem: Callable[[Path], str | None]) -> Path:
+    """``text`` as a path, refused as ``what`` when empty, or saying ``problem``'s reason."""
     if not text:
-        raise _refuse("a file to write", text)
-    why = writable_file_problem(Path(text))
+        raise _refuse(what, text)
+    why = problem(Path(text))
     if why:
         raise argparse.ArgumentTypeError(why)
     return Path(text)
+
+
+def output_file(text: str) -> Path:
+    """A file a command will write (its folder exists and may be written in)."""
+    return _checked_path(text, "a file to write", writable_file_problem)
 
 
 def output_file_in_new_folder(text: str) -> Path:
     """A file a command will write, its missing folders made first."""
-    if not text:
-        raise _refuse("a file to write", text)
-    why = writable_file_problem(Path(text), make_parents=True)
-    if why:
-        raise argparse.ArgumentTypeError(why)
-    return Path(text)
+    return _checked_path(text, "a file to write", lambda p: writable_file_problem(p, make_parents=True))
 
 
 def output_folder(text: str) -> Path:
     """A folder a command will write files in (made if missing)."""
-    if not text:
-        raise _refuse("a folder to write in", text)
-    why = writable_folder_problem(Path(text))
-    if why:
-        raise argparse.ArgumentTypeError(why)
-    return Path(text)
+    return _checked_path(text, "a folder to write in", writable_folder_problem)
 
 
 def store_file(text: str) -> Path:
