@@ -184,10 +184,8 @@ def test_a_spoofed_reply_clears_only_after_plausible_replies_and_garbage_is_one_
     assert any("state off -> fault" in ln for ln in lines), out[-3000:]
 
 
-class GarbageServer:
-    """A socketcand server that greets as it should, then answers every frame with garbage."""
-
-    GARBAGE = b"< frame zz 1.0 00 >\xff\xfe\xe9< frame 000 1.0 \xc3\xa9 >< frame 000 nan 0102 >"
+class _Server:
+    """A TCP server on a free port; :meth:`talk` runs for each connection, on its own thread."""
 
     def __init__(self) -> None:
         self.srv = socket.create_server(("127.0.0.1", 0))
@@ -206,16 +204,12 @@ class GarbageServer:
 
     def _talk(self, conn: socket.socket) -> None:
         try:
-            conn.sendall(b"< hi >")
-            got = b""
-            for answer in (b"< open", b"< rawmode"):
-                while answer not in got:
-                    got += conn.recv(256)
-                conn.sendall(b"< ok >")
-            while conn.recv(4096):
-                conn.sendall(self.GARBAGE)
+            self.talk(conn)
         except OSError:
             pass
+
+    def talk(self, conn: socket.socket) -> None:
+        raise NotImplementedError
 
     def close(self) -> None:
         self.srv.close()
@@ -223,30 +217,32 @@ class GarbageServer:
             c.close()
 
 
-class QuietServer:
+class GarbageServer(_Server):
+    """A socketcand server that greets as it should, then answers every frame with garbage."""
+
+    GARBAGE = b"< frame zz 1.0 00 >\xff\xfe\xe9< frame 000 1.0 \xc3\xa9 >< frame 000 nan 0102 >"
+
+    def talk(self, conn: socket.socket) -> None:
+        conn.sendall(b"< hi >")
+        got = b""
+        for answer in (b"< open", b"< rawmode"):
+            while answer not in got:
+                got += conn.recv(256)
+            conn.sendall(b"< ok >")
+        while conn.recv(4096):
+            conn.sendall(self.GARBAGE)
+
+
+class QuietServer(_Server):
     """A TCP server that accepts and sends ``greeting`` (b"": nothing), then nothing more."""
 
     def __init__(self, greeting: bytes = b"") -> None:
-        self.srv = socket.create_server(("127.0.0.1", 0))
-        self.port = self.srv.getsockname()[1]
         self.greeting = greeting
-        self.conns: list[socket.socket] = []
-        threading.Thread(target=self._run, daemon=True).start()
+        super().__init__()
 
-    def _run(self) -> None:
-        try:
-            while True:
-                conn, _ = self.srv.accept()
-                self.conns.append(conn)
-                if self.greeting:
-                    conn.sendall(self.greeting)
-        except OSError:
-            pass
-
-    def close(self) -> None:
-        self.srv.close()
-        for c in self.conns:
-            c.close()
+    def talk(self, conn: socket.socket) -> None:
+        if self.greeting:
+            conn.sendall(self.greeting)
 
 
 @pytest.mark.slow
