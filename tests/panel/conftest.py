@@ -78,6 +78,26 @@ setInterval(() => document.querySelectorAll(".mantine-Notification-root").forEac
 # Resolves once the browser has drawn two frames since the call: what the page holds now
 # (the latest push, the 3D scene's pose) is on the screen.
 DRAWN_JS = "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
+# Resolves once every button has stood still for 10 frames in a row (at most 10 s): viser
+# slides its panels into place after a window resize (about 0.3 s), and a box measured
+# during the slide is where the panel was, not where it stays.
+SETTLED_JS = """
+() => new Promise(resolve => {
+  const boxes = () => JSON.stringify(Array.from(document.querySelectorAll("button")).map(b => {
+    const r = b.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom];
+  }));
+  let last = boxes(), still = 0;
+  const started = performance.now();
+  const step = () => {
+    const now = boxes();
+    still = now === last ? still + 1 : 0;
+    last = now;
+    if (still >= 10 || performance.now() - started > 10000) resolve(still >= 10);
+    else requestAnimationFrame(step);
+  };
+  requestAnimationFrame(step);
+})
+"""
 
 
 def open_page(browser, url: str):

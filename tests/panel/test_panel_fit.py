@@ -9,7 +9,7 @@ import pytest
 
 from exo_panel.scene import HIP_Y, HIP_Z
 from tests.helpers import needs
-from tests.panel.conftest import DRAWN_JS, open_page, wait_banner
+from tests.panel.conftest import DRAWN_JS, SETTLED_JS, open_page, wait_banner
 from tests.panel.scripted import base_session
 
 pytestmark = needs("chromium")
@@ -119,6 +119,7 @@ def test_at_the_vote_the_estop_the_state_and_the_vote_are_in_view_at_each_screen
     problems = []
     for w, h in SIZES:  # the outer loop: a resize redraws the 3D view, a banner only the panel
         page.set_viewport_size({"width": w, "height": h})
+        assert page.evaluate(SETTLED_JS), f"the panel at {w}x{h} still moves 10 s after the resize"
         for kind, (make, undo) in _banners(scripted).items():
             make()
             wait_banner(page, kind)
