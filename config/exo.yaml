@@ -139,5 +139,7 @@ network:                  # Zenoh
   telemetry_every: 5      # one sample per 5 ticks: 200 samples/s at 1 kHz
   telemetry_queue: 4000
   status_rate_hz: 5
+  remote_rate_hz: 25      # the remote stream for viewers over the internet (remote/telemetry), 0: none
+  remote_batch_hz: 5      # its batches per second: 25 Hz in 5 batches is about 2 KiB/s
   on_laptop_lost: table   # table | off: what a trial falls back to when the laptop vanishes
   session_lease_s: 10     # a session's lease lasts this long unless its holder renews it

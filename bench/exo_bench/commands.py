@@ -17,6 +17,7 @@ BENCHMARKS: dict[str, str] = {
     "outdoor": "exo_bench.outdoor",
     "recording": "exo_bench.recording",
     "deploy": "exo_bench.deploy",
+    "remote": "exo_bench.remote",
 }
 
 

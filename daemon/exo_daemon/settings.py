@@ -288,6 +288,8 @@ class NetworkSettings:
     telemetry_every: int = setting(5, ge=1, le=1000, doc="one sample in telemetry per this many ticks")
     telemetry_queue: int = setting(4000, ge=10, le=1_000_000, doc="samples buffered; more are dropped")
     status_rate_hz: float = setting(5.0, gt=0, le=100)
+    remote_rate_hz: float = setting(25.0, ge=0, le=200, doc="samples per second on the remote stream (remote/telemetry); 0: none")
+    remote_batch_hz: float = setting(5.0, gt=0, le=50, doc="batches per second on the remote stream")
     on_laptop_lost: str = setting("table", choices=("table", "off"), doc="when the laptop vanishes during a trial")
     session_lease_s: float = setting(10.0, ge=1.0, le=300.0, doc="s a session's lease lasts unless its holder renews it")
 

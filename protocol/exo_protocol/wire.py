@@ -146,6 +146,7 @@ class KeyExprs:
     protocol_state: str
     heart_rate: str
     treadmill: str
+    remote_telemetry: str
 
 
 def keys(device_id: str) -> KeyExprs:
@@ -173,6 +174,7 @@ def keys(device_id: str) -> KeyExprs:
         protocol_state=f"{b}/study/protocol",
         heart_rate=f"{b}/hr",
         treadmill=f"{b}/sim/treadmill",
+        remote_telemetry=f"{b}/remote/telemetry",
     )
 
 

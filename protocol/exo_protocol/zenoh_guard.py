@@ -84,7 +84,8 @@ def queryable(
             note(logging.ERROR, f"internal error: {type(err).__name__}: {err}")
             reply = refuse(err)
         try:
-            query.reply(query.key_expr, reply)
+            # above telemetry: an e-stop's answer must not queue behind a thin link's samples
+            query.reply(query.key_expr, reply, priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
         except Exception as err:  # noqa: BLE001 - the querier is gone: nothing to answer
             note(logging.INFO, f"reply not sent: {err}")
         finally:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from exo_panel.panel import Panel, PortBusy
 from exo_panel.settings import PanelSettings
+from exo_panel.stream import STREAMS
 from exo_protocol.arguments import output_file, port, port_or_off
 from exo_protocol.zenoh_session import ZenohUnavailable
 
@@ -41,6 +42,13 @@ def main(argv: list[str] | None = None) -> int:
         "--plots-width", type=int, default=PanelSettings.plots_width_px, help="px of the live plots (left); the 3D scene takes the rest"
     )
     ap.add_argument("--zenoh-config", default=None)
+    ap.add_argument(
+        "--stream",
+        choices=STREAMS,
+        default="auto",
+        help="telemetry: full (the exo's own network), remote (25 samples/s, about 2 KiB/s, for the internet) or auto: "
+        "full when every --connect endpoint is on this machine or a private network",
+    )
     ap.add_argument("--stats-file", type=output_file, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     why = refresh_option_error(args.update_hz, args.scene_hz, args.plot_points)
@@ -59,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         scene_hz=args.scene_hz,
         plot_points=args.plot_points,
         zenoh_config=args.zenoh_config,
+        stream=args.stream,
         panel_width_px=args.panel_width,
         plots_width_px=args.plots_width,
     )
@@ -73,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: panel.stop())
     signal.signal(signal.SIGINT, lambda *_: panel.stop())
     try:
-        print(f"panel: {panel.urls[0]}" + (f"  observer (read-only): {panel.urls[1]}" if len(panel.urls) > 1 else ""), flush=True)
+        observer = f"  observer (read-only): {panel.urls[1]}" if len(panel.urls) > 1 else ""
+        print(f"panel: {panel.urls[0]}{observer}  telemetry: the {panel.stream} stream", flush=True)
         t0 = time.monotonic()
         panel.serve_forever()
     finally:

@@ -39,6 +39,7 @@ import zenoh
 from exo_panel.data import COL, PanelData, Presence, Snapshot, batch_array, join_batches, thin_rows
 from exo_panel.settings import PanelSettings
 from exo_panel.situation import Situation, judge
+from exo_panel.stream import choose_stream
 from exo_panel.view import View
 from exo_protocol import wire
 from exo_protocol.zenoh_guard import subscriber
@@ -80,6 +81,7 @@ class Panel:
     def __init__(self, settings: PanelSettings) -> None:
         self.s = settings
         self.keys = wire.keys(settings.device_id)
+        self.stream = choose_stream(settings.stream, settings.connect)  # full or remote
         rows = int(settings.window_s * 400) + 10  # telemetry is at most a few hundred samples/s
         self.data = PanelData(rows)
         self.session: zenoh.Session | None = None
@@ -107,8 +109,9 @@ class Panel:
         z = self.session
         assert z is not None  # opened by start()
         k = self.keys
+        tel = k.telemetry if self.stream == "full" else k.remote_telemetry
         self._decl = [
-            z.declare_subscriber(k.telemetry, subscriber(self._on_telemetry, log, "telemetry")),
+            z.declare_subscriber(tel, subscriber(self._on_telemetry, log, "telemetry")),
             z.declare_subscriber(k.status, subscriber(self._on_latest("status", wire.Status), log, "status")),
             z.declare_subscriber(k.table_state, subscriber(self._on_latest("table", wire.Table), log, "table")),
             z.declare_subscriber(k.session_state, subscriber(self._on_latest("session", wire.SessionState), log, "session/state")),

@@ -22,6 +22,9 @@ class PanelSettings:
     window_s: float = 4.0  # live plots show the last few gait cycles
     plot_points: int = 400  # at most this many samples per live-plot series (every k-th, the newest always)
     zenoh_config: str | None = None
+    # Telemetry stream: auto (full near the exo, remote across the internet), full or remote
+    # (exo_panel.stream).
+    stream: str = "auto"
     # px: fit 1280 px wide screens with room for the 3D scene between (1920 x 1080 at 150 % is 1280 x 720)
     panel_width_px: int = 600  # the main (right) panel: state and actions
     plots_width_px: int = 440  # the live plots (left); the 3D scene takes what is between

@@ -33,6 +33,7 @@ from exo_daemon.control.loop import ControlLoop
 from exo_daemon.control.observers import QueueObserver, TickSample
 from exo_daemon.control.table_file import ProfileTables
 from exo_daemon.network.commands import Commands
+from exo_daemon.network.remote_stream import RemoteStream
 from exo_daemon.network.trials import TrialTracker
 from exo_daemon.settings import ExoConfig
 from exo_protocol import wire
@@ -165,10 +166,15 @@ class DaemonNode:
             s.liveliness().declare_subscriber(self.keys.laptop_alive, self._on_laptop, history=True),
             *(s.declare_queryable(f"exo/{self.cfg.device_id}/{k}", queryable(h, log, k)) for k, h in self._extra.items()),
         ]
-        self._pub_tel = s.declare_publisher(self.keys.telemetry, congestion_control=zenoh.CongestionControl.DROP)
-        self._pub_status = s.declare_publisher(self.keys.status, congestion_control=zenoh.CongestionControl.DROP)
-        self._pub_table = s.declare_publisher(self.keys.table_state)
-        self._pub_gait = s.declare_publisher(self.keys.gait)
+        # Telemetry at the lowest priority, status above it: on a link that telemetry fills,
+        # Zenoh sends the status (state, faults, e-stop) and command replies first.
+        drop, low = zenoh.CongestionControl.DROP, zenoh.Priority.DATA_LOW
+        self._pub_tel = s.declare_publisher(self.keys.telemetry, congestion_control=drop, priority=low)
+        self._pub_remote = s.declare_publisher(self.keys.remote_telemetry, congestion_control=drop, priority=low)
+        urgent = zenoh.Priority.INTERACTIVE_HIGH
+        self._pub_status = s.declare_publisher(self.keys.status, congestion_control=drop, priority=urgent, express=True)
+        self._pub_table = s.declare_publisher(self.keys.table_state, priority=zenoh.Priority.DATA_HIGH)
+        self._pub_gait = s.declare_publisher(self.keys.gait, priority=zenoh.Priority.DATA_HIGH)
         self.loop.observers.append(self)
         self._thread = threading.Thread(target=self._publish_forever, name="exo-telemetry", daemon=True)
         self._thread.start()
@@ -227,6 +233,8 @@ class DaemonNode:
         period = 1.0 / self.net.telemetry_rate_hz
         status_every = max(1, int(round(self.net.telemetry_rate_hz / self.net.status_rate_hz)))
         table_every = status_every * 25  # the table again every few seconds, for late subscribers
+        remote = RemoteStream(self.net.remote_rate_hz) if self.net.remote_rate_hz > 0 else None
+        remote_every = max(1, int(round(self.net.telemetry_rate_hz / self.net.remote_batch_hz)))
         n = 0
         last_dropped = 0
         # A fixed-rate schedule: waiting "period minus this batch's work" would add every
@@ -242,6 +250,11 @@ class DaemonNode:
                 tel = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=rows, dropped=dropped, clock_t=clock_t, clock_wall=clock_wall)
                 self._put(self._pub_tel, tel, functools.partial(wire.encode, tel, validate=False))
                 self.published += len(batch)
+                if remote is not None:
+                    remote.offer(rows)
+            if remote is not None and n % remote_every == 0 and remote.pending:
+                far = wire.Telemetry(columns=remote.columns, rows=remote.take(), clock_t=self.loop.clock.now(), clock_wall=time.time())
+                self._put(self._pub_remote, far, functools.partial(wire.encode, far, validate=False), record=False)
             if self._gait:
                 self._publish_gait()
             n += 1
@@ -255,16 +268,16 @@ class DaemonNode:
             due = due + period if now < due + period else now  # behind by a whole period: start afresh, no burst
             self._stop.wait(max(0.0, due - now))
 
-    def _put(self, publisher: zenoh.Publisher, msg: wire.Message, encode: Callable[[], bytes] | None = None) -> None:
-        """Publish ``msg`` (and hand its bytes to the on-exo recorder, if any); a message that
-        breaks the wire's rules or a closing session is logged, never raised."""
+    def _put(self, publisher: zenoh.Publisher, msg: wire.Message, encode: Callable[[], bytes] | None = None, record: bool = True) -> None:
+        """Publish ``msg`` (and, with ``record``, hand its bytes to the on-exo recorder, if any);
+        a message that breaks the wire's rules or a closing session is logged, never raised."""
         try:
             payload = encode() if encode is not None else wire.encode(msg)
             publisher.put(payload)
         except Exception as err:  # noqa: BLE001 - keep publishing whatever one message did
             log.error("%s not published: %s: %s", msg.TYPE, type(err).__name__, str(err)[:300])
             return
-        if self.recorder is not None:
+        if record and self.recorder is not None:
             self.recorder.record_raw(msg.TYPE, payload)
 
     def _publish_gait(self) -> None:
