@@ -262,11 +262,15 @@ def _outage(em: LinkEmulator, viewer: Viewer, outage_s: float) -> dict:
     }
 
 
+# Named links: round trip, uplink (the exo's, bit/s), loss-equivalent; downlinks 4x the uplink.
 LINKS = {
     "lan": Link.symmetric_rtt(0.002, None, None),
     "20ms-1M": Link.symmetric_rtt(0.020, 1e6, 4e6),
+    "20ms-1M-2%": Link.symmetric_rtt(0.020, 1e6, 4e6, loss=0.02),
+    "150ms-1M": Link.symmetric_rtt(0.150, 1e6, 4e6),
     "150ms-256k": Link.symmetric_rtt(0.150, 256e3, 1e6),
     "150ms-256k-2%": Link.symmetric_rtt(0.150, 256e3, 1e6, loss=0.02),
+    "300ms-1M-5%": Link.symmetric_rtt(0.300, 1e6, 4e6, loss=0.05, jitter_s=0.02),
     "300ms-256k-5%": Link.symmetric_rtt(0.300, 256e3, 1e6, loss=0.05, jitter_s=0.02),
 }
 

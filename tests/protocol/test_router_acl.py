@@ -78,18 +78,21 @@ def test_only_the_laptop_commands_everyone_observes(router):
     observer = client(d, port, "observer", "pw-obs")
     try:
         q = exo.declare_queryable(k.estop, lambda q: q.reply(q.key_expr, wire.ok_reply()))
-        pub = exo.declare_publisher(k.telemetry)
-        seen = []
-        sub = observer.declare_subscriber(k.telemetry, lambda s: seen.append(s))
+        pubs = [exo.declare_publisher(k.telemetry), exo.declare_publisher(k.remote_telemetry)]
+        seen: dict[str, list] = {k.telemetry: [], k.remote_telemetry: []}
+        subs = [observer.declare_subscriber(key, lambda s, key=key: seen[key].append(s)) for key in seen]
         time.sleep(1.0)
-        pub.put(b"sample")
+        for pub in pubs:
+            pub.put(b"sample")
         deadline = time.monotonic() + 5
-        while not seen and time.monotonic() < deadline:
+        while not all(seen.values()) and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert seen, "an observer receives telemetry"
+        assert seen[k.telemetry], "an observer receives telemetry"
+        assert seen[k.remote_telemetry], "and the remote stream"
         assert [r.ok is not None for r in laptop.get(k.estop, timeout=3)] == [True], "the laptop may e-stop"
         assert not [r for r in observer.get(k.estop, timeout=2) if r.ok is not None], "an observer may not"
-        sub.undeclare()
+        for sub in subs:
+            sub.undeclare()
         q.undeclare()
     finally:
         for s in (observer, laptop, exo):
