@@ -164,12 +164,16 @@ class RemoteResult:
 def run_link(name: str, link: Link, seconds: float, estops: int, stream: str, outage_s: float = 0.0) -> RemoteResult:
     """One link: router, emulator, daemon (client through it), viewer; the figures."""
     rport = _port()
-    router = subprocess.Popen([*EXO, "router", "--listen", f"tcp/127.0.0.1:{rport}"], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    router = subprocess.Popen(
+        [*EXO, "router", "--listen", f"tcp/127.0.0.1:{rport}"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
     tmp = Path(tempfile.mkdtemp(prefix="exo-remote-"))
     daemon = None
     viewer = None
     try:
-        time.sleep(0.5)
+        said = router.stdout.readline() if router.stdout else ""  # "zenoh router <id> running", once it listens
+        if "running" not in said:
+            raise RuntimeError(f"exo router did not start: {said.strip()}")
         with LinkEmulator(link, ("127.0.0.1", rport)) as em:
             cfg = client_config(tmp, f"tcp/127.0.0.1:{em.port}")
             env = os.environ | {"EXO_CONFIG_DIR": str(cfg), "PYTHONUNBUFFERED": "1"}
