@@ -18,6 +18,7 @@ BENCHMARKS: dict[str, str] = {
     "recording": "exo_bench.recording",
     "deploy": "exo_bench.deploy",
     "remote": "exo_bench.remote",
+    "fleet": "exo_bench.fleet",
 }
 
 

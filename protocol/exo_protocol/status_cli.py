@@ -1,10 +1,12 @@
-"""``exo status [--watch] [--json]``: what the daemon says of itself, from a shell.
+"""``exo status [--watch] [--json] [--all]``: what the daemon says of itself, from a shell.
 
 Reads the daemon's status over Zenoh (the ``status`` key it publishes a few times a second)
 and its table (asked on ``cmd/table``), and prints the state, each fault with its count, the
 profile mode, the wearer and the table that assists, who holds the exo for a session, whether
 the laptop is there, the walking speed and cadence. ``--json``: one JSON object per status, one
 per line. ``--watch``: go on printing, at most one status per ``--interval`` s, until Ctrl-C.
+``--all``: every exo the daemon's router knows, one line each (state, faults, speed, cadence,
+wearer, link age), heard for ``--listen`` s (:mod:`exo_protocol.fleet`).
 
 Exit status: 0 a status was printed; 3 no daemon answered within ``--timeout`` s (or Zenoh
 could not be opened).
@@ -23,7 +25,8 @@ from typing import Any
 import zenoh
 
 from exo_protocol import wire
-from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
+from exo_protocol.fleet import Fleet, fleet_table
+from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, is_alive, open_zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -105,8 +108,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 file (TLS, user/password)")
     ap.add_argument("--timeout", type=float, default=5.0, help="s to wait for the daemon's status")
     ap.add_argument("--interval", type=float, default=1.0, help="with --watch: s between two statuses printed, at least")
+    ap.add_argument("--all", action="store_true", help="every exo the router knows, one line each")
+    ap.add_argument("--listen", type=float, default=1.5, help="with --all: s to listen before printing")
     args = ap.parse_args(argv)
-    for name in ("timeout", "interval"):
+    for name in ("timeout", "interval", "listen"):
         value = getattr(args, name)
         if not (0 < value < 3600):
             ap.error(f"--{name} must be a number of seconds in (0, 3600), got {value}")
@@ -131,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     except ZenohUnavailable as err:
         print(f"error: {err}", file=sys.stderr)
         return 3
+    if args.all:
+        return _all(session, args, where, stop)
     try:
         sub = session.declare_subscriber(keys.status, on_status)
         if not arrived.wait(args.timeout):
@@ -163,6 +170,30 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         session.close()
     return 0
+
+
+def _all(session: zenoh.Session, args: argparse.Namespace, where: str, stop: threading.Event) -> int:
+    """``--all``: listen ``--listen`` s, print every exo (again each ``--interval`` s with ``--watch``)."""
+    fleet = Fleet()
+    decl = fleet.listen(session)
+    try:
+        if stop.wait(args.listen):
+            return 0
+        while True:
+            rows = fleet.rows()
+            if not rows and not args.watch:
+                print(f"error: no exo heard at {where} within {args.listen:g} s: is --connect the router's endpoint?", file=sys.stderr)
+                return 3
+            if args.json:
+                print(json.dumps([r.as_json() for r in rows]), flush=True)
+            else:
+                print(fleet_table(rows) if rows else "no exo heard yet", flush=True)
+            if not args.watch or stop.wait(args.interval):
+                return 0
+            if not args.json:
+                print(flush=True)
+    finally:
+        close_session(session, decl)
 
 
 if __name__ == "__main__":

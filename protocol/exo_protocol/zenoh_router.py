@@ -1,7 +1,8 @@
 """``exo router``: a Zenoh router (a Python session in router mode is a real router).
 
 ``--config`` takes a zenoh JSON5 file such as ``config/zenoh-router.json5`` (TLS,
-user/password, ACL); ``--listen`` overrides its endpoints. Runs until SIGTERM/SIGINT and
+user/password, ACL); ``--listen`` overrides its endpoints; ``--connect`` joins another router
+(a clinic's router to a server's: two routers in a mesh). Runs until SIGTERM/SIGINT and
 closes its session on the way out.
 """
 
@@ -15,17 +16,26 @@ import threading
 
 import zenoh
 
+from exo_protocol.endpoints import endpoint_problem
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo router", description=__doc__)
     ap.add_argument("--config", default=None, help="zenoh JSON5 config (default: plain router on tcp/127.0.0.1:7447)")
     ap.add_argument("--listen", action="append", default=None)
+    ap.add_argument("--connect", action="append", default=None, help="another router to join (a clinic's router to the server's)")
     args = ap.parse_args(argv)
+    for what, endpoints in (("--listen", args.listen or []), ("--connect", args.connect or [])):
+        why = next((w for w in map(endpoint_problem, endpoints) if w), None)
+        if why:
+            ap.error(f"{what}: {why}")
     try:
         conf = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
         conf.insert_json5("mode", '"router"')
         if args.listen or not args.config:
             conf.insert_json5("listen/endpoints", json.dumps(args.listen or ["tcp/127.0.0.1:7447"]))
+        if args.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(args.connect))
         if not args.config:
             conf.insert_json5("scouting/multicast/enabled", "false")
         session = zenoh.open(conf)
