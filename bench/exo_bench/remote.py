@@ -209,14 +209,8 @@ def run_link(name: str, link: Link, seconds: float, estops: int, stream: str, ou
                 seen = viewer.wait_status(lambda s: s.state == "fault", sent, 10.0)
                 if seen is not None:
                     banners.append(seen - sent)
-                for _ in range(20):  # back to assisting before the next
-                    try:
-                        viewer.ask(k.state, wire.StateRequest(op="reset"), 10.0)
-                        viewer.ask(k.state, wire.StateRequest(op="assist"), 10.0)
-                        break
-                    except (NoAnswer, wire.ProtocolError):
-                        time.sleep(0.5)
-                viewer.wait_status(lambda s: s.state == "assist", time.time(), 10.0)
+                if not _back_to_assist(viewer, k, 30.0):
+                    raise RuntimeError(f"the exo did not assist again within 30 s of an e-stop: {viewer.latest()}")
             outage = _outage(em, viewer, outage_s) if outage_s > 0 else None
         ages_a = np.array(ages) if ages else None
         return RemoteResult(
@@ -236,6 +230,23 @@ def run_link(name: str, link: Link, seconds: float, estops: int, stream: str, ou
                 except subprocess.TimeoutExpired:
                     p.kill()
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _back_to_assist(viewer: Viewer, k: wire.KeyExprs, timeout: float) -> bool:
+    """Reset and assist until a status says ``assist`` (a reset is refused while another fault's
+    condition holds); False if it never did within ``timeout`` s."""
+    end = time.time() + timeout
+    while time.time() < end:
+        try:
+            reset = viewer.ask(k.state, wire.StateRequest(op="reset"), 10.0)
+            on = viewer.ask(k.state, wire.StateRequest(op="assist"), 10.0)
+        except (NoAnswer, wire.ProtocolError):
+            continue
+        asked = time.time()
+        if getattr(reset, "ok", False) and getattr(on, "ok", False) and viewer.wait_status(lambda s: s.state == "assist", asked, 5.0):
+            return True
+        time.sleep(0.5)
+    return False
 
 
 def _outage(em: LinkEmulator, viewer: Viewer, outage_s: float) -> dict:
