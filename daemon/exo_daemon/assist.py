@@ -17,7 +17,7 @@ import sys
 
 from exo_protocol import wire
 from exo_protocol.arguments import number
-from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
+from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, is_alive, open_zenoh
 
 #: what each op asks, in order: (key, message)
 OPS: dict[str, list[tuple[str, wire.Message]]] = {
@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: the daemon answered something this side cannot read: {err}", file=sys.stderr)
         return 3
     finally:
-        session.close()
+        close_session(session, [])
     if args.op == "reset":
         return _reset_outcome(reply)
     if not reply.ok:

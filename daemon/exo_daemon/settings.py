@@ -290,6 +290,9 @@ class NetworkSettings:
     status_rate_hz: float = setting(5.0, gt=0, le=100)
     remote_rate_hz: float = setting(25.0, ge=0, le=200, doc="samples per second on the remote stream (remote/telemetry); 0: none")
     remote_batch_hz: float = setting(5.0, gt=0, le=50, doc="batches per second on the remote stream")
+    recordings_folder: str | None = setting(
+        None, doc="the on-exo recordings `exo recording fetch` may take (None: the folder of --record's file)"
+    )
     on_laptop_lost: str = setting("table", choices=("table", "off"), doc="when the laptop vanishes during a trial")
     session_lease_s: float = setting(10.0, ge=1.0, le=300.0, doc="s a session's lease lasts unless its holder renews it")
 

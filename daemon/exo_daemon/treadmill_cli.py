@@ -11,7 +11,7 @@ import sys
 from exo_daemon.stop_signals import StopSignals
 from exo_protocol import wire
 from exo_protocol.arguments import number
-from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
+from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, is_alive, open_zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -44,7 +44,7 @@ def cmd_treadmill(args: argparse.Namespace, stop: StopSignals) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 3
     finally:
-        session.close()
+        close_session(session, [])
     if not reply.ok:
         print(f"refused: {reply.error}", file=sys.stderr)
         return 1

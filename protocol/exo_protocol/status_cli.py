@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(flush=True)
         sub.undeclare()
     finally:
-        session.close()
+        close_session(session, [])
     return 0
 
 

@@ -147,6 +147,7 @@ class KeyExprs:
     heart_rate: str
     treadmill: str
     remote_telemetry: str
+    recording: str
 
 
 def keys(device_id: str) -> KeyExprs:
@@ -175,6 +176,7 @@ def keys(device_id: str) -> KeyExprs:
         heart_rate=f"{b}/hr",
         treadmill=f"{b}/sim/treadmill",
         remote_telemetry=f"{b}/remote/telemetry",
+        recording=f"{b}/cmd/recording",
     )
 
 
@@ -353,6 +355,33 @@ class EStop(Message):
     TYPE: ClassVar[str] = "estop"
     reason: str = field("e-stop", max_len=MAX_TEXT)
     source: str = field("", max_len=MAX_ID)
+
+
+#: Bytes of a recording in one chunk (base64 in the reply: about 88 KiB of the message's 256).
+MAX_CHUNK_BYTES = 64 * 1024
+RECORDING_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,126}\.mcap")
+
+
+@dataclass(frozen=True)
+class RecordingRequest(Message):
+    """The exo's on-disk recordings (``cmd/recording``): ``list`` them (name, size in bytes,
+    whether it is being written), ``info`` of one (its size and SHA-256), or a ``chunk`` of one:
+    ``length`` bytes from ``offset``. ``name`` is a file name only (``walk-1.mcap``), never a path."""
+
+    TYPE: ClassVar[str] = "recording_request"
+    op: str = field(choices=("list", "info", "chunk"))
+    name: str = field("", max_len=128)
+    offset: int = field(0, ge=0, le=2**50)
+    length: int = field(MAX_CHUNK_BYTES, ge=1, le=MAX_CHUNK_BYTES)
+
+    def validate(self) -> None:
+        if self.op == "list":
+            if self.name:
+                raise ProtocolError("name", "'list' takes no name")
+        elif not RECORDING_NAME.fullmatch(self.name):
+            raise ProtocolError(
+                "name", f"{self.name!r} is not a recording's file name (letters, digits, . _ - ending in .mcap; no folders)"
+            )
 
 
 @dataclass(frozen=True)

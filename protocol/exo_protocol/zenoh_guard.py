@@ -84,8 +84,7 @@ def queryable(
             note(logging.ERROR, f"internal error: {type(err).__name__}: {err}")
             reply = refuse(err)
         try:
-            # above telemetry: an e-stop's answer must not queue behind a thin link's samples
-            query.reply(query.key_expr, reply, priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
+            query.reply(query.key_expr, reply, express=True)  # at the query's priority (zenoh >= 1.1)
         except Exception as err:  # noqa: BLE001 - the querier is gone: nothing to answer
             note(logging.INFO, f"reply not sent: {err}")
         finally:

@@ -17,6 +17,7 @@ import threading
 import zenoh
 
 from exo_protocol.endpoints import endpoint_problem
+from exo_protocol.zenoh_session import close_session
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         while not stop.wait(0.2):
             pass
     finally:
-        session.close()
+        close_session(session, [])
     print("router stopped", flush=True)
     return 0
 

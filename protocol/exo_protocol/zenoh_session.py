@@ -14,6 +14,7 @@ print it as one line.
 from __future__ import annotations
 
 import json
+import logging
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -22,6 +23,8 @@ from typing import Protocol, TypedDict, TypeVar, Unpack
 import zenoh
 
 from exo_protocol.endpoints import endpoint_problem
+
+log = logging.getLogger("exo.zenoh")
 
 
 class ZenohUnavailable(RuntimeError):
@@ -157,7 +160,8 @@ def close_session(session: zenoh.Session | None, declarations: list[_D]) -> None
     """Undeclare ``declarations`` (subscribers, queryables, tokens), then close ``session``.
 
     Closing matters: callback threads are not daemon threads, so a session left open hangs
-    the process at exit.
+    the process at exit. A close that times out (the link is cut, so the goodbye cannot be
+    sent) is logged, not raised: the session is closed on this side all the same.
     """
     if session is None:
         return
@@ -167,16 +171,23 @@ def close_session(session: zenoh.Session | None, declarations: list[_D]) -> None
         except Exception:  # already gone with its session
             pass
     declarations.clear()
-    session.close()
+    try:
+        session.close()
+    except zenoh.ZError as err:  # e.g. "close operation timed out": the link is down, the peer never hears it
+        log.warning("zenoh session closed without telling its peers: %s", _first_line(err))
 
 
 class NoAnswer(RuntimeError):
     """A query got no reply: nobody serves the key, or the reply did not come in time."""
 
 
-def ask(session: zenoh.Session, key: str, payload: bytes, timeout_s: float = 5.0) -> bytes:
-    """One query's first reply payload; :class:`NoAnswer` saying why when there is none."""
-    for r in session.get(key, payload=payload, timeout=timeout_s):
+def ask(session: zenoh.Session, key: str, payload: bytes, timeout_s: float = 5.0, urgent: bool = True) -> bytes:
+    """One query's first reply payload; :class:`NoAnswer` saying why when there is none.
+
+    ``urgent`` (commands, e-stops): the query and its reply go ahead of telemetry on a link
+    it fills; a bulk transfer (a recording's chunks) asks with ``urgent=False``, behind status."""
+    priority = zenoh.Priority.INTERACTIVE_HIGH if urgent else zenoh.Priority.DATA_LOW
+    for r in session.get(key, payload=payload, timeout=timeout_s, priority=priority, express=urgent):
         if r.ok is None:
             why = r.err.payload.to_bytes().decode(errors="replace") if r.err is not None else "an error without a reason"
             raise NoAnswer(f"{key}: {why}")

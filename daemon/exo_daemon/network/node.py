@@ -33,6 +33,7 @@ from exo_daemon.control.loop import ControlLoop
 from exo_daemon.control.observers import QueueObserver, TickSample
 from exo_daemon.control.table_file import ProfileTables
 from exo_daemon.network.commands import Commands
+from exo_daemon.network.recordings import RecordingShelf
 from exo_daemon.network.remote_stream import RemoteStream
 from exo_daemon.network.trials import TrialTracker
 from exo_daemon.settings import ExoConfig
@@ -122,6 +123,7 @@ class DaemonNode:
         self._gait: deque[tuple[str, float, float | None, int]] = deque(maxlen=200)
         # An optional on-exo recorder (exo_protocol.recording): gets every message this node publishes.
         self.recorder: Recorder | None = None
+        self.shelf = RecordingShelf(self._recordings_folder, self._writing)
 
     # The loop calls this every tick: count trial strides, decimate, hand over without blocking.
     def offer(self, sample: TickSample) -> None:
@@ -163,6 +165,7 @@ class DaemonNode:
             s.declare_queryable(self.keys.trial, queryable(c.trial, log, "cmd/trial")),
             s.declare_queryable(self.keys.wearer, queryable(c.wearer, log, "cmd/wearer", with_source=True)),
             s.declare_queryable(self.keys.lease, queryable(c.lease_request, log, "cmd/lease", with_source=True)),
+            s.declare_queryable(self.keys.recording, queryable(self.shelf.handle, log, "cmd/recording")),
             s.liveliness().declare_subscriber(self.keys.laptop_alive, self._on_laptop, history=True),
             *(s.declare_queryable(f"exo/{self.cfg.device_id}/{k}", queryable(h, log, k)) for k, h in self._extra.items()),
         ]
@@ -193,6 +196,16 @@ class DaemonNode:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    def _writing(self) -> Path | None:
+        """The file the on-exo recorder is writing now (None: none, or it has stopped)."""
+        rec = self.recorder
+        return rec.path if rec is not None and not rec.stopped else None
+
+    def _recordings_folder(self) -> Path | None:
+        if self.net.recordings_folder:
+            return Path(self.net.recordings_folder)
+        return self.recorder.path.parent if self.recorder is not None else None
 
     # --- publishing ---------------------------------------------------------------------
     def status_message(self) -> wire.Status:

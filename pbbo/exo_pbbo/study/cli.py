@@ -236,6 +236,8 @@ def cmd_hr(args: argparse.Namespace, stop: _Stop) -> int:
 def recording_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="exo recording", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
+    # parsed by exo_pbbo.study.fetch (recording_main hands it over); listed here for --help
+    sub.add_parser("fetch", help="an on-exo recording brought home over Zenoh: resumable, size and SHA-256 checked")
 
     def net(p: argparse.ArgumentParser) -> None:
         p.add_argument("--connect", action="append", default=None, help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447)")
@@ -457,6 +459,11 @@ def _main(ap: argparse.ArgumentParser, argv: list[str] | None) -> int:
 
 
 def recording_main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if args[:1] == ["fetch"]:  # an on-exo recording brought home: its own options (exo_pbbo.study.fetch)
+        from exo_pbbo.study.fetch import main as fetch_main
+
+        return fetch_main(args[1:])
     return _main(recording_parser(), argv)
 
 

@@ -1,0 +1,105 @@
+"""The exo's recordings, served to the laptop after a walk (``exo recording fetch``).
+
+An outdoor walk is recorded on the exo's own disk (``exo daemon run --record``): the link home
+may be thin or absent. Back in range, the laptop asks ``cmd/recording`` (a command key: the
+router's ACL lets only the laptop's identity ask) to ``list`` the recordings, for one's
+``info`` (size and SHA-256) and for ``chunk`` s of it, and puts the file together itself,
+resuming where a cut link left it.
+
+Only regular ``*.mcap`` files directly in the recordings folder are served: a name is a file
+name (``wire.RECORDING_NAME``), never a path, a symbolic link is not followed, and the file
+the daemon is writing now is refused until its walk ends (it is not a whole MCAP file yet).
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import os
+import stat
+from collections.abc import Callable
+from pathlib import Path
+
+from exo_protocol import wire
+
+HASH_BLOCK = 1 << 20
+
+
+class RecordingShelf:
+    """Answers ``RecordingRequest`` messages from ``folder()`` (None: no recordings folder).
+
+    ``folder`` and ``writing`` are asked at each request: the folder may come from the
+    config or from ``--record``'s file, and ``writing()`` is the file being recorded now (or None).
+    """
+
+    def __init__(self, folder: Callable[[], Path | None], writing: Callable[[], Path | None]) -> None:
+        self._folder = folder
+        self._writing = writing
+
+    def handle(self, payload: bytes | None) -> bytes:
+        """A query's reply: the answer, or ``wire.Refused`` saying why not."""
+        msg = wire.decode_as(payload, wire.RecordingRequest)
+        folder = self._folder()
+        if folder is None:
+            raise wire.Refused(wire.Code.NOT_FOUND, "this exo keeps no recordings: set network.recordings_folder or run with --record")
+        if msg.op == "list":
+            return wire.ok_reply(op="list", folder=str(folder), files=self._list(folder))
+        path = self._open_path(folder, msg.name)
+        if msg.op == "info":
+            size, digest = _sha256(path)
+            return wire.ok_reply(op="info", name=msg.name, size=size, sha256=digest)
+        with path.open("rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if msg.offset > size:
+                raise wire.Refused(wire.Code.OUT_OF_BOUNDS, f"offset {msg.offset} is past the end of {msg.name} ({size} bytes)")
+            f.seek(msg.offset)
+            data = f.read(msg.length)
+        return wire.ok_reply(op="chunk", name=msg.name, offset=msg.offset, size=size, data=base64.b64encode(data).decode("ascii"))
+
+    def _list(self, folder: Path) -> list[dict[str, object]]:
+        writing = self._writing()
+        out: list[dict[str, object]] = []
+        try:
+            entries = sorted(os.scandir(folder), key=lambda e: e.name)
+        except OSError as err:
+            raise wire.Refused(wire.Code.NOT_FOUND, f"the recordings folder {folder} cannot be read: {err.strerror}") from None
+        for e in entries:
+            if not wire.RECORDING_NAME.fullmatch(e.name) or not e.is_file(follow_symlinks=False):
+                continue
+            st = e.stat(follow_symlinks=False)
+            out.append({"name": e.name, "size": st.st_size, "mtime": int(st.st_mtime), "writing": _same(Path(e.path), writing)})
+            if len(out) >= 500:
+                break
+        return out
+
+    def _open_path(self, folder: Path, name: str) -> Path:
+        path = folder / name  # name is a plain file name (checked by the message)
+        try:
+            st = os.lstat(path)
+        except FileNotFoundError:
+            raise wire.Refused(wire.Code.NOT_FOUND, f"no recording {name} on this exo") from None
+        if not stat.S_ISREG(st.st_mode):
+            raise wire.Refused(wire.Code.BAD_REQUEST, f"{name} is not a regular file (links are not followed)")
+        if _same(path, self._writing()):
+            raise wire.Refused(wire.Code.NOT_READY, f"{name} is being recorded now: fetch it once the walk has ended")
+        return path
+
+
+def _same(a: Path, b: Path | None) -> bool:
+    if b is None:
+        return False
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _sha256(path: Path) -> tuple[int, str]:
+    """``(size in bytes, hex SHA-256)`` of the file at ``path``."""
+    h = hashlib.sha256()
+    size = 0
+    with path.open("rb") as f:
+        while block := f.read(HASH_BLOCK):
+            h.update(block)
+            size += len(block)
+    return size, h.hexdigest()

@@ -1,0 +1,157 @@
+"""``exo recording fetch``: an outdoor walk's on-exo recording, brought home over Zenoh.
+
+``exo recording fetch --list`` lists the exo's recordings; ``exo recording fetch NAME --to DIR``
+copies one into ``DIR`` (a study's folder) in chunks of 64 KiB, as ``NAME.part`` until it is
+whole, then checks its size and SHA-256 against the exo's and renames it to ``NAME``. A cut
+link, a timeout or Ctrl-C leaves the ``.part`` file: the same command again resumes from its
+end. An existing ``NAME`` in ``DIR`` is never overwritten.
+
+Exit status: 0 fetched (or listed, or already there and identical); 1 the file came whole but
+its SHA-256 differs (the ``.part`` is kept, for a look); 2 bad arguments; 3 the exo did not
+answer or refused (the reason is printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import binascii
+import hashlib
+import os
+import sys
+from pathlib import Path
+
+from exo_protocol import wire
+from exo_protocol.progress_bar import ProgressBar
+from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, open_zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class FetchError(RuntimeError):
+    """The exo refused or did not answer: ``str()`` says why."""
+
+
+class Exo:
+    """The exo's ``cmd/recording`` key over one Zenoh session."""
+
+    def __init__(self, session, device_id: str, timeout_s: float) -> None:
+        self.session = session
+        self.key = wire.keys(device_id).recording
+        self.timeout_s = timeout_s
+
+    def ask(self, req: wire.RecordingRequest) -> dict:
+        try:
+            reply = wire.decode_as(ask(self.session, self.key, wire.encode(req), self.timeout_s, urgent=req.op == "list"), wire.Reply)
+        except NoAnswer as err:
+            raise FetchError(f"the exo did not answer: {err}") from None
+        except wire.ProtocolError as err:
+            raise FetchError(f"the exo's answer is not one this side reads: {err}") from None
+        if not reply.ok:
+            raise FetchError(f"the exo refused: {reply.error}")
+        return dict(reply.detail)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        while block := f.read(1 << 20):
+            h.update(block)
+    return h.hexdigest()
+
+
+def fetch(exo: Exo, name: str, folder: Path, progress: bool = True) -> tuple[Path, int, int]:
+    """Fetch ``name`` into ``folder``: ``(path, bytes in the file, bytes fetched now)``.
+
+    Raises :class:`FetchError` (refused, no answer, a reply that does not fit) or
+    :class:`ValueError` (the file arrived whole but its SHA-256 differs; the part is kept)."""
+    info = exo.ask(wire.RecordingRequest(op="info", name=name))
+    size, digest = int(info["size"]), str(info["sha256"])
+    final, part = folder / name, folder / f"{name}.part"
+    if final.exists():
+        if final.stat().st_size == size and _sha256(final) == digest:
+            return final, size, 0
+        raise FetchError(f"{final} exists and is not the exo's {name}: move it away first")
+    have = part.stat().st_size if part.exists() else 0
+    if have > size:
+        raise FetchError(f"{part} is larger than the exo's {name} ({have} > {size} bytes): it is not a part of it; remove it")
+    fetched = 0
+    bar = ProgressBar(size / 1e6, "MB", f"fetching {name}") if progress else None
+    with part.open("ab") as f:
+        while have < size:
+            d = exo.ask(wire.RecordingRequest(op="chunk", name=name, offset=have, length=wire.MAX_CHUNK_BYTES))
+            try:
+                data = base64.b64decode(str(d["data"]), validate=True)
+            except (KeyError, binascii.Error):
+                raise FetchError("the exo's chunk is not base64 data") from None
+            if int(d.get("offset", -1)) != have or not data or int(d.get("size", -1)) != size:
+                raise FetchError(f"{name} changed on the exo while it was fetched (offset {d.get('offset')}, size {d.get('size')})")
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+            have += len(data)
+            fetched += len(data)
+            if bar is not None:
+                bar.update(round(have / 1e6, 1))
+    if bar is not None:
+        bar.close()
+    got = _sha256(part)
+    if got != digest:
+        raise ValueError(f"{part}: SHA-256 {got[:16]}... is not the exo's {digest[:16]}...: kept for a look; remove it and fetch again")
+    os.replace(part, final)
+    return final, size, fetched
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="exo recording fetch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("name", nargs="?", help="the recording's file name on the exo (see --list)")
+    ap.add_argument("--list", action="store_true", help="list the exo's recordings")
+    ap.add_argument("--to", type=Path, default=Path("."), help="folder to put it in (a study's folder; default: here)")
+    ap.add_argument("--device-id", default="exo1")
+    ap.add_argument("--connect", action="append", default=None, help=f"the daemon's or a router's endpoint (default {DEFAULT_ENDPOINT})")
+    ap.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 file (TLS, user/password)")
+    ap.add_argument("--timeout", type=float, default=10.0, help="s to wait for each answer")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    if args.list == bool(args.name):
+        ap.error("give a recording's NAME to fetch, or --list")
+    if args.name and not wire.RECORDING_NAME.fullmatch(args.name):
+        ap.error(f"{args.name!r} is not a recording's file name (letters, digits, . _ - ending in .mcap; no folders)")
+    if not 0 < args.timeout <= 600:
+        ap.error(f"--timeout must be a number of seconds in (0, 600], got {args.timeout}")
+    if not args.list and not args.to.is_dir():
+        ap.error(f"--to {args.to}: not a folder")
+    try:
+        session = open_zenoh("client", [], args.connect or [DEFAULT_ENDPOINT], False, 3000, args.zenoh_config)
+    except ZenohUnavailable as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
+    try:
+        exo = Exo(session, args.device_id, args.timeout)
+        if args.list:
+            d = exo.ask(wire.RecordingRequest(op="list"))
+            files = list(d.get("files", []))
+            print(f"{len(files)} recording{'s' if len(files) != 1 else ''} on {args.device_id} in {d.get('folder')}")
+            for f in files:
+                note = "  (being recorded now)" if f.get("writing") else ""
+                print(f"  {f['name']}  {int(f['size']) / 1e6:.1f} MB{note}")
+            return 0
+        path, size, fetched = fetch(exo, args.name, args.to, progress=not args.quiet)
+        how = "already here, identical" if fetched == 0 else f"{fetched} bytes fetched" + ("" if fetched == size else ", resumed")
+        print(f"{path.resolve()}: {size} bytes, SHA-256 checked ({how})")
+        return 0
+    except FetchError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 3
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("\nstopped: the part fetched so far is kept; the same command resumes", file=sys.stderr)
+        return 130
+    finally:
+        close_session(session, [])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
