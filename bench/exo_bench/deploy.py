@@ -350,8 +350,13 @@ def main(argv: list[str] | None = None) -> int:
                         venv.create(before_full, with_pip=True)
                         subprocess.run([str(before_full / "bin" / "python"), "-m", "pip", "install", "-q", str(before.src)], check=True)
                     before.figures["control"].append(
-                        control_run([str(before_full / "bin" / "exo")], args.control_s, tmp / f"control-before-{i}",
-                                    before.src / "config", args.rt_priority)  # fmt: skip
+                        control_run(
+                            [str(before_full / "bin" / "exo")],
+                            args.control_s,
+                            tmp / f"control-before-{i}",
+                            before.src / "config",
+                            args.rt_priority,
+                        )  # fmt: skip
                     )
         del after_bin
         if before:

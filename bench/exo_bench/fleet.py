@@ -1,9 +1,9 @@
 """A group walk through Zenoh routers: ``exo bench fleet`` prints its figures.
 
 ``--exos`` light publishers (one Zenoh client session each, all in one process: not daemons)
-publish what an exo publishes, at the remote rate (the remote stream, 5 batches/s of 5
-samples, and status 5/s) or at full rate (30 batches/s of about 7 samples of every column,
-and status 5/s), each payload stamped with its send time. They connect to one router; a
+publish what an exo publishes (one payload per tick for all of them, stamped with its send
+time), at the remote rate (the remote stream, 5 batches/s of 5 samples, and status 5/s) or
+at full rate (30 batches/s of about 7 samples of every column, and status 5/s). They connect to one router; a
 viewer (one client session subscribed to ``exo/*/remote/telemetry`` or ``exo/*/telemetry``
 and ``exo/*/status``) connects to the same router, or, with ``--routers 2``, to a second
 router joined to the first (a clinic's router and a server's).
@@ -98,9 +98,12 @@ class Publishers:
         while not self._stop.is_set():
             rows = _batch(self.columns, self.rows, t0)
             t0 += period
+            # One payload for every exo of the tick (stamped before the first put: a latency
+            # measured from it includes the puts ahead of an exo's, never less than the truth).
+            msg = wire.Telemetry(columns=list(self.columns), rows=rows, clock_t=float(n), clock_wall=time.time())
+            payload = wire.encode(msg, validate=False)
             for dev, tel, st in self.pubs:
-                msg = wire.Telemetry(columns=list(self.columns), rows=rows, clock_t=float(n), clock_wall=time.time())
-                tel.put(wire.encode(msg, validate=False))
+                tel.put(payload)
                 self.sent[dev] += 1
                 if n % status_every == 0:
                     s = wire.Status(dev, "assist", [], "table", None, "", n, 1.02, float(n), True, wearer="walker", cycle_time=1.1)

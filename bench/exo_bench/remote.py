@@ -210,7 +210,10 @@ def run_link(name: str, link: Link, seconds: float, estops: int, stream: str, ou
                 if seen is not None:
                     banners.append(seen - sent)
                 if not _back_to_assist(viewer, k, 30.0):
-                    raise RuntimeError(f"the exo did not assist again within 30 s of an e-stop: {viewer.latest()}")
+                    last = viewer.latest()
+                    stuck = f"the exo did not assist again within 30 s of an e-stop: faults {last[1].faults if last else '?'}"
+                    print(f"  {name}: {stuck}; no more e-stops on this link", flush=True)
+                    break
             outage = _outage(em, viewer, outage_s) if outage_s > 0 else None
         ages_a = np.array(ages) if ages else None
         return RemoteResult(
