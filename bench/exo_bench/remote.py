@@ -161,19 +161,38 @@ class RemoteResult:
         )
 
 
-def run_link(name: str, link: Link, seconds: float, estops: int, stream: str, outage_s: float = 0.0) -> RemoteResult:
+def _start_router(port: int) -> subprocess.Popen:
+    """``exo router`` on ``port``, once it says it runs."""
+    router = subprocess.Popen(
+        [*EXO, "router", "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    said = router.stdout.readline() if router.stdout else ""  # "zenoh router <id> running", once it listens
+    if "running" not in said:
+        router.kill()
+        raise RuntimeError(f"exo router did not start: {said.strip()}")
+    return router
+
+
+def _stop(p: subprocess.Popen | None) -> None:
+    if p is not None and p.poll() is None:
+        p.terminate()
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def run_link(
+    name: str, link: Link, seconds: float, estops: int, stream: str, outage_s: float = 0.0, router_restart: bool = False
+) -> RemoteResult:
     """One link: router, emulator, daemon (client through it), viewer; the figures."""
     rport = _port()
-    router = subprocess.Popen(
-        [*EXO, "router", "--listen", f"tcp/127.0.0.1:{rport}"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
+    router: subprocess.Popen | None = None
     tmp = Path(tempfile.mkdtemp(prefix="exo-remote-"))
     daemon = None
     viewer = None
     try:
-        said = router.stdout.readline() if router.stdout else ""  # "zenoh router <id> running", once it listens
-        if "running" not in said:
-            raise RuntimeError(f"exo router did not start: {said.strip()}")
+        router = _start_router(rport)
         with LinkEmulator(link, ("127.0.0.1", rport)) as em:
             cfg = client_config(tmp, f"tcp/127.0.0.1:{em.port}")
             env = os.environ | {"EXO_CONFIG_DIR": str(cfg), "PYTHONUNBUFFERED": "1"}
@@ -215,6 +234,12 @@ def run_link(name: str, link: Link, seconds: float, estops: int, stream: str, ou
                     print(f"  {name}: {stuck}; no more e-stops on this link", flush=True)
                     break
             outage = _outage(em, viewer, outage_s) if outage_s > 0 else None
+            if router_restart:
+                restarted = time.time()
+                _stop(router)
+                router = _start_router(rport)
+                back = viewer.wait_status(lambda s: True, time.time(), 60.0)
+                outage = (outage or {}) | {"router_restart_status_again_s": None if back is None else back - restarted}
         ages_a = np.array(ages) if ages else None
         return RemoteResult(
             name, up_Bps, down_Bps, replies, banners,
@@ -226,12 +251,7 @@ def run_link(name: str, link: Link, seconds: float, estops: int, stream: str, ou
         if viewer is not None:
             viewer.close()
         for p in (daemon, router):
-            if p is not None and p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            _stop(p)
         shutil.rmtree(tmp, ignore_errors=True)
 
 
@@ -300,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--estops", type=int, default=3, help="e-stops sent by the viewer per link")
     ap.add_argument("--stream", choices=("full", "remote"), default="remote")
     ap.add_argument("--outage", type=float, default=0.0, help="s of link outage after the measurements (0: none)")
+    ap.add_argument("--router-restart", action="store_true", help="then restart the router: how soon status flows again")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
     names = [n.strip() for n in args.links.split(",") if n.strip()]
@@ -309,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     print(f"stream: {args.stream}; {args.seconds:g} s per link, {args.estops} e-stops", flush=True)
     for n in names:
-        r = run_link(n, LINKS[n], args.seconds, args.estops, args.stream, args.outage)
+        r = run_link(n, LINKS[n], args.seconds, args.estops, args.stream, args.outage, args.router_restart)
         print(r.line(), flush=True)
         if r.outage:
             print("  outage:", json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in r.outage.items()}), flush=True)

@@ -11,14 +11,30 @@ from tests.helpers import EXO
 
 
 @pytest.mark.slow
-def test_over_a_saturated_thin_link_the_estop_is_answered_and_an_outage_is_survived(tmp_path):
+def test_over_a_saturated_thin_link_the_estop_is_answered_and_an_outage_and_a_router_restart_are_survived(tmp_path):
     """The viewer asks for the full-rate stream, more than the 256 kbit/s uplink carries: the
     e-stop is still answered and its FAULT still reaches the viewer (status and replies go
     ahead of telemetry). Then the link is cut for 6 s: the exo walks on with nobody hearing
     it, the viewer sees it gone (its liveliness token), and status flows again once the link is
-    back, with nothing restarted."""
+    back, with nothing restarted. Last the router itself restarts: status flows again with
+    neither the exo nor the viewer restarted."""
     out = tmp_path / "remote.json"
-    cmd = [EXO, "bench", "remote", "--links", "150ms-256k", "--stream", "full", "--seconds", "2", "--estops", "1", "--outage", "6"]
+    cmd = [
+        EXO,
+        "bench",
+        "remote",
+        "--links",
+        "150ms-256k",
+        "--stream",
+        "full",
+        "--seconds",
+        "2",
+        "--estops",
+        "1",
+        "--outage",
+        "6",
+        "--router-restart",
+    ]
     res = subprocess.run([*cmd, "--json", str(out)], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "150ms-256k" in res.stdout and "outage:" in res.stdout
@@ -30,6 +46,7 @@ def test_over_a_saturated_thin_link_the_estop_is_answered_and_an_outage_is_survi
     assert o["viewer_saw_offline_after_s"] is not None and o["viewer_saw_offline_after_s"] < 6.0
     assert o["status_again_after_s"] is not None
     assert o["strides_during"] > 0  # it walked (and counted strides) while nobody could hear it
+    assert o["router_restart_status_again_s"] is not None
 
 
 def test_bench_remote_refuses_an_unknown_link():
