@@ -46,6 +46,7 @@ class SessionAnalysis:
     alignment: Alignment | None = None
     emg_muscles: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    name: str = ""  # the recording as the study file names it (relative to the study folder)
 
 
 @dataclass
@@ -89,7 +90,9 @@ def analyse_session(folder: Path, session: StudySession, body_mass_kg: float, m:
         raise InputError(str(err)) from None
     end = st.last_ns / 1e9 if st.last_ns is not None else None
     conds = conditions_from_marks(data[ch.CONDITIONS.topic], end, str(rec))
-    out = SessionAnalysis(rec, st, conds, [ConditionResult(c) for c in conds])
+    conds, dup_warnings = disambiguate(conds)
+    out = SessionAnalysis(rec, st, conds, [ConditionResult(c) for c in conds], name=session.recording)
+    out.warnings += dup_warnings
     if st.truncated:
         out.warnings.append(f"{rec.name} was cut off ({st.problem}): analysed up to its last complete chunk")
     for c in conds:
@@ -149,6 +152,27 @@ def _emg(folder: Path, session: StudySession, m: StudyManifest, out: SessionAnal
             s = condition_stat(t, a, win, use, ph, src)
             if s is not None:
                 r.emg[mu] = s
+
+
+def disambiguate(conds: list[Condition]) -> tuple[list[Condition], list[str]]:
+    """Conditions whose keys repeat (two protocol runs in one recording both mark "No Exo @ 1 m/s
+    (1 of 3)") get "run k" added to their label, in time order; one warning per repeated key."""
+    from collections import Counter
+    from dataclasses import replace
+
+    counts = Counter(c.key for c in conds)
+    seen: Counter[str] = Counter()
+    out, warns = [], []
+    for c in conds:
+        if counts[c.key] > 1:
+            seen[c.key] += 1
+            if seen[c.key] == 1:
+                warns.append(f"{c.key} appears {counts[c.key]} times (several protocol runs in one recording?):"
+                             f" shown as run 1..{counts[c.key]} in time order, and averaged as repeats")  # fmt: skip
+            k = seen[c.key]
+            c = replace(c, label=f"{c.label}, run {k}" if c.label else f"run {k}")
+        out.append(c)
+    return out, warns
 
 
 def analyse_wearer(folder: str | Path, wearer: str) -> WearerAnalysis:

@@ -283,36 +283,64 @@ def recording_parser() -> argparse.ArgumentParser:
 
 
 # --- exo study -------------------------------------------------------------------------------
+def _effects(text: str | None) -> dict[str, float]:
+    """``on_vs_off=0.15,hr_on_vs_off=0`` -> {"on_vs_off": 0.15, "hr_on_vs_off": 0.0} (fractions)."""
+    out = {}
+    for k, v in _kv(text, "--effects").items():
+        try:
+            f = float(v)
+        except ValueError:
+            raise ValueError(f"--effects: {k}={v!r} is not a number (a fraction: 0.15 is 15 %)") from None
+        if not -0.9 <= f <= 0.9:
+            raise ValueError(f"--effects: {k}={f:g} is outside -0.9..0.9 (a fraction: 0.15 is 15 %)")
+        out[k] = f
+    return out
+
+
 def cmd_synth(args: argparse.Namespace, _stop: _Stop) -> int:
-    """Generate a synthetic session for a wearer and add it to the study."""
-    from exo_pbbo.study.manifest import EmgSource, MetabolicSource, StudySession, load_manifest, relative, save_manifest, with_session
-    from exo_pbbo.study.synthetic import SyntheticWearer, generate
-
-    speeds = args.speeds
-    w = SyntheticWearer(args.wearer, args.mass, args.seed)
-    folder = args.study / args.wearer
-    print(f"generating {args.wearer}: {len(speeds)} speeds x No Exo / Assist Off / Assist On, {args.condition_s:g} s each ...", flush=True)
-    bar = ProgressBar(1, "steps", label="synth", stream=sys.stdout)
-
-    def shown(done: int, total: int, what: str) -> None:
-        bar.total = total
-        bar.update(done, what)
-
-    s = generate(folder, w, speeds, args.condition_s, args.break_s, emg_format=args.emg_format, progress=shown)
-    bar.close()
-    m = load_manifest(args.study)
+    """Generate synthetic sessions (one wearer, or ``--subjects N`` of them) and add them to the study."""
     from dataclasses import replace
 
+    import numpy as np
+
+    from exo_pbbo.study.manifest import EmgSource, MetabolicSource, StudySession, load_manifest, relative, save_manifest, with_session
+    from exo_pbbo.study.synthetic import Effects, SyntheticWearer, generate, group_wearers
+
+    fx = Effects().with_values(**_effects(args.effects))
+    speeds = args.speeds
+    if args.subjects is None:
+        wearers = [SyntheticWearer(args.wearer, args.mass, args.seed)]
+    else:
+        wearers = group_wearers(args.wearer, args.subjects, args.seed, args.mass)
+    rng = np.random.default_rng([args.seed, 31])
+    m = load_manifest(args.study)
     if args.steady_s is not None:
         m = replace(m, steady_s=args.steady_s)
-    sess = StudySession(recording=relative(args.study, s.recording),
-                        metabolic=MetabolicSource(file=relative(args.study, s.metabolic), start=s.metabolic_start),
-                        emg=EmgSource(file=relative(args.study, s.emg), columns={"RF": "RF", "BF": "BF"}, footswitch="FS",
-                                      fs_hz=1000.0 if args.emg_format == "csv" else None, time_column=None,
-                                      start=None if args.emg_format == "edf" else "2026-12-16T08:59:30+00:00"),
-                        label="synthetic")  # fmt: skip
-    save_manifest(args.study, with_session(m, args.wearer, sess, args.mass))
-    print(f"wrote {s.recording}, {s.metabolic.name}, {s.emg.name}, {s.hr_payloads.name}; added to {args.study / 'study.yaml'}")
+    for w in wearers:
+        sub_fx = fx if args.subjects is None else fx.jittered(args.effect_sd, rng)
+        folder = args.study / w.name
+        print(f"generating {w.name}: {len(speeds)} speeds x No Exo / Assist Off / Assist On, {args.condition_s:g} s each ...", flush=True)
+        bar = ProgressBar(1, "steps", label="synth", stream=sys.stdout)
+
+        def shown(done: int, total: int, what: str) -> None:
+            bar.total = total
+            bar.update(done, what)
+
+        s = generate(folder, w, speeds, args.condition_s, args.break_s, effects=sub_fx, emg_format=args.emg_format, progress=shown,
+                     sim_hz=args.sim_hz, tau_s=(args.tau_s, args.tau_s) if args.tau_s is not None else (35.0, 30.0))  # fmt: skip
+        bar.close()
+        sess = StudySession(recording=relative(args.study, s.recording),
+                            metabolic=MetabolicSource(file=relative(args.study, s.metabolic), start=s.metabolic_start),
+                            emg=EmgSource(file=relative(args.study, s.emg), columns={"RF": "RF", "BF": "BF"}, footswitch="FS",
+                                          fs_hz=1000.0 if args.emg_format == "csv" else None, time_column=None,
+                                          start=None if args.emg_format == "edf" else "2026-12-16T08:59:30+00:00"),
+                            label="synthetic")  # fmt: skip
+        m = with_session(m, w.name, sess, w.body_mass_kg)
+        save_manifest(args.study, m)
+        print(f"wrote {s.recording}, {s.metabolic.name}, {s.emg.name}, {s.hr_payloads.name}; added to {args.study / 'study.yaml'}")
+    if args.subjects is not None:
+        print("effects put in (group means, % reduction, positive = lower): "
+              + ", ".join(f"{k[0]} {k[1]} vs {k[2]} {v:.1f}" for k, v in fx.expected_reductions().items()))  # fmt: skip
     return 0
 
 
@@ -394,6 +422,41 @@ def cmd_report(args: argparse.Namespace, _stop: _Stop) -> int:
     return 0
 
 
+def cmd_group(args: argparse.Namespace, _stop: _Stop) -> int:
+    """The study's results across wearers: statistics, tidy tables, figures."""
+    from exo_pbbo.study.group import ASSIST_ON, T_TEST, group_stats, p_text
+    from exo_pbbo.study.group_report import write_group_report
+    from exo_pbbo.study.manifest import load_manifest
+
+    m = load_manifest(args.study)
+    bar = ProgressBar(1, "wearers", label="group", stream=sys.stdout)
+
+    def shown(done: int, total: int, what: str) -> None:
+        bar.total = total
+        bar.update(done, what)
+
+    rows, warns = _study_rows(args, shown)
+    bar.close()
+    g = group_stats(rows, m.ci_level, m.alpha)
+    out = args.out or args.study / "reports" / "group"
+    files = write_group_report(g, rows, out, warns)
+    print(f"{len(g.wearers)} wearers; reduction = positive (lower than the baseline)")
+    for c in g.comparisons:
+        if c.condition == ASSIST_ON and c.outcome in ("metabolic_rate", "heart_rate"):
+            speed = "overground" if c.speed_mps is None else f"{c.speed_mps:g} m/s"
+            print(f"  {speed:>10}  {c.outcome:<15} Assist On vs {c.baseline:<10} reduction {c.mean_pct:6.1f} %"
+                  f" [{c.ci_pct[0]:.1f}, {c.ci_pct[1]:.1f}]  n={c.n}  {T_TEST} {p_text(c.p_t_holm)} (Holm)")  # fmt: skip
+    print(f"report: {out / 'group.md'} ({len(files)} files{f', {len(warns)} warnings' if warns else ''})")
+    return 0
+
+
+def _study_rows(args: argparse.Namespace, progress: Any) -> tuple[list[Any], list[str]]:
+    from exo_pbbo.study.tidy import study_rows
+
+    wearers = [w.strip() for w in args.wearers.split(",") if w.strip()] if args.wearers else None
+    return study_rows(args.study, wearers, progress)
+
+
 def study_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="exo study", description="A study's outcomes: add each session's files, then report per wearer.")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -411,6 +474,12 @@ def study_parser() -> argparse.ArgumentParser:
     syn.add_argument("--mass", type=_body_mass, default=72.0, help="kg")
     syn.add_argument("--seed", type=seed_arg, default=1, help="the synthetic recordings' generator")
     syn.add_argument("--emg-format", choices=["edf", "csv"], default="edf")
+    syn.add_argument("--subjects", type=integer(ge=1, le=200), default=None,
+                     help="make this many wearers WEARER01.. who differ (mass, cost, heart rate, EMG, their effects)")
+    syn.add_argument("--effects", default=None, help="fractions put in, e.g. on_vs_off=0.15,hr_on_vs_off=0,emg_on_vs_off_BF=0.1")
+    syn.add_argument("--effect-sd", type=number(ge=0, le=0.5), default=0.03, help="with --subjects: SD of each subject's effects (fraction)")
+    syn.add_argument("--sim-hz", type=number(ge=100, le=2000, unit="Hz"), default=500.0, help=argparse.SUPPRESS)
+    syn.add_argument("--tau-s", type=number(gt=0, le=300, unit="s"), default=None, help=argparse.SUPPRESS)
     syn.set_defaults(func=cmd_synth)
     add = sub.add_parser("add", help="add a session (recording, metabolic CSV, EMG) or the body mass of a wearer; files are checked first")
     add.add_argument("wearer", type=_wearer)
@@ -438,6 +507,11 @@ def study_parser() -> argparse.ArgumentParser:
     folder(rep)
     rep.add_argument("--out", type=output_folder, default=None, help="folder (default <study>/reports/<wearer>)")
     rep.set_defaults(func=cmd_report)
+    grp = sub.add_parser("group", help="the study across wearers: mean, SD, CI, paired tests, tidy tables and figures")
+    folder(grp)
+    grp.add_argument("--wearers", default=None, help="comma-separated (default: every wearer of the study)")
+    grp.add_argument("--out", type=output_folder, default=None, help="folder (default <study>/reports/group)")
+    grp.set_defaults(func=cmd_group)
     return ap
 
 

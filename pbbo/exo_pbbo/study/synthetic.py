@@ -78,26 +78,79 @@ class Effects:
         return out
 
 
+    def with_values(self, **fractions: float) -> Effects:
+        """These effects with some fractions replaced: ``on_vs_off=0.1``, ``emg_on_vs_off_RF=0`` (one muscle)."""
+        from dataclasses import replace
+
+        plain = {k: v for k, v in fractions.items() if not k.startswith(("emg_on_vs_off_", "emg_off_vs_noexo_"))}
+        unknown = set(plain) - set(EFFECT_KEYS)
+        if unknown:
+            raise ValueError(f"effect {sorted(unknown)[0]!r}: not an effect (effects: {', '.join(EFFECT_KEYS)}, emg_on_vs_off_<muscle>)")
+        fx = replace(self, **{k: float(v) for k, v in plain.items() if k not in ("emg_on_vs_off", "emg_off_vs_noexo")})
+        emg_on, emg_off = dict(fx.emg_on_vs_off), dict(fx.emg_off_vs_noexo)
+        for k, v in fractions.items():
+            if k == "emg_on_vs_off":
+                emg_on = {m: float(v) for m in emg_on}
+            elif k == "emg_off_vs_noexo":
+                emg_off = {m: float(v) for m in emg_off}
+            elif k.startswith("emg_on_vs_off_") or k.startswith("emg_off_vs_noexo_"):
+                target = emg_on if k.startswith("emg_on_vs_off_") else emg_off
+                mu = k.rsplit("_", 1)[1]
+                if mu not in MUSCLES:
+                    raise ValueError(f"effect {k!r}: no muscle {mu!r} (muscles: {', '.join(MUSCLES)})")
+                target[mu] = float(v)
+        return replace(fx, emg_on_vs_off=emg_on, emg_off_vs_noexo=emg_off)
+
+    def jittered(self, sd: float, rng: np.random.Generator) -> Effects:
+        """One subject's effects: each fraction plus a normal deviate of SD ``sd`` (the group's
+        mean effect is this one's: :meth:`expected_reductions` holds for the population)."""
+
+        def j(v: float) -> float:
+            return float(v + sd * rng.standard_normal())
+
+        return Effects(j(self.off_vs_noexo), j(self.on_vs_off), j(self.hr_off_vs_noexo), j(self.hr_on_vs_off),
+                       {m: j(v) for m, v in self.emg_off_vs_noexo.items()}, {m: j(v) for m, v in self.emg_on_vs_off.items()})  # fmt: skip
+
+
+#: the effects ``Effects.with_values`` takes (fractions; the two emg ones set every muscle)
+EFFECT_KEYS = ("off_vs_noexo", "on_vs_off", "hr_off_vs_noexo", "hr_on_vs_off", "emg_off_vs_noexo", "emg_on_vs_off")
+
+
 @dataclass(frozen=True)
 class SyntheticWearer:
     name: str = "SYN01"
     body_mass_kg: float = 72.0
     seed: int = 1
+    metabolic_scale: float = 1.0  # this subject's walking cost relative to the typical one
+    hr_offset_bpm: float = 0.0  # bpm, this subject's heart rate above the typical one
+    emg_scale: float = 1.0  # this subject's EMG amplitude relative to the typical one (electrodes, skin)
 
     def __post_init__(self) -> None:
         check_seed(self.seed)  # before a folder is made for it
 
     def metabolic_noexo(self, v: float) -> float:
         """W/kg walking without the exo at ``v`` m/s (the paper's 4.9 / 6.0 / 6.8 at 0.6 / 1.0 / 1.4)."""
-        return 3.75 + 2.25 * v
+        return (3.75 + 2.25 * v) * self.metabolic_scale
 
     def hr_noexo(self, v: float) -> float:
         """bpm walking without the exo."""
-        return 82.0 + 22.0 * v
+        return 82.0 + 22.0 * v + self.hr_offset_bpm
 
     def emg_amplitude(self, muscle: str, v: float) -> float:
         """uV, burst amplitude without the exo."""
-        return {"RF": 90.0, "BF": 70.0}[muscle] * (0.7 + 0.5 * v)
+        return {"RF": 90.0, "BF": 70.0}[muscle] * (0.7 + 0.5 * v) * self.emg_scale
+
+
+def group_wearers(prefix: str, n: int, seed: int, mass_kg: float = 72.0) -> list[SyntheticWearer]:
+    """``n`` subjects ``<prefix>01``.. who differ as healthy adults do: body mass (SD 8 kg around
+    ``mass_kg``), walking cost (SD 12 %), heart rate (SD 8 bpm), EMG amplitude (SD 25 %)."""
+    rng = np.random.default_rng([check_seed(seed), 30])
+    out = []
+    for i in range(n):
+        out.append(SyntheticWearer(f"{prefix}{i + 1:02d}", float(np.clip(mass_kg + 8.0 * rng.standard_normal(), 40.0, 140.0)),
+                                   int(rng.integers(1 << 31)), float(math.exp(0.12 * rng.standard_normal())),
+                                   float(8.0 * rng.standard_normal()), float(math.exp(0.25 * rng.standard_normal()))))  # fmt: skip
+    return out
 
 
 REST_W_KG = 1.4
@@ -150,12 +203,14 @@ def generate(
     emg_fs: float = 1000.0,
     emg_clock_error_s: float = 0.120,
     sim_hz: float = 500.0,
+    tau_s: tuple[float, float] = (35.0, 30.0),
     conditions: tuple[str, ...] = ("No Exo", "Assist Off", "Assist On"),
     progress: Callable[[int, int, str], None] | None = None,
 ) -> SyntheticStudy:
     """Write one wearer's synthetic session into ``folder`` (see the module's docstring);
     ``progress(done, total, what)`` after each step (each condition walked, then the heart
-    rate, the metabolic cart and the EMG)."""
+    rate, the metabolic cart and the EMG). ``tau_s``: s, the first-order kinetics of gas
+    exchange and of heart rate."""
     w = wearer or SyntheticWearer()
     fx = effects or Effects()
     folder = Path(folder)
@@ -191,7 +246,7 @@ def generate(
             rec.record(wire.ConditionMark(condition=seg.condition, edge="end", t_wall=t0 + seg.end, wearer=w.name,
                                           speed_mps=seg.speed), t0 + seg.end, seg.end)  # fmt: skip
             step(f"{seg.condition} at {seg.speed:g} m/s walked")
-        payloads = _heart_rate(rec, segs, w, fx, t0, t_end, rng)
+        payloads = _heart_rate(rec, segs, w, fx, t0, t_end, rng, tau_s[1])
         step("heart rate")
     hr_path = folder / "hr-payloads.txt"
     write_payloads(hr_path, payloads)
@@ -199,7 +254,7 @@ def generate(
     # --- metabolic ---------------------------------------------------------------------------
     met_zero = 0.0 - 45.0  # the cart was started 45 s before T0
     met_path = folder / "metabolic.csv"
-    _metabolic(met_path, segs, w, fx, met_zero, t_end, rng)
+    _metabolic(met_path, segs, w, fx, met_zero, t_end, rng, tau_s[0])
     step("metabolic cart")
     met_start = (T0 + dt.timedelta(seconds=met_zero)).isoformat()
 
@@ -285,11 +340,11 @@ def _first_order(target: np.ndarray, dt_: float, tau: float, start: float) -> np
 
 
 def _heart_rate(rec: Recorder, segs: list[Segment], w: SyntheticWearer, fx: Effects, t0: float, t_end: float,
-                rng: np.random.Generator) -> list[tuple[float, bytes]]:  # fmt: skip
+                rng: np.random.Generator, tau_s: float = 30.0) -> list[tuple[float, bytes]]:  # fmt: skip
     """One notification a second (RR intervals of the beats in it); recorded, and returned as payloads."""
     conds = {(s.condition, s.speed): w.hr_noexo(s.speed) * fx.factor("hr", s.condition) for s in segs if s.kind == "walk"}
     t = np.arange(0.0, t_end, 0.1)
-    hr = _first_order(_target(segs, t, conds, REST_BPM), 0.1, 30.0, REST_BPM)
+    hr = _first_order(_target(segs, t, conds, REST_BPM + w.hr_offset_bpm), 0.1, tau_s, REST_BPM + w.hr_offset_bpm)
     payloads: list[tuple[float, bytes]] = []
     beat, energy = 0.0, 0.0
     for k, ts in enumerate(np.arange(1.0, t_end, 1.0)):
@@ -311,10 +366,10 @@ def _heart_rate(rec: Recorder, segs: list[Segment], w: SyntheticWearer, fx: Effe
 
 
 def _metabolic(path: Path, segs: list[Segment], w: SyntheticWearer, fx: Effects, zero: float, t_end: float,
-               rng: np.random.Generator) -> None:  # fmt: skip
+               rng: np.random.Generator, tau_s: float = 35.0) -> None:  # fmt: skip
     conds = {(s.condition, s.speed): w.metabolic_noexo(s.speed) * fx.factor("met", s.condition) for s in segs if s.kind == "walk"}
     t = np.arange(zero, t_end, 0.1)
-    p = _first_order(_target(segs, t, conds, REST_W_KG), 0.1, 35.0, REST_W_KG)
+    p = _first_order(_target(segs, t, conds, REST_W_KG), 0.1, tau_s, REST_W_KG)
     lines = ["COSMED K5 (synthetic export),,,,,,", f"Subject,{w.name},,,,,", f"Body mass kg,{w.body_mass_kg},,,,,",
              f"Test start,{(T0 + dt.timedelta(seconds=zero)).isoformat()},,,,,", ",,,,,,", "t,Rf,VE,VO2,VCO2,RQ,HR"]  # fmt: skip
     tb = zero + 2.0
