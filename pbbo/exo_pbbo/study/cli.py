@@ -322,7 +322,7 @@ def cmd_synth(args: argparse.Namespace, _stop: _Stop) -> int:
         print(f"generating {w.name}: {len(speeds)} speeds x No Exo / Assist Off / Assist On, {args.condition_s:g} s each ...", flush=True)
         bar = ProgressBar(1, "steps", label="synth", stream=sys.stdout)
 
-        def shown(done: int, total: int, what: str) -> None:
+        def shown(done: int, total: int, what: str, bar: ProgressBar = bar) -> None:
             bar.total = total
             bar.update(done, what)
 
@@ -474,10 +474,14 @@ def study_parser() -> argparse.ArgumentParser:
     syn.add_argument("--mass", type=_body_mass, default=72.0, help="kg")
     syn.add_argument("--seed", type=seed_arg, default=1, help="the synthetic recordings' generator")
     syn.add_argument("--emg-format", choices=["edf", "csv"], default="edf")
-    syn.add_argument("--subjects", type=integer(ge=1, le=200), default=None,
-                     help="make this many wearers WEARER01.. who differ (mass, cost, heart rate, EMG, their effects)")
+    syn.add_argument(
+        "--subjects",
+        type=integer(ge=1, le=200),
+        default=None,
+        help="make this many wearers WEARER01.. who differ (mass, cost, heart rate, EMG, their effects)",
+    )
     syn.add_argument("--effects", default=None, help="fractions put in, e.g. on_vs_off=0.15,hr_on_vs_off=0,emg_on_vs_off_BF=0.1")
-    syn.add_argument("--effect-sd", type=number(ge=0, le=0.5), default=0.03, help="with --subjects: SD of each subject's effects (fraction)")
+    syn.add_argument("--effect-sd", type=number(ge=0, le=0.5), default=0.03, help="with --subjects: SD of each subject's effects")
     syn.add_argument("--sim-hz", type=number(ge=100, le=2000, unit="Hz"), default=500.0, help=argparse.SUPPRESS)
     syn.add_argument("--tau-s", type=number(gt=0, le=300, unit="s"), default=None, help=argparse.SUPPRESS)
     syn.set_defaults(func=cmd_synth)

@@ -144,29 +144,29 @@ def group_stats(rows: list[Row], ci_level: float = 0.95, alpha: float = 0.05) ->
     means = subject_means(rows)
     wearers = sorted({r.wearer for r in rows})
     cells: dict[tuple[str, float | None, str], dict[str, float]] = {}
-    for (who, outcome, speed, cond), v in means.items():
-        cells.setdefault((outcome, speed, cond), {})[who] = v
+    for (who, outcome, speed, cond), value in means.items():
+        cells.setdefault((outcome, speed, cond), {})[who] = value
     desc = []
     for (outcome, speed, cond), vals in sorted(cells.items(), key=lambda kv: (kv[0][0], _speed_key(kv[0][1]), ORDER.get(kv[0][2], 9))):
-        x = np.array([vals[w] for w in sorted(vals)])
-        m, sd, ci = mean_ci(x, ci_level)
-        desc.append(Descriptive(outcome, unit_of(outcome), speed, cond, len(x), m, sd, ci, dict(sorted(vals.items()))))
+        y = np.array([vals[w] for w in sorted(vals)])
+        m, sd, ci = mean_ci(y, ci_level)
+        desc.append(Descriptive(outcome, unit_of(outcome), speed, cond, len(y), m, sd, ci, dict(sorted(vals.items()))))
     comps = []
     for (outcome, speed, cond), vals in sorted(cells.items(), key=lambda kv: (kv[0][0], _speed_key(kv[0][1]), ORDER.get(kv[0][2], 9))):
         for base in BASELINES:
             if cond == NO_EXO or cond == base or (outcome, speed, base) not in cells:
                 continue
             bvals = cells[(outcome, speed, base)]
-            who = sorted(w for w in vals if w in bvals and bvals[w] != 0)
-            if not who:
+            pairs = sorted(w for w in vals if w in bvals and bvals[w] != 0)
+            if not pairs:
                 continue
-            b = np.array([bvals[w] for w in who])
-            v = np.array([vals[w] for w in who])
-            pct = 100.0 * (b - v) / b
+            b = np.array([bvals[w] for w in pairs])
+            x = np.array([vals[w] for w in pairs])
+            pct = 100.0 * (b - x) / b
             m, sd, ci = mean_ci(pct, ci_level)
-            d_z, p_t, p_w = paired_tests(b, v)
-            comps.append(Comparison(outcome, unit_of(outcome), speed, cond, base, len(who), dict(zip(who, pct.tolist())), m, sd, ci,
-                                    float(np.mean(b - v)), d_z, p_t, p_w))  # fmt: skip
+            d_z, p_t, p_w = paired_tests(b, x)
+            comps.append(Comparison(outcome, unit_of(outcome), speed, cond, base, len(pairs), dict(zip(pairs, pct.tolist())), m, sd, ci,
+                                    float(np.mean(b - x)), d_z, p_t, p_w))  # fmt: skip
     return GroupResult(desc, _holm_by_family(comps), wearers, ci_level, alpha)
 
 

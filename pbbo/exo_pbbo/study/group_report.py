@@ -31,7 +31,8 @@ from exo_pbbo.study.tidy import Row, write_long_csv, write_long_parquet, write_w
 
 SIGN = ("Sign convention: **reduction = positive**. A reduction is 100 (baseline - value) / baseline %, per subject"
         " against the same subject's baseline at the same speed; 15 % means 15 % lower than the baseline, -5 % means 5 % higher."
-        " Cohen's d_z is the mean of the paired differences (baseline - value) over their SD, so it is positive for a reduction too.")  # fmt: skip
+        " Cohen's d_z is the mean of the paired differences (baseline - value) over their SD:"
+        " positive for a reduction too.")  # fmt: skip
 
 #: the fraction of a panel's height each reduction label takes (above every whisker and point)
 LABEL_BAND = 0.13
@@ -46,7 +47,7 @@ def title(outcome: str) -> str:
     for fam, what in (("emg_rms_", "RMS EMG (mean A_t)"), ("emg_peak_", "peak excitation"), ("emg_integral_", "excitation integral")):
         if outcome.startswith(fam):
             unit = "uV %" if fam == "emg_integral_" else "uV"
-            return f"{outcome[len(fam):]} {what} ({unit})"
+            return f"{outcome[len(fam) :]} {what} ({unit})"
     return outcome
 
 
@@ -266,4 +267,3 @@ def _panel(ax: Any, g: GroupResult, outcome: str, speed: float | None, ylabel: s
     ax.set_title(_speed_label(speed), fontsize=9)
     if ylabel:
         ax.set_ylabel(ylabel, fontsize=8)
-

@@ -30,6 +30,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -77,7 +78,6 @@ class Effects:
                     out[(name, cond, base)] = 100.0 * (1 - self.factor(measure, cond, mu) / self.factor(measure, base, mu))
         return out
 
-
     def with_values(self, **fractions: float) -> Effects:
         """These effects with some fractions replaced: ``on_vs_off=0.1``, ``emg_on_vs_off_RF=0`` (one muscle)."""
         from dataclasses import replace
@@ -86,7 +86,8 @@ class Effects:
         unknown = set(plain) - set(EFFECT_KEYS)
         if unknown:
             raise ValueError(f"effect {sorted(unknown)[0]!r}: not an effect (effects: {', '.join(EFFECT_KEYS)}, emg_on_vs_off_<muscle>)")
-        fx = replace(self, **{k: float(v) for k, v in plain.items() if k not in ("emg_on_vs_off", "emg_off_vs_noexo")})
+        scalars: dict[str, Any] = {k: float(v) for k, v in plain.items() if k not in ("emg_on_vs_off", "emg_off_vs_noexo")}
+        fx = replace(self, **scalars)
         emg_on, emg_off = dict(fx.emg_on_vs_off), dict(fx.emg_off_vs_noexo)
         for k, v in fractions.items():
             if k == "emg_on_vs_off":
@@ -225,6 +226,7 @@ def generate(
         done += 1
         if progress is not None:
             progress(done, steps, what)
+
     t_end = segs[-1].end
     t0 = T0.timestamp()
     cfg = load_exo_config()
