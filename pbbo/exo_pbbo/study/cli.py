@@ -416,7 +416,7 @@ def cmd_report(args: argparse.Namespace, _stop: _Stop) -> int:
     for r in reductions(wa.results):
         if r.condition == "Assist On" and ("metabolic" in r.measure or "heart" in r.measure or "mean A_t" in r.measure):
             speed = "overground" if r.speed_mps is None else f"{r.speed_mps:g} m/s"
-            print(f"  {speed:>10}  {r.measure:<24} Assist On vs {r.baseline:<10} {r.pct:+6.1f} %")
+            print(f"  {speed:>10}  {r.measure:<24} Assist On vs {r.baseline:<10} reduction {r.pct:6.1f} %")
     warns = sum(len(s.warnings) for s in wa.sessions)
     print(f"report: {out / 'summary.md'} ({len(files)} files{f', {warns} warnings' if warns else ''})")
     return 0

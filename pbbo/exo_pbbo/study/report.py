@@ -24,6 +24,10 @@ import numpy as np
 
 from exo_pbbo.study.analysis import BASELINES, ConditionResult, WearerAnalysis, grouped, recording_date, reductions
 from exo_pbbo.study.emg import PHASES
+from exo_pbbo.study.markdown import table
+
+#: the sign convention of every reduction in the study's tables and figures, said once per report
+SIGN_SHORT = "Reduction = positive: 100 (baseline - value) / baseline %, against the baseline at the same speed (-5 means 5 % higher)."
 
 COLOURS = {"No Exo": "#7f7f7f", "Assist Off": "#1f77b4", "Assist On": "#d62728"}
 ORDER = {"No Exo": 0, "Assist Off": 1, "Assist On": 2}
@@ -75,33 +79,37 @@ def _fmt(v: float | None, digits: int = 2) -> str:
 
 def _conditions_csv(wa: WearerAnalysis, path: Path) -> Path:
     muscles = sorted({m for r in wa.results for m in r.emg})
-    head = ["speed_mps", "condition", "start_utc_s", "duration_s", "metabolic_w_kg", "metabolic_sd", "breaths", "heart_rate_bpm",
-            "heart_rate_sd", "beats_notified"]  # fmt: skip
+    head = ["wearer", "session", "speed_mps", "condition", "label", "start_utc_s", "duration_s", "metabolic_w_kg", "metabolic_sd",
+            "breaths", "heart_rate_bpm", "heart_rate_sd", "beats_notified"]  # fmt: skip
     for m in muscles:
         head += [f"{m}_mean_at_uv", f"{m}_sd_uv", f"{m}_cycles", f"{m}_peak_uv", f"{m}_integral_uv_pct", f"{m}_cycles_from"]
     with path.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(head)
-        for r in wa.results:
-            c = r.condition
-            row = [c.speed_mps, c.name, f"{c.start:.3f}", f"{c.duration_s:.1f}"]
-            row += [_fmt(r.metabolic.mean, 4), _fmt(r.metabolic.sd, 4), r.metabolic.n] if r.metabolic else ["", "", ""]
-            row += [_fmt(r.heart_rate.mean), _fmt(r.heart_rate.sd), r.heart_rate.n] if r.heart_rate else ["", "", ""]
-            for m in muscles:
-                e = r.emg.get(m)
-                row += [_fmt(e.mean_at), _fmt(e.sd_at), e.cycles, _fmt(e.peak), _fmt(e.integral, 1), e.events] if e else [""] * 6
-            w.writerow(row)
+        for s in wa.sessions:
+            for r in s.results:
+                w.writerow([wa.wearer, s.name or s.recording.name] + _condition_row(r, muscles))
     return path
+
+
+def _condition_row(r: ConditionResult, muscles: list[str]) -> list[object]:
+    c = r.condition
+    row: list[object] = [c.speed_mps, c.name, c.label, f"{c.start:.3f}", f"{c.duration_s:.1f}"]
+    row += [_fmt(r.metabolic.mean, 4), _fmt(r.metabolic.sd, 4), r.metabolic.n] if r.metabolic else ["", "", ""]
+    row += [_fmt(r.heart_rate.mean), _fmt(r.heart_rate.sd), r.heart_rate.n] if r.heart_rate else ["", "", ""]
+    for m in muscles:
+        e = r.emg.get(m)
+        row += [_fmt(e.mean_at), _fmt(e.sd_at), e.cycles, _fmt(e.peak), _fmt(e.integral, 1), e.events] if e else [""] * 6
+    return row
 
 
 def _reductions_csv(wa: WearerAnalysis, path: Path) -> Path:
     with path.open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["speed_mps", "measure", "condition", "baseline", "value", "baseline_value", "reduction_pct"])
+        w.writerow(["wearer", "speed_mps", "measure", "condition", "baseline", "value", "baseline_value", "reduction_pct"])
         for red in reductions(wa.results):
-            w.writerow(
-                [red.speed_mps, red.measure, red.condition, red.baseline, f"{red.value:.4f}", f"{red.baseline_value:.4f}", f"{red.pct:.2f}"]
-            )
+            w.writerow([wa.wearer, red.speed_mps, red.measure, red.condition, red.baseline, f"{red.value:.4f}",
+                        f"{red.baseline_value:.4f}", f"{red.pct:.2f}"])  # fmt: skip
     return path
 
 
@@ -129,7 +137,7 @@ def _bar_panel(ax, wa: WearerAnalysis, get, ylabel: str, title: str) -> bool:  #
             x = i + (j - (len(names) - 1) / 2) * width
             dy = 0.04 * ax.get_ylim()[1]
             k = BASELINES.index(red.baseline)
-            ax.text(x, red.value + (1.6 + 1.3 * k) * dy, f"-{red.pct:.1f}% vs {red.baseline}", ha="center", fontsize=7)
+            ax.text(x, red.value + (1.6 + 1.3 * k) * dy, f"reduction {red.pct:.1f} % vs {red.baseline}", ha="center", fontsize=7)
     ax.set_xticks(range(len(speeds)), [_speed_label(v) for v in speeds])
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -253,21 +261,21 @@ def _summary(wa: WearerAnalysis, path: Path, figs: list[Path]) -> Path:
         st = s.read
         how = "complete" if st.complete else ("cut off: read to its last complete chunk" if st.truncated else "not closed")
         lines.append(f"- recording `{s.recording}` ({recording_date(s)}, {st.messages} messages, {how}); {len(s.conditions)} conditions")
-    lines += ["", "## Steady state per condition", "", "| speed | condition | duration s | metabolic W/kg | heart rate bpm | " + " | ".join(
-        f"{m} A_t uV" for m in sorted({m for r in wa.results for m in r.emg})) + " |"]  # fmt: skip
     muscles = sorted({m for r in wa.results for m in r.emg})
-    lines.append("|" + "---|" * (5 + len(muscles)))
+    rows = []
     for r in wa.results:
         c = r.condition
         met = f"{r.metabolic.mean:.2f} ± {r.metabolic.sd:.2f} ({r.metabolic.n} breaths)" if r.metabolic else "-"
         hr = f"{r.heart_rate.mean:.1f} ± {r.heart_rate.sd:.1f}" if r.heart_rate else "-"
         emg = [f"{r.emg[m].mean_at:.1f} ± {r.emg[m].sd_at:.1f}" + (f" ({r.emg[m].cycles} cycles)" if r.emg[m].cycles else "")
                if m in r.emg else "-" for m in muscles]  # fmt: skip
-        lines.append(f"| {_speed_label(c.speed_mps)} | {c.name} | {c.duration_s:.0f} | {met} | {hr} | " + " | ".join(emg) + " |")
+        rows.append([_speed_label(c.speed_mps), c.name + (f" ({c.label})" if c.label else ""), f"{c.duration_s:.0f}", met, hr] + emg)
+    head = ["speed", "condition", "duration s", "metabolic W/kg", "heart rate bpm"] + [f"{m} A_t uV" for m in muscles]
+    lines += ["", "## Steady state per condition", ""] + table(head, rows, right=[2])
     reds = reductions(wa.results)
-    lines += ["", "## Reductions", "", "Positive: lower than the baseline at the same speed.", "",
-              "| speed | measure | condition | vs | reduction % |", "|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {_speed_label(r.speed_mps)} | {r.measure} | {r.condition} | {r.baseline} | {r.pct:+.1f} |" for r in reds]
+    lines += ["", "## Reductions", "", f"{SIGN_SHORT}", ""]
+    lines += table(["speed", "measure", "condition", "vs", "reduction %"],
+                   [[_speed_label(r.speed_mps), r.measure, r.condition, r.baseline, f"{r.pct:.1f}"] for r in reds], right=[4])  # fmt: skip
     for s in wa.sessions:
         if s.alignment is not None:
             lines += ["", f"## EMG alignment ({s.recording.name})", ""] + [f"- {x}" for x in s.alignment.lines()]

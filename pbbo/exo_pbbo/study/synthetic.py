@@ -414,7 +414,9 @@ def _emg(path: Path, segs: list[Segment], w: SyntheticWearer, fx: Effects, heel:
         sel = (t >= s.start) & (t < s.end)
         walking |= sel
         h = hs[(hs >= s.start - 3) & (hs <= s.end + 3)]
-        if len(h) >= 2:
+        if len(h) >= 2:  # the cycles before the first and after the last strike go on at the period of their neighbour
+            k = np.arange(1.0, 4.0)
+            h = np.concatenate([h[0] - (h[1] - h[0]) * k[::-1], h, h[-1] + (h[-1] - h[-2]) * k])
             phase[sel] = (np.interp(t[sel], h, 100.0 * np.arange(len(h)), left=np.nan, right=np.nan)) % 100.0
         for m in MUSCLES:
             amp[m][sel] = w.emg_amplitude(m, s.speed) * fx.factor("emg", s.condition, m)
@@ -438,3 +440,50 @@ def _emg(path: Path, segs: list[Segment], w: SyntheticWearer, fx: Effects, heel:
         cols = ["time"] + [s.label for s in signals]
         data = np.column_stack([np.arange(len(t)) / fs] + [s.data for s in signals])
         np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.4f")
+
+
+# --- the paper's group -----------------------------------------------------------------------
+#: the paper's participants (Table: subject information): name -> body mass, kg
+PAPER_WEARERS = {"AB01": 77.6, "AB02": 76.0, "AB03": 72.0, "AB04": 60.2, "AB05": 74.5}
+#: m/s, the treadmill speeds of the paper's metabolic and heart-rate figure
+PAPER_SPEEDS = (0.6, 1.0, 1.4)
+#: W/kg, mean and SD across subjects at each speed, as the paper reports them
+PAPER_METABOLIC = {"No Exo": ((4.9, 0.7), (6.0, 1.2), (6.8, 0.9)), "Assist On": ((4.5, 0.3), (5.5, 0.1), (5.9, 0.0))}
+#: %, the paper's reductions of Assist On against Assist Off (metabolic rate, heart rate) and of heart rate against No Exo
+PAPER_REDUCTION_VS_OFF = {"metabolic_rate": (14.5, 14.6, 15.4), "heart_rate": (6.3, 6.8, 7.6)}
+PAPER_HR_REDUCTION_VS_NOEXO = (4.4, 3.4, 8.8)
+#: bpm, No Exo heart rate (mean, SD) per speed: the paper gives only reductions, these are assumed
+PAPER_HR_NOEXO_ASSUMED = ((100.0, 8.0), (108.0, 8.0), (118.0, 8.0))
+
+
+def _exact(mean: float, sd: float, z: np.ndarray) -> np.ndarray:
+    """Values whose sample mean and SD (ddof 1) are exactly ``mean`` and ``sd``."""
+    return mean + sd * z
+
+
+def paper_group(seed: int = 1) -> list[Any]:
+    """The long table of a group built from the paper's reported means and SDs: five subjects
+    (AB01-AB05) at three speeds whose mean +- SD across subjects are the paper's (metabolic
+    rate No Exo and Assist On as reported; Assist Off's mean from the reported reduction
+    against it, its SD No Exo's; heart rate from the reported reductions on the assumed No Exo
+    values :data:`PAPER_HR_NOEXO_ASSUMED`). Each subject keeps one rank in every condition."""
+    from exo_pbbo.study.tidy import Row
+
+    rng = np.random.default_rng([check_seed(seed), 32])
+    names = list(PAPER_WEARERS)
+    rows: list[Row] = []
+    for i, v in enumerate(PAPER_SPEEDS):
+        z = rng.standard_normal(len(names))
+        z = (z - z.mean()) / z.std(ddof=1)
+        (m0, s0), (m_on, s_on) = PAPER_METABOLIC["No Exo"][i], PAPER_METABOLIC["Assist On"][i]
+        met = {"No Exo": _exact(m0, s0, z), "Assist On": _exact(m_on, s_on, z),
+               "Assist Off": _exact(m_on / (1 - PAPER_REDUCTION_VS_OFF["metabolic_rate"][i] / 100), s0, z)}  # fmt: skip
+        h0, hs = PAPER_HR_NOEXO_ASSUMED[i]
+        h_on = h0 * (1 - PAPER_HR_REDUCTION_VS_NOEXO[i] / 100)
+        hr = {"No Exo": _exact(h0, hs, z), "Assist On": _exact(h_on, 0.8 * hs, z),
+              "Assist Off": _exact(h_on / (1 - PAPER_REDUCTION_VS_OFF["heart_rate"][i] / 100), hs, z)}  # fmt: skip
+        for outcome, unit, vals in (("metabolic_rate", "W/kg", met), ("heart_rate", "bpm", hr)):
+            for cond in ("No Exo", "Assist Off", "Assist On"):
+                for k, who in enumerate(names):
+                    rows.append(Row(who, "paper", cond, v, 1, outcome, float(vals[cond][k]), unit))
+    return rows
