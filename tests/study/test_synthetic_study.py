@@ -7,6 +7,7 @@ found by the foot switch within 25 ms of the truth (the exo's gait detector fire
 ms after its nominal 25 % phase).
 """
 
+import csv
 import subprocess
 
 import pytest
@@ -16,6 +17,7 @@ from exo_pbbo.study.manifest import EmgSource, MetabolicSource, StudyManifest, S
 from exo_pbbo.study.report import write_report
 from exo_pbbo.study.synthetic import SyntheticWearer, generate
 from tests.helpers import EXO
+from tests.study.markdown_tables import tables
 
 TOL = {"met": 2.5, "hr": 1.0, "RF": 3.0, "BF": 3.0}
 
@@ -105,6 +107,10 @@ def test_the_report_writes_every_figure_from_the_recorded_data(study, tmp_path):
             "timeline.png"} <= names  # fmt: skip
     text = (tmp_path / "report" / "summary.md").read_text()
     assert "Assist On" in text and "EMG clock offset applied" in text and "![emg_cycle](emg_cycle.png)" in text
+    assert len(tables(text)) == 2 and text.count("Reduction = positive") == 1  # valid Markdown; the sign convention said once
+    with (tmp_path / "report" / "conditions.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r["wearer"] for r in rows} == {"SYN01"} and len(rows) == 3
     for f in files:
         if f.suffix == ".png":
             assert f.stat().st_size > 10_000

@@ -424,18 +424,21 @@ def cmd_report(args: argparse.Namespace, _stop: _Stop) -> int:
 
 def cmd_group(args: argparse.Namespace, _stop: _Stop) -> int:
     """The study's results across wearers: statistics, tidy tables, figures."""
-    from exo_pbbo.study.group import ASSIST_ON, T_TEST, group_stats, p_text
-    from exo_pbbo.study.group_report import write_group_report
-    from exo_pbbo.study.manifest import load_manifest
+    from exo_pbbo.study.manifest import chosen_wearers, load_manifest
 
     m = load_manifest(args.study)
+    wearers = chosen_wearers(m, args.study, [w.strip() for w in args.wearers.split(",") if w.strip()] if args.wearers else None)
+    from exo_pbbo.study.group import ASSIST_ON, T_TEST, group_stats, p_text
+    from exo_pbbo.study.group_report import write_group_report
+    from exo_pbbo.study.tidy import study_rows
+
     bar = ProgressBar(1, "wearers", label="group", stream=sys.stdout)
 
     def shown(done: int, total: int, what: str) -> None:
         bar.total = total
         bar.update(done, what)
 
-    rows, warns = _study_rows(args, shown)
+    rows, warns = study_rows(args.study, wearers, shown)
     bar.close()
     g = group_stats(rows, m.ci_level, m.alpha)
     out = args.out or args.study / "reports" / "group"
@@ -448,13 +451,6 @@ def cmd_group(args: argparse.Namespace, _stop: _Stop) -> int:
                   f" [{c.ci_pct[0]:.1f}, {c.ci_pct[1]:.1f}]  n={c.n}  {T_TEST} {p_text(c.p_t_holm)} (Holm)")  # fmt: skip
     print(f"report: {out / 'group.md'} ({len(files)} files{f', {len(warns)} warnings' if warns else ''})")
     return 0
-
-
-def _study_rows(args: argparse.Namespace, progress: Any) -> tuple[list[Any], list[str]]:
-    from exo_pbbo.study.tidy import study_rows
-
-    wearers = [w.strip() for w in args.wearers.split(",") if w.strip()] if args.wearers else None
-    return study_rows(args.study, wearers, progress)
 
 
 def study_parser() -> argparse.ArgumentParser:

@@ -112,6 +112,17 @@ def _from_text(text: str, where: Path) -> StudyManifest:
     return m
 
 
+def chosen_wearers(m: StudyManifest, folder: str | Path, wearers: list[str] | None) -> list[str]:
+    """``wearers`` (default: every wearer of the study, sorted), each checked to be in it."""
+    names = list(wearers) if wearers else sorted(m.wearers)
+    if not names:
+        raise InputError(f"study {folder}: no wearers yet (exo study add WEARER ... or exo study synth WEARER)")
+    unknown = [w for w in names if w not in m.wearers]
+    if unknown:
+        raise InputError(f"study {folder}: no wearer {unknown[0]!r} (wearers: {', '.join(sorted(m.wearers)) or 'none'})")
+    return names
+
+
 def wearer_name_problem(name: object) -> str | None:
     """Why ``name`` cannot be a wearer of a study (it names a folder inside the study's), or None."""
     if not isinstance(name, str) or not name.strip():

@@ -161,13 +161,9 @@ def study_rows(folder: str | Path, wearers: list[str] | None = None,
     """The long table of every wearer of the study (or of ``wearers``), and every warning of their
     analyses, each naming its wearer."""
     from exo_pbbo.study.analysis import analyse_wearer
-    from exo_pbbo.study.manifest import load_manifest
-    from exo_pbbo.study.tables import InputError
+    from exo_pbbo.study.manifest import chosen_wearers, load_manifest
 
-    m = load_manifest(folder)
-    names = list(wearers) if wearers else sorted(m.wearers)
-    if not names:
-        raise InputError(f"study {folder}: no wearers yet (exo study add WEARER ... or exo study synth WEARER)")
+    names = chosen_wearers(load_manifest(folder), folder, wearers)  # before any is analysed
     rows: list[Row] = []
     warns: list[str] = []
     for i, who in enumerate(names):
