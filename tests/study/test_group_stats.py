@@ -13,6 +13,7 @@ from exo_pbbo.study.group_report import LABEL_BAND, group_figure, paper_table, w
 from exo_pbbo.study.markdown import table
 from exo_pbbo.study.synthetic import PAPER_METABOLIC, PAPER_SPEEDS, Effects, paper_group
 from exo_pbbo.study.tidy import Row
+from tests.study.figure_checks import label_overlaps
 from tests.study.markdown_tables import tables
 
 
@@ -118,23 +119,11 @@ def test_the_reduction_labels_sit_above_every_whisker_and_point():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    g = group_stats(paper_group())
-    fig = group_figure(g, ["metabolic_rate", "heart_rate"], None)
-    fig.canvas.draw()
-    r = fig.canvas.get_renderer()
-    checked = 0
-    for ax in fig.axes:
-        labels = [t.get_window_extent(r) for t in ax.texts]
-        assert len(labels) == 2
-        artists = [ln.get_window_extent(r) for ln in ax.lines] + [c.get_window_extent(r) for c in ax.collections]
-        artists = [a for a in artists if np.all(np.isfinite(a.get_points()))]  # an empty artist has no box
-        for box in labels:
-            assert ax.get_window_extent(r).contains(box.x0, box.y0) and ax.get_window_extent(r).contains(box.x1, box.y1)
-            for a in artists:
-                assert not box.overlaps(a), (ax.get_title(), a)
-                checked += 1
+    fig = group_figure(group_stats(paper_group()), ["metabolic_rate", "heart_rate"], None)
+    bad, checked = label_overlaps(fig)
+    assert all(len(ax.texts) == 2 for ax in fig.axes)
     plt.close(fig)
-    assert checked > 50 and 0 < LABEL_BAND < 0.3
+    assert not bad and checked > 50 and 0 < LABEL_BAND < 0.3
 
 
 def test_effects_are_set_by_name_and_a_wrong_name_is_refused():

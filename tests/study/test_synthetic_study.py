@@ -17,6 +17,7 @@ from exo_pbbo.study.manifest import EmgSource, MetabolicSource, StudyManifest, S
 from exo_pbbo.study.report import write_report
 from exo_pbbo.study.synthetic import SyntheticWearer, generate
 from tests.helpers import EXO
+from tests.study.figure_checks import label_overlaps
 from tests.study.markdown_tables import tables
 
 TOL = {"met": 2.5, "hr": 1.0, "RF": 3.0, "BF": 3.0}
@@ -114,6 +115,23 @@ def test_the_report_writes_every_figure_from_the_recorded_data(study, tmp_path):
     for f in files:
         if f.suffix == ".png":
             assert f.stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_the_reduction_labels_of_a_wearers_bars_sit_above_every_bar_and_whisker(study):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from exo_pbbo.study.report import _bar_panel
+
+    _, _, wa = study
+    fig, ax = plt.subplots(figsize=(5.5, 4.2))
+    assert _bar_panel(ax, wa, lambda r: r.metabolic, "metabolic rate (W/kg)", "metabolic rate")
+    bad, checked = label_overlaps(fig)
+    assert len(ax.texts) == 2 and not bad and checked > 10, bad
+    plt.close(fig)
 
 
 @pytest.mark.slow

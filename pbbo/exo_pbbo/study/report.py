@@ -31,6 +31,8 @@ SIGN_SHORT = "Reduction = positive: 100 (baseline - value) / baseline %, against
 
 COLOURS = {"No Exo": "#7f7f7f", "Assist Off": "#1f77b4", "Assist On": "#d62728"}
 ORDER = {"No Exo": 0, "Assist Off": 1, "Assist On": 2}
+#: the fraction of a bar panel's height each line of reduction labels takes (above every bar and whisker)
+LABEL_BAND = 0.12
 
 
 def _colour(name: str, i: int) -> str:
@@ -118,6 +120,7 @@ def _bar_panel(ax, wa: WearerAnalysis, get, ylabel: str, title: str) -> bool:  #
     speeds, names = _speeds(wa.results), _names(wa.results)
     width = 0.8 / max(1, len(names))
     drew = False
+    top = 0.0
     for j, name in enumerate(names):
         xs, ms, sds = [], [], []
         for i, v in enumerate(speeds):
@@ -130,20 +133,21 @@ def _bar_panel(ax, wa: WearerAnalysis, get, ylabel: str, title: str) -> bool:  #
         if xs:
             drew = True
             ax.bar(xs, ms, width * 0.92, yerr=sds, capsize=3, color=_colour(name, j), label=name)
+            top = max(top, max(m + sd for m, sd in zip(ms, sds)))
+    rows = 0
     for red in reductions(wa.results):
-        if red.measure.startswith(ylabel.split(" (")[0]) and red.condition == "Assist On":
-            i = speeds.index(red.speed_mps)
-            j = names.index("Assist On")
-            x = i + (j - (len(names) - 1) / 2) * width
-            dy = 0.04 * ax.get_ylim()[1]
+        if red.measure.startswith(ylabel.split(" (")[0]) and red.condition == "Assist On" and red.speed_mps in speeds:
             k = BASELINES.index(red.baseline)
-            ax.text(x, red.value + (1.6 + 1.3 * k) * dy, f"reduction {red.pct:.1f} % vs {red.baseline}", ha="center", fontsize=7)
+            rows = max(rows, k + 1)
+            # in the band above every bar and whisker: x at the speed, y in the axes' height
+            ax.text(speeds.index(red.speed_mps), 0.98 - LABEL_BAND * k, f"reduction {red.pct:.1f} %\nvs {red.baseline}", ha="center",
+                    va="top", fontsize=6.5, transform=ax.get_xaxis_transform())  # fmt: skip
     ax.set_xticks(range(len(speeds)), [_speed_label(v) for v in speeds])
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.margins(y=0.25)
+    ax.set_ylim(0.0, max(top, 1e-9) / (0.95 - LABEL_BAND * rows))
     if drew:
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=len(names), frameon=False)
     return drew
 
 
