@@ -14,6 +14,7 @@ import numpy as np
 from exo_pbbo.study.conditions import Condition, conditions_from_marks
 from exo_pbbo.study.emg import Alignment, Emg, EnvelopeStat, activation, check_alignment, condition_stat, heel_strikes, load_emg
 from exo_pbbo.study.manifest import StudyManifest, StudySession, load_manifest, resolve
+from exo_pbbo.study.mechanics import LegSamples, Mechanics, condition_mechanics
 from exo_pbbo.study.metabolic import Breaths, Stat, load_breaths, metabolic_power, steady_state
 from exo_pbbo.study.tables import InputError, parse_wall
 from exo_protocol.recording import channels as ch
@@ -33,6 +34,7 @@ class ConditionResult:
     metabolic: Stat | None = None  # W/kg over the steady window
     heart_rate: Stat | None = None  # bpm over the steady window
     emg: dict[str, EnvelopeStat] = field(default_factory=dict)  # muscle -> excitation
+    mechanics: Mechanics | None = None  # what the exo did over the steady window (None: No Exo, no telemetry)
 
 
 @dataclass
@@ -83,7 +85,7 @@ def _wall(text: str | None, what: str) -> float | None:
 def analyse_session(folder: Path, session: StudySession, body_mass_kg: float, m: StudyManifest) -> SessionAnalysis:
     """Everything one session's files say about its conditions."""
     rec = resolve(folder, session.recording)
-    topics = {ch.CONDITIONS.topic, ch.GAIT_EVENTS.topic, ch.HEART_RATE.topic}
+    topics = {ch.CONDITIONS.topic, ch.GAIT_EVENTS.topic, ch.HEART_RATE.topic, ch.TELEMETRY_LEFT.topic, ch.TELEMETRY_RIGHT.topic}
     try:
         data, st = read_topics(rec, topics)
     except RecordingError as err:
@@ -100,6 +102,7 @@ def analyse_session(folder: Path, session: StudySession, body_mass_kg: float, m:
             out.warnings.append(f"{c.key}: no end mark; ended at {'the next condition' if c.end != end else 'the end of the recording'}")
         if c.duration_s < m.steady_s:
             out.warnings.append(f"{c.key} lasted {c.duration_s:.0f} s, less than the {m.steady_s:.0f} s steady window: averaged whole")
+    _mechanics(data, out, m)
     left = [e for e in data[ch.GAIT_EVENTS.topic] if e["leg"] == "left"]
     events = np.array([e["t_wall"] for e in left])
     phase_pct = float(left[0]["phase_pct"]) if left else 25.0
@@ -121,6 +124,25 @@ def analyse_session(folder: Path, session: StudySession, body_mass_kg: float, m:
     if session.emg is not None:
         _emg(folder, session, m, out, events, phase_pct)
     return out
+
+
+def _leg_samples(recs: list[dict[str, object]]) -> LegSamples:
+    def col(key: str) -> np.ndarray:
+        return np.array([np.nan if r.get(key) is None else r[key] for r in recs], dtype=float)
+
+    return LegSamples(col("t_wall"), col("tau_hat"), col("qd"), col("tau_d"))
+
+
+def _mechanics(data: dict[str, list[dict[str, object]]], out: SessionAnalysis, m: StudyManifest) -> None:
+    """Each condition's exo mechanics over its steady window, from the telemetry and gait events."""
+    legs = {leg: _leg_samples(data[topic]) for leg, topic in (("left", ch.TELEMETRY_LEFT.topic), ("right", ch.TELEMETRY_RIGHT.topic))
+            if data[topic]}  # fmt: skip
+    if not legs:
+        return
+    events = {leg: np.array([float(e["t_wall"]) for e in data[ch.GAIT_EVENTS.topic] if e["leg"] == leg])  # type: ignore[arg-type]
+              for leg in ("left", "right")}  # fmt: skip
+    for r in out.results:
+        r.mechanics = condition_mechanics(legs, events, r.condition.steady(m.steady_s), m.assist_threshold_nm)
 
 
 def _emg(folder: Path, session: StudySession, m: StudyManifest, out: SessionAnalysis, events: np.ndarray, phase_pct: float) -> None:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from exo_pbbo.study.mechanics import UNITS as MECHANICS
 from exo_pbbo.study.tidy import Row, outcome_family, subject_means, unit_of
 
 NO_EXO, ASSIST_OFF, ASSIST_ON = "No Exo", "Assist Off", "Assist On"
@@ -153,6 +154,8 @@ def group_stats(rows: list[Row], ci_level: float = 0.95, alpha: float = 0.05) ->
         desc.append(Descriptive(outcome, unit_of(outcome), speed, cond, len(y), m, sd, ci, dict(sorted(vals.items()))))
     comps = []
     for (outcome, speed, cond), vals in sorted(cells.items(), key=lambda kv: (kv[0][0], _speed_key(kv[0][1]), ORDER.get(kv[0][2], 9))):
+        if outcome in MECHANICS:  # what the exo did: described, not a reduction to test
+            continue
         for base in BASELINES:
             if cond == NO_EXO or cond == base or (outcome, speed, base) not in cells:
                 continue

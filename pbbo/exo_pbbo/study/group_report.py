@@ -26,6 +26,7 @@ from typing import Any
 
 from exo_pbbo.study.group import ASSIST_ON, BASELINES, T_TEST, WILCOXON, Comparison, Descriptive, GroupResult, p_text
 from exo_pbbo.study.markdown import table
+from exo_pbbo.study.mechanics import UNITS as MECHANICS
 from exo_pbbo.study.report import ORDER, _colour, _speed_label
 from exo_pbbo.study.tidy import Row, write_long_csv, write_long_parquet, write_wide_csv
 
@@ -52,7 +53,8 @@ def title(outcome: str) -> str:
 
 
 def _outcomes(g: GroupResult) -> list[str]:
-    names = sorted({d.outcome for d in g.descriptives})
+    """The wearer's outcomes (the exo's mechanics are apart: :func:`mechanics_table`)."""
+    names = sorted({d.outcome for d in g.descriptives if d.outcome not in MECHANICS})
     first = [o for o in ("metabolic_rate", "heart_rate") if o in names]
     return first + [o for o in names if o.startswith("emg_rms_")] + [o for o in names if o not in first and not o.startswith("emg_rms_")]
 
@@ -150,6 +152,9 @@ def _markdown(g: GroupResult, path: Path, figs: list[Path], warns: list[str]) ->
              f" one outcome family and one comparison, across speeds and muscles; significant at {g.alpha:g}.", ""]  # fmt: skip
     for o in _outcomes(g):
         lines += [f"## {title(o)}", ""] + paper_table(g, o) + [""]
+    mech = mechanics_table(g)
+    if mech:
+        lines += ["## Exo mechanics (mean ± SD across subjects)", "", MECHANICS_NOTE, ""] + mech + [""]
     lines += ["## Every condition", ""]
     lines += table(["outcome", "speed", "condition", "n", "mean", "SD", f"{lvl} CI"],
                    [[title(d.outcome), _speed_label(d.speed_mps), d.condition, d.n, _num(d.mean, 3), _num(d.sd, 3),
@@ -172,6 +177,27 @@ def _markdown(g: GroupResult, path: Path, figs: list[Path], warns: list[str]) ->
         lines += ["", "## Figures", ""] + [f"![{f.stem}]({f.name})" for f in figs]
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+MECHANICS_NOTE = (
+    "Over each condition's steady window while the exo is worn: interaction torque tau_hat (peak: per gait cycle,"
+    " averaged), interaction power tau_hat x hip velocity split into its positive and negative parts (W), the share"
+    " of samples with assistance commanded, stride time and cadence from the exo's gait events."
+)
+MECHANICS_HEAD = {"exo_peak_torque": "peak torque Nm", "exo_mean_torque": "mean abs torque Nm", "exo_power_pos": "positive power W",
+                  "exo_power_neg": "negative power W", "exo_assist_share": "assisted %", "stride_time": "stride time s",
+                  "cadence": "cadence steps/min"}  # fmt: skip
+
+
+def mechanics_table(g: GroupResult) -> list[str]:
+    """A row per speed and worn condition, a column per mechanic (mean ± SD across subjects); [] without telemetry."""
+    desc = {(d.outcome, d.speed_mps, d.condition): d for d in g.descriptives if d.outcome in MECHANICS}
+    if not desc:
+        return []
+    cols = [o for o in MECHANICS_HEAD if any(k[0] == o for k in desc)]
+    keys = sorted({(k[1], k[2]) for k in desc}, key=lambda k: (k[0] is None, k[0] or 0.0, ORDER.get(k[1], 9)))
+    rows = [[_speed_label(v), c] + [_mean_sd(desc.get((o, v, c)), 2) for o in cols] for v, c in keys]
+    return table(["speed", "condition"] + [MECHANICS_HEAD[o] for o in cols], rows)
 
 
 def _significant(c: Comparison, alpha: float) -> str:

@@ -78,6 +78,7 @@ class StudyManifest:
     steady_s: float = setting(180.0, gt=0, le=MAX_STEADY_S, doc="s, the end of each condition averaged (paper: last 3 of 5 min)")
     emg_window_s: float = setting(0.1, gt=0, le=2, doc="s, the RMS window of A_t")
     emg_band_hz: list[float] = setting([20.0, 450.0], length=2, gt=0, doc="Hz, the EMG band-pass")
+    assist_threshold_nm: float = setting(0.5, ge=0, le=50, doc="Nm, |tau_d| above which a sample counts as assisted (mechanics)")
     ci_level: float = setting(0.95, gt=0.5, lt=1.0, doc="the confidence level of the group report's intervals")
     alpha: float = setting(0.05, gt=0.0, lt=0.5, doc="the group report's significance level (Holm-adjusted p below it)")
     wearers: dict[str, WearerEntry] = setting({})

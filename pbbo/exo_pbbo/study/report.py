@@ -256,6 +256,13 @@ def _timeline(wa: WearerAnalysis, path: Path) -> Path | None:
     return path
 
 
+def _mechanics_cells(r: ConditionResult) -> list[str]:
+    m = r.mechanics
+    assert m is not None
+    return [_fmt(m.peak_torque), _fmt(m.mean_torque), _fmt(m.power_pos), _fmt(m.power_neg), _fmt(m.assist_share, 1),
+            _fmt(m.stride_time, 3), _fmt(m.cadence, 1)]  # fmt: skip
+
+
 def _summary(wa: WearerAnalysis, path: Path, figs: list[Path]) -> Path:
     lines = [f"# Outcomes of {wa.wearer}", "",
              f"Body mass {wa.body_mass_kg:g} kg; steady state = the last {wa.steady_s:.0f} s of each condition;"
@@ -280,6 +287,26 @@ def _summary(wa: WearerAnalysis, path: Path, figs: list[Path]) -> Path:
     lines += ["", "## Reductions", "", f"{SIGN_SHORT}", ""]
     lines += table(["speed", "measure", "condition", "vs", "reduction %"],
                    [[_speed_label(r.speed_mps), r.measure, r.condition, r.baseline, f"{r.pct:.1f}"] for r in reds], right=[4])  # fmt: skip
+    mech = [r for r in wa.results if r.mechanics is not None]
+    if mech:
+        head = ["speed", "condition", "peak torque Nm", "mean abs torque Nm", "positive power W", "negative power W", "assisted %",
+                "stride time s", "cadence steps/min"]  # fmt: skip
+        lines += [
+            "",
+            "## Exo mechanics",
+            "",
+            "Over each steady window: interaction torque tau_hat (peak per gait cycle, averaged),"
+            " power tau_hat x hip velocity (positive and negative parts), share of samples assisted, stride time, cadence.",
+            "",
+        ]
+        lines += table(
+            head,
+            [
+                [_speed_label(r.condition.speed_mps), r.condition.name + (f" ({r.condition.label})" if r.condition.label else "")]
+                + _mechanics_cells(r)
+                for r in mech
+            ],
+        )
     for s in wa.sessions:
         if s.alignment is not None:
             lines += ["", f"## EMG alignment ({s.recording.name})", ""] + [f"- {x}" for x in s.alignment.lines()]

@@ -52,7 +52,9 @@ def outcome_family(outcome: str) -> str:
 
 
 def unit_of(outcome: str) -> str:
-    return UNITS.get(outcome_family(outcome), "")
+    from exo_pbbo.study.mechanics import UNITS as MECHANICS
+
+    return UNITS.get(outcome_family(outcome)) or MECHANICS.get(outcome, "")
 
 
 def outcome_values(r: ConditionResult) -> dict[str, float]:
@@ -68,6 +70,8 @@ def outcome_values(r: ConditionResult) -> dict[str, float]:
             d[f"emg_peak_{mu}"] = e.peak
         if e.integral is not None:
             d[f"emg_integral_{mu}"] = e.integral
+    if r.mechanics is not None:
+        d.update(r.mechanics.values())
     return d
 
 
