@@ -81,6 +81,17 @@ def test_large_effects_are_significant_and_the_absent_one_is_not(group):
     assert large >= 4 and absent == 3  # heart rate: On vs Off, On vs No Exo, Off vs No Exo
 
 
+def test_the_exo_mechanics_are_described_per_worn_condition_and_not_tested(group):
+    _, out, _, comps = group
+    with (out / "group_descriptives.csv").open() as f:
+        desc = {(d["outcome"], d["condition"]): d for d in csv.DictReader(f)}
+    assert float(desc[("exo_peak_torque", "Assist On")]["mean"]) > 5 > 0.5 > float(desc[("exo_peak_torque", "Assist Off")]["mean"])
+    assert 100 < float(desc[("cadence", "Assist On")]["mean"]) < 120  # steps/min at 1 m/s, about 1.1 s a stride
+    assert ("exo_peak_torque", "No Exo") not in desc  # no exo, no telemetry
+    assert not [c for c in comps if c["outcome"].startswith("exo_") or c["outcome"] in ("cadence", "stride_time")]
+    assert "## Exo mechanics" in (out / "group.md").read_text()
+
+
 def test_the_tidy_tables_load_in_one_line(group):
     pq = pytest.importorskip("pyarrow.parquet")
     _, out, _, _ = group

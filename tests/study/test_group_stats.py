@@ -134,3 +134,21 @@ def test_effects_are_set_by_name_and_a_wrong_name_is_refused():
         Effects().with_values(on_vs_of=0.1)
     with pytest.raises(ValueError, match="no muscle 'XX'"):
         Effects().with_values(emg_on_vs_off_XX=0.1)
+
+
+def test_mechanics_of_a_known_torque_and_motion():
+    from exo_pbbo.study.mechanics import LegSamples, condition_mechanics
+
+    t = 1000.0 + np.arange(0, 20, 0.005)
+    w = 2 * np.pi  # one stride a second
+    push = LegSamples(t, 2.0 * np.sin(w * t), np.sin(w * t), 2.0 * np.sin(w * t))  # torque with the motion: positive work
+    brake = LegSamples(t, -2.0 * np.sin(w * t), np.sin(w * t), -2.0 * np.sin(w * t))  # against it: negative work
+    events = {"left": 1000.25 + np.arange(20.0), "right": 1000.75 + np.arange(20.0)}
+    m = condition_mechanics({"left": push}, events, (1002.0, 1018.0))
+    assert m is not None and m.power_pos == pytest.approx(1.0, rel=0.01) and m.power_neg == pytest.approx(0.0, abs=1e-9)
+    assert m.peak_torque == pytest.approx(2.0, rel=1e-3) and m.mean_torque == pytest.approx(4 / np.pi, rel=0.01)
+    assert m.stride_time == pytest.approx(1.0) and m.cadence == pytest.approx(120.0)
+    assert m.assist_share == pytest.approx(100 * (1 - 2 / np.pi * np.arcsin(0.25)), abs=1.5)  # 200 samples a stride
+    both = condition_mechanics({"left": push, "right": brake}, events, (1002.0, 1018.0))
+    assert both is not None and both.power_pos == pytest.approx(0.5, rel=0.01) and both.power_neg == pytest.approx(-0.5, rel=0.01)
+    assert condition_mechanics({"left": push}, events, (2000.0, 2010.0)) is None  # no telemetry there: No Exo
