@@ -1,6 +1,7 @@
 """Group statistics across wearers, the paper's group, the tables' Markdown and the group figure."""
 
 import math
+import subprocess
 
 import numpy as np
 import pytest
@@ -9,10 +10,11 @@ from scipy import stats
 from exo_pbbo.study.analysis import disambiguate
 from exo_pbbo.study.conditions import Condition
 from exo_pbbo.study.group import group_stats, holm, mean_ci, paired_tests
-from exo_pbbo.study.group_report import LABEL_BAND, group_figure, paper_table, write_group_report
+from exo_pbbo.study.group_report import LABEL_BAND, group_figure, paper_table
 from exo_pbbo.study.markdown import table
 from exo_pbbo.study.synthetic import PAPER_METABOLIC, PAPER_SPEEDS, Effects, paper_group
 from exo_pbbo.study.tidy import Row
+from tests.helpers import EXO
 from tests.study.figure_checks import label_overlaps
 from tests.study.markdown_tables import tables
 
@@ -76,9 +78,13 @@ def test_the_papers_group_reproduces_its_table():
         assert "paired t-test p" in r[5] and "paired t-test p" in r[6]
 
 
+@pytest.mark.slow
 def test_every_table_of_the_group_report_is_valid_markdown_and_names_its_tests(tmp_path):
-    rows = paper_group()
-    files = write_group_report(group_stats(rows), rows, tmp_path)
+    res = subprocess.run([EXO, "study", "group", "--paper-group", "--out", str(tmp_path), "--study", str(tmp_path / "none")],
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "5 wearers; reduction = positive" in res.stdout and "paired t-test p" in res.stdout
+    files = list(tmp_path.iterdir())
     text = (tmp_path / "group.md").read_text()
     found = tables(text)
     assert len(found) >= 5

@@ -427,9 +427,16 @@ def cmd_group(args: argparse.Namespace, _stop: _Stop) -> int:
     from exo_pbbo.study.manifest import chosen_wearers, load_manifest
 
     m = load_manifest(args.study)
-    wearers = chosen_wearers(m, args.study, [w.strip() for w in args.wearers.split(",") if w.strip()] if args.wearers else None)
+    if args.paper_group:
+        if args.wearers:
+            raise ValueError("--paper-group makes its own wearers (AB01-AB05): give no --wearers")
+        if args.out is None:
+            raise ValueError("--paper-group needs --out FOLDER (it is not the study's report)")
+    else:
+        wearers = chosen_wearers(m, args.study, [w.strip() for w in args.wearers.split(",") if w.strip()] if args.wearers else None)
     from exo_pbbo.study.group import ASSIST_ON, T_TEST, group_stats, p_text
     from exo_pbbo.study.group_report import write_group_report
+    from exo_pbbo.study.synthetic import paper_group
     from exo_pbbo.study.tidy import study_rows
 
     bar = ProgressBar(1, "wearers", label="group", stream=sys.stdout)
@@ -438,7 +445,10 @@ def cmd_group(args: argparse.Namespace, _stop: _Stop) -> int:
         bar.total = total
         bar.update(done, what)
 
-    rows, warns = study_rows(args.study, wearers, shown)
+    if args.paper_group:
+        rows, warns = paper_group(), ["a synthetic group built from the paper's reported means and SDs (exo study group --paper-group)"]
+    else:
+        rows, warns = study_rows(args.study, wearers, shown)
     bar.close()
     g = group_stats(rows, m.ci_level, m.alpha)
     out = args.out or args.study / "reports" / "group"
@@ -511,6 +521,11 @@ def study_parser() -> argparse.ArgumentParser:
     folder(grp)
     grp.add_argument("--wearers", default=None, help="comma-separated (default: every wearer of the study)")
     grp.add_argument("--out", type=output_folder, default=None, help="folder (default <study>/reports/group)")
+    grp.add_argument(
+        "--paper-group",
+        action="store_true",
+        help="instead of the study: five subjects built from the paper's reported means and SDs (needs --out)",
+    )
     grp.set_defaults(func=cmd_group)
     return ap
 
