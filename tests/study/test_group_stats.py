@@ -158,3 +158,15 @@ def test_mechanics_of_a_known_torque_and_motion():
     both = condition_mechanics({"left": push, "right": brake}, events, (1002.0, 1018.0))
     assert both is not None and both.power_pos == pytest.approx(0.5, rel=0.01) and both.power_neg == pytest.approx(-0.5, rel=0.01)
     assert condition_mechanics({"left": push}, events, (2000.0, 2010.0)) is None  # no telemetry there: No Exo
+
+
+@pytest.mark.parametrize(
+    "line, key", [("ci_level: 1.5", "ci_level"), ("alpha: 0", "alpha"), ("assist_threshold_nm: -1", "assist_threshold_nm")]
+)
+def test_a_bad_group_setting_in_the_study_file_is_refused_naming_it(tmp_path, line, key):
+    from exo_pbbo.study.manifest import load_manifest
+    from exo_pbbo.study.tables import InputError
+
+    (tmp_path / "study.yaml").write_text(line + "\n")
+    with pytest.raises(InputError, match=key):
+        load_manifest(tmp_path)
