@@ -137,7 +137,9 @@ def test_exo_recording_hr_without_a_reachable_strap_fails_in_one_line(tmp_path):
     assert res.stderr.startswith("error: heart rate strap AA:BB:CC:DD:EE:FF") and len(res.stderr.strip().splitlines()) == 1, res.stderr
     bad = tmp_path / "bad.txt"
     bad.write_text("0.0 zz\n")
-    res = subprocess.run([EXO, "recording", "hr", "--replay", str(bad)], capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        [EXO, "recording", "hr", "--replay", str(bad)], capture_output=True, text=True, timeout=60
+    )
     assert res.returncode == 2 and "bad.txt:1" in res.stderr
 
 
