@@ -158,6 +158,12 @@ def test_mechanics_of_a_known_torque_and_motion():
     both = condition_mechanics({"left": push, "right": brake}, events, (1002.0, 1018.0))
     assert both is not None and both.power_pos == pytest.approx(0.5, rel=0.01) and both.power_neg == pytest.approx(-0.5, rel=0.01)
     assert condition_mechanics({"left": push}, events, (2000.0, 2010.0)) is None  # no telemetry there: No Exo
+    phase = (100.0 * (t - 1000.0)) % 100.0  # 0 % at each whole second
+    m = condition_mechanics({"left": push}, events, (1002.0, 1018.0), phase=phase)
+    assert m is not None and m.curves is not None
+    x, tau, power = m.curves
+    assert len(x) == 50 and tau[np.argmin(abs(x - 25))] == pytest.approx(2.0, abs=0.01)  # the torque's peak a quarter into the cycle
+    assert np.nanmin(power) >= 0 and power[np.argmin(abs(x - 25))] == pytest.approx(2.0, abs=0.01)
 
 
 @pytest.mark.parametrize(

@@ -105,10 +105,12 @@ def test_the_report_writes_every_figure_from_the_recorded_data(study, tmp_path):
     files = write_report(wa, tmp_path / "report")
     names = {f.name for f in files}
     assert {"summary.md", "conditions.csv", "reductions.csv", "metabolic_heart_rate.png", "emg_activation.png", "emg_cycle.png",
-            "timeline.png"} <= names  # fmt: skip
+            "mechanics_cycle.png", "timeline.png"} <= names  # fmt: skip
     text = (tmp_path / "report" / "summary.md").read_text()
     assert "Assist On" in text and "EMG clock offset applied" in text and "![emg_cycle](emg_cycle.png)" in text
-    assert len(tables(text)) == 2 and text.count("Reduction = positive") == 1  # valid Markdown; the sign convention said once
+    assert (
+        len(tables(text)) == 3 and "## Exo mechanics" in text and text.count("Reduction = positive") == 1
+    )  # valid Markdown; the sign convention said once
     with (tmp_path / "report" / "conditions.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert {r["wearer"] for r in rows} == {"SYN01"} and len(rows) == 3
@@ -151,7 +153,7 @@ def test_synth_add_report_as_processes_and_bad_input_in_one_line(tmp_path):
     assert "synth [" in synth.stdout and "6/6 steps, done · EMG" in synth.stdout, synth.stdout  # progress: 3 walks, HR, cart, EMG
     rep = exo("study", "report", "AB02", "--study", str(study_dir))
     assert "Assist On vs Assist Off" in rep.stdout and (study_dir / "reports" / "AB02" / "summary.md").exists()
-    assert "report [" in rep.stdout and "8/8 steps, done · summary.md" in rep.stdout, rep.stdout
+    assert "report [" in rep.stdout and "9/9 steps, done · summary.md" in rep.stdout, rep.stdout
     rec = study_dir / "AB02" / "recording.mcap"
     # the same files added by hand, with a column map
     exo("study", "add", "AB03", "--study", str(study_dir), "--recording", str(rec), "--mass", "60",

@@ -85,7 +85,14 @@ def _wall(text: str | None, what: str) -> float | None:
 def analyse_session(folder: Path, session: StudySession, body_mass_kg: float, m: StudyManifest) -> SessionAnalysis:
     """Everything one session's files say about its conditions."""
     rec = resolve(folder, session.recording)
-    topics = {ch.CONDITIONS.topic, ch.GAIT_EVENTS.topic, ch.HEART_RATE.topic, ch.TELEMETRY_LEFT.topic, ch.TELEMETRY_RIGHT.topic}
+    topics = {
+        ch.CONDITIONS.topic,
+        ch.GAIT_EVENTS.topic,
+        ch.HEART_RATE.topic,
+        ch.TELEMETRY_LEFT.topic,
+        ch.TELEMETRY_RIGHT.topic,
+        ch.GAIT_STATE.topic,
+    }
     try:
         data, st = read_topics(rec, topics)
     except RecordingError as err:
@@ -141,8 +148,18 @@ def _mechanics(data: dict[str, list[dict[str, object]]], out: SessionAnalysis, m
         return
     events = {leg: np.array([float(e["t_wall"]) for e in data[ch.GAIT_EVENTS.topic] if e["leg"] == leg])  # type: ignore[arg-type]
               for leg in ("left", "right")}  # fmt: skip
+    phase = None
+    if "left" in legs and data[ch.GAIT_STATE.topic]:  # the gait state of each sample, matched by its time
+        gs = data[ch.GAIT_STATE.topic]
+        gt = np.array([float(g["t_wall"]) for g in gs])  # type: ignore[arg-type]
+        gp = np.array([np.nan if g.get("phase") is None else float(g["phase"]) for g in gs])  # type: ignore[arg-type]
+        order = np.argsort(gt)
+        gt, gp = gt[order], gp[order]
+        t = legs["left"].t
+        i = np.clip(np.searchsorted(gt, t), 0, len(gt) - 1)
+        phase = np.where(np.abs(gt[i] - t) < 1e-6, gp[i], np.nan)
     for r in out.results:
-        r.mechanics = condition_mechanics(legs, events, r.condition.steady(m.steady_s), m.assist_threshold_nm)
+        r.mechanics = condition_mechanics(legs, events, r.condition.steady(m.steady_s), m.assist_threshold_nm, phase)
 
 
 def _emg(folder: Path, session: StudySession, m: StudyManifest, out: SessionAnalysis, events: np.ndarray, phase_pct: float) -> None:

@@ -406,7 +406,7 @@ def cmd_report(args: argparse.Namespace, _stop: _Stop) -> int:
     from exo_pbbo.study.analysis import analyse_wearer, reductions
     from exo_pbbo.study.report import write_report
 
-    bar = ProgressBar(8, "steps", label="report", stream=sys.stdout)
+    bar = ProgressBar(9, "steps", label="report", stream=sys.stdout)
     bar.update(0, "analysing the recordings")
     wa = analyse_wearer(args.study, args.wearer)
     bar.update(1, "analysed")

@@ -51,6 +51,8 @@ class Mechanics:
     stride_time: float | None  # s
     cadence: float | None  # steps/min
     samples: int
+    #: the left leg over the gait cycle: (phase %, bin centres; mean tau_hat Nm; mean power W), or None
+    curves: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def values(self) -> dict[str, float]:
         """Outcome name -> value, the measurable ones."""
@@ -62,6 +64,27 @@ class Mechanics:
 
 UNITS = {"exo_peak_torque": "Nm", "exo_mean_torque": "Nm", "exo_power_pos": "W", "exo_power_neg": "W", "exo_assist_share": "%",
          "stride_time": "s", "cadence": "steps/min"}  # fmt: skip
+
+
+#: %, the width of the gait-phase bins of the mechanics curves
+PHASE_BIN_PCT = 2.0
+
+
+def phase_curves(phase: np.ndarray, tau: np.ndarray, qd: np.ndarray,
+                 bin_pct: float = PHASE_BIN_PCT) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:  # fmt: skip
+    """Mean interaction torque (Nm) and power ``tau * qd`` (W) per gait-phase bin (phase in %,
+    0 = heel strike); None with fewer than 10 samples that have a phase. Empty bins are nan."""
+    ok = np.isfinite(phase) & np.isfinite(tau)
+    if np.count_nonzero(ok) < 10:
+        return None
+    edges = np.arange(0.0, 100.0 + bin_pct, bin_pct)
+    idx = np.clip(np.digitize(phase[ok] % 100.0, edges) - 1, 0, len(edges) - 2)
+    n = np.bincount(idx, minlength=len(edges) - 1).astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_mean = np.bincount(idx, weights=tau[ok], minlength=len(edges) - 1) / n
+        p = tau[ok] * np.nan_to_num(qd[ok])
+        p_mean = np.bincount(idx, weights=p, minlength=len(edges) - 1) / n
+    return (edges[:-1] + bin_pct / 2, t_mean, p_mean)
 
 
 def stride_times(events: np.ndarray) -> np.ndarray:
@@ -89,9 +112,10 @@ def _leg(s: LegSamples, window: tuple[float, float], events: np.ndarray, thresho
 
 
 def condition_mechanics(legs: dict[str, LegSamples], events: dict[str, np.ndarray], window: tuple[float, float],
-                        threshold_nm: float = ASSIST_THRESHOLD_NM) -> Mechanics | None:  # fmt: skip
+                        threshold_nm: float = ASSIST_THRESHOLD_NM, phase: np.ndarray | None = None) -> Mechanics | None:  # fmt: skip
     """The mechanics over ``window`` (s since the Unix epoch) from each leg's samples and gait
-    events (``events[leg]``, s); None without telemetry there (No Exo)."""
+    events (``events[leg]``, s); None without telemetry there (No Exo). ``phase``: %, the
+    left leg's gait phase at each of its samples (for the curves)."""
     per = [r for leg, s in legs.items() if (r := _leg(s, window, events.get(leg, np.zeros(0)), threshold_nm)) is not None]
     if not per:
         return None
@@ -104,5 +128,10 @@ def condition_mechanics(legs: dict[str, LegSamples], events: dict[str, np.ndarra
     st = stride_times(left[(left >= window[0]) & (left <= window[1])])
     stride = float(np.mean(st)) if len(st) else None
     n = int(sum(np.count_nonzero((s.t >= window[0]) & (s.t <= window[1])) for s in legs.values()))
+    curves = None
+    if phase is not None and "left" in legs:
+        lg = legs["left"]
+        sel = (lg.t >= window[0]) & (lg.t <= window[1])
+        curves = phase_curves(phase[sel], lg.tau_hat[sel], lg.qd[sel])
     return Mechanics(avg("peak_torque"), avg("mean_torque"), avg("power_pos"), avg("power_neg"), avg("assist_share"), stride,
-                     None if stride is None else 120.0 / stride, n)  # fmt: skip
+                     None if stride is None else 120.0 / stride, n, curves)  # fmt: skip

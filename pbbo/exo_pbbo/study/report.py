@@ -10,6 +10,8 @@ Written into the output folder:
 * ``emg_activation.png``: mean A_t per muscle, condition and speed;
 * ``emg_cycle.png``: muscle excitation over the gait cycle, mean and shaded SD per
   condition (a row per muscle, a column per speed), as the paper's muscle figure;
+* ``mechanics_cycle.png``: the exo's interaction torque and power over the gait cycle per
+  worn condition (a column per speed);
 * ``timeline.png``: P per breath and heart rate over the session, conditions shaded and the
   steady-state windows marked: what the averages are taken from.
 """
@@ -53,7 +55,7 @@ def _speed_label(v: float | None) -> str:
 
 def write_report(wa: WearerAnalysis, out: str | Path, progress: Callable[[int, int, str], None] | None = None) -> list[Path]:
     """Write the wearer's report into ``out``; returns the files written. ``progress(done,
-    total, what)`` after each of its 7 files."""
+    total, what)`` after each of its 8 files."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -61,7 +63,8 @@ def write_report(wa: WearerAnalysis, out: str | Path, progress: Callable[[int, i
     out.mkdir(parents=True, exist_ok=True)
     steps: list[tuple[str, Callable[[WearerAnalysis, Path], Path | None]]] = [
         ("conditions.csv", _conditions_csv), ("reductions.csv", _reductions_csv), ("metabolic_heart_rate.png", _bars_met_hr),
-        ("emg_activation.png", _emg_bars), ("emg_cycle.png", _emg_cycle), ("timeline.png", _timeline),
+        ("emg_activation.png", _emg_bars), ("emg_cycle.png", _emg_cycle), ("mechanics_cycle.png", _mechanics_cycle),
+        ("timeline.png", _timeline),
     ]  # fmt: skip
     made: list[Path | None] = []
     for i, (name, write) in enumerate(steps, start=1):
@@ -220,6 +223,41 @@ def _emg_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
                 ax.set_ylabel("excitation A_t (uV)")
             ax.legend(fontsize=7)
     fig.suptitle(f"{wa.wearer}: muscle excitation over the gait cycle\nmean (line) and SD (shade) over cycles", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _mechanics_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
+    """Interaction torque and power of the left leg over the gait cycle, a line per worn condition, a column per speed."""
+    import matplotlib.pyplot as plt
+
+    with_curves = [r for r in wa.results if r.mechanics is not None and r.mechanics.curves is not None]
+    if not with_curves:
+        return None
+    speeds = _speeds(with_curves)
+    names = _names(with_curves)
+    g = grouped(with_curves)
+    fig, axes = plt.subplots(2, len(speeds), figsize=(max(6.0, 4.4 * len(speeds)), 6.4), squeeze=False, sharex=True)
+    for j, v in enumerate(speeds):
+        for k, name in enumerate(names):
+            curves = [r.mechanics.curves for r in g.get((v, name), []) if r.mechanics is not None and r.mechanics.curves is not None]
+            if not curves:
+                continue
+            x = curves[0][0]
+            for row, idx, what in ((0, 1, "interaction torque tau_hat (Nm)"), (1, 2, "interaction power tau_hat x qd (W)")):
+                ax = axes[row][j]
+                ax.plot(x, np.nanmean([c[idx] for c in curves], axis=0), color=_colour(name, k), label=name)
+                ax.axhline(0.0, color="0.6", lw=0.6)
+                if j == 0:
+                    ax.set_ylabel(what, fontsize=8)
+        axes[0][j].set_title(_speed_label(v), fontsize=10)
+        axes[1][j].set_xlabel("gait cycle (%), 0 = heel strike (left leg)")
+        axes[0][j].set_xlim(0, 100)
+        axes[0][j].legend(fontsize=7)
+    fig.suptitle(f"{wa.wearer}: what the exo did over the gait cycle, steady windows\n"
+                 "(torque > 0 flexes the hip; power > 0: work done on the wearer)", fontsize=10)  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
