@@ -176,3 +176,35 @@ def test_a_bad_group_setting_in_the_study_file_is_refused_naming_it(tmp_path, li
     (tmp_path / "study.yaml").write_text(line + "\n")
     with pytest.raises(InputError, match=key):
         load_manifest(tmp_path)
+
+
+def test_two_protocol_runs_in_one_recording_are_two_trials_with_a_warning(tmp_path):
+    from exo_pbbo.study.analysis import analyse_wearer
+    from exo_pbbo.study.manifest import StudyManifest, StudySession, save_manifest, with_session
+    from exo_pbbo.study.report import write_report
+    from exo_pbbo.study.tidy import long_rows
+    from exo_protocol import wire
+    from exo_protocol.recording.recorder import Recorder
+
+    t0, rec = 1.8e9, tmp_path / "AB01" / "day.mcap"
+    rec.parent.mkdir()
+    with Recorder(rec, threaded=False, fsync=False) as r:
+        for run, start in ((1, 0.0), (2, 100.0)):  # the same protocol run twice: the same labels
+            for k, (cond, bpm) in enumerate((("No Exo", 100 + run), ("Assist On", 95 + run))):
+                a = t0 + start + 40.0 * k
+                r.record(wire.ConditionMark(condition=cond, edge="start", t_wall=a, speed_mps=1.0, label=f"{k + 1} of 2"), a, a)
+                for s in range(1, 30):
+                    r.record(wire.HeartRate(bpm=bpm, t_wall=a + s, contact=True, sensor="test"), a + s, a + s)
+                r.record(wire.ConditionMark(condition=cond, edge="end", t_wall=a + 30.0, speed_mps=1.0), a + 30.0, a + 30.0)
+    save_manifest(tmp_path, with_session(StudyManifest(steady_s=20.0), "AB01", StudySession(recording="AB01/day.mcap"), 70.0))
+    wa = analyse_wearer(tmp_path, "AB01")
+    keys = [c.key for c in wa.sessions[0].conditions]
+    assert keys == ["No Exo @ 1 m/s (1 of 2, run 1)", "Assist On @ 1 m/s (2 of 2, run 1)", "No Exo @ 1 m/s (1 of 2, run 2)",
+                    "Assist On @ 1 m/s (2 of 2, run 2)"]  # fmt: skip
+    assert sum("appears 2 times" in w for w in wa.sessions[0].warnings) == 2
+    hr = [(x.condition, x.trial, x.value) for x in long_rows(wa) if x.outcome == "heart_rate"]
+    assert hr == [("No Exo", 1, 101.0), ("Assist On", 1, 96.0), ("No Exo", 2, 102.0), ("Assist On", 2, 97.0)]
+    write_report(wa, tmp_path / "report")
+    text = (tmp_path / "report" / "summary.md").read_text()
+    rows = [r[1] for r in tables(text)[0][1:]]
+    assert len(rows) == len(set(rows)) == 4 and "appears 2 times" in text
