@@ -11,4 +11,4 @@ PROTOCOL = Command("a study protocol of timed conditions (No Exo, Assist Off, As
 RECORDING = Command(
     "MCAP recordings: run (over Zenoh), info, export csv/parquet, hr (a Bluetooth strap)", "exo_pbbo.study.cli:recording_main"
 )
-STUDY = Command("a study's outcomes: synth, add (recording, metabolic, EMG), report WEARER", "exo_pbbo.study.cli:study_main")
+STUDY = Command("a study's outcomes: synth, add (recording, metabolic, EMG), report WEARER, group", "exo_pbbo.study.cli:study_main")
