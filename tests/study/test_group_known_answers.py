@@ -123,3 +123,5 @@ def test_bad_group_input_is_named_in_one_line(group, tmp_path):
     assert "no wearers yet" in r.stderr
     r = _exo("study", "synth", "X", "--study", str(tmp_path / "s"), "--subjects", "2", "--effects", "on_vs_of=0.1", ok=False)
     assert "'on_vs_of'" in r.stderr and not (tmp_path / "s").exists()
+    r = _exo("study", "synth", "A" * 99, "--study", str(tmp_path / "s"), "--subjects", "2", ok=False)  # A..A01: 101 characters
+    assert "at most 100 characters" in r.stderr and not (tmp_path / "s").exists()

@@ -303,7 +303,16 @@ def cmd_synth(args: argparse.Namespace, _stop: _Stop) -> int:
 
     import numpy as np
 
-    from exo_pbbo.study.manifest import EmgSource, MetabolicSource, StudySession, load_manifest, relative, save_manifest, with_session
+    from exo_pbbo.study.manifest import (
+        EmgSource,
+        MetabolicSource,
+        StudySession,
+        check_wearer_name,
+        load_manifest,
+        relative,
+        save_manifest,
+        with_session,
+    )
     from exo_pbbo.study.synthetic import Effects, SyntheticWearer, generate, group_wearers
 
     fx = Effects().with_values(**_effects(args.effects))
@@ -312,6 +321,8 @@ def cmd_synth(args: argparse.Namespace, _stop: _Stop) -> int:
         wearers = [SyntheticWearer(args.wearer, args.mass, args.seed)]
     else:
         wearers = group_wearers(args.wearer, args.subjects, args.seed, args.mass)
+    for w in wearers:  # every name before any file is written
+        check_wearer_name(w.name)
     rng = np.random.default_rng([args.seed, 31])
     m = load_manifest(args.study)
     if args.steady_s is not None:
