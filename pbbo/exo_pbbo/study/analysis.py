@@ -159,7 +159,8 @@ def _mechanics(data: dict[str, list[dict[str, object]]], out: SessionAnalysis, m
         i = np.clip(np.searchsorted(gt, t), 0, len(gt) - 1)
         phase = np.where(np.abs(gt[i] - t) < 1e-6, gp[i], np.nan)
     for r in out.results:
-        r.mechanics = condition_mechanics(legs, events, r.condition.steady(m.steady_s), m.assist_threshold_nm, phase)
+        if exo_worn(r.condition.name):  # an exo left running beside a No Exo walk says nothing about the walk
+            r.mechanics = condition_mechanics(legs, events, r.condition.steady(m.steady_s), m.assist_threshold_nm, phase)
 
 
 def _emg(folder: Path, session: StudySession, m: StudyManifest, out: SessionAnalysis, events: np.ndarray, phase_pct: float) -> None:
