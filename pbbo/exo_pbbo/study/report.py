@@ -320,7 +320,14 @@ def _summary(wa: WearerAnalysis, path: Path, figs: list[Path]) -> Path:
                if m in r.emg else "-" for m in muscles]  # fmt: skip
         rows.append([_speed_label(c.speed_mps), c.name + (f" ({c.label})" if c.label else ""), f"{c.duration_s:.0f}", met, hr] + emg)
     head = ["speed", "condition", "duration s", "metabolic W/kg", "heart rate bpm"] + [f"{m} A_t uV" for m in muscles]
-    lines += ["", "## Steady state per condition", ""] + table(head, rows, right=[2])
+    lines += [
+        "",
+        "## Steady state per condition",
+        "",
+        "Mean ± SD within the window: over its breaths, heart-rate notifications or gait"
+        " cycles (one wearer; `exo study group` gives the SD across wearers).",
+        "",
+    ] + table(head, rows, right=[2])
     reds = reductions(wa.results)
     lines += ["", "## Reductions", "", f"{SIGN_SHORT}", ""]
     lines += table(["speed", "measure", "condition", "vs", "reduction %"],
