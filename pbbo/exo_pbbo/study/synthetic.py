@@ -148,7 +148,7 @@ def group_wearers(prefix: str, n: int, seed: int, mass_kg: float = 72.0) -> list
     rng = np.random.default_rng([check_seed(seed), 30])
     out = []
     for i in range(n):
-        out.append(SyntheticWearer(f"{prefix}{i + 1:02d}", round(float(np.clip(mass_kg + 8.0 * rng.standard_normal(), 40.0, 140.0)), 1),
+        out.append(SyntheticWearer(f"{prefix}{i + 1:02d}", float(np.clip(mass_kg + 8.0 * rng.standard_normal(), 40.0, 140.0)),
                                    int(rng.integers(1 << 31)), float(math.exp(0.12 * rng.standard_normal())),
                                    float(8.0 * rng.standard_normal()), float(math.exp(0.25 * rng.standard_normal()))))  # fmt: skip
     return out
