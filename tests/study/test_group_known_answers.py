@@ -90,6 +90,7 @@ def test_the_exo_mechanics_are_described_per_worn_condition_and_not_tested(group
     assert ("exo_peak_torque", "No Exo") not in desc  # no exo, no telemetry
     assert not [c for c in comps if c["outcome"].startswith("exo_") or c["outcome"] in ("cadence", "stride_time")]
     assert "## Exo mechanics" in (out / "group.md").read_text()
+    assert (out / "group_mechanics.png").stat().st_size > 10_000  # torque and power over the gait cycle
 
 
 def test_the_tidy_tables_load_in_one_line(group):

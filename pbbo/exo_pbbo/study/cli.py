@@ -448,7 +448,7 @@ def cmd_group(args: argparse.Namespace, _stop: _Stop) -> int:
     from exo_pbbo.study.group import ASSIST_ON, T_TEST, group_stats, p_text
     from exo_pbbo.study.group_report import write_group_report
     from exo_pbbo.study.synthetic import paper_group
-    from exo_pbbo.study.tidy import study_rows
+    from exo_pbbo.study.tidy import Curves, study_rows
 
     bar = ProgressBar(1, "wearers", label="group", stream=sys.stdout)
 
@@ -456,14 +456,15 @@ def cmd_group(args: argparse.Namespace, _stop: _Stop) -> int:
         bar.total = total
         bar.update(done, what)
 
+    curves: Curves = {}
     if args.paper_group:
         rows, warns = paper_group(), ["a synthetic group built from the paper's reported means and SDs (exo study group --paper-group)"]
     else:
-        rows, warns = study_rows(args.study, wearers, shown)
+        rows, warns = study_rows(args.study, wearers, shown, curves)
     bar.close()
     g = group_stats(rows, m.ci_level, m.alpha)
     out = args.out or args.study / "reports" / "group"
-    files = write_group_report(g, rows, out, warns)
+    files = write_group_report(g, rows, out, warns, curves=curves)
     print(f"{len(g.wearers)} wearers; reduction = positive (lower than the baseline)")
     for c in g.comparisons:
         if c.condition == ASSIST_ON and c.outcome in ("metabolic_rate", "heart_rate"):

@@ -160,10 +160,24 @@ def write_wide_csv(rows: list[Row], path: Path) -> Path:
     return path
 
 
-def study_rows(folder: str | Path, wearers: list[str] | None = None,
-               progress: Callable[[int, int, str], None] | None = None) -> tuple[list[Row], list[str]]:  # fmt: skip
+#: (speed m/s, condition) -> wearer -> the left leg's (phase %, tau_hat Nm, power W) over the gait cycle
+Curves = dict[tuple[float | None, str], dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]
+
+
+def mechanics_curves(wa: WearerAnalysis, into: Curves) -> None:
+    """Add the wearer's mechanics curves to ``into`` (the mean over their trials of a condition)."""
+    acc: dict[tuple[float | None, str], list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    for r in wa.results:
+        if r.mechanics is not None and r.mechanics.curves is not None:
+            acc.setdefault((r.condition.speed_mps, r.condition.name), []).append(r.mechanics.curves)
+    for key, cs in acc.items():
+        into.setdefault(key, {})[wa.wearer] = (cs[0][0], np.nanmean([c[1] for c in cs], axis=0), np.nanmean([c[2] for c in cs], axis=0))
+
+
+def study_rows(folder: str | Path, wearers: list[str] | None = None, progress: Callable[[int, int, str], None] | None = None,
+               curves: Curves | None = None) -> tuple[list[Row], list[str]]:  # fmt: skip
     """The long table of every wearer of the study (or of ``wearers``), and every warning of their
-    analyses, each naming its wearer."""
+    analyses, each naming its wearer; ``curves``, if given, receives their mechanics curves."""
     from exo_pbbo.study.analysis import analyse_wearer
     from exo_pbbo.study.manifest import chosen_wearers, load_manifest
 
@@ -173,6 +187,8 @@ def study_rows(folder: str | Path, wearers: list[str] | None = None,
     for i, who in enumerate(names):
         wa = analyse_wearer(folder, who)
         rows += long_rows(wa)
+        if curves is not None:
+            mechanics_curves(wa, curves)
         warns += [f"{who}: {w}" for s in wa.sessions for w in s.warnings]
         if progress is not None:
             progress(i + 1, len(names), who)
