@@ -12,4 +12,4 @@ RECORDING = Command(
     "MCAP recordings: run (over Zenoh), fetch (from the exo), info, export csv/parquet, hr (a Bluetooth strap)",
     "exo_pbbo.study.cli:recording_main",
 )
-STUDY = Command("a study's outcomes: synth, add (recording, metabolic, EMG), report WEARER", "exo_pbbo.study.cli:study_main")
+STUDY = Command("a study's outcomes: synth, add (recording, metabolic, EMG), report WEARER, group", "exo_pbbo.study.cli:study_main")

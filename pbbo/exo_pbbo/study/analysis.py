@@ -14,6 +14,7 @@ import numpy as np
 from exo_pbbo.study.conditions import Condition, conditions_from_marks
 from exo_pbbo.study.emg import Alignment, Emg, EnvelopeStat, activation, check_alignment, condition_stat, heel_strikes, load_emg
 from exo_pbbo.study.manifest import StudyManifest, StudySession, load_manifest, resolve
+from exo_pbbo.study.mechanics import LegSamples, Mechanics, condition_mechanics
 from exo_pbbo.study.metabolic import Breaths, Stat, load_breaths, metabolic_power, steady_state
 from exo_pbbo.study.tables import InputError, parse_wall
 from exo_protocol.recording import channels as ch
@@ -33,6 +34,7 @@ class ConditionResult:
     metabolic: Stat | None = None  # W/kg over the steady window
     heart_rate: Stat | None = None  # bpm over the steady window
     emg: dict[str, EnvelopeStat] = field(default_factory=dict)  # muscle -> excitation
+    mechanics: Mechanics | None = None  # what the exo did over the steady window (None: No Exo, no telemetry)
 
 
 @dataclass
@@ -46,6 +48,7 @@ class SessionAnalysis:
     alignment: Alignment | None = None
     emg_muscles: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    name: str = ""  # the recording as the study file names it (relative to the study folder)
 
 
 @dataclass
@@ -82,14 +85,23 @@ def _wall(text: str | None, what: str) -> float | None:
 def analyse_session(folder: Path, session: StudySession, body_mass_kg: float, m: StudyManifest) -> SessionAnalysis:
     """Everything one session's files say about its conditions."""
     rec = resolve(folder, session.recording)
-    topics = {ch.CONDITIONS.topic, ch.GAIT_EVENTS.topic, ch.HEART_RATE.topic}
+    topics = {
+        ch.CONDITIONS.topic,
+        ch.GAIT_EVENTS.topic,
+        ch.HEART_RATE.topic,
+        ch.TELEMETRY_LEFT.topic,
+        ch.TELEMETRY_RIGHT.topic,
+        ch.GAIT_STATE.topic,
+    }
     try:
         data, st = read_topics(rec, topics)
     except RecordingError as err:
         raise InputError(str(err)) from None
     end = st.last_ns / 1e9 if st.last_ns is not None else None
     conds = conditions_from_marks(data[ch.CONDITIONS.topic], end, str(rec))
-    out = SessionAnalysis(rec, st, conds, [ConditionResult(c) for c in conds])
+    conds, dup_warnings = disambiguate(conds)
+    out = SessionAnalysis(rec, st, conds, [ConditionResult(c) for c in conds], name=session.recording)
+    out.warnings += dup_warnings
     if st.truncated:
         out.warnings.append(f"{rec.name} was cut off ({st.problem}): analysed up to its last complete chunk")
     for c in conds:
@@ -97,6 +109,7 @@ def analyse_session(folder: Path, session: StudySession, body_mass_kg: float, m:
             out.warnings.append(f"{c.key}: no end mark; ended at {'the next condition' if c.end != end else 'the end of the recording'}")
         if c.duration_s < m.steady_s:
             out.warnings.append(f"{c.key} lasted {c.duration_s:.0f} s, less than the {m.steady_s:.0f} s steady window: averaged whole")
+    _mechanics(data, out, m)
     left = [e for e in data[ch.GAIT_EVENTS.topic] if e["leg"] == "left"]
     events = np.array([e["t_wall"] for e in left])
     phase_pct = float(left[0]["phase_pct"]) if left else 25.0
@@ -118,6 +131,36 @@ def analyse_session(folder: Path, session: StudySession, body_mass_kg: float, m:
     if session.emg is not None:
         _emg(folder, session, m, out, events, phase_pct)
     return out
+
+
+def _leg_samples(recs: list[dict[str, object]]) -> LegSamples:
+    def col(key: str) -> np.ndarray:
+        return np.array([np.nan if r.get(key) is None else r[key] for r in recs], dtype=float)
+
+    return LegSamples(col("t_wall"), col("tau_hat"), col("qd"), col("tau_d"))
+
+
+def _mechanics(data: dict[str, list[dict[str, object]]], out: SessionAnalysis, m: StudyManifest) -> None:
+    """Each condition's exo mechanics over its steady window, from the telemetry and gait events."""
+    legs = {leg: _leg_samples(data[topic]) for leg, topic in (("left", ch.TELEMETRY_LEFT.topic), ("right", ch.TELEMETRY_RIGHT.topic))
+            if data[topic]}  # fmt: skip
+    if not legs:
+        return
+    events = {leg: np.array([float(e["t_wall"]) for e in data[ch.GAIT_EVENTS.topic] if e["leg"] == leg])  # type: ignore[arg-type]
+              for leg in ("left", "right")}  # fmt: skip
+    phase = None
+    if "left" in legs and data[ch.GAIT_STATE.topic]:  # the gait state of each sample, matched by its time
+        gs = data[ch.GAIT_STATE.topic]
+        gt = np.array([float(g["t_wall"]) for g in gs])  # type: ignore[arg-type]
+        gp = np.array([np.nan if g.get("phase") is None else float(g["phase"]) for g in gs])  # type: ignore[arg-type]
+        order = np.argsort(gt)
+        gt, gp = gt[order], gp[order]
+        t = legs["left"].t
+        i = np.clip(np.searchsorted(gt, t), 0, len(gt) - 1)
+        phase = np.where(np.abs(gt[i] - t) < 1e-6, gp[i], np.nan)
+    for r in out.results:
+        if exo_worn(r.condition.name):  # an exo left running beside a No Exo walk says nothing about the walk
+            r.mechanics = condition_mechanics(legs, events, r.condition.steady(m.steady_s), m.assist_threshold_nm, phase)
 
 
 def _emg(folder: Path, session: StudySession, m: StudyManifest, out: SessionAnalysis, events: np.ndarray, phase_pct: float) -> None:
@@ -149,6 +192,27 @@ def _emg(folder: Path, session: StudySession, m: StudyManifest, out: SessionAnal
             s = condition_stat(t, a, win, use, ph, src)
             if s is not None:
                 r.emg[mu] = s
+
+
+def disambiguate(conds: list[Condition]) -> tuple[list[Condition], list[str]]:
+    """Conditions whose keys repeat (two protocol runs in one recording both mark "No Exo @ 1 m/s
+    (1 of 3)") get "run k" added to their label, in time order; one warning per repeated key."""
+    from collections import Counter
+    from dataclasses import replace
+
+    counts = Counter(c.key for c in conds)
+    seen: Counter[str] = Counter()
+    out, warns = [], []
+    for c in conds:
+        if counts[c.key] > 1:
+            seen[c.key] += 1
+            if seen[c.key] == 1:
+                warns.append(f"{c.key} appears {counts[c.key]} times (several protocol runs in one recording?):"
+                             f" shown as run 1..{counts[c.key]} in time order, and averaged as repeats")  # fmt: skip
+            k = seen[c.key]
+            c = replace(c, label=f"{c.label}, run {k}" if c.label else f"run {k}")
+        out.append(c)
+    return out, warns
 
 
 def analyse_wearer(folder: str | Path, wearer: str) -> WearerAnalysis:

@@ -10,6 +10,8 @@ Written into the output folder:
 * ``emg_activation.png``: mean A_t per muscle, condition and speed;
 * ``emg_cycle.png``: muscle excitation over the gait cycle, mean and shaded SD per
   condition (a row per muscle, a column per speed), as the paper's muscle figure;
+* ``mechanics_cycle.png``: the exo's interaction torque and power over the gait cycle per
+  worn condition (a column per speed);
 * ``timeline.png``: P per breath and heart rate over the session, conditions shaded and the
   steady-state windows marked: what the averages are taken from.
 """
@@ -24,9 +26,15 @@ import numpy as np
 
 from exo_pbbo.study.analysis import BASELINES, ConditionResult, WearerAnalysis, grouped, recording_date, reductions
 from exo_pbbo.study.emg import PHASES
+from exo_pbbo.study.markdown import table
+
+#: the sign convention of every reduction in the study's tables and figures, said once per report
+SIGN_SHORT = "Reduction = positive: 100 (baseline - value) / baseline %, against the baseline at the same speed (-5 means 5 % higher)."
 
 COLOURS = {"No Exo": "#7f7f7f", "Assist Off": "#1f77b4", "Assist On": "#d62728"}
 ORDER = {"No Exo": 0, "Assist Off": 1, "Assist On": 2}
+#: the fraction of a bar panel's height each line of reduction labels takes (above every bar and whisker)
+LABEL_BAND = 0.12
 
 
 def _colour(name: str, i: int) -> str:
@@ -47,7 +55,7 @@ def _speed_label(v: float | None) -> str:
 
 def write_report(wa: WearerAnalysis, out: str | Path, progress: Callable[[int, int, str], None] | None = None) -> list[Path]:
     """Write the wearer's report into ``out``; returns the files written. ``progress(done,
-    total, what)`` after each of its 7 files."""
+    total, what)`` after each of its 8 files."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -55,7 +63,8 @@ def write_report(wa: WearerAnalysis, out: str | Path, progress: Callable[[int, i
     out.mkdir(parents=True, exist_ok=True)
     steps: list[tuple[str, Callable[[WearerAnalysis, Path], Path | None]]] = [
         ("conditions.csv", _conditions_csv), ("reductions.csv", _reductions_csv), ("metabolic_heart_rate.png", _bars_met_hr),
-        ("emg_activation.png", _emg_bars), ("emg_cycle.png", _emg_cycle), ("timeline.png", _timeline),
+        ("emg_activation.png", _emg_bars), ("emg_cycle.png", _emg_cycle), ("mechanics_cycle.png", _mechanics_cycle),
+        ("timeline.png", _timeline),
     ]  # fmt: skip
     made: list[Path | None] = []
     for i, (name, write) in enumerate(steps, start=1):
@@ -75,33 +84,37 @@ def _fmt(v: float | None, digits: int = 2) -> str:
 
 def _conditions_csv(wa: WearerAnalysis, path: Path) -> Path:
     muscles = sorted({m for r in wa.results for m in r.emg})
-    head = ["speed_mps", "condition", "start_utc_s", "duration_s", "metabolic_w_kg", "metabolic_sd", "breaths", "heart_rate_bpm",
-            "heart_rate_sd", "beats_notified"]  # fmt: skip
+    head = ["wearer", "session", "speed_mps", "condition", "label", "start_utc_s", "duration_s", "metabolic_w_kg", "metabolic_sd",
+            "breaths", "heart_rate_bpm", "heart_rate_sd", "beats_notified"]  # fmt: skip
     for m in muscles:
         head += [f"{m}_mean_at_uv", f"{m}_sd_uv", f"{m}_cycles", f"{m}_peak_uv", f"{m}_integral_uv_pct", f"{m}_cycles_from"]
     with path.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(head)
-        for r in wa.results:
-            c = r.condition
-            row = [c.speed_mps, c.name, f"{c.start:.3f}", f"{c.duration_s:.1f}"]
-            row += [_fmt(r.metabolic.mean, 4), _fmt(r.metabolic.sd, 4), r.metabolic.n] if r.metabolic else ["", "", ""]
-            row += [_fmt(r.heart_rate.mean), _fmt(r.heart_rate.sd), r.heart_rate.n] if r.heart_rate else ["", "", ""]
-            for m in muscles:
-                e = r.emg.get(m)
-                row += [_fmt(e.mean_at), _fmt(e.sd_at), e.cycles, _fmt(e.peak), _fmt(e.integral, 1), e.events] if e else [""] * 6
-            w.writerow(row)
+        for s in wa.sessions:
+            for r in s.results:
+                w.writerow([wa.wearer, s.name or s.recording.name] + _condition_row(r, muscles))
     return path
+
+
+def _condition_row(r: ConditionResult, muscles: list[str]) -> list[object]:
+    c = r.condition
+    row: list[object] = [c.speed_mps, c.name, c.label, f"{c.start:.3f}", f"{c.duration_s:.1f}"]
+    row += [_fmt(r.metabolic.mean, 4), _fmt(r.metabolic.sd, 4), r.metabolic.n] if r.metabolic else ["", "", ""]
+    row += [_fmt(r.heart_rate.mean), _fmt(r.heart_rate.sd), r.heart_rate.n] if r.heart_rate else ["", "", ""]
+    for m in muscles:
+        e = r.emg.get(m)
+        row += [_fmt(e.mean_at), _fmt(e.sd_at), e.cycles, _fmt(e.peak), _fmt(e.integral, 1), e.events] if e else [""] * 6
+    return row
 
 
 def _reductions_csv(wa: WearerAnalysis, path: Path) -> Path:
     with path.open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["speed_mps", "measure", "condition", "baseline", "value", "baseline_value", "reduction_pct"])
+        w.writerow(["wearer", "speed_mps", "measure", "condition", "baseline", "value", "baseline_value", "reduction_pct"])
         for red in reductions(wa.results):
-            w.writerow(
-                [red.speed_mps, red.measure, red.condition, red.baseline, f"{red.value:.4f}", f"{red.baseline_value:.4f}", f"{red.pct:.2f}"]
-            )
+            w.writerow([wa.wearer, red.speed_mps, red.measure, red.condition, red.baseline, f"{red.value:.4f}",
+                        f"{red.baseline_value:.4f}", f"{red.pct:.2f}"])  # fmt: skip
     return path
 
 
@@ -110,6 +123,7 @@ def _bar_panel(ax, wa: WearerAnalysis, get, ylabel: str, title: str) -> bool:  #
     speeds, names = _speeds(wa.results), _names(wa.results)
     width = 0.8 / max(1, len(names))
     drew = False
+    top = 0.0
     for j, name in enumerate(names):
         xs, ms, sds = [], [], []
         for i, v in enumerate(speeds):
@@ -122,20 +136,21 @@ def _bar_panel(ax, wa: WearerAnalysis, get, ylabel: str, title: str) -> bool:  #
         if xs:
             drew = True
             ax.bar(xs, ms, width * 0.92, yerr=sds, capsize=3, color=_colour(name, j), label=name)
+            top = max(top, max(m + sd for m, sd in zip(ms, sds)))
+    rows = 0
     for red in reductions(wa.results):
-        if red.measure.startswith(ylabel.split(" (")[0]) and red.condition == "Assist On":
-            i = speeds.index(red.speed_mps)
-            j = names.index("Assist On")
-            x = i + (j - (len(names) - 1) / 2) * width
-            dy = 0.04 * ax.get_ylim()[1]
+        if red.measure.startswith(ylabel.split(" (")[0]) and red.condition == "Assist On" and red.speed_mps in speeds:
             k = BASELINES.index(red.baseline)
-            ax.text(x, red.value + (1.6 + 1.3 * k) * dy, f"-{red.pct:.1f}% vs {red.baseline}", ha="center", fontsize=7)
+            rows = max(rows, k + 1)
+            # in the band above every bar and whisker: x at the speed, y in the axes' height
+            ax.text(speeds.index(red.speed_mps), 0.98 - LABEL_BAND * k, f"reduction {red.pct:.1f} %\nvs {red.baseline}", ha="center",
+                    va="top", fontsize=6.5, transform=ax.get_xaxis_transform())  # fmt: skip
     ax.set_xticks(range(len(speeds)), [_speed_label(v) for v in speeds])
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.margins(y=0.25)
+    ax.set_ylim(0.0, max(top, 1e-9) / (0.95 - LABEL_BAND * rows))
     if drew:
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=len(names), frameon=False)
     return drew
 
 
@@ -214,6 +229,41 @@ def _emg_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
     return path
 
 
+def _mechanics_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
+    """Interaction torque and power of the left leg over the gait cycle, a line per worn condition, a column per speed."""
+    import matplotlib.pyplot as plt
+
+    with_curves = [r for r in wa.results if r.mechanics is not None and r.mechanics.curves is not None]
+    if not with_curves:
+        return None
+    speeds = _speeds(with_curves)
+    names = _names(with_curves)
+    g = grouped(with_curves)
+    fig, axes = plt.subplots(2, len(speeds), figsize=(max(6.0, 4.4 * len(speeds)), 6.4), squeeze=False, sharex=True)
+    for j, v in enumerate(speeds):
+        for k, name in enumerate(names):
+            curves = [r.mechanics.curves for r in g.get((v, name), []) if r.mechanics is not None and r.mechanics.curves is not None]
+            if not curves:
+                continue
+            x = curves[0][0]
+            for row, idx, what in ((0, 1, "interaction torque tau_hat (Nm)"), (1, 2, "interaction power tau_hat x qd (W)")):
+                ax = axes[row][j]
+                ax.plot(x, np.nanmean([c[idx] for c in curves], axis=0), color=_colour(name, k), label=name)
+                ax.axhline(0.0, color="0.6", lw=0.6)
+                if j == 0:
+                    ax.set_ylabel(what, fontsize=8)
+        axes[0][j].set_title(_speed_label(v), fontsize=10)
+        axes[1][j].set_xlabel("gait cycle (%), 0 = heel strike (left leg)")
+        axes[0][j].set_xlim(0, 100)
+        axes[0][j].legend(fontsize=7)
+    fig.suptitle(f"{wa.wearer}: what the exo did over the gait cycle, steady windows\n"
+                 "(torque > 0 flexes the hip; power > 0: work done on the wearer)", fontsize=10)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _timeline(wa: WearerAnalysis, path: Path) -> Path | None:
     import matplotlib.pyplot as plt
 
@@ -244,6 +294,13 @@ def _timeline(wa: WearerAnalysis, path: Path) -> Path | None:
     return path
 
 
+def _mechanics_cells(r: ConditionResult) -> list[str]:
+    m = r.mechanics
+    assert m is not None
+    return [_fmt(m.peak_torque), _fmt(m.mean_torque), _fmt(m.power_pos), _fmt(m.power_neg), _fmt(m.assist_share, 1),
+            _fmt(m.stride_time, 3), _fmt(m.cadence, 1)]  # fmt: skip
+
+
 def _summary(wa: WearerAnalysis, path: Path, figs: list[Path]) -> Path:
     lines = [f"# Outcomes of {wa.wearer}", "",
              f"Body mass {wa.body_mass_kg:g} kg; steady state = the last {wa.steady_s:.0f} s of each condition;"
@@ -253,21 +310,48 @@ def _summary(wa: WearerAnalysis, path: Path, figs: list[Path]) -> Path:
         st = s.read
         how = "complete" if st.complete else ("cut off: read to its last complete chunk" if st.truncated else "not closed")
         lines.append(f"- recording `{s.recording}` ({recording_date(s)}, {st.messages} messages, {how}); {len(s.conditions)} conditions")
-    lines += ["", "## Steady state per condition", "", "| speed | condition | duration s | metabolic W/kg | heart rate bpm | " + " | ".join(
-        f"{m} A_t uV" for m in sorted({m for r in wa.results for m in r.emg})) + " |"]  # fmt: skip
     muscles = sorted({m for r in wa.results for m in r.emg})
-    lines.append("|" + "---|" * (5 + len(muscles)))
+    rows = []
     for r in wa.results:
         c = r.condition
         met = f"{r.metabolic.mean:.2f} ± {r.metabolic.sd:.2f} ({r.metabolic.n} breaths)" if r.metabolic else "-"
         hr = f"{r.heart_rate.mean:.1f} ± {r.heart_rate.sd:.1f}" if r.heart_rate else "-"
         emg = [f"{r.emg[m].mean_at:.1f} ± {r.emg[m].sd_at:.1f}" + (f" ({r.emg[m].cycles} cycles)" if r.emg[m].cycles else "")
                if m in r.emg else "-" for m in muscles]  # fmt: skip
-        lines.append(f"| {_speed_label(c.speed_mps)} | {c.name} | {c.duration_s:.0f} | {met} | {hr} | " + " | ".join(emg) + " |")
+        rows.append([_speed_label(c.speed_mps), c.name + (f" ({c.label})" if c.label else ""), f"{c.duration_s:.0f}", met, hr] + emg)
+    head = ["speed", "condition", "duration s", "metabolic W/kg", "heart rate bpm"] + [f"{m} A_t uV" for m in muscles]
+    lines += [
+        "",
+        "## Steady state per condition",
+        "",
+        "Mean ± SD within the window: over its breaths, heart-rate notifications or gait"
+        " cycles (one wearer; `exo study group` gives the SD across wearers).",
+        "",
+    ] + table(head, rows, right=[2])
     reds = reductions(wa.results)
-    lines += ["", "## Reductions", "", "Positive: lower than the baseline at the same speed.", "",
-              "| speed | measure | condition | vs | reduction % |", "|---|---|---|---|---|"]  # fmt: skip
-    lines += [f"| {_speed_label(r.speed_mps)} | {r.measure} | {r.condition} | {r.baseline} | {r.pct:+.1f} |" for r in reds]
+    lines += ["", "## Reductions", "", f"{SIGN_SHORT}", ""]
+    lines += table(["speed", "measure", "condition", "vs", "reduction %"],
+                   [[_speed_label(r.speed_mps), r.measure, r.condition, r.baseline, f"{r.pct:.1f}"] for r in reds], right=[4])  # fmt: skip
+    mech = [r for r in wa.results if r.mechanics is not None]
+    if mech:
+        head = ["speed", "condition", "peak torque Nm", "mean abs torque Nm", "positive power W", "negative power W", "assisted %",
+                "stride time s", "cadence steps/min"]  # fmt: skip
+        lines += [
+            "",
+            "## Exo mechanics",
+            "",
+            "Over each steady window: interaction torque tau_hat (peak per gait cycle, averaged),"
+            " power tau_hat x hip velocity (positive and negative parts), share of samples assisted, stride time, cadence.",
+            "",
+        ]
+        lines += table(
+            head,
+            [
+                [_speed_label(r.condition.speed_mps), r.condition.name + (f" ({r.condition.label})" if r.condition.label else "")]
+                + _mechanics_cells(r)
+                for r in mech
+            ],
+        )
     for s in wa.sessions:
         if s.alignment is not None:
             lines += ["", f"## EMG alignment ({s.recording.name})", ""] + [f"- {x}" for x in s.alignment.lines()]
