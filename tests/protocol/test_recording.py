@@ -38,7 +38,8 @@ def test_every_stream_gets_a_channel_with_a_json_schema_and_both_clocks(tmp_path
         rec.record(wire.HeartRate(bpm=91, t_wall=1003.0, contact=True, rr_s=[0.66], raw="1600"))
     st = info(p)
     assert st.complete and not st.truncated
-    assert set(st.channels) == {c.topic for c in ch.ALL} | {ch.WIRE_PREFIX + t for t in ch.WIRE_TYPES}
+    # a channel for each stream that has messages, none empty (no session state was recorded)
+    assert set(st.channels) == {c.topic for c in ch.ALL} - {ch.SESSION_STATE.topic} and all(st.counts[t] for t in st.channels)
     data, _ = read_topics(p, {c.topic for c in ch.ALL})
     left = data[ch.TELEMETRY_LEFT.topic]
     assert len(left) == 10 and left[0]["qd"] == 0.3 and data[ch.TELEMETRY_RIGHT.topic][0]["qd"] == -0.3

@@ -10,8 +10,15 @@ Foxglove and the ``mcap`` tools read without plugins. Every record carries
   the message reached it,
 
 and the daemon's records also ``t``, the daemon's loop clock (s). An MCAP message's
-``log_time`` is ``recv_wall`` and its ``publish_time`` ``t_wall`` (ns). External devices
-(metabolic cart, EMG, heart-rate strap) are aligned on ``t_wall``.
+``log_time`` is ``t_wall`` (ns), the sample's own time, so each of a batch's samples is plotted at its
+time; the recorder keeps every log time on the file's one clock
+(:mod:`~exo_protocol.recording.clock`). External devices (metabolic cart, EMG, heart-rate
+strap) are aligned on ``t_wall``.
+
+Besides the exo's own channels, Foxglove's message types (:mod:`~exo_protocol.recording.foxglove`):
+``/log`` (``foxglove.Log``: state changes, faults, condition marks, session events),
+``/tf`` (``foxglove.FrameTransform``: pelvis -> each thigh at every sample's hip angle) and
+``/scene`` (``foxglove.SceneUpdate``: the exo drawn on those frames, once per recording).
 
 :class:`Converter` turns wire messages into ``(topic, record)`` pairs; it keeps the little
 state it needs to write status changes and fault events as events of their own.
@@ -25,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from exo_protocol import wire
+from exo_protocol.recording import foxglove as fg
 from exo_protocol.schema import to_dict
 
 PROFILE = "exo-pbbo"  # the MCAP header's profile
@@ -38,9 +46,12 @@ class Channel:
     schema: str
     title: str
     fields: dict[str, tuple[str, str]]
+    foxglove: bool = False  # one of Foxglove's own types: its schema is :data:`foxglove.SCHEMAS`'s
 
     def json_schema(self) -> bytes:
         """The channel's JSON schema (draft 2020-12), units in each property's description."""
+        if self.foxglove:
+            return json.dumps(fg.SCHEMAS[self.schema], sort_keys=True).encode()
         props: dict[str, Any] = {}
         for name, (kind, doc) in self.fields.items():
             props[name] = {"type": _TYPES[kind], "description": doc}
@@ -227,10 +238,22 @@ RECORDER = Channel(
         "messages": ("integer", "messages written so far"),
         "dropped": ("integer", "messages the recorder dropped (its queue was full)"),
         "rejected": ("integer", "messages refused by the wire decoder"),
+        "off_clock": ("integer", "records on another clock, written at the recording's time instead of their own"),
         "last_error": ("string", "the last refusal's reason"),
     }
     | _STAMPS,
 )
+
+LOG = Channel("/log", fg.LOG, "Faults, state changes, condition marks and session events, for Foxglove's Log panel",
+              {"timestamp": ("object", "s since the Unix epoch, as sec + nsec"), "level": ("integer", "2 info, 3 warning, 4 error"),
+               "message": ("string", ""), "name": ("string", "who: daemon, study, session"), "file": ("string", ""),
+               "line": ("integer", "")}, foxglove=True)  # fmt: skip
+TF = Channel("/tf", fg.FRAME_TRANSFORM, "pelvis -> thigh_left / thigh_right at each sample's hip angle",
+             {"timestamp": ("object", "s since the Unix epoch, as sec + nsec"), "parent_frame_id": ("string", ""),
+              "child_frame_id": ("string", ""), "translation": ("object", "m"), "rotation": ("object", "quaternion")},
+             foxglove=True)  # fmt: skip
+SCENE = Channel("/scene", fg.SCENE_UPDATE, "The exo drawn on its frames for Foxglove's 3D panel",
+                {"deletions": ("object", ""), "entities": ("object", "")}, foxglove=True)  # fmt: skip
 
 #: The on-exo recorder writes each wire message as published, on ``/wire/<type>``; readers
 #: expand those into the channels above (:class:`Converter`), with the MCAP log time as
@@ -240,9 +263,42 @@ WIRE_TYPES = ("telemetry", "gait_events", "status", "session_state", "session_ev
 
 ALL: tuple[Channel, ...] = (
     TELEMETRY_LEFT, TELEMETRY_RIGHT, GAIT_STATE, TELEMETRY_BATCH, GAIT_EVENTS, STATUS, FAULTS,
-    SESSION_STATE, SESSION_EVENTS, CONDITIONS, HEART_RATE, RECORDER,
+    SESSION_STATE, SESSION_EVENTS, CONDITIONS, HEART_RATE, RECORDER, LOG, TF, SCENE,
 )  # fmt: skip
 BY_TOPIC = {c.topic: c for c in ALL}
+
+
+def log_time_s(rec: dict[str, Any]) -> float | None:
+    """s since the Unix epoch a record is logged at: its ``t_wall`` (the exo's channels) or its
+    ``timestamp`` (Foxglove's); None for a record with neither (its receipt time is used)."""
+    t = rec.get("t_wall")
+    if isinstance(t, (int, float)):
+        return float(t)
+    ts = rec.get("timestamp")
+    if isinstance(ts, dict) and "sec" in ts:
+        return fg.stamp_s(ts)
+    return None
+
+
+_LOG_LEVEL = {"fault": fg.ERROR, "cleared": fg.WARNING, "state": fg.INFO, "event": fg.INFO}
+
+
+def log_of(topic: str, rec: dict[str, Any]) -> dict[str, Any] | None:
+    """The ``foxglove.Log`` line of an event, condition mark or session event record; None for other records."""
+    t = rec.get("t_wall", 0.0)
+    if topic == FAULTS.topic:
+        level = fg.ERROR if rec["kind"] == "state" and rec.get("state") == "fault" else _LOG_LEVEL.get(rec["kind"], fg.INFO)
+        return fg.log(t, level, f"{rec['kind']}: {rec['text']} (state {rec['state']})", "daemon")
+    if topic == CONDITIONS.topic:
+        speed = f" at {rec['speed_mps']:g} m/s" if rec.get("speed_mps") else ""
+        label = f" ({rec['label']})" if rec.get("label") else ""
+        who = f" [{rec['wearer']}]" if rec.get("wearer") else ""
+        return fg.log(t, fg.INFO, f"condition {rec['condition']}{speed} {rec['edge']}{label}{who}", "study")
+    if topic == SESSION_EVENTS.topic:
+        what = {"applied": f"option {rec.get('option', '')} applied", "vote": f"vote {rec.get('choice', '')}", "done": "session done"}
+        text = what.get(str(rec.get("kind")), str(rec.get("kind")))
+        return fg.log(t, fg.INFO, f"session {rec.get('session_id')} comparison {rec.get('iteration', 0) + 1}: {text}", "session")
+    return None
 
 
 def _stamps(t_wall: float, recv_wall: float, recv_mono: float) -> dict[str, float]:
@@ -257,9 +313,26 @@ class Converter:
         self._faults: set[str] = set()
         self._events: set[str] = set()
         self._offset: float | None = None  # s, wall - daemon clock, from the newest telemetry or gait message
+        self._scene = False  # the exo's scene written
 
     def convert(self, msg: wire.Message, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
-        """The records of one message; a message type the recording does not know gives none."""
+        """The records of one message, with their Foxglove companions (a log line for an event,
+        each sample's thigh transforms, the scene once); a message type the recording does not know gives none."""
+        for topic, rec in self._convert(msg, recv_wall, recv_mono):
+            if topic == TELEMETRY_LEFT.topic or topic == TELEMETRY_RIGHT.topic:
+                if not self._scene:
+                    self._scene = True
+                    yield SCENE.topic, fg.exo_scene(rec["t_wall"])
+                yield topic, rec
+                if rec["q"] is not None:
+                    yield TF.topic, fg.thigh_transform(rec["t_wall"], "left" if topic == TELEMETRY_LEFT.topic else "right", rec["q"])
+                continue
+            yield topic, rec
+            line = log_of(topic, rec)
+            if line is not None:
+                yield LOG.topic, line
+
+    def _convert(self, msg: wire.Message, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
         if isinstance(msg, wire.Telemetry):
             yield from self._telemetry(msg, recv_wall, recv_mono)
         elif isinstance(msg, wire.GaitEvents):

@@ -17,6 +17,12 @@ bytes on disk), ``on_stop`` is told once, what arrives afterwards is counted as 
 :meth:`Recorder.close` closes the file without writing more. The file then reads as cut at
 its last whole chunk.
 
+Each message is logged at its own time (a telemetry sample at the sample's ``t_wall``, not
+its batch's arrival), every log time on the file's one clock (:class:`~exo_protocol.recording.clock.FileClock`:
+a record on another clock is written at the recording's time and counted in the health
+records as ``off_clock``). A channel is registered when its first message is written, so a
+file lists only the channels it has messages on.
+
 Nothing here imports ``pbbo`` or ``ui``: the daemon can record to its own disk with it.
 """
 
@@ -39,6 +45,7 @@ from mcap.writer import CompressionType, Writer
 
 from exo_protocol import wire
 from exo_protocol.recording import channels as ch
+from exo_protocol.recording.clock import FileClock
 
 log = logging.getLogger("exo.recording")
 
@@ -50,6 +57,8 @@ class RecordingWriteError(OSError):
         return str(self.strerror)
 
 
+_WIRE_SCHEMA = json.dumps({"title": "A exo_protocol.wire message as published", "type": "object",
+                           "properties": {"v": {"type": "integer"}, "type": {"type": "string"}}}).encode()  # fmt: skip
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
@@ -72,6 +81,8 @@ class Recorder:
         metadata: dict[str, str] | None = None,
         threaded: bool = True,
         health_every_s: float = 5.0,
+        wall_clock: Callable[[], float] = time.time,
+        clock_guard_s: float = 600.0,
     ) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {', '.join(_COMPRESSION)}, got {compression!r}")
@@ -83,9 +94,12 @@ class Recorder:
         self.metadata = dict(metadata or {})
         self.threaded = threaded
         self.health_every_s = health_every_s
+        self.wall_clock = wall_clock  # s since the epoch: the receipt stamp of what is recorded, and the health records' time
+        self.clock = FileClock(guard_s=clock_guard_s)
         self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_max)
         self._converter = ch.Converter()
-        self._ids: dict[str, int] = {}
+        self._ids: dict[str, int] = {}  # topic -> channel id, registered at its first message
+        self._schema_ids: dict[str, int] = {}
         self._file: BinaryIO | None = None
         self._writer: Writer | None = None
         self._thread: threading.Thread | None = None
@@ -120,21 +134,28 @@ class Recorder:
         assert self._file is not None
         w = Writer(self._file, chunk_size=self.chunk_bytes, compression=_COMPRESSION[self.compression], enable_data_crcs=True)
         w.start(profile=ch.PROFILE, library="exo-pbbo recorder")
-        schema_ids: dict[str, int] = {}
-        for c in ch.ALL:
-            if c.schema not in schema_ids:
-                schema_ids[c.schema] = w.register_schema(c.schema, SchemaEncoding.JSONSchema, c.json_schema())
-            self._ids[c.topic] = w.register_channel(c.topic, MessageEncoding.JSON, schema_ids[c.schema])
-        wire_schema = json.dumps({"title": "A exo_protocol.wire message as published", "type": "object",
-                                  "properties": {"v": {"type": "integer"}, "type": {"type": "string"}}}).encode()  # fmt: skip
-        wid = w.register_schema("exo.wire", SchemaEncoding.JSONSchema, wire_schema)
-        for t in ch.WIRE_TYPES:
-            self._ids[ch.WIRE_PREFIX + t] = w.register_channel(ch.WIRE_PREFIX + t, MessageEncoding.JSON, wid)
-        start = {"wall_s": f"{time.time():.6f}", "monotonic_s": f"{time.monotonic():.6f}", "host": socket.gethostname()}
+        start = {"wall_s": f"{self.wall_clock():.6f}", "monotonic_s": f"{time.monotonic():.6f}", "host": socket.gethostname()}
         w.add_metadata("recording", start | self.metadata)
         self._file.flush()  # the header on disk now: a disk already full is told at start
         self._writer = w
         self._last_flush = self._last_health = time.monotonic()
+
+    def _channel(self, topic: str) -> int:
+        """The channel id of ``topic``, registering it (and its schema) at its first message."""
+        cid = self._ids.get(topic)
+        if cid is not None:
+            return cid
+        assert self._writer is not None
+        if topic.startswith(ch.WIRE_PREFIX):
+            name, data = "exo.wire", _WIRE_SCHEMA
+        else:
+            c = ch.BY_TOPIC[topic]
+            name, data = c.schema, c.json_schema()
+        sid = self._schema_ids.get(name)
+        if sid is None:
+            sid = self._schema_ids[name] = self._writer.register_schema(name, SchemaEncoding.JSONSchema, data)
+        cid = self._ids[topic] = self._writer.register_channel(topic, MessageEncoding.JSON, sid)
+        return cid
 
     def close(self) -> None:
         """Write what is queued, the summary and the footer; close the file."""
@@ -147,7 +168,7 @@ class Recorder:
             if not self.stopped:
                 try:
                     self._drain()
-                    self._health(time.time(), time.monotonic())
+                    self._health(time.monotonic())
                     self._writer.finish()
                     assert self._file is not None  # opened with the writer
                     self._file.flush()
@@ -194,7 +215,7 @@ class Recorder:
     # --- input --------------------------------------------------------------------------
     def record(self, msg: wire.Message, recv_wall: float | None = None, recv_mono: float | None = None) -> bool:
         """Queue one wire message (stamped now unless given); False if the queue was full."""
-        item = ("msg", msg, time.time() if recv_wall is None else recv_wall, time.monotonic() if recv_mono is None else recv_mono)
+        item = ("msg", msg, self.wall_clock() if recv_wall is None else recv_wall, time.monotonic() if recv_mono is None else recv_mono)
         return self._put(item)
 
     def record_raw(self, msg_type: str, payload: bytes) -> bool:
@@ -226,7 +247,7 @@ class Recorder:
         by the wire's rules: publish it with :class:`exo_protocol.recording.marks.ConditionMarker`)."""
         from exo_protocol import schema
 
-        mark = wire.ConditionMark(condition=condition, edge=edge, t_wall=time.time() if t_wall is None else t_wall,
+        mark = wire.ConditionMark(condition=condition, edge=edge, t_wall=self.wall_clock() if t_wall is None else t_wall,
                                   wearer=wearer, speed_mps=speed_mps, label=label, planned_s=planned_s)  # fmt: skip
         schema.check(mark, wire.ProtocolError)
         self.record(mark)
@@ -286,7 +307,8 @@ class Recorder:
             if item[0] == "raw":
                 _, mtype, payload, wall_ns, mono_ns = item
                 assert self._writer is not None
-                self._writer.add_message(self._ids[ch.WIRE_PREFIX + mtype], log_time=wall_ns, data=payload, publish_time=mono_ns,
+                log_ns = self.clock.place(ch.WIRE_PREFIX + mtype, wall_ns, time.monotonic(), wall_ns)
+                self._writer.add_message(self._channel(ch.WIRE_PREFIX + mtype), log_time=log_ns, data=payload, publish_time=mono_ns,
                                          sequence=self.messages)  # fmt: skip
                 self.messages += 1
             elif item[0] == "msg":
@@ -301,17 +323,24 @@ class Recorder:
             log.error("recording: a message could not be written: %s: %s", type(err).__name__, str(err)[:300])
             self.last_error = f"write failed: {err}"[:300]
 
-    def _add(self, topic: str, rec: dict[str, Any]) -> None:
+    def _add(self, topic: str, rec: dict[str, Any], log_ns: int | None = None) -> None:
+        """Write one record, logged at its own time (:func:`channels.log_time_s`) placed on the file's clock."""
         assert self._writer is not None
+        if log_ns is None:
+            own = ch.log_time_s(rec)
+            log_ns = self.clock.place(topic, None if own is None else int(round(own * 1e9)), time.monotonic(), int(self.wall_clock() * 1e9))
         data = json.dumps(rec, separators=(",", ":"), allow_nan=False).encode()
-        log_ns = int(rec.get("recv_wall", time.time()) * 1e9)
-        pub_ns = int(rec.get("t_wall", rec.get("recv_wall", 0.0)) * 1e9)
-        self._writer.add_message(self._ids[topic], log_time=log_ns, data=data, publish_time=pub_ns, sequence=self.messages)
+        self._writer.add_message(self._channel(topic), log_time=log_ns, data=data, publish_time=log_ns, sequence=self.messages)
         self.messages += 1
 
-    def _health(self, wall: float, mono: float) -> None:
+    def _health(self, mono: float) -> None:
+        """The recorder's own counts, at the recording's time now (the newest log time and the
+        monotonic time since; its receipt stamp from :attr:`wall_clock`)."""
+        log_ns = self.clock.place(ch.RECORDER.topic, None, mono, int(self.wall_clock() * 1e9))
+        off = f"; {self.clock.off_clock} records off the recording's clock ({self.clock.last})" if self.clock.off_clock else ""
         self._add(ch.RECORDER.topic, {"messages": self.messages, "dropped": self.dropped, "rejected": self.rejected,
-                                      "last_error": self.last_error, "t_wall": wall, "recv_wall": wall, "recv_mono": mono})  # fmt: skip
+                                      "off_clock": self.clock.off_clock, "last_error": (self.last_error + off)[:300],
+                                      "t_wall": log_ns / 1e9, "recv_wall": self.wall_clock(), "recv_mono": mono}, log_ns)  # fmt: skip
 
     def _maybe_flush(self) -> None:
         if self.stopped:
@@ -320,7 +349,7 @@ class Recorder:
         try:
             if self.threaded and now - self._last_health >= self.health_every_s:
                 self._last_health = now
-                self._health(time.time(), now)
+                self._health(now)
             if now - self._last_flush >= self.flush_s:
                 self._last_flush = now
                 self.flush()
