@@ -178,8 +178,13 @@ def generate(
     # --- the walk: true heel strikes for the EMG, exo streams while worn ------------------
     rec_path = folder / "recording.mcap"
     heel: list[float] = []  # s from T0, true left heel strikes (every walked condition)
-    rec = Recorder(rec_path, threaded=False, fsync=False, metadata={"device_id": "exo1", "synthetic": "true", "wearer": w.name,
-                                                                    "wall_s": f"{t0:.6f}"})  # fmt: skip
+    sim_wall = [t0]  # s since the epoch: the recording's wall clock follows the simulated day, never today's time
+
+    def recorder_clock() -> float:
+        return sim_wall[0]
+
+    rec = Recorder(rec_path, threaded=False, fsync=False, wall_clock=recorder_clock,
+                   metadata={"device_id": "exo1", "synthetic": "true", "wearer": w.name, "wall_s": f"{t0:.6f}"})  # fmt: skip
     with rec:
         for seg in segs:
             if seg.kind != "walk":
@@ -192,6 +197,7 @@ def generate(
                                           speed_mps=seg.speed), t0 + seg.end, seg.end)  # fmt: skip
             step(f"{seg.condition} at {seg.speed:g} m/s walked")
         payloads = _heart_rate(rec, segs, w, fx, t0, t_end, rng)
+        sim_wall[0] = t0 + t_end  # the recorder's closing health record: at the day's end
         step("heart rate")
     hr_path = folder / "hr-payloads.txt"
     write_payloads(hr_path, payloads)

@@ -270,11 +270,14 @@ BY_TOPIC = {c.topic: c for c in ALL}
 
 def log_time_s(rec: dict[str, Any]) -> float | None:
     """s since the Unix epoch a record is logged at: its ``t_wall`` (the exo's channels) or its
-    ``timestamp`` (Foxglove's); None for a record with neither (its receipt time is used)."""
+    ``timestamp`` (Foxglove's; a scene update: its first entity's); None for a record with
+    neither (it is logged at the recording's time now)."""
     t = rec.get("t_wall")
     if isinstance(t, (int, float)):
         return float(t)
     ts = rec.get("timestamp")
+    if ts is None and rec.get("entities"):  # a SceneUpdate: its first entity's time
+        ts = rec["entities"][0].get("timestamp")
     if isinstance(ts, dict) and "sec" in ts:
         return fg.stamp_s(ts)
     return None

@@ -32,7 +32,7 @@ class FileClock:
         """Where the file's clock is at ``mono`` (s, CLOCK_MONOTONIC); None before the first record."""
         if self.newest_ns is None:
             return None
-        return self.newest_ns + max(0, int((mono - self.newest_mono) * 1e9))
+        return self.newest_ns + max(0, round((mono - self.newest_mono) * 1e9))
 
     def place(self, topic: str, own_ns: int | None, mono: float, fallback_ns: int) -> int:
         """The log time (ns) of a record of ``topic`` whose own time is ``own_ns`` (None: it has

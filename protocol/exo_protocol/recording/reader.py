@@ -219,18 +219,24 @@ def info(path: str | Path) -> ReadState:
 def describe(st: ReadState) -> str:
     """:func:`info`'s findings as the lines ``exo recording info`` prints."""
     span = (st.last_ns - st.first_ns) / 1e9 if st.first_ns is not None and st.last_ns is not None else 0.0
+    import datetime as _dt
+
     if st.complete:
         how = "complete (closed cleanly)"
     elif st.truncated:
-        how = (f"TRUNCATED at byte {st.stop_byte} of {st.size}: {st.messages} messages in {st.chunks} chunks recovered,"
+        how = (f"CUT SHORT: TRUNCATED at byte {st.stop_byte} of {st.size}: {st.messages} messages in {st.chunks} chunks recovered,"
                f" everything before that byte ({st.problem})")  # fmt: skip
     else:
-        how = "not closed (no footer): read to its end"
-    lines = [f"{st.path}: {how}", f"  {st.messages} messages in {st.chunks} chunks over {span:.1f} s"]
+        how = (f"CUT SHORT: not closed (no footer: the writer was killed, lost power or is still writing);"
+               f" read to its end, {st.messages} messages in {st.chunks} chunks")  # fmt: skip
+
+    def utc(ns: int) -> str:
+        return _dt.datetime.fromtimestamp(ns / 1e9, _dt.UTC).isoformat(timespec="milliseconds")
+
+    when = f" (log times {utc(st.first_ns)} to {utc(st.last_ns)})" if st.first_ns is not None and st.last_ns is not None else ""
+    lines = [f"{st.path}: {how}", f"  {st.messages} messages in {st.chunks} chunks over {span:.1f} s{when}"]
     rec = st.metadata.get("recording", {})
     if "wall_s" in rec:
-        import datetime as _dt
-
         start = _dt.datetime.fromtimestamp(float(rec["wall_s"]), _dt.UTC).isoformat(timespec="seconds")
         lines.append(f"  started {start} on {rec.get('host', '?')}" + (f", device {rec['device_id']}" if "device_id" in rec else ""))
     for topic in sorted(t for t in set(st.channels) | set(st.counts) if st.counts.get(t)):
