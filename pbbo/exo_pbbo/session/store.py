@@ -70,6 +70,17 @@ CREATE TABLE IF NOT EXISTS conditions (
     ended REAL,
     outcome TEXT NOT NULL DEFAULT 'running'
 );
+CREATE TABLE IF NOT EXISTS protocol_runs (
+    id INTEGER PRIMARY KEY,
+    wearer_id INTEGER NOT NULL REFERENCES wearers(id),
+    condition_order TEXT NOT NULL,
+    speed_order TEXT NOT NULL,
+    seed INTEGER,
+    plan TEXT NOT NULL,
+    started REAL NOT NULL,
+    ended REAL,
+    outcome TEXT NOT NULL DEFAULT 'running'
+);
 """
 
 #: Columns added to a store made by an earlier version of this schema: (table, column, declaration).
@@ -82,6 +93,7 @@ MIGRATIONS = (
     ("sessions", "accepted", "INTEGER NOT NULL DEFAULT 0"),
     ("wearers", "walked_s", "REAL NOT NULL DEFAULT 0"),
     ("wearers", "last_walk", "REAL"),
+    ("conditions", "run_id", "INTEGER"),
 )
 WEARER_FIELDS = ("mass_kg", "height_m", "age_years", "sex", "notes")
 
@@ -365,12 +377,38 @@ class SessionStore:
         return f"session {before}'s row at {speed_mps:g} m/s" + (f" (VA {va:.2f})" if va is not None else "")
 
     # --- conditions of a study protocol ---------------------------------------------------
-    def start_condition(self, wearer: str, name: str, mode: str, speed_mps: float | None, planned_s: float) -> int:
+    def start_protocol_run(self, wearer: str, condition_order: str, speed_order: str, seed: int | None, plan: list[dict]) -> int:
+        """Store a protocol day about to be walked: its orders, the seed that drew them and the plan (JSON); returns its id."""
         wid = self.wearer_id(wearer)
         with self._lock:
             cur = self._db.execute(
-                "INSERT INTO conditions(wearer_id, name, mode, speed_mps, planned_s, started) VALUES (?, ?, ?, ?, ?, ?)",
-                (wid, name, mode, speed_mps, planned_s, time.time()),
+                "INSERT INTO protocol_runs(wearer_id, condition_order, speed_order, seed, plan, started) VALUES (?, ?, ?, ?, ?, ?)",
+                (wid, condition_order, speed_order, seed, json.dumps(plan), time.time()),
+            )
+            assert cur.lastrowid is not None
+            return int(cur.lastrowid)
+
+    def end_protocol_run(self, run_id: int, outcome: str = "done") -> None:
+        with self._lock:
+            self._db.execute("UPDATE protocol_runs SET ended = ?, outcome = ? WHERE id = ?", (time.time(), outcome, run_id))
+
+    def protocol_runs(self, wearer: str) -> list[dict]:
+        """``wearer``'s protocol days, oldest first, each with its plan as a list."""
+        rows = self._all(
+            "SELECT r.id, r.condition_order, r.speed_order, r.seed, r.plan, r.started, r.ended, r.outcome FROM protocol_runs r "
+            "JOIN wearers w ON w.id = r.wearer_id WHERE w.name = ? ORDER BY r.id",
+            (self.known_as(wearer),),
+        )
+        keys = ("id", "condition_order", "speed_order", "seed", "plan", "started", "ended", "outcome")
+        return [dict(zip(keys, r, strict=True)) | {"plan": json.loads(r[4])} for r in rows]
+
+    def start_condition(self, wearer: str, name: str, mode: str, speed_mps: float | None, planned_s: float,
+                        run_id: int | None = None) -> int:  # fmt: skip
+        wid = self.wearer_id(wearer)
+        with self._lock:
+            cur = self._db.execute(
+                "INSERT INTO conditions(wearer_id, name, mode, speed_mps, planned_s, started, run_id) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (wid, name, mode, speed_mps, planned_s, time.time(), run_id),
             )
             assert cur.lastrowid is not None
             return int(cur.lastrowid)
@@ -389,11 +427,11 @@ class SessionStore:
 
     def conditions(self, wearer: str) -> list[dict]:
         rows = self._all(
-            "SELECT c.id, c.name, c.mode, c.speed_mps, c.planned_s, c.started, c.ended, c.outcome FROM conditions c "
+            "SELECT c.id, c.name, c.mode, c.speed_mps, c.planned_s, c.started, c.ended, c.outcome, c.run_id FROM conditions c "
             "JOIN wearers w ON w.id = c.wearer_id WHERE w.name = ? ORDER BY c.id",
             (self.known_as(wearer),),
         )
-        keys = ("id", "name", "mode", "speed_mps", "planned_s", "started", "ended", "outcome")
+        keys = ("id", "name", "mode", "speed_mps", "planned_s", "started", "ended", "outcome", "run_id")
         return [dict(zip(keys, r)) for r in rows]
 
     def create_session(self, wearer: str, speed_mps: float, seed: int, settings: dict) -> int:
