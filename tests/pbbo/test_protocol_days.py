@@ -102,8 +102,13 @@ def test_a_bad_protocol_setting_is_refused_naming_the_key_and_nothing_is_stored(
     store = tmp_path / "s.db"
     with SessionStore(store) as s:
         s.add_wearer("kim")
-    for key, value, words in (("rest_s", -1, "rest_s: expected a value >= 0"), ("condition_order", "shuffled", "condition_order: expected one of"),
-                              ("speeds_mps", [1.0, 1.0], "speeds_mps[1]: 1 m/s is listed twice"), ("seed", -3, "seed: expected")):  # fmt: skip
+    bad = (
+        ("rest_s", -1, "rest_s: expected a value >= 0"),
+        ("condition_order", "shuffled", "condition_order: expected one of"),
+        ("speeds_mps", [1.0, 1.0], "speeds_mps[1]: 1 m/s is listed twice"),
+        ("seed", -3, "seed: expected"),
+    )
+    for key, value, words in bad:
         run = ExoProc("protocol", "run", "--wearer", "kim", "--protocol", str(_file(tmp_path / "bad.yaml", **{key: value})), "--store",
                       str(store), "--no-prompt")  # fmt: skip
         assert run.wait(60) == 2
