@@ -9,6 +9,6 @@ WEARER = Command(
 )
 PROTOCOL = Command("a study protocol of timed conditions (No Exo, Assist Off, Assist On)", "exo_pbbo.session.protocol_cli:main")
 RECORDING = Command(
-    "MCAP recordings: run (over Zenoh), info, export csv/parquet, hr (a Bluetooth strap)", "exo_pbbo.study.cli:recording_main"
+    "MCAP recordings: run (over Zenoh), info, expand (for Foxglove), export csv/parquet, hr (a strap)", "exo_pbbo.study.cli:recording_main"
 )
 STUDY = Command("a study's outcomes: synth, add (recording, metabolic, EMG), report WEARER", "exo_pbbo.study.cli:study_main")

@@ -252,6 +252,17 @@ def test_the_daemon_records_on_its_own_disk_and_readers_expand_what_it_published
     right = data[ch.TELEMETRY_RIGHT.topic]
     assert len(right) > 500 and all(r["qd"] is not None for r in right)
     assert {e["leg"] for e in data[ch.GAIT_EVENTS.topic]} == {"left", "right"} and data[ch.STATUS.topic]
+    # expanded for Foxglove: a message per sample at the sample's own time, Foxglove's channels, the source untouched
+    ex = subprocess.run([EXO, "recording", "expand", str(p)], capture_output=True, text=True, timeout=120)
+    out = tmp_path / "exo-expanded.mcap"
+    assert ex.returncode == 0 and f"messages to {out}" in ex.stdout, ex.stdout + ex.stderr
+    xst = info(out)
+    assert xst.complete and not any(t.startswith(ch.WIRE_PREFIX) for t in xst.channels) and all(xst.counts[t] for t in xst.channels)
+    assert {"/tf", "/scene", "/log", ch.TELEMETRY_RIGHT.topic} <= set(xst.channels)
+    times = [ns for _, ns, _ in iter_records(out, {ch.TELEMETRY_RIGHT.topic})]
+    assert len(times) == len(right) and all(b > a for a, b in zip(times, times[1:], strict=False))
+    again = subprocess.run([EXO, "recording", "expand", str(p)], capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2 and again.stderr.startswith(f"error: {out} exists") and len(again.stderr.splitlines()) == 1
     no_net = subprocess.run([EXO, "daemon", "sim", "--duration", "1", "--record", str(tmp_path / "x.mcap")],
                             capture_output=True, text=True, timeout=60)  # fmt: skip
     assert no_net.returncode == 2 and "--network" in no_net.stderr

@@ -23,9 +23,10 @@ ROOT = Path(__file__).resolve().parents[2]
 TWO_DAYS = 2 * 86400.0
 
 
-def _walk(rec: Recorder, t_wall0: float, samples: int = 2000, per_batch: int = 7) -> None:
+def _walk(rec: Recorder, t_wall0: float, samples: int = 2000, per_batch: int = 7, jitter_s: float = 0.0) -> None:
     """A daemon's telemetry: 200 samples/s in batches of ``per_batch`` (a 33 ms batch), each
-    batch received 4 ms after its last sample; a status each second that goes to fault once."""
+    batch received 4 ms after its last sample, its clock pair off by +-``jitter_s`` in turn (a
+    simulated clock's pace); a status each second that goes to fault once."""
     cols = wire.TELEMETRY_COLUMNS
     k = 0
     while k < samples:
@@ -33,7 +34,8 @@ def _walk(rec: Recorder, t_wall0: float, samples: int = 2000, per_batch: int = 7
         rows = [[0.005 * (k + i), 10.0, 1.1, 1.0] + [0.2 * math.sin(0.005 * (k + i))] * 2 + [0.1] * 12 + [None, 0.3, -0.3]
                 for i in range(n)]  # fmt: skip
         t_last = 0.005 * (k + n - 1)
-        rec.record(wire.Telemetry(columns=cols, rows=rows, clock_t=t_last, clock_wall=t_wall0 + t_last), t_wall0 + t_last + 0.004, t_last)
+        wall = t_wall0 + t_last + (jitter_s if (k // per_batch) % 2 else -jitter_s)
+        rec.record(wire.Telemetry(columns=cols, rows=rows, clock_t=t_last, clock_wall=wall), t_wall0 + t_last + 0.004, t_last)
         k += n
         if k % 200 < per_batch:
             state = "fault" if 4.0 < t_last < 6.0 else "assist"
@@ -64,7 +66,7 @@ def test_each_sample_is_logged_at_its_own_time_and_the_file_spans_only_its_walk(
     p = tmp_path / "walk.mcap"
     t_wall0 = time.time() - TWO_DAYS  # data dated two days ago; the recorder's own clock says today
     with Recorder(p, threaded=False) as rec:
-        _walk(rec, t_wall0)
+        _walk(rec, t_wall0, jitter_s=0.004)  # the offset moving 8 ms a batch would put batches out of order
         rec.mark_condition("Assist On", "start", wearer="AB01", speed_mps=1.0, t_wall=t_wall0 + 1.0)
         rec.record(wire.HeartRate(bpm=90, t_wall=time.time(), rr_s=[0.66], raw="1600"))  # a strap on today's clock
     # the project's reader: 2000 samples, 2000 distinct log times, strictly increasing, each the sample's own time
@@ -73,6 +75,7 @@ def test_each_sample_is_logged_at_its_own_time_and_the_file_spans_only_its_walk(
     times = [ns for ns, _ in left]
     assert all(b > a for a, b in zip(times, times[1:], strict=False)), "log times not strictly increasing per sample"
     assert all(abs(ns - round(r["t_wall"] * 1e9)) <= 1000 for ns, r in left)
+    assert all(abs(r["t_wall"] - (t_wall0 + r["t"])) < 0.0045 for _, r in left)  # within the clock pair's jitter
     assert abs(times[1] - times[0] - 5_000_000) <= 1000  # 5 ms apart, not the batch's 33 ms
     st = info(p)
     span = (st.last_ns - st.first_ns) / 1e9

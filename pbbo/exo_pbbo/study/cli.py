@@ -170,6 +170,21 @@ def cmd_info(args: argparse.Namespace, _stop: _Stop) -> int:
     return 0
 
 
+def cmd_expand(args: argparse.Namespace, _stop: _Stop) -> int:
+    from exo_protocol.recording.expand import expand
+
+    out = args.out or args.file.with_name(args.file.stem + "-expanded.mcap")
+    if out.resolve() == args.file.resolve():
+        raise ValueError(f"{out}: --out is the file being read: choose another")
+    if out.exists() and not args.overwrite:
+        raise ValueError(f"{out} exists: choose another --out, or --overwrite")
+    st, written = expand(args.file, out)
+    how = "cut off: " + st.problem if st.truncated else "not closed"
+    note = "" if st.complete else f" (the recording was {how}; expanded what it holds)"
+    print(f"wrote {written} messages to {out} from {st.messages} in {args.file}{note}")
+    return 0
+
+
 def cmd_export(args: argparse.Namespace, _stop: _Stop) -> int:
     from exo_protocol.recording.export import export
 
@@ -268,6 +283,11 @@ def recording_parser() -> argparse.ArgumentParser:
     exp.add_argument("--format", choices=["csv", "parquet"], default="csv")
     exp.add_argument("--out", type=output_folder, default=None, help="folder (default: beside the file, <name>-<format>)")
     exp.set_defaults(func=cmd_export)
+    xp = sub.add_parser("expand", help="rewrite a recording (the daemon's /wire/ file) with one message per sample, for Foxglove")
+    xp.add_argument("file", type=Path)
+    xp.add_argument("--out", type=output_file, default=None, help="the new MCAP file (default: beside it, <name>-expanded.mcap)")
+    xp.add_argument("--overwrite", action="store_true")
+    xp.set_defaults(func=cmd_expand)
     hr = sub.add_parser("hr", help="publish a Bluetooth heart-rate strap on exo/<id>/hr (the panel shows it, recorders write it)")
     hr.add_argument("address", nargs="?", default=None, help="the strap's Bluetooth address")
     hr.add_argument("--scan", action="store_true", help="list the straps advertising the Heart Rate service")

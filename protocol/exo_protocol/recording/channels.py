@@ -268,6 +268,10 @@ ALL: tuple[Channel, ...] = (
 BY_TOPIC = {c.topic: c for c in ALL}
 
 
+OFFSET_SLEW_S = 0.001  # s a message may move the daemon-to-wall offset (its pair's jitter: a simulated clock's pace, a network)
+OFFSET_STEP_S = 0.5  # s: a larger change is a wall clock set, taken at once
+
+
 def log_time_s(rec: dict[str, Any]) -> float | None:
     """s since the Unix epoch a record is logged at: its ``t_wall`` (the exo's channels) or its
     ``timestamp`` (Foxglove's; a scene update: its first entity's); None for a record with
@@ -356,11 +360,15 @@ class Converter:
             yield HEART_RATE.topic, d | _stamps(msg.t_wall, recv_wall, recv_mono)
 
     def _wall_of(self, clock_t: float | None, clock_wall: float | None, t_last: float, recv_wall: float) -> float:
-        """Offset from the daemon's clock to wall time: its own pair if sent, else the receipt of the newest sample."""
-        if clock_t is not None and clock_wall is not None:
-            self._offset = clock_wall - clock_t
+        """Offset (s) from the daemon's clock to wall time: measured by its own clock pair if sent, else
+        by the receipt of the newest sample; followed at most ``OFFSET_SLEW_S`` per message, so the
+        samples of consecutive batches (5 ms apart) keep their order; a jump over ``OFFSET_STEP_S``
+        (a wall clock set) is taken at once."""
+        measured = clock_wall - clock_t if clock_t is not None and clock_wall is not None else recv_wall - t_last
+        if self._offset is None or abs(measured - self._offset) > OFFSET_STEP_S:
+            self._offset = measured
         else:
-            self._offset = recv_wall - t_last
+            self._offset += max(-OFFSET_SLEW_S, min(OFFSET_SLEW_S, measured - self._offset))
         return self._offset
 
     def _telemetry(self, msg: wire.Telemetry, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:

@@ -83,6 +83,7 @@ class Recorder:
         health_every_s: float = 5.0,
         wall_clock: Callable[[], float] = time.time,
         clock_guard_s: float = 600.0,
+        health: bool = True,
     ) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {', '.join(_COMPRESSION)}, got {compression!r}")
@@ -96,6 +97,7 @@ class Recorder:
         self.health_every_s = health_every_s
         self.wall_clock = wall_clock  # s since the epoch: the receipt stamp of what is recorded, and the health records' time
         self.clock = FileClock(guard_s=clock_guard_s)
+        self.health = health  # write /recording/health records (every health_every_s and at close)
         self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=queue_max)
         self._converter = ch.Converter()
         self._ids: dict[str, int] = {}  # topic -> channel id, registered at its first message
@@ -168,7 +170,8 @@ class Recorder:
             if not self.stopped:
                 try:
                     self._drain()
-                    self._health(time.monotonic())
+                    if self.health:
+                        self._health(time.monotonic())
                     self._writer.finish()
                     assert self._file is not None  # opened with the writer
                     self._file.flush()
@@ -347,7 +350,7 @@ class Recorder:
             return
         now = time.monotonic()
         try:
-            if self.threaded and now - self._last_health >= self.health_every_s:
+            if self.health and self.threaded and now - self._last_health >= self.health_every_s:
                 self._last_health = now
                 self._health(now)
             if now - self._last_flush >= self.flush_s:
