@@ -180,3 +180,20 @@ def test_the_shipped_layout_plots_only_channels_and_fields_the_recording_has():
         assert topic in ch.BY_TOPIC and field in ch.BY_TOPIC[topic].fields, path
     assert panels["RosOut!log"]["topicToRender"] == ch.LOG.topic
     assert panels["3D!exo"]["followTf"] == "pelvis"
+
+
+def test_a_daemon_clock_pair_that_runs_back_keeps_the_samples_in_order_and_a_clock_set_back_is_taken():
+    conv = ch.Converter()
+    cols = wire.TELEMETRY_COLUMNS
+    walls: list[float] = []
+    # offsets (wall - daemon clock, s) per batch: jitter, a 2 s catch-up burst of a stalled simulation, then a clock set back 2 min
+    offsets = [1000.0, 999.996, 1000.003, 998.0, 998.0, 998.0, 878.0]
+    for k, off in enumerate(offsets):
+        rows = [[0.035 * k + 0.005 * i, 10.0, 1.1, 1.0] + [0.1] * 14 + [None, 0.3, -0.3] for i in range(7)]
+        t_last = rows[-1][0]
+        msg = wire.Telemetry(columns=cols, rows=rows, clock_t=t_last, clock_wall=t_last + off)
+        walls += [r["t_wall"] for topic, r in conv.convert(msg, 0.0, 0.0) if topic == ch.TELEMETRY_LEFT.topic]
+    before_step = walls[: 6 * 7]
+    assert all(b > a for a, b in zip(before_step, before_step[1:], strict=False))
+    assert walls[0] == 1000.0 and all(abs((b - a) - 0.005) < 1e-6 for a, b in zip(walls[:7], walls[1:7], strict=False))
+    assert walls[6 * 7] < walls[6 * 7 - 1] - 100  # the 2 min step back is the wall clock set: taken as it is

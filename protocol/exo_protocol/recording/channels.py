@@ -268,8 +268,8 @@ ALL: tuple[Channel, ...] = (
 BY_TOPIC = {c.topic: c for c in ALL}
 
 
-OFFSET_SLEW_S = 0.001  # s a message may move the daemon-to-wall offset (its pair's jitter: a simulated clock's pace, a network)
-OFFSET_STEP_S = 0.5  # s: a larger change is a wall clock set, taken at once
+ORDER_GAP = 0.1  # of the daemon-clock gap: a batch's first sample goes this far after the stream's last, not before it
+OFFSET_STEP_S = 60.0  # s: a larger step back of the daemon-to-wall offset is a wall clock set, taken as it is
 
 
 def log_time_s(rec: dict[str, Any]) -> float | None:
@@ -321,6 +321,7 @@ class Converter:
         self._events: set[str] = set()
         self._offset: float | None = None  # s, wall - daemon clock, from the newest telemetry or gait message
         self._scene = False  # the exo's scene written
+        self._last: dict[str, tuple[float, float]] = {}  # stream -> (daemon clock, wall time) of its newest sample, s
 
     def convert(self, msg: wire.Message, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
         """The records of one message, with their Foxglove companions (a log line for an event,
@@ -359,24 +360,37 @@ class Converter:
             d = {k: to_dict(getattr(msg, k)) for k in HEART_RATE.fields if hasattr(msg, k) and k != "t_wall"}
             yield HEART_RATE.topic, d | _stamps(msg.t_wall, recv_wall, recv_mono)
 
-    def _wall_of(self, clock_t: float | None, clock_wall: float | None, t_last: float, recv_wall: float) -> float:
-        """Offset (s) from the daemon's clock to wall time: measured by its own clock pair if sent, else
-        by the receipt of the newest sample; followed at most ``OFFSET_SLEW_S`` per message, so the
-        samples of consecutive batches (5 ms apart) keep their order; a jump over ``OFFSET_STEP_S``
-        (a wall clock set) is taken at once."""
-        measured = clock_wall - clock_t if clock_t is not None and clock_wall is not None else recv_wall - t_last
-        if self._offset is None or abs(measured - self._offset) > OFFSET_STEP_S:
-            self._offset = measured
-        else:
-            self._offset += max(-OFFSET_SLEW_S, min(OFFSET_SLEW_S, measured - self._offset))
-        return self._offset
+    def _wall_of(self, stream: str, clock_t: float | None, clock_wall: float | None, t_first: float, t_last: float,
+                 recv_wall: float) -> float:  # fmt: skip
+        """Offset (s) from the daemon's clock to wall time for one message of ``stream``: measured by
+        the daemon's own clock pair if sent, else by the receipt of the newest sample.
+
+        Each message's pair is read anew, so consecutive messages' offsets jitter (a simulated
+        daemon's clock keeps its pace only roughly; receipt times carry the network's delay).
+        Where the new offset would put the message's first sample at or before the stream's
+        last one, the sample is put ``ORDER_GAP`` of their daemon-clock gap after it instead, so
+        each stream's samples keep their order and the offset catches up within a few messages;
+        a step back over ``OFFSET_STEP_S`` (the wall clock set back) is taken as it is."""
+        off = clock_wall - clock_t if clock_t is not None and clock_wall is not None else recv_wall - t_last
+        last = self._last.get(stream)
+        if last is not None:
+            last_t, last_wall = last
+            behind = last_wall - (t_first + off)
+            if t_first > last_t and 0 <= behind < OFFSET_STEP_S:
+                off = last_wall + ORDER_GAP * (t_first - last_t) - t_first
+        self._last[stream] = (t_last, t_last + off)
+        self._offset = off
+        return off
 
     def _telemetry(self, msg: wire.Telemetry, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
         col = {c: i for i, c in enumerate(msg.columns)}
         if "t" not in col or not msg.rows:
             return
         it = col["t"]
-        offset = self._wall_of(msg.clock_t, msg.clock_wall, msg.rows[-1][it] or 0.0, recv_wall)
+        times = [t for r in msg.rows if (t := r[it]) is not None]
+        if not times:
+            return
+        offset = self._wall_of("telemetry", msg.clock_t, msg.clock_wall, float(times[0]), float(times[-1]), recv_wall)
         yield TELEMETRY_BATCH.topic, {"rows": len(msg.rows), "dropped": msg.dropped, "clock_t": msg.clock_t,
                                       "clock_wall": msg.clock_wall} | _stamps(recv_wall, recv_wall, recv_mono)  # fmt: skip
 
@@ -411,7 +425,7 @@ class Converter:
     def _gait(self, msg: wire.GaitEvents, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
         if not msg.events:
             return
-        offset = self._wall_of(msg.clock_t, msg.clock_wall, msg.events[-1].t, recv_wall)
+        offset = self._wall_of("gait", msg.clock_t, msg.clock_wall, msg.events[0].t, msg.events[-1].t, recv_wall)
         for e in msg.events:
             yield GAIT_EVENTS.topic, {"t": e.t, "leg": e.leg, "cycle_time": e.cycle_time, "phase_pct": e.phase_pct,
                                       "n": e.n} | _stamps(e.t + offset, recv_wall, recv_mono)  # fmt: skip
