@@ -5,6 +5,7 @@ short by its settings (1 s conditions, 1 s rests); a bad setting is refused nami
 
 from __future__ import annotations
 
+import re
 import sqlite3
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import yaml
 
 from exo_pbbo.session.protocol_plan import ConditionSpec, ProtocolFile, plan, total_s, walking_s, wearer_seed
 from exo_pbbo.session.store import SessionStore
-from exo_protocol.config_loader import load_yaml
+from exo_protocol.config_loader import ConfigError, load_yaml
 from exo_protocol.recording import channels as ch
 from exo_protocol.recording.reader import read_topics
 from exo_protocol.recording.recorder import Recorder
@@ -108,12 +109,18 @@ def test_a_bad_protocol_setting_is_refused_naming_the_key_and_nothing_is_stored(
         ("speeds_mps", [1.0, 1.0], "speeds_mps[1]: 1 m/s is listed twice"),
         ("seed", -3, "seed: expected"),
     )
-    for key, value, words in bad:
+    for key, value, words in bad[2:]:  # as the command says it
         run = ExoProc("protocol", "run", "--wearer", "kim", "--protocol", str(_file(tmp_path / "bad.yaml", **{key: value})), "--store",
                       str(store), "--no-prompt")  # fmt: skip
         assert run.wait(60) == 2
         text = run.text()
         assert text.startswith(f"config error: bad.yaml: {words}") and len(text.splitlines()) == 1, text
+    for key, value, words in bad[:2]:  # the same check, in-process
+        with pytest.raises(ConfigError, match=re.escape(words)):
+            load_yaml(ProtocolFile, _file(tmp_path / "bad.yaml", **{key: value}))
+    with pytest.raises(ConfigError, match=r"conditions\[0\]\.speed_mps: a condition's own speed cannot be combined"):
+        own = [{"name": "A", "mode": "table", "duration_s": 1, "speed_mps": 1.0}]
+        load_yaml(ProtocolFile, _file(tmp_path / "bad.yaml", conditions=own))
     with sqlite3.connect(store) as db:
         assert db.execute("SELECT COUNT(*) FROM protocol_runs").fetchone() == (0,)
         assert db.execute("SELECT COUNT(*) FROM conditions").fetchone() == (0,)
