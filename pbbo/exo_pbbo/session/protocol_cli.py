@@ -128,7 +128,7 @@ def run(args: argparse.Namespace, protocol: ProtocolFile, store: SessionStore) -
             while (left := end - time.monotonic()) > 0:
                 link.check_lease()
                 if rest:
-                    state(step, step.duration_s, "waiting", f"rest: {left:.0f} s, {rest}")
+                    state(step, left, "waiting", f"rest: {left:.0f} s, {rest}")  # the panel's "left": the rest's
                 else:
                     state(step, left, "running")
                 if int(left) // args.every != last_line:
