@@ -11,9 +11,11 @@ from pathlib import Path
 
 import pytest
 import yaml
+import zenoh
 
 from exo_pbbo.session.protocol_plan import ConditionSpec, ProtocolFile, plan, total_s, walking_s, wearer_seed
 from exo_pbbo.session.store import SessionStore
+from exo_protocol import wire
 from exo_protocol.config_loader import ConfigError, load_yaml
 from exo_protocol.recording import channels as ch
 from exo_protocol.recording.reader import read_topics
@@ -67,6 +69,13 @@ def test_a_protocol_day_runs_every_condition_at_each_speed_with_rests_and_its_ma
     rec = Recorder(tmp_path / "day.mcap").start()
     with ZenohRecorder(rec, "exo1", connect=[endpoint]) as zr:
         wait_for(lambda: zr.received["status"] > 2, 30, "the daemon's status over Zenoh")
+        states: list[wire.ProtocolState] = []
+        assert zr.session is not None
+
+        def on_state(smp: zenoh.Sample) -> None:
+            states.append(wire.decode_as(smp.payload.to_bytes(), wire.ProtocolState))
+
+        sub = zr.session.declare_subscriber(wire.keys("exo1").protocol_state, on_state)
         run = ExoProc("protocol", "run", "--wearer", "kim", "--protocol", str(day), "--store", str(store), "--connect", endpoint,
                       "--no-prompt", "--every", "1")  # fmt: skip
         try:
@@ -76,11 +85,15 @@ def test_a_protocol_day_runs_every_condition_at_each_speed_with_rests_and_its_ma
         out = run.text()
         assert rc == 0, out
         wait_for(lambda: zr.received["condition"] >= 12, 20, "the twelve condition marks over Zenoh")
+        sub.undeclare()
     rec.close()
     assert "Traceback" not in out
     seed = wearer_seed(5, "kim")
     assert f"conditions randomized, speeds fixed (seed {seed})" in out and f"protocol done: 6 conditions for kim (seed {seed})" in out
     assert out.count("rest 1 s (next: ") == 5 and "s left" in out, out
+    # the panel's state: each rest counted down as "waiting" for the condition that follows it
+    rests = [p for p in states if p.phase == "waiting" and p.message.startswith("rest: ")]
+    assert {p.index for p in rests} == {1, 2, 3, 4, 5} and all(p.remaining_s <= 1.0 for p in rests), rests
     # the store: the run with its orders, seed and plan; each condition done at its speed, in the plan's order
     with SessionStore(store) as s:
         (r,) = s.protocol_runs("kim")
