@@ -122,7 +122,10 @@ def test_foxglove_channels_carry_the_foxglove_schemas_and_every_required_field(t
     assert any(r["message"].startswith("state: ") and r["level"] == fg.ERROR for r in logs)  # assist -> fault
     assert any("condition No Exo at 1.25 m/s start (1 of 3) [AB01]" == r["message"] for r in logs)
     tf = [r for _, _, r in iter_records(p, {"/tf"})]
-    assert {r["child_frame_id"] for r in tf} == {"thigh_left", "thigh_right"} and len(tf) == 2 * 1400
+    assert {r["child_frame_id"] for r in tf} == {"thigh_left", "thigh_right"}
+    assert abs(len(tf) - 2 * 7.0 * fg.TF_HZ) <= 2  # 1400 samples are 7 s: TF_HZ transforms a second per leg
+    left_tf = [fg.stamp_s(r["timestamp"]) for r in tf if r["child_frame_id"] == "thigh_left"]
+    assert all(0.9 / fg.TF_HZ < b - a < 1.1 / fg.TF_HZ for a, b in zip(left_tf, left_tf[1:], strict=False))
     scenes = [r for _, _, r in iter_records(p, {"/scene"})]
     assert len(scenes) == 1 and {e["frame_id"] for e in scenes[0]["entities"]} == {"pelvis", "thigh_left", "thigh_right"}
 

@@ -17,7 +17,8 @@ strap) are aligned on ``t_wall``.
 
 Besides the exo's own channels, Foxglove's message types (:mod:`~exo_protocol.recording.foxglove`):
 ``/log`` (``foxglove.Log``: state changes, faults, condition marks, session events),
-``/tf`` (``foxglove.FrameTransform``: pelvis -> each thigh at every sample's hip angle) and
+``/tf`` (``foxglove.FrameTransform``: pelvis -> each thigh at a sample's hip angle, ``TF_HZ``
+times a second) and
 ``/scene`` (``foxglove.SceneUpdate``: the exo drawn on those frames, once per recording).
 
 :class:`Converter` turns wire messages into ``(topic, record)`` pairs; it keeps the little
@@ -27,6 +28,7 @@ state it needs to write status changes and fault events as events of their own.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -248,7 +250,7 @@ LOG = Channel("/log", fg.LOG, "Faults, state changes, condition marks and sessio
               {"timestamp": ("object", "s since the Unix epoch, as sec + nsec"), "level": ("integer", "2 info, 3 warning, 4 error"),
                "message": ("string", ""), "name": ("string", "who: daemon, study, session"), "file": ("string", ""),
                "line": ("integer", "")}, foxglove=True)  # fmt: skip
-TF = Channel("/tf", fg.FRAME_TRANSFORM, "pelvis -> thigh_left / thigh_right at each sample's hip angle",
+TF = Channel("/tf", fg.FRAME_TRANSFORM, "pelvis -> thigh_left / thigh_right at a sample's hip angle, TF_HZ a second",
              {"timestamp": ("object", "s since the Unix epoch, as sec + nsec"), "parent_frame_id": ("string", ""),
               "child_frame_id": ("string", ""), "translation": ("object", "m"), "rotation": ("object", "quaternion")},
              foxglove=True)  # fmt: skip
@@ -321,6 +323,7 @@ class Converter:
         self._events: set[str] = set()
         self._offset: float | None = None  # s, wall - daemon clock, from the newest telemetry or gait message
         self._scene = False  # the exo's scene written
+        self._tf_slot: dict[str, int] = {}  # leg topic -> the 1/TF_HZ slot of its newest transform
         self._last: dict[str, tuple[float, float]] = {}  # stream -> (daemon clock, wall time) of its newest sample, s
 
     def convert(self, msg: wire.Message, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
@@ -332,7 +335,9 @@ class Converter:
                     self._scene = True
                     yield SCENE.topic, fg.exo_scene(rec["t_wall"])
                 yield topic, rec
-                if rec["q"] is not None:
+                slot = math.floor(rec["t_wall"] * fg.TF_HZ)
+                if rec["q"] is not None and self._tf_slot.get(topic) != slot:
+                    self._tf_slot[topic] = slot
                     yield TF.topic, fg.thigh_transform(rec["t_wall"], "left" if topic == TELEMETRY_LEFT.topic else "right", rec["q"])
                 continue
             yield topic, rec

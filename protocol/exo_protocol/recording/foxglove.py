@@ -27,6 +27,7 @@ SCENE_UPDATE = "foxglove.SceneUpdate"
 DEBUG, INFO, WARNING, ERROR, FATAL = 1, 2, 3, 4, 5
 _LEVELS = ("UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL")
 
+TF_HZ = 50  # thigh transforms a second per leg (the daemon sends 200 samples/s): a smooth 3D view, a quarter of the messages
 HIP_HALF_WIDTH_M = 0.17  # m, pelvis centre to each hip joint
 THIGH_LENGTH_M = 0.40  # m, hip to knee (drawn)
 
