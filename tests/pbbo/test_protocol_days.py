@@ -23,6 +23,7 @@ from exo_protocol.recording.recorder import Recorder
 from exo_protocol.recording.zenoh_recorder import ZenohRecorder
 from tests.helpers import ExoProc, wait_for
 
+ROOT = Path(__file__).resolve().parents[2]
 DAY = {
     "speeds_mps": [0.8, 1.2],
     "speed_order": "fixed",
@@ -137,3 +138,15 @@ def test_a_bad_protocol_setting_is_refused_naming_the_key_and_nothing_is_stored(
     with sqlite3.connect(store) as db:
         assert db.execute("SELECT COUNT(*) FROM protocol_runs").fetchone() == (0,)
         assert db.execute("SELECT COUNT(*) FROM conditions").fetchone() == (0,)
+
+
+def test_plan_prints_the_shipped_day_for_a_wearer_without_running_it(tmp_path):
+    first = ExoProc("protocol", "run", "--wearer", "AB01", "--plan", "--store", str(tmp_path / "none.db"))
+    assert first.wait(60) == 0, first.text()
+    text = first.text()
+    seed = wearer_seed(load_yaml(ProtocolFile, ROOT / "config" / "protocol.yaml").seed or 0, "AB01")
+    assert text.startswith(f"plan: 9 conditions at 0.6, 1, 1.4 m/s; conditions randomized, speeds fixed (seed {seed})"), text
+    assert "45.0 min walking, 67.0 min with rests" in text and text.count(" s rest") == 8
+    again = ExoProc("protocol", "run", "--wearer", "AB01", "--plan", "--seed", str(seed), "--store", str(tmp_path / "none.db"))
+    assert again.wait(60) == 0 and again.text() == text  # --seed walks a stored run's order again
+    assert not (tmp_path / "none.db").exists()  # nothing run, nothing stored
