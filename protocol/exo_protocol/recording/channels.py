@@ -327,8 +327,8 @@ class Converter:
         self._last: dict[str, tuple[float, float]] = {}  # stream -> (daemon clock, wall time) of its newest sample, s
 
     def convert(self, msg: wire.Message, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
-        """The records of one message, with their Foxglove companions (a log line for an event,
-        each sample's thigh transforms, the scene once); a message type the recording does not know gives none."""
+        """The records of one message, with their Foxglove companions (a log line for an event, the
+        thigh transforms ``TF_HZ`` times a second, the scene once); a message type the recording does not know gives none."""
         for topic, rec in self._convert(msg, recv_wall, recv_mono):
             if topic == TELEMETRY_LEFT.topic or topic == TELEMETRY_RIGHT.topic:
                 if not self._scene:

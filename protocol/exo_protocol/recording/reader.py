@@ -246,7 +246,8 @@ def describe(st: ReadState) -> str:
     if empty:
         lines.append(f"  no messages on: {', '.join(empty)}")
     if any(t.startswith(ch.WIRE_PREFIX) and st.counts.get(t) for t in st.counts):
-        lines.append("  (/wire/ channels: messages as the daemon published them; export expands them into the per-sample tables)")
+        lines.append("  (/wire/ channels: messages as the daemon published them; export expands them into the per-sample tables,"
+                     " `exo recording expand` into a file for Foxglove)")  # fmt: skip
     return "\n".join(lines)
 
 
