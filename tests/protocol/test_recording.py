@@ -38,7 +38,8 @@ def test_every_stream_gets_a_channel_with_a_json_schema_and_both_clocks(tmp_path
         rec.record(wire.HeartRate(bpm=91, t_wall=1003.0, contact=True, rr_s=[0.66], raw="1600"))
     st = info(p)
     assert st.complete and not st.truncated
-    assert set(st.channels) == {c.topic for c in ch.ALL} | {ch.WIRE_PREFIX + t for t in ch.WIRE_TYPES}
+    # a channel for each stream that has messages, none empty (no session state was recorded)
+    assert set(st.channels) == {c.topic for c in ch.ALL} - {ch.SESSION_STATE.topic} and all(st.counts[t] for t in st.channels)
     data, _ = read_topics(p, {c.topic for c in ch.ALL})
     left = data[ch.TELEMETRY_LEFT.topic]
     assert len(left) == 10 and left[0]["qd"] == 0.3 and data[ch.TELEMETRY_RIGHT.topic][0]["qd"] == -0.3
@@ -251,6 +252,17 @@ def test_the_daemon_records_on_its_own_disk_and_readers_expand_what_it_published
     right = data[ch.TELEMETRY_RIGHT.topic]
     assert len(right) > 500 and all(r["qd"] is not None for r in right)
     assert {e["leg"] for e in data[ch.GAIT_EVENTS.topic]} == {"left", "right"} and data[ch.STATUS.topic]
+    # expanded for Foxglove: a message per sample at the sample's own time, Foxglove's channels, the source untouched
+    ex = subprocess.run([EXO, "recording", "expand", str(p)], capture_output=True, text=True, timeout=120)
+    out = tmp_path / "exo-expanded.mcap"
+    assert ex.returncode == 0 and f"messages to {out}" in ex.stdout, ex.stdout + ex.stderr
+    xst = info(out)
+    assert xst.complete and not any(t.startswith(ch.WIRE_PREFIX) for t in xst.channels) and all(xst.counts[t] for t in xst.channels)
+    assert {"/tf", "/scene", "/log", ch.TELEMETRY_RIGHT.topic} <= set(xst.channels)
+    times = [ns for _, ns, _ in iter_records(out, {ch.TELEMETRY_RIGHT.topic})]
+    assert len(times) == len(right) and all(b > a for a, b in zip(times, times[1:], strict=False))
+    again = subprocess.run([EXO, "recording", "expand", str(p)], capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2 and again.stderr.startswith(f"error: {out} exists") and len(again.stderr.splitlines()) == 1
     no_net = subprocess.run([EXO, "daemon", "sim", "--duration", "1", "--record", str(tmp_path / "x.mcap")],
                             capture_output=True, text=True, timeout=60)  # fmt: skip
     assert no_net.returncode == 2 and "--network" in no_net.stderr

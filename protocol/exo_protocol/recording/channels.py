@@ -10,8 +10,16 @@ Foxglove and the ``mcap`` tools read without plugins. Every record carries
   the message reached it,
 
 and the daemon's records also ``t``, the daemon's loop clock (s). An MCAP message's
-``log_time`` is ``recv_wall`` and its ``publish_time`` ``t_wall`` (ns). External devices
-(metabolic cart, EMG, heart-rate strap) are aligned on ``t_wall``.
+``log_time`` is ``t_wall`` (ns), the sample's own time, so each of a batch's samples is plotted at its
+time; the recorder keeps every log time on the file's one clock
+(:mod:`~exo_protocol.recording.clock`). External devices (metabolic cart, EMG, heart-rate
+strap) are aligned on ``t_wall``.
+
+Besides the exo's own channels, Foxglove's message types (:mod:`~exo_protocol.recording.foxglove`):
+``/log`` (``foxglove.Log``: state changes, faults, condition marks, session events),
+``/tf`` (``foxglove.FrameTransform``: pelvis -> each thigh at a sample's hip angle, ``TF_HZ``
+times a second) and
+``/scene`` (``foxglove.SceneUpdate``: the exo drawn on those frames, once per recording).
 
 :class:`Converter` turns wire messages into ``(topic, record)`` pairs; it keeps the little
 state it needs to write status changes and fault events as events of their own.
@@ -20,11 +28,13 @@ state it needs to write status changes and fault events as events of their own.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 from exo_protocol import wire
+from exo_protocol.recording import foxglove as fg
 from exo_protocol.schema import to_dict
 
 PROFILE = "exo-pbbo"  # the MCAP header's profile
@@ -38,9 +48,12 @@ class Channel:
     schema: str
     title: str
     fields: dict[str, tuple[str, str]]
+    foxglove: bool = False  # one of Foxglove's own types: its schema is :data:`foxglove.SCHEMAS`'s
 
     def json_schema(self) -> bytes:
         """The channel's JSON schema (draft 2020-12), units in each property's description."""
+        if self.foxglove:
+            return json.dumps(fg.SCHEMAS[self.schema], sort_keys=True).encode()
         props: dict[str, Any] = {}
         for name, (kind, doc) in self.fields.items():
             props[name] = {"type": _TYPES[kind], "description": doc}
@@ -227,10 +240,22 @@ RECORDER = Channel(
         "messages": ("integer", "messages written so far"),
         "dropped": ("integer", "messages the recorder dropped (its queue was full)"),
         "rejected": ("integer", "messages refused by the wire decoder"),
+        "off_clock": ("integer", "records on another clock, written at the recording's time instead of their own"),
         "last_error": ("string", "the last refusal's reason"),
     }
     | _STAMPS,
 )
+
+LOG = Channel("/log", fg.LOG, "Faults, state changes, condition marks and session events, for Foxglove's Log panel",
+              {"timestamp": ("object", "s since the Unix epoch, as sec + nsec"), "level": ("integer", "2 info, 3 warning, 4 error"),
+               "message": ("string", ""), "name": ("string", "who: daemon, study, session"), "file": ("string", ""),
+               "line": ("integer", "")}, foxglove=True)  # fmt: skip
+TF = Channel("/tf", fg.FRAME_TRANSFORM, "pelvis -> thigh_left / thigh_right at a sample's hip angle, TF_HZ a second",
+             {"timestamp": ("object", "s since the Unix epoch, as sec + nsec"), "parent_frame_id": ("string", ""),
+              "child_frame_id": ("string", ""), "translation": ("object", "m"), "rotation": ("object", "quaternion")},
+             foxglove=True)  # fmt: skip
+SCENE = Channel("/scene", fg.SCENE_UPDATE, "The exo drawn on its frames for Foxglove's 3D panel",
+                {"deletions": ("object", ""), "entities": ("object", "")}, foxglove=True)  # fmt: skip
 
 #: The on-exo recorder writes each wire message as published, on ``/wire/<type>``; readers
 #: expand those into the channels above (:class:`Converter`), with the MCAP log time as
@@ -240,9 +265,49 @@ WIRE_TYPES = ("telemetry", "gait_events", "status", "session_state", "session_ev
 
 ALL: tuple[Channel, ...] = (
     TELEMETRY_LEFT, TELEMETRY_RIGHT, GAIT_STATE, TELEMETRY_BATCH, GAIT_EVENTS, STATUS, FAULTS,
-    SESSION_STATE, SESSION_EVENTS, CONDITIONS, HEART_RATE, RECORDER,
+    SESSION_STATE, SESSION_EVENTS, CONDITIONS, HEART_RATE, RECORDER, LOG, TF, SCENE,
 )  # fmt: skip
 BY_TOPIC = {c.topic: c for c in ALL}
+
+
+ORDER_GAP = 0.1  # of the daemon-clock gap: a batch's first sample goes this far after the stream's last, not before it
+OFFSET_STEP_S = 60.0  # s: a larger step back of the daemon-to-wall offset is a wall clock set, taken as it is
+
+
+def log_time_s(rec: dict[str, Any]) -> float | None:
+    """s since the Unix epoch a record is logged at: its ``t_wall`` (the exo's channels) or its
+    ``timestamp`` (Foxglove's; a scene update: its first entity's); None for a record with
+    neither (it is logged at the recording's time now)."""
+    t = rec.get("t_wall")
+    if isinstance(t, (int, float)):
+        return float(t)
+    ts = rec.get("timestamp")
+    if ts is None and rec.get("entities"):  # a SceneUpdate: its first entity's time
+        ts = rec["entities"][0].get("timestamp")
+    if isinstance(ts, dict) and "sec" in ts:
+        return fg.stamp_s(ts)
+    return None
+
+
+_LOG_LEVEL = {"fault": fg.ERROR, "cleared": fg.WARNING, "state": fg.INFO, "event": fg.INFO}
+
+
+def log_of(topic: str, rec: dict[str, Any]) -> dict[str, Any] | None:
+    """The ``foxglove.Log`` line of an event, condition mark or session event record; None for other records."""
+    t = rec.get("t_wall", 0.0)
+    if topic == FAULTS.topic:
+        level = fg.ERROR if rec["kind"] == "state" and rec.get("state") == "fault" else _LOG_LEVEL.get(rec["kind"], fg.INFO)
+        return fg.log(t, level, f"{rec['kind']}: {rec['text']} (state {rec['state']})", "daemon")
+    if topic == CONDITIONS.topic:
+        speed = f" at {rec['speed_mps']:g} m/s" if rec.get("speed_mps") else ""
+        label = f" ({rec['label']})" if rec.get("label") else ""
+        who = f" [{rec['wearer']}]" if rec.get("wearer") else ""
+        return fg.log(t, fg.INFO, f"condition {rec['condition']}{speed} {rec['edge']}{label}{who}", "study")
+    if topic == SESSION_EVENTS.topic:
+        what = {"applied": f"option {rec.get('option', '')} applied", "vote": f"vote {rec.get('choice', '')}", "done": "session done"}
+        text = what.get(str(rec.get("kind")), str(rec.get("kind")))
+        return fg.log(t, fg.INFO, f"session {rec.get('session_id')} comparison {rec.get('iteration', 0) + 1}: {text}", "session")
+    return None
 
 
 def _stamps(t_wall: float, recv_wall: float, recv_mono: float) -> dict[str, float]:
@@ -257,9 +322,30 @@ class Converter:
         self._faults: set[str] = set()
         self._events: set[str] = set()
         self._offset: float | None = None  # s, wall - daemon clock, from the newest telemetry or gait message
+        self._scene = False  # the exo's scene written
+        self._tf_slot: dict[str, int] = {}  # leg topic -> the 1/TF_HZ slot of its newest transform
+        self._last: dict[str, tuple[float, float]] = {}  # stream -> (daemon clock, wall time) of its newest sample, s
 
     def convert(self, msg: wire.Message, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
-        """The records of one message; a message type the recording does not know gives none."""
+        """The records of one message, with their Foxglove companions (a log line for an event, the
+        thigh transforms ``TF_HZ`` times a second, the scene once); a message type the recording does not know gives none."""
+        for topic, rec in self._convert(msg, recv_wall, recv_mono):
+            if topic == TELEMETRY_LEFT.topic or topic == TELEMETRY_RIGHT.topic:
+                if not self._scene:
+                    self._scene = True
+                    yield SCENE.topic, fg.exo_scene(rec["t_wall"])
+                yield topic, rec
+                slot = math.floor(rec["t_wall"] * fg.TF_HZ)
+                if rec["q"] is not None and self._tf_slot.get(topic) != slot:
+                    self._tf_slot[topic] = slot
+                    yield TF.topic, fg.thigh_transform(rec["t_wall"], "left" if topic == TELEMETRY_LEFT.topic else "right", rec["q"])
+                continue
+            yield topic, rec
+            line = log_of(topic, rec)
+            if line is not None:
+                yield LOG.topic, line
+
+    def _convert(self, msg: wire.Message, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
         if isinstance(msg, wire.Telemetry):
             yield from self._telemetry(msg, recv_wall, recv_mono)
         elif isinstance(msg, wire.GaitEvents):
@@ -279,20 +365,37 @@ class Converter:
             d = {k: to_dict(getattr(msg, k)) for k in HEART_RATE.fields if hasattr(msg, k) and k != "t_wall"}
             yield HEART_RATE.topic, d | _stamps(msg.t_wall, recv_wall, recv_mono)
 
-    def _wall_of(self, clock_t: float | None, clock_wall: float | None, t_last: float, recv_wall: float) -> float:
-        """Offset from the daemon's clock to wall time: its own pair if sent, else the receipt of the newest sample."""
-        if clock_t is not None and clock_wall is not None:
-            self._offset = clock_wall - clock_t
-        else:
-            self._offset = recv_wall - t_last
-        return self._offset
+    def _wall_of(self, stream: str, clock_t: float | None, clock_wall: float | None, t_first: float, t_last: float,
+                 recv_wall: float) -> float:  # fmt: skip
+        """Offset (s) from the daemon's clock to wall time for one message of ``stream``: measured by
+        the daemon's own clock pair if sent, else by the receipt of the newest sample.
+
+        Each message's pair is read anew, so consecutive messages' offsets jitter (a simulated
+        daemon's clock keeps its pace only roughly; receipt times carry the network's delay).
+        Where the new offset would put the message's first sample at or before the stream's
+        last one, the sample is put ``ORDER_GAP`` of their daemon-clock gap after it instead, so
+        each stream's samples keep their order and the offset catches up within a few messages;
+        a step back over ``OFFSET_STEP_S`` (the wall clock set back) is taken as it is."""
+        off = clock_wall - clock_t if clock_t is not None and clock_wall is not None else recv_wall - t_last
+        last = self._last.get(stream)
+        if last is not None:
+            last_t, last_wall = last
+            behind = last_wall - (t_first + off)
+            if t_first > last_t and 0 <= behind < OFFSET_STEP_S:
+                off = last_wall + ORDER_GAP * (t_first - last_t) - t_first
+        self._last[stream] = (t_last, t_last + off)
+        self._offset = off
+        return off
 
     def _telemetry(self, msg: wire.Telemetry, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
         col = {c: i for i, c in enumerate(msg.columns)}
         if "t" not in col or not msg.rows:
             return
         it = col["t"]
-        offset = self._wall_of(msg.clock_t, msg.clock_wall, msg.rows[-1][it] or 0.0, recv_wall)
+        times = [t for r in msg.rows if (t := r[it]) is not None]
+        if not times:
+            return
+        offset = self._wall_of("telemetry", msg.clock_t, msg.clock_wall, float(times[0]), float(times[-1]), recv_wall)
         yield TELEMETRY_BATCH.topic, {"rows": len(msg.rows), "dropped": msg.dropped, "clock_t": msg.clock_t,
                                       "clock_wall": msg.clock_wall} | _stamps(recv_wall, recv_wall, recv_mono)  # fmt: skip
 
@@ -327,7 +430,7 @@ class Converter:
     def _gait(self, msg: wire.GaitEvents, recv_wall: float, recv_mono: float) -> Iterator[tuple[str, dict[str, Any]]]:
         if not msg.events:
             return
-        offset = self._wall_of(msg.clock_t, msg.clock_wall, msg.events[-1].t, recv_wall)
+        offset = self._wall_of("gait", msg.clock_t, msg.clock_wall, msg.events[0].t, msg.events[-1].t, recv_wall)
         for e in msg.events:
             yield GAIT_EVENTS.topic, {"t": e.t, "leg": e.leg, "cycle_time": e.cycle_time, "phase_pct": e.phase_pct,
                                       "n": e.n} | _stamps(e.t + offset, recv_wall, recv_mono)  # fmt: skip
