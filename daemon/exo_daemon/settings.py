@@ -302,6 +302,9 @@ class NetworkSettings:
                 why = endpoint_problem(e)
                 if why:
                     raise ConfigError(f"{key}[{i}]", why)
+        folder = self.recordings_folder
+        if folder is not None and (not folder.strip() or "\0" in folder):
+            raise ConfigError("recordings_folder", f"expected a folder's path (or null: the folder of --record's file), got {folder!r}")
 
 
 #: s, the stated bound: torque is zero this soon after any fault (README, "Safety").

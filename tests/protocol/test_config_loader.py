@@ -67,6 +67,13 @@ def test_safe_bounds_from_array_refuses_crossing():
         ("control", {"cpu_affinity": [0.5]}, "control.cpu_affinity"),
         ("simulation", {"realtime_transport": "udp"}, "simulation.realtime_transport"),
         ("simulation", {"motors_poll_s": 0.01}, "simulation.motors_poll_s"),
+        ("network", {"remote_rate_hz": -1}, "network.remote_rate_hz"),
+        ("network", {"remote_rate_hz": float("nan")}, "network.remote_rate_hz"),
+        ("network", {"remote_batch_hz": 0}, "network.remote_batch_hz"),
+        ("network", {"remote_batch_hz": "5"}, "network.remote_batch_hz"),
+        ("network", {"recordings_folder": 5}, "network.recordings_folder"),
+        ("network", {"recordings_folder": ""}, "network.recordings_folder"),
+        ("network", {"recordings_folder": "walks\0"}, "network.recordings_folder"),
     ],
 )
 def test_bad_real_time_settings_name_the_key(section, data, path):
