@@ -150,6 +150,14 @@ class KeyExprs:
     recording: str
 
 
+def device_id_problem(device_id: str) -> str | None:
+    """Why ``device_id`` cannot name an exo in a key (``exo/<device_id>/...``), or None: 1 to
+    ``MAX_ID`` letters, digits, '-' or '_' (no '/', no wildcard '*', which would ask every exo)."""
+    if not device_id or len(device_id) > MAX_ID or not all(c.isalnum() or c in "-_" for c in device_id):
+        return f"a device id is 1 to {MAX_ID} letters, digits, '-' or '_', got {device_id!r}"
+    return None
+
+
 def keys(device_id: str) -> KeyExprs:
     """All key expressions of one device."""
     b = f"exo/{device_id}"

@@ -3,7 +3,10 @@ checked by size and SHA-256; names that are paths, links and the file being writ
 
 import base64
 import hashlib
+import json
+import logging
 import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -12,7 +15,9 @@ import pytest
 from exo_bench.link_emulator import Link, LinkEmulator, LinkShape
 from exo_daemon.network.recordings import RecordingShelf
 from exo_protocol import wire
-from tests.helpers import EXO, RunningDaemon, free_port, wait_for
+from exo_protocol.zenoh_guard import queryable
+from exo_protocol.zenoh_session import open_zenoh
+from tests.helpers import EXO, RunningDaemon, SmallDisk, free_port, wait_for
 
 SIZE = 300_000
 
@@ -148,8 +153,118 @@ def test_names_that_are_paths_or_links_the_file_being_written_and_offsets_past_t
         (["--list", "walk-1.mcap"], "give a recording's NAME"),
         (["../x.mcap"], "not a recording's file name"),
         (["walk-1.mcap", "--to", "/nonexistent/folder"], "not a folder"),
+        (["--list", "--device-id", "*"], "--device-id: a device id is"),
+        (["--list", "--device-id", ""], "--device-id: a device id is"),
+        (["walk-1.mcap", "--device-id", "exo1/"], "--device-id: a device id is"),
+        (["walk-1.mcap", "--device-id", "exo#1"], "--device-id: a device id is"),
     ],
 )
 def test_bad_arguments_are_refused_before_any_network(argv, why):
     res = subprocess.run([EXO, "recording", "fetch", *argv], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
+
+
+@pytest.mark.slow
+def test_a_part_that_is_a_link_or_a_folder_a_read_only_or_full_folder_end_in_one_line_and_write_nothing_elsewhere(exo, shelf_dir, tmp_path):
+    """Exit 4 with the reason; a ``.part`` link is not written through; a full disk keeps what
+    came, and once there is room the same command resumes."""
+    _, endpoint = exo
+    outside = tmp_path / "someone-elses.txt"
+    outside.write_text("keep me")
+    cases = {"link": lambda p: p.symlink_to(outside), "dangling": lambda p: p.symlink_to(tmp_path / "none"), "folder": lambda p: p.mkdir()}
+    for case, make in cases.items():
+        home = tmp_path / case
+        home.mkdir()
+        make(home / "walk-1.mcap.part")
+        res = fetch(endpoint, "walk-1.mcap", "--to", str(home), "--quiet")
+        assert res.returncode == 4 and "walk-1.mcap.part is a" in res.stderr and "Traceback" not in res.stderr, (case, res.stderr)
+        assert not (home / "walk-1.mcap").exists()
+    assert outside.read_text() == "keep me"
+    ro = tmp_path / "read-only"
+    ro.mkdir()
+    mount = ["mount", "-t", "tmpfs", "-o", "ro,size=1m", "tmpfs", str(ro)]
+    mounted = os.geteuid() == 0 and shutil.which("mount") is not None and subprocess.run(mount).returncode == 0
+    if not mounted:
+        ro.chmod(0o555)
+    try:
+        res = fetch(endpoint, "walk-1.mcap", "--to", str(ro), "--quiet")
+    finally:
+        if mounted:
+            subprocess.run(["umount", "-l", str(ro)])
+    assert res.returncode == 4 and "walk-1.mcap.part: " in res.stderr and "Traceback" not in res.stderr, res.stderr
+    with SmallDisk(tmp_path / "small", 100_000) as disk:
+        res = subprocess.run(
+            [EXO, "recording", "fetch", "--connect", endpoint, "walk-1.mcap", "--to", str(disk.dir), "--quiet"],
+            capture_output=True, text=True, timeout=120, preexec_fn=disk.preexec,
+        )  # fmt: skip
+        assert res.returncode == 4 and "what was fetched is kept" in res.stderr and "Traceback" not in res.stderr, res.stderr
+        assert 0 < (disk.dir / "walk-1.mcap.part").stat().st_size < SIZE
+        if disk.kind == "tmpfs":
+            subprocess.run(["mount", "-o", "remount,size=1m", str(disk.dir)], check=True)
+        else:
+            disk.free()
+        again = fetch(endpoint, "walk-1.mcap", "--to", str(disk.dir), "--quiet")
+        assert again.returncode == 0 and "resumed" in again.stdout, again.stderr
+        assert sha(disk.dir / "walk-1.mcap") == sha(shelf_dir / "walk-1.mcap")
+
+
+@pytest.mark.slow
+def test_a_recordings_folder_that_is_a_file_is_refused_saying_so_over_zenoh(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    not_a_folder = tmp_path / "recordings"
+    not_a_folder.write_text("a file where the folder should be")
+    with RunningDaemon(endpoint, tmp_path / "profiles.yaml", recordings_folder=str(not_a_folder)):
+        for args in (["walk-1.mcap", "--to", str(tmp_path)], ["--list"]):
+            res = fetch(endpoint, *args, "--quiet")
+            assert res.returncode == 3 and "cannot be read: Not a directory" in res.stderr, res.stderr
+            assert "internal" not in res.stderr
+
+
+class HostileExo:
+    """A Zenoh peer answering ``cmd/recording`` with whatever ``answer(request)`` makes."""
+
+    def __init__(self, answer) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.answer = answer
+
+    def __enter__(self):
+        self.z = open_zenoh("peer", [self.endpoint], [], False, 3000)
+        handler = lambda payload: self.answer(wire.decode_as(payload, wire.RecordingRequest))  # noqa: E731
+        self.q = self.z.declare_queryable(wire.keys("exo1").recording, queryable(handler, logging.getLogger("hostile"), "cmd/recording"))
+        return self
+
+    def __exit__(self, *exc):
+        self.q.undeclare()
+        self.z.close()
+
+
+def test_an_exo_answering_nonsense_gets_a_one_line_error_and_its_names_are_not_printed(tmp_path):
+    def answer(req: wire.RecordingRequest) -> bytes:
+        if req.op == "list":
+            files = [{"name": "walk-1.mcap", "size": 10}, {"name": "\x1b[2Jevil.mcap", "size": 1}, {"name": "x.mcap", "size": "9"}, "junk"]
+            return wire.ok_reply(op="list", folder="/", files=files)
+        return wire.ok_reply(op="info", name=req.name, size="lots", sha256="not a hash")
+
+    with HostileExo(answer) as h:
+        listed = fetch(h.endpoint, "--list")
+        got = fetch(h.endpoint, "walk-1.mcap", "--to", str(tmp_path), "--quiet")
+    assert listed.returncode == 0 and "walk-1.mcap" in listed.stdout, listed.stderr
+    assert "\x1b" not in listed.stdout and "evil" not in listed.stdout and "x.mcap" not in listed.stdout
+    assert got.returncode == 3 and "is not a size and a SHA-256" in got.stderr and "Traceback" not in got.stderr, got.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_chunk_longer_than_the_file_is_refused_not_appended(tmp_path):
+    data = os.urandom(1000)
+
+    def answer(req: wire.RecordingRequest) -> bytes:
+        if req.op == "info":
+            return wire.ok_reply(op="info", name=req.name, size=len(data), sha256=hashlib.sha256(data).hexdigest())
+        blob = base64.b64encode(data + data).decode()  # twice what the file holds
+        return wire.ok_reply(op="chunk", name=req.name, offset=req.offset, size=len(data), data=blob)
+
+    with HostileExo(answer) as h:
+        res = fetch(h.endpoint, "walk-1.mcap", "--to", str(tmp_path), "--quiet")
+    assert res.returncode == 3 and "changed on the exo" in res.stderr, res.stderr
+    assert json.dumps(sorted(p.name for p in tmp_path.iterdir())) == '["walk-1.mcap.part"]'
+    assert (tmp_path / "walk-1.mcap.part").stat().st_size == 0

@@ -19,6 +19,7 @@ import os
 import stat
 from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 from exo_protocol import wire
 
@@ -48,7 +49,7 @@ class RecordingShelf:
         if msg.op == "info":
             size, digest = _sha256(path)
             return wire.ok_reply(op="info", name=msg.name, size=size, sha256=digest)
-        with path.open("rb") as f:
+        with _open(path) as f:
             size = os.fstat(f.fileno()).st_size
             if msg.offset > size:
                 raise wire.Refused(wire.Code.OUT_OF_BOUNDS, f"offset {msg.offset} is past the end of {msg.name} ({size} bytes)")
@@ -66,7 +67,10 @@ class RecordingShelf:
         for e in entries:
             if not wire.RECORDING_NAME.fullmatch(e.name) or not e.is_file(follow_symlinks=False):
                 continue
-            st = e.stat(follow_symlinks=False)
+            try:
+                st = e.stat(follow_symlinks=False)
+            except FileNotFoundError:  # removed since the folder was read
+                continue
             out.append({"name": e.name, "size": st.st_size, "mtime": int(st.st_mtime), "writing": _same(Path(e.path), writing)})
             if len(out) >= 500:
                 break
@@ -78,11 +82,26 @@ class RecordingShelf:
             st = os.lstat(path)
         except FileNotFoundError:
             raise wire.Refused(wire.Code.NOT_FOUND, f"no recording {name} on this exo") from None
+        except OSError as err:  # the folder is a file, or cannot be searched
+            raise wire.Refused(wire.Code.NOT_FOUND, f"the recordings folder {folder} cannot be read: {err.strerror}") from None
         if not stat.S_ISREG(st.st_mode):
             raise wire.Refused(wire.Code.BAD_REQUEST, f"{name} is not a regular file (links are not followed)")
         if _same(path, self._writing()):
             raise wire.Refused(wire.Code.NOT_READY, f"{name} is being recorded now: fetch it once the walk has ended")
         return path
+
+
+def _open(path: Path) -> BinaryIO:
+    """``path`` opened to read, a link not followed and a file that is not regular refused
+    (it may have been swapped since it was looked at); an error that stops it is a refusal."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as err:
+        raise wire.Refused(wire.Code.BAD_REQUEST, f"{path.name} cannot be read: {err.strerror}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise wire.Refused(wire.Code.BAD_REQUEST, f"{path.name} is not a regular file (links are not followed)")
+    return os.fdopen(fd, "rb")
 
 
 def _same(a: Path, b: Path | None) -> bool:
@@ -98,7 +117,7 @@ def _sha256(path: Path) -> tuple[int, str]:
     """``(size in bytes, hex SHA-256)`` of the file at ``path``."""
     h = hashlib.sha256()
     size = 0
-    with path.open("rb") as f:
+    with _open(path) as f:
         while block := f.read(HASH_BLOCK):
             h.update(block)
             size += len(block)

@@ -8,7 +8,8 @@ end. An existing ``NAME`` in ``DIR`` is never overwritten.
 
 Exit status: 0 fetched (or listed, or already there and identical); 1 the file came whole but
 its SHA-256 differs (the ``.part`` is kept, for a look); 2 bad arguments; 3 the exo did not
-answer or refused (the reason is printed).
+answer or refused (the reason is printed); 4 it cannot be written into ``DIR`` (read-only, full,
+a ``.part`` that is a folder or a link: the reason is printed, what was fetched is kept).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import base64
 import binascii
 import hashlib
 import os
+import re
+import stat
 import sys
 from pathlib import Path
 
@@ -26,6 +29,7 @@ from exo_protocol.progress_bar import ProgressBar
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, open_zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 
 
 class FetchError(RuntimeError):
@@ -52,6 +56,27 @@ class Exo:
         return dict(reply.detail)
 
 
+class CannotWrite(RuntimeError):
+    """The fetched file cannot be written into the folder: ``str()`` says why."""
+
+
+def _open_part(part: Path):
+    """``part`` opened to append (made if missing), a link never followed: a ``.part`` that is a
+    link or not a regular file is refused rather than written through."""
+    try:
+        fd = os.open(part, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except IsADirectoryError:
+        raise CannotWrite(f"{part} is a folder, not a part of a fetch: move it away") from None
+    except OSError as err:
+        if os.path.islink(part):
+            raise CannotWrite(f"{part} is a symbolic link, not a part of a fetch: remove it (links are not followed)") from None
+        raise CannotWrite(f"{part}: {err.strerror}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise CannotWrite(f"{part} is not a regular file: move it away")
+    return os.fdopen(fd, "ab", buffering=0)  # unbuffered: a write that fails leaves nothing to flush
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with path.open("rb") as f:
@@ -66,29 +91,35 @@ def fetch(exo: Exo, name: str, folder: Path, progress: bool = True) -> tuple[Pat
     Raises :class:`FetchError` (refused, no answer, a reply that does not fit) or
     :class:`ValueError` (the file arrived whole but its SHA-256 differs; the part is kept)."""
     info = exo.ask(wire.RecordingRequest(op="info", name=name))
-    size, digest = int(info["size"]), str(info["sha256"])
+    size, digest = info.get("size"), info.get("sha256")
+    if type(size) is not int or size < 0 or not isinstance(digest, str) or not SHA256_HEX.fullmatch(digest):
+        raise FetchError(f"the exo's info on {name} is not a size and a SHA-256: {str(info)[:200]}")
     final, part = folder / name, folder / f"{name}.part"
     if final.exists():
         if final.stat().st_size == size and _sha256(final) == digest:
             return final, size, 0
         raise FetchError(f"{final} exists and is not the exo's {name}: move it away first")
-    have = part.stat().st_size if part.exists() else 0
-    if have > size:
-        raise FetchError(f"{part} is larger than the exo's {name} ({have} > {size} bytes): it is not a part of it; remove it")
-    fetched = 0
-    bar = ProgressBar(size / 1e6, "MB", f"fetching {name}") if progress else None
-    with part.open("ab") as f:
+    with _open_part(part) as f:
+        have = os.fstat(f.fileno()).st_size
+        if have > size:
+            raise FetchError(f"{part} is larger than the exo's {name} ({have} > {size} bytes): it is not a part of it; remove it")
+        fetched = 0
+        bar = ProgressBar(size / 1e6, "MB", f"fetching {name}") if progress else None
         while have < size:
             d = exo.ask(wire.RecordingRequest(op="chunk", name=name, offset=have, length=wire.MAX_CHUNK_BYTES))
             try:
                 data = base64.b64decode(str(d["data"]), validate=True)
             except (KeyError, binascii.Error):
                 raise FetchError("the exo's chunk is not base64 data") from None
-            if int(d.get("offset", -1)) != have or not data or int(d.get("size", -1)) != size:
+            if d.get("offset") != have or not data or have + len(data) > size or d.get("size") != size:
                 raise FetchError(f"{name} changed on the exo while it was fetched (offset {d.get('offset')}, size {d.get('size')})")
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            try:
+                view = memoryview(data)
+                while view:
+                    view = view[f.write(view) :]
+                os.fsync(f.fileno())
+            except OSError as err:
+                raise CannotWrite(f"{part}: {err.strerror}: what was fetched is kept; the same command resumes") from None
             have += len(data)
             fetched += len(data)
             if bar is not None:
@@ -98,7 +129,10 @@ def fetch(exo: Exo, name: str, folder: Path, progress: bool = True) -> tuple[Pat
     got = _sha256(part)
     if got != digest:
         raise ValueError(f"{part}: SHA-256 {got[:16]}... is not the exo's {digest[:16]}...: kept for a look; remove it and fetch again")
-    os.replace(part, final)
+    try:
+        os.replace(part, final)
+    except OSError as err:
+        raise CannotWrite(f"{part} cannot be renamed to {final.name}: {err.strerror}") from None
     return final, size, fetched
 
 
@@ -115,6 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.list == bool(args.name):
         ap.error("give a recording's NAME to fetch, or --list")
+    if why := wire.device_id_problem(args.device_id):
+        ap.error(f"--device-id: {why}")
     if args.name and not wire.RECORDING_NAME.fullmatch(args.name):
         ap.error(f"{args.name!r} is not a recording's file name (letters, digits, . _ - ending in .mcap; no folders)")
     if not 0 < args.timeout <= 600:
@@ -133,8 +169,10 @@ def main(argv: list[str] | None = None) -> int:
             files = list(d.get("files", []))
             print(f"{len(files)} recording{'s' if len(files) != 1 else ''} on {args.device_id} in {d.get('folder')}")
             for f in files:
+                if not isinstance(f, dict) or not wire.RECORDING_NAME.fullmatch(str(f.get("name"))) or type(f.get("size")) is not int:
+                    continue  # not a recording this side would fetch: nothing of it is printed
                 note = "  (being recorded now)" if f.get("writing") else ""
-                print(f"  {f['name']}  {int(f['size']) / 1e6:.1f} MB{note}")
+                print(f"  {f['name']}  {f['size'] / 1e6:.1f} MB{note}")
             return 0
         path, size, fetched = fetch(exo, args.name, args.to, progress=not args.quiet)
         how = "already here, identical" if fetched == 0 else f"{fetched} bytes fetched" + ("" if fetched == size else ", resumed")
@@ -143,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     except FetchError as err:
         print(f"error: {err}", file=sys.stderr)
         return 3
+    except CannotWrite as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 4
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
