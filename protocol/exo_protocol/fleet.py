@@ -40,9 +40,16 @@ class FleetRow:
         }
 
 
-def _device(key: object) -> str:
+def _device(key: object) -> str | None:
+    """The device id in ``exo/<id>/...``, or None when it is not one (``wire.device_id_problem``)."""
     parts = str(key).split("/")
-    return parts[1] if len(parts) > 1 else str(key)
+    dev = parts[1] if len(parts) > 2 else ""
+    return None if wire.device_id_problem(dev) else dev
+
+
+def _shown(text: str) -> str:
+    """``text`` with every character a terminal would act on (escapes, bells) as '?'."""
+    return "".join(c if c.isprintable() else "?" for c in text)
 
 
 class Fleet:
@@ -65,12 +72,18 @@ class Fleet:
             msg = wire.decode_as(sample.payload.to_bytes(), wire.Status)
         except wire.ProtocolError:
             return  # a malformed status names no exo worth listing
+        dev = _device(sample.key_expr)
+        if dev is None or msg.device_id != dev:
+            return  # not an exo's key, or another exo's status on it
         with self.lock:
-            self._status[_device(sample.key_expr)] = (time.monotonic(), msg)
+            self._status[dev] = (time.monotonic(), msg)
 
     def on_alive(self, sample: zenoh.Sample) -> None:
+        dev = _device(sample.key_expr)
+        if dev is None:
+            return
         with self.lock:
-            self._alive[_device(sample.key_expr)] = sample.kind == zenoh.SampleKind.PUT
+            self._alive[dev] = sample.kind == zenoh.SampleKind.PUT
 
     def rows(self, now: float | None = None) -> list[FleetRow]:
         """Every exo heard of, by device id."""
@@ -94,11 +107,11 @@ def fleet_table(rows: list[FleetRow]) -> str:
             lines.append([r.device_id, "ALIVE" if r.alive else "GONE", "-", "-", "-", "-", "no status"])
             continue
         state = st.state.upper() if r.alive else f"OFFLINE ({st.state})"
-        steps = f"{120.0 / st.cycle_time:.0f}/min" if st.cycle_time else "-"
+        steps = f"{120.0 / st.cycle_time:.0f}/min" if st.cycle_time and st.cycle_time > 0 else "-"
         age = r.age_s or 0.0
         lines.append([
-            r.device_id, state, str(len(st.faults)) + (f": {st.faults[0]}" if st.faults else ""),
-            "-" if st.speed is None else f"{st.speed:.2f} m/s", steps, st.wearer or "(default)",
+            r.device_id, state, str(len(st.faults)) + (f": {_shown(st.faults[0])}" if st.faults else ""),
+            "-" if st.speed is None else f"{st.speed:.2f} m/s", steps, _shown(st.wearer) or "(default)",
             f"{age:.1f} s ago",
         ])  # fmt: skip
     widths = [max(width(line[i]) for line in lines) for i in range(len(head))]

@@ -100,3 +100,29 @@ def test_bench_fleet_runs_through_two_joined_routers_and_loses_nothing_as_a_proc
     assert r["sent_total"] > 0 and r["lost_total"] == 0 and r["latency_p50_ms"] > 0
     bad = subprocess.run([EXO, "bench", "fleet", "--routers", "3"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--routers" in bad.stderr
+
+
+@pytest.mark.slow
+def test_forged_statuses_are_not_listed_and_nothing_printed_moves_the_terminal(router):
+    """A status on another exo's key, keys that are no device id, and control characters in what
+    a status says: the table lists the real exo alone, printable, with no negative cadence."""
+    odd = status("exo1", faults=["\x1b[2Jmotor\x07"], wearer="")
+    odd = wire.Status(**{**odd.__dict__, "cycle_time": -0.001, "label": "x"})
+    exos = [
+        Exo(router, "exo1", odd),
+        Exo(router, "exo2", status("exo1")),  # exo1's status, on exo2's key
+        Exo(router, "evil\x1b[31m", status("evil\x1b[31m")),
+        Exo(router, "évil ü", status("évil ü")),
+    ]
+    try:
+        res = subprocess.run([EXO, "status", "--all", "--connect", router, "--listen", "2"], capture_output=True, text=True, timeout=60)
+        assert res.returncode == 0, res.stderr
+        lines = res.stdout.splitlines()
+        assert all(line.isprintable() for line in lines), lines
+        by = {line.split()[0]: line for line in lines[1:]}
+        assert set(by) == {"exo1", "exo2"}, lines  # exo2 is alive, its status not believed
+        assert "no status" in by["exo2"] and "FAULT" in by["exo1"] and "motor" in by["exo1"]
+        assert "/min" not in by["exo1"]  # a negative gait cycle is no cadence
+    finally:
+        for e in exos:
+            e.close()
