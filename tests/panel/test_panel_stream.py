@@ -16,6 +16,12 @@ from exo_panel.stream import choose_stream, endpoint_host, is_near
         (["tls/93.184.215.14:7447"], "remote"),
         (["tls/router.example.org:7447"], "remote"),
         (["tcp/127.0.0.1:7447", "tls/router.example.org:7447"], "remote"),  # any far endpoint
+        (["tls/203.0.113.7:7447"], "remote"),  # documentation and benchmarking ranges stand for the internet
+        (["tls/198.18.0.9:7447"], "remote"),
+        (["tls/[2001:db8::7]:7447"], "remote"),
+        (["tls/100.64.0.1:7447"], "remote"),  # a mobile carrier's shared address space
+        (["tcp/[::ffff:192.168.1.20]:7447"], "full"),
+        (["tcp/[::ffff:8.8.8.8]:7447"], "remote"),
     ],
 )
 def test_auto_is_full_near_the_exo_and_remote_far_from_it(connect, stream):

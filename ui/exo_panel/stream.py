@@ -15,6 +15,14 @@ from collections.abc import Sequence
 
 STREAMS = ("auto", "full", "remote")
 
+#: The networks taken as near: loopback, RFC 1918, link-local, IPv6 ULA. Not ``is_private``,
+#: which also holds documentation and benchmarking ranges (203.0.113.0/24, 198.18.0.0/15,
+#: 2001:db8::/32) that stand for the internet in examples and lab set-ups.
+NEAR_NETWORKS = tuple(
+    ipaddress.ip_network(n)
+    for n in ("127.0.0.0/8", "10.0.0.0/8", "172.16.0.0/12", "192.168.0.0/16", "169.254.0.0/16", "::1/128", "fe80::/10", "fc00::/7")
+)
+
 
 def endpoint_host(endpoint: str) -> str | None:
     """The host of ``PROTO/HOST:PORT[?...]`` (brackets of an IPv6 address removed), or None
@@ -38,7 +46,9 @@ def is_near(host: str | None) -> bool:
         ip = ipaddress.ip_address(name)
     except ValueError:
         return False  # a host name on the internet
-    return ip.is_loopback or ip.is_private or ip.is_link_local
+    if isinstance(ip, ipaddress.IPv6Address) and ip.ipv4_mapped is not None:
+        ip = ip.ipv4_mapped
+    return ip.is_unspecified or any(ip in net for net in NEAR_NETWORKS)
 
 
 def choose_stream(stream: str, connect: Sequence[str]) -> str:
