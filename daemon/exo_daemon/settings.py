@@ -269,6 +269,10 @@ class SimulationSettings:
     )
 
 
+#: Samples in one remote-stream batch, at most: about 70 KB of JSON, well within one message.
+REMOTE_ROWS_PER_BATCH = 1000
+
+
 @dataclass(frozen=True)
 class NetworkSettings:
     """Zenoh. Embedded default: peer on loopback, no multicast scouting, no router needed.
@@ -302,6 +306,15 @@ class NetworkSettings:
                 why = endpoint_problem(e)
                 if why:
                     raise ConfigError(f"{key}[{i}]", why)
+        if self.remote_batch_hz > self.telemetry_rate_hz:
+            why = f"at most telemetry_rate_hz ({self.telemetry_rate_hz:g}): a batch leaves with a full one, got {self.remote_batch_hz:g}"
+            raise ConfigError("remote_batch_hz", why)
+        if self.remote_rate_hz / self.remote_batch_hz > REMOTE_ROWS_PER_BATCH:
+            raise ConfigError(
+                "remote_batch_hz",
+                f"remote_rate_hz / remote_batch_hz is at most {REMOTE_ROWS_PER_BATCH} samples a batch (a batch must fit one message), "
+                f"got {self.remote_rate_hz:g} / {self.remote_batch_hz:g}",
+            )
         folder = self.recordings_folder
         if folder is not None and (not folder.strip() or "\0" in folder):
             raise ConfigError("recordings_folder", f"expected a folder's path (or null: the folder of --record's file), got {folder!r}")

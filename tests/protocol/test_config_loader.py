@@ -71,6 +71,8 @@ def test_safe_bounds_from_array_refuses_crossing():
         ("network", {"remote_rate_hz": float("nan")}, "network.remote_rate_hz"),
         ("network", {"remote_batch_hz": 0}, "network.remote_batch_hz"),
         ("network", {"remote_batch_hz": "5"}, "network.remote_batch_hz"),
+        ("network", {"remote_batch_hz": 40, "telemetry_rate_hz": 30}, "network.remote_batch_hz"),
+        ("network", {"remote_batch_hz": 0.01, "remote_rate_hz": 25}, "network.remote_batch_hz"),
         ("network", {"recordings_folder": 5}, "network.recordings_folder"),
         ("network", {"recordings_folder": ""}, "network.recordings_folder"),
         ("network", {"recordings_folder": "walks\0"}, "network.recordings_folder"),
