@@ -115,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
         value = getattr(args, name)
         if not (0 < value < 3600):
             ap.error(f"--{name} must be a number of seconds in (0, 3600), got {value}")
+    if why := wire.device_id_problem(args.device_id):
+        ap.error(f"--device-id: {why}")
     where = ", ".join(args.connect or [DEFAULT_ENDPOINT])
     keys = wire.keys(args.device_id)
     latest: list[wire.Status] = []

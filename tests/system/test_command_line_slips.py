@@ -78,6 +78,12 @@ SLIPS = [
     (["recording", "run", "--out", "/proc/self/x.mcap", "--connect", NOWHERE], "argument --out: cannot write /proc/self/x.mcap"),
     (["recording", "run", "--out", "x.mcap", "--duration", "nan", "--connect", NOWHERE], "argument --duration: expected a finite number"),
     (["recording", "hr", "--replay", "p.txt", "--pace", "0", "--connect", NOWHERE], "argument --pace: expected a finite number > 0"),
+    # a device id that is no key's part ('' or '#': a traceback from Zenoh; '*': every exo at once)
+    (["status", "--device-id", "", "--connect", NOWHERE], "--device-id: a device id is 1 to 64 letters"),
+    (["status", "--device-id", "exo$1", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["status", "--device-id", "*", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["panel", "--port", "0", "--device-id", "exo1/x", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["recording", "fetch", "--list", "--device-id", "**", "--connect", NOWHERE], "--device-id: a device id is"),
 ]
 
 

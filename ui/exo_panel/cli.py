@@ -13,6 +13,7 @@ from pathlib import Path
 from exo_panel.panel import Panel, PortBusy
 from exo_panel.settings import PanelSettings
 from exo_panel.stream import STREAMS
+from exo_protocol import wire
 from exo_protocol.arguments import output_file, port, port_or_off
 from exo_protocol.zenoh_session import ZenohUnavailable
 
@@ -54,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     why = refresh_option_error(args.update_hz, args.scene_hz, args.plot_points)
     if why:
         ap.error(why)
+    if why := wire.device_id_problem(args.device_id):
+        ap.error(f"--device-id: {why}")
     for name in ("panel_width", "plots_width"):
         if not 200 <= getattr(args, name) <= 4000:
             ap.error(f"--{name.replace('_', '-')} must be 200 to 4000 px, got {getattr(args, name)}")
