@@ -28,6 +28,7 @@ import zenoh
 
 from exo_daemon.network.remote_stream import REMOTE_COLUMNS
 from exo_protocol import wire
+from exo_protocol.arguments import output_file
 from exo_protocol.zenoh_session import close_session, open_zenoh
 
 EXO = [sys.executable, "-m", "exo_protocol.cli"]
@@ -211,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--routers", default="1,2", help="1, 2 or both (1,2): the viewer on the exos' router or on a second joined to it")
     ap.add_argument("--rates", default="remote,full", help="remote, full or both")
     ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--json", type=output_file, default=None)
     args = ap.parse_args(argv)
     if not 1 <= args.exos <= 500:
         ap.error(f"--exos must be 1 to 500, got {args.exos}")

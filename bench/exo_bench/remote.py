@@ -38,6 +38,7 @@ import zenoh
 
 from exo_bench.link_emulator import Link, LinkEmulator
 from exo_protocol import wire
+from exo_protocol.arguments import integer, number, output_file
 from exo_protocol.zenoh_session import NoAnswer, ask, close_session, open_zenoh
 
 EXO = [sys.executable, "-m", "exo_protocol.cli"]
@@ -315,13 +316,14 @@ LINKS = {
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo bench remote", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--links", default="150ms-256k", help=f"comma-separated, of: {', '.join(LINKS)}")
-    ap.add_argument("--seconds", type=float, default=10.0, help="s of steady streaming measured per link")
-    ap.add_argument("--estops", type=int, default=3, help="e-stops sent by the viewer per link")
+    links_help = f"comma-separated, of: {', '.join(LINKS)}".replace("%", "%%")  # argparse formats help with %
+    ap.add_argument("--links", default="150ms-256k", help=links_help)
+    ap.add_argument("--seconds", type=number(gt=0, le=3600), default=10.0, help="s of steady streaming measured per link")
+    ap.add_argument("--estops", type=integer(ge=0, le=1000), default=3, help="e-stops sent by the viewer per link")
     ap.add_argument("--stream", choices=("full", "remote"), default="remote")
-    ap.add_argument("--outage", type=float, default=0.0, help="s of link outage after the measurements (0: none)")
+    ap.add_argument("--outage", type=number(ge=0, le=3600), default=0.0, help="s of link outage after the measurements (0: none)")
     ap.add_argument("--router-restart", action="store_true", help="then restart the router: how soon status flows again")
-    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--json", type=output_file, default=None)
     args = ap.parse_args(argv)
     names = [n.strip() for n in args.links.split(",") if n.strip()]
     bad = [n for n in names if n not in LINKS]

@@ -84,7 +84,19 @@ SLIPS = [
     (["status", "--device-id", "*", "--connect", NOWHERE], "--device-id: a device id is"),
     (["panel", "--port", "0", "--device-id", "exo1/x", "--connect", NOWHERE], "--device-id: a device id is"),
     (["recording", "fetch", "--list", "--device-id", "**", "--connect", NOWHERE], "--device-id: a device id is"),
+    # the remote-monitoring benchmarks: refused before minutes of measuring, not at the end
+    (["bench", "remote", "--seconds", "nan"], "argument --seconds: expected a finite number > 0"),
+    (["bench", "remote", "--estops", "-1"], "argument --estops: expected an integer >= 0"),
+    (["bench", "remote", "--outage", "-5"], "argument --outage: expected a finite number >= 0"),
+    (["bench", "remote", "--json", "/proc/self/r.json"], "argument --json: cannot write /proc/self/r.json"),
+    (["bench", "fleet", "--json", "/proc/self/f.json"], "argument --json: cannot write /proc/self/f.json"),
 ]
+
+
+@pytest.mark.parametrize("command", [["bench", "remote"], ["bench", "fleet"], ["recording", "fetch"], ["status"], ["router"]])
+def test_the_remote_monitoring_commands_help(tmp_path, command):
+    res = run_in(tmp_path, *command, "--help")
+    assert res.returncode == 0 and "usage:" in res.stdout and "Traceback" not in res.stderr, res.stderr[-800:]
 
 
 @pytest.mark.parametrize(("args", "words"), SLIPS, ids=[" ".join(a)[:60] for a, _ in SLIPS])
