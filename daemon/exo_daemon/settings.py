@@ -14,7 +14,7 @@ from exo_protocol.endpoints import endpoint_problem
 from exo_protocol.profile import TableRow
 from exo_protocol.safe_bounds import SafeBounds
 from exo_protocol.seeds import MAX_SEED
-from exo_protocol.wire import MAX_WEARERS
+from exo_protocol.wire import MAX_WEARERS, device_id_problem
 
 
 @dataclass(frozen=True)
@@ -355,8 +355,8 @@ class ExoConfig:
                 f" + one tick + peak {self.actuator.peak_torque:g} Nm / release rate {self.actuator.release_rate_nm_s:g} Nm/s),"
                 f" beyond the stated {1e3 * ZERO_TORQUE_BOUND_S:g} ms: raise the release rate or lower the timeout or peak",
             )
-        if not self.device_id or not all(c.isalnum() or c in "-_" for c in self.device_id):
-            raise ConfigError("device_id", "expected letters, digits, '-' or '_'")
+        if why := device_id_problem(self.device_id):  # a longer one could name no status (wire.MAX_ID)
+            raise ConfigError("device_id", why)
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,18 @@ def test_safe_bounds_from_array_refuses_crossing():
         SafeBounds.from_array(arr)
 
 
+def test_a_device_id_that_no_status_could_carry_is_refused():
+    from exo_daemon.settings import ExoConfig, load_exo_config
+    from exo_protocol.config_loader import to_dict
+
+    for bad in ("x" * 65, "", "exo 1", "exo/1", "*"):
+        d = to_dict(load_exo_config())
+        d["device_id"] = bad
+        with pytest.raises(ConfigError, match="a device id is 1 to 64") as err:
+            build(ExoConfig, d)
+        assert err.value.path == "device_id"
+
+
 @pytest.mark.parametrize(
     "section, data, path",
     [
