@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from exo_bench.link_emulator import Link, LinkEmulator, LinkShape
-from exo_daemon.network.recordings import RecordingShelf
+from exo_daemon.network.recordings import MAX_LISTED, RecordingShelf
 from exo_protocol import wire
 from exo_protocol.zenoh_guard import queryable
 from exo_protocol.zenoh_session import open_zenoh
@@ -143,6 +143,10 @@ def test_names_that_are_paths_or_links_the_file_being_written_and_offsets_past_t
     assert len(base64.b64decode(last["data"])) == 10 and last["size"] == SIZE
     with pytest.raises(wire.ProtocolError, match="length"):
         wire.encode(wire.RecordingRequest(op="chunk", name="walk-1.mcap", length=wire.MAX_CHUNK_BYTES + 1))
+    for i in range(MAX_LISTED):
+        (shelf_dir / f"w{i:03d}.mcap").write_bytes(b"")
+    listed = _ask(shelf, op="list").detail
+    assert len(listed["files"]) == MAX_LISTED and listed["more"] is True
     with pytest.raises(wire.Refused, match="keeps no recordings"):
         RecordingShelf(lambda: None, lambda: None).handle(wire.encode(wire.RecordingRequest(op="list")))
 
@@ -242,7 +246,7 @@ def test_an_exo_answering_nonsense_gets_a_one_line_error_and_its_names_are_not_p
     def answer(req: wire.RecordingRequest) -> bytes:
         if req.op == "list":
             files = [{"name": "walk-1.mcap", "size": 10}, {"name": "\x1b[2Jevil.mcap", "size": 1}, {"name": "x.mcap", "size": "9"}, "junk"]
-            return wire.ok_reply(op="list", folder="/", files=files)
+            return wire.ok_reply(op="list", folder="/", files=files, more=True)
         return wire.ok_reply(op="info", name=req.name, size="lots", sha256="not a hash")
 
     with HostileExo(answer) as h:
@@ -250,6 +254,7 @@ def test_an_exo_answering_nonsense_gets_a_one_line_error_and_its_names_are_not_p
         got = fetch(h.endpoint, "walk-1.mcap", "--to", str(tmp_path), "--quiet")
     assert listed.returncode == 0 and "walk-1.mcap" in listed.stdout, listed.stderr
     assert "\x1b" not in listed.stdout and "evil" not in listed.stdout and "x.mcap" not in listed.stdout
+    assert "and more: the exo lists the first" in listed.stdout
     assert got.returncode == 3 and "is not a size and a SHA-256" in got.stderr and "Traceback" not in got.stderr, got.stderr
     assert list(tmp_path.iterdir()) == []
 

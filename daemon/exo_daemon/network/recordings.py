@@ -24,6 +24,8 @@ from typing import BinaryIO
 from exo_protocol import wire
 
 HASH_BLOCK = 1 << 20
+#: Recordings one ``list`` names at most (the first by name; ``more`` says there are others).
+MAX_LISTED = 500
 
 
 class RecordingShelf:
@@ -44,7 +46,8 @@ class RecordingShelf:
         if folder is None:
             raise wire.Refused(wire.Code.NOT_FOUND, "this exo keeps no recordings: set network.recordings_folder or run with --record")
         if msg.op == "list":
-            return wire.ok_reply(op="list", folder=str(folder), files=self._list(folder))
+            files = self._list(folder)
+            return wire.ok_reply(op="list", folder=str(folder), files=files[:MAX_LISTED], more=len(files) > MAX_LISTED)
         path = self._open_path(folder, msg.name)
         if msg.op == "info":
             size, digest = _sha256(path)
@@ -72,7 +75,7 @@ class RecordingShelf:
             except FileNotFoundError:  # removed since the folder was read
                 continue
             out.append({"name": e.name, "size": st.st_size, "mtime": int(st.st_mtime), "writing": _same(Path(e.path), writing)})
-            if len(out) >= 500:
+            if len(out) > MAX_LISTED:  # one more than is listed: there are more
                 break
         return out
 

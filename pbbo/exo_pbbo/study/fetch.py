@@ -173,6 +173,8 @@ def main(argv: list[str] | None = None) -> int:
                     continue  # not a recording this side would fetch: nothing of it is printed
                 note = "  (being recorded now)" if f.get("writing") else ""
                 print(f"  {f['name']}  {f['size'] / 1e6:.1f} MB{note}")
+            if d.get("more"):
+                print(f"  ... and more: the exo lists the first {len(files)} by name")
             return 0
         path, size, fetched = fetch(exo, args.name, args.to, progress=not args.quiet)
         how = "already here, identical" if fetched == 0 else f"{fetched} bytes fetched" + ("" if fetched == size else ", resumed")
