@@ -14,7 +14,7 @@ from exo_protocol.endpoints import endpoint_problem
 from exo_protocol.profile import TableRow
 from exo_protocol.safe_bounds import SafeBounds
 from exo_protocol.seeds import MAX_SEED
-from exo_protocol.wire import MAX_WEARERS
+from exo_protocol.wire import MAX_WEARERS, device_id_problem
 
 
 @dataclass(frozen=True)
@@ -269,6 +269,10 @@ class SimulationSettings:
     )
 
 
+#: Samples in one remote-stream batch, at most: about 70 KB of JSON, well within one message.
+REMOTE_ROWS_PER_BATCH = 1000
+
+
 @dataclass(frozen=True)
 class NetworkSettings:
     """Zenoh. Embedded default: peer on loopback, no multicast scouting, no router needed.
@@ -302,6 +306,18 @@ class NetworkSettings:
                 why = endpoint_problem(e)
                 if why:
                     raise ConfigError(f"{key}[{i}]", why)
+        if self.remote_batch_hz > self.telemetry_rate_hz:
+            why = f"at most telemetry_rate_hz ({self.telemetry_rate_hz:g}): a batch leaves with a full one, got {self.remote_batch_hz:g}"
+            raise ConfigError("remote_batch_hz", why)
+        if self.remote_rate_hz / self.remote_batch_hz > REMOTE_ROWS_PER_BATCH:
+            raise ConfigError(
+                "remote_batch_hz",
+                f"remote_rate_hz / remote_batch_hz is at most {REMOTE_ROWS_PER_BATCH} samples a batch (a batch must fit one message), "
+                f"got {self.remote_rate_hz:g} / {self.remote_batch_hz:g}",
+            )
+        folder = self.recordings_folder
+        if folder is not None and (not folder.strip() or "\0" in folder):
+            raise ConfigError("recordings_folder", f"expected a folder's path (or null: the folder of --record's file), got {folder!r}")
 
 
 #: s, the stated bound: torque is zero this soon after any fault (README, "Safety").
@@ -339,8 +355,8 @@ class ExoConfig:
                 f" + one tick + peak {self.actuator.peak_torque:g} Nm / release rate {self.actuator.release_rate_nm_s:g} Nm/s),"
                 f" beyond the stated {1e3 * ZERO_TORQUE_BOUND_S:g} ms: raise the release rate or lower the timeout or peak",
             )
-        if not self.device_id or not all(c.isalnum() or c in "-_" for c in self.device_id):
-            raise ConfigError("device_id", "expected letters, digits, '-' or '_'")
+        if why := device_id_problem(self.device_id):  # a longer one could name no status (wire.MAX_ID)
+            raise ConfigError("device_id", why)
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,18 @@ def test_safe_bounds_from_array_refuses_crossing():
         SafeBounds.from_array(arr)
 
 
+def test_a_device_id_that_no_status_could_carry_is_refused():
+    from exo_daemon.settings import ExoConfig, load_exo_config
+    from exo_protocol.config_loader import to_dict
+
+    for bad in ("x" * 65, "", "exo 1", "exo/1", "*"):
+        d = to_dict(load_exo_config())
+        d["device_id"] = bad
+        with pytest.raises(ConfigError, match="a device id is 1 to 64") as err:
+            build(ExoConfig, d)
+        assert err.value.path == "device_id"
+
+
 @pytest.mark.parametrize(
     "section, data, path",
     [
@@ -67,6 +79,15 @@ def test_safe_bounds_from_array_refuses_crossing():
         ("control", {"cpu_affinity": [0.5]}, "control.cpu_affinity"),
         ("simulation", {"realtime_transport": "udp"}, "simulation.realtime_transport"),
         ("simulation", {"motors_poll_s": 0.01}, "simulation.motors_poll_s"),
+        ("network", {"remote_rate_hz": -1}, "network.remote_rate_hz"),
+        ("network", {"remote_rate_hz": float("nan")}, "network.remote_rate_hz"),
+        ("network", {"remote_batch_hz": 0}, "network.remote_batch_hz"),
+        ("network", {"remote_batch_hz": "5"}, "network.remote_batch_hz"),
+        ("network", {"remote_batch_hz": 40, "telemetry_rate_hz": 30}, "network.remote_batch_hz"),
+        ("network", {"remote_batch_hz": 0.01, "remote_rate_hz": 25}, "network.remote_batch_hz"),
+        ("network", {"recordings_folder": 5}, "network.recordings_folder"),
+        ("network", {"recordings_folder": ""}, "network.recordings_folder"),
+        ("network", {"recordings_folder": "walks\0"}, "network.recordings_folder"),
     ],
 )
 def test_bad_real_time_settings_name_the_key(section, data, path):

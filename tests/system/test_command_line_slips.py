@@ -78,7 +78,25 @@ SLIPS = [
     (["recording", "run", "--out", "/proc/self/x.mcap", "--connect", NOWHERE], "argument --out: cannot write /proc/self/x.mcap"),
     (["recording", "run", "--out", "x.mcap", "--duration", "nan", "--connect", NOWHERE], "argument --duration: expected a finite number"),
     (["recording", "hr", "--replay", "p.txt", "--pace", "0", "--connect", NOWHERE], "argument --pace: expected a finite number > 0"),
+    # a device id that is no key's part ('' or '#': a traceback from Zenoh; '*': every exo at once)
+    (["status", "--device-id", "", "--connect", NOWHERE], "--device-id: a device id is 1 to 64 letters"),
+    (["status", "--device-id", "exo$1", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["status", "--device-id", "*", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["panel", "--port", "0", "--device-id", "exo1/x", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["recording", "fetch", "--list", "--device-id", "**", "--connect", NOWHERE], "--device-id: a device id is"),
+    # the remote-monitoring benchmarks: refused before minutes of measuring, not at the end
+    (["bench", "remote", "--seconds", "nan"], "argument --seconds: expected a finite number > 0"),
+    (["bench", "remote", "--estops", "-1"], "argument --estops: expected an integer >= 0"),
+    (["bench", "remote", "--outage", "-5"], "argument --outage: expected a finite number >= 0"),
+    (["bench", "remote", "--json", "/proc/self/r.json"], "argument --json: cannot write /proc/self/r.json"),
+    (["bench", "fleet", "--json", "/proc/self/f.json"], "argument --json: cannot write /proc/self/f.json"),
 ]
+
+
+@pytest.mark.parametrize("command", [["bench", "remote"], ["bench", "fleet"], ["recording", "fetch"], ["status"], ["router"]])
+def test_the_remote_monitoring_commands_help(tmp_path, command):
+    res = run_in(tmp_path, *command, "--help")
+    assert res.returncode == 0 and "usage:" in res.stdout and "Traceback" not in res.stderr, res.stderr[-800:]
 
 
 @pytest.mark.parametrize(("args", "words"), SLIPS, ids=[" ".join(a)[:60] for a, _ in SLIPS])

@@ -19,10 +19,13 @@ import os
 import stat
 from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 from exo_protocol import wire
 
 HASH_BLOCK = 1 << 20
+#: Recordings one ``list`` names at most (the first by name; ``more`` says there are others).
+MAX_LISTED = 500
 
 
 class RecordingShelf:
@@ -43,12 +46,13 @@ class RecordingShelf:
         if folder is None:
             raise wire.Refused(wire.Code.NOT_FOUND, "this exo keeps no recordings: set network.recordings_folder or run with --record")
         if msg.op == "list":
-            return wire.ok_reply(op="list", folder=str(folder), files=self._list(folder))
+            files = self._list(folder)
+            return wire.ok_reply(op="list", folder=str(folder), files=files[:MAX_LISTED], more=len(files) > MAX_LISTED)
         path = self._open_path(folder, msg.name)
         if msg.op == "info":
             size, digest = _sha256(path)
             return wire.ok_reply(op="info", name=msg.name, size=size, sha256=digest)
-        with path.open("rb") as f:
+        with _open(path) as f:
             size = os.fstat(f.fileno()).st_size
             if msg.offset > size:
                 raise wire.Refused(wire.Code.OUT_OF_BOUNDS, f"offset {msg.offset} is past the end of {msg.name} ({size} bytes)")
@@ -66,9 +70,12 @@ class RecordingShelf:
         for e in entries:
             if not wire.RECORDING_NAME.fullmatch(e.name) or not e.is_file(follow_symlinks=False):
                 continue
-            st = e.stat(follow_symlinks=False)
+            try:
+                st = e.stat(follow_symlinks=False)
+            except FileNotFoundError:  # removed since the folder was read
+                continue
             out.append({"name": e.name, "size": st.st_size, "mtime": int(st.st_mtime), "writing": _same(Path(e.path), writing)})
-            if len(out) >= 500:
+            if len(out) > MAX_LISTED:  # one more than is listed: there are more
                 break
         return out
 
@@ -78,11 +85,26 @@ class RecordingShelf:
             st = os.lstat(path)
         except FileNotFoundError:
             raise wire.Refused(wire.Code.NOT_FOUND, f"no recording {name} on this exo") from None
+        except OSError as err:  # the folder is a file, or cannot be searched
+            raise wire.Refused(wire.Code.NOT_FOUND, f"the recordings folder {folder} cannot be read: {err.strerror}") from None
         if not stat.S_ISREG(st.st_mode):
             raise wire.Refused(wire.Code.BAD_REQUEST, f"{name} is not a regular file (links are not followed)")
         if _same(path, self._writing()):
             raise wire.Refused(wire.Code.NOT_READY, f"{name} is being recorded now: fetch it once the walk has ended")
         return path
+
+
+def _open(path: Path) -> BinaryIO:
+    """``path`` opened to read, a link not followed and a file that is not regular refused
+    (it may have been swapped since it was looked at); an error that stops it is a refusal."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as err:
+        raise wire.Refused(wire.Code.BAD_REQUEST, f"{path.name} cannot be read: {err.strerror}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise wire.Refused(wire.Code.BAD_REQUEST, f"{path.name} is not a regular file (links are not followed)")
+    return os.fdopen(fd, "rb")
 
 
 def _same(a: Path, b: Path | None) -> bool:
@@ -98,7 +120,7 @@ def _sha256(path: Path) -> tuple[int, str]:
     """``(size in bytes, hex SHA-256)`` of the file at ``path``."""
     h = hashlib.sha256()
     size = 0
-    with path.open("rb") as f:
+    with _open(path) as f:
         while block := f.read(HASH_BLOCK):
             h.update(block)
             size += len(block)
