@@ -54,13 +54,20 @@ protocol:
                                   # rest (a gap of break_s between sessions is a rest); session: each from 0
   accept_min_va: 0.5      # a session validated below this (0.5: below chance) is not written into the table
                           # unless confirmed: `exo wearer accept ID --confirm`
-  speed_aware: false      # true: start each speed from the wearer's earlier finished sessions (pbbo/speed_prior.py)
+  speed_aware: true       # start each speed from the wearer's earlier finished sessions (pbbo/speed_prior.py); false: each from scratch (paper)
   speed_prior:
     noise_scale: 2.0      # a transported vote's probit noise, multiples of sigma_n
     speed_scale_mps: 0.4  # ... times (1 + |dv| / this)
     trend_shrink: 0.5     # share of the optimum-vs-speed slope used to extrapolate
-  early_stop:
-    when: speed_aware     # never | speed_aware | always
+  early_stop:             # a second, optional rule: the model's expected validation accuracy (pbbo/early_stop.py)
+    when: never           # never | speed_aware | always
     min_votes: 6
     expected_va: 0.9      # stop once the model's expected validation accuracy is >= this ...
     patience: 2           # ... on this many votes in a row
+  stopping:               # when the optimization votes end (pbbo/stopping.py); `votes` above is the maximum
+    rule: settled         # settled: once the recommendation is settled; fixed: always `votes` (the paper)
+    min_votes: 6          # settled: never before this many votes
+    jnd_nm: 0.3           # settled: Nm, RMS over the gait cycle: a smaller change of the recommended curve is not a move
+    settled_votes: 4      # settled: ... for this many votes
+    p_beats: 0.9          # settled: and the model's P(recommendation beats the next candidate) at least this
+    typical_votes: 10     # what "likely done in about N comparisons" says before the session knows better

@@ -22,18 +22,21 @@ import sys
 import time
 import tracemalloc
 from collections.abc import Callable
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from exo_bench.pbbo_speed import SEED_BLOCK, print_speed, run_speed_set
+from exo_bench.pbbo_stopping import print_at_votes, print_stopping
 from exo_pbbo.optimizer import PAPER_SETTINGS, PbBO, RandomSearch
 from exo_pbbo.sampling import uniform
-from exo_pbbo.settings import OptimizerSettings
+from exo_pbbo.settings import OptimizerSettings, StoppingSettings, load_pbbo_config
+from exo_pbbo.stopping import beats_next
 from exo_pbbo.validation import true_validation_accuracy, validation_accuracy, validation_pairs
 from exo_pbbo.wearers import WEARER_SETS, SimulatedWearer, wearer_set
+from exo_protocol.config_loader import ConfigError, build, to_dict
 from exo_protocol.safe_bounds import SafeBounds
 
 Factory = Callable[[np.ndarray, int], Any]
@@ -84,6 +87,25 @@ def parse_overrides(items: list[str], error: Callable[[str], Any]) -> dict[str, 
     return out
 
 
+def parse_stopping(items: list[str], error: Callable[[str], Any]) -> StoppingSettings:
+    """``KEY=VALUE`` strings over the shipped ``protocol.stopping``, checked by the config's own
+    rules; ``error(message)`` naming the key for the first that is not one."""
+    d = to_dict(load_pbbo_config().protocol.stopping)
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            error(f"--stopping wants KEY=VALUE, got {item!r}")
+        try:
+            d[key.strip()] = json.loads(text)
+        except json.JSONDecodeError:
+            d[key.strip()] = text
+    try:
+        return build(StoppingSettings, d, "protocol.stopping")
+    except ConfigError as err:
+        error(f"--stopping: {err}")
+    raise AssertionError("unreachable")
+
+
 def _progress(done: int, total: int, label: str) -> None:
     width = 30
     filled = int(width * done / max(total, 1))
@@ -106,7 +128,7 @@ def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: in
     For a PbBO, also the true VA that each recommendation rule of :data:`RULES` would give
     after the same votes.
     """
-    va_curve, lat = [], []
+    va_curve, lat, recs, p_beats = [], [], [], []
     a, b = opt.propose()
     for _ in range(votes):
         pref = wearer.vote(a, b)
@@ -114,7 +136,11 @@ def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: in
         opt.observe(a, b, pref)
         a, b = opt.propose()
         lat.append(time.perf_counter() - t0)
-        va_curve.append(true_validation_accuracy(wearer.utility, opt.best(), bounds))
+        rec = opt.best()
+        va_curve.append(true_validation_accuracy(wearer.utility, rec, bounds))
+        if isinstance(opt, PbBO):  # what the stopping rule sees after this vote
+            recs.append([float(v) for v in rec])
+            p_beats.append(beats_next(opt, rec, (a, b)))
     best = opt.best()
     pairs = validation_pairs(best, bounds, n_val, np.random.default_rng([seed, 99]))
     va_paper = validation_accuracy(pairs, [wearer.vote(p.a, p.b) for p in pairs]) if n_val else float("nan")
@@ -129,7 +155,8 @@ def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: in
             opt.settings.update(change)
             rules[name] = true_validation_accuracy(wearer.utility, opt.best(), bounds)
         opt.settings = kept
-    out = {"kind": wearer.kind, "true_va": va_curve[-1], "va_curve": va_curve, "paper_va": va_paper, "regret": regret, "latency_s": lat}
+    out = {"kind": wearer.kind, "true_va": va_curve[-1], "va_curve": va_curve, "paper_va": va_paper, "regret": regret, "latency_s": lat,
+           "recs": recs, "p_beats": p_beats}  # fmt: skip
     return out | {"rules": rules, "hyperparameters": opt.hyperparameters if isinstance(opt, PbBO) else None}
 
 
@@ -332,12 +359,19 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
     )
     print(
         "true VA by kind: "
-        + "; ".join(f"{m}: " + ", ".join(f"{k} {v:.3f}" for k, v in out[m]["by_kind"].items()) for m in ("PbBO", "No-W (GP-UCB)"))
+        + "; ".join(f"{m}: " + ", ".join(f"{k} {v:.3f}" for k, v in out[m]["by_kind"].items()) for m in ("PbBO", "No-W (GP-UCB)") if m in out)
     )
     print(
         "PbBO's worst sessions: "
         + "; ".join(f"{w['kind']} (wearer {w['wearer']}, seed {w['seed']}) {w['true_va']:.3f}" for w in out["PbBO"]["worst_sessions"])
     )
+    protocol = replace(load_pbbo_config().protocol, votes=args.votes, stopping=args.stopping)
+    out["PbBO"]["stopping"] = print_stopping(set_name, results["PbBO"], args.stopping, protocol)
+    out["PbBO"]["per_session"] = [
+        {k: r[k] for k in ("wearer", "seed", "kind", "true_va", "va_curve", "recs", "p_beats")} for r in results["PbBO"]
+    ]
+    if "No-W (GP-UCB)" in results and args.at_votes <= args.votes:
+        out["PbBO"]["at_votes"] = print_at_votes(set_name, results, args.at_votes)
     rules = {rule: summarize([r["rules"][rule] for r in results["PbBO"]]) for rule in RULES}
     out["PbBO"]["rules"] = rules
     print(
@@ -370,7 +404,18 @@ def main(argv: list[str] | None = None) -> int:
         help="draw the wearers from number N on instead of 0: other wearers of the same kinds, none shared with the default draw"
         " (N from the wearer count to 50000 minus it)",
     )
-    ap.add_argument("--votes", type=int, default=20)
+    ap.add_argument("--votes", type=int, default=20, help="votes per session (the stopping rule's maximum)")
+    ap.add_argument("--at-votes", type=int, default=10, help="also report PbBO against No-W, by kind, after this many votes")
+    ap.add_argument(
+        "--methods", nargs="+", default=None, metavar="NAME", help="run only these rows of the wearers' tables (default: all; PbBO always)"
+    )
+    ap.add_argument(
+        "--stopping",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a key of protocol.stopping other than pbbo.yaml's (jnd_nm=0.5, settled_votes=3, rule=fixed)",
+    )
     ap.add_argument("--validation", type=int, default=5)
     ap.add_argument("--latency-repeats", type=int, default=10)
     ap.add_argument("--toy-iterations", type=int, default=40)
@@ -393,10 +438,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     args.pbbo = parse_overrides(args.pbbo, ap.error)
+    args.stopping = parse_stopping(args.stopping, ap.error)
     if args.pbbo and args.part != "wearers":
         ap.error("--pbbo sets the PbBO row of the wearers' tables only: use it with --part wearers")
-    if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats, args.botorch_sessions) < 1:
-        ap.error("--wearers, --seeds, --votes, --speed-wearers, --jobs, --latency-repeats and --botorch-sessions must be >= 1")
+    if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats, args.botorch_sessions, args.at_votes) < 1:
+        ap.error("--wearers, --seeds, --votes, --at-votes, --speed-wearers, --jobs, --latency-repeats and --botorch-sessions must be >= 1")
     if args.validation < 0:
         ap.error("--validation must be >= 0")
     n_max = max(args.wearers, args.speed_wearers)
@@ -406,9 +452,14 @@ def main(argv: list[str] | None = None) -> int:
             f" draw's (0 to {n_max - 1}) and none of the other part's; got {args.first_wearer}"
         )
     bounds = SafeBounds().array()
-    report: dict[str, Any] = {"config": vars(args) | {"out": str(args.out)}, "sets": {}}
+    report: dict[str, Any] = {"config": vars(args) | {"out": str(args.out), "stopping": to_dict(args.stopping)}, "sets": {}}
     if args.part in ("all", "wearers"):
         methods = list(method_factories(not args.no_botorch))
+        if args.methods is not None:
+            unknown = [m for m in args.methods if m not in methods]
+            if unknown:
+                ap.error(f"--methods: {unknown[0]!r} is not a row (rows: {', '.join(repr(m) for m in methods)})")
+            methods = [m for m in methods if m == "PbBO" or m in args.methods]
         for set_name in args.sets:
             results = run_set(set_name, methods, args)
             report["sets"][set_name] = print_set(set_name, results, args)

@@ -241,6 +241,19 @@ class PreferenceGP:
         var = np.maximum(prior - np.einsum("ij,ij->j", v, v), 0.0)
         return mean, var
 
+    def predict_joint(self, x: ArrayLike) -> tuple[Array, Array]:
+        """Predictive mean (n,) and full covariance (n, n) of the latent utility at ``x`` (n, d).
+
+        For a few points (the cost is that of :meth:`predict` plus an n x n product)."""
+        self.fit()
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        prior = self.kernel(x, x)
+        if self.n_votes == 0:
+            return np.zeros(len(x)), prior
+        akx = self._design_cross(self.kernel(self.points, x))
+        v = solve_triangular(self._L, self._sq[:, None] * akx, lower=True, check_finite=False)
+        return akx.T @ self._beta, prior - v.T @ v
+
     # --- derivatives (for tests and diagnostics) -------------------------------------
     def objective_f(self, f: Array) -> tuple[float, Array, Array]:
         """Eq. 8 in f-space with its gradient and Hessian (Appendix A); needs Sigma invertible."""

@@ -97,10 +97,28 @@ class SpeedPriorSettings:
 class EarlyStopSettings:
     """When a session stops before ``votes`` (:mod:`exo_pbbo.early_stop`)."""
 
-    when: str = setting("speed_aware", choices=("never", "speed_aware", "always"), doc="speed_aware: in speed-aware sessions only")
+    when: str = setting(
+        "never", choices=("never", "speed_aware", "always"), doc="speed_aware: in speed-aware sessions only (the default rule is `stopping`)"
+    )
     min_votes: int = setting(6, ge=1, le=1000, doc="never before this many votes")
     expected_va: float = setting(0.9, gt=0, le=1, doc="stop once the model's expected validation accuracy is at least this")
     patience: int = setting(2, ge=1, le=100, doc="... on this many votes in a row")
+
+
+@dataclass(frozen=True)
+class StoppingSettings:
+    """When a session's optimization votes end (:mod:`exo_pbbo.stopping`); ``votes`` is the maximum."""
+
+    rule: str = setting(
+        "settled", choices=("settled", "fixed"), doc="settled: once the recommendation is settled; fixed: always `votes` (the paper)"
+    )
+    min_votes: int = setting(6, ge=1, le=1000, doc="settled: never before this many votes")
+    jnd_nm: float = setting(
+        0.3, gt=0, le=10, doc="settled: Nm, RMS over the gait cycle of the change of the recommended torque curve that counts as a move"
+    )
+    settled_votes: int = setting(4, ge=1, le=100, doc="settled: votes the recommendation must have stayed within jnd_nm")
+    p_beats: float = setting(0.9, ge=0.5, lt=1, doc="settled: the model's probability that it beats the next candidate, at least")
+    typical_votes: int = setting(10, ge=1, le=1000, doc="the votes a session usually takes, for 'likely done in about N'")
 
 
 @dataclass(frozen=True)
@@ -126,9 +144,10 @@ class ProtocolSettings:
     accept_min_va: float = setting(
         0.5, ge=0, le=1, doc="a session whose validation accuracy is below this is not written into the table without confirmation"
     )
-    speed_aware: bool = setting(False, doc="start from a prior built from the wearer's earlier finished sessions (other speeds)")
+    speed_aware: bool = setting(True, doc="start from a prior built from the wearer's earlier finished sessions (other speeds)")
     speed_prior: SpeedPriorSettings = setting(SpeedPriorSettings())
     early_stop: EarlyStopSettings = setting(EarlyStopSettings())
+    stopping: StoppingSettings = setting(StoppingSettings())
 
     def validate(self) -> None:
         if self.min_speed_mps >= self.max_speed_mps:

@@ -538,6 +538,9 @@ class SessionState(Message):
     va: float | None = None
     best: Profile | None = _params()
     message: str = field("", max_len=MAX_TEXT)
+    stopping: str = field(
+        "", max_len=MAX_TEXT, doc="the stopping rule: 'likely done in about N comparisons' while the votes go on, then why they ended"
+    )
     walked: list[str] = field([], max_len=2, doc="options of this comparison the daemon confirmed walked: a vote needs both")
     strides_walked: int = field(0, ge=0, le=MAX_COUNT, doc="strides the daemon confirmed on the option applied now")
     strides_needed: int = field(0, ge=0, le=MAX_COUNT, doc="strides the option applied now needs (settle + trial)")

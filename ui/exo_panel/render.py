@@ -229,7 +229,8 @@ def session(snap: Snapshot, sit: Situation) -> str:
         who += f'<div class="a" style="color:#c92a2a;font-weight:700">as last heard {esc(fmt_age(sit.session_age))} ago</div>'
     if s.phase == "done":
         va = "" if s.va is None else f" · validation accuracy {s.va:.2f}"
-        body = f'<div class="now">Session done{va}</div><div>{esc(s.message)}</div>'
+        why = f'<div class="exo-stopping">{esc(s.stopping)}</div>' if s.stopping else ""
+        body = f'<div class="now">Session done{va}</div>{why}<div>{esc(s.message)}</div>'
         return f'<div class="{cls}" data-phase="done">{who}{body}</div>'
     if s.phase == "stopped":
         body = f'<div class="now">Session stopped</div><div>{esc(s.message)}</div>'
@@ -272,6 +273,8 @@ def session_progress(snap: Snapshot, sit: Situation) -> str:
     grey = "#ced4da"
     bar = f"<b>Comparison {k} of {s.total}</b> · {kind} · {s.votes_stored} votes stored"
     parts.append(_bar(bar, k - 1, s.total, grey if stale else "#495057", "comparisons"))
+    if s.stopping:
+        parts.append(f'<div class="exo-bar-l exo-stopping">{esc(s.stopping)}</div>')
     if opt and s.strides_needed:
         judged, of = max(0, s.strides_walked - s.strides_settle), s.strides_needed - s.strides_settle
         settle = f" · first {s.strides_settle} to settle, not judged" if s.strides_settle else ""

@@ -38,6 +38,8 @@ def _config(args: argparse.Namespace) -> PbBOConfig:
         d["protocol"]["validation_pairs"] = args.validation
     if args.strides is not None:
         d["protocol"]["strides_per_trial"] = args.strides
+    if getattr(args, "stopping", None) is not None:
+        d["protocol"]["stopping"]["rule"] = args.stopping
     return build(PbBOConfig, d)
 
 
@@ -123,9 +125,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     bar = ProgressBar(1, "votes", stream=sys.stdout)
     redraw = bar.tty and not args.prompt  # a redrawn line would cut through the prompt's question
 
+    said: list[str] = [""]  # the stopping rule's line last printed
+
     def progress(st: wire.SessionState) -> None:
         if args.quiet:
             return
+        if st.stopping and st.stopping != said[0] and st.phase in ("starting", "vote", "done"):
+            said[0] = st.stopping
+            print(("\n" if redraw else "") + "  " + st.stopping, flush=True)
         bar.total = st.total
         what = st.phase.replace("trial_", "walking ") + (" (validation)" if st.validation else "")
         if redraw:
@@ -191,6 +198,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             if args.timings_file:
                 args.timings_file.write_text(json.dumps(svc.timings))
     va, pairs = result["va"], runner.n_val if runner is not None else 0
+    if runner is not None and runner.stop_state.stop:
+        print(runner.stopping_text)
     print(f"session {result['session_id']} done: VA {va_in_words(va, pairs)}")
     print("optimized profile [a1 %, b1 Nm, a2 %, b2 Nm, a3 %, b3 Nm]: " + ", ".join(f"{v:.1f}" for v in result["best"]))
     print(result["message"])
@@ -308,6 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--wearer-kind", choices=KINDS, default="rmse")
     run.add_argument("--prompt", action="store_true", help="type the votes at a prompt (else: the panel)")
     run.add_argument("--votes", type=int, default=None)
+    run.add_argument("--stopping", choices=("settled", "fixed"), default=None, help="when the optimization votes end (default: pbbo.yaml's protocol.stopping.rule): settled, or always --votes (the paper)")
     run.add_argument("--validation", type=int, default=None)
     run.add_argument("--strides", type=int, default=None, help="strides per trial")
     run.add_argument("--device-id", default="exo1")

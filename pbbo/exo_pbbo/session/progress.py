@@ -93,6 +93,7 @@ class Progress:
             va=r.va() if r.done else None,
             best=Profile.of(r.best()) if r.votes_stored >= r.n_opt else None,
             message=self.message[: wire.MAX_TEXT],
+            stopping=r.stopping_text[: wire.MAX_TEXT],
             walked=sorted(self._walked.get(cur.idx, set())) if cur else [],
             strides_walked=self.trial_strides,
             strides_needed=self.s.settle_strides + self.s.strides_per_trial,

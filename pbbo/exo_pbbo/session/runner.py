@@ -10,10 +10,11 @@ recommendation). So after a crash the runner resumes at the same comparison with
 same pair, and a vote is never counted twice.
 
 Speed-aware sessions (``protocol.speed_aware``) start from a prior built from the wearer's
-sessions that had finished before this one was created (:mod:`exo_pbbo.speed_prior`), and
-may stop the optimization votes early once the model is confident
-(``protocol.early_stop``, :mod:`exo_pbbo.early_stop`); both are functions of the store, so a
-replay stops at the same vote.
+sessions that had finished before this one was created (:mod:`exo_pbbo.speed_prior`). The
+optimization votes end when the stopping rule says so (``protocol.stopping``,
+:mod:`exo_pbbo.stopping`: once the recommendation is settled, or the paper's fixed count) or,
+if it is on, when the model's expected validation accuracy is high (``protocol.early_stop``,
+:mod:`exo_pbbo.early_stop`); all are functions of the store, so a replay stops at the same vote.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from exo_pbbo.optimizer import PbBO
 from exo_pbbo.session.store import SessionStore, VoteRow
 from exo_pbbo.settings import PbBOConfig
 from exo_pbbo.speed_prior import EarlierSession, speed_prior
+from exo_pbbo.stopping import StoppingRule, StopState, rule_for
 from exo_pbbo.validation import ValidationPair, validation_accuracy, validation_pairs
 from exo_protocol import wire
 from exo_protocol.config_loader import build, to_dict
@@ -40,7 +42,7 @@ CHOICES = {"A": 1, "B": -1, "none": 0}
 #: Settings a stored session may lack, with the value that reproduces it. A key missing from
 #: the stored settings would otherwise take today's default, and the replayed model would
 #: not be the one the wearer voted with.
-STORED_WITHOUT: dict[tuple[str, str], Any] = {("optimizer", "prior_drop_after"): 0}
+STORED_WITHOUT: dict[tuple[str, str], Any] = {("optimizer", "prior_drop_after"): 0, ("protocol", "stopping"): {"rule": "fixed"}}
 
 
 def stored_settings(settings: dict[str, Any]) -> dict[str, Any]:
@@ -87,9 +89,11 @@ class SessionRunner:
         info = store.session(session_id)
         self.info = info
         self.config: PbBOConfig = build(PbBOConfig, stored_settings(info["settings"]))
-        self.n_opt = self.config.protocol.votes  # lowered by the early-stop rule, if it fires
+        self.n_opt = self.config.protocol.votes  # lowered by the stopping rules, when they fire
         self.n_val = self.config.protocol.validation_pairs
         self.opt, self.stop_rule = self._build_optimizer()
+        self.stopping: StoppingRule = rule_for(self.config.protocol.stopping, self.n_opt)
+        self._stop_state: StopState = self.stopping.state(0)
         self._lock = threading.RLock()
         self._val_pairs: list[ValidationPair] | None = None
         self._votes: list[VoteRow] = []
@@ -116,9 +120,28 @@ class SessionRunner:
     def _apply(self, v: VoteRow) -> None:
         if v.kind == "opt":
             self.opt.observe(np.array(v.x_a), np.array(v.x_b), v.pref)
+            if self.opt.t <= self.n_opt:
+                self._stop_state = self.stopping.update(self.opt)
+                if self._stop_state.stop:
+                    self.n_opt = self.opt.t
             if self.stop_rule is not None and self.opt.t < self.n_opt and self.stop_rule.update(self.opt):
                 self.n_opt = self.opt.t
+                self._stop_state = StopState(
+                    self.opt.t, True, self.opt.t, f"stopped after {self.opt.t} comparisons: the model's expected validation accuracy"
+                    f" is {self.stop_rule.last_eva:.2f} (at least {self.stop_rule.expected_va:g} for {self.stop_rule.patience} votes)"
+                )
         self._votes.append(v)
+
+    @property
+    def stopping_text(self) -> str:
+        """For the clinician: "likely done in about N comparisons" while the optimization votes go
+        on, then why they ended."""
+        return self._stop_state.text(self.n_val)
+
+    @property
+    def stop_state(self) -> StopState:
+        """The stopping rule's state after the votes so far."""
+        return self._stop_state
 
     @property
     def total(self) -> int:
