@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from exo_bench.pbbo_speed import SEED_BLOCK, print_speed, run_speed_set
+from exo_bench.pbbo_speed import SEED_BLOCK, print_speed, print_stopped, run_speed_set, shipped_protocol
 from exo_bench.pbbo_stopping import print_at_votes, print_stopping
 from exo_pbbo.optimizer import PAPER_SETTINGS, PbBO, RandomSearch
 from exo_pbbo.sampling import uniform
@@ -359,7 +359,9 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
     )
     print(
         "true VA by kind: "
-        + "; ".join(f"{m}: " + ", ".join(f"{k} {v:.3f}" for k, v in out[m]["by_kind"].items()) for m in ("PbBO", "No-W (GP-UCB)") if m in out)
+        + "; ".join(
+            f"{m}: " + ", ".join(f"{k} {v:.3f}" for k, v in out[m]["by_kind"].items()) for m in ("PbBO", "No-W (GP-UCB)") if m in out
+        )
     )
     print(
         "PbBO's worst sessions: "
@@ -441,7 +443,9 @@ def main(argv: list[str] | None = None) -> int:
     args.stopping = parse_stopping(args.stopping, ap.error)
     if args.pbbo and args.part != "wearers":
         ap.error("--pbbo sets the PbBO row of the wearers' tables only: use it with --part wearers")
-    if min(args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats, args.botorch_sessions, args.at_votes) < 1:
+    counts = [args.wearers, args.seeds, args.votes, args.speed_wearers, args.jobs, args.latency_repeats]
+    counts += [args.botorch_sessions, args.at_votes]
+    if min(counts) < 1:
         ap.error("--wearers, --seeds, --votes, --at-votes, --speed-wearers, --jobs, --latency-repeats and --botorch-sessions must be >= 1")
     if args.validation < 0:
         ap.error("--validation must be >= 0")
@@ -501,8 +505,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.part in ("all", "speed"):
         report["speed"] = {}
         for set_name in args.sets:
-            speed_results = run_speed_set(set_name, args.speed_wearers, args.votes, args.jobs, bounds, args.first_wearer)
+            speed_results = run_speed_set(set_name, args.speed_wearers, args.votes, args.jobs, bounds, args.first_wearer, args.stopping)
             report["speed"][set_name] = print_speed(set_name, speed_results, args.votes, first=args.first_wearer)
+            report["speed"][set_name]["stopping"] = print_stopped(set_name, speed_results, shipped_protocol(args.votes, args.stopping))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_pbbo.json").write_text(json.dumps(report, indent=1))
     if report["sets"]:

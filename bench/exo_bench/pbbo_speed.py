@@ -19,8 +19,9 @@ import numpy as np
 
 from exo_pbbo.early_stop import ConfidenceStop
 from exo_pbbo.optimizer import PbBO
-from exo_pbbo.settings import EarlyStopSettings, SpeedPriorSettings
+from exo_pbbo.settings import EarlyStopSettings, ProtocolSettings, SpeedPriorSettings, StoppingSettings, load_pbbo_config
 from exo_pbbo.speed_prior import EarlierSession, speed_prior
+from exo_pbbo.stopping import StoppingRule, beats_next, rule_for
 from exo_pbbo.validation import true_validation_accuracy
 from exo_pbbo.wearers import SET_SEED_OFFSET, WEARER_SETS, SimulatedWearer, SpeedTrend
 
@@ -39,10 +40,16 @@ def speed_wearer(index: int, set_name: str) -> tuple[SimulatedWearer, SpeedTrend
 
 
 def run_speed(
-    opt: PbBO, wearer: SimulatedWearer, bounds: np.ndarray, votes: int, stop: EarlyStopSettings | None
+    opt: PbBO,
+    wearer: SimulatedWearer,
+    bounds: np.ndarray,
+    votes: int,
+    stop: EarlyStopSettings | None,
+    seen: dict[str, list[Any]] | None = None,
 ) -> tuple[list[float], int | None, list[float]]:
     """True VA after 0..votes votes (index t), the vote count where the stop rule fires, and
-    each vote's vote -> next proposal time (s)."""
+    each vote's vote -> next proposal time (s). ``seen``: gets the recommendation (``recs``) and
+    the probability that it beats the next candidate (``p_beats``) after each vote."""  # fmt: skip
     rule = None if stop is None else ConfidenceStop(bounds, stop.min_votes, stop.expected_va, stop.patience, seed=opt.seed)
     curve = [true_validation_accuracy(wearer.utility, opt.best(), bounds)]
     stopped = None
@@ -54,10 +61,27 @@ def run_speed(
         opt.observe(a, b, pref)
         a, b = opt.propose()
         latency.append(time.perf_counter() - t0)
-        curve.append(true_validation_accuracy(wearer.utility, opt.best(), bounds))
+        best = opt.best()
+        curve.append(true_validation_accuracy(wearer.utility, best, bounds))
+        if seen is not None:  # what the stopping rule sees after this vote
+            seen["recs"].append([float(x) for x in best])
+            seen["p_beats"].append(beats_next(opt, best, (a, b)))
         if rule is not None and stopped is None and rule.update(opt):
             stopped = opt.t
     return curve, stopped, latency
+
+
+def run_until_stop(opt: PbBO, wearer: SimulatedWearer, bounds: np.ndarray, rule: StoppingRule) -> tuple[list[float], int, str]:
+    """A session that ends when ``rule`` says so: true VA after 0..n votes, n, and the rule's reason."""
+    curve = [true_validation_accuracy(wearer.utility, opt.best(), bounds)]
+    a, b = opt.propose()
+    while True:
+        opt.observe(a, b, wearer.vote(a, b))
+        state = rule.update(opt)
+        curve.append(true_validation_accuracy(wearer.utility, opt.best(), bounds))
+        if state.stop:
+            return curve, opt.t, state.reason
+        a, b = opt.propose()
 
 
 def votes_to(curve: list[float], target: float) -> int:
@@ -77,8 +101,11 @@ def one_wearer(
     prior_settings: SpeedPriorSettings,
     stop: EarlyStopSettings,
     pbbo: dict[str, Any] | None = None,
+    stopping: StoppingSettings | None = None,
 ) -> dict[str, Any]:
-    """Both arms on one wearer: the speed-aware chain over :data:`SPEEDS` and the last speed from scratch."""
+    """Both arms on one wearer: the speed-aware chain over :data:`SPEEDS` and the last speed from
+    scratch, ``votes`` votes each; with ``stopping``, also the speed-aware chain whose sessions end
+    by that rule (each next speed's prior from the votes the rule let happen)."""
     pbbo = pbbo or {}
     base, trend = speed_wearer(index, set_name)
     sessions: list[EarlierSession] = []
@@ -87,14 +114,27 @@ def one_wearer(
         wearer = base.at_speed(trend, v, seed=base.seed * 10 + k)
         prior = speed_prior(sessions, v, bounds, prior_settings)
         opt = PbBO(bounds, seed=seed * 10 + k, prior=prior, **pbbo)
-        curve, stopped, latency = run_speed(opt, wearer, bounds, votes, stop)
-        aware.append({"speed": v, "curve": curve, "stopped": stopped, "latency_s": latency, "prior_factor": opt.prior_factor})
+        seen: dict[str, list[Any]] = {"recs": [], "p_beats": []}
+        curve, stopped, latency = run_speed(opt, wearer, bounds, votes, stop, seen)
+        aware.append({"speed": v, "curve": curve, "stopped": stopped, "latency_s": latency, "prior_factor": opt.prior_factor} | seen)
         sessions.append(EarlierSession(v, list(opt.history), opt.best()))
     last = SPEEDS[-1]
     wearer = base.at_speed(trend, last, seed=base.seed * 10 + len(SPEEDS) - 1)
     scratch = PbBO(bounds, seed=seed * 10 + len(SPEEDS) - 1, **pbbo)
     scratch_curve, scratch_stop, scratch_latency = run_speed(scratch, wearer, bounds, votes, stop)
-    return {"kind": base.kind, "aware": aware, "scratch": {"curve": scratch_curve, "stopped": scratch_stop, "latency_s": scratch_latency}}
+    out = {"kind": base.kind, "aware": aware, "scratch": {"curve": scratch_curve, "stopped": scratch_stop, "latency_s": scratch_latency}}
+    if stopping is not None:
+        sessions = []
+        chain = []
+        for k, v in enumerate(SPEEDS):
+            wearer = base.at_speed(trend, v, seed=base.seed * 10 + k)
+            prior = speed_prior(sessions, v, bounds, prior_settings)
+            opt = PbBO(bounds, seed=seed * 10 + k, prior=prior, **pbbo)
+            curve, used, reason = run_until_stop(opt, wearer, bounds, rule_for(stopping, votes))
+            chain.append({"speed": v, "curve": curve, "votes": used, "reason": reason})
+            sessions.append(EarlierSession(v, list(opt.history), opt.best()))
+        out["stopped"] = chain
+    return out
 
 
 def summarize(results: list[dict[str, Any]], target: float, votes: int) -> dict[str, Any]:
@@ -159,17 +199,19 @@ def summarize(results: list[dict[str, Any]], target: float, votes: int) -> dict[
     return out
 
 
-def _job(job: tuple[int, str, int, int]) -> dict[str, Any]:
-    index, set_name, votes, _ = job
+def _job(job: tuple[int, str, int, StoppingSettings | None]) -> dict[str, Any]:
+    index, set_name, votes, stopping = job
     from exo_protocol.safe_bounds import SafeBounds
 
-    return one_wearer(index, set_name, index, SafeBounds().array(), votes, SpeedPriorSettings(), EarlyStopSettings())
+    return one_wearer(index, set_name, index, SafeBounds().array(), votes, SpeedPriorSettings(), EarlyStopSettings(), stopping=stopping)
 
 
-def run_speed_set(set_name: str, n_wearers: int, votes: int, jobs: int, bounds: np.ndarray, first: int = 0) -> list[dict[str, Any]]:
+def run_speed_set(
+    set_name: str, n_wearers: int, votes: int, jobs: int, bounds: np.ndarray, first: int = 0, stopping: StoppingSettings | None = None
+) -> list[dict[str, Any]]:
     """:func:`one_wearer` for wearers ``first .. first + n_wearers - 1`` of ``set_name`` with the default
-    settings (``jobs`` processes)."""
-    work = [(first + i, set_name, votes, 0) for i in range(n_wearers)]
+    settings (``jobs`` processes); ``stopping``: also the chain that stops by this rule."""
+    work = [(first + i, set_name, votes, stopping) for i in range(n_wearers)]
     if jobs > 1:
         import multiprocessing
 
@@ -217,3 +259,55 @@ def print_speed(set_name: str, results: list[dict[str, Any]], votes: int, target
     )
     print(f"early stop (expected VA >= {es.expected_va:g} on {es.patience} votes in a row, at least {es.min_votes} votes): {rows}")
     return s
+
+
+def print_stopped(set_name: str, results: list[dict[str, Any]], protocol: ProtocolSettings) -> dict[str, Any]:
+    """Print and return the speed-aware chain that stops by the rule, against the same wearers'
+    speed-aware chain of ``protocol.votes`` votes: votes used per speed (median, p90), true VA at
+    the stop (mean, worst decile, worst), the loss (paired by wearer, with its standard error), and
+    walking minutes per wearer-day against the paper's day (every speed from scratch, ``votes`` votes)."""
+    from exo_bench.pbbo_stopping import clustered_paired, tail, walking_minutes
+
+    out: dict[str, Any] = {}
+    for k, v in enumerate(SPEEDS):
+        used = [r["stopped"][k]["votes"] for r in results]
+        at_stop = [r["stopped"][k]["curve"][-1] for r in results]
+        full = [r["aware"][k]["curve"][-1] for r in results]
+        loss, se = clustered_paired([f - a for f, a in zip(full, at_stop)], list(range(len(results))))
+        out[f"{v:g}"] = {"votes_median": float(np.median(used)), "votes_p90": float(np.percentile(used, 90)),
+                         "votes_mean": float(np.mean(used)), "true_va": tail(at_stop), "true_va_fixed": tail(full),
+                         "loss": {"mean": loss, "se": se}}  # fmt: skip
+    day_rule = [sum(walking_minutes(r["stopped"][k]["votes"], protocol, v) for k, v in enumerate(SPEEDS)) for r in results]
+    day_fixed = sum(walking_minutes(protocol.votes, protocol, v) for v in SPEEDS)
+    out["wearer_day_min"] = {"fixed_from_scratch": day_fixed, "rule_speed_aware_mean": float(np.mean(day_rule)),
+                             "rule_speed_aware_median": float(np.median(day_rule)),
+                             "rule_speed_aware_max": float(np.max(day_rule))}  # fmt: skip
+    print(
+        f"speed-aware sessions that stop by the rule, {set_name} wearers ({len(results)} wearers),"
+        f" against the same chain at {protocol.votes} votes:"
+    )
+    for sp, x in out.items():
+        if sp == "wearer_day_min":
+            continue
+        va, f, ls = x["true_va"], x["true_va_fixed"], x["loss"]
+        se_text = "n/a" if ls["se"] is None else f"{ls['se']:.4f}"
+        print(
+            f"  {sp} m/s: votes median {x['votes_median']:.0f}, p90 {x['votes_p90']:.0f}, mean {x['votes_mean']:.1f}; true VA mean"
+            f" {va['mean']:.3f}, worst decile {va['worst_decile']:.3f}, worst {va['worst']:.3f} (at {protocol.votes}: {f['mean']:.3f},"
+            f" {f['worst_decile']:.3f}, {f['worst']:.3f}); loss {ls['mean']:+.4f} +/- {se_text}"
+        )
+    d = out["wearer_day_min"]
+    print(
+        f"  walking per wearer-day ({', '.join(f'{x:g}' for x in SPEEDS)} m/s, {protocol.strides_per_trial} strides a trial,"
+        f" {protocol.validation_pairs} validation pairs a session): {d['fixed_from_scratch']:.1f} min at {protocol.votes} votes from"
+        f" scratch (the paper); speed-aware with the rule mean {d['rule_speed_aware_mean']:.1f}, median"
+        f" {d['rule_speed_aware_median']:.1f}, most {d['rule_speed_aware_max']:.1f} min"
+    )
+    return out
+
+
+def shipped_protocol(votes: int, stopping: StoppingSettings) -> ProtocolSettings:
+    """The shipped protocol with ``votes`` and ``stopping`` in place of its own."""
+    from dataclasses import replace
+
+    return replace(load_pbbo_config().protocol, votes=votes, stopping=stopping)

@@ -106,8 +106,8 @@ def print_stopping(set_name: str, sessions: list[dict[str, Any]], s: StoppingSet
     print(
         f"  votes used: median {v['median']:.0f}, p90 {v['p90']:.0f}, mean {v['mean']:.1f}; true VA at the stop: mean {va['mean']:.3f},"
         f" worst decile {va['worst_decile']:.3f}, worst {va['worst']:.3f} (at {protocol.votes}: {fixed['mean']:.3f},"
-        f" {fixed['worst_decile']:.3f}, {fixed['worst']:.3f}); loss against {protocol.votes} votes {loss['mean']:+.4f} +/- {_se(loss['se'])}"
-        " (paired, standard error clustered by wearer)"
+        f" {fixed['worst_decile']:.3f}, {fixed['worst']:.3f}); loss against {protocol.votes} votes {loss['mean']:+.4f}"
+        f" +/- {_se(loss['se'])} (paired, standard error clustered by wearer)"
     )
     before_s = walking_minutes(protocol.votes, protocol, 1.0)
     after_s = walking_minutes(float(np.mean(f["used"])), protocol, 1.0)

@@ -98,7 +98,7 @@ class EarlyStopSettings:
     """When a session stops before ``votes`` (:mod:`exo_pbbo.early_stop`)."""
 
     when: str = setting(
-        "never", choices=("never", "speed_aware", "always"), doc="speed_aware: in speed-aware sessions only (the default rule is `stopping`)"
+        "never", choices=("never", "speed_aware", "always"), doc="speed_aware: in speed-aware sessions only (the main rule: `stopping`)"
     )
     min_votes: int = setting(6, ge=1, le=1000, doc="never before this many votes")
     expected_va: float = setting(0.9, gt=0, le=1, doc="stop once the model's expected validation accuracy is at least this")

@@ -114,9 +114,7 @@ class StopState:
         return f"likely done in about {self.likely_total} comparisons{then}"
 
 
-def settled_decision(
-    votes: int, settled: int, p: float | None, s: StoppingSettings, max_votes: int
-) -> StopState:
+def settled_decision(votes: int, settled: int, p: float | None, s: StoppingSettings, max_votes: int) -> StopState:
     """The :class:`Settled` rule as a pure function of the vote count, :func:`settled_for` and
     :func:`probability_beats` (None: not known, counts as not high)."""
     jnd = f"{s.jnd_nm:g} Nm"

@@ -317,7 +317,12 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--wearer-kind", choices=KINDS, default="rmse")
     run.add_argument("--prompt", action="store_true", help="type the votes at a prompt (else: the panel)")
     run.add_argument("--votes", type=int, default=None)
-    run.add_argument("--stopping", choices=("settled", "fixed"), default=None, help="when the optimization votes end (default: pbbo.yaml's protocol.stopping.rule): settled, or always --votes (the paper)")
+    run.add_argument(
+        "--stopping",
+        choices=("settled", "fixed"),
+        default=None,
+        help="when the optimization votes end (default: pbbo.yaml's protocol.stopping.rule): settled, or always --votes (the paper)",
+    )
     run.add_argument("--validation", type=int, default=None)
     run.add_argument("--strides", type=int, default=None, help="strides per trial")
     run.add_argument("--device-id", default="exo1")

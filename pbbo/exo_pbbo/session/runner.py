@@ -127,8 +127,11 @@ class SessionRunner:
             if self.stop_rule is not None and self.opt.t < self.n_opt and self.stop_rule.update(self.opt):
                 self.n_opt = self.opt.t
                 self._stop_state = StopState(
-                    self.opt.t, True, self.opt.t, f"stopped after {self.opt.t} comparisons: the model's expected validation accuracy"
-                    f" is {self.stop_rule.last_eva:.2f} (at least {self.stop_rule.expected_va:g} for {self.stop_rule.patience} votes)"
+                    self.opt.t,
+                    True,
+                    self.opt.t,
+                    f"stopped after {self.opt.t} comparisons: the model's expected validation accuracy"
+                    f" is {self.stop_rule.last_eva:.2f} (at least {self.stop_rule.expected_va:g} for {self.stop_rule.patience} votes)",
                 )
         self._votes.append(v)
 
