@@ -102,9 +102,11 @@ def wait_for(cond, timeout: float = 20.0, what: str = "condition") -> None:
 
 
 def small_config(votes: int = 6, val: int = 3) -> PbBOConfig:
-    """The protocol shortened to ``votes`` + ``val`` comparisons, 300 candidates (fast tests)."""
+    """The protocol shortened to exactly ``votes`` + ``val`` comparisons (the fixed stopping rule),
+    300 candidates (fast tests)."""
     d = to_dict(load_pbbo_config())
     d["protocol"] |= {"votes": votes, "validation_pairs": val}
+    d["protocol"]["stopping"]["rule"] = "fixed"
     d["optimizer"]["n_candidates"] = 300
     return build(PbBOConfig, d)
 

@@ -179,8 +179,11 @@ def test_runner_speed_aware_session_starts_from_earlier_speed_and_stops_early(tm
         assert again.n_opt == n_opt and again.current() == expected
         later = SessionRunner.create(store, "ann", 1.4, speed_aware_config(), seed=3)
         assert [s.speed_mps for s in earlier_sessions(store, later.session_id)] == [0.6]  # the unfinished 1.0 is not used
-        plain = SessionRunner.create(store, "ann", 1.4, small_config(12, 2), seed=3)
-        assert plain.opt.prior is None and plain.stop_rule is None  # the paper's protocol by default
+        assert SessionRunner.create(store, "ann", 1.4, small_config(12, 2), seed=3).opt.prior is not None  # speed-aware by default
+        d = to_dict(small_config(12, 2))
+        d["protocol"]["speed_aware"] = False
+        plain = SessionRunner.create(store, "ann", 1.4, build(PbBOConfig, d), seed=3)
+        assert plain.opt.prior is None and plain.stop_rule is None  # the paper's protocol: each speed from scratch, no early stop
 
 
 def test_speed_aware_settings_are_checked():
