@@ -187,3 +187,14 @@ def test_panel_data_keeps_arrival_times_and_presence():
         d.exo = Presence(True, 4.0)
         s = d.snapshot(7.0)
     assert s.status_at == 5.0 and s.age(s.status_at) == 2.0 and s.exo.present and s.session is None
+
+
+def test_the_session_tab_shows_the_stopping_rule_line_and_why_it_stopped():
+    going = snap(session=base_session(stopping="likely done in about 11 comparisons, then 5 validation pairs"))
+    assert "likely done in about 11 comparisons" in render.session_progress(going, judge(going))
+    quiet = snap(session=base_session())
+    assert "exo-stopping" not in render.session_progress(quiet, judge(quiet))
+    why = "stopped after 9 comparisons: the recommendation has not moved beyond 0.3 Nm for 4 votes and beats the next candidate with p = 0.97"
+    done = snap(session=base_session(phase="done", va=0.8, stopping=why, message="optimized profile written"))
+    html = render.session(done, judge(done))
+    assert why in html and "Session done" in html
