@@ -33,7 +33,7 @@ from exo_bench.pbbo_stopping import print_at_votes, print_stopping
 from exo_pbbo.optimizer import PAPER_SETTINGS, PbBO, RandomSearch
 from exo_pbbo.sampling import uniform
 from exo_pbbo.settings import OptimizerSettings, StoppingSettings, load_pbbo_config
-from exo_pbbo.stopping import beats_next
+from exo_pbbo.stopping import beats_next, expected_va_joint, wins_near
 from exo_pbbo.validation import true_validation_accuracy, validation_accuracy, validation_pairs
 from exo_pbbo.wearers import WEARER_SETS, SimulatedWearer, wearer_set
 from exo_protocol.config_loader import ConfigError, build, to_dict
@@ -128,7 +128,8 @@ def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: in
     For a PbBO, also the true VA that each recommendation rule of :data:`RULES` would give
     after the same votes.
     """
-    va_curve, lat, recs, p_beats = [], [], [], []
+    va_curve, lat, recs, p_beats, eva, wins = [], [], [], [], [], []
+    probes = uniform(bounds, 300, np.random.default_rng([seed, 2718]))
     a, b = opt.propose()
     for _ in range(votes):
         pref = wearer.vote(a, b)
@@ -141,6 +142,8 @@ def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: in
         if isinstance(opt, PbBO):  # what the stopping rule sees after this vote
             recs.append([float(v) for v in rec])
             p_beats.append(beats_next(opt, rec, (a, b)))
+            eva.append(expected_va_joint(opt, rec, probes))
+            wins.append(wins_near(opt.history, rec, 0.6))
     best = opt.best()
     pairs = validation_pairs(best, bounds, n_val, np.random.default_rng([seed, 99]))
     va_paper = validation_accuracy(pairs, [wearer.vote(p.a, p.b) for p in pairs]) if n_val else float("nan")
@@ -156,7 +159,7 @@ def run_session(opt: Any, wearer: SimulatedWearer, bounds: np.ndarray, votes: in
             rules[name] = true_validation_accuracy(wearer.utility, opt.best(), bounds)
         opt.settings = kept
     out = {"kind": wearer.kind, "true_va": va_curve[-1], "va_curve": va_curve, "paper_va": va_paper, "regret": regret, "latency_s": lat,
-           "recs": recs, "p_beats": p_beats}  # fmt: skip
+           "recs": recs, "p_beats": p_beats, "eva": eva, "wins": wins}  # fmt: skip
     return out | {"rules": rules, "hyperparameters": opt.hyperparameters if isinstance(opt, PbBO) else None}
 
 
@@ -370,7 +373,7 @@ def print_set(set_name: str, results: dict[str, list[dict[str, Any]]], args: arg
     protocol = replace(load_pbbo_config().protocol, votes=args.votes, stopping=args.stopping)
     out["PbBO"]["stopping"] = print_stopping(set_name, results["PbBO"], args.stopping, protocol)
     out["PbBO"]["per_session"] = [
-        {k: r[k] for k in ("wearer", "seed", "kind", "true_va", "va_curve", "recs", "p_beats")} for r in results["PbBO"]
+        {k: r[k] for k in ("wearer", "seed", "kind", "true_va", "va_curve", "recs", "p_beats", "eva", "wins")} for r in results["PbBO"]
     ]
     if "No-W (GP-UCB)" in results and args.at_votes <= args.votes:
         out["PbBO"]["at_votes"] = print_at_votes(set_name, results, args.at_votes)
@@ -508,6 +511,10 @@ def main(argv: list[str] | None = None) -> int:
             speed_results = run_speed_set(set_name, args.speed_wearers, args.votes, args.jobs, bounds, args.first_wearer, args.stopping)
             report["speed"][set_name] = print_speed(set_name, speed_results, args.votes, first=args.first_wearer)
             report["speed"][set_name]["stopping"] = print_stopped(set_name, speed_results, shipped_protocol(args.votes, args.stopping))
+            report["speed"][set_name]["per_wearer"] = [
+                {"kind": r["kind"], "aware": [{k: a[k] for k in ("speed", "curve", "recs", "p_beats")} for a in r["aware"]]}
+                for r in speed_results
+            ]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_pbbo.json").write_text(json.dumps(report, indent=1))
     if report["sets"]:

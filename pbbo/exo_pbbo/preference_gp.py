@@ -254,6 +254,18 @@ class PreferenceGP:
         v = solve_triangular(self._L, self._sq[:, None] * akx, lower=True, check_finite=False)
         return akx.T @ self._beta, prior - v.T @ v
 
+    def predict_cross(self, x: ArrayLike, y: ArrayLike) -> Array:
+        """Posterior covariance (len(x), len(y)) of the latent utility between ``x`` and ``y``."""
+        self.fit()
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        y = np.atleast_2d(np.asarray(y, dtype=float))
+        prior = self.kernel(x, y)
+        if self.n_votes == 0:
+            return prior
+        vx = solve_triangular(self._L, self._sq[:, None] * self._design_cross(self.kernel(self.points, x)), lower=True, check_finite=False)
+        vy = solve_triangular(self._L, self._sq[:, None] * self._design_cross(self.kernel(self.points, y)), lower=True, check_finite=False)
+        return prior - vx.T @ vy
+
     # --- derivatives (for tests and diagnostics) -------------------------------------
     def objective_f(self, f: Array) -> tuple[float, Array, Array]:
         """Eq. 8 in f-space with its gradient and Hessian (Appendix A); needs Sigma invertible."""

@@ -95,6 +95,27 @@ def beats_next(opt: PbBO, best: ArrayLike, pair: tuple[ArrayLike, ArrayLike]) ->
     return probability_beats(mean, cov)
 
 
+def expected_va_joint(opt: PbBO, best: ArrayLike, probes: ArrayLike) -> float:
+    """The model's expected validation accuracy of ``best``: the mean over ``probes`` (n, d) of
+    ``P(f(best) > f(x))`` under the posterior, with the covariance of ``best`` and each probe."""
+    gp = opt.gp
+    x = np.vstack([np.asarray(best, dtype=float)[None, :], np.asarray(probes, dtype=float)])
+    mean, var = gp.predict(x)
+    cross = gp.predict_cross(x[:1], x[1:])[0]
+    d_var = np.maximum(var[0] + var[1:] - 2.0 * cross, 1e-12)
+    return float(np.mean(ndtr((mean[0] - mean[1:]) / np.sqrt(d_var))))
+
+
+def wins_near(history: Sequence[tuple[ArrayLike, ArrayLike, int]], best: ArrayLike, jnd_nm: float) -> int:
+    """Votes of ``history`` ``(a, b, pref)`` in which a profile within ``jnd_nm`` of ``best`` (curve
+    distance, Nm) was preferred or tied with the other."""
+    n = 0
+    for a, b, p in history:
+        if (p >= 0 and curve_distance_nm(a, best) <= jnd_nm) or (p <= 0 and curve_distance_nm(b, best) <= jnd_nm):
+            n += 1
+    return n
+
+
 @dataclass(frozen=True)
 class StopState:
     """What a rule says after ``votes`` optimization votes."""

@@ -130,7 +130,7 @@ def test_the_shipped_rule_is_settled_and_speed_aware_is_on():
 
 def test_a_session_stops_when_settled_and_a_replay_stops_at_the_same_vote(tmp_path):
     w = SimulatedWearer.random(3, noise_nm=0.05)
-    cfg = config_with(rule="settled", min_votes=4, settled_votes=2, jnd_nm=1.5, p_beats=0.5)
+    cfg = config_with(rule="settled", min_votes=4, settled_votes=2, jnd_nm=1.5, p_beats=0.5, typical_votes=10)
     db = tmp_path / "s.db"
     with SessionStore(db) as store:
         r = SessionRunner.create(store, "ann", 1.0, cfg, seed=1)

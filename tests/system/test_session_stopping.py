@@ -26,7 +26,8 @@ def test_session_run_says_likely_done_and_stops_early_saying_why(tmp_path):
     pbbo["optimizer"]["n_candidates"] = 300
     pbbo["protocol"] |= {"walking_budget_s": 0}
     # a lenient rule, so that a short simulated session settles well before its maximum of 12
-    pbbo["protocol"]["stopping"] |= {"rule": "settled", "min_votes": 4, "settled_votes": 2, "jnd_nm": 1.5, "p_beats": 0.5}
+    pbbo["protocol"]["stopping"] |= {"rule": "settled", "min_votes": 4, "settled_votes": 2, "jnd_nm": 1.5, "p_beats": 0.5,
+                                       "typical_votes": 10}
     (cfg / "pbbo.yaml").write_text(yaml.safe_dump(pbbo))
     store = tmp_path / "s.db"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
