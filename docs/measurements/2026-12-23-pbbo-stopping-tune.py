@@ -59,8 +59,21 @@ def clustered_se(d: np.ndarray, who: np.ndarray) -> float:
     return float(np.sqrt(len(g) / (len(g) - 1) * np.sum(sums**2)) / len(d))
 
 
+def signals(wearers: list[dict]) -> None:
+    """How well what the model knows after vote t predicts what the session still gains by 20:
+    correlation over sessions of each signal with ``VA(20) - VA(t)``."""
+    va = np.array([r["va_curve"] for r in wearers])
+    gain = va[:, MAX - 1 : MAX] - va
+    for name in ("p_beats", "eva", "wins"):
+        x = np.array([r[name] for r in wearers], dtype=float)
+        cells = ", ".join(f"t={t} {np.corrcoef(x[:, t - 1], gain[:, t - 1])[0, 1]:+.2f}" for t in (6, 8, 10, 12))
+        print(f"corr({name} after vote t, VA(20) - VA(t)): {cells}")
+    print("mean true VA after t votes: " + ", ".join(f"t={t} {va[:, t - 1].mean():.4f}" for t in (6, 8, 10, 12, 14, 20)))
+
+
 def main() -> None:
     wearers = json.load(open(sys.argv[1]))["sets"]["tuning"]["PbBO"]["per_session"]
+    signals(wearers)
     chains = json.load(open(sys.argv[2]))["speed"]["tuning"]["per_wearer"] if len(sys.argv) > 2 else []
     scratch = [(distances(r["recs"]), r["p_beats"], r["va_curve"], r["wearer"]) for r in wearers]
     third = [(distances(a["recs"]), a["p_beats"], a["curve"][1:]) for c in chains for a in c["aware"][2:]]
