@@ -11,14 +11,18 @@ from exo_bench.pbbo_speed import votes_to
 @pytest.mark.slow
 def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, capsys):
     argv = ["--wearers", "2", "--seeds", "1", "--votes", "3", "--validation", "1", "--latency-repeats", "1", "--toy-iterations", "2"]
-    assert main([*argv, "--no-botorch", "--speed-wearers", "1", "--out", str(tmp_path)]) == 0
+    assert main([*argv, "--no-botorch", "--speed-wearers", "1", "--at-votes", "2", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     for words in ("tuning wearers (rmse, phase_weighted", "held-out wearers (l1_early", "worst 10%", "No-W (GP-UCB)", "PbBO (paper exact)",
                   "last (Algorithm 2)", "vote -> next proposal at t=3: 2,000 candidates", "votes until true VA >= 0.95 at 1.4 m/s",
                   "early stop (expected VA >= 0.9", "PbBO's worst sessions: ",
                   "vote -> next proposal at vote 3, 1.4 m/s (median): speed-aware",
                   "carried votes' noise factor at the end (0: left out): ",
-                  "final f(best) ", "PbBO minus each method, same sessions", "No-W (GP-UCB) "):  # fmt: skip
+                  "final f(best) ", "PbBO minus each method, same sessions", "No-W (GP-UCB) ",
+                  "stopping rule on PbBO's sessions of the held-out wearers: settled (JND", "votes used: median 3, p90 3",
+                  "loss against 3 votes +0.0000", "a wearer-day (0.6, 1, 1.4 m/s, each from scratch)",
+                  "at 2 votes, held-out wearers: PbBO true VA mean", "PbBO minus No-W by kind (paired",
+                  "speed-aware sessions that stop by the rule, held-out wearers (1 wearers)", "walking per wearer-day"):  # fmt: skip
         assert words in out, words
     report = json.loads((tmp_path / "bench_pbbo.json").read_text())
     assert set(report["sets"]) == {"tuning", "held-out"} and set(report["speed"]) == {"tuning", "held-out"}
@@ -31,6 +35,13 @@ def test_bench_pbbo_prints_both_sets_rules_latency_and_speed_part(tmp_path, caps
     assert worst[0]["true_va"] == held["true_va"]["worst"] and worst[0]["kind"] in ("l1_early", "worst_phase")
     assert {(w["wearer"], w["seed"]) for w in worst} == {(0, 0), (1, 0)}
     assert (tmp_path / "bench_pbbo.png").exists()
+    stopping = held["stopping"]
+    assert stopping["votes"]["median"] == 3 and stopping["loss"]["mean"] == 0.0  # 3 votes: the rule's maximum
+    assert stopping["walking_min"]["day_fixed"] > stopping["walking_min"]["session_1mps_fixed"] > 0
+    assert set(held["at_votes"]["by_kind"]) <= {"l1_early", "worst_phase"}
+    chain = report["speed"]["held-out"]["stopping"]
+    day = chain["wearer_day_min"]
+    assert chain["1.4"]["votes_median"] <= 3 and day["rule_speed_aware_mean"] <= day["fixed_from_scratch"]
     paired = report["sets"]["held-out"]["PbBO"]["paired"]
     assert set(paired) == {"No-W (GP-UCB)", "PbBO (paper exact)", "Random search"}
     assert all(p["sessions"] == 2 and p["ahead"] + p["behind"] + p["level"] == 2 for p in paired.values())
@@ -143,3 +154,20 @@ def test_bench_pbbo_draws_other_wearers_of_the_same_kinds_on_request(tmp_path, c
             and "--first-wearer must be 0 or from 2 to 49998: its wearers must be none of the default draw's (0 to 1)"
             in capsys.readouterr().err
         )
+
+
+def test_stopping_figures_and_walking_minutes():
+    from exo_bench.pbbo_stopping import clustered_paired, stop_figures, walking_minutes
+    from exo_pbbo.settings import StoppingSettings, load_pbbo_config
+
+    protocol = load_pbbo_config().protocol
+    # 25 comparisons of 2 x 10 strides at the 1.0 m/s cycle time of v = 7.2 exp(-2 T) + 0.2 (T = ln 9 / 2 = 1.0986 s)
+    assert walking_minutes(20, protocol, 1.0) == pytest.approx(25 * 20 * 1.0986 / 60, rel=1e-4)
+    assert walking_minutes(10, protocol, 1.4) < walking_minutes(10, protocol, 1.0) < walking_minutes(20, protocol, 1.0)
+    assert clustered_paired([0.1, 0.2], ["a", "b"]) == (pytest.approx(0.15), pytest.approx(0.05))
+    x = [15.0, 5.0, 37.0, 1.0, 65.0, -9.0]
+    settled = {"recs": [x] * 20, "p_beats": [0.99] * 20, "va_curve": [0.9] * 7 + [0.95] * 13, "wearer": 0}
+    moving = {"recs": [[15.0, b, 37.0, 1.0, 65.0, -9.0] for b in range(20)], "p_beats": [0.99] * 20, "va_curve": [1.0] * 20, "wearer": 1}
+    f = stop_figures([settled, moving], StoppingSettings(min_votes=6, settled_votes=5, p_beats=0.7, jnd_nm=0.4), 20)
+    assert f["used"] == [6, 20]  # settled from the start: stops at min_votes; never settled: the maximum
+    assert f["loss"]["mean"] == pytest.approx((0.95 - 0.9) / 2) and f["true_va"]["worst"] == 0.9
