@@ -59,6 +59,14 @@ def clustered_se(d: np.ndarray, who: np.ndarray) -> float:
     return float(np.sqrt(len(g) / (len(g) - 1) * np.sum(sums**2)) / len(d))
 
 
+def row_text(r: tuple) -> str:
+    """One grid row: the setting | from scratch | second speed | third speed."""
+    scratch = f"{r[4]:>4.1f} {r[5]:>5.2f}, {r[6]:.4f} {r[7]:.3f}, {r[8]:+.4f} +/- {r[9]:.4f}"
+    second = f"{r[10]:>4.1f}, {r[11]:.4f} {r[15]:+.4f}"
+    third = f"{r[12]:>4.1f}, {r[13]:.4f} {r[14]:.3f} {r[16]:+.4f}"
+    return f"{r[0]:>4} {r[1]} {r[2]:>4} {r[3]:>2} | {scratch} | {second} | {third}"
+
+
 def signals(wearers: list[dict]) -> None:
     """How well what the model knows after vote t predicts what the session still gains by 20:
     correlation over sessions of each signal with ``VA(20) - VA(t)``."""
@@ -97,22 +105,24 @@ def main() -> None:
             u2 = u3 = [0]
             va2 = va3 = [1.0]
         rows.append((jnd, k, p, mn, float(np.median(used)), float(np.mean(used)), float(va.mean()), float(va.min()), float(loss.mean()), se,
-                     float(np.median(u2)), float(np.mean(va2)), float(np.median(u3)), float(np.mean(va3)), float(np.min(va3)), loss2, loss3))  # fmt: skip
+                     float(np.median(u2)), float(np.mean(va2)), float(np.median(u3)), float(np.mean(va3)), float(np.min(va3)),
+                     loss2, loss3))  # fmt: skip
     ok = [r for r in rows if r[4] <= 10 and r[6] >= 0.985 and r[7] >= 0.93 and r[8] <= 0.005 and r[12] <= 6 and r[13] >= 0.985]
     print(f"{len(ok)} of {len(rows)} settings meet all the targets on the tuning wearers")
     ok = [r for r in rows if r[6] >= 0.985 and r[8] <= 0.005 and r[15] <= 0.005 and r[16] <= 0.005]
-    print(f"{len(ok)} meet the quality targets (VA mean >= 0.985 and loss <= 0.005 from scratch, loss <= 0.005 at the"
-          " 2nd and 3rd speeds); fewest mean votes from scratch first:")
-    head = "jnd_nm k p_beats min | scratch: votes median mean, VA mean worst, loss +/- se | 2nd speed: median, VA | 3rd: median, VA mean worst"
+    print(
+        f"{len(ok)} meet the quality targets (VA mean >= 0.985 and loss <= 0.005 from scratch, loss <= 0.005 at the"
+        " 2nd and 3rd speeds); fewest mean votes from scratch first:"
+    )
+    head = "jnd_nm k p_beats min | scratch: votes median mean, VA mean worst, loss +/- se | 2nd speed: median, VA, loss"
+    head += " | 3rd: median, VA mean worst, loss"
     print(head)
     for r in sorted(ok, key=lambda r: (r[5], r[8]))[:25]:
-        print(f"{r[0]:>4} {r[1]} {r[2]:>4} {r[3]:>2} | {r[4]:>4.1f} {r[5]:>5.2f}, {r[6]:.4f} {r[7]:.3f}, {r[8]:+.4f} +/- {r[9]:.4f}"
-              f" | {r[10]:>4.1f}, {r[11]:.4f} {r[15]:+.4f} | {r[12]:>4.1f}, {r[13]:.4f} {r[14]:.3f} {r[16]:+.4f}")  # fmt: skip
-    print("the shipped-default neighbourhood (all rows with jnd_nm 0.3-0.6, k 3-4):")
+        print(row_text(r))
+    print("the shipped default and its neighbours (jnd_nm 0.3 / 0.4 / 0.6, settled_votes 3 / 5, min_votes 6):")
     for r in rows:
-        if r[0] in (0.3, 0.6) and r[1] in (3, 4) and r[3] == 6:
-            print(f"{r[0]:>4} {r[1]} {r[2]:>4} {r[3]:>2} | {r[4]:>4.1f} {r[5]:>5.2f}, {r[6]:.4f} {r[7]:.3f}, {r[8]:+.4f} +/- {r[9]:.4f}"
-                  f" | {r[10]:>4.1f}, {r[11]:.4f} | {r[12]:>4.1f}, {r[13]:.4f} {r[14]:.3f}")  # fmt: skip
+        if r[0] in (0.3, 0.4, 0.6) and r[1] in (3, 5) and r[3] == 6:
+            print(row_text(r))
 
 
 if __name__ == "__main__":

@@ -194,7 +194,8 @@ def test_the_session_tab_shows_the_stopping_rule_line_and_why_it_stopped():
     assert "likely done in about 11 comparisons" in render.session_progress(going, judge(going))
     quiet = snap(session=base_session())
     assert "exo-stopping" not in render.session_progress(quiet, judge(quiet))
-    why = "stopped after 9 comparisons: the recommendation has not moved beyond 0.3 Nm for 4 votes and beats the next candidate with p = 0.97"[:200]
+    why = "stopped after 9 comparisons: the recommendation has not moved beyond 0.3 Nm for 4 votes"
+    why += " and beats the next candidate with p = 0.97"
     done = snap(session=base_session(phase="done", va=0.8, stopping=why, message="optimized profile written"))
     html = render.session(done, judge(done))
     assert why in html and "Session done" in html
