@@ -76,6 +76,9 @@ def signals(wearers: list[dict]) -> None:
         x = np.array([r[name] for r in wearers], dtype=float)
         cells = ", ".join(f"t={t} {np.corrcoef(x[:, t - 1], gain[:, t - 1])[0, 1]:+.2f}" for t in (6, 8, 10, 12))
         print(f"corr({name} after vote t, VA(20) - VA(t)): {cells}")
+    steps = [curve_distance_nm(r["recs"][t], r["recs"][t - 1]) for r in wearers for t in range(10, MAX) if r["va_curve"][t] >= 0.99]
+    q = np.percentile(steps, [25, 50, 75])
+    print(f"recommendation's move per vote from vote 11 on, true VA >= 0.99: quartiles {q[0]:.2f} / {q[1]:.2f} / {q[2]:.2f} Nm")
     print("mean true VA after t votes: " + ", ".join(f"t={t} {va[:, t - 1].mean():.4f}" for t in (6, 8, 10, 12, 14, 20)))
 
 
