@@ -207,6 +207,11 @@ def test_a_clinic_morning(clinic_files, tmp_path):
     the way, then a protocol of conditions for ana."""
     store, cfg = clinic_files
     endpoint = f"tcp/127.0.0.1:{free_port()}"
+    # Each speed from scratch: which of these one-validation-pair sessions validates above chance
+    # (kim's second at 1.0 m/s must, to replace the first) is scripted by the seeds with that protocol.
+    base = yaml.safe_load((cfg / "pbbo.yaml").read_text())
+    base["protocol"]["speed_aware"] = False
+    (cfg / "pbbo.yaml").write_text(yaml.safe_dump(base))
     with_break = tmp_path / "pbbo-break.yaml"
     d = yaml.safe_load((cfg / "pbbo.yaml").read_text())
     d["protocol"] |= {"walking_budget_s": 1.0, "break_s": 2, "break_resume": "auto"}
