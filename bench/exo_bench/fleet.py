@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -214,6 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--json", type=output_file, default=None)
     args = ap.parse_args(argv)
+    # SIGTERM unwinds like Ctrl-C, so the routers and daemons this run started are stopped too
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     if not 1 <= args.exos <= 500:
         ap.error(f"--exos must be 1 to 500, got {args.exos}")
     routers = [r.strip() for r in args.routers.split(",") if r.strip()]

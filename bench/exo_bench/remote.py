@@ -24,6 +24,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -325,6 +326,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--router-restart", action="store_true", help="then restart the router: how soon status flows again")
     ap.add_argument("--json", type=output_file, default=None)
     args = ap.parse_args(argv)
+    # SIGTERM unwinds like Ctrl-C, so the routers and daemons this run started are stopped too
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     names = [n.strip() for n in args.links.split(",") if n.strip()]
     bad = [n for n in names if n not in LINKS]
     if bad:
