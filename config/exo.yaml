@@ -97,7 +97,21 @@ gait:
   stop_bound_s: 1.0       # command zero at most this long after the last gait event
   irregular_stride_pct: 15.0  # a cycle this far from the recent median is irregular (kept out of the models)
   phase_correction_cycles: 0.25   # share of a cycle over which a phase jump is taken out; 0 = jumps (paper)
-  speed_estimator: cadence    # cadence = eq. 24 on the averaged cycle time (paper) | stride
+  speed_estimator: cadence    # cadence = eq. 24 on the averaged cycle time (paper) | stride | fused
+  # fused (exo_daemon.gait.speed_fusion): v = w0 + wT (A exp(K T) + B) + wR range + wP peak flexion velocity,
+  # per cycle ending at each crossing of the reference (4 per stride), through a Kalman filter on speed and rate.
+  # The weights and the slope's figures: `exo daemon calibrate` on a treadmill recording (--grade for slopes).
+  fusion_bias_mps: 0.0        # w0, m/s
+  fusion_cadence: 1.0         # wT
+  fusion_range_mps_rad: 0.0   # wR, m/s per rad of hip range
+  fusion_swing_m_rad: 0.0     # wP, m/s per rad/s of peak flexion velocity
+  speed_accel_mps2: 0.3       # how quickly the estimate's rate may change (white jerk, m/s^2 per sqrt(s))
+  speed_obs_sd_mps: 0.05      # one cycle's observation, standard deviation
+  slope_correction: true      # take the grade the mean hip angle shows out of the speed (fused)
+  hip_flat_mean_rad: 0.0      # the wearer's mean hip angle on flat ground
+  slope_mean_rad_per_grade: 1.2   # its rise per unit grade (rise / run) uphill; 0 = slopes not seen
+  slope_speed_up: 2.5         # the flat model's fractional over-reading per unit grade, uphill
+  slope_speed_down: 1.5       # and downhill
 
 simulation:
   strap_stiffness: 200.0

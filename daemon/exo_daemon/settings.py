@@ -230,8 +230,21 @@ class GaitSettings:
         0.25, ge=0, le=1, doc="share of a cycle over which the phase's jump at a gait event is taken out (0: it jumps, as the paper)"
     )
     speed_estimator: str = setting(
-        "cadence", choices=("cadence", "stride"), doc="cadence: eq. 24 on the averaged cycle time (paper); stride: exo_daemon.gait.speed"
+        "cadence",
+        choices=("cadence", "stride", "fused"),
+        doc="cadence: eq. 24 on the averaged cycle time (paper); stride: exo_daemon.gait.speed; fused: exo_daemon.gait.speed_fusion",
     )
+    fusion_bias_mps: float = setting(0.0, ge=-2, le=2, doc="m/s, fused speed model: w0 (exo_daemon.gait.speed_fusion)")
+    fusion_cadence: float = setting(1.0, ge=-2, le=3, doc="fused speed model: weight of A exp(K T) + B")
+    fusion_range_mps_rad: float = setting(0.0, ge=-20, le=20, doc="m/s per rad, fused speed model: weight of the hip's range")
+    fusion_swing_m_rad: float = setting(0.0, ge=-5, le=5, doc="m/rad, fused speed model: weight of the peak flexion velocity (rad/s)")
+    speed_accel_mps2: float = setting(0.3, gt=0, le=5, doc="m/s^2 per sqrt(s), how quickly the fused estimate's rate of change may change")
+    speed_obs_sd_mps: float = setting(0.05, gt=0, le=1, doc="m/s, standard deviation of one cycle's speed observation (fused)")
+    slope_correction: bool = setting(True, doc="fused: take the grade the mean hip angle shows out of the speed")
+    hip_flat_mean_rad: float = setting(0.0, ge=-1, le=1, doc="rad, the wearer's mean hip angle over a cycle on flat ground")
+    slope_mean_rad_per_grade: float = setting(1.2, ge=-5, le=5, doc="rad per unit grade, the mean hip angle's rise uphill (0: no slope seen)")
+    slope_speed_up: float = setting(2.5, ge=-10, le=10, doc="the flat model's fractional over-reading per unit grade uphill")
+    slope_speed_down: float = setting(1.5, ge=-10, le=10, doc="the flat model's fractional over-reading per unit grade downhill")
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,7 @@ samples through :class:`SimulationTruth`, an annotator the backend hands the loo
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
-from typing import Self
+from typing import Self, TypeVar
 
 from exo_daemon.control.clock import RealClock, SimClock
 from exo_daemon.control.observers import SampleAnnotator, TickSample
@@ -22,6 +21,8 @@ from exo_daemon.simulation.motors_process import SimulatedExoProcess
 from exo_daemon.simulation.outdoor_walk import Route
 from exo_daemon.simulation.simulated_exo import SimulatedExo, Truth
 from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Standing, Treadmill
+
+_T = TypeVar("_T")
 
 
 class SimulationTruth:
@@ -39,8 +40,16 @@ class SimulationTruth:
     def annotate(self, sample: TickSample) -> TickSample:
         t = self.truth()
         tau = t["tau_int"]
-        legs = {leg: replace(s, tau_true=tau[leg]) for leg, s in sample.legs.items()}
-        return replace(sample, legs=legs, speed_true=t["speed"])
+        legs = {leg: _with(s, tau_true=tau[leg]) for leg, s in sample.legs.items()}
+        return _with(sample, legs=legs, speed_true=t["speed"])
+
+
+def _with(obj: _T, **changes: object) -> _T:
+    """A copy of the frozen dataclass ``obj`` with ``changes``: ``dataclasses.replace``
+    without its per-field checks (about half its cost, on every simulated tick)."""
+    new = object.__new__(type(obj))
+    new.__dict__.update(obj.__dict__, **changes)
+    return new
 
 
 class SimulatedMotors(MotorBackend):

@@ -295,6 +295,7 @@ class RouteWalker:
         self._shift = (0.0, 0.0)  # (amplitude rad, frequency Hz) of weight shifting
         self._q = {"left": OFFSET, "right": OFFSET}
         self._qd = {"left": 0.0, "right": 0.0}
+        self._a_dt, self._a = math.nan, 0.0  # step (s) and weight of the smoothing lags
         self._next_moment()
 
     # --- moments ------------------------------------------------------------------------
@@ -465,7 +466,9 @@ class RouteWalker:
     def _update_thighs(self, dt: float) -> None:
         t = self.t
         env = self._envelope()
-        a = 1.0 - math.exp(-dt / SMOOTH_S) if dt > 0 else 0.0
+        if dt != self._a_dt:  # the lag's weight, recomputed only when the step changes
+            self._a_dt, self._a = dt, (1.0 - math.exp(-dt / SMOOTH_S) if dt > 0 else 0.0)
+        a = self._a
         delta = self._delta.step(a)
         shift_amp, shift_f = self._shift
         shift = 0.0
@@ -477,14 +480,17 @@ class RouteWalker:
         elif self.activity == "stand":  # the route's end: standing for good, shifting weight
             ramp = _smoothstep((t - self._seg_start_t) / 1.5)
             shift = ramp * shift_amp * math.sin(2.0 * math.pi * shift_f * (t - self._seg_start_t))
-        self._bumps = [b for b in self._bumps if t < b.t0 + b.dur]
+        if self._bumps:
+            self._bumps = [b for b in self._bumps if t < b.t0 + b.dur]
+        bumps = self._bumps
         for leg, sign in (("left", 1.0), ("right", -1.0)):
             amp = self._amp[leg].step(a)
             off = self._off[leg].step(a)
             phi = self.phase if leg == "left" else (self.phase - 50.0 - delta) % 100.0
             th = 2.0 * math.pi * phi / 100.0
             q = off + self._sit + sign * shift + env * amp * (math.cos(th) + 0.15 * math.sin(2.0 * th))
-            q += sum(b.at(t) for b in self._bumps if b.leg == leg)
+            if bumps:
+                q += sum(b.at(t) for b in bumps if b.leg == leg)
             self._qd[leg] = (q - self._q[leg]) / dt if dt > 0 else 0.0
             self._q[leg] = q
 

@@ -13,13 +13,16 @@ daemon's process). Two ways to run:
 
 from __future__ import annotations
 
+import copy
 import itertools
 import os
+import queue
 import threading
 import time
 from typing import TYPE_CHECKING, TypedDict
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from exo_daemon.simulation.motor_emulator import EmulatedMotor, MotorEmulator
 from exo_daemon.simulation.outdoor_walk import walker_for
@@ -29,6 +32,35 @@ if TYPE_CHECKING:
     from exo_daemon.settings import ExoConfig
 
 _channel_ids = itertools.count()
+
+
+class SimBus(VirtualBus):
+    """python-can's virtual bus without its per-recipient ``deepcopy`` of each frame.
+
+    A frame is copied with ``copy.copy`` (a new :class:`can.Message` with its own data) and
+    stamped per recipient as the virtual bus does; ``deepcopy``'s generic machinery was a
+    sixth of a simulated tick (two frames each way per 1 kHz tick). The queues, their
+    locks and every other behaviour are the virtual bus's, so other buses on the channel
+    (a listener, a second daemon's driver) hear the same frames.
+    """
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        all_sent = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            m = copy.copy(msg)
+            m.timestamp = timestamp
+            m.channel = self.channel_id
+            m.is_rx = bus_queue is not self.queue
+            try:
+                bus_queue.put(m, block=True, timeout=timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
 
 
 class Truth(TypedDict):
@@ -45,7 +77,7 @@ class SimulatedExo:
         # A private channel per instance: virtual channels are global to the process.
         self.channel = f"{cfg.can.channel}-{next(_channel_ids)}"
         self.walker = walker_for(schedule, cfg.gait, cfg.simulation.stride_cv, cfg.simulation.seed)
-        self._emu_bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
+        self._emu_bus = SimBus(channel=self.channel, receive_own_messages=False)
         ids = {"left": cfg.can.left_motor_id, "right": cfg.can.right_motor_id}
         self.emulator = MotorEmulator(self._emu_bus, ids, cfg.can.limits(), self.walker, cfg, cfg.can.master_id)
         self._buses: list[can.BusABC] = [self._emu_bus]
@@ -55,7 +87,7 @@ class SimulatedExo:
 
     def open_bus(self) -> can.BusABC:
         """A bus for the daemon's driver on the simulated exo's channel."""
-        bus = can.Bus(interface="virtual", channel=self.channel, receive_own_messages=False)
+        bus = SimBus(channel=self.channel, receive_own_messages=False)
         self._buses.append(bus)
         return bus
 
