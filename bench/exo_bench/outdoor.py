@@ -29,9 +29,10 @@ import array
 import json
 import math
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -40,7 +41,7 @@ from exo_daemon.control.observers import TickSample
 from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.simulation.backend import SimulatedMotors
-from exo_daemon.simulation.outdoor_walk import RouteWalker, named_route
+from exo_daemon.simulation.outdoor_walk import Route, RouteWalker, named_route
 from exo_daemon.simulation.simulated_exo import SimulatedExo
 from exo_protocol.config_loader import build, to_dict
 from exo_protocol.seeds import seed_arg
@@ -48,7 +49,10 @@ from exo_protocol.seeds import seed_arg
 ACTIVITY = {"stand": 0, "sit": 1, "walk": 2}
 STRIDES = ("none", "normal", "first", "slowing", "last", "curb", "stumble", "turn")
 GATE = ("", "standing", "starting", "walking", "stopping")
-COLUMNS = ("t u_l u_r td_l td_r th_l th_r tt_l tt_r speed speed_true share gate activity stride slope rate_hit strides event").split()
+COLUMNS = (
+    "t u_l u_r td_l td_r th_l th_r tt_l tt_r q_l q_r qd_l qd_r speed speed_true share gate activity stride slope rate_hit strides"
+    " event distance"
+).split()
 
 
 class OutdoorRecorder:
@@ -74,6 +78,10 @@ class OutdoorRecorder:
             ("th_r", rg.tau_hat),
             ("tt_l", lg.tau_true if lg.tau_true is not None else math.nan),
             ("tt_r", rg.tau_true if rg.tau_true is not None else math.nan),
+            ("q_l", lg.q),
+            ("q_r", rg.q),
+            ("qd_l", lg.qd),
+            ("qd_r", rg.qd),
             ("speed", s.speed if s.speed is not None else math.nan),
             ("speed_true", w.speed),
             ("share", s.assist_share),
@@ -84,6 +92,7 @@ class OutdoorRecorder:
             ("rate_hit", float(any(lim.state.limited == "rate" for lim in self.limiters))),
             ("strides", w.strides),
             ("event", float(s.gait_event)),
+            ("distance", w.distance),
         ):
             c[key].append(v)
         if w.finished_at is not None and self.request_stop is not None and s.t > w.finished_at + 3.0:
@@ -99,22 +108,76 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
 
 
-def walk_route(cfg: ExoConfig, name: str, seed: int) -> tuple[dict[str, np.ndarray], RouteWalker, float]:
-    """Walk route ``name`` with ``seed`` (the simulation's seed too); the recorded columns,
-    the walker, and the control period (s)."""
+class Progress:
+    """Prints, every ``every_s`` of simulated time, how far the walk has come (to ``out``)."""
+
+    def __init__(self, label: str, walker: RouteWalker, length_m: float, every_s: float = 60.0, out: TextIO | None = None) -> None:
+        self.label, self.walker, self.length_m, self.every_s = label, walker, length_m, every_s
+        self.out = out or sys.stderr
+        self.next_t = every_s
+        self.wall0 = time.monotonic()
+
+    def offer(self, s: TickSample) -> None:
+        if s.t < self.next_t:
+            return
+        self.next_t += self.every_s
+        w = self.walker
+        print(
+            f"  {self.label}: {w.distance:.0f} of {self.length_m:.0f} m, {s.t:.0f} s simulated, {time.monotonic() - self.wall0:.0f} s wall",
+            file=self.out,
+            flush=True,
+        )
+
+
+def walk_route(cfg: ExoConfig, name: str | Route, seed: int, progress_s: float = 0.0) -> tuple[dict[str, np.ndarray], RouteWalker, float]:
+    """Walk route ``name`` (a name of :func:`named_route`, or a :class:`Route`) with ``seed``
+    (the simulation's seed too); the recorded columns, the walker, and the control period (s).
+    ``progress_s`` > 0: print the progress every that many simulated seconds (stderr)."""
     d = to_dict(cfg)
     d["simulation"]["seed"] = seed
     cfg = build(ExoConfig, d)
-    route = named_route(name, seed)
+    route = named_route(name, seed) if isinstance(name, str) else name
     with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, route)) as dm:
         sim = dm.motors.sim
         assert isinstance(sim, SimulatedExo) and isinstance(sim.walker, RouteWalker)
         rec = OutdoorRecorder(sim.walker, [dm.loop.legs[leg].limiter for leg in ("left", "right")])
         rec.request_stop = dm.loop.request_stop
         dm.loop.observers.append(rec)
+        if progress_s > 0:
+            dm.loop.observers.append(Progress(f"{route.name}/{seed}", sim.walker, route.length_m, progress_s))
         dm.loop.supervisor.request_assist()
         dm.loop.run(route.length_m / 0.3 + 600.0)  # a bound: the recorder stops it at the route's end
         return rec.arrays(), sim.walker, 1.0 / cfg.control.rate_hz
+
+
+#: (speed m/s, grade) of the simulated treadmill walks that ``--calibration-rows`` records
+CALIBRATION_WALKS = (
+    *((v, 0.0) for v in (0.6, 0.8, 1.0, 1.2, 1.4, 1.6)),
+    *((1.0, gr) for gr in (0.05, 0.09, -0.05, -0.09)),
+)
+
+
+def calibration_rows(cfg: ExoConfig, seed: int, seconds: float = 25.0, progress: bool = True) -> list[tuple[float, ...]]:
+    """The fused model's calibration rows (:mod:`exo_daemon.gait.fusion_calibration`) of the
+    simulated wearer ``seed`` on a treadmill at :data:`CALIBRATION_WALKS`, ``seconds`` each,
+    from full assistance on (as ``exo daemon calibrate --record`` skips the first strides)."""
+    from exo_daemon.gait.fusion_calibration import stride_rows
+    from exo_daemon.simulation.outdoor_walk import treadmill_route
+
+    rows: list[tuple[float, ...]] = []
+    for v, grade in CALIBRATION_WALKS:
+        if progress:
+            print(f"treadmill {v:g} m/s, grade {grade:+g} ...", file=sys.stderr, flush=True)
+        cols, _, _ = walk_route(cfg, treadmill_route(v, grade, seconds, seed), seed)
+        keep = np.nonzero(cols["share"] >= 1.0)[0]
+        if keep.size == 0:
+            continue
+        sl = slice(int(keep[0]), int(keep[-1]) + 1)
+        t = cols["t"][sl]
+        q = {"left": cols["q_l"][sl], "right": cols["q_r"][sl]}
+        qd = {"left": cols["qd_l"][sl], "right": cols["qd_r"][sl]}
+        rows += stride_rows(list(t), {k: list(x) for k, x in q.items()}, {k: list(x) for k, x in qd.items()}, cfg.gait, v, grade)
+    return rows
 
 
 def _stride_windows(walker: RouteWalker, after: int) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
@@ -265,14 +328,55 @@ def _seeds(text: str) -> list[int]:
     return seeds
 
 
+def _routes(text: str) -> list[str]:
+    """argparse type: comma-separated route names of :func:`named_route`, at least one."""
+    from exo_daemon.simulation.outdoor_walk import ROUTES
+
+    names = [r.strip() for r in text.split(",") if r.strip()]
+    bad = [n for n in names if n not in ROUTES]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown route(s) {', '.join(bad) or '(none given)'}: one of {', '.join(ROUTES)}")
+    return names
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="exo bench outdoor", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--routes", default="park,town,hill", help="comma-separated route names")
+    ap.add_argument("--routes", type=_routes, default=["park", "town", "hill"], help="comma-separated route names")
     ap.add_argument("--seeds", type=_seeds, default=[101, 102], help="comma-separated seeds (each route is walked once per seed)")
     ap.add_argument("--after-strides", type=int, default=4, help="strides after a transition counted as its aftermath")
     ap.add_argument("--set", action="append", default=[], help="override a setting, e.g. gait.speed_estimator=cadence")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
-    return ap.parse_args(argv)
+    ap.add_argument("--jobs", type=int, choices=range(1, 9), default=1, metavar="N", help="walks run at once, one process each (1-8)")
+    ap.add_argument("--progress-s", type=float, default=60.0, help="print each walk's progress every this many simulated s (0: never)")
+    ap.add_argument("--no-plot", action="store_true", help="no PNG of each walk beside the JSON")
+    ap.add_argument(
+        "--calibration-rows",
+        type=Path,
+        default=None,
+        help="instead of routes: walk the simulated treadmill (speeds and grades) and write the fused model's calibration rows here",
+    )
+    args = ap.parse_args(argv)
+    if not math.isfinite(args.progress_s) or args.progress_s < 0:
+        ap.error(f"--progress-s must be a finite number >= 0, got {args.progress_s}")
+    return args
+
+
+def _walk_one(cfg: ExoConfig, name: str, seed: int, args: argparse.Namespace) -> tuple[str, dict[str, Any], str | None, float]:
+    """Walk one route and seed: (its description, its figures, the PNG's path or None, wall s)."""
+    wall0 = time.monotonic()
+    cols, walker, dt = walk_route(cfg, name, seed, args.progress_s)
+    f = figures(cols, walker, dt, args.after_strides, cfg.actuator.rate_limit_nm_s)
+    png = None
+    if not args.no_plot:
+        from exo_bench.outdoor_plot import draw_walk
+
+        title = f"{walker.route.describe()}; speed_estimator {cfg.gait.speed_estimator}"
+        png = str(draw_walk(cols, title, args.out / f"bench_outdoor_{name}_{seed}.png"))
+    return walker.route.describe(), f, png, time.monotonic() - wall0
+
+
+def _walk_one_star(job: tuple[ExoConfig, str, int, argparse.Namespace]) -> tuple[str, dict[str, Any], str | None, float]:
+    return _walk_one(*job)
 
 
 def _fmt(x: float, nd: int = 3) -> str:
@@ -282,8 +386,20 @@ def _fmt(x: float, nd: int = 3) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     cfg = _apply_sets(load_exo_config(), args.set)
-    routes = [r.strip() for r in args.routes.split(",") if r.strip()]
-    seeds = args.seeds
+    routes, seeds = args.routes, args.seeds
+    if args.calibration_rows is not None:
+        from exo_daemon.gait.fusion_calibration import HEADER
+
+        rows = calibration_rows(cfg, seeds[0])
+        args.calibration_rows.parent.mkdir(parents=True, exist_ok=True)
+        with args.calibration_rows.open("w") as fh:
+            fh.write(HEADER + "\n")
+            fh.writelines(",".join(f"{x:.5f}" for x in r) + "\n" for r in rows)
+        print(
+            f"wrote {len(rows)} rows (wearer seed {seeds[0]}) to {args.calibration_rows};"
+            f" fit them: exo daemon calibrate {args.calibration_rows} --fusion"
+        )
+        return 0
     g = cfg.gait
     print(
         f"settings: speed_estimator {g.speed_estimator}, walking_gate {g.walking_gate}, resume_strides {g.resume_strides},"
@@ -291,13 +407,28 @@ def main(argv: list[str] | None = None) -> int:
         f" phase_correction_cycles {g.phase_correction_cycles}" + (f"; --set {' '.join(args.set)}" if args.set else "")
     )
     report: dict[str, Any] = {"settings": args.set, "routes": {}}
-    for name in routes:
-        for seed in seeds:
-            print(f"{name} seed {seed} ...", file=sys.stderr, flush=True)
-            cols, walker, dt = walk_route(cfg, name, seed)
-            f = figures(cols, walker, dt, args.after_strides, cfg.actuator.rate_limit_nm_s)
+    args.out.mkdir(parents=True, exist_ok=True)
+    jobs = [(cfg, name, seed, args) for name in routes for seed in seeds]
+    print(
+        f"{len(jobs)} walks ({', '.join(f'{n}/{s}' for _, n, s, _ in jobs)}), {min(args.jobs, len(jobs))} at once ...",
+        file=sys.stderr,
+        flush=True,
+    )
+    if args.jobs > 1 and len(jobs) > 1:
+        import multiprocessing
+
+        with multiprocessing.get_context("fork").Pool(min(args.jobs, len(jobs))) as pool:
+            results = pool.map(_walk_one_star, jobs, chunksize=1)
+    else:
+        results = [_walk_one(*job) for job in jobs]
+    for (_, name, seed, _), (described, f, png, wall) in zip(jobs, results):
+        if f:
             report["routes"][f"{name}/{seed}"] = f
-            print(f"\n{walker.route.describe()}: {f['walked_m']:.0f} m in {f['seconds']:.0f} s")
+            f["wall_s"] = wall
+            f["png"] = png
+            print(
+                f"\n{described}: {f['walked_m']:.0f} m in {f['seconds']:.0f} s (simulated; {wall:.0f} s wall)" + (f", {png}" if png else "")
+            )
             print(
                 f"  tracking while walking (Nm RMS): true-des steady {_fmt(f['track_true_steady_nm'])}, all assisted"
                 f" {_fmt(f['track_true_assisted_nm'])}; est-des steady {_fmt(f['track_est_steady_nm'])}, all assisted"
@@ -327,7 +458,6 @@ def main(argv: list[str] | None = None) -> int:
                 f" desired {_fmt(f['steady_max_desired_step_nm'])} Nm; whole walk: step {_fmt(f['max_step_nm'])} Nm,"
                 f" rate-limited ticks {f['rate_limited_ticks']}"
             )
-    args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "bench_outdoor.json"
     path.write_text(json.dumps(report, indent=1))
     print(f"wrote {path}")

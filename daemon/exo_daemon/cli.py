@@ -251,7 +251,7 @@ def positive_finite(name: str, value: float | None, allow_zero: bool = False) ->
 
 def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
     """Fit the speed model from ``cycle_time_s,speed_mps`` pairs, or record pairs from a running daemon."""
-    from exo_daemon.gait.speed_calibration import CalibrationRefused, fit, read_pairs, report, write_speed_model
+    from exo_daemon.gait.speed_calibration import CalibrationRefused, fit, read_pairs, report, write_gait_keys
     from exo_protocol.config_loader import read_config_text
 
     if args.record:
@@ -269,12 +269,24 @@ def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
         print(f"cannot fit the speed model: {err}", file=sys.stderr)
         return 2
     print(report(f))
+    values: dict[str, float | bool] = {"speed_a": f.a, "speed_b": f.b, "speed_k": f.k}
+    if args.fusion:
+        from exo_daemon.gait.fusion_calibration import fit_fusion, read_rows, report_fusion
+
+        try:
+            ff = fit_fusion(read_rows(text, str(args.pairs)), f.a, f.b, f.k)
+        except CalibrationRefused as err:
+            print(f"cannot fit the fused speed model: {err}", file=sys.stderr)
+            return 2
+        print(report_fusion(ff))
+        values.update(ff.keys())
     if args.write:
         exo_yaml, _ = config_paths(args.config)
-        write_speed_model(exo_yaml, f.a, f.b, f.k)
-        print(f"wrote gait.speed_a, speed_b, speed_k into {exo_yaml} (its comments kept); restart the daemon to use them")
+        write_gait_keys(exo_yaml, values)
+        print(f"wrote gait.{', '.join(values)} into {exo_yaml} (its comments kept); restart the daemon to use them")
     else:
-        print(f"# for exo.yaml under 'gait:' (or run again with --write)\nspeed_a: {f.a:.4f}\nspeed_b: {f.b:.4f}\nspeed_k: {f.k:.4f}")
+        shown = "\n".join(f"{k}: {v:.4f}" if not isinstance(v, bool) else f"{k}: {str(v).lower()}" for k, v in values.items())
+        print(f"# for exo.yaml under 'gait:' (or run again with --write)\n{shown}")
     return 0
 
 
@@ -289,8 +301,12 @@ def record_cycle_times(args: argparse.Namespace) -> int:
         raise ValueError("--record needs the treadmill's speed: --speed V (m/s, > 0)")
     if args.pairs is None:
         raise ValueError("--record needs the pairs file to append to")
+    if args.grade is not None and not (math.isfinite(args.grade) and abs(args.grade) <= 0.3):
+        raise ValueError(f"--grade must be a finite rise / run within +/-0.3, got {args.grade}")
+    grade = args.grade or 0.0
     seen: list[float] = []
     last: list[float | None] = [None]
+    series: dict[str, list[float]] = {k: [] for k in ("t", "q_l", "q_r", "qd_l", "qd_r")}  # the hip angles, for the features
 
     def on_telemetry(sample: zenoh.Sample) -> None:
         try:
@@ -300,11 +316,16 @@ def record_cycle_times(args: argparse.Namespace) -> int:
         if "cycle_time" not in msg.columns:
             return
         j = msg.columns.index("cycle_time")
+        cols = [msg.columns.index(k) if k in msg.columns else None for k in series]
         for row in msg.rows:
             ct = row[j]
             if ct is not None and ct != last[0]:  # the estimate moves at each gait event
                 last[0] = ct
                 seen.append(ct)
+            if len(seen) > args.settle and None not in cols and all(row[c] is not None for c in cols if c is not None):
+                for key, c in zip(series, cols):
+                    assert c is not None
+                    series[key].append(float(row[c]))
 
     keys = wire.keys(args.device_id or "exo1")
     with open_zenoh("client", [], args.connect or ["tcp/127.0.0.1:7447"], False, 3000, None) as z:
@@ -320,12 +341,27 @@ def record_cycle_times(args: argparse.Namespace) -> int:
     if len(got) < args.strides:
         print(f"error: only {len(got)} strides in {args.timeout:g} s: is the wearer walking and the daemon assisting?", file=sys.stderr)
         return 3
+    from exo_daemon.gait.fusion_calibration import HEADER, stride_rows
+    from exo_daemon.settings import load_exo_config
+
+    exo_yaml, _ = config_paths(args.config)
+    g = load_exo_config(exo_yaml).gait
+    q = {"left": series["q_l"], "right": series["q_r"]}
+    qd = {"left": series["qd_l"], "right": series["qd_r"]}
+    rows = stride_rows(series["t"], q, qd, g, args.speed, grade)
     new = not args.pairs.exists()
     with args.pairs.open("a") as f:
         if new:
-            f.write("cycle_time_s,speed_mps\n")
-        f.writelines(f"{ct:.4f},{args.speed:g}\n" for ct in got)
-    print(f"appended {len(got)} pairs at {args.speed:g} m/s to {args.pairs} (mean cycle {sum(got) / len(got):.3f} s)")
+            f.write(HEADER + "\n")
+        if rows:  # one row per cycle feature (two per cycle and leg): the speed model's pairs and the fused model's features
+            f.writelines(",".join(f"{x:.5f}" for x in r) + "\n" for r in rows)
+        else:  # no hip angles in the telemetry: the speed model's pairs alone
+            f.writelines(f"{ct:.4f},{args.speed:g}\n" for ct in got)
+    n = len(rows) or len(got)
+    print(
+        f"appended {len(got)} pairs at {args.speed:g} m/s to {args.pairs} (mean cycle {sum(got) / len(got):.3f} s;"
+        f" {n} rows, grade {grade:+g})"
+    )
     return 0
 
 
@@ -362,6 +398,8 @@ def parser(with_sim: bool = True) -> argparse.ArgumentParser:
     cal.add_argument("--config", type=Path, default=None, help="config folder or exo.yaml for --write (default $EXO_CONFIG_DIR)")
     cal.add_argument("--record", action="store_true", help="record cycle times of a running daemon at --speed into the pairs file")
     cal.add_argument("--speed", type=float, default=None, help="with --record: the treadmill's speed, m/s")
+    cal.add_argument("--grade", type=float, default=None, help="with --record: the treadmill's grade, rise / run (+ uphill; default 0)")
+    cal.add_argument("--fusion", action="store_true", help="fit the fused speed model too (gait.fusion_*, hip_flat_mean_rad, slope_*)")
     cal.add_argument("--strides", type=integer(ge=1, le=10_000), default=20, help="with --record: strides to record")
     cal.add_argument("--settle", type=integer(ge=0, le=999), default=3, help="with --record: strides skipped first (the estimate settles)")
     cal.add_argument("--timeout", type=number(gt=0, le=86_400), default=120.0, help="with --record: s to wait for the strides")

@@ -27,6 +27,7 @@ from exo_daemon.control.safety import SafetyContext, State, Supervisor
 from exo_daemon.gait.cycle_detector import GaitDetector
 from exo_daemon.gait.fit_worker import FitWorker
 from exo_daemon.gait.speed import StrideSpeed
+from exo_daemon.gait.speed_fusion import FusedSpeed
 from exo_daemon.gait.stride_acceleration import StrideAccelerationModel
 from exo_daemon.gait.stride_learning import StrideErrorLearning
 from exo_daemon.gait.stride_series import DeferredFit
@@ -121,6 +122,7 @@ class ControlLoop:
         self.gait = {leg: GaitDetector(gait, self.dt) for leg in LEGS}
         self.walking = WalkingGate(gait, self.dt)
         self.stride_speed = StrideSpeed(gait)
+        self.fused_speed = FusedSpeed(gait) if gait.speed_estimator == "fused" else None
         self.phase_smoother = PhaseSmoother(gait.phase_correction_cycles, self.dt)
         self._left_event = False  # the left leg's gait event fell on this tick (the phase's leg)
         c = control
@@ -170,9 +172,12 @@ class ControlLoop:
         return self._stop
 
     # --- the tick -------------------------------------------------------------------
-    def speed_estimate(self) -> tuple[float | None, float | None]:
-        """(speed m/s, cycle time s): from the recognized strides (``gait.speed_estimator:
-        stride``, :mod:`exo_daemon.gait.speed`) or both legs' detectors (``cadence``, the paper)."""
+    def speed_estimate(self, now: float = 0.0) -> tuple[float | None, float | None]:
+        """(speed m/s, cycle time s) at ``now`` (s): from the whole stride (``gait.speed_estimator:
+        fused``, :mod:`exo_daemon.gait.speed_fusion`), the recognized strides (``stride``,
+        :mod:`exo_daemon.gait.speed`) or both legs' detectors (``cadence``, the paper)."""
+        if self.fused_speed is not None:
+            return self.fused_speed.speed(now)
         if self.gait_settings.speed_estimator == "stride":
             return self.stride_speed.speed()
         legs = [g for g in self.gait.values() if g.cycle_time is not None]
@@ -191,14 +196,16 @@ class ControlLoop:
         t0 = time.perf_counter()
         event = self._read_joints(now)
         t_read = time.perf_counter()
-        if event or self._speed_cycle is None:  # cycle times change only at gait events
-            self._speed_cycle = self.speed_estimate()
+        if event or self._speed_cycle is None or self.fused_speed is not None:  # the fused estimate moves within a stride
+            self._speed_cycle = self.speed_estimate(now)
         share = self.walking.update(now)
         if self.walking.just_stopped:  # standing now: the next walk's speed starts afresh
             for g in self.gait.values():
                 g.forget()
             self.stride_speed.forget()
-            self._speed_cycle = self.speed_estimate()
+            if self.fused_speed is not None:
+                self.fused_speed.forget()
+            self._speed_cycle = self.speed_estimate(now)
         speed, cycle = self._speed_cycle
         left = self.gait["left"]
         phase = self.phase_smoother.phase(now, left.phase(now), self._left_event, left.last_cycle_time)
@@ -256,6 +263,8 @@ class ControlLoop:
                 model.stride_event(now, complete, usable)
                 self.learning[leg].stride_event(now, complete, usable)
             model.add(st.position)
+            if self.fused_speed is not None:
+                self.fused_speed.angle(leg, now, st.position, st.velocity, g.reference, gate.irregular(leg))
         anomalies = drv.anomalies(now, self.safety.fault_reset_plausible_s)
         ctx.reply_anomaly = {leg: why for leg, (why, _) in anomalies.items()}
         ctx.reply_anomaly_age = {leg: age for leg, (_, age) in anomalies.items()}

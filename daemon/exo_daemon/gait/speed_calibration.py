@@ -120,19 +120,24 @@ def report(f: SpeedFit) -> str:
 _KEYS = ("speed_a", "speed_b", "speed_k")
 
 
-def set_speed_model(yaml_text: str, a: float, b: float, k: float) -> str:
-    """``exo.yaml``'s text with ``gait.speed_a/b/k`` set, every other line and comment kept."""
+def _yaml_value(value: float | bool) -> str:
+    return ("true" if value else "false") if isinstance(value, bool) else f"{value:.4f}"
+
+
+def set_gait_keys(yaml_text: str, values: dict[str, float | bool]) -> str:
+    """``exo.yaml``'s text with the ``gait:`` keys in ``values`` set, every other line and comment kept
+    (a key not in the file is added at the section's top)."""
+    values = dict(values)
     lines = yaml_text.splitlines(keepends=True)
     start = next((i for i, ln in enumerate(lines) if re.match(r"^gait:\s*(#.*)?$", ln)), None)
     if start is None:
-        body = "".join(f"  {key}: {val:.4f}\n" for key, val in zip(_KEYS, (a, b, k)))
+        body = "".join(f"  {key}: {_yaml_value(val)}\n" for key, val in values.items())
         return yaml_text + ("" if yaml_text.endswith("\n") or not yaml_text else "\n") + "gait:\n" + body
     end = next((i for i in range(start + 1, len(lines)) if re.match(r"^\S", lines[i])), len(lines))
-    values = dict(zip(_KEYS, (a, b, k)))
     for i in range(start + 1, end):
-        m = re.match(r"^([ \t]+)(speed_[abk])([ \t]*:[ \t]*)([^#\n]*?)([ \t]*)(#.*)?(\n?)$", lines[i])
+        m = re.match(r"^([ \t]+)([a-z_]+)([ \t]*:[ \t]*)([^#\n]*?)([ \t]*)(#.*)?(\n?)$", lines[i])
         if m and m.group(2) in values:
-            value = f"{values.pop(m.group(2)):.4f}"
+            value = _yaml_value(values.pop(m.group(2)))
             pad = " " * max(2, len(m.group(4)) + len(m.group(5)) - len(value))  # the comment stays in its column
             comment = f"{pad}{m.group(6)}" if m.group(6) else ""
             lines[i] = f"{m.group(1)}{m.group(2)}{m.group(3)}{value}{comment}{m.group(7)}"
@@ -142,17 +147,28 @@ def set_speed_model(yaml_text: str, a: float, b: float, k: float) -> str:
         if m:
             indent = m.group(1)
             break
-    extra = "".join(f"{indent}{key}: {val:.4f}\n" for key, val in values.items())
+    extra = "".join(f"{indent}{key}: {_yaml_value(val)}\n" for key, val in values.items())
     lines.insert(start + 1, extra)
     return "".join(lines)
 
 
+def set_speed_model(yaml_text: str, a: float, b: float, k: float) -> str:
+    """``exo.yaml``'s text with ``gait.speed_a/b/k`` set, every other line and comment kept."""
+    return set_gait_keys(yaml_text, dict(zip(_KEYS, (a, b, k))))
+
+
 def write_speed_model(path: Path, a: float, b: float, k: float) -> None:
     """Set A, B, K in ``path`` (an exo.yaml) in place; ``ConfigError`` (nothing written) if the result would not load."""
+    write_gait_keys(path, dict(zip(_KEYS, (a, b, k))))
+
+
+def write_gait_keys(path: Path, values: dict[str, float | bool]) -> None:
+    """Set the ``gait:`` keys ``values`` in ``path`` (an exo.yaml) in place; ``ConfigError``
+    (nothing written) if the result would not load."""
     from exo_daemon.settings import ExoConfig
     from exo_protocol.config_loader import build, parse_yaml, read_config_text
 
-    text = set_speed_model(read_config_text(path), a, b, k)
+    text = set_gait_keys(read_config_text(path), values)
     build(ExoConfig, parse_yaml(text, str(path)) or {})  # raises ConfigError, naming the key
     tmp = path.with_name(f".{path.name}.new")
     tmp.write_text(text)

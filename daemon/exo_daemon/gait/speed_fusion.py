@@ -35,7 +35,6 @@ forgets; the first observations of a walk start it.
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 from exo_daemon.gait.cycle_detector import speed_from_cycle
@@ -57,7 +56,12 @@ def grade_from_mean(mean_rad: float, flat_mean_rad: float, rad_per_grade: float)
 def flat_speed(f: StrideFeatures, g: GaitSettings) -> float:
     """``v_flat`` (m/s) of one cycle's features: the fused model without the slope's correction."""
     v_t = speed_from_cycle(f.period_s, g.speed_a, g.speed_b, g.speed_k)
-    return g.fusion_bias_mps + g.fusion_cadence * v_t + g.fusion_range_mps_rad * f.range_rad + g.fusion_swing_m_rad * f.peak_flexion_velocity_rad_s
+    return (
+        g.fusion_bias_mps
+        + g.fusion_cadence * v_t
+        + g.fusion_range_mps_rad * f.range_rad
+        + g.fusion_swing_m_rad * f.peak_flexion_velocity_rad_s
+    )
 
 
 def observed_speed(f: StrideFeatures, g: GaitSettings) -> float:
@@ -134,7 +138,7 @@ class FusedSpeed:
             return False
         kv, ka = pvv / s_, pva / s_
         self.v = v + kv * innov
-        self.a += dt * 0.0 + ka * innov
+        self.a += ka * innov
         self.p = (pvv - kv * pvv, pva - kv * pva, paa - ka * pva)
         self.t = t
         return True

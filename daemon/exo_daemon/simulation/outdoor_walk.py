@@ -137,7 +137,7 @@ class Route(SpeedSchedule):
         return f"{self.name} (seed {self.seed}, {self.length_m:.0f} m; " + ", ".join(f"{n} {k}" for k, n in kinds.items()) + ")"
 
 
-ROUTES = ("park", "town", "hill", "test")
+ROUTES = ("park", "town", "hill", "test", "hilltown")
 
 
 def named_route(name: str, seed: int = 0) -> Route:
@@ -149,7 +149,10 @@ def named_route(name: str, seed: int = 0) -> Route:
       curb up), corners (sharp turns), changes of pace, a stumble;
     * ``hill``: ~600 m: flat approach, 150-200 m up at 5-9 %, a rest at the top, down
       again at 5-9 %, flat home;
-    * ``test``: ~45 m for the tests: start, walk, stumble, curb, stand, walk, sit, walk.
+    * ``test``: ~45 m for the tests: start, walk, stumble, curb, stand, walk, sit, walk;
+    * ``hilltown``: ~600 m of streets on a hillside: blocks up or down at 3-8 % with changes
+      of pace, crossings on the flat between them (stop, wait, curb down, cross, curb up),
+      a corner on a slope, a stumble on the way down.
     """
     if name not in ROUTES:
         raise ValueError(f"unknown route {name!r}: one of {', '.join(ROUTES)}")
@@ -193,6 +196,21 @@ def named_route(name: str, seed: int = 0) -> Route:
         m.append(Stand(float(u(20, 45))))
         walk(u(150, 200), u(0.95, 1.15), slope=down)
         walk(u(80, 120), u(1.0, 1.3))
+    elif name == "hilltown":
+        grades = [u(0.03, 0.08), u(0.03, 0.08), -u(0.03, 0.08), -u(0.03, 0.08)]
+        for i, gr in enumerate(grades):
+            walk(u(20, 40), u(1.0, 1.3))  # the flat by the crossing
+            walk(u(50, 90), u(0.8, 1.0) if gr > 0 else u(1.0, 1.25), slope=gr)
+            walk(u(8, 12), u(0.8, 1.0), slope=gr, turn=float(rng.choice([-1, 1])) * u(0.1, 0.25))  # a corner on the slope
+            walk(u(30, 60), u(0.85, 1.05) if gr > 0 else u(1.0, 1.3), slope=gr)
+            if i == 2:
+                m.append(Stumble(longer=bool(rng.integers(2)), amount=float(u(0.3, 0.5))))
+            walk(u(10, 20), u(1.0, 1.2))
+            m.append(Stand(float(u(5, 30))))
+            m.append(Curb(up=False))
+            walk(u(8, 14), u(1.1, 1.4))
+            m.append(Curb(up=True))
+        walk(u(30, 50), u(0.9, 1.2))
     elif name == "test":
         walk(14, 1.0)
         m.append(Stumble(longer=True, amount=0.4))
@@ -204,6 +222,13 @@ def named_route(name: str, seed: int = 0) -> Route:
         m.append(Sit(6.0))
         walk(10, 1.2)
     return Route(name, seed, tuple(m))
+
+
+def treadmill_route(speed_mps: float, grade: float, seconds: float, seed: int = 0) -> Route:
+    """A treadmill at ``speed_mps`` and ``grade`` (rise / run, + uphill) for ``seconds`` after
+    3 s standing, walked by the route walker (its stride-to-stride variability and slope
+    model): what a wearer's calibration recording on an inclinable treadmill sees."""
+    return Route("treadmill", seed, (Stand(3.0), Walk(speed_mps * seconds, speed_mps, grade, 0.0, START_ACCEL)))
 
 
 def _smoothstep(x: float) -> float:

@@ -1,0 +1,170 @@
+"""Calibrating the fused speed model (:mod:`exo_daemon.gait.speed_fusion`) for one wearer.
+
+Rows ``cycle_time_s,speed_mps,range_rad,peak_flexion_velocity_rad_s,mean_rad,grade`` come
+from a treadmill recording (``exo daemon calibrate --record --speed V [--grade G]``): one
+row per cycle feature (:class:`~exo_daemon.gait.stride_kinematics.StrideFeatures`), two per
+cycle and leg, at a known speed (m/s) and grade (rise / run, + uphill). The first two
+columns are the speed model's pairs, so the same file fits ``A, B, K``
+(:mod:`exo_daemon.gait.speed_calibration`) too.
+
+:func:`fit_fusion`, from the rows on flat ground (``|grade| < 0.005``): the weights
+``w0, wT, wR, wP`` by least squares of the speed on ``[1, A exp(K T) + B, range, peak
+flexion velocity]``, and the mean hip angle ``hip_flat_mean_rad``; from the rows on a grade
+(if any): the mean angle's rise per unit grade (``slope_mean_rad_per_grade``, least squares
+through zero) and the flat model's over-reading per unit grade uphill and downhill
+(``slope_speed_up``/``down``: the mean of ``(v_flat / v - 1) / |grade|``). Refused, with the
+reason, with flat rows at fewer than three speeds or fewer rows than eight per weight.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from exo_daemon.gait.cycle_detector import GaitDetector
+from exo_daemon.gait.speed_calibration import CalibrationRefused
+from exo_daemon.gait.stride_kinematics import StrideKinematics
+
+if TYPE_CHECKING:
+    from exo_daemon.settings import GaitSettings
+
+HEADER = "cycle_time_s,speed_mps,range_rad,peak_flexion_velocity_rad_s,mean_rad,grade"
+FLAT = 0.005  # |grade| below this is flat ground
+Row = tuple[float, float, float, float, float, float]
+
+
+def stride_rows(
+    t: Sequence[float], q: dict[str, Sequence[float]], qd: dict[str, Sequence[float]], g: GaitSettings, speed: float, grade: float
+) -> list[Row]:
+    """The rows of a recording: times ``t`` (s, evenly spaced), each leg's angle ``q`` (rad)
+    and velocity ``qd`` (rad/s), walked at ``speed`` (m/s) on ``grade``; cycles outside the
+    plausible period or below the stride range are left out."""
+    if len(t) < 2:
+        return []
+    dt = (t[-1] - t[0]) / (len(t) - 1)
+    rows: list[Row] = []
+    for leg in q:
+        det = GaitDetector(g, dt)
+        kin = StrideKinematics(g.hysteresis_rad, g.max_cycle_s)
+        for ti, qi, qdi in zip(t, q[leg], qd[leg]):
+            det.update(ti, qi)
+            assert det.reference is not None
+            f = kin.update(ti, qi, qdi, det.reference)
+            if f is not None and g.min_cycle_s <= f.period_s <= g.max_cycle_s and f.range_rad >= g.min_stride_range_rad:
+                rows.append((f.period_s, speed, f.range_rad, f.peak_flexion_velocity_rad_s, f.mean_rad, grade))
+    return rows
+
+
+def read_rows(text: str, where: str = "rows") -> list[Row]:
+    """The six-column rows of ``text`` (a header and ``#`` comments allowed); two-column
+    pairs are refused, naming the line: they lack the features."""
+    rows: list[Row] = []
+    for i, line in enumerate(text.splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#") or line.startswith("cycle_time_s"):
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        try:
+            vals = [float(c) for c in cells]
+        except ValueError:
+            raise CalibrationRefused(f"{where}:{i}: expected numbers ({HEADER}), got {line[:60]!r}") from None
+        if len(vals) != 6:
+            raise CalibrationRefused(
+                f"{where}:{i}: the fused model needs six columns ({HEADER}), got {len(vals)}: record with `--record` again"
+            )
+        if not all(math.isfinite(v) for v in vals) or vals[0] <= 0 or vals[1] <= 0:
+            raise CalibrationRefused(f"{where}:{i}: values must be finite, the cycle time and speed > 0, got {line[:60]!r}")
+        rows.append((vals[0], vals[1], vals[2], vals[3], vals[4], vals[5]))
+    return rows
+
+
+@dataclass(frozen=True)
+class FusionFit:
+    weights: tuple[float, float, float, float]  # w0 m/s, wT, wR m/s/rad, wP m/rad
+    hip_flat_mean_rad: float
+    slope_mean_rad_per_grade: float | None  # None: no rows on a grade
+    slope_speed_up: float | None
+    slope_speed_down: float | None
+    n_flat: int
+    n_slope: int
+    rmse_mps: float  # flat rows, one row's model against the treadmill's speed
+    rmse_cadence_mps: float  # the same rows by the paper's model alone
+
+    def keys(self) -> dict[str, float | bool]:
+        """The ``gait:`` keys this fit sets."""
+        w0, wt, wr, wp = self.weights
+        out: dict[str, float | bool] = {
+            "fusion_bias_mps": w0,
+            "fusion_cadence": wt,
+            "fusion_range_mps_rad": wr,
+            "fusion_swing_m_rad": wp,
+            "hip_flat_mean_rad": self.hip_flat_mean_rad,
+        }
+        if self.slope_mean_rad_per_grade is not None:
+            out["slope_mean_rad_per_grade"] = self.slope_mean_rad_per_grade
+        if self.slope_speed_up is not None:
+            out["slope_speed_up"] = self.slope_speed_up
+        if self.slope_speed_down is not None:
+            out["slope_speed_down"] = self.slope_speed_down
+        return out
+
+
+def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
+    """The fused model's weights and slope figures from ``rows`` with the speed model ``a, b, k``."""
+    arr = np.array(rows, dtype=float).reshape(-1, 6)
+    flat = arr[np.abs(arr[:, 5]) < FLAT]
+    speeds = sorted({round(float(v), 3) for v in flat[:, 1]})
+    if len(speeds) < 3:
+        raise CalibrationRefused(f"the fused model needs flat-ground rows at three or more speeds, got {len(speeds)}")
+    if len(flat) < 32:
+        raise CalibrationRefused(f"{len(flat)} flat-ground rows for 4 weights: record more strides (at least 32 rows)")
+    v_t = a * np.exp(k * flat[:, 0]) + b
+    x = np.column_stack([np.ones(len(flat)), v_t, flat[:, 2], flat[:, 3]])
+    w, *_ = np.linalg.lstsq(x, flat[:, 1], rcond=None)
+    res = x @ w - flat[:, 1]
+    m0 = float(np.mean(flat[:, 4]))
+    sl = arr[np.abs(arr[:, 5]) >= FLAT]
+    per_grade = up = down = None
+    if len(sl):
+        gr = sl[:, 5]
+        per_grade = float(np.dot(sl[:, 4] - m0, gr) / np.dot(gr, gr))
+        v_flat = w[0] + w[1] * (a * np.exp(k * sl[:, 0]) + b) + w[2] * sl[:, 2] + w[3] * sl[:, 3]
+        over = (v_flat / sl[:, 1] - 1.0) / np.abs(gr)
+        up = float(np.mean(over[gr > 0])) if np.any(gr > 0) else None
+        down = float(np.mean(over[gr < 0])) if np.any(gr < 0) else None
+    return FusionFit(
+        (float(w[0]), float(w[1]), float(w[2]), float(w[3])),
+        m0,
+        per_grade,
+        up,
+        down,
+        len(flat),
+        len(sl),
+        float(np.sqrt(np.mean(res**2))),
+        float(np.sqrt(np.mean((v_t - flat[:, 1]) ** 2))),
+    )
+
+
+def report_fusion(f: FusionFit) -> str:
+    """The fit in words."""
+    w0, wt, wr, wp = f.weights
+    lines = [
+        f"fused speed model from {f.n_flat} flat-ground rows and {f.n_slope} on a grade:",
+        f"  v_flat = {w0:+.4f} + {wt:.4f} (A exp(K T) + B) + {wr:+.4f} range + {wp:+.4f} peak flexion velocity",
+        f"  one cycle's RMSE {f.rmse_mps:.4f} m/s (the paper's model alone {f.rmse_cadence_mps:.4f} m/s)",
+        f"  flat-ground mean hip angle {f.hip_flat_mean_rad:.4f} rad",
+    ]
+    if f.slope_mean_rad_per_grade is None:
+        lines.append("  no rows on a grade: the slope's figures stay as configured (record with --grade to fit them)")
+    else:
+        up = "-" if f.slope_speed_up is None else f"{f.slope_speed_up:.3f}"
+        down = "-" if f.slope_speed_down is None else f"{f.slope_speed_down:.3f}"
+        lines.append(
+            f"  mean hip angle {f.slope_mean_rad_per_grade:+.3f} rad per unit grade;"
+            f" flat model over-reads {up} (up), {down} (down) per unit grade"
+        )
+    return "\n".join(lines)
