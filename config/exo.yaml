@@ -105,6 +105,9 @@ gait:
   fusion_cadence: 1.0         # wT
   fusion_range_mps_rad: 0.0   # wR, m/s per rad of hip range
   fusion_swing_m_rad: 0.0     # wP, m/s per rad/s of peak flexion velocity
+  range_at_rest_rad: 0.44     # r0 in the wearer's hip range = r0 + r1 v
+  range_per_mps_rad: 0.3      # r1, rad per m/s (0 = no consistency test)
+  fusion_consistency_mps: 0.25    # a cycle whose cadence and range speeds differ more is irregular (curb, stumble)
   speed_accel_mps2: 0.3       # how quickly the estimate's rate may change (white jerk, m/s^2 per sqrt(s))
   speed_obs_sd_mps: 0.05      # one cycle's observation, standard deviation
   slope_correction: true      # take the grade the mean hip angle shows out of the speed (fused)

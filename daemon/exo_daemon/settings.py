@@ -238,6 +238,11 @@ class GaitSettings:
     fusion_cadence: float = setting(1.0, ge=-2, le=3, doc="fused speed model: weight of A exp(K T) + B")
     fusion_range_mps_rad: float = setting(0.0, ge=-20, le=20, doc="m/s per rad, fused speed model: weight of the hip's range")
     fusion_swing_m_rad: float = setting(0.0, ge=-5, le=5, doc="m/rad, fused speed model: weight of the peak flexion velocity (rad/s)")
+    range_at_rest_rad: float = setting(0.44, ge=0, le=2, doc="rad, fused: the wearer's hip range r0 in range = r0 + r1 v")
+    range_per_mps_rad: float = setting(0.3, ge=0, le=3, doc="rad per m/s, fused: r1 in range = r0 + r1 v (0: no consistency test)")
+    fusion_consistency_mps: float = setting(
+        0.25, ge=0, le=2, doc="m/s, fused: a cycle whose cadence and range speeds differ more is irregular (0: no test)"
+    )
     speed_accel_mps2: float = setting(0.3, gt=0, le=5, doc="m/s^2 per sqrt(s), how quickly the fused estimate's rate of change may change")
     speed_obs_sd_mps: float = setting(0.05, gt=0, le=1, doc="m/s, standard deviation of one cycle's speed observation (fused)")
     slope_correction: bool = setting(True, doc="fused: take the grade the mean hip angle shows out of the speed")

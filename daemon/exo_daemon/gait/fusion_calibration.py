@@ -9,7 +9,8 @@ columns are the speed model's pairs, so the same file fits ``A, B, K``
 
 :func:`fit_fusion`, from the rows on flat ground (``|grade| < 0.005``): the weights
 ``w0, wT, wR, wP`` by least squares of the speed on ``[1, A exp(K T) + B, range, peak
-flexion velocity]``, and the mean hip angle ``hip_flat_mean_rad``; from the rows on a grade
+flexion velocity]``, the mean hip angle ``hip_flat_mean_rad`` and the range's line
+``range = r0 + r1 v`` (``range_at_rest_rad``, ``range_per_mps_rad``); from the rows on a grade
 (if any): the mean angle's rise per unit grade (``slope_mean_rad_per_grade``, least squares
 through zero) and the flat model's over-reading per unit grade uphill and downhill
 (``slope_speed_up``/``down``: the mean of ``(v_flat / v - 1) / |grade|``). Refused, with the
@@ -89,6 +90,7 @@ class FusionFit:
     slope_mean_rad_per_grade: float | None  # None: no rows on a grade
     slope_speed_up: float | None
     slope_speed_down: float | None
+    range_line: tuple[float, float]  # (r0 rad, r1 rad per m/s): range = r0 + r1 v on flat ground
     n_flat: int
     n_slope: int
     rmse_mps: float  # flat rows, one row's model against the treadmill's speed
@@ -103,6 +105,8 @@ class FusionFit:
             "fusion_range_mps_rad": wr,
             "fusion_swing_m_rad": wp,
             "hip_flat_mean_rad": self.hip_flat_mean_rad,
+            "range_at_rest_rad": self.range_line[0],
+            "range_per_mps_rad": self.range_line[1],
         }
         if self.slope_mean_rad_per_grade is not None:
             out["slope_mean_rad_per_grade"] = self.slope_mean_rad_per_grade
@@ -127,6 +131,7 @@ def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
     w, *_ = np.linalg.lstsq(x, flat[:, 1], rcond=None)
     res = x @ w - flat[:, 1]
     m0 = float(np.mean(flat[:, 4]))
+    r1, r0 = np.polyfit(flat[:, 1], flat[:, 2], 1)
     sl = arr[np.abs(arr[:, 5]) >= FLAT]
     per_grade = up = down = None
     if len(sl):
@@ -142,6 +147,7 @@ def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
         per_grade,
         up,
         down,
+        (float(r0), float(r1)),
         len(flat),
         len(sl),
         float(np.sqrt(np.mean(res**2))),
@@ -156,7 +162,7 @@ def report_fusion(f: FusionFit) -> str:
         f"fused speed model from {f.n_flat} flat-ground rows and {f.n_slope} on a grade:",
         f"  v_flat = {w0:+.4f} + {wt:.4f} (A exp(K T) + B) + {wr:+.4f} range + {wp:+.4f} peak flexion velocity",
         f"  one cycle's RMSE {f.rmse_mps:.4f} m/s (the paper's model alone {f.rmse_cadence_mps:.4f} m/s)",
-        f"  flat-ground mean hip angle {f.hip_flat_mean_rad:.4f} rad",
+        f"  flat-ground mean hip angle {f.hip_flat_mean_rad:.4f} rad; hip range {f.range_line[0]:.4f} + {f.range_line[1]:.4f} v rad",
     ]
     if f.slope_mean_rad_per_grade is None:
         lines.append("  no rows on a grade: the slope's figures stay as configured (record with --grade to fit them)")

@@ -46,6 +46,7 @@ if TYPE_CHECKING:
 LEGS = ("left", "right")
 GATE_SD = 4.0  # an observation this many standard deviations from the prediction is an outlier
 MIN_SPEED = 0.1  # m/s, the estimate's floor while walking
+AHEAD_CYCLES = 1.0  # the estimate runs on at the filter's rate at most this share of a cycle past an observation
 
 
 def grade_from_mean(mean_rad: float, flat_mean_rad: float, rad_per_grade: float) -> float:
@@ -74,6 +75,20 @@ def observed_speed(f: StrideFeatures, g: GaitSettings) -> float:
     return v
 
 
+def consistent(f: StrideFeatures, g: GaitSettings) -> bool:
+    """Do the cycle's cadence and hip range tell the same speed (within ``fusion_consistency_mps``)?
+
+    In a change of pace, a start or a stop both move together (a slower stride is longer and
+    narrower); a curb or a stumble makes one stride longer or shorter with an excursion of
+    the swing leg, so the cadence's speed and the range's (``range = r0 + r1 v``, the wearer's
+    from the calibration) part ways."""
+    if g.fusion_consistency_mps <= 0 or g.range_per_mps_rad <= 0:
+        return True
+    v_t = speed_from_cycle(f.period_s, g.speed_a, g.speed_b, g.speed_k)
+    v_r = (f.range_rad - g.range_at_rest_rad) / g.range_per_mps_rad
+    return abs(v_t - v_r) <= g.fusion_consistency_mps
+
+
 class FusedSpeed:
     """Speed (m/s) from both legs' cycle features, fused by a Kalman filter on speed and its rate."""
 
@@ -88,7 +103,8 @@ class FusedSpeed:
         self.cycle_time: float | None = None  # s, the last cycle's (either leg)
         self.last: StrideFeatures | None = None
         self.grade = 0.0  # the last cycle's grade (rise / run)
-        self.rejected = 0
+        self.rejected = 0  # observations beyond the innovation gate
+        self.inconsistent = 0  # cycles whose cadence and range disagree
 
     def forget(self) -> None:
         """The wearer stopped: the next walk starts afresh."""
@@ -111,8 +127,19 @@ class FusedSpeed:
         self.cycle_time, self.last = f.period_s, f
         if irregular:
             return False
+        if not consistent(f, s):
+            self.inconsistent += 1
+            self.hold(t)
+            return False
         self.grade = grade_from_mean(f.mean_rad, s.hip_flat_mean_rad, s.slope_mean_rad_per_grade)
         return self.observe(t, observed_speed(f, s))
+
+    def hold(self, t: float) -> None:
+        """A cycle that cannot be trusted (a curb, a stumble): the estimate holds where it is
+        now and stops running on at the filter's rate until an observation is taken."""
+        if self.started and self.a != 0.0:
+            ahead = min(max(t - self.t, 0.0), AHEAD_CYCLES * (self.cycle_time or 0.0))
+            self.v, self.a, self.t = self.v + self.a * ahead, 0.0, t
 
     def observe(self, t: float, z: float) -> bool:
         """Fuse one observation ``z`` (m/s) at ``t`` (s); False if it was an outlier."""
@@ -147,5 +174,5 @@ class FusedSpeed:
         """(speed m/s, cycle time s) at ``now`` (s); (None, None) before the first observation of a walk."""
         if not self.started:
             return None, None
-        ahead = min(max(now - self.t, 0.0), self.cycle_time or 0.0)
+        ahead = min(max(now - self.t, 0.0), AHEAD_CYCLES * (self.cycle_time or 0.0))
         return max(self.v + self.a * ahead, MIN_SPEED), self.cycle_time
