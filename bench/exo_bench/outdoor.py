@@ -157,10 +157,13 @@ CALIBRATION_WALKS = (
 )
 
 
-def calibration_rows(cfg: ExoConfig, seed: int, seconds: float = 25.0, progress: bool = True) -> list[tuple[float, ...]]:
+def calibration_rows(
+    cfg: ExoConfig, seed: int, seconds: float = 24.0, settle_s: float = 6.0, progress: bool = True
+) -> list[tuple[float, ...]]:
     """The fused model's calibration rows (:mod:`exo_daemon.gait.fusion_calibration`) of the
     simulated wearer ``seed`` on a treadmill at :data:`CALIBRATION_WALKS`, ``seconds`` each,
-    from full assistance on (as ``exo daemon calibrate --record`` skips the first strides)."""
+    from ``settle_s`` after full assistance on (the wearer has reached the belt's speed; as
+    ``exo daemon calibrate --record`` skips the first strides)."""
     from exo_daemon.gait.fusion_calibration import stride_rows
     from exo_daemon.simulation.outdoor_walk import treadmill_route
 
@@ -169,7 +172,7 @@ def calibration_rows(cfg: ExoConfig, seed: int, seconds: float = 25.0, progress:
         if progress:
             print(f"treadmill {v:g} m/s, grade {grade:+g} ...", file=sys.stderr, flush=True)
         cols, _, _ = walk_route(cfg, treadmill_route(v, grade, seconds, seed), seed)
-        keep = np.nonzero(cols["share"] >= 1.0)[0]
+        keep = np.nonzero((cols["share"] >= 1.0) & (cols["t"] >= cols["t"][np.argmax(cols["share"] >= 1.0)] + settle_s))[0]
         if keep.size == 0:
             continue
         sl = slice(int(keep[0]), int(keep[-1]) + 1)

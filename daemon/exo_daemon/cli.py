@@ -263,8 +263,10 @@ def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    from exo_daemon.gait.fusion_calibration import flat_pairs
+
     try:
-        f = fit(read_pairs(text, str(args.pairs)))
+        f = fit(flat_pairs(text, str(args.pairs)) or read_pairs(text, str(args.pairs)))
     except CalibrationRefused as err:
         print(f"cannot fit the speed model: {err}", file=sys.stderr)
         return 2
@@ -322,10 +324,10 @@ def record_cycle_times(args: argparse.Namespace) -> int:
             if ct is not None and ct != last[0]:  # the estimate moves at each gait event
                 last[0] = ct
                 seen.append(ct)
-            if len(seen) > args.settle and None not in cols and all(row[c] is not None for c in cols if c is not None):
-                for key, c in zip(series, cols):
-                    assert c is not None
-                    series[key].append(float(row[c]))
+            vals = [row[c] if c is not None else None for c in cols]
+            if len(seen) > args.settle and all(isinstance(v, (int, float)) for v in vals):
+                for key, v in zip(series, vals):
+                    series[key].append(float(v))  # type: ignore[arg-type]  # checked just above
 
     keys = wire.keys(args.device_id or "exo1")
     with open_zenoh("client", [], args.connect or ["tcp/127.0.0.1:7447"], False, 3000, None) as z:

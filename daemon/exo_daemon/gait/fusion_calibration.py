@@ -20,7 +20,7 @@ reason, with flat rows at fewer than three speeds or fewer rows than eight per w
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -39,7 +39,7 @@ Row = tuple[float, float, float, float, float, float]
 
 
 def stride_rows(
-    t: Sequence[float], q: dict[str, Sequence[float]], qd: dict[str, Sequence[float]], g: GaitSettings, speed: float, grade: float
+    t: Sequence[float], q: Mapping[str, Sequence[float]], qd: Mapping[str, Sequence[float]], g: GaitSettings, speed: float, grade: float
 ) -> list[Row]:
     """The rows of a recording: times ``t`` (s, evenly spaced), each leg's angle ``q`` (rad)
     and velocity ``qd`` (rad/s), walked at ``speed`` (m/s) on ``grade``; cycles outside the
@@ -81,6 +81,16 @@ def read_rows(text: str, where: str = "rows") -> list[Row]:
             raise CalibrationRefused(f"{where}:{i}: values must be finite, the cycle time and speed > 0, got {line[:60]!r}")
         rows.append((vals[0], vals[1], vals[2], vals[3], vals[4], vals[5]))
     return rows
+
+
+def flat_pairs(text: str, where: str = "rows") -> list[tuple[float, float]]:
+    """The speed model's ``(cycle time s, speed m/s)`` pairs of the flat-ground rows of a
+    six-column file; empty if the file is not one (two-column pairs: read them as such)."""
+    try:
+        rows = read_rows(text, where)
+    except CalibrationRefused:
+        return []
+    return [(r[0], r[1]) for r in rows if abs(r[5]) < FLAT]
 
 
 @dataclass(frozen=True)
