@@ -35,7 +35,7 @@ control:
   fit_thread: true        # real time: stride fits' numpy part in a helper thread, applied by a later tick; false = in the tick
   kp: 1.0                 # paper 0.5 (see README: measured choice)
   kd: 0.0                 # paper 0.005 s
-  ndob_x: 0.1             # paper 0.3 (faster observer: less lag, measured better)
+  ndob_x: 0.03            # paper 0.3 (faster observer: less lag; 0.1 tracks 0.079 Nm at 1.4 m/s, 0.03 0.063)
   ndob_velocity: stride   # stride: NDOB velocity = stride model + 8 Hz low-pass of the rest | measured (paper)
   ndob_residual_cutoff_hz: 8
   learning_gain: 0.5      # stride-to-stride learning of the repeating torque error; 0 = off (paper)
@@ -101,20 +101,20 @@ gait:
   # fused (exo_daemon.gait.speed_fusion): v = w0 + wT (A exp(K T) + B) + wR range + wP peak flexion velocity,
   # per cycle ending at each crossing of the reference (4 per stride), through a Kalman filter on speed and rate.
   # The weights and the slope's figures: `exo daemon calibrate` on a treadmill recording (--grade for slopes).
-  fusion_bias_mps: 0.0        # w0, m/s
-  fusion_cadence: 1.0         # wT
-  fusion_range_mps_rad: 0.0   # wR, m/s per rad of hip range
-  fusion_swing_m_rad: 0.0     # wP, m/s per rad/s of peak flexion velocity
-  range_at_rest_rad: 0.44     # r0 in the wearer's hip range = r0 + r1 v
-  range_per_mps_rad: 0.3      # r1, rad per m/s (0 = no consistency test)
+  fusion_bias_mps: -0.0195    # w0, m/s
+  fusion_cadence: 0.5627      # wT
+  fusion_range_mps_rad: 0.0805  # wR, m/s per rad of hip range
+  fusion_swing_m_rad: 0.2314  # wP, m/s per rad/s of peak flexion velocity
+  range_at_rest_rad: 0.4337   # r0 in the wearer's hip range = r0 + r1 v
+  range_per_mps_rad: 0.3079   # r1, rad per m/s (0 = no consistency test)
   fusion_consistency_mps: 0.25    # a cycle whose cadence and range speeds differ more is irregular (curb, stumble)
   speed_accel_mps2: 0.3       # how quickly the estimate's rate may change (white jerk, m/s^2 per sqrt(s))
   speed_obs_sd_mps: 0.05      # one cycle's observation, standard deviation
   slope_correction: true      # take the grade the mean hip angle shows out of the speed (fused)
-  hip_flat_mean_rad: 0.0      # the wearer's mean hip angle on flat ground
-  slope_mean_rad_per_grade: 1.2   # its rise per unit grade (rise / run) uphill; 0 = slopes not seen
-  slope_speed_up: 2.5         # the flat model's fractional over-reading per unit grade, uphill
-  slope_speed_down: 1.5       # and downhill
+  hip_flat_mean_rad: 0.0409   # the wearer's mean hip angle on flat ground
+  slope_mean_rad_per_grade: 1.2001  # its rise per unit grade (rise / run) uphill; 0 = slopes not seen
+  slope_speed_up: 2.5505      # the flat model's fractional over-reading per unit grade, uphill
+  slope_speed_down: 0.6981    # and downhill
 
 simulation:
   strap_stiffness: 200.0

@@ -272,11 +272,19 @@ def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
         return 2
     print(report(f))
     values: dict[str, float | bool] = {"speed_a": f.a, "speed_b": f.b, "speed_k": f.k}
+    a, b, k = f.a, f.b, f.k
+    if args.keep_speed_model:  # the configured A, B, K stay; the fused model is fitted on them
+        from exo_daemon.settings import load_exo_config
+
+        g = load_exo_config(config_paths(args.config)[0]).gait
+        a, b, k = g.speed_a, g.speed_b, g.speed_k
+        values = {}
+        print(f"keeping the configured speed model (A {a:g}, B {b:g}, K {k:g})")
     if args.fusion:
         from exo_daemon.gait.fusion_calibration import fit_fusion, read_rows, report_fusion
 
         try:
-            ff = fit_fusion(read_rows(text, str(args.pairs)), f.a, f.b, f.k)
+            ff = fit_fusion(read_rows(text, str(args.pairs)), a, b, k)
         except CalibrationRefused as err:
             print(f"cannot fit the fused speed model: {err}", file=sys.stderr)
             return 2
@@ -402,6 +410,9 @@ def parser(with_sim: bool = True) -> argparse.ArgumentParser:
     cal.add_argument("--speed", type=float, default=None, help="with --record: the treadmill's speed, m/s")
     cal.add_argument("--grade", type=float, default=None, help="with --record: the treadmill's grade, rise / run (+ uphill; default 0)")
     cal.add_argument("--fusion", action="store_true", help="fit the fused speed model too (gait.fusion_*, hip_flat_mean_rad, slope_*)")
+    cal.add_argument(
+        "--keep-speed-model", action="store_true", help="with --fusion: fit on the configured speed_a/b/k and leave them as they are"
+    )
     cal.add_argument("--strides", type=integer(ge=1, le=10_000), default=20, help="with --record: strides to record")
     cal.add_argument("--settle", type=integer(ge=0, le=999), default=3, help="with --record: strides skipped first (the estimate settles)")
     cal.add_argument("--timeout", type=number(gt=0, le=86_400), default=120.0, help="with --record: s to wait for the strides")

@@ -137,3 +137,34 @@ def test_route_argument():
     assert p.parse_args(["sim", "--route"]).route == "800m"  # bare: the 800 m route as before
     assert p.parse_args(["sim", "--route", "park", "--seed", "3"]).route == "park"
     assert p.parse_args(["sim"]).route is None
+
+
+@pytest.mark.slow
+def test_the_walk_is_drawn_as_a_png(walk, tmp_path):
+    from exo_bench.outdoor_plot import draw_walk
+
+    cols, walker, _, _ = walk
+    path = draw_walk(cols, walker.route.describe(), tmp_path / "walk.png")
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000  # three panels drawn, not an empty canvas
+
+
+def test_hilltown_has_slopes_curbs_and_stops():
+    r = named_route("hilltown", 4242)
+    walks = [m for m in r.moments if type(m).__name__ == "Walk"]
+    assert any(w.slope > 0.02 for w in walks) and any(w.slope < -0.02 for w in walks)
+    kinds = {type(m).__name__ for m in r.moments}
+    assert {"Curb", "Stand", "Stumble"} <= kinds and 500 < r.length_m < 1000
+
+
+def test_bench_outdoor_refuses_an_unknown_route(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exo = str(Path(sys.executable).with_name("exo"))
+    res = subprocess.run(
+        [exo, "bench", "outdoor", "--routes", "park,nowhere", "--out", str(tmp_path / "b")], capture_output=True, text=True, timeout=120
+    )
+    assert res.returncode == 2 and "argument --routes: unknown route(s) nowhere" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "b").exists()

@@ -13,8 +13,11 @@ flexion velocity]``, the mean hip angle ``hip_flat_mean_rad`` and the range's li
 ``range = r0 + r1 v`` (``range_at_rest_rad``, ``range_per_mps_rad``); from the rows on a grade
 (if any): the mean angle's rise per unit grade (``slope_mean_rad_per_grade``, least squares
 through zero) and the flat model's over-reading per unit grade uphill and downhill
-(``slope_speed_up``/``down``: the mean of ``(v_flat / v - 1) / |grade|``). Refused, with the
-reason, with flat rows at fewer than three speeds or fewer rows than eight per weight.
+(``slope_speed_up``/``down``: the mean of ``(v_flat / v - 1) / |grade|``). Rows that are not
+steady walking (a cycle more than ``STEADY`` from its speed and grade's median: getting up to
+the belt's speed, stepping off, a stumble) are left out first, for the speed model's pairs
+too. Refused, with the reason, with flat rows at fewer than three speeds or fewer rows than
+eight per weight.
 """
 
 from __future__ import annotations
@@ -35,6 +38,21 @@ if TYPE_CHECKING:
 
 HEADER = "cycle_time_s,speed_mps,range_rad,peak_flexion_velocity_rad_s,mean_rad,grade"
 FLAT = 0.005  # |grade| below this is flat ground
+STEADY = 0.10  # a row whose cycle is further than this from its speed and grade's median is not steady walking
+
+
+def steady_rows(rows: Sequence[Row]) -> list[Row]:
+    """The rows of steady walking: each (speed, grade)'s rows whose cycle time lies within
+    ``STEADY`` of that group's median. A recording holds the strides of getting up to the
+    belt's speed, of stepping off it, a stumble: not the wearer's walking at that speed."""
+    groups: dict[tuple[float, float], list[Row]] = {}
+    for r in rows:
+        groups.setdefault((round(r[1], 3), round(r[5], 3)), []).append(r)
+    out: list[Row] = []
+    for g in groups.values():
+        med = float(np.median([r[0] for r in g]))
+        out += [r for r in g if abs(r[0] - med) <= STEADY * med]
+    return out
 Row = tuple[float, float, float, float, float, float]
 
 
@@ -90,7 +108,7 @@ def flat_pairs(text: str, where: str = "rows") -> list[tuple[float, float]]:
         rows = read_rows(text, where)
     except CalibrationRefused:
         return []
-    return [(r[0], r[1]) for r in rows if abs(r[5]) < FLAT]
+    return [(r[0], r[1]) for r in steady_rows(rows) if abs(r[5]) < FLAT]
 
 
 @dataclass(frozen=True)
@@ -103,6 +121,7 @@ class FusionFit:
     range_line: tuple[float, float]  # (r0 rad, r1 rad per m/s): range = r0 + r1 v on flat ground
     n_flat: int
     n_slope: int
+    n_dropped: int  # rows not of steady walking (:func:`steady_rows`)
     rmse_mps: float  # flat rows, one row's model against the treadmill's speed
     rmse_cadence_mps: float  # the same rows by the paper's model alone
 
@@ -129,7 +148,8 @@ class FusionFit:
 
 def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
     """The fused model's weights and slope figures from ``rows`` with the speed model ``a, b, k``."""
-    arr = np.array(rows, dtype=float).reshape(-1, 6)
+    kept = steady_rows(rows)
+    arr = np.array(kept, dtype=float).reshape(-1, 6)
     flat = arr[np.abs(arr[:, 5]) < FLAT]
     speeds = sorted({round(float(v), 3) for v in flat[:, 1]})
     if len(speeds) < 3:
@@ -160,6 +180,7 @@ def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
         (float(r0), float(r1)),
         len(flat),
         len(sl),
+        len(rows) - len(kept),
         float(np.sqrt(np.mean(res**2))),
         float(np.sqrt(np.mean((v_t - flat[:, 1]) ** 2))),
     )
@@ -169,7 +190,8 @@ def report_fusion(f: FusionFit) -> str:
     """The fit in words."""
     w0, wt, wr, wp = f.weights
     lines = [
-        f"fused speed model from {f.n_flat} flat-ground rows and {f.n_slope} on a grade:",
+        f"fused speed model from {f.n_flat} flat-ground rows and {f.n_slope} on a grade"
+        f" ({f.n_dropped} rows left out: their cycle was more than {STEADY:.0%} from their speed's median):",
         f"  v_flat = {w0:+.4f} + {wt:.4f} (A exp(K T) + B) + {wr:+.4f} range + {wp:+.4f} peak flexion velocity",
         f"  one cycle's RMSE {f.rmse_mps:.4f} m/s (the paper's model alone {f.rmse_cadence_mps:.4f} m/s)",
         f"  flat-ground mean hip angle {f.hip_flat_mean_rad:.4f} rad; hip range {f.range_line[0]:.4f} + {f.range_line[1]:.4f} v rad",
