@@ -254,6 +254,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--realtime-s", type=float, default=60.0)
     ap.add_argument("--floor-s", type=float, default=30.0, help="seconds of the machine-floor loop")
     ap.add_argument("--treadmill-s", type=float, default=40.0)
+    ap.add_argument("--set", action="append", default=[], help="override a setting, e.g. gait.speed_estimator=fused")
     ap.add_argument("--route-m", type=float, default=800.0)
     ap.add_argument("--follow-tol", type=float, default=0.05, help="m/s")
     ap.add_argument("--out", type=Path, default=Path("runs/bench"))
@@ -289,7 +290,9 @@ def bench_config(args: argparse.Namespace) -> tuple[ExoConfig, set[int] | None]:
         d["control"]["fit_thread"] = args.fit_thread
     if args.rate_hz is not None:
         d["control"]["rate_hz"] = args.rate_hz
-    return build(ExoConfig, d), motors_cpus
+    from exo_bench.outdoor import _apply_sets
+
+    return _apply_sets(build(ExoConfig, d), args.set), motors_cpus
 
 
 def report_realtime(cfg: ExoConfig, table: ProfileTable, args: argparse.Namespace, motors_cpus: set[int] | None) -> dict:

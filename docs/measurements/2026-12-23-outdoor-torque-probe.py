@@ -1,0 +1,47 @@
+"""Treadmill tracking with one setting changed at a time (issue 33's torque figures).
+
+    python docs/measurements/2026-12-23-outdoor-torque-probe.py SPEED [VARIANT ...]
+
+Each variant walks the simulated treadmill at SPEED m/s for 25 s (simulated time) and prints
+the run's figures (estimate vs desired, true vs desired, Nm RMS). ``ndob_x`` was 0.1 when these
+ran; ``default`` is the shipped config of the tree it runs in.
+"""
+
+import sys
+
+from exo_bench.control import treadmill_run
+from exo_daemon.control.table_file import load_profile_table
+from exo_daemon.settings import ExoConfig, load_exo_config
+from exo_protocol.config_loader import build, to_dict
+
+VARIANTS: dict[str, dict[str, float]] = {
+    "default": {},
+    "no_current_lag": {"simulation.current_lag_s": 0.0},
+    "no_vel_noise": {"simulation.velocity_noise": 0.0},
+    "no_rate_limit": {"actuator.rate_limit_nm_s": 1e4, "actuator.release_rate_nm_s": 1e4},
+    "ndob_x_0.2": {"control.ndob_x": 0.2},
+    "ndob_x_0.1": {"control.ndob_x": 0.1},
+    "ndob_x_0.05": {"control.ndob_x": 0.05},
+    "ndob_x_0.03": {"control.ndob_x": 0.03},
+    "ndob_x_0.02": {"control.ndob_x": 0.02},
+    "x05_lead3": {"control.ndob_x": 0.05, "control.stride_lead_s": 0.003},
+    "x05_lead1": {"control.ndob_x": 0.05, "control.stride_lead_s": 0.001},
+    "x05_lg1": {"control.ndob_x": 0.05, "control.learning_gain": 0.8},
+    "x05_damp3": {"control.ndob_x": 0.05, "simulation.strap_damping": 3.0},
+}
+
+
+def main() -> None:
+    base, table = load_exo_config(), load_profile_table()
+    speed = float(sys.argv[1])
+    for name in sys.argv[2:] or list(VARIANTS):
+        d = to_dict(base)
+        for key, val in VARIANTS[name].items():
+            section, field = key.split(".")
+            d[section][field] = val
+        f = treadmill_run(build(ExoConfig, d), table, speed, 25.0)
+        print(name, {k: round(x, 4) for k, x in f.items() if isinstance(x, float)}, flush=True)
+
+
+if __name__ == "__main__":
+    main()
