@@ -20,6 +20,13 @@ walker's truth beside the daemon's samples:
   command step in one tick (Nm) and rate (Nm/s), the largest step of the desired torque,
   and the ticks where the limiter's rate bound acted; steady strides' largest step beside;
 * **resume**: strides after each start until assistance is whole (share 1), and until any.
+
+Each walk is also drawn (:mod:`exo_bench.outdoor_plot`: true and estimated speed, the
+assistance's share, true minus desired torque, over the distance) as
+``bench_outdoor_<route>_<seed>.png`` beside ``bench_outdoor.json`` (``--no-plot``: not).
+``--jobs N`` walks N at once, one process each; every walk prints its progress each
+``--progress-s`` simulated seconds. ``--calibration-rows FILE`` walks the simulated treadmill
+instead (:data:`CALIBRATION_WALKS`) and writes the fused speed model's calibration rows.
 """
 
 from __future__ import annotations
@@ -407,7 +414,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"settings: speed_estimator {g.speed_estimator}, walking_gate {g.walking_gate}, resume_strides {g.resume_strides},"
         f" stop_after_cycles {g.stop_after_cycles}, still_s {g.still_s}, stop_fade_s {g.stop_fade_s}, stop_bound_s {g.stop_bound_s},"
-        f" phase_correction_cycles {g.phase_correction_cycles}" + (f"; --set {' '.join(args.set)}" if args.set else "")
+        f" phase_correction_cycles {g.phase_correction_cycles}, ndob_x {cfg.control.ndob_x}"
+        + (f"; --set {' '.join(args.set)}" if args.set else "")
     )
     report: dict[str, Any] = {"settings": args.set, "routes": {}}
     args.out.mkdir(parents=True, exist_ok=True)
