@@ -72,6 +72,7 @@ def test_filter_follows_a_change_of_pace_and_ignores_an_outlier():
 
 def test_slope_correction_and_consistency():
     g = replace(G, hip_flat_mean_rad=0.05, slope_mean_rad_per_grade=1.2, slope_speed_up=2.5, slope_speed_down=1.5)
+    g = replace(g, fusion_bias_mps=0.0, fusion_cadence=1.0, fusion_range_mps_rad=0.0, fusion_swing_m_rad=0.0)  # the paper's model
     ct_up = cycle_from_speed(1.0 * (1 + 2.5 * 0.08), g.speed_a, g.speed_b, g.speed_k)  # 1 m/s at 8 %: the cadence of 1.2 m/s
     up = StrideFeatures(ct_up, 0.8, 1.8, 0.05 + 1.2 * 0.08, True)
     assert abs(grade_from_mean(up.mean_rad, 0.05, 1.2) - 0.08) < 1e-9
