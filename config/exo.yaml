@@ -35,7 +35,7 @@ control:
   fit_thread: true        # real time: stride fits' numpy part in a helper thread, applied by a later tick; false = in the tick
   kp: 1.0                 # paper 0.5 (see README: measured choice)
   kd: 0.0                 # paper 0.005 s
-  ndob_x: 0.03            # paper 0.3 (faster observer: less lag; 0.1 tracks 0.079 Nm at 1.4 m/s, 0.03 0.063)
+  ndob_x: 0.07            # paper 0.3 (faster observer, less lag: 0.069 Nm at 1.4 m/s vs 0.078 at 0.1; 0.05 and below step past the limiter in a stumble)
   ndob_velocity: stride   # stride: NDOB velocity = stride model + 8 Hz low-pass of the rest | measured (paper)
   ndob_residual_cutoff_hz: 8
   learning_gain: 0.5      # stride-to-stride learning of the repeating torque error; 0 = off (paper)

@@ -111,7 +111,7 @@ class ControlSettings:
     )
     kp: float = setting(1.0, ge=0, doc="on the torque error (paper 0.5)")
     kd: float = setting(0.0, ge=0, doc="s, on the torque-error rate (paper 0.005)")
-    ndob_x: float = setting(0.03, gt=0, doc="X of the NDOB (paper 0.3)")
+    ndob_x: float = setting(0.07, gt=0, doc="X of the NDOB (paper 0.3)")
     acceleration_feedforward: str = setting(
         "stride",
         choices=("none", "encoder", "stride"),

@@ -16,7 +16,7 @@ The law (paper eq. 29) is ``u = Kp e + Kd edot + M qddot + C qdot + G(q) + tau_d
   (:mod:`exo_daemon.gait.stride_learning`, ``learning_gain: 0.5``; 0 turns it off).
 
 Gains: ``kp: 1`` (the paper's 0.5 tracks worse; 1.5 and above ring with the strap's
-resonance), ``kd: 0``, ``ndob_x: 0.03`` (the paper's 0.3 lags 4.7 ms, 0.1 1.6 ms). The paper's literal
+resonance), ``kd: 0``, ``ndob_x: 0.07`` (the paper's 0.3 lags 4.7 ms, 0.07 1.1 ms). The paper's literal
 form is ``kp: 0.5, kd: 0.005, ndob_x: 0.3, acceleration_feedforward: encoder,
 ndob_velocity: measured, learning_gain: 0``.
 
