@@ -35,7 +35,7 @@ control:
   fit_thread: true        # real time: stride fits' numpy part in a helper thread, applied by a later tick; false = in the tick
   kp: 1.0                 # paper 0.5 (see README: measured choice)
   kd: 0.0                 # paper 0.005 s
-  ndob_x: 0.1             # paper 0.3 (faster observer: less lag, measured better)
+  ndob_x: 0.07            # paper 0.3 (faster observer, less lag: 0.069 Nm at 1.4 m/s vs 0.078 at 0.1; 0.05 and below step past the limiter in a stumble)
   ndob_velocity: stride   # stride: NDOB velocity = stride model + 8 Hz low-pass of the rest | measured (paper)
   ndob_residual_cutoff_hz: 8
   learning_gain: 0.5      # stride-to-stride learning of the repeating torque error; 0 = off (paper)
@@ -97,7 +97,24 @@ gait:
   stop_bound_s: 1.0       # command zero at most this long after the last gait event
   irregular_stride_pct: 15.0  # a cycle this far from the recent median is irregular (kept out of the models)
   phase_correction_cycles: 0.25   # share of a cycle over which a phase jump is taken out; 0 = jumps (paper)
-  speed_estimator: cadence    # cadence = eq. 24 on the averaged cycle time (paper) | stride
+  speed_estimator: cadence    # cadence = eq. 24 on the averaged cycle time (paper) | stride | fused
+  # fused (exo_daemon.gait.speed_fusion): v = w0 + wT (A exp(K T) + B) + wR range + wP peak flexion velocity,
+  # per cycle ending at each crossing of the reference (4 per stride), through a Kalman filter on speed and rate.
+  # The weights and the slope's figures: `exo daemon calibrate` on a treadmill recording (--grade for slopes).
+  fusion_bias_mps: -0.0195    # w0, m/s
+  fusion_cadence: 0.5627      # wT
+  fusion_range_mps_rad: 0.0805  # wR, m/s per rad of hip range
+  fusion_swing_m_rad: 0.2314  # wP, m/s per rad/s of peak flexion velocity
+  range_at_rest_rad: 0.4337   # r0 in the wearer's hip range = r0 + r1 v
+  range_per_mps_rad: 0.3079   # r1, rad per m/s (0 = no consistency test)
+  fusion_consistency_mps: 0.25    # a cycle whose cadence and range speeds differ more is irregular (curb, stumble)
+  speed_accel_mps2: 0.3       # how quickly the estimate's rate may change (white jerk, m/s^2 per sqrt(s))
+  speed_obs_sd_mps: 0.05      # one cycle's observation, standard deviation
+  slope_correction: true      # take the grade the mean hip angle shows out of the speed (fused)
+  hip_flat_mean_rad: 0.0409   # the wearer's mean hip angle on flat ground
+  slope_mean_rad_per_grade: 1.2001  # its rise per unit grade (rise / run) uphill; 0 = slopes not seen
+  slope_speed_up: 2.5505      # the flat model's fractional over-reading per unit grade, uphill
+  slope_speed_down: 0.6981    # and downhill
 
 simulation:
   strap_stiffness: 200.0

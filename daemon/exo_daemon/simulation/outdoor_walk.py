@@ -137,7 +137,7 @@ class Route(SpeedSchedule):
         return f"{self.name} (seed {self.seed}, {self.length_m:.0f} m; " + ", ".join(f"{n} {k}" for k, n in kinds.items()) + ")"
 
 
-ROUTES = ("park", "town", "hill", "test")
+ROUTES = ("park", "town", "hill", "test", "hilltown")
 
 
 def named_route(name: str, seed: int = 0) -> Route:
@@ -149,7 +149,10 @@ def named_route(name: str, seed: int = 0) -> Route:
       curb up), corners (sharp turns), changes of pace, a stumble;
     * ``hill``: ~600 m: flat approach, 150-200 m up at 5-9 %, a rest at the top, down
       again at 5-9 %, flat home;
-    * ``test``: ~45 m for the tests: start, walk, stumble, curb, stand, walk, sit, walk.
+    * ``test``: ~45 m for the tests: start, walk, stumble, curb, stand, walk, sit, walk;
+    * ``hilltown``: ~600 m of streets on a hillside: blocks up or down at 3-8 % with changes
+      of pace, crossings on the flat between them (stop, wait, curb down, cross, curb up),
+      a corner on a slope, a stumble on the way down.
     """
     if name not in ROUTES:
         raise ValueError(f"unknown route {name!r}: one of {', '.join(ROUTES)}")
@@ -193,6 +196,21 @@ def named_route(name: str, seed: int = 0) -> Route:
         m.append(Stand(float(u(20, 45))))
         walk(u(150, 200), u(0.95, 1.15), slope=down)
         walk(u(80, 120), u(1.0, 1.3))
+    elif name == "hilltown":
+        grades = [u(0.03, 0.08), u(0.03, 0.08), -u(0.03, 0.08), -u(0.03, 0.08)]
+        for i, gr in enumerate(grades):
+            walk(u(20, 40), u(1.0, 1.3))  # the flat by the crossing
+            walk(u(50, 90), u(0.8, 1.0) if gr > 0 else u(1.0, 1.25), slope=gr)
+            walk(u(8, 12), u(0.8, 1.0), slope=gr, turn=float(rng.choice([-1, 1])) * u(0.1, 0.25))  # a corner on the slope
+            walk(u(30, 60), u(0.85, 1.05) if gr > 0 else u(1.0, 1.3), slope=gr)
+            if i == 2:
+                m.append(Stumble(longer=bool(rng.integers(2)), amount=float(u(0.3, 0.5))))
+            walk(u(10, 20), u(1.0, 1.2))
+            m.append(Stand(float(u(5, 30))))
+            m.append(Curb(up=False))
+            walk(u(8, 14), u(1.1, 1.4))
+            m.append(Curb(up=True))
+        walk(u(30, 50), u(0.9, 1.2))
     elif name == "test":
         walk(14, 1.0)
         m.append(Stumble(longer=True, amount=0.4))
@@ -204,6 +222,13 @@ def named_route(name: str, seed: int = 0) -> Route:
         m.append(Sit(6.0))
         walk(10, 1.2)
     return Route(name, seed, tuple(m))
+
+
+def treadmill_route(speed_mps: float, grade: float, seconds: float, seed: int = 0) -> Route:
+    """A treadmill at ``speed_mps`` and ``grade`` (rise / run, + uphill) for ``seconds`` after
+    3 s standing, walked by the route walker (its stride-to-stride variability and slope
+    model): what a wearer's calibration recording on an inclinable treadmill sees."""
+    return Route("treadmill", seed, (Stand(3.0), Walk(speed_mps * seconds, speed_mps, grade, 0.0, START_ACCEL)))
 
 
 def _smoothstep(x: float) -> float:
@@ -295,6 +320,7 @@ class RouteWalker:
         self._shift = (0.0, 0.0)  # (amplitude rad, frequency Hz) of weight shifting
         self._q = {"left": OFFSET, "right": OFFSET}
         self._qd = {"left": 0.0, "right": 0.0}
+        self._a_dt, self._a = math.nan, 0.0  # step (s) and weight of the smoothing lags
         self._next_moment()
 
     # --- moments ------------------------------------------------------------------------
@@ -465,7 +491,9 @@ class RouteWalker:
     def _update_thighs(self, dt: float) -> None:
         t = self.t
         env = self._envelope()
-        a = 1.0 - math.exp(-dt / SMOOTH_S) if dt > 0 else 0.0
+        if dt != self._a_dt:  # the lag's weight, recomputed only when the step changes
+            self._a_dt, self._a = dt, (1.0 - math.exp(-dt / SMOOTH_S) if dt > 0 else 0.0)
+        a = self._a
         delta = self._delta.step(a)
         shift_amp, shift_f = self._shift
         shift = 0.0
@@ -477,14 +505,17 @@ class RouteWalker:
         elif self.activity == "stand":  # the route's end: standing for good, shifting weight
             ramp = _smoothstep((t - self._seg_start_t) / 1.5)
             shift = ramp * shift_amp * math.sin(2.0 * math.pi * shift_f * (t - self._seg_start_t))
-        self._bumps = [b for b in self._bumps if t < b.t0 + b.dur]
+        if self._bumps:
+            self._bumps = [b for b in self._bumps if t < b.t0 + b.dur]
+        bumps = self._bumps
         for leg, sign in (("left", 1.0), ("right", -1.0)):
             amp = self._amp[leg].step(a)
             off = self._off[leg].step(a)
             phi = self.phase if leg == "left" else (self.phase - 50.0 - delta) % 100.0
             th = 2.0 * math.pi * phi / 100.0
             q = off + self._sit + sign * shift + env * amp * (math.cos(th) + 0.15 * math.sin(2.0 * th))
-            q += sum(b.at(t) for b in self._bumps if b.leg == leg)
+            if bumps:
+                q += sum(b.at(t) for b in bumps if b.leg == leg)
             self._qd[leg] = (q - self._q[leg]) / dt if dt > 0 else 0.0
             self._q[leg] = q
 
