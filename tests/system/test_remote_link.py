@@ -13,10 +13,11 @@ from tests.helpers import EXO
 @pytest.mark.slow
 def test_over_a_saturated_thin_link_the_estop_is_answered_and_an_outage_and_a_router_restart_are_survived(tmp_path):
     """The viewer asks for the full-rate stream, more than the 256 kbit/s uplink carries: the
-    e-stop is still answered and its FAULT still reaches the viewer (status and replies go
-    ahead of telemetry). Then the link is cut for 6 s: the exo walks on with nobody hearing
-    it, the viewer sees it gone (its liveliness token), and status flows again once the link is
-    back, with nothing restarted. Last the router itself restarts: status flows again with
+    e-stop is still answered within its query's 10 s and its FAULT still reaches the viewer,
+    though both wait in the link's queue (the remote stream is what keeps them quick). Then
+    the link is cut for 6 s: the exo walks on with nobody hearing it, the viewer sees it gone
+    (its liveliness token), and status flows again once the link is back, with nothing
+    restarted. Last the router itself restarts: status flows again with
     neither the exo nor the viewer restarted."""
     out = tmp_path / "remote.json"
     cmd = [
