@@ -229,13 +229,13 @@ class LinkEmulator:
             if wait > 0:
                 await asyncio.sleep(wait)
             await self._async_open.wait()  # cut while it was on its way: held until the link is back
+            if direction == "up":  # counted as it is handed on (the far side may read it at once)
+                self.bytes_up += len(data)
+            else:
+                self.bytes_down += len(data)
             try:
                 writer.write(data)
                 await writer.drain()
             except (ConnectionError, RuntimeError):
                 return
-            if direction == "up":
-                self.bytes_up += len(data)
-            else:
-                self.bytes_down += len(data)
             room.release()

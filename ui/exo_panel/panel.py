@@ -338,16 +338,22 @@ class Panel:
         if not ok:
             return "Reset refused", False, why
         said = reply_text(reply)
+        # A status built just before the reset can arrive just after its reply: wait for one
+        # that reports the state the reply names (or, failing that, take the latest heard).
+        want = getattr(reply, "detail", {}).get("state")
         end = time.monotonic() + RESET_STATUS_S
         while True:  # the daemon publishes its status 5 times a second
             with self.data.lock:
                 heard = self.data.latest.get("status")
-            if heard is not None and heard.at > replied:
+            fresh = heard if heard is not None and heard.at > replied else None
+            if fresh is not None and (want is None or getattr(fresh.msg, "state", None) == want):
                 break
             if time.monotonic() > end:
+                if fresh is not None:
+                    break
                 return "Reset", True, f"{said or 'the daemon accepted the reset'}; no status from it since to confirm the state"
             time.sleep(0.05)
-        st = heard.msg
+        st = fresh.msg
         assert isinstance(st, wire.Status)
         if st.state == "fault":
             stays = "; ".join(st.faults) or "no reason given"
