@@ -24,7 +24,7 @@ def make_certs(d: Path) -> None:
 
     run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2",
         "-subj", "/CN=exo-test-ca")  # fmt: skip
-    for n in ("router", "exo1", "laptop", "observer"):
+    for n in ("router", "exo1", "laptop", "observer", "far-observer"):
         run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{n}-key.pem", "-out", f"{n}.csr", "-subj", f"/CN={n}")
         (d / f"{n}.ext").write_text(
             "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
@@ -38,7 +38,7 @@ def make_certs(d: Path) -> None:
 def router(tmp_path_factory):
     d = tmp_path_factory.mktemp("tls")
     make_certs(d)
-    (d / "cred.txt").write_text("exo1:pw-exo\nlaptop:pw-laptop\nobserver:pw-obs\n")
+    (d / "cred.txt").write_text("exo1:pw-exo\nlaptop:pw-laptop\nobserver:pw-obs\nfar-observer:pw-far\n")
     port = free_port()
     conf = zenoh.Config.from_file(str(ROOT / "config" / "zenoh-router.json5"))
     conf.insert_json5("listen/endpoints", json.dumps([f"tls/localhost:{port}"]))
@@ -99,7 +99,7 @@ def test_only_the_laptop_commands_everyone_observes(router):
             s.close()
 
 
-PASSWORDS = {"exo1": "pw-exo", "laptop": "pw-laptop", "observer": "pw-obs"}
+PASSWORDS = {"exo1": "pw-exo", "laptop": "pw-laptop", "observer": "pw-obs", "far-observer": "pw-far"}
 
 
 def _commands_through(session: zenoh.Session, k: wire.KeyExprs) -> list[str]:
@@ -147,6 +147,43 @@ def test_every_certificate_and_username_that_do_not_belong_together_get_nothing_
         for q in served:
             q.undeclare()
         laptop.close()
+        exo.close()
+
+
+@pytest.mark.slow
+def test_a_far_observer_gets_the_remote_stream_and_status_but_not_the_full_stream(router):
+    """The far-observer identity: what a viewer across a thin link needs, never the full-rate
+    telemetry (not even through a wildcard subscription), and no command."""
+    d, port = router
+    k = wire.keys("exo1")
+    exo = client(d, port, "exo1", "pw-exo")
+    far = client(d, port, "far-observer", "pw-far")
+    served = exo.declare_queryable(k.estop, lambda q: q.reply(q.key_expr, wire.ok_reply()))
+    try:
+        keys = {"full": k.telemetry, "remote": k.remote_telemetry, "status": k.status, "table": k.table_state}
+        pubs = {name: exo.declare_publisher(key) for name, key in keys.items()}
+        seen: dict[str, list] = {name: [] for name in keys}
+        wild: list[str] = []
+        subs = [far.declare_subscriber(key, lambda s, name=name: seen[name].append(s)) for name, key in keys.items()]
+        subs.append(far.declare_subscriber("exo/**", lambda s: wild.append(str(s.key_expr))))
+        time.sleep(1.0)
+        deadline = time.monotonic() + 5
+        while not (seen["remote"] and seen["status"] and seen["table"]) and time.monotonic() < deadline:
+            for pub in pubs.values():
+                pub.put(b"sample")
+            time.sleep(0.2)
+        for pub in pubs.values():  # the full stream has had as many chances as the rest
+            pub.put(b"sample")
+        time.sleep(0.5)
+        assert seen["remote"] and seen["status"] and seen["table"], {n: len(v) for n, v in seen.items()}
+        assert not seen["full"], "a far observer must not receive the full-rate telemetry"
+        assert k.telemetry not in wild, "not through exo/** either"
+        assert not [r for r in far.get(k.estop, timeout=2) if r.ok is not None], "a far observer may not e-stop"
+        for sub in subs:
+            sub.undeclare()
+    finally:
+        served.undeclare()
+        far.close()
         exo.close()
 
 
