@@ -118,10 +118,18 @@ class PanelData:
     def __init__(self, window_rows: int) -> None:
         self.lock = threading.Lock()
         self.window_rows = window_rows
+        self.changed = threading.Event()  # set on every change: the refresh pushes as data arrives
+        self.version = 0  # bumps on every change
+        self.telemetry_version = 0  # bumps on every telemetry batch (and when another exo is opened)
+        self.forget()
+
+    def forget(self) -> None:
+        """Everything heard so far, gone (another exo is opened); call with ``lock`` held. The
+        version goes on counting, so a refresh sees the change."""
         self.batches: deque[np.ndarray] = deque()
         self.n_rows = 0
         self.telemetry_at: float | None = None
-        self.telemetry_version = 0
+        self.telemetry_version += 1  # the plots are redrawn, empty
         self.latest: dict[str, Heard] = {}
         self.exo = Presence()
         self.service = Presence()
@@ -130,8 +138,7 @@ class PanelData:
         self.event: str | None = None  # the daemon's latest event, and when this panel first heard it
         self.event_at: float | None = None
         self.samples_received = 0
-        self.version = 0  # bumps on every change
-        self.changed = threading.Event()  # set on every change: the refresh pushes as data arrives
+        self.bump()
 
     # Short names the tests and the actions read (under ``lock``).
     @property

@@ -24,6 +24,7 @@ wearer, many screens).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -42,6 +43,7 @@ from exo_panel.situation import Situation, judge
 from exo_panel.stream import choose_stream
 from exo_panel.view import View
 from exo_protocol import wire
+from exo_protocol.fleet import Fleet
 from exo_protocol.zenoh_guard import subscriber
 from exo_protocol.zenoh_session import NoAnswer, ask, close_session, open_zenoh, set_up_or_close
 
@@ -84,13 +86,17 @@ class Panel:
         self.stream = choose_stream(settings.stream, settings.connect)  # full or remote
         rows = int(settings.window_s * 400) + 10  # telemetry is at most a few hundred samples/s
         self.data = PanelData(rows)
+        self.fleet = Fleet()  # every exo this panel hears of (the Group tab)
         self.session: zenoh.Session | None = None
-        self._decl: list = []
+        self._decl: list = []  # the opened exo's subscriptions
+        self._fleet_decl: list = []
+        self._generation = 0  # bumps when another exo is opened: late samples of the last one are dropped
+        self._device_lock = threading.RLock()  # a refresh never draws half of one exo and half of another
         self.servers: list[viser.ViserServer] = []
         self.views: list[View] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._click_lock = threading.Lock()
+        self._click_lock = threading.RLock()  # a click's action may open another exo (which takes it too)
         self.updates = 0  # refreshes that pushed new telemetry to the browsers (for the benchmark)
         self.first_update_at: float | None = None  # time.monotonic() of the first
         self.refresh_s: deque[float] = deque(maxlen=2000)
@@ -106,20 +112,9 @@ class Panel:
 
     def _set_up(self) -> None:
         """Subscriptions, then the viser servers (and their views)."""
-        z = self.session
-        assert z is not None  # opened by start()
-        k = self.keys
-        tel = k.telemetry if self.stream == "full" else k.remote_telemetry
-        self._decl = [
-            z.declare_subscriber(tel, subscriber(self._on_telemetry, log, "telemetry")),
-            z.declare_subscriber(k.status, subscriber(self._on_latest("status", wire.Status), log, "status")),
-            z.declare_subscriber(k.table_state, subscriber(self._on_latest("table", wire.Table), log, "table")),
-            z.declare_subscriber(k.session_state, subscriber(self._on_latest("session", wire.SessionState), log, "session/state")),
-            z.declare_subscriber(k.protocol_state, subscriber(self._on_latest("protocol", wire.ProtocolState), log, "study/protocol")),
-            z.declare_subscriber(k.heart_rate, subscriber(self._on_latest("heart", wire.HeartRate), log, "hr")),
-            z.liveliness().declare_subscriber(k.alive, self._on_presence("exo"), history=True),
-            z.liveliness().declare_subscriber(k.laptop_alive, self._on_presence("service"), history=True),
-        ]
+        assert self.session is not None  # opened by start()
+        self._fleet_decl = self.fleet.listen(self.session)
+        self._decl = self._subscribe()
         self.servers.append(self._server(self.s.port))
         self.views.append(View(self.servers[0], self.s, actions=self))
         if self.s.observer_port is not None:
@@ -134,6 +129,61 @@ class Panel:
             raise PortBusy(f"port {port} is busy (viser would have used {got}); choose another with --port/--observer-port")
         return server
 
+    def _subscribe(self) -> list:
+        """The opened exo's subscriptions (``self.keys``), each dropping what arrives for an exo
+        opened before (a sample already on its way when the subscription is undeclared)."""
+        z = self.session
+        assert z is not None
+        k, gen = self.keys, self._generation
+        tel = k.telemetry if self.stream == "full" else k.remote_telemetry
+
+        def now(handler: Callable) -> Callable:
+            def guarded(arg: object) -> None:
+                if self._generation == gen:
+                    handler(arg)
+
+            return guarded
+
+        return [
+            z.declare_subscriber(tel, subscriber(now(self._on_telemetry), log, "telemetry")),
+            z.declare_subscriber(k.status, subscriber(now(self._on_latest("status", wire.Status)), log, "status")),
+            z.declare_subscriber(k.table_state, subscriber(now(self._on_latest("table", wire.Table)), log, "table")),
+            z.declare_subscriber(k.session_state, subscriber(now(self._on_latest("session", wire.SessionState)), log, "session/state")),
+            z.declare_subscriber(k.protocol_state, subscriber(now(self._on_latest("protocol", wire.ProtocolState)), log, "study/protocol")),
+            z.declare_subscriber(k.heart_rate, subscriber(now(self._on_latest("heart", wire.HeartRate)), log, "hr")),
+            z.liveliness().declare_subscriber(k.alive, now(self._on_presence("exo")), history=True),
+            z.liveliness().declare_subscriber(k.laptop_alive, now(self._on_presence("service")), history=True),
+        ]
+
+    def open_exo(self, device_id: str) -> str:
+        """Show (and, on the experimenter's server, command) exo ``device_id`` from now on: its
+        subscriptions replace the last exo's, everything heard of that one is forgotten, and
+        every view names the new one. ValueError when ``device_id`` cannot be an exo's id.
+        What happened, in words."""
+        if why := wire.device_id_problem(device_id):
+            raise ValueError(f"exo id {device_id!r}: {why}")
+        with self._click_lock, self._device_lock:  # the order a click takes them in
+            was = self.s.device_id
+            if device_id == was:
+                return f"{device_id} is already open"
+            if self.session is None:
+                raise RuntimeError("the panel is closing")
+            self._generation += 1
+            for d in self._decl:
+                try:
+                    d.undeclare()
+                except Exception:  # noqa: BLE001 - a declaration the session already dropped
+                    log.debug("undeclare failed", exc_info=True)
+            self.s = dataclasses.replace(self.s, device_id=device_id)
+            self.keys = wire.keys(device_id)
+            with self.data.lock:
+                self.data.forget()
+            self._decl = self._subscribe()
+            for v in self.views:
+                v.opened(device_id)
+        log.info("opened exo %s (was %s)", device_id, was)
+        return f"Opened {device_id}: the panel shows it, and its e-stop and buttons act on it ({was} is no longer shown)"
+
     @property
     def urls(self) -> list[str]:
         return [f"http://{self.s.host}:{srv.get_port()}" for srv in self.servers]
@@ -144,7 +194,7 @@ class Panel:
             self._thread.join(timeout=2)
         for srv in self.servers:
             srv.stop()
-        close_session(self.session, self._decl)
+        close_session(self.session, self._decl + self._fleet_decl)
         self.session = None
 
     def __enter__(self) -> Panel:
@@ -215,32 +265,42 @@ class Panel:
             if early > 0 and self._stop.wait(early):
                 break
             self.data.changed.clear()  # what arrives from here on is pushed next time
-            with self.data.lock:
-                version = self.data.version
-                snap = self.data.snapshot(time.monotonic())
-            if version == seen and snap.now - last_tick < TICK_S:
-                continue
-            seen, last_tick = version, snap.now
-            new_rows = snap.telemetry_version != seen_tel
-            if new_rows:
-                seen_tel = snap.telemetry_version
-                last_push = snap.now
-                arr = join_batches(list(snap.batches), self.data.window_rows)  # joined outside the lock
-                if len(arr):
-                    arr = thin_rows(arr[arr[:, COL["t"]] >= arr[-1, COL["t"]] - self.s.window_s], self.s.plot_points)
-            sit = judge(snap, self.s.device_id)
-            self.situation = sit
-            c0 = time.process_time()
-            for v in self.views:
-                try:
-                    v.refresh(snap, sit, arr, new_rows)
-                except Exception:
-                    log.exception("panel refresh failed")
-            if new_rows:
-                self.refresh_s.append(time.process_time() - c0)
-                self.updates += 1
-                if self.first_update_at is None:
-                    self.first_update_at = last_push
+            with self._device_lock:
+                seen, seen_tel, last_tick, last_push, arr = self._refresh_once(seen, seen_tel, last_tick, last_push, arr)
+
+    def _refresh_once(
+        self, seen: int, seen_tel: int, last_tick: float, last_push: float, arr: np.ndarray
+    ) -> tuple[int, int, float, float, np.ndarray]:
+        """One push to every view, if something changed or a tick is due; the loop's state after it."""
+        with self.data.lock:
+            version = self.data.version
+            snap = self.data.snapshot(time.monotonic())
+        if version == seen and snap.now - last_tick < TICK_S:
+            return seen, seen_tel, last_tick, last_push, arr
+        seen, last_tick = version, snap.now
+        new_rows = snap.telemetry_version != seen_tel
+        if new_rows:
+            seen_tel = snap.telemetry_version
+            last_push = snap.now
+            arr = join_batches(list(snap.batches), self.data.window_rows)  # joined outside the lock
+            if len(arr):
+                arr = thin_rows(arr[arr[:, COL["t"]] >= arr[-1, COL["t"]] - self.s.window_s], self.s.plot_points)
+        sit = judge(snap, self.s.device_id)
+        self.situation = sit
+        group = self.fleet.rows(snap.now)
+        c0 = time.process_time()
+        for v in self.views:
+            try:
+                v.refresh(snap, sit, arr, new_rows)
+                v.refresh_fleet(group)
+            except Exception:
+                log.exception("panel refresh failed")
+        if new_rows:
+            self.refresh_s.append(time.process_time() - c0)
+            self.updates += 1
+            if self.first_update_at is None:
+                self.first_update_at = last_push
+        return seen, seen_tel, last_tick, last_push, arr
 
     # --- actions (experimenter server only) ---------------------------------------------
     def _ask(self, key: str, msg: wire.Message, timeout_s: float) -> wire.Message:
@@ -304,6 +364,11 @@ class Panel:
                     return "Refused by the daemon", False, why
                 self._fetch_table(None)
                 return "Wearer", True, f"Selected: {who or 'the default table'}"
+        if area == "fleet":
+            want = view.picked_exo()
+            if not want:
+                return "Group", False, "choose the exo to open"
+            return "Group", True, self.open_exo(want)
         if area == "table":
             t = self.latest_table()
             if t is None:

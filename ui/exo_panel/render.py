@@ -16,8 +16,9 @@ import math
 import numpy as np
 
 from exo_panel.data import COL, Snapshot
-from exo_panel.situation import Situation, fmt_age, fmt_clock, wearer_name
+from exo_panel.situation import STATUS_STALE_S, Situation, fmt_age, fmt_clock, wearer_name
 from exo_protocol import wire
+from exo_protocol.fleet import FleetRow
 
 # One colour per option everywhere: plots, the "now" line, the vote buttons (viser's names).
 OPTION_COLOUR = {"A": "#1c7ed6", "B": "#7048e8"}
@@ -80,6 +81,10 @@ body, .uplot, .uplot .u-title, .uplot .u-legend {{ font-family: {FONTS} !importa
 .exo-table {{ border-collapse: collapse; font-size: 17px; width: 100%; font-variant-numeric: tabular-nums; }}
 .exo-table th, .exo-table td {{ border-bottom: 1px solid #dee2e6; padding: 3px 6px; text-align: right; }}
 .exo-table tr.now td {{ background: #d3f9d8; font-weight: 700; }}
+.exo-fleet td, .exo-fleet th {{ text-align: left; }}
+.exo-fleet tr.open td {{ background: #e7f5ff; font-weight: 700; }}
+.exo-fleet tr.gone td {{ color: #868e96; }}
+.exo-fleet td.fault {{ color: #c92a2a; font-weight: 700; }}
 .exo-kv {{ font-size: 17px; line-height: 1.45; }}
 .exo-kv b {{ display: inline-block; min-width: 8.5em; color: #495057; font-weight: 600; }}
 .exo-events {{ font-size: 14px; color: #495057; margin: 4px 0 0 0; padding-left: 18px; }}
@@ -378,3 +383,31 @@ def exo_details(snap: Snapshot, sit: Situation, rows: np.ndarray) -> str:
     return f'<div class="{cls}">{text}</div>' + (
         f'<div class="exo-h">Latest events</div><ul class="exo-events">{events}</ul>' if events else ""
     )
+
+
+def fleet(rows: list[FleetRow], opened: str) -> str:
+    """Every exo this panel hears of (a group walk): state, faults, speed (m/s), wearer and how
+    long ago its status was last heard; ``opened`` (the exo the panel shows) is marked. An exo
+    whose token is gone, or whose status is older than ``STATUS_STALE_S``, reads OFFLINE with
+    the age of what is shown."""
+    if not rows:
+        return "<div>No exo heard yet on this panel's Zenoh network.</div>"
+    head = "".join(f"<th>{h}</th>" for h in ("exo", "state", "faults", "speed", "wearer", "heard"))
+    body = []
+    for r in rows:
+        st = r.status
+        fresh = r.alive and r.age_s is not None and r.age_s <= STATUS_STALE_S
+        cls = " ".join(c for c, on in (("open", r.device_id == opened), ("gone", not fresh)) if on)
+        if st is None:
+            cells = [esc(r.device_id), "ALIVE, no status" if r.alive else "GONE", "", "", "", "never"]
+            fault_cls = ""
+        else:
+            state = st.state.upper() if fresh else f"OFFLINE (last {st.state})"
+            faults = "; ".join(st.faults)
+            fault_cls = ' class="fault"' if st.faults else ""
+            speed = "-" if st.speed is None else f"{st.speed:.2f} m/s"
+            heard = f"{esc(fmt_age(r.age_s))} ago"
+            cells = [esc(r.device_id), esc(state), esc(faults) or "none", speed, esc(wearer_name(st.wearer)), heard]
+        tds = "".join(f"<td{fault_cls if i == 2 else ''}>{c}</td>" for i, c in enumerate(cells))
+        body.append(f'<tr class="{cls}" data-exo="{esc(r.device_id)}">{tds}</tr>')
+    return f'<table class="exo-table exo-fleet"><tr>{head}</tr>{"".join(body)}</table>'

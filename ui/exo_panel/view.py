@@ -5,8 +5,9 @@ action in the main panel docked right (``PanelSettings.panel_width_px`` wide), t
 in the canvas between them. The main panel reads top down: banners (one colour per state),
 the big numbers, the e-stop, then tabs: Session (what is walked, vote, pause, try again, progress), Exo
 (assistance, profile mode, wearer), Profiles (each speed's curve and numbers, edit or
-delete a row). The observer's server builds the same view without :class:`Actions`: no
-button, form or callback that could command anything exists there.
+delete a row), Group (every exo the panel hears of; the experimenter's server opens one).
+The observer's server builds the same view without :class:`Actions`: no button, form or
+callback that could command anything exists there.
 
 :meth:`View.refresh` sends only what changed: HTML when its text differs, plots when new
 telemetry arrived (or their staleness changed), a button's state when it flips.
@@ -14,6 +15,7 @@ telemetry arrived (or their staleness changed), a button's state when it flips.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable
@@ -29,6 +31,7 @@ from exo_panel.scene import ExoScene
 from exo_panel.settings import PanelSettings
 from exo_panel.situation import Situation, fmt_age, wearer_name
 from exo_protocol import wire
+from exo_protocol.fleet import FleetRow
 from exo_protocol.profile_curve import torque_curves
 
 PHASE = np.linspace(0.0, 100.0, 201).astype(np.float32)
@@ -198,8 +201,7 @@ class View:
         # --- the main panel: state first --------------------------------------------------------
         gui.add_html(render.CSS)
         self.icon_css = gui.add_html("")  # the title bar's connection icon, coloured by the exo's link
-        title = "exo-pbbo panel" if self.controls else "exo-pbbo observer (read-only)"
-        self.head = gui.add_html(f'<div class="exo-head"><b>{title}</b> · device {render.esc(s.device_id)}</div>')
+        self.head = gui.add_html(self._head(s.device_id))
         self.banner = gui.add_html("")
         self.tiles = gui.add_html("")
         self.buttons: dict[str, viser.GuiButtonHandle] = {}
@@ -243,6 +245,15 @@ class View:
             self.table_html = gui.add_html("")
             if actions is not None:
                 self._table_controls(gui, actions)
+        with tabs.add_tab("Group", viser.Icon.USERS):
+            self.fleet_html = gui.add_html("")
+            if actions is not None:
+                gui.add_html('<div class="exo-h">Open another exo (its e-stop and buttons then act on it)</div>')
+                self.exo_pick = gui.add_dropdown("Exo", (s.device_id,), initial_value=s.device_id)
+                self._button(gui, "open_exo", "Open this exo", "indigo", viser.Icon.EYE, actions.click("fleet", "open", ""))
+                self.results["fleet"] = gui.add_html("")
+            else:
+                gui.add_html("<div class='exo-why'>This view shows the exo its panel has open; the panel's own port opens another.</div>")
         if self.controls:
             gui.add_html(self._button_css())
         self._session_key: tuple | None = None
@@ -351,6 +362,10 @@ class View:
         """The speed and parameters typed into the form."""
         return float(self.row_speed.value), [float(h.value) for h in self.row_params]
 
+    def picked_exo(self) -> str:
+        """The exo chosen in the Group tab ('' when none)."""
+        return str(self.exo_pick.value or "")
+
     def picked_wearer(self) -> str:
         v = self.wearer_pick.value
         return "" if v == DEFAULT_WEARER else str(v)
@@ -383,6 +398,42 @@ class View:
     def _clear_result(self, area: str) -> None:
         self._result_at.pop(area, None)
         self._html(self.results[area], f"result:{area}", "")
+
+    # --- another exo ---------------------------------------------------------------------------
+    def _head(self, device_id: str) -> str:
+        title = "exo-pbbo panel" if self.controls else "exo-pbbo observer (read-only)"
+        return f'<div class="exo-head"><b>{title}</b> · exo <b data-exo-open="{render.esc(device_id)}">{render.esc(device_id)}</b></div>'
+
+    def opened(self, device_id: str) -> None:
+        """Another exo is shown from now on: its name in the head, and nothing drawn of the last one kept."""
+        with self.lock:
+            self.s = dataclasses.replace(self.s, device_id=device_id)
+            self._html(self.head, "head", self._head(device_id))
+            self._session_key = self._past_key = self._table_key = None
+            self._stale = None
+            self._restarted_at = None
+            for area in [a for a in self._result_at if a != "fleet"]:
+                self._clear_result(area)
+            self._sent.pop("selected_wearer", None)
+            if self.controls and self.exo_pick.value != device_id:
+                if device_id not in self.exo_pick.options:
+                    self.exo_pick.options = (*self.exo_pick.options, device_id)
+                _assign(self.exo_pick, device_id)
+
+    def refresh_fleet(self, rows: list[FleetRow]) -> None:
+        """The Group tab: every exo heard of, the open one marked; the experimenter's choice of them."""
+        with self.lock:
+            self._html(self.fleet_html, "fleet", render.fleet(rows, self.s.device_id))
+            if not self.controls:
+                return
+            options = tuple(sorted({r.device_id for r in rows} | {self.s.device_id}))
+            if tuple(self.exo_pick.options) != options:
+                keep = self.exo_pick.value if self.exo_pick.value in options else self.s.device_id
+                self.exo_pick.options = options
+                _assign(self.exo_pick, keep)
+            alone = len(options) < 2
+            if self.buttons["open_exo"].disabled != alone:
+                self.buttons["open_exo"].disabled = alone
 
     # --- refresh ------------------------------------------------------------------------------
     def _html(self, handle: viser.GuiHtmlHandle, key: str, content: str) -> None:
