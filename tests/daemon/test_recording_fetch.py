@@ -273,3 +273,53 @@ def test_a_chunk_longer_than_the_file_is_refused_not_appended(tmp_path):
     assert res.returncode == 3 and "changed on the exo" in res.stderr, res.stderr
     assert json.dumps(sorted(p.name for p in tmp_path.iterdir())) == '["walk-1.mcap.part"]'
     assert (tmp_path / "walk-1.mcap.part").stat().st_size == 0
+
+
+def test_a_large_recordings_sha256_is_computed_off_the_answering_thread_and_kept_while_the_file_is_unchanged(tmp_path):
+    from exo_daemon.network.recordings import HASH_INLINE_BYTES
+
+    folder = tmp_path / "exo-recordings"
+    folder.mkdir()
+    big = folder / "walk-big.mcap"
+    big.write_bytes(os.urandom(HASH_INLINE_BYTES + 300_000))
+    (folder / "walk-small.mcap").write_bytes(b"small walk")
+    shelf = RecordingShelf(lambda: folder, lambda: None)
+    small = _ask(shelf, op="info", name="walk-small.mcap")  # a small file: at once
+    assert small.detail["sha256"] == hashlib.sha256(b"small walk").hexdigest()
+    with pytest.raises(wire.Refused, match=r"computing the SHA-256 of walk-big.mcap: \d+ % of 4.5 MB") as first:
+        _ask(shelf, op="info", name="walk-big.mcap")
+    assert first.value.code == wire.Code.NOT_READY
+
+    def answered() -> wire.Reply | None:
+        try:
+            return _ask(shelf, op="info", name="walk-big.mcap")
+        except wire.Refused:
+            return None
+
+    wait_for(lambda: answered() is not None, what="the hash of the large file")
+    assert answered().detail == {"op": "info", "name": "walk-big.mcap", "size": big.stat().st_size, "sha256": sha(big)}
+    with big.open("ab") as f:  # the file changes: its old hash is not given for it
+        f.write(b"more")
+    with pytest.raises(wire.Refused, match="computing the SHA-256"):
+        _ask(shelf, op="info", name="walk-big.mcap")
+    wait_for(lambda: answered() is not None, what="the hash of the changed file")
+    assert answered().detail["sha256"] == sha(big)
+
+
+@pytest.mark.slow
+def test_fetching_a_large_recording_waits_for_the_exos_hash_then_checks_it(tmp_path):
+    from exo_daemon.network.recordings import HASH_INLINE_BYTES
+
+    folder = tmp_path / "exo-recordings"
+    folder.mkdir()
+    src = folder / "walk-long.mcap"
+    src.write_bytes(os.urandom(HASH_INLINE_BYTES + 200_000))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    home = tmp_path / "study"
+    home.mkdir()
+    with RunningDaemon(endpoint, tmp_path / "profiles.yaml", recordings_folder=str(folder)):
+        res = fetch(endpoint, "walk-long.mcap", "--to", str(home))
+    assert res.returncode == 0, res.stderr
+    assert "computing the SHA-256 of walk-long.mcap" in res.stderr  # said once, while it waited
+    assert res.stderr.count("computing the SHA-256") == 1
+    assert sha(home / "walk-long.mcap") == sha(src) and "SHA-256 checked" in res.stdout

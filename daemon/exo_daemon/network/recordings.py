@@ -6,6 +6,10 @@ router's ACL lets only the laptop's identity ask) to ``list`` the recordings, fo
 ``info`` (size and SHA-256) and for ``chunk`` s of it, and puts the file together itself,
 resuming where a cut link left it.
 
+A file's SHA-256 is computed on a thread of its own, never on the Zenoh thread that answers
+(which also answers the e-stop): a large recording's ``info`` is refused ``not_ready`` with how
+far the hash has come until it is known, and known hashes are kept while the file is unchanged.
+
 Only regular ``*.mcap`` files directly in the recordings folder are served: a name is a file
 name (``wire.RECORDING_NAME``), never a path, a symbolic link is not followed, and the file
 the daemon is writing now is refused until its walk ends (it is not a whole MCAP file yet).
@@ -14,16 +18,20 @@ the daemon is writing now is refused until its walk ends (it is not a whole MCAP
 from __future__ import annotations
 
 import base64
-import hashlib
+import logging
 import os
 import stat
+import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
 from exo_protocol import wire
+from exo_protocol.digest import sha256_of
 
-HASH_BLOCK = 1 << 20
+log = logging.getLogger("exo.recordings")
+#: Files at most this large are hashed at once, in the answer (a few ms); larger ones on a thread.
+HASH_INLINE_BYTES = 4 << 20
 #: Recordings one ``list`` names at most (the first by name; ``more`` says there are others).
 MAX_LISTED = 500
 
@@ -38,6 +46,7 @@ class RecordingShelf:
     def __init__(self, folder: Callable[[], Path | None], writing: Callable[[], Path | None]) -> None:
         self._folder = folder
         self._writing = writing
+        self.digests = Digests()
 
     def handle(self, payload: bytes | None) -> bytes:
         """A query's reply: the answer, or ``wire.Refused`` saying why not."""
@@ -50,7 +59,7 @@ class RecordingShelf:
             return wire.ok_reply(op="list", folder=str(folder), files=files[:MAX_LISTED], more=len(files) > MAX_LISTED)
         path = self._open_path(folder, msg.name)
         if msg.op == "info":
-            size, digest = _sha256(path)
+            size, digest = self.digests.of(path, msg.name)
             return wire.ok_reply(op="info", name=msg.name, size=size, sha256=digest)
         with _open(path) as f:
             size = os.fstat(f.fileno()).st_size
@@ -116,12 +125,68 @@ def _same(a: Path, b: Path | None) -> bool:
         return False
 
 
-def _sha256(path: Path) -> tuple[int, str]:
-    """``(size in bytes, hex SHA-256)`` of the file at ``path``."""
-    h = hashlib.sha256()
-    size = 0
-    with _open(path) as f:
-        while block := f.read(HASH_BLOCK):
-            h.update(block)
-            size += len(block)
-    return size, h.hexdigest()
+class Digests:
+    """SHA-256s of recordings, each computed once per version of its file (device, inode, size,
+    modification time), a large one on a thread of its own, one file at a time."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._known: dict[tuple[int, int, int, int], tuple[int, str]] = {}
+        self._busy: tuple[tuple[int, int, int, int], str, int, int] | None = None  # (version, name, bytes hashed, size)
+
+    def of(self, path: Path, name: str) -> tuple[int, str]:
+        """``(size, hex SHA-256)`` of ``path`` (shown as ``name``) if known or quick to know;
+        else ``wire.Refused(NOT_READY)`` saying how far its hash has come (started if it was not)."""
+        with _open(path) as f:
+            st = os.fstat(f.fileno())
+            version = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+            with self._lock:
+                known = self._known.get(version)
+                busy = self._busy
+            if known is not None:
+                return known
+            if st.st_size <= HASH_INLINE_BYTES:
+                return self._keep(version, sha256_of(f))
+        if busy is None:
+            self._start(path, name, version)
+            busy = (version, name, 0, st.st_size)
+        if busy[0] != version:
+            raise wire.Refused(wire.Code.NOT_READY, f"the exo is computing the SHA-256 of {busy[1]} first: ask again in a moment")
+        done = 100.0 * busy[2] / busy[3] if busy[3] else 100.0
+        raise wire.Refused(
+            wire.Code.NOT_READY,
+            f"the exo is computing the SHA-256 of {name}: {done:.0f} % of {busy[3] / 1e6:.1f} MB; ask again in a moment",
+            hashed=busy[2],
+            size=busy[3],
+        )
+
+    def _keep(self, version: tuple[int, int, int, int], result: tuple[int, str]) -> tuple[int, str]:
+        with self._lock:
+            if len(self._known) >= 4 * MAX_LISTED:  # a long-running exo's many walks: forget the oldest
+                self._known.pop(next(iter(self._known)))
+            self._known[version] = result
+        return result
+
+    def _start(self, path: Path, name: str, version: tuple[int, int, int, int]) -> None:
+        with self._lock:
+            if self._busy is not None:
+                return
+            self._busy = (version, name, 0, version[2])
+
+        def progress(n: int) -> None:
+            with self._lock:
+                self._busy = (version, name, n, version[2])
+
+        def work() -> None:
+            try:
+                with _open(path) as f:
+                    st = os.fstat(f.fileno())
+                    if (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns) == version:
+                        self._keep(version, sha256_of(f, progress))
+            except (OSError, wire.Refused) as err:  # gone or swapped since: the next info says so
+                log.info("SHA-256 of %s not computed: %s", name, err)
+            finally:
+                with self._lock:
+                    self._busy = None
+
+        threading.Thread(target=work, name="recording-sha256", daemon=True).start()

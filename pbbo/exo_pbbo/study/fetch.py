@@ -17,23 +17,30 @@ from __future__ import annotations
 import argparse
 import base64
 import binascii
-import hashlib
 import os
 import re
 import stat
 import sys
+import time
 from pathlib import Path
 
 from exo_protocol import wire
+from exo_protocol.digest import sha256_of
 from exo_protocol.progress_bar import ProgressBar
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, open_zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+HASH_WAIT_S = 900.0  # s at most for the exo to hash a recording (a 2 GB walk on a slow board)
+HASH_POLL_S = 0.5  # s between asks while it does
 SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 
 
 class FetchError(RuntimeError):
-    """The exo refused or did not answer: ``str()`` says why."""
+    """The exo refused or did not answer: ``str()`` says why, ``code`` the exo's refusal code (None: no answer)."""
+
+    def __init__(self, message: str, code: wire.Code | None = None) -> None:
+        super().__init__(message)
+        self.code = code
 
 
 class Exo:
@@ -52,7 +59,7 @@ class Exo:
         except wire.ProtocolError as err:
             raise FetchError(f"the exo's answer is not one this side reads: {err}") from None
         if not reply.ok:
-            raise FetchError(f"the exo refused: {reply.error}")
+            raise FetchError(f"the exo refused: {reply.error}", reply.code)
         return dict(reply.detail)
 
 
@@ -78,11 +85,25 @@ def _open_part(part: Path):
 
 
 def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
     with path.open("rb") as f:
-        while block := f.read(1 << 20):
-            h.update(block)
-    return h.hexdigest()
+        return sha256_of(f)[1]
+
+
+def _info(exo: Exo, name: str, progress: bool) -> dict:
+    """The exo's ``info`` on ``name`` (size, SHA-256), waiting while the exo computes the hash of
+    a large file (it answers ``not_ready`` until then), at most ``HASH_WAIT_S``."""
+    end = time.monotonic() + HASH_WAIT_S
+    said = False
+    while True:
+        try:
+            return exo.ask(wire.RecordingRequest(op="info", name=name))
+        except FetchError as err:
+            if err.code != wire.Code.NOT_READY or "SHA-256" not in str(err) or time.monotonic() > end:
+                raise
+            if progress and not said:
+                print(str(err).removeprefix("the exo refused: "), file=sys.stderr, flush=True)
+                said = True
+            time.sleep(HASH_POLL_S)
 
 
 def fetch(exo: Exo, name: str, folder: Path, progress: bool = True) -> tuple[Path, int, int]:
@@ -90,7 +111,7 @@ def fetch(exo: Exo, name: str, folder: Path, progress: bool = True) -> tuple[Pat
 
     Raises :class:`FetchError` (refused, no answer, a reply that does not fit) or
     :class:`ValueError` (the file arrived whole but its SHA-256 differs; the part is kept)."""
-    info = exo.ask(wire.RecordingRequest(op="info", name=name))
+    info = _info(exo, name, progress)
     size, digest = info.get("size"), info.get("sha256")
     if type(size) is not int or size < 0 or not isinstance(digest, str) or not SHA256_HEX.fullmatch(digest):
         raise FetchError(f"the exo's info on {name} is not a size and a SHA-256: {str(info)[:200]}")
