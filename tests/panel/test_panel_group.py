@@ -8,7 +8,6 @@ import pytest
 
 from exo_panel import render
 from exo_panel.panel import Panel, PanelSettings
-from exo_protocol import wire
 from exo_protocol.fleet import FleetRow
 from tests.helpers import free_port, needs, wait_for
 from tests.panel.conftest import TABLE, open_page, shot, wait_banner
