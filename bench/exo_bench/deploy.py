@@ -41,16 +41,11 @@ from typing import Any
 
 import yaml
 
+from exo_bench.local import free_port
+
 #: a tree's distributions per side, in build order (folder -> name); a tree without them has one, at its root
 PARTS = {"protocol": "exo-protocol", "daemon": "exo-daemon", "ui": "exo-panel", "pbbo": "exo-pbbo", "bench": "exo-bench"}
 LAPTOP_ONLY = ("viser", "matplotlib", "bleak", "playwright", "exo-pbbo", "exo-panel", "exo-bench", "pyarrow")
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def _du_mb(path: Path) -> float:
@@ -195,8 +190,8 @@ def config_folder(tree: Tree, dest: Path, can_port: int | None, zenoh_port: int)
 def start_daemon(tree: Tree, bin_dir: Path, tmp: Path, seconds: float, motors_exo: Path, hardware: bool) -> dict[str, float]:
     """``exo daemon run`` as the unit starts it; READY=1 time, then RSS and threads ``seconds`` later."""
     tag = "hw" if hardware else "sim"
-    can_port = _port() if hardware else None
-    folder = config_folder(tree, tmp / f"{tree.label}-{tag}-config", can_port, _port())
+    can_port = free_port() if hardware else None
+    folder = config_folder(tree, tmp / f"{tree.label}-{tag}-config", can_port, free_port())
     motors = None
     if can_port is not None:
         motors = subprocess.Popen([str(motors_exo), "motors", "simulate", "--config", str(folder), "--port", str(can_port)],

@@ -27,38 +27,20 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from exo_bench.local import free_port, start_router
 from exo_daemon.network.remote_stream import REMOTE_COLUMNS
 from exo_protocol import wire
 from exo_protocol.arguments import output_file
 from exo_protocol.zenoh_session import close_session, open_zenoh
 
-EXO = [sys.executable, "-m", "exo_protocol.cli"]
 RATES = {"remote": (5.0, 5, REMOTE_COLUMNS), "full": (30.0, 7, wire.TELEMETRY_COLUMNS)}  # batches/s, rows, columns
 STATUS_HZ = 5.0
-
-
-def _port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _cpu_s(pid: int) -> float:
     """s of CPU (user + system) process ``pid`` has used."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _router(listen: str, connect: str | None = None) -> subprocess.Popen:
-    cmd = [*EXO, "router", "--listen", listen, *(["--connect", connect] if connect else [])]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    said = p.stdout.readline() if p.stdout else ""
-    if "running" not in said:
-        p.kill()
-        raise RuntimeError(f"exo router did not start: {said.strip()}")
-    return p
 
 
 def _batch(columns: list[str], rows: int, t0: float) -> list[list[float | None]]:
@@ -153,14 +135,14 @@ class Viewer:
 
 
 def run(exos: int, routers: int, rate: str, seconds: float) -> dict:
-    a_port = _port()
-    procs = [_router(f"tcp/127.0.0.1:{a_port}")]
+    a_port = free_port()
+    procs = [start_router(f"tcp/127.0.0.1:{a_port}")]
     view_port = a_port
     pubs = viewer = None
     try:
         if routers == 2:
-            view_port = _port()
-            procs.append(_router(f"tcp/127.0.0.1:{view_port}", f"tcp/127.0.0.1:{a_port}"))
+            view_port = free_port()
+            procs.append(start_router(f"tcp/127.0.0.1:{view_port}", f"tcp/127.0.0.1:{a_port}"))
         pubs = Publishers(exos, f"tcp/127.0.0.1:{a_port}", rate)
         viewer = Viewer(f"tcp/127.0.0.1:{view_port}", rate == "full")
         time.sleep(1.0)  # routes declared

@@ -18,7 +18,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from exo_bench.local import free_port
 from exo_bench.realtime_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
 from exo_daemon.assembly import build_daemon
 from exo_daemon.control.table_file import load_profile_table
@@ -40,12 +40,6 @@ from exo_protocol.config_loader import build, to_dict
 from exo_protocol.zenoh_session import make_config
 
 EXO = [sys.executable, "-m", "exo_protocol.cli"]  # the `exo` command of this interpreter
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def alone(cfg, seconds: float, laptop_cpus: set[int] | None = None) -> dict:
@@ -130,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         laptop_cpus = other_cpus()
         d["control"]["cpu_affinity"] = [0]
         os.sched_setaffinity(0, {0})  # the daemon's process: its threads inherit this
-    d["network"]["listen"] = [f"tcp/127.0.0.1:{_port()}"]
+    d["network"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
     cfg = build(ExoConfig, d)
     print(f"daemon alone, real time, {args.seconds:g} s ...", file=sys.stderr, flush=True)
     a = alone(cfg, args.seconds, laptop_cpus)

@@ -33,7 +33,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -44,6 +43,7 @@ from pathlib import Path
 
 from exo_bench import cpu_interrupts
 from exo_bench.cpu_confine import CpuConfinement
+from exo_bench.local import free_port
 from exo_bench.panel_browsers import check_viewport, process_cpu_s
 from exo_bench.realtime_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
 from exo_daemon.assembly import build_daemon
@@ -56,19 +56,13 @@ from exo_panel.cli import refresh_option_error
 from exo_protocol.config_loader import build, to_dict
 
 
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class _PanelWithBrowsers:
     """The panel in its own process and, in another, headless Chromium with a page on each view."""
 
     def __init__(
         self, endpoint: str, chromium: str, place: Callable[[], None], tmp: Path, round_no: int, panel_args: list[str], viewport: str
     ) -> None:
-        self.port, self.oport = _port(), _port()
+        self.port, self.oport = free_port(), free_port()
         self.stats_file = tmp / f"panel-{round_no}.json"
         cmd = [sys.executable, "-m", "exo_panel.cli", "--connect", endpoint, "--port", str(self.port), "--observer-port", str(self.oport),
                "--stats-file", str(self.stats_file), *panel_args]  # fmt: skip
@@ -164,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     others = other_cpus()
     if args.cpu_split:
         d["control"]["cpu_affinity"] = [0]
-    endpoint = f"tcp/127.0.0.1:{_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     d["network"]["listen"] = [endpoint]
     cfg = build(ExoConfig, d)
     chromium = args.chromium

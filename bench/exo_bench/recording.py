@@ -19,13 +19,13 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from exo_bench.local import free_port
 from exo_bench.realtime_setup import add_realtime_arguments, laptop_side, other_cpus, place_motors
 from exo_daemon.assembly import build_daemon
 from exo_daemon.control.table_file import load_profile_table
@@ -36,12 +36,6 @@ from exo_daemon.simulation.walker import Treadmill
 from exo_protocol.config_loader import build, to_dict
 
 ARMS = ("none", "laptop", "exo")
-
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def one_run(cfg: ExoConfig, arm: str, seconds: float, tmp: Path, laptop_cpus: set[int] | None) -> dict:
@@ -110,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         for r in range(args.rounds):
             order = ARMS[r % 3 :] + ARMS[: r % 3]
             for arm in order:
-                d["network"]["listen"] = [f"tcp/127.0.0.1:{_port()}"]
+                d["network"]["listen"] = [f"tcp/127.0.0.1:{free_port()}"]
                 cfg = build(ExoConfig, d)
                 res = one_run(cfg, arm, args.seconds, Path(tmp), laptop_cpus)
                 runs.append(res | {"round": r})

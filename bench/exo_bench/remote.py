@@ -38,20 +38,12 @@ import numpy as np
 import zenoh
 
 from exo_bench.link_emulator import Link, LinkEmulator
+from exo_bench.local import EXO, free_port, start_router
 from exo_protocol import wire
 from exo_protocol.arguments import integer, number, output_file
 from exo_protocol.zenoh_session import NoAnswer, ask, close_session, open_zenoh
 
-EXO = [sys.executable, "-m", "exo_protocol.cli"]
 DEVICE = "exo1"
-
-
-def _port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def client_config(folder: Path, connect: str) -> Path:
@@ -163,18 +155,6 @@ class RemoteResult:
         )
 
 
-def _start_router(port: int) -> subprocess.Popen:
-    """``exo router`` on ``port``, once it says it runs."""
-    router = subprocess.Popen(
-        [*EXO, "router", "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-    )
-    said = router.stdout.readline() if router.stdout else ""  # "zenoh router <id> running", once it listens
-    if "running" not in said:
-        router.kill()
-        raise RuntimeError(f"exo router did not start: {said.strip()}")
-    return router
-
-
 def _stop(p: subprocess.Popen | None) -> None:
     if p is not None and p.poll() is None:
         p.terminate()
@@ -188,13 +168,13 @@ def run_link(
     name: str, link: Link, seconds: float, estops: int, stream: str, outage_s: float = 0.0, router_restart: bool = False
 ) -> RemoteResult:
     """One link: router, emulator, daemon (client through it), viewer; the figures."""
-    rport = _port()
+    rport = free_port()
     router: subprocess.Popen | None = None
     tmp = Path(tempfile.mkdtemp(prefix="exo-remote-"))
     daemon = None
     viewer = None
     try:
-        router = _start_router(rport)
+        router = start_router(f"tcp/127.0.0.1:{rport}")
         with LinkEmulator(link, ("127.0.0.1", rport)) as em:
             cfg = client_config(tmp, f"tcp/127.0.0.1:{em.port}")
             env = os.environ | {"EXO_CONFIG_DIR": str(cfg), "PYTHONUNBUFFERED": "1"}
@@ -239,7 +219,7 @@ def run_link(
             if router_restart:
                 restarted = time.time()
                 _stop(router)
-                router = _start_router(rport)
+                router = start_router(f"tcp/127.0.0.1:{rport}")
                 back = viewer.wait_status(lambda s: True, time.time(), 60.0)
                 outage = (outage or {}) | {"router_restart_status_again_s": None if back is None else back - restarted}
         ages_a = np.array(ages) if ages else None
