@@ -3,7 +3,8 @@
 ``--config`` takes a zenoh JSON5 file such as ``config/zenoh-router.json5`` (TLS,
 user/password, ACL); ``--listen`` overrides its endpoints; ``--connect`` joins another router
 (a clinic's router to a server's: two routers in a mesh). Runs until SIGTERM/SIGINT and
-closes its session on the way out.
+closes its session on the way out. ``exo router acl`` writes a config whose ACL gives every
+exo and viewer its own identity (:mod:`exo_protocol.router_acl`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,12 @@ from exo_protocol.zenoh_session import close_session
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="exo router", description=__doc__)
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["acl"]:  # exo router acl: write a config with an identity per exo and viewer
+        from exo_protocol.router_acl import main as acl_main
+
+        return acl_main(argv[1:])
+    ap = argparse.ArgumentParser(prog="exo router", description=__doc__, epilog="exo router acl --help: a config with an identity per exo")
     ap.add_argument("--config", default=None, help="zenoh JSON5 config (default: plain router on tcp/127.0.0.1:7447)")
     ap.add_argument("--listen", action="append", default=None)
     ap.add_argument("--connect", action="append", default=None, help="another router to join (a clinic's router to the server's)")

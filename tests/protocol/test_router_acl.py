@@ -24,7 +24,7 @@ def make_certs(d: Path) -> None:
 
     run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2",
         "-subj", "/CN=exo-test-ca")  # fmt: skip
-    for n in ("router", "exo1", "laptop", "observer", "far-observer"):
+    for n in ("router", "exo1", "exo2", "laptop", "observer", "far-observer"):
         run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{n}-key.pem", "-out", f"{n}.csr", "-subj", f"/CN={n}")
         (d / f"{n}.ext").write_text(
             "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
@@ -222,3 +222,80 @@ def test_router_stops_when_sigterm_lands_on_another_thread():
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=20)
     assert proc.returncode == 0 and "router stopped" in proc.stdout, proc.stderr
+
+
+def _acl(tmp: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([EXO, "router", "acl", *args], capture_output=True, text=True, timeout=60, cwd=tmp)
+
+
+@pytest.mark.parametrize(
+    "args, why",
+    [
+        (["--exo", "*"], "exo identity '*'"),
+        (["--exo", "exo1", "--observer", "a/b"], "observer identity 'a/b'"),
+        (["--exo", "exo1", "--far-observer", "exo1"], "'exo1' is given twice"),
+        (["--laptop", "laptop"], "no exo"),
+    ],
+)
+def test_router_acl_refuses_identities_it_cannot_write_and_writes_nothing(tmp_path, args, why):
+    res = _acl(tmp_path, *args, "--out", "acl.json5")
+    assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "acl.json5").exists()
+
+
+def test_router_acl_never_overwrites(tmp_path):
+    (tmp_path / "acl.json5").write_text("the clinic's own")
+    res = _acl(tmp_path, "--exo", "exo1", "--out", "acl.json5")
+    assert res.returncode == 2 and "not overwritten" in res.stderr
+    assert (tmp_path / "acl.json5").read_text() == "the clinic's own"
+
+
+@pytest.mark.slow
+def test_with_an_identity_per_exo_one_exo_cannot_publish_or_serve_as_another(router, tmp_path):
+    d, _ = router
+    port = free_port()
+    res = _acl(
+        tmp_path, "--exo", "exo1", "--exo", "exo2", "--observer", "observer", "--far-observer", "far-observer",
+        "--listen", f"tls/localhost:{port}", "--tls-dir", str(d), "--credentials", str(d / "cred.txt"), "--out", "group.json5",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "2 exos, each publishing and served only under its own id" in res.stdout
+    (d / "cred.txt").write_text((d / "cred.txt").read_text() + "exo2:pw-exo2\n")
+    proc = subprocess.Popen([EXO, "router", "--config", str(tmp_path / "group.json5")], stdout=subprocess.PIPE, text=True)
+    sessions: list[zenoh.Session] = []
+    try:
+        assert "running" in proc.stdout.readline()
+        exo1, exo2 = client(d, port, "exo1", "pw-exo"), client(d, port, "exo2", "pw-exo2")
+        laptop, watcher = client(d, port, "laptop", "pw-laptop"), client(d, port, "observer", "pw-obs")
+        far = client(d, port, "far-observer", "pw-far")
+        sessions = [exo1, exo2, laptop, watcher, far]
+        heard: list[tuple[str, bytes]] = []
+        far_heard: list[str] = []
+        subs = [
+            watcher.declare_subscriber("exo/**", lambda s: heard.append((str(s.key_expr), s.payload.to_bytes()))),
+            *(far.declare_subscriber(f"exo/exo2/{k}", lambda s: far_heard.append(str(s.key_expr))) for k in ("telemetry", "remote/**")),
+        ]
+        forged = exo2.declare_queryable("exo/exo1/cmd/estop", lambda q: q.reply(q.key_expr, b"forged"))
+        own = exo2.declare_queryable("exo/exo2/cmd/estop", lambda q: q.reply(q.key_expr, b"exo2's own"))
+        time.sleep(1.0)
+        deadline = time.monotonic() + 5
+        want = {("exo/exo1/status", b"by exo1"), ("exo/exo2/status", b"by exo2")}
+        while time.monotonic() < deadline and not (want <= set(heard) and far_heard):
+            exo1.put("exo/exo1/status", b"by exo1")
+            exo2.put("exo/exo2/status", b"by exo2")
+            exo2.put("exo/exo1/status", b"exo2 as exo1")
+            exo2.put("exo/exo2/telemetry", b"full")
+            exo2.put("exo/exo2/remote/telemetry", b"remote")
+            time.sleep(0.2)
+        assert ("exo/exo1/status", b"by exo1") in heard and ("exo/exo2/status", b"by exo2") in heard
+        assert ("exo/exo1/status", b"exo2 as exo1") not in heard, "exo2 must not publish as exo1"
+        assert "exo/exo2/remote/telemetry" in far_heard and "exo/exo2/telemetry" not in far_heard
+        assert [r.ok.payload.to_bytes() for r in laptop.get("exo/exo2/cmd/estop", timeout=3) if r.ok] == [b"exo2's own"]
+        assert not [r for r in laptop.get("exo/exo1/cmd/estop", timeout=2) if r.ok is not None], "exo2 must not answer as exo1"
+        for h in (*subs, forged, own):
+            h.undeclare()
+    finally:
+        for s in sessions:
+            s.close()
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=20)
