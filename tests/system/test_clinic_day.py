@@ -193,15 +193,27 @@ def test_pause_and_resume_walk_the_option_again_and_a_rest_before_b_walks_the_co
         z.close()
 
 
-def start_daemon(cfg: Path, endpoint: str, speed: float) -> Proc:
+@pytest.fixture
+def started():
+    """The daemons a test starts, each stopped when it ends, whatever happened (a failed
+    assertion must not leave a simulated exo running for the rest of the suite)."""
+    procs: list[Proc] = []
+    yield procs
+    for p in procs:
+        p.stop()
+
+
+def start_daemon(cfg: Path, endpoint: str, speed: float, started: list[Proc] | None = None) -> Proc:
     d = Proc("daemon", "sim", "--network", "--listen", endpoint, "--profiles", str(cfg / "profiles.yaml"), "--speed", str(speed),
              "--duration", "0", "--pace", "4")  # fmt: skip
+    if started is not None:
+        started.append(d)
     wait_for(lambda: any("simulated exo" in ln for ln in d.lines), 30, "the daemon")
     return d
 
 
 @pytest.mark.slow
-def test_a_clinic_morning(clinic_files, tmp_path):
+def test_a_clinic_morning(clinic_files, tmp_path, started):
     """Two wearers, three speeds each (the treadmill set for each speed: a daemon per speed, the
     tables kept in its profiles.yaml across restarts), kim twice at 1.0 m/s with a break on
     the way, then a protocol of conditions for ana."""
@@ -224,7 +236,7 @@ def test_a_clinic_morning(clinic_files, tmp_path):
     }
     seed = 0
     for speed, runs in plan.items():
-        daemon = start_daemon(cfg, endpoint, speed)
+        daemon = start_daemon(cfg, endpoint, speed, started)
         z, sub = watch_session(endpoint, states)
         try:
             for wearer, extra in runs:
@@ -248,7 +260,7 @@ def test_a_clinic_morning(clinic_files, tmp_path):
         if speed == 1.0:
             keep.stop()
     assert any(s.phase == "break" and s.break_remaining_s is not None for s in states), "a break was taken"
-    daemon = start_daemon(cfg, endpoint, 1.0)
+    daemon = start_daemon(cfg, endpoint, 1.0, started)
     clinic_daemon = daemon
     kim, ana = sessions_of(store, "kim"), sessions_of(store, "ana")
     assert [round(s[1], 1) for s in kim] == [0.6, 1.0, 1.0, 1.4] and all(s[2] == "done" for s in kim + ana)
