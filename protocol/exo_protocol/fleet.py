@@ -52,10 +52,19 @@ def _shown(text: str) -> str:
     return "".join(c if c.isprintable() else "?" for c in text)
 
 
+#: Exos one listener keeps at most: a peer publishing statuses on thousands of made-up ids
+#: (anyone may, without the router's ACL) fills no more than this; the rest are counted.
+MAX_EXOS = 256
+#: s after which an exo whose token is gone and whose status is this old is forgotten.
+FORGET_S = 600.0
+
+
 class Fleet:
-    """Collects every exo's latest status and presence from a Zenoh session (callbacks)."""
+    """Collects every exo's latest status and presence from a Zenoh session (callbacks), at most
+    :data:`MAX_EXOS` of them (``refused`` counts the samples of any beyond)."""
 
     def __init__(self) -> None:
+        self.refused = 0
         self.lock = threading.Lock()
         self._status: dict[str, tuple[float, wire.Status]] = {}
         self._alive: dict[str, bool] = {}
@@ -76,19 +85,33 @@ class Fleet:
         if dev is None or msg.device_id != dev:
             return  # not an exo's key, or another exo's status on it
         with self.lock:
-            self._status[dev] = (time.monotonic(), msg)
+            if self._room_for(dev):
+                self._status[dev] = (time.monotonic(), msg)
 
     def on_alive(self, sample: zenoh.Sample) -> None:
         dev = _device(sample.key_expr)
         if dev is None:
             return
         with self.lock:
-            self._alive[dev] = sample.kind == zenoh.SampleKind.PUT
+            if self._room_for(dev):
+                self._alive[dev] = sample.kind == zenoh.SampleKind.PUT
+
+    def _room_for(self, dev: str) -> bool:
+        """Whether ``dev`` is kept: known already, or there is room for one more (with ``lock`` held)."""
+        if dev in self._status or dev in self._alive:
+            return True
+        if len(set(self._status) | set(self._alive)) < MAX_EXOS:
+            return True
+        self.refused += 1
+        return False
 
     def rows(self, now: float | None = None) -> list[FleetRow]:
         """Every exo heard of, by device id."""
         now = time.monotonic() if now is None else now
         with self.lock:
+            for d in [d for d, (at, _) in self._status.items() if now - at > FORGET_S and not self._alive.get(d, False)]:
+                del self._status[d]
+                self._alive.pop(d, None)
             names = sorted(set(self._status) | set(self._alive))
             out = []
             for d in names:

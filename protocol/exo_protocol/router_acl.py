@@ -17,11 +17,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Any
 
 from exo_protocol import wire
+from exo_protocol.endpoints import endpoint_problem
+
+#: An identity is a certificate's common name and a username: plain ASCII, so that no name can
+#: look like another (a Cyrillic "е" in "ехо1" beside "exo1").
+IDENTITY = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
 
 #: What every identity that watches may declare, and what may flow out to it.
 _WATCH = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
@@ -45,6 +51,8 @@ def access_control(exos: list[str], laptops: list[str], observers: list[str], fa
         for n in names:
             if why := wire.device_id_problem(n):
                 raise ValueError(f"{kind} identity {n!r}: {why}")
+            if not IDENTITY.fullmatch(n):
+                raise ValueError(f"{kind} identity {n!r}: ASCII letters, digits, '-' and '_', from a letter or digit, at most 64")
             if n in seen:
                 raise ValueError(f"identity {n!r} is given twice: one identity, one role")
             seen.add(n)
@@ -125,23 +133,38 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--listen", default="tls/0.0.0.0:7447")
     ap.add_argument("--tls-dir", default="/etc/exo-pbbo/tls", help="folder of ca.pem, router.pem, router-key.pem")
     ap.add_argument("--credentials", default="/etc/exo-pbbo/zenoh-credentials.txt", help="the user:password file")
-    ap.add_argument("--out", type=Path, required=True, help="the config to write (refused if it exists)")
+    ap.add_argument("--out", required=True, help="the config to write (refused if it exists)")
     args = ap.parse_args(argv)
     try:
         acl = access_control(args.exo, args.laptop or ["laptop"], args.observer, args.far_observer)
     except ValueError as err:
         ap.error(str(err))
+    if why := endpoint_problem(args.listen):
+        ap.error(f"--listen: {why}")
+    if not args.listen.startswith("tls/"):
+        ap.error(f"--listen {args.listen}: a tls/ endpoint (identities are certificates' common names: without TLS none would match)")
+    for flag, value in (("--tls-dir", args.tls_dir), ("--credentials", args.credentials)):
+        if not value.strip() or any(not c.isprintable() for c in value):
+            ap.error(f"{flag}: a path, got {value!r}")
+    if args.out.endswith(("/", os.sep)) or Path(args.out).is_dir():
+        ap.error(f"--out {args.out}: a file to write, not a folder")
     text = "// written by exo router acl: run it again to change it\n" + json.dumps(
         router_config(acl, args.listen, args.tls_dir, args.credentials), indent=2
     )
     try:
-        with os.fdopen(os.open(args.out, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o640), "w") as f:
-            f.write(text + "\n")
+        fd = os.open(args.out, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o640)
     except FileExistsError:
         print(f"error: {args.out} exists: not overwritten (move it away, or give another --out)", file=sys.stderr)
         return 2
     except OSError as err:
         print(f"error: {args.out}: {err.strerror}", file=sys.stderr)
+        return 2
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text + "\n")
+    except OSError as err:  # a full disk, a file size limit: no half-written config is left
+        os.unlink(args.out)
+        print(f"error: {args.out} could not be written: {err.strerror}; nothing left there", file=sys.stderr)
         return 2
     n = len(args.exo)
     print(f"{args.out}: {n} exo{'s' if n != 1 else ''}, each publishing and served only under its own id")

@@ -323,3 +323,15 @@ def test_fetching_a_large_recording_waits_for_the_exos_hash_then_checks_it(tmp_p
     assert "computing the SHA-256 of walk-long.mcap" in res.stderr  # said once, while it waited
     assert res.stderr.count("computing the SHA-256") == 1
     assert sha(home / "walk-long.mcap") == sha(src) and "SHA-256 checked" in res.stdout
+
+
+def test_a_file_that_grows_while_it_is_hashed_is_hashed_as_it_was_when_its_size_was_taken(tmp_path):
+    from exo_protocol.digest import sha256_of
+
+    path = tmp_path / "walk.mcap"
+    path.write_bytes(b"a" * 3_000_000)
+    with path.open("rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        with path.open("ab") as grow:
+            grow.write(b"b" * 5_000_000)
+        assert sha256_of(f, limit=size) == (3_000_000, hashlib.sha256(b"a" * 3_000_000).hexdigest())

@@ -4,10 +4,14 @@ The pure part (the table's HTML) is checked directly; the rest in Chromium again
 scripted exos on their own Zenoh endpoints, the panel connected to both.
 """
 
+import time
+
 import pytest
 
 from exo_panel import render
 from exo_panel.panel import Panel, PanelSettings
+from exo_panel.view import OFFSCREEN
+from exo_protocol import wire
 from exo_protocol.fleet import FleetRow
 from tests.helpers import free_port, needs, wait_for
 from tests.panel.conftest import TABLE, open_page, shot, wait_banner
@@ -33,6 +37,7 @@ def test_the_group_table_marks_the_open_exo_and_says_offline_with_the_age():
     assert "OFFLINE (last assist)" in html and "1 min 15 s ago" in html  # exo3: token gone, last heard 75 s ago
     assert 'class="gone" data-exo="exo3"' in html
     assert "ALIVE, no status" in html
+    assert html.count(">live<") == 2  # exo1 and exo2 heard 0.3 s ago: no age that changes at every tick
     stale = render.fleet([_row("exo1", age=9.0)], "exo1")  # token there, status silent for 9 s: offline too
     assert "OFFLINE (last assist)" in stale and 'class="open gone"' in stale
     assert render.fleet([], "exo1").startswith("<div>No exo heard")
@@ -87,6 +92,7 @@ def test_the_panel_lists_every_exo_and_opens_another_whose_e_stop_then_reaches_i
             # The e-stop now goes to exo2, and only there.
             page.get_by_role("button", name="E-STOP").click()
             assert exo2.wait_for("estop").source == "panel"
+            page.locator(".exo-result", has_text="E-stop sent to exo2").wait_for(timeout=10_000)
             assert exo1.received["estop"] == []
             # The observer follows the panel's choice and has no way to choose.
             watcher.get_by_role("tab", name="Group").click()
@@ -97,3 +103,26 @@ def test_the_panel_lists_every_exo_and_opens_another_whose_e_stop_then_reaches_i
             gone = page.locator('.exo-fleet tr[data-exo="exo1"]')
             wait_for(lambda: "OFFLINE" in gone.inner_text(), timeout=15, what="exo1 offline in the group")
             assert gone.get_attribute("class") == "gone"
+
+
+def test_opening_another_exo_forgets_the_last_ones_curves_and_a_status_naming_another_exo_is_ignored(endpoint):
+    with ScriptedExo(endpoint) as exo1:
+        exo1.table_msg = TABLE
+        exo1.start_daemon(wearer=TABLE.wearer)
+        s = PanelSettings(connect=(endpoint,), port=free_port(), observer_port=free_port(), update_hz=10, scene_hz=1.0)
+        with Panel(s) as p:
+            wait_for(lambda: p.data.status is not None, what="exo1's status")
+            exo1.table(TABLE)  # published again now that the panel listens
+            wait_for(lambda: p.data.table is not None, what="exo1's table")
+            view = p.views[0]
+            wait_for(lambda: (view.torque["l"].data[1] > OFFSCREEN).any(), what="exo1's torque drawn")
+            wait_for(lambda: (view.table_plot.data[1] > OFFSCREEN).any(), what="exo1's table drawn")
+            p.open_exo("exo2")  # not there at all
+            for v in p.views:
+                assert (v.torque["l"].data[1] == OFFSCREEN).all() and (v.profile_plot.data[1] == OFFSCREEN).all()
+                wait_for(lambda v=v: (v.table_plot.data[1] == OFFSCREEN).all(), what="exo1's table no longer drawn")
+            exo1.status()  # exo1 goes on publishing on its own key: not exo2's
+            exo1.z.put("exo/exo2/status", wire.encode(base_status()))  # a status naming exo1 on exo2's key
+            time.sleep(1.0)  # time for either to arrive (neither may be kept)
+            with p.data.lock:
+                assert p.data.status is None and p.data.table is None and p.data.samples_received == 0

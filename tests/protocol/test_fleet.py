@@ -3,6 +3,7 @@
 import json
 import subprocess
 import threading
+import time
 
 import pytest
 
@@ -126,3 +127,27 @@ def test_forged_statuses_are_not_listed_and_nothing_printed_moves_the_terminal(r
     finally:
         for e in exos:
             e.close()
+
+
+def test_a_flood_of_made_up_exos_fills_no_more_than_the_bound_and_gone_exos_are_forgotten(router):
+    from exo_protocol.fleet import FORGET_S, MAX_EXOS
+
+    fleet = Fleet()
+    listener = open_zenoh("client", None, [router], False, 3000)
+    flooder = open_zenoh("client", None, [router], False, 3000)
+    try:
+        decl = fleet.listen(listener)
+        pub = flooder.declare_publisher("exo/x/status")  # routes declared before the flood
+        time.sleep(0.5)
+        n = MAX_EXOS + 50
+        for i in range(n):
+            flooder.put(f"exo/fake{i}/status", wire.encode(status(f"fake{i}")))
+        wait_for(lambda: len(fleet.rows()) + fleet.refused >= n, what="every forged status heard")
+        assert len(fleet.rows()) == MAX_EXOS and fleet.refused == 50
+        assert [r.device_id for r in fleet.rows(now=time.monotonic() + FORGET_S + 1)] == []  # none alive, none heard for 10 min
+        pub.undeclare()
+        for d in decl:
+            d.undeclare()
+    finally:
+        flooder.close()
+        listener.close()

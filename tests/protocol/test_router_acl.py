@@ -235,12 +235,37 @@ def _acl(tmp: Path, *args: str) -> subprocess.CompletedProcess:
         (["--exo", "exo1", "--observer", "a/b"], "observer identity 'a/b'"),
         (["--exo", "exo1", "--far-observer", "exo1"], "'exo1' is given twice"),
         (["--laptop", "laptop"], "no exo"),
+        (["--exo", "\u0435\u0445\u043e1"], "ASCII letters"),  # Cyrillic, looks like exo1
+        (["--exo", "exo1", "--listen", "garbage"], "--listen"),
+        (["--exo", "exo1", "--listen", "tcp/127.0.0.1:7447"], "a tls/ endpoint"),
+        (["--exo", "exo1", "--credentials", ""], "--credentials: a path"),
+        (["--exo", "exo1", "--tls-dir", "a\nb"], "--tls-dir: a path"),
     ],
 )
 def test_router_acl_refuses_identities_it_cannot_write_and_writes_nothing(tmp_path, args, why):
     res = _acl(tmp_path, *args, "--out", "acl.json5")
     assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "acl.json5").exists()
+
+
+def test_router_acl_refuses_a_folder_for_out(tmp_path):
+    res = _acl(tmp_path, "--exo", "exo1", "--out", "configs/")
+    assert res.returncode == 2 and "not a folder" in res.stderr and not (tmp_path / "configs").exists()
+
+
+def test_router_acl_leaves_no_half_written_config(tmp_path):
+    import resource
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2048, 2048))
+
+    exos = [a for i in range(40) for a in ("--exo", f"exo{i}")]
+    res = subprocess.run([EXO, "router", "acl", *exos, "--out", "group.json5"], capture_output=True, text=True, timeout=60,
+                         cwd=tmp_path, preexec_fn=small_files)  # fmt: skip
+    assert res.returncode == 2 and "could not be written" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "group.json5").exists()
+    again = _acl(tmp_path, *exos, "--out", "group.json5")  # and the same command then works
+    assert again.returncode == 0 and zenoh.Config.from_file(str(tmp_path / "group.json5"))
 
 
 def test_router_acl_never_overwrites(tmp_path):

@@ -136,23 +136,15 @@ class Panel:
         assert z is not None
         k, gen = self.keys, self._generation
         tel = k.telemetry if self.stream == "full" else k.remote_telemetry
-
-        def now(handler: Callable) -> Callable:
-            def guarded(arg: object) -> None:
-                if self._generation == gen:
-                    handler(arg)
-
-            return guarded
-
         return [
-            z.declare_subscriber(tel, subscriber(now(self._on_telemetry), log, "telemetry")),
-            z.declare_subscriber(k.status, subscriber(now(self._on_latest("status", wire.Status)), log, "status")),
-            z.declare_subscriber(k.table_state, subscriber(now(self._on_latest("table", wire.Table)), log, "table")),
-            z.declare_subscriber(k.session_state, subscriber(now(self._on_latest("session", wire.SessionState)), log, "session/state")),
-            z.declare_subscriber(k.protocol_state, subscriber(now(self._on_latest("protocol", wire.ProtocolState)), log, "study/protocol")),
-            z.declare_subscriber(k.heart_rate, subscriber(now(self._on_latest("heart", wire.HeartRate)), log, "hr")),
-            z.liveliness().declare_subscriber(k.alive, now(self._on_presence("exo")), history=True),
-            z.liveliness().declare_subscriber(k.laptop_alive, now(self._on_presence("service")), history=True),
+            z.declare_subscriber(tel, subscriber(self._on_telemetry(gen), log, "telemetry")),
+            z.declare_subscriber(k.status, subscriber(self._on_latest("status", wire.Status, gen), log, "status")),
+            z.declare_subscriber(k.table_state, subscriber(self._on_latest("table", wire.Table, gen), log, "table")),
+            z.declare_subscriber(k.session_state, subscriber(self._on_latest("session", wire.SessionState, gen), log, "session/state")),
+            z.declare_subscriber(k.protocol_state, subscriber(self._on_latest("protocol", wire.ProtocolState, gen), log, "study/protocol")),
+            z.declare_subscriber(k.heart_rate, subscriber(self._on_latest("heart", wire.HeartRate, gen), log, "hr")),
+            z.liveliness().declare_subscriber(k.alive, self._on_presence("exo", gen), history=True),
+            z.liveliness().declare_subscriber(k.laptop_alive, self._on_presence("service", gen), history=True),
         ]
 
     def open_exo(self, device_id: str) -> str:
@@ -168,7 +160,6 @@ class Panel:
                 return f"{device_id} is already open"
             if self.session is None:
                 raise RuntimeError("the panel is closing")
-            self._generation += 1
             for d in self._decl:
                 try:
                     d.undeclare()
@@ -176,12 +167,16 @@ class Panel:
                     log.debug("undeclare failed", exc_info=True)
             self.s = dataclasses.replace(self.s, device_id=device_id)
             self.keys = wire.keys(device_id)
-            with self.data.lock:
+            with self.data.lock:  # a handler stores under this lock only if its generation is still the current one
+                self._generation += 1
                 self.data.forget()
             self._decl = self._subscribe()
             for v in self.views:
                 v.opened(device_id)
         log.info("opened exo %s (was %s)", device_id, was)
+        for srv in self.servers:  # every browser on either port hears of it, not only the one that clicked
+            for client in srv.get_clients().values():
+                client.add_notification(title=f"Now showing {device_id}", body=f"{was} is no longer shown here", auto_close_seconds=6.0)
         return f"Opened {device_id}: the panel shows it, and its e-stop and buttons act on it ({was} is no longer shown)"
 
     @property
@@ -213,30 +208,45 @@ class Panel:
         self._stop.set()
 
     # --- Zenoh inputs -------------------------------------------------------------------
-    def _on_telemetry(self, payload: bytes | None) -> None:
-        msg = wire.decode_as(payload, wire.Telemetry)  # a refusal is logged by the guard
-        batch = batch_array(msg.columns, msg.rows)
-        now = time.monotonic()
-        with self.data.lock:
-            self.data.add_rows(batch, now)
+    # Each handler belongs to the exo open when it was declared (``gen``): what it hears is kept
+    # only while that exo is still the one open, checked under the data lock, so a sample
+    # already on its way when another exo is opened never lands in the new one's view.
+    def _on_telemetry(self, gen: int) -> Callable[[bytes | None], None]:
+        def on_payload(payload: bytes | None) -> None:
+            msg = wire.decode_as(payload, wire.Telemetry)  # a refusal is logged by the guard
+            batch = batch_array(msg.columns, msg.rows)
+            now = time.monotonic()
+            with self.data.lock:
+                if gen == self._generation:
+                    self.data.add_rows(batch, now)
 
-    def _on_latest(self, name: str, cls: type[wire.Message]) -> Callable[[bytes | None], None]:
-        """A subscriber handler keeping the latest valid ``cls`` message as ``name``."""
+        return on_payload
+
+    def _on_latest(self, name: str, cls: type[wire.Message], gen: int) -> Callable[[bytes | None], None]:
+        """A subscriber handler keeping the latest valid ``cls`` message as ``name`` (a status
+        only when it names the exo open)."""
 
         def on_payload(payload: bytes | None) -> None:
             msg = wire.decode_as(payload, cls)
             now = time.monotonic()
             with self.data.lock:
+                if gen != self._generation:
+                    return
+                if isinstance(msg, wire.Status) and msg.device_id != self.s.device_id:
+                    log.warning("status naming %r on %s's key: ignored", msg.device_id[:40], self.s.device_id)
+                    return
                 self.data.keep(name, msg, now)
 
         return on_payload
 
-    def _on_presence(self, name: str) -> Callable[[zenoh.Sample], None]:
+    def _on_presence(self, name: str, gen: int) -> Callable[[zenoh.Sample], None]:
         """A liveliness handler: ``exo`` (the daemon) or ``service`` (the session service)."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             present = sample.kind == zenoh.SampleKind.PUT
             with self.data.lock:
+                if gen != self._generation:
+                    return
                 if getattr(self.data, name).present != present or getattr(self.data, name).since is None:
                     setattr(self.data, name, Presence(present, time.monotonic()))
                 self.data.bump()
@@ -303,12 +313,14 @@ class Panel:
         return seen, seen_tel, last_tick, last_push, arr
 
     # --- actions (experimenter server only) ---------------------------------------------
-    def _ask(self, key: str, msg: wire.Message, timeout_s: float) -> wire.Message:
-        """``msg`` to the queryable ``key`` (a name in ``wire.keys``); its decoded answer."""
+    def _ask(self, key: str, msg: wire.Message, timeout_s: float, device_id: str | None = None) -> wire.Message:
+        """``msg`` to the queryable ``key`` (a name in ``wire.keys``) of ``device_id`` (default:
+        the exo open); its decoded answer."""
         if self.session is None:
             raise RuntimeError("the panel is closing")
+        keys = self.keys if device_id is None else wire.keys(device_id)
         try:
-            raw = ask(self.session, getattr(self.keys, key), wire.encode(msg), timeout_s)
+            raw = ask(self.session, getattr(keys, key), wire.encode(msg), timeout_s)
         except NoAnswer as err:
             who = "the session service" if key in ("vote", "session_control") else "the daemon"
             raise RuntimeError(f"{err}: is {who} running and reachable?") from None
@@ -462,12 +474,13 @@ class Panel:
 
     def on_estop(self, event: viser.GuiEvent) -> None:
         """The e-stop: never disabled, never queued behind another action."""
+        dev = self.s.device_id  # read once: the exo this e-stop goes to, named in its outcome
         try:
-            reply = self._ask("estop", wire.EStop(reason="panel e-stop button", source="panel"), DAEMON_TIMEOUT_S)
+            reply = self._ask("estop", wire.EStop(reason="panel e-stop button", source="panel"), DAEMON_TIMEOUT_S, dev)
             ok, why = self._answer(reply)
-            text = "E-stop sent: torque to zero" if ok else why
+            text = f"E-stop sent to {dev}: torque to zero" if ok else f"{dev}: {why}"
         except Exception as err:  # noqa: BLE001
-            ok, text = False, f"E-STOP NOT CONFIRMED: {err}"
+            ok, text = False, f"E-STOP OF {dev} NOT CONFIRMED: {err}"
         self._view_of(event).show_result("estop", ok, "E-stop", text)
         if event.client is not None:
             event.client.add_notification(title="E-stop", body=text, auto_close_seconds=6.0, color="red")

@@ -386,10 +386,10 @@ def exo_details(snap: Snapshot, sit: Situation, rows: np.ndarray) -> str:
 
 
 def fleet(rows: list[FleetRow], opened: str) -> str:
-    """Every exo this panel hears of (a group walk): state, faults, speed (m/s), wearer and how
-    long ago its status was last heard; ``opened`` (the exo the panel shows) is marked. An exo
-    whose token is gone, or whose status is older than ``STATUS_STALE_S``, reads OFFLINE with
-    the age of what is shown."""
+    """Every exo this panel hears of (a group walk): state, faults, speed (m/s), wearer and
+    whether it is live; ``opened`` (the exo the panel shows) is marked. An exo whose token is
+    gone, or whose status is older than ``STATUS_STALE_S``, reads OFFLINE with how long ago it
+    was last heard."""
     if not rows:
         return "<div>No exo heard yet on this panel's Zenoh network.</div>"
     head = "".join(f"<th>{h}</th>" for h in ("exo", "state", "faults", "speed", "wearer", "heard"))
@@ -406,7 +406,7 @@ def fleet(rows: list[FleetRow], opened: str) -> str:
             faults = "; ".join(st.faults)
             fault_cls = ' class="fault"' if st.faults else ""
             speed = "-" if st.speed is None else f"{st.speed:.2f} m/s"
-            heard = f"{esc(fmt_age(r.age_s))} ago"
+            heard = "live" if fresh else f"{esc(fmt_age(r.age_s))} ago"  # a live row's HTML does not change at every tick
             cells = [esc(r.device_id), esc(state), esc(faults) or "none", speed, esc(wearer_name(st.wearer)), heard]
         tds = "".join(f"<td{fault_cls if i == 2 else ''}>{c}</td>" for i, c in enumerate(cells))
         body.append(f'<tr class="{cls}" data-exo="{esc(r.device_id)}">{tds}</tr>')

@@ -409,10 +409,13 @@ class View:
         with self.lock:
             self.s = dataclasses.replace(self.s, device_id=device_id)
             self._html(self.head, "head", self._head(device_id))
-            self._session_key = self._past_key = self._table_key = None
+            self._session_key = self._past_key = self._table_key = ("another exo",)  # none of them: redrawn at the next refresh
             self._stale = None
             self._restarted_at = None
-            for area in [a for a in self._result_at if a != "fleet"]:
+            for h in self.torque.values():  # the last exo's curves go now; the new one's come with its telemetry
+                h.data = _offscreen(len(TORQUE_LINES), np.array([0.0]))
+            self.profile_plot.data = _offscreen(len(PROFILE_LINES))
+            for area in [a for a in self._result_at if a not in ("fleet", "estop")]:  # an e-stop's outcome names its exo: kept
                 self._clear_result(area)
             self._sent.pop("selected_wearer", None)
             if self.controls and self.exo_pick.value != device_id:

@@ -146,10 +146,9 @@ class Digests:
             if known is not None:
                 return known
             if st.st_size <= HASH_INLINE_BYTES:
-                return self._keep(version, sha256_of(f))
+                return self._keep(version, sha256_of(f, limit=st.st_size))
         if busy is None:
-            self._start(path, name, version)
-            busy = (version, name, 0, st.st_size)
+            busy = self._start(path, name, version)
         if busy[0] != version:
             raise wire.Refused(wire.Code.NOT_READY, f"the exo is computing the SHA-256 of {busy[1]} first: ask again in a moment")
         done = 100.0 * busy[2] / busy[3] if busy[3] else 100.0
@@ -167,11 +166,12 @@ class Digests:
             self._known[version] = result
         return result
 
-    def _start(self, path: Path, name: str, version: tuple[int, int, int, int]) -> None:
+    def _start(self, path: Path, name: str, version: tuple[int, int, int, int]) -> tuple[tuple[int, int, int, int], str, int, int]:
+        """Hash ``path`` on a thread unless one is hashing already; what is being hashed now."""
         with self._lock:
             if self._busy is not None:
-                return
-            self._busy = (version, name, 0, version[2])
+                return self._busy
+            self._busy = started = (version, name, 0, version[2])
 
         def progress(n: int) -> None:
             with self._lock:
@@ -182,7 +182,7 @@ class Digests:
                 with _open(path) as f:
                     st = os.fstat(f.fileno())
                     if (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns) == version:
-                        self._keep(version, sha256_of(f, progress))
+                        self._keep(version, sha256_of(f, progress, limit=version[2]))
             except (OSError, wire.Refused) as err:  # gone or swapped since: the next info says so
                 log.info("SHA-256 of %s not computed: %s", name, err)
             finally:
@@ -190,3 +190,4 @@ class Digests:
                     self._busy = None
 
         threading.Thread(target=work, name="recording-sha256", daemon=True).start()
+        return started
