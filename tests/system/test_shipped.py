@@ -97,3 +97,16 @@ def test_install_from_the_wheel_puts_the_shipped_config_and_unit_in_place(tmp_pa
     assert "pbbo.yaml" not in {p.name for p in etc.iterdir()}, "the exo got the laptop's file"
     unit = (root / "etc" / "systemd" / "system" / "exo-daemon.service").read_text()
     assert f"ExecStart={exo.exo} daemon run" in unit
+
+
+def test_router_acl_from_the_wheel_writes_an_identity_per_exo(tmp_path):
+    import json
+
+    args = ["--exo", "exo1", "--exo", "exo2", "--far-observer", "phone", "--out", "group.json5"]
+    res = run(shipped().exo, "router", "acl", *args, cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    text = (tmp_path / "group.json5").read_text()
+    acl = json.loads(text.split("\n", 1)[1])["access_control"]
+    rules = {r["id"]: r for r in acl["rules"]}
+    assert rules["exo2-publish"]["key_exprs"][0] == "exo/exo2/telemetry" and "exo/*/telemetry" not in rules["receive-remote"]["key_exprs"]
+    assert {s["id"] for s in acl["subjects"]} == {"exo:exo1", "exo:exo2", "laptop:laptop", "far-observer:phone"}
