@@ -52,6 +52,7 @@ control:
   error_rate_cutoff_hz: 30
   filter_order: 2
   profile_transition_s: 0.3   # a newly applied profile fades in over this time (no torque jumps)
+  profile_positive: extension   # a positive profile torque (b1 > 0 early in stance) is: extension (tau_d = -profile, the paper) | flexion
 
 actuator:
   gear_ratio: 9

@@ -2,7 +2,9 @@
 
 * ``check``: enter motor mode on each configured motor, send it zero torque, read its reply
   (id, position, velocity, torque, temperature, error code, reply latency), exit motor mode.
-  A silent motor, or a reply from an id ``exo.yaml`` does not name, is said plainly.
+  A silent motor, or a reply from an id ``exo.yaml`` does not name, is said plainly. It ends
+  with the direction to check by hand: a thigh moved forwards (flexion) must read a growing
+  position, and a positive profile torque must turn it the way ``control.profile_positive`` says.
 * ``zero``: with the legs held straight, make the present angles the encoders' zero, after a
   confirmation; then check the new zero from a reply (the motor is silent ~1 s after a zero).
 * ``simulate``: the simulated exo's motors as a socketcand server of their own (CAN over TCP),
@@ -43,6 +45,7 @@ from exo_daemon.motors.can_ak80 import (
 from exo_daemon.settings import CanSettings, ExoConfig, load_exo_config
 from exo_protocol.arguments import number, port
 from exo_protocol.config_loader import ConfigError, config_file
+from exo_protocol.torque_convention import joint_sign
 
 ZERO_TOLERANCE_RAD = 0.02  # a zeroed encoder reads within this of 0 with the legs still straight
 
@@ -127,7 +130,21 @@ def cmd_check(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], Non
             out(f"{name:<12} {r.position:>12.4f} {r.velocity:>14.3f} {r.torque:>9.3f} {r.temperature:>9.0f} {err:<18} {ms:>10.2f}")
         garbled = _malformed(bus, cfg, out)
     out("all motors answered, no errors" if not bad else f"{bad} of 2 motors need attention")
+    for line in direction_note(cfg.control.profile_positive):
+        out(line)
     return 0 if not bad and not garbled else 1
+
+
+def direction_note(profile_positive: str) -> list[str]:
+    """What the person at bring-up checks by hand: the joint convention (flexion +) of each
+    motor's position, and which way a positive profile torque must turn the thigh."""
+    joint = "negative" if joint_sign(profile_positive) < 0 else "positive"
+    way = "backwards (hip extension)" if joint == "negative" else "forwards (hip flexion)"
+    return [
+        "direction: move each thigh forwards (hip flexion) by hand and check again: its position must grow",
+        f"  (angles and torques are flexion-positive). control.profile_positive: {profile_positive}: a positive",
+        f"  profile torque is sent as {joint} motor torque and must turn the thigh {way}",
+    ]
 
 
 def _malformed(bus: can.BusABC, cfg: ExoConfig, out: Callable[[str], None]) -> int:

@@ -14,6 +14,7 @@ from exo_protocol.endpoints import endpoint_problem
 from exo_protocol.profile import TableRow
 from exo_protocol.safe_bounds import SafeBounds
 from exo_protocol.seeds import MAX_SEED
+from exo_protocol.torque_convention import DEFAULT_PROFILE_POSITIVE, PROFILE_POSITIVE
 from exo_protocol.wire import MAX_WEARERS, device_id_problem
 
 
@@ -136,6 +137,12 @@ class ControlSettings:
     error_rate_cutoff_hz: float = setting(30.0, gt=0)
     filter_order: int = setting(2, ge=1, le=4)
     profile_transition_s: float = setting(0.3, gt=0, le=5, doc="cross-fade between profiles when one is applied")
+    profile_positive: str = setting(
+        DEFAULT_PROFILE_POSITIVE,
+        choices=PROFILE_POSITIVE,
+        doc="the hip direction of a positive profile torque: extension (tau_d = -profile, the paper's reading) or flexion"
+        " (tau_d = +profile); see exo_protocol.torque_convention",
+    )
 
     def validate(self) -> None:
         nyq = self.rate_hz / 2

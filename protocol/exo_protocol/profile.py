@@ -31,18 +31,20 @@ class Profile(schema.Value, Sequence[float], as_list=True):
     curve runs through ``(0, 0), (a1, b1), (a2, b2), (a3, b3), (100, 0)``.
 
     ``a`` in % of the gait cycle (0 = the gait event, heel strike), ``b`` in Nm of interaction
-    torque; positive torque flexes the hip (pulls the thigh forward), negative extends it.
+    torque in the profile's convention: positive is the paper's early-stance hip moment, an
+    extension torque by default (``control.profile_positive``; the daemon maps it into its
+    flexion-positive joint convention once, :mod:`exo_protocol.torque_convention`).
     ``(a1, b1)`` is the maximum, ``(a3, b3)`` the minimum, ``(a2, b2)`` the inflection between
     them. ``SchemaError`` (a ``ValueError``) naming the field unless every number is finite and
     ``0 < a1 < a2 < a3 < 100``. Iterates as the parameter vector ``x = [a1, b1, a2, b2, a3, b3]``.
     """
 
     a1: float = field(doc="%, time of the maximum")
-    b1: float = field(doc="Nm, the maximum (flexion)")
+    b1: float = field(doc="Nm, the maximum (early stance: extension by default)")
     a2: float = field(doc="%, time of the inflection")
     b2: float = field(doc="Nm, torque at the inflection")
     a3: float = field(doc="%, time of the minimum")
-    b3: float = field(doc="Nm, the minimum (extension)")
+    b3: float = field(doc="Nm, the minimum (late stance, swing: flexion by default)")
 
     def validate(self) -> None:
         for name, low, a in (("a1", 0.0, self.a1), ("a2", self.a1, self.a2), ("a3", self.a2, self.a3), ("a3", self.a3, 100.0)):

@@ -7,9 +7,11 @@ knots ``(x0, y0) -> (x1, y1)`` is two parabolas with their vertices at the knots
 at ``xs = x0 + eta (x1 - x0)`` (``eta = 0.5`` in the paper), so the curve is continuous,
 has zero slope at every knot, and its extrema are exactly the knots.
 
-Sign convention: positive torque flexes the hip (pulls the thigh forward), negative
-torque extends it, as in the paper's Fig. 2 (maximum ``(a1, b1)`` early in the cycle,
-minimum ``(a3, b3)`` late).
+Sign convention: the profile's own, the paper's Fig. 2 (maximum ``(a1, b1)`` early in
+stance, minimum ``(a3, b3)`` late), fitted to the biological hip moment, so a positive
+profile torque is an extension torque by default. ``control.profile_positive`` in
+``exo.yaml`` decides, and the daemon maps the curve into its flexion-positive joint
+convention in one place (:mod:`exo_protocol.torque_convention`).
 
 The rules of a parameter vector are :class:`exo_protocol.profile.Profile`'s: a function
 given plain numbers makes them a profile first, so a bad vector is the same clear

@@ -50,6 +50,7 @@ from typing import Any, ClassVar, TypeVar
 from exo_protocol import schema
 from exo_protocol.profile import Profile, TableRow
 from exo_protocol.schema import field
+from exo_protocol.torque_convention import DEFAULT_PROFILE_POSITIVE, PROFILE_POSITIVE
 
 __all__ = ["Profile", "TableRow"]  # the values messages carry, re-exported with them
 
@@ -412,6 +413,8 @@ TELEMETRY_COLUMNS = [
     "cycle_time",  # s
     "speed",  # m/s, estimate
     "q_l", "q_r",  # rad
+    # Every torque and angle is in the joint convention, flexion + (exo_protocol.torque_convention);
+    # a torque in the profile's convention is torque_convention.to_profile(tau, Telemetry.profile_positive).
     "tau_d_l", "tau_d_r",  # Nm, desired interaction torque
     "tau_hat_l", "tau_hat_r",  # Nm, NDOB estimate
     "u_l", "u_r",  # Nm, motor torque command
@@ -425,7 +428,12 @@ TELEMETRY_COLUMNS = [
 
 @dataclass(frozen=True)
 class Telemetry(Message):
-    """A batch of samples; ``columns`` names the entries of each row (see ``TELEMETRY_COLUMNS``)."""
+    """A batch of samples; ``columns`` names the entries of each row (see ``TELEMETRY_COLUMNS``).
+
+    Angles, velocities and torques are in the joint convention (flexion +, so ``tau * qd`` in W
+    is the power the exo puts into the hip); ``profile_positive`` is the daemon's
+    ``control.profile_positive``, what a reader needs to draw a torque over a profile curve
+    (:func:`exo_protocol.torque_convention.to_profile`)."""
 
     TYPE: ClassVar[str] = "telemetry"
     columns: list[str] = field(max_len=MAX_COLUMNS)
@@ -433,6 +441,9 @@ class Telemetry(Message):
     dropped: int = field(0, ge=0, le=MAX_COUNT, doc="samples the daemon dropped since the previous batch (slow network)")
     clock_t: float | None = field(None, doc="s, the daemon clock when the batch was sent (pairs with clock_wall)")
     clock_wall: float | None = field(None, doc="s since the Unix epoch, the daemon's wall clock read beside clock_t")
+    profile_positive: str = field(
+        DEFAULT_PROFILE_POSITIVE, choices=PROFILE_POSITIVE, doc="the hip direction of a positive profile torque (joint torque = -profile for extension)"
+    )
 
     def validate(self) -> None:
         if len(set(self.columns)) != len(self.columns):

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from exo_protocol import wire
+from exo_protocol.torque_convention import DEFAULT_PROFILE_POSITIVE
 
 COL = {c: i for i, c in enumerate(wire.TELEMETRY_COLUMNS)}
 
@@ -82,6 +83,7 @@ class Snapshot:
     batches: tuple[np.ndarray, ...]
     telemetry_at: float | None
     telemetry_version: int
+    profile_positive: str = DEFAULT_PROFILE_POSITIVE  # the latest batch's (wire.Telemetry.profile_positive)
     status: wire.Status | None = None
     status_at: float | None = None
     table: wire.Table | None = None
@@ -122,6 +124,7 @@ class PanelData:
         self.n_rows = 0
         self.telemetry_at: float | None = None
         self.telemetry_version = 0
+        self.profile_positive = DEFAULT_PROFILE_POSITIVE  # how the torque columns map to the profile's convention
         self.latest: dict[str, Heard] = {}
         self.exo = Presence()
         self.service = Presence()
@@ -158,11 +161,14 @@ class PanelData:
         self.version += 1
         self.changed.set()
 
-    def add_rows(self, batch: np.ndarray, at: float | None = None) -> None:
-        """Keep ``batch`` (rows in :data:`COL` order), dropping batches no longer needed for
-        the newest ``window_rows`` rows (call with ``lock`` held)."""
+    def add_rows(self, batch: np.ndarray, at: float | None = None, profile_positive: str | None = None) -> None:
+        """Keep ``batch`` (rows in :data:`COL` order, torques flexion +), dropping batches no
+        longer needed for the newest ``window_rows`` rows (call with ``lock`` held).
+        ``profile_positive``: the batch's :attr:`exo_protocol.wire.Telemetry.profile_positive`."""
         if not len(batch):
             return
+        if profile_positive is not None:
+            self.profile_positive = profile_positive
         self.batches.append(batch)
         self.n_rows += len(batch)
         while self.n_rows - len(self.batches[0]) >= self.window_rows:
@@ -205,6 +211,7 @@ class PanelData:
             batches=tuple(self.batches),
             telemetry_at=self.telemetry_at,
             telemetry_version=self.telemetry_version,
+            profile_positive=self.profile_positive,
             exo=self.exo,
             service=self.service,
             restarted_at=self.restarted_at,

@@ -168,7 +168,7 @@ class Panel:
         batch = batch_array(msg.columns, msg.rows)
         now = time.monotonic()
         with self.data.lock:
-            self.data.add_rows(batch, now)
+            self.data.add_rows(batch, now, msg.profile_positive)
 
     def _on_latest(self, name: str, cls: type[wire.Message]) -> Callable[[bytes | None], None]:
         """A subscriber handler keeping the latest valid ``cls`` message as ``name``."""

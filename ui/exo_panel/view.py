@@ -30,6 +30,7 @@ from exo_panel.settings import PanelSettings
 from exo_panel.situation import Situation, fmt_age, wearer_name
 from exo_protocol import wire
 from exo_protocol.profile_curve import torque_curves
+from exo_protocol.torque_convention import DEFAULT_PROFILE_POSITIVE, joint_sign
 
 PHASE = np.linspace(0.0, 100.0, 201).astype(np.float32)
 MAX_PAST = 60  # past proposals drawn (the latest)
@@ -391,9 +392,9 @@ class View:
             handle.content = content
 
     @staticmethod
-    def _torque_title(name: str, stale_age: float | None) -> str:
+    def _torque_title(name: str, stale_age: float | None, profile_positive: str = DEFAULT_PROFILE_POSITIVE) -> str:
         if stale_age is None:
-            return f"{name} hip: interaction torque (Nm)"
+            return f"{name} hip: interaction torque (Nm, + {profile_positive})"
         return f"{name} hip: NO TELEMETRY for {fmt_age(stale_age)} (grey: the last data)"
 
     def refresh(self, snap: Snapshot, sit: Situation, rows: np.ndarray, new_rows: bool) -> None:
@@ -427,7 +428,7 @@ class View:
                 self.torque[leg].title = self._torque_title(name, sit.telemetry_age if sit.telemetry_age is not None else 0.0)
         else:
             for leg, name in (("l", "Left"), ("r", "Right")):
-                self.torque[leg].title = self._torque_title(name, None)
+                self.torque[leg].title = self._torque_title(name, None, snap.profile_positive)
         st = snap.status
         fault = st is not None and st.state == "fault" and sit.online
         note = ""
@@ -438,8 +439,13 @@ class View:
         if new_rows and len(rows):
             t = rows[:, COL["t"]]
             x = t - t[-1]
+            # The live torques in the profile's convention, so they read against the profile plots;
+            # the 3D arrows below stay physical (flexion forward).
+            sign = joint_sign(snap.profile_positive)
             for leg in ("l", "r"):
-                self.torque[leg].data = _f32(x, rows[:, COL[f"tau_d_{leg}"]], rows[:, COL[f"tau_hat_{leg}"]], rows[:, COL[f"u_{leg}"]])
+                self.torque[leg].data = _f32(
+                    x, sign * rows[:, COL[f"tau_d_{leg}"]], sign * rows[:, COL[f"tau_hat_{leg}"]], sign * rows[:, COL[f"u_{leg}"]]
+                )
         last = rows[-1] if len(rows) else None
         q = {"left": float(last[COL["q_l"]]), "right": float(last[COL["q_r"]])} if last is not None else {}
         tau = {"left": float(last[COL["tau_hat_l"]]), "right": float(last[COL["tau_hat_r"]])} if last is not None else {}

@@ -35,6 +35,7 @@ from exo_daemon.gait.walking import PhaseSmoother, WalkingGate
 from exo_daemon.motors.can_ak80 import AK80Driver
 from exo_daemon.settings import ActuatorSettings, ControlSettings, DynamicsSettings, GaitSettings, SafetySettings
 from exo_protocol.profile_curve import PhaseCurve
+from exo_protocol.torque_convention import joint_sign
 
 log = logging.getLogger("exo.loop")
 LEGS = ("left", "right")
@@ -43,11 +44,14 @@ LEGS = ("left", "right")
 MAX_OVERRUNS_KEPT = 200
 
 
-def _both_legs(curve: PhaseCurve, phase: float, fixed_offset_pct: float | None) -> tuple[float, float]:
-    """Left and right desired torque (Nm) at the left leg's ``phase`` (%): the right leg runs
-    ``(a3 - a1) %`` behind as the paper states, or ``fixed_offset_pct`` when configured."""
+def _both_legs(curve: PhaseCurve, phase: float, fixed_offset_pct: float | None, sign: float) -> tuple[float, float]:
+    """Left and right desired torque (Nm, joint convention: flexion +) at the left leg's ``phase``
+    (%): the right leg runs ``(a3 - a1) %`` behind as the paper states, or ``fixed_offset_pct``
+    when configured. ``sign`` (+1 or -1, :func:`exo_protocol.torque_convention.joint_sign` of
+    ``control.profile_positive``) maps the profile's convention into the joint's: the one place
+    where a profile becomes a joint torque."""
     offset = (curve.params[4] - curve.params[0]) if fixed_offset_pct is None else fixed_offset_pct
-    return curve(phase), curve(phase - offset)
+    return sign * curve(phase), sign * curve(phase - offset)
 
 
 @dataclass(frozen=True)
@@ -115,6 +119,7 @@ class ControlLoop:
         self.clock = clock
         self.profile = profile
         self.dt = 1.0 / control.rate_hz
+        self._joint_sign = joint_sign(control.profile_positive)  # profile torque -> joint torque (flexion +)
         self.supervisor = supervisor or Supervisor.from_settings(safety, actuator)
         self.observers: list[Observer] = list(observers or [])
         self.annotators: list[SampleAnnotator] = list(annotators or [])
@@ -273,7 +278,7 @@ class ControlLoop:
         return event
 
     def _desired_torque(self, now: float, state: State, speed: float | None, phase: float | None) -> tuple[bool, dict[str, float]]:
-        """Whether to assist, and each leg's desired interaction torque (Nm), with the
+        """Whether to assist, and each leg's desired interaction torque (Nm, flexion +), with the
         cross-fade from the previous profile after a change (no jump mid-stride)."""
         curve = self.profile.curve_for(speed)
         assist = state == State.ASSIST and curve is not None and phase is not None
@@ -282,12 +287,12 @@ class ControlLoop:
             self._blend_from, self._blend_start, self._curve = self._curve, now, curve
         if not assist or curve is None or phase is None:
             return False, tau_d
-        fixed = self.gait_settings.right_phase_offset_pct
-        tau_d["left"], tau_d["right"] = _both_legs(curve, phase, fixed)
+        fixed, sign = self.gait_settings.right_phase_offset_pct, self._joint_sign
+        tau_d["left"], tau_d["right"] = _both_legs(curve, phase, fixed, sign)
         w = (now - self._blend_start) / self.control.profile_transition_s
         if w < 1.0:  # from the previous curve, or from zero torque when there was none
             old = self._blend_from
-            old_l, old_r = (0.0, 0.0) if old is None else _both_legs(old, phase, fixed)
+            old_l, old_r = (0.0, 0.0) if old is None else _both_legs(old, phase, fixed, sign)
             tau_d["left"] = w * tau_d["left"] + (1.0 - w) * old_l
             tau_d["right"] = w * tau_d["right"] + (1.0 - w) * old_r
         return True, tau_d

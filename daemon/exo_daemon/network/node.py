@@ -250,6 +250,7 @@ class DaemonNode:
         remote_every = max(1, int(round(self.net.telemetry_rate_hz / self.net.remote_batch_hz)))
         n = 0
         last_dropped = 0
+        positive = self.cfg.control.profile_positive  # how the torque columns map to the profile's convention
         # A fixed-rate schedule: waiting "period minus this batch's work" would add every
         # wake-up's lateness (this thread shares the GIL with the control thread) to the period.
         due = time.monotonic()
@@ -260,13 +261,15 @@ class DaemonNode:
                 last_dropped = self.queue.dropped
                 clock_t, clock_wall = self.loop.clock.now(), time.time()
                 rows = [sample_row(x) for x in batch]
-                tel = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=rows, dropped=dropped, clock_t=clock_t, clock_wall=clock_wall)
+                tel = wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=rows, dropped=dropped, clock_t=clock_t, clock_wall=clock_wall,
+                                     profile_positive=positive)  # fmt: skip
                 self._put(self._pub_tel, tel, functools.partial(wire.encode, tel, validate=False))
                 self.published += len(batch)
                 if remote is not None:
                     remote.offer(rows)
             if remote is not None and n % remote_every == 0 and remote.pending:
-                far = wire.Telemetry(columns=remote.columns, rows=remote.take(), clock_t=self.loop.clock.now(), clock_wall=time.time())
+                far = wire.Telemetry(columns=remote.columns, rows=remote.take(), clock_t=self.loop.clock.now(), clock_wall=time.time(),
+                                     profile_positive=positive)  # fmt: skip
                 self._put(self._pub_remote, far, functools.partial(wire.encode, far, validate=False), record=False)
             if self._gait:
                 self._publish_gait()

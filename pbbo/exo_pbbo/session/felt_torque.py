@@ -9,12 +9,15 @@ import numpy as np
 
 from exo_pbbo.wearers import PHASE_GRID
 from exo_protocol import wire
+from exo_protocol.torque_convention import joint_sign
 
 log = logging.getLogger("exo.session")
 
 
 class FeltTorque:
-    """Collects the interaction torque the wearer felt (left leg) against gait phase."""
+    """Collects the interaction torque the wearer felt (left leg) against gait phase, in the
+    profile's convention (Nm, + as the daemon's ``control.profile_positive``, which each
+    telemetry batch names), so it compares with profile curves."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
@@ -53,9 +56,10 @@ class FeltTorque:
                 log.warning("telemetry without column %s: the felt torque is not recorded", err)
                 self._warned = True
             return
+        sign = joint_sign(msg.profile_positive)  # joint torque (flexion +) -> the profile's convention
         with self._lock:
             for r in msg.rows:
                 tau = r[itrue] if r[itrue] is not None else r[ihat]  # truth in simulation, else the NDOB estimate
                 ph = r[ip]
                 if ph is not None and tau is not None:
-                    self._rows.append((ph, tau))
+                    self._rows.append((ph, sign * tau))

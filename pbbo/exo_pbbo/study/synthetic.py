@@ -42,6 +42,7 @@ from exo_pbbo.study.edf import EdfSignal, write_edf
 from exo_pbbo.study.heart_rate import encode_hrm, parse_hrm, write_payloads
 from exo_protocol import wire
 from exo_protocol.profile_curve import torque_at_phase
+from exo_protocol.torque_convention import to_joint
 from exo_protocol.recording.recorder import Recorder
 from exo_protocol.seeds import check_seed
 
@@ -288,6 +289,7 @@ def _walk(rec: Recorder, seg: Segment, cfg, table, worn: bool, assist: bool, sim
     heel: list[float] = []
     n = int(round((seg.end - seg.start) * sim_hz))
     last_status = -1.0
+    positive = cfg.control.profile_positive
     for k in range(n):
         t = seg.start + k * dt_  # the daemon's clock runs from T0 here (s)
         before = walker.strides
@@ -305,8 +307,9 @@ def _walk(rec: Recorder, seg: Segment, cfg, table, worn: bool, assist: bool, sim
                                              n=g.n_cycles))  # fmt: skip
         if k % every == 0:
             ph = det["left"].phase(t)
-            tau = 0.0 if params is None or ph is None else float(torque_at_phase(params, ph))
-            tau_r = 0.0 if params is None or ph is None else float(torque_at_phase(params, (ph - 50.0) % 100.0))
+            # the daemon's joint convention (flexion +): the profile through control.profile_positive
+            tau = 0.0 if params is None or ph is None else to_joint(float(torque_at_phase(params, ph)), positive)
+            tau_r = 0.0 if params is None or ph is None else to_joint(float(torque_at_phase(params, (ph - 50.0) % 100.0)), positive)
             u_l, u_r = tau + 0.879 * math.sin(q_l), tau_r + 0.879 * math.sin(q_r)
             rows.append([round(t, 4), None if ph is None else round(ph, 2), det["left"].cycle_time, det["left"].speed(),
                          round(q_l, 4), round(q_r, 4), round(tau, 3), round(tau_r, 3),
@@ -316,7 +319,8 @@ def _walk(rec: Recorder, seg: Segment, cfg, table, worn: bool, assist: bool, sim
         if k % batch_every == batch_every - 1 or k == n - 1:
             wall = t0 + t
             if rows:
-                rec.record(wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=rows, clock_t=t, clock_wall=wall), wall + 0.004, t + 0.004)
+                rec.record(wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=rows, clock_t=t, clock_wall=wall, profile_positive=positive),
+                           wall + 0.004, t + 0.004)  # fmt: skip
                 rows = []
             if events:
                 rec.record(wire.GaitEvents(events=events, clock_t=t, clock_wall=wall), wall + 0.004, t + 0.004)
