@@ -36,6 +36,7 @@ from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.walker import Treadmill
 from exo_protocol import wire
+from exo_protocol.arguments import device_id
 from exo_protocol.config_loader import build, to_dict
 from exo_protocol.zenoh_session import make_config
 
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=40.0)
     add_realtime_arguments(ap, "the daemon's process on CPU 0, the laptop's processes and the simulated motors on the others")
     ap.add_argument("--watch", default=None, help=argparse.SUPPRESS)  # child mode: the telemetry watcher
-    ap.add_argument("--device-id", default="exo1", help=argparse.SUPPRESS)
+    ap.add_argument("--device-id", type=device_id, default="exo1", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.watch:
         watch(args.watch, args.device_id, args.seconds)

@@ -16,7 +16,7 @@ import argparse
 import sys
 
 from exo_protocol import wire
-from exo_protocol.arguments import number
+from exo_protocol.arguments import device_id, number
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, is_alive, open_zenoh
 
 #: what each op asks, in order: (key, message)
@@ -30,7 +30,7 @@ OPS: dict[str, list[tuple[str, wire.Message]]] = {
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo assist", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("op", choices=list(OPS))
-    ap.add_argument("--device-id", default="exo1")
+    ap.add_argument("--device-id", type=device_id, default="exo1")
     ap.add_argument("--connect", action="append", default=None, help="the daemon's or a router's endpoint (default tcp/127.0.0.1:7447)")
     ap.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 file (TLS, user/password)")
     ap.add_argument("--wait", type=number(gt=0, le=600), default=3.0, help="s to wait for the daemon to be seen")

@@ -45,7 +45,7 @@ from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.stop_signals import StopRequested, StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
 from exo_protocol import wire
-from exo_protocol.arguments import integer, number
+from exo_protocol.arguments import device_id, integer, number
 from exo_protocol.config_loader import ConfigError, build, config_file, to_dict
 from exo_protocol.zenoh_session import ZenohUnavailable
 
@@ -387,7 +387,7 @@ def parser(with_sim: bool = True) -> argparse.ArgumentParser:
         )
         p.add_argument("--listen", action="append", default=None, help="Zenoh endpoint to listen on (repeatable; overrides exo.yaml)")
         p.add_argument("--connect", action="append", default=None, help="Zenoh endpoint to connect to (repeatable)")
-        p.add_argument("--device-id", default=None, help="overrides device_id")
+        p.add_argument("--device-id", type=device_id, default=None, help="overrides device_id")
 
     run = sub.add_parser("run", help="the daemon as configured, with Zenoh, until SIGTERM: what systemd starts")
     common(run)
@@ -417,7 +417,7 @@ def parser(with_sim: bool = True) -> argparse.ArgumentParser:
     cal.add_argument("--settle", type=integer(ge=0, le=999), default=3, help="with --record: strides skipped first (the estimate settles)")
     cal.add_argument("--timeout", type=number(gt=0, le=86_400), default=120.0, help="with --record: s to wait for the strides")
     cal.add_argument("--connect", action="append", default=None, help="with --record: the daemon's endpoint (default tcp/127.0.0.1:7447)")
-    cal.add_argument("--device-id", default=None)
+    cal.add_argument("--device-id", type=device_id, default=None)
     cal.set_defaults(func=cmd_calibrate)
     treadmill_cli.add_parser(sub)
     return ap

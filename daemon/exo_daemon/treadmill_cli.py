@@ -10,7 +10,7 @@ import sys
 
 from exo_daemon.stop_signals import StopSignals
 from exo_protocol import wire
-from exo_protocol.arguments import number
+from exo_protocol.arguments import device_id, number
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, is_alive, open_zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -21,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p = sub.add_parser("treadmill", help="change the simulated treadmill's speed while `exo daemon sim --network` runs")
     p.add_argument("speed", type=number(gt=0, le=3.0), help="m/s (0 < speed <= 3)")
     p.add_argument("--connect", action="append", default=None, help=f"the daemon's or a router's endpoint (default {DEFAULT_ENDPOINT})")
-    p.add_argument("--device-id", default="exo1")
+    p.add_argument("--device-id", type=device_id, default="exo1")
     p.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 file (TLS, user/password)")
     p.add_argument("--wait", type=number(gt=0, le=600), default=3.0, help="s to wait for the daemon to be seen")
     p.set_defaults(func=cmd_treadmill)

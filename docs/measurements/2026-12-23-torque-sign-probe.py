@@ -24,8 +24,11 @@ speed = float(sys.argv[2]) if len(sys.argv) > 2 else 1.0
 seed = int(sys.argv[3]) if len(sys.argv) > 3 else 0
 base = load_exo_config()
 for positive in ("extension", "flexion"):
-    cfg = dataclasses.replace(base, control=dataclasses.replace(base.control, profile_positive=positive),
-                              simulation=dataclasses.replace(base.simulation, seed=seed))
+    cfg = dataclasses.replace(
+        base,
+        control=dataclasses.replace(base.control, profile_positive=positive),
+        simulation=dataclasses.replace(base.simulation, seed=seed),
+    )
     rec = Recorder()
     with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(speed)), observers=[rec]) as dm:
         dm.loop.supervisor.request_assist()
@@ -34,6 +37,8 @@ for positive in ("extension", "flexion"):
     ph = np.array([x.phase for x in s])
     p = np.array([x.legs["left"].tau_true * x.legs["left"].qd for x in s])
     p_r = np.array([x.legs["right"].tau_true * x.legs["right"].qd for x in s])
-    near = lambda c: float(np.mean(p[np.abs(ph - c) < 2.0]))  # noqa: E731
-    print(f"{positive:>9}: mean power left {np.mean(p):+.2f} W, right {np.mean(p_r):+.2f} W; "
-          f"left at 20 % {near(20):+.2f} W, at 65 % {near(65):+.2f} W ({len(s)} ticks)")
+    at20, at65 = (float(np.mean(p[np.abs(ph - c) < 2.0])) for c in (20.0, 65.0))
+    print(
+        f"{positive:>9}: mean power left {np.mean(p):+.2f} W, right {np.mean(p_r):+.2f} W; "
+        f"left at 20 % {at20:+.2f} W, at 65 % {at65:+.2f} W ({len(s)} ticks)"
+    )

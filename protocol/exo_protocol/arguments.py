@@ -9,7 +9,9 @@ nothing can use.
 * :func:`output_file`, :func:`output_folder`: where a command will write, checked to be
   writable first (the folder exists or can be made, and this user may write there), so a run
   does not end with its results and a traceback;
-* :func:`store_file`: an SQLite file that exists, or that can be made there.
+* :func:`store_file`: an SQLite file that exists, or that can be made there;
+* :func:`device_id`: an exo's device id, the part of every key ``exo/<id>/...`` (no '/', no
+  wildcard, nothing empty: :func:`exo_protocol.wire.device_id_problem`), for every ``--device-id``.
 
 A file can still fail at the write (a full disk, a folder removed meanwhile): the commands
 catch that too; these checks make the usual slips fail at the start, with nothing changed.
@@ -24,6 +26,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from exo_protocol.seeds import MAX_SEED
+from exo_protocol.wire import device_id_problem
 
 MAX_PORT = 65535
 
@@ -203,3 +206,11 @@ def store_file(text: str) -> Path:
     if why:
         raise argparse.ArgumentTypeError(why)
     return p
+
+
+def device_id(text: str) -> str:
+    """An exo's device id: 1 to 64 letters, digits, '-' or '_' (``*``, ``a/b``, ``$`` or '' would
+    name no key, or every exo at once)."""
+    if why := device_id_problem(text):
+        raise argparse.ArgumentTypeError(why)
+    return text

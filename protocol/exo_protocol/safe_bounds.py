@@ -20,11 +20,11 @@ class SafeBounds:
     """Per-parameter ``[low, high]``: a in % of the gait cycle, b in Nm (interaction torque)."""
 
     a1: list[float] = setting([3.0, 25.0], length=2, doc="% of cycle, maximum's time")
-    b1: list[float] = setting([0.0, 10.0], length=2, doc="Nm, maximum torque (early stance; extension with control.profile_positive: extension)")
+    b1: list[float] = setting([0.0, 10.0], length=2, doc="Nm, maximum torque (early stance: extension by default)")
     a2: list[float] = setting([26.0, 48.0], length=2, doc="% of cycle, inflection time")
     b2: list[float] = setting([-3.0, 5.0], length=2, doc="Nm, inflection torque")
     a3: list[float] = setting([50.0, 85.0], length=2, doc="% of cycle, minimum's time")
-    b3: list[float] = setting([-15.0, -4.0], length=2, doc="Nm, minimum torque (late stance; flexion with control.profile_positive: extension)")
+    b3: list[float] = setting([-15.0, -4.0], length=2, doc="Nm, minimum torque (late stance: flexion by default)")
 
     def validate(self) -> None:
         for name in PARAM_NAMES:

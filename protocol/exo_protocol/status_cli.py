@@ -25,6 +25,7 @@ from typing import Any
 import zenoh
 
 from exo_protocol import wire
+from exo_protocol.arguments import device_id
 from exo_protocol.fleet import Fleet, fleet_table
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, is_alive, open_zenoh
 
@@ -103,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo status", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--watch", action="store_true", help="go on printing until Ctrl-C")
     ap.add_argument("--json", action="store_true", help="one JSON object per status, one per line")
-    ap.add_argument("--device-id", default="exo1")
+    ap.add_argument("--device-id", type=device_id, default="exo1")
     ap.add_argument("--connect", action="append", default=None, help=f"the daemon's or a router's endpoint (default {DEFAULT_ENDPOINT})")
     ap.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 file (TLS, user/password)")
     ap.add_argument("--timeout", type=float, default=5.0, help="s to wait for the daemon's status")
@@ -115,8 +116,6 @@ def main(argv: list[str] | None = None) -> int:
         value = getattr(args, name)
         if not (0 < value < 3600):
             ap.error(f"--{name} must be a number of seconds in (0, 3600), got {value}")
-    if why := wire.device_id_problem(args.device_id):
-        ap.error(f"--device-id: {why}")
     where = ", ".join(args.connect or [DEFAULT_ENDPOINT])
     keys = wire.keys(args.device_id)
     latest: list[wire.Status] = []

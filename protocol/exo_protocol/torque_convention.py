@@ -19,15 +19,14 @@ joint torque back into the profile convention (:func:`to_profile`).
 
 from __future__ import annotations
 
-from typing import TypeVar
+from typing import overload
 
 import numpy as np
+from numpy.typing import NDArray
 
 #: the values of ``control.profile_positive`` (first: the default)
 PROFILE_POSITIVE: tuple[str, ...] = ("extension", "flexion")
 DEFAULT_PROFILE_POSITIVE = PROFILE_POSITIVE[0]
-
-T = TypeVar("T", float, np.ndarray)
 
 
 def joint_sign(profile_positive: str) -> float:
@@ -42,12 +41,19 @@ def joint_sign(profile_positive: str) -> float:
     raise ValueError(f"profile_positive: expected one of {', '.join(PROFILE_POSITIVE)}, got {profile_positive!r}")
 
 
-def to_joint(profile_nm: T, profile_positive: str) -> T:
+@overload
+def to_joint(profile_nm: float, profile_positive: str) -> float: ...
+@overload
+def to_joint(profile_nm: NDArray[np.float64], profile_positive: str) -> NDArray[np.float64]: ...
+def to_joint(profile_nm: float | NDArray[np.float64], profile_positive: str) -> float | NDArray[np.float64]:
     """A profile torque (Nm, the profile's convention) as a joint torque (Nm, flexion +)."""
     return joint_sign(profile_positive) * profile_nm
 
 
-def to_profile(joint_nm: T, profile_positive: str) -> T:
+@overload
+def to_profile(joint_nm: float, profile_positive: str) -> float: ...
+@overload
+def to_profile(joint_nm: NDArray[np.float64], profile_positive: str) -> NDArray[np.float64]: ...
+def to_profile(joint_nm: float | NDArray[np.float64], profile_positive: str) -> float | NDArray[np.float64]:
     """A joint torque (Nm, flexion +) in the profile's convention (Nm, + as ``profile_positive``)."""
     return joint_sign(profile_positive) * joint_nm
-

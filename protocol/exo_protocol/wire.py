@@ -442,7 +442,9 @@ class Telemetry(Message):
     clock_t: float | None = field(None, doc="s, the daemon clock when the batch was sent (pairs with clock_wall)")
     clock_wall: float | None = field(None, doc="s since the Unix epoch, the daemon's wall clock read beside clock_t")
     profile_positive: str = field(
-        DEFAULT_PROFILE_POSITIVE, choices=PROFILE_POSITIVE, doc="the hip direction of a positive profile torque (joint torque = -profile for extension)"
+        DEFAULT_PROFILE_POSITIVE,
+        choices=PROFILE_POSITIVE,
+        doc="the hip direction of a positive profile torque (the daemon's control.profile_positive)",
     )
 
     def validate(self) -> None:

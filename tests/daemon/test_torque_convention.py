@@ -51,7 +51,8 @@ def _walk(positive: str, seconds: float, trial: Admitted | None = None) -> list:
             dm.profile.set_trial(trial)
         dm.loop.supervisor.request_assist()
         dm.loop.run(seconds)
-    return [s for s in rec.samples if s.t > 3.0 and s.state == "assist" and s.phase is not None and s.assist_share >= 1.0 and not s.stopping]
+    full = [s for s in rec.samples if s.t > 3.0 and s.state == "assist" and s.assist_share >= 1.0 and not s.stopping]
+    return [s for s in full if s.phase is not None]
 
 
 @pytest.mark.parametrize("positive", ["extension", "flexion"])

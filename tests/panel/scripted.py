@@ -21,6 +21,7 @@ import zenoh
 
 from exo_protocol import wire
 from exo_protocol.profile_curve import torque_curves
+from exo_protocol.torque_convention import to_joint
 from exo_protocol.zenoh_guard import queryable
 from exo_protocol.zenoh_session import close_session, open_zenoh
 
@@ -188,7 +189,7 @@ class ScriptedExo:
         """A 30th of a second of walking at 1 m/s (cycle 1.1 s), 200 samples/s, the profile's torque."""
         now = time.monotonic() - self._t0
         rows = []
-        curve = torque_curves([PARAMS], [float(p) for p in range(101)])[0]
+        curve = to_joint(torque_curves([PARAMS], [float(p) for p in range(101)])[0], "extension")  # the daemon's flexion +
         for i in range(7):
             t = now - (6 - i) / 200
             ph = (t / 1.1 * 100) % 100
@@ -203,7 +204,7 @@ class ScriptedExo:
                 i_l=0.1, i_r=0.1, temp_l=38.0, temp_r=39.0, qd_l=0.0, qd_r=0.0,
             )  # fmt: skip
             rows.append([row[c] for c in wire.TELEMETRY_COLUMNS])
-        return wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=rows)
+        return wire.Telemetry(columns=wire.TELEMETRY_COLUMNS, rows=rows, profile_positive="extension")
 
     # --- commands ---------------------------------------------------------------------------
     def _answer(self, key: str) -> Callable[[bytes | None], bytes]:

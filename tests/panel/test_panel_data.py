@@ -55,9 +55,28 @@ def test_felt_torque_ignores_a_batch_without_its_columns():
     f = FeltTorque()
     f.start()
     f.on_telemetry(wire.Telemetry(columns=["t", "phase"], rows=[[0.0, 10.0]]))
-    f.on_telemetry(wire.Telemetry(columns=["phase", "tau_true_l", "tau_hat_l"], rows=[[10.0, None, 2.0]]))
+    f.on_telemetry(wire.Telemetry(columns=["phase", "tau_true_l", "tau_hat_l"], rows=[[10.0, None, 2.0]], profile_positive="flexion"))
     curve = f.stop()
     assert np.allclose(curve, 2.0)  # only the second batch, its NDOB estimate for lack of truth
+
+
+def test_felt_torque_and_the_panel_read_joint_torques_in_the_profiles_convention():
+    """The daemon's torques are flexion +; with ``extension`` a profile's +3 Nm arrives as -3 Nm."""
+    cols = ["t", "phase", "tau_true_l", "tau_hat_l", "tau_d_l"]
+    tel = wire.decode(wire.encode(wire.Telemetry(columns=cols, rows=[[0.0, 10.0, -3.0, -2.9, -3.0]])), wire.Telemetry)
+    assert tel.profile_positive == "extension"  # the default, as the shipped exo.yaml
+    f = FeltTorque()
+    f.start()
+    f.on_telemetry(tel)
+    assert np.allclose(f.stop(), 3.0)  # the truth, back in the profile's convention
+    d = PanelData(window_rows=10)
+    with d.lock:
+        d.add_rows(batch_array(tel.columns, tel.rows), 1.0, tel.profile_positive)
+        assert d.snapshot(2.0).profile_positive == "extension"
+        d.add_rows(batch_array(tel.columns, tel.rows), 1.5, "flexion")
+        assert d.snapshot(2.0).profile_positive == "flexion"
+    with pytest.raises(wire.ProtocolError, match="profile_positive"):
+        wire.decode(wire.encode(wire.Telemetry(columns=["t"], rows=[], profile_positive="up"), validate=False), wire.Telemetry)
 
 
 def test_thin_rows_keeps_the_newest_and_at_most_the_limit():

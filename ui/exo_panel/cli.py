@@ -13,8 +13,7 @@ from pathlib import Path
 from exo_panel.panel import Panel, PortBusy
 from exo_panel.settings import PanelSettings
 from exo_panel.stream import STREAMS
-from exo_protocol import wire
-from exo_protocol.arguments import output_file, port, port_or_off
+from exo_protocol.arguments import device_id, output_file, port, port_or_off
 from exo_protocol.zenoh_session import ZenohUnavailable
 
 
@@ -30,7 +29,7 @@ def refresh_option_error(update_hz: float | None, scene_hz: float | None, plot_p
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo panel", description=__doc__)
-    ap.add_argument("--device-id", default="exo1")
+    ap.add_argument("--device-id", type=device_id, default="exo1")
     ap.add_argument("--connect", action="append", default=None, help="daemon or router endpoint (default tcp/127.0.0.1:7447)")
     ap.add_argument("--host", default="127.0.0.1", help="address the web servers bind (0.0.0.0 to serve other machines)")
     ap.add_argument("--port", type=port, default=8080, help="experimenter / wearer panel (votes, e-stop)")
@@ -55,8 +54,6 @@ def main(argv: list[str] | None = None) -> int:
     why = refresh_option_error(args.update_hz, args.scene_hz, args.plot_points)
     if why:
         ap.error(why)
-    if why := wire.device_id_problem(args.device_id):
-        ap.error(f"--device-id: {why}")
     for name in ("panel_width", "plots_width"):
         if not 200 <= getattr(args, name) <= 4000:
             ap.error(f"--{name.replace('_', '-')} must be 200 to 4000 px, got {getattr(args, name)}")

@@ -21,7 +21,7 @@ from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_pbbo.validation import va_in_words
 from exo_pbbo.wearers import KINDS, SimulatedWearer
 from exo_protocol import columns, wire
-from exo_protocol.arguments import output_file, output_folder, row_id, store_file
+from exo_protocol.arguments import device_id, output_file, output_folder, row_id, store_file
 from exo_protocol.config_loader import ConfigError, build, to_dict
 from exo_protocol.progress_bar import ProgressBar, bar_line
 from exo_protocol.seeds import seed_arg
@@ -325,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     run.add_argument("--validation", type=int, default=None)
     run.add_argument("--strides", type=int, default=None, help="strides per trial")
-    run.add_argument("--device-id", default="exo1")
+    run.add_argument("--device-id", type=device_id, default="exo1")
     run.add_argument("--connect", action="append", default=None, help="daemon/router endpoint (default tcp/127.0.0.1:7447)")
     run.add_argument("--zenoh-config", default=None)
     run.add_argument("--pbbo-config", type=Path, default=None)

@@ -41,7 +41,7 @@ from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, LeaseLos
 from exo_pbbo.session.protocol_plan import ConditionSpec, ProtocolFile, Step, fresh_seed, needs_seed, plan, total_s, walking_s, wearer_seed
 from exo_pbbo.session.store import SessionStore, StoreCorrupt, StoreUnwritable
 from exo_protocol import wire
-from exo_protocol.arguments import integer, store_file
+from exo_protocol.arguments import device_id, integer, store_file
 from exo_protocol.config_loader import ConfigError, config_file, load_yaml
 from exo_protocol.recording.marks import ConditionMarker
 from exo_protocol.zenoh_session import ZenohUnavailable, open_zenoh
@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--wearer", required=True)
     r.add_argument("--protocol", type=Path, default=None, help="protocol YAML (default: the config folder's protocol.yaml)")
     r.add_argument("--store", type=store_file, default=DEFAULT_STORE)
-    r.add_argument("--device-id", default="exo1")
+    r.add_argument("--device-id", type=device_id, default="exo1")
     r.add_argument("--connect", action="append", default=None)
     r.add_argument("--zenoh-config", default=None)
     r.add_argument("--take-over", action="store_true", help="take the exo from a session whose laptop is known to be gone")

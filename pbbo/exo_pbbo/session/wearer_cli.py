@@ -20,7 +20,7 @@ from pathlib import Path
 from exo_pbbo.session.store import WEARER_FIELDS, SessionStore, StoreCorrupt, StoreUnwritable
 from exo_pbbo.settings import load_pbbo_config
 from exo_protocol import columns, wire
-from exo_protocol.arguments import row_id, store_file
+from exo_protocol.arguments import device_id, row_id, store_file
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, is_alive, open_zenoh
 
 DEFAULT_STORE = Path("runs/sessions.db")
@@ -178,7 +178,7 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="exo wearer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--store", type=store_file, default=DEFAULT_STORE, help=f"SQLite file (default {DEFAULT_STORE})")
     daemon = argparse.ArgumentParser(add_help=False)  # the commands that reach the daemon
-    daemon.add_argument("--device-id", default="exo1")
+    daemon.add_argument("--device-id", type=device_id, default="exo1")
     daemon.add_argument("--connect", action="append", default=None, help="the daemon's or a router's endpoint (default tcp/127.0.0.1:7447)")
     daemon.add_argument("--zenoh-config", default=None)
     sub = ap.add_subparsers(dest="cmd", required=True)

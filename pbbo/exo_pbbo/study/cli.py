@@ -16,7 +16,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from exo_protocol.arguments import integer, number, numbers, output_file, output_folder
+from exo_protocol.arguments import device_id, integer, number, numbers, output_file, output_folder
 from exo_protocol.progress_bar import ProgressBar
 from exo_protocol.seeds import seed_arg
 
@@ -262,7 +262,7 @@ def recording_parser() -> argparse.ArgumentParser:
             default=None,
             help="Zenoh endpoint to listen on too (default an ephemeral loopback port: other laptop programs reach it)",
         )
-        p.add_argument("--device-id", default="exo1")
+        p.add_argument("--device-id", type=device_id, default="exo1")
         p.add_argument("--zenoh-config", default=None, help="zenoh JSON5 file (TLS, user/password)")
 
     run = sub.add_parser("run", help="record every stream of a device over Zenoh into an MCAP file, until Ctrl-C")

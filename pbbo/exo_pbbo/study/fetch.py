@@ -25,6 +25,7 @@ import sys
 from pathlib import Path
 
 from exo_protocol import wire
+from exo_protocol.arguments import device_id
 from exo_protocol.progress_bar import ProgressBar
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, open_zenoh
 
@@ -141,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("name", nargs="?", help="the recording's file name on the exo (see --list)")
     ap.add_argument("--list", action="store_true", help="list the exo's recordings")
     ap.add_argument("--to", type=Path, default=Path("."), help="folder to put it in (a study's folder; default: here)")
-    ap.add_argument("--device-id", default="exo1")
+    ap.add_argument("--device-id", type=device_id, default="exo1")
     ap.add_argument("--connect", action="append", default=None, help=f"the daemon's or a router's endpoint (default {DEFAULT_ENDPOINT})")
     ap.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 file (TLS, user/password)")
     ap.add_argument("--timeout", type=float, default=10.0, help="s to wait for each answer")
@@ -149,8 +150,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.list == bool(args.name):
         ap.error("give a recording's NAME to fetch, or --list")
-    if why := wire.device_id_problem(args.device_id):
-        ap.error(f"--device-id: {why}")
     if args.name and not wire.RECORDING_NAME.fullmatch(args.name):
         ap.error(f"{args.name!r} is not a recording's file name (letters, digits, . _ - ending in .mcap; no folders)")
     if not 0 < args.timeout <= 600:

@@ -42,9 +42,9 @@ from exo_pbbo.study.edf import EdfSignal, write_edf
 from exo_pbbo.study.heart_rate import encode_hrm, parse_hrm, write_payloads
 from exo_protocol import wire
 from exo_protocol.profile_curve import torque_at_phase
-from exo_protocol.torque_convention import to_joint
 from exo_protocol.recording.recorder import Recorder
 from exo_protocol.seeds import check_seed
+from exo_protocol.torque_convention import to_joint
 
 T0 = dt.datetime(2026, 12, 16, 9, 0, 0, tzinfo=dt.UTC)
 MUSCLES = ("RF", "BF")  # rectus femoris (hip flexor), biceps femoris (hip extensor)
