@@ -47,11 +47,6 @@ def _device(key: object) -> str | None:
     return None if wire.device_id_problem(dev) else dev
 
 
-def _shown(text: str) -> str:
-    """``text`` with every character a terminal would act on (escapes, bells) as '?'."""
-    return "".join(c if c.isprintable() else "?" for c in text)
-
-
 class Fleet:
     """Collects every exo's latest status and presence from a Zenoh session (callbacks)."""
 
@@ -110,8 +105,8 @@ def fleet_table(rows: list[FleetRow]) -> str:
         steps = f"{120.0 / st.cycle_time:.0f}/min" if st.cycle_time and st.cycle_time > 0 else "-"
         age = r.age_s or 0.0
         lines.append([
-            r.device_id, state, str(len(st.faults)) + (f": {_shown(st.faults[0])}" if st.faults else ""),
-            "-" if st.speed is None else f"{st.speed:.2f} m/s", steps, _shown(st.wearer) or "(default)",
+            r.device_id, state, str(len(st.faults)) + (f": {st.faults[0]}" if st.faults else ""),
+            "-" if st.speed is None else f"{st.speed:.2f} m/s", steps, st.wearer or "(default)",
             f"{age:.1f} s ago",
         ])  # fmt: skip
     widths = [max(width(line[i]) for line in lines) for i in range(len(head))]

@@ -54,20 +54,40 @@ def field(
     choices: tuple[Any, ...] | None = None,
     length: int | None = None,
     max_len: int | None = None,
+    shown: bool = False,
     doc: str = "",
 ) -> Any:
     """A dataclass field with its rules.
 
     ``ge``/``gt``/``le``/``lt`` bound a number (each item's, for a list of numbers);
     ``choices`` lists the allowed values; ``length`` fixes a list's length; ``max_len``
-    caps a string's characters or a list's items. ``doc`` states the unit and meaning.
-    List and dict defaults are copied per instance.
+    caps a string's characters or a list's items. ``shown``: a text people read (a string,
+    or each string of a list), taken as :func:`shown_text` makes it, so no reader's terminal
+    or page acts on it. ``doc`` states the unit and meaning. List and dict defaults are
+    copied per instance.
     """
-    meta = {"ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices, "length": length, "max_len": max_len, "doc": doc}
+    meta = {"ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices, "length": length, "max_len": max_len, "shown": shown,
+            "doc": doc}  # fmt: skip
     if isinstance(default, (list, dict)):
         template = default
         return dataclasses.field(default_factory=lambda: _deepcopy(template), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
+
+
+#: what stands for a character no reader may be handed
+UNSHOWN = "?"
+
+
+def shown_text(text: str) -> str:
+    """``text`` with every character a terminal or a page would act on rather than show as ``?``:
+    control characters (escape sequences begin with ESC, a bell, a carriage return that
+    overwrites the line), format characters (bidi overrides and isolates that reorder what
+    follows, zero-width characters), separators other than the space, surrogates, private-use
+    and unassigned code points: whatever ``str.isprintable`` refuses. Tab and newline become
+    spaces. As long as ``text``, so a length checked before still holds."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else " " if c in "\t\n" else UNSHOWN for c in text)
 
 
 def _deepcopy(value: Any) -> Any:
@@ -189,13 +209,14 @@ def _compile_type(tp: Any, meta: dict[str, Any], rng: Any) -> Checker:
         return check_bool
     if tp is str:
         cap = meta.get("max_len")
+        shown = bool(meta.get("shown"))
 
         def check_str(path: str, value: Any, error: type[SchemaError]) -> Any:
             if type(value) is not str:
                 raise error(path, f"expected a string, got {_short(value)}")
             if cap is not None and len(value) > cap:
                 raise error(path, f"expected at most {cap} characters, got {len(value)}")
-            return value
+            return shown_text(value) if shown else value
 
         return check_str
     if tp is Any:

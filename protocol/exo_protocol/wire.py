@@ -458,31 +458,40 @@ class Telemetry(Message):
 
 @dataclass(frozen=True)
 class Status(Message):
+    """What a daemon says of itself, a few times a second.
+
+    Anyone on the network can publish one, so its texts are taken as shown text
+    (:func:`exo_protocol.schema.shown_text`: no control character, escape sequence or bidi
+    override reaches a terminal, a page or a log through any reader), and ``device_id`` must
+    be a device id (:func:`device_id_problem`)."""
+
     TYPE: ClassVar[str] = "status"
     device_id: str = field(max_len=MAX_ID)
     state: str = field(choices=("off", "assist", "fault"))
-    faults: list[str] = field(max_len=MAX_EVENTS)
+    faults: list[str] = field(max_len=MAX_EVENTS, shown=True)
     mode: str = field(choices=("off", "table", "trial", "transparent"))
     params: Profile | None = _params(MISSING)  # the active profile (trial, or the table at the present speed)
-    label: str = field(max_len=MAX_TEXT)
+    label: str = field(max_len=MAX_TEXT, shown=True)
     strides: int = field(ge=0, le=MAX_COUNT, doc="gait cycles completed (left leg), for trials measured in strides")
     speed: float | None = field(doc="m/s, estimate")
     t: float = field(doc="s, daemon clock")
     laptop_present: bool = field()
-    events: list[str] = field([], max_len=MAX_EVENTS, doc="the last few notable events, newest last")
-    trial_id: str = field("", max_len=MAX_ID, doc="the applied trial's id ('' unless mode is trial)")
+    events: list[str] = field([], max_len=MAX_EVENTS, shown=True, doc="the last few notable events, newest last")
+    trial_id: str = field("", max_len=MAX_ID, shown=True, doc="the applied trial's id ('' unless mode is trial)")
     trial_strides: int = field(0, ge=0, le=MAX_COUNT, doc="strides walked with assistance on the applied trial")
-    warnings: list[str] = field([], max_len=MAX_EVENTS, doc="problems that last (a config file that did not load), until fixed")
-    wearer: str = field("", max_len=MAX_ID, doc="the selected wearer, whose table assists ('' the default table)")
-    lease_holder: str = field("", max_len=MAX_TEXT, doc="who holds the exo for a session ('' nobody)")
+    warnings: list[str] = field([], max_len=MAX_EVENTS, shown=True, doc="problems that last (a config file that did not load), until fixed")
+    wearer: str = field("", max_len=MAX_ID, shown=True, doc="the selected wearer, whose table assists ('' the default table)")
+    lease_holder: str = field("", max_len=MAX_TEXT, shown=True, doc="who holds the exo for a session ('' nobody)")
     lease_session: int = field(0, ge=0, le=MAX_COUNT)
-    lease_wearer: str = field("", max_len=MAX_ID)
+    lease_wearer: str = field("", max_len=MAX_ID, shown=True)
     fault_counts: list[int] = field([], max_len=MAX_EVENTS, doc="how many times each of faults began, in the same order ([]: not said)")
     cycle_time: float | None = field(None, doc="s, the gait cycle (cadence: 120 / cycle_time steps/min); None: not walking")
     pid: int = field(0, ge=0, le=MAX_COUNT, doc="the daemon's process id (0: not said)")
     started: float = field(0.0, ge=0, doc="s since the Unix epoch when this daemon process started (0: not said)")
 
     def validate(self) -> None:
+        if why := device_id_problem(self.device_id):
+            raise ProtocolError("device_id", why)
         if self.fault_counts and len(self.fault_counts) != len(self.faults):
             raise ProtocolError("fault_counts", f"has {len(self.fault_counts)} entries, but faults has {len(self.faults)}")
         if any(not isinstance(n, int) or n < 1 or n > MAX_COUNT for n in self.fault_counts):

@@ -37,7 +37,7 @@ class Exo:
         self.stop = threading.Event()
         if st is not None:
             pub = self.z.declare_publisher(k.status)
-            payload = wire.encode(st)
+            payload = wire.encode(st, validate=False)  # a forger's status is not checked before it is sent
             threading.Thread(target=lambda: [pub.put(payload) for _ in iter(lambda: self.stop.wait(0.2), True)], daemon=True).start()
 
     def close(self) -> None:
@@ -111,7 +111,7 @@ def test_forged_statuses_are_not_listed_and_nothing_printed_moves_the_terminal(r
     exos = [
         Exo(router, "exo1", odd),
         Exo(router, "exo2", status("exo1")),  # exo1's status, on exo2's key
-        Exo(router, "evil\x1b[31m", status("evil\x1b[31m")),
+        Exo(router, "evil\x1b[31m", status("evil\x1b[31m")),  # encoded unchecked, as a forger does
         Exo(router, "évil ü", status("évil ü")),
     ]
     try:
