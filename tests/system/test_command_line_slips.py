@@ -84,6 +84,20 @@ SLIPS = [
     (["status", "--device-id", "*", "--connect", NOWHERE], "--device-id: a device id is"),
     (["panel", "--port", "0", "--device-id", "exo1/x", "--connect", NOWHERE], "--device-id: a device id is"),
     (["recording", "fetch", "--list", "--device-id", "**", "--connect", NOWHERE], "--device-id: a device id is"),
+    # every other command that takes a device id: the one checked type (arguments.device_id)
+    (["session", "--store", "s.db", "run", "--wearer", "w", "--device-id", "*", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["protocol", "run", "--wearer", "w", "--store", "s.db", "--device-id", "a/b", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["wearer", "--store", "s.db", "show", "w", "--device-id", "$", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["wearer", "--store", "s.db", "select", "w", "--device-id", "", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["wearer", "--store", "s.db", "accept", "1", "--device-id", "*", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["recording", "run", "--out", "x.mcap", "--device-id", "a/b", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["recording", "hr", "--device-id", "$", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["daemon", "run", "--device-id", "", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["daemon", "sim", "--duration", "0.1", "--device-id", "*"], "--device-id: a device id is"),
+    (["daemon", "calibrate", "--record", "--speed", "1", "--device-id", "a/b"], "--device-id: a device id is"),
+    (["daemon", "treadmill", "1.0", "--device-id", "$", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["assist", "on", "--device-id", "", "--connect", NOWHERE], "--device-id: a device id is"),
+    (["bench", "net", "--device-id", "*"], "--device-id: a device id is"),
     # the remote-monitoring benchmarks: refused before minutes of measuring, not at the end
     (["bench", "remote", "--seconds", "nan"], "argument --seconds: expected a finite number > 0"),
     (["bench", "remote", "--estops", "-1"], "argument --estops: expected an integer >= 0"),
@@ -114,6 +128,13 @@ def test_a_slip_is_one_line_before_anything_runs(tmp_path, args, words):
 def test_a_panel_on_a_port_it_cannot_have_exits_instead_of_serving_on(tmp_path):
     res = run_in(tmp_path, "panel", "--port", "99999", "--observer-port", "-1", "--connect", NOWHERE, timeout=30)
     assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+
+
+def test_a_device_id_is_one_checked_type():
+    assert arguments.device_id("exo-1_b") == "exo-1_b"
+    for bad in ("*", "**", "a/b", "$", "", "exo 1", "exo1\x1b", "x" * 65):
+        with pytest.raises(argparse.ArgumentTypeError, match="a device id is 1 to 64"):
+            arguments.device_id(bad)
 
 
 def test_what_the_shared_types_take():
