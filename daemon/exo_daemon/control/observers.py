@@ -12,9 +12,12 @@ from typing import Protocol
 
 @dataclass(frozen=True)
 class LegSample:
+    """One leg's tick, every angle and torque in the joint convention (flexion +): ``tau * qd``
+    (W) is the power the exo puts into the hip (:mod:`exo_protocol.torque_convention`)."""
+
     q: float  # rad, joint angle (flexion +)
     qd: float  # rad/s
-    tau_d: float  # Nm, desired interaction torque
+    tau_d: float  # Nm, desired interaction torque: the profile through control.profile_positive
     tau_hat: float  # Nm, NDOB estimate
     u: float  # Nm, motor torque command (after the limiter)
     current: float  # A, u / (Kt N)

@@ -87,13 +87,13 @@ _DAEMON_T = {"t": ("number", "s, the daemon's loop clock")}
 
 _LEG = {
     "q": ("number", "rad, hip angle (flexion +)"),
-    "qd": ("number?", "rad/s, hip velocity"),
-    "tau_d": ("number", "Nm, desired interaction torque"),
-    "tau_hat": ("number", "Nm, interaction torque estimated by the NDOB"),
-    "u": ("number", "Nm, motor torque command"),
+    "qd": ("number?", "rad/s, hip velocity (flexion +)"),
+    "tau_d": ("number", "Nm, desired interaction torque (flexion +: the profile through control.profile_positive)"),
+    "tau_hat": ("number", "Nm, interaction torque estimated by the NDOB (flexion +)"),
+    "u": ("number", "Nm, motor torque command (flexion +)"),
     "current": ("number", "A, motor current"),
     "temperature": ("number?", "degC, motor temperature"),
-    "tau_true": ("number?", "Nm, true interaction torque (simulation only)"),
+    "tau_true": ("number?", "Nm, true interaction torque (flexion +, simulation only)"),
 }
 
 TELEMETRY_LEFT = Channel("/exo/telemetry/left", "exo.LegTelemetry", "One leg's sample", _DAEMON_T | _LEG | _STAMPS)
