@@ -6,7 +6,9 @@ import pytest
 from exo_panel.panel import COL, PanelData, batch_array, thin_rows
 from exo_pbbo.session.felt_torque import FeltTorque
 from exo_protocol import wire
-from tests.panel.scripted import base_status
+from exo_protocol.profile_curve import torque_curves
+from tests.helpers import wait_for
+from tests.panel.scripted import PARAMS, base_status
 
 
 def _telemetry(columns, rows) -> bytes:
@@ -101,3 +103,21 @@ def test_panel_data_tells_a_daemon_restart_and_when_each_latest_event_was_first_
         later = d.snapshot(5.5)
     assert first.restarted_at is None and first.event_at == 2.0
     assert later.restarted_at == 4.0 and later.event_at == 4.0  # the same pid, another start: a new process
+
+
+def test_the_live_torque_plots_draw_the_daemons_torques_in_the_profiles_convention(scripted_panel):
+    """The scripted daemon sends flexion-positive torques (``tau_d = -profile`` with
+    ``extension``): the panel's live "desired" line is the profile's own values again."""
+    curve = np.round(torque_curves([PARAMS], [float(p) for p in range(101)])[0], 3)
+    view = scripted_panel.views[0]
+
+    def desired() -> np.ndarray:
+        with view.lock:
+            data = view.torque["l"].data
+        return np.round(np.asarray(data[1], dtype=float), 3) if len(data) > 1 and len(data[1]) > 3 else np.zeros(0)
+
+    wait_for(lambda: len(desired()) > 3, what="the live torque plot drawn")
+    d = desired()
+    assert np.isin(d, curve, assume_unique=False).all(), (d, curve)
+    assert np.abs(d).max() > 1.0 and not np.isin(d[np.abs(d) > 1.0], -curve).all()
+    assert view.torque["l"].title == "Left hip: interaction torque (Nm, + extension)"
