@@ -50,6 +50,7 @@ from typing import Any, ClassVar, TypeVar
 from exo_protocol import schema
 from exo_protocol.profile import Profile, TableRow
 from exo_protocol.schema import field
+from exo_protocol.torque_convention import DEFAULT_PROFILE_POSITIVE, PROFILE_POSITIVE
 
 __all__ = ["Profile", "TableRow"]  # the values messages carry, re-exported with them
 
@@ -412,6 +413,8 @@ TELEMETRY_COLUMNS = [
     "cycle_time",  # s
     "speed",  # m/s, estimate
     "q_l", "q_r",  # rad
+    # Every torque and angle is in the joint convention, flexion + (exo_protocol.torque_convention);
+    # a torque in the profile's convention is torque_convention.to_profile(tau, Telemetry.profile_positive).
     "tau_d_l", "tau_d_r",  # Nm, desired interaction torque
     "tau_hat_l", "tau_hat_r",  # Nm, NDOB estimate
     "u_l", "u_r",  # Nm, motor torque command
@@ -425,7 +428,12 @@ TELEMETRY_COLUMNS = [
 
 @dataclass(frozen=True)
 class Telemetry(Message):
-    """A batch of samples; ``columns`` names the entries of each row (see ``TELEMETRY_COLUMNS``)."""
+    """A batch of samples; ``columns`` names the entries of each row (see ``TELEMETRY_COLUMNS``).
+
+    Angles, velocities and torques are in the joint convention (flexion +, so ``tau * qd`` in W
+    is the power the exo puts into the hip); ``profile_positive`` is the daemon's
+    ``control.profile_positive``, what a reader needs to draw a torque over a profile curve
+    (:func:`exo_protocol.torque_convention.to_profile`)."""
 
     TYPE: ClassVar[str] = "telemetry"
     columns: list[str] = field(max_len=MAX_COLUMNS)
@@ -433,6 +441,11 @@ class Telemetry(Message):
     dropped: int = field(0, ge=0, le=MAX_COUNT, doc="samples the daemon dropped since the previous batch (slow network)")
     clock_t: float | None = field(None, doc="s, the daemon clock when the batch was sent (pairs with clock_wall)")
     clock_wall: float | None = field(None, doc="s since the Unix epoch, the daemon's wall clock read beside clock_t")
+    profile_positive: str = field(
+        DEFAULT_PROFILE_POSITIVE,
+        choices=PROFILE_POSITIVE,
+        doc="the hip direction of a positive profile torque (the daemon's control.profile_positive)",
+    )
 
     def validate(self) -> None:
         if len(set(self.columns)) != len(self.columns):
@@ -445,31 +458,40 @@ class Telemetry(Message):
 
 @dataclass(frozen=True)
 class Status(Message):
+    """What a daemon says of itself, a few times a second.
+
+    Anyone on the network can publish one, so its texts are taken as shown text
+    (:func:`exo_protocol.schema.shown_text`: no control character, escape sequence or bidi
+    override reaches a terminal, a page or a log through any reader), and ``device_id`` must
+    be a device id (:func:`device_id_problem`)."""
+
     TYPE: ClassVar[str] = "status"
     device_id: str = field(max_len=MAX_ID)
     state: str = field(choices=("off", "assist", "fault"))
-    faults: list[str] = field(max_len=MAX_EVENTS)
+    faults: list[str] = field(max_len=MAX_EVENTS, shown=True)
     mode: str = field(choices=("off", "table", "trial", "transparent"))
     params: Profile | None = _params(MISSING)  # the active profile (trial, or the table at the present speed)
-    label: str = field(max_len=MAX_TEXT)
+    label: str = field(max_len=MAX_TEXT, shown=True)
     strides: int = field(ge=0, le=MAX_COUNT, doc="gait cycles completed (left leg), for trials measured in strides")
     speed: float | None = field(doc="m/s, estimate")
     t: float = field(doc="s, daemon clock")
     laptop_present: bool = field()
-    events: list[str] = field([], max_len=MAX_EVENTS, doc="the last few notable events, newest last")
-    trial_id: str = field("", max_len=MAX_ID, doc="the applied trial's id ('' unless mode is trial)")
+    events: list[str] = field([], max_len=MAX_EVENTS, shown=True, doc="the last few notable events, newest last")
+    trial_id: str = field("", max_len=MAX_ID, shown=True, doc="the applied trial's id ('' unless mode is trial)")
     trial_strides: int = field(0, ge=0, le=MAX_COUNT, doc="strides walked with assistance on the applied trial")
-    warnings: list[str] = field([], max_len=MAX_EVENTS, doc="problems that last (a config file that did not load), until fixed")
-    wearer: str = field("", max_len=MAX_ID, doc="the selected wearer, whose table assists ('' the default table)")
-    lease_holder: str = field("", max_len=MAX_TEXT, doc="who holds the exo for a session ('' nobody)")
+    warnings: list[str] = field([], max_len=MAX_EVENTS, shown=True, doc="problems that last (a config file that did not load), until fixed")
+    wearer: str = field("", max_len=MAX_ID, shown=True, doc="the selected wearer, whose table assists ('' the default table)")
+    lease_holder: str = field("", max_len=MAX_TEXT, shown=True, doc="who holds the exo for a session ('' nobody)")
     lease_session: int = field(0, ge=0, le=MAX_COUNT)
-    lease_wearer: str = field("", max_len=MAX_ID)
+    lease_wearer: str = field("", max_len=MAX_ID, shown=True)
     fault_counts: list[int] = field([], max_len=MAX_EVENTS, doc="how many times each of faults began, in the same order ([]: not said)")
     cycle_time: float | None = field(None, doc="s, the gait cycle (cadence: 120 / cycle_time steps/min); None: not walking")
     pid: int = field(0, ge=0, le=MAX_COUNT, doc="the daemon's process id (0: not said)")
     started: float = field(0.0, ge=0, doc="s since the Unix epoch when this daemon process started (0: not said)")
 
     def validate(self) -> None:
+        if why := device_id_problem(self.device_id):
+            raise ProtocolError("device_id", why)
         if self.fault_counts and len(self.fault_counts) != len(self.faults):
             raise ProtocolError("fault_counts", f"has {len(self.fault_counts)} entries, but faults has {len(self.faults)}")
         if any(not isinstance(n, int) or n < 1 or n > MAX_COUNT for n in self.fault_counts):

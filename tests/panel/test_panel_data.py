@@ -6,7 +6,9 @@ import pytest
 from exo_panel.panel import COL, PanelData, batch_array, thin_rows
 from exo_pbbo.session.felt_torque import FeltTorque
 from exo_protocol import wire
-from tests.panel.scripted import base_status
+from exo_protocol.profile_curve import torque_curves
+from tests.helpers import wait_for
+from tests.panel.scripted import PARAMS, base_status
 
 
 def _telemetry(columns, rows) -> bytes:
@@ -55,9 +57,28 @@ def test_felt_torque_ignores_a_batch_without_its_columns():
     f = FeltTorque()
     f.start()
     f.on_telemetry(wire.Telemetry(columns=["t", "phase"], rows=[[0.0, 10.0]]))
-    f.on_telemetry(wire.Telemetry(columns=["phase", "tau_true_l", "tau_hat_l"], rows=[[10.0, None, 2.0]]))
+    f.on_telemetry(wire.Telemetry(columns=["phase", "tau_true_l", "tau_hat_l"], rows=[[10.0, None, 2.0]], profile_positive="flexion"))
     curve = f.stop()
     assert np.allclose(curve, 2.0)  # only the second batch, its NDOB estimate for lack of truth
+
+
+def test_felt_torque_and_the_panel_read_joint_torques_in_the_profiles_convention():
+    """The daemon's torques are flexion +; with ``extension`` a profile's +3 Nm arrives as -3 Nm."""
+    cols = ["t", "phase", "tau_true_l", "tau_hat_l", "tau_d_l"]
+    tel = wire.decode(wire.encode(wire.Telemetry(columns=cols, rows=[[0.0, 10.0, -3.0, -2.9, -3.0]])), wire.Telemetry)
+    assert tel.profile_positive == "extension"  # the default, as the shipped exo.yaml
+    f = FeltTorque()
+    f.start()
+    f.on_telemetry(tel)
+    assert np.allclose(f.stop(), 3.0)  # the truth, back in the profile's convention
+    d = PanelData(window_rows=10)
+    with d.lock:
+        d.add_rows(batch_array(tel.columns, tel.rows), 1.0, tel.profile_positive)
+        assert d.snapshot(2.0).profile_positive == "extension"
+        d.add_rows(batch_array(tel.columns, tel.rows), 1.5, "flexion")
+        assert d.snapshot(2.0).profile_positive == "flexion"
+    with pytest.raises(wire.ProtocolError, match="profile_positive"):
+        wire.decode(wire.encode(wire.Telemetry(columns=["t"], rows=[], profile_positive="up"), validate=False), wire.Telemetry)
 
 
 def test_thin_rows_keeps_the_newest_and_at_most_the_limit():
@@ -82,3 +103,21 @@ def test_panel_data_tells_a_daemon_restart_and_when_each_latest_event_was_first_
         later = d.snapshot(5.5)
     assert first.restarted_at is None and first.event_at == 2.0
     assert later.restarted_at == 4.0 and later.event_at == 4.0  # the same pid, another start: a new process
+
+
+def test_the_live_torque_plots_draw_the_daemons_torques_in_the_profiles_convention(scripted_panel):
+    """The scripted daemon sends flexion-positive torques (``tau_d = -profile`` with
+    ``extension``): the panel's live "desired" line is the profile's own values again."""
+    curve = np.round(torque_curves([PARAMS], [float(p) for p in range(101)])[0], 3)
+    view = scripted_panel.views[0]
+
+    def desired() -> np.ndarray:
+        with view.lock:
+            data = view.torque["l"].data
+        return np.round(np.asarray(data[1], dtype=float), 3) if len(data) > 1 and len(data[1]) > 3 else np.zeros(0)
+
+    wait_for(lambda: len(desired()) > 3, what="the live torque plot drawn")
+    d = desired()
+    assert np.isin(d, curve, assume_unique=False).all(), (d, curve)
+    assert np.abs(d).max() > 1.0 and not np.isin(d[np.abs(d) > 1.0], -curve).all()
+    assert view.torque["l"].title == "Left hip: interaction torque (Nm, + extension)"

@@ -218,7 +218,7 @@ class Panel:
             now = time.monotonic()
             with self.data.lock:
                 if gen == self._generation:
-                    self.data.add_rows(batch, now)
+                    self.data.add_rows(batch, now, msg.profile_positive)
 
         return on_payload
 
