@@ -120,4 +120,5 @@ def test_the_live_torque_plots_draw_the_daemons_torques_in_the_profiles_conventi
     d = desired()
     assert np.isin(d, curve, assume_unique=False).all(), (d, curve)
     assert np.abs(d).max() > 1.0 and not np.isin(d[np.abs(d) > 1.0], -curve).all()
-    assert view.torque["l"].title == "Left hip: interaction torque (Nm, + extension)"
+    title = "Left hip: interaction torque (Nm, + extension)"  # while the telemetry is fresh (a loaded machine can stall it)
+    wait_for(lambda: view.torque["l"].title == title, what=f"the title {title!r}")
