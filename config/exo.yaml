@@ -16,6 +16,8 @@ can:                      # the bus of motors.backend: can
   master_id: 0
   left_motor_id: 1
   right_motor_id: 2
+  left_direction: 1       # +1: the motor's positive turn is the hip's flexion; -1: mounted mirrored (`exo motors check`)
+  right_direction: 1
   p_max: 12.5             # rad   firmware-dependent ranges of the MIT protocol
   v_max: 50.0             # rad/s
   t_max: 18.0             # Nm

@@ -25,7 +25,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import can
@@ -122,7 +122,8 @@ def cmd_check(cfg: ExoConfig, args: argparse.Namespace, out: Callable[[str], Non
                 out(_silent(leg, mid, c, args.timeout, a.strangers))
                 bad += 1
                 continue
-            r = a.reply
+            d = c.directions()[leg]  # the joint's convention (flexion +), as the daemon reads it
+            r = replace(a.reply, position=d * a.reply.position, velocity=d * a.reply.velocity, torque=d * a.reply.torque)
             err = ERROR_CODES.get(r.error, f"code {r.error}")
             bad += r.error != 0
             name = f"{mid} ({leg})"
@@ -141,7 +142,8 @@ def direction_note(profile_positive: str) -> list[str]:
     joint = "negative" if joint_sign(profile_positive) < 0 else "positive"
     way = "backwards (hip extension)" if joint == "negative" else "forwards (hip flexion)"
     return [
-        "direction: move each thigh forwards (hip flexion) by hand and check again: its position must grow",
+        "direction: move each thigh forwards (hip flexion) by hand and check again: its position must grow;",
+        "  if one falls, its motor is mounted mirrored: set can.left_direction or can.right_direction to -1",
         f"  (angles and torques are flexion-positive). control.profile_positive: {profile_positive}: a positive",
         f"  profile torque is sent as {joint} motor torque and must turn the thigh {way}",
     ]

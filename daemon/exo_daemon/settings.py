@@ -67,6 +67,12 @@ class CanSettings:
     master_id: int = setting(0, ge=0, le=0x7FF)
     left_motor_id: int = setting(1, ge=1, le=0x7FF)
     right_motor_id: int = setting(2, ge=1, le=0x7FF)
+    left_direction: int = setting(
+        1, choices=(1, -1), doc="+1: the left motor's positive turn is the hip's flexion; -1: mounted mirrored (all reversed)"
+    )
+    right_direction: int = setting(
+        1, choices=(1, -1), doc="+1: the right motor's positive turn is the hip's flexion; -1: mounted mirrored (all reversed)"
+    )
     p_max: float = setting(12.5, gt=0, doc="rad, firmware position range")
     v_max: float = setting(50.0, gt=0, doc="rad/s, firmware velocity range")
     t_max: float = setting(18.0, gt=0, doc="Nm, firmware torque range")
@@ -81,6 +87,10 @@ class CanSettings:
 
     def limits(self) -> MotorLimits:
         return MotorLimits(self.p_max, self.v_max, self.t_max, self.kp_max, self.kd_max)
+
+    def directions(self) -> dict[str, int]:
+        """Each leg's motor direction: +1 its shaft turns with the hip's flexion, -1 mirrored."""
+        return {"left": self.left_direction, "right": self.right_direction}
 
 
 @dataclass(frozen=True)

@@ -79,7 +79,8 @@ def motor_driver(cfg: ExoConfig, bus: can.BusABC, frame_times: bool) -> AK80Driv
     replies by the bus's receive times (wall clock only)."""
     c = cfg.can
     ids = {"left": c.left_motor_id, "right": c.right_motor_id}
-    return AK80Driver(bus, ids, c.limits(), c.master_id, cfg.safety.max_joint_speed_rad_s, frame_times=frame_times)
+    top = cfg.safety.max_joint_speed_rad_s
+    return AK80Driver(bus, ids, c.limits(), c.master_id, top, frame_times=frame_times, directions=c.directions())
 
 
 class CanMotors(MotorBackend):

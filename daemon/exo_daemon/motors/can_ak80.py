@@ -191,9 +191,13 @@ class AK80Driver:
         master_id: int = 0,
         max_speed_rad_s: float | None = None,
         frame_times: bool = False,
+        directions: dict[str, int] | None = None,
     ) -> None:
         """``max_speed_rad_s``: the joint's top speed, for the replies' plausibility (None: unchecked);
-        ``frame_times``: judge the replies by the bus's receive times (wall clock, real time only)."""
+        ``frame_times``: judge the replies by the bus's receive times (wall clock, real time only);
+        ``directions``: per leg +1 (the motor turns with the hip's flexion) or -1 (mounted
+        mirrored): its replies' angle, speed and torque, and the torque sent, are multiplied by
+        it, so everything above the driver is in the joint's flexion-positive convention."""
         if len(set(motor_ids.values())) != len(motor_ids):
             raise ValueError(f"motor ids must be distinct, got {motor_ids}")
         self.bus = bus
@@ -206,6 +210,9 @@ class AK80Driver:
         }
         self.health = BusHealth()
         self.frame_times = frame_times
+        self.directions = {leg: 1 for leg in motor_ids} | (directions or {})
+        if set(self.directions) != set(motor_ids) or any(d not in (1, -1) for d in self.directions.values()):
+            raise ValueError(f"directions must be +1 or -1 for each of {sorted(motor_ids)}, got {directions}")
 
     def _send(self, arbitration_id: int, data: bytes) -> bool:
         leg = self._leg_of.get(arbitration_id)
@@ -237,7 +244,8 @@ class AK80Driver:
 
     def send_torque(self, leg: str, torque_nm: float) -> bool:
         """Command output torque (Nm) with the motor's Kp = Kd = 0. False if the send failed."""
-        return self._send(self.motor_ids[leg], pack_mit_command(0.0, 0.0, 0.0, 0.0, torque_nm, self.limits))
+        t = torque_nm * self.directions[leg]
+        return self._send(self.motor_ids[leg], pack_mit_command(0.0, 0.0, 0.0, 0.0, t, self.limits))
 
     def anomalies(self, now: float, hold_s: float = 0.0) -> dict[str, tuple[str, float]]:
         """Each leg whose latest implausible reply came at most ``hold_s`` s before ``now``:
@@ -277,6 +285,8 @@ class AK80Driver:
             if leg is None:
                 self.health.foreign_frames += 1
                 continue
+            if self.directions[leg] == -1:  # a mirrored motor: its shaft's convention into the joint's
+                reply = MotorReply(reply.motor_id, -reply.position, -reply.velocity, -reply.torque, reply.temperature, reply.error)
             st = self.status[leg]
             st.last, st.last_time, st.replies = reply, now, st.replies + 1
             if st.check is not None:

@@ -57,6 +57,7 @@ class EmulatedMotor:
     commands: int = 0
     last_command_time: float = 0.0
     last_command: tuple[float, float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0))
+    direction: int = 1  # +1: the shaft turns with the hip's flexion; -1: mounted mirrored (can.<leg>_direction)
 
 
 MAX_PHYSICS_STEP_S = 0.0005  # s: semi-implicit Euler is stable on the strapped link far below 2/113 s
@@ -87,7 +88,8 @@ class MotorEmulator:
         self.master_id = master_id
         self.walker = walker
         self.cfg = exo_cfg
-        self.motors = {mid: EmulatedMotor(mid, leg, temperature=exo_cfg.simulation.ambient_c) for leg, mid in motor_ids.items()}
+        way, ambient = exo_cfg.can.directions(), exo_cfg.simulation.ambient_c
+        self.motors = {mid: EmulatedMotor(mid, leg, temperature=ambient, direction=way.get(leg, 1)) for leg, mid in motor_ids.items()}
         self.by_leg = {m.leg: m for m in self.motors.values()}
         self.rng = np.random.default_rng([exo_cfg.simulation.seed, 77])
         self.time = 0.0
@@ -128,13 +130,16 @@ class MotorEmulator:
                 return
             m.commands += 1
             m.last_command_time = self.time
-            p, v, kp, kd, t = m.last_command
-            pos = m.q - m.zero_offset
-            m.target = kp * (p - pos) + kd * (v - m.qd) + t if m.enabled else 0.0
+            p, v, kp, kd, t = m.last_command  # in the shaft's convention; the link's is direction times it
+            d = m.direction
+            pos = d * (m.q - m.zero_offset)
+            m.target = d * (kp * (p - pos) + kd * (v - d * m.qd) + t) if m.enabled else 0.0
         if m.drop_replies or self.time < m.silent_until:
             return
         vel = m.qd + self.cfg.simulation.velocity_noise * float(self.rng.standard_normal())
-        reply = pack_mit_reply(m.motor_id, m.q - m.zero_offset, vel, m.torque, m.temperature + m.heat, m.error_code, self.limits)
+        d = m.direction
+        hot = m.temperature + m.heat
+        reply = pack_mit_reply(m.motor_id, d * (m.q - m.zero_offset), d * vel, d * m.torque, hot, m.error_code, self.limits)
         self.bus.send(can.Message(arbitration_id=self.master_id, data=reply, is_extended_id=False))
 
     # --- physics ------------------------------------------------------------------
