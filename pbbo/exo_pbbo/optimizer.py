@@ -273,14 +273,26 @@ class PbBO:
     def _rng(self, purpose: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, self.t, purpose])
 
-    def candidates(self) -> Array:
-        """This iteration's candidate set: share ``f_s`` from omega_t, the rest uniform."""
+    def proposes_uniform(self) -> bool:
+        """Whether this iteration's proposal draws its candidates uniformly only (No-W's): with
+        ``adaptive_from_votes``, a session with no carried votes until it has that many votes."""
+        c = self.config
+        carried = self.data.n_votes - sum(2 if p == 0 else 1 for _, _, p in self.history)
+        return not c.adaptive_sampling or (carried == 0 and self.t < c.adaptive_from_votes)
+
+    def candidates(self, for_proposal: bool = False) -> Array:
+        """This iteration's candidate set: share ``f_s`` from omega_t, the rest uniform.
+
+        ``for_proposal``: the set :meth:`propose` scores, uniform only while
+        :meth:`proposes_uniform`; the recommendation's pool always has omega_t's share.
+        """
         c = self.config
         rng = self._rng(0)
         n = c.n_candidates
         gp = self.gp
         pts = gp.points
-        if c.adaptive_sampling and len(pts) >= 2:
+        adaptive = c.adaptive_sampling and not (for_proposal and self.proposes_uniform())
+        if adaptive and len(pts) >= 2:
             n_adapt = int(round(c.f_s * n))
             w = sampling.softmax_weights(gp.fit().mu, c.softmax_temperature, c.softmax_normalize)
             mean, cov = sampling.fit_sampling_gaussian(pts, w, self.bounds, c.min_sampling_std)
@@ -297,7 +309,7 @@ class PbBO:
     def propose(self) -> tuple[Array, Array]:
         """The next pair ``(x_{t,0}, x_{t,1})``, both inside the bounds and never equal."""
         c = self.config
-        cand = self.candidates()
+        cand = self.candidates(for_proposal=True)
         mean, var = self.gp.predict(cand)
         if self.t == 0:
             # The first pair starts from the initial profile; its partner by UCB (eq. 13).

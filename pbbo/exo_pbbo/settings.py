@@ -29,6 +29,13 @@ class OptimizerSettings:
     n_candidates: int = setting(2000, ge=2, le=1_000_000)
     f_s: float = setting(0.9, ge=0, le=1, doc="share of candidates drawn from omega_t")
     adaptive_sampling: bool = setting(True, doc="false: the paper's No-W / GP-UCB ablation")
+    adaptive_from_votes: int = setting(
+        0,
+        ge=0,
+        le=1000,
+        doc="a session from scratch proposes from uniform candidates (No-W's) until it has this many votes, then from omega_t too;"
+        " the recommendation looks among omega_t's candidates throughout (0: omega_t from the start, the paper)",
+    )
     softmax_temperature: float = setting(0.5, gt=0)
     softmax_normalize: bool = setting(True, doc="divide mu by its std before the softmax")
     min_sampling_std: float = setting(0.05, ge=0, le=1, doc="floor on omega_t's std, share of range")

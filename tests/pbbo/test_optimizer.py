@@ -127,6 +127,8 @@ def test_unknown_hyperparameter():
         ({"kernel": "matern"}, r"PbBO\.kernel: expected one of 'anchored', 'rbf'"),
         ({"sigma_n": float("nan")}, r"PbBO\.sigma_n: expected a finite number"),
         ({"adaptive_sampling": 1}, r"PbBO\.adaptive_sampling: expected true or false"),
+        ({"adaptive_from_votes": -1}, r"PbBO\.adaptive_from_votes: expected a value >= 0"),
+        ({"adaptive_from_votes": 2.5}, r"PbBO\.adaptive_from_votes: expected an integer"),
     ],
 )
 def test_hyperparameters_are_checked_by_the_settings_rules(kwargs, why):
@@ -210,3 +212,35 @@ def test_recommendation_rules():
     opt.settings["recommend"] = "last"
     np.testing.assert_array_equal(opt.best(), opt.history[-1][0])  # Algorithm 2: the last x_{t,0}
     assert PbBO.paper(B).settings["recommend"] == "last" and PbBO.paper(B).settings["hyperparameters"] == "fixed"
+
+
+def test_adaptive_from_votes_proposes_what_no_w_proposes_until_then_and_recommends_from_omega():
+    w = SimulatedWearer.random(21)
+    switch = PbBO(B, seed=4, n_candidates=300, adaptive_from_votes=4)
+    no_w = PbBO(B, seed=4, n_candidates=300, adaptive_sampling=False)
+    paper = PbBO(B, seed=4, n_candidates=300)
+    for t in range(6):
+        a, b = switch.propose()
+        assert switch.proposes_uniform() == (t < 4)
+        if t < 4:  # the same votes so far: No-W's pair exactly
+            na, nb = no_w.propose()
+            np.testing.assert_array_equal(a, na)
+            np.testing.assert_array_equal(b, nb)
+        p = w.vote(a, b)
+        for opt in (switch, no_w, paper):
+            opt.observe(a, b, p)
+    # the recommendation's pool has omega_t's candidates throughout (No-W's has not)
+    assert len(switch.recommendation_pool()) == len(paper.recommendation_pool()) > len(no_w.recommendation_pool())
+    # from vote 4 on the proposal is adaptive PbBO's, given the same votes
+    np.testing.assert_array_equal(switch.propose()[0], paper.propose()[0])
+
+
+def test_adaptive_from_votes_does_not_hold_back_a_session_with_carried_votes():
+    from exo_pbbo.vote_prior import VotePrior
+
+    lo, hi = B[:, 0] + 0.3 * (B[:, 1] - B[:, 0]), B[:, 0] + 0.7 * (B[:, 1] - B[:, 0])
+    prior = VotePrior([(lo, hi, 1, 2.0), (lo, B.mean(axis=1), 1, 2.0)])
+    opt = PbBO(B, seed=1, n_candidates=200, prior=prior, adaptive_from_votes=10)
+    assert not opt.proposes_uniform()
+    assert PbBO(B, seed=1, n_candidates=200, adaptive_from_votes=10).proposes_uniform()
+    assert PbBO(B, seed=1, n_candidates=200, adaptive_sampling=False).proposes_uniform()
