@@ -17,7 +17,7 @@ optimizer:
   n_candidates: 2000
   f_s: 0.9                # share of candidates from the adaptive Gaussian omega_t (paper)
   adaptive_sampling: true # false = the paper's No-W / GP-UCB ablation
-  adaptive_from_votes: 0  # a session from scratch proposes from uniform candidates (No-W's) until this many votes; 0: omega_t from the start (paper)
+  adaptive_from_votes: 10 # a session from scratch proposes from uniform candidates (No-W's) until this many votes; 0: omega_t from the start (paper)
   candidate_mix: augment  # share: f_s of n_candidates from omega_t (paper); augment: n uniform + f_s*n
   softmax_temperature: 0.5
   softmax_normalize: true # paper: false (softmax of raw mu, collapses to one point)

@@ -206,7 +206,7 @@ def toy_f(x: np.ndarray) -> np.ndarray:
 #: no pair distance) with App. C's beta0 of 0.25 and a beta1 a tenth of it, as in Table 2.
 TOY_SETTINGS: dict[str, Any] = {
     k: PAPER_SETTINGS[k] for k in ("kernel", "kernel_space", "theta", "sigma_n", "gamma", "hyperparameters", "min_pair_distance")
-} | dict(beta0=0.25, beta1=0.025)
+} | dict(beta0=0.25, beta1=0.025, adaptive_from_votes=0)
 
 
 def toy_score(f: float) -> float:

@@ -77,6 +77,7 @@ PAPER_SETTINGS: dict[str, Any] = dict(
     beta1=0.25,
     gamma=0.99,
     f_s=0.9,
+    adaptive_from_votes=0,
     softmax_temperature=1.0,
     softmax_normalize=False,
     min_sampling_std=0.0,

@@ -30,7 +30,7 @@ class OptimizerSettings:
     f_s: float = setting(0.9, ge=0, le=1, doc="share of candidates drawn from omega_t")
     adaptive_sampling: bool = setting(True, doc="false: the paper's No-W / GP-UCB ablation")
     adaptive_from_votes: int = setting(
-        0,
+        10,
         ge=0,
         le=1000,
         doc="a session from scratch proposes from uniform candidates (No-W's) until it has this many votes, then from omega_t too;"

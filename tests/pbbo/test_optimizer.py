@@ -218,7 +218,7 @@ def test_adaptive_from_votes_proposes_what_no_w_proposes_until_then_and_recommen
     w = SimulatedWearer.random(21)
     switch = PbBO(B, seed=4, n_candidates=300, adaptive_from_votes=4)
     no_w = PbBO(B, seed=4, n_candidates=300, adaptive_sampling=False)
-    paper = PbBO(B, seed=4, n_candidates=300)
+    paper = PbBO(B, seed=4, n_candidates=300, adaptive_from_votes=0)
     for t in range(6):
         a, b = switch.propose()
         assert switch.proposes_uniform() == (t < 4)
@@ -244,3 +244,9 @@ def test_adaptive_from_votes_does_not_hold_back_a_session_with_carried_votes():
     assert not opt.proposes_uniform()
     assert PbBO(B, seed=1, n_candidates=200, adaptive_from_votes=10).proposes_uniform()
     assert PbBO(B, seed=1, n_candidates=200, adaptive_sampling=False).proposes_uniform()
+
+
+def test_the_paper_samples_adaptively_from_the_start_and_the_shipped_default_after_ten_votes():
+    assert PbBO.paper(B).settings["adaptive_from_votes"] == 0
+    assert load_pbbo_config().optimizer.adaptive_from_votes == 10
+    assert PbBO(B).settings["adaptive_from_votes"] == 10
