@@ -121,11 +121,11 @@ class StoppingSettings:
     )
     min_votes: int = setting(6, ge=1, le=1000, doc="settled: never before this many votes")
     jnd_nm: float = setting(
-        0.4, gt=0, le=10, doc="settled: Nm, RMS over the gait cycle of the change of the recommended torque curve that counts as a move"
+        0.6, gt=0, le=10, doc="settled: Nm, RMS over the gait cycle of the change of the recommended torque curve that counts as a move"
     )
-    settled_votes: int = setting(5, ge=1, le=100, doc="settled: votes the recommendation must have stayed within jnd_nm")
+    settled_votes: int = setting(4, ge=1, le=100, doc="settled: votes the recommendation must have stayed within jnd_nm")
     p_beats: float = setting(0.7, ge=0.5, lt=1, doc="settled: the model's probability that it beats the next candidate, at least")
-    typical_votes: int = setting(17, ge=1, le=1000, doc="the votes a session usually takes, for 'likely done in about N'")
+    typical_votes: int = setting(13, ge=1, le=1000, doc="the votes a session usually takes, for 'likely done in about N'")
 
 
 @dataclass(frozen=True)
