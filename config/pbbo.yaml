@@ -67,7 +67,7 @@ protocol:
     patience: 2           # ... on this many votes in a row
   stopping:               # when the optimization votes end (pbbo/stopping.py); `votes` above is the maximum
     rule: settled         # settled: once the recommendation is settled; fixed: always `votes` (the paper)
-    min_votes: 6          # settled: never before this many votes
+    min_votes: 4          # settled: never before this many votes
     jnd_nm: 0.6           # settled: Nm, RMS over the gait cycle: a smaller change of the recommended curve is not a move
     settled_votes: 4      # settled: ... for this many votes
     p_beats: 0.7          # settled: and the model's P(recommendation beats the next candidate) at least this

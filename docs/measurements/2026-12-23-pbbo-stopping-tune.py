@@ -122,9 +122,19 @@ def main() -> None:
     print(head)
     for r in sorted(ok, key=lambda r: (r[5], r[8]))[:25]:
         print(row_text(r))
-    print("the shipped default and its neighbours (jnd_nm 0.3 / 0.4 / 0.6, settled_votes 3 / 5, min_votes 6):")
+    ref = next(r for r in rows if r[:4] == (0.4, 5, 0.7, 6))
+    worst20 = min(c[MAX - 1] for _, _, c, _ in scratch)
+    near = [r for r in rows if r[15] <= ref[15] + 0.002 and r[16] <= ref[16] + 0.002]
+    ok = [r for r in near if r[6] >= 0.985 and r[8] <= 0.005 and r[7] >= worst20 - 1e-9]
+    print(
+        f"{len(ok)} keep mean VA >= 0.985, loss <= 0.005 and the worst session at its 20-vote value ({worst20:.4f}) from scratch,"
+        " with losses at the 2nd and 3rd speed within 0.002 of 0.4 Nm / 5 votes / p 0.7's; fewest mean votes first:"
+    )
+    for r in sorted(ok, key=lambda r: (r[5], r[8]))[:10]:
+        print(row_text(r))
+    print("the shipped default and its neighbours (jnd_nm 0.3 / 0.4 / 0.6, settled_votes 3 / 4 / 5, min_votes 6):")
     for r in rows:
-        if r[0] in (0.3, 0.4, 0.6) and r[1] in (3, 5) and r[3] == 6:
+        if r[0] in (0.3, 0.4, 0.6) and r[1] in (3, 4, 5) and r[3] == 6:
             print(row_text(r))
 
 

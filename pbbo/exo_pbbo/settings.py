@@ -119,7 +119,7 @@ class StoppingSettings:
     rule: str = setting(
         "settled", choices=("settled", "fixed"), doc="settled: once the recommendation is settled; fixed: always `votes` (the paper)"
     )
-    min_votes: int = setting(6, ge=1, le=1000, doc="settled: never before this many votes")
+    min_votes: int = setting(4, ge=1, le=1000, doc="settled: never before this many votes")
     jnd_nm: float = setting(
         0.6, gt=0, le=10, doc="settled: Nm, RMS over the gait cycle of the change of the recommended torque curve that counts as a move"
     )
