@@ -17,6 +17,7 @@ optimizer:
   n_candidates: 2000
   f_s: 0.9                # share of candidates from the adaptive Gaussian omega_t (paper)
   adaptive_sampling: true # false = the paper's No-W / GP-UCB ablation
+  adaptive_from_votes: 10 # a session from scratch proposes from uniform candidates (No-W's) until this many votes; 0: omega_t from the start (paper)
   candidate_mix: augment  # share: f_s of n_candidates from omega_t (paper); augment: n uniform + f_s*n
   softmax_temperature: 0.5
   softmax_normalize: true # paper: false (softmax of raw mu, collapses to one point)
@@ -66,8 +67,8 @@ protocol:
     patience: 2           # ... on this many votes in a row
   stopping:               # when the optimization votes end (pbbo/stopping.py); `votes` above is the maximum
     rule: settled         # settled: once the recommendation is settled; fixed: always `votes` (the paper)
-    min_votes: 6          # settled: never before this many votes
-    jnd_nm: 0.4           # settled: Nm, RMS over the gait cycle: a smaller change of the recommended curve is not a move
-    settled_votes: 5      # settled: ... for this many votes
+    min_votes: 4          # settled: never before this many votes
+    jnd_nm: 0.6           # settled: Nm, RMS over the gait cycle: a smaller change of the recommended curve is not a move
+    settled_votes: 4      # settled: ... for this many votes
     p_beats: 0.7          # settled: and the model's P(recommendation beats the next candidate) at least this
-    typical_votes: 17     # what "likely done in about N comparisons" says before the session knows better (tuning median)
+    typical_votes: 13     # what "likely done in about N comparisons" says before the session knows better (tuning median)

@@ -29,6 +29,13 @@ class OptimizerSettings:
     n_candidates: int = setting(2000, ge=2, le=1_000_000)
     f_s: float = setting(0.9, ge=0, le=1, doc="share of candidates drawn from omega_t")
     adaptive_sampling: bool = setting(True, doc="false: the paper's No-W / GP-UCB ablation")
+    adaptive_from_votes: int = setting(
+        10,
+        ge=0,
+        le=1000,
+        doc="a session from scratch proposes from uniform candidates (No-W's) until it has this many votes, then from omega_t too;"
+        " the recommendation looks among omega_t's candidates throughout (0: omega_t from the start, the paper)",
+    )
     softmax_temperature: float = setting(0.5, gt=0)
     softmax_normalize: bool = setting(True, doc="divide mu by its std before the softmax")
     min_sampling_std: float = setting(0.05, ge=0, le=1, doc="floor on omega_t's std, share of range")
@@ -112,13 +119,13 @@ class StoppingSettings:
     rule: str = setting(
         "settled", choices=("settled", "fixed"), doc="settled: once the recommendation is settled; fixed: always `votes` (the paper)"
     )
-    min_votes: int = setting(6, ge=1, le=1000, doc="settled: never before this many votes")
+    min_votes: int = setting(4, ge=1, le=1000, doc="settled: never before this many votes")
     jnd_nm: float = setting(
-        0.4, gt=0, le=10, doc="settled: Nm, RMS over the gait cycle of the change of the recommended torque curve that counts as a move"
+        0.6, gt=0, le=10, doc="settled: Nm, RMS over the gait cycle of the change of the recommended torque curve that counts as a move"
     )
-    settled_votes: int = setting(5, ge=1, le=100, doc="settled: votes the recommendation must have stayed within jnd_nm")
+    settled_votes: int = setting(4, ge=1, le=100, doc="settled: votes the recommendation must have stayed within jnd_nm")
     p_beats: float = setting(0.7, ge=0.5, lt=1, doc="settled: the model's probability that it beats the next candidate, at least")
-    typical_votes: int = setting(17, ge=1, le=1000, doc="the votes a session usually takes, for 'likely done in about N'")
+    typical_votes: int = setting(13, ge=1, le=1000, doc="the votes a session usually takes, for 'likely done in about N'")
 
 
 @dataclass(frozen=True)
