@@ -98,6 +98,8 @@ gait:
   irregular_stride_pct: 15.0  # a cycle this far from the recent median is irregular (kept out of the models)
   phase_correction_cycles: 0.25   # share of a cycle over which a phase jump is taken out; 0 = jumps (paper)
   speed_estimator: cadence    # cadence = eq. 24 on the averaged cycle time (paper) | stride | fused
+  speed_overrun: true         # cadence / stride: a cycle outlasting the estimate's brings the speed down while walked (false: paper)
+  speed_overrun_margin_pct: 3.0   # %, ... once it is this much longer (the cadence varies ~1 % stride to stride)
   # fused (exo_daemon.gait.speed_fusion): v = w0 + wT (A exp(K T) + B) + wR range + wP peak flexion velocity,
   # per cycle ending at each crossing of the reference (4 per stride), through a Kalman filter on speed and rate.
   # The weights and the slope's figures: `exo daemon calibrate` on a treadmill recording (--grade for slopes).

@@ -234,6 +234,13 @@ class GaitSettings:
         choices=("cadence", "stride", "fused"),
         doc="cadence: eq. 24 on the averaged cycle time (paper); stride: exo_daemon.gait.speed; fused: exo_daemon.gait.speed_fusion",
     )
+    speed_overrun: bool = setting(
+        True,
+        doc="cadence / stride: a cycle outlasting the estimate's cycle time brings the speed down while walked (exo_daemon.gait.overrun)",
+    )
+    speed_overrun_margin_pct: float = setting(
+        3.0, ge=0, le=50, doc="%, the overrun takes over once the cycle walked so far is this much longer than the estimator's"
+    )
     fusion_bias_mps: float = setting(0.0, ge=-2, le=2, doc="m/s, fused speed model: w0 (exo_daemon.gait.speed_fusion)")
     fusion_cadence: float = setting(1.0, ge=-2, le=3, doc="fused speed model: weight of A exp(K T) + B")
     fusion_range_mps_rad: float = setting(0.0, ge=-20, le=20, doc="m/s per rad, fused speed model: weight of the hip's range")

@@ -24,8 +24,9 @@ from exo_daemon.control.interaction_control import LegController
 from exo_daemon.control.observers import LegSample, Observer, SampleAnnotator, TickSample
 from exo_daemon.control.realtime_thread import RealtimeThread
 from exo_daemon.control.safety import SafetyContext, State, Supervisor
-from exo_daemon.gait.cycle_detector import GaitDetector
+from exo_daemon.gait.cycle_detector import GaitDetector, speed_from_cycle
 from exo_daemon.gait.fit_worker import FitWorker
+from exo_daemon.gait.overrun import CycleOverrun, overrun_cycle
 from exo_daemon.gait.speed import StrideSpeed
 from exo_daemon.gait.speed_fusion import FusedSpeed
 from exo_daemon.gait.stride_acceleration import StrideAccelerationModel
@@ -123,6 +124,7 @@ class ControlLoop:
         self.walking = WalkingGate(gait, self.dt)
         self.stride_speed = StrideSpeed(gait)
         self.fused_speed = FusedSpeed(gait) if gait.speed_estimator == "fused" else None
+        self.overrun = CycleOverrun(gait.hysteresis_rad, gait.max_cycle_s) if gait.speed_overrun and self.fused_speed is None else None
         self.phase_smoother = PhaseSmoother(gait.phase_correction_cycles, self.dt)
         self._left_event = False  # the left leg's gait event fell on this tick (the phase's leg)
         c = control
@@ -205,8 +207,15 @@ class ControlLoop:
             self.stride_speed.forget()
             if self.fused_speed is not None:
                 self.fused_speed.forget()
+            if self.overrun is not None:
+                self.overrun.forget()
             self._speed_cycle = self.speed_estimate(now)
         speed, cycle = self._speed_cycle
+        if self.overrun is not None and cycle is not None:  # a cycle outlasting the estimator's: slower now
+            g = self.gait_settings
+            slower = overrun_cycle(cycle, self.overrun.floor(now), g.speed_overrun_margin_pct)
+            if slower != cycle:
+                speed, cycle = speed_from_cycle(slower, g.speed_a, g.speed_b, g.speed_k), slower
         left = self.gait["left"]
         phase = self.phase_smoother.phase(now, left.phase(now), self._left_event, left.last_cycle_time)
         state = self.supervisor.evaluate(self._ctx)
@@ -263,6 +272,8 @@ class ControlLoop:
                 model.stride_event(now, complete, usable)
                 self.learning[leg].stride_event(now, complete, usable)
             model.add(st.position)
+            if self.overrun is not None:
+                self.overrun.update(leg, now, st.position, g.reference)
             if self.fused_speed is not None:
                 self.fused_speed.angle(leg, now, st.position, st.velocity, g.reference, gate.irregular(leg))
         anomalies = drv.anomalies(now, self.safety.fault_reset_plausible_s)
