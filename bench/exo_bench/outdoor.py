@@ -1,6 +1,7 @@
 """Outdoor-walk benchmark on the simulated exo: ``exo bench outdoor`` prints its figures per route and kind of moment.
 
-Each named route (:func:`exo_daemon.simulation.outdoor_walk.named_route`: park, town, hill) is
+Each named route (:func:`exo_daemon.simulation.outdoor_walk.named_route`: park, town, hill,
+hilltown, test; and ``demo``, the 800 m slow / normal / fast route ``exo demo`` walks) is
 walked once per seed in simulated time, start to end, with the daemon as configured
 (``config/exo.yaml``; ``--set section.key=value`` overrides a setting, as ``--set
 gait.speed_estimator=cadence``). The simulation's seed is the route's seed. Figures, from the
@@ -50,6 +51,7 @@ from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.outdoor_walk import Route, RouteWalker, named_route
 from exo_daemon.simulation.simulated_exo import SimulatedExo
+from exo_daemon.simulation.walker import OutdoorRoute, Walker
 from exo_protocol.config_loader import build, to_dict
 from exo_protocol.seeds import seed_arg
 
@@ -136,25 +138,73 @@ class Progress:
         )
 
 
+#: the demo's route (``exo demo``: ``exo daemon sim --route``): the paper's 800 m slow / normal / fast walk
+DEMO_ROUTE = "demo"
+
+
+class _DemoRoute:
+    """The name and length of the demo's route, as a :class:`Route` describes itself."""
+
+    def __init__(self, length_m: float, seed: int) -> None:
+        self.name, self.length_m, self.seed = DEMO_ROUTE, length_m, seed
+
+    def describe(self) -> str:
+        return f"{DEMO_ROUTE} (seed {self.seed}, {self.length_m:.0f} m; slow / normal / fast as exo demo walks it, no stops)"
+
+
+class DemoWalkView:
+    """The demo's walker (:class:`exo_daemon.simulation.walker.Walker` on the 800 m route) seen
+    as a :class:`RouteWalker` by the recorder and the figures: always walking, normal strides
+    on flat ground, finished once it has walked the route's length."""
+
+    def __init__(self, walker: Walker, length_m: float, seed: int) -> None:
+        self.w = walker
+        self.route = _DemoRoute(length_m, seed)
+        self.activity, self.stride_kind, self.slope = "walk", "normal", 0.0
+        self.log: list[tuple[float, str]] = [(0.0, "walk")]
+        self._finished: float | None = None
+
+    speed = property(lambda self: self.w.speed)
+    distance = property(lambda self: self.w.distance)
+    strides = property(lambda self: self.w.strides)
+    stride_starts = property(lambda self: self.w.stride_starts)
+    stride_kinds = property(lambda self: ["normal"] * len(self.w.stride_starts))
+    stride_slopes = property(lambda self: [0.0] * len(self.w.stride_starts))
+
+    @property
+    def finished_at(self) -> float | None:
+        if self._finished is None and self.w.distance >= self.route.length_m:
+            self._finished = self.w.t
+        return self._finished
+
+
 def walk_route(cfg: ExoConfig, name: str | Route, seed: int, progress_s: float = 0.0) -> tuple[dict[str, np.ndarray], RouteWalker, float]:
-    """Walk route ``name`` (a name of :func:`named_route`, or a :class:`Route`) with ``seed``
-    (the simulation's seed too); the recorded columns, the walker, and the control period (s).
-    ``progress_s`` > 0: print the progress every that many simulated seconds (stderr)."""
+    """Walk route ``name`` (a name of :func:`named_route`, :data:`DEMO_ROUTE`, or a :class:`Route`)
+    with ``seed`` (the simulation's seed too); the recorded columns, the walker, and the control
+    period (s). ``progress_s`` > 0: print the progress every that many simulated seconds (stderr)."""
     d = to_dict(cfg)
     d["simulation"]["seed"] = seed
     cfg = build(ExoConfig, d)
-    route = named_route(name, seed) if isinstance(name, str) else name
-    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, route)) as dm:
+    schedule = (
+        OutdoorRoute(cfg.simulation.route_m) if name == DEMO_ROUTE else named_route(name, seed) if isinstance(name, str) else name
+    )
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, schedule)) as dm:
         sim = dm.motors.sim
-        assert isinstance(sim, SimulatedExo) and isinstance(sim.walker, RouteWalker)
-        rec = OutdoorRecorder(sim.walker, [dm.loop.legs[leg].limiter for leg in ("left", "right")])
+        assert isinstance(sim, SimulatedExo)
+        if isinstance(sim.walker, RouteWalker):
+            walker: Any = sim.walker
+        else:
+            assert isinstance(sim.walker, Walker)
+            walker = DemoWalkView(sim.walker, cfg.simulation.route_m, seed)
+        route = walker.route
+        rec = OutdoorRecorder(walker, [dm.loop.legs[leg].limiter for leg in ("left", "right")])
         rec.request_stop = dm.loop.request_stop
         dm.loop.observers.append(rec)
         if progress_s > 0:
-            dm.loop.observers.append(Progress(f"{route.name}/{seed}", sim.walker, route.length_m, progress_s))
+            dm.loop.observers.append(Progress(f"{route.name}/{seed}", walker, route.length_m, progress_s))
         dm.loop.supervisor.request_assist()
         dm.loop.run(route.length_m / 0.3 + 600.0)  # a bound: the recorder stops it at the route's end
-        return rec.arrays(), sim.walker, 1.0 / cfg.control.rate_hz
+        return rec.arrays(), walker, 1.0 / cfg.control.rate_hz
 
 
 #: (speed m/s, grade) of the simulated treadmill walks that ``--calibration-rows`` records
@@ -343,9 +393,10 @@ def _routes(text: str) -> list[str]:
     from exo_daemon.simulation.outdoor_walk import ROUTES
 
     names = [r.strip() for r in text.split(",") if r.strip()]
-    bad = [n for n in names if n not in ROUTES]
+    known = (*ROUTES, DEMO_ROUTE)
+    bad = [n for n in names if n not in known]
     if bad or not names:
-        raise argparse.ArgumentTypeError(f"unknown route(s) {', '.join(bad) or '(none given)'}: one of {', '.join(ROUTES)}")
+        raise argparse.ArgumentTypeError(f"unknown route(s) {', '.join(bad) or '(none given)'}: one of {', '.join(known)}")
     return names
 
 

@@ -15,7 +15,9 @@ strike to the next):
   moment (no lag; what is left is the wearer's stride-to-stride cadence variability);
 * ``quarter``: the paper's model on the current stride's cycle time from a quarter stride
   after its heel strike (the first moment a landmark of the new stride has been passed),
-  the last stride's before that.
+  the last stride's before that;
+* ``quarter_robust``: ``quarter``, but in a curb's or a stumble's stride (whose cadence is not
+  its speed) the last stride's true speed: the best the hip angles could be asked for.
 
 Usage: python docs/measurements/2026-12-23-outdoor-speed-replay.py ROUTE SEED [key=value ...]
 (keys of the gait section, as gait.speed_estimator=fused).
@@ -156,7 +158,10 @@ def oracles(cols, w, gait):
     ct_before[1:] = ct[np.maximum(start_ticks[1:] - 1, 0)]
     pq = ct_before[np.maximum(idx, 0)]
     quarter[early] = _v(pq[early], gait)
-    return {"late": late, "cadence_now": now, "quarter": quarter}
+    kind = cols["stride"].astype(int)
+    odd = np.isin(kind, [STRIDES.index("curb"), STRIDES.index("stumble")])
+    best = np.where(odd, late, quarter)
+    return {"late": late, "cadence_now": now, "quarter": quarter, "quarter_robust": best}
 
 
 def speed_figures(cols, w, est, after=4):

@@ -28,6 +28,7 @@ VARIANTS: dict[str, dict[str, float]] = {
     "x05_lead1": {"control.ndob_x": 0.05, "control.stride_lead_s": 0.001},
     "x05_lg1": {"control.ndob_x": 0.05, "control.learning_gain": 0.8},
     "x05_damp3": {"control.ndob_x": 0.05, "simulation.strap_damping": 3.0},
+    "no_overrun": {"gait.speed_overrun": False},
 }
 
 

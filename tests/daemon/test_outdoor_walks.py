@@ -168,3 +168,25 @@ def test_bench_outdoor_refuses_an_unknown_route(tmp_path):
     )
     assert res.returncode == 2 and "argument --routes: unknown route(s) nowhere" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.slow
+def test_bench_outdoor_walks_the_demos_route_and_draws_it(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exo = str(Path(sys.executable).with_name("exo"))
+    out = tmp_path / "b"
+    res = subprocess.run(
+        [exo, "bench", "outdoor", "--routes", "demo", "--seeds", "3", "--set", "simulation.route_m=12", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    f = json.loads((out / "bench_outdoor.json").read_text())["routes"]["demo/3"]
+    assert 12.0 <= f["walked_m"] < 17.0 and f["stops"] == [] and math.isfinite(f["track_true_assisted_nm"])
+    assert 0.0 < f["speed_rmse_mps"] < 0.5 and "demo (seed 3, 12 m" in res.stdout
+    assert (out / "bench_outdoor_demo_3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

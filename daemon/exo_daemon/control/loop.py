@@ -212,10 +212,10 @@ class ControlLoop:
             self._speed_cycle = self.speed_estimate(now)
         speed, cycle = self._speed_cycle
         if self.overrun is not None and cycle is not None:  # a cycle outlasting the estimator's: slower now
-            g = self.gait_settings
-            slower = overrun_cycle(cycle, self.overrun.floor(now), g.speed_overrun_margin_pct)
+            gs = self.gait_settings
+            slower = overrun_cycle(cycle, self.overrun.floor(now), gs.speed_overrun_margin_pct)
             if slower != cycle:
-                speed, cycle = speed_from_cycle(slower, g.speed_a, g.speed_b, g.speed_k), slower
+                speed, cycle = speed_from_cycle(slower, gs.speed_a, gs.speed_b, gs.speed_k), slower
         left = self.gait["left"]
         phase = self.phase_smoother.phase(now, left.phase(now), self._left_event, left.last_cycle_time)
         state = self.supervisor.evaluate(self._ctx)
