@@ -185,9 +185,7 @@ def walk_route(cfg: ExoConfig, name: str | Route, seed: int, progress_s: float =
     d = to_dict(cfg)
     d["simulation"]["seed"] = seed
     cfg = build(ExoConfig, d)
-    schedule = (
-        OutdoorRoute(cfg.simulation.route_m) if name == DEMO_ROUTE else named_route(name, seed) if isinstance(name, str) else name
-    )
+    schedule = OutdoorRoute(cfg.simulation.route_m) if name == DEMO_ROUTE else named_route(name, seed) if isinstance(name, str) else name
     with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, schedule)) as dm:
         sim = dm.motors.sim
         assert isinstance(sim, SimulatedExo)

@@ -14,7 +14,7 @@ from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_protocol.config_loader import build, to_dict
 
-VARIANTS: dict[str, dict[str, float]] = {
+VARIANTS: dict[str, dict[str, float | str | bool]] = {
     "default": {},
     "no_current_lag": {"simulation.current_lag_s": 0.0},
     "no_vel_noise": {"simulation.velocity_noise": 0.0},
@@ -29,6 +29,13 @@ VARIANTS: dict[str, dict[str, float]] = {
     "x05_lg1": {"control.ndob_x": 0.05, "control.learning_gain": 0.8},
     "x05_damp3": {"control.ndob_x": 0.05, "simulation.strap_damping": 3.0},
     "no_overrun": {"gait.speed_overrun": False},
+    "kd_0.002": {"control.kd": 0.002},
+    "kd_0.005": {"control.kd": 0.005},
+    "kp_0.8": {"control.kp": 0.8},
+    "kp_1.2": {"control.kp": 1.2},
+    "vel_measured": {"control.ndob_velocity": "measured"},
+    "ff_encoder": {"control.acceleration_feedforward": "encoder"},
+    "x03_kp_0.8": {"control.ndob_x": 0.03, "control.kp": 0.8},
 }
 
 
