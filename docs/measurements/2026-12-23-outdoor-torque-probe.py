@@ -36,6 +36,17 @@ VARIANTS: dict[str, dict[str, float | str | bool]] = {
     "vel_measured": {"control.ndob_velocity": "measured"},
     "ff_encoder": {"control.acceleration_feedforward": "encoder"},
     "x03_kp_0.8": {"control.ndob_x": 0.03, "control.kp": 0.8},
+    "resid_15": {"control.ndob_residual_cutoff_hz": 15.0},
+    "resid_25": {"control.ndob_residual_cutoff_hz": 25.0},
+    "resid_40": {"control.ndob_residual_cutoff_hz": 40.0},
+    "resid_12": {"control.ndob_residual_cutoff_hz": 12.0},
+    "resid_20": {"control.ndob_residual_cutoff_hz": 20.0},
+    "x05_resid_15": {"control.ndob_x": 0.05, "control.ndob_residual_cutoff_hz": 15.0},
+    "x06_resid_15": {"control.ndob_x": 0.06, "control.ndob_residual_cutoff_hz": 15.0},
+    "x05_resid_12": {"control.ndob_x": 0.05, "control.ndob_residual_cutoff_hz": 12.0},
+    "measured_vc60": {"control.ndob_velocity": "measured", "control.velocity_cutoff_hz": 60.0},
+    "measured_vc30": {"control.ndob_velocity": "measured", "control.velocity_cutoff_hz": 30.0},
+    "measured_x0.1": {"control.ndob_velocity": "measured", "control.ndob_x": 0.1},
 }
 
 
