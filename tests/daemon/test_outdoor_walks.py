@@ -190,3 +190,19 @@ def test_bench_outdoor_walks_the_demos_route_and_draws_it(tmp_path):
     assert 12.0 <= f["walked_m"] < 17.0 and f["stops"] == [] and math.isfinite(f["track_true_assisted_nm"])
     assert 0.0 < f["speed_rmse_mps"] < 0.5 and "demo (seed 3, 12 m" in res.stdout
     assert (out / "bench_outdoor_demo_3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_demos_walker_keeps_the_thigh_continuous_at_a_change_of_pace():
+    from exo_daemon.simulation.walker import OutdoorRoute, Walker
+
+    w = Walker(OutdoorRoute(40.0), G, 0.01, 3)  # 10 m at 1.0, 0.6, 1.4, 1.0 m/s
+    q_prev, steps, speeds = w.thigh("left")[0], [], set()
+    while w.distance < 40.0:
+        w.advance(0.001)
+        q = w.thigh("left")[0]
+        steps.append(abs(q - q_prev))
+        q_prev = q
+        speeds.add(round(w.speed, 1))
+    assert speeds >= {0.6, 1.0, 1.4}
+    # the swing moves the thigh ~2.9 rad/s at 1.4 m/s (3 mrad a tick); a jump of 0.15 * 0.8 rad would be 40x that
+    assert max(steps) < 0.005

@@ -2,8 +2,9 @@
 
 The thigh angle (rad, flexion positive) of the left leg at gait phase ``phi`` (%, 0 at
 heel strike) is ``q_h = off + A cos(th) + 0.15 A sin(2 th)``, ``th = 2 pi phi / 100``, with
-amplitude ``A = 0.2 + 0.15 v`` rad. It crosses its mean downwards at exactly 25 %, the
-daemon's default ``event_phase_pct``. The right thigh lags by 50 %.
+amplitude ``A = 0.2 + 0.15 v`` rad, which follows a change of speed through a first-order lag
+of ``AMP_LAG_S`` (the thigh's angle stays continuous). It crosses its mean downwards at
+exactly 25 %, the daemon's default ``event_phase_pct``. The right thigh lags by 50 %.
 
 Cadence follows the daemon's own speed model inverted, ``T = ln((v - B)/A) / K``, with a
 stride-to-stride variability ``stride_cv``; a new cycle time is drawn at every heel
@@ -22,6 +23,9 @@ from exo_daemon.gait.cycle_detector import cycle_from_speed
 
 if TYPE_CHECKING:
     from exo_daemon.settings import GaitSettings
+
+
+AMP_LAG_S = 0.1  # s, the first-order lag of the hip amplitude after a change of pace
 
 
 class SpeedSchedule:
@@ -80,15 +84,26 @@ class Walker:
         self.strides = 0
         self.stride_starts: list[tuple[float, float]] = []  # (time, true speed) at each heel strike
         self.t = 0.0
+        self.amp = self._amp_target()  # rad, follows its target through a lag (AMP_LAG_S)
+        self.amp_rate = 0.0  # rad/s
 
     def _draw_cycle(self) -> float:
         base = cycle_from_speed(self.speed, self.g.speed_a, self.g.speed_b, self.g.speed_k)
         return base * (1.0 + self.cv * float(self.rng.standard_normal()))
 
+    def _amp_target(self) -> float:
+        return 0.2 + 0.15 * self.speed
+
     def advance(self, dt: float) -> None:
         self.t += dt
         if self.standing:
             return
+        # The amplitude moves to a new stride's over a lag: a thigh cannot jump (a step of
+        # 0.15 dv rad at a change of pace would be a step of the strap's torque).
+        w = 1.0 - math.exp(-dt / AMP_LAG_S) if dt > 0 else 0.0
+        step = w * (self._amp_target() - self.amp)
+        self.amp += step
+        self.amp_rate = step / dt if dt > 0 else 0.0
         self.distance += self.speed * dt
         self.phase += 100.0 * dt / self.cycle_time
         if self.phase >= 100.0:
@@ -104,8 +119,9 @@ class Walker:
             return 0.0, 0.0
         phi = self.phase if leg == "left" else (self.phase - 50.0) % 100.0
         th = 2.0 * math.pi * phi / 100.0
-        amp = 0.2 + 0.15 * self.speed
+        amp = self.amp
         w = 2.0 * math.pi / self.cycle_time
-        q = 0.05 + amp * math.cos(th) + 0.15 * amp * math.sin(2 * th)
-        qd = w * (-amp * math.sin(th) + 0.3 * amp * math.cos(2 * th))
+        shape = math.cos(th) + 0.15 * math.sin(2 * th)
+        q = 0.05 + amp * shape
+        qd = w * (-amp * math.sin(th) + 0.3 * amp * math.cos(2 * th)) + self.amp_rate * shape
         return q, qd
