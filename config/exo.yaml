@@ -100,6 +100,7 @@ gait:
   speed_estimator: cadence    # cadence = eq. 24 on the averaged cycle time (paper) | stride | fused
   speed_overrun: true         # cadence / stride: a cycle outlasting the estimate's brings the speed down while walked (false: paper)
   speed_overrun_margin_pct: 3.0   # %, ... once it is this much longer (the cadence varies ~1 % stride to stride)
+  speed_overrun_recovery_mps2: 1.0  # m/s^2, then the speed rises back to the estimate's at most this fast (no step)
   # fused (exo_daemon.gait.speed_fusion): v = w0 + wT (A exp(K T) + B) + wR range + wP peak flexion velocity,
   # per cycle ending at each crossing of the reference (4 per stride), through a Kalman filter on speed and rate.
   # The weights and the slope's figures: `exo daemon calibrate` on a treadmill recording (--grade for slopes).

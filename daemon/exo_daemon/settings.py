@@ -241,6 +241,9 @@ class GaitSettings:
     speed_overrun_margin_pct: float = setting(
         3.0, ge=0, le=50, doc="%, the overrun takes over once the cycle walked so far is this much longer than the estimator's"
     )
+    speed_overrun_recovery_mps2: float = setting(
+        1.0, gt=0, le=50, doc="m/s^2, after the overrun lets go the speed rises back to the estimator's at most this fast"
+    )
     fusion_bias_mps: float = setting(0.0, ge=-2, le=2, doc="m/s, fused speed model: w0 (exo_daemon.gait.speed_fusion)")
     fusion_cadence: float = setting(1.0, ge=-2, le=3, doc="fused speed model: weight of A exp(K T) + B")
     fusion_range_mps_rad: float = setting(0.0, ge=-20, le=20, doc="m/s per rad, fused speed model: weight of the hip's range")

@@ -32,7 +32,7 @@ import numpy as np
 
 from exo_bench.outdoor import ACTIVITY, STRIDES, _apply_sets, _mask, _rms, _stride_windows
 from exo_daemon.gait.cycle_detector import GaitDetector, speed_from_cycle
-from exo_daemon.gait.overrun import CycleOverrun, overrun_cycle
+from exo_daemon.gait.overrun import CycleOverrun, OverrunSpeed
 from exo_daemon.gait.speed import StrideSpeed
 from exo_daemon.gait.speed_fusion import FusedSpeed
 from exo_daemon.gait.walking import WalkingGate
@@ -68,6 +68,7 @@ def replay(cfg, route_name, seed, estimator_factory=None):
     fused = FusedSpeed(gait) if gait.speed_estimator == "fused" else None
     over = CycleOverrun(gait.hysteresis_rad, gait.max_cycle_s) if gait.speed_overrun and fused is None else None
     base_ct = None
+    over_speed = OverrunSpeed(gait, dt)
     custom = estimator_factory(gait, dt) if estimator_factory else None
     n = int((route.length_m / 0.3 + 600.0) / dt)
     cols = {k: [] for k in ("t", "speed", "speed_true", "share", "activity", "slope", "ct_true", "stride", "dv")}
@@ -101,9 +102,9 @@ def replay(cfg, route_name, seed, estimator_factory=None):
             if event or base_ct is None:
                 base_ct = ss.speed()[1] if gait.speed_estimator == "stride" else cadence_ct(gait, det)
             ct = base_ct
-            if over is not None and ct is not None:
-                ct = overrun_cycle(ct, over.floor(t), gait.speed_overrun_margin_pct)
             cur = None if ct is None else speed_from_cycle(ct, gait.speed_a, gait.speed_b, gait.speed_k)
+            if over is not None and ct is not None and cur is not None:
+                cur, _ = over_speed.speed(cur, ct, over.floor(t))
         share = gate.update(t)
         if gate.just_stopped:
             for d in det.values():
@@ -115,6 +116,7 @@ def replay(cfg, route_name, seed, estimator_factory=None):
                 custom.forget()
             if over is not None:
                 over.forget()
+                over_speed.forget()
             cur = base_ct = None
         cols["t"].append(t)
         cols["speed"].append(cur if cur is not None else math.nan)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from exo_daemon.gait.cycle_detector import GaitDetector, cycle_from_speed, speed_from_cycle
-from exo_daemon.gait.overrun import CycleOverrun, overrun_cycle
+from exo_daemon.gait.overrun import CycleOverrun, OverrunSpeed, overrun_cycle
 from exo_daemon.settings import load_exo_config
 
 G = load_exo_config().gait
@@ -91,6 +91,22 @@ def test_one_legs_long_half_is_not_an_overrun():
     assert ov.floor(3.0) is None
     assert overrun_cycle(1.0, None, 3.0) == 1.0 and overrun_cycle(1.0, 1.02, 3.0) == 1.0
     assert overrun_cycle(1.0, 1.3, 3.0) == pytest.approx(1.3 / 1.03)
+
+
+def test_the_speed_does_not_jump_back_when_the_overrun_lets_go():
+    os_ = OverrunSpeed(G, DT)
+    ct = 1.0
+    v_base = speed_from_cycle(ct, G.speed_a, G.speed_b, G.speed_k)
+    assert os_.speed(v_base, ct, 1.0) == (v_base, ct)  # no overrun: the estimator's
+    out = [os_.speed(v_base, ct, 1.0 + k * DT)[0] for k in range(300)]  # the cycle runs 0.3 s long
+    assert out[-1] < v_base - 0.2 and max(np.diff(out)) <= 1e-12  # it came down, never up
+    back = [os_.speed(v_base, ct, 0.5)[0] for _ in range(1000)]  # a crossing: the floor is short again
+    rises = np.diff([out[-1], *back])
+    assert rises.max() <= G.speed_overrun_recovery_mps2 * DT + 1e-12  # a ramp, not a step
+    assert back[-1] == v_base and os_.v is None  # back to the estimator's, and done
+    os_.speed(v_base, ct, 1.3)
+    os_.forget()
+    assert os_.speed(v_base, ct, None) == (v_base, ct)
 
 
 def test_bad_overrun_margin_is_refused_naming_the_key(tmp_path):

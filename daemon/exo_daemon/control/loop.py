@@ -24,9 +24,9 @@ from exo_daemon.control.interaction_control import LegController
 from exo_daemon.control.observers import LegSample, Observer, SampleAnnotator, TickSample
 from exo_daemon.control.realtime_thread import RealtimeThread
 from exo_daemon.control.safety import SafetyContext, State, Supervisor
-from exo_daemon.gait.cycle_detector import GaitDetector, speed_from_cycle
+from exo_daemon.gait.cycle_detector import GaitDetector
 from exo_daemon.gait.fit_worker import FitWorker
-from exo_daemon.gait.overrun import CycleOverrun, overrun_cycle
+from exo_daemon.gait.overrun import CycleOverrun, OverrunSpeed
 from exo_daemon.gait.speed import StrideSpeed
 from exo_daemon.gait.speed_fusion import FusedSpeed
 from exo_daemon.gait.stride_acceleration import StrideAccelerationModel
@@ -125,6 +125,7 @@ class ControlLoop:
         self.stride_speed = StrideSpeed(gait)
         self.fused_speed = FusedSpeed(gait) if gait.speed_estimator == "fused" else None
         self.overrun = CycleOverrun(gait.hysteresis_rad, gait.max_cycle_s) if gait.speed_overrun and self.fused_speed is None else None
+        self.overrun_speed = OverrunSpeed(gait, self.dt)
         self.phase_smoother = PhaseSmoother(gait.phase_correction_cycles, self.dt)
         self._left_event = False  # the left leg's gait event fell on this tick (the phase's leg)
         c = control
@@ -209,13 +210,11 @@ class ControlLoop:
                 self.fused_speed.forget()
             if self.overrun is not None:
                 self.overrun.forget()
+                self.overrun_speed.forget()
             self._speed_cycle = self.speed_estimate(now)
         speed, cycle = self._speed_cycle
-        if self.overrun is not None and cycle is not None:  # a cycle outlasting the estimator's: slower now
-            gs = self.gait_settings
-            slower = overrun_cycle(cycle, self.overrun.floor(now), gs.speed_overrun_margin_pct)
-            if slower != cycle:
-                speed, cycle = speed_from_cycle(slower, gs.speed_a, gs.speed_b, gs.speed_k), slower
+        if self.overrun is not None and cycle is not None and speed is not None:  # a cycle outlasting the estimator's: slower now
+            speed, cycle = self.overrun_speed.speed(speed, cycle, self.overrun.floor(now))
         left = self.gait["left"]
         phase = self.phase_smoother.phase(now, left.phase(now), self._left_event, left.last_cycle_time)
         state = self.supervisor.evaluate(self._ctx)

@@ -17,10 +17,20 @@ The speed estimator's cycle time ``T`` is replaced by ``floor / (1 + m)`` once t
 stride-to-stride variability of the cadence (about 1 %) out, so in steady walking the estimate
 is the estimator's own; a slowdown brings the speed down continuously as it is walked, from
 the moment the cycle outlasts ``(1 + m) T``. A speed-up is followed as the estimator follows it
-(a shorter cycle cannot be known before it ends). Nothing is allocated per tick.
+(a shorter cycle cannot be known before it ends). When the overrun lets go (a crossing ends
+the long half cycle; the estimator may not yet have seen it), the speed does not jump back:
+it rises to the estimator's at most ``speed_overrun_recovery_mps2`` (:class:`OverrunSpeed`),
+so the profile the speed picks does not step. Nothing is allocated per tick.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from exo_daemon.gait.cycle_detector import speed_from_cycle
+
+if TYPE_CHECKING:
+    from exo_daemon.settings import GaitSettings
 
 LEGS = ("left", "right")
 
@@ -100,3 +110,33 @@ def overrun_cycle(cycle_s: float, floor_s: float | None, margin_pct: float) -> f
         return cycle_s
     f = floor_s / (1.0 + margin_pct / 100.0)
     return f if f > cycle_s else cycle_s
+
+
+class OverrunSpeed:
+    """The speed (m/s) the loop uses: the estimator's, the overrun's while it acts, and after
+    it a rise back to the estimator's at most ``speed_overrun_recovery_mps2`` (see the module)."""
+
+    def __init__(self, settings: GaitSettings, dt: float) -> None:
+        self.s = settings
+        self.dt = dt
+        self.v: float | None = None  # m/s, the overrun's speed or its recovery, None when not acting
+
+    def forget(self) -> None:
+        self.v = None
+
+    def speed(self, v_base: float, cycle_s: float, floor_s: float | None) -> tuple[float, float]:
+        """(speed m/s, cycle time s) from the estimator's ``v_base`` and ``cycle_s`` and the floor (s)."""
+        g = self.s
+        c = overrun_cycle(cycle_s, floor_s, g.speed_overrun_margin_pct)
+        if self.v is not None:
+            self.v += g.speed_overrun_recovery_mps2 * self.dt
+        if c != cycle_s:
+            v_ov = speed_from_cycle(c, g.speed_a, g.speed_b, g.speed_k)
+            if self.v is None or v_ov < self.v:
+                self.v = v_ov
+        if self.v is None:
+            return v_base, cycle_s
+        if self.v >= v_base:
+            self.v = None
+            return v_base, cycle_s
+        return self.v, c
