@@ -14,7 +14,7 @@ from exo_daemon.control.table_file import load_profile_table
 from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_protocol.config_loader import build, to_dict
 
-VARIANTS: dict[str, dict[str, float]] = {
+VARIANTS: dict[str, dict[str, float | str | bool]] = {
     "default": {},
     "no_current_lag": {"simulation.current_lag_s": 0.0},
     "no_vel_noise": {"simulation.velocity_noise": 0.0},
@@ -28,6 +28,25 @@ VARIANTS: dict[str, dict[str, float]] = {
     "x05_lead1": {"control.ndob_x": 0.05, "control.stride_lead_s": 0.001},
     "x05_lg1": {"control.ndob_x": 0.05, "control.learning_gain": 0.8},
     "x05_damp3": {"control.ndob_x": 0.05, "simulation.strap_damping": 3.0},
+    "no_overrun": {"gait.speed_overrun": False},
+    "kd_0.002": {"control.kd": 0.002},
+    "kd_0.005": {"control.kd": 0.005},
+    "kp_0.8": {"control.kp": 0.8},
+    "kp_1.2": {"control.kp": 1.2},
+    "vel_measured": {"control.ndob_velocity": "measured"},
+    "ff_encoder": {"control.acceleration_feedforward": "encoder"},
+    "x03_kp_0.8": {"control.ndob_x": 0.03, "control.kp": 0.8},
+    "resid_15": {"control.ndob_residual_cutoff_hz": 15.0},
+    "resid_25": {"control.ndob_residual_cutoff_hz": 25.0},
+    "resid_40": {"control.ndob_residual_cutoff_hz": 40.0},
+    "resid_12": {"control.ndob_residual_cutoff_hz": 12.0},
+    "resid_20": {"control.ndob_residual_cutoff_hz": 20.0},
+    "x05_resid_15": {"control.ndob_x": 0.05, "control.ndob_residual_cutoff_hz": 15.0},
+    "x06_resid_15": {"control.ndob_x": 0.06, "control.ndob_residual_cutoff_hz": 15.0},
+    "x05_resid_12": {"control.ndob_x": 0.05, "control.ndob_residual_cutoff_hz": 12.0},
+    "measured_vc60": {"control.ndob_velocity": "measured", "control.velocity_cutoff_hz": 60.0},
+    "measured_vc30": {"control.ndob_velocity": "measured", "control.velocity_cutoff_hz": 30.0},
+    "measured_x0.1": {"control.ndob_velocity": "measured", "control.ndob_x": 0.1},
 }
 
 
