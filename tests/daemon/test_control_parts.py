@@ -234,3 +234,18 @@ def test_a_long_fault_keeps_one_entry_per_kind_with_its_count_and_latest_text():
     assert sends == "CAN send failing (39 in a row): bus-off or interface down (50 times)", sends
     assert flaky.startswith("check 49: failing")
     assert sup.fault_kinds == ("joint_range", "flaky", "bus_errors")
+
+
+def test_a_switch_of_the_ndobs_velocity_source_is_not_read_as_an_acceleration():
+    from exo_daemon.control.ndob import NDOB
+
+    def run(rebase: bool) -> float:
+        obs = NDOB(inertia=0.0156, x_gain=0.07, dt=0.001)
+        for _ in range(200):
+            obs.update(2.0, 0.0, 1.0)  # steady: 2 Nm applied, nothing else
+        if rebase:
+            obs.rebase(-0.5)  # the stride model's velocity goes; the motor's reads 1.5 rad/s less
+        return obs.update(2.0, 0.0, -0.5)
+
+    assert run(rebase=True) == pytest.approx(2.0, abs=1e-6)
+    assert run(rebase=False) > 15.0  # read as 1,500 rad/s^2 of acceleration: a 20 Nm spike

@@ -53,6 +53,7 @@ class LegController:
         self.ff_acc = c.acceleration_feedforward
         self.ndob_velocity = c.ndob_velocity
         self.f_resid = LowPass(c.ndob_residual_cutoff_hz, rate, c.filter_order)
+        self._from_model = False  # the NDOB's velocity came from the stride model at the last step
         self._qd_prev: float | None = None
         self._e_prev = 0.0
         self._q_term_prev = 0.0
@@ -97,12 +98,17 @@ class LegController:
         """
         q = self.f_q(q_raw)
         qd = self.f_qd(qd_raw)
-        if self.ndob_velocity == "stride" and qd_model is not None:
+        from_model = self.ndob_velocity == "stride" and qd_model is not None
+        if from_model:
+            assert qd_model is not None
             if qd_model_jump:  # the model changed at a stride event: keep qd_obs continuous
                 self.f_resid.shift(-qd_model_jump)
             qd_obs = qd_model + self.f_resid(qd_raw - qd_model)
         else:
             qd_obs = qd
+        if from_model != self._from_model:  # the model came or went (a start, an implausible cycle)
+            self._from_model = from_model
+            self.ndob.rebase(qd_obs)
         qdd = 0.0 if self._qd_prev is None else (qd - self._qd_prev) / self.dt
         self._qd_prev = qd
         self.qdd = self.f_qdd(qdd)

@@ -39,6 +39,14 @@ class NDOB:
         self.tau_hat = tau_hat
         self._qdot_prev = None
 
+    def rebase(self, qdot: float) -> None:
+        """The velocity this observer is fed switches source (rad/s, its value now): taken as
+        the previous one too, so the switch is not read as an acceleration (a jump of 1.5 rad/s
+        in one 1 ms step would read as ``M * 1500`` = 23 Nm of interaction torque). Nothing
+        to do before the first update."""
+        if self._qdot_prev is not None:
+            self._qdot_prev = qdot
+
     def update(self, u_prev: float, q_term: float, qdot: float) -> float:
         """Advance one step and return the estimate (Nm).
 
