@@ -152,9 +152,11 @@ def test_laptop_vanishing_mid_trial_makes_the_daemon_fall_back(endpoint, tmp_pat
 def run_session_in_process(endpoint, db, votes=3, val=1, strides=2, wearer_seed=5):
     from exo_pbbo.wearers import SimulatedWearer
 
+    # Every validated profile is written, whatever its VA: this is about the path from the
+    # votes to the exo's table, not about how good 3 votes can make a profile.
     with SessionStore(db) as store:
         runner = SessionRunner.create(store, "sim", 1.0, small_config(votes, val), seed=1)
-        st = ServiceSettings(connect=[endpoint], strides_per_trial=strides)
+        st = ServiceSettings(connect=[endpoint], strides_per_trial=strides, accept_min_va=0.0)
         with SessionService(runner, st, wearer=SimulatedWearer.random(wearer_seed)) as svc:
             return svc.run(), svc
 
