@@ -123,9 +123,15 @@ def _serve_connection(
                 frames = side.read_frames()
                 if frames is None:
                     break
-                for msg in frames:
+                gone = False
+                for msg in frames:  # every frame reaches its motor, as on a CAN bus, even when a reply cannot go back
                     counts.count(msg, emu, say)
-                    emu.handle(msg)
+                    try:
+                        emu.handle(msg)
+                    except (ConnectionError, OSError, can.CanError):
+                        gone = True  # the daemon closed its end: its last frames (exit motor mode) still count
+                if gone:
+                    break
     except (ConnectionError, OSError, can.CanError):
         pass
     finally:
