@@ -158,8 +158,14 @@ def test_select_a_wearer_and_delete_a_row_on_the_daemon(daemon, panel, browser):
     page.locator('.exo-banner[data-kind="assist"]', has_text="with Ольга's table").wait_for(timeout=10_000)
     page.get_by_role("tab", name="Profiles").click()
     page.get_by_text("Profiles of Ольга (the selected wearer): 2 speeds").wait_for(timeout=10_000)
-    page.locator(f'[id="{view.row_pick._impl.uuid}"]').click()
-    page.get_by_role("option", name="1.20 m/s", exact=True).click()
+    for _ in range(3):  # a pick made while the daemon's table is being re-sent can be undone by it: pick again
+        page.locator(f'[id="{view.row_pick._impl.uuid}"]').click()
+        page.get_by_role("option", name="1.20 m/s", exact=True).click()
+        try:
+            wait_for(lambda: view.row_pick.value == "1.20 m/s", timeout=5, what="the row picked")
+            break
+        except AssertionError:
+            continue
     page.get_by_role("button", name="Delete row", exact=True).click()
     page.get_by_text("Profiles of Ольга (the selected wearer): 1 speed").wait_for(timeout=10_000)
     assert [r.speed_mps for r in daemon.node.commands.tables.table_for("Ольга").rows] == [0.8]
