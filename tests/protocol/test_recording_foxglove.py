@@ -76,7 +76,8 @@ def test_each_sample_is_logged_at_its_own_time_and_the_file_spans_only_its_walk(
     assert all(b > a for a, b in zip(times, times[1:], strict=False)), "log times not strictly increasing per sample"
     assert all(abs(ns - round(r["t_wall"] * 1e9)) <= 1000 for ns, r in left)
     assert all(abs(r["t_wall"] - (t_wall0 + r["t"])) < 0.0045 for _, r in left)  # within the clock pair's jitter
-    assert abs(times[1] - times[0] - 5_000_000) <= 1000  # 5 ms apart, not the batch's 33 ms
+    # 5 ms apart, not the batch's 33 ms (2 us: a wall time near 1.8e9 s is a float with 0.24 us steps, rounded twice)
+    assert abs(times[1] - times[0] - 5_000_000) <= 2000
     st = info(p)
     span = (st.last_ns - st.first_ns) / 1e9
     assert span < 11.0, f"the file spans {span:.1f} s for a 10 s walk"
