@@ -531,10 +531,11 @@ class TrialProgress(Message):
     elapsed_s: float = field(ge=0, doc="s since the trial was applied (daemon clock)")
     why: str = field("", max_len=MAX_TEXT, doc="why it is no longer applied (laptop lost, replaced, fault)")
     ended_by: str = field(
-        "", choices=("", "replaced", "mode", "off", "laptop_lost"),
-        doc="what ended it: another trial, another mode applied, assistance turned off, the laptop lost",
+        "", choices=("", "replaced", "mode", "off", "laptop_lost", "fault"),
+        doc="what ended it: another trial, another mode applied, assistance turned off, the laptop lost, a fault",
     )  # fmt: skip
     speed_mps: float | None = field(None, doc="m/s, the daemon's walking-speed estimate now")
+    state: str = field("", choices=("", "off", "assist", "fault"), doc="the exo's state now ('' from a daemon that does not say)")
 
 
 @dataclass(frozen=True)

@@ -249,3 +249,23 @@ def test_a_switch_of_the_ndobs_velocity_source_is_not_read_as_an_acceleration():
 
     assert run(rebase=True) == pytest.approx(2.0, abs=1e-6)
     assert run(rebase=False) > 15.0  # read as 1,500 rad/s^2 of acceleration: a 20 Nm spike
+
+
+def test_a_fault_ends_the_applied_trial_and_its_answer_says_so_with_the_exos_state():
+    from exo_daemon.control.observers import TickSample
+    from exo_daemon.network.trials import TrialTracker
+
+    def tick(t: float, state: str, cycles: int, faults: tuple[str, ...] = ()) -> tuple[TickSample, int]:
+        return TickSample(t=t, state=state, phase=None, cycle_time=None, speed=None, legs={}, faults=faults, profile_mode="trial"), cycles
+
+    tracker = TrialTracker()
+    tracker.on_tick(*tick(0.0, "assist", 0))
+    trial = tracker.start()
+    tracker.on_tick(*tick(1.0, "assist", 1))
+    assert tracker.progress(trial).strides == 1 and tracker.progress(trial).applied
+    tracker.on_tick(*tick(1.1, "fault", 1, ("e-stop: strap slipped",)))
+    p = tracker.progress(trial)
+    assert not p.applied and p.ended_by == "fault" and "strap slipped" in p.why and p.state == "fault"
+    tracker.on_tick(*tick(1.2, "off", 2))  # reset: the ended trial counts no more strides, its answer says "off"
+    p = tracker.progress(trial)
+    assert p.strides == 1 and p.state == "off" and tracker.current == ("", 0)

@@ -314,6 +314,27 @@ def imported_modules(stderr: str) -> set[str]:
     return found
 
 
+def run_resetting_faults(cmd: list[str], watch: Watch, reset: list[str], env: dict, cwd: Path) -> subprocess.CompletedProcess:
+    """Run ``cmd`` to its end (240 s at most), running ``reset`` whenever ``watch`` sees the exo
+    in fault (at most every 2 s), as a clinician watching the exo would."""
+    out, err = cwd / "session-stdout.txt", cwd / "session-stderr.txt"
+    with out.open("w") as o, err.open("w") as e:
+        proc = subprocess.Popen(cmd, stdout=o, stderr=e, text=True, env=env, cwd=cwd)
+        deadline, last_reset = time.monotonic() + 240, 0.0
+        try:
+            while proc.poll() is None:
+                assert time.monotonic() < deadline, "the session did not end within 240 s"
+                if watch.status is not None and watch.status.state == "fault" and time.monotonic() - last_reset > 2:
+                    subprocess.run(reset, capture_output=True, timeout=30, env=env)
+                    last_reset = time.monotonic()
+                time.sleep(0.2)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    return subprocess.CompletedProcess(cmd, proc.returncode, out.read_text(), err.read_text())
+
+
 def test_the_deployed_daemon_imports_nothing_of_the_laptop_and_a_laptop_session_runs_against_it(deployment, tmp_path):
     folder, motors, notify, endpoint = deployment
     profile = tmp_path / "daemon-stderr.txt"  # the import profile is long: a file, not a pipe nobody drains
@@ -333,15 +354,19 @@ def test_the_deployed_daemon_imports_nothing_of_the_laptop_and_a_laptop_session_
         cmd = [str(laptop.exo), "session", "--store", str(store), "run", "--add-wearer", "--wearer", "kim", "--speed", "1.0",
                "--simulated-wearer", "3", "--votes", "3", "--validation", "1", "--strides", "1", "--connect", endpoint,
                "--quiet"]  # fmt: skip
-        # As a clinician would: assistance on; if the loaded test machine let a motor reply come
-        # late (a fault, as it must be), reset, assistance on again, and run the session again:
-        # it resumes where its store says.
-        for _ in range(4):
-            for op in ("reset", "on"):
-                subprocess.run([str(laptop.exo), "assist", op, "--connect", endpoint], capture_output=True, timeout=30, env=env)
-            res = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env, cwd=tmp_path)
-            if res.returncode == 0 or "in fault" not in res.stderr:
-                break
+        # As a clinician would: assistance on; if the loaded test machine lets a motor reply come
+        # late (a fault, as it must be), reset it: a session mid-trial pauses and goes on once
+        # reset; one refused at its start is run again, and resumes where its store says.
+        watch = Watch(endpoint)
+        try:
+            for _ in range(4):
+                for op in ("reset", "on"):
+                    subprocess.run([str(laptop.exo), "assist", op, "--connect", endpoint], capture_output=True, timeout=30, env=env)
+                res = run_resetting_faults(cmd, watch, [str(laptop.exo), "assist", "reset", "--connect", endpoint], env, tmp_path)
+                if res.returncode == 0 or "in fault" not in res.stderr:
+                    break
+        finally:
+            watch.close()
         assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
         assert "optimized profile written to kim's table at 1 m/s" in res.stdout, res.stdout[-2000:]
         with sqlite3.connect(store) as db:

@@ -193,6 +193,38 @@ def test_pause_and_resume_walk_the_option_again_and_a_rest_before_b_walks_the_co
         z.close()
 
 
+@pytest.mark.slow
+def test_a_fault_mid_trial_pauses_the_session_and_it_goes_on_once_the_exo_is_reset(clinic):
+    endpoint, store, cfg, _ = clinic
+    states: list[wire.SessionState] = []
+    z, sub = watch_session(endpoint, states)
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
+    control = wire.keys("exo1").session_control
+    try:
+        wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
+        n = len(states)
+        for r in z.get(wire.keys("exo1").estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: any(s.phase == "paused" for s in states[n:]), 20, "the session paused by the fault")
+        paused = next(s for s in states[n:] if s.phase == "paused")
+        assert "went into fault" in paused.message and "strap slipped" in paused.message and "exo assist reset" in paused.message
+        n = len(states)
+        for r in z.get(control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: any("still in fault, so not resumed" in s.message for s in states[n:]), 20, "a resume in fault refused")
+        assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
+        n = len(states)
+        res = exo("assist", "reset", "--connect", endpoint)
+        assert res.returncode == 0, res.stderr
+        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
+        m = len(states)
+        wait_for(lambda: any(s.strides_walked > 0 for s in states[m:]), 60, "strides counted on it")
+    finally:
+        run.stop()
+        sub.undeclare()
+        z.close()
+
+
 @pytest.fixture
 def started():
     """The daemons a test starts, each stopped when it ends, whatever happened (a failed

@@ -36,6 +36,7 @@ class TrialTracker:
         self._recent: dict[str, _Trial] = {}  # ended trials, newest last, for their last answer
         self._cycles: int | None = None
         self._now = 0.0
+        self._state = "off"  # the supervisor's state at the last tick
 
     def start(self) -> str:
         """A new trial applied now; returns its id (ending the one before)."""
@@ -47,7 +48,7 @@ class TrialTracker:
 
     def end(self, why: str, by: str) -> None:
         """The applied trial (if any) is no longer applied: ``why`` in words, ``by`` what ended it
-        (``mode``, ``off`` or ``laptop_lost``)."""
+        (``mode``, ``off``, ``laptop_lost`` or ``fault``)."""
         with self._lock:
             self._end_locked(why, by)
 
@@ -66,10 +67,16 @@ class TrialTracker:
         return ("", 0) if t is None else (t.trial_id, t.strides)
 
     def on_tick(self, sample: TickSample, left_cycles: int) -> None:
-        """Count a completed left gait cycle towards the applied trial while assisting with it."""
-        self._now = sample.t
+        """Count a completed left gait cycle towards the applied trial while assisting with it;
+        a fault ends the trial (``ended_by`` ``fault``): its strides could no longer count, and
+        the session is told at once instead of waiting for strides that never come."""
+        self._now, self._state = sample.t, sample.state
         before, self._cycles = self._cycles, left_cycles
         t = self._current
+        if t is not None and sample.state == "fault":
+            why = f"the exo went into fault ({'; '.join(sample.faults) or 'see its status'})"
+            self.end(why[: wire.MAX_TEXT], "fault")
+            return
         if t is not None and before is not None and left_cycles > before and sample.state == "assist" and sample.profile_mode == "trial":
             t.strides += left_cycles - before
 
@@ -87,4 +94,5 @@ class TrialTracker:
                 why=t.ended,
                 ended_by=t.ended_by,
                 speed_mps=speed_mps if speed_mps is not None and math.isfinite(speed_mps) else None,
+                state=self._state,
             )

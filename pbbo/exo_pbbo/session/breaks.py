@@ -72,7 +72,11 @@ class Breaks:
     def pause(self, why: str, assist: str, until: str, trial_id: str | None = None) -> None:
         """Pause: assistance ``table`` or ``off`` meanwhile, until a ``resume`` control or, for
         ``until == "speed"``, until the daemon's speed on ``trial_id`` is back within the margin
-        for :attr:`SpeedCheck.RESUME_STRIDES` strides. A ``try`` asked meanwhile is done once resumed."""
+        for :attr:`SpeedCheck.RESUME_STRIDES` strides, or, for ``until == "reset"`` (a fault
+        ended ``trial_id``), until the exo is out of fault (the clinician's reset, from
+        ``exo assist reset`` or the panel, is the word to go on); a ``resume`` while the exo is
+        still in fault is answered with a message, not obeyed. A ``try`` asked meanwhile is
+        done once resumed."""
         p = self.progress
         p.phase, p.message = "paused", why
         log.warning("session paused: %s", why)
@@ -83,12 +87,18 @@ class Breaks:
         target = float(self.runner().info["speed_mps"])
         held: list[wire.SessionControl] = []  # put back only once resumed: taken again at once, they would spin this loop
         while not self.stop.is_set():
-            c = self.controls.take(0.1)
+            c = self.controls.take(0.1 if until != "reset" else 0.5)
+            state = self.link().exo_state(trial_id) if until == "reset" and trial_id is not None else ""
             if c is not None:
-                if c.op == "resume":
+                if c.op == "resume" and state == "fault":
+                    p.message = f"still in fault, so not resumed: {why}"
+                    p.publish_state(p.current)
+                elif c.op == "resume":
                     break
                 if c.op == "try":
                     held.append(c)
+            if state in ("off", "assist"):
+                break
             self.link().check_lease()
             if until == "speed" and trial_id is not None:
                 try:

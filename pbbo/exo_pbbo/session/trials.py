@@ -85,8 +85,12 @@ class TrialWalker:
                 outcome = self.wait_strides(trial_id, s.settle_strides + s.strides_per_trial)
             except TrialLost as err:
                 self.felt.stop()
-                if err.ended_by == "off":  # the clinician's `exo assist off` or the panel: hold until resumed
-                    self.breaks.pause("assistance was turned off: resume the session when the wearer is ready", "off", "resume")
+                if err.ended_by in ("off", "fault"):  # hold until resumed (off) or reset (fault)
+                    if err.ended_by == "off":  # the clinician's `exo assist off` or the panel
+                        self.breaks.pause("assistance was turned off: resume the session when the wearer is ready", "off", "resume")
+                    else:
+                        why = f"{err}: reset it (`exo assist reset`, or the panel's reset) to walk option {option} again"
+                        self.breaks.pause(why, "off", "reset", trial_id)
                     if second:
                         raise ComparisonSplit() from None
                     continue
