@@ -22,7 +22,7 @@ walker's truth beside the daemon's samples:
   and the ticks where the limiter's rate bound acted; steady strides' largest step beside;
 * **resume**: strides after each start until assistance is whole (share 1), and until any.
 
-Each walk is also drawn (:mod:`exo_bench.outdoor_plot`: true and estimated speed, the
+Each walk is also drawn (:mod:`exo_pbbo.study.walk_plot`: true and estimated speed, the
 assistance's share, true minus desired torque, over the distance) as
 ``bench_outdoor_<route>_<seed>.png`` beside ``bench_outdoor.json`` (``--no-plot``: not).
 ``--jobs N`` walks N at once, one process each; every walk prints its progress each
@@ -33,12 +33,10 @@ instead (:data:`CALIBRATION_WALKS`) and writes the fused speed model's calibrati
 from __future__ import annotations
 
 import argparse
-import array
 import json
 import math
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -51,65 +49,10 @@ from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.outdoor_walk import Route, RouteWalker, named_route
 from exo_daemon.simulation.simulated_exo import SimulatedExo
-from exo_daemon.simulation.walker import OutdoorRoute, Walker
+from exo_daemon.simulation.walk_record import ACTIVITY, DEMO_ROUTE, STRIDES, WalkRecorder, walk_view
+from exo_daemon.simulation.walker import OutdoorRoute
 from exo_protocol.config_loader import build, to_dict
 from exo_protocol.seeds import seed_arg
-
-ACTIVITY = {"stand": 0, "sit": 1, "walk": 2}
-STRIDES = ("none", "normal", "first", "slowing", "last", "curb", "stumble", "turn")
-GATE = ("", "standing", "starting", "walking", "stopping")
-COLUMNS = (
-    "t u_l u_r td_l td_r th_l th_r tt_l tt_r q_l q_r qd_l qd_r speed speed_true share gate activity stride slope rate_hit strides"
-    " event distance"
-).split()
-
-
-class OutdoorRecorder:
-    """One compact row per tick (arrays of doubles): the daemon's sample beside the walker's truth."""
-
-    def __init__(self, walker: RouteWalker, limiters: list) -> None:
-        self.walker = walker
-        self.limiters = limiters
-        self.cols: dict[str, array.array] = {c: array.array("d") for c in COLUMNS}
-        self.stop_after: float | None = None  # s: request the stop this long after the route's end
-        self.request_stop: Callable[[], None] | None = None  # the loop's: called at the route's end
-
-    def offer(self, s: TickSample) -> None:
-        c, w = self.cols, self.walker
-        lg, rg = s.legs["left"], s.legs["right"]
-        for key, v in (
-            ("t", s.t),
-            ("u_l", lg.u),
-            ("u_r", rg.u),
-            ("td_l", lg.tau_d),
-            ("td_r", rg.tau_d),
-            ("th_l", lg.tau_hat),
-            ("th_r", rg.tau_hat),
-            ("tt_l", lg.tau_true if lg.tau_true is not None else math.nan),
-            ("tt_r", rg.tau_true if rg.tau_true is not None else math.nan),
-            ("q_l", lg.q),
-            ("q_r", rg.q),
-            ("qd_l", lg.qd),
-            ("qd_r", rg.qd),
-            ("speed", s.speed if s.speed is not None else math.nan),
-            ("speed_true", w.speed),
-            ("share", s.assist_share),
-            ("gate", GATE.index(s.walking)),
-            ("activity", ACTIVITY[w.activity]),
-            ("stride", STRIDES.index(w.stride_kind)),
-            ("slope", w.slope),
-            ("rate_hit", float(any(lim.state.limited == "rate" for lim in self.limiters))),
-            ("strides", w.strides),
-            ("event", float(s.gait_event)),
-            ("distance", w.distance),
-        ):
-            c[key].append(v)
-        if w.finished_at is not None and self.request_stop is not None and s.t > w.finished_at + 3.0:
-            self.request_stop()
-            self.request_stop = None
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.frombuffer(v, dtype=float) for k, v in self.cols.items()}
 
 
 def _rms(x: np.ndarray) -> float:
@@ -138,46 +81,6 @@ class Progress:
         )
 
 
-#: the demo's route (``exo demo``: ``exo daemon sim --route``): the paper's 800 m slow / normal / fast walk
-DEMO_ROUTE = "demo"
-
-
-class _DemoRoute:
-    """The name and length of the demo's route, as a :class:`Route` describes itself."""
-
-    def __init__(self, length_m: float, seed: int) -> None:
-        self.name, self.length_m, self.seed = DEMO_ROUTE, length_m, seed
-
-    def describe(self) -> str:
-        return f"{DEMO_ROUTE} (seed {self.seed}, {self.length_m:.0f} m; slow / normal / fast as exo demo walks it, no stops)"
-
-
-class DemoWalkView:
-    """The demo's walker (:class:`exo_daemon.simulation.walker.Walker` on the 800 m route) seen
-    as a :class:`RouteWalker` by the recorder and the figures: always walking, normal strides
-    on flat ground, finished once it has walked the route's length."""
-
-    def __init__(self, walker: Walker, length_m: float, seed: int) -> None:
-        self.w = walker
-        self.route = _DemoRoute(length_m, seed)
-        self.activity, self.stride_kind, self.slope = "walk", "normal", 0.0
-        self.log: list[tuple[float, str]] = [(0.0, "walk")]
-        self._finished: float | None = None
-
-    speed = property(lambda self: self.w.speed)
-    distance = property(lambda self: self.w.distance)
-    strides = property(lambda self: self.w.strides)
-    stride_starts = property(lambda self: self.w.stride_starts)
-    stride_kinds = property(lambda self: ["normal"] * len(self.w.stride_starts))
-    stride_slopes = property(lambda self: [0.0] * len(self.w.stride_starts))
-
-    @property
-    def finished_at(self) -> float | None:
-        if self._finished is None and self.w.distance >= self.route.length_m:
-            self._finished = self.w.t
-        return self._finished
-
-
 def walk_route(cfg: ExoConfig, name: str | Route, seed: int, progress_s: float = 0.0) -> tuple[dict[str, np.ndarray], RouteWalker, float]:
     """Walk route ``name`` (a name of :func:`named_route`, :data:`DEMO_ROUTE`, or a :class:`Route`)
     with ``seed`` (the simulation's seed too); the recorded columns, the walker, and the control
@@ -189,13 +92,9 @@ def walk_route(cfg: ExoConfig, name: str | Route, seed: int, progress_s: float =
     with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, schedule)) as dm:
         sim = dm.motors.sim
         assert isinstance(sim, SimulatedExo)
-        if isinstance(sim.walker, RouteWalker):
-            walker: Any = sim.walker
-        else:
-            assert isinstance(sim.walker, Walker)
-            walker = DemoWalkView(sim.walker, cfg.simulation.route_m, seed)
+        walker: Any = walk_view(sim.walker, cfg.simulation.route_m, seed)
         route = walker.route
-        rec = OutdoorRecorder(walker, [dm.loop.legs[leg].limiter for leg in ("left", "right")])
+        rec = WalkRecorder(walker, [dm.loop.legs[leg].limiter for leg in ("left", "right")])
         rec.request_stop = dm.loop.request_stop
         dm.loop.observers.append(rec)
         if progress_s > 0:
@@ -427,7 +326,7 @@ def _walk_one(cfg: ExoConfig, name: str, seed: int, args: argparse.Namespace) ->
     f = figures(cols, walker, dt, args.after_strides, cfg.actuator.rate_limit_nm_s)
     png = None
     if not args.no_plot:
-        from exo_bench.outdoor_plot import draw_walk
+        from exo_pbbo.study.walk_plot import draw_walk
 
         title = f"{walker.route.describe()}; speed_estimator {cfg.gait.speed_estimator}"
         png = str(draw_walk(cols, title, args.out / f"bench_outdoor_{name}_{seed}.png"))

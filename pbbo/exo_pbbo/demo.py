@@ -9,7 +9,8 @@
 3. The daemon walks the outdoor route (slow / normal / fast, 800 m) with speed-adaptive
    assistance from that table, no laptop involved.
 4. A summary (VA per speed, tracking RMSE, speed RMSE, deadline misses) is printed and
-   written with PNG figures into ``runs/demo-<time>/``.
+   written with PNG figures into ``runs/demo-<time>/``, the route's among them
+   (``route.png``: true and estimated speed, assistance share, torque error over distance).
 
 Every walk is recorded (laptop-side, over Zenoh) into ``recording.mcap`` in the run folder,
 each session and the route marked as a condition; the summary links it (``exo recording
@@ -193,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
                     str(route_json),
                     "--progress-file",
                     str(out / "route.progress"),
+                    "--walk-file",
+                    str(out / "route-walk.npz"),
                     *(["--network"] if not args.no_panel else []),
                 ),  # fmt: skip
                 out / "route.log",
@@ -204,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
             summary["route"] = rt
             from exo_pbbo.session.report import write_report
 
-            summary["figures"] = [str(p) for p in write_report(store, out)]
+            summary["figures"] = [str(p) for p in write_report(store, out)] + [str(_draw_route(out, args.route_m))]
     except KeyboardInterrupt:
         stopped = True
         print("\nstopping: every process is being shut down cleanly ...", file=sys.stderr)
@@ -240,6 +243,16 @@ def _wait_with_progress(proc: subprocess.Popen, done_file: Path, walked_file: Pa
     bar.close()
     if proc.returncode != 0 or not done_file.exists():
         raise DaemonUnavailable(f"the outdoor walk failed (exit {proc.returncode}); see route.log")
+
+
+def _draw_route(out: Path, route_m: float) -> Path:
+    """The picture of the route's walk (true and estimated speed, the assistance's share, the
+    torque error over the distance) from the daemon's ``--walk-file``, as ``route.png``."""
+    from exo_daemon.simulation.walk_record import load_walk
+    from exo_pbbo.study.walk_plot import draw_walk
+
+    title = f"exo demo: {route_m:g} m slow / normal / fast with speed-adaptive assistance"
+    return draw_walk(load_walk(out / "route-walk.npz"), title, out / "route.png")
 
 
 def _write_summary(s: dict, out: Path) -> None:

@@ -143,7 +143,7 @@ def test_route_argument():
 
 @pytest.mark.slow
 def test_the_walk_is_drawn_as_a_png(walk, tmp_path):
-    from exo_bench.outdoor_plot import draw_walk
+    from exo_pbbo.study.walk_plot import draw_walk
 
     cols, walker, _, _ = walk
     path = draw_walk(cols, walker.route.describe(), tmp_path / "walk.png")

@@ -58,6 +58,8 @@ SLIPS = [
     (["motors", "zero", "--yes", "--settle", "-1"], "argument --settle: expected a finite number >= 0"),
     (["motors", "check", "--timeout", "nan"], "argument --timeout: expected a finite number > 0"),
     (["daemon", "sim", "--duration", "0.1", "--summary-file", "."], "argument --summary-file: cannot write .: it is a folder"),
+    (["daemon", "sim", "--duration", "0.1", "--walk-file", "."], "argument --walk-file: cannot write .: it is a folder"),
+    (["daemon", "sim", "--duration", "0.1", "--walk-file", "/proc/self/w.npz"], "argument --walk-file: cannot write /proc/self/w.npz"),
     (["daemon", "calibrate", "--record", "--speed", "1", "--timeout", "nan"], "argument --timeout: expected a finite number > 0"),
     (["demo", "--port", "99999", "--out", "d"], "argument --port: expected a TCP port"),
     (["demo", "--no-panel", "--out", "/proc/self/d"], "argument --out: cannot write /proc/self/d"),

@@ -30,6 +30,15 @@ def test_demo_quick_runs_everything_and_summarizes(tmp_path):
     table = (out / "profiles.yaml").read_text()
     assert "speed_mps: 0.6" in table and "speed_mps: 1.4" in table
     assert (out / "summary.md").exists() and list(out.glob("session-*.png"))
+    # The route's picture, drawn from the daemon's record of the walk beside the wearer's truth.
+    from exo_daemon.simulation.walk_record import load_walk
+
+    png = out / "route.png"
+    assert str(png) in s["figures"] and "(route.png)" in (out / "summary.md").read_text()
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    walk = load_walk(out / "route-walk.npz")
+    assert 39 < walk["distance"][-1] < 42 and 90 < len(walk["t"]) / walk["t"][-1] < 110  # about 100 samples/s
+    assert abs(walk["speed"][-100:] - walk["speed_true"][-100:]).max() < 0.2 and abs(walk["td_l"]).max() > 1.0
     # The walks were recorded and the summary links the recording.
     from exo_protocol.recording.reader import read_topics
 

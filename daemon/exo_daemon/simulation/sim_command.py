@@ -22,6 +22,8 @@ from exo_daemon.control.table_file import read_tables
 from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.outdoor_walk import ROUTES, Route, named_route
+from exo_daemon.simulation.simulated_exo import SimulatedExo
+from exo_daemon.simulation.walk_record import WalkRecorder, walk_view
 from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from exo_daemon.stop_signals import StopSignals
 from exo_protocol import wire
@@ -57,6 +59,10 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--json", action="store_true")
     sim.add_argument("--summary-file", type=output_file, default=None, help="also write the figures as JSON to this file")
     sim.add_argument("--progress-file", type=output_file, default=None, help="write the metres walked to this file once a second")
+    sim.add_argument(
+        "--walk-file", type=output_file, default=None,
+        help="save the walk at 100 samples/s beside the wearer's truth to this .npz (exo demo draws it)",
+    )  # fmt: skip
     sim.set_defaults(func=cmd_sim)
 
 
@@ -105,6 +111,14 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
         return 0
     motors = SimulatedMotors(cfg, schedule, realtime=args.realtime, pace=args.pace)
     plan.walked = lambda: motors.distance
+    walk = None
+    if args.walk_file is not None:
+        if not isinstance(motors.sim, SimulatedExo):
+            motors.close()
+            raise ValueError("--walk-file needs the simulated exo in this process (not --realtime, simulation.realtime_motors: process)")
+        view = walk_view(motors.sim.walker, cfg.simulation.route_m, cfg.simulation.seed)
+        walk = WalkRecorder(view, every=max(1, round(cfg.control.rate_hz / 100)))
+        plan.observers.append(walk)
     if args.progress_file is not None:
         plan.observers.append(WalkedFile(args.progress_file, lambda: motors.distance))
     if isinstance(schedule, Treadmill) and not (args.realtime and cfg.simulation.realtime_motors == "process"):
@@ -116,6 +130,11 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
             args.summary_file.write_text(json.dumps(fig, indent=1))
         except OSError as err:  # checked writable at the start: the disk, or the folder gone since
             raise ValueError(f"--summary-file {args.summary_file}: {err.strerror or err}") from None
+    if walk is not None and args.walk_file is not None:
+        try:
+            walk.save(args.walk_file)
+        except OSError as err:
+            raise ValueError(f"--walk-file {args.walk_file}: {err.strerror or err}") from None
     print(json.dumps(fig, indent=1) if args.json else summary_text(fig))
     print("shutdown complete: torque ramped to zero, zero sent, motors out of motor mode", flush=True)
     return 0

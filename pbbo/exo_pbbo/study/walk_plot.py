@@ -3,8 +3,9 @@ torque error (true minus desired, Nm) over the distance walked (m), one PNG per 
 
 Grey bands mark where the wearer stands or sits, the shaded background the grade (uphill
 red, downhill blue), so a reader sees where the estimate lags (after a start, at a change of
-pace) and where it drifts (on a slope). Uses matplotlib (the bench's dependency, not the
-daemon's), imported only when a picture is drawn.
+pace) and where it drifts (on a slope). ``exo bench outdoor`` draws each route it walks,
+``exo demo`` its route (from ``exo daemon sim --walk-file``). Uses matplotlib (the laptop's
+dependency, not the daemon's), imported only when a picture is drawn.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-ACTIVITY_WALK = 2  # exo_bench.outdoor.ACTIVITY["walk"]
+from exo_daemon.simulation.walk_record import ACTIVITY
+
+ACTIVITY_WALK = ACTIVITY["walk"]
 
 
 def _decimate(n: int, at_most: int = 20_000) -> slice:
@@ -21,7 +24,7 @@ def _decimate(n: int, at_most: int = 20_000) -> slice:
 
 
 def draw_walk(cols: dict[str, np.ndarray], title: str, path: Path) -> Path:
-    """Draw the recorded columns of one walk (:class:`exo_bench.outdoor.OutdoorRecorder`) into ``path`` (PNG)."""
+    """Draw the recorded columns of one walk (:class:`exo_daemon.simulation.walk_record.WalkRecorder`) into ``path`` (PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
