@@ -12,7 +12,7 @@ import pytest
 from exo_bench.cpu_load import spin
 from exo_bench.panel_browsers import descendants
 from exo_bench.realtime_setup import other_cpus
-from tests.helpers import EXO, communicate_or_stacks
+from tests.helpers import EXO, communicate_or_stacks, wait_for
 from tests.panel.conftest import CHROMIUM
 
 
@@ -73,7 +73,8 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.slow
 def test_bench_panel_stopped_by_sigterm_with_the_pages_open_leaves_nothing_running():
-    cmd = [EXO, "bench", "panel", "--chromium", CHROMIUM, "--rt-priority", "0", "--seconds", "12",
+    # an open window long enough for a loaded machine to start Chromium in (both windows last --seconds)
+    cmd = [EXO, "bench", "panel", "--chromium", CHROMIUM, "--rt-priority", "0", "--seconds", "20",
            "--rounds", "1"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stderr is not None
@@ -82,9 +83,10 @@ def test_bench_panel_stopped_by_sigterm_with_the_pages_open_leaves_nothing_runni
         seen.append(line)
         if "panel + two browsers" in line:
             break
-    time.sleep(6.0)  # the panel serves, the browsers open their pages
+    # the panel, the browsers' driver and Chromium (with its own helpers), and a moment for the pages
+    wait_for(lambda: len(descendants(proc.pid)) >= 4, 45, f"the panel and the browsers to run (after {seen})")
+    time.sleep(2.0)
     children = set(descendants(proc.pid))
-    assert len(children) >= 3, (children, seen)  # the panel, the browsers' driver, Chromium
     proc.send_signal(signal.SIGTERM)
     out, err = communicate_or_stacks(proc, 60)
     assert proc.returncode == 130 and "exo bench panel: interrupted; no figures" in err and "Traceback" not in err, err[-3000:]
