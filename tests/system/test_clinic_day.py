@@ -225,6 +225,40 @@ def test_a_fault_mid_trial_pauses_the_session_and_it_goes_on_once_the_exo_is_res
         z.close()
 
 
+@pytest.mark.slow
+def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_instead_of_ending_it(clinic):
+    endpoint, store, cfg, _ = clinic
+    states: list[wire.SessionState] = []
+    z, sub = watch_session(endpoint, states)
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
+    keys = wire.keys("exo1")
+
+    def ask(key: str, msg: wire.Message) -> None:
+        for r in z.get(key, payload=wire.encode(msg), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+
+    try:
+        wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
+        ask(keys.session_control, wire.SessionControl(op="pause", option="table"))
+        wait_for(lambda: states[-1].phase == "paused", 20, "paused by the clinician")
+        ask(keys.estop, wire.EStop(reason="strap slipped", source="test"))  # while paused: no trial to end
+        n = len(states)
+        ask(keys.session_control, wire.SessionControl(op="resume"))
+        wait_for(lambda: any("not applied, the exo is in fault" in s.message for s in states[n:]), 20, "the session paused by the fault")
+        assert run.p.poll() is None, run.text()[-2000:]
+        paused = next(s for s in states[n:] if "in fault" in s.message)
+        assert paused.phase == "paused" and "strap slipped" in paused.message and "exo assist reset" in paused.message, paused
+        n = len(states)
+        res = exo("assist", "reset", "--connect", endpoint)
+        assert res.returncode == 0, res.stderr
+        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
+        assert run.p.poll() is None, run.text()[-2000:]
+    finally:
+        run.stop()
+        sub.undeclare()
+        z.close()
+
+
 @pytest.fixture
 def started():
     """The daemons a test starts, each stopped when it ends, whatever happened (a failed

@@ -33,7 +33,8 @@ class TrialWalker:
     Strides count only as the daemon confirms them for the trial it applied. A trial the daemon
     drops (the laptop was frozen past its lease, the daemon restarted) is applied again and
     walked from its start, at most ``trial_retries`` times; a pause (the clinician's, or the
-    treadmill off the session's speed) or a break also starts it again. The clinician's
+    treadmill off the session's speed) or a break also starts it again. A fault, mid-trial or
+    while paused (the apply refused ``in_fault``), pauses until the exo is reset. The clinician's
     ``next`` cuts a trial short and ``try`` asks for an option again; neither counts it walked.
     """
 
@@ -55,6 +56,7 @@ class TrialWalker:
         self.s, self.link, self.runner, self.progress, self.felt = settings, link, runner, progress, felt
         self.clock, self.speed, self.breaks, self.presence = clock, speed, breaks, presence
         self.controls, self.stop = controls, stop
+        self._last_trial = ""  # the latest trial applied: the daemon's answer about it tells the exo's state
 
     def walk(self, cur: Comparison, option: str, second: bool = False, note: str = "") -> np.ndarray:
         """Walk ``option`` ("A" or "B") of ``cur`` until the daemon confirms its strides; the felt
@@ -72,12 +74,22 @@ class TrialWalker:
                 raise ComparisonSplit()
             try:
                 trial_id = self.link().apply_trial(params, label)
+            except wire.Refused as err:  # a fault while paused, in a break or between trials
+                if err.code is not wire.Code.IN_FAULT or not self._last_trial:
+                    raise
+                fault = str(err).removeprefix("daemon refused apply: ").removesuffix(": reset first")
+                why = f"option {option} not applied, the exo is {fault}: reset it (`exo assist reset`, or the panel's reset) to walk it"
+                self.breaks.pause(why, "off", "reset", self._last_trial)
+                if second:
+                    raise ComparisonSplit() from None
+                continue
             except DaemonUnavailable as err:
                 p.message = f"option {option} could not be applied ({err}): trying again"
                 log.warning(p.message)
                 self.presence.wait_back()
                 attempt += 1
                 continue
+            self._last_trial = trial_id
             self._applied(cur, option, params, attempt, note)
             try:
                 self.wait_strides(trial_id, s.settle_strides, interruptible=False)
