@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import array
 import math
+import os
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -133,21 +135,39 @@ class WalkRecorder:
 
     def save(self, path: Path) -> Path:
         """The columns into ``path`` (a compressed ``.npz``; :func:`load_walk` reads it back),
-        written beside it first and renamed, so a reader never finds half a file."""
+        written beside it first and renamed, so a reader never finds half a file. A symlink
+        is followed (its target is written, the link kept); what could not be written is
+        removed (``OSError`` then)."""
+        path = Path(os.path.realpath(path))
         tmp = path.with_name(path.name + ".part")
-        with tmp.open("wb") as f:
-            np.savez_compressed(f, **self.arrays())  # type: ignore[arg-type]  # numpy's stub takes a name for allow_pickle
-        tmp.replace(path)
+        try:
+            with tmp.open("wb") as f:
+                np.savez_compressed(f, **self.arrays())  # type: ignore[arg-type]  # numpy's stub takes a name for allow_pickle
+            tmp.replace(path)
+        except OSError:
+            tmp.unlink(missing_ok=True)
+            raise
         return path
 
 
 def load_walk(path: Path) -> dict[str, np.ndarray]:
-    """The columns :meth:`WalkRecorder.save` wrote; ``ValueError`` naming what is missing."""
-    with np.load(path, allow_pickle=False) as z:
-        cols = {k: np.asarray(z[k], dtype=float) for k in z.files}
+    """The columns :meth:`WalkRecorder.save` wrote; ``ValueError`` naming the file and what is
+    wrong (not an ``.npz`` of numbers, a column missing, columns of different lengths);
+    ``OSError`` if it cannot be read at all."""
+    try:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise ValueError("one array, not an .npz of columns")
+        with z:
+            cols = {k: np.asarray(z[k], dtype=float) for k in z.files}
+    except (ValueError, TypeError, EOFError, zipfile.BadZipFile) as err:
+        raise ValueError(f"{path}: not a walk record ({err})") from None
     missing = [c for c in COLUMNS if c not in cols]
     if missing:
         raise ValueError(f"{path}: not a walk record (no {', '.join(missing)})")
+    lengths = {len(cols[c]) if cols[c].ndim == 1 else -1 for c in COLUMNS}
+    if len(lengths) > 1 or -1 in lengths:
+        raise ValueError(f"{path}: not a walk record (its columns are not one row per sample: {sorted(lengths)})")
     return cols
 
 
