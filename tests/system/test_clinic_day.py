@@ -226,6 +226,41 @@ def test_a_fault_mid_trial_pauses_the_session_and_it_goes_on_once_the_exo_is_res
 
 
 @pytest.mark.slow
+def test_assistance_turned_off_after_a_fault_stays_off_at_the_reset_until_the_session_is_resumed(clinic):
+    endpoint, store, cfg, _ = clinic
+    states: list[wire.SessionState] = []
+    statuses: list[wire.Status] = []
+    z, sub = watch_session(endpoint, states)
+    st = z.declare_subscriber(wire.keys("exo1").status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
+    keys = wire.keys("exo1")
+    try:
+        wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
+        for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: states[-1].phase == "paused" and "went into fault" in states[-1].message, 20, "the session paused by the fault")
+        n = len(states)
+        off = exo("assist", "off", "--connect", endpoint)  # the clinician's word: no torque now
+        assert off.returncode == 0, off.stderr
+        wait_for(lambda: any("assistance was turned off after the fault" in s.message for s in states[n:]), 20, "the off heard")
+        n = len(states)
+        res = exo("assist", "reset", "--connect", endpoint)
+        assert res.returncode == 0, res.stderr
+        m = len(statuses)
+        wait_for(lambda: len(statuses) >= m + 15, 30, "fifteen more statuses")  # about 3 s of them, six session polls
+        assert all(x.state == "off" for x in statuses[m + 1 :]), [(x.state, x.mode) for x in statuses[m:]]
+        assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
+        for r in z.get(keys.session_control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again once resumed")
+    finally:
+        run.stop()
+        st.undeclare()
+        sub.undeclare()
+        z.close()
+
+
+@pytest.mark.slow
 def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_instead_of_ending_it(clinic):
     endpoint, store, cfg, _ = clinic
     states: list[wire.SessionState] = []
@@ -241,7 +276,11 @@ def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_ins
         wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
         ask(keys.session_control, wire.SessionControl(op="pause", option="table"))
         wait_for(lambda: states[-1].phase == "paused", 20, "paused by the clinician")
+        statuses: list[wire.Status] = []
+        st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
         ask(keys.estop, wire.EStop(reason="strap slipped", source="test"))  # while paused: no trial to end
+        wait_for(lambda: any(x.state == "fault" for x in statuses), 20, "the exo in fault")
+        st.undeclare()
         n = len(states)
         ask(keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any("not applied, the exo is in fault" in s.message for s in states[n:]), 20, "the session paused by the fault")

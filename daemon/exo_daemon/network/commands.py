@@ -83,6 +83,9 @@ class Commands:
             trial_id = self.trials.start()
         else:
             self.trials.end(f"mode {msg.mode} applied", "off" if msg.mode == "off" else "mode")
+            lease = self.lease.current()
+            if msg.mode == "off" and (lease is None or msg.lease != lease.token):  # not the session's own
+                self.trials.turned_off()
             {"table": self.profile.set_table, "transparent": self.profile.set_transparent, "off": self.profile.set_off}[msg.mode]()
         if msg.mode != "off":
             self.loop.supervisor.request_assist()
@@ -162,6 +165,7 @@ class Commands:
         elif msg.op == "off":
             sup.request_off()
             self.trials.end("assistance turned off", "off")  # a session pauses: its strides would not count
+            self.trials.turned_off()
         else:
             return self._reset()
         self.changed()

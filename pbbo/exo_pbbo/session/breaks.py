@@ -69,14 +69,17 @@ class Breaks:
             self.pause("break over: resume when the wearer is ready", s.break_assist, "resume")
         return True
 
-    def pause(self, why: str, assist: str, until: str, trial_id: str | None = None) -> None:
+    def pause(self, why: str, assist: str, until: str, trial_id: str | None = None, ended_by: str | None = None) -> None:
         """Pause: assistance ``table`` or ``off`` meanwhile, until a ``resume`` control or, for
         ``until == "speed"``, until the daemon's speed on ``trial_id`` is back within the margin
         for :attr:`SpeedCheck.RESUME_STRIDES` strides, or, for ``until == "reset"`` (a fault
         ended ``trial_id``), until the exo is out of fault (the clinician's reset, from
         ``exo assist reset`` or the panel, is the word to go on); a ``resume`` while the exo is
-        still in fault is answered with a message, not obeyed. A ``try`` asked meanwhile is
-        done once resumed."""
+        still in fault is answered with a message, not obeyed. Assistance turned off after the
+        fault (the trial's ``ended_by`` turns from ``fault`` to ``off``) is the clinician's word
+        that it stays off: then only a ``resume``, once out of fault, goes on (``ended_by``:
+        what ended the trial as the caller heard it, else the daemon's first answer in the
+        pause). A ``try`` asked meanwhile is done once resumed."""
         p = self.progress
         p.phase, p.message = "paused", why
         log.warning("session paused: %s", why)
@@ -86,9 +89,20 @@ class Breaks:
         good, last_strides = 0, -1
         target = float(self.runner().info["speed_mps"])
         held: list[wire.SessionControl] = []  # put back only once resumed: taken again at once, they would spin this loop
+        first_by = ended_by  # what had ended the trial when the pause began
+        kept_off = False  # assistance turned off after the fault: only a resume goes on
         while not self.stop.is_set():
             c = self.controls.take(0.1 if until != "reset" else 0.5)
-            state = self.link().exo_state(trial_id) if until == "reset" and trial_id is not None else ""
+            state, by = self.link().exo_state(trial_id) if until == "reset" and trial_id is not None else ("", "")
+            first_by = by if first_by is None and state else first_by
+            if first_by == "fault" and by == "off" and not kept_off:  # the clinician turned assistance off after the fault
+                kept_off = True
+                p.message = (
+                    "assistance was turned off after the fault: reset the exo if it is still in fault,"
+                    " then resume the session when the wearer is ready"
+                )
+                log.warning("session paused: %s", p.message)
+                p.publish_state(p.current)
             if c is not None:
                 if c.op == "resume" and state == "fault":
                     p.message = f"still in fault, so not resumed: {why}"
@@ -97,7 +111,7 @@ class Breaks:
                     break
                 if c.op == "try":
                     held.append(c)
-            if state in ("off", "assist"):
+            if state in ("off", "assist") and not kept_off:
                 break
             self.link().check_lease()
             if until == "speed" and trial_id is not None:

@@ -102,7 +102,7 @@ class TrialWalker:
                         self.breaks.pause("assistance was turned off: resume the session when the wearer is ready", "off", "resume")
                     else:
                         why = f"{err}: reset it (`exo assist reset`, or the panel's reset) to walk option {option} again"
-                        self.breaks.pause(why, "off", "reset", trial_id)
+                        self.breaks.pause(why, "off", "reset", trial_id, ended_by="fault")
                     if second:
                         raise ComparisonSplit() from None
                     continue
