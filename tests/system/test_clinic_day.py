@@ -290,6 +290,7 @@ def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_ins
         n = len(states)
         res = exo("assist", "reset", "--connect", endpoint)
         assert res.returncode == 0, res.stderr
+        assert "in session 1 of kim" in res.stdout and "applies its trial again now (assistance on)" in res.stdout, res.stdout
         wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
         assert run.p.poll() is None, run.text()[-2000:]
     finally:

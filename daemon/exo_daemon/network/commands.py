@@ -177,6 +177,9 @@ class Commands:
         that leaves the exo in fault is refused (``in_fault``) with the same detail."""
         out = self.loop.supervisor.reset()
         detail = {"op": "reset", **out.detail()}
+        lease = self.lease.current()
+        if lease is not None and out.cleared and not out.stays:  # a session the fault paused goes on now
+            detail["held_by"] = f"session {lease.session_id} of {lease.wearer}" if lease.session_id else f"a session of {lease.holder}"
         self.changed()
         if out.stays:
             why = "; ".join(f"{f.describe()}: {reason}" for f, reason in out.stays)
