@@ -299,6 +299,38 @@ def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_ins
         z.close()
 
 
+@pytest.mark.slow
+def test_a_daemon_restarted_while_the_session_waits_for_a_reset_is_found_and_the_session_waits_for_its_resume(clinic):
+    endpoint, store, cfg, daemon = clinic
+    states: list[wire.SessionState] = []
+    z, sub = watch_session(endpoint, states)
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
+    keys, again = wire.keys("exo1"), None
+    try:
+        wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
+        for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: states[-1].phase == "paused" and "went into fault" in states[-1].message, 20, "the session paused by the fault")
+        assert daemon.stop() == 0
+        n = len(states)
+        again = Proc("daemon", "sim", "--network", "--listen", endpoint, "--profiles", str(cfg / "profiles.yaml"), "--duration", "0",
+                     "--pace", "4")  # fmt: skip
+        wait_for(lambda: any("the daemon restarted while the session was paused" in s.message for s in states[n:]), 60, "the restart seen")
+        assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
+        n = len(states)
+        for r in z.get(keys.session_control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 30, "option A walked again once resumed")
+        m = len(states)
+        wait_for(lambda: any(s.strides_walked > 0 for s in states[m:]), 60, "strides counted on the restarted daemon")
+    finally:
+        run.stop()
+        if again is not None:
+            again.stop()
+        sub.undeclare()
+        z.close()
+
+
 @pytest.fixture
 def started():
     """The daemons a test starts, each stopped when it ends, whatever happened (a failed

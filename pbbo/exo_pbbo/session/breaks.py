@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable
 
 from exo_pbbo.session.controls import Controls
-from exo_pbbo.session.daemon_link import DaemonLink, TrialLost
+from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, TrialLost
 from exo_pbbo.session.interrupts import SessionStopped
 from exo_pbbo.session.progress import Progress
 from exo_pbbo.session.runner import SessionRunner
@@ -19,6 +19,8 @@ from exo_protocol import wire
 from exo_protocol.units import duration_words
 
 log = logging.getLogger("exo.session")
+
+RESTART_LOOK_S = 2.0  # s between looks for a restarted daemon while its state cannot be read
 
 
 class Breaks:
@@ -79,7 +81,10 @@ class Breaks:
         fault (the trial's ``ended_by`` turns from ``fault`` to ``off``) is the clinician's word
         that it stays off: then only a ``resume``, once out of fault, goes on (``ended_by``:
         what ended the trial as the caller heard it, else the daemon's first answer in the
-        pause). A ``try`` asked meanwhile is done once resumed."""
+        pause). A daemon that restarted meanwhile (the state unreadable from the daemon the
+        session was bound to, another one answering) has no fault left, and no word from the
+        clinician either: the session binds to it and waits for a ``resume``. A ``try`` asked
+        meanwhile is done once resumed."""
         p = self.progress
         p.phase, p.message = "paused", why
         log.warning("session paused: %s", why)
@@ -91,6 +96,7 @@ class Breaks:
         held: list[wire.SessionControl] = []  # put back only once resumed: taken again at once, they would spin this loop
         first_by = ended_by  # what had ended the trial when the pause began
         kept_off = False  # assistance turned off after the fault: only a resume goes on
+        bound_at = time.monotonic()  # the last look for a restarted daemon
         while not self.stop.is_set():
             c = self.controls.take(0.1 if until != "reset" else 0.5)
             state, by = self.link().exo_state(trial_id) if until == "reset" and trial_id is not None else ("", "")
@@ -103,6 +109,13 @@ class Breaks:
                 )
                 log.warning("session paused: %s", p.message)
                 p.publish_state(p.current)
+            if until == "reset" and not state and not kept_off and time.monotonic() - bound_at > RESTART_LOOK_S:
+                bound_at = time.monotonic()
+                if self._restarted():
+                    kept_off = True
+                    p.message = "the daemon restarted while the session was paused for a fault: resume the session when the wearer is ready"
+                    log.warning("session paused: %s", p.message)
+                    p.publish_state(p.current)
             if c is not None:
                 if c.op == "resume" and state == "fault":
                     p.message = f"still in fault, so not resumed: {why}"
@@ -130,3 +143,13 @@ class Breaks:
             self.controls.put(c)
         p.message = "resumed: the option is walked again from its start"
         self.clock.restart()
+
+    def _restarted(self) -> bool:
+        """True if another daemon than the one the link was bound to answers now (the link is
+        bound to it then); False if the same one, or none, answers."""
+        link = self.link()
+        before = link.daemon_zid
+        try:
+            return link.identify() != before
+        except DaemonUnavailable:  # none answers yet (the link stays bound as it was)
+            return False
