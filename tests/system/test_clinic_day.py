@@ -331,6 +331,35 @@ def test_a_daemon_restarted_while_the_session_waits_for_a_reset_is_found_and_the
         z.close()
 
 
+@pytest.mark.slow
+def test_a_fault_during_the_last_vote_still_ends_the_session_done_with_its_profile_written(clinic):
+    endpoint, store, cfg, _ = clinic
+    states: list[wire.SessionState] = []
+    statuses: list[wire.Status] = []
+    z, sub = watch_session(endpoint, states)
+    keys = wire.keys("exo1")
+    st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0, "--votes", "1", "--validation", "1", "--strides", "1"))
+    try:
+        for i in range(2):
+            wait_for(lambda i=i: any(s.phase == "vote" and s.iteration == i for s in states), 120, f"comparison {i + 1}'s vote")
+            if i == 1:  # the last one: a fault before the wearer answers
+                for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
+                    assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+                wait_for(lambda: any(x.state == "fault" for x in statuses), 20, "the exo in fault")
+            vote = wire.Vote(vote_id=f"v{i}", session_id=1, iteration=i, choice="A")
+            for r in z.get(keys.vote, payload=wire.encode(vote), timeout=10):
+                assert wire.decode_as(r.ok.payload.to_bytes(), wire.VoteAck).ok
+        assert run.wait(60) == 0, run.text()[-2000:]
+        assert "session 1 done" in run.text() and "`exo assist reset`, then `exo assist on`" in run.text(), run.text()[-2000:]
+        assert sessions_of(store, "kim")[0][2] == "done", sessions_of(store, "kim")
+    finally:
+        run.stop()
+        st.undeclare()
+        sub.undeclare()
+        z.close()
+
+
 @pytest.fixture
 def started():
     """The daemons a test starts, each stopped when it ends, whatever happened (a failed

@@ -293,7 +293,13 @@ class SessionService:
             p.message = f"optimized profile written to {wearer}'s table at {speed:g} m/s"
             if before is not None and before != r.session_id:
                 p.message += f" (replacing session {before}'s, still stored: `exo wearer accept {before}` puts it back)"
-        self.command("apply", wire.Apply(mode="table", label="profile table"))
+        try:
+            self.command("apply", wire.Apply(mode="table", label="profile table"))
+        except wire.Refused as err:  # a fault during the last vote: the session is done all the same
+            if err.code is not wire.Code.IN_FAULT:
+                raise
+            p.message += "; the exo is in fault, so the table is not applied yet: `exo assist reset`, then `exo assist on`"
+            log.warning(p.message)
         p.publish_event("done", r.total, params=Profile.of(best), va=r.va())
         p.publish_state(None)
         return {"session_id": r.session_id, "va": r.va(), "best": best, "speed_mps": speed, "message": p.message}
