@@ -360,6 +360,48 @@ def test_a_fault_during_the_last_vote_still_ends_the_session_done_with_its_profi
         z.close()
 
 
+@pytest.mark.slow
+def test_a_fault_during_a_break_holds_the_session_until_the_reset_instead_of_ending_it(clinic, tmp_path):
+    endpoint, store, cfg, _ = clinic
+    with_break = tmp_path / "pbbo-break.yaml"
+    d = yaml.safe_load((cfg / "pbbo.yaml").read_text())
+    d["protocol"] |= {"walking_budget_s": 1.0, "break_s": 60, "break_resume": "manual"}
+    with_break.write_text(yaml.safe_dump(d))
+    states: list[wire.SessionState] = []
+    statuses: list[wire.Status] = []
+    z, sub = watch_session(endpoint, states)
+    keys = wire.keys("exo1")
+    st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    args = [str(with_break) if a == str(cfg / "pbbo.yaml") else a for a in session(store, cfg, endpoint, "kim", 1.0)]
+    run = Proc(*args)
+
+    def ask(key: str, msg: wire.Message) -> None:
+        for r in z.get(key, payload=wire.encode(msg), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+
+    try:
+        wait_for(lambda: any(s.phase == "break" for s in states), 90, "a break")
+        ask(keys.estop, wire.EStop(reason="strap slipped", source="test"))
+        wait_for(lambda: any(x.state == "fault" for x in statuses), 20, "the exo in fault")
+        n = len(states)
+        ask(keys.session_control, wire.SessionControl(op="resume"))  # the break cut short: then a pause for the resume
+        wait_for(lambda: any(s.phase == "paused" and "break over" in s.message for s in states[n:]), 20, "the pause after the break")
+        assert run.p.poll() is None, run.text()[-2000:]
+        n = len(states)
+        ask(keys.session_control, wire.SessionControl(op="resume"))
+        wait_for(lambda: any("not applied, the exo is in fault" in s.message for s in states[n:]), 20, "the session paused by the fault")
+        n = len(states)
+        res = exo("assist", "reset", "--connect", endpoint)
+        assert res.returncode == 0, res.stderr
+        wait_for(lambda: any(s.phase.startswith("trial_") for s in states[n:]), 20, "the session going on")
+        assert run.p.poll() is None, run.text()[-2000:]
+    finally:
+        run.stop()
+        st.undeclare()
+        sub.undeclare()
+        z.close()
+
+
 @pytest.fixture
 def started():
     """The daemons a test starts, each stopped when it ends, whatever happened (a failed

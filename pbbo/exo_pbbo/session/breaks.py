@@ -51,7 +51,7 @@ class Breaks:
         s, p = self.s, self.progress
         if not s.walking_budget_s or self.clock.walked_s < s.walking_budget_s:
             return False
-        self.link().command("apply", wire.Apply(mode="table" if s.break_assist == "table" else "off", label="break"))
+        self._assist(s.break_assist, "break")
         p.phase = "break"
         p.message = f"break: {duration_words(self.clock.walked_s)} walked; rest {duration_words(s.break_s)}"
         log.warning(p.message)
@@ -89,7 +89,7 @@ class Breaks:
         p.phase, p.message = "paused", why
         log.warning("session paused: %s", why)
         if until != "speed":  # the wearer keeps walking the trial while the treadmill is set right
-            self.link().command("apply", wire.Apply(mode="table" if assist == "table" else "off", label="session paused"))
+            self._assist(assist, "session paused")
         p.publish_state(p.current)
         good, last_strides = 0, -1
         target = float(self.runner().info["speed_mps"])
@@ -143,6 +143,16 @@ class Breaks:
             self.controls.put(c)
         p.message = "resumed: the option is walked again from its start"
         self.clock.restart()
+
+    def _assist(self, assist: str, label: str) -> None:
+        """Assist with the table (``assist == "table"``) or not at all meanwhile; off if the exo
+        is in fault (the table is refused then, and no torque is what a fault commands anyway)."""
+        try:
+            self.link().command("apply", wire.Apply(mode="table" if assist == "table" else "off", label=label))
+        except wire.Refused as err:
+            if err.code is not wire.Code.IN_FAULT:
+                raise
+            self.link().command("apply", wire.Apply(mode="off", label=label))
 
     def _restarted(self) -> bool:
         """True if another daemon than the one the link was bound to answers now (the link is
