@@ -332,7 +332,7 @@ def test_a_daemon_restarted_while_the_session_waits_for_a_reset_is_found_and_the
 
 
 @pytest.mark.slow
-def test_a_fault_during_the_last_vote_still_ends_the_session_done_with_its_profile_written(clinic):
+def test_a_fault_during_the_last_vote_still_ends_the_session_done_with_its_votes_and_profile_stored(clinic):
     endpoint, store, cfg, _ = clinic
     states: list[wire.SessionState] = []
     statuses: list[wire.Status] = []
