@@ -225,6 +225,183 @@ def test_a_fault_mid_trial_pauses_the_session_and_it_goes_on_once_the_exo_is_res
         z.close()
 
 
+@pytest.mark.slow
+def test_assistance_turned_off_after_a_fault_stays_off_at_the_reset_until_the_session_is_resumed(clinic):
+    endpoint, store, cfg, _ = clinic
+    states: list[wire.SessionState] = []
+    statuses: list[wire.Status] = []
+    z, sub = watch_session(endpoint, states)
+    st = z.declare_subscriber(wire.keys("exo1").status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
+    keys = wire.keys("exo1")
+    try:
+        wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
+        for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: states[-1].phase == "paused" and "went into fault" in states[-1].message, 20, "the session paused by the fault")
+        n = len(states)
+        off = exo("assist", "off", "--connect", endpoint)  # the clinician's word: no torque now
+        assert off.returncode == 0, off.stderr
+        wait_for(lambda: any("assistance was turned off after the fault" in s.message for s in states[n:]), 20, "the off heard")
+        n = len(states)
+        res = exo("assist", "reset", "--connect", endpoint)
+        assert res.returncode == 0, res.stderr
+        m = len(statuses)
+        wait_for(lambda: len(statuses) >= m + 15, 30, "fifteen more statuses")  # about 3 s of them, six session polls
+        assert all(x.state == "off" for x in statuses[m + 1 :]), [(x.state, x.mode) for x in statuses[m:]]
+        assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
+        for r in z.get(keys.session_control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again once resumed")
+    finally:
+        run.stop()
+        st.undeclare()
+        sub.undeclare()
+        z.close()
+
+
+@pytest.mark.slow
+def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_instead_of_ending_it(clinic):
+    endpoint, store, cfg, _ = clinic
+    states: list[wire.SessionState] = []
+    z, sub = watch_session(endpoint, states)
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
+    keys = wire.keys("exo1")
+
+    def ask(key: str, msg: wire.Message) -> None:
+        for r in z.get(key, payload=wire.encode(msg), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+
+    try:
+        wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
+        ask(keys.session_control, wire.SessionControl(op="pause", option="table"))
+        wait_for(lambda: states[-1].phase == "paused", 20, "paused by the clinician")
+        statuses: list[wire.Status] = []
+        st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+        ask(keys.estop, wire.EStop(reason="strap slipped", source="test"))  # while paused: no trial to end
+        wait_for(lambda: any(x.state == "fault" for x in statuses), 20, "the exo in fault")
+        st.undeclare()
+        n = len(states)
+        ask(keys.session_control, wire.SessionControl(op="resume"))
+        wait_for(lambda: any("not applied, the exo is in fault" in s.message for s in states[n:]), 20, "the session paused by the fault")
+        assert run.p.poll() is None, run.text()[-2000:]
+        paused = next(s for s in states[n:] if "in fault" in s.message)
+        assert paused.phase == "paused" and "strap slipped" in paused.message and "exo assist reset" in paused.message, paused
+        n = len(states)
+        res = exo("assist", "reset", "--connect", endpoint)
+        assert res.returncode == 0, res.stderr
+        assert "in session 1 of kim" in res.stdout and "applies its trial again now (assistance on)" in res.stdout, res.stdout
+        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
+        assert run.p.poll() is None, run.text()[-2000:]
+    finally:
+        run.stop()
+        sub.undeclare()
+        z.close()
+
+
+@pytest.mark.slow
+def test_a_daemon_restarted_while_the_session_waits_for_a_reset_is_found_and_the_session_waits_for_its_resume(clinic):
+    endpoint, store, cfg, daemon = clinic
+    states: list[wire.SessionState] = []
+    z, sub = watch_session(endpoint, states)
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
+    keys, again = wire.keys("exo1"), None
+    try:
+        wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
+        for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: states[-1].phase == "paused" and "went into fault" in states[-1].message, 20, "the session paused by the fault")
+        assert daemon.stop() == 0
+        n = len(states)
+        again = Proc("daemon", "sim", "--network", "--listen", endpoint, "--profiles", str(cfg / "profiles.yaml"), "--duration", "0",
+                     "--pace", "4")  # fmt: skip
+        wait_for(lambda: any("the daemon restarted while the session was paused" in s.message for s in states[n:]), 60, "the restart seen")
+        assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
+        n = len(states)
+        for r in z.get(keys.session_control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 30, "option A walked again once resumed")
+        m = len(states)
+        wait_for(lambda: any(s.strides_walked > 0 for s in states[m:]), 60, "strides counted on the restarted daemon")
+    finally:
+        run.stop()
+        if again is not None:
+            again.stop()
+        sub.undeclare()
+        z.close()
+
+
+@pytest.mark.slow
+def test_a_fault_during_the_last_vote_still_ends_the_session_done_with_its_votes_and_profile_stored(clinic):
+    endpoint, store, cfg, _ = clinic
+    states: list[wire.SessionState] = []
+    statuses: list[wire.Status] = []
+    z, sub = watch_session(endpoint, states)
+    keys = wire.keys("exo1")
+    st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0, "--votes", "1", "--validation", "1", "--strides", "1"))
+    try:
+        for i in range(2):
+            wait_for(lambda i=i: any(s.phase == "vote" and s.iteration == i for s in states), 120, f"comparison {i + 1}'s vote")
+            if i == 1:  # the last one: a fault before the wearer answers
+                for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
+                    assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+                wait_for(lambda: any(x.state == "fault" for x in statuses), 20, "the exo in fault")
+            vote = wire.Vote(vote_id=f"v{i}", session_id=1, iteration=i, choice="A")
+            for r in z.get(keys.vote, payload=wire.encode(vote), timeout=10):
+                assert wire.decode_as(r.ok.payload.to_bytes(), wire.VoteAck).ok
+        assert run.wait(60) == 0, run.text()[-2000:]
+        assert "session 1 done" in run.text() and "`exo assist reset`, then `exo assist on`" in run.text(), run.text()[-2000:]
+        assert sessions_of(store, "kim")[0][2] == "done", sessions_of(store, "kim")
+    finally:
+        run.stop()
+        st.undeclare()
+        sub.undeclare()
+        z.close()
+
+
+@pytest.mark.slow
+def test_a_fault_during_a_break_holds_the_session_until_the_reset_instead_of_ending_it(clinic, tmp_path):
+    endpoint, store, cfg, _ = clinic
+    with_break = tmp_path / "pbbo-break.yaml"
+    d = yaml.safe_load((cfg / "pbbo.yaml").read_text())
+    d["protocol"] |= {"walking_budget_s": 1.0, "break_s": 60, "break_resume": "manual"}
+    with_break.write_text(yaml.safe_dump(d))
+    states: list[wire.SessionState] = []
+    statuses: list[wire.Status] = []
+    z, sub = watch_session(endpoint, states)
+    keys = wire.keys("exo1")
+    st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    args = [str(with_break) if a == str(cfg / "pbbo.yaml") else a for a in session(store, cfg, endpoint, "kim", 1.0)]
+    run = Proc(*args)
+
+    def ask(key: str, msg: wire.Message) -> None:
+        for r in z.get(key, payload=wire.encode(msg), timeout=5):
+            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+
+    try:
+        wait_for(lambda: any(s.phase == "break" for s in states), 90, "a break")
+        ask(keys.estop, wire.EStop(reason="strap slipped", source="test"))
+        wait_for(lambda: any(x.state == "fault" for x in statuses), 20, "the exo in fault")
+        n = len(states)
+        ask(keys.session_control, wire.SessionControl(op="resume"))  # the break cut short: then a pause for the resume
+        wait_for(lambda: any(s.phase == "paused" and "break over" in s.message for s in states[n:]), 20, "the pause after the break")
+        assert run.p.poll() is None, run.text()[-2000:]
+        n = len(states)
+        ask(keys.session_control, wire.SessionControl(op="resume"))
+        wait_for(lambda: any("not applied, the exo is in fault" in s.message for s in states[n:]), 20, "the session paused by the fault")
+        n = len(states)
+        res = exo("assist", "reset", "--connect", endpoint)
+        assert res.returncode == 0, res.stderr
+        wait_for(lambda: any(s.phase.startswith("trial_") for s in states[n:]), 20, "the session going on")
+        assert run.p.poll() is None, run.text()[-2000:]
+    finally:
+        run.stop()
+        st.undeclare()
+        sub.undeclare()
+        z.close()
+
+
 @pytest.fixture
 def started():
     """The daemons a test starts, each stopped when it ends, whatever happened (a failed

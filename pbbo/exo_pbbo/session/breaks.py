@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable
 
 from exo_pbbo.session.controls import Controls
-from exo_pbbo.session.daemon_link import DaemonLink, TrialLost
+from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, TrialLost
 from exo_pbbo.session.interrupts import SessionStopped
 from exo_pbbo.session.progress import Progress
 from exo_pbbo.session.runner import SessionRunner
@@ -19,6 +19,8 @@ from exo_protocol import wire
 from exo_protocol.units import duration_words
 
 log = logging.getLogger("exo.session")
+
+RESTART_LOOK_S = 2.0  # s between looks for a restarted daemon while its state cannot be read
 
 
 class Breaks:
@@ -49,7 +51,7 @@ class Breaks:
         s, p = self.s, self.progress
         if not s.walking_budget_s or self.clock.walked_s < s.walking_budget_s:
             return False
-        self.link().command("apply", wire.Apply(mode="table" if s.break_assist == "table" else "off", label="break"))
+        self._assist(s.break_assist, "break")
         p.phase = "break"
         p.message = f"break: {duration_words(self.clock.walked_s)} walked; rest {duration_words(s.break_s)}"
         log.warning(p.message)
@@ -69,26 +71,51 @@ class Breaks:
             self.pause("break over: resume when the wearer is ready", s.break_assist, "resume")
         return True
 
-    def pause(self, why: str, assist: str, until: str, trial_id: str | None = None) -> None:
+    def pause(self, why: str, assist: str, until: str, trial_id: str | None = None, ended_by: str | None = None) -> None:
         """Pause: assistance ``table`` or ``off`` meanwhile, until a ``resume`` control or, for
         ``until == "speed"``, until the daemon's speed on ``trial_id`` is back within the margin
         for :attr:`SpeedCheck.RESUME_STRIDES` strides, or, for ``until == "reset"`` (a fault
         ended ``trial_id``), until the exo is out of fault (the clinician's reset, from
         ``exo assist reset`` or the panel, is the word to go on); a ``resume`` while the exo is
-        still in fault is answered with a message, not obeyed. A ``try`` asked meanwhile is
-        done once resumed."""
+        still in fault is answered with a message, not obeyed. Assistance turned off after the
+        fault (the trial's ``ended_by`` turns from ``fault`` to ``off``) is the clinician's word
+        that it stays off: then only a ``resume``, once out of fault, goes on (``ended_by``:
+        what ended the trial as the caller heard it, else the daemon's first answer in the
+        pause). A daemon that restarted meanwhile (the state unreadable from the daemon the
+        session was bound to, another one answering) has no fault left, and no word from the
+        clinician either: the session binds to it and waits for a ``resume``. A ``try`` asked
+        meanwhile is done once resumed."""
         p = self.progress
         p.phase, p.message = "paused", why
         log.warning("session paused: %s", why)
         if until != "speed":  # the wearer keeps walking the trial while the treadmill is set right
-            self.link().command("apply", wire.Apply(mode="table" if assist == "table" else "off", label="session paused"))
+            self._assist(assist, "session paused")
         p.publish_state(p.current)
         good, last_strides = 0, -1
         target = float(self.runner().info["speed_mps"])
         held: list[wire.SessionControl] = []  # put back only once resumed: taken again at once, they would spin this loop
+        first_by = ended_by  # what had ended the trial when the pause began
+        kept_off = False  # assistance turned off after the fault: only a resume goes on
+        bound_at = time.monotonic()  # the last look for a restarted daemon
         while not self.stop.is_set():
             c = self.controls.take(0.1 if until != "reset" else 0.5)
-            state = self.link().exo_state(trial_id) if until == "reset" and trial_id is not None else ""
+            state, by = self.link().exo_state(trial_id) if until == "reset" and trial_id is not None else ("", "")
+            first_by = by if first_by is None and state else first_by
+            if first_by == "fault" and by == "off" and not kept_off:  # the clinician turned assistance off after the fault
+                kept_off = True
+                p.message = (
+                    "assistance was turned off after the fault: reset the exo if it is still in fault,"
+                    " then resume the session when the wearer is ready"
+                )
+                log.warning("session paused: %s", p.message)
+                p.publish_state(p.current)
+            if until == "reset" and not state and not kept_off and time.monotonic() - bound_at > RESTART_LOOK_S:
+                bound_at = time.monotonic()
+                if self._restarted():
+                    kept_off = True
+                    p.message = "the daemon restarted while the session was paused for a fault: resume the session when the wearer is ready"
+                    log.warning("session paused: %s", p.message)
+                    p.publish_state(p.current)
             if c is not None:
                 if c.op == "resume" and state == "fault":
                     p.message = f"still in fault, so not resumed: {why}"
@@ -97,7 +124,7 @@ class Breaks:
                     break
                 if c.op == "try":
                     held.append(c)
-            if state in ("off", "assist"):
+            if state in ("off", "assist") and not kept_off:
                 break
             self.link().check_lease()
             if until == "speed" and trial_id is not None:
@@ -116,3 +143,23 @@ class Breaks:
             self.controls.put(c)
         p.message = "resumed: the option is walked again from its start"
         self.clock.restart()
+
+    def _assist(self, assist: str, label: str) -> None:
+        """Assist with the table (``assist == "table"``) or not at all meanwhile; off if the exo
+        is in fault (the table is refused then, and no torque is what a fault commands anyway)."""
+        try:
+            self.link().command("apply", wire.Apply(mode="table" if assist == "table" else "off", label=label))
+        except wire.Refused as err:
+            if err.code is not wire.Code.IN_FAULT:
+                raise
+            self.link().command("apply", wire.Apply(mode="off", label=label))
+
+    def _restarted(self) -> bool:
+        """True if another daemon than the one the link was bound to answers now (the link is
+        bound to it then); False if the same one, or none, answers."""
+        link = self.link()
+        before = link.daemon_zid
+        try:
+            return link.identify() != before
+        except DaemonUnavailable:  # none answers yet (the link stays bound as it was)
+            return False
