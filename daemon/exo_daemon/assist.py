@@ -6,8 +6,7 @@ state ``off``); ``reset`` clears each fault whose condition no longer holds and 
 daemon's answer: it prints what was cleared and, if a fault stays (its condition still holds,
 or implausible motor replies have not been plausible for ``safety.fault_reset_plausible_s``),
 which one and why, and exits 1 (the exo stays in fault). Once no fault stays the exo is off,
-and ``on`` assists again; while a session holds the exo it says so, since a session the fault
-paused applies its trial again at the reset (unless assistance was turned off since the fault). Talks to the daemon over Zenoh like the panel's buttons. Exit
+and ``on`` assists again. Talks to the daemon over Zenoh like the panel's buttons. Exit
 status: 0 done, 1 refused or a fault stays (the reason is printed), 3 no daemon answered.
 """
 
@@ -92,11 +91,7 @@ def _reset_outcome(reply: wire.Reply) -> int:
     if not cleared:
         print(f"no fault to reset: the exo is {state}")
         return 0
-    held_by = d.get("held_by")
-    if isinstance(held_by, str) and held_by:  # the session's word to go on, unless assistance was turned off since the fault
-        print(f"fault reset: the exo is {state}, and in {held_by}: a session the fault paused applies its trial again now (assistance on)")
-    else:
-        print(f"fault reset: the exo is {state} until assistance is asked for")
+    print(f"fault reset: the exo is {state} until assistance is asked for")
     return 0
 
 

@@ -269,23 +269,3 @@ def test_a_fault_ends_the_applied_trial_and_its_answer_says_so_with_the_exos_sta
     tracker.on_tick(*tick(1.2, "off", 2))  # reset: the ended trial counts no more strides, its answer says "off"
     p = tracker.progress(trial)
     assert p.strides == 1 and p.state == "off" and tracker.current == ("", 0)
-
-
-def test_assistance_turned_off_after_a_fault_is_told_by_the_trials_answer_and_nothing_else_changes():
-    from exo_daemon.control.observers import TickSample
-    from exo_daemon.network.trials import TrialTracker
-
-    def tick(t: float, state: str) -> TickSample:
-        return TickSample(t=t, state=state, phase=None, cycle_time=None, speed=None, legs={}, faults=("e-stop",), profile_mode="trial")
-
-    tracker = TrialTracker()
-    tracker.on_tick(tick(0.0, "assist"), 0)
-    faulted = tracker.start()
-    tracker.on_tick(tick(1.0, "fault"), 0)
-    tracker.turned_off()
-    p = tracker.progress(faulted)
-    assert p.ended_by == "off" and "went into fault" in p.why and "then assistance was turned off" in p.why
-    replaced = tracker.start()
-    tracker.end("mode table applied", "mode")
-    tracker.turned_off()  # the latest trial was not ended by a fault: its answer stays
-    assert tracker.progress(replaced).ended_by == "mode"

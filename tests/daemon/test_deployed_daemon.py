@@ -314,9 +314,10 @@ def imported_modules(stderr: str) -> set[str]:
     return found
 
 
-def run_resetting_faults(cmd: list[str], watch: Watch, reset: list[str], env: dict, cwd: Path) -> subprocess.CompletedProcess:
-    """Run ``cmd`` to its end (240 s at most), running ``reset`` whenever ``watch`` sees the exo
-    in fault (at most every 2 s), as a clinician watching the exo would."""
+def run_resetting_faults(cmd: list[str], watch: Watch, go_on: list[list[str]], env: dict, cwd: Path) -> subprocess.CompletedProcess:
+    """Run ``cmd`` to its end (240 s at most), running each of ``go_on`` (a reset, then the
+    session's resume) whenever ``watch`` sees the exo in fault (at most every 2 s), as a
+    clinician watching the exo would."""
     out, err = cwd / "session-stdout.txt", cwd / "session-stderr.txt"
     with out.open("w") as o, err.open("w") as e:
         proc = subprocess.Popen(cmd, stdout=o, stderr=e, text=True, env=env, cwd=cwd)
@@ -325,7 +326,8 @@ def run_resetting_faults(cmd: list[str], watch: Watch, reset: list[str], env: di
             while proc.poll() is None:
                 assert time.monotonic() < deadline, "the session did not end within 240 s"
                 if watch.status is not None and watch.status.state == "fault" and time.monotonic() - last_reset > 2:
-                    subprocess.run(reset, capture_output=True, timeout=30, env=env)
+                    for c in go_on:
+                        subprocess.run(c, capture_output=True, timeout=30, env=env)
                     last_reset = time.monotonic()
                 time.sleep(0.2)
         finally:
@@ -355,14 +357,15 @@ def test_the_deployed_daemon_imports_nothing_of_the_laptop_and_a_laptop_session_
                "--simulated-wearer", "3", "--votes", "3", "--validation", "1", "--strides", "1", "--connect", endpoint,
                "--quiet"]  # fmt: skip
         # As a clinician would: assistance on; if the loaded test machine lets a motor reply come
-        # late (a fault, as it must be), reset it: a session mid-trial pauses and goes on once
-        # reset; one refused at its start is run again, and resumes where its store says.
+        # late (a fault, as it must be), reset it and resume the session it paused; a session
+        # refused at its start is run again, and resumes where its store says.
         watch = Watch(endpoint)
         try:
             for _ in range(4):
                 for op in ("reset", "on"):
                     subprocess.run([str(laptop.exo), "assist", op, "--connect", endpoint], capture_output=True, timeout=30, env=env)
-                res = run_resetting_faults(cmd, watch, [str(laptop.exo), "assist", "reset", "--connect", endpoint], env, tmp_path)
+                go_on = [[str(laptop.exo), *op, "--connect", endpoint] for op in (("assist", "reset"), ("session", "resume"))]
+                res = run_resetting_faults(cmd, watch, go_on, env, tmp_path)
                 if res.returncode == 0 or "in fault" not in res.stderr:
                     break
         finally:

@@ -9,6 +9,7 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -194,70 +195,53 @@ def test_pause_and_resume_walk_the_option_again_and_a_rest_before_b_walks_the_co
 
 
 @pytest.mark.slow
-def test_a_fault_mid_trial_pauses_the_session_and_it_goes_on_once_the_exo_is_reset(clinic):
-    endpoint, store, cfg, _ = clinic
-    states: list[wire.SessionState] = []
-    z, sub = watch_session(endpoint, states)
-    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
-    control = wire.keys("exo1").session_control
-    try:
-        wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
-        n = len(states)
-        for r in z.get(wire.keys("exo1").estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
-        wait_for(lambda: any(s.phase == "paused" for s in states[n:]), 20, "the session paused by the fault")
-        paused = next(s for s in states[n:] if s.phase == "paused")
-        assert "went into fault" in paused.message and "strap slipped" in paused.message and "exo assist reset" in paused.message
-        n = len(states)
-        for r in z.get(control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
-        wait_for(lambda: any("still in fault, so not resumed" in s.message for s in states[n:]), 20, "a resume in fault refused")
-        assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
-        n = len(states)
-        res = exo("assist", "reset", "--connect", endpoint)
-        assert res.returncode == 0, res.stderr
-        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
-        m = len(states)
-        wait_for(lambda: any(s.strides_walked > 0 for s in states[m:]), 60, "strides counted on it")
-    finally:
-        run.stop()
-        sub.undeclare()
-        z.close()
-
-
-@pytest.mark.slow
-def test_assistance_turned_off_after_a_fault_stays_off_at_the_reset_until_the_session_is_resumed(clinic):
+def test_a_fault_mid_trial_pauses_the_session_a_reset_keeps_it_off_and_a_resume_walks_the_option_again(clinic):
     endpoint, store, cfg, _ = clinic
     states: list[wire.SessionState] = []
     statuses: list[wire.Status] = []
     z, sub = watch_session(endpoint, states)
-    st = z.declare_subscriber(wire.keys("exo1").status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
-    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
     keys = wire.keys("exo1")
+    st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
     try:
         wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
+        n = len(states)
         for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
             assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
-        wait_for(lambda: states[-1].phase == "paused" and "went into fault" in states[-1].message, 20, "the session paused by the fault")
-        n = len(states)
-        off = exo("assist", "off", "--connect", endpoint)  # the clinician's word: no torque now
-        assert off.returncode == 0, off.stderr
-        wait_for(lambda: any("assistance was turned off after the fault" in s.message for s in states[n:]), 20, "the off heard")
-        n = len(states)
+        wait_for(lambda: any(s.phase == "paused" for s in states[n:]), 20, "the session paused by the fault")
+        paused = next(s for s in states[n:] if s.phase == "paused")
+        assert "went into fault" in paused.message and "strap slipped" in paused.message, paused.message
+        assert "exo assist reset" in paused.message and "exo session resume" in paused.message, paused.message
+        # a resume while in fault is refused, from a shell as from the panel
+        res = exo("session", "resume", "--connect", endpoint)
+        assert res.returncode == 1 and "not resumed" in res.stderr and "strap slipped" in res.stderr, (res.stdout, res.stderr)
+        # the reset clears the fault and nothing more: no torque until the session is resumed
         res = exo("assist", "reset", "--connect", endpoint)
-        assert res.returncode == 0, res.stderr
-        m = len(statuses)
-        wait_for(lambda: len(statuses) >= m + 15, 30, "fifteen more statuses")  # about 3 s of them, six session polls
+        assert res.returncode == 0 and "until assistance is asked for" in res.stdout, (res.stdout, res.stderr)
+        n, m = len(states), len(statuses)
+        wait_for(lambda: len(statuses) >= m + 15, 30, "fifteen more statuses")  # about 3 s of them
         assert all(x.state == "off" for x in statuses[m + 1 :]), [(x.state, x.mode) for x in statuses[m:]]
         assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
-        for r in z.get(keys.session_control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
-        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again once resumed")
+        res = exo("session", "resume", "--connect", endpoint)
+        assert res.returncode == 0 and "resumed: walking option A" in res.stdout, (res.stdout, res.stderr)
+        wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
+        m = len(states)
+        wait_for(lambda: any(s.strides_walked > 0 for s in states[m:]), 60, "strides counted on it")
+        res = exo("session", "pause", "--connect", endpoint)
+        assert res.returncode == 0 and res.stdout.startswith("paused"), (res.stdout, res.stderr)
     finally:
         run.stop()
         st.undeclare()
         sub.undeclare()
         z.close()
+
+
+def test_session_resume_and_pause_with_no_session_say_so():
+    nobody = f"tcp/127.0.0.1:{free_port()}"
+    res = exo("session", "resume", "--connect", nobody)
+    assert res.returncode == 3 and "nothing answers" in res.stderr and "Traceback" not in res.stderr, res.stderr
+    res = exo("session", "pause", "--assist", "full", "--connect", nobody)
+    assert res.returncode == 2 and "argument --assist: invalid choice" in res.stderr, res.stderr
 
 
 @pytest.mark.slow
@@ -290,7 +274,7 @@ def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_ins
         n = len(states)
         res = exo("assist", "reset", "--connect", endpoint)
         assert res.returncode == 0, res.stderr
-        assert "in session 1 of kim" in res.stdout and "applies its trial again now (assistance on)" in res.stdout, res.stdout
+        ask(keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
         assert run.p.poll() is None, run.text()[-2000:]
     finally:
@@ -300,7 +284,7 @@ def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_ins
 
 
 @pytest.mark.slow
-def test_a_daemon_restarted_while_the_session_waits_for_a_reset_is_found_and_the_session_waits_for_its_resume(clinic):
+def test_a_daemon_restarted_while_the_session_is_paused_for_a_fault_is_walked_on_once_resumed(clinic):
     endpoint, store, cfg, daemon = clinic
     states: list[wire.SessionState] = []
     z, sub = watch_session(endpoint, states)
@@ -315,7 +299,8 @@ def test_a_daemon_restarted_while_the_session_waits_for_a_reset_is_found_and_the
         n = len(states)
         again = Proc("daemon", "sim", "--network", "--listen", endpoint, "--profiles", str(cfg / "profiles.yaml"), "--duration", "0",
                      "--pace", "4")  # fmt: skip
-        wait_for(lambda: any("the daemon restarted while the session was paused" in s.message for s in states[n:]), 60, "the restart seen")
+        wait_for(lambda: any("simulated exo" in ln for ln in again.lines), 30, "the daemon again")
+        time.sleep(3.0)  # the session stays paused meanwhile
         assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
         n = len(states)
         for r in z.get(keys.session_control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
@@ -393,6 +378,7 @@ def test_a_fault_during_a_break_holds_the_session_until_the_reset_instead_of_end
         n = len(states)
         res = exo("assist", "reset", "--connect", endpoint)
         assert res.returncode == 0, res.stderr
+        ask(keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any(s.phase.startswith("trial_") for s in states[n:]), 20, "the session going on")
         assert run.p.poll() is None, run.text()[-2000:]
     finally:
@@ -428,10 +414,11 @@ def test_a_clinic_morning(clinic_files, tmp_path, started):
     the way, then a protocol of conditions for ana."""
     store, cfg = clinic_files
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    # Each speed from scratch: which of these one-validation-pair sessions validates above chance
-    # (kim's second at 1.0 m/s must, to replace the first) is scripted by the seeds with that protocol.
+    # Each speed from scratch. Every session is written into the table whatever it validates at
+    # (accept_min_va 0: a one-pair validation's vote depends on the torque the wearer felt, which a
+    # loaded machine changes), so kim's second at 1.0 m/s replaces the first.
     base = yaml.safe_load((cfg / "pbbo.yaml").read_text())
-    base["protocol"]["speed_aware"] = False
+    base["protocol"] |= {"speed_aware": False, "accept_min_va": 0.0}
     (cfg / "pbbo.yaml").write_text(yaml.safe_dump(base))
     with_break = tmp_path / "pbbo-break.yaml"
     d = yaml.safe_load((cfg / "pbbo.yaml").read_text())

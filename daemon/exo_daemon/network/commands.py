@@ -83,9 +83,6 @@ class Commands:
             trial_id = self.trials.start()
         else:
             self.trials.end(f"mode {msg.mode} applied", "off" if msg.mode == "off" else "mode")
-            lease = self.lease.current()
-            if msg.mode == "off" and (lease is None or msg.lease != lease.token):  # not the session's own
-                self.trials.turned_off()
             {"table": self.profile.set_table, "transparent": self.profile.set_transparent, "off": self.profile.set_off}[msg.mode]()
         if msg.mode != "off":
             self.loop.supervisor.request_assist()
@@ -165,7 +162,6 @@ class Commands:
         elif msg.op == "off":
             sup.request_off()
             self.trials.end("assistance turned off", "off")  # a session pauses: its strides would not count
-            self.trials.turned_off()
         else:
             return self._reset()
         self.changed()
@@ -177,9 +173,6 @@ class Commands:
         that leaves the exo in fault is refused (``in_fault``) with the same detail."""
         out = self.loop.supervisor.reset()
         detail = {"op": "reset", **out.detail()}
-        lease = self.lease.current()
-        if lease is not None and out.cleared and not out.stays:  # a session the fault paused goes on now
-            detail["held_by"] = f"session {lease.session_id} of {lease.wearer}" if lease.session_id else f"a session of {lease.holder}"
         self.changed()
         if out.stays:
             why = "; ".join(f"{f.describe()}: {reason}" for f, reason in out.stays)

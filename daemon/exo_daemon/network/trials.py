@@ -60,17 +60,6 @@ class TrialTracker:
                 self._recent.pop(next(iter(self._recent)))
             self._current = None
 
-    def turned_off(self) -> None:
-        """Assistance turned off by someone else than the session while no trial is applied: the
-        latest trial, if a fault ended it, says so from now on (``ended_by`` ``off``), so the
-        session waits for the clinician's resume instead of going on at the reset."""
-        with self._lock:
-            if self._current is None and self._recent:
-                last = self._recent[next(reversed(self._recent))]
-                if last.ended_by == "fault":
-                    last.ended = f"{last.ended}; then assistance was turned off"[: wire.MAX_TEXT]
-                    last.ended_by = "off"
-
     @property
     def current(self) -> tuple[str, int]:
         """(id, strides walked) of the applied trial, or ("", 0)."""

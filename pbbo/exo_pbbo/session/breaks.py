@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable
 
 from exo_pbbo.session.controls import Controls
-from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, TrialLost
+from exo_pbbo.session.daemon_link import DaemonLink, TrialLost
 from exo_pbbo.session.interrupts import SessionStopped
 from exo_pbbo.session.progress import Progress
 from exo_pbbo.session.runner import SessionRunner
@@ -19,9 +19,6 @@ from exo_protocol import wire
 from exo_protocol.units import duration_words
 
 log = logging.getLogger("exo.session")
-
-RESTART_LOOK_S = 2.0  # s between looks for a restarted daemon while its state cannot be read
-
 
 class Breaks:
     """Breaks (``walking_budget_s`` of walking, then ``break_s`` of rest) and pauses (asked by
@@ -71,20 +68,14 @@ class Breaks:
             self.pause("break over: resume when the wearer is ready", s.break_assist, "resume")
         return True
 
-    def pause(self, why: str, assist: str, until: str, trial_id: str | None = None, ended_by: str | None = None) -> None:
+    def pause(self, why: str, assist: str, until: str, trial_id: str | None = None) -> None:
         """Pause: assistance ``table`` or ``off`` meanwhile, until a ``resume`` control or, for
         ``until == "speed"``, until the daemon's speed on ``trial_id`` is back within the margin
-        for :attr:`SpeedCheck.RESUME_STRIDES` strides, or, for ``until == "reset"`` (a fault
-        ended ``trial_id``), until the exo is out of fault (the clinician's reset, from
-        ``exo assist reset`` or the panel, is the word to go on); a ``resume`` while the exo is
-        still in fault is answered with a message, not obeyed. Assistance turned off after the
-        fault (the trial's ``ended_by`` turns from ``fault`` to ``off``) is the clinician's word
-        that it stays off: then only a ``resume``, once out of fault, goes on (``ended_by``:
-        what ended the trial as the caller heard it, else the daemon's first answer in the
-        pause). A daemon that restarted meanwhile (the state unreadable from the daemon the
-        session was bound to, another one answering) has no fault left, and no word from the
-        clinician either: the session binds to it and waits for a ``resume``. A ``try`` asked
-        meanwhile is done once resumed."""
+        for :attr:`SpeedCheck.RESUME_STRIDES` strides. For ``until == "fault"`` (a fault ended
+        ``trial_id``, or refused the next one) only a ``resume`` goes on, and only once the exo is
+        out of fault: a ``resume`` while the daemon's answer about ``trial_id`` says ``fault`` is
+        answered with a message, not obeyed. A reset alone never starts torque again. A ``try``
+        asked meanwhile is done once resumed."""
         p = self.progress
         p.phase, p.message = "paused", why
         log.warning("session paused: %s", why)
@@ -94,38 +85,17 @@ class Breaks:
         good, last_strides = 0, -1
         target = float(self.runner().info["speed_mps"])
         held: list[wire.SessionControl] = []  # put back only once resumed: taken again at once, they would spin this loop
-        first_by = ended_by  # what had ended the trial when the pause began
-        kept_off = False  # assistance turned off after the fault: only a resume goes on
-        bound_at = time.monotonic()  # the last look for a restarted daemon
         while not self.stop.is_set():
-            c = self.controls.take(0.1 if until != "reset" else 0.5)
-            state, by = self.link().exo_state(trial_id) if until == "reset" and trial_id is not None else ("", "")
-            first_by = by if first_by is None and state else first_by
-            if first_by == "fault" and by == "off" and not kept_off:  # the clinician turned assistance off after the fault
-                kept_off = True
-                p.message = (
-                    "assistance was turned off after the fault: reset the exo if it is still in fault,"
-                    " then resume the session when the wearer is ready"
-                )
-                log.warning("session paused: %s", p.message)
-                p.publish_state(p.current)
-            if until == "reset" and not state and not kept_off and time.monotonic() - bound_at > RESTART_LOOK_S:
-                bound_at = time.monotonic()
-                if self._restarted():
-                    kept_off = True
-                    p.message = "the daemon restarted while the session was paused for a fault: resume the session when the wearer is ready"
-                    log.warning("session paused: %s", p.message)
-                    p.publish_state(p.current)
+            c = self.controls.take(0.1)
             if c is not None:
-                if c.op == "resume" and state == "fault":
+                if c.op == "resume" and until == "fault" and trial_id is not None and self.link().exo_state(trial_id) == "fault":
                     p.message = f"still in fault, so not resumed: {why}"
+                    log.warning("session paused: %s", p.message)
                     p.publish_state(p.current)
                 elif c.op == "resume":
                     break
                 if c.op == "try":
                     held.append(c)
-            if state in ("off", "assist") and not kept_off:
-                break
             self.link().check_lease()
             if until == "speed" and trial_id is not None:
                 try:
@@ -153,13 +123,3 @@ class Breaks:
             if err.code is not wire.Code.IN_FAULT:
                 raise
             self.link().command("apply", wire.Apply(mode="off", label=label))
-
-    def _restarted(self) -> bool:
-        """True if another daemon than the one the link was bound to answers now (the link is
-        bound to it then); False if the same one, or none, answers."""
-        link = self.link()
-        before = link.daemon_zid
-        try:
-            return link.identify() != before
-        except DaemonUnavailable:  # none answers yet (the link stays bound as it was)
-            return False

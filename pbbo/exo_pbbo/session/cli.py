@@ -1,4 +1,4 @@
-"""``exo session``: run, resume, list, show, export and report preference sessions."""
+"""``exo session``: run, resume, list, show, export and report preference sessions; pause and resume a running one."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from exo_pbbo.settings import PbBOConfig, load_pbbo_config
 from exo_pbbo.validation import va_in_words
 from exo_pbbo.wearers import KINDS, SimulatedWearer
 from exo_protocol import columns, wire
-from exo_protocol.arguments import device_id, output_file, output_folder, row_id, store_file
+from exo_protocol.arguments import device_id, number, output_file, output_folder, row_id, store_file
 from exo_protocol.config_loader import ConfigError, build, to_dict
 from exo_protocol.progress_bar import ProgressBar, bar_line
 from exo_protocol.seeds import seed_arg
@@ -345,7 +345,19 @@ def main(argv: list[str] | None = None) -> int:
     rep = sub.add_parser("report", help="PNG figures like the paper's (profiles over iterations, validation, per-speed)")
     rep.add_argument("--id", type=row_id, default=None, help="one session (default: all)")
     rep.add_argument("--out", type=output_folder, default=Path("runs/report"))
+    for op, words in (("resume", "resume the paused session (after a fault: once the exo is reset)"), ("pause", "pause the session")):
+        ctl = sub.add_parser(op, help=f"{words}, as the panel's button does")
+        if op == "pause":
+            ctl.add_argument("--assist", choices=("off", "table"), default="off", help="what assists meanwhile (default off: no torque)")
+        ctl.add_argument("--device-id", type=device_id, default="exo1")
+        ctl.add_argument("--connect", action="append", default=None, help="daemon/router endpoint (default tcp/127.0.0.1:7447)")
+        ctl.add_argument("--zenoh-config", default=None)
+        ctl.add_argument("--wait", type=number(gt=0, le=60), default=5.0, help="s to listen for what the session did (default 5)")
     args = ap.parse_args(argv)
+    if args.cmd in ("resume", "pause"):
+        from exo_pbbo.session import control_cli
+
+        return control_cli.run(args)
     try:
         commands = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "export": cmd_export, "report": cmd_report}
         return (commands | {"check": cmd_check, "restore": cmd_restore})[args.cmd](args)

@@ -259,15 +259,14 @@ class DaemonLink:
         self._best[trial_id] = p.strides
         return Walked(trial_id, p.strides, p.elapsed_s, p.speed_mps)
 
-    def exo_state(self, trial_id: str) -> tuple[str, str]:
-        """The exo's state now ("off", "assist", "fault"; "" if it could not be read) and what
-        ended ``trial_id`` (:attr:`exo_protocol.wire.TrialProgress.ended_by`), from the daemon's
-        answer about that trial (one it applied, ended or not)."""
+    def exo_state(self, trial_id: str) -> str:
+        """The exo's state now ("off", "assist", "fault"; "" if it could not be read), from the
+        daemon's answer about ``trial_id`` (one it applied, ended or not)."""
         try:
             p = self.command("trial", wire.TrialQuery(trial_id=trial_id))
         except (DaemonUnavailable, wire.Refused):
-            return "", ""
-        return (p.state, p.ended_by) if isinstance(p, wire.TrialProgress) else ("", "")
+            return ""
+        return p.state if isinstance(p, wire.TrialProgress) else ""
 
     def is_alive(self, timeout_s: float) -> bool:
         return any(r.ok is not None for r in self.z.liveliness().get(self.keys.alive, timeout=timeout_s))

@@ -25,6 +25,9 @@ from exo_protocol.profile import Profile
 
 log = logging.getLogger("exo.session")
 
+#: what a clinician does after a fault: a reset clears it, only a resume starts the trial's torque again
+GO_ON = "reset it (`exo assist reset` or the panel), then resume the session (`exo session resume` or the panel)"
+
 
 class TrialWalker:
     """One trial: option A or B of a comparison, applied on the daemon and walked for
@@ -34,7 +37,8 @@ class TrialWalker:
     drops (the laptop was frozen past its lease, the daemon restarted) is applied again and
     walked from its start, at most ``trial_retries`` times; a pause (the clinician's, or the
     treadmill off the session's speed) or a break also starts it again. A fault, mid-trial or
-    while paused (the apply refused ``in_fault``), pauses until the exo is reset. The clinician's
+    while paused (the apply refused ``in_fault``), pauses until the exo is reset and the session
+    resumed. The clinician's
     ``next`` cuts a trial short and ``try`` asks for an option again; neither counts it walked.
     """
 
@@ -78,8 +82,8 @@ class TrialWalker:
                 if err.code is not wire.Code.IN_FAULT or not self._last_trial:
                     raise
                 fault = str(err).removeprefix("daemon refused apply: ").removesuffix(": reset first")
-                why = f"option {option} not applied, the exo is {fault}: reset it (`exo assist reset`, or the panel's reset) to walk it"
-                self.breaks.pause(why, "off", "reset", self._last_trial)
+                why = f"option {option} not applied, the exo is {fault}: {GO_ON}"
+                self.breaks.pause(why, "off", "fault", self._last_trial)
                 if second:
                     raise ComparisonSplit() from None
                 continue
@@ -97,12 +101,11 @@ class TrialWalker:
                 outcome = self.wait_strides(trial_id, s.settle_strides + s.strides_per_trial)
             except TrialLost as err:
                 self.felt.stop()
-                if err.ended_by in ("off", "fault"):  # hold until resumed (off) or reset (fault)
+                if err.ended_by in ("off", "fault"):  # hold until resumed (and, after a fault, reset)
                     if err.ended_by == "off":  # the clinician's `exo assist off` or the panel
                         self.breaks.pause("assistance was turned off: resume the session when the wearer is ready", "off", "resume")
                     else:
-                        why = f"{err}: reset it (`exo assist reset`, or the panel's reset) to walk option {option} again"
-                        self.breaks.pause(why, "off", "reset", trial_id, ended_by="fault")
+                        self.breaks.pause(f"{err}: {GO_ON} to walk option {option} again", "off", "fault", trial_id)
                     if second:
                         raise ComparisonSplit() from None
                     continue
