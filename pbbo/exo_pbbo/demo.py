@@ -215,6 +215,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nerror: {err}", file=sys.stderr)
         procs.stop_all()
         return 3
+    except OSError as err:  # the run folder's disk full, or the folder gone: the store keeps the votes
+        print(f"\nerror: the run folder cannot be written: {err}; the votes are in {out / 'sessions.db'}", file=sys.stderr)
+        return 2
     finally:
         procs.stop_all()
         zrec.close()
@@ -224,7 +227,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"stopped; votes so far are in {out / 'sessions.db'}", file=sys.stderr)
         return 130
     summary["wall_s"] = time.monotonic() - t_start
-    _write_summary(summary, out)
+    try:
+        _write_summary(summary, out)
+    except OSError as err:
+        print(f"error: the summary cannot be written: {err}; the votes are in {out / 'sessions.db'}", file=sys.stderr)
+        return 2
     return 0
 
 
