@@ -3,6 +3,7 @@
 import threading
 
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from exo_panel.panel import Panel, PanelSettings, PortBusy
 from exo_pbbo.session.runner import SessionRunner
@@ -84,7 +85,12 @@ def test_panel_live_vote_and_read_only_observer(daemon, endpoint, animated_panel
         # panel lets go of its banners: neither service gone nor laptop lost.
         wait_for(lambda: panel.data.session is not None and panel.data.session.phase == "stopped", what="the session's end on the wire")
         assert "1 votes stored" in panel.data.session.message
-        page.get_by_text("Session stopped", exact=True).wait_for(timeout=10_000)
+        try:
+            page.get_by_text("Session stopped", exact=True).wait_for(timeout=30_000)
+        except PlaywrightTimeout:  # what the panel sent and what the page shows, to tell a slow page from a wrong one
+            sent = panel.views[0]._sent.get("session", "")
+            shown = page.locator(".exo-session").first.inner_text(timeout=5_000)
+            raise AssertionError(f"no 'Session stopped' on the page: the panel sent {sent!r}; the page shows {shown!r}") from None
         wait_for(lambda: not panel.data.service.present, what="the service's token gone")
         wait_for(lambda: panel.situation is not None and not panel.situation.session_active, what="no session under way")
         assert not {"service_gone", "laptop_lost"} & set(panel.situation.kinds), panel.situation.kinds
