@@ -207,7 +207,11 @@ def main(argv: list[str] | None = None) -> int:
             summary["route"] = rt
             from exo_pbbo.session.report import write_report
 
-            summary["figures"] = [str(p) for p in write_report(store, out)] + [str(_draw_route(out, args.route_m))]
+            try:
+                summary["figures"] = [str(p) for p in write_report(store, out)] + [str(_draw_route(out, args.route_m))]
+            except (OSError, ValueError) as err:  # a full disk, or the walk's record unreadable: the votes stay in the store
+                print(f"\nerror: the figures could not be drawn: {err}; the votes are in {out / 'sessions.db'}", file=sys.stderr)
+                return 2
     except KeyboardInterrupt:
         stopped = True
         print("\nstopping: every process is being shut down cleanly ...", file=sys.stderr)
@@ -215,9 +219,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nerror: {err}", file=sys.stderr)
         procs.stop_all()
         return 3
-    except OSError as err:  # the run folder's disk full, or the folder gone: the store keeps the votes
-        print(f"\nerror: the run folder cannot be written: {err}; the votes are in {out / 'sessions.db'}", file=sys.stderr)
-        return 2
     finally:
         procs.stop_all()
         zrec.close()
@@ -230,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         _write_summary(summary, out)
     except OSError as err:
-        print(f"error: the summary cannot be written: {err}; the votes are in {out / 'sessions.db'}", file=sys.stderr)
+        print(f"error: the summary could not be written: {err}; the votes are in {out / 'sessions.db'}", file=sys.stderr)
         return 2
     return 0
 

@@ -314,10 +314,12 @@ def imported_modules(stderr: str) -> set[str]:
     return found
 
 
-def run_resetting_faults(cmd: list[str], watch: Watch, go_on: list[list[str]], env: dict, cwd: Path) -> subprocess.CompletedProcess:
-    """Run ``cmd`` to its end (240 s at most), running each of ``go_on`` (a reset, then the
-    session's resume) whenever ``watch`` sees the exo in fault (at most every 2 s), as a
-    clinician watching the exo would."""
+def run_resetting_faults(
+    cmd: list[str], watch: Watch, reset: list[str], resume: list[str], env: dict, cwd: Path
+) -> subprocess.CompletedProcess:
+    """Run ``cmd`` to its end (240 s at most), as a clinician watching the exo would: whenever
+    ``watch`` sees the exo in fault, ``reset`` it, then ``resume`` the session until the resume
+    is taken (refused while the session has not paused yet), a few times at most."""
     out, err = cwd / "session-stdout.txt", cwd / "session-stderr.txt"
     with out.open("w") as o, err.open("w") as e:
         proc = subprocess.Popen(cmd, stdout=o, stderr=e, text=True, env=env, cwd=cwd)
@@ -326,8 +328,11 @@ def run_resetting_faults(cmd: list[str], watch: Watch, go_on: list[list[str]], e
             while proc.poll() is None:
                 assert time.monotonic() < deadline, "the session did not end within 240 s"
                 if watch.status is not None and watch.status.state == "fault" and time.monotonic() - last_reset > 2:
-                    for c in go_on:
-                        subprocess.run(c, capture_output=True, timeout=30, env=env)
+                    subprocess.run(reset, capture_output=True, timeout=30, env=env)
+                    for _ in range(10):
+                        if proc.poll() is not None or subprocess.run(resume, capture_output=True, timeout=60, env=env).returncode == 0:
+                            break
+                        time.sleep(1.0)
                     last_reset = time.monotonic()
                 time.sleep(0.2)
         finally:
@@ -364,8 +369,9 @@ def test_the_deployed_daemon_imports_nothing_of_the_laptop_and_a_laptop_session_
             for _ in range(4):
                 for op in ("reset", "on"):
                     subprocess.run([str(laptop.exo), "assist", op, "--connect", endpoint], capture_output=True, timeout=30, env=env)
-                go_on = [[str(laptop.exo), *op, "--connect", endpoint] for op in (("assist", "reset"), ("session", "resume"))]
-                res = run_resetting_faults(cmd, watch, go_on, env, tmp_path)
+                reset = [str(laptop.exo), "assist", "reset", "--connect", endpoint]
+                resume = [str(laptop.exo), "session", "resume", "--connect", endpoint, "--wait", "20"]
+                res = run_resetting_faults(cmd, watch, reset, resume, env, tmp_path)
                 if res.returncode == 0 or "in fault" not in res.stderr:
                     break
         finally:

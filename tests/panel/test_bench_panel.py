@@ -84,7 +84,7 @@ def test_bench_panel_stopped_by_sigterm_with_the_pages_open_leaves_nothing_runni
         if "panel + two browsers" in line:
             break
     # the panel, the browsers' driver and Chromium (with its own helpers), and a moment for the pages
-    wait_for(lambda: len(descendants(proc.pid)) >= 4, 45, f"the panel and the browsers to run (after {seen})")
+    wait_for(lambda: len(descendants(proc.pid)) >= 4, 15, f"the panel and the browsers to run (after {seen})")
     time.sleep(2.0)
     children = set(descendants(proc.pid))
     proc.send_signal(signal.SIGTERM)

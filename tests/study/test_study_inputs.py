@@ -345,3 +345,11 @@ def test_the_fuzz_tests_see_real_files_accepted(tmp_path):
     m = tmp_path / "m.csv"
     m.write_text("t,VO2,VCO2\n" + "".join(f"{3 * i},{900 + i},{800 + i}\n" for i in range(20)))
     assert len(load_breaths(m, start_wall=1.8e9).vo2) == 20
+
+
+def test_an_edf_of_no_records_with_a_foot_switch_is_one_error(tmp_path):
+    raw = edf_field(_good_edf(tmp_path), "records", "0", 0, ns=2)
+    f = tmp_path / "empty.edf"
+    f.write_bytes(raw[:768])  # the header only, saying 0 records
+    with pytest.raises(InputError, match="holds no samples|less than a second"):
+        _plausible_emg(load_emg(f, {"RF": "RF"}, "FS"))

@@ -9,7 +9,6 @@ import shutil
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -205,6 +204,8 @@ def test_a_fault_mid_trial_pauses_the_session_a_reset_keeps_it_off_and_a_resume_
     run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
     try:
         wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
+        res = exo("session", "resume", "--connect", endpoint)  # nothing to resume: refused, not queued for later
+        assert res.returncode == 1 and "nothing is paused: the session is walking option A" in res.stderr, (res.stdout, res.stderr)
         n = len(states)
         for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
             assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
@@ -213,7 +214,7 @@ def test_a_fault_mid_trial_pauses_the_session_a_reset_keeps_it_off_and_a_resume_
         assert "went into fault" in paused.message and "strap slipped" in paused.message, paused.message
         assert "exo assist reset" in paused.message and "exo session resume" in paused.message, paused.message
         # a resume while in fault is refused, from a shell as from the panel
-        res = exo("session", "resume", "--connect", endpoint)
+        res = exo("session", "resume", "--connect", endpoint, "--wait", "30")
         assert res.returncode == 1 and "not resumed" in res.stderr and "strap slipped" in res.stderr, (res.stdout, res.stderr)
         # the reset clears the fault and nothing more: no torque until the session is resumed
         res = exo("assist", "reset", "--connect", endpoint)
@@ -222,12 +223,12 @@ def test_a_fault_mid_trial_pauses_the_session_a_reset_keeps_it_off_and_a_resume_
         wait_for(lambda: len(statuses) >= m + 15, 30, "fifteen more statuses")  # about 3 s of them
         assert all(x.state == "off" for x in statuses[m + 1 :]), [(x.state, x.mode) for x in statuses[m:]]
         assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
-        res = exo("session", "resume", "--connect", endpoint)
+        res = exo("session", "resume", "--connect", endpoint, "--wait", "30")
         assert res.returncode == 0 and "resumed: walking option A" in res.stdout, (res.stdout, res.stderr)
         wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
         m = len(states)
         wait_for(lambda: any(s.strides_walked > 0 for s in states[m:]), 60, "strides counted on it")
-        res = exo("session", "pause", "--connect", endpoint)
+        res = exo("session", "pause", "--connect", endpoint, "--wait", "30")
         assert res.returncode == 0 and res.stdout.startswith("paused"), (res.stdout, res.stderr)
     finally:
         run.stop()
@@ -245,7 +246,7 @@ def test_session_resume_and_pause_with_no_session_say_so():
 
 
 @pytest.mark.slow
-def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_instead_of_ending_it(clinic):
+def test_a_fault_while_the_session_is_paused_holds_it_paused_until_reset_and_resume(clinic):
     endpoint, store, cfg, _ = clinic
     states: list[wire.SessionState] = []
     z, sub = watch_session(endpoint, states)
@@ -267,7 +268,7 @@ def test_a_fault_while_the_session_is_paused_holds_it_paused_until_the_reset_ins
         st.undeclare()
         n = len(states)
         ask(keys.session_control, wire.SessionControl(op="resume"))
-        wait_for(lambda: any("not applied, the exo is in fault" in s.message for s in states[n:]), 20, "the session paused by the fault")
+        wait_for(lambda: any("still in fault, so not resumed" in s.message for s in states[n:]), 20, "the session paused by the fault")
         assert run.p.poll() is None, run.text()[-2000:]
         paused = next(s for s in states[n:] if "in fault" in s.message)
         assert paused.phase == "paused" and "strap slipped" in paused.message and "exo assist reset" in paused.message, paused
@@ -300,11 +301,16 @@ def test_a_daemon_restarted_while_the_session_is_paused_for_a_fault_is_walked_on
         again = Proc("daemon", "sim", "--network", "--listen", endpoint, "--profiles", str(cfg / "profiles.yaml"), "--duration", "0",
                      "--pace", "4")  # fmt: skip
         wait_for(lambda: any("simulated exo" in ln for ln in again.lines), 30, "the daemon again")
-        time.sleep(3.0)  # the session stays paused meanwhile
-        assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]
+        assert all(s.phase == "paused" for s in states[n:]), [s.phase for s in states[n:]]  # no word to go on yet
         n = len(states)
-        for r in z.get(keys.session_control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+
+        def resumed() -> bool:  # the laptop's Zenoh client reconnects to the new daemon on its own time: ask until it answers
+            replies = [wire.decode_as(r.ok.payload.to_bytes(), wire.Reply) for r in z.get(keys.session_control,
+                       payload=wire.encode(wire.SessionControl(op="resume")), timeout=5) if r.ok is not None]  # fmt: skip
+            assert all(r.ok for r in replies), replies
+            return bool(replies)
+
+        wait_for(resumed, 30, "the session's answer to the resume")
         wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 30, "option A walked again once resumed")
         m = len(states)
         wait_for(lambda: any(s.strides_walked > 0 for s in states[m:]), 60, "strides counted on the restarted daemon")
@@ -337,7 +343,10 @@ def test_a_fault_during_the_last_vote_still_ends_the_session_done_with_its_votes
                 assert wire.decode_as(r.ok.payload.to_bytes(), wire.VoteAck).ok
         assert run.wait(60) == 0, run.text()[-2000:]
         assert "session 1 done" in run.text() and "`exo assist reset`, then `exo assist on`" in run.text(), run.text()[-2000:]
-        assert sessions_of(store, "kim")[0][2] == "done", sessions_of(store, "kim")
+        ((sid, _, status, _, best),) = sessions_of(store, "kim")
+        assert status == "done" and len(json.loads(best)) == 6, sessions_of(store, "kim")
+        with sqlite3.connect(store) as con:
+            assert con.execute("SELECT COUNT(*) FROM votes WHERE session_id = ?", (sid,)).fetchone()[0] == 2  # both votes kept
     finally:
         run.stop()
         st.undeclare()
@@ -346,7 +355,7 @@ def test_a_fault_during_the_last_vote_still_ends_the_session_done_with_its_votes
 
 
 @pytest.mark.slow
-def test_a_fault_during_a_break_holds_the_session_until_the_reset_instead_of_ending_it(clinic, tmp_path):
+def test_a_fault_during_a_break_holds_the_session_until_reset_and_resume(clinic, tmp_path):
     endpoint, store, cfg, _ = clinic
     with_break = tmp_path / "pbbo-break.yaml"
     d = yaml.safe_load((cfg / "pbbo.yaml").read_text())
@@ -374,7 +383,7 @@ def test_a_fault_during_a_break_holds_the_session_until_the_reset_instead_of_end
         assert run.p.poll() is None, run.text()[-2000:]
         n = len(states)
         ask(keys.session_control, wire.SessionControl(op="resume"))
-        wait_for(lambda: any("not applied, the exo is in fault" in s.message for s in states[n:]), 20, "the session paused by the fault")
+        wait_for(lambda: any("still in fault, so not resumed" in s.message for s in states[n:]), 20, "the session paused by the fault")
         n = len(states)
         res = exo("assist", "reset", "--connect", endpoint)
         assert res.returncode == 0, res.stderr

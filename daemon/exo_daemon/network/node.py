@@ -127,7 +127,8 @@ class DaemonNode:
 
     # The loop calls this every tick: count trial strides, decimate, hand over without blocking.
     def offer(self, sample: TickSample) -> None:
-        self.trials.on_tick(sample, self.loop.gait["left"].n_cycles)
+        if self.trials.on_tick(sample, self.loop.gait["left"].n_cycles):
+            self.profile.set_off()  # the ended trial's profile: never torque again without an apply
         self._tick += 1
         if self._tick % self._every == 0:
             self.queue.offer(sample)

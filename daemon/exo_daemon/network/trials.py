@@ -66,19 +66,19 @@ class TrialTracker:
         t = self._current
         return ("", 0) if t is None else (t.trial_id, t.strides)
 
-    def on_tick(self, sample: TickSample, left_cycles: int) -> None:
-        """Count a completed left gait cycle towards the applied trial while assisting with it;
-        a fault ends the trial (``ended_by`` ``fault``): its strides could no longer count, and
-        the session is told at once instead of waiting for strides that never come."""
+    def on_tick(self, sample: TickSample, left_cycles: int) -> bool:
+        """Count a completed left gait cycle towards the applied trial while assisting with it.
+        A fault ends the trial (``ended_by`` ``fault``); True on the tick it does."""
         self._now, self._state = sample.t, sample.state
         before, self._cycles = self._cycles, left_cycles
         t = self._current
         if t is not None and sample.state == "fault":
             why = f"the exo went into fault ({'; '.join(sample.faults) or 'see its status'})"
             self.end(why[: wire.MAX_TEXT], "fault")
-            return
+            return True
         if t is not None and before is not None and left_cycles > before and sample.state == "assist" and sample.profile_mode == "trial":
             t.strides += left_cycles - before
+        return False
 
     def progress(self, trial_id: str, speed_mps: float | None = None) -> wire.TrialProgress:
         """The daemon's answer about ``trial_id`` (with its speed estimate now, m/s); ``ValueError`` if it never applied it."""

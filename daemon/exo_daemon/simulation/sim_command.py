@@ -61,7 +61,7 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--progress-file", type=output_file, default=None, help="write the metres walked to this file once a second")
     sim.add_argument(
         "--walk-file", type=output_file, default=None,
-        help="save the walk at 100 samples/s beside the wearer's truth to this .npz (exo demo draws it)",
+        help="save the walk at about 100 samples/s beside the wearer's truth to this .npz (exo demo draws it)",
     )  # fmt: skip
     sim.set_defaults(func=cmd_sim)
 

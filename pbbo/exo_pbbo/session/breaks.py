@@ -20,6 +20,12 @@ from exo_protocol.units import duration_words
 
 log = logging.getLogger("exo.session")
 
+#: what a clinician does after a fault: a reset clears it, only a resume starts the trial's torque again
+GO_ON = "reset the exo (`exo assist reset` or the panel), then resume the session (`exo session resume` or the panel)"
+#: how the session's message begins when it does not go on at a resume because the exo is in fault
+NOT_RESUMED = "still in fault, so not resumed"
+
+
 class Breaks:
     """Breaks (``walking_budget_s`` of walking, then ``break_s`` of rest) and pauses (asked by
     the clinician, or the treadmill off the session's speed). Meanwhile the daemon assists as
@@ -89,7 +95,7 @@ class Breaks:
             c = self.controls.take(0.1)
             if c is not None:
                 if c.op == "resume" and until == "fault" and trial_id is not None and self.link().exo_state(trial_id) == "fault":
-                    p.message = f"still in fault, so not resumed: {why}"
+                    p.message = f"{NOT_RESUMED}: {why}"
                     log.warning("session paused: %s", p.message)
                     p.publish_state(p.current)
                 elif c.op == "resume":

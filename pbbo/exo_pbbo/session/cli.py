@@ -345,11 +345,12 @@ def main(argv: list[str] | None = None) -> int:
     rep = sub.add_parser("report", help="PNG figures like the paper's (profiles over iterations, validation, per-speed)")
     rep.add_argument("--id", type=row_id, default=None, help="one session (default: all)")
     rep.add_argument("--out", type=output_folder, default=Path("runs/report"))
-    for op, words in (("resume", "resume the paused session (after a fault: once the exo is reset)"), ("pause", "pause the session")):
+    controls = (("resume", "un-pause the running session (after a fault: once the exo is reset)"), ("pause", "pause the running session"))
+    for op, words in controls:
         ctl = sub.add_parser(op, help=f"{words}, as the panel's button does")
         if op == "pause":
             ctl.add_argument("--assist", choices=("off", "table"), default="off", help="what assists meanwhile (default off: no torque)")
-        ctl.add_argument("--device-id", type=device_id, default="exo1")
+        ctl.add_argument("--device-id", type=device_id, default="exo1", help="the exo whose session it is (default exo1)")
         ctl.add_argument("--connect", action="append", default=None, help="daemon/router endpoint (default tcp/127.0.0.1:7447)")
         ctl.add_argument("--zenoh-config", default=None)
         ctl.add_argument("--wait", type=number(gt=0, le=60), default=5.0, help="s to listen for what the session did (default 5)")

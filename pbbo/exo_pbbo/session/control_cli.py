@@ -2,10 +2,11 @@
 
 Both send a :class:`exo_protocol.wire.SessionControl` to the running session's
 ``session/control`` (over Zenoh, like the panel), then listen to its ``session/state`` for up
-to ``--wait`` seconds to say what it did. ``resume`` after a fault goes on only once the exo
-is out of fault (``exo assist reset`` first); a resume the session refuses exits 1 with its
-reason. Exit status: 0 done (or sent, with nothing heard back), 1 refused, 3 no session
-answered.
+to ``--wait`` seconds to say what it did. ``resume`` un-pauses a running session (``exo
+session run --resume ID`` is what continues a stored one); it is refused while nothing is
+paused, and after a fault it goes on only once the exo is out of fault (``exo assist reset``
+first). A resume the session refuses exits 1 with its reason. Exit status: 0 done (or sent,
+with nothing heard back), 1 refused, 3 no session answered.
 """
 
 from __future__ import annotations
@@ -17,10 +18,9 @@ import time
 
 import zenoh
 
+from exo_pbbo.session.breaks import NOT_RESUMED
 from exo_protocol import wire
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, open_zenoh
-
-NOT_RESUMED = "still in fault, so not resumed"  # the session's word for a resume it refuses (exo_pbbo.session.breaks)
 
 
 class _States:
@@ -52,7 +52,7 @@ def outcome(op: str, heard: list[wire.SessionState]) -> tuple[int, str] | None:
     what ``op`` did; None while it does not tell yet."""
     for st in heard:
         if op == "resume" and st.phase == "paused" and st.message.startswith(NOT_RESUMED):
-            return 1, f"not resumed: {st.message.removeprefix(NOT_RESUMED + ': ')}"
+            return 1, f"not resumed, the exo is in fault: {st.message.removeprefix(NOT_RESUMED + ': ')}"
         if op == "resume" and st.phase.startswith("trial_"):
             return 0, f"resumed: walking option {st.phase.removeprefix('trial_')}"
         if op == "pause" and st.phase == "paused":

@@ -102,7 +102,7 @@ class SessionService:
         def attached() -> SessionRunner:
             return self.runner
 
-        self.controls = Controls()
+        self.controls = Controls(lambda: self.progress.phase)
         self.felt = FeltTorque()
         clock = self.clock = WalkingClock()
         speed = SpeedCheck(settings.speed_margin_mps, settings.speed_strides)

@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from exo_pbbo.session.breaks import Breaks
+from exo_pbbo.session.breaks import GO_ON, NOT_RESUMED, Breaks
 from exo_pbbo.session.controls import Controls
 from exo_pbbo.session.daemon_link import DaemonLink, DaemonUnavailable, TrialLost
 from exo_pbbo.session.daemon_presence import DaemonPresence
@@ -24,9 +24,6 @@ from exo_protocol import wire
 from exo_protocol.profile import Profile
 
 log = logging.getLogger("exo.session")
-
-#: what a clinician does after a fault: a reset clears it, only a resume starts the trial's torque again
-GO_ON = "reset it (`exo assist reset` or the panel), then resume the session (`exo session resume` or the panel)"
 
 
 class TrialWalker:
@@ -81,9 +78,7 @@ class TrialWalker:
             except wire.Refused as err:  # a fault while paused, in a break or between trials
                 if err.code is not wire.Code.IN_FAULT or not self._last_trial:
                     raise
-                fault = str(err).removeprefix("daemon refused apply: ").removesuffix(": reset first")
-                why = f"option {option} not applied, the exo is {fault}: {GO_ON}"
-                self.breaks.pause(why, "off", "fault", self._last_trial)
+                self.breaks.pause(f"{NOT_RESUMED}: {GO_ON} to walk option {option} ({err})", "off", "fault", self._last_trial)
                 if second:
                     raise ComparisonSplit() from None
                 continue
@@ -105,7 +100,7 @@ class TrialWalker:
                     if err.ended_by == "off":  # the clinician's `exo assist off` or the panel
                         self.breaks.pause("assistance was turned off: resume the session when the wearer is ready", "off", "resume")
                     else:
-                        self.breaks.pause(f"{err}: {GO_ON} to walk option {option} again", "off", "fault", trial_id)
+                        self.breaks.pause(f"fault: {GO_ON} to walk option {option} again; {err}", "off", "fault", trial_id)
                     if second:
                         raise ComparisonSplit() from None
                     continue

@@ -127,6 +127,8 @@ def _load_edf(path: Path, columns: dict[str, str] | None, footswitch: str | None
     fsw = None
     if footswitch is not None:
         s = f.signal(footswitch)
+        if not len(s.data):  # a file of no records: nothing to read a time from
+            raise InputError(f"EMG file {path}: the foot switch signal {footswitch!r} holds no samples")
         fsw = np.interp(np.arange(len(next(iter(sig.values())).data)) / fs, np.arange(len(s.data)) / s.fs, s.data)
     t0 = start_wall if start_wall is not None else f.start.timestamp()
     return Emg(t0, fs, {m: s.data * scale for m, s in sig.items()}, fsw, str(path))
