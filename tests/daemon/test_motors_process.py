@@ -63,13 +63,26 @@ def test_motor_process_answers_both_motors(transport, bus_class, poll_s):
     assert sim._proc.poll() is not None  # the child has exited
 
 
+class StopWhenSettled:
+    """Stops the loop once ``summary`` holds 1 s of settled, fully assisted ticks: the walking
+    gate's 3 strides and ramp, then 1 s, about 9 s in all, longer on a loaded machine."""
+
+    def __init__(self, summary: RunSummary, stop) -> None:
+        self.summary, self.stop = summary, stop
+
+    def offer(self, _sample: object) -> None:
+        if self.summary.settled_ticks >= 1000:
+            self.stop()
+
+
 @pytest.mark.slow
 def test_realtime_daemon_assists_with_motors_in_a_process():
     summary = RunSummary(settle_s=1.0)
     cfg = realtime_as_deployed(CFG)
     with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True), observers=[summary]) as dm:
+        dm.loop.observers.append(StopWhenSettled(summary, dm.loop.request_stop))
         dm.loop.supervisor.request_assist()
-        dm.loop.run(9.0)  # the walking gate's 3 strides and ramp, then 1 s settled, then the figures
+        dm.loop.run(60.0)  # a bound: stopped once enough is settled
         assert dm.driver.health.send_errors == 0
     fig = summary.figures()
     assert fig["states"].get("assist", 0) > 1000

@@ -87,6 +87,11 @@ class RunSummary:
             self._sq["speed"] += (s.speed - s.speed_true) ** 2
             self._n["speed"] += 1
 
+    @property
+    def settled_ticks(self) -> int:
+        """Ticks counted in the tracking figures so far (settled, fully assisted)."""
+        return self._n["track"] // max(1, len(self.last.legs) if self.last is not None else 1)
+
     def absorb(self, other: RunSummary) -> None:
         """Add another run's figures to these (a benchmark of several windows reports them as one)."""
         self.ticks += other.ticks
