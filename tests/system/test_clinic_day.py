@@ -122,6 +122,21 @@ def watch_session(endpoint: str, into: list[wire.SessionState]) -> tuple[zenoh.S
     return z, sub
 
 
+def watch_status(z: zenoh.Session, into: list[wire.Status]) -> object:
+    """A subscriber appending every status of exo1 to ``into`` (undeclare it when done)."""
+    return z.declare_subscriber(wire.keys("exo1").status, lambda x: into.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+
+
+def ask_ok(z: zenoh.Session, key: str, msg: wire.Message, kind: type[wire.Message] = wire.Reply, timeout: float = 5) -> None:
+    """Send ``msg`` on ``key``: at least one answer must come, and every answer must be ok."""
+    replies = z.get(key, payload=wire.encode(msg), timeout=timeout)
+    answers = [wire.decode_as(r.ok.payload.to_bytes(), kind) for r in replies if r.ok is not None]
+    assert answers and all(a.ok for a in answers), (key, answers)
+
+
+ESTOP = wire.EStop(reason="strap slipped", source="test")
+
+
 @pytest.mark.slow
 def test_a_session_at_another_speed_than_the_treadmill_pauses_and_says_why(clinic):
     endpoint, store, cfg, _ = clinic
@@ -168,7 +183,7 @@ def test_pause_and_resume_walk_the_option_again_and_a_rest_before_b_walks_the_co
         assert again.iteration == 0 and again.walked == [] and "walked again from option A" in again.message, again
         # the clinician turns assistance off from a shell: the session pauses and leaves it off until resumed
         statuses: list[wire.Status] = []
-        st = z.declare_subscriber(wire.keys("exo1").status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+        st = watch_status(z, statuses)
         n = len(states)
         off = exo("assist", "off", "--connect", endpoint)
         assert off.returncode == 0, off.stderr
@@ -200,15 +215,14 @@ def test_a_fault_mid_trial_pauses_the_session_a_reset_keeps_it_off_and_a_resume_
     statuses: list[wire.Status] = []
     z, sub = watch_session(endpoint, states)
     keys = wire.keys("exo1")
-    st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    st = watch_status(z, statuses)
     run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
     try:
         wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
         res = exo("session", "resume", "--connect", endpoint)  # nothing to resume: refused, not queued for later
         assert res.returncode == 1 and "nothing is paused: the session is walking option A" in res.stderr, (res.stdout, res.stderr)
         n = len(states)
-        for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        ask_ok(z, keys.estop, ESTOP)
         wait_for(lambda: any(s.phase == "paused" for s in states[n:]), 20, "the session paused by the fault")
         paused = next(s for s in states[n:] if s.phase == "paused")
         assert "went into fault" in paused.message and "strap slipped" in paused.message, paused.message
@@ -253,21 +267,17 @@ def test_a_fault_while_the_session_is_paused_holds_it_paused_until_reset_and_res
     run = Proc(*session(store, cfg, endpoint, "kim", 1.0))
     keys = wire.keys("exo1")
 
-    def ask(key: str, msg: wire.Message) -> None:
-        for r in z.get(key, payload=wire.encode(msg), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
-
     try:
         wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
-        ask(keys.session_control, wire.SessionControl(op="pause", option="table"))
+        ask_ok(z, keys.session_control, wire.SessionControl(op="pause", option="table"))
         wait_for(lambda: states[-1].phase == "paused", 20, "paused by the clinician")
         statuses: list[wire.Status] = []
-        st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
-        ask(keys.estop, wire.EStop(reason="strap slipped", source="test"))  # while paused: no trial to end
+        st = watch_status(z, statuses)
+        ask_ok(z, keys.estop, ESTOP)  # while paused: no trial to end
         wait_for(lambda: any(x.state == "fault" for x in statuses), 20, "the exo in fault")
         st.undeclare()
         n = len(states)
-        ask(keys.session_control, wire.SessionControl(op="resume"))
+        ask_ok(z, keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any("still in fault, so not resumed" in s.message for s in states[n:]), 20, "the session paused by the fault")
         assert run.p.poll() is None, run.text()[-2000:]
         paused = next(s for s in states[n:] if "in fault" in s.message)
@@ -275,7 +285,7 @@ def test_a_fault_while_the_session_is_paused_holds_it_paused_until_reset_and_res
         n = len(states)
         res = exo("assist", "reset", "--connect", endpoint)
         assert res.returncode == 0, res.stderr
-        ask(keys.session_control, wire.SessionControl(op="resume"))
+        ask_ok(z, keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
         assert run.p.poll() is None, run.text()[-2000:]
     finally:
@@ -293,8 +303,7 @@ def test_a_daemon_restarted_while_the_session_is_paused_for_a_fault_is_walked_on
     keys, again = wire.keys("exo1"), None
     try:
         wait_for(lambda: any(s.phase == "trial_A" for s in states), 60, "the first trial")
-        for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        ask_ok(z, keys.estop, ESTOP)
         wait_for(lambda: states[-1].phase == "paused" and "went into fault" in states[-1].message, 20, "the session paused by the fault")
         assert daemon.stop() == 0
         n = len(states)
@@ -329,18 +338,16 @@ def test_a_fault_during_the_last_vote_still_ends_the_session_done_with_its_votes
     statuses: list[wire.Status] = []
     z, sub = watch_session(endpoint, states)
     keys = wire.keys("exo1")
-    st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    st = watch_status(z, statuses)
     run = Proc(*session(store, cfg, endpoint, "kim", 1.0, "--votes", "1", "--validation", "1", "--strides", "1"))
     try:
         for i in range(2):
             wait_for(lambda i=i: any(s.phase == "vote" and s.iteration == i for s in states), 120, f"comparison {i + 1}'s vote")
             if i == 1:  # the last one: a fault before the wearer answers
-                for r in z.get(keys.estop, payload=wire.encode(wire.EStop(reason="strap slipped", source="test")), timeout=5):
-                    assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+                ask_ok(z, keys.estop, ESTOP)
                 wait_for(lambda: any(x.state == "fault" for x in statuses), 20, "the exo in fault")
             vote = wire.Vote(vote_id=f"v{i}", session_id=1, iteration=i, choice="A")
-            for r in z.get(keys.vote, payload=wire.encode(vote), timeout=10):
-                assert wire.decode_as(r.ok.payload.to_bytes(), wire.VoteAck).ok
+            ask_ok(z, keys.vote, vote, wire.VoteAck, timeout=10)
         assert run.wait(60) == 0, run.text()[-2000:]
         assert "session 1 done" in run.text() and "`exo assist reset`, then `exo assist on`" in run.text(), run.text()[-2000:]
         ((sid, _, status, _, best),) = sessions_of(store, "kim")
@@ -365,29 +372,25 @@ def test_a_fault_during_a_break_holds_the_session_until_reset_and_resume(clinic,
     statuses: list[wire.Status] = []
     z, sub = watch_session(endpoint, states)
     keys = wire.keys("exo1")
-    st = z.declare_subscriber(keys.status, lambda x: statuses.append(wire.decode_as(x.payload.to_bytes(), wire.Status)))
+    st = watch_status(z, statuses)
     args = [str(with_break) if a == str(cfg / "pbbo.yaml") else a for a in session(store, cfg, endpoint, "kim", 1.0)]
     run = Proc(*args)
 
-    def ask(key: str, msg: wire.Message) -> None:
-        for r in z.get(key, payload=wire.encode(msg), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
-
     try:
         wait_for(lambda: any(s.phase == "break" for s in states), 90, "a break")
-        ask(keys.estop, wire.EStop(reason="strap slipped", source="test"))
+        ask_ok(z, keys.estop, ESTOP)
         wait_for(lambda: any(x.state == "fault" for x in statuses), 20, "the exo in fault")
         n = len(states)
-        ask(keys.session_control, wire.SessionControl(op="resume"))  # the break cut short: then a pause for the resume
+        ask_ok(z, keys.session_control, wire.SessionControl(op="resume"))  # the break cut short: then a pause for the resume
         wait_for(lambda: any(s.phase == "paused" and "break over" in s.message for s in states[n:]), 20, "the pause after the break")
         assert run.p.poll() is None, run.text()[-2000:]
         n = len(states)
-        ask(keys.session_control, wire.SessionControl(op="resume"))
+        ask_ok(z, keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any("still in fault, so not resumed" in s.message for s in states[n:]), 20, "the session paused by the fault")
         n = len(states)
         res = exo("assist", "reset", "--connect", endpoint)
         assert res.returncode == 0, res.stderr
-        ask(keys.session_control, wire.SessionControl(op="resume"))
+        ask_ok(z, keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any(s.phase.startswith("trial_") for s in states[n:]), 20, "the session going on")
         assert run.p.poll() is None, run.text()[-2000:]
     finally:
