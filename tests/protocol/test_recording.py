@@ -73,6 +73,18 @@ def test_a_bad_condition_mark_is_refused_with_its_reason(tmp_path):
             rec.mark_condition("   ", "start")
 
 
+def test_a_message_after_close_is_counted_dropped_and_one_before_start_is_an_error(tmp_path):
+    """A subscriber's last callback can race the close: it is dropped, never a traceback."""
+    hr = wire.HeartRate(bpm=91, t_wall=1003.0, contact=True, rr_s=[0.66], raw="1600")
+    rec = Recorder(tmp_path / "r.mcap")
+    with pytest.raises(RuntimeError, match="not started"):
+        rec.record(hr)
+    with rec:
+        assert rec.record(hr)
+    assert rec.record(hr) is False and rec.dropped == 1
+    assert info(tmp_path / "r.mcap").complete
+
+
 def test_the_laptop_side_recorder_records_a_running_daemon_over_zenoh(daemon, endpoint, tmp_path):
     import zenoh
 

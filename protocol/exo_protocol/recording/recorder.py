@@ -115,6 +115,7 @@ class Recorder:
         self.last_error = ""
         self.stopped = ""  # why the recording stopped early ('' while it runs): a write failed
         self.on_stop: Callable[[str], None] | None = None  # told ``stopped`` once, from the writer's thread
+        self.closed = False  # close() has run: what still arrives (a subscriber's last callback) is dropped
 
     # --- lifetime -----------------------------------------------------------------------
     def start(self) -> Recorder:
@@ -179,6 +180,7 @@ class Recorder:
                 except OSError as err:
                     self._fail(err)
             self._close_file()
+            self.closed = True  # before the writer goes, so a racing _put sees one or the other
             self._writer = None
 
     def _close_file(self) -> None:
@@ -263,7 +265,10 @@ class Recorder:
 
     def _put(self, item: tuple[Any, ...]) -> bool:
         if self._writer is None:
-            raise RuntimeError("the recorder is not started (or already closed)")
+            if self.closed:  # a message racing the close, e.g. from a subscriber not yet undeclared
+                self.dropped += 1
+                return False
+            raise RuntimeError("the recorder is not started")
         if self.stopped:
             self.dropped += 1
             return False
