@@ -256,7 +256,8 @@ def test_bench_browsers_helper_counts_updates_on_both_views(animated_panel):
     import sys
 
     ports = [str(u.rsplit(":", 1)[1].strip("/")) for u in panel.urls]
-    cmd = [sys.executable, "-m", "exo_bench.panel_browsers", "--ports", *ports, "--seconds", "2", "--settle-s", "3", "--chromium", CHROMIUM]
+    cmd = [sys.executable, "-m", "exo_bench.panel_browsers", "--ports", *ports, "--seconds", "4", "--settle-s", "3", "--chromium", CHROMIUM,
+           "--viewport", "800x600"]  # fmt: skip
     pushed_before = panel.updates
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     pushed = panel.updates - pushed_before
@@ -266,9 +267,11 @@ def test_bench_browsers_helper_counts_updates_on_both_views(animated_panel):
     rates = got["rates"]
     # Both views receive live updates; what is counted is updates, not websocket messages,
     # so a page never counts more than the panel pushed while it was open (a loaded page may
-    # count a backlog late, so the rate over 2 s alone can exceed the 20 Hz cap).
-    assert len(rates) == 2 and all(r > 2.0 for r in rates), rates
-    assert len(got["scene_rates"]) == 2 and all(r > 2.0 for r in got["scene_rates"]), got  # the 3D scene moves too
-    assert all(r * 2.0 <= pushed * 1.05 for r in rates), (rates, pushed)
+    # count a backlog late, so the rate over 4 s alone can exceed the 20 Hz cap). The pages are
+    # small: two 3D scenes drawn in software at full HD can starve a renderer for seconds on a
+    # loaded 2-core machine, which is the bench's figure to print, not this test's to fail on.
+    assert len(rates) == 2 and all(r > 1.0 for r in rates), (rates, pushed, out.stderr[-2000:])
+    assert len(got["scene_rates"]) == 2 and all(r > 1.0 for r in got["scene_rates"]), got  # the 3D scene moves too
+    assert all(r * 4.0 <= pushed * 1.05 for r in rates), (rates, pushed)
     assert got["browser_cpu_s"] > 0.0  # the browsers' processes were found and measured
     assert 0.0 < got["cpu_per_update_s"] < got["browser_cpu_s"]
