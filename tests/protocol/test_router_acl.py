@@ -324,3 +324,26 @@ def test_with_an_identity_per_exo_one_exo_cannot_publish_or_serve_as_another(rou
             s.close()
         proc.send_signal(signal.SIGTERM)
         proc.communicate(timeout=20)
+
+
+def test_the_shipped_sample_grants_what_router_acl_writes_for_its_one_exo():
+    """The sample router config and ``exo router acl`` state the same rules twice; they must
+    grant the same: ``exo router acl --exo exo1 --observer observer --far-observer far-observer``,
+    with the sample's device rules (any exo, ``exo/*``) in place of exo1's own."""
+    from exo_protocol.router_acl import access_control
+
+    sample = json.loads(zenoh.Config.from_file(str(ROOT / "config" / "zenoh-router.json5")).get_json("access_control"))
+    made = access_control(["exo1"], ["laptop"], ["observer"], ["far-observer"])
+    mine = {"exo1-publish": "device-publish", "exo1-serve": "device-serve", "exo1-commanded": "device-commanded"}
+
+    def rules(acl: dict) -> dict[str, tuple]:
+        out = {}
+        for r in acl["rules"]:
+            keys = [k.replace("exo/exo1/", "exo/*/") for k in r["key_exprs"]]
+            out[mine.get(r["id"], r["id"])] = (r["permission"], r["flows"], sorted(keys), sorted(r["messages"]))
+        return out
+
+    assert rules(sample) == rules(made)
+    granted = {p["subjects"][0].split(":")[0]: sorted(mine.get(x, x) for x in p["rules"]) for p in made["policies"]}
+    assert {p["subjects"][0]: sorted(p["rules"]) for p in sample["policies"]} == granted
+    assert sample["default_permission"] == made["default_permission"] == "deny" and sample["enabled"]
