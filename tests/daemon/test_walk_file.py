@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from exo_daemon.simulation.walk_record import COLUMNS, load_walk
+from exo_daemon.control.observers import LegSample, TickSample
+from exo_daemon.simulation.walk_record import COLUMNS, WalkRecorder, load_walk
 from tests.helpers import EXO, SmallDisk
 
 
@@ -54,3 +55,31 @@ def test_load_walk_refuses_what_is_not_a_walk_record_naming_the_file(tmp_path):
     for name in ("cut", "text", "one", "objects", "words", "ragged", "foreign"):
         with pytest.raises(ValueError, match=f"{name}.npz: not a walk record"):
             load_walk(tmp_path / f"{name}.npz")
+
+
+class _Walker:
+    """What the recorder reads of a walker: a wearer walking on and on."""
+
+    speed, activity, stride_kind, slope, strides, distance, finished_at = 1.0, "walk", "normal", 0.0, 0, 0.0, None
+
+
+def _tick(t: float) -> TickSample:
+    leg = LegSample(q=0.1, qd=0.2, tau_d=1.0, tau_hat=0.9, u=1.1, current=1.0, temperature=30.0)
+    return TickSample(t=t, state="assist", phase=10.0, cycle_time=1.1, speed=1.0, legs={"left": leg, "right": leg}, walking="walking")
+
+
+def test_a_walk_with_no_end_is_kept_whole_in_bounded_memory_at_a_coarser_step():
+    rec = WalkRecorder(_Walker(), every=10, max_rows=100)  # type: ignore[arg-type]  # a stand-in walker
+    for i in range(1, 100_001):  # 100 s of 1 kHz ticks: 10,000 rows at every=10
+        rec.offer(_tick(i / 1000))
+    t = rec.arrays()["t"]
+    assert len(t) < 100 and all(len(v) == len(t) for v in rec.arrays().values())
+    steps = np.diff(t)
+    assert np.allclose(steps, steps[0]) and steps[0] == pytest.approx(rec.every / 1000)  # one even step throughout
+    assert t[0] <= 1.5 * steps[0] and t[-1] >= 100.0 - steps[0]  # the whole walk: its start and its end within a step
+    unbounded = WalkRecorder(_Walker(), every=10)  # type: ignore[arg-type]
+    for i in range(1, 20_001):
+        unbounded.offer(_tick(i / 1000))
+    assert len(unbounded.arrays()["t"]) == 2000  # the benchmark's recorder keeps every row
+    with pytest.raises(ValueError, match="max_rows"):
+        WalkRecorder(_Walker(), max_rows=1)  # type: ignore[arg-type]

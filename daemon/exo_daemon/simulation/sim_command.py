@@ -23,7 +23,7 @@ from exo_daemon.settings import ExoConfig, load_exo_config
 from exo_daemon.simulation.backend import SimulatedMotors
 from exo_daemon.simulation.outdoor_walk import ROUTES, Route, named_route
 from exo_daemon.simulation.simulated_exo import SimulatedExo
-from exo_daemon.simulation.walk_record import WalkRecorder, walk_view
+from exo_daemon.simulation.walk_record import WALK_FILE_MAX_ROWS, WalkRecorder, walk_view
 from exo_daemon.simulation.walker import OutdoorRoute, SpeedSchedule, Treadmill
 from exo_daemon.stop_signals import StopSignals
 from exo_protocol import wire
@@ -61,7 +61,8 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--progress-file", type=output_file, default=None, help="write the metres walked to this file once a second")
     sim.add_argument(
         "--walk-file", type=output_file, default=None,
-        help="save the walk at about 100 samples/s beside the wearer's truth to this .npz (exo demo draws it)",
+        help="save the walk at about 100 samples/s beside the wearer's truth to this .npz (exo demo draws it);"
+             " past an hour it is thinned to keep its memory bounded",
     )  # fmt: skip
     sim.set_defaults(func=cmd_sim)
 
@@ -117,7 +118,7 @@ def cmd_sim(args: argparse.Namespace, stop: StopSignals) -> int:
             motors.close()
             raise ValueError("--walk-file needs the simulated exo in this process (not --realtime, simulation.realtime_motors: process)")
         view = walk_view(motors.sim.walker, cfg.simulation.route_m, cfg.simulation.seed)
-        walk = WalkRecorder(view, every=max(1, round(cfg.control.rate_hz / 100)))
+        walk = WalkRecorder(view, every=max(1, round(cfg.control.rate_hz / 100)), max_rows=WALK_FILE_MAX_ROWS)
         plan.observers.append(walk)
     if args.progress_file is not None:
         plan.observers.append(WalkedFile(args.progress_file, lambda: motors.distance))

@@ -27,6 +27,7 @@ from exo_daemon.simulation.walker import Walker
 ACTIVITY = {"stand": 0, "sit": 1, "walk": 2}
 STRIDES = ("none", "normal", "first", "slowing", "last", "curb", "stumble", "turn")
 GATE = ("", "standing", "starting", "walking", "stopping")
+WALK_FILE_MAX_ROWS = 360_000  # an hour at 100 samples/s, 69 MB: a longer walk is thinned (WalkRecorder's max_rows)
 COLUMNS = (
     "t u_l u_r td_l td_r th_l th_r tt_l tt_r q_l q_r qd_l qd_r speed speed_true share gate activity stride slope rate_hit strides"
     " event distance"
@@ -77,12 +78,22 @@ class WalkRecorder:
     """One compact row per tick, or per ``every`` ticks (arrays of doubles): the daemon's
     sample beside the walker's truth (:data:`COLUMNS`). ``limiters`` (the legs' torque
     limiters) give ``rate_hit``; without them it is NaN. Runs inside the control tick: a few
-    appends, nothing that blocks."""
+    appends, nothing that blocks.
 
-    def __init__(self, walker: RouteWalker | DemoWalkView, limiters: Sequence[Any] = (), every: int = 1) -> None:
+    ``max_rows`` bounds the memory of a walk with no end (``--duration 0``): when the columns
+    reach it, every other row is dropped and from then on half as many are kept (``every``
+    doubles), so the whole walk stays, drawn at a coarser step; None keeps every row (the
+    benchmark's figures need the full rate). 24 columns of doubles: 192 bytes a row."""
+
+    def __init__(
+        self, walker: RouteWalker | DemoWalkView, limiters: Sequence[Any] = (), every: int = 1, max_rows: int | None = None
+    ) -> None:
+        if max_rows is not None and max_rows < 2:
+            raise ValueError(f"max_rows must be at least 2, got {max_rows}")
         self.walker = walker
         self.limiters = list(limiters)
         self.every = max(1, int(every))
+        self.max_rows = max_rows
         self._n = 0
         self.cols: dict[str, array.array[float]] = {c: array.array("d") for c in COLUMNS}
         self.request_stop: Callable[[], None] | None = None  # the loop's: called at the route's end
@@ -121,7 +132,17 @@ class WalkRecorder:
             ("distance", w.distance),
         ):
             c[key].append(v)
+        if self.max_rows is not None and len(c["t"]) >= self.max_rows:
+            self._thin()
         self._stop_at_the_end(s)
+
+    def _thin(self) -> None:
+        """Every other row dropped, and half as many kept from now on (see ``max_rows``)."""
+        first = (len(self.cols["t"]) - 1) % 2  # the row just taken stays, so the step is even throughout
+        for key, col in self.cols.items():
+            self.cols[key] = array.array("d", col[first::2])
+        self._n = 0  # the next kept row is the new ``every`` ticks after this one
+        self.every *= 2
 
     def _stop_at_the_end(self, s: TickSample) -> None:
         w = self.walker
