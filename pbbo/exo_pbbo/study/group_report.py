@@ -26,12 +26,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from exo_pbbo.study.group import ASSIST_ON, BASELINES, T_TEST, WILCOXON, Comparison, Descriptive, GroupResult, p_text
 from exo_pbbo.study.markdown import table
 from exo_pbbo.study.mechanics import UNITS as MECHANICS
-from exo_pbbo.study.report import ORDER, _colour, _speed_label
+from exo_pbbo.study.report import ORDER, CycleLine, _colour, _speed_label, draw_cycle_mechanics
 from exo_pbbo.study.tidy import Curves, Row, write_long_csv, write_long_parquet, write_wide_csv
 
 SIGN = ("Sign convention: **reduction = positive**. A reduction is 100 (baseline - value) / baseline %, per subject"
@@ -303,36 +301,16 @@ def _panel(ax: Any, g: GroupResult, outcome: str, speed: float | None, ylabel: s
 
 def mechanics_figure(curves: Curves, path: Path) -> Path | None:
     """Interaction torque and power over the gait cycle across subjects (mean, SD shaded); None without curves."""
-    import matplotlib.pyplot as plt
-
     if not curves:
         return None
     speeds = sorted({k[0] for k in curves}, key=lambda v: (v is None, v or 0.0))
     conds = sorted({k[1] for k in curves}, key=lambda n: (ORDER.get(n, 9), n))
-    fig, axes = plt.subplots(2, len(speeds), figsize=(max(6.0, 4.4 * len(speeds)), 6.4), squeeze=False, sharex=True)
-    for j, v in enumerate(speeds):
+    columns: list[tuple[float | None, list[CycleLine]]] = []
+    for v in speeds:
+        lines: list[CycleLine] = []
         for k, c in enumerate(conds):
-            per = curves.get((v, c))
-            if not per:
-                continue
-            x = next(iter(per.values()))[0]
-            for row, idx, what in ((0, 1, "interaction torque tau_hat (Nm)"), (1, 2, "interaction power tau_hat x qd (W)")):
-                y = np.array([p[idx] for p in per.values()])
-                mean = np.nanmean(y, axis=0)
-                sd = np.nanstd(y, axis=0, ddof=1) if len(y) > 1 else np.zeros_like(mean)
-                ax = axes[row][j]
-                ax.plot(x, mean, color=_colour(c, k), label=f"{c} (n = {len(y)})")
-                ax.fill_between(x, mean - sd, mean + sd, color=_colour(c, k), alpha=0.2, linewidth=0)
-                ax.axhline(0.0, color="0.6", lw=0.6)
-                if j == 0:
-                    ax.set_ylabel(what, fontsize=8)
-        axes[0][j].set_title(_speed_label(v), fontsize=10)
-        axes[1][j].set_xlabel("gait cycle (%), 0 = heel strike (left leg)")
-        axes[0][j].set_xlim(0, 100)
-        axes[0][j].legend(fontsize=7)
-    fig.suptitle("what the exo did over the gait cycle, across subjects (mean, SD shaded)\n"
-                 "(torque > 0 flexes the hip; power > 0: work done on the wearer)", fontsize=10)  # fmt: skip
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+            per = list(curves.get((v, c), {}).values())
+            if per:
+                lines.append((f"{c} (n = {len(per)})", _colour(c, k), per[0][0], per))
+        columns.append((v, lines))
+    return draw_cycle_mechanics(columns, "what the exo did over the gait cycle, across subjects (mean, SD shaded)", path, sd=True)

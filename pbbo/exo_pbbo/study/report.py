@@ -229,26 +229,28 @@ def _emg_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
     return path
 
 
-def _mechanics_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
-    """Interaction torque and power of the left leg over the gait cycle, a line per worn condition, a column per speed."""
+# One line of draw_cycle_mechanics: (label, colour, gait phase in %, curves), the curves one
+# (phase %, torque tau_hat in Nm, power tau_hat * qd in W) triple per condition run or subject.
+CycleLine = tuple[str, str, np.ndarray, list[tuple[np.ndarray, np.ndarray, np.ndarray]]]
+
+
+def draw_cycle_mechanics(columns: list[tuple[float | None, list[CycleLine]]], title: str, path: Path, sd: bool) -> Path:
+    """Interaction torque (top row) and power (bottom row) over the gait cycle, a column per
+    speed, a line per condition: the mean over its curves, the SD shaded when ``sd`` and
+    there are two or more. Torque > 0 flexes the hip; power > 0 is work done on the wearer."""
     import matplotlib.pyplot as plt
 
-    with_curves = [r for r in wa.results if r.mechanics is not None and r.mechanics.curves is not None]
-    if not with_curves:
-        return None
-    speeds = _speeds(with_curves)
-    names = _names(with_curves)
-    g = grouped(with_curves)
-    fig, axes = plt.subplots(2, len(speeds), figsize=(max(6.0, 4.4 * len(speeds)), 6.4), squeeze=False, sharex=True)
-    for j, v in enumerate(speeds):
-        for k, name in enumerate(names):
-            curves = [r.mechanics.curves for r in g.get((v, name), []) if r.mechanics is not None and r.mechanics.curves is not None]
-            if not curves:
-                continue
-            x = curves[0][0]
+    fig, axes = plt.subplots(2, len(columns), figsize=(max(6.0, 4.4 * len(columns)), 6.4), squeeze=False, sharex=True)
+    for j, (v, lines) in enumerate(columns):
+        for label, colour, x, curves in lines:
             for row, idx, what in ((0, 1, "interaction torque tau_hat (Nm)"), (1, 2, "interaction power tau_hat x qd (W)")):
+                y = np.array([c[idx] for c in curves])
+                mean = np.nanmean(y, axis=0)
                 ax = axes[row][j]
-                ax.plot(x, np.nanmean([c[idx] for c in curves], axis=0), color=_colour(name, k), label=name)
+                ax.plot(x, mean, color=colour, label=label)
+                if sd and len(y) > 1:
+                    spread = np.nanstd(y, axis=0, ddof=1)
+                    ax.fill_between(x, mean - spread, mean + spread, color=colour, alpha=0.2, linewidth=0)
                 ax.axhline(0.0, color="0.6", lw=0.6)
                 if j == 0:
                     ax.set_ylabel(what, fontsize=8)
@@ -256,12 +258,28 @@ def _mechanics_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
         axes[1][j].set_xlabel("gait cycle (%), 0 = heel strike (left leg)")
         axes[0][j].set_xlim(0, 100)
         axes[0][j].legend(fontsize=7)
-    fig.suptitle(f"{wa.wearer}: what the exo did over the gait cycle, steady windows\n"
-                 "(torque > 0 flexes the hip; power > 0: work done on the wearer)", fontsize=10)  # fmt: skip
+    fig.suptitle(f"{title}\n(torque > 0 flexes the hip; power > 0: work done on the wearer)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _mechanics_cycle(wa: WearerAnalysis, path: Path) -> Path | None:
+    """Interaction torque and power of the left leg over the gait cycle, a line per worn condition, a column per speed."""
+    with_curves = [r for r in wa.results if r.mechanics is not None and r.mechanics.curves is not None]
+    if not with_curves:
+        return None
+    g = grouped(with_curves)
+    columns: list[tuple[float | None, list[CycleLine]]] = []
+    for v in _speeds(with_curves):
+        lines: list[CycleLine] = []
+        for k, name in enumerate(_names(with_curves)):
+            curves = [r.mechanics.curves for r in g.get((v, name), []) if r.mechanics is not None and r.mechanics.curves is not None]
+            if curves:
+                lines.append((name, _colour(name, k), curves[0][0], curves))
+        columns.append((v, lines))
+    return draw_cycle_mechanics(columns, f"{wa.wearer}: what the exo did over the gait cycle, steady windows", path, sd=False)
 
 
 def _timeline(wa: WearerAnalysis, path: Path) -> Path | None:
