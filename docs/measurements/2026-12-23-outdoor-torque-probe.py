@@ -4,7 +4,9 @@
 
 Each variant walks the simulated treadmill at SPEED m/s for 25 s (simulated time) and prints
 the run's figures (estimate vs desired, true vs desired, Nm RMS). ``ndob_x`` was 0.1 when these
-ran; ``default`` is the shipped config of the tree it runs in.
+ran; ``default`` is the shipped config of the tree it runs in. A variant not named below is
+read as settings, ``section.field=value`` joined by commas (e.g.
+``control.ndob_x=0.06,simulation.seed=4242``).
 """
 
 import sys
@@ -50,12 +52,23 @@ VARIANTS: dict[str, dict[str, float | str | bool]] = {
 }
 
 
+def _settings(text: str) -> dict[str, float | str | bool]:
+    out: dict[str, float | str | bool] = {}
+    for item in text.split(","):
+        key, _, raw = item.partition("=")
+        try:
+            out[key] = int(raw) if raw.lstrip("-").isdigit() else float(raw)
+        except ValueError:
+            out[key] = {"true": True, "false": False}.get(raw, raw)
+    return out
+
+
 def main() -> None:
     base, table = load_exo_config(), load_profile_table()
     speed = float(sys.argv[1])
     for name in sys.argv[2:] or list(VARIANTS):
         d = to_dict(base)
-        for key, val in VARIANTS[name].items():
+        for key, val in (VARIANTS[name] if name in VARIANTS else _settings(name)).items():
             section, field = key.split(".")
             d[section][field] = val
         f = treadmill_run(build(ExoConfig, d), table, speed, 25.0)
