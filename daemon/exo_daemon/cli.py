@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import signal
 import sys
 import time
@@ -46,7 +47,7 @@ from exo_daemon.stop_signals import StopRequested, StopSignals
 from exo_daemon.systemd_notify import HealthWatchdog, sd_notify
 from exo_protocol import wire
 from exo_protocol.arguments import device_id, integer, number
-from exo_protocol.config_loader import ConfigError, build, config_file, to_dict
+from exo_protocol.config_loader import ConfigError, build, config_file, file_to_write, to_dict
 from exo_protocol.zenoh_session import ZenohUnavailable
 
 if TYPE_CHECKING:
@@ -291,9 +292,11 @@ def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
         print(report_fusion(ff))
         values.update(ff.keys())
     if args.write:
-        exo_yaml, _ = config_paths(args.config)
+        exo_yaml = config_paths(args.config)[0] if args.config is not None else file_to_write("exo.yaml")
         write_gait_keys(exo_yaml, values)
         print(f"wrote gait.{', '.join(values)} into {exo_yaml} (its comments kept); restart the daemon to use them")
+        if args.config is None and not os.environ.get("EXO_CONFIG_DIR"):
+            print("(the daemon under systemd reads /etc/exo-pbbo: there, run this with --config /etc/exo-pbbo)")
     else:
         shown = "\n".join(f"{k}: {v:.4f}" if not isinstance(v, bool) else f"{k}: {str(v).lower()}" for k, v in values.items())
         print(f"# for exo.yaml under 'gait:' (or run again with --write)\n{shown}")

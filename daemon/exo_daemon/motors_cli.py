@@ -58,6 +58,18 @@ def motors_bus(cfg: ExoConfig, legs_still: bool = False) -> Iterator[can.BusABC]
         yield motors.bus
 
 
+def bus_line(cfg: ExoConfig, path: Path) -> str:
+    """Which motors a command is about to talk to, and from which config file: the first line
+    of ``check`` and ``zero``, so a simulated exo is never taken for the real one."""
+    b, c = cfg.motors.backend, cfg.can
+    if b == "simulated":
+        what = "the simulated exo, no hardware (motors.backend: simulated)"
+    else:
+        where = f"{c.host}:{c.port} ({c.channel})" if c.interface == "socketcand" else c.channel
+        what = f"motors.backend: {b}, can.interface: {c.interface} on {where}"
+    return f"motors: {what}; config {path}"
+
+
 @dataclass(frozen=True)
 class Answer:
     reply: MotorReply | None
@@ -249,7 +261,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         path = args.config if args.config is not None else config_file("exo.yaml")
-        cfg = load_exo_config(path / "exo.yaml" if path.is_dir() else path)
+        file = path / "exo.yaml" if path.is_dir() else path
+        cfg = load_exo_config(file)
+        if args.cmd in ("check", "zero"):
+            print(bus_line(cfg, file), flush=True)
         return int(args.func(cfg, args, lambda text: print(text, flush=True)))
     except ConfigError as err:
         print(f"config error: {err}", file=sys.stderr)

@@ -77,6 +77,25 @@ def config_dir() -> Path:
     return folder
 
 
+def file_to_write(name: str) -> Path:
+    """Where a command that changes the config file ``name`` writes it: where
+    :func:`config_file` reads it from, unless that is a shipped file. Those are never written
+    (an upgrade would replace the change, and in a source checkout they are the repository's):
+    the user's own copy is made from it first (``~/.config/exo-pbbo/name``), and from then on
+    every command reads that copy."""
+    path = config_file(name)
+    shipped = shipped_config_files().get(name)
+    if shipped is None or not path.exists() or os.path.realpath(path) != os.path.realpath(shipped):
+        return path
+    own = user_config_dir() / name
+    try:
+        own.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(shipped, own)
+    except OSError as err:
+        raise ConfigError(str(own), f"cannot make the user's own copy of {name}: {err.strerror or err}") from None
+    return own
+
+
 def config_file(name: str) -> Path:
     """Where the config file ``name`` (``exo.yaml``, ``pbbo.yaml``, ...) is read from.
 

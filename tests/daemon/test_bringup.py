@@ -27,8 +27,11 @@ def exo(*args: str, stdin: str | None = None, timeout: float = 60, **env: str) -
 
 
 def test_motors_check_on_the_simulated_exo_prints_each_motor():
-    res = exo("motors", "check")
+    res = exo("motors", "check", EXO_CONFIG_DIR="")
     assert res.returncode == 0, res.stderr
+    # the first line says these are no real motors, and which config said so
+    first = res.stdout.splitlines()[0]
+    assert first.startswith("motors: the simulated exo, no hardware") and first.endswith("exo.yaml"), first
     assert "1 (left)" in res.stdout and "2 (right)" in res.stdout and "all motors answered, no errors" in res.stdout
 
 
@@ -37,7 +40,10 @@ def test_motors_check_over_socketcand_names_a_silent_motor(tmp_path):
     folder = config_folder(tmp_path, port, free_port(), source=ROOT / "config")
     motors = Motors(folder, port, exo_command=Path(EXO))
     try:
-        assert exo("motors", "check", "--config", str(folder)).returncode == 0
+        ok = exo("motors", "check", "--config", str(folder))
+        assert ok.returncode == 0, ok.stdout + ok.stderr
+        assert ok.stdout.startswith(f"motors: motors.backend: can, can.interface: socketcand on 127.0.0.1:{port}"), ok.stdout
+        assert f"config {folder / 'exo.yaml'}" in ok.stdout.splitlines()[0]
         d = yaml.safe_load((folder / "exo.yaml").read_text())
         d["can"]["right_motor_id"] = 5
         (folder / "exo.yaml").write_text(yaml.safe_dump(d))
@@ -185,3 +191,25 @@ def test_calibrate_record_without_a_daemon_fails_fast(tmp_path):
     res = exo("daemon", "calibrate", str(tmp_path / "p.csv"), "--record", "--speed", "1.0", "--connect", f"tcp/127.0.0.1:{free_port()}")
     assert res.returncode != 0 and "Traceback" not in res.stderr
     assert time.monotonic() - t0 < 15
+
+
+@pytest.mark.slow
+def test_calibrate_write_with_no_config_named_writes_the_users_copy_never_the_shipped_file(tmp_path):
+    """Without --config or $EXO_CONFIG_DIR the fit goes into the user's own exo.yaml, made from
+    the shipped one; the installed (here: the repository's) file is never written."""
+    from exo_protocol.config_loader import shipped_config_files
+
+    shipped = shipped_config_files()["exo.yaml"]
+    before = shipped.read_bytes()
+    pairs = tmp_path / "pairs.csv"
+    rows = [(1.38, 0.6), (1.40, 0.6), (1.16, 1.0), (1.15, 1.0), (1.02, 1.4), (1.01, 1.4)]
+    pairs.write_text("cycle_time_s,speed_mps\n" + "".join(f"{t},{v}\n" for t, v in rows))
+    home = tmp_path / "home"
+    res = exo("daemon", "calibrate", str(pairs), "--write", EXO_CONFIG_DIR="", XDG_CONFIG_HOME=str(home))
+    assert res.returncode == 0, res.stdout + res.stderr
+    own = home / "exo-pbbo" / "exo.yaml"
+    assert f"into {own}" in res.stdout and "--config /etc/exo-pbbo" in res.stdout, res.stdout
+    assert shipped.read_bytes() == before
+    assert load_exo_config(own).gait.speed_a != load_exo_config(shipped).gait.speed_a
+    again = exo("daemon", "calibrate", str(pairs), "--write", EXO_CONFIG_DIR="", XDG_CONFIG_HOME=str(home))
+    assert again.returncode == 0 and f"into {own}" in again.stdout and shipped.read_bytes() == before
