@@ -143,6 +143,23 @@ def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
     return RunResult(stats, wall, walked)
 
 
+def run_recording(cfg: ExoConfig, now: float | None = None) -> Path | None:
+    """The file ``network.record_every_run`` records this run into, in ``recordings_folder``:
+    ``<device_id>-<UTC start, YYYYmmddTHHMMSSZ>.mcap`` (a second run in the same second gets
+    ``-2``, ...); None when the setting is off."""
+    net = cfg.network
+    if not net.record_every_run or net.recordings_folder is None:
+        return None
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(time.time() if now is None else now))
+    folder = Path(net.recordings_folder)
+    path = folder / f"{cfg.device_id}-{stamp}.mcap"
+    n = 2
+    while path.exists():
+        path = folder / f"{cfg.device_id}-{stamp}-{n}.mcap"
+        n += 1
+    return path
+
+
 def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
     """The optional on-exo recording: everything the node publishes, to ``plan.record``.
 
@@ -157,7 +174,7 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
     try:
         rec.start()
     except OSError as err:
-        why = f"--record: {err}; the daemon runs without recording"
+        why = f"the on-exo recording: {err}; the daemon runs without recording"
         print(f"warning: {why}", file=sys.stderr, flush=True)
         node.warnings.append(why[: wire.MAX_TEXT])
         return None
@@ -224,7 +241,7 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
         assist=False,
         network=cfg.network.enabled,
         duration_s=None,
-        record=args.record,
+        record=args.record if args.record is not None else run_recording(cfg),
     )
     plan.warnings, plan.tables = warnings, loaded.tables
     if args.record is not None and not cfg.network.enabled:

@@ -344,6 +344,9 @@ class NetworkSettings:
     recordings_folder: str | None = setting(
         None, doc="the on-exo recordings `exo recording fetch` may take (None: the folder of --record's file)"
     )
+    record_every_run: bool = setting(
+        False, doc="`exo daemon run` records each run into recordings_folder as <device_id>-<UTC start>.mcap, as --record would"
+    )
     on_laptop_lost: str = setting("table", choices=("table", "off"), doc="when the laptop vanishes during a trial")
     session_lease_s: float = setting(10.0, ge=1.0, le=300.0, doc="s a session's lease lasts unless its holder renews it")
 
@@ -365,6 +368,10 @@ class NetworkSettings:
         folder = self.recordings_folder
         if folder is not None and (not folder.strip() or "\0" in folder):
             raise ConfigError("recordings_folder", f"expected a folder's path (or null: the folder of --record's file), got {folder!r}")
+        if self.record_every_run and folder is None:
+            raise ConfigError("record_every_run", "needs network.recordings_folder: the folder each run is recorded into")
+        if self.record_every_run and not self.enabled:
+            raise ConfigError("record_every_run", "records what the Zenoh node publishes: it needs network.enabled: true")
 
 
 #: s, the stated bound: torque is zero this soon after any fault (README, "Safety").

@@ -6,6 +6,7 @@ import hashlib
 import json
 import logging
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -156,7 +157,7 @@ def test_names_that_are_paths_or_links_the_file_being_written_and_offsets_past_t
     [
         (["--list", "walk-1.mcap"], "give a recording's NAME"),
         (["../x.mcap"], "not a recording's file name"),
-        (["walk-1.mcap", "--to", "/nonexistent/folder"], "not a folder"),
+        (["walk-1.mcap", "--to", "/etc/passwd"], "not a folder"),
         (["--list", "--device-id", "*"], "--device-id: a device id is"),
         (["--list", "--device-id", ""], "--device-id: a device id is"),
         (["walk-1.mcap", "--device-id", "exo1/"], "--device-id: a device id is"),
@@ -166,6 +167,13 @@ def test_names_that_are_paths_or_links_the_file_being_written_and_offsets_past_t
 def test_bad_arguments_are_refused_before_any_network(argv, why):
     res = subprocess.run([EXO, "recording", "fetch", *argv], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_to_folder_that_cannot_be_made_is_exit_4_before_any_network():
+    res = subprocess.run([EXO, "recording", "fetch", "walk-1.mcap", "--to", "/etc/passwd/study", "--connect", "tcp/127.0.0.1:1"],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert res.returncode == 4 and "--to /etc/passwd/study: cannot make the folder" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
 
 
 @pytest.mark.slow
@@ -335,3 +343,46 @@ def test_a_file_that_grows_while_it_is_hashed_is_hashed_as_it_was_when_its_size_
         with path.open("ab") as grow:
             grow.write(b"b" * 5_000_000)
         assert sha256_of(f, limit=size) == (3_000_000, hashlib.sha256(b"a" * 3_000_000).hexdigest())
+
+
+@pytest.mark.slow
+def test_record_every_run_records_each_daemon_run_into_the_folder_the_laptop_fetches_from(tmp_path):
+    """Under systemd `exo daemon run` takes no --record: ``network.record_every_run`` records
+    each run into ``recordings_folder``, one file a run, which ``exo recording fetch`` lists and
+    brings home once the run has ended; without the folder the setting is refused by name."""
+    import yaml
+
+    from exo_protocol.recording.reader import info
+    from tests.helpers import ExoProc
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    folder, rec = tmp_path / "config", tmp_path / "var-lib-exo-pbbo"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "config", folder)
+    exo_yaml = folder / "exo.yaml"
+    d = yaml.safe_load(exo_yaml.read_text())
+    d["network"] |= {"listen": [endpoint], "lease_ms": 1000, "record_every_run": True}
+    exo_yaml.write_text(yaml.safe_dump(d, sort_keys=False))
+    bad = subprocess.run([EXO, "check-config", "--config", str(folder)], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "record_every_run" in bad.stdout + bad.stderr and "recordings_folder" in bad.stdout + bad.stderr
+    d["network"]["recordings_folder"] = str(rec)
+    exo_yaml.write_text(yaml.safe_dump(d, sort_keys=False))
+    def one_run(before: int) -> None:
+        daemon = ExoProc("daemon", "run", "--config", str(folder))
+        try:
+            wait_for(lambda: any(ln.startswith("exo daemon:") for ln in daemon.lines) or daemon.p.poll() is not None, 60, "the start")
+            wait_for(lambda: rec.is_dir() and len(list(rec.glob("*.mcap"))) > before, 30, "this run's recording")
+        finally:
+            assert daemon.stop() == 0, daemon.text()
+
+    one_run(0)
+    one_run(1)
+    names = sorted(p.name for p in rec.glob("*.mcap"))
+    assert len(names) == 2 and all(re.fullmatch(r"exo1-\d{8}T\d{6}Z(-\d+)?\.mcap", n) for n in names), names
+    assert all(info(rec / n).complete for n in names)
+    with RunningDaemon(endpoint, tmp_path / "profiles.yaml", recordings_folder=str(rec)):  # the exo serving them
+        listed = fetch(endpoint, "--list")
+        assert listed.returncode == 0 and all(n in listed.stdout for n in names), listed.stdout + listed.stderr
+        got = fetch(endpoint, names[0], "--to", str(tmp_path / "home"))
+        assert got.returncode == 0, got.stdout + got.stderr
+    assert sha(tmp_path / "home" / names[0]) == sha(rec / names[0])

@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="exo recording fetch", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("name", nargs="?", help="the recording's file name on the exo (see --list)")
     ap.add_argument("--list", action="store_true", help="list the exo's recordings")
-    ap.add_argument("--to", type=Path, default=Path("."), help="folder to put it in (a study's folder; default: here)")
+    ap.add_argument("--to", type=Path, default=Path("."), help="folder to put it in (a study's folder, made if missing; default: here)")
     ap.add_argument("--device-id", type=device_id, default="exo1")
     ap.add_argument("--connect", action="append", default=None, help=f"the daemon's or a router's endpoint (default {DEFAULT_ENDPOINT})")
     ap.add_argument("--zenoh-config", default=None, help="a zenoh JSON5 file (TLS, user/password)")
@@ -175,8 +175,14 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"{args.name!r} is not a recording's file name (letters, digits, . _ - ending in .mcap; no folders)")
     if not 0 < args.timeout <= 600:
         ap.error(f"--timeout must be a number of seconds in (0, 600], got {args.timeout}")
-    if not args.list and not args.to.is_dir():
+    if not args.list and args.to.exists() and not args.to.is_dir():
         ap.error(f"--to {args.to}: not a folder")
+    if not args.list:
+        try:
+            args.to.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            print(f"error: --to {args.to}: cannot make the folder ({err.strerror or err})", file=sys.stderr)
+            return 4
     try:
         session = open_zenoh("client", [], args.connect or [DEFAULT_ENDPOINT], False, 3000, args.zenoh_config)
     except ZenohUnavailable as err:
