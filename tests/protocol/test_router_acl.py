@@ -11,6 +11,7 @@ import pytest
 import zenoh
 
 from exo_protocol import wire
+from exo_protocol.zenoh_session import make_config
 from tests.helpers import EXO, free_port, needs
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -50,23 +51,22 @@ def router(tmp_path_factory):
     session.close()
 
 
+CLIENT_EXAMPLE = ROOT / "docs" / "examples" / "zenoh-client.json5"
+
+
 def client(d: Path, port: int, user: str, password: str, cert: str | None = None) -> zenoh.Session:
-    """A client with ``cert``'s certificate (default: ``user``'s) and ``user``'s credentials."""
+    """A client with ``cert``'s certificate (default: ``user``'s) and ``user``'s credentials,
+    from the README's example client file with its values filled in, as a user would."""
     cert = cert or user
-    c = zenoh.Config()
-    for key, value in {
-        "mode": "client",
-        "connect/endpoints": [f"tls/localhost:{port}"],
-        "scouting/multicast/enabled": False,
-        "transport/link/tls/root_ca_certificate": str(d / "ca.pem"),
-        "transport/link/tls/enable_mtls": True,
-        "transport/link/tls/connect_certificate": str(d / f"{cert}.pem"),
-        "transport/link/tls/connect_private_key": str(d / f"{cert}-key.pem"),
-        "transport/auth/usrpwd/user": user,
-        "transport/auth/usrpwd/password": password,
-    }.items():
-        c.insert_json5(key, json.dumps(value))
-    return zenoh.open(c)
+    text = CLIENT_EXAMPLE.read_text()
+    for old, new in (("/etc/exo-pbbo/tls/ca.pem", d / "ca.pem"), ("/etc/exo-pbbo/tls/exo1.pem", d / f"{cert}.pem"),
+                     ("/etc/exo-pbbo/tls/exo1-key.pem", d / f"{cert}-key.pem"), ('user: "exo1"', f"user: {json.dumps(user)}"),
+                     ('password: "change-me"', f"password: {json.dumps(password)}")):  # fmt: skip
+        assert str(old) in text, f"{CLIENT_EXAMPLE.name} no longer has {old}"
+        text = text.replace(str(old), str(new))
+    filled = d / f"client-{user}-{cert}-{abs(hash(password))}.json5"
+    filled.write_text(text)
+    return zenoh.open(make_config("client", [], [f"tls/localhost:{port}"], False, 3000, str(filled)))
 
 
 @pytest.mark.slow
