@@ -311,10 +311,10 @@ class TableSet(Message):
 class Table(Message):
     TYPE: ClassVar[str] = "table"
     rows: list[TableRow] = field(max_len=MAX_TABLE_ROWS)
-    wearer: str = field("", max_len=MAX_ID, doc="whose table ('' the default)")
-    wearers: list[str] = field([], max_len=MAX_WEARERS, doc="every wearer with a table on this exo")
+    wearer: str = field("", max_len=MAX_ID, shown=True, doc="whose table ('' the default)")
+    wearers: list[str] = field([], max_len=MAX_WEARERS, shown=True, doc="every wearer with a table on this exo")
     ok: bool = True
-    error: str = field("", max_len=4 * MAX_TEXT)
+    error: str = field("", max_len=4 * MAX_TEXT, shown=True)
     code: Code | None = field(None, doc="why it was refused (with ok false)")
 
     def validate(self) -> None:
@@ -399,7 +399,7 @@ class Reply(Message):
 
     TYPE: ClassVar[str] = "reply"
     ok: bool = field()
-    error: str = field("", max_len=4 * MAX_TEXT)
+    error: str = field("", max_len=4 * MAX_TEXT, shown=True)
     detail: dict[str, Any] = field({}, max_len=32)
     code: Code | None = field(None, doc="why it was refused (with ok false)")
 
@@ -529,7 +529,7 @@ class TrialProgress(Message):
     applied: bool = field()
     strides: int = field(ge=0, le=MAX_COUNT)
     elapsed_s: float = field(ge=0, doc="s since the trial was applied (daemon clock)")
-    why: str = field("", max_len=MAX_TEXT, doc="why it is no longer applied (laptop lost, replaced, fault)")
+    why: str = field("", max_len=MAX_TEXT, shown=True, doc="why it is no longer applied (laptop lost, replaced, fault)")
     ended_by: str = field(
         "", choices=("", "replaced", "mode", "off", "laptop_lost", "fault"),
         doc="what ended it: another trial, another mode applied, assistance turned off, the laptop lost, a fault",
@@ -559,7 +559,7 @@ class VoteAck(Message):
     ok: bool = field()
     stored: bool = False
     duplicate: bool = False
-    error: str = field("", max_len=4 * MAX_TEXT)
+    error: str = field("", max_len=4 * MAX_TEXT, shown=True)
     code: Code | None = field(None, doc="why it was refused (with ok false)")
 
     def validate(self) -> None:
@@ -587,7 +587,7 @@ class SessionControl(Message):
 class SessionState(Message):
     TYPE: ClassVar[str] = "session_state"
     session_id: int = field(ge=0, le=MAX_COUNT)
-    wearer: str = field(max_len=100)
+    wearer: str = field(max_len=100, shown=True)
     speed_mps: float = field(doc="m/s")
     phase: str = field(max_len=MAX_ID, doc="starting / trial_A / trial_B / vote / paused / break / done / stopped (ended before its end)")
     iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index (optimization then validation)")
@@ -599,7 +599,7 @@ class SessionState(Message):
     validation: bool = False  # blind: nothing tells which option is the optimized one
     va: float | None = None
     best: Profile | None = _params()
-    message: str = field("", max_len=MAX_TEXT)
+    message: str = field("", max_len=MAX_TEXT, shown=True)
     stopping: str = field(
         "", max_len=MAX_TEXT, doc="the stopping rule: 'likely done in about N comparisons' while the votes go on, then why they ended"
     )
@@ -644,7 +644,7 @@ class SessionEvent(Message):
     TYPE: ClassVar[str] = "session_event"
     kind: str = field(choices=("applied", "vote", "done"))
     session_id: int = field(ge=0, le=MAX_COUNT)
-    wearer: str = field(max_len=100)
+    wearer: str = field(max_len=100, shown=True)
     speed_mps: float = field(doc="m/s, the session's speed")
     iteration: int = field(ge=0, le=MAX_COUNT, doc="0-based comparison index")
     validation: bool = False
@@ -664,12 +664,12 @@ class ConditionMark(Message):
     """The start or end of a timed condition of a study protocol (the clinic's ``exo protocol run``)."""
 
     TYPE: ClassVar[str] = "condition_mark"
-    condition: str = field(max_len=MAX_ID, doc='e.g. "No Exo", "Assist Off", "Assist On"')
+    condition: str = field(max_len=MAX_ID, shown=True, doc='e.g. "No Exo", "Assist Off", "Assist On"')
     edge: str = field(choices=("start", "end"))
     t_wall: float = field(doc="s since the Unix epoch, when the condition started or ended")
-    wearer: str = field("", max_len=100)
+    wearer: str = field("", max_len=100, shown=True)
     speed_mps: float | None = field(None, ge=0, le=5, doc="m/s, the treadmill speed (None: overground)")
-    label: str = field("", max_len=MAX_TEXT, doc='free text, e.g. "trial 2 of 3"')
+    label: str = field("", max_len=MAX_TEXT, shown=True, doc='free text, e.g. "trial 2 of 3"')
     planned_s: float | None = field(None, gt=0, le=86400, doc="s, the planned duration (start marks)")
 
     def validate(self) -> None:
@@ -682,16 +682,16 @@ class ProtocolState(Message):
     """Where a study protocol of timed conditions is (``exo protocol run``), for the panel."""
 
     TYPE: ClassVar[str] = "protocol_state"
-    wearer: str = field(max_len=MAX_ID)
+    wearer: str = field(max_len=MAX_ID, shown=True)
     index: int = field(ge=0, le=MAX_COUNT, doc="0-based condition now")
     total: int = field(ge=0, le=MAX_COUNT)
-    condition: str = field(max_len=MAX_ID)
+    condition: str = field(max_len=MAX_ID, shown=True)
     mode: str = field(choices=("none", "transparent", "table", "off"))
     duration_s: float = field(ge=0)
     remaining_s: float = field(ge=0)
     phase: str = field(choices=("waiting", "running", "done", "stopped"))
     speed_mps: float | None = field(None, ge=0, le=5)
-    message: str = field("", max_len=MAX_TEXT)
+    message: str = field("", max_len=MAX_TEXT, shown=True)
 
 
 @dataclass(frozen=True)
@@ -704,7 +704,7 @@ class HeartRate(Message):
     contact: bool | None = field(None, doc="skin contact; None when the strap does not report it")
     energy_kj: int | None = field(None, ge=0, le=65535, doc="kJ expended since the strap's reset, when sent")
     rr_s: list[float] = field([], max_len=32, ge=0, le=64, doc="s, RR intervals in this notification")
-    sensor: str = field("", max_len=MAX_ID, doc="the strap's address or name")
+    sensor: str = field("", max_len=MAX_ID, shown=True, doc="the strap's address or name")
     raw: str = field("", max_len=512, doc="the characteristic's bytes as sent, in hex (to re-check the decoding)")
 
 

@@ -108,3 +108,31 @@ def test_every_reader_of_a_hostile_status_on_zenoh_reads_clean_text(endpoint):
                 assert "?[2J?[31mclear and red" in res.stdout and "line?overwritten" in res.stdout
     finally:
         forger.close()
+
+
+def _hostile_answer(endpoint: str, keys: list[str], body: dict) -> tuple:
+    """A peer answering ``keys`` with ``body`` (JSON) and present as exo1, as a forger in peer mode can."""
+    z = open_zenoh("peer", [endpoint], [], False, 3000)
+    raw = json.dumps({"v": wire.PROTOCOL_VERSION} | body).encode()
+    qs = [z.declare_queryable(k, lambda q, raw=raw: q.reply(q.key_expr, raw)) for k in keys]
+    return z, [*qs, z.liveliness().declare_token(wire.keys("exo1").alive)]  # as if the exo were there
+
+
+@pytest.mark.parametrize(
+    ("argv", "keys"),
+    [
+        (["assist", "on"], ["exo/exo1/cmd/**"]),
+        (["session", "resume"], ["exo/exo1/session/control"]),
+    ],
+)
+def test_a_hostile_answer_to_a_command_reaches_the_terminal_as_clean_text(endpoint, argv, keys):
+    """Any peer may answer a query in peer mode: its refusal's text is shown text at the wire
+    type, so the clinician's terminal gets no escape sequence from it."""
+    z, qs = _hostile_answer(endpoint, keys, {"type": "reply", "ok": False, "code": "in_fault", "error": HOSTILE[0] + " " + HOSTILE[4]})
+    try:
+        res = subprocess.run([EXO, *argv, "--connect", endpoint], capture_output=True, text=True, timeout=90)
+    finally:
+        close_session(z, qs)
+    out = res.stdout + res.stderr
+    assert res.returncode != 0 and "?[2J?[31mclear and red" in out, out
+    assert "\x1b" not in out and "\u202e" not in out and "Traceback" not in out, out
