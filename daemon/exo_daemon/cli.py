@@ -78,6 +78,7 @@ class RunPlan:
     warnings: list[str] = field(default_factory=list)  # problems found at start, published in the status
     tables: ProfileTables | None = None  # every wearer's table (``table`` is the one that assists)
     record: Path | None = None  # an MCAP file the node's streams are recorded to, on this machine
+    record_each_run: bool = False  # record names network.record_every_run's file: made exclusively, another name if taken
     queryables: dict[str, Callable[[bytes | None], bytes]] = field(default_factory=dict)  # more commands, by key under exo/<device>/
 
 
@@ -145,19 +146,34 @@ def serve(plan: RunPlan, stop: StopSignals, motors: MotorBackend) -> RunResult:
 
 def run_recording(cfg: ExoConfig, now: float | None = None) -> Path | None:
     """The file ``network.record_every_run`` records this run into, in ``recordings_folder``:
-    ``<device_id>-<UTC start, YYYYmmddTHHMMSSZ>.mcap`` (a second run in the same second gets
-    ``-2``, ...); None when the setting is off."""
+    ``<device_id>-<UTC start, YYYYmmddTHHMMSSZ>.mcap``; None when the setting is off. The file
+    is made exclusively when the recording starts: a name already taken (another run in the
+    same second, or a link) gets ``-2``, ``-3``, ... (:func:`_start_recorder`)."""
     net = cfg.network
     if not net.record_every_run or net.recordings_folder is None:
         return None
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(time.time() if now is None else now))
-    folder = Path(net.recordings_folder)
-    path = folder / f"{cfg.device_id}-{stamp}.mcap"
-    n = 2
-    while path.exists():
-        path = folder / f"{cfg.device_id}-{stamp}-{n}.mcap"
-        n += 1
-    return path
+    return Path(net.recordings_folder) / f"{cfg.device_id}-{stamp}.mcap"
+
+
+#: names tried for one run's recording before giving up (``-2`` ... ``-99``)
+NAMES_TRIED = 99
+
+
+def start_recording(path: Path, meta: dict[str, str], each_run: bool) -> Recorder:
+    """The on-exo recorder, started on ``path``; with ``each_run`` (``network.record_every_run``)
+    the file is made exclusively, and a name already taken (another run's file, a link, which
+    is never followed) gives way to ``-2``, ``-3``, ... ``OSError`` if it cannot start."""
+    from exo_protocol.recording.recorder import Recorder
+
+    for n in range(1, NAMES_TRIED + 1 if each_run else 2):
+        name = path if n == 1 else path.with_name(f"{path.stem}-{n}{path.suffix}")
+        rec = Recorder(name, compression="lz4", metadata=meta, exclusive=each_run)
+        try:
+            return rec.start()
+        except FileExistsError:  # exclusive: taken, the next name
+            continue
+    raise OSError(f"{path.parent}: {path.name} and the next {NAMES_TRIED - 1} names are taken")
 
 
 def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
@@ -168,13 +184,12 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
     it; one that fails later stops by itself and says so in the status events."""
     if plan.record is None or node is None:
         return None
-    from exo_protocol.recording.recorder import Recorder
 
-    rec = Recorder(plan.record, compression="lz4", metadata={"device_id": plan.cfg.device_id, "recorded_on": "exo"})
     try:
-        rec.start()
+        rec = start_recording(plan.record, {"device_id": plan.cfg.device_id, "recorded_on": "exo"}, plan.record_each_run)
     except OSError as err:
-        why = f"the on-exo recording: {err}; the daemon runs without recording"
+        key = " (network.recordings_folder)" if plan.record_each_run else ""
+        why = f"the on-exo recording{key}: {err}; the daemon runs without recording"
         print(f"warning: {why}", file=sys.stderr, flush=True)
         node.warnings.append(why[: wire.MAX_TEXT])
         return None
@@ -242,6 +257,7 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
         network=cfg.network.enabled,
         duration_s=None,
         record=args.record if args.record is not None else run_recording(cfg),
+        record_each_run=args.record is None and run_recording(cfg) is not None,
     )
     plan.warnings, plan.tables = warnings, loaded.tables
     if args.record is not None and not cfg.network.enabled:

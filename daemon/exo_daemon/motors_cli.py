@@ -45,6 +45,7 @@ from exo_daemon.motors.can_ak80 import (
 from exo_daemon.settings import CanSettings, ExoConfig, load_exo_config
 from exo_protocol.arguments import number, port
 from exo_protocol.config_loader import ConfigError, config_file
+from exo_protocol.schema import shown_text
 from exo_protocol.torque_convention import joint_sign
 
 ZERO_TOLERANCE_RAD = 0.02  # a zeroed encoder reads within this of 0 with the legs still straight
@@ -67,7 +68,7 @@ def bus_line(cfg: ExoConfig, path: Path) -> str:
     else:
         where = f"{c.host}:{c.port} ({c.channel})" if c.interface == "socketcand" else c.channel
         what = f"motors.backend: {b}, can.interface: {c.interface} on {where}"
-    return f"motors: {what}; config {path}"
+    return f"motors: {what}; config {shown_text(str(path))}"
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -80,6 +81,10 @@ class CanSettings:
     kd_max: float = setting(5.0, gt=0)
 
     def validate(self) -> None:
+        for key in ("channel", "host"):
+            v = getattr(self, key)
+            if not v or not all(33 <= ord(c) <= 126 for c in v) or "<" in v or ">" in v:  # socketcand frames its words in < >
+                raise ConfigError(key, f"expected a name of printable ASCII without spaces or < >, got {v!r}")
         if self.left_motor_id == self.right_motor_id:
             raise ConfigError("right_motor_id", "must differ from left_motor_id")
         if self.master_id in (self.left_motor_id, self.right_motor_id):
@@ -366,8 +371,10 @@ class NetworkSettings:
                 f"got {self.remote_rate_hz:g} / {self.remote_batch_hz:g}",
             )
         folder = self.recordings_folder
-        if folder is not None and (not folder.strip() or "\0" in folder):
+        if folder is not None and (not folder.strip() or not folder.isprintable()):
             raise ConfigError("recordings_folder", f"expected a folder's path (or null: the folder of --record's file), got {folder!r}")
+        if folder is not None and not os.path.isabs(folder):  # the daemon under systemd runs in /
+            raise ConfigError("recordings_folder", f"expected an absolute path (from /), got {folder!r}")
         if self.record_every_run and folder is None:
             raise ConfigError("record_every_run", "needs network.recordings_folder: the folder each run is recorded into")
         if self.record_every_run and not self.enabled:

@@ -4,8 +4,9 @@
 2. For each protocol speed (0.6, 1.0, 1.4 m/s): the daemon starts on the simulated
    treadmill at that speed (its own process, CAN frames to the emulated AK80-9s, Zenoh);
    a preference session runs with a simulated wearer (at most 20 votes, ending once
-   the recommendation is settled (``protocol.stopping``), then 5 blind validation pairs); the recommendation is written into the daemon's profile table (a file in the
-   run folder, persisted atomically) and the daemon stops.
+   the recommendation is settled (``protocol.stopping``), then 5 blind validation pairs);
+   the recommendation is written into the daemon's profile table (a file in the run
+   folder, persisted atomically) and the daemon stops.
 3. The daemon walks the outdoor route (slow / normal / fast, 800 m) with speed-adaptive
    assistance from that table, no laptop involved.
 4. A summary (VA per speed, tracking RMSE, speed RMSE, deadline misses) is printed and

@@ -71,26 +71,38 @@ def config_dir() -> Path:
         try:
             folder.mkdir(parents=True, exist_ok=True)
             for name in missing:
-                shutil.copyfile(shipped[name], folder / name)
+                copy_whole(shipped[name], folder / name)
         except OSError as err:
             raise ConfigError(str(folder), f"cannot create the user's config folder: {err.strerror or err}") from None
     return folder
 
 
+def copy_whole(src: Path, dst: Path) -> None:
+    """``src`` copied to ``dst`` beside it first and renamed, so ``dst`` is never half a file
+    (a full disk leaves no empty copy to hide the shipped file behind); ``OSError`` then."""
+    tmp = dst.with_name(f".{dst.name}.copy")
+    try:
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def file_to_write(name: str) -> Path:
     """Where a command that changes the config file ``name`` writes it: where
-    :func:`config_file` reads it from, unless that is a shipped file. Those are never written
-    (an upgrade would replace the change, and in a source checkout they are the repository's):
-    the user's own copy is made from it first (``~/.config/exo-pbbo/name``), and from then on
-    every command reads that copy."""
+    :func:`config_file` reads it from (``$EXO_CONFIG_DIR`` as it is, when set), unless that is
+    a shipped file. Those are never written (an upgrade would replace the change, and in a
+    source checkout they are the repository's): the user's own copy is made from it first
+    (``~/.config/exo-pbbo/name``), and from then on every command reads that copy."""
     path = config_file(name)
     shipped = shipped_config_files().get(name)
-    if shipped is None or not path.exists() or os.path.realpath(path) != os.path.realpath(shipped):
+    if os.environ.get("EXO_CONFIG_DIR") or shipped is None or not path.exists() or os.path.realpath(path) != os.path.realpath(shipped):
         return path
     own = user_config_dir() / name
     try:
         own.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(shipped, own)
+        copy_whole(shipped, own)
     except OSError as err:
         raise ConfigError(str(own), f"cannot make the user's own copy of {name}: {err.strerror or err}") from None
     return own

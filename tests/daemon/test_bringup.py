@@ -120,6 +120,8 @@ def test_calibrate_refuses_what_cannot_make_a_fit(tmp_path):
         "nan": ("1.3,0.6\nnan,1.0\n0.95,1.4\n", ":2: a cycle time and a speed must be finite"),
         "two speeds": ("1.3,0.6\n1.1,1.0\n1.3,0.6\n", "got 2 (0.6, 1 m/s)"),
         "garbage": ("1.3,0.6\nfast,slow\n", ":2: expected 'cycle_time_s,speed_mps'"),
+        "columns swapped": ("speed_mps,cycle_time_s\n0.6,1.3\n1.0,1.1\n1.4,0.95\n", ":1: the header must begin 'cycle_time_s,speed_mps'"),
+        "not a walk": ("1.3,0.6\n1.1,1.0\n0.001,400\n", ":3: not a walk"),
     }
     for name, (text, why) in cases.items():
         p = tmp_path / f"{name}.csv"
@@ -213,3 +215,39 @@ def test_calibrate_write_with_no_config_named_writes_the_users_copy_never_the_sh
     assert load_exo_config(own).gait.speed_a != load_exo_config(shipped).gait.speed_a
     again = exo("daemon", "calibrate", str(pairs), "--write", EXO_CONFIG_DIR="", XDG_CONFIG_HOME=str(home))
     assert again.returncode == 0 and f"into {own}" in again.stdout and shipped.read_bytes() == before
+
+
+@pytest.mark.parametrize("channel", ["vcan0\x1b[2J\nFAKE LINE\r", "", "can 0", "vcan0 > < rawmode"])
+def test_a_can_channel_that_is_no_interface_name_is_refused_by_name(tmp_path, channel):
+    """A channel goes into socketcand's < > words and onto the bring-up's terminal line."""
+    folder = tmp_path / "config"
+    shutil.copytree(ROOT / "config", folder)
+    d = yaml.safe_load((folder / "exo.yaml").read_text())
+    d["can"]["channel"] = channel
+    (folder / "exo.yaml").write_text(yaml.safe_dump(d))
+    for args in (["check-config"], ["motors", "check"]):
+        res = exo(*args, "--config", str(folder))
+        out = res.stdout + res.stderr
+        assert res.returncode == 2 and "can.channel: expected a name of printable ASCII" in out, out
+        assert "\x1b" not in out and "Traceback" not in out
+
+
+@pytest.mark.slow
+def test_calibrate_write_goes_where_commands_read_and_a_full_disk_leaves_no_empty_copy(tmp_path):
+    from tests.helpers import SmallDisk
+
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("cycle_time_s,speed_mps\n1.38,0.6\n1.40,0.6\n1.16,1.0\n1.15,1.0\n1.02,1.4\n1.01,1.4\n")
+    folder = tmp_path / "etc-exo-pbbo"
+    shutil.copytree(ROOT / "config", folder)
+    res = exo("daemon", "calibrate", str(pairs), "--write", EXO_CONFIG_DIR=str(folder), XDG_CONFIG_HOME=str(tmp_path / "xdg"))
+    assert res.returncode == 0 and f"into {folder / 'exo.yaml'}" in res.stdout, res.stdout + res.stderr
+    assert load_exo_config(folder / "exo.yaml").gait.speed_a != load_exo_config(ROOT / "config" / "exo.yaml").gait.speed_a
+    with SmallDisk(tmp_path / "disk", 64 * 1024) as disk:
+        disk.fill_up()
+        env = os.environ | {"EXO_CONFIG_DIR": "", "XDG_CONFIG_HOME": str(disk.dir)}
+        full = subprocess.run([EXO, "daemon", "calibrate", str(pairs), "--write"], capture_output=True, text=True, timeout=60, env=env,
+                              preexec_fn=disk.preexec)  # fmt: skip
+        left = sorted(p.name for p in (disk.dir / "exo-pbbo").iterdir()) if (disk.dir / "exo-pbbo").is_dir() else []
+    assert full.returncode == 2 and "Traceback" not in full.stderr and "cannot make the user's own copy" in full.stderr, full.stderr
+    assert left == [], left  # no empty exo.yaml to hide the shipped one behind

@@ -169,11 +169,15 @@ def test_bad_arguments_are_refused_before_any_network(argv, why):
     assert res.returncode == 2 and why in res.stderr and "Traceback" not in res.stderr
 
 
-def test_a_to_folder_that_cannot_be_made_is_exit_4_before_any_network():
-    res = subprocess.run([EXO, "recording", "fetch", "walk-1.mcap", "--to", "/etc/passwd/study", "--connect", "tcp/127.0.0.1:1"],
-                         capture_output=True, text=True, timeout=60)  # fmt: skip
-    assert res.returncode == 4 and "--to /etc/passwd/study: cannot make the folder" in res.stderr, res.stderr
+def test_a_to_folder_is_made_only_for_a_file_the_exo_has_and_one_that_cannot_be_is_exit_4(exo, tmp_path):
+    _, endpoint = exo
+    refused = fetch(endpoint, "nosuch.mcap", "--to", str(tmp_path / "h1" / "h2"))
+    assert refused.returncode == 3 and not (tmp_path / "h1").exists(), refused.stderr
+    res = fetch(endpoint, "walk-1.mcap", "--to", "/etc/passwd/study")
+    assert res.returncode == 4 and "/etc/passwd/study: cannot make the folder" in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+    long = fetch(endpoint, "walk-1.mcap", "--to", "a" * 300)  # a name longer than the file system takes
+    assert long.returncode == 2 and "Traceback" not in long.stderr, long.stderr
 
 
 @pytest.mark.slow
@@ -386,3 +390,56 @@ def test_record_every_run_records_each_daemon_run_into_the_folder_the_laptop_fet
         got = fetch(endpoint, names[0], "--to", str(tmp_path / "home"))
         assert got.returncode == 0, got.stdout + got.stderr
     assert sha(tmp_path / "home" / names[0]) == sha(rec / names[0])
+
+
+def test_each_run_gets_a_file_of_its_own_never_through_a_link_and_none_left_empty(tmp_path):
+    """Two runs in the same second, and a link planted under a run's name: each run's file is
+    made exclusively, so neither writes the other's nor through the link."""
+    from exo_daemon.cli import start_recording
+    from exo_protocol.recording.reader import info
+
+    folder = tmp_path / "recs"
+    base = folder / "exo1-20261224T030000Z.mcap"
+    one = start_recording(base, {"device_id": "exo1"}, each_run=True)
+    two = start_recording(base, {"device_id": "exo1"}, each_run=True)
+    outside = tmp_path / "victim.mcap"
+    (folder / "exo1-20261224T030000Z-3.mcap").symlink_to(outside)
+    three = start_recording(base, {"device_id": "exo1"}, each_run=True)
+    for r in (one, two, three):
+        r.close()
+    assert [r.path.name for r in (one, two, three)] == [base.name, base.stem + "-2.mcap", base.stem + "-4.mcap"]
+    assert all(info(r.path).complete for r in (one, two, three)) and not outside.exists()
+
+
+@pytest.mark.slow
+def test_a_run_that_cannot_start_its_recording_leaves_no_empty_file(tmp_path):
+    from exo_daemon.cli import start_recording
+
+    with SmallDisk(tmp_path / "disk", 64 * 1024) as disk:
+        if disk.kind != "tmpfs":
+            pytest.skip("needs a tmpfs (root) to fill this process's own disk")
+        disk.fill_up()
+        with pytest.raises(OSError, match="cannot be written"):
+            start_recording(disk.dir / "exo1-20261224T030000Z.mcap", {}, each_run=True)
+        assert sorted(p.name for p in disk.dir.iterdir()) == ["filler"]
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "why"),
+    [
+        ("recordings_folder", "recs/walks", "network.recordings_folder: expected an absolute path"),
+        ("recordings_folder", "~/recs", "network.recordings_folder: expected an absolute path"),
+        ("recordings_folder", "/var/lib/exo\x1b[31m", "network.recordings_folder: expected a folder's path"),
+    ],
+)
+def test_a_recordings_folder_the_daemon_could_not_use_as_meant_is_refused_by_name(tmp_path, key, value, why):
+    import yaml
+
+    folder = tmp_path / "config"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "config", folder)
+    d = yaml.safe_load((folder / "exo.yaml").read_text())
+    d["network"][key] = value
+    (folder / "exo.yaml").write_text(yaml.safe_dump(d))
+    res = subprocess.run([EXO, "check-config", "--config", str(folder)], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and why in res.stdout + res.stderr, res.stdout + res.stderr
+    assert "\x1b" not in res.stdout + res.stderr

@@ -45,6 +45,10 @@ class SpeedFit:
         return self.a * math.exp(self.k * cycle_time_s) + self.b
 
 
+PAIR_CYCLE_S = (0.4, 4.0)  # s: what a walking gait cycle can last, and the belt's walking speeds
+PAIR_SPEED_MPS = (0.1, 3.0)  # m/s
+
+
 def read_pairs(text: str, where: str = "pairs") -> list[tuple[float, float]]:
     """``cycle_time_s,speed_mps`` rows (a header line and ``#`` comments allowed)."""
     rows = []
@@ -53,13 +57,18 @@ def read_pairs(text: str, where: str = "pairs") -> list[tuple[float, float]]:
         if not line or line.startswith("#"):
             continue
         cells = [c.strip() for c in line.split(",")]
-        if i == 1 and not _number(cells[0]):
-            continue  # a header
+        if i == 1 and not _number(cells[0]):  # a header: it must name the two columns in this order
+            if [c.lower() for c in cells[:2]] != ["cycle_time_s", "speed_mps"]:
+                raise CalibrationRefused(f"{where}:1: the header must begin 'cycle_time_s,speed_mps', got {line[:60]!r}")
+            continue
         if len(cells) < 2 or not (_number(cells[0]) and _number(cells[1])):
             raise CalibrationRefused(f"{where}:{i}: expected 'cycle_time_s,speed_mps', got {line[:60]!r}")
         t, v = float(cells[0]), float(cells[1])
         if not (math.isfinite(t) and math.isfinite(v)) or t <= 0 or v <= 0:
             raise CalibrationRefused(f"{where}:{i}: a cycle time and a speed must be finite and > 0, got {line[:60]!r}")
+        if not (PAIR_CYCLE_S[0] <= t <= PAIR_CYCLE_S[1] and PAIR_SPEED_MPS[0] <= v <= PAIR_SPEED_MPS[1]):
+            raise CalibrationRefused(f"{where}:{i}: not a walk: a gait cycle is {PAIR_CYCLE_S[0]:g}-{PAIR_CYCLE_S[1]:g} s and a walking "
+                                     f"speed {PAIR_SPEED_MPS[0]:g}-{PAIR_SPEED_MPS[1]:g} m/s, got {line[:60]!r}")  # fmt: skip
         rows.append((t, v))
     return rows
 
@@ -165,14 +174,21 @@ def write_speed_model(path: Path, a: float, b: float, k: float) -> None:
 def write_gait_keys(path: Path, values: dict[str, float | bool]) -> None:
     """Set the ``gait:`` keys ``values`` in ``path`` (an exo.yaml) in place; ``ConfigError``
     (nothing written) if the result would not load."""
-    from exo_daemon.settings import ExoConfig
-    from exo_protocol.config_loader import build, parse_yaml, read_config_text
+    from exo_daemon.settings import load_exo_config
+    from exo_protocol.config_loader import ConfigError, read_config_text
 
     text = set_gait_keys(read_config_text(path), values)
-    build(ExoConfig, parse_yaml(text, str(path)) or {})  # raises ConfigError, naming the key
     tmp = path.with_name(f".{path.name}.new")
-    tmp.write_text(text)
-    tmp.replace(path)
+    try:
+        tmp.write_text(text)
+        load_exo_config(tmp)  # as every reader loads it: ConfigError naming the key, nothing written
+        tmp.replace(path)
+    except ConfigError as err:
+        raise ConfigError(str(path), str(err).split(": ", 1)[-1].replace(tmp.name, path.name)) from None
+    except OSError as err:
+        raise ConfigError(str(path), f"cannot be written: {err.strerror or err}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 __all__ = ["CalibrationRefused", "ConfigError", "SpeedFit", "fit", "read_pairs", "report", "set_speed_model", "write_speed_model"]

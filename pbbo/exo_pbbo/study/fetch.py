@@ -28,6 +28,7 @@ from exo_protocol import wire
 from exo_protocol.arguments import device_id
 from exo_protocol.digest import sha256_of
 from exo_protocol.progress_bar import ProgressBar
+from exo_protocol.schema import shown_text
 from exo_protocol.zenoh_session import NoAnswer, ZenohUnavailable, ask, close_session, open_zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -116,6 +117,10 @@ def fetch(exo: Exo, name: str, folder: Path, progress: bool = True) -> tuple[Pat
     size, digest = info.get("size"), info.get("sha256")
     if type(size) is not int or size < 0 or not isinstance(digest, str) or not SHA256_HEX.fullmatch(digest):
         raise FetchError(f"the exo's info on {name} is not a size and a SHA-256: {str(info)[:200]}")
+    try:  # made once the exo has the file, not for a name it refuses
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise CannotWrite(f"{folder}: cannot make the folder ({err.strerror or err})") from None
     final, part = folder / name, folder / f"{name}.part"
     if final.exists():
         if final.stat().st_size == size and _sha256(final) == digest:
@@ -175,14 +180,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"{args.name!r} is not a recording's file name (letters, digits, . _ - ending in .mcap; no folders)")
     if not 0 < args.timeout <= 600:
         ap.error(f"--timeout must be a number of seconds in (0, 600], got {args.timeout}")
-    if not args.list and args.to.exists() and not args.to.is_dir():
-        ap.error(f"--to {args.to}: not a folder")
     if not args.list:
         try:
-            args.to.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            print(f"error: --to {args.to}: cannot make the folder ({err.strerror or err})", file=sys.stderr)
-            return 4
+            if args.to.exists() and not args.to.is_dir():
+                ap.error(f"--to {shown_text(str(args.to))}: not a folder")
+        except OSError as err:  # a name too long for the file system
+            ap.error(f"--to {shown_text(str(args.to))[:200]}: {err.strerror or err}")
     try:
         session = open_zenoh("client", [], args.connect or [DEFAULT_ENDPOINT], False, 3000, args.zenoh_config)
     except ZenohUnavailable as err:

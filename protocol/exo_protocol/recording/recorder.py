@@ -84,10 +84,14 @@ class Recorder:
         wall_clock: Callable[[], float] = time.time,
         clock_guard_s: float = 600.0,
         health: bool = True,
+        exclusive: bool = False,
     ) -> None:
+        """``exclusive``: the file must not exist yet, not even as a link (``FileExistsError``
+        from :meth:`start` then, nothing touched), and a start that fails removes it."""
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {', '.join(_COMPRESSION)}, got {compression!r}")
         self.path = Path(path)
+        self.exclusive = exclusive
         self.flush_s = flush_s
         self.fsync = fsync
         self.compression = compression
@@ -122,11 +126,17 @@ class Recorder:
         """Create the file, write the header, the channels and the start metadata."""
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+            self._file = open(self.path, "xb" if self.exclusive else "wb")  # noqa: SIM115 - closed in close()
             self._begin()
+        except FileExistsError:
+            if self.exclusive and self._file is None and self.path.parent.is_dir():
+                raise  # the name is another's file (or a link), left as it is: the caller picks another
+            raise RecordingWriteError(17, f"{self.path}: the recording cannot be written: {self.path.parent} is not a folder") from None
         except OSError as err:
             if self._file is not None:
                 self._close_file()
+                if self.exclusive:  # made by this start: no empty file is left behind
+                    self.path.unlink(missing_ok=True)
             raise RecordingWriteError(err.errno, f"{self.path}: the recording cannot be written: {err.strerror or err}") from None
         if self.threaded:
             self._thread = threading.Thread(target=self._run, name="exo-recorder", daemon=True)
