@@ -371,6 +371,7 @@ def test_record_every_run_records_each_daemon_run_into_the_folder_the_laptop_fet
     assert bad.returncode == 2 and "record_every_run" in bad.stdout + bad.stderr and "recordings_folder" in bad.stdout + bad.stderr
     d["network"]["recordings_folder"] = str(rec)
     exo_yaml.write_text(yaml.safe_dump(d, sort_keys=False))
+
     def one_run(before: int) -> None:
         daemon = ExoProc("daemon", "run", "--config", str(folder))
         try:

@@ -186,10 +186,8 @@ def test_the_deployed_daemon_restarts_from_its_own_files_after_any_sequence_of_m
                     sub = z.declare_subscriber(keys.status, on_status)
                     for _ in range(300):
                         key, payload = _random_message(rng)
-                        for r in z.get(getattr(keys, key), payload=payload, timeout=5):
-                            assert r.ok is not None
-                            reply = wire.decode(r.ok.payload.to_bytes())
-                            assert isinstance(reply, (wire.Reply, wire.Table)), reply
+                        reply = _ask(z, getattr(keys, key), payload)  # an answer must come
+                        assert isinstance(reply, (wire.Reply, wire.Table)), reply
                     time.sleep(0.5)
                     assert status, "no status"
                     assert not status[-1].warnings, status[-1].warnings  # every start loaded its own profiles.yaml

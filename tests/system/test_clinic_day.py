@@ -163,8 +163,7 @@ def test_pause_and_resume_walk_the_option_again_and_a_rest_before_b_walks_the_co
 
     def pause_and_resume() -> int:
         for op in ("pause", "resume"):
-            for r in z.get(control, payload=wire.encode(wire.SessionControl(op=op, option="off" if op == "pause" else "")), timeout=5):
-                assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+            ask_ok(z, control, wire.SessionControl(op=op, option="off" if op == "pause" else ""))
             if op == "pause":
                 wait_for(lambda: states[-1].phase == "paused", 20, "paused")
                 n = len(states)
@@ -195,8 +194,7 @@ def test_pause_and_resume_walk_the_option_again_and_a_rest_before_b_walks_the_co
         assert all(x.state == "off" for x in statuses[m:]), [(x.state, x.mode) for x in statuses[m:]]
         st.undeclare()
         n = len(states)
-        for r in z.get(control, payload=wire.encode(wire.SessionControl(op="resume")), timeout=5):
-            assert wire.decode_as(r.ok.payload.to_bytes(), wire.Reply).ok
+        ask_ok(z, control, wire.SessionControl(op="resume"))
         wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "walked again once resumed")
         # SIGTERM: the session says on the wire that it ended, so a panel lets go of its banners.
         assert run.stop() == 143
@@ -631,8 +629,11 @@ def test_the_simulated_days_treadmill_changes_speed_while_the_daemon_runs(clinic
             r = exo("daemon", "treadmill", bad, "--connect", endpoint)
             assert r.returncode == 2 and "argument speed: expected a finite number" in r.stderr and "Traceback" not in r.stderr, r.stderr
         raw = {"v": wire.PROTOCOL_VERSION, "type": "treadmill_set", "speed_mps": 99}  # past the command line: the daemon refuses it too
-        for r in z.get(wire.keys("exo1").treadmill, payload=json.dumps(raw).encode(), timeout=5):
-            reply = wire.decode_as(r.ok.payload.to_bytes(), wire.Reply)
-            assert not reply.ok and "speed_mps" in reply.error, reply
+        replies = [
+            wire.decode_as(r.ok.payload.to_bytes(), wire.Reply)
+            for r in z.get(wire.keys("exo1").treadmill, payload=json.dumps(raw).encode(), timeout=5)
+            if r.ok is not None
+        ]
+        assert replies and all(not r.ok and "speed_mps" in r.error for r in replies), replies
         sub.undeclare()
     assert any("treadmill: 1 -> 1.4 m/s" in ln for ln in daemon.lines)
