@@ -107,20 +107,20 @@ gait:
   # fused (exo_daemon.gait.speed_fusion): v = w0 + wT (A exp(K T) + B) + wR range + wP peak flexion velocity,
   # per cycle ending at each crossing of the reference (4 per stride), through a Kalman filter on speed and rate.
   # The weights and the slope's figures: `exo daemon calibrate` on a treadmill recording (--grade for slopes).
-  fusion_bias_mps: -0.0195    # w0, m/s
-  fusion_cadence: 0.5627      # wT
-  fusion_range_mps_rad: 0.0805  # wR, m/s per rad of hip range
-  fusion_swing_m_rad: 0.2314  # wP, m/s per rad/s of peak flexion velocity
-  range_at_rest_rad: 0.4337   # r0 in the wearer's hip range = r0 + r1 v
-  range_per_mps_rad: 0.3079   # r1, rad per m/s (0 = no consistency test)
+  fusion_bias_mps: -0.1653    # w0, m/s
+  fusion_cadence: 0.7349      # wT
+  fusion_range_mps_rad: 0.4633  # wR, m/s per rad of hip range
+  fusion_swing_m_rad: 0.0676  # wP, m/s per rad/s of peak flexion velocity
+  range_at_rest_rad: 0.3960   # r0 in the wearer's hip range = r0 + r1 v
+  range_per_mps_rad: 0.3244   # r1, rad per m/s (0 = no consistency test)
   fusion_consistency_mps: 0.25    # a cycle whose cadence and range speeds differ more is irregular (curb, stumble)
   speed_accel_mps2: 0.3       # how quickly the estimate's rate may change (white jerk, m/s^2 per sqrt(s))
   speed_obs_sd_mps: 0.05      # one cycle's observation, standard deviation
   slope_correction: true      # take the grade the mean hip angle shows out of the speed (fused)
-  hip_flat_mean_rad: 0.0409   # the wearer's mean hip angle on flat ground
-  slope_mean_rad_per_grade: 1.2001  # its rise per unit grade (rise / run) uphill; 0 = slopes not seen
-  slope_speed_up: 2.5505      # the flat model's fractional over-reading per unit grade, uphill
-  slope_speed_down: 0.6981    # and downhill
+  hip_flat_mean_rad: 0.0584   # the wearer's mean hip angle on flat ground
+  slope_mean_rad_per_grade: 1.1987  # its rise per unit grade (rise / run) uphill; 0 = slopes not seen
+  slope_speed_up: 2.6361      # the flat model's fractional over-reading per unit grade, uphill
+  slope_speed_down: 0.7174    # and downhill
 
 simulation:
   strap_stiffness: 200.0
