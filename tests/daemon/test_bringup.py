@@ -251,3 +251,30 @@ def test_calibrate_write_goes_where_commands_read_and_a_full_disk_leaves_no_empt
         left = sorted(p.name for p in (disk.dir / "exo-pbbo").iterdir()) if (disk.dir / "exo-pbbo").is_dir() else []
     assert full.returncode == 2 and "Traceback" not in full.stderr and "cannot make the user's own copy" in full.stderr, full.stderr
     assert left == [], left  # no empty exo.yaml to hide the shipped one behind
+
+
+@pytest.mark.slow
+def test_a_sigterm_to_the_whole_process_group_stops_the_simulated_daemon_without_a_fault(tmp_path):
+    """systemd (its control group), `timeout` and a terminal's Ctrl-C signal every process of
+    the group: the simulated motors' own process must outlast the daemon's shutdown ramp."""
+    import signal as sig
+
+    port = free_port()
+    folder = tmp_path / "config"
+    shutil.copytree(ROOT / "config", folder)
+    d = yaml.safe_load((folder / "exo.yaml").read_text())
+    d["network"] |= {"listen": [f"tcp/127.0.0.1:{port}"]}
+    (folder / "exo.yaml").write_text(yaml.safe_dump(d, sort_keys=False))
+    p = subprocess.Popen([EXO, "daemon", "run", "--config", str(folder)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                         start_new_session=True, env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
+    try:
+        assert p.stdout is not None and p.stdout.readline().startswith("exo daemon:")
+        time.sleep(1.0)
+        os.killpg(p.pid, sig.SIGTERM)
+        out, _ = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, sig.SIGKILL)
+            p.wait()
+    assert p.returncode == 0, out
+    assert "CAN send failing" not in out and "shutdown complete" in out, out

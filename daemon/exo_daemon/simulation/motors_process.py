@@ -32,6 +32,7 @@ import mmap
 import os
 import pickle
 import select
+import signal
 import socket
 import subprocess
 import sys
@@ -316,6 +317,11 @@ def main() -> None:
     The pickled (cfg, schedule) come on stdin; ``CAN_FD`` is the motors' end of the datagram
     socket pair when ``TRANSPORT`` is ``datagram``.
     """
+    # The daemon stops this process (it closes our stdin) after its own shutdown ramp. A Ctrl-C
+    # or a SIGTERM to the whole process group (a terminal, `timeout`, systemd's control group)
+    # must not take the motors away first: the daemon would fault in its ramp for lack of them.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     fd, transport = int(sys.argv[1]), sys.argv[2]
     cfg, schedule = pickle.load(sys.stdin.buffer)
     side = None
