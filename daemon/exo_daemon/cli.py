@@ -325,8 +325,9 @@ def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
         print(report_fusion(ff))
         values.update(ff.keys())
     if args.write:
-        exo_yaml = config_paths(args.config)[0] if args.config is not None else file_to_write("exo.yaml")
-        write_gait_keys(exo_yaml, values)
+        source = config_paths(args.config)[0]  # what this command read
+        exo_yaml = source if args.config is not None else file_to_write("exo.yaml")
+        write_gait_keys(exo_yaml, values, source=source)
         print(f"wrote gait.{', '.join(values)} into {exo_yaml} (its comments kept); restart the daemon to use them")
         if args.config is None and not os.environ.get("EXO_CONFIG_DIR"):
             print("(the daemon under systemd reads /etc/exo-pbbo: there, run this with --config /etc/exo-pbbo)")
@@ -345,6 +346,10 @@ def record_cycle_times(args: argparse.Namespace) -> int:
 
     if args.speed is None or not math.isfinite(args.speed) or args.speed <= 0:
         raise ValueError("--record needs the treadmill's speed: --speed V (m/s, > 0)")
+    from exo_daemon.gait.speed_calibration import walk_problem
+
+    if why := walk_problem(None, args.speed):
+        raise ValueError(f"--speed {args.speed:g}: {why}")
     if args.pairs is None:
         raise ValueError("--record needs the pairs file to append to")
     if args.grade is not None and not (math.isfinite(args.grade) and abs(args.grade) <= 0.3):

@@ -16,7 +16,7 @@ from exo_protocol.profile import TableRow
 from exo_protocol.safe_bounds import SafeBounds
 from exo_protocol.seeds import MAX_SEED
 from exo_protocol.torque_convention import DEFAULT_PROFILE_POSITIVE, PROFILE_POSITIVE
-from exo_protocol.wire import MAX_WEARERS, device_id_problem
+from exo_protocol.wire import MAX_WEARERS, RECORDING_NAME, device_id_problem
 
 
 @dataclass(frozen=True)
@@ -418,6 +418,9 @@ class ExoConfig:
             )
         if why := device_id_problem(self.device_id):  # a longer one could name no status (wire.MAX_ID)
             raise ConfigError("device_id", why)
+        if self.network.record_every_run and not RECORDING_NAME.fullmatch(f"{self.device_id}-20261224T000000Z.mcap"):
+            raise ConfigError("network.record_every_run", f"its files are named after device_id, and {self.device_id!r} cannot begin "
+                              "a recording's name `exo recording fetch` takes (an ASCII letter or digit first, then . _ -)")  # fmt: skip
 
 
 @dataclass(frozen=True)

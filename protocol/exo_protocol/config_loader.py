@@ -13,8 +13,10 @@ from __future__ import annotations
 import dataclasses
 import os
 import shutil
+import stat
+import tempfile
 import typing
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
 from importlib import resources
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -77,6 +79,37 @@ def config_dir() -> Path:
     return folder
 
 
+def replace_config_file(path: Path, text: str, new_mode: int = 0o644, check: Callable[[Path], object] | None = None) -> None:
+    """Replace ``path`` with ``text``: a crash leaves the old file or the new one. The new file
+    is made beside it under a name of its own (never through a link planted there), keeps the
+    old file's mode and group (a new file gets ``new_mode``), and is fsynced. ``check(tmp)``,
+    if given, reads the new file first: what it raises leaves ``path`` as it was. ``OSError``
+    if it cannot be written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        old: os.stat_result | None = os.stat(path)
+    except OSError:
+        old = None
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix or ".yaml")
+    try:
+        os.fchmod(fd, stat.S_IMODE(old.st_mode) if old is not None else new_mode)
+        if old is not None and old.st_gid != os.getegid():
+            try:
+                os.fchown(fd, -1, old.st_gid)  # root writing /etc/exo-pbbo: the exo group keeps its access
+            except OSError:
+                pass
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        if check is not None:
+            check(Path(tmp))
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def copy_whole(src: Path, dst: Path) -> None:
     """``src`` copied to ``dst`` beside it first and renamed, so ``dst`` is never half a file
     (a full disk leaves no empty copy to hide the shipped file behind); ``OSError`` then."""
@@ -93,19 +126,14 @@ def file_to_write(name: str) -> Path:
     """Where a command that changes the config file ``name`` writes it: where
     :func:`config_file` reads it from (``$EXO_CONFIG_DIR`` as it is, when set), unless that is
     a shipped file. Those are never written (an upgrade would replace the change, and in a
-    source checkout they are the repository's): the user's own copy is made from it first
-    (``~/.config/exo-pbbo/name``), and from then on every command reads that copy."""
+    source checkout they are the repository's): the change goes into the user's own copy
+    (``~/.config/exo-pbbo/name``), written whole from the shipped text and the change together,
+    and from then on every command reads that copy."""
     path = config_file(name)
     shipped = shipped_config_files().get(name)
     if os.environ.get("EXO_CONFIG_DIR") or shipped is None or not path.exists() or os.path.realpath(path) != os.path.realpath(shipped):
         return path
-    own = user_config_dir() / name
-    try:
-        own.parent.mkdir(parents=True, exist_ok=True)
-        copy_whole(shipped, own)
-    except OSError as err:
-        raise ConfigError(str(own), f"cannot make the user's own copy of {name}: {err.strerror or err}") from None
-    return own
+    return user_config_dir() / name
 
 
 def config_file(name: str) -> Path:

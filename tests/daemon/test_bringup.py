@@ -27,11 +27,13 @@ def exo(*args: str, stdin: str | None = None, timeout: float = 60, **env: str) -
 
 
 def test_motors_check_on_the_simulated_exo_prints_each_motor():
-    res = exo("motors", "check", EXO_CONFIG_DIR="")
+    res = exo("motors", "check", EXO_CONFIG_DIR="", XDG_CONFIG_HOME="/nonexistent")
     assert res.returncode == 0, res.stderr
     # the first line says these are no real motors, and which config said so
-    first = res.stdout.splitlines()[0]
-    assert first.startswith("motors: the simulated exo, no hardware") and first.endswith("exo.yaml"), first
+    from exo_protocol.config_loader import shipped_config_files
+
+    first, shipped = res.stdout.splitlines()[0], shipped_config_files()["exo.yaml"]
+    assert first == f"motors: the simulated exo, no hardware (motors.backend: simulated); config {shipped}", first
     assert "1 (left)" in res.stdout and "2 (right)" in res.stdout and "all motors answered, no errors" in res.stdout
 
 
@@ -249,7 +251,7 @@ def test_calibrate_write_goes_where_commands_read_and_a_full_disk_leaves_no_empt
         full = subprocess.run([EXO, "daemon", "calibrate", str(pairs), "--write"], capture_output=True, text=True, timeout=60, env=env,
                               preexec_fn=disk.preexec)  # fmt: skip
         left = sorted(p.name for p in (disk.dir / "exo-pbbo").iterdir()) if (disk.dir / "exo-pbbo").is_dir() else []
-    assert full.returncode == 2 and "Traceback" not in full.stderr and "cannot make the user's own copy" in full.stderr, full.stderr
+    assert full.returncode == 2 and "Traceback" not in full.stderr and "No space left on device" in full.stderr, full.stderr
     assert left == [], left  # no empty exo.yaml to hide the shipped one behind
 
 
@@ -278,3 +280,57 @@ def test_a_sigterm_to_the_whole_process_group_stops_the_simulated_daemon_without
             p.wait()
     assert p.returncode == 0, out
     assert "CAN send failing" not in out and "shutdown complete" in out, out
+
+
+def test_a_gait_write_keeps_mode_and_group_writes_nothing_through_a_planted_link_and_nothing_when_refused(tmp_path):
+    """``calibrate --write`` as root into /etc/exo-pbbo, a folder the daemon's group may write."""
+    from exo_daemon.gait.speed_calibration import write_gait_keys
+
+    folder = tmp_path / "etc-exo-pbbo"
+    shutil.copytree(ROOT / "config", folder)
+    target = folder / "exo.yaml"
+    os.chmod(target, 0o660)
+    victim = tmp_path / "victim"
+    victim.write_text("precious")
+    planted = (".exo.yaml.new", ".exo-.yaml", ".exo.yaml.copy")
+    for name in planted:
+        (folder / name).symlink_to(victim)
+    write_gait_keys(target, {"speed_k": -1.9})
+    assert victim.read_text() == "precious" and not target.is_symlink()
+    assert oct(target.stat().st_mode & 0o777) == oct(0o660) and load_exo_config(target).gait.speed_k == -1.9
+    before = target.read_bytes()
+    with pytest.raises(ConfigError, match="speed_k"):
+        write_gait_keys(target, {"speed_k": 5.0})
+    assert target.read_bytes() == before and sorted(p.name for p in folder.iterdir() if p.name.startswith(".exo")) == sorted(planted)
+
+
+def test_a_refused_calibrate_write_leaves_no_copy_of_the_shipped_file(tmp_path):
+    """A user's own copy hides every later default: it is made only with a change that loads."""
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("cycle_time_s,speed_mps\n1.38,0.6\n1.40,0.6\n1.16,1.0\n1.15,1.0\n1.02,1.4\n1.01,1.4\n")
+    home = tmp_path / "xdg"
+    (home / "exo-pbbo").mkdir(parents=True)
+    (home / "exo-pbbo" / "exo.yaml").mkdir()  # cannot be replaced: the write fails after the fit
+    res = exo("daemon", "calibrate", str(pairs), "--write", EXO_CONFIG_DIR="", XDG_CONFIG_HOME=str(home))
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stdout + res.stderr
+    home2 = tmp_path / "xdg2"
+    bad = tmp_path / "fast.csv"
+    bad.write_text("cycle_time_s,speed_mps\n1.0,0.6\n1.0,1.0\n1.0,1.4\n")  # one cycle time: the fit is refused
+    res = exo("daemon", "calibrate", str(bad), "--write", EXO_CONFIG_DIR="", XDG_CONFIG_HOME=str(home2))
+    assert res.returncode == 2 and not (home2 / "exo-pbbo" / "exo.yaml").exists(), res.stdout + res.stderr
+
+
+def test_record_every_run_refuses_a_device_id_no_recording_name_can_begin_with(tmp_path):
+    folder = tmp_path / "config"
+    shutil.copytree(ROOT / "config", folder)
+    d = yaml.safe_load((folder / "exo.yaml").read_text())
+    d["device_id"] = "_exo"
+    d["network"] |= {"record_every_run": True, "recordings_folder": str(tmp_path / "recs")}
+    (folder / "exo.yaml").write_text(yaml.safe_dump(d))
+    res = exo("check-config", "--config", str(folder))
+    assert res.returncode == 2 and "network.record_every_run: its files are named after device_id" in res.stdout + res.stderr
+
+
+def test_calibrate_record_refuses_a_speed_no_one_walks(tmp_path):
+    res = exo("daemon", "calibrate", "--record", "--speed", "5", str(tmp_path / "rows.csv"))
+    assert res.returncode == 2 and "--speed 5: not a walk" in res.stderr and not (tmp_path / "rows.csv").exists(), res.stderr

@@ -29,7 +29,6 @@ from __future__ import annotations
 import logging
 import os
 import stat
-import tempfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +41,7 @@ from exo_daemon.control.profile_table import ProfileTable
 from exo_daemon.control.table_comments import Comments, comments_of, with_comments
 from exo_daemon.settings import ProfileTableFile
 from exo_protocol import wire
-from exo_protocol.config_loader import ConfigError, build, config_file, parse_yaml, read_config_text, to_dict
+from exo_protocol.config_loader import ConfigError, build, config_file, parse_yaml, read_config_text, replace_config_file, to_dict
 from exo_protocol.safe_bounds import SafeBounds
 
 log = logging.getLogger("exo.table")
@@ -85,19 +84,7 @@ def _mode_of(path: Path) -> int | None:
 def _write_atomically(text: str, path: Path, mode: int | None = None) -> None:
     """Replace ``path`` with ``text`` (a crash leaves the old file or the new one), keeping the
     file's mode; a new file gets ``mode`` (default 0600: it names wearers)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    keep = _mode_of(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".yaml")
-    try:
-        os.fchmod(fd, keep if keep is not None else (mode if mode is not None else 0o600))
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    replace_config_file(path, text, new_mode=0o600 if mode is None else mode)
 
 
 def leading_comments(path: Path) -> str:

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from exo_daemon.gait.cycle_detector import GaitDetector
-from exo_daemon.gait.speed_calibration import CalibrationRefused
+from exo_daemon.gait.speed_calibration import CalibrationRefused, walk_problem
 from exo_daemon.gait.stride_kinematics import StrideKinematics
 
 if TYPE_CHECKING:
@@ -97,6 +97,8 @@ def read_rows(text: str, where: str = "rows") -> list[Row]:
             )
         if not all(math.isfinite(v) for v in vals) or vals[0] <= 0 or vals[1] <= 0:
             raise CalibrationRefused(f"{where}:{i}: values must be finite, the cycle time and speed > 0, got {line[:60]!r}")
+        if why := walk_problem(vals[0], vals[1]):
+            raise CalibrationRefused(f"{where}:{i}: {why}, got {line[:60]!r}")
         rows.append((vals[0], vals[1], vals[2], vals[3], vals[4], vals[5]))
     return rows
 

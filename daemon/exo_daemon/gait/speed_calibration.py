@@ -49,6 +49,16 @@ PAIR_CYCLE_S = (0.4, 4.0)  # s: what a walking gait cycle can last, and the belt
 PAIR_SPEED_MPS = (0.1, 3.0)  # m/s
 
 
+def walk_problem(cycle_time_s: float | None, speed_mps: float) -> str | None:
+    """Why a (cycle time s, treadmill speed m/s) cannot be a walk on a treadmill, or None;
+    ``cycle_time_s`` None checks the speed alone (``--record --speed``)."""
+    t_ok = cycle_time_s is None or PAIR_CYCLE_S[0] <= cycle_time_s <= PAIR_CYCLE_S[1]
+    if t_ok and PAIR_SPEED_MPS[0] <= speed_mps <= PAIR_SPEED_MPS[1]:
+        return None
+    return (f"not a walk: a gait cycle is {PAIR_CYCLE_S[0]:g}-{PAIR_CYCLE_S[1]:g} s and a walking speed "
+            f"{PAIR_SPEED_MPS[0]:g}-{PAIR_SPEED_MPS[1]:g} m/s")  # fmt: skip
+
+
 def read_pairs(text: str, where: str = "pairs") -> list[tuple[float, float]]:
     """``cycle_time_s,speed_mps`` rows (a header line and ``#`` comments allowed)."""
     rows = []
@@ -66,9 +76,8 @@ def read_pairs(text: str, where: str = "pairs") -> list[tuple[float, float]]:
         t, v = float(cells[0]), float(cells[1])
         if not (math.isfinite(t) and math.isfinite(v)) or t <= 0 or v <= 0:
             raise CalibrationRefused(f"{where}:{i}: a cycle time and a speed must be finite and > 0, got {line[:60]!r}")
-        if not (PAIR_CYCLE_S[0] <= t <= PAIR_CYCLE_S[1] and PAIR_SPEED_MPS[0] <= v <= PAIR_SPEED_MPS[1]):
-            raise CalibrationRefused(f"{where}:{i}: not a walk: a gait cycle is {PAIR_CYCLE_S[0]:g}-{PAIR_CYCLE_S[1]:g} s and a walking "
-                                     f"speed {PAIR_SPEED_MPS[0]:g}-{PAIR_SPEED_MPS[1]:g} m/s, got {line[:60]!r}")  # fmt: skip
+        if why := walk_problem(t, v):
+            raise CalibrationRefused(f"{where}:{i}: {why}, got {line[:60]!r}")
         rows.append((t, v))
     return rows
 
@@ -171,24 +180,28 @@ def write_speed_model(path: Path, a: float, b: float, k: float) -> None:
     write_gait_keys(path, dict(zip(_KEYS, (a, b, k))))
 
 
-def write_gait_keys(path: Path, values: dict[str, float | bool]) -> None:
-    """Set the ``gait:`` keys ``values`` in ``path`` (an exo.yaml) in place; ``ConfigError``
-    (nothing written) if the result would not load."""
+def write_gait_keys(path: Path, values: dict[str, float | bool], source: Path | None = None) -> None:
+    """Set the ``gait:`` keys ``values`` in ``path`` (an exo.yaml), the rest of it (every line
+    and comment) as in ``source`` (default: ``path`` itself: a first own copy of the shipped
+    file names that). ``ConfigError`` (nothing written) if the result would not load as every
+    reader loads it, or if it cannot be written."""
     from exo_daemon.settings import load_exo_config
-    from exo_protocol.config_loader import ConfigError, read_config_text
+    from exo_protocol.config_loader import ConfigError, read_config_text, replace_config_file
 
-    text = set_gait_keys(read_config_text(path), values)
-    tmp = path.with_name(f".{path.name}.new")
+    text = set_gait_keys(read_config_text(source or path), values)
+    tmp_name: list[str] = []
+
+    def loads(tmp: Path) -> None:
+        tmp_name.append(tmp.name)
+        load_exo_config(tmp)
+
     try:
-        tmp.write_text(text)
-        load_exo_config(tmp)  # as every reader loads it: ConfigError naming the key, nothing written
-        tmp.replace(path)
+        replace_config_file(path, text, check=loads)
     except ConfigError as err:
-        raise ConfigError(str(path), str(err).split(": ", 1)[-1].replace(tmp.name, path.name)) from None
+        why = str(err).split(": ", 1)[-1]
+        raise ConfigError(str(path), why.replace(tmp_name[-1], path.name) if tmp_name else why) from None
     except OSError as err:
         raise ConfigError(str(path), f"cannot be written: {err.strerror or err}") from None
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 __all__ = ["CalibrationRefused", "ConfigError", "SpeedFit", "fit", "read_pairs", "report", "set_speed_model", "write_speed_model"]

@@ -120,6 +120,7 @@ class Recorder:
         self.stopped = ""  # why the recording stopped early ('' while it runs): a write failed
         self.on_stop: Callable[[str], None] | None = None  # told ``stopped`` once, from the writer's thread
         self.closed = False  # close() has run: what still arrives (a subscriber's last callback) is dropped
+        self._closing = False  # close() has begun
 
     # --- lifetime -----------------------------------------------------------------------
     def start(self) -> Recorder:
@@ -174,6 +175,7 @@ class Recorder:
         """Write what is queued, the summary and the footer; close the file."""
         if self._writer is None:
             return
+        self._closing = True  # from here on what arrives is dropped, never queued behind the drain
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=30)
@@ -190,7 +192,7 @@ class Recorder:
                 except OSError as err:
                     self._fail(err)
             self._close_file()
-            self.closed = True  # before the writer goes, so a racing _put sees one or the other
+            self.closed = True
             self._writer = None
 
     def _close_file(self) -> None:
@@ -274,10 +276,10 @@ class Recorder:
         self.last_error = reason[:300]
 
     def _put(self, item: tuple[Any, ...]) -> bool:
+        if self._closing or self.closed:  # a message racing the close, e.g. from a subscriber not yet undeclared
+            self.dropped += 1
+            return False
         if self._writer is None:
-            if self.closed:  # a message racing the close, e.g. from a subscriber not yet undeclared
-                self.dropped += 1
-                return False
             raise RuntimeError("the recorder is not started")
         if self.stopped:
             self.dropped += 1
