@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
             # A page that connects is first sent the state so far (viser replays it): wait until
             # each has live updates, then settle, so no replay is counted as updates.
             for p in pages:
-                p.wait_for_function("window.__exoTorqueUpdates > 0", timeout=60_000)
+                p.wait_for_function("window.__exoTorqueUpdates > 0", timeout=60_000, polling=100)
             pages[0].wait_for_timeout(1000 * args.settle_s)
             print("measuring", flush=True)
             f0 = [p.evaluate(UPDATES_JS) for p in pages]

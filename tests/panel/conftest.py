@@ -126,10 +126,11 @@ def banner_kinds(page) -> list[str]:
 HAS_BANNER_JS = "kind => Array.from(document.querySelectorAll('.exo-banner')).some(e => e.dataset.kind === kind)"
 
 
-def wait_banner(page, kind: str, timeout: float = 15.0) -> None:
-    """Until the panel shows a ``kind`` banner (checked in the page at each frame)."""
+def wait_banner(page, kind: str, timeout: float = 30.0) -> None:
+    """Until the panel shows a ``kind`` banner (checked in the page every 100 ms: a loaded
+    machine's page may draw no frame for seconds, and a check at each frame would wait on it)."""
     try:
-        page.wait_for_function(HAS_BANNER_JS, arg=kind, timeout=timeout * 1000)
+        page.wait_for_function(HAS_BANNER_JS, arg=kind, timeout=timeout * 1000, polling=100)
     except playwright.TimeoutError:
         raise AssertionError(f"no {kind} banner: the panel shows {banner_kinds(page)}") from None
 
