@@ -89,7 +89,9 @@ def describe(plan: RunPlan, motors: MotorBackend, node: DaemonNode | None) -> st
     net = f", Zenoh device '{cfg.device_id}' on {', '.join(cfg.network.listen + cfg.network.connect)}" if node else ""
     span = "until stopped" if plan.duration_s is None else f"{plan.duration_s:g} s"
     start = f"starting {plan.mode}" if len(plan.table) else f"starting {plan.mode}, NO TABLE (no assistance at any speed until one is set)"
-    return f"exo daemon: {motors.describe()}, {span} {clock}, {start}{net}"
+    rec = getattr(node, "recorder", None)
+    recording = f", recording to {rec.path}" if rec is not None else ""
+    return f"exo daemon: {motors.describe()}, {span} {clock}, {start}{net}{recording}"
 
 
 @dataclass(frozen=True)

@@ -377,6 +377,8 @@ def test_record_every_run_records_each_daemon_run_into_the_folder_the_laptop_fet
         try:
             wait_for(lambda: any(ln.startswith("exo daemon:") for ln in daemon.lines) or daemon.p.poll() is not None, 60, "the start")
             wait_for(lambda: rec.is_dir() and len(list(rec.glob("*.mcap"))) > before, 30, "this run's recording")
+            start = next(ln for ln in daemon.lines if ln.startswith("exo daemon:"))
+            assert f", recording to {rec}/exo1-" in start, start  # the start line names the file
         finally:
             assert daemon.stop() == 0, daemon.text()
 
