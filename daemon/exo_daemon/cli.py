@@ -250,6 +250,7 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
             mode = "off"
         print(f"warning: {why}", file=sys.stderr, flush=True)
         warnings = [why]
+    each_run = run_recording(cfg)
     plan = RunPlan(
         cfg,
         loaded.tables.active(),
@@ -258,8 +259,8 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
         assist=False,
         network=cfg.network.enabled,
         duration_s=None,
-        record=args.record if args.record is not None else run_recording(cfg),
-        record_each_run=args.record is None and run_recording(cfg) is not None,
+        record=args.record if args.record is not None else each_run,
+        record_each_run=args.record is None and each_run is not None,
     )
     plan.warnings, plan.tables = warnings, loaded.tables
     if args.record is not None and not cfg.network.enabled:

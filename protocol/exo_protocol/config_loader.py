@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import shutil
 import stat
 import tempfile
 import typing
@@ -72,8 +71,8 @@ def config_dir() -> Path:
     if missing:
         try:
             folder.mkdir(parents=True, exist_ok=True)
-            for name in missing:
-                copy_whole(shipped[name], folder / name)
+            for name in missing:  # whole or not at all: an empty copy would hide the shipped file
+                replace_config_file(folder / name, shipped[name].read_text(encoding="utf-8"))
         except OSError as err:
             raise ConfigError(str(folder), f"cannot create the user's config folder: {err.strerror or err}") from None
     return folder
@@ -98,7 +97,7 @@ def replace_config_file(path: Path, text: str, new_mode: int = 0o644, check: Cal
                 os.fchown(fd, -1, old.st_gid)  # root writing /etc/exo-pbbo: the exo group keeps its access
             except OSError:
                 pass
-        with os.fdopen(fd, "w") as f:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
@@ -107,18 +106,6 @@ def replace_config_file(path: Path, text: str, new_mode: int = 0o644, check: Cal
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def copy_whole(src: Path, dst: Path) -> None:
-    """``src`` copied to ``dst`` beside it first and renamed, so ``dst`` is never half a file
-    (a full disk leaves no empty copy to hide the shipped file behind); ``OSError`` then."""
-    tmp = dst.with_name(f".{dst.name}.copy")
-    try:
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    except OSError:
-        tmp.unlink(missing_ok=True)
         raise
 
 

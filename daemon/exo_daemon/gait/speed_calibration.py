@@ -189,17 +189,15 @@ def write_gait_keys(path: Path, values: dict[str, float | bool], source: Path | 
     from exo_protocol.config_loader import ConfigError, read_config_text, replace_config_file
 
     text = set_gait_keys(read_config_text(source or path), values)
-    tmp_name: list[str] = []
 
-    def loads(tmp: Path) -> None:
-        tmp_name.append(tmp.name)
-        load_exo_config(tmp)
+    def loads(tmp: Path) -> None:  # as every reader will, its errors naming the file written
+        try:
+            load_exo_config(tmp)
+        except ConfigError as err:
+            raise ConfigError(str(path), str(err).split(": ", 1)[-1].replace(tmp.name, path.name)) from None
 
     try:
         replace_config_file(path, text, check=loads)
-    except ConfigError as err:
-        why = str(err).split(": ", 1)[-1]
-        raise ConfigError(str(path), why.replace(tmp_name[-1], path.name) if tmp_name else why) from None
     except OSError as err:
         raise ConfigError(str(path), f"cannot be written: {err.strerror or err}") from None
 

@@ -119,8 +119,7 @@ class Recorder:
         self.last_error = ""
         self.stopped = ""  # why the recording stopped early ('' while it runs): a write failed
         self.on_stop: Callable[[str], None] | None = None  # told ``stopped`` once, from the writer's thread
-        self.closed = False  # close() has run: what still arrives (a subscriber's last callback) is dropped
-        self._closing = False  # close() has begun
+        self._closing = False  # close() has begun: what still arrives (a subscriber's last callback) is dropped
 
     # --- lifetime -----------------------------------------------------------------------
     def start(self) -> Recorder:
@@ -130,7 +129,7 @@ class Recorder:
             self._file = open(self.path, "xb" if self.exclusive else "wb")  # noqa: SIM115 - closed in close()
             self._begin()
         except FileExistsError:
-            if self.exclusive and self._file is None and self.path.parent.is_dir():
+            if self.exclusive and self.path.parent.is_dir():
                 raise  # the name is another's file (or a link), left as it is: the caller picks another
             raise RecordingWriteError(17, f"{self.path}: the recording cannot be written: {self.path.parent} is not a folder") from None
         except OSError as err:
@@ -192,7 +191,6 @@ class Recorder:
                 except OSError as err:
                     self._fail(err)
             self._close_file()
-            self.closed = True
             self._writer = None
 
     def _close_file(self) -> None:
@@ -276,7 +274,7 @@ class Recorder:
         self.last_error = reason[:300]
 
     def _put(self, item: tuple[Any, ...]) -> bool:
-        if self._closing or self.closed:  # a message racing the close, e.g. from a subscriber not yet undeclared
+        if self._closing:  # a message racing the close, e.g. from a subscriber not yet undeclared
             self.dropped += 1
             return False
         if self._writer is None:
