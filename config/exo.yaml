@@ -116,11 +116,14 @@ gait:
   fusion_consistency_mps: 0.25    # a cycle whose cadence and range speeds differ more is irregular (curb, stumble)
   speed_accel_mps2: 0.3       # how quickly the estimate's rate may change (white jerk, m/s^2 per sqrt(s))
   speed_obs_sd_mps: 0.05      # one cycle's observation, standard deviation
-  slope_correction: true      # take the grade the mean hip angle shows out of the speed (fused)
+  slope_correction: true      # take the grade the mean hip angle shows out of the speed (every estimator)
   hip_flat_mean_rad: 0.0584   # the wearer's mean hip angle on flat ground
   slope_mean_rad_per_grade: 1.1987  # its rise per unit grade (rise / run) uphill; 0 = slopes not seen
   slope_speed_up: 2.6361      # the flat model's fractional over-reading per unit grade, uphill
   slope_speed_down: 0.7174    # and downhill
+  slope_cadence_up: 2.3654    # cadence / stride: the paper's model's over-reading per unit grade, uphill
+  slope_cadence_down: 1.3744  # and downhill
+  slope_strides: 3            # cadence / stride: the grade is the median mean hip angle of this many strides
 
 simulation:
   strap_stiffness: 200.0

@@ -251,6 +251,12 @@ def cmd_run(args: argparse.Namespace, stop: StopSignals) -> int:
         print(f"warning: {why}", file=sys.stderr, flush=True)
         warnings = [why]
     each_run = run_recording(cfg)
+    if args.record is not None and each_run is not None:
+        print(
+            f"note: --record {args.record} records this run; network.record_every_run's folder"
+            f" {cfg.network.recordings_folder} gets no file of it",
+            flush=True,
+        )
     plan = RunPlan(
         cfg,
         loaded.tables.active(),

@@ -277,13 +277,22 @@ class GaitSettings:
     )
     speed_accel_mps2: float = setting(0.3, gt=0, le=5, doc="m/s^2 per sqrt(s), how quickly the fused estimate's rate of change may change")
     speed_obs_sd_mps: float = setting(0.05, gt=0, le=1, doc="m/s, standard deviation of one cycle's speed observation (fused)")
-    slope_correction: bool = setting(True, doc="fused: take the grade the mean hip angle shows out of the speed")
+    slope_correction: bool = setting(
+        True, doc="take the grade the mean hip angle shows out of the speed (every estimator; exo_daemon.gait.slope)"
+    )
     hip_flat_mean_rad: float = setting(0.0, ge=-1, le=1, doc="rad, the wearer's mean hip angle over a cycle on flat ground")
     slope_mean_rad_per_grade: float = setting(
         1.2, ge=-5, le=5, doc="rad per unit grade, the mean hip angle's rise uphill (0: no slope seen)"
     )
     slope_speed_up: float = setting(2.5, ge=-10, le=10, doc="the flat model's fractional over-reading per unit grade uphill")
     slope_speed_down: float = setting(1.5, ge=-10, le=10, doc="the flat model's fractional over-reading per unit grade downhill")
+    slope_cadence_up: float = setting(
+        2.5, ge=-10, le=10, doc="cadence / stride: the paper's model's fractional over-reading per unit grade uphill"
+    )
+    slope_cadence_down: float = setting(
+        1.5, ge=-10, le=10, doc="cadence / stride: the paper's model's fractional over-reading per unit grade downhill"
+    )
+    slope_strides: int = setting(3, ge=1, le=20, doc="cadence / stride: strides over which the mean hip angle's median gives the grade")
 
 
 @dataclass(frozen=True)

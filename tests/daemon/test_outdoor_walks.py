@@ -134,6 +134,19 @@ def test_stride_speed_holds_a_stumble_and_follows_a_change():
     assert sp.speed()[0] > v0 + 0.2
 
 
+@pytest.mark.slow
+def test_the_loop_takes_a_slope_out_of_the_papers_speed():
+    from exo_daemon.simulation.outdoor_walk import treadmill_route
+
+    assert G.speed_estimator == "cadence" and G.slope_correction  # the shipped defaults
+    cols, _, _ = walk_route(CFG, treadmill_route(1.0, 0.06, 25.0, seed=11), 11)
+    steady = (cols["t"] > 12.0) & (cols["share"] >= 1.0) & (np.abs(cols["speed_true"] - 1.0) < 1e-9)  # past the grade's window
+    late = steady & (cols["t"] < cols["t"][steady].max() - 3.0)  # not the last strides, where the walk ends
+    assert late.sum() > 5000 and np.all(np.abs(cols["slope"][late] - 0.06) < 1e-9)
+    # the cadence alone reads 1 + 2.365 x 0.06 = 1.14 m/s here (the calibration's over-reading)
+    assert abs(float(np.mean(cols["speed"][late])) - 1.0) < 0.03
+
+
 def test_route_argument():
     p = parser()
     assert p.parse_args(["sim", "--route"]).route == "800m"  # bare: the 800 m route as before

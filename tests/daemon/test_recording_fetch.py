@@ -372,18 +372,24 @@ def test_record_every_run_records_each_daemon_run_into_the_folder_the_laptop_fet
     d["network"]["recordings_folder"] = str(rec)
     exo_yaml.write_text(yaml.safe_dump(d, sort_keys=False))
 
-    def one_run(before: int) -> None:
-        daemon = ExoProc("daemon", "run", "--config", str(folder))
+    def one_run(before: int, *extra: str) -> list[str]:
+        daemon = ExoProc("daemon", "run", "--config", str(folder), *extra)
         try:
             wait_for(lambda: any(ln.startswith("exo daemon:") for ln in daemon.lines) or daemon.p.poll() is not None, 60, "the start")
-            wait_for(lambda: rec.is_dir() and len(list(rec.glob("*.mcap"))) > before, 30, "this run's recording")
+            if not extra:
+                wait_for(lambda: rec.is_dir() and len(list(rec.glob("*.mcap"))) > before, 30, "this run's recording")
             start = next(ln for ln in daemon.lines if ln.startswith("exo daemon:"))
-            assert f", recording to {rec}/exo1-" in start, start  # the start line names the file
+            assert f", recording to {extra[-1] if extra else f'{rec}/exo1-'}" in start, start  # the start line names the file
         finally:
             assert daemon.stop() == 0, daemon.text()
+        return daemon.lines
 
     one_run(0)
     one_run(1)
+    own = tmp_path / "own.mcap"  # --record names the run's file: the folder gets none, and the daemon says so
+    lines = one_run(2, "--record", str(own))
+    assert any(ln.startswith(f"note: --record {own} records this run") and str(rec) in ln for ln in lines), lines
+    assert info(own).complete
     names = sorted(p.name for p in rec.glob("*.mcap"))
     assert len(names) == 2 and all(re.fullmatch(r"exo1-\d{8}T\d{6}Z(-\d+)?\.mcap", n) for n in names), names
     assert all(info(rec / n).complete for n in names)

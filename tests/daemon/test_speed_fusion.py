@@ -1,5 +1,6 @@
 """The fused speed estimate: cycle features twice per cycle, the Kalman filter, the slope's
-correction, the consistency test, the calibration's fit and the commands that use them."""
+correction (the fused model's and the paper's), the consistency test, the calibration's fit
+and the commands that use them."""
 
 import math
 import subprocess
@@ -12,8 +13,9 @@ import pytest
 
 from exo_daemon.gait.cycle_detector import GaitDetector, cycle_from_speed
 from exo_daemon.gait.fusion_calibration import HEADER, fit_fusion, read_rows, stride_rows
+from exo_daemon.gait.slope import HipSlope, grade_from_mean, slope_corrected
 from exo_daemon.gait.speed_calibration import CalibrationRefused, set_gait_keys
-from exo_daemon.gait.speed_fusion import FusedSpeed, consistent, grade_from_mean, observed_speed
+from exo_daemon.gait.speed_fusion import FusedSpeed, consistent, observed_speed
 from exo_daemon.gait.stride_kinematics import StrideFeatures, StrideKinematics
 from exo_daemon.settings import load_exo_config
 
@@ -86,6 +88,44 @@ def test_slope_correction_and_consistency():
     assert consistent(StrideFeatures(1.4 * ct, r, 6.0, 0.05, True), replace(g, fusion_consistency_mps=0.0))
 
 
+def test_slope_corrected_divides_by_the_over_reading():
+    assert slope_corrected(1.2, 0.08, 2.5, 1.5) == pytest.approx(1.0)
+    assert slope_corrected(1.09, -0.06, 2.5, 1.5) == pytest.approx(1.0)
+    assert slope_corrected(1.0, 0.0, 2.5, 1.5) == 1.0
+    assert slope_corrected(1.0, 0.9, 2.5, 1.5) == 1.0 / 3.25
+    assert slope_corrected(1.0, -0.9, -2.0, -2.0) == 2.0  # never more than doubled by a wild calibration
+
+
+def _hip_slope(g, v: float, grade: float, seconds: float = 14.0, irregular: bool = False) -> HipSlope:
+    """A :class:`HipSlope` fed ``seconds`` of both legs' thighs walked at ``v`` on ``grade``."""
+    t = np.arange(0, seconds, DT)
+    q, qd = _thigh(v, t, grade)
+    ct = cycle_from_speed(v, g.speed_a, g.speed_b, g.speed_k)
+    shift = int(round(ct / 2 / DT))  # the right leg half a cycle behind
+    legs = {"left": (q, qd), "right": (np.roll(q, shift), np.roll(qd, shift))}
+    det = {leg: GaitDetector(g, DT) for leg in legs}
+    hs = HipSlope(g)
+    for i, ti in enumerate(t):
+        for leg, (ql, qdl) in legs.items():
+            det[leg].update(ti, ql[i])
+            hs.angle(leg, ti, ql[i], qdl[i], det[leg].reference, irregular)
+    return hs
+
+
+def test_hip_slope_reads_the_grade_and_corrects_the_papers_speed():
+    g = replace(G, hip_flat_mean_rad=0.05, slope_mean_rad_per_grade=1.2, slope_cadence_up=2.5, slope_cadence_down=1.5)
+    for grade in (0.06, -0.06, 0.0):
+        hs = _hip_slope(g, 1.0, grade)
+        assert len(hs.means) == g.slope_strides * 4
+        assert hs.grade == pytest.approx(grade, abs=0.004), grade
+        v_paper = 1.0 * (1 + 2.5 * grade if grade > 0 else 1 + 1.5 * -grade)  # what the cadence says
+        assert hs.corrected(v_paper) == pytest.approx(1.0, abs=0.012), grade
+    hs.forget()
+    assert hs.grade == 0.0 and hs.corrected(1.1) == 1.1
+    assert _hip_slope(g, 1.0, 0.06, irregular=True).grade == 0.0  # a curb's or a stumble's cycles are left out
+    assert _hip_slope(replace(g, slope_mean_rad_per_grade=0.0), 1.0, 0.06).grade == 0.0  # slopes not seen
+
+
 def _rows(seed: int) -> list:
     rng = np.random.default_rng(seed)
     rows = []
@@ -103,6 +143,9 @@ def test_calibration_fits_the_features_and_the_slope():
     assert f.rmse_mps < 0.02 and f.n_slope > 0
     assert abs(f.hip_flat_mean_rad - 0.05) < 0.01
     assert f.slope_mean_rad_per_grade is not None and abs(f.slope_mean_rad_per_grade - 1.2) < 0.1
+    up_c, down_c = f.slope_cadence  # the thighs' cadence reads 2.5 (up) and 1.5 (down) fast per unit grade
+    assert up_c is not None and down_c is not None and abs(up_c - 2.5) < 0.2 and abs(down_c - 1.5) < 0.2
+    assert f.keys()["slope_cadence_up"] == up_c and f.keys()["slope_cadence_down"] == down_c
     g = replace(G, **f.keys())
     up = [r for r in rows if r[5] > 0][-1]
     assert abs(observed_speed(StrideFeatures(up[0], up[2], up[3], up[4], True), g) - 1.0) < 0.05

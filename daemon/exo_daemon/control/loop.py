@@ -27,6 +27,7 @@ from exo_daemon.control.safety import SafetyContext, State, Supervisor
 from exo_daemon.gait.cycle_detector import GaitDetector
 from exo_daemon.gait.fit_worker import FitWorker
 from exo_daemon.gait.overrun import CycleOverrun, OverrunSpeed
+from exo_daemon.gait.slope import HipSlope
 from exo_daemon.gait.speed import StrideSpeed
 from exo_daemon.gait.speed_fusion import FusedSpeed
 from exo_daemon.gait.stride_acceleration import StrideAccelerationModel
@@ -131,6 +132,7 @@ class ControlLoop:
         self.fused_speed = FusedSpeed(gait) if gait.speed_estimator == "fused" else None
         self.overrun = CycleOverrun(gait.hysteresis_rad, gait.max_cycle_s) if gait.speed_overrun and self.fused_speed is None else None
         self.overrun_speed = OverrunSpeed(gait, self.dt)
+        self.slope = HipSlope(gait) if gait.slope_correction and self.fused_speed is None else None  # the fused model has its own
         self.phase_smoother = PhaseSmoother(gait.phase_correction_cycles, self.dt)
         self._left_event = False  # the left leg's gait event fell on this tick (the phase's leg)
         c = control
@@ -216,10 +218,14 @@ class ControlLoop:
             if self.overrun is not None:
                 self.overrun.forget()
                 self.overrun_speed.forget()
+            if self.slope is not None:
+                self.slope.forget()
             self._speed_cycle = self.speed_estimate(now)
         speed, cycle = self._speed_cycle
         if self.overrun is not None and cycle is not None and speed is not None:  # a cycle outlasting the estimator's: slower now
             speed, cycle = self.overrun_speed.speed(speed, cycle, self.overrun.floor(now))
+        if self.slope is not None and speed is not None:  # the paper's model reads fast on a slope
+            speed = self.slope.corrected(speed)
         left = self.gait["left"]
         phase = self.phase_smoother.phase(now, left.phase(now), self._left_event, left.last_cycle_time)
         state = self.supervisor.evaluate(self._ctx)
@@ -280,6 +286,8 @@ class ControlLoop:
                 self.overrun.update(leg, now, st.position, g.reference)
             if self.fused_speed is not None:
                 self.fused_speed.angle(leg, now, st.position, st.velocity, g.reference, gate.irregular(leg))
+            if self.slope is not None:
+                self.slope.angle(leg, now, st.position, st.velocity, g.reference, gate.irregular(leg))
         anomalies = drv.anomalies(now, self.safety.fault_reset_plausible_s)
         ctx.reply_anomaly = {leg: why for leg, (why, _) in anomalies.items()}
         ctx.reply_anomaly_age = {leg: age for leg, (_, age) in anomalies.items()}

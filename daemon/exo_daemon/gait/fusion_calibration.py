@@ -13,7 +13,8 @@ flexion velocity]``, the mean hip angle ``hip_flat_mean_rad`` and the range's li
 ``range = r0 + r1 v`` (``range_at_rest_rad``, ``range_per_mps_rad``); from the rows on a grade
 (if any): the mean angle's rise per unit grade (``slope_mean_rad_per_grade``, least squares
 through zero) and the flat model's over-reading per unit grade uphill and downhill
-(``slope_speed_up``/``down``: the mean of ``(v_flat / v - 1) / |grade|``). Rows that are not
+(``slope_speed_up``/``down``: the mean of ``(v_flat / v - 1) / |grade|``), and the paper's
+model's, for the cadence and stride estimators (``slope_cadence_up``/``down``). Rows that are not
 steady walking (a cycle more than ``STEADY`` from its speed and grade's median: getting up to
 the belt's speed, stepping off, a stumble) are left out first, for the speed model's pairs
 too. Refused, with the reason, with flat rows at fewer than three speeds or fewer rows than
@@ -120,6 +121,7 @@ class FusionFit:
     slope_mean_rad_per_grade: float | None  # None: no rows on a grade
     slope_speed_up: float | None
     slope_speed_down: float | None
+    slope_cadence: tuple[float | None, float | None]  # the paper's model's over-reading per unit grade (up, down)
     range_line: tuple[float, float]  # (r0 rad, r1 rad per m/s): range = r0 + r1 v on flat ground
     n_flat: int
     n_slope: int
@@ -145,7 +147,21 @@ class FusionFit:
             out["slope_speed_up"] = self.slope_speed_up
         if self.slope_speed_down is not None:
             out["slope_speed_down"] = self.slope_speed_down
+        up, down = self.slope_cadence
+        if up is not None:
+            out["slope_cadence_up"] = up
+        if down is not None:
+            out["slope_cadence_down"] = down
         return out
+
+
+def over_reading(v_model: np.ndarray, v_true: np.ndarray, grade: np.ndarray) -> tuple[float | None, float | None]:
+    """A flat-ground model's mean fractional over-reading per unit grade, ``(v_model / v_true - 1) / |grade|``,
+    uphill and downhill (None where no row is)."""
+    over = (v_model / v_true - 1.0) / np.abs(grade)
+    up = float(np.mean(over[grade > 0])) if np.any(grade > 0) else None
+    down = float(np.mean(over[grade < 0])) if np.any(grade < 0) else None
+    return up, down
 
 
 def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
@@ -166,19 +182,20 @@ def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
     r1, r0 = np.polyfit(flat[:, 1], flat[:, 2], 1)
     sl = arr[np.abs(arr[:, 5]) >= FLAT]
     per_grade = up = down = None
+    cadence: tuple[float | None, float | None] = (None, None)
     if len(sl):
         gr = sl[:, 5]
         per_grade = float(np.dot(sl[:, 4] - m0, gr) / np.dot(gr, gr))
         v_flat = w[0] + w[1] * (a * np.exp(k * sl[:, 0]) + b) + w[2] * sl[:, 2] + w[3] * sl[:, 3]
-        over = (v_flat / sl[:, 1] - 1.0) / np.abs(gr)
-        up = float(np.mean(over[gr > 0])) if np.any(gr > 0) else None
-        down = float(np.mean(over[gr < 0])) if np.any(gr < 0) else None
+        up, down = over_reading(v_flat, sl[:, 1], gr)
+        cadence = over_reading(a * np.exp(k * sl[:, 0]) + b, sl[:, 1], gr)
     return FusionFit(
         (float(w[0]), float(w[1]), float(w[2]), float(w[3])),
         m0,
         per_grade,
         up,
         down,
+        cadence,
         (float(r0), float(r1)),
         len(flat),
         len(sl),
@@ -201,10 +218,13 @@ def report_fusion(f: FusionFit) -> str:
     if f.slope_mean_rad_per_grade is None:
         lines.append("  no rows on a grade: the slope's figures stay as configured (record with --grade to fit them)")
     else:
-        up = "-" if f.slope_speed_up is None else f"{f.slope_speed_up:.3f}"
-        down = "-" if f.slope_speed_down is None else f"{f.slope_speed_down:.3f}"
+
+        def shown(x: float | None) -> str:
+            return "-" if x is None else f"{x:.3f}"
+
         lines.append(
             f"  mean hip angle {f.slope_mean_rad_per_grade:+.3f} rad per unit grade;"
-            f" flat model over-reads {up} (up), {down} (down) per unit grade"
+            f" flat model over-reads {shown(f.slope_speed_up)} (up), {shown(f.slope_speed_down)} (down) per unit grade,"
+            f" the paper's model {shown(f.slope_cadence[0])} (up), {shown(f.slope_cadence[1])} (down)"
         )
     return "\n".join(lines)

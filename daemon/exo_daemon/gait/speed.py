@@ -21,10 +21,10 @@ This estimator uses the same model and what the encoder alone says about the str
   stride at the default 4 (the per-leg detector's mean of 4 cycles per leg spans 4 strides,
   restarted by a change beyond ``change_threshold_pct``).
 
-What neither estimator can see: a slope. Up or down a slope the wearer takes shorter strides
-at much the same cadence, so a speed from the cadence alone is too high there; the hip's
-range and offset change on a slope too, but in a way that depends on the slope and the
-wearer, not on speed, so the encoder alone cannot tell a slope from a change of stride length.
+What neither estimator sees from the cycle times: a slope. Up or down a slope the wearer
+takes shorter strides at much the same cadence, so a speed from the cadence alone is too high
+there. With ``gait.slope_correction`` the loop takes the grade that the mean hip angle of the
+last strides shows out of either estimator's speed (:mod:`exo_daemon.gait.slope`).
 """
 
 from __future__ import annotations

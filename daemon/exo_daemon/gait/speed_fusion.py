@@ -38,6 +38,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from exo_daemon.gait.cycle_detector import speed_from_cycle
+from exo_daemon.gait.slope import grade_from_mean, slope_corrected
 from exo_daemon.gait.stride_kinematics import StrideFeatures, StrideKinematics
 
 if TYPE_CHECKING:
@@ -47,11 +48,6 @@ LEGS = ("left", "right")
 GATE_SD = 4.0  # an observation this many standard deviations from the prediction is an outlier
 MIN_SPEED = 0.1  # m/s, the estimate's floor while walking
 AHEAD_CYCLES = 1.0  # the estimate runs on at the filter's rate at most this share of a cycle past an observation
-
-
-def grade_from_mean(mean_rad: float, flat_mean_rad: float, rad_per_grade: float) -> float:
-    """The grade (rise / run, + uphill) a cycle's mean hip angle (rad) implies."""
-    return (mean_rad - flat_mean_rad) / rad_per_grade if rad_per_grade else 0.0
 
 
 def flat_speed(f: StrideFeatures, g: GaitSettings) -> float:
@@ -70,8 +66,7 @@ def observed_speed(f: StrideFeatures, g: GaitSettings) -> float:
     v = flat_speed(f, g)
     if g.slope_correction:
         grade = grade_from_mean(f.mean_rad, g.hip_flat_mean_rad, g.slope_mean_rad_per_grade)
-        gain = g.slope_speed_up if grade > 0 else g.slope_speed_down
-        v /= max(1.0 + gain * abs(grade), 0.5)
+        v = slope_corrected(v, grade, g.slope_speed_up, g.slope_speed_down)
     return v
 
 
