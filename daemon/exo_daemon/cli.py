@@ -186,7 +186,9 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
     it; one that fails later stops by itself and says so in the status events."""
     if plan.record is None or node is None:
         return None
-
+    keep = plan.cfg.network.recordings_keep_mb
+    if plan.record_each_run and keep is not None:
+        _keep_folder_within(plan.record.parent, plan.cfg.device_id, keep, node)
     try:
         rec = start_recording(plan.record, {"device_id": plan.cfg.device_id, "recorded_on": "exo"}, plan.record_each_run)
     except OSError as err:
@@ -198,6 +200,23 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
     rec.on_stop = node.event
     node.recorder = rec
     return rec
+
+
+def _keep_folder_within(folder: Path, device_id: str, keep_mb: float, node: DaemonNode) -> None:
+    """This exo's oldest run recordings removed beyond ``keep_mb`` (``network.recordings_keep_mb``),
+    each named on a line; a folder that cannot be read is a warning, and the run records anyway."""
+    from exo_daemon.network.recordings_quota import prune_recordings
+
+    try:
+        removed = prune_recordings(folder, device_id, keep_mb)
+    except OSError as err:
+        why = f"the recordings folder {folder} cannot be read to keep it within network.recordings_keep_mb: {err.strerror or err}"
+        print(f"warning: {why}", file=sys.stderr, flush=True)
+        node.warnings.append(why[: wire.MAX_TEXT])
+        return
+    for r in removed:
+        why = f"the oldest beyond network.recordings_keep_mb ({keep_mb:g} MB)"
+        print(f"recordings: removed {r.name} ({r.size / 1e6:.1f} MB), {why}", flush=True)
 
 
 # --- configuration ---------------------------------------------------------------------------

@@ -361,6 +361,9 @@ class NetworkSettings:
     record_every_run: bool = setting(
         False, doc="`exo daemon run` records each run into recordings_folder as <device_id>-<UTC start>.mcap, as --record would"
     )
+    recordings_keep_mb: float | None = setting(
+        4000.0, gt=0, doc="MB: a run's start removes this exo's oldest run recordings beyond it (record_every_run); null: none removed"
+    )
     on_laptop_lost: str = setting("table", choices=("table", "off"), doc="when the laptop vanishes during a trial")
     session_lease_s: float = setting(10.0, ge=1.0, le=300.0, doc="s a session's lease lasts unless its holder renews it")
 

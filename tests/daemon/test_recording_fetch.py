@@ -401,6 +401,64 @@ def test_record_every_run_records_each_daemon_run_into_the_folder_the_laptop_fet
     assert sha(tmp_path / "home" / names[0]) == sha(rec / names[0])
 
 
+def test_the_folder_keeps_within_its_bound_removing_only_this_exos_oldest_runs(tmp_path):
+    """Oldest first by the name's UTC start (and -N); never another exo's, another name's, a
+    link (nor what it points at) or a folder; a bound the files fit removes nothing."""
+    from exo_daemon.network.recordings_quota import prune_recordings
+
+    folder = tmp_path / "recs"
+    folder.mkdir()
+    mine = ["exo1-20261224T080000Z.mcap", "exo1-20261224T080000Z-2.mcap", "exo1-20261224T080000Z-10.mcap", "exo1-20261225T070000Z.mcap"]
+    others = ["exo10-20261201T000000Z.mcap", "walk.mcap", "exo1-20261201T000000Z.mcap.part", "exo1-2026.mcap"]
+    for i, name in enumerate(mine + others):
+        (folder / name).write_bytes(b"x" * (400_000 + i))
+    target = tmp_path / "precious.mcap"
+    target.write_bytes(b"y" * 900_000)
+    (folder / "exo1-20261101T000000Z.mcap").symlink_to(target)  # the oldest name of all, but a link
+    (folder / "exo1-20261102T000000Z.mcap").mkdir()
+    before = sorted(p.name for p in folder.iterdir())
+    assert prune_recordings(folder, "exo1", 2.0) == []  # 1.6 MB of this exo's runs fit 2 MB
+    assert sorted(p.name for p in folder.iterdir()) == before
+    removed = prune_recordings(folder, "exo1", 0.5)  # the newest alone fits
+    assert [r.name for r in removed] == mine[:3] and [r.size for r in removed] == [400_000, 400_001, 400_002]
+    assert sorted(p.name for p in folder.iterdir()) == sorted(set(before) - set(mine[:3]))
+    assert target.read_bytes() == b"y" * 900_000
+    assert prune_recordings(tmp_path / "not-yet", "exo1", 1.0) == []  # the first run makes the folder
+
+
+def test_a_run_start_keeps_the_folder_within_its_bound_and_says_what_went(tmp_path, capsys):
+    from exo_daemon.cli import RunPlan, _start_recorder
+    from exo_daemon.settings import ExoConfig, load_exo_config
+    from exo_protocol.config_loader import build, to_dict
+
+    d = to_dict(load_exo_config())
+    folder = tmp_path / "recs"
+    d["network"] |= {"record_every_run": True, "recordings_folder": str(folder), "recordings_keep_mb": 0.5}
+    cfg = build(ExoConfig, d)
+    folder.mkdir()
+    for name in ("exo1-20261224T080000Z.mcap", "exo1-20261224T090000Z.mcap"):
+        (folder / name).write_bytes(b"x" * 300_000)
+
+    class Node:  # what the recorder's start asks of the node
+        def __init__(self) -> None:
+            self.warnings: list[str] = []
+            self.recorder = None
+
+        def event(self, *_a: object) -> None:
+            pass
+
+    record = folder / "exo1-20261224T100000Z.mcap"
+    plan = RunPlan(cfg, None, tmp_path / "profiles.yaml", "off", False, True, None, record=record, record_each_run=True)  # type: ignore[arg-type]
+    node = Node()
+    rec = _start_recorder(plan, node)  # type: ignore[arg-type]
+    assert rec is not None
+    rec.close()
+    out = capsys.readouterr().out
+    assert "recordings: removed exo1-20261224T080000Z.mcap (0.3 MB), the oldest beyond network.recordings_keep_mb (0.5 MB)" in out
+    assert sorted(p.name for p in folder.iterdir()) == ["exo1-20261224T090000Z.mcap", "exo1-20261224T100000Z.mcap"]
+    assert node.warnings == []
+
+
 def test_each_run_gets_a_file_of_its_own_never_through_a_link_and_none_left_empty(tmp_path):
     """Two runs in the same second, and a link planted under a run's name: each run's file is
     made exclusively, so neither writes the other's nor through the link."""
@@ -439,6 +497,9 @@ def test_a_run_that_cannot_start_its_recording_leaves_no_empty_file(tmp_path):
         ("recordings_folder", "recs/walks", "network.recordings_folder: expected an absolute path"),
         ("recordings_folder", "~/recs", "network.recordings_folder: expected an absolute path"),
         ("recordings_folder", "/var/lib/exo\x1b[31m", "network.recordings_folder: expected a folder's path"),
+        ("recordings_keep_mb", 0, "network.recordings_keep_mb"),
+        ("recordings_keep_mb", "lots", "network.recordings_keep_mb"),
+        ("recordings_keep_mb", True, "network.recordings_keep_mb"),
     ],
 )
 def test_a_recordings_folder_the_daemon_could_not_use_as_meant_is_refused_by_name(tmp_path, key, value, why):

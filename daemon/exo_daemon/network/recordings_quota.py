@@ -1,0 +1,78 @@
+"""The recordings folder stays within its bound: a run's start removes this exo's oldest runs.
+
+With ``network.record_every_run`` each ``exo daemon run`` adds a file of some 57 MB an hour of
+walking, and nothing else ever removes one: the exo's disk would fill within weeks of clinic
+days. So before a run starts recording into ``recordings_folder``, :func:`prune_recordings`
+removes the oldest of this exo's own run recordings until those left take at most
+``network.recordings_keep_mb``; the folder then holds at most that much plus the run now
+being recorded.
+
+Only files that ``record_every_run`` itself names are ever removed: regular files (a symbolic
+link is neither followed nor removed) named ``<device_id>-<YYYYmmddTHHMMSSZ>[-N].mcap``, the
+oldest first by that UTC start (and ``N``). A file the laptop is fetching at that moment stays
+readable to it until it is closed (POSIX keeps a removed file's data while it is open); what
+was not fetched before it was removed is gone, so the bound is the clinic's choice: fetch
+after each day, or raise the bound.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import stat
+from dataclasses import dataclass
+from pathlib import Path
+
+MB = 1_000_000  # bytes
+
+
+@dataclass(frozen=True)
+class Removed:
+    """One run recording :func:`prune_recordings` removed."""
+
+    name: str
+    size: int  # bytes
+
+
+def run_recording_pattern(device_id: str) -> re.Pattern[str]:
+    """The names ``record_every_run`` gives this exo's runs; group 1 the UTC start, 2 the ``N`` of ``-N``."""
+    return re.compile(re.escape(device_id) + r"-(\d{8}T\d{6}Z)(?:-(\d{1,2}))?\.mcap")
+
+
+def prune_recordings(folder: Path, device_id: str, keep_mb: float) -> list[Removed]:
+    """Remove the oldest of ``device_id``'s run recordings in ``folder`` until the rest take at
+    most ``keep_mb`` MB (10^6 bytes); what was removed, oldest first. A folder that does not
+    exist yet has nothing to remove; a file that cannot be removed is left (``OSError`` only if
+    the folder cannot be read)."""
+    pattern = run_recording_pattern(device_id)
+    try:
+        entries = list(os.scandir(folder))
+    except FileNotFoundError:
+        return []
+    runs: list[tuple[tuple[str, int], str, int]] = []
+    for e in entries:
+        m = pattern.fullmatch(e.name)
+        if m is None:
+            continue
+        try:
+            st = e.stat(follow_symlinks=False)
+        except FileNotFoundError:
+            continue
+        if stat.S_ISREG(st.st_mode):
+            runs.append(((m.group(1), int(m.group(2) or 1)), e.name, st.st_size))
+    runs.sort()
+    total = sum(size for _, _, size in runs)
+    bound = keep_mb * MB
+    removed: list[Removed] = []
+    for _, name, size in runs:
+        if total <= bound:
+            break
+        try:
+            os.unlink(folder / name)
+        except FileNotFoundError:
+            pass
+        except OSError:
+            continue  # not ours to remove after all (permissions): it still counts
+        total -= size
+        removed.append(Removed(name, size))
+    return removed
