@@ -28,10 +28,10 @@ EXO = str(Path(sys.executable).with_name("exo"))
 class ExoProc:
     """An ``exo`` command run as a process, its output lines kept (stdout and stderr together)."""
 
-    def __init__(self, *args: str) -> None:
-        self.p = subprocess.Popen(
-            [EXO, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ | {"PYTHONUNBUFFERED": "1"}
-        )
+    def __init__(self, *args: str, exe: str = EXO, env: dict[str, str] | None = None) -> None:
+        """``exe`` the ``exo`` to run (the checkout's venv's by default), with ``env`` (this process's)."""
+        env = (dict(os.environ) if env is None else env) | {"PYTHONUNBUFFERED": "1"}
+        self.p = subprocess.Popen([exe, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         self.lines: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
 

@@ -4,6 +4,7 @@ from outside the source tree (:mod:`tests.shipped`)."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -68,6 +69,40 @@ def test_a_fresh_user_runs_the_simulated_daemon_from_the_wheel_with_the_shipped_
     assert checked.returncode == 0, checked.stderr
     assert f"profiles.yaml {folder / 'profiles.yaml'}" in checked.stdout
     assert "exo.yaml " in checked.stdout and "site-packages/exo_daemon/data/config/exo.yaml" in checked.stdout
+
+
+def test_the_exo_records_each_run_and_keeps_its_folder_within_bound_from_the_wheel(tmp_path):
+    """As under systemd (no --record): ``network.record_every_run`` with the shipped config,
+    made the clinic's own; a run's start removes the oldest run beyond ``recordings_keep_mb``."""
+    import yaml
+
+    from exo_protocol.recording.reader import info
+    from tests.helpers import ExoProc, free_port, wait_for
+
+    exo = shipped().exo
+    shipped_config = exo.path.glob("lib/python*/site-packages/exo_daemon/data/config")
+    folder, recs = tmp_path / "etc-exo-pbbo", tmp_path / "var-lib-exo-pbbo"
+    shutil.copytree(next(shipped_config), folder)
+    d = yaml.safe_load((folder / "exo.yaml").read_text())
+    d["network"] |= {
+        "listen": [f"tcp/127.0.0.1:{free_port()}"],
+        "record_every_run": True,
+        "recordings_folder": str(recs),
+        "recordings_keep_mb": 0.1,
+    }
+    (folder / "exo.yaml").write_text(yaml.safe_dump(d, sort_keys=False))
+    recs.mkdir()
+    old = recs / "exo1-20261201T080000Z.mcap"
+    old.write_bytes(b"x" * 200_000)
+    daemon = ExoProc("daemon", "run", "--config", str(folder), exe=str(exo.exo), env=exo.env() | {"HOME": str(tmp_path / "home")})
+    try:
+        wait_for(lambda: any(ln.startswith("exo daemon:") for ln in daemon.lines) or daemon.p.poll() is not None, 60, "the start")
+        assert any(ln.startswith(f"recordings: removed {old.name} (0.2 MB)") for ln in daemon.lines), daemon.text()
+    finally:
+        assert daemon.stop() == 0, daemon.text()
+    names = [p.name for p in recs.iterdir()]
+    assert len(names) == 1 and names[0].startswith("exo1-2") and names[0] != old.name, names
+    assert info(recs / names[0]).complete
 
 
 def test_the_laptop_checks_its_own_files_and_the_exos_and_a_file_of_the_users_own_wins(tmp_path):
