@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from exo_pbbo.study.text_lines import LineProblem, bounded_lines, open_text
 from exo_protocol import wire
 
 log = logging.getLogger("exo.hr")
@@ -205,38 +206,37 @@ def read_payloads(path: str | Path) -> list[tuple[float, bytes]]:
     out: list[tuple[float, bytes]] = []
     last = 0.0
     try:
-        f = open(path, encoding="utf-8", errors="strict")  # noqa: SIM115 - closed below
+        f = open_text(path)
     except OSError as err:
         raise ValueError(f"{path}: cannot read ({err.strerror or err})") from None
     with f:
-        n = 0
-        while True:
-            try:
-                raw = f.readline(MAX_PAYLOAD_LINE + 1)
-            except UnicodeDecodeError:
-                raise ValueError(f"{path}:{n + 1}: not text") from None
-            except OSError as err:
-                raise ValueError(f"{path}: cannot read ({err.strerror or err})") from None
-            if not raw:
-                return out
-            n += 1
-            if len(raw) > MAX_PAYLOAD_LINE or "\0" in raw:
-                raise ValueError(f"{path}:{n}: not a line of recorded payloads (too long, or binary)")
-            line = raw.strip()
-            if not line or line.startswith("#"):
-                continue
-            parts = line.split()
-            try:
-                t, payload = float(parts[0]), bytes.fromhex(parts[1])
-            except (IndexError, ValueError):
-                raise ValueError(f"{path}:{n}: expected '<seconds> <hex payload>', got {line[:60]!r}") from None
-            if len(parts) != 2 or not payload or not math.isfinite(t) or not last <= t <= 86_400.0:
-                raise ValueError(f"{path}:{n}: expected '<seconds> <hex payload>' with seconds from 0, in order, within a day,"
-                                 f" got {line[:60]!r}")  # fmt: skip
-            if len(out) >= MAX_PAYLOADS:
-                raise ValueError(f"{path}: more than {MAX_PAYLOADS} notifications (a day of them)")
-            last = t
-            out.append((t, payload))
+        try:
+            for n, raw in bounded_lines(f, MAX_PAYLOAD_LINE):
+                line = raw.strip()
+                if line and not line.startswith("#"):
+                    last = _payload_line(path, n, line, last, out)
+        except LineProblem as p:
+            why = "not text" if p.kind == "not text" else "not a line of recorded payloads (too long, or binary)"
+            raise ValueError(f"{path}:{p.n}: {why}") from None
+        except OSError as err:
+            raise ValueError(f"{path}: cannot read ({err.strerror or err})") from None
+    return out
+
+
+def _payload_line(path: str | Path, n: int, line: str, last: float, out: list[tuple[float, bytes]]) -> float:
+    """Line ``n``'s ``(seconds, payload)`` appended to ``out``; its time (s), no earlier than ``last``."""
+    parts = line.split()
+    try:
+        t, payload = float(parts[0]), bytes.fromhex(parts[1])
+    except (IndexError, ValueError):
+        raise ValueError(f"{path}:{n}: expected '<seconds> <hex payload>', got {line[:60]!r}") from None
+    if len(parts) != 2 or not payload or not math.isfinite(t) or not last <= t <= 86_400.0:
+        raise ValueError(f"{path}:{n}: expected '<seconds> <hex payload>' with seconds from 0, in order, within a day,"
+                         f" got {line[:60]!r}")  # fmt: skip
+    if len(out) >= MAX_PAYLOADS:
+        raise ValueError(f"{path}: more than {MAX_PAYLOADS} notifications (a day of them)")
+    out.append((t, payload))
+    return t
 
 
 def write_payloads(path: str | Path, payloads: Iterable[tuple[float, bytes]]) -> None:

@@ -12,14 +12,16 @@ from __future__ import annotations
 
 import csv
 import datetime as dt
-import io
 import math
 from array import array
 from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
+
+from exo_pbbo.study.text_lines import LineProblem, bounded_lines, open_text
 
 #: characters of one line of a CSV export (a row of a few dozen columns is a few hundred)
 MAX_LINE_CHARS = 65_536
@@ -59,9 +61,9 @@ class Plausible:
             )
 
 
-def _open_text(path: Path, what: str) -> io.TextIOWrapper:
+def _open_text(path: Path, what: str) -> TextIO:
     try:
-        return open(path, encoding="utf-8-sig", errors="strict", newline="")  # noqa: SIM115 - closed by the caller
+        return open_text(path, encoding="utf-8-sig", newline="")  # closed by the caller
     except FileNotFoundError:
         raise InputError(f"{what} file {path}: no such file") from None
     except IsADirectoryError:
@@ -70,24 +72,19 @@ def _open_text(path: Path, what: str) -> io.TextIOWrapper:
         raise InputError(f"{what} file {path}: cannot read ({err.strerror or err})") from None
 
 
-def _lines(f: io.TextIOWrapper, path: Path, what: str) -> Iterator[str]:
+def _lines(f: TextIO, path: Path, what: str) -> Iterator[str]:
     """The file's lines, each at most :data:`MAX_LINE_CHARS` (read no further than that)."""
-    n = 0
-    while True:
-        try:
-            line = f.readline(MAX_LINE_CHARS + 1)
-        except UnicodeDecodeError:
-            raise InputError(f"{what} file {path}: not a text (UTF-8) CSV file (line {n + 1})") from None
-        except OSError as err:
-            raise InputError(f"{what} file {path}: cannot read ({err.strerror or err})") from None
-        if not line:
-            return
-        n += 1
-        if len(line) > MAX_LINE_CHARS:
-            raise InputError(f"{what} file {path}: line {n} is longer than {MAX_LINE_CHARS} characters: not a CSV export")
-        if "\0" in line:
-            raise InputError(f"{what} file {path}: line {n} holds NUL bytes: not a text CSV file")
-        yield line
+    try:
+        for _, line in bounded_lines(f, MAX_LINE_CHARS):
+            yield line
+    except LineProblem as p:
+        why = {
+            "not text": f"not a text (UTF-8) CSV file (line {p.n})",
+            "too long": f"line {p.n} is longer than {MAX_LINE_CHARS} characters: not a CSV export",
+        }.get(p.kind, f"line {p.n} holds NUL bytes: not a text CSV file")
+        raise InputError(f"{what} file {path}: {why}") from None
+    except OSError as err:
+        raise InputError(f"{what} file {path}: cannot read ({err.strerror or err})") from None
 
 
 def _rows(path: Path, what: str) -> Generator[list[str], None, None]:
