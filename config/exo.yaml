@@ -106,7 +106,8 @@ gait:
   speed_overrun_recovery_mps2: 1.0  # m/s^2, then the speed rises back to the estimate's at most this fast (no step)
   # fused (exo_daemon.gait.speed_fusion): v = w0 + wT (A exp(K T) + B) + wR range + wP peak flexion velocity,
   # per cycle ending at each crossing of the reference (4 per stride), through a Kalman filter on speed and rate.
-  # The weights and the slope's figures: `exo daemon calibrate` on a treadmill recording (--grade for slopes).
+  # The weights: `exo daemon calibrate rows.csv --fusion` on a treadmill recording; the slope's figures
+  # below (every estimator's) come from any calibration of one (record with --grade for slopes).
   fusion_bias_mps: -0.1653    # w0, m/s
   fusion_cadence: 0.7349      # wT
   fusion_range_mps_rad: 0.4633  # wR, m/s per rad of hip range
@@ -117,12 +118,12 @@ gait:
   speed_accel_mps2: 0.3       # how quickly the estimate's rate may change (white jerk, m/s^2 per sqrt(s))
   speed_obs_sd_mps: 0.05      # one cycle's observation, standard deviation
   slope_correction: true      # take the grade the mean hip angle shows out of the speed (every estimator)
-  hip_flat_mean_rad: 0.0584   # the wearer's mean hip angle on flat ground
+  hip_flat_mean_rad: 0.0584   # the wearer's mean hip angle on flat ground, assisted (the simulated wearer's: calibrate!)
   slope_mean_rad_per_grade: 1.1987  # its rise per unit grade (rise / run) uphill; 0 = slopes not seen
-  slope_speed_up: 2.6361      # the flat model's fractional over-reading per unit grade, uphill
-  slope_speed_down: 0.7174    # and downhill
-  slope_cadence_up: 2.3654    # cadence / stride: the paper's model's over-reading per unit grade, uphill
-  slope_cadence_down: 1.3744  # and downhill
+  slope_speed_up: 2.6354      # the flat model's fractional over-reading per unit grade, uphill
+  slope_speed_down: 0.7187    # and downhill
+  slope_cadence_up: 2.3679    # cadence / stride: the paper's model's over-reading per unit grade, uphill
+  slope_cadence_down: 1.3896  # and downhill
   slope_strides: 3            # cadence / stride: the grade is the median mean hip angle of this many strides
 
 simulation:

@@ -203,20 +203,24 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
 
 
 def _keep_folder_within(folder: Path, device_id: str, keep_mb: float, node: DaemonNode) -> None:
-    """This exo's oldest run recordings removed beyond ``keep_mb`` (``network.recordings_keep_mb``),
-    each named on a line; a folder that cannot be read is a warning, and the run records anyway."""
+    """This exo's oldest run recordings removed beyond ``keep_mb`` (``network.recordings_keep_mb``):
+    each named on a line, their count in the status's warnings (the panel shows it). Nothing
+    here stops the run: a folder that cannot be read is a warning, and the run records anyway."""
     from exo_daemon.network.recordings_quota import prune_recordings
 
     try:
         removed = prune_recordings(folder, device_id, keep_mb)
-    except OSError as err:
-        why = f"the recordings folder {folder} cannot be read to keep it within network.recordings_keep_mb: {err.strerror or err}"
+    except Exception as err:  # noqa: BLE001 - a recording is never worth the assistance
+        why = f"the recordings folder {folder} cannot be kept within network.recordings_keep_mb: {getattr(err, 'strerror', None) or err}"
         print(f"warning: {why}", file=sys.stderr, flush=True)
         node.warnings.append(why[: wire.MAX_TEXT])
         return
+    bound = f"network.recordings_keep_mb ({keep_mb:g} MB)"
     for r in removed:
-        why = f"the oldest beyond network.recordings_keep_mb ({keep_mb:g} MB)"
-        print(f"recordings: removed {r.name} ({r.size / 1e6:.1f} MB), {why}", flush=True)
+        print(f"recordings: removed {r.name} ({r.size / 1e6:.1f} MB), the oldest beyond {bound}", flush=True)
+    if removed:
+        mb = sum(r.size for r in removed) / 1e6
+        node.warnings.append(f"removed {len(removed)} old run recording(s), {mb:.1f} MB, the oldest beyond {bound}"[: wire.MAX_TEXT])
 
 
 # --- configuration ---------------------------------------------------------------------------
@@ -342,16 +346,31 @@ def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
         a, b, k = g.speed_a, g.speed_b, g.speed_k
         values = {}
         print(f"keeping the configured speed model (A {a:g}, B {b:g}, K {k:g})")
-    if args.fusion:
-        from exo_daemon.gait.fusion_calibration import fit_fusion, read_rows, report_fusion
+    from exo_daemon.gait.fusion_calibration import fit_fusion, fit_slope, read_rows, report_fusion, report_slope
 
+    rows, not_rows = None, None
+    try:
+        rows = read_rows(text, str(args.pairs))
+    except CalibrationRefused as err:  # two-column pairs: the speed model's alone
+        not_rows = err
+    if args.fusion:
         try:
-            ff = fit_fusion(read_rows(text, str(args.pairs)), a, b, k)
+            if rows is None:
+                raise not_rows or CalibrationRefused("no rows")
+            ff = fit_fusion(rows, a, b, k)
         except CalibrationRefused as err:
             print(f"cannot fit the fused speed model: {err}", file=sys.stderr)
             return 2
         print(report_fusion(ff))
         values.update(ff.keys())
+    elif rows:  # a recording's six columns: the mean hip angle's figures for the slope (exo_daemon.gait.slope)
+        try:
+            sf = fit_slope(rows, a, b, k)
+        except CalibrationRefused as err:
+            print(f"cannot fit the slope's figures: {err}", file=sys.stderr)
+            return 2
+        print("the slope's figures (gait.slope_correction):\n" + report_slope(sf))
+        values.update(sf.keys())
     if args.write:
         source = config_paths(args.config)[0]  # what this command read
         exo_yaml = source if args.config is not None else file_to_write("exo.yaml")

@@ -410,6 +410,11 @@ def test_the_folder_keeps_within_its_bound_removing_only_this_exos_oldest_runs(t
     folder.mkdir()
     mine = ["exo1-20261224T080000Z.mcap", "exo1-20261224T080000Z-2.mcap", "exo1-20261224T080000Z-10.mcap", "exo1-20261225T070000Z.mcap"]
     others = ["exo10-20261201T000000Z.mcap", "walk.mcap", "exo1-20261201T000000Z.mcap.part", "exo1-2026.mcap"]
+    others += [
+        "exo1-20261201T000000Z-00.mcap",
+        "exo1-20261201T000000Z-1.mcap",
+        "exo1-\uff12\uff10\uff12\uff16\uff11\uff12\uff10\uff11T000000Z.mcap",
+    ]
     for i, name in enumerate(mine + others):
         (folder / name).write_bytes(b"x" * (400_000 + i))
     target = tmp_path / "precious.mcap"
@@ -456,7 +461,7 @@ def test_a_run_start_keeps_the_folder_within_its_bound_and_says_what_went(tmp_pa
     out = capsys.readouterr().out
     assert "recordings: removed exo1-20261224T080000Z.mcap (0.3 MB), the oldest beyond network.recordings_keep_mb (0.5 MB)" in out
     assert sorted(p.name for p in folder.iterdir()) == ["exo1-20261224T090000Z.mcap", "exo1-20261224T100000Z.mcap"]
-    assert node.warnings == []
+    assert node.warnings == ["removed 1 old run recording(s), 0.3 MB, the oldest beyond network.recordings_keep_mb (0.5 MB)"]
 
 
 def test_each_run_gets_a_file_of_its_own_never_through_a_link_and_none_left_empty(tmp_path):

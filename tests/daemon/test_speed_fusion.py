@@ -92,8 +92,11 @@ def test_slope_corrected_divides_by_the_over_reading():
     assert slope_corrected(1.2, 0.08, 2.5, 1.5) == pytest.approx(1.0)
     assert slope_corrected(1.09, -0.06, 2.5, 1.5) == pytest.approx(1.0)
     assert slope_corrected(1.0, 0.0, 2.5, 1.5) == 1.0
-    assert slope_corrected(1.0, 0.9, 2.5, 1.5) == 1.0 / 3.25
-    assert slope_corrected(1.0, -0.9, -2.0, -2.0) == 2.0  # never more than doubled by a wild calibration
+    assert slope_corrected(1.5, 0.9, 2.5, 1.5) == 1.0  # a divisor of 3.25 is kept at 1.5
+    assert slope_corrected(1.0, -0.2, -5.0, -5.0) == 1.5  # a wild calibration: never more than half more
+    assert slope_corrected(1.2, 0.08, math.nan, 1.5) == 1.2 and slope_corrected(1.2, math.inf, 2.5, 1.5) == 1.2
+    assert grade_from_mean(0.05 + 1.2 * 0.5, 0.05, 1.2) == 0.25 and grade_from_mean(-1.0, 0.05, 1.2) == -0.25
+    assert grade_from_mean(math.nan, 0.05, 1.2) == 0.0 and grade_from_mean(0.3, 0.05, 0.0) == 0.0
 
 
 def _hip_slope(g, v: float, grade: float, seconds: float = 14.0, irregular: bool = False) -> HipSlope:
@@ -140,10 +143,10 @@ def _rows(seed: int) -> list:
 def test_calibration_fits_the_features_and_the_slope():
     rows = _rows(1)
     f = fit_fusion(rows, G.speed_a, G.speed_b, G.speed_k)
-    assert f.rmse_mps < 0.02 and f.n_slope > 0
-    assert abs(f.hip_flat_mean_rad - 0.05) < 0.01
-    assert f.slope_mean_rad_per_grade is not None and abs(f.slope_mean_rad_per_grade - 1.2) < 0.1
-    up_c, down_c = f.slope_cadence  # the thighs' cadence reads 2.5 (up) and 1.5 (down) fast per unit grade
+    assert f.rmse_mps < 0.02 and f.slope.n_slope > 0
+    assert abs(f.slope.hip_flat_mean_rad - 0.05) < 0.01
+    assert f.slope.mean_rad_per_grade is not None and abs(f.slope.mean_rad_per_grade - 1.2) < 0.1
+    up_c, down_c = f.slope.cadence  # the thighs' cadence reads 2.5 (up) and 1.5 (down) fast per unit grade
     assert up_c is not None and down_c is not None and abs(up_c - 2.5) < 0.2 and abs(down_c - 1.5) < 0.2
     assert f.keys()["slope_cadence_up"] == up_c and f.keys()["slope_cadence_down"] == down_c
     g = replace(G, **f.keys())
@@ -184,6 +187,36 @@ def test_calibrate_fusion_command_fits_and_writes(tmp_path):
     )
     assert res.returncode == 2 and "six columns" in res.stderr and "Traceback" not in res.stderr
     assert (folder / "exo.yaml").read_text() == before
+
+
+@pytest.mark.slow
+def test_plain_calibrate_of_a_recording_fits_the_slopes_figures_too(tmp_path):
+    """The README's calibration (no --fusion) of six-column rows writes the speed model and the
+    wearer's own mean hip angle and slope figures, which the default estimator's slope
+    correction reads; a mean angle that does not move with the grade turns slopes off."""
+    import shutil
+
+    rows = _rows(3)
+    folder = tmp_path / "config"
+    shutil.copytree(Path(__file__).resolve().parents[2] / "config", folder)
+
+    def calibrate(rs: list) -> subprocess.CompletedProcess[str]:
+        pairs = tmp_path / "rows.csv"
+        pairs.write_text(HEADER + "\n" + "".join(",".join(f"{x:.5f}" for x in r) + "\n" for r in rs))
+        cmd = [EXO, "daemon", "calibrate", str(pairs), "--write", "--config", str(folder)]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+    res = calibrate(rows)
+    assert res.returncode == 0, res.stderr
+    assert "the slope's figures" in res.stdout and "fused speed model" not in res.stdout
+    g = load_exo_config(folder / "exo.yaml").gait
+    assert abs(g.hip_flat_mean_rad - 0.05) < 0.01 and abs(g.slope_mean_rad_per_grade - 1.2) < 0.1
+    assert abs(g.slope_cadence_up - 2.5) < 0.2 and abs(g.slope_cadence_down - 1.5) < 0.2
+    assert g.fusion_cadence == G.fusion_cadence  # the fused model's weights only with --fusion
+    level = [(*r[:4], 0.05 if r[5] else r[4], r[5]) for r in rows]  # the same angle on every grade
+    res = calibrate(level)
+    assert res.returncode == 0 and "too little to tell a slope" in res.stdout, res.stdout + res.stderr
+    assert load_exo_config(folder / "exo.yaml").gait.slope_mean_rad_per_grade == 0.0
 
 
 def test_bad_fusion_settings_are_refused_naming_the_key(tmp_path):

@@ -54,6 +54,8 @@ def steady_rows(rows: Sequence[Row]) -> list[Row]:
         med = float(np.median([r[0] for r in g]))
         out += [r for r in g if abs(r[0] - med) <= STEADY * med]
     return out
+
+
 Row = tuple[float, float, float, float, float, float]
 
 
@@ -115,16 +117,36 @@ def flat_pairs(text: str, where: str = "rows") -> list[tuple[float, float]]:
 
 
 @dataclass(frozen=True)
+class SlopeFit:
+    """What the rows say about the grade, for every estimator (:mod:`exo_daemon.gait.slope`)."""
+
+    hip_flat_mean_rad: float  # rad, the flat rows' mean hip angle
+    mean_rad_per_grade: float | None  # rad per unit grade; None: no rows on a grade; 0: too little to see a slope
+    seen_rad_per_grade: float | None  # what the rows showed, before a rise too small to use became 0
+    cadence: tuple[float | None, float | None]  # the paper's model's over-reading per unit grade (up, down)
+    n_slope: int
+
+    def keys(self) -> dict[str, float | bool]:
+        """The ``gait:`` keys this fit sets."""
+        out: dict[str, float | bool] = {"hip_flat_mean_rad": self.hip_flat_mean_rad}
+        if self.mean_rad_per_grade is not None:
+            out["slope_mean_rad_per_grade"] = self.mean_rad_per_grade
+        up, down = self.cadence
+        if up is not None:
+            out["slope_cadence_up"] = up
+        if down is not None:
+            out["slope_cadence_down"] = down
+        return out
+
+
+@dataclass(frozen=True)
 class FusionFit:
     weights: tuple[float, float, float, float]  # w0 m/s, wT, wR m/s/rad, wP m/rad
-    hip_flat_mean_rad: float
-    slope_mean_rad_per_grade: float | None  # None: no rows on a grade
-    slope_speed_up: float | None
+    slope: SlopeFit
+    slope_speed_up: float | None  # the fused flat model's over-reading per unit grade
     slope_speed_down: float | None
-    slope_cadence: tuple[float | None, float | None]  # the paper's model's over-reading per unit grade (up, down)
     range_line: tuple[float, float]  # (r0 rad, r1 rad per m/s): range = r0 + r1 v on flat ground
     n_flat: int
-    n_slope: int
     n_dropped: int  # rows not of steady walking (:func:`steady_rows`)
     rmse_mps: float  # flat rows, one row's model against the treadmill's speed
     rmse_cadence_mps: float  # the same rows by the paper's model alone
@@ -137,38 +159,79 @@ class FusionFit:
             "fusion_cadence": wt,
             "fusion_range_mps_rad": wr,
             "fusion_swing_m_rad": wp,
-            "hip_flat_mean_rad": self.hip_flat_mean_rad,
             "range_at_rest_rad": self.range_line[0],
             "range_per_mps_rad": self.range_line[1],
         }
-        if self.slope_mean_rad_per_grade is not None:
-            out["slope_mean_rad_per_grade"] = self.slope_mean_rad_per_grade
+        out |= self.slope.keys()
         if self.slope_speed_up is not None:
             out["slope_speed_up"] = self.slope_speed_up
         if self.slope_speed_down is not None:
             out["slope_speed_down"] = self.slope_speed_down
-        up, down = self.slope_cadence
-        if up is not None:
-            out["slope_cadence_up"] = up
-        if down is not None:
-            out["slope_cadence_down"] = down
         return out
 
 
+#: rad per unit grade: a mean hip angle that moves less than this with the grade cannot tell a
+#: slope from the stride-to-stride spread (0.007-0.010 rad a cycle): 0.01 rad is 5 % of grade
+MIN_RAD_PER_GRADE = 0.2
+
+
 def over_reading(v_model: np.ndarray, v_true: np.ndarray, grade: np.ndarray) -> tuple[float | None, float | None]:
-    """A flat-ground model's mean fractional over-reading per unit grade, ``(v_model / v_true - 1) / |grade|``,
-    uphill and downhill (None where no row is)."""
-    over = (v_model / v_true - 1.0) / np.abs(grade)
-    up = float(np.mean(over[grade > 0])) if np.any(grade > 0) else None
-    down = float(np.mean(over[grade < 0])) if np.any(grade < 0) else None
-    return up, down
+    """A flat-ground model's fractional over-reading per unit grade ``c`` in ``v_model / v_true
+    - 1 = c |grade|``, by least squares through zero, uphill and downhill (None where no row is)."""
+    over = v_model / v_true - 1.0
+
+    def side(m: np.ndarray) -> float | None:
+        g = np.abs(grade[m])
+        return float(np.dot(over[m], g) / np.dot(g, g)) if len(g) else None
+
+    return side(grade > 0), side(grade < 0)
+
+
+def _arrays(rows: Sequence[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(steady rows, their flat ones, their graded ones, rows left out as not steady)."""
+    kept = steady_rows(rows)
+    arr = np.array(kept, dtype=float).reshape(-1, 6)
+    return arr, arr[np.abs(arr[:, 5]) < FLAT], arr[np.abs(arr[:, 5]) >= FLAT], len(rows) - len(kept)
+
+
+def fit_slope(rows: Sequence[Row], a: float, b: float, k: float) -> SlopeFit:
+    """The flat-ground mean hip angle, its rise per unit grade (least squares through zero) and
+    the paper's model ``a, b, k``'s over-reading per unit grade, from the steady rows."""
+    _, flat, sl, _ = _arrays(rows)
+    if not len(flat):
+        raise CalibrationRefused("no flat-ground rows (|grade| < 0.005): the flat mean hip angle needs some")
+    m0 = float(np.mean(flat[:, 4]))
+    if not len(sl):
+        return SlopeFit(m0, None, None, (None, None), 0)
+    gr = sl[:, 5]
+    seen = float(np.dot(sl[:, 4] - m0, gr) / np.dot(gr, gr))
+    per_grade = seen if abs(seen) >= MIN_RAD_PER_GRADE else 0.0
+    return SlopeFit(m0, per_grade, seen, over_reading(a * np.exp(k * sl[:, 0]) + b, sl[:, 1], gr), len(sl))
+
+
+def report_slope(f: SlopeFit) -> str:
+    """The slope's fit in words."""
+
+    def shown(x: float | None) -> str:
+        return "-" if x is None else f"{x:.3f}"
+
+    line = f"  flat-ground mean hip angle {f.hip_flat_mean_rad:.4f} rad"
+    if f.mean_rad_per_grade is None:
+        return line + "; no rows on a grade: the slope's figures stay as configured (record with --grade to fit them)"
+    if f.mean_rad_per_grade == 0.0:
+        return (
+            line + f"; the mean hip angle moves {shown(f.seen_rad_per_grade)} rad per unit grade, less than"
+            f" {MIN_RAD_PER_GRADE:g}: too little to tell a slope, so slopes are not corrected (slope_mean_rad_per_grade: 0)"
+        )
+    return (
+        line + f"; it rises {f.mean_rad_per_grade:+.3f} rad per unit grade;"
+        f" the paper's model over-reads {shown(f.cadence[0])} (up), {shown(f.cadence[1])} (down) per unit grade"
+    )
 
 
 def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
     """The fused model's weights and slope figures from ``rows`` with the speed model ``a, b, k``."""
-    kept = steady_rows(rows)
-    arr = np.array(kept, dtype=float).reshape(-1, 6)
-    flat = arr[np.abs(arr[:, 5]) < FLAT]
+    _, flat, sl, dropped = _arrays(rows)
     speeds = sorted({round(float(v), 3) for v in flat[:, 1]})
     if len(speeds) < 3:
         raise CalibrationRefused(f"the fused model needs flat-ground rows at three or more speeds, got {len(speeds)}")
@@ -178,28 +241,19 @@ def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
     x = np.column_stack([np.ones(len(flat)), v_t, flat[:, 2], flat[:, 3]])
     w, *_ = np.linalg.lstsq(x, flat[:, 1], rcond=None)
     res = x @ w - flat[:, 1]
-    m0 = float(np.mean(flat[:, 4]))
     r1, r0 = np.polyfit(flat[:, 1], flat[:, 2], 1)
-    sl = arr[np.abs(arr[:, 5]) >= FLAT]
-    per_grade = up = down = None
-    cadence: tuple[float | None, float | None] = (None, None)
+    up = down = None
     if len(sl):
-        gr = sl[:, 5]
-        per_grade = float(np.dot(sl[:, 4] - m0, gr) / np.dot(gr, gr))
         v_flat = w[0] + w[1] * (a * np.exp(k * sl[:, 0]) + b) + w[2] * sl[:, 2] + w[3] * sl[:, 3]
-        up, down = over_reading(v_flat, sl[:, 1], gr)
-        cadence = over_reading(a * np.exp(k * sl[:, 0]) + b, sl[:, 1], gr)
+        up, down = over_reading(v_flat, sl[:, 1], sl[:, 5])
     return FusionFit(
         (float(w[0]), float(w[1]), float(w[2]), float(w[3])),
-        m0,
-        per_grade,
+        fit_slope(rows, a, b, k),
         up,
         down,
-        cadence,
         (float(r0), float(r1)),
         len(flat),
-        len(sl),
-        len(rows) - len(kept),
+        dropped,
         float(np.sqrt(np.mean(res**2))),
         float(np.sqrt(np.mean((v_t - flat[:, 1]) ** 2))),
     )
@@ -208,23 +262,16 @@ def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
 def report_fusion(f: FusionFit) -> str:
     """The fit in words."""
     w0, wt, wr, wp = f.weights
+    up = "-" if f.slope_speed_up is None else f"{f.slope_speed_up:.3f}"
+    down = "-" if f.slope_speed_down is None else f"{f.slope_speed_down:.3f}"
     lines = [
-        f"fused speed model from {f.n_flat} flat-ground rows and {f.n_slope} on a grade"
+        f"fused speed model from {f.n_flat} flat-ground rows and {f.slope.n_slope} on a grade"
         f" ({f.n_dropped} rows left out: their cycle was more than {STEADY:.0%} from their speed's median):",
         f"  v_flat = {w0:+.4f} + {wt:.4f} (A exp(K T) + B) + {wr:+.4f} range + {wp:+.4f} peak flexion velocity",
         f"  one cycle's RMSE {f.rmse_mps:.4f} m/s (the paper's model alone {f.rmse_cadence_mps:.4f} m/s)",
-        f"  flat-ground mean hip angle {f.hip_flat_mean_rad:.4f} rad; hip range {f.range_line[0]:.4f} + {f.range_line[1]:.4f} v rad",
+        f"  hip range {f.range_line[0]:.4f} + {f.range_line[1]:.4f} v rad",
+        report_slope(f.slope),
     ]
-    if f.slope_mean_rad_per_grade is None:
-        lines.append("  no rows on a grade: the slope's figures stay as configured (record with --grade to fit them)")
-    else:
-
-        def shown(x: float | None) -> str:
-            return "-" if x is None else f"{x:.3f}"
-
-        lines.append(
-            f"  mean hip angle {f.slope_mean_rad_per_grade:+.3f} rad per unit grade;"
-            f" flat model over-reads {shown(f.slope_speed_up)} (up), {shown(f.slope_speed_down)} (down) per unit grade,"
-            f" the paper's model {shown(f.slope_cadence[0])} (up), {shown(f.slope_cadence[1])} (down)"
-        )
+    if f.slope.n_slope:
+        lines.append(f"  the fused flat model over-reads {up} (up), {down} (down) per unit grade")
     return "\n".join(lines)

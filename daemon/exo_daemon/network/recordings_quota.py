@@ -9,10 +9,12 @@ being recorded.
 
 Only files that ``record_every_run`` itself names are ever removed: regular files (a symbolic
 link is neither followed nor removed) named ``<device_id>-<YYYYmmddTHHMMSSZ>[-N].mcap``, the
-oldest first by that UTC start (and ``N``). A file the laptop is fetching at that moment stays
-readable to it until it is closed (POSIX keeps a removed file's data while it is open); what
-was not fetched before it was removed is gone, so the bound is the clinic's choice: fetch
-after each day, or raise the bound.
+oldest first by that UTC start (and ``N``; so an exo whose clock ran behind at a start, with
+no network time outdoors, has that run counted as older than it is). What was not fetched
+before it was removed is gone, a fetch of it cut off before the run started included (the
+laptop is told it is not on the exo), so the bound is the clinic's choice: fetch after each
+day, or raise the bound. The bound is kept at each run's start; one run's own file grows with
+it (some 460 MB in an 8-hour day).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ class Removed:
 
 def run_recording_pattern(device_id: str) -> re.Pattern[str]:
     """The names ``record_every_run`` gives this exo's runs; group 1 the UTC start, 2 the ``N`` of ``-N``."""
-    return re.compile(re.escape(device_id) + r"-(\d{8}T\d{6}Z)(?:-(\d{1,2}))?\.mcap")
+    return re.compile(re.escape(device_id) + r"-([0-9]{8}T[0-9]{6}Z)(?:-([2-9]|[1-9][0-9]))?\.mcap")
 
 
 def prune_recordings(folder: Path, device_id: str, keep_mb: float) -> list[Removed]:
@@ -45,21 +47,21 @@ def prune_recordings(folder: Path, device_id: str, keep_mb: float) -> list[Remov
     exist yet has nothing to remove; a file that cannot be removed is left (``OSError`` only if
     the folder cannot be read)."""
     pattern = run_recording_pattern(device_id)
+    runs: list[tuple[tuple[str, int], str, int]] = []
     try:
-        entries = list(os.scandir(folder))
+        with os.scandir(folder) as entries:
+            for e in entries:
+                m = pattern.fullmatch(e.name)
+                if m is None:
+                    continue
+                try:
+                    st = e.stat(follow_symlinks=False)
+                except FileNotFoundError:
+                    continue
+                if stat.S_ISREG(st.st_mode):
+                    runs.append(((m.group(1), int(m.group(2) or 1)), e.name, st.st_size))
     except FileNotFoundError:
         return []
-    runs: list[tuple[tuple[str, int], str, int]] = []
-    for e in entries:
-        m = pattern.fullmatch(e.name)
-        if m is None:
-            continue
-        try:
-            st = e.stat(follow_symlinks=False)
-        except FileNotFoundError:
-            continue
-        if stat.S_ISREG(st.st_mode):
-            runs.append(((m.group(1), int(m.group(2) or 1)), e.name, st.st_size))
     runs.sort()
     total = sum(size for _, _, size in runs)
     bound = keep_mb * MB
