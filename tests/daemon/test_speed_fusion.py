@@ -217,6 +217,11 @@ def test_plain_calibrate_of_a_recording_fits_the_slopes_figures_too(tmp_path):
     res = calibrate(level)
     assert res.returncode == 0 and "too little to tell a slope" in res.stdout, res.stdout + res.stderr
     assert load_exo_config(folder / "exo.yaml").gait.slope_mean_rad_per_grade == 0.0
+    before = (folder / "exo.yaml").read_text()
+    wild = [(*r[:4], r[4] + 60 * r[5], r[5]) for r in rows]  # a grade given as % instead of rise / run
+    res = calibrate(wild)
+    assert res.returncode == 2 and "rad per unit grade, beyond the 5 a hip can" in res.stderr and "Traceback" not in res.stderr
+    assert (folder / "exo.yaml").read_text() == before
 
 
 def test_bad_fusion_settings_are_refused_naming_the_key(tmp_path):

@@ -173,6 +173,8 @@ class FusionFit:
 #: rad per unit grade: a mean hip angle that moves less than this with the grade cannot tell a
 #: slope from the stride-to-stride spread (0.007-0.010 rad a cycle): 0.01 rad is 5 % of grade
 MIN_RAD_PER_GRADE = 0.2
+#: rad per unit grade: more is no hip's (a 10 % grade would flex it by half a radian)
+MAX_RAD_PER_GRADE = 5.0
 
 
 def over_reading(v_model: np.ndarray, v_true: np.ndarray, grade: np.ndarray) -> tuple[float | None, float | None]:
@@ -205,6 +207,11 @@ def fit_slope(rows: Sequence[Row], a: float, b: float, k: float) -> SlopeFit:
         return SlopeFit(m0, None, None, (None, None), 0)
     gr = sl[:, 5]
     seen = float(np.dot(sl[:, 4] - m0, gr) / np.dot(gr, gr))
+    if not abs(seen) <= MAX_RAD_PER_GRADE:
+        raise CalibrationRefused(
+            f"the mean hip angle moves {seen:+.3g} rad per unit grade, beyond the {MAX_RAD_PER_GRADE:g} a hip can:"
+            " check the --grade of the graded recordings (rise / run: 0.05 for 5 %)"
+        )
     per_grade = seen if abs(seen) >= MIN_RAD_PER_GRADE else 0.0
     return SlopeFit(m0, per_grade, seen, over_reading(a * np.exp(k * sl[:, 0]) + b, sl[:, 1], gr), len(sl))
 
