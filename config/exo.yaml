@@ -106,8 +106,9 @@ gait:
   speed_overrun_recovery_mps2: 1.0  # m/s^2, then the speed rises back to the estimate's at most this fast (no step)
   # fused (exo_daemon.gait.speed_fusion): v = w0 + wT (A exp(K T) + B) + wR range + wP peak flexion velocity,
   # per cycle ending at each crossing of the reference (4 per stride), through a Kalman filter on speed and rate.
-  # The weights: `exo daemon calibrate rows.csv --fusion` on a treadmill recording; the slope's figures
-  # below (every estimator's) come from any calibration of one (record with --grade for slopes).
+  # The weights, range_* and slope_speed_*: `exo daemon calibrate rows.csv --fusion` on a treadmill recording;
+  # hip_flat_mean_rad, slope_mean_rad_per_grade and slope_cadence_* (every estimator's) from any calibration of
+  # one (the per-grade ones from rows recorded with --grade). Shipped: the simulated wearer's figures.
   fusion_bias_mps: -0.1653    # w0, m/s
   fusion_cadence: 0.7349      # wT
   fusion_range_mps_rad: 0.4633  # wR, m/s per rad of hip range
@@ -118,9 +119,9 @@ gait:
   speed_accel_mps2: 0.3       # how quickly the estimate's rate may change (white jerk, m/s^2 per sqrt(s))
   speed_obs_sd_mps: 0.05      # one cycle's observation, standard deviation
   slope_correction: true      # take the grade the mean hip angle shows out of the speed (every estimator)
-  hip_flat_mean_rad: 0.0584   # the wearer's mean hip angle on flat ground, assisted (the simulated wearer's: calibrate!)
+  hip_flat_mean_rad: 0.0584   # the wearer's mean hip angle on flat ground, assisted
   slope_mean_rad_per_grade: 1.1987  # its rise per unit grade (rise / run) uphill; 0 = slopes not seen
-  slope_speed_up: 2.6354      # the flat model's fractional over-reading per unit grade, uphill
+  slope_speed_up: 2.6354      # fused: the fused flat model's fractional over-reading per unit grade, uphill
   slope_speed_down: 0.7187    # and downhill
   slope_cadence_up: 2.3679    # cadence / stride: the paper's model's over-reading per unit grade, uphill
   slope_cadence_down: 1.3896  # and downhill
@@ -170,6 +171,6 @@ network:                  # Zenoh
   remote_batch_hz: 5      # its batches per second: 25 Hz in 5 batches is about 2 KiB/s
   recordings_folder: null # on-exo recordings the laptop may fetch (`exo recording fetch`); null: the folder of --record's file
   record_every_run: false # true: `exo daemon run` records each run into recordings_folder (<device_id>-<UTC start>.mcap)
-  recordings_keep_mb: 4000 # MB: each run's start removes this exo's oldest run recordings beyond it (~70 h of walks); null: none
+  recordings_keep_mb: 4000 # MB: each run's start removes this exo's oldest run recordings beyond it (~70 h of walks); null: none removed
   on_laptop_lost: table   # table | off: what a trial falls back to when the laptop vanishes
   session_lease_s: 10     # a session's lease lasts this long unless its holder renews it

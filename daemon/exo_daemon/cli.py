@@ -316,7 +316,8 @@ def positive_finite(name: str, value: float | None, allow_zero: bool = False) ->
 
 
 def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
-    """Fit the speed model from ``cycle_time_s,speed_mps`` pairs, or record pairs from a running daemon."""
+    """Fit the speed model from ``cycle_time_s,speed_mps`` pairs (and, from a recording's six
+    columns, the slope's figures; the fused model with ``--fusion``), or record rows from a running daemon."""
     from exo_daemon.gait.speed_calibration import CalibrationRefused, fit, read_pairs, report, write_gait_keys
     from exo_protocol.config_loader import read_config_text
 
@@ -491,13 +492,20 @@ def parser(with_sim: bool = True) -> argparse.ArgumentParser:
 
         add_arguments(sim)
     cal = sub.add_parser("calibrate", help="fit the speed model from (cycle time, speed) pairs, or record them from a running daemon")
-    cal.add_argument("pairs", type=Path, nargs="?", default=None, help="CSV: cycle_time_s,speed_mps (appended to with --record)")
-    cal.add_argument("--write", action="store_true", help="put the fitted A, B, K into exo.yaml (comments kept)")
+    cal.add_argument(
+        "pairs", type=Path, nargs="?", default=None, help="CSV from --record (six columns, appended to) or cycle_time_s,speed_mps pairs"
+    )
+    cal.add_argument(
+        "--write",
+        action="store_true",
+        help="write what was fitted into exo.yaml, comments kept (A, B, K; from a recording also hip_flat_mean_rad,"
+        " slope_mean_rad_per_grade, slope_cadence_*)",
+    )
     cal.add_argument("--config", type=Path, default=None, help="config folder or exo.yaml for --write (default $EXO_CONFIG_DIR)")
     cal.add_argument("--record", action="store_true", help="record cycle times of a running daemon at --speed into the pairs file")
     cal.add_argument("--speed", type=float, default=None, help="with --record: the treadmill's speed, m/s")
     cal.add_argument("--grade", type=float, default=None, help="with --record: the treadmill's grade, rise / run (+ uphill; default 0)")
-    cal.add_argument("--fusion", action="store_true", help="fit the fused speed model too (gait.fusion_*, hip_flat_mean_rad, slope_*)")
+    cal.add_argument("--fusion", action="store_true", help="fit the fused speed model too (gait.fusion_*, range_*, slope_speed_*)")
     cal.add_argument(
         "--keep-speed-model", action="store_true", help="with --fusion: fit on the configured speed_a/b/k and leave them as they are"
     )

@@ -13,8 +13,11 @@ flexion velocity]``, the mean hip angle ``hip_flat_mean_rad`` and the range's li
 ``range = r0 + r1 v`` (``range_at_rest_rad``, ``range_per_mps_rad``); from the rows on a grade
 (if any): the mean angle's rise per unit grade (``slope_mean_rad_per_grade``, least squares
 through zero) and the flat model's over-reading per unit grade uphill and downhill
-(``slope_speed_up``/``down``: the mean of ``(v_flat / v - 1) / |grade|``), and the paper's
-model's, for the cadence and stride estimators (``slope_cadence_up``/``down``). Rows that are not
+(``slope_speed_up``/``down``: ``v_flat / v - 1 = c |grade|`` by least squares through zero,
+:func:`over_reading`), and the paper's model's, for the cadence and stride estimators
+(``slope_cadence_up``/``down``). The mean angle's figures and the paper's over-reading are
+also :func:`fit_slope`'s, which the calibration runs without ``--fusion``: a rise under
+:data:`MIN_RAD_PER_GRADE` turns slopes off, one over :data:`MAX_RAD_PER_GRADE` is refused. Rows that are not
 steady walking (a cycle more than ``STEADY`` from its speed and grade's median: getting up to
 the belt's speed, stepping off, a stumble) are left out first, for the speed model's pairs
 too. Refused, with the reason, with flat rows at fewer than three speeds or fewer rows than

@@ -37,8 +37,8 @@ def open_text(path: str | Path, encoding: str = "utf-8", newline: str | None = N
 
 def bounded_lines(f: TextIO, max_chars: int) -> Iterator[tuple[int, str]]:
     """``(line number from 1, line)`` of ``f`` (from :func:`open_text`), each read at most
-    ``max_chars`` characters at a time; :class:`LineProblem` at the first line that is longer,
-    holds a NUL or is not UTF-8. An ``OSError`` of the read passes through. (A file opened
+    ``max_chars`` characters at a time; :class:`LineProblem` at the first line longer than
+    ``max_chars`` with its newline, or that holds a NUL or is not UTF-8. An ``OSError`` of the read passes through. (A file opened
     with ``errors="strict"`` instead is refused at the line being read when its decoder,
     which reads ahead, meets the byte.)"""
     n = 0
