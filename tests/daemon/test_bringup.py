@@ -186,7 +186,10 @@ def test_calibrate_records_a_running_daemon_fits_and_writes_keeping_comments(tmp
         t = cycle_from_speed(v, 7.2, 0.2, -2.0)
         assert abs(speed_from_cycle(t, cfg.gait.speed_a, cfg.gait.speed_b, cfg.gait.speed_k) - v) < 0.03
     changed = [(a, b) for a, b in zip(before.splitlines(), after.splitlines()) if a != b]
-    assert len(changed) == 3 and all("speed_" in a for a, _ in changed), changed
+    # the speed model, and the wearer's flat-ground mean hip angle from the recording's six columns
+    # (flat rows only: the slope's per-grade figures stay as configured)
+    assert [a.split(":")[0].strip() for a, _ in changed] == ["speed_a", "speed_b", "speed_k", "hip_flat_mean_rad"], changed
+    assert "the slope's figures" in res.stdout and "no rows on a grade" in res.stdout
     assert all(("#" in a) == ("#" in b) for a, b in changed)  # comments kept
 
 

@@ -86,7 +86,8 @@ def test_panel_live_vote_and_read_only_observer(daemon, endpoint, animated_panel
         wait_for(lambda: panel.data.session is not None and panel.data.session.phase == "stopped", what="the session's end on the wire")
         assert "1 votes stored" in panel.data.session.message
         try:
-            page.get_by_text("Session stopped", exact=True).wait_for(timeout=30_000)
+            # a page starved of CPU beside another worker's test applies its backlog of plot updates first
+            page.get_by_text("Session stopped", exact=True).wait_for(timeout=60_000)
         except PlaywrightTimeout:  # what the panel sent and what the page shows, to tell a slow page from a wrong one
             sent = panel.views[0]._sent.get("session", "")
             shown = page.locator(".exo-session").first.inner_text(timeout=5_000)
