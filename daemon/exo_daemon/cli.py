@@ -186,9 +186,9 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
     it; one that fails later stops by itself and says so in the status events."""
     if plan.record is None or node is None:
         return None
-    keep = plan.cfg.network.recordings_keep_mb
-    if plan.record_each_run and keep is not None:
-        _keep_folder_within(plan.record.parent, plan.cfg.device_id, keep, node)
+    net = plan.cfg.network
+    if plan.record_each_run and (net.recordings_keep_mb is not None or net.recordings_min_free_mb > 0):
+        _keep_folder_within(plan.record.parent, plan.cfg.device_id, net.recordings_keep_mb, net.recordings_min_free_mb, node)
     try:
         rec = start_recording(plan.record, {"device_id": plan.cfg.device_id, "recorded_on": "exo"}, plan.record_each_run)
     except OSError as err:
@@ -202,25 +202,34 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
     return rec
 
 
-def _keep_folder_within(folder: Path, device_id: str, keep_mb: float, node: DaemonNode) -> None:
-    """This exo's oldest run recordings removed beyond ``keep_mb`` (``network.recordings_keep_mb``):
-    each named on a line, their count in the status's warnings (the panel shows it). Nothing
-    here stops the run: a folder that cannot be read is a warning, and the run records anyway."""
-    from exo_daemon.network.recordings_quota import prune_recordings
+def _keep_folder_within(folder: Path, device_id: str, keep_mb: float | None, min_free_mb: float, node: DaemonNode) -> None:
+    """This exo's oldest run recordings removed beyond ``keep_mb`` (``network.recordings_keep_mb``)
+    and until the disk has ``min_free_mb`` free (``recordings_min_free_mb``): each named on a
+    line, their count in the status's warnings (the panel shows it). Nothing here stops the
+    run: a folder that cannot be read, or a disk still short of room, is a warning, and the
+    run records anyway."""
+    from exo_daemon.network.recordings_quota import MB, free_bytes, prune_recordings
 
     try:
-        removed = prune_recordings(folder, device_id, keep_mb)
+        removed = prune_recordings(folder, device_id, keep_mb, min_free_mb)
+        short = min_free_mb > 0 and folder.is_dir() and free_bytes(folder) < min_free_mb * MB
     except Exception as err:  # noqa: BLE001 - a recording is never worth the assistance
         why = f"the recordings folder {folder} cannot be kept within network.recordings_keep_mb: {getattr(err, 'strerror', None) or err}"
         print(f"warning: {why}", file=sys.stderr, flush=True)
         node.warnings.append(why[: wire.MAX_TEXT])
         return
-    bound = f"network.recordings_keep_mb ({keep_mb:g} MB)"
+    bound = f"network.recordings_keep_mb ({keep_mb:g} MB)" if keep_mb is not None else ""
+    if min_free_mb > 0:
+        bound += f"{' or ' if bound else ''}network.recordings_min_free_mb ({min_free_mb:g} MB free)"
     for r in removed:
         print(f"recordings: removed {r.name} ({r.size / 1e6:.1f} MB), the oldest beyond {bound}", flush=True)
     if removed:
         mb = sum(r.size for r in removed) / 1e6
         node.warnings.append(f"removed {len(removed)} old run recording(s), {mb:.1f} MB, the oldest beyond {bound}"[: wire.MAX_TEXT])
+    if short:
+        why = f"the disk holding {folder} has less than {min_free_mb:g} MB free with no run recording of this exo left to remove"
+        print(f"warning: {why}; the run records anyway", file=sys.stderr, flush=True)
+        node.warnings.append(why[: wire.MAX_TEXT])
 
 
 # --- configuration ---------------------------------------------------------------------------

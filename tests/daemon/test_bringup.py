@@ -328,7 +328,7 @@ def test_record_every_run_refuses_a_device_id_no_recording_name_can_begin_with(t
     shutil.copytree(ROOT / "config", folder)
     d = yaml.safe_load((folder / "exo.yaml").read_text())
     d["device_id"] = "_exo"
-    d["network"] |= {"record_every_run": True, "recordings_folder": str(tmp_path / "recs")}
+    d["network"] |= {"record_every_run": True, "recordings_folder": str(tmp_path / "recs"), "recordings_min_free_mb": 0}
     (folder / "exo.yaml").write_text(yaml.safe_dump(d))
     res = exo("check-config", "--config", str(folder))
     assert res.returncode == 2 and "network.record_every_run: its files are named after device_id" in res.stdout + res.stderr

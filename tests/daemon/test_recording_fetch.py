@@ -365,7 +365,7 @@ def test_record_every_run_records_each_daemon_run_into_the_folder_the_laptop_fet
     shutil.copytree(Path(__file__).resolve().parents[2] / "config", folder)
     exo_yaml = folder / "exo.yaml"
     d = yaml.safe_load(exo_yaml.read_text())
-    d["network"] |= {"listen": [endpoint], "lease_ms": 1000, "record_every_run": True}
+    d["network"] |= {"listen": [endpoint], "lease_ms": 1000, "record_every_run": True, "recordings_min_free_mb": 0}  # any disk
     exo_yaml.write_text(yaml.safe_dump(d, sort_keys=False))
     bad = subprocess.run([EXO, "check-config", "--config", str(folder)], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "record_every_run" in bad.stdout + bad.stderr and "recordings_folder" in bad.stdout + bad.stderr
@@ -399,6 +399,17 @@ def test_record_every_run_records_each_daemon_run_into_the_folder_the_laptop_fet
         got = fetch(endpoint, names[0], "--to", str(tmp_path / "home"))
         assert got.returncode == 0, got.stdout + got.stderr
     assert sha(tmp_path / "home" / names[0]) == sha(rec / names[0])
+
+
+class NodeStub:
+    """What the recorder's start asks of the daemon's node."""
+
+    def __init__(self) -> None:
+        self.warnings: list[str] = []
+        self.recorder = None
+
+    def event(self, *_a: object) -> None:
+        pass
 
 
 def test_the_folder_keeps_within_its_bound_removing_only_this_exos_oldest_runs(tmp_path):
@@ -438,23 +449,15 @@ def test_a_run_start_keeps_the_folder_within_its_bound_and_says_what_went(tmp_pa
 
     d = to_dict(load_exo_config())
     folder = tmp_path / "recs"
-    d["network"] |= {"record_every_run": True, "recordings_folder": str(folder), "recordings_keep_mb": 0.5}
+    d["network"] |= {"record_every_run": True, "recordings_folder": str(folder), "recordings_keep_mb": 0.5, "recordings_min_free_mb": 0}
     cfg = build(ExoConfig, d)
     folder.mkdir()
     for name in ("exo1-20261224T080000Z.mcap", "exo1-20261224T090000Z.mcap"):
         (folder / name).write_bytes(b"x" * 300_000)
 
-    class Node:  # what the recorder's start asks of the node
-        def __init__(self) -> None:
-            self.warnings: list[str] = []
-            self.recorder = None
-
-        def event(self, *_a: object) -> None:
-            pass
-
     record = folder / "exo1-20261224T100000Z.mcap"
     plan = RunPlan(cfg, None, tmp_path / "profiles.yaml", "off", False, True, None, record=record, record_each_run=True)  # type: ignore[arg-type]
-    node = Node()
+    node = NodeStub()
     rec = _start_recorder(plan, node)  # type: ignore[arg-type]
     assert rec is not None
     rec.close()
@@ -462,6 +465,29 @@ def test_a_run_start_keeps_the_folder_within_its_bound_and_says_what_went(tmp_pa
     assert "recordings: removed exo1-20261224T080000Z.mcap (0.3 MB), the oldest beyond network.recordings_keep_mb (0.5 MB)" in out
     assert sorted(p.name for p in folder.iterdir()) == ["exo1-20261224T090000Z.mcap", "exo1-20261224T100000Z.mcap"]
     assert node.warnings == ["removed 1 old run recording(s), 0.3 MB, the oldest beyond network.recordings_keep_mb (0.5 MB)"]
+
+
+@pytest.mark.slow
+def test_a_run_start_leaves_the_disk_room_removing_the_oldest_runs_and_warns_when_it_cannot(tmp_path):
+    from exo_daemon.cli import _keep_folder_within
+    from exo_daemon.network.recordings_quota import free_bytes, prune_recordings
+
+    with SmallDisk(tmp_path / "disk", 2 * 1024 * 1024) as disk:
+        if disk.kind != "tmpfs":
+            pytest.skip("needs a tmpfs (root) to be a disk of known size")
+        (disk.dir / "someone-elses.bin").write_bytes(b"y" * 700_000)  # not ours: never removed
+        names = [f"exo1-20261224T0{h}0000Z.mcap" for h in (7, 8, 9)]
+        for name in names:
+            (disk.dir / name).write_bytes(b"x" * 400_000)
+        assert free_bytes(disk.dir) < 600_000
+        removed = prune_recordings(disk.dir, "exo1", None, min_free_mb=0.6)  # no size bound: the floor alone
+        assert [r.name for r in removed] == names[:2] and free_bytes(disk.dir) >= 600_000
+        removed = prune_recordings(disk.dir, "exo1", None, min_free_mb=1.5)
+        assert [r.name for r in removed] == names[2:] and (disk.dir / "someone-elses.bin").exists()
+        assert free_bytes(disk.dir) < 1_500_000  # still short, nothing of ours left: the run's start warns
+        node = NodeStub()
+        _keep_folder_within(disk.dir, "exo1", None, 1.5, node)  # type: ignore[arg-type]
+        assert node.warnings == [f"the disk holding {disk.dir} has less than 1.5 MB free with no run recording of this exo left to remove"]
 
 
 def test_each_run_gets_a_file_of_its_own_never_through_a_link_and_none_left_empty(tmp_path):
@@ -505,6 +531,7 @@ def test_a_run_that_cannot_start_its_recording_leaves_no_empty_file(tmp_path):
         ("recordings_keep_mb", 0, "network.recordings_keep_mb"),
         ("recordings_keep_mb", "lots", "network.recordings_keep_mb"),
         ("recordings_keep_mb", True, "network.recordings_keep_mb"),
+        ("recordings_min_free_mb", -1, "network.recordings_min_free_mb"),
     ],
 )
 def test_a_recordings_folder_the_daemon_could_not_use_as_meant_is_refused_by_name(tmp_path, key, value, why):

@@ -89,6 +89,7 @@ def test_the_exo_records_each_run_and_keeps_its_folder_within_bound_from_the_whe
         "record_every_run": True,
         "recordings_folder": str(recs),
         "recordings_keep_mb": 0.1,
+        "recordings_min_free_mb": 0,  # whatever this machine's disk holds
     }
     (folder / "exo.yaml").write_text(yaml.safe_dump(d, sort_keys=False))
     recs.mkdir()

@@ -4,8 +4,9 @@ With ``network.record_every_run`` each ``exo daemon run`` adds a file of some 57
 walking, and nothing else ever removes one: the exo's disk would fill within weeks of clinic
 days. So before a run starts recording into ``recordings_folder``, :func:`prune_recordings`
 removes the oldest of this exo's own run recordings until those left take at most
-``network.recordings_keep_mb``; the folder then holds at most that much plus the run now
-being recorded.
+``network.recordings_keep_mb`` and the disk that holds them has at least
+``network.recordings_min_free_mb`` free (the system's journal and updates need room too);
+the folder then holds at most that much plus the run now being recorded.
 
 Only files that ``record_every_run`` itself names are ever removed: regular files (a symbolic
 link is neither followed nor removed) named ``<device_id>-<YYYYmmddTHHMMSSZ>[-N].mcap``, the
@@ -19,8 +20,10 @@ it (some 460 MB in an 8-hour day).
 
 from __future__ import annotations
 
+import math
 import os
 import re
+import shutil
 import stat
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,11 +44,16 @@ def run_recording_pattern(device_id: str) -> re.Pattern[str]:
     return re.compile(re.escape(device_id) + r"-([0-9]{8}T[0-9]{6}Z)(?:-([2-9]|[1-9][0-9]))?\.mcap")
 
 
-def prune_recordings(folder: Path, device_id: str, keep_mb: float) -> list[Removed]:
+def free_bytes(folder: Path) -> int:
+    """Bytes free to this process on the disk that holds ``folder`` (``OSError`` if it cannot be asked)."""
+    return shutil.disk_usage(folder).free
+
+
+def prune_recordings(folder: Path, device_id: str, keep_mb: float | None, min_free_mb: float = 0.0) -> list[Removed]:
     """Remove the oldest of ``device_id``'s run recordings in ``folder`` until the rest take at
-    most ``keep_mb`` MB (10^6 bytes); what was removed, oldest first. A folder that does not
-    exist yet has nothing to remove; a file that cannot be removed is left (``OSError`` only if
-    the folder cannot be read)."""
+    most ``keep_mb`` MB (10^6 bytes; None: any) and the disk has ``min_free_mb`` MB free; what
+    was removed, oldest first. A folder that does not exist yet has nothing to remove; a file
+    that cannot be removed is left (``OSError`` only if the folder cannot be read)."""
     pattern = run_recording_pattern(device_id)
     runs: list[tuple[tuple[str, int], str, int]] = []
     try:
@@ -64,10 +72,10 @@ def prune_recordings(folder: Path, device_id: str, keep_mb: float) -> list[Remov
         return []
     runs.sort()
     total = sum(size for _, _, size in runs)
-    bound = keep_mb * MB
+    bound = math.inf if keep_mb is None else keep_mb * MB
     removed: list[Removed] = []
     for _, name, size in runs:
-        if total <= bound:
+        if total <= bound and (min_free_mb <= 0 or free_bytes(folder) >= min_free_mb * MB):
             break
         try:
             os.unlink(folder / name)
