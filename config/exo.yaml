@@ -172,6 +172,6 @@ network:                  # Zenoh
   recordings_folder: null # on-exo recordings the laptop may fetch (`exo recording fetch`); null: the folder of --record's file
   record_every_run: false # true: `exo daemon run` records each run into recordings_folder (<device_id>-<UTC start>.mcap)
   recordings_keep_mb: 4000 # MB: each run's start removes this exo's oldest run recordings beyond it (~70 h of walks); null: none removed
-  recordings_min_free_mb: 500 # MB: ... and until the disk has this much free (the system needs room too); 0: no floor
+  recordings_min_free_mb: 1000 # MB: ... and until the disk has this much free (the system, and the day's run); 0: no floor
   on_laptop_lost: table   # table | off: what a trial falls back to when the laptop vanishes
   session_lease_s: 10     # a session's lease lasts this long unless its holder renews it

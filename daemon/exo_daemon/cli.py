@@ -205,29 +205,37 @@ def _start_recorder(plan: RunPlan, node: DaemonNode | None) -> Recorder | None:
 def _keep_folder_within(folder: Path, device_id: str, keep_mb: float | None, min_free_mb: float, node: DaemonNode) -> None:
     """This exo's oldest run recordings removed beyond ``keep_mb`` (``network.recordings_keep_mb``)
     and until the disk has ``min_free_mb`` free (``recordings_min_free_mb``): each named on a
-    line, their count in the status's warnings (the panel shows it). Nothing here stops the
-    run: a folder that cannot be read, or a disk still short of room, is a warning, and the
-    run records anyway."""
-    from exo_daemon.network.recordings_quota import MB, free_bytes, prune_recordings
+    line with its reason, their count in the status's warnings (the panel shows it). Nothing
+    here stops the run: a folder that cannot be read, or a disk still short of room, is a
+    warning, and the run records anyway."""
+    from exo_daemon.network.recordings_quota import MB, prune_recordings
 
+    settings = " and ".join(
+        ([f"network.recordings_keep_mb ({keep_mb:g} MB)"] if keep_mb is not None else [])
+        + ([f"network.recordings_min_free_mb ({min_free_mb:g} MB)"] if min_free_mb > 0 else [])
+    )
     try:
-        removed = prune_recordings(folder, device_id, keep_mb, min_free_mb)
-        short = min_free_mb > 0 and folder.is_dir() and free_bytes(folder) < min_free_mb * MB
+        done = prune_recordings(folder, device_id, keep_mb, min_free_mb)
     except Exception as err:  # noqa: BLE001 - a recording is never worth the assistance
-        why = f"the recordings folder {folder} cannot be kept within network.recordings_keep_mb: {getattr(err, 'strerror', None) or err}"
+        why = f"the recordings folder {folder} cannot be kept within {settings}: {getattr(err, 'strerror', None) or err}"
         print(f"warning: {why}", file=sys.stderr, flush=True)
         node.warnings.append(why[: wire.MAX_TEXT])
         return
-    bound = f"network.recordings_keep_mb ({keep_mb:g} MB)" if keep_mb is not None else ""
-    if min_free_mb > 0:
-        bound += f"{' or ' if bound else ''}network.recordings_min_free_mb ({min_free_mb:g} MB free)"
-    for r in removed:
-        print(f"recordings: removed {r.name} ({r.size / 1e6:.1f} MB), the oldest beyond {bound}", flush=True)
-    if removed:
-        mb = sum(r.size for r in removed) / 1e6
-        node.warnings.append(f"removed {len(removed)} old run recording(s), {mb:.1f} MB, the oldest beyond {bound}"[: wire.MAX_TEXT])
-    if short:
-        why = f"the disk holding {folder} has less than {min_free_mb:g} MB free with no run recording of this exo left to remove"
+    reasons = {
+        "size": f"the oldest beyond network.recordings_keep_mb ({keep_mb:g} MB)",
+        "room": f"the oldest, to leave {min_free_mb:g} MB free on the disk (network.recordings_min_free_mb)",
+    }
+    for r in done.removed:
+        print(f"recordings: removed {r.name} ({r.size / MB:.1f} MB), {reasons[r.why]}", flush=True)
+    if done.removed:
+        mb = sum(r.size for r in done.removed) / MB
+        node.warnings.append(f"removed {len(done.removed)} old run recording(s), {mb:.1f} MB, to keep within {settings}"[: wire.MAX_TEXT])
+    if done.short and done.free is not None:
+        rest = "none of this exo's run recordings is left to remove" if not done.left else f"{done.left} could not be removed"
+        why = (
+            f"the disk holding {folder} had {done.free / MB:.0f} MB free, less than network.recordings_min_free_mb"
+            f" ({min_free_mb:g} MB), and {rest}"
+        )
         print(f"warning: {why}; the run records anyway", file=sys.stderr, flush=True)
         node.warnings.append(why[: wire.MAX_TEXT])
 

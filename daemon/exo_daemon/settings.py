@@ -362,10 +362,16 @@ class NetworkSettings:
         False, doc="`exo daemon run` records each run into recordings_folder as <device_id>-<UTC start>.mcap, as --record would"
     )
     recordings_keep_mb: float | None = setting(
-        4000.0, gt=0, doc="MB: a run's start removes this exo's oldest run recordings beyond it (record_every_run); null: none removed"
+        4000.0,
+        gt=0,
+        le=1e6,
+        doc="MB: a run's start removes this exo's oldest run recordings beyond it (record_every_run); null: none removed",
     )
     recordings_min_free_mb: float = setting(
-        500.0, ge=0, doc="MB: a run's start also removes this exo's oldest run recordings until the disk has this much free (0: no floor)"
+        1000.0,
+        ge=0,
+        le=1e6,
+        doc="MB: a run's start also removes this exo's oldest run recordings until the disk has this much free (0: no floor)",
     )
     on_laptop_lost: str = setting("table", choices=("table", "off"), doc="when the laptop vanishes during a trial")
     session_lease_s: float = setting(10.0, ge=1.0, le=300.0, doc="s a session's lease lasts unless its holder renews it")

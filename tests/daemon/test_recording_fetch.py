@@ -433,13 +433,14 @@ def test_the_folder_keeps_within_its_bound_removing_only_this_exos_oldest_runs(t
     (folder / "exo1-20261101T000000Z.mcap").symlink_to(target)  # the oldest name of all, but a link
     (folder / "exo1-20261102T000000Z.mcap").mkdir()
     before = sorted(p.name for p in folder.iterdir())
-    assert prune_recordings(folder, "exo1", 2.0) == []  # 1.6 MB of this exo's runs fit 2 MB
+    assert prune_recordings(folder, "exo1", 2.0).removed == []  # 1.6 MB of this exo's runs fit 2 MB
     assert sorted(p.name for p in folder.iterdir()) == before
-    removed = prune_recordings(folder, "exo1", 0.5)  # the newest alone fits
+    removed = prune_recordings(folder, "exo1", 0.5).removed  # the newest alone fits
     assert [r.name for r in removed] == mine[:3] and [r.size for r in removed] == [400_000, 400_001, 400_002]
+    assert {r.why for r in removed} == {"size"}
     assert sorted(p.name for p in folder.iterdir()) == sorted(set(before) - set(mine[:3]))
     assert target.read_bytes() == b"y" * 900_000
-    assert prune_recordings(tmp_path / "not-yet", "exo1", 1.0) == []  # the first run makes the folder
+    assert prune_recordings(tmp_path / "not-yet", "exo1", 1.0).removed == []  # the first run makes the folder
 
 
 def test_a_run_start_keeps_the_folder_within_its_bound_and_says_what_went(tmp_path, capsys):
@@ -464,30 +465,55 @@ def test_a_run_start_keeps_the_folder_within_its_bound_and_says_what_went(tmp_pa
     out = capsys.readouterr().out
     assert "recordings: removed exo1-20261224T080000Z.mcap (0.3 MB), the oldest beyond network.recordings_keep_mb (0.5 MB)" in out
     assert sorted(p.name for p in folder.iterdir()) == ["exo1-20261224T090000Z.mcap", "exo1-20261224T100000Z.mcap"]
-    assert node.warnings == ["removed 1 old run recording(s), 0.3 MB, the oldest beyond network.recordings_keep_mb (0.5 MB)"]
+    assert node.warnings == ["removed 1 old run recording(s), 0.3 MB, to keep within network.recordings_keep_mb (0.5 MB)"]
 
 
-@pytest.mark.slow
-def test_a_run_start_leaves_the_disk_room_removing_the_oldest_runs_and_warns_when_it_cannot(tmp_path):
-    from exo_daemon.cli import _keep_folder_within
-    from exo_daemon.network.recordings_quota import free_bytes, prune_recordings
+def test_a_run_start_leaves_the_disk_room_removing_the_oldest_runs_and_warns_when_it_cannot(tmp_path, capsys, monkeypatch):
+    """The floor counts what each removal frees on the disk (its blocks; nothing for a file
+    with another link), asking the disk's free space once; beside the size bound, each
+    removal says which of the two it was for; short of room with nothing left, a warning."""
+    from exo_daemon import cli
+    from exo_daemon.network import recordings_quota
+    from exo_daemon.network.recordings_quota import MB, prune_recordings
 
-    with SmallDisk(tmp_path / "disk", 2 * 1024 * 1024) as disk:
-        if disk.kind != "tmpfs":
-            pytest.skip("needs a tmpfs (root) to be a disk of known size")
-        (disk.dir / "someone-elses.bin").write_bytes(b"y" * 700_000)  # not ours: never removed
-        names = [f"exo1-20261224T0{h}0000Z.mcap" for h in (7, 8, 9)]
-        for name in names:
-            (disk.dir / name).write_bytes(b"x" * 400_000)
-        assert free_bytes(disk.dir) < 600_000
-        removed = prune_recordings(disk.dir, "exo1", None, min_free_mb=0.6)  # no size bound: the floor alone
-        assert [r.name for r in removed] == names[:2] and free_bytes(disk.dir) >= 600_000
-        removed = prune_recordings(disk.dir, "exo1", None, min_free_mb=1.5)
-        assert [r.name for r in removed] == names[2:] and (disk.dir / "someone-elses.bin").exists()
-        assert free_bytes(disk.dir) < 1_500_000  # still short, nothing of ours left: the run's start warns
-        node = NodeStub()
-        _keep_folder_within(disk.dir, "exo1", None, 1.5, node)  # type: ignore[arg-type]
-        assert node.warnings == [f"the disk holding {disk.dir} has less than 1.5 MB free with no run recording of this exo left to remove"]
+    folder = tmp_path / "recs"
+    folder.mkdir()
+    names = [f"exo1-20261224T0{h}0000Z.mcap" for h in (6, 7, 8, 9)]
+    for name in names:
+        (folder / name).write_bytes(b"x" * 400_000)
+    os.link(folder / names[1], tmp_path / "kept-elsewhere.mcap")  # removing names[1] frees nothing
+    (folder / "someone-elses.bin").write_bytes(b"y" * 700_000)
+    blocks = (folder / names[0]).stat().st_blocks * 512  # what one removal frees (about 0.4 MB)
+    asked: list[Path] = []
+
+    def free(p: Path) -> int:
+        asked.append(p)
+        return int(0.5 * MB)
+
+    done = prune_recordings(folder, "exo1", None, min_free_mb=0.5 + 1.5 * blocks / MB, free=free)
+    assert [r.name for r in done.removed] == names[:3] and {r.why for r in done.removed} == {"room"}  # the linked one freed nothing
+    assert done.short == 0 and done.left == 1 and done.free == int(0.5 * MB) and len(asked) == 1
+    assert (folder / "someone-elses.bin").exists() and (tmp_path / "kept-elsewhere.mcap").exists()
+    done = prune_recordings(folder, "exo1", None, min_free_mb=100.0, free=free)
+    assert [r.name for r in done.removed] == names[3:] and done.left == 0 and done.short > 99 * MB
+
+    for name in names[:2]:  # the size bound and the floor together, through the run's start
+        (folder / name).write_bytes(b"x" * 400_000)
+    monkeypatch.setattr(recordings_quota, "free_bytes", lambda p: int(0.5 * MB))
+    node = NodeStub()
+    cli._keep_folder_within(folder, "exo1", 0.5, 50.0, node)  # type: ignore[arg-type]
+    out = capsys.readouterr()
+    assert f"recordings: removed {names[0]} (0.4 MB), the oldest beyond network.recordings_keep_mb (0.5 MB)" in out.out
+    assert (
+        f"recordings: removed {names[1]} (0.4 MB), the oldest, to leave 50 MB free on the disk (network.recordings_min_free_mb)" in out.out
+    )
+    settings = "network.recordings_keep_mb (0.5 MB) and network.recordings_min_free_mb (50 MB)"
+    short = f"the disk holding {folder} had 0 MB free, less than network.recordings_min_free_mb (50 MB)"
+    assert node.warnings == [
+        f"removed 2 old run recording(s), 0.8 MB, to keep within {settings}",
+        f"{short}, and none of this exo's run recordings is left to remove",
+    ]
+    assert "the run records anyway" in out.err
 
 
 def test_each_run_gets_a_file_of_its_own_never_through_a_link_and_none_left_empty(tmp_path):

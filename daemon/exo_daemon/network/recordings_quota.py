@@ -25,6 +25,7 @@ import os
 import re
 import shutil
 import stat
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,10 +34,21 @@ MB = 1_000_000  # bytes
 
 @dataclass(frozen=True)
 class Removed:
-    """One run recording :func:`prune_recordings` removed."""
+    """One run recording :func:`prune_recordings` removed, and why."""
 
     name: str
     size: int  # bytes
+    why: str  # "size": beyond recordings_keep_mb; "room": to leave recordings_min_free_mb free
+
+
+@dataclass(frozen=True)
+class Pruned:
+    """What :func:`prune_recordings` did, and what it could not."""
+
+    removed: list[Removed]
+    free: int | None  # bytes free on the disk before (None: not asked, or it could not be)
+    short: int  # bytes the disk is still short of the floor (0: the floor is met, or none asked)
+    left: int  # this exo's run recordings still in the folder
 
 
 def run_recording_pattern(device_id: str) -> re.Pattern[str]:
@@ -45,17 +57,25 @@ def run_recording_pattern(device_id: str) -> re.Pattern[str]:
 
 
 def free_bytes(folder: Path) -> int:
-    """Bytes free to this process on the disk that holds ``folder`` (``OSError`` if it cannot be asked)."""
+    """Bytes free to this process on the disk that holds ``folder``, or its nearest existing
+    parent folder (``OSError`` if it cannot be asked)."""
+    while not folder.exists() and folder.parent != folder:
+        folder = folder.parent
     return shutil.disk_usage(folder).free
 
 
-def prune_recordings(folder: Path, device_id: str, keep_mb: float | None, min_free_mb: float = 0.0) -> list[Removed]:
+def prune_recordings(
+    folder: Path, device_id: str, keep_mb: float | None, min_free_mb: float = 0.0, free: Callable[[Path], int] | None = None
+) -> Pruned:
     """Remove the oldest of ``device_id``'s run recordings in ``folder`` until the rest take at
-    most ``keep_mb`` MB (10^6 bytes; None: any) and the disk has ``min_free_mb`` MB free; what
-    was removed, oldest first. A folder that does not exist yet has nothing to remove; a file
-    that cannot be removed is left (``OSError`` only if the folder cannot be read)."""
+    most ``keep_mb`` MB (10^6 bytes; None: any size) and the disk has ``min_free_mb`` MB free
+    (0: no floor). The free space is asked once (``free``, :func:`free_bytes` by default); a removal counts what it frees on
+    the disk (its blocks; nothing for a file with another link), so a disk that does not
+    free what it should never costs more than its own files' worth. A folder that does not
+    exist yet has nothing to remove; a file that cannot be removed is left; a disk that
+    cannot be asked is no floor (``OSError`` only if the folder cannot be read)."""
     pattern = run_recording_pattern(device_id)
-    runs: list[tuple[tuple[str, int], str, int]] = []
+    runs: list[tuple[tuple[str, int], str, int, int]] = []  # (order, name, size, bytes a removal frees)
     try:
         with os.scandir(folder) as entries:
             for e in entries:
@@ -67,15 +87,25 @@ def prune_recordings(folder: Path, device_id: str, keep_mb: float | None, min_fr
                 except FileNotFoundError:
                     continue
                 if stat.S_ISREG(st.st_mode):
-                    runs.append(((m.group(1), int(m.group(2) or 1)), e.name, st.st_size))
+                    frees = st.st_blocks * 512 if st.st_nlink == 1 else 0
+                    runs.append(((m.group(1), int(m.group(2) or 1)), e.name, st.st_size, frees))
     except FileNotFoundError:
-        return []
+        pass
     runs.sort()
-    total = sum(size for _, _, size in runs)
+    total = sum(r[2] for r in runs)
     bound = math.inf if keep_mb is None else keep_mb * MB
+    free_now: int | None = None
+    if min_free_mb > 0:
+        try:
+            free_now = (free or free_bytes)(folder)
+        except OSError:
+            free_now = None
+    missing = max(0, int(min_free_mb * MB) - free_now) if free_now is not None else 0
     removed: list[Removed] = []
-    for _, name, size in runs:
-        if total <= bound and (min_free_mb <= 0 or free_bytes(folder) >= min_free_mb * MB):
+    left = len(runs)
+    for _, name, size, frees in runs:
+        why = "size" if total > bound else "room" if missing > 0 else ""
+        if not why:
             break
         try:
             os.unlink(folder / name)
@@ -84,5 +114,7 @@ def prune_recordings(folder: Path, device_id: str, keep_mb: float | None, min_fr
         except OSError:
             continue  # not ours to remove after all (permissions): it still counts
         total -= size
-        removed.append(Removed(name, size))
-    return removed
+        missing = max(0, missing - frees)
+        left -= 1
+        removed.append(Removed(name, size, why))
+    return Pruned(removed, free_now, missing, left)
