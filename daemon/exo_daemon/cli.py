@@ -210,10 +210,9 @@ def _keep_folder_within(folder: Path, device_id: str, keep_mb: float | None, min
     warning, and the run records anyway."""
     from exo_daemon.network.recordings_quota import MB, prune_recordings
 
-    settings = " and ".join(
-        ([f"network.recordings_keep_mb ({keep_mb:g} MB)"] if keep_mb is not None else [])
-        + ([f"network.recordings_min_free_mb ({min_free_mb:g} MB)"] if min_free_mb > 0 else [])
-    )
+    size = "" if keep_mb is None else f"network.recordings_keep_mb ({keep_mb:g} MB)"
+    room = f"network.recordings_min_free_mb ({min_free_mb:g} MB)" if min_free_mb > 0 else ""
+    settings = " and ".join(s for s in (size, room) if s)
     try:
         done = prune_recordings(folder, device_id, keep_mb, min_free_mb)
     except Exception as err:  # noqa: BLE001 - a recording is never worth the assistance
@@ -222,7 +221,7 @@ def _keep_folder_within(folder: Path, device_id: str, keep_mb: float | None, min
         node.warnings.append(why[: wire.MAX_TEXT])
         return
     reasons = {
-        "size": f"the oldest beyond network.recordings_keep_mb ({keep_mb:g} MB)",
+        "size": f"the oldest beyond {size}",
         "room": f"the oldest, to leave {min_free_mb:g} MB free on the disk (network.recordings_min_free_mb)",
     }
     for r in done.removed:

@@ -515,6 +515,13 @@ def test_a_run_start_leaves_the_disk_room_removing_the_oldest_runs_and_warns_whe
     ]
     assert "the run records anyway" in out.err
 
+    (folder / names[2]).write_bytes(b"x" * 400_000)  # the floor alone (no size bound), through the run's start
+    node = NodeStub()
+    cli._keep_folder_within(folder, "exo1", None, 50.0, node)  # type: ignore[arg-type]
+    room = "the oldest, to leave 50 MB free on the disk (network.recordings_min_free_mb)"
+    assert f"recordings: removed {names[2]} (0.4 MB), {room}" in capsys.readouterr().out
+    assert node.warnings[0] == "removed 1 old run recording(s), 0.4 MB, to keep within network.recordings_min_free_mb (50 MB)"
+
 
 def test_each_run_gets_a_file_of_its_own_never_through_a_link_and_none_left_empty(tmp_path):
     """Two runs in the same second, and a link planted under a run's name: each run's file is
