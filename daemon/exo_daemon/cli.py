@@ -346,10 +346,15 @@ def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    from exo_daemon.gait.fusion_calibration import flat_pairs
+    from exo_daemon.gait.fusion_calibration import fit_fusion, fit_slope, flat_pairs, read_rows, report_fusion, report_slope
 
+    rows, not_rows = None, None
     try:
-        f = fit(flat_pairs(text, str(args.pairs)) or read_pairs(text, str(args.pairs)))
+        rows = read_rows(text, str(args.pairs))
+    except CalibrationRefused as err:  # two-column pairs: the speed model's alone
+        not_rows = err
+    try:
+        f = fit((flat_pairs(rows) if rows else []) or read_pairs(text, str(args.pairs)))
     except CalibrationRefused as err:
         print(f"cannot fit the speed model: {err}", file=sys.stderr)
         return 2
@@ -363,13 +368,6 @@ def cmd_calibrate(args: argparse.Namespace, _stop: StopSignals) -> int:
         a, b, k = g.speed_a, g.speed_b, g.speed_k
         values = {}
         print(f"keeping the configured speed model (A {a:g}, B {b:g}, K {k:g})")
-    from exo_daemon.gait.fusion_calibration import fit_fusion, fit_slope, read_rows, report_fusion, report_slope
-
-    rows, not_rows = None, None
-    try:
-        rows = read_rows(text, str(args.pairs))
-    except CalibrationRefused as err:  # two-column pairs: the speed model's alone
-        not_rows = err
     if args.fusion:
         try:
             if rows is None:

@@ -109,13 +109,8 @@ def read_rows(text: str, where: str = "rows") -> list[Row]:
     return rows
 
 
-def flat_pairs(text: str, where: str = "rows") -> list[tuple[float, float]]:
-    """The speed model's ``(cycle time s, speed m/s)`` pairs of the flat-ground rows of a
-    six-column file; empty if the file is not one (two-column pairs: read them as such)."""
-    try:
-        rows = read_rows(text, where)
-    except CalibrationRefused:
-        return []
+def flat_pairs(rows: Sequence[Row]) -> list[tuple[float, float]]:
+    """The speed model's ``(cycle time s, speed m/s)`` pairs of the steady flat-ground rows."""
     return [(r[0], r[1]) for r in steady_rows(rows) if abs(r[5]) < FLAT]
 
 
@@ -203,6 +198,11 @@ def fit_slope(rows: Sequence[Row], a: float, b: float, k: float) -> SlopeFit:
     """The flat-ground mean hip angle, its rise per unit grade (least squares through zero) and
     the paper's model ``a, b, k``'s over-reading per unit grade, from the steady rows."""
     _, flat, sl, _ = _arrays(rows)
+    return _fit_slope(flat, sl, a, b, k)
+
+
+def _fit_slope(flat: np.ndarray, sl: np.ndarray, a: float, b: float, k: float) -> SlopeFit:
+    """:func:`fit_slope` on the steady rows already split into flat (``flat``) and graded (``sl``)."""
     if not len(flat):
         raise CalibrationRefused("no flat-ground rows (|grade| < 0.005): the flat mean hip angle needs some")
     m0 = float(np.mean(flat[:, 4]))
@@ -258,7 +258,7 @@ def fit_fusion(rows: Sequence[Row], a: float, b: float, k: float) -> FusionFit:
         up, down = over_reading(v_flat, sl[:, 1], sl[:, 5])
     return FusionFit(
         (float(w[0]), float(w[1]), float(w[2]), float(w[3])),
-        fit_slope(rows, a, b, k),
+        _fit_slope(flat, sl, a, b, k),
         up,
         down,
         (float(r0), float(r1)),

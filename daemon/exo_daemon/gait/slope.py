@@ -33,7 +33,7 @@ import statistics
 from collections import deque
 from typing import TYPE_CHECKING
 
-from exo_daemon.gait.stride_kinematics import StrideKinematics
+from exo_daemon.gait.stride_kinematics import StrideKinematics, of_a_stride
 
 if TYPE_CHECKING:
     from exo_daemon.settings import GaitSettings
@@ -87,7 +87,7 @@ class HipSlope:
             return
         f = self.kin[leg].update(t, q, qd, reference)
         s = self.s
-        if f is None or irregular or not s.min_cycle_s <= f.period_s <= s.max_cycle_s or f.range_rad < s.min_stride_range_rad:
+        if f is None or irregular or not of_a_stride(f, s):
             return
         self.means.append(f.mean_rad)
         self.grade = grade_from_mean(statistics.median(self.means), s.hip_flat_mean_rad, s.slope_mean_rad_per_grade)

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING
 
 from exo_daemon.gait.cycle_detector import speed_from_cycle
 from exo_daemon.gait.slope import grade_from_mean, slope_corrected
-from exo_daemon.gait.stride_kinematics import StrideFeatures, StrideKinematics
+from exo_daemon.gait.stride_kinematics import StrideFeatures, StrideKinematics, of_a_stride
 
 if TYPE_CHECKING:
     from exo_daemon.settings import GaitSettings
@@ -117,7 +117,7 @@ class FusedSpeed:
         if f is None:
             return False
         s = self.s
-        if not s.min_cycle_s <= f.period_s <= s.max_cycle_s or f.range_rad < s.min_stride_range_rad:
+        if not of_a_stride(f, s):
             return False
         self.cycle_time, self.last = f.period_s, f
         if irregular:

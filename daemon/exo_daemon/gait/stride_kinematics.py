@@ -23,6 +23,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from exo_daemon.settings import GaitSettings
 
 
 @dataclass(frozen=True)
@@ -34,6 +38,12 @@ class StrideFeatures:
     peak_flexion_velocity_rad_s: float  # rad/s, the largest flexion (+) velocity
     mean_rad: float  # rad, the mean angle
     at_event: bool  # True: the cycle ends at the downward crossing (the gait event)
+
+
+def of_a_stride(f: StrideFeatures, g: GaitSettings) -> bool:
+    """Is ``f`` a cycle of walking: a period within ``[min_cycle_s, max_cycle_s]`` (s) and a hip
+    range of at least ``min_stride_range_rad`` (rad), as the walking gate asks of a stride?"""
+    return g.min_cycle_s <= f.period_s <= g.max_cycle_s and f.range_rad >= g.min_stride_range_rad
 
 
 class _Half:
