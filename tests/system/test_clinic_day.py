@@ -478,7 +478,9 @@ def test_a_clinic_morning(clinic_files, tmp_path, started):
     default = yaml.safe_load((ROOT / "config" / "profiles.yaml").read_text())["profiles"]
     assert daemon_table(endpoint, "") == {r["speed_mps"]: r["params"] for r in default}  # the default table untouched
     # the clinician prefers kim's first trial at 1.0 m/s after all
-    back = exo("wearer", "--store", str(store), "accept", str(kim[1][0]), "--connect", endpoint)
+    # (with the clinic's pbbo.yaml, whose accept_min_va 0 is the one its sessions were written under)
+    back = exo("wearer", "--store", str(store), "accept", str(kim[1][0]), "--pbbo-config", str(cfg / "pbbo.yaml"),
+               "--connect", endpoint)  # fmt: skip
     assert back.returncode == 0, back.stderr
     assert daemon_table(endpoint, "kim")[1.0] == pytest.approx(json.loads(kim[1][4]))
     assert [s[3] for s in sessions_of(store, "kim")] == [1, 1, 0, 1]
