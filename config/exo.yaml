@@ -37,13 +37,15 @@ control:
   fit_thread: true        # real time: stride fits' numpy part in a helper thread, applied by a later tick; false = in the tick
   kp: 1.0                 # paper 0.5 (see README: measured choice)
   kd: 0.0                 # paper 0.005 s
-  ndob_x: 0.07            # paper 0.3 (faster observer, less lag: 0.069 Nm at 1.4 m/s vs 0.078 at 0.1; 0.05 and below step past the limiter in a stumble)
+  ndob_x: 0.07            # paper 0.3 (faster observer: lags 1.1 ms against 4.7; 0.05 and below stepped past the limiter in a stumble, docs/decisions/outdoor-walks.md)
   ndob_velocity: stride   # stride: NDOB velocity = stride model + 8 Hz low-pass of the rest | measured (paper)
   ndob_residual_cutoff_hz: 8
   learning_gain: 0.5      # stride-to-stride learning of the repeating torque error; 0 = off (paper)
   learning_harmonics: 8
   learning_delay_s: 0.003
   learning_limit_nm: 1.5
+  learning_observer: motor_velocity  # the learning learns tau_d minus: a second NDOB on the motor's velocity | control (the control's own estimate)
+  learning_ndob_x: 0.03   # X of that NDOB, at most 0.1: it lags X M = 0.47 ms (0.07: 0.063 Nm at 1.4 m/s, 0.3: 0.197; docs/decisions/outdoor-walks.md)
   acceleration_feedforward: stride  # stride | encoder (paper: M qddot from the filtered encoder) | none
   stride_harmonics: 6     # the stride model of the hip angle: Fourier harmonics
   stride_lead_s: 0.002    # evaluated this far ahead (reply one tick old, command acts over the next)

@@ -341,13 +341,17 @@ def report_realtime(cfg: ExoConfig, table: ProfileTable, args: argparse.Namespac
 
 def report_treadmill(cfg: ExoConfig, table: ProfileTable, seconds: float) -> list[dict]:
     """Part 2: tracking and speed RMSE on the simulated treadmill at the paper's three speeds."""
-    print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'speed RMSE':>11}")
-    print("           (Nm, Nm, m/s; the paper: 0.03 Nm estimate vs desired, 0.01 m/s speed)")
+    print(f"\n{'treadmill':>10} {'est-des RMSE':>13} {'true-des RMSE':>14} {'est-true RMSE':>14} {'speed RMSE':>11}")
+    print("           (Nm, Nm, Nm, m/s; the paper: 0.03 Nm estimate vs desired, 0.01 m/s speed; the default law is chosen")
+    print("            on true vs desired, the torque the wearer feels: docs/decisions/outdoor-walks.md)")
     out = []
     for v in (0.6, 1.0, 1.4):
         f = treadmill_run(cfg, table, v, seconds)
         out.append(f)
-        print(f"{v:>8.1f} m/s {f['rmse_estimate_vs_desired_nm']:>11.3f} {f['rmse_true_vs_desired_nm']:>14.3f} {f['rmse_speed_mps']:>11.4f}")
+        print(
+            f"{v:>8.1f} m/s {f['rmse_estimate_vs_desired_nm']:>11.3f} {f['rmse_true_vs_desired_nm']:>14.3f}"
+            f" {f['rmse_estimate_vs_true_nm']:>14.3f} {f['rmse_speed_mps']:>11.4f}"
+        )
     return out
 
 

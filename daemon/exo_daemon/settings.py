@@ -141,8 +141,21 @@ class ControlSettings:
     )
     learning_gain: float = setting(0.5, ge=0, le=1, doc="stride-to-stride learning of the repeating torque error (0 = off)")
     learning_harmonics: int = setting(8, ge=1, le=30, doc="harmonics the learning may use (keep far below the strap resonance)")
-    learning_delay_s: float = setting(0.003, ge=0, le=0.05, doc="s, how much later a command shows in the estimate")
+    learning_delay_s: float = setting(0.003, ge=0, le=0.05, doc="s, how much later a command shows in the learning's estimate")
     learning_limit_nm: float = setting(1.5, ge=0, le=5, doc="Nm, bound of the learned correction")
+    learning_observer: str = setting(
+        "motor_velocity",
+        choices=("control", "motor_velocity"),
+        doc="the estimate the learning's error tau_d - tau_hat is taken against: the control's own NDOB (control), or a"
+        " second NDOB fed with the motor's measured velocity (motor_velocity: not biased by the stride model)",
+    )
+    learning_ndob_x: float = setting(
+        0.03,
+        gt=0,
+        le=0.1,
+        doc="X of the learning's own NDOB (learning_observer: motor_velocity); its lag X M shifts the error it learns,"
+        " so it must be fast: 0.03 lags 0.47 ms, 0.3 (the paper's X) ruins the learning",
+    )
     stride_harmonics: int = setting(6, ge=1, le=20, doc="harmonics of the stride model of the hip angle")
     stride_lead_s: float = setting(0.002, ge=0, le=0.05, doc="s, the stride model is evaluated this far ahead")
     stride_blend: float = setting(1.0, gt=0, le=1, doc="weight of the newest stride in the stride model")

@@ -207,13 +207,22 @@ def _treadmill_figures(overrides: dict, speed: float = 1.4, seconds: float = 14.
 
 
 @pytest.mark.slow
-def test_default_law_tracks_within_the_papers_figure_and_beats_the_literal_form():
+def test_default_law_tracks_the_true_torque_and_beats_the_literal_form():
+    """At 1.4 m/s the true torque is within 0.06 Nm of the desired, and learning from the measured
+    velocity's observer beats learning from the control's own estimate on the true torque and on
+    the estimate's own error; the paper's 0.03 Nm (estimate vs desired) holds at 1.0 m/s."""
     ours = _treadmill_figures({})
+    from_estimate = _treadmill_figures({"learning_observer": "control"})
     paper = _treadmill_figures(
         {"kp": 0.5, "kd": 0.005, "ndob_x": 0.3, "acceleration_feedforward": "encoder", "ndob_velocity": "measured", "learning_gain": 0}
     )
-    assert ours["rmse_estimate_vs_desired_nm"] <= 0.03
-    assert ours["rmse_true_vs_desired_nm"] <= 0.10
+    assert ours["rmse_true_vs_desired_nm"] <= 0.06
+    assert ours["rmse_true_vs_desired_nm"] < from_estimate["rmse_true_vs_desired_nm"] - 0.01
+    assert ours["rmse_estimate_vs_true_nm"] <= from_estimate["rmse_estimate_vs_true_nm"]
+    # learning from its own estimate, the law brings that estimate (not the torque) to the desired
+    assert from_estimate["rmse_estimate_vs_desired_nm"] < ours["rmse_estimate_vs_desired_nm"] <= 0.05
+    assert _treadmill_figures({}, speed=1.0)["rmse_estimate_vs_desired_nm"] <= 0.03
+    assert paper["rmse_true_vs_desired_nm"] > 2 * ours["rmse_true_vs_desired_nm"]
     assert paper["rmse_estimate_vs_desired_nm"] > 2 * ours["rmse_estimate_vs_desired_nm"]
     assert not ours["faults"] and ours["peak_command_nm"] <= CFG.actuator.peak_torque
 

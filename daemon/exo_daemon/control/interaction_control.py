@@ -13,7 +13,14 @@ The law (paper eq. 29) is ``u = Kp e + Kd edot + M qddot + C qdot + G(q) + tau_d
   reports beyond it (``ndob_velocity: stride``), instead of the noisy motor velocity, whose
   differentiation inside the observer was ~0.05 Nm of broadband noise in the estimate.
 * plus a stride-to-stride learned correction of the error that repeats with phase
-  (:mod:`exo_daemon.gait.stride_learning`, ``learning_gain: 0.5``; 0 turns it off).
+  (:mod:`exo_daemon.gait.stride_learning`, ``learning_gain: 0.5``; 0 turns it off). The error
+  it learns is ``tau_d`` minus a second, fast NDOB's estimate fed with the measured motor
+  velocity (``learning_observer: motor_velocity``, ``learning_ndob_x: 0.03``): noisy, which the
+  stride's Fourier projection averages out, but not biased by the stride model the control's
+  own estimate shares. Learning from the control's estimate (``learning_observer: control``)
+  brings that estimate to the desired torque and takes the true torque away from it
+  (1.4 m/s on the simulated treadmill: estimate 0.019 Nm from desired, true torque 0.074
+  against 0.042 and 0.054; ``docs/decisions/outdoor-walks.md``).
 
 Gains: ``kp: 1`` (the paper's 0.5 tracks worse; 1.5 and above ring with the strap's
 resonance), ``kd: 0``, ``ndob_x: 0.07`` (the paper's 0.3 lags 4.7 ms, 0.07 1.1 ms). The paper's literal
@@ -48,6 +55,10 @@ class LegController:
         self.f_qdd = LowPass(c.acceleration_cutoff_hz, rate, c.filter_order)
         self.f_edot = LowPass(c.error_rate_cutoff_hz, rate, c.filter_order)
         self.ndob = NDOB(d.inertia, c.ndob_x, dt)
+        # The learning's error comes from its own observer on the measured velocity: the control's
+        # estimate shares the stride model's mistakes, so learning from it tracks the estimate, not the torque.
+        own = c.learning_gain > 0 and c.learning_observer == "motor_velocity"
+        self.learning_ndob = NDOB(d.inertia, c.learning_ndob_x, dt) if own else None
         self.limiter = TorqueLimiter.from_settings(actuator, dt)
         self.kt_n = actuator.torque_constant * actuator.gear_ratio
         self.ff_acc = c.acceleration_feedforward
@@ -59,6 +70,7 @@ class LegController:
         self._q_term_prev = 0.0
         self.u = 0.0  # Nm, last command (after the limiter)
         self.tau_hat = 0.0  # Nm
+        self.tau_hat_learning = 0.0  # Nm, the estimate the learning's error is taken against
         self.qdd = 0.0
 
     def hold_zero(self) -> None:
@@ -114,6 +126,10 @@ class LegController:
         self.qdd = self.f_qdd(qdd)
         # The NDOB sees the torque applied over the step that just ended.
         self.tau_hat = self.ndob.update(self.u, self._q_term_prev, qd_obs)
+        if self.learning_ndob is None:
+            self.tau_hat_learning = self.tau_hat
+        else:
+            self.tau_hat_learning = self.learning_ndob.update(self.u, self._q_term_prev, qd)
         q_term = self.c_visc * qd + self.g * math.sin(q)
         self._q_term_prev = q_term
         e = tau_d - self.tau_hat

@@ -337,7 +337,7 @@ class ControlLoop:
                 learned_nm=lr.value(now) if learn else 0.0,
             )
             if learn:
-                lr.add(tau_d[leg] - ctl.tau_hat)
+                lr.add(tau_d[leg] - ctl.tau_hat_learning)
             else:
                 lr.reset()
         return commands

@@ -19,7 +19,8 @@ class RunFigures(TypedDict):
 
     ticks: int
     rmse_estimate_vs_desired_nm: float  # Nm, NDOB estimate vs desired interaction torque
-    rmse_true_vs_desired_nm: float  # Nm, true (simulated) vs desired interaction torque
+    rmse_true_vs_desired_nm: float  # Nm, true (simulated) vs desired interaction torque; NaN without a true torque
+    rmse_estimate_vs_true_nm: float  # Nm, NDOB estimate vs true (simulated) torque, the estimate's own error; NaN without one
     rmse_speed_mps: float  # m/s, speed estimate vs true speed
     tick_compute_us_median: float  # us
     tick_compute_us_p99: float  # us
@@ -49,8 +50,8 @@ class RunSummary:
     # The last COMPUTE_WINDOW ticks' compute times (a daemon runs for hours: never unbounded).
     compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=COMPUTE_WINDOW))
     event_compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=COMPUTE_WINDOW // 100))  # gait-event ticks
-    _sq: dict[str, float] = field(default_factory=lambda: {"est": 0.0, "true": 0.0, "speed": 0.0})
-    _n: dict[str, int] = field(default_factory=lambda: {"track": 0, "speed": 0})
+    _sq: dict[str, float] = field(default_factory=lambda: {"est": 0.0, "true": 0.0, "est_true": 0.0, "speed": 0.0})
+    _n: dict[str, int] = field(default_factory=lambda: {"track": 0, "true": 0, "speed": 0})
     states: dict[str, int] = field(default_factory=dict)
     faults: list[str] = field(default_factory=list)
     _fault_of: dict[str, str] = field(default_factory=dict)  # kind -> its latest text
@@ -82,6 +83,8 @@ class RunSummary:
             self._sq["est"] += (leg.tau_hat - leg.tau_d) ** 2
             if leg.tau_true is not None:
                 self._sq["true"] += (leg.tau_true - leg.tau_d) ** 2
+                self._sq["est_true"] += (leg.tau_hat - leg.tau_true) ** 2
+                self._n["true"] += 1
             self._n["track"] += 1
         if s.speed is not None and s.speed_true is not None:
             self._sq["speed"] += (s.speed - s.speed_true) ** 2
@@ -108,7 +111,9 @@ class RunSummary:
         self.peak_command = max(self.peak_command, other.peak_command)
 
     def rmse(self, key: str) -> float:
-        n = self._n["speed" if key == "speed" else "track"]
+        """RMS of ``key`` (est, true, est_true, speed); NaN with nothing counted (no true torque
+        without a simulated plant)."""
+        n = self._n[{"speed": "speed", "true": "true", "est_true": "true"}.get(key, "track")]
         return math.sqrt(self._sq[key] / n) if n else float("nan")
 
     def figures(self) -> RunFigures:
@@ -118,6 +123,7 @@ class RunSummary:
             "ticks": self.ticks,
             "rmse_estimate_vs_desired_nm": self.rmse("est"),
             "rmse_true_vs_desired_nm": self.rmse("true"),
+            "rmse_estimate_vs_true_nm": self.rmse("est_true"),
             "rmse_speed_mps": self.rmse("speed"),
             "tick_compute_us_median": float(np.median(c)),
             "tick_compute_us_p99": float(np.percentile(c, 99)),

@@ -3,7 +3,8 @@
 With the stride model's acceleration fed forward, what is left of the interaction-torque
 error is mostly the same at the same phase of every stride (the loop's delay against the
 profile's steep flanks; the strap's response). So after each stride the error
-``e = tau_d - tau_hat`` of that stride, uniformly sampled between two gait events, is
+``e = tau_d - tau_hat`` of that stride (``tau_hat`` the learning's observer's estimate,
+``control.learning_observer``), uniformly sampled between two gait events, is
 decomposed by an FFT into its mean and first ``harmonics`` harmonics, and a correction
 series learns it:
 
