@@ -144,8 +144,9 @@ def settled_decision(votes: int, settled: int, p: float | None, s: StoppingSetti
         return StopState(votes, True, votes, why, settled, p)
     sure = p is not None and p >= s.p_beats
     if votes >= s.min_votes and settled >= s.settled_votes and sure:
+        for_votes = f"{settled} vote{'' if settled == 1 else 's'}"
         why = (
-            f"stopped after {votes} comparisons: the recommendation has not moved beyond {jnd} for {settled} votes"
+            f"stopped after {votes} comparisons: the recommendation has not moved beyond {jnd} for {for_votes}"
             f" and beats the next candidate with p = {p:.2f}"
         )
         return StopState(votes, True, votes, why, settled, p)

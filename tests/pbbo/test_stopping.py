@@ -66,6 +66,8 @@ def test_settled_stops_once_settled_and_sure_never_before_the_minimum_and_always
     assert state.reason == (
         "stopped after 8 comparisons: the recommendation has not moved beyond 0.3 Nm for 3 votes and beats the next candidate with p = 0.95"
     )
+    one = StoppingSettings(min_votes=5, settled_votes=1, p_beats=0.9, jnd_nm=0.3, typical_votes=10)
+    assert "beyond 0.3 Nm for 1 vote and beats" in settled_decision(6, 1, 0.95, one, 20).reason
     assert not settled_decision(4, 3, 0.99, RULE, 20).stop  # settled and sure, but below min_votes
     assert not settled_decision(8, 2, 0.99, RULE, 20).stop  # not settled for long enough
     assert not settled_decision(8, 5, 0.80, RULE, 20).stop  # settled, not sure
