@@ -142,6 +142,13 @@ def test_each_benchmark_has_its_own_help_and_a_missing_name_lists_them():
     one_line_refusal(run("bench", "nope"), 2, "invalid choice: 'nope'")
 
 
+def test_the_two_ways_of_resuming_a_session_point_to_each_other():
+    paused = " ".join(run("session", "resume", "--help").stdout.split())
+    assert "Un-pause the running session" in paused and "goes on with `exo session run --resume ID`" in paused, paused
+    stored = " ".join(run("session", "run", "--help").stdout.split())
+    assert "go on with this stored session id (a running, paused one: `exo session resume`)" in stored, stored
+
+
 @pytest.mark.slow
 def test_output_piped_into_a_reader_that_stops_early_is_no_traceback(tmp_path):
     store = str(tmp_path / "s.db")

@@ -312,7 +312,9 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--new", action="store_true", help="start a new session even if one is unfinished")
     run.add_argument("--add-wearer", action="store_true", help="add the wearer if the store has no such wearer yet")
     run.add_argument("--take-over", action="store_true", help="take the exo from a session whose laptop is known to be gone")
-    run.add_argument("--resume", type=row_id, default=None, help="resume this session id")
+    run.add_argument(
+        "--resume", type=row_id, default=None, help="go on with this stored session id (a running, paused one: `exo session resume`)"
+    )
     run.add_argument("--simulated-wearer", type=seed_arg, default=None, metavar="SEED", help="a simulated wearer votes")
     run.add_argument("--wearer-kind", choices=KINDS, default="rmse")
     run.add_argument("--prompt", action="store_true", help="type the votes at a prompt (else: the panel)")
@@ -347,7 +349,12 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--out", type=output_folder, default=Path("runs/report"))
     controls = (("resume", "un-pause the running session (after a fault: once the exo is reset)"), ("pause", "pause the running session"))
     for op, words in controls:
-        ctl = sub.add_parser(op, help=f"{words}, as the panel's button does")
+        ctl = sub.add_parser(
+            op,
+            help=f"{words}, as the panel's button does",
+            description=f"{words[0].upper()}{words[1:]}, as the panel's button does."
+            + (" A stored session that is not running goes on with `exo session run --resume ID`." if op == "resume" else ""),
+        )
         if op == "pause":
             ctl.add_argument("--assist", choices=("off", "table"), default="off", help="what assists meanwhile (default off: no torque)")
         ctl.add_argument("--device-id", type=device_id, default="exo1", help="the exo whose session it is (default exo1)")
