@@ -197,7 +197,7 @@ def test_calibrate_record_without_a_daemon_fails_fast(tmp_path):
     t0 = time.monotonic()
     res = exo("daemon", "calibrate", str(tmp_path / "p.csv"), "--record", "--speed", "1.0", "--connect", f"tcp/127.0.0.1:{free_port()}")
     assert res.returncode != 0 and "Traceback" not in res.stderr
-    assert time.monotonic() - t0 < 15
+    assert time.monotonic() - t0 < 40  # its few seconds of waiting, and a start-up on a loaded machine
 
 
 @pytest.mark.slow

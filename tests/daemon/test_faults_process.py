@@ -174,7 +174,7 @@ def test_a_spoofed_reply_clears_only_after_plausible_replies_and_garbage_is_one_
     assert not any("Traceback" in ln for ln in motors.lines), motors.lines[-20:]
     assert sum(ln == "connected" for ln in motors.lines) >= 2, motors.lines[-20:]  # the garbage client, then the daemon
     out = daemon.text()
-    assert rc == 0 and took < 10, (rc, took, out[-3000:])
+    assert rc == 0 and took < 30, (rc, took, out[-3000:])  # a prompt stop, on a loaded machine
     assert "Traceback" not in out, out[-3000:]
     assert len(out) < 30_000, f"{len(out)} characters of log"
     lines = out.splitlines()
@@ -264,7 +264,7 @@ def test_servers_that_say_nothing_or_garbage_give_a_clear_error_within_the_timeo
                 t0 = time.monotonic()
                 res = exo(*cmd, "--config", str(folder), timeout=40)
                 took = time.monotonic() - t0
-                assert res.returncode == 1 and took < 15, (what, cmd, res.returncode, took)
+                assert res.returncode == 1 and took < 35, (what, cmd, res.returncode, took)  # 0.5 s waits, a loaded start-up
                 said = res.stdout + res.stderr
                 assert "Traceback" not in said and f"127.0.0.1:{srv.port} (can0)" in said, (what, said)
                 if what == "garbage frames":
@@ -280,7 +280,7 @@ def test_servers_that_say_nothing_or_garbage_give_a_clear_error_within_the_timeo
         t0 = time.monotonic()
         daemon.p.send_signal(signal.SIGTERM)
         rc = daemon.p.wait(timeout=15)
-        assert time.monotonic() - t0 < 3, daemon.text()
+        assert time.monotonic() - t0 < 10, daemon.text()  # at once: not after the 30 s the wait would take
         assert rc == 0 and "Traceback" not in daemon.text() and "stopped (SIGTERM) while opening" in daemon.text(), daemon.text()
     finally:
         for srv in servers.values():

@@ -185,8 +185,8 @@ class _Stalls:
     """An observer that holds ticks ``at`` (counted from 1) up for ``stall_s`` (s) each, like a
     stall inside the tick; ``times`` are their loop times."""
 
-    def __init__(self, at: tuple[int, ...], stall_s: float) -> None:
-        self.n, self.at, self.stall_s = 0, set(at), stall_s
+    def __init__(self, at: tuple[int, ...], stall_s: float, stop=None) -> None:
+        self.n, self.at, self.stall_s, self.stop = 0, set(at), stall_s, stop
         self.times: list[float] = []
 
     def offer(self, sample) -> None:
@@ -194,6 +194,8 @@ class _Stalls:
         if self.n in self.at:
             self.times.append(sample.t)
             time.sleep(self.stall_s)
+        if self.stop is not None and self.n == max(self.at) + 100:
+            self.stop()
 
 
 def test_an_overrun_is_recorded_with_where_its_time_went():
@@ -203,11 +205,14 @@ def test_an_overrun_is_recorded_with_where_its_time_went():
     # a late start instead, which is not recorded; with three, at least one is an overrun
     # unless the thread started late three times in a second. That one stall costs one miss
     # is the schedule's rule, tested without a clock in test_control_parts.py.
-    stalls = _Stalls(at=(300, 500, 700), stall_s=0.0025)
     cfg = realtime_as_deployed(CFG)
-    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True), observers=[stalls]) as dm:
+    with build_daemon(cfg, load_profile_table(), SimulatedMotors(cfg, Treadmill(1.0), realtime=True)) as dm:
+        # stopped 100 ticks after the last stall (a loaded machine skips missed deadlines: a
+        # second may hold fewer than 1000 ticks); 30 s is a bound
+        stalls = _Stalls(at=(300, 500, 700), stall_s=0.0025, stop=dm.loop.request_stop)
+        dm.loop.observers.append(stalls)
         dm.loop.supervisor.request_assist()
-        stats = dm.loop.run(1.0)
+        stats = dm.loop.run(30.0)
     assert len(stalls.times) == 3
     stalled = [o for o in stats.overrun_ticks if o.t in stalls.times]
     assert stalled, f"no stalled tick recorded as an overrun: {stats.overrun_ticks}"

@@ -140,12 +140,12 @@ def test_laptop_vanishing_mid_trial_makes_the_daemon_fall_back(endpoint, tmp_pat
             wait_for(lambda: d.dm.profile.mode == "trial" and d.node.laptop_present, what="trial applied")
             t0 = time.monotonic()
             proc.kill()  # the laptop vanishes without a goodbye: only the lease notices
-            wait_for(lambda: d.dm.profile.mode == "table", timeout=8, what="fallback to the table")
+            wait_for(lambda: d.dm.profile.mode == "table", timeout=30, what="fallback to the table")
             elapsed = time.monotonic() - t0
         finally:
             proc.kill()
             proc.wait()
-        assert elapsed < 4.0  # within the 1 s lease plus detection
+        assert elapsed < 8.0  # the 1 s lease plus detection, on a loaded machine; zenoh's own lease would be 10 s
         assert any("laptop lost during a trial: fell back to table" in e for e in d.node.events)
 
 

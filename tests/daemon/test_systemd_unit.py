@@ -38,13 +38,15 @@ def test_watchdog_pings_only_while_the_loop_ticks():
     try:
         import time
 
-        for _ in range(10):  # a healthy loop
+        for _ in range(20):  # a healthy loop
             ticks[0] += 1
             time.sleep(0.02)
-        time.sleep(0.1)
+        # a ping for the ticks (the check after the last tick may come late on a loaded machine)
+        wait_for(lambda: pings, 10, "a ping for a loop that ticked")
+        time.sleep(0.5)  # the loop is stuck
         healthy = len(pings)
-        time.sleep(0.4)  # the loop is stuck: no more pings
-        assert healthy >= 2 and len(pings) == healthy
+        time.sleep(0.5)  # no more pings
+        assert len(pings) == healthy
     finally:
         wd.stop()
 

@@ -234,7 +234,7 @@ class ScriptedExo:
             self.table(t)
         return t
 
-    def wait_for(self, key: str, n: int = 1, timeout: float = 10.0) -> wire.Message:
+    def wait_for(self, key: str, n: int = 1, timeout: float = 60.0) -> wire.Message:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if len(self.received[key]) >= n:

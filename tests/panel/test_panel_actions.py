@@ -27,7 +27,7 @@ def _pick(page, handle, option: str) -> None:
 
 
 def _result(page, text: str) -> None:
-    page.locator(".exo-result", has_text=text).first.wait_for(timeout=10_000)
+    page.locator(".exo-result", has_text=text).first.wait_for(timeout=60_000)
 
 
 @pytest.mark.slow
@@ -51,8 +51,8 @@ def test_assistance_profile_mode_and_wearer_reach_the_daemon_and_its_refusal_is_
     _click(page, "Wearer's table")
     scripted.wait_for("apply", 2)
     bad = page.locator('.exo-result[data-ok="false"]', has_text=why)
-    bad.wait_for(timeout=10_000)
-    page.locator(".mantine-Notification-root", has_text=why).first.wait_for(timeout=10_000)  # the clicking browser's notice
+    bad.wait_for(timeout=60_000)
+    page.locator(".mantine-Notification-root", has_text=why).first.wait_for(timeout=60_000)  # the clicking browser's notice
     shot(page, "action-refused")
     # A wearer in another script, picked from the daemon's list.
     _pick(page, scripted_panel.views[0].wearer_pick, "Ольга")
@@ -76,7 +76,7 @@ def test_assistance_profile_mode_and_wearer_reach_the_daemon_and_its_refusal_is_
 def test_profile_rows_edit_and_delete_through_the_daemon(scripted, scripted_panel, browser):
     page = open_page(browser, scripted_panel.urls[0])
     page.get_by_role("tab", name="Profiles").click()
-    page.get_by_text("Profiles of 山田 花子 (the selected wearer): 3 speeds").wait_for(timeout=10_000)
+    page.get_by_text("Profiles of 山田 花子 (the selected wearer): 3 speeds").wait_for(timeout=60_000)
     view = scripted_panel.views[0]
     legend = page.locator(".exo-legend", has_text="1.40 m/s")
     assert "0.60 m/s" in legend.inner_text() and "1.00 m/s" in legend.inner_text()
@@ -91,7 +91,7 @@ def test_profile_rows_edit_and_delete_through_the_daemon(scripted, scripted_pane
     assert isinstance(msg, wire.TableSet) and msg.wearer == "山田 花子"
     assert msg.speed_mps == 1.0 and msg.params == wire.Profile(15.0, 7.5, 35.0, 1.0, 65.0, -9.0)
     _result(page, "Saved the 1.00 m/s row of 山田 花子")
-    page.locator(".exo-table td", has_text="7.5").wait_for(timeout=10_000)
+    page.locator(".exo-table td", has_text="7.5").wait_for(timeout=60_000)
     # A row the daemon's rules refuse (here its reason is scripted): shown, the table unchanged.
     scripted.refuse["table"] = "table_set: speed 5.00 m/s outside 0.10-2.50 m/s"
     _pick(page, view.row_pick, "new row")
@@ -113,14 +113,14 @@ def test_profile_rows_edit_and_delete_through_the_daemon(scripted, scripted_pane
     msg = deletion()
     assert msg.delete_speed_mps == 1.4 and msg.wearer == "山田 花子"
     _result(page, "Deleted the 1.40 m/s row")
-    page.get_by_text("Profiles of 山田 花子 (the selected wearer): 2 speeds").wait_for(timeout=10_000)
+    page.get_by_text("Profiles of 山田 花子 (the selected wearer): 2 speeds").wait_for(timeout=60_000)
 
 
 @pytest.mark.slow
 def test_session_try_vote_pause_resume_reach_the_service_and_refusals_are_shown(scripted, scripted_panel, browser):
     scripted.put("session_state", base_session(phase="trial_B", walked=["A"]))
     page = open_page(browser, scripted_panel.urls[0])
-    page.get_by_text("Walking with B").wait_for(timeout=10_000)
+    page.get_by_text("Walking with B").wait_for(timeout=60_000)
     _click(page, "Try A again")
     msg = scripted.wait_for("session_control")
     assert (msg.op, msg.option) == ("try", "A")
@@ -137,7 +137,7 @@ def test_session_try_vote_pause_resume_reach_the_service_and_refusals_are_shown(
     assert scripted.wait_for("vote", 2).choice == "none"
     _result(page, "vote refused: walk option B first (the daemon has not confirmed it walked)")
     assert page.get_by_role("button", name="Pause: no torque", exact=True).is_disabled()  # at the vote the service does not pause
-    page.get_by_text("Pause: at the vote: vote or try an option again").wait_for(timeout=5_000)
+    page.get_by_text("Pause: at the vote: vote or try an option again").wait_for(timeout=60_000)
     scripted.put("session_state", base_session(phase="trial_A", walked=[]))
     _click(page, "Pause: no torque")
     msg = scripted.wait_for("session_control", 2)

@@ -52,7 +52,7 @@ def test_panel_live_vote_and_read_only_observer(daemon, endpoint, animated_panel
             th = threading.Thread(target=_run, args=(svc,), daemon=True)
             th.start()
             page = open_page(browser, panel.urls[0])
-            page.get_by_text("exo-pbbo panel").wait_for(timeout=20_000)
+            page.get_by_text("exo-pbbo panel").wait_for(timeout=60_000)
             # Telemetry flows: the big numbers and the plots are live, the scene moves.
             wait_banner(page, "assist")
             wait_for(lambda: panel.data.samples_received > 100, what="telemetry in the panel")
@@ -65,17 +65,17 @@ def test_panel_live_vote_and_read_only_observer(daemon, endpoint, animated_panel
             wait_for(lambda: svc.phase == "vote", timeout=60, what="the first vote")
             button = page.get_by_role("button", name="Prefer A", exact=True)
             wait_for(lambda: button.is_enabled(), what="Prefer A enabled once both options were walked")
-            page.get_by_text("Which felt better?", exact=True).wait_for(timeout=10_000)
+            page.get_by_text("Which felt better?", exact=True).wait_for(timeout=60_000)
             shot(page, "session-vote")
             button.click()
             wait_for(lambda: store.count_votes(runner.session_id) == 1, what="the vote in the session store")
-            page.get_by_text("Vote stored").first.wait_for(timeout=10_000)
+            page.get_by_text("Vote stored").first.wait_for(timeout=60_000)
             assert store.votes(runner.session_id)[0].pref == 1  # "Prefer A"
 
             observer = open_page(browser, panel.urls[1])
-            observer.get_by_text("read-only").wait_for(timeout=20_000)
+            observer.get_by_text("read-only").wait_for(timeout=60_000)
             wait_banner(observer, "assist")
-            observer.get_by_text("Session 1").first.wait_for(timeout=10_000)
+            observer.get_by_text("Session 1").first.wait_for(timeout=60_000)
             for name in ("Prefer A", "Prefer B", "No preference", "Try A again", "E-STOP", "Reset fault", "Assist on", "Save row"):
                 assert observer.get_by_role("button", name=name).count() == 0, name
             shot(observer, "observer")
@@ -90,7 +90,7 @@ def test_panel_live_vote_and_read_only_observer(daemon, endpoint, animated_panel
             page.get_by_text("Session stopped", exact=True).wait_for(timeout=60_000)
         except PlaywrightTimeout:  # what the panel sent and what the page shows, to tell a slow page from a wrong one
             sent = panel.views[0]._sent.get("session", "")
-            shown = page.locator(".exo-session").first.inner_text(timeout=5_000)
+            shown = page.locator(".exo-session").first.inner_text(timeout=30_000)
             raise AssertionError(f"no 'Session stopped' on the page: the panel sent {sent!r}; the page shows {shown!r}") from None
         wait_for(lambda: not panel.data.service.present, what="the service's token gone")
         wait_for(lambda: panel.situation is not None and not panel.situation.session_active, what="no session under way")
@@ -105,7 +105,7 @@ def test_estop_button_stops_the_exo_and_the_banner_says_so(daemon, panel, browse
     page.get_by_role("button", name="E-STOP").click()
     wait_for(lambda: daemon.dm.loop.supervisor.state.value == "fault", what="fault after the e-stop button")
     assert any("panel e-stop button" in f for f in daemon.dm.loop.supervisor.faults)
-    page.get_by_text("E-stop sent").first.wait_for(timeout=10_000)
+    page.get_by_text("E-stop sent").first.wait_for(timeout=60_000)
     wait_banner(page, "estop")
     assert "e-stop: panel e-stop button (from panel)" in banner_text(page, "estop")
     page.get_by_role("tab", name="Exo").click()
@@ -129,16 +129,16 @@ def test_a_table_row_is_checked_by_the_daemons_own_rules(daemon, panel, browser)
     wait_for(lambda: view.row_speed.value == 5.0, what="the typed speed at the panel")
     page.get_by_role("button", name="Save row", exact=True).click()
     refused = page.locator('.exo-result[data-ok="false"]')
-    refused.wait_for(timeout=10_000)
+    refused.wait_for(timeout=60_000)
     assert "Refused by the daemon" in refused.inner_text() and "2.5" in refused.inner_text(), refused.inner_text()  # its words
     assert len(daemon.dm.profile.table) == n_rows  # nothing changed
     shot(page, "profile-refused-by-daemon")
     page.locator(f'[id="{view.row_speed._impl.uuid}"]').fill("1.2")
     wait_for(lambda: view.row_speed.value == 1.2, what="the typed speed at the panel")
     page.get_by_role("button", name="Save row", exact=True).click()
-    page.locator('.exo-result[data-ok="true"]', has_text="Saved the 1.20 m/s row").wait_for(timeout=10_000)
+    page.locator('.exo-result[data-ok="true"]', has_text="Saved the 1.20 m/s row").wait_for(timeout=60_000)
     assert any(abs(r.speed_mps - 1.2) < 1e-9 for r in daemon.dm.profile.table.rows)
-    page.get_by_text(f"{n_rows + 1} speeds").wait_for(timeout=10_000)
+    page.get_by_text(f"{n_rows + 1} speeds").wait_for(timeout=60_000)
 
 
 def _ask(panel, key: str, msg: wire.Message) -> wire.Message:
@@ -159,12 +159,12 @@ def test_select_a_wearer_and_delete_a_row_on_the_daemon(daemon, panel, browser):
     page.get_by_role("option", name="Ольга", exact=True).click()
     page.get_by_role("button", name="Select this wearer", exact=True).click()
     wait_for(lambda: daemon.node.commands.tables.selected == "Ольга", what="the daemon's selected wearer")
-    page.locator(".exo-result", has_text="Selected: Ольга").wait_for(timeout=10_000)
+    page.locator(".exo-result", has_text="Selected: Ольга").wait_for(timeout=60_000)
     wait_banner(page, "assist")
     # The banner follows the daemon's telemetry, which names the new table a moment after the reply.
-    page.locator('.exo-banner[data-kind="assist"]', has_text="with Ольга's table").wait_for(timeout=10_000)
+    page.locator('.exo-banner[data-kind="assist"]', has_text="with Ольга's table").wait_for(timeout=60_000)
     page.get_by_role("tab", name="Profiles").click()
-    page.get_by_text("Profiles of Ольга (the selected wearer): 2 speeds").wait_for(timeout=10_000)
+    page.get_by_text("Profiles of Ольга (the selected wearer): 2 speeds").wait_for(timeout=60_000)
     for _ in range(3):  # a pick made while the daemon's table is being re-sent can be undone by it: pick again
         page.locator(f'[id="{view.row_pick._impl.uuid}"]').click()
         page.get_by_role("option", name="1.20 m/s", exact=True).click()
@@ -174,11 +174,11 @@ def test_select_a_wearer_and_delete_a_row_on_the_daemon(daemon, panel, browser):
         except AssertionError:
             continue
     page.get_by_role("button", name="Delete row", exact=True).click()
-    page.get_by_text("Profiles of Ольга (the selected wearer): 1 speed").wait_for(timeout=10_000)
+    page.get_by_text("Profiles of Ольга (the selected wearer): 1 speed").wait_for(timeout=60_000)
     assert [r.speed_mps for r in daemon.node.commands.tables.table_for("Ольга").rows] == [0.8]
     # Gone meanwhile (deleted elsewhere): the form lets go of it, nothing to delete.
     assert _ask(panel, "table", wire.TableSet(wearer="Ольга", delete_speed_mps=0.8)).ok
-    page.get_by_text("Profiles of Ольга (the selected wearer): 0 speeds").wait_for(timeout=10_000)
+    page.get_by_text("Profiles of Ольга (the selected wearer): 0 speeds").wait_for(timeout=60_000)
     assert page.get_by_role("button", name="Delete row", exact=True).is_disabled()
 
 
@@ -208,11 +208,11 @@ def _lease_held(daemon, panel, browser) -> None:
     page.get_by_role("tab", name="Exo").click()
     for name in ("Wearer's table", "Transparent (zero interaction torque)", "Select this wearer"):
         assert page.get_by_role("button", name=name, exact=True).is_disabled(), name
-    page.get_by_text("Profile: session 4 (laptop-9 (pid 31)) holds the exo: the daemon takes changes only from it").wait_for(timeout=5_000)
+    page.get_by_text("Profile: session 4 (laptop-9 (pid 31)) holds the exo: the daemon takes changes only from it").wait_for(timeout=60_000)
     shot(page, "lease-real-daemon")
     page.get_by_role("button", name="Profile off", exact=True).click()  # no torque: never refused
     wait_for(lambda: daemon.dm.profile.mode == "off", what="the profile off despite the lease")
-    page.locator('.exo-result[data-ok="true"]', has_text="Profile now: off").wait_for(timeout=10_000)
+    page.locator('.exo-result[data-ok="true"]', has_text="Profile now: off").wait_for(timeout=60_000)
 
 
 @pytest.mark.slow

@@ -33,13 +33,13 @@ def test_panel_process_serves_and_exits_cleanly_on_a_signal(daemon, endpoint, tm
         assert f"telemetry: the {'full' if stream == 'auto' else stream} stream" in line
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as r:
             assert r.status == 200 and b"<html" in r.read().lower()
-        time.sleep(2.0)  # telemetry arrives and is pushed (to no browser: the count is the panel's)
+        time.sleep(5.0)  # telemetry arrives and is pushed (to no browser: the count is the panel's)
         proc.send_signal(sig)
-        out, err = proc.communicate(timeout=15)
+        out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 0, err
     assert "Traceback" not in err, err
-    wait_for(stats.exists, 1.0, "the stats file written on the way out")
+    wait_for(stats.exists, 10.0, "the stats file written on the way out")
     assert json.loads(stats.read_text())["updates"] > 0  # it was showing the daemon's telemetry

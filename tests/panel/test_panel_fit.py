@@ -113,8 +113,8 @@ def test_at_the_vote_the_estop_the_state_and_the_vote_are_in_view_at_each_screen
     scripted.heart_bpm = 104  # a fourth tile: the narrowest tiles a session shows
     scripted.put("session_state", base_session(phase="vote", walked=["A", "B"]))
     page = open_page(browser, scripted_panel.urls[0])
-    page.get_by_text("Which felt better?", exact=True).wait_for(timeout=10_000)
-    page.locator('[data-tile="heart"]').wait_for(timeout=10_000)
+    page.get_by_text("Which felt better?", exact=True).wait_for(timeout=60_000)
+    page.locator('[data-tile="heart"]').wait_for(timeout=60_000)
     shots = _artifacts(tmp_path)
     problems = []
     for w, h in SIZES:  # the outer loop: a resize redraws the 3D view, a banner only the panel

@@ -79,24 +79,24 @@ def test_the_panel_lists_every_exo_and_opens_another_whose_e_stop_then_reaches_i
             wait_banner(page, "assist")
             page.get_by_role("tab", name="Group").click()
             row2 = page.locator('.exo-fleet tr[data-exo="exo2"]')
-            row2.wait_for(timeout=10_000)
+            row2.wait_for(timeout=60_000)
             assert "FAULT" in row2.inner_text() and "motor right too hot" in row2.inner_text() and "0.81 m/s" in row2.inner_text()
             assert page.locator('.exo-fleet tr[data-exo="exo1"]').get_attribute("class") == "open"
             _pick(page, panel.views[0].exo_pick, "exo2")
             page.get_by_role("button", name="Open this exo", exact=True).click()
-            page.locator(".exo-result", has_text="Opened exo2").wait_for(timeout=10_000)
+            page.locator(".exo-result", has_text="Opened exo2").wait_for(timeout=60_000)
             wait_banner(page, "fault")  # exo2's state, not exo1's
-            page.locator('[data-exo-open="exo2"]').wait_for(timeout=10_000)
+            page.locator('[data-exo-open="exo2"]').wait_for(timeout=60_000)
             wait_for(lambda: page.locator('.exo-fleet tr[data-exo="exo2"]').get_attribute("class") == "open", what="exo2 marked open")
             shot(page, "group-opened")
             # The e-stop now goes to exo2, and only there.
             page.get_by_role("button", name="E-STOP").click()
             assert exo2.wait_for("estop").source == "panel"
-            page.locator(".exo-result", has_text="E-stop sent to exo2").wait_for(timeout=10_000)
+            page.locator(".exo-result", has_text="E-stop sent to exo2").wait_for(timeout=60_000)
             assert exo1.received["estop"] == []
             # The observer follows the panel's choice and has no way to choose.
             watcher.get_by_role("tab", name="Group").click()
-            watcher.locator('[data-exo-open="exo2"]').wait_for(timeout=10_000)
+            watcher.locator('[data-exo-open="exo2"]').wait_for(timeout=60_000)
             assert watcher.get_by_role("button", name="Open this exo").count() == 0
             # exo1 goes away: its row says so, with the age.
             exo1.stop_daemon()

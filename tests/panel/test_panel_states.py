@@ -42,7 +42,7 @@ def test_assisting_with_a_session_big_numbers_progress_heart_rate_countdown_and_
     wait_banner(page, "assist")
     assert banner_kinds(page) == ["assist"]
     assert "with 山田 花子's table at 1.02 m/s" in banner_text(page, "assist")
-    page.get_by_text("Walking with B").wait_for(timeout=10_000)
+    page.get_by_text("Walking with B").wait_for(timeout=60_000)
     speed = page.locator('[data-tile="speed"] .v')
     wait_for(lambda: speed.inner_text() == "1.02", what="the speed as a big number")
     assert page.locator('[data-tile="cadence"] .v').inner_text() == "109"  # 120 / 1.1 s cycle
@@ -74,7 +74,7 @@ def test_assisting_with_a_session_big_numbers_progress_heart_rate_countdown_and_
             phase="running",
         ),
     )
-    page.locator('[data-tile="heart"] .v').wait_for(timeout=10_000)
+    page.locator('[data-tile="heart"] .v').wait_for(timeout=60_000)
     assert page.locator('[data-tile="heart"] .v').inner_text() == "104"
     assert "Assist Off · 2 of 3" in page.locator('[data-tile="protocol"]').inner_text()
     first = page.locator('[data-tile="protocol"] .v').inner_text()
@@ -89,7 +89,7 @@ def test_assisting_with_a_session_big_numbers_progress_heart_rate_countdown_and_
     assert page.locator("canvas").count() >= 4  # the 3D canvas and the uPlot charts
     shot(page, "assisting")
     page.get_by_role("tab", name="Profiles").click()
-    page.get_by_text("Profiles of 山田 花子 (the selected wearer): 3 speeds").wait_for(timeout=10_000)
+    page.get_by_text("Profiles of 山田 花子 (the selected wearer): 3 speeds").wait_for(timeout=60_000)
     shot(page, "profiles")
 
 
@@ -108,7 +108,7 @@ def test_fault_lists_every_reason_then_estop_then_reset_clears_it(scripted, scri
     assert not _disabled(page, "Profile off")  # no torque is always allowed
     assert page.get_by_text("Assist on: in fault: reset it first").is_visible()
     label = page.locator("text=exo1 · FAULT: torque is zero")
-    label.first.wait_for(timeout=5_000)  # the title bar says it too, where viser said "Connected"
+    label.first.wait_for(timeout=60_000)  # the title bar says it too, where viser said "Connected"
     shot(page, "fault")
     wait_banner(observer, "fault")  # the observers see the same
     assert all(f in banner_text(observer, "fault") for f in faults)
@@ -138,7 +138,7 @@ def test_offline_banner_greys_every_value_with_its_age_and_disables_what_needs_t
     wait_for(lambda: "exo-stale" in (tile.get_attribute("class") or ""), what="the speed greyed")
     wait_for(lambda: " s old" in tile.inner_text(), what="the speed's age shown")
     assert page.get_by_text("NO TELEMETRY for").count() >= 1  # the plots' titles
-    page.get_by_text("exo1 · EXO OFFLINE").first.wait_for(timeout=5_000)
+    page.get_by_text("exo1 · EXO OFFLINE").first.wait_for(timeout=60_000)
     # Votes go to the session service and stay possible; what needs the exo is off, with why.
     assert not _disabled(page, "Prefer A") and _disabled(page, "Try A again")
     assert page.get_by_text("Try again: the exo is offline").is_visible()
@@ -158,7 +158,7 @@ def test_offline_banner_greys_every_value_with_its_age_and_disables_what_needs_t
 def test_session_service_gone_and_laptop_lost(scripted, scripted_panel, browser):
     scripted.put("session_state", base_session())
     page = open_page(browser, scripted_panel.urls[0])
-    page.get_by_text("Walking with B").wait_for(timeout=10_000)
+    page.get_by_text("Walking with B").wait_for(timeout=60_000)
     scripted.presence("laptop_alive", False)
     wait_banner(page, "service_gone")
     assert "No session service for" in banner_text(page, "service_gone")
@@ -194,13 +194,13 @@ def test_break_countdown_pause_and_another_sessions_lease(scripted, scripted_pan
     assert "walking at 0.62 m/s, not 1.00: paused" in banner_text(page, "paused")
     shot(page, "paused")
     scripted.put("session_state", base_session(phase="done", va=0.8, message="optimized profile written to the table at 1 m/s"))
-    page.get_by_text("Session done · validation accuracy 0.80").wait_for(timeout=10_000)
+    page.get_by_text("Session done · validation accuracy 0.80").wait_for(timeout=60_000)
     scripted.status(lease_holder="laptop-3 (pid 4121)", lease_session=12, lease_wearer="Ana Müller")
     wait_banner(page, "lease")
     assert "laptop-3 (pid 4121), for Ana Müller" in banner_text(page, "lease")
     page.get_by_role("tab", name="Exo").click()
     assert _disabled(page, "Wearer's table") and _disabled(page, "Select this wearer")
-    page.get_by_text("Profile: session 12 (laptop-3 (pid 4121)) holds the exo").wait_for(timeout=5_000)
+    page.get_by_text("Profile: session 12 (laptop-3 (pid 4121)) holds the exo").wait_for(timeout=60_000)
     shot(page, "lease")
 
 
@@ -223,7 +223,7 @@ def test_a_new_session_starts_from_empty_plots(scripted, scripted_panel, browser
         "session_state", base_session(session_id=8, iteration=0, votes_stored=0, past=[], phase="starting", option_a=None, option_b=None)
     )
     wait_for(lambda: series("Every proposal") == 2, what="the new session's empty proposals plot")
-    page.get_by_text("Session 8").first.wait_for(timeout=5_000)
+    page.get_by_text("Session 8").first.wait_for(timeout=60_000)
 
 
 ICON_STROKE_JS = "() => getComputedStyle(document.querySelector('svg.tabler-icon-cloud-check')).stroke"
@@ -234,12 +234,12 @@ def test_banners_end_with_the_session_and_the_daemon_process_and_a_reset_shows_w
     scripted.status(pid=101, started=1000.0, t=100.0)
     scripted.put("session_state", base_session())
     page = open_page(browser, scripted_panel.urls[0])
-    page.get_by_text("Walking with B").wait_for(timeout=10_000)
+    page.get_by_text("Walking with B").wait_for(timeout=60_000)
     # The session service stops the session (SIGTERM): it says so, then its token goes, and the
     # daemon, seeing the laptop go, falls back; none of it is left as an alarm.
     stopped = "stopped: 3 votes stored; the same `exo session run` command resumes it"
     scripted.put("session_state", base_session(phase="stopped", message=stopped))
-    page.get_by_text("Session stopped", exact=True).wait_for(timeout=10_000)
+    page.get_by_text("Session stopped", exact=True).wait_for(timeout=60_000)
     scripted.presence("laptop_alive", False)
     scripted.status(laptop_present=False, t=100.5, events=["t=100.40s laptop lost during a trial: fell back to table"])
     view = scripted_panel.views[0]
@@ -251,18 +251,18 @@ def test_banners_end_with_the_session_and_the_daemon_process_and_a_reset_shows_w
     assert "Ends on Assist off" in banner_text(page, "assist")  # each banner names its end
     # The e-stop, then a reset the daemon takes while its fault stays: the panel says so, in red.
     page.get_by_role("button", name="E-STOP").click()
-    page.get_by_text("E-stop sent").first.wait_for(timeout=10_000)
+    page.get_by_text("E-stop sent").first.wait_for(timeout=60_000)
     scripted.status(state="fault", faults=["e-stop: panel e-stop button (from panel)", "motor left silent for 12 ms"])
     wait_banner(page, "estop")
     assert "Clears when the daemon leaves fault" in banner_text(page, "estop")
     page.get_by_role("tab", name="Exo").click()
     page.get_by_role("button", name="Reset fault", exact=True).click()
     bad = page.locator('.exo-result[data-ok="false"]', has_text="Reset: still in FAULT")
-    bad.wait_for(timeout=10_000)
+    bad.wait_for(timeout=60_000)
     assert "still in fault: e-stop: panel e-stop button (from panel); motor left silent for 12 ms" in bad.inner_text()
     scripted.refuse["state"] = "the exo's own stop button is pressed: release it first"
     page.get_by_role("button", name="Reset fault", exact=True).click()
-    page.locator(".exo-result", has_text="Reset refused: the exo's own stop button is pressed").wait_for(timeout=10_000)
+    page.locator(".exo-result", has_text="Reset refused: the exo's own stop button is pressed").wait_for(timeout=60_000)
     # Offline: the title bar's icon is not the green "connected" any more.
     scripted.stop_daemon()
     wait_banner(page, "offline")

@@ -136,13 +136,26 @@ WRITER = textwrap.dedent(
 )
 
 
+def _so_far(p):
+    """What a recording being written holds so far (None before its first chunk is on disk)."""
+    try:
+        return info(p)
+    except (OSError, RecordingError):
+        return None
+
+
 @pytest.mark.slow
 def test_a_recording_cut_off_by_kill_9_is_readable_up_to_its_last_chunk(tmp_path):
     p = tmp_path / "killed.mcap"
     proc = subprocess.Popen([sys.executable, "-c", WRITER, str(p)], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "writing"
-        time.sleep(2.5)
+
+        def enough() -> bool:
+            st = _so_far(p)
+            return st is not None and st.chunks >= 5 and st.counts.get(ch.TELEMETRY_LEFT.topic, 0) > 1000
+
+        wait_for(enough, 60, "five chunks and 1000 samples on disk")
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
@@ -236,7 +249,13 @@ def test_exo_recording_run_records_a_daemon_and_stops_cleanly_on_sigint(daemon, 
                             env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
     try:
         assert proc.stdout.readline().startswith("recording device 'exo1'")
-        time.sleep(3.0)
+
+        def enough() -> bool:  # all the strap's readings (0.1 s apart), and a stream of the daemon's
+            st = _so_far(p)
+            n = st.counts if st is not None else {}
+            return n.get(ch.HEART_RATE.topic, 0) == 20 and n.get(ch.TELEMETRY_LEFT.topic, 0) > 100 and n.get(ch.STATUS.topic, 0) > 3
+
+        wait_for(enough, 60, "the recording to hold the strap's readings and the daemon's streams")
         proc.send_signal(signal.SIGINT)
         out, err = communicate_or_stacks(proc, 30)
     finally:

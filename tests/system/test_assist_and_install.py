@@ -16,7 +16,7 @@ EXO = str(Path(sys.executable).with_name("exo"))
 
 
 def assist(op: str, endpoint: str) -> subprocess.CompletedProcess:
-    return subprocess.run([EXO, "assist", op, "--connect", endpoint], capture_output=True, text=True, timeout=30)
+    return subprocess.run([EXO, "assist", op, "--connect", endpoint, "--wait", "30"], capture_output=True, text=True, timeout=90)
 
 
 @pytest.mark.slow

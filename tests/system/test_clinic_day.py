@@ -92,9 +92,9 @@ def test_a_second_session_on_one_exo_is_refused_and_take_over_is_explicit(clinic
         assert sessions_of(store, "ana") == []  # a refused session leaves no row
         sel = exo("wearer", "--store", str(store), "select", "ana", "--connect", endpoint)
         assert sel.returncode == 1 and "session 1 of kim" in sel.stderr
-        on = exo("assist", "on", "--connect", endpoint)
+        on = exo("assist", "on", "--connect", endpoint, "--wait", "30")
         assert on.returncode == 1 and "session 1 of kim" in on.stderr
-        assert exo("assist", "off", "--connect", endpoint).returncode == 0  # turning off is never refused
+        assert exo("assist", "off", "--connect", endpoint, "--wait", "30").returncode == 0  # turning off is never refused
         taker = exo(*session(store, cfg, endpoint, "ana", 1.0, "--simulated-wearer", "1", "--take-over", *QUICK))
         assert taker.returncode == 0, taker.stderr
         assert first.wait(60) == 4 and "no longer holds the exo" in first.text()
@@ -184,7 +184,7 @@ def test_pause_and_resume_walk_the_option_again_and_a_rest_before_b_walks_the_co
         statuses: list[wire.Status] = []
         st = watch_status(z, statuses)
         n = len(states)
-        off = exo("assist", "off", "--connect", endpoint)
+        off = exo("assist", "off", "--connect", endpoint, "--wait", "30")
         assert off.returncode == 0, off.stderr
         wait_for(lambda: any(s.phase == "paused" for s in states[n:]), 20, "the session paused by assistance off")
         paused = next(s for s in states[n:] if s.phase == "paused")
@@ -229,7 +229,7 @@ def test_a_fault_mid_trial_pauses_the_session_a_reset_keeps_it_off_and_a_resume_
         res = exo("session", "resume", "--connect", endpoint, "--wait", "30")
         assert res.returncode == 1 and "not resumed" in res.stderr and "strap slipped" in res.stderr, (res.stdout, res.stderr)
         # the reset clears the fault and nothing more: no torque until the session is resumed
-        res = exo("assist", "reset", "--connect", endpoint)
+        res = exo("assist", "reset", "--connect", endpoint, "--wait", "30")
         assert res.returncode == 0 and "until assistance is asked for" in res.stdout, (res.stdout, res.stderr)
         n, m = len(states), len(statuses)
         wait_for(lambda: len(statuses) >= m + 15, 30, "fifteen more statuses")  # about 3 s of them
@@ -281,7 +281,7 @@ def test_a_fault_while_the_session_is_paused_holds_it_paused_until_reset_and_res
         paused = next(s for s in states[n:] if "in fault" in s.message)
         assert paused.phase == "paused" and "strap slipped" in paused.message and "exo assist reset" in paused.message, paused
         n = len(states)
-        res = exo("assist", "reset", "--connect", endpoint)
+        res = exo("assist", "reset", "--connect", endpoint, "--wait", "30")
         assert res.returncode == 0, res.stderr
         ask_ok(z, keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any(s.phase == "trial_A" and s.strides_walked == 0 for s in states[n:]), 20, "option A walked again")
@@ -386,7 +386,7 @@ def test_a_fault_during_a_break_holds_the_session_until_reset_and_resume(clinic,
         ask_ok(z, keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any("still in fault, so not resumed" in s.message for s in states[n:]), 20, "the session paused by the fault")
         n = len(states)
-        res = exo("assist", "reset", "--connect", endpoint)
+        res = exo("assist", "reset", "--connect", endpoint, "--wait", "30")
         assert res.returncode == 0, res.stderr
         ask_ok(z, keys.session_control, wire.SessionControl(op="resume"))
         wait_for(lambda: any(s.phase.startswith("trial_") for s in states[n:]), 20, "the session going on")
@@ -550,10 +550,13 @@ def test_a_session_validated_below_chance_is_stored_not_written_and_accepting_it
     endpoint, store, cfg, _ = clinic
     args = session(store, cfg, endpoint, "kim", 1.0, "--prompt", *QUICK)
     args = args[: args.index("--speed")] + args[args.index("--speed") + 2 :]  # no --speed: the default is said
+    states: list[wire.SessionState] = []
+    z, sub = watch_session(endpoint, states)
     run = Typed(*args)
     try:
         wait_for(lambda: "new session" in run.out, 30, "the session")
         assert "--speed not given: the session is at 1.0 m/s" in run.out
+        wait_for(lambda: any(st.phase == "trial_A" for st in states), 60, "option A walked")
         run.type("b\n")  # typed while option A is walked: not a vote
         for n, answer in enumerate(("a", "a", "n"), start=1):
             wait_for(lambda n=n: run.out.count("which felt better?") >= n, 60, f"question {n}")
@@ -562,6 +565,8 @@ def test_a_session_validated_below_chance_is_stored_not_written_and_accepting_it
     finally:
         if run.p.poll() is None:
             run.p.kill()
+        sub.undeclare()
+        z.close()
     assert "ignored" in run.out, run.out[-2000:]
     assert "1/3 votes, " in run.out and "left" in run.out  # progress with the time left
     assert "VA 0.00 (one validation pair: VA can only be 0 or 1)" in run.out, run.out[-2000:]

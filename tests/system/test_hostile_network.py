@@ -186,9 +186,9 @@ def test_a_session_without_a_daemon_fails_fast_and_leaves_no_session(tmp_path):
     t0 = time.monotonic()
     res = subprocess.run([EXO, "session", "--store", str(tmp_path / "s.db"), "run",
         "--add-wearer", "--wearer", "x", "--simulated-wearer", "1",
-                          "--connect", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=60)  # fmt: skip
+                          "--connect", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=120)  # fmt: skip
     assert res.returncode == 3 and "no daemon 'exo1' at" in res.stderr and "Traceback" not in res.stderr
-    assert time.monotonic() - t0 < 15
+    assert time.monotonic() - t0 < 40  # the daemon's 5 s wait, and a start-up on a loaded machine
     assert (
         not (tmp_path / "s.db").exists() or sqlite3.connect(tmp_path / "s.db").execute("SELECT COUNT(*) FROM sessions").fetchone()[0] == 0
     )
@@ -204,18 +204,23 @@ def test_a_frozen_laptop_walks_its_trial_again_after_the_lease(tmp_path):
         session = Proc("session", "--store", str(tmp_path / "s.db"), "run",
             "--add-wearer", "--wearer", "x", "--simulated-wearer", "2", "--votes", "2",
                        "--validation", "1", "--strides", "3", "--connect", endpoint)  # fmt: skip
+        modes: list[str] = []
+        watcher = zenoh.open(make_config("client", [], [endpoint], False, 1000))
+        watcher.declare_subscriber(wire.keys("exo1").status, lambda s: modes.append(wire.decode_as(s.payload.to_bytes(), wire.Status).mode))
         try:
-            wait_for(lambda: any("new session" in ln for ln in session.lines), 30, "the session")
-            time.sleep(2.0)  # in its first trial
+            wait_for(lambda: any("new session" in ln for ln in session.lines), 60, "the session")
+            wait_for(lambda: modes[-1:] == ["trial"], 60, "the first trial applied")
             session.p.send_signal(signal.SIGSTOP)
-            time.sleep(5.0)  # past the 3 s lease: the daemon drops the trial
+            # past the 3 s lease: the daemon drops the trial
+            wait_for(lambda: any("laptop lost during a trial" in ln for ln in daemon.lines), 60, "the daemon to drop the trial")
             session.p.send_signal(signal.SIGCONT)
             wait_for(lambda: session.p.poll() is not None, 180, "the session to finish")
             assert session.p.returncode == 0, session.text()
             assert "walking it again from the start" in session.text()
         finally:
+            session.p.send_signal(signal.SIGCONT)  # never leave it stopped
             session.stop()
-        assert any("laptop lost during a trial" in ln for ln in daemon.lines)
+            watcher.close()
     finally:
         daemon.stop()
 

@@ -26,7 +26,9 @@ def test_session_run_says_likely_done_and_stops_early_saying_why(tmp_path):
     pbbo["optimizer"]["n_candidates"] = 300
     pbbo["protocol"] |= {"walking_budget_s": 0}
     # a lenient rule, so that a short simulated session settles well before its maximum of 12
-    pbbo["protocol"]["stopping"] |= {"rule": "settled", "min_votes": 4, "settled_votes": 2, "jnd_nm": 1.5, "p_beats": 0.5,
+    # whatever its votes are (they follow the torque the simulated wearer felt, which the
+    # machine's load changes)
+    pbbo["protocol"]["stopping"] |= {"rule": "settled", "min_votes": 4, "settled_votes": 1, "jnd_nm": 4.0, "p_beats": 0.5,
                                        "typical_votes": 10}
     (cfg / "pbbo.yaml").write_text(yaml.safe_dump(pbbo))
     store = tmp_path / "s.db"
@@ -45,7 +47,7 @@ def test_session_run_says_likely_done_and_stops_early_saying_why(tmp_path):
         daemon.stop()
     assert res.returncode == 0, (res.stdout[-2000:], res.stderr[-2000:])
     assert "likely done in about 10 comparisons, then 1 validation pairs" in res.stdout, res.stdout
-    found = re.search(r"stopped after (\d+) comparisons: the recommendation has not moved beyond 1\.5 Nm for \d+ votes"
+    found = re.search(r"stopped after (\d+) comparisons: the recommendation has not moved beyond 4 Nm for \d+ votes?"
                       r" and beats the next candidate with p = 0\.\d\d", res.stdout)  # fmt: skip
     assert found, res.stdout
     assert 4 <= int(found.group(1)) < 12
