@@ -138,7 +138,7 @@ def test_a_flood_of_made_up_exos_fills_no_more_than_the_bound_and_gone_exos_are_
     try:
         decl = fleet.listen(listener)
         pub = flooder.declare_publisher("exo/x/status")  # routes declared before the flood
-        time.sleep(0.5)
+        wait_for(lambda: pub.matching_status.matching, 30, "the listener's subscription to reach the flooder")
         n = MAX_EXOS + 50
         for i in range(n):
             flooder.put(f"exo/fake{i}/status", wire.encode(status(f"fake{i}")))

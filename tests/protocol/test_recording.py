@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 import pytest
 
@@ -95,14 +94,17 @@ def test_the_laptop_side_recorder_records_a_running_daemon_over_zenoh(daemon, en
     with ZenohRecorder(rec, "exo1", connect=[endpoint]) as zr:
         wait_for(lambda: zr.received["telemetry"] > 5 and zr.received["gait"] > 2 and zr.received["status"] > 2, 30, "streams over Zenoh")
         with zenoh.open(make_config("peer", ["tcp/127.0.0.1:0"], [endpoint])) as z:
-            time.sleep(0.5)
+            # the marks and the strap's reading are sent once: first the recorder must hear this peer
+            probe = z.declare_publisher(wire.keys("exo1").condition)
+            wait_for(lambda: probe.matching_status.matching, 30, "the recorder to subscribe to this peer's marks")
+            probe.undeclare()
             with ConditionMarker(z, "exo1", wearer="AB01") as marks:
                 marks.start("Assist Off", speed_mps=1.0, planned_s=300)
                 bridge = HeartRateBridge(z, "exo1", sensor="test strap")
                 bridge.on_payload(encode_hrm(88, True, None, [0.68]))
                 z.put(wire.keys("exo1").telemetry, b"not a message")
                 marks.end("Assist Off", speed_mps=1.0)
-                wait_for(lambda: zr.received["condition"] == 2 and zr.received["heart_rate"] == 1, 10, "marks and heart rate")
+                wait_for(lambda: zr.received["condition"] == 2 and zr.received["heart_rate"] == 1, 30, "marks and heart rate")
                 bridge.close()
         wait_for(lambda: rec.rejected == 1, 5, "the bad payload counted")
     rec.close()

@@ -81,12 +81,11 @@ def test_only_the_laptop_commands_everyone_observes(router):
         pubs = [exo.declare_publisher(k.telemetry), exo.declare_publisher(k.remote_telemetry)]
         seen: dict[str, list] = {k.telemetry: [], k.remote_telemetry: []}
         subs = [observer.declare_subscriber(key, lambda s, key=key: seen[key].append(s)) for key in seen]
-        time.sleep(1.0)
-        for pub in pubs:
-            pub.put(b"sample")
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + 30  # put until the routes exist (slow to form on a loaded machine)
         while not all(seen.values()) and time.monotonic() < deadline:
-            time.sleep(0.05)
+            for pub in pubs:
+                pub.put(b"sample")
+            time.sleep(0.1)
         assert seen[k.telemetry], "an observer receives telemetry"
         assert seen[k.remote_telemetry], "and the remote stream"
         assert [r.ok is not None for r in laptop.get(k.estop, timeout=3)] == [True], "the laptop may e-stop"
@@ -215,12 +214,14 @@ def test_router_stops_when_sigterm_lands_on_another_thread():
         "import signal, threading, time\n"
         "from exo_protocol import zenoh_router as router\n"
         "def hit():\n"
-        "    time.sleep(1.5)\n"
+        "    while signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:  # the router's handler is in place\n"
+        "        time.sleep(0.05)\n"
+        "    time.sleep(0.5)\n"
         "    signal.pthread_kill(threading.get_ident(), signal.SIGTERM)\n"
         "threading.Thread(target=hit, daemon=True).start()\n"
         f"raise SystemExit(router.main(['--listen', 'tcp/127.0.0.1:{port}']))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=20)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0 and "router stopped" in proc.stdout, proc.stderr
 
 
