@@ -1,5 +1,5 @@
-"""``exo daemon``: the exo daemon as deployed (``run``), on the simulated exo (``sim``), and
-the speed model's calibration (``calibrate``).
+"""``exo daemon``: the exo daemon as deployed (``run``), on the simulated exo (``sim``), the
+speed model's calibration (``calibrate``), and the simulated treadmill belt's speed (``treadmill``).
 
 ``run`` is what systemd starts: it takes its whole behaviour from the config folder
 (``$EXO_CONFIG_DIR`` or ``--config``: ``exo.yaml`` and ``profiles.yaml``), drives the motors

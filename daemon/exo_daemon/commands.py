@@ -16,7 +16,10 @@ def daemon_main(argv: list[str]) -> int:
     return int(importlib.import_module("exo_daemon.cli").main(argv, stop))
 
 
-DAEMON = Command("the exo daemon: run (as systemd does), sim (simulated exo), calibrate", "exo_daemon.commands:daemon_main")
+DAEMON = Command(
+    "the exo daemon: run (as systemd does), sim (simulated exo), calibrate, treadmill (the simulated belt's speed)",
+    "exo_daemon.commands:daemon_main",
+)
 MOTORS = Command(
     "bring-up: check the motors, zero the encoders; simulated motors to run a daemon against", "exo_daemon.motors_cli:main"
 )

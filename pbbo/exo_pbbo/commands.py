@@ -3,7 +3,10 @@
 from exo_protocol.cli import Command
 
 DEMO = Command("the whole product on the simulated exo: sessions at 3 speeds, then the outdoor route", "exo_pbbo.demo:main")
-SESSION = Command("preference sessions: run, list, show, export, report", "exo_pbbo.session.cli:main")
+SESSION = Command(
+    "preference sessions: run, list, show, export, report, check, restore; pause and resume the running one",
+    "exo_pbbo.session.cli:main",
+)
 WEARER = Command(
     "wearers: list, add, edit, show, select (whose table assists), accept a session's profile", "exo_pbbo.session.wearer_cli:main"
 )

@@ -19,8 +19,9 @@ The law (paper eq. 29) is ``u = Kp e + Kd edot + M qddot + C qdot + G(q) + tau_d
   stride's Fourier projection averages out, but not biased by the stride model the control's
   own estimate shares. Learning from the control's estimate (``learning_observer: control``)
   brings that estimate to the desired torque and takes the true torque away from it
-  (1.4 m/s on the simulated treadmill: estimate 0.019 Nm from desired, true torque 0.074
-  against 0.042 and 0.054; ``docs/decisions/outdoor-walks.md``).
+  (1.4 m/s on the simulated treadmill: the estimate 0.019 Nm from the desired torque, the true
+  torque 0.074; learning from the motor velocity's observer: 0.042 and 0.054;
+  ``docs/decisions/outdoor-walks.md``).
 
 Gains: ``kp: 1`` (the paper's 0.5 tracks worse; 1.5 and above ring with the strap's
 resonance), ``kd: 0``, ``ndob_x: 0.07`` (the paper's 0.3 lags 4.7 ms, 0.07 1.1 ms). The paper's literal
