@@ -4,6 +4,7 @@ config values that would break the safety promises. Each command is run as a pro
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -187,8 +188,12 @@ def test_calibrate_records_a_running_daemon_fits_and_writes_keeping_comments(tmp
         assert abs(speed_from_cycle(t, cfg.gait.speed_a, cfg.gait.speed_b, cfg.gait.speed_k) - v) < 0.03
     changed = [(a, b) for a, b in zip(before.splitlines(), after.splitlines()) if a != b]
     # the speed model, and the wearer's flat-ground mean hip angle from the recording's six columns
-    # (flat rows only: the slope's per-grade figures stay as configured)
-    assert [a.split(":")[0].strip() for a, _ in changed] == ["speed_a", "speed_b", "speed_k", "hip_flat_mean_rad"], changed
+    # (flat rows only: the slope's per-grade figures stay as configured); the angle's line is
+    # unchanged when the fit rounds to the shipped value
+    keys = [a.split(":")[0].strip() for a, _ in changed]
+    assert keys in (["speed_a", "speed_b", "speed_k", "hip_flat_mean_rad"], ["speed_a", "speed_b", "speed_k"]), changed
+    fitted = re.search(r"flat-ground mean hip angle (-?[\d.]+) rad", res.stdout)
+    assert fitted and cfg.gait.hip_flat_mean_rad == pytest.approx(float(fitted[1]), abs=5e-5), res.stdout
     assert "the slope's figures" in res.stdout and "no rows on a grade" in res.stdout
     assert all(("#" in a) == ("#" in b) for a, b in changed)  # comments kept
 
