@@ -71,13 +71,18 @@ class LegController:
         self._q_term_prev = 0.0
         self.u = 0.0  # Nm, last command (after the limiter)
         self.tau_hat = 0.0  # Nm
-        self.tau_hat_learning = 0.0  # Nm, the estimate the learning's error is taken against
         self.qdd = 0.0
 
     def hold_zero(self) -> None:
         """Zero torque was sent outside :meth:`step` (a stall): the limiter starts from it."""
         self.u = 0.0
         self.limiter.state.last = 0.0
+
+    @property
+    def tau_hat_learning(self) -> float:
+        """The estimate (Nm) the learning's error ``tau_d - tau_hat`` is taken against: its own
+        observer's, or the control's without one."""
+        return self.tau_hat if self.learning_ndob is None else self.learning_ndob.tau_hat
 
     @property
     def current(self) -> float:
@@ -127,10 +132,8 @@ class LegController:
         self.qdd = self.f_qdd(qdd)
         # The NDOB sees the torque applied over the step that just ended.
         self.tau_hat = self.ndob.update(self.u, self._q_term_prev, qd_obs)
-        if self.learning_ndob is None:
-            self.tau_hat_learning = self.tau_hat
-        else:
-            self.tau_hat_learning = self.learning_ndob.update(self.u, self._q_term_prev, qd)
+        if self.learning_ndob is not None:
+            self.learning_ndob.update(self.u, self._q_term_prev, qd)
         q_term = self.c_visc * qd + self.g * math.sin(q)
         self._q_term_prev = q_term
         e = tau_d - self.tau_hat
